@@ -1,0 +1,1 @@
+"""The pure planning core of the Path Coordinator: knows nothing of ROS."""

@@ -1,0 +1,222 @@
+"""One table of the planner's parameters, shared by the ROS node and the command line.
+
+Each parameter has a dotted name (the node declares it under that name, so a
+``--params-file`` YAML may nest it: ``mga: {population: 20}``), a type, a default, a
+range and a description. The defaults are the paper's wherever the paper gives one
+(MGA: population 20, 10 generations, p_c 0.7, p_m 0.02; Hopfield: A=B=50, C=20, D=50,
+u0=0.02, n=15, tau=1). ``Params`` is an immutable, validated mapping over the table.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from .errors import ParameterError
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """Definition of one parameter: name, type, default, range and meaning."""
+
+    name: str
+    type: type
+    default: Any
+    description: str
+    low: float | None = None
+    high: float | None = None
+    choices: tuple[str, ...] | None = None
+    node_only: bool = False
+
+    def validate(self, value: Any) -> Any:
+        """Return ``value`` converted to this parameter's type, or raise ParameterError."""
+        v = value
+        if self.type is bool:
+            if isinstance(v, str):
+                low = v.strip().lower()
+                if low in ("true", "1", "yes", "on"):
+                    v = True
+                elif low in ("false", "0", "no", "off"):
+                    v = False
+            if not isinstance(v, bool):
+                raise ParameterError(f"parameter {self.name!r} must be true or false, got {value!r}")
+            return v
+        if self.type is int:
+            if isinstance(v, str):
+                try:
+                    v = int(v.strip())
+                except ValueError:
+                    raise ParameterError(f"parameter {self.name!r} must be an integer, got {value!r}") from None
+            if isinstance(v, bool) or not isinstance(v, int):
+                if isinstance(v, float) and v.is_integer():
+                    v = int(v)
+                else:
+                    raise ParameterError(f"parameter {self.name!r} must be an integer, got {value!r}")
+        elif self.type is float:
+            if isinstance(v, str):
+                try:
+                    v = float(v.strip())
+                except ValueError:
+                    raise ParameterError(f"parameter {self.name!r} must be a number, got {value!r}") from None
+            if isinstance(v, bool) or not isinstance(v, int | float):
+                raise ParameterError(f"parameter {self.name!r} must be a number, got {value!r}")
+            v = float(v)
+            if not math.isfinite(v):
+                raise ParameterError(f"parameter {self.name!r} must be finite, got {value!r}")
+        elif self.type is str:
+            if not isinstance(v, str):
+                raise ParameterError(f"parameter {self.name!r} must be a string, got {value!r}")
+            if self.choices is not None and v not in self.choices:
+                raise ParameterError(
+                    f"parameter {self.name!r} must be one of {', '.join(self.choices)}; got {value!r}"
+                )
+            if self.name == "frame_id" and not v:
+                raise ParameterError("parameter 'frame_id' must not be empty")
+            return v
+        if self.low is not None and v < self.low:
+            raise ParameterError(f"parameter {self.name!r} = {v!r} is below its minimum {self.low!r}")
+        if self.high is not None and v > self.high:
+            raise ParameterError(f"parameter {self.name!r} = {v!r} is above its maximum {self.high!r}")
+        return v
+
+
+_I = int
+_F = float
+
+PARAM_SPECS: tuple[ParamSpec, ...] = (
+    ParamSpec("frame_id", str, "map", "Frame of obstacles, goals and the published tour."),
+    ParamSpec("robot_radius", _F, 0.0,
+              "Configuration-space growth [m]: obstacles are grown so that they contain their "
+              "Minkowski sum with a ball of this radius.", 0.0, 100.0),
+    # --- modified Genetic Algorithm (paper, section 3) ---
+    ParamSpec("mga.population", _I, 20, "MGA population size (paper: 20).", 2, 2000),
+    ParamSpec("mga.generations", _I, 10, "MGA maximum number of generations (paper: 10).", 0, 100000),
+    ParamSpec("mga.crossover_probability", _F, 0.7, "MGA one-point crossover probability (paper: 0.7).",
+              0.0, 1.0),
+    ParamSpec("mga.mutation_probability", _F, 0.02, "MGA per-bit mutation probability (paper: 0.02).",
+              0.0, 1.0),
+    ParamSpec("mga.seed", _I, 0, "Seed of the MGA's random generator (reproducible runs).", 0, 2**31 - 1),
+    ParamSpec("mga.elitism", _I, 1,
+              "Number of best chromosomes copied unchanged into the next generation; >= 1 is the "
+              "modification that makes the MGA converge in probability to the global optimum.", 0, 100),
+    ParamSpec("mga.d_fitness", _F, 0.0,
+              "D_fitness of fitness = D_fitness / D_RCA x 100 %; 0 means the straight-line distance "
+              "between the two goals (a lower bound, so fitness <= 100 %).", 0.0, 1e12),
+    ParamSpec("mga.seed_from_vgraph", bool, True,
+              "Seed the first generation from a visibility-graph search over edge sample points "
+              "(false: the paper's plain random first generation)."),
+    ParamSpec("mga.prune_ellipsoid", bool, True,
+              "Keep as candidate edges only those that can lie on a path shorter than the best "
+              "known feasible one (the ellipsoid with the two goals as foci)."),
+    ParamSpec("mga.local_search", bool, True,
+              "Repair operators on the elite: swap an edge clamped at a vertex for its neighbours, "
+              "drop edges whose node is slack, add edges the path cuts."),
+    ParamSpec("mga.initial_density", _F, 0.15,
+              "Probability of a 1-bit in a random first-generation chromosome.", 0.0, 1.0),
+    ParamSpec("pairwise.method", str, "mga",
+              "Edge selection per blocked pair: 'mga' (the paper's), or 'exhaustive' (all edge "
+              "subsets up to pairwise.exhaustive_max_edges; small scenes only).",
+              choices=("mga", "exhaustive")),
+    ParamSpec("pairwise.exhaustive_max_edges", _I, 3,
+              "Largest number of edges per path tried by the exhaustive search.", 1, 6),
+    ParamSpec("vgraph.samples_per_edge", _I, 3,
+              "Interior sample points per obstacle edge in the seeding visibility graph.", 0, 50),
+    # --- Recursive Compensation Algorithm (paper, section 2) ---
+    ParamSpec("rca.tolerance", _F, 1e-12,
+              "RCA stops when no node moves more than this (relative to the scene size).", 0.0, 1.0),
+    ParamSpec("rca.max_iterations", _I, 2000, "Maximum number of RCA compensation sweeps.", 1, 10**7),
+    ParamSpec("rca.accelerate", bool, True,
+              "Accelerate RCA with safeguarded Newton steps on the same objective (same limit, "
+              "quadratic instead of linear convergence)."),
+    # --- Hopfield-Tank TSP (paper, ref. [9]) ---
+    ParamSpec("hopfield.A", _F, 50.0, "Hopfield row penalty A (paper: 50).", 0.0, 1e6),
+    ParamSpec("hopfield.B", _F, 50.0, "Hopfield column penalty B (paper: 50).", 0.0, 1e6),
+    ParamSpec("hopfield.C", _F, 20.0, "Hopfield global count penalty C (paper: 20).", 0.0, 1e6),
+    ParamSpec("hopfield.D", _F, 50.0, "Hopfield tour length weight D (paper: 50).", 0.0, 1e6),
+    ParamSpec("hopfield.u0", _F, 0.02, "Hopfield gain u0 of V = (1 + tanh(u/u0))/2 (paper: 0.02).",
+              1e-9, 1e3),
+    ParamSpec("hopfield.n", _F, 15.0, "Hopfield 'n' of the C term (paper: 15).", 0.0, 1e6),
+    ParamSpec("hopfield.tau", _F, 1.0, "Hopfield time constant tau (paper: 1).", 1e-9, 1e6),
+    ParamSpec("hopfield.dt", _F, 1e-5, "Hopfield Euler integration step.", 1e-12, 1.0),
+    ParamSpec("hopfield.steps", _I, 1000, "Maximum Hopfield integration steps per run.", 1, 10**7),
+    ParamSpec("hopfield.restarts", _I, 8, "Hopfield runs in one batch (different initial states).", 1, 1000),
+    ParamSpec("hopfield.seed", _I, 0, "Seed of the Hopfield initial noise.", 0, 2**31 - 1),
+    ParamSpec("tsp.solver", str, "hopfield",
+              "TSP strategy: 'hopfield' (the paper's), 'held_karp' (exact, n <= 13), 'nearest' "
+              "(nearest neighbour).", choices=("hopfield", "held_karp", "nearest")),
+    ParamSpec("tsp.polish", str, "or3",
+              "Local search after decoding: 'none', '2opt', 'oropt' (2-opt + Or-opt), 'or3' "
+              "(2-opt + Or-opt + Or-3opt kicks, iterated).", choices=("none", "2opt", "oropt", "or3")),
+    ParamSpec("tsp.exact_below", _I, 0,
+              "Solve tours with at most this many nodes exactly (Held-Karp) instead; 0 = never.", 0, 13),
+    ParamSpec("planning.time_budget", _F, 60.0, "Wall-clock budget of one plan [s]; 0 = unlimited.",
+              0.0, 1e6),
+    ParamSpec("planning.verify", bool, True,
+              "Check every final path with python-fcl against the original (un-grown) obstacles."),
+    # --- node only ---
+    ParamSpec("obstacles_transient_local", bool, True,
+              "Subscribe to 'obstacles' with transient-local (latched) durability.", node_only=True),
+)
+
+SPECS: dict[str, ParamSpec] = {s.name: s for s in PARAM_SPECS}
+
+
+class Params(Mapping[str, Any]):
+    """An immutable, validated set of all parameters (defaults where not given)."""
+
+    __slots__ = ("_values",)
+
+    def __init__(self, values: Mapping[str, Any] | None = None) -> None:
+        merged = {s.name: s.default for s in PARAM_SPECS}
+        for key, value in (values or {}).items():
+            spec = SPECS.get(key)
+            if spec is None:
+                raise ParameterError(f"unknown parameter {key!r}")
+            merged[key] = spec.validate(value)
+        self._values = merged
+
+    def __getitem__(self, key: str) -> Any:
+        return self._values[key]
+
+    def __iter__(self):
+        return iter(self._values)
+
+    def __len__(self) -> int:
+        return len(self._values)
+
+    def replace(self, **changes: Any) -> Params:
+        """A copy with some values changed; keys may use ``__`` for ``.`` (``mga__seed=3``)."""
+        vals = dict(self._values)
+        vals.update({k.replace("__", "."): v for k, v in changes.items()})
+        return Params(vals)
+
+    def with_values(self, changes: Mapping[str, Any]) -> Params:
+        """A copy with the dotted-name values of ``changes`` applied (validated)."""
+        vals = dict(self._values)
+        vals.update(changes)
+        return Params(vals)
+
+    def group(self, prefix: str) -> dict[str, Any]:
+        """The values under ``prefix.`` with the prefix stripped (``group('mga')['population']``)."""
+        p = prefix + "."
+        return {k[len(p):]: v for k, v in self._values.items() if k.startswith(p)}
+
+    def __repr__(self) -> str:
+        return f"Params({self._values!r})"
+
+
+def parse_set_options(items: Iterable[str]) -> dict[str, Any]:
+    """Parse ``key=value`` strings (the CLI's ``--set``) into validated values."""
+    out: dict[str, Any] = {}
+    for item in items:
+        if "=" not in item:
+            raise ParameterError(f"--set expects key=value, got {item!r}")
+        key, value = item.split("=", 1)
+        key = key.strip()
+        spec = SPECS.get(key)
+        if spec is None:
+            raise ParameterError(f"unknown parameter {key!r} in --set {item!r}")
+        out[key] = spec.validate(value)
+    return out

@@ -1,0 +1,11 @@
+#!/usr/bin/env bash
+# The project's test command: creates .venv if missing, then lint + the whole test suite.
+set -euo pipefail
+root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+"$root/scripts/venv.sh" requirements-dev.txt
+cd "$root"
+.venv/bin/ruff check pathcoord_ros test bench
+# A private ROS domain, so that parallel runs on one machine do not hear each other.
+export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( ($$ % 200) + 10 ))}"
+export MPLBACKEND=Agg
+exec .venv/bin/python -m pytest -q "$@"

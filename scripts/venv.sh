@@ -1,0 +1,17 @@
+#!/usr/bin/env bash
+# Create (if missing) and update the project's virtual environment at .venv in the repo root.
+# Usage: scripts/venv.sh [requirements-file]   (default: requirements-dev.txt)
+set -euo pipefail
+root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+req="${1:-requirements-dev.txt}"
+py="${PYTHON:-python3}"
+if [ ! -x "$root/.venv/bin/python" ]; then
+  "$py" -m venv "$root/.venv"
+fi
+stamp="$root/.venv/.installed-$(basename "$req")"
+if [ ! -f "$stamp" ] || [ "$root/$req" -nt "$stamp" ] || [ "$root/requirements.txt" -nt "$stamp" ] || [ "$root/setup.py" -nt "$stamp" ]; then
+  "$root/.venv/bin/python" -m pip install -q --upgrade pip >/dev/null 2>&1 || true
+  "$root/.venv/bin/python" -m pip install -q -r "$root/$req"
+  "$root/.venv/bin/python" -m pip install -q --no-deps --no-build-isolation -e "$root"
+  touch "$stamp"
+fi
