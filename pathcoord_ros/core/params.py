@@ -123,6 +123,11 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
               "Largest number of edges per path tried by the exhaustive search.", 1, 6),
     ParamSpec("vgraph.samples_per_edge", _I, 3,
               "Interior sample points per obstacle edge in the seeding visibility graph.", 0, 50),
+    ParamSpec("vgraph.via_slack", _F, 0.1,
+              "Seed the MGA also with the best graph path through every node whose detour is "
+              "within this fraction of the best graph path (other homotopy classes).", 0.0, 10.0),
+    ParamSpec("vgraph.via_paths", _I, 48, "Most distinct via-node graph paths compensated as seeds.",
+              1, 10000),
     # --- Recursive Compensation Algorithm (paper, section 2) ---
     ParamSpec("rca.tolerance", _F, 1e-12,
               "RCA stops when no node moves more than this (relative to the scene size).", 0.0, 1.0),

@@ -1,0 +1,101 @@
+# Parameters of the path_coordinator node (ROS 2 params-file format).
+# Usage: ros2 run pathcoord_ros path_coordinator --ros-args --params-file config/path_coordinator.yaml
+# Dotted names nest: 'mga.population' is mga: {population: ...}. Every value here is the
+# default (the paper's wherever it gives one); doubles are written with a decimal point,
+# since ROS refuses an integer for a double parameter. List: 'pathcoord params'.
+path_coordinator:
+  ros__parameters:
+    # Frame of obstacles, goals and the published tour.
+    frame_id: map
+    # Configuration-space growth [m]: obstacles are grown so that they contain their Minkowski sum
+    # with a ball of this radius. [0 .. 100]
+    robot_radius: 0.0
+    # Subscribe to 'obstacles' with transient-local (latched) durability.
+    obstacles_transient_local: true
+    mga:
+      # MGA population size (paper: 20). [2 .. 2000]
+      population: 20
+      # MGA maximum number of generations (paper: 10). [0 .. 100000]
+      generations: 10
+      # MGA one-point crossover probability (paper: 0.7). [0 .. 1]
+      crossover_probability: 0.7
+      # MGA per-bit mutation probability (paper: 0.02). [0 .. 1]
+      mutation_probability: 0.02
+      # Seed of the MGA's random generator (reproducible runs). [0 .. 2147483647]
+      seed: 0
+      # Number of best chromosomes copied unchanged into the next generation; >= 1 is the
+      # modification that makes the MGA converge in probability to the global optimum. [0 .. 100]
+      elitism: 1
+      # D_fitness of fitness = D_fitness / D_RCA x 100 %; 0 means the straight-line distance between
+      # the two goals (a lower bound, so fitness <= 100 %). [0 .. 1e+12]
+      d_fitness: 0.0
+      # Seed the first generation from a visibility-graph search over edge sample points (false: the
+      # paper's plain random first generation).
+      seed_from_vgraph: true
+      # Keep as candidate edges only those that can lie on a path shorter than the best known
+      # feasible one (the ellipsoid with the two goals as foci).
+      prune_ellipsoid: true
+      # Repair operators on the elite: swap an edge clamped at a vertex for its neighbours, drop
+      # edges whose node is slack, add edges the path cuts.
+      local_search: true
+      # Probability of a 1-bit in a random first-generation chromosome. [0 .. 1]
+      initial_density: 0.15
+    pairwise:
+      # Edge selection per blocked pair: 'mga' (the paper's), or 'exhaustive' (all edge subsets up
+      # to pairwise.exhaustive_max_edges; small scenes only). [mga | exhaustive]
+      method: mga
+      # Largest number of edges per path tried by the exhaustive search. [1 .. 6]
+      exhaustive_max_edges: 3
+    vgraph:
+      # Interior sample points per obstacle edge in the seeding visibility graph. [0 .. 50]
+      samples_per_edge: 3
+      # Seed the MGA also with the best graph path through every node whose detour is within this
+      # fraction of the best graph path (other homotopy classes). [0 .. 10]
+      via_slack: 0.1
+      # Most distinct via-node graph paths compensated as seeds. [1 .. 10000]
+      via_paths: 48
+    rca:
+      # RCA stops when no node moves more than this (relative to the scene size). [0 .. 1]
+      tolerance: 1.0e-12
+      # Maximum number of RCA compensation sweeps. [1 .. 10000000]
+      max_iterations: 2000
+      # Accelerate RCA with safeguarded Newton steps on the same objective (same limit, quadratic
+      # instead of linear convergence).
+      accelerate: true
+    hopfield:
+      # Hopfield row penalty A (paper: 50). [0 .. 1e+06]
+      A: 50.0
+      # Hopfield column penalty B (paper: 50). [0 .. 1e+06]
+      B: 50.0
+      # Hopfield global count penalty C (paper: 20). [0 .. 1e+06]
+      C: 20.0
+      # Hopfield tour length weight D (paper: 50). [0 .. 1e+06]
+      D: 50.0
+      # Hopfield gain u0 of V = (1 + tanh(u/u0))/2 (paper: 0.02). [1e-09 .. 1000]
+      u0: 0.02
+      # Hopfield 'n' of the C term (paper: 15). [0 .. 1e+06]
+      n: 15.0
+      # Hopfield time constant tau (paper: 1). [1e-09 .. 1e+06]
+      tau: 1.0
+      # Hopfield Euler integration step. [1e-12 .. 1]
+      dt: 1.0e-05
+      # Maximum Hopfield integration steps per run. [1 .. 10000000]
+      steps: 1000
+      # Hopfield runs in one batch (different initial states). [1 .. 1000]
+      restarts: 8
+      # Seed of the Hopfield initial noise. [0 .. 2147483647]
+      seed: 0
+    tsp:
+      # TSP strategy: 'hopfield' (the paper's), 'held_karp' (exact, n <= 13), 'nearest' (nearest
+      # neighbour). [hopfield | held_karp | nearest]
+      solver: hopfield
+      # Local search after decoding: 'none', '2opt', 'oropt' (2-opt + Or-opt), 'or3' (2-opt + Or-opt
+      # + Or-3opt kicks, iterated). [none | 2opt | oropt | or3]
+      polish: or3
+      # Solve tours with at most this many nodes exactly (Held-Karp) instead; 0 = never. [0 .. 13]
+      exact_below: 0
+    planning:
+      # Wall-clock budget of one plan [s]; 0 = unlimited. [0 .. 1e+06]
+      time_budget: 60.0
+      # Check every final path with python-fcl against the original (un-grown) obstacles.
+      verify: true

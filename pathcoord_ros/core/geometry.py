@@ -1,0 +1,698 @@
+"""Convex polyhedral obstacles: one immutable class, ``ConvexPolyhedron``.
+
+The planner (after the paper's Recursive Compensation Algorithm) needs, per obstacle,
+its TRUE facets as half-spaces ``normals @ x <= offsets`` and its TRUE edges (edges
+between two distinct facets: a box has 12, not the 18 of a triangulation), since the
+shortest path between two goals bends only on obstacle edges. Everything is stored as
+flat numpy arrays, trimesh style, and derived data is computed once.
+
+Every polyhedron is built the same way, whatever the source (points, a box, a mesh, a
+sphere, a grown obstacle): from a set of half-spaces, whose intersection is computed
+with Qhull (``scipy.spatial.HalfspaceIntersection``). The vertices are then exact
+intersections of the facet planes, so vertices, edges and facets agree to rounding
+error — an edge of the polyhedron lies ON its two facet planes, never a hair inside,
+which is what lets a path run along an edge without being reported as colliding.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from scipy.spatial import ConvexHull, HalfspaceIntersection, QhullError, cKDTree
+
+from .errors import ShapeError
+
+# Relative tolerances (times the shape's size).
+_MERGE_TOL = 1e-6  # coplanar hull triangles (normal + offset/size) are one facet below this
+_DEDUPE_TOL = 1e-10  # plane-intersection points closer than this are one vertex
+_FLAT_TOL = 1e-5  # smallest/largest principal extent below this: flat or collinear input
+
+# Above this many facets a mesh hull is replaced by a conservative simplification.
+DEFAULT_MAX_FACETS = 512
+# Meshes with more triangles than this skip the (slow) convexity check.
+HUGE_MESH_TRIANGLES = 50_000
+
+
+def _as_points(points: Any, name: str) -> np.ndarray:
+    try:
+        p = np.asarray(points, dtype=np.float64)
+    except (TypeError, ValueError) as e:
+        raise ShapeError(f"obstacle {name!r}: points are not numbers ({e})") from None
+    if p.ndim != 2 or p.shape[1] != 3:
+        raise ShapeError(f"obstacle {name!r}: points must be an (n, 3) array, got shape {p.shape}")
+    if not np.all(np.isfinite(p)):
+        raise ShapeError(f"obstacle {name!r}: non-finite coordinates")
+    return p
+
+
+def _as_vec3(v: Any, what: str, name: str) -> np.ndarray:
+    try:
+        a = np.asarray(v, dtype=np.float64).reshape(-1)
+    except (TypeError, ValueError):
+        raise ShapeError(f"obstacle {name!r}: {what} is not 3 numbers") from None
+    if a.shape != (3,) or not np.all(np.isfinite(a)):
+        raise ShapeError(f"obstacle {name!r}: {what} must be 3 finite numbers, got {v!r}")
+    return a
+
+
+def fibonacci_directions(n: int) -> np.ndarray:
+    """``n`` nearly uniformly spread unit vectors (Fibonacci lattice on the sphere)."""
+    i = np.arange(n, dtype=np.float64) + 0.5
+    z = 1.0 - 2.0 * i / n
+    r = np.sqrt(np.maximum(0.0, 1.0 - z * z))
+    phi = i * math.pi * (3.0 - math.sqrt(5.0))
+    return np.column_stack([r * np.cos(phi), r * np.sin(phi), z])
+
+
+def _components(n: int, pairs: np.ndarray) -> np.ndarray:
+    """Connected-component labels of ``n`` nodes joined by index ``pairs`` (m, 2)."""
+    if len(pairs) == 0:
+        return np.arange(n)
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    g = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+    return connected_components(g, directed=False)[1]
+
+
+class ConvexPolyhedron:
+    """A bounded convex polyhedron with its true facets and edges.
+
+    Attributes (read-only numpy arrays):
+
+    - ``name``: the obstacle's name (used in every error and warning).
+    - ``vertices`` (V, 3) float64.
+    - ``normals`` (K, 3) unit outward facet normals, ``offsets`` (K,): the interior is
+      ``{x : normals @ x < offsets}``; coplanar triangles are merged into one facet.
+    - ``edges`` (E, 2) int: vertex-index pairs of the true edges, ``edge_facets`` (E, 2)
+      the two facets that meet there.
+    - ``triangles`` (T, 3) int: a fan triangulation of the facets, wound outward.
+    - ``facet_polygons``: list of K int arrays, each facet's vertices counter-clockwise
+      seen from outside.
+
+    Build with the constructors (``from_points``, ``box``, ``from_mesh_file``,
+    ``from_trimesh``, ``sphere``, ``cylinder``, ``from_halfspaces``), not ``__init__``.
+    """
+
+    __slots__ = (
+        "name",
+        "vertices",
+        "normals",
+        "offsets",
+        "edges",
+        "edge_facets",
+        "triangles",
+        "_poly_ptr",
+        "_poly_idx",
+        "_cache",
+    )
+
+    def __init__(
+        self,
+        name: str,
+        vertices: np.ndarray,
+        normals: np.ndarray,
+        offsets: np.ndarray,
+        edges: np.ndarray,
+        edge_facets: np.ndarray,
+        triangles: np.ndarray,
+        poly_ptr: np.ndarray,
+        poly_idx: np.ndarray,
+    ) -> None:
+        self.name = str(name)
+        self.vertices = vertices
+        self.normals = normals
+        self.offsets = offsets
+        self.edges = edges
+        self.edge_facets = edge_facets
+        self.triangles = triangles
+        self._poly_ptr = poly_ptr
+        self._poly_idx = poly_idx
+        self._cache: dict[str, Any] = {}
+        for a in (vertices, normals, offsets, edges, edge_facets, triangles, poly_ptr, poly_idx):
+            a.setflags(write=False)
+
+    # ------------------------------------------------------------------ derived data
+    def __repr__(self) -> str:
+        return (
+            f"ConvexPolyhedron({self.name!r}, {len(self.vertices)} vertices, "
+            f"{len(self.normals)} facets, {len(self.edges)} edges)"
+        )
+
+    @property
+    def edge_segments(self) -> np.ndarray:
+        """(E, 2, 3) the end points of every true edge."""
+        if "edge_segments" not in self._cache:
+            s = self.vertices[self.edges]
+            s.setflags(write=False)
+            self._cache["edge_segments"] = s
+        return self._cache["edge_segments"]
+
+    @property
+    def bounds(self) -> np.ndarray:
+        """(2, 3) axis-aligned bounding box: ``[min, max]``."""
+        if "bounds" not in self._cache:
+            b = np.vstack([self.vertices.min(axis=0), self.vertices.max(axis=0)])
+            b.setflags(write=False)
+            self._cache["bounds"] = b
+        return self._cache["bounds"]
+
+    @property
+    def centroid(self) -> np.ndarray:
+        """(3,) the centre of mass of the solid (a point strictly inside)."""
+        if "centroid" not in self._cache:
+            # Volume-weighted centroid of the tetrahedra (c0, triangle) around a vertex mean.
+            c0 = self.vertices.mean(axis=0)
+            t = self.vertices[self.triangles] - c0
+            vol = np.einsum("ij,ij->i", t[:, 0], np.cross(t[:, 1], t[:, 2]))
+            tot = vol.sum()
+            c = c0 + (vol[:, None] * t.sum(axis=1)).sum(axis=0) / (4.0 * tot) if tot > 0 else c0
+            c.setflags(write=False)
+            self._cache["centroid"] = c
+        return self._cache["centroid"]
+
+    @property
+    def volume(self) -> float:
+        """The solid's volume."""
+        c0 = self.vertices.mean(axis=0)
+        t = self.vertices[self.triangles] - c0
+        return float(np.einsum("ij,ij->i", t[:, 0], np.cross(t[:, 1], t[:, 2])).sum() / 6.0)
+
+    @property
+    def diameter(self) -> float:
+        """Length of the bounding-box diagonal: the size that scales tolerances
+        (an upper bound of the true diameter, within a factor sqrt(3))."""
+        b = self.bounds
+        return float(np.linalg.norm(b[1] - b[0]))
+
+    @property
+    def facet_polygons(self) -> list[np.ndarray]:
+        """Each facet's vertex indices, counter-clockwise seen from outside."""
+        p = self._poly_ptr
+        return [self._poly_idx[p[k] : p[k + 1]] for k in range(len(p) - 1)]
+
+    # ------------------------------------------------------------------ queries
+    def contains(self, points: Any, tol: float = 0.0) -> np.ndarray:
+        """Bool array: which points lie strictly inside, by more than ``tol`` from every facet."""
+        x = np.asarray(points, dtype=np.float64)
+        single = x.ndim == 1
+        x = x.reshape(-1, 3)
+        inside = np.all(x @ self.normals.T < self.offsets - tol, axis=1)
+        return inside[0] if single else inside
+
+    def signed_distance_lower_bound(self, points: Any) -> np.ndarray:
+        """``max_k (n_k . x - b_k)``: minus the exact depth inside, a lower bound of the
+        distance outside (each facet's half-space contains the solid)."""
+        x = np.asarray(points, dtype=np.float64)
+        single = x.ndim == 1
+        d = (x.reshape(-1, 3) @ self.normals.T - self.offsets).max(axis=1)
+        return d[0] if single else d
+
+    def support(self, directions: Any) -> np.ndarray:
+        """Support function ``h(m) = max_v m . v`` for each row of ``directions``."""
+        m = np.asarray(directions, dtype=np.float64).reshape(-1, 3)
+        return (m @ self.vertices.T).max(axis=1)
+
+    # ------------------------------------------------------------------ constructors
+    @classmethod
+    def from_halfspaces(
+        cls, normals: Any, offsets: Any, name: str, interior_point: Any | None = None
+    ) -> ConvexPolyhedron:
+        """The bounded intersection of ``{x : normals @ x <= offsets}``.
+
+        ``interior_point`` must be strictly inside (default: found by linear programming).
+        Redundant half-spaces are dropped; the result's facets are the non-redundant ones.
+        """
+        n = np.asarray(normals, dtype=np.float64).reshape(-1, 3)
+        b = np.asarray(offsets, dtype=np.float64).reshape(-1)
+        if len(n) != len(b) or len(n) < 4:
+            raise ShapeError(f"obstacle {name!r}: need at least 4 half-spaces, got {len(n)}")
+        if not (np.all(np.isfinite(n)) and np.all(np.isfinite(b))):
+            raise ShapeError(f"obstacle {name!r}: non-finite half-space")
+        norm = np.linalg.norm(n, axis=1)
+        if np.any(norm < 1e-300):
+            raise ShapeError(f"obstacle {name!r}: zero half-space normal")
+        n = n / norm[:, None]
+        b = b / norm
+        if interior_point is None:
+            c = _chebyshev_center(n, b, name)
+        else:
+            c = _as_vec3(interior_point, "interior point", name)
+        slack = b - n @ c
+        if np.any(slack <= 0):
+            raise ShapeError(f"obstacle {name!r}: the interior point is not strictly inside")
+        # Work relative to the interior point (better conditioning far from the origin).
+        return _build(n, slack, c, name)
+
+    @classmethod
+    def from_points(
+        cls, points: Any, name: str, max_facets: int | None = None
+    ) -> ConvexPolyhedron:
+        """The convex hull of ``points`` (n, 3), coplanar triangles merged into facets.
+
+        With ``max_facets``, a hull with more facets is replaced by a CONSERVATIVE
+        simplification (it contains the hull): half-spaces ``m . x <= h(m)`` for at most
+        ``max_facets`` of the hull's facet normals ``m``, spread over the sphere.
+        Raises ShapeError on fewer than 4 points, flat or collinear or non-finite input.
+        """
+        return _hull(points, name, max_facets)[0]
+
+    @classmethod
+    def box(cls, min_corner: Any, max_corner: Any, name: str) -> ConvexPolyhedron:
+        """The axis-aligned box ``[min, max]``; ShapeError unless min < max in every axis."""
+        lo = _as_vec3(min_corner, "box min", name)
+        hi = _as_vec3(max_corner, "box max", name)
+        if np.any(hi <= lo):
+            ax = "xyz"[int(np.argmax(hi <= lo))]
+            raise ShapeError(f"obstacle {name!r}: box min must be < max in every axis (fails in {ax})")
+        eye = np.eye(3)
+        n = np.vstack([eye, -eye])
+        b = np.concatenate([hi, -lo])
+        return cls.from_halfspaces(n, b, name, (lo + hi) / 2.0)
+
+    @classmethod
+    def sphere(cls, center: Any, radii: Any, name: str, n_directions: int = 32) -> ConvexPolyhedron:
+        """A polyhedron CIRCUMSCRIBING the ellipsoid with semi-axes ``radii`` (3,) (a sphere
+        if all equal) along x, y, z: ``n_directions`` tangent planes
+        ``m . x <= m . c + |diag(radii) m|``, so the true shape lies inside."""
+        c = _as_vec3(center, "center", name)
+        r = _as_vec3(radii, "radii", name)
+        if np.any(r <= 0):
+            raise ShapeError(f"obstacle {name!r}: sphere radii must be positive, got {r.tolist()}")
+        m = fibonacci_directions(n_directions)
+        h = np.linalg.norm(m * r, axis=1)  # support function of the ellipsoid
+        return cls.from_halfspaces(m, h + m @ c, name, c)
+
+    @classmethod
+    def cylinder(
+        cls, center: Any, rotation: Any, radius: float, height: float, name: str, sides: int = 16
+    ) -> ConvexPolyhedron:
+        """A prism of ``sides`` sides CIRCUMSCRIBING the cylinder of ``radius`` and ``height``
+        whose axis is ``rotation[:, 2]`` through ``center`` (ROS marker convention)."""
+        c = _as_vec3(center, "center", name)
+        R = _as_rotation(rotation, name)
+        if not (np.isfinite(radius) and np.isfinite(height) and radius > 0 and height > 0):
+            raise ShapeError(f"obstacle {name!r}: cylinder radius and height must be positive")
+        a = 2.0 * math.pi * np.arange(sides) / sides
+        side = np.column_stack([np.cos(a), np.sin(a), np.zeros(sides)])
+        n_loc = np.vstack([side, [[0, 0, 1.0], [0, 0, -1.0]]])
+        b_loc = np.concatenate([np.full(sides, float(radius)), [height / 2.0, height / 2.0]])
+        n = n_loc @ R.T
+        return cls.from_halfspaces(n, b_loc + n @ c, name, c)
+
+    @classmethod
+    def from_trimesh(
+        cls, mesh: Any, name: str, max_facets: int | None = DEFAULT_MAX_FACETS
+    ) -> tuple[ConvexPolyhedron, list[str]]:
+        """The convex hull of a ``trimesh.Trimesh`` and a list of warnings.
+
+        A non-convex mesh becomes its convex hull with a warning saying so. A huge mesh
+        (more than HUGE_MESH_TRIANGLES triangles) is hulled directly from its vertices
+        without the convexity check, with a warning; a hull with more than
+        ``max_facets`` facets is replaced by a conservative simplification (warned).
+        """
+        warnings: list[str] = []
+        v = np.asarray(getattr(mesh, "vertices", np.zeros((0, 3))), dtype=np.float64).reshape(-1, 3)
+        f = np.asarray(getattr(mesh, "faces", np.zeros((0, 3))), dtype=np.int64).reshape(-1, 3)
+        if len(v) == 0:
+            raise ShapeError(f"obstacle {name!r}: the mesh is empty")
+        if not np.all(np.isfinite(v)):
+            raise ShapeError(f"obstacle {name!r}: the mesh has non-finite vertices")
+        if len(f) > HUGE_MESH_TRIANGLES:
+            warnings.append(
+                f"obstacle {name!r}: mesh has {len(f)} triangles; using the convex hull of its "
+                f"{len(v)} vertices directly (convexity not checked)"
+            )
+        elif len(f) > 0:
+            try:
+                convex = bool(mesh.is_convex)
+            except Exception:  # noqa: BLE001 - trimesh may fail on broken meshes
+                convex = False
+            if not convex:
+                warnings.append(f"obstacle {name!r}: mesh is not convex; using its convex hull")
+        poly, k, over = _hull(v, name, max_facets)
+        if len(poly.normals) < k:
+            warnings.append(
+                f"obstacle {name!r}: hull has {k} facets; simplified to a containing "
+                f"polyhedron of {len(poly.normals)} facets (reaches at most {over:.3g} m outside the hull)"
+            )
+        return poly, warnings
+
+    @classmethod
+    def from_mesh_file(
+        cls,
+        path: str | os.PathLike[str],
+        name: str,
+        scale: Any = (1.0, 1.0, 1.0),
+        transform: Any | None = None,
+        max_facets: int | None = DEFAULT_MAX_FACETS,
+    ) -> tuple[ConvexPolyhedron, list[str]]:
+        """Load any mesh trimesh reads (STL, OBJ, PLY, ...), scale it per axis, apply the
+        4x4 homogeneous ``transform`` (after scaling), and return its convex hull and
+        warnings (see ``from_trimesh``). A missing, unreadable or empty file raises
+        ShapeError naming the file."""
+        import trimesh
+
+        path = os.fspath(path)
+        if not os.path.isfile(path):
+            raise ShapeError(f"obstacle {name!r}: mesh file {path!r} does not exist")
+        try:
+            loaded = trimesh.load(path, force="mesh")
+        except Exception as e:  # noqa: BLE001 - trimesh raises many kinds
+            raise ShapeError(f"obstacle {name!r}: cannot read mesh file {path!r} ({e})") from None
+        if not isinstance(loaded, trimesh.Trimesh) or len(loaded.vertices) == 0:
+            raise ShapeError(f"obstacle {name!r}: mesh file {path!r} holds no triangles")
+        s = np.asarray(scale, dtype=np.float64).reshape(-1)
+        if s.shape == (1,):
+            s = np.repeat(s, 3)
+        if s.shape != (3,) or not np.all(np.isfinite(s)) or np.any(s == 0):
+            raise ShapeError(f"obstacle {name!r}: mesh scale must be 3 finite non-zero numbers")
+        mesh = loaded.copy()
+        mesh.vertices = np.asarray(mesh.vertices, dtype=np.float64) * s
+        if transform is not None:
+            T = np.asarray(transform, dtype=np.float64)
+            if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+                raise ShapeError(f"obstacle {name!r}: transform must be a finite 4x4 matrix")
+            mesh.vertices = mesh.vertices @ T[:3, :3].T + T[:3, 3]
+        try:
+            return cls.from_trimesh(mesh, name, max_facets=max_facets)
+        except ShapeError as e:
+            raise ShapeError(f"{e} (mesh file {path!r})") from None
+
+    # ------------------------------------------------------------------ transforms
+    def _translated(self, t: np.ndarray) -> ConvexPolyhedron:
+        return ConvexPolyhedron(
+            self.name,
+            self.vertices + t,
+            self.normals.copy(),
+            self.offsets + self.normals @ t,
+            self.edges.copy(),
+            self.edge_facets.copy(),
+            self.triangles.copy(),
+            self._poly_ptr.copy(),
+            self._poly_idx.copy(),
+        )
+
+    def transformed(self, rotation: Any, translation: Any) -> ConvexPolyhedron:
+        """The image ``x -> R x + t`` under a rotation ``R`` (proper, orthonormal) and ``t``."""
+        R = _as_rotation(rotation, self.name)
+        t = _as_vec3(translation, "translation", self.name)
+        n = self.normals @ R.T
+        return ConvexPolyhedron(
+            self.name,
+            self.vertices @ R.T + t,
+            n,
+            self.offsets + n @ t,
+            self.edges.copy(),
+            self.edge_facets.copy(),
+            self.triangles.copy(),
+            self._poly_ptr.copy(),
+            self._poly_idx.copy(),
+        )
+
+    def renamed(self, name: str) -> ConvexPolyhedron:
+        """The same shape under another name."""
+        return ConvexPolyhedron(
+            name,
+            self.vertices,
+            self.normals,
+            self.offsets,
+            self.edges,
+            self.edge_facets,
+            self.triangles,
+            self._poly_ptr,
+            self._poly_idx,
+        )
+
+    def grown(self, radius: float) -> ConvexPolyhedron:
+        """Configuration-space growth by ``radius``, CONSERVATIVE: the result contains the
+        Minkowski sum P + B(radius).
+
+        Each half-space ``m . x <= h_P(m) + radius`` (``h_P`` the support function,
+        ``m`` a unit vector) contains P + B(radius); we intersect those for m in the facet
+        normals, the normalised sum of the two facet normals at each edge (a bevel
+        tangent to the rounded edge) and the normalised mean of the facet normals at each
+        vertex (a bevel tangent to the rounded corner). ``radius == 0`` returns self.
+        """
+        r = float(radius)
+        if not math.isfinite(r) or r < 0:
+            raise ShapeError(f"obstacle {self.name!r}: growth radius must be finite and >= 0, got {radius!r}")
+        if r == 0.0:
+            return self
+        key = ("grown", r)
+        if key in self._cache:
+            return self._cache[key]
+        n = self.normals
+        em = n[self.edge_facets[:, 0]] + n[self.edge_facets[:, 1]]
+        # Facet normals summed at each vertex, through the facet polygons.
+        vm = np.zeros((len(self.vertices), 3))
+        counts = np.diff(self._poly_ptr)
+        owner = np.repeat(np.arange(len(n)), counts)
+        np.add.at(vm, self._poly_idx, n[owner])
+        m = np.vstack([n, em, vm])
+        ln = np.linalg.norm(m, axis=1)
+        m = m[ln > 1e-12] / ln[ln > 1e-12][:, None]
+        h = self.support(m) + r
+        c = self.centroid
+        g = _build(m, h - m @ c, np.asarray(c), self.name)
+        self._cache[key] = g
+        return g
+
+
+# ---------------------------------------------------------------------- helpers
+def _as_rotation(rotation: Any, name: str) -> np.ndarray:
+    try:
+        R = np.asarray(rotation, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ShapeError(f"obstacle {name!r}: rotation is not a 3x3 matrix") from None
+    if R.shape != (3, 3) or not np.all(np.isfinite(R)):
+        raise ShapeError(f"obstacle {name!r}: rotation must be a finite 3x3 matrix")
+    if np.abs(R.T @ R - np.eye(3)).max() > 1e-6 or np.linalg.det(R) <= 0:
+        raise ShapeError(f"obstacle {name!r}: rotation must be a proper orthonormal matrix")
+    return R
+
+
+def _chebyshev_center(n: np.ndarray, b: np.ndarray, name: str) -> np.ndarray:
+    """Centre of the largest ball inside ``n @ x <= b`` (linear programme)."""
+    from scipy.optimize import linprog
+
+    A = np.column_stack([n, np.ones(len(n))])
+    res = linprog(np.array([0, 0, 0, -1.0]), A_ub=A, b_ub=b, bounds=[(None, None)] * 3 + [(0, None)])
+    if res.status != 0 or res.x[3] <= 0:
+        raise ShapeError(f"obstacle {name!r}: the half-spaces have no interior or are unbounded")
+    return res.x[:3]
+
+
+def _support(m: np.ndarray, pts: np.ndarray, block: int = 2_000_000) -> np.ndarray:
+    """``max_p m_i . p`` for each row of ``m``, in blocks of bounded memory."""
+    out = np.empty(len(m))
+    step = max(1, block // max(1, len(pts)))
+    for i in range(0, len(m), step):
+        out[i : i + step] = (m[i : i + step] @ pts.T).max(axis=1)
+    return out
+
+
+def _hull(points: Any, name: str, max_facets: int | None) -> tuple[ConvexPolyhedron, int, float]:
+    """Convex hull of points, optionally simplified; returns (polyhedron, number of merged
+    hull facets, overshoot = how far the result reaches outside the exact hull)."""
+    p = _as_points(points, name)
+    if len(p) < 4:
+        raise ShapeError(f"obstacle {name!r}: needs at least 4 non-coplanar points, got {len(p)}")
+    c0 = p.mean(axis=0)
+    q = p - c0
+    sv = np.linalg.svd(q, compute_uv=False)
+    if sv[0] <= 0 or sv[-1] <= _FLAT_TOL * sv[0]:
+        kind = "a single point" if sv[0] <= 0 else ("collinear" if sv[1] <= _FLAT_TOL * sv[0] else "flat")
+        raise ShapeError(f"obstacle {name!r}: degenerate shape, the points are {kind}")
+    try:
+        hull = ConvexHull(q)
+    except (QhullError, ValueError) as e:
+        raise ShapeError(f"obstacle {name!r}: convex hull failed ({str(e).splitlines()[0]})") from None
+    hv = q[hull.vertices]
+    size = float(np.linalg.norm(hv.max(axis=0) - hv.min(axis=0)))
+    eq = hull.equations  # (T, 4): n . x + d <= 0 inside
+    ln = np.linalg.norm(eq[:, :3], axis=1)
+    nrm = eq[:, :3] / ln[:, None]
+    off = -eq[:, 3] / ln
+    key = np.column_stack([nrm, off / size])
+    pairs = np.array(sorted(cKDTree(key).query_pairs(_MERGE_TOL)), dtype=np.int64).reshape(-1, 2)
+    labels = _components(len(key), pairs)
+    _, labels = np.unique(labels, return_inverse=True)
+    k = int(labels.max()) + 1
+    # Area-weighted mean normal per merged facet.
+    tri = q[hull.simplices]
+    area2 = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    m = np.zeros((k, 3))
+    np.add.at(m, labels, nrm * (area2[:, None] + 1e-300))
+    m /= np.linalg.norm(m, axis=1)[:, None]
+    size_of = np.bincount(labels, minlength=k)
+    h = np.full(k, -np.inf)
+    np.maximum.at(h, labels, off)
+    merged = size_of > 1
+    simplified = max_facets is not None and k > max_facets
+    if simplified:
+        m = _spread_subset(m, np.bincount(labels, weights=area2, minlength=k), int(max_facets))
+        h = _support(m, hv)
+    elif np.any(merged):
+        # Support function of the averaged normals: each plane touches the hull.
+        h[merged] = _support(m[merged], hv)
+    centre = hv.mean(axis=0)
+    poly = _build(m, h - m @ centre, centre, name)
+    over = 0.0
+    if simplified:
+        # max over the new vertices v and the exact hull planes of n . v - b
+        pv = np.column_stack([poly.vertices, np.ones(len(poly.vertices))])
+        over = float(max(0.0, _support(np.column_stack([nrm, -off]), pv).max()))
+    return poly._translated(c0), k, over
+
+
+def _spread_subset(m: np.ndarray, weight: np.ndarray, k: int) -> np.ndarray:
+    """At most ``k`` of the unit vectors ``m``, spread over the sphere: bin them by the
+    nearest of ``k`` Fibonacci directions and keep the heaviest of each bin."""
+    dirs = fibonacci_directions(k)
+    _, bin_ = cKDTree(dirs).query(m)
+    order = np.lexsort((-weight, bin_))
+    first = np.ones(len(order), dtype=bool)
+    first[1:] = bin_[order][1:] != bin_[order][:-1]
+    return m[order[first]]
+
+
+def _build(n: np.ndarray, slack: np.ndarray, c: np.ndarray, name: str) -> ConvexPolyhedron:
+    """The polyhedron ``{x : n @ (x - c) <= slack}`` (n unit rows, slack > 0).
+
+    Vertices are Qhull's plane intersections (deduplicated), facets are the planes
+    through at least 3 vertices, polygons are ordered by angle in each facet's plane,
+    edges are the polygon sides shared by two facets.
+    """
+    if not (np.all(np.isfinite(n)) and np.all(np.isfinite(slack)) and np.all(slack > 0)):
+        raise ShapeError(f"obstacle {name!r}: invalid half-spaces")
+    # Drop exact duplicates (same normal): keep the tightest.
+    scale0 = float(slack.max())
+    keyn = np.round(n, 12)
+    order = np.lexsort((slack, keyn[:, 2], keyn[:, 1], keyn[:, 0]))
+    first = np.ones(len(order), dtype=bool)
+    first[1:] = np.any(keyn[order][1:] != keyn[order][:-1], axis=1)
+    keep = np.sort(order[first])
+    n, slack = n[keep], slack[keep]
+    hs = np.column_stack([n, -slack])
+    try:
+        hsi = HalfspaceIntersection(hs, np.zeros(3))
+    except (QhullError, ValueError) as e:
+        msg = str(e).splitlines()[0]
+        raise ShapeError(
+            f"obstacle {name!r}: numerically degenerate shape (too thin or flat?): "
+            f"half-space intersection failed ({msg})"
+        ) from None
+    pts = hsi.intersections
+    if not np.all(np.isfinite(pts)) or len(pts) < 4:
+        raise ShapeError(f"obstacle {name!r}: the shape is unbounded or degenerate")
+    size = float(np.linalg.norm(pts.max(axis=0) - pts.min(axis=0)))
+    if size <= 1e-12 * max(scale0, 1e-300):
+        raise ShapeError(f"obstacle {name!r}: degenerate shape")
+    # Deduplicate intersection points (a vertex where more than 3 planes meet appears
+    # once per triangle of Qhull's triangulated dual).
+    pairs = np.array(sorted(cKDTree(pts).query_pairs(_DEDUPE_TOL * size)), dtype=np.int64).reshape(-1, 2)
+    lab = _components(len(pts), pairs)
+    _, lab = np.unique(lab, return_inverse=True)
+    nv = int(lab.max()) + 1
+    verts = np.zeros((nv, 3))
+    np.add.at(verts, lab, pts)
+    verts /= np.bincount(lab, minlength=nv)[:, None]
+    # Vertex-plane incidences from Qhull's dual facets.
+    df = [np.asarray(f, dtype=np.int64) for f in hsi.dual_facets]
+    lens = np.array([len(f) for f in df])
+    inc_v = np.repeat(lab, lens)
+    inc_f = np.concatenate(df)
+    inc = np.unique(np.column_stack([inc_f, inc_v]), axis=0)  # sorted by facet then vertex
+    # Facets: planes through >= 3 distinct vertices.
+    cnt = np.bincount(inc[:, 0], minlength=len(n))
+    good = cnt >= 3
+    inc = inc[good[inc[:, 0]]]
+    # Order each facet's vertices counter-clockwise around its outward normal.
+    f_of, v_of = inc[:, 0], inc[:, 1]
+    fc = np.zeros((len(n), 3))
+    np.add.at(fc, f_of, verts[v_of])
+    fc[good] /= cnt[good][:, None]
+    nn = n[f_of]
+    helper = np.where(np.abs(nn[:, [0]]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]])
+    u = np.cross(nn, helper)
+    u /= np.linalg.norm(u, axis=1)[:, None]
+    w = np.cross(nn, u)  # (u, w, n) right-handed: increasing angle is CCW seen from outside
+    d = verts[v_of] - fc[f_of]
+    ang = np.arctan2(np.einsum("ij,ij->i", d, w), np.einsum("ij,ij->i", d, u))
+    o = np.lexsort((ang, f_of))
+    f_of, v_of = f_of[o], v_of[o]
+    # Drop facets whose polygon has (numerically) no area.
+    starts = np.flatnonzero(np.r_[True, f_of[1:] != f_of[:-1]])
+    ends = np.r_[starts[1:], len(f_of)]
+    nxt = np.arange(len(f_of)) + 1
+    nxt[ends - 1] = starts
+    cr = np.cross(verts[v_of] - fc[f_of], verts[v_of[nxt]] - fc[f_of])
+    area = np.add.reduceat(np.einsum("ij,ij->i", cr, n[f_of]), starts) / 2.0
+    ok_f = area > (1e-9 * size) ** 2
+    if not np.all(ok_f):
+        sel = np.repeat(ok_f, ends - starts)
+        f_of, v_of = f_of[sel], v_of[sel]
+        starts = np.flatnonzero(np.r_[True, f_of[1:] != f_of[:-1]])
+        ends = np.r_[starts[1:], len(f_of)]
+        nxt = np.arange(len(f_of)) + 1
+        nxt[ends - 1] = starts
+    # Renumber facets and vertices compactly.
+    fac_ids = f_of[starts]
+    f_new = np.repeat(np.arange(len(fac_ids)), ends - starts)
+    used = np.unique(v_of)
+    vmap = np.full(nv, -1, dtype=np.int64)
+    vmap[used] = np.arange(len(used))
+    v_new = vmap[v_of]
+    verts = verts[used]
+    normals = n[fac_ids]
+    # Edges: polygon sides (a -> b); each undirected side belongs to exactly two facets.
+    a, bb = v_new, v_new[nxt]
+    lo, hi = np.minimum(a, bb), np.maximum(a, bb)
+    eo = np.lexsort((hi, lo))
+    lo_s, hi_s, f_s = lo[eo], hi[eo], f_new[eo]
+    if len(eo) % 2 or np.any(lo_s[0::2] != lo_s[1::2]) or np.any(hi_s[0::2] != hi_s[1::2]):
+        raise ShapeError(f"obstacle {name!r}: numerically degenerate shape (facet structure is inconsistent)")
+    edges = np.column_stack([lo_s[0::2], hi_s[0::2]])
+    edge_facets = np.column_stack([f_s[0::2], f_s[1::2]])
+    if np.any(edge_facets[:, 0] == edge_facets[:, 1]):
+        raise ShapeError(f"obstacle {name!r}: numerically degenerate shape (edge inside a facet)")
+    nverts, nfac = len(verts), len(normals)
+    if nverts - len(edges) + nfac != 2:
+        raise ShapeError(f"obstacle {name!r}: numerically degenerate shape (Euler characteristic)")
+    # Fan triangulation (v0, vi, vi+1) of each polygon, outward winding.
+    k_cnt = ends - starts
+    n_tri = k_cnt - 2
+    tri_f = np.repeat(np.arange(len(starts)), n_tri)
+    i_in = np.arange(n_tri.sum()) - np.repeat(np.cumsum(n_tri) - n_tri, n_tri) + 1
+    s0 = starts[tri_f]
+    triangles = np.column_stack([v_new[s0], v_new[s0 + i_in], v_new[s0 + i_in + 1]])
+    poly_ptr = np.r_[0, np.cumsum(k_cnt)].astype(np.int64)
+    # Offsets: exact support over the facet's own vertices (consistent to rounding).
+    off = np.full(nfac, -np.inf)
+    np.maximum.at(off, f_new, np.einsum("ij,ij->i", verts[v_new], normals[f_new]))
+    verts = verts + c
+    offsets = off + normals @ c
+    return ConvexPolyhedron(
+        name,
+        np.ascontiguousarray(verts),
+        np.ascontiguousarray(normals),
+        offsets,
+        edges.astype(np.int64),
+        edge_facets.astype(np.int64),
+        triangles.astype(np.int64),
+        poly_ptr,
+        v_new.astype(np.int64),
+    )
+
+
+def union_bounds(polys: Sequence[ConvexPolyhedron]) -> np.ndarray:
+    """(2, 3) bounding box of several polyhedra (zeros if none)."""
+    if not polys:
+        return np.zeros((2, 3))
+    b = np.stack([p.bounds for p in polys])
+    return np.vstack([b[:, 0].min(axis=0), b[:, 1].max(axis=0)])

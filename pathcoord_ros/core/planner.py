@@ -1,0 +1,221 @@
+"""The Path Coordinator pipeline: scene in, closed tour out.
+
+This is the one function the ROS node and the ``pathcoord`` command line both call, so
+that both plan a scene the same way:
+
+1. configuration space: every obstacle grown by ``robot_radius`` (:mod:`.world`);
+2. obstacle-avoidance strategy: the shortest collision-free path between every pair of
+   goals (and the start), straight when visible, else MGA + RCA (:mod:`.pairwise`);
+3. TSP strategy: a Hopfield-Tank network over the pairwise lengths, repaired and
+   polished (:mod:`.tsp`), expanded into the closed tour (:mod:`.tour`);
+4. independent verification of every path with python-fcl against the original,
+   un-grown obstacles (:mod:`.verify`).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .errors import BudgetExceeded, PlanningError, VerificationError
+from .geometry import ConvexPolyhedron
+from .pairwise import PairwiseResult, all_pairs, shortest_path
+from .params import Params
+from .scene import Scene, scene_from_parts
+from .tour import Tour, build_tour
+from .verify import Verifier
+
+
+@dataclass
+class PlanResult:
+    """Everything one plan produced; ``to_json`` gives the INTERFACE.md object."""
+
+    goals: np.ndarray
+    start: np.ndarray | None
+    pair_lengths: np.ndarray
+    pair_paths: dict[tuple[int, int], np.ndarray]
+    tour: Tour
+    timing: dict[str, float]
+    pairwise: PairwiseResult
+    verified: bool
+    warnings: list[str] = field(default_factory=list)
+
+    @property
+    def order(self) -> list[int]:
+        """Visiting order of the goals (a permutation of 0..n-1)."""
+        return list(self.tour.order)
+
+    @property
+    def tour_length(self) -> float:
+        """Length of the closed tour."""
+        return float(self.tour.length)
+
+    @property
+    def tour_path(self) -> np.ndarray:
+        """The closed tour as points, first equal to last."""
+        return self.tour.path
+
+    def to_json(self) -> dict[str, Any]:
+        """The ``pathcoord plan --json`` object (keys of shared/INTERFACE.md, plus details)."""
+        n = len(self.goals)
+        lengths = [
+            [None if not math.isfinite(float(self.pair_lengths[i, j])) else float(self.pair_lengths[i, j])
+             for j in range(n)]
+            for i in range(n)
+        ]
+        paths = {f"{i}-{j}": np.asarray(p).tolist() for (i, j), p in sorted(self.pair_paths.items())
+                 if i < j < n}
+        out: dict[str, Any] = {
+            "goals": self.goals.tolist(),
+            "pair_lengths": lengths,
+            "pair_paths": paths,
+            "order": self.order,
+            "tour_length": self.tour_length,
+            "tour_path": np.asarray(self.tour_path).tolist(),
+            "timing": {k: round(float(v), 6) for k, v in self.timing.items()},
+            "start": None if self.start is None else np.asarray(self.start).tolist(),
+            "tsp": _jsonable(self.tour.stages),
+            "pairwise": _jsonable(self.pairwise.stats),
+            "verified": self.verified,
+            "warnings": list(self.warnings),
+        }
+        return out
+
+    def summary(self) -> str:
+        """A short human-readable summary (what the CLI prints)."""
+        st = self.tour.stages
+        lines = [
+            f"goals: {len(self.goals)}" + ("  (tour starts and ends at the start position)"
+                                           if self.start is not None else ""),
+            f"pairs: {self.pairwise.stats.get('pairs', 0)}  straight: {self.pairwise.stats.get('straight', 0)}"
+            f"  bent (MGA+RCA): {self.pairwise.stats.get('bent', 0)}"
+            f"  unreachable: {self.pairwise.stats.get('unreachable', 0)}",
+            f"order: {' '.join(str(i) for i in self.order)}",
+            f"tour length: {self.tour_length:.9g}",
+        ]
+        if st:
+            raw = st.get("raw_length")
+            parts = [f"solver {st.get('solver')}"]
+            if raw is not None:
+                parts.append(f"raw Hopfield {raw:.6g} ({'valid' if st.get('raw_valid') else 'invalid'})")
+            if st.get("repaired_length") is not None:
+                parts.append(f"repaired {st['repaired_length']:.6g}")
+            if st.get("polished_length") is not None:
+                parts.append(f"polished {st['polished_length']:.6g}")
+            lines.append("tsp: " + ", ".join(parts))
+        lines.append("timing: " + ", ".join(f"{k} {v:.3f}s" for k, v in self.timing.items()))
+        lines.append(f"verified with python-fcl: {'yes' if self.verified else 'skipped'}")
+        for w in self.warnings:
+            lines.append(f"warning: {w}")
+        return "\n".join(lines)
+
+
+def _jsonable(obj: Any) -> Any:
+    """Convert numpy scalars/arrays (and nested containers) to plain JSON types."""
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _jsonable(obj.tolist())
+    if isinstance(obj, np.generic):
+        return _jsonable(obj.item())
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+def _check_deadline(deadline: float | None, stage: str) -> None:
+    if deadline is not None and time.monotonic() > deadline:
+        raise BudgetExceeded(f"time budget exceeded during {stage}")
+
+
+def plan(scene: Scene, params: Params | None = None, deadline: float | None = None,
+         trace: dict[tuple[int, int], list] | None = None) -> PlanResult:
+    """Plan the closed tour of ``scene`` (the pipeline of the module docstring).
+
+    ``deadline`` is a ``time.monotonic()`` value; when ``None`` it is derived from
+    ``planning.time_budget`` (0 = unlimited). ``trace`` maps goal pairs ``(i, j)`` to a
+    list that receives the MGA's generations for that pair (``--trace-mga``).
+    Raises :class:`~.errors.BudgetExceeded` when the budget runs out and
+    :class:`~.errors.PlanningError` when goals cannot reach each other.
+    """
+    params = params if params is not None else Params()
+    t_begin = time.monotonic()
+    if deadline is None and params["planning.time_budget"] > 0:
+        deadline = t_begin + params["planning.time_budget"]
+    timing: dict[str, float] = {}
+    warnings = list(scene.warnings)
+
+    t0 = time.monotonic()
+    world = scene.world()
+    goals = np.asarray(scene.goals, dtype=float)
+    n = len(goals)
+    points = goals if scene.start is None else np.vstack([goals, np.asarray(scene.start, float)[None]])
+    timing["configuration_space"] = time.monotonic() - t0
+
+    t0 = time.monotonic()
+    pw = all_pairs(world, points, params, deadline=deadline, trace=trace)
+    timing["pairwise"] = time.monotonic() - t0
+    for k, v in pw.stats.get("timing", {}).items():
+        timing[f"pairwise.{k}"] = v
+    _check_deadline(deadline, "pairwise paths")
+
+    t0 = time.monotonic()
+    start_index = None if scene.start is None else n
+    tour = build_tour(points, pw.lengths, pw.paths, params, start_index=start_index, deadline=deadline)
+    timing["tsp"] = time.monotonic() - t0
+
+    verified = False
+    if params["planning.verify"]:
+        t0 = time.monotonic()
+        verifier = Verifier(scene.obstacles, clearance=scene.robot_radius, tol=world.tol)
+        bad = verifier.verify_paths(pw.paths)
+        if bad:
+            first = bad[0]
+            raise VerificationError(f"independent fcl check failed: {first} (planner bug; please report)")
+        verified = True
+        timing["verify"] = time.monotonic() - t0
+    timing["total"] = time.monotonic() - t_begin
+
+    goal_paths = {k: v for k, v in pw.paths.items() if k[0] < n and k[1] < n}
+    return PlanResult(goals=goals, start=None if scene.start is None else np.asarray(scene.start, float),
+                      pair_lengths=pw.lengths[:n, :n].copy(), pair_paths=goal_paths, tour=tour,
+                      timing=timing, pairwise=pw, verified=verified, warnings=warnings)
+
+
+def plan_request(obstacles: Sequence[ConvexPolyhedron], goals: np.ndarray, start: np.ndarray | None,
+                 params: Params, deadline: float | None = None) -> PlanResult:
+    """Plan from in-memory parts (what the node holds): validates them as a scene first."""
+    scene = scene_from_parts(frame_id=params["frame_id"], robot_radius=params["robot_radius"],
+                             obstacles=list(obstacles), goals=goals, start=start)
+    return plan(scene, params, deadline=deadline)
+
+
+def plan_single_path(obstacles: Sequence[ConvexPolyhedron], p: np.ndarray, q: np.ndarray, params: Params,
+                     deadline: float | None = None) -> tuple[float, np.ndarray]:
+    """The shortest collision-free path from ``p`` to ``q`` (what ``plan_path`` serves).
+
+    Validates both points like goals (finite, outside every grown obstacle), then runs
+    the same MGA + RCA as a tour edge. Returns ``(length, points (k, 3))``; raises
+    :class:`~.errors.InputError` for bad points and :class:`~.errors.PlanningError`
+    when no path exists.
+    """
+    scene = scene_from_parts(frame_id=params["frame_id"], robot_radius=params["robot_radius"],
+                             obstacles=list(obstacles), goals=np.vstack([p, q]), start=None)
+    if deadline is None and params["planning.time_budget"] > 0:
+        deadline = time.monotonic() + params["planning.time_budget"]
+    pp = shortest_path(scene.world(), scene.goals, 0, 1, params, deadline=deadline)
+    if pp.points is None:
+        raise PlanningError("no collision-free path exists between the two poses")
+    if params["planning.verify"]:
+        verifier = Verifier(scene.obstacles, clearance=scene.robot_radius, tol=scene.world().tol)
+        bad = verifier.verify_paths({(0, 1): pp.points})
+        if bad:
+            raise VerificationError(f"independent fcl check failed: {bad[0]} (planner bug; please report)")
+    return pp.length, pp.points

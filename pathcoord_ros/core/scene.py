@@ -1,0 +1,304 @@
+"""Scenes: obstacles, goals and an optional start, loaded from the YAML format of
+INTERFACE.md ("Scene files") and validated.
+
+A ``Scene`` keeps the ORIGINAL obstacle shapes; ``Scene.world()`` gives the stacked
+configuration-space obstacles (each grown by the robot radius) that the planner uses.
+Every problem a user can cause raises ``SceneError`` with a message naming the culprit
+(the obstacle's name, ``goal 3``, ``start``, the file).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import yaml
+from scipy.spatial import cKDTree
+
+from .errors import InputError, SceneError
+from .geometry import ConvexPolyhedron, union_bounds
+from .world import World
+
+_TOP_KEYS = {"frame_id", "robot_radius", "obstacles", "goals", "start"}
+_SHAPE_KEYS = ("box", "vertices", "mesh")
+
+
+@dataclass
+class Scene:
+    """One planning problem.
+
+    - ``frame_id``: the frame all coordinates are in.
+    - ``robot_radius``: obstacles are grown by this much (configuration space).
+    - ``obstacles``: the ORIGINAL (un-grown) convex obstacles, names unique.
+    - ``goals`` (n, 3): the goal locations; their index order is their identity.
+    - ``start`` (3,) or None: where the tour begins and ends, if given.
+    - ``source``: the file it came from, if any; ``warnings``: things worth telling.
+    """
+
+    frame_id: str
+    robot_radius: float
+    obstacles: list[ConvexPolyhedron]
+    goals: np.ndarray
+    start: np.ndarray | None = None
+    source: str | None = None
+    warnings: list[str] = field(default_factory=list)
+    _worlds: dict[float, World] = field(default_factory=dict, repr=False, compare=False)
+
+    @property
+    def obstacle_names(self) -> list[str]:
+        return [o.name for o in self.obstacles]
+
+    @property
+    def tol(self) -> float:
+        """Coincidence tolerance: 1e-9 x the bounding-box diagonal of obstacles, goals and
+        start (at least 1e-12)."""
+        pts = [self.goals]
+        if self.start is not None:
+            pts.append(self.start[None])
+        if self.obstacles:
+            pts.append(union_bounds(self.obstacles))
+        allp = np.vstack(pts)
+        return max(1e-9 * float(np.linalg.norm(allp.max(axis=0) - allp.min(axis=0))), 1e-12)
+
+    def world(self, robot_radius: float | None = None) -> World:
+        """The stacked obstacles, each grown by ``robot_radius`` (default: the scene's);
+        built once per radius and cached."""
+        r = self.robot_radius if robot_radius is None else float(robot_radius)
+        if not (math.isfinite(r) and r >= 0):
+            raise SceneError(f"robot_radius must be finite and >= 0, got {robot_radius!r}")
+        if r not in self._worlds:
+            self._worlds[r] = World([o.grown(r) for o in self.obstacles])
+        return self._worlds[r]
+
+
+# ---------------------------------------------------------------------- parsing
+def _is_number(x: Any) -> bool:
+    return isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, (bool, np.bool_))
+
+
+def _vec3(x: Any, what: str) -> np.ndarray:
+    """3 finite numbers, or SceneError naming ``what``."""
+    if not isinstance(x, (list, tuple, np.ndarray)) or len(x) != 3 or not all(_is_number(v) for v in x):
+        raise SceneError(f"{what} must be 3 numbers, got {x!r}")
+    a = np.asarray(x, dtype=np.float64)
+    if not np.all(np.isfinite(a)):
+        raise SceneError(f"{what} has a non-finite coordinate: {x!r}")
+    return a
+
+
+def _points(x: Any, what: str) -> np.ndarray:
+    if not isinstance(x, (list, tuple)) or len(x) == 0:
+        raise SceneError(f"{what} must be a non-empty list of [x, y, z] points")
+    return np.stack([_vec3(p, f"{what} point {i}") for i, p in enumerate(x)])
+
+
+def _obstacle(i: int, o: Any, base_dir: str | None) -> tuple[ConvexPolyhedron, list[str]]:
+    if not isinstance(o, Mapping):
+        raise SceneError(f"obstacle {i} must be a mapping with a name and a shape, got {o!r}")
+    name = o.get("name")
+    if name is None or (isinstance(name, str) and not name.strip()):
+        raise SceneError(f"obstacle {i} has no name")
+    if not isinstance(name, (str, int)) or isinstance(name, bool):
+        raise SceneError(f"obstacle {i}: name must be a string, got {name!r}")
+    name = str(name)
+    kinds = [k for k in _SHAPE_KEYS if k in o]
+    if len(kinds) != 1:
+        raise SceneError(
+            f"obstacle {name!r} must have exactly one of 'box', 'vertices', 'mesh' (has {kinds or 'none'})"
+        )
+    known = ("name", "scale", *_SHAPE_KEYS)
+    warnings = [f"obstacle {name!r}: unknown key {k!r} ignored" for k in o if k not in known]
+    kind = kinds[0]
+    try:
+        if kind == "box":
+            b = o["box"]
+            if not isinstance(b, Mapping) or "min" not in b or "max" not in b:
+                raise SceneError(f"obstacle {name!r}: box must be {{min: [x, y, z], max: [x, y, z]}}")
+            lo = _vec3(b["min"], f"obstacle {name!r} box min")
+            hi = _vec3(b["max"], f"obstacle {name!r} box max")
+            if np.any(hi <= lo):
+                ax = "xyz"[int(np.argmax(hi <= lo))]
+                raise SceneError(f"obstacle {name!r}: box min must be < max in every axis (fails in {ax})")
+            poly = ConvexPolyhedron.box(lo, hi, name)
+        elif kind == "vertices":
+            pts = _points(o["vertices"], f"obstacle {name!r} vertices")
+            poly = ConvexPolyhedron.from_points(pts, name)
+        else:
+            rel = o["mesh"]
+            if not isinstance(rel, str) or not rel:
+                raise SceneError(f"obstacle {name!r}: mesh must be a file path, got {rel!r}")
+            path = rel if os.path.isabs(rel) else os.path.join(base_dir or os.getcwd(), rel)
+            scale = o.get("scale", [1.0, 1.0, 1.0])
+            if _is_number(scale):
+                scale = [scale] * 3
+            s = _vec3(scale, f"obstacle {name!r} scale")
+            poly, w = ConvexPolyhedron.from_mesh_file(path, name, scale=s)
+            warnings.extend(w)
+    except SceneError:
+        raise
+    except InputError as e:  # ShapeError from geometry: same message, scene error type
+        raise SceneError(str(e)) from e
+    if "scale" in o and kind != "mesh":
+        warnings.append(f"obstacle {name!r}: 'scale' applies to meshes only; ignored")
+    return poly, warnings
+
+
+def scene_from_dict(data: Any, base_dir: str | None = None, source: str | None = None) -> Scene:
+    """Build and validate a Scene from the parsed YAML mapping (see INTERFACE.md).
+
+    ``base_dir`` is where relative mesh paths start (default: the current directory).
+    Raises SceneError on: not a mapping; missing or empty goals; a goal or start that
+    is not 3 finite numbers; non-finite numbers; a box with min >= max; a degenerate
+    hull; a missing or unreadable mesh; a missing or duplicate obstacle name; a
+    negative or non-finite robot_radius; DUPLICATE GOALS (two goals coinciding within
+    the scene tolerance are rejected, naming both indices, since a goal's index is its
+    identity and a zero-length leg is almost certainly a mistake); a goal or the start
+    strictly inside an obstacle grown by robot_radius (touching the surface is fine).
+    Unknown keys are reported in ``Scene.warnings``.
+    """
+    if not isinstance(data, Mapping):
+        raise SceneError(f"a scene must be a mapping with obstacles and goals, got {type(data).__name__}")
+    warnings = [f"unknown scene key {k!r} ignored" for k in data if k not in _TOP_KEYS]
+    frame_id = data.get("frame_id", "map")
+    if frame_id is None:
+        frame_id = "map"
+    if not isinstance(frame_id, str) or not frame_id:
+        raise SceneError(f"frame_id must be a non-empty string, got {frame_id!r}")
+    r = data.get("robot_radius", 0.0)
+    if r is None:
+        r = 0.0
+    if not _is_number(r) or not math.isfinite(float(r)) or float(r) < 0:
+        raise SceneError(f"robot_radius must be a finite number >= 0, got {r!r}")
+    r = float(r)
+    # Obstacles.
+    raw_obs = data.get("obstacles", [])
+    if raw_obs is None:
+        raw_obs = []
+    if not isinstance(raw_obs, (list, tuple)):
+        raise SceneError(f"obstacles must be a list, got {type(raw_obs).__name__}")
+    obstacles: list[ConvexPolyhedron] = []
+    seen: dict[str, int] = {}
+    for i, o in enumerate(raw_obs):
+        poly, w = _obstacle(i, o, base_dir)
+        if poly.name in seen:
+            raise SceneError(
+                f"obstacle name {poly.name!r} is used twice (obstacles {seen[poly.name]} and {i})"
+            )
+        seen[poly.name] = i
+        obstacles.append(poly)
+        warnings.extend(w)
+    # Goals and start.
+    raw_goals = data.get("goals")
+    if raw_goals is None:
+        raise SceneError("the scene has no goals")
+    if not isinstance(raw_goals, (list, tuple)) or len(raw_goals) == 0:
+        raise SceneError("goals must be a non-empty list of [x, y, z] points")
+    goals = np.stack([_vec3(g, f"goal {i}") for i, g in enumerate(raw_goals)])
+    start = data.get("start")
+    start = None if start is None else _vec3(start, "start")
+    return _validated(Scene(frame_id, r, obstacles, goals, start, source, warnings))
+
+
+def scene_from_parts(
+    frame_id: str,
+    robot_radius: float,
+    obstacles: Sequence[ConvexPolyhedron],
+    goals: Any,
+    start: Any | None = None,
+    source: str | None = None,
+    warnings: Sequence[str] = (),
+) -> Scene:
+    """A validated Scene from already-built obstacles (the ROS node's path): same checks
+    as ``scene_from_dict`` on goals, start, radius, names and goals inside obstacles."""
+    r = robot_radius
+    if not _is_number(r) or not math.isfinite(float(r)) or float(r) < 0:
+        raise SceneError(f"robot_radius must be a finite number >= 0, got {r!r}")
+    seen: dict[str, int] = {}
+    for i, o in enumerate(obstacles):
+        if not isinstance(o, ConvexPolyhedron):
+            raise SceneError(f"obstacle {i} is not a ConvexPolyhedron")
+        if o.name in seen:
+            raise SceneError(f"obstacle name {o.name!r} is used twice (obstacles {seen[o.name]} and {i})")
+        seen[o.name] = i
+    g = np.asarray(goals, dtype=np.float64) if goals is not None else np.zeros((0, 3))
+    if g.size == 0:
+        raise SceneError("the scene has no goals")
+    if g.ndim != 2 or g.shape[1] != 3:
+        raise SceneError(f"goals must be an (n, 3) array, got shape {g.shape}")
+    bad = np.flatnonzero(~np.all(np.isfinite(g), axis=1))
+    if len(bad):
+        raise SceneError(f"goal {int(bad[0])} has a non-finite coordinate: {g[bad[0]].tolist()}")
+    st = None
+    if start is not None:
+        st = np.asarray(start, dtype=np.float64).reshape(-1)
+        if st.shape != (3,) or not np.all(np.isfinite(st)):
+            raise SceneError(f"start must be 3 finite numbers, got {np.asarray(start).tolist()}")
+    if not isinstance(frame_id, str) or not frame_id:
+        raise SceneError(f"frame_id must be a non-empty string, got {frame_id!r}")
+    return _validated(Scene(frame_id, float(r), list(obstacles), g.copy(), st, source, list(warnings)))
+
+
+def _validated(scene: Scene) -> Scene:
+    """Geometric checks shared by both constructors: duplicate goals, goals or start
+    inside a grown obstacle; adds a warning per face-to-face seam."""
+    goals, start, obstacles, r = scene.goals, scene.start, scene.obstacles, scene.robot_radius
+    goals.setflags(write=False)
+    # Duplicate goals.
+    pairs = sorted(cKDTree(goals).query_pairs(scene.tol)) if len(goals) > 1 else []
+    if pairs:
+        i, j = pairs[0]
+        raise SceneError(
+            f"goals {i} and {j} coincide at {_fmt(goals[i])}; each goal must be a distinct point"
+        )
+    # Goals / start inside a (grown) obstacle.
+    if obstacles:
+        try:
+            world = scene.world()
+        except InputError as e:
+            raise SceneError(str(e)) from e
+        grown = f" (grown by robot_radius {r:g})" if r > 0 else ""
+        inside = world.points_inside(goals)
+        bad = np.flatnonzero(inside >= 0)
+        if len(bad):
+            i = int(bad[0])
+            more = f" ({len(bad) - 1} more goals are inside obstacles)" if len(bad) > 1 else ""
+            culprit = obstacles[inside[i]].name
+            raise SceneError(f"goal {i} at {_fmt(goals[i])} lies inside obstacle {culprit!r}{grown}{more}")
+        if start is not None:
+            k = int(world.points_inside(start[None])[0])
+            if k >= 0:
+                raise SceneError(f"start at {_fmt(start)} lies inside obstacle {obstacles[k].name!r}{grown}")
+        for a, b in sorted({(j, k) for j, _, k, _ in world.seams}):
+            scene.warnings.append(
+                f"obstacles {obstacles[a].name!r} and {obstacles[b].name!r} touch face to face; "
+                "paths may pass through the zero-width seam between them"
+            )
+    return scene
+
+
+def _fmt(p: np.ndarray) -> str:
+    return "[" + ", ".join(f"{v:.6g}" for v in p) + "]"
+
+
+def load_scene(path: str | os.PathLike[str]) -> Scene:
+    """Read and validate a scene YAML file; errors name the file and the culprit."""
+    path = os.fspath(path)
+    try:
+        with open(path, encoding="utf-8") as f:
+            data = yaml.safe_load(f)
+    except FileNotFoundError:
+        raise SceneError(f"scene file {path!r} does not exist") from None
+    except OSError as e:
+        raise SceneError(f"cannot read scene file {path!r}: {e.strerror or e}") from None
+    except yaml.YAMLError as e:
+        raise SceneError(f"scene file {path!r} is not valid YAML: {e}") from None
+    except UnicodeDecodeError:
+        raise SceneError(f"scene file {path!r} is not UTF-8 text") from None
+    try:
+        return scene_from_dict(data, base_dir=os.path.dirname(os.path.abspath(path)), source=path)
+    except SceneError as e:
+        raise SceneError(f"{os.path.basename(path)}: {e}") from e

@@ -1,0 +1,182 @@
+"""The tour itself: visiting order over the pairwise paths, expanded into one closed path.
+
+``build_tour`` takes the goals (plus the robot's start as the last point when it is
+known), the pairwise shortest collision-free path lengths (``np.inf`` where no path
+exists) and the pairwise paths, solves the TSP (``tsp.solve_tsp``) and expands every
+tour edge into its pair path (reversed when walked from the higher to the lower index).
+The result follows /work/shared/INTERFACE.md: ``order`` is a permutation of the goal
+indices that begins with goal 0, or, with a start, the goals in visiting order after
+the start (the tour begins and ends at the start); ``path`` is closed (first point ==
+last point); ``length`` is the length of that path.
+
+Unreachable pairs are reported (``Tour.unreachable``), never silently bridged: if the
+goals fall into groups with no path between them, or if every tour would need a pair
+without a path, ``PlanningError`` says which goals are concerned.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import connected_components
+
+from .errors import InputError, PlanningError
+from .params import Params
+from .tsp import solve_tsp
+
+__all__ = ["Tour", "build_tour"]
+
+
+@dataclass
+class Tour:
+    """A planned closed tour.
+
+    ``order``: goal indices in visiting order (a permutation of 0..n-1; begins with 0
+    unless a start is given). ``node_cycle``: point indices in visiting order, beginning
+    at the first point (the start, if any), not repeated at the end. ``length``: length
+    of ``path``. ``path`` (k, 3): the whole closed tour, first == last. ``stages``: what
+    the TSP stages contributed (``TSPResult.stages`` plus ``pair_length_sum``).
+    ``unreachable``: all pairs (i < j) of points with no collision-free path.
+    """
+
+    order: list[int]
+    node_cycle: list[int]
+    length: float
+    path: np.ndarray
+    stages: dict[str, Any] = field(default_factory=dict)
+    unreachable: list[tuple[int, int]] = field(default_factory=list)
+
+
+def _name(i: int, start_index: int | None) -> str:
+    return "the start" if i == start_index else f"goal {i}"
+
+
+def _names(idx: list[int], start_index: int | None) -> str:
+    """'the start and goals 1, 4' / 'goal 3' / 'goals 1, 4'."""
+    parts = []
+    if start_index is not None and start_index in idx:
+        parts.append("the start")
+    goals = sorted(i for i in idx if i != start_index)
+    if goals:
+        parts.append(("goal " if len(goals) == 1 else "goals ") + ", ".join(map(str, goals)))
+    return " and ".join(parts)
+
+
+def _polyline_length(P: np.ndarray) -> float:
+    return float(np.linalg.norm(np.diff(P, axis=0), axis=1).sum()) if len(P) > 1 else 0.0
+
+
+def _edge_path(a: int, b: int, points: np.ndarray, lengths: np.ndarray,
+               pair_paths: dict[tuple[int, int], np.ndarray], tol: float,
+               start_index: int | None) -> np.ndarray:
+    """The stored path from point a to point b (reversed if stored as b -> a), with its end
+    points snapped to the exact points. A missing entry is accepted only for a pair whose
+    length is the straight-line distance (then the straight segment)."""
+    i, j = (a, b) if a < b else (b, a)
+    P = pair_paths.get((i, j))
+    if P is None and (j, i) in pair_paths:
+        P = np.asarray(pair_paths[(j, i)], dtype=float)[::-1]
+    if P is None:
+        straight = float(np.linalg.norm(points[j] - points[i]))
+        if abs(straight - float(lengths[i, j])) <= tol:
+            P = np.array([points[i], points[j]])
+        else:
+            raise PlanningError(
+                f"no path stored between {_name(i, start_index)} and {_name(j, start_index)} "
+                f"although their length is {float(lengths[i, j]):.6g}")
+    P = np.array(P, dtype=float)
+    if P.ndim != 2 or P.shape[1] != 3 or len(P) < 1 or not np.all(np.isfinite(P)):
+        raise PlanningError(f"path between {_name(i, start_index)} and {_name(j, start_index)} "
+                            f"is not a finite (k, 3) array")
+    if np.linalg.norm(P[0] - points[i]) > tol or np.linalg.norm(P[-1] - points[j]) > tol:
+        raise PlanningError(f"path between {_name(i, start_index)} and {_name(j, start_index)} "
+                            f"does not run from one to the other")
+    if len(P) == 1:
+        P = np.vstack([P, P])
+    P[0], P[-1] = points[i], points[j]
+    return P if a < b else P[::-1]
+
+
+def _check_components(finite: np.ndarray, start_index: int | None) -> None:
+    """Raise PlanningError if the points fall into groups with no path between them."""
+    ncomp, labels = connected_components(csr_matrix(finite), directed=False)
+    if ncomp <= 1:
+        return
+    groups = [list(np.flatnonzero(labels == c)) for c in range(ncomp)]
+    first = start_index if start_index is not None else 0
+    main = next(g for g in groups if first in g)
+    others = [g for g in groups if g is not main]
+    cut = sorted(int(i) for g in others for i in g)
+    if len(others) == 1:
+        msg = (f"no collision-free tour exists: {_names(cut, start_index)} cannot be reached "
+               f"from {_names([int(i) for i in main], start_index)}")
+    else:
+        listed = "; ".join("{" + _names([int(i) for i in g], start_index) + "}" for g in groups)
+        msg = (f"no collision-free tour exists: the points fall into {ncomp} groups with no path "
+               f"between them: {listed} ({_names(cut, start_index)} cut off)")
+    raise PlanningError(msg)
+
+
+def build_tour(points: np.ndarray, lengths: np.ndarray,
+               pair_paths: dict[tuple[int, int], np.ndarray], params: Params,
+               start_index: int | None = None, deadline: float | None = None) -> Tour:
+    """Plan the closed tour through ``points`` (m, 3): goals, then the start as the last row
+    when ``start_index`` (= m - 1) is given.
+
+    ``lengths`` (m, m): pairwise path lengths, ``np.inf`` where no path exists;
+    ``pair_paths[(i, j)]`` (i < j): the path from point i to point j. The tour begins and
+    ends at the start, else at goal 0. Raises PlanningError when no tour avoids the
+    unreachable pairs (naming the goals), InputError on malformed input.
+    """
+    P = np.asarray(points, dtype=float)
+    if P.ndim != 2 or P.shape[1] != 3 or P.shape[0] < 1:
+        raise InputError(f"points must be an (m, 3) array with m >= 1, got shape {P.shape}")
+    if not np.all(np.isfinite(P)):
+        raise InputError("points contain non-finite coordinates")
+    m = P.shape[0]
+    L = np.asarray(lengths, dtype=float)
+    if L.shape != (m, m):
+        raise InputError(f"lengths must be ({m}, {m}) for {m} points, got {L.shape}")
+    if np.isnan(L).any() or (L < 0).any():
+        raise InputError("lengths contain NaN or negative values")
+    if start_index is not None and start_index != m - 1:
+        raise InputError(f"the start must be the last point (index {m - 1}), got {start_index}")
+    L = np.array(L)
+    np.fill_diagonal(L, 0.0)
+    finite = np.isfinite(L) & np.isfinite(L.T)
+    L = np.where(finite, np.maximum(L, L.T), np.inf)  # symmetric; one missing direction = none
+    unreachable = [(int(i), int(j)) for i, j in zip(*np.nonzero(np.triu(~finite, 1)))]
+    first = start_index if start_index is not None else 0
+    scale = float(np.ptp(P, axis=0).max()) if m > 1 else 1.0
+    tol = 1e-6 * max(scale, 1.0)
+
+    if m == 1:
+        path = np.array([P[0], P[0]])
+        return Tour(order=[] if start_index is not None else [0], node_cycle=[0], length=0.0,
+                    path=path, stages={"solver": "trivial", "pair_length_sum": 0.0}, unreachable=[])
+
+    if unreachable:
+        _check_components(finite, start_index)
+    res = solve_tsp(L, params, first=first, deadline=deadline)
+    cycle = res.order
+    edges = list(zip(cycle, cycle[1:] + cycle[:1]))
+    bad = [(a, b) for a, b in edges if not finite[a, b]]
+    if bad:
+        nodes = sorted({x for e in bad for x in e})
+        lines = []
+        for x in nodes:
+            partners = [int(y) for y in np.flatnonzero(~finite[x]) if y != x]
+            lines.append(f"{_name(x, start_index)} cannot reach {_names(partners, start_index)}")
+        raise PlanningError("no tour avoids the pairs without a collision-free path: "
+                            + "; ".join(lines))
+    pieces = [_edge_path(a, b, P, L, pair_paths, tol, start_index) for a, b in edges]
+    path = np.vstack([pieces[0]] + [p[1:] for p in pieces[1:]])
+    path[-1] = path[0]
+    stages = dict(res.stages)
+    stages["pair_length_sum"] = float(sum(L[a, b] for a, b in edges))
+    order = [x for x in cycle if x != start_index]
+    return Tour(order=order, node_cycle=list(cycle), length=_polyline_length(path), path=path,
+                stages=stages, unreachable=unreachable)

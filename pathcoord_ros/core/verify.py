@@ -1,0 +1,283 @@
+"""Independent verification of planned paths with python-fcl.
+
+The planner's own collision test (``World.segments_blocked``, half-space clipping
+against GROWN obstacles) is checked here by a different method on the ORIGINAL
+obstacles: each obstacle becomes an ``fcl.Convex`` (a solid, so a segment wholly inside
+is caught too, unlike a triangle BVH), each path segment an ``fcl.Capsule`` of radius 0
+(a segment) placed along it, and fcl's GJK distance decides:
+
+- ``clearance == 0``: the path may touch the surface but not enter deeper than ``tol``
+  (decided against the obstacle eroded by ``tol``, see ``Verifier``);
+- ``clearance = r > 0``: the path must stay at distance >= r - tol from every original
+  obstacle (the grown obstacles the planner avoids contain P + B(r), so a correct path
+  does); violation depth = r - distance.
+
+fcl's signed distance (EPA) is NOT used: it answers wrongly for degenerate contacts (a
+segment along an obstacle edge gets a large bogus penetration) and can even abort the
+process (an uncaught C++ ``std::logic_error`` from libccd's EPA). Unsigned GJK distances
+are accurate to rounding; the depth of a penetration, for the report only, is measured
+exactly from the obstacle's half-spaces (a 2-variable linear programme).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Hashable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import fcl
+import numpy as np
+
+from .errors import InputError
+from .geometry import ConvexPolyhedron, union_bounds
+
+
+@dataclass(frozen=True)
+class Violation:
+    """One segment of one path that comes too close to (or into) one obstacle.
+
+    ``segment`` i is the piece ``points[i] -> points[i + 1]``; ``depth`` is how far it
+    goes into the forbidden zone (penetration for clearance 0, ``clearance - distance``
+    otherwise); ``distance`` is fcl's signed distance (negative when penetrating)."""
+
+    key: Hashable | None
+    segment: int
+    obstacle: str
+    depth: float
+    distance: float
+    p: tuple[float, float, float]
+    q: tuple[float, float, float]
+
+    def __str__(self) -> str:
+        where = f"path {self.key} " if self.key is not None else ""
+        return (
+            f"{where}segment {self.segment} {list(self.p)} -> {list(self.q)} enters obstacle "
+            f"{self.obstacle!r} by {self.depth:.3g} (signed distance {self.distance:.3g})"
+        )
+
+
+@dataclass(frozen=True)
+class GoalViolation:
+    """A goal inside an obstacle (or closer to it than the clearance)."""
+
+    goal: int
+    obstacle: str
+    depth: float
+    distance: float
+
+    def __str__(self) -> str:
+        return f"goal {self.goal} lies inside obstacle {self.obstacle!r} by {self.depth:.3g}"
+
+
+def _rotation_z_to(d: np.ndarray) -> np.ndarray:
+    """A rotation taking the z axis to the unit vector ``d`` (Rodrigues)."""
+    c = float(d[2])
+    a = np.array([-d[1], d[0], 0.0])  # ez x d
+    s = float(np.linalg.norm(a))
+    if s < 1e-12:
+        return np.eye(3) if c > 0 else np.diag([1.0, -1.0, -1.0])
+    a /= s
+    K = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
+    return np.eye(3) + s * K + (1 - c) * (K @ K)
+
+
+def penetration_depth(poly: ConvexPolyhedron, p: Any, q: Any) -> float:
+    """How deep the segment p -> q gets inside ``poly``: ``max_s min_k (b_k - n_k . x(s))``
+    over s in [0, 1] (<= 0 if it stays outside), by linear programming in (s, t)."""
+    from scipy.optimize import linprog
+
+    p = np.asarray(p, dtype=np.float64)
+    d = np.asarray(q, dtype=np.float64) - p
+    # maximise t subject to t + s (n_k . d) <= b_k - n_k . p
+    A = np.column_stack([poly.normals @ d, np.ones(len(poly.normals))])
+    res = linprog([0.0, -1.0], A_ub=A, b_ub=poly.offsets - poly.normals @ p, bounds=[(0, 1), (None, None)])
+    if res.status != 0:  # fall back to the end points
+        ends = np.vstack([p, p + d])
+        return float(np.max(np.min(poly.offsets - ends @ poly.normals.T, axis=1)))
+    return float(res.x[1])
+
+
+def fcl_convex(poly: ConvexPolyhedron) -> fcl.Convex:
+    """The polyhedron as a solid fcl.Convex, faces given as its true facet polygons."""
+    faces: list[int] = []
+    for f in poly.facet_polygons:
+        faces.append(len(f))
+        faces.extend(int(i) for i in f)
+    verts = np.ascontiguousarray(poly.vertices)
+    return fcl.Convex(verts, len(poly.normals), np.asarray(faces, dtype=np.int64))
+
+
+class Verifier:
+    """fcl collision objects for one obstacle set, built once, checked against many paths.
+
+    ``clearance`` is the robot radius (0: touching allowed); ``tol`` defaults to
+    1e-6 x the obstacles' bounding-box diagonal, at least 1e-9.
+
+    Two regimes, both decided by fcl's (unsigned) GJK distance:
+
+    - ``clearance > tol``: violation when ``distance(segment, obstacle) < clearance - tol``;
+    - otherwise (touching allowed): each obstacle is ERODED by ``tol`` (its facets moved
+      inwards) and a violation is any contact with the eroded solid, i.e. entering the
+      obstacle deeper than ``tol``. The reported depth is measured from the half-spaces.
+    """
+
+    def __init__(
+        self, obstacles: Sequence[ConvexPolyhedron], clearance: float = 0.0, tol: float | None = None
+    ) -> None:
+        c = float(clearance)
+        if not (np.isfinite(c) and c >= 0):
+            raise InputError(f"clearance must be finite and >= 0, got {clearance!r}")
+        self.obstacles = list(obstacles)
+        self.clearance = c
+        b = union_bounds(self.obstacles)
+        if tol is None:
+            tol = max(1e-6 * float(np.linalg.norm(b[1] - b[0])), 1e-9)
+        if not (np.isfinite(tol) and tol >= 0):
+            raise InputError(f"tolerance must be finite and >= 0, got {tol!r}")
+        self.tol = float(tol)
+        self.erode = self.clearance <= self.tol
+        self._objects = [fcl.CollisionObject(fcl_convex(o), fcl.Transform()) for o in self.obstacles]
+        self._eroded: list[fcl.CollisionObject | None] = []
+        if self.erode:
+            for o in self.obstacles:
+                self._eroded.append(self._eroded_object(o))
+        if self.obstacles:
+            self._lo = np.stack([o.bounds[0] for o in self.obstacles])
+            self._hi = np.stack([o.bounds[1] for o in self.obstacles])
+        else:
+            self._lo = self._hi = np.zeros((0, 3))
+        self._request = fcl.DistanceRequest(enable_signed_distance=False)
+
+    def _eroded_object(self, o: ConvexPolyhedron) -> fcl.CollisionObject | None:
+        """``{x : n . x <= b - tol}`` as an fcl object; None if that is empty (an obstacle
+        thinner than 2 tol cannot be entered deeper than tol)."""
+        depth = float(np.min(o.offsets - o.normals @ o.centroid))
+        if depth <= 2 * self.tol:
+            return None
+        try:
+            e = ConvexPolyhedron.from_halfspaces(o.normals, o.offsets - self.tol, o.name, o.centroid)
+        except InputError:
+            return None
+        return fcl.CollisionObject(fcl_convex(e), fcl.Transform())
+
+    def _distance(self, geom_obj: fcl.CollisionObject, target: fcl.CollisionObject) -> float:
+        res = fcl.DistanceResult()
+        return float(fcl.distance(geom_obj, target, self._request, res))
+
+    def _near(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        """Obstacles whose box is within clearance + tol of the box [lo, hi] (broad phase)."""
+        m = self.clearance + self.tol
+        return np.flatnonzero(np.all(lo < self._hi + m, axis=1) & np.all(hi > self._lo - m, axis=1))
+
+    @staticmethod
+    def _segment_object(p: np.ndarray, q: np.ndarray) -> fcl.CollisionObject:
+        """The segment p -> q as a radius-0 capsule (a point sphere if p == q)."""
+        d = q - p
+        length = float(np.linalg.norm(d))
+        if length > 0:
+            return fcl.CollisionObject(
+                fcl.Capsule(0.0, length), fcl.Transform(_rotation_z_to(d / length), (p + q) / 2.0)
+            )
+        return fcl.CollisionObject(fcl.Sphere(0.0), fcl.Transform(p))
+
+    def segment_distances(self, p: Any, q: Any) -> dict[int, float]:
+        """fcl distances from the segment p -> q to every nearby ORIGINAL obstacle
+        (a negative value means they intersect)."""
+        p = np.asarray(p, dtype=np.float64)
+        q = np.asarray(q, dtype=np.float64)
+        obj = self._segment_object(p, q)
+        near = self._near(np.minimum(p, q), np.maximum(p, q))
+        return {int(j): self._distance(obj, self._objects[j]) for j in near}
+
+    def _check(self, p: np.ndarray, q: np.ndarray, measure: bool = True) -> list[tuple[int, float, float]]:
+        """(obstacle index, depth, signed distance) for each obstacle the piece p -> q
+        violates; without ``measure`` penetrations are not measured (depth, distance nan)."""
+        obj = self._segment_object(p, q)
+        out = []
+        for j in self._near(np.minimum(p, q), np.maximum(p, q)):
+            j = int(j)
+            if self.erode:
+                target = self._eroded[j]
+                if target is None or self._distance(obj, target) > 0.0:
+                    continue
+                if not measure:
+                    out.append((j, np.nan, np.nan))
+                    continue
+                dist = -penetration_depth(self.obstacles[j], p, q)
+                out.append((j, max(self.clearance - dist, self.tol), dist))
+            else:
+                dist = self._distance(obj, self._objects[j])
+                if dist <= 0.0:  # intersecting: fcl gives no depth, measure it
+                    if not measure:
+                        out.append((j, np.nan, np.nan))
+                        continue
+                    dist = -penetration_depth(self.obstacles[j], p, q)
+                if self.clearance - dist > self.tol:
+                    out.append((j, self.clearance - dist, dist))
+        return out
+
+    def verify_path(self, points: Any, key: Hashable | None = None) -> list[Violation]:
+        """Violations of the polyline ``points`` (k, 3): every (segment, obstacle) pair
+        closer than ``clearance - tol`` (or penetrating deeper than ``tol`` at clearance 0)."""
+        x = np.asarray(points, dtype=np.float64)
+        if x.ndim != 2 or x.shape[1] != 3 or not np.all(np.isfinite(x)):
+            name = "path" if key is None else f"path {key}"
+            raise InputError(f"{name} must be an array of finite (k, 3) points")
+        out: list[Violation] = []
+        for i in range(len(x) - 1):
+            for j, depth, dist in self._check(x[i], x[i + 1]):
+                p, q = tuple(x[i].tolist()), tuple(x[i + 1].tolist())
+                out.append(Violation(key, i, self.obstacles[j].name, depth, dist, p, q))
+        return out
+
+    def verify_paths(self, paths: Mapping[Hashable, Any]) -> list[Violation]:
+        """Violations of several paths, each tagged with its key."""
+        out: list[Violation] = []
+        for k, pts in paths.items():
+            out.extend(self.verify_path(pts, key=k))
+        return out
+
+    def segments_violate(self, P: Any, Q: Any) -> np.ndarray:
+        """(M,) bool: which segments P[i] -> Q[i] violate (for cross-checks)."""
+        P = np.asarray(P, dtype=np.float64).reshape(-1, 3)
+        Q = np.asarray(Q, dtype=np.float64).reshape(-1, 3)
+        return np.array([bool(self._check(P[i], Q[i], measure=False)) for i in range(len(P))], dtype=bool)
+
+    def goals_inside(self, goals: Any) -> list[GoalViolation]:
+        """Goals inside an obstacle by more than ``tol`` (or, with clearance r > tol, closer
+        than r - tol to one); each goal is reported with the first such obstacle."""
+        g = np.asarray(goals, dtype=np.float64).reshape(-1, 3)
+        out: list[GoalViolation] = []
+        for i, x in enumerate(g):
+            hits = self._check(x, x)
+            if hits:
+                j, depth, dist = hits[0]
+                out.append(GoalViolation(i, self.obstacles[j].name, depth, dist))
+        return out
+
+
+def verify_path(
+    points: Any,
+    obstacles: Sequence[ConvexPolyhedron],
+    clearance: float = 0.0,
+    tol: float | None = None,
+) -> list[Violation]:
+    """Check one polyline against the ORIGINAL (un-grown) obstacles; see ``Verifier``."""
+    return Verifier(obstacles, clearance, tol).verify_path(points)
+
+
+def verify_paths(
+    paths: Mapping[Hashable, Any],
+    obstacles: Sequence[ConvexPolyhedron],
+    clearance: float = 0.0,
+    tol: float | None = None,
+) -> list[Violation]:
+    """Check several polylines (``{key: points}``); the fcl objects are built once."""
+    return Verifier(obstacles, clearance, tol).verify_paths(paths)
+
+
+def goals_inside(
+    goals: Any, obstacles: Sequence[ConvexPolyhedron], tol: float | None = None, clearance: float = 0.0
+) -> list[GoalViolation]:
+    """Goals strictly inside (deeper than ``tol``) an original obstacle, checked with fcl."""
+    return Verifier(obstacles, clearance, tol).goals_inside(goals)

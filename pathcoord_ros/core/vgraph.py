@@ -1,0 +1,178 @@
+"""A visibility graph over obstacle edge points, used to seed the MGA.
+
+In 3D the classic VGraph over vertices is not exact (shortest paths bend on edge
+interiors), which is why the paper uses MGA + RCA. The graph is still an excellent
+*seed*: its nodes are the goals, every obstacle vertex and ``k`` interior sample points
+on every obstacle edge (the paper's "Modified VGraph"); two nodes are joined when the
+segment between them does not enter any obstacle's interior. One graph serves every
+goal pair: a multi-source Dijkstra from every goal gives all pairwise graph paths at once.
+Each graph path is feasible (collision-free), so its length is an upper bound on the
+pair's shortest path, and the edges it bends on are the MGA's seed chromosome.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import dijkstra
+
+from .world import World
+
+
+@dataclass
+class GraphPath:
+    """One graph path between two goals: its nodes and, per intermediate node, its edge(s)."""
+
+    nodes: np.ndarray          # (k,) graph node indices, goal first and last
+    points: np.ndarray         # (k, 3)
+    length: float
+
+
+class VisibilityGraph:
+    """The visibility graph of ``points`` (goals) and sample points on every obstacle edge.
+
+    Node layout: ``[0, m)`` the goals (source copies), ``[m, 2m)`` the goals again (sink
+    copies), then every obstacle vertex (global vertex id ``v`` is node ``2m + v``), then
+    ``k`` interior samples per obstacle edge. ``node_edge[i]`` is
+    the obstacle edge an interior sample lies on (-1 otherwise), ``node_vertex[i]`` the
+    global vertex id of a vertex node (-1 otherwise).
+    """
+
+    def __init__(self, world: World, points: np.ndarray, samples_per_edge: int = 3,
+                 deadline: float | None = None, chunk: int = 200_000) -> None:
+        t0 = time.monotonic()
+        pts = np.asarray(points, dtype=float).reshape(-1, 3)
+        self.world = world
+        self.m = m = len(pts)
+        k = int(samples_per_edge)
+        verts = np.asarray(world.vertex_points, dtype=float).reshape(-1, 3)
+        ea = np.asarray(world.edge_a, dtype=float).reshape(-1, 3)
+        eb = np.asarray(world.edge_b, dtype=float).reshape(-1, 3)
+        n_edges = len(ea)
+        fr = (np.arange(1, k + 1) / (k + 1))[None, :, None]          # interior fractions
+        samples = (ea[:, None, :] + fr * (eb - ea)[:, None, :]).reshape(-1, 3)
+        obst = np.vstack([verts, samples])
+        n_obst = len(obst)
+        # Goals appear twice, as a source copy (out-links only) and a sink copy (in-links
+        # only), so that no graph path passes *through* another goal.
+        self.nodes = np.vstack([pts, pts, obst])
+        n = len(self.nodes)
+        off = 2 * m
+        self.node_edge = np.full(n, -1, dtype=np.int64)
+        self.node_edge[off + len(verts):] = np.repeat(np.arange(n_edges), k)
+        self.node_vertex = np.full(n, -1, dtype=np.int64)
+        self.node_vertex[off:off + len(verts)] = np.arange(len(verts))
+
+        # Obstacle-node pairs (i < j) and goal-obstacle pairs, tested in chunks.
+        oi, oj = np.triu_indices(n_obst, k=1)
+        gi, gj = np.meshgrid(np.arange(m), np.arange(n_obst), indexing="ij")
+        cand_a = np.concatenate([oi + off, gi.ravel()])
+        cand_b = np.concatenate([oj + off, gj.ravel() + off])
+        keep: list[np.ndarray] = []
+        self.complete = True
+        for s in range(0, len(cand_a), chunk):
+            if deadline is not None and time.monotonic() > deadline:
+                self.complete = False
+                break
+            a, b = cand_a[s:s + chunk], cand_b[s:s + chunk]
+            free = ~world.segments_blocked(self.nodes[a], self.nodes[b])
+            keep.append(np.flatnonzero(free) + s)
+        idx = np.concatenate(keep) if keep else np.zeros(0, np.int64)
+        a, b = cand_a[idx], cand_b[idx]
+        w = np.maximum(np.linalg.norm(self.nodes[a] - self.nodes[b], axis=1), 1e-300)
+        is_goal = a < m                      # goal (source copy) -> obstacle node
+        rows = np.concatenate([a, b[~is_goal], b[is_goal]])
+        cols = np.concatenate([b, a[~is_goal], a[is_goal] + m])   # obstacle -> sink copy
+        ww = np.concatenate([w, w[~is_goal], w[is_goal]])
+        self.graph = coo_matrix((ww, (rows, cols)), shape=(n, n)).tocsr()
+        self.n_links = len(idx)
+        self.build_time = time.monotonic() - t0
+        self._dist: np.ndarray | None = None
+        self._pred: np.ndarray | None = None
+
+    def solve(self) -> None:
+        """Dijkstra from every goal node (one call, all pairs)."""
+        if self._dist is None:
+            self._dist, self._pred = dijkstra(self.graph, directed=True, indices=np.arange(self.m),
+                                              return_predecessors=True)
+
+    def distance(self, i: int, j: int) -> float:
+        """Graph distance between goals ``i`` and ``j`` (inf when disconnected)."""
+        self.solve()
+        assert self._dist is not None
+        return float(self._dist[i, self.m + j])
+
+    def path(self, i: int, j: int) -> GraphPath | None:
+        """The shortest graph path from goal ``i`` to goal ``j``, or None when disconnected."""
+        self.solve()
+        assert self._dist is not None and self._pred is not None
+        d = self._dist[i, self.m + j]
+        if not np.isfinite(d):
+            return None
+        seq = [self.m + j]
+        cur = self.m + j
+        pred = self._pred[i]
+        while cur != i:
+            cur = int(pred[cur])
+            if cur < 0:
+                return None
+            seq.append(cur)
+        seq.reverse()
+        seq[-1] = j                          # report the sink copy as the goal itself
+        nodes = np.asarray(seq, dtype=np.int64)
+        return GraphPath(nodes=nodes, points=self.nodes[nodes], length=float(d))
+
+    def _walk(self, src: int, node: int) -> list[int]:
+        """Nodes of the tree path from goal ``src`` to ``node`` (inclusive, src first)."""
+        assert self._pred is not None
+        pred = self._pred[src]
+        seq = [node]
+        cur = node
+        while cur != src:
+            cur = int(pred[cur])
+            if cur < 0:
+                return []
+            seq.append(cur)
+        seq.reverse()
+        return seq
+
+    def via_paths(self, i: int, j: int, slack: float = 0.1, max_paths: int = 48) -> list[GraphPath]:
+        """Diverse graph paths from goal ``i`` to goal ``j``: the best path through each node.
+
+        For every obstacle node v, d_i(v) + d_j(v) is the length of the shortest path
+        forced through v (the graph is symmetric between obstacle nodes, so the tree from
+        j read backwards gives the v -> j half). Nodes within ``(1 + slack)`` of the best
+        give up to ``max_paths`` distinct paths, shortest first: seeds from other
+        homotopy classes that a coarse graph may rank wrongly.
+        """
+        self.solve()
+        assert self._dist is not None
+        off = 2 * self.m
+        total = self._dist[i, off:] + self._dist[j, off:]
+        best = float(np.min(total)) if len(total) else np.inf
+        if not np.isfinite(best):
+            return []
+        cand = np.flatnonzero(total <= best * (1 + slack))
+        cand = cand[np.argsort(total[cand], kind="stable")]
+        out: list[GraphPath] = []
+        seen: set[tuple[int, ...]] = set()
+        for v in cand:
+            node = int(v) + off
+            a = self._walk(i, node)
+            b = self._walk(j, node)
+            if not a or not b:
+                continue
+            seq = a + b[::-1][1:]
+            seq[-1] = j
+            key = tuple(seq[1:-1])
+            if key in seen:
+                continue
+            seen.add(key)
+            nodes = np.asarray(seq, dtype=np.int64)
+            out.append(GraphPath(nodes=nodes, points=self.nodes[nodes], length=float(total[v])))
+            if len(out) >= max_paths:
+                break
+        return out

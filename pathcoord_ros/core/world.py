@@ -1,0 +1,330 @@
+"""The obstacles of one plan, stacked for vectorised collision queries.
+
+``World`` holds the (already grown) convex obstacles as flat arrays — all facets, all
+true edges, all vertices with global ids — and answers batched questions: which of
+many segments pass through the interior of an obstacle (exact Cyrus–Beck half-space
+clipping), which points are inside. Touching is never a collision: a segment that runs
+along a face or an edge, or ends on the surface, is free — the shortest paths of the
+paper's Recursive Compensation Algorithm do exactly that.
+
+Seams: two obstacles that touch face to face leave a zero-width slit between them. Per
+obstacle, a segment lying in it only touches each, so by default it is FREE (this is
+what the reference solutions in /work/shared/scenes assume, e.g. gate.yaml pair 2-5).
+``World(..., block_seams=True)`` blocks such segments instead, as lying inside the union
+of the two obstacles. ``World.seams`` lists the touching facet pairs either way.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from .errors import InputError
+from .geometry import ConvexPolyhedron, union_bounds
+
+# Target size of the temporary arrays of one chunk of segment tests.
+_CHUNK_BYTES = 48 * 2**20
+
+
+class World:
+    """Stacked obstacles with batched segment and point queries.
+
+    Arrays (read-only; K facets, E edges, Vtot vertices over all obstacles):
+
+    - ``facet_normals`` (K, 3), ``facet_offsets`` (K,), ``facet_owner`` (K,) obstacle index;
+      obstacle ``j`` owns facets ``facet_start[j]:facet_start[j + 1]``.
+    - ``edge_a``, ``edge_b`` (E, 3) end points of all true edges, ``edge_owner`` (E,),
+      ``edge_vertex_ids`` (E, 2) GLOBAL vertex ids (vertex i of obstacle j has id
+      ``vertex_start[j] + i``), ``vertex_points`` (Vtot, 3), ``vertex_owner`` (Vtot,),
+      ``vertex_edges`` list of Vtot int arrays: the edges incident to each vertex.
+    - ``aabb_min``, ``aabb_max`` (n, 3) per-obstacle bounding boxes.
+
+    ``tol`` (default 1e-9 x the scene's bounding-box diagonal, at least 1e-12) is the
+    depth below which being "inside" does not count. ``block_seams``: see the module
+    docstring (default False: a zero-width slit between touching obstacles is passable).
+    """
+
+    def __init__(
+        self, obstacles: Sequence[ConvexPolyhedron], tol: float | None = None, block_seams: bool = False
+    ) -> None:
+        self.obstacles: list[ConvexPolyhedron] = list(obstacles)
+        obs = self.obstacles
+        self.names: list[str] = [o.name for o in obs]
+        b = union_bounds(obs)
+        self.bounds = b
+        self.diameter = float(np.linalg.norm(b[1] - b[0]))
+        if tol is None:
+            tol = max(1e-9 * self.diameter, 1e-12)
+        if not (np.isfinite(tol) and tol >= 0):
+            raise InputError(f"world tolerance must be finite and >= 0, got {tol!r}")
+        self.tol = float(tol)
+        n = len(obs)
+        self.n_obstacles = n
+        kf = np.array([len(o.normals) for o in obs], dtype=np.int64)
+        ke = np.array([len(o.edges) for o in obs], dtype=np.int64)
+        kv = np.array([len(o.vertices) for o in obs], dtype=np.int64)
+        self.facet_start = np.r_[0, np.cumsum(kf)].astype(np.int64)
+        self.edge_start = np.r_[0, np.cumsum(ke)].astype(np.int64)
+        self.vertex_start = np.r_[0, np.cumsum(kv)].astype(np.int64)
+        idx = np.arange(n)
+        if n:
+            self.facet_normals = np.vstack([o.normals for o in obs])
+            self.facet_offsets = np.concatenate([o.offsets for o in obs])
+            self.vertex_points = np.vstack([o.vertices for o in obs])
+            self.edge_vertex_ids = np.vstack([o.edges + self.vertex_start[j] for j, o in enumerate(obs)])
+            self.aabb_min = np.stack([o.bounds[0] for o in obs])
+            self.aabb_max = np.stack([o.bounds[1] for o in obs])
+        else:
+            self.facet_normals = np.zeros((0, 3))
+            self.facet_offsets = np.zeros(0)
+            self.vertex_points = np.zeros((0, 3))
+            self.edge_vertex_ids = np.zeros((0, 2), dtype=np.int64)
+            self.aabb_min = np.zeros((0, 3))
+            self.aabb_max = np.zeros((0, 3))
+        self.facet_owner = np.repeat(idx, kf)
+        self.edge_owner = np.repeat(idx, ke)
+        self.vertex_owner = np.repeat(idx, kv)
+        self.edge_a = self.vertex_points[self.edge_vertex_ids[:, 0]]
+        self.edge_b = self.vertex_points[self.edge_vertex_ids[:, 1]]
+        # Incidence lists vertex -> edges (CSR through a stable sort of both end points).
+        ne = len(self.edge_vertex_ids)
+        ends = self.edge_vertex_ids.reshape(-1)
+        eid = np.repeat(np.arange(ne), 2)
+        o = np.argsort(ends, kind="stable")
+        ptr = np.r_[0, np.cumsum(np.bincount(ends, minlength=len(self.vertex_points)))]
+        srt = eid[o]
+        self.vertex_edges: list[np.ndarray] = [srt[ptr[i] : ptr[i + 1]] for i in range(len(ptr) - 1)]
+        for a in (
+            self.facet_normals,
+            self.facet_offsets,
+            self.facet_owner,
+            self.edge_a,
+            self.edge_b,
+            self.edge_owner,
+            self.edge_vertex_ids,
+            self.vertex_points,
+            self.vertex_owner,
+            self.aabb_min,
+            self.aabb_max,
+        ):
+            a.setflags(write=False)
+        self._max_facets = int(kf.max()) if n else 0
+        self.seams = self._find_seams()
+        self.block_seams = bool(block_seams)
+        self._seams_on = self.block_seams and bool(self.seams)
+
+    def _find_seams(self) -> list[tuple[int, int, int, int]]:
+        """Pairs of obstacles that touch face to face: ``(j, f, k, g)`` with facet f of j
+        and facet g of k in one plane, normals opposite (global facet indices).
+
+        A segment lying in such a seam, in the relative interior of both faces, is in
+        the interior of the UNION of the two obstacles although it only touches each:
+        it is blocked when ``block_seams`` (a zero-width slit is no passage)."""
+        out: list[tuple[int, int, int, int]] = []
+        t = self.tol
+        lo, hi = self.aabb_min, self.aabb_max
+        N, b = self.facet_normals, self.facet_offsets
+        for j in range(self.n_obstacles):
+            near = np.flatnonzero(
+                np.all(lo[j + 1 :] <= hi[j] + t, axis=1) & np.all(hi[j + 1 :] >= lo[j] - t, axis=1)
+            )
+            fj = np.arange(self.facet_start[j], self.facet_start[j + 1])
+            for k in near + j + 1:
+                fk = np.arange(self.facet_start[k], self.facet_start[k + 1])
+                opp = (N[fj] @ N[fk].T < -1 + 1e-12) & (np.abs(b[fj][:, None] + b[fk][None, :]) <= t)
+                for a, c in zip(*np.nonzero(opp)):
+                    out.append((j, int(fj[a]), int(k), int(fk[c])))
+        return out
+
+    def _on_single_facet(self, j: int, f: int, X: np.ndarray) -> np.ndarray:
+        """Points of X within tol of obstacle j's facet f and strictly inside (by more
+        than tol) all its other facets: in the relative interior of that face."""
+        f0, f1 = self.facet_start[j], self.facet_start[j + 1]
+        g = self.facet_offsets[f0:f1] - X @ self.facet_normals[f0:f1].T  # slack per facet
+        me = f - f0
+        ok = np.abs(g[:, me]) <= self.tol
+        g[:, me] = np.inf
+        return ok & np.all(g > self.tol, axis=1)
+
+    def _seam_blocked(
+        self, P: np.ndarray, Q: np.ndarray, idx: np.ndarray
+    ) -> list[tuple[np.ndarray, int, int]]:
+        """For the segments ``idx``, those lying in a seam over a length > tol; returns
+        ``(segment indices, j, k)`` per seam."""
+        out = []
+        t = self.tol
+        for j, f, k, g in self.seams:
+            lo = np.maximum(self.aabb_min[j], self.aabb_min[k]) - t
+            hi = np.minimum(self.aabb_max[j], self.aabb_max[k]) + t
+            n, b = self.facet_normals[f], self.facet_offsets[f]
+            p, q = P[idx], Q[idx]
+            sel = (
+                np.all(np.minimum(p, q) <= hi, axis=1)
+                & np.all(np.maximum(p, q) >= lo, axis=1)
+                & (np.abs(p @ n - b) <= t)
+                & (np.abs(q @ n - b) <= t)
+            )
+            ii = idx[sel]
+            if not len(ii):
+                continue
+            p, d = P[ii], Q[ii] - P[ii]
+            # Parameter intervals of the segment inside the CLOSED obstacles (tol-expanded).
+            lj, hj = self._interval(j, p, d, -t)
+            lk, hk = self._interval(k, p, d, -t)
+            s0, s1 = np.maximum(lj, lk), np.minimum(hj, hk)
+            length = np.sqrt(np.einsum("ij,ij->i", d, d))
+            long_ = (s1 - s0) * length > t
+            mid = p + ((s0 + s1) / 2.0)[:, None] * d
+            hit = long_ & self._on_single_facet(j, f, mid) & self._on_single_facet(k, g, mid)
+            if hit.any():
+                out.append((ii[hit], j, k))
+        return out
+
+    def __repr__(self) -> str:
+        return (
+            f"World({self.n_obstacles} obstacles, {len(self.facet_normals)} facets, "
+            f"{len(self.edge_a)} edges, tol={self.tol:.3g})"
+        )
+
+    # ------------------------------------------------------------------ segments
+    def _chunk(self, width: int) -> int:
+        return max(256, _CHUNK_BYTES // (8 * 6 * max(1, width)))
+
+    def _clip(self, j: int, P: np.ndarray, D: np.ndarray) -> np.ndarray:
+        """Cyrus–Beck: for segments ``P + s D``, s in [0, 1], against obstacle ``j``: True
+        where ``{s : n_k . (P + s D) < b_k - tol for all k}`` has length > tol."""
+        s_lo, s_hi = self._interval(j, P, D, self.tol)
+        length = np.sqrt(np.einsum("ij,ij->i", D, D))
+        return (s_hi - s_lo) * length > self.tol
+
+    def _interval(self, j: int, P: np.ndarray, D: np.ndarray, shrink: float) -> tuple[np.ndarray, np.ndarray]:
+        """Parameter interval ``[s_lo, s_hi]`` of ``{s in [0, 1] : n_k . (P + s D) < b_k - shrink}``
+        for all facets k of obstacle j (empty when s_hi <= s_lo)."""
+        f0, f1 = self.facet_start[j], self.facet_start[j + 1]
+        N = self.facet_normals[f0:f1]
+        num = (self.facet_offsets[f0:f1] - shrink) - P @ N.T  # (m, k): need s * den < num
+        den = D @ N.T
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = num / den
+        # den > 0: upper bound s < ratio; den < 0: lower bound s > ratio;
+        # den == 0: all s if num > 0, none otherwise.
+        lo = np.where(den < 0, ratio, -np.inf)
+        lo[(den == 0) & (num <= 0)] = np.inf
+        hi = np.where(den > 0, ratio, np.inf)
+        return np.maximum(lo.max(axis=1), 0.0), np.minimum(hi.min(axis=1), 1.0)
+
+    def _candidates(self, P: np.ndarray, Q: np.ndarray) -> np.ndarray:
+        """(m, n) AABB broad phase: segment boxes that overlap obstacle boxes (inflated by tol)."""
+        smin = np.minimum(P, Q)
+        smax = np.maximum(P, Q)
+        t = self.tol
+        return np.all(smin[:, None, :] < self.aabb_max[None] - t, axis=2) & np.all(
+            smax[:, None, :] > self.aabb_min[None] + t, axis=2
+        )
+
+    @staticmethod
+    def _as_segments(P: Any, Q: Any) -> tuple[np.ndarray, np.ndarray]:
+        P = np.asarray(P, dtype=np.float64).reshape(-1, 3)
+        Q = np.asarray(Q, dtype=np.float64).reshape(-1, 3)
+        if P.shape != Q.shape:
+            raise InputError(f"segment end point arrays differ in shape: {P.shape} vs {Q.shape}")
+        return P, Q
+
+    def segments_blocked(self, P: Any, Q: Any) -> np.ndarray:
+        """(M,) bool: True where the segment ``P[i] -> Q[i]`` passes through the interior of
+        some obstacle (by more than ``tol``). Touching a face, running along a face or an
+        edge, or ending on the surface is not blocked."""
+        P, Q = self._as_segments(P, Q)
+        M = len(P)
+        out = np.zeros(M, dtype=bool)
+        if M == 0 or self.n_obstacles == 0:
+            return out
+        step = self._chunk(self._max_facets + self.n_obstacles)
+        for c0 in range(0, M, step):
+            p, q = P[c0 : c0 + step], Q[c0 : c0 + step]
+            d = q - p
+            cand = self._candidates(p, q)
+            blocked = np.zeros(len(p), dtype=bool)
+            for j in np.flatnonzero(cand.any(axis=0)):
+                idx = np.flatnonzero(cand[:, j] & ~blocked)
+                if len(idx):
+                    blocked[idx[self._clip(j, p[idx], d[idx])]] = True
+            if self._seams_on and not blocked.all():
+                for ii, _, _ in self._seam_blocked(p, q, np.flatnonzero(~blocked)):
+                    blocked[ii] = True
+            out[c0 : c0 + step] = blocked
+        return out
+
+    def segments_blocked_by(self, P: Any, Q: Any) -> np.ndarray:
+        """(M, n_obstacles) bool: which obstacles' interiors each segment passes through."""
+        P, Q = self._as_segments(P, Q)
+        M = len(P)
+        out = np.zeros((M, self.n_obstacles), dtype=bool)
+        if M == 0 or self.n_obstacles == 0:
+            return out
+        step = self._chunk(self._max_facets + self.n_obstacles)
+        for c0 in range(0, M, step):
+            p, q = P[c0 : c0 + step], Q[c0 : c0 + step]
+            d = q - p
+            cand = self._candidates(p, q)
+            for j in np.flatnonzero(cand.any(axis=0)):
+                idx = np.flatnonzero(cand[:, j])
+                out[c0 + idx, j] = self._clip(j, p[idx], d[idx])
+            if self._seams_on:
+                for ii, j, k in self._seam_blocked(p, q, np.arange(len(p))):
+                    out[c0 + ii, j] = True
+                    out[c0 + ii, k] = True
+        return out
+
+    def first_blocking(self, P: Any, Q: Any) -> np.ndarray:
+        """(M,) int: index of the lowest-numbered obstacle each segment passes through, -1 if none."""
+        b = self.segments_blocked_by(P, Q)
+        return np.where(b.any(axis=1), np.argmax(b, axis=1), -1) if b.shape[1] else np.full(len(b), -1)
+
+    def polyline_blocked(self, points: Any) -> bool:
+        """True if any segment of the polyline ``points`` (k, 3) is blocked."""
+        x = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        if len(x) < 2:
+            return False
+        return bool(self.segments_blocked(x[:-1], x[1:]).any())
+
+    # ------------------------------------------------------------------ points
+    def points_inside(self, X: Any) -> np.ndarray:
+        """(M,) int: index of the (lowest-numbered) obstacle that contains each point
+        strictly, deeper than ``tol``; -1 if none (on the surface counts as outside)."""
+        X = np.asarray(X, dtype=np.float64).reshape(-1, 3)
+        out = np.full(len(X), -1, dtype=np.int64)
+        if len(X) == 0 or self.n_obstacles == 0:
+            return out
+        step = self._chunk(self._max_facets + self.n_obstacles)
+        t = self.tol
+        for c0 in range(0, len(X), step):
+            x = X[c0 : c0 + step]
+            cand = np.all(x[:, None, :] < self.aabb_max[None] - t, axis=2) & np.all(
+                x[:, None, :] > self.aabb_min[None] + t, axis=2
+            )
+            res = np.full(len(x), -1, dtype=np.int64)
+            for j in np.flatnonzero(cand.any(axis=0)):
+                idx = np.flatnonzero(cand[:, j] & (res < 0))
+                if len(idx):
+                    f0, f1 = self.facet_start[j], self.facet_start[j + 1]
+                    ins = np.all(x[idx] @ self.facet_normals[f0:f1].T < self.facet_offsets[f0:f1] - t, axis=1)
+                    res[idx[ins]] = j
+            if self._seams_on:
+                for j, f, k, g in self.seams:
+                    free = np.flatnonzero(res < 0)
+                    seam = self._on_single_facet(j, f, x[free]) & self._on_single_facet(k, g, x[free])
+                    res[free[seam]] = j
+            out[c0 : c0 + step] = res
+        return out
+
+    def depth(self, X: Any) -> np.ndarray:
+        """(M, n_obstacles): ``min_k (b_k - n_k . x)`` per obstacle — the depth inside
+        (positive) or minus a lower bound of the distance outside (negative)."""
+        X = np.asarray(X, dtype=np.float64).reshape(-1, 3)
+        g = X @ self.facet_normals.T - self.facet_offsets
+        if self.n_obstacles == 0:
+            return np.zeros((len(X), 0))
+        return -np.maximum.reduceat(g, self.facet_start[:-1], axis=1)

@@ -1,0 +1,507 @@
+"""Pure conversions between ROS 2 messages and the planning core's data.
+
+Nothing here keeps state, talks to the ROS graph or plans: every function maps message
+objects (``visualization_msgs``, ``geometry_msgs``, ``nav_msgs``) to numpy arrays and
+:class:`~pathcoord_ros.core.geometry.ConvexPolyhedron` obstacles or back, so the node
+stays a thin adapter and everything here is testable without a running ROS graph.
+
+Input policy (shared/INTERFACE.md): a bad marker or a bad pose is REJECTED with a
+warning that names it (``ns/id`` for markers, the index for goal poses) and the rest of
+the message is kept. Functions therefore return ``(result, warnings)``; only a problem
+that spoils a whole message (a frame mismatch of a ``PoseArray``) raises
+:class:`~pathcoord_ros.core.errors.InputError`.
+
+Frame policy: a marker that adds an obstacle must carry exactly the node's
+``frame_id`` (RViz cannot show a marker without a frame either, so an empty frame is a
+mistake); ``DELETE``/``DELETEALL`` markers act whatever their frame, as in RViz.
+``PoseArray``/``PoseStamped`` messages and ``GetPlan`` poses may leave ``frame_id``
+empty (as ``ros2 topic pub`` does), which means the node's frame.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+from urllib.parse import unquote, urlparse
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import Point, Pose, PoseArray, PoseStamped, Quaternion
+from nav_msgs.msg import Path
+from std_msgs.msg import ColorRGBA, Header
+from visualization_msgs.msg import Marker, MarkerArray
+
+from ..core.errors import InputError, PathcoordError
+from ..core.geometry import ConvexPolyhedron
+
+ObstacleKey = tuple[str, int]
+
+#: Marker types accepted as obstacles.
+OBSTACLE_TYPES = {
+    Marker.CUBE: "CUBE",
+    Marker.SPHERE: "SPHERE",
+    Marker.CYLINDER: "CYLINDER",
+    Marker.MESH_RESOURCE: "MESH_RESOURCE",
+    Marker.TRIANGLE_LIST: "TRIANGLE_LIST",
+}
+_TYPE_NAMES = {
+    Marker.ARROW: "ARROW", Marker.LINE_STRIP: "LINE_STRIP", Marker.LINE_LIST: "LINE_LIST",
+    Marker.CUBE_LIST: "CUBE_LIST", Marker.SPHERE_LIST: "SPHERE_LIST", Marker.POINTS: "POINTS",
+    Marker.TEXT_VIEW_FACING: "TEXT_VIEW_FACING", Marker.ARROW_STRIP: "ARROW_STRIP",
+    **OBSTACLE_TYPES,
+}
+
+
+def marker_name(ns: str, marker_id: int) -> str:
+    """The obstacle name of marker ``(ns, id)``: ``"ns/id"`` (used in every message)."""
+    return f"{ns}/{int(marker_id)}"
+
+
+@dataclass(frozen=True)
+class ObstacleUpdate:
+    """One change to the node's obstacle set, in message order.
+
+    ``action`` is ``"add"`` (insert or replace ``key`` by ``obstacle``), ``"delete"``
+    (remove ``key``) or ``"deleteall"`` (remove every obstacle, or only those of
+    namespace ``ns`` when ``ns`` is not empty, as visualization_msgs/Marker says).
+    ``frame_id`` is the frame the obstacle was given in.
+    """
+
+    action: str
+    key: ObstacleKey | None = None
+    ns: str = ""
+    obstacle: ConvexPolyhedron | None = None
+    frame_id: str = ""
+
+
+# ---------------------------------------------------------------------------- poses
+def quaternion_to_matrix(q: Quaternion | Sequence[float], what: str = "orientation") -> np.ndarray:
+    """Rotation matrix (3, 3) of a quaternion ``(x, y, z, w)``, normalised first.
+
+    Raises InputError on a non-finite or zero quaternion (no rotation to normalise to).
+    """
+    if isinstance(q, Quaternion):
+        v = np.array([q.x, q.y, q.z, q.w], dtype=np.float64)
+    else:
+        v = np.asarray(q, dtype=np.float64).reshape(4)
+    if not np.all(np.isfinite(v)):
+        raise InputError(f"{what}: non-finite quaternion {v.tolist()}")
+    norm = float(np.linalg.norm(v))
+    if norm < 1e-9:
+        raise InputError(f"{what}: zero quaternion (no rotation)")
+    x, y, z, w = v / norm
+    # Standard unit-quaternion rotation matrix.
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def pose_to_transform(pose: Pose, what: str = "pose") -> tuple[np.ndarray, np.ndarray]:
+    """``(R, t)`` of a Pose: rotation (3, 3) and translation (3,); InputError if unusable."""
+    t = np.array([pose.position.x, pose.position.y, pose.position.z], dtype=np.float64)
+    if not np.all(np.isfinite(t)):
+        raise InputError(f"{what}: non-finite position {t.tolist()}")
+    return quaternion_to_matrix(pose.orientation, what), t
+
+
+def _frame_ok(frame: str, node_frame: str, allow_empty: bool) -> bool:
+    return frame == node_frame or (allow_empty and frame == "")
+
+
+def pose_array_to_goals(msg: PoseArray, frame_id: str) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """Goal points of a PoseArray: ``(goals (n, 3), indices (n,), warnings)``.
+
+    Orientations are ignored. A pose with a non-finite position is dropped with a
+    warning naming its index; ``indices`` gives, for each kept goal, its index in the
+    message. A frame other than ``frame_id`` (empty is allowed) raises InputError, since
+    every goal of the message would be in the wrong frame.
+    """
+    if not _frame_ok(msg.header.frame_id, frame_id, allow_empty=True):
+        raise InputError(f"goals are in frame {msg.header.frame_id!r}, not the node's frame_id {frame_id!r}")
+    pts = np.array([[p.position.x, p.position.y, p.position.z] for p in msg.poses],
+                   dtype=np.float64).reshape(-1, 3)
+    ok = np.all(np.isfinite(pts), axis=1)
+    warnings = [f"goal {i}: non-finite position {pts[i].tolist()}; dropped" for i in np.flatnonzero(~ok)]
+    idx = np.flatnonzero(ok)
+    return pts[idx], idx, warnings
+
+
+def pose_stamped_to_point(msg: PoseStamped, frame_id: str, what: str = "start") -> np.ndarray:
+    """The position (3,) of a PoseStamped; InputError on a frame mismatch or non-finite values."""
+    if not _frame_ok(msg.header.frame_id, frame_id, allow_empty=True):
+        raise InputError(f"{what} is in frame {msg.header.frame_id!r}, not the node's frame_id {frame_id!r}")
+    p = msg.pose.position
+    v = np.array([p.x, p.y, p.z], dtype=np.float64)
+    if not np.all(np.isfinite(v)):
+        raise InputError(f"{what}: non-finite position {v.tolist()}")
+    return v
+
+
+# ---------------------------------------------------------------------------- obstacles
+def resolve_mesh_uri(uri: str) -> str:
+    """File path of a ``file://`` or ``package://pkg/rel/path`` mesh URI (or a plain
+    absolute path). ``package://`` is resolved with ament_index_python, as
+    resource_retriever does. Raises InputError on anything else."""
+    if uri.startswith("/"):
+        return uri
+    parsed = urlparse(uri)
+    if parsed.scheme == "file":
+        path = unquote(parsed.netloc + parsed.path)
+        if not path:
+            raise InputError(f"empty file:// URI {uri!r}")
+        return path
+    if parsed.scheme == "package":
+        pkg, rel = parsed.netloc, unquote(parsed.path).lstrip("/")
+        if not pkg:
+            raise InputError(f"package:// URI without a package name: {uri!r}")
+        from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+
+        try:
+            share = get_package_share_directory(pkg)
+        except (PackageNotFoundError, OSError, ValueError, LookupError) as e:
+            raise InputError(f"cannot resolve {uri!r}: package {pkg!r} not found ({e})") from None
+        return os.path.join(share, rel)
+    raise InputError(f"unsupported mesh URI {uri!r} (use file:// or package://)")
+
+
+def _vec3(v: Any) -> np.ndarray:
+    return np.array([v.x, v.y, v.z], dtype=np.float64)
+
+
+def _mesh_obstacle(m: Marker, name: str, scale: np.ndarray, R: np.ndarray,
+                   t: np.ndarray) -> tuple[ConvexPolyhedron, list[str]]:
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, t
+    uri = m.mesh_resource
+    if uri.startswith("embedded://"):
+        data = bytes(m.mesh_file.data)
+        if not data:
+            raise InputError(f"{uri!r} given but mesh_file holds no data")
+        suffix = os.path.splitext(m.mesh_file.filename)[1] or ".stl"
+        with tempfile.TemporaryDirectory(prefix="pathcoord_mesh_") as d:
+            path = os.path.join(d, "mesh" + suffix)
+            with open(path, "wb") as f:
+                f.write(data)
+            return ConvexPolyhedron.from_mesh_file(path, name, scale=scale, transform=T)
+    if not uri:
+        raise InputError("MESH_RESOURCE marker without mesh_resource")
+    return ConvexPolyhedron.from_mesh_file(resolve_mesh_uri(uri), name, scale=scale, transform=T)
+
+
+def marker_to_obstacle(m: Marker, frame_id: str) -> tuple[ConvexPolyhedron, list[str]]:
+    """The obstacle of one ADD/MODIFY marker and the loader's warnings.
+
+    - ``CUBE``: a box of size ``scale`` centred at the pose;
+    - ``SPHERE``: the polyhedron circumscribing the ellipsoid of diameters ``scale``;
+    - ``CYLINDER``: the prism circumscribing the (elliptic) cylinder of diameters
+      ``scale.x``, ``scale.y`` and height ``scale.z`` along the pose's z axis;
+    - ``TRIANGLE_LIST``: the convex hull of ``points`` (scaled by ``scale``, in the pose);
+    - ``MESH_RESOURCE``: the convex hull of the mesh (``file://``, ``package://`` or
+      ``embedded://`` with ``mesh_file``), scaled by ``scale``, in the pose.
+
+    Raises InputError (ShapeError for a degenerate shape) naming the marker.
+    """
+    name = marker_name(m.ns, m.id)
+    if m.type not in OBSTACLE_TYPES:
+        tname = _TYPE_NAMES.get(m.type, str(m.type))
+        raise InputError(f"marker {name!r}: type {tname} is not an obstacle type "
+                         f"(use {', '.join(OBSTACLE_TYPES.values())})")
+    if m.header.frame_id != frame_id:
+        raise InputError(f"marker {name!r}: frame {m.header.frame_id!r} is not the node's "
+                         f"frame_id {frame_id!r}")
+    scale = _vec3(m.scale)
+    if not np.all(np.isfinite(scale)):
+        raise InputError(f"marker {name!r}: non-finite scale {scale.tolist()}")
+    if np.any(scale <= 0):
+        raise InputError(f"marker {name!r}: scale must be positive in x, y and z, got {scale.tolist()}")
+    try:
+        R, t = pose_to_transform(m.pose, f"marker {name!r}: pose")
+        warnings: list[str] = []
+        if m.type == Marker.CUBE:
+            poly = ConvexPolyhedron.box(-scale / 2, scale / 2, name).transformed(R, t)
+        elif m.type == Marker.SPHERE:
+            poly = ConvexPolyhedron.sphere(np.zeros(3), scale / 2, name).transformed(R, t)
+        elif m.type == Marker.CYLINDER:
+            if math.isclose(scale[0], scale[1], rel_tol=1e-12):
+                poly = ConvexPolyhedron.cylinder(t, R, scale[0] / 2, scale[2], name)
+            else:
+                # An affine image of a circumscribing prism circumscribes the image of the
+                # circle: scale the unit prism's corners by diag(scale), then rotate.
+                unit = ConvexPolyhedron.cylinder(np.zeros(3), np.eye(3), 0.5, 1.0, name)
+                poly = ConvexPolyhedron.from_points((unit.vertices * scale) @ R.T + t, name)
+        elif m.type == Marker.TRIANGLE_LIST:
+            pts = np.array([[p.x, p.y, p.z] for p in m.points], dtype=np.float64).reshape(-1, 3)
+            if not np.all(np.isfinite(pts)):
+                raise InputError(f"marker {name!r}: non-finite points")
+            if len(pts) < 3 or len(pts) % 3:
+                raise InputError(f"marker {name!r}: TRIANGLE_LIST needs a multiple of 3 points, "
+                                 f"got {len(pts)}")
+            poly = ConvexPolyhedron.from_points((pts * scale) @ R.T + t, name)
+        else:  # MESH_RESOURCE
+            poly, warnings = _mesh_obstacle(m, name, scale, R, t)
+    except InputError as e:  # ShapeError included: re-raise the same type, naming the marker
+        msg = str(e)
+        raise type(e)(msg if repr(name) in msg else f"marker {name!r}: {msg}") from None
+    if m.lifetime.sec or m.lifetime.nanosec:
+        warnings.append(f"marker {name!r}: lifetime ignored; the obstacle stays until DELETE/DELETEALL")
+    return poly, warnings
+
+
+def markers_to_updates(msg: MarkerArray, frame_id: str) -> tuple[list[ObstacleUpdate], list[str]]:
+    """Obstacle updates of a MarkerArray, in message order, and warnings.
+
+    Each bad marker (other type or action, wrong frame, non-finite or non-positive
+    scale, zero quaternion, degenerate shape, unreadable mesh) is left out with a
+    warning naming ``ns/id``; the others are kept.
+    """
+    updates: list[ObstacleUpdate] = []
+    warnings: list[str] = []
+    for m in msg.markers:
+        name = marker_name(m.ns, m.id)
+        if m.action == Marker.DELETEALL:
+            updates.append(ObstacleUpdate("deleteall", ns=m.ns))
+        elif m.action == Marker.DELETE:
+            updates.append(ObstacleUpdate("delete", key=(m.ns, int(m.id)), ns=m.ns))
+        elif m.action == Marker.ADD:
+            try:
+                poly, w = marker_to_obstacle(m, frame_id)
+            except PathcoordError as e:
+                warnings.append(f"{e}; marker rejected")
+                continue
+            warnings.extend(w)
+            updates.append(ObstacleUpdate("add", key=(m.ns, int(m.id)), ns=m.ns, obstacle=poly,
+                                          frame_id=m.header.frame_id))
+        else:
+            warnings.append(f"marker {name!r}: unknown action {m.action}; marker rejected")
+    return updates, warnings
+
+
+def apply_updates(store: Mapping[ObstacleKey, ObstacleUpdate],
+                  updates: Iterable[ObstacleUpdate]) -> dict[ObstacleKey, ObstacleUpdate]:
+    """A new obstacle store (key -> its ``add`` update) with ``updates`` applied in order.
+
+    DELETE of an unknown key is a no-op, as in RViz.
+    """
+    out = dict(store)
+    for u in updates:
+        if u.action == "add":
+            assert u.key is not None
+            out[u.key] = u
+        elif u.action == "delete":
+            out.pop(u.key, None)  # type: ignore[arg-type]
+        elif u.action == "deleteall":
+            if u.ns:
+                out = {k: v for k, v in out.items() if k[0] != u.ns}
+            else:
+                out = {}
+        else:
+            raise ValueError(f"unknown update action {u.action!r}")
+    return out
+
+
+# ---------------------------------------------------------------------------- outputs
+def direction_quaternions(points: np.ndarray) -> np.ndarray:
+    """Orientation ``(x, y, z, w)`` for each point (k, 3) of a polyline: the rotation
+    that turns +x onto the direction of the next segment (the last point keeps the
+    last segment's), as yaw then pitch, so the body y axis stays horizontal (no roll).
+
+    With ``d`` the unit direction: yaw ``psi = atan2(dy, dx)``, pitch
+    ``theta = atan2(-dz, |d_xy|)`` and ``q = q_z(psi) * q_y(theta)``. Zero-length
+    segments take the previous orientation, vertical ones the previous yaw.
+    """
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    k = len(p)
+    if k < 2:
+        return np.tile([0.0, 0.0, 0.0, 1.0], (k, 1))
+    d = np.diff(p, axis=0)
+    seg = np.linalg.norm(d, axis=1)
+    horiz = np.hypot(d[:, 0], d[:, 1])
+    scale = max(float(np.abs(p).max()), 1.0)
+    valid = seg > 1e-12 * scale
+    yaw = np.where(horiz > 1e-9 * np.maximum(seg, 1e-300), np.arctan2(d[:, 1], d[:, 0]), np.nan)
+    yaw[~valid] = np.nan
+    pitch = np.where(valid, np.arctan2(-d[:, 2], horiz), np.nan)
+    yaw = _fill_nan(yaw, 0.0)
+    pitch = _fill_nan(pitch, 0.0)
+    yaw = np.append(yaw, yaw[-1])
+    pitch = np.append(pitch, pitch[-1])
+    cz, sz = np.cos(yaw / 2), np.sin(yaw / 2)
+    cy, sy = np.cos(pitch / 2), np.sin(pitch / 2)
+    # q_z(psi) * q_y(theta) in Hamilton convention.
+    return np.column_stack([-sz * sy, cz * sy, sz * cy, cz * cy])
+
+
+def _fill_nan(a: np.ndarray, default: float) -> np.ndarray:
+    """Forward-fill NaNs, then back-fill the leading ones; all-NaN -> ``default``."""
+    a = a.copy()
+    good = ~np.isnan(a)
+    if not good.any():
+        a[:] = default
+        return a
+    idx = np.where(good, np.arange(len(a)), 0)
+    np.maximum.accumulate(idx, out=idx)
+    a = a[idx]
+    first = int(np.argmax(good))
+    a[:first] = a[first]
+    return a
+
+
+def _stamp(stamp: Time | None) -> Time:
+    return stamp if stamp is not None else Time()
+
+
+def points_to_path(points: np.ndarray, frame_id: str, stamp: Time | None = None,
+                   final_orientation: Quaternion | None = None) -> Path:
+    """A nav_msgs/Path through ``points`` (k, 3), each pose facing along the direction of
+    travel (:func:`direction_quaternions`); ``final_orientation`` replaces the last one."""
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    header = Header(frame_id=frame_id, stamp=_stamp(stamp))
+    q = direction_quaternions(p)
+    path = Path(header=header)
+    for (x, y, z), (qx, qy, qz, qw) in zip(p.tolist(), q.tolist()):
+        ps = PoseStamped(header=Header(frame_id=frame_id, stamp=header.stamp))
+        ps.pose.position = Point(x=x, y=y, z=z)
+        ps.pose.orientation = Quaternion(x=qx, y=qy, z=qz, w=qw)
+        path.poses.append(ps)
+    if final_orientation is not None and path.poses:
+        path.poses[-1].pose.orientation = final_orientation
+    return path
+
+
+def path_to_points(path: Path) -> np.ndarray:
+    """The positions (k, 3) of a nav_msgs/Path."""
+    return np.array([[ps.pose.position.x, ps.pose.position.y, ps.pose.position.z] for ps in path.poses],
+                    dtype=np.float64).reshape(-1, 3)
+
+
+def _color(r: float, g: float, b: float, a: float = 1.0) -> ColorRGBA:
+    return ColorRGBA(r=float(r), g=float(g), b=float(b), a=float(a))
+
+
+TOUR_COLOR = _color(0.1, 0.75, 0.2)
+GOAL_COLOR = _color(1.0, 0.55, 0.0)
+START_COLOR = _color(0.15, 0.35, 1.0)
+LABEL_COLOR = _color(1.0, 1.0, 1.0)
+OBSTACLE_COLOR = _color(0.55, 0.55, 0.62, 0.65)
+
+
+def _base_marker(header: Header, ns: str, mid: int, mtype: int, color: ColorRGBA) -> Marker:
+    m = Marker(header=header, ns=ns, id=int(mid), type=mtype, action=Marker.ADD, color=color)
+    m.pose.orientation.w = 1.0
+    m.frame_locked = False
+    return m
+
+
+def obstacle_to_marker(poly: ConvexPolyhedron, ns: str, mid: int, frame_id: str,
+                       stamp: Time | None = None, color: ColorRGBA | None = None) -> Marker:
+    """An RViz marker of an obstacle: a ``CUBE`` when it is an axis-aligned box, else its
+    triangles as a ``TRIANGLE_LIST`` (identity pose, unit scale). Feeding it back through
+    :func:`marker_to_obstacle` gives the same polyhedron."""
+    header = Header(frame_id=frame_id, stamp=_stamp(stamp))
+    color = color if color is not None else OBSTACLE_COLOR
+    v = np.asarray(poly.vertices, dtype=np.float64)
+    lo, hi = v.min(axis=0), v.max(axis=0)
+    tol = 1e-9 * max(float(np.abs(v).max()), 1.0)
+    at_lo, at_hi = np.abs(v - lo) <= tol, np.abs(v - hi) <= tol
+    corner = at_hi.astype(int) @ np.array([1, 2, 4])  # which of the 8 box corners
+    if (len(v) == 8 and bool((at_lo | at_hi).all()) and bool((hi - lo > tol).all())
+            and len(np.unique(corner)) == 8):
+        m = _base_marker(header, ns, mid, Marker.CUBE, color)
+        c, s = (lo + hi) / 2, hi - lo
+        m.pose.position = Point(x=float(c[0]), y=float(c[1]), z=float(c[2]))
+        m.scale.x, m.scale.y, m.scale.z = (float(x) for x in s)
+        return m
+    m = _base_marker(header, ns, mid, Marker.TRIANGLE_LIST, color)
+    m.scale.x = m.scale.y = m.scale.z = 1.0
+    m.points = [Point(x=x, y=y, z=z) for x, y, z in v[np.asarray(poly.triangles)].reshape(-1, 3).tolist()]
+    return m
+
+
+def obstacles_to_marker_array(obstacles: Sequence[ConvexPolyhedron], ns: str, frame_id: str,
+                              stamp: Time | None = None, delete_all_first: bool = True) -> MarkerArray:
+    """Markers of ``obstacles`` with ids 0..m-1 in namespace ``ns`` (the demo client's
+    obstacle message); a DELETEALL of ``ns`` first, so a re-publish replaces the set."""
+    arr = MarkerArray()
+    if delete_all_first:
+        arr.markers.append(Marker(header=Header(frame_id=frame_id, stamp=_stamp(stamp)), ns=ns,
+                                  action=Marker.DELETEALL))
+    arr.markers.extend(obstacle_to_marker(p, ns, i, frame_id, stamp) for i, p in enumerate(obstacles))
+    return arr
+
+
+def goals_to_pose_array(goals: np.ndarray, frame_id: str, stamp: Time | None = None) -> PoseArray:
+    """A PoseArray of goal points (n, 3), identity orientations."""
+    msg = PoseArray(header=Header(frame_id=frame_id, stamp=_stamp(stamp)))
+    for x, y, z in np.asarray(goals, dtype=np.float64).reshape(-1, 3).tolist():
+        pose = Pose()
+        pose.position = Point(x=x, y=y, z=z)
+        pose.orientation.w = 1.0
+        msg.poses.append(pose)
+    return msg
+
+
+def point_to_pose_stamped(p: Sequence[float] | np.ndarray, frame_id: str,
+                          stamp: Time | None = None) -> PoseStamped:
+    """A PoseStamped at point ``p`` (3,), identity orientation."""
+    x, y, z = (float(c) for c in np.asarray(p, dtype=np.float64).reshape(3))
+    msg = PoseStamped(header=Header(frame_id=frame_id, stamp=_stamp(stamp)))
+    msg.pose.position = Point(x=x, y=y, z=z)
+    msg.pose.orientation.w = 1.0
+    return msg
+
+
+def tour_to_markers(tour_path: np.ndarray, goals: np.ndarray, order: Sequence[int],
+                    obstacles: Sequence[ConvexPolyhedron], frame_id: str, stamp: Time | None = None,
+                    start: np.ndarray | None = None) -> MarkerArray:
+    """The RViz view of a tour: a DELETEALL marker first (clears the previous tour), then
+    the closed tour as a LINE_STRIP (ns ``tour``), each goal as a SPHERE (ns ``goals``,
+    id = goal index) with its visit number 1..n as TEXT_VIEW_FACING (ns ``labels``), the
+    start (ns ``start``) if any, and the obstacles as TRIANGLE_LISTs (ns ``obstacles``).
+    Sizes scale with the scene's extent so the picture reads at any scale."""
+    header = Header(frame_id=frame_id, stamp=_stamp(stamp))
+    path = np.asarray(tour_path, dtype=np.float64).reshape(-1, 3)
+    g = np.asarray(goals, dtype=np.float64).reshape(-1, 3)
+    every = [path, g] + [np.asarray(o.vertices, dtype=np.float64) for o in obstacles]
+    if start is not None:
+        every.append(np.asarray(start, dtype=np.float64).reshape(1, 3))
+    allp = np.vstack([a for a in every if len(a)]) if any(len(a) for a in every) else np.zeros((1, 3))
+    extent = float(np.linalg.norm(allp.max(axis=0) - allp.min(axis=0))) or 1.0
+    line_w, goal_d, text_h = 0.004 * extent, 0.015 * extent, 0.025 * extent
+
+    arr = MarkerArray()
+    arr.markers.append(Marker(header=header, action=Marker.DELETEALL))
+    line = _base_marker(header, "tour", 0, Marker.LINE_STRIP, TOUR_COLOR)
+    line.scale.x = line_w
+    line.points = [Point(x=x, y=y, z=z) for x, y, z in path.tolist()]
+    arr.markers.append(line)
+    visit = {int(goal): k + 1 for k, goal in enumerate(order)}
+    for i, (x, y, z) in enumerate(g.tolist()):
+        s = _base_marker(header, "goals", i, Marker.SPHERE, GOAL_COLOR)
+        s.pose.position = Point(x=x, y=y, z=z)
+        s.scale.x = s.scale.y = s.scale.z = goal_d
+        arr.markers.append(s)
+        t = _base_marker(header, "labels", i, Marker.TEXT_VIEW_FACING, LABEL_COLOR)
+        t.pose.position = Point(x=x, y=y, z=z + goal_d + 0.5 * text_h)
+        t.scale.z = text_h
+        t.text = str(visit.get(i, "?"))
+        arr.markers.append(t)
+    if start is not None:
+        x, y, z = (float(c) for c in np.asarray(start, dtype=np.float64).reshape(3))
+        s = _base_marker(header, "start", 0, Marker.SPHERE, START_COLOR)
+        s.pose.position = Point(x=x, y=y, z=z)
+        s.scale.x = s.scale.y = s.scale.z = 1.3 * goal_d
+        arr.markers.append(s)
+    for j, o in enumerate(obstacles):
+        m = _base_marker(header, "obstacles", j, Marker.TRIANGLE_LIST, OBSTACLE_COLOR)
+        m.scale.x = m.scale.y = m.scale.z = 1.0
+        tri = np.asarray(o.vertices, dtype=np.float64)[np.asarray(o.triangles)].reshape(-1, 3)
+        m.points = [Point(x=x, y=y, z=z) for x, y, z in tri.tolist()]
+        m.text = o.name
+        arr.markers.append(m)
+    return arr

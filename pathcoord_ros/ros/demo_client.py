@@ -1,0 +1,339 @@
+"""``pathcoord_demo``: drive a running ``path_coordinator`` node through one round trip.
+
+What it does, with nothing but ROS messages (so it shows how a robot stack talks to
+the node):
+
+1. loads a scene file (default: the installed ``share/pathcoord_ros/config/demo_scene.yaml``,
+   else the repository's ``config/demo_scene.yaml``);
+2. waits for the node's ``plan_tour`` service, and sets the node's ``frame_id`` and
+   ``robot_radius`` parameters to the scene's if they differ;
+3. publishes the obstacles on ``obstacles`` (a DELETEALL, then one CUBE or
+   TRIANGLE_LIST marker per obstacle, ``ns`` = the obstacle's name; latched), the goals
+   on ``goals`` and the start on ``start``;
+4. calls ``plan_tour`` (again if the node has not taken in the goals yet) and prints
+   the tour: order, length, timing;
+5. waits for the latched ``tour`` Path, checks it against the answer, calls
+   ``plan_path`` from the start to the first goal of the tour, and with ``--png``
+   draws the tour into a PNG (with :mod:`pathcoord_ros.plot` when it is there, else a
+   minimal matplotlib view of its own).
+
+Exit status: 0 on success, 2 on a bad scene or option, 1 when the node is not found or
+planning fails.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path as FsPath
+from typing import Any
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import PoseArray, PoseStamped
+from nav_msgs.msg import Path
+from nav_msgs.srv import GetPlan
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.utilities import remove_ros_args
+from std_srvs.srv import Trigger
+from visualization_msgs.msg import Marker, MarkerArray
+
+from ..core.errors import InputError
+from . import conversions as conv
+from .node import INPUT_QOS, LATCHED_QOS, NODE_NAME
+
+PACKAGE = "pathcoord_ros"
+OBSTACLES_QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
+                           durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def default_scene_path() -> str:
+    """The demo scene: installed share directory first, then the source tree's config/."""
+    try:
+        from ament_index_python.packages import get_package_share_directory
+
+        p = os.path.join(get_package_share_directory(PACKAGE), "config", "demo_scene.yaml")
+        if os.path.isfile(p):
+            return p
+    except Exception:  # noqa: BLE001 - no ament index (plain venv): fall back to the repo
+        pass
+    return str(FsPath(__file__).resolve().parents[2] / "config" / "demo_scene.yaml")
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="pathcoord_demo", description=__doc__.split("\n\n")[0],
+                                epilog="ROS arguments go after --ros-args (e.g. -r __ns:=/robot1).")
+    p.add_argument("scene", nargs="?", help="scene YAML (default: the demo scene)")
+    p.add_argument("--png", metavar="OUT.png", help="draw the planned tour into this PNG")
+    p.add_argument("--json", metavar="OUT.json", dest="json_out", help="write the plan_tour answer here")
+    p.add_argument("--node", default=NODE_NAME,
+                   help="name of the path_coordinator node (default: %(default)s)")
+    p.add_argument("--timeout", type=float, default=120.0,
+                   help="seconds to wait for the node and for each answer (default: %(default)s)")
+    p.add_argument("--keep-params", action="store_true",
+                   help="do not set the node's frame_id and robot_radius from the scene")
+    return p
+
+
+class _Demo:
+    """The client side of the round trip (a small node with its own executor)."""
+
+    def __init__(self, node: Node, timeout: float) -> None:
+        self.node = node
+        self.timeout = timeout
+        self.executor = SingleThreadedExecutor(context=node.context)
+        self.executor.add_node(node)
+
+    def log(self, text: str) -> None:
+        print(f"pathcoord_demo: {text}", flush=True)
+
+    def spin_until(self, cond: Callable[[], bool], timeout: float | None = None) -> bool:
+        end = time.monotonic() + (self.timeout if timeout is None else timeout)
+        while not cond():
+            if time.monotonic() > end or not self.node.context.ok():
+                return False
+            self.executor.spin_once(timeout_sec=0.05)
+        return True
+
+    def wait_future(self, fut: Any, what: str) -> Any:
+        if not self.spin_until(fut.done):
+            raise TimeoutError(f"no answer from {what} within {self.timeout:g} s")
+        return fut.result()
+
+    def call(self, client: Any, request: Any, what: str) -> Any:
+        return self.wait_future(client.call_async(request), what)
+
+
+def _fallback_plot(result: dict[str, Any], scene: Any, out_png: str) -> None:
+    """A minimal 3D picture (used only when pathcoord_ros.plot is not available)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    fig = plt.figure(figsize=(8, 7))
+    ax = fig.add_subplot(projection="3d")
+    for o in scene.obstacles:
+        tri = np.asarray(o.vertices)[np.asarray(o.triangles)]
+        ax.add_collection3d(Poly3DCollection(tri, facecolor=(0.55, 0.55, 0.62, 0.35),
+                                             edgecolor=(0.3, 0.3, 0.35, 0.4), linewidths=0.3))
+    path = np.asarray(result["tour_path"], dtype=float).reshape(-1, 3)
+    goals = np.asarray(result["goals"], dtype=float).reshape(-1, 3)
+    ax.plot(path[:, 0], path[:, 1], path[:, 2], color="tab:green", lw=2, label="tour")
+    ax.scatter(goals[:, 0], goals[:, 1], goals[:, 2], color="tab:orange", s=30, label="goals")
+    for k, g in enumerate(result["order"]):
+        ax.text(*goals[g], f" {k + 1}", fontsize=9)
+    if result.get("start") is not None:
+        s = np.asarray(result["start"], dtype=float)
+        ax.scatter(*s, color="tab:blue", s=50, marker="s", label="start")
+    allp = np.vstack([path, goals] + [np.asarray(o.vertices) for o in scene.obstacles])
+    lo, hi = allp.min(axis=0), allp.max(axis=0)
+    c, r = (lo + hi) / 2, (hi - lo).max() / 2
+    ax.set_xlim(c[0] - r, c[0] + r)
+    ax.set_ylim(c[1] - r, c[1] + r)
+    ax.set_zlim(max(lo[2], c[2] - r), c[2] + r)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_zlabel("z [m]")
+    ax.set_title(f"tour length {result['tour_length']:.3f} m, {len(goals)} goals")
+    ax.legend(loc="upper left")
+    fig.savefig(out_png, dpi=110)
+    plt.close(fig)
+
+
+def write_png(result: dict[str, Any], scene: Any, out_png: str) -> str:
+    """Draw ``result`` (INTERFACE.md plan keys) with pathcoord_ros.plot, else the fallback.
+    Returns which plotter was used."""
+    try:
+        from .. import plot  # written separately; optional for the demo
+    except ImportError:
+        plot = None
+    fn = None if plot is None else (getattr(plot, "plot_plan", None) or getattr(plot, "plot_tour", None))
+    if fn is not None:
+        try:
+            fn(result, scene, out_png)
+            return f"pathcoord_ros.plot.{fn.__name__}"
+        except Exception as e:  # noqa: BLE001 - fall back to the minimal plot, saying why
+            print(f"pathcoord_demo: pathcoord_ros.plot failed ({type(e).__name__}: {e}); "
+                  f"using the minimal plot", file=sys.stderr)
+    _fallback_plot(result, scene, out_png)
+    return "minimal built-in plot"
+
+
+def _polyline_length(points: np.ndarray) -> float:
+    return float(np.linalg.norm(np.diff(points, axis=0), axis=1).sum()) if len(points) > 1 else 0.0
+
+
+def run(opts: argparse.Namespace, ros_args: list[str]) -> int:
+    """The round trip of the module docstring; returns the exit status."""
+    from ..core.scene import load_scene
+
+    scene_path = opts.scene or default_scene_path()
+    try:
+        scene = load_scene(scene_path)
+    except (InputError, OSError) as e:
+        print(f"pathcoord_demo: bad scene {scene_path!r}: {e}", file=sys.stderr)
+        return 2
+    frame = scene.frame_id or "map"
+    goals = np.asarray(scene.goals, dtype=float).reshape(-1, 3)
+    start = None if scene.start is None else np.asarray(scene.start, dtype=float).reshape(3)
+    radius = float(getattr(scene, "robot_radius", 0.0) or 0.0)
+
+    rclpy.init(args=ros_args)
+    node = Node("pathcoord_demo")
+    demo = _Demo(node, opts.timeout)
+    try:
+        demo.log(f"scene {scene_path}: {len(scene.obstacles)} obstacles, {len(goals)} goals"
+                 + ("" if start is None else f", start {start.tolist()}") + f", frame {frame!r}")
+        tour_cli = node.create_client(Trigger, "plan_tour")
+        path_cli = node.create_client(GetPlan, "plan_path")
+        demo.log(f"waiting for {node.resolve_service_name('plan_tour')} ...")
+        if not demo.spin_until(tour_cli.service_is_ready):
+            print(f"pathcoord_demo: no plan_tour service within {opts.timeout:g} s; is path_coordinator "
+                  f"running (same ROS_DOMAIN_ID)?", file=sys.stderr)
+            return 1
+
+        if not opts.keep_params:
+            pc = AsyncParameterClient(node, opts.node)
+            if not demo.spin_until(pc.services_are_ready):
+                print(f"pathcoord_demo: parameter services of {opts.node!r} not found", file=sys.stderr)
+                return 1
+            values = demo.wait_future(pc.get_parameters(["frame_id", "robot_radius"]),
+                                      "get_parameters").values
+            cur_frame, cur_radius = values[0].string_value, values[1].double_value
+            changes = []
+            if cur_frame != frame:
+                changes.append(Parameter("frame_id", value=frame))
+            if not math.isclose(cur_radius, radius, rel_tol=0, abs_tol=1e-12):
+                changes.append(Parameter("robot_radius", value=radius))
+            if changes:
+                results = demo.wait_future(pc.set_parameters(changes), "set_parameters").results
+                for p, r in zip(changes, results):
+                    if not r.successful:
+                        print(f"pathcoord_demo: the node refused {p.name}={p.value!r}: {r.reason}",
+                              file=sys.stderr)
+                        return 1
+                    demo.log(f"set the node's {p.name} to {p.value!r}")
+
+        obstacles_pub = node.create_publisher(MarkerArray, "obstacles", OBSTACLES_QOS)
+        goals_pub = node.create_publisher(PoseArray, "goals", INPUT_QOS)
+        start_pub = node.create_publisher(PoseStamped, "start", INPUT_QOS)
+        pubs = [obstacles_pub, goals_pub] + ([start_pub] if start is not None else [])
+        if not demo.spin_until(lambda: all(p.get_subscription_count() > 0 for p in pubs)):
+            print("pathcoord_demo: the node does not subscribe to obstacles/goals/start", file=sys.stderr)
+            return 1
+
+        def publish() -> None:
+            stamp = node.get_clock().now().to_msg()
+            arr = MarkerArray(markers=[Marker(action=Marker.DELETEALL)])
+            arr.markers[0].header.frame_id = frame
+            arr.markers.extend(conv.obstacle_to_marker(o, o.name, 0, frame, stamp) for o in scene.obstacles)
+            obstacles_pub.publish(arr)
+            goals_pub.publish(conv.goals_to_pose_array(goals, frame, stamp))
+            if start is not None:
+                start_pub.publish(conv.point_to_pose_stamped(start, frame, stamp))
+
+        # The node takes messages in asynchronously: until its answer shows it planned
+        # our goals and obstacles, publish again and ask again.
+        answer: dict[str, Any] | None = None
+        for attempt in range(6):
+            publish()
+            demo.spin_until(lambda: False, timeout=0.3 * (attempt + 1))
+            resp = demo.call(tour_cli, Trigger.Request(), "plan_tour")
+            if not resp.success:
+                if resp.message.startswith("no goals") or "frame mismatch" in resp.message:
+                    continue
+                print(f"pathcoord_demo: plan_tour failed: {resp.message}", file=sys.stderr)
+                return 1
+            answer = json.loads(resp.message)
+            if (answer.get("goals") == len(goals) and answer.get("obstacles") == len(scene.obstacles)
+                    and (answer.get("start") is None) == (start is None)):
+                break
+            answer = None
+        if answer is None:
+            print("pathcoord_demo: the node did not plan the published scene (messages not taken in?)",
+                  file=sys.stderr)
+            return 1
+
+        demo.log(f"tour over {answer['goals']} goals: order {answer['order']}")
+        demo.log(f"tour length {answer['length']:.6g} m, planned in {answer['planning_time_s']:.3f} s"
+                 f" (verified with python-fcl: {answer.get('verified')})")
+        demo.log("timing: " + ", ".join(f"{k} {v:.3f}s" for k, v in answer.get("timing", {}).items()
+                                        if isinstance(v, int | float)))
+        tsp = answer.get("tsp") or {}
+        if tsp:
+            parts = [f"solver {tsp.get('solver')}"]
+            if "raw_valid" in tsp:
+                parts.append(f"raw Hopfield tour {'valid' if tsp['raw_valid'] else 'invalid'}")
+            parts += [f"{k.removesuffix('_length')} {tsp[k]:.6g}" for k in ("raw_length", "repaired_length",
+                                                                            "polished_length")
+                      if isinstance(tsp.get(k), int | float)]
+            demo.log("tsp: " + ", ".join(parts))
+        if opts.json_out:
+            with open(opts.json_out, "w") as f:
+                json.dump(answer, f, indent=1)
+
+        received: list[Path] = []
+        node.create_subscription(Path, "tour", received.append, LATCHED_QOS)
+        if not demo.spin_until(lambda: bool(received), timeout=min(opts.timeout, 15.0)):
+            print("pathcoord_demo: no latched tour Path received", file=sys.stderr)
+            return 1
+        tour_points = conv.path_to_points(received[-1])
+        tour_len = _polyline_length(tour_points)
+        demo.log(f"received {node.resolve_topic_name('tour')}: {len(tour_points)} poses in frame "
+                 f"{received[-1].header.frame_id!r}, length {tour_len:.6g} m")
+        if not math.isclose(tour_len, float(answer["length"]), rel_tol=1e-6, abs_tol=1e-9):
+            print(f"pathcoord_demo: the tour Path ({tour_len:.9g} m) does not match the answer "
+                  f"({answer['length']:.9g} m)", file=sys.stderr)
+            return 1
+
+        first = goals[int(answer["order"][0])]
+        src = start if start is not None else goals[int(answer["order"][-1])]
+        req = GetPlan.Request()
+        req.start = conv.point_to_pose_stamped(src, frame)
+        req.goal = conv.point_to_pose_stamped(first, frame)
+        plan = demo.call(path_cli, req, "plan_path").plan
+        if not plan.poses:
+            print("pathcoord_demo: plan_path returned an empty plan (see the node's log)", file=sys.stderr)
+            return 1
+        demo.log(f"plan_path {src.tolist()} -> {first.tolist()}: {len(plan.poses)} poses, length "
+                 f"{_polyline_length(conv.path_to_points(plan)):.6g} m")
+
+        if opts.png:
+            result = {"goals": goals.tolist(), "order": answer["order"], "tour_length": answer["length"],
+                      "tour_path": tour_points.tolist(), "timing": answer.get("timing", {}),
+                      "start": None if start is None else start.tolist(), "tsp": answer.get("tsp"),
+                      "frame_id": frame}
+            used = write_png(result, scene, opts.png)
+            demo.log(f"wrote {opts.png} ({used})")
+        return 0
+    except TimeoutError as e:
+        print(f"pathcoord_demo: {e}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        return 130
+    finally:
+        demo.executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Console entry point ``pathcoord_demo`` (``argv`` defaults to ``sys.argv``)."""
+    argv = list(sys.argv if argv is None else argv)
+    opts = _parser().parse_args(remove_ros_args(argv)[1:])
+    return run(opts, argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,490 @@
+"""The ``path_coordinator`` ROS 2 node: a thin adapter over :mod:`pathcoord_ros.core`.
+
+Interface (shared/INTERFACE.md; every name relative, so the node can be namespaced and
+remapped):
+
+- subscriptions ``obstacles`` (visualization_msgs/MarkerArray; reliable, transient local
+  by default, volatile with ``obstacles_transient_local: false``), ``goals``
+  (geometry_msgs/PoseArray; reliable, volatile) and ``start`` (geometry_msgs/PoseStamped;
+  reliable, volatile);
+- services ``plan_tour`` (std_srvs/Trigger) and ``plan_path`` (nav_msgs/GetPlan);
+- publishers ``tour`` (nav_msgs/Path) and ``tour_markers`` (visualization_msgs/MarkerArray),
+  both reliable + transient local + depth 1: latched, like Nav2's map, so a subscriber
+  that starts after the plan still gets the last tour.
+
+Policies:
+
+- **Snapshot.** ``plan_tour`` copies the obstacles, goals, start and parameters when the
+  request arrives and plans that copy within ``planning.time_budget``; messages and
+  parameter changes that arrive meanwhile are taken in (subscriptions run in their own
+  callback group of a MultiThreadedExecutor) and count for the next plan.
+- **One tour plan at a time.** A ``plan_tour`` request that arrives while a tour is being
+  planned is answered at once with ``success: false`` and "a plan is already running"
+  (it is not queued: a caller that wants to wait can simply call again). The service
+  therefore sits in a reentrant callback group guarded by a non-blocking lock, not in a
+  mutually exclusive group, which would queue the second request behind the first.
+- ``plan_path`` requests are served one after the other (their own mutually exclusive
+  group), independently of a running tour plan.
+- **Failures.** A plan that fails (no goals yet, a goal inside an obstacle, a frame
+  mismatch, the time budget exceeded, ...) answers ``success: false`` with the reason in
+  words, publishes nothing and leaves the node ready for the next request. ``plan_path``
+  answers an empty ``plan`` and logs the reason (GetPlan has no message field).
+- **Bad input.** A bad marker is dropped with a warning naming ``ns/id``, the rest of
+  its message is kept. A goals message in the wrong frame empties the goal list (so the
+  next plan says why, rather than silently planning old goals); a goal pose with a
+  non-finite position is dropped by index and the plan's ``goal_indices`` map the
+  planned goals back to the message. A bad start is remembered as bad, and plans fail
+  naming it until a good start arrives. Data stays tagged with the frame it came in, so
+  a later change of ``frame_id`` makes plans fail with "frame mismatch" until the data
+  is published again.
+- Planning itself runs in a daemon worker thread, so that Ctrl-C ends the process at
+  once even in the middle of a long plan.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import threading
+import time
+import traceback
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, TypeVar
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import PoseArray, PoseStamped
+from nav_msgs.msg import Path
+from nav_msgs.srv import GetPlan
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Header
+from std_srvs.srv import Trigger
+from visualization_msgs.msg import MarkerArray
+
+from ..core import planner
+from ..core.errors import BudgetExceeded, InputError, ParameterError, PlanningError
+from ..core.geometry import ConvexPolyhedron
+from ..core.params import PARAM_SPECS, SPECS, Params, ParamSpec
+from . import conversions as conv
+
+NODE_NAME = "path_coordinator"
+ALREADY_RUNNING = "a plan is already running; call plan_tour again when it has finished"
+
+#: Latched output: reliable, transient local, keep the last one (as Nav2 publishes maps).
+LATCHED_QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: Goals and start: reliable, volatile (compatible with any publisher, e.g. ``ros2 topic pub``).
+INPUT_QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE)
+#: Obstacle history kept per publisher for late joiners (transient local).
+OBSTACLES_DEPTH = 100
+
+_PTYPE = {
+    bool: Parameter.Type.BOOL,
+    int: Parameter.Type.INTEGER,
+    float: Parameter.Type.DOUBLE,
+    str: Parameter.Type.STRING,
+}
+_TYPE_WORD = {bool: "a bool", int: "an integer", float: "a double (write 1.0, not 1)", str: "a string"}
+
+T = TypeVar("T")
+
+
+def obstacles_qos(transient_local: bool) -> QoSProfile:
+    """QoS of the ``obstacles`` subscription: reliable, transient local (latched) or volatile."""
+    return QoSProfile(depth=OBSTACLES_DEPTH, history=HistoryPolicy.KEEP_LAST,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL if transient_local
+                      else DurabilityPolicy.VOLATILE)
+
+
+def parameter_descriptor(spec: ParamSpec) -> ParameterDescriptor:
+    """The ROS descriptor of a parameter: type, description, range, choices."""
+    d = ParameterDescriptor(name=spec.name, type=_PTYPE[spec.type].value, description=spec.description,
+                            read_only=False)
+    if spec.type is float and spec.low is not None and spec.high is not None:
+        d.floating_point_range = [FloatingPointRange(from_value=float(spec.low), to_value=float(spec.high),
+                                                     step=0.0)]
+    elif spec.type is int and spec.low is not None and spec.high is not None:
+        d.integer_range = [IntegerRange(from_value=int(spec.low), to_value=int(spec.high), step=1)]
+    if spec.choices:
+        d.additional_constraints = "one of: " + ", ".join(spec.choices)
+    return d
+
+
+class _ShuttingDown(Exception):
+    """The context was shut down while a plan was running."""
+
+
+@dataclass(frozen=True)
+class _Snapshot:
+    """The inputs of one plan, copied when the request arrived."""
+
+    obstacles: list[ConvexPolyhedron]
+    obstacle_frames: dict[str, str]
+    goals: np.ndarray | None
+    goal_indices: np.ndarray | None
+    goals_frame: str
+    goals_note: str | None
+    start: np.ndarray | None
+    start_frame: str
+    start_error: str | None
+    params: Params
+
+
+class PathCoordinator(Node):
+    """The Path Coordinator node (see the module docstring for its interface and policies).
+
+    ``kwargs`` go to :class:`rclpy.node.Node` (``context``, ``namespace``,
+    ``parameter_overrides``, ...). Raises :class:`~pathcoord_ros.core.errors.ParameterError`
+    when a parameter given at start-up (e.g. in the params file) is invalid.
+    """
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(NODE_NAME, **kwargs)
+        try:
+            self._declare_parameters()
+        except ParameterError:
+            self.destroy_node()
+            raise
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_post_set_parameters_callback(self._after_set_parameters)
+
+        self._state_lock = threading.Lock()  # guards the input state below
+        self._plan_lock = threading.Lock()  # held while a tour is planned
+        self._obstacles: dict[conv.ObstacleKey, conv.ObstacleUpdate] = {}
+        self._goals: np.ndarray | None = None
+        self._goal_indices: np.ndarray | None = None
+        self._goals_frame = ""
+        self._goals_note: str | None = None
+        self._start: np.ndarray | None = None
+        self._start_frame = ""
+        self._start_error: str | None = None
+
+        self._inputs_group = MutuallyExclusiveCallbackGroup()
+        self._tour_group = ReentrantCallbackGroup()
+        self._path_group = MutuallyExclusiveCallbackGroup()
+
+        self._tour_pub = self.create_publisher(Path, "tour", LATCHED_QOS)
+        self._markers_pub = self.create_publisher(MarkerArray, "tour_markers", LATCHED_QOS)
+        self._obstacles_sub = self._subscribe_obstacles()
+        self._goals_sub = self.create_subscription(PoseArray, "goals", self._on_goals, INPUT_QOS,
+                                                   callback_group=self._inputs_group)
+        self._start_sub = self.create_subscription(PoseStamped, "start", self._on_start, INPUT_QOS,
+                                                   callback_group=self._inputs_group)
+        self._tour_srv = self.create_service(Trigger, "plan_tour", self._on_plan_tour,
+                                             callback_group=self._tour_group)
+        self._path_srv = self.create_service(GetPlan, "plan_path", self._on_plan_path,
+                                             callback_group=self._path_group)
+        self.get_logger().info(
+            f"ready: frame_id {self._frame()!r}, obstacles on {self.resolve_topic_name('obstacles')} "
+            f"({'transient local' if self._bool('obstacles_transient_local') else 'volatile'}), "
+            f"goals on {self.resolve_topic_name('goals')}, services "
+            f"{self.resolve_service_name('plan_tour')} and {self.resolve_service_name('plan_path')}")
+
+    # ------------------------------------------------------------------ parameters
+    def _declare_parameters(self) -> None:
+        for spec in PARAM_SPECS:
+            try:
+                self.declare_parameter(spec.name, spec.default, parameter_descriptor(spec))
+            except InvalidParameterTypeException as e:
+                raise ParameterError(f"parameter {spec.name!r} must be {_TYPE_WORD[spec.type]} "
+                                     f"({e})") from None
+            except InvalidParameterValueException as e:
+                raise ParameterError(f"parameter {spec.name!r}: {e}") from None
+        self.current_params()  # validates every start-up value with the shared table
+
+    def current_params(self) -> Params:
+        """The planning parameters as they are now (a validated, immutable copy)."""
+        return Params({s.name: self.get_parameter(s.name).value for s in PARAM_SPECS if not s.node_only})
+
+    def _frame(self) -> str:
+        return str(self.get_parameter("frame_id").value)
+
+    def _bool(self, name: str) -> bool:
+        return bool(self.get_parameter(name).value)
+
+    def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
+        """Refuse a run-time set of a wrong type or out of range, saying why."""
+        for p in parameters:
+            spec = SPECS.get(p.name)
+            if spec is None:
+                continue  # a parameter rclpy itself declares (use_sim_time, ...)
+            if p.type_ != _PTYPE[spec.type]:
+                return SetParametersResult(successful=False,
+                                           reason=f"parameter {p.name!r} must be {_TYPE_WORD[spec.type]}, "
+                                                  f"got type {p.type_.name}")
+            try:
+                spec.validate(p.value)
+            except ParameterError as e:
+                return SetParametersResult(successful=False, reason=str(e))
+        return SetParametersResult(successful=True)
+
+    def _after_set_parameters(self, parameters: list[Parameter]) -> None:
+        for p in parameters:
+            if p.name == "obstacles_transient_local":
+                # New durability: a new subscription (the obstacles received so far stay).
+                self.destroy_subscription(self._obstacles_sub)
+                self._obstacles_sub = self._subscribe_obstacles(bool(p.value))
+                self.get_logger().info(f"obstacles subscription is now "
+                                       f"{'transient local' if p.value else 'volatile'}")
+            elif p.name == "frame_id":
+                self.get_logger().warn(f"frame_id is now {p.value!r}; obstacles, goals and start "
+                                       f"given in another frame must be published again")
+
+    # ------------------------------------------------------------------ inputs
+    def _subscribe_obstacles(self, transient_local: bool | None = None) -> Any:
+        tl = self._bool("obstacles_transient_local") if transient_local is None else transient_local
+        return self.create_subscription(MarkerArray, "obstacles", self._on_obstacles, obstacles_qos(tl),
+                                        callback_group=self._inputs_group)
+
+    def _on_obstacles(self, msg: MarkerArray) -> None:
+        updates, warnings = conv.markers_to_updates(msg, self._frame())
+        for w in warnings:
+            self.get_logger().warn(w)
+        with self._state_lock:
+            self._obstacles = conv.apply_updates(self._obstacles, updates)
+            count = len(self._obstacles)
+        self.get_logger().info(f"obstacles: {len(msg.markers)} markers, {len(updates)} accepted, "
+                               f"{len(warnings)} warnings; {count} obstacles now")
+
+    def _on_goals(self, msg: PoseArray) -> None:
+        frame = self._frame()
+        try:
+            goals, idx, warnings = conv.pose_array_to_goals(msg, frame)
+        except InputError as e:
+            self.get_logger().warn(f"{e}; goals message rejected, goal list emptied")
+            goals, idx, warnings = np.zeros((0, 3)), np.zeros(0, dtype=int), [f"{e}"]
+        for w in warnings:
+            self.get_logger().warn(w)
+        with self._state_lock:
+            self._goals, self._goal_indices, self._goals_frame = goals, idx, frame
+            self._goals_note = "; ".join(warnings) or None
+        self.get_logger().info(f"goals: {len(goals)} of {len(msg.poses)} poses accepted")
+
+    def _on_start(self, msg: PoseStamped) -> None:
+        frame = self._frame()
+        try:
+            p = conv.pose_stamped_to_point(msg, frame, "start")
+        except InputError as e:
+            self.get_logger().warn(f"{e}; start rejected (plans fail until a good start arrives)")
+            with self._state_lock:
+                self._start, self._start_error = None, str(e)
+            return
+        with self._state_lock:
+            self._start, self._start_frame, self._start_error = p, frame, None
+        self.get_logger().info(f"start: {p.tolist()}")
+
+    def inputs(self) -> dict[str, Any]:
+        """What the node holds now: obstacle names (sorted by key), goal count (None before
+        any goals message) and start (None if unknown) — for logs, tests and tools."""
+        with self._state_lock:
+            return {
+                "obstacles": [self._obstacles[k].obstacle.name for k in sorted(self._obstacles)],
+                "goals": None if self._goals is None else len(self._goals),
+                "start": None if self._start is None else self._start.tolist(),
+            }
+
+    def _snapshot(self) -> _Snapshot:
+        """Copy of the current inputs and parameters (planning never sees later changes)."""
+        params = self.current_params()
+        with self._state_lock:
+            entries = [self._obstacles[k] for k in sorted(self._obstacles)]
+            return _Snapshot(
+                obstacles=[e.obstacle for e in entries if e.obstacle is not None],
+                obstacle_frames={e.obstacle.name: e.frame_id for e in entries if e.obstacle is not None},
+                goals=None if self._goals is None else self._goals.copy(),
+                goal_indices=None if self._goal_indices is None else self._goal_indices.copy(),
+                goals_frame=self._goals_frame, goals_note=self._goals_note,
+                start=None if self._start is None else self._start.copy(),
+                start_frame=self._start_frame, start_error=self._start_error, params=params)
+
+    def _frame_problems(self, snap: _Snapshot, need_goals: bool) -> str | None:
+        """Why the snapshot cannot be planned as it is (in words), or None."""
+        frame = snap.params["frame_id"]
+        if need_goals:
+            if snap.goals is None:
+                return ("no goals yet: publish a geometry_msgs/PoseArray on "
+                        f"{self.resolve_topic_name('goals')}")
+            if len(snap.goals) == 0:
+                why = f" ({snap.goals_note})" if snap.goals_note else ""
+                return f"no goals: the last goals message held no usable goal{why}"
+            if snap.goals_frame != frame:
+                return (f"frame mismatch: the goals were given in {snap.goals_frame!r} but frame_id is now "
+                        f"{frame!r}; publish them again")
+            if snap.start_error is not None:
+                return f"the last start message was rejected: {snap.start_error}"
+            if snap.start is not None and snap.start_frame != frame:
+                return (f"frame mismatch: the start was given in {snap.start_frame!r} but frame_id is now "
+                        f"{frame!r}; publish it again")
+        for name, f in snap.obstacle_frames.items():
+            if f != frame:
+                return (f"frame mismatch: obstacle {name!r} was given in {f!r} but frame_id is now "
+                        f"{frame!r}; publish the obstacles again")
+        return None
+
+    # ------------------------------------------------------------------ planning
+    def _run_worker(self, fn: Callable[[], T]) -> T:
+        """Run ``fn`` in a daemon thread and wait for it, giving up if the context shuts down."""
+        box: dict[str, Any] = {}
+        done = threading.Event()
+
+        def work() -> None:
+            try:
+                box["value"] = fn()
+            except BaseException as e:  # noqa: BLE001 - handed to the caller
+                box["error"] = e
+            finally:
+                done.set()
+
+        threading.Thread(target=work, name="pathcoord-plan", daemon=True).start()
+        while not done.wait(0.1):
+            if not self.context.ok():
+                raise _ShuttingDown("the node is shutting down")
+        if "error" in box:
+            raise box["error"]
+        return box["value"]
+
+    @staticmethod
+    def _deadline(t0: float, params: Params) -> float | None:
+        budget = float(params["planning.time_budget"])
+        return t0 + budget if budget > 0 else None
+
+    def is_planning(self) -> bool:
+        """True while a ``plan_tour`` request is being planned."""
+        return self._plan_lock.locked()
+
+    def _on_plan_tour(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        if not self._plan_lock.acquire(blocking=False):
+            response.success, response.message = False, ALREADY_RUNNING
+            self.get_logger().warn(f"plan_tour refused: {ALREADY_RUNNING}")
+            return response
+        try:
+            t0 = time.monotonic()
+            snap = self._snapshot()
+            problem = self._frame_problems(snap, need_goals=True)
+            if problem is not None:
+                raise InputError(problem)
+            assert snap.goals is not None and snap.goal_indices is not None
+            deadline = self._deadline(t0, snap.params)
+            self.get_logger().info(f"plan_tour: planning {len(snap.goals)} goals among {len(snap.obstacles)} "
+                                   f"obstacles" + (" from the start" if snap.start is not None else ""))
+            result = self._run_worker(lambda: planner.plan_request(snap.obstacles, snap.goals, snap.start,
+                                                                   snap.params, deadline))
+            elapsed = time.monotonic() - t0
+            frame = snap.params["frame_id"]
+            stamp = self.get_clock().now().to_msg()
+            path = conv.points_to_path(result.tour_path, frame, stamp)
+            markers = conv.tour_to_markers(result.tour_path, result.goals, result.order, snap.obstacles,
+                                           frame, stamp, start=snap.start)
+            self._tour_pub.publish(path)
+            self._markers_pub.publish(markers)
+            response.success = True
+            response.message = json.dumps(self._summary(result, snap, elapsed, len(path.poses)))
+            self.get_logger().info(f"plan_tour: {len(snap.goals)} goals, {len(snap.obstacles)} obstacles, "
+                                   f"length {result.tour_length:.6g}, order {result.order}, "
+                                   f"{elapsed:.3f} s; published {len(path.poses)} poses on "
+                                   f"{self.resolve_topic_name('tour')}")
+        except Exception as e:  # noqa: BLE001 - every failure becomes an answer
+            response.success, response.message = False, self._failure_text(e, "plan_tour")
+            self.get_logger().warn(f"plan_tour failed: {response.message}")
+        finally:
+            self._plan_lock.release()
+        return response
+
+    def _failure_text(self, e: Exception, what: str) -> str:
+        if isinstance(e, BudgetExceeded):
+            budget = self.get_parameter("planning.time_budget").value
+            return f"time budget exceeded ({budget:g} s, parameter planning.time_budget): {e}"
+        if isinstance(e, InputError):
+            return str(e)
+        if isinstance(e, PlanningError):
+            return f"planning failed: {e}"
+        if isinstance(e, _ShuttingDown):
+            return str(e)
+        self.get_logger().error(f"{what}: unexpected error\n{traceback.format_exc()}")
+        return f"internal error ({type(e).__name__}: {e}); the node stays ready"
+
+    @staticmethod
+    def _summary(result: Any, snap: _Snapshot, elapsed: float, poses: int) -> dict[str, Any]:
+        """The plan_tour answer: one JSON object (INTERFACE.md keys first)."""
+        rj = result.to_json()
+        assert snap.goal_indices is not None
+        return {
+            "order": rj["order"],
+            "length": rj["tour_length"],
+            "goals": len(rj["goals"]),
+            "planning_time_s": round(elapsed, 6),
+            "timing": rj["timing"],
+            "tsp": rj.get("tsp"),
+            "verified": rj.get("verified"),
+            "goal_indices": [int(i) for i in snap.goal_indices],
+            "start": rj.get("start"),
+            "obstacles": len(snap.obstacles),
+            "frame_id": snap.params["frame_id"],
+            "tour_poses": poses,
+            "pairwise": rj.get("pairwise"),
+            "warnings": list(rj.get("warnings", [])) + ([snap.goals_note] if snap.goals_note else []),
+        }
+
+    def _on_plan_path(self, request: GetPlan.Request, response: GetPlan.Response) -> GetPlan.Response:
+        t0 = time.monotonic()
+        snap = self._snapshot()
+        frame = snap.params["frame_id"]
+        stamp = self.get_clock().now().to_msg()
+        response.plan = Path(header=Header(frame_id=frame, stamp=stamp))
+        try:
+            problem = self._frame_problems(snap, need_goals=False)
+            if problem is not None:
+                raise InputError(problem)
+            p = conv.pose_stamped_to_point(request.start, frame, "plan_path start")
+            q = conv.pose_stamped_to_point(request.goal, frame, "plan_path goal")
+            deadline = self._deadline(t0, snap.params)
+            length, points = self._run_worker(
+                lambda: planner.plan_single_path(snap.obstacles, p, q, snap.params, deadline))
+            try:
+                conv.quaternion_to_matrix(request.goal.pose.orientation)
+                final = request.goal.pose.orientation
+            except InputError:
+                final = None  # no usable goal orientation: keep the direction of travel
+            response.plan = conv.points_to_path(points, frame, stamp, final_orientation=final)
+            self.get_logger().info(f"plan_path: length {float(length):.6g}, "
+                                   f"{len(response.plan.poses)} poses, {time.monotonic() - t0:.3f} s")
+        except Exception as e:  # noqa: BLE001 - every failure becomes an empty plan
+            why = self._failure_text(e, "plan_path")
+            self.get_logger().warn(f"plan_path failed (empty plan returned): {why}")
+        return response
+
+
+def main(args: list[str] | None = None) -> int:
+    """Console entry point ``path_coordinator`` (what ``ros2 run pathcoord_ros path_coordinator`` runs)."""
+    rclpy.init(args=args)
+    try:
+        node = PathCoordinator()
+    except ParameterError as e:
+        print(f"{NODE_NAME}: bad parameter: {e}", file=sys.stderr, flush=True)
+        rclpy.try_shutdown()
+        return 2
+    # Threads: one tour plan, immediate refusals of a second one, plan_path, the inputs.
+    executor = MultiThreadedExecutor(num_threads=4)
+    executor.add_node(node)
+    try:
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

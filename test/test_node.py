@@ -1,0 +1,431 @@
+"""In-process tests of the path_coordinator node: topics, services, parameters, QoS.
+
+Each test gets its own rclpy Context on a private ROS domain (no launch_testing): the
+node under test and a client node spin in one MultiThreadedExecutor on a background
+thread; the test thread publishes, calls services and waits for conditions.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path as FsPath
+from typing import Any
+
+import numpy as np
+import pytest
+import rclpy
+import yaml
+from geometry_msgs.msg import PoseArray, PoseStamped
+from nav_msgs.msg import Path
+from nav_msgs.srv import GetPlan
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from std_srvs.srv import Trigger
+from visualization_msgs.msg import Marker, MarkerArray
+
+from pathcoord_ros.core import planner
+from pathcoord_ros.core.errors import ParameterError
+from pathcoord_ros.core.geometry import ConvexPolyhedron
+from pathcoord_ros.core.params import PARAM_SPECS
+from pathcoord_ros.core.world import World
+from pathcoord_ros.ros import conversions as conv
+from pathcoord_ros.ros.node import ALREADY_RUNNING, LATCHED_QOS, PathCoordinator
+
+# A private ROS domain for this module (subprocesses inherit the environment variable;
+# in-process contexts get it explicitly).
+DOMAIN = 120 + 3 * (os.getpid() % 30)  # 120..209; +1, +2: the other ROS test modules
+os.environ["ROS_DOMAIN_ID"] = str(DOMAIN)
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
+ROOT = FsPath(__file__).resolve().parents[1]
+PARAMS_FILE = ROOT / "config" / "path_coordinator.yaml"
+FRAME = "map"
+TIMEOUT = 30.0
+
+# The test scene: two boxes ('shelves/7' blocks goal 0 -> goal 1), four goals, a start.
+BOXES = {("shelves", 7): ([2.0, -1.0, -1.0], [3.0, 1.0, 1.0]),
+         ("shelves", 8): ([5.0, 1.0, -1.0], [6.0, 3.0, 1.0])}
+GOALS = np.array([[0.0, 0.0, 0.0], [4.0, 0.0, 0.0], [4.0, 2.0, 0.0], [7.0, 2.0, 0.2]])
+START = np.array([-1.0, -1.0, 0.0])
+
+
+def wait_for(cond: Callable[[], bool], what: str, timeout: float = TIMEOUT) -> None:
+    end = time.monotonic() + timeout
+    while not cond():
+        if time.monotonic() > end:
+            raise AssertionError(f"timed out after {timeout:g} s waiting for {what}")
+        time.sleep(0.01)
+
+
+def box_marker(ns: str, mid: int, lo, hi, frame: str = FRAME) -> Marker:
+    return conv.obstacle_to_marker(ConvexPolyhedron.box(lo, hi, "tmp"), ns, mid, frame)
+
+
+def scene_markers() -> MarkerArray:
+    return MarkerArray(markers=[box_marker(ns, i, lo, hi) for (ns, i), (lo, hi) in BOXES.items()])
+
+
+def scene_world() -> World:
+    return World([ConvexPolyhedron.box(lo, hi, f"{ns}/{i}") for (ns, i), (lo, hi) in BOXES.items()])
+
+
+class Ros:
+    """One isolated ROS context with a client node; ``start_node`` adds the node under test."""
+
+    def __init__(self) -> None:
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx, domain_id=DOMAIN)
+        self.client = Node("test_client", context=self.ctx)
+        self.executor = MultiThreadedExecutor(num_threads=6, context=self.ctx)
+        self.executor.add_node(self.client)
+        self.node: PathCoordinator | None = None
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+        self.obstacles_pub = self.client.create_publisher(MarkerArray, "obstacles", LATCHED_QOS)
+        self.goals_pub = self.client.create_publisher(PoseArray, "goals", 10)
+        self.start_pub = self.client.create_publisher(PoseStamped, "start", 10)
+        self.tour_cli = self.client.create_client(Trigger, "plan_tour")
+        self.path_cli = self.client.create_client(GetPlan, "plan_path")
+
+    def _spin(self) -> None:
+        try:
+            self.executor.spin()
+        except ExternalShutdownException:
+            pass
+
+    def start_node(self, **overrides: Any) -> PathCoordinator:
+        params = [Parameter("planning.time_budget", value=30.0)]
+        params += [Parameter(k.replace("__", "."), value=v) for k, v in overrides.items()]
+        self.node = PathCoordinator(context=self.ctx, parameter_overrides=params)
+        self.executor.add_node(self.node)
+        wait_for(self.tour_cli.service_is_ready, "the plan_tour service")
+        return self.node
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        if self.node is not None:
+            self.node.destroy_node()
+        self.client.destroy_node()
+        self.ctx.try_shutdown()
+        self.thread.join(timeout=10)
+
+    # --- helpers
+    def call(self, cli: Any, req: Any, what: str, timeout: float = TIMEOUT) -> Any:
+        fut = cli.call_async(req)
+        wait_for(fut.done, f"the answer of {what}", timeout)
+        return fut.result()
+
+    def plan_tour(self) -> Trigger.Response:
+        return self.call(self.tour_cli, Trigger.Request(), "plan_tour")
+
+    def publish_when_matched(self, pub: Any, msg: Any) -> None:
+        wait_for(lambda: pub.get_subscription_count() > 0, f"a subscriber on {pub.topic_name}")
+        pub.publish(msg)
+
+    def publish_scene(self, goals: np.ndarray = GOALS, start: np.ndarray | None = START,
+                      markers: MarkerArray | None = None) -> None:
+        node = self.node
+        assert node is not None
+        self.publish_when_matched(self.obstacles_pub, markers if markers is not None else scene_markers())
+        self.publish_when_matched(self.goals_pub, conv.goals_to_pose_array(goals, FRAME))
+        if start is not None:
+            self.publish_when_matched(self.start_pub, conv.point_to_pose_stamped(start, FRAME))
+        n_obs = len(BOXES) if markers is None else None
+        wait_for(lambda: node.inputs()["goals"] == len(goals)
+                 and (n_obs is None or len(node.inputs()["obstacles"]) == n_obs)
+                 and (start is None or node.inputs()["start"] is not None), "the node to take in the scene")
+
+    def latched(self, msg_type: Any, topic: str) -> list[Any]:
+        got: list[Any] = []
+        self.client.create_subscription(msg_type, topic, got.append, LATCHED_QOS)
+        return got
+
+    def set_params(self, *params: Parameter) -> list[Any]:
+        pc = AsyncParameterClient(self.client, "path_coordinator")
+        wait_for(pc.services_are_ready, "the node's parameter services")
+        fut = pc.set_parameters(list(params))
+        wait_for(fut.done, "set_parameters")
+        return fut.result().results
+
+
+@pytest.fixture
+def ros():
+    r = Ros()
+    try:
+        yield r
+    finally:
+        r.close()
+
+
+def check_tour(points: np.ndarray, goals: np.ndarray, start: np.ndarray | None) -> None:
+    """Closed, through every goal (and the start), cutting no obstacle."""
+    assert len(points) >= len(goals) + 1
+    assert np.allclose(points[0], points[-1]), "the tour is not closed"
+    for i, g in enumerate(goals):
+        assert np.linalg.norm(points - g, axis=1).min() < 1e-9, f"goal {i} is not on the tour"
+    if start is not None:
+        assert np.allclose(points[0], start), "the tour does not begin at the start"
+    blocked = scene_world().segments_blocked(points[:-1], points[1:])
+    assert not blocked.any(), f"tour segments {np.flatnonzero(blocked).tolist()} cut an obstacle"
+
+
+# ---------------------------------------------------------------------------- tests
+def test_round_trip_latched_tour(ros):
+    ros.start_node()
+    ros.publish_scene()
+    resp = ros.plan_tour()
+    assert resp.success, resp.message
+    answer = json.loads(resp.message)
+    for key in ("order", "length", "goals", "planning_time_s", "timing", "tsp", "verified"):
+        assert key in answer, key
+    assert sorted(answer["order"]) == list(range(len(GOALS)))
+    assert answer["goals"] == len(GOALS) and answer["obstacles"] == len(BOXES)
+    assert answer["verified"] is True
+
+    # Subscribers created only now still get the tour: it is latched.
+    paths, markers = ros.latched(Path, "tour"), ros.latched(MarkerArray, "tour_markers")
+    wait_for(lambda: paths and markers, "the latched tour and tour_markers")
+    path = paths[0]
+    assert path.header.frame_id == FRAME
+    pts = conv.path_to_points(path)
+    check_tour(pts, GOALS, START)
+    length = float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum())
+    assert math.isclose(length, answer["length"], rel_tol=1e-9)
+    # Goal 0 -> goal 1 is blocked by 'shelves/7', so the tour is longer than straight legs
+    # could ever make it only if it bends: some pose lies on that box's edges.
+    assert len(pts) > len(GOALS) + 1
+    # Each pose faces the next one.
+    for a, b, ps in zip(pts[:-1], pts[1:], path.poses[:-1]):
+        if np.linalg.norm(b - a) > 1e-9:
+            R = conv.quaternion_to_matrix(ps.pose.orientation)
+            assert np.allclose(R[:, 0], (b - a) / np.linalg.norm(b - a), atol=1e-9)
+    ms = markers[0].markers
+    assert ms[0].action == Marker.DELETEALL
+    assert {m.ns for m in ms[1:]} >= {"tour", "goals", "labels", "obstacles"}
+
+
+def test_plan_path(ros):
+    ros.start_node()
+    ros.publish_when_matched(ros.obstacles_pub, scene_markers())
+    wait_for(lambda: len(ros.node.inputs()["obstacles"]) == 2, "the obstacles")
+    req = GetPlan.Request()
+    req.start = conv.point_to_pose_stamped([0.0, 0.0, 0.0], FRAME)
+    req.goal = conv.point_to_pose_stamped([4.0, 0.0, 0.0], "")  # empty frame: the node's
+    plan = ros.call(ros.path_cli, req, "plan_path").plan
+    pts = conv.path_to_points(plan)
+    assert plan.header.frame_id == FRAME and len(pts) >= 3
+    assert np.allclose(pts[0], [0, 0, 0]) and np.allclose(pts[-1], [4, 0, 0])
+    assert not scene_world().segments_blocked(pts[:-1], pts[1:]).any()
+    # Around the 2 x 2 x 2 box from 2 m before it to 1 m after: sqrt(2^2+1^2) + sqrt(1^2+1^2) + 1.
+    length = float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum())
+    assert length > 4.0 and length <= math.sqrt(5) + math.sqrt(2) + 1.0 + 1e-6
+    # A frame mismatch gives an empty plan.
+    req.goal.header.frame_id = "odom"
+    assert ros.call(ros.path_cli, req, "plan_path").plan.poses == []
+
+
+def test_no_goals_fails_clearly_then_a_good_request_works(ros):
+    ros.start_node()
+    resp = ros.plan_tour()
+    assert not resp.success and resp.message.startswith("no goals yet")
+    assert "goals" in resp.message and "PoseArray" in resp.message
+    ros.publish_scene(start=None)
+    resp = ros.plan_tour()
+    assert resp.success, resp.message
+    assert json.loads(resp.message)["goals"] == len(GOALS)
+
+
+def test_goal_inside_obstacle_fails_and_publishes_nothing(ros):
+    ros.start_node()
+    paths = ros.latched(Path, "tour")
+    bad = np.vstack([GOALS, [[2.5, 0.0, 0.0]]])  # inside 'shelves/7'
+    ros.publish_scene(goals=bad, start=None)
+    resp = ros.plan_tour()
+    assert not resp.success
+    assert "goal 4" in resp.message and "shelves/7" in resp.message, resp.message
+    # The node stays ready; the good plan is the only tour ever published (messages of
+    # one publisher arrive in order, so a tour of the failed plan would come first).
+    ros.publish_scene(start=None)
+    assert ros.plan_tour().success
+    wait_for(lambda: paths, "the tour")
+    assert len(paths) == 1
+    check_tour(conv.path_to_points(paths[0]), GOALS, None)
+
+
+def test_second_plan_tour_is_refused_while_one_runs(ros, monkeypatch):
+    entered, release = threading.Event(), threading.Event()
+    real = planner.plan_request
+
+    def slow_plan(*args: Any, **kwargs: Any) -> Any:
+        entered.set()
+        assert release.wait(TIMEOUT), "the test never released the plan"
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(planner, "plan_request", slow_plan)
+    ros.start_node()
+    ros.publish_scene()
+    first = ros.tour_cli.call_async(Trigger.Request())
+    try:
+        wait_for(entered.is_set, "the first plan to start")
+        assert ros.node.is_planning()
+        second = ros.plan_tour()  # answered while the first is still running
+        assert not first.done()
+        assert not second.success and second.message == ALREADY_RUNNING
+        # Inputs are taken in while planning (they count for the next plan).
+        more = np.vstack([GOALS, [[9.0, 0.0, 0.0]]])
+        ros.goals_pub.publish(conv.goals_to_pose_array(more, FRAME))
+        wait_for(lambda: ros.node.inputs()["goals"] == len(more), "the new goals during planning")
+        assert not first.done()
+    finally:
+        release.set()
+    wait_for(first.done, "the first plan")
+    assert first.result().success, first.result().message
+    assert json.loads(first.result().message)["goals"] == len(GOALS)  # planned its snapshot
+    resp = ros.plan_tour()
+    assert resp.success and json.loads(resp.message)["goals"] == len(GOALS) + 1
+
+
+def test_delete_and_deleteall_take_effect(ros):
+    ros.start_node()
+    node = ros.node
+    extra = box_marker("crates", 1, [10, 10, 10], [11, 11, 11])
+    ros.publish_when_matched(ros.obstacles_pub, MarkerArray(markers=[*scene_markers().markers, extra]))
+    wait_for(lambda: node.inputs()["obstacles"] == ["crates/1", "shelves/7", "shelves/8"], "three obstacles")
+    ros.obstacles_pub.publish(MarkerArray(markers=[Marker(ns="shelves", id=7, action=Marker.DELETE)]))
+    wait_for(lambda: node.inputs()["obstacles"] == ["crates/1", "shelves/8"], "DELETE of shelves/7")
+    # With shelves/7 gone, goal 0 -> goal 1 is a straight line.
+    req = GetPlan.Request()
+    req.start = conv.point_to_pose_stamped(GOALS[0], FRAME)
+    req.goal = conv.point_to_pose_stamped(GOALS[1], FRAME)
+    assert np.allclose(conv.path_to_points(ros.call(ros.path_cli, req, "plan_path").plan), GOALS[:2])
+    ros.obstacles_pub.publish(MarkerArray(markers=[Marker(ns="shelves", action=Marker.DELETEALL)]))
+    wait_for(lambda: node.inputs()["obstacles"] == ["crates/1"], "DELETEALL of namespace shelves")
+    ros.obstacles_pub.publish(MarkerArray(markers=[Marker(action=Marker.DELETEALL)]))
+    wait_for(lambda: node.inputs()["obstacles"] == [], "DELETEALL")
+
+
+def test_bad_marker_dropped_rest_kept(ros):
+    ros.start_node()
+    bad_frame = box_marker("bad", 1, [0, 0, 0], [1, 1, 1], frame="odom")
+    arrow = box_marker("bad", 2, [0, 0, 0], [1, 1, 1])
+    arrow.type = Marker.ARROW
+    flat = box_marker("bad", 3, [0, 0, 0], [1, 1, 1])
+    flat.scale.z = 0.0
+    msg = MarkerArray(markers=[bad_frame, *scene_markers().markers, arrow, flat])
+    ros.publish_when_matched(ros.obstacles_pub, msg)
+    wait_for(lambda: ros.node.inputs()["obstacles"] == ["shelves/7", "shelves/8"], "the two good markers")
+
+
+def test_parameters_validated_at_run_time(ros):
+    node = ros.start_node()
+    d = node.describe_parameter("mga.population")
+    assert d.description and d.integer_range[0].from_value == 2 and not d.read_only
+    assert node.describe_parameter("mga.crossover_probability").floating_point_range[0].to_value == 1.0
+    refused = ros.set_params(Parameter("mga.population", value=1),
+                             Parameter("mga.crossover_probability", value=1.5),
+                             Parameter("tsp.solver", value="simulated_annealing"),
+                             Parameter("hopfield.A", value=50),  # an integer for a double
+                             Parameter("frame_id", value=""))
+    for r in refused:
+        assert not r.successful and r.reason
+    assert "tsp.solver" in refused[2].reason
+    assert node.current_params()["mga.population"] == 20  # unchanged
+    (ok,) = ros.set_params(Parameter("mga.population", value=30))
+    assert ok.successful and node.current_params()["mga.population"] == 30
+
+
+def test_time_budget_exceeded_fails_and_node_stays_ready(ros):
+    ros.start_node(planning__time_budget=1e-9)
+    ros.publish_scene()
+    resp = ros.plan_tour()
+    assert not resp.success and "time budget exceeded" in resp.message, resp.message
+    (ok,) = ros.set_params(Parameter("planning.time_budget", value=30.0))
+    assert ok.successful
+    resp = ros.plan_tour()
+    assert resp.success, resp.message
+
+
+def test_frame_mismatch_after_frame_change(ros):
+    ros.start_node()
+    ros.publish_scene(start=None)
+    (ok,) = ros.set_params(Parameter("frame_id", value="odom"))
+    assert ok.successful
+    resp = ros.plan_tour()
+    assert not resp.success and "frame mismatch" in resp.message and "odom" in resp.message
+    # Goals in the wrong frame are rejected on arrival and say so.
+    ros.goals_pub.publish(conv.goals_to_pose_array(GOALS, "map"))
+    wait_for(lambda: ros.node.inputs()["goals"] == 0, "the goals to be rejected")
+    resp = ros.plan_tour()
+    assert not resp.success and "'map'" in resp.message and "odom" in resp.message
+
+
+def test_obstacles_latched_before_node_start_and_volatile_option(ros):
+    # Published before the node exists: a transient-local subscription still gets it.
+    ros.obstacles_pub.publish(scene_markers())
+    node = ros.start_node()
+    assert node._obstacles_sub.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
+    wait_for(lambda: len(node.inputs()["obstacles"]) == 2, "the latched obstacles")
+    # obstacles_transient_local false: a volatile subscription, which a volatile publisher matches.
+    (ok,) = ros.set_params(Parameter("obstacles_transient_local", value=False))
+    assert ok.successful
+    assert node._obstacles_sub.qos_profile.durability == DurabilityPolicy.VOLATILE
+    volatile = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.VOLATILE)
+    pub = ros.client.create_publisher(MarkerArray, "obstacles", volatile)
+    ros.publish_when_matched(pub, MarkerArray(markers=[box_marker("v", 0, [20, 20, 20], [21, 21, 21])]))
+    wait_for(lambda: "v/0" in node.inputs()["obstacles"], "the marker from a volatile publisher")
+
+
+def _flatten(d: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flatten(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def test_params_file_holds_every_parameter_with_its_default():
+    data = yaml.safe_load(PARAMS_FILE.read_text())
+    values = _flatten(data["path_coordinator"]["ros__parameters"])
+    assert set(values) == {s.name for s in PARAM_SPECS}
+    for s in PARAM_SPECS:
+        assert type(values[s.name]) is s.type, f"{s.name}: {values[s.name]!r} is not {s.type.__name__}"
+        assert values[s.name] == s.default, s.name
+
+
+def test_node_reads_the_params_file(tmp_path):
+    changed = yaml.safe_load(PARAMS_FILE.read_text())
+    changed["path_coordinator"]["ros__parameters"]["mga"]["population"] = 33
+    changed["path_coordinator"]["ros__parameters"]["hopfield"]["u0"] = 0.05
+    f = tmp_path / "p.yaml"
+    f.write_text(yaml.safe_dump(changed))
+    bad = yaml.safe_load(PARAMS_FILE.read_text())
+    bad["path_coordinator"]["ros__parameters"]["mga"]["crossover_probability"] = 2.0
+    fb = tmp_path / "bad.yaml"
+    fb.write_text(yaml.safe_dump(bad))
+    for path, expect in [(PARAMS_FILE, {"mga.population": 20, "hopfield.u0": 0.02}),
+                         (f, {"mga.population": 33, "hopfield.u0": 0.05}), (fb, None)]:
+        ctx = rclpy.Context()
+        rclpy.init(context=ctx, domain_id=DOMAIN, args=["--ros-args", "--params-file", str(path)])
+        try:
+            if expect is None:
+                with pytest.raises(ParameterError, match="crossover_probability"):
+                    PathCoordinator(context=ctx)
+                continue
+            node = PathCoordinator(context=ctx)
+            params = node.current_params()
+            for k, v in expect.items():
+                assert params[k] == v
+            node.destroy_node()
+        finally:
+            ctx.try_shutdown()

@@ -1,0 +1,257 @@
+"""The path_coordinator console script as a separate process, driven over ROS 2.
+
+The node runs as ``.venv/bin/path_coordinator --ros-args --params-file
+config/path_coordinator.yaml`` on a private ROS domain; the client side is in-process
+(its own rclpy Context), and the demo client runs as a second process.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path as FsPath
+from typing import Any
+
+import numpy as np
+import pytest
+import rclpy
+from geometry_msgs.msg import PoseArray, PoseStamped
+from nav_msgs.msg import Path
+from nav_msgs.srv import GetPlan
+from rclpy.executors import SingleThreadedExecutor
+from std_srvs.srv import Trigger
+from visualization_msgs.msg import MarkerArray
+
+from pathcoord_ros.core.geometry import ConvexPolyhedron
+from pathcoord_ros.core.world import World
+from pathcoord_ros.ros import conversions as conv
+from pathcoord_ros.ros.node import INPUT_QOS, LATCHED_QOS
+
+DOMAIN = 121 + 3 * (os.getpid() % 30)
+os.environ["ROS_DOMAIN_ID"] = str(DOMAIN)
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
+ROOT = FsPath(__file__).resolve().parents[1]
+BIN = FsPath(sys.executable).parent
+NODE_EXE = BIN / "path_coordinator"
+DEMO_EXE = BIN / "pathcoord_demo"
+TIMEOUT = 40.0
+FRAME = "map"
+
+BOXES = [("racks", 1, [2.0, -1.0, -1.0], [3.0, 1.0, 1.0]), ("racks", 2, [5.0, 1.0, -1.0], [6.0, 3.0, 1.0])]
+GOALS = np.array([[0.0, 0.0, 0.0], [4.0, 0.0, 0.0], [4.0, 2.0, 0.0], [7.0, 2.0, 0.2], [1.0, 3.0, 0.5]])
+START = np.array([-1.0, -1.0, 0.0])
+
+pytestmark = pytest.mark.skipif(not NODE_EXE.exists(),
+                                reason=f"{NODE_EXE} not installed (run scripts/venv.sh)")
+
+
+def box_markers() -> MarkerArray:
+    return MarkerArray(markers=[conv.obstacle_to_marker(ConvexPolyhedron.box(lo, hi, "b"), ns, i, FRAME)
+                                for ns, i, lo, hi in BOXES])
+
+
+def child_env() -> dict[str, str]:
+    env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN), PYTHONUNBUFFERED="1", MPLBACKEND="Agg",
+               RCUTILS_LOGGING_BUFFERED_STREAM="0")
+    return env
+
+
+class NodeProcess:
+    """The node as a child process, its output collected line by line."""
+
+    def __init__(self, *params: str, namespace: str | None = None) -> None:
+        extra = [a for p in params for a in ("-p", p)]
+        if namespace:
+            extra += ["-r", f"__ns:={namespace}"]
+        self.proc = subprocess.Popen(
+            [str(NODE_EXE), "--ros-args", "--params-file", str(ROOT / "config" / "path_coordinator.yaml"),
+             "-p", "planning.time_budget:=30.0", *extra],
+            cwd=ROOT, env=child_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        self.lines: list[str] = []
+        self.reader = threading.Thread(target=self._read, daemon=True)
+        self.reader.start()
+
+    def _read(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            self.lines.append(line.rstrip("\n"))
+
+    def output(self) -> str:
+        return "\n".join(self.lines)
+
+    def wait_line(self, text: str, timeout: float = TIMEOUT) -> None:
+        end = time.monotonic() + timeout
+        while not any(text in ln for ln in self.lines):
+            if self.proc.poll() is not None:
+                raise AssertionError(f"node exited with {self.proc.returncode}:\n{self.output()}")
+            if time.monotonic() > end:
+                raise AssertionError(f"node did not log {text!r} within {timeout:g} s:\n{self.output()}")
+            time.sleep(0.02)
+
+    def stop(self, sig: int = signal.SIGINT, timeout: float = 15.0) -> int:
+        if self.proc.poll() is None:
+            self.proc.send_signal(sig)
+            try:
+                self.proc.wait(timeout)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(5)
+                raise AssertionError(f"node did not exit within {timeout:g} s of signal {sig}:\n"
+                                     f"{self.output()}") from None
+        self.reader.join(5)
+        return self.proc.returncode
+
+
+@pytest.fixture(scope="module")
+def node_process() -> Iterator[NodeProcess]:
+    p = NodeProcess()
+    try:
+        p.wait_line("ready:")
+        yield p
+    finally:
+        p.stop()
+
+
+class Client:
+    """In-process client in its own Context."""
+
+    def __init__(self) -> None:
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx, domain_id=DOMAIN)
+        self.node = rclpy.create_node("process_test_client", context=self.ctx)
+        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(self.node)
+
+    def spin_until(self, cond: Callable[[], Any], what: str, timeout: float = TIMEOUT) -> None:
+        end = time.monotonic() + timeout
+        while not cond():
+            if time.monotonic() > end:
+                raise AssertionError(f"timed out after {timeout:g} s waiting for {what}")
+            self.executor.spin_once(timeout_sec=0.02)
+
+    def call(self, cli: Any, req: Any, what: str) -> Any:
+        fut = cli.call_async(req)
+        self.spin_until(fut.done, f"the answer of {what}")
+        return fut.result()
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self.ctx.try_shutdown()
+
+
+@pytest.fixture
+def client() -> Iterator[Client]:
+    c = Client()
+    try:
+        yield c
+    finally:
+        c.close()
+
+
+def test_console_script_round_trip(node_process, client):
+    n = client.node
+    tour_cli = n.create_client(Trigger, "plan_tour")
+    path_cli = n.create_client(GetPlan, "plan_path")
+    client.spin_until(tour_cli.service_is_ready, "the node's plan_tour service")
+    obstacles_pub = n.create_publisher(MarkerArray, "obstacles", LATCHED_QOS)
+    goals_pub = n.create_publisher(PoseArray, "goals", INPUT_QOS)
+    start_pub = n.create_publisher(PoseStamped, "start", INPUT_QOS)
+    pubs = [obstacles_pub, goals_pub, start_pub]
+    client.spin_until(lambda: all(p.get_subscription_count() for p in pubs), "the node's subscriptions")
+    obstacles_pub.publish(box_markers())
+
+    # The node takes messages in asynchronously: ask until its answer shows our scene.
+    answer = None
+    deadline = time.monotonic() + TIMEOUT
+    while answer is None:
+        assert time.monotonic() < deadline, f"the node never planned our scene:\n{node_process.output()}"
+        goals_pub.publish(conv.goals_to_pose_array(GOALS, FRAME))
+        start_pub.publish(conv.point_to_pose_stamped(START, FRAME))
+        resp = client.call(tour_cli, Trigger.Request(), "plan_tour")
+        if resp.success:
+            a = json.loads(resp.message)
+            if a["goals"] == len(GOALS) and a["obstacles"] == len(BOXES) and a["start"] is not None:
+                answer = a
+        else:
+            assert resp.message.startswith("no goals"), resp.message
+        if answer is None:
+            client.executor.spin_once(timeout_sec=0.2)  # give the node time before asking again
+
+    assert sorted(answer["order"]) == list(range(len(GOALS)))
+    paths: list[Path] = []
+    n.create_subscription(Path, "tour", paths.append, LATCHED_QOS)  # created after the plan
+    client.spin_until(lambda: paths, "the latched tour")
+    pts = conv.path_to_points(paths[-1])
+    assert np.allclose(pts[0], pts[-1]) and np.allclose(pts[0], START)
+    for i, g in enumerate(GOALS):
+        assert np.linalg.norm(pts - g, axis=1).min() < 1e-9, f"goal {i} is not on the tour"
+    world = World([ConvexPolyhedron.box(lo, hi, f"{ns}/{i}") for ns, i, lo, hi in BOXES])
+    assert not world.segments_blocked(pts[:-1], pts[1:]).any()
+    assert np.isclose(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum(), answer["length"], rtol=1e-9)
+
+    req = GetPlan.Request()
+    req.start = conv.point_to_pose_stamped(GOALS[0], FRAME)
+    req.goal = conv.point_to_pose_stamped(GOALS[1], FRAME)
+    plan = conv.path_to_points(client.call(path_cli, req, "plan_path").plan)
+    assert len(plan) >= 3 and np.allclose(plan[[0, -1]], GOALS[:2])
+    assert not world.segments_blocked(plan[:-1], plan[1:]).any()
+
+
+def test_demo_client_process(node_process, tmp_path):
+    png = tmp_path / "tour.png"
+    res = subprocess.run([str(DEMO_EXE), "--png", str(png), "--timeout", "30"], cwd=ROOT, env=child_env(),
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, (f"pathcoord_demo failed:\n{res.stdout}\n{res.stderr}\n"
+                                 f"node:\n{node_process.output()}")
+    assert "tour length" in res.stdout and "order" in res.stdout
+    assert png.exists() and png.stat().st_size > 10_000
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_sigint_stops_the_node_cleanly():
+    p = NodeProcess()
+    try:
+        p.wait_line("ready:")
+    finally:
+        rc = p.stop(signal.SIGINT)
+    assert rc == 0, p.output()
+    assert "Traceback" not in p.output(), p.output()
+
+
+def test_sigint_during_a_long_plan_exits_promptly(client):
+    # A deliberately slow plan (100000 MGA generations per blocked goal pair, bounded only
+    # by the 30 s budget); Ctrl-C must not wait for it.
+    # In its own namespace, apart from the module's node (all the node's names are relative).
+    p = NodeProcess("mga.generations:=100000", "mga.population:=100", namespace="/slow")
+    try:
+        p.wait_line("ready:")
+        assert "/slow/plan_tour" in p.output()
+        n = client.node
+        tour_cli = n.create_client(Trigger, "/slow/plan_tour")
+        obstacles_pub = n.create_publisher(MarkerArray, "/slow/obstacles", LATCHED_QOS)
+        goals_pub = n.create_publisher(PoseArray, "/slow/goals", INPUT_QOS)
+        client.spin_until(lambda: tour_cli.service_is_ready() and goals_pub.get_subscription_count()
+                          and obstacles_pub.get_subscription_count(), "the node's service and subscriptions")
+        obstacles_pub.publish(box_markers())
+        goals_pub.publish(conv.goals_to_pose_array(GOALS, FRAME))
+        p.wait_line("goals: 5 of 5")
+        p.wait_line("2 obstacles now")
+        fut = tour_cli.call_async(Trigger.Request())
+        client.spin_until(lambda: any("plan_tour: planning" in ln for ln in p.lines), "the plan to start")
+        client.executor.spin_once(timeout_sec=0.5)
+        assert not fut.done(), "the plan was not slow enough for this test"
+        t0 = time.monotonic()
+        rc = p.stop(signal.SIGINT, timeout=10.0)
+        assert rc == 0, p.output()
+        assert time.monotonic() - t0 < 10.0
+        assert "Traceback" not in p.output(), p.output()
+    finally:
+        p.stop(signal.SIGKILL)

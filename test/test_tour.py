@@ -1,0 +1,208 @@
+"""The tour: order per INTERFACE.md, the expanded closed path, start handling, unreachable pairs."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from pathcoord_ros.core.errors import InputError, PlanningError
+from pathcoord_ros.core.params import Params
+from pathcoord_ros.core.tour import build_tour
+from pathcoord_ros.core.tsp import held_karp
+
+SCENES = Path("/work/shared/scenes")
+
+
+def _straight(points: np.ndarray, detour: float = 0.0, seed: int = 0):
+    """Pair paths through one intermediate point (lifted by ``detour`` in z) and their lengths."""
+    m = len(points)
+    rng = np.random.default_rng(seed)
+    L = np.zeros((m, m))
+    paths = {}
+    for i in range(m):
+        for j in range(i + 1, m):
+            mid = 0.5 * (points[i] + points[j]) + np.array([0, 0, detour * rng.random()])
+            P = np.array([points[i], mid, points[j]])
+            paths[(i, j)] = P
+            L[i, j] = L[j, i] = np.linalg.norm(np.diff(P, axis=0), axis=1).sum()
+    return L, paths
+
+
+def _check_path(tour, points, L, paths):
+    P = tour.path
+    assert P.ndim == 2 and P.shape[1] == 3
+    np.testing.assert_array_equal(P[0], P[-1])  # closed
+    np.testing.assert_array_equal(P[0], points[tour.node_cycle[0]])
+    # the path is exactly the concatenation of the pair paths, in visiting order
+    cyc = tour.node_cycle + tour.node_cycle[:1]
+    expect = [points[cyc[0]]]
+    for a, b in zip(cyc, cyc[1:]):
+        seg = paths[(a, b)] if a < b else paths[(b, a)][::-1]
+        expect.extend(seg[1:])
+    np.testing.assert_allclose(P, np.array(expect), atol=1e-12)
+    poly = np.linalg.norm(np.diff(P, axis=0), axis=1).sum()
+    assert tour.length == pytest.approx(poly)
+    assert tour.length == pytest.approx(sum(L[a, b] for a, b in zip(cyc, cyc[1:])))
+
+
+def test_order_begins_with_goal_0_and_path_is_closed():
+    pts = np.random.default_rng(1).random((9, 3)) * 10
+    L, paths = _straight(pts, detour=2.0)
+    tour = build_tour(pts, L, paths, Params())
+    assert sorted(tour.order) == list(range(9)) and tour.order[0] == 0
+    assert tour.node_cycle == tour.order
+    _check_path(tour, pts, L, paths)
+    assert tour.length == pytest.approx(held_karp(L)[1], rel=5e-3)
+    assert tour.unreachable == []
+    assert "polished_length" in tour.stages and "pair_length_sum" in tour.stages
+
+
+def test_backward_edges_walk_the_pair_path_reversed():
+    """A square whose optimal tour must walk at least one stored path from j to i."""
+    pts = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], float)
+    L, paths = _straight(pts, detour=0.0)
+    L[0, 2] = L[2, 0] = L[1, 3] = L[3, 1] = 100.0  # diagonals long: tour is the square
+    paths[(0, 2)] = np.array([pts[0], [0.5, 0.5, 50], pts[2]])
+    paths[(1, 3)] = np.array([pts[1], [0.5, 0.5, 50], pts[3]])
+    tour = build_tour(pts, L, paths, Params())
+    assert tour.length == pytest.approx(4.0)
+    _check_path(tour, pts, L, paths)
+    cyc = tour.node_cycle + tour.node_cycle[:1]
+    assert any(a > b for a, b in zip(cyc, cyc[1:]))
+
+
+def test_with_a_start_the_tour_begins_and_ends_there():
+    rng = np.random.default_rng(2)
+    goals = rng.random((7, 3)) * 10
+    start = np.array([[-3.0, -3.0, 0.0]])
+    pts = np.vstack([goals, start])
+    L, paths = _straight(pts, detour=1.0)
+    tour = build_tour(pts, L, paths, Params(), start_index=7)
+    assert sorted(tour.order) == list(range(7))
+    assert tour.node_cycle[0] == 7 and tour.node_cycle[1:] == tour.order
+    np.testing.assert_array_equal(tour.path[0], start[0])
+    np.testing.assert_array_equal(tour.path[-1], start[0])
+    _check_path(tour, pts, L, paths)
+    assert tour.length == pytest.approx(held_karp(L)[1], rel=5e-3)
+    with pytest.raises(InputError):
+        build_tour(pts, L, paths, Params(), start_index=3)
+
+
+def test_single_goal_and_two_goals():
+    p = np.array([[1.0, 2.0, 3.0]])
+    t1 = build_tour(p, np.zeros((1, 1)), {}, Params())
+    assert t1.order == [0] and t1.length == 0.0
+    np.testing.assert_array_equal(t1.path, [p[0], p[0]])
+    pts = np.array([[0, 0, 0], [3, 4, 0]], float)
+    L, paths = _straight(pts, detour=0.0)
+    t2 = build_tour(pts, L, paths, Params())
+    assert t2.order == [0, 1] and t2.length == pytest.approx(10.0)
+    _check_path(t2, pts, L, paths)
+    # one goal and a start
+    t3 = build_tour(pts, L, paths, Params(), start_index=1)
+    assert t3.order == [0] and t3.node_cycle == [1, 0]
+    np.testing.assert_array_equal(t3.path[0], pts[1])
+
+
+def test_two_groups_name_the_cut_off_goals():
+    pts = np.random.default_rng(3).random((6, 3))
+    L, paths = _straight(pts)
+    for i in (2, 5):
+        for j in range(6):
+            if j not in (2, 5):
+                L[i, j] = L[j, i] = np.inf
+                paths.pop((min(i, j), max(i, j)))
+    with pytest.raises(PlanningError, match=r"goals 2, 5 cannot be reached from goals 0, 1, 3, 4"):
+        build_tour(pts, L, paths, Params())
+
+
+def test_cut_off_start_is_named():
+    pts = np.random.default_rng(4).random((4, 3))
+    L, paths = _straight(pts)
+    L[3, :3] = L[:3, 3] = np.inf
+    with pytest.raises(PlanningError, match="the start"):
+        build_tour(pts, L, paths, Params(), start_index=3)
+
+
+def test_tour_that_must_use_an_unreachable_pair_is_refused_with_names():
+    """Goal 3 reaches only goal 0: any tour needs a second edge at 3, which has no path."""
+    pts = np.random.default_rng(5).random((6, 3))
+    L, paths = _straight(pts)
+    for j in (1, 2, 4, 5):
+        L[3, j] = L[j, 3] = np.inf
+    with pytest.raises(PlanningError, match=r"goal 3 cannot reach goals 1, 2, 4, 5"):
+        build_tour(pts, L, paths, Params())
+
+
+def test_unreachable_pairs_are_reported_and_avoided():
+    pts = np.random.default_rng(6).random((8, 3)) * 5
+    L, paths = _straight(pts)
+    L[0, 4] = L[4, 0] = L[2, 6] = L[6, 2] = np.inf
+    del paths[(0, 4)], paths[(2, 6)]
+    tour = build_tour(pts, L, paths, Params())
+    assert tour.unreachable == [(0, 4), (2, 6)]
+    assert np.isfinite(tour.length)
+    _check_path(tour, pts, L, paths)
+
+
+def test_missing_path_for_a_finite_pair_is_an_error_unless_straight():
+    pts = np.random.default_rng(7).random((5, 3))
+    L, paths = _straight(pts, detour=0.0)  # straight: mid point on the segment
+    for k in list(paths):
+        paths[k] = paths[k][[0, 2]]
+    del paths[(0, 1)]
+    tour = build_tour(pts, L, paths, Params())  # straight pairs may be left out
+    assert np.isfinite(tour.length)
+    L2 = L + 1.0  # nothing is straight now
+    np.fill_diagonal(L2, 0)
+    with pytest.raises(PlanningError, match="no path stored"):
+        build_tour(pts, L2, {}, Params())
+
+
+def test_path_that_does_not_join_its_goals_is_an_error():
+    pts = np.random.default_rng(8).random((4, 3))
+    L, paths = _straight(pts)
+    for k in paths:
+        paths[k] = paths[k] + 1.0
+    with pytest.raises(PlanningError, match="does not run"):
+        build_tour(pts, L, paths, Params())
+
+
+def _scene(name: str):
+    ref = json.loads((SCENES / f"{name}.ref.json").read_text())
+    goals = np.array(yaml.safe_load((SCENES / ref["scene"]).read_text())["goals"], dtype=float)
+    L = np.array(ref["pair_lengths"], dtype=float)
+    paths = {tuple(int(v) for v in k.split("-")): np.array(p, dtype=float)
+             for k, p in ref["paths"].items()}
+    return goals, L, paths, ref
+
+
+@pytest.mark.parametrize("name", ["paper_box_tour10", "shelves", "gate", "paper_box"])
+def test_reference_scenes(name):
+    goals, L, paths, ref = _scene(name)
+    tour = build_tour(goals, L, paths, Params())
+    assert sorted(tour.order) == list(range(len(goals))) and tour.order[0] == 0
+    cyc = tour.order + tour.order[:1]
+    pair_sum = sum(L[a, b] for a, b in zip(cyc, cyc[1:]))
+    assert pair_sum <= 1.005 * ref["opt_tour_length"]
+    assert tour.stages["pair_length_sum"] == pytest.approx(pair_sum)
+    np.testing.assert_array_equal(tour.path[0], tour.path[-1])
+    # the expanded path is as long as the pair lengths say (the reference paths are exact)
+    assert tour.length == pytest.approx(pair_sum, rel=1e-6)
+    # every goal lies on the path, in visiting order
+    where = [int(np.argmin(np.linalg.norm(tour.path[:-1] - goals[g], axis=1))) for g in tour.order]
+    assert where == sorted(where)
+    assert all(np.linalg.norm(tour.path[w] - goals[g]) < 1e-9 for w, g in zip(where, tour.order))
+
+
+def test_bad_inputs():
+    with pytest.raises(InputError):
+        build_tour(np.zeros((3, 2)), np.zeros((3, 3)), {}, Params())
+    with pytest.raises(InputError):
+        build_tour(np.zeros((3, 3)), np.zeros((2, 2)), {}, Params())
+    with pytest.raises(InputError):
+        build_tour(np.array([[0, 0, np.nan]]), np.zeros((1, 1)), {}, Params())

@@ -1,0 +1,330 @@
+"""The TSP stage: exact solver, repair, local searches, the default pipeline on the scenes."""
+
+from __future__ import annotations
+
+import itertools
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pathcoord_ros.core.errors import InputError
+from pathcoord_ros.core.params import Params
+from pathcoord_ros.core.tsp import (
+    held_karp,
+    nearest_neighbour,
+    or_opt,
+    polish,
+    repair_assignment,
+    solve_tsp,
+    tour_length,
+    two_opt,
+)
+
+SCENES = Path("/work/shared/scenes")
+REFS = sorted(SCENES.glob("*.ref.json"))
+
+
+def _euclid(m: int, seed: int, dim: int = 2) -> np.ndarray:
+    X = np.random.default_rng(seed).random((m, dim)) * 10
+    return np.linalg.norm(X[:, None] - X[None], axis=2)
+
+
+def _brute(D: np.ndarray) -> float:
+    m = len(D)
+    return min(tour_length(D, (0,) + p) for p in itertools.permutations(range(1, m)))
+
+
+def _is_perm(order, m):
+    return sorted(order) == list(range(m))
+
+
+def test_tour_length_closes_the_cycle():
+    D = np.array([[0, 1, 5, 2], [1, 0, 3, 7], [5, 3, 0, 4], [2, 7, 4, 0]], float)
+    assert tour_length(D, [0, 1, 2, 3]) == 1 + 3 + 4 + 2
+    assert tour_length(D, [0, 2, 1, 3]) == 5 + 3 + 7 + 2
+    assert tour_length(D, [3]) == 0.0
+
+
+@pytest.mark.parametrize("m", [2, 3, 4, 5, 6, 7, 8])
+def test_held_karp_equals_brute_force(m):
+    for seed in range(3):
+        D = _euclid(m, seed)
+        order, length = held_karp(D)
+        assert _is_perm(order, m) and order[0] == 0
+        assert length == pytest.approx(tour_length(D, order))
+        assert length == pytest.approx(_brute(D))
+
+
+def test_held_karp_on_an_asymmetric_matrix():
+    D = np.random.default_rng(5).random((7, 7)) * 10
+    np.fill_diagonal(D, 0)
+    order, length = held_karp(D)
+    assert length == pytest.approx(_brute(D))
+    assert length == pytest.approx(tour_length(D, order))
+
+
+def test_held_karp_limit():
+    held_karp(_euclid(13, 0))
+    with pytest.raises(InputError):
+        held_karp(_euclid(14, 0))
+
+
+def test_repair_assignment():
+    perm = [3, 0, 4, 1, 2]  # goal at each position
+    V = np.zeros((5, 5))
+    V[perm, range(5)] = 1.0
+    assert repair_assignment(V) == perm
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        W = rng.random((7, 7))
+        order = repair_assignment(W)
+        assert _is_perm(order, 7)
+        # it maximises sum V[goal, position] over all permutations
+        best = max(sum(W[p[i], i] for i in range(7)) for p in itertools.permutations(range(7)))
+        assert sum(W[order[i], i] for i in range(7)) == pytest.approx(best)
+
+
+def test_nearest_neighbour():
+    D = _euclid(30, 1)
+    o = nearest_neighbour(D, first=4)
+    assert _is_perm(o, 30) and o[0] == 4
+    for k in range(1, 29):  # each step goes to the nearest unvisited node
+        left = [x for x in range(30) if x not in o[:k]]
+        assert D[o[k - 1], o[k]] == pytest.approx(min(D[o[k - 1], x] for x in left))
+
+
+def _no_improving_2opt(D, order):
+    m = len(order)
+    for i in range(m - 1):
+        for j in range(i + 2, m if i > 0 else m - 1):
+            a, b, c, d = order[i], order[i + 1], order[j], order[(j + 1) % m]
+            if D[a, c] + D[b, d] < D[a, b] + D[c, d] - 1e-9:
+                return False
+    return True
+
+
+def _no_improving_oropt(D, order, max_seg=3):
+    """No segment of 1..max_seg nodes can be moved elsewhere (either way round) to gain."""
+    m = len(order)
+    base = tour_length(D, order)
+    for L in range(1, max_seg + 1):
+        for i in range(m):
+            seg = [order[(i + k) % m] for k in range(L)]
+            rest = [x for x in order if x not in seg]
+            for j in range(len(rest)):
+                if rest[j] == order[(i - 1) % m]:
+                    continue  # back into its own place (reversed: a 2-opt move, not Or-opt)
+                for s in (seg, seg[::-1]):
+                    new = rest[: j + 1] + s + rest[j + 1:]
+                    if tour_length(D, new) < base - 1e-9:
+                        return False
+    return True
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_two_opt_reaches_a_2opt_local_optimum(seed):
+    D = _euclid(25, seed)
+    start = list(np.random.default_rng(seed).permutation(25))
+    out = two_opt(D, start)
+    assert _is_perm(out, 25)
+    assert tour_length(D, out) < tour_length(D, start)
+    assert _no_improving_2opt(D, out)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_or_opt_exact_reaches_an_oropt_local_optimum(seed):
+    D = _euclid(16, seed)
+    start = list(np.random.default_rng(seed).permutation(16))
+    out = or_opt(D, start, exact=True)
+    assert _is_perm(out, 16)
+    assert tour_length(D, out) < tour_length(D, start)
+    assert _no_improving_oropt(D, out)
+
+
+@pytest.mark.parametrize("method", ["none", "2opt", "oropt", "or3"])
+def test_polish_methods_return_valid_tours_never_longer(method):
+    for seed in range(3):
+        D = _euclid(40, seed)
+        start = list(np.random.default_rng(seed).permutation(40))
+        out = polish(D, start, method, seed=seed)
+        assert _is_perm(out, 40)
+        assert tour_length(D, out) <= tour_length(D, start) + 1e-9
+        if method == "none":
+            assert out == start
+
+
+def test_polish_stronger_methods_do_better_on_average():
+    totals = {k: 0.0 for k in ("none", "2opt", "oropt", "or3")}
+    for seed in range(5):
+        D = _euclid(60, seed)
+        start = list(np.random.default_rng(seed).permutation(60))
+        for k in totals:
+            totals[k] += tour_length(D, polish(D, start, k, seed=0))
+    assert totals["none"] > totals["2opt"] > totals["oropt"] > totals["or3"]
+
+
+@pytest.mark.parametrize("m", [5, 6, 7, 9, 12])
+def test_or3_finds_the_optimum_of_small_instances(m):
+    for seed in range(6):
+        D = _euclid(m, 100 + seed, dim=3)
+        start = list(np.random.default_rng(seed).permutation(m))
+        out = polish(D, start, "or3", seed=seed)
+        assert tour_length(D, out) == pytest.approx(held_karp(D)[1], rel=1e-9)
+
+
+def test_bad_order_is_rejected():
+    D = _euclid(6, 0)
+    with pytest.raises(InputError):
+        polish(D, [0, 1, 2, 3, 4, 4])
+    with pytest.raises(InputError):
+        polish(D, [0, 1, 2, 3, 4], "or3")
+    with pytest.raises(InputError):
+        polish(D, list(range(6)), "bogus")
+
+
+# ------------------------------------------------------------------ the pipeline
+
+
+@pytest.mark.parametrize("ref", [p for p in REFS if len(json.loads(p.read_text())["pair_lengths"]) <= 12],
+                         ids=lambda p: p.name.split(".")[0])
+def test_default_pipeline_within_half_a_percent_on_every_scene(ref):
+    data = json.loads(ref.read_text())
+    D = np.array(data["pair_lengths"], dtype=float)
+    m = len(D)
+    opt_order, opt = held_karp(D)
+    assert opt == pytest.approx(data["opt_tour_length"], rel=1e-9)
+    res = solve_tsp(D, Params())
+    assert _is_perm(res.order, m) and res.order[0] == 0
+    assert res.length == pytest.approx(tour_length(D, res.order))
+    assert res.length <= 1.005 * opt
+    st = res.stages
+    if m > 3:
+        assert st["solver"] == "hopfield"
+        assert st["repaired_length"] >= st["polished_length"] - 1e-9
+        assert st["polished_length"] == pytest.approx(res.length)
+        assert 0.0 <= st["raw_valid_fraction"] <= 1.0
+        assert (st["raw_length"] is None) == (not st["raw_valid"])
+
+
+@pytest.mark.parametrize("ref", REFS[:3], ids=lambda p: p.name.split(".")[0])
+def test_textbook_network_without_polish_still_gives_a_valid_tour(ref):
+    D = np.array(json.loads(ref.read_text())["pair_lengths"], dtype=float)
+    res = solve_tsp(D, Params({"tsp.polish": "none"}))
+    assert _is_perm(res.order, len(D))
+    assert res.length == pytest.approx(res.stages["repaired_length"])
+
+
+def test_stages_report_the_contributions():
+    D = _euclid(10, 3)
+    res = solve_tsp(D, Params())
+    st = res.stages
+    for key in ("solver", "raw_length", "raw_valid", "raw_valid_fraction", "repaired_length",
+                "polished_length", "time_s"):
+        assert key in st
+    assert {"hopfield", "repair", "polish"} <= set(st["time_s"])
+    assert st["hopfield_restarts"] == 8 and st["hopfield_steps"] <= 1000
+    if st["raw_valid"]:
+        assert st["raw_length"] == pytest.approx(st["repaired_length"])
+
+
+def test_same_seed_same_tour():
+    D = _euclid(40, 7)
+    a = solve_tsp(D, Params({"hopfield.seed": 5}))
+    b = solve_tsp(D, Params({"hopfield.seed": 5}))
+    assert a.order == b.order and a.length == b.length
+    assert a.stages["repaired_length"] == b.stages["repaired_length"]
+
+
+@pytest.mark.parametrize("m", [1, 2, 3, 4])
+def test_tiny_instances(m):
+    D = _euclid(m, 0)
+    for first in range(m):
+        res = solve_tsp(D, Params(), first=first)
+        assert _is_perm(res.order, m) and res.order[0] == first
+        assert res.length == pytest.approx(held_karp(D)[1])
+
+
+def test_first_and_canonical_direction():
+    D = _euclid(15, 2)
+    a = solve_tsp(D, Params(), first=0)
+    b = solve_tsp(D, Params(), first=6)
+    assert b.order[0] == 6
+    assert b.order[1] < b.order[-1] and a.order[1] < a.order[-1]
+    assert a.length == pytest.approx(b.length)
+
+
+@pytest.mark.parametrize("solver", ["held_karp", "nearest", "hopfield"])
+def test_solver_choices(solver):
+    D = _euclid(11, 4, dim=3)
+    res = solve_tsp(D, Params({"tsp.solver": solver}))
+    assert _is_perm(res.order, 11)
+    assert res.stages["solver"] == solver
+    assert res.length <= 1.005 * held_karp(D)[1]
+
+
+def test_exact_below_switches_to_held_karp():
+    D = _euclid(9, 5)
+    res = solve_tsp(D, Params({"tsp.exact_below": 9}))
+    assert res.stages["solver"] == "held_karp"
+    assert res.length == pytest.approx(held_karp(D)[1])
+    assert solve_tsp(D, Params({"tsp.exact_below": 8})).stages["solver"] == "hopfield"
+
+
+def test_never_chooses_an_unreachable_pair_when_a_finite_tour_exists():
+    """Points on a circle; only pairs up to 2 steps apart are reachable. The circle itself is
+    the only kind of finite tour, and every inf pair is far shorter than its detour."""
+    for m in (10, 30, 60):
+        ang = np.linspace(0, 2 * np.pi, m, endpoint=False)
+        perm = np.random.default_rng(m).permutation(m)  # hide the structure from the indices
+        X = np.c_[np.cos(ang), np.sin(ang)][perm]
+        D = np.linalg.norm(X[:, None] - X[None], axis=2)
+        ring = np.empty(m, int)
+        ring[perm] = np.arange(m)
+        gap = np.abs(ring[:, None] - ring[None, :])
+        gap = np.minimum(gap, m - gap)
+        D[gap > 2] = np.inf
+        res = solve_tsp(D, Params())
+        assert np.isfinite(res.length), m
+        assert _is_perm(res.order, m)
+
+
+def test_no_finite_tour_gives_an_infinite_length_not_an_error():
+    D = _euclid(8, 1)
+    D[:4, 4:] = D[4:, :4] = np.inf  # two groups
+    res = solve_tsp(D, Params())
+    assert _is_perm(res.order, 8)
+    assert res.length == np.inf
+
+
+def test_deadline_passed_still_returns_a_valid_tour():
+    D = _euclid(120, 3)
+    t0 = time.perf_counter()
+    res = solve_tsp(D, Params(), deadline=time.monotonic() - 1.0)
+    assert time.perf_counter() - t0 < 30  # bounded, not a timing assertion on the method
+    assert _is_perm(res.order, 120)
+    assert res.stages["deadline_hit"]
+    assert res.length == pytest.approx(tour_length(D, res.order))
+
+
+def test_large_instance_is_bounded_and_good():
+    D = _euclid(200, 11)
+    res = solve_tsp(D, Params())
+    assert _is_perm(res.order, 200)
+    assert res.stages["hopfield_restarts"] == 1 and res.stages["hopfield_steps"] < 1000
+    # far better than the repaired network alone, and no 2-opt move left
+    assert res.length < 0.5 * res.stages["repaired_length"]
+    assert _no_improving_2opt(D, res.order)
+
+
+def test_bad_matrices_are_rejected():
+    with pytest.raises(InputError):
+        solve_tsp(np.ones((3, 4)), Params())
+    D = _euclid(5, 0)
+    D[1, 2] = np.nan
+    with pytest.raises(InputError):
+        solve_tsp(D, Params())
+    with pytest.raises(InputError):
+        solve_tsp(_euclid(5, 0), Params(), first=5)
