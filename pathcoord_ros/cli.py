@@ -249,12 +249,14 @@ def _fmt_fitness(f: Any) -> str:
     return f"{x:.0f}%"
 
 
-def format_mga_generation(pair: tuple[int, int], record: Any, position: int = 0) -> str:
+def format_mga_generation(pair: tuple[int, int], record: Any, position: int = 0,
+                          show_edges: bool = True) -> str:
     """One MGA generation as a table in the layout of the paper's Tables 1-2.
 
     ``record`` is ``{"generation": g, "rows": [...], "candidate_edges": [...]}`` (a bare
     list of rows is accepted too); each row has ``index``, ``parents``, ``locus``,
     ``bits``, ``distance`` (inf when the chromosome's path collides) and ``fitness`` [%].
+    ``show_edges`` adds the legend of the candidate edges (bit k = edge e<k>).
     """
     if isinstance(record, Mapping):
         g = record.get("generation", position)
@@ -265,7 +267,7 @@ def format_mga_generation(pair: tuple[int, int], record: Any, position: int = 0)
     i, j = pair
     lines = [f"pair {i}-{j}: generation {g}"
              + (f" ({len(edges)} candidate edges)" if edges else "")]
-    if edges:
+    if edges and show_edges:
         lines.append("  edges (bit order): " + ", ".join(
             f"e{k + 1}={lab}" for k, lab in enumerate(str(e) for e in edges)))
     table: list[tuple[str, ...]] = [("#", "parents", "loc.", "edges", "distance", "fitness")]
@@ -295,7 +297,13 @@ def format_mga_trace(pair: tuple[int, int], records: Sequence[Any]) -> str:
     if not records:
         return (f"pair {i}-{j}: no MGA generations recorded (the goals see each other, "
                 f"or the pair was solved without the MGA)")
-    return "\n\n".join(format_mga_generation(pair, rec, k) for k, rec in enumerate(records))
+    # the candidate-edge legend once, and again only if a generation's edges differ
+    blocks, last_edges = [], None
+    for k, rec in enumerate(records):
+        edges = rec.get("candidate_edges") if isinstance(rec, Mapping) else None
+        blocks.append(format_mga_generation(pair, rec, k, show_edges=edges != last_edges))
+        last_edges = edges
+    return "\n\n".join(blocks)
 
 
 # ----------------------------------------------------------------------------- commands

@@ -104,6 +104,7 @@ def plot_plan(result: Mapping[str, Any], scene: Any, out_png: str, title: str | 
     from matplotlib.figure import Figure
     from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
+    from matplotlib.ticker import MaxNLocator
     from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection
 
     goals = _as_points(result.get("goals"))
@@ -139,6 +140,7 @@ def plot_plan(result: Mapping[str, Any], scene: Any, out_png: str, title: str | 
     centre = (lo + hi) / 2.0
 
     fig = Figure(figsize=(15.5, 7.2), dpi=110, layout="constrained")
+    fig.get_layout_engine().set(wspace=0.08)  # room between the 3D z label and the top view
     FigureCanvasAgg(fig)
     gs = fig.add_gridspec(1, 2, width_ratios=(1.15, 1.0))
     ax3 = fig.add_subplot(gs[0, 0], projection="3d")
@@ -159,8 +161,9 @@ def plot_plan(result: Mapping[str, Any], scene: Any, out_png: str, title: str | 
                 ax2.add_collection(PolyCollection([hull], facecolors=colour, edgecolors=colour,
                                                   alpha=0.22, linewidths=1.2, zorder=1))
                 c2 = hull.mean(axis=0)
-                ax2.text(c2[0], c2[1], name, ha="center", va="center", fontsize=7.5, color=colour,
-                         alpha=0.95, zorder=2, fontstyle="italic")
+                if len(meshes) <= 30:
+                    ax2.text(c2[0], c2[1], name, ha="center", va="center", fontsize=7.5, color=colour,
+                             alpha=0.95, zorder=2, fontstyle="italic")
     if meshes:
         legend.append(Patch(facecolor=_OBSTACLE_COLOURS[0], alpha=0.3,
                             label=f"obstacles ({len(meshes)})"))
@@ -225,11 +228,15 @@ def plot_plan(result: Mapping[str, Any], scene: Any, out_png: str, title: str | 
     ax3.set_xlim(centre[0] - half[0], centre[0] + half[0])
     ax3.set_ylim(centre[1] - half[1], centre[1] + half[1])
     ax3.set_zlim(centre[2] - half[2], centre[2] + half[2])
-    ax3.set_box_aspect(tuple(float(h) for h in half), zoom=0.95)
+    flat = float(half[2] / max(half[0], half[1]))
+    ax3.set_box_aspect(tuple(float(h) for h in half))
+    for axis in (ax3.xaxis, ax3.yaxis):
+        axis.set_major_locator(MaxNLocator(nbins=6))
+    ax3.zaxis.set_major_locator(MaxNLocator(nbins=5 if flat > 0.5 else 3))
     ax3.view_init(elev=24, azim=-58)
     ax3.set_xlabel("x [m]")
     ax3.set_ylabel("y [m]")
-    ax3.set_zlabel("z [m]")
+    ax3.set_zlabel("z [m]", labelpad=2)
     ax3.set_title("3D view", fontsize=11)
     for axis in (ax3.xaxis, ax3.yaxis, ax3.zaxis):
         axis.pane.set_alpha(0.04)

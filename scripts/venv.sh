@@ -15,3 +15,7 @@ if [ ! -f "$stamp" ] || [ "$root/$req" -nt "$stamp" ] || [ "$root/requirements.t
   "$root/.venv/bin/python" -m pip install -q --no-deps --no-build-isolation -e "$root"
   touch "$stamp"
 fi
+# The editable install must see the package from anywhere (not only from the repo root).
+if ! (cd / && "$root/.venv/bin/python" -c "import pathcoord_ros.core.planner" >/dev/null 2>&1); then
+  "$root/.venv/bin/python" -m pip install -q --no-deps --no-build-isolation -e "$root"
+fi

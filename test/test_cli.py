@@ -232,13 +232,17 @@ def test_trace_mga_paper_parameters(capsys, paper_box):
     # the paper's run: population 20, 10 generations, p_c 0.7, p_m 0.02, all 12 box edges
     rc, out, err = run(capsys, "plan", paper_box, "--trace-mga", "0-1", "--set",
                        "mga.population=20", "mga.generations=10", "mga.crossover_probability=0.7",
-                       "mga.mutation_probability=0.02", "mga.prune_ellipsoid=false")
+                       "mga.mutation_probability=0.02", "mga.prune_ellipsoid=false",
+                       "mga.d_fitness=5.519")
     assert rc == 0, err
     gens = parse_trace(out)
     check_trace_table(gens, 20)
     # the best of the last generation is the paper's optimum (Table 2: 5.519E+00, 100 %)
     last = [row for row in gens[10] if row[4] != "collides"]
-    assert min(float(row[4]) for row in last) == pytest.approx(5.519, abs=5e-4)
+    best = min(last, key=lambda row: float(row[4]))
+    assert float(best[4]) == pytest.approx(5.519, abs=5e-4)
+    assert best[5] == 100  # D_fitness = 5.519 (the paper's): fitness = 5.519 / 5.5195 = 100 %
+    assert len(best[3]) == 12  # one bit per edge of the box, as in the paper
     assert "tour length" in out  # the summary follows the tables
 
 
@@ -397,3 +401,16 @@ def test_params_yaml_is_a_node_params_file_of_the_defaults(capsys):
         assert values[spec.name] == spec.default, spec.name
         assert type(values[spec.name]) is spec.type, spec.name  # ROS types: 0.0 stays a double
     assert dict(Params(values)) == dict(Params())
+
+
+def test_set_robot_radius_overrides_the_scene(capsys, paper_box):
+    """--set robot_radius grows the box: a longer path, and goals are re-validated."""
+    rc, out, err = run(capsys, "plan", paper_box, "--set", "robot_radius=0.1", "--json", "-")
+    assert rc == 0, err
+    obj = strict_json(out)
+    assert obj["params"]["robot_radius"] == 0.1
+    assert obj["pair_lengths"][0][1] > PAPER_LENGTH + 0.05
+    # goal 0 (3, 0.5, 0.5) is 0.5 from the box: a radius of 0.6 swallows it
+    rc, out, err = run(capsys, "plan", paper_box, "--set", "robot_radius=0.6")
+    assert rc == 2
+    assert_one_line_error(err, "goal 0", "box")

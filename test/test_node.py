@@ -219,9 +219,14 @@ def test_plan_path(ros):
     req = GetPlan.Request()
     req.start = conv.point_to_pose_stamped([0.0, 0.0, 0.0], FRAME)
     req.goal = conv.point_to_pose_stamped([4.0, 0.0, 0.0], "")  # empty frame: the node's
+    req.goal.pose.orientation.z, req.goal.pose.orientation.w = 2.0, 0.0  # 180 deg yaw, not normalised
     plan = ros.call(ros.path_cli, req, "plan_path").plan
     pts = conv.path_to_points(plan)
     assert plan.header.frame_id == FRAME and len(pts) >= 3
+    o = plan.poses[-1].pose.orientation
+    assert np.allclose([o.x, o.y, o.z, o.w], [0, 0, 1, 0])  # the goal's orientation, normalised
+    R = conv.quaternion_to_matrix(plan.poses[0].pose.orientation)
+    assert np.allclose(R[:, 0], (pts[1] - pts[0]) / np.linalg.norm(pts[1] - pts[0]))
     assert np.allclose(pts[0], [0, 0, 0]) and np.allclose(pts[-1], [4, 0, 0])
     assert not scene_world().segments_blocked(pts[:-1], pts[1:]).any()
     # Around the 2 x 2 x 2 box from 2 m before it to 1 m after: sqrt(2^2+1^2) + sqrt(1^2+1^2) + 1.

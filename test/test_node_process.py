@@ -255,3 +255,29 @@ def test_sigint_during_a_long_plan_exits_promptly(client):
         assert "Traceback" not in p.output(), p.output()
     finally:
         p.stop(signal.SIGKILL)
+
+
+def test_demo_fallback_plot(tmp_path):
+    # The demo's own minimal plot (used when pathcoord_ros.plot is missing or fails).
+    from pathcoord_ros.core.scene import load_scene
+    from pathcoord_ros.ros.demo_client import _fallback_plot, default_scene_path
+
+    scene = load_scene(default_scene_path())
+    n = len(scene.goals)
+    order = list(range(n))
+    path = np.vstack([scene.start, scene.goals, scene.start])
+    out = tmp_path / "fallback.png"
+    _fallback_plot({"goals": scene.goals.tolist(), "order": order, "tour_path": path.tolist(),
+                    "tour_length": 1.0, "start": scene.start.tolist()}, scene, str(out))
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and out.stat().st_size > 10_000
+
+
+@pytest.mark.parametrize("param, words", [("mga.population:=1", "mga.population"),
+                                          ("hopfield.A:=50", "double"),
+                                          ("tsp.solver:=annealing", "tsp.solver")])
+def test_bad_start_up_parameter_exits_2_with_the_reason(param, words):
+    res = subprocess.run([str(NODE_EXE), "--ros-args", "-p", param], cwd=ROOT, env=child_env(),
+                         capture_output=True, text=True, timeout=60)
+    assert res.returncode == 2, res.stdout + res.stderr
+    assert "bad parameter" in res.stderr and words in res.stderr, res.stderr
+    assert "Traceback" not in res.stderr, res.stderr

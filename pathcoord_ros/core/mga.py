@@ -87,7 +87,7 @@ def guide_keys(guide: np.ndarray, edge_a: np.ndarray, edge_b: np.ndarray) -> np.
 
 @dataclass
 class Evaluation:
-    """The MGA's view of a batch of chromosomes."""
+    """The MGA's view of a batch of chromosomes of one pair."""
 
     length: np.ndarray       # (P,) RCA path length (inf for a chromosome with too many edges)
     collisions: np.ndarray   # (P,) number of path segments entering an obstacle
@@ -104,16 +104,11 @@ class _Cached:
     order: np.ndarray
 
 
-class PathEvaluator:
-    """Decodes chromosomes of one goal pair and evaluates them with batched RCA.
-
-    Results are cached per chromosome (the MGA revisits many), and the number of
-    distinct RCA evaluations is counted.
-    """
+class PairProblem:
+    """One goal pair's chromosome space: candidate edges, decoding order, result cache."""
 
     def __init__(self, world: World, p: np.ndarray, q: np.ndarray, cand_ids: np.ndarray,
-                 keys: np.ndarray, rca_tol: float, rca_max_iter: int = 2000, accelerate: bool = True,
-                 max_edges: int = 24) -> None:
+                 keys: np.ndarray) -> None:
         self.world = world
         self.p = np.asarray(p, dtype=float)
         self.q = np.asarray(q, dtype=float)
@@ -124,19 +119,18 @@ class PathEvaluator:
         # Visiting rank of each candidate under the decoding (sort by key, ties by index).
         self.rank = np.empty(len(self.cand_ids), dtype=np.int64)
         self.rank[np.lexsort((np.arange(len(self.keys)), self.keys))] = np.arange(len(self.keys))
-        self.rca_tol = rca_tol
-        self.rca_max_iter = rca_max_iter
-        self.accelerate = accelerate
-        self.max_edges = max_edges
         self.cache: dict[bytes, _Cached] = {}
         self.evaluations = 0
-        self.rca_time = 0.0
-        self.check_time = 0.0
 
     @property
     def n_candidates(self) -> int:
         """Chromosome length."""
         return len(self.cand_ids)
+
+    @staticmethod
+    def key(bits: np.ndarray) -> bytes:
+        """Cache key of a chromosome."""
+        return np.packbits(bits).tobytes() + len(bits).to_bytes(4, "little")
 
     def decode(self, bits: np.ndarray) -> np.ndarray:
         """Candidate indices of the 1-bits in visiting order."""
@@ -148,71 +142,162 @@ class PathEvaluator:
         nodes = self.a[order] + t[:, None] * (self.b[order] - self.a[order])
         return np.vstack([self.p[None], nodes, self.q[None]])
 
-    def evaluate(self, chroms: np.ndarray) -> Evaluation:
-        """Evaluate a batch of chromosomes (P, C) bool: one RCA call, one collision call."""
-        chroms = np.asarray(chroms, dtype=bool)
-        P = len(chroms)
-        todo: dict[bytes, np.ndarray] = {}
-        keys = [np.packbits(c).tobytes() + len(c).to_bytes(4, "little") for c in chroms]
-        for key, c in zip(keys, chroms):
-            if key not in self.cache and key not in todo:
-                todo[key] = c
-        if todo:
-            self._evaluate_new(todo)
-        res = [self.cache[k] for k in keys]
-        length = np.array([r.length for r in res])
-        coll = np.array([r.collisions for r in res], dtype=np.int64)
-        return Evaluation(length=length, collisions=coll, distance=length * (1.0 + coll),
-                          t=[r.t for r in res], order=[r.order for r in res])
 
-    def _evaluate_new(self, todo: dict[bytes, np.ndarray]) -> None:
-        orders = [self.decode(c) for c in todo.values()]
-        lengths, coll, ts = self.evaluate_orders(orders)
-        for r, key in enumerate(todo):
-            self.cache[key] = _Cached(float(lengths[r]), int(coll[r]), ts[r], orders[r])
+class BatchEvaluator:
+    """Evaluates chromosomes of many pairs at once: one RCA call, one collision call.
 
-    def evaluate_orders(self, orders: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
+    Batching across pairs matters: RCA's cost is dominated by per-call work, so the
+    populations of every pair of a plan are compensated together.
+    """
+
+    def __init__(self, world: World, rca_tol: float, rca_max_iter: int = 2000, accelerate: bool = True,
+                 max_edges: int = 24) -> None:
+        self.world = world
+        self.rca_tol = rca_tol
+        self.rca_max_iter = rca_max_iter
+        self.accelerate = accelerate
+        self.max_edges = max_edges
+        self.evaluations = 0
+        self.rca_time = 0.0
+        self.check_time = 0.0
+
+    def evaluate_orders(self, items: list[tuple[PairProblem, np.ndarray]]
+                        ) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
         """RCA lengths, collision counts and edge parameters of explicit visiting orders.
 
-        ``orders`` are sequences of candidate indices (not chromosomes): one batched RCA
-        call and one batched collision call for all of them.
+        ``items`` pairs a problem with a sequence of its candidate indices.
         """
-        B = len(orders)
-        L = min(max([len(o) for o in orders] + [0]), self.max_edges)
-        ea = np.zeros((B, max(L, 1), 3))
-        eb = np.zeros((B, max(L, 1), 3))
-        mask = np.zeros((B, max(L, 1)), dtype=bool)
-        too_many = np.array([len(o) > self.max_edges for o in orders], dtype=bool)
-        for r, o in enumerate(orders):
-            if too_many[r]:
+        B = len(items)
+        if B == 0:
+            return np.zeros(0), np.zeros(0, dtype=np.int64), []
+        lens_o = np.array([len(o) for _, o in items])
+        too_many = lens_o > self.max_edges
+        L = max(1, int(min(lens_o.max(), self.max_edges)))
+        ea = np.zeros((B, L, 3))
+        eb = np.zeros((B, L, 3))
+        mask = np.zeros((B, L), dtype=bool)
+        st = np.empty((B, 3))
+        gl = np.empty((B, 3))
+        # gather every row's edges with one fancy index per problem
+        by_pr: dict[int, tuple[PairProblem, list[int]]] = {}
+        for r, (pr, _) in enumerate(items):
+            by_pr.setdefault(id(pr), (pr, []))[1].append(r)
+        for pr, rows_l in by_pr.values():
+            rows = np.asarray(rows_l)
+            st[rows] = pr.p
+            gl[rows] = pr.q
+            ok = rows[~too_many[rows]]
+            if not len(ok):
                 continue
-            ea[r, :len(o)] = self.a[o]
-            eb[r, :len(o)] = self.b[o]
-            mask[r, :len(o)] = True
+            n_ok = lens_o[ok]
+            r_idx = np.repeat(ok, n_ok)
+            c_idx = np.concatenate([np.arange(k) for k in n_ok])
+            o_idx = np.concatenate([items[r][1] for r in ok]).astype(np.int64)
+            ea[r_idx, c_idx] = pr.a[o_idx]
+            eb[r_idx, c_idx] = pr.b[o_idx]
+            mask[r_idx, c_idx] = True
         t0 = time.monotonic()
-        res = rca_batch(self.p, self.q, ea, eb, mask, tol=self.rca_tol, max_iterations=self.rca_max_iter,
+        res = rca_batch(st, gl, ea, eb, mask, tol=self.rca_tol, max_iterations=self.rca_max_iter,
                         accelerate=self.accelerate)
         self.rca_time += time.monotonic() - t0
         self.evaluations += B
-        # Collision check of every segment of every path, in one batched call.
+        # every segment of every path, in one batched collision call
         t0 = time.monotonic()
-        starts, ends, owner = [], [], []
-        for r, o in enumerate(orders):
-            if too_many[r]:
-                continue
-            pts = np.vstack([self.p[None], res.nodes[r, :len(o)], self.q[None]])
-            starts.append(pts[:-1])
-            ends.append(pts[1:])
-            owner.append(np.full(len(pts) - 1, r))
-        coll = np.zeros(B, dtype=np.int64)
-        if starts:
-            blocked = self.world.segments_blocked(np.vstack(starts), np.vstack(ends))
-            coll = np.bincount(np.concatenate(owner)[blocked], minlength=B).astype(np.int64)
+        nseg = np.where(too_many, 0, lens_o + 1)
+        owner = np.repeat(np.arange(B), nseg)
+        pos = np.concatenate([np.arange(k) for k in nseg]) if B else np.zeros(0, np.int64)
+        chain = np.concatenate([st[:, None], res.nodes, gl[:, None]], axis=1)   # (B, L+2, 3)
+        # padded nodes copy the previous valid point, so the goal must be placed explicitly
+        chain[np.arange(B), np.minimum(lens_o, L) + 1] = gl
+        P0 = chain[owner, pos]
+        P1 = chain[owner, pos + 1]
+        blocked = self.world.segments_blocked(P0, P1) if len(owner) else np.zeros(0, bool)
+        coll = np.bincount(owner[blocked], minlength=B).astype(np.int64)
         self.check_time += time.monotonic() - t0
         lengths = np.where(too_many, np.inf, res.lengths)
-        coll = np.where(too_many, np.array([len(o) for o in orders]), coll)
-        ts = [np.zeros(len(o)) if too_many[r] else res.t[r, :len(o)].copy() for r, o in enumerate(orders)]
+        coll = np.where(too_many, lens_o, coll)
+        ts = [np.zeros(len(o)) if too_many[r] else res.t[r, :len(o)].copy() for r, (_, o) in enumerate(items)]
+        for pr, rows_l in by_pr.values():
+            pr.evaluations += len(rows_l)
         return lengths, coll, ts
+
+    def evaluate(self, items: list[tuple[PairProblem, np.ndarray]]) -> list[_Cached]:
+        """Evaluate (problem, chromosome) items; uncached ones in one batch."""
+        keys = [pr.key(bits) for pr, bits in items]
+        todo: dict[tuple[int, bytes], tuple[PairProblem, np.ndarray]] = {}
+        for (pr, bits), k in zip(items, keys):
+            if k not in pr.cache and (id(pr), k) not in todo:
+                todo[(id(pr), k)] = (pr, pr.decode(bits))
+        if todo:
+            lens, coll, ts = self.evaluate_orders(list(todo.values()))
+            for r, ((_, k), (pr, o)) in enumerate(todo.items()):
+                pr.cache[k] = _Cached(float(lens[r]), int(coll[r]), ts[r], o)
+        return [pr.cache[k] for (pr, _), k in zip(items, keys)]
+
+    def evaluate_population(self, pr: PairProblem, chroms: np.ndarray) -> Evaluation:
+        """Evaluate one pair's population (convenience over :meth:`evaluate_populations`)."""
+        return self.evaluate_populations([(pr, chroms)])[0]
+
+    def evaluate_populations(self, pops: list[tuple[PairProblem, np.ndarray]]) -> list[Evaluation]:
+        """Evaluate the populations (P, C) of several pairs in one batch.
+
+        Cache keys and decodings are computed for a whole population at once: the
+        columns are permuted into visiting order, so the 1-bits of each row, read left
+        to right, are its decoded edge sequence.
+        """
+        todo: list[tuple[PairProblem, np.ndarray]] = []
+        todo_keys: list[tuple[PairProblem, bytes]] = []
+        all_keys: list[list[bytes]] = []
+        for pr, chroms in pops:
+            chroms = np.asarray(chroms, dtype=bool)
+            packed = np.packbits(chroms, axis=1)
+            suffix = chroms.shape[1].to_bytes(4, "little")
+            keys = [row.tobytes() + suffix for row in packed]
+            all_keys.append(keys)
+            new_rows = []
+            seen: set[bytes] = set()
+            for r, k in enumerate(keys):
+                if k not in pr.cache and k not in seen:
+                    seen.add(k)
+                    new_rows.append(r)
+            if new_rows:
+                perm = np.argsort(pr.rank, kind="stable")           # candidate index by visit rank
+                sub = chroms[new_rows][:, perm]
+                rr, cc = np.nonzero(sub)
+                splits = np.searchsorted(rr, np.arange(1, len(new_rows)))
+                for r, o in zip(new_rows, np.split(perm[cc], splits)):
+                    todo.append((pr, o))
+                    todo_keys.append((pr, keys[r]))
+        if todo:
+            lens, coll, ts = self.evaluate_orders(todo)
+            for r, ((pr, k), (_, o)) in enumerate(zip(todo_keys, todo)):
+                pr.cache[k] = _Cached(float(lens[r]), int(coll[r]), ts[r], o)
+        return [_as_evaluation([pr.cache[k] for k in keys]) for (pr, _), keys in zip(pops, all_keys)]
+
+
+def _as_evaluation(res: list[_Cached]) -> Evaluation:
+    length = np.array([r.length for r in res])
+    coll = np.array([r.collisions for r in res], dtype=np.int64)
+    return Evaluation(length=length, collisions=coll, distance=length * (1.0 + coll),
+                      t=[r.t for r in res], order=[r.order for r in res])
+
+
+class PathEvaluator(PairProblem):
+    """A single pair's problem with its own evaluator (for one-off and exhaustive use)."""
+
+    def __init__(self, world: World, p: np.ndarray, q: np.ndarray, cand_ids: np.ndarray,
+                 keys: np.ndarray, rca_tol: float, rca_max_iter: int = 2000, accelerate: bool = True,
+                 max_edges: int = 24) -> None:
+        super().__init__(world, p, q, cand_ids, keys)
+        self.batch = BatchEvaluator(world, rca_tol, rca_max_iter, accelerate, max_edges)
+
+    def evaluate(self, chroms: np.ndarray) -> Evaluation:
+        """Evaluate a batch (P, C) of this pair's chromosomes."""
+        return self.batch.evaluate_population(self, chroms)
+
+    def evaluate_orders(self, orders: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
+        """Evaluate explicit visiting orders of this pair."""
+        return self.batch.evaluate_orders([(self, np.asarray(o, dtype=np.int64)) for o in orders])
 
 
 @dataclass
@@ -231,16 +316,17 @@ class MGAConfig:
 
 @dataclass
 class MGAResult:
-    """The outcome of one MGA run."""
+    """The outcome of one pair's MGA run."""
 
     bits: np.ndarray                 # best chromosome
     length: float                    # its RCA length (inf if no collision-free one was found)
     feasible: bool                   # the best chromosome's path is collision-free
     points: np.ndarray               # its path L_i -> nodes -> L_j
     edges: np.ndarray                # global edge ids in visiting order
+    order: np.ndarray                # candidate indices in visiting order
     generations: int                 # generations run
-    found_generation: int            # first generation whose population held the final best
-    evaluations: int                 # distinct RCA evaluations
+    found_generation: int            # generation in which the final best was found
+    evaluations: int                 # distinct RCA evaluations of this pair
     history: list[dict] = field(default_factory=list)   # per generation, for --trace-mga
 
 
@@ -255,195 +341,281 @@ def _rank(ev: Evaluation) -> np.ndarray:
     return np.lexsort((ev.distance, ev.collisions > 0))
 
 
-class ModifiedGA:
-    """The modified Genetic Algorithm over one pair's candidate edges."""
+def _better(a: _Cached, b: _Cached) -> bool:
+    """Is result ``a`` strictly better than ``b`` (collision-free first, then shorter)?"""
+    fa, fb = a.collisions == 0, b.collisions == 0
+    if fa != fb:
+        return bool(fa)
+    da, db = a.length * (1 + a.collisions), b.length * (1 + b.collisions)
+    return bool(da < db * (1 - 1e-12))
 
-    def __init__(self, evaluator: PathEvaluator, config: MGAConfig, rng: np.random.Generator,
-                 labels: list[str] | None = None) -> None:
-        self.ev = evaluator
-        self.cfg = config
+
+class _PairState:
+    """The evolving state of one pair inside :class:`ModifiedGA`."""
+
+    def __init__(self, pr: PairProblem, rng: np.random.Generator, d_fitness: float,
+                 trace: list | None, labels: list[str] | None) -> None:
+        self.pr = pr
         self.rng = rng
+        self.d_fitness = d_fitness
+        self.trace = trace
         self.labels = labels
-        straight = float(np.linalg.norm(evaluator.q - evaluator.p))
-        self.d_fitness = config.d_fitness if config.d_fitness > 0 else straight
+        self.pop: np.ndarray = np.zeros((0, pr.n_candidates), dtype=bool)
+        self.ev: Evaluation | None = None
+        self.best_bits: np.ndarray = np.zeros(pr.n_candidates, dtype=bool)
+        self.best: _Cached | None = None
+        self.found = 0
+        self.local_opt: _Cached | None = None       # the best as last improved by local search
+        self.prev_pop: np.ndarray = self.pop
+        self.prev_ev: Evaluation | None = None
+        self.parents: list[tuple[int, int]] = []
+        self.loci: list[int] = []
 
-    # --- repair operators -------------------------------------------------------------
-    def improve(self, bits: np.ndarray, max_rounds: int = 8) -> np.ndarray:
-        """Deterministic local search around ``bits``: swap, drop and add edges.
-
-        Each round builds every neighbour in one batch, keeps the best if it is better
-        (collision-free first, then shorter), and stops when nothing improves.
-        """
-        ev = self.ev
-        world = ev.world
-        C = ev.n_candidates
-        cand_pos = {int(g): i for i, g in enumerate(ev.cand_ids)}
-        vertex_edges = world.vertex_edges
-        ev_vids = np.asarray(world.edge_vertex_ids)
-        tclamp = 1e-9
-        cur = bits.copy()
-        for _ in range(max_rounds):
-            base = ev.evaluate(cur[None])
-            order, t = base.order[0], base.t[0]
-            neigh: list[np.ndarray] = []
-            # drop each selected edge
-            for c in order:
-                nb = cur.copy()
-                nb[c] = False
-                neigh.append(nb)
-            # swap an edge clamped at one of its vertices for the other edges of that vertex
-            for c, tc in zip(order, t):
-                if tc <= tclamp or tc >= 1 - tclamp:
-                    vid = ev_vids[ev.cand_ids[c], 0 if tc <= tclamp else 1]
-                    for g in vertex_edges[vid]:
-                        j = cand_pos.get(int(g))
-                        if j is None or j == c:
-                            continue
-                        nb = cur.copy()
-                        nb[c] = False
-                        nb[j] = True
-                        neigh.append(nb)
-                        nb2 = cur.copy()
-                        nb2[j] = True
-                        neigh.append(nb2)
-            # add an edge of every obstacle that a segment of the path cuts
-            if base.collisions[0] > 0:
-                pts = ev.points(order, t)
-                owners = self._cut_obstacles(pts)
-                if len(owners):
-                    edge_owner = np.asarray(world.edge_owner)[ev.cand_ids]
-                    for j in np.flatnonzero(np.isin(edge_owner, owners) & ~cur):
-                        nb = cur.copy()
-                        nb[j] = True
-                        neigh.append(nb)
-            if not neigh:
-                break
-            nbs = np.array(neigh, dtype=bool).reshape(-1, C)
-            nev = ev.evaluate(nbs)
-            best = int(_rank(nev)[0])
-            cur_better = (nev.collisions[best] == 0) > (base.collisions[0] == 0) or (
-                (nev.collisions[best] == 0) == (base.collisions[0] == 0)
-                and nev.distance[best] < base.distance[0] * (1 - 1e-12))
-            if not cur_better:
-                break
-            cur = nbs[best].copy()
-        return cur
-
-    def _cut_obstacles(self, pts: np.ndarray) -> np.ndarray:
-        """Indices of the obstacles that the polyline ``pts`` enters."""
-        world = self.ev.world
-        by = world.segments_blocked_by(pts[:-1], pts[1:])
-        by = np.asarray(by)
-        if by.ndim == 2:
-            return np.flatnonzero(by.any(axis=0))
-        return np.unique(by[by >= 0])
-
-    # --- the GA -----------------------------------------------------------------------
-    def _record(self, gen: int, pop: np.ndarray, ev: Evaluation, parents: list[tuple[int, int]],
-                loci: list[int], fit: np.ndarray) -> dict:
+    def record(self, gen: int) -> None:
+        if self.trace is None or self.ev is None:
+            return
+        fit = _fitness(self.ev, self.d_fitness)
         rows = []
-        for k in range(len(pop)):
+        for k in range(len(self.pop)):
             rows.append({
                 "index": k + 1,
-                "parents": parents[k],
-                "locus": loci[k],
-                "bits": "".join("1" if b else "0" for b in pop[k]),
-                "distance": float(ev.distance[k]) if ev.collisions[k] == 0 else float("inf"),
-                "rca_length": float(ev.length[k]),
-                "collisions": int(ev.collisions[k]),
+                "parents": self.parents[k],
+                "locus": self.loci[k],
+                "bits": "".join("1" if b else "0" for b in self.pop[k]),
+                "distance": float(self.ev.distance[k]) if self.ev.collisions[k] == 0 else float("inf"),
+                "rca_length": float(self.ev.length[k]),
+                "collisions": int(self.ev.collisions[k]),
                 "fitness": float(fit[k]),
             })
-        return {"generation": gen, "rows": rows, "candidate_edges": list(self.labels or [])}
+        self.trace.append({"generation": gen, "rows": rows, "candidate_edges": list(self.labels or [])})
 
-    def run(self, seeds: list[np.ndarray] | None = None, trace: list | None = None,
-            deadline: float | None = None) -> MGAResult:
-        """Run the MGA; ``seeds`` are chromosomes put into the first generation."""
-        cfg, rng, ev = self.cfg, self.rng, self.ev
-        C = ev.n_candidates
+
+class ModifiedGA:
+    """The modified Genetic Algorithm, run in lockstep over the pairs of a plan.
+
+    Every generation of every pair is evaluated in one :class:`BatchEvaluator` call;
+    each pair keeps its own random generator, so its run does not depend on which other
+    pairs share the batch.
+    """
+
+    def __init__(self, evaluator: BatchEvaluator, config: MGAConfig) -> None:
+        self.evaluator = evaluator
+        self.cfg = config
+
+    # --- repair operators -------------------------------------------------------------
+    def _neighbours(self, st: _PairState, cur: np.ndarray, base: _Cached) -> list[np.ndarray]:
+        """Swap, drop and add neighbours of ``cur`` (see the module docstring)."""
+        pr = st.pr
+        world = pr.world
+        cand_pos = _cand_positions(pr)
+        ev_vids = np.asarray(world.edge_vertex_ids)
+        tclamp = 1e-9
+        neigh: list[np.ndarray] = []
+        for c in base.order:                                   # drop each selected edge
+            nb = cur.copy()
+            nb[c] = False
+            neigh.append(nb)
+        for c, tc in zip(base.order, base.t):                  # swap at a clamped vertex
+            if tc <= tclamp or tc >= 1 - tclamp:
+                vid = ev_vids[pr.cand_ids[c], 0 if tc <= tclamp else 1]
+                for g in world.vertex_edges[vid]:
+                    j = cand_pos.get(int(g))
+                    if j is None or j == c or cur[j]:
+                        continue
+                    nb = cur.copy()
+                    nb[c] = False
+                    nb[j] = True
+                    neigh.append(nb)
+                    nb2 = cur.copy()
+                    nb2[j] = True
+                    neigh.append(nb2)
+        if base.collisions > 0 and np.isfinite(base.length):   # add edges of cut obstacles
+            pts = pr.points(base.order, base.t)
+            by = np.asarray(world.segments_blocked_by(pts[:-1], pts[1:]))
+            owners = np.flatnonzero(by.any(axis=0))
+            if len(owners):
+                edge_owner = np.asarray(world.edge_owner)[pr.cand_ids]
+                for j in np.flatnonzero(np.isin(edge_owner, owners) & ~cur):
+                    nb = cur.copy()
+                    nb[j] = True
+                    neigh.append(nb)
+        return neigh
+
+    def improve(self, states: list[_PairState], max_rounds: int = 8) -> None:
+        """Deterministic local search on every pair's best chromosome, batched across pairs.
+
+        Each round evaluates every neighbour of every still-improving pair in one call
+        and moves each pair to its best neighbour if that is better.
+        """
+        # a chromosome already improved to a local optimum needs no second search
+        active = [st for st in states if st.best is not None and st.pr.n_candidates
+                  and st.local_opt is not st.best]
+        for st in active:
+            st.local_opt = st.best
+        for _ in range(max_rounds):
+            if not active:
+                break
+            items: list[tuple[PairProblem, np.ndarray]] = []
+            spans: list[tuple[_PairState, int, int]] = []
+            for st in active:
+                nb = self._neighbours(st, st.best_bits, st.best)
+                spans.append((st, len(items), len(items) + len(nb)))
+                items.extend((st.pr, x) for x in nb)
+            res = self.evaluator.evaluate(items) if items else []
+            nxt = []
+            for st, a, b in spans:
+                if a == b:
+                    continue
+                k = min(range(a, b), key=lambda r: (res[r].collisions > 0,
+                                                     res[r].length * (1 + res[r].collisions)))
+                if _better(res[k], st.best):
+                    st.best_bits, st.best = items[k][1].copy(), res[k]
+                    st.local_opt = st.best
+                    nxt.append(st)
+            active = nxt
+
+    # --- the GA -----------------------------------------------------------------------
+    def _initial(self, st: _PairState, seeds: list[np.ndarray]) -> np.ndarray:
+        cfg, rng = self.cfg, st.rng
+        C = st.pr.n_candidates
         P = max(2, cfg.population)
-        pop = rng.random((P, C)) < cfg.initial_density
-        seeds = [np.asarray(s, dtype=bool) for s in (seeds or [])]
+        if seeds:
+            # around seeds a sparse random chromosome is more useful than a dense one
+            density = min(cfg.initial_density, 3.0 / max(C, 1))
+        else:
+            density = cfg.initial_density
+        pop = rng.random((P, C)) < density
         for k, s in enumerate(seeds[:P]):
             pop[k] = s
-        # the rest of a seeded generation: mutants of the first seed (one or two flips)
         if seeds:
+            # half of the rest: mutants of the seeds (one to three flips)
             for k in range(len(seeds), P):
                 if k % 2 == 0:
-                    continue                      # keep half random for diversity
-                m = seeds[0].copy()
+                    continue
+                m = seeds[k % len(seeds)].copy()
                 for j in rng.choice(C, size=min(C, 1 + k % 3), replace=False):
                     m[j] = ~m[j]
                 pop[k] = m
-        parents = [(0, 0)] * P
-        loci = [0] * P
-        ev_pop = ev.evaluate(pop)
-        best_bits = pop[_rank(ev_pop)[0]].copy()
+        return pop
+
+    def _children(self, st: _PairState) -> np.ndarray:
+        cfg, rng = self.cfg, st.rng
+        pop = st.pop
+        P, C = pop.shape
+        fit = _fitness(st.ev, st.d_fitness)
+        total = fit.sum()
+        prob = fit / total if total > 0 else np.full(P, 1.0 / P)
+        n_pairs = (P + 1) // 2
+        par = rng.choice(P, size=(n_pairs, 2), p=prob)
+        do_x = rng.random(n_pairs) < cfg.crossover_probability
+        loc = rng.integers(1, C, size=n_pairs) if C > 1 else np.zeros(n_pairs, dtype=np.int64)
+        flips = rng.random((2 * n_pairs, C)) < cfg.mutation_probability
+        children = np.empty((2 * n_pairs, C), dtype=bool)
+        parents, loci = [], []
+        for k in range(n_pairs):
+            i, j = int(par[k, 0]), int(par[k, 1])
+            a, b = pop[i].copy(), pop[j].copy()
+            locus = 0
+            if C > 1 and do_x[k]:
+                locus = int(loc[k])
+                a[locus:], b[locus:] = pop[j][locus:], pop[i][locus:]
+            children[2 * k] = a ^ flips[2 * k]
+            children[2 * k + 1] = b ^ flips[2 * k + 1]
+            parents += [(i + 1, j + 1)] * 2
+            loci += [locus] * 2
+        st.parents, st.loci = parents[:P], loci[:P]
+        return children[:P]
+
+    def run(self, problems: list[PairProblem], rngs: list[np.random.Generator],
+            seeds: list[list[np.ndarray]] | None = None, traces: list[list | None] | None = None,
+            labels: list[list[str] | None] | None = None, deadline: float | None = None) -> list[MGAResult]:
+        """Run the MGA for every problem (in lockstep); returns one result per problem."""
+        cfg = self.cfg
+        ev = self.evaluator
+        n = len(problems)
+        seeds = seeds or [[] for _ in range(n)]
+        traces = traces or [None] * n
+        labels = labels or [None] * n
+        states = []
+        for k, pr in enumerate(problems):
+            straight = float(np.linalg.norm(pr.q - pr.p))
+            d_fit = cfg.d_fitness if cfg.d_fitness > 0 else straight
+            states.append(_PairState(pr, rngs[k], d_fit, traces[k], labels[k]))
+        live = [st for st in states if st.pr.n_candidates > 0]
+        # generation 0
+        for st, sd in zip(states, seeds):
+            if st.pr.n_candidates:
+                st.pop = self._initial(st, [np.asarray(s, dtype=bool) for s in sd])
+                st.parents, st.loci = [(0, 0)] * len(st.pop), [0] * len(st.pop)
+        self._evaluate_all(live)
+        for st in live:
+            r0 = int(_rank(st.ev)[0])
+            st.best_bits = st.pop[r0].copy()
+            st.best = ev.evaluate([(st.pr, st.best_bits)])[0]
+            st.record(0)
         if cfg.local_search:
-            best_bits = self.improve(best_bits)
-        best_ev = ev.evaluate(best_bits[None])
-        found = 0
-        fit = _fitness(ev_pop, self.d_fitness)
-        if trace is not None:
-            trace.append(self._record(0, pop, ev_pop, parents, loci, fit))
+            self.improve(live)
         gens_run = 0
         for g in range(1, cfg.generations + 1):
             if deadline is not None and time.monotonic() > deadline:
                 break
             gens_run = g
-            total = fit.sum()
-            prob = fit / total if total > 0 else np.full(P, 1.0 / P)
-            children = np.empty_like(pop)
-            parents = []
-            loci = []
-            k = 0
-            while k < P:
-                i, j = rng.choice(P, size=2, p=prob)
-                a, b = pop[i].copy(), pop[j].copy()
-                locus = 0
-                if C > 1 and rng.random() < cfg.crossover_probability:
-                    locus = int(rng.integers(1, C))
-                    a[locus:], b[locus:] = pop[j][locus:], pop[i][locus:]
-                for child in (a, b):
-                    if k >= P:
-                        break
-                    flip = rng.random(C) < cfg.mutation_probability
-                    children[k] = child ^ flip
-                    parents.append((int(i) + 1, int(j) + 1))
-                    loci.append(locus)
-                    k += 1
-            # elitism: the best so far replaces the worst children, unchanged
-            n_el = min(cfg.elitism, P)
-            ev_ch = ev.evaluate(children)
-            if n_el > 0:
-                worst = _rank(ev_ch)[::-1][:n_el]
-                elites = [best_bits] + [pop[r] for r in _rank(ev_pop)[:n_el - 1]]
-                for w, e in zip(worst, elites):
-                    children[w] = e
-                    parents[w] = (0, 0)
-                    loci[w] = 0
-                ev_ch = ev.evaluate(children)
-            pop, ev_pop = children, ev_ch
-            fit = _fitness(ev_pop, self.d_fitness)
-            cand = pop[_rank(ev_pop)[0]].copy()
+            for st in live:
+                children = self._children(st)
+                st.prev_pop, st.prev_ev = st.pop, st.ev
+                st.pop = children
+            self._evaluate_all(live)
+            n_el = min(cfg.elitism, cfg.population)
+            for st in live:
+                if n_el > 0:
+                    # elitism: the best so far (and the next best of the previous generation)
+                    # replace the worst children unchanged; an elite is its own parent
+                    worst = _rank(st.ev)[::-1][:n_el]
+                    prev_rank = _rank(st.prev_ev)
+                    elites = [st.best_bits] + [st.prev_pop[r] for r in prev_rank[:n_el - 1]]
+                    for w, e, r in zip(worst, elites, prev_rank):
+                        st.pop[w] = e
+                        st.parents[w] = (int(r) + 1, int(r) + 1)
+                        st.loci[w] = 0
+            self._evaluate_all(live)                  # elites are cached: no new RCA work
+            before = {id(st): st.best for st in live}
+            for st in live:
+                r0 = int(_rank(st.ev)[0])
+                cand = ev.evaluate([(st.pr, st.pop[r0])])[0]
+                if _better(cand, st.best):
+                    st.best_bits, st.best = st.pop[r0].copy(), cand
             if cfg.local_search:
-                cand = self.improve(cand)
-            cev = ev.evaluate(cand[None])
-            if _better_pair(cev, best_ev):
-                best_bits, best_ev = cand, cev
-                found = g
-            if trace is not None:
-                trace.append(self._record(g, pop, ev_pop, parents, loci, fit))
-        order, t = best_ev.order[0], best_ev.t[0]
-        feasible = bool(best_ev.collisions[0] == 0 and np.isfinite(best_ev.length[0]))
-        return MGAResult(bits=best_bits, length=float(best_ev.length[0]) if feasible else float("inf"),
-                         feasible=feasible, points=ev.points(order, t), edges=ev.cand_ids[order],
-                         generations=gens_run, found_generation=found, evaluations=ev.evaluations,
-                         history=trace if trace is not None else [])
+                self.improve(live)
+            for st in live:
+                if st.best is not before[id(st)]:
+                    st.found = g
+                st.record(g)
+        out = []
+        for st in states:
+            pr = st.pr
+            if st.best is None:
+                out.append(MGAResult(bits=np.zeros(pr.n_candidates, bool), length=float("inf"), feasible=False,
+                                     points=np.vstack([pr.p, pr.q]), edges=np.zeros(0, np.int64),
+                                     order=np.zeros(0, np.int64), generations=0, found_generation=0,
+                                     evaluations=pr.evaluations, history=st.trace or []))
+                continue
+            b = st.best
+            feasible = bool(b.collisions == 0 and np.isfinite(b.length))
+            out.append(MGAResult(bits=st.best_bits, length=b.length if feasible else float("inf"),
+                                 feasible=feasible, points=pr.points(b.order, b.t), edges=pr.cand_ids[b.order],
+                                 order=b.order, generations=gens_run, found_generation=st.found,
+                                 evaluations=pr.evaluations, history=st.trace if st.trace is not None else []))
+        return out
+
+    def _evaluate_all(self, states: list[_PairState]) -> None:
+        evs = self.evaluator.evaluate_populations([(st.pr, st.pop) for st in states])
+        for st, e in zip(states, evs):
+            st.ev = e
 
 
-def _better_pair(a: Evaluation, b: Evaluation) -> bool:
-    """Is the single evaluation ``a`` strictly better than ``b``?"""
-    fa, fb = a.collisions[0] == 0, b.collisions[0] == 0
-    if fa != fb:
-        return bool(fa)
-    return bool(a.distance[0] < b.distance[0] * (1 - 1e-12))
+def _cand_positions(pr: PairProblem) -> dict[int, int]:
+    d = getattr(pr, "_cand_pos", None)
+    if d is None:
+        d = {int(g): i for i, g in enumerate(pr.cand_ids)}
+        pr._cand_pos = d
+    return d

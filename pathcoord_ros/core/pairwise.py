@@ -24,9 +24,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import BudgetExceeded
-from .mga import MGAConfig, ModifiedGA, PathEvaluator, guide_keys
+from .mga import BatchEvaluator, MGAConfig, ModifiedGA, PairProblem, PathEvaluator, guide_keys
 from .params import Params
-from .rca import rca_batch
 from .vgraph import GraphPath, VisibilityGraph
 from .world import World
 
@@ -69,19 +68,38 @@ def edge_labels(world: World, ids: np.ndarray) -> list[str]:
     return [f"{names[int(owner[g])]}:e{int(g) - first[int(owner[g])] + 1}" for g in ids]
 
 
+def ellipse_sums(world: World, p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """min over each edge's points x of |p x| + |x q|, for every obstacle edge (E,).
+
+    This is a one-node RCA in closed form: unfold about the edge's line, the minimiser is
+    s* = (1 - gamma) s_p + gamma s_q with gamma = r_p / (r_p + r_q) (eq. 15-16), clamped.
+    """
+    ea = np.asarray(world.edge_a, dtype=float)
+    eb = np.asarray(world.edge_b, dtype=float)
+    d = eb - ea
+    ln = np.linalg.norm(d, axis=1)
+    u = d / np.maximum(ln, 1e-300)[:, None]
+    sp = np.einsum("ij,ij->i", p - ea, u)
+    sq = np.einsum("ij,ij->i", q - ea, u)
+    rp = np.linalg.norm(p - ea - sp[:, None] * u, axis=1)
+    rq = np.linalg.norm(q - ea - sq[:, None] * u, axis=1)
+    den = rp + rq
+    gamma = np.where(den > 0, rp / np.where(den > 0, den, 1.0), 0.5)
+    s = np.clip((1 - gamma) * sp + gamma * sq, 0.0, ln)
+    x = ea + s[:, None] * u
+    return np.linalg.norm(x - p, axis=1) + np.linalg.norm(q - x, axis=1)
+
+
 def ellipsoid_candidates(world: World, p: np.ndarray, q: np.ndarray, bound: float) -> np.ndarray:
     """Edges that can lie on a path from p to q no longer than ``bound``.
 
     An edge is kept when min over its points x of |p x| + |x q| <= bound, i.e. it meets
-    the ellipsoid with foci p and q; that minimum is exactly a one-node RCA.
+    the ellipsoid with foci p and q (:func:`ellipse_sums`).
     """
-    ea = np.asarray(world.edge_a, dtype=float)
-    eb = np.asarray(world.edge_b, dtype=float)
-    if not np.isfinite(bound) or len(ea) == 0:
-        return np.arange(len(ea))
-    res = rca_batch(p, q, ea[:, None, :], eb[:, None, :], None, tol=1e-9 * max(bound, 1e-9),
-                    max_iterations=4, accelerate=False)
-    return np.flatnonzero(res.lengths <= bound * (1 + 1e-9) + world.tol)
+    n_edges = len(np.asarray(world.edge_a))
+    if not np.isfinite(bound) or n_edges == 0:
+        return np.arange(n_edges)
+    return np.flatnonzero(ellipse_sums(world, p, q) <= bound * (1 + 1e-9) + world.tol)
 
 
 def seed_edges(world: World, graph: VisibilityGraph, gp: GraphPath) -> list[int]:
@@ -158,67 +176,124 @@ def shortest_path(world: World, points: np.ndarray, i: int, j: int, params: Para
                   graph: VisibilityGraph | None = None, trace: list | None = None,
                   deadline: float | None = None, scale: float | None = None) -> PairPath:
     """The shortest collision-free path from ``points[i]`` to ``points[j]`` (MGA + RCA)."""
-    t_start = time.monotonic()
     p = np.asarray(points[i], dtype=float)
     q = np.asarray(points[j], dtype=float)
     if not bool(world.segments_blocked(p[None], q[None])[0]):
-        return PairPath(i, j, float(np.linalg.norm(q - p)), np.vstack([p, q]), method="straight",
-                        time_s=time.monotonic() - t_start)
-    scale = scale if scale is not None else _scene_scale(world, points)
-    seeded = params["mga.seed_from_vgraph"]
-    vias: list[GraphPath] = []
+        return PairPath(i, j, float(np.linalg.norm(q - p)), np.vstack([p, q]), method="straight")
+    if graph is None and params["mga.seed_from_vgraph"]:
+        graph = VisibilityGraph(world, points, params["vgraph.samples_per_edge"], deadline=deadline)
+    traces = {(i, j): trace} if trace is not None else None
+    return bent_paths(world, points, [(i, j)], params, graph=graph, traces=traces, deadline=deadline,
+                      scale=scale)[(i, j)]
+
+
+@dataclass
+class _PairWork:
+    """Per-pair working data of :func:`bent_paths`."""
+
+    i: int
+    j: int
+    p: np.ndarray
+    q: np.ndarray
+    graph_path: GraphPath | None = None
+    seqs: list[np.ndarray] = field(default_factory=list)   # seed sequences, global edge ids
+    explicit: tuple[float, np.ndarray, np.ndarray] | None = None   # (length, global ids, t)
+    cand: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    problem: PairProblem | None = None
+    seed_bits: list[np.ndarray] = field(default_factory=list)
+
+
+def bent_paths(world: World, points: np.ndarray, pairs: list[tuple[int, int]], params: Params,
+               graph: VisibilityGraph | None = None, traces: dict[tuple[int, int], list] | None = None,
+               deadline: float | None = None, scale: float | None = None,
+               chunk_pairs: int = 96) -> dict[tuple[int, int], PairPath]:
+    """MGA + RCA paths for blocked pairs, every stage batched across the pairs.
+
+    1. seeds: the via-node paths of the visibility graph, their edge sequences compensated
+       by RCA in one batch; the best collision-free one bounds the answer;
+    2. candidates: the edges inside the ellipsoid of that bound (foci: the two points);
+    3. the MGA over every pair in lockstep, its first generation seeded;
+    4. a final compensation to the tight tolerance; the answer is never worse than the
+       best seed or the graph path itself (both collision-free).
+    """
+    t_start = time.monotonic()
+    pts = np.asarray(points, dtype=float).reshape(-1, 3)
+    scale = scale if scale is not None else _scene_scale(world, pts)
+    seeded = params["mga.seed_from_vgraph"] and graph is not None
+    prune = params["mga.prune_ellipsoid"]
+    n_edges = len(np.asarray(world.edge_a))
+    loose = BatchEvaluator(world, max(params["rca.tolerance"], 1e-7) * scale,
+                           params["rca.max_iterations"], params["rca.accelerate"])
+    tight = BatchEvaluator(world, params["rca.tolerance"] * scale, max(params["rca.max_iterations"], 10000),
+                           params["rca.accelerate"])
+    work = [_PairWork(i, j, pts[i], pts[j]) for i, j in pairs]
+
+    # 1. seeds from the graph, compensated in one batch
+    items: list[tuple[PairProblem, np.ndarray]] = []
+    owners: list[_PairWork] = []
     if seeded:
-        if graph is None:
-            graph = VisibilityGraph(world, points, params["vgraph.samples_per_edge"], deadline=deadline)
-        vias = graph.via_paths(i, j, slack=params["vgraph.via_slack"], max_paths=params["vgraph.via_paths"])
-    gp = vias[0] if vias else None
-    bound = gp.length if gp is not None else np.inf
-    if params["mga.prune_ellipsoid"] and np.isfinite(bound):
-        cand = ellipsoid_candidates(world, p, q, bound)
-    else:
-        cand = np.arange(len(np.asarray(world.edge_a)))
-    loose_tol = max(params["rca.tolerance"], 1e-7) * scale
-    pos = {int(g): k for k, g in enumerate(cand)}
-    # The seeds: every via path's edge sequence (edges outside the ellipsoid cannot be on
-    # a path shorter than the bound, so they are dropped), compensated by RCA in one batch.
-    seqs: list[np.ndarray] = []
-    seen: set[tuple[int, ...]] = set()
-    for v in vias:
-        sq = tuple(pos[e] for e in seed_edges(world, graph, v) if e in pos)
-        if sq and sq not in seen:
-            seen.add(sq)
-            seqs.append(np.asarray(sq, dtype=np.int64))
-    guide = np.vstack([p, q])
-    explicit: tuple[float, np.ndarray, np.ndarray] | None = None
-    seed_order: list[np.ndarray] = []
-    if seqs:
-        probe = PathEvaluator(world, p, q, cand, np.zeros(len(cand)), rca_tol=loose_tol,
-                              rca_max_iter=params["rca.max_iterations"], accelerate=params["rca.accelerate"])
-        lens, coll, ts = probe.evaluate_orders(seqs)
-        rank = np.lexsort((lens, coll > 0))
-        seed_order = [seqs[r] for r in rank if coll[r] == 0] or [seqs[r] for r in rank]
-        r0 = int(rank[0])
-        if coll[r0] == 0:
-            explicit = (float(lens[r0]), seqs[r0], ts[r0])
-            guide = probe.points(seqs[r0], ts[r0])
-        elif gp is not None:
-            guide = gp.points
-    ea = np.asarray(world.edge_a, dtype=float)[cand]
-    eb = np.asarray(world.edge_b, dtype=float)[cand]
-    keys = guide_keys(guide, ea, eb) if len(cand) else np.zeros(0)
-    seed_bits: list[np.ndarray] = []
-    for sq in seed_order[: max(1, params["mga.population"] // 4)]:
-        sb = np.zeros(len(cand), dtype=bool)
-        sb[sq] = True
-        seed_bits.append(sb)
-    evaluator = PathEvaluator(world, p, q, cand, keys, rca_tol=loose_tol,
-                              rca_max_iter=params["rca.max_iterations"], accelerate=params["rca.accelerate"])
+        all_ids = np.arange(n_edges)
+        for w in work:
+            vias = graph.via_paths(w.i, w.j, slack=params["vgraph.via_slack"],
+                                   max_paths=params["vgraph.via_paths"])
+            w.graph_path = vias[0] if vias else None
+            if w.graph_path is None:
+                continue
+            ok = ellipse_sums(world, w.p, w.q) <= w.graph_path.length * (1 + 1e-9) + world.tol
+            seen: set[tuple[int, ...]] = set()
+            whole = PairProblem(world, w.p, w.q, all_ids, np.zeros(n_edges))
+            for v in vias:
+                sq = tuple(e for e in seed_edges(world, graph, v) if ok[e])
+                if sq and sq not in seen:
+                    seen.add(sq)
+                    w.seqs.append(np.asarray(sq, dtype=np.int64))
+                    items.append((whole, w.seqs[-1]))
+                    owners.append(w)
+        lens, coll, ts = loose.evaluate_orders(items)
+        for r, w in enumerate(owners):
+            if coll[r] == 0 and (w.explicit is None or lens[r] < w.explicit[0]):
+                w.explicit = (float(lens[r]), items[r][1], ts[r])
+
+    # 2. candidates, decoding guide and seed chromosomes
+    for w in work:
+        bound = np.inf
+        if w.graph_path is not None:
+            bound = w.graph_path.length
+        if w.explicit is not None:
+            bound = min(bound, w.explicit[0])
+        w.cand = ellipsoid_candidates(world, w.p, w.q, bound) if prune else np.arange(n_edges)
+        pos = {int(g): k for k, g in enumerate(w.cand)}
+        if w.explicit is not None:
+            tmp = PairProblem(world, w.p, w.q, w.explicit[1], np.zeros(len(w.explicit[1])))
+            guide = tmp.points(np.arange(len(w.explicit[1])), w.explicit[2])
+        elif w.graph_path is not None:
+            guide = w.graph_path.points
+        else:
+            guide = np.vstack([w.p, w.q])
+        ea = np.asarray(world.edge_a, dtype=float)[w.cand]
+        eb = np.asarray(world.edge_b, dtype=float)[w.cand]
+        keys = guide_keys(guide, ea, eb) if len(w.cand) else np.zeros(0)
+        w.problem = PairProblem(world, w.p, w.q, w.cand, keys)
+        ranked = sorted(w.seqs, key=lambda sq: 0 if w.explicit is not None and sq is w.explicit[1] else 1)
+        for sq in ranked[: max(1, params["mga.population"] // 4)]:
+            if all(int(e) in pos for e in sq):
+                sb = np.zeros(len(w.cand), dtype=bool)
+                sb[[pos[int(e)] for e in sq]] = True
+                w.seed_bits.append(sb)
+
+    # 3. the MGA (or the exhaustive search), batched over chunks of pairs
     method = params["pairwise.method"]
-    gens = found = 0
-    if len(cand) == 0:
-        bits, feasible = np.zeros(0, dtype=bool), False
-    elif method == "exhaustive":
-        bits, feasible = exhaustive_search(evaluator, params["pairwise.exhaustive_max_edges"])
+    results: dict[tuple[int, int], tuple[np.ndarray, int, int]] = {}
+    if method == "exhaustive":
+        for w in work:
+            if deadline is not None and time.monotonic() > deadline:
+                raise BudgetExceeded(f"time budget exceeded while planning the path between points "
+                                     f"{w.i} and {w.j}")
+            pe = PathEvaluator(world, w.p, w.q, w.cand, w.problem.keys, loose.rca_tol, loose.rca_max_iter,
+                               loose.accelerate)
+            bits, _ = exhaustive_search(pe, params["pairwise.exhaustive_max_edges"])
+            w.problem = pe
+            results[(w.i, w.j)] = (bits, 0, 0)
     else:
         cfg = MGAConfig(population=params["mga.population"], generations=params["mga.generations"],
                         crossover_probability=params["mga.crossover_probability"],
@@ -226,42 +301,58 @@ def shortest_path(world: World, points: np.ndarray, i: int, j: int, params: Para
                         elitism=params["mga.elitism"], d_fitness=params["mga.d_fitness"],
                         local_search=params["mga.local_search"],
                         initial_density=params["mga.initial_density"])
-        rng = np.random.default_rng([params["mga.seed"], i, j])
-        labels = edge_labels(world, cand) if trace is not None else None
-        res = ModifiedGA(evaluator, cfg, rng, labels=labels).run(seeds=seed_bits, trace=trace,
-                                                                deadline=deadline)
-        bits, feasible, gens, found = res.bits, res.feasible, res.generations, res.found_generation
-    length, pts, edges = np.inf, None, ()
-    if feasible:
-        # final compensation to the tight tolerance on the chosen edge sequence
-        tight = PathEvaluator(world, p, q, cand, keys, rca_tol=params["rca.tolerance"] * scale,
-                              rca_max_iter=max(params["rca.max_iterations"], 10000),
-                              accelerate=params["rca.accelerate"])
-        ev = tight.evaluate(bits[None])
-        if ev.collisions[0] == 0:
-            length, pts = float(ev.length[0]), tight.points(ev.order[0], ev.t[0])
-        else:
-            ev = evaluator.evaluate(bits[None])
-            length, pts = float(ev.length[0]), evaluator.points(ev.order[0], ev.t[0])
-        edges = tuple(int(g) for g in cand[ev.order[0]])
-    if explicit is not None and explicit[0] < length * (1 - 1e-12):
-        # a seed in its own order beat what the decoding reached: polish and take it
-        tight = PathEvaluator(world, p, q, cand, keys, rca_tol=params["rca.tolerance"] * scale,
-                              rca_max_iter=max(params["rca.max_iterations"], 10000),
-                              accelerate=params["rca.accelerate"])
-        lens, coll, ts = tight.evaluate_orders([explicit[1]])
-        if coll[0] == 0 and lens[0] < length:
-            length, pts = float(lens[0]), tight.points(explicit[1], ts[0])
-            edges = tuple(int(g) for g in cand[explicit[1]])
-            method = "seed"
-    if gp is not None and gp.length < length:
-        # the graph path itself is feasible: never answer worse than it
-        length, pts, edges, method = gp.length, gp.points.copy(), (), "vgraph"
-    if pts is None:
-        method = "unreachable"
-    return PairPath(i, j, float(length), pts, edges=edges, method=method, candidates=len(cand),
-                    generations=gens, found_generation=found, evaluations=evaluator.evaluations,
-                    graph_length=None if gp is None else gp.length, time_s=time.monotonic() - t_start)
+        mga = ModifiedGA(loose, cfg)
+        for c0 in range(0, len(work), chunk_pairs):
+            if deadline is not None and time.monotonic() > deadline:
+                w = work[c0]
+                raise BudgetExceeded(f"time budget exceeded while planning the path between points "
+                                     f"{w.i} and {w.j}")
+            part = work[c0:c0 + chunk_pairs]
+            trs = [traces.get((w.i, w.j)) if traces else None for w in part]
+            labels = [edge_labels(world, w.cand) if tr is not None else None for w, tr in zip(part, trs)]
+            rngs = [np.random.default_rng([params["mga.seed"], w.i, w.j]) for w in part]
+            res = mga.run([w.problem for w in part], rngs, seeds=[w.seed_bits for w in part], traces=trs,
+                          labels=labels, deadline=deadline)
+            for w, r in zip(part, res):
+                results[(w.i, w.j)] = (r.bits if r.feasible else None, r.generations, r.found_generation)
+
+    # 4. final tight compensation of each pair's best chromosome and best seed
+    fin_items: list[tuple[PairProblem, np.ndarray]] = []
+    fin_own: list[tuple[_PairWork, str]] = []
+    for w in work:
+        bits = results[(w.i, w.j)][0]
+        if bits is not None and bits.any():
+            fin_items.append((w.problem, w.problem.decode(bits)))
+            fin_own.append((w, "mga" if method == "mga" else method))
+        if w.explicit is not None:
+            whole = PairProblem(world, w.p, w.q, w.explicit[1], np.zeros(len(w.explicit[1])))
+            fin_items.append((whole, np.arange(len(w.explicit[1]))))
+            fin_own.append((w, "seed"))
+    lens, coll, ts = tight.evaluate_orders(fin_items)
+    best: dict[tuple[int, int], tuple[float, np.ndarray, tuple[int, ...], str]] = {}
+    for r, (w, how) in enumerate(fin_own):
+        if coll[r] != 0 or not np.isfinite(lens[r]):
+            continue
+        pr, order = fin_items[r]
+        cur = best.get((w.i, w.j))
+        # the MGA's answer is kept unless the seed is strictly shorter
+        if cur is None or lens[r] < cur[0] * (1 - 1e-12):
+            best[(w.i, w.j)] = (float(lens[r]), pr.points(order, ts[r]),
+                                tuple(int(g) for g in pr.cand_ids[order]), how)
+    out: dict[tuple[int, int], PairPath] = {}
+    elapsed = (time.monotonic() - t_start) / max(len(work), 1)
+    for w in work:
+        length, pts_w, edges, how = best.get((w.i, w.j), (np.inf, None, (), "unreachable"))
+        if w.graph_path is not None and w.graph_path.length < length:
+            # the graph path itself is collision-free: never answer worse than it
+            length, pts_w, edges, how = w.graph_path.length, w.graph_path.points.copy(), (), "vgraph"
+        _, gens, found = results.get((w.i, w.j), (None, 0, 0))
+        out[(w.i, w.j)] = PairPath(w.i, w.j, float(length), pts_w, edges=edges, method=how,
+                                   candidates=len(w.cand), generations=gens, found_generation=found,
+                                   evaluations=w.problem.evaluations if w.problem is not None else 0,
+                                   graph_length=None if w.graph_path is None else w.graph_path.length,
+                                   time_s=elapsed)
+    return out
 
 
 def _scene_scale(world: World, points: np.ndarray) -> float:
@@ -294,18 +385,14 @@ def all_pairs(world: World, points: np.ndarray, params: Params, deadline: float 
         timing["vgraph"] = time.monotonic() - t1
     scale = _scene_scale(world, pts)
     t1 = time.monotonic()
-    for a, b in zip(iu[blocked], ju[blocked]):
-        if deadline is not None and time.monotonic() > deadline:
-            raise BudgetExceeded(f"time budget exceeded while planning the path between points {a} and {b}")
-        tr = None
-        if trace is not None and (int(a), int(b)) in trace:
-            tr = trace[(int(a), int(b))]
-        pp = shortest_path(world, pts, int(a), int(b), params, graph=graph, trace=tr, deadline=deadline,
-                           scale=scale)
-        lengths[a, b] = lengths[b, a] = pp.length
-        info[(int(a), int(b))] = pp
-        if pp.points is not None:
-            paths[(int(a), int(b))] = pp.points
+    bent = [(int(a), int(b)) for a, b in zip(iu[blocked], ju[blocked])]
+    if bent:
+        res = bent_paths(world, pts, bent, params, graph=graph, traces=trace, deadline=deadline, scale=scale)
+        for (a, b), pp in res.items():
+            lengths[a, b] = lengths[b, a] = pp.length
+            info[(a, b)] = pp
+            if pp.points is not None:
+                paths[(a, b)] = pp.points
     timing["mga_rca"] = time.monotonic() - t1
     methods = [p.method for p in info.values()]
     stats = {

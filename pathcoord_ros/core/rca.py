@@ -273,7 +273,7 @@ def _newton_system(P, U, free, s, ln, mu, floor, hold=None):
     # off-diagonal (i, i+1) lives on the segment between nodes i and i+1
     uv = _dot(U[:, :-1], U[:, 1:])
     Ho = -(uv - ue_out[:, :-1] * _dot(U[:, 1:], e[:, 1:-1])) / lh[:, 1:-1]
-    tiny = _ACTIVE * ln + 0.0
+    tiny = _ACTIVE * ln
     held = ~free | ((s <= tiny) & (g > 0)) | ((s >= ln - tiny) & (g < 0))
     if hold is not None:
         held |= hold

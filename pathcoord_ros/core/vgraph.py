@@ -73,13 +73,16 @@ class VisibilityGraph:
         cand_b = np.concatenate([oj + off, gj.ravel() + off])
         keep: list[np.ndarray] = []
         self.complete = True
+        nrm = self._incident_normals(world, len(verts), k)          # (N, F, 3), NaN padded
         for s in range(0, len(cand_a), chunk):
             if deadline is not None and time.monotonic() > deadline:
                 self.complete = False
                 break
             a, b = cand_a[s:s + chunk], cand_b[s:s + chunk]
+            useful = self._tangent(nrm, a, b)
+            a, b = a[useful], b[useful]
             free = ~world.segments_blocked(self.nodes[a], self.nodes[b])
-            keep.append(np.flatnonzero(free) + s)
+            keep.append(np.flatnonzero(useful)[free] + s)
         idx = np.concatenate(keep) if keep else np.zeros(0, np.int64)
         a, b = cand_a[idx], cand_b[idx]
         w = np.maximum(np.linalg.norm(self.nodes[a] - self.nodes[b], axis=1), 1e-300)
@@ -92,6 +95,57 @@ class VisibilityGraph:
         self.build_time = time.monotonic() - t0
         self._dist: np.ndarray | None = None
         self._pred: np.ndarray | None = None
+
+    def _incident_normals(self, world: World, n_verts: int, k: int) -> np.ndarray:
+        """Outward normals of the facets that contain each node (NaN padded), per node.
+
+        A vertex node gets every facet of its obstacle through it, an edge sample the two
+        facets of its edge; goal nodes get none.
+        """
+        n = len(self.nodes)
+        fn = np.asarray(world.facet_normals, dtype=float)
+        fo = np.asarray(world.facet_offsets, dtype=float)
+        fs = np.asarray(world.facet_start)
+        owner_v = np.asarray(world.vertex_owner)
+        owner_e = np.asarray(world.edge_owner)
+        off = 2 * self.m
+        owners = np.full(n, -1, dtype=np.int64)
+        owners[off:off + n_verts] = owner_v
+        owners[off + n_verts:] = np.repeat(owner_e, k)
+        width = int(np.max(np.diff(fs))) if len(fs) > 1 else 0
+        out = np.full((n, max(width, 1), 3), np.nan)
+        tol = 1e3 * world.tol
+        for j in range(len(fs) - 1):
+            nodes = np.flatnonzero(owners == j)
+            if not len(nodes):
+                continue
+            f0, f1 = int(fs[j]), int(fs[j + 1])
+            on = np.abs(self.nodes[nodes] @ fn[f0:f1].T - fo[f0:f1]) <= tol      # (len, F_j)
+            for c in range(f1 - f0):
+                sel = nodes[on[:, c]]
+                out[sel, c] = fn[f0 + c]
+        return out
+
+    def _tangent(self, nrm: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Links that can lie on a locally shortest path (a necessary condition).
+
+        At an obstacle node u with incident facet normals n_f, a link leaving in a
+        direction w with n_f . w > 0 for every f (into the open region in front of all
+        its facets) forces the other link at u into the obstacle for the path to be taut
+        ((w_in + w_out) . n_f <= 0 at a bend), and a link with n_f . w < 0 for every f
+        enters the obstacle at once: both are dropped before the exact test.
+        """
+        d = self.nodes[b] - self.nodes[a]
+        d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-300)
+        eps = 1e-9
+        keep = np.ones(len(a), dtype=bool)
+        for ends, w in ((a, d), (b, -d)):
+            dots = np.einsum("mfk,mk->mf", nrm[ends], w)
+            has = ~np.isnan(dots[:, 0])
+            lo = np.nanmin(np.where(np.isnan(dots), np.inf, dots), axis=1)
+            hi = np.nanmax(np.where(np.isnan(dots), -np.inf, dots), axis=1)
+            keep &= ~(has & ((lo > eps) | (hi < -eps)))
+        return keep
 
     def solve(self) -> None:
         """Dijkstra from every goal node (one call, all pairs)."""

@@ -219,10 +219,15 @@ class World:
         """(m, n) AABB broad phase: segment boxes that overlap obstacle boxes (inflated by tol)."""
         smin = np.minimum(P, Q)
         smax = np.maximum(P, Q)
-        t = self.tol
-        return np.all(smin[:, None, :] < self.aabb_max[None] - t, axis=2) & np.all(
-            smax[:, None, :] > self.aabb_min[None] + t, axis=2
-        )
+        hi = self.aabb_max - self.tol
+        lo = self.aabb_min + self.tol
+        # one axis at a time, in place: no (m, n, 3) temporaries
+        out = smin[:, None, 0] < hi[None, :, 0]
+        out &= smax[:, None, 0] > lo[None, :, 0]
+        for ax in (1, 2):
+            out &= smin[:, None, ax] < hi[None, :, ax]
+            out &= smax[:, None, ax] > lo[None, :, ax]
+        return out
 
     @staticmethod
     def _as_segments(P: Any, Q: Any) -> tuple[np.ndarray, np.ndarray]:

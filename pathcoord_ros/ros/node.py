@@ -24,7 +24,8 @@ Policies:
   therefore sits in a reentrant callback group guarded by a non-blocking lock, not in a
   mutually exclusive group, which would queue the second request behind the first.
 - ``plan_path`` requests are served one after the other (their own mutually exclusive
-  group), independently of a running tour plan.
+  group), independently of a running tour plan. Each pose of the answer faces along
+  the path; the last one takes the requested goal's orientation (as Nav2 planners do).
 - **Failures.** A plan that fails (no goals yet, a goal inside an obstacle, a frame
   mismatch, the time budget exceeded, ...) answers ``success: false`` with the reason in
   words, publishes nothing and leaves the node ready for the next request. ``plan_path``
@@ -54,7 +55,7 @@ from typing import Any, TypeVar
 
 import numpy as np
 import rclpy
-from geometry_msgs.msg import PoseArray, PoseStamped
+from geometry_msgs.msg import PoseArray, PoseStamped, Quaternion
 from nav_msgs.msg import Path
 from nav_msgs.srv import GetPlan
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
@@ -449,10 +450,12 @@ class PathCoordinator(Node):
             deadline = self._deadline(t0, snap.params)
             length, points = self._run_worker(
                 lambda: planner.plan_single_path(snap.obstacles, p, q, snap.params, deadline))
-            try:
-                conv.quaternion_to_matrix(request.goal.pose.orientation)
-                final = request.goal.pose.orientation
-            except InputError:
+            o = request.goal.pose.orientation
+            v = np.array([o.x, o.y, o.z, o.w], dtype=np.float64)
+            if np.all(np.isfinite(v)) and np.linalg.norm(v) > 1e-9:  # the goal's own heading, normalised
+                v /= np.linalg.norm(v)
+                final = Quaternion(x=v[0], y=v[1], z=v[2], w=v[3])
+            else:
                 final = None  # no usable goal orientation: keep the direction of travel
             response.plan = conv.points_to_path(points, frame, stamp, final_orientation=final)
             self.get_logger().info(f"plan_path: length {float(length):.6g}, "
@@ -464,24 +467,30 @@ class PathCoordinator(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    """Console entry point ``path_coordinator`` (what ``ros2 run pathcoord_ros path_coordinator`` runs)."""
+    """Console entry point ``path_coordinator`` (what ``ros2 run pathcoord_ros path_coordinator`` runs).
+
+    The Jazzy shape (ros2/demos, ros2/examples): init, node, MultiThreadedExecutor, spin
+    until Ctrl-C or an external shutdown, then shut down in order. The node is built
+    inside the ``try`` too, so a Ctrl-C during start-up also ends cleanly (status 0); a
+    bad start-up parameter ends with status 2 and the reason on stderr.
+    """
     rclpy.init(args=args)
-    try:
-        node = PathCoordinator()
-    except ParameterError as e:
-        print(f"{NODE_NAME}: bad parameter: {e}", file=sys.stderr, flush=True)
-        rclpy.try_shutdown()
-        return 2
+    node: PathCoordinator | None = None
     # Threads: one tour plan, immediate refusals of a second one, plan_path, the inputs.
     executor = MultiThreadedExecutor(num_threads=4)
-    executor.add_node(node)
     try:
+        node = PathCoordinator()
+        executor.add_node(node)
         executor.spin()
+    except ParameterError as e:
+        print(f"{NODE_NAME}: bad parameter: {e}", file=sys.stderr, flush=True)
+        return 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
         executor.shutdown()
-        node.destroy_node()
+        if node is not None:
+            node.destroy_node()
         rclpy.try_shutdown()
     return 0
 
