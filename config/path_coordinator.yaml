@@ -39,7 +39,7 @@ path_coordinator:
       # edges whose node is slack, add edges the path cuts.
       local_search: true
       # Probability of a 1-bit in a random first-generation chromosome. [0 .. 1]
-      initial_density: 0.15
+      initial_density: 0.25
     pairwise:
       # Edge selection per blocked pair: 'mga' (the paper's), or 'exhaustive' (all edge subsets up
       # to pairwise.exhaustive_max_edges; small scenes only). [mga | exhaustive]

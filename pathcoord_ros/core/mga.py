@@ -17,7 +17,9 @@ Fitness
     ``D_fitness / D_RCA x 100 %``, with D_RCA the length of the path the Recursive
     Compensation Algorithm puts through the decoded edges (:func:`.rca.rca_batch`, one
     call for the whole population). A decoding whose path enters an obstacle is
-    penalised: its distance counts ``(1 + number of colliding segments)`` times.
+    penalised: its distance counts ``(1 + number of colliding segments)`` times (a
+    harsher factor measured worse on the paper's box: colliding chromosomes still carry
+    useful edges, e.g. e6 alone).
 
 Operators
     Roulette-wheel selection, one-point crossover (probability p_c at a uniform locus),
@@ -275,10 +277,23 @@ class BatchEvaluator:
         return [_as_evaluation([pr.cache[k] for k in keys]) for (pr, _), keys in zip(pops, all_keys)]
 
 
+COLLISION_PENALTY = 1.0
+"""Each colliding segment multiplies a chromosome's distance by (1 + this) more."""
+
+
+def penalised(length: float | np.ndarray, collisions: int | np.ndarray) -> float | np.ndarray:
+    """The distance the fitness sees: D_RCA (1 + COLLISION_PENALTY x colliding segments).
+
+    Ranking (and the elite) always puts collision-free chromosomes first; the fitness
+    keeps colliding ones selectable, since they often hold half of a good edge set.
+    """
+    return length * (1.0 + COLLISION_PENALTY * collisions)
+
+
 def _as_evaluation(res: list[_Cached]) -> Evaluation:
     length = np.array([r.length for r in res])
     coll = np.array([r.collisions for r in res], dtype=np.int64)
-    return Evaluation(length=length, collisions=coll, distance=length * (1.0 + coll),
+    return Evaluation(length=length, collisions=coll, distance=penalised(length, coll),
                       t=[r.t for r in res], order=[r.order for r in res])
 
 
@@ -311,7 +326,7 @@ class MGAConfig:
     elitism: int = 1
     d_fitness: float = 0.0
     local_search: bool = True
-    initial_density: float = 0.15
+    initial_density: float = 0.25
 
 
 @dataclass
@@ -346,7 +361,7 @@ def _better(a: _Cached, b: _Cached) -> bool:
     fa, fb = a.collisions == 0, b.collisions == 0
     if fa != fb:
         return bool(fa)
-    da, db = a.length * (1 + a.collisions), b.length * (1 + b.collisions)
+    da, db = penalised(a.length, a.collisions), penalised(b.length, b.collisions)
     return bool(da < db * (1 - 1e-12))
 
 
@@ -467,7 +482,7 @@ class ModifiedGA:
                 if a == b:
                     continue
                 k = min(range(a, b), key=lambda r: (res[r].collisions > 0,
-                                                     res[r].length * (1 + res[r].collisions)))
+                                                     penalised(res[r].length, res[r].collisions)))
                 if _better(res[k], st.best):
                     st.best_bits, st.best = items[k][1].copy(), res[k]
                     st.local_opt = st.best

@@ -113,8 +113,9 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("mga.local_search", bool, True,
               "Repair operators on the elite: swap an edge clamped at a vertex for its neighbours, "
               "drop edges whose node is slack, add edges the path cuts."),
-    ParamSpec("mga.initial_density", _F, 0.15,
-              "Probability of a 1-bit in a random first-generation chromosome.", 0.0, 1.0),
+    ParamSpec("mga.initial_density", _F, 0.25,
+              "Probability of a 1-bit in a random first-generation chromosome (the paper's "
+              "Table 1 has about 2.6 of 12 bits set).", 0.0, 1.0),
     ParamSpec("pairwise.method", str, "mga",
               "Edge selection per blocked pair: 'mga' (the paper's), or 'exhaustive' (all edge "
               "subsets up to pairwise.exhaustive_max_edges; small scenes only).",

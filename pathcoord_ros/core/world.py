@@ -197,7 +197,9 @@ class World:
         where ``{s : n_k . (P + s D) < b_k - tol for all k}`` has length > tol."""
         s_lo, s_hi = self._interval(j, P, D, self.tol)
         length = np.sqrt(np.einsum("ij,ij->i", D, D))
-        return (s_hi - s_lo) * length > self.tol
+        # an empty interval may be (inf, 1); with a zero-length segment that is inf * 0
+        with np.errstate(invalid="ignore"):
+            return (s_hi > s_lo) & ((s_hi - s_lo) * length > self.tol)
 
     def _interval(self, j: int, P: np.ndarray, D: np.ndarray, shrink: float) -> tuple[np.ndarray, np.ndarray]:
         """Parameter interval ``[s_lo, s_hi]`` of ``{s in [0, 1] : n_k . (P + s D) < b_k - shrink}``
