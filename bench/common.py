@@ -4,8 +4,8 @@
   produced a table (every section of BENCHMARKS.md carries one);
 * :func:`md_table`: a GitHub markdown table from rows of cells;
 * :func:`run_isolated`: call ``module:function(**kwargs)`` in a fresh interpreter and get
-  back its JSON result together with the child's peak resident memory (``ru_maxrss``
-  from ``wait4``) and CPU time, with a wall-clock timeout; that is how memory figures
+  back its JSON result together with the child's peak resident memory (its own VmHWM)
+  and CPU time (``wait4``), with a wall-clock timeout; that is how memory figures
   stay clean (one process per measurement, no allocator reuse between cases);
 * :func:`timed`: wall and CPU time of a call, :func:`median`, JSON load/save under
   ``bench/results/``.
@@ -79,7 +79,7 @@ def machine_stamp() -> dict[str, Any]:
         "cpu": _cpu_model(),
         "cores": usable,
         "ram_gib": None if ram is None else round(ram, 1),
-        "date": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
+        "date": _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M UTC"),
         "python": platform.python_version(),
         "numpy": np.__version__,
         "platform": platform.platform(terse=True),
@@ -189,8 +189,12 @@ mod, fn = {target!r}.split(":")
 kwargs = json.loads(open(sys.argv[1]).read())
 w0, c0 = time.perf_counter(), time.process_time()
 res = getattr(importlib.import_module(mod), fn)(**kwargs)
+hwm = None
+for line in open("/proc/self/status"):
+    if line.startswith("VmHWM:"):
+        hwm = int(line.split()[1]) / 1024.0
 out = {{"result": res, "child_wall_s": time.perf_counter() - w0, "child_cpu_s": time.process_time() - c0,
-        "child_self_max_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0}}
+        "vm_hwm_mib": hwm}}
 with open(sys.argv[2], "w") as f:
     json.dump(out, f, default=float)
 """
@@ -201,8 +205,11 @@ def run_isolated(target: str, kwargs: dict[str, Any] | None = None, timeout: flo
     """Run ``target`` ("package.module:function") with ``kwargs`` in a fresh interpreter.
 
     Returns ``{"ok", "result", "max_rss_mib", "wall_s", "cpu_s", "returncode", "timed_out",
-    "stderr_tail"}``: ``max_rss_mib`` and ``cpu_s`` (user + system) come from ``wait4`` on
-    the child, so they are the child's own peak memory and CPU, whatever else runs.
+    "stderr_tail"}``. ``max_rss_mib`` is the child's own peak resident set, ``VmHWM`` of
+    /proc/self/status read by the child at its end: unlike ``ru_maxrss`` (kept as
+    ``rusage_max_rss_mib``) it does not include the parent's RSS at fork time, which Linux
+    carries over into the child's ``ru_maxrss`` across ``exec``. ``cpu_s`` (user + system)
+    comes from ``wait4`` on the child, so it is the child's own, whatever else runs.
     The function's return value must be JSON-serialisable. A child still running after
     ``timeout`` seconds is killed (its process group) and reported ``timed_out``.
     """
@@ -235,13 +242,15 @@ def run_isolated(target: str, kwargs: dict[str, Any] | None = None, timeout: flo
         err_lines = [ln for ln in err.splitlines() if "nanobind" not in ln and "leaked" not in ln]
         out: dict[str, Any] = {
             "ok": False, "result": None, "returncode": proc.returncode, "timed_out": timed_out,
-            "max_rss_mib": ru.ru_maxrss / 1024.0, "wall_s": wall, "cpu_s": ru.ru_utime + ru.ru_stime,
+            "max_rss_mib": None, "rusage_max_rss_mib": ru.ru_maxrss / 1024.0, "wall_s": wall,
+            "cpu_s": ru.ru_utime + ru.ru_stime,
             "stderr_tail": "\n".join(err_lines[-15:]),
         }
         if kout.exists() and not timed_out:
             data = json.loads(kout.read_text())
             out.update(ok=True, result=data["result"], child_wall_s=data["child_wall_s"],
-                       child_cpu_s=data["child_cpu_s"])
+                       child_cpu_s=data["child_cpu_s"],
+                       max_rss_mib=data["vm_hwm_mib"] if data["vm_hwm_mib"] is not None else out["rusage_max_rss_mib"])
         if not quiet_stderr and out["stderr_tail"]:
             print(out["stderr_tail"], file=sys.stderr)
         return out

@@ -3,7 +3,7 @@
     .venv/bin/python bench/pairwise.py [--quick] [--repeats 3] [--mga-seeds 100]
 
 Per scene of /work/shared/scenes (and generated 50-goal x 50-obstacle scenes), in a
-fresh subprocess per scene so that its peak memory (``ru_maxrss``) is its own:
+fresh subprocess per scene so that its peak memory (VmHWM) is its own:
 
 * ``pathcoord_ros.core.pairwise.all_pairs`` on ``scene.world()`` with the default
   ``Params()``, ``--repeats`` times: median wall / CPU time for all pairs, per pair, and
@@ -269,8 +269,9 @@ def render(data: dict[str, Any]) -> str:
         out += ["**Quick run** (1 repeat, 20x20 generated scenes): the targets below are NOT evaluated at "
                 "their full size.", ""]
     out += [f"`pairwise.all_pairs` on `scene.world()` with default `Params()`; wall and CPU time are medians "
-            f"of {data['repeats']} runs in one fresh process per scene; peak RSS is that process's `ru_maxrss` "
-            f"(a process that only imports the core peaks at {data['baseline_rss_mib']:.0f} MiB); traced = "
+            f"of {data['repeats']} runs in one fresh process per scene; peak RSS is that process's own "
+            f"high-water mark, VmHWM (a process that only imports the core peaks at "
+            f"{data['baseline_rss_mib']:.0f} MiB); traced = "
             "tracemalloc peak of one extra run (Python + numpy allocations only). Ratios are ours / reference "
             "(the reference lengths are upper bounds); 'blocked' pairs are those whose straight segment enters "
             "an obstacle.", ""]

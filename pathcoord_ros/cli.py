@@ -11,7 +11,8 @@ pipeline as the node (:func:`pathcoord_ros.core.planner.plan`), prints a short s
 and optionally writes the INTERFACE.md JSON object and a PNG picture. ``--trace-mga``
 prints the modified Genetic Algorithm's generations of a goal pair in the layout of the
 paper's Tables 1 and 2. ``params`` lists the parameter table (names, defaults, ranges,
-meanings) that ``--set`` and the node's parameters share.
+meanings) that ``--set`` and the node's parameters share. A scene file's optional
+``params`` mapping applies too, with ``--set`` taking precedence.
 
 Exit status (shared/INTERFACE.md): 0 on success, 2 on bad input (scene, parameter,
 missing file, bad option; the reason in one line on stderr), 1 on any other failure
@@ -376,6 +377,9 @@ def _cmd_plan(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
     except yaml_error as exc:  # malformed YAML is bad input, whoever reports it
         raise InputError(f"scene file {args.scene!r} is not valid YAML: "
                          f"{' '.join(str(exc).split())}") from exc
+    # Parameter values the scene file carries (e.g. a scene the node saved after a failed
+    # verification) apply unless --set gives the same name.
+    values = {**getattr(scene, "params", {}), **values}
     # The scene file gives frame_id and robot_radius unless --set overrides them.
     scene = _apply_scene_overrides(scene, values)
     if "frame_id" not in values and getattr(scene, "frame_id", None):

@@ -35,6 +35,15 @@ _FLAT_TOL = 1e-5  # smallest/largest principal extent below this: flat or collin
 DEFAULT_MAX_FACETS = 512
 # Meshes with more triangles than this skip the (slow) convexity check.
 HUGE_MESH_TRIANGLES = 50_000
+# Mesh files larger than this are refused before reading (a 200k-triangle binary STL is
+# 10 MB; 128 MiB is ~2.7M triangles), so a stray file cannot stall the loader.
+MAX_MESH_BYTES = 128 * 2**20
+# Meshes with more triangles than this are refused after reading.
+MAX_MESH_TRIANGLES = 3_000_000
+# Coordinates (and sizes) beyond this magnitude [m] are refused: they are not physical
+# (1e9 m is beyond the Moon's orbit) and would overflow the tolerances derived from the
+# scene's size (squares of differences of 1e154 are already infinite).
+MAX_COORDINATE = 1e9
 
 
 def _as_points(points: Any, name: str) -> np.ndarray:
@@ -46,6 +55,9 @@ def _as_points(points: Any, name: str) -> np.ndarray:
         raise ShapeError(f"obstacle {name!r}: points must be an (n, 3) array, got shape {p.shape}")
     if not np.all(np.isfinite(p)):
         raise ShapeError(f"obstacle {name!r}: non-finite coordinates")
+    if p.size and float(np.abs(p).max()) > MAX_COORDINATE:
+        raise ShapeError(f"obstacle {name!r}: a coordinate is beyond +-{MAX_COORDINATE:g} m "
+                         f"({float(np.abs(p).max()):.3g})")
     return p
 
 
@@ -56,6 +68,8 @@ def _as_vec3(v: Any, what: str, name: str) -> np.ndarray:
         raise ShapeError(f"obstacle {name!r}: {what} is not 3 numbers") from None
     if a.shape != (3,) or not np.all(np.isfinite(a)):
         raise ShapeError(f"obstacle {name!r}: {what} must be 3 finite numbers, got {v!r}")
+    if float(np.abs(a).max()) > MAX_COORDINATE:
+        raise ShapeError(f"obstacle {name!r}: {what} {a.tolist()} is beyond +-{MAX_COORDINATE:g} m")
     return a
 
 
@@ -297,6 +311,8 @@ class ConvexPolyhedron:
         R = _as_rotation(rotation, name)
         if not (np.isfinite(radius) and np.isfinite(height) and radius > 0 and height > 0):
             raise ShapeError(f"obstacle {name!r}: cylinder radius and height must be positive")
+        if max(radius, height) > MAX_COORDINATE:
+            raise ShapeError(f"obstacle {name!r}: cylinder radius or height beyond {MAX_COORDINATE:g} m")
         a = 2.0 * math.pi * np.arange(sides) / sides
         side = np.column_stack([np.cos(a), np.sin(a), np.zeros(sides)])
         n_loc = np.vstack([side, [[0, 0, 1.0], [0, 0, -1.0]]])
@@ -311,8 +327,8 @@ class ConvexPolyhedron:
         """The convex hull of a ``trimesh.Trimesh`` and a list of warnings.
 
         A non-convex mesh becomes its convex hull with a warning saying so. A huge mesh
-        (more than HUGE_MESH_TRIANGLES triangles) is hulled directly from its vertices
-        without the convexity check, with a warning; a hull with more than
+        (more than HUGE_MESH_TRIANGLES triangles) is hulled directly from its distinct
+        vertices without the convexity check, with a warning; a hull with more than
         ``max_facets`` facets is replaced by a conservative simplification (warned).
         """
         warnings: list[str] = []
@@ -323,9 +339,10 @@ class ConvexPolyhedron:
         if not np.all(np.isfinite(v)):
             raise ShapeError(f"obstacle {name!r}: the mesh has non-finite vertices")
         if len(f) > HUGE_MESH_TRIANGLES:
+            v = _distinct_rows(v)
             warnings.append(
                 f"obstacle {name!r}: mesh has {len(f)} triangles; using the convex hull of its "
-                f"{len(v)} vertices directly (convexity not checked)"
+                f"{len(v)} distinct vertices directly (convexity not checked)"
             )
         elif len(f) > 0:
             try:
@@ -353,31 +370,72 @@ class ConvexPolyhedron:
     ) -> tuple[ConvexPolyhedron, list[str]]:
         """Load any mesh trimesh reads (STL, OBJ, PLY, ...), scale it per axis, apply the
         4x4 homogeneous ``transform`` (after scaling), and return its convex hull and
-        warnings (see ``from_trimesh``). A missing, unreadable or empty file raises
-        ShapeError naming the file."""
-        import trimesh
+        warnings (see ``from_trimesh``).
 
+        Raises ShapeError naming the file for: a scale that is not 3 finite positive
+        numbers, a bad transform, a missing file, a directory, a file larger than
+        MAX_MESH_BYTES, an unreadable or empty file, more than MAX_MESH_TRIANGLES
+        triangles, or a degenerate hull. The file is read without trimesh's vertex
+        merging (slow on big meshes); small meshes are merged afterwards for the
+        convexity check, huge ones are deduplicated directly.
+        """
         path = os.fspath(path)
+        try:
+            s = np.asarray(scale, dtype=np.float64).reshape(-1)
+        except (TypeError, ValueError):
+            raise ShapeError(f"obstacle {name!r}: mesh scale must be 3 finite positive numbers, "
+                             f"got {scale!r}") from None
+        if s.shape == (1,):
+            s = np.repeat(s, 3)
+        if s.shape != (3,) or not np.all(np.isfinite(s)) or np.any(s <= 0):
+            raise ShapeError(f"obstacle {name!r}: mesh scale must be 3 finite positive numbers, "
+                             f"got {s.tolist()}")
+        T = None
+        if transform is not None:
+            try:
+                T = np.asarray(transform, dtype=np.float64)
+            except (TypeError, ValueError):
+                T = np.zeros(0)
+            if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+                raise ShapeError(f"obstacle {name!r}: transform must be a finite 4x4 matrix")
+        if os.path.isdir(path):
+            raise ShapeError(f"obstacle {name!r}: mesh file {path!r} is a directory")
         if not os.path.isfile(path):
             raise ShapeError(f"obstacle {name!r}: mesh file {path!r} does not exist")
         try:
-            loaded = trimesh.load(path, force="mesh")
+            size = os.path.getsize(path)
+        except OSError as e:
+            raise ShapeError(f"obstacle {name!r}: cannot read mesh file {path!r} ({e.strerror or e})") from None
+        if size == 0:
+            raise ShapeError(f"obstacle {name!r}: mesh file {path!r} is empty")
+        if size > MAX_MESH_BYTES:
+            raise ShapeError(f"obstacle {name!r}: mesh file {path!r} is {size / 2**20:.0f} MiB, more than "
+                             f"the {MAX_MESH_BYTES / 2**20:.0f} MiB limit; simplify it first")
+        if not os.access(path, os.R_OK):
+            raise ShapeError(f"obstacle {name!r}: cannot read mesh file {path!r} (permission denied)")
+        import trimesh
+
+        try:
+            loaded = trimesh.load(path, force="mesh", process=False)
         except Exception as e:  # noqa: BLE001 - trimesh raises many kinds
-            raise ShapeError(f"obstacle {name!r}: cannot read mesh file {path!r} ({e})") from None
-        if not isinstance(loaded, trimesh.Trimesh) or len(loaded.vertices) == 0:
+            why = " ".join(str(e).split()) or type(e).__name__
+            raise ShapeError(f"obstacle {name!r}: cannot read mesh file {path!r} "
+                             f"(not a mesh trimesh can read: {why})") from None
+        if not isinstance(loaded, trimesh.Trimesh) or len(loaded.vertices) == 0 or len(loaded.faces) == 0:
             raise ShapeError(f"obstacle {name!r}: mesh file {path!r} holds no triangles")
-        s = np.asarray(scale, dtype=np.float64).reshape(-1)
-        if s.shape == (1,):
-            s = np.repeat(s, 3)
-        if s.shape != (3,) or not np.all(np.isfinite(s)) or np.any(s == 0):
-            raise ShapeError(f"obstacle {name!r}: mesh scale must be 3 finite non-zero numbers")
-        mesh = loaded.copy()
-        mesh.vertices = np.asarray(mesh.vertices, dtype=np.float64) * s
-        if transform is not None:
-            T = np.asarray(transform, dtype=np.float64)
-            if T.shape != (4, 4) or not np.all(np.isfinite(T)):
-                raise ShapeError(f"obstacle {name!r}: transform must be a finite 4x4 matrix")
-            mesh.vertices = mesh.vertices @ T[:3, :3].T + T[:3, 3]
+        if len(loaded.faces) > MAX_MESH_TRIANGLES:
+            raise ShapeError(f"obstacle {name!r}: mesh file {path!r} has {len(loaded.faces)} triangles, "
+                             f"more than the limit of {MAX_MESH_TRIANGLES}; simplify it first")
+        v = np.asarray(loaded.vertices, dtype=np.float64) * s
+        if T is not None:
+            v = v @ T[:3, :3].T + T[:3, 3]
+        try:
+            if len(loaded.faces) <= HUGE_MESH_TRIANGLES:
+                mesh = trimesh.Trimesh(vertices=v, faces=np.asarray(loaded.faces), process=True)
+            else:
+                mesh = trimesh.Trimesh(vertices=v, faces=np.asarray(loaded.faces), process=False)
+        except Exception as e:  # noqa: BLE001 - e.g. face indices out of range
+            raise ShapeError(f"obstacle {name!r}: mesh file {path!r} is malformed ({e})") from None
         try:
             return cls.from_trimesh(mesh, name, max_facets=max_facets)
         except ShapeError as e:
@@ -487,6 +545,14 @@ def _chebyshev_center(n: np.ndarray, b: np.ndarray, name: str) -> np.ndarray:
     return res.x[:3]
 
 
+def _distinct_rows(v: np.ndarray) -> np.ndarray:
+    """The distinct rows of ``v`` (n, 3) (exact duplicates removed; a byte-level unique,
+    several times faster than ``np.unique(axis=0)`` on the 600k rows of a big STL)."""
+    c = np.ascontiguousarray(v, dtype=np.float64) + 0.0  # + 0.0 turns -0.0 into 0.0
+    _, idx = np.unique(c.view(np.dtype((np.void, 24))).reshape(-1), return_index=True)
+    return c[np.sort(idx)]
+
+
 def _support(m: np.ndarray, pts: np.ndarray, block: int = 2_000_000) -> np.ndarray:
     """``max_p m_i . p`` for each row of ``m``, in blocks of bounded memory."""
     out = np.empty(len(m))
@@ -544,9 +610,14 @@ def _hull(points: Any, name: str, max_facets: int | None) -> tuple[ConvexPolyhed
     poly = _build(m, h - m @ centre, centre, name)
     over = 0.0
     if simplified:
-        # max over the new vertices v and the exact hull planes of n . v - b
-        pv = np.column_stack([poly.vertices, np.ones(len(poly.vertices))])
-        over = float(max(0.0, _support(np.column_stack([nrm, -off]), pv).max()))
+        if len(nrm) * len(poly.vertices) <= 50_000_000:
+            # max over the new vertices v and the exact hull planes of n . v - b
+            pv = np.column_stack([poly.vertices, np.ones(len(poly.vertices))])
+            over = float(max(0.0, _support(np.column_stack([nrm, -off]), pv).max()))
+        else:
+            # huge hull: bound it by the distance to the nearest hull vertex (a point of
+            # the hull, so dist(v, hull) <= that), far cheaper than every plane
+            over = float(cKDTree(hv).query(poly.vertices)[0].max())
     return poly._translated(c0), k, over
 
 

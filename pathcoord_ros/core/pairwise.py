@@ -26,6 +26,7 @@ import numpy as np
 from .errors import BudgetExceeded
 from .mga import BatchEvaluator, MGAConfig, ModifiedGA, PairProblem, PathEvaluator, guide_keys
 from .params import Params
+from .rca import rca_batch
 from .vgraph import GraphPath, VisibilityGraph
 from .world import World
 
@@ -39,7 +40,7 @@ class PairPath:
     length: float                  # inf when no path exists
     points: np.ndarray | None      # (k, 3) from point i to point j
     edges: tuple[int, ...] = ()    # global obstacle-edge ids the path bends on, in order
-    method: str = "straight"       # straight | mga | exhaustive | seed | vgraph | unreachable
+    method: str = "straight"       # straight | mga | exhaustive | seed | descent | vgraph | unreachable
     candidates: int = 0            # chromosome length (candidate edges after pruning)
     generations: int = 0
     found_generation: int = 0
@@ -109,7 +110,13 @@ def seed_edges(world: World, graph: VisibilityGraph, gp: GraphPath) -> list[int]
     edge d that shortens it fastest: the derivative of |v - prev| + |next - v| along d
     is d . (a - b), with a, b the unit directions in and out, so the most negative wins.
     """
+    return seed_edges_t(world, graph, gp)[0]
+
+
+def seed_edges_t(world: World, graph: VisibilityGraph, gp: GraphPath) -> tuple[list[int], list[float]]:
+    """:func:`seed_edges` plus each edge's parameter t at the graph node (0/1 at a vertex)."""
     out: list[int] = []
+    tt: list[float] = []
     ev = np.asarray(world.edge_vertex_ids)
     ea = np.asarray(world.edge_a, dtype=float)
     eb = np.asarray(world.edge_b, dtype=float)
@@ -132,8 +139,65 @@ def seed_edges(world: World, graph: VisibilityGraph, gp: GraphPath) -> list[int]
             away = np.where((ev[inc, 0] == v)[:, None], eb[inc] - ea[inc], ea[inc] - eb[inc])
             away /= np.maximum(np.linalg.norm(away, axis=1, keepdims=True), 1e-300)
             e = int(inc[np.argmin(away @ (a - b))])
+            t = 0.0 if int(ev[e, 0]) == v else 1.0
+        else:
+            t = float(graph.node_t[node])
         if not out or out[-1] != e:
             out.append(e)
+            tt.append(t)
+    return out, tt
+
+
+def feasible_descent(world: World, starts: np.ndarray, goals: np.ndarray, seqs: list[np.ndarray],
+                     t_graph: list[np.ndarray], tol: float, steps: int = 24) -> list[tuple[float, np.ndarray] | None]:
+    """Shorten collision-free graph paths without leaving free space.
+
+    The length is convex in the edge parameters t, so along the straight line from the
+    graph path's t_g to the RCA optimum t* of the same edges, every point is no longer
+    than the graph path: L(t_g + a (t* - t_g)) <= (1 - a) L(t_g) + a L(t*). The largest
+    step ``a`` (on a geometric grid down to 2^-steps) whose path is collision-free is
+    taken. Returns per sequence ``(length, points)`` or None (nothing better found).
+    Everything is batched: one RCA call, one collision call.
+    """
+    B = len(seqs)
+    if B == 0:
+        return []
+    L = max(len(s) for s in seqs)
+    ea = np.zeros((B, L, 3))
+    eb = np.zeros((B, L, 3))
+    mask = np.zeros((B, L), dtype=bool)
+    t0 = np.zeros((B, L))
+    for r, (sq, tg) in enumerate(zip(seqs, t_graph)):
+        ea[r, :len(sq)] = world.edge_a[sq]
+        eb[r, :len(sq)] = world.edge_b[sq]
+        mask[r, :len(sq)] = True
+        t0[r, :len(sq)] = tg
+    res = rca_batch(starts, goals, ea, eb, mask, tol=tol, t0=t0)
+    alphas = np.r_[1.0, 0.5 ** np.arange(1, steps + 1) * 1.0]
+    alphas = np.unique(np.r_[alphas, np.linspace(0.05, 0.95, 19)])[::-1]
+    A = len(alphas)
+    t = t0[:, None, :] + alphas[None, :, None] * (res.t - t0)[:, None, :]       # (B, A, L)
+    nodes = ea[:, None] + t[..., None] * (eb - ea)[:, None]                      # (B, A, L, 3)
+    chain = np.concatenate([np.broadcast_to(starts[:, None, None], (B, A, 1, 3)), nodes,
+                            np.broadcast_to(goals[:, None, None], (B, A, 1, 3))], axis=2)
+    n = mask.sum(axis=1)
+    out: list[tuple[float, np.ndarray] | None] = []
+    P0, P1, own = [], [], []
+    for r in range(B):
+        c = np.concatenate([chain[r, :, :n[r] + 1], goals[r][None, None].repeat(A, axis=0)], axis=1)
+        P0.append(c[:, :-1].reshape(-1, 3))
+        P1.append(c[:, 1:].reshape(-1, 3))
+        own.append(np.repeat(r * A + np.arange(A), n[r] + 1))
+    blocked = world.segments_blocked(np.vstack(P0), np.vstack(P1))
+    bad = np.bincount(np.concatenate(own)[blocked], minlength=B * A).reshape(B, A) > 0
+    for r in range(B):
+        ok = np.flatnonzero(~bad[r])
+        if not len(ok):
+            out.append(None)
+            continue
+        a = int(ok[0])                                   # alphas descend: largest feasible step
+        c = np.concatenate([chain[r, a, :n[r] + 1], goals[r][None]], axis=0)
+        out.append((float(np.linalg.norm(np.diff(c, axis=0), axis=1).sum()), c))
     return out
 
 
@@ -339,6 +403,22 @@ def bent_paths(world: World, points: np.ndarray, pairs: list[tuple[int, int]], p
         if cur is None or lens[r] < cur[0] * (1 - 1e-12):
             best[(w.i, w.j)] = (float(lens[r]), pr.points(order, ts[r]),
                                 tuple(int(g) for g in pr.cand_ids[order]), how)
+    # 5. where nothing beat the graph path itself: a feasible descent from it
+    lag = [w for w in work if w.graph_path is not None
+           and best.get((w.i, w.j), (np.inf,))[0] > w.graph_path.length * (1 - 1e-9)]
+    if lag:
+        seqs, tgs = [], []
+        for w in lag:
+            sq, tg = seed_edges_t(world, graph, w.graph_path)
+            seqs.append(np.asarray(sq, dtype=np.int64))
+            tgs.append(np.asarray(tg))
+        keep = [k for k, sq in enumerate(seqs) if len(sq)]
+        fd = feasible_descent(world, np.array([lag[k].p for k in keep]), np.array([lag[k].q for k in keep]),
+                              [seqs[k] for k in keep], [tgs[k] for k in keep], tol=tight.rca_tol)
+        for k, r in zip(keep, fd):
+            w = lag[k]
+            if r is not None and r[0] < w.graph_path.length and r[0] < best.get((w.i, w.j), (np.inf,))[0]:
+                best[(w.i, w.j)] = (r[0], r[1], tuple(int(e) for e in seqs[k]), "descent")
     out: dict[tuple[int, int], PairPath] = {}
     elapsed = (time.monotonic() - t_start) / max(len(work), 1)
     for w in work:
@@ -398,7 +478,8 @@ def all_pairs(world: World, points: np.ndarray, params: Params, deadline: float 
     stats = {
         "pairs": len(info),
         "straight": methods.count("straight"),
-        "bent": sum(1 for x in methods if x in ("mga", "exhaustive", "vgraph", "seed")),
+        "bent": sum(1 for x in methods if x in ("mga", "exhaustive", "vgraph", "seed", "descent")),
+        "descent": methods.count("descent"),
         "vgraph_fallback": methods.count("vgraph"),
         "unreachable": methods.count("unreachable"),
         "evaluations": int(sum(p.evaluations for p in info.values())),

@@ -9,7 +9,17 @@ that both plan a scene the same way:
 3. TSP strategy: a Hopfield-Tank network over the pairwise lengths, repaired and
    polished (:mod:`.tsp`), expanded into the closed tour (:mod:`.tour`);
 4. independent verification of every path with python-fcl against the original,
-   un-grown obstacles (:mod:`.verify`).
+   un-grown obstacles (:mod:`.verify`): every pair path and the assembled tour.
+
+Time budget (``planning.time_budget``, or an explicit ``deadline``): the stages check
+it as they go. Running out during the pairwise paths (stages 1-2) FAILS with
+:class:`~.errors.BudgetExceeded` — without every leg there is no tour. The TSP (stage 3)
+is an anytime search: when the budget runs out there, the best tour found so far is
+kept (a valid closed tour over collision-free legs, perhaps not the shortest) and the
+result is MARKED: ``PlanResult.budget_hit`` is true, ``to_json()["budget_hit"]`` too,
+and a warning says so. Verification (stage 4) always runs to the end, since no
+unverified tour may leave the planner; it is fast (python-fcl GJK per segment: about
+0.1 s for the 820 pair paths of a 40-goal, 40-box scene).
 """
 
 from __future__ import annotations
@@ -29,6 +39,7 @@ from .params import Params
 from .scene import Scene, scene_from_parts
 from .tour import Tour, build_tour
 from .verify import Verifier
+from .world import World
 
 
 @dataclass
@@ -44,6 +55,7 @@ class PlanResult:
     pairwise: PairwiseResult
     verified: bool
     warnings: list[str] = field(default_factory=list)
+    budget_hit: bool = False
 
     @property
     def order(self) -> list[int]:
@@ -82,6 +94,7 @@ class PlanResult:
             "tsp": _jsonable(self.tour.stages),
             "pairwise": _jsonable(self.pairwise.stats),
             "verified": self.verified,
+            "budget_hit": self.budget_hit,
             "warnings": list(self.warnings),
         }
         return out
@@ -170,15 +183,18 @@ def plan(scene: Scene, params: Params | None = None, deadline: float | None = No
     start_index = None if scene.start is None else n
     tour = build_tour(points, pw.lengths, pw.paths, params, start_index=start_index, deadline=deadline)
     timing["tsp"] = time.monotonic() - t0
+    budget_hit = bool(tour.stages.get("deadline_hit", False))
+    if budget_hit:
+        warnings.append("the time budget ran out during the TSP search: the tour is the best one found "
+                        "by then (valid and verified, perhaps not the shortest)")
 
     verified = False
     if params["planning.verify"]:
         t0 = time.monotonic()
         verifier = Verifier(scene.obstacles, clearance=scene.robot_radius, tol=world.tol)
-        bad = verifier.verify_paths(pw.paths)
+        bad = verifier.verify_paths({**pw.paths, "tour": tour.path})
         if bad:
-            first = bad[0]
-            raise VerificationError(f"independent fcl check failed: {first} (planner bug; please report)")
+            raise VerificationError(_violation_text(bad))
         verified = True
         timing["verify"] = time.monotonic() - t0
     timing["total"] = time.monotonic() - t_begin
@@ -186,7 +202,27 @@ def plan(scene: Scene, params: Params | None = None, deadline: float | None = No
     goal_paths = {k: v for k, v in pw.paths.items() if k[0] < n and k[1] < n}
     return PlanResult(goals=goals, start=None if scene.start is None else np.asarray(scene.start, float),
                       pair_lengths=pw.lengths[:n, :n].copy(), pair_paths=goal_paths, tour=tour,
-                      timing=timing, pairwise=pw, verified=verified, warnings=warnings)
+                      timing=timing, pairwise=pw, verified=verified, warnings=warnings,
+                      budget_hit=budget_hit)
+
+
+def _violation_text(bad: Sequence[Any]) -> str:
+    more = f" (and {len(bad) - 1} more violations)" if len(bad) > 1 else ""
+    return f"independent fcl check failed: {bad[0]}{more} (planner bug; please report)"
+
+
+def verify_tour_path(obstacles: Sequence[ConvexPolyhedron], robot_radius: float, path: np.ndarray,
+                     tol: float | None = None) -> None:
+    """Check one tour polyline with python-fcl against the ORIGINAL obstacles (clearance
+    ``robot_radius``); raise :class:`~.errors.VerificationError` on any violation.
+
+    What the node runs before publishing a tour that ``plan`` did not verify (with
+    ``planning.verify`` false), so that no published tour skips the independent check."""
+    if tol is None:
+        tol = World(list(obstacles)).tol if obstacles else None
+    bad = Verifier(list(obstacles), clearance=robot_radius, tol=tol).verify_paths({"tour": path})
+    if bad:
+        raise VerificationError(_violation_text(bad))
 
 
 def plan_request(obstacles: Sequence[ConvexPolyhedron], goals: np.ndarray, start: np.ndarray | None,
@@ -217,5 +253,5 @@ def plan_single_path(obstacles: Sequence[ConvexPolyhedron], p: np.ndarray, q: np
         verifier = Verifier(scene.obstacles, clearance=scene.robot_radius, tol=scene.world().tol)
         bad = verifier.verify_paths({(0, 1): pp.points})
         if bad:
-            raise VerificationError(f"independent fcl check failed: {bad[0]} (planner bug; please report)")
+            raise VerificationError(_violation_text(bad))
     return pp.length, pp.points

@@ -4,7 +4,23 @@ INTERFACE.md ("Scene files") and validated.
 A ``Scene`` keeps the ORIGINAL obstacle shapes; ``Scene.world()`` gives the stacked
 configuration-space obstacles (each grown by the robot radius) that the planner uses.
 Every problem a user can cause raises ``SceneError`` with a message naming the culprit
-(the obstacle's name, ``goal 3``, ``start``, the file).
+(the obstacle's name, ``goal 3``, ``start``, the file); nothing else escapes the loader
+(property-tested with hostile input in test/test_properties.py).
+
+Policies:
+
+- **Duplicate goals are rejected**, not merged: two goals closer than the scene
+  tolerance (1e-9 x the scene's bounding-box diagonal) are one point, and since a goal's
+  index is its identity (the ``order`` names it) silently dropping one would renumber
+  the others. Goals farther apart than that are distinct goals, however close.
+- A goal or the start may TOUCH an obstacle grown by ``robot_radius`` (lie on its
+  surface) but not lie inside it by more than the tolerance.
+- The start may coincide with a goal (the robot stands on it).
+- Coordinates and sizes beyond +-``MAX_COORDINATE`` (1e9 m) are refused as non-physical.
+- An optional ``params`` mapping (parameter name -> value, as ``pathcoord params``
+  lists them; not ``frame_id``/``robot_radius``, which are top-level keys) is validated
+  and kept in ``Scene.params``; the node writes it into the scenes it saves after a
+  failed verification, and ``pathcoord plan`` applies it under ``--set``.
 """
 
 from __future__ import annotations
@@ -20,10 +36,10 @@ import yaml
 from scipy.spatial import cKDTree
 
 from .errors import InputError, SceneError
-from .geometry import ConvexPolyhedron, union_bounds
+from .geometry import MAX_COORDINATE, ConvexPolyhedron, union_bounds
 from .world import World
 
-_TOP_KEYS = {"frame_id", "robot_radius", "obstacles", "goals", "start"}
+_TOP_KEYS = {"frame_id", "robot_radius", "obstacles", "goals", "start", "params"}
 _SHAPE_KEYS = ("box", "vertices", "mesh")
 
 
@@ -37,6 +53,7 @@ class Scene:
     - ``goals`` (n, 3): the goal locations; their index order is their identity.
     - ``start`` (3,) or None: where the tour begins and ends, if given.
     - ``source``: the file it came from, if any; ``warnings``: things worth telling.
+    - ``params``: parameter values the scene file gives (validated, dotted names).
     """
 
     frame_id: str
@@ -46,6 +63,7 @@ class Scene:
     start: np.ndarray | None = None
     source: str | None = None
     warnings: list[str] = field(default_factory=list)
+    params: dict[str, Any] = field(default_factory=dict)
     _worlds: dict[float, World] = field(default_factory=dict, repr=False, compare=False)
 
     @property
@@ -87,6 +105,8 @@ def _vec3(x: Any, what: str) -> np.ndarray:
     a = np.asarray(x, dtype=np.float64)
     if not np.all(np.isfinite(a)):
         raise SceneError(f"{what} has a non-finite coordinate: {x!r}")
+    if float(np.abs(a).max()) > MAX_COORDINATE:
+        raise SceneError(f"{what} has a coordinate beyond +-{MAX_COORDINATE:g} m: {x!r}")
     return a
 
 
@@ -136,6 +156,8 @@ def _obstacle(i: int, o: Any, base_dir: str | None) -> tuple[ConvexPolyhedron, l
             if _is_number(scale):
                 scale = [scale] * 3
             s = _vec3(scale, f"obstacle {name!r} scale")
+            if np.any(s <= 0):
+                raise SceneError(f"obstacle {name!r}: scale must be positive in x, y and z, got {scale!r}")
             poly, w = ConvexPolyhedron.from_mesh_file(path, name, scale=s)
             warnings.extend(w)
     except SceneError:
@@ -171,9 +193,9 @@ def scene_from_dict(data: Any, base_dir: str | None = None, source: str | None =
     r = data.get("robot_radius", 0.0)
     if r is None:
         r = 0.0
-    if not _is_number(r) or not math.isfinite(float(r)) or float(r) < 0:
-        raise SceneError(f"robot_radius must be a finite number >= 0, got {r!r}")
+    _check_radius(r)
     r = float(r)
+    params = _scene_params(data.get("params"))
     # Obstacles.
     raw_obs = data.get("obstacles", [])
     if raw_obs is None:
@@ -200,7 +222,32 @@ def scene_from_dict(data: Any, base_dir: str | None = None, source: str | None =
     goals = np.stack([_vec3(g, f"goal {i}") for i, g in enumerate(raw_goals)])
     start = data.get("start")
     start = None if start is None else _vec3(start, "start")
-    return _validated(Scene(frame_id, r, obstacles, goals, start, source, warnings))
+    return _validated(Scene(frame_id, r, obstacles, goals, start, source, warnings, params))
+
+
+def _check_radius(r: Any) -> None:
+    if not _is_number(r) or not math.isfinite(float(r)) or float(r) < 0 or float(r) > MAX_COORDINATE:
+        raise SceneError(f"robot_radius must be a finite number >= 0, got {r!r}")
+
+
+def _scene_params(raw: Any) -> dict[str, Any]:
+    """The scene's optional ``params`` mapping, validated against the parameter table."""
+    if raw is None:
+        return {}
+    if not isinstance(raw, Mapping):
+        raise SceneError(f"params must be a mapping of parameter names to values, got {raw!r}")
+    from .params import SPECS, Params
+
+    for k in raw:
+        if k in ("frame_id", "robot_radius"):
+            raise SceneError(f"params: give {k!r} as a top-level scene key, not under params")
+        if k in SPECS and SPECS[k].node_only:
+            raise SceneError(f"params: {k!r} is a node-only parameter")
+    try:
+        p = Params({str(k): v for k, v in raw.items()})
+    except InputError as e:
+        raise SceneError(f"params: {e}") from None
+    return {str(k): p[str(k)] for k in raw}
 
 
 def scene_from_parts(
@@ -215,8 +262,7 @@ def scene_from_parts(
     """A validated Scene from already-built obstacles (the ROS node's path): same checks
     as ``scene_from_dict`` on goals, start, radius, names and goals inside obstacles."""
     r = robot_radius
-    if not _is_number(r) or not math.isfinite(float(r)) or float(r) < 0:
-        raise SceneError(f"robot_radius must be a finite number >= 0, got {r!r}")
+    _check_radius(r)
     seen: dict[str, int] = {}
     for i, o in enumerate(obstacles):
         if not isinstance(o, ConvexPolyhedron):
@@ -224,7 +270,10 @@ def scene_from_parts(
         if o.name in seen:
             raise SceneError(f"obstacle name {o.name!r} is used twice (obstacles {seen[o.name]} and {i})")
         seen[o.name] = i
-    g = np.asarray(goals, dtype=np.float64) if goals is not None else np.zeros((0, 3))
+    try:
+        g = np.asarray(goals, dtype=np.float64) if goals is not None else np.zeros((0, 3))
+    except (TypeError, ValueError):
+        raise SceneError("goals must be an (n, 3) array of numbers") from None
     if g.size == 0:
         raise SceneError("the scene has no goals")
     if g.ndim != 2 or g.shape[1] != 3:
@@ -232,11 +281,19 @@ def scene_from_parts(
     bad = np.flatnonzero(~np.all(np.isfinite(g), axis=1))
     if len(bad):
         raise SceneError(f"goal {int(bad[0])} has a non-finite coordinate: {g[bad[0]].tolist()}")
+    big = np.flatnonzero(np.abs(g).max(axis=1) > MAX_COORDINATE)
+    if len(big):
+        raise SceneError(f"goal {int(big[0])} has a coordinate beyond +-{MAX_COORDINATE:g} m: "
+                         f"{g[big[0]].tolist()}")
     st = None
     if start is not None:
-        st = np.asarray(start, dtype=np.float64).reshape(-1)
-        if st.shape != (3,) or not np.all(np.isfinite(st)):
-            raise SceneError(f"start must be 3 finite numbers, got {np.asarray(start).tolist()}")
+        try:
+            st = np.asarray(start, dtype=np.float64).reshape(-1)
+        except (TypeError, ValueError):
+            raise SceneError(f"start must be 3 finite numbers, got {start!r}") from None
+        if st.shape != (3,) or not np.all(np.isfinite(st)) or float(np.abs(st).max()) > MAX_COORDINATE:
+            raise SceneError(f"start must be 3 finite numbers within +-{MAX_COORDINATE:g} m, "
+                             f"got {np.asarray(start).tolist()}")
     if not isinstance(frame_id, str) or not frame_id:
         raise SceneError(f"frame_id must be a non-empty string, got {frame_id!r}")
     return _validated(Scene(frame_id, float(r), list(obstacles), g.copy(), st, source, list(warnings)))
@@ -302,3 +359,44 @@ def load_scene(path: str | os.PathLike[str]) -> Scene:
         return scene_from_dict(data, base_dir=os.path.dirname(os.path.abspath(path)), source=path)
     except SceneError as e:
         raise SceneError(f"{os.path.basename(path)}: {e}") from e
+
+
+def scene_to_dict(scene: Scene, params: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """The scene as a YAML-ready mapping in the INTERFACE.md format: every obstacle as the
+    ``vertices`` list of its (original, un-grown) polyhedron, whose hull is the same
+    polyhedron, so ``scene_from_dict(scene_to_dict(s))`` reproduces ``s`` (floats are
+    written exactly). ``params`` (optional) goes under ``params``, without ``frame_id``
+    and ``robot_radius``, which are top-level keys; non-default values only."""
+    out: dict[str, Any] = {
+        "frame_id": scene.frame_id,
+        "robot_radius": float(scene.robot_radius),
+        "obstacles": [{"name": o.name, "vertices": np.asarray(o.vertices, dtype=float).tolist()}
+                      for o in scene.obstacles],
+        "goals": np.asarray(scene.goals, dtype=float).tolist(),
+    }
+    if scene.start is not None:
+        out["start"] = np.asarray(scene.start, dtype=float).tolist()
+    if params:
+        from .params import SPECS
+
+        kept = {k: (v.item() if isinstance(v, np.generic) else v) for k, v in params.items()
+                if k not in ("frame_id", "robot_radius") and k in SPECS and not SPECS[k].node_only
+                and v != SPECS[k].default}
+        if kept:
+            out["params"] = kept
+    return out
+
+
+def save_scene(scene: Scene, path: str | os.PathLike[str], params: Mapping[str, Any] | None = None,
+               comment: str | None = None) -> str:
+    """Write ``scene_to_dict(scene, params)`` as a YAML scene file (``comment`` becomes
+    ``#`` lines at the top); returns the path. Parent directories are created."""
+    path = os.fspath(path)
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    text = yaml.safe_dump(scene_to_dict(scene, params), sort_keys=False, default_flow_style=None)
+    head = "".join(f"# {line}\n" for line in (comment or "").splitlines())
+    tmp = path + ".tmp"
+    with open(tmp, "w", encoding="utf-8") as f:
+        f.write(head + text)
+    os.replace(tmp, path)
+    return path

@@ -35,8 +35,8 @@ class VisibilityGraph:
     """The visibility graph of ``points`` (goals) and sample points on every obstacle edge.
 
     Node layout: ``[0, m)`` the goals (source copies), ``[m, 2m)`` the goals again (sink
-    copies), then every obstacle vertex (global vertex id ``v`` is node ``2m + v``), then
-    ``k`` interior samples per obstacle edge. ``node_edge[i]`` is
+    copies), then every obstacle vertex outside the other obstacles (``node_vertex``
+    gives its global vertex id), then ``k`` interior samples per obstacle edge. ``node_edge[i]`` is
     the obstacle edge an interior sample lies on (-1 otherwise), ``node_vertex[i]`` the
     global vertex id of a vertex node (-1 otherwise).
     """
@@ -48,12 +48,19 @@ class VisibilityGraph:
         self.world = world
         self.m = m = len(pts)
         k = int(samples_per_edge)
-        verts = np.asarray(world.vertex_points, dtype=float).reshape(-1, 3)
+        # vertices inside another obstacle (overlaps) have no edges left: not nodes
+        vids = np.flatnonzero(np.asarray(world.vertex_free))
+        verts = np.asarray(world.vertex_points, dtype=float).reshape(-1, 3)[vids]
         ea = np.asarray(world.edge_a, dtype=float).reshape(-1, 3)
         eb = np.asarray(world.edge_b, dtype=float).reshape(-1, 3)
         n_edges = len(ea)
-        fr = (np.arange(1, k + 1) / (k + 1))[None, :, None]          # interior fractions
-        samples = (ea[:, None, :] + fr * (eb - ea)[:, None, :]).reshape(-1, 3)
+        # k interior samples on every edge (proportional counts per edge length were
+        # tried: they lost the right homotopy class on shelves.yaml)
+        ke = np.full(n_edges, max(k, 0), dtype=np.int64)
+        e_of = np.repeat(np.arange(n_edges), ke)
+        t_of = np.tile(np.arange(1, k + 1) / (k + 1), n_edges) if k > 0 else np.zeros(0)
+        samples = ea[e_of] + t_of[:, None] * (eb - ea)[e_of]
+        self.samples_per_edge = ke
         obst = np.vstack([verts, samples])
         n_obst = len(obst)
         # Goals appear twice, as a source copy (out-links only) and a sink copy (in-links
@@ -62,9 +69,11 @@ class VisibilityGraph:
         n = len(self.nodes)
         off = 2 * m
         self.node_edge = np.full(n, -1, dtype=np.int64)
-        self.node_edge[off + len(verts):] = np.repeat(np.arange(n_edges), k)
+        self.node_edge[off + len(verts):] = e_of
+        self.node_t = np.zeros(n)                # edge parameter of an interior sample
+        self.node_t[off + len(verts):] = t_of
         self.node_vertex = np.full(n, -1, dtype=np.int64)
-        self.node_vertex[off:off + len(verts)] = np.arange(len(verts))
+        self.node_vertex[off:off + len(verts)] = vids
 
         # Obstacle-node pairs (i < j) and goal-obstacle pairs, tested in chunks.
         oi, oj = np.triu_indices(n_obst, k=1)
@@ -73,7 +82,7 @@ class VisibilityGraph:
         cand_b = np.concatenate([oj + off, gj.ravel() + off])
         keep: list[np.ndarray] = []
         self.complete = True
-        nrm = self._incident_normals(world, len(verts), k)          # (N, F, 3), NaN padded
+        nrm = self._incident_normals(world, vids, e_of)             # (N, F, 3), NaN padded
         for s in range(0, len(cand_a), chunk):
             if deadline is not None and time.monotonic() > deadline:
                 self.complete = False
@@ -96,7 +105,7 @@ class VisibilityGraph:
         self._dist: np.ndarray | None = None
         self._pred: np.ndarray | None = None
 
-    def _incident_normals(self, world: World, n_verts: int, k: int) -> np.ndarray:
+    def _incident_normals(self, world: World, vids: np.ndarray, e_of: np.ndarray) -> np.ndarray:
         """Outward normals of the facets that contain each node (NaN padded), per node.
 
         A vertex node gets every facet of its obstacle through it, an edge sample the two
@@ -110,8 +119,8 @@ class VisibilityGraph:
         owner_e = np.asarray(world.edge_owner)
         off = 2 * self.m
         owners = np.full(n, -1, dtype=np.int64)
-        owners[off:off + n_verts] = owner_v
-        owners[off + n_verts:] = np.repeat(owner_e, k)
+        owners[off:off + len(vids)] = owner_v[vids]
+        owners[off + len(vids):] = owner_e[e_of]
         width = int(np.max(np.diff(fs))) if len(fs) > 1 else 0
         out = np.full((n, max(width, 1), 3), np.nan)
         tol = 1e3 * world.tol

@@ -86,8 +86,12 @@ class World:
         self.facet_owner = np.repeat(idx, kf)
         self.edge_owner = np.repeat(idx, ke)
         self.vertex_owner = np.repeat(idx, kv)
+        self._max_facets = int(kf.max()) if n else 0
         self.edge_a = self.vertex_points[self.edge_vertex_ids[:, 0]]
         self.edge_b = self.vertex_points[self.edge_vertex_ids[:, 1]]
+        self.vertex_free = np.ones(len(self.vertex_points), dtype=bool)
+        self._seams_on = False                  # set below; the clipping needs plain tests
+        self._clip_edges_by_overlaps()
         # Incidence lists vertex -> edges (CSR through a stable sort of both end points).
         ne = len(self.edge_vertex_ids)
         ends = self.edge_vertex_ids.reshape(-1)
@@ -108,12 +112,89 @@ class World:
             self.vertex_owner,
             self.aabb_min,
             self.aabb_max,
+            self.vertex_free,
         ):
             a.setflags(write=False)
-        self._max_facets = int(kf.max()) if n else 0
         self.seams = self._find_seams()
         self.block_seams = bool(block_seams)
         self._seams_on = self.block_seams and bool(self.seams)
+
+    def _clip_edges_by_overlaps(self) -> None:
+        """Where obstacles overlap, keep only the parts of each edge outside all others.
+
+        Shortest paths bend only on convex edges of the union of the obstacles: the
+        original edges, minus their parts inside another obstacle (the creases where two
+        overlapping surfaces meet are concave, and a taut path never bends on them).
+        Overlaps are common in configuration space, where growing near obstacles by the
+        robot's radius merges them. A clipped edge gets new end points (appended to
+        ``vertex_points``); vertices inside another obstacle keep their id but lose
+        their edges (``vertex_free`` is False for them).
+        """
+        E = len(self.edge_a)
+        if E == 0 or self.n_obstacles < 2:
+            return
+        d = self.edge_b - self.edge_a
+        emin = np.minimum(self.edge_a, self.edge_b)
+        emax = np.maximum(self.edge_a, self.edge_b)
+        cuts: dict[int, list[tuple[float, float]]] = {}
+        t = self.tol
+        for j in range(self.n_obstacles):
+            hit = np.all(emin < self.aabb_max[j] - t, axis=1) & np.all(emax > self.aabb_min[j] + t, axis=1)
+            hit &= self.edge_owner != j
+            idx = np.flatnonzero(hit)
+            if not len(idx):
+                continue
+            lo, hi = self._interval(j, self.edge_a[idx], d[idx], self.tol)
+            ln = np.linalg.norm(d[idx], axis=1)
+            with np.errstate(invalid="ignore"):
+                inside = (hi > lo) & ((hi - lo) * ln > self.tol)
+            for e, a, b in zip(idx[inside], lo[inside], hi[inside]):
+                cuts.setdefault(int(e), []).append((float(a), float(b)))
+        inside_v = self.points_inside(self.vertex_points) >= 0
+        self.vertex_free = ~inside_v
+        if not cuts:
+            return
+        new_pts: list[np.ndarray] = []
+        new_owner: list[int] = []
+        ev: list[tuple[int, int]] = []
+        owners: list[int] = []
+        nv = len(self.vertex_points)
+        for e in range(E):
+            va, vb = (int(x) for x in self.edge_vertex_ids[e])
+            if e not in cuts:
+                ev.append((va, vb))
+                owners.append(int(self.edge_owner[e]))
+                continue
+            ln = float(np.linalg.norm(d[e]))
+            pieces = []
+            cur = 0.0
+            for a, b in sorted(cuts[e]):
+                if a > cur:
+                    pieces.append((cur, a))
+                cur = max(cur, b)
+            if cur < 1.0:
+                pieces.append((cur, 1.0))
+            for a, b in pieces:
+                if (b - a) * ln <= self.tol:
+                    continue
+                ids = []
+                for sv, v0 in ((a, va), (b, vb)):
+                    if sv in (0.0, 1.0):
+                        ids.append(v0)
+                    else:
+                        new_pts.append(self.edge_a[e] + sv * d[e])
+                        new_owner.append(int(self.edge_owner[e]))
+                        ids.append(nv + len(new_pts) - 1)
+                ev.append((ids[0], ids[1]))
+                owners.append(int(self.edge_owner[e]))
+        if new_pts:
+            self.vertex_points = np.vstack([self.vertex_points, np.asarray(new_pts)])
+            self.vertex_owner = np.concatenate([self.vertex_owner, np.asarray(new_owner, dtype=np.int64)])
+            self.vertex_free = np.concatenate([self.vertex_free, np.ones(len(new_pts), dtype=bool)])
+        self.edge_vertex_ids = np.asarray(ev, dtype=np.int64).reshape(-1, 2)
+        self.edge_owner = np.asarray(owners, dtype=np.int64)
+        self.edge_a = self.vertex_points[self.edge_vertex_ids[:, 0]]
+        self.edge_b = self.vertex_points[self.edge_vertex_ids[:, 1]]
 
     def _find_seams(self) -> list[tuple[int, int, int, int]]:
         """Pairs of obstacles that touch face to face: ``(j, f, k, g)`` with facet f of j

@@ -36,7 +36,7 @@ from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
 from ..core.errors import InputError, PathcoordError
-from ..core.geometry import ConvexPolyhedron
+from ..core.geometry import MAX_COORDINATE, ConvexPolyhedron
 
 ObstacleKey = tuple[str, int]
 
@@ -117,17 +117,23 @@ def _frame_ok(frame: str, node_frame: str, allow_empty: bool) -> bool:
 def pose_array_to_goals(msg: PoseArray, frame_id: str) -> tuple[np.ndarray, np.ndarray, list[str]]:
     """Goal points of a PoseArray: ``(goals (n, 3), indices (n,), warnings)``.
 
-    Orientations are ignored. A pose with a non-finite position is dropped with a
-    warning naming its index; ``indices`` gives, for each kept goal, its index in the
-    message. A frame other than ``frame_id`` (empty is allowed) raises InputError, since
-    every goal of the message would be in the wrong frame.
+    Orientations are ignored. A pose with a non-finite position, or one beyond
+    +-MAX_COORDINATE (1e9 m), is dropped with a warning naming its index; ``indices``
+    gives, for each kept goal, its index in the message. A frame other than ``frame_id``
+    (empty is allowed) raises InputError, since every goal of the message would be in the
+    wrong frame.
     """
     if not _frame_ok(msg.header.frame_id, frame_id, allow_empty=True):
         raise InputError(f"goals are in frame {msg.header.frame_id!r}, not the node's frame_id {frame_id!r}")
     pts = np.array([[p.position.x, p.position.y, p.position.z] for p in msg.poses],
                    dtype=np.float64).reshape(-1, 3)
-    ok = np.all(np.isfinite(pts), axis=1)
-    warnings = [f"goal {i}: non-finite position {pts[i].tolist()}; dropped" for i in np.flatnonzero(~ok)]
+    finite = np.all(np.isfinite(pts), axis=1)
+    with np.errstate(invalid="ignore"):
+        near = np.all(np.abs(pts) <= MAX_COORDINATE, axis=1)
+    ok = finite & near
+    warnings = [f"goal {i}: non-finite position {pts[i].tolist()}; dropped" if not finite[i]
+                else f"goal {i}: position {pts[i].tolist()} is beyond +-{MAX_COORDINATE:g} m; dropped"
+                for i in np.flatnonzero(~ok)]
     idx = np.flatnonzero(ok)
     return pts[idx], idx, warnings
 
@@ -140,6 +146,8 @@ def pose_stamped_to_point(msg: PoseStamped, frame_id: str, what: str = "start") 
     v = np.array([p.x, p.y, p.z], dtype=np.float64)
     if not np.all(np.isfinite(v)):
         raise InputError(f"{what}: non-finite position {v.tolist()}")
+    if float(np.abs(v).max()) > MAX_COORDINATE:
+        raise InputError(f"{what}: position {v.tolist()} is beyond +-{MAX_COORDINATE:g} m")
     return v
 
 
@@ -258,7 +266,9 @@ def markers_to_updates(msg: MarkerArray, frame_id: str) -> tuple[list[ObstacleUp
 
     Each bad marker (other type or action, wrong frame, non-finite or non-positive
     scale, zero quaternion, degenerate shape, unreadable mesh) is left out with a
-    warning naming ``ns/id``; the others are kept.
+    warning naming ``ns/id``; the others are kept. This function never raises: should
+    converting one marker fail in an unexpected way (a bug), that marker is left out
+    with a warning saying so and the rest are still kept.
     """
     updates: list[ObstacleUpdate] = []
     warnings: list[str] = []
@@ -273,6 +283,10 @@ def markers_to_updates(msg: MarkerArray, frame_id: str) -> tuple[list[ObstacleUp
                 poly, w = marker_to_obstacle(m, frame_id)
             except PathcoordError as e:
                 warnings.append(f"{e}; marker rejected")
+                continue
+            except Exception as e:  # noqa: BLE001 - a bug must not cost the other markers
+                warnings.append(f"marker {name!r}: unexpected error {type(e).__name__}: {e} "
+                                f"(a bug; please report); marker rejected")
                 continue
             warnings.extend(w)
             updates.append(ObstacleUpdate("add", key=(m.ns, int(m.id)), ns=m.ns, obstacle=poly,

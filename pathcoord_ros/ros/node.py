@@ -17,7 +17,8 @@ Policies:
 - **Snapshot.** ``plan_tour`` copies the obstacles, goals, start and parameters when the
   request arrives and plans that copy within ``planning.time_budget``; messages and
   parameter changes that arrive meanwhile are taken in (subscriptions run in their own
-  callback group of a MultiThreadedExecutor) and count for the next plan.
+  callback groups of a MultiThreadedExecutor: one for obstacles, one for goals and
+  start, so that a slow mesh does not hold up the goals) and count for the next plan.
 - **One tour plan at a time.** A ``plan_tour`` request that arrives while a tour is being
   planned is answered at once with ``success: false`` and "a plan is already running"
   (it is not queued: a caller that wants to wait can simply call again). The service
@@ -30,11 +31,35 @@ Policies:
   mismatch, the time budget exceeded, ...) answers ``success: false`` with the reason in
   words, publishes nothing and leaves the node ready for the next request. ``plan_path``
   answers an empty ``plan`` and logs the reason (GetPlan has no message field).
+- **Time budget.** ``planning.time_budget`` counts from the request's arrival. Running
+  out while the pairwise paths are planned fails the request ("time budget exceeded");
+  running out during the TSP search keeps the best tour found so far, which is
+  published like any other, and the answer says so (``"budget_hit": true`` and a
+  warning). The core checks the deadline between its stages and chunks; should a stage
+  overrun anyway, the node stops the planning thread by force ``budget_grace`` seconds
+  after the budget (an asynchronous BudgetExceeded, delivered between two Python
+  bytecodes) and answers "time budget exceeded (stopped by force ...)".
+- **Verified before published.** Every tour the node publishes has passed the
+  independent python-fcl check against the ORIGINAL obstacles (the planner's check of
+  every path, or, with ``planning.verify`` false, the node's own check of the tour). A
+  tour that fails it is a planner bug: nothing is published, the answer is
+  ``success: false`` with "planner bug: ...", an error is logged and the scene (the
+  snapshot's obstacles as vertex lists, goals, start, robot_radius, frame_id and
+  parameters) is saved as a scene YAML file in ``failure_dir`` for a regression test
+  (``pathcoord plan FILE`` replays it with the same parameters).
+- **Never dies.** Every callback catches everything: a bug in converting one message is
+  logged with its traceback and the message is dropped; the obstacle set, the goals and
+  the start held so far stay as they were (updates are applied to a copy and swapped in
+  whole).
 - **Bad input.** A bad marker is dropped with a warning naming ``ns/id``, the rest of
   its message is kept. A goals message in the wrong frame empties the goal list (so the
   next plan says why, rather than silently planning old goals); a goal pose with a
   non-finite position is dropped by index and the plan's ``goal_indices`` map the
-  planned goals back to the message. A bad start is remembered as bad, and plans fail
+  planned goals back to the message (and error messages name goals by their index in
+  the message). Duplicate goals (closer than 1e-9 x the scene size) make the plan fail
+  naming both; they are not merged, since a goal's index is its identity. An empty
+  goals message fails the next plan with "no goals"; a single goal gives the trivial
+  tour (from the start to it and back, if a start is known). A bad start is remembered as bad, and plans fail
   naming it until a good start arrives. Data stays tagged with the frame it came in, so
   a later change of ``frame_id`` makes plans fail with "frame mismatch" until the data
   is published again.
@@ -44,13 +69,17 @@ Policies:
 
 from __future__ import annotations
 
+import ctypes
 import json
+import os
+import re
 import sys
 import threading
 import time
 import traceback
 from collections.abc import Callable
 from dataclasses import dataclass
+from datetime import datetime
 from typing import Any, TypeVar
 
 import numpy as np
@@ -70,9 +99,10 @@ from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
 from ..core import planner
-from ..core.errors import BudgetExceeded, InputError, ParameterError, PlanningError
+from ..core.errors import BudgetExceeded, InputError, ParameterError, PlanningError, VerificationError
 from ..core.geometry import ConvexPolyhedron
 from ..core.params import PARAM_SPECS, SPECS, Params, ParamSpec
+from ..core.scene import save_scene, scene_from_parts
 from . import conversions as conv
 
 NODE_NAME = "path_coordinator"
@@ -96,6 +126,53 @@ _PTYPE = {
 _TYPE_WORD = {bool: "a bool", int: "an integer", float: "a double (write 1.0, not 1)", str: "a string"}
 
 T = TypeVar("T")
+
+#: Parameters only the node has, declared here (not in the shared table of params.py).
+NODE_SPECS: tuple[ParamSpec, ...] = tuple(spec for spec in (
+    ParamSpec("failure_dir", str, "~/.ros/pathcoord_failures",
+              "Directory where the node saves, as a scene YAML file, every plan whose tour failed "
+              "the independent fcl check (a planner bug), for a regression test; '' = do not save.",
+              node_only=True),
+    ParamSpec("budget_grace", float, 0.5,
+              "Seconds past planning.time_budget after which the node stops an overrunning plan by "
+              "force (should a planning stage not check the deadline in time); 0 = never.",
+              0.0, 1e6, node_only=True),
+) if spec.name not in SPECS)
+ALL_SPECS: dict[str, ParamSpec] = {**SPECS, **{s.name: s for s in NODE_SPECS}}
+
+
+class _HardStop(BudgetExceeded):
+    """Raised asynchronously in a planning thread that overran its budget + grace."""
+
+
+def _async_raise(thread_id: int, exc_type: type[BaseException]) -> bool:
+    """Raise ``exc_type`` in the thread ``thread_id`` at its next Python bytecode (CPython's
+    PyThreadState_SetAsyncExc); False if no such thread."""
+    n = ctypes.pythonapi.PyThreadState_SetAsyncExc(ctypes.c_ulong(thread_id), ctypes.py_object(exc_type))
+    if n > 1:  # pragma: no cover - cannot happen with a valid id; undo as documented
+        ctypes.pythonapi.PyThreadState_SetAsyncExc(ctypes.c_ulong(thread_id), None)
+        return False
+    return n == 1
+
+
+_GOAL_REF = re.compile(r"\b(goals?) (\d+(?:(?:, | and )\d+)*)\b")
+
+
+def renumber_goals(text: str, indices: np.ndarray | None) -> str:
+    """``text`` with "goal i" / "goals i, j and k" renumbered through ``indices`` (planned
+    goal -> its index in the goals message), so that messages name the poses the caller
+    sent even when some were dropped; unchanged when nothing was dropped."""
+    if indices is None or np.array_equal(indices, np.arange(len(indices))):
+        return text
+    idx = [int(i) for i in indices]
+
+    def one(m: re.Match[str]) -> str:
+        nums = re.sub(r"\d+", lambda d: str(idx[int(d.group())]) if int(d.group()) < len(idx)
+                      else d.group(), m.group(2))
+        return f"{m.group(1)} {nums}"
+
+    out = _GOAL_REF.sub(one, text)
+    return out + " (goals numbered as in the goals message)" if out != text else out
 
 
 def obstacles_qos(transient_local: bool) -> QoSProfile:
@@ -169,7 +246,9 @@ class PathCoordinator(Node):
         self._start_frame = ""
         self._start_error: str | None = None
 
-        self._inputs_group = MutuallyExclusiveCallbackGroup()
+        self._failures_saved = 0
+        self._obstacles_group = MutuallyExclusiveCallbackGroup()  # in order, one at a time
+        self._inputs_group = MutuallyExclusiveCallbackGroup()  # goals and start
         self._tour_group = ReentrantCallbackGroup()
         self._path_group = MutuallyExclusiveCallbackGroup()
 
@@ -192,7 +271,7 @@ class PathCoordinator(Node):
 
     # ------------------------------------------------------------------ parameters
     def _declare_parameters(self) -> None:
-        for spec in PARAM_SPECS:
+        for spec in (*PARAM_SPECS, *NODE_SPECS):
             try:
                 self.declare_parameter(spec.name, spec.default, parameter_descriptor(spec))
             except InvalidParameterTypeException as e:
@@ -215,7 +294,7 @@ class PathCoordinator(Node):
     def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
         """Refuse a run-time set of a wrong type or out of range, saying why."""
         for p in parameters:
-            spec = SPECS.get(p.name)
+            spec = ALL_SPECS.get(p.name)
             if spec is None:
                 continue  # a parameter rclpy itself declares (use_sim_time, ...)
             if p.type_ != _PTYPE[spec.type]:
@@ -229,6 +308,12 @@ class PathCoordinator(Node):
         return SetParametersResult(successful=True)
 
     def _after_set_parameters(self, parameters: list[Parameter]) -> None:
+        try:
+            self._apply_parameter_side_effects(parameters)
+        except Exception:  # noqa: BLE001 - the node must not die in a parameter callback
+            self.get_logger().error(f"applying new parameters failed:\n{traceback.format_exc()}")
+
+    def _apply_parameter_side_effects(self, parameters: list[Parameter]) -> None:
         for p in parameters:
             if p.name == "obstacles_transient_local":
                 # New durability: a new subscription (the obstacles received so far stay).
@@ -244,9 +329,27 @@ class PathCoordinator(Node):
     def _subscribe_obstacles(self, transient_local: bool | None = None) -> Any:
         tl = self._bool("obstacles_transient_local") if transient_local is None else transient_local
         return self.create_subscription(MarkerArray, "obstacles", self._on_obstacles, obstacles_qos(tl),
-                                        callback_group=self._inputs_group)
+                                        callback_group=self._obstacles_group)
+
+    def _guarded(self, what: str, fn: Callable[[], None]) -> None:
+        """Run an input callback's body; a bug in it is logged, the message dropped, the
+        state held so far left as it was (the node must never die of a message)."""
+        try:
+            fn()
+        except Exception:  # noqa: BLE001 - last line of defence
+            self.get_logger().error(f"{what} message dropped after an unexpected error; the obstacles, "
+                                    f"goals and start held so far are kept:\n{traceback.format_exc()}")
 
     def _on_obstacles(self, msg: MarkerArray) -> None:
+        self._guarded("obstacles", lambda: self._take_obstacles(msg))
+
+    def _on_goals(self, msg: PoseArray) -> None:
+        self._guarded("goals", lambda: self._take_goals(msg))
+
+    def _on_start(self, msg: PoseStamped) -> None:
+        self._guarded("start", lambda: self._take_start(msg))
+
+    def _take_obstacles(self, msg: MarkerArray) -> None:
         updates, warnings = conv.markers_to_updates(msg, self._frame())
         for w in warnings:
             self.get_logger().warn(w)
@@ -256,7 +359,7 @@ class PathCoordinator(Node):
         self.get_logger().info(f"obstacles: {len(msg.markers)} markers, {len(updates)} accepted, "
                                f"{len(warnings)} warnings; {count} obstacles now")
 
-    def _on_goals(self, msg: PoseArray) -> None:
+    def _take_goals(self, msg: PoseArray) -> None:
         frame = self._frame()
         try:
             goals, idx, warnings = conv.pose_array_to_goals(msg, frame)
@@ -270,7 +373,7 @@ class PathCoordinator(Node):
             self._goals_note = "; ".join(warnings) or None
         self.get_logger().info(f"goals: {len(goals)} of {len(msg.poses)} poses accepted")
 
-    def _on_start(self, msg: PoseStamped) -> None:
+    def _take_start(self, msg: PoseStamped) -> None:
         frame = self._frame()
         try:
             p = conv.pose_stamped_to_point(msg, frame, "start")
@@ -332,31 +435,63 @@ class PathCoordinator(Node):
         return None
 
     # ------------------------------------------------------------------ planning
-    def _run_worker(self, fn: Callable[[], T]) -> T:
-        """Run ``fn`` in a daemon thread and wait for it, giving up if the context shuts down."""
+    def _run_worker(self, fn: Callable[[], T], hard_deadline: float | None = None) -> T:
+        """Run ``fn`` in a daemon thread and wait for it, giving up if the context shuts down.
+
+        Past ``hard_deadline`` (time.monotonic()) the thread is stopped by force: a
+        :class:`_HardStop` is raised in it asynchronously (again every 0.5 s should the
+        code under it swallow it), and the call raises ``_HardStop`` once it has ended, so
+        that no overrunning plan outlives its answer."""
         box: dict[str, Any] = {}
         done = threading.Event()
+        guard = threading.Lock()  # forced stops land only while fn runs
+        state = {"in_fn": True}
 
         def work() -> None:
             try:
-                box["value"] = fn()
-            except BaseException as e:  # noqa: BLE001 - handed to the caller
-                box["error"] = e
+                try:
+                    box["value"] = fn()
+                except BaseException as e:  # noqa: BLE001 - handed to the caller
+                    box["error"] = e
+                finally:
+                    with guard:
+                        state["in_fn"] = False
+            except BaseException as e:  # noqa: BLE001 - a forced stop that landed just after fn
+                box.setdefault("error", e)
             finally:
                 done.set()
 
-        threading.Thread(target=work, name="pathcoord-plan", daemon=True).start()
-        while not done.wait(0.1):
+        th = threading.Thread(target=work, name="pathcoord-plan", daemon=True)
+        th.start()
+        forced_at: float | None = None
+        while not done.wait(0.02) and th.is_alive():
             if not self.context.ok():
                 raise _ShuttingDown("the node is shutting down")
+            now = time.monotonic()
+            if hard_deadline is not None and now > hard_deadline and (forced_at is None or now > forced_at + 0.5):
+                with guard:
+                    if state["in_fn"] and th.ident is not None and _async_raise(th.ident, _HardStop):
+                        if forced_at is None:
+                            self.get_logger().warn("planning overran its time budget + budget_grace; "
+                                                   "stopping it by force")
+                        forced_at = now
+        if forced_at is not None:
+            raise _HardStop(f"stopped by force {time.monotonic() - hard_deadline:.2f} s after budget + grace"
+                            if hard_deadline is not None else "stopped by force")
         if "error" in box:
             raise box["error"]
+        if "value" not in box:
+            raise PlanningError("the planning thread ended without an answer")
         return box["value"]
 
     @staticmethod
     def _deadline(t0: float, params: Params) -> float | None:
         budget = float(params["planning.time_budget"])
         return t0 + budget if budget > 0 else None
+
+    def _hard_deadline(self, deadline: float | None) -> float | None:
+        grace = float(self.get_parameter("budget_grace").value)
+        return deadline + grace if deadline is not None and grace > 0 else None
 
     def is_planning(self) -> bool:
         """True while a ``plan_tour`` request is being planned."""
@@ -367,6 +502,7 @@ class PathCoordinator(Node):
             response.success, response.message = False, ALREADY_RUNNING
             self.get_logger().warn(f"plan_tour refused: {ALREADY_RUNNING}")
             return response
+        snap: _Snapshot | None = None
         try:
             t0 = time.monotonic()
             snap = self._snapshot()
@@ -377,8 +513,8 @@ class PathCoordinator(Node):
             deadline = self._deadline(t0, snap.params)
             self.get_logger().info(f"plan_tour: planning {len(snap.goals)} goals among {len(snap.obstacles)} "
                                    f"obstacles" + (" from the start" if snap.start is not None else ""))
-            result = self._run_worker(lambda: planner.plan_request(snap.obstacles, snap.goals, snap.start,
-                                                                   snap.params, deadline))
+            result = self._run_worker(lambda: self._plan_verified(snap, deadline),
+                                      self._hard_deadline(deadline))
             elapsed = time.monotonic() - t0
             frame = snap.params["frame_id"]
             stamp = self.get_clock().now().to_msg()
@@ -392,15 +528,67 @@ class PathCoordinator(Node):
             self.get_logger().info(f"plan_tour: {len(snap.goals)} goals, {len(snap.obstacles)} obstacles, "
                                    f"length {result.tour_length:.6g}, order {result.order}, "
                                    f"{elapsed:.3f} s; published {len(path.poses)} poses on "
-                                   f"{self.resolve_topic_name('tour')}")
+                                   f"{self.resolve_topic_name('tour')}"
+                                   + (" (best tour found when the time budget ran out)"
+                                      if result.budget_hit else ""))
         except Exception as e:  # noqa: BLE001 - every failure becomes an answer
-            response.success, response.message = False, self._failure_text(e, "plan_tour")
-            self.get_logger().warn(f"plan_tour failed: {response.message}")
+            text = self._failure_text(e, "plan_tour")
+            if isinstance(e, VerificationError):
+                if snap is not None:
+                    text += self._save_failure(snap, snap.goals, snap.start, "plan_tour", str(e))
+                self.get_logger().error(f"plan_tour: {text}")
+            else:
+                self.get_logger().warn(f"plan_tour failed: {text}")
+            response.success, response.message = False, text
         finally:
             self._plan_lock.release()
         return response
 
+    @staticmethod
+    def _plan_verified(snap: _Snapshot, deadline: float | None) -> Any:
+        """Plan the snapshot; a tour the planner did not verify (``planning.verify`` false)
+        is verified here, so that no tour leaves the node unchecked. Errors name goals
+        by their index in the goals message."""
+        try:
+            result = planner.plan_request(snap.obstacles, snap.goals, snap.start, snap.params, deadline)
+            if not result.verified:
+                planner.verify_tour_path(snap.obstacles, snap.params["robot_radius"], result.tour_path)
+            return result
+        except (InputError, PlanningError) as e:
+            msg = renumber_goals(str(e), snap.goal_indices)
+            if msg != str(e):
+                raise type(e)(msg) from e
+            raise
+
+    def _save_failure(self, snap: _Snapshot | None, goals: np.ndarray | None, start: np.ndarray | None,
+                      what: str, why: str) -> str:
+        """Save the scene of a failed verification into ``failure_dir``; returns the text to
+        append to the answer (where it went, or why it was not saved)."""
+        if snap is None or goals is None:
+            return ""
+        folder = str(self.get_parameter("failure_dir").value)
+        if not folder:
+            return " (failure_dir is empty: scene not saved)"
+        try:
+            scene = scene_from_parts(frame_id=snap.params["frame_id"], robot_radius=snap.params["robot_radius"],
+                                     obstacles=list(snap.obstacles), goals=goals, start=start)
+            self._failures_saved += 1
+            stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+            path = os.path.join(os.path.expanduser(folder),
+                                f"{what}_{stamp}_{os.getpid()}_{self._failures_saved}.yaml")
+            save_scene(scene, path, params=dict(snap.params),
+                       comment=f"Saved by the path_coordinator node: {what} failed the independent fcl "
+                               f"check (a planner bug).\n{why}\nReplay: pathcoord plan THIS_FILE")
+        except Exception as e:  # noqa: BLE001 - saving is best effort; the answer goes out anyway
+            self.get_logger().error(f"could not save the failing scene: {type(e).__name__}: {e}")
+            return f" (the scene could not be saved: {e})"
+        self.get_logger().error(f"{what}: the failing scene is saved in {path}")
+        return f"; scene saved in {path}"
+
     def _failure_text(self, e: Exception, what: str) -> str:
+        if isinstance(e, VerificationError):
+            return (f"planner bug: the planned {'tour' if what == 'plan_tour' else 'path'} failed the "
+                    f"independent collision check and was not published: {e}")
         if isinstance(e, BudgetExceeded):
             budget = self.get_parameter("planning.time_budget").value
             return f"time budget exceeded ({budget:g} s, parameter planning.time_budget): {e}"
@@ -426,6 +614,7 @@ class PathCoordinator(Node):
             "timing": rj["timing"],
             "tsp": rj.get("tsp"),
             "verified": rj.get("verified"),
+            "budget_hit": bool(rj.get("budget_hit", False)),
             "goal_indices": [int(i) for i in snap.goal_indices],
             "start": rj.get("start"),
             "obstacles": len(snap.obstacles),
@@ -441,6 +630,7 @@ class PathCoordinator(Node):
         frame = snap.params["frame_id"]
         stamp = self.get_clock().now().to_msg()
         response.plan = Path(header=Header(frame_id=frame, stamp=stamp))
+        p = q = None
         try:
             problem = self._frame_problems(snap, need_goals=False)
             if problem is not None:
@@ -449,7 +639,8 @@ class PathCoordinator(Node):
             q = conv.pose_stamped_to_point(request.goal, frame, "plan_path goal")
             deadline = self._deadline(t0, snap.params)
             length, points = self._run_worker(
-                lambda: planner.plan_single_path(snap.obstacles, p, q, snap.params, deadline))
+                lambda: planner.plan_single_path(snap.obstacles, p, q, snap.params, deadline),
+                self._hard_deadline(deadline))
             o = request.goal.pose.orientation
             v = np.array([o.x, o.y, o.z, o.w], dtype=np.float64)
             if np.all(np.isfinite(v)) and np.linalg.norm(v) > 1e-9:  # the goal's own heading, normalised
@@ -461,8 +652,13 @@ class PathCoordinator(Node):
             self.get_logger().info(f"plan_path: length {float(length):.6g}, "
                                    f"{len(response.plan.poses)} poses, {time.monotonic() - t0:.3f} s")
         except Exception as e:  # noqa: BLE001 - every failure becomes an empty plan
+            response.plan = Path(header=Header(frame_id=frame, stamp=stamp))
             why = self._failure_text(e, "plan_path")
-            self.get_logger().warn(f"plan_path failed (empty plan returned): {why}")
+            if isinstance(e, VerificationError) and p is not None and q is not None:
+                why += self._save_failure(snap, np.vstack([p, q]), None, "plan_path", str(e))
+                self.get_logger().error(f"plan_path failed (empty plan returned): {why}")
+            else:
+                self.get_logger().warn(f"plan_path failed (empty plan returned): {why}")
         return response
 
 

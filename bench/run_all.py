@@ -1,0 +1,170 @@
+"""Run every hand-run benchmark and regenerate BENCHMARKS.md from their raw results.
+
+    .venv/bin/python bench/run_all.py            # full run (about an hour on 2 cores)
+    .venv/bin/python bench/run_all.py --quick    # smoke run, a few minutes
+    .venv/bin/python bench/run_all.py --only pairwise,ompl   # re-measure some sections
+    .venv/bin/python bench/run_all.py --render   # only rebuild BENCHMARKS.md from bench/results/*.json
+
+Sections: ``pairwise`` (bench/pairwise.py), ``tour`` (bench/tour.py, run through its CLI
+with ``--json``; its rows are turned into markdown here), ``ompl`` (bench/vs_ompl.py),
+``scaling`` (bench/scaling.py). Each section's raw results are kept as JSON in
+bench/results/ (``pairwise.json``, ``tour.json`` + ``tour_meta.json``, ``vs_ompl.json``,
+``scaling.json``) with the PNG plots, so a section can be re-measured on its own; every
+section of BENCHMARKS.md carries the machine and date of its own measurement.
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from bench import pairwise, scaling, vs_ompl  # noqa: E402
+from bench.common import (  # noqa: E402
+    RESULTS,
+    ROOT,
+    load_json,
+    log,
+    machine_stamp,
+    md_table,
+    save_json,
+    seconds,
+    stamp_line,
+)
+
+SECTIONS = ("pairwise", "tour", "ompl", "scaling")
+
+
+# ------------------------------------------------------------------------------ tour
+def run_tour(quick: bool) -> dict[str, Any]:
+    """bench/tour.py through its command line (it is a colleague's script), JSON kept."""
+    stamp = machine_stamp()
+    args = ["--json", str(RESULTS / "tour.json")]
+    args += ["--seeds", "1", "--max-n", "60"] if quick else ["--seeds", "3"]
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    p = subprocess.run([sys.executable, str(ROOT / "bench" / "tour.py"), *args], cwd=str(ROOT),
+                       capture_output=True, text=True)
+    (RESULTS / "tour.log").write_text(p.stdout + ("\n--- stderr ---\n" + p.stderr if p.stderr else ""))
+    meta = {"stamp": stamp, "quick": quick, "args": args, "returncode": p.returncode,
+            "wall_s": time.perf_counter() - t0, "stderr_tail": p.stderr[-2000:]}
+    save_json("tour_meta.json", meta)
+    return meta
+
+
+def render_tour(meta: dict[str, Any] | None, rows: list[dict[str, Any]] | None) -> str:
+    out = ["## Tour: TSP solver on TSPLIB and on the scenes' pair lengths", ""]
+    if meta is None or rows is None:
+        return "\n".join(out + ["Not measured yet (`bench/run_all.py --only tour`).", ""])
+    out += [stamp_line(meta["stamp"]), ""]
+    if meta.get("quick"):
+        out += ["**Quick run** (instances up to 60 cities, 1 seed).", ""]
+    if meta["returncode"] != 0:
+        out += [f"bench/tour.py exited with status {meta['returncode']}: `{meta['stderr_tail'][-300:]}`", ""]
+    out += [f"From `bench/tour.py {' '.join(meta['args'])}` (full output in bench/results/tour.log). Ratios "
+            "are tour length / known optimum (TSPLIB's own distance rounding). *textbook* = the Hopfield-Tank "
+            "network alone with the paper's parameters (valid = fraction of restarts ending in a strict "
+            "permutation; raw = best valid one), then the assignment repair, then 2-opt / Or-opt; *product* = "
+            "`solve_tsp` with the defaults (worst over seeds; wall median / max, CPU median); LKH-3 via elkai "
+            "(10 runs) and OR-Tools guided local search (1 s limit) for comparison.", ""]
+
+    def r(x: float | None, opt: float) -> str:
+        return "-" if x is None else f"{x / opt:.3f}"
+
+    ts = [x for x in rows if "nearest" in x]
+    sc = [x for x in rows if "nearest" not in x]
+    trows = []
+    for x in ts:
+        tb, pr, nn = x["textbook"], x["product"], x["nearest"]
+        lk, ot, opt = x.get("lkh"), x.get("ortools"), x["opt"]
+        trows.append([x["name"], x["n"], f"{100 * tb['valid_fraction']:.0f} %", r(tb["raw"], opt),
+                      r(tb["repaired"], opt), r(tb["2opt"], opt), r(tb["oropt"], opt), f"{pr['worst'] / opt:.4f}",
+                      f"{seconds(pr['wall_median'])} / {seconds(pr['wall_max'])}", seconds(pr["cpu_median"]),
+                      f"{nn['worst'] / opt:.4f}", "-" if lk is None else f"{lk['length'] / opt:.4f}",
+                      "-" if lk is None else seconds(lk["wall"]), "-" if ot is None else f"{ot['length'] / opt:.4f}",
+                      "-" if ot is None else seconds(ot["wall"])])
+    out += [md_table(["instance", "n", "textbook valid", "raw", "repaired", "+2opt", "+oropt", "product worst",
+                      "product wall med / max", "CPU", "nearest+or3", "LKH-3", "LKH s", "OR-Tools", "OR s"], trows), ""]
+    small = [x for x in ts if x["n"] <= 100]
+    big = [x for x in ts if x["n"] > 100]
+    for name, grp in (("n <= 100", small), ("n > 100", big)):
+        if grp:
+            out.append(f"- product, {name}: worst ratio {max(x['product']['worst'] / x['opt'] for x in grp):.4f}, "
+                       f"max wall {seconds(max(x['product']['wall_max'] for x in grp))}.")
+    out.append("")
+    if sc:
+        srows = [[x["name"].split(".")[0], x["n"], f"{100 * x['textbook']['valid_fraction']:.0f} %",
+                  r(x["textbook"]["raw"], x["opt"]), r(x["textbook"]["repaired"], x["opt"]),
+                  f"{x['product']['worst'] / x['opt']:.4f}", seconds(x["product"]["wall_max"])] for x in sc]
+        out += ["On the reference pair lengths of the example scenes (optimum = the reference tour):", "",
+                md_table(["scene", "goals", "textbook valid", "raw", "repaired", "product worst", "wall max"], srows),
+                ""]
+    return "\n".join(out)
+
+
+# ------------------------------------------------------------------------------ document
+HEADER = """# Benchmarks
+
+Everything below is produced by the committed scripts in `bench/`, by
+`.venv/bin/python bench/run_all.py` (sections can be re-measured alone with `--only`;
+raw results and plots are in `bench/results/`). Benchmarks are run by hand, never by the
+test suite. The machine is shared and noisy: times are medians over repeats, CPU time is
+shown beside wall time where it helps, and ratios are measured side by side in one run.
+Each section is stamped with the machine and date of its own measurement.
+"""
+
+
+def render_all() -> str:
+    parts = [HEADER, f"Document generated {machine_stamp()['date']}.", ""]
+    p = load_json("pairwise.json")
+    parts.append(pairwise.render(p) if p else "## Pairwise paths (issue 2)\n\nNot measured yet.\n")
+    parts.append(render_tour(load_json("tour_meta.json"), load_json("tour.json")))
+    o = load_json("vs_ompl.json")
+    parts.append(vs_ompl.render(o) if o else "## Against OMPL (issue 6)\n\nNot measured yet.\n")
+    s = load_json("scaling.json")
+    parts.append(scaling.render(s) if s else "## Scaling (issue 6)\n\nNot measured yet.\n")
+    return "\n".join(parts)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--quick", action="store_true", help="small smoke run of every section")
+    ap.add_argument("--only", default="", help=f"comma list of sections to re-measure: {', '.join(SECTIONS)}")
+    ap.add_argument("--render", action="store_true", help="measure nothing, only rebuild the markdown")
+    ap.add_argument("--out", default=str(ROOT / "BENCHMARKS.md"))
+    ap.add_argument("--ompl-pairs", type=int, default=None, help="blocked pairs per scene for vs_ompl")
+    ap.add_argument("--scaling-limit", type=float, default=120.0, help="skip scaling points beyond this [s]")
+    args = ap.parse_args(argv)
+    todo = [] if args.render else (args.only.split(",") if args.only else list(SECTIONS))
+    bad = [s for s in todo if s not in SECTIONS]
+    if bad:
+        ap.error(f"unknown section(s) {bad}; choose from {SECTIONS}")
+    t0 = time.perf_counter()
+    for sec in todo:
+        ts = time.perf_counter()
+        log(f"run_all: section {sec}")
+        if sec == "pairwise":
+            save_json("pairwise.json", pairwise.run(args.quick))
+        elif sec == "tour":
+            run_tour(args.quick)
+        elif sec == "ompl":
+            data = vs_ompl.run(args.quick, args.ompl_pairs)
+            save_json("vs_ompl.json", data)
+            vs_ompl.plot(data, RESULTS / "vs_ompl.png")
+        elif sec == "scaling":
+            data = scaling.run(args.quick, args.scaling_limit)
+            save_json("scaling.json", data)
+            scaling.plot(data)
+        log(f"run_all: section {sec} took {time.perf_counter() - ts:.0f} s")
+    Path(args.out).write_text(render_all())
+    log(f"run_all: wrote {args.out} ({time.perf_counter() - t0:.0f} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
