@@ -212,6 +212,9 @@ def _compare(meas: dict[str, Any], ref: dict[str, Any] | None, scene_name: str) 
         elif ratio[k] > 1 + BEAT_TOL:
             out["worse"].append(item)
     sel_b = ok & blocked
+    if ok.any():
+        k = int(np.nanargmax(np.where(ok, ratio, -np.inf)))
+        out["worst_pair"] = [int(i[k]), int(j[k]), float(ratio[k])]
     out.update(
         ratio_all_max=float(np.nanmax(ratio)) if ok.any() else None,
         ratio_all_median=float(np.nanmedian(ratio)) if ok.any() else None,
@@ -301,6 +304,10 @@ def render(data: dict[str, Any]) -> str:
         if s["repeat_spread"] > 0:
             errs.append(f"- {s['name']}: lengths differ between repeats by up to {s['repeat_spread']:.3g} "
                         "(not deterministic)")
+        wp = c.get("worst_pair")
+        if wp and 1 + 1e-9 < wp[2] <= 1 + BEAT_TOL:
+            warns.append(f"- {s['name']}: worst ratio {wp[2]:.12f} at pair {wp[0]}-{wp[1]} (longer than the "
+                         f"reference, but by less than the {BEAT_TOL:g} threshold)")
         st_ = s["stats"]
         if st_.get("vgraph_fallback") or st_.get("unreachable"):
             warns.append(f"- {s['name']}: {st_.get('vgraph_fallback', 0)} pairs answered by the visibility-graph "

@@ -6,7 +6,7 @@ For each scene of /work/shared/scenes and each blocked goal pair (straight segme
 an obstacle; a fixed seeded sample of at most ``--max-pairs`` per scene):
 
 * the project: ``pairwise.shortest_path`` with default ``Params()`` on the two goals
-  alone (a single query, what the ``plan_path`` service does), median of 3 runs; and,
+  alone (a single query, what the ``plan_path`` service does), median of 5 runs; and,
   for the amortised figure, ``all_pairs`` over the scene's goals (wall time / blocked pairs);
 * OMPL 2.0.1 (PyPI wheel, Python bindings): InformedRRT* and BIT* in a 3D
   ``RealVectorStateSpace`` bounded by the scene's bounding box padded by 1 m, path-length
@@ -75,7 +75,7 @@ def blocked_pairs(scene_path: str, max_pairs: int, sample_seed: int = 0) -> list
 
 
 # ------------------------------------------------------------------------ child: project
-def project_runs(scene_path: str, pairs: list[list[int]], repeats: int = 3) -> dict[str, Any]:
+def project_runs(scene_path: str, pairs: list[list[int]], repeats: int = 5) -> dict[str, Any]:
     """The project's single-query lengths and times per pair, and its all-pairs figures."""
     from pathcoord_ros.core.pairwise import all_pairs, shortest_path
     from pathcoord_ros.core.params import Params
@@ -247,6 +247,7 @@ def summarise(data: dict[str, Any]) -> dict[str, Any]:
         amort = s["project"]["all_pairs_wall_s"] / n_bl
         row: dict[str, Any] = {"name": s["name"], "pairs": len(s["pairs"]),
                                "project_wall_median": median(p["wall_s"] for p in proj.values()),
+                               "project_cpu_median": median(p["cpu_s"] for p in proj.values()),
                                "project_amortised": amort, "cells": {}}
         row["apairs_differ"] = [list(k) for k, p in proj.items()
                                 if abs(p["all_pairs_length"] - p["length"]) > REL * p["length"]]
@@ -342,7 +343,7 @@ def render(data: dict[str, Any]) -> str:
             "`World.segments_blocked` (the binding allows it, so no after-the-fact repair was needed; every "
             "returned path is re-checked exactly anyway); **discrete** = OMPL's default discrete motion check "
             "(resolution 1 % of the extent) over state validity `World.points_inside`. Project = "
-            "`shortest_path` on the pair alone (single query, median of 3) and, amortised, `all_pairs` wall "
+            "`shortest_path` on the pair alone (single query, median of 5) and, amortised, `all_pairs` wall "
             "time / blocked pairs. Ratios are OMPL / project over solved runs with collision-free paths; "
             "'time ratio' = OMPL budget / project time per pair. Both checkers are Python callbacks, so OMPL "
             "gets fewer iterations per second than with a native C++ checker.", ""]
@@ -361,14 +362,16 @@ def render(data: dict[str, Any]) -> str:
             c = cell("discrete", planner, big)
             cs = cell("discrete", planner, small)
             cut.append(f"{cs['cut'] + c['cut']}/{cs['solved'] + c['solved']}")
-        rows.append([r["name"], r["pairs"], *lr, seconds(r["project_wall_median"]), seconds(r["project_amortised"]),
+        rows.append([r["name"], r["pairs"], *lr,
+                     f"{seconds(r['project_wall_median'])} ({seconds(r.get('project_cpu_median'))})",
+                     seconds(r["project_amortised"]),
                      fmt(r["time_ratio"][str(big)], 3) + "x", fmt(r["time_ratio_amortised"][str(big)], 3) + "x",
                      *cut, "yes" if r["project_le_best_at_max_budget"] else "**NO**"])
     heads = ["scene", "pairs"]
     heads += [f"{p} {b:g} s ratio (solved)" for p in PLANNERS for b in budgets]
-    heads += ["project single query", "project amortised", f"time ratio {big:g} s (single)",
+    heads += ["project single query wall (CPU)", "project amortised", f"time ratio {big:g} s (single)",
               f"time ratio {big:g} s (amortised)"]
-    heads += [f"{p}: discrete-checker paths cutting an obstacle" for p in PLANNERS]
+    heads += [f"{p}: discrete-checker paths cutting an obstacle (both budgets)" for p in PLANNERS]
     heads += [f"project <= OMPL best at {big:g} s"]
     out += [md_table(heads, rows), ""]
     # discrete-checker detail

@@ -52,6 +52,8 @@ def test_paper_example_to_the_digit():
     np.testing.assert_allclose(pts[2], [2, 3, 2.0841061864951236], atol=1e-8)
     info = res.info[(0, 1)]
     assert _edge_endpoints(world, info.edges) == [E6, E7]
+    # a box's edges are numbered as the paper numbers them: the optimum is bits 6 and 7
+    assert list(info.edges) == [5, 6]
     # the reported length is the polyline's length
     assert abs(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum() - res.lengths[0, 1]) < 1e-12
 
@@ -86,6 +88,9 @@ def test_paper_plain_unseeded_configuration_runs_the_papers_chromosome():
         best = [min((r["distance"] for r in g["rows"]), default=np.inf) for g in trace]
         assert all(b1 <= b0 + 1e-9 for b0, b1 in zip(best, best[1:]))
         hits += _edge_endpoints(world, pp.edges) == [E6, E7]
+        if _edge_endpoints(world, pp.edges) == [E6, E7]:
+            # Table 2's chromosome, bit for bit
+            assert "000001100000" in {r["bits"] for r in trace[-1]["rows"]}
     assert hits >= 4, hits          # measured: about half of the seeds (BENCHMARKS.md)
 
 

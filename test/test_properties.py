@@ -35,7 +35,9 @@ from pathcoord_ros.core.geometry import ConvexPolyhedron
 from pathcoord_ros.core.scene import Scene, load_scene, scene_from_dict, scene_from_parts
 from pathcoord_ros.ros import conversions as conv
 
-SETTINGS = settings(max_examples=60, deadline=None, derandomize=True,
+# Modest and reproducible by default; PATHCOORD_HYPOTHESIS_EXAMPLES=2000 hunts with random seeds.
+_HUNT = int(os.environ.get("PATHCOORD_HYPOTHESIS_EXAMPLES", "0"))
+SETTINGS = settings(max_examples=_HUNT or 60, deadline=None, derandomize=not _HUNT,
                     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 FRAME = "map"
 
@@ -273,7 +275,7 @@ def test_marker_to_obstacle_raises_only_project_errors(m: Marker) -> None:
     try:
         poly, warnings = conv.marker_to_obstacle(m, FRAME)
     except PathcoordError as e:
-        assert conv.marker_name(m.ns, m.id) in str(e)  # names the culprit
+        assert repr(conv.marker_name(m.ns, m.id)) in str(e)  # names the culprit
         return
     assert m.type in OBSTACLE_TYPES and m.header.frame_id == FRAME
     assert np.all(np.isfinite(poly.vertices)) and poly.volume > 0

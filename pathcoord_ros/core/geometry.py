@@ -286,7 +286,33 @@ class ConvexPolyhedron:
         eye = np.eye(3)
         n = np.vstack([eye, -eye])
         b = np.concatenate([hi, -lo])
-        return cls.from_halfspaces(n, b, name, (lo + hi) / 2.0)
+        poly = cls.from_halfspaces(n, b, name, (lo + hi) / 2.0)
+        return poly._with_paper_edge_order(lo, hi)
+
+    def _with_paper_edge_order(self, lo: np.ndarray, hi: np.ndarray) -> ConvexPolyhedron:
+        """A box with its edges numbered as the paper's section 3 numbers them.
+
+        P1..P8 = (hi,lo,lo), (lo,lo,lo), (lo,hi,lo), (hi,hi,lo), then the same at z = hi;
+        e1..e12 = P1P2, P2P3, P3P4, P1P4, P1P5, P2P6, P3P7, P4P8, P5P6, P6P7, P7P8, P5P8
+        (the paper prints e11 as P2P7, a face diagonal, which cannot be a box edge; P7P8 is
+        the edge missing from its list). So chromosome bit k is the paper's e_k, and
+        ``--trace-mga`` prints bit strings comparable with Tables 1-2.
+        """
+        corners = np.array([[hi[0], lo[1], lo[2]], [lo[0], lo[1], lo[2]], [lo[0], hi[1], lo[2]],
+                            [hi[0], hi[1], lo[2]]])
+        corners = np.vstack([corners, corners + [0.0, 0.0, hi[2] - lo[2]]])
+        vid = [int(np.argmin(np.linalg.norm(self.vertices - c, axis=1))) for c in corners]
+        pairs = [(1, 2), (2, 3), (3, 4), (1, 4), (1, 5), (2, 6), (3, 7), (4, 8), (5, 6), (6, 7), (7, 8), (5, 8)]
+        lookup = {frozenset(map(int, e)): k for k, e in enumerate(self.edges)}
+        try:
+            order = [lookup[frozenset((vid[a - 1], vid[b - 1]))] for a, b in pairs]
+        except KeyError:                     # not the 8-vertex box expected: keep the hull's order
+            return self
+        if sorted(order) != list(range(len(self.edges))):
+            return self
+        edges = np.array([[vid[a - 1], vid[b - 1]] for a, b in pairs], dtype=self.edges.dtype)
+        return ConvexPolyhedron(self.name, self.vertices, self.normals, self.offsets, edges,
+                                self.edge_facets[order].copy(), self.triangles, self._poly_ptr, self._poly_idx)
 
     @classmethod
     def sphere(cls, center: Any, radii: Any, name: str, n_directions: int = 32) -> ConvexPolyhedron:

@@ -39,7 +39,6 @@ from .params import Params
 from .scene import Scene, scene_from_parts
 from .tour import Tour, build_tour
 from .verify import Verifier
-from .world import World
 
 
 @dataclass
@@ -191,7 +190,7 @@ def plan(scene: Scene, params: Params | None = None, deadline: float | None = No
     verified = False
     if params["planning.verify"]:
         t0 = time.monotonic()
-        verifier = Verifier(scene.obstacles, clearance=scene.robot_radius, tol=world.tol)
+        verifier = Verifier(scene.obstacles, clearance=scene.robot_radius)  # its own, looser tol
         bad = verifier.verify_paths({**pw.paths, "tour": tour.path})
         if bad:
             raise VerificationError(_violation_text(bad))
@@ -218,8 +217,6 @@ def verify_tour_path(obstacles: Sequence[ConvexPolyhedron], robot_radius: float,
 
     What the node runs before publishing a tour that ``plan`` did not verify (with
     ``planning.verify`` false), so that no published tour skips the independent check."""
-    if tol is None:
-        tol = World(list(obstacles)).tol if obstacles else None
     bad = Verifier(list(obstacles), clearance=robot_radius, tol=tol).verify_paths({"tour": path})
     if bad:
         raise VerificationError(_violation_text(bad))
@@ -250,7 +247,7 @@ def plan_single_path(obstacles: Sequence[ConvexPolyhedron], p: np.ndarray, q: np
     if pp.points is None:
         raise PlanningError("no collision-free path exists between the two poses")
     if params["planning.verify"]:
-        verifier = Verifier(scene.obstacles, clearance=scene.robot_radius, tol=scene.world().tol)
+        verifier = Verifier(scene.obstacles, clearance=scene.robot_radius)
         bad = verifier.verify_paths({(0, 1): pp.points})
         if bad:
             raise VerificationError(_violation_text(bad))

@@ -90,6 +90,9 @@ def quaternion_to_matrix(q: Quaternion | Sequence[float], what: str = "orientati
         v = np.asarray(q, dtype=np.float64).reshape(4)
     if not np.all(np.isfinite(v)):
         raise InputError(f"{what}: non-finite quaternion {v.tolist()}")
+    big = float(np.abs(v).max())
+    if big > 1.0:  # scale down first: the norm of (1e308, 1e308, 0, 0) overflows
+        v = v / big
     norm = float(np.linalg.norm(v))
     if norm < 1e-9:
         raise InputError(f"{what}: zero quaternion (no rotation)")
