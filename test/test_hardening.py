@@ -40,7 +40,7 @@ from pathcoord_ros.core import planner
 from pathcoord_ros.core.errors import PlanningError, SceneError, ShapeError, VerificationError
 from pathcoord_ros.core.geometry import ConvexPolyhedron
 from pathcoord_ros.core.params import Params
-from pathcoord_ros.core.scene import load_scene, save_scene, scene_from_dict, scene_to_dict
+from pathcoord_ros.core.scene import load_scene, save_scene, scene_from_dict
 from pathcoord_ros.core.verify import Verifier, Violation
 from pathcoord_ros.core.world import World
 from pathcoord_ros.ros import conversions as conv
@@ -91,8 +91,8 @@ def meshes(tmp_path_factory) -> dict[str, FsPath]:
     files["garbage"].write_bytes(b"this is not a mesh\n" * 20)
     files["flat"].write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nf 1 2 3\nf 2 4 3\n")
     files["dir"].mkdir()
-    # 200k triangles: a UV sphere of 317 x 317 (2 * 316 * 316 = 199712 faces) plus a few more rows
-    sphere = trimesh.creation.uv_sphere(radius=1.0, count=[318, 318])
+    # 200k triangles, every vertex on the hull (the worst case for Qhull): a UV sphere
+    sphere = trimesh.creation.uv_sphere(radius=1.0, count=[225, 225])
     assert len(sphere.faces) >= 200_000
     sphere.export(files["huge"])
     return files

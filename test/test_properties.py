@@ -235,8 +235,11 @@ uris = st.one_of(st.sampled_from(MESH_NAMES).map(lambda n: "file://" + os.path.j
                  st.text(max_size=10))
 
 
+NAMESPACES = st.sampled_from(["a", "b", ""])
+
+
 @st.composite
-def markers(draw: st.DrawFn, ns: st.SearchStrategy = st.sampled_from(["a", "b", ""])) -> Marker:
+def markers(draw: st.DrawFn, ns: st.SearchStrategy = NAMESPACES) -> Marker:
     m = Marker()
     m.ns = draw(st.one_of(ns, st.text(max_size=6)))
     m.id = draw(st.one_of(st.integers(0, 4), int32))

@@ -19,6 +19,7 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Sequence
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -35,6 +36,8 @@ _FLAT_TOL = 1e-5  # smallest/largest principal extent below this: flat or collin
 DEFAULT_MAX_FACETS = 512
 # Meshes with more triangles than this skip the (slow) convexity check.
 HUGE_MESH_TRIANGLES = 50_000
+# Huge meshes are hulled through this many of their vertices (then made to contain all).
+HULL_SAMPLE = 20_000
 # Mesh files larger than this are refused before reading (a 200k-triangle binary STL is
 # 10 MB; 128 MiB is ~2.7M triangles), so a stray file cannot stall the loader.
 MAX_MESH_BYTES = 128 * 2**20
@@ -377,8 +380,15 @@ class ConvexPolyhedron:
                 convex = False
             if not convex:
                 warnings.append(f"obstacle {name!r}: mesh is not convex; using its convex hull")
-        poly, k, over = _hull(v, name, max_facets)
-        if len(poly.normals) < k:
+        sample = HULL_SAMPLE if len(f) > HUGE_MESH_TRIANGLES else None
+        poly, k, over = _hull(v, name, max_facets, sample=sample)
+        if sample is not None and max_facets is not None and len(v) > sample:
+            warnings.append(
+                f"obstacle {name!r}: hull simplified: approximated through {sample} of its {len(v)} "
+                f"vertices and pushed out to contain all of them, a containing polyhedron of "
+                f"{len(poly.normals)} facets (reaches at most {over:.3g} m outside the hull of the sample)"
+            )
+        elif len(poly.normals) < k:
             warnings.append(
                 f"obstacle {name!r}: hull has {k} facets; simplified to a containing "
                 f"polyhedron of {len(poly.normals)} facets (reaches at most {over:.3g} m outside the hull)"
@@ -458,8 +468,8 @@ class ConvexPolyhedron:
         try:
             if len(loaded.faces) <= HUGE_MESH_TRIANGLES:
                 mesh = trimesh.Trimesh(vertices=v, faces=np.asarray(loaded.faces), process=True)
-            else:
-                mesh = trimesh.Trimesh(vertices=v, faces=np.asarray(loaded.faces), process=False)
+            else:  # only vertices and faces are used: skip trimesh's bookkeeping
+                mesh = SimpleNamespace(vertices=v, faces=np.asarray(loaded.faces))
         except Exception as e:  # noqa: BLE001 - e.g. face indices out of range
             raise ShapeError(f"obstacle {name!r}: mesh file {path!r} is malformed ({e})") from None
         try:
@@ -588,9 +598,18 @@ def _support(m: np.ndarray, pts: np.ndarray, block: int = 2_000_000) -> np.ndarr
     return out
 
 
-def _hull(points: Any, name: str, max_facets: int | None) -> tuple[ConvexPolyhedron, int, float]:
+def _hull(points: Any, name: str, max_facets: int | None,
+          sample: int | None = None) -> tuple[ConvexPolyhedron, int, float]:
     """Convex hull of points, optionally simplified; returns (polyhedron, number of merged
-    hull facets, overshoot = how far the result reaches outside the exact hull)."""
+    hull facets, overshoot = how far the result reaches outside the exact hull, or an
+    upper bound of it).
+
+    With ``sample`` (and ``max_facets``), more than ``sample`` points are hulled through
+    an evenly strided subset of ``sample`` points plus the extreme points of 26
+    directions: the subset's facet normals are kept (spread to ``max_facets``) and each
+    plane is then pushed out to the support of ALL points, so the result still contains
+    the exact hull; Qhull on the 200k vertices of a finely tessellated sphere takes
+    seconds, on 20k a tenth of that."""
     p = _as_points(points, name)
     if len(p) < 4:
         raise ShapeError(f"obstacle {name!r}: needs at least 4 non-coplanar points, got {len(p)}")
@@ -600,11 +619,20 @@ def _hull(points: Any, name: str, max_facets: int | None) -> tuple[ConvexPolyhed
     if sv[0] <= 0 or sv[-1] <= _FLAT_TOL * sv[0]:
         kind = "a single point" if sv[0] <= 0 else ("collinear" if sv[1] <= _FLAT_TOL * sv[0] else "flat")
         raise ShapeError(f"obstacle {name!r}: degenerate shape, the points are {kind}")
+    sampled = sample is not None and max_facets is not None and len(q) > sample
+    if sampled:
+        axes = np.array([[a, b, c] for a in (-1, 0, 1) for b in (-1, 0, 1) for c in (-1, 0, 1)
+                         if (a, b, c) != (0, 0, 0)], dtype=np.float64)
+        extreme = np.argmax(axes @ q.T, axis=1)
+        step = int(math.ceil(len(q) / int(sample)))
+        qs = q[np.union1d(np.arange(0, len(q), step), extreme)]
+    else:
+        qs = q
     try:
-        hull = ConvexHull(q)
+        hull = ConvexHull(qs)
     except (QhullError, ValueError) as e:
         raise ShapeError(f"obstacle {name!r}: convex hull failed ({str(e).splitlines()[0]})") from None
-    hv = q[hull.vertices]
+    hv = qs[hull.vertices]
     size = float(np.linalg.norm(hv.max(axis=0) - hv.min(axis=0)))
     eq = hull.equations  # (T, 4): n . x + d <= 0 inside
     ln = np.linalg.norm(eq[:, :3], axis=1)
@@ -616,7 +644,7 @@ def _hull(points: Any, name: str, max_facets: int | None) -> tuple[ConvexPolyhed
     _, labels = np.unique(labels, return_inverse=True)
     k = int(labels.max()) + 1
     # Area-weighted mean normal per merged facet.
-    tri = q[hull.simplices]
+    tri = qs[hull.simplices]
     area2 = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
     m = np.zeros((k, 3))
     np.add.at(m, labels, nrm * (area2[:, None] + 1e-300))
@@ -628,21 +656,21 @@ def _hull(points: Any, name: str, max_facets: int | None) -> tuple[ConvexPolyhed
     simplified = max_facets is not None and k > max_facets
     if simplified:
         m = _spread_subset(m, np.bincount(labels, weights=area2, minlength=k), int(max_facets))
-        h = _support(m, hv)
+        h = _support(m, q if sampled else hv)
+    elif sampled:
+        h = _support(m, q)  # the subset's planes, pushed out to contain every point
     elif np.any(merged):
         # Support function of the averaged normals: each plane touches the hull.
         h[merged] = _support(m[merged], hv)
     centre = hv.mean(axis=0)
     poly = _build(m, h - m @ centre, centre, name)
     over = 0.0
-    if simplified:
+    if simplified or sampled:
         if len(nrm) * len(poly.vertices) <= 50_000_000:
             # max over the new vertices v and the exact hull planes of n . v - b
             pv = np.column_stack([poly.vertices, np.ones(len(poly.vertices))])
             over = float(max(0.0, _support(np.column_stack([nrm, -off]), pv).max()))
         else:
-            # huge hull: bound it by the distance to the nearest hull vertex (a point of
-            # the hull, so dist(v, hull) <= that), far cheaper than every plane
             over = float(cKDTree(hv).query(poly.vertices)[0].max())
     return poly._translated(c0), k, over
 

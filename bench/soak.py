@@ -1,0 +1,309 @@
+"""Soak test of the path_coordinator node: many plan_tour cycles with changing input.
+
+Runs the node as its own process (``.venv/bin/path_coordinator`` with
+config/path_coordinator.yaml, on a private ROS domain) and, from this process, for each
+cycle:
+
+1. publishes a MarkerArray that changes the obstacle set: 3-5 boxes with ids 0..4, each
+   ADD/MODIFY (moved and resized) or DELETE, and every 50th cycle a DELETEALL first;
+2. publishes 4-8 new goals (in free space) on ``goals``;
+3. calls ``plan_tour`` and waits for the answer; a success must come with a latched
+   ``tour`` whose poses pass through every goal of this cycle (else the call is repeated:
+   the goals message had not arrived yet, counted as a "stale" retry, never as a loss);
+4. reads the node's resident memory (VmRSS of /proc/PID/status).
+
+Reported: requests sent / answered / lost (no answer within the timeout), successes and
+failures by reason, stale retries, planning time percentiles, and VmRSS over the first
+and the last 100 cycles (flat memory: the two windows agree to a few MiB).
+
+    .venv/bin/python bench/soak.py [--cycles 1000] [--seed 0] [--out bench/results/soak.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from collections import Counter
+from pathlib import Path as FsPath
+from typing import Any
+
+import numpy as np
+
+ROOT = FsPath(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import rclpy  # noqa: E402
+from geometry_msgs.msg import PoseArray  # noqa: E402
+from nav_msgs.msg import Path  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from std_srvs.srv import Trigger  # noqa: E402
+from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
+
+from pathcoord_ros.core.geometry import ConvexPolyhedron  # noqa: E402
+from pathcoord_ros.ros import conversions as conv  # noqa: E402
+from pathcoord_ros.ros.node import LATCHED_QOS  # noqa: E402
+
+FRAME = "map"
+NS = "soak"
+MAX_BOXES = 5
+WORKSPACE = np.array([[0.0, 0.0, 0.0], [10.0, 10.0, 3.0]])
+
+
+def rss_kib(pid: int) -> int:
+    """Resident set size of process ``pid`` in KiB (VmRSS)."""
+    with open(f"/proc/{pid}/status", encoding="ascii") as f:
+        for line in f:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1])
+    raise RuntimeError(f"no VmRSS for pid {pid}")
+
+
+def random_boxes(rng: np.random.Generator, n: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    """``n`` boxes in the workspace, pairwise apart by at least 0.5 m (so goals fit between)."""
+    out: list[tuple[np.ndarray, np.ndarray]] = []
+    while len(out) < n:
+        size = rng.uniform([0.4, 0.4, 0.5], [2.0, 2.0, 2.5])
+        lo = rng.uniform(WORKSPACE[0], WORKSPACE[1] - size)
+        hi = lo + size
+        if all(np.any(lo > h + 0.5) or np.any(hi < lo2 - 0.5) for lo2, h in out):
+            out.append((lo, hi))
+    return out
+
+
+def random_goals(rng: np.random.Generator, n: int, boxes: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
+    goals: list[np.ndarray] = []
+    while len(goals) < n:
+        g = rng.uniform(WORKSPACE[0] - 0.5, WORKSPACE[1] + 0.5)
+        if all(np.any(g < lo - 0.25) or np.any(g > hi + 0.25) for lo, hi in boxes) and \
+                all(np.linalg.norm(g - h) > 0.3 for h in goals):
+            goals.append(g)
+    return np.array(goals)
+
+
+def obstacle_message(rng: np.random.Generator, cycle: int) -> tuple[MarkerArray, list]:
+    """This cycle's change of the obstacle set: ADD/MODIFY the ids in use, DELETE the rest."""
+    n = int(rng.integers(3, MAX_BOXES + 1))
+    boxes = random_boxes(rng, n)
+    msg = MarkerArray()
+    if cycle % 50 == 49:
+        msg.markers.append(Marker(ns=NS, action=Marker.DELETEALL))
+    used = sorted(rng.choice(MAX_BOXES, size=n, replace=False).tolist())
+    for k in range(MAX_BOXES):
+        if k in used:
+            lo, hi = boxes[used.index(k)]
+            msg.markers.append(conv.obstacle_to_marker(ConvexPolyhedron.box(lo, hi, "b"), NS, k, FRAME))
+        else:
+            msg.markers.append(Marker(ns=NS, id=k, action=Marker.DELETE))
+    return msg, boxes
+
+
+class Soak:
+    def __init__(self, domain: int, budget: float, failure_dir: str) -> None:
+        env = dict(os.environ, ROS_DOMAIN_ID=str(domain), PYTHONUNBUFFERED="1",
+                   ROS_AUTOMATIC_DISCOVERY_RANGE=os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST"))
+        exe = FsPath(sys.executable).parent / "path_coordinator"
+        self.log_path = FsPath(failure_dir) / "node.log"
+        self.log = open(self.log_path, "w", encoding="utf-8")  # noqa: SIM115 - closed in close()
+        self.proc = subprocess.Popen(
+            [str(exe), "--ros-args", "--params-file", str(ROOT / "config" / "path_coordinator.yaml"),
+             "-p", f"planning.time_budget:={budget!r}", "-p", f"failure_dir:={failure_dir}",
+             "--log-level", "warn"],
+            cwd=ROOT, env=env, stdout=self.log, stderr=subprocess.STDOUT)
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx, domain_id=domain)
+        self.node = rclpy.create_node("soak_client", context=self.ctx)
+        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(self.node)
+        self.obstacles_pub = self.node.create_publisher(MarkerArray, "obstacles", LATCHED_QOS)
+        self.goals_pub = self.node.create_publisher(PoseArray, "goals", 10)
+        self.tour_cli = self.node.create_client(Trigger, "plan_tour")
+        self.tours: list[Path] = []
+        self.node.create_subscription(Path, "tour", self.tours.append, LATCHED_QOS)
+
+    def spin_until(self, cond: Any, timeout: float) -> bool:
+        end = time.monotonic() + timeout
+        while not cond():
+            if time.monotonic() > end:
+                return False
+            if self.proc.poll() is not None:
+                raise RuntimeError(f"the node exited with status {self.proc.returncode}; see {self.log_path}")
+            self.executor.spin_once(timeout_sec=0.005)
+        return True
+
+    def ready(self) -> None:
+        if not self.spin_until(lambda: self.tour_cli.service_is_ready()
+                               and self.obstacles_pub.get_subscription_count() > 0
+                               and self.goals_pub.get_subscription_count() > 0, 60.0):
+            raise RuntimeError(f"the node did not come up; see {self.log_path}")
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.proc.wait(15)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(5)
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self.ctx.try_shutdown()
+        self.log.close()
+
+
+def tour_has(path: Path, goals: np.ndarray) -> bool:
+    pts = conv.path_to_points(path)
+    return len(pts) > 0 and all(np.linalg.norm(pts - g, axis=1).min() < 1e-9 for g in goals)
+
+
+def window(values: list[int]) -> dict[str, float]:
+    a = np.asarray(values, dtype=float) / 1024.0
+    return {"mean_mib": round(float(a.mean()), 2), "min_mib": round(float(a.min()), 2),
+            "max_mib": round(float(a.max()), 2)}
+
+
+def machine() -> dict[str, Any]:
+    cpu = platform.processor() or ""
+    try:
+        with open("/proc/cpuinfo", encoding="ascii", errors="replace") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    return {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(),
+            "numpy": np.__version__, "system": f"{platform.system()} {platform.release()}",
+            "date": time.strftime("%Y-%m-%d %H:%M:%S %Z")}
+
+
+def run(cycles: int, seed: int, domain: int, budget: float, timeout: float) -> dict[str, Any]:
+    rng = np.random.default_rng(seed)
+    failure_dir = tempfile.mkdtemp(prefix="pathcoord_soak_")
+    soak = Soak(domain, budget, failure_dir)
+    sent = answered = stale = 0
+    outcomes: Counter[str] = Counter()
+    rss: list[int] = []
+    plan_times: list[float] = []
+    cycle_times: list[float] = []
+    t_all = time.monotonic()
+    try:
+        soak.ready()
+        pid = soak.proc.pid
+        rss_start = rss_kib(pid)
+        for c in range(cycles):
+            t_c = time.monotonic()
+            msg, boxes = obstacle_message(rng, c)
+            goals = random_goals(rng, int(rng.integers(4, 9)), boxes)
+            soak.obstacles_pub.publish(msg)
+            soak.goals_pub.publish(conv.goals_to_pose_array(goals, FRAME))
+            for attempt in range(20):
+                soak.spin_until(lambda: False, 0.01 * (attempt + 1))  # let the messages land
+                n_tours = len(soak.tours)
+                fut = soak.tour_cli.call_async(Trigger.Request())
+                sent += 1
+                if not soak.spin_until(fut.done, timeout):
+                    outcomes["lost (no answer)"] += 1
+                    break
+                answered += 1
+                resp = fut.result()
+                if not resp.success:
+                    outcomes["failed: " + resp.message.split(":")[0][:60]] += 1
+                    break
+                soak.spin_until(lambda n=n_tours: len(soak.tours) > n, timeout)
+                if len(soak.tours) > n_tours and tour_has(soak.tours[-1], goals):
+                    outcomes["success"] += 1
+                    plan_times.append(float(json.loads(resp.message)["planning_time_s"]))
+                    break
+                stale += 1  # planned the previous cycle's goals: ask again
+            else:
+                outcomes["stale 20 times"] += 1
+            rss.append(rss_kib(pid))
+            cycle_times.append(time.monotonic() - t_c)
+            if (c + 1) % 100 == 0:
+                print(f"cycle {c + 1}/{cycles}: RSS {rss[-1] / 1024:.1f} MiB, {dict(outcomes)}", flush=True)
+        alive = soak.proc.poll() is None
+    finally:
+        soak.close()
+    saved = sorted(str(p) for p in FsPath(failure_dir).glob("*.yaml"))
+    first, last = rss[:100], rss[-100:]
+    pt = np.asarray(plan_times) if plan_times else np.zeros(1)
+    return {
+        "cycles": cycles, "seed": seed, "time_budget_s": budget,
+        "requests_sent": sent, "requests_answered": answered, "requests_lost": sent - answered,
+        "stale_retries": stale, "outcomes": dict(outcomes), "node_alive_at_end": alive,
+        "verification_failures_saved": saved,
+        "rss_start_mib": round(rss_start / 1024.0, 2),
+        "rss_first_100": window(first), "rss_last_100": window(last),
+        "rss_growth_mib": round((np.mean(last) - np.mean(first)) / 1024.0, 2),
+        "planning_time_s": {"median": round(float(np.median(pt)), 4), "p95": round(float(np.percentile(pt, 95)), 4),
+                            "max": round(float(pt.max()), 4)},
+        "cycle_time_s": {"median": round(float(np.median(cycle_times)), 4),
+                         "max": round(float(np.max(cycle_times)), 4)},
+        "wall_time_s": round(time.monotonic() - t_all, 1),
+        "rss_kib_per_cycle": rss,
+        "machine": machine(),
+    }
+
+
+def markdown(r: dict[str, Any]) -> str:
+    m = r["machine"]
+    f, la = r["rss_first_100"], r["rss_last_100"]
+    rows = [
+        ("plan_tour cycles", f"{r['cycles']} (seed {r['seed']}, 3-5 boxes ADD/MODIFY/DELETE and 4-8 new goals "
+                             f"each cycle)"),
+        ("requests sent / answered / lost", f"{r['requests_sent']} / {r['requests_answered']} / "
+                                            f"{r['requests_lost']}"),
+        ("outcomes", ", ".join(f"{k}: {v}" for k, v in sorted(r["outcomes"].items()))),
+        ("stale retries (goals not yet arrived)", str(r["stale_retries"])),
+        ("node alive at the end", "yes" if r["node_alive_at_end"] else "NO"),
+        ("scenes saved after a failed verification", str(len(r["verification_failures_saved"]))),
+        ("node VmRSS after start-up", f"{r['rss_start_mib']:.1f} MiB"),
+        ("node VmRSS, cycles 1-100 (mean / min / max)", f"{f['mean_mib']:.1f} / {f['min_mib']:.1f} / "
+                                                        f"{f['max_mib']:.1f} MiB"),
+        (f"node VmRSS, cycles {r['cycles'] - 99}-{r['cycles']} (mean / min / max)",
+         f"{la['mean_mib']:.1f} / {la['min_mib']:.1f} / {la['max_mib']:.1f} MiB"),
+        ("growth, last 100 vs first 100 (means)", f"{r['rss_growth_mib']:+.2f} MiB"),
+        ("planning time per plan (median / p95 / max)", f"{r['planning_time_s']['median']:.3f} / "
+                                                        f"{r['planning_time_s']['p95']:.3f} / "
+                                                        f"{r['planning_time_s']['max']:.3f} s"),
+        ("wall time", f"{r['wall_time_s']:.0f} s"),
+    ]
+    out = ["# Soak test of the path_coordinator node (bench/soak.py)", "",
+           f"Machine: {m['cpu']}, {m['cores']} cores; {m['system']}; Python {m['python']}, numpy {m['numpy']}. "
+           f"Date: {m['date']}.", "", "| quantity | value |", "|---|---|"]
+    out += [f"| {a} | {b} |" for a, b in rows]
+    return "\n".join(out) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--cycles", type=int, default=1000)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--domain", type=int, default=231, help="ROS domain id (default %(default)s)")
+    ap.add_argument("--budget", type=float, default=30.0, help="the node's planning.time_budget [s]")
+    ap.add_argument("--timeout", type=float, default=60.0, help="seconds to wait for one answer")
+    ap.add_argument("--out", default=str(ROOT / "bench" / "results" / "soak.json"))
+    ap.add_argument("--md", default=None, help="markdown table (default: --out with .md)")
+    a = ap.parse_args(argv)
+    if a.cycles < 1:
+        ap.error("--cycles must be >= 1")
+    r = run(a.cycles, a.seed, a.domain, a.budget, a.timeout)
+    out = FsPath(a.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(r, indent=1) + "\n")
+    md = FsPath(a.md) if a.md else out.with_suffix(".md")
+    md.write_text(markdown(r))
+    print(markdown(r))
+    ok = r["requests_lost"] == 0 and r["node_alive_at_end"] and not r["verification_failures_saved"]
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
