@@ -56,6 +56,9 @@ path_coordinator:
     vgraph:
       # Interior sample points per obstacle edge in the seeding visibility graph. [0 .. 50]
       samples_per_edge: 3
+      # Most obstacle nodes of the seeding graph: fewer samples per edge above this (its cost grows
+      # with the square of the node count). [10 .. 1000000]
+      max_nodes: 4000
       # Seed the MGA also with the best graph path through every node whose detour is within this
       # fraction of the best graph path (other homotopy classes). [0 .. 10]
       via_slack: 0.1

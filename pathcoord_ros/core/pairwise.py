@@ -245,7 +245,7 @@ def shortest_path(world: World, points: np.ndarray, i: int, j: int, params: Para
     if not bool(world.segments_blocked(p[None], q[None])[0]):
         return PairPath(i, j, float(np.linalg.norm(q - p)), np.vstack([p, q]), method="straight")
     if graph is None and params["mga.seed_from_vgraph"]:
-        graph = VisibilityGraph(world, points, params["vgraph.samples_per_edge"], deadline=deadline)
+        graph = VisibilityGraph(world, points, graph_samples(world, params), deadline=deadline)
     traces = {(i, j): trace} if trace is not None else None
     return bent_paths(world, points, [(i, j)], params, graph=graph, traces=traces, deadline=deadline,
                       scale=scale)[(i, j)]
@@ -435,6 +435,18 @@ def bent_paths(world: World, points: np.ndarray, pairs: list[tuple[int, int]], p
     return out
 
 
+def graph_samples(world: World, params: Params) -> int:
+    """Interior samples per edge for the seeding graph: ``vgraph.samples_per_edge``, lowered
+    (down to 0, vertices only) while the graph would have more than ``vgraph.max_nodes``
+    obstacle nodes, since its visibility test grows with the square of the node count."""
+    k = params["vgraph.samples_per_edge"]
+    n_v = int(np.count_nonzero(np.asarray(world.vertex_free)))
+    n_e = len(np.asarray(world.edge_a))
+    while k > 0 and n_v + k * n_e > params["vgraph.max_nodes"]:
+        k -= 1
+    return k
+
+
 def _scene_scale(world: World, points: np.ndarray) -> float:
     pts = np.vstack([np.asarray(points, float).reshape(-1, 3), np.asarray(world.vertex_points, float).reshape(-1, 3)])
     return float(max(np.linalg.norm(pts.max(axis=0) - pts.min(axis=0)), 1e-9))
@@ -460,7 +472,7 @@ def all_pairs(world: World, points: np.ndarray, params: Params, deadline: float 
     graph = None
     if blocked.any() and params["mga.seed_from_vgraph"]:
         t1 = time.monotonic()
-        graph = VisibilityGraph(world, pts, params["vgraph.samples_per_edge"], deadline=deadline)
+        graph = VisibilityGraph(world, pts, graph_samples(world, params), deadline=deadline)
         graph.solve()
         timing["vgraph"] = time.monotonic() - t1
     scale = _scene_scale(world, pts)
@@ -485,6 +497,8 @@ def all_pairs(world: World, points: np.ndarray, params: Params, deadline: float 
         "evaluations": int(sum(p.evaluations for p in info.values())),
         "max_candidates": int(max([p.candidates for p in info.values()] + [0])),
         "graph_links": 0 if graph is None else int(graph.n_links),
+        "graph_nodes": 0 if graph is None else int(len(graph.nodes)),
+        "graph_samples_per_edge": None if graph is None else int(graph.samples_per_edge),
         "timing": timing,
     }
     return PairwiseResult(lengths=lengths, paths=paths, info=info, stats=stats)

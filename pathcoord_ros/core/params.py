@@ -124,6 +124,9 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
               "Largest number of edges per path tried by the exhaustive search.", 1, 6),
     ParamSpec("vgraph.samples_per_edge", _I, 3,
               "Interior sample points per obstacle edge in the seeding visibility graph.", 0, 50),
+    ParamSpec("vgraph.max_nodes", _I, 4000,
+              "Most obstacle nodes of the seeding graph: fewer samples per edge above this (its "
+              "cost grows with the square of the node count).", 10, 10**6),
     ParamSpec("vgraph.via_slack", _F, 0.1,
               "Seed the MGA also with the best graph path through every node whose detour is "
               "within this fraction of the best graph path (other homotopy classes).", 0.0, 10.0),

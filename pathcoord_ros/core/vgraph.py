@@ -48,6 +48,7 @@ class VisibilityGraph:
         self.world = world
         self.m = m = len(pts)
         k = int(samples_per_edge)
+        self.samples_per_edge = k
         # vertices inside another obstacle (overlaps) have no edges left: not nodes
         vids = np.flatnonzero(np.asarray(world.vertex_free))
         verts = np.asarray(world.vertex_points, dtype=float).reshape(-1, 3)[vids]
@@ -60,7 +61,6 @@ class VisibilityGraph:
         e_of = np.repeat(np.arange(n_edges), ke)
         t_of = np.tile(np.arange(1, k + 1) / (k + 1), n_edges) if k > 0 else np.zeros(0)
         samples = ea[e_of] + t_of[:, None] * (eb - ea)[e_of]
-        self.samples_per_edge = ke
         obst = np.vstack([verts, samples])
         n_obst = len(obst)
         # Goals appear twice, as a source copy (out-links only) and a sink copy (in-links

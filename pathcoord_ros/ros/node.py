@@ -329,7 +329,7 @@ class PathCoordinator(Node):
     def _subscribe_obstacles(self, transient_local: bool | None = None) -> Any:
         tl = self._bool("obstacles_transient_local") if transient_local is None else transient_local
         return self.create_subscription(MarkerArray, "obstacles", self._on_obstacles, obstacles_qos(tl),
-                                        callback_group=self._inputs_group)
+                                        callback_group=self._obstacles_group)
 
     def _guarded(self, what: str, fn: Callable[[], None]) -> None:
         """Run an input callback's body; a bug in it is logged, the message dropped, the
