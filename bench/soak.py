@@ -7,9 +7,13 @@ cycle:
 1. publishes a MarkerArray that changes the obstacle set: 3-5 boxes with ids 0..4, each
    ADD/MODIFY (moved and resized) or DELETE, and every 50th cycle a DELETEALL first;
 2. publishes 4-8 new goals (in free space) on ``goals``;
-3. calls ``plan_tour`` and waits for the answer; a success must come with a latched
-   ``tour`` whose poses pass through every goal of this cycle (else the call is repeated:
-   the goals message had not arrived yet, counted as a "stale" retry, never as a loss);
+3. calls ``plan_tour`` and waits for the answer. Goals and obstacles travel on two
+   topics that the node takes in independently, so a call may find one of them not yet
+   arrived; a call is therefore checked against this cycle's input: a success must come
+   with a latched ``tour`` through every goal of this cycle and ``tour_markers`` showing
+   exactly this cycle's boxes, and a failure "goal ... lies inside obstacle" (impossible
+   with this cycle's boxes, which keep the goals 0.25 m away) means old obstacles. Either
+   way the call is repeated and counted as a "stale" retry, never as a loss;
 4. reads the node's resident memory (VmRSS of /proc/PID/status).
 
 Reported: requests sent / answered / lost (no answer within the timeout), successes and
@@ -125,7 +129,9 @@ class Soak:
         self.goals_pub = self.node.create_publisher(PoseArray, "goals", 10)
         self.tour_cli = self.node.create_client(Trigger, "plan_tour")
         self.tours: list[Path] = []
+        self.markers: list[MarkerArray] = []
         self.node.create_subscription(Path, "tour", self.tours.append, LATCHED_QOS)
+        self.node.create_subscription(MarkerArray, "tour_markers", self.markers.append, LATCHED_QOS)
 
     def spin_until(self, cond: Any, timeout: float) -> bool:
         end = time.monotonic() + timeout
@@ -160,6 +166,20 @@ class Soak:
 def tour_has(path: Path, goals: np.ndarray) -> bool:
     pts = conv.path_to_points(path)
     return len(pts) > 0 and all(np.linalg.norm(pts - g, axis=1).min() < 1e-9 for g in goals)
+
+
+def shows_boxes(markers: MarkerArray, boxes: list[tuple[np.ndarray, np.ndarray]]) -> bool:
+    """The obstacles drawn in ``tour_markers`` are exactly ``boxes`` (by their bounds)."""
+    drawn = []
+    for m in markers.markers:
+        if m.ns == "obstacles":
+            p = np.array([[q.x, q.y, q.z] for q in m.points])
+            drawn.append(np.concatenate([p.min(axis=0), p.max(axis=0)]))
+    want = [np.concatenate([lo, hi]) for lo, hi in boxes]
+    if len(drawn) != len(want):
+        return False
+    key = lambda a: tuple(np.round(a, 6))  # noqa: E731
+    return sorted(map(key, drawn)) == sorted(map(key, want))
 
 
 def window(values: list[int]) -> dict[str, float]:
@@ -205,7 +225,7 @@ def run(cycles: int, seed: int, domain: int, budget: float, timeout: float) -> d
             soak.goals_pub.publish(conv.goals_to_pose_array(goals, FRAME))
             for attempt in range(20):
                 soak.spin_until(lambda: False, 0.01 * (attempt + 1))  # let the messages land
-                n_tours = len(soak.tours)
+                n_tours, n_markers = len(soak.tours), len(soak.markers)
                 fut = soak.tour_cli.call_async(Trigger.Request())
                 sent += 1
                 if not soak.spin_until(fut.done, timeout):
@@ -214,14 +234,19 @@ def run(cycles: int, seed: int, domain: int, budget: float, timeout: float) -> d
                 answered += 1
                 resp = fut.result()
                 if not resp.success:
-                    outcomes["failed: " + resp.message.split(":")[0][:60]] += 1
+                    if "lies inside obstacle" in resp.message:
+                        stale += 1  # this cycle's obstacles had not arrived yet: ask again
+                        continue
+                    outcomes["failed: " + resp.message[:80]] += 1
                     break
-                soak.spin_until(lambda n=n_tours: len(soak.tours) > n, timeout)
-                if len(soak.tours) > n_tours and tour_has(soak.tours[-1], goals):
+                soak.spin_until(lambda n=n_tours, k=n_markers: len(soak.tours) > n and len(soak.markers) > k,
+                                timeout)
+                if (len(soak.tours) > n_tours and tour_has(soak.tours[-1], goals)
+                        and len(soak.markers) > n_markers and shows_boxes(soak.markers[-1], boxes)):
                     outcomes["success"] += 1
                     plan_times.append(float(json.loads(resp.message)["planning_time_s"]))
                     break
-                stale += 1  # planned the previous cycle's goals: ask again
+                stale += 1  # planned the previous cycle's goals or obstacles: ask again
             else:
                 outcomes["stale 20 times"] += 1
             rss.append(rss_kib(pid))
@@ -261,7 +286,8 @@ def markdown(r: dict[str, Any]) -> str:
         ("requests sent / answered / lost", f"{r['requests_sent']} / {r['requests_answered']} / "
                                             f"{r['requests_lost']}"),
         ("outcomes", ", ".join(f"{k}: {v}" for k, v in sorted(r["outcomes"].items()))),
-        ("stale retries (goals not yet arrived)", str(r["stale_retries"])),
+        ("stale retries (this cycle's goals or obstacles not yet taken in; asked again)",
+         str(r["stale_retries"])),
         ("node alive at the end", "yes" if r["node_alive_at_end"] else "NO"),
         ("scenes saved after a failed verification", str(len(r["verification_failures_saved"]))),
         ("node VmRSS after start-up", f"{r['rss_start_mib']:.1f} MiB"),

@@ -56,6 +56,9 @@ path_coordinator:
     vgraph:
       # Interior sample points per obstacle edge in the seeding visibility graph. [0 .. 50]
       samples_per_edge: 3
+      # Interior samples on an edge stay at least this fraction of the scene's diagonal apart (short
+      # edges get fewer). [0 .. 1]
+      min_spacing: 0.02
       # Most obstacle nodes of the seeding graph: fewer samples per edge above this (its cost grows
       # with the square of the node count). [10 .. 1000000]
       max_nodes: 4000

@@ -245,7 +245,7 @@ def shortest_path(world: World, points: np.ndarray, i: int, j: int, params: Para
     if not bool(world.segments_blocked(p[None], q[None])[0]):
         return PairPath(i, j, float(np.linalg.norm(q - p)), np.vstack([p, q]), method="straight")
     if graph is None and params["mga.seed_from_vgraph"]:
-        graph = VisibilityGraph(world, points, graph_samples(world, params), deadline=deadline)
+        graph = make_graph(world, points, params, deadline=deadline)
     traces = {(i, j): trace} if trace is not None else None
     return bent_paths(world, points, [(i, j)], params, graph=graph, traces=traces, deadline=deadline,
                       scale=scale)[(i, j)]
@@ -435,6 +435,12 @@ def bent_paths(world: World, points: np.ndarray, pairs: list[tuple[int, int]], p
     return out
 
 
+def make_graph(world: World, points: np.ndarray, params: Params, deadline: float | None = None) -> VisibilityGraph:
+    """The seeding visibility graph with the parameters' sampling (see :func:`graph_samples`)."""
+    spacing = params["vgraph.min_spacing"] * _scene_scale(world, points)
+    return VisibilityGraph(world, points, graph_samples(world, params), deadline=deadline, min_spacing=spacing)
+
+
 def graph_samples(world: World, params: Params) -> int:
     """Interior samples per edge for the seeding graph: ``vgraph.samples_per_edge``, lowered
     (down to 0, vertices only) while the graph would have more than ``vgraph.max_nodes``
@@ -472,7 +478,7 @@ def all_pairs(world: World, points: np.ndarray, params: Params, deadline: float 
     graph = None
     if blocked.any() and params["mga.seed_from_vgraph"]:
         t1 = time.monotonic()
-        graph = VisibilityGraph(world, pts, graph_samples(world, params), deadline=deadline)
+        graph = make_graph(world, pts, params, deadline=deadline)
         graph.solve()
         timing["vgraph"] = time.monotonic() - t1
     scale = _scene_scale(world, pts)

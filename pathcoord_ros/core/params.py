@@ -124,6 +124,9 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
               "Largest number of edges per path tried by the exhaustive search.", 1, 6),
     ParamSpec("vgraph.samples_per_edge", _I, 3,
               "Interior sample points per obstacle edge in the seeding visibility graph.", 0, 50),
+    ParamSpec("vgraph.min_spacing", _F, 0.02,
+              "Interior samples on an edge stay at least this fraction of the scene's diagonal apart "
+              "(short edges get fewer).", 0.0, 1.0),
     ParamSpec("vgraph.max_nodes", _I, 4000,
               "Most obstacle nodes of the seeding graph: fewer samples per edge above this (its "
               "cost grows with the square of the node count).", 10, 10**6),

@@ -42,7 +42,7 @@ class VisibilityGraph:
     """
 
     def __init__(self, world: World, points: np.ndarray, samples_per_edge: int = 3,
-                 deadline: float | None = None, chunk: int = 200_000) -> None:
+                 deadline: float | None = None, chunk: int = 200_000, min_spacing: float = 0.0) -> None:
         t0 = time.monotonic()
         pts = np.asarray(points, dtype=float).reshape(-1, 3)
         self.world = world
@@ -55,11 +55,16 @@ class VisibilityGraph:
         ea = np.asarray(world.edge_a, dtype=float).reshape(-1, 3)
         eb = np.asarray(world.edge_b, dtype=float).reshape(-1, 3)
         n_edges = len(ea)
-        # k interior samples on every edge (proportional counts per edge length were
-        # tried: they lost the right homotopy class on shelves.yaml)
-        ke = np.full(n_edges, max(k, 0), dtype=np.int64)
+        # k interior samples per edge, fewer on edges too short to space them at least
+        # ``min_spacing`` apart: k_e = min(k, floor(l_e / min_spacing)). (Counts relative to
+        # each obstacle's longest edge were tried: they lost homotopy classes on shelves.)
+        ln = np.linalg.norm(eb - ea, axis=1)
+        if min_spacing > 0:
+            ke = np.minimum(np.floor(ln / min_spacing), max(k, 0)).astype(np.int64)
+        else:
+            ke = np.full(n_edges, max(k, 0), dtype=np.int64)
         e_of = np.repeat(np.arange(n_edges), ke)
-        t_of = np.tile(np.arange(1, k + 1) / (k + 1), n_edges) if k > 0 else np.zeros(0)
+        t_of = (np.concatenate([np.arange(1, c + 1) / (c + 1) for c in ke]) if len(e_of) else np.zeros(0))
         samples = ea[e_of] + t_of[:, None] * (eb - ea)[e_of]
         obst = np.vstack([verts, samples])
         n_obst = len(obst)
