@@ -320,20 +320,22 @@ class World:
             raise InputError(f"segment end point arrays differ in shape: {P.shape} vs {Q.shape}")
         return P, Q
 
+    def _segment_chunks(self, P: np.ndarray, Q: np.ndarray):
+        """Chunks ``(start, p, q, q - p, AABB candidates (m, n))`` of bounded memory."""
+        if len(P) == 0 or self.n_obstacles == 0:
+            return
+        step = self._chunk(self._max_facets + self.n_obstacles)
+        for c0 in range(0, len(P), step):
+            p, q = P[c0 : c0 + step], Q[c0 : c0 + step]
+            yield c0, p, q, q - p, self._candidates(p, q)
+
     def segments_blocked(self, P: Any, Q: Any) -> np.ndarray:
         """(M,) bool: True where the segment ``P[i] -> Q[i]`` passes through the interior of
         some obstacle (by more than ``tol``). Touching a face, running along a face or an
         edge, or ending on the surface is not blocked."""
         P, Q = self._as_segments(P, Q)
-        M = len(P)
-        out = np.zeros(M, dtype=bool)
-        if M == 0 or self.n_obstacles == 0:
-            return out
-        step = self._chunk(self._max_facets + self.n_obstacles)
-        for c0 in range(0, M, step):
-            p, q = P[c0 : c0 + step], Q[c0 : c0 + step]
-            d = q - p
-            cand = self._candidates(p, q)
+        out = np.zeros(len(P), dtype=bool)
+        for c0, p, q, d, cand in self._segment_chunks(P, Q):
             blocked = np.zeros(len(p), dtype=bool)
             for j in np.flatnonzero(cand.any(axis=0)):
                 idx = np.flatnonzero(cand[:, j] & ~blocked)
@@ -342,21 +344,14 @@ class World:
             if self._seams_on and not blocked.all():
                 for ii, _, _ in self._seam_blocked(p, q, np.flatnonzero(~blocked)):
                     blocked[ii] = True
-            out[c0 : c0 + step] = blocked
+            out[c0 : c0 + len(p)] = blocked
         return out
 
     def segments_blocked_by(self, P: Any, Q: Any) -> np.ndarray:
         """(M, n_obstacles) bool: which obstacles' interiors each segment passes through."""
         P, Q = self._as_segments(P, Q)
-        M = len(P)
-        out = np.zeros((M, self.n_obstacles), dtype=bool)
-        if M == 0 or self.n_obstacles == 0:
-            return out
-        step = self._chunk(self._max_facets + self.n_obstacles)
-        for c0 in range(0, M, step):
-            p, q = P[c0 : c0 + step], Q[c0 : c0 + step]
-            d = q - p
-            cand = self._candidates(p, q)
+        out = np.zeros((len(P), self.n_obstacles), dtype=bool)
+        for c0, p, q, d, cand in self._segment_chunks(P, Q):
             for j in np.flatnonzero(cand.any(axis=0)):
                 idx = np.flatnonzero(cand[:, j])
                 out[c0 + idx, j] = self._clip(j, p[idx], d[idx])
