@@ -245,7 +245,21 @@ def shortest_path(world: World, points: np.ndarray, i: int, j: int, params: Para
     if not bool(world.segments_blocked(p[None], q[None])[0]):
         return PairPath(i, j, float(np.linalg.norm(q - p)), np.vstack([p, q]), method="straight")
     if graph is None and params["mga.seed_from_vgraph"]:
-        graph = make_graph(world, points, params, deadline=deadline)
+        # A single query: a vertices-only graph gives a feasible bound, and only the edges
+        # inside that bound's ellipsoid become nodes of the seeding graph (no shorter path
+        # can use any other edge), so a query does not pay for the whole scene's graph.
+        pair = np.vstack([p, q])
+        scale = scale if scale is not None else _scene_scale(world, np.asarray(points, float))
+        coarse = VisibilityGraph(world, pair, 0, deadline=deadline)
+        bound = coarse.distance(0, 1)
+        edges = ellipsoid_candidates(world, p, q, bound) if np.isfinite(bound) else None
+        graph = VisibilityGraph(world, pair, graph_samples(world, params), deadline=deadline,
+                                min_spacing=params["vgraph.min_spacing"] * scale, edges=edges)
+        traces = {(0, 1): trace} if trace is not None else None
+        pp = bent_paths(world, pair, [(0, 1)], params, graph=graph, traces=traces, deadline=deadline,
+                        scale=scale)[(0, 1)]
+        pp.i, pp.j = i, j
+        return pp
     traces = {(i, j): trace} if trace is not None else None
     return bent_paths(world, points, [(i, j)], params, graph=graph, traces=traces, deadline=deadline,
                       scale=scale)[(i, j)]

@@ -42,7 +42,8 @@ class VisibilityGraph:
     """
 
     def __init__(self, world: World, points: np.ndarray, samples_per_edge: int = 3,
-                 deadline: float | None = None, chunk: int = 200_000, min_spacing: float = 0.0) -> None:
+                 deadline: float | None = None, chunk: int = 200_000, min_spacing: float = 0.0,
+                 edges: np.ndarray | None = None) -> None:
         t0 = time.monotonic()
         pts = np.asarray(points, dtype=float).reshape(-1, 3)
         self.world = world
@@ -51,9 +52,14 @@ class VisibilityGraph:
         self.samples_per_edge = k
         # vertices inside another obstacle (overlaps) have no edges left: not nodes
         vids = np.flatnonzero(np.asarray(world.vertex_free))
+        # ``edges``: only these obstacle edges (and their end points) become nodes; every
+        # obstacle still blocks (a single query needs only the edges its ellipsoid meets)
+        eids = np.arange(len(np.asarray(world.edge_a))) if edges is None else np.asarray(edges, np.int64)
+        if edges is not None:
+            vids = np.intersect1d(vids, np.asarray(world.edge_vertex_ids)[eids].ravel())
         verts = np.asarray(world.vertex_points, dtype=float).reshape(-1, 3)[vids]
-        ea = np.asarray(world.edge_a, dtype=float).reshape(-1, 3)
-        eb = np.asarray(world.edge_b, dtype=float).reshape(-1, 3)
+        ea = np.asarray(world.edge_a, dtype=float).reshape(-1, 3)[eids]
+        eb = np.asarray(world.edge_b, dtype=float).reshape(-1, 3)[eids]
         n_edges = len(ea)
         # k interior samples per edge, fewer on edges too short to space them at least
         # ``min_spacing`` apart: k_e = min(k, floor(l_e / min_spacing)). (Counts relative to
@@ -63,9 +69,10 @@ class VisibilityGraph:
             ke = np.minimum(np.floor(ln / min_spacing), max(k, 0)).astype(np.int64)
         else:
             ke = np.full(n_edges, max(k, 0), dtype=np.int64)
-        e_of = np.repeat(np.arange(n_edges), ke)
+        e_loc = np.repeat(np.arange(n_edges), ke)
+        e_of = eids[e_loc]                         # global edge id of every interior sample
         t_of = (np.concatenate([np.arange(1, c + 1) / (c + 1) for c in ke]) if len(e_of) else np.zeros(0))
-        samples = ea[e_of] + t_of[:, None] * (eb - ea)[e_of]
+        samples = ea[e_loc] + t_of[:, None] * (eb - ea)[e_loc]
         obst = np.vstack([verts, samples])
         n_obst = len(obst)
         # Goals appear twice, as a source copy (out-links only) and a sink copy (in-links
