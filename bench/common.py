@@ -61,6 +61,18 @@ def _ram_gib() -> float | None:
     return None
 
 
+def core_fingerprint() -> str:
+    """Short SHA-256 over the planning core's sources (pathcoord_ros/core/*.py): which code
+    version a section measured (the tree may change between sections)."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for p in sorted((ROOT / "pathcoord_ros" / "core").glob("*.py")):
+        h.update(p.name.encode())
+        h.update(p.read_bytes())
+    return h.hexdigest()[:12]
+
+
 def machine_stamp() -> dict[str, Any]:
     """Machine (CPU model, logical cores usable by this process, RAM), UTC date, load
     average and the Python / numpy versions, as a JSON-able dict."""
@@ -76,6 +88,7 @@ def machine_stamp() -> dict[str, Any]:
         load = None
     ram = _ram_gib()
     return {
+        "core_sha": core_fingerprint(),
         "cpu": _cpu_model(),
         "cores": usable,
         "ram_gib": None if ram is None else round(ram, 1),
@@ -93,7 +106,10 @@ def stamp_line(stamp: dict[str, Any]) -> str:
     load = stamp.get("load_avg")
     load_s = "" if not load else f", load average at start {load[0]:.2f}"
     return (f"*Measured {stamp['date']} on {stamp['cpu']}, {stamp['cores']} cores, {ram}; "
-            f"Python {stamp['python']}, numpy {stamp['numpy']}, {stamp['platform']}{load_s}.*")
+            f"Python {stamp['python']}, numpy {stamp['numpy']}, {stamp['platform']}{load_s}; "
+            f"core sources sha256 {stamp.get('core_sha', '?')}"
+            + (f" at the start, **{stamp['core_sha_end']} at the end: the core changed during this section**"
+               if stamp.get("core_sha_end") not in (None, stamp.get("core_sha")) else "") + ".*")
 
 
 # ----------------------------------------------------------------------------- tables

@@ -181,6 +181,7 @@ def mga_reliability(seeds: int = 100) -> dict[str, Any]:
             "found_generation_median": median(r["found_generation"] for r in ok) if ok else None,
             "found_generation_max": max((r["found_generation"] for r in ok), default=None),
             "worst_length": max(r["length"] for r in runs),
+            "unreachable_seeds": [r["seed"] for r in runs if not np.isfinite(r["length"])],
             "candidates_median": median(r["candidates"] for r in runs),
             "evaluations_median": median(r["evaluations"] for r in runs),
             "wall_median": median(r["wall_s"] for r in runs), "methods": methods,
@@ -376,11 +377,17 @@ def render(data: dict[str, Any]) -> str:
         meth = ", ".join(f"{k} {v}" for k, v in sorted(r["methods"].items()))
         rr.append([name, f"{r['exact']}/{n} ({100 * r['exact'] / n:.0f} %)", f"{r['length_ok']}/{n}",
                    fmt(r["found_generation_median"]), fmt(r["found_generation_max"]), fmt(r["candidates_median"]),
-                   fmt(r["evaluations_median"]), f"{r['worst_length']:.6f}", seconds(r["wall_median"]), meth])
+                   fmt(r["evaluations_median"]), "inf" if r["worst_length"] is None else f"{r['worst_length']:.6f}",
+                   seconds(r["wall_median"]), meth])
     out += [md_table(["configuration", "exact {e6, e7}", "length ok", "found gen. (median)", "found gen. (max)",
                       "candidate edges", "RCA evaluations", "worst length", "wall / run", "answer from"], rr,
                      "lrrrrrrrrl"), ""]
     for name, r in rel.items():
+        if r.get("unreachable_seeds"):
+            over = " ".join(f"{k}={str(v).lower()}" for k, v in r["overrides"].items())
+            out.append(f"- **{name}: no path at all** (length inf, method 'unreachable': the MGA never found a "
+                       f"collision-free chromosome in its generations, although the pair is reachable) for seeds "
+                       f"{r['unreachable_seeds']} (`--set {over} mga.seed=<seed>`).")
         if r["failures"]:
             f = r["failures"][:5]
             out.append(f"- {name}: first failing seeds " + "; ".join(

@@ -28,6 +28,7 @@ from bench import pairwise, scaling, vs_ompl  # noqa: E402
 from bench.common import (  # noqa: E402
     RESULTS,
     ROOT,
+    core_fingerprint,
     load_json,
     log,
     machine_stamp,
@@ -120,7 +121,17 @@ Each section is stamped with the machine and date of its own measurement.
 
 
 def render_all() -> str:
-    parts = [HEADER, f"Document generated {machine_stamp()['date']}.", ""]
+    shas = set()
+    for name in ("pairwise.json", "tour_meta.json", "vs_ompl.json", "scaling.json"):
+        d = load_json(name)
+        if d is not None:
+            shas |= {d["stamp"].get("core_sha"), d["stamp"].get("core_sha_end") or d["stamp"].get("core_sha")}
+    now = machine_stamp()
+    parts = [HEADER, f"Document generated {now['date']}; core sources sha256 now {now['core_sha']}."]
+    if len(shas - {None}) > 1:
+        parts.append(f"**Note: the sections below measured different versions of the core** "
+                     f"({', '.join(sorted(shas - {None}))}); see each section's stamp.")
+    parts.append("")
     p = load_json("pairwise.json")
     parts.append(pairwise.render(p) if p else "## Pairwise paths (issue 2)\n\nNot measured yet.\n")
     parts.append(render_tour(load_json("tour_meta.json"), load_json("tour.json")))
@@ -160,6 +171,12 @@ def main(argv: list[str] | None = None) -> int:
             data = scaling.run(args.quick, args.scaling_limit)
             save_json("scaling.json", data)
             scaling.plot(data)
+        name = {"pairwise": "pairwise.json", "tour": "tour_meta.json", "ompl": "vs_ompl.json",
+                "scaling": "scaling.json"}[sec]
+        data = load_json(name)
+        if data is not None:
+            data["stamp"]["core_sha_end"] = core_fingerprint()
+            save_json(name, data)
         log(f"run_all: section {sec} took {time.perf_counter() - ts:.0f} s")
     Path(args.out).write_text(render_all())
     log(f"run_all: wrote {args.out} ({time.perf_counter() - t0:.0f} s)")

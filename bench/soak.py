@@ -12,8 +12,9 @@ cycle:
    arrived; a call is therefore checked against this cycle's input: a success must come
    with a latched ``tour`` through every goal of this cycle and ``tour_markers`` showing
    exactly this cycle's boxes, and a failure "goal ... lies inside obstacle" (impossible
-   with this cycle's boxes, which keep the goals 0.25 m away) means old obstacles. Either
-   way the call is repeated and counted as a "stale" retry, never as a loss;
+   with this cycle's boxes, which keep the goals 0.25 m away) means old obstacles, as "no
+   goals yet" on the first cycle means the goals had not arrived. Either way the call is
+   repeated (after 50 ms, 100 ms, ...) and counted as a "stale" retry, never as a loss;
 4. reads the node's resident memory (VmRSS of /proc/PID/status).
 
 Reported: requests sent / answered / lost (no answer within the timeout), successes and
@@ -224,7 +225,7 @@ def run(cycles: int, seed: int, domain: int, budget: float, timeout: float) -> d
             soak.obstacles_pub.publish(msg)
             soak.goals_pub.publish(conv.goals_to_pose_array(goals, FRAME))
             for attempt in range(20):
-                soak.spin_until(lambda: False, 0.01 * (attempt + 1))  # let the messages land
+                soak.spin_until(lambda: False, 0.05 * (attempt + 1))  # let the messages land
                 n_tours, n_markers = len(soak.tours), len(soak.markers)
                 fut = soak.tour_cli.call_async(Trigger.Request())
                 sent += 1
@@ -234,7 +235,7 @@ def run(cycles: int, seed: int, domain: int, budget: float, timeout: float) -> d
                 answered += 1
                 resp = fut.result()
                 if not resp.success:
-                    if "lies inside obstacle" in resp.message:
+                    if "lies inside obstacle" in resp.message or resp.message.startswith("no goals yet"):
                         stale += 1  # this cycle's obstacles had not arrived yet: ask again
                         continue
                     outcomes["failed: " + resp.message[:80]] += 1
@@ -267,6 +268,10 @@ def run(cycles: int, seed: int, domain: int, budget: float, timeout: float) -> d
         "rss_start_mib": round(rss_start / 1024.0, 2),
         "rss_first_100": window(first), "rss_last_100": window(last),
         "rss_growth_mib": round((np.mean(last) - np.mean(first)) / 1024.0, 2),
+        "rss_second_100": window(rss[100:200]) if len(rss) >= 200 else None,
+        # least-squares slope after the warm-up (cycles 101..N): a leak shows as a steady rise
+        "rss_slope_kib_per_100_cycles": (round(float(np.polyfit(np.arange(100, len(rss)), rss[100:], 1)[0]) * 100, 1)
+                                         if len(rss) >= 200 else None),
         "planning_time_s": {"median": round(float(np.median(pt)), 4), "p95": round(float(np.percentile(pt, 95)), 4),
                             "max": round(float(pt.max()), 4)},
         "cycle_time_s": {"median": round(float(np.median(cycle_times)), 4),
@@ -296,6 +301,12 @@ def markdown(r: dict[str, Any]) -> str:
         (f"node VmRSS, cycles {r['cycles'] - 99}-{r['cycles']} (mean / min / max)",
          f"{la['mean_mib']:.1f} / {la['min_mib']:.1f} / {la['max_mib']:.1f} MiB"),
         ("growth, last 100 vs first 100 (means)", f"{r['rss_growth_mib']:+.2f} MiB"),
+        ("node VmRSS, cycles 101-200 (mean / min / max; after the warm-up)",
+         "-" if not r["rss_second_100"] else f"{r['rss_second_100']['mean_mib']:.1f} / "
+         f"{r['rss_second_100']['min_mib']:.1f} / {r['rss_second_100']['max_mib']:.1f} MiB"),
+        ("VmRSS trend after the warm-up (least squares, cycles 101-N)",
+         "-" if r["rss_slope_kib_per_100_cycles"] is None else f"{r['rss_slope_kib_per_100_cycles']:+.1f} KiB "
+                                                              f"per 100 cycles"),
         ("planning time per plan (median / p95 / max)", f"{r['planning_time_s']['median']:.3f} / "
                                                         f"{r['planning_time_s']['p95']:.3f} / "
                                                         f"{r['planning_time_s']['max']:.3f} s"),

@@ -80,6 +80,7 @@ def project_runs(scene_path: str, pairs: list[list[int]], repeats: int = 5) -> d
     from pathcoord_ros.core.pairwise import all_pairs, shortest_path
     from pathcoord_ros.core.params import Params
     from pathcoord_ros.core.scene import load_scene
+    from pathcoord_ros.core.vgraph import VisibilityGraph
 
     sc = load_scene(scene_path)
     world = sc.world()
@@ -93,7 +94,11 @@ def project_runs(scene_path: str, pairs: list[list[int]], repeats: int = 5) -> d
             pp, w, c = timed(lambda pts=pts: shortest_path(world, pts, 0, 1, params))
             walls.append(w)
             cpus.append(c)
+        # how much of a single query is the visibility graph (built again here, timed alone)
+        vg_wall = median(timed(lambda pts=pts: VisibilityGraph(world, pts, params["vgraph.samples_per_edge"]))[1]
+                         for _ in range(3))
         out.append({"pair": [i, j], "length": pp.length, "wall_s": median(walls), "cpu_s": median(cpus),
+                    "vgraph_wall_s": vg_wall,
                     "method": pp.method, "free": not world.polyline_blocked(pp.points),
                     "points": np.asarray(pp.points).tolist()})
     walls, res = [], None
@@ -248,7 +253,10 @@ def summarise(data: dict[str, Any]) -> dict[str, Any]:
         row: dict[str, Any] = {"name": s["name"], "pairs": len(s["pairs"]),
                                "project_wall_median": median(p["wall_s"] for p in proj.values()),
                                "project_cpu_median": median(p["cpu_s"] for p in proj.values()),
-                               "project_amortised": amort, "cells": {}}
+                               "project_vgraph_median": median(p.get("vgraph_wall_s", float("nan"))
+                                                               for p in proj.values()),
+                               "project_amortised": amort, "cells": {},
+                               "n_blocked": s["project"]["n_blocked"], "n_pairs": s["project"]["n_pairs"]}
         row["apairs_differ"] = [list(k) for k, p in proj.items()
                                 if abs(p["all_pairs_length"] - p["length"]) > REL * p["length"]]
         for r in s["ompl"]:
@@ -298,13 +306,15 @@ def plot(data: dict[str, Any], path: Path) -> Path:
     summ = data["summary"]
     fig, ax = plt.subplots(figsize=(7, 4.5))
     colors = {"InformedRRTstar": "tab:blue", "BITstar": "tab:orange"}
+    shift = {("InformedRRTstar", "exact"): 0.88, ("InformedRRTstar", "discrete"): 0.94,
+             ("BITstar", "exact"): 1.06, ("BITstar", "discrete"): 1.12}      # keep the bars apart
     for planner in PLANNERS:
         for mode, ls in (("exact", "-"), ("discrete", "--")):
             xs, ys, lo, hi = [], [], [], []
             for b in data["budgets"]:
                 c = summ["overall"].get(f"{mode}|{planner}|{b}")
                 if c:
-                    xs.append(b)
+                    xs.append(b * shift[(planner, mode)])
                     ys.append(c["median"])
                     lo.append(c["median"] - c["q25"])
                     hi.append(c["q75"] - c["median"])
@@ -320,7 +330,7 @@ def plot(data: dict[str, Any], path: Path) -> Path:
     ax.axhline(1.0, color="0.6", lw=0.8)
     ax.set_xlabel("time per pair [s] (OMPL: planning budget)")
     ax.set_ylabel("path length / project's length")
-    ax.set_title("OMPL (simplified) vs MGA+RCA, all shared scenes; bars: inter-quartile range")
+    ax.set_title("OMPL (simplified) / MGA+RCA length, all shared scenes (bars: IQR)", fontsize=10)
     ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
@@ -385,8 +395,17 @@ def render(data: dict[str, Any]) -> str:
                 drows.append([r["name"], planner, f"{b:g} s", f"{c['solved']}/{c['runs']}",
                               f"{c['raw_cut']}/{c['solved']}", f"{c['cut']}/{c['solved']}",
                               fmt(median(c["ratios"]), 4), fmt(median(c["valid_ratios"]), 4)])
+    tot = {"solved": 0, "cut": 0, "raw_cut": 0}
+    for r in summ["scenes"]:
+        for k, c in r["cells"].items():
+            if k.startswith("discrete|"):
+                for f in tot:
+                    tot[f] += c[f]
+    pct = 100 * tot["cut"] / max(tot["solved"], 1)
     out += ["OMPL's own default (discrete) motion check: how many returned paths cut an obstacle when checked "
-            "exactly (before / after simplification), and the median length ratio of all / of the valid ones:", "",
+            f"exactly (before / after simplification; over all scenes {tot['raw_cut']}/{tot['solved']} raw and "
+            f"**{tot['cut']}/{tot['solved']} ({pct:.0f} %) simplified paths cut an obstacle**), and the median "
+            "length ratio of all / of the valid ones:", "",
             md_table(["scene", "planner", "budget", "solved", "raw paths cutting", "simplified paths cutting",
                       "ratio all", "ratio valid"], drows), ""]
     # verdicts
@@ -403,9 +422,20 @@ def render(data: dict[str, Any]) -> str:
             + (f"; below 50x: {', '.join(slow)}" if slow else "") + f"); amortised over all pairs **"
             f"{'yes' if not slow_am else 'NO'}** (smallest ratio {worst_am:.0f}x"
             + (f"; below 50x: {', '.join(slow_am)}" if slow_am else "") + ").", ""]
-    if slow:
-        out += ["  A single query pays for the whole visibility graph of the scene (every obstacle edge "
-                "sample against every other), which the MGA seeding needs; over all pairs it is built once.", ""]
+    if slow or slow_am:
+        why = []
+        for r in summ["scenes"]:
+            if r["name"] in slow or r["name"] in slow_am:
+                vg = r.get("project_vgraph_median")
+                why.append(f"{r['name']} (single query {seconds(r['project_wall_median'])}; building its "
+                           f"visibility graph alone, timed separately: {seconds(vg)}; amortised "
+                           f"{seconds(r['project_amortised'])} with "
+                           f"{r.get('n_blocked', '?')} of {r.get('n_pairs', '?')} pairs blocked)")
+        out += ["  Why: a single query builds the visibility graph over every obstacle vertex and edge sample "
+                "(the MGA's seeding, O(edges^2) segment tests) before its MGA + RCA; `all_pairs` builds it once "
+                "for all pairs, but the amortised figure charges it to the blocked pairs only, so it stays high "
+                "where few pairs are blocked, and where the MGA + RCA itself is slow per pair. Per scene: "
+                + "; ".join(why) + ".", ""]
     if summ["shorter_than_project"]:
         out += ["Valid OMPL paths SHORTER than the project's (a core issue to look at):", "",
                 md_table(["scene", "pair", "planner", "checker", "budget", "seed", "OMPL", "project", "gain"],

@@ -334,6 +334,33 @@ def test_planner_verifies_the_assembled_tour(monkeypatch):
         planner.verify_tour_path(s.obstacles, s.robot_radius, r.tour_path)
 
 
+def test_verifier_reuses_fcl_objects(monkeypatch):
+    """python-fcl leaks ~30 bytes per CollisionObject ever made (the soak test's memory
+    creep): the verifier must not make one per segment, nor per plan for a held obstacle."""
+    import fcl
+
+    made = []
+    real = fcl.CollisionObject
+
+    def counting(*args: Any) -> Any:
+        made.append(1)
+        return real(*args)
+
+    monkeypatch.setattr(fcl, "CollisionObject", counting)
+    obstacles = [ConvexPolyhedron.box([2, -1, -1], [3, 1, 1], "a"), ConvexPolyhedron.box([5, 1, -1], [6, 3, 1], "b")]
+    rng = np.random.default_rng(3)
+    P = rng.uniform([-1, -2, -2], [8, 4, 2], size=(400, 3))
+    Q = P + rng.normal(size=(400, 3)) * rng.uniform(0.3, 3.0, size=(400, 1))
+    v = Verifier(obstacles)
+    flagged = v.segments_violate(P, Q)
+    assert len(made) <= 2 * len(obstacles) + 2 * 8  # obstacles (+ eroded) and a few capsule lengths
+    before = len(made)
+    again = Verifier(obstacles).segments_violate(P, Q)  # held obstacles: cached objects
+    assert len(made) == before and np.array_equal(flagged, again)
+    # and the pooled pieces answer like the exact half-space test
+    assert np.array_equal(flagged, World(obstacles, tol=v.tol).segments_blocked(P, Q))
+
+
 def test_scene_round_trip_through_save_scene(tmp_path):
     s = scene_from_dict(scene(robot_radius=0.1, start=[-1, -1, 0],
                               obstacles=[BOX, {"name": "rock", "vertices": [[5, 5, 0], [6, 5, 0], [5, 6, 0],

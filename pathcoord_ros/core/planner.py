@@ -19,7 +19,7 @@ kept (a valid closed tour over collision-free legs, perhaps not the shortest) an
 result is MARKED: ``PlanResult.budget_hit`` is true, ``to_json()["budget_hit"]`` too,
 and a warning says so. Verification (stage 4) always runs to the end, since no
 unverified tour may leave the planner; it is fast (python-fcl GJK per segment: about
-0.1 s for the 820 pair paths of a 40-goal, 40-box scene).
+0.1-0.2 s for the 780 pair paths of bench.scenegen.generate_scene(40, 40, 'shelf', seed=1)).
 """
 
 from __future__ import annotations

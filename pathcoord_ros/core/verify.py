@@ -12,6 +12,13 @@ is caught too, unlike a triangle BVH), each path segment an ``fcl.Capsule`` of r
   obstacle (the grown obstacles the planner avoids contain P + B(r), so a correct path
   does); violation depth = r - distance.
 
+Memory: python-fcl leaks about 30 bytes per ``fcl.CollisionObject`` it ever creates (the
+node's soak test showed it). So objects are made once and reused: each obstacle's object
+is cached on the polyhedron, and a segment is not a new capsule each time but two
+capsules of a power-of-two length 2^e (L/2 < 2^e <= L) from a shared pool, moved onto
+``[p, p + 2^e d]`` and ``[q - 2^e d, q]``: their union is exactly the segment, so its
+distance to an obstacle is the smaller of the two.
+
 fcl's signed distance (EPA) is NOT used: it answers wrongly for degenerate contacts (a
 segment along an obstacle edge gets a large bogus penetration) and can even abort the
 process (an uncaught C++ ``std::logic_error`` from libccd's EPA). Unsigned GJK distances
@@ -21,6 +28,8 @@ exactly from the obstacle's half-spaces (a 2-variable linear programme).
 
 from __future__ import annotations
 
+import math
+import threading
 from collections.abc import Hashable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -107,6 +116,39 @@ def fcl_convex(poly: ConvexPolyhedron) -> fcl.Convex:
     return fcl.Convex(verts, len(poly.normals), np.asarray(faces, dtype=np.int64))
 
 
+class _SegmentPool:
+    """Reusable fcl objects standing for segments (see the module docstring: python-fcl
+    leaks memory per CollisionObject). ``lock`` serialises their use across threads."""
+
+    def __init__(self) -> None:
+        self.lock = threading.RLock()
+        self._capsules: dict[int, tuple[fcl.CollisionObject, fcl.CollisionObject]] = {}
+        self._point = fcl.CollisionObject(fcl.Sphere(0.0), fcl.Transform())
+
+    def place(self, p: np.ndarray, q: np.ndarray) -> list[fcl.CollisionObject]:
+        """Objects whose union is the segment p -> q, moved into place (hold ``lock``)."""
+        d = q - p
+        length = float(np.linalg.norm(d))
+        if not length > 0:
+            self._point.setTransform(fcl.Transform(np.asarray(p, dtype=np.float64)))
+            return [self._point]
+        _, e = math.frexp(length)  # length = m 2^e, m in [0.5, 1): piece 2^(e-1) in (length/2, length]
+        piece = math.ldexp(1.0, e - 1)
+        pair = self._capsules.get(e)
+        if pair is None:
+            pair = tuple(fcl.CollisionObject(fcl.Capsule(0.0, piece), fcl.Transform()) for _ in range(2))
+            self._capsules[e] = pair  # type: ignore[assignment]
+        u = d / length
+        R = _rotation_z_to(u)
+        half = 0.5 * piece * u
+        pair[0].setTransform(fcl.Transform(R, p + half))
+        pair[1].setTransform(fcl.Transform(R, q - half))
+        return list(pair)
+
+
+_POOL = _SegmentPool()
+
+
 class Verifier:
     """fcl collision objects for one obstacle set, built once, checked against many paths.
 
@@ -136,17 +178,28 @@ class Verifier:
             raise InputError(f"tolerance must be finite and >= 0, got {tol!r}")
         self.tol = float(tol)
         self.erode = self.clearance <= self.tol
-        self._objects = [fcl.CollisionObject(fcl_convex(o), fcl.Transform()) for o in self.obstacles]
+        self._objects = [self._cached(o, "fcl_object", lambda o=o: fcl.CollisionObject(
+            fcl_convex(o), fcl.Transform())) for o in self.obstacles]
         self._eroded: list[fcl.CollisionObject | None] = []
         if self.erode:
             for o in self.obstacles:
-                self._eroded.append(self._eroded_object(o))
+                self._eroded.append(self._cached(o, ("fcl_eroded", self.tol), lambda o=o: self._eroded_object(o)))
         if self.obstacles:
             self._lo = np.stack([o.bounds[0] for o in self.obstacles])
             self._hi = np.stack([o.bounds[1] for o in self.obstacles])
         else:
             self._lo = self._hi = np.zeros((0, 3))
         self._request = fcl.DistanceRequest(enable_signed_distance=False)
+
+    @staticmethod
+    def _cached(o: ConvexPolyhedron, key: Hashable, make: Any) -> Any:
+        """``make()`` once per polyhedron and key (the polyhedron is immutable)."""
+        cache = getattr(o, "_cache", None)
+        if cache is None:
+            return make()
+        if key not in cache:
+            cache[key] = make()
+        return cache[key]
 
     def _eroded_object(self, o: ConvexPolyhedron) -> fcl.CollisionObject | None:
         """``{x : n . x <= b - tol}`` as an fcl object; None if that is empty (an obstacle
@@ -160,41 +213,47 @@ class Verifier:
             return None
         return fcl.CollisionObject(fcl_convex(e), fcl.Transform())
 
-    def _distance(self, geom_obj: fcl.CollisionObject, target: fcl.CollisionObject) -> float:
-        res = fcl.DistanceResult()
-        return float(fcl.distance(geom_obj, target, self._request, res))
+    def _distance(self, pieces: list[fcl.CollisionObject], target: fcl.CollisionObject) -> float:
+        """fcl's distance from the union of ``pieces`` (a placed segment) to ``target``."""
+        out = math.inf
+        for obj in pieces:
+            res = fcl.DistanceResult()
+            out = min(out, float(fcl.distance(obj, target, self._request, res)))
+            if out <= 0.0:
+                break
+        return out
 
     def _near(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         """Obstacles whose box is within clearance + tol of the box [lo, hi] (broad phase)."""
         m = self.clearance + self.tol
         return np.flatnonzero(np.all(lo < self._hi + m, axis=1) & np.all(hi > self._lo - m, axis=1))
 
-    @staticmethod
-    def _segment_object(p: np.ndarray, q: np.ndarray) -> fcl.CollisionObject:
-        """The segment p -> q as a radius-0 capsule (a point sphere if p == q)."""
-        d = q - p
-        length = float(np.linalg.norm(d))
-        if length > 0:
-            return fcl.CollisionObject(
-                fcl.Capsule(0.0, length), fcl.Transform(_rotation_z_to(d / length), (p + q) / 2.0)
-            )
-        return fcl.CollisionObject(fcl.Sphere(0.0), fcl.Transform(p))
 
     def segment_distances(self, p: Any, q: Any) -> dict[int, float]:
         """fcl distances from the segment p -> q to every nearby ORIGINAL obstacle
         (a negative value means they intersect)."""
         p = np.asarray(p, dtype=np.float64)
         q = np.asarray(q, dtype=np.float64)
-        obj = self._segment_object(p, q)
         near = self._near(np.minimum(p, q), np.maximum(p, q))
-        return {int(j): self._distance(obj, self._objects[j]) for j in near}
+        with _POOL.lock:
+            obj = _POOL.place(p, q)
+            return {int(j): self._distance(obj, self._objects[j]) for j in near}
 
     def _check(self, p: np.ndarray, q: np.ndarray, measure: bool = True) -> list[tuple[int, float, float]]:
         """(obstacle index, depth, signed distance) for each obstacle the piece p -> q
         violates; without ``measure`` penetrations are not measured (depth, distance nan)."""
-        obj = self._segment_object(p, q)
-        out = []
-        for j in self._near(np.minimum(p, q), np.maximum(p, q)):
+        out: list[tuple[int, float, float]] = []
+        near = self._near(np.minimum(p, q), np.maximum(p, q))
+        if not len(near):
+            return out
+        with _POOL.lock:
+            obj = _POOL.place(p, q)
+            self._check_near(p, q, obj, near, measure, out)
+        return out
+
+    def _check_near(self, p: np.ndarray, q: np.ndarray, obj: list[fcl.CollisionObject], near: np.ndarray,
+                    measure: bool, out: list[tuple[int, float, float]]) -> None:
+        for j in near:
             j = int(j)
             if self.erode:
                 target = self._eroded[j]
@@ -214,7 +273,6 @@ class Verifier:
                     dist = -penetration_depth(self.obstacles[j], p, q)
                 if self.clearance - dist > self.tol:
                     out.append((j, self.clearance - dist, dist))
-        return out
 
     def verify_path(self, points: Any, key: Hashable | None = None) -> list[Violation]:
         """Violations of the polyline ``points`` (k, 3): every (segment, obstacle) pair

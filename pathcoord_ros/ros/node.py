@@ -653,13 +653,20 @@ class PathCoordinator(Node):
                                    f"{len(response.plan.poses)} poses, {time.monotonic() - t0:.3f} s")
         except Exception as e:  # noqa: BLE001 - every failure becomes an empty plan
             response.plan = Path(header=Header(frame_id=frame, stamp=stamp))
-            why = self._failure_text(e, "plan_path")
+            why = _path_point_names(self._failure_text(e, "plan_path"))
             if isinstance(e, VerificationError) and p is not None and q is not None:
                 why += self._save_failure(snap, np.vstack([p, q]), None, "plan_path", str(e))
                 self.get_logger().error(f"plan_path failed (empty plan returned): {why}")
             else:
                 self.get_logger().warn(f"plan_path failed (empty plan returned): {why}")
         return response
+
+
+def _path_point_names(text: str) -> str:
+    """plan_path validates its two poses as goals 0 and 1: name them as the caller knows them."""
+    text = re.sub(r"\bgoals 0 and 1 coincide", "the start and the goal coincide", text)
+    text = re.sub(r"\bgoal 0\b", "the start", text)
+    return re.sub(r"\bgoal 1\b", "the goal", text)
 
 
 def main(args: list[str] | None = None) -> int:
