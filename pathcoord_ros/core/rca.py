@@ -439,7 +439,8 @@ def _newton_phase(pb: _Problem, rows, s, iters, sweeps, nsteps, last, conv, max_
             r = idx[lv]
             mu_old = mu[lv]
             mu_new = mu_old / _MU_FACTOR
-            mu_new = np.where(mu_new < _MU_MIN * size[lv], 0.0, mu_new)
+            # no finer smoothing than the tolerance asks for: the true-length finish follows
+            mu_new = np.where(mu_new < np.maximum(_MU_MIN * size[lv], tol[lv]), 0.0, mu_new)
             s_end = s_new[lv]
             ratio = (mu_old - mu_new) / (mu_old * (_MU_FACTOR - 1.0))
             s_pred = np.clip(s_end + (s_end - s_lvl[r]) * ratio[:, None], 0.0, ln[lv])
