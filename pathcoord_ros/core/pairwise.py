@@ -281,6 +281,13 @@ class _PairWork:
     seed_bits: list[np.ndarray] = field(default_factory=list)
 
 
+def _deadline(deadline: float | None, w: _PairWork, stage: str) -> None:
+    """Raise BudgetExceeded naming the pair and the stage once ``deadline`` has passed."""
+    if deadline is not None and time.monotonic() > deadline:
+        raise BudgetExceeded(f"time budget exceeded while planning the path between points {w.i} and {w.j} "
+                             f"({stage})")
+
+
 def bent_paths(world: World, points: np.ndarray, pairs: list[tuple[int, int]], params: Params,
                graph: VisibilityGraph | None = None, traces: dict[tuple[int, int], list] | None = None,
                deadline: float | None = None, scale: float | None = None,
@@ -312,6 +319,7 @@ def bent_paths(world: World, points: np.ndarray, pairs: list[tuple[int, int]], p
     if seeded:
         all_ids = np.arange(n_edges)
         for w in work:
+            _deadline(deadline, w, "seeding")
             vias = graph.via_paths(w.i, w.j, slack=params["vgraph.via_slack"],
                                    max_paths=params["vgraph.via_paths"])
             w.graph_path = vias[0] if vias else None
@@ -327,13 +335,24 @@ def bent_paths(world: World, points: np.ndarray, pairs: list[tuple[int, int]], p
                     w.seqs.append(np.asarray(sq, dtype=np.int64))
                     items.append((whole, w.seqs[-1]))
                     owners.append(w)
-        lens, coll, ts = loose.evaluate_orders(items)
+        # compensated in chunks, so that a deadline is noticed between them
+        lens_l, coll_l, ts = [], [], []
+        for c0 in range(0, len(items), 2048):
+            if owners:
+                _deadline(deadline, owners[c0], "seeding")
+            a_, b_, c_ = loose.evaluate_orders(items[c0:c0 + 2048])
+            lens_l.append(a_)
+            coll_l.append(b_)
+            ts.extend(c_)
+        lens = np.concatenate(lens_l) if lens_l else np.zeros(0)
+        coll = np.concatenate(coll_l) if coll_l else np.zeros(0, np.int64)
         for r, w in enumerate(owners):
             if coll[r] == 0 and (w.explicit is None or lens[r] < w.explicit[0]):
                 w.explicit = (float(lens[r]), items[r][1], ts[r])
 
     # 2. candidates, decoding guide and seed chromosomes
     for w in work:
+        _deadline(deadline, w, "candidate edges")
         bound = np.inf
         if w.graph_path is not None:
             bound = w.graph_path.length
@@ -395,6 +414,8 @@ def bent_paths(world: World, points: np.ndarray, pairs: list[tuple[int, int]], p
                 results[(w.i, w.j)] = (r.bits if r.feasible else None, r.generations, r.found_generation)
 
     # 4. final tight compensation of each pair's best chromosome and best seed
+    if work:
+        _deadline(deadline, work[-1], "final compensation")
     fin_items: list[tuple[PairProblem, np.ndarray]] = []
     fin_own: list[tuple[_PairWork, str]] = []
     for w in work:
@@ -421,6 +442,7 @@ def bent_paths(world: World, points: np.ndarray, pairs: list[tuple[int, int]], p
     lag = [w for w in work if w.graph_path is not None
            and best.get((w.i, w.j), (np.inf,))[0] > w.graph_path.length * (1 - 1e-9)]
     if lag:
+        _deadline(deadline, lag[0], "feasible descent")
         seqs, tgs = [], []
         for w in lag:
             sq, tg = seed_edges_t(world, graph, w.graph_path)
