@@ -115,6 +115,10 @@ class PlanResult:
             parts = [f"solver {st.get('solver')}"]
             if raw is not None:
                 parts.append(f"raw Hopfield {raw:.6g} ({'valid' if st.get('raw_valid') else 'invalid'})")
+            elif st.get("raw_valid") is False:
+                frac = st.get("raw_valid_fraction")
+                parts.append("raw Hopfield state not a valid tour"
+                             + (f" ({frac:.0%} of restarts valid)" if isinstance(frac, int | float) else ""))
             if st.get("repaired_length") is not None:
                 parts.append(f"repaired {st['repaired_length']:.6g}")
             if st.get("polished_length") is not None:
