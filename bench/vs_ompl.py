@@ -80,7 +80,6 @@ def project_runs(scene_path: str, pairs: list[list[int]], repeats: int = 5) -> d
     from pathcoord_ros.core.pairwise import all_pairs, shortest_path
     from pathcoord_ros.core.params import Params
     from pathcoord_ros.core.scene import load_scene
-    from pathcoord_ros.core.vgraph import VisibilityGraph
 
     sc = load_scene(scene_path)
     world = sc.world()
@@ -94,22 +93,20 @@ def project_runs(scene_path: str, pairs: list[list[int]], repeats: int = 5) -> d
             pp, w, c = timed(lambda pts=pts: shortest_path(world, pts, 0, 1, params))
             walls.append(w)
             cpus.append(c)
-        # how much of a single query is the visibility graph (built again here, timed alone)
-        vg_wall = median(timed(lambda pts=pts: VisibilityGraph(world, pts, params["vgraph.samples_per_edge"]))[1]
-                         for _ in range(3))
         out.append({"pair": [i, j], "length": pp.length, "wall_s": median(walls), "cpu_s": median(cpus),
-                    "vgraph_wall_s": vg_wall,
                     "method": pp.method, "free": not world.polyline_blocked(pp.points),
                     "points": np.asarray(pp.points).tolist()})
-    walls, res = [], None
+    walls, res, stages = [], None, []
     for _ in range(repeats):
         res, w, _ = timed(lambda: all_pairs(world, goals, params))
         walls.append(w)
+        stages.append(res.stats["timing"])
     n_blocked = int(res.stats["bent"] + res.stats["unreachable"])
     for r in out:
         i, j = r["pair"]
         r["all_pairs_length"] = float(res.lengths[i, j])
     return {"pairs": out, "all_pairs_wall_s": median(walls), "n_blocked": n_blocked,
+            "all_pairs_stages": {k: median(s.get(k, 0.0) for s in stages) for k in stages[-1]},
             "n_pairs": int(res.stats["pairs"])}
 
 
@@ -253,8 +250,7 @@ def summarise(data: dict[str, Any]) -> dict[str, Any]:
         row: dict[str, Any] = {"name": s["name"], "pairs": len(s["pairs"]),
                                "project_wall_median": median(p["wall_s"] for p in proj.values()),
                                "project_cpu_median": median(p["cpu_s"] for p in proj.values()),
-                               "project_vgraph_median": median(p.get("vgraph_wall_s", float("nan"))
-                                                               for p in proj.values()),
+                               "all_pairs_stages": s["project"].get("all_pairs_stages", {}),
                                "project_amortised": amort, "cells": {},
                                "n_blocked": s["project"]["n_blocked"], "n_pairs": s["project"]["n_pairs"]}
         row["apairs_differ"] = [list(k) for k, p in proj.items()
@@ -426,16 +422,18 @@ def render(data: dict[str, Any]) -> str:
         why = []
         for r in summ["scenes"]:
             if r["name"] in slow or r["name"] in slow_am:
-                vg = r.get("project_vgraph_median")
-                why.append(f"{r['name']} (single query {seconds(r['project_wall_median'])}; building its "
-                           f"visibility graph alone, timed separately: {seconds(vg)}; amortised "
-                           f"{seconds(r['project_amortised'])} with "
-                           f"{r.get('n_blocked', '?')} of {r.get('n_pairs', '?')} pairs blocked)")
-        out += ["  Why: a single query builds the visibility graph over every obstacle vertex and edge sample "
-                "(the MGA's seeding, O(edges^2) segment tests) before its MGA + RCA; `all_pairs` builds it once "
-                "for all pairs, but the amortised figure charges it to the blocked pairs only, so it stays high "
-                "where few pairs are blocked, and where the MGA + RCA itself is slow per pair. Per scene: "
-                + "; ".join(why) + ".", ""]
+                st = r.get("all_pairs_stages", {})
+                nb = max(int(r.get("n_blocked", 0)), 1)
+                why.append(f"{r['name']}: single query {seconds(r['project_wall_median'])} "
+                           f"(CPU {seconds(r.get('project_cpu_median'))}); `all_pairs` over its "
+                           f"{r.get('n_pairs', '?')} pairs, {r.get('n_blocked', '?')} blocked: visibility graph "
+                           f"{seconds(st.get('vgraph'))} ({seconds(st.get('vgraph', 0) / nb)} per blocked pair), "
+                           f"MGA + RCA {seconds(st.get('mga_rca'))} ({seconds(st.get('mga_rca', 0) / nb)} per "
+                           "blocked pair)")
+        out += ["  Why, from the measurements: the seeding visibility graph (obstacle vertices and edge samples, "
+                "segment tests between them) is a per-scene cost that the amortised figure charges to the "
+                "blocked pairs only, so it dominates where few pairs are blocked; elsewhere it is the MGA + RCA "
+                "per pair:", ""] + [f"  - {w}" for w in why] + [""]
     if summ["shorter_than_project"]:
         out += ["Valid OMPL paths SHORTER than the project's (a core issue to look at):", "",
                 md_table(["scene", "pair", "planner", "checker", "budget", "seed", "OMPL", "project", "gain"],
