@@ -1,13 +1,15 @@
 """Run every hand-run benchmark and regenerate BENCHMARKS.md from their raw results.
 
-    .venv/bin/python bench/run_all.py            # full run (about an hour on 2 cores)
+    .venv/bin/python bench/run_all.py            # full run (about 25 minutes on 2 cores)
     .venv/bin/python bench/run_all.py --quick    # smoke run, a few minutes
     .venv/bin/python bench/run_all.py --only pairwise,ompl   # re-measure some sections
     .venv/bin/python bench/run_all.py --render   # only rebuild BENCHMARKS.md from bench/results/*.json
 
 Sections: ``pairwise`` (bench/pairwise.py), ``tour`` (bench/tour.py, run through its CLI
 with ``--json``; its rows are turned into markdown here), ``ompl`` (bench/vs_ompl.py),
-``scaling`` (bench/scaling.py). Each section's raw results are kept as JSON in
+``scaling`` (bench/scaling.py), and the node's ``node_latency`` (bench/node_latency.py)
+and ``soak`` (bench/soak.py), run through their command lines; those write their own
+markdown table into bench/results/, which is included as it is. Each section's raw results are kept as JSON in
 bench/results/ (``pairwise.json``, ``tour.json`` + ``tour_meta.json``, ``vs_ompl.json``,
 ``scaling.json``) with the PNG plots, so a section can be re-measured on its own; every
 section of BENCHMARKS.md carries the machine and date of its own measurement.
@@ -38,7 +40,15 @@ from bench.common import (  # noqa: E402
     stamp_line,
 )
 
-SECTIONS = ("pairwise", "tour", "ompl", "scaling")
+SECTIONS = ("pairwise", "tour", "ompl", "scaling", "node_latency", "soak")
+
+# Sections measured by colleagues' scripts that write their own markdown into bench/results/:
+# (section, script, full-run args, quick-run args, heading, timeout s)
+NODE_SECTIONS = {
+    "node_latency": ("node_latency.py", ["--repeats", "3"], ["--repeats", "1"],
+                     "## The node: plan_tour latency (issue 4)", 900),
+    "soak": ("soak.py", [], ["--cycles", "50"], "## Soak: plan_tour cycles against the node (issue 5)", 3600),
+}
 
 
 # ------------------------------------------------------------------------------ tour
@@ -108,6 +118,49 @@ def render_tour(meta: dict[str, Any] | None, rows: list[dict[str, Any]] | None) 
     return "\n".join(out)
 
 
+# ------------------------------------------------------------------------------ node sections
+def run_script_section(sec: str, quick: bool) -> dict[str, Any]:
+    """Run a colleague's benchmark script through its command line; it writes
+    bench/results/<sec>.json and <sec>.md itself. The outcome is kept in <sec>_meta.json."""
+    script, full, short, _, timeout = NODE_SECTIONS[sec]
+    args = short if quick else full
+    stamp = machine_stamp()
+    t0 = time.perf_counter()
+    try:
+        p = subprocess.run([sys.executable, str(ROOT / "bench" / script), *args], cwd=str(ROOT),
+                           capture_output=True, text=True, timeout=timeout)
+        rc, err = p.returncode, p.stderr
+    except subprocess.TimeoutExpired as e:
+        rc, err = -1, f"timed out after {timeout} s\n{e.stderr or ''}"
+    meta = {"stamp": stamp, "quick": quick, "script": script, "args": args, "returncode": rc,
+            "wall_s": time.perf_counter() - t0, "stderr_tail": (err or "")[-2000:]}
+    save_json(f"{sec}_meta.json", meta)
+    return meta
+
+
+def render_script_section(sec: str) -> str:
+    script, _, _, heading, _ = NODE_SECTIONS[sec]
+    meta = load_json(f"{sec}_meta.json")
+    md = RESULTS / f"{sec}.md"
+    out = [heading, ""]
+    if meta is None and not md.exists():
+        return "\n".join(out + [f"Not measured yet (`bench/run_all.py --only {sec}`).", ""])
+    if meta is not None:
+        cmd = " ".join(["bench/" + meta["script"], *meta["args"]])
+        if meta["returncode"] != 0:
+            out += [f"**`{cmd}` failed** (exit status {meta['returncode']}) in the run of {meta['stamp']['date']}: "
+                    f"`{meta['stderr_tail'][-400:].strip()}`", ""]
+            return "\n".join(out)
+        out += [f"From `.venv/bin/python {cmd}` (its own table, raw results in bench/results/{sec}.json)"
+                + (", **quick run**" if meta.get("quick") else "") + ".", ""]
+    else:
+        out += [f"From `bench/{script}`, run by hand (not by run_all); raw results in bench/results/{sec}.json.", ""]
+    body = md.read_text().strip()
+    if body.startswith("# "):          # the script's own title: the section heading replaces it
+        body = body.split("\n", 1)[1].strip() if "\n" in body else ""
+    return "\n".join(out + [body, ""])
+
+
 # ------------------------------------------------------------------------------ document
 HEADER = """# Benchmarks
 
@@ -122,7 +175,8 @@ Each section is stamped with the machine and date of its own measurement.
 
 def render_all() -> str:
     shas = set()
-    for name in ("pairwise.json", "tour_meta.json", "vs_ompl.json", "scaling.json"):
+    for name in ("pairwise.json", "tour_meta.json", "vs_ompl.json", "scaling.json",
+                 *(f"{sec}_meta.json" for sec in NODE_SECTIONS)):
         d = load_json(name)
         if d is not None:
             shas |= {d["stamp"].get("core_sha"), d["stamp"].get("core_sha_end") or d["stamp"].get("core_sha")}
@@ -139,6 +193,8 @@ def render_all() -> str:
     parts.append(vs_ompl.render(o) if o else "## Against OMPL (issue 6)\n\nNot measured yet.\n")
     s = load_json("scaling.json")
     parts.append(scaling.render(s) if s else "## Scaling (issue 6)\n\nNot measured yet.\n")
+    for sec in NODE_SECTIONS:
+        parts.append(render_script_section(sec))
     return "\n".join(parts)
 
 
@@ -171,8 +227,10 @@ def main(argv: list[str] | None = None) -> int:
             data = scaling.run(args.quick, args.scaling_limit)
             save_json("scaling.json", data)
             scaling.plot(data)
+        else:
+            run_script_section(sec, args.quick)
         name = {"pairwise": "pairwise.json", "tour": "tour_meta.json", "ompl": "vs_ompl.json",
-                "scaling": "scaling.json"}[sec]
+                "scaling": "scaling.json"}.get(sec, f"{sec}_meta.json")
         data = load_json(name)
         if data is not None:
             data["stamp"]["core_sha_end"] = core_fingerprint()
