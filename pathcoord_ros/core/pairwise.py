@@ -201,10 +201,6 @@ def feasible_descent(world: World, starts: np.ndarray, goals: np.ndarray, seqs: 
     return out
 
 
-def _polyline_length(pts: np.ndarray) -> float:
-    return float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum())
-
-
 def exhaustive_search(evaluator: PathEvaluator, max_edges: int, chunk: int = 4096) -> tuple[np.ndarray, bool]:
     """Best chromosome over all subsets of at most ``max_edges`` candidate edges."""
     C = evaluator.n_candidates
