@@ -34,7 +34,8 @@ from typing import Any
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "bench" / "results"
-SCENES = Path("/work/shared/scenes")
+SCENES = ROOT / "data" / "scenes"
+TSPLIB = ROOT / "data" / "tsplib"
 
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))

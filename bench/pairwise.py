@@ -2,7 +2,7 @@
 
     .venv/bin/python bench/pairwise.py [--quick] [--repeats 3] [--mga-seeds 100]
 
-Per scene of /work/shared/scenes (and generated 50-goal x 50-obstacle scenes), in a
+Per scene of data/scenes (and generated 50-goal x 50-obstacle scenes), in a
 fresh subprocess per scene so that its peak memory (VmHWM) is its own:
 
 * ``pathcoord_ros.core.pairwise.all_pairs`` on ``scene.world()`` with the default

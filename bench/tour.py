@@ -1,6 +1,6 @@
 """Hand-run TSP benchmark: the tour solver on TSPLIB, side by side with LKH-3 and OR-Tools.
 
-    .venv/bin/python bench/tour.py [--data /work/shared/data/tsplib] [--seeds 3]
+    .venv/bin/python bench/tour.py [--data data/tsplib] [--seeds 3]
                                    [--only a280,eil51] [--max-n 300] [--json out.json]
 
 For every instance (TSPLIB's own distance rounding, so the optima of bestSolutions.txt
@@ -33,7 +33,8 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
 
 from tsplib import read_best_solutions, read_tsp  # noqa: E402
 
@@ -144,12 +145,12 @@ def _optional(name: str, module: str) -> str | None:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--data", default="/work/shared/data/tsplib")
+    ap.add_argument("--data", default=str(ROOT / "data" / "tsplib"))
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--only", default="")
     ap.add_argument("--max-n", type=int, default=300)
     ap.add_argument("--json", default="")
-    ap.add_argument("--scenes", default="/work/shared/scenes",
+    ap.add_argument("--scenes", default=str(ROOT / "data" / "scenes"),
                     help="folder of *.ref.json (pair_lengths, opt_tour_length); '' to skip")
     args = ap.parse_args(argv)
     folder = Path(args.data)

@@ -184,4 +184,4 @@ def _selfcheck(folder: str | Path) -> None:  # pragma: no cover - hand-run
 if __name__ == "__main__":  # pragma: no cover
     import sys
 
-    _selfcheck(sys.argv[1] if len(sys.argv) > 1 else "/work/shared/data/tsplib")
+    _selfcheck(sys.argv[1] if len(sys.argv) > 1 else str(Path(__file__).resolve().parents[1] / "data" / "tsplib"))

@@ -2,7 +2,7 @@
 
     .venv/bin/python bench/vs_ompl.py [--quick] [--max-pairs 8] [--seeds 3] [--budgets 0.1,1]
 
-For each scene of /work/shared/scenes and each blocked goal pair (straight segment enters
+For each scene of data/scenes and each blocked goal pair (straight segment enters
 an obstacle; a fixed seeded sample of at most ``--max-pairs`` per scene):
 
 * the project: ``pairwise.shortest_path`` with default ``Params()`` on the two goals

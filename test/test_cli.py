@@ -19,12 +19,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from common import SCENES
 
 from pathcoord_ros import cli
 from pathcoord_ros.core.params import PARAM_SPECS, Params
 
 REPO = Path(__file__).resolve().parents[1]
-SHARED_SCENES = Path("/work/shared/scenes")
+SHARED_SCENES = SCENES
 INTERFACE_KEYS = ("goals", "pair_lengths", "pair_paths", "order", "tour_length", "tour_path", "timing")
 # The paper's example (section 3): box P1..P8 = [2, 8] x [1, 3] x [-3, 5], L_i, L_j.
 PAPER_BOX_YAML = """\

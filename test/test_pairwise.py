@@ -10,6 +10,7 @@ import os
 
 import numpy as np
 import pytest
+from common import SCENES
 
 from pathcoord_ros.core.errors import BudgetExceeded
 from pathcoord_ros.core.mga import guide_keys, segment_segment_closest
@@ -18,8 +19,6 @@ from pathcoord_ros.core.params import Params
 from pathcoord_ros.core.scene import load_scene, scene_from_dict
 from pathcoord_ros.core.verify import Verifier
 
-SHARED = os.environ.get("PATHCOORD_SHARED", os.path.join(os.path.dirname(__file__), "..", "..", "shared"))
-SCENES = os.path.join(SHARED, "scenes")
 EXACT = 5.519453539987164          # the paper's example, converged (the paper prints 0.5519453549 x 10)
 PAPER_MGA = {"mga.population": 20, "mga.generations": 10, "mga.crossover_probability": 0.7,
              "mga.mutation_probability": 0.02}
@@ -107,7 +106,8 @@ def _ref(name: str) -> dict:
         return json.load(f)
 
 
-SCENE_NAMES = sorted(os.path.basename(p)[:-5] for p in glob.glob(os.path.join(SCENES, "*.yaml")))
+SCENE_NAMES = sorted(os.path.basename(p)[:-5] for p in glob.glob(os.path.join(SCENES, "*.yaml"))
+                     if not os.path.basename(p).startswith("dense_"))  # dense scenes: see below
 
 
 @pytest.mark.parametrize("name", SCENE_NAMES)

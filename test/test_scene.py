@@ -11,12 +11,11 @@ import numpy as np
 import pytest
 import trimesh
 import yaml
+from common import SCENES
 
 from pathcoord_ros.core.errors import SceneError
 from pathcoord_ros.core.scene import Scene, load_scene, scene_from_dict
 from pathcoord_ros.core.world import World
-
-SCENES = "/work/shared/scenes"
 
 BASE = {
     "frame_id": "map",

@@ -3,18 +3,16 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
+from common import SCENES
 
 from pathcoord_ros.core.errors import InputError, PlanningError
 from pathcoord_ros.core.params import Params
 from pathcoord_ros.core.tour import build_tour
 from pathcoord_ros.core.tsp import held_karp
-
-SCENES = Path("/work/shared/scenes")
 
 
 def _straight(points: np.ndarray, detour: float = 0.0, seed: int = 0):

@@ -5,10 +5,10 @@ from __future__ import annotations
 import itertools
 import json
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
+from common import SCENES
 
 from pathcoord_ros.core.errors import InputError
 from pathcoord_ros.core.params import Params
@@ -23,7 +23,6 @@ from pathcoord_ros.core.tsp import (
     two_opt,
 )
 
-SCENES = Path("/work/shared/scenes")
 REFS = sorted(SCENES.glob("*.ref.json"))
 
 

@@ -4,7 +4,7 @@
 known), the pairwise shortest collision-free path lengths (``np.inf`` where no path
 exists) and the pairwise paths, solves the TSP (``tsp.solve_tsp``) and expands every
 tour edge into its pair path (reversed when walked from the higher to the lower index).
-The result follows /work/shared/INTERFACE.md: ``order`` is a permutation of the goal
+The result follows the interface contract (README): ``order`` is a permutation of the goal
 indices that begins with goal 0, or, with a start, the goals in visiting order after
 the start (the tour begins and ends at the start); ``path`` is closed (first point ==
 last point); ``length`` is the length of that path.

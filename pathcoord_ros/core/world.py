@@ -9,7 +9,7 @@ paper's Recursive Compensation Algorithm do exactly that.
 
 Seams: two obstacles that touch face to face leave a zero-width slit between them. Per
 obstacle, a segment lying in it only touches each, so by default it is FREE (this is
-what the reference solutions in /work/shared/scenes assume, e.g. gate.yaml pair 2-5).
+what the reference solutions in data/scenes assume, e.g. gate.yaml pair 2-5).
 ``World(..., block_seams=True)`` blocks such segments instead, as lying inside the union
 of the two obstacles. ``World.seams`` lists the touching facet pairs either way.
 """
