@@ -42,3 +42,7 @@ class BudgetExceeded(PlanningError):
 
 class VerificationError(PlanningError):
     """A planned path failed the independent (python-fcl) collision check: a bug."""
+
+
+class PlanCanceled(PlanningError):
+    """The caller canceled the plan (raised from its progress callback)."""

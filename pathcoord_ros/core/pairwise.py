@@ -496,17 +496,13 @@ def all_pairs(world: World, points: np.ndarray, params: Params, deadline: float 
     t0 = time.monotonic()
     pts = np.asarray(points, dtype=float).reshape(-1, 3)
     m = len(pts)
-    lengths = np.zeros((m, m))
-    paths: dict[tuple[int, int], np.ndarray] = {}
     info: dict[tuple[int, int], PairPath] = {}
     iu, ju = np.triu_indices(m, k=1)
     blocked = world.segments_blocked(pts[iu], pts[ju]) if len(iu) else np.zeros(0, bool)
     timing = {"visibility": time.monotonic() - t0}
     for a, b in zip(iu[~blocked], ju[~blocked]):
         d = float(np.linalg.norm(pts[b] - pts[a]))
-        lengths[a, b] = lengths[b, a] = d
-        paths[(int(a), int(b))] = np.vstack([pts[a], pts[b]])
-        info[(int(a), int(b))] = PairPath(int(a), int(b), d, paths[(int(a), int(b))])
+        info[(int(a), int(b))] = PairPath(int(a), int(b), d, np.vstack([pts[a], pts[b]]))
     graph = None
     if blocked.any() and params["mga.seed_from_vgraph"]:
         t1 = time.monotonic()
@@ -518,12 +514,23 @@ def all_pairs(world: World, points: np.ndarray, params: Params, deadline: float 
     bent = [(int(a), int(b)) for a, b in zip(iu[blocked], ju[blocked])]
     if bent:
         res = bent_paths(world, pts, bent, params, graph=graph, traces=trace, deadline=deadline, scale=scale)
-        for (a, b), pp in res.items():
-            lengths[a, b] = lengths[b, a] = pp.length
-            info[(a, b)] = pp
-            if pp.points is not None:
-                paths[(a, b)] = pp.points
+        info.update(res)
     timing["mga_rca"] = time.monotonic() - t1
+    return summarise(m, info, graph, timing)
+
+
+def summarise(m: int, info: dict[tuple[int, int], PairPath], graph: VisibilityGraph | None = None,
+              timing: dict[str, float] | None = None) -> PairwiseResult:
+    """The :class:`PairwiseResult` of the legs ``info`` (keys ``(i, j)``, i < j) over ``m``
+    points: the symmetric length matrix (0 on the diagonal, inf where no path exists or
+    where a pair was not planned), the paths, and the statistics the JSON reports."""
+    lengths = np.full((m, m), np.inf)
+    np.fill_diagonal(lengths, 0.0)
+    paths: dict[tuple[int, int], np.ndarray] = {}
+    for (a, b), pp in info.items():
+        lengths[a, b] = lengths[b, a] = pp.length
+        if pp.points is not None:
+            paths[(a, b)] = pp.points
     methods = [p.method for p in info.values()]
     stats = {
         "pairs": len(info),
@@ -537,6 +544,6 @@ def all_pairs(world: World, points: np.ndarray, params: Params, deadline: float 
         "graph_links": 0 if graph is None else int(graph.n_links),
         "graph_nodes": 0 if graph is None else int(len(graph.nodes)),
         "graph_samples_per_edge": None if graph is None else int(graph.samples_per_edge),
-        "timing": timing,
+        "timing": dict(timing or {}),
     }
     return PairwiseResult(lengths=lengths, paths=paths, info=info, stats=stats)

@@ -34,8 +34,10 @@ import numpy as np
 
 from .errors import BudgetExceeded, PlanningError, VerificationError
 from .geometry import ConvexPolyhedron
-from .pairwise import PairwiseResult, all_pairs, shortest_path
+from .legs import plan_legs, prepare_scene
+from .pairwise import PairwiseResult, shortest_path, summarise
 from .params import Params
+from .progress import ProgressFn, Reporter
 from .scene import Scene, scene_from_parts
 from .tour import Tour, build_tour
 from .verify import Verifier
@@ -152,12 +154,14 @@ def _check_deadline(deadline: float | None, stage: str) -> None:
 
 
 def plan(scene: Scene, params: Params | None = None, deadline: float | None = None,
-         trace: dict[tuple[int, int], list] | None = None) -> PlanResult:
+         trace: dict[tuple[int, int], list] | None = None, progress: ProgressFn | None = None) -> PlanResult:
     """Plan the closed tour of ``scene`` (the pipeline of the module docstring).
 
     ``deadline`` is a ``time.monotonic()`` value; when ``None`` it is derived from
     ``planning.time_budget`` (0 = unlimited). ``trace`` maps goal pairs ``(i, j)`` to a
     list that receives the MGA's generations for that pair (``--trace-mga``).
+    ``progress`` receives a :class:`~.progress.Progress` at every stage and after every
+    chunk of legs; raising :class:`~.errors.PlanCanceled` from it cancels the plan.
     Raises :class:`~.errors.BudgetExceeded` when the budget runs out and
     :class:`~.errors.PlanningError` when goals cannot reach each other.
     """
@@ -167,6 +171,7 @@ def plan(scene: Scene, params: Params | None = None, deadline: float | None = No
         deadline = t_begin + params["planning.time_budget"]
     timing: dict[str, float] = {}
     warnings = list(scene.warnings)
+    report = Reporter(progress, t_begin)
 
     t0 = time.monotonic()
     world = scene.world()
@@ -175,14 +180,20 @@ def plan(scene: Scene, params: Params | None = None, deadline: float | None = No
     points = goals if scene.start is None else np.vstack([goals, np.asarray(scene.start, float)[None]])
     timing["configuration_space"] = time.monotonic() - t0
 
+    report("configuration_space")
+
     t0 = time.monotonic()
-    pw = all_pairs(world, points, params, deadline=deadline, trace=trace)
+    m = len(points)
+    pairs = [(i, j) for i in range(m) for j in range(i + 1, m)]
+    report("legs", legs_done=0, legs_total=len(pairs))
+    legs = plan_legs(prepare_scene(world), points, pairs, params, deadline=deadline, reporter=report,
+                     traces=trace)
+    pw = summarise(m, legs, timing={"legs": time.monotonic() - t0})
     timing["pairwise"] = time.monotonic() - t0
-    for k, v in pw.stats.get("timing", {}).items():
-        timing[f"pairwise.{k}"] = v
     _check_deadline(deadline, "pairwise paths")
 
     t0 = time.monotonic()
+    report("tsp")
     start_index = None if scene.start is None else n
     tour = build_tour(points, pw.lengths, pw.paths, params, start_index=start_index, deadline=deadline)
     timing["tsp"] = time.monotonic() - t0
@@ -191,6 +202,7 @@ def plan(scene: Scene, params: Params | None = None, deadline: float | None = No
         warnings.append("the time budget ran out during the TSP search: the tour is the best one found "
                         "by then (valid and verified, perhaps not the shortest)")
 
+    report("verify", best_length=tour.length)
     verified = False
     if params["planning.verify"]:
         t0 = time.monotonic()
@@ -201,6 +213,7 @@ def plan(scene: Scene, params: Params | None = None, deadline: float | None = No
         verified = True
         timing["verify"] = time.monotonic() - t0
     timing["total"] = time.monotonic() - t_begin
+    report("done")
 
     goal_paths = {k: v for k, v in pw.paths.items() if k[0] < n and k[1] < n}
     return PlanResult(goals=goals, start=None if scene.start is None else np.asarray(scene.start, float),
@@ -227,11 +240,12 @@ def verify_tour_path(obstacles: Sequence[ConvexPolyhedron], robot_radius: float,
 
 
 def plan_request(obstacles: Sequence[ConvexPolyhedron], goals: np.ndarray, start: np.ndarray | None,
-                 params: Params, deadline: float | None = None) -> PlanResult:
+                 params: Params, deadline: float | None = None,
+                 progress: ProgressFn | None = None) -> PlanResult:
     """Plan from in-memory parts (what the node holds): validates them as a scene first."""
     scene = scene_from_parts(frame_id=params["frame_id"], robot_radius=params["robot_radius"],
                              obstacles=list(obstacles), goals=goals, start=start)
-    return plan(scene, params, deadline=deadline)
+    return plan(scene, params, deadline=deadline, progress=progress)
 
 
 def plan_single_path(obstacles: Sequence[ConvexPolyhedron], p: np.ndarray, q: np.ndarray, params: Params,

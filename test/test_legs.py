@@ -1,0 +1,71 @@
+"""The one-leg function and the progress hook of a plan."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from common import SCENES
+
+from pathcoord_ros.core.errors import PlanCanceled
+from pathcoord_ros.core.legs import leg_params_key, plan_leg, plan_legs, prepare_scene
+from pathcoord_ros.core.pairwise import all_pairs
+from pathcoord_ros.core.params import Params
+from pathcoord_ros.core.planner import plan
+from pathcoord_ros.core.progress import Progress
+from pathcoord_ros.core.scene import load_scene
+
+
+def test_plan_leg_is_the_papers_example():
+    sc = load_scene(SCENES / "paper_box.yaml")
+    leg = plan_leg(prepare_scene(sc.obstacles, sc.robot_radius), sc.goals[0], sc.goals[1], Params())
+    assert abs(leg.length - 5.519453539987164) < 1e-9
+
+
+def test_plan_legs_equals_all_pairs_and_keys_as_given():
+    sc = load_scene(SCENES / "gate.yaml")
+    world = sc.world()
+    ref = all_pairs(world, sc.goals, Params()).lengths
+    pairs = [(j, i) for i in range(len(sc.goals)) for j in range(i + 1, len(sc.goals))][::3]
+    legs = plan_legs(prepare_scene(world), sc.goals, pairs, Params())
+    assert set(legs) == set(pairs)
+    for (i, j), leg in legs.items():
+        assert leg.length == pytest.approx(ref[i, j], rel=1e-6)
+
+
+def test_prepared_key_follows_obstacles_and_params_key_follows_leg_parameters():
+    sc = load_scene(SCENES / "gate.yaml")
+    assert prepare_scene(sc.obstacles, 0.0).key == prepare_scene(sc.obstacles, 0.0).key
+    assert prepare_scene(sc.obstacles, 0.0).key != prepare_scene(sc.obstacles, 0.1).key
+    assert prepare_scene(sc.obstacles[1:], 0.0).key != prepare_scene(sc.obstacles, 0.0).key
+    p = Params()
+    assert leg_params_key(p) == leg_params_key(p.with_values({"tsp.polish": "2opt"}))
+    assert leg_params_key(p) != leg_params_key(p.with_values({"mga.population": 33}))
+
+
+def test_progress_stages_in_order_and_legs_grow():
+    sc = load_scene(SCENES / "paper_box_tour10.yaml")
+    events: list[Progress] = []
+    res = plan(sc, Params(), progress=events.append)
+    stages = [e.stage for e in events]
+    order = ["configuration_space", "legs", "tsp", "verify", "done"]
+    assert [s for s in order if s in stages] == order
+    assert stages.index("tsp") > max(i for i, s in enumerate(stages) if s == "legs")
+    done = [e.legs_done for e in events if e.stage == "legs"]
+    assert done == sorted(done) and done[-1] == events[-1].legs_total == res.pairwise.stats["pairs"]
+    assert events[-1].best_length == pytest.approx(res.tour_length)
+    assert all(b.elapsed >= a.elapsed for a, b in zip(events, events[1:]))
+
+
+def test_cancel_from_the_callback_stops_the_plan():
+    sc = load_scene(SCENES / "paper_box_tour10.yaml")
+    seen: list[str] = []
+
+    def cancel(ev: Progress) -> None:
+        seen.append(ev.stage)
+        if ev.stage == "legs":
+            raise PlanCanceled("canceled by the test")
+
+    with pytest.raises(PlanCanceled):
+        plan(sc, Params(), progress=cancel)
+    assert "tsp" not in seen
+    assert np.isfinite(plan(sc, Params()).tour_length)  # nothing left behind
