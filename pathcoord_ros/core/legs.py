@@ -6,35 +6,54 @@ selected by the MGA and placed by the RCA (:mod:`.pairwise`). Planning a leg is 
 function of three things:
 
 - the scene **prepared once** (:class:`PreparedScene`: the grown obstacles and what is
-  derived from them), built by :func:`prepare_scene` per obstacle set and robot radius;
+  derived from them, above all the obstacle part of the seeding visibility graph), built
+  by :func:`prepare_scene` per obstacle set and robot radius;
 - the two points;
 - the parameters.
 
 :func:`plan_leg` plans one leg; :func:`plan_legs` plans many legs over one point set,
-batched for speed, with the same answer per leg. Everything that decides *which* legs
-to plan — all pairs, the lazy tour search, worker pools, a cluster executor, the leg
-cache of a replanning node — is a layer around these two functions and never reaches
-inside them. :func:`leg_params_key` names the parameters a leg depends on, so that a
-cache can tell when a stored leg is still valid.
+batched for speed, with the same answer per leg (the MGA's random generator is seeded
+from the two points, not from their indices). Everything that decides *which* legs to
+plan — all pairs, the lazy tour search, worker pools, a cluster executor, the leg cache
+of a replanning node — is a layer around these two functions and never reaches inside
+them. :func:`leg_params_key` names the parameters a leg depends on, so that a cache can
+tell when a stored leg is still valid. :func:`close_legs` makes computed legs a metric
+(no leg longer than the path through another point).
+
+Seeding graph, per leg: the points are connected to the obstacle nodes they see (a
+linear number of segment tests) and searched by Dijkstra, instead of building a graph
+over all points. When the scene's obstacle graph is not built yet and a plan has fewer
+than ``vgraph.prepare_min_legs`` blocked legs (a cold single query), each leg gets a
+graph over only the edges inside its own ellipsoid (bounded by a vertices-only graph,
+itself prepared once), since building the whole scene's graph would cost more than the
+query.
 """
 
 from __future__ import annotations
 
 import hashlib
+import threading
 import time
+from collections import OrderedDict
 from collections.abc import Sequence
 
 import numpy as np
 
 from .errors import BudgetExceeded
 from .geometry import ConvexPolyhedron
-from .pairwise import PairPath, _scene_scale, bent_paths, make_graph, shortest_path
+from .pairwise import PairPath, bent_paths, ellipsoid_candidates, graph_samples
 from .params import Params
 from .progress import Reporter
+from .vgraph import ObstacleGraph, VisibilityGraph
 from .world import World
 
 #: Parameter groups a leg depends on (the rest — TSP, node, budget — do not change a leg).
 LEG_PARAM_PREFIXES = ("robot_radius", "mga.", "rca.", "vgraph.", "pairwise.")
+
+
+def _budget(deadline: float | None, what: str) -> None:
+    if deadline is not None and time.monotonic() > deadline:
+        raise BudgetExceeded(f"time budget exceeded {what}")
 
 
 class PreparedScene:
@@ -42,7 +61,13 @@ class PreparedScene:
 
     ``world``: the grown obstacles stacked for batched segment tests (:class:`.World`);
     ``key``: a content hash of the grown obstacles (their vertices, in order) and the
-    world's tolerance — equal keys mean equal legs for equal points and parameters.
+    world's tolerance — equal keys mean equal legs for equal points and parameters;
+    ``scale``: the size of the obstacles' bounding box, the unit of the relative
+    tolerances (so that a leg does not depend on which other points share its plan).
+
+    The seeding graphs are built lazily, once per sampling, and only kept when complete:
+    :meth:`graph` (every obstacle edge sampled), :meth:`vertex_graph` (vertices only).
+    Thread-safe: concurrent callers wait for one build.
     """
 
     def __init__(self, world: World) -> None:
@@ -53,17 +78,84 @@ class PreparedScene:
             h.update(o.name.encode())
             h.update(np.ascontiguousarray(o.vertices, dtype=np.float64).tobytes())
         self.key = h.hexdigest()
+        v = np.asarray(world.vertex_points, float).reshape(-1, 3)
+        self.scale = float(max(np.linalg.norm(v.max(axis=0) - v.min(axis=0)), 1e-9)) if len(v) else 1.0
+        self._graphs: dict[tuple[int, float], ObstacleGraph] = {}
+        self._lock = threading.Lock()
 
     def __repr__(self) -> str:
         return f"PreparedScene({len(self.world.obstacles)} obstacles, key={self.key[:12]})"
 
+    def _graph_key(self, params: Params, samples: int | None = None) -> tuple[int, float]:
+        k = graph_samples(self.world, params) if samples is None else samples
+        return k, float(params["vgraph.min_spacing"]) * self.scale
+
+    def has_graph(self, params: Params) -> bool:
+        """Is the scene's seeding graph for these parameters built already?"""
+        return self._graph_key(params) in self._graphs
+
+    def _get(self, key: tuple[int, float], deadline: float | None) -> ObstacleGraph:
+        with self._lock:
+            g = self._graphs.get(key)
+            if g is None:
+                _budget(deadline, "before building the seeding visibility graph")
+                g = ObstacleGraph(self.world, key[0], min_spacing=key[1], deadline=deadline)
+                if not g.complete:
+                    raise BudgetExceeded(f"time budget exceeded while building the seeding visibility graph "
+                                         f"({len(g.nodes)} nodes, {len(self.world.obstacles)} obstacles)")
+                self._graphs[key] = g
+            return g
+
+    def graph(self, params: Params, deadline: float | None = None) -> ObstacleGraph:
+        """The obstacle part of the seeding graph (``vgraph.*`` sampling), built on first use.
+        Raises :class:`~.errors.BudgetExceeded` if ``deadline`` passes while it is built."""
+        return self._get(self._graph_key(params), deadline)
+
+    def vertex_graph(self, deadline: float | None = None) -> ObstacleGraph:
+        """The vertices-only obstacle graph (bounds for cold single queries), built on first use."""
+        return self._get((0, 0.0), deadline)
+
+
+_PREPARED: OrderedDict[str, PreparedScene] = OrderedDict()
+_PREPARED_LOCK = threading.Lock()
+_PREPARED_MAX = 8
+
+
+def _shapes_key(obstacles: Sequence[ConvexPolyhedron], robot_radius: float) -> str:
+    h = hashlib.sha256(np.float64(robot_radius).tobytes())
+    for o in obstacles:
+        h.update(o.name.encode())
+        h.update(np.ascontiguousarray(o.vertices, dtype=np.float64).tobytes())
+    return h.hexdigest()
+
 
 def prepare_scene(obstacles: World | Sequence[ConvexPolyhedron], robot_radius: float = 0.0) -> PreparedScene:
     """Prepare a scene once: ``obstacles`` are the ORIGINAL shapes (grown here by
-    ``robot_radius``) or an already built :class:`.World` of grown ones."""
+    ``robot_radius``) or an already built :class:`.World` of grown ones.
+
+    Prepared scenes are reused: a World keeps its own, and original shapes are looked up
+    by content (their names and vertices, and the radius) among the last few prepared,
+    so that repeated queries on one obstacle set (the node's ``plan_path``, a replanning
+    loop) pay for the seeding graph once."""
     if isinstance(obstacles, World):
-        return PreparedScene(obstacles)
-    return PreparedScene(World([o.grown(float(robot_radius)) for o in obstacles]))
+        with _PREPARED_LOCK:
+            ps = obstacles.__dict__.get("_prepared")
+            if ps is None:
+                ps = obstacles.__dict__["_prepared"] = PreparedScene(obstacles)
+        return ps
+    r = float(robot_radius)
+    key = _shapes_key(obstacles, r)
+    with _PREPARED_LOCK:
+        ps = _PREPARED.get(key)
+        if ps is not None:
+            _PREPARED.move_to_end(key)
+            return ps
+    ps = prepare_scene(World([o.grown(r) for o in obstacles]))
+    with _PREPARED_LOCK:
+        _PREPARED[key] = ps
+        while len(_PREPARED) > _PREPARED_MAX:
+            _PREPARED.popitem(last=False)
+    return ps
 
 
 def leg_params_key(params: Params) -> str:
@@ -78,7 +170,23 @@ def plan_leg(prepared: PreparedScene, p: np.ndarray, q: np.ndarray, params: Para
     ``length`` inf and ``points`` None when none exists). Raises
     :class:`~.errors.BudgetExceeded` past ``deadline`` (a ``time.monotonic()`` value)."""
     pts = np.vstack([np.asarray(p, float).reshape(3), np.asarray(q, float).reshape(3)])
-    return shortest_path(prepared.world, pts, 0, 1, params, deadline=deadline)
+    return plan_legs(prepared, pts, [(0, 1)], params, deadline=deadline)[(0, 1)]
+
+
+def _local_graph(prepared: PreparedScene, p: np.ndarray, q: np.ndarray, params: Params,
+                 deadline: float | None) -> VisibilityGraph:
+    """A cold single query's seeding graph: the vertices-only graph bounds the leg, and only
+    the edges inside that bound's ellipsoid become nodes (no shorter path uses others)."""
+    world = prepared.world
+    pair = np.vstack([p, q])
+    bound = prepared.vertex_graph(deadline).connect(pair, deadline=deadline).distance(0, 1)
+    edges = ellipsoid_candidates(world, p, q, bound) if np.isfinite(bound) else None
+    og = ObstacleGraph(world, graph_samples(world, params), min_spacing=params["vgraph.min_spacing"] * prepared.scale,
+                       deadline=deadline, edges=edges)
+    g = og.connect(pair, deadline=deadline)
+    if not g.complete:
+        raise BudgetExceeded("time budget exceeded while building the seeding visibility graph of a single query")
+    return g
 
 
 def plan_legs(prepared: PreparedScene, points: np.ndarray, pairs: Sequence[tuple[int, int]], params: Params,
@@ -107,22 +215,98 @@ def plan_legs(prepared: PreparedScene, points: np.ndarray, pairs: Sequence[tuple
             out[(i, j)] = PairPath(i, j, float(np.linalg.norm(pts[j] - pts[i])), np.vstack([pts[i], pts[j]]))
     if reporter is not None:
         reporter("legs", legs_done=done0 + len(out))
-    bent = [pr for pr, blk in zip(pairs, blocked) if blk]
+    bent = list(dict.fromkeys(pr for pr, blk in zip(pairs, blocked) if blk))
     if not bent:
         return out
     if deadline is not None and time.monotonic() > deadline:
         i, j = bent[0]
         raise BudgetExceeded(f"time budget exceeded before planning the path between points {i} and {j}")
-    graph = None
-    if params["mga.seed_from_vgraph"]:
-        graph = make_graph(world, pts, params, deadline=deadline)
-        graph.solve()
-    scale = _scene_scale(world, pts)
+    seeded = bool(params["mga.seed_from_vgraph"])
+    local = seeded and not prepared.has_graph(params) and len(bent) < params["vgraph.prepare_min_legs"]
+    graph: VisibilityGraph | None = None
+    if seeded and not local:
+        # the points of the blocked legs, connected to the prepared obstacle graph
+        used = sorted({k for pr in bent for k in pr})
+        graph = prepared.graph(params, deadline).connect(pts[used], deadline=deadline)
+        if not graph.complete:
+            i, j = bent[0]
+            raise BudgetExceeded(f"time budget exceeded while connecting the points to the seeding graph "
+                                 f"(path between points {i} and {j})")
+        loc = {g: k for k, g in enumerate(used)}
+        sub = pts[used]
     for k in range(0, len(bent), chunk):
         part = bent[k:k + chunk]
-        res = bent_paths(world, pts, part, params, graph=graph, deadline=deadline, scale=scale, traces=traces)
-        for pr in part:
-            out[pr] = res[pr]
+        if local:
+            res = {}
+            for i, j in part:
+                g = _local_graph(prepared, pts[i], pts[j], params, deadline)
+                pp = bent_paths(world, np.vstack([pts[i], pts[j]]), [(0, 1)], params, graph=g, deadline=deadline,
+                                scale=prepared.scale, traces={(0, 1): traces[(i, j)]}
+                                if traces and (i, j) in traces else None)[(0, 1)]
+                pp.i, pp.j = i, j
+                res[(i, j)] = pp
+        elif graph is None:
+            res = bent_paths(world, pts, part, params, deadline=deadline, scale=prepared.scale, traces=traces)
+        else:
+            lp = [(loc[i], loc[j]) for i, j in part]
+            tr = {(loc[i], loc[j]): traces[(i, j)] for i, j in part if (i, j) in traces} if traces else None
+            got = bent_paths(world, sub, lp, params, graph=graph, deadline=deadline, scale=prepared.scale,
+                             traces=tr)
+            res = {}
+            for (i, j), key in zip(part, lp):
+                pp = got[key]
+                pp.i, pp.j = i, j
+                res[(i, j)] = pp
+        out.update(res)
         if reporter is not None:
             reporter("legs", legs_done=done0 + len(out))
     return out
+
+
+def close_legs(points: np.ndarray, legs: dict[tuple[int, int], PairPath]) -> int:
+    """Make the computed legs a metric, in place: where the path through other points is
+    shorter than a leg (L(i,k) + L(k,j) < L(i,j)), the concatenated path replaces it.
+
+    The concatenation of collision-free legs is collision-free, so the replacement is a
+    valid path between the same points (method ``closure``). Only the legs given take
+    part (a lazy search closes over the legs it computed); legs are undirected (``(i, j)``
+    and ``(j, i)`` are the same leg). Floyd-Warshall over the point set; returns the number
+    of legs replaced."""
+    m = len(np.asarray(points).reshape(-1, 3))
+    if m < 3 or not legs:
+        return 0
+    D = np.full((m, m), np.inf)
+    np.fill_diagonal(D, 0.0)
+    for (i, j), pp in legs.items():
+        if pp.points is not None and np.isfinite(pp.length) and pp.length < D[i, j]:
+            D[i, j] = D[j, i] = pp.length
+    orig = D.copy()
+    hop = np.tile(np.arange(m), (m, 1))           # hop[i, j]: the next point after i towards j
+    for k in range(m):
+        via = D[:, k:k + 1] + D[k:k + 1, :]
+        better = via < D * (1 - 1e-12)
+        if better.any():
+            D = np.where(better, via, D)
+            hop = np.where(better, hop[:, k:k + 1], hop)
+    changed = 0
+
+    def seg(a: int, b: int) -> np.ndarray:
+        pp = legs.get((a, b))
+        if pp is not None and pp.points is not None and pp.length <= orig[a, b]:
+            return pp.points
+        return legs[(b, a)].points[::-1]
+
+    for (i, j), pp in list(legs.items()):
+        if not (D[i, j] < orig[i, j] * (1 - 1e-12)):
+            continue
+        chain = [i]
+        while chain[-1] != j:
+            chain.append(int(hop[chain[-1], j]))
+        parts = [seg(a, b) for a, b in zip(chain, chain[1:])]
+        path = np.vstack([parts[0]] + [p[1:] for p in parts[1:]])
+        legs[(i, j)] = PairPath(i, j, float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum()), path,
+                                method="closure", candidates=pp.candidates, generations=pp.generations,
+                                found_generation=pp.found_generation, evaluations=pp.evaluations,
+                                graph_length=pp.graph_length, time_s=pp.time_s)
+        changed += 1
+    return changed

@@ -27,7 +27,7 @@ from .errors import BudgetExceeded
 from .mga import BatchEvaluator, MGAConfig, ModifiedGA, PairProblem, PathEvaluator, guide_keys
 from .params import Params
 from .rca import rca_batch
-from .vgraph import GraphPath, VisibilityGraph
+from .vgraph import GraphPath, ObstacleGraph, VisibilityGraph
 from .world import World
 
 
@@ -235,30 +235,23 @@ def exhaustive_search(evaluator: PathEvaluator, max_edges: int, chunk: int = 409
 def shortest_path(world: World, points: np.ndarray, i: int, j: int, params: Params,
                   graph: VisibilityGraph | None = None, trace: list | None = None,
                   deadline: float | None = None, scale: float | None = None) -> PairPath:
-    """The shortest collision-free path from ``points[i]`` to ``points[j]`` (MGA + RCA)."""
+    """The shortest collision-free path from ``points[i]`` to ``points[j]`` (MGA + RCA).
+
+    A thin wrapper of :func:`.legs.plan_legs` on the world's prepared scene; ``graph``
+    (a connected :class:`.VisibilityGraph` over ``points``) and ``scale`` bypass the
+    prepared scene (tests and benches that build their own graph)."""
+    from .legs import plan_legs, prepare_scene
+
     p = np.asarray(points[i], dtype=float)
     q = np.asarray(points[j], dtype=float)
-    if not bool(world.segments_blocked(p[None], q[None])[0]):
-        return PairPath(i, j, float(np.linalg.norm(q - p)), np.vstack([p, q]), method="straight")
-    if graph is None and params["mga.seed_from_vgraph"]:
-        # A single query: a vertices-only graph gives a feasible bound, and only the edges
-        # inside that bound's ellipsoid become nodes of the seeding graph (no shorter path
-        # can use any other edge), so a query does not pay for the whole scene's graph.
-        pair = np.vstack([p, q])
-        scale = scale if scale is not None else _scene_scale(world, np.asarray(points, float))
-        coarse = VisibilityGraph(world, pair, 0, deadline=deadline)
-        bound = coarse.distance(0, 1)
-        edges = ellipsoid_candidates(world, p, q, bound) if np.isfinite(bound) else None
-        graph = VisibilityGraph(world, pair, graph_samples(world, params), deadline=deadline,
-                                min_spacing=params["vgraph.min_spacing"] * scale, edges=edges)
-        traces = {(0, 1): trace} if trace is not None else None
-        pp = bent_paths(world, pair, [(0, 1)], params, graph=graph, traces=traces, deadline=deadline,
-                        scale=scale)[(0, 1)]
-        pp.i, pp.j = i, j
-        return pp
+    if graph is not None:
+        if not bool(world.segments_blocked(p[None], q[None])[0]):
+            return PairPath(i, j, float(np.linalg.norm(q - p)), np.vstack([p, q]), method="straight")
+        traces = {(i, j): trace} if trace is not None else None
+        return bent_paths(world, points, [(i, j)], params, graph=graph, traces=traces, deadline=deadline,
+                          scale=scale)[(i, j)]
     traces = {(i, j): trace} if trace is not None else None
-    return bent_paths(world, points, [(i, j)], params, graph=graph, traces=traces, deadline=deadline,
-                      scale=scale)[(i, j)]
+    return plan_legs(prepare_scene(world), points, [(i, j)], params, deadline=deadline, traces=traces)[(i, j)]
 
 
 @dataclass
@@ -403,7 +396,7 @@ def bent_paths(world: World, points: np.ndarray, pairs: list[tuple[int, int]], p
             part = work[c0:c0 + chunk_pairs]
             trs = [traces.get((w.i, w.j)) if traces else None for w in part]
             labels = [edge_labels(world, w.cand) if tr is not None else None for w, tr in zip(part, trs)]
-            rngs = [np.random.default_rng([params["mga.seed"], w.i, w.j]) for w in part]
+            rngs = [leg_rng(params["mga.seed"], w.p, w.q) for w in part]
             res = mga.run([w.problem for w in part], rngs, seeds=[w.seed_bits for w in part], traces=trs,
                           labels=labels, deadline=deadline)
             for w, r in zip(part, res):
@@ -467,12 +460,6 @@ def bent_paths(world: World, points: np.ndarray, pairs: list[tuple[int, int]], p
     return out
 
 
-def make_graph(world: World, points: np.ndarray, params: Params, deadline: float | None = None) -> VisibilityGraph:
-    """The seeding visibility graph with the parameters' sampling (see :func:`graph_samples`)."""
-    spacing = params["vgraph.min_spacing"] * _scene_scale(world, points)
-    return VisibilityGraph(world, points, graph_samples(world, params), deadline=deadline, min_spacing=spacing)
-
-
 def graph_samples(world: World, params: Params) -> int:
     """Interior samples per edge for the seeding graph: ``vgraph.samples_per_edge``, lowered
     (down to 0, vertices only) while the graph would have more than ``vgraph.max_nodes``
@@ -485,6 +472,14 @@ def graph_samples(world: World, params: Params) -> int:
     return k
 
 
+def leg_rng(seed: int, p: np.ndarray, q: np.ndarray) -> np.random.Generator:
+    """The MGA's random generator of the leg from ``p`` to ``q``: seeded by ``mga.seed`` and
+    the two points' coordinates, so that a leg's answer does not depend on the indices the
+    points have in a plan, nor on the other legs of its batch."""
+    words = np.frombuffer(np.ascontiguousarray(np.r_[p, q], dtype=np.float64).tobytes(), dtype=np.uint32)
+    return np.random.default_rng([int(seed), *(int(x) for x in words)])
+
+
 def _scene_scale(world: World, points: np.ndarray) -> float:
     pts = np.vstack([np.asarray(points, float).reshape(-1, 3), np.asarray(world.vertex_points, float).reshape(-1, 3)])
     return float(max(np.linalg.norm(pts.max(axis=0) - pts.min(axis=0)), 1e-9))
@@ -492,34 +487,28 @@ def _scene_scale(world: World, points: np.ndarray) -> float:
 
 def all_pairs(world: World, points: np.ndarray, params: Params, deadline: float | None = None,
               trace: dict[tuple[int, int], list] | None = None) -> PairwiseResult:
-    """Shortest collision-free paths between every pair of ``points`` (m, 3)."""
+    """Shortest collision-free paths between every pair of ``points`` (m, 3): the legs
+    (:func:`.legs.plan_legs` on the world's prepared scene), closed to a metric
+    (:func:`.legs.close_legs`)."""
+    from .legs import close_legs, plan_legs, prepare_scene
+
     t0 = time.monotonic()
     pts = np.asarray(points, dtype=float).reshape(-1, 3)
     m = len(pts)
-    info: dict[tuple[int, int], PairPath] = {}
-    iu, ju = np.triu_indices(m, k=1)
-    blocked = world.segments_blocked(pts[iu], pts[ju]) if len(iu) else np.zeros(0, bool)
-    timing = {"visibility": time.monotonic() - t0}
-    for a, b in zip(iu[~blocked], ju[~blocked]):
-        d = float(np.linalg.norm(pts[b] - pts[a]))
-        info[(int(a), int(b))] = PairPath(int(a), int(b), d, np.vstack([pts[a], pts[b]]))
-    graph = None
-    if blocked.any() and params["mga.seed_from_vgraph"]:
-        t1 = time.monotonic()
-        graph = make_graph(world, pts, params, deadline=deadline)
-        graph.solve()
-        timing["vgraph"] = time.monotonic() - t1
-    scale = _scene_scale(world, pts)
+    prepared = prepare_scene(world)
+    pairs = [(int(a), int(b)) for a, b in zip(*np.triu_indices(m, k=1))]
+    info = plan_legs(prepared, pts, pairs, params, deadline=deadline, traces=trace)
+    timing = {"legs": time.monotonic() - t0}
     t1 = time.monotonic()
-    bent = [(int(a), int(b)) for a, b in zip(iu[blocked], ju[blocked])]
-    if bent:
-        res = bent_paths(world, pts, bent, params, graph=graph, traces=trace, deadline=deadline, scale=scale)
-        info.update(res)
-    timing["mga_rca"] = time.monotonic() - t1
-    return summarise(m, info, graph, timing)
+    closed = close_legs(pts, info)
+    timing["closure"] = time.monotonic() - t1
+    graph = prepared._graphs.get(prepared._graph_key(params))
+    res = summarise(m, info, graph, timing)
+    res.stats["closure"] = closed
+    return res
 
 
-def summarise(m: int, info: dict[tuple[int, int], PairPath], graph: VisibilityGraph | None = None,
+def summarise(m: int, info: dict[tuple[int, int], PairPath], graph: ObstacleGraph | VisibilityGraph | None = None,
               timing: dict[str, float] | None = None) -> PairwiseResult:
     """The :class:`PairwiseResult` of the legs ``info`` (keys ``(i, j)``, i < j) over ``m``
     points: the symmetric length matrix (0 on the diagonal, inf where no path exists or

@@ -135,6 +135,11 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
               "within this fraction of the best graph path (other homotopy classes).", 0.0, 10.0),
     ParamSpec("vgraph.via_paths", _I, 48, "Most distinct via-node graph paths compensated as seeds.",
               1, 10000),
+    ParamSpec("vgraph.prepare_min_legs", _I, 3,
+              "A plan with fewer blocked legs than this, on a scene whose seeding graph is not built "
+              "yet, seeds each leg from a graph over the edges inside its own ellipsoid instead of "
+              "building the scene's graph (cheaper for a cold single query); 0: always the scene's.",
+              0, 10**6),
     # --- Recursive Compensation Algorithm (paper, section 2) ---
     ParamSpec("rca.tolerance", _F, 1e-12,
               "RCA stops when no node moves more than this (relative to the scene size).", 0.0, 1.0),

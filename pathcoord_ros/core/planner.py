@@ -34,8 +34,8 @@ import numpy as np
 
 from .errors import BudgetExceeded, PlanningError, VerificationError
 from .geometry import ConvexPolyhedron
-from .legs import plan_legs, prepare_scene
-from .pairwise import PairwiseResult, shortest_path, summarise
+from .legs import close_legs, plan_leg, plan_legs, prepare_scene
+from .pairwise import PairwiseResult, summarise
 from .params import Params
 from .progress import ProgressFn, Reporter
 from .scene import Scene, scene_from_parts
@@ -186,9 +186,13 @@ def plan(scene: Scene, params: Params | None = None, deadline: float | None = No
     m = len(points)
     pairs = [(i, j) for i in range(m) for j in range(i + 1, m)]
     report("legs", legs_done=0, legs_total=len(pairs))
-    legs = plan_legs(prepare_scene(world), points, pairs, params, deadline=deadline, reporter=report,
-                     traces=trace)
-    pw = summarise(m, legs, timing={"legs": time.monotonic() - t0})
+    prepared = prepare_scene(world)
+    legs = plan_legs(prepared, points, pairs, params, deadline=deadline, reporter=report, traces=trace)
+    t1 = time.monotonic()
+    closed = close_legs(points, legs)
+    pw = summarise(m, legs, prepared._graphs.get(prepared._graph_key(params)),
+                   timing={"legs": t1 - t0, "closure": time.monotonic() - t1})
+    pw.stats["closure"] = closed
     timing["pairwise"] = time.monotonic() - t0
     _check_deadline(deadline, "pairwise paths")
 
@@ -257,11 +261,13 @@ def plan_single_path(obstacles: Sequence[ConvexPolyhedron], p: np.ndarray, q: np
     :class:`~.errors.InputError` for bad points and :class:`~.errors.PlanningError`
     when no path exists.
     """
-    scene = scene_from_parts(frame_id=params["frame_id"], robot_radius=params["robot_radius"],
-                             obstacles=list(obstacles), goals=np.vstack([p, q]), start=None)
     if deadline is None and params["planning.time_budget"] > 0:
         deadline = time.monotonic() + params["planning.time_budget"]
-    pp = shortest_path(scene.world(), scene.goals, 0, 1, params, deadline=deadline)
+    scene = scene_from_parts(frame_id=params["frame_id"], robot_radius=params["robot_radius"],
+                             obstacles=list(obstacles), goals=np.vstack([p, q]), start=None)
+    # scene.world() is the content-cached prepared scene's world: repeated queries on one
+    # obstacle set reuse its seeding graph
+    pp = plan_leg(prepare_scene(scene.world()), scene.goals[0], scene.goals[1], params, deadline=deadline)
     if pp.points is None:
         raise PlanningError("no collision-free path exists between the two poses")
     if params["planning.verify"]:

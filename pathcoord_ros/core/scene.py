@@ -89,7 +89,11 @@ class Scene:
         if not (math.isfinite(r) and r >= 0):
             raise SceneError(f"robot_radius must be finite and >= 0, got {robot_radius!r}")
         if r not in self._worlds:
-            self._worlds[r] = World([o.grown(r) for o in self.obstacles])
+            # shared by content with every other scene of the same obstacles and radius
+            # (the prepared scene keeps the seeding graph built over this world)
+            from .legs import prepare_scene
+
+            self._worlds[r] = prepare_scene(self.obstacles, r).world
         return self._worlds[r]
 
 
