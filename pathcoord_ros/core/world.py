@@ -20,12 +20,40 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from .errors import InputError
 from .geometry import ConvexPolyhedron, union_bounds
 
 # Target size of the temporary arrays of one chunk of segment tests.
 _CHUNK_BYTES = 48 * 2**20
+# Above this many obstacles, box-overlap candidates come from a KD-tree (not all pairs).
+_TREE_MIN = 32
+
+
+def overlapping_boxes(lo_a: np.ndarray, hi_a: np.ndarray, lo_b: np.ndarray, hi_b: np.ndarray,
+                      pad: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """Index pairs ``(i, j)`` of boxes ``[lo_a[i], hi_a[i]]`` and ``[lo_b[j], hi_b[j]]`` that
+    overlap (closed, grown by ``pad``), sorted by j then i: a spatial index instead of
+    all-against-all tests.
+
+    Two overlapping boxes have centres no farther apart than the sum of their half
+    diagonals, so a KD-tree over A's centres, asked for the ball of radius
+    ``r_b + max r_a`` around each of B's centres, gives a superset; the exact box test
+    follows."""
+    lo_a, hi_a = np.asarray(lo_a, float).reshape(-1, 3), np.asarray(hi_a, float).reshape(-1, 3)
+    lo_b, hi_b = np.asarray(lo_b, float).reshape(-1, 3), np.asarray(hi_b, float).reshape(-1, 3)
+    if not len(lo_a) or not len(lo_b):
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    ca, cb = (lo_a + hi_a) / 2, (lo_b + hi_b) / 2
+    ra = np.linalg.norm(hi_a - lo_a, axis=1) / 2
+    rb = np.linalg.norm(hi_b - lo_b, axis=1) / 2
+    lists = cKDTree(ca).query_ball_point(cb, rb + ra.max() + 2 * pad + 1e-12 * (1 + np.abs(cb).max()))
+    lens = np.fromiter((len(x) for x in lists), dtype=np.int64, count=len(lists))
+    jb = np.repeat(np.arange(len(lo_b)), lens)
+    ia = np.fromiter((k for x in lists for k in sorted(x)), dtype=np.int64, count=int(lens.sum()))
+    ok = np.all(lo_a[ia] <= hi_b[jb] + pad, axis=1) & np.all(hi_a[ia] >= lo_b[jb] - pad, axis=1)
+    return ia[ok], jb[ok]
 
 
 class World:
@@ -138,10 +166,19 @@ class World:
         emax = np.maximum(self.edge_a, self.edge_b)
         cuts: dict[int, list[tuple[float, float]]] = {}
         t = self.tol
+        if self.n_obstacles > _TREE_MIN:
+            ie, jo = overlapping_boxes(emin, emax, self.aabb_min, self.aabb_max)
+            splits = np.searchsorted(jo, np.arange(self.n_obstacles + 1))
         for j in range(self.n_obstacles):
-            hit = np.all(emin < self.aabb_max[j] - t, axis=1) & np.all(emax > self.aabb_min[j] + t, axis=1)
-            hit &= self.edge_owner != j
-            idx = np.flatnonzero(hit)
+            if self.n_obstacles > _TREE_MIN:
+                idx = ie[splits[j]:splits[j + 1]]
+            else:
+                idx = np.arange(E)
+            if not len(idx):
+                continue
+            hit = np.all(emin[idx] < self.aabb_max[j] - t, axis=1) & np.all(emax[idx] > self.aabb_min[j] + t, axis=1)
+            hit &= self.edge_owner[idx] != j
+            idx = idx[hit]
             if not len(idx):
                 continue
             lo, hi = self._interval(j, self.edge_a[idx], d[idx], self.tol)
@@ -207,12 +244,23 @@ class World:
         t = self.tol
         lo, hi = self.aabb_min, self.aabb_max
         N, b = self.facet_normals, self.facet_offsets
+        if self.n_obstacles > _TREE_MIN:
+            ia, jb = overlapping_boxes(lo, hi, lo, hi, pad=t)
+            sel = jb > ia
+            ia, jb = ia[sel], jb[sel]
+            o = np.lexsort((jb, ia))
+            ia, jb = ia[o], jb[o]
+            sp = np.searchsorted(ia, np.arange(self.n_obstacles + 1))
+            near_of = {j: jb[sp[j]:sp[j + 1]] for j in range(self.n_obstacles)}
         for j in range(self.n_obstacles):
-            near = np.flatnonzero(
-                np.all(lo[j + 1 :] <= hi[j] + t, axis=1) & np.all(hi[j + 1 :] >= lo[j] - t, axis=1)
-            )
+            if self.n_obstacles > _TREE_MIN:
+                near = near_of[j]
+            else:
+                near = np.flatnonzero(
+                    np.all(lo[j + 1 :] <= hi[j] + t, axis=1) & np.all(hi[j + 1 :] >= lo[j] - t, axis=1)
+                ) + j + 1
             fj = np.arange(self.facet_start[j], self.facet_start[j + 1])
-            for k in near + j + 1:
+            for k in near:
                 fk = np.arange(self.facet_start[k], self.facet_start[k + 1])
                 opp = (N[fj] @ N[fk].T < -1 + 1e-12) & (np.abs(b[fj][:, None] + b[fk][None, :]) <= t)
                 for a, c in zip(*np.nonzero(opp)):
@@ -383,14 +431,23 @@ class World:
             return out
         step = self._chunk(self._max_facets + self.n_obstacles)
         t = self.tol
+        if self.n_obstacles > _TREE_MIN:
+            step = len(X)
         for c0 in range(0, len(X), step):
             x = X[c0 : c0 + step]
-            cand = np.all(x[:, None, :] < self.aabb_max[None] - t, axis=2) & np.all(
-                x[:, None, :] > self.aabb_min[None] + t, axis=2
-            )
             res = np.full(len(x), -1, dtype=np.int64)
-            for j in np.flatnonzero(cand.any(axis=0)):
-                idx = np.flatnonzero(cand[:, j] & (res < 0))
+            if self.n_obstacles > _TREE_MIN:
+                ip, jo = overlapping_boxes(x, x, self.aabb_min, self.aabb_max)
+                sp = np.searchsorted(jo, np.arange(self.n_obstacles + 1))
+                groups = ((j, ip[sp[j]:sp[j + 1]]) for j in np.unique(jo))
+            else:
+                cand = np.all(x[:, None, :] < self.aabb_max[None] - t, axis=2) & np.all(
+                    x[:, None, :] > self.aabb_min[None] + t, axis=2
+                )
+                groups = ((j, np.flatnonzero(cand[:, j])) for j in np.flatnonzero(cand.any(axis=0)))
+            for j, cj in groups:
+                cj = cj[np.all(x[cj] < self.aabb_max[j] - t, axis=1) & np.all(x[cj] > self.aabb_min[j] + t, axis=1)]
+                idx = cj[res[cj] < 0]
                 if len(idx):
                     f0, f1 = self.facet_start[j], self.facet_start[j + 1]
                     ins = np.all(x[idx] @ self.facet_normals[f0:f1].T < self.facet_offsets[f0:f1] - t, axis=1)
