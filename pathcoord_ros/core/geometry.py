@@ -286,6 +286,18 @@ class ConvexPolyhedron:
         if np.any(hi <= lo):
             ax = "xyz"[int(np.argmax(hi <= lo))]
             raise ShapeError(f"obstacle {name!r}: box min must be < max in every axis (fails in {ax})")
+        t = _unit_box()
+        # every box is the unit box scaled and moved: same topology, vertices mapped, the
+        # offsets of the axis normals following (built once through the general path)
+        v = lo + t.vertices * (hi - lo)
+        v.setflags(write=False)
+        b = np.where(t.normals.sum(axis=1) > 0, t.normals @ hi, t.normals @ lo)
+        return ConvexPolyhedron(str(name), v, t.normals, b, t.edges, t.edge_facets, t.triangles, t._poly_ptr,
+                                t._poly_idx)
+
+    @classmethod
+    def _box_by_halfspaces(cls, lo: np.ndarray, hi: np.ndarray, name: str) -> ConvexPolyhedron:
+        """The box through the general half-space construction (the template of :meth:`box`)."""
         eye = np.eye(3)
         n = np.vstack([eye, -eye])
         b = np.concatenate([hi, -lo])
@@ -684,6 +696,20 @@ def _spread_subset(m: np.ndarray, weight: np.ndarray, k: int) -> np.ndarray:
     first = np.ones(len(order), dtype=bool)
     first[1:] = bin_[order][1:] != bin_[order][:-1]
     return m[order[first]]
+
+
+_UNIT_BOX: list[ConvexPolyhedron] = []
+
+
+def _unit_box() -> ConvexPolyhedron:
+    """The box [0, 1]^3 with the paper's edge order, built once (vertex coordinates 0/1)."""
+    if not _UNIT_BOX:
+        t = ConvexPolyhedron._box_by_halfspaces(np.zeros(3), np.ones(3), "unit_box")
+        v = np.round(t.vertices)
+        v.setflags(write=False)
+        _UNIT_BOX.append(ConvexPolyhedron(t.name, v, np.round(t.normals), t.offsets, t.edges, t.edge_facets,
+                                          t.triangles, t._poly_ptr, t._poly_idx))
+    return _UNIT_BOX[0]
 
 
 def _build(n: np.ndarray, slack: np.ndarray, c: np.ndarray, name: str) -> ConvexPolyhedron:

@@ -39,6 +39,24 @@ class GraphPath:
     length: float
 
 
+def _timed_chunks(n: int, largest: int, deadline: float | None, step_s: float = 0.05):
+    """Chunks ``(start, stop)`` of ``range(n)``, sized so that each takes about ``step_s``
+    seconds (measured on the previous ones, at most ``largest``), so that a ``deadline``
+    is noticed within about that time; yields ``(start, -1)`` once it has passed."""
+    size = min(largest, 2048)
+    s = 0
+    while s < n:
+        t = time.monotonic()
+        if deadline is not None and t > deadline:
+            yield s, -1
+            return
+        e = min(n, s + size)
+        yield s, e
+        dt = time.monotonic() - t
+        size = int(min(largest, max(256, size * min(4.0, step_s / max(dt, 1e-6)))))
+        s = e
+
+
 def _tangent_keep(nrm: np.ndarray, w: np.ndarray) -> np.ndarray:
     """Links leaving obstacle nodes with incident facet normals ``nrm`` (M, F, 3), NaN
     padded, in unit directions ``w`` (M, 3) that can lie on a locally shortest path.
@@ -108,27 +126,32 @@ class ObstacleGraph:
         owners = np.concatenate([np.asarray(world.vertex_owner)[vids], np.asarray(world.edge_owner)[e_of]])
         self.normals = self._incident_normals(world, owners.astype(np.int64))     # (N, F, 3)
 
-        oi, oj = np.triu_indices(n, k=1)
-        keep: list[np.ndarray] = []
+        # all pairs i < j in row-major order, generated per chunk (never all at once)
+        cum = np.r_[0, np.cumsum(np.arange(n - 1, -1, -1, dtype=np.int64))]      # pairs before row i
+        la: list[np.ndarray] = []
+        lb: list[np.ndarray] = []
         self.complete = True
-        for s in range(0, len(oi), chunk):
-            if deadline is not None and time.monotonic() > deadline:
+        for s, e in _timed_chunks(int(cum[-1]), chunk, deadline):
+            if e < 0:
                 self.complete = False
                 break
-            a, b = oi[s:s + chunk], oj[s:s + chunk]
+            idx = np.arange(s, e, dtype=np.int64)
+            a = np.searchsorted(cum, idx, side="right") - 1
+            b = a + 1 + (idx - cum[a])
             d = self.nodes[b] - self.nodes[a]
             d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-300)
             useful = _tangent_keep(self.normals[a], d) & _tangent_keep(self.normals[b], -d)
             a, b = a[useful], b[useful]
             free = ~world.segments_blocked(self.nodes[a], self.nodes[b])
-            keep.append(np.flatnonzero(useful)[free] + s)
-        idx = np.concatenate(keep) if keep else np.zeros(0, np.int64)
-        a, b = oi[idx], oj[idx]
+            la.append(a[free])
+            lb.append(b[free])
+        a = np.concatenate(la) if la else np.zeros(0, np.int64)
+        b = np.concatenate(lb) if lb else np.zeros(0, np.int64)
         w = np.maximum(np.linalg.norm(self.nodes[a] - self.nodes[b], axis=1), 1e-300)
         adj = csr_matrix((np.concatenate([w, w]), (np.concatenate([a, b]), np.concatenate([b, a]))), shape=(n, n))
         adj.sort_indices()
         self.adjacency = adj
-        self.n_links = len(idx)
+        self.n_links = len(a)
         self.build_time = time.monotonic() - t0
 
     def _incident_normals(self, world: World, owners: np.ndarray) -> np.ndarray:
@@ -207,11 +230,11 @@ class VisibilityGraph:
         pi = np.repeat(np.arange(m), N)
         vi = np.tile(np.arange(N), m)
         keep: list[np.ndarray] = []
-        for s in range(0, len(pi), chunk):
-            if deadline is not None and time.monotonic() > deadline:
+        for s, e in _timed_chunks(len(pi), chunk, deadline):
+            if e < 0:
                 self.complete = False
                 break
-            a, b = pi[s:s + chunk], vi[s:s + chunk]
+            a, b = pi[s:e], vi[s:e]
             d = pts[a] - og.nodes[b]
             d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-300)
             useful = np.flatnonzero(_tangent_keep(og.normals[b], d))
