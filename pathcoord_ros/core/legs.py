@@ -24,9 +24,10 @@ Seeding graph, per leg: the points are connected to the obstacle nodes they see 
 linear number of segment tests) and searched by Dijkstra, instead of building a graph
 over all points. When the scene's obstacle graph is not built yet and a plan has fewer
 than ``vgraph.prepare_min_legs`` blocked legs (a cold single query), each leg gets a
-graph over only the edges inside its own ellipsoid (bounded by a vertices-only graph,
-itself prepared once), since building the whole scene's graph would cost more than the
-query.
+graph over only the edges inside its own ellipsoid (bounded by a vertices-only graph
+over the edges near the leg), since building the whole scene's graph would cost more than the
+query; so does every leg of a scene whose graph would exceed ``vgraph.max_nodes`` even
+with vertices only (hundreds of obstacles).
 """
 
 from __future__ import annotations
@@ -41,7 +42,7 @@ import numpy as np
 
 from .errors import BudgetExceeded
 from .geometry import ConvexPolyhedron
-from .pairwise import PairPath, bent_paths, ellipsoid_candidates, graph_samples
+from .pairwise import PairPath, bent_paths, ellipse_sums, ellipsoid_candidates, graph_samples
 from .params import Params
 from .progress import Reporter
 from .vgraph import ObstacleGraph, VisibilityGraph
@@ -66,7 +67,7 @@ class PreparedScene:
     tolerances (so that a leg does not depend on which other points share its plan).
 
     The seeding graphs are built lazily, once per sampling, and only kept when complete:
-    :meth:`graph` (every obstacle edge sampled), :meth:`vertex_graph` (vertices only).
+    :meth:`graph` (every obstacle edge sampled).
     Thread-safe: concurrent callers wait for one build.
     """
 
@@ -90,6 +91,12 @@ class PreparedScene:
         k = graph_samples(self.world, params) if samples is None else samples
         return k, float(params["vgraph.min_spacing"]) * self.scale
 
+    def graph_too_big(self, params: Params) -> bool:
+        """Would the scene's graph exceed ``vgraph.max_nodes`` even with vertices only?
+        (Then every leg gets its own graph over the edges near it.)"""
+        n_v = int(np.count_nonzero(np.asarray(self.world.vertex_free)))
+        return graph_samples(self.world, params) == 0 and n_v > params["vgraph.max_nodes"]
+
     def has_graph(self, params: Params) -> bool:
         """Is the scene's seeding graph for these parameters built already?"""
         return self._graph_key(params) in self._graphs
@@ -110,10 +117,6 @@ class PreparedScene:
         """The obstacle part of the seeding graph (``vgraph.*`` sampling), built on first use.
         Raises :class:`~.errors.BudgetExceeded` if ``deadline`` passes while it is built."""
         return self._get(self._graph_key(params), deadline)
-
-    def vertex_graph(self, deadline: float | None = None) -> ObstacleGraph:
-        """The vertices-only obstacle graph (bounds for cold single queries), built on first use."""
-        return self._get((0, 0.0), deadline)
 
 
 _PREPARED: OrderedDict[str, PreparedScene] = OrderedDict()
@@ -175,14 +178,36 @@ def plan_leg(prepared: PreparedScene, p: np.ndarray, q: np.ndarray, params: Para
 
 def _local_graph(prepared: PreparedScene, p: np.ndarray, q: np.ndarray, params: Params,
                  deadline: float | None) -> VisibilityGraph:
-    """A cold single query's seeding graph: the vertices-only graph bounds the leg, and only
-    the edges inside that bound's ellipsoid become nodes (no shorter path uses others)."""
+    """A cold single query's seeding graph, spatially pruned by the ellipsoid bound.
+
+    A vertices-only graph over the edges inside the ellipsoid ``|p x| + |x q| <= f |p q|``
+    (f = 1.25, growing by 1.5x until p and q connect or every edge is inside) gives a
+    feasible path, whose length L bounds the leg (every obstacle still blocks); the seeding
+    graph is then built over the edges inside the ellipsoid of L only (no path no longer
+    than L uses another edge). Its cost grows with the edges near the leg, not the scene's."""
     world = prepared.world
     pair = np.vstack([p, q])
-    bound = prepared.vertex_graph(deadline).connect(pair, deadline=deadline).distance(0, 1)
-    edges = ellipsoid_candidates(world, p, q, bound) if np.isfinite(bound) else None
-    og = ObstacleGraph(world, graph_samples(world, params), min_spacing=params["vgraph.min_spacing"] * prepared.scale,
-                       deadline=deadline, edges=edges)
+    n_edges = len(world.edge_a)
+    sums = ellipse_sums(world, p, q)
+    straight = float(np.linalg.norm(q - p))
+    f = 1.25
+    bound = np.inf
+    while True:
+        edges = np.flatnonzero(sums <= f * straight + world.tol)
+        g0 = ObstacleGraph(world, 0, edges=edges, deadline=deadline).connect(pair, deadline=deadline)
+        if not g0.complete:
+            raise BudgetExceeded("time budget exceeded while bounding a single query by a vertices-only graph")
+        bound = g0.distance(0, 1)
+        if np.isfinite(bound) or len(edges) == n_edges:
+            break
+        f *= 1.5
+    edges = ellipsoid_candidates(world, p, q, bound) if np.isfinite(bound) else np.arange(n_edges)
+    n_v = len(np.unique(np.asarray(world.edge_vertex_ids)[edges]))
+    k = params["vgraph.samples_per_edge"]
+    while k > 0 and n_v + k * len(edges) > params["vgraph.max_nodes"]:
+        k -= 1
+    og = ObstacleGraph(world, k, min_spacing=params["vgraph.min_spacing"] * prepared.scale, deadline=deadline,
+                       edges=edges)
     g = og.connect(pair, deadline=deadline)
     if not g.complete:
         raise BudgetExceeded("time budget exceeded while building the seeding visibility graph of a single query")
@@ -222,7 +247,8 @@ def plan_legs(prepared: PreparedScene, points: np.ndarray, pairs: Sequence[tuple
         i, j = bent[0]
         raise BudgetExceeded(f"time budget exceeded before planning the path between points {i} and {j}")
     seeded = bool(params["mga.seed_from_vgraph"])
-    local = seeded and not prepared.has_graph(params) and len(bent) < params["vgraph.prepare_min_legs"]
+    local = seeded and not prepared.has_graph(params) and (len(bent) < params["vgraph.prepare_min_legs"]
+                                                            or prepared.graph_too_big(params))
     graph: VisibilityGraph | None = None
     if seeded and not local:
         # the points of the blocked legs, connected to the prepared obstacle graph
