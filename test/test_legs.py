@@ -7,12 +7,12 @@ import pytest
 from common import SCENES
 
 from pathcoord_ros.core.errors import PlanCanceled
-from pathcoord_ros.core.legs import leg_params_key, plan_leg, plan_legs, prepare_scene
-from pathcoord_ros.core.pairwise import all_pairs
+from pathcoord_ros.core.legs import close_legs, leg_params_key, plan_leg, plan_legs, prepare_scene
+from pathcoord_ros.core.pairwise import PairPath, all_pairs
 from pathcoord_ros.core.params import Params
 from pathcoord_ros.core.planner import plan
 from pathcoord_ros.core.progress import Progress
-from pathcoord_ros.core.scene import load_scene
+from pathcoord_ros.core.scene import load_scene, scene_from_dict
 
 
 def test_plan_leg_is_the_papers_example():
@@ -69,3 +69,50 @@ def test_cancel_from_the_callback_stops_the_plan():
         plan(sc, Params(), progress=cancel)
     assert "tsp" not in seen
     assert np.isfinite(plan(sc, Params()).tour_length)  # nothing left behind
+
+
+def test_close_legs_replaces_a_leg_longer_than_the_path_through_another_point():
+    pts = np.array([[0.0, 0, 0], [1, 0, 0], [2, 0, 0], [1, 5, 0]])
+    legs = {}
+    for i in range(4):
+        for j in range(i + 1, 4):
+            legs[(i, j)] = PairPath(i, j, float(np.linalg.norm(pts[j] - pts[i])), np.vstack([pts[i], pts[j]]))
+    detour = np.vstack([pts[0], [1, 3, 0], pts[2]])        # a (valid) leg longer than 0 -> 1 -> 2
+    legs[(0, 2)] = PairPath(0, 2, float(np.linalg.norm(np.diff(detour, axis=0), axis=1).sum()), detour, method="mga")
+    legs[(3, 0)] = legs.pop((0, 3))                         # legs are undirected: either key works
+    assert close_legs(pts, legs) == 1
+    leg = legs[(0, 2)]
+    assert leg.method == "closure" and leg.length == pytest.approx(2.0)
+    np.testing.assert_allclose(leg.points, [[0, 0, 0], [1, 0, 0], [2, 0, 0]])
+    assert close_legs(pts, legs) == 0                       # idempotent
+
+
+@pytest.mark.parametrize("kind,seed", [("shelf", 1), ("rock", 2)])
+def test_legs_of_generated_scenes_are_a_metric(kind, seed):
+    from bench.scenegen import generate_scene
+
+    sc = scene_from_dict(generate_scene(10, 10, kind, seed=seed))
+    world = sc.world()
+    res = all_pairs(world, sc.goals, Params())
+    L = res.lengths
+    assert np.all(np.isfinite(L))
+    # no leg longer than the path through any other goal
+    assert np.all(L[:, None, :] <= L[:, :, None] + L[None, :, :] + 1e-9 * L.max())
+    for (i, j), pts in res.paths.items():
+        np.testing.assert_allclose(pts[[0, -1]], sc.goals[[i, j]])
+        assert not world.segments_blocked(pts[:-1], pts[1:]).any()
+
+
+def test_a_plan_that_cannot_finish_stops_at_its_budget():
+    """Functional check only (generous margin; the figure is in bench/): 300 boxes, a
+    0.5 s budget the seeding stage cannot meet."""
+    import time
+
+    from bench.scenegen import generate_scene
+    from pathcoord_ros.core.errors import BudgetExceeded
+
+    sc = scene_from_dict(generate_scene(5, 300, "shelf", seed=1))
+    t0 = time.monotonic()
+    with pytest.raises(BudgetExceeded):
+        plan(sc, Params({"planning.time_budget": 0.5}))
+    assert time.monotonic() - t0 < 0.5 + 5.0

@@ -106,8 +106,7 @@ def _ref(name: str) -> dict:
         return json.load(f)
 
 
-SCENE_NAMES = sorted(os.path.basename(p)[:-5] for p in glob.glob(os.path.join(SCENES, "*.yaml"))
-                     if not os.path.basename(p).startswith("dense_"))  # dense scenes: see below
+SCENE_NAMES = sorted(os.path.basename(p)[:-5] for p in glob.glob(os.path.join(SCENES, "*.yaml")))
 
 
 @pytest.mark.parametrize("name", SCENE_NAMES)

@@ -104,48 +104,85 @@ def ellipsoid_candidates(world: World, p: np.ndarray, q: np.ndarray, bound: floa
 
 
 def seed_edges(world: World, graph: VisibilityGraph, gp: GraphPath) -> list[int]:
-    """The obstacle edges a graph path bends on, in order (a vertex picks one incident edge).
-
-    At a vertex v the path could slide along any incident edge; it is taken along the
-    edge d that shortens it fastest: the derivative of |v - prev| + |next - v| along d
-    is d . (a - b), with a, b the unit directions in and out, so the most negative wins.
-    """
-    return seed_edges_t(world, graph, gp)[0]
+    """The obstacle edges a graph path bends on, in order (see :func:`seed_sequences`)."""
+    return [int(e) for e in seed_sequences(world, graph, [gp])[0][0]]
 
 
 def seed_edges_t(world: World, graph: VisibilityGraph, gp: GraphPath) -> tuple[list[int], list[float]]:
     """:func:`seed_edges` plus each edge's parameter t at the graph node (0/1 at a vertex)."""
-    out: list[int] = []
-    tt: list[float] = []
-    ev = np.asarray(world.edge_vertex_ids)
-    ea = np.asarray(world.edge_a, dtype=float)
-    eb = np.asarray(world.edge_b, dtype=float)
-    pts = gp.points
-    for k in range(1, len(gp.nodes) - 1):
-        node = int(gp.nodes[k])
-        e = int(graph.node_edge[node])
-        if e < 0:
-            v = int(graph.node_vertex[node])
-            if v < 0:
-                continue
-            inc = np.asarray(world.vertex_edges[v], dtype=np.int64)
-            if len(inc) == 0:
-                continue
-            a = pts[k] - pts[k - 1]
-            b = pts[k + 1] - pts[k]
-            a = a / max(np.linalg.norm(a), 1e-300)
-            b = b / max(np.linalg.norm(b), 1e-300)
-            # direction of each incident edge pointing away from the vertex
-            away = np.where((ev[inc, 0] == v)[:, None], eb[inc] - ea[inc], ea[inc] - eb[inc])
-            away /= np.maximum(np.linalg.norm(away, axis=1, keepdims=True), 1e-300)
-            e = int(inc[np.argmin(away @ (a - b))])
-            t = 0.0 if int(ev[e, 0]) == v else 1.0
-        else:
-            t = float(graph.node_t[node])
-        if not out or out[-1] != e:
-            out.append(e)
-            tt.append(t)
-    return out, tt
+    e, t = seed_sequences(world, graph, [gp])[0]
+    return [int(x) for x in e], [float(x) for x in t]
+
+
+def _vertex_edge_csr(world: World) -> tuple[np.ndarray, np.ndarray]:
+    """``world.vertex_edges`` as CSR arrays ``(ptr, idx)``, built once per world."""
+    csr = world.__dict__.get("_vertex_edge_csr")
+    if csr is None:
+        ve = world.vertex_edges
+        ptr = np.r_[0, np.cumsum([len(x) for x in ve])].astype(np.int64)
+        idx = np.concatenate(ve).astype(np.int64) if len(ve) and ptr[-1] else np.zeros(0, np.int64)
+        csr = world.__dict__["_vertex_edge_csr"] = (ptr, idx)
+    return csr
+
+
+def seed_sequences(world: World, graph: VisibilityGraph, paths: list[GraphPath]
+                   ) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Per graph path, the obstacle edges it bends on in order and each edge's parameter t
+    at the graph node (0/1 at a vertex); all paths in one batch.
+
+    An edge sample lies on its edge. At a vertex v the path could slide along any incident
+    edge; it is taken along the edge d that shortens it fastest: the derivative of
+    |v - prev| + |next - v| along d is d . (a - b), with a, b the unit directions in and
+    out, so the most negative wins (ties: the first incident edge). Repeats of one edge in
+    a row count once.
+    """
+    if not paths:
+        return []
+    ln = np.array([max(len(gp.nodes) - 2, 0) for gp in paths])
+    if ln.sum() == 0:
+        return [(np.zeros(0, np.int64), np.zeros(0)) for _ in paths]
+    own = np.repeat(np.arange(len(paths)), ln)
+    node = np.concatenate([gp.nodes[1:-1] for gp in paths]).astype(np.int64)
+    cur = np.concatenate([gp.points[1:-1] for gp in paths])
+    prev = np.concatenate([gp.points[:-2] for gp in paths])
+    nxt = np.concatenate([gp.points[2:] for gp in paths])
+    e = np.asarray(graph.node_edge)[node].copy()
+    t = np.asarray(graph.node_t)[node].copy()
+    v = np.asarray(graph.node_vertex)[node]
+    at_v = np.flatnonzero((e < 0) & (v >= 0))
+    if len(at_v):
+        ptr, idx = _vertex_edge_csr(world)
+        vv = v[at_v]
+        cnt = ptr[vv + 1] - ptr[vv]
+        grp = np.repeat(np.arange(len(at_v)), cnt)
+        inc = idx[np.repeat(ptr[vv], cnt) + (np.arange(cnt.sum()) - np.repeat(np.cumsum(cnt) - cnt, cnt))]
+        a = cur[at_v] - prev[at_v]
+        b = nxt[at_v] - cur[at_v]
+        a /= np.maximum(np.linalg.norm(a, axis=1, keepdims=True), 1e-300)[:, :]
+        b /= np.maximum(np.linalg.norm(b, axis=1, keepdims=True), 1e-300)
+        ev = np.asarray(world.edge_vertex_ids)
+        ea = np.asarray(world.edge_a, dtype=float)
+        eb = np.asarray(world.edge_b, dtype=float)
+        first = ev[inc, 0] == vv[grp]
+        away = np.where(first[:, None], eb[inc] - ea[inc], ea[inc] - eb[inc])     # from the vertex out
+        away /= np.maximum(np.linalg.norm(away, axis=1, keepdims=True), 1e-300)
+        score = np.einsum("ij,ij->i", away, (a - b)[grp])
+        o = np.lexsort((score, grp))
+        head = np.ones(len(o), dtype=bool)
+        head[1:] = grp[o][1:] != grp[o][:-1]
+        pick = o[head]                                   # best incident edge per vertex node
+        got = np.zeros(len(at_v), dtype=bool)
+        got[grp[pick]] = True
+        e[at_v[grp[pick]]] = inc[pick]
+        t[at_v[grp[pick]]] = np.where(first[pick], 0.0, 1.0)
+        e[at_v[~got]] = -1                               # a vertex without edges: skipped
+    ok = e >= 0
+    own, e, t = own[ok], e[ok], t[ok]
+    new = np.ones(len(e), dtype=bool)
+    new[1:] = (own[1:] != own[:-1]) | (e[1:] != e[:-1])
+    own, e, t = own[new], e[new], t[new]
+    sp = np.searchsorted(own, np.arange(len(paths) + 1))
+    return [(e[sp[r]:sp[r + 1]], t[sp[r]:sp[r + 1]]) for r in range(len(paths))]
 
 
 def feasible_descent(world: World, starts: np.ndarray, goals: np.ndarray, seqs: list[np.ndarray],
