@@ -293,7 +293,7 @@ def shortest_path(world: World, points: np.ndarray, i: int, j: int, params: Para
 
 @dataclass
 class _PairWork:
-    """Per-pair working data of :func:`bent_paths`."""
+    """One blocked leg as it goes through the pipeline of :func:`bent_paths`."""
 
     i: int
     j: int
@@ -301,10 +301,14 @@ class _PairWork:
     q: np.ndarray
     graph_path: GraphPath | None = None
     seqs: list[np.ndarray] = field(default_factory=list)   # seed sequences, global edge ids
-    explicit: tuple[float, np.ndarray, np.ndarray] | None = None   # (length, global ids, t)
+    explicit: tuple[float, np.ndarray, np.ndarray] | None = None   # best seed: (length, global ids, t)
     cand: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     problem: PairProblem | None = None
     seed_bits: list[np.ndarray] = field(default_factory=list)
+    bits: np.ndarray | None = None                          # the edge selector's best chromosome
+    generations: int = 0
+    found_generation: int = 0
+    best: tuple[float, np.ndarray, tuple[int, ...], str] | None = None   # (length, points, edges, method)
 
 
 def _deadline(deadline: float | None, w: _PairWork, stage: str) -> None:
@@ -314,78 +318,78 @@ def _deadline(deadline: float | None, w: _PairWork, stage: str) -> None:
                              f"({stage})")
 
 
-def bent_paths(world: World, points: np.ndarray, pairs: list[tuple[int, int]], params: Params,
-               graph: VisibilityGraph | None = None, traces: dict[tuple[int, int], list] | None = None,
-               deadline: float | None = None, scale: float | None = None,
-               chunk_pairs: int = 96) -> dict[tuple[int, int], PairPath]:
-    """MGA + RCA paths for blocked pairs, every stage batched across the pairs.
+@dataclass
+class _Stages:
+    """What every stage of :func:`bent_paths` shares: the world, the seeding graph, the
+    parameters, the two RCA evaluators (loose for the search, tight for the answer)."""
 
-    1. seeds: the via-node paths of the visibility graph, their edge sequences compensated
-       by RCA in one batch; the best collision-free one bounds the answer;
-    2. candidates: the edges inside the ellipsoid of that bound (foci: the two points);
-    3. the MGA over every pair in lockstep, its first generation seeded;
-    4. a final compensation to the tight tolerance; the answer is never worse than the
-       best seed or the graph path itself (both collision-free).
-    """
-    t_start = time.monotonic()
-    pts = np.asarray(points, dtype=float).reshape(-1, 3)
-    scale = scale if scale is not None else _scene_scale(world, pts)
-    seeded = params["mga.seed_from_vgraph"] and graph is not None
-    prune = params["mga.prune_ellipsoid"]
+    world: World
+    graph: VisibilityGraph | None
+    params: Params
+    loose: BatchEvaluator
+    tight: BatchEvaluator
+    deadline: float | None
+
+
+def _seeds(st: _Stages, work: list[_PairWork]) -> None:
+    """1. Seeds: the via-node paths of the graph, their edge sequences (inside the graph
+    path's ellipsoid) compensated by RCA in one batch; the best collision-free one is the
+    leg's ``explicit`` seed and bounds the answer."""
+    world, params = st.world, st.params
     n_edges = len(np.asarray(world.edge_a))
-    loose = BatchEvaluator(world, max(params["rca.tolerance"], 1e-7) * scale,
-                           params["rca.max_iterations"], params["rca.accelerate"])
-    tight = BatchEvaluator(world, params["rca.tolerance"] * scale, max(params["rca.max_iterations"], 10000),
-                           params["rca.accelerate"])
-    work = [_PairWork(i, j, pts[i], pts[j]) for i, j in pairs]
-
-    # 1. seeds from the graph, compensated in one batch
+    vias_of: list[list[GraphPath]] = []
+    for w in work:
+        _deadline(st.deadline, w, "seeding")
+        vias = st.graph.via_paths(w.i, w.j, slack=params["vgraph.via_slack"], max_paths=params["vgraph.via_paths"])
+        w.graph_path = vias[0] if vias else None
+        vias_of.append(vias)
+    flat = [v for vias in vias_of for v in vias]
+    seqs = iter(seed_sequences(world, st.graph, flat))
     items: list[tuple[PairProblem, np.ndarray]] = []
     owners: list[_PairWork] = []
-    if seeded:
-        all_ids = np.arange(n_edges)
-        for w in work:
-            _deadline(deadline, w, "seeding")
-            vias = graph.via_paths(w.i, w.j, slack=params["vgraph.via_slack"],
-                                   max_paths=params["vgraph.via_paths"])
-            w.graph_path = vias[0] if vias else None
-            if w.graph_path is None:
-                continue
-            ok = ellipse_sums(world, w.p, w.q) <= w.graph_path.length * (1 + 1e-9) + world.tol
-            seen: set[tuple[int, ...]] = set()
-            whole = PairProblem(world, w.p, w.q, all_ids, np.zeros(n_edges))
-            for v in vias:
-                sq = tuple(e for e in seed_edges(world, graph, v) if ok[e])
-                if sq and sq not in seen:
-                    seen.add(sq)
-                    w.seqs.append(np.asarray(sq, dtype=np.int64))
-                    items.append((whole, w.seqs[-1]))
-                    owners.append(w)
-        # compensated in chunks, so that a deadline is noticed between them
-        lens_l, coll_l, ts = [], [], []
-        for c0 in range(0, len(items), 2048):
-            if owners:
-                _deadline(deadline, owners[c0], "seeding")
-            a_, b_, c_ = loose.evaluate_orders(items[c0:c0 + 2048])
-            lens_l.append(a_)
-            coll_l.append(b_)
-            ts.extend(c_)
-        lens = np.concatenate(lens_l) if lens_l else np.zeros(0)
-        coll = np.concatenate(coll_l) if coll_l else np.zeros(0, np.int64)
-        for r, w in enumerate(owners):
+    all_ids = np.arange(n_edges)
+    for w, vias in zip(work, vias_of):
+        got = [next(seqs)[0] for _ in vias]
+        if w.graph_path is None:
+            continue
+        ok = ellipse_sums(world, w.p, w.q) <= w.graph_path.length * (1 + 1e-9) + world.tol
+        seen: set[tuple[int, ...]] = set()
+        whole = PairProblem(world, w.p, w.q, all_ids, np.zeros(n_edges))
+        for e in got:
+            sq = tuple(int(x) for x in e[ok[e]])
+            if sq and sq not in seen:
+                seen.add(sq)
+                w.seqs.append(np.asarray(sq, dtype=np.int64))
+                items.append((whole, w.seqs[-1]))
+                owners.append(w)
+    # compensated in chunks, so that a deadline is noticed between them
+    for c0 in range(0, len(items), 2048):
+        _deadline(st.deadline, owners[c0], "seeding")
+        lens, coll, ts = st.loose.evaluate_orders(items[c0:c0 + 2048])
+        for r in range(len(lens)):
+            w = owners[c0 + r]
             if coll[r] == 0 and (w.explicit is None or lens[r] < w.explicit[0]):
-                w.explicit = (float(lens[r]), items[r][1], ts[r])
+                w.explicit = (float(lens[r]), items[c0 + r][1], ts[r])
 
-    # 2. candidates, decoding guide and seed chromosomes
+
+def _candidates(st: _Stages, work: list[_PairWork]) -> None:
+    """2. Candidates: the edges inside the ellipsoid of the best bound (foci: the two
+    points), the decoding guide (best seed, else graph path, else the segment) and the
+    seed chromosomes."""
+    world, params = st.world, st.params
+    n_edges = len(np.asarray(world.edge_a))
+    ea_all = np.asarray(world.edge_a, dtype=float)
+    eb_all = np.asarray(world.edge_b, dtype=float)
     for w in work:
-        _deadline(deadline, w, "candidate edges")
+        _deadline(st.deadline, w, "candidate edges")
         bound = np.inf
         if w.graph_path is not None:
             bound = w.graph_path.length
         if w.explicit is not None:
             bound = min(bound, w.explicit[0])
-        w.cand = ellipsoid_candidates(world, w.p, w.q, bound) if prune else np.arange(n_edges)
-        pos = {int(g): k for k, g in enumerate(w.cand)}
+        w.cand = ellipsoid_candidates(world, w.p, w.q, bound) if params["mga.prune_ellipsoid"] else np.arange(n_edges)
+        pos = np.full(n_edges, -1, dtype=np.int64)
+        pos[w.cand] = np.arange(len(w.cand))
         if w.explicit is not None:
             tmp = PairProblem(world, w.p, w.q, w.explicit[1], np.zeros(len(w.explicit[1])))
             guide = tmp.points(np.arange(len(w.explicit[1])), w.explicit[2])
@@ -393,104 +397,130 @@ def bent_paths(world: World, points: np.ndarray, pairs: list[tuple[int, int]], p
             guide = w.graph_path.points
         else:
             guide = np.vstack([w.p, w.q])
-        ea = np.asarray(world.edge_a, dtype=float)[w.cand]
-        eb = np.asarray(world.edge_b, dtype=float)[w.cand]
-        keys = guide_keys(guide, ea, eb) if len(w.cand) else np.zeros(0)
+        keys = guide_keys(guide, ea_all[w.cand], eb_all[w.cand]) if len(w.cand) else np.zeros(0)
         w.problem = PairProblem(world, w.p, w.q, w.cand, keys)
         ranked = sorted(w.seqs, key=lambda sq: 0 if w.explicit is not None and sq is w.explicit[1] else 1)
         for sq in ranked[: max(1, params["mga.population"] // 4)]:
-            if all(int(e) in pos for e in sq):
+            if np.all(pos[sq] >= 0):
                 sb = np.zeros(len(w.cand), dtype=bool)
-                sb[[pos[int(e)] for e in sq]] = True
+                sb[pos[sq]] = True
                 w.seed_bits.append(sb)
 
-    # 3. the MGA (or the exhaustive search), batched over chunks of pairs
-    method = params["pairwise.method"]
-    results: dict[tuple[int, int], tuple[np.ndarray, int, int]] = {}
-    if method == "exhaustive":
-        for w in work:
-            if deadline is not None and time.monotonic() > deadline:
-                raise BudgetExceeded(f"time budget exceeded while planning the path between points "
-                                     f"{w.i} and {w.j}")
-            pe = PathEvaluator(world, w.p, w.q, w.cand, w.problem.keys, loose.rca_tol, loose.rca_max_iter,
-                               loose.accelerate)
-            bits, _ = exhaustive_search(pe, params["pairwise.exhaustive_max_edges"])
-            w.problem = pe
-            results[(w.i, w.j)] = (bits, 0, 0)
-    else:
-        cfg = MGAConfig(population=params["mga.population"], generations=params["mga.generations"],
-                        crossover_probability=params["mga.crossover_probability"],
-                        mutation_probability=params["mga.mutation_probability"],
-                        elitism=params["mga.elitism"], d_fitness=params["mga.d_fitness"],
-                        local_search=params["mga.local_search"],
-                        initial_density=params["mga.initial_density"])
-        mga = ModifiedGA(loose, cfg)
-        for c0 in range(0, len(work), chunk_pairs):
-            if deadline is not None and time.monotonic() > deadline:
-                w = work[c0]
-                raise BudgetExceeded(f"time budget exceeded while planning the path between points "
-                                     f"{w.i} and {w.j}")
-            part = work[c0:c0 + chunk_pairs]
-            trs = [traces.get((w.i, w.j)) if traces else None for w in part]
-            labels = [edge_labels(world, w.cand) if tr is not None else None for w, tr in zip(part, trs)]
-            rngs = [leg_rng(params["mga.seed"], w.p, w.q) for w in part]
-            res = mga.run([w.problem for w in part], rngs, seeds=[w.seed_bits for w in part], traces=trs,
-                          labels=labels, deadline=deadline)
-            for w, r in zip(part, res):
-                results[(w.i, w.j)] = (r.bits if r.feasible else None, r.generations, r.found_generation)
 
-    # 4. final tight compensation of each pair's best chromosome and best seed
-    if work:
-        _deadline(deadline, work[-1], "final compensation")
-    fin_items: list[tuple[PairProblem, np.ndarray]] = []
-    fin_own: list[tuple[_PairWork, str]] = []
+def _select_edges(st: _Stages, work: list[_PairWork], traces: dict[tuple[int, int], list] | None,
+                  chunk_pairs: int) -> None:
+    """3. The edge selector: the MGA over every leg in lockstep (first generation seeded),
+    or the exhaustive search; sets each leg's best chromosome."""
+    world, params = st.world, st.params
+    if params["pairwise.method"] == "exhaustive":
+        for w in work:
+            _deadline(st.deadline, w, "exhaustive search")
+            pe = PathEvaluator(world, w.p, w.q, w.cand, w.problem.keys, st.loose.rca_tol, st.loose.rca_max_iter,
+                               st.loose.accelerate)
+            w.bits, _ = exhaustive_search(pe, params["pairwise.exhaustive_max_edges"])
+            w.problem = pe
+        return
+    cfg = MGAConfig(population=params["mga.population"], generations=params["mga.generations"],
+                    crossover_probability=params["mga.crossover_probability"],
+                    mutation_probability=params["mga.mutation_probability"],
+                    elitism=params["mga.elitism"], d_fitness=params["mga.d_fitness"],
+                    local_search=params["mga.local_search"], initial_density=params["mga.initial_density"])
+    mga = ModifiedGA(st.loose, cfg)
+    for c0 in range(0, len(work), chunk_pairs):
+        part = work[c0:c0 + chunk_pairs]
+        _deadline(st.deadline, part[0], "MGA")
+        trs = [traces.get((w.i, w.j)) if traces else None for w in part]
+        labels = [edge_labels(world, w.cand) if tr is not None else None for w, tr in zip(part, trs)]
+        rngs = [leg_rng(params["mga.seed"], w.p, w.q) for w in part]
+        res = mga.run([w.problem for w in part], rngs, seeds=[w.seed_bits for w in part], traces=trs,
+                      labels=labels, deadline=st.deadline)
+        for w, r in zip(part, res):
+            w.bits, w.generations, w.found_generation = (r.bits if r.feasible else None), r.generations, \
+                r.found_generation
+
+
+def _final(st: _Stages, work: list[_PairWork]) -> None:
+    """4. Final tight compensation of each leg's best chromosome and best seed; the MGA's
+    answer is kept unless the seed is strictly shorter."""
+    if not work:
+        return
+    _deadline(st.deadline, work[-1], "final compensation")
+    method = st.params["pairwise.method"]
+    items: list[tuple[PairProblem, np.ndarray]] = []
+    own: list[tuple[_PairWork, str]] = []
     for w in work:
-        bits = results[(w.i, w.j)][0]
-        if bits is not None and bits.any():
-            fin_items.append((w.problem, w.problem.decode(bits)))
-            fin_own.append((w, "mga" if method == "mga" else method))
+        if w.bits is not None and w.bits.any():
+            items.append((w.problem, w.problem.decode(w.bits)))
+            own.append((w, method))
         if w.explicit is not None:
-            whole = PairProblem(world, w.p, w.q, w.explicit[1], np.zeros(len(w.explicit[1])))
-            fin_items.append((whole, np.arange(len(w.explicit[1]))))
-            fin_own.append((w, "seed"))
-    lens, coll, ts = tight.evaluate_orders(fin_items)
-    best: dict[tuple[int, int], tuple[float, np.ndarray, tuple[int, ...], str]] = {}
-    for r, (w, how) in enumerate(fin_own):
+            whole = PairProblem(st.world, w.p, w.q, w.explicit[1], np.zeros(len(w.explicit[1])))
+            items.append((whole, np.arange(len(w.explicit[1]))))
+            own.append((w, "seed"))
+    lens, coll, ts = st.tight.evaluate_orders(items)
+    for r, (w, how) in enumerate(own):
         if coll[r] != 0 or not np.isfinite(lens[r]):
             continue
-        pr, order = fin_items[r]
-        cur = best.get((w.i, w.j))
-        # the MGA's answer is kept unless the seed is strictly shorter
-        if cur is None or lens[r] < cur[0] * (1 - 1e-12):
-            best[(w.i, w.j)] = (float(lens[r]), pr.points(order, ts[r]),
-                                tuple(int(g) for g in pr.cand_ids[order]), how)
-    # 5. where nothing beat the graph path itself: a feasible descent from it
+        pr, order = items[r]
+        if w.best is None or lens[r] < w.best[0] * (1 - 1e-12):
+            w.best = (float(lens[r]), pr.points(order, ts[r]), tuple(int(g) for g in pr.cand_ids[order]), how)
+
+
+def _descent(st: _Stages, work: list[_PairWork]) -> None:
+    """5. Where nothing beat the graph path itself: a feasible descent from it."""
     lag = [w for w in work if w.graph_path is not None
-           and best.get((w.i, w.j), (np.inf,))[0] > w.graph_path.length * (1 - 1e-9)]
-    if lag:
-        _deadline(deadline, lag[0], "feasible descent")
-        seqs, tgs = [], []
-        for w in lag:
-            sq, tg = seed_edges_t(world, graph, w.graph_path)
-            seqs.append(np.asarray(sq, dtype=np.int64))
-            tgs.append(np.asarray(tg))
-        keep = [k for k, sq in enumerate(seqs) if len(sq)]
-        fd = feasible_descent(world, np.array([lag[k].p for k in keep]), np.array([lag[k].q for k in keep]),
-                              [seqs[k] for k in keep], [tgs[k] for k in keep], tol=tight.rca_tol)
-        for k, r in zip(keep, fd):
-            w = lag[k]
-            if r is not None and r[0] < w.graph_path.length and r[0] < best.get((w.i, w.j), (np.inf,))[0]:
-                best[(w.i, w.j)] = (r[0], r[1], tuple(int(e) for e in seqs[k]), "descent")
+           and (w.best[0] if w.best is not None else np.inf) > w.graph_path.length * (1 - 1e-9)]
+    if not lag:
+        return
+    _deadline(st.deadline, lag[0], "feasible descent")
+    got = seed_sequences(st.world, st.graph, [w.graph_path for w in lag])
+    keep = [k for k, (sq, _) in enumerate(got) if len(sq)]
+    fd = feasible_descent(st.world, np.array([lag[k].p for k in keep]), np.array([lag[k].q for k in keep]),
+                          [got[k][0] for k in keep], [got[k][1] for k in keep], tol=st.tight.rca_tol)
+    for k, r in zip(keep, fd):
+        w = lag[k]
+        if r is not None and r[0] < w.graph_path.length and r[0] < (w.best[0] if w.best is not None else np.inf):
+            w.best = (r[0], r[1], tuple(int(e) for e in got[k][0]), "descent")
+
+
+def bent_paths(world: World, points: np.ndarray, pairs: list[tuple[int, int]], params: Params,
+               graph: VisibilityGraph | None = None, traces: dict[tuple[int, int], list] | None = None,
+               deadline: float | None = None, scale: float | None = None,
+               chunk_pairs: int = 96) -> dict[tuple[int, int], PairPath]:
+    """MGA + RCA paths for blocked pairs: one pipeline per leg, every stage batched across
+    the legs (``graph``: the seeding graph with ``points`` connected, or None).
+
+    1. seeds (:func:`_seeds`) -> 2. candidate edges (:func:`_candidates`) -> 3. the MGA
+    (:func:`_select_edges`) -> 4. final RCA (:func:`_final`) -> 5. feasible descent from
+    the graph path where nothing beat it (:func:`_descent`). The answer is never worse
+    than the best seed or the graph path itself (both collision-free).
+    """
+    t_start = time.monotonic()
+    pts = np.asarray(points, dtype=float).reshape(-1, 3)
+    scale = scale if scale is not None else _scene_scale(world, pts)
+    seeded = bool(params["mga.seed_from_vgraph"]) and graph is not None
+    st = _Stages(world, graph if seeded else None, params,
+                 BatchEvaluator(world, max(params["rca.tolerance"], 1e-7) * scale, params["rca.max_iterations"],
+                                params["rca.accelerate"]),
+                 BatchEvaluator(world, params["rca.tolerance"] * scale, max(params["rca.max_iterations"], 10000),
+                                params["rca.accelerate"]), deadline)
+    work = [_PairWork(i, j, pts[i], pts[j]) for i, j in pairs]
+    if seeded:
+        _seeds(st, work)
+    _candidates(st, work)
+    _select_edges(st, work, traces, chunk_pairs)
+    _final(st, work)
+    if seeded:
+        _descent(st, work)
     out: dict[tuple[int, int], PairPath] = {}
     elapsed = (time.monotonic() - t_start) / max(len(work), 1)
     for w in work:
-        length, pts_w, edges, how = best.get((w.i, w.j), (np.inf, None, (), "unreachable"))
+        length, pts_w, edges, how = w.best if w.best is not None else (np.inf, None, (), "unreachable")
         if w.graph_path is not None and w.graph_path.length < length:
             # the graph path itself is collision-free: never answer worse than it
             length, pts_w, edges, how = w.graph_path.length, w.graph_path.points.copy(), (), "vgraph"
-        _, gens, found = results.get((w.i, w.j), (None, 0, 0))
         out[(w.i, w.j)] = PairPath(w.i, w.j, float(length), pts_w, edges=edges, method=how,
-                                   candidates=len(w.cand), generations=gens, found_generation=found,
+                                   candidates=len(w.cand), generations=w.generations,
+                                   found_generation=w.found_generation,
                                    evaluations=w.problem.evaluations if w.problem is not None else 0,
                                    graph_length=None if w.graph_path is None else w.graph_path.length,
                                    time_s=elapsed)
