@@ -13,7 +13,9 @@ import pytest
 from scipy.optimize import minimize, minimize_scalar
 
 from pathcoord_ros.core.errors import InputError
-from pathcoord_ros.core.rca import path_length, rca, rca_batch, rca_matrix, rca_sweep
+from common import load_reference
+
+from pathcoord_ros.core.rca import path_length, rca, rca_batch, rca_matrix, rca_ragged, rca_sweep
 
 # ----------------------------------------------------------------------------- helpers
 
@@ -497,3 +499,76 @@ def test_input_errors():
         rca_batch(np.zeros(3), np.zeros(3), bad, a)
     with pytest.raises(InputError, match="t0"):
         rca_batch(np.zeros(3), np.zeros(3), a, a, t0=np.zeros(2))
+
+
+# ----------------------------------------------------------------------------- compiled kernel
+
+
+def box_chromosomes(rng, B, density=0.3):
+    """An MGA-like population over the paper's 12 box edges (shared vertices: kinks occur)."""
+    P = np.array([[8, 1, -3], [2, 1, -3], [2, 3, -3], [8, 3, -3], [8, 1, 5], [2, 1, 5], [2, 3, 5], [8, 3, 5]], float)
+    E = [(1, 2), (2, 3), (3, 4), (1, 4), (1, 5), (2, 6), (3, 7), (4, 8), (5, 6), (6, 7), (2, 7), (5, 8)]
+    ea_all = np.array([P[i - 1] for i, _ in E])
+    eb_all = np.array([P[j - 1] for _, j in E])
+    bits = rng.random((B, 12)) < density
+    L = max(int(bits.sum(axis=1).max()), 1)
+    ea, eb, mask = np.zeros((B, L, 3)), np.zeros((B, L, 3)), np.zeros((B, L), bool)
+    for k in range(B):
+        ids = rng.permutation(np.flatnonzero(bits[k]))
+        ea[k, : ids.size], eb[k, : ids.size], mask[k, : ids.size] = ea_all[ids], eb_all[ids], True
+    return ea, eb, mask
+
+
+@pytest.mark.parametrize("accelerate", [True, False])
+def test_compiled_kernel_agrees_with_the_numpy_implementation(accelerate):
+    """The compiled per-row solver reproduces the former dense numpy solver (kept in
+    bench/reference/rca_numpy.py): same lengths to 1e-12, the same iteration counts on
+    almost every row (round-off decides some kink rows' paths, never their length)."""
+    ref = load_reference("rca_numpy")
+    rng = np.random.default_rng(7)
+    kw = {"accelerate": accelerate} if accelerate else {"accelerate": False, "max_iterations": 100000}
+    cases = [random_sequences(rng, 60, L, kind) + (None,) for L, kind in ((3, "path"), (8, "path"),
+                                                                           (20, "path"), (6, "box"))]
+    for _ in range(2):
+        ea, eb, mask = box_chromosomes(rng, 150)
+        cases.append((L1, L2, ea, eb, mask))
+    for S, G, a, b, mask in cases:
+        r0 = ref.rca_batch(S, G, a, b, mask=mask, **kw)
+        r1 = rca_batch(S, G, a, b, mask=mask, **kw)
+        assert np.max(np.abs(r0.lengths - r1.lengths)) < 1e-12
+        assert np.mean(r0.iterations == r1.iterations) >= 0.9, np.mean(r0.iterations == r1.iterations)
+        assert np.array_equal(r0.converged, r1.converged)
+        assert np.max(np.abs(r0.nodes - r1.nodes)) < 1e-6     # flat optima: nodes may slide
+    a = np.stack([E6[0], E7[0]])[None]
+    b = np.stack([E6[1], E7[1]])[None]
+    assert rca_batch(L1, L2, a, b, **kw).lengths[0] == ref.rca_batch(L1, L2, a, b, **kw).lengths[0]
+
+
+def test_ragged_rows_equal_the_padded_batch():
+    rng = np.random.default_rng(3)
+    ea, eb, mask = box_chromosomes(rng, 80)
+    res = rca_batch(L1, L2, ea, eb, mask=mask)
+    off = np.r_[0, np.cumsum(mask.sum(axis=1))]
+    rg = rca_ragged(L1, L2, ea[mask], eb[mask], off)
+    assert np.array_equal(rg.lengths, res.lengths)
+    assert np.array_equal(rg.t, res.t[mask])
+    assert np.array_equal(rg.nodes, res.nodes[mask])
+    with pytest.raises(InputError, match="offsets"):
+        rca_ragged(L1, L2, ea[mask], eb[mask], off[::-1])
+
+
+def test_long_edge_sequences_score_finite_in_the_mga():
+    """No limit on the number of edges of a chromosome: 40 edges get a finite RCA length
+    (formerly more than 24 scored as infinite)."""
+    from pathcoord_ros.core.geometry import ConvexPolyhedron
+    from pathcoord_ros.core.mga import BatchEvaluator, PairProblem
+    from pathcoord_ros.core.world import World
+
+    boxes = [ConvexPolyhedron.box([3 * k, 2, 0], [3 * k + 1, 3, 1], f"b{k}") for k in range(4)]
+    world = World(boxes)
+    n = 40
+    p, q = np.array([-1.0, 0.0, 0.5]), np.array([12.0, 0.0, 0.5])
+    pr = PairProblem(world, p, q, np.arange(n), np.arange(n, dtype=float))
+    lens, coll, ts = BatchEvaluator(world, 1e-12).evaluate_orders([(pr, np.arange(n))])
+    expect = rca_batch(p, q, pr.a[None], pr.b[None]).lengths[0]
+    assert np.isfinite(lens[0]) and abs(lens[0] - expect) < 1e-12 and len(ts[0]) == n

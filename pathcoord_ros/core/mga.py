@@ -91,7 +91,7 @@ def guide_keys(guide: np.ndarray, edge_a: np.ndarray, edge_b: np.ndarray) -> np.
 class Evaluation:
     """The MGA's view of a batch of chromosomes of one pair."""
 
-    length: np.ndarray       # (P,) RCA path length (inf for a chromosome with too many edges)
+    length: np.ndarray       # (P,) RCA path length (inf for a chromosome over ``max_edges``, if set)
     collisions: np.ndarray   # (P,) number of path segments entering an obstacle
     distance: np.ndarray     # (P,) penalised distance used by the fitness
     t: list[np.ndarray]      # per chromosome, the edge parameters in visiting order
@@ -153,7 +153,7 @@ class BatchEvaluator:
     """
 
     def __init__(self, world: World, rca_tol: float, rca_max_iter: int = 2000, accelerate: bool = True,
-                 max_edges: int = 24) -> None:
+                 max_edges: int | None = None) -> None:
         self.world = world
         self.rca_tol = rca_tol
         self.rca_max_iter = rca_max_iter
@@ -173,8 +173,10 @@ class BatchEvaluator:
         if B == 0:
             return np.zeros(0), np.zeros(0, dtype=np.int64), []
         lens_o = np.array([len(o) for _, o in items])
-        too_many = lens_o > self.max_edges
-        L = max(1, int(min(lens_o.max(), self.max_edges)))
+        # no limit by default: RCA solves every row on its own, long rows cost only their length
+        cap = int(lens_o.max()) if self.max_edges is None else int(self.max_edges)
+        too_many = lens_o > cap
+        L = max(1, int(min(lens_o.max(), cap)))
         ea = np.zeros((B, L, 3))
         eb = np.zeros((B, L, 3))
         mask = np.zeros((B, L), dtype=bool)
@@ -302,7 +304,7 @@ class PathEvaluator(PairProblem):
 
     def __init__(self, world: World, p: np.ndarray, q: np.ndarray, cand_ids: np.ndarray,
                  keys: np.ndarray, rca_tol: float, rca_max_iter: int = 2000, accelerate: bool = True,
-                 max_edges: int = 24) -> None:
+                 max_edges: int | None = None) -> None:
         super().__init__(world, p, q, cand_ids, keys)
         self.batch = BatchEvaluator(world, rca_tol, rca_max_iter, accelerate, max_edges)
 

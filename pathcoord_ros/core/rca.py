@@ -47,10 +47,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from .errors import InputError
 
-__all__ = ["RCAResult", "path_length", "rca", "rca_batch", "rca_matrix", "rca_sweep"]
+__all__ = ["RCAResult", "path_length", "rca", "rca_batch", "rca_matrix", "rca_ragged", "rca_sweep"]
 
 _EPS = float(np.finfo(float).eps)
 
@@ -116,26 +117,6 @@ def rca_matrix(gamma: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 # ----------------------------------------------------------------------------- set-up
 
 
-@dataclass
-class _Problem:
-    """Batch in solver form: arc-length variables ``s_i in [0, ln_i]``, unit directions ``U``.
-
-    Padded edges become fixed points at the goal and zero-length edges fixed points at
-    ``a``, so every row is a chain ``P_0 = L1, P_1..P_L, P_{L+1} = L2`` of the same length.
-    """
-
-    S: np.ndarray      # (B, 3) start
-    G: np.ndarray      # (B, 3) goal
-    A: np.ndarray      # (B, L, 3) edge origins (goal for padding)
-    U: np.ndarray      # (B, L, 3) unit directions (0 for fixed nodes)
-    ln: np.ndarray     # (B, L) edge lengths (0 for fixed nodes)
-    free: np.ndarray   # (B, L) bool: the node can move
-    valid: np.ndarray  # (B, L) bool: a real edge (not padding)
-    nvalid: np.ndarray  # (B,) number of real edges
-    tol: np.ndarray    # (B,) effective move tolerance [m]
-    size: np.ndarray   # (B,) length scale |L1 L2| + sum of edge lengths [m]
-
-
 def _as_points(x: np.ndarray, name: str, B: int) -> np.ndarray:
     arr = np.asarray(x, dtype=float)
     if arr.shape == (3,):
@@ -144,10 +125,11 @@ def _as_points(x: np.ndarray, name: str, B: int) -> np.ndarray:
         raise InputError(f"rca: {name} must have shape (3,) or ({B}, 3), got {arr.shape}")
     if not np.all(np.isfinite(arr)):
         raise InputError(f"rca: {name} has non-finite coordinates")
-    return np.array(arr, dtype=float)
+    return np.ascontiguousarray(arr, dtype=float)
 
 
-def _prepare(start, goal, edge_a, edge_b, mask, tol: float) -> _Problem:
+def _flatten(start, goal, edge_a, edge_b, mask):
+    """Padded batch -> ragged rows: (S, G, EA, EB, offsets, valid mask (B, L))."""
     ea = np.asarray(edge_a, dtype=float)
     eb = np.asarray(edge_b, dtype=float)
     if ea.ndim != 3 or ea.shape[2] != 3:
@@ -167,170 +149,247 @@ def _prepare(start, goal, edge_a, edge_b, mask, tol: float) -> _Problem:
         if L > 1 and np.any(valid[:, 1:] & ~valid[:, :-1]):
             bad = int(np.flatnonzero(np.any(valid[:, 1:] & ~valid[:, :-1], axis=1))[0])
             raise InputError(f"rca: mask row {bad} is not a prefix (valid edges must come first)")
-    if not (np.all(np.isfinite(ea[valid])) and np.all(np.isfinite(eb[valid]))):
+    EA = np.ascontiguousarray(ea[valid])
+    EB = np.ascontiguousarray(eb[valid])
+    if not (np.all(np.isfinite(EA)) and np.all(np.isfinite(EB))):
         raise InputError("rca: an edge has non-finite coordinates")
-    D = np.where(valid[..., None], eb - ea, 0.0)
-    ln = np.sqrt(np.einsum("blk,blk->bl", D, D))
-    # coordinate magnitude of the row: sets the round-off floor of the move tolerance
-    scale = np.maximum(np.abs(S).max(axis=1), np.abs(G).max(axis=1))
-    if L:
-        coords = np.where(valid[..., None], np.maximum(np.abs(ea), np.abs(eb)), 0.0)
-        scale = np.maximum(scale, coords.max(axis=(1, 2)))
-    free = valid & (ln > 16.0 * _EPS * np.maximum(scale, 1e-300)[:, None])
-    U = np.where(free[..., None], D / np.where(free, ln, 1.0)[..., None], 0.0)
-    ln = np.where(free, ln, 0.0)
-    A = np.where(valid[..., None], ea, G[:, None, :])
-    size = np.linalg.norm(G - S, axis=1) + ln.sum(axis=1)
-    size = np.where(size > 0, size, np.maximum(scale, 1.0))
-    tol_eff = np.maximum(float(tol), 8.0 * _EPS * scale)
-    return _Problem(S, G, A, U, ln, free, valid, valid.sum(axis=1), tol_eff, size)
+    off = np.zeros(B + 1, dtype=np.int64)
+    np.cumsum(valid.sum(axis=1), out=off[1:])
+    return S, G, EA, EB, off, valid
 
 
-def _chain(pb: _Problem, rows, s: np.ndarray) -> np.ndarray:
-    """Polyline points (m, L+2, 3) of rows ``rows`` at arc-length coordinates ``s``."""
-    N = pb.A[rows] + s[..., None] * pb.U[rows]
-    return np.concatenate([pb.S[rows][:, None, :], N, pb.G[rows][:, None, :]], axis=1)
+def _check_ragged(start, goal, edge_a, edge_b, offsets):
+    off = np.asarray(offsets, dtype=np.int64).reshape(-1)
+    if off.size < 1 or off[0] != 0 or np.any(np.diff(off) < 0):
+        raise InputError("rca: offsets must start at 0 and be non-decreasing")
+    B = off.size - 1
+    EA = np.ascontiguousarray(np.asarray(edge_a, dtype=float).reshape(-1, 3))
+    EB = np.ascontiguousarray(np.asarray(edge_b, dtype=float).reshape(-1, 3))
+    if EA.shape != EB.shape or EA.shape[0] != off[-1]:
+        raise InputError(f"rca: edge_a {EA.shape} / edge_b {EB.shape} do not match offsets[-1] = {off[-1]}")
+    if not (np.all(np.isfinite(EA)) and np.all(np.isfinite(EB))):
+        raise InputError("rca: an edge has non-finite coordinates")
+    return _as_points(start, "start", B), _as_points(goal, "goal", B), EA, EB, off
 
 
-def _dot(x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    return np.einsum("...k,...k->...", x, y)
+# ----------------------------------------------------------------------------- compiled rows
+#
+# One implementation, compiled: every row (edge sequence) is solved on its own, its edges a
+# slice ``lo:hi`` of flat arrays (ragged rows, no padding), and it stops when it is done.
 
 
-# ----------------------------------------------------------------------------- RCA sweep
+@njit(cache=True)
+def _row_setup(S, G, EA, EB, tol_in, A, U, ln, free):
+    """Solver form of one row (in place on ``A, U, ln, free``); returns (tol_eff, size).
+
+    Arc-length variables ``s_i in [0, ln_i]`` along unit directions ``U``; zero-length edges
+    (relative to the coordinates' magnitude) become fixed nodes at ``a``."""
+    n = EA.shape[0]
+    scale = 0.0
+    for k in range(3):
+        scale = max(scale, abs(S[k]), abs(G[k]))
+    for i in range(n):
+        for k in range(3):
+            scale = max(scale, abs(EA[i, k]), abs(EB[i, k]))
+    thr = 16.0 * _EPS * max(scale, 1e-300)
+    total = 0.0
+    for i in range(n):
+        d0 = EB[i, 0] - EA[i, 0]
+        d1 = EB[i, 1] - EA[i, 1]
+        d2 = EB[i, 2] - EA[i, 2]
+        li = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        A[i, 0] = EA[i, 0]
+        A[i, 1] = EA[i, 1]
+        A[i, 2] = EA[i, 2]
+        if li > thr:
+            free[i] = True
+            ln[i] = li
+            U[i, 0] = d0 / li
+            U[i, 1] = d1 / li
+            U[i, 2] = d2 / li
+            total += li
+        else:
+            free[i] = False
+            ln[i] = 0.0
+            U[i, 0] = 0.0
+            U[i, 1] = 0.0
+            U[i, 2] = 0.0
+    g0 = G[0] - S[0]
+    g1 = G[1] - S[1]
+    g2 = G[2] - S[2]
+    size = np.sqrt(g0 * g0 + g1 * g1 + g2 * g2) + total
+    if not size > 0:
+        size = max(scale, 1.0)
+    return max(tol_in, 8.0 * _EPS * scale), size
 
 
-def _sweep(P, A, U, ln, free, s, n_hi: int) -> np.ndarray:
+@njit(cache=True)
+def _chain_into(P, S, G, A, U, s):
+    """Polyline points ``P`` (n+2, 3): start, nodes ``a_i + s_i u_i``, goal."""
+    n = s.shape[0]
+    for k in range(3):
+        P[0, k] = S[k]
+        P[n + 1, k] = G[k]
+    for i in range(n):
+        for k in range(3):
+            P[i + 1, k] = A[i, k] + s[i] * U[i, k]
+
+
+@njit(cache=True)
+def _length(P, mu):
+    """(Smoothed) length ``sum sqrt(|P_{k+1} - P_k|^2 + mu^2)`` of a polyline."""
+    f = 0.0
+    mu2 = mu * mu
+    for j in range(P.shape[0] - 1):
+        d0 = P[j + 1, 0] - P[j, 0]
+        d1 = P[j + 1, 1] - P[j, 1]
+        d2 = P[j + 1, 2] - P[j, 2]
+        f += np.sqrt(d0 * d0 + d1 * d1 + d2 * d2 + mu2)
+    return f
+
+
+@njit(cache=True)
+def _length_at(P, S, G, A, U, s, mu):
+    _chain_into(P, S, G, A, U, s)
+    return _length(P, mu)
+
+
+@njit(cache=True)
+def _sweep(P, A, U, ln, free, s):
     """One Gauss-Seidel compensation sweep (eqs. 16-20), in place on ``P`` and ``s``.
 
-    Returns the largest node move of each row [m].
-    """
-    move = np.zeros(P.shape[0])
-    for i in range(n_hi):
-        a = A[:, i]
-        u = U[:, i]
-        wp = P[:, i] - a                      # N_{i-1}(k), already compensated
-        wq = P[:, i + 2] - a                  # N_{i+1}(k-1)
-        sp = _dot(wp, u)                      # phi of the neighbours along edge i
-        sq = _dot(wq, u)
-        xp = wp - sp[:, None] * u
-        xq = wq - sq[:, None] * u
-        rp = np.sqrt(_dot(xp, xp))            # their distances from edge i's line
-        rq = np.sqrt(_dot(xq, xq))
+    Node i moves to the minimiser of |N_{i-1}(k) N| + |N N_{i+1}(k-1)| on its edge's line,
+    clamped to the edge. Returns the largest node move [m]."""
+    move = 0.0
+    for i in range(s.shape[0]):
+        sp = 0.0
+        sq = 0.0
+        for k in range(3):
+            sp += (P[i, k] - A[i, k]) * U[i, k]          # phi of the neighbours along edge i
+            sq += (P[i + 2, k] - A[i, k]) * U[i, k]
+        rp2 = 0.0
+        rq2 = 0.0
+        for k in range(3):
+            xp = P[i, k] - A[i, k] - sp * U[i, k]
+            xq = P[i + 2, k] - A[i, k] - sq * U[i, k]
+            rp2 += xp * xp
+            rq2 += xq * xq
+        rp = np.sqrt(rp2)                                  # their distances from the line
+        rq = np.sqrt(rq2)
         den = rp + rq
-        ok = den > 0.0
-        gam = np.where(ok, rp / np.where(ok, den, 1.0), 0.0)    # eq. 15
-        s_old = s[:, i]
-        s_new = (1.0 - gam) * sp + gam * sq                       # eq. 16
-        # both neighbours on the line: every point between them is optimal; stay if possible
-        s_new = np.where(ok, s_new, np.clip(s_old, np.minimum(sp, sq), np.maximum(sp, sq)))
-        s_new = np.where(free[:, i], np.clip(s_new, 0.0, ln[:, i]), 0.0)
-        move = np.maximum(move, np.abs(s_new - s_old))
-        s[:, i] = s_new
-        P[:, i + 1] = a + s_new[:, None] * u
+        s_old = s[i]
+        if den > 0.0:
+            gam = rp / den                                 # eq. 15
+            s_new = (1.0 - gam) * sp + gam * sq            # eq. 16
+        else:      # both neighbours on the line: every point between them is optimal; stay
+            s_new = min(max(s_old, min(sp, sq)), max(sp, sq))
+        if free[i]:
+            s_new = min(max(s_new, 0.0), ln[i])
+        else:
+            s_new = 0.0
+        move = max(move, abs(s_new - s_old))
+        s[i] = s_new
+        for k in range(3):
+            P[i + 1, k] = A[i, k] + s_new * U[i, k]
     return move
 
 
-def rca_sweep(start: np.ndarray, goal: np.ndarray, edge_a: np.ndarray, edge_b: np.ndarray,
-              t: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
-    """One RCA compensation sweep from edge parameters ``t`` (B, L); returns the new ``t``.
-
-    Exposed so the iteration itself (eqs. 16-22, Theorems 2.1-2.2) can be inspected.
-    """
-    pb = _prepare(start, goal, edge_a, edge_b, mask, 0.0)
-    rows = np.arange(pb.A.shape[0])
-    s = np.clip(np.asarray(t, dtype=float), 0.0, 1.0) * pb.ln
-    P = _chain(pb, rows, s)
-    _sweep(P, pb.A, pb.U, pb.ln, pb.free, s, pb.A.shape[1])
-    return np.where(pb.free, s / np.where(pb.free, pb.ln, 1.0), 0.0)
-
-
-# ----------------------------------------------------------------------------- Newton
-
-
-def _seg_lengths(P: np.ndarray, mu: np.ndarray) -> np.ndarray:
-    """Smoothed segment lengths sqrt(|dP|^2 + mu^2), shape (..., L+1)."""
-    d = np.diff(P, axis=-2)
-    return np.sqrt(_dot(d, d) + np.asarray(mu)[..., None] ** 2)
+@njit(cache=True)
+def _kink_nodes(P, free, thr, out):
+    """Marks in ``out`` the free nodes that (almost) coincide with a free neighbour (closer
+    than ``thr``): the length is not smooth there. Returns whether there is any."""
+    n = free.shape[0]
+    anyk = False
+    for i in range(n):
+        out[i] = False
+    for i in range(n - 1):
+        if free[i] and free[i + 1]:
+            d0 = P[i + 2, 0] - P[i + 1, 0]
+            d1 = P[i + 2, 1] - P[i + 1, 1]
+            d2 = P[i + 2, 2] - P[i + 1, 2]
+            if np.sqrt(d0 * d0 + d1 * d1 + d2 * d2) < thr:
+                out[i] = True
+                out[i + 1] = True
+                anyk = True
+    return anyk
 
 
-def _newton_system(P, U, free, s, ln, mu, floor, hold=None):
-    """Gradient, tridiagonal Hessian and held set of the (smoothed) length in ``s``.
+@njit(cache=True)
+def _newton_direction(P, U, free, s, ln, mu, floor, hold, reg_floor, g, p, held, E, lh,
+                      Hd, Ho, cp, dp):
+    """Projected Newton direction ``p`` on the (smoothed) length, and its gradient ``g``.
 
     g_i = u_i.(e_{i-1,i} - e_{i,i+1}); H_ii = u_i^T (M_{i-1,i} + M_{i,i+1}) u_i,
     H_{i,i+1} = -u_i^T M_{i,i+1} u_{i+1}, with M = (I - e e^T) / l, e = dP / l and
-    l = sqrt(|dP|^2 + mu^2) (mu = 0: the true length). Held: fixed nodes, ``hold``, and
-    nodes at an edge end that the gradient pushes outward (the active set).
-    """
-    d = np.diff(P, axis=1)                                   # (m, L+1, 3)
-    lsm = np.sqrt(_dot(d, d) + mu[:, None] ** 2)
-    e = d / np.where(lsm > 0, lsm, 1.0)[..., None]          # zero where the segment vanishes
-    lh = np.maximum(lsm, floor[:, None])                     # keeps 1/l finite at kinks
-    ue_in = _dot(U, e[:, :-1])                               # u_i . e_{i-1,i}
-    ue_out = _dot(U, e[:, 1:])                               # u_i . e_{i,i+1}
-    g = ue_in - ue_out
-    uu = _dot(U, U)
-    Hd = np.maximum(uu - ue_in ** 2, 0.0) / lh[:, :-1] + np.maximum(uu - ue_out ** 2, 0.0) / lh[:, 1:]
-    # off-diagonal (i, i+1) lives on the segment between nodes i and i+1
-    uv = _dot(U[:, :-1], U[:, 1:])
-    Ho = -(uv - ue_out[:, :-1] * _dot(U[:, 1:], e[:, 1:-1])) / lh[:, 1:-1]
-    tiny = _ACTIVE * ln
-    held = ~free | ((s <= tiny) & (g > 0)) | ((s >= ln - tiny) & (g < 0))
-    if hold is not None:
-        held |= hold
-    return g, Hd, Ho, held
+    l = sqrt(|dP|^2 + mu^2) (mu = 0: the true length). Held (p = 0): fixed nodes, ``hold``,
+    and nodes at an edge end that the gradient pushes outward (the active set). The free
+    block of the tridiagonal ``(H + reg) p = -g`` is solved by the Thomas algorithm (H is
+    positive semidefinite, the regularisation makes it definite)."""
+    n = s.shape[0]
+    mu2 = mu * mu
+    for j in range(n + 1):
+        d0 = P[j + 1, 0] - P[j, 0]
+        d1 = P[j + 1, 1] - P[j, 1]
+        d2 = P[j + 1, 2] - P[j, 2]
+        lsm = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2 + mu2)
+        w = lsm if lsm > 0 else 1.0                        # e = 0 where the segment vanishes
+        E[j, 0] = d0 / w
+        E[j, 1] = d1 / w
+        E[j, 2] = d2 / w
+        lh[j] = max(lsm, floor)                            # keeps 1/l finite at kinks
+    dmax = 0.0
+    for i in range(n):
+        ue_in = U[i, 0] * E[i, 0] + U[i, 1] * E[i, 1] + U[i, 2] * E[i, 2]
+        ue_out = U[i, 0] * E[i + 1, 0] + U[i, 1] * E[i + 1, 1] + U[i, 2] * E[i + 1, 2]
+        g[i] = ue_in - ue_out
+        uu = U[i, 0] * U[i, 0] + U[i, 1] * U[i, 1] + U[i, 2] * U[i, 2]
+        Hd[i] = max(uu - ue_in * ue_in, 0.0) / lh[i] + max(uu - ue_out * ue_out, 0.0) / lh[i + 1]
+        if i + 1 < n:
+            uv = U[i, 0] * U[i + 1, 0] + U[i, 1] * U[i + 1, 1] + U[i, 2] * U[i + 1, 2]
+            ve = U[i + 1, 0] * E[i + 1, 0] + U[i + 1, 1] * E[i + 1, 1] + U[i + 1, 2] * E[i + 1, 2]
+            Ho[i] = -(uv - ue_out * ve) / lh[i + 1]
+        tiny = _ACTIVE * ln[i]
+        h = (not free[i]) or hold[i] or (s[i] <= tiny and g[i] > 0) or (s[i] >= ln[i] - tiny and g[i] < 0)
+        held[i] = h
+        if not h:
+            dmax = max(dmax, abs(Hd[i]))
+    reg = 1e-10 * dmax + reg_floor                        # singular when segments are collinear
+    # Thomas algorithm on the free block (held rows are identity rows with zero right side)
+    for i in range(n):
+        if held[i]:
+            diag = 1.0
+            rhs = 0.0
+        else:
+            diag = Hd[i] + reg
+            rhs = -g[i]
+        lo = Ho[i - 1] if (i > 0 and not held[i] and not held[i - 1]) else 0.0
+        up = Ho[i] if (i + 1 < n and not held[i] and not held[i + 1]) else 0.0
+        if i > 0:
+            den = diag - lo * cp[i - 1]
+            rhs = rhs - lo * dp[i - 1]
+        else:
+            den = diag
+        cp[i] = up / den
+        dp[i] = rhs / den
+    for i in range(n - 1, -1, -1):
+        v = dp[i] - (cp[i] * p[i + 1] if i + 1 < n else 0.0)
+        p[i] = v
+    for i in range(n):
+        if held[i] or not np.isfinite(p[i]):
+            p[i] = 0.0
 
 
-def _newton_step(g, Hd, Ho, held, reg_floor) -> np.ndarray:
-    """Projected Newton direction: solve the free block of H p = -g (held entries p = 0)."""
-    m, L = g.shape
-    fr = ~held
-    H = np.zeros((m, L, L))
-    idx = np.arange(L)
-    H[:, idx, idx] = Hd
-    if L > 1:
-        Ho = np.where(fr[:, :-1] & fr[:, 1:], Ho, 0.0)
-        H[:, idx[:-1], idx[1:]] = Ho
-        H[:, idx[1:], idx[:-1]] = Ho
-    dmax = np.max(np.where(fr, np.abs(Hd), 0.0), axis=1) if L else np.zeros(m)
-    reg = 1e-10 * dmax + reg_floor                            # singular when segments are collinear
-    diag = np.where(fr, Hd + reg[:, None], 1.0)
-    H[:, idx, idx] = diag
-    rhs = np.where(fr, -g, 0.0)
-    try:
-        p = np.linalg.solve(H, rhs[..., None])[..., 0]
-    except np.linalg.LinAlgError:             # an exactly singular block: solve row by row
-        p = np.zeros((m, L))
-        for k in range(m):
-            p[k] = np.linalg.lstsq(H[k], rhs[k], rcond=None)[0]
-    p = np.where(fr & np.isfinite(p), p, 0.0)
-    return p
+@njit(cache=True)
+def _newton_phase(S, G, A, U, ln, free, tol, size, s, it0, max_it):
+    """Safeguarded projected Newton iterations on one row (updates ``s`` in place).
 
+    Returns (iterations, sweeps, accepted steps, last move, converged); ``it0`` iterations
+    were spent before.
 
-def _kink_nodes(P, free, size) -> np.ndarray:
-    """Free nodes (m, L) that (almost) coincide with a free neighbour: f is not smooth there."""
-    m, L = free.shape
-    out = np.zeros((m, L), dtype=bool)
-    if L < 2:
-        return out
-    d = np.diff(P[:, 1:-1], axis=1)
-    short = (np.sqrt(_dot(d, d)) < _KINK * size[:, None]) & free[:, :-1] & free[:, 1:]
-    out[:, :-1] |= short
-    out[:, 1:] |= short
-    return out
-
-
-def _interior_kink(P, free, size) -> np.ndarray:
-    """Rows where two consecutive free nodes (almost) coincide."""
-    return _kink_nodes(P, free, size).any(axis=1)
-
-
-def _newton_phase(pb: _Problem, rows, s, iters, sweeps, nsteps, last, conv, max_it: int) -> None:
-    """Safeguarded projected Newton iterations on rows ``rows`` (updates ``s`` etc. in place).
-
-    On the true length a row takes the full projected Newton step when the length does not
-    increase, and an RCA sweep otherwise. It stops when the Newton step (or the sweep) moves
-    no node more than its tolerance, or when the Newton decrement ``-g.p`` is below the
-    round-off of the length (the step is then taken and is the last one).
+    On the true length the row takes the full projected Newton step when the length does
+    not increase, and an RCA sweep otherwise. It stops when the Newton step (or the sweep)
+    moves no node more than its tolerance, or when the Newton decrement ``-g.p`` is below
+    the round-off of the length (the step is then taken and is the last one).
 
     At a kink (two free nodes together) the Hessian is not the curvature: Newton moves the
     other nodes only, and each iteration ends with an RCA sweep (after snapping nodes that
@@ -343,130 +402,339 @@ def _newton_phase(pb: _Problem, rows, s, iters, sweeps, nsteps, last, conv, max_
     level starts from the linear extrapolation of the last two levels' minimisers in
     ``mu``), then finishes on the true length as above.
     """
-    B, L = s.shape
-    mu_all = np.zeros(B)
-    tried = np.zeros(B, dtype=bool)          # continuation at most once per row
-    s_lvl = np.zeros((B, L))                 # minimiser of the previous smoothing level
-    has_lvl = np.zeros(B, dtype=bool)
-    idx = np.asarray(rows)
-    alphas = 0.5 ** np.arange(1, _LINE_SEARCH + 1)
-    zeros = np.zeros(B)
-    while idx.size:
-        idx = idx[iters[idx] < max_it]
-        if not idx.size:
-            break
-        A, U, ln, free = pb.A[idx], pb.U[idx], pb.ln[idx], pb.free[idx]
-        size, tol = pb.size[idx], pb.tol[idx]
-        n_hi = int(pb.nvalid[idx].max())
-        sc = s[idx]
-        P = _chain(pb, idx, sc)
-        knodes = _kink_nodes(P, free, size)
-        kink = knodes.any(axis=1)
-        near = _kink_nodes(P, free, size * (_KINK_NEAR / _KINK)).any(axis=1)
-        mu = mu_all[idx]
-        start = (mu == 0) & near & ~tried[idx]           # at or heading for a kink: smooth it
-        mu = np.where(start, _MU0 * size, mu)
-        tried[idx[start]] = True
-        has_lvl[idx[start]] = False
+    n = s.shape[0]
+    P = np.empty((n + 2, 3))
+    Q = np.empty((n + 2, 3))
+    E = np.empty((n + 1, 3))
+    lh = np.empty(n + 1)
+    g = np.empty(n)
+    p = np.zeros(n)
+    Hd = np.empty(n)
+    Ho = np.zeros(max(n - 1, 1))
+    cp = np.empty(n)
+    dp = np.empty(n)
+    held = np.empty(n, dtype=np.bool_)
+    knodes = np.empty(n, dtype=np.bool_)
+    near_n = np.empty(n, dtype=np.bool_)
+    hold = np.empty(n, dtype=np.bool_)
+    s1 = np.empty(n)
+    sb = np.empty(n)
+    s_new = np.empty(n)
+    s_lvl = np.zeros(n)
+    s_pred = np.empty(n)
+    mu = 0.0
+    tried = False
+    has_lvl = False
+    iters = it0
+    sweeps = 0
+    nsteps = 0
+    last = 0.0
+    conv = False
+    while iters < max_it:
+        _chain_into(P, S, G, A, U, s)
+        kink = _kink_nodes(P, free, _KINK * size, knodes)
+        near = _kink_nodes(P, free, _KINK_NEAR * size, near_n)
+        if mu == 0 and near and not tried:                # at or heading for a kink: smooth it
+            mu = _MU0 * size
+            tried = True
+            has_lvl = False
         smooth = mu > 0
-        at_kink = ~smooth & kink
-        f0 = _seg_lengths(P, mu).sum(axis=1)
-        g, Hd, Ho, held = _newton_system(P, U, free, sc, ln, mu, 1e-12 * size,
-                                         knodes & at_kink[:, None])
-        p = _newton_step(g, Hd, Ho, held, 1e-12 / size)
-        iters[idx] += 1
-        s1 = np.clip(sc + p, 0.0, ln)                          # full projected step
-        m1 = np.max(np.abs(s1 - sc), axis=1)
-        f1 = _seg_lengths(_chain(pb, idx, s1), mu).sum(axis=1)
-        dec = np.maximum(_dot(g, sc - s1), 0.0)                # predicted decrease (decrement)
+        at_kink = (not smooth) and kink
+        f0 = _length(P, mu)
+        for i in range(n):
+            hold[i] = knodes[i] and at_kink
+        _newton_direction(P, U, free, s, ln, mu, 1e-12 * size, hold, 1e-12 / size,
+                          g, p, held, E, lh, Hd, Ho, cp, dp)
+        iters += 1
+        m1 = 0.0
+        dec = 0.0
+        for i in range(n):                                 # full projected step
+            s1[i] = min(max(s[i] + p[i], 0.0), ln[i])
+            m1 = max(m1, abs(s1[i] - s[i]))
+            dec += g[i] * (s[i] - s1[i])
+        dec = max(dec, 0.0)                                # predicted decrease (decrement)
+        f1 = _length_at(Q, S, G, A, U, s1, mu)
         # a decrease below the round-off of f cannot be seen in f: there (deep in Newton's
         # quadratic region) "does not increase" means "not by more than round-off"
-        rnd = 4.0 * (L + 2) * _EPS * f0
-        ok1 = (f1 <= f0 - _ARMIJO * dec) | ((dec <= rnd) & (f1 <= f0 + rnd))
-        tiny = m1 <= np.where(smooth, np.maximum(tol, 1e-6 * mu), tol)
-        flat = dec <= np.where(smooth, np.maximum(rnd, 1e-3 * mu), rnd)
-        s_new = np.where(ok1[:, None], s1, sc)
-        f_new = np.where(ok1, f1, f0)
-        ok = ok1.copy()
-        bad = np.flatnonzero(smooth & ~ok1 & ~tiny & ~flat)
-        if bad.size:                          # smoothed levels: backtrack along the projection arc
-            ib = idx[bad]
-            sb = np.clip(sc[bad, None, :] + alphas[None, :, None] * p[bad, None, :],
-                         0.0, ln[bad, None, :])                     # (nb, K, L)
-            K = alphas.size
-            Pb = np.concatenate([np.broadcast_to(pb.S[ib, None, None, :], (bad.size, K, 1, 3)),
-                                 pb.A[ib, None] + sb[..., None] * pb.U[ib, None],
-                                 np.broadcast_to(pb.G[ib, None, None, :], (bad.size, K, 1, 3))], axis=2)
-            fb = _seg_lengths(Pb, np.repeat(mu[bad, None], K, axis=1)).sum(axis=2)
-            decb = np.maximum(np.einsum("bkl,bl->bk", sc[bad, None, :] - sb, g[bad]), 0.0)
-            accb = (fb <= f0[bad, None] - _ARMIJO * decb) & (fb < f0[bad, None])
-            anyb = accb.any(axis=1)
-            first = np.argmax(accb, axis=1)
-            good = bad[anyb]
-            s_new[good] = sb[anyb, first[anyb]]
-            f_new[good] = fb[anyb, first[anyb]]
-            ok[good] = True
-        nsteps[idx] += ok
-        done = ~smooth & ~at_kink & (tiny | (flat & ok1))
+        rnd = 4.0 * (n + 2) * _EPS * f0
+        ok1 = (f1 <= f0 - _ARMIJO * dec) or (dec <= rnd and f1 <= f0 + rnd)
+        tiny = m1 <= (max(tol, 1e-6 * mu) if smooth else tol)
+        flat = dec <= (max(rnd, 1e-3 * mu) if smooth else rnd)
+        if ok1:
+            s_new[:] = s1
+            f_new = f1
+        else:
+            s_new[:] = s
+            f_new = f0
+        ok = ok1
+        if smooth and not ok1 and not tiny and not flat:
+            alpha = 1.0                     # smoothed levels: backtrack along the projection arc
+            for _k in range(_LINE_SEARCH):
+                alpha *= 0.5
+                decb = 0.0
+                for i in range(n):
+                    sb[i] = min(max(s[i] + alpha * p[i], 0.0), ln[i])
+                    decb += (s[i] - sb[i]) * g[i]
+                decb = max(decb, 0.0)
+                fb = _length_at(Q, S, G, A, U, sb, mu)
+                if fb <= f0 - _ARMIJO * decb and fb < f0:
+                    s_new[:] = sb
+                    f_new = fb
+                    ok = True
+                    break
+        if ok:
+            nsteps += 1
+        done = (not smooth) and (not at_kink) and (tiny or (flat and ok1))
         # true length: an RCA sweep when Newton has no acceptable step, and after every
         # iteration at a kink (the sweep never lengthens the path)
-        fb_rows = np.flatnonzero(~smooth & ~done & (~ok | at_kink))
-        if fb_rows.size:
-            sf = s_new[fb_rows].copy()
-            snap = np.flatnonzero(at_kink[fb_rows])
-            if snap.size:
+        fallback = (not smooth) and (not done) and ((not ok) or at_kink)
+        if fallback:
+            if at_kink:
                 # kink optima are almost always shared vertices, which RCA (and the smoothed
                 # minimisers, O(mu) away) approach only slowly: snap onto the edge end
-                r = fb_rows[snap]
-                thr = _KINK * size[r, None]
-                sr = sf[snap]
-                ss = np.where(sr < thr, 0.0, np.where(ln[r] - sr < thr, ln[r], sr))
-                fs = _seg_lengths(_chain(pb, idx[r], ss), zeros[: r.size]).sum(axis=1)
-                take = fs <= f_new[r] + rnd[r]
-                sf[snap[take]] = ss[take]
-            Pf = _chain(pb, idx[fb_rows], sf)
-            _sweep(Pf, A[fb_rows], U[fb_rows], ln[fb_rows], free[fb_rows], sf, n_hi)
-            s_new[fb_rows] = sf
-            sweeps[idx[fb_rows]] += 1
-        move = np.max(np.abs(s_new - sc), axis=1)
-        if fb_rows.size:
-            done[fb_rows] = move[fb_rows] <= tol[fb_rows]
-        last[idx] = np.where(done & ~ok1 & tiny, np.maximum(move, m1), move)
+                thr = _KINK * size
+                for i in range(n):
+                    v = s_new[i]
+                    sb[i] = 0.0 if v < thr else (ln[i] if ln[i] - v < thr else v)
+                fs = _length_at(Q, S, G, A, U, sb, 0.0)
+                if fs <= f_new + rnd:
+                    s_new[:] = sb
+            _chain_into(Q, S, G, A, U, s_new)
+            _sweep(Q, A, U, ln, free, s_new)
+            sweeps += 1
+        move = 0.0
+        for i in range(n):
+            move = max(move, abs(s_new[i] - s[i]))
+        if fallback:
+            done = move <= tol
+        last = max(move, m1) if (done and not ok1 and tiny) else move
         # smoothed rows: a level ends when Newton has converged on it (or cannot progress);
         # the next level starts from the extrapolation of the last two levels' minimisers
-        lv = np.flatnonzero(smooth & (tiny | flat | ~ok))
-        if lv.size:
-            r = idx[lv]
-            mu_old = mu[lv]
-            mu_new = mu_old / _MU_FACTOR
+        if smooth and (tiny or flat or not ok):
+            mu_old = mu
+            mu_n = mu_old / _MU_FACTOR
             # no finer smoothing than the tolerance asks for: the true-length finish follows
-            mu_new = np.where(mu_new < np.maximum(_MU_MIN * size[lv], tol[lv]), 0.0, mu_new)
-            s_end = s_new[lv]
-            ratio = (mu_old - mu_new) / (mu_old * (_MU_FACTOR - 1.0))
-            s_pred = np.clip(s_end + (s_end - s_lvl[r]) * ratio[:, None], 0.0, ln[lv])
-            f_end = _seg_lengths(_chain(pb, r, s_end), mu_new).sum(axis=1)
-            f_pred = _seg_lengths(_chain(pb, r, s_pred), mu_new).sum(axis=1)
-            use = has_lvl[r] & (f_pred <= f_end)
-            s_new[lv[use]] = s_pred[use]
-            s_lvl[r] = s_end
-            has_lvl[r] = True
-            mu[lv] = mu_new
-        mu_all[idx] = mu
-        s[idx] = s_new
-        conv[idx[done]] = True
-        idx = idx[~done]
+            if mu_n < max(_MU_MIN * size, tol):
+                mu_n = 0.0
+            ratio = (mu_old - mu_n) / (mu_old * (_MU_FACTOR - 1.0))
+            for i in range(n):
+                s_pred[i] = min(max(s_new[i] + (s_new[i] - s_lvl[i]) * ratio, 0.0), ln[i])
+            f_end = _length_at(Q, S, G, A, U, s_new, mu_n)
+            f_pred = _length_at(Q, S, G, A, U, s_pred, mu_n)
+            s_lvl[:] = s_new
+            if has_lvl and f_pred <= f_end:
+                s_new[:] = s_pred
+            has_lvl = True
+            mu = mu_n
+        s[:] = s_new
+        if done:
+            conv = True
+            break
+    return iters - it0, sweeps, nsteps, last, conv
+
+
+@njit(cache=True)
+def _solve_rows(S, G, EA, EB, off, T0, tol, max_it, n_pre, accelerate):
+    """RCA (plus the accelerated finish) on every row ``r``: edges ``off[r]:off[r+1]``.
+
+    Returns t (N,), nodes (N, 3), lengths, iterations, sweeps, newton steps, last move and
+    converged (per row)."""
+    B = off.shape[0] - 1
+    N = EA.shape[0]
+    A = np.empty((N, 3))
+    U = np.empty((N, 3))
+    ln = np.empty(N)
+    free = np.empty(N, dtype=np.bool_)
+    t = np.zeros(N)
+    nodes = np.empty((N, 3))
+    lengths = np.empty(B)
+    iters = np.zeros(B, dtype=np.int64)
+    sweeps = np.zeros(B, dtype=np.int64)
+    nsteps = np.zeros(B, dtype=np.int64)
+    last = np.zeros(B)
+    conv = np.zeros(B, dtype=np.bool_)
+    for r in range(B):
+        lo, hi = off[r], off[r + 1]
+        n = hi - lo
+        Sr, Gr = S[r], G[r]
+        Ar, Ur, lr, fr = A[lo:hi], U[lo:hi], ln[lo:hi], free[lo:hi]
+        tol_r, size = _row_setup(Sr, Gr, EA[lo:hi], EB[lo:hi], tol, Ar, Ur, lr, fr)
+        s = np.empty(n)
+        has_free = False
+        for i in range(n):
+            s[i] = min(max(T0[lo + i], 0.0), 1.0) * lr[i]
+            has_free = has_free or fr[i]
+        P = np.empty((n + 2, 3))
+        if not has_free:
+            conv[r] = True                  # nothing to move (no edges / point edges only)
+        else:
+            # phase A: RCA sweeps (all of them when not accelerated)
+            _chain_into(P, Sr, Gr, Ar, Ur, s)
+            for _k in range(n_pre):
+                mv = _sweep(P, Ar, Ur, lr, fr, s)
+                iters[r] += 1
+                sweeps[r] += 1
+                last[r] = mv
+                if mv <= tol_r:
+                    conv[r] = True
+                    break
+            # phase B: Newton; a row converged at a kink is re-examined
+            if accelerate:
+                _chain_into(P, Sr, Gr, Ar, Ur, s)
+                knodes = np.empty(n, dtype=np.bool_)
+                kink = _kink_nodes(P, fr, _KINK * size, knodes)
+                if not conv[r] or kink:
+                    s_ref = s.copy()
+                    f_ref = _length(P, 0.0)
+                    ref_conv = conv[r]
+                    it, sw, ns, lm, cv = _newton_phase(Sr, Gr, Ar, Ur, lr, fr, tol_r, size, s,
+                                                       iters[r], max_it)
+                    iters[r] += it
+                    sweeps[r] += sw
+                    nsteps[r] += ns
+                    last[r] = lm
+                    conv[r] = cv
+                    if _length_at(P, Sr, Gr, Ar, Ur, s, 0.0) > f_ref:
+                        s[:] = s_ref            # never return a longer path than phase A's
+                        conv[r] = ref_conv or cv
+        _chain_into(P, Sr, Gr, Ar, Ur, s)
+        lengths[r] = _length(P, 0.0)
+        for i in range(n):
+            if fr[i]:
+                t[lo + i] = s[i] / lr[i]
+            for k in range(3):
+                nodes[lo + i, k] = P[i + 1, k]
+    return t, nodes, lengths, iters, sweeps, nsteps, last, conv
+
+
+@njit(cache=True)
+def _sweep_rows(S, G, EA, EB, off, T0):
+    """One RCA sweep from parameters ``T0`` on every row; returns the new t (N,)."""
+    B = off.shape[0] - 1
+    N = EA.shape[0]
+    A = np.empty((N, 3))
+    U = np.empty((N, 3))
+    ln = np.empty(N)
+    free = np.empty(N, dtype=np.bool_)
+    t = np.zeros(N)
+    for r in range(B):
+        lo, hi = off[r], off[r + 1]
+        n = hi - lo
+        _row_setup(S[r], G[r], EA[lo:hi], EB[lo:hi], 0.0, A[lo:hi], U[lo:hi], ln[lo:hi], free[lo:hi])
+        s = np.empty(n)
+        for i in range(n):
+            s[i] = min(max(T0[lo + i], 0.0), 1.0) * ln[lo + i]
+        P = np.empty((n + 2, 3))
+        _chain_into(P, S[r], G[r], A[lo:hi], U[lo:hi], s)
+        _sweep(P, A[lo:hi], U[lo:hi], ln[lo:hi], free[lo:hi], s)
+        for i in range(n):
+            if free[lo + i]:
+                t[lo + i] = s[i] / ln[lo + i]
+    return t
+
+
+@njit(cache=True)
+def _length_rows(S, G, EA, EB, off, T0):
+    """Length of every row's polyline at parameters ``T0`` (B,)."""
+    B = off.shape[0] - 1
+    N = EA.shape[0]
+    A = np.empty((N, 3))
+    U = np.empty((N, 3))
+    ln = np.empty(N)
+    free = np.empty(N, dtype=np.bool_)
+    out = np.empty(B)
+    for r in range(B):
+        lo, hi = off[r], off[r + 1]
+        n = hi - lo
+        _row_setup(S[r], G[r], EA[lo:hi], EB[lo:hi], 0.0, A[lo:hi], U[lo:hi], ln[lo:hi], free[lo:hi])
+        s = np.empty(n)
+        for i in range(n):
+            s[i] = min(max(T0[lo + i], 0.0), 1.0) * ln[lo + i]
+        P = np.empty((n + 2, 3))
+        out[r] = _length_at(P, S[r], G[r], A[lo:hi], U[lo:hi], s, 0.0)
+    return out
 
 
 # ----------------------------------------------------------------------------- driver
 
 
+def _padded_t(t, valid: np.ndarray, name: str) -> np.ndarray:
+    B, L = valid.shape
+    arr = np.asarray(t, dtype=float)
+    if arr.shape == (L,):
+        arr = np.broadcast_to(arr, (B, L))
+    if arr.shape != (B, L):
+        raise InputError(f"rca: {name} must have shape ({L},) or ({B}, {L}), got {arr.shape}")
+    return arr
+
+
 def path_length(start: np.ndarray, goal: np.ndarray, edge_a: np.ndarray, edge_b: np.ndarray,
                 t: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
     """Length (B,) of L1 -> a_i + t_i (b_i - a_i) -> L2 over the valid edges of each row."""
-    pb = _prepare(start, goal, edge_a, edge_b, mask, 0.0)
-    rows = np.arange(pb.A.shape[0])
-    s = np.clip(np.asarray(t, dtype=float), 0.0, 1.0) * pb.ln
-    return _seg_lengths(_chain(pb, rows, s), np.zeros(rows.size)).sum(axis=1)
+    S, G, EA, EB, off, valid = _flatten(start, goal, edge_a, edge_b, mask)
+    T = np.ascontiguousarray(_padded_t(t, valid, "t")[valid])
+    return _length_rows(S, G, EA, EB, off, T)
+
+
+def rca_sweep(start: np.ndarray, goal: np.ndarray, edge_a: np.ndarray, edge_b: np.ndarray,
+              t: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
+    """One RCA compensation sweep from edge parameters ``t`` (B, L); returns the new ``t``.
+
+    Exposed so the iteration itself (eqs. 16-22, Theorems 2.1-2.2) can be inspected.
+    """
+    S, G, EA, EB, off, valid = _flatten(start, goal, edge_a, edge_b, mask)
+    T = np.ascontiguousarray(_padded_t(t, valid, "t")[valid])
+    out = np.zeros(valid.shape)
+    out[valid] = _sweep_rows(S, G, EA, EB, off, T)
+    return out
+
+
+@dataclass
+class RaggedRCAResult:
+    """Result of :func:`rca_ragged`: row ``r`` owns entries ``offsets[r]:offsets[r + 1]``."""
+
+    t: np.ndarray           # (N,) edge parameters in [0, 1]
+    nodes: np.ndarray       # (N, 3) node positions
+    lengths: np.ndarray     # (B,) total length L1 -> nodes -> L2
+    iterations: np.ndarray  # (B,) compensation sweeps + Newton iterations
+    last_step: np.ndarray   # (B,) largest node move in the last sweep / step [m]
+    converged: np.ndarray   # (B,) bool
+    sweeps: np.ndarray      # (B,)
+    newton_steps: np.ndarray  # (B,)
+
+
+def _check_solver_args(tol: float, max_iterations: int) -> None:
+    if max_iterations < 0:
+        raise InputError(f"rca: max_iterations must be >= 0, got {max_iterations}")
+    if not (tol >= 0 and np.isfinite(tol)):
+        raise InputError(f"rca: tol must be a finite number >= 0, got {tol}")
+
+
+def _run(S, G, EA, EB, off, T0, tol, max_iterations, accelerate) -> RaggedRCAResult:
+    if not np.all(np.isfinite(T0)):
+        raise InputError("rca: t0 has non-finite entries")
+    n_pre = max_iterations if not accelerate else min(_PRE_SWEEPS, max_iterations)
+    t, nodes, lengths, iters, sweeps, nsteps, last, conv = _solve_rows(
+        S, G, EA, EB, off, np.ascontiguousarray(T0, dtype=float), float(tol), int(max_iterations),
+        int(n_pre), bool(accelerate))
+    return RaggedRCAResult(t, nodes, lengths, iters, last, conv, sweeps, nsteps)
+
+
+def rca_ragged(start: np.ndarray, goal: np.ndarray, edge_a: np.ndarray, edge_b: np.ndarray,
+               offsets: np.ndarray, tol: float = 1e-12, max_iterations: int = 2000,
+               accelerate: bool = True, t0: np.ndarray | None = None) -> RaggedRCAResult:
+    """:func:`rca_batch` on ragged rows, without padding: row ``r``'s edges are
+    ``edge_a[offsets[r]:offsets[r + 1]]`` (N, 3) -> ``edge_b[...]``; ``start``/``goal`` (B, 3)
+    or (3,); ``t0`` (N,) (default: edge midpoints). Same solver, same results."""
+    _check_solver_args(tol, max_iterations)
+    S, G, EA, EB, off = _check_ragged(start, goal, edge_a, edge_b, offsets)
+    if t0 is None:
+        T0 = np.full(EA.shape[0], 0.5)
+    else:
+        T0 = np.asarray(t0, dtype=float).reshape(-1)
+        if T0.shape != (EA.shape[0],):
+            raise InputError(f"rca: t0 must have shape ({EA.shape[0]},), got {T0.shape}")
+    return _run(S, G, EA, EB, off, T0, tol, max_iterations, accelerate)
 
 
 def rca_batch(start: np.ndarray, goal: np.ndarray, edge_a: np.ndarray, edge_b: np.ndarray,
@@ -484,88 +752,26 @@ def rca_batch(start: np.ndarray, goal: np.ndarray, edge_a: np.ndarray, edge_b: n
     ``accelerate=False`` is the paper's RCA: compensation sweeps until no node moves more
     than ``tol``. ``accelerate=True`` (default) converges to the same minimiser with a few
     sweeps followed by safeguarded projected Newton steps, and also escapes the kinks where
-    node-by-node compensation stalls (see the module docstring).
+    node-by-node compensation stalls (see the module docstring). Each row is solved on its
+    own by the compiled kernel (padding is dropped first): its result does not depend on
+    the batch it came in.
     """
-    if max_iterations < 0:
-        raise InputError(f"rca: max_iterations must be >= 0, got {max_iterations}")
-    if not (tol >= 0 and np.isfinite(tol)):
-        raise InputError(f"rca: tol must be a finite number >= 0, got {tol}")
-    pb = _prepare(start, goal, edge_a, edge_b, mask, tol)
-    B, L, _ = pb.A.shape
-    if t0 is None:
-        t_init = np.full((B, L), 0.5)
-    else:
-        t_init = np.asarray(t0, dtype=float)
-        if t_init.shape == (L,):
-            t_init = np.broadcast_to(t_init, (B, L))
-        if t_init.shape != (B, L):
-            raise InputError(f"rca: t0 must have shape ({L},) or ({B}, {L}), got {t_init.shape}")
-        if not np.all(np.isfinite(t_init)):
-            raise InputError("rca: t0 has non-finite entries")
-    s = np.clip(t_init, 0.0, 1.0) * pb.ln
-    iters = np.zeros(B, dtype=int)
-    sweeps = np.zeros(B, dtype=int)
-    nsteps = np.zeros(B, dtype=int)
-    last = np.zeros(B)
-    conv = np.zeros(B, dtype=bool)
-    has_free = pb.free.any(axis=1)
-    conv[~has_free] = True                       # nothing to move (no edges / point edges only)
-
-    # --- phase A: RCA sweeps (all of them when not accelerated)
-    n_sweeps = max_iterations if not accelerate else min(_PRE_SWEEPS, max_iterations)
-    idx = np.flatnonzero(has_free)
-    if idx.size and n_sweeps > 0:
-        P = _chain(pb, idx, s[idx])
-        sa = s[idx].copy()
-        A, U, ln, free = pb.A[idx], pb.U[idx], pb.ln[idx], pb.free[idx]
-        n_hi = int(pb.nvalid[idx].max())
-        for _ in range(n_sweeps):
-            mv = _sweep(P, A, U, ln, free, sa, n_hi)
-            iters[idx] += 1
-            sweeps[idx] += 1
-            last[idx] = mv
-            done = mv <= pb.tol[idx]
-            if done.any():
-                s[idx[done]] = sa[done]
-                conv[idx[done]] = True
-                keep = ~done
-                idx, P, sa, A, U, ln, free = (x[keep] for x in (idx, P, sa, A, U, ln, free))
-                if not idx.size:
-                    break
-                n_hi = int(pb.nvalid[idx].max())
-        s[idx] = sa
-
-    # --- phase B: Newton (accelerated only); rows converged at a kink are re-examined
-    if accelerate:
-        rows = np.flatnonzero(has_free)
-        if rows.size:
-            kink = _interior_kink(_chain(pb, rows, s[rows]), pb.free[rows], pb.size[rows])
-            work = rows[~conv[rows] | kink]
-            if work.size:
-                s_ref = s[work].copy()
-                f_ref = _seg_lengths(_chain(pb, work, s_ref), np.zeros(work.size)).sum(axis=1)
-                ref_conv = conv[work].copy()
-                conv[work] = False
-                _newton_phase(pb, work, s, iters, sweeps, nsteps, last, conv, max_iterations)
-                f_new = _seg_lengths(_chain(pb, work, s[work]), np.zeros(work.size)).sum(axis=1)
-                worse = f_new > f_ref
-                if worse.any():                   # never return a longer path than phase A's
-                    s[work[worse]] = s_ref[worse]
-                    conv[work[worse]] = ref_conv[worse] | conv[work[worse]]
-
-    # --- results
-    t = np.where(pb.free, s / np.where(pb.free, pb.ln, 1.0), 0.0)
-    rows = np.arange(B)
-    P = _chain(pb, rows, s)
-    lengths = _seg_lengths(P, np.zeros(B)).sum(axis=1)
-    nodes = P[:, 1:-1].copy()
-    if L:
-        # padded entries copy the previous valid point (the last node, or the start)
-        pos = np.where(pb.valid, np.arange(L)[None, :] + 1, 0)
-        src = np.maximum.accumulate(pos, axis=1)
-        nodes = P[rows[:, None], src]
-    return RCAResult(t=t, nodes=nodes, lengths=lengths, iterations=iters, last_step=last,
-                     converged=conv, sweeps=sweeps, newton_steps=nsteps)
+    _check_solver_args(tol, max_iterations)
+    S, G, EA, EB, off, valid = _flatten(start, goal, edge_a, edge_b, mask)
+    B, L = valid.shape
+    T0 = np.full(EA.shape[0], 0.5) if t0 is None else _padded_t(t0, valid, "t0")[valid]
+    res = _run(S, G, EA, EB, off, T0, tol, max_iterations, accelerate)
+    t = np.zeros((B, L))
+    t[valid] = res.t
+    # padded entries copy the previous valid point (the last node, or the start)
+    chain = np.concatenate([S[:, None, :], np.zeros((B, L, 3))], axis=1)
+    chain[:, 1:][valid] = res.nodes
+    pos = np.where(valid, np.arange(L)[None, :] + 1, 0)
+    src = np.maximum.accumulate(pos, axis=1) if L else pos
+    nodes = chain[np.arange(B)[:, None], src]
+    return RCAResult(t=t, nodes=nodes, lengths=res.lengths, iterations=res.iterations,
+                     last_step=res.last_step, converged=res.converged, sweeps=res.sweeps,
+                     newton_steps=res.newton_steps)
 
 
 def rca(start: np.ndarray, goal: np.ndarray, edge_a: np.ndarray, edge_b: np.ndarray, **kw) -> RCAResult:
