@@ -10,11 +10,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from common import load_reference
 from scipy.optimize import minimize, minimize_scalar
 
 from pathcoord_ros.core.errors import InputError
-from common import load_reference
-
 from pathcoord_ros.core.rca import path_length, rca, rca_batch, rca_matrix, rca_ragged, rca_sweep
 
 # ----------------------------------------------------------------------------- helpers
