@@ -11,14 +11,14 @@ SCENES = REPO / "data" / "scenes"
 TSPLIB = REPO / "data" / "tsplib"
 
 
-def load_reference(name: str):
-    """The pre-compilation numpy implementation ``bench/reference/<name>.py`` (kept to
-    measure the compiled kernels against, in the benches and in the agreement tests)."""
-    import importlib.util
 
-    path = REPO / "bench" / "reference" / f"{name}.py"
-    spec = importlib.util.spec_from_file_location(f"pathcoord_reference_{name}", path)
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+def load_reference(name: str, package: str = "bench.reference"):
+    """The pre-compilation numpy implementation ``bench/reference/<name>.py`` (kept to
+    measure the compiled kernels against, in the benches and in the agreement tests), or
+    another module of the repository's ``bench`` tree (``package="bench"``)."""
+    import importlib
+    import sys
+
+    if str(REPO) not in sys.path:
+        sys.path.insert(0, str(REPO))
+    return importlib.import_module(f"{package}.{name}")

@@ -112,16 +112,96 @@ def test_agrees_with_dense_sampling_on_random_segments() -> None:
     assert np.all(by[got, first[got]])
 
 
-def test_chunking_gives_the_same_answer(monkeypatch) -> None:
-    import pathcoord_ros.core.world as world_mod
+def grazing_cases(seed: int = 0) -> tuple[World, np.ndarray, np.ndarray]:
+    """Generated grazing segments: along faces, along and through edges, through vertices,
+    between the points where overlapping obstacles' edges are clipped (those lie exactly
+    ``tol`` deep in the other obstacle), plus chords, on boxes, rotated boxes, random
+    hulls and overlapping pairs."""
+    rng = np.random.default_rng(seed)
+    obs = [ConvexPolyhedron.box([0, 0, 0], [2, 1, 1.5], "box"),
+           ConvexPolyhedron.box([1.2, 0.3, 0.2], [3, 2, 1], "overlap"),
+           ConvexPolyhedron.box([2, 1, 1.5], [3.1, 1.7, 2.5], "corner_touch")]
+    c, s_ = np.cos(0.7), np.sin(0.7)
+    rot = np.array([[c, -s_, 0], [s_, c, 0], [0, 0, 1]]) @ np.array([[1, 0, 0], [0, c, -s_], [0, s_, c]])
+    obs.append(ConvexPolyhedron.box([0, 0, 0], [1, 1.3, 0.8], "rot").transformed(rot, [5, 0.5, 0.3]))
+    for k in range(3):
+        pts = rng.normal(size=(12, 3)) * rng.uniform(0.4, 1.0, 3) + [8 + 1.2 * k, 0.5 * k, 0.4 * k]
+        obs.append(ConvexPolyhedron.from_points(pts, f"hull{k}"))
+    obs.append(obs[0].grown(0.15).transformed(np.eye(3), [0, 4, 0]))
+    w = World(obs)
+    P, Q = [], []
 
-    rng = np.random.default_rng(6)
-    obs = [ConvexPolyhedron.box(c, c + 0.5, f"b{i}") for i, c in enumerate(rng.uniform(0, 4, (20, 3)))]
-    P, Q = rng.uniform(-1, 5, (3000, 3)), rng.uniform(-1, 5, (3000, 3))
-    ref = World(obs).segments_blocked(P, Q)
-    monkeypatch.setattr(world_mod, "_CHUNK_BYTES", 1)  # smallest chunks (256 segments)
-    assert np.array_equal(World(obs).segments_blocked(P, Q), ref)
-    assert np.array_equal(World(obs).segments_blocked_by(P, Q).any(axis=1), ref)
+    def add(p, q):
+        P.append(np.asarray(p, float).reshape(-1, 3))
+        Q.append(np.asarray(q, float).reshape(-1, 3))
+
+    for o in w.obstacles:
+        V = o.vertices
+        for poly in o.facet_polygons:
+            i, j = np.triu_indices(len(poly), 1)
+            add(V[poly[i]], V[poly[j]])                                # face edges and diagonals
+            wts = rng.dirichlet(np.ones(len(poly)), (2, 20))
+            add(wts[0] @ V[poly], wts[1] @ V[poly])                  # along the face
+            ext = V[poly[j]] - V[poly[i]]
+            add(V[poly[i]] - 0.3 * ext, V[poly[j]] + 0.3 * ext)      # through vertices, in the face plane
+        d = V[o.edges[:, 1]] - V[o.edges[:, 0]]
+        add(V[o.edges[:, 0]] - 0.5 * d, V[o.edges[:, 1]] + 0.5 * d)  # along edges, beyond both ends
+        mid = 0.5 * (V[o.edges[:, 0]] + V[o.edges[:, 1]])
+        u = rng.normal(size=mid.shape)
+        add(mid - u, mid + u)                                        # through edge interiors
+        i, j = np.triu_indices(len(V), 1)
+        add(V[i], V[j])                                              # all vertex pairs (chords too)
+    X = w.vertex_points                                              # includes the clipped points
+    i, j = np.triu_indices(len(X), 1)
+    same = w.vertex_owner[i] == w.vertex_owner[j]
+    add(X[i[same]], X[j[same]])
+    return w, np.vstack(P), np.vstack(Q)
+
+
+def test_grazing_segments_answered_the_same_in_any_batch_and_either_direction() -> None:
+    """Each answer is a function of the segment alone: whole batch, one by one, shuffled
+    batches of other sizes, and the reversed segments all agree (issue 9)."""
+    w, P, Q = grazing_cases()
+    rng = np.random.default_rng(1)
+    full = w.segments_blocked(P, Q)
+    assert 0.05 < full.mean() < 0.95                 # grazing cases both ways, not one answer
+    assert np.array_equal(w.segments_blocked(Q, P), full)
+    assert np.array_equal(w.segments_blocked_by(P, Q).any(axis=1), full)
+    assert np.array_equal(w.segments_blocked_by(Q, P), w.segments_blocked_by(P, Q))
+    one = np.array([w.segments_blocked(P[k:k + 1], Q[k:k + 1])[0] for k in range(len(P))])
+    assert np.array_equal(one, full)
+    for size in (3, 17, 256, 1000):
+        perm = rng.permutation(len(P))
+        got = np.zeros(len(P), bool)
+        for c in range(0, len(P), size):
+            idx = perm[c:c + size]
+            flip = rng.random(len(idx)) < 0.5               # mixed directions within a batch
+            a = np.where(flip[:, None], Q[idx], P[idx])
+            b = np.where(flip[:, None], P[idx], Q[idx])
+            got[idx] = w.segments_blocked(a, b)
+        assert np.array_equal(got, full), size
+
+
+@pytest.mark.parametrize("kind", ["shelf", "rock"])
+def test_compiled_segment_test_agrees_with_the_numpy_reference(kind) -> None:
+    """Away from grazing (random end points), the compiled test with its spatial index gives
+    exactly the former all-against-all numpy test's answers (bench/reference/world_numpy.py)."""
+    from common import load_reference
+
+    from pathcoord_ros.core.scene import scene_from_dict
+
+    ref = load_reference("world_numpy")              # also puts the repository on sys.path
+    generate_scene = load_reference("scenegen", package="bench").generate_scene
+
+    w = scene_from_dict(generate_scene(5, 60, kind, seed=3)).world()
+    rng = np.random.default_rng(2)
+    lo, hi = w.bounds
+    P, Q = rng.uniform(lo, hi, (20000, 3)), rng.uniform(lo, hi, (20000, 3))
+    Q[:5000] = P[:5000] + rng.normal(size=(5000, 3)) * 0.3          # short segments too
+    got = w.segments_blocked(P, Q)
+    assert 0.1 < got.mean() < 0.9
+    assert np.array_equal(got, ref.segments_blocked(w, P, Q))
+    assert np.array_equal(w.segments_blocked_by(P[:3000], Q[:3000]), ref.segments_blocked_by(w, P[:3000], Q[:3000]))
 
 
 def test_points_inside_and_depth() -> None:

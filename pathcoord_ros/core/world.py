@@ -7,6 +7,10 @@ clipping), which points are inside. Touching is never a collision: a segment tha
 along a face or an edge, or ends on the surface, is free — the shortest paths of the
 paper's Recursive Compensation Algorithm do exactly that.
 
+Segment tests are compiled (:mod:`.spatial`): an AABB tree over the obstacles, built once
+per World, and the exact clip per segment, each answer a pure function of the segment
+(the same in any batch and in either direction, grazing segments included).
+
 Seams: two obstacles that touch face to face leave a zero-width slit between them. Per
 obstacle, a segment lying in it only touches each, so by default it is FREE (this is
 what the reference solutions in data/scenes assume, e.g. gate.yaml pair 2-5).
@@ -21,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from . import spatial
 from .errors import InputError
 from .geometry import ConvexPolyhedron, union_bounds
 
@@ -118,6 +123,12 @@ class World:
         self.seams = self._find_seams()
         self.block_seams = bool(block_seams)
         self._seams_on = self.block_seams and bool(self.seams)
+        # spatial index of the segment tests; its boxes are inflated far above round-off
+        self._tree = spatial.build_tree(np.ascontiguousarray(self.aabb_min), np.ascontiguousarray(self.aabb_max))
+        self._margin = 2.0 * self.tol + 1e-10 * max(self.diameter, float(np.abs(b).max()), 1.0)
+        self._kernel_args = (np.ascontiguousarray(self.facet_normals), np.ascontiguousarray(self.facet_offsets),
+                             self.facet_start, np.ascontiguousarray(self.aabb_min),
+                             np.ascontiguousarray(self.aabb_max), *self._tree, self.tol, self._margin)
 
     def _clip_edges_by_overlaps(self) -> None:
         """Where obstacles overlap, keep only the parts of each edge outside all others.
@@ -273,15 +284,6 @@ class World:
     def _chunk(self, width: int) -> int:
         return max(256, _CHUNK_BYTES // (8 * 6 * max(1, width)))
 
-    def _clip(self, j: int, P: np.ndarray, D: np.ndarray) -> np.ndarray:
-        """Cyrus–Beck: for segments ``P + s D``, s in [0, 1], against obstacle ``j``: True
-        where ``{s : n_k . (P + s D) < b_k - tol for all k}`` has length > tol."""
-        s_lo, s_hi = self._interval(j, P, D, self.tol)
-        length = np.sqrt(np.einsum("ij,ij->i", D, D))
-        # an empty interval may be (inf, 1); with a zero-length segment that is inf * 0
-        with np.errstate(invalid="ignore"):
-            return (s_hi > s_lo) & ((s_hi - s_lo) * length > self.tol)
-
     def _interval(self, j: int, P: np.ndarray, D: np.ndarray, shrink: float) -> tuple[np.ndarray, np.ndarray]:
         """Parameter interval ``[s_lo, s_hi]`` of ``{s in [0, 1] : n_k . (P + s D) < b_k - shrink}``
         for all facets k of obstacle j (empty when s_hi <= s_lo)."""
@@ -298,67 +300,53 @@ class World:
         hi = np.where(den > 0, ratio, np.inf)
         return np.maximum(lo.max(axis=1), 0.0), np.minimum(hi.min(axis=1), 1.0)
 
-    def _candidates(self, P: np.ndarray, Q: np.ndarray) -> np.ndarray:
-        """(m, n) AABB broad phase: segment boxes that overlap obstacle boxes (inflated by tol)."""
-        smin = np.minimum(P, Q)
-        smax = np.maximum(P, Q)
-        hi = self.aabb_max - self.tol
-        lo = self.aabb_min + self.tol
-        # one axis at a time, in place: no (m, n, 3) temporaries
-        out = smin[:, None, 0] < hi[None, :, 0]
-        out &= smax[:, None, 0] > lo[None, :, 0]
-        for ax in (1, 2):
-            out &= smin[:, None, ax] < hi[None, :, ax]
-            out &= smax[:, None, ax] > lo[None, :, ax]
-        return out
-
     @staticmethod
     def _as_segments(P: Any, Q: Any) -> tuple[np.ndarray, np.ndarray]:
-        P = np.asarray(P, dtype=np.float64).reshape(-1, 3)
-        Q = np.asarray(Q, dtype=np.float64).reshape(-1, 3)
+        P = np.ascontiguousarray(np.asarray(P, dtype=np.float64).reshape(-1, 3))
+        Q = np.ascontiguousarray(np.asarray(Q, dtype=np.float64).reshape(-1, 3))
         if P.shape != Q.shape:
             raise InputError(f"segment end point arrays differ in shape: {P.shape} vs {Q.shape}")
         return P, Q
 
-    def _segment_chunks(self, P: np.ndarray, Q: np.ndarray):
-        """Chunks ``(start, p, q, q - p, AABB candidates (m, n))`` of bounded memory."""
+    def segment_blockers(self, P: Any, Q: Any) -> np.ndarray:
+        """(M,) int: an obstacle whose interior the segment ``P[i] -> Q[i]`` passes through
+        (the first the compiled test meets, not necessarily the lowest-numbered), -1 if
+        none. Seams are not looked at (see :meth:`seam_step`)."""
+        P, Q = self._as_segments(P, Q)
         if len(P) == 0 or self.n_obstacles == 0:
-            return
-        step = self._chunk(self._max_facets + self.n_obstacles)
-        for c0 in range(0, len(P), step):
-            p, q = P[c0 : c0 + step], Q[c0 : c0 + step]
-            yield c0, p, q, q - p, self._candidates(p, q)
+            return np.full(len(P), -1, dtype=np.int64)
+        return spatial.segments_first_block(P, Q, *self._kernel_args)
+
+    def seam_step(self, P: np.ndarray, Q: np.ndarray, todo: np.ndarray) -> np.ndarray:
+        """(M,) bool: the segments among ``todo`` (bool mask) that lie in a seam, when seams
+        block (``block_seams``); all False otherwise. The one point where seams enter the
+        segment test."""
+        out = np.zeros(len(P), dtype=bool)
+        if self._seams_on and todo.any():
+            for ii, _, _ in self._seam_blocked(P, Q, np.flatnonzero(todo)):
+                out[ii] = True
+        return out
 
     def segments_blocked(self, P: Any, Q: Any) -> np.ndarray:
         """(M,) bool: True where the segment ``P[i] -> Q[i]`` passes through the interior of
         some obstacle (by more than ``tol``). Touching a face, running along a face or an
-        edge, or ending on the surface is not blocked."""
+        edge, or ending on the surface is not blocked. Each answer depends on the segment
+        alone (not on the batch, nor on its direction)."""
         P, Q = self._as_segments(P, Q)
-        out = np.zeros(len(P), dtype=bool)
-        for c0, p, q, d, cand in self._segment_chunks(P, Q):
-            blocked = np.zeros(len(p), dtype=bool)
-            for j in np.flatnonzero(cand.any(axis=0)):
-                idx = np.flatnonzero(cand[:, j] & ~blocked)
-                if len(idx):
-                    blocked[idx[self._clip(j, p[idx], d[idx])]] = True
-            if self._seams_on and not blocked.all():
-                for ii, _, _ in self._seam_blocked(p, q, np.flatnonzero(~blocked)):
-                    blocked[ii] = True
-            out[c0 : c0 + len(p)] = blocked
-        return out
+        blocked = self.segment_blockers(P, Q) >= 0
+        return blocked | self.seam_step(P, Q, ~blocked)
 
     def segments_blocked_by(self, P: Any, Q: Any) -> np.ndarray:
         """(M, n_obstacles) bool: which obstacles' interiors each segment passes through."""
         P, Q = self._as_segments(P, Q)
         out = np.zeros((len(P), self.n_obstacles), dtype=bool)
-        for c0, p, q, d, cand in self._segment_chunks(P, Q):
-            for j in np.flatnonzero(cand.any(axis=0)):
-                idx = np.flatnonzero(cand[:, j])
-                out[c0 + idx, j] = self._clip(j, p[idx], d[idx])
-            if self._seams_on:
-                for ii, j, k in self._seam_blocked(p, q, np.arange(len(p))):
-                    out[c0 + ii, j] = True
-                    out[c0 + ii, k] = True
+        if len(P) == 0 or self.n_obstacles == 0:
+            return out
+        spatial.segments_all_blocks(P, Q, *self._kernel_args, out)
+        if self._seams_on:
+            for ii, j, k in self._seam_blocked(P, Q, np.arange(len(P))):
+                out[ii, j] = True
+                out[ii, k] = True
         return out
 
     def first_blocking(self, P: Any, Q: Any) -> np.ndarray:
