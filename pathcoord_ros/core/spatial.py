@@ -30,7 +30,7 @@ import numpy as np
 from numba import njit
 
 _LEAF = 4          # obstacles per leaf of the tree
-_STACK = 128       # traversal stack depth (the tree's depth is about log2(n / _LEAF) + 1)
+STACK = 128       # traversal stack depth (the tree's depth is about log2(n / _LEAF) + 1)
 
 
 @njit(cache=True)
@@ -103,20 +103,26 @@ def build_tree(lo: np.ndarray, hi: np.ndarray):
 
 
 @njit(cache=True)
-def _canonical(P, Q, i, p, d):
-    """Segment i in canonical order: ``p`` the lexicographically smaller end, ``d = q - p``."""
+def canonical(x, y, p, d):
+    """The segment x y in canonical order: ``p`` the lexicographically smaller end,
+    ``d`` the other end minus ``p`` (written into ``p`` and ``d``)."""
     swap = False
     for a in range(3):
-        if P[i, a] != Q[i, a]:
-            swap = P[i, a] > Q[i, a]
+        if x[a] != y[a]:
+            swap = x[a] > y[a]
             break
     for a in range(3):
         if swap:
-            p[a] = Q[i, a]
-            d[a] = P[i, a] - Q[i, a]
+            p[a] = y[a]
+            d[a] = x[a] - y[a]
         else:
-            p[a] = P[i, a]
-            d[a] = Q[i, a] - P[i, a]
+            p[a] = x[a]
+            d[a] = y[a] - x[a]
+
+
+@njit(cache=True)
+def _canonical(P, Q, i, p, d):
+    canonical(P[i], Q[i], p, d)
 
 
 @njit(cache=True)
@@ -175,6 +181,15 @@ def _box_overlap(p, d, alo, ahi, j, tol):
 
 
 @njit(cache=True)
+def blocks(p, d, fn, fo, fstart, alo, ahi, j, tol):
+    """Does obstacle j block the canonical segment ``p + s d`` (broad and exact test)?"""
+    if not _box_overlap(p, d, alo, ahi, j, tol):
+        return False
+    length = np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+    return _clip_blocks(p, d, length, fn, fo, fstart[j], fstart[j + 1], tol)
+
+
+@njit(cache=True)
 def segment_first_block(p, d, fn, fo, fstart, alo, ahi, tlo, thi, child, tstart, tcount, order,
                         tol, margin, stack, every, row):
     """Obstacles blocking one canonical segment ``p + s d``.
@@ -218,7 +233,7 @@ def segments_first_block(P, Q, fn, fo, fstart, alo, ahi, tlo, thi, child, tstart
     out = np.full(M, -1, dtype=np.int64)
     p = np.empty(3)
     d = np.empty(3)
-    stack = np.empty(_STACK, dtype=np.int64)
+    stack = np.empty(STACK, dtype=np.int64)
     row = np.zeros(1, dtype=np.bool_)
     for i in range(M):
         _canonical(P, Q, i, p, d)
@@ -233,7 +248,7 @@ def segments_all_blocks(P, Q, fn, fo, fstart, alo, ahi, tlo, thi, child, tstart,
     """Marks in ``out`` (M, n) every obstacle blocking each segment ``P[i] -> Q[i]``."""
     p = np.empty(3)
     d = np.empty(3)
-    stack = np.empty(_STACK, dtype=np.int64)
+    stack = np.empty(STACK, dtype=np.int64)
     for i in range(P.shape[0]):
         _canonical(P, Q, i, p, d)
         segment_first_block(p, d, fn, fo, fstart, alo, ahi, tlo, thi, child, tstart, tcount, order,

@@ -16,10 +16,96 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
+from . import spatial
 from .world import World
+
+_TANGENT_EPS = 1e-9       # the tangency filter's slack on n_f . w
+_CHUNK_SECONDS = 0.05     # target wall time of one compiled chunk of link tests (deadline checks)
+
+
+@njit(cache=True)
+def _tangent_drops(nrm, u, w):
+    """Node ``u``'s incident facet normals ``nrm[u]`` (NaN padded) say that a link leaving
+    ``u`` in direction ``w`` cannot lie on a locally shortest path (a necessary condition).
+
+    At an obstacle node u with incident facet normals n_f, a link leaving in a direction
+    w with n_f . w > 0 for every f (into the open region in front of all its facets)
+    forces the other link at u into the obstacle for the path to be taut
+    ((w_in + w_out) . n_f <= 0 at a bend), and a link with n_f . w < 0 for every f enters
+    the obstacle at once: both are dropped before the exact test. (As before, a node whose
+    first facet slot is empty is not filtered.)"""
+    if np.isnan(nrm[u, 0, 0]):
+        return False
+    lo = np.inf
+    hi = -np.inf
+    for f in range(nrm.shape[1]):
+        if np.isnan(nrm[u, f, 0]):
+            continue
+        v = nrm[u, f, 0] * w[0] + nrm[u, f, 1] * w[1] + nrm[u, f, 2] * w[2]
+        lo = min(lo, v)
+        hi = max(hi, v)
+    return lo > _TANGENT_EPS or hi < -_TANGENT_EPS
+
+
+@njit(cache=True)
+def _link_rows(nodes, nrm, owner, off, n_obst, m, r0, r1, fn, fo, fstart, alo, ahi, tlo, thi, child,
+               tstart, tcount, order, tol, margin, out_a, out_b):
+    """The fused link test of candidate rows ``r0:r1``: row ``r < n_obst`` pairs obstacle
+    node ``off + r`` with every later obstacle node, row ``n_obst + g`` pairs goal ``g``
+    with every obstacle node. A pair is kept when it passes the tangency filter and the
+    segment enters no obstacle (the end nodes' own obstacles ``owner`` are tried first:
+    they block most links). Writes the kept pairs into ``out_a``/``out_b``, returns their
+    count. (The obstacle that blocked the row's previous link is tried next: neighbouring
+    nodes lie on one edge. The order of the tests never changes an answer.)"""
+    p = np.empty(3)
+    d = np.empty(3)
+    w = np.empty(3)
+    mw = np.empty(3)
+    stack = np.empty(spatial.STACK, dtype=np.int64)
+    row = np.zeros(1, dtype=np.bool_)
+    k = 0
+    for r in range(r0, r1):
+        last = -1
+        if r < n_obst:
+            a = off + r
+            b0 = a + 1
+        else:
+            a = r - n_obst
+            b0 = off
+        for b in range(b0, off + n_obst):
+            nd = 0.0
+            for x in range(3):
+                w[x] = nodes[b, x] - nodes[a, x]
+                nd += w[x] * w[x]
+            nd = max(np.sqrt(nd), 1e-300)
+            for x in range(3):
+                w[x] /= nd
+                mw[x] = -w[x]
+            if _tangent_drops(nrm, a, w) or _tangent_drops(nrm, b, mw):
+                continue
+            spatial.canonical(nodes[a], nodes[b], p, d)
+            oa = owner[a]
+            ob = owner[b]
+            if oa >= 0 and spatial.blocks(p, d, fn, fo, fstart, alo, ahi, oa, tol):
+                continue
+            if ob >= 0 and ob != oa and spatial.blocks(p, d, fn, fo, fstart, alo, ahi, ob, tol):
+                continue
+            if last >= 0 and last != oa and last != ob and spatial.blocks(p, d, fn, fo, fstart, alo, ahi,
+                                                                          last, tol):
+                continue
+            j = spatial.segment_first_block(p, d, fn, fo, fstart, alo, ahi, tlo, thi, child, tstart,
+                                            tcount, order, tol, margin, stack, False, row)
+            if j >= 0:
+                last = j
+            else:
+                out_a[k] = a
+                out_b[k] = b
+                k += 1
+    return k
 
 
 @dataclass
@@ -87,35 +173,63 @@ class VisibilityGraph:
         self.node_vertex = np.full(n, -1, dtype=np.int64)
         self.node_vertex[off:off + len(verts)] = vids
 
-        # Obstacle-node pairs (i < j) and goal-obstacle pairs, tested in chunks.
-        oi, oj = np.triu_indices(n_obst, k=1)
-        gi, gj = np.meshgrid(np.arange(m), np.arange(n_obst), indexing="ij")
-        cand_a = np.concatenate([oi + off, gi.ravel()])
-        cand_b = np.concatenate([oj + off, gj.ravel() + off])
-        keep: list[np.ndarray] = []
+        # Obstacle-node pairs (i < j) and goal-obstacle pairs, tested by the compiled fused
+        # link test in chunks of rows, the deadline checked between chunks.
         self.complete = True
         nrm = self._incident_normals(world, vids, e_of)             # (N, F, 3), NaN padded
-        for s in range(0, len(cand_a), chunk):
-            if deadline is not None and time.monotonic() > deadline:
-                self.complete = False
-                break
-            a, b = cand_a[s:s + chunk], cand_b[s:s + chunk]
-            useful = self._tangent(nrm, a, b)
-            a, b = a[useful], b[useful]
-            free = ~world.segments_blocked(self.nodes[a], self.nodes[b])
-            keep.append(np.flatnonzero(useful)[free] + s)
-        idx = np.concatenate(keep) if keep else np.zeros(0, np.int64)
-        a, b = cand_a[idx], cand_b[idx]
+        a, b = self._links(world, nrm, n_obst, int(chunk), deadline)
         w = np.maximum(np.linalg.norm(self.nodes[a] - self.nodes[b], axis=1), 1e-300)
         is_goal = a < m                      # goal (source copy) -> obstacle node
         rows = np.concatenate([a, b[~is_goal], b[is_goal]])
         cols = np.concatenate([b, a[~is_goal], a[is_goal] + m])   # obstacle -> sink copy
         ww = np.concatenate([w, w[~is_goal], w[is_goal]])
         self.graph = coo_matrix((ww, (rows, cols)), shape=(n, n)).tocsr()
-        self.n_links = len(idx)
+        self.n_links = len(a)
         self.build_time = time.monotonic() - t0
         self._dist: np.ndarray | None = None
         self._pred: np.ndarray | None = None
+
+    def _links(self, world: World, nrm: np.ndarray, n_obst: int, chunk: int,
+               deadline: float | None) -> tuple[np.ndarray, np.ndarray]:
+        """Node pairs joined by a link, in the order obstacle pairs (i < j) then goal pairs.
+
+        Chunks hold at most ``chunk`` candidate pairs and are sized to take about
+        ``_CHUNK_SECONDS`` each, so a deadline is seen within a chunk's time."""
+        m = self.m
+        off = 2 * m
+        rows = n_obst + (m if n_obst else 0)
+        # candidate pairs per row: n_obst - 1 - r for obstacle rows, n_obst for goal rows
+        per = np.concatenate([np.arange(n_obst - 1, -1, -1), np.full(rows - n_obst, n_obst)]).astype(np.int64)
+        cum = np.r_[0, np.cumsum(per)]
+        nodes = np.ascontiguousarray(self.nodes)
+        args = world._kernel_args
+        out_a: list[np.ndarray] = []
+        out_b: list[np.ndarray] = []
+        target = min(chunk, 20_000)                  # pairs in the first chunk; then by its speed
+        r = 0
+        while r < rows:
+            if deadline is not None and time.monotonic() > deadline:
+                self.complete = False
+                break
+            r1 = int(np.searchsorted(cum, cum[r] + max(target, 1), side="right")) - 1
+            r1 = min(max(r1, r + 1), rows)
+            npairs = int(cum[r1] - cum[r])
+            buf_a = np.empty(npairs, dtype=np.int64)
+            buf_b = np.empty(npairs, dtype=np.int64)
+            t0 = time.monotonic()
+            k = _link_rows(nodes, nrm, self._owner, off, n_obst, m, r, r1, *args, buf_a, buf_b)
+            dt = time.monotonic() - t0
+            out_a.append(buf_a[:k])
+            out_b.append(buf_b[:k])
+            if dt > 0:
+                target = int(min(chunk, max(1000, npairs * _CHUNK_SECONDS / dt)))
+            r = r1
+        a = np.concatenate(out_a) if out_a else np.zeros(0, np.int64)
+        b = np.concatenate(out_b) if out_b else np.zeros(0, np.int64)
+        if world._seams_on and len(a):               # seams enter as the world's separate step
+            seam = world.seam_step(self.nodes[a], self.nodes[b], np.ones(len(a), dtype=bool))
+            a, b = a[~seam], b[~seam]
+        return a, b
 
     def _incident_normals(self, world: World, vids: np.ndarray, e_of: np.ndarray) -> np.ndarray:
         """Outward normals of the facets that contain each node (NaN padded), per node.
@@ -133,6 +247,7 @@ class VisibilityGraph:
         owners = np.full(n, -1, dtype=np.int64)
         owners[off:off + len(vids)] = owner_v[vids]
         owners[off + len(vids):] = owner_e[e_of]
+        self._owner = owners                     # obstacle of each node (-1: a goal)
         width = int(np.max(np.diff(fs))) if len(fs) > 1 else 0
         out = np.full((n, max(width, 1), 3), np.nan)
         tol = 1e3 * world.tol
@@ -146,27 +261,6 @@ class VisibilityGraph:
                 sel = nodes[on[:, c]]
                 out[sel, c] = fn[f0 + c]
         return out
-
-    def _tangent(self, nrm: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-        """Links that can lie on a locally shortest path (a necessary condition).
-
-        At an obstacle node u with incident facet normals n_f, a link leaving in a
-        direction w with n_f . w > 0 for every f (into the open region in front of all
-        its facets) forces the other link at u into the obstacle for the path to be taut
-        ((w_in + w_out) . n_f <= 0 at a bend), and a link with n_f . w < 0 for every f
-        enters the obstacle at once: both are dropped before the exact test.
-        """
-        d = self.nodes[b] - self.nodes[a]
-        d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-300)
-        eps = 1e-9
-        keep = np.ones(len(a), dtype=bool)
-        for ends, w in ((a, d), (b, -d)):
-            dots = np.einsum("mfk,mk->mf", nrm[ends], w)
-            has = ~np.isnan(dots[:, 0])
-            lo = np.nanmin(np.where(np.isnan(dots), np.inf, dots), axis=1)
-            hi = np.nanmax(np.where(np.isnan(dots), -np.inf, dots), axis=1)
-            keep &= ~(has & ((lo > eps) | (hi < -eps)))
-        return keep
 
     def solve(self) -> None:
         """Dijkstra from every goal node (one call, all pairs)."""
