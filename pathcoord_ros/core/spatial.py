@@ -215,7 +215,7 @@ def segment_first_block(p, d, fn, fo, fstart, alo, ahi, tlo, thi, child, tstart,
             continue
         for i in range(tstart[k], tstart[k] + tcount[k]):
             j = order[i]
-            if not _box_overlap(p, d, alo, ahi, j, tol):
+            if not (_box_overlap(p, d, alo, ahi, j, tol) and _hits_box(p, d, alo[j], ahi[j], margin)):
                 continue
             if _clip_blocks(p, d, length, fn, fo, fstart[j], fstart[j + 1], tol):
                 if not every:
