@@ -13,6 +13,9 @@ if [ ! -f "$stamp" ] || [ "$root/$req" -nt "$stamp" ] || [ "$root/requirements.t
   "$root/.venv/bin/python" -m pip install -q --upgrade pip >/dev/null 2>&1 || true
   "$root/.venv/bin/python" -m pip install -q -r "$root/$req"
   "$root/.venv/bin/python" -m pip install -q --no-deps --no-build-isolation -e "$root"
+  # Compile the numba kernels now (cache=True keeps them next to the sources), so that the
+  # first plan does not pay the compilation (tens of seconds on a loaded 2-core machine).
+  "$root/.venv/bin/python" "$root/scripts/warm_kernels.py" || echo "venv.sh: kernel warm-up failed (they compile at first use)" >&2
   touch "$stamp"
 fi
 # The editable install must see the package from anywhere (not only from the repo root).
