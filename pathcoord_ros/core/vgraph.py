@@ -24,10 +24,138 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
+from . import spatial
 from .world import World
+
+_TANGENT_EPS = 1e-9       # the tangency filter's slack on n_f . w
+_CHUNK_SECONDS = 0.05     # target wall time of one compiled chunk of link tests (deadline checks)
+
+
+@njit(cache=True)
+def _tangent_drops(nrm, u, w):
+    """Node ``u``'s incident facet normals ``nrm[u]`` (NaN padded) say that a link leaving
+    ``u`` in direction ``w`` cannot lie on a locally shortest path (a necessary condition).
+
+    At an obstacle node u with incident facet normals n_f, a link leaving in a direction
+    w with n_f . w > 0 for every f (into the open region in front of all its facets)
+    forces the other link at u into the obstacle for the path to be taut
+    ((w_in + w_out) . n_f <= 0 at a bend), and a link with n_f . w < 0 for every f enters
+    the obstacle at once: both are dropped before the exact test. (As before, a node whose
+    first facet slot is empty is not filtered.)"""
+    if np.isnan(nrm[u, 0, 0]):
+        return False
+    lo = np.inf
+    hi = -np.inf
+    for f in range(nrm.shape[1]):
+        if np.isnan(nrm[u, f, 0]):
+            continue
+        v = nrm[u, f, 0] * w[0] + nrm[u, f, 1] * w[1] + nrm[u, f, 2] * w[2]
+        lo = min(lo, v)
+        hi = max(hi, v)
+    return lo > _TANGENT_EPS or hi < -_TANGENT_EPS
+
+
+@njit(cache=True)
+def _link_rows(nodes, nrm, owner, off, n_obst, m, r0, r1, fn, fo, fstart, alo, ahi, tlo, thi, child,
+               tstart, tcount, order, tol, margin, out_a, out_b):
+    """The fused link test of candidate rows ``r0:r1``: row ``r < n_obst`` pairs obstacle
+    node ``off + r`` with every later obstacle node, row ``n_obst + g`` pairs goal ``g``
+    with every obstacle node. A pair is kept when it passes the tangency filter and the
+    segment enters no obstacle (the end nodes' own obstacles ``owner`` are tried first:
+    they block most links). Writes the kept pairs into ``out_a``/``out_b``, returns their
+    count. (The obstacle that blocked the row's previous link is tried next: neighbouring
+    nodes lie on one edge. The order of the tests never changes an answer.)"""
+    p = np.empty(3)
+    d = np.empty(3)
+    w = np.empty(3)
+    mw = np.empty(3)
+    stack = np.empty(spatial.STACK, dtype=np.int64)
+    row = np.zeros(1, dtype=np.bool_)
+    k = 0
+    for r in range(r0, r1):
+        last = -1
+        if r < n_obst:
+            a = off + r
+            b0 = a + 1
+        else:
+            a = r - n_obst
+            b0 = off
+        for b in range(b0, off + n_obst):
+            nd = 0.0
+            for x in range(3):
+                w[x] = nodes[b, x] - nodes[a, x]
+                nd += w[x] * w[x]
+            nd = max(np.sqrt(nd), 1e-300)
+            for x in range(3):
+                w[x] /= nd
+                mw[x] = -w[x]
+            if _tangent_drops(nrm, a, w) or _tangent_drops(nrm, b, mw):
+                continue
+            spatial.canonical(nodes[a], nodes[b], p, d)
+            oa = owner[a]
+            ob = owner[b]
+            if oa >= 0 and spatial.blocks(p, d, fn, fo, fstart, alo, ahi, oa, tol):
+                continue
+            if ob >= 0 and ob != oa and spatial.blocks(p, d, fn, fo, fstart, alo, ahi, ob, tol):
+                continue
+            if last >= 0 and last != oa and last != ob and spatial.blocks(p, d, fn, fo, fstart, alo, ahi,
+                                                                          last, tol):
+                continue
+            j = spatial.segment_first_block(p, d, fn, fo, fstart, alo, ahi, tlo, thi, child, tstart,
+                                            tcount, order, tol, margin, stack, False, row)
+            if j >= 0:
+                last = j
+            else:
+                out_a[k] = a
+                out_b[k] = b
+                k += 1
+    return k
+
+
+def _kernel_links(world: World, nodes: np.ndarray, nrm: np.ndarray, owner: np.ndarray, off: int, n_obst: int,
+                  m: int, rows: tuple[int, int], chunk: int, deadline: float | None
+                  ) -> tuple[np.ndarray, np.ndarray, bool]:
+    """The compiled fused link test (:func:`_link_rows`) over candidate rows ``rows``
+    (``[0, n_obst)``: obstacle node ``off + r`` with every later obstacle node;
+    ``n_obst + g``: point ``g`` with every obstacle node), in chunks of at most ``chunk``
+    pairs sized to take about ``_CHUNK_SECONDS`` each, the deadline checked between them.
+    Returns the linked pairs and whether every row was tested."""
+    r, rows_end = rows
+    per = np.concatenate([np.arange(n_obst - 1, -1, -1), np.full(m, n_obst)]).astype(np.int64)
+    cum = np.r_[0, np.cumsum(per)]
+    nodes = np.ascontiguousarray(nodes)
+    args = world._kernel_args
+    out_a: list[np.ndarray] = []
+    out_b: list[np.ndarray] = []
+    target = min(chunk, 20_000)                  # pairs in the first chunk; then by its speed
+    complete = True
+    while r < rows_end:
+        if deadline is not None and time.monotonic() > deadline:
+            complete = False
+            break
+        r1 = int(np.searchsorted(cum, cum[r] + max(target, 1), side="right")) - 1
+        r1 = min(max(r1, r + 1), rows_end)
+        npairs = int(cum[r1] - cum[r])
+        buf_a = np.empty(npairs, dtype=np.int64)
+        buf_b = np.empty(npairs, dtype=np.int64)
+        t0 = time.monotonic()
+        k = _link_rows(nodes, nrm, owner, off, n_obst, m, r, r1, *args, buf_a, buf_b)
+        dt = time.monotonic() - t0
+        out_a.append(buf_a[:k])
+        out_b.append(buf_b[:k])
+        if dt > 0:
+            target = int(min(chunk, max(1000, npairs * _CHUNK_SECONDS / dt)))
+        r = r1
+    a = np.concatenate(out_a) if out_a else np.zeros(0, np.int64)
+    b = np.concatenate(out_b) if out_b else np.zeros(0, np.int64)
+    if world._seams_on and len(a):               # seams enter as the world's separate step
+        seam = world.seam_step(nodes[a], nodes[b], np.ones(len(a), dtype=bool))
+        a, b = a[~seam], b[~seam]
+    return a, b, complete
 
 
 @dataclass
@@ -37,42 +165,6 @@ class GraphPath:
     nodes: np.ndarray          # (k,) graph node indices, point i first and point j last
     points: np.ndarray         # (k, 3)
     length: float
-
-
-def _timed_chunks(n: int, largest: int, deadline: float | None, step_s: float = 0.05):
-    """Chunks ``(start, stop)`` of ``range(n)``, sized so that each takes about ``step_s``
-    seconds (measured on the previous ones, at most ``largest``), so that a ``deadline``
-    is noticed within about that time; yields ``(start, -1)`` once it has passed."""
-    size = min(largest, 2048)
-    s = 0
-    while s < n:
-        t = time.monotonic()
-        if deadline is not None and t > deadline:
-            yield s, -1
-            return
-        e = min(n, s + size)
-        yield s, e
-        dt = time.monotonic() - t
-        size = int(min(largest, max(256, size * min(4.0, step_s / max(dt, 1e-6)))))
-        s = e
-
-
-def _tangent_keep(nrm: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """Links leaving obstacle nodes with incident facet normals ``nrm`` (M, F, 3), NaN
-    padded, in unit directions ``w`` (M, 3) that can lie on a locally shortest path.
-
-    A link leaving in a direction w with n_f . w > 0 for every incident facet f (into the
-    open region in front of all its facets) forces the other link at the node into the
-    obstacle for the path to be taut ((w_in + w_out) . n_f <= 0 at a bend), and a link
-    with n_f . w < 0 for every f enters the obstacle at once: both are dropped before the
-    exact test (a necessary condition only). Nodes without normals keep every link.
-    """
-    eps = 1e-9
-    dots = np.einsum("mfk,mk->mf", nrm, w)
-    has = ~np.isnan(dots[:, 0])
-    lo = np.min(np.where(np.isnan(dots), np.inf, dots), axis=1)
-    hi = np.max(np.where(np.isnan(dots), -np.inf, dots), axis=1)
-    return ~(has & ((lo > eps) | (hi < -eps)))
 
 
 class ObstacleGraph:
@@ -126,27 +218,10 @@ class ObstacleGraph:
         owners = np.concatenate([np.asarray(world.vertex_owner)[vids], np.asarray(world.edge_owner)[e_of]])
         self.normals = self._incident_normals(world, owners.astype(np.int64))     # (N, F, 3)
 
-        # all pairs i < j in row-major order, generated per chunk (never all at once)
-        cum = np.r_[0, np.cumsum(np.arange(n - 1, -1, -1, dtype=np.int64))]      # pairs before row i
-        la: list[np.ndarray] = []
-        lb: list[np.ndarray] = []
-        self.complete = True
-        for s, e in _timed_chunks(int(cum[-1]), chunk, deadline):
-            if e < 0:
-                self.complete = False
-                break
-            idx = np.arange(s, e, dtype=np.int64)
-            a = np.searchsorted(cum, idx, side="right") - 1
-            b = a + 1 + (idx - cum[a])
-            d = self.nodes[b] - self.nodes[a]
-            d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-300)
-            useful = _tangent_keep(self.normals[a], d) & _tangent_keep(self.normals[b], -d)
-            a, b = a[useful], b[useful]
-            free = ~world.segments_blocked(self.nodes[a], self.nodes[b])
-            la.append(a[free])
-            lb.append(b[free])
-        a = np.concatenate(la) if la else np.zeros(0, np.int64)
-        b = np.concatenate(lb) if lb else np.zeros(0, np.int64)
+        self.owner = owners.astype(np.int64)
+        # obstacle-node pairs (i < j), by the compiled fused link test in timed chunks of rows
+        a, b, self.complete = _kernel_links(world, self.nodes, self.normals, self.owner, 0, n, 0, (0, n), int(chunk),
+                                            deadline)
         w = np.maximum(np.linalg.norm(self.nodes[a] - self.nodes[b], axis=1), 1e-300)
         adj = csr_matrix((np.concatenate([w, w]), (np.concatenate([a, b]), np.concatenate([b, a]))), shape=(n, n))
         adj.sort_indices()
@@ -226,29 +301,21 @@ class VisibilityGraph:
         self.node_vertex = np.r_[og.node_vertex, np.full(m, -1, np.int64)]
         self.node_t = np.r_[og.node_t, np.zeros(m)]
         self.complete = og.complete
-        # point -> obstacle-node candidates, tangent-filtered at the obstacle end, tested in chunks
-        pi = np.repeat(np.arange(m), N)
-        vi = np.tile(np.arange(N), m)
-        keep: list[np.ndarray] = []
-        for s, e in _timed_chunks(len(pi), chunk, deadline):
-            if e < 0:
-                self.complete = False
-                break
-            a, b = pi[s:e], vi[s:e]
-            d = pts[a] - og.nodes[b]
-            d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-300)
-            useful = np.flatnonzero(_tangent_keep(og.normals[b], d))
-            free = ~og.world.segments_blocked(pts[a[useful]], og.nodes[b[useful]])
-            keep.append(useful[free] + s)
-        idx = np.concatenate(keep) if keep else np.zeros(0, np.int64)
-        la, lv = pi[idx], vi[idx]                       # sorted by point, then node
+        # point -> obstacle-node links: the compiled link test's point rows over [points, obstacle nodes]
+        both = np.vstack([pts, og.nodes])
+        nrm = np.concatenate([np.full((m, og.normals.shape[1], 3), np.nan), og.normals])
+        owner = np.r_[np.full(m, -1, np.int64), og.owner]
+        a, b, done = _kernel_links(og.world, both, nrm, owner, m, N, m, (N, N + m), int(chunk), deadline)
+        self.complete = self.complete and done
+        o = np.lexsort((b, a))
+        la, lv = a[o], b[o] - m                         # sorted by point, then node
         lw = np.maximum(np.linalg.norm(pts[la] - og.nodes[lv], axis=1), 1e-300)
         self.link_point, self.link_node, self.link_length = la, lv, lw
         self.link_ptr = np.searchsorted(la, np.arange(m + 1))
         adj = og.adjacency
         indptr = np.r_[adj.indptr, adj.indptr[-1] + self.link_ptr[1:]]
         self.graph = csr_matrix((np.r_[adj.data, lw], np.r_[adj.indices, lv], indptr), shape=(N + m, N + m))
-        self.n_links = og.n_links + len(idx)
+        self.n_links = og.n_links + len(la)
         self.build_time = og.build_time + (time.monotonic() - t0)
         self._dist: dict[int, np.ndarray] = {}
         self._pred: dict[int, np.ndarray] = {}
