@@ -41,6 +41,7 @@ from bench.common import (  # noqa: E402
     RESULTS,
     SCENES,
     fmt,
+    load_json,
     log,
     machine_stamp,
     md_table,
@@ -76,26 +77,53 @@ def blocked_pairs(scene_path: str, max_pairs: int, sample_seed: int = 0) -> list
 
 # ------------------------------------------------------------------------ child: project
 def project_runs(scene_path: str, pairs: list[list[int]], repeats: int = 5) -> dict[str, Any]:
-    """The project's single-query lengths and times per pair, and its all-pairs figures."""
-    from pathcoord_ros.core.pairwise import all_pairs, shortest_path
+    """The project's single-query lengths and times per pair, and its all-pairs figures.
+
+    Per pair, through ``planner.plan_single_path`` (what the node's ``plan_path`` serves):
+    ``cold_wall_s`` is the first query on the scene's obstacles in this process (no
+    prepared scene yet: the leg's own ellipsoid graph); ``wall_s`` the median of
+    ``repeats`` further queries (the prepared scene's graph, built once, is reused: a
+    node answering queries on one obstacle set). ``cli_pairwise_s``: the pairwise stage
+    of a 2-goal ``pathcoord plan --json`` in a fresh process (its JSON ``timing``)."""
+    import json
+    import subprocess
+    import tempfile
+
+    from pathcoord_ros.core.pairwise import all_pairs
     from pathcoord_ros.core.params import Params
-    from pathcoord_ros.core.scene import load_scene
+    from pathcoord_ros.core.planner import plan_single_path
+    from pathcoord_ros.core.scene import load_scene, save_scene, scene_from_parts
 
     sc = load_scene(scene_path)
     world = sc.world()
     goals = np.asarray(sc.goals, float)
     params = Params()
     out = []
+    first = True
     for i, j in pairs:
-        pts = goals[[i, j]]
-        walls, cpus, pp = [], [], None
+        p, q = goals[i], goals[j]
+        cold = None
+        if first:          # the first query of the process on these obstacles
+            (cl, _), cold, _ = timed(lambda p=p, q=q: plan_single_path(sc.obstacles, p, q, params))
+            first = False
+        walls, cpus, res = [], [], None
         for _ in range(repeats):
-            pp, w, c = timed(lambda pts=pts: shortest_path(world, pts, 0, 1, params))
+            res, w, c = timed(lambda p=p, q=q: plan_single_path(sc.obstacles, p, q, params))
             walls.append(w)
             cpus.append(c)
-        out.append({"pair": [i, j], "length": pp.length, "wall_s": median(walls), "cpu_s": median(cpus),
-                    "method": pp.method, "free": not world.polyline_blocked(pp.points),
-                    "points": np.asarray(pp.points).tolist()})
+        length, pts = res
+        with tempfile.TemporaryDirectory(prefix="pcbench_") as tmp:
+            two = scene_from_parts(sc.frame_id, sc.robot_radius, sc.obstacles, goals[[i, j]])
+            path = Path(tmp, "two.yaml")
+            save_scene(two, path)
+            r = subprocess.run([sys.executable, "-m", "pathcoord_ros.cli", "plan", str(path), "--json", "-"],
+                               capture_output=True, text=True, timeout=600)
+            cli = json.loads(r.stdout) if r.returncode == 0 else None
+        out.append({"pair": [i, j], "length": length, "wall_s": median(walls), "cpu_s": median(cpus),
+                    "cold_wall_s": cold, "free": not world.polyline_blocked(pts),
+                    "cli_pairwise_s": None if cli is None else cli["timing"]["pairwise"],
+                    "cli_length": None if cli is None else cli["pair_lengths"][0][1],
+                    "points": np.asarray(pts).tolist()})
     walls, res, stages = [], None, []
     for _ in range(repeats):
         res, w, _ = timed(lambda: all_pairs(world, goals, params))
@@ -201,21 +229,34 @@ def ompl_runs(scene_path: str, pairs: list[list[int]], seed: int, mode: str,
 
 # ------------------------------------------------------------------------ driver
 def run(quick: bool = False, max_pairs: int | None = None, seeds: int | None = None,
-        budgets: list[float] | None = None) -> dict[str, Any]:
-    """All scenes: the project's runs, then one OMPL process per (seed, checker)."""
+        budgets: list[float] | None = None, reuse_ompl: dict[str, Any] | None = None) -> dict[str, Any]:
+    """All scenes: the project's runs, then one OMPL process per (seed, checker).
+
+    ``reuse_ompl``: a previous result (same pairs, budgets and seeds) whose OMPL runs are
+    kept for the scenes it has (OMPL does not change between versions of the project);
+    the project is re-measured on every scene, and the previous project figures are kept
+    as ``before`` for a side-by-side view."""
     max_pairs = max_pairs or (2 if quick else 8)
     seeds = seeds or (1 if quick else 3)
     budgets = budgets or [0.1, 1.0]
     stamp = machine_stamp()
     scenes = []
+    old = {s["name"]: s for s in (reuse_ompl or {}).get("scenes", []) if "error" not in s}
     for path in sorted(SCENES.glob("*.yaml")):
         pairs = blocked_pairs(str(path), max_pairs)
         if not pairs:
             continue
         log(f"vs_ompl: {path.stem}: {len(pairs)} pairs, project")
-        pr = run_isolated("bench.vs_ompl:project_runs", {"scene_path": str(path), "pairs": pairs}, timeout=900)
+        pr = run_isolated("bench.vs_ompl:project_runs", {"scene_path": str(path), "pairs": pairs}, timeout=1800)
         if not pr["ok"]:
             scenes.append({"name": path.stem, "error": pr["stderr_tail"]})
+            continue
+        prev = old.get(path.stem)
+        if prev is not None and prev.get("pairs") == pairs:
+            log(f"vs_ompl: {path.stem}: OMPL runs reused from {reuse_ompl['stamp'].get('date', '?')}")
+            scenes.append({"name": path.stem, "pairs": pairs, "project": pr["result"], "ompl": prev["ompl"],
+                           "errors": prev.get("errors", []), "ompl_reused": True,
+                           "before": prev.get("before", prev["project"])})
             continue
         runs, errors = [], []
         for mode in MODES:
@@ -288,6 +329,15 @@ def summarise(data: dict[str, Any]) -> dict[str, Any]:
                 best_ok = False
         row["project_le_best_at_max_budget"] = best_ok
         row["time_ratio"] = {str(b): median(b / p["wall_s"] for p in proj.values()) for b in budgets}
+        cold = [p["cold_wall_s"] for p in proj.values() if p.get("cold_wall_s") is not None]
+        cli = [p["cli_pairwise_s"] for p in proj.values() if p.get("cli_pairwise_s") is not None]
+        row["cold_wall"] = median(cold) if cold else None
+        row["cli_pairwise_median"] = median(cli) if cli else None
+        row["cli_le_best"] = all(p.get("cli_length") is not None and p["cli_length"] <= p["length"] * (1 + 1e-3)
+                                 for p in proj.values())
+        before = s.get("before")
+        row["before_wall_median"] = median(p["wall_s"] for p in before["pairs"]) if before else None
+        row["ompl_reused"] = bool(s.get("ompl_reused"))
         row["time_ratio_amortised"] = {str(b): b / amort for b in budgets}
         per_scene.append(row)
     overall = {"|".join(map(str, k)): {"median": median(v), "q25": float(np.percentile(v, 25)),
@@ -349,7 +399,7 @@ def render(data: dict[str, Any]) -> str:
             "`World.segments_blocked` (the binding allows it, so no after-the-fact repair was needed; every "
             "returned path is re-checked exactly anyway); **discrete** = OMPL's default discrete motion check "
             "(resolution 1 % of the extent) over state validity `World.points_inside`. Project = "
-            "`shortest_path` on the pair alone (single query, median of 5) and, amortised, `all_pairs` wall "
+            "`planner.plan_single_path` on the pair, warm (single query, median of 5) and, amortised, `all_pairs` wall "
             "time / blocked pairs. Ratios are OMPL / project over solved runs with collision-free paths; "
             "'time ratio' = OMPL budget / project time per pair. Both checkers are Python callbacks, so OMPL "
             "gets fewer iterations per second than with a native C++ checker.", ""]
@@ -380,6 +430,23 @@ def render(data: dict[str, Any]) -> str:
     heads += [f"{p}: discrete-checker paths cutting an obstacle (both budgets)" for p in PLANNERS]
     heads += [f"project <= OMPL best at {big:g} s"]
     out += [md_table(heads, rows), ""]
+    # the ways a user asks for one leg, side by side with the previous version's single query
+    lrows = []
+    for r in summ["scenes"]:
+        lrows.append([r["name"], seconds(r.get("before_wall_median")), seconds(r["project_wall_median"]),
+                      seconds(r.get("cold_wall")), seconds(r.get("cli_pairwise_median")),
+                      fmt(big / r["project_wall_median"], 3) + "x",
+                      fmt(big / r["cli_pairwise_median"], 3) + "x" if r.get("cli_pairwise_median") else "-",
+                      "yes" if r.get("cli_le_best") else "**NO**", "reused" if r.get("ompl_reused") else "new"])
+    out += ["One blocked leg, whichever way a user asks (median over the sampled pairs): **before** = the "
+            "previous version's `shortest_path` single query (from the previous run of this benchmark); "
+            "`plan_single_path` **warm** = repeated queries on one obstacle set (the prepared scene's graph, "
+            "built once, reused: the node's `plan_path`); **cold** = the first query in a process (its own "
+            "ellipsoid graph); **2-goal CLI** = the pairwise stage of `pathcoord plan --json` on a 2-goal "
+            "scene in a fresh process (its JSON timing). 'CLI length ok': the CLI's leg within 0.1 % of the "
+            "single query's. OMPL runs 'reused' were kept from the previous run (same pairs, budgets, seeds).",
+            "", md_table(["scene", "before", "warm", "cold", "2-goal CLI", f"{big:g} s / warm",
+                          f"{big:g} s / CLI", "CLI length ok", "OMPL runs"], lrows), ""]
     # discrete-checker detail
     drows = []
     for r in summ["scenes"]:
@@ -469,8 +536,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--max-pairs", type=int, default=None, help="blocked pairs per scene (sample)")
     ap.add_argument("--seeds", type=int, default=None)
     ap.add_argument("--budgets", default="0.1,1")
+    ap.add_argument("--reuse-ompl", action="store_true",
+                    help="keep the OMPL runs of bench/results/vs_ompl.json for the scenes it has")
     args = ap.parse_args(argv)
-    data = run(args.quick, args.max_pairs, args.seeds, [float(x) for x in args.budgets.split(",")])
+    data = run(args.quick, args.max_pairs, args.seeds, [float(x) for x in args.budgets.split(",")],
+               reuse_ompl=load_json("vs_ompl.json") if args.reuse_ompl else None)
     save_json("vs_ompl.json", data)
     plot(data, RESULTS / "vs_ompl.png")
     print(render(data))

@@ -22,8 +22,9 @@ tell when a stored leg is still valid. :func:`close_legs` makes computed legs a 
 
 Seeding graph, per leg: the points are connected to the obstacle nodes they see (a
 linear number of segment tests) and searched by Dijkstra, instead of building a graph
-over all points. When the scene's obstacle graph is not built yet and a plan has fewer
-than ``vgraph.prepare_min_legs`` blocked legs (a cold single query), each leg gets a
+over all points. When the scene's obstacle graph is not built yet and the prepared scene
+has been asked for fewer than ``vgraph.prepare_min_legs`` blocked legs so far, counting
+this call (a cold single query), each leg gets a
 graph over only the edges inside its own ellipsoid (bounded by a vertices-only graph
 over the edges near the leg), since building the whole scene's graph would cost more than the
 query; so does every leg of a scene whose graph would exceed ``vgraph.max_nodes`` even
@@ -83,6 +84,7 @@ class PreparedScene:
         self.scale = float(max(np.linalg.norm(v.max(axis=0) - v.min(axis=0)), 1e-9)) if len(v) else 1.0
         self._graphs: dict[tuple[int, float], ObstacleGraph] = {}
         self._lock = threading.Lock()
+        self.legs_asked = 0            # blocked legs planned on this scene so far (see plan_legs)
 
     def __repr__(self) -> str:
         return f"PreparedScene({len(self.world.obstacles)} obstacles, key={self.key[:12]})"
@@ -247,7 +249,12 @@ def plan_legs(prepared: PreparedScene, points: np.ndarray, pairs: Sequence[tuple
         i, j = bent[0]
         raise BudgetExceeded(f"time budget exceeded before planning the path between points {i} and {j}")
     seeded = bool(params["mga.seed_from_vgraph"])
-    local = seeded and not prepared.has_graph(params) and (len(bent) < params["vgraph.prepare_min_legs"]
+    # the scene's graph pays once a prepared scene has been asked for enough blocked legs
+    # (in this call or before: repeated single queries on one obstacle set build it too)
+    with prepared._lock:
+        prepared.legs_asked += len(bent)
+        asked = prepared.legs_asked
+    local = seeded and not prepared.has_graph(params) and (asked < params["vgraph.prepare_min_legs"]
                                                             or prepared.graph_too_big(params))
     graph: VisibilityGraph | None = None
     if seeded and not local:

@@ -136,9 +136,10 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("vgraph.via_paths", _I, 48, "Most distinct via-node graph paths compensated as seeds.",
               1, 10000),
     ParamSpec("vgraph.prepare_min_legs", _I, 3,
-              "A plan with fewer blocked legs than this, on a scene whose seeding graph is not built "
-              "yet, seeds each leg from a graph over the edges inside its own ellipsoid instead of "
-              "building the scene's graph (cheaper for a cold single query); 0: always the scene's.",
+              "Until an obstacle set has been asked for this many blocked legs (over all plans and "
+              "plan_path queries on it), each leg is seeded from a graph over the edges inside its own "
+              "ellipsoid instead of building the scene's graph once (cheaper for a cold single query); "
+              "0: always the scene's graph.",
               0, 10**6),
     # --- Recursive Compensation Algorithm (paper, section 2) ---
     ParamSpec("rca.tolerance", _F, 1e-12,
