@@ -8,7 +8,8 @@
 Sections: ``pairwise`` (bench/pairwise.py), ``tour`` (bench/tour.py, run through its CLI
 with ``--json``; its rows are turned into markdown here), ``ompl`` (bench/vs_ompl.py),
 ``scaling`` (bench/scaling.py), ``kernels`` (bench/kernels.py: the compiled kernels against
-the former numpy code), and the node's ``node_latency`` (bench/node_latency.py)
+the former numpy code), ``legs`` (bench/legs.py: whole scenes and budgets before/after the
+prepared-scene architecture), and the node's ``node_latency`` (bench/node_latency.py)
 and ``soak`` (bench/soak.py), run through their command lines; those write their own
 markdown table into bench/results/, which is included as it is. Each section's raw results are kept as JSON in
 bench/results/ (``pairwise.json``, ``tour.json`` + ``tour_meta.json``, ``vs_ompl.json``,
@@ -27,7 +28,7 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from bench import kernels, pairwise, scaling, vs_ompl  # noqa: E402
+from bench import kernels, legs, pairwise, scaling, vs_ompl  # noqa: E402
 from bench.common import (  # noqa: E402
     RESULTS,
     ROOT,
@@ -41,7 +42,7 @@ from bench.common import (  # noqa: E402
     stamp_line,
 )
 
-SECTIONS = ("pairwise", "tour", "ompl", "scaling", "kernels", "node_latency", "soak")
+SECTIONS = ("pairwise", "tour", "ompl", "scaling", "kernels", "legs", "node_latency", "soak")
 
 # Sections measured by colleagues' scripts that write their own markdown into bench/results/:
 # (section, script, full-run args, quick-run args, heading, timeout s)
@@ -176,7 +177,7 @@ Each section is stamped with the machine and date of its own measurement.
 
 def render_all() -> str:
     shas = set()
-    for name in ("pairwise.json", "tour_meta.json", "vs_ompl.json", "scaling.json", "kernels.json",
+    for name in ("pairwise.json", "tour_meta.json", "vs_ompl.json", "scaling.json", "kernels.json", "legs.json",
                  *(f"{sec}_meta.json" for sec in NODE_SECTIONS)):
         d = load_json(name)
         if d is not None:
@@ -196,6 +197,8 @@ def render_all() -> str:
     parts.append(scaling.render(s) if s else "## Scaling (issue 6)\n\nNot measured yet.\n")
     k = load_json("kernels.json")
     parts.append(kernels.render(k) if k else "## Compiled kernels (issue 9)\n\nNot measured yet.\n")
+    lg = load_json("legs.json")
+    parts.append(legs.render(lg) if lg else "## One leg in milliseconds (issue 9)\n\nNot measured yet.\n")
     for sec in NODE_SECTIONS:
         parts.append(render_script_section(sec))
     return "\n".join(parts)
@@ -232,10 +235,12 @@ def main(argv: list[str] | None = None) -> int:
             scaling.plot(data)
         elif sec == "kernels":
             save_json("kernels.json", kernels.run(args.quick))
+        elif sec == "legs":
+            save_json("legs.json", legs.run(args.quick))
         else:
             run_script_section(sec, args.quick)
         name = {"pairwise": "pairwise.json", "tour": "tour_meta.json", "ompl": "vs_ompl.json",
-                "scaling": "scaling.json", "kernels": "kernels.json"}.get(sec, f"{sec}_meta.json")
+                "scaling": "scaling.json", "kernels": "kernels.json", "legs": "legs.json"}.get(sec, f"{sec}_meta.json")
         data = load_json(name)
         if data is not None:
             data["stamp"]["core_sha_end"] = core_fingerprint()

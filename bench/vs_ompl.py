@@ -89,6 +89,7 @@ def project_runs(scene_path: str, pairs: list[list[int]], repeats: int = 5) -> d
     import subprocess
     import tempfile
 
+    from pathcoord_ros.core.legs import prepare_scene
     from pathcoord_ros.core.pairwise import all_pairs
     from pathcoord_ros.core.params import Params
     from pathcoord_ros.core.planner import plan_single_path
@@ -100,12 +101,15 @@ def project_runs(scene_path: str, pairs: list[list[int]], repeats: int = 5) -> d
     params = Params()
     out = []
     first = True
+    prep = None
     for i, j in pairs:
         p, q = goals[i], goals[j]
         cold = None
         if first:          # the first query of the process on these obstacles
-            (cl, _), cold, _ = timed(lambda p=p, q=q: plan_single_path(sc.obstacles, p, q, params))
+            _, cold, _ = timed(lambda p=p, q=q: plan_single_path(sc.obstacles, p, q, params))
             first = False
+            # then the obstacle set's graph, as repeated queries build it (timed apart)
+            _, prep, _ = timed(lambda: prepare_scene(sc.obstacles, sc.robot_radius).graph(params))
         walls, cpus, res = [], [], None
         for _ in range(repeats):
             res, w, c = timed(lambda p=p, q=q: plan_single_path(sc.obstacles, p, q, params))
@@ -133,7 +137,7 @@ def project_runs(scene_path: str, pairs: list[list[int]], repeats: int = 5) -> d
     for r in out:
         i, j = r["pair"]
         r["all_pairs_length"] = float(res.lengths[i, j])
-    return {"pairs": out, "all_pairs_wall_s": median(walls), "n_blocked": n_blocked,
+    return {"pairs": out, "all_pairs_wall_s": median(walls), "n_blocked": n_blocked, "prepare_graph_s": prep,
             "all_pairs_stages": {k: median(s.get(k, 0.0) for s in stages) for k in stages[-1]},
             "n_pairs": int(res.stats["pairs"])}
 
