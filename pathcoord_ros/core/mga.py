@@ -385,8 +385,8 @@ class _PairState:
         self.local_opt: _Cached | None = None       # the best as last improved by local search
         self.prev_pop: np.ndarray = self.pop
         self.prev_ev: Evaluation | None = None
-        self.parents: list[tuple[int, int]] = []
-        self.loci: list[int] = []
+        self.parents: np.ndarray = np.zeros((0, 2), dtype=np.int64)   # (P, 2) 1-based, for traces
+        self.loci: np.ndarray = np.zeros(0, dtype=np.int64)
 
     def record(self, gen: int) -> None:
         if self.trace is None or self.ev is None:
@@ -396,8 +396,8 @@ class _PairState:
         for k in range(len(self.pop)):
             rows.append({
                 "index": k + 1,
-                "parents": self.parents[k],
-                "locus": self.loci[k],
+                "parents": (int(self.parents[k, 0]), int(self.parents[k, 1])),
+                "locus": int(self.loci[k]),
                 "bits": "".join("1" if b else "0" for b in self.pop[k]),
                 "distance": float(self.ev.distance[k]) if self.ev.collisions[k] == 0 else float("inf"),
                 "rca_length": float(self.ev.length[k]),
@@ -505,14 +505,18 @@ class ModifiedGA:
         for k, s in enumerate(seeds[:P]):
             pop[k] = s
         if seeds:
-            # half of the rest: mutants of the seeds (one to three flips)
-            for k in range(len(seeds), P):
-                if k % 2 == 0:
-                    continue
-                m = seeds[k % len(seeds)].copy()
-                for j in rng.choice(C, size=min(C, 1 + k % 3), replace=False):
-                    m[j] = ~m[j]
-                pop[k] = m
+            # half of the rest: mutants of the seeds (one to three flips at distinct loci,
+            # drawn for all of them at once: the first loci of a random permutation per row)
+            rows = np.array([k for k in range(len(seeds), P) if k % 2 == 1], dtype=np.int64)
+            if len(rows):
+                nflip = np.minimum(C, 1 + rows % 3)
+                perm = np.argsort(rng.random((len(rows), C)), axis=1)
+                flip = np.zeros((len(rows), C), dtype=bool)
+                r_idx = np.repeat(np.arange(len(rows)), nflip)
+                c_idx = perm[r_idx, np.concatenate([np.arange(f) for f in nflip])]
+                flip[r_idx, c_idx] = True
+                base = np.array([seeds[k % len(seeds)] for k in rows], dtype=bool)
+                pop[rows] = base ^ flip
         return pop
 
     def _children(self, st: _PairState) -> np.ndarray:
@@ -527,20 +531,15 @@ class ModifiedGA:
         do_x = rng.random(n_pairs) < cfg.crossover_probability
         loc = rng.integers(1, C, size=n_pairs) if C > 1 else np.zeros(n_pairs, dtype=np.int64)
         flips = rng.random((2 * n_pairs, C)) < cfg.mutation_probability
+        # one-point crossover of every pair at once: the tails from the locus on swap
+        locus = np.where(do_x & (C > 1), loc, 0) if C > 1 else np.zeros(n_pairs, dtype=np.int64)
+        swap = (np.arange(C)[None, :] >= locus[:, None]) & (do_x & (C > 1))[:, None]
+        A, B = pop[par[:, 0]], pop[par[:, 1]]
         children = np.empty((2 * n_pairs, C), dtype=bool)
-        parents, loci = [], []
-        for k in range(n_pairs):
-            i, j = int(par[k, 0]), int(par[k, 1])
-            a, b = pop[i].copy(), pop[j].copy()
-            locus = 0
-            if C > 1 and do_x[k]:
-                locus = int(loc[k])
-                a[locus:], b[locus:] = pop[j][locus:], pop[i][locus:]
-            children[2 * k] = a ^ flips[2 * k]
-            children[2 * k + 1] = b ^ flips[2 * k + 1]
-            parents += [(i + 1, j + 1)] * 2
-            loci += [locus] * 2
-        st.parents, st.loci = parents[:P], loci[:P]
+        children[0::2] = np.where(swap, B, A) ^ flips[0::2]
+        children[1::2] = np.where(swap, A, B) ^ flips[1::2]
+        st.parents = np.repeat(par + 1, 2, axis=0)[:P]
+        st.loci = np.repeat(locus, 2)[:P]
         return children[:P]
 
     def run(self, problems: list[PairProblem], rngs: list[np.random.Generator],
@@ -563,7 +562,8 @@ class ModifiedGA:
         for st, sd in zip(states, seeds):
             if st.pr.n_candidates:
                 st.pop = self._initial(st, [np.asarray(s, dtype=bool) for s in sd])
-                st.parents, st.loci = [(0, 0)] * len(st.pop), [0] * len(st.pop)
+                st.parents = np.zeros((len(st.pop), 2), dtype=np.int64)
+                st.loci = np.zeros(len(st.pop), dtype=np.int64)
         self._evaluate_all(live)
         for st in live:
             r0 = int(_rank(st.ev)[0])
@@ -592,7 +592,7 @@ class ModifiedGA:
                     elites = [st.best_bits] + [st.prev_pop[r] for r in prev_rank[:n_el - 1]]
                     for w, e, r in zip(worst, elites, prev_rank):
                         st.pop[w] = e
-                        st.parents[w] = (int(r) + 1, int(r) + 1)
+                        st.parents[w] = int(r) + 1
                         st.loci[w] = 0
             self._evaluate_all(live)                  # elites are cached: no new RCA work
             before = {id(st): st.best for st in live}
