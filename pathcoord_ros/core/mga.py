@@ -268,9 +268,10 @@ class BatchEvaluator:
                 perm = np.argsort(pr.rank, kind="stable")           # candidate index by visit rank
                 sub = chroms[new_rows][:, perm]
                 rr, cc = np.nonzero(sub)
-                splits = np.searchsorted(rr, np.arange(1, len(new_rows)))
-                for r, o in zip(new_rows, np.split(perm[cc], splits)):
-                    todo.append((pr, o))
+                bounds = np.searchsorted(rr, np.arange(len(new_rows) + 1)).tolist()
+                pc = perm[cc]
+                for k, r in enumerate(new_rows):
+                    todo.append((pr, pc[bounds[k]:bounds[k + 1]]))
                     todo_keys.append((pr, keys[r]))
         if todo:
             lens, coll, ts = self.evaluate_orders(todo)
