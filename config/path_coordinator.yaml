@@ -54,8 +54,9 @@ path_coordinator:
       # Largest number of edges per path tried by the exhaustive search. [1 .. 6]
       exhaustive_max_edges: 3
     vgraph:
-      # Interior sample points per obstacle edge in the seeding visibility graph. [0 .. 50]
-      samples_per_edge: 3
+      # Interior sample points per obstacle edge in the seeding visibility graph (7: the graph is
+      # built once per obstacle set, and 3 missed homotopy classes on dense scenes). [0 .. 50]
+      samples_per_edge: 7
       # Interior samples on an edge stay at least this fraction of the scene's diagonal apart (short
       # edges get fewer). [0 .. 1]
       min_spacing: 0.02

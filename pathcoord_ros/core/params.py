@@ -122,8 +122,9 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
               choices=("mga", "exhaustive")),
     ParamSpec("pairwise.exhaustive_max_edges", _I, 3,
               "Largest number of edges per path tried by the exhaustive search.", 1, 6),
-    ParamSpec("vgraph.samples_per_edge", _I, 3,
-              "Interior sample points per obstacle edge in the seeding visibility graph.", 0, 50),
+    ParamSpec("vgraph.samples_per_edge", _I, 7,
+              "Interior sample points per obstacle edge in the seeding visibility graph (7: the graph "
+              "is built once per obstacle set, and 3 missed homotopy classes on dense scenes).", 0, 50),
     ParamSpec("vgraph.min_spacing", _F, 0.02,
               "Interior samples on an edge stay at least this fraction of the scene's diagonal apart "
               "(short edges get fewer).", 0.0, 1.0),
