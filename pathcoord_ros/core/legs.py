@@ -13,7 +13,9 @@ function of three things:
 
 :func:`plan_leg` plans one leg; :func:`plan_legs` plans many legs over one point set,
 batched for speed, with the same answer per leg (the MGA's random generator is seeded
-from the two points, not from their indices). Everything that decides *which* legs to
+from the two points, not from their indices) for a given seeding route: a leg seeded
+from its own ellipsoid graph (cold, below) and one seeded from the scene's graph are
+both valid and usually equal, but may differ slightly. Everything that decides *which* legs to
 plan — all pairs, the lazy tour search, worker pools, a cluster executor, the leg cache
 of a replanning node — is a layer around these two functions and never reaches inside
 them. :func:`leg_params_key` names the parameters a leg depends on, so that a cache can
@@ -102,6 +104,10 @@ class PreparedScene:
     def has_graph(self, params: Params) -> bool:
         """Is the scene's seeding graph for these parameters built already?"""
         return self._graph_key(params) in self._graphs
+
+    def built_graph(self, params: Params) -> ObstacleGraph | None:
+        """The scene's seeding graph for these parameters if it is built, else None."""
+        return self._graphs.get(self._graph_key(params))
 
     def _get(self, key: tuple[int, float], deadline: float | None) -> ObstacleGraph:
         with self._lock:

@@ -569,7 +569,7 @@ def all_pairs(world: World, points: np.ndarray, params: Params, deadline: float 
     t1 = time.monotonic()
     closed = close_legs(pts, info)
     timing["closure"] = time.monotonic() - t1
-    graph = prepared._graphs.get(prepared._graph_key(params))
+    graph = prepared.built_graph(params)
     res = summarise(m, info, graph, timing)
     res.stats["closure"] = closed
     return res

@@ -190,7 +190,7 @@ def plan(scene: Scene, params: Params | None = None, deadline: float | None = No
     legs = plan_legs(prepared, points, pairs, params, deadline=deadline, reporter=report, traces=trace)
     t1 = time.monotonic()
     closed = close_legs(points, legs)
-    pw = summarise(m, legs, prepared._graphs.get(prepared._graph_key(params)),
+    pw = summarise(m, legs, prepared.built_graph(params),
                    timing={"legs": t1 - t0, "closure": time.monotonic() - t1})
     pw.stats["closure"] = closed
     timing["pairwise"] = time.monotonic() - t0
