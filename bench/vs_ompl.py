@@ -39,6 +39,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from bench.common import (  # noqa: E402
     RESULTS,
+    ROOT,
     SCENES,
     fmt,
     load_json,
@@ -233,19 +234,21 @@ def ompl_runs(scene_path: str, pairs: list[list[int]], seed: int, mode: str,
 
 # ------------------------------------------------------------------------ driver
 def run(quick: bool = False, max_pairs: int | None = None, seeds: int | None = None,
-        budgets: list[float] | None = None, reuse_ompl: dict[str, Any] | None = None) -> dict[str, Any]:
+        budgets: list[float] | None = None, reuse_ompl: dict[str, Any] | None = None,
+        before: dict[str, Any] | None = None) -> dict[str, Any]:
     """All scenes: the project's runs, then one OMPL process per (seed, checker).
 
     ``reuse_ompl``: a previous result (same pairs, budgets and seeds) whose OMPL runs are
     kept for the scenes it has (OMPL does not change between versions of the project);
-    the project is re-measured on every scene, and the previous project figures are kept
-    as ``before`` for a side-by-side view."""
+    the project is re-measured on every scene. ``before``: a result of an earlier version
+    whose project figures are kept per scene as ``before`` for a side-by-side view."""
     max_pairs = max_pairs or (2 if quick else 8)
     seeds = seeds or (1 if quick else 3)
     budgets = budgets or [0.1, 1.0]
     stamp = machine_stamp()
     scenes = []
     old = {s["name"]: s for s in (reuse_ompl or {}).get("scenes", []) if "error" not in s}
+    prior = {s["name"]: s["project"] for s in (before or {}).get("scenes", []) if "error" not in s}
     for path in sorted(SCENES.glob("*.yaml")):
         pairs = blocked_pairs(str(path), max_pairs)
         if not pairs:
@@ -259,8 +262,9 @@ def run(quick: bool = False, max_pairs: int | None = None, seeds: int | None = N
         if prev is not None and prev.get("pairs") == pairs:
             log(f"vs_ompl: {path.stem}: OMPL runs reused from {reuse_ompl['stamp'].get('date', '?')}")
             scenes.append({"name": path.stem, "pairs": pairs, "project": pr["result"], "ompl": prev["ompl"],
-                           "errors": prev.get("errors", []), "ompl_reused": True,
-                           "before": prev.get("before", prev["project"])})
+                           "errors": prev.get("errors", []), "ompl_reused": True})
+            if path.stem in prior:
+                scenes[-1]["before"] = prior[path.stem]
             continue
         runs, errors = [], []
         for mode in MODES:
@@ -274,6 +278,8 @@ def run(quick: bool = False, max_pairs: int | None = None, seeds: int | None = N
                 else:
                     errors.append(f"{mode} seed {seed}: " + ("timed out" if r["timed_out"] else r["stderr_tail"]))
         scenes.append({"name": path.stem, "pairs": pairs, "project": pr["result"], "ompl": runs, "errors": errors})
+        if path.stem in prior:
+            scenes[-1]["before"] = prior[path.stem]
     data = {"stamp": stamp, "quick": quick, "max_pairs": max_pairs, "seeds": seeds, "budgets": budgets,
             "scenes": scenes}
     data["summary"] = summarise(data)
@@ -443,7 +449,8 @@ def render(data: dict[str, Any]) -> str:
                       fmt(big / r["cli_pairwise_median"], 3) + "x" if r.get("cli_pairwise_median") else "-",
                       "yes" if r.get("cli_le_best") else "**NO**", "reused" if r.get("ompl_reused") else "new"])
     out += ["One blocked leg, whichever way a user asks (median over the sampled pairs): **before** = the "
-            "previous version's `shortest_path` single query (from the previous run of this benchmark); "
+            "previous version's `shortest_path` single query (from that version's run of this benchmark, "
+            "on a quieter machine; '-' where it had no such scene); "
             "`plan_single_path` **warm** = repeated queries on one obstacle set (the prepared scene's graph, "
             "built once, reused: the node's `plan_path`); **cold** = the first query in a process (its own "
             "ellipsoid graph); **2-goal CLI** = the pairwise stage of `pathcoord plan --json` on a 2-goal "
@@ -542,9 +549,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--budgets", default="0.1,1")
     ap.add_argument("--reuse-ompl", action="store_true",
                     help="keep the OMPL runs of bench/results/vs_ompl.json for the scenes it has")
+    ap.add_argument("--before", default=None, metavar="COMMIT",
+                    help="show the project figures of bench/results/vs_ompl.json at COMMIT as 'before'")
     args = ap.parse_args(argv)
+    before = None
+    if args.before:
+        import json
+        import subprocess
+
+        git = ["git", "-C", str(ROOT), "show", f"{args.before}:bench/results/vs_ompl.json"]
+        before = json.loads(subprocess.run(git, capture_output=True, text=True, check=True).stdout)
     data = run(args.quick, args.max_pairs, args.seeds, [float(x) for x in args.budgets.split(",")],
-               reuse_ompl=load_json("vs_ompl.json") if args.reuse_ompl else None)
+               reuse_ompl=load_json("vs_ompl.json") if args.reuse_ompl else None, before=before)
     save_json("vs_ompl.json", data)
     plot(data, RESULTS / "vs_ompl.png")
     print(render(data))
