@@ -3,8 +3,11 @@
 Given a start ``L1``, a goal ``L2`` and an ordered sequence of edges (3D line segments
 ``a_i -> b_i``), find the nodes ``N_i = a_i + t_i (b_i - a_i)``, ``t_i in [0, 1]``, that
 minimise the length of the polyline ``L1 -> N_1 -> ... -> N_n -> L2``. This is the cost
-the modified Genetic Algorithm asks for each chromosome (an edge selection), so everything
-here is vectorised over a *batch* of edge sequences: one call evaluates a population.
+the modified Genetic Algorithm asks for each chromosome (an edge selection), so one call
+evaluates a whole population (a *batch* of edge sequences). The solver is compiled (numba,
+``cache=True``, no fastmath, the GIL released): each row is solved on its own, from its
+own slice of flat arrays (ragged rows, no padding) and with its own exit, the tridiagonal
+Newton systems by the Thomas algorithm; a row's result does not depend on its batch.
 
 The paper's compensation (section 2, eqs. 14-20) moves one node at a time to the point
 where the path through its two neighbours becomes straight once unfolded about the edge's
@@ -70,7 +73,8 @@ _ACTIVE = 1e-12          # a node this close to an edge end (relative to the edg
 
 @dataclass
 class RCAResult:
-    """Result of :func:`rca_batch` for ``B`` edge sequences padded to ``L`` edges.
+    """Result of :func:`rca_batch` for ``B`` edge sequences padded to ``L`` edges (the
+    padding is only the interface's: the solver never sees it).
 
     ``iterations`` counts compensation sweeps plus (when accelerated) Newton iterations;
     ``sweeps`` and ``newton_steps`` split it (accepted Newton steps only).
@@ -533,7 +537,7 @@ def _newton_phase(S, G, A, U, ln, free, tol, size, s, it0, max_it):
     return iters - it0, sweeps, nsteps, last, conv
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _solve_rows(S, G, EA, EB, off, T0, tol, max_it, n_pre, accelerate):
     """RCA (plus the accelerated finish) on every row ``r``: edges ``off[r]:off[r+1]``.
 
@@ -607,7 +611,7 @@ def _solve_rows(S, G, EA, EB, off, T0, tol, max_it, n_pre, accelerate):
     return t, nodes, lengths, iters, sweeps, nsteps, last, conv
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _sweep_rows(S, G, EA, EB, off, T0):
     """One RCA sweep from parameters ``T0`` on every row; returns the new t (N,)."""
     B = off.shape[0] - 1
@@ -633,7 +637,7 @@ def _sweep_rows(S, G, EA, EB, off, T0):
     return t
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _length_rows(S, G, EA, EB, off, T0):
     """Length of every row's polyline at parameters ``T0`` (B,)."""
     B = off.shape[0] - 1

@@ -11,7 +11,8 @@ links). This module holds the compiled kernels behind it:
   against the tree's boxes, then the former AABB-overlap test per obstacle) and exact
   narrow phase (Cyrus-Beck clipping against the obstacle's facet half-spaces).
 
-Every answer is a pure function of the segment: the end points are put in a canonical
+The entry kernels release the GIL (``nogil``): a ROS node's other threads keep running
+while a plan tests segments. Every answer is a pure function of the segment: the end points are put in a canonical
 order (lexicographic) before anything is computed, and every floating-point operation is
 done in one fixed order, per segment, with tolerances that are the World's (never the
 batch's). So a grazing segment (along a face, through an edge or a vertex) gets the same
@@ -33,7 +34,7 @@ _LEAF = 4          # obstacles per leaf of the tree
 STACK = 128       # traversal stack depth (the tree's depth is about log2(n / _LEAF) + 1)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def build_tree(lo: np.ndarray, hi: np.ndarray):
     """AABB tree over boxes ``lo``/``hi`` (n, 3).
 
@@ -225,7 +226,7 @@ def segment_first_block(p, d, fn, fo, fstart, alo, ahi, tlo, thi, child, tstart,
     return -1 if not every else found
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def segments_first_block(P, Q, fn, fo, fstart, alo, ahi, tlo, thi, child, tstart, tcount, order,
                          tol, margin):
     """(M,) int: an obstacle blocking each segment ``P[i] -> Q[i]``, -1 if none."""
@@ -242,7 +243,7 @@ def segments_first_block(P, Q, fn, fo, fstart, alo, ahi, tlo, thi, child, tstart
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def segments_all_blocks(P, Q, fn, fo, fstart, alo, ahi, tlo, thi, child, tstart, tcount, order,
                         tol, margin, out):
     """Marks in ``out`` (M, n) every obstacle blocking each segment ``P[i] -> Q[i]``."""

@@ -51,7 +51,7 @@ def _tangent_drops(nrm, u, w):
     return lo > _TANGENT_EPS or hi < -_TANGENT_EPS
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _link_rows(nodes, nrm, owner, off, n_obst, m, r0, r1, fn, fo, fstart, alo, ahi, tlo, thi, child,
                tstart, tcount, order, tol, margin, out_a, out_b):
     """The fused link test of candidate rows ``r0:r1``: row ``r < n_obst`` pairs obstacle
@@ -157,7 +157,8 @@ class VisibilityGraph:
             ke = np.full(n_edges, max(k, 0), dtype=np.int64)
         e_loc = np.repeat(np.arange(n_edges), ke)
         e_of = eids[e_loc]                         # global edge id of every interior sample
-        t_of = (np.concatenate([np.arange(1, c + 1) / (c + 1) for c in ke]) if len(e_of) else np.zeros(0))
+        rank = np.arange(len(e_loc)) - np.repeat(np.cumsum(ke) - ke, ke)      # 0..k_e-1 per edge
+        t_of = (rank + 1) / (ke[e_loc] + 1.0)
         samples = ea[e_loc] + t_of[:, None] * (eb - ea)[e_loc]
         obst = np.vstack([verts, samples])
         n_obst = len(obst)
@@ -178,6 +179,7 @@ class VisibilityGraph:
         self.complete = True
         nrm = self._incident_normals(world, vids, e_of)             # (N, F, 3), NaN padded
         a, b = self._links(world, nrm, n_obst, int(chunk), deadline)
+
         w = np.maximum(np.linalg.norm(self.nodes[a] - self.nodes[b], axis=1), 1e-300)
         is_goal = a < m                      # goal (source copy) -> obstacle node
         rows = np.concatenate([a, b[~is_goal], b[is_goal]])
@@ -205,7 +207,7 @@ class VisibilityGraph:
         args = world._kernel_args
         out_a: list[np.ndarray] = []
         out_b: list[np.ndarray] = []
-        target = min(chunk, 20_000)                  # pairs in the first chunk; then by its speed
+        target = min(chunk, 2_000)                   # pairs in the first chunk; then by its speed
         r = 0
         while r < rows:
             if deadline is not None and time.monotonic() > deadline:
@@ -251,15 +253,16 @@ class VisibilityGraph:
         width = int(np.max(np.diff(fs))) if len(fs) > 1 else 0
         out = np.full((n, max(width, 1), 3), np.nan)
         tol = 1e3 * world.tol
-        for j in range(len(fs) - 1):
-            nodes = np.flatnonzero(owners == j)
-            if not len(nodes):
-                continue
-            f0, f1 = int(fs[j]), int(fs[j + 1])
-            on = np.abs(self.nodes[nodes] @ fn[f0:f1].T - fo[f0:f1]) <= tol      # (len, F_j)
-            for c in range(f1 - f0):
-                sel = nodes[on[:, c]]
-                out[sel, c] = fn[f0 + c]
+        idx = np.flatnonzero(owners >= 0)
+        if not len(idx) or width == 0:
+            return out
+        own = owners[idx]
+        fid = fs[own][:, None] + np.arange(width)[None, :]          # (N', W) facet ids, padded
+        valid = fid < fs[own + 1][:, None]
+        fid = np.where(valid, fid, 0)
+        slack = np.einsum("nk,nwk->nw", self.nodes[idx], fn[fid]) - fo[fid]
+        r, c = np.nonzero(valid & (np.abs(slack) <= tol))
+        out[idx[r], c] = fn[fid[r, c]]
         return out
 
     def solve(self) -> None:
