@@ -40,7 +40,17 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from bench.common import ROOT, SCENES, log, machine_stamp, md_table, median, save_json, stamp_line  # noqa: E402
+from bench.common import (  # noqa: E402
+    ROOT,
+    SCENES,
+    load_json,
+    log,
+    machine_stamp,
+    md_table,
+    median,
+    save_json,
+    stamp_line,
+)
 from bench.reference import rca_numpy, vgraph_numpy, world_numpy  # noqa: E402
 from bench.scenegen import generate_scene  # noqa: E402
 from pathcoord_ros.core import mga, pairwise, rca  # noqa: E402
@@ -251,16 +261,27 @@ pr.dump_stats(sys.argv[5])
 print(json.dumps({"wall_s": wall, "tour_length": res.tour_length, "timing": res.timing}))
 """
 
-_GROUPS = (("rca", ("core/rca.py",)), ("segment tests", ("core/world.py", "core/spatial.py")),
-           ("visibility graph", ("core/vgraph.py",)), ("mga", ("core/mga.py",)),
-           ("pairwise", ("core/pairwise.py",)))
+# Entry points whose cumulative time says where a plan's time went (each includes the
+# numpy / compiled work below it): (label, file suffix, function names).
+_ENTRIES = (("rca_batch", "core/rca.py", ("rca_batch",)),
+            ("segment tests", "core/world.py", ("segments_blocked", "segments_blocked_by")),
+            ("visibility graph build", "core/vgraph.py", ("__init__",)),
+            ("seed edges", "core/pairwise.py", ("seed_edges_t",)),
+            ("MGA evaluation", "core/mga.py", ("evaluate_orders",)),
+            ("pairwise stage", "core/pairwise.py", ("all_pairs",)))
 
 
 def _profile_summary(path: str, tree: str) -> dict[str, Any]:
     st = pstats.Stats(path, stream=io.StringIO())
-    total = sum(v[2] for v in st.stats.values())       # tottime over all functions
-    groups = {g: 0.0 for g, _ in _GROUPS}
-    groups["other"] = 0.0
+    total = max((v[3] for (f, _, fn), v in st.stats.items() if fn == "plan" and f.endswith("planner.py")),
+                default=sum(v[2] for v in st.stats.values()))
+    entries = {}
+    for label, suffix, funcs in _ENTRIES:
+        # outermost calls only: the cumulative time of a function is not counted again
+        # for its recursive or nested calls (pstats' cumtime already excludes recursion)
+        cum = [v[3] for (f, _, fn), v in st.stats.items() if f.endswith(suffix) and fn in funcs]
+        # (BatchEvaluator.evaluate_orders holds PathEvaluator.evaluate_orders: the larger)
+        entries[label] = (max(cum) if cum else 0.0) if label == "MGA evaluation" else sum(cum)
     top = []
     for (fname, line, func), (_cc, _nc, tt, ct, _callers) in st.stats.items():
         rel = fname
@@ -268,12 +289,10 @@ def _profile_summary(path: str, tree: str) -> dict[str, Any]:
             rel = rel.replace(pref, "")
         if "site-packages" in rel:
             rel = rel.split("site-packages" + os.sep, 1)[1]
-        g = next((name for name, files in _GROUPS if any(rel.endswith(f) for f in files)), "other")
-        groups[g] += tt
         top.append((tt, ct, f"{rel}:{line}({func})"))
     top.sort(reverse=True)
-    return {"total_s": total, "groups": groups, "top": [{"tottime_s": a, "cumtime_s": b, "function": c}
-                                                      for a, b, c in top[:12]]}
+    return {"total_s": total, "entries": entries,
+            "top": [{"tottime_s": a, "cumtime_s": b, "function": c} for a, b, c in top[:12]]}
 
 
 def bench_profile(before_rev: str) -> list[dict[str, Any]]:
@@ -292,28 +311,42 @@ def bench_profile(before_rev: str) -> list[dict[str, Any]]:
                     rows.append({"scene": f"{n} x {m} {kind}", "version": label, "error": p.stderr[-800:]})
                     continue
                 res = json.loads(p.stdout.strip().splitlines()[-1])
-                rows.append({"scene": f"{n} goals x {m} {kind}s", "version": label, **res,
+                rows.append({"scene": f"{n} goals x {m} {'shelves' if kind == 'shelf' else 'rocks'}",
+                             "version": label, **res,
                              "profile": _profile_summary(prof, tree)})
                 log(f"kernels: profile {n}x{m} {kind} {label}: {res['wall_s']:.1f} s")
     return rows
 
 
 # ------------------------------------------------------------------------------ run / render
-def run(quick: bool = False, profile: bool = True, before_rev: str = BEFORE_REV) -> dict[str, Any]:
+PARTS = ("cold_start", "profile", "rca", "segments", "vgraph")
+
+
+def run(quick: bool = False, profile: bool = True, before_rev: str = BEFORE_REV,
+        only: tuple[str, ...] = PARTS, previous: dict[str, Any] | None = None) -> dict[str, Any]:
+    """All parts (or ``only`` some, the others kept from ``previous``)."""
     import numba
 
-    data: dict[str, Any] = {"stamp": machine_stamp(), "quick": quick, "numba": numba.__version__}
-    data["cold_start"] = bench_cold_start()
-    data["profile"] = bench_profile(before_rev) if profile and not quick else []
-    data["rca"] = bench_rca(quick)
-    data["segments"] = bench_segments(quick)
-    data["vgraph"] = bench_vgraph(quick)
+    data: dict[str, Any] = dict(previous or {})
+    data.update({"stamp": machine_stamp(), "quick": quick, "numba": numba.__version__})
+    if only != PARTS:
+        data["stamp"]["parts_measured"] = list(only)
+    fns = {"cold_start": bench_cold_start,
+           "profile": lambda: bench_profile(before_rev) if profile and not quick else [],
+           "rca": lambda: bench_rca(quick), "segments": lambda: bench_segments(quick),
+           "vgraph": lambda: bench_vgraph(quick)}
+    for part in PARTS:
+        if part in only:
+            data[part] = fns[part]()
     data["stamp"]["load_avg_end"] = [round(x, 2) for x in os.getloadavg()]
     return data
 
 
 def render(d: dict[str, Any]) -> str:
     out = ["## Compiled kernels: RCA, segment tests, visibility graph (issue 9)", "", stamp_line(d["stamp"]), ""]
+    if d["stamp"].get("parts_measured"):
+        out += [f"(Re-measured at that date: {', '.join(d['stamp']['parts_measured'])}; the other parts are "
+                "from an earlier run of the same script.)", ""]
     le = d["stamp"].get("load_avg_end")
     out += [f"From `bench/kernels.py{' --quick' if d.get('quick') else ''}`, numba {d.get('numba')}; "
             f"load average at the end {le[0] if le else '?'} (a loaded machine: ratios are side by side, "
@@ -350,18 +383,21 @@ def render(d: dict[str, Any]) -> str:
                      [[r["nodes"], r["budget_s"], f"{r['elapsed_s']:.3f}", f"{r['overshoot_s']:+.3f}", r["complete"],
                        r["links"]] for r in vg["deadline"]]), ""]
     if d.get("profile"):
-        out += ["Whole plans (default parameters), before and after, and where the time went (cProfile, "
-                "share of the profiled run's own time):", ""]
-        groups = [g for g, _ in _GROUPS] + ["other"]
+        out += ["Whole plans (default parameters, no time budget), before and after; wall time of a plain "
+                "run, then cumulative time under cProfile of the plan and of its parts (the parts overlap: "
+                "the pairwise stage holds the others; MGA evaluation = its RCA and segment-test calls; before, the "
+                "graph's link tests were segment tests too):", ""]
+        labels = [e[0] for e in _ENTRIES]
         rows = []
         for r in d["profile"]:
             if "error" in r:
-                rows.append([r["scene"], r["version"], "error", *[""] * (len(groups) + 1)])
+                rows.append([r["scene"], r["version"], "error", *[""] * (len(labels) + 2)])
                 continue
             pf = r["profile"]
-            rows.append([r["scene"], r["version"], f"{r['wall_s']:.1f}", f"{pf['total_s']:.1f}",
-                         *(f"{100 * pf['groups'][g] / max(pf['total_s'], 1e-12):.0f} %" for g in groups)])
-        out += [md_table(["scene", "version", "wall s", "profiled s", *groups], rows), ""]
+            tot = max(pf["total_s"], 1e-12)
+            rows.append([r["scene"], r["version"], f"{r['wall_s']:.1f}", f"{r['tour_length']:.6f}", f"{tot:.1f}",
+                         *(f"{pf['entries'][x]:.1f} ({100 * pf['entries'][x] / tot:.0f} %)" for x in labels)])
+        out += [md_table(["scene", "version", "wall s", "tour length", "profiled plan s", *labels], rows), ""]
         for r in d["profile"]:
             if "error" in r:
                 continue
@@ -377,8 +413,15 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--no-profile", action="store_true")
     ap.add_argument("--before-rev", default=BEFORE_REV)
+    ap.add_argument("--only", default="", help=f"comma list of parts to re-measure ({', '.join(PARTS)}); "
+                    "the others are kept from bench/results/kernels.json")
     args = ap.parse_args()
-    data = run(args.quick, not args.no_profile, args.before_rev)
+    only = tuple(args.only.split(",")) if args.only else PARTS
+    bad = [x for x in only if x not in PARTS]
+    if bad:
+        ap.error(f"unknown part(s) {bad}")
+    data = run(args.quick, not args.no_profile, args.before_rev, only,
+               load_json("kernels.json") if args.only else None)
     save_json("kernels.json", data)
     print(render(data))
 
