@@ -59,7 +59,7 @@ def _tangent_drops(nrm, u, w):
     return lo > _TANGENT_EPS or hi < -_TANGENT_EPS
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _link_rows(nodes, nrm, owner, off, n_obst, m, r0, r1, fn, fo, fstart, alo, ahi, tlo, thi, child,
                tstart, tcount, order, tol, margin, out_a, out_b):
     """The fused link test of candidate rows ``r0:r1``: row ``r < n_obst`` pairs obstacle
@@ -131,7 +131,7 @@ def _kernel_links(world: World, nodes: np.ndarray, nrm: np.ndarray, owner: np.nd
     args = world._kernel_args
     out_a: list[np.ndarray] = []
     out_b: list[np.ndarray] = []
-    target = min(chunk, 20_000)                  # pairs in the first chunk; then by its speed
+    target = min(chunk, 2_000)                   # pairs in the first chunk; then by its speed
     complete = True
     while r < rows_end:
         if deadline is not None and time.monotonic() > deadline:
@@ -204,7 +204,8 @@ class ObstacleGraph:
             ke = np.full(len(ea), max(k, 0), dtype=np.int64)
         e_loc = np.repeat(np.arange(len(ea)), ke)
         e_of = eids[e_loc]
-        t_of = np.concatenate([np.arange(1, c + 1) / (c + 1) for c in ke]) if len(e_of) else np.zeros(0)
+        rank = np.arange(len(e_loc)) - np.repeat(np.cumsum(ke) - ke, ke)      # 0..k_e-1 per edge
+        t_of = (rank + 1) / (ke[e_loc] + 1.0)
         samples = ea[e_loc] + t_of[:, None] * (eb - ea)[e_loc]
         self.nodes = np.vstack([verts, samples]).reshape(-1, 3)
         n = self.n = len(self.nodes)
@@ -240,14 +241,16 @@ class ObstacleGraph:
         width = int(np.max(np.diff(fs))) if len(fs) > 1 else 0
         out = np.full((n, max(width, 1), 3), np.nan)
         tol = 1e3 * world.tol
-        order = np.argsort(owners, kind="stable")
-        bounds = np.searchsorted(owners[order], np.arange(len(fs)))
-        for j in np.unique(owners):
-            nodes = order[bounds[j]:bounds[j + 1]]
-            f0, f1 = int(fs[j]), int(fs[j + 1])
-            on = np.abs(self.nodes[nodes] @ fn[f0:f1].T - fo[f0:f1]) <= tol      # (len, F_j)
-            r, c = np.nonzero(on)
-            out[nodes[r], c] = fn[f0 + c]
+        idx = np.flatnonzero(owners >= 0)
+        if not len(idx) or width == 0:
+            return out
+        own = owners[idx]
+        fid = fs[own][:, None] + np.arange(width)[None, :]          # (N', W) facet ids, padded
+        valid = fid < fs[own + 1][:, None]
+        fid = np.where(valid, fid, 0)
+        slack = np.einsum("nk,nwk->nw", self.nodes[idx], fn[fid]) - fo[fid]
+        r, c = np.nonzero(valid & (np.abs(slack) <= tol))
+        out[idx[r], c] = fn[fid[r, c]]
         return out
 
     def connect(self, points: np.ndarray, deadline: float | None = None,
