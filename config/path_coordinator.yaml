@@ -107,6 +107,10 @@ path_coordinator:
       polish: or3
       # Solve tours with at most this many nodes exactly (Held-Karp) instead; 0 = never. [0 .. 13]
       exact_below: 0
+    tour:
+      # Open tour: no return leg. The TSP optimises the open path, from the start when there is
+      # one, else between two free end goals; tour, order and leg lengths end at the last goal.
+      open: false
     planning:
       # Wall-clock budget of one plan [s]; 0 = unlimited. [0 .. 1e+06]
       time_budget: 60.0

@@ -70,10 +70,11 @@ def _as_points(value: Any) -> np.ndarray | None:
     return arr
 
 
-def _tour_pairs(order: Sequence[int], has_start: bool) -> set[tuple[int, int]]:
-    """The goal pairs ``(i, j)``, ``i < j``, that are legs of the closed tour."""
+def _tour_pairs(order: Sequence[int], has_start: bool, is_open: bool = False) -> set[tuple[int, int]]:
+    """The goal pairs ``(i, j)``, ``i < j``, that are legs of the tour (closed unless
+    ``is_open``)."""
     legs = list(zip(order[:-1], order[1:]))
-    if not has_start and len(order) > 1:
+    if not has_start and not is_open and len(order) > 1:
         legs.append((order[-1], order[0]))  # closing leg; with a start it runs via the start
     return {(min(a, b), max(a, b)) for a, b in legs}
 
@@ -117,7 +118,7 @@ def plot_plan(result: Mapping[str, Any], scene: Any, out_png: str, title: str | 
     order = [int(i) for i in (result.get("order") or [])]
     visit = {g: k + 1 for k, g in enumerate(order)}
     tour = _as_points(result.get("tour_path"))
-    on_tour = _tour_pairs(order, start is not None)
+    on_tour = _tour_pairs(order, start is not None, bool(result.get("open", False)))
     other_paths: list[np.ndarray] = []
     for key, pts in sorted((result.get("pair_paths") or {}).items()):
         try:
@@ -192,7 +193,8 @@ def plot_plan(result: Mapping[str, Any], scene: Any, out_png: str, title: str | 
                 ax2.annotate("", xy=mid + 0.02 * span * d / s, xytext=mid,
                              arrowprops={"arrowstyle": "-|>", "color": _TOUR_COLOUR, "lw": 1.2,
                                          "mutation_scale": 14}, zorder=6)
-        lab = "closed tour" + (f" ({float(length):.4g} m)" if isinstance(length, int | float) else "")
+        kind = "open tour" if result.get("open") else "closed tour"
+        lab = kind + (f" ({float(length):.4g} m)" if isinstance(length, int | float) else "")
         legend.append(Line2D([], [], color=_TOUR_COLOUR, lw=2.6, label=lab))
 
     # --- goals and start

@@ -415,3 +415,30 @@ def test_set_robot_radius_overrides_the_scene(capsys, paper_box):
     rc, out, err = run(capsys, "plan", paper_box, "--set", "robot_radius=0.6")
     assert rc == 2
     assert_one_line_error(err, "goal 0", "box")
+
+
+@pytest.mark.parametrize("how", ["set", "scene"])
+def test_open_tour_from_set_or_scene(capsys, tmp_path, how):
+    """``--set tour.open=true`` (or ``tour: {open: true}`` in the scene): no return leg."""
+    scene = yaml.safe_load(PAPER_BOX_YAML)
+    scene["goals"].append([9.0, 2.0, 0.0])
+    scene["start"] = [5.0, -1.0, 0.0]
+    if how == "scene":
+        scene["tour"] = {"open": True}
+    path = tmp_path / "open.yaml"
+    path.write_text(yaml.safe_dump(scene))
+    argv = ["plan", path, "--json", "-"] + (["--set", "tour.open=true"] if how == "set" else [])
+    rc, out, err = run(capsys, *argv)
+    assert rc == 0, err
+    obj = strict_json(out)
+    assert obj["open"] is True and obj["params"]["tour.open"] is True
+    tour = obj["tour_path"]
+    assert tour[0] != tour[-1]
+    assert np.allclose(tour[0], scene["start"])
+    assert np.allclose(tour[-1], obj["goals"][obj["order"][-1]])
+    assert obj["tour_length"] == pytest.approx(polyline_length(tour), rel=1e-9)
+    assert len(obj["leg_lengths"]) == 3 and sum(obj["leg_lengths"]) == pytest.approx(obj["tour_length"])
+    rc, out, err = run(capsys, "plan", path, "--json", "-", "--set", "tour.open=false")
+    closed = strict_json(out)
+    assert rc == 0 and closed["open"] is False and closed["tour_path"][0] == closed["tour_path"][-1]
+    assert obj["tour_length"] <= closed["tour_length"] - closed["leg_lengths"][-1] + 1e-9

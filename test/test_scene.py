@@ -213,3 +213,18 @@ def test_scene_from_parts_validates_like_the_yaml_path() -> None:
         scene_from_parts("map", -1.0, [box], [[0, 0, 0]])
     with pytest.raises(SceneError, match="start"):
         scene_from_parts("map", 0.0, [box], [[0, 0, 0]], start=[1, 2])
+
+
+def test_tour_open_in_a_scene_file() -> None:
+    base = {"obstacles": [], "goals": [[0, 0, 0], [1, 0, 0], [2, 1, 0]]}
+    assert scene_from_dict(base).params == {}
+    assert scene_from_dict({**base, "tour": {"open": True}}).params == {"tour.open": True}
+    assert scene_from_dict({**base, "params": {"tour.open": True}}).params == {"tour.open": True}
+    same = scene_from_dict({**base, "tour": {"open": True}, "params": {"tour.open": True}})
+    assert same.params == {"tour.open": True}
+    for bad, match in (({"open": "yes"}, "open must be true or false"), ({"closed": True}, "unknown key"),
+                       ([True], "mapping")):
+        with pytest.raises(SceneError, match=match):
+            scene_from_dict({**base, "tour": bad})
+    with pytest.raises(SceneError, match="tour.open"):
+        scene_from_dict({**base, "tour": {"open": True}, "params": {"tour.open": False}})

@@ -12,7 +12,7 @@ from common import SCENES
 from pathcoord_ros.core.errors import InputError, PlanningError
 from pathcoord_ros.core.params import Params
 from pathcoord_ros.core.tour import build_tour
-from pathcoord_ros.core.tsp import held_karp
+from pathcoord_ros.core.tsp import held_karp, held_karp_open
 
 
 def _straight(points: np.ndarray, detour: float = 0.0, seed: int = 0):
@@ -204,3 +204,62 @@ def test_bad_inputs():
         build_tour(np.zeros((3, 3)), np.zeros((2, 2)), {}, Params())
     with pytest.raises(InputError):
         build_tour(np.array([[0, 0, np.nan]]), np.zeros((1, 1)), {}, Params())
+
+
+def _check_open(tour, points, L, paths):
+    """An open tour: the path walks the pair paths of node_cycle, no return leg."""
+    P = tour.path
+    assert tour.open
+    cyc = tour.node_cycle
+    np.testing.assert_array_equal(P[0], points[cyc[0]])
+    np.testing.assert_array_equal(P[-1], points[cyc[-1]])
+    expect = [points[cyc[0]]]
+    for a, b in zip(cyc, cyc[1:]):
+        seg = paths[(a, b)] if a < b else paths[(b, a)][::-1]
+        expect.extend(seg[1:])
+    np.testing.assert_allclose(P, np.array(expect), atol=1e-12)
+    assert tour.leg_lengths == pytest.approx([L[a, b] for a, b in zip(cyc, cyc[1:])])
+    assert tour.length == pytest.approx(sum(tour.leg_lengths))
+
+
+@pytest.mark.parametrize("name", ["paper_box_tour10", "shelves", "gate"])
+def test_open_tour_on_reference_scenes(name):
+    goals, L, paths, ref = _scene(name)
+    n = len(goals)
+    closed = build_tour(goals, L, paths, Params())
+    assert not closed.open and len(closed.leg_lengths) == n
+    tour = build_tour(goals, L, paths, Params({"tour.open": True}))
+    assert sorted(tour.order) == list(range(n)) and tour.node_cycle == tour.order
+    assert not np.array_equal(tour.path[0], tour.path[-1])
+    assert len(tour.leg_lengths) == n - 1
+    _check_open(tour, goals, L, paths)
+    assert tour.length == pytest.approx(held_karp_open(L)[1], rel=1e-9)
+    assert tour.length <= closed.length - L[closed.order[-1], closed.order[0]] + 1e-9
+
+
+def test_open_tour_with_a_start_begins_there_and_ends_at_a_goal():
+    rng = np.random.default_rng(12)
+    goals = rng.random((8, 3)) * 10
+    pts = np.vstack([goals, [[-2.0, -2.0, 0.0]]])
+    L, paths = _straight(pts, detour=1.0)
+    tour = build_tour(pts, L, paths, Params({"tour.open": True}), start_index=8)
+    assert tour.node_cycle[0] == 8 and tour.node_cycle[1:] == tour.order
+    assert sorted(tour.order) == list(range(8)) and len(tour.leg_lengths) == 8
+    _check_open(tour, pts, L, paths)
+    np.testing.assert_array_equal(tour.path[-1], goals[tour.order[-1]])
+    assert tour.length == pytest.approx(held_karp_open(L, 8)[1], rel=1e-9)
+    closed = build_tour(pts, L, paths, Params(), start_index=8)
+    assert tour.length <= closed.length - L[closed.node_cycle[-1], 8] + 1e-9
+
+
+def test_open_tour_tiny_cases():
+    p = np.array([[1.0, 2.0, 3.0]])
+    t1 = build_tour(p, np.zeros((1, 1)), {}, Params({"tour.open": True}))
+    assert t1.open and t1.order == [0] and t1.length == 0.0 and len(t1.path) == 1
+    pts = np.array([[0, 0, 0], [3, 4, 0]], float)
+    L, paths = _straight(pts)
+    t2 = build_tour(pts, L, paths, Params({"tour.open": True}))
+    assert t2.order == [0, 1] and t2.length == pytest.approx(5.0) and t2.leg_lengths == [5.0]
+    t3 = build_tour(pts, L, paths, Params({"tour.open": True}), start_index=1)
+    assert t3.order == [0] and t3.length == pytest.approx(5.0)
+    np.testing.assert_array_equal(t3.path[0], pts[1])

@@ -14,7 +14,9 @@ from pathcoord_ros.core.errors import InputError
 from pathcoord_ros.core.params import Params
 from pathcoord_ros.core.tsp import (
     held_karp,
+    held_karp_open,
     nearest_neighbour,
+    open_length,
     or_opt,
     polish,
     repair_assignment,
@@ -327,3 +329,125 @@ def test_bad_matrices_are_rejected():
         solve_tsp(D, Params())
     with pytest.raises(InputError):
         solve_tsp(_euclid(5, 0), Params(), first=5)
+
+
+# ------------------------------------------------------------------ open tours
+
+def _brute_open(D: np.ndarray, first: int | None) -> float:
+    m = len(D)
+    if first is None:
+        return min(open_length(D, p) for p in itertools.permutations(range(m)))
+    rest = [x for x in range(m) if x != first]
+    return min(open_length(D, (first,) + p) for p in itertools.permutations(rest))
+
+
+@pytest.mark.parametrize("m", [1, 2, 3, 4, 5, 6, 7])
+def test_held_karp_open_equals_brute_force(m):
+    for seed in range(3):
+        D = _euclid(m, seed)
+        for first in (None, 0, m - 1):
+            order, length = held_karp_open(D, first)
+            assert _is_perm(order, m)
+            if first is not None:
+                assert order[0] == first
+            assert length == pytest.approx(open_length(D, order))
+            assert length == pytest.approx(_brute_open(D, first))
+
+
+def _open_refs():
+    return [p for p in REFS if len(json.loads(p.read_text())["pair_lengths"]) <= 12]
+
+
+OPEN_SOLVERS = [{}, {"tsp.solver": "nearest"}, {"tsp.solver": "held_karp"}]
+LOCAL_ONLY = [{"tsp.polish": "none"}, {"tsp.polish": "2opt"}, {"tsp.polish": "oropt"}]
+
+
+@pytest.mark.parametrize("ref", _open_refs(), ids=lambda p: p.name.split(".")[0])
+def test_open_tour_is_optimal_and_no_longer_than_closed_minus_return(ref):
+    """On every shared scene with n <= 12: the open tour (from goal 0 as the start, and
+    with free ends) equals the exact open optimum (Held-Karp over paths) for every solver,
+    and is no longer than the closed tour minus its return leg."""
+    D = np.array(json.loads(ref.read_text())["pair_lengths"], dtype=float)
+    m = len(D)
+    closed = solve_tsp(D, Params())
+    for first in (0, None):
+        _, opt = held_karp_open(D, first)
+        for extra in OPEN_SOLVERS:
+            res = solve_tsp(D, Params({"tour.open": True, **extra}), first=first)
+            assert res.open and res.stages["open"]
+            assert _is_perm(res.order, m)
+            if first is not None:
+                assert res.order[0] == first
+            else:
+                assert res.order[0] < res.order[-1]
+            assert res.length == pytest.approx(open_length(D, res.order), rel=1e-12)
+            assert res.length == pytest.approx(opt, rel=1e-9), (first, extra)
+            # closed tour minus its return leg (to the first point) and minus its longest leg
+            c = closed.order
+            assert res.length <= closed.length - D[c[-1], c[0]] + 1e-9
+            if first is None:
+                legs = [D[a, b] for a, b in zip(c, c[1:] + c[:1])]
+                assert res.length <= closed.length - max(legs) + 1e-9
+        for extra in LOCAL_ONLY:  # local optima only: a valid open path, no longer than its start
+            res = solve_tsp(D, Params({"tour.open": True, **extra}), first=first)
+            assert _is_perm(res.order, m) and (first is None or res.order[0] == first)
+            assert res.length == pytest.approx(open_length(D, res.order), rel=1e-12)
+            assert res.length <= res.stages["repaired_length"] + 1e-9
+
+
+@pytest.mark.parametrize("m", [5, 9, 13, 40, 150])
+def test_open_tour_random_instances(m):
+    D = _euclid(m, 30 + m)
+    for first in (None, 3):
+        res = solve_tsp(D, Params(), first=first, open_tour=True)
+        assert _is_perm(res.order, m) and res.open
+        if first is not None:
+            assert res.order[0] == first
+        if m <= 13:
+            assert res.length == pytest.approx(held_karp_open(D, first)[1], rel=1e-9)
+        closed = solve_tsp(D, Params(), first=3 if first is None else first)
+        c = closed.order
+        assert res.length <= closed.length - D[c[-1], c[0]] + 1e-9
+
+
+def test_open_tour_parameter_and_argument():
+    D = _euclid(10, 2)
+    a = solve_tsp(D, Params({"tour.open": True}), first=None)
+    b = solve_tsp(D, Params(), first=None, open_tour=True)
+    assert a.order == b.order and a.open and b.open
+    c = solve_tsp(D, Params({"tour.open": True}), first=None, open_tour=False)
+    assert not c.open and c.order[0] == 0  # closed: first None means node 0
+
+
+def test_open_tour_unpolished_network_still_starts_at_first():
+    for seed in range(4):
+        D = _euclid(9, seed)
+        res = solve_tsp(D, Params({"tsp.polish": "none", "hopfield.seed": seed}), first=4,
+                        open_tour=True)
+        assert _is_perm(res.order, 9) and res.order[0] == 4
+        assert res.length == pytest.approx(open_length(D, res.order))
+
+
+def test_open_tour_with_unreachable_pairs_and_deadline():
+    D = _euclid(30, 4)
+    D[0, 5] = D[5, 0] = D[7, 9] = D[9, 7] = np.inf
+    res = solve_tsp(D, Params(), first=0, open_tour=True)
+    assert np.isfinite(res.length) and res.order[0] == 0
+    late = solve_tsp(_euclid(80, 1), Params(), first=None, open_tour=True,
+                     deadline=time.monotonic() - 1.0)
+    assert _is_perm(late.order, 80) and late.stages["deadline_hit"]
+
+
+def test_initial_order_warm_start():
+    D = _euclid(60, 8)
+    cold = solve_tsp(D, Params())
+    warm = solve_tsp(D, Params(), initial_order=cold.order[::-1])
+    assert warm.stages["solver"] == "initial_order"
+    assert _is_perm(warm.order, 60) and warm.order[0] == 0
+    assert warm.length <= cold.length + 1e-9  # polish never lengthens its start
+    rnd = list(np.random.default_rng(1).permutation(60))
+    res = solve_tsp(D, Params(), initial_order=rnd, open_tour=True, first=None)
+    assert res.open and _is_perm(res.order, 60)
+    assert res.length <= open_length(D, rnd)
+    with pytest.raises(InputError):
+        solve_tsp(D, Params(), initial_order=[0, 1, 2])

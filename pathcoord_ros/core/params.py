@@ -163,6 +163,10 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
               "(2-opt + Or-opt + Or-3opt kicks, iterated).", choices=("none", "2opt", "oropt", "or3")),
     ParamSpec("tsp.exact_below", _I, 0,
               "Solve tours with at most this many nodes exactly (Held-Karp) instead; 0 = never.", 0, 13),
+    ParamSpec("tour.open", bool, False,
+              "Open tour: no return leg. The TSP optimises the open path, from the start when "
+              "there is one, else between two free end goals; tour, order and leg lengths end at "
+              "the last goal visited."),
     ParamSpec("planning.time_budget", _F, 60.0, "Wall-clock budget of one plan [s]; 0 = unlimited.",
               0.0, 1e6),
     ParamSpec("planning.verify", bool, True,

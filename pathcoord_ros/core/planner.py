@@ -63,13 +63,19 @@ class PlanResult:
 
     @property
     def tour_length(self) -> float:
-        """Length of the closed tour."""
+        """Length of the tour (closed, or open without the return leg: ``tour.open``)."""
         return float(self.tour.length)
 
     @property
     def tour_path(self) -> np.ndarray:
-        """The closed tour as points, first equal to last."""
+        """The tour as points: first equal to last when closed, ending at the last goal
+        visited when open."""
         return self.tour.path
+
+    @property
+    def open(self) -> bool:
+        """The tour is open (no return leg)."""
+        return bool(self.tour.open)
 
     def to_json(self) -> dict[str, Any]:
         """The ``pathcoord plan --json`` object (keys of shared/INTERFACE.md, plus details)."""
@@ -88,6 +94,8 @@ class PlanResult:
             "order": self.order,
             "tour_length": self.tour_length,
             "tour_path": np.asarray(self.tour_path).tolist(),
+            "open": self.open,
+            "leg_lengths": [float(x) for x in self.tour.leg_lengths],
             "timing": {k: round(float(v), 6) for k, v in self.timing.items()},
             "start": None if self.start is None else np.asarray(self.start).tolist(),
             "tsp": _jsonable(self.tour.stages),
@@ -102,13 +110,14 @@ class PlanResult:
         """A short human-readable summary (what the CLI prints)."""
         st = self.tour.stages
         lines = [
-            f"goals: {len(self.goals)}" + ("  (tour starts and ends at the start position)"
+            f"goals: {len(self.goals)}" + (("  (tour starts at the start position)" if self.open
+                                            else "  (tour starts and ends at the start position)")
                                            if self.start is not None else ""),
             f"pairs: {self.pairwise.stats.get('pairs', 0)}  straight: {self.pairwise.stats.get('straight', 0)}"
             f"  bent (MGA+RCA): {self.pairwise.stats.get('bent', 0)}"
             f"  unreachable: {self.pairwise.stats.get('unreachable', 0)}",
             f"order: {' '.join(str(i) for i in self.order)}",
-            f"tour length: {self.tour_length:.9g}",
+            f"tour length: {self.tour_length:.9g}" + ("  (open: no return leg)" if self.open else ""),
         ]
         if st:
             raw = st.get("raw_length")

@@ -21,6 +21,10 @@ Policies:
   lists them; not ``frame_id``/``robot_radius``, which are top-level keys) is validated
   and kept in ``Scene.params``; the node writes it into the scenes it saves after a
   failed verification, and ``pathcoord plan`` applies it under ``--set``.
+- Open tours: a top-level ``tour: {open: true}`` mapping (the robot need not come back)
+  is the scene form of the parameter ``tour.open`` and lands in ``Scene.params``; the
+  same parameter under ``params`` (``params: {tour.open: true}``) is accepted too, and
+  giving both with different values is an error.
 """
 
 from __future__ import annotations
@@ -39,7 +43,7 @@ from .errors import InputError, SceneError
 from .geometry import MAX_COORDINATE, ConvexPolyhedron, union_bounds
 from .world import World
 
-_TOP_KEYS = {"frame_id", "robot_radius", "obstacles", "goals", "start", "params"}
+_TOP_KEYS = {"frame_id", "robot_radius", "obstacles", "goals", "start", "params", "tour"}
 _SHAPE_KEYS = ("box", "vertices", "mesh")
 
 
@@ -196,6 +200,7 @@ def scene_from_dict(data: Any, base_dir: str | None = None, source: str | None =
     _check_radius(r)
     r = float(r)
     params = _scene_params(data.get("params"))
+    _tour_options(data.get("tour"), params)
     # Obstacles.
     raw_obs = data.get("obstacles", [])
     if raw_obs is None:
@@ -248,6 +253,22 @@ def _scene_params(raw: Any) -> dict[str, Any]:
     except InputError as e:
         raise SceneError(f"params: {e}") from None
     return {str(k): p[str(k)] for k in raw}
+
+
+def _tour_options(raw: Any, params: dict[str, Any]) -> None:
+    """The scene's optional top-level ``tour`` mapping (``open: true|false``) into ``params``."""
+    if raw is None:
+        return
+    if not isinstance(raw, Mapping):
+        raise SceneError(f"tour must be a mapping such as {{open: true}}, got {raw!r}")
+    for k, v in raw.items():
+        if k != "open":
+            raise SceneError(f"tour: unknown key {k!r} (known: open)")
+        if not isinstance(v, bool):
+            raise SceneError(f"tour: open must be true or false, got {v!r}")
+        if "tour.open" in params and params["tour.open"] != v:
+            raise SceneError(f"tour: open is {v!r} but params gives tour.open {params['tour.open']!r}")
+        params["tour.open"] = v
 
 
 def scene_from_parts(

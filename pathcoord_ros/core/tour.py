@@ -1,4 +1,4 @@
-"""The tour itself: visiting order over the pairwise paths, expanded into one closed path.
+"""The tour itself: visiting order over the pairwise paths, expanded into one path.
 
 ``build_tour`` takes the goals (plus the robot's start as the last point when it is
 known), the pairwise shortest collision-free path lengths (``np.inf`` where no path
@@ -8,6 +8,12 @@ The result follows the interface contract (README): ``order`` is a permutation o
 indices that begins with goal 0, or, with a start, the goals in visiting order after
 the start (the tour begins and ends at the start); ``path`` is closed (first point ==
 last point); ``length`` is the length of that path.
+
+Open tours (parameter ``tour.open``): no return leg. The path begins at the start when
+there is one, else at one end of the shortest open path through the goals (``order``
+then begins at its lower-index end goal, not necessarily goal 0); ``path`` ends at the
+last goal visited (first point != last point), ``length`` and ``leg_lengths`` have no
+return leg.
 
 Unreachable pairs are reported (``Tour.unreachable``), never silently bridged: if the
 goals fall into groups with no path between them, or if every tour would need a pair
@@ -32,14 +38,17 @@ __all__ = ["Tour", "build_tour"]
 
 @dataclass
 class Tour:
-    """A planned closed tour.
+    """A planned tour, closed unless ``open``.
 
-    ``order``: goal indices in visiting order (a permutation of 0..n-1; begins with 0
-    unless a start is given). ``node_cycle``: point indices in visiting order, beginning
-    at the first point (the start, if any), not repeated at the end. ``length``: length
-    of ``path``. ``path`` (k, 3): the whole closed tour, first == last. ``stages``: what
-    the TSP stages contributed (``TSPResult.stages`` plus ``pair_length_sum``).
-    ``unreachable``: all pairs (i < j) of points with no collision-free path.
+    ``order``: goal indices in visiting order (a permutation of 0..n-1; a closed tour
+    without a start begins with 0). ``node_cycle``: point indices in visiting order,
+    beginning at the first point (the start, if any), not repeated at the end. ``length``:
+    length of ``path``. ``path`` (k, 3): the whole tour, first == last when closed, ending
+    at the last goal when open. ``leg_lengths``: the pair length of every leg in walking
+    order (leg k from the k-th visited point to the next; with the return leg unless
+    open). ``stages``: what the TSP stages contributed (``TSPResult.stages`` plus
+    ``pair_length_sum``). ``unreachable``: all pairs (i < j) of points with no
+    collision-free path.
     """
 
     order: list[int]
@@ -48,6 +57,8 @@ class Tour:
     path: np.ndarray
     stages: dict[str, Any] = field(default_factory=dict)
     unreachable: list[tuple[int, int]] = field(default_factory=list)
+    leg_lengths: list[float] = field(default_factory=list)
+    open: bool = False
 
 
 def _name(i: int, start_index: int | None) -> str:
@@ -122,14 +133,17 @@ def _check_components(finite: np.ndarray, start_index: int | None) -> None:
 
 def build_tour(points: np.ndarray, lengths: np.ndarray,
                pair_paths: dict[tuple[int, int], np.ndarray], params: Params,
-               start_index: int | None = None, deadline: float | None = None) -> Tour:
-    """Plan the closed tour through ``points`` (m, 3): goals, then the start as the last row
-    when ``start_index`` (= m - 1) is given.
+               start_index: int | None = None, deadline: float | None = None, *,
+               initial_order: list[int] | None = None) -> Tour:
+    """Plan the tour through ``points`` (m, 3): goals, then the start as the last row
+    when ``start_index`` (= m - 1) is given; open (no return leg) when ``tour.open``.
 
     ``lengths`` (m, m): pairwise path lengths, ``np.inf`` where no path exists;
-    ``pair_paths[(i, j)]`` (i < j): the path from point i to point j. The tour begins and
-    ends at the start, else at goal 0. Raises PlanningError when no tour avoids the
-    unreachable pairs (naming the goals), InputError on malformed input.
+    ``pair_paths[(i, j)]`` (i < j): the path from point i to point j. A closed tour begins
+    and ends at the start, else at goal 0; an open one begins at the start, else at a free
+    end. ``initial_order`` (point indices, e.g. a previous ``node_cycle``) warm-starts the
+    TSP polish. Raises PlanningError when no tour avoids the unreachable pairs (naming
+    the goals), InputError on malformed input.
     """
     P = np.asarray(points, dtype=float)
     if P.ndim != 2 or P.shape[1] != 3 or P.shape[0] < 1:
@@ -149,20 +163,23 @@ def build_tour(points: np.ndarray, lengths: np.ndarray,
     finite = np.isfinite(L) & np.isfinite(L.T)
     L = np.where(finite, np.maximum(L, L.T), np.inf)  # symmetric; one missing direction = none
     unreachable = [(int(i), int(j)) for i, j in zip(*np.nonzero(np.triu(~finite, 1)))]
-    first = start_index if start_index is not None else 0
+    open_ = bool(params["tour.open"])
+    first = start_index if start_index is not None else (None if open_ else 0)
     scale = float(np.ptp(P, axis=0).max()) if m > 1 else 1.0
     tol = 1e-6 * max(scale, 1.0)
 
     if m == 1:
-        path = np.array([P[0], P[0]])
+        path = np.array([P[0]]) if open_ else np.array([P[0], P[0]])
         return Tour(order=[] if start_index is not None else [0], node_cycle=[0], length=0.0,
-                    path=path, stages={"solver": "trivial", "pair_length_sum": 0.0}, unreachable=[])
+                    path=path, stages={"solver": "trivial", "open": open_, "pair_length_sum": 0.0},
+                    unreachable=[], leg_lengths=[] if open_ else [0.0], open=open_)
 
     if unreachable:
         _check_components(finite, start_index)
-    res = solve_tsp(L, params, first=first, deadline=deadline)
+    res = solve_tsp(L, params, first=first, deadline=deadline, open_tour=open_,
+                    initial_order=initial_order)
     cycle = res.order
-    edges = list(zip(cycle, cycle[1:] + cycle[:1]))
+    edges = list(zip(cycle, cycle[1:] if open_ else cycle[1:] + cycle[:1]))
     bad = [(a, b) for a, b in edges if not finite[a, b]]
     if bad:
         nodes = sorted({x for e in bad for x in e})
@@ -174,9 +191,11 @@ def build_tour(points: np.ndarray, lengths: np.ndarray,
                             + "; ".join(lines))
     pieces = [_edge_path(a, b, P, L, pair_paths, tol, start_index) for a, b in edges]
     path = np.vstack([pieces[0]] + [p[1:] for p in pieces[1:]])
-    path[-1] = path[0]
+    if not open_:
+        path[-1] = path[0]
+    legs = [float(L[a, b]) for a, b in edges]
     stages = dict(res.stages)
-    stages["pair_length_sum"] = float(sum(L[a, b] for a, b in edges))
+    stages["pair_length_sum"] = float(sum(legs))
     order = [x for x in cycle if x != start_index]
     return Tour(order=order, node_cycle=list(cycle), length=_polyline_length(path), path=path,
-                stages=stages, unreachable=unreachable)
+                stages=stages, unreachable=unreachable, leg_lengths=legs, open=open_)

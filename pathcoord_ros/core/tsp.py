@@ -45,8 +45,10 @@ __all__ = [
     "HELD_KARP_MAX",
     "TSPResult",
     "held_karp",
+    "held_karp_open",
     "hopfield_budget",
     "nearest_neighbour",
+    "open_length",
     "or_opt",
     "polish",
     "repair_assignment",
@@ -194,6 +196,69 @@ def held_karp(D: np.ndarray) -> tuple[list[int], float]:
         j = pj if S else -1
     order.append(0)
     order.reverse()
+    return order, length
+
+
+def open_length(D: np.ndarray, order: Sequence[int]) -> float:
+    """Length of the open path visiting ``order`` (no return leg)."""
+    o = np.asarray(order, dtype=np.intp)
+    if o.size <= 1:
+        return 0.0
+    return float(np.asarray(D, dtype=float)[o[:-1], o[1:]].sum())
+
+
+def held_karp_open(D: np.ndarray, first: int | None = None) -> tuple[list[int], float]:
+    """Exact shortest open path through all m <= 13 nodes (Held-Karp over paths).
+
+    From ``first`` when given, else between any two end nodes (free ends; the path is
+    then walked from its lower-index end when D is symmetric). dp[S, j] = shortest path
+    from the first node (or from anywhere) through the set S ending in j; the answer is
+    min_j dp[all, j]. Independent of the dummy-node formulation ``solve_tsp`` uses for the
+    heuristic solvers, so it serves as their exact check. Returns (order, length).
+    """
+    D = _as_matrix(D)
+    m = D.shape[0]
+    if m > HELD_KARP_MAX:
+        raise InputError(f"held_karp_open is limited to {HELD_KARP_MAX} nodes, got {m}")
+    if first is not None and not 0 <= first < m:
+        raise InputError(f"first node {first} is outside 0..{m - 1}")
+    if m <= 1:
+        return list(range(m)), 0.0
+    nodes = np.array([x for x in range(m) if x != first], dtype=np.intp)
+    k = len(nodes)
+    full = (1 << k) - 1
+    W = D[np.ix_(nodes, nodes)]
+    dp = np.full((1 << k, k), np.inf)
+    parent = np.full((1 << k, k), -1, dtype=np.int16)
+    for j in range(k):
+        dp[1 << j, j] = D[first, nodes[j]] if first is not None else 0.0
+    subsets = np.arange(1 << k)
+    popcount = np.array([bin(x).count("1") for x in range(1 << k)])
+    bits = 1 << np.arange(k)
+    for size in range(2, k + 1):
+        S = subsets[popcount == size]
+        inS = (S[:, None] & bits[None, :]) != 0
+        prev = S[:, None] ^ bits[None, :]
+        cand = dp[prev] + W.T[None, :, :]  # cand[s, j, i] = dp[S \ {j}, i] + W[i, j]
+        best = np.argmin(cand, axis=2)
+        val = np.take_along_axis(cand, best[:, :, None], axis=2)[:, :, 0]
+        val[~inS] = np.inf
+        dp[S] = val
+        parent[S] = best
+    j = int(np.argmin(dp[full]))
+    length = float(dp[full, j])
+    rev: list[int] = []
+    S = full
+    while j >= 0:
+        rev.append(int(nodes[j]))
+        pj = int(parent[S, j])
+        S ^= 1 << j
+        j = pj if S else -1
+    order = rev[::-1]
+    if first is not None:
+        order = [int(first)] + order
+    elif order[0] > order[-1] and open_length(D, order[::-1]) <= length:
+        order = order[::-1]
     return order, length
 
 
@@ -540,13 +605,16 @@ def polish(D: np.ndarray, order: Sequence[int], method: str = "or3",
 
 @dataclass
 class TSPResult:
-    """A closed tour over nodes 0..m-1: ``order`` begins at ``first``; ``length`` its length
-    over the given D (inf if it must use an unreachable pair); ``stages`` what each stage
-    contributed: solver, raw Hopfield length/validity, after repair, after polish, times."""
+    """A tour over nodes 0..m-1. Closed (default): ``order`` begins at ``first`` and returns
+    to it. Open (``open``): ``order`` is the path, from ``first`` when one was given, else
+    from its lower-index end; no return leg. ``length``: its length over the given D (inf
+    if it must use an unreachable pair); ``stages``: what each stage contributed (solver,
+    raw Hopfield length/validity, after repair, after polish, times)."""
 
     order: list[int]
     length: float
     stages: dict[str, Any] = field(default_factory=dict)
+    open: bool = False
 
 
 def hopfield_budget(m: int, steps: int, restarts: int,
@@ -569,84 +637,153 @@ def _rotate(order: list[int], first: int) -> list[int]:
     return o
 
 
-def solve_tsp(D: np.ndarray, params: Params, first: int = 0,
-              deadline: float | None = None) -> TSPResult:
-    """Shortest closed tour over the symmetric length matrix ``D`` (np.inf: unreachable).
+def _augment(Ds: np.ndarray, first: int | None) -> np.ndarray:
+    """The open problem as a closed one: a dummy node m at distance 0 from every node (free
+    ends), or, with a ``first`` node, at 0 from it and at M from the others, M longer than
+    any open path, so that a shortest closed tour runs first ... last, dummy, first. Every
+    closed solver then solves the open problem; ``_cut_open`` reads the path back."""
+    m = Ds.shape[0]
+    A = np.zeros((m + 1, m + 1))
+    A[:m, :m] = Ds
+    if first is not None:
+        big = 2.0 * (m * (float(Ds.max()) if m else 1.0) + 1.0)
+        A[m, :m] = big
+        A[:m, m] = big
+        A[m, first] = A[first, m] = 0.0
+    return A
 
+
+def _cut_open(cycle: Sequence[int], m: int, first: int | None, Ds: np.ndarray) -> list[int]:
+    """The open path of a closed tour over m + 1 nodes whose node m is the dummy: the cycle
+    cut at the dummy. With a ``first`` node that is not next to the dummy (an unpolished
+    tour), the cycle without the dummy is cut next to ``first`` instead, on the cheaper side.
+    Free ends: walked from the lower-index end."""
+    c = list(cycle)
+    k = c.index(m)
+    path = c[k + 1:] + c[:k]
+    if first is not None:
+        if path[0] != first:
+            if path[-1] == first:
+                path = path[::-1]
+            else:
+                i = path.index(first)
+                fwd = path[i:] + path[:i]
+                bwd = [fwd[0]] + fwd[:0:-1]
+                path = fwd if open_length(Ds, fwd) <= open_length(Ds, bwd) else bwd
+    elif len(path) > 1 and path[0] > path[-1]:
+        path = path[::-1]
+    return path
+
+
+def _uses_surrogate(Ds: np.ndarray, order: Sequence[int], big: float, open_: bool) -> bool:
+    o = np.asarray(order, dtype=np.intp)
+    nxt = o[1:] if open_ else np.roll(o, -1)
+    return bool((Ds[o[: len(nxt)], nxt] >= big).any())
+
+
+def solve_tsp(D: np.ndarray, params: Params, first: int | None = 0,
+              deadline: float | None = None, *, open_tour: bool | None = None,
+              initial_order: Sequence[int] | None = None) -> TSPResult:
+    """Shortest tour over the symmetric length matrix ``D`` (np.inf: unreachable).
+
+    Closed by default; open (no return leg) with ``open_tour`` (default: the parameter
+    ``tour.open``): the path from ``first``, or with ``first=None`` between two free ends.
     Strategy from ``params``: ``tsp.solver`` ('hopfield' = network + repair + polish,
     'held_karp' exact, 'nearest' = nearest neighbour + polish), ``tsp.polish``,
-    ``tsp.exact_below``, ``hopfield.*``. The network sees D scaled to max 1 (inf pairs as
-    2, i.e. longer than any real pair); the rest work on D with inf replaced by a big-M
-    surrogate. A passed ``deadline`` (time.monotonic()) cuts the network and the polish
-    short; the result is still a valid tour.
+    ``tsp.exact_below``, ``hopfield.*``. ``initial_order`` (a permutation of 0..m-1; for an
+    open tour, the path) warm-starts the polish instead of the first stage, e.g. the
+    previous round's tour when the matrix changed. The network sees D scaled to max 1
+    (inf pairs as 2, i.e. longer than any real pair); the rest work on D with inf replaced
+    by a big-M surrogate. A passed ``deadline`` (time.monotonic()) cuts the network and
+    the polish short; the result is still a valid tour.
     """
     t_all = time.perf_counter()
     D = _as_matrix(D)
     m = D.shape[0]
+    open_ = bool(params["tour.open"]) if open_tour is None else bool(open_tour)
     if m == 0:
         raise InputError("solve_tsp needs at least one node")
-    if not 0 <= first < m:
+    if first is None and not open_:
+        first = 0
+    if first is not None and not 0 <= first < m:
         raise InputError(f"first node {first} is outside 0..{m - 1}")
+    init = None if initial_order is None else _check_order(initial_order, m)
     Ds, big = big_m_surrogate(D)
     Ds = 0.5 * (Ds + Ds.T)
     solver = params["tsp.solver"]
     method = params["tsp.polish"]
     stages: dict[str, Any] = {
-        "solver": solver, "polish": method, "raw_length": None, "raw_valid": None,
+        "solver": solver, "polish": method, "open": open_, "raw_length": None, "raw_valid": None,
         "raw_valid_fraction": 0.0, "repaired_length": None, "polished_length": None,
         "time_s": {}, "deadline_hit": False, "has_unreachable": big is not None,
     }
     times = stages["time_s"]
 
-    def true_len(o: list[int]) -> float:
-        return tour_length(D, o)
+    def true_len(o: Sequence[int]) -> float:
+        return open_length(D, o) if open_ else tour_length(D, o)
 
-    if m <= 3:
-        order = list(range(m))
+    def work_len(o: Sequence[int]) -> float:
+        """True length of a tour over the working matrix (with the dummy when open)."""
+        return true_len(_cut_open(o, m, first, Ds)) if open_ else tour_length(D, o)
+
+    if m <= 3 and init is None:
+        order, _ = held_karp_open(Ds, first) if open_ else (list(range(m)), 0.0)
         stages["solver"] = "trivial"
         stages["repaired_length"] = stages["polished_length"] = true_len(order)
-    elif solver == "held_karp" or m <= params["tsp.exact_below"]:
+    elif init is None and (solver == "held_karp" or m <= params["tsp.exact_below"]):
         t0 = time.perf_counter()
-        order, _ = held_karp(Ds)
+        order, _ = held_karp_open(Ds, first) if open_ else held_karp(Ds)
         times["held_karp"] = time.perf_counter() - t0
         stages["solver"] = "held_karp"
         stages["polished_length"] = true_len(order)
     else:
-        if solver == "nearest":
+        W = _augment(Ds, first) if open_ else Ds
+        w_first = m if open_ else first
+        if init is not None:
+            start = (init if first is None or init[0] == first else _rotate(init, first))
+            start = start + [m] if open_ else start
+            stages["solver"] = "initial_order"
+        elif solver == "nearest":
             t0 = time.perf_counter()
-            start = nearest_neighbour(Ds, first)
+            start = nearest_neighbour(W, w_first)
             times["nearest"] = time.perf_counter() - t0
         else:
-            start = _hopfield_stage(Ds, big, params, deadline, stages, true_len)
-        stages["repaired_length"] = true_len(start)
+            start = _hopfield_stage(W, Ds, big, params, deadline, stages, work_len)
+        stages["repaired_length"] = work_len(start)
         t0 = time.perf_counter()
-        order = polish(Ds, start, method, deadline, seed=params["hopfield.seed"])
+        order = polish(W, start, method, deadline, seed=params["hopfield.seed"])
         times["polish"] = time.perf_counter() - t0
+        if open_:
+            order = _cut_open(order, m, first, Ds)
         if deadline is not None and time.monotonic() > deadline:
             stages["deadline_hit"] = True
-        if big is not None and m <= HELD_KARP_MAX and tour_length(Ds, order) >= big:
+        if big is not None and m <= HELD_KARP_MAX and _uses_surrogate(Ds, order, big, open_):
             # an unreachable pair is still used: settle it exactly
-            order, _ = held_karp(Ds)
+            order = held_karp_open(Ds, first)[0] if open_ else held_karp(Ds)[0]
             stages["exact_recheck"] = True
         stages["polished_length"] = true_len(order)
-    order = _rotate(order, first)
+    if not open_:
+        order = _rotate(order, first)
     times["total"] = time.perf_counter() - t_all
-    return TSPResult(order=order, length=true_len(order), stages=stages)
+    return TSPResult(order=order, length=true_len(order), stages=stages, open=open_)
 
 
-def _hopfield_stage(Ds: np.ndarray, big: float | None, params: Params, deadline: float | None,
-                    stages: dict[str, Any], true_len) -> list[int]:
-    """Run the network on Ds scaled to max 1 and decode the best restart by assignment."""
-    m = Ds.shape[0]
+def _hopfield_stage(W: np.ndarray, Ds: np.ndarray, big: float | None, params: Params,
+                    deadline: float | None, stages: dict[str, Any], true_len) -> list[int]:
+    """Run the network on the working matrix ``W`` scaled by the largest real pair of ``Ds``
+    (surrogates and the open tour's dummy distances clipped to 2) and decode the best
+    restart by assignment."""
+    m = W.shape[0]
+    k = Ds.shape[0]
     hp = params.group("hopfield")
     times = stages["time_s"]
     t0 = time.perf_counter()
-    real = Ds[~np.eye(m, dtype=bool)]
+    real = Ds[~np.eye(k, dtype=bool)]
     if big is not None:
         real = real[real < big]
     scale = float(real.max()) if real.size and real.max() > 0 else 1.0
     # unreachable pairs become 2 (longer than any real pair) instead of the big-M surrogate
-    Dn = np.minimum(Ds / scale, 2.0) if big is not None else Ds / scale
+    Dn = np.minimum(W / scale, 2.0)
     steps, restarts = hopfield_budget(m, hp["steps"], hp["restarts"])
     res = hopfield_run(Dn, A=hp["A"], B=hp["B"], C=hp["C"], Dw=hp["D"], u0=hp["u0"], n=hp["n"],
                        tau=hp["tau"], dt=hp["dt"], steps=steps, restarts=restarts,
@@ -658,7 +795,7 @@ def _hopfield_stage(Ds: np.ndarray, big: float | None, params: Params, deadline:
     best_r = 0
     for r in range(res.V.shape[0]):
         o = repair_assignment(res.V[r])
-        ln = tour_length(Ds, o)
+        ln = tour_length(W, o)
         if ln < best_len - 1e-12 * max(1.0, abs(ln)):
             best_order, best_len, best_r = o, ln, r
     times["repair"] = time.perf_counter() - t0
