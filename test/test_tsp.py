@@ -18,6 +18,7 @@ from pathcoord_ros.core.tsp import (
     nearest_neighbour,
     open_length,
     or_opt,
+    greedy_tour,
     polish,
     repair_assignment,
     solve_tsp,
@@ -442,7 +443,7 @@ def test_initial_order_warm_start():
     D = _euclid(60, 8)
     cold = solve_tsp(D, Params())
     warm = solve_tsp(D, Params(), initial_order=cold.order[::-1])
-    assert warm.stages["solver"] == "initial_order"
+    assert warm.stages["initial"] == "given"
     assert _is_perm(warm.order, 60) and warm.order[0] == 0
     assert warm.length <= cold.length + 1e-9  # polish never lengthens its start
     rnd = list(np.random.default_rng(1).permutation(60))
@@ -451,3 +452,98 @@ def test_initial_order_warm_start():
     assert res.length <= open_length(D, rnd)
     with pytest.raises(InputError):
         solve_tsp(D, Params(), initial_order=[0, 1, 2])
+
+
+# ------------------------------------------------------------------ the search at size
+
+def test_hopfield_is_skipped_above_its_limit_and_says_so():
+    D = _euclid(30, 6)
+    res = solve_tsp(D, Params({"tsp.hopfield_max_goals": 20}))
+    st = res.stages
+    assert st["hopfield"] == "skipped (n=30 > tsp.hopfield_max_goals=20)"
+    assert st["initial"] == "greedy" and "hopfield" not in st["time_s"]
+    assert _is_perm(res.order, 30) and st["polished_length"] <= st["initial_length"] + 1e-9
+    ran = solve_tsp(D, Params({"tsp.hopfield_max_goals": 30})).stages
+    assert ran["hopfield"] == "ran" and ran["initial"] == "hopfield"
+    assert solve_tsp(D, Params({"tsp.solver": "nearest"})).stages["initial"] == "nearest"
+    # open tours too
+    op = solve_tsp(D, Params({"tsp.hopfield_max_goals": 20}), first=None, open_tour=True)
+    assert op.stages["initial"] == "greedy" and _is_perm(op.order, 30)
+
+
+def test_hopfield_time_cap_stops_the_network():
+    D = _euclid(60, 2)
+    st = solve_tsp(D, Params({"tsp.hopfield_max_time": 0.0})).stages
+    assert st["hopfield_time_capped"] and not st["deadline_hit"]
+    assert st["hopfield_steps"] == 0
+
+
+def test_greedy_tour_is_a_tour_and_beats_nearest_neighbour_on_average():
+    g = n = 0.0
+    for seed in range(5):
+        D = _euclid(200, 50 + seed)
+        o = greedy_tour(D)
+        assert _is_perm(o, 200)
+        g += tour_length(D, o)
+        n += tour_length(D, nearest_neighbour(D))
+    assert g < n
+    assert greedy_tour(_euclid(3, 0)) == [0, 1, 2]
+
+
+def test_neighbour_lists_are_the_k_nearest():
+    from pathcoord_ros.core.localsearch import neighbour_lists
+
+    D = _euclid(300, 9)
+    nb = neighbour_lists(D, 7, block=64)
+    Dm = D.copy()
+    np.fill_diagonal(Dm, np.inf)
+    expect = np.argsort(Dm, axis=1, kind="stable")[:, :7]
+    np.testing.assert_array_equal(nb, expect)
+    assert neighbour_lists(D[:5, :5], 10).shape == (5, 4)
+
+
+def test_working_matrix_is_the_input_when_clean_else_one_fixed_copy():
+    from pathcoord_ros.core.tsp import _working_matrix, big_m_surrogate
+
+    D = _euclid(300, 3)
+    W, big = _working_matrix(D)
+    assert W is D and big is None
+    A = D.copy()
+    A[3, 7] += 1.0  # asymmetric
+    A[10, 20] = A[20, 10] = np.inf
+    W, big = _working_matrix(A)
+    ref, ref_big = big_m_surrogate(A)
+    np.testing.assert_array_equal(W, 0.5 * (ref + ref.T))
+    assert big == ref_big
+
+
+def test_the_matrix_is_the_only_n_by_n_object_at_size():
+    """A 1000-node solve allocates far less than another m x m float array beside D (numpy
+    allocations are traced; no m x m Python lists, no argsort of the whole matrix)."""
+    import tracemalloc
+
+    D = _euclid(1000, 4)
+    p = Params({"tsp.polish": "oropt"})
+    solve_tsp(D, p)  # compile outside the measurement
+    tracemalloc.start()
+    res = solve_tsp(D, p)
+    _, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    assert _is_perm(res.order, 1000)
+    assert peak < D.nbytes / 4, peak
+
+
+def test_large_open_and_closed_instances_are_local_optima():
+    D = _euclid(600, 13)
+    p = Params({"tsp.kicks": 2000})
+    res = solve_tsp(D, p)
+    assert res.stages["initial"] == "greedy" and _is_perm(res.order, 600)
+    assert res.stages["polish_kicks"] == 2000
+    assert _no_improving_2opt(D, res.order)
+    op = solve_tsp(D, p, first=5, open_tour=True)
+    assert op.order[0] == 5 and _is_perm(op.order, 600)
+    assert op.length < 1.02 * res.length  # heuristic at this size: within the search's noise
+    # warm-started from the closed tour opened at node 5, it can only improve on it
+    closed5 = solve_tsp(D, p, first=5)
+    warm = solve_tsp(D, p, first=5, open_tour=True, initial_order=closed5.order)
+    assert warm.length <= closed5.length - D[closed5.order[-1], 5] + 1e-9

@@ -212,7 +212,7 @@ def hopfield_run(D: np.ndarray, *, A: float = 50.0, B: float = 50.0, C: float = 
     taken = 0
     deadline_hit = False
     for step in range(steps):
-        if deadline is not None and step % 8 == 0 and time.monotonic() > deadline:
+        if deadline is not None and time.monotonic() > deadline:  # every step: m^3 work each
             deadline_hit = True
             break
         field = _neighbour_field(V, D)

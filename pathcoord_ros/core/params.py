@@ -163,12 +163,30 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
               "(2-opt + Or-opt + Or-3opt kicks, iterated).", choices=("none", "2opt", "oropt", "or3")),
     ParamSpec("tsp.exact_below", _I, 0,
               "Solve tours with at most this many nodes exactly (Held-Karp) instead; 0 = never.", 0, 13),
+    ParamSpec("tsp.hopfield_max_goals", _I, 400,
+              "Run the Hopfield network (m^2 neurons, m^3 work per step) only up to this many "
+              "tour nodes; above, the first tour is the greedy-edge one (the answer's tsp stages "
+              "say so). Measured: the network's capped run stays under ~0.5 s up to ~400.",
+              0, 5000),
+    ParamSpec("tsp.hopfield_max_time", _F, 1.0,
+              "Most seconds the Hopfield network may run; its state is then decoded as it is.",
+              0.0, 1e6),
+    ParamSpec("tsp.neighbours", _I, 10,
+              "Neighbour-list length of the polish: moves try the k nearest nodes (under the "
+              "pair lengths) of a node; a final sweep tries all.", 2, 200),
+    ParamSpec("tsp.kicks", _I, 0,
+              "Double-bridge kicks of the 'or3' iterated local search; 0 = by the tour's size "
+              "(100 per node, 1000 to 100000; it also stops after 30 per node without a gain).",
+              0, 10**7),
     ParamSpec("tour.open", bool, False,
               "Open tour: no return leg. The TSP optimises the open path, from the start when "
               "there is one, else between two free end goals; tour, order and leg lengths end at "
               "the last goal visited."),
     ParamSpec("planning.time_budget", _F, 60.0, "Wall-clock budget of one plan [s]; 0 = unlimited.",
               0.0, 1e6),
+    ParamSpec("planning.max_goals", _I, 5000,
+              "Most goals one plan accepts; a longer goal list is refused at once (an input "
+              "error naming the count), never run out of memory or budget.", 1, 10**6),
     ParamSpec("planning.verify", bool, True,
               "Check every final path with python-fcl against the original (un-grown) obstacles."),
     # --- node only ---

@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import BudgetExceeded, PlanningError, VerificationError
+from .errors import BudgetExceeded, InputError, PlanningError, VerificationError
 from .geometry import ConvexPolyhedron
 from .pairwise import PairwiseResult, all_pairs, shortest_path
 from .params import Params
@@ -155,6 +155,15 @@ def _jsonable(obj: Any) -> Any:
     return obj
 
 
+def check_goal_count(n: int, params: Params) -> None:
+    """Refuse a goal list longer than ``planning.max_goals`` at once (InputError naming the
+    count and the parameter), before any work that grows with it."""
+    limit = params["planning.max_goals"]
+    if n > limit:
+        raise InputError(f"{n} goals are more than planning.max_goals = {limit}; plan them in parts "
+                         f"or raise planning.max_goals")
+
+
 def _check_deadline(deadline: float | None, stage: str) -> None:
     if deadline is not None and time.monotonic() > deadline:
         raise BudgetExceeded(f"time budget exceeded during {stage}")
@@ -171,6 +180,7 @@ def plan(scene: Scene, params: Params | None = None, deadline: float | None = No
     :class:`~.errors.PlanningError` when goals cannot reach each other.
     """
     params = params if params is not None else Params()
+    check_goal_count(len(scene.goals), params)
     t_begin = time.monotonic()
     if deadline is None and params["planning.time_budget"] > 0:
         deadline = t_begin + params["planning.time_budget"]
@@ -237,7 +247,9 @@ def verify_tour_path(obstacles: Sequence[ConvexPolyhedron], robot_radius: float,
 
 def plan_request(obstacles: Sequence[ConvexPolyhedron], goals: np.ndarray, start: np.ndarray | None,
                  params: Params, deadline: float | None = None) -> PlanResult:
-    """Plan from in-memory parts (what the node holds): validates them as a scene first."""
+    """Plan from in-memory parts (what the node holds): validates them as a scene first
+    (after refusing more than ``planning.max_goals`` goals)."""
+    check_goal_count(len(goals) if hasattr(goals, "__len__") else 0, params)
     scene = scene_from_parts(frame_id=params["frame_id"], robot_radius=params["robot_radius"],
                              obstacles=list(obstacles), goals=goals, start=start)
     return plan(scene, params, deadline=deadline)

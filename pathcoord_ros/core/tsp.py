@@ -27,9 +27,7 @@ infinite edge left: ``tour.build_tour``).
 from __future__ import annotations
 
 import math
-import random
 import time
-from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -39,6 +37,7 @@ from scipy.optimize import linear_sum_assignment
 
 from .errors import InputError
 from .hopfield import hopfield_run, is_permutation_matrix
+from .localsearch import greedy_edges, ils_run, local_search, neighbour_lists, seed_rng, tour_cost
 from .params import Params
 
 __all__ = [
@@ -46,6 +45,7 @@ __all__ = [
     "TSPResult",
     "held_karp",
     "held_karp_open",
+    "greedy_tour",
     "hopfield_budget",
     "nearest_neighbour",
     "open_length",
@@ -65,17 +65,36 @@ HOPFIELD_WORK = 2.0e8
 
 _EPS = 1e-9  # relative improvement threshold of the local searches (times the mean edge)
 
+_BLOCK = 256  # side of the square blocks in which the matrix is symmetrised in place
+
+
+def _rows(m: int) -> int:
+    """Rows per block where the whole matrix is scanned: ~64 k entries (512 kB of floats),
+    so that no temporary comes near the size of the matrix."""
+    return max(1, (1 << 16) // max(m, 1))
+
+
+DEFAULT_NEIGHBOURS = 10
+"""Neighbour-list length of the polish (the k nearest under D; ``tsp.neighbours``)."""
+
+POLISH_METHODS = ("none", "2opt", "oropt", "or3")
+
 
 # ----------------------------------------------------------------------------- basics
 
 def _as_matrix(D: np.ndarray) -> np.ndarray:
+    """D as a float array (no copy when it is one), checked square, no NaN, no negative
+    entry (in row blocks: no m x m temporary)."""
     D = np.asarray(D, dtype=float)
     if D.ndim != 2 or D.shape[0] != D.shape[1]:
         raise InputError(f"distance matrix must be square, got shape {D.shape}")
-    if np.isnan(D).any():
-        raise InputError("distance matrix contains NaN")
-    if (D < 0).any():
-        raise InputError("distance matrix contains negative lengths")
+    rb = _rows(D.shape[0])
+    for r0 in range(0, D.shape[0], rb):
+        blk = D[r0:r0 + rb]
+        if np.isnan(blk).any():
+            raise InputError("distance matrix contains NaN")
+        if (blk < 0).any():
+            raise InputError("distance matrix contains negative lengths")
     return D
 
 
@@ -264,341 +283,289 @@ def held_karp_open(D: np.ndarray, first: int | None = None) -> tuple[list[int], 
 
 # ----------------------------------------------------------------------------- local search
 
-class _Tour:
-    """Array form of a cyclic tour: t[position] = node, pos[node] = position.
-
-    2-opt moves reverse the shorter of the two sides, so their cost is O(min(L, m - L));
-    Or-opt moves are composed of two or three 2-opt moves.
-    """
-
-    __slots__ = ("m", "pos", "t")
-
-    def __init__(self, order: Sequence[int]) -> None:
-        self.t = list(order)
-        self.m = len(self.t)
-        self.pos = [0] * self.m
-        for i, x in enumerate(self.t):
-            self.pos[x] = i
-
-    def set(self, order: Sequence[int]) -> None:
-        self.t[:] = order
-        pos = self.pos
-        for i, x in enumerate(self.t):
-            pos[x] = i
-
-    def reverse(self, i: int, j: int) -> None:
-        """Reverse the forward path from position i to position j (inclusive)."""
-        t, pos, m = self.t, self.pos, self.m
-        L = (j - i) % m + 1
-        if 2 * L > m:  # reversing the complement gives the same cycle
-            i, j, L = (j + 1) % m, (i - 1) % m, m - L
-        for _ in range(L // 2):
-            x = t[i]
-            y = t[j]
-            t[i] = y
-            pos[y] = i
-            t[j] = x
-            pos[x] = j
-            i += 1
-            if i == m:
-                i = 0
-            j -= 1
-            if j < 0:
-                j = m - 1
-
-    def move2(self, a: int, b: int, c: int, d: int) -> None:
-        """Replace tour edges (a, b), (c, d) by (a, c), (b, d); b follows a and d follows c
-        in one common direction (either)."""
-        pos = self.pos
-        if self.t[(pos[a] + 1) % self.m] == b:
-            self.reverse(pos[b], pos[c])
-        else:
-            self.reverse(pos[a], pos[d])
-
-    def or_move(self, p: int, s1: int, s2: int, nx: int, u: int, v: int) -> None:
-        """Move segment s1..s2 (p s1 .. s2 nx in some direction) between u and v, where v
-        follows u in that same direction; the result reads u s2 .. s1 v."""
-        if v == p:  # mirror the frame so that the first 2-opt move is not degenerate
-            p, s1, s2, nx, u, v = nx, s2, s1, p, v, u
-        self.move2(p, s1, u, v)  # p u .. nx s2 .. s1 v
-        if u != nx:
-            self.move2(p, u, nx, s2)  # p nx .. u s2 .. s1 v
-
-
-def _neighbour_lists(D: np.ndarray, k: int) -> list[list[int]]:
-    """The k nearest other nodes of every node, nearest first."""
+def _working_matrix(D: np.ndarray) -> tuple[np.ndarray, float | None]:
+    """The one matrix the heuristics search: ``D`` itself when it is already symmetric,
+    finite off the diagonal and zero on it (no copy), else ONE copy with inf replaced by
+    the big-M surrogate of ``big_m_surrogate``, symmetrised (mean of both directions) and
+    a zero diagonal. Checked and fixed in row blocks, so that no other m x m temporary is
+    made. Returns (matrix, M or None when nothing was infinite)."""
     m = D.shape[0]
-    k = max(0, min(k, m - 1))
-    Dm = D.copy()
-    np.fill_diagonal(Dm, np.inf)
-    idx = np.argsort(Dm, axis=1, kind="stable")[:, :k]
-    return idx.tolist()
+    clean = bool(np.all(np.diagonal(D) == 0.0))
+    maxf = 0.0
+    any_inf = False
+    rb = _rows(m)
+    for r0 in range(0, m, rb):
+        r1 = min(m, r0 + rb)
+        blk = D[r0:r1]
+        fin = np.isfinite(blk)
+        fin[np.arange(r1 - r0), np.arange(r0, r1)] = True
+        if not fin.all():
+            any_inf = True
+        vals = blk[fin]
+        if vals.size:
+            maxf = max(maxf, float(vals.max()))
+        if clean and not np.array_equal(blk, D[:, r0:r1].T):
+            clean = False
+    if clean and not any_inf:
+        return D, None
+    big = 2.0 * (m * maxf + 1.0) if any_inf else None
+    W = np.array(D, dtype=float)
+    np.fill_diagonal(W, 0.0)
+    for r0 in range(0, m, rb):
+        r1 = min(m, r0 + rb)
+        blk = W[r0:r1]
+        blk[~np.isfinite(blk)] = big
+    for r0 in range(0, m, _BLOCK):  # symmetrise block pairs in place
+        r1 = min(m, r0 + _BLOCK)
+        for c0 in range(r0, m, _BLOCK):
+            c1 = min(m, c0 + _BLOCK)
+            avg = 0.5 * (W[r0:r1, c0:c1] + W[c0:c1, r0:r1].T)
+            W[r0:r1, c0:c1] = avg
+            W[c0:c1, r0:r1] = avg.T
+    return W, big
 
 
-def _local_search(Dl: list[list[float]], nb: list[list[int]], tour: _Tour, queue: deque,
-                  use_2opt: bool, use_oropt: bool, prune_or: bool, eps: float,
-                  deadline: float | None, max_seg: int = 3, sweep: bool = False) -> bool:
-    """First-improvement local search driven by a queue of 'active' nodes (don't-look bits).
-
-    2-opt: for node a and its tour neighbour b (both directions), try candidates c from
-    a's neighbour list while d(a, c) < d(a, b) (the gain criterion; exact for 2-opt with
-    full lists). Or-opt: move a segment of 1..max_seg nodes starting at a (both
-    directions) between two adjacent nodes, either orientation; candidates c are
-    neighbours of a segment end with d(end, c) < removal gain when ``prune_or``, all nodes
-    otherwise (exact). Don't-look bits can miss a move that a change elsewhere made
-    improving; ``sweep`` re-examines every node until a whole pass finds nothing, so that
-    the result is a true local optimum. Returns False if the deadline stopped it.
-    """
-    t, pos, m = tour.t, tour.pos, tour.m
-    inq = [False] * m
-    for x in queue:
-        inq[x] = True
-    allnodes = list(range(m))
-    pops = 0
-    moved = False
-    while queue or (sweep and moved):
-        if not queue:  # a sweep over all nodes after any change
-            moved = False
-            queue.extend(allnodes)
-            for x in allnodes:
-                inq[x] = True
-        pops += 1
-        if deadline is not None and (pops & 63) == 0 and time.monotonic() > deadline:
-            return False
-        a = queue.popleft()
-        inq[a] = False
-        Da = Dl[a]
-        touched: tuple[int, ...] = ()
-        if use_2opt and m >= 4:
-            for dirn in (1, -1):
-                pa = pos[a]
-                b = t[(pa + dirn) % m]
-                dab = Da[b]
-                for c in nb[a]:
-                    g1 = dab - Da[c]
-                    if g1 <= eps:
-                        break
-                    d = t[(pos[c] + dirn) % m]
-                    if c == b or d == a:
-                        continue
-                    Dd = Dl[d]
-                    if Dd[b] - Dd[c] - g1 < -eps:  # d(a,c) + d(b,d) - d(a,b) - d(c,d)
-                        tour.move2(a, b, c, d)
-                        touched = (a, b, c, d)
-                        break
-                if touched:
-                    break
-        if not touched and use_oropt:
-            touched = _or_step(Dl, nb, tour, a, prune_or, eps, max_seg, allnodes)
-        if touched:
-            moved = True
-            for x in touched:
-                if not inq[x]:
-                    inq[x] = True
-                    queue.append(x)
-    return True
+def _mean_edge(W: np.ndarray) -> float:
+    m = W.shape[0]
+    return float(W.sum()) / (m * (m - 1)) if m > 1 else 1.0
 
 
-def _or_step(Dl: list[list[float]], nb: list[list[int]], tour: _Tour, a: int, prune: bool,
-             eps: float, max_seg: int, allnodes: list[int]) -> tuple[int, ...]:
-    """Try one improving Or-opt move of a segment that begins at node a; apply the first."""
-    t, pos, m = tour.t, tour.pos, tour.m
-    for L in range(1, max_seg + 1):
-        if m < L + 3:
-            break
-        for dirn in (1, -1):
-            ps1 = pos[a]
-            s1 = a
-            s2 = t[(ps1 + dirn * (L - 1)) % m]
-            p = t[(ps1 - dirn) % m]
-            nx = t[(ps1 + dirn * L) % m]
-            G = Dl[p][s1] + Dl[s2][nx] - Dl[p][nx]  # gain of taking the segment out
-            if G <= eps:
-                continue
-            ends = ((s1, s2),) if L == 1 else ((s1, s2), (s2, s1))
-            for x, y in ends:  # x will be adjacent to c, y to e
-                Dx = Dl[x]
-                Dy = Dl[y]
-                for c in (nb[x] if prune else allnodes):
-                    dxc = Dx[c]
-                    if prune and dxc >= G - eps:
-                        break
-                    if ((pos[c] - ps1) * dirn) % m < L:  # c inside the segment (or x itself)
-                        continue
-                    pc = pos[c]
-                    Dc = Dl[c]
-                    for side in (1, -1):
-                        e = t[(pc + side) % m]
-                        if ((pos[e] - ps1) * dirn) % m < L:
-                            continue
-                        if dxc + Dy[e] - Dc[e] - G < -eps:
-                            # result must read c x .. y e; or_move yields u s2..s1 v with
-                            # v following u in direction dirn
-                            if side == dirn:
-                                u, v = c, e
-                                flip = x == s1  # want u s1 .. s2 v
-                            else:
-                                u, v = e, c
-                                flip = x == s2  # want u s1 .. s2 v (s2 next to v = c)
-                            tour.or_move(p, s1, s2, nx, u, v)
-                            if flip and L > 1:
-                                tour.move2(u, s2, s1, v)
-                            return (p, s1, s2, nx, u, v)
-    return ()
+@dataclass
+class _Search:
+    """The state of one polish: working matrix W (m x m), the cycle t over N nodes (N = m + 1
+    with the open tour's dummy m), pos, neighbour lists and the queue buffers."""
+
+    W: np.ndarray
+    m: int
+    s: int  # the open tour's fixed first node, -1 for free ends or a closed tour
+    big: float  # dummy's distance to the nodes other than s
+    t: np.ndarray
+    pos: np.ndarray
+    nb: np.ndarray
+    eps: float
+    queue: np.ndarray = field(init=False)
+    inq: np.ndarray = field(init=False)
+    qstate: np.ndarray = field(init=False)
+
+    def __post_init__(self) -> None:
+        N = len(self.t)
+        self.queue = np.empty(N, dtype=np.int64)
+        self.inq = np.zeros(N, dtype=np.bool_)
+        self.qstate = np.zeros(3, dtype=np.int64)
+
+    @property
+    def N(self) -> int:
+        return len(self.t)
+
+    def set(self, cycle: np.ndarray) -> None:
+        self.t[:] = cycle
+        self.pos[self.t] = np.arange(self.N)
+
+    def cost(self) -> float:
+        return float(tour_cost(self.W, self.m, self.s, self.big, self.t))
+
+    def run(self, use2: bool, useor: bool, deadline: float | None, *, scan_all: bool = False,
+            prune: bool = True, max_seg: int = 3, sweep: bool = False) -> bool:
+        """Local search from every node (don't-look bits) until no move of the kinds asked
+        improves; in pieces, checking the deadline between them. False if it stopped."""
+        N = self.N
+        self.queue[:] = np.arange(N)
+        self.inq[:] = True
+        self.qstate[:] = (0, N, 0)
+        per_pop = (N if scan_all else self.nb.shape[1] + 1) * (2 * use2 + 4 * max_seg * useor)
+        chunk = max(64, int(4e6 // max(per_pop, 1)))
+        while True:
+            finished, _ = local_search(self.W, self.m, self.s, self.big, self.t, self.pos, self.nb,
+                                       self.queue, self.qstate, self.inq, use2, useor, scan_all,
+                                       prune, self.eps, max_seg, sweep, chunk)
+            if finished:
+                return True
+            if deadline is not None and time.monotonic() > deadline:
+                self.inq[:] = False
+                return False
 
 
-def _prepare(D: np.ndarray, order: Sequence[int]) -> tuple[np.ndarray, list[int], float]:
+def _search(D: np.ndarray, order: Sequence[int], open_tour: bool, first: int | None,
+            neighbours: int) -> tuple[_Search, float | None]:
+    """Validate, build the working matrix and the search state for ``order`` (a cycle, or
+    for an open tour the path, put in front of the dummy)."""
     D = _as_matrix(D)
     m = D.shape[0]
     o = _check_order(order, m)
-    Ds, _ = big_m_surrogate(D)
-    Ds = 0.5 * (Ds + Ds.T)
-    finite = Ds[~np.eye(m, dtype=bool)]
-    scale = float(finite.mean()) if finite.size else 1.0
-    return Ds, o, _EPS * max(scale, 1e-300)
+    W, big_inf = _working_matrix(D)
+    eps = _EPS * max(_mean_edge(W), 1e-300)
+    if open_tour:
+        if first is not None and not 0 <= first < m:
+            raise InputError(f"first node {first} is outside 0..{m - 1}")
+        s = -1 if first is None else int(first)
+        big = 2.0 * (m * (float(W.max()) if m else 1.0) + 1.0)
+        cyc = np.array(o + [m], dtype=np.int64)
+    else:
+        s, big = -1, 0.0
+        cyc = np.array(o, dtype=np.int64)
+    N = len(cyc)
+    k = max(1, min(int(neighbours), m - 1))
+    nb_real = neighbour_lists(W, k)
+    if open_tour:  # the dummy is every node's nearest (free ends) or only the start's
+        nb = np.full((N, k + 1), -1, dtype=np.int64)
+        if s < 0:
+            nb[:m, 0] = m
+            nb[:m, 1:] = nb_real
+            nb[m, :] = np.arange(k + 1)  # all at distance 0: any k + 1 nodes (k < m)
+        else:
+            nb[:m, :k] = nb_real
+            nb[s, 1:] = nb_real[s]
+            nb[s, 0] = m
+            nb[m, 0] = s
+    else:
+        nb = nb_real
+    pos = np.empty(N, dtype=np.int64)
+    pos[cyc] = np.arange(N)
+    return _Search(W, m, s, big, cyc, pos, nb, eps), big_inf
+
+
+def _result(st: _Search, open_tour: bool, first: int | None) -> list[int]:
+    cyc = [int(x) for x in st.t]
+    return _cut_open(cyc, st.m, first, st.W) if open_tour else cyc
+
+
+def _length_of(W: np.ndarray, order: Sequence[int], open_tour: bool) -> float:
+    return open_length(W, order) if open_tour else tour_length(W, order)
 
 
 def two_opt(D: np.ndarray, order: Sequence[int], deadline: float | None = None, *,
-            neighbours: int | None = None) -> list[int]:
-    """2-opt local optimum from ``order`` (first improvement, neighbour lists with the gain
-    criterion; with the default full lists no improving 2-opt move remains)."""
-    Ds, o, eps = _prepare(D, order)
-    m = len(o)
-    if m < 4:
-        return o
-    tour = _Tour(o)
-    nb = _neighbour_lists(Ds, m - 1 if neighbours is None else neighbours)
-    _local_search(Ds.tolist(), nb, tour, deque(o), True, False, True, eps, deadline, sweep=True)
-    return list(tour.t)
+            neighbours: int | None = None, open_tour: bool = False,
+            first: int | None = None) -> list[int]:
+    """2-opt local optimum from ``order`` (first improvement over neighbour lists with the
+    gain criterion, don't-look bits). With ``neighbours=None`` (default) it finishes with
+    sweeps over every node, so that no improving 2-opt move remains; with a number, only
+    over that many nearest neighbours (faster, not exact). ``open_tour``: ``order`` is an
+    open path (from ``first`` when given) and so is the result."""
+    st, _ = _search(D, order, open_tour, first, DEFAULT_NEIGHBOURS if neighbours is None
+                    else neighbours)
+    if st.m < 4 and not open_tour:
+        return list(order)
+    if st.run(True, False, deadline) and neighbours is None:
+        st.run(True, False, deadline, scan_all=True, sweep=True)
+    return _result(st, open_tour, first)
 
 
 def or_opt(D: np.ndarray, order: Sequence[int], deadline: float | None = None, *,
-           max_segment: int = 3, exact: bool = False, neighbours: int | None = None) -> list[int]:
+           max_segment: int = 3, exact: bool = False, neighbours: int | None = None,
+           open_tour: bool = False, first: int | None = None) -> list[int]:
     """Or-opt local optimum from ``order``: move segments of 1..``max_segment`` consecutive
     nodes elsewhere (either orientation). ``exact`` tries every insertion point (no
     improving Or-opt move remains; O(m^2) per sweep); otherwise neighbour lists with the
-    gain criterion d(end, c) < removal gain."""
-    Ds, o, eps = _prepare(D, order)
-    m = len(o)
-    if m < 4:
-        return o
-    tour = _Tour(o)
-    nb = _neighbour_lists(Ds, m - 1 if neighbours is None else neighbours)
-    _local_search(Ds.tolist(), nb, tour, deque(o), False, True, not exact, eps, deadline,
-                  max_segment, sweep=True)
-    return list(tour.t)
-
-
-def _double_bridge(tour: _Tour, rng: random.Random, max_len: int) -> tuple[int, ...]:
-    """Segment-local double bridge: A B C rest -> A C B rest with short B, C (random start).
-
-    Returns the nodes whose tour edges changed."""
-    m = tour.m
-    t = tour.t
-    i = rng.randrange(m)
-    r = t[i:] + t[:i]
-    lim = max(1, min(max_len, (m - 2) // 2))
-    l1 = rng.randint(1, lim)
-    l2 = rng.randint(1, lim)
-    x, y = 1, 1 + l1
-    z = y + l2
-    if z >= m:
-        z = m - 1
-    new = r[:x] + r[y:z] + r[x:y] + r[z:]
-    touched = (r[x - 1], r[x], r[y - 1], r[y % m], r[z - 1], r[z % m])
-    tour.set(new)
-    return touched
-
-
-def _length_list(Dl: list[list[float]], t: list[int]) -> float:
-    s = 0.0
-    prev = t[-1]
-    for x in t:
-        s += Dl[prev][x]
-        prev = x
-    return s
-
-
-def _ils(Ds: np.ndarray, o: list[int], eps: float, deadline: float | None, seed: int,
-         kicks: int, stall: int, neighbours: int | None = None,
-         seg: int = 30) -> tuple[list[int], int]:
-    """Iterated local search: 2-opt + Or-opt to a local optimum, then repeatedly a
-    segment-local double-bridge kick followed by local search on the touched nodes;
-    a kicked tour is kept when it is no longer than the best, else undone. Stops after
-    ``kicks`` kicks, ``stall`` kicks without improvement, or at the deadline. Returns
-    (tour, kicks done)."""
-    m = len(o)
-    Dl = Ds.tolist()
-    nb = _neighbour_lists(Ds, m - 1 if neighbours is None else neighbours)
-    tour = _Tour(o)
-    if not _local_search(Dl, nb, tour, deque(o), True, True, True, eps, deadline):
-        return list(tour.t), 0
-    best = list(tour.t)
-    best_len = _length_list(Dl, best)
-    if m < 5:
-        return best, 0
-    rng = random.Random(seed)
-    since = 0
-    done = 0
-    while done < kicks:
-        done += 1
-        if deadline is not None and time.monotonic() > deadline:
-            break
-        touched = _double_bridge(tour, rng, seg)
-        finished = _local_search(Dl, nb, tour, deque(touched), True, True, True, eps, deadline)
-        cur = _length_list(Dl, tour.t)
-        if cur < best_len - eps:
-            best, best_len = list(tour.t), cur
-            since = 0
-        elif cur <= best_len + eps and finished:
-            best, best_len = list(tour.t), min(cur, best_len)  # accept sideways moves
-            since += 1
-        else:
-            tour.set(best)
-            since += 1
-        if since >= stall or not finished:
-            break
-    # don't-look bits may have missed a move: finish with a full sweep (a true local optimum)
-    tour.set(best)
-    if _local_search(Dl, nb, tour, deque(best), True, True, True, eps, deadline, sweep=True):
-        if _length_list(Dl, tour.t) <= best_len:
-            best = list(tour.t)
-    return best, done
+    gain criterion d(end, c) < removal gain (all nodes when ``neighbours`` is None)."""
+    st, _ = _search(D, order, open_tour, first, DEFAULT_NEIGHBOURS if neighbours is None
+                    else neighbours)
+    if st.m < 4 and not open_tour:
+        return list(order)
+    ok = st.run(False, True, deadline, max_seg=max_segment)
+    if ok and (exact or neighbours is None):
+        st.run(False, True, deadline, scan_all=True, prune=not exact, max_seg=max_segment,
+               sweep=True)
+    return _result(st, open_tour, first)
 
 
 def default_kicks(m: int) -> tuple[int, int]:
-    """ILS budget (kicks, stall) for m nodes: enough for ~1 % on TSPLIB at m <= 100 within
-    about a second in pure Python; grows with m, bounded."""
-    kicks = int(min(10000, max(300, 40 * m)))
-    stall = int(min(4000, max(150, 15 * m)))
+    """ILS budget (kicks, stall) for m nodes, measured (bench/tour.py): about 1 % over the
+    optimum on TSPLIB at m <= 100 and a few % at 1000 within a few seconds, compiled."""
+    kicks = int(min(100000, max(1000, 100 * m)))
+    stall = int(min(30000, max(300, 30 * m)))
     return kicks, stall
+
+
+def _ils(st: _Search, deadline: float | None, seed: int, kicks: int, stall: int,
+         seg: int = 30, info: dict[str, Any] | None = None) -> None:
+    """Iterated local search on ``st``: 2-opt + Or-opt to a local optimum, then kicks
+    (segment-local double bridge + local search on the touched nodes; a kicked tour is kept
+    when it is no longer than the best, else undone) in batches between deadline checks;
+    stops after ``kicks`` kicks, ``stall`` kicks without improvement or at the deadline.
+    Ends with a sweep over every node (2-opt exact, Or-opt by the gain criterion), so the
+    result is a true local optimum. ``info`` receives kicks done and whether it finished."""
+    done = 0
+    finished = st.run(True, True, deadline)
+    if finished and st.N >= 8:
+        best_t = st.t.copy()
+        c = st.cost()
+        fstate = np.array([c, c])
+        istate = np.zeros(3, dtype=np.int64)
+        seed_rng(int(seed))
+        st.inq[:] = False
+        batch = 64
+        max_pops = 50 * st.N + 1000
+        while istate[1] < kicks and not istate[2]:
+            if deadline is not None and time.monotonic() > deadline:
+                finished = False
+                break
+            n = int(min(batch, kicks - istate[1]))
+            t0 = time.perf_counter()
+            ils_run(st.W, st.m, st.s, st.big, st.t, st.pos, st.nb, st.queue, st.qstate, st.inq,
+                    best_t, fstate, istate, st.eps, 3, seg, n, stall, max_pops)
+            dt = time.perf_counter() - t0
+            if dt < 0.02:  # aim at ~50 ms between deadline checks
+                batch = min(batch * 2, 1 << 16)
+            elif dt > 0.1 and batch > 1:
+                batch //= 2
+        st.set(best_t)
+        done = int(istate[1])
+    if finished:
+        finished = st.run(True, True, deadline, scan_all=True, sweep=True)
+    if info is not None:
+        info["kicks"] = done
+        info["finished"] = finished
 
 
 def polish(D: np.ndarray, order: Sequence[int], method: str = "or3",
            deadline: float | None = None, seed: int = 0, *, kicks: int | None = None,
-           stall: int | None = None) -> list[int]:
+           stall: int | None = None, open_tour: bool = False, first: int | None = None,
+           neighbours: int | None = None, info: dict[str, Any] | None = None) -> list[int]:
     """Improve a tour by local search: 'none', '2opt', 'oropt' (2-opt + Or-opt to a joint
     local optimum) or 'or3' (2-opt + Or-opt + double-bridge kicks, iterated local search).
-    Never returns a longer tour than it was given; deterministic for a seed (unless the
-    deadline cuts it short)."""
-    Ds, o, eps = _prepare(D, order)
-    m = len(o)
-    if method == "none" or m < 4:
+
+    Compiled (``localsearch.py``), over ``neighbours`` nearest neighbours per node
+    (default ``DEFAULT_NEIGHBOURS``) with a final sweep over all nodes. ``open_tour``:
+    ``order`` is an open path (from ``first`` when given, else free ends) and so is the
+    result. Never returns a longer tour than it was given; deterministic for a seed
+    (unless the deadline cuts it short). ``info`` receives what ran (kicks, finished).
+    """
+    if method not in POLISH_METHODS:
+        raise InputError(f"unknown polish method {method!r} ({', '.join(POLISH_METHODS)})")
+    st, _ = _search(D, order, open_tour, first, DEFAULT_NEIGHBOURS if neighbours is None
+                    else neighbours)
+    o = _check_order(order, st.m)
+    if open_tour and first is not None and o and o[0] != first:
+        o = _cut_open(o + [st.m], st.m, first, st.W)  # begin at first (an open path)
+        st.set(np.array(o + [st.m], dtype=np.int64))
+    if method == "none" or (st.m < 4 and not open_tour) or st.m < 2:
         return o
     if method == "2opt":
-        return two_opt(Ds, o, deadline)
-    if method == "oropt":
-        tour = _Tour(o)
-        nb = _neighbour_lists(Ds, m - 1)
-        _local_search(Ds.tolist(), nb, tour, deque(o), True, True, True, eps, deadline, sweep=True)
-        res = list(tour.t)
-    elif method == "or3":
-        k0, s0 = default_kicks(m)
-        res, _ = _ils(Ds, o, eps, deadline, seed, k0 if kicks is None else kicks,
-                      s0 if stall is None else stall)
+        if st.run(True, False, deadline):
+            st.run(True, False, deadline, scan_all=True, sweep=True)
+    elif method == "oropt":
+        if st.run(True, True, deadline):
+            st.run(True, True, deadline, scan_all=True, sweep=True)
     else:
-        raise InputError(f"unknown polish method {method!r} (none, 2opt, oropt, or3)")
-    return res if tour_length(Ds, res) <= tour_length(Ds, o) else o
+        k0, s0 = default_kicks(st.m)
+        _ils(st, deadline, seed, k0 if kicks is None else kicks, s0 if stall is None else stall,
+             info=info)
+    res = _result(st, open_tour, first)
+    return res if _length_of(st.W, res, open_tour) <= _length_of(st.W, o, open_tour) else o
+
+
+def greedy_tour(D: np.ndarray, neighbours: int | None = None) -> list[int]:
+    """Greedy-edge construction (the shortest candidate edges first, each taken when it
+    keeps degrees <= 2 and closes no cycle; fragments joined end to nearest end): a closed
+    tour, typically 15-20 % over the optimum, in O(m k log(m k) + f^2) for f fragments."""
+    D = _as_matrix(D)
+    m = D.shape[0]
+    if m <= 3:
+        return list(range(m))
+    W, _ = _working_matrix(D)
+    k = DEFAULT_NEIGHBOURS if neighbours is None else neighbours
+    nb = neighbour_lists(W, max(1, min(k, m - 1)))
+    return [int(x) for x in greedy_edges(W, nb)]
 
 
 # ----------------------------------------------------------------------------- pipeline
@@ -690,12 +657,15 @@ def solve_tsp(D: np.ndarray, params: Params, first: int | None = 0,
     ``tour.open``): the path from ``first``, or with ``first=None`` between two free ends.
     Strategy from ``params``: ``tsp.solver`` ('hopfield' = network + repair + polish,
     'held_karp' exact, 'nearest' = nearest neighbour + polish), ``tsp.polish``,
-    ``tsp.exact_below``, ``hopfield.*``. ``initial_order`` (a permutation of 0..m-1; for an
-    open tour, the path) warm-starts the polish instead of the first stage, e.g. the
-    previous round's tour when the matrix changed. The network sees D scaled to max 1
-    (inf pairs as 2, i.e. longer than any real pair); the rest work on D with inf replaced
-    by a big-M surrogate. A passed ``deadline`` (time.monotonic()) cuts the network and
-    the polish short; the result is still a valid tour.
+    ``tsp.exact_below``, ``tsp.neighbours``, ``hopfield.*``. The network (m^2 neurons) runs
+    only up to ``tsp.hopfield_max_goals`` nodes and for at most ``tsp.hopfield_max_time``;
+    above, the first tour is the greedy-edge one and ``stages['hopfield']`` says it was
+    skipped. ``initial_order`` (a permutation of 0..m-1; for an open tour, the path)
+    warm-starts the polish instead of the first stage, e.g. the previous round's tour when
+    the matrix changed. The network sees D scaled to max 1 (inf pairs as 2); the rest work
+    on D with inf replaced by a big-M surrogate (D itself when it is already symmetric and
+    finite: no copy). A passed ``deadline`` (time.monotonic()) cuts the network and the
+    polish short; the result is still a valid tour.
     """
     t_all = time.perf_counter()
     D = _as_matrix(D)
@@ -708,10 +678,10 @@ def solve_tsp(D: np.ndarray, params: Params, first: int | None = 0,
     if first is not None and not 0 <= first < m:
         raise InputError(f"first node {first} is outside 0..{m - 1}")
     init = None if initial_order is None else _check_order(initial_order, m)
-    Ds, big = big_m_surrogate(D)
-    Ds = 0.5 * (Ds + Ds.T)
+    Ds, big = _working_matrix(D)
     solver = params["tsp.solver"]
     method = params["tsp.polish"]
+    hmax = params["tsp.hopfield_max_goals"]
     stages: dict[str, Any] = {
         "solver": solver, "polish": method, "open": open_, "raw_length": None, "raw_valid": None,
         "raw_valid_fraction": 0.0, "repaired_length": None, "polished_length": None,
@@ -723,7 +693,7 @@ def solve_tsp(D: np.ndarray, params: Params, first: int | None = 0,
         return open_length(D, o) if open_ else tour_length(D, o)
 
     def work_len(o: Sequence[int]) -> float:
-        """True length of a tour over the working matrix (with the dummy when open)."""
+        """True length of a tour over the augmented matrix (with the dummy when open)."""
         return true_len(_cut_open(o, m, first, Ds)) if open_ else tour_length(D, o)
 
     if m <= 3 and init is None:
@@ -737,24 +707,39 @@ def solve_tsp(D: np.ndarray, params: Params, first: int | None = 0,
         stages["solver"] = "held_karp"
         stages["polished_length"] = true_len(order)
     else:
-        W = _augment(Ds, first) if open_ else Ds
-        w_first = m if open_ else first
-        if init is not None:
-            start = (init if first is None or init[0] == first else _rotate(init, first))
-            start = start + [m] if open_ else start
-            stages["solver"] = "initial_order"
-        elif solver == "nearest":
-            t0 = time.perf_counter()
-            start = nearest_neighbour(W, w_first)
-            times["nearest"] = time.perf_counter() - t0
-        else:
-            start = _hopfield_stage(W, Ds, big, params, deadline, stages, work_len)
-        stages["repaired_length"] = work_len(start)
         t0 = time.perf_counter()
-        order = polish(W, start, method, deadline, seed=params["hopfield.seed"])
+        if init is not None:
+            start = init if first is None or init[0] == first else _rotate(init, first)
+            stages["initial"] = "given"
+        elif solver == "nearest":
+            start = nearest_neighbour(Ds, 0 if first is None else first)
+            stages["initial"] = "nearest"
+            times["nearest"] = time.perf_counter() - t0
+        elif solver == "hopfield" and m <= hmax:
+            W = _augment(Ds, first) if open_ else Ds  # small: m <= tsp.hopfield_max_goals
+            cyc = _hopfield_stage(W, Ds, big, params, deadline, stages, work_len)
+            start = _cut_open(cyc, m, first, Ds) if open_ else cyc
+            stages["initial"] = "hopfield"
+            stages["hopfield"] = "ran"
+        else:
+            stages["hopfield"] = (f"skipped (n={m} > tsp.hopfield_max_goals={hmax})"
+                                  if solver == "hopfield" else "not used")
+            start = greedy_tour(Ds, params["tsp.neighbours"])
+            if open_:  # cut the greedy cycle at its longest leg (next to first, if given)
+                start = _open_from_cycle(Ds, start, first)
+            stages["initial"] = "greedy"
+            times["greedy"] = time.perf_counter() - t0
+        stages["repaired_length"] = true_len(start)
+        stages["initial_length"] = stages["repaired_length"]
+        t0 = time.perf_counter()
+        info: dict[str, Any] = {}
+        kicks = params["tsp.kicks"] or None
+        order = polish(Ds, start, method, deadline, seed=params["hopfield.seed"], kicks=kicks,
+                       open_tour=open_, first=first, neighbours=params["tsp.neighbours"], info=info)
         times["polish"] = time.perf_counter() - t0
-        if open_:
-            order = _cut_open(order, m, first, Ds)
+        stages["neighbours"] = int(min(params["tsp.neighbours"], m - 1))
+        if "kicks" in info:
+            stages["polish_kicks"] = info["kicks"]
         if deadline is not None and time.monotonic() > deadline:
             stages["deadline_hit"] = True
         if big is not None and m <= HELD_KARP_MAX and _uses_surrogate(Ds, order, big, open_):
@@ -766,6 +751,19 @@ def solve_tsp(D: np.ndarray, params: Params, first: int | None = 0,
         order = _rotate(order, first)
     times["total"] = time.perf_counter() - t_all
     return TSPResult(order=order, length=true_len(order), stages=stages, open=open_)
+
+
+def _open_from_cycle(Ds: np.ndarray, cycle: list[int], first: int | None) -> list[int]:
+    """An open path from a closed tour: without the longest leg (free ends), or without
+    the longer of the two legs at ``first``."""
+    m = len(cycle)
+    if first is not None:
+        return _cut_open(cycle + [m], m, first, Ds)
+    o = np.asarray(cycle, dtype=np.intp)
+    legs = Ds[o, np.roll(o, -1)]
+    k = int(np.argmax(legs))  # drop the leg cycle[k] -> cycle[k + 1]
+    path = cycle[k + 1:] + cycle[:k + 1]
+    return path if path[0] < path[-1] else path[::-1]
 
 
 def _hopfield_stage(W: np.ndarray, Ds: np.ndarray, big: float | None, params: Params,
@@ -785,9 +783,10 @@ def _hopfield_stage(W: np.ndarray, Ds: np.ndarray, big: float | None, params: Pa
     # unreachable pairs become 2 (longer than any real pair) instead of the big-M surrogate
     Dn = np.minimum(W / scale, 2.0)
     steps, restarts = hopfield_budget(m, hp["steps"], hp["restarts"])
+    cap = time.monotonic() + params["tsp.hopfield_max_time"]
     res = hopfield_run(Dn, A=hp["A"], B=hp["B"], C=hp["C"], Dw=hp["D"], u0=hp["u0"], n=hp["n"],
                        tau=hp["tau"], dt=hp["dt"], steps=steps, restarts=restarts,
-                       seed=hp["seed"], deadline=deadline)
+                       seed=hp["seed"], deadline=cap if deadline is None else min(cap, deadline))
     times["hopfield"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     best_order: list[int] | None = None
@@ -811,5 +810,8 @@ def _hopfield_stage(W: np.ndarray, Ds: np.ndarray, big: float | None, params: Pa
         "hopfield_scale": scale,
     })
     if res.deadline_hit:
-        stages["deadline_hit"] = True
+        if deadline is not None and time.monotonic() > deadline:
+            stages["deadline_hit"] = True
+        else:
+            stages["hopfield_time_capped"] = True  # stopped by tsp.hopfield_max_time
     return best_order
