@@ -13,12 +13,12 @@ from common import SCENES
 from pathcoord_ros.core.errors import InputError
 from pathcoord_ros.core.params import Params
 from pathcoord_ros.core.tsp import (
+    greedy_tour,
     held_karp,
     held_karp_open,
     nearest_neighbour,
     open_length,
     or_opt,
-    greedy_tour,
     polish,
     repair_assignment,
     solve_tsp,

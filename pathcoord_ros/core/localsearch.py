@@ -15,7 +15,7 @@ the open problem unchanged; the path is the cycle cut at the dummy.
 
 The kernels are resumable in bounded pieces (``max_pops``, kicks per call) so that the
 Python caller can check a deadline between pieces (numba code cannot read the clock).
-Deterministic for a seed: the kicks draw from numba's generator seeded by ``seed_rng``.
+Deterministic for a seed: the kicks draw from the ``numpy.random.Generator`` passed in.
 """
 
 from __future__ import annotations
@@ -28,8 +28,8 @@ __all__ = [
     "ils_run",
     "local_search",
     "neighbour_lists",
-    "seed_rng",
     "tour_cost",
+    "warm_up",
 ]
 
 
@@ -275,21 +275,15 @@ def local_search(D, m, s, big, t, pos, nb, queue, qstate, inq, use2, useor, scan
 
 
 @njit(cache=True)
-def seed_rng(seed):
-    """Seed numba's generator (the kicks' random numbers)."""
-    np.random.seed(seed)
-
-
-@njit(cache=True)
-def _double_bridge(D, m, s, big, t, pos, seg, buf, touched):
+def _double_bridge(D, m, s, big, t, pos, seg, buf, touched, rng):
     """Segment-local double bridge: a B C e -> a C B e with B, C of 1..seg nodes from a
     random position (the non-sequential 4-opt move 2-opt and Or-opt cannot undo).
     Returns the change of length; the six nodes whose edges changed go to ``touched``."""
     N = t.shape[0]
-    i = np.random.randint(0, N)
+    i = rng.integers(0, N)
     lim = max(1, min(seg, (N - 2) // 2))
-    l1 = np.random.randint(1, lim + 1)
-    l2 = np.random.randint(1, lim + 1)
+    l1 = rng.integers(1, lim + 1)
+    l2 = rng.integers(1, lim + 1)
     a = t[i]
     b1 = t[(i + 1) % N]
     bl = t[(i + l1) % N]
@@ -318,7 +312,7 @@ def _double_bridge(D, m, s, big, t, pos, seg, buf, touched):
 
 @njit(cache=True)
 def ils_run(D, m, s, big, t, pos, nb, queue, qstate, inq, best_t, fstate, istate, eps,
-            max_seg, seg, kicks, stall, max_pops):
+            max_seg, seg, kicks, stall, max_pops, rng):
     """Up to ``kicks`` kicks of the iterated local search from the current tour ``t``
     (a local optimum, equal to ``best_t``): double bridge, local search on the touched
     nodes, keep the kicked tour when it is no longer than the best (sideways moves
@@ -332,9 +326,11 @@ def ils_run(D, m, s, big, t, pos, nb, queue, qstate, inq, best_t, fstate, istate
     best = fstate[0]
     since = istate[0]
     done = 0
+    yes = kicks >= 0  # run-time booleans, not literals: one compiled local_search for all callers
+    no = not yes
     while done < kicks:
         done += 1
-        delta = _double_bridge(D, m, s, big, t, pos, seg, buf, touched)
+        delta = _double_bridge(D, m, s, big, t, pos, seg, buf, touched, rng)
         qstate[0] = 0
         qstate[1] = 0
         qstate[2] = 0
@@ -344,8 +340,8 @@ def ils_run(D, m, s, big, t, pos, nb, queue, qstate, inq, best_t, fstate, istate
                 inq[x] = True
                 queue[qstate[1]] = x
                 qstate[1] += 1
-        finished, gain = local_search(D, m, s, big, t, pos, nb, queue, qstate, inq, True, True,
-                                      False, True, eps, max_seg, False, max_pops)
+        finished, gain = local_search(D, m, s, big, t, pos, nb, queue, qstate, inq, yes, yes,
+                                      no, yes, eps, max_seg, no, max_pops)
         cur = best + delta - gain
         if cur < best - eps:
             best = cur
@@ -525,3 +521,23 @@ def neighbour_lists(D: np.ndarray, k: int, block: int | None = None) -> np.ndarr
         srt = np.take_along_axis(part, idx, axis=1)
         out[r0:r1] = srt[:, :k]
     return out
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) every kernel by running them on a tiny tour:
+    scripts/venv.sh calls it once, so that the first plan does not pay the compilation."""
+    rng = np.random.default_rng(0)
+    X = rng.random((12, 2))
+    D = np.sqrt(((X[:, None, :] - X[None, :, :]) ** 2).sum(axis=2))
+    nb = neighbour_lists(D, 5)
+    t = greedy_edges(D, nb)
+    pos = np.empty(12, np.int64)
+    pos[t] = np.arange(12)
+    queue = np.arange(12, dtype=np.int64)
+    inq = np.ones(12, np.bool_)
+    qstate = np.array([0, 12, 0], np.int64)
+    local_search(D, 12, -1, 0.0, t, pos, nb, queue, qstate, inq, True, True, False, True, 1e-12, 3,
+                 True, 10000)
+    c = tour_cost(D, 12, -1, 0.0, t)
+    ils_run(D, 12, -1, 0.0, t, pos, nb, queue, qstate, inq, t.copy(), np.array([c, c]),
+            np.zeros(3, np.int64), 1e-12, 3, 30, 5, 5, 10000, rng)

@@ -37,7 +37,7 @@ from scipy.optimize import linear_sum_assignment
 
 from .errors import InputError
 from .hopfield import hopfield_run, is_permutation_matrix
-from .localsearch import greedy_edges, ils_run, local_search, neighbour_lists, seed_rng, tour_cost
+from .localsearch import greedy_edges, ils_run, local_search, neighbour_lists, tour_cost
 from .params import Params
 
 __all__ = [
@@ -306,7 +306,7 @@ def _working_matrix(D: np.ndarray) -> tuple[np.ndarray, float | None]:
             maxf = max(maxf, float(vals.max()))
         if clean and not np.array_equal(blk, D[:, r0:r1].T):
             clean = False
-    if clean and not any_inf:
+    if clean and not any_inf and D.flags.c_contiguous:
         return D, None
     big = 2.0 * (m * maxf + 1.0) if any_inf else None
     W = np.array(D, dtype=float)
@@ -491,7 +491,7 @@ def _ils(st: _Search, deadline: float | None, seed: int, kicks: int, stall: int,
         c = st.cost()
         fstate = np.array([c, c])
         istate = np.zeros(3, dtype=np.int64)
-        seed_rng(int(seed))
+        rng = np.random.default_rng(int(seed))
         st.inq[:] = False
         batch = 64
         max_pops = 50 * st.N + 1000
@@ -502,7 +502,7 @@ def _ils(st: _Search, deadline: float | None, seed: int, kicks: int, stall: int,
             n = int(min(batch, kicks - istate[1]))
             t0 = time.perf_counter()
             ils_run(st.W, st.m, st.s, st.big, st.t, st.pos, st.nb, st.queue, st.qstate, st.inq,
-                    best_t, fstate, istate, st.eps, 3, seg, n, stall, max_pops)
+                    best_t, fstate, istate, st.eps, 3, seg, n, stall, max_pops, rng)
             dt = time.perf_counter() - t0
             if dt < 0.02:  # aim at ~50 ms between deadline checks
                 batch = min(batch * 2, 1 << 16)
