@@ -56,7 +56,8 @@ def run_tour(quick: bool) -> dict[str, Any]:
     """bench/tour.py through its command line (it is a colleague's script), JSON kept."""
     stamp = machine_stamp()
     args = ["--json", str(RESULTS / "tour.json")]
-    args += ["--seeds", "1", "--max-n", "60"] if quick else ["--seeds", "3"]
+    args += (["--seeds", "1", "--max-n", "60", "--size", "200,500", "--old-cap", "60"] if quick
+             else ["--seeds", "3"])
     RESULTS.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     p = subprocess.run([sys.executable, str(ROOT / "bench" / "tour.py"), *args], cwd=str(ROOT),
@@ -88,7 +89,8 @@ def render_tour(meta: dict[str, Any] | None, rows: list[dict[str, Any]] | None) 
         return "-" if x is None else f"{x / opt:.3f}"
 
     ts = [x for x in rows if "nearest" in x]
-    sc = [x for x in rows if "nearest" not in x]
+    sz = [x for x in rows if x.get("kind") == "size"]
+    sc = [x for x in rows if "nearest" not in x and x.get("kind") != "size"]
     trows = []
     for x in ts:
         tb, pr, nn = x["textbook"], x["product"], x["nearest"]
@@ -115,7 +117,34 @@ def render_tour(meta: dict[str, Any] | None, rows: list[dict[str, Any]] | None) 
         out += ["On the reference pair lengths of the example scenes (optimum = the reference tour):", "",
                 md_table(["scene", "goals", "textbook valid", "raw", "repaired", "product worst", "wall max"], srows),
                 ""]
+    if sz:
+        out += render_tour_size(sz)
     return "\n".join(out)
+
+
+def render_tour_size(rows: list[dict[str, Any]]) -> list[str]:
+    """The size rows of bench/tour.py (issue 10 item 4): new vs old polish against LKH-3."""
+    out = ["### The tour search at size (issue 10, item 4)", "",
+           "Random uniform instances (n points in a 10000 x 10000 square, TSPLIB EUC_2D rounding) and TSPLIB "
+           "a280; ratios are tour length / LKH-3's (elkai, runs as shown). *new* and *old* polish start from the "
+           "SAME greedy-edge tour: *new* = the product's compiled 'or3' (2-opt + Or-opt + double-bridge ILS over "
+           "10 nearest neighbours, don't-look bits, numba), *old* = the previous pure-Python 'or3' (full neighbour "
+           "lists; bench/old_polish.py), cut at the cap when marked. *product* = `solve_tsp` with the defaults "
+           "(first stage: the Hopfield network up to `tsp.hopfield_max_goals`, else the greedy tour). One run "
+           "each, wall seconds on the shared machine.", ""]
+    trows = []
+    for x in rows:
+        lk = x.get("lkh")
+        ref = lk["length"] if lk else (x.get("opt") or x["new"]["length"])
+        old = f"{x['old']['length'] / ref:.4f}" + (" (cut)" if x["old"].get("cut") else "")
+        trows.append([x["name"], x["n"], f"{x['greedy'] / ref:.4f}",
+                      "-" if lk is None else f"{seconds(lk['wall'])} ({lk.get('runs', 1)} run)",
+                      f"{x['new']['length'] / ref:.4f}", seconds(x["new"]["wall"]), old, seconds(x["old"]["wall"]),
+                      f"{x['product']['length'] / ref:.4f}", seconds(x["product"]["wall"]),
+                      str(x["product"].get("initial"))])
+    out += [md_table(["instance", "n", "greedy", "LKH-3 s", "new polish", "new s", "old polish", "old s",
+                      "product", "product s", "first stage"], trows), ""]
+    return out
 
 
 # ------------------------------------------------------------------------------ node sections

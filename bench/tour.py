@@ -18,6 +18,14 @@ apply) it prints the ratio to the known optimum and the wall time of:
   import (bench-only dependencies, requirements-bench.txt); otherwise the column says
   'n/a' and the reason is printed.
 
+The size rows (``--size 200,500,1000,2000``, plus TSPLIB a280; ``--size ''`` skips them,
+``--size-only`` runs nothing else) measure the tour search at size: random uniform
+instances (n points in a 10000 x 10000 square, TSPLIB EUC_2D rounding) and a280, LKH-3 as
+the yardstick (elkai, ``--lkh-runs`` runs), and side by side from the SAME greedy-edge
+first tour: the compiled polish of the product (``tsp.polish`` 'or3', neighbour lists)
+and the previous pure-Python polish (bench/old_polish.py, full neighbour lists; cut at
+``--old-cap`` seconds, marked), with the product's whole ``solve_tsp`` beside them.
+
 Wall times on a shared machine are noisy; CPU time of the product is printed as well.
 """
 
@@ -36,11 +44,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+import old_polish  # noqa: E402
 from tsplib import read_best_solutions, read_tsp  # noqa: E402
 
 from pathcoord_ros.core.hopfield import hopfield_run  # noqa: E402
 from pathcoord_ros.core.params import Params  # noqa: E402
 from pathcoord_ros.core.tsp import (  # noqa: E402
+    greedy_tour,
     hopfield_budget,
     polish,
     repair_assignment,
@@ -143,6 +153,80 @@ def _optional(name: str, module: str) -> str | None:
     return None
 
 
+SIZE_NS = (200, 500, 1000, 2000)
+
+
+def random_instance(n: int, seed: int = 0) -> np.ndarray:
+    """n uniform points in a 10000 x 10000 square, TSPLIB EUC_2D distances (nint)."""
+    X = np.random.default_rng(1000 + n + seed).random((n, 2)) * 10000.0
+    D = np.empty((n, n))
+    for r0 in range(0, n, 256):  # row blocks: no n x n x 2 temporary
+        diff = X[r0:r0 + 256, None, :] - X[None, :, :]
+        D[r0:r0 + 256] = np.floor(np.sqrt((diff ** 2).sum(axis=2)) + 0.5)
+    return D
+
+
+def size_row(name: str, D: np.ndarray, opt: float | None, lkh_runs: int, old_cap: float,
+             skip_lkh: str | None) -> dict:
+    """One size row: LKH-3, then the new and the old polish from the same greedy tour, then
+    the product's solve_tsp (defaults)."""
+    m = len(D)
+    t0 = time.perf_counter()
+    start = greedy_tour(D)
+    t_greedy = time.perf_counter() - t0
+    row: dict = {"kind": "size", "name": name, "n": m, "opt": opt, "greedy": tour_length(D, start),
+                 "greedy_wall": t_greedy}
+    if skip_lkh is None:
+        import elkai
+
+        t0 = time.perf_counter()
+        tour = elkai.DistanceMatrix(D.astype(int).tolist()).solve_tsp(runs=lkh_runs)
+        order = tour[:-1] if len(tour) > m else tour
+        _check(order, m)
+        row["lkh"] = {"length": tour_length(D, order), "wall": time.perf_counter() - t0, "runs": lkh_runs}
+    w0, c0 = time.perf_counter(), time.process_time()
+    new = polish(D, start, "or3")
+    row["new"] = {"length": tour_length(D, new), "wall": time.perf_counter() - w0,
+                  "cpu": time.process_time() - c0}
+    _check(new, m)
+    w0, c0 = time.perf_counter(), time.process_time()
+    old = old_polish.polish(D, start, "or3", deadline=time.monotonic() + old_cap)
+    wall = time.perf_counter() - w0
+    _check(old, m)
+    row["old"] = {"length": tour_length(D, old), "wall": wall, "cpu": time.process_time() - c0,
+                  "cut": wall >= old_cap}
+    w0 = time.perf_counter()
+    res = solve_tsp(D, Params())
+    row["product"] = {"length": res.length, "wall": time.perf_counter() - w0,
+                      "initial": res.stages.get("initial"), "hopfield": res.stages.get("hopfield"),
+                      "kicks": res.stages.get("polish_kicks")}
+    return row
+
+
+def size_table(ns: list[int], folder: Path, best: dict[str, float], lkh_runs: int, old_cap: float,
+               skip_lkh: str | None) -> list[dict]:
+    """The size rows (see the module doc), printed as one table."""
+    cases: list[tuple[str, np.ndarray, float | None]] = [(f"uniform{n}", random_instance(n), None) for n in ns]
+    a280 = folder / "a280.tsp"
+    if a280.exists():
+        cases.insert(0, ("a280", read_tsp(a280).D, best.get("a280")))
+    print("\n| instance | n | greedy/LKH | LKH-3 s | new polish / LKH | new s | old polish / LKH | old s "
+          "| product / LKH | product s | product first stage |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    rows = []
+    for name, D, opt in cases:
+        row = size_row(name, D, opt, lkh_runs, old_cap, skip_lkh)
+        rows.append(row)
+        ref = row["lkh"]["length"] if "lkh" in row else (opt or row["new"]["length"])
+        lk = f"{row['lkh']['wall']:.1f}" if "lkh" in row else "n/a"
+        cut = " (cut)" if row["old"]["cut"] else ""
+        print(f"| {name} | {row['n']} | {row['greedy'] / ref:.4f} | {lk} | {row['new']['length'] / ref:.4f} "
+              f"| {row['new']['wall']:.2f} | {row['old']['length'] / ref:.4f}{cut} | {row['old']['wall']:.2f} "
+              f"| {row['product']['length'] / ref:.4f} | {row['product']['wall']:.2f} "
+              f"| {row['product']['initial']} |", flush=True)
+    return rows
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--data", default=str(ROOT / "data" / "tsplib"))
@@ -152,6 +236,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", default="")
     ap.add_argument("--scenes", default=str(ROOT / "data" / "scenes"),
                     help="folder of *.ref.json (pair_lengths, opt_tour_length); '' to skip")
+    ap.add_argument("--size", default=",".join(map(str, SIZE_NS)),
+                    help="sizes of the random instances of the size rows (plus a280); '' to skip")
+    ap.add_argument("--size-only", action="store_true", help="only the size rows")
+    ap.add_argument("--lkh-runs", type=int, default=1, help="elkai runs in the size rows")
+    ap.add_argument("--old-cap", type=float, default=300.0,
+                    help="seconds after which the old polish is cut in the size rows")
     args = ap.parse_args(argv)
     folder = Path(args.data)
     best = read_best_solutions(folder / "bestSolutions.txt")
@@ -166,6 +256,8 @@ def main(argv: list[str] | None = None) -> int:
         keep = set(args.only.split(","))
         instances = [i for i in instances if i.name in keep]
     instances.sort(key=lambda i: i.dimension)
+    if args.size_only:
+        instances = []
 
     def r(x):
         return "-" if x is None else f"{x:.3f}"
@@ -206,8 +298,11 @@ def main(argv: list[str] | None = None) -> int:
     if big:
         print(f"product, n > 100: worst ratio {max(x['product']['worst'] / x['opt'] for x in big):.4f}, "
               f"max wall {max(x['product']['wall_max'] for x in big):.2f} s")
-    if args.scenes:
+    if args.scenes and not args.size_only:
         rows += scene_table(Path(args.scenes), args.seeds)
+    if args.size:
+        ns = [int(x) for x in args.size.split(",") if x.strip()]
+        rows += size_table(ns, folder, best, args.lkh_runs, args.old_cap, skip_lkh)
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=1, default=float))
     return 0
