@@ -107,6 +107,15 @@ path_coordinator:
       polish: or3
       # Solve tours with at most this many nodes exactly (Held-Karp) instead; 0 = never. [0 .. 13]
       exact_below: 0
+      # Run the Hopfield network (m^2 neurons, m^3 work per step) only up to this many tour nodes;
+      # above, the first tour is the greedy-edge one (the answer's tsp stages say so). [0 .. 5000]
+      hopfield_max_goals: 400
+      # Most seconds the Hopfield network may run; its state is then decoded as it is. [0 .. 1e+06]
+      hopfield_max_time: 1.0
+      # Neighbour-list length of the polish: moves try the k nearest nodes of a node. [2 .. 200]
+      neighbours: 10
+      # Double-bridge kicks of the 'or3' iterated local search; 0 = by the tour's size. [0 .. 1e+07]
+      kicks: 0
     tour:
       # Open tour: no return leg. The TSP optimises the open path, from the start when there is
       # one, else between two free end goals; tour, order and leg lengths end at the last goal.
@@ -114,5 +123,8 @@ path_coordinator:
     planning:
       # Wall-clock budget of one plan [s]; 0 = unlimited. [0 .. 1e+06]
       time_budget: 60.0
+      # Most goals one plan accepts; a longer goal list is refused at once (an input error naming
+      # the count) instead of running out of memory. [1 .. 1000000]
+      max_goals: 3000
       # Check every final path with python-fcl against the original (un-grown) obstacles.
       verify: true

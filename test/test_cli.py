@@ -442,3 +442,21 @@ def test_open_tour_from_set_or_scene(capsys, tmp_path, how):
     closed = strict_json(out)
     assert rc == 0 and closed["open"] is False and closed["tour_path"][0] == closed["tour_path"][-1]
     assert obj["tour_length"] <= closed["tour_length"] - closed["leg_lengths"][-1] + 1e-9
+
+
+def test_too_many_goals_are_refused_at_once(capsys, tmp_path):
+    """planning.max_goals: a clear input error naming the count and the parameter (exit 2),
+    before any leg is planned; the node's path (plan_request) refuses the same way."""
+    from pathcoord_ros.core.errors import InputError
+    from pathcoord_ros.core.planner import plan_request
+
+    scene = yaml.safe_load(PAPER_BOX_YAML)
+    scene["goals"].append([9.0, 2.0, 0.0])
+    path = tmp_path / "three.yaml"
+    path.write_text(yaml.safe_dump(scene))
+    rc, _, err = run(capsys, "plan", path, "--set", "planning.max_goals=2")
+    assert rc == 2
+    assert_one_line_error(err, "3 goals", "planning.max_goals = 2")
+    many = np.random.default_rng(0).random((Params()["planning.max_goals"] + 1, 3)) * 100 + 200
+    with pytest.raises(InputError, match=rf"{len(many)} goals .* planning.max_goals = 3000"):
+        plan_request([], many, None, Params())

@@ -184,9 +184,10 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
               "the last goal visited."),
     ParamSpec("planning.time_budget", _F, 60.0, "Wall-clock budget of one plan [s]; 0 = unlimited.",
               0.0, 1e6),
-    ParamSpec("planning.max_goals", _I, 5000,
+    ParamSpec("planning.max_goals", _I, 3000,
               "Most goals one plan accepts; a longer goal list is refused at once (an input "
-              "error naming the count), never run out of memory or budget.", 1, 10**6),
+              "error naming the count) instead of running out of memory. Measured: the n x n "
+              "pair-length JSON alone takes ~0.4 GB at 2000 goals and ~2 GB at 5000.", 1, 10**6),
     ParamSpec("planning.verify", bool, True,
               "Check every final path with python-fcl against the original (un-grown) obstacles."),
     # --- node only ---
