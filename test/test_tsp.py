@@ -547,3 +547,47 @@ def test_large_open_and_closed_instances_are_local_optima():
     closed5 = solve_tsp(D, p, first=5)
     warm = solve_tsp(D, p, first=5, open_tour=True, initial_order=closed5.order)
     assert warm.length <= closed5.length - D[closed5.order[-1], 5] + 1e-9
+
+
+def _no_improving_open_2opt(D, path, fixed_first):
+    """No reversal of a sub-path (a suffix included: the free end moves) shortens the path."""
+    m = len(path)
+    base = open_length(D, path)
+    for i in range(1 if fixed_first else 0, m):
+        for j in range(i + 1, m):
+            new = path[:i] + path[i:j + 1][::-1] + path[j + 1:]
+            if open_length(D, new) < base - 1e-9:
+                return False
+    return True
+
+
+def _no_improving_open_oropt(D, path, fixed_first, max_seg=3):
+    m = len(path)
+    base = open_length(D, path)
+    for L in range(1, max_seg + 1):
+        for i in range(1 if fixed_first else 0, m - L + 1):
+            seg = path[i:i + L]
+            rest = path[:i] + path[i + L:]
+            for j in range(1 if fixed_first else 0, len(rest) + 1):
+                for s in (seg, seg[::-1]):
+                    new = rest[:j] + s + rest[j:]
+                    if open_length(D, new) < base - 1e-9:
+                        return False
+    return True
+
+
+@pytest.mark.parametrize("first", [None, 2])
+def test_open_local_searches_reach_open_local_optima(first):
+    for seed in range(3):
+        D = _euclid(18, 70 + seed)
+        start = [int(x) for x in np.random.default_rng(seed).permutation(18)]
+        out = two_opt(D, start, open_tour=True, first=first)
+        assert _is_perm(out, 18) and (first is None or out[0] == first)
+        assert _no_improving_open_2opt(D, out, first is not None)
+        out = or_opt(D, start, exact=True, open_tour=True, first=first)
+        assert _is_perm(out, 18) and (first is None or out[0] == first)
+        assert _no_improving_open_oropt(D, out, first is not None)
+        small = D[:12, :12]
+        out = polish(small, [x for x in start if x < 12], "or3", seed=seed,
+                     open_tour=True, first=first)
+        assert open_length(small, out) == pytest.approx(held_karp_open(small, first)[1], rel=1e-9)
