@@ -263,3 +263,34 @@ def test_open_tour_tiny_cases():
     t3 = build_tour(pts, L, paths, Params({"tour.open": True}), start_index=1)
     assert t3.order == [0] and t3.length == pytest.approx(5.0)
     np.testing.assert_array_equal(t3.path[0], pts[1])
+
+
+def test_symmetric_lengths_blockwise_equals_the_dense_formula():
+    from pathcoord_ros.core.tour import _symmetric_lengths
+
+    rng = np.random.default_rng(3)
+    L = rng.random((300, 300)) * 10
+    L[rng.random((300, 300)) < 0.01] = np.inf  # some pairs missing in one direction
+    S, unreachable = _symmetric_lengths(L, block=64)
+    M = L.copy()
+    np.fill_diagonal(M, 0.0)
+    fin = np.isfinite(M) & np.isfinite(M.T)
+    np.testing.assert_array_equal(S, np.where(fin, np.maximum(M, M.T), np.inf))
+    assert unreachable == [(int(i), int(j)) for i, j in zip(*np.nonzero(np.triu(~fin, 1)))]
+
+
+def test_build_tour_at_size_holds_one_copy_of_the_lengths():
+    """1000 goals with straight legs: the tour is built with one extra m x m array (the
+    symmetric copy of the lengths) and nothing else of that size (numpy allocations traced)."""
+    import tracemalloc
+
+    pts = np.random.default_rng(5).random((1000, 3)) * 100
+    L = np.sqrt(((pts[:, None, :] - pts[None, :, :]) ** 2).sum(axis=2))
+    p = Params({"tsp.polish": "oropt", "tour.open": True})
+    build_tour(pts[:20], L[:20, :20], {}, p)  # compile outside the measurement
+    tracemalloc.start()
+    tour = build_tour(pts, L, {}, p)
+    _, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    assert sorted(tour.order) == list(range(1000)) and tour.open
+    assert peak < 1.3 * L.nbytes, peak

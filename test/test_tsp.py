@@ -591,3 +591,13 @@ def test_open_local_searches_reach_open_local_optima(first):
         out = polish(small, [x for x in start if x < 12], "or3", seed=seed,
                      open_tour=True, first=first)
         assert open_length(small, out) == pytest.approx(held_karp_open(small, first)[1], rel=1e-9)
+
+
+@pytest.mark.parametrize("m", [1, 2, 3, 4])
+def test_tiny_warm_starts_open_and_closed(m):
+    D = _euclid(m, 1)
+    for open_tour, first in ((False, 0), (True, None), (True, m - 1)):
+        res = solve_tsp(D, Params(), first=first, open_tour=open_tour, initial_order=list(range(m)))
+        assert _is_perm(res.order, m) and (first is None or res.order[0] == first)
+        exact = held_karp_open(D, first)[1] if open_tour else held_karp(D)[1]
+        assert res.length == pytest.approx(exact)

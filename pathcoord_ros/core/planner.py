@@ -128,8 +128,12 @@ class PlanResult:
                 frac = st.get("raw_valid_fraction")
                 parts.append("raw Hopfield state not a valid tour"
                              + (f" ({frac:.0%} of restarts valid)" if isinstance(frac, int | float) else ""))
+            if isinstance(st.get("hopfield"), str) and st["hopfield"] != "ran":
+                parts.append(f"hopfield {st['hopfield']}")
             if st.get("repaired_length") is not None:
-                parts.append(f"repaired {st['repaired_length']:.6g}")
+                kind = st.get("initial", "hopfield")
+                label = "repaired" if kind == "hopfield" else f"{kind} first tour"
+                parts.append(f"{label} {st['repaired_length']:.6g}")
             if st.get("polished_length") is not None:
                 parts.append(f"polished {st['polished_length']:.6g}")
             lines.append("tsp: " + ", ".join(parts))

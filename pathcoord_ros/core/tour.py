@@ -131,6 +131,31 @@ def _check_components(finite: np.ndarray, start_index: int | None) -> None:
     raise PlanningError(msg)
 
 
+def _symmetric_lengths(lengths: np.ndarray, block: int = 256) -> tuple[np.ndarray, list[tuple[int, int]]]:
+    """One copy of the lengths, symmetric (the longer direction; a pair missing in one
+    direction has no path), zero diagonal, made in square blocks so that no other m x m
+    temporary exists; and the unreachable pairs (i < j)."""
+    L = np.array(lengths, dtype=float)
+    np.fill_diagonal(L, 0.0)
+    m = L.shape[0]
+    unreachable: list[tuple[int, int]] = []
+    for r0 in range(0, m, block):
+        r1 = min(m, r0 + block)
+        for c0 in range(r0, m, block):
+            c1 = min(m, c0 + block)
+            A = L[r0:r1, c0:c1]
+            B = L[c0:c1, r0:r1].T
+            fin = np.isfinite(A) & np.isfinite(B)
+            val = np.where(fin, np.maximum(A, B), np.inf)
+            L[r0:r1, c0:c1] = val
+            L[c0:c1, r0:r1] = val.T
+            for i, j in zip(*np.nonzero(~fin)):
+                if r0 + i < c0 + j:
+                    unreachable.append((int(r0 + i), int(c0 + j)))
+    unreachable.sort()
+    return L, unreachable
+
+
 def build_tour(points: np.ndarray, lengths: np.ndarray,
                pair_paths: dict[tuple[int, int], np.ndarray], params: Params,
                start_index: int | None = None, deadline: float | None = None, *,
@@ -154,15 +179,13 @@ def build_tour(points: np.ndarray, lengths: np.ndarray,
     L = np.asarray(lengths, dtype=float)
     if L.shape != (m, m):
         raise InputError(f"lengths must be ({m}, {m}) for {m} points, got {L.shape}")
-    if np.isnan(L).any() or (L < 0).any():
-        raise InputError("lengths contain NaN or negative values")
+    for r0 in range(0, m, 256):  # row blocks: no m x m temporary
+        blk = L[r0:r0 + 256]
+        if np.isnan(blk).any() or (blk < 0).any():
+            raise InputError("lengths contain NaN or negative values")
     if start_index is not None and start_index != m - 1:
         raise InputError(f"the start must be the last point (index {m - 1}), got {start_index}")
-    L = np.array(L)
-    np.fill_diagonal(L, 0.0)
-    finite = np.isfinite(L) & np.isfinite(L.T)
-    L = np.where(finite, np.maximum(L, L.T), np.inf)  # symmetric; one missing direction = none
-    unreachable = [(int(i), int(j)) for i, j in zip(*np.nonzero(np.triu(~finite, 1)))]
+    L, unreachable = _symmetric_lengths(L)
     open_ = bool(params["tour.open"])
     first = start_index if start_index is not None else (None if open_ else 0)
     scale = float(np.ptp(P, axis=0).max()) if m > 1 else 1.0
@@ -175,17 +198,17 @@ def build_tour(points: np.ndarray, lengths: np.ndarray,
                     unreachable=[], leg_lengths=[] if open_ else [0.0], open=open_)
 
     if unreachable:
-        _check_components(finite, start_index)
+        _check_components(np.isfinite(L), start_index)
     res = solve_tsp(L, params, first=first, deadline=deadline, open_tour=open_,
                     initial_order=initial_order)
     cycle = res.order
     edges = list(zip(cycle, cycle[1:] if open_ else cycle[1:] + cycle[:1]))
-    bad = [(a, b) for a, b in edges if not finite[a, b]]
+    bad = [(a, b) for a, b in edges if not np.isfinite(L[a, b])]
     if bad:
         nodes = sorted({x for e in bad for x in e})
         lines = []
         for x in nodes:
-            partners = [int(y) for y in np.flatnonzero(~finite[x]) if y != x]
+            partners = [int(y) for y in np.flatnonzero(~np.isfinite(L[x])) if y != x]
             lines.append(f"{_name(x, start_index)} cannot reach {_names(partners, start_index)}")
         raise PlanningError("no tour avoids the pairs without a collision-free path: "
                             + "; ".join(lines))

@@ -5,18 +5,34 @@ network (``hopfield.py``). Measured, the textbook network alone is not good enou
 robot (few valid permutations, long tours), so the default pipeline here is
 
 1. ``hopfield_run`` on the distances scaled to max 1 (a batch of restarts, the paper's
-   parameters; the work is capped for large m so that it stays bounded);
+   parameters; the work is capped for large m so that it stays bounded), up to
+   ``tsp.hopfield_max_goals`` nodes (the network has m^2 neurons and m^3 work per step)
+   and for at most ``tsp.hopfield_max_time``; above that size the first tour is the
+   greedy-edge one (``greedy_tour``) and ``stages['hopfield']`` says it was skipped;
 2. ``repair_assignment``: the best permutation under the final outputs V (a linear
    assignment), so the decoded order is always valid; whether the raw state already was
    a strict permutation is reported;
 3. ``polish``: local search (2-opt, Or-opt) and, by default ('or3'), an iterated local
    search with segment-local double-bridge kicks (the non-sequential 4-opt move that 2-opt
-   and Or-opt cannot undo).
+   and Or-opt cannot undo), compiled (``localsearch.py``) over k-nearest neighbour lists
+   with don't-look bits, finishing with a sweep over all nodes.
 
 ``solve_tsp`` reports what every stage contributed (``TSPResult.stages``). Other solvers
 are options (``tsp.solver``): 'held_karp' (exact dynamic programme, m <= 13) and 'nearest'
 (nearest-neighbour construction + the same polish). ``tsp.exact_below`` switches to
-Held-Karp for small m.
+Held-Karp for small m. ``initial_order`` warm-starts the polish from a given tour (the
+lazy-legs rounds: the previous tour on a changed matrix).
+
+Open tours (``tour.open`` / ``open_tour``): the shortest path without the return leg,
+from ``first`` or between free ends. The heuristics solve it as a closed tour with one
+dummy node (at distance 0 from every node, or from ``first`` only and M from the rest):
+an augmented (m+1)^2 matrix for the small Hopfield stage, an implicit node without a row
+in the compiled polish; ``held_karp_open`` solves it exactly by a dynamic programme over
+paths (no dummy), which is also the tests' check.
+
+Memory: the given dense matrix is the only m x m object at size: it is used as it is when
+already symmetric and finite (else one fixed copy), checked in row blocks; neighbour lists
+are m x k.
 
 Unreachable pairs (``np.inf``) are replaced by a big-M finite surrogate larger than any
 finite tour, so a tour with an infinite edge is never preferred to a finite one that a
@@ -404,8 +420,11 @@ def _search(D: np.ndarray, order: Sequence[int], open_tour: bool, first: int | N
         s, big = -1, 0.0
         cyc = np.array(o, dtype=np.int64)
     N = len(cyc)
-    k = max(1, min(int(neighbours), m - 1))
+    k = max(0, min(int(neighbours), m - 1))
     nb_real = neighbour_lists(W, k)
+    if k == 0:  # a single node: no neighbours (the kernels stop at -1)
+        nb_real = np.full((m, 1), -1, dtype=np.int64)
+        k = 1
     if open_tour:  # the dummy is every node's nearest (free ends) or only the start's
         nb = np.full((N, k + 1), -1, dtype=np.int64)
         if s < 0:
