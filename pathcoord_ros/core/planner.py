@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import BudgetExceeded, PlanningError, VerificationError
+from .errors import BudgetExceeded, InputError, PlanningError, VerificationError
 from .geometry import ConvexPolyhedron
 from .legs import close_legs, plan_leg, plan_legs, prepare_scene
 from .pairwise import PairwiseResult, summarise
@@ -65,13 +65,19 @@ class PlanResult:
 
     @property
     def tour_length(self) -> float:
-        """Length of the closed tour."""
+        """Length of the tour (closed, or open without the return leg: ``tour.open``)."""
         return float(self.tour.length)
 
     @property
     def tour_path(self) -> np.ndarray:
-        """The closed tour as points, first equal to last."""
+        """The tour as points: first equal to last when closed, ending at the last goal
+        visited when open."""
         return self.tour.path
+
+    @property
+    def open(self) -> bool:
+        """The tour is open (no return leg)."""
+        return bool(self.tour.open)
 
     def to_json(self) -> dict[str, Any]:
         """The ``pathcoord plan --json`` object (keys of shared/INTERFACE.md, plus details)."""
@@ -90,6 +96,8 @@ class PlanResult:
             "order": self.order,
             "tour_length": self.tour_length,
             "tour_path": np.asarray(self.tour_path).tolist(),
+            "open": self.open,
+            "leg_lengths": [float(x) for x in self.tour.leg_lengths],
             "timing": {k: round(float(v), 6) for k, v in self.timing.items()},
             "start": None if self.start is None else np.asarray(self.start).tolist(),
             "tsp": _jsonable(self.tour.stages),
@@ -104,13 +112,14 @@ class PlanResult:
         """A short human-readable summary (what the CLI prints)."""
         st = self.tour.stages
         lines = [
-            f"goals: {len(self.goals)}" + ("  (tour starts and ends at the start position)"
+            f"goals: {len(self.goals)}" + (("  (tour starts at the start position)" if self.open
+                                            else "  (tour starts and ends at the start position)")
                                            if self.start is not None else ""),
             f"pairs: {self.pairwise.stats.get('pairs', 0)}  straight: {self.pairwise.stats.get('straight', 0)}"
             f"  bent (MGA+RCA): {self.pairwise.stats.get('bent', 0)}"
             f"  unreachable: {self.pairwise.stats.get('unreachable', 0)}",
             f"order: {' '.join(str(i) for i in self.order)}",
-            f"tour length: {self.tour_length:.9g}",
+            f"tour length: {self.tour_length:.9g}" + ("  (open: no return leg)" if self.open else ""),
         ]
         if st:
             raw = st.get("raw_length")
@@ -121,8 +130,12 @@ class PlanResult:
                 frac = st.get("raw_valid_fraction")
                 parts.append("raw Hopfield state not a valid tour"
                              + (f" ({frac:.0%} of restarts valid)" if isinstance(frac, int | float) else ""))
+            if isinstance(st.get("hopfield"), str) and st["hopfield"] != "ran":
+                parts.append(f"hopfield {st['hopfield']}")
             if st.get("repaired_length") is not None:
-                parts.append(f"repaired {st['repaired_length']:.6g}")
+                kind = st.get("initial", "hopfield")
+                label = "repaired" if kind == "hopfield" else f"{kind} first tour"
+                parts.append(f"{label} {st['repaired_length']:.6g}")
             if st.get("polished_length") is not None:
                 parts.append(f"polished {st['polished_length']:.6g}")
             lines.append("tsp: " + ", ".join(parts))
@@ -148,6 +161,15 @@ def _jsonable(obj: Any) -> Any:
     return obj
 
 
+def check_goal_count(n: int, params: Params) -> None:
+    """Refuse a goal list longer than ``planning.max_goals`` at once (InputError naming the
+    count and the parameter), before any work that grows with it."""
+    limit = params["planning.max_goals"]
+    if n > limit:
+        raise InputError(f"{n} goals are more than planning.max_goals = {limit}; plan them in parts "
+                         f"or raise planning.max_goals")
+
+
 def _check_deadline(deadline: float | None, stage: str) -> None:
     if deadline is not None and time.monotonic() > deadline:
         raise BudgetExceeded(f"time budget exceeded during {stage}")
@@ -166,6 +188,7 @@ def plan(scene: Scene, params: Params | None = None, deadline: float | None = No
     :class:`~.errors.PlanningError` when goals cannot reach each other.
     """
     params = params if params is not None else Params()
+    check_goal_count(len(scene.goals), params)
     t_begin = time.monotonic()
     if deadline is None and params["planning.time_budget"] > 0:
         deadline = t_begin + params["planning.time_budget"]
@@ -246,7 +269,9 @@ def verify_tour_path(obstacles: Sequence[ConvexPolyhedron], robot_radius: float,
 def plan_request(obstacles: Sequence[ConvexPolyhedron], goals: np.ndarray, start: np.ndarray | None,
                  params: Params, deadline: float | None = None,
                  progress: ProgressFn | None = None) -> PlanResult:
-    """Plan from in-memory parts (what the node holds): validates them as a scene first."""
+    """Plan from in-memory parts (what the node holds): validates them as a scene first
+    (after refusing more than ``planning.max_goals`` goals)."""
+    check_goal_count(len(goals) if hasattr(goals, "__len__") else 0, params)
     scene = scene_from_parts(frame_id=params["frame_id"], robot_radius=params["robot_radius"],
                              obstacles=list(obstacles), goals=goals, start=start)
     return plan(scene, params, deadline=deadline, progress=progress)
