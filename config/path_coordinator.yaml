@@ -12,13 +12,12 @@ path_coordinator:
     robot_radius: 0.0
     # Subscribe to 'obstacles' with transient-local (latched) durability.
     obstacles_transient_local: true
-    # Node-only parameters the node declares itself (not in 'pathcoord params'); uncomment to set:
     # Directory where the node saves, as a scene YAML file, every plan whose tour failed the
     # independent fcl check (a planner bug), for a regression test; '' = do not save.
-    # failure_dir: "~/.ros/pathcoord_failures"
+    failure_dir: "~/.ros/pathcoord_failures"
     # Seconds past planning.time_budget after which the node stops an overrunning plan by force
     # (should a planning stage not check the deadline in time); 0 = never. [0 .. 1e+06]
-    # budget_grace: 0.5
+    budget_grace: 0.5
     mga:
       # MGA population size (paper: 20). [2 .. 2000]
       population: 20

@@ -14,25 +14,19 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import threading
 import time
-from collections.abc import Callable
 from pathlib import Path as FsPath
 from typing import Any
 
 import numpy as np
 import pytest
-import rclpy
 import trimesh
 import yaml
-from geometry_msgs.msg import PoseArray, PoseStamped
 from nav_msgs.msg import Path
 from nav_msgs.srv import GetPlan
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
-from rclpy.node import Node
+from node_harness import FRAME, TIMEOUT, wait_for
 from rclpy.parameter import Parameter
-from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker, MarkerArray
 
 from pathcoord_ros import cli
@@ -44,12 +38,8 @@ from pathcoord_ros.core.scene import load_scene, save_scene, scene_from_dict
 from pathcoord_ros.core.verify import Verifier, Violation
 from pathcoord_ros.core.world import World
 from pathcoord_ros.ros import conversions as conv
-from pathcoord_ros.ros.node import LATCHED_QOS, PathCoordinator, renumber_goals
+from pathcoord_ros.ros.node import renumber_goals
 
-DOMAIN = 210 + 2 * (os.getpid() % 10)  # 210..229 (+1: test_node_concurrency); test_node uses 120..209
-os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-FRAME = "map"
-TIMEOUT = 40.0
 DATA = FsPath(__file__).resolve().parent / "data" / "failures"
 
 BOX = {"name": "shelf", "box": {"min": [2.0, -1.0, -1.0], "max": [3.0, 1.0, 1.0]}}
@@ -390,102 +380,6 @@ def test_saved_failing_scenes_now_verify(path):
 
 
 # ============================================================================ part 2: the node
-def wait_for(cond: Callable[[], Any], what: str, timeout: float = TIMEOUT) -> None:
-    end = time.monotonic() + timeout
-    while not cond():
-        if time.monotonic() > end:
-            raise AssertionError(f"timed out after {timeout:g} s waiting for {what}")
-        time.sleep(0.01)
-
-
-class Ros:
-    """One isolated ROS context with a client node and the node under test."""
-
-    def __init__(self, **overrides: Any) -> None:
-        self.ctx = rclpy.Context()
-        rclpy.init(context=self.ctx, domain_id=DOMAIN)
-        self.client = Node("hardening_client", context=self.ctx)
-        self.executor = MultiThreadedExecutor(num_threads=6, context=self.ctx)
-        self.executor.add_node(self.client)
-        self.thread = threading.Thread(target=self._spin, daemon=True)
-        self.thread.start()
-        self.obstacles_pub = self.client.create_publisher(MarkerArray, "obstacles", LATCHED_QOS)
-        self.goals_pub = self.client.create_publisher(PoseArray, "goals", 10)
-        self.start_pub = self.client.create_publisher(PoseStamped, "start", 10)
-        self.tour_cli = self.client.create_client(Trigger, "plan_tour")
-        self.path_cli = self.client.create_client(GetPlan, "plan_path")
-        params = [Parameter("planning.time_budget", value=30.0)]
-        params += [Parameter(k.replace("__", "."), value=v) for k, v in overrides.items()]
-        self.node = PathCoordinator(context=self.ctx, parameter_overrides=params)
-        self.executor.add_node(self.node)
-        wait_for(self.tour_cli.service_is_ready, "the plan_tour service")
-
-    def _spin(self) -> None:
-        try:
-            self.executor.spin()
-        except ExternalShutdownException:
-            pass
-
-    def close(self) -> None:
-        self.executor.shutdown()
-        self.node.destroy_node()
-        self.client.destroy_node()
-        self.ctx.try_shutdown()
-        self.thread.join(timeout=10)
-
-    def call(self, cli_: Any, req: Any, what: str) -> Any:
-        fut = cli_.call_async(req)
-        wait_for(fut.done, f"the answer of {what}")
-        return fut.result()
-
-    def plan_tour(self) -> Trigger.Response:
-        return self.call(self.tour_cli, Trigger.Request(), "plan_tour")
-
-    def publish(self, pub: Any, msg: Any) -> None:
-        wait_for(lambda: pub.get_subscription_count() > 0, f"a subscriber on {pub.topic_name}")
-        pub.publish(msg)
-
-    def obstacles(self, *markers: Marker, expect: list[str] | None = None) -> None:
-        self.publish(self.obstacles_pub, MarkerArray(markers=list(markers)))
-        if expect is not None:
-            wait_for(lambda: self.node.inputs()["obstacles"] == expect, f"obstacles {expect}")
-
-    def goals(self, goals: np.ndarray, expect: int | None = None) -> None:
-        """Publish goals and wait until the node holds exactly the usable ones."""
-        g = np.asarray(goals, float).reshape(-1, 3)
-        kept = g[np.all(np.isfinite(g), axis=1)]
-        assert expect is None or expect == len(kept)
-        self.publish(self.goals_pub, conv.goals_to_pose_array(g, FRAME))
-
-        def held() -> bool:
-            with self.node._state_lock:
-                cur = self.node._goals
-                return cur is not None and cur.shape == kept.shape and np.array_equal(cur, kept)
-
-        wait_for(held, f"the node to hold the {len(kept)} goals")
-
-    def latched(self, msg_type: Any, topic: str) -> list[Any]:
-        got: list[Any] = []
-        self.client.create_subscription(msg_type, topic, got.append, LATCHED_QOS)
-        return got
-
-
-@pytest.fixture
-def ros_factory():
-    made: list[Ros] = []
-
-    def make(**overrides: Any) -> Ros:
-        r = Ros(**overrides)
-        made.append(r)
-        return r
-
-    try:
-        yield make
-    finally:
-        for r in made:
-            r.close()
-
-
 def shelf_marker() -> Marker:
     return conv.obstacle_to_marker(ConvexPolyhedron.box([2, -1, -1], [3, 1, 1], "x"), "shelves", 7, FRAME)
 

@@ -1,32 +1,24 @@
 """In-process tests of the path_coordinator node: topics, services, parameters, QoS.
 
-Each test gets its own rclpy Context on a private ROS domain (no launch_testing): the
-node under test and a client node spin in one MultiThreadedExecutor on a background
-thread; the test thread publishes, calls services and waits for conditions.
+Each test gets its own rclpy Context on a private ROS domain (test/node_harness.py).
 """
 
 from __future__ import annotations
 
 import json
 import math
-import os
 import threading
-import time
-from collections.abc import Callable
-from pathlib import Path as FsPath
 from typing import Any
 
 import numpy as np
 import pytest
 import rclpy
 import yaml
-from geometry_msgs.msg import PoseArray, PoseStamped
+from common import REPO
 from nav_msgs.msg import Path
 from nav_msgs.srv import GetPlan
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
-from rclpy.node import Node
+from node_harness import DOMAIN, FRAME, TIMEOUT, NodeHarness, box_marker, wait_for
 from rclpy.parameter import Parameter
-from rclpy.parameter_client import AsyncParameterClient
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker, MarkerArray
@@ -37,36 +29,16 @@ from pathcoord_ros.core.geometry import ConvexPolyhedron
 from pathcoord_ros.core.params import PARAM_SPECS
 from pathcoord_ros.core.world import World
 from pathcoord_ros.ros import conversions as conv
-from pathcoord_ros.ros.node import ALREADY_RUNNING, LATCHED_QOS, PathCoordinator
+from pathcoord_ros.ros.node import ALREADY_RUNNING, PathCoordinator
 
-# A private ROS domain for this module (subprocesses inherit the environment variable;
-# in-process contexts get it explicitly).
-DOMAIN = 120 + 3 * (os.getpid() % 30)  # 120..209; +1, +2: the other ROS test modules
-os.environ["ROS_DOMAIN_ID"] = str(DOMAIN)
-os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-
-ROOT = FsPath(__file__).resolve().parents[1]
+ROOT = REPO
 PARAMS_FILE = ROOT / "config" / "path_coordinator.yaml"
-FRAME = "map"
-TIMEOUT = 30.0
 
 # The test scene: two boxes ('shelves/7' blocks goal 0 -> goal 1), four goals, a start.
 BOXES = {("shelves", 7): ([2.0, -1.0, -1.0], [3.0, 1.0, 1.0]),
          ("shelves", 8): ([5.0, 1.0, -1.0], [6.0, 3.0, 1.0])}
 GOALS = np.array([[0.0, 0.0, 0.0], [4.0, 0.0, 0.0], [4.0, 2.0, 0.0], [7.0, 2.0, 0.2]])
 START = np.array([-1.0, -1.0, 0.0])
-
-
-def wait_for(cond: Callable[[], bool], what: str, timeout: float = TIMEOUT) -> None:
-    end = time.monotonic() + timeout
-    while not cond():
-        if time.monotonic() > end:
-            raise AssertionError(f"timed out after {timeout:g} s waiting for {what}")
-        time.sleep(0.01)
-
-
-def box_marker(ns: str, mid: int, lo, hi, frame: str = FRAME) -> Marker:
-    return conv.obstacle_to_marker(ConvexPolyhedron.box(lo, hi, "tmp"), ns, mid, frame)
 
 
 def scene_markers() -> MarkerArray:
@@ -77,92 +49,25 @@ def scene_world() -> World:
     return World([ConvexPolyhedron.box(lo, hi, f"{ns}/{i}") for (ns, i), (lo, hi) in BOXES.items()])
 
 
-class Ros:
-    """One isolated ROS context with a client node; ``start_node`` adds the node under test."""
-
-    def __init__(self) -> None:
-        self.ctx = rclpy.Context()
-        rclpy.init(context=self.ctx, domain_id=DOMAIN)
-        self.client = Node("test_client", context=self.ctx)
-        self.executor = MultiThreadedExecutor(num_threads=6, context=self.ctx)
-        self.executor.add_node(self.client)
-        self.node: PathCoordinator | None = None
-        self.thread = threading.Thread(target=self._spin, daemon=True)
-        self.thread.start()
-        self.obstacles_pub = self.client.create_publisher(MarkerArray, "obstacles", LATCHED_QOS)
-        self.goals_pub = self.client.create_publisher(PoseArray, "goals", 10)
-        self.start_pub = self.client.create_publisher(PoseStamped, "start", 10)
-        self.tour_cli = self.client.create_client(Trigger, "plan_tour")
-        self.path_cli = self.client.create_client(GetPlan, "plan_path")
-
-    def _spin(self) -> None:
-        try:
-            self.executor.spin()
-        except ExternalShutdownException:
-            pass
-
-    def start_node(self, **overrides: Any) -> PathCoordinator:
-        params = [Parameter("planning.time_budget", value=30.0)]
-        params += [Parameter(k.replace("__", "."), value=v) for k, v in overrides.items()]
-        self.node = PathCoordinator(context=self.ctx, parameter_overrides=params)
-        self.executor.add_node(self.node)
-        wait_for(self.tour_cli.service_is_ready, "the plan_tour service")
-        return self.node
-
-    def close(self) -> None:
-        self.executor.shutdown()
-        if self.node is not None:
-            self.node.destroy_node()
-        self.client.destroy_node()
-        self.ctx.try_shutdown()
-        self.thread.join(timeout=10)
-
-    # --- helpers
-    def call(self, cli: Any, req: Any, what: str, timeout: float = TIMEOUT) -> Any:
-        fut = cli.call_async(req)
-        wait_for(fut.done, f"the answer of {what}", timeout)
-        return fut.result()
-
-    def plan_tour(self) -> Trigger.Response:
-        return self.call(self.tour_cli, Trigger.Request(), "plan_tour")
-
-    def publish_when_matched(self, pub: Any, msg: Any) -> None:
-        wait_for(lambda: pub.get_subscription_count() > 0, f"a subscriber on {pub.topic_name}")
-        pub.publish(msg)
-
-    def publish_scene(self, goals: np.ndarray = GOALS, start: np.ndarray | None = START,
-                      markers: MarkerArray | None = None) -> None:
-        node = self.node
-        assert node is not None
-        self.publish_when_matched(self.obstacles_pub, markers if markers is not None else scene_markers())
-        self.publish_when_matched(self.goals_pub, conv.goals_to_pose_array(goals, FRAME))
-        if start is not None:
-            self.publish_when_matched(self.start_pub, conv.point_to_pose_stamped(start, FRAME))
-        n_obs = len(BOXES) if markers is None else None
-        wait_for(lambda: node.inputs()["goals"] == len(goals)
-                 and (n_obs is None or len(node.inputs()["obstacles"]) == n_obs)
-                 and (start is None or node.inputs()["start"] is not None), "the node to take in the scene")
-
-    def latched(self, msg_type: Any, topic: str) -> list[Any]:
-        got: list[Any] = []
-        self.client.create_subscription(msg_type, topic, got.append, LATCHED_QOS)
-        return got
-
-    def set_params(self, *params: Parameter) -> list[Any]:
-        pc = AsyncParameterClient(self.client, "path_coordinator")
-        wait_for(pc.services_are_ready, "the node's parameter services")
-        fut = pc.set_parameters(list(params))
-        wait_for(fut.done, "set_parameters")
-        return fut.result().results
+def publish_scene(ros: NodeHarness, goals: np.ndarray = GOALS, start: np.ndarray | None = START,
+                  markers: MarkerArray | None = None) -> None:
+    """Publish obstacles, goals and (optionally) the start; wait until the node holds them."""
+    node = ros.node
+    assert node is not None
+    ros.publish(ros.obstacles_pub, markers if markers is not None else scene_markers())
+    ros.publish(ros.goals_pub, conv.goals_to_pose_array(goals, FRAME))
+    if start is not None:
+        ros.publish(ros.start_pub, conv.point_to_pose_stamped(start, FRAME))
+    n_obs = len(BOXES) if markers is None else None
+    wait_for(lambda: node.inputs()["goals"] == len(goals)
+             and (n_obs is None or len(node.inputs()["obstacles"]) == n_obs)
+             and (start is None or node.inputs()["start"] is not None), "the node to take in the scene")
 
 
 @pytest.fixture
-def ros():
-    r = Ros()
-    try:
-        yield r
-    finally:
-        r.close()
+def ros(ros_factory) -> NodeHarness:
+    """A harness whose node the test starts itself (``ros.start_node(...)``)."""
+    return ros_factory(node=False)
 
 
 def check_tour(points: np.ndarray, goals: np.ndarray, start: np.ndarray | None) -> None:
@@ -180,7 +85,7 @@ def check_tour(points: np.ndarray, goals: np.ndarray, start: np.ndarray | None) 
 # ---------------------------------------------------------------------------- tests
 def test_round_trip_latched_tour(ros):
     ros.start_node()
-    ros.publish_scene()
+    publish_scene(ros)
     resp = ros.plan_tour()
     assert resp.success, resp.message
     answer = json.loads(resp.message)
@@ -214,7 +119,7 @@ def test_round_trip_latched_tour(ros):
 
 def test_plan_path(ros):
     ros.start_node()
-    ros.publish_when_matched(ros.obstacles_pub, scene_markers())
+    ros.publish(ros.obstacles_pub, scene_markers())
     wait_for(lambda: len(ros.node.inputs()["obstacles"]) == 2, "the obstacles")
     req = GetPlan.Request()
     req.start = conv.point_to_pose_stamped([0.0, 0.0, 0.0], FRAME)
@@ -242,7 +147,7 @@ def test_no_goals_fails_clearly_then_a_good_request_works(ros):
     resp = ros.plan_tour()
     assert not resp.success and resp.message.startswith("no goals yet")
     assert "goals" in resp.message and "PoseArray" in resp.message
-    ros.publish_scene(start=None)
+    publish_scene(ros, start=None)
     resp = ros.plan_tour()
     assert resp.success, resp.message
     assert json.loads(resp.message)["goals"] == len(GOALS)
@@ -252,13 +157,13 @@ def test_goal_inside_obstacle_fails_and_publishes_nothing(ros):
     ros.start_node()
     paths = ros.latched(Path, "tour")
     bad = np.vstack([GOALS, [[2.5, 0.0, 0.0]]])  # inside 'shelves/7'
-    ros.publish_scene(goals=bad, start=None)
+    publish_scene(ros, goals=bad, start=None)
     resp = ros.plan_tour()
     assert not resp.success
     assert "goal 4" in resp.message and "shelves/7" in resp.message, resp.message
     # The node stays ready; the good plan is the only tour ever published (messages of
     # one publisher arrive in order, so a tour of the failed plan would come first).
-    ros.publish_scene(start=None)
+    publish_scene(ros, start=None)
     assert ros.plan_tour().success
     wait_for(lambda: paths, "the tour")
     assert len(paths) == 1
@@ -276,7 +181,7 @@ def test_second_plan_tour_is_refused_while_one_runs(ros, monkeypatch):
 
     monkeypatch.setattr(planner, "plan_request", slow_plan)
     ros.start_node()
-    ros.publish_scene()
+    publish_scene(ros)
     first = ros.tour_cli.call_async(Trigger.Request())
     try:
         wait_for(entered.is_set, "the first plan to start")
@@ -302,7 +207,7 @@ def test_delete_and_deleteall_take_effect(ros):
     ros.start_node()
     node = ros.node
     extra = box_marker("crates", 1, [10, 10, 10], [11, 11, 11])
-    ros.publish_when_matched(ros.obstacles_pub, MarkerArray(markers=[*scene_markers().markers, extra]))
+    ros.publish(ros.obstacles_pub, MarkerArray(markers=[*scene_markers().markers, extra]))
     wait_for(lambda: node.inputs()["obstacles"] == ["crates/1", "shelves/7", "shelves/8"], "three obstacles")
     ros.obstacles_pub.publish(MarkerArray(markers=[Marker(ns="shelves", id=7, action=Marker.DELETE)]))
     wait_for(lambda: node.inputs()["obstacles"] == ["crates/1", "shelves/8"], "DELETE of shelves/7")
@@ -325,7 +230,7 @@ def test_bad_marker_dropped_rest_kept(ros):
     flat = box_marker("bad", 3, [0, 0, 0], [1, 1, 1])
     flat.scale.z = 0.0
     msg = MarkerArray(markers=[bad_frame, *scene_markers().markers, arrow, flat])
-    ros.publish_when_matched(ros.obstacles_pub, msg)
+    ros.publish(ros.obstacles_pub, msg)
     wait_for(lambda: ros.node.inputs()["obstacles"] == ["shelves/7", "shelves/8"], "the two good markers")
 
 
@@ -349,7 +254,7 @@ def test_parameters_validated_at_run_time(ros):
 
 def test_time_budget_exceeded_fails_and_node_stays_ready(ros):
     ros.start_node(planning__time_budget=1e-9)
-    ros.publish_scene()
+    publish_scene(ros)
     resp = ros.plan_tour()
     assert not resp.success and "time budget exceeded" in resp.message, resp.message
     (ok,) = ros.set_params(Parameter("planning.time_budget", value=30.0))
@@ -360,7 +265,7 @@ def test_time_budget_exceeded_fails_and_node_stays_ready(ros):
 
 def test_frame_mismatch_after_frame_change(ros):
     ros.start_node()
-    ros.publish_scene(start=None)
+    publish_scene(ros, start=None)
     (ok,) = ros.set_params(Parameter("frame_id", value="odom"))
     assert ok.successful
     resp = ros.plan_tour()
@@ -385,7 +290,7 @@ def test_obstacles_latched_before_node_start_and_volatile_option(ros):
     volatile = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                           durability=DurabilityPolicy.VOLATILE)
     pub = ros.client.create_publisher(MarkerArray, "obstacles", volatile)
-    ros.publish_when_matched(pub, MarkerArray(markers=[box_marker("v", 0, [20, 20, 20], [21, 21, 21])]))
+    ros.publish(pub, MarkerArray(markers=[box_marker("v", 0, [20, 20, 20], [21, 21, 21])]))
     wait_for(lambda: "v/0" in node.inputs()["obstacles"], "the marker from a volatile publisher")
 
 

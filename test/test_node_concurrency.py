@@ -16,21 +16,15 @@ waits on an Event the test releases; everything runs in-process in a private Con
 from __future__ import annotations
 
 import json
-import os
 import threading
 import time
-from collections.abc import Callable
-from typing import Any
 
 import numpy as np
 import pytest
-import rclpy
-from geometry_msgs.msg import PoseArray
 from nav_msgs.msg import Path
 from nav_msgs.srv import GetPlan
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
-from rclpy.node import Node
-from rclpy.parameter import Parameter
+from node_harness import FRAME, TIMEOUT, wait_for
+from node_harness import box_marker as _box_marker
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker, MarkerArray
 
@@ -40,12 +34,7 @@ from pathcoord_ros.core.params import Params
 from pathcoord_ros.core.scene import scene_from_dict
 from pathcoord_ros.core.world import World
 from pathcoord_ros.ros import conversions as conv
-from pathcoord_ros.ros.node import ALREADY_RUNNING, LATCHED_QOS, PathCoordinator
-
-DOMAIN = 211 + 2 * (os.getpid() % 10)  # 211..229 odd; test_hardening uses the even ones
-os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-FRAME = "map"
-TIMEOUT = 40.0
+from pathcoord_ros.ros.node import ALREADY_RUNNING
 
 SHELF = ([2.0, -1.0, -1.0], [3.0, 1.0, 1.0])  # blocks goal 0 -> goal 1
 CRATE = ([5.4, 1.5, -0.5], [5.8, 2.5, 0.5])  # blocks goal 2 -> goal 3
@@ -53,108 +42,8 @@ GOALS = np.array([[0.0, 0.0, 0.0], [4.0, 0.0, 0.0], [4.0, 2.0, 0.0], [7.0, 2.0, 
 OTHER_GOALS = np.array([[0.0, 3.0, 0.0], [6.0, -2.0, 0.0], [8.0, 4.0, 1.0], [1.0, 5.0, 2.0], [9.0, 0.0, 0.0]])
 
 
-def wait_for(cond: Callable[[], Any], what: str, timeout: float = TIMEOUT) -> None:
-    end = time.monotonic() + timeout
-    while not cond():
-        if time.monotonic() > end:
-            raise AssertionError(f"timed out after {timeout:g} s waiting for {what}")
-        time.sleep(0.01)
-
-
 def box_marker(ns: str, mid: int, box: tuple, action: int = Marker.ADD) -> Marker:
-    if action != Marker.ADD:
-        return Marker(ns=ns, id=mid, action=action)
-    return conv.obstacle_to_marker(ConvexPolyhedron.box(box[0], box[1], "tmp"), ns, mid, FRAME)
-
-
-class Ros:
-    """One isolated ROS context: clients, and the node under test."""
-
-    def __init__(self, **overrides: Any) -> None:
-        self.ctx = rclpy.Context()
-        rclpy.init(context=self.ctx, domain_id=DOMAIN)
-        self.client = Node("concurrency_client", context=self.ctx)
-        self.other = Node("concurrency_client_2", context=self.ctx)
-        self.executor = MultiThreadedExecutor(num_threads=8, context=self.ctx)
-        self.executor.add_node(self.client)
-        self.executor.add_node(self.other)
-        self.thread = threading.Thread(target=self._spin, daemon=True)
-        self.thread.start()
-        self.obstacles_pub = self.client.create_publisher(MarkerArray, "obstacles", LATCHED_QOS)
-        self.goals_pub = self.client.create_publisher(PoseArray, "goals", 10)
-        self.tour_cli = self.client.create_client(Trigger, "plan_tour")
-        self.tour_cli2 = self.other.create_client(Trigger, "plan_tour")
-        self.path_cli = self.client.create_client(GetPlan, "plan_path")
-        params = [Parameter("planning.time_budget", value=30.0)]
-        params += [Parameter(k.replace("__", "."), value=v) for k, v in overrides.items()]
-        self.node = PathCoordinator(context=self.ctx, parameter_overrides=params)
-        self.executor.add_node(self.node)
-        wait_for(lambda: self.tour_cli.service_is_ready() and self.tour_cli2.service_is_ready(),
-                 "the plan_tour service")
-        self.tours: list[Path] = []
-        self.markers: list[MarkerArray] = []
-        self.client.create_subscription(Path, "tour", self.tours.append, LATCHED_QOS)
-        self.client.create_subscription(MarkerArray, "tour_markers", self.markers.append, LATCHED_QOS)
-
-    def _spin(self) -> None:
-        try:
-            self.executor.spin()
-        except ExternalShutdownException:
-            pass
-
-    def close(self) -> None:
-        self.executor.shutdown()
-        self.node.destroy_node()
-        self.client.destroy_node()
-        self.other.destroy_node()
-        self.ctx.try_shutdown()
-        self.thread.join(timeout=10)
-
-    def call(self, cli: Any, req: Any, what: str) -> Any:
-        fut = cli.call_async(req)
-        wait_for(fut.done, f"the answer of {what}")
-        return fut.result()
-
-    def plan_tour(self) -> Trigger.Response:
-        return self.call(self.tour_cli, Trigger.Request(), "plan_tour")
-
-    def publish(self, pub: Any, msg: Any) -> None:
-        wait_for(lambda: pub.get_subscription_count() > 0, f"a subscriber on {pub.topic_name}")
-        pub.publish(msg)
-
-    def obstacles(self, *markers: Marker, expect: list[str]) -> None:
-        self.publish(self.obstacles_pub, MarkerArray(markers=list(markers)))
-        wait_for(lambda: self.node.inputs()["obstacles"] == expect, f"obstacles {expect}")
-
-    def goals(self, goals: np.ndarray) -> None:
-        self.publish(self.goals_pub, conv.goals_to_pose_array(goals, FRAME))
-
-        def held() -> bool:
-            with self.node._state_lock:
-                cur = self.node._goals
-                return cur is not None and cur.shape == goals.shape and np.array_equal(cur, goals)
-
-        wait_for(held, "the node to hold the goals")
-
-    def set(self, name: str, value: Any) -> None:
-        (res,) = self.node.set_parameters([Parameter(name, value=value)])
-        assert res.successful, res.reason
-
-
-@pytest.fixture
-def ros_factory():
-    made: list[Ros] = []
-
-    def make(**overrides: Any) -> Ros:
-        r = Ros(**overrides)
-        made.append(r)
-        return r
-
-    try:
-        yield make
-    finally:
-        for r in made:
-            r.close()
+    return _box_marker(ns, mid, box[0], box[1], action=action)
 
 
 class Gate:

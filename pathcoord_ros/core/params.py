@@ -170,6 +170,14 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
     # --- node only ---
     ParamSpec("obstacles_transient_local", bool, True,
               "Subscribe to 'obstacles' with transient-local (latched) durability.", node_only=True),
+    ParamSpec("failure_dir", str, "~/.ros/pathcoord_failures",
+              "Directory where the node saves, as a scene YAML file, every plan whose tour failed "
+              "the independent fcl check (a planner bug), for a regression test; '' = do not save.",
+              node_only=True),
+    ParamSpec("budget_grace", _F, 0.5,
+              "Seconds past planning.time_budget after which the node stops an overrunning plan by "
+              "force (should a planning stage not check the deadline in time); 0 = never.",
+              0.0, 1e6, node_only=True),
 )
 
 SPECS: dict[str, ParamSpec] = {s.name: s for s in PARAM_SPECS}

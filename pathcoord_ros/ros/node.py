@@ -127,20 +127,6 @@ _TYPE_WORD = {bool: "a bool", int: "an integer", float: "a double (write 1.0, no
 
 T = TypeVar("T")
 
-#: Parameters only the node has, declared here (not in the shared table of params.py).
-NODE_SPECS: tuple[ParamSpec, ...] = tuple(spec for spec in (
-    ParamSpec("failure_dir", str, "~/.ros/pathcoord_failures",
-              "Directory where the node saves, as a scene YAML file, every plan whose tour failed "
-              "the independent fcl check (a planner bug), for a regression test; '' = do not save.",
-              node_only=True),
-    ParamSpec("budget_grace", float, 0.5,
-              "Seconds past planning.time_budget after which the node stops an overrunning plan by "
-              "force (should a planning stage not check the deadline in time); 0 = never.",
-              0.0, 1e6, node_only=True),
-) if spec.name not in SPECS)
-ALL_SPECS: dict[str, ParamSpec] = {**SPECS, **{s.name: s for s in NODE_SPECS}}
-
-
 class _HardStop(BudgetExceeded):
     """Raised asynchronously in a planning thread that overran its budget + grace."""
 
@@ -271,7 +257,7 @@ class PathCoordinator(Node):
 
     # ------------------------------------------------------------------ parameters
     def _declare_parameters(self) -> None:
-        for spec in (*PARAM_SPECS, *NODE_SPECS):
+        for spec in PARAM_SPECS:
             try:
                 self.declare_parameter(spec.name, spec.default, parameter_descriptor(spec))
             except InvalidParameterTypeException as e:
@@ -294,7 +280,7 @@ class PathCoordinator(Node):
     def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
         """Refuse a run-time set of a wrong type or out of range, saying why."""
         for p in parameters:
-            spec = ALL_SPECS.get(p.name)
+            spec = SPECS.get(p.name)
             if spec is None:
                 continue  # a parameter rclpy itself declares (use_sim_time, ...)
             if p.type_ != _PTYPE[spec.type]:

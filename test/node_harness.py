@@ -1,0 +1,200 @@
+"""The one in-process harness of the node tests (test_node, test_node_concurrency,
+test_hardening, ...).
+
+Each :class:`NodeHarness` is an isolated rclpy Context on the tests' private ROS domain
+(``ROS_DOMAIN_ID`` when set, as scripts/test.sh does; else one derived from the process
+id): two client nodes and, once :meth:`NodeHarness.start_node` has run, the node under
+test, all spinning in one MultiThreadedExecutor on a background thread, while the test
+thread publishes, calls services and actions and waits for conditions. No launch_testing.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+from collections.abc import Callable, Iterator
+from typing import Any
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import PoseArray, PoseStamped
+from nav_msgs.msg import Path
+from nav_msgs.srv import GetPlan
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
+from std_srvs.srv import Trigger
+from visualization_msgs.msg import Marker, MarkerArray
+
+from pathcoord_ros.core.geometry import ConvexPolyhedron
+from pathcoord_ros.ros import conversions as conv
+from pathcoord_ros.ros.node import LATCHED_QOS, PathCoordinator
+
+#: The private ROS domain of the in-process node tests (subprocesses inherit it).
+DOMAIN = int(os.environ.get("ROS_DOMAIN_ID") or 120 + os.getpid() % 90)
+os.environ["ROS_DOMAIN_ID"] = str(DOMAIN)
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
+FRAME = "map"
+TIMEOUT = 40.0
+#: The budget every test node starts with unless told otherwise (generous: a loaded machine).
+DEFAULT_BUDGET = 30.0
+
+
+def wait_for(cond: Callable[[], Any], what: str, timeout: float = TIMEOUT) -> None:
+    """Poll ``cond`` until it is true; fail naming ``what`` after ``timeout`` seconds."""
+    end = time.monotonic() + timeout
+    while not cond():
+        if time.monotonic() > end:
+            raise AssertionError(f"timed out after {timeout:g} s waiting for {what}")
+        time.sleep(0.01)
+
+
+def box_marker(ns: str, mid: int, lo: Any, hi: Any, frame: str = FRAME, action: int = Marker.ADD) -> Marker:
+    """A CUBE obstacle marker of the box ``lo``..``hi`` (or a bare DELETE/DELETEALL marker)."""
+    if action != Marker.ADD:
+        return Marker(ns=ns, id=mid, action=action)
+    return conv.obstacle_to_marker(ConvexPolyhedron.box(lo, hi, "tmp"), ns, mid, frame)
+
+
+class NodeHarness:
+    """One isolated ROS context: clients (``client``, ``other``) and the node under test."""
+
+    def __init__(self, name: str = "test_client", threads: int = 8) -> None:
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx, domain_id=DOMAIN)
+        self.client = Node(name, context=self.ctx)
+        self.other = Node(name + "_2", context=self.ctx)
+        self.executor = MultiThreadedExecutor(num_threads=threads, context=self.ctx)
+        self.executor.add_node(self.client)
+        self.executor.add_node(self.other)
+        self.node: PathCoordinator | None = None
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+        self.obstacles_pub = self.client.create_publisher(MarkerArray, "obstacles", LATCHED_QOS)
+        self.goals_pub = self.client.create_publisher(PoseArray, "goals", 10)
+        self.start_pub = self.client.create_publisher(PoseStamped, "start", 10)
+        self.tour_cli = self.client.create_client(Trigger, "plan_tour")
+        self.tour_cli2 = self.other.create_client(Trigger, "plan_tour")
+        self.path_cli = self.client.create_client(GetPlan, "plan_path")
+        self.tours: list[Path] = []
+        self.markers: list[MarkerArray] = []
+        self.client.create_subscription(Path, "tour", self.tours.append, LATCHED_QOS)
+        self.client.create_subscription(MarkerArray, "tour_markers", self.markers.append, LATCHED_QOS)
+
+    def _spin(self) -> None:
+        try:
+            self.executor.spin()
+        except ExternalShutdownException:
+            pass
+
+    def start_node(self, **overrides: Any) -> PathCoordinator:
+        """Start the node under test with ``planning.time_budget`` 30 s and ``overrides``
+        (``mga__population=30`` for ``mga.population``), and wait for its services."""
+        params = [Parameter("planning.time_budget", value=DEFAULT_BUDGET)]
+        params += [Parameter(k.replace("__", "."), value=v) for k, v in overrides.items()]
+        self.node = PathCoordinator(context=self.ctx, parameter_overrides=params)
+        self.executor.add_node(self.node)
+        wait_for(lambda: self.tour_cli.service_is_ready() and self.tour_cli2.service_is_ready(),
+                 "the plan_tour service")
+        return self.node
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        if self.node is not None:
+            self.node.destroy_node()
+        self.client.destroy_node()
+        self.other.destroy_node()
+        self.ctx.try_shutdown()
+        self.thread.join(timeout=10)
+
+    # ------------------------------------------------------------------ calls
+    def call(self, cli: Any, req: Any, what: str, timeout: float = TIMEOUT) -> Any:
+        """Call a service and wait for its answer."""
+        fut = cli.call_async(req)
+        wait_for(fut.done, f"the answer of {what}", timeout)
+        return fut.result()
+
+    def plan_tour(self) -> Trigger.Response:
+        return self.call(self.tour_cli, Trigger.Request(), "plan_tour")
+
+    def plan_path(self, start: Any, goal: Any, frame: str = FRAME) -> Path:
+        req = GetPlan.Request()
+        req.start = conv.point_to_pose_stamped(start, frame)
+        req.goal = conv.point_to_pose_stamped(goal, frame)
+        return self.call(self.path_cli, req, "plan_path").plan
+
+    # ------------------------------------------------------------------ inputs
+    def publish(self, pub: Any, msg: Any) -> None:
+        """Publish once the node's subscription is matched (else the message is lost)."""
+        wait_for(lambda: pub.get_subscription_count() > 0, f"a subscriber on {pub.topic_name}")
+        pub.publish(msg)
+
+    def obstacles(self, *markers: Marker, expect: list[str] | None = None) -> None:
+        """Publish markers; with ``expect``, wait until the node holds exactly those obstacles."""
+        self.publish(self.obstacles_pub, MarkerArray(markers=list(markers)))
+        if expect is not None:
+            wait_for(lambda: self.node.inputs()["obstacles"] == expect, f"obstacles {expect}")
+
+    def goals(self, goals: Any, expect: int | None = None, frame: str = FRAME) -> None:
+        """Publish goals and wait until the node holds exactly the finite ones (``expect``
+        of them, when given)."""
+        g = np.asarray(goals, float).reshape(-1, 3)
+        kept = g[np.all(np.isfinite(g), axis=1)]
+        assert expect is None or expect == len(kept)
+        self.publish(self.goals_pub, conv.goals_to_pose_array(g, frame))
+
+        def held() -> bool:
+            with self.node._state_lock:
+                cur = self.node._goals
+                return cur is not None and cur.shape == kept.shape and np.array_equal(cur, kept)
+
+        wait_for(held, f"the node to hold the {len(kept)} goals")
+
+    def start(self, point: Any, frame: str = FRAME) -> None:
+        """Publish the start and wait until the node holds it."""
+        p = np.asarray(point, float)
+        self.publish(self.start_pub, conv.point_to_pose_stamped(p, frame))
+        wait_for(lambda: self.node.inputs()["start"] is not None
+                 and np.allclose(self.node.inputs()["start"], p), "the node to hold the start")
+
+    def latched(self, msg_type: Any, topic: str) -> list[Any]:
+        """A new subscription (created now, so it gets only what is latched or comes later)."""
+        got: list[Any] = []
+        self.client.create_subscription(msg_type, topic, got.append, LATCHED_QOS)
+        return got
+
+    # ------------------------------------------------------------------ parameters
+    def set(self, name: str, value: Any) -> None:
+        """Set a parameter on the node directly (must succeed)."""
+        (res,) = self.node.set_parameters([Parameter(name, value=value)])
+        assert res.successful, res.reason
+
+    def set_params(self, *params: Parameter) -> list[Any]:
+        """Set parameters through the node's parameter services, as another process would."""
+        pc = AsyncParameterClient(self.client, "path_coordinator")
+        wait_for(pc.services_are_ready, "the node's parameter services")
+        fut = pc.set_parameters(list(params))
+        wait_for(fut.done, "set_parameters")
+        return fut.result().results
+
+
+def harness_factory(name: str = "test_client") -> Iterator[Callable[..., NodeHarness]]:
+    """Body of a ``ros_factory`` fixture: ``make(**overrides)`` gives a harness with the
+    node started; ``make(node=False)`` one without. All are closed at the end."""
+    made: list[NodeHarness] = []
+
+    def make(node: bool = True, **overrides: Any) -> NodeHarness:
+        r = NodeHarness(name)
+        made.append(r)
+        if node:
+            r.start_node(**overrides)
+        return r
+
+    try:
+        yield make
+    finally:
+        for r in made:
+            r.close()
