@@ -9,12 +9,14 @@ if [ ! -x "$root/.venv/bin/python" ]; then
   "$py" -m venv "$root/.venv"
 fi
 stamp="$root/.venv/.installed-$(basename "$req")"
-if [ ! -f "$stamp" ] || [ "$root/$req" -nt "$stamp" ] || [ "$root/requirements.txt" -nt "$stamp" ] || [ "$root/setup.py" -nt "$stamp" ]; then
+if [ ! -f "$stamp" ] || [ "$root/$req" -nt "$stamp" ] || [ "$root/requirements.txt" -nt "$stamp" ] || [ "$root/requirements-interfaces.txt" -nt "$stamp" ] || [ "$root/setup.py" -nt "$stamp" ]; then
   "$root/.venv/bin/python" -m pip install -q --upgrade pip >/dev/null 2>&1 || true
-  "$root/.venv/bin/python" -m pip install -q -r "$root/$req"
+  "$root/.venv/bin/python" -m pip install -q -r "$root/$req" -r "$root/requirements-interfaces.txt"
   "$root/.venv/bin/python" -m pip install -q --no-deps --no-build-isolation -e "$root"
   touch "$stamp"
 fi
+# The typed interfaces (pathcoord_interfaces), built into .venv when they changed.
+"$root/scripts/build_interfaces.sh"
 # The editable install must see the package from anywhere (not only from the repo root).
 if ! (cd / && "$root/.venv/bin/python" -c "import pathcoord_ros.core.planner" >/dev/null 2>&1); then
   "$root/.venv/bin/python" -m pip install -q --no-deps --no-build-isolation -e "$root"
