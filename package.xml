@@ -7,7 +7,11 @@
   <maintainer email="pathcoord@example.com">pathcoord_ros developers</maintainer>
   <license>Apache-2.0</license>
 
+  <!-- Every ROS package the code imports (pathcoord_ros/, launch/), by its rosdep key. -->
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
+  <exec_depend>lifecycle_msgs</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>nav_msgs</exec_depend>
@@ -19,9 +23,14 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-trimesh-pip</exec_depend>
-  <exec_depend>python3-fcl-pip</exec_depend>
+  <!-- rosdistro's key for python-fcl (rosdep/python.yaml); python3-fcl-pip is not a key. -->
+  <exec_depend>python-fcl-pip</exec_depend>
+  <!-- launch/path_coordinator.launch.py -->
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-hypothesis</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

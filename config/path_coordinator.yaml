@@ -1,9 +1,11 @@
 # Parameters of the path_coordinator node (ROS 2 params-file format).
 # Usage: ros2 run pathcoord_ros path_coordinator --ros-args --params-file config/path_coordinator.yaml
+# The key '/**/path_coordinator' matches the node in any namespace (-r __ns:=/robot1 too);
+# a plain 'path_coordinator:' key would match only the node in the root namespace.
 # Dotted names nest: 'mga.population' is mga: {population: ...}. Every value here is the
 # default (the paper's wherever it gives one); doubles are written with a decimal point,
 # since ROS refuses an integer for a double parameter. List: 'pathcoord params'.
-path_coordinator:
+/**/path_coordinator:
   ros__parameters:
     # Frame of obstacles, goals and the published tour.
     frame_id: map

@@ -196,8 +196,9 @@ def _yaml_float(v: float) -> str:
     return mant + (e + exp if e else "")
 
 
-def format_params_yaml(node_name: str = "path_coordinator") -> str:
-    """A node ``--params-file`` with every default, nested by the dotted names."""
+def format_params_yaml(node_name: str = "/**/path_coordinator") -> str:
+    """A node ``--params-file`` with every default, nested by the dotted names. The default
+    key ``/**/path_coordinator`` matches the node in any namespace."""
     tree: dict[str, Any] = {}
     for s in PARAM_SPECS:
         node = tree

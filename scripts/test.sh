@@ -6,6 +6,6 @@ root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"
 .venv/bin/ruff check pathcoord_ros test bench
 # A private ROS domain, so that parallel runs on one machine do not hear each other.
-export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( ($$ % 200) + 10 ))}"
+export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( ($$ % 88) + 10 ))}"  # 10..97; test modules add 0..4 (<= 101)
 export MPLBACKEND=Agg
 exec .venv/bin/python -m pytest -q "$@"

@@ -19,10 +19,11 @@ import time
 from pathlib import Path
 
 import pytest
+from common import ros_domain
 
 ROOT = Path(__file__).resolve().parents[1]
 PKG = "pathcoord_ros"
-DOMAIN = 122 + 3 * (os.getpid() % 30)
+DOMAIN = ros_domain(2)
 TIMEOUT = 40.0
 
 _IGNORE = shutil.ignore_patterns(".venv", ".git", "build", "install", "log", "*.egg-info", "__pycache__",

@@ -387,7 +387,7 @@ def test_params_yaml_is_a_node_params_file_of_the_defaults(capsys):
     rc, out, _ = run(capsys, "params", "--yaml")
     assert rc == 0
     doc = yaml.safe_load(out)
-    tree = doc["path_coordinator"]["ros__parameters"]
+    tree = doc["/**/path_coordinator"]["ros__parameters"]  # matches any namespace
 
     def flatten(node, prefix=""):
         for key, val in node.items():

@@ -26,6 +26,7 @@ import pytest
 import rclpy
 import trimesh
 import yaml
+from common import ros_domain
 from geometry_msgs.msg import PoseArray, PoseStamped
 from nav_msgs.msg import Path
 from nav_msgs.srv import GetPlan
@@ -46,7 +47,7 @@ from pathcoord_ros.core.world import World
 from pathcoord_ros.ros import conversions as conv
 from pathcoord_ros.ros.node import LATCHED_QOS, PathCoordinator, renumber_goals
 
-DOMAIN = 210 + 2 * (os.getpid() % 10)  # 210..229 (+1: test_node_concurrency); test_node uses 120..209
+DOMAIN = ros_domain(3)
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 FRAME = "map"
 TIMEOUT = 40.0

@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 import rclpy
 import yaml
+from common import ros_domain
 from geometry_msgs.msg import PoseArray, PoseStamped
 from nav_msgs.msg import Path
 from nav_msgs.srv import GetPlan
@@ -41,7 +42,7 @@ from pathcoord_ros.ros.node import ALREADY_RUNNING, LATCHED_QOS, PathCoordinator
 
 # A private ROS domain for this module (subprocesses inherit the environment variable;
 # in-process contexts get it explicitly).
-DOMAIN = 120 + 3 * (os.getpid() % 30)  # 120..209; +1, +2: the other ROS test modules
+DOMAIN = ros_domain(0)
 os.environ["ROS_DOMAIN_ID"] = str(DOMAIN)
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 

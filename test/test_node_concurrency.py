@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 import pytest
 import rclpy
+from common import ros_domain
 from geometry_msgs.msg import PoseArray
 from nav_msgs.msg import Path
 from nav_msgs.srv import GetPlan
@@ -42,7 +43,7 @@ from pathcoord_ros.core.world import World
 from pathcoord_ros.ros import conversions as conv
 from pathcoord_ros.ros.node import ALREADY_RUNNING, LATCHED_QOS, PathCoordinator
 
-DOMAIN = 211 + 2 * (os.getpid() % 10)  # 211..229 odd; test_hardening uses the even ones
+DOMAIN = ros_domain(4)
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 FRAME = "map"
 TIMEOUT = 40.0

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 import pytest
 import rclpy
+from common import ros_domain
 from geometry_msgs.msg import PoseArray, PoseStamped
 from nav_msgs.msg import Path
 from nav_msgs.srv import GetPlan
@@ -33,7 +34,7 @@ from pathcoord_ros.core.world import World
 from pathcoord_ros.ros import conversions as conv
 from pathcoord_ros.ros.node import INPUT_QOS, LATCHED_QOS
 
-DOMAIN = 121 + 3 * (os.getpid() % 30)
+DOMAIN = ros_domain(1)
 os.environ["ROS_DOMAIN_ID"] = str(DOMAIN)
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 

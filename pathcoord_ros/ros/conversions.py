@@ -1,9 +1,11 @@
 """Pure conversions between ROS 2 messages and the planning core's data.
 
-Nothing here keeps state, talks to the ROS graph or plans: every function maps message
+Nothing here talks to the ROS graph or plans: every function maps message
 objects (``visualization_msgs``, ``geometry_msgs``, ``nav_msgs``) to numpy arrays and
 :class:`~pathcoord_ros.core.geometry.ConvexPolyhedron` obstacles or back, so the node
-stays a thin adapter and everything here is testable without a running ROS graph.
+stays a thin adapter and everything here is testable without a running ROS graph. The
+one piece of state, :class:`MeshCache` (converted meshes by URI, scale and file stamp),
+is owned and passed in by the caller.
 
 Input policy (shared/INTERFACE.md): a bad marker or a bad pose is REJECTED with a
 warning that names it (``ns/id`` for markers, the index for goal poses) and the rest of
@@ -11,18 +13,25 @@ the message is kept. Functions therefore return ``(result, warnings)``; only a p
 that spoils a whole message (a frame mismatch of a ``PoseArray``) raises
 :class:`~pathcoord_ros.core.errors.InputError`.
 
-Frame policy: a marker that adds an obstacle must carry exactly the node's
-``frame_id`` (RViz cannot show a marker without a frame either, so an empty frame is a
-mistake); ``DELETE``/``DELETEALL`` markers act whatever their frame, as in RViz.
-``PoseArray``/``PoseStamped`` messages and ``GetPlan`` poses may leave ``frame_id``
-empty (as ``ros2 topic pub`` does), which means the node's frame.
+Frame policy: frames are compared as tf2 does, without a leading slash (``"/map"`` is
+``"map"``, :func:`normalize_frame`). A marker that adds an obstacle, a ``PoseArray``, a
+``PoseStamped`` and the poses of a ``GetPlan`` must carry the node's ``frame_id``; an
+empty ``frame_id`` is refused with an error naming the message (a default-constructed
+pose would otherwise silently become the origin of the node's frame);
+``DELETE``/``DELETEALL`` markers act whatever their frame, as in RViz.
+
+Marker ``lifetime`` is kept in :attr:`ObstacleUpdate.lifetime`; the node lets the
+obstacle expire that long after it arrived, as RViz does with the marker.
 """
 
 from __future__ import annotations
 
+import hashlib
 import math
 import os
 import tempfile
+import threading
+from collections import OrderedDict
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -61,6 +70,23 @@ def marker_name(ns: str, marker_id: int) -> str:
     return f"{ns}/{int(marker_id)}"
 
 
+def normalize_frame(frame: str) -> str:
+    """A frame name as tf2 compares it: without leading slashes (``"/map"`` -> ``"map"``)."""
+    return frame.lstrip("/")
+
+
+class MarkerWarning(str):
+    """A warning text about one marker; ``key`` is its ``(ns, id)`` (so that a caller can
+    say it once per marker rather than once per message)."""
+
+    key: ObstacleKey | None
+
+    def __new__(cls, text: str, key: ObstacleKey | None = None) -> MarkerWarning:
+        obj = super().__new__(cls, text)
+        obj.key = key
+        return obj
+
+
 @dataclass(frozen=True)
 class ObstacleUpdate:
     """One change to the node's obstacle set, in message order.
@@ -68,7 +94,8 @@ class ObstacleUpdate:
     ``action`` is ``"add"`` (insert or replace ``key`` by ``obstacle``), ``"delete"``
     (remove ``key``) or ``"deleteall"`` (remove every obstacle, or only those of
     namespace ``ns`` when ``ns`` is not empty, as visualization_msgs/Marker says).
-    ``frame_id`` is the frame the obstacle was given in.
+    ``frame_id`` is the frame the obstacle was given in (normalised, no leading slash);
+    ``lifetime`` the marker's lifetime in seconds (0: until DELETE/DELETEALL).
     """
 
     action: str
@@ -76,6 +103,7 @@ class ObstacleUpdate:
     ns: str = ""
     obstacle: ConvexPolyhedron | None = None
     frame_id: str = ""
+    lifetime: float = 0.0
 
 
 # ---------------------------------------------------------------------------- poses
@@ -113,8 +141,14 @@ def pose_to_transform(pose: Pose, what: str = "pose") -> tuple[np.ndarray, np.nd
     return quaternion_to_matrix(pose.orientation, what), t
 
 
-def _frame_ok(frame: str, node_frame: str, allow_empty: bool) -> bool:
-    return frame == node_frame or (allow_empty and frame == "")
+def check_frame(frame: str, node_frame: str, what: str) -> None:
+    """Raise InputError unless ``frame`` is ``node_frame`` (slashes aside); an empty frame
+    is refused by name, never taken as the node's."""
+    if not frame:
+        raise InputError(f"{what} has an empty header.frame_id; set it to the node's frame_id "
+                         f"{normalize_frame(node_frame)!r}")
+    if normalize_frame(frame) != normalize_frame(node_frame):
+        raise InputError(f"{what} is in frame {frame!r}, not the node's frame_id {node_frame!r}")
 
 
 def pose_array_to_goals(msg: PoseArray, frame_id: str) -> tuple[np.ndarray, np.ndarray, list[str]]:
@@ -123,11 +157,10 @@ def pose_array_to_goals(msg: PoseArray, frame_id: str) -> tuple[np.ndarray, np.n
     Orientations are ignored. A pose with a non-finite position, or one beyond
     +-MAX_COORDINATE (1e9 m), is dropped with a warning naming its index; ``indices``
     gives, for each kept goal, its index in the message. A frame other than ``frame_id``
-    (empty is allowed) raises InputError, since every goal of the message would be in the
+    (or an empty one) raises InputError, since every goal of the message would be in the
     wrong frame.
     """
-    if not _frame_ok(msg.header.frame_id, frame_id, allow_empty=True):
-        raise InputError(f"goals are in frame {msg.header.frame_id!r}, not the node's frame_id {frame_id!r}")
+    check_frame(msg.header.frame_id, frame_id, "the goals message")
     pts = np.array([[p.position.x, p.position.y, p.position.z] for p in msg.poses],
                    dtype=np.float64).reshape(-1, 3)
     finite = np.all(np.isfinite(pts), axis=1)
@@ -142,9 +175,9 @@ def pose_array_to_goals(msg: PoseArray, frame_id: str) -> tuple[np.ndarray, np.n
 
 
 def pose_stamped_to_point(msg: PoseStamped, frame_id: str, what: str = "start") -> np.ndarray:
-    """The position (3,) of a PoseStamped; InputError on a frame mismatch or non-finite values."""
-    if not _frame_ok(msg.header.frame_id, frame_id, allow_empty=True):
-        raise InputError(f"{what} is in frame {msg.header.frame_id!r}, not the node's frame_id {frame_id!r}")
+    """The position (3,) of a PoseStamped; InputError on a frame mismatch, an empty frame
+    or non-finite values."""
+    check_frame(msg.header.frame_id, frame_id, what)
     p = msg.pose.position
     v = np.array([p.x, p.y, p.z], dtype=np.float64)
     if not np.all(np.isfinite(v)):
@@ -185,27 +218,98 @@ def _vec3(v: Any) -> np.ndarray:
     return np.array([v.x, v.y, v.z], dtype=np.float64)
 
 
-def _mesh_obstacle(m: Marker, name: str, scale: np.ndarray, R: np.ndarray,
-                   t: np.ndarray) -> tuple[ConvexPolyhedron, list[str]]:
-    T = np.eye(4)
-    T[:3, :3], T[:3, 3] = R, t
+_MESH_PLACEHOLDER = "<mesh>"
+
+#: A mesh's identity for :class:`MeshCache`: its source (file path, mtime_ns and size, or the
+#: sha256 of embedded data) and the marker's scale.
+MeshKey = tuple[Any, ...]
+
+
+class MeshCache:
+    """Convex hulls of MESH_RESOURCE markers already converted, in the mesh's own frame
+    (scaled, not yet posed), keyed by :data:`MeshKey`: a marker re-published with the same
+    mesh and scale (only its pose may differ) costs a rigid transform, not a new hull of a
+    possibly huge mesh; a file rewritten in place (new mtime or size) is read again.
+
+    Bounded (least recently used entries go first) and safe to share between threads.
+    ``hits``/``misses`` count lookups (for logs and tests)."""
+
+    def __init__(self, max_entries: int = 64) -> None:
+        self.max_entries = max_entries
+        self._entries: OrderedDict[MeshKey, tuple[ConvexPolyhedron, list[str]]] = OrderedDict()
+        self._lock = threading.Lock()
+        self.hits = 0
+        self.misses = 0
+
+    def __len__(self) -> int:
+        return len(self._entries)
+
+    def get_or_load(self, key: MeshKey | None,
+                    load: Any) -> tuple[ConvexPolyhedron, list[str]]:
+        """The cached ``(hull, warnings)`` of ``key``, else ``load()``'s (then cached; an
+        exception is not). ``key`` None: load without caching."""
+        if key is not None:
+            with self._lock:
+                hit = self._entries.get(key)
+                if hit is not None:
+                    self._entries.move_to_end(key)
+                    self.hits += 1
+                    return hit[0], list(hit[1])
+        poly, warnings = load()
+        if key is not None:
+            with self._lock:
+                self.misses += 1
+                self._entries[key] = (poly, list(warnings))
+                while len(self._entries) > self.max_entries:
+                    self._entries.popitem(last=False)
+        return poly, list(warnings)
+
+
+def _mesh_obstacle(m: Marker, name: str, scale: np.ndarray, R: np.ndarray, t: np.ndarray,
+                   cache: MeshCache | None) -> tuple[ConvexPolyhedron, list[str]]:
+    """The posed hull of a MESH_RESOURCE marker (through ``cache`` when given). The hull is
+    taken in the mesh's frame and then moved: the hull of a rigidly moved mesh is the moved
+    hull."""
     uri = m.mesh_resource
+    scale_key = tuple(float(x) for x in scale)
     if uri.startswith("embedded://"):
         data = bytes(m.mesh_file.data)
         if not data:
             raise InputError(f"{uri!r} given but mesh_file holds no data")
         suffix = os.path.splitext(m.mesh_file.filename)[1] or ".stl"
-        with tempfile.TemporaryDirectory(prefix="pathcoord_mesh_") as d:
-            path = os.path.join(d, "mesh" + suffix)
-            with open(path, "wb") as f:
-                f.write(data)
-            return ConvexPolyhedron.from_mesh_file(path, name, scale=scale, transform=T)
-    if not uri:
-        raise InputError("MESH_RESOURCE marker without mesh_resource")
-    return ConvexPolyhedron.from_mesh_file(resolve_mesh_uri(uri), name, scale=scale, transform=T)
+        key: MeshKey | None = ("embedded", hashlib.sha256(data).hexdigest(), suffix, scale_key)
+
+        def load() -> tuple[ConvexPolyhedron, list[str]]:
+            with tempfile.TemporaryDirectory(prefix="pathcoord_mesh_") as d:
+                path = os.path.join(d, "mesh" + suffix)
+                with open(path, "wb") as f:
+                    f.write(data)
+                return ConvexPolyhedron.from_mesh_file(path, _MESH_PLACEHOLDER, scale=scale)
+    else:
+        if not uri:
+            raise InputError("MESH_RESOURCE marker without mesh_resource")
+        path = resolve_mesh_uri(uri)
+        try:
+            st = os.stat(path)
+            key = ("file", os.path.realpath(path), st.st_mtime_ns, st.st_size, scale_key)
+        except OSError:
+            key = None  # missing or unreadable: the loader says why, nothing to cache
+
+        def load() -> tuple[ConvexPolyhedron, list[str]]:
+            return ConvexPolyhedron.from_mesh_file(path, _MESH_PLACEHOLDER, scale=scale)
+
+    if cache is None:
+        cache = MeshCache(max_entries=0)
+    try:
+        hull, warnings = cache.get_or_load(key, load)
+    except InputError as e:
+        raise type(e)(str(e).replace(repr(_MESH_PLACEHOLDER), repr(name))) from None
+    return (hull.transformed(R, t).renamed(name),
+            [w.replace(repr(_MESH_PLACEHOLDER), repr(name)) for w in warnings])
 
 
-def marker_to_obstacle(m: Marker, frame_id: str) -> tuple[ConvexPolyhedron, list[str]]:
+def marker_to_obstacle(m: Marker, frame_id: str,
+                       mesh_cache: MeshCache | None = None) -> tuple[ConvexPolyhedron, list[str]]:
     """The obstacle of one ADD/MODIFY marker and the loader's warnings.
 
     - ``CUBE``: a box of size ``scale`` centred at the pose;
@@ -214,7 +318,8 @@ def marker_to_obstacle(m: Marker, frame_id: str) -> tuple[ConvexPolyhedron, list
       ``scale.x``, ``scale.y`` and height ``scale.z`` along the pose's z axis;
     - ``TRIANGLE_LIST``: the convex hull of ``points`` (scaled by ``scale``, in the pose);
     - ``MESH_RESOURCE``: the convex hull of the mesh (``file://``, ``package://`` or
-      ``embedded://`` with ``mesh_file``), scaled by ``scale``, in the pose.
+      ``embedded://`` with ``mesh_file``), scaled by ``scale``, in the pose; converted
+      once per mesh and scale when a ``mesh_cache`` is given.
 
     Raises InputError (ShapeError for a degenerate shape) naming the marker.
     """
@@ -223,7 +328,10 @@ def marker_to_obstacle(m: Marker, frame_id: str) -> tuple[ConvexPolyhedron, list
         tname = _TYPE_NAMES.get(m.type, str(m.type))
         raise InputError(f"marker {name!r}: type {tname} is not an obstacle type "
                          f"(use {', '.join(OBSTACLE_TYPES.values())})")
-    if m.header.frame_id != frame_id:
+    if not m.header.frame_id:
+        raise InputError(f"marker {name!r}: empty header.frame_id; set it to the node's frame_id "
+                         f"{normalize_frame(frame_id)!r}")
+    if normalize_frame(m.header.frame_id) != normalize_frame(frame_id):
         raise InputError(f"marker {name!r}: frame {m.header.frame_id!r} is not the node's "
                          f"frame_id {frame_id!r}")
     scale = _vec3(m.scale)
@@ -255,17 +363,22 @@ def marker_to_obstacle(m: Marker, frame_id: str) -> tuple[ConvexPolyhedron, list
                                  f"got {len(pts)}")
             poly = ConvexPolyhedron.from_points((pts * scale) @ R.T + t, name)
         else:  # MESH_RESOURCE
-            poly, warnings = _mesh_obstacle(m, name, scale, R, t)
+            poly, warnings = _mesh_obstacle(m, name, scale, R, t, mesh_cache)
     except InputError as e:  # ShapeError included: re-raise the same type, naming the marker
         msg = str(e)
         raise type(e)(msg if repr(name) in msg else f"marker {name!r}: {msg}") from None
-    if m.lifetime.sec or m.lifetime.nanosec:
-        warnings.append(f"marker {name!r}: lifetime ignored; the obstacle stays until DELETE/DELETEALL")
     return poly, warnings
 
 
-def markers_to_updates(msg: MarkerArray, frame_id: str) -> tuple[list[ObstacleUpdate], list[str]]:
-    """Obstacle updates of a MarkerArray, in message order, and warnings.
+def marker_lifetime(m: Marker) -> float:
+    """The marker's ``lifetime`` in seconds (0: forever, as in RViz)."""
+    return max(0.0, float(m.lifetime.sec) + 1e-9 * float(m.lifetime.nanosec))
+
+
+def markers_to_updates(msg: MarkerArray, frame_id: str,
+                       mesh_cache: MeshCache | None = None) -> tuple[list[ObstacleUpdate], list[MarkerWarning]]:
+    """Obstacle updates of a MarkerArray, in message order, and warnings (each a
+    :class:`MarkerWarning` that knows its marker's ``(ns, id)``).
 
     Each bad marker (other type or action, wrong frame, non-finite or non-positive
     scale, zero quaternion, degenerate shape, unreadable mesh) is left out with a
@@ -274,28 +387,30 @@ def markers_to_updates(msg: MarkerArray, frame_id: str) -> tuple[list[ObstacleUp
     with a warning saying so and the rest are still kept.
     """
     updates: list[ObstacleUpdate] = []
-    warnings: list[str] = []
+    warnings: list[MarkerWarning] = []
     for m in msg.markers:
         name = marker_name(m.ns, m.id)
+        key = (m.ns, int(m.id))
         if m.action == Marker.DELETEALL:
             updates.append(ObstacleUpdate("deleteall", ns=m.ns))
         elif m.action == Marker.DELETE:
             updates.append(ObstacleUpdate("delete", key=(m.ns, int(m.id)), ns=m.ns))
         elif m.action == Marker.ADD:
             try:
-                poly, w = marker_to_obstacle(m, frame_id)
+                poly, w = marker_to_obstacle(m, frame_id, mesh_cache)
             except PathcoordError as e:
-                warnings.append(f"{e}; marker rejected")
+                warnings.append(MarkerWarning(f"{e}; marker rejected", key))
                 continue
             except Exception as e:  # noqa: BLE001 - a bug must not cost the other markers
-                warnings.append(f"marker {name!r}: unexpected error {type(e).__name__}: {e} "
-                                f"(a bug; please report); marker rejected")
+                warnings.append(MarkerWarning(f"marker {name!r}: unexpected error {type(e).__name__}: {e} "
+                                              f"(a bug; please report); marker rejected", key))
                 continue
-            warnings.extend(w)
-            updates.append(ObstacleUpdate("add", key=(m.ns, int(m.id)), ns=m.ns, obstacle=poly,
-                                          frame_id=m.header.frame_id))
+            warnings.extend(MarkerWarning(x, key) for x in w)
+            updates.append(ObstacleUpdate("add", key=key, ns=m.ns, obstacle=poly,
+                                          frame_id=normalize_frame(m.header.frame_id),
+                                          lifetime=marker_lifetime(m)))
         else:
-            warnings.append(f"marker {name!r}: unknown action {m.action}; marker rejected")
+            warnings.append(MarkerWarning(f"marker {name!r}: unknown action {m.action}; marker rejected", key))
     return updates, warnings
 
 
@@ -413,6 +528,11 @@ def _base_marker(header: Header, ns: str, mid: int, mtype: int, color: ColorRGBA
     m.pose.orientation.w = 1.0
     m.frame_locked = False
     return m
+
+
+def delete_all_marker(header: Header, ns: str = "") -> Marker:
+    """A DELETEALL marker (of namespace ``ns``; every namespace when empty)."""
+    return Marker(header=header, ns=ns, action=Marker.DELETEALL)
 
 
 def obstacle_to_marker(poly: ConvexPolyhedron, ns: str, mid: int, frame_id: str,

@@ -73,12 +73,13 @@ import ctypes
 import json
 import os
 import re
+import signal
 import sys
 import threading
 import time
 import traceback
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from datetime import datetime
 from typing import Any, TypeVar
 
@@ -94,6 +95,7 @@ from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Header
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
@@ -137,8 +139,19 @@ NODE_SPECS: tuple[ParamSpec, ...] = tuple(spec for spec in (
               "Seconds past planning.time_budget after which the node stops an overrunning plan by "
               "force (should a planning stage not check the deadline in time); 0 = never.",
               0.0, 1e6, node_only=True),
+    ParamSpec("start_timeout", float, 0.0,
+              "Seconds after its arrival after which a start (or a rejected start) is forgotten: "
+              "plans are then made without a start until a new one arrives; 0 = never.",
+              0.0, 1e9, node_only=True),
 ) if spec.name not in SPECS)
 ALL_SPECS: dict[str, ParamSpec] = {**SPECS, **{s.name: s for s in NODE_SPECS}}
+
+#: Parameters fixed at start-up (as Nav2 makes its frame and QoS parameters): the frame all
+#: held data is tagged with, and the durability of the obstacles subscription (re-creating
+#: it would make every latched publisher replay its history in no fixed order).
+READ_ONLY_PARAMS = frozenset({"frame_id", "obstacles_transient_local"})
+#: Seconds between two repeats of a warning about routine input (goals, start).
+INPUT_WARN_THROTTLE_S = 10.0
 
 
 class _HardStop(BudgetExceeded):
@@ -186,7 +199,7 @@ def obstacles_qos(transient_local: bool) -> QoSProfile:
 def parameter_descriptor(spec: ParamSpec) -> ParameterDescriptor:
     """The ROS descriptor of a parameter: type, description, range, choices."""
     d = ParameterDescriptor(name=spec.name, type=_PTYPE[spec.type].value, description=spec.description,
-                            read_only=False)
+                            read_only=spec.name in READ_ONLY_PARAMS)
     if spec.type is float and spec.low is not None and spec.high is not None:
         d.floating_point_range = [FloatingPointRange(from_value=float(spec.low), to_value=float(spec.high),
                                                      step=0.0)]
@@ -198,7 +211,26 @@ def parameter_descriptor(spec: ParamSpec) -> ParameterDescriptor:
 
 
 class _ShuttingDown(Exception):
-    """The context was shut down while a plan was running."""
+    """The node is shutting down (or was deactivated) while a plan was running."""
+
+
+def incompatible_publishers(node: Node, topic: str, sub_qos: QoSProfile) -> list[str]:
+    """Names of the publishers on ``topic`` whose QoS cannot match a subscription with
+    ``sub_qos``: volatile ones for a transient-local subscription, best-effort ones for a
+    reliable one (the DDS request-offer rules)."""
+    out = []
+    for info in node.get_publishers_info_by_topic(topic):
+        q = info.qos_profile
+        why = []
+        if (sub_qos.durability == DurabilityPolicy.TRANSIENT_LOCAL
+                and q.durability == DurabilityPolicy.VOLATILE):
+            why.append("volatile durability")
+        if sub_qos.reliability == ReliabilityPolicy.RELIABLE and q.reliability == ReliabilityPolicy.BEST_EFFORT:
+            why.append("best-effort reliability")
+        if why:
+            ns = info.node_namespace.rstrip("/")
+            out.append(f"{ns}/{info.node_name} ({' and '.join(why)})")
+    return out
 
 
 @dataclass(frozen=True)
@@ -215,6 +247,7 @@ class _Snapshot:
     start_frame: str
     start_error: str | None
     params: Params
+    notes: tuple[str, ...] = ()
 
 
 class PathCoordinator(Node):
@@ -223,7 +256,13 @@ class PathCoordinator(Node):
     ``kwargs`` go to :class:`rclpy.node.Node` (``context``, ``namespace``,
     ``parameter_overrides``, ...). Raises :class:`~pathcoord_ros.core.errors.ParameterError`
     when a parameter given at start-up (e.g. in the params file) is invalid.
+
+    The parameters are declared here; the topics and services are made by
+    :meth:`_create_interfaces`, here too unless a subclass sets ``_CREATE_AT_INIT`` False
+    (the lifecycle variant, :mod:`pathcoord_ros.ros.lifecycle`, makes them on configure).
     """
+
+    _CREATE_AT_INIT = True
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
@@ -234,26 +273,47 @@ class PathCoordinator(Node):
             raise
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._after_set_parameters)
+        self._param_values: dict[str, Any] = {n: self.get_parameter(n).value for n in ALL_SPECS}
 
         self._state_lock = threading.Lock()  # guards the input state below
         self._plan_lock = threading.Lock()  # held while a tour is planned
-        self._obstacles: dict[conv.ObstacleKey, conv.ObstacleUpdate] = {}
-        self._goals: np.ndarray | None = None
-        self._goal_indices: np.ndarray | None = None
-        self._goals_frame = ""
-        self._goals_note: str | None = None
-        self._start: np.ndarray | None = None
-        self._start_frame = ""
-        self._start_error: str | None = None
-
+        self._stopping = threading.Event()  # set: running plans are aborted, new ones refused
+        self._stop_reason = "the node is shutting down"
+        self.mesh_cache = conv.MeshCache()
+        self._reset_inputs()
         self._failures_saved = 0
         self._obstacles_group = MutuallyExclusiveCallbackGroup()  # in order, one at a time
         self._inputs_group = MutuallyExclusiveCallbackGroup()  # goals and start
         self._tour_group = ReentrantCallbackGroup()
         self._path_group = MutuallyExclusiveCallbackGroup()
+        self._interfaces: list[Any] = []
+        if self._CREATE_AT_INIT:
+            self._create_interfaces()
 
-        self._tour_pub = self.create_publisher(Path, "tour", LATCHED_QOS)
-        self._markers_pub = self.create_publisher(MarkerArray, "tour_markers", LATCHED_QOS)
+    def _reset_inputs(self) -> None:
+        """Forget every obstacle, goal and start (start-up, lifecycle cleanup)."""
+        with self._state_lock:
+            self._obstacles: dict[conv.ObstacleKey, conv.ObstacleUpdate] = {}
+            self._expires: dict[conv.ObstacleKey, float] = {}  # monotonic time an obstacle expires
+            self._warned_markers: set[conv.ObstacleKey] = set()
+            self._seen: set[str] = set()  # input kinds logged at INFO once (then DEBUG)
+            self._goals: np.ndarray | None = None
+            self._goal_indices: np.ndarray | None = None
+            self._goals_frame = ""
+            self._goals_note: str | None = None
+            self._start: np.ndarray | None = None
+            self._start_frame = ""
+            self._start_error: str | None = None
+            self._start_time = 0.0  # monotonic arrival time of the start (or of its rejection)
+
+    def _create_publisher_latched(self, msg_type: Any, topic: str) -> Any:
+        """An output publisher (the lifecycle variant makes lifecycle publishers)."""
+        return self.create_publisher(msg_type, topic, LATCHED_QOS)
+
+    def _create_interfaces(self) -> None:
+        """Publishers, subscriptions and services (see the module docstring)."""
+        self._tour_pub = self._create_publisher_latched(Path, "tour")
+        self._markers_pub = self._create_publisher_latched(MarkerArray, "tour_markers")
         self._obstacles_sub = self._subscribe_obstacles()
         self._goals_sub = self.create_subscription(PoseArray, "goals", self._on_goals, INPUT_QOS,
                                                    callback_group=self._inputs_group)
@@ -263,11 +323,37 @@ class PathCoordinator(Node):
                                              callback_group=self._tour_group)
         self._path_srv = self.create_service(GetPlan, "plan_path", self._on_plan_path,
                                              callback_group=self._path_group)
+        self._interfaces = [self._tour_pub, self._markers_pub, self._obstacles_sub, self._goals_sub,
+                            self._start_sub, self._tour_srv, self._path_srv]
         self.get_logger().info(
             f"ready: frame_id {self._frame()!r}, obstacles on {self.resolve_topic_name('obstacles')} "
             f"({'transient local' if self._bool('obstacles_transient_local') else 'volatile'}), "
             f"goals on {self.resolve_topic_name('goals')}, services "
             f"{self.resolve_service_name('plan_tour')} and {self.resolve_service_name('plan_path')}")
+
+    def _destroy_interfaces(self) -> None:
+        """Undo :meth:`_create_interfaces` (lifecycle cleanup)."""
+        for entity in self._interfaces:
+            if hasattr(self, "destroy_lifecycle_publisher") and entity in (self._tour_pub, self._markers_pub):
+                self.destroy_lifecycle_publisher(entity)
+            elif entity in (self._tour_srv, self._path_srv):
+                self.destroy_service(entity)
+            elif entity in (self._tour_pub, self._markers_pub):
+                self.destroy_publisher(entity)
+            else:
+                self.destroy_subscription(entity)
+        self._interfaces = []
+
+    def request_stop(self, reason: str = "the node is shutting down") -> None:
+        """Abort running plans (each answers ``success: false`` with ``reason``) and refuse
+        new ones until :meth:`resume`. Used before the node is destroyed, so that no
+        request is left without an answer, and by lifecycle deactivation."""
+        self._stop_reason = reason
+        self._stopping.set()
+
+    def resume(self) -> None:
+        """Accept plans again after :meth:`request_stop` (lifecycle activation)."""
+        self._stopping.clear()
 
     # ------------------------------------------------------------------ parameters
     def _declare_parameters(self) -> None:
@@ -286,7 +372,8 @@ class PathCoordinator(Node):
         return Params({s.name: self.get_parameter(s.name).value for s in PARAM_SPECS if not s.node_only})
 
     def _frame(self) -> str:
-        return str(self.get_parameter("frame_id").value)
+        """The node's frame, as tf2 compares frames (no leading slash)."""
+        return conv.normalize_frame(str(self.get_parameter("frame_id").value))
 
     def _bool(self, name: str) -> bool:
         return bool(self.get_parameter(name).value)
@@ -314,22 +401,29 @@ class PathCoordinator(Node):
             self.get_logger().error(f"applying new parameters failed:\n{traceback.format_exc()}")
 
     def _apply_parameter_side_effects(self, parameters: list[Parameter]) -> None:
+        """Act on a parameter only when its value changed: tools such as ``ros2 param load``
+        or rqt re-send every value, which must be a no-op. (``frame_id`` and the QoS
+        parameter, whose change would need new subscriptions, are read-only.)"""
         for p in parameters:
-            if p.name == "obstacles_transient_local":
-                # New durability: a new subscription (the obstacles received so far stay).
-                self.destroy_subscription(self._obstacles_sub)
-                self._obstacles_sub = self._subscribe_obstacles(bool(p.value))
-                self.get_logger().info(f"obstacles subscription is now "
-                                       f"{'transient local' if p.value else 'volatile'}")
-            elif p.name == "frame_id":
-                self.get_logger().warn(f"frame_id is now {p.value!r}; obstacles, goals and start "
-                                       f"given in another frame must be published again")
+            if p.name not in ALL_SPECS or self._param_values.get(p.name) == p.value:
+                continue
+            old, self._param_values[p.name] = self._param_values.get(p.name), p.value
+            self.get_logger().info(f"parameter {p.name}: {old!r} -> {p.value!r} (counts from the next plan)")
 
     # ------------------------------------------------------------------ inputs
-    def _subscribe_obstacles(self, transient_local: bool | None = None) -> Any:
-        tl = self._bool("obstacles_transient_local") if transient_local is None else transient_local
-        return self.create_subscription(MarkerArray, "obstacles", self._on_obstacles, obstacles_qos(tl),
+    def _subscribe_obstacles(self) -> Any:
+        return self.create_subscription(MarkerArray, "obstacles", self._on_obstacles,
+                                        obstacles_qos(self._bool("obstacles_transient_local")),
                                         callback_group=self._obstacles_group)
+
+    def _routine(self, kind: str, text: str) -> None:
+        """Log a routine input line: INFO for the first message of ``kind``, DEBUG after
+        (a robot publishing its start at 30 Hz must not flood /rosout)."""
+        if kind in self._seen:
+            self.get_logger().debug(text)
+        else:
+            self._seen.add(kind)
+            self.get_logger().info(f"{text} (first {kind} message; later ones are logged at DEBUG)")
 
     def _guarded(self, what: str, fn: Callable[[], None]) -> None:
         """Run an input callback's body; a bug in it is logged, the message dropped, the
@@ -350,46 +444,82 @@ class PathCoordinator(Node):
         self._guarded("start", lambda: self._take_start(msg))
 
     def _take_obstacles(self, msg: MarkerArray) -> None:
-        updates, warnings = conv.markers_to_updates(msg, self._frame())
-        for w in warnings:
-            self.get_logger().warn(w)
+        updates, warnings = conv.markers_to_updates(msg, self._frame(), self.mesh_cache)
+        now = time.monotonic()
         with self._state_lock:
-            self._obstacles = conv.apply_updates(self._obstacles, updates)
+            for u in updates:  # a marker taken in may warn again should it go bad later
+                if u.key is not None:
+                    self._warned_markers.discard(u.key)
+            fresh = [w for w in warnings if w.key not in self._warned_markers]
+            self._warned_markers.update(w.key for w in warnings if w.key is not None)
+            store = conv.apply_updates(self._obstacles, updates)
+            expires = dict(self._expires)
+            for u in updates:
+                if u.action == "add" and u.key is not None:
+                    if u.lifetime > 0:
+                        expires[u.key] = now + u.lifetime
+                    else:
+                        expires.pop(u.key, None)
+            self._obstacles = store
+            self._expires = {k: t for k, t in expires.items() if k in store}
+            self._expire_obstacles(now)
             count = len(self._obstacles)
-        self.get_logger().info(f"obstacles: {len(msg.markers)} markers, {len(updates)} accepted, "
-                               f"{len(warnings)} warnings; {count} obstacles now")
+        for w in warnings:  # one WARN per marker (ns, id) while it stays bad; repeats at DEBUG
+            if w in fresh:
+                self.get_logger().warn(f"{w} (said once per marker; repeats are logged at DEBUG)")
+            else:
+                self.get_logger().debug(w)
+        self._routine("obstacles", f"obstacles: {len(msg.markers)} markers, {len(updates)} accepted, "
+                                   f"{len(warnings)} warnings; {count} obstacles now")
+
+    def _expire_obstacles(self, now: float) -> None:
+        """Drop the obstacles whose marker ``lifetime`` has run out (as RViz drops the
+        marker). Call with ``_state_lock`` held."""
+        gone = [k for k, t in self._expires.items() if t <= now]
+        if gone:
+            self._obstacles = {k: v for k, v in self._obstacles.items() if k not in gone}
+            for k in gone:
+                del self._expires[k]
+            self.get_logger().debug(f"obstacles expired (marker lifetime): "
+                                    f"{', '.join(conv.marker_name(*k) for k in sorted(gone))}")
 
     def _take_goals(self, msg: PoseArray) -> None:
         frame = self._frame()
         try:
             goals, idx, warnings = conv.pose_array_to_goals(msg, frame)
         except InputError as e:
-            self.get_logger().warn(f"{e}; goals message rejected, goal list emptied")
             goals, idx, warnings = np.zeros((0, 3)), np.zeros(0, dtype=int), [f"{e}"]
-        for w in warnings:
-            self.get_logger().warn(w)
+            self.get_logger().warn(f"{e}; goals message rejected, goal list emptied",
+                                   throttle_duration_sec=INPUT_WARN_THROTTLE_S)
+        else:
+            if warnings:
+                self.get_logger().warn("goals: " + "; ".join(warnings),
+                                       throttle_duration_sec=INPUT_WARN_THROTTLE_S)
         with self._state_lock:
             self._goals, self._goal_indices, self._goals_frame = goals, idx, frame
             self._goals_note = "; ".join(warnings) or None
-        self.get_logger().info(f"goals: {len(goals)} of {len(msg.poses)} poses accepted")
+        self._routine("goals", f"goals: {len(goals)} of {len(msg.poses)} poses accepted")
 
     def _take_start(self, msg: PoseStamped) -> None:
         frame = self._frame()
         try:
             p = conv.pose_stamped_to_point(msg, frame, "start")
         except InputError as e:
-            self.get_logger().warn(f"{e}; start rejected (plans fail until a good start arrives)")
+            self.get_logger().warn(f"{e}; start rejected (plans fail until a good start arrives)",
+                                   throttle_duration_sec=INPUT_WARN_THROTTLE_S)
             with self._state_lock:
-                self._start, self._start_error = None, str(e)
+                self._start, self._start_error, self._start_time = None, str(e), time.monotonic()
             return
         with self._state_lock:
             self._start, self._start_frame, self._start_error = p, frame, None
-        self.get_logger().info(f"start: {p.tolist()}")
+            self._start_time = time.monotonic()
+        self._routine("start", f"start: {p.tolist()}")
 
     def inputs(self) -> dict[str, Any]:
         """What the node holds now: obstacle names (sorted by key), goal count (None before
         any goals message) and start (None if unknown) — for logs, tests and tools."""
         with self._state_lock:
+            self._expire_obstacles(time.monotonic())
             return {
                 "obstacles": [self._obstacles[k].obstacle.name for k in sorted(self._obstacles)],
                 "goals": None if self._goals is None else len(self._goals),
@@ -399,9 +529,19 @@ class PathCoordinator(Node):
     def _snapshot(self) -> _Snapshot:
         """Copy of the current inputs and parameters (planning never sees later changes)."""
         params = self.current_params()
+        timeout = float(self.get_parameter("start_timeout").value)
         with self._state_lock:
+            now = time.monotonic()
+            self._expire_obstacles(now)
+            notes: list[str] = []
+            if (timeout > 0 and (self._start is not None or self._start_error is not None)
+                    and now - self._start_time > timeout):
+                notes.append(f"the last start arrived {now - self._start_time:.3g} s ago, more than "
+                             f"start_timeout ({timeout:g} s): it is forgotten, the tour has no start")
+                self._start, self._start_error = None, None
             entries = [self._obstacles[k] for k in sorted(self._obstacles)]
             return _Snapshot(
+                notes=tuple(notes),
                 obstacles=[e.obstacle for e in entries if e.obstacle is not None],
                 obstacle_frames={e.obstacle.name: e.frame_id for e in entries if e.obstacle is not None},
                 goals=None if self._goals is None else self._goals.copy(),
@@ -412,7 +552,7 @@ class PathCoordinator(Node):
 
     def _frame_problems(self, snap: _Snapshot, need_goals: bool) -> str | None:
         """Why the snapshot cannot be planned as it is (in words), or None."""
-        frame = snap.params["frame_id"]
+        frame = conv.normalize_frame(snap.params["frame_id"])
         if need_goals:
             if snap.goals is None:
                 return ("no goals yet: publish a geometry_msgs/PoseArray on "
@@ -465,8 +605,11 @@ class PathCoordinator(Node):
         th.start()
         forced_at: float | None = None
         while not done.wait(0.02) and th.is_alive():
-            if not self.context.ok():
-                raise _ShuttingDown("the node is shutting down")
+            if self._stopping.is_set() or not self.context.ok():
+                with guard:  # the plan is abandoned: stop its thread too
+                    if state["in_fn"] and th.ident is not None:
+                        _async_raise(th.ident, _HardStop)
+                raise _ShuttingDown(self._stop_reason if self._stopping.is_set() else "the node is shutting down")
             now = time.monotonic()
             if hard_deadline is not None and now > hard_deadline and (forced_at is None or now > forced_at + 0.5):
                 with guard:
@@ -497,7 +640,40 @@ class PathCoordinator(Node):
         """True while a ``plan_tour`` request is being planned."""
         return self._plan_lock.locked()
 
+    def _qos_note(self, snap: _Snapshot) -> _Snapshot:
+        """A plan without obstacles while a publisher of ``obstacles`` with incompatible QoS
+        exists (a volatile publisher never matches the default transient-local
+        subscription): say so in the log and in the answer's warnings."""
+        if snap.obstacles or not self._interfaces:
+            return snap
+        topic = self._obstacles_sub.topic_name
+        bad = incompatible_publishers(self, topic, self._obstacles_sub.qos_profile)
+        if not bad:
+            return snap
+        tl = self._bool("obstacles_transient_local")
+        note = (f"no obstacles: the publisher(s) {', '.join(bad)} of {topic} offer a QoS that does not "
+                f"match the node's {'transient-local' if tl else 'volatile'} reliable subscription, so "
+                f"their obstacles are never received; publish obstacles reliable"
+                + (" and transient local, or start the node with obstacles_transient_local:=false"
+                   if tl else ""))
+        self.get_logger().warn(note)
+        return replace(snap, notes=(*snap.notes, note))
+
+    def _publish_cleared(self) -> None:
+        """After a failed plan: an empty tour and a DELETEALL on tour_markers, so that no
+        stale tour stays latched for a subscriber that joins later."""
+        try:
+            header = Header(frame_id=self._frame(), stamp=self.get_clock().now().to_msg())
+            self._tour_pub.publish(Path(header=header))
+            self._markers_pub.publish(MarkerArray(markers=[conv.delete_all_marker(header)]))
+        except Exception as e:  # noqa: BLE001 - the answer goes out anyway
+            self.get_logger().error(f"could not clear the latched tour: {type(e).__name__}: {e}")
+
     def _on_plan_tour(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        if self._stopping.is_set():
+            response.success, response.message = False, f"refused: {self._stop_reason}"
+            self.get_logger().warn(f"plan_tour {response.message}")
+            return response
         if not self._plan_lock.acquire(blocking=False):
             response.success, response.message = False, ALREADY_RUNNING
             self.get_logger().warn(f"plan_tour refused: {ALREADY_RUNNING}")
@@ -505,7 +681,7 @@ class PathCoordinator(Node):
         snap: _Snapshot | None = None
         try:
             t0 = time.monotonic()
-            snap = self._snapshot()
+            snap = self._qos_note(self._snapshot())
             problem = self._frame_problems(snap, need_goals=True)
             if problem is not None:
                 raise InputError(problem)
@@ -516,7 +692,7 @@ class PathCoordinator(Node):
             result = self._run_worker(lambda: self._plan_verified(snap, deadline),
                                       self._hard_deadline(deadline))
             elapsed = time.monotonic() - t0
-            frame = snap.params["frame_id"]
+            frame = conv.normalize_frame(snap.params["frame_id"])
             stamp = self.get_clock().now().to_msg()
             path = conv.points_to_path(result.tour_path, frame, stamp)
             markers = conv.tour_to_markers(result.tour_path, result.goals, result.order, snap.obstacles,
@@ -540,6 +716,8 @@ class PathCoordinator(Node):
             else:
                 self.get_logger().warn(f"plan_tour failed: {text}")
             response.success, response.message = False, text
+            if not isinstance(e, _ShuttingDown):
+                self._publish_cleared()
         finally:
             self._plan_lock.release()
         return response
@@ -621,17 +799,20 @@ class PathCoordinator(Node):
             "frame_id": snap.params["frame_id"],
             "tour_poses": poses,
             "pairwise": rj.get("pairwise"),
-            "warnings": list(rj.get("warnings", [])) + ([snap.goals_note] if snap.goals_note else []),
+            "warnings": list(rj.get("warnings", [])) + ([snap.goals_note] if snap.goals_note else [])
+            + list(snap.notes),
         }
 
     def _on_plan_path(self, request: GetPlan.Request, response: GetPlan.Response) -> GetPlan.Response:
         t0 = time.monotonic()
-        snap = self._snapshot()
-        frame = snap.params["frame_id"]
+        snap = self._qos_note(self._snapshot())
+        frame = conv.normalize_frame(snap.params["frame_id"])
         stamp = self.get_clock().now().to_msg()
         response.plan = Path(header=Header(frame_id=frame, stamp=stamp))
         p = q = None
         try:
+            if self._stopping.is_set():
+                raise _ShuttingDown(f"refused: {self._stop_reason}")
             problem = self._frame_problems(snap, need_goals=False)
             if problem is not None:
                 raise InputError(problem)
@@ -669,22 +850,55 @@ def _path_point_names(text: str) -> str:
     return re.sub(r"\bgoal 1\b", "the goal", text)
 
 
-def main(args: list[str] | None = None) -> int:
-    """Console entry point ``path_coordinator`` (what ``ros2 run pathcoord_ros path_coordinator`` runs).
+def install_stop_handlers() -> threading.Event:
+    """SIGINT and SIGTERM set the returned event (instead of rclpy's handler, which shuts
+    the context down at once, under any running callback, so that its caller never gets
+    an answer). Call after ``rclpy.init(..., signal_handler_options=SignalHandlerOptions.NO)``."""
+    stop = threading.Event()
 
-    The Jazzy shape (ros2/demos, ros2/examples): init, node, MultiThreadedExecutor, spin
-    until Ctrl-C or an external shutdown, then shut down in order. The node is built
-    inside the ``try`` too, so a Ctrl-C during start-up also ends cleanly (status 0); a
-    bad start-up parameter ends with status 2 and the reason on stderr.
-    """
-    rclpy.init(args=args)
+    def handler(signum: int, frame: Any) -> None:
+        stop.set()
+
+    signal.signal(signal.SIGINT, handler)
+    signal.signal(signal.SIGTERM, handler)
+    return stop
+
+
+def _callbacks_running(executor: MultiThreadedExecutor) -> bool:
+    """True while a callback the executor started has not finished (its answer sent).
+    rclpy 7.1's ``Executor.shutdown()`` does not wait for them; its MultiThreadedExecutor
+    keeps them in ``_futures``."""
+    return any(not f.done() for f in list(getattr(executor, "_futures", ())))
+
+
+def spin_until_stopped(node: PathCoordinator, executor: MultiThreadedExecutor, stop: threading.Event,
+                       drain_timeout: float = 10.0) -> None:
+    """Spin until ``stop`` is set (or the context ends), then shut down in order: abort the
+    running plans (:meth:`PathCoordinator.request_stop`, each answers ``success: false``,
+    "the node is shutting down") and keep spinning until every started callback has sent
+    its answer (at most ``drain_timeout`` s), so that the node is destroyed only after."""
+    while not stop.is_set() and executor.context.ok():
+        executor.spin_once(timeout_sec=0.1)
+    node.request_stop("the node is shutting down; the plan was aborted")
+    end = time.monotonic() + drain_timeout
+    while (executor.context.ok() and time.monotonic() < end
+           and (node.is_planning() or _callbacks_running(executor))):
+        executor.spin_once(timeout_sec=0.05)
+
+
+def run_node(make_node: Callable[[], PathCoordinator], args: list[str] | None = None) -> int:
+    """Init, node, MultiThreadedExecutor, spin until Ctrl-C/SIGTERM, then the ordered
+    shutdown of :func:`spin_until_stopped`; the exit status (2: bad start-up parameter).
+    Shared by the plain and the lifecycle node's console scripts."""
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = install_stop_handlers()
     node: PathCoordinator | None = None
     # Threads: one tour plan, immediate refusals of a second one, plan_path, the inputs.
     executor = MultiThreadedExecutor(num_threads=4)
     try:
-        node = PathCoordinator()
+        node = make_node()
         executor.add_node(node)
-        executor.spin()
+        spin_until_stopped(node, executor, stop)
     except ParameterError as e:
         print(f"{NODE_NAME}: bad parameter: {e}", file=sys.stderr, flush=True)
         return 2
@@ -696,6 +910,17 @@ def main(args: list[str] | None = None) -> int:
             node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+def main(args: list[str] | None = None) -> int:
+    """Console entry point ``path_coordinator`` (what ``ros2 run pathcoord_ros path_coordinator`` runs).
+
+    The Jazzy shape (ros2/demos, ros2/examples): init, node, MultiThreadedExecutor, spin
+    until Ctrl-C or an external shutdown, then shut down in order: a running
+    ``plan_tour`` or ``plan_path`` is aborted and answered before the node is destroyed.
+    A bad start-up parameter ends with status 2 and the reason on stderr.
+    """
+    return run_node(PathCoordinator, args)
 
 
 if __name__ == "__main__":
