@@ -129,23 +129,6 @@ _TYPE_WORD = {bool: "a bool", int: "an integer", float: "a double (write 1.0, no
 
 T = TypeVar("T")
 
-#: Parameters only the node has, declared here (not in the shared table of params.py).
-NODE_SPECS: tuple[ParamSpec, ...] = tuple(spec for spec in (
-    ParamSpec("failure_dir", str, "~/.ros/pathcoord_failures",
-              "Directory where the node saves, as a scene YAML file, every plan whose tour failed "
-              "the independent fcl check (a planner bug), for a regression test; '' = do not save.",
-              node_only=True),
-    ParamSpec("budget_grace", float, 0.5,
-              "Seconds past planning.time_budget after which the node stops an overrunning plan by "
-              "force (should a planning stage not check the deadline in time); 0 = never.",
-              0.0, 1e6, node_only=True),
-    ParamSpec("start_timeout", float, 0.0,
-              "Seconds after its arrival after which a start (or a rejected start) is forgotten: "
-              "plans are then made without a start until a new one arrives; 0 = never.",
-              0.0, 1e9, node_only=True),
-) if spec.name not in SPECS)
-ALL_SPECS: dict[str, ParamSpec] = {**SPECS, **{s.name: s for s in NODE_SPECS}}
-
 #: Parameters fixed at start-up (as Nav2 makes its frame and QoS parameters): the frame all
 #: held data is tagged with, and the durability of the obstacles subscription (re-creating
 #: it would make every latched publisher replay its history in no fixed order).
@@ -273,7 +256,7 @@ class PathCoordinator(Node):
             raise
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._after_set_parameters)
-        self._param_values: dict[str, Any] = {n: self.get_parameter(n).value for n in ALL_SPECS}
+        self._param_values: dict[str, Any] = {n: self.get_parameter(n).value for n in SPECS}
 
         self._state_lock = threading.Lock()  # guards the input state below
         self._plan_lock = threading.Lock()  # held while a tour is planned
@@ -357,7 +340,7 @@ class PathCoordinator(Node):
 
     # ------------------------------------------------------------------ parameters
     def _declare_parameters(self) -> None:
-        for spec in (*PARAM_SPECS, *NODE_SPECS):
+        for spec in PARAM_SPECS:
             try:
                 self.declare_parameter(spec.name, spec.default, parameter_descriptor(spec))
             except InvalidParameterTypeException as e:
@@ -381,7 +364,7 @@ class PathCoordinator(Node):
     def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
         """Refuse a run-time set of a wrong type or out of range, saying why."""
         for p in parameters:
-            spec = ALL_SPECS.get(p.name)
+            spec = SPECS.get(p.name)
             if spec is None:
                 continue  # a parameter rclpy itself declares (use_sim_time, ...)
             if p.type_ != _PTYPE[spec.type]:
@@ -405,7 +388,7 @@ class PathCoordinator(Node):
         or rqt re-send every value, which must be a no-op. (``frame_id`` and the QoS
         parameter, whose change would need new subscriptions, are read-only.)"""
         for p in parameters:
-            if p.name not in ALL_SPECS or self._param_values.get(p.name) == p.value:
+            if p.name not in SPECS or self._param_values.get(p.name) == p.value:
                 continue
             old, self._param_values[p.name] = self._param_values.get(p.name), p.value
             self.get_logger().info(f"parameter {p.name}: {old!r} -> {p.value!r} (counts from the next plan)")
