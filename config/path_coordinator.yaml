@@ -1,9 +1,11 @@
 # Parameters of the path_coordinator node (ROS 2 params-file format).
 # Usage: ros2 run pathcoord_ros path_coordinator --ros-args --params-file config/path_coordinator.yaml
+# The key '/**/path_coordinator' matches the node in any namespace (-r __ns:=/robot1 too);
+# a plain 'path_coordinator:' key would match only the node in the root namespace.
 # Dotted names nest: 'mga.population' is mga: {population: ...}. Every value here is the
 # default (the paper's wherever it gives one); doubles are written with a decimal point,
 # since ROS refuses an integer for a double parameter. List: 'pathcoord params'.
-path_coordinator:
+/**/path_coordinator:
   ros__parameters:
     # Frame of obstacles, goals and the published tour.
     frame_id: map
@@ -18,6 +20,9 @@ path_coordinator:
     # Seconds past planning.time_budget after which the node stops an overrunning plan by force
     # (should a planning stage not check the deadline in time); 0 = never. [0 .. 1e+06]
     budget_grace: 0.5
+    # Seconds after its arrival after which a start (or a rejected start) is forgotten: plans are
+    # then made without a start until a new one arrives; 0 = never. [0 .. 1e+09]
+    start_timeout: 0.0
     mga:
       # MGA population size (paper: 20). [2 .. 2000]
       population: 20

@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 import rclpy
+from common import ros_domain
 from geometry_msgs.msg import PoseArray, PoseStamped
 from nav_msgs.msg import Path
 from nav_msgs.srv import GetPlan
@@ -32,8 +33,9 @@ from pathcoord_ros.core.geometry import ConvexPolyhedron
 from pathcoord_ros.ros import conversions as conv
 from pathcoord_ros.ros.node import LATCHED_QOS, PathCoordinator
 
-#: The private ROS domain of the in-process node tests (subprocesses inherit it).
-DOMAIN = int(os.environ.get("ROS_DOMAIN_ID") or 120 + os.getpid() % 90)
+#: The private ROS domain of the in-process node tests (subprocesses inherit it): within
+#: 0..101, the range the ROS documentation calls safe (see common.ros_domain).
+DOMAIN = ros_domain(0)
 os.environ["ROS_DOMAIN_ID"] = str(DOMAIN)
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
@@ -100,6 +102,13 @@ class NodeHarness:
         wait_for(lambda: self.tour_cli.service_is_ready() and self.tour_cli2.service_is_ready(),
                  "the plan_tour service")
         return self.node
+
+    def close_node(self) -> None:
+        """Destroy the node under test (the clients stay)."""
+        if self.node is not None:
+            self.executor.remove_node(self.node)
+            self.node.destroy_node()
+            self.node = None
 
     def close(self) -> None:
         self.executor.shutdown()

@@ -123,7 +123,7 @@ def test_plan_path(ros):
     wait_for(lambda: len(ros.node.inputs()["obstacles"]) == 2, "the obstacles")
     req = GetPlan.Request()
     req.start = conv.point_to_pose_stamped([0.0, 0.0, 0.0], FRAME)
-    req.goal = conv.point_to_pose_stamped([4.0, 0.0, 0.0], "")  # empty frame: the node's
+    req.goal = conv.point_to_pose_stamped([4.0, 0.0, 0.0], "/" + FRAME)  # tf2: "/map" is "map"
     req.goal.pose.orientation.z, req.goal.pose.orientation.w = 2.0, 0.0  # 180 deg yaw, not normalised
     plan = ros.call(ros.path_cli, req, "plan_path").plan
     pts = conv.path_to_points(plan)
@@ -137,8 +137,10 @@ def test_plan_path(ros):
     # Around the 2 x 2 x 2 box from 2 m before it to 1 m after: sqrt(2^2+1^2) + sqrt(1^2+1^2) + 1.
     length = float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum())
     assert length > 4.0 and length <= math.sqrt(5) + math.sqrt(2) + 1.0 + 1e-6
-    # A frame mismatch gives an empty plan.
+    # A frame mismatch gives an empty plan, and so does an empty frame (never taken as the node's).
     req.goal.header.frame_id = "odom"
+    assert ros.call(ros.path_cli, req, "plan_path").plan.poses == []
+    req.goal.header.frame_id = ""
     assert ros.call(ros.path_cli, req, "plan_path").plan.poses == []
 
 
@@ -153,7 +155,7 @@ def test_no_goals_fails_clearly_then_a_good_request_works(ros):
     assert json.loads(resp.message)["goals"] == len(GOALS)
 
 
-def test_goal_inside_obstacle_fails_and_publishes_nothing(ros):
+def test_goal_inside_obstacle_fails_and_publishes_no_tour(ros):
     ros.start_node()
     paths = ros.latched(Path, "tour")
     bad = np.vstack([GOALS, [[2.5, 0.0, 0.0]]])  # inside 'shelves/7'
@@ -161,13 +163,13 @@ def test_goal_inside_obstacle_fails_and_publishes_nothing(ros):
     resp = ros.plan_tour()
     assert not resp.success
     assert "goal 4" in resp.message and "shelves/7" in resp.message, resp.message
-    # The node stays ready; the good plan is the only tour ever published (messages of
-    # one publisher arrive in order, so a tour of the failed plan would come first).
+    # The node stays ready; the failed plan published only an empty Path (clearing the
+    # latched tour), the good plan the only tour (one publisher's messages arrive in order).
     publish_scene(ros, start=None)
     assert ros.plan_tour().success
-    wait_for(lambda: paths, "the tour")
-    assert len(paths) == 1
-    check_tour(conv.path_to_points(paths[0]), GOALS, None)
+    wait_for(lambda: len(paths) == 2, "the empty Path and the tour")
+    assert paths[0].poses == []
+    check_tour(conv.path_to_points(paths[1]), GOALS, None)
 
 
 def test_second_plan_tour_is_refused_while_one_runs(ros, monkeypatch):
@@ -263,13 +265,11 @@ def test_time_budget_exceeded_fails_and_node_stays_ready(ros):
     assert resp.success, resp.message
 
 
-def test_frame_mismatch_after_frame_change(ros):
-    ros.start_node()
-    publish_scene(ros, start=None)
-    (ok,) = ros.set_params(Parameter("frame_id", value="odom"))
-    assert ok.successful
-    resp = ros.plan_tour()
-    assert not resp.success and "frame mismatch" in resp.message and "odom" in resp.message
+def test_frame_id_is_read_only_and_goals_in_another_frame_are_rejected(ros):
+    ros.start_node(frame_id="odom")
+    assert ros.node.describe_parameter("frame_id").read_only
+    (refused,) = ros.set_params(Parameter("frame_id", value="map"))
+    assert not refused.successful and "read-only" in refused.reason.lower()
     # Goals in the wrong frame are rejected on arrival and say so.
     ros.goals_pub.publish(conv.goals_to_pose_array(GOALS, "map"))
     wait_for(lambda: ros.node.inputs()["goals"] == 0, "the goals to be rejected")
@@ -277,20 +277,24 @@ def test_frame_mismatch_after_frame_change(ros):
     assert not resp.success and "'map'" in resp.message and "odom" in resp.message
 
 
-def test_obstacles_latched_before_node_start_and_volatile_option(ros):
+def test_obstacles_latched_before_node_start_and_volatile_option(ros, ros_factory):
     # Published before the node exists: a transient-local subscription still gets it.
     ros.obstacles_pub.publish(scene_markers())
     node = ros.start_node()
     assert node._obstacles_sub.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
     wait_for(lambda: len(node.inputs()["obstacles"]) == 2, "the latched obstacles")
+    # The QoS parameter is fixed at start-up (read-only, as in Nav2).
+    (refused,) = ros.set_params(Parameter("obstacles_transient_local", value=False))
+    assert not refused.successful
     # obstacles_transient_local false: a volatile subscription, which a volatile publisher matches.
-    (ok,) = ros.set_params(Parameter("obstacles_transient_local", value=False))
-    assert ok.successful
+    ros.close_node()
+    r2 = ros_factory(obstacles_transient_local=False)
+    node = r2.node
     assert node._obstacles_sub.qos_profile.durability == DurabilityPolicy.VOLATILE
     volatile = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                           durability=DurabilityPolicy.VOLATILE)
-    pub = ros.client.create_publisher(MarkerArray, "obstacles", volatile)
-    ros.publish(pub, MarkerArray(markers=[box_marker("v", 0, [20, 20, 20], [21, 21, 21])]))
+    pub = r2.client.create_publisher(MarkerArray, "obstacles", volatile)
+    r2.publish(pub, MarkerArray(markers=[box_marker("v", 0, [20, 20, 20], [21, 21, 21])]))
     wait_for(lambda: "v/0" in node.inputs()["obstacles"], "the marker from a volatile publisher")
 
 
@@ -306,7 +310,7 @@ def _flatten(d: dict, prefix: str = "") -> dict:
 
 def test_params_file_holds_every_parameter_with_its_default():
     data = yaml.safe_load(PARAMS_FILE.read_text())
-    values = _flatten(data["path_coordinator"]["ros__parameters"])
+    values = _flatten(data["/**/path_coordinator"]["ros__parameters"])
     assert set(values) == {s.name for s in PARAM_SPECS}
     for s in PARAM_SPECS:
         assert type(values[s.name]) is s.type, f"{s.name}: {values[s.name]!r} is not {s.type.__name__}"
@@ -315,12 +319,12 @@ def test_params_file_holds_every_parameter_with_its_default():
 
 def test_node_reads_the_params_file(tmp_path):
     changed = yaml.safe_load(PARAMS_FILE.read_text())
-    changed["path_coordinator"]["ros__parameters"]["mga"]["population"] = 33
-    changed["path_coordinator"]["ros__parameters"]["hopfield"]["u0"] = 0.05
+    changed["/**/path_coordinator"]["ros__parameters"]["mga"]["population"] = 33
+    changed["/**/path_coordinator"]["ros__parameters"]["hopfield"]["u0"] = 0.05
     f = tmp_path / "p.yaml"
     f.write_text(yaml.safe_dump(changed))
     bad = yaml.safe_load(PARAMS_FILE.read_text())
-    bad["path_coordinator"]["ros__parameters"]["mga"]["crossover_probability"] = 2.0
+    bad["/**/path_coordinator"]["ros__parameters"]["mga"]["crossover_probability"] = 2.0
     fb = tmp_path / "bad.yaml"
     fb.write_text(yaml.safe_dump(bad))
     for path, expect in [(PARAMS_FILE, {"mga.population": 20, "hopfield.u0": 0.02}),

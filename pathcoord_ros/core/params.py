@@ -178,6 +178,10 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
               "Seconds past planning.time_budget after which the node stops an overrunning plan by "
               "force (should a planning stage not check the deadline in time); 0 = never.",
               0.0, 1e6, node_only=True),
+    ParamSpec("start_timeout", _F, 0.0,
+              "Seconds after its arrival after which a start (or a rejected start) is forgotten: "
+              "plans are then made without a start until a new one arrives; 0 = never.",
+              0.0, 1e9, node_only=True),
 )
 
 SPECS: dict[str, ParamSpec] = {s.name: s for s in PARAM_SPECS}
