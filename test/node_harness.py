@@ -22,13 +22,15 @@ from common import ros_domain
 from geometry_msgs.msg import PoseArray, PoseStamped
 from nav_msgs.msg import Path
 from nav_msgs.srv import GetPlan
+from rclpy.action import ActionClient
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
-from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker, MarkerArray
 
+from pathcoord_interfaces.action import ComputeTour
+from pathcoord_interfaces.srv import PlanTour
 from pathcoord_ros.core.geometry import ConvexPolyhedron
 from pathcoord_ros.ros import conversions as conv
 from pathcoord_ros.ros.node import LATCHED_QOS, PathCoordinator
@@ -78,8 +80,9 @@ class NodeHarness:
         self.obstacles_pub = self.client.create_publisher(MarkerArray, "obstacles", LATCHED_QOS)
         self.goals_pub = self.client.create_publisher(PoseArray, "goals", 10)
         self.start_pub = self.client.create_publisher(PoseStamped, "start", 10)
-        self.tour_cli = self.client.create_client(Trigger, "plan_tour")
-        self.tour_cli2 = self.other.create_client(Trigger, "plan_tour")
+        self.tour_cli = self.client.create_client(PlanTour, "plan_tour")
+        self.tour_cli2 = self.other.create_client(PlanTour, "plan_tour")
+        self.action_cli = ActionClient(self.client, ComputeTour, "compute_tour")
         self.path_cli = self.client.create_client(GetPlan, "plan_path")
         self.tours: list[Path] = []
         self.markers: list[MarkerArray] = []
@@ -99,8 +102,8 @@ class NodeHarness:
         params += [Parameter(k.replace("__", "."), value=v) for k, v in overrides.items()]
         self.node = PathCoordinator(context=self.ctx, parameter_overrides=params)
         self.executor.add_node(self.node)
-        wait_for(lambda: self.tour_cli.service_is_ready() and self.tour_cli2.service_is_ready(),
-                 "the plan_tour service")
+        wait_for(lambda: self.tour_cli.service_is_ready() and self.tour_cli2.service_is_ready()
+                 and self.action_cli.server_is_ready(), "the plan_tour service and compute_tour action")
         return self.node
 
     def close_node(self) -> None:
@@ -126,8 +129,29 @@ class NodeHarness:
         wait_for(fut.done, f"the answer of {what}", timeout)
         return fut.result()
 
-    def plan_tour(self) -> Trigger.Response:
-        return self.call(self.tour_cli, Trigger.Request(), "plan_tour")
+    def plan_tour(self, cli: Any = None, timeout: float = TIMEOUT, **fields: Any) -> PlanTour.Response:
+        """Call plan_tour with :func:`tour_request` ``(**fields)`` and wait for the answer."""
+        return self.call(cli or self.tour_cli, tour_request(**fields), "plan_tour", timeout)
+
+    def compute_tour(self, feedback: list | None = None, **fields: Any) -> Any:
+        """Send a compute_tour goal; returns its accepted goal handle. Feedback messages
+        are appended to ``feedback``."""
+        req = tour_request(**fields)
+        goal = ComputeTour.Goal(goals=req.goals, use_start=req.use_start, start=req.start,
+                                time_budget=req.time_budget, open_tour=req.open_tour)
+        cb = (lambda m: feedback.append(m.feedback)) if feedback is not None else None
+        fut = self.action_cli.send_goal_async(goal, feedback_callback=cb)
+        wait_for(fut.done, "the compute_tour goal to be accepted")
+        handle = fut.result()
+        assert handle.accepted
+        return handle
+
+    def action_result(self, handle: Any, timeout: float = TIMEOUT) -> Any:
+        """Wait for an action goal's result: ``(status, ComputeTour.Result)``."""
+        fut = handle.get_result_async()
+        wait_for(fut.done, "the compute_tour result", timeout)
+        res = fut.result()
+        return res.status, res.result
 
     def plan_path(self, start: Any, goal: Any, frame: str = FRAME) -> Path:
         req = GetPlan.Request()
@@ -147,20 +171,21 @@ class NodeHarness:
         if expect is not None:
             wait_for(lambda: self.node.inputs()["obstacles"] == expect, f"obstacles {expect}")
 
-    def goals(self, goals: Any, expect: int | None = None, frame: str = FRAME) -> None:
-        """Publish goals and wait until the node holds exactly the finite ones (``expect``
-        of them, when given)."""
+    def goals(self, goals: Any, frame: str = FRAME) -> None:
+        """Publish goals on the topic and wait until the node has taken the message in:
+        it holds exactly these goals, or (a bad pose or frame) it has refused them."""
         g = np.asarray(goals, float).reshape(-1, 3)
-        kept = g[np.all(np.isfinite(g), axis=1)]
-        assert expect is None or expect == len(kept)
+        before = self.node._goals_error
         self.publish(self.goals_pub, conv.goals_to_pose_array(g, frame))
 
-        def held() -> bool:
+        def taken() -> bool:
             with self.node._state_lock:
-                cur = self.node._goals
-                return cur is not None and cur.shape == kept.shape and np.array_equal(cur, kept)
+                cur, err = self.node._goals, self.node._goals_error
+            if cur is not None:
+                return cur.shape == g.shape and np.array_equal(cur, g)
+            return err is not None and err is not before
 
-        wait_for(held, f"the node to hold the {len(kept)} goals")
+        wait_for(taken, f"the node to take in the {len(g)} goals")
 
     def start(self, point: Any, frame: str = FRAME) -> None:
         """Publish the start and wait until the node holds it."""
@@ -188,6 +213,19 @@ class NodeHarness:
         fut = pc.set_parameters(list(params))
         wait_for(fut.done, "set_parameters")
         return fut.result().results
+
+
+def tour_request(goals: Any = None, start: Any = None, time_budget: float = 0.0, open_tour: bool = False,
+                 frame: str = FRAME) -> PlanTour.Request:
+    """A PlanTour request: ``goals`` (n x 3; None = the topic's), ``start`` (a point; None =
+    the topic's), ``time_budget`` (0 = the node's), ``open_tour``."""
+    req = PlanTour.Request(time_budget=float(time_budget), open_tour=bool(open_tour))
+    if goals is not None:
+        req.goals = conv.goals_to_pose_array(np.asarray(goals, float).reshape(-1, 3), frame)
+    if start is not None:
+        req.use_start = True
+        req.start = conv.point_to_pose_stamped(np.asarray(start, float), frame)
+    return req
 
 
 def harness_factory(name: str = "test_client") -> Iterator[Callable[..., NodeHarness]]:

@@ -29,16 +29,16 @@ from node_harness import FRAME, TIMEOUT, wait_for
 from rclpy.parameter import Parameter
 from visualization_msgs.msg import Marker, MarkerArray
 
+from pathcoord_interfaces.srv import PlanTour
 from pathcoord_ros import cli
 from pathcoord_ros.core import planner
-from pathcoord_ros.core.errors import PlanningError, SceneError, ShapeError, VerificationError
+from pathcoord_ros.core.errors import InvalidGoalError, PlanningError, SceneError, ShapeError, VerificationError
 from pathcoord_ros.core.geometry import ConvexPolyhedron
 from pathcoord_ros.core.params import Params
 from pathcoord_ros.core.scene import load_scene, save_scene, scene_from_dict
 from pathcoord_ros.core.verify import Verifier, Violation
 from pathcoord_ros.core.world import World
 from pathcoord_ros.ros import conversions as conv
-from pathcoord_ros.ros.node import renumber_goals
 
 DATA = FsPath(__file__).resolve().parent / "data" / "failures"
 
@@ -226,16 +226,6 @@ def test_goals_that_cannot_reach_each_other(capsys, tmp_path):
     assert rc == 1 and len(err.strip().splitlines()) == 1 and "goal 1 cannot be reached" in err, err
 
 
-def test_renumber_goals_maps_planned_goals_to_message_indices():
-    idx = np.array([0, 2, 3, 5])
-    assert renumber_goals("goal 3 at [1, 2, 3] lies inside obstacle 'a/1'", idx).startswith(
-        "goal 5 at [1, 2, 3] lies inside obstacle 'a/1'")
-    assert renumber_goals("goals 1 and 2 coincide", idx).startswith("goals 2 and 3 coincide")
-    assert renumber_goals("goal 1 cannot be reached from goals 0, 2, 3", idx).startswith(
-        "goal 2 cannot be reached from goals 0, 3, 5")
-    assert renumber_goals("goal 1 cannot reach the start", np.arange(4)) == "goal 1 cannot reach the start"
-
-
 # ---------------------------------------------------------------------------- markers
 def marker(ns: str, mid: int, mtype: int = Marker.CUBE, scale=(1.0, 1.0, 1.0), position=(0.0, 0.0, 0.0),
            frame: str = FRAME, action: int = Marker.ADD) -> Marker:
@@ -295,10 +285,11 @@ def test_quaternion_of_huge_components_is_normalised_without_overflow():
     assert np.allclose(R, [[1, 0, 0], [0, 0, -1], [0, 1, 0]])
 
 
-def test_pose_array_drops_far_goals_by_index():
+def test_pose_array_with_a_far_goal_is_refused_whole_by_index():
     msg = conv.goals_to_pose_array(np.array([[0, 0, 0], [1e10, 0, 0], [1, 1, 1]]), FRAME)
-    goals, idx, warnings = conv.pose_array_to_goals(msg, FRAME)
-    assert idx.tolist() == [0, 2] and len(warnings) == 1 and warnings[0].startswith("goal 1:")
+    with pytest.raises(InvalidGoalError, match="goal 1 .*beyond.*whole goal list of 3 poses is refused") as e:
+        conv.pose_array_to_goals(msg, FRAME)
+    assert e.value.index == 1
 
 
 # ---------------------------------------------------------------------------- planner / scene files
@@ -385,29 +376,58 @@ def shelf_marker() -> Marker:
 
 
 GOALS = np.array([[0.0, 0.0, 0.0], [4.0, 0.0, 0.0], [4.0, 2.0, 0.0], [7.0, 2.0, 0.2]])
+R = PlanTour.Response
 
 
-def test_node_names_goals_as_sent_and_handles_empty_single_duplicate(ros_factory):
+def test_node_goal_lists_are_one_unit_and_duplicates_empty_single_answer_by_code(ros_factory):
     ros = ros_factory()
+    paths = ros.latched(Path, "tour")
     ros.obstacles(shelf_marker(), expect=["shelves/7"])
-    # pose 1 is dropped (NaN): the goal inside the shelf is pose 3 of the message
-    sent = np.array([[0, 0, 0], [np.nan, 0, 0], [4, 0, 0], [2.5, 0, 0]])
-    ros.goals(sent, expect=3)
+    # One NaN pose among four on the topic: the whole message is refused, the next plan
+    # over the topic says which pose (nothing of it is planned).
+    ros.goals(np.array([[0, 0, 0], [np.nan, 0, 0], [4, 0, 0], [4, 2, 0]]))
+    assert ros.node.inputs()["goals"] is None
     resp = ros.plan_tour()
-    assert not resp.success and "goal 3 at [2.5, 0, 0]" in resp.message and "shelves/7" in resp.message, resp.message
+    assert resp.error_code == R.INVALID_GOAL, resp.error_msg
+    assert "goal 1 of the goals message" in resp.error_msg and "nan" in resp.error_msg, resp.error_msg
+    # ... and in the request: the same, naming the pose by its index in the request.
+    resp = ros.plan_tour(goals=[[0, 0, 0], [4, 0, 0], [np.inf, 0, 0], [4, 2, 0], [7, 2, 0]])
+    assert resp.error_code == R.INVALID_GOAL and "goal 2 of the request's goals" in resp.error_msg, resp.error_msg
+    resp = ros.plan_tour(goals=[[0, 0, 0], [4, 0, 0], [2e9, 0, 0]])
+    assert resp.error_code == R.INVALID_GOAL and "goal 2" in resp.error_msg and "beyond" in resp.error_msg
+    # a goal inside an obstacle, named by index and obstacle
+    resp = ros.plan_tour(goals=[[0, 0, 0], [4, 0, 0], [4, 2, 0], [2.5, 0, 0]])
+    assert resp.error_code == R.GOAL_IN_OBSTACLE, resp.error_msg
+    assert "goal 3 at [2.5, 0, 0]" in resp.error_msg and "shelves/7" in resp.error_msg, resp.error_msg
     # duplicates, named as sent
-    ros.goals(np.array([[0, 0, 0], [np.nan, 0, 0], [4, 0, 0], [0, 0, 0]]), expect=3)
-    resp = ros.plan_tour()
-    assert not resp.success and "goals 0 and 3 coincide" in resp.message, resp.message
-    # an empty goal list
+    resp = ros.plan_tour(goals=[[0, 0, 0], [4, 2, 0], [4, 0, 0], [0, 0, 0]])
+    assert resp.error_code == R.DUPLICATE_GOALS and "goals 0 and 3 coincide" in resp.error_msg, resp.error_msg
+    # a start inside an obstacle (request) and a bad start on the topic
+    resp = ros.plan_tour(goals=GOALS, start=[2.5, 0.5, 0])
+    assert resp.error_code == R.INVALID_START and "start" in resp.error_msg and "shelves/7" in resp.error_msg
+    resp = ros.plan_tour(goals=GOALS, start=[0, np.nan, 0])
+    assert resp.error_code == R.INVALID_START and "non-finite" in resp.error_msg, resp.error_msg
+    ros.publish(ros.start_pub, conv.point_to_pose_stamped([0.0, 0.0, 5.0], "odom"))
+    wait_for(lambda: ros.node._start_error is not None, "the bad start to be refused")
+    resp = ros.plan_tour(goals=GOALS)
+    assert resp.error_code == R.INVALID_START and "'odom'" in resp.error_msg, resp.error_msg
+    resp = ros.plan_tour(goals=GOALS, start=[-1, -1, 0])  # the request's start overrides it
+    assert resp.error_code == R.NONE, resp.error_msg
+    ros.start([-1.0, -1.0, 0.0])
+    # an empty goals message, no goals in the request
     ros.goals(np.zeros((0, 3)))
     resp = ros.plan_tour()
-    assert not resp.success and resp.message.startswith("no goals"), resp.message
-    # a single goal: the trivial tour
-    ros.goals(np.array([[4.0, 0.0, 0.0]]))
-    resp = ros.plan_tour()
-    assert resp.success, resp.message
-    assert json.loads(resp.message)["order"] == [0]
+    assert resp.error_code == R.NO_GOALS and resp.error_msg.startswith("no goals"), resp.error_msg
+    # a bad time budget in the request
+    resp = ros.plan_tour(goals=GOALS, time_budget=-1.0)
+    assert resp.error_code == R.UNKNOWN and "time_budget" in resp.error_msg, resp.error_msg
+    # a single goal: the trivial tour (from the start to it and back)
+    resp = ros.plan_tour(goals=[[4.0, 0.0, 0.0]])
+    assert resp.error_code == R.NONE, resp.error_msg
+    assert list(resp.order) == [0] and len(resp.leg_lengths) == 2
+    # Only the good plans published a tour; every failed one published at most an empty
+    # (cleared) one.
+    wait_for(lambda: sum(1 for p in paths if p.poses) == 2, "the two good tours")
 
 
 def test_node_unreachable_goals_fail_by_name_and_node_stays_ready(ros_factory):
@@ -417,9 +437,9 @@ def test_node_unreachable_goals_fail_by_name_and_node_stays_ready(ros_factory):
     ros.obstacles(*walls, expect=[f"walls/{i}" for i in range(6)])
     ros.goals(np.array([[0, 0, 0], [6, 6, 6], [9, 9, 9]]))
     resp = ros.plan_tour()
-    assert not resp.success and "goal 1 cannot be reached" in resp.message, resp.message
+    assert resp.error_code == R.UNREACHABLE and "goal 1 cannot be reached" in resp.error_msg, resp.error_msg
     ros.goals(np.array([[0, 0, 0], [9, 9, 9]]))
-    assert ros.plan_tour().success
+    assert ros.plan_tour().error_code == R.NONE
 
 
 def test_a_broken_obstacles_message_does_not_kill_the_node(ros_factory, monkeypatch):
@@ -441,7 +461,7 @@ def test_a_broken_obstacles_message_does_not_kill_the_node(ros_factory, monkeypa
     assert ros.node.inputs()["obstacles"] == ["shelves/7"]  # kept as held
     ros.obstacles(marker("crate", 1, position=(10, 10, 10)), expect=["crate/1", "shelves/7"])
     ros.goals(GOALS)
-    assert ros.plan_tour().success
+    assert ros.plan_tour().error_code == R.NONE
 
 
 def test_a_slow_mesh_does_not_hold_up_the_goals(ros_factory, monkeypatch):
@@ -463,7 +483,7 @@ def test_a_slow_mesh_does_not_hold_up_the_goals(ros_factory, monkeypatch):
         wait_for(entered.is_set, "the slow obstacle message")
         ros.goals(GOALS)  # taken in while the obstacle message is still being converted
         resp = ros.plan_tour()
-        assert resp.success and json.loads(resp.message)["obstacles"] == 0, resp.message
+        assert resp.error_code == R.NONE and json.loads(resp.details_json)["obstacles"] == 0, resp.error_msg
     finally:
         release.set()
     wait_for(lambda: ros.node.inputs()["obstacles"] == ["slow/1"], "the slow obstacle")
@@ -476,7 +496,7 @@ def test_huge_mesh_marker_is_taken_in(ros_factory, meshes):
     ros.obstacles(m, expect=["cad/1"])
     ros.goals(GOALS)
     resp = ros.plan_tour()
-    assert resp.success, resp.message
+    assert resp.error_code == R.NONE, resp.error_msg
 
 
 def test_verification_failure_publishes_nothing_and_saves_the_scene(ros_factory, monkeypatch, tmp_path):
@@ -489,10 +509,10 @@ def test_verification_failure_publishes_nothing_and_saves_the_scene(ros_factory,
     ros.goals(GOALS)
     monkeypatch.setattr(planner, "Verifier", FlagTour)
     resp = ros.plan_tour()
-    assert not resp.success and resp.message.startswith("planner bug"), resp.message
-    assert "not published" in resp.message and "scene saved in" in resp.message
+    assert resp.error_code == R.PLANNER_BUG and resp.error_msg.startswith("planner bug"), resp.error_msg
+    assert "not published" in resp.error_msg and "scene saved in" in resp.error_msg
     saved = sorted(folder.glob("plan_tour_*.yaml"))
-    assert len(saved) == 1 and str(saved[0]) in resp.message
+    assert len(saved) == 1 and str(saved[0]) in resp.error_msg
     s = load_scene(saved[0])
     assert np.array_equal(s.goals, GOALS) and s.start.tolist() == [-1.0, -1.0, 0.0]
     assert s.obstacle_names == ["shelves/7"] and np.allclose(s.obstacles[0].bounds, [[2, -1, -1], [3, 1, 1]])
@@ -501,7 +521,7 @@ def test_verification_failure_publishes_nothing_and_saves_the_scene(ros_factory,
     # With planning.verify off, the node's own check of the tour still refuses it.
     ros.node.set_parameters([Parameter("planning.verify", value=False)])
     resp = ros.plan_tour()
-    assert not resp.success and resp.message.startswith("planner bug"), resp.message
+    assert resp.error_code == R.PLANNER_BUG and resp.error_msg.startswith("planner bug"), resp.error_msg
     assert len(list(folder.glob("plan_tour_*.yaml"))) == 2
     # plan_path: an empty plan, and its scene saved too
     req = GetPlan.Request()
@@ -521,7 +541,7 @@ def test_verification_failure_publishes_nothing_and_saves_the_scene(ros_factory,
     # (messages of one publisher arrive in order, so a failed tour would come first).
     monkeypatch.setattr(planner, "Verifier", Verifier)
     resp = ros.plan_tour()
-    assert resp.success, resp.message
+    assert resp.error_code == R.NONE, resp.error_msg
     wait_for(lambda: paths, "the tour")
     time.sleep(0.2)
     assert len(paths) == 1

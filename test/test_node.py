@@ -17,12 +17,12 @@ import yaml
 from common import REPO
 from nav_msgs.msg import Path
 from nav_msgs.srv import GetPlan
-from node_harness import DOMAIN, FRAME, TIMEOUT, NodeHarness, box_marker, wait_for
+from node_harness import DOMAIN, FRAME, TIMEOUT, NodeHarness, box_marker, tour_request, wait_for
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker, MarkerArray
 
+from pathcoord_interfaces.srv import PlanTour
 from pathcoord_ros.core import planner
 from pathcoord_ros.core.errors import ParameterError
 from pathcoord_ros.core.geometry import ConvexPolyhedron
@@ -87,13 +87,16 @@ def test_round_trip_latched_tour(ros):
     ros.start_node()
     publish_scene(ros)
     resp = ros.plan_tour()
-    assert resp.success, resp.message
-    answer = json.loads(resp.message)
-    for key in ("order", "length", "goals", "planning_time_s", "timing", "tsp", "verified"):
+    assert resp.error_code == PlanTour.Response.NONE, resp.error_msg
+    answer = json.loads(resp.details_json)
+    for key in ("timing", "tsp", "pairwise", "verified", "goals", "obstacles"):
         assert key in answer, key
-    assert sorted(answer["order"]) == list(range(len(GOALS)))
+    assert sorted(resp.order) == list(range(len(GOALS)))
     assert answer["goals"] == len(GOALS) and answer["obstacles"] == len(BOXES)
-    assert answer["verified"] is True
+    assert answer["verified"] is True and answer["open"] is False
+    assert resp.planning_time > 0 and not resp.budget_hit
+    assert len(resp.leg_lengths) == len(GOALS) + 1  # from the start, through every goal, back
+    assert math.isclose(sum(resp.leg_lengths), resp.length, rel_tol=1e-9)
 
     # Subscribers created only now still get the tour: it is latched.
     paths, markers = ros.latched(Path, "tour"), ros.latched(MarkerArray, "tour_markers")
@@ -103,7 +106,8 @@ def test_round_trip_latched_tour(ros):
     pts = conv.path_to_points(path)
     check_tour(pts, GOALS, START)
     length = float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum())
-    assert math.isclose(length, answer["length"], rel_tol=1e-9)
+    assert math.isclose(length, resp.length, rel_tol=1e-9)
+    assert np.allclose(conv.path_to_points(resp.tour), pts)  # the answer's tour is the published one
     # Goal 0 -> goal 1 is blocked by 'shelves/7', so the tour is longer than straight legs
     # could ever make it only if it bends: some pose lies on that box's edges.
     assert len(pts) > len(GOALS) + 1
@@ -147,12 +151,12 @@ def test_plan_path(ros):
 def test_no_goals_fails_clearly_then_a_good_request_works(ros):
     ros.start_node()
     resp = ros.plan_tour()
-    assert not resp.success and resp.message.startswith("no goals yet")
-    assert "goals" in resp.message and "PoseArray" in resp.message
+    assert resp.error_code == PlanTour.Response.NO_GOALS and resp.error_msg.startswith("no goals"), resp.error_msg
+    assert "/goals" in resp.error_msg and "PoseArray" in resp.error_msg
     publish_scene(ros, start=None)
     resp = ros.plan_tour()
-    assert resp.success, resp.message
-    assert json.loads(resp.message)["goals"] == len(GOALS)
+    assert resp.error_code == 0, resp.error_msg
+    assert json.loads(resp.details_json)["goals"] == len(GOALS)
 
 
 def test_goal_inside_obstacle_fails_and_publishes_no_tour(ros):
@@ -161,12 +165,12 @@ def test_goal_inside_obstacle_fails_and_publishes_no_tour(ros):
     bad = np.vstack([GOALS, [[2.5, 0.0, 0.0]]])  # inside 'shelves/7'
     publish_scene(ros, goals=bad, start=None)
     resp = ros.plan_tour()
-    assert not resp.success
-    assert "goal 4" in resp.message and "shelves/7" in resp.message, resp.message
+    assert resp.error_code == PlanTour.Response.GOAL_IN_OBSTACLE
+    assert "goal 4" in resp.error_msg and "shelves/7" in resp.error_msg, resp.error_msg
     # The node stays ready; the failed plan published only an empty Path (clearing the
     # latched tour), the good plan the only tour (one publisher's messages arrive in order).
     publish_scene(ros, start=None)
-    assert ros.plan_tour().success
+    assert ros.plan_tour().error_code == 0
     wait_for(lambda: len(paths) == 2, "the empty Path and the tour")
     assert paths[0].poses == []
     check_tour(conv.path_to_points(paths[1]), GOALS, None)
@@ -184,13 +188,13 @@ def test_second_plan_tour_is_refused_while_one_runs(ros, monkeypatch):
     monkeypatch.setattr(planner, "plan_request", slow_plan)
     ros.start_node()
     publish_scene(ros)
-    first = ros.tour_cli.call_async(Trigger.Request())
+    first = ros.tour_cli.call_async(tour_request())
     try:
         wait_for(entered.is_set, "the first plan to start")
         assert ros.node.is_planning()
         second = ros.plan_tour()  # answered while the first is still running
         assert not first.done()
-        assert not second.success and second.message == ALREADY_RUNNING
+        assert second.error_code == PlanTour.Response.BUSY and second.error_msg == ALREADY_RUNNING
         # Inputs are taken in while planning (they count for the next plan).
         more = np.vstack([GOALS, [[9.0, 0.0, 0.0]]])
         ros.goals_pub.publish(conv.goals_to_pose_array(more, FRAME))
@@ -199,10 +203,10 @@ def test_second_plan_tour_is_refused_while_one_runs(ros, monkeypatch):
     finally:
         release.set()
     wait_for(first.done, "the first plan")
-    assert first.result().success, first.result().message
-    assert json.loads(first.result().message)["goals"] == len(GOALS)  # planned its snapshot
+    assert first.result().error_code == 0, first.result().error_msg
+    assert json.loads(first.result().details_json)["goals"] == len(GOALS)  # planned its snapshot
     resp = ros.plan_tour()
-    assert resp.success and json.loads(resp.message)["goals"] == len(GOALS) + 1
+    assert resp.error_code == 0 and json.loads(resp.details_json)["goals"] == len(GOALS) + 1
 
 
 def test_delete_and_deleteall_take_effect(ros):
@@ -258,11 +262,11 @@ def test_time_budget_exceeded_fails_and_node_stays_ready(ros):
     ros.start_node(planning__time_budget=1e-9)
     publish_scene(ros)
     resp = ros.plan_tour()
-    assert not resp.success and "time budget exceeded" in resp.message, resp.message
+    assert resp.error_code == PlanTour.Response.TIMEOUT and "time budget exceeded" in resp.error_msg, resp.error_msg
     (ok,) = ros.set_params(Parameter("planning.time_budget", value=30.0))
     assert ok.successful
     resp = ros.plan_tour()
-    assert resp.success, resp.message
+    assert resp.error_code == 0, resp.error_msg
 
 
 def test_frame_id_is_read_only_and_goals_in_another_frame_are_rejected(ros):
@@ -271,10 +275,13 @@ def test_frame_id_is_read_only_and_goals_in_another_frame_are_rejected(ros):
     (refused,) = ros.set_params(Parameter("frame_id", value="map"))
     assert not refused.successful and "read-only" in refused.reason.lower()
     # Goals in the wrong frame are rejected on arrival and say so.
-    ros.goals_pub.publish(conv.goals_to_pose_array(GOALS, "map"))
-    wait_for(lambda: ros.node.inputs()["goals"] == 0, "the goals to be rejected")
+    ros.goals(GOALS, frame="map")
     resp = ros.plan_tour()
-    assert not resp.success and "'map'" in resp.message and "odom" in resp.message
+    assert resp.error_code == PlanTour.Response.INVALID_GOAL, resp.error_msg
+    assert "'map'" in resp.error_msg and "odom" in resp.error_msg, resp.error_msg
+    # ... and in a request too.
+    resp = ros.plan_tour(goals=GOALS, frame="map")
+    assert resp.error_code == PlanTour.Response.INVALID_GOAL and "'map'" in resp.error_msg, resp.error_msg
 
 
 def test_obstacles_latched_before_node_start_and_volatile_option(ros, ros_factory):

@@ -23,11 +23,11 @@ import numpy as np
 import pytest
 from nav_msgs.msg import Path
 from nav_msgs.srv import GetPlan
-from node_harness import FRAME, TIMEOUT, wait_for
+from node_harness import FRAME, TIMEOUT, tour_request, wait_for
 from node_harness import box_marker as _box_marker
-from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker, MarkerArray
 
+from pathcoord_interfaces.srv import PlanTour
 from pathcoord_ros.core import planner
 from pathcoord_ros.core.geometry import ConvexPolyhedron
 from pathcoord_ros.core.params import Params
@@ -55,11 +55,11 @@ class Gate:
         self.snapshots: list[tuple] = []
         real = planner.plan_request
 
-        def gated(obstacles, goals, start, params, deadline=None):
+        def gated(obstacles, goals, start, params, deadline=None, progress=None):
             self.snapshots.append(([o.name for o in obstacles], np.array(goals), params["frame_id"]))
             self.entered.set()
             assert self.release.wait(TIMEOUT), "the test never released the plan"
-            return real(obstacles, goals, start, params, deadline)
+            return real(obstacles, goals, start, params, deadline, progress=progress)
 
         monkeypatch.setattr(planner, "plan_request", gated)
 
@@ -86,21 +86,21 @@ def test_two_plan_tour_calls_at_once_one_runs_the_other_is_refused(ros_factory, 
     ros = ros_factory()
     ros.obstacles(box_marker("shelves", 7, SHELF), expect=["shelves/7"])
     ros.goals(GOALS)
-    a = ros.tour_cli.call_async(Trigger.Request())
-    b = ros.tour_cli2.call_async(Trigger.Request())  # from another client node, at once
+    a = ros.tour_cli.call_async(tour_request())
+    b = ros.tour_cli2.call_async(tour_request())  # from another client node, at once
     try:
         wait_for(gate.entered.is_set, "one plan to start")
         wait_for(lambda: a.done() or b.done(), "the refusal of the other call")
         refused, running = (a, b) if a.done() else (b, a)
         assert not running.done()
-        assert not refused.result().success and refused.result().message == ALREADY_RUNNING
+        assert refused.result().error_code == PlanTour.Response.BUSY and refused.result().error_msg == ALREADY_RUNNING
     finally:
         gate.release.set()
     wait_for(running.done, "the running plan")
-    assert running.result().success, running.result().message
+    assert running.result().error_code == 0, running.result().error_msg
     assert len(gate.snapshots) == 1  # the refused call never planned
     resp = ros.plan_tour()  # and the node is free again
-    assert resp.success, resp.message
+    assert resp.error_code == 0, resp.error_msg
 
 
 def test_obstacle_updates_during_a_plan_count_for_the_next(ros_factory, monkeypatch):
@@ -108,7 +108,7 @@ def test_obstacle_updates_during_a_plan_count_for_the_next(ros_factory, monkeypa
     ros = ros_factory()
     ros.obstacles(box_marker("shelves", 7, SHELF), expect=["shelves/7"])
     ros.goals(GOALS)
-    first = ros.tour_cli.call_async(Trigger.Request())
+    first = ros.tour_cli.call_async(tour_request())
     try:
         wait_for(gate.entered.is_set, "the first plan to start")
         # DELETE the shelf, ADD a crate, while the first plan runs: taken in at once ...
@@ -119,15 +119,15 @@ def test_obstacle_updates_during_a_plan_count_for_the_next(ros_factory, monkeypa
         gate.release.set()
     wait_for(first.done, "the first plan")
     # ... but the first plan used its snapshot: the shelf, not the crate
-    assert first.result().success, first.result().message
+    assert first.result().error_code == 0, first.result().error_msg
     assert gate.snapshots[0][0] == ["shelves/7"]
     wait_for(lambda: len(ros.tours) == 1 and len(ros.markers) == 1, "the first tour")
     assert obstacle_names_of(ros.markers[0]) == ["shelves/7"]
     check_tour(tour_points(ros.tours[0]), GOALS, [SHELF])
     # the next plan uses the update
     resp = ros.plan_tour()
-    assert resp.success, resp.message
-    assert json.loads(resp.message)["obstacles"] == 1
+    assert resp.error_code == 0, resp.error_msg
+    assert json.loads(resp.details_json)["obstacles"] == 1
     wait_for(lambda: len(ros.tours) == 2 and len(ros.markers) == 2, "the second tour")
     assert obstacle_names_of(ros.markers[1]) == ["crates/1"]
     check_tour(tour_points(ros.tours[1]), GOALS, [CRATE])
@@ -139,7 +139,7 @@ def test_goal_list_replaced_mid_plan(ros_factory, monkeypatch):
     ros = ros_factory()
     ros.obstacles(box_marker("shelves", 7, SHELF), expect=["shelves/7"])
     ros.goals(GOALS)
-    first = ros.tour_cli.call_async(Trigger.Request())
+    first = ros.tour_cli.call_async(tour_request())
     try:
         wait_for(gate.entered.is_set, "the first plan to start")
         ros.goals(OTHER_GOALS)
@@ -147,11 +147,11 @@ def test_goal_list_replaced_mid_plan(ros_factory, monkeypatch):
     finally:
         gate.release.set()
     wait_for(first.done, "the first plan")
-    assert first.result().success and json.loads(first.result().message)["goals"] == len(GOALS)
+    assert first.result().error_code == 0 and json.loads(first.result().details_json)["goals"] == len(GOALS)
     wait_for(lambda: len(ros.tours) == 1, "the first tour")
     check_tour(tour_points(ros.tours[0]), GOALS, [SHELF])
     resp = ros.plan_tour()
-    assert resp.success and json.loads(resp.message)["goals"] == len(OTHER_GOALS), resp.message
+    assert resp.error_code == 0 and json.loads(resp.details_json)["goals"] == len(OTHER_GOALS), resp.error_msg
     wait_for(lambda: len(ros.tours) == 2, "the second tour")
     check_tour(tour_points(ros.tours[1]), OTHER_GOALS, [SHELF])
 
@@ -161,19 +161,19 @@ def test_parameters_changed_mid_plan_count_for_the_next(ros_factory, monkeypatch
     ros = ros_factory()
     ros.obstacles(box_marker("shelves", 7, SHELF), expect=["shelves/7"])
     ros.goals(GOALS)
-    first = ros.tour_cli.call_async(Trigger.Request())
+    first = ros.tour_cli.call_async(tour_request())
     try:
         wait_for(gate.entered.is_set, "the first plan to start")
         ros.set("frame_id", "odom")
     finally:
         gate.release.set()
     wait_for(first.done, "the first plan")
-    assert first.result().success, first.result().message
-    assert json.loads(first.result().message)["frame_id"] == "map"
+    assert first.result().error_code == 0, first.result().error_msg
+    assert json.loads(first.result().details_json)["frame_id"] == "map"
     wait_for(lambda: ros.tours, "the first tour")
     assert ros.tours[0].header.frame_id == "map"
     resp = ros.plan_tour()
-    assert not resp.success and "frame mismatch" in resp.message, resp.message
+    assert resp.error_code != 0 and "frame mismatch" in resp.error_msg, resp.error_msg
 
 
 def test_plan_path_is_served_while_a_tour_is_planned(ros_factory, monkeypatch):
@@ -181,7 +181,7 @@ def test_plan_path_is_served_while_a_tour_is_planned(ros_factory, monkeypatch):
     ros = ros_factory()
     ros.obstacles(box_marker("shelves", 7, SHELF), expect=["shelves/7"])
     ros.goals(GOALS)
-    first = ros.tour_cli.call_async(Trigger.Request())
+    first = ros.tour_cli.call_async(tour_request())
     try:
         wait_for(gate.entered.is_set, "the tour plan to start")
         req = GetPlan.Request()
@@ -194,7 +194,7 @@ def test_plan_path_is_served_while_a_tour_is_planned(ros_factory, monkeypatch):
     finally:
         gate.release.set()
     wait_for(first.done, "the tour plan")
-    assert first.result().success
+    assert first.result().error_code == 0
 
 
 # ---------------------------------------------------------------------------- point 3: time budget
@@ -219,23 +219,22 @@ def test_budget_running_out_in_the_tsp_keeps_the_best_tour_marked(ros_factory, m
     ros.obstacles(box_marker("shelves", 7, SHELF), expect=["shelves/7"])
     ros.goals(OTHER_GOALS)
     resp = ros.plan_tour()
-    assert resp.success, resp.message
-    answer = json.loads(resp.message)
-    assert answer["budget_hit"] is True and answer["verified"] is True
-    assert any("time budget" in w for w in answer["warnings"])
+    assert resp.error_code == 0, resp.error_msg
+    assert resp.budget_hit and json.loads(resp.details_json)["verified"] is True
+    assert any("time budget" in w for w in resp.warnings)
     wait_for(lambda: ros.tours, "the tour")
     check_tour(tour_points(ros.tours[0]), OTHER_GOALS, [SHELF])
     # without the forced deadline: not marked
     monkeypatch.setattr(planner, "build_tour", real)
     resp = ros.plan_tour()
-    assert resp.success and json.loads(resp.message)["budget_hit"] is False
+    assert resp.error_code == 0 and resp.budget_hit is False
 
 
 def test_an_overrunning_plan_is_stopped_by_force_and_the_next_request_works(ros_factory, monkeypatch):
     real = planner.plan_request
     ended: list[str] = []
 
-    def stubborn(obstacles, goals, start, params, deadline=None):
+    def stubborn(obstacles, goals, start, params, deadline=None, progress=None):
         """A stage that never looks at the deadline (pure Python, up to 60 s)."""
         end = time.monotonic() + 60.0
         x = 0
@@ -253,15 +252,15 @@ def test_an_overrunning_plan_is_stopped_by_force_and_the_next_request_works(ros_
     ros.obstacles(box_marker("shelves", 7, SHELF), expect=["shelves/7"])
     ros.goals(GOALS)
     resp = ros.plan_tour()
-    assert not resp.success, resp.message
-    assert "time budget exceeded" in resp.message and "stopped by force" in resp.message, resp.message
+    assert resp.error_code == PlanTour.Response.TIMEOUT, resp.error_msg
+    assert "time budget exceeded" in resp.error_msg and "stopped by force" in resp.error_msg, resp.error_msg
     assert ended == ["_HardStop"]
     assert not ros.node.is_planning()
     # the next request works (budget back to normal, the real planner)
     monkeypatch.setattr(planner, "plan_request", real)
     ros.set("planning.time_budget", 30.0)
     resp = ros.plan_tour()
-    assert resp.success, resp.message
+    assert resp.error_code == 0, resp.error_msg
     assert not ros.tours or len(ros.tours) == 1  # the stopped plan published nothing
 
 
@@ -269,7 +268,7 @@ def test_budget_grace_zero_never_forces(ros_factory, monkeypatch):
     real = planner.plan_request
     ended: list[str] = []
 
-    def slow(obstacles, goals, start, params, deadline=None):
+    def slow(obstacles, goals, start, params, deadline=None, progress=None):
         end = time.monotonic() + 1.0
         while time.monotonic() < end:
             pass
@@ -281,4 +280,4 @@ def test_budget_grace_zero_never_forces(ros_factory, monkeypatch):
     ros.obstacles(box_marker("shelves", 7, SHELF), expect=["shelves/7"])
     ros.goals(GOALS)
     resp = ros.plan_tour()
-    assert ended == ["ran to the end"] and resp.success, resp.message
+    assert ended == ["ran to the end"] and resp.error_code == 0, resp.error_msg

@@ -46,3 +46,31 @@ class VerificationError(PlanningError):
 
 class PlanCanceled(PlanningError):
     """The caller canceled the plan (raised from its progress callback)."""
+
+
+# Kinds of bad input and of impossible plans, one per answer a caller can act on (the
+# node's PlanTour error codes map onto them one to one).
+class InvalidGoalError(SceneError):
+    """A goal that cannot be used at all: non-finite, beyond range, or in another frame.
+
+    ``index`` is the goal's index in the list the caller gave (None if unknown)."""
+
+    def __init__(self, message: str, index: int | None = None) -> None:
+        super().__init__(message)
+        self.index = index
+
+
+class DuplicateGoalsError(SceneError):
+    """Two goals coincide (a goal's index is its identity, so they are not merged)."""
+
+
+class GoalInObstacleError(SceneError):
+    """A goal lies inside an obstacle (grown by robot_radius)."""
+
+
+class InvalidStartError(SceneError):
+    """The start is non-finite, beyond range, in another frame or inside an obstacle."""
+
+
+class UnreachableError(PlanningError):
+    """Some goals (or the start) cannot reach the others on any collision-free path."""

@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import BudgetExceeded, PlanningError, VerificationError
+from .errors import BudgetExceeded, UnreachableError, VerificationError
 from .geometry import ConvexPolyhedron
 from .legs import plan_legs, prepare_scene
 from .pairwise import PairwiseResult, shortest_path, summarise
@@ -272,7 +272,7 @@ def plan_single_path(obstacles: Sequence[ConvexPolyhedron], p: np.ndarray, q: np
         deadline = time.monotonic() + params["planning.time_budget"]
     pp = shortest_path(scene.world(), scene.goals, 0, 1, params, deadline=deadline)
     if pp.points is None:
-        raise PlanningError("no collision-free path exists between the two poses")
+        raise UnreachableError("no collision-free path exists between the two poses")
     if params["planning.verify"]:
         verifier = Verifier(scene.obstacles, clearance=scene.robot_radius)
         bad = verifier.verify_paths({(0, 1): pp.points})

@@ -39,7 +39,14 @@ import numpy as np
 import yaml
 from scipy.spatial import cKDTree
 
-from .errors import InputError, SceneError
+from .errors import (
+    DuplicateGoalsError,
+    GoalInObstacleError,
+    InputError,
+    InvalidGoalError,
+    InvalidStartError,
+    SceneError,
+)
 from .geometry import MAX_COORDINATE, ConvexPolyhedron, union_bounds
 from .world import World
 
@@ -301,19 +308,20 @@ def scene_from_parts(
         raise SceneError(f"goals must be an (n, 3) array, got shape {g.shape}")
     bad = np.flatnonzero(~np.all(np.isfinite(g), axis=1))
     if len(bad):
-        raise SceneError(f"goal {int(bad[0])} has a non-finite coordinate: {g[bad[0]].tolist()}")
+        raise InvalidGoalError(f"goal {int(bad[0])} has a non-finite coordinate: {g[bad[0]].tolist()}",
+                               int(bad[0]))
     big = np.flatnonzero(np.abs(g).max(axis=1) > MAX_COORDINATE)
     if len(big):
-        raise SceneError(f"goal {int(big[0])} has a coordinate beyond +-{MAX_COORDINATE:g} m: "
-                         f"{g[big[0]].tolist()}")
+        raise InvalidGoalError(f"goal {int(big[0])} has a coordinate beyond +-{MAX_COORDINATE:g} m: "
+                               f"{g[big[0]].tolist()}", int(big[0]))
     st = None
     if start is not None:
         try:
             st = np.asarray(start, dtype=np.float64).reshape(-1)
         except (TypeError, ValueError):
-            raise SceneError(f"start must be 3 finite numbers, got {start!r}") from None
+            raise InvalidStartError(f"start must be 3 finite numbers, got {start!r}") from None
         if st.shape != (3,) or not np.all(np.isfinite(st)) or float(np.abs(st).max()) > MAX_COORDINATE:
-            raise SceneError(f"start must be 3 finite numbers within +-{MAX_COORDINATE:g} m, "
+            raise InvalidStartError(f"start must be 3 finite numbers within +-{MAX_COORDINATE:g} m, "
                              f"got {np.asarray(start).tolist()}")
     if not isinstance(frame_id, str) or not frame_id:
         raise SceneError(f"frame_id must be a non-empty string, got {frame_id!r}")
@@ -329,7 +337,7 @@ def _validated(scene: Scene) -> Scene:
     pairs = sorted(cKDTree(goals).query_pairs(scene.tol)) if len(goals) > 1 else []
     if pairs:
         i, j = pairs[0]
-        raise SceneError(
+        raise DuplicateGoalsError(
             f"goals {i} and {j} coincide at {_fmt(goals[i])}; each goal must be a distinct point"
         )
     # Goals / start inside a (grown) obstacle.
@@ -345,11 +353,11 @@ def _validated(scene: Scene) -> Scene:
             i = int(bad[0])
             more = f" ({len(bad) - 1} more goals are inside obstacles)" if len(bad) > 1 else ""
             culprit = obstacles[inside[i]].name
-            raise SceneError(f"goal {i} at {_fmt(goals[i])} lies inside obstacle {culprit!r}{grown}{more}")
+            raise GoalInObstacleError(f"goal {i} at {_fmt(goals[i])} lies inside obstacle {culprit!r}{grown}{more}")
         if start is not None:
             k = int(world.points_inside(start[None])[0])
             if k >= 0:
-                raise SceneError(f"start at {_fmt(start)} lies inside obstacle {obstacles[k].name!r}{grown}")
+                raise InvalidStartError(f"start at {_fmt(start)} lies inside obstacle {obstacles[k].name!r}{grown}")
         for a, b in sorted({(j, k) for j, _, k, _ in world.seams}):
             scene.warnings.append(
                 f"obstacles {obstacles[a].name!r} and {obstacles[b].name!r} touch face to face; "

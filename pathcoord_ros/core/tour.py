@@ -29,7 +29,7 @@ import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import connected_components
 
-from .errors import InputError, PlanningError
+from .errors import InputError, PlanningError, UnreachableError
 from .params import Params
 from .tsp import solve_tsp
 
@@ -128,7 +128,7 @@ def _check_components(finite: np.ndarray, start_index: int | None) -> None:
         listed = "; ".join("{" + _names([int(i) for i in g], start_index) + "}" for g in groups)
         msg = (f"no collision-free tour exists: the points fall into {ncomp} groups with no path "
                f"between them: {listed} ({_names(cut, start_index)} cut off)")
-    raise PlanningError(msg)
+    raise UnreachableError(msg)
 
 
 def build_tour(points: np.ndarray, lengths: np.ndarray,
@@ -187,7 +187,7 @@ def build_tour(points: np.ndarray, lengths: np.ndarray,
         for x in nodes:
             partners = [int(y) for y in np.flatnonzero(~finite[x]) if y != x]
             lines.append(f"{_name(x, start_index)} cannot reach {_names(partners, start_index)}")
-        raise PlanningError("no tour avoids the pairs without a collision-free path: "
+        raise UnreachableError("no tour avoids the pairs without a collision-free path: "
                             + "; ".join(lines))
     pieces = [_edge_path(a, b, P, L, pair_paths, tol, start_index) for a, b in edges]
     path = np.vstack([pieces[0]] + [p[1:] for p in pieces[1:]])

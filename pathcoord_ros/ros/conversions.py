@@ -44,7 +44,7 @@ from nav_msgs.msg import Path
 from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
-from ..core.errors import InputError, PathcoordError
+from ..core.errors import InputError, InvalidGoalError, PathcoordError
 from ..core.geometry import MAX_COORDINATE, ConvexPolyhedron
 
 ObstacleKey = tuple[str, int]
@@ -151,27 +151,34 @@ def check_frame(frame: str, node_frame: str, what: str) -> None:
         raise InputError(f"{what} is in frame {frame!r}, not the node's frame_id {node_frame!r}")
 
 
-def pose_array_to_goals(msg: PoseArray, frame_id: str) -> tuple[np.ndarray, np.ndarray, list[str]]:
-    """Goal points of a PoseArray: ``(goals (n, 3), indices (n,), warnings)``.
+def pose_array_to_goals(msg: PoseArray, frame_id: str, what: str = "the goals message") -> np.ndarray:
+    """Goal points ``(n, 3)`` of a PoseArray, all or nothing.
 
-    Orientations are ignored. A pose with a non-finite position, or one beyond
-    +-MAX_COORDINATE (1e9 m), is dropped with a warning naming its index; ``indices``
-    gives, for each kept goal, its index in the message. A frame other than ``frame_id``
-    (or an empty one) raises InputError, since every goal of the message would be in the
-    wrong frame.
+    A goal list is one unit (INTERFACE.md): if any pose has a non-finite position or one
+    beyond +-MAX_COORDINATE (1e9 m), or the message is in another frame (or none), the
+    whole list is refused with :class:`~pathcoord_ros.core.errors.InvalidGoalError`
+    naming the first bad pose's index (``index``; None for the frame). Planning the
+    other goals would let the caller believe every goal is covered. Orientations are
+    ignored.
     """
-    check_frame(msg.header.frame_id, frame_id, "the goals message")
+    try:
+        check_frame(msg.header.frame_id, frame_id, what)
+    except InputError as e:
+        raise InvalidGoalError(f"{e}; the whole goal list is refused") from None
     pts = np.array([[p.position.x, p.position.y, p.position.z] for p in msg.poses],
                    dtype=np.float64).reshape(-1, 3)
     finite = np.all(np.isfinite(pts), axis=1)
     with np.errstate(invalid="ignore"):
         near = np.all(np.abs(pts) <= MAX_COORDINATE, axis=1)
-    ok = finite & near
-    warnings = [f"goal {i}: non-finite position {pts[i].tolist()}; dropped" if not finite[i]
-                else f"goal {i}: position {pts[i].tolist()} is beyond +-{MAX_COORDINATE:g} m; dropped"
-                for i in np.flatnonzero(~ok)]
-    idx = np.flatnonzero(ok)
-    return pts[idx], idx, warnings
+    bad = np.flatnonzero(~(finite & near))
+    if len(bad):
+        i = int(bad[0])
+        why = (f"non-finite position {pts[i].tolist()}" if not finite[i]
+               else f"position {pts[i].tolist()} beyond +-{MAX_COORDINATE:g} m")
+        more = f" ({len(bad) - 1} more bad poses)" if len(bad) > 1 else ""
+        raise InvalidGoalError(f"goal {i} of {what} has a {why}{more}; the whole goal list of "
+                               f"{len(pts)} poses is refused", i)
+    return pts
 
 
 def pose_stamped_to_point(msg: PoseStamped, frame_id: str, what: str = "start") -> np.ndarray:

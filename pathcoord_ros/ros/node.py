@@ -70,7 +70,6 @@ Policies:
 from __future__ import annotations
 
 import ctypes
-import json
 import os
 import re
 import signal
@@ -78,6 +77,7 @@ import sys
 import threading
 import time
 import traceback
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from datetime import datetime
@@ -89,6 +89,7 @@ from geometry_msgs.msg import PoseArray, PoseStamped, Quaternion
 from nav_msgs.msg import Path
 from nav_msgs.srv import GetPlan
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
@@ -97,15 +98,29 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Header
-from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
+from pathcoord_interfaces.action import ComputeTour
+from pathcoord_interfaces.srv import PlanTour
+
 from ..core import planner
-from ..core.errors import BudgetExceeded, InputError, ParameterError, PlanningError, VerificationError
+from ..core.errors import (
+    BudgetExceeded,
+    InputError,
+    InvalidGoalError,
+    InvalidStartError,
+    ParameterError,
+    PlanCanceled,
+    PlanningError,
+    VerificationError,
+)
 from ..core.geometry import ConvexPolyhedron
 from ..core.params import PARAM_SPECS, SPECS, Params, ParamSpec
+from ..core.progress import Progress
 from ..core.scene import save_scene, scene_from_parts
 from . import conversions as conv
+from . import tour_answer as answer
+from .tour_answer import FrameMismatchError, NoGoalsError
 
 NODE_NAME = "path_coordinator"
 ALREADY_RUNNING = "a plan is already running; call plan_tour again when it has finished"
@@ -141,6 +156,18 @@ class _HardStop(BudgetExceeded):
     """Raised asynchronously in a planning thread that overran its budget + grace."""
 
 
+class _ForcedCancel(PlanCanceled):
+    """Raised asynchronously in a planning thread whose plan was canceled and that did not
+    stop by itself within CANCEL_GRACE."""
+
+
+#: Least seconds between two action feedbacks of the same stage (a new stage is sent at once).
+FEEDBACK_PERIOD = 0.2
+#: Seconds a canceled plan gets to stop at its next progress event before it is stopped
+#: by force (the action answers a cancel within 0.5 s).
+CANCEL_GRACE = 0.15
+
+
 def _async_raise(thread_id: int, exc_type: type[BaseException]) -> bool:
     """Raise ``exc_type`` in the thread ``thread_id`` at its next Python bytecode (CPython's
     PyThreadState_SetAsyncExc); False if no such thread."""
@@ -149,26 +176,6 @@ def _async_raise(thread_id: int, exc_type: type[BaseException]) -> bool:
         ctypes.pythonapi.PyThreadState_SetAsyncExc(ctypes.c_ulong(thread_id), None)
         return False
     return n == 1
-
-
-_GOAL_REF = re.compile(r"\b(goals?) (\d+(?:(?:, | and )\d+)*)\b")
-
-
-def renumber_goals(text: str, indices: np.ndarray | None) -> str:
-    """``text`` with "goal i" / "goals i, j and k" renumbered through ``indices`` (planned
-    goal -> its index in the goals message), so that messages name the poses the caller
-    sent even when some were dropped; unchanged when nothing was dropped."""
-    if indices is None or np.array_equal(indices, np.arange(len(indices))):
-        return text
-    idx = [int(i) for i in indices]
-
-    def one(m: re.Match[str]) -> str:
-        nums = re.sub(r"\d+", lambda d: str(idx[int(d.group())]) if int(d.group()) < len(idx)
-                      else d.group(), m.group(2))
-        return f"{m.group(1)} {nums}"
-
-    out = _GOAL_REF.sub(one, text)
-    return out + " (goals numbered as in the goals message)" if out != text else out
 
 
 def obstacles_qos(transient_local: bool) -> QoSProfile:
@@ -223,9 +230,8 @@ class _Snapshot:
     obstacles: list[ConvexPolyhedron]
     obstacle_frames: dict[str, str]
     goals: np.ndarray | None
-    goal_indices: np.ndarray | None
     goals_frame: str
-    goals_note: str | None
+    goals_error: str | None
     start: np.ndarray | None
     start_frame: str
     start_error: str | None
@@ -281,9 +287,8 @@ class PathCoordinator(Node):
             self._warned_markers: set[conv.ObstacleKey] = set()
             self._seen: set[str] = set()  # input kinds logged at INFO once (then DEBUG)
             self._goals: np.ndarray | None = None
-            self._goal_indices: np.ndarray | None = None
             self._goals_frame = ""
-            self._goals_note: str | None = None
+            self._goals_error: str | None = None  # why the last goals message was refused
             self._start: np.ndarray | None = None
             self._start_frame = ""
             self._start_error: str | None = None
@@ -302,23 +307,30 @@ class PathCoordinator(Node):
                                                    callback_group=self._inputs_group)
         self._start_sub = self.create_subscription(PoseStamped, "start", self._on_start, INPUT_QOS,
                                                    callback_group=self._inputs_group)
-        self._tour_srv = self.create_service(Trigger, "plan_tour", self._on_plan_tour,
+        self._tour_srv = self.create_service(PlanTour, "plan_tour", self._on_plan_tour,
                                              callback_group=self._tour_group)
+        self._tour_action = ActionServer(self, ComputeTour, "compute_tour", execute_callback=self._on_compute_tour,
+                                         goal_callback=lambda goal: GoalResponse.ACCEPT,
+                                         cancel_callback=lambda handle: CancelResponse.ACCEPT,
+                                         callback_group=self._tour_group)
         self._path_srv = self.create_service(GetPlan, "plan_path", self._on_plan_path,
                                              callback_group=self._path_group)
         self._interfaces = [self._tour_pub, self._markers_pub, self._obstacles_sub, self._goals_sub,
-                            self._start_sub, self._tour_srv, self._path_srv]
+                            self._start_sub, self._tour_srv, self._path_srv, self._tour_action]
         self.get_logger().info(
             f"ready: frame_id {self._frame()!r}, obstacles on {self.resolve_topic_name('obstacles')} "
             f"({'transient local' if self._bool('obstacles_transient_local') else 'volatile'}), "
             f"goals on {self.resolve_topic_name('goals')}, services "
-            f"{self.resolve_service_name('plan_tour')} and {self.resolve_service_name('plan_path')}")
+            f"{self.resolve_service_name('plan_tour')} and {self.resolve_service_name('plan_path')}, "
+            f"action {self.resolve_service_name('compute_tour')}")
 
     def _destroy_interfaces(self) -> None:
         """Undo :meth:`_create_interfaces` (lifecycle cleanup)."""
         for entity in self._interfaces:
             if hasattr(self, "destroy_lifecycle_publisher") and entity in (self._tour_pub, self._markers_pub):
                 self.destroy_lifecycle_publisher(entity)
+            elif entity is self._tour_action:
+                entity.destroy()
             elif entity in (self._tour_srv, self._path_srv):
                 self.destroy_service(entity)
             elif entity in (self._tour_pub, self._markers_pub):
@@ -467,21 +479,23 @@ class PathCoordinator(Node):
                                     f"{', '.join(conv.marker_name(*k) for k in sorted(gone))}")
 
     def _take_goals(self, msg: PoseArray) -> None:
+        """A goals message replaces the goal list, all or nothing: one bad pose refuses the
+        whole message, and the next plan that uses the topic's goals answers INVALID_GOAL
+        naming it (rather than planning old goals or a part of the new ones)."""
         frame = self._frame()
         try:
-            goals, idx, warnings = conv.pose_array_to_goals(msg, frame)
-        except InputError as e:
-            goals, idx, warnings = np.zeros((0, 3)), np.zeros(0, dtype=int), [f"{e}"]
-            self.get_logger().warn(f"{e}; goals message rejected, goal list emptied",
+            goals = conv.pose_array_to_goals(msg, frame)
+        except InvalidGoalError as e:
+            self.get_logger().warn(f"{e}; the next plan over the goals topic fails until good goals arrive",
                                    throttle_duration_sec=INPUT_WARN_THROTTLE_S)
-        else:
-            if warnings:
-                self.get_logger().warn("goals: " + "; ".join(warnings),
-                                       throttle_duration_sec=INPUT_WARN_THROTTLE_S)
+            with self._state_lock:
+                self._goals, self._goals_frame = None, frame
+                self._goals_error = str(e)
+            return
         with self._state_lock:
-            self._goals, self._goal_indices, self._goals_frame = goals, idx, frame
-            self._goals_note = "; ".join(warnings) or None
-        self._routine("goals", f"goals: {len(goals)} of {len(msg.poses)} poses accepted")
+            self._goals, self._goals_frame = goals, frame
+            self._goals_error = None
+        self._routine("goals", f"goals: {len(goals)} poses accepted")
 
     def _take_start(self, msg: PoseStamped) -> None:
         frame = self._frame()
@@ -528,43 +542,48 @@ class PathCoordinator(Node):
                 obstacles=[e.obstacle for e in entries if e.obstacle is not None],
                 obstacle_frames={e.obstacle.name: e.frame_id for e in entries if e.obstacle is not None},
                 goals=None if self._goals is None else self._goals.copy(),
-                goal_indices=None if self._goal_indices is None else self._goal_indices.copy(),
-                goals_frame=self._goals_frame, goals_note=self._goals_note,
+                goals_frame=self._goals_frame, goals_error=self._goals_error,
                 start=None if self._start is None else self._start.copy(),
                 start_frame=self._start_frame, start_error=self._start_error, params=params)
 
-    def _frame_problems(self, snap: _Snapshot, need_goals: bool) -> str | None:
-        """Why the snapshot cannot be planned as it is (in words), or None."""
+    def _frame_problems(self, snap: _Snapshot, need_goals: bool) -> InputError | None:
+        """Why the snapshot cannot be planned as it is (a typed error naming it), or None."""
         frame = conv.normalize_frame(snap.params["frame_id"])
         if need_goals:
+            if snap.goals_error is not None:
+                return InvalidGoalError(f"the last goals message was refused: {snap.goals_error}")
             if snap.goals is None:
-                return ("no goals yet: publish a geometry_msgs/PoseArray on "
-                        f"{self.resolve_topic_name('goals')}")
+                return NoGoalsError("no goals: none in the request and none received yet on "
+                                    f"{self.resolve_topic_name('goals')} (geometry_msgs/PoseArray)")
             if len(snap.goals) == 0:
-                why = f" ({snap.goals_note})" if snap.goals_note else ""
-                return f"no goals: the last goals message held no usable goal{why}"
+                return NoGoalsError("no goals: the request has none and the last goals message was empty")
             if snap.goals_frame != frame:
-                return (f"frame mismatch: the goals were given in {snap.goals_frame!r} but frame_id is now "
-                        f"{frame!r}; publish them again")
+                return InvalidGoalError(f"frame mismatch: the goals were given in {snap.goals_frame!r} but "
+                                        f"frame_id is now {frame!r}; publish them again")
             if snap.start_error is not None:
-                return f"the last start message was rejected: {snap.start_error}"
+                return InvalidStartError(f"the last start message was rejected: {snap.start_error}")
             if snap.start is not None and snap.start_frame != frame:
-                return (f"frame mismatch: the start was given in {snap.start_frame!r} but frame_id is now "
-                        f"{frame!r}; publish it again")
+                return InvalidStartError(f"frame mismatch: the start was given in {snap.start_frame!r} but "
+                                         f"frame_id is now {frame!r}; publish it again")
         for name, f in snap.obstacle_frames.items():
             if f != frame:
-                return (f"frame mismatch: obstacle {name!r} was given in {f!r} but frame_id is now "
-                        f"{frame!r}; publish the obstacles again")
+                return FrameMismatchError(f"frame mismatch: obstacle {name!r} was given in {f!r} but frame_id "
+                                          f"is now {frame!r}; publish the obstacles again")
         return None
 
     # ------------------------------------------------------------------ planning
-    def _run_worker(self, fn: Callable[[], T], hard_deadline: float | None = None) -> T:
+    def _run_worker(self, fn: Callable[[], T], hard_deadline: float | None = None,
+                    canceled: Callable[[], bool] | None = None, on_poll: Callable[[], None] | None = None) -> T:
         """Run ``fn`` in a daemon thread and wait for it, giving up if the context shuts down.
 
         Past ``hard_deadline`` (time.monotonic()) the thread is stopped by force: a
         :class:`_HardStop` is raised in it asynchronously (again every 0.5 s should the
         code under it swallow it), and the call raises ``_HardStop`` once it has ended, so
-        that no overrunning plan outlives its answer."""
+        that no overrunning plan outlives its answer. Once ``canceled()`` is true, ``fn``
+        has :data:`CANCEL_GRACE` s to stop by itself (its progress callback raises
+        PlanCanceled); then PlanCanceled is raised in it the same way, and the call raises
+        PlanCanceled when it has ended. ``on_poll`` runs in the calling thread every 20 ms
+        (the action publishes its feedback there)."""
         box: dict[str, Any] = {}
         done = threading.Event()
         guard = threading.Lock()  # forced stops land only while fn runs
@@ -587,7 +606,19 @@ class PathCoordinator(Node):
         th = threading.Thread(target=work, name="pathcoord-plan", daemon=True)
         th.start()
         forced_at: float | None = None
+        cancel_at: float | None = None
+        cancel_forced_at: float | None = None
         while not done.wait(0.02) and th.is_alive():
+            if on_poll is not None:
+                on_poll()
+            if canceled is not None and canceled():
+                now = time.monotonic()
+                cancel_at = now if cancel_at is None else cancel_at
+                if now > cancel_at + CANCEL_GRACE and (cancel_forced_at is None or now > cancel_forced_at + 0.1):
+                    with guard:
+                        if state["in_fn"] and th.ident is not None:
+                            _async_raise(th.ident, _ForcedCancel)
+                            cancel_forced_at = now
             if self._stopping.is_set() or not self.context.ok():
                 with guard:  # the plan is abandoned: stop its thread too
                     if state["in_fn"] and th.ident is not None:
@@ -601,6 +632,10 @@ class PathCoordinator(Node):
                             self.get_logger().warn("planning overran its time budget + budget_grace; "
                                                    "stopping it by force")
                         forced_at = now
+        if on_poll is not None:
+            on_poll()
+        if cancel_at is not None or (canceled is not None and canceled()):
+            raise PlanCanceled("canceled by the caller")
         if forced_at is not None:
             raise _HardStop(f"stopped by force {time.monotonic() - hard_deadline:.2f} s after budget + grace"
                             if hard_deadline is not None else "stopped by force")
@@ -652,28 +687,98 @@ class PathCoordinator(Node):
         except Exception as e:  # noqa: BLE001 - the answer goes out anyway
             self.get_logger().error(f"could not clear the latched tour: {type(e).__name__}: {e}")
 
-    def _on_plan_tour(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+    def _on_plan_tour(self, request: PlanTour.Request, response: PlanTour.Response) -> PlanTour.Response:
+        """The typed ``plan_tour`` service: plan, publish, answer (every failure a code)."""
+        return self._plan_tour(request, response, "plan_tour")
+
+    def _on_compute_tour(self, goal_handle: Any) -> ComputeTour.Result:
+        """The ``compute_tour`` action: the same plan as ``plan_tour``, with feedback (every
+        stage, and every few hundred ms while legs are planned) and cancel (the plan stops
+        within 0.5 s, nothing is published, the node stays ready)."""
+        result = ComputeTour.Result()
+        events: deque[Progress] = deque()
+        t0 = time.monotonic()
+        last: dict[str, Any] = {"stage": None, "legs_done": -1, "sent": 0.0}
+
+        def send_feedback() -> None:
+            while events:
+                ev = events.popleft()
+                now = time.monotonic()
+                fresh_stage = ev.stage != last["stage"]
+                if not fresh_stage and (ev.legs_done <= last["legs_done"] or now - last["sent"] < FEEDBACK_PERIOD):
+                    continue  # nothing new, or too soon (later events carry the counts on)
+                fb = ComputeTour.Feedback(stage=ev.stage, legs_done=max(0, ev.legs_done),
+                                          legs_total=max(0, ev.legs_total),
+                                          best_length=float(ev.best_length or 0.0), elapsed=now - t0)
+                goal_handle.publish_feedback(fb)
+                last.update(stage=ev.stage, legs_done=ev.legs_done, sent=now)
+
+        self._plan_tour(goal_handle.request, result, "compute_tour", progress=events.append,
+                        canceled=lambda: goal_handle.is_cancel_requested, on_poll=send_feedback)
+        if result.error_code == answer.NONE:
+            goal_handle.succeed()
+        elif result.error_code == answer.CANCELED and goal_handle.is_cancel_requested:
+            goal_handle.canceled()
+        else:
+            goal_handle.abort()
+        return result
+
+    def _request_snapshot(self, request: Any, snap: _Snapshot) -> _Snapshot:
+        """The snapshot as the request amends it: its goals (when it has any: they replace
+        the topic's, validated as one unit), its start (``use_start``), its time budget
+        (> 0) and ``open_tour``."""
+        frame = conv.normalize_frame(snap.params["frame_id"])
+        changes: dict[str, Any] = {}
+        if len(request.goals.poses):
+            goals = conv.pose_array_to_goals(request.goals, frame, "the request's goals")
+            changes.update(goals=goals, goals_frame=frame, goals_error=None)
+        if request.use_start:
+            try:
+                start = conv.pose_stamped_to_point(request.start, frame, "the request's start")
+            except InputError as e:
+                raise InvalidStartError(str(e)) from None
+            changes.update(start=start, start_frame=frame, start_error=None)
+        values: dict[str, Any] = {}
+        if request.time_budget != 0.0:
+            if not np.isfinite(request.time_budget) or request.time_budget < 0:
+                raise InputError(f"time_budget must be >= 0 seconds (0: the node's planning.time_budget), "
+                                 f"got {request.time_budget!r}")
+            values["planning.time_budget"] = float(request.time_budget)
+        if request.open_tour:
+            values["tour.open"] = True
+        if values:
+            changes["params"] = snap.params.with_values(values)
+        return replace(snap, **changes) if changes else snap
+
+    def _plan_tour(self, request: Any, out: Any, what: str, progress: Callable[[Progress], None] | None = None,
+                   canceled: Callable[[], bool] | None = None, on_poll: Callable[[], None] | None = None) -> Any:
+        """Plan one tour request (PlanTour request or ComputeTour goal) into ``out`` (the
+        response or result): one plan at a time across both (BUSY), the snapshot amended
+        by the request, planned in a worker thread, verified, published, answered."""
+        t0 = time.monotonic()
         if self._stopping.is_set():
-            response.success, response.message = False, f"refused: {self._stop_reason}"
-            self.get_logger().warn(f"plan_tour {response.message}")
-            return response
+            text = f"refused: {self._stop_reason}"
+            self.get_logger().warn(f"{what} {text}")
+            return answer.fill_failure(out, answer.UNKNOWN, text, 0.0)
         if not self._plan_lock.acquire(blocking=False):
-            response.success, response.message = False, ALREADY_RUNNING
-            self.get_logger().warn(f"plan_tour refused: {ALREADY_RUNNING}")
-            return response
+            self.get_logger().warn(f"{what} refused: {ALREADY_RUNNING}")
+            return answer.fill_failure(out, answer.BUSY, ALREADY_RUNNING, 0.0)
         snap: _Snapshot | None = None
         try:
-            t0 = time.monotonic()
             snap = self._qos_note(self._snapshot())
+            snap = self._request_snapshot(request, snap)
             problem = self._frame_problems(snap, need_goals=True)
             if problem is not None:
-                raise InputError(problem)
-            assert snap.goals is not None and snap.goal_indices is not None
+                raise problem
+            assert snap.goals is not None
             deadline = self._deadline(t0, snap.params)
-            self.get_logger().info(f"plan_tour: planning {len(snap.goals)} goals among {len(snap.obstacles)} "
-                                   f"obstacles" + (" from the start" if snap.start is not None else ""))
-            result = self._run_worker(lambda: self._plan_verified(snap, deadline),
-                                      self._hard_deadline(deadline))
+            self.get_logger().info(f"{what}: planning {len(snap.goals)} goals among {len(snap.obstacles)} "
+                                   f"obstacles" + (" from the start" if snap.start is not None else "")
+                                   + (" (open tour)" if snap.params["tour.open"] else ""))
+            result = self._run_worker(lambda: self._plan_verified(snap, deadline, progress),
+                                      self._hard_deadline(deadline), canceled=canceled, on_poll=on_poll)
+            if canceled is not None and canceled():
+                raise PlanCanceled("canceled by the caller")  # planned, but too late: publish nothing
             elapsed = time.monotonic() - t0
             frame = conv.normalize_frame(snap.params["frame_id"])
             stamp = self.get_clock().now().to_msg()
@@ -682,44 +787,45 @@ class PathCoordinator(Node):
                                            frame, stamp, start=snap.start)
             self._tour_pub.publish(path)
             self._markers_pub.publish(markers)
-            response.success = True
-            response.message = json.dumps(self._summary(result, snap, elapsed, len(path.poses)))
-            self.get_logger().info(f"plan_tour: {len(snap.goals)} goals, {len(snap.obstacles)} obstacles, "
+            warnings = list(result.warnings) + list(snap.notes)
+            answer.fill_success(out, result, path, elapsed, warnings,
+                                {"goals": len(snap.goals), "obstacles": len(snap.obstacles),
+                                 "frame_id": frame, "tour_poses": len(path.poses)})
+            self.get_logger().info(f"{what}: {len(snap.goals)} goals, {len(snap.obstacles)} obstacles, "
                                    f"length {result.tour_length:.6g}, order {result.order}, "
                                    f"{elapsed:.3f} s; published {len(path.poses)} poses on "
                                    f"{self.resolve_topic_name('tour')}"
                                    + (" (best tour found when the time budget ran out)"
                                       if result.budget_hit else ""))
         except Exception as e:  # noqa: BLE001 - every failure becomes an answer
-            text = self._failure_text(e, "plan_tour")
+            code = answer.error_code_of(e)
+            text = self._failure_text(e, "plan_tour", snap)
             if isinstance(e, VerificationError):
                 if snap is not None:
                     text += self._save_failure(snap, snap.goals, snap.start, "plan_tour", str(e))
-                self.get_logger().error(f"plan_tour: {text}")
+                self.get_logger().error(f"{what}: {text}")
+            elif isinstance(e, PlanCanceled):
+                self.get_logger().info(f"{what}: canceled after {time.monotonic() - t0:.3f} s; nothing published")
             else:
-                self.get_logger().warn(f"plan_tour failed: {text}")
-            response.success, response.message = False, text
-            if not isinstance(e, _ShuttingDown):
+                self.get_logger().warn(f"{what} failed ({answer.CODE_NAMES.get(code, code)}): {text}")
+            answer.fill_failure(out, code, text, time.monotonic() - t0,
+                                list(snap.notes) if snap is not None else [])
+            if not isinstance(e, _ShuttingDown | PlanCanceled):
                 self._publish_cleared()
         finally:
             self._plan_lock.release()
-        return response
+        return out
 
     @staticmethod
-    def _plan_verified(snap: _Snapshot, deadline: float | None) -> Any:
+    def _plan_verified(snap: _Snapshot, deadline: float | None,
+                       progress: Callable[[Progress], None] | None = None) -> Any:
         """Plan the snapshot; a tour the planner did not verify (``planning.verify`` false)
-        is verified here, so that no tour leaves the node unchecked. Errors name goals
-        by their index in the goals message."""
-        try:
-            result = planner.plan_request(snap.obstacles, snap.goals, snap.start, snap.params, deadline)
-            if not result.verified:
-                planner.verify_tour_path(snap.obstacles, snap.params["robot_radius"], result.tour_path)
-            return result
-        except (InputError, PlanningError) as e:
-            msg = renumber_goals(str(e), snap.goal_indices)
-            if msg != str(e):
-                raise type(e)(msg) from e
-            raise
+        is verified here, so that no tour leaves the node unchecked."""
+        result = planner.plan_request(snap.obstacles, snap.goals, snap.start, snap.params, deadline,
+                                      progress=progress)
+        if not result.verified:
+            planner.verify_tour_path(snap.obstacles, snap.params["robot_radius"], result.tour_path)
+        return result
 
     def _save_failure(self, snap: _Snapshot | None, goals: np.ndarray | None, start: np.ndarray | None,
                       what: str, why: str) -> str:
@@ -746,13 +852,15 @@ class PathCoordinator(Node):
         self.get_logger().error(f"{what}: the failing scene is saved in {path}")
         return f"; scene saved in {path}"
 
-    def _failure_text(self, e: Exception, what: str) -> str:
+    def _failure_text(self, e: Exception, what: str, snap: _Snapshot | None = None) -> str:
         if isinstance(e, VerificationError):
             return (f"planner bug: the planned {'tour' if what == 'plan_tour' else 'path'} failed the "
                     f"independent collision check and was not published: {e}")
         if isinstance(e, BudgetExceeded):
-            budget = self.get_parameter("planning.time_budget").value
+            budget = (snap.params if snap is not None else self.current_params())["planning.time_budget"]
             return f"time budget exceeded ({budget:g} s, parameter planning.time_budget): {e}"
+        if isinstance(e, PlanCanceled):
+            return f"canceled: {e}; nothing was published"
         if isinstance(e, InputError):
             return str(e)
         if isinstance(e, PlanningError):
@@ -761,30 +869,6 @@ class PathCoordinator(Node):
             return str(e)
         self.get_logger().error(f"{what}: unexpected error\n{traceback.format_exc()}")
         return f"internal error ({type(e).__name__}: {e}); the node stays ready"
-
-    @staticmethod
-    def _summary(result: Any, snap: _Snapshot, elapsed: float, poses: int) -> dict[str, Any]:
-        """The plan_tour answer: one JSON object (INTERFACE.md keys first)."""
-        rj = result.to_json()
-        assert snap.goal_indices is not None
-        return {
-            "order": rj["order"],
-            "length": rj["tour_length"],
-            "goals": len(rj["goals"]),
-            "planning_time_s": round(elapsed, 6),
-            "timing": rj["timing"],
-            "tsp": rj.get("tsp"),
-            "verified": rj.get("verified"),
-            "budget_hit": bool(rj.get("budget_hit", False)),
-            "goal_indices": [int(i) for i in snap.goal_indices],
-            "start": rj.get("start"),
-            "obstacles": len(snap.obstacles),
-            "frame_id": snap.params["frame_id"],
-            "tour_poses": poses,
-            "pairwise": rj.get("pairwise"),
-            "warnings": list(rj.get("warnings", [])) + ([snap.goals_note] if snap.goals_note else [])
-            + list(snap.notes),
-        }
 
     def _on_plan_path(self, request: GetPlan.Request, response: GetPlan.Response) -> GetPlan.Response:
         t0 = time.monotonic()
@@ -798,7 +882,7 @@ class PathCoordinator(Node):
                 raise _ShuttingDown(f"refused: {self._stop_reason}")
             problem = self._frame_problems(snap, need_goals=False)
             if problem is not None:
-                raise InputError(problem)
+                raise problem
             p = conv.pose_stamped_to_point(request.start, frame, "plan_path start")
             q = conv.pose_stamped_to_point(request.goal, frame, "plan_path goal")
             deadline = self._deadline(t0, snap.params)

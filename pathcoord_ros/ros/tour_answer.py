@@ -1,0 +1,116 @@
+"""The typed answer of ``plan_tour`` and ``compute_tour``: error codes and result fields.
+
+``pathcoord_interfaces/srv/PlanTour`` and ``action/ComputeTour`` share their answer
+(the service's response = the action's result, same constants). This module maps every
+failure to exactly one error code (:func:`error_code_of`) and fills the answer from a
+:class:`~pathcoord_ros.core.planner.PlanResult` (:func:`fill_success`,
+:func:`fill_failure`), so that the service and the action answer alike.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from typing import Any
+
+from nav_msgs.msg import Path
+
+from pathcoord_interfaces.srv import PlanTour
+
+from ..core.errors import (
+    BudgetExceeded,
+    DuplicateGoalsError,
+    GoalInObstacleError,
+    InputError,
+    InvalidGoalError,
+    InvalidStartError,
+    PlanCanceled,
+    PlanningError,
+    UnreachableError,
+    VerificationError,
+)
+
+_R = PlanTour.Response
+NONE, UNKNOWN, NO_GOALS, INVALID_GOAL = _R.NONE, _R.UNKNOWN, _R.NO_GOALS, _R.INVALID_GOAL
+DUPLICATE_GOALS, GOAL_IN_OBSTACLE, UNREACHABLE = _R.DUPLICATE_GOALS, _R.GOAL_IN_OBSTACLE, _R.UNREACHABLE
+INVALID_START, TIMEOUT, BUSY, CANCELED, PLANNER_BUG = (_R.INVALID_START, _R.TIMEOUT, _R.BUSY, _R.CANCELED,
+                                                      _R.PLANNER_BUG)
+
+#: Code -> its constant's name (for logs and tests).
+CODE_NAMES: dict[int, str] = {getattr(_R, n): n for n in (
+    "NONE", "UNKNOWN", "NO_GOALS", "INVALID_GOAL", "DUPLICATE_GOALS", "GOAL_IN_OBSTACLE", "UNREACHABLE",
+    "INVALID_START", "TIMEOUT", "BUSY", "CANCELED", "PLANNER_BUG")}
+
+
+class NoGoalsError(InputError):
+    """Nothing to plan: no goals in the request and none (usable) from the goals topic."""
+
+
+class BusyError(PlanningError):
+    """Another tour plan is running (one at a time across plan_tour and compute_tour)."""
+
+
+class FrameMismatchError(InputError):
+    """Data held by the node was given in another frame than the node's ``frame_id``."""
+
+
+def error_code_of(e: BaseException) -> int:
+    """The one PlanTour error code of a failure (most specific type first)."""
+    table: Sequence[tuple[type[BaseException], int]] = (
+        (PlanCanceled, CANCELED),
+        (BusyError, BUSY),
+        (VerificationError, PLANNER_BUG),
+        (BudgetExceeded, TIMEOUT),
+        (NoGoalsError, NO_GOALS),
+        (InvalidGoalError, INVALID_GOAL),
+        (DuplicateGoalsError, DUPLICATE_GOALS),
+        (GoalInObstacleError, GOAL_IN_OBSTACLE),
+        (InvalidStartError, INVALID_START),
+        (UnreachableError, UNREACHABLE),
+    )
+    for kind, code in table:
+        if isinstance(e, kind):
+            return code
+    return UNKNOWN
+
+
+def fill_failure(out: Any, code: int, message: str, planning_time: float, warnings: Sequence[str] = ()) -> Any:
+    """An answer that carries only the failure: code, message, time, warnings; no tour."""
+    out.error_code = int(code)
+    out.error_msg = message
+    out.planning_time = float(planning_time)
+    out.warnings = [str(w) for w in warnings]
+    out.details_json = json.dumps({"error": CODE_NAMES.get(int(code), str(code))})
+    return out
+
+
+def details(result: Any, snapshot_info: dict[str, Any], planning_time: float) -> dict[str, Any]:
+    """``details_json``: timing per stage, the TSP's stages, pair statistics and the
+    inputs planned (counts, start, frame)."""
+    rj = result.to_json()
+    return {
+        "timing": rj["timing"],
+        "planning_time_s": round(planning_time, 6),
+        "tsp": rj.get("tsp"),
+        "pairwise": rj.get("pairwise"),
+        "verified": rj.get("verified"),
+        "open": bool(rj.get("open", False)),
+        "start": rj.get("start"),
+        **snapshot_info,
+    }
+
+
+def fill_success(out: Any, result: Any, path: Path, planning_time: float, warnings: Sequence[str],
+                 snapshot_info: dict[str, Any]) -> Any:
+    """A successful answer from a PlanResult and the Path published on ``tour``."""
+    out.error_code = NONE
+    out.error_msg = ""
+    out.tour = path
+    out.order = [int(i) for i in result.order]
+    out.length = float(result.tour_length)
+    out.leg_lengths = [float(x) for x in result.tour.leg_lengths]
+    out.planning_time = float(planning_time)
+    out.budget_hit = bool(result.budget_hit)
+    out.warnings = [str(w) for w in warnings]
+    out.details_json = json.dumps(details(result, snapshot_info, planning_time))
+    return out
