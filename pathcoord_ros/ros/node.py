@@ -161,8 +161,8 @@ class _ForcedCancel(PlanCanceled):
     stop by itself within CANCEL_GRACE."""
 
 
-#: Least seconds between two action feedbacks of the same stage (a new stage is sent at once).
-FEEDBACK_PERIOD = 0.2
+#: Seconds between two action feedbacks within a stage (a new stage is sent at once).
+FEEDBACK_PERIOD = 0.25
 #: Seconds a canceled plan gets to stop at its next progress event before it is stopped
 #: by force (the action answers a cancel within 0.5 s).
 CANCEL_GRACE = 0.15
@@ -696,22 +696,29 @@ class PathCoordinator(Node):
         stage, and every few hundred ms while legs are planned) and cancel (the plan stops
         within 0.5 s, nothing is published, the node stays ready)."""
         result = ComputeTour.Result()
-        events: deque[Progress] = deque()
+        events: deque[Progress] = deque()  # filled by the planning thread, drained here
         t0 = time.monotonic()
-        last: dict[str, Any] = {"stage": None, "legs_done": -1, "sent": 0.0}
+        state: dict[str, Any] = {"ev": None, "sent_ev": None, "sent": 0.0}
+
+        def send(ev: Progress, now: float) -> None:
+            goal_handle.publish_feedback(ComputeTour.Feedback(
+                stage=ev.stage, legs_done=max(0, ev.legs_done), legs_total=max(0, ev.legs_total),
+                best_length=float(ev.best_length or 0.0), elapsed=now - t0))
+            state.update(sent_ev=ev, sent=now)
 
         def send_feedback() -> None:
+            """A new stage at once; within a stage, the latest counts (or, when none came,
+            the same ones with a later ``elapsed``) every FEEDBACK_PERIOD s."""
+            now = time.monotonic()
             while events:
                 ev = events.popleft()
-                now = time.monotonic()
-                fresh_stage = ev.stage != last["stage"]
-                if not fresh_stage and (ev.legs_done <= last["legs_done"] or now - last["sent"] < FEEDBACK_PERIOD):
-                    continue  # nothing new, or too soon (later events carry the counts on)
-                fb = ComputeTour.Feedback(stage=ev.stage, legs_done=max(0, ev.legs_done),
-                                          legs_total=max(0, ev.legs_total),
-                                          best_length=float(ev.best_length or 0.0), elapsed=now - t0)
-                goal_handle.publish_feedback(fb)
-                last.update(stage=ev.stage, legs_done=ev.legs_done, sent=now)
+                if state["sent_ev"] is None or ev.stage != state["sent_ev"].stage:
+                    send(ev, now)
+                state["ev"] = ev
+            ev = state["ev"]
+            if (ev is not None and (ev is not state["sent_ev"] or ev.stage != "done")
+                    and now - state["sent"] >= FEEDBACK_PERIOD):
+                send(ev, now)
 
         self._plan_tour(goal_handle.request, result, "compute_tour", progress=events.append,
                         canceled=lambda: goal_handle.is_cancel_requested, on_poll=send_feedback)
