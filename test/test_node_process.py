@@ -8,6 +8,7 @@ config/path_coordinator.yaml`` on a private ROS domain; the client side is in-pr
 from __future__ import annotations
 
 import json
+import math
 import os
 import signal
 import subprocess
@@ -21,14 +22,17 @@ from typing import Any
 import numpy as np
 import pytest
 import rclpy
+from action_msgs.msg import GoalStatus
 from common import ros_domain
-from geometry_msgs.msg import PoseArray, PoseStamped
+from geometry_msgs.msg import PoseArray
 from nav_msgs.msg import Path
 from nav_msgs.srv import GetPlan
+from rclpy.action import ActionClient
 from rclpy.executors import SingleThreadedExecutor
-from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
+from pathcoord_interfaces.action import ComputeTour
+from pathcoord_interfaces.srv import PlanTour
 from pathcoord_ros.core.geometry import ConvexPolyhedron
 from pathcoord_ros.core.world import World
 from pathcoord_ros.ros import conversions as conv
@@ -159,44 +163,47 @@ def client() -> Iterator[Client]:
 
 def test_console_script_round_trip(node_process, client):
     n = client.node
-    tour_cli = n.create_client(Trigger, "plan_tour")
+    tour_cli = n.create_client(PlanTour, "plan_tour")
     path_cli = n.create_client(GetPlan, "plan_path")
     client.spin_until(tour_cli.service_is_ready, "the node's plan_tour service")
     obstacles_pub = n.create_publisher(MarkerArray, "obstacles", LATCHED_QOS)
     goals_pub = n.create_publisher(PoseArray, "goals", INPUT_QOS)
-    start_pub = n.create_publisher(PoseStamped, "start", INPUT_QOS)
-    pubs = [obstacles_pub, goals_pub, start_pub]
+    pubs = [obstacles_pub, goals_pub]
     client.spin_until(lambda: all(p.get_subscription_count() for p in pubs), "the node's subscriptions")
     obstacles_pub.publish(box_markers())
+    node_process.wait_line("2 obstacles now")
 
-    # The node takes messages in asynchronously: ask until its answer shows our scene.
-    answer = None
-    deadline = time.monotonic() + TIMEOUT
-    while answer is None:
-        assert time.monotonic() < deadline, f"the node never planned our scene:\n{node_process.output()}"
-        goals_pub.publish(conv.goals_to_pose_array(GOALS, FRAME))
-        start_pub.publish(conv.point_to_pose_stamped(START, FRAME))
-        resp = client.call(tour_cli, Trigger.Request(), "plan_tour")
-        if resp.success:
-            a = json.loads(resp.message)
-            if a["goals"] == len(GOALS) and a["obstacles"] == len(BOXES) and a["start"] is not None:
-                answer = a
-        else:
-            assert resp.message.startswith("no goals"), resp.message
-        if answer is None:
-            client.executor.spin_once(timeout_sec=0.2)  # give the node time before asking again
-
-    assert sorted(answer["order"]) == list(range(len(GOALS)))
+    # Goals and start in the request: one call, no publish-then-call race.
+    req = PlanTour.Request(goals=conv.goals_to_pose_array(GOALS, FRAME), use_start=True,
+                           start=conv.point_to_pose_stamped(START, FRAME))
+    resp = client.call(tour_cli, req, "plan_tour")
+    assert resp.error_code == PlanTour.Response.NONE, f"{resp.error_msg}\n{node_process.output()}"
+    answer = json.loads(resp.details_json)
+    assert answer["goals"] == len(GOALS) and answer["obstacles"] == len(BOXES) and answer["start"] == START.tolist()
+    assert sorted(resp.order) == list(range(len(GOALS)))
     paths: list[Path] = []
     n.create_subscription(Path, "tour", paths.append, LATCHED_QOS)  # created after the plan
     client.spin_until(lambda: paths, "the latched tour")
     pts = conv.path_to_points(paths[-1])
+    assert np.allclose(pts, conv.path_to_points(resp.tour))
     assert np.allclose(pts[0], pts[-1]) and np.allclose(pts[0], START)
     for i, g in enumerate(GOALS):
         assert np.linalg.norm(pts - g, axis=1).min() < 1e-9, f"goal {i} is not on the tour"
     world = World([ConvexPolyhedron.box(lo, hi, f"{ns}/{i}") for ns, i, lo, hi in BOXES])
     assert not world.segments_blocked(pts[:-1], pts[1:]).any()
-    assert np.isclose(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum(), answer["length"], rtol=1e-9)
+    assert np.isclose(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum(), resp.length, rtol=1e-9)
+
+    # Fed by the goals topic (an empty request): the topic's goals, no start.
+    goals_pub.publish(conv.goals_to_pose_array(GOALS[:3], FRAME))
+    node_process.wait_line("goals: 3 poses accepted")
+    resp = client.call(tour_cli, PlanTour.Request(), "plan_tour")
+    assert resp.error_code == PlanTour.Response.NONE, resp.error_msg
+    assert sorted(resp.order) == [0, 1, 2] and json.loads(resp.details_json)["start"] is None
+    # A bad pose refuses the whole request by its index.
+    bad = GOALS.copy()
+    bad[2, 1] = float("nan")
+    resp = client.call(tour_cli, PlanTour.Request(goals=conv.goals_to_pose_array(bad, FRAME)), "plan_tour")
+    assert resp.error_code == PlanTour.Response.INVALID_GOAL and "goal 2" in resp.error_msg, resp.error_msg
 
     req = GetPlan.Request()
     req.start = conv.point_to_pose_stamped(GOALS[0], FRAME)
@@ -206,6 +213,56 @@ def test_console_script_round_trip(node_process, client):
     assert not world.segments_blocked(plan[:-1], plan[1:]).any()
 
 
+def test_compute_tour_across_processes_feedback_cancel_busy(client):
+    """The action from another process: feedback, then cancel (CANCELED, nothing
+    published, the node ready), BUSY for plan_tour while it runs, then an open tour."""
+    p = NodeProcess("mga.generations:=100000", "mga.population:=100", namespace="/act")
+    try:
+        p.wait_line("ready:")
+        n = client.node
+        action = ActionClient(n, ComputeTour, "/act/compute_tour")
+        tour_cli = n.create_client(PlanTour, "/act/plan_tour")
+        obstacles_pub = n.create_publisher(MarkerArray, "/act/obstacles", LATCHED_QOS)
+        tours: list[Path] = []
+        n.create_subscription(Path, "/act/tour", tours.append, LATCHED_QOS)
+        client.spin_until(lambda: action.server_is_ready() and tour_cli.service_is_ready()
+                          and obstacles_pub.get_subscription_count(), "the node's action, service, topics")
+        obstacles_pub.publish(box_markers())
+        p.wait_line("2 obstacles now")
+        feedback: list[Any] = []
+        goal = ComputeTour.Goal(goals=conv.goals_to_pose_array(GOALS, FRAME))
+        fut = action.send_goal_async(goal, feedback_callback=lambda m: feedback.append(m.feedback))
+        client.spin_until(fut.done, "the goal to be accepted")
+        handle = fut.result()
+        assert handle.accepted
+        client.spin_until(lambda: any(f.stage == "legs" for f in feedback), "feedback of the legs stage")
+        busy = client.call(tour_cli, PlanTour.Request(goals=conv.goals_to_pose_array(GOALS, FRAME)), "plan_tour")
+        assert busy.error_code == PlanTour.Response.BUSY, busy.error_msg
+        t0 = time.monotonic()
+        handle.cancel_goal_async()
+        res_fut = handle.get_result_async()
+        client.spin_until(res_fut.done, "the canceled result")
+        print(f"cancel across processes answered after {time.monotonic() - t0:.3f} s")
+        assert res_fut.result().status == GoalStatus.STATUS_CANCELED
+        assert res_fut.result().result.error_code == PlanTour.Response.CANCELED
+        client.executor.spin_once(timeout_sec=0.3)
+        assert tours == [], "a canceled plan published a tour"
+        assert [f.legs_done for f in feedback] == sorted(f.legs_done for f in feedback)
+        # The node is ready: an open tour over two visible goals, through the action.
+        goal = ComputeTour.Goal(goals=conv.goals_to_pose_array(np.array([[0.0, 5.0, 0.0], [1.0, 6.0, 0.0]]),
+                                                                FRAME), open_tour=True)
+        fut = action.send_goal_async(goal)
+        client.spin_until(fut.done, "the second goal to be accepted")
+        res_fut = fut.result().get_result_async()
+        client.spin_until(res_fut.done, "the open tour")
+        res = res_fut.result().result
+        assert res.error_code == PlanTour.Response.NONE, res.error_msg
+        assert len(res.leg_lengths) == 1 and np.isclose(res.length, math.sqrt(2))
+        assert "Traceback" not in p.output(), p.output()
+    finally:
+        p.stop(signal.SIGINT)
+
+
 def test_demo_client_process(node_process, tmp_path):
     png = tmp_path / "tour.png"
     res = subprocess.run([str(DEMO_EXE), "--png", str(png), "--timeout", "30"], cwd=ROOT, env=child_env(),
@@ -213,6 +270,14 @@ def test_demo_client_process(node_process, tmp_path):
     assert res.returncode == 0, (f"pathcoord_demo failed:\n{res.stdout}\n{res.stderr}\n"
                                  f"node:\n{node_process.output()}")
     assert "tour length" in res.stdout and "order" in res.stdout
+    # the action's progress, stage by stage, with the legs counted up
+    assert "progress: legs" in res.stdout and "progress: done" in res.stdout, res.stdout
+    assert "(closed)" in res.stdout
+    # the typed service, an open tour
+    res2 = subprocess.run([str(DEMO_EXE), "--service", "--open", "--timeout", "30"], cwd=ROOT, env=child_env(),
+                          capture_output=True, text=True, timeout=120)
+    assert res2.returncode == 0, f"{res2.stdout}\n{res2.stderr}"
+    assert "(open)" in res2.stdout and "progress:" not in res2.stdout, res2.stdout
     assert png.exists() and png.stat().st_size > 10_000
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
@@ -236,16 +301,16 @@ def test_sigint_during_a_long_plan_exits_promptly(client):
         p.wait_line("ready:")
         assert "/slow/plan_tour" in p.output()
         n = client.node
-        tour_cli = n.create_client(Trigger, "/slow/plan_tour")
+        tour_cli = n.create_client(PlanTour, "/slow/plan_tour")
         obstacles_pub = n.create_publisher(MarkerArray, "/slow/obstacles", LATCHED_QOS)
         goals_pub = n.create_publisher(PoseArray, "/slow/goals", INPUT_QOS)
         client.spin_until(lambda: tour_cli.service_is_ready() and goals_pub.get_subscription_count()
                           and obstacles_pub.get_subscription_count(), "the node's service and subscriptions")
         obstacles_pub.publish(box_markers())
         goals_pub.publish(conv.goals_to_pose_array(GOALS, FRAME))
-        p.wait_line("goals: 5 of 5")
+        p.wait_line("goals: 5 poses accepted")
         p.wait_line("2 obstacles now")
-        fut = tour_cli.call_async(Trigger.Request())
+        fut = tour_cli.call_async(PlanTour.Request())  # the topic's goals
         client.spin_until(lambda: any("plan_tour: planning" in ln for ln in p.lines), "the plan to start")
         client.executor.spin_once(timeout_sec=0.5)
         assert not fut.done(), "the plan was not slow enough for this test"

@@ -5,13 +5,15 @@ the node):
 
 1. loads a scene file (default: the installed ``share/pathcoord_ros/config/demo_scene.yaml``,
    else the repository's ``config/demo_scene.yaml``);
-2. waits for the node's ``plan_tour`` service, and sets the node's ``frame_id`` and
-   ``robot_radius`` parameters to the scene's if they differ;
+2. waits for the node's ``compute_tour`` action (or, with ``--service``, its
+   ``plan_tour`` service), and sets the node's ``robot_radius`` parameter to the
+   scene's if it differs (``frame_id`` is fixed at the node's start-up: it must match);
 3. publishes the obstacles on ``obstacles`` (a DELETEALL, then one CUBE or
-   TRIANGLE_LIST marker per obstacle, ``ns`` = the obstacle's name; latched), the goals
-   on ``goals`` and the start on ``start``;
-4. calls ``plan_tour`` (again if the node has not taken in the goals yet) and prints
-   the tour: order, length, timing;
+   TRIANGLE_LIST marker per obstacle, ``ns`` = the obstacle's name; latched);
+4. sends the goals and the start IN the action goal (or the service request: no
+   publish-then-call race), prints the action's progress (stage, legs done / total,
+   best tour so far, elapsed) and then the tour: order, length, legs, timing
+   (``--open``: an open tour, no return leg);
 5. waits for the latched ``tour`` Path, checks it against the answer, calls
    ``plan_path`` from the start to the first goal of the tour, and with ``--png``
    draws the tour into a PNG (with :mod:`pathcoord_ros.plot` when it is there, else a
@@ -35,21 +37,24 @@ from typing import Any
 
 import numpy as np
 import rclpy
-from geometry_msgs.msg import PoseArray, PoseStamped
 from nav_msgs.msg import Path
 from nav_msgs.srv import GetPlan
+from rclpy.action import ActionClient
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.utilities import remove_ros_args
-from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker, MarkerArray
+
+from pathcoord_interfaces.action import ComputeTour
+from pathcoord_interfaces.srv import PlanTour
 
 from ..core.errors import InputError
 from . import conversions as conv
-from .node import INPUT_QOS, LATCHED_QOS, NODE_NAME
+from .node import LATCHED_QOS, NODE_NAME
+from .tour_answer import CODE_NAMES
 
 PACKAGE = "pathcoord_ros"
 OBSTACLES_QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
@@ -74,7 +79,11 @@ def _parser() -> argparse.ArgumentParser:
                                 epilog="ROS arguments go after --ros-args (e.g. -r __ns:=/robot1).")
     p.add_argument("scene", nargs="?", help="scene YAML (default: the demo scene)")
     p.add_argument("--png", metavar="OUT.png", help="draw the planned tour into this PNG")
-    p.add_argument("--json", metavar="OUT.json", dest="json_out", help="write the plan_tour answer here")
+    p.add_argument("--json", metavar="OUT.json", dest="json_out", help="write the node's answer here")
+    p.add_argument("--service", action="store_true",
+                   help="call the plan_tour service instead of the compute_tour action (no progress)")
+    p.add_argument("--open", action="store_true", dest="open_tour",
+                   help="an open tour: no return leg (from the start, when the scene has one)")
     p.add_argument("--node", default=NODE_NAME,
                    help="name of the path_coordinator node (default: %(default)s)")
     p.add_argument("--timeout", type=float, default=120.0,
@@ -174,6 +183,28 @@ def _polyline_length(points: np.ndarray) -> float:
     return float(np.linalg.norm(np.diff(points, axis=0), axis=1).sum()) if len(points) > 1 else 0.0
 
 
+def _compute_tour(demo: _Demo, action: ActionClient, request: PlanTour.Request) -> Any:
+    """Run the compute_tour action with ``request``'s fields, printing its progress; the
+    result (None if the goal was not accepted)."""
+    goal = ComputeTour.Goal(goals=request.goals, use_start=request.use_start, start=request.start,
+                            time_budget=request.time_budget, open_tour=request.open_tour)
+    shown: list[tuple[str, int]] = []
+
+    def on_feedback(msg: Any) -> None:
+        f = msg.feedback
+        if shown and shown[-1] == (f.stage, f.legs_done):
+            return
+        shown.append((f.stage, f.legs_done))
+        best = f" best tour {f.best_length:.6g} m" if f.best_length > 0 else ""
+        demo.log(f"progress: {f.stage:<19} legs {f.legs_done}/{f.legs_total}{best}  {f.elapsed:.2f} s")
+
+    handle = demo.wait_future(action.send_goal_async(goal, feedback_callback=on_feedback), "compute_tour")
+    if not handle.accepted:
+        print("pathcoord_demo: the node did not accept the compute_tour goal", file=sys.stderr)
+        return None
+    return demo.wait_future(handle.get_result_async(), "compute_tour").result
+
+
 def run(opts: argparse.Namespace, ros_args: list[str]) -> int:
     """The round trip of the module docstring; returns the exit status."""
     from ..core.scene import load_scene
@@ -195,11 +226,13 @@ def run(opts: argparse.Namespace, ros_args: list[str]) -> int:
     try:
         demo.log(f"scene {scene_path}: {len(scene.obstacles)} obstacles, {len(goals)} goals"
                  + ("" if start is None else f", start {start.tolist()}") + f", frame {frame!r}")
-        tour_cli = node.create_client(Trigger, "plan_tour")
+        tour_cli = node.create_client(PlanTour, "plan_tour")
+        action = ActionClient(node, ComputeTour, "compute_tour")
         path_cli = node.create_client(GetPlan, "plan_path")
-        demo.log(f"waiting for {node.resolve_service_name('plan_tour')} ...")
-        if not demo.spin_until(tour_cli.service_is_ready):
-            print(f"pathcoord_demo: no plan_tour service within {opts.timeout:g} s; is path_coordinator "
+        what = node.resolve_service_name("plan_tour" if opts.service else "compute_tour")
+        demo.log(f"waiting for {what} ...")
+        if not demo.spin_until(tour_cli.service_is_ready if opts.service else action.server_is_ready):
+            print(f"pathcoord_demo: no {what} within {opts.timeout:g} s; is path_coordinator "
                   f"running (same ROS_DOMAIN_ID)?", file=sys.stderr)
             return 1
 
@@ -211,66 +244,64 @@ def run(opts: argparse.Namespace, ros_args: list[str]) -> int:
             values = demo.wait_future(pc.get_parameters(["frame_id", "robot_radius"]),
                                       "get_parameters").values
             cur_frame, cur_radius = values[0].string_value, values[1].double_value
-            changes = []
-            if cur_frame != frame:
-                changes.append(Parameter("frame_id", value=frame))
+            if conv.normalize_frame(cur_frame) != conv.normalize_frame(frame):
+                print(f"pathcoord_demo: the scene is in frame {frame!r} but the node's frame_id is "
+                      f"{cur_frame!r} (fixed at start-up: -p frame_id:={frame})", file=sys.stderr)
+                return 1
             if not math.isclose(cur_radius, radius, rel_tol=0, abs_tol=1e-12):
-                changes.append(Parameter("robot_radius", value=radius))
-            if changes:
-                results = demo.wait_future(pc.set_parameters(changes), "set_parameters").results
-                for p, r in zip(changes, results):
-                    if not r.successful:
-                        print(f"pathcoord_demo: the node refused {p.name}={p.value!r}: {r.reason}",
-                              file=sys.stderr)
-                        return 1
-                    demo.log(f"set the node's {p.name} to {p.value!r}")
+                (r,) = demo.wait_future(pc.set_parameters([Parameter("robot_radius", value=radius)]),
+                                        "set_parameters").results
+                if not r.successful:
+                    print(f"pathcoord_demo: the node refused robot_radius={radius!r}: {r.reason}",
+                          file=sys.stderr)
+                    return 1
+                demo.log(f"set the node's robot_radius to {radius!r}")
 
         obstacles_pub = node.create_publisher(MarkerArray, "obstacles", OBSTACLES_QOS)
-        goals_pub = node.create_publisher(PoseArray, "goals", INPUT_QOS)
-        start_pub = node.create_publisher(PoseStamped, "start", INPUT_QOS)
-        pubs = [obstacles_pub, goals_pub] + ([start_pub] if start is not None else [])
-        if not demo.spin_until(lambda: all(p.get_subscription_count() > 0 for p in pubs)):
-            print("pathcoord_demo: the node does not subscribe to obstacles/goals/start", file=sys.stderr)
+        if not demo.spin_until(lambda: obstacles_pub.get_subscription_count() > 0):
+            print("pathcoord_demo: the node does not subscribe to obstacles", file=sys.stderr)
             return 1
+        stamp = node.get_clock().now().to_msg()
+        arr = MarkerArray(markers=[Marker(action=Marker.DELETEALL)])
+        arr.markers[0].header.frame_id = frame
+        arr.markers.extend(conv.obstacle_to_marker(o, o.name, 0, frame, stamp) for o in scene.obstacles)
+        obstacles_pub.publish(arr)
 
-        def publish() -> None:
-            stamp = node.get_clock().now().to_msg()
-            arr = MarkerArray(markers=[Marker(action=Marker.DELETEALL)])
-            arr.markers[0].header.frame_id = frame
-            arr.markers.extend(conv.obstacle_to_marker(o, o.name, 0, frame, stamp) for o in scene.obstacles)
-            obstacles_pub.publish(arr)
-            goals_pub.publish(conv.goals_to_pose_array(goals, frame, stamp))
-            if start is not None:
-                start_pub.publish(conv.point_to_pose_stamped(start, frame, stamp))
-
-        # The node takes messages in asynchronously: until its answer shows it planned
-        # our goals and obstacles, publish again and ask again.
-        answer: dict[str, Any] | None = None
+        request = PlanTour.Request(goals=conv.goals_to_pose_array(goals, frame, stamp), open_tour=opts.open_tour)
+        if start is not None:
+            request.use_start, request.start = True, conv.point_to_pose_stamped(start, frame, stamp)
+        # The goals travel in the request; only the (latched) obstacles come by topic, so
+        # ask again while the answer shows fewer obstacles than were published.
+        res: Any = None
         for attempt in range(6):
-            publish()
-            demo.spin_until(lambda: False, timeout=0.3 * (attempt + 1))
-            resp = demo.call(tour_cli, Trigger.Request(), "plan_tour")
-            if not resp.success:
-                if resp.message.startswith("no goals") or "frame mismatch" in resp.message:
-                    continue
-                print(f"pathcoord_demo: plan_tour failed: {resp.message}", file=sys.stderr)
+            res = (demo.call(tour_cli, request, "plan_tour") if opts.service
+                   else _compute_tour(demo, action, request))
+            if res is None:
                 return 1
-            answer = json.loads(resp.message)
-            if (answer.get("goals") == len(goals) and answer.get("obstacles") == len(scene.obstacles)
-                    and (answer.get("start") is None) == (start is None)):
+            if res.error_code != PlanTour.Response.NONE:
+                print(f"pathcoord_demo: {what} failed ({CODE_NAMES.get(res.error_code, res.error_code)}): "
+                      f"{res.error_msg}", file=sys.stderr)
+                return 1
+            if json.loads(res.details_json).get("obstacles") == len(scene.obstacles):
                 break
-            answer = None
-        if answer is None:
-            print("pathcoord_demo: the node did not plan the published scene (messages not taken in?)",
-                  file=sys.stderr)
+            demo.spin_until(lambda: False, timeout=0.3 * (attempt + 1))
+            res = None
+        if res is None:
+            print("pathcoord_demo: the node did not take in the published obstacles", file=sys.stderr)
             return 1
+        details = json.loads(res.details_json)
+        answer: dict[str, Any] = {"error_code": int(res.error_code), "order": [int(i) for i in res.order],
+                                  "length": float(res.length), "leg_lengths": [float(x) for x in res.leg_lengths],
+                                  "planning_time": float(res.planning_time), "budget_hit": bool(res.budget_hit),
+                                  "warnings": list(res.warnings), "details": details}
 
-        demo.log(f"tour over {answer['goals']} goals: order {answer['order']}")
-        demo.log(f"tour length {answer['length']:.6g} m, planned in {answer['planning_time_s']:.3f} s"
-                 f" (verified with python-fcl: {answer.get('verified')})")
-        demo.log("timing: " + ", ".join(f"{k} {v:.3f}s" for k, v in answer.get("timing", {}).items()
+        demo.log(f"tour over {len(answer['order'])} goals ({'open' if details.get('open') else 'closed'}): "
+                 f"order {answer['order']}")
+        demo.log(f"tour length {answer['length']:.6g} m in {len(answer['leg_lengths'])} legs, planned in "
+                 f"{answer['planning_time']:.3f} s (verified with python-fcl: {details.get('verified')})")
+        demo.log("timing: " + ", ".join(f"{k} {v:.3f}s" for k, v in details.get("timing", {}).items()
                                         if isinstance(v, int | float)))
-        tsp = answer.get("tsp") or {}
+        tsp = details.get("tsp") or {}
         if tsp:
             parts = [f"solver {tsp.get('solver')}"]
             if "raw_valid" in tsp:
@@ -279,6 +310,8 @@ def run(opts: argparse.Namespace, ros_args: list[str]) -> int:
                                                                             "polished_length")
                       if isinstance(tsp.get(k), int | float)]
             demo.log("tsp: " + ", ".join(parts))
+        for w in answer["warnings"]:
+            demo.log(f"warning: {w}")
         if opts.json_out:
             with open(opts.json_out, "w") as f:
                 json.dump(answer, f, indent=1)
@@ -299,6 +332,8 @@ def run(opts: argparse.Namespace, ros_args: list[str]) -> int:
 
         first = goals[int(answer["order"][0])]
         src = start if start is not None else goals[int(answer["order"][-1])]
+        if np.allclose(src, first):  # a single goal and no start
+            src = first + 1e-3
         req = GetPlan.Request()
         req.start = conv.point_to_pose_stamped(src, frame)
         req.goal = conv.point_to_pose_stamped(first, frame)
@@ -311,9 +346,9 @@ def run(opts: argparse.Namespace, ros_args: list[str]) -> int:
 
         if opts.png:
             result = {"goals": goals.tolist(), "order": answer["order"], "tour_length": answer["length"],
-                      "tour_path": tour_points.tolist(), "timing": answer.get("timing", {}),
-                      "start": None if start is None else start.tolist(), "tsp": answer.get("tsp"),
-                      "frame_id": frame}
+                      "tour_path": tour_points.tolist(), "timing": details.get("timing", {}),
+                      "start": None if start is None else start.tolist(), "tsp": details.get("tsp"),
+                      "open": bool(details.get("open")), "frame_id": frame}
             used = write_png(result, scene, opts.png)
             demo.log(f"wrote {opts.png} ({used})")
         return 0
