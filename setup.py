@@ -2,8 +2,8 @@
 
 Installs the ament way, so that ``ros2 run pathcoord_ros path_coordinator`` works on a
 Jazzy system: the resource marker goes to ``share/ament_index/resource_index/packages``,
-``package.xml``, ``config/`` and the demo assets to ``share/pathcoord_ros/``, and the
-executables (see setup.cfg) to ``lib/pathcoord_ros/``.
+``package.xml``, ``config/`` (parameters, demo scene, RViz view) and the demo assets to
+``share/pathcoord_ros/``, and the executables (see setup.cfg) to ``lib/pathcoord_ros/``.
 """
 
 from glob import glob
@@ -19,7 +19,7 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
-        ("share/" + package_name + "/config", sorted(glob("config/*.yaml"))),
+        ("share/" + package_name + "/config", sorted(glob("config/*.yaml") + glob("config/*.rviz"))),
         ("share/" + package_name + "/config/meshes", sorted(glob("config/meshes/*"))),
     ],
     install_requires=["setuptools"],

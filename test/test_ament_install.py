@@ -19,6 +19,7 @@ import time
 from pathlib import Path
 
 import pytest
+import yaml
 from common import ros_domain
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -67,8 +68,15 @@ def test_ament_layout(prefix, monkeypatch):
     assert share == prefix / "share" / PKG
     assert (prefix / "share" / "ament_index" / "resource_index" / "packages" / PKG).is_file()
     assert (share / "package.xml").is_file()
-    for f in ("path_coordinator.yaml", "demo_scene.yaml"):
+    for f in ("path_coordinator.yaml", "demo_scene.yaml", "path_coordinator.rviz"):
         assert (share / "config" / f).is_file(), f
+    # The RViz view: fixed frame, the latched tour, tour_markers and the obstacles.
+    rviz = yaml.safe_load((share / "config" / "path_coordinator.rviz").read_text())
+    manager = rviz["Visualization Manager"]
+    assert manager["Global Options"]["Fixed Frame"] == "map"
+    topics = {d["Class"].split("/")[-1] + " " + d["Topic"]["Value"] for d in manager["Displays"] if "Topic" in d}
+    assert topics == {"Path /tour", "MarkerArray /tour_markers", "MarkerArray /obstacles"}, topics
+    assert all(d["Topic"]["Durability Policy"] == "Transient Local" for d in manager["Displays"] if "Topic" in d)
     # What ros2 run executes: <prefix>/lib/<package>/<executable>, executable.
     for exe in ("path_coordinator", "pathcoord_demo", "pathcoord"):
         p = Path(get_package_prefix(PKG)) / "lib" / PKG / exe
