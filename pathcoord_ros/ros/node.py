@@ -7,43 +7,57 @@ remapped):
   by default, volatile with ``obstacles_transient_local: false``), ``goals``
   (geometry_msgs/PoseArray; reliable, volatile) and ``start`` (geometry_msgs/PoseStamped;
   reliable, volatile);
-- services ``plan_tour`` (std_srvs/Trigger) and ``plan_path`` (nav_msgs/GetPlan);
+- services ``plan_tour`` (pathcoord_interfaces/PlanTour) and ``plan_path``
+  (nav_msgs/GetPlan); action ``compute_tour`` (pathcoord_interfaces/ComputeTour): the same
+  plan as ``plan_tour`` with feedback and cancel;
 - publishers ``tour`` (nav_msgs/Path) and ``tour_markers`` (visualization_msgs/MarkerArray),
   both reliable + transient local + depth 1: latched, like Nav2's map, so a subscriber
   that starts after the plan still gets the last tour.
 
 Policies:
 
+- **Typed answers.** ``plan_tour`` and ``compute_tour`` answer alike
+  (:mod:`.tour_answer`): ``error_code`` (one per kind of failure) and ``error_msg``
+  naming the culprit, the tour, order, length, legs, time, ``budget_hit``, warnings and
+  ``details_json``. The request may carry the goals (empty: the topic's), the start
+  (``use_start``), a time budget (0: the parameter's) and ``open_tour``.
 - **Snapshot.** ``plan_tour`` copies the obstacles, goals, start and parameters when the
-  request arrives and plans that copy within ``planning.time_budget``; messages and
+  request arrives (amended by the request) and plans that copy within the budget; messages and
   parameter changes that arrive meanwhile are taken in (subscriptions run in their own
   callback groups of a MultiThreadedExecutor: one for obstacles, one for goals and
   start, so that a slow mesh does not hold up the goals) and count for the next plan.
-- **One tour plan at a time.** A ``plan_tour`` request that arrives while a tour is being
-  planned is answered at once with ``success: false`` and "a plan is already running"
-  (it is not queued: a caller that wants to wait can simply call again). The service
-  therefore sits in a reentrant callback group guarded by a non-blocking lock, not in a
-  mutually exclusive group, which would queue the second request behind the first.
+- **One tour plan at a time**, across ``plan_tour`` and ``compute_tour``: a request (or
+  goal) that arrives while a tour is being planned is answered at once with ``BUSY``
+  and "a plan is already running" (it is not queued: a caller that wants to wait can
+  simply call again; a goal is accepted and aborted with BUSY, so that the caller gets
+  the code). Both therefore sit in a reentrant callback group guarded by a non-blocking
+  lock, not in a mutually exclusive group, which would queue the second request.
+- **Feedback and cancel.** ``compute_tour`` sends feedback at every stage and every
+  FEEDBACK_PERIOD s within one (stage, legs done / total, best tour length, elapsed),
+  from the core's progress events. A cancel request is honoured at the plan's next
+  progress event (the callback raises PlanCanceled), or, after CANCEL_GRACE s, by
+  raising PlanCanceled in the planning thread (as the budget's forced stop does): the
+  answer is CANCELED, nothing is published, the node is ready.
 - ``plan_path`` requests are served one after the other (their own mutually exclusive
   group), independently of a running tour plan. Each pose of the answer faces along
   the path; the last one takes the requested goal's orientation (as Nav2 planners do).
 - **Failures.** A plan that fails (no goals yet, a goal inside an obstacle, a frame
-  mismatch, the time budget exceeded, ...) answers ``success: false`` with the reason in
-  words, publishes nothing and leaves the node ready for the next request. ``plan_path``
+  mismatch, the time budget exceeded, ...) answers its error code with the reason in
+  words, publishes no tour and leaves the node ready for the next request. ``plan_path``
   answers an empty ``plan`` and logs the reason (GetPlan has no message field).
 - **Time budget.** ``planning.time_budget`` counts from the request's arrival. Running
   out while the pairwise paths are planned fails the request ("time budget exceeded");
   running out during the TSP search keeps the best tour found so far, which is
-  published like any other, and the answer says so (``"budget_hit": true`` and a
-  warning). The core checks the deadline between its stages and chunks; should a stage
-  overrun anyway, the node stops the planning thread by force ``budget_grace`` seconds
-  after the budget (an asynchronous BudgetExceeded, delivered between two Python
+  published like any other, and the answer says so (``budget_hit`` and a warning).
+  The core checks the deadline between its stages and chunks; should a stage overrun
+  anyway, the node stops the planning thread by force ``budget_grace`` seconds after the
+  budget (an asynchronous BudgetExceeded, delivered between two Python
   bytecodes) and answers "time budget exceeded (stopped by force ...)".
 - **Verified before published.** Every tour the node publishes has passed the
   independent python-fcl check against the ORIGINAL obstacles (the planner's check of
   every path, or, with ``planning.verify`` false, the node's own check of the tour). A
   tour that fails it is a planner bug: nothing is published, the answer is
-  ``success: false`` with "planner bug: ...", an error is logged and the scene (the
+  PLANNER_BUG with "planner bug: ...", an error is logged and the scene (the
   snapshot's obstacles as vertex lists, goals, start, robot_radius, frame_id and
   parameters) is saved as a scene YAML file in ``failure_dir`` for a regression test
   (``pathcoord plan FILE`` replays it with the same parameters).
@@ -52,11 +66,11 @@ Policies:
   the start held so far stay as they were (updates are applied to a copy and swapped in
   whole).
 - **Bad input.** A bad marker is dropped with a warning naming ``ns/id``, the rest of
-  its message is kept. A goals message in the wrong frame empties the goal list (so the
-  next plan says why, rather than silently planning old goals); a goal pose with a
-  non-finite position is dropped by index and the plan's ``goal_indices`` map the
-  planned goals back to the message (and error messages name goals by their index in
-  the message). Duplicate goals (closer than 1e-9 x the scene size) make the plan fail
+  its message is kept. A goal list is one unit: a pose with a non-finite position or
+  beyond 1e9 m, or a message in another frame, refuses the whole list with
+  INVALID_GOAL naming the pose's index (in a request at once; on the ``goals`` topic the
+  next plan over the topic's goals reports it, rather than planning old goals or a part
+  of the new ones). Duplicate goals (closer than 1e-9 x the scene size) make the plan fail
   naming both; they are not merged, since a goal's index is its identity. An empty
   goals message fails the next plan with "no goals"; a single goal gives the trivial
   tour (from the start to it and back, if a start is known). A bad start is remembered as bad, and plans fail
