@@ -1,4 +1,4 @@
-"""Soak test of the path_coordinator node: many plan_tour cycles with changing input.
+"""Soak test of the path_coordinator node: many typed plan_tour cycles with changing input.
 
 Runs the node as its own process (``.venv/bin/path_coordinator`` with
 config/path_coordinator.yaml, on a private ROS domain) and, from this process, for each
@@ -6,15 +6,15 @@ cycle:
 
 1. publishes a MarkerArray that changes the obstacle set: 3-5 boxes with ids 0..4, each
    ADD/MODIFY (moved and resized) or DELETE, and every 50th cycle a DELETEALL first;
-2. publishes 4-8 new goals (in free space) on ``goals``;
-3. calls ``plan_tour`` and waits for the answer. Goals and obstacles travel on two
-   topics that the node takes in independently, so a call may find one of them not yet
-   arrived; a call is therefore checked against this cycle's input: a success must come
-   with a latched ``tour`` through every goal of this cycle and ``tour_markers`` showing
-   exactly this cycle's boxes, and a failure "goal ... lies inside obstacle" (impossible
-   with this cycle's boxes, which keep the goals 0.25 m away) means old obstacles, as "no
-   goals yet" on the first cycle means the goals had not arrived. Either way the call is
-   repeated (after 50 ms, 100 ms, ...) and counted as a "stale" retry, never as a loss;
+2. draws 4-8 new goals (in free space) and sends them IN the ``plan_tour`` request (the
+   typed PlanTour service: no publish-then-call race for the goals), 50 ms after the
+   obstacles (which still travel on their topic);
+3. checks the answer against this cycle's input: error code NONE, the answer's tour
+   (and the latched ``tour``) through every goal of this cycle, and ``tour_markers``
+   showing exactly this cycle's boxes. A GOAL_IN_OBSTACLE answer (impossible with this
+   cycle's boxes, which keep the goals 0.25 m away) or markers of other boxes mean the
+   node had not yet taken in this cycle's obstacles: the call is repeated (after 50 ms,
+   100 ms, ...) and counted as a "stale" retry, never as a loss;
 4. reads the node's resident memory (VmRSS of /proc/PID/status).
 
 Reported: requests sent / answered / lost (no answer within the timeout), successes and
@@ -45,15 +45,15 @@ ROOT = FsPath(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import rclpy  # noqa: E402
-from geometry_msgs.msg import PoseArray  # noqa: E402
 from nav_msgs.msg import Path  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
-from std_srvs.srv import Trigger  # noqa: E402
 from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
 
+from pathcoord_interfaces.srv import PlanTour  # noqa: E402
 from pathcoord_ros.core.geometry import ConvexPolyhedron  # noqa: E402
 from pathcoord_ros.ros import conversions as conv  # noqa: E402
 from pathcoord_ros.ros.node import LATCHED_QOS  # noqa: E402
+from pathcoord_ros.ros.tour_answer import CODE_NAMES  # noqa: E402
 
 FRAME = "map"
 NS = "soak"
@@ -127,8 +127,7 @@ class Soak:
         self.executor = SingleThreadedExecutor(context=self.ctx)
         self.executor.add_node(self.node)
         self.obstacles_pub = self.node.create_publisher(MarkerArray, "obstacles", LATCHED_QOS)
-        self.goals_pub = self.node.create_publisher(PoseArray, "goals", 10)
-        self.tour_cli = self.node.create_client(Trigger, "plan_tour")
+        self.tour_cli = self.node.create_client(PlanTour, "plan_tour")
         self.tours: list[Path] = []
         self.markers: list[MarkerArray] = []
         self.node.create_subscription(Path, "tour", self.tours.append, LATCHED_QOS)
@@ -146,8 +145,7 @@ class Soak:
 
     def ready(self) -> None:
         if not self.spin_until(lambda: self.tour_cli.service_is_ready()
-                               and self.obstacles_pub.get_subscription_count() > 0
-                               and self.goals_pub.get_subscription_count() > 0, 60.0):
+                               and self.obstacles_pub.get_subscription_count() > 0, 60.0):
             raise RuntimeError(f"the node did not come up; see {self.log_path}")
 
     def close(self) -> None:
@@ -223,31 +221,34 @@ def run(cycles: int, seed: int, domain: int, budget: float, timeout: float) -> d
             msg, boxes = obstacle_message(rng, c)
             goals = random_goals(rng, int(rng.integers(4, 9)), boxes)
             soak.obstacles_pub.publish(msg)
-            soak.goals_pub.publish(conv.goals_to_pose_array(goals, FRAME))
+            request = PlanTour.Request(goals=conv.goals_to_pose_array(goals, FRAME))
             for attempt in range(20):
-                soak.spin_until(lambda: False, 0.05 * (attempt + 1))  # let the messages land
+                soak.spin_until(lambda: False, 0.05 * (attempt + 1))  # let the obstacles land
                 n_tours, n_markers = len(soak.tours), len(soak.markers)
-                fut = soak.tour_cli.call_async(Trigger.Request())
+                fut = soak.tour_cli.call_async(request)
                 sent += 1
                 if not soak.spin_until(fut.done, timeout):
                     outcomes["lost (no answer)"] += 1
                     break
                 answered += 1
                 resp = fut.result()
-                if not resp.success:
-                    if "lies inside obstacle" in resp.message or resp.message.startswith("no goals yet"):
+                if resp.error_code != PlanTour.Response.NONE:
+                    if resp.error_code == PlanTour.Response.GOAL_IN_OBSTACLE:
                         stale += 1  # this cycle's obstacles had not arrived yet: ask again
                         continue
-                    outcomes["failed: " + resp.message[:80]] += 1
+                    outcomes[f"failed: {CODE_NAMES.get(resp.error_code)} {resp.error_msg[:80]}"] += 1
+                    break
+                if not tour_has(resp.tour, goals):
+                    outcomes["failed: the answer's tour misses a goal of the request"] += 1
                     break
                 soak.spin_until(lambda n=n_tours, k=n_markers: len(soak.tours) > n and len(soak.markers) > k,
                                 timeout)
                 if (len(soak.tours) > n_tours and tour_has(soak.tours[-1], goals)
                         and len(soak.markers) > n_markers and shows_boxes(soak.markers[-1], boxes)):
                     outcomes["success"] += 1
-                    plan_times.append(float(json.loads(resp.message)["planning_time_s"]))
+                    plan_times.append(float(resp.planning_time))
                     break
-                stale += 1  # planned the previous cycle's goals or obstacles: ask again
+                stale += 1  # planned with the previous cycle's obstacles: ask again
             else:
                 outcomes["stale 20 times"] += 1
             rss.append(rss_kib(pid))
@@ -286,12 +287,12 @@ def markdown(r: dict[str, Any]) -> str:
     m = r["machine"]
     f, la = r["rss_first_100"], r["rss_last_100"]
     rows = [
-        ("plan_tour cycles", f"{r['cycles']} (seed {r['seed']}, 3-5 boxes ADD/MODIFY/DELETE and 4-8 new goals "
-                             f"each cycle)"),
+        ("plan_tour cycles (typed service, goals in the request)",
+         f"{r['cycles']} (seed {r['seed']}, 3-5 boxes ADD/MODIFY/DELETE and 4-8 new goals each cycle)"),
         ("requests sent / answered / lost", f"{r['requests_sent']} / {r['requests_answered']} / "
                                             f"{r['requests_lost']}"),
         ("outcomes", ", ".join(f"{k}: {v}" for k, v in sorted(r["outcomes"].items()))),
-        ("stale retries (this cycle's goals or obstacles not yet taken in; asked again)",
+        ("stale retries (this cycle's obstacles not yet taken in; asked again)",
          str(r["stale_retries"])),
         ("node alive at the end", "yes" if r["node_alive_at_end"] else "NO"),
         ("scenes saved after a failed verification", str(len(r["verification_failures_saved"]))),
