@@ -12,7 +12,7 @@ from geometry_msgs.msg import Point, Pose, PoseArray, PoseStamped, Quaternion
 from std_msgs.msg import Header
 from visualization_msgs.msg import Marker, MarkerArray
 
-from pathcoord_ros.core.errors import InputError
+from pathcoord_ros.core.errors import InputError, InvalidGoalError
 from pathcoord_ros.core.geometry import ConvexPolyhedron
 from pathcoord_ros.ros import conversions as conv
 
@@ -72,20 +72,24 @@ def test_zero_or_non_finite_quaternion_rejected(q):
         conv.quaternion_to_matrix(q)
 
 
-def test_pose_array_to_goals_drops_non_finite_by_index():
+def test_pose_array_to_goals_is_all_or_nothing():
     msg = PoseArray()
-    for p in [(0, 0, 0), (1, math.nan, 0), (2, 2, 2), (math.inf, 0, 0), (3, 4, 5)]:
+    for p in [(0, 0, 0), (2, 2, 2), (3, 4, 5)]:
         msg.poses.append(Pose(position=Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))))
     msg.header.frame_id = "/" + FRAME  # tf2's spelling with a slash is the same frame
-    goals, idx, warnings = conv.pose_array_to_goals(msg, FRAME)
-    assert goals.tolist() == [[0, 0, 0], [2, 2, 2], [3, 4, 5]]
-    assert idx.tolist() == [0, 2, 4]
-    assert len(warnings) == 2 and "goal 1" in warnings[0] and "goal 3" in warnings[1]
+    assert conv.pose_array_to_goals(msg, FRAME).tolist() == [[0, 0, 0], [2, 2, 2], [3, 4, 5]]
+    # one bad pose refuses the whole list, naming the first bad index
+    msg.poses.insert(1, Pose(position=Point(x=1.0, y=math.nan, z=0.0)))
+    msg.poses.append(Pose(position=Point(x=math.inf, y=0.0, z=0.0)))
+    with pytest.raises(InvalidGoalError, match=r"goal 1 of the goals message has a non-finite position .*"
+                                               r"\(1 more bad poses\); the whole goal list of 5 poses") as e:
+        conv.pose_array_to_goals(msg, FRAME)
+    assert e.value.index == 1
     msg.header.frame_id = "odom"
-    with pytest.raises(InputError, match="frame 'odom'"):
+    with pytest.raises(InvalidGoalError, match="frame 'odom'.*whole goal list is refused"):
         conv.pose_array_to_goals(msg, FRAME)
     msg.header.frame_id = ""  # never taken as the node's frame: refused by name
-    with pytest.raises(InputError, match="goals message has an empty header.frame_id"):
+    with pytest.raises(InvalidGoalError, match="goals message has an empty header.frame_id"):
         conv.pose_array_to_goals(msg, FRAME)
 
 
