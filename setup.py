@@ -2,7 +2,7 @@
 
 Installs the ament way, so that ``ros2 run pathcoord_ros path_coordinator`` works on a
 Jazzy system: the resource marker goes to ``share/ament_index/resource_index/packages``,
-``package.xml``, ``config/`` and the demo assets to ``share/pathcoord_ros/``, and the
+``package.xml``, ``config/``, ``launch/`` and the demo assets to ``share/pathcoord_ros/``, and the
 executables (see setup.cfg) to ``lib/pathcoord_ros/``.
 """
 
@@ -21,6 +21,7 @@ setup(
         ("share/" + package_name, ["package.xml"]),
         ("share/" + package_name + "/config", sorted(glob("config/*.yaml"))),
         ("share/" + package_name + "/config/meshes", sorted(glob("config/meshes/*"))),
+        ("share/" + package_name + "/launch", sorted(glob("launch/*.launch.py"))),
     ],
     install_requires=["setuptools"],
     zip_safe=True,
@@ -33,6 +34,7 @@ setup(
     entry_points={
         "console_scripts": [
             "path_coordinator = pathcoord_ros.ros.node:main",
+            "path_coordinator_lifecycle = pathcoord_ros.ros.lifecycle:main",
             "pathcoord_demo = pathcoord_ros.ros.demo_client:main",
             "pathcoord = pathcoord_ros.cli:main",
         ],

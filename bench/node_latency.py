@@ -142,7 +142,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     results = {"machine": machine_stamp(), "repeats": args.repeats, "scenes": {}}
     for k, (name, path) in enumerate(SCENES.items()):
-        node = _node_latency(path, args.repeats, 150 + (os.getpid() + k) % 80)
+        node = _node_latency(path, args.repeats, 20 + (os.getpid() + k) % 80)  # ROS domain 20..99 (safe: 0..101)
         core = _core(path, args.repeats)
         cli = _cli(path, max(1, args.repeats // 2))
         results["scenes"][name] = {"node": node, "core": core, "cli": cli}

@@ -323,7 +323,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--cycles", type=int, default=1000)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--domain", type=int, default=231, help="ROS domain id (default %(default)s)")
+    ap.add_argument("--domain", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", "58")),
+                    help="ROS domain id, within the safe 0..101 (default: ROS_DOMAIN_ID, else 58)")
     ap.add_argument("--budget", type=float, default=30.0, help="the node's planning.time_budget [s]")
     ap.add_argument("--timeout", type=float, default=60.0, help="seconds to wait for one answer")
     ap.add_argument("--out", default=str(ROOT / "bench" / "results" / "soak.json"))

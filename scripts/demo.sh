@@ -10,7 +10,7 @@ cd "$root"
 
 # A private ROS domain and localhost-only discovery, so the demo neither hears nor
 # disturbs other ROS programs on this machine or network.
-export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( ($$ % 100) + 110 ))}"
+export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( ($$ % 88) + 10 ))}"  # 10..97: within the safe 0..101
 export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
 export MPLBACKEND=Agg
 

@@ -92,16 +92,23 @@ class NodeHarness:
         except ExternalShutdownException:
             pass
 
-    def start_node(self, **overrides: Any) -> PathCoordinator:
-        """Start the node under test with ``planning.time_budget`` 30 s and ``overrides``
-        (``mga__population=30`` for ``mga.population``), and wait for its services."""
+    def start_node(self, node_class: type[PathCoordinator] = PathCoordinator, wait: bool = True,
+                   **overrides: Any) -> PathCoordinator:
+        """Start the node under test (a ``node_class``) with ``planning.time_budget`` 30 s and
+        ``overrides`` (``mga__population=30`` for ``mga.population``), and, with ``wait``,
+        wait for its services."""
         params = [Parameter("planning.time_budget", value=DEFAULT_BUDGET)]
         params += [Parameter(k.replace("__", "."), value=v) for k, v in overrides.items()]
-        self.node = PathCoordinator(context=self.ctx, parameter_overrides=params)
+        self.node = node_class(context=self.ctx, parameter_overrides=params)
         self.executor.add_node(self.node)
+        if wait:
+            self.wait_services()
+        return self.node
+
+    def wait_services(self) -> None:
+        """Wait until the node's plan_tour service is seen by both clients."""
         wait_for(lambda: self.tour_cli.service_is_ready() and self.tour_cli2.service_is_ready(),
                  "the plan_tour service")
-        return self.node
 
     def close_node(self) -> None:
         """Destroy the node under test (the clients stay)."""

@@ -5,17 +5,22 @@ the node):
 
 1. loads a scene file (default: the installed ``share/pathcoord_ros/config/demo_scene.yaml``,
    else the repository's ``config/demo_scene.yaml``);
-2. waits for the node's ``plan_tour`` service, and sets the node's ``frame_id`` and
-   ``robot_radius`` parameters to the scene's if they differ;
-3. publishes the obstacles on ``obstacles`` (a DELETEALL, then one CUBE or
-   TRIANGLE_LIST marker per obstacle, ``ns`` = the obstacle's name; latched), the goals
-   on ``goals`` and the start on ``start``;
+2. waits for the node's ``plan_tour`` service and reads (never sets: the node may be
+   serving a robot) its ``frame_id`` and ``robot_radius``; a scene in another frame is
+   refused (start the node with ``-p frame_id:=...``), another radius is reported;
+3. publishes the obstacles on ``obstacles`` in its own marker namespace (``--ns``,
+   default ``pathcoord_demo``: a DELETEALL of that namespace only, then one CUBE or
+   TRIANGLE_LIST marker per obstacle, ids 0..m-1; latched), the goals on ``goals`` and
+   the start on ``start``;
 4. calls ``plan_tour`` (again if the node has not taken in the goals yet) and prints
    the tour: order, length, timing;
 5. waits for the latched ``tour`` Path, checks it against the answer, calls
    ``plan_path`` from the start to the first goal of the tour, and with ``--png``
    draws the tour into a PNG (with :mod:`pathcoord_ros.plot` when it is there, else a
-   minimal matplotlib view of its own).
+   minimal matplotlib view of its own);
+6. deletes its obstacles again (a DELETEALL of its namespace; ``--keep-obstacles``
+   leaves them), so the node's world is as it found it, other publishers' obstacles
+   untouched. (Its goals and start replace the node's, as any goals message does.)
 
 Exit status: 0 on success, 2 on a bad scene or option, 1 when the node is not found or
 planning fails.
@@ -38,14 +43,14 @@ import rclpy
 from geometry_msgs.msg import PoseArray, PoseStamped
 from nav_msgs.msg import Path
 from nav_msgs.srv import GetPlan
+from rclpy.duration import Duration
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.utilities import remove_ros_args
 from std_srvs.srv import Trigger
-from visualization_msgs.msg import Marker, MarkerArray
+from visualization_msgs.msg import MarkerArray
 
 from ..core.errors import InputError
 from . import conversions as conv
@@ -79,8 +84,10 @@ def _parser() -> argparse.ArgumentParser:
                    help="name of the path_coordinator node (default: %(default)s)")
     p.add_argument("--timeout", type=float, default=120.0,
                    help="seconds to wait for the node and for each answer (default: %(default)s)")
-    p.add_argument("--keep-params", action="store_true",
-                   help="do not set the node's frame_id and robot_radius from the scene")
+    p.add_argument("--ns", default="pathcoord_demo",
+                   help="marker namespace of the demo's obstacles; only it is ever deleted (default: %(default)s)")
+    p.add_argument("--keep-obstacles", action="store_true",
+                   help="leave the demo's obstacles in the node at the end (default: delete them)")
     return p
 
 
@@ -192,6 +199,7 @@ def run(opts: argparse.Namespace, ros_args: list[str]) -> int:
     rclpy.init(args=ros_args)
     node = Node("pathcoord_demo")
     demo = _Demo(node, opts.timeout)
+    obstacles_pub = None
     try:
         demo.log(f"scene {scene_path}: {len(scene.obstacles)} obstacles, {len(goals)} goals"
                  + ("" if start is None else f", start {start.tolist()}") + f", frame {frame!r}")
@@ -203,27 +211,21 @@ def run(opts: argparse.Namespace, ros_args: list[str]) -> int:
                   f"running (same ROS_DOMAIN_ID)?", file=sys.stderr)
             return 1
 
-        if not opts.keep_params:
-            pc = AsyncParameterClient(node, opts.node)
-            if not demo.spin_until(pc.services_are_ready):
-                print(f"pathcoord_demo: parameter services of {opts.node!r} not found", file=sys.stderr)
-                return 1
-            values = demo.wait_future(pc.get_parameters(["frame_id", "robot_radius"]),
-                                      "get_parameters").values
-            cur_frame, cur_radius = values[0].string_value, values[1].double_value
-            changes = []
-            if cur_frame != frame:
-                changes.append(Parameter("frame_id", value=frame))
-            if not math.isclose(cur_radius, radius, rel_tol=0, abs_tol=1e-12):
-                changes.append(Parameter("robot_radius", value=radius))
-            if changes:
-                results = demo.wait_future(pc.set_parameters(changes), "set_parameters").results
-                for p, r in zip(changes, results):
-                    if not r.successful:
-                        print(f"pathcoord_demo: the node refused {p.name}={p.value!r}: {r.reason}",
-                              file=sys.stderr)
-                        return 1
-                    demo.log(f"set the node's {p.name} to {p.value!r}")
+        # Read, never set, the node's parameters: it may be serving a robot.
+        pc = AsyncParameterClient(node, opts.node)
+        if not demo.spin_until(pc.services_are_ready):
+            print(f"pathcoord_demo: parameter services of {opts.node!r} not found", file=sys.stderr)
+            return 1
+        values = demo.wait_future(pc.get_parameters(["frame_id", "robot_radius"]), "get_parameters").values
+        node_frame, node_radius = values[0].string_value, values[1].double_value
+        if conv.normalize_frame(node_frame) != conv.normalize_frame(frame):
+            print(f"pathcoord_demo: the node's frame_id is {node_frame!r} but the scene is in {frame!r}; "
+                  f"start the node with -p frame_id:={frame} (the demo never changes a running node's "
+                  f"parameters)", file=sys.stderr)
+            return 1
+        if not math.isclose(node_radius, radius, rel_tol=0, abs_tol=1e-12):
+            demo.log(f"note: the node plans with robot_radius {node_radius:g} (the scene's is {radius:g}); "
+                     f"not changed")
 
         obstacles_pub = node.create_publisher(MarkerArray, "obstacles", OBSTACLES_QOS)
         goals_pub = node.create_publisher(PoseArray, "goals", INPUT_QOS)
@@ -235,10 +237,8 @@ def run(opts: argparse.Namespace, ros_args: list[str]) -> int:
 
         def publish() -> None:
             stamp = node.get_clock().now().to_msg()
-            arr = MarkerArray(markers=[Marker(action=Marker.DELETEALL)])
-            arr.markers[0].header.frame_id = frame
-            arr.markers.extend(conv.obstacle_to_marker(o, o.name, 0, frame, stamp) for o in scene.obstacles)
-            obstacles_pub.publish(arr)
+            # A DELETEALL of the demo's namespace only, then its obstacles (ids 0..m-1).
+            obstacles_pub.publish(conv.obstacles_to_marker_array(scene.obstacles, opts.ns, frame, stamp))
             goals_pub.publish(conv.goals_to_pose_array(goals, frame, stamp))
             if start is not None:
                 start_pub.publish(conv.point_to_pose_stamped(start, frame, stamp))
@@ -256,7 +256,8 @@ def run(opts: argparse.Namespace, ros_args: list[str]) -> int:
                 print(f"pathcoord_demo: plan_tour failed: {resp.message}", file=sys.stderr)
                 return 1
             answer = json.loads(resp.message)
-            if (answer.get("goals") == len(goals) and answer.get("obstacles") == len(scene.obstacles)
+            # Other publishers' obstacles count too: at least the scene's must be there.
+            if (answer.get("goals") == len(goals) and answer.get("obstacles", 0) >= len(scene.obstacles)
                     and (answer.get("start") is None) == (start is None)):
                 break
             answer = None
@@ -323,6 +324,10 @@ def run(opts: argparse.Namespace, ros_args: list[str]) -> int:
     except KeyboardInterrupt:
         return 130
     finally:
+        if obstacles_pub is not None and not opts.keep_obstacles and node.context.ok():
+            # Leave the node's world as found: delete the demo's namespace, nothing else.
+            obstacles_pub.publish(conv.obstacles_to_marker_array([], opts.ns, frame))
+            obstacles_pub.wait_for_all_acked(Duration(seconds=min(opts.timeout, 5.0)))
         demo.executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()

@@ -1,0 +1,308 @@
+"""The node on a real robot stack (issue 14): one in-process test per finding, plus the
+lifecycle variant. Each test says which finding it checks; all use test/node_harness.py.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from typing import Any
+
+import numpy as np
+import pytest
+import rclpy
+import yaml
+from builtin_interfaces.msg import Duration
+from common import REPO
+from geometry_msgs.msg import PoseStamped
+from lifecycle_msgs.msg import Transition
+from lifecycle_msgs.srv import ChangeState, GetState
+from nav_msgs.msg import Path
+from node_harness import DOMAIN, FRAME, TIMEOUT, box_marker, wait_for
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from std_srvs.srv import Trigger
+from visualization_msgs.msg import Marker, MarkerArray
+
+from pathcoord_ros.core import planner
+from pathcoord_ros.core.geometry import ConvexPolyhedron
+from pathcoord_ros.ros import conversions as conv
+from pathcoord_ros.ros.lifecycle import LifecyclePathCoordinator
+from pathcoord_ros.ros.node import LATCHED_QOS, PathCoordinator
+
+PARAMS_FILE = REPO / "config" / "path_coordinator.yaml"
+SHELF = ([2.0, -1.0, -1.0], [3.0, 1.0, 1.0])  # blocks goal 0 -> goal 1
+PALLET = ([3.5, 1.5, -0.5], [4.5, 2.5, 0.5])  # over goal 2
+GOALS = np.array([[0.0, 0.0, 0.0], [4.0, 0.0, 0.0], [4.0, 2.0, 0.0], [7.0, 2.0, 0.2]])
+START = np.array([-1.0, -1.0, 0.0])
+
+
+def shelf() -> Marker:
+    return box_marker("shelves", 7, *SHELF)
+
+
+def node_lines(err: str, level: str | None = None) -> list[str]:
+    """The node's log lines in captured stderr (``level``: INFO, WARN, ...)."""
+    return [ln for ln in err.splitlines() if "[path_coordinator]" in ln
+            and (level is None or ln.startswith(f"[{level}]"))]
+
+
+# ---------------------------------------------------------------------------- finding 1
+def test_failed_plan_clears_the_latched_tour(ros_factory):
+    ros = ros_factory()
+    ros.obstacles(shelf(), expect=["shelves/7"])
+    ros.goals(GOALS)
+    assert ros.plan_tour().success
+    ros.obstacles(box_marker("pallets", 1, *PALLET), expect=["pallets/1", "shelves/7"])
+    resp = ros.plan_tour()
+    assert not resp.success and "goal 2" in resp.message and "pallets/1" in resp.message, resp.message
+    # A controller that joins now must not get the old tour, which cuts the pallet.
+    paths, markers = ros.latched(Path, "tour"), ros.latched(MarkerArray, "tour_markers")
+    wait_for(lambda: paths and markers, "the latched tour and tour_markers")
+    assert paths[-1].poses == [] and paths[-1].header.frame_id == FRAME
+    assert [m.action for m in markers[-1].markers] == [Marker.DELETEALL]
+
+
+# ---------------------------------------------------------------------------- finding 2
+def test_resent_parameters_change_nothing_and_the_qos_parameter_is_read_only(ros_factory, capfd):
+    ros = ros_factory()
+    node = ros.node
+    sub = node._obstacles_sub
+    other_pub = ros.other.create_publisher(MarkerArray, "obstacles", LATCHED_QOS)
+    ros.obstacles(shelf(), expect=["shelves/7"])  # publisher A adds it
+    ros.publish(other_pub, MarkerArray(markers=[box_marker("shelves", 7, None, None, action=Marker.DELETE)]))
+    wait_for(lambda: node.inputs()["obstacles"] == [], "publisher B's DELETE")
+    # rqt / `ros2 param load` re-send every value: the QoS and frame parameters are read-only,
+    # so the subscription is never re-created and no latched history is replayed.
+    for name, value in (("obstacles_transient_local", True), ("obstacles_transient_local", False),
+                        ("frame_id", FRAME)):
+        (r,) = ros.set_params(Parameter(name, value=value))
+        assert not r.successful and "read-only" in r.reason.lower(), (name, r.reason)
+        assert node.describe_parameter(name).read_only
+    assert node._obstacles_sub is sub
+    capfd.readouterr()
+    # A writable parameter set to its current value is accepted and acted on not at all.
+    for value in (20, 20, 25, 25):
+        (r,) = ros.set_params(Parameter("mga.population", value=value))
+        assert r.successful
+    assert node.current_params()["mga.population"] == 25
+    ros.obstacles(box_marker("probe", 0, [50, 50, 50], [51, 51, 51]), expect=["probe/0"])
+    assert node.inputs()["obstacles"] == ["probe/0"]  # shelves/7 stayed deleted
+    changes = [ln for ln in node_lines(capfd.readouterr().err) if "parameter mga.population" in ln]
+    assert len(changes) == 1 and "20 -> 25" in changes[0], changes
+
+
+# ---------------------------------------------------------------------------- finding 3
+@pytest.mark.parametrize("namespace", ["", "/robot1", "/fleet/robot2"])
+def test_shipped_params_file_applies_to_a_namespaced_node(tmp_path, namespace):
+    doc = yaml.safe_load(PARAMS_FILE.read_text())
+    (key,) = doc  # the shipped file's key, whatever it is
+    doc[key]["ros__parameters"]["mga"]["population"] = 33  # non-default values
+    doc[key]["ros__parameters"]["frame_id"] = "odom"
+    f = tmp_path / "params.yaml"
+    f.write_text(yaml.safe_dump(doc))
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=DOMAIN, args=["--ros-args", "--params-file", str(f)])
+    try:
+        node = PathCoordinator(context=ctx, **({"namespace": namespace} if namespace else {}))
+        try:
+            assert node.get_fully_qualified_name() == f"{namespace}/path_coordinator"
+            params = node.current_params()
+            assert params["mga.population"] == 33 and params["frame_id"] == "odom"
+        finally:
+            node.destroy_node()
+    finally:
+        ctx.try_shutdown()
+
+
+# ---------------------------------------------------------------------------- finding 6
+def test_routine_input_does_not_flood_the_log(ros_factory, capfd):
+    ros = ros_factory()
+    node = ros.node
+    bad = box_marker("bad", 1, [0, 0, 0], [1, 1, 1], frame="odom")
+    timed = box_marker("timed", 2, [20, 20, 20], [21, 21, 21])
+    timed.lifetime = Duration(sec=600)
+    ros.publish(ros.start_pub, conv.point_to_pose_stamped(START, FRAME))
+    ros.publish(ros.obstacles_pub, MarkerArray(markers=[bad, timed, shelf()]))
+    wait_for(lambda: node.inputs()["start"] is not None and len(node.inputs()["obstacles"]) == 2, "first input")
+    capfd.readouterr()
+    for i in range(40):  # a robot's pose at 30 Hz
+        ros.start_pub.publish(conv.point_to_pose_stamped(START + [0.01 * i, 0, 0], FRAME))
+        time.sleep(0.005)
+    for _ in range(10):  # a periodic obstacle publisher
+        ros.obstacles_pub.publish(MarkerArray(markers=[bad, timed, shelf()]))
+        time.sleep(0.005)
+    ros.obstacles_pub.publish(MarkerArray(markers=[bad, box_marker("done", 0, [30, 30, 30], [31, 31, 31])]))
+    wait_for(lambda: "done/0" in node.inputs()["obstacles"]
+             and np.allclose(node.inputs()["start"], START + [0.39, 0, 0]), "the last messages")
+    err = capfd.readouterr().err
+    assert node_lines(err, "INFO") == [], node_lines(err, "INFO")
+    warns = node_lines(err, "WARN")
+    assert warns == [], warns  # 'bad/1' was said once, before; lifetime is honoured, no warning
+
+
+def test_a_bad_marker_warns_once_per_marker_not_per_message(ros_factory, capfd):
+    ros = ros_factory()
+    node = ros.node
+    bad = box_marker("bad", 1, [0, 0, 0], [1, 1, 1], frame="odom")
+    for i in range(5):
+        ros.publish(ros.obstacles_pub, MarkerArray(markers=[bad, box_marker("n", i, [10 * i, 9, 9],
+                                                                            [10 * i + 1, 10, 10])]))
+        wait_for(lambda i=i: f"n/{i}" in node.inputs()["obstacles"], f"message {i}")
+    warns = [ln for ln in node_lines(capfd.readouterr().err, "WARN") if "'bad/1'" in ln]
+    assert len(warns) == 1, warns
+
+
+# ---------------------------------------------------------------------------- finding 7
+def test_a_plan_without_obstacles_names_a_publisher_with_incompatible_qos(ros_factory):
+    ros = ros_factory()
+    volatile = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+    pub = ros.other.create_publisher(MarkerArray, "obstacles", volatile)
+    wait_for(lambda: ros.node.count_publishers("/obstacles") >= 2, "the volatile publisher to be discovered")
+    pub.publish(MarkerArray(markers=[shelf()]))  # never received: QoS mismatch
+    ros.goals(GOALS)
+    resp = ros.plan_tour()
+    assert resp.success, resp.message
+    answer = json.loads(resp.message)
+    assert answer["obstacles"] == 0
+    notes = [w for w in answer["warnings"] if "test_client_2" in w]
+    assert len(notes) == 1 and "volatile" in notes[0] and "obstacles_transient_local" in notes[0], answer
+
+
+# ---------------------------------------------------------------------------- finding 9
+def test_marker_lifetime_expires_the_obstacle(ros_factory):
+    ros = ros_factory()
+    node = ros.node
+    pallet = box_marker("pallets", 3, *PALLET)
+    pallet.lifetime = Duration(sec=2)
+    ros.obstacles(pallet, shelf())
+    wait_for(lambda: "shelves/7" in node.inputs()["obstacles"], "the obstacles")
+    wait_for(lambda: node.inputs()["obstacles"] == ["shelves/7"], "the pallet to expire")
+    # A re-published marker lives again, for its new lifetime (as in RViz).
+    pallet.lifetime = Duration(sec=600)
+    ros.obstacles(pallet, expect=["pallets/3", "shelves/7"])
+    ros.goals(GOALS[[0, 1, 3]])
+    answer = json.loads(ros.plan_tour().message)
+    assert answer["obstacles"] == 2
+
+
+def test_a_republished_mesh_marker_is_not_converted_again(ros_factory, tmp_path, monkeypatch):
+    import trimesh
+
+    mesh = tmp_path / "crate.stl"
+    trimesh.creation.box(extents=(1.0, 1.0, 1.0)).export(str(mesh))
+    calls: list[Any] = []
+    real = ConvexPolyhedron.from_mesh_file.__func__
+
+    def counting(cls: Any, *args: Any, **kwargs: Any) -> Any:
+        calls.append(args[0])
+        return real(cls, *args, **kwargs)
+
+    monkeypatch.setattr(ConvexPolyhedron, "from_mesh_file", classmethod(counting))
+    ros = ros_factory()
+    node = ros.node
+    for x in (10.0, 12.0, 14.0):  # a periodic publisher moving the crate
+        m = box_marker("crates", 0, [0, 0, 0], [1, 1, 1])
+        m.type, m.mesh_resource = Marker.MESH_RESOURCE, "file://" + str(mesh)
+        m.pose.position.x = x
+        m.scale.x = m.scale.y = m.scale.z = 1.0
+        ros.obstacles(m)
+
+        def at(x: float = x) -> bool:
+            obs = node._snapshot().obstacles
+            return len(obs) == 1 and np.isclose(obs[0].bounds[0][0], x - 0.5)
+
+        wait_for(at, f"the crate at x = {x}")
+    assert len(calls) == 1, calls
+
+
+# ---------------------------------------------------------------------------- finding 10
+def test_frames_slash_empty_and_start_timeout(ros_factory):
+    ros = ros_factory(frame_id="/map", start_timeout=2.0)
+    node = ros.node
+    ros.obstacles(shelf(), expect=["shelves/7"])  # 'map' == '/map'
+    ros.goals(GOALS, frame="/map")
+    ros.publish(ros.start_pub, PoseStamped())  # default-constructed: empty frame, origin
+    wait_for(lambda: node._start_error is not None, "the empty-frame start to be rejected")
+    resp = ros.plan_tour()
+    assert not resp.success and "start" in resp.message and "empty header.frame_id" in resp.message, resp.message
+    ros.start(START)
+    answer = json.loads(ros.plan_tour().message)
+    assert answer["start"] == START.tolist() and answer["frame_id"] == "/map"
+    time.sleep(2.5)  # past start_timeout: the start is forgotten
+    resp = ros.plan_tour()
+    assert resp.success, resp.message
+    answer = json.loads(resp.message)
+    assert answer["start"] is None
+    assert any("start_timeout" in w for w in answer["warnings"]), answer["warnings"]
+    paths = ros.latched(Path, "tour")
+    wait_for(lambda: paths, "the tour")
+    assert paths[-1].header.frame_id == "map"
+
+
+# ---------------------------------------------------------------------------- lifecycle
+class _Lifecycle:
+    def __init__(self, ros: Any) -> None:
+        self.ros = ros
+        self.change = ros.client.create_client(ChangeState, "/path_coordinator/change_state")
+        self.get = ros.client.create_client(GetState, "/path_coordinator/get_state")
+        wait_for(lambda: self.change.service_is_ready() and self.get.service_is_ready(), "lifecycle services")
+
+    def state(self) -> str:
+        return self.ros.call(self.get, GetState.Request(), "get_state").current_state.label
+
+    def go(self, transition: int) -> bool:
+        req = ChangeState.Request()
+        req.transition.id = transition
+        return self.ros.call(self.change, req, "change_state").success
+
+
+def test_lifecycle_node_configure_activate_deactivate_cleanup(ros_factory, monkeypatch):
+    ros = ros_factory(node=False)
+    node = ros.start_node(node_class=LifecyclePathCoordinator, wait=False)
+    lc = _Lifecycle(ros)
+    assert lc.state() == "unconfigured"
+    assert not ros.tour_cli.service_is_ready() and node.count_subscribers("/goals") == 0
+    assert lc.go(Transition.TRANSITION_CONFIGURE) and lc.state() == "inactive"
+    ros.wait_services()
+    ros.obstacles(shelf(), expect=["shelves/7"])  # inputs are taken in while inactive
+    ros.goals(GOALS)
+    resp = ros.plan_tour()
+    assert not resp.success and "not active" in resp.message, resp.message
+    assert lc.go(Transition.TRANSITION_ACTIVATE) and lc.state() == "active"
+    resp = ros.plan_tour()
+    assert resp.success, resp.message
+    paths = ros.latched(Path, "tour")
+    wait_for(lambda: paths, "the latched tour of the active node")
+    assert len(paths[-1].poses) > len(GOALS)
+
+    # Deactivate under a running plan: the plan is aborted and answered first.
+    entered, release = threading.Event(), threading.Event()
+    real = planner.plan_request
+
+    def slow_plan(*args: Any, **kwargs: Any) -> Any:
+        entered.set()
+        release.wait(TIMEOUT)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(planner, "plan_request", slow_plan)
+    fut = ros.tour_cli.call_async(Trigger.Request())
+    try:
+        wait_for(entered.is_set, "the plan to start")
+        assert lc.go(Transition.TRANSITION_DEACTIVATE) and lc.state() == "inactive"
+        wait_for(fut.done, "the answer of the aborted plan")
+        assert not fut.result().success and "not active" in fut.result().message
+    finally:
+        release.set()
+    monkeypatch.setattr(planner, "plan_request", real)
+    assert not ros.plan_tour().success
+
+    assert lc.go(Transition.TRANSITION_CLEANUP) and lc.state() == "unconfigured"
+    wait_for(lambda: not ros.tour_cli.service_is_ready(), "plan_tour to go away")
+    assert node.inputs() == {"obstacles": [], "goals": None, "start": None}
+    assert lc.go(Transition.TRANSITION_CONFIGURE) and lc.go(Transition.TRANSITION_ACTIVATE)
+    ros.wait_services()
+    resp = ros.plan_tour()
+    assert not resp.success and resp.message.startswith("no goals yet"), resp.message  # inputs forgotten
+    assert lc.go(Transition.TRANSITION_ACTIVE_SHUTDOWN) and lc.state() == "finalized"

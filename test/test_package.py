@@ -1,0 +1,154 @@
+"""The package as a ROS 2 stack sees it, without running anything (issue 14, points 5 and 11,
+and the launch file): rosdep keys in package.xml, the test domains, the launch file.
+"""
+
+from __future__ import annotations
+
+import ast
+import importlib.util
+import re
+import subprocess
+import sys
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import pytest
+from common import MAX_SAFE_DOMAIN_ID, REPO, ros_domain
+
+#: Python modules the code may import that are not ROS packages -> their rosdep keys
+#: (rosdistro's rosdep/python.yaml; pip-only packages have a ``-pip`` key, and python-fcl's
+#: is ``python-fcl-pip``).
+PYTHON_KEYS = {
+    "numpy": "python3-numpy",
+    "scipy": "python3-scipy",
+    "yaml": "python3-yaml",
+    "matplotlib": "python3-matplotlib",
+    "mpl_toolkits": "python3-matplotlib",
+    "trimesh": "python3-trimesh-pip",
+    "fcl": "python-fcl-pip",
+    "pytest": "python3-pytest",
+    "hypothesis": "python3-hypothesis",
+}
+#: Keys that rosdep does not know (checked: not in rosdistro's rosdep/*.yaml).
+NOT_ROSDEP_KEYS = {"python3-fcl-pip", "python3-fcl", "python3-trimesh"}
+#: Optional benchmark-only modules (requirements-bench.txt), never imported by the product.
+OPTIONAL = {"ompl", "elkai", "ortools", "numba", "psutil"}
+
+
+def _imports(paths: list[Path]) -> set[str]:
+    """Top-level module names imported anywhere in ``paths`` (absolute imports only)."""
+    out: set[str] = set()
+    for p in paths:
+        for node in ast.walk(ast.parse(p.read_text(), str(p))):
+            if isinstance(node, ast.Import):
+                out.update(a.name.split(".")[0] for a in node.names)
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                out.add(node.module.split(".")[0])
+    return out
+
+
+def _third_party(names: set[str]) -> set[str]:
+    local = {"pathcoord_ros", "pathcoord_interfaces", "common", "node_harness", "bench", "conftest"}
+    return {n for n in names if n not in sys.stdlib_module_names and n not in local and not n.startswith("test_")}
+
+
+def _is_ros_package(name: str) -> bool:
+    """A ROS package (its rosdep key is its own name): message/service packages, rclpy,
+    ament_index_python, launch and launch_ros."""
+    return (name.endswith(("_msgs", "_srvs", "_interfaces")) or name.startswith("rcl")
+            or name in {"ament_index_python", "launch", "launch_ros"})
+
+
+def _depends() -> dict[str, set[str]]:
+    root = ET.parse(REPO / "package.xml").getroot()
+    out: dict[str, set[str]] = {}
+    for tag in ("depend", "exec_depend", "test_depend", "build_depend"):
+        out[tag] = {e.text.strip() for e in root.iter(tag) if e.text}
+    return out
+
+
+def test_package_xml_declares_every_import_by_its_rosdep_key():
+    deps = _depends()
+    run = deps["exec_depend"] | deps["depend"]
+    product = sorted((REPO / "pathcoord_ros").rglob("*.py")) + sorted((REPO / "launch").glob("*.py"))
+    missing = []
+    for name in sorted(_third_party(_imports(product))):
+        key = name if _is_ros_package(name) else PYTHON_KEYS.get(name)
+        assert key is not None, f"{name!r} is imported by the package: add its rosdep key to PYTHON_KEYS"
+        if key not in run:
+            missing.append(f"{name} -> exec_depend {key}")
+    # rclpy.lifecycle publishes lifecycle_msgs; rclpy's parameters use rcl_interfaces.
+    for implied in ("lifecycle_msgs", "rcl_interfaces"):
+        if implied not in run:
+            missing.append(f"(implied) exec_depend {implied}")
+    assert not missing, "package.xml lacks: " + "; ".join(missing)
+    tests = _third_party(_imports(sorted((REPO / "test").glob("*.py")))) - OPTIONAL
+    for name in sorted(tests):
+        key = name if _is_ros_package(name) else PYTHON_KEYS.get(name)
+        assert key is not None, f"tests import {name!r}: add its rosdep key to PYTHON_KEYS"
+        assert key in run | deps["test_depend"], f"tests import {name!r}: package.xml lacks test_depend {key}"
+    bad = (run | deps["test_depend"]) & NOT_ROSDEP_KEYS
+    assert not bad, f"not rosdep keys (rosdep install fails): {sorted(bad)}"
+
+
+def test_test_domains_are_within_the_safe_range(monkeypatch):
+    # Each module's domain: the test command's ROS_DOMAIN_ID plus 0..4, never above 101.
+    assert max(ros_domain(k) for k in range(5)) <= MAX_SAFE_DOMAIN_ID
+    for name in ("node_harness", "test_node_process", "test_ament_install"):
+        spec = importlib.util.find_spec(name)
+        assert spec is not None and spec.origin is not None
+        tree = ast.parse(Path(spec.origin).read_text())
+        assigns = [n for n in tree.body if isinstance(n, ast.Assign)
+                   and any(isinstance(t, ast.Name) and t.id == "DOMAIN" for t in n.targets)]
+        assert len(assigns) == 1, f"{name}: one module-level DOMAIN"
+        mod = __import__(name)
+        assert 0 <= mod.DOMAIN <= MAX_SAFE_DOMAIN_ID, f"{name}.DOMAIN = {mod.DOMAIN}"
+    # The test command's default: $(( ($$ % N) + M )), at most 101 - 4 for the offsets.
+    text = (REPO / "scripts" / "test.sh").read_text()
+    m = re.search(r"ROS_DOMAIN_ID:-\$\(\( \(\$\$ % (\d+)\) \+ (\d+) \)\)", text)
+    assert m, "scripts/test.sh sets no default ROS_DOMAIN_ID of the form $(( ($$ % N) + M ))"
+    n, base = int(m.group(1)), int(m.group(2))
+    assert base >= 0 and base + n - 1 + 4 <= MAX_SAFE_DOMAIN_ID
+    for pid in (1, 12345, 4_194_303):  # and the shell agrees
+        out = subprocess.run(["bash", "-c", f"echo $(( ({pid} % {n}) + {base} ))"], capture_output=True,
+                             text=True, check=True).stdout
+        assert int(out) + 4 <= MAX_SAFE_DOMAIN_ID
+
+
+LAUNCH_FILE = REPO / "launch" / "path_coordinator.launch.py"
+
+
+def test_launch_file_is_installed_and_names_the_executables_and_params_file():
+    tree = ast.parse(LAUNCH_FILE.read_text())
+    consts = {t.id: n.value.value for n in tree.body if isinstance(n, ast.Assign)
+              for t in n.targets if isinstance(t, ast.Name) and isinstance(n.value, ast.Constant)}
+    assert consts["PACKAGE"] == "pathcoord_ros" and consts["NODE_NAME"] == "path_coordinator"
+    assert any(isinstance(f, ast.FunctionDef) and f.name == "generate_launch_description" for f in tree.body)
+    # The executables it names are console scripts of setup.py; the params file ships.
+    setup = (REPO / "setup.py").read_text()
+    for exe in (consts["EXECUTABLE"], consts["LIFECYCLE_EXECUTABLE"]):
+        assert re.search(rf'"{exe} = pathcoord_ros\.ros\.\w+:main"', setup), exe
+    assert (REPO / "config" / "path_coordinator.yaml").is_file()
+    assert 'os.path.join("config", "path_coordinator.yaml")' in LAUNCH_FILE.read_text()
+    assert '("share/" + package_name + "/launch", sorted(glob("launch/*.launch.py")))' in setup
+
+
+@pytest.mark.skipif(importlib.util.find_spec("launch") is None or importlib.util.find_spec("launch_ros") is None,
+                    reason="ROS 2 launch is not installed here")
+def test_launch_description_when_launch_is_present(tmp_path, monkeypatch):  # pragma: no cover - needs launch
+    from launch_ros.actions import LifecycleNode, Node
+
+    share = tmp_path / "share" / "pathcoord_ros"
+    (share / "config").mkdir(parents=True)
+    index = tmp_path / "share" / "ament_index" / "resource_index" / "packages"
+    index.mkdir(parents=True)
+    (index / "pathcoord_ros").write_text("")
+    monkeypatch.setenv("AMENT_PREFIX_PATH", str(tmp_path))
+    spec = importlib.util.spec_from_file_location("pc_launch", LAUNCH_FILE)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    ld = mod.generate_launch_description()
+    nodes = [e for e in ld.entities if isinstance(e, Node)]
+    assert {type(n) for n in nodes} == {Node, LifecycleNode}
+    args = {a.name: a.default_value for a in ld.get_launch_arguments()}
+    assert set(args) >= {"namespace", "params_file", "use_lifecycle"}
