@@ -70,7 +70,9 @@ def test_ament_layout(prefix, monkeypatch):
     for f in ("path_coordinator.yaml", "demo_scene.yaml"):
         assert (share / "config" / f).is_file(), f
     # What ros2 run executes: <prefix>/lib/<package>/<executable>, executable.
-    for exe in ("path_coordinator", "pathcoord_demo", "pathcoord"):
+    # `ros2 launch pathcoord_ros path_coordinator.launch.py` finds the launch file in share/.
+    assert (share / "launch" / "path_coordinator.launch.py").is_file()
+    for exe in ("path_coordinator", "path_coordinator_lifecycle", "pathcoord_demo", "pathcoord"):
         p = Path(get_package_prefix(PKG)) / "lib" / PKG / exe
         assert p.is_file() and os.access(p, os.X_OK), f"{p} missing or not executable"
 

@@ -23,9 +23,12 @@ import pytest
 import rclpy
 from common import ros_domain
 from geometry_msgs.msg import PoseArray, PoseStamped
+from lifecycle_msgs.msg import Transition
+from lifecycle_msgs.srv import ChangeState
 from nav_msgs.msg import Path
 from nav_msgs.srv import GetPlan
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter_client import AsyncParameterClient
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
@@ -42,6 +45,7 @@ ROOT = FsPath(__file__).resolve().parents[1]
 BIN = FsPath(sys.executable).parent
 NODE_EXE = BIN / "path_coordinator"
 DEMO_EXE = BIN / "pathcoord_demo"
+LIFECYCLE_EXE = BIN / "path_coordinator_lifecycle"
 TIMEOUT = 40.0
 FRAME = "map"
 
@@ -67,12 +71,12 @@ def child_env() -> dict[str, str]:
 class NodeProcess:
     """The node as a child process, its output collected line by line."""
 
-    def __init__(self, *params: str, namespace: str | None = None) -> None:
+    def __init__(self, *params: str, namespace: str | None = None, exe: FsPath = NODE_EXE) -> None:
         extra = [a for p in params for a in ("-p", p)]
         if namespace:
             extra += ["-r", f"__ns:={namespace}"]
         self.proc = subprocess.Popen(
-            [str(NODE_EXE), "--ros-args", "--params-file", str(ROOT / "config" / "path_coordinator.yaml"),
+            [str(exe), "--ros-args", "--params-file", str(ROOT / "config" / "path_coordinator.yaml"),
              "-p", "planning.time_budget:=30.0", *extra],
             cwd=ROOT, env=child_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         self.lines: list[str] = []
@@ -148,6 +152,16 @@ class Client:
         self.ctx.try_shutdown()
 
 
+def lifecycle_up(client: Client, node: str) -> None:
+    """Configure and activate the lifecycle node ``node`` (as a lifecycle manager would)."""
+    cli = client.node.create_client(ChangeState, f"{node}/change_state")
+    client.spin_until(cli.service_is_ready, f"{node}/change_state")
+    for t in (Transition.TRANSITION_CONFIGURE, Transition.TRANSITION_ACTIVATE):
+        req = ChangeState.Request()
+        req.transition.id = t
+        assert client.call(cli, req, f"transition {t}").success
+
+
 @pytest.fixture
 def client() -> Iterator[Client]:
     c = Client()
@@ -217,6 +231,46 @@ def test_demo_client_process(node_process, tmp_path):
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def test_demo_leaves_the_nodes_parameters_and_other_obstacles_alone(client, tmp_path):
+    # Issue 14, point 4: a robot's node in /robot, with its own obstacle and a non-default
+    # robot_radius; the demo runs against it and must leave both as they were.
+    p = NodeProcess("robot_radius:=0.05", namespace="/robot")
+    try:
+        p.wait_line("ready:")
+        n = client.node
+        obstacles_pub = n.create_publisher(MarkerArray, "/robot/obstacles", LATCHED_QOS)
+        goals_pub = n.create_publisher(PoseArray, "/robot/goals", INPUT_QOS)
+        tour_cli = n.create_client(Trigger, "/robot/plan_tour")
+        client.spin_until(lambda: obstacles_pub.get_subscription_count() and goals_pub.get_subscription_count()
+                          and tour_cli.service_is_ready(), "the robot's node")
+        own = conv.obstacle_to_marker(ConvexPolyhedron.box([40, 40, 0], [41, 41, 1], "b"), "robot_world", 1, FRAME)
+        obstacles_pub.publish(MarkerArray(markers=[own]))
+        p.wait_line("1 obstacles now")
+        res = subprocess.run([str(DEMO_EXE), "--timeout", "30", "--ros-args", "-r", "__ns:=/robot"], cwd=ROOT,
+                             env=child_env(), capture_output=True, text=True, timeout=120)
+        assert res.returncode == 0, f"{res.stdout}\n{res.stderr}\nnode:\n{p.output()}"
+        assert "set the node's" not in res.stdout
+        pc = AsyncParameterClient(n, "/robot/path_coordinator")
+        client.spin_until(pc.services_are_ready, "the node's parameter services")
+        fut = pc.get_parameters(["frame_id", "robot_radius"])
+        client.spin_until(fut.done, "get_parameters")
+        values = fut.result().values
+        assert (values[0].string_value, values[1].double_value) == (FRAME, 0.05)
+        # The node's world: the robot's obstacle only (the demo deleted just its own namespace).
+        deadline = time.monotonic() + TIMEOUT
+        while True:
+            goals_pub.publish(conv.goals_to_pose_array(np.array([[0.0, 0.0, 0.5], [1.0, -1.0, 0.5]]), FRAME))
+            client.executor.spin_once(timeout_sec=0.3)
+            resp = client.call(tour_cli, Trigger.Request(), "plan_tour")
+            if resp.success:
+                answer = json.loads(resp.message)
+                if answer["goals"] == 2 and answer["obstacles"] == 1:
+                    break
+            assert time.monotonic() < deadline, f"last answer {resp.message}\nnode:\n{p.output()}"
+    finally:
+        p.stop()
+
+
 def test_sigint_stops_the_node_cleanly():
     p = NodeProcess()
     try:
@@ -227,12 +281,16 @@ def test_sigint_stops_the_node_cleanly():
     assert "Traceback" not in p.output(), p.output()
 
 
-def test_sigint_during_a_long_plan_exits_promptly(client):
+@pytest.mark.parametrize("exe", [NODE_EXE, LIFECYCLE_EXE], ids=["node", "lifecycle"])
+def test_sigint_during_a_long_plan_answers_the_caller_and_exits_cleanly(client, exe):
     # A deliberately slow plan (100000 MGA generations per blocked goal pair, bounded only
-    # by the 30 s budget); Ctrl-C must not wait for it.
+    # by the 30 s budget); Ctrl-C must not wait for it, but the caller gets an answer
+    # before the node is destroyed (issue 14, point 8), and nothing is left unretrieved.
     # In its own namespace, apart from the module's node (all the node's names are relative).
-    p = NodeProcess("mga.generations:=100000", "mga.population:=100", namespace="/slow")
+    p = NodeProcess("mga.generations:=100000", "mga.population:=100", namespace="/slow", exe=exe)
     try:
+        if exe == LIFECYCLE_EXE:
+            lifecycle_up(client, "/slow/path_coordinator")
         p.wait_line("ready:")
         assert "/slow/plan_tour" in p.output()
         n = client.node
@@ -243,17 +301,19 @@ def test_sigint_during_a_long_plan_exits_promptly(client):
                           and obstacles_pub.get_subscription_count(), "the node's service and subscriptions")
         obstacles_pub.publish(box_markers())
         goals_pub.publish(conv.goals_to_pose_array(GOALS, FRAME))
-        p.wait_line("goals: 5 of 5")
+        p.wait_line("goals: 5 of 5")  # the first message of each input is logged at INFO
         p.wait_line("2 obstacles now")
         fut = tour_cli.call_async(Trigger.Request())
         client.spin_until(lambda: any("plan_tour: planning" in ln for ln in p.lines), "the plan to start")
         client.executor.spin_once(timeout_sec=0.5)
         assert not fut.done(), "the plan was not slow enough for this test"
-        t0 = time.monotonic()
         rc = p.stop(signal.SIGINT, timeout=10.0)
         assert rc == 0, p.output()
-        assert time.monotonic() - t0 < 10.0
-        assert "Traceback" not in p.output(), p.output()
+        client.spin_until(fut.done, "the answer of the interrupted plan_tour", timeout=10.0)
+        resp = fut.result()
+        assert not resp.success and "shutting down" in resp.message, resp.message
+        out = p.output()
+        assert "Traceback" not in out and "never retrieved" not in out and "Destroyable" not in out, out
     finally:
         p.stop(signal.SIGKILL)
 
