@@ -7,12 +7,13 @@
 # since ROS refuses an integer for a double parameter. List: 'pathcoord params'.
 /**/path_coordinator:
   ros__parameters:
-    # Frame of obstacles, goals and the published tour.
+    # Frame of obstacles, goals and the published tour (read-only in the node: fixed at start-up).
     frame_id: map
     # Configuration-space growth [m]: obstacles are grown so that they contain their Minkowski sum
     # with a ball of this radius. [0 .. 100]
     robot_radius: 0.0
-    # Subscribe to 'obstacles' with transient-local (latched) durability.
+    # Subscribe to 'obstacles' with transient-local (latched) durability; a volatile publisher then
+    # does not match. Read-only in the node (fixed at start-up).
     obstacles_transient_local: true
     # Directory where the node saves, as a scene YAML file, every plan whose tour failed the
     # independent fcl check (a planner bug), for a regression test; '' = do not save.

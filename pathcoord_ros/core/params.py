@@ -86,7 +86,8 @@ _I = int
 _F = float
 
 PARAM_SPECS: tuple[ParamSpec, ...] = (
-    ParamSpec("frame_id", str, "map", "Frame of obstacles, goals and the published tour."),
+    ParamSpec("frame_id", str, "map", "Frame of obstacles, goals and the published tour "
+              "(read-only in the node: fixed at start-up)."),
     ParamSpec("robot_radius", _F, 0.0,
               "Configuration-space growth [m]: obstacles are grown so that they contain their "
               "Minkowski sum with a ball of this radius.", 0.0, 100.0),
@@ -169,7 +170,8 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
               "Check every final path with python-fcl against the original (un-grown) obstacles."),
     # --- node only ---
     ParamSpec("obstacles_transient_local", bool, True,
-              "Subscribe to 'obstacles' with transient-local (latched) durability.", node_only=True),
+              "Subscribe to 'obstacles' with transient-local (latched) durability; a volatile publisher "
+              "then does not match. Read-only in the node (fixed at start-up).", node_only=True),
     ParamSpec("failure_dir", str, "~/.ros/pathcoord_failures",
               "Directory where the node saves, as a scene YAML file, every plan whose tour failed "
               "the independent fcl check (a planner bug), for a regression test; '' = do not save.",

@@ -29,8 +29,23 @@ Policies:
   the path; the last one takes the requested goal's orientation (as Nav2 planners do).
 - **Failures.** A plan that fails (no goals yet, a goal inside an obstacle, a frame
   mismatch, the time budget exceeded, ...) answers ``success: false`` with the reason in
-  words, publishes nothing and leaves the node ready for the next request. ``plan_path``
-  answers an empty ``plan`` and logs the reason (GetPlan has no message field).
+  words, publishes an empty ``tour`` and a DELETEALL on ``tour_markers`` (so that no
+  stale tour stays latched for a subscriber that joins later) and leaves the node ready
+  for the next request. ``plan_path`` answers an empty ``plan`` and logs the reason
+  (GetPlan has no message field).
+- **Parameters.** ``frame_id`` and ``obstacles_transient_local`` are read-only (fixed at
+  start-up, as in Nav2); the others may change at run time and count from the next
+  plan. A parameter is acted on only when its value changes (tools re-send values).
+- **QoS.** The default transient-local ``obstacles`` subscription does not match a
+  volatile publisher; a plan that finds no obstacles while such a publisher exists says
+  so (log and answer ``warnings``), naming it.
+- **Frames.** Compared as tf2 does (``/map`` is ``map``); an empty ``frame_id`` is
+  refused by name. A start older than ``start_timeout`` s (0: never) is forgotten.
+- **Markers.** ``lifetime`` is honoured (the obstacle expires as RViz's marker does);
+  MESH_RESOURCE markers are converted once per mesh file stamp and scale
+  (:class:`~pathcoord_ros.ros.conversions.MeshCache`).
+- **Logs.** Routine input at DEBUG (INFO for the first message of each kind); a bad
+  marker warns once per ``ns/id`` while it stays bad; goal/start warnings throttled.
 - **Time budget.** ``planning.time_budget`` counts from the request's arrival. Running
   out while the pairwise paths are planned fails the request ("time budget exceeded");
   running out during the TSP search keeps the best tour found so far, which is
@@ -60,11 +75,13 @@ Policies:
   naming both; they are not merged, since a goal's index is its identity. An empty
   goals message fails the next plan with "no goals"; a single goal gives the trivial
   tour (from the start to it and back, if a start is known). A bad start is remembered as bad, and plans fail
-  naming it until a good start arrives. Data stays tagged with the frame it came in, so
-  a later change of ``frame_id`` makes plans fail with "frame mismatch" until the data
-  is published again.
-- Planning itself runs in a daemon worker thread, so that Ctrl-C ends the process at
-  once even in the middle of a long plan.
+  naming it until a good start arrives (or ``start_timeout`` forgets it). Data stays
+  tagged with the frame it came in (and plans fail with "frame mismatch" should it
+  differ from the snapshot's ``frame_id``).
+- **Shutdown.** Planning runs in a daemon worker thread. On Ctrl-C/SIGTERM the console
+  script aborts the running plans (:meth:`PathCoordinator.request_stop`), keeps
+  spinning until their answers ("the node is shutting down") are sent, and only then
+  destroys the node (rclpy 7.1's ``Executor.shutdown()`` does not wait for callbacks).
 """
 
 from __future__ import annotations
