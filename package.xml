@@ -9,6 +9,7 @@
 
   <!-- Every ROS package the code imports (pathcoord_ros/, launch/), by its rosdep key. -->
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>pathcoord_interfaces</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>lifecycle_msgs</exec_depend>

@@ -34,8 +34,10 @@ import numpy as np
 
 from .errors import BudgetExceeded, PlanningError, VerificationError
 from .geometry import ConvexPolyhedron
-from .pairwise import PairwiseResult, all_pairs, shortest_path
+from .legs import plan_legs, prepare_scene
+from .pairwise import PairwiseResult, shortest_path, summarise
 from .params import Params
+from .progress import ProgressFn, Reporter
 from .scene import Scene, scene_from_parts
 from .tour import Tour, build_tour
 from .verify import Verifier
@@ -63,13 +65,19 @@ class PlanResult:
 
     @property
     def tour_length(self) -> float:
-        """Length of the closed tour."""
+        """Length of the tour (closed, or open without the return leg: ``tour.open``)."""
         return float(self.tour.length)
 
     @property
     def tour_path(self) -> np.ndarray:
-        """The closed tour as points, first equal to last."""
+        """The tour as points: first equal to last when closed, ending at the last goal
+        visited when open."""
         return self.tour.path
+
+    @property
+    def open(self) -> bool:
+        """The tour is open (no return leg)."""
+        return bool(self.tour.open)
 
     def to_json(self) -> dict[str, Any]:
         """The ``pathcoord plan --json`` object (keys of shared/INTERFACE.md, plus details)."""
@@ -88,6 +96,8 @@ class PlanResult:
             "order": self.order,
             "tour_length": self.tour_length,
             "tour_path": np.asarray(self.tour_path).tolist(),
+            "open": self.open,
+            "leg_lengths": [float(x) for x in self.tour.leg_lengths],
             "timing": {k: round(float(v), 6) for k, v in self.timing.items()},
             "start": None if self.start is None else np.asarray(self.start).tolist(),
             "tsp": _jsonable(self.tour.stages),
@@ -102,13 +112,14 @@ class PlanResult:
         """A short human-readable summary (what the CLI prints)."""
         st = self.tour.stages
         lines = [
-            f"goals: {len(self.goals)}" + ("  (tour starts and ends at the start position)"
+            f"goals: {len(self.goals)}" + (("  (tour starts at the start position)" if self.open
+                                            else "  (tour starts and ends at the start position)")
                                            if self.start is not None else ""),
             f"pairs: {self.pairwise.stats.get('pairs', 0)}  straight: {self.pairwise.stats.get('straight', 0)}"
             f"  bent (MGA+RCA): {self.pairwise.stats.get('bent', 0)}"
             f"  unreachable: {self.pairwise.stats.get('unreachable', 0)}",
             f"order: {' '.join(str(i) for i in self.order)}",
-            f"tour length: {self.tour_length:.9g}",
+            f"tour length: {self.tour_length:.9g}" + ("  (open: no return leg)" if self.open else ""),
         ]
         if st:
             raw = st.get("raw_length")
@@ -152,12 +163,14 @@ def _check_deadline(deadline: float | None, stage: str) -> None:
 
 
 def plan(scene: Scene, params: Params | None = None, deadline: float | None = None,
-         trace: dict[tuple[int, int], list] | None = None) -> PlanResult:
+         trace: dict[tuple[int, int], list] | None = None, progress: ProgressFn | None = None) -> PlanResult:
     """Plan the closed tour of ``scene`` (the pipeline of the module docstring).
 
     ``deadline`` is a ``time.monotonic()`` value; when ``None`` it is derived from
     ``planning.time_budget`` (0 = unlimited). ``trace`` maps goal pairs ``(i, j)`` to a
     list that receives the MGA's generations for that pair (``--trace-mga``).
+    ``progress`` receives a :class:`~.progress.Progress` at every stage and after every
+    chunk of legs; raising :class:`~.errors.PlanCanceled` from it cancels the plan.
     Raises :class:`~.errors.BudgetExceeded` when the budget runs out and
     :class:`~.errors.PlanningError` when goals cannot reach each other.
     """
@@ -167,6 +180,7 @@ def plan(scene: Scene, params: Params | None = None, deadline: float | None = No
         deadline = t_begin + params["planning.time_budget"]
     timing: dict[str, float] = {}
     warnings = list(scene.warnings)
+    report = Reporter(progress, t_begin)
 
     t0 = time.monotonic()
     world = scene.world()
@@ -175,14 +189,20 @@ def plan(scene: Scene, params: Params | None = None, deadline: float | None = No
     points = goals if scene.start is None else np.vstack([goals, np.asarray(scene.start, float)[None]])
     timing["configuration_space"] = time.monotonic() - t0
 
+    report("configuration_space")
+
     t0 = time.monotonic()
-    pw = all_pairs(world, points, params, deadline=deadline, trace=trace)
+    m = len(points)
+    pairs = [(i, j) for i in range(m) for j in range(i + 1, m)]
+    report("legs", legs_done=0, legs_total=len(pairs))
+    legs = plan_legs(prepare_scene(world), points, pairs, params, deadline=deadline, reporter=report,
+                     traces=trace)
+    pw = summarise(m, legs, timing={"legs": time.monotonic() - t0})
     timing["pairwise"] = time.monotonic() - t0
-    for k, v in pw.stats.get("timing", {}).items():
-        timing[f"pairwise.{k}"] = v
     _check_deadline(deadline, "pairwise paths")
 
     t0 = time.monotonic()
+    report("tsp")
     start_index = None if scene.start is None else n
     tour = build_tour(points, pw.lengths, pw.paths, params, start_index=start_index, deadline=deadline)
     timing["tsp"] = time.monotonic() - t0
@@ -191,6 +211,7 @@ def plan(scene: Scene, params: Params | None = None, deadline: float | None = No
         warnings.append("the time budget ran out during the TSP search: the tour is the best one found "
                         "by then (valid and verified, perhaps not the shortest)")
 
+    report("verify", best_length=tour.length)
     verified = False
     if params["planning.verify"]:
         t0 = time.monotonic()
@@ -201,6 +222,7 @@ def plan(scene: Scene, params: Params | None = None, deadline: float | None = No
         verified = True
         timing["verify"] = time.monotonic() - t0
     timing["total"] = time.monotonic() - t_begin
+    report("done")
 
     goal_paths = {k: v for k, v in pw.paths.items() if k[0] < n and k[1] < n}
     return PlanResult(goals=goals, start=None if scene.start is None else np.asarray(scene.start, float),
@@ -227,11 +249,12 @@ def verify_tour_path(obstacles: Sequence[ConvexPolyhedron], robot_radius: float,
 
 
 def plan_request(obstacles: Sequence[ConvexPolyhedron], goals: np.ndarray, start: np.ndarray | None,
-                 params: Params, deadline: float | None = None) -> PlanResult:
+                 params: Params, deadline: float | None = None,
+                 progress: ProgressFn | None = None) -> PlanResult:
     """Plan from in-memory parts (what the node holds): validates them as a scene first."""
     scene = scene_from_parts(frame_id=params["frame_id"], robot_radius=params["robot_radius"],
                              obstacles=list(obstacles), goals=goals, start=start)
-    return plan(scene, params, deadline=deadline)
+    return plan(scene, params, deadline=deadline, progress=progress)
 
 
 def plan_single_path(obstacles: Sequence[ConvexPolyhedron], p: np.ndarray, q: np.ndarray, params: Params,
