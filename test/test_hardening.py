@@ -278,10 +278,10 @@ def test_bad_markers_each_named_rest_kept(meshes):
 def test_a_marker_that_crashes_the_converter_costs_only_itself(monkeypatch):
     real = conv.marker_to_obstacle
 
-    def flaky(m: Marker, frame: str) -> Any:
+    def flaky(m: Marker, frame: str, *args: Any) -> Any:
         if m.ns == "boom":
             raise ZeroDivisionError("simulated bug")
-        return real(m, frame)
+        return real(m, frame, *args)
 
     monkeypatch.setattr(conv, "marker_to_obstacle", flaky)
     msg = MarkerArray(markers=[marker("ok", 1), marker("boom", 1), marker("ok", 2, position=(5, 0, 0))])
@@ -428,11 +428,11 @@ def test_a_broken_obstacles_message_does_not_kill_the_node(ros_factory, monkeypa
     real = conv.markers_to_updates
     calls = []
 
-    def broken(msg: MarkerArray, frame: str) -> Any:
+    def broken(msg: MarkerArray, frame: str, *args: Any) -> Any:
         calls.append(len(msg.markers))
         if any(m.ns == "boom" for m in msg.markers):
             raise MemoryError("simulated") if len(calls) % 2 else RuntimeError("simulated")
-        return real(msg, frame)
+        return real(msg, frame, *args)
 
     monkeypatch.setattr(conv, "markers_to_updates", broken)
     for _ in range(2):
@@ -451,11 +451,11 @@ def test_a_slow_mesh_does_not_hold_up_the_goals(ros_factory, monkeypatch):
     entered, release = threading.Event(), threading.Event()
     real = conv.markers_to_updates
 
-    def slow(msg: MarkerArray, frame: str) -> Any:
+    def slow(msg: MarkerArray, frame: str, *args: Any) -> Any:
         if any(m.ns == "slow" for m in msg.markers):
             entered.set()
             assert release.wait(TIMEOUT)
-        return real(msg, frame)
+        return real(msg, frame, *args)
 
     monkeypatch.setattr(conv, "markers_to_updates", slow)
     try:
@@ -517,13 +517,14 @@ def test_verification_failure_publishes_nothing_and_saves_the_scene(ros_factory,
     wait_for(lambda: list(folder.glob("plan_path_*.yaml")), "the saved plan_path scene")
     assert load_scene(next(folder.glob("plan_path_*.yaml"))).goals.shape == (2, 3)
     monkeypatch.setattr(planner, "plan_single_path", real_single)
-    # Back to a sound verifier: the good tour is the first and only one ever published
-    # (messages of one publisher arrive in order, so a failed tour would come first).
+    # Back to a sound verifier: the good tour is the first and only tour ever published
+    # (messages of one publisher arrive in order, so a failed tour would come first);
+    # the failed plans published only empty Paths (clearing the latched tour).
     monkeypatch.setattr(planner, "Verifier", Verifier)
     resp = ros.plan_tour()
     assert resp.success, resp.message
-    wait_for(lambda: paths, "the tour")
+    wait_for(lambda: paths and paths[-1].poses, "the tour")
     time.sleep(0.2)
-    assert len(paths) == 1
-    pts = conv.path_to_points(paths[0])
+    assert [bool(p.poses) for p in paths] == [False] * (len(paths) - 1) + [True]
+    pts = conv.path_to_points(paths[-1])
     assert not World([ConvexPolyhedron.box([2, -1, -1], [3, 1, 1], "s")]).segments_blocked(pts[:-1], pts[1:]).any()

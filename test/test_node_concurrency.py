@@ -164,16 +164,16 @@ def test_parameters_changed_mid_plan_count_for_the_next(ros_factory, monkeypatch
     first = ros.tour_cli.call_async(Trigger.Request())
     try:
         wait_for(gate.entered.is_set, "the first plan to start")
-        ros.set("frame_id", "odom")
+        # (frame_id is read-only since issue 14; the budget is an ordinary run-time parameter)
+        ros.set("planning.time_budget", 1e-9)
     finally:
         gate.release.set()
     wait_for(first.done, "the first plan")
-    assert first.result().success, first.result().message
-    assert json.loads(first.result().message)["frame_id"] == "map"
+    assert first.result().success, first.result().message  # planned with its snapshot's 30 s
     wait_for(lambda: ros.tours, "the first tour")
-    assert ros.tours[0].header.frame_id == "map"
+    assert len(ros.tours[0].poses) > len(GOALS)
     resp = ros.plan_tour()
-    assert not resp.success and "frame mismatch" in resp.message, resp.message
+    assert not resp.success and "time budget exceeded" in resp.message, resp.message
 
 
 def test_plan_path_is_served_while_a_tour_is_planned(ros_factory, monkeypatch):
@@ -262,7 +262,9 @@ def test_an_overrunning_plan_is_stopped_by_force_and_the_next_request_works(ros_
     ros.set("planning.time_budget", 30.0)
     resp = ros.plan_tour()
     assert resp.success, resp.message
-    assert not ros.tours or len(ros.tours) == 1  # the stopped plan published nothing
+    # the stopped plan published no tour, only the empty Path that clears the latched one
+    wait_for(lambda: any(t.poses for t in ros.tours), "the tour")
+    assert [bool(t.poses) for t in ros.tours] in ([False, True], [True])
 
 
 def test_budget_grace_zero_never_forces(ros_factory, monkeypatch):

@@ -125,8 +125,6 @@ def test_routine_input_does_not_flood_the_log(ros_factory, capfd):
     timed.lifetime = Duration(sec=600)
     ros.publish(ros.start_pub, conv.point_to_pose_stamped(START, FRAME))
     ros.publish(ros.obstacles_pub, MarkerArray(markers=[bad, timed, shelf()]))
-    wait_for(lambda: node.inputs()["start"] is not None and len(node.inputs()["obstacles"]) == 2, "first input")
-    capfd.readouterr()
     for i in range(40):  # a robot's pose at 30 Hz
         ros.start_pub.publish(conv.point_to_pose_stamped(START + [0.01 * i, 0, 0], FRAME))
         time.sleep(0.005)
@@ -136,10 +134,15 @@ def test_routine_input_does_not_flood_the_log(ros_factory, capfd):
     ros.obstacles_pub.publish(MarkerArray(markers=[bad, box_marker("done", 0, [30, 30, 30], [31, 31, 31])]))
     wait_for(lambda: "done/0" in node.inputs()["obstacles"]
              and np.allclose(node.inputs()["start"], START + [0.39, 0, 0]), "the last messages")
+    time.sleep(0.2)  # the log line of the last message comes just after its state
     err = capfd.readouterr().err
-    assert node_lines(err, "INFO") == [], node_lines(err, "INFO")
+    # 53 input messages: INFO only for the node's start-up and the first message of each input.
+    info = node_lines(err, "INFO")
+    assert len(info) == 3 and "ready:" in info[0], info
+    assert sum("first start message" in ln for ln in info) == sum("first obstacles message" in ln for ln in info) == 1
+    # One WARN for the bad marker in 12 messages; none for the lifetime (it is honoured).
     warns = node_lines(err, "WARN")
-    assert warns == [], warns  # 'bad/1' was said once, before; lifetime is honoured, no warning
+    assert len(warns) == 1 and "'bad/1'" in warns[0], warns
 
 
 def test_a_bad_marker_warns_once_per_marker_not_per_message(ros_factory, capfd):
