@@ -78,7 +78,9 @@ def test_ament_layout(prefix, monkeypatch):
     assert topics == {"Path /tour", "MarkerArray /tour_markers", "MarkerArray /obstacles"}, topics
     assert all(d["Topic"]["Durability Policy"] == "Transient Local" for d in manager["Displays"] if "Topic" in d)
     # What ros2 run executes: <prefix>/lib/<package>/<executable>, executable.
-    for exe in ("path_coordinator", "pathcoord_demo", "pathcoord"):
+    # `ros2 launch pathcoord_ros path_coordinator.launch.py` finds the launch file in share/.
+    assert (share / "launch" / "path_coordinator.launch.py").is_file()
+    for exe in ("path_coordinator", "path_coordinator_lifecycle", "pathcoord_demo", "pathcoord"):
         p = Path(get_package_prefix(PKG)) / "lib" / PKG / exe
         assert p.is_file() and os.access(p, os.X_OK), f"{p} missing or not executable"
 
