@@ -208,6 +208,7 @@ def run(cycles: int, seed: int, domain: int, budget: float, timeout: float) -> d
     soak = Soak(domain, budget, failure_dir)
     sent = answered = stale = 0
     outcomes: Counter[str] = Counter()
+    stale_why: Counter[str] = Counter()
     rss: list[int] = []
     plan_times: list[float] = []
     cycle_times: list[float] = []
@@ -235,20 +236,29 @@ def run(cycles: int, seed: int, domain: int, budget: float, timeout: float) -> d
                 if resp.error_code != PlanTour.Response.NONE:
                     if resp.error_code == PlanTour.Response.GOAL_IN_OBSTACLE:
                         stale += 1  # this cycle's obstacles had not arrived yet: ask again
+                        stale_why["goal inside an obstacle of an earlier cycle"] += 1
                         continue
                     outcomes[f"failed: {CODE_NAMES.get(resp.error_code)} {resp.error_msg[:80]}"] += 1
                     break
                 if not tour_has(resp.tour, goals):
                     outcomes["failed: the answer's tour misses a goal of the request"] += 1
                     break
-                soak.spin_until(lambda n=n_tours, k=n_markers: len(soak.tours) > n and len(soak.markers) > k,
-                                timeout)
-                if (len(soak.tours) > n_tours and tour_has(soak.tours[-1], goals)
-                        and len(soak.markers) > n_markers and shows_boxes(soak.markers[-1], boxes)):
+                # This plan's tour_markers: the ones stamped as the answer's tour (a failed plan's
+                # clearing message may still be on its way).
+                stamp = (resp.tour.header.stamp.sec, resp.tour.header.stamp.nanosec)
+                mine = lambda k=n_markers, st=stamp: [m for m in soak.markers[k:]  # noqa: E731
+                                                      if m.markers and (m.markers[0].header.stamp.sec,
+                                                                        m.markers[0].header.stamp.nanosec) == st]
+                soak.spin_until(lambda n=n_tours, f=mine: len(soak.tours) > n and f(), timeout)
+                if not (len(soak.tours) > n_tours and tour_has(soak.tours[-1], goals) and mine()):
+                    outcomes["failed: no latched tour / tour_markers of the plan"] += 1
+                    break
+                if shows_boxes(mine()[-1], boxes):
                     outcomes["success"] += 1
                     plan_times.append(float(resp.planning_time))
                     break
                 stale += 1  # planned with the previous cycle's obstacles: ask again
+                stale_why["planned with an earlier cycle's obstacles"] += 1
             else:
                 outcomes["stale 20 times"] += 1
             rss.append(rss_kib(pid))
@@ -264,7 +274,8 @@ def run(cycles: int, seed: int, domain: int, budget: float, timeout: float) -> d
     return {
         "cycles": cycles, "seed": seed, "time_budget_s": budget,
         "requests_sent": sent, "requests_answered": answered, "requests_lost": sent - answered,
-        "stale_retries": stale, "outcomes": dict(outcomes), "node_alive_at_end": alive,
+        "stale_retries": stale, "stale_retries_by_reason": dict(stale_why), "outcomes": dict(outcomes),
+        "node_alive_at_end": alive,
         "verification_failures_saved": saved,
         "rss_start_mib": round(rss_start / 1024.0, 2),
         "rss_first_100": window(first), "rss_last_100": window(last),
@@ -293,7 +304,9 @@ def markdown(r: dict[str, Any]) -> str:
                                             f"{r['requests_lost']}"),
         ("outcomes", ", ".join(f"{k}: {v}" for k, v in sorted(r["outcomes"].items()))),
         ("stale retries (this cycle's obstacles not yet taken in; asked again)",
-         str(r["stale_retries"])),
+         f"{r['stale_retries']}" + (" (" + ", ".join(f"{k}: {v}" for k, v in
+                                                      sorted(r.get("stale_retries_by_reason", {}).items())) + ")"
+                                    if r.get("stale_retries_by_reason") else "")),
         ("node alive at the end", "yes" if r["node_alive_at_end"] else "NO"),
         ("scenes saved after a failed verification", str(len(r["verification_failures_saved"]))),
         ("node VmRSS after start-up", f"{r['rss_start_mib']:.1f} MiB"),
