@@ -28,11 +28,12 @@ PYTHON_KEYS = {
     "fcl": "python-fcl-pip",
     "pytest": "python3-pytest",
     "hypothesis": "python3-hypothesis",
+    "numba": "python3-numba",
 }
 #: Keys that rosdep does not know (checked: not in rosdistro's rosdep/*.yaml).
 NOT_ROSDEP_KEYS = {"python3-fcl-pip", "python3-fcl", "python3-trimesh"}
 #: Optional benchmark-only modules (requirements-bench.txt), never imported by the product.
-OPTIONAL = {"ompl", "elkai", "ortools", "numba", "psutil"}
+OPTIONAL = {"ompl", "elkai", "ortools", "psutil"}
 
 
 def _imports(paths: list[Path]) -> set[str]:
