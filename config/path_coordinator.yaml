@@ -1,24 +1,29 @@
 # Parameters of the path_coordinator node (ROS 2 params-file format).
 # Usage: ros2 run pathcoord_ros path_coordinator --ros-args --params-file config/path_coordinator.yaml
+# The key '/**/path_coordinator' matches the node in any namespace (-r __ns:=/robot1 too);
+# a plain 'path_coordinator:' key would match only the node in the root namespace.
 # Dotted names nest: 'mga.population' is mga: {population: ...}. Every value here is the
 # default (the paper's wherever it gives one); doubles are written with a decimal point,
 # since ROS refuses an integer for a double parameter. List: 'pathcoord params'.
-path_coordinator:
+/**/path_coordinator:
   ros__parameters:
-    # Frame of obstacles, goals and the published tour.
+    # Frame of obstacles, goals and the published tour (read-only in the node: fixed at start-up).
     frame_id: map
     # Configuration-space growth [m]: obstacles are grown so that they contain their Minkowski sum
     # with a ball of this radius. [0 .. 100]
     robot_radius: 0.0
-    # Subscribe to 'obstacles' with transient-local (latched) durability.
+    # Subscribe to 'obstacles' with transient-local (latched) durability; a volatile publisher then
+    # does not match. Read-only in the node (fixed at start-up).
     obstacles_transient_local: true
-    # Node-only parameters the node declares itself (not in 'pathcoord params'); uncomment to set:
     # Directory where the node saves, as a scene YAML file, every plan whose tour failed the
     # independent fcl check (a planner bug), for a regression test; '' = do not save.
-    # failure_dir: "~/.ros/pathcoord_failures"
+    failure_dir: "~/.ros/pathcoord_failures"
     # Seconds past planning.time_budget after which the node stops an overrunning plan by force
     # (should a planning stage not check the deadline in time); 0 = never. [0 .. 1e+06]
-    # budget_grace: 0.5
+    budget_grace: 0.5
+    # Seconds after its arrival after which a start (or a rejected start) is forgotten: plans are
+    # then made without a start until a new one arrives; 0 = never. [0 .. 1e+09]
+    start_timeout: 0.0
     mga:
       # MGA population size (paper: 20). [2 .. 2000]
       population: 20

@@ -14,42 +14,32 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import threading
 import time
-from collections.abc import Callable
 from pathlib import Path as FsPath
 from typing import Any
 
 import numpy as np
 import pytest
-import rclpy
 import trimesh
 import yaml
-from geometry_msgs.msg import PoseArray, PoseStamped
 from nav_msgs.msg import Path
 from nav_msgs.srv import GetPlan
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
-from rclpy.node import Node
+from node_harness import FRAME, TIMEOUT, wait_for
 from rclpy.parameter import Parameter
-from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker, MarkerArray
 
+from pathcoord_interfaces.srv import PlanTour
 from pathcoord_ros import cli
 from pathcoord_ros.core import planner
-from pathcoord_ros.core.errors import PlanningError, SceneError, ShapeError, VerificationError
+from pathcoord_ros.core.errors import InvalidGoalError, PlanningError, SceneError, ShapeError, VerificationError
 from pathcoord_ros.core.geometry import ConvexPolyhedron
 from pathcoord_ros.core.params import Params
 from pathcoord_ros.core.scene import load_scene, save_scene, scene_from_dict
 from pathcoord_ros.core.verify import Verifier, Violation
 from pathcoord_ros.core.world import World
 from pathcoord_ros.ros import conversions as conv
-from pathcoord_ros.ros.node import LATCHED_QOS, PathCoordinator, renumber_goals
 
-DOMAIN = 210 + 2 * (os.getpid() % 10)  # 210..229 (+1: test_node_concurrency); test_node uses 120..209
-os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-FRAME = "map"
-TIMEOUT = 40.0
 DATA = FsPath(__file__).resolve().parent / "data" / "failures"
 
 BOX = {"name": "shelf", "box": {"min": [2.0, -1.0, -1.0], "max": [3.0, 1.0, 1.0]}}
@@ -236,16 +226,6 @@ def test_goals_that_cannot_reach_each_other(capsys, tmp_path):
     assert rc == 1 and len(err.strip().splitlines()) == 1 and "goal 1 cannot be reached" in err, err
 
 
-def test_renumber_goals_maps_planned_goals_to_message_indices():
-    idx = np.array([0, 2, 3, 5])
-    assert renumber_goals("goal 3 at [1, 2, 3] lies inside obstacle 'a/1'", idx).startswith(
-        "goal 5 at [1, 2, 3] lies inside obstacle 'a/1'")
-    assert renumber_goals("goals 1 and 2 coincide", idx).startswith("goals 2 and 3 coincide")
-    assert renumber_goals("goal 1 cannot be reached from goals 0, 2, 3", idx).startswith(
-        "goal 2 cannot be reached from goals 0, 3, 5")
-    assert renumber_goals("goal 1 cannot reach the start", np.arange(4)) == "goal 1 cannot reach the start"
-
-
 # ---------------------------------------------------------------------------- markers
 def marker(ns: str, mid: int, mtype: int = Marker.CUBE, scale=(1.0, 1.0, 1.0), position=(0.0, 0.0, 0.0),
            frame: str = FRAME, action: int = Marker.ADD) -> Marker:
@@ -288,10 +268,10 @@ def test_bad_markers_each_named_rest_kept(meshes):
 def test_a_marker_that_crashes_the_converter_costs_only_itself(monkeypatch):
     real = conv.marker_to_obstacle
 
-    def flaky(m: Marker, frame: str) -> Any:
+    def flaky(m: Marker, frame: str, *args: Any) -> Any:
         if m.ns == "boom":
             raise ZeroDivisionError("simulated bug")
-        return real(m, frame)
+        return real(m, frame, *args)
 
     monkeypatch.setattr(conv, "marker_to_obstacle", flaky)
     msg = MarkerArray(markers=[marker("ok", 1), marker("boom", 1), marker("ok", 2, position=(5, 0, 0))])
@@ -305,10 +285,11 @@ def test_quaternion_of_huge_components_is_normalised_without_overflow():
     assert np.allclose(R, [[1, 0, 0], [0, 0, -1], [0, 1, 0]])
 
 
-def test_pose_array_drops_far_goals_by_index():
+def test_pose_array_with_a_far_goal_is_refused_whole_by_index():
     msg = conv.goals_to_pose_array(np.array([[0, 0, 0], [1e10, 0, 0], [1, 1, 1]]), FRAME)
-    goals, idx, warnings = conv.pose_array_to_goals(msg, FRAME)
-    assert idx.tolist() == [0, 2] and len(warnings) == 1 and warnings[0].startswith("goal 1:")
+    with pytest.raises(InvalidGoalError, match="goal 1 .*beyond.*whole goal list of 3 poses is refused") as e:
+        conv.pose_array_to_goals(msg, FRAME)
+    assert e.value.index == 1
 
 
 # ---------------------------------------------------------------------------- planner / scene files
@@ -390,130 +371,63 @@ def test_saved_failing_scenes_now_verify(path):
 
 
 # ============================================================================ part 2: the node
-def wait_for(cond: Callable[[], Any], what: str, timeout: float = TIMEOUT) -> None:
-    end = time.monotonic() + timeout
-    while not cond():
-        if time.monotonic() > end:
-            raise AssertionError(f"timed out after {timeout:g} s waiting for {what}")
-        time.sleep(0.01)
-
-
-class Ros:
-    """One isolated ROS context with a client node and the node under test."""
-
-    def __init__(self, **overrides: Any) -> None:
-        self.ctx = rclpy.Context()
-        rclpy.init(context=self.ctx, domain_id=DOMAIN)
-        self.client = Node("hardening_client", context=self.ctx)
-        self.executor = MultiThreadedExecutor(num_threads=6, context=self.ctx)
-        self.executor.add_node(self.client)
-        self.thread = threading.Thread(target=self._spin, daemon=True)
-        self.thread.start()
-        self.obstacles_pub = self.client.create_publisher(MarkerArray, "obstacles", LATCHED_QOS)
-        self.goals_pub = self.client.create_publisher(PoseArray, "goals", 10)
-        self.start_pub = self.client.create_publisher(PoseStamped, "start", 10)
-        self.tour_cli = self.client.create_client(Trigger, "plan_tour")
-        self.path_cli = self.client.create_client(GetPlan, "plan_path")
-        params = [Parameter("planning.time_budget", value=30.0)]
-        params += [Parameter(k.replace("__", "."), value=v) for k, v in overrides.items()]
-        self.node = PathCoordinator(context=self.ctx, parameter_overrides=params)
-        self.executor.add_node(self.node)
-        wait_for(self.tour_cli.service_is_ready, "the plan_tour service")
-
-    def _spin(self) -> None:
-        try:
-            self.executor.spin()
-        except ExternalShutdownException:
-            pass
-
-    def close(self) -> None:
-        self.executor.shutdown()
-        self.node.destroy_node()
-        self.client.destroy_node()
-        self.ctx.try_shutdown()
-        self.thread.join(timeout=10)
-
-    def call(self, cli_: Any, req: Any, what: str) -> Any:
-        fut = cli_.call_async(req)
-        wait_for(fut.done, f"the answer of {what}")
-        return fut.result()
-
-    def plan_tour(self) -> Trigger.Response:
-        return self.call(self.tour_cli, Trigger.Request(), "plan_tour")
-
-    def publish(self, pub: Any, msg: Any) -> None:
-        wait_for(lambda: pub.get_subscription_count() > 0, f"a subscriber on {pub.topic_name}")
-        pub.publish(msg)
-
-    def obstacles(self, *markers: Marker, expect: list[str] | None = None) -> None:
-        self.publish(self.obstacles_pub, MarkerArray(markers=list(markers)))
-        if expect is not None:
-            wait_for(lambda: self.node.inputs()["obstacles"] == expect, f"obstacles {expect}")
-
-    def goals(self, goals: np.ndarray, expect: int | None = None) -> None:
-        """Publish goals and wait until the node holds exactly the usable ones."""
-        g = np.asarray(goals, float).reshape(-1, 3)
-        kept = g[np.all(np.isfinite(g), axis=1)]
-        assert expect is None or expect == len(kept)
-        self.publish(self.goals_pub, conv.goals_to_pose_array(g, FRAME))
-
-        def held() -> bool:
-            with self.node._state_lock:
-                cur = self.node._goals
-                return cur is not None and cur.shape == kept.shape and np.array_equal(cur, kept)
-
-        wait_for(held, f"the node to hold the {len(kept)} goals")
-
-    def latched(self, msg_type: Any, topic: str) -> list[Any]:
-        got: list[Any] = []
-        self.client.create_subscription(msg_type, topic, got.append, LATCHED_QOS)
-        return got
-
-
-@pytest.fixture
-def ros_factory():
-    made: list[Ros] = []
-
-    def make(**overrides: Any) -> Ros:
-        r = Ros(**overrides)
-        made.append(r)
-        return r
-
-    try:
-        yield make
-    finally:
-        for r in made:
-            r.close()
-
-
 def shelf_marker() -> Marker:
     return conv.obstacle_to_marker(ConvexPolyhedron.box([2, -1, -1], [3, 1, 1], "x"), "shelves", 7, FRAME)
 
 
 GOALS = np.array([[0.0, 0.0, 0.0], [4.0, 0.0, 0.0], [4.0, 2.0, 0.0], [7.0, 2.0, 0.2]])
+R = PlanTour.Response
 
 
-def test_node_names_goals_as_sent_and_handles_empty_single_duplicate(ros_factory):
+def test_node_goal_lists_are_one_unit_and_duplicates_empty_single_answer_by_code(ros_factory):
     ros = ros_factory()
+    paths = ros.latched(Path, "tour")
     ros.obstacles(shelf_marker(), expect=["shelves/7"])
-    # pose 1 is dropped (NaN): the goal inside the shelf is pose 3 of the message
-    sent = np.array([[0, 0, 0], [np.nan, 0, 0], [4, 0, 0], [2.5, 0, 0]])
-    ros.goals(sent, expect=3)
+    # One NaN pose among four on the topic: the whole message is refused, the next plan
+    # over the topic says which pose (nothing of it is planned).
+    ros.goals(np.array([[0, 0, 0], [np.nan, 0, 0], [4, 0, 0], [4, 2, 0]]))
+    assert ros.node.inputs()["goals"] is None
     resp = ros.plan_tour()
-    assert not resp.success and "goal 3 at [2.5, 0, 0]" in resp.message and "shelves/7" in resp.message, resp.message
+    assert resp.error_code == R.INVALID_GOAL, resp.error_msg
+    assert "goal 1 of the goals message" in resp.error_msg and "nan" in resp.error_msg, resp.error_msg
+    # ... and in the request: the same, naming the pose by its index in the request.
+    resp = ros.plan_tour(goals=[[0, 0, 0], [4, 0, 0], [np.inf, 0, 0], [4, 2, 0], [7, 2, 0]])
+    assert resp.error_code == R.INVALID_GOAL and "goal 2 of the request's goals" in resp.error_msg, resp.error_msg
+    resp = ros.plan_tour(goals=[[0, 0, 0], [4, 0, 0], [2e9, 0, 0]])
+    assert resp.error_code == R.INVALID_GOAL and "goal 2" in resp.error_msg and "beyond" in resp.error_msg
+    # a goal inside an obstacle, named by index and obstacle
+    resp = ros.plan_tour(goals=[[0, 0, 0], [4, 0, 0], [4, 2, 0], [2.5, 0, 0]])
+    assert resp.error_code == R.GOAL_IN_OBSTACLE, resp.error_msg
+    assert "goal 3 at [2.5, 0, 0]" in resp.error_msg and "shelves/7" in resp.error_msg, resp.error_msg
     # duplicates, named as sent
-    ros.goals(np.array([[0, 0, 0], [np.nan, 0, 0], [4, 0, 0], [0, 0, 0]]), expect=3)
-    resp = ros.plan_tour()
-    assert not resp.success and "goals 0 and 3 coincide" in resp.message, resp.message
-    # an empty goal list
+    resp = ros.plan_tour(goals=[[0, 0, 0], [4, 2, 0], [4, 0, 0], [0, 0, 0]])
+    assert resp.error_code == R.DUPLICATE_GOALS and "goals 0 and 3 coincide" in resp.error_msg, resp.error_msg
+    # a start inside an obstacle (request) and a bad start on the topic
+    resp = ros.plan_tour(goals=GOALS, start=[2.5, 0.5, 0])
+    assert resp.error_code == R.INVALID_START and "start" in resp.error_msg and "shelves/7" in resp.error_msg
+    resp = ros.plan_tour(goals=GOALS, start=[0, np.nan, 0])
+    assert resp.error_code == R.INVALID_START and "non-finite" in resp.error_msg, resp.error_msg
+    ros.publish(ros.start_pub, conv.point_to_pose_stamped([0.0, 0.0, 5.0], "odom"))
+    wait_for(lambda: ros.node._start_error is not None, "the bad start to be refused")
+    resp = ros.plan_tour(goals=GOALS)
+    assert resp.error_code == R.INVALID_START and "'odom'" in resp.error_msg, resp.error_msg
+    resp = ros.plan_tour(goals=GOALS, start=[-1, -1, 0])  # the request's start overrides it
+    assert resp.error_code == R.NONE, resp.error_msg
+    ros.start([-1.0, -1.0, 0.0])
+    # an empty goals message, no goals in the request
     ros.goals(np.zeros((0, 3)))
     resp = ros.plan_tour()
-    assert not resp.success and resp.message.startswith("no goals"), resp.message
-    # a single goal: the trivial tour
-    ros.goals(np.array([[4.0, 0.0, 0.0]]))
-    resp = ros.plan_tour()
-    assert resp.success, resp.message
-    assert json.loads(resp.message)["order"] == [0]
+    assert resp.error_code == R.NO_GOALS and resp.error_msg.startswith("no goals"), resp.error_msg
+    # a bad time budget in the request
+    resp = ros.plan_tour(goals=GOALS, time_budget=-1.0)
+    assert resp.error_code == R.UNKNOWN and "time_budget" in resp.error_msg, resp.error_msg
+    # a single goal: the trivial tour (from the start to it and back)
+    resp = ros.plan_tour(goals=[[4.0, 0.0, 0.0]])
+    assert resp.error_code == R.NONE, resp.error_msg
+    assert list(resp.order) == [0] and len(resp.leg_lengths) == 2
+    # Only the good plans published a tour; every failed one published at most an empty
+    # (cleared) one.
+    wait_for(lambda: sum(1 for p in paths if p.poses) == 2, "the two good tours")
 
 
 def test_node_unreachable_goals_fail_by_name_and_node_stays_ready(ros_factory):
@@ -523,9 +437,9 @@ def test_node_unreachable_goals_fail_by_name_and_node_stays_ready(ros_factory):
     ros.obstacles(*walls, expect=[f"walls/{i}" for i in range(6)])
     ros.goals(np.array([[0, 0, 0], [6, 6, 6], [9, 9, 9]]))
     resp = ros.plan_tour()
-    assert not resp.success and "goal 1 cannot be reached" in resp.message, resp.message
+    assert resp.error_code == R.UNREACHABLE and "goal 1 cannot be reached" in resp.error_msg, resp.error_msg
     ros.goals(np.array([[0, 0, 0], [9, 9, 9]]))
-    assert ros.plan_tour().success
+    assert ros.plan_tour().error_code == R.NONE
 
 
 def test_a_broken_obstacles_message_does_not_kill_the_node(ros_factory, monkeypatch):
@@ -534,11 +448,11 @@ def test_a_broken_obstacles_message_does_not_kill_the_node(ros_factory, monkeypa
     real = conv.markers_to_updates
     calls = []
 
-    def broken(msg: MarkerArray, frame: str) -> Any:
+    def broken(msg: MarkerArray, frame: str, *args: Any) -> Any:
         calls.append(len(msg.markers))
         if any(m.ns == "boom" for m in msg.markers):
             raise MemoryError("simulated") if len(calls) % 2 else RuntimeError("simulated")
-        return real(msg, frame)
+        return real(msg, frame, *args)
 
     monkeypatch.setattr(conv, "markers_to_updates", broken)
     for _ in range(2):
@@ -547,7 +461,7 @@ def test_a_broken_obstacles_message_does_not_kill_the_node(ros_factory, monkeypa
     assert ros.node.inputs()["obstacles"] == ["shelves/7"]  # kept as held
     ros.obstacles(marker("crate", 1, position=(10, 10, 10)), expect=["crate/1", "shelves/7"])
     ros.goals(GOALS)
-    assert ros.plan_tour().success
+    assert ros.plan_tour().error_code == R.NONE
 
 
 def test_a_slow_mesh_does_not_hold_up_the_goals(ros_factory, monkeypatch):
@@ -557,11 +471,11 @@ def test_a_slow_mesh_does_not_hold_up_the_goals(ros_factory, monkeypatch):
     entered, release = threading.Event(), threading.Event()
     real = conv.markers_to_updates
 
-    def slow(msg: MarkerArray, frame: str) -> Any:
+    def slow(msg: MarkerArray, frame: str, *args: Any) -> Any:
         if any(m.ns == "slow" for m in msg.markers):
             entered.set()
             assert release.wait(TIMEOUT)
-        return real(msg, frame)
+        return real(msg, frame, *args)
 
     monkeypatch.setattr(conv, "markers_to_updates", slow)
     try:
@@ -569,7 +483,7 @@ def test_a_slow_mesh_does_not_hold_up_the_goals(ros_factory, monkeypatch):
         wait_for(entered.is_set, "the slow obstacle message")
         ros.goals(GOALS)  # taken in while the obstacle message is still being converted
         resp = ros.plan_tour()
-        assert resp.success and json.loads(resp.message)["obstacles"] == 0, resp.message
+        assert resp.error_code == R.NONE and json.loads(resp.details_json)["obstacles"] == 0, resp.error_msg
     finally:
         release.set()
     wait_for(lambda: ros.node.inputs()["obstacles"] == ["slow/1"], "the slow obstacle")
@@ -582,7 +496,7 @@ def test_huge_mesh_marker_is_taken_in(ros_factory, meshes):
     ros.obstacles(m, expect=["cad/1"])
     ros.goals(GOALS)
     resp = ros.plan_tour()
-    assert resp.success, resp.message
+    assert resp.error_code == R.NONE, resp.error_msg
 
 
 def test_verification_failure_publishes_nothing_and_saves_the_scene(ros_factory, monkeypatch, tmp_path):
@@ -595,10 +509,10 @@ def test_verification_failure_publishes_nothing_and_saves_the_scene(ros_factory,
     ros.goals(GOALS)
     monkeypatch.setattr(planner, "Verifier", FlagTour)
     resp = ros.plan_tour()
-    assert not resp.success and resp.message.startswith("planner bug"), resp.message
-    assert "not published" in resp.message and "scene saved in" in resp.message
+    assert resp.error_code == R.PLANNER_BUG and resp.error_msg.startswith("planner bug"), resp.error_msg
+    assert "not published" in resp.error_msg and "scene saved in" in resp.error_msg
     saved = sorted(folder.glob("plan_tour_*.yaml"))
-    assert len(saved) == 1 and str(saved[0]) in resp.message
+    assert len(saved) == 1 and str(saved[0]) in resp.error_msg
     s = load_scene(saved[0])
     assert np.array_equal(s.goals, GOALS) and s.start.tolist() == [-1.0, -1.0, 0.0]
     assert s.obstacle_names == ["shelves/7"] and np.allclose(s.obstacles[0].bounds, [[2, -1, -1], [3, 1, 1]])
@@ -607,7 +521,7 @@ def test_verification_failure_publishes_nothing_and_saves_the_scene(ros_factory,
     # With planning.verify off, the node's own check of the tour still refuses it.
     ros.node.set_parameters([Parameter("planning.verify", value=False)])
     resp = ros.plan_tour()
-    assert not resp.success and resp.message.startswith("planner bug"), resp.message
+    assert resp.error_code == R.PLANNER_BUG and resp.error_msg.startswith("planner bug"), resp.error_msg
     assert len(list(folder.glob("plan_tour_*.yaml"))) == 2
     # plan_path: an empty plan, and its scene saved too
     req = GetPlan.Request()
@@ -623,13 +537,14 @@ def test_verification_failure_publishes_nothing_and_saves_the_scene(ros_factory,
     wait_for(lambda: list(folder.glob("plan_path_*.yaml")), "the saved plan_path scene")
     assert load_scene(next(folder.glob("plan_path_*.yaml"))).goals.shape == (2, 3)
     monkeypatch.setattr(planner, "plan_single_path", real_single)
-    # Back to a sound verifier: the good tour is the first and only one ever published
-    # (messages of one publisher arrive in order, so a failed tour would come first).
+    # Back to a sound verifier: the good tour is the first and only tour ever published
+    # (messages of one publisher arrive in order, so a failed tour would come first);
+    # the failed plans published only empty Paths (clearing the latched tour).
     monkeypatch.setattr(planner, "Verifier", Verifier)
     resp = ros.plan_tour()
-    assert resp.success, resp.message
-    wait_for(lambda: paths, "the tour")
+    assert resp.error_code == R.NONE, resp.error_msg
+    wait_for(lambda: paths and paths[-1].poses, "the tour")
     time.sleep(0.2)
-    assert len(paths) == 1
-    pts = conv.path_to_points(paths[0])
+    assert [bool(p.poses) for p in paths] == [False] * (len(paths) - 1) + [True]
+    pts = conv.path_to_points(paths[-1])
     assert not World([ConvexPolyhedron.box([2, -1, -1], [3, 1, 1], "s")]).segments_blocked(pts[:-1], pts[1:]).any()

@@ -8,6 +8,7 @@ config/path_coordinator.yaml`` on a private ROS domain; the client side is in-pr
 from __future__ import annotations
 
 import json
+import math
 import os
 import signal
 import subprocess
@@ -21,19 +22,26 @@ from typing import Any
 import numpy as np
 import pytest
 import rclpy
-from geometry_msgs.msg import PoseArray, PoseStamped
+from action_msgs.msg import GoalStatus
+from common import ros_domain
+from geometry_msgs.msg import PoseArray
+from lifecycle_msgs.msg import Transition
+from lifecycle_msgs.srv import ChangeState
 from nav_msgs.msg import Path
 from nav_msgs.srv import GetPlan
+from rclpy.action import ActionClient
 from rclpy.executors import SingleThreadedExecutor
-from std_srvs.srv import Trigger
+from rclpy.parameter_client import AsyncParameterClient
 from visualization_msgs.msg import MarkerArray
 
+from pathcoord_interfaces.action import ComputeTour
+from pathcoord_interfaces.srv import PlanTour
 from pathcoord_ros.core.geometry import ConvexPolyhedron
 from pathcoord_ros.core.world import World
 from pathcoord_ros.ros import conversions as conv
 from pathcoord_ros.ros.node import INPUT_QOS, LATCHED_QOS
 
-DOMAIN = 121 + 3 * (os.getpid() % 30)
+DOMAIN = ros_domain(1)
 os.environ["ROS_DOMAIN_ID"] = str(DOMAIN)
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
@@ -41,6 +49,7 @@ ROOT = FsPath(__file__).resolve().parents[1]
 BIN = FsPath(sys.executable).parent
 NODE_EXE = BIN / "path_coordinator"
 DEMO_EXE = BIN / "pathcoord_demo"
+LIFECYCLE_EXE = BIN / "path_coordinator_lifecycle"
 TIMEOUT = 40.0
 FRAME = "map"
 
@@ -66,12 +75,12 @@ def child_env() -> dict[str, str]:
 class NodeProcess:
     """The node as a child process, its output collected line by line."""
 
-    def __init__(self, *params: str, namespace: str | None = None) -> None:
+    def __init__(self, *params: str, namespace: str | None = None, exe: FsPath = NODE_EXE) -> None:
         extra = [a for p in params for a in ("-p", p)]
         if namespace:
             extra += ["-r", f"__ns:={namespace}"]
         self.proc = subprocess.Popen(
-            [str(NODE_EXE), "--ros-args", "--params-file", str(ROOT / "config" / "path_coordinator.yaml"),
+            [str(exe), "--ros-args", "--params-file", str(ROOT / "config" / "path_coordinator.yaml"),
              "-p", "planning.time_budget:=30.0", *extra],
             cwd=ROOT, env=child_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         self.lines: list[str] = []
@@ -147,6 +156,16 @@ class Client:
         self.ctx.try_shutdown()
 
 
+def lifecycle_up(client: Client, node: str) -> None:
+    """Configure and activate the lifecycle node ``node`` (as a lifecycle manager would)."""
+    cli = client.node.create_client(ChangeState, f"{node}/change_state")
+    client.spin_until(cli.service_is_ready, f"{node}/change_state")
+    for t in (Transition.TRANSITION_CONFIGURE, Transition.TRANSITION_ACTIVATE):
+        req = ChangeState.Request()
+        req.transition.id = t
+        assert client.call(cli, req, f"transition {t}").success
+
+
 @pytest.fixture
 def client() -> Iterator[Client]:
     c = Client()
@@ -158,44 +177,47 @@ def client() -> Iterator[Client]:
 
 def test_console_script_round_trip(node_process, client):
     n = client.node
-    tour_cli = n.create_client(Trigger, "plan_tour")
+    tour_cli = n.create_client(PlanTour, "plan_tour")
     path_cli = n.create_client(GetPlan, "plan_path")
     client.spin_until(tour_cli.service_is_ready, "the node's plan_tour service")
     obstacles_pub = n.create_publisher(MarkerArray, "obstacles", LATCHED_QOS)
     goals_pub = n.create_publisher(PoseArray, "goals", INPUT_QOS)
-    start_pub = n.create_publisher(PoseStamped, "start", INPUT_QOS)
-    pubs = [obstacles_pub, goals_pub, start_pub]
+    pubs = [obstacles_pub, goals_pub]
     client.spin_until(lambda: all(p.get_subscription_count() for p in pubs), "the node's subscriptions")
     obstacles_pub.publish(box_markers())
+    node_process.wait_line("2 obstacles now")
 
-    # The node takes messages in asynchronously: ask until its answer shows our scene.
-    answer = None
-    deadline = time.monotonic() + TIMEOUT
-    while answer is None:
-        assert time.monotonic() < deadline, f"the node never planned our scene:\n{node_process.output()}"
-        goals_pub.publish(conv.goals_to_pose_array(GOALS, FRAME))
-        start_pub.publish(conv.point_to_pose_stamped(START, FRAME))
-        resp = client.call(tour_cli, Trigger.Request(), "plan_tour")
-        if resp.success:
-            a = json.loads(resp.message)
-            if a["goals"] == len(GOALS) and a["obstacles"] == len(BOXES) and a["start"] is not None:
-                answer = a
-        else:
-            assert resp.message.startswith("no goals"), resp.message
-        if answer is None:
-            client.executor.spin_once(timeout_sec=0.2)  # give the node time before asking again
-
-    assert sorted(answer["order"]) == list(range(len(GOALS)))
+    # Goals and start in the request: one call, no publish-then-call race.
+    req = PlanTour.Request(goals=conv.goals_to_pose_array(GOALS, FRAME), use_start=True,
+                           start=conv.point_to_pose_stamped(START, FRAME))
+    resp = client.call(tour_cli, req, "plan_tour")
+    assert resp.error_code == PlanTour.Response.NONE, f"{resp.error_msg}\n{node_process.output()}"
+    answer = json.loads(resp.details_json)
+    assert answer["goals"] == len(GOALS) and answer["obstacles"] == len(BOXES) and answer["start"] == START.tolist()
+    assert sorted(resp.order) == list(range(len(GOALS)))
     paths: list[Path] = []
     n.create_subscription(Path, "tour", paths.append, LATCHED_QOS)  # created after the plan
     client.spin_until(lambda: paths, "the latched tour")
     pts = conv.path_to_points(paths[-1])
+    assert np.allclose(pts, conv.path_to_points(resp.tour))
     assert np.allclose(pts[0], pts[-1]) and np.allclose(pts[0], START)
     for i, g in enumerate(GOALS):
         assert np.linalg.norm(pts - g, axis=1).min() < 1e-9, f"goal {i} is not on the tour"
     world = World([ConvexPolyhedron.box(lo, hi, f"{ns}/{i}") for ns, i, lo, hi in BOXES])
     assert not world.segments_blocked(pts[:-1], pts[1:]).any()
-    assert np.isclose(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum(), answer["length"], rtol=1e-9)
+    assert np.isclose(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum(), resp.length, rtol=1e-9)
+
+    # Fed by the goals topic (an empty request): the topic's goals, no start.
+    goals_pub.publish(conv.goals_to_pose_array(GOALS[:3], FRAME))
+    node_process.wait_line("goals: 3 poses accepted")
+    resp = client.call(tour_cli, PlanTour.Request(), "plan_tour")
+    assert resp.error_code == PlanTour.Response.NONE, resp.error_msg
+    assert sorted(resp.order) == [0, 1, 2] and json.loads(resp.details_json)["start"] is None
+    # A bad pose refuses the whole request by its index.
+    bad = GOALS.copy()
+    bad[2, 1] = float("nan")
+    resp = client.call(tour_cli, PlanTour.Request(goals=conv.goals_to_pose_array(bad, FRAME)), "plan_tour")
+    assert resp.error_code == PlanTour.Response.INVALID_GOAL and "goal 2" in resp.error_msg, resp.error_msg
 
     req = GetPlan.Request()
     req.start = conv.point_to_pose_stamped(GOALS[0], FRAME)
@@ -205,6 +227,56 @@ def test_console_script_round_trip(node_process, client):
     assert not world.segments_blocked(plan[:-1], plan[1:]).any()
 
 
+def test_compute_tour_across_processes_feedback_cancel_busy(client):
+    """The action from another process: feedback, then cancel (CANCELED, nothing
+    published, the node ready), BUSY for plan_tour while it runs, then an open tour."""
+    p = NodeProcess("mga.generations:=100000", "mga.population:=100", namespace="/act")
+    try:
+        p.wait_line("ready:")
+        n = client.node
+        action = ActionClient(n, ComputeTour, "/act/compute_tour")
+        tour_cli = n.create_client(PlanTour, "/act/plan_tour")
+        obstacles_pub = n.create_publisher(MarkerArray, "/act/obstacles", LATCHED_QOS)
+        tours: list[Path] = []
+        n.create_subscription(Path, "/act/tour", tours.append, LATCHED_QOS)
+        client.spin_until(lambda: action.server_is_ready() and tour_cli.service_is_ready()
+                          and obstacles_pub.get_subscription_count(), "the node's action, service, topics")
+        obstacles_pub.publish(box_markers())
+        p.wait_line("2 obstacles now")
+        feedback: list[Any] = []
+        goal = ComputeTour.Goal(goals=conv.goals_to_pose_array(GOALS, FRAME))
+        fut = action.send_goal_async(goal, feedback_callback=lambda m: feedback.append(m.feedback))
+        client.spin_until(fut.done, "the goal to be accepted")
+        handle = fut.result()
+        assert handle.accepted
+        client.spin_until(lambda: any(f.stage == "legs" for f in feedback), "feedback of the legs stage")
+        busy = client.call(tour_cli, PlanTour.Request(goals=conv.goals_to_pose_array(GOALS, FRAME)), "plan_tour")
+        assert busy.error_code == PlanTour.Response.BUSY, busy.error_msg
+        t0 = time.monotonic()
+        handle.cancel_goal_async()
+        res_fut = handle.get_result_async()
+        client.spin_until(res_fut.done, "the canceled result")
+        print(f"cancel across processes answered after {time.monotonic() - t0:.3f} s")
+        assert res_fut.result().status == GoalStatus.STATUS_CANCELED
+        assert res_fut.result().result.error_code == PlanTour.Response.CANCELED
+        client.executor.spin_once(timeout_sec=0.3)
+        assert tours == [], "a canceled plan published a tour"
+        assert [f.legs_done for f in feedback] == sorted(f.legs_done for f in feedback)
+        # The node is ready: an open tour over two visible goals, through the action.
+        goal = ComputeTour.Goal(goals=conv.goals_to_pose_array(np.array([[0.0, 5.0, 0.0], [1.0, 6.0, 0.0]]),
+                                                                FRAME), open_tour=True)
+        fut = action.send_goal_async(goal)
+        client.spin_until(fut.done, "the second goal to be accepted")
+        res_fut = fut.result().get_result_async()
+        client.spin_until(res_fut.done, "the open tour")
+        res = res_fut.result().result
+        assert res.error_code == PlanTour.Response.NONE, res.error_msg
+        assert len(res.leg_lengths) == 1 and np.isclose(res.length, math.sqrt(2))
+        assert "Traceback" not in p.output(), p.output()
+    finally:
+        p.stop(signal.SIGINT)
+
+
 def test_demo_client_process(node_process, tmp_path):
     png = tmp_path / "tour.png"
     res = subprocess.run([str(DEMO_EXE), "--png", str(png), "--timeout", "30"], cwd=ROOT, env=child_env(),
@@ -212,8 +284,54 @@ def test_demo_client_process(node_process, tmp_path):
     assert res.returncode == 0, (f"pathcoord_demo failed:\n{res.stdout}\n{res.stderr}\n"
                                  f"node:\n{node_process.output()}")
     assert "tour length" in res.stdout and "order" in res.stdout
+    # the action's progress, stage by stage, with the legs counted up
+    assert "progress: legs" in res.stdout and "progress: done" in res.stdout, res.stdout
+    assert "(closed)" in res.stdout
+    # the typed service, an open tour
+    res2 = subprocess.run([str(DEMO_EXE), "--service", "--open", "--timeout", "30"], cwd=ROOT, env=child_env(),
+                          capture_output=True, text=True, timeout=120)
+    assert res2.returncode == 0, f"{res2.stdout}\n{res2.stderr}"
+    assert "(open)" in res2.stdout and "progress:" not in res2.stdout, res2.stdout
     assert png.exists() and png.stat().st_size > 10_000
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_demo_leaves_the_nodes_parameters_and_other_obstacles_alone(client, tmp_path):
+    # Issue 14, point 4: a robot's node in /robot, with its own obstacle and a non-default
+    # robot_radius; the demo runs against it and must leave both as they were.
+    p = NodeProcess("robot_radius:=0.05", namespace="/robot")
+    try:
+        p.wait_line("ready:")
+        n = client.node
+        obstacles_pub = n.create_publisher(MarkerArray, "/robot/obstacles", LATCHED_QOS)
+        tour_cli = n.create_client(PlanTour, "/robot/plan_tour")
+        client.spin_until(lambda: obstacles_pub.get_subscription_count() and tour_cli.service_is_ready(),
+                          "the robot's node")
+        own = conv.obstacle_to_marker(ConvexPolyhedron.box([40, 40, 0], [41, 41, 1], "b"), "robot_world", 1, FRAME)
+        obstacles_pub.publish(MarkerArray(markers=[own]))
+        p.wait_line("1 obstacles now")
+        res = subprocess.run([str(DEMO_EXE), "--timeout", "30", "--ros-args", "-r", "__ns:=/robot"], cwd=ROOT,
+                             env=child_env(), capture_output=True, text=True, timeout=120)
+        assert res.returncode == 0, f"{res.stdout}\n{res.stderr}\nnode:\n{p.output()}"
+        assert "set the node's" not in res.stdout
+        pc = AsyncParameterClient(n, "/robot/path_coordinator")
+        client.spin_until(pc.services_are_ready, "the node's parameter services")
+        fut = pc.get_parameters(["frame_id", "robot_radius"])
+        client.spin_until(fut.done, "get_parameters")
+        values = fut.result().values
+        assert (values[0].string_value, values[1].double_value) == (FRAME, 0.05)
+        # The node's world: the robot's obstacle only (the demo deleted just its own namespace).
+        deadline = time.monotonic() + TIMEOUT
+        req = PlanTour.Request(goals=conv.goals_to_pose_array(np.array([[0.0, 0.0, 0.5], [1.0, -1.0, 0.5]]),
+                                                               FRAME))
+        while True:
+            client.executor.spin_once(timeout_sec=0.3)
+            resp = client.call(tour_cli, req, "plan_tour")
+            if resp.error_code == PlanTour.Response.NONE and json.loads(resp.details_json)["obstacles"] == 1:
+                break
+            assert time.monotonic() < deadline, f"last answer {resp.error_msg}\nnode:\n{p.output()}"
+    finally:
+        p.stop()
 
 
 def test_sigint_stops_the_node_cleanly():
@@ -226,33 +344,39 @@ def test_sigint_stops_the_node_cleanly():
     assert "Traceback" not in p.output(), p.output()
 
 
-def test_sigint_during_a_long_plan_exits_promptly(client):
+@pytest.mark.parametrize("exe", [NODE_EXE, LIFECYCLE_EXE], ids=["node", "lifecycle"])
+def test_sigint_during_a_long_plan_answers_the_caller_and_exits_cleanly(client, exe):
     # A deliberately slow plan (100000 MGA generations per blocked goal pair, bounded only
-    # by the 30 s budget); Ctrl-C must not wait for it.
+    # by the 30 s budget); Ctrl-C must not wait for it, but the caller gets an answer
+    # before the node is destroyed (issue 14, point 8), and nothing is left unretrieved.
     # In its own namespace, apart from the module's node (all the node's names are relative).
-    p = NodeProcess("mga.generations:=100000", "mga.population:=100", namespace="/slow")
+    p = NodeProcess("mga.generations:=100000", "mga.population:=100", namespace="/slow", exe=exe)
     try:
+        if exe == LIFECYCLE_EXE:
+            lifecycle_up(client, "/slow/path_coordinator")
         p.wait_line("ready:")
         assert "/slow/plan_tour" in p.output()
         n = client.node
-        tour_cli = n.create_client(Trigger, "/slow/plan_tour")
+        tour_cli = n.create_client(PlanTour, "/slow/plan_tour")
         obstacles_pub = n.create_publisher(MarkerArray, "/slow/obstacles", LATCHED_QOS)
         goals_pub = n.create_publisher(PoseArray, "/slow/goals", INPUT_QOS)
         client.spin_until(lambda: tour_cli.service_is_ready() and goals_pub.get_subscription_count()
                           and obstacles_pub.get_subscription_count(), "the node's service and subscriptions")
         obstacles_pub.publish(box_markers())
         goals_pub.publish(conv.goals_to_pose_array(GOALS, FRAME))
-        p.wait_line("goals: 5 of 5")
+        p.wait_line("goals: 5 poses accepted")
         p.wait_line("2 obstacles now")
-        fut = tour_cli.call_async(Trigger.Request())
+        fut = tour_cli.call_async(PlanTour.Request())  # the topic's goals
         client.spin_until(lambda: any("plan_tour: planning" in ln for ln in p.lines), "the plan to start")
         client.executor.spin_once(timeout_sec=0.5)
         assert not fut.done(), "the plan was not slow enough for this test"
-        t0 = time.monotonic()
         rc = p.stop(signal.SIGINT, timeout=10.0)
         assert rc == 0, p.output()
-        assert time.monotonic() - t0 < 10.0
-        assert "Traceback" not in p.output(), p.output()
+        client.spin_until(fut.done, "the answer of the interrupted plan_tour", timeout=10.0)
+        resp = fut.result()
+        assert resp.error_code == PlanTour.Response.UNKNOWN and "shutting down" in resp.error_msg, resp.error_msg
+        out = p.output()
+        assert "Traceback" not in out and "never retrieved" not in out and "Destroyable" not in out, out
     finally:
         p.stop(signal.SIGKILL)
 

@@ -9,9 +9,10 @@ import numpy as np
 import pytest
 from builtin_interfaces.msg import Duration
 from geometry_msgs.msg import Point, Pose, PoseArray, PoseStamped, Quaternion
+from std_msgs.msg import Header
 from visualization_msgs.msg import Marker, MarkerArray
 
-from pathcoord_ros.core.errors import InputError
+from pathcoord_ros.core.errors import InputError, InvalidGoalError
 from pathcoord_ros.core.geometry import ConvexPolyhedron
 from pathcoord_ros.ros import conversions as conv
 
@@ -71,17 +72,24 @@ def test_zero_or_non_finite_quaternion_rejected(q):
         conv.quaternion_to_matrix(q)
 
 
-def test_pose_array_to_goals_drops_non_finite_by_index():
+def test_pose_array_to_goals_is_all_or_nothing():
     msg = PoseArray()
-    for p in [(0, 0, 0), (1, math.nan, 0), (2, 2, 2), (math.inf, 0, 0), (3, 4, 5)]:
+    for p in [(0, 0, 0), (2, 2, 2), (3, 4, 5)]:
         msg.poses.append(Pose(position=Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))))
-    msg.header.frame_id = ""  # empty frame: the node's
-    goals, idx, warnings = conv.pose_array_to_goals(msg, FRAME)
-    assert goals.tolist() == [[0, 0, 0], [2, 2, 2], [3, 4, 5]]
-    assert idx.tolist() == [0, 2, 4]
-    assert len(warnings) == 2 and "goal 1" in warnings[0] and "goal 3" in warnings[1]
+    msg.header.frame_id = "/" + FRAME  # tf2's spelling with a slash is the same frame
+    assert conv.pose_array_to_goals(msg, FRAME).tolist() == [[0, 0, 0], [2, 2, 2], [3, 4, 5]]
+    # one bad pose refuses the whole list, naming the first bad index
+    msg.poses.insert(1, Pose(position=Point(x=1.0, y=math.nan, z=0.0)))
+    msg.poses.append(Pose(position=Point(x=math.inf, y=0.0, z=0.0)))
+    with pytest.raises(InvalidGoalError, match=r"goal 1 of the goals message has a non-finite position .*"
+                                               r"\(1 more bad poses\); the whole goal list of 5 poses") as e:
+        conv.pose_array_to_goals(msg, FRAME)
+    assert e.value.index == 1
     msg.header.frame_id = "odom"
-    with pytest.raises(InputError, match="frame 'odom'"):
+    with pytest.raises(InvalidGoalError, match="frame 'odom'.*whole goal list is refused"):
+        conv.pose_array_to_goals(msg, FRAME)
+    msg.header.frame_id = ""  # never taken as the node's frame: refused by name
+    with pytest.raises(InvalidGoalError, match="goals message has an empty header.frame_id"):
         conv.pose_array_to_goals(msg, FRAME)
 
 
@@ -91,10 +99,26 @@ def test_pose_stamped_to_point():
     ps.header.frame_id = "base_link"
     with pytest.raises(InputError, match="base_link"):
         conv.pose_stamped_to_point(ps, FRAME)
-    ps = PoseStamped()
+    ps.header.frame_id = "/" + FRAME
+    assert conv.pose_stamped_to_point(ps, FRAME).tolist() == [1.5, -2.0, 3.0]
+    assert conv.pose_stamped_to_point(conv.point_to_pose_stamped([1, 2, 3], FRAME), "/" + FRAME).tolist() == [1, 2, 3]
+    ps = PoseStamped(header=Header(frame_id=FRAME))
     ps.pose.position.x = math.nan
     with pytest.raises(InputError, match="non-finite"):
         conv.pose_stamped_to_point(ps, FRAME)
+
+
+def test_empty_frame_is_refused_by_name():
+    # A default-constructed PoseStamped must not silently become the origin of the node's frame.
+    with pytest.raises(InputError, match="start has an empty header.frame_id.*'map'"):
+        conv.pose_stamped_to_point(PoseStamped(), FRAME, "start")
+    m = make_marker("pallets", 4, frame="")
+    updates, warnings = conv.markers_to_updates(MarkerArray(markers=[m]), FRAME)
+    assert updates == [] and "'pallets/4'" in warnings[0] and "empty header.frame_id" in warnings[0]
+    assert warnings[0].key == ("pallets", 4)
+    m.header.frame_id = "/map"
+    updates, _ = conv.markers_to_updates(MarkerArray(markers=[m]), FRAME)
+    assert len(updates) == 1 and updates[0].frame_id == "map"
 
 
 # ---------------------------------------------------------------------------- obstacles
@@ -240,11 +264,51 @@ def test_bad_markers_rejected_by_name_rest_kept(tmp_path):
     assert "ARROW" in warnings[0] and "odom" in warnings[1] and "quaternion" in warnings[7]
 
 
-def test_lifetime_is_warned_but_kept():
+def test_lifetime_is_kept_with_the_update_without_a_warning():
     m = make_marker("tmp", 0)
-    m.lifetime = Duration(sec=5)
+    m.lifetime = Duration(sec=5, nanosec=250_000_000)
     updates, warnings = conv.markers_to_updates(MarkerArray(markers=[m]), FRAME)
-    assert len(updates) == 1 and len(warnings) == 1 and "lifetime" in warnings[0]
+    assert len(updates) == 1 and warnings == [] and updates[0].lifetime == pytest.approx(5.25)
+    updates, _ = conv.markers_to_updates(MarkerArray(markers=[make_marker("tmp", 1)]), FRAME)
+    assert updates[0].lifetime == 0.0  # forever
+
+
+def test_mesh_cache_converts_an_unchanged_mesh_once(tmp_path, monkeypatch):
+    mesh = tmp_path / "box.stl"
+    _write_box_mesh(str(mesh))
+    calls = []
+    real = ConvexPolyhedron.from_mesh_file.__func__
+
+    def counting(cls, *args, **kwargs):
+        calls.append(args[0])
+        return real(cls, *args, **kwargs)
+
+    monkeypatch.setattr(ConvexPolyhedron, "from_mesh_file", classmethod(counting))
+    cache = conv.MeshCache()
+
+    def convert(mid, position, scale=(1.0, 1.0, 1.0)):
+        m = make_marker("meshes", mid, Marker.MESH_RESOURCE, scale, position)
+        m.mesh_resource = "file://" + str(mesh)
+        poly, _ = conv.marker_to_obstacle(m, FRAME, cache)
+        return poly
+
+    a = convert(1, (0.0, 0.0, 0.0))
+    b = convert(2, (5.0, 0.0, 0.0))  # same mesh and scale, another pose: no new conversion
+    assert len(calls) == 1 and cache.hits == 1
+    assert b.name == "meshes/2" and np.allclose(b.bounds, a.bounds + [[5, 0, 0], [5, 0, 0]])
+    assert np.allclose(a.bounds, [[-0.5, -1, -1.5], [0.5, 1, 1.5]])
+    convert(1, (0.0, 0.0, 0.0), scale=(2.0, 1.0, 1.0))  # another scale: converted
+    assert len(calls) == 2
+    _write_box_mesh(str(mesh), (4.0, 4.0, 4.0))  # the file changes (size): converted again
+    os.utime(mesh, ns=(1, 1))
+    c = convert(1, (0.0, 0.0, 0.0))
+    assert len(calls) == 3 and np.allclose(c.bounds, [[-2, -2, -2], [2, 2, 2]])
+    # Without a cache every marker is converted (the old behaviour).
+    convert_plain = make_marker("meshes", 9, Marker.MESH_RESOURCE, (1.0, 1.0, 1.0))
+    convert_plain.mesh_resource = "file://" + str(mesh)
+    conv.marker_to_obstacle(convert_plain, FRAME)
+    conv.marker_to_obstacle(convert_plain, FRAME)
+    assert len(calls) == 5
 
 
 def test_actions_add_modify_delete_deleteall_in_message_order():

@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import BudgetExceeded, InputError, PlanningError, VerificationError
+from .errors import BudgetExceeded, InputError, UnreachableError, VerificationError
 from .geometry import ConvexPolyhedron
 from .legs import close_legs, plan_leg, plan_legs, prepare_scene
 from .pairwise import PairwiseResult, summarise
@@ -294,7 +294,7 @@ def plan_single_path(obstacles: Sequence[ConvexPolyhedron], p: np.ndarray, q: np
     # obstacle set reuse its seeding graph
     pp = plan_leg(prepare_scene(scene.world()), scene.goals[0], scene.goals[1], params, deadline=deadline)
     if pp.points is None:
-        raise PlanningError("no collision-free path exists between the two poses")
+        raise UnreachableError("no collision-free path exists between the two poses")
     if params["planning.verify"]:
         verifier = Verifier(scene.obstacles, clearance=scene.robot_radius)
         bad = verifier.verify_paths({(0, 1): pp.points})
