@@ -18,6 +18,7 @@ from pathcoord_ros.core.pairwise import all_pairs, edge_labels, ellipse_sums, sh
 from pathcoord_ros.core.params import Params
 from pathcoord_ros.core.scene import load_scene, scene_from_dict
 from pathcoord_ros.core.verify import Verifier
+from pathcoord_ros.core.world import World
 
 EXACT = 5.519453539987164          # the paper's example, converged (the paper prints 0.5519453549 x 10)
 PAPER_MGA = {"mga.population": 20, "mga.generations": 10, "mga.crossover_probability": 0.7,
@@ -113,7 +114,10 @@ SCENE_NAMES = sorted(os.path.basename(p)[:-5] for p in glob.glob(os.path.join(SC
 @pytest.mark.parametrize("name", SCENE_NAMES)
 def test_shared_scene_pairs_within_reference_and_collision_free(name):
     sc = _scene(name)
-    world = sc.world()
+    # The references were computed with seams passable (a path may run in the zero-width
+    # slit between two obstacles touching face to face); only gate.yaml has such contacts,
+    # see test_gate_seams_blocked_lengthen_exactly_the_seam_pairs for the product's rule.
+    world = World([o.grown(sc.robot_radius) for o in sc.obstacles], block_seams=False)
     goals = np.asarray(sc.goals)
     res = all_pairs(world, goals, Params())
     ref = np.asarray(_ref(name)["pair_lengths"], dtype=float)
@@ -135,6 +139,31 @@ def test_shared_scene_pairs_within_reference_and_collision_free(name):
     assert verifier.verify_paths(res.paths) == []
     if beaten:
         print(f"{name}: beat the reference on {len(beaten)} pairs: {beaten}")
+
+
+def test_gate_seams_blocked_lengthen_exactly_the_seam_pairs():
+    # gate.yaml's lid lies ON the two pillars (face contacts): the product blocks those
+    # seams, so the pairs whose reference path slips through a seam get longer (2-5 and
+    # 5-8, by 1.8 % and 0.6 %), every other pair stays within its reference.
+    sc = _scene("gate")
+    world = sc.world()
+    assert world.block_seams and len(world.seams) == 2
+    goals = np.asarray(sc.goals)
+    res = all_pairs(world, goals, Params())
+    ref = np.asarray(_ref("gate")["pair_lengths"], dtype=float)
+    passable = World([o.grown(0.0) for o in sc.obstacles], block_seams=False)
+    longer = set()
+    for i in range(len(goals)):
+        for j in range(i + 1, len(goals)):
+            pts = res.paths[(i, j)]
+            assert not world.segments_blocked(pts[:-1], pts[1:]).any(), (i, j)
+            if res.lengths[i, j] > ref[i, j] * 1.001:
+                longer.add((i, j))
+                # the reference path is free only because the slit is passable
+                ref_pts = np.asarray(_ref("gate")["paths"][f"{i}-{j}"], dtype=float)
+                assert not passable.segments_blocked(ref_pts[:-1], ref_pts[1:]).any()
+                assert world.segments_blocked(ref_pts[:-1], ref_pts[1:]).any()
+    assert longer == {(2, 5), (5, 8)}
 
 
 @pytest.mark.parametrize("name", ["paper_box_tour10", "gate", "corner"])

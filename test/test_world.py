@@ -161,10 +161,10 @@ def test_paths_along_grown_edges_are_free() -> None:
     assert w.segments_blocked([lo], [hi]).tolist() == [True]
 
 
-def test_seam_between_touching_obstacles_is_blocked_on_request() -> None:
+def test_seam_between_touching_obstacles_is_blocked() -> None:
     a = ConvexPolyhedron.box([0, 0, 0], [2, 4, 3], "left")
     lid = ConvexPolyhedron.box([-0.5, 1, 3], [5.5, 3, 4], "lid")
-    w = World([a, lid], block_seams=True)
+    w = World([a, lid])
     assert len(w.seams) == 1
     P, Q = np.array(
         [
@@ -181,10 +181,10 @@ def test_seam_between_touching_obstacles_is_blocked_on_request() -> None:
     by = w.segments_blocked_by(P, Q)
     assert by[:, 0].tolist() == expect and by[:, 1].tolist() == expect
     assert w.points_inside([[1, 2, 3], [0, 2, 3], [1, 0.5, 3]]).tolist() == [0, -1, -1]
-    # By default (as the reference solutions assume) the zero-width slit is passable.
-    w0 = World([a, lid])
+    # On request (as the reference solutions assume) the zero-width slit is passable.
+    w0 = World([a, lid], block_seams=False)
     assert len(w0.seams) == 1 and not w0.segments_blocked(P, Q).any()
     assert w0.points_inside([[1, 2, 3]]).tolist() == [-1]
     # Separated by a gap, no seam.
-    w2 = World([a, lid.transformed(np.eye(3), [0, 0, 1e-3])], block_seams=True)
+    w2 = World([a, lid.transformed(np.eye(3), [0, 0, 1e-3])])
     assert w2.seams == [] and not w2.segments_blocked(P[:1], Q[:1])[0]

@@ -7,11 +7,11 @@ clipping), which points are inside. Touching is never a collision: a segment tha
 along a face or an edge, or ends on the surface, is free — the shortest paths of the
 paper's Recursive Compensation Algorithm do exactly that.
 
-Seams: two obstacles that touch face to face leave a zero-width slit between them. Per
-obstacle, a segment lying in it only touches each, so by default it is FREE (this is
-what the reference solutions in data/scenes assume, e.g. gate.yaml pair 2-5).
-``World(..., block_seams=True)`` blocks such segments instead, as lying inside the union
-of the two obstacles. ``World.seams`` lists the touching facet pairs either way.
+Seams (:mod:`.seams`): two obstacles that touch face to face leave a zero-width slit
+between them. Per obstacle, a segment lying in it only touches each, but it runs inside
+the union of the two, so by default it is BLOCKED. ``World(..., block_seams=False)``
+lets it pass (what the reference solutions in data/scenes assume, e.g. gate.yaml pair
+2-5). ``World.seams`` lists the touching facet pairs either way.
 """
 
 from __future__ import annotations
@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from .errors import InputError
+from . import seams
 from .geometry import ConvexPolyhedron, union_bounds
 
 # Target size of the temporary arrays of one chunk of segment tests.
@@ -43,11 +44,11 @@ class World:
 
     ``tol`` (default 1e-9 x the scene's bounding-box diagonal, at least 1e-12) is the
     depth below which being "inside" does not count. ``block_seams``: see the module
-    docstring (default False: a zero-width slit between touching obstacles is passable).
+    docstring (default True: a zero-width slit between touching obstacles is no passage).
     """
 
     def __init__(
-        self, obstacles: Sequence[ConvexPolyhedron], tol: float | None = None, block_seams: bool = False
+        self, obstacles: Sequence[ConvexPolyhedron], tol: float | None = None, block_seams: bool = True
     ) -> None:
         self.obstacles: list[ConvexPolyhedron] = list(obstacles)
         obs = self.obstacles
@@ -115,7 +116,7 @@ class World:
             self.vertex_free,
         ):
             a.setflags(write=False)
-        self.seams = self._find_seams()
+        self.seams = seams.face_contacts(self)
         self.block_seams = bool(block_seams)
         self._seams_on = self.block_seams and bool(self.seams)
 
@@ -196,73 +197,6 @@ class World:
         self.edge_a = self.vertex_points[self.edge_vertex_ids[:, 0]]
         self.edge_b = self.vertex_points[self.edge_vertex_ids[:, 1]]
 
-    def _find_seams(self) -> list[tuple[int, int, int, int]]:
-        """Pairs of obstacles that touch face to face: ``(j, f, k, g)`` with facet f of j
-        and facet g of k in one plane, normals opposite (global facet indices).
-
-        A segment lying in such a seam, in the relative interior of both faces, is in
-        the interior of the UNION of the two obstacles although it only touches each:
-        it is blocked when ``block_seams`` (a zero-width slit is no passage)."""
-        out: list[tuple[int, int, int, int]] = []
-        t = self.tol
-        lo, hi = self.aabb_min, self.aabb_max
-        N, b = self.facet_normals, self.facet_offsets
-        for j in range(self.n_obstacles):
-            near = np.flatnonzero(
-                np.all(lo[j + 1 :] <= hi[j] + t, axis=1) & np.all(hi[j + 1 :] >= lo[j] - t, axis=1)
-            )
-            fj = np.arange(self.facet_start[j], self.facet_start[j + 1])
-            for k in near + j + 1:
-                fk = np.arange(self.facet_start[k], self.facet_start[k + 1])
-                opp = (N[fj] @ N[fk].T < -1 + 1e-12) & (np.abs(b[fj][:, None] + b[fk][None, :]) <= t)
-                for a, c in zip(*np.nonzero(opp)):
-                    out.append((j, int(fj[a]), int(k), int(fk[c])))
-        return out
-
-    def _on_single_facet(self, j: int, f: int, X: np.ndarray) -> np.ndarray:
-        """Points of X within tol of obstacle j's facet f and strictly inside (by more
-        than tol) all its other facets: in the relative interior of that face."""
-        f0, f1 = self.facet_start[j], self.facet_start[j + 1]
-        g = self.facet_offsets[f0:f1] - X @ self.facet_normals[f0:f1].T  # slack per facet
-        me = f - f0
-        ok = np.abs(g[:, me]) <= self.tol
-        g[:, me] = np.inf
-        return ok & np.all(g > self.tol, axis=1)
-
-    def _seam_blocked(
-        self, P: np.ndarray, Q: np.ndarray, idx: np.ndarray
-    ) -> list[tuple[np.ndarray, int, int]]:
-        """For the segments ``idx``, those lying in a seam over a length > tol; returns
-        ``(segment indices, j, k)`` per seam."""
-        out = []
-        t = self.tol
-        for j, f, k, g in self.seams:
-            lo = np.maximum(self.aabb_min[j], self.aabb_min[k]) - t
-            hi = np.minimum(self.aabb_max[j], self.aabb_max[k]) + t
-            n, b = self.facet_normals[f], self.facet_offsets[f]
-            p, q = P[idx], Q[idx]
-            sel = (
-                np.all(np.minimum(p, q) <= hi, axis=1)
-                & np.all(np.maximum(p, q) >= lo, axis=1)
-                & (np.abs(p @ n - b) <= t)
-                & (np.abs(q @ n - b) <= t)
-            )
-            ii = idx[sel]
-            if not len(ii):
-                continue
-            p, d = P[ii], Q[ii] - P[ii]
-            # Parameter intervals of the segment inside the CLOSED obstacles (tol-expanded).
-            lj, hj = self._interval(j, p, d, -t)
-            lk, hk = self._interval(k, p, d, -t)
-            s0, s1 = np.maximum(lj, lk), np.minimum(hj, hk)
-            length = np.sqrt(np.einsum("ij,ij->i", d, d))
-            long_ = (s1 - s0) * length > t
-            mid = p + ((s0 + s1) / 2.0)[:, None] * d
-            hit = long_ & self._on_single_facet(j, f, mid) & self._on_single_facet(k, g, mid)
-            if hit.any():
-                out.append((ii[hit], j, k))
-        return out
-
     def __repr__(self) -> str:
         return (
             f"World({self.n_obstacles} obstacles, {len(self.facet_normals)} facets, "
@@ -342,7 +276,7 @@ class World:
                 if len(idx):
                     blocked[idx[self._clip(j, p[idx], d[idx])]] = True
             if self._seams_on and not blocked.all():
-                for ii, _, _ in self._seam_blocked(p, q, np.flatnonzero(~blocked)):
+                for ii, _, _ in seams.segments_in_seams(self, p, q, np.flatnonzero(~blocked)):
                     blocked[ii] = True
             out[c0 : c0 + len(p)] = blocked
         return out
@@ -356,7 +290,7 @@ class World:
                 idx = np.flatnonzero(cand[:, j])
                 out[c0 + idx, j] = self._clip(j, p[idx], d[idx])
             if self._seams_on:
-                for ii, j, k in self._seam_blocked(p, q, np.arange(len(p))):
+                for ii, j, k in seams.segments_in_seams(self, p, q, np.arange(len(p))):
                     out[c0 + ii, j] = True
                     out[c0 + ii, k] = True
         return out
@@ -396,10 +330,7 @@ class World:
                     ins = np.all(x[idx] @ self.facet_normals[f0:f1].T < self.facet_offsets[f0:f1] - t, axis=1)
                     res[idx[ins]] = j
             if self._seams_on:
-                for j, f, k, g in self.seams:
-                    free = np.flatnonzero(res < 0)
-                    seam = self._on_single_facet(j, f, x[free]) & self._on_single_facet(k, g, x[free])
-                    res[free[seam]] = j
+                res = seams.points_in_seams(self, x, res)
             out[c0 : c0 + step] = res
         return out
 

@@ -1,0 +1,171 @@
+"""Seams: where two solids touch face to face, no path may pass between them.
+
+Two convex obstacles (separate obstacles, or pieces of one decomposed mesh) that touch
+along a face leave a zero-width slit. Per obstacle, a segment lying in that slit only
+touches each of them, so the plain half-space test (``World``) finds it free; but it
+runs in the interior of their UNION, through what is one solid. This module finds those
+face contacts and answers, batched, which segments (or points) lie in one:
+
+- ``face_contacts``: pairs of facets of two obstacles in one plane with opposite
+  normals, whose obstacles' boxes meet (a contact polygon may be empty; the segment test
+  decides on the actual faces);
+- ``segments_in_seams``: segments lying in a contact plane over a length > tol with the
+  middle of their common part in the relative interior of BOTH faces: the part common
+  to a segment and two convex faces is one interval of a convex polygon, and if its
+  middle is on the polygon's boundary the whole interval is (sliding along an edge of
+  the contact, or along ONE face, stays allowed);
+- ``points_in_seams``: points in the relative interior of both faces of a contact.
+
+Zero-thickness walls (flat polygons of surface meshes) are solids here too:
+``wall_polyhedron`` makes a flat polygon a slab of half-thickness ``WALL_HALF_THICKNESS``
+x its size, so that every part of the planner (clipping, edges, growth by the robot
+radius, seams where walls meet at a room's corner or stand on a floor) treats it as a
+thin solid wall that no segment may cross; grown by the robot radius r it contains the
+slab polygon + B(r).
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from .errors import ShapeError
+from .geometry import ConvexPolyhedron
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .world import World
+
+#: Half-thickness of the slab standing for a zero-thickness wall, relative to the wall's
+#: size (its bounding-box diagonal). Paths keep this much clearance from a wall at r = 0.
+WALL_HALF_THICKNESS = 1e-6
+
+Contact = tuple[int, int, int, int]
+
+
+def face_contacts(world: World) -> list[Contact]:
+    """Pairs of obstacles that touch face to face: ``(j, f, k, g)`` with facet f of j and
+    facet g of k in one plane (offsets within ``world.tol``), normals opposite; global
+    facet indices, j < k."""
+    out: list[Contact] = []
+    t = world.tol
+    lo, hi = world.aabb_min, world.aabb_max
+    N, b = world.facet_normals, world.facet_offsets
+    for j in range(world.n_obstacles):
+        near = np.flatnonzero(np.all(lo[j + 1 :] <= hi[j] + t, axis=1) & np.all(hi[j + 1 :] >= lo[j] - t, axis=1))
+        if not len(near):
+            continue
+        fj = np.arange(world.facet_start[j], world.facet_start[j + 1])
+        for k in near + j + 1:
+            fk = np.arange(world.facet_start[k], world.facet_start[k + 1])
+            opp = (N[fj] @ N[fk].T < -1 + 1e-12) & (np.abs(b[fj][:, None] + b[fk][None, :]) <= t)
+            for a, c in zip(*np.nonzero(opp)):
+                out.append((j, int(fj[a]), int(k), int(fk[c])))
+    return out
+
+
+def on_face(world: World, j: int, f: int, X: np.ndarray) -> np.ndarray:
+    """Points of X within tol of obstacle j's facet f and strictly inside (by more than
+    tol) all its other facets: in the relative interior of that face."""
+    f0, f1 = world.facet_start[j], world.facet_start[j + 1]
+    g = world.facet_offsets[f0:f1] - X @ world.facet_normals[f0:f1].T  # slack per facet
+    me = f - f0
+    ok = np.abs(g[:, me]) <= world.tol
+    g[:, me] = np.inf
+    return ok & np.all(g > world.tol, axis=1)
+
+
+def segments_in_seams(world: World, P: np.ndarray, Q: np.ndarray, idx: np.ndarray,
+                      contacts: list[Contact] | None = None) -> list[tuple[np.ndarray, int, int]]:
+    """Of the segments ``P[idx] -> Q[idx]``, those lying in a seam over a length > tol;
+    returns ``(segment indices, j, k)`` per contact that blocks some."""
+    out = []
+    t = world.tol
+    if contacts is None:
+        contacts = world.seams
+    for j, f, k, g in contacts:
+        if not len(idx):
+            break
+        lo = np.maximum(world.aabb_min[j], world.aabb_min[k]) - t
+        hi = np.minimum(world.aabb_max[j], world.aabb_max[k]) + t
+        n, b = world.facet_normals[f], world.facet_offsets[f]
+        p, q = P[idx], Q[idx]
+        sel = (
+            np.all(np.minimum(p, q) <= hi, axis=1)
+            & np.all(np.maximum(p, q) >= lo, axis=1)
+            & (np.abs(p @ n - b) <= t)
+            & (np.abs(q @ n - b) <= t)
+        )
+        ii = idx[sel]
+        if not len(ii):
+            continue
+        p, d = P[ii], Q[ii] - P[ii]
+        # Parameter intervals of the segment inside the CLOSED obstacles (tol-expanded).
+        lj, hj = world._interval(j, p, d, -t)
+        lk, hk = world._interval(k, p, d, -t)
+        s0, s1 = np.maximum(lj, lk), np.minimum(hj, hk)
+        length = np.sqrt(np.einsum("ij,ij->i", d, d))
+        with np.errstate(invalid="ignore"):
+            long_ = (s1 - s0) * length > t
+        mid = p + np.where(long_, (s0 + s1) / 2.0, 0.0)[:, None] * d
+        hit = long_ & on_face(world, j, f, mid) & on_face(world, k, g, mid)
+        if hit.any():
+            out.append((ii[hit], j, k))
+    return out
+
+
+def points_in_seams(world: World, X: np.ndarray, owner: np.ndarray) -> np.ndarray:
+    """``owner`` (index of the obstacle containing each point, -1 if none) with the
+    points free so far but lying in a seam set to the seam's first obstacle."""
+    res = owner.copy()
+    for j, f, k, g in world.seams:
+        free = np.flatnonzero(res < 0)
+        if not len(free):
+            break
+        seam = on_face(world, j, f, X[free]) & on_face(world, k, g, X[free])
+        res[free[seam]] = j
+    return res
+
+
+# ---------------------------------------------------------------------- walls
+def polygon_plane(points: Any, name: str) -> tuple[np.ndarray, float, np.ndarray]:
+    """The plane of a flat point set: unit normal n, offset b (n . x = b) and the points'
+    in-plane convex hull (counter-clockwise about n), or ShapeError if not flat-but-2D."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    if len(p) < 3:
+        raise ShapeError(f"obstacle {name!r}: a wall needs at least 3 points")
+    c = p.mean(axis=0)
+    _, sv, vt = np.linalg.svd(p - c, full_matrices=False)
+    if sv[1] <= 1e-9 * sv[0]:
+        raise ShapeError(f"obstacle {name!r}: degenerate wall, the points are collinear")
+    u, w, n = vt[0], vt[1], vt[2]
+    uv = np.column_stack([(p - c) @ u, (p - c) @ w])
+    try:
+        hull = ConvexHull(uv)
+    except (QhullError, ValueError) as e:
+        raise ShapeError(f"obstacle {name!r}: wall outline failed ({str(e).splitlines()[0]})") from None
+    ring = p[hull.vertices]                      # counter-clockwise in (u, w), n = u x w
+    if np.dot(np.cross(u, w), n) < 0:
+        ring = ring[::-1]
+    return n, float(n @ c), ring
+
+
+def wall_polyhedron(points: Any, name: str, half_thickness: float | None = None) -> ConvexPolyhedron:
+    """A flat (zero-thickness) convex polygon as a thin solid: the slab
+    ``{x : |n . x - b| <= h, x within h of the polygon in its plane}`` with
+    ``h = half_thickness`` (default WALL_HALF_THICKNESS x the polygon's size). It contains
+    the polygon, so paths that avoid it never cross the wall."""
+    n, b, ring = polygon_plane(points, name)
+    size = float(np.linalg.norm(ring.max(axis=0) - ring.min(axis=0)))
+    h = WALL_HALF_THICKNESS * size if half_thickness is None else float(half_thickness)
+    if not h > 0:
+        raise ShapeError(f"obstacle {name!r}: wall half-thickness must be > 0")
+    side = np.roll(ring, -1, axis=0) - ring
+    m = np.cross(side, n)                        # outward in-plane normals (ring CCW about n)
+    m /= np.linalg.norm(m, axis=1)[:, None]
+    off = np.einsum("ij,ij->i", m, ring) + h
+    normals = np.vstack([n, -n, m])
+    offsets = np.concatenate([[b + h, -b + h], off])
+    return ConvexPolyhedron.from_halfspaces(normals, offsets, name, ring.mean(axis=0))
