@@ -134,7 +134,12 @@ def test_mesh_obstacle_relative_to_scene_file(tmp_path) -> None:
     assert s.source == str(p)
     assert np.allclose(s.obstacles[0].bounds, [[-1, -1, -1], [1, 1, 1]], atol=1e-6)
     assert len(s.obstacles[0].edges) == 12
-    assert any("'ring'" in w and "not convex" in w for w in s.warnings)
+    ring = [o for o in s.obstacles if o.name == "ring"]
+    assert len(ring) > 1 and s.obstacle_names == ["crate", "ring"]      # decomposed (auto)
+    assert s.meshes["ring"].pieces == tuple(ring)
+    hull = load_scene(p, options={"mesh.decomposition": "hull"})
+    assert any("'ring'" in w and "not convex" in w for w in hull.warnings)
+    assert len(hull.obstacles) == 2
     d["obstacles"][0]["mesh"] = "meshes/missing.stl"
     p.write_text(yaml.safe_dump(d))
     with pytest.raises(SceneError, match="scene.yaml.*'crate'.*missing.stl"):
@@ -173,11 +178,12 @@ def test_shared_scenes_load(path: str) -> None:
         else:
             assert len(p.vertices) - len(p.edges) + len(p.normals) == 2
     # The reference solution's paths are collision free in the scene's world (at 1e-6:
-    # their bend points come from an iterative solver, some are ~1e-7 off an exact corner).
+    # their bend points come from an iterative solver, some are ~1e-7 off an exact corner)
+    # with seams passable, as the references were computed (gate.yaml: see test_pairwise).
     ref_path = path[: -len(".yaml")] + ".ref.json"
     if os.path.exists(ref_path):
         ref = json.load(open(ref_path))
-        w = World([o.grown(s.robot_radius) for o in s.obstacles], tol=1e-6)
+        w = World([o.grown(s.robot_radius) for o in s.obstacles], tol=1e-6, block_seams=False)
         for key, pts in ref.get("paths", {}).items():
             assert not w.polyline_blocked(np.asarray(pts)), f"{os.path.basename(path)} path {key}"
 

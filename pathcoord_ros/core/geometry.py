@@ -416,60 +416,14 @@ class ConvexPolyhedron:
         convexity check, huge ones are deduplicated directly.
         """
         path = os.fspath(path)
-        try:
-            s = np.asarray(scale, dtype=np.float64).reshape(-1)
-        except (TypeError, ValueError):
-            raise ShapeError(f"obstacle {name!r}: mesh scale must be 3 finite positive numbers, "
-                             f"got {scale!r}") from None
-        if s.shape == (1,):
-            s = np.repeat(s, 3)
-        if s.shape != (3,) or not np.all(np.isfinite(s)) or np.any(s <= 0):
-            raise ShapeError(f"obstacle {name!r}: mesh scale must be 3 finite positive numbers, "
-                             f"got {s.tolist()}")
-        T = None
-        if transform is not None:
-            try:
-                T = np.asarray(transform, dtype=np.float64)
-            except (TypeError, ValueError):
-                T = np.zeros(0)
-            if T.shape != (4, 4) or not np.all(np.isfinite(T)):
-                raise ShapeError(f"obstacle {name!r}: transform must be a finite 4x4 matrix")
-        if os.path.isdir(path):
-            raise ShapeError(f"obstacle {name!r}: mesh file {path!r} is a directory")
-        if not os.path.isfile(path):
-            raise ShapeError(f"obstacle {name!r}: mesh file {path!r} does not exist")
-        try:
-            size = os.path.getsize(path)
-        except OSError as e:
-            raise ShapeError(f"obstacle {name!r}: cannot read mesh file {path!r} ({e.strerror or e})") from None
-        if size == 0:
-            raise ShapeError(f"obstacle {name!r}: mesh file {path!r} is empty")
-        if size > MAX_MESH_BYTES:
-            raise ShapeError(f"obstacle {name!r}: mesh file {path!r} is {size / 2**20:.0f} MiB, more than "
-                             f"the {MAX_MESH_BYTES / 2**20:.0f} MiB limit; simplify it first")
-        if not os.access(path, os.R_OK):
-            raise ShapeError(f"obstacle {name!r}: cannot read mesh file {path!r} (permission denied)")
+        v, faces = read_mesh_file(path, name, scale=scale, transform=transform)
         import trimesh
 
         try:
-            loaded = trimesh.load(path, force="mesh", process=False)
-        except Exception as e:  # noqa: BLE001 - trimesh raises many kinds
-            why = " ".join(str(e).split()) or type(e).__name__
-            raise ShapeError(f"obstacle {name!r}: cannot read mesh file {path!r} "
-                             f"(not a mesh trimesh can read: {why})") from None
-        if not isinstance(loaded, trimesh.Trimesh) or len(loaded.vertices) == 0 or len(loaded.faces) == 0:
-            raise ShapeError(f"obstacle {name!r}: mesh file {path!r} holds no triangles")
-        if len(loaded.faces) > MAX_MESH_TRIANGLES:
-            raise ShapeError(f"obstacle {name!r}: mesh file {path!r} has {len(loaded.faces)} triangles, "
-                             f"more than the limit of {MAX_MESH_TRIANGLES}; simplify it first")
-        v = np.asarray(loaded.vertices, dtype=np.float64) * s
-        if T is not None:
-            v = v @ T[:3, :3].T + T[:3, 3]
-        try:
-            if len(loaded.faces) <= HUGE_MESH_TRIANGLES:
-                mesh = trimesh.Trimesh(vertices=v, faces=np.asarray(loaded.faces), process=True)
+            if len(faces) <= HUGE_MESH_TRIANGLES:
+                mesh = trimesh.Trimesh(vertices=v, faces=faces, process=True)
             else:  # only vertices and faces are used: skip trimesh's bookkeeping
-                mesh = SimpleNamespace(vertices=v, faces=np.asarray(loaded.faces))
+                mesh = SimpleNamespace(vertices=v, faces=faces)
         except Exception as e:  # noqa: BLE001 - e.g. face indices out of range
             raise ShapeError(f"obstacle {name!r}: mesh file {path!r} is malformed ({e})") from None
         try:
@@ -555,6 +509,65 @@ class ConvexPolyhedron:
         g = _build(m, h - m @ c, np.asarray(c), self.name)
         self._cache[key] = g
         return g
+
+
+def read_mesh_file(path: str | os.PathLike[str], name: str, scale: Any = (1.0, 1.0, 1.0),
+                   transform: Any | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Read any mesh trimesh reads (STL, OBJ, PLY, COLLADA .dae with pycollada, ...),
+    scale it per axis and apply the 4x4 ``transform`` (after scaling): returns
+    ``(vertices (V, 3), faces (F, 3))``, vertices not merged. Raises ShapeError naming
+    the file on every problem ``ConvexPolyhedron.from_mesh_file`` lists."""
+    path = os.fspath(path)
+    try:
+        s = np.asarray(scale, dtype=np.float64).reshape(-1)
+    except (TypeError, ValueError):
+        raise ShapeError(f"obstacle {name!r}: mesh scale must be 3 finite positive numbers, "
+                         f"got {scale!r}") from None
+    if s.shape == (1,):
+        s = np.repeat(s, 3)
+    if s.shape != (3,) or not np.all(np.isfinite(s)) or np.any(s <= 0):
+        raise ShapeError(f"obstacle {name!r}: mesh scale must be 3 finite positive numbers, "
+                         f"got {s.tolist()}")
+    T = None
+    if transform is not None:
+        try:
+            T = np.asarray(transform, dtype=np.float64)
+        except (TypeError, ValueError):
+            T = np.zeros(0)
+        if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+            raise ShapeError(f"obstacle {name!r}: transform must be a finite 4x4 matrix")
+    if os.path.isdir(path):
+        raise ShapeError(f"obstacle {name!r}: mesh file {path!r} is a directory")
+    if not os.path.isfile(path):
+        raise ShapeError(f"obstacle {name!r}: mesh file {path!r} does not exist")
+    try:
+        size = os.path.getsize(path)
+    except OSError as e:
+        raise ShapeError(f"obstacle {name!r}: cannot read mesh file {path!r} ({e.strerror or e})") from None
+    if size == 0:
+        raise ShapeError(f"obstacle {name!r}: mesh file {path!r} is empty")
+    if size > MAX_MESH_BYTES:
+        raise ShapeError(f"obstacle {name!r}: mesh file {path!r} is {size / 2**20:.0f} MiB, more than "
+                         f"the {MAX_MESH_BYTES / 2**20:.0f} MiB limit; simplify it first")
+    if not os.access(path, os.R_OK):
+        raise ShapeError(f"obstacle {name!r}: cannot read mesh file {path!r} (permission denied)")
+    import trimesh
+
+    try:
+        loaded = trimesh.load(path, force="mesh", process=False)
+    except Exception as e:  # noqa: BLE001 - trimesh raises many kinds
+        why = " ".join(str(e).split()) or type(e).__name__
+        raise ShapeError(f"obstacle {name!r}: cannot read mesh file {path!r} "
+                         f"(not a mesh trimesh can read: {why})") from None
+    if not isinstance(loaded, trimesh.Trimesh) or len(loaded.vertices) == 0 or len(loaded.faces) == 0:
+        raise ShapeError(f"obstacle {name!r}: mesh file {path!r} holds no triangles")
+    if len(loaded.faces) > MAX_MESH_TRIANGLES:
+        raise ShapeError(f"obstacle {name!r}: mesh file {path!r} has {len(loaded.faces)} triangles, "
+                         f"more than the limit of {MAX_MESH_TRIANGLES}; simplify it first")
+    v = np.asarray(loaded.vertices, dtype=np.float64) * s
+    if T is not None:
+        v = v @ T[:3, :3].T + T[:3, 3]
+    return v, np.asarray(loaded.faces, dtype=np.int64)
 
 
 # ---------------------------------------------------------------------- helpers

@@ -167,6 +167,15 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
               0.0, 1e6),
     ParamSpec("planning.verify", bool, True,
               "Check every final path with python-fcl against the original (un-grown) obstacles."),
+    # --- meshes (core/mesh.py) ---
+    ParamSpec("mesh.decomposition", str, "auto",
+              "How a mesh obstacle becomes convex pieces: 'auto' (connected components; convex ones "
+              "exactly, non-convex solids decomposed by CoACD, flat polygons as thin walls), "
+              "'components' (components only, non-convex ones as their hulls), 'hull' (the convex "
+              "hull of the whole mesh).", choices=("auto", "components", "hull")),
+    ParamSpec("mesh.cache_dir", str, "",
+              "Directory of the on-disk cache of mesh pieces (keyed by the mesh's content and the "
+              "settings); empty: the user's cache directory (~/.cache/pathcoord_ros/meshes)."),
     # --- node only ---
     ParamSpec("obstacles_transient_local", bool, True,
               "Subscribe to 'obstacles' with transient-local (latched) durability.", node_only=True),

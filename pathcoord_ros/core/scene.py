@@ -37,6 +37,7 @@ from scipy.spatial import cKDTree
 
 from .errors import InputError, SceneError
 from .geometry import MAX_COORDINATE, ConvexPolyhedron, union_bounds
+from .mesh import MeshPieces, decompose
 from .world import World
 
 _TOP_KEYS = {"frame_id", "robot_radius", "obstacles", "goals", "start", "params"}
@@ -54,6 +55,9 @@ class Scene:
     - ``start`` (3,) or None: where the tour begins and ends, if given.
     - ``source``: the file it came from, if any; ``warnings``: things worth telling.
     - ``params``: parameter values the scene file gives (validated, dotted names).
+    - ``meshes``: per mesh obstacle's name, its ORIGINAL mesh and pieces
+      (:class:`.mesh.MeshPieces`); one obstacle may be several consecutive convex pieces
+      in ``obstacles``, all carrying its name.
     """
 
     frame_id: str
@@ -64,11 +68,13 @@ class Scene:
     source: str | None = None
     warnings: list[str] = field(default_factory=list)
     params: dict[str, Any] = field(default_factory=dict)
+    meshes: dict[str, MeshPieces] = field(default_factory=dict)
     _worlds: dict[float, World] = field(default_factory=dict, repr=False, compare=False)
 
     @property
     def obstacle_names(self) -> list[str]:
-        return [o.name for o in self.obstacles]
+        """The obstacles' names, once per obstacle (not per piece)."""
+        return list(dict.fromkeys(o.name for o in self.obstacles))
 
     @property
     def tol(self) -> float:
@@ -116,7 +122,8 @@ def _points(x: Any, what: str) -> np.ndarray:
     return np.stack([_vec3(p, f"{what} point {i}") for i, p in enumerate(x)])
 
 
-def _obstacle(i: int, o: Any, base_dir: str | None) -> tuple[ConvexPolyhedron, list[str]]:
+def _obstacle(i: int, o: Any, base_dir: str | None,
+              mesh_options: Mapping[str, Any]) -> tuple[list[ConvexPolyhedron], list[str], MeshPieces | None]:
     if not isinstance(o, Mapping):
         raise SceneError(f"obstacle {i} must be a mapping with a name and a shape, got {o!r}")
     name = o.get("name")
@@ -133,6 +140,7 @@ def _obstacle(i: int, o: Any, base_dir: str | None) -> tuple[ConvexPolyhedron, l
     known = ("name", "scale", *_SHAPE_KEYS)
     warnings = [f"obstacle {name!r}: unknown key {k!r} ignored" for k in o if k not in known]
     kind = kinds[0]
+    mp = None
     try:
         if kind == "box":
             b = o["box"]
@@ -158,18 +166,39 @@ def _obstacle(i: int, o: Any, base_dir: str | None) -> tuple[ConvexPolyhedron, l
             s = _vec3(scale, f"obstacle {name!r} scale")
             if np.any(s <= 0):
                 raise SceneError(f"obstacle {name!r}: scale must be positive in x, y and z, got {scale!r}")
-            poly, w = ConvexPolyhedron.from_mesh_file(path, name, scale=s)
-            warnings.extend(w)
+            mp = load_mesh_pieces(path, name, scale=s, options=mesh_options)
+            warnings.extend(mp.warnings)
     except SceneError:
         raise
     except InputError as e:  # ShapeError from geometry: same message, scene error type
         raise SceneError(str(e)) from e
     if "scale" in o and kind != "mesh":
         warnings.append(f"obstacle {name!r}: 'scale' applies to meshes only; ignored")
-    return poly, warnings
+    if mp is not None:
+        return list(mp.pieces), warnings, mp
+    return [poly], warnings, None
 
 
-def scene_from_dict(data: Any, base_dir: str | None = None, source: str | None = None) -> Scene:
+def load_mesh_pieces(path: str, name: str, scale: Any = (1.0, 1.0, 1.0), transform: Any | None = None,
+                     options: Mapping[str, Any] | None = None) -> MeshPieces:
+    """A mesh file as convex pieces under the ``mesh.*`` parameters in ``options``
+    (defaults from the parameter table): read with ``read_mesh_file``, then
+    :func:`.mesh.decompose`."""
+    from .geometry import read_mesh_file
+    from .params import SPECS
+
+    opts = options or {}
+    mode = opts.get("mesh.decomposition", SPECS["mesh.decomposition"].default)
+    cache = opts.get("mesh.cache_dir", SPECS["mesh.cache_dir"].default) or None
+    v, f = read_mesh_file(path, name, scale=scale, transform=transform)
+    try:
+        return decompose(v, f, name, mode=mode, cache_dir=cache)
+    except InputError as e:
+        raise SceneError(f"{e} (mesh file {path!r})") from None
+
+
+def scene_from_dict(data: Any, base_dir: str | None = None, source: str | None = None,
+                    options: Mapping[str, Any] | None = None) -> Scene:
     """Build and validate a Scene from the parsed YAML mapping (see INTERFACE.md).
 
     ``base_dir`` is where relative mesh paths start (default: the current directory).
@@ -180,7 +209,9 @@ def scene_from_dict(data: Any, base_dir: str | None = None, source: str | None =
     the scene tolerance are rejected, naming both indices, since a goal's index is its
     identity and a zero-length leg is almost certainly a mistake); a goal or the start
     strictly inside an obstacle grown by robot_radius (touching the surface is fine).
-    Unknown keys are reported in ``Scene.warnings``.
+    Unknown keys are reported in ``Scene.warnings``. ``options`` (parameter values, e.g.
+    the CLI's ``--set``) override the scene's ``params`` for the ``mesh.*`` parameters
+    that decide how meshes are decomposed.
     """
     if not isinstance(data, Mapping):
         raise SceneError(f"a scene must be a mapping with obstacles and goals, got {type(data).__name__}")
@@ -203,15 +234,20 @@ def scene_from_dict(data: Any, base_dir: str | None = None, source: str | None =
     if not isinstance(raw_obs, (list, tuple)):
         raise SceneError(f"obstacles must be a list, got {type(raw_obs).__name__}")
     obstacles: list[ConvexPolyhedron] = []
+    meshes: dict[str, MeshPieces] = {}
     seen: dict[str, int] = {}
+    mesh_options = {**params, **{k: v for k, v in (options or {}).items() if str(k).startswith("mesh.")}}
     for i, o in enumerate(raw_obs):
-        poly, w = _obstacle(i, o, base_dir)
-        if poly.name in seen:
+        polys, w, mp = _obstacle(i, o, base_dir, mesh_options)
+        name = polys[0].name
+        if name in seen:
             raise SceneError(
-                f"obstacle name {poly.name!r} is used twice (obstacles {seen[poly.name]} and {i})"
+                f"obstacle name {name!r} is used twice (obstacles {seen[name]} and {i})"
             )
-        seen[poly.name] = i
-        obstacles.append(poly)
+        seen[name] = i
+        obstacles.extend(polys)
+        if mp is not None:
+            meshes[name] = mp
         warnings.extend(w)
     # Goals and start.
     raw_goals = data.get("goals")
@@ -222,7 +258,7 @@ def scene_from_dict(data: Any, base_dir: str | None = None, source: str | None =
     goals = np.stack([_vec3(g, f"goal {i}") for i, g in enumerate(raw_goals)])
     start = data.get("start")
     start = None if start is None else _vec3(start, "start")
-    return _validated(Scene(frame_id, r, obstacles, goals, start, source, warnings, params))
+    return _validated(Scene(frame_id, r, obstacles, goals, start, source, warnings, params, meshes))
 
 
 def _check_radius(r: Any) -> None:
@@ -258,18 +294,23 @@ def scene_from_parts(
     start: Any | None = None,
     source: str | None = None,
     warnings: Sequence[str] = (),
+    meshes: Mapping[str, MeshPieces] | None = None,
 ) -> Scene:
     """A validated Scene from already-built obstacles (the ROS node's path): same checks
-    as ``scene_from_dict`` on goals, start, radius, names and goals inside obstacles."""
+    as ``scene_from_dict`` on goals, start, radius, names and goals inside obstacles.
+    The pieces of one decomposed obstacle share its name and come one after another
+    (``meshes`` maps such names to their original meshes, for verification)."""
     r = robot_radius
     _check_radius(r)
     seen: dict[str, int] = {}
     for i, o in enumerate(obstacles):
         if not isinstance(o, ConvexPolyhedron):
             raise SceneError(f"obstacle {i} is not a ConvexPolyhedron")
-        if o.name in seen:
+        prev = obstacles[i - 1] if i else None
+        piece = prev is not None and prev.name == o.name and prev is not o
+        if o.name in seen and not piece:
             raise SceneError(f"obstacle name {o.name!r} is used twice (obstacles {seen[o.name]} and {i})")
-        seen[o.name] = i
+        seen.setdefault(o.name, i)
     try:
         g = np.asarray(goals, dtype=np.float64) if goals is not None else np.zeros((0, 3))
     except (TypeError, ValueError):
@@ -296,7 +337,8 @@ def scene_from_parts(
                              f"got {np.asarray(start).tolist()}")
     if not isinstance(frame_id, str) or not frame_id:
         raise SceneError(f"frame_id must be a non-empty string, got {frame_id!r}")
-    return _validated(Scene(frame_id, float(r), list(obstacles), g.copy(), st, source, list(warnings)))
+    return _validated(Scene(frame_id, float(r), list(obstacles), g.copy(), st, source, list(warnings),
+                            meshes=dict(meshes or {})))
 
 
 def _validated(scene: Scene) -> Scene:
@@ -329,10 +371,11 @@ def _validated(scene: Scene) -> Scene:
             k = int(world.points_inside(start[None])[0])
             if k >= 0:
                 raise SceneError(f"start at {_fmt(start)} lies inside obstacle {obstacles[k].name!r}{grown}")
-        for a, b in sorted({(j, k) for j, _, k, _ in world.seams}):
+        for a, b in sorted({(obstacles[j].name, obstacles[k].name) for j, _, k, _ in world.seams
+                            if obstacles[j].name != obstacles[k].name}):
             scene.warnings.append(
-                f"obstacles {obstacles[a].name!r} and {obstacles[b].name!r} touch face to face; "
-                "paths may pass through the zero-width seam between them"
+                f"obstacles {a!r} and {b!r} touch face to face; no path passes through the seam "
+                "between them"
             )
     return scene
 
@@ -341,8 +384,9 @@ def _fmt(p: np.ndarray) -> str:
     return "[" + ", ".join(f"{v:.6g}" for v in p) + "]"
 
 
-def load_scene(path: str | os.PathLike[str]) -> Scene:
-    """Read and validate a scene YAML file; errors name the file and the culprit."""
+def load_scene(path: str | os.PathLike[str], options: Mapping[str, Any] | None = None) -> Scene:
+    """Read and validate a scene YAML file; errors name the file and the culprit.
+    ``options``: see :func:`scene_from_dict`."""
     path = os.fspath(path)
     try:
         with open(path, encoding="utf-8") as f:
@@ -356,7 +400,8 @@ def load_scene(path: str | os.PathLike[str]) -> Scene:
     except UnicodeDecodeError:
         raise SceneError(f"scene file {path!r} is not UTF-8 text") from None
     try:
-        return scene_from_dict(data, base_dir=os.path.dirname(os.path.abspath(path)), source=path)
+        return scene_from_dict(data, base_dir=os.path.dirname(os.path.abspath(path)), source=path,
+                               options=options)
     except SceneError as e:
         raise SceneError(f"{os.path.basename(path)}: {e}") from e
 

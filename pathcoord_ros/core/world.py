@@ -21,8 +21,8 @@ from typing import Any
 
 import numpy as np
 
-from .errors import InputError
 from . import seams
+from .errors import InputError
 from .geometry import ConvexPolyhedron, union_bounds
 
 # Target size of the temporary arrays of one chunk of segment tests.

@@ -1,0 +1,359 @@
+"""Non-convex meshes as sets of convex pieces (``mesh.decomposition``).
+
+The planner works on convex polyhedra. A mesh obstacle becomes one or more convex
+PIECES, all carrying the obstacle's name (so every error, warning and violation names
+the obstacle, and the node's ``(ns, id)`` removes all of them at once):
+
+- ``hull``: the convex hull of the whole mesh (the behaviour before decomposition);
+- ``components``: each connected component separately; a component whose hull's volume
+  is within ``CONVEX_TOL`` of its own is convex and kept exactly (its hull); a flat
+  component (a polygon of a surface mesh) becomes a thin wall (:func:`.seams.wall_polyhedron`);
+  a non-convex component becomes its hull, with a warning;
+- ``auto`` (default): like ``components``, but each non-convex WATERTIGHT component is
+  decomposed into convex pieces by CoACD (``coacd``), tuned for planning (coarse: the
+  pieces are made conservative and verified anyway); an open, non-flat component is
+  split into its planar facets (walls) when each is a convex polygon — a surface mesh —
+  and otherwise (a triangle soup) falls back to its hull with a warning naming the
+  obstacle.
+
+CONSERVATIVE pieces: CoACD's parts approximate the solid; each mesh triangle is given
+to the part that covers it best and that part is replaced by the hull of its own
+vertices and those triangles' vertices. Every triangle of the surface then lies in one
+piece, so the union of the pieces contains the surface (and the solid bounded by it,
+as far as it is reachable from outside).
+
+Decomposition is slow (seconds), so pieces are cached on disk (``mesh.cache_dir``,
+default ``platformdirs.user_cache_dir('pathcoord_ros')/meshes``) under the SHA-256 of the
+mesh's vertex and face arrays and the settings: a second plan or a restarted node pays
+only the hash and the load.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import tempfile
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .errors import ShapeError
+from .geometry import DEFAULT_MAX_FACETS, ConvexPolyhedron
+from .seams import wall_polyhedron
+
+DECOMPOSITIONS = ("auto", "components", "hull")
+#: A component is convex when its hull's volume exceeds its own by at most this fraction.
+CONVEX_TOL = 1e-6
+#: A component is flat when its smallest principal extent is below this x its largest.
+FLAT_TOL = 1e-7
+#: CoACD settings used by ``auto``. Measured on the clean arch of test/data/meshes
+#: (176 triangles): concavity 0.05 takes 1.1 s and its parts overfill the arch by 1.5 %,
+#: 0.02 takes 1.7 s and overfills by 0.05 %; more search (150 iterations, resolution
+#: 2000) is slower for nothing. No preprocessing (the input is a watertight component).
+COACD_SETTINGS: dict[str, Any] = {
+    "threshold": 0.02,
+    "preprocess_mode": "off",
+    "resolution": 1000,
+    "mcts_nodes": 10,
+    "mcts_iterations": 60,
+    "mcts_max_depth": 2,
+    "merge": True,
+    "seed": 0,
+}
+#: Bumped whenever the pieces a mesh gives would change (invalidates caches).
+_CACHE_VERSION = 1
+#: Surface meshes with more planar facets than this are treated as a soup (hull).
+MAX_WALLS = 4096
+
+
+@dataclass(frozen=True)
+class MeshPieces:
+    """The result of decomposing one mesh obstacle.
+
+    ``pieces``: convex polyhedra, all named ``name``; ``vertices``/``faces``: the
+    ORIGINAL mesh (for verification against it); ``walls``: how many pieces are thin
+    walls of flat polygons; ``cached``: whether the pieces came from the disk cache."""
+
+    name: str
+    pieces: tuple[ConvexPolyhedron, ...]
+    vertices: np.ndarray
+    faces: np.ndarray
+    warnings: tuple[str, ...] = ()
+    walls: int = 0
+    cached: bool = False
+
+
+def default_cache_dir() -> str:
+    """``<user cache dir>/pathcoord_ros/meshes`` (platformdirs; ~/.cache on Linux)."""
+    try:
+        from platformdirs import user_cache_dir
+
+        base = user_cache_dir("pathcoord_ros", appauthor=False)
+    except ImportError:  # pragma: no cover - platformdirs is a runtime dependency
+        base = os.path.join(os.path.expanduser("~"), ".cache", "pathcoord_ros")
+    return os.path.join(base, "meshes")
+
+
+def mesh_key(vertices: np.ndarray, faces: np.ndarray, mode: str, max_facets: int | None) -> str:
+    """SHA-256 of the mesh's arrays and every setting that changes its pieces."""
+    h = hashlib.sha256()
+    h.update(np.ascontiguousarray(vertices, dtype=np.float64).tobytes())
+    h.update(np.ascontiguousarray(faces, dtype=np.int64).tobytes())
+    settings = {"v": _CACHE_VERSION, "mode": mode, "max_facets": max_facets, "coacd": COACD_SETTINGS,
+                "convex_tol": CONVEX_TOL, "flat_tol": FLAT_TOL}
+    h.update(json.dumps(settings, sort_keys=True).encode())
+    return h.hexdigest()
+
+
+def decompose(vertices: Any, faces: Any, name: str, mode: str = "auto", cache_dir: str | None = None,
+              max_facets: int | None = DEFAULT_MAX_FACETS, use_cache: bool = True) -> MeshPieces:
+    """The convex pieces of the mesh ``(vertices (V, 3), faces (F, 3))`` under ``mode``
+    (see the module docstring). ``cache_dir`` (default :func:`default_cache_dir`) holds
+    the pieces of non-trivial decompositions; ``use_cache=False`` skips it."""
+    if mode not in DECOMPOSITIONS:
+        raise ShapeError(f"obstacle {name!r}: mesh.decomposition must be one of "
+                         f"{', '.join(DECOMPOSITIONS)}; got {mode!r}")
+    v = np.ascontiguousarray(vertices, dtype=np.float64).reshape(-1, 3)
+    f = np.ascontiguousarray(faces, dtype=np.int64).reshape(-1, 3)
+    if len(v) == 0 or len(f) == 0:
+        raise ShapeError(f"obstacle {name!r}: the mesh is empty")
+    if not np.all(np.isfinite(v)):
+        raise ShapeError(f"obstacle {name!r}: the mesh has non-finite vertices")
+    if f.min() < 0 or f.max() >= len(v):
+        raise ShapeError(f"obstacle {name!r}: the mesh's faces index missing vertices")
+    if mode == "hull":
+
+        mesh = _trimesh(v, f, process=len(f) <= 50_000)
+        poly, w = ConvexPolyhedron.from_trimesh(mesh, name, max_facets=max_facets)
+        return MeshPieces(name, (poly,), v, f, tuple(w))
+    cache_dir = default_cache_dir() if cache_dir is None else cache_dir
+    key = mesh_key(v, f, mode, max_facets)
+    path = os.path.join(cache_dir, key[:2], key + ".npz")
+    if use_cache:
+        got = _load(path, name, v, f)
+        if got is not None:
+            return got
+    pieces, warnings, walls = _decompose(v, f, name, mode, max_facets)
+    out = MeshPieces(name, tuple(pieces), v, f, tuple(warnings), walls)
+    if use_cache:
+        _save(path, out)
+    return out
+
+
+# ---------------------------------------------------------------------- the work
+def _trimesh(v: np.ndarray, f: np.ndarray, process: bool = True) -> Any:
+    import trimesh
+
+    return trimesh.Trimesh(vertices=v, faces=f, process=process, validate=False)
+
+
+def _decompose(v: np.ndarray, f: np.ndarray, name: str, mode: str,
+               max_facets: int | None) -> tuple[list[ConvexPolyhedron], list[str], int]:
+    comps = _components(_trimesh(v, f))
+    pieces: list[ConvexPolyhedron] = []
+    warnings: list[str] = []
+    walls = 0
+    n_nonconvex = 0
+    for c in comps:
+        pts = np.asarray(c.vertices)
+        if len(pts) < 3:
+            continue
+        sv = np.linalg.svd(pts - pts.mean(axis=0), compute_uv=False)
+        if sv[0] <= 0 or sv[1] <= FLAT_TOL * sv[0]:
+            continue                                     # a point or a line: no obstacle
+        if len(sv) < 3 or sv[2] <= FLAT_TOL * sv[0]:
+            ws = _flat_walls(c, name)
+            pieces.extend(ws)
+            walls += len(ws)
+            continue
+        if c.is_watertight and c.is_volume:
+            hull_vol = float(c.convex_hull.volume)
+            vol = abs(float(c.volume))
+            if hull_vol <= vol * (1.0 + CONVEX_TOL):
+                pieces.append(ConvexPolyhedron.from_points(pts, name, max_facets=max_facets))
+                continue
+            n_nonconvex += 1
+            if mode == "components":
+                warnings.append(f"obstacle {name!r}: a mesh component is not convex "
+                                f"(hull volume {hull_vol:.4g} vs {vol:.4g}); using its convex hull "
+                                f"(mesh.decomposition: auto decomposes it)")
+                pieces.append(ConvexPolyhedron.from_points(pts, name, max_facets=max_facets))
+            else:
+                pieces.extend(_coacd_pieces(c, name, max_facets))
+            continue
+        # Open (not watertight), not flat: a surface mesh of planar polygons, or a soup.
+        ws = _surface_walls(c, name)
+        if ws is not None:
+            pieces.extend(ws)
+            walls += len(ws)
+            continue
+        warnings.append(f"obstacle {name!r}: a mesh component is not watertight and not made of "
+                        f"convex planar polygons; using its convex hull")
+        pieces.append(ConvexPolyhedron.from_points(pts, name, max_facets=max_facets))
+    if not pieces:
+        raise ShapeError(f"obstacle {name!r}: the mesh has no solid or flat component")
+    return pieces, warnings, walls
+
+
+def _components(mesh: Any) -> list[Any]:
+    """Connected components of a merged mesh: faces joined across MANIFOLD edges (edges
+    of exactly two faces), so that solids touching along an edge or at a corner (boxes
+    stacked in one file) stay separate components. Duplicate faces (two-sided surfaces)
+    are dropped first. (trimesh's own ``split`` needs networkx.)"""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    f = np.asarray(mesh.faces)
+    if len(f) == 0:
+        return []
+    _, first = np.unique(np.sort(f, axis=1), axis=0, return_index=True)
+    f = f[np.sort(first)]
+    e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+    fid = np.tile(np.arange(len(f)), 3)
+    _, inv, cnt = np.unique(e, axis=0, return_inverse=True, return_counts=True)
+    inv = inv.reshape(-1)
+    two = cnt[inv] == 2
+    o = np.argsort(inv[two], kind="stable")
+    pairs = fid[two][o].reshape(-1, 2)
+    g = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(f), len(f)))
+    _, lab = connected_components(g, directed=False)
+    out = []
+    for c in np.unique(lab):
+        sub = f[lab == c]
+        used, inv2 = np.unique(sub, return_inverse=True)
+        out.append(_trimesh(np.asarray(mesh.vertices)[used], inv2.reshape(-1, 3)))
+    return out
+
+
+def _flat_walls(c: Any, name: str) -> list[ConvexPolyhedron]:
+    """A flat component: one wall if it is a convex polygon (area equal to its hull's),
+    else one wall per triangle."""
+    ws = _surface_walls(c, name)
+    if ws is not None:
+        return ws
+    tri = np.asarray(c.vertices)[np.asarray(c.faces)]
+    return [wall_polyhedron(t, name) for t in tri if _tri_area(t) > 0]
+
+
+def _tri_area(t: np.ndarray) -> float:
+    return 0.5 * float(np.linalg.norm(np.cross(t[1] - t[0], t[2] - t[0])))
+
+
+def _surface_walls(c: Any, name: str) -> list[ConvexPolyhedron] | None:
+    """The planar facets (coplanar adjacent triangles) of an open surface as walls, if
+    each is a convex polygon and there are at most MAX_WALLS; else None."""
+    from .seams import polygon_plane
+
+    faces = np.asarray(c.faces)
+    verts = np.asarray(c.vertices)
+    groups: list[np.ndarray] = [np.asarray(g) for g in c.facets]
+    used = np.zeros(len(faces), dtype=bool)
+    for g in groups:
+        used[g] = True
+    groups.extend(np.array([i]) for i in np.flatnonzero(~used))
+    if len(groups) > MAX_WALLS:
+        return None
+    areas = np.asarray(c.area_faces)
+    out = []
+    for g in groups:
+        ids = np.unique(faces[g])
+        pts = verts[ids]
+        area = float(areas[g].sum())
+        if area <= 0:
+            continue
+        try:
+            _, _, ring = polygon_plane(pts, name)
+        except ShapeError:
+            continue
+        # ring area (shoelace in 3D)
+        ra = 0.5 * float(np.linalg.norm(np.cross(ring, np.roll(ring, -1, axis=0)).sum(axis=0)))
+        if ra > area * (1.0 + 1e-6):
+            return None
+        out.append(wall_polyhedron(pts, name))
+    return out or None
+
+
+def _coacd_pieces(c: Any, name: str, max_facets: int | None) -> list[ConvexPolyhedron]:
+    """CoACD's convex parts of a watertight component, made conservative (see the module
+    docstring)."""
+    try:
+        import coacd
+    except ImportError:  # pragma: no cover - coacd is a runtime dependency
+        raise ShapeError(f"obstacle {name!r}: a non-convex mesh needs coacd (pip install coacd), or "
+                         f"mesh.decomposition: components or hull") from None
+    coacd.set_log_level("error")
+    verts = np.asarray(c.vertices, dtype=np.float64)
+    faces = np.asarray(c.faces, dtype=np.int64)
+    parts = coacd.run_coacd(coacd.Mesh(verts, faces), **COACD_SETTINGS)
+    hulls = []
+    for pv, _ in parts:
+        pv = np.asarray(pv, dtype=np.float64)
+        try:
+            hulls.append(ConvexPolyhedron.from_points(pv, name))
+        except ShapeError:
+            continue
+    if not hulls:
+        return [ConvexPolyhedron.from_points(verts, name, max_facets=max_facets)]
+    # Each triangle goes to the part whose half-spaces it violates least (its worst
+    # vertex), and that part grows to the hull of its points and those triangles'.
+    tri = verts[faces]                                     # (F, 3, 3)
+    worst = np.empty((len(faces), len(hulls)))
+    for k, h in enumerate(hulls):
+        d = np.stack([h.signed_distance_lower_bound(tri[:, i]) for i in range(3)], axis=1)
+        worst[:, k] = d.max(axis=1)
+    best = np.argmin(worst, axis=1)
+    size = float(np.linalg.norm(verts.max(axis=0) - verts.min(axis=0)))
+    tol = 1e-9 * size
+    out = []
+    for k, h in enumerate(hulls):
+        mine = (best == k) & (worst[np.arange(len(faces)), k] > tol)
+        if mine.any():
+            pts = np.vstack([h.vertices, tri[mine].reshape(-1, 3)])
+            out.append(ConvexPolyhedron.from_points(pts, name, max_facets=max_facets))
+        else:
+            out.append(h)
+    return out
+
+
+# ---------------------------------------------------------------------- cache
+_FIELDS = ("vertices", "normals", "offsets", "edges", "edge_facets", "triangles", "_poly_ptr", "_poly_idx")
+
+
+def _save(path: str, mp: MeshPieces) -> None:
+    """Write the pieces' arrays atomically (loading them needs no geometry at all); the
+    obstacle's name in warnings is stored as a placeholder. A cache that cannot be
+    written is skipped silently (the pieces are still returned)."""
+    try:
+        os.makedirs(os.path.dirname(path), exist_ok=True)
+        arrays = {f"p{i}_{k}": getattr(p, k) for i, p in enumerate(mp.pieces) for k in _FIELDS}
+        warn = [w.replace(repr(mp.name), "\x00") for w in mp.warnings]
+        meta = json.dumps({"warnings": warn, "walls": mp.walls, "n": len(mp.pieces)})
+        fd, tmp = tempfile.mkstemp(dir=os.path.dirname(path), suffix=".tmp")
+        with os.fdopen(fd, "wb") as fh:
+            np.savez(fh, meta=np.frombuffer(meta.encode(), dtype=np.uint8), **arrays)
+        os.replace(tmp, path)
+    except OSError:
+        pass
+
+
+def _load(path: str, name: str, v: np.ndarray, f: np.ndarray) -> MeshPieces | None:
+    """The cached pieces under this obstacle's name, or None if absent or unreadable."""
+    if not os.path.isfile(path):
+        return None
+    try:
+        with np.load(path) as z:
+            meta = json.loads(bytes(z["meta"]).decode())
+            pieces = tuple(ConvexPolyhedron(name, *(np.array(z[f"p{i}_{k}"]) for k in _FIELDS))
+                           for i in range(int(meta["n"])))
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    warn = tuple(w.replace("\x00", repr(name)) for w in meta["warnings"])
+    return MeshPieces(name, pieces, v, f, warn, int(meta["walls"]), cached=True)
+
+
+def pieces_names(pieces: Sequence[ConvexPolyhedron]) -> list[str]:
+    """Obstacle names in order of first appearance (pieces of one obstacle share one)."""
+    return list(dict.fromkeys(p.name for p in pieces))
