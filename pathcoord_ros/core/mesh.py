@@ -201,24 +201,30 @@ def _decompose(v: np.ndarray, f: np.ndarray, name: str, mode: str,
 def _components(mesh: Any) -> list[Any]:
     """Connected components of a merged mesh: faces joined across MANIFOLD edges (edges
     of exactly two faces), so that solids touching along an edge or at a corner (boxes
-    stacked in one file) stay separate components. Duplicate faces (two-sided surfaces)
-    are dropped first. (trimesh's own ``split`` needs networkx.)"""
+    stacked in one file) stay separate components. Two solids sharing a whole face
+    triangle for triangle give coincident face pairs of opposite winding: such a face
+    joins the one other face that uses one of its edges the other way round (its own
+    solid), not its twin. (trimesh's own ``split`` needs networkx.)"""
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
 
     f = np.asarray(mesh.faces)
     if len(f) == 0:
         return []
-    _, first = np.unique(np.sort(f, axis=1), axis=0, return_index=True)
-    f = f[np.sort(first)]
-    e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
-    fid = np.tile(np.arange(len(f)), 3)
+    nf = len(f)
+    d = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])        # directed edges
+    fid = np.tile(np.arange(nf), 3)
+    e = np.sort(d, axis=1)
     _, inv, cnt = np.unique(e, axis=0, return_inverse=True, return_counts=True)
     inv = inv.reshape(-1)
     two = cnt[inv] == 2
     o = np.argsort(inv[two], kind="stable")
-    pairs = fid[two][o].reshape(-1, 2)
-    g = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(f), len(f)))
+    pairs = [fid[two][o].reshape(-1, 2)]
+    many = np.flatnonzero(cnt[inv] > 2)
+    if len(many):
+        pairs.append(_pair_around_edges(np.asarray(mesh.vertices), f, d, fid, inv, many))
+    pr = np.vstack(pairs)
+    g = coo_matrix((np.ones(len(pr)), (pr[:, 0], pr[:, 1])), shape=(nf, nf))
     _, lab = connected_components(g, directed=False)
     out = []
     for c in np.unique(lab):
@@ -226,6 +232,38 @@ def _components(mesh: Any) -> list[Any]:
         used, inv2 = np.unique(sub, return_inverse=True)
         out.append(_trimesh(np.asarray(mesh.vertices)[used], inv2.reshape(-1, 3)))
     return out
+
+
+def _pair_around_edges(v: np.ndarray, f: np.ndarray, d: np.ndarray, fid: np.ndarray, inv: np.ndarray,
+                       many: np.ndarray) -> np.ndarray:
+    """Face pairs across NON-manifold edges: the faces around such an edge, sorted by
+    angle, bound wedges; consecutive faces are joined where the wedge between them is
+    inside a solid (the first face's outward normal points away from it). Coincident
+    faces of two solids touching face to face sort with the zero-width (outside) wedge
+    between them."""
+    nrm = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    out = []
+    by_edge: dict[int, list[int]] = {}
+    for k in many:
+        by_edge.setdefault(int(inv[k]), []).append(int(k))
+    for ks in by_edge.values():
+        p, q = v[d[ks[0], 0]], v[d[ks[0], 1]]
+        ax = (q - p) / np.linalg.norm(q - p)
+        fs = fid[ks]
+        third = np.array([[x for x in f[j] if x not in (d[ks[0], 0], d[ks[0], 1])][0] for j in fs])
+        w = v[third] - p
+        w -= np.outer(w @ ax, ax)
+        ref = w[0] / np.linalg.norm(w[0])
+        ang = np.arctan2(np.cross(ref, w) @ ax, w @ ref) % (2 * np.pi)
+        t = np.cross(ax, w)
+        sgn = np.sign(np.einsum("ij,ij->i", nrm[fs], t))
+        order = np.lexsort((-sgn, np.round(ang, 9)))
+        m = len(order)
+        for i in range(m):
+            a_, b_ = order[i], order[(i + 1) % m]
+            if sgn[a_] < 0:                    # the wedge after face a_ is inside its solid
+                out.append((fs[a_], fs[b_]))
+    return np.asarray(out, dtype=np.int64).reshape(-1, 2)
 
 
 def _flat_walls(c: Any, name: str) -> list[ConvexPolyhedron]:
@@ -254,8 +292,8 @@ def _surface_walls(c: Any, name: str) -> list[ConvexPolyhedron] | None:
     for g in groups:
         used[g] = True
     groups.extend(np.array([i]) for i in np.flatnonzero(~used))
-    if len(groups) > MAX_WALLS:
-        return None
+    if len(groups) > MAX_WALLS or len(groups) > max(4, len(faces) // 2):
+        return None                  # mostly single triangles: a soup, not a surface of polygons
     areas = np.asarray(c.area_faces)
     out = []
     for g in groups:

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -194,7 +194,8 @@ def plan(scene: Scene, params: Params | None = None, deadline: float | None = No
     verified = False
     if params["planning.verify"]:
         t0 = time.monotonic()
-        verifier = Verifier(scene.obstacles, clearance=scene.robot_radius)  # its own, looser tol
+        verifier = Verifier(scene.obstacles, clearance=scene.robot_radius,  # its own, looser tol
+                            meshes=scene.meshes)
         bad = verifier.verify_paths({**pw.paths, "tour": tour.path})
         if bad:
             raise VerificationError(_violation_text(bad))
@@ -215,27 +216,30 @@ def _violation_text(bad: Sequence[Any]) -> str:
 
 
 def verify_tour_path(obstacles: Sequence[ConvexPolyhedron], robot_radius: float, path: np.ndarray,
-                     tol: float | None = None) -> None:
+                     tol: float | None = None, meshes: Mapping[str, Any] | None = None) -> None:
     """Check one tour polyline with python-fcl against the ORIGINAL obstacles (clearance
     ``robot_radius``); raise :class:`~.errors.VerificationError` on any violation.
 
     What the node runs before publishing a tour that ``plan`` did not verify (with
     ``planning.verify`` false), so that no published tour skips the independent check."""
-    bad = Verifier(list(obstacles), clearance=robot_radius, tol=tol).verify_paths({"tour": path})
+    bad = Verifier(list(obstacles), clearance=robot_radius, tol=tol, meshes=meshes).verify_paths({"tour": path})
     if bad:
         raise VerificationError(_violation_text(bad))
 
 
 def plan_request(obstacles: Sequence[ConvexPolyhedron], goals: np.ndarray, start: np.ndarray | None,
-                 params: Params, deadline: float | None = None) -> PlanResult:
-    """Plan from in-memory parts (what the node holds): validates them as a scene first."""
+                 params: Params, deadline: float | None = None,
+                 meshes: Mapping[str, Any] | None = None) -> PlanResult:
+    """Plan from in-memory parts (what the node holds): validates them as a scene first.
+    ``meshes``: original meshes of decomposed obstacles by name (verification)."""
     scene = scene_from_parts(frame_id=params["frame_id"], robot_radius=params["robot_radius"],
-                             obstacles=list(obstacles), goals=goals, start=start)
+                             obstacles=list(obstacles), goals=goals, start=start, meshes=meshes)
     return plan(scene, params, deadline=deadline)
 
 
 def plan_single_path(obstacles: Sequence[ConvexPolyhedron], p: np.ndarray, q: np.ndarray, params: Params,
-                     deadline: float | None = None) -> tuple[float, np.ndarray]:
+                     deadline: float | None = None,
+                     meshes: Mapping[str, Any] | None = None) -> tuple[float, np.ndarray]:
     """The shortest collision-free path from ``p`` to ``q`` (what ``plan_path`` serves).
 
     Validates both points like goals (finite, outside every grown obstacle), then runs
@@ -244,14 +248,14 @@ def plan_single_path(obstacles: Sequence[ConvexPolyhedron], p: np.ndarray, q: np
     when no path exists.
     """
     scene = scene_from_parts(frame_id=params["frame_id"], robot_radius=params["robot_radius"],
-                             obstacles=list(obstacles), goals=np.vstack([p, q]), start=None)
+                             obstacles=list(obstacles), goals=np.vstack([p, q]), start=None, meshes=meshes)
     if deadline is None and params["planning.time_budget"] > 0:
         deadline = time.monotonic() + params["planning.time_budget"]
     pp = shortest_path(scene.world(), scene.goals, 0, 1, params, deadline=deadline)
     if pp.points is None:
         raise PlanningError("no collision-free path exists between the two poses")
     if params["planning.verify"]:
-        verifier = Verifier(scene.obstacles, clearance=scene.robot_radius)
+        verifier = Verifier(scene.obstacles, clearance=scene.robot_radius, meshes=scene.meshes)
         bad = verifier.verify_paths({(0, 1): pp.points})
         if bad:
             raise VerificationError(_violation_text(bad))

@@ -149,6 +149,109 @@ class _SegmentPool:
 _POOL = _SegmentPool()
 
 
+def winding_numbers(vertices: np.ndarray, faces: np.ndarray, X: np.ndarray) -> np.ndarray:
+    """Generalised winding numbers of the points X (m, 3) with respect to the closed
+    triangle mesh (about 1 inside, 0 outside; Van Oosterom-Strackee solid angles)."""
+    tri = vertices[faces]
+    out = np.zeros(len(X))
+    for i, x in enumerate(X):
+        a, b, c = (tri[:, k] - x for k in range(3))
+        la, lb, lc = (np.linalg.norm(v, axis=1) for v in (a, b, c))
+        num = np.einsum("ij,ij->i", a, np.cross(b, c))
+        den = (la * lb * lc + np.einsum("ij,ij->i", a, b) * lc + np.einsum("ij,ij->i", b, c) * la
+               + np.einsum("ij,ij->i", c, a) * lb)
+        out[i] = np.arctan2(num, den).sum() / (2.0 * math.pi)
+    return out
+
+
+def segment_triangle_params(p: np.ndarray, q: np.ndarray, tri: np.ndarray) -> np.ndarray:
+    """Parameters s in (0, 1) where the segment p -> q crosses the triangles ``tri``
+    (T, 3, 3) (Moller-Trumbore; coplanar triangles are skipped)."""
+    d = q - p
+    e1, e2 = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
+    h = np.cross(d, e2)
+    a = np.einsum("ij,ij->i", e1, h)
+    ok = np.abs(a) > 1e-14 * max(float(np.dot(d, d)), 1e-300)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        f = 1.0 / a
+        s = p - tri[:, 0]
+        u = f * np.einsum("ij,ij->i", s, h)
+        qv = np.cross(s, e1)
+        v = f * (qv @ d)
+        t = f * np.einsum("ij,ij->i", e2, qv)
+        hit = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 0) & (t < 1)
+    return np.sort(t[hit])
+
+
+class MeshCheck:
+    """One ORIGINAL mesh obstacle for verification: an fcl BVH of its triangles.
+
+    - clearance r > tol: a segment violates when fcl's distance from it to the triangles
+      is below r - tol, or when it lies wholly inside a closed mesh (winding number);
+    - r <= tol (touching allowed): the segment is cut where it crosses triangles; a piece
+      whose middle is inside a closed mesh farther than tol from its surface violates;
+      for an open surface (walls) any crossing of a triangle violates.
+    """
+
+    def __init__(self, name: str, vertices: np.ndarray, faces: np.ndarray) -> None:
+        self.name = name
+        self.vertices = np.ascontiguousarray(vertices, dtype=np.float64)
+        self.faces = np.ascontiguousarray(faces, dtype=np.int64)
+        import trimesh
+
+        from .mesh import _components
+
+        m = trimesh.Trimesh(self.vertices, self.faces, process=True, validate=False)
+        # closed when every component is (solids touching along faces are not one manifold)
+        self.closed = all(bool(c.is_watertight) for c in _components(m))
+        self.vertices, self.faces = np.asarray(m.vertices), np.asarray(m.faces)
+        self.tri = self.vertices[self.faces]
+        model = fcl.BVHModel()
+        model.beginModel(len(self.vertices), len(self.faces))
+        model.addSubModel(self.vertices, self.faces)
+        model.endModel()
+        self.object = fcl.CollisionObject(model, fcl.Transform())
+        self.bounds = np.vstack([self.vertices.min(axis=0), self.vertices.max(axis=0)])
+        self._point = fcl.CollisionObject(fcl.Sphere(0.0), fcl.Transform())
+
+    def _inside(self, X: np.ndarray) -> np.ndarray:
+        return self.closed & (winding_numbers(self.vertices, self.faces, X) > 0.5)
+
+    def _point_distance(self, x: np.ndarray, request: Any) -> float:
+        self._point.setTransform(fcl.Transform(np.asarray(x, dtype=np.float64)))
+        return float(fcl.distance(self._point, self.object, request, fcl.DistanceResult()))
+
+    def violation(self, p: np.ndarray, q: np.ndarray, obj: list[fcl.CollisionObject], clearance: float,
+                  tol: float, request: Any) -> tuple[float, float] | None:
+        """(depth, distance) if the segment violates, else None."""
+        dist = math.inf
+        for o in obj:
+            dist = min(dist, float(fcl.distance(o, self.object, request, fcl.DistanceResult())))
+        if clearance > tol:
+            if dist < clearance - tol:
+                return clearance - dist, dist
+            if self._inside(((p + q) / 2.0)[None])[0]:
+                return clearance + dist, -dist
+            return None
+        if dist > 0.0:
+            if self._inside(((p + q) / 2.0)[None])[0]:
+                return dist, -dist
+            return None
+        s = segment_triangle_params(p, q, self.tri)
+        length = float(np.linalg.norm(q - p))
+        if not self.closed:                   # a wall: crossing it away from the path's bends
+            s = s[(s * length > tol) & ((1.0 - s) * length > tol)]
+            return (tol, 0.0) if len(s) else None
+        cuts = np.unique(np.r_[0.0, s, 1.0])
+        mids = p + ((cuts[:-1] + cuts[1:]) / 2.0)[:, None] * (q - p)
+        for x, inside in zip(mids, self._inside(mids)):
+            if inside:
+                depth = self._point_distance(x, request)
+                if depth > tol:
+                    return depth, -depth
+        return None
+
+
 class Verifier:
     """fcl collision objects for one obstacle set, built once, checked against many paths.
 
@@ -164,14 +267,19 @@ class Verifier:
     """
 
     def __init__(
-        self, obstacles: Sequence[ConvexPolyhedron], clearance: float = 0.0, tol: float | None = None
+        self, obstacles: Sequence[ConvexPolyhedron], clearance: float = 0.0, tol: float | None = None,
+        meshes: Mapping[str, Any] | None = None,
     ) -> None:
         c = float(clearance)
         if not (np.isfinite(c) and c >= 0):
             raise InputError(f"clearance must be finite and >= 0, got {clearance!r}")
-        self.obstacles = list(obstacles)
+        # Obstacles with an original mesh (``meshes``: name -> object with ``vertices`` and
+        # ``faces``, e.g. core.mesh.MeshPieces) are checked against that mesh, not their pieces.
+        meshes = dict(meshes or {})
+        self.meshes = [MeshCheck(k, m.vertices, m.faces) for k, m in meshes.items()]
+        b = union_bounds(list(obstacles))
+        self.obstacles = [o for o in obstacles if o.name not in meshes]
         self.clearance = c
-        b = union_bounds(self.obstacles)
         if tol is None:
             tol = max(1e-6 * float(np.linalg.norm(b[1] - b[0])), 1e-9)
         if not (np.isfinite(tol) and tol >= 0):
@@ -244,12 +352,24 @@ class Verifier:
         violates; without ``measure`` penetrations are not measured (depth, distance nan)."""
         out: list[tuple[int, float, float]] = []
         near = self._near(np.minimum(p, q), np.maximum(p, q))
-        if not len(near):
+        lo, hi = np.minimum(p, q), np.maximum(p, q)
+        m = self.clearance + self.tol
+        near_m = [k for k, mc in enumerate(self.meshes)
+                  if np.all(lo < mc.bounds[1] + m) and np.all(hi > mc.bounds[0] - m)]
+        if not len(near) and not near_m:
             return out
         with _POOL.lock:
             obj = _POOL.place(p, q)
             self._check_near(p, q, obj, near, measure, out)
+            for k in near_m:
+                v = self.meshes[k].violation(p, q, obj, self.clearance, self.tol, self._request)
+                if v is not None:
+                    out.append((len(self.obstacles) + k, v[0], v[1]))
         return out
+
+    def _name(self, j: int) -> str:
+        """The name of obstacle j (convex obstacles first, then the meshes)."""
+        return self.obstacles[j].name if j < len(self.obstacles) else self.meshes[j - len(self.obstacles)].name
 
     def _check_near(self, p: np.ndarray, q: np.ndarray, obj: list[fcl.CollisionObject], near: np.ndarray,
                     measure: bool, out: list[tuple[int, float, float]]) -> None:
@@ -285,7 +405,7 @@ class Verifier:
         for i in range(len(x) - 1):
             for j, depth, dist in self._check(x[i], x[i + 1]):
                 p, q = tuple(x[i].tolist()), tuple(x[i + 1].tolist())
-                out.append(Violation(key, i, self.obstacles[j].name, depth, dist, p, q))
+                out.append(Violation(key, i, self._name(j), depth, dist, p, q))
         return out
 
     def verify_paths(self, paths: Mapping[Hashable, Any]) -> list[Violation]:
@@ -310,7 +430,7 @@ class Verifier:
             hits = self._check(x, x)
             if hits:
                 j, depth, dist = hits[0]
-                out.append(GoalViolation(i, self.obstacles[j].name, depth, dist))
+                out.append(GoalViolation(i, self._name(j), depth, dist))
         return out
 
 

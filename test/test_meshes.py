@@ -1,0 +1,218 @@
+"""Non-convex meshes (mesh.decomposition), seams between touching solids, surface meshes.
+
+The meshes of test/data/meshes are built by test/meshgen.py from convex parts we know
+exactly; the references are the same scenes planned on those exact parts (boxes)."""
+
+from __future__ import annotations
+
+import os
+import time
+
+import numpy as np
+import pytest
+import trimesh
+from common import REPO
+from meshgen import ARCH_PARTS, LWALL_PARTS, ROOM_QUADS, SHELF_PARTS, TABLE_PARTS, union_surface
+
+from pathcoord_ros.core.errors import SceneError
+from pathcoord_ros.core.geometry import ConvexPolyhedron
+from pathcoord_ros.core.mesh import decompose
+from pathcoord_ros.core.pairwise import all_pairs
+from pathcoord_ros.core.params import Params
+from pathcoord_ros.core.planner import plan
+from pathcoord_ros.core.scene import load_scene, scene_from_dict
+from pathcoord_ros.core.verify import Verifier
+from pathcoord_ros.core.world import World
+
+DATA = REPO / "test" / "data"
+PARTS = {"arch": ARCH_PARTS, "arch_clean": ARCH_PARTS, "shelf": SHELF_PARTS, "lwall": LWALL_PARTS,
+         "table": TABLE_PARTS}
+
+
+def _load(name: str, tmp_path, **options):
+    return load_scene(DATA / f"{name}.yaml", options={"mesh.cache_dir": str(tmp_path), **options})
+
+
+def _parts_scene(name: str, sc):
+    """The same scene with the mesh replaced by its exact convex parts."""
+    obs = [{"name": f"part{i}", "box": {"min": list(lo), "max": list(hi)}} for i, (lo, hi) in enumerate(PARTS[name])]
+    return scene_from_dict({"obstacles": obs, "goals": np.asarray(sc.goals).tolist(),
+                            "robot_radius": sc.robot_radius})
+
+
+@pytest.mark.parametrize("name", ["arch", "arch_clean", "shelf", "lwall", "table"])
+def test_mesh_scene_legs_match_the_exact_parts(name, tmp_path):
+    sc = _load(name, tmp_path)
+    assert sc.obstacle_names == [name.split("_")[0]] and len(sc.obstacles) > 1
+    ref_sc = _parts_scene(name, sc)
+    res = all_pairs(sc.world(), np.asarray(sc.goals), Params())
+    ref = all_pairs(ref_sc.world(), np.asarray(ref_sc.goals), Params())
+    n = len(sc.goals)
+    ver = Verifier(sc.obstacles, clearance=sc.robot_radius, meshes=sc.meshes)
+    assert len(ver.meshes) == 1 and ver.obstacles == []          # checked against the mesh itself
+    for i in range(n):
+        for j in range(i + 1, n):
+            assert np.isfinite(res.lengths[i, j]), (name, i, j)
+            assert abs(res.lengths[i, j] - ref.lengths[i, j]) <= 1e-3 * ref.lengths[i, j], \
+                (name, i, j, res.lengths[i, j], ref.lengths[i, j])
+    assert ver.verify_paths(res.paths) == []
+
+
+def test_goal_under_the_arch_accepted_and_the_leg_through_it_is_shorter(tmp_path):
+    for name in ("arch", "arch_clean"):
+        sc = _load(name, tmp_path)
+        res = all_pairs(sc.world(), np.asarray(sc.goals), Params())
+        # 0 in front, 2 behind: straight through the arch (under the lintel) ...
+        assert res.lengths[0, 2] < np.linalg.norm(sc.goals[2] - sc.goals[0]) * (1 + 1e-9)
+        # ... much shorter than over it (the hull would force at least that)
+        over = np.linalg.norm([0, 3, 2.5 - 1.0]) + np.linalg.norm([0, 3, 2.5 - 1.2])
+        assert res.lengths[0, 2] < over
+        ver = Verifier(sc.obstacles, meshes=sc.meshes)
+        assert ver.verify_path(res.paths[(0, 2)]) == []
+        assert ver.goals_inside(sc.goals) == []
+    # with mesh.decomposition: hull the goal under the arch is inside the obstacle
+    with pytest.raises(SceneError, match="goal 1 .*inside obstacle 'arch'"):
+        _load("arch", tmp_path, **{"mesh.decomposition": "hull"})
+
+
+def test_goal_in_a_bay_accepted(tmp_path):
+    sc = _load("shelf", tmp_path)
+    assert sc.obstacle_names == ["shelf"] and len(sc.obstacles) == 6
+    with pytest.raises(SceneError, match="goal 0 .*inside obstacle 'shelf'"):
+        _load("shelf", tmp_path, **{"mesh.decomposition": "hull"})
+
+
+def test_decomposed_pieces_contain_the_mesh(tmp_path):
+    for parts, h in ((ARCH_PARTS, 0.5), (LWALL_PARTS, 0.5)):
+        v, f = union_surface(parts, h)
+        mp = decompose(v, f, "m", cache_dir=str(tmp_path))
+        w = World(list(mp.pieces))
+        mesh = trimesh.Trimesh(v, f)
+        # every surface point (vertices and dense samples of every triangle) is in a piece
+        pts = np.vstack([v, trimesh.sample.sample_surface_even(mesh, 3000, seed=1)[0]])
+        slack = np.stack([p.signed_distance_lower_bound(pts) for p in mp.pieces]).min(axis=0)
+        assert slack.max() <= 1e-9
+        # and the solid's interior: points of the exact parts are inside the pieces
+        rng = np.random.default_rng(0)
+        inner = np.vstack([rng.uniform(np.add(lo, 1e-3), np.subtract(hi, 1e-3), size=(300, 3)) for lo, hi in parts])
+        assert np.all(w.points_inside(inner) >= 0)
+        # conservative but tight: at most 1 % more volume than the solid
+        assert sum(p.volume for p in mp.pieces) <= mesh.volume * 1.01
+
+
+def test_pieces_are_cached_on_disk(tmp_path):
+    v, f = union_surface(ARCH_PARTS, 0.5)
+    first = decompose(v, f, "arch", cache_dir=str(tmp_path))
+    assert not first.cached and len(os.listdir(tmp_path)) == 1
+    second = decompose(v, f, "gate", cache_dir=str(tmp_path))
+    assert second.cached and second.pieces[0].name == "gate"
+    for a, b in zip(first.pieces, second.pieces):
+        assert np.array_equal(a.vertices, b.vertices) and np.array_equal(a.normals, b.normals)
+    # other settings, other key
+    assert not decompose(v, f, "arch", mode="components", cache_dir=str(tmp_path)).cached
+
+
+def test_components_mode_hulls_a_non_convex_component_with_a_warning(tmp_path):
+    v, f = union_surface(ARCH_PARTS, 0.5)
+    mp = decompose(v, f, "arch", mode="components", cache_dir=str(tmp_path))
+    assert len(mp.pieces) == 1 and any("'arch'" in w and "not convex" in w for w in mp.warnings)
+
+
+def test_open_soup_falls_back_to_the_hull_with_a_warning(tmp_path):
+    sphere = trimesh.creation.icosphere(subdivisions=2)
+    keep = np.ones(len(sphere.faces), dtype=bool)
+    keep[:7] = False                                          # holes: not watertight, not planar facets
+    mp = decompose(sphere.vertices, sphere.faces[keep], "blob", cache_dir=str(tmp_path))
+    assert any("'blob'" in w and "not watertight" in w for w in mp.warnings)
+    assert max(len(p.vertices) for p in mp.pieces) == len(sphere.vertices)       # its hull
+
+
+BOXES = [{"name": "a", "box": {"min": [0, 0, 0], "max": [1, 1, 1]}},
+         {"name": "b", "box": {"min": [1, 0, 0], "max": [2, 1, 1]}}]
+
+
+@pytest.mark.parametrize("radius", [0.0, 0.05])
+def test_touching_boxes_block_the_seam_and_the_path_goes_around(radius):
+    sc = scene_from_dict({"obstacles": BOXES, "goals": [[1, -1, 0.5], [1, 2, 0.5]], "robot_radius": radius})
+    res = all_pairs(sc.world(), np.asarray(sc.goals), Params())
+    assert res.lengths[0, 1] > 3.0 + 1e-6                      # not straight along the shared face
+    pts = res.paths[(0, 1)]
+    assert not sc.world().segments_blocked(pts[:-1], pts[1:]).any()
+    # a path grazing ONE face (and the top edge of the seam) stays allowed
+    w = sc.world()
+    assert not w.segments_blocked([[0.5, -1, 1 + radius]], [[0.5, 2, 1 + radius]])[0]
+    assert not w.segments_blocked([[1, -1, 1 + radius]], [[1, 2, 1 + radius]])[0]
+
+
+def test_touching_boxes_in_one_mesh_file_are_one_solid(tmp_path):
+    from meshgen import boxes_mesh
+
+    v, f = boxes_mesh([((0, 0, 0), (1, 1, 1)), ((1, 0, 0), (2, 1, 1))])
+    path = tmp_path / "pair.stl"
+    trimesh.Trimesh(v, f, process=False).export(path)
+    sc = scene_from_dict({"obstacles": [{"name": "block", "mesh": str(path)}],
+                          "goals": [[1, -1, 0.5], [1, 2, 0.5]]},
+                         options={"mesh.cache_dir": str(tmp_path)})
+    assert len(sc.obstacles) == 2 and sc.obstacle_names == ["block"]
+    res = all_pairs(sc.world(), np.asarray(sc.goals), Params())
+    assert res.lengths[0, 1] > 3.0 + 1e-6
+    with pytest.raises(SceneError, match="goal 0 .*inside obstacle 'block'"):
+        scene_from_dict({"obstacles": [{"name": "block", "mesh": str(path)}],
+                         "goals": [[1, 0.5, 0.5], [1, 2, 0.5]]}, options={"mesh.cache_dir": str(tmp_path)})
+
+
+def _crosses_door(pts: np.ndarray) -> bool:
+    """Whether the polyline crosses the plane y = 0 inside the door (x in [1.5, 2.5], z < 2)."""
+    for p, q in zip(pts[:-1], pts[1:]):
+        if (p[1] - 0) * (q[1] - 0) < 0:
+            x = p + (q - p) * (-p[1] / (q[1] - p[1]))
+            if 1.5 <= x[0] <= 2.5 and 0 <= x[2] <= 2.0:
+                return True
+    return False
+
+
+def test_room_of_single_quad_walls_path_goes_through_the_door(tmp_path):
+    sc = _load("room", tmp_path)
+    assert sc.obstacle_names == ["room"] and sc.meshes["room"].walls == len(ROOM_QUADS)
+    res = plan(sc, Params({"robot_radius": sc.robot_radius, "tsp.solver": "held_karp"}))
+    assert res.verified
+    pts = res.pairwise.paths[(0, 1)]
+    assert _crosses_door(pts)
+    # collision free against the original triangles with the robot radius (fcl capsule)
+    ver = Verifier([], clearance=sc.robot_radius, meshes=sc.meshes)
+    assert ver.verify_path(pts) == []
+    # and a straight line through a wall is caught by the same check
+    assert ver.verify_path(np.array([[1.0, -1.0, 1.0], [1.0, 1.0, 1.0]])) != []
+
+
+def test_thin_wall_at_radius_zero_cannot_be_crossed(tmp_path):
+    sc = _load("room", tmp_path)
+    w = sc.world(0.0)
+    assert w.segments_blocked([[1.0, -1.0, 1.0]], [[1.0, 1.0, 1.0]])[0]          # through the wall
+    assert not w.segments_blocked([[2.0, -1.0, 1.0]], [[2.0, 1.0, 1.0]])[0]      # through the door
+    ver = Verifier([], meshes=sc.meshes)
+    assert ver.verify_path(np.array([[1.0, -1.0, 1.0], [1.0, 1.0, 1.0]])) != []
+    assert ver.verify_path(np.array([[2.0, -1.0, 1.0], [2.0, 1.0, 1.0]])) == []
+
+
+def test_collada_is_read(tmp_path):
+    from pathcoord_ros.core.geometry import read_mesh_file
+
+    v, f = read_mesh_file(DATA / "meshes" / "room.dae", "room")
+    assert len(f) == 2 * len(ROOM_QUADS)
+
+
+def test_vertices_obstacles_stay_hulls():
+    sc = scene_from_dict({"obstacles": [{"name": "v", "vertices": np.asarray(
+        trimesh.creation.annulus(0.2, 0.5, 1.0).vertices).tolist()}], "goals": [[3, 3, 3]]})
+    assert len(sc.obstacles) == 1 and isinstance(sc.obstacles[0], ConvexPolyhedron)
+
+
+def test_cached_second_load_is_cheap(tmp_path):
+    # not a timing assertion: the cached path does no geometry (no hull, no CoACD)
+    v, f = union_surface(ARCH_PARTS, 0.5)
+    decompose(v, f, "arch", cache_dir=str(tmp_path))
+    t = time.perf_counter()
+    mp = decompose(v, f, "arch", cache_dir=str(tmp_path))
+    print(f"cached load: {1e3 * (time.perf_counter() - t):.1f} ms")
+    assert mp.cached
