@@ -112,3 +112,12 @@ path_coordinator:
       time_budget: 60.0
       # Check every final path with python-fcl against the original (un-grown) obstacles.
       verify: true
+    mesh:
+      # How a mesh obstacle becomes convex pieces: 'auto' (connected components; convex ones
+      # exactly, non-convex solids decomposed by CoACD, flat polygons as thin walls), 'components'
+      # (components only, non-convex ones as their hulls), 'hull' (the convex hull of the whole
+      # mesh). [auto | components | hull]
+      decomposition: auto
+      # Directory of the on-disk cache of mesh pieces (keyed by the mesh's content and the
+      # settings); empty: the user's cache directory (~/.cache/pathcoord_ros/meshes).
+      cache_dir: ""

@@ -330,7 +330,8 @@ def _apply_scene_overrides(scene: Any, values: Mapping[str, Any]) -> Any:
 
     new = scene_from_parts(frame_id=changes.get("frame_id", scene.frame_id),
                            robot_radius=float(changes.get("robot_radius", scene.robot_radius)),
-                           obstacles=list(scene.obstacles), goals=scene.goals, start=scene.start)
+                           obstacles=list(scene.obstacles), goals=scene.goals, start=scene.start,
+                           meshes=getattr(scene, "meshes", None))
     for w in getattr(scene, "warnings", []) or []:
         if w not in new.warnings:
             new.warnings.append(w)
@@ -373,7 +374,7 @@ def _cmd_plan(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
     from .core.scene import load_scene
 
     try:
-        scene = load_scene(args.scene)
+        scene = load_scene(args.scene, options=values)   # --set mesh.* decides how meshes split
     except yaml_error as exc:  # malformed YAML is bad input, whoever reports it
         raise InputError(f"scene file {args.scene!r} is not valid YAML: "
                          f"{' '.join(str(exc).split())}") from exc

@@ -434,3 +434,38 @@ def test_node_reads_the_params_file(tmp_path):
             node.destroy_node()
         finally:
             ctx.try_shutdown()
+
+
+def test_mesh_resource_arch_goal_under_it_tour_through_it(ros, tmp_path):
+    # One MESH_RESOURCE marker: the arch as ONE closed surface (decomposed by CoACD); a
+    # goal beneath the lintel is accepted and the tour runs through the arch.
+    mesh = ROOT / "test" / "data" / "meshes" / "arch_clean.stl"
+    ros.start_node(mesh__cache_dir=str(tmp_path))
+    node = ros.node
+    m = Marker(ns="arches", id=0, type=Marker.MESH_RESOURCE, action=Marker.ADD)
+    m.header.frame_id = FRAME
+    m.mesh_resource = mesh.as_uri()
+    m.pose.orientation.w = 1.0
+    m.scale.x = m.scale.y = m.scale.z = 1.0
+    goals = np.array([[0.0, -3.0, 1.0], [0.0, 0.0, 1.0], [0.0, 3.0, 1.2]])
+    ros.publish_scene(goals=goals, start=None, markers=MarkerArray(markers=[m]))
+    wait_for(lambda: node.inputs()["obstacles"] == ["arches/0"], "the arch")
+    resp = ros.plan_tour()
+    assert resp.success, resp.message
+    answer = json.loads(resp.message)
+    assert answer["obstacles"] == 1 and answer["verified"] is True
+    # straight through the arch and back: 2 x (3 + |(0, 3, 0.2)|); over the lintel (or
+    # around the hull) is far longer
+    through = 2 * (3.0 + math.hypot(3.0, 0.2))
+    assert answer["length"] <= through * (1 + 1e-6)
+    paths, markers = ros.latched(Path, "tour"), ros.latched(MarkerArray, "tour_markers")
+    wait_for(lambda: paths and markers, "the latched tour and tour_markers")
+    pieces = [k for k in markers[0].markers if k.ns == "obstacles"]
+    assert len(pieces) > 1 and {k.text for k in pieces} == {"arches/0"}      # the pieces are shown
+    # the tour touches nothing of the original mesh
+    ver = planner.Verifier([], meshes=node._snapshot().meshes)
+    assert ver.verify_path(conv.path_to_points(paths[0])) == []
+    # DELETE of the marker removes every piece
+    ros.obstacles_pub.publish(MarkerArray(markers=[Marker(ns="arches", id=0, action=Marker.DELETE)]))
+    wait_for(lambda: node.inputs()["obstacles"] == [], "DELETE of the arch")
+    assert node._snapshot().obstacles == [] and node._snapshot().meshes == {}

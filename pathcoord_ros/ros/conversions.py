@@ -36,7 +36,8 @@ from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
 from ..core.errors import InputError, PathcoordError
-from ..core.geometry import MAX_COORDINATE, ConvexPolyhedron
+from ..core.geometry import MAX_COORDINATE, ConvexPolyhedron, read_mesh_file
+from ..core.mesh import decompose
 
 ObstacleKey = tuple[str, int]
 
@@ -76,6 +77,18 @@ class ObstacleUpdate:
     ns: str = ""
     obstacle: ConvexPolyhedron | None = None
     frame_id: str = ""
+    #: all convex pieces of a decomposed obstacle (MESH_RESOURCE, TRIANGLE_LIST), all
+    #: named like ``obstacle`` (the first); empty for a single convex obstacle
+    pieces: tuple[ConvexPolyhedron, ...] = ()
+    #: the original mesh of a decomposed obstacle (core.mesh.MeshPieces), for verification
+    mesh: Any = None
+
+    @property
+    def all_pieces(self) -> tuple[ConvexPolyhedron, ...]:
+        """Every convex piece of this obstacle (just ``obstacle`` when not decomposed)."""
+        if self.pieces:
+            return self.pieces
+        return () if self.obstacle is None else (self.obstacle,)
 
 
 # ---------------------------------------------------------------------------- poses
@@ -205,19 +218,68 @@ def _mesh_obstacle(m: Marker, name: str, scale: np.ndarray, R: np.ndarray,
     return ConvexPolyhedron.from_mesh_file(resolve_mesh_uri(uri), name, scale=scale, transform=T)
 
 
-def marker_to_obstacle(m: Marker, frame_id: str) -> tuple[ConvexPolyhedron, list[str]]:
-    """The obstacle of one ADD/MODIFY marker and the loader's warnings.
+def _mesh_arrays(m: Marker, name: str, scale: np.ndarray, R: np.ndarray,
+                 t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The (vertices, faces) of a MESH_RESOURCE marker's mesh, scaled, in the pose."""
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, t
+    uri = m.mesh_resource
+    if uri.startswith("embedded://"):
+        data = bytes(m.mesh_file.data)
+        if not data:
+            raise InputError(f"{uri!r} given but mesh_file holds no data")
+        suffix = os.path.splitext(m.mesh_file.filename)[1] or ".stl"
+        with tempfile.TemporaryDirectory(prefix="pathcoord_mesh_") as d:
+            path = os.path.join(d, "mesh" + suffix)
+            with open(path, "wb") as f:
+                f.write(data)
+            return read_mesh_file(path, name, scale=scale, transform=T)
+    if not uri:
+        raise InputError("MESH_RESOURCE marker without mesh_resource")
+    return read_mesh_file(resolve_mesh_uri(uri), name, scale=scale, transform=T)
 
-    - ``CUBE``: a box of size ``scale`` centred at the pose;
-    - ``SPHERE``: the polyhedron circumscribing the ellipsoid of diameters ``scale``;
-    - ``CYLINDER``: the prism circumscribing the (elliptic) cylinder of diameters
-      ``scale.x``, ``scale.y`` and height ``scale.z`` along the pose's z axis;
-    - ``TRIANGLE_LIST``: the convex hull of ``points`` (scaled by ``scale``, in the pose);
-    - ``MESH_RESOURCE``: the convex hull of the mesh (``file://``, ``package://`` or
-      ``embedded://`` with ``mesh_file``), scaled by ``scale``, in the pose.
 
-    Raises InputError (ShapeError for a degenerate shape) naming the marker.
-    """
+def marker_to_pieces(m: Marker, frame_id: str, mesh_options: Mapping[str, Any] | None = None
+                     ) -> tuple[list[ConvexPolyhedron], list[str], Any]:
+    """The convex pieces of one ADD/MODIFY marker, warnings, and (for a decomposed
+    MESH_RESOURCE or TRIANGLE_LIST) its :class:`~..core.mesh.MeshPieces`, else None.
+
+    MESH_RESOURCE and TRIANGLE_LIST markers are split by ``mesh.decomposition`` (from
+    ``mesh_options``, default ``auto``; ``hull`` gives :func:`marker_to_obstacle`'s
+    single hull); every other type is :func:`marker_to_obstacle`. All pieces carry the
+    marker's name ``ns/id``."""
+    opts = dict(mesh_options or {})
+    mode = opts.get("mesh.decomposition", "auto")
+    if m.type not in (Marker.MESH_RESOURCE, Marker.TRIANGLE_LIST) or mode == "hull":
+        poly, w = marker_to_obstacle(m, frame_id)
+        return [poly], w, None
+    name, scale = _checked_marker(m, frame_id)
+    warnings: list[str] = []
+    try:
+        R, t = pose_to_transform(m.pose, f"marker {name!r}: pose")
+        if m.type == Marker.TRIANGLE_LIST:
+            pts = np.array([[p.x, p.y, p.z] for p in m.points], dtype=np.float64).reshape(-1, 3)
+            if not np.all(np.isfinite(pts)):
+                raise InputError(f"marker {name!r}: non-finite points")
+            if len(pts) < 3 or len(pts) % 3:
+                raise InputError(f"marker {name!r}: TRIANGLE_LIST needs a multiple of 3 points, "
+                                 f"got {len(pts)}")
+            v, f = (pts * scale) @ R.T + t, np.arange(len(pts)).reshape(-1, 3)
+        else:
+            v, f = _mesh_arrays(m, name, scale, R, t)
+        mp = decompose(v, f, name, mode=mode, cache_dir=opts.get("mesh.cache_dir") or None)
+    except InputError as e:
+        msg = str(e)
+        raise type(e)(msg if repr(name) in msg else f"marker {name!r}: {msg}") from None
+    warnings.extend(mp.warnings)
+    if m.lifetime.sec or m.lifetime.nanosec:
+        warnings.append(f"marker {name!r}: lifetime ignored; the obstacle stays until DELETE/DELETEALL")
+    return list(mp.pieces), warnings, mp
+
+
+def _checked_marker(m: Marker, frame_id: str) -> tuple[str, np.ndarray]:
+    """The marker's obstacle name and scale, after the checks every obstacle marker
+    passes (an obstacle type, the node's frame, a finite positive scale)."""
     name = marker_name(m.ns, m.id)
     if m.type not in OBSTACLE_TYPES:
         tname = _TYPE_NAMES.get(m.type, str(m.type))
@@ -231,6 +293,23 @@ def marker_to_obstacle(m: Marker, frame_id: str) -> tuple[ConvexPolyhedron, list
         raise InputError(f"marker {name!r}: non-finite scale {scale.tolist()}")
     if np.any(scale <= 0):
         raise InputError(f"marker {name!r}: scale must be positive in x, y and z, got {scale.tolist()}")
+    return name, scale
+
+
+def marker_to_obstacle(m: Marker, frame_id: str) -> tuple[ConvexPolyhedron, list[str]]:
+    """The obstacle of one ADD/MODIFY marker and the loader's warnings.
+
+    - ``CUBE``: a box of size ``scale`` centred at the pose;
+    - ``SPHERE``: the polyhedron circumscribing the ellipsoid of diameters ``scale``;
+    - ``CYLINDER``: the prism circumscribing the (elliptic) cylinder of diameters
+      ``scale.x``, ``scale.y`` and height ``scale.z`` along the pose's z axis;
+    - ``TRIANGLE_LIST``: the convex hull of ``points`` (scaled by ``scale``, in the pose);
+    - ``MESH_RESOURCE``: the convex hull of the mesh (``file://``, ``package://`` or
+      ``embedded://`` with ``mesh_file``), scaled by ``scale``, in the pose.
+
+    Raises InputError (ShapeError for a degenerate shape) naming the marker.
+    """
+    name, scale = _checked_marker(m, frame_id)
     try:
         R, t = pose_to_transform(m.pose, f"marker {name!r}: pose")
         warnings: list[str] = []
@@ -264,14 +343,16 @@ def marker_to_obstacle(m: Marker, frame_id: str) -> tuple[ConvexPolyhedron, list
     return poly, warnings
 
 
-def markers_to_updates(msg: MarkerArray, frame_id: str) -> tuple[list[ObstacleUpdate], list[str]]:
+def markers_to_updates(msg: MarkerArray, frame_id: str,
+                       mesh_options: Mapping[str, Any] | None = None) -> tuple[list[ObstacleUpdate], list[str]]:
     """Obstacle updates of a MarkerArray, in message order, and warnings.
 
     Each bad marker (other type or action, wrong frame, non-finite or non-positive
     scale, zero quaternion, degenerate shape, unreadable mesh) is left out with a
     warning naming ``ns/id``; the others are kept. This function never raises: should
     converting one marker fail in an unexpected way (a bug), that marker is left out
-    with a warning saying so and the rest are still kept.
+    with a warning saying so and the rest are still kept. ``mesh_options``: the
+    ``mesh.*`` parameters (see :func:`marker_to_pieces`).
     """
     updates: list[ObstacleUpdate] = []
     warnings: list[str] = []
@@ -283,7 +364,7 @@ def markers_to_updates(msg: MarkerArray, frame_id: str) -> tuple[list[ObstacleUp
             updates.append(ObstacleUpdate("delete", key=(m.ns, int(m.id)), ns=m.ns))
         elif m.action == Marker.ADD:
             try:
-                poly, w = marker_to_obstacle(m, frame_id)
+                pieces, w, mp = marker_to_pieces(m, frame_id, mesh_options)
             except PathcoordError as e:
                 warnings.append(f"{e}; marker rejected")
                 continue
@@ -292,8 +373,9 @@ def markers_to_updates(msg: MarkerArray, frame_id: str) -> tuple[list[ObstacleUp
                                 f"(a bug; please report); marker rejected")
                 continue
             warnings.extend(w)
-            updates.append(ObstacleUpdate("add", key=(m.ns, int(m.id)), ns=m.ns, obstacle=poly,
-                                          frame_id=m.header.frame_id))
+            updates.append(ObstacleUpdate("add", key=(m.ns, int(m.id)), ns=m.ns, obstacle=pieces[0],
+                                          frame_id=m.header.frame_id,
+                                          pieces=tuple(pieces) if mp is not None else (), mesh=mp))
         else:
             warnings.append(f"marker {name!r}: unknown action {m.action}; marker rejected")
     return updates, warnings

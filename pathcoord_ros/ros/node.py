@@ -78,7 +78,7 @@ import threading
 import time
 import traceback
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from datetime import datetime
 from typing import Any, TypeVar
 
@@ -215,6 +215,8 @@ class _Snapshot:
     start_frame: str
     start_error: str | None
     params: Params
+    #: original meshes of decomposed obstacles by name (verification against the mesh)
+    meshes: dict[str, Any] = field(default_factory=dict)
 
 
 class PathCoordinator(Node):
@@ -350,7 +352,8 @@ class PathCoordinator(Node):
         self._guarded("start", lambda: self._take_start(msg))
 
     def _take_obstacles(self, msg: MarkerArray) -> None:
-        updates, warnings = conv.markers_to_updates(msg, self._frame())
+        mesh_options = {k: self.get_parameter(k).value for k in ("mesh.decomposition", "mesh.cache_dir")}
+        updates, warnings = conv.markers_to_updates(msg, self._frame(), mesh_options=mesh_options)
         for w in warnings:
             self.get_logger().warn(w)
         with self._state_lock:
@@ -402,13 +405,14 @@ class PathCoordinator(Node):
         with self._state_lock:
             entries = [self._obstacles[k] for k in sorted(self._obstacles)]
             return _Snapshot(
-                obstacles=[e.obstacle for e in entries if e.obstacle is not None],
+                obstacles=[p for e in entries for p in e.all_pieces],
                 obstacle_frames={e.obstacle.name: e.frame_id for e in entries if e.obstacle is not None},
                 goals=None if self._goals is None else self._goals.copy(),
                 goal_indices=None if self._goal_indices is None else self._goal_indices.copy(),
                 goals_frame=self._goals_frame, goals_note=self._goals_note,
                 start=None if self._start is None else self._start.copy(),
-                start_frame=self._start_frame, start_error=self._start_error, params=params)
+                start_frame=self._start_frame, start_error=self._start_error, params=params,
+                meshes={e.obstacle.name: e.mesh for e in entries if e.mesh is not None})
 
     def _frame_problems(self, snap: _Snapshot, need_goals: bool) -> str | None:
         """Why the snapshot cannot be planned as it is (in words), or None."""
@@ -550,9 +554,11 @@ class PathCoordinator(Node):
         is verified here, so that no tour leaves the node unchecked. Errors name goals
         by their index in the goals message."""
         try:
-            result = planner.plan_request(snap.obstacles, snap.goals, snap.start, snap.params, deadline)
+            result = planner.plan_request(snap.obstacles, snap.goals, snap.start, snap.params, deadline,
+                                          meshes=snap.meshes)
             if not result.verified:
-                planner.verify_tour_path(snap.obstacles, snap.params["robot_radius"], result.tour_path)
+                planner.verify_tour_path(snap.obstacles, snap.params["robot_radius"], result.tour_path,
+                                         meshes=snap.meshes)
             return result
         except (InputError, PlanningError) as e:
             msg = renumber_goals(str(e), snap.goal_indices)
@@ -571,7 +577,8 @@ class PathCoordinator(Node):
             return " (failure_dir is empty: scene not saved)"
         try:
             scene = scene_from_parts(frame_id=snap.params["frame_id"], robot_radius=snap.params["robot_radius"],
-                                     obstacles=list(snap.obstacles), goals=goals, start=start)
+                                     obstacles=list(snap.obstacles), goals=goals, start=start,
+                                     meshes=snap.meshes)
             self._failures_saved += 1
             stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
             path = os.path.join(os.path.expanduser(folder),
@@ -617,7 +624,7 @@ class PathCoordinator(Node):
             "budget_hit": bool(rj.get("budget_hit", False)),
             "goal_indices": [int(i) for i in snap.goal_indices],
             "start": rj.get("start"),
-            "obstacles": len(snap.obstacles),
+            "obstacles": len({o.name for o in snap.obstacles}),
             "frame_id": snap.params["frame_id"],
             "tour_poses": poses,
             "pairwise": rj.get("pairwise"),
@@ -639,7 +646,8 @@ class PathCoordinator(Node):
             q = conv.pose_stamped_to_point(request.goal, frame, "plan_path goal")
             deadline = self._deadline(t0, snap.params)
             length, points = self._run_worker(
-                lambda: planner.plan_single_path(snap.obstacles, p, q, snap.params, deadline),
+                lambda: planner.plan_single_path(snap.obstacles, p, q, snap.params, deadline,
+                                                 meshes=snap.meshes),
                 self._hard_deadline(deadline))
             o = request.goal.pose.orientation
             v = np.array([o.x, o.y, o.z, o.w], dtype=np.float64)
