@@ -216,3 +216,14 @@ def test_cached_second_load_is_cheap(tmp_path):
     mp = decompose(v, f, "arch", cache_dir=str(tmp_path))
     print(f"cached load: {1e3 * (time.perf_counter() - t):.1f} ms")
     assert mp.cached
+
+
+def test_saved_scene_keeps_the_pieces_of_one_obstacle(tmp_path):
+    from pathcoord_ros.core.scene import save_scene
+
+    sc = _load("arch", tmp_path)
+    path = save_scene(sc, tmp_path / "saved.yaml")
+    again = load_scene(path)
+    assert again.obstacle_names == ["arch"] and len(again.obstacles) == len(sc.obstacles)
+    for a, b in zip(sc.obstacles, again.obstacles):
+        assert np.allclose(a.bounds, b.bounds) and len(a.normals) == len(b.normals)

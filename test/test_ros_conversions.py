@@ -207,6 +207,7 @@ def test_mesh_resource_embedded(tmp_path):
 def test_bad_markers_rejected_by_name_rest_kept(tmp_path):
     zero_q = Quaternion(x=0.0, y=0.0, z=0.0, w=0.0)
     flat = [[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0], [1, 0, 0], [0, 1, 0]]
+    line = [[0, 0, 0], [1, 0, 0], [2, 0, 0], [3, 0, 0], [1, 0, 0], [2, 0, 0]]
     bad = [
         make_marker("bad", 1, Marker.ARROW),
         make_marker("bad", 2, frame="odom"),
@@ -216,7 +217,7 @@ def test_bad_markers_rejected_by_name_rest_kept(tmp_path):
         make_marker("bad", 6, scale=(1.0, -1.0, 1.0)),
         make_marker("bad", 7, scale=(1.0, math.inf, 1.0)),
         make_marker("bad", 8, orientation=zero_q),
-        make_marker("bad", 9, Marker.TRIANGLE_LIST, points=flat),  # coplanar: degenerate
+        make_marker("bad", 9, Marker.TRIANGLE_LIST, points=line),  # collinear: degenerate
         make_marker("bad", 10, Marker.TRIANGLE_LIST, points=flat[:4]),  # not a multiple of 3
         make_marker("bad", 11, action=1),  # deprecated action
         make_marker("bad", 12, Marker.TRIANGLE_LIST, points=[[0, 0, 0], [1, 0, 0], [math.nan, 1, 0]]),
@@ -235,6 +236,10 @@ def test_bad_markers_rejected_by_name_rest_kept(tmp_path):
     assert [u.key for u in updates] == [("good", 1), ("good", 2)]
     assert all(u.action == "add" and u.frame_id == FRAME for u in updates)
     assert len(warnings) == len(bad)
+    # a flat TRIANGLE_LIST is a surface (a thin wall), no longer refused
+    wall = conv.markers_to_updates(MarkerArray(markers=[make_marker("wall", 1, Marker.TRIANGLE_LIST, points=flat)]),
+                                   FRAME, mesh_options={"mesh.cache_dir": str(tmp_path)})[0]
+    assert len(wall) == 1 and wall[0].mesh.walls == 1
     for m, w in zip(bad, warnings):
         assert f"'bad/{m.id}'" in w, w
     assert "ARROW" in warnings[0] and "odom" in warnings[1] and "quaternion" in warnings[7]
@@ -344,3 +349,36 @@ def test_tour_to_markers():
     assert len(by_ns["start"]) == 1
     keys = [(m.ns, m.id) for m in ms[1:]]
     assert len(keys) == len(set(keys))
+
+
+def test_triangle_list_and_mesh_markers_are_decomposed_like_meshes(tmp_path):
+    import sys
+
+    sys.path.insert(0, os.path.dirname(__file__))
+    from meshgen import ARCH_PARTS, union_surface
+
+    v, f = union_surface(ARCH_PARTS, 0.5)
+    t = np.array([10.0, 0.0, 0.0])
+    m = make_marker("arches", 2, Marker.TRIANGLE_LIST, (1.0, 1.0, 1.0), t, Quaternion(w=1.0),
+                    points=v[f].reshape(-1, 3))
+    opts = {"mesh.cache_dir": str(tmp_path)}
+    pieces, warnings, mp = conv.marker_to_pieces(m, FRAME, opts)
+    assert len(pieces) > 1 and {p.name for p in pieces} == {"arches/2"} and mp is not None
+    # the goal under the arch is outside every piece; the hull would contain it
+    under = t + [0.0, 0.0, 1.0]
+    assert not any(p.contains(under) for p in pieces)
+    hull, _, none = conv.marker_to_pieces(m, FRAME, {**opts, "mesh.decomposition": "hull"})
+    assert len(hull) == 1 and none is None and hull[0].contains(under)
+    # MESH_RESOURCE: the same through a file; one update per marker, carrying every piece
+    path = tmp_path / "arch.stl"
+    import trimesh
+
+    trimesh.Trimesh(v, f).export(path)
+    mm = make_marker("arches", 3, Marker.MESH_RESOURCE, (1.0, 1.0, 1.0), t, Quaternion(w=1.0))
+    mm.mesh_resource = path.as_uri()
+    updates, w = conv.markers_to_updates(MarkerArray(markers=[mm]), FRAME, mesh_options=opts)
+    assert len(updates) == 1 and len(updates[0].all_pieces) == len(pieces)
+    assert updates[0].mesh.vertices.shape[1] == 3
+    # a CUBE stays one piece
+    cube = conv.markers_to_updates(MarkerArray(markers=[make_marker()]), FRAME)[0][0]
+    assert cube.pieces == () and len(cube.all_pieces) == 1

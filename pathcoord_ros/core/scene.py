@@ -41,7 +41,7 @@ from .mesh import MeshPieces, decompose
 from .world import World
 
 _TOP_KEYS = {"frame_id", "robot_radius", "obstacles", "goals", "start", "params"}
-_SHAPE_KEYS = ("box", "vertices", "mesh")
+_SHAPE_KEYS = ("box", "vertices", "mesh", "pieces")
 
 
 @dataclass
@@ -135,7 +135,8 @@ def _obstacle(i: int, o: Any, base_dir: str | None,
     kinds = [k for k in _SHAPE_KEYS if k in o]
     if len(kinds) != 1:
         raise SceneError(
-            f"obstacle {name!r} must have exactly one of 'box', 'vertices', 'mesh' (has {kinds or 'none'})"
+            f"obstacle {name!r} must have exactly one of 'box', 'vertices', 'mesh', 'pieces' "
+            f"(has {kinds or 'none'})"
         )
     known = ("name", "scale", *_SHAPE_KEYS)
     warnings = [f"obstacle {name!r}: unknown key {k!r} ignored" for k in o if k not in known]
@@ -155,6 +156,13 @@ def _obstacle(i: int, o: Any, base_dir: str | None,
         elif kind == "vertices":
             pts = _points(o["vertices"], f"obstacle {name!r} vertices")
             poly = ConvexPolyhedron.from_points(pts, name)
+        elif kind == "pieces":
+            raw = o["pieces"]
+            if not isinstance(raw, (list, tuple)) or not raw:
+                raise SceneError(f"obstacle {name!r}: pieces must be a non-empty list of vertex lists")
+            polys = [ConvexPolyhedron.from_points(_points(pv, f"obstacle {name!r} piece {k}"), name)
+                     for k, pv in enumerate(raw)]
+            poly = polys[0]
         else:
             rel = o["mesh"]
             if not isinstance(rel, str) or not rel:
@@ -176,6 +184,8 @@ def _obstacle(i: int, o: Any, base_dir: str | None,
         warnings.append(f"obstacle {name!r}: 'scale' applies to meshes only; ignored")
     if mp is not None:
         return list(mp.pieces), warnings, mp
+    if kind == "pieces":
+        return polys, warnings, None
     return [poly], warnings, None
 
 
@@ -409,14 +419,15 @@ def load_scene(path: str | os.PathLike[str], options: Mapping[str, Any] | None =
 def scene_to_dict(scene: Scene, params: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """The scene as a YAML-ready mapping in the INTERFACE.md format: every obstacle as the
     ``vertices`` list of its (original, un-grown) polyhedron, whose hull is the same
-    polyhedron, so ``scene_from_dict(scene_to_dict(s))`` reproduces ``s`` (floats are
-    written exactly). ``params`` (optional) goes under ``params``, without ``frame_id``
+    polyhedron (an obstacle of several convex pieces, a decomposed mesh, as the
+    ``pieces`` list of their vertex lists), so ``scene_from_dict(scene_to_dict(s))``
+    reproduces ``s``'s polyhedra (floats are written exactly; the original meshes, used
+    only for verification, are not written). ``params`` (optional) goes under ``params``, without ``frame_id``
     and ``robot_radius``, which are top-level keys; non-default values only."""
     out: dict[str, Any] = {
         "frame_id": scene.frame_id,
         "robot_radius": float(scene.robot_radius),
-        "obstacles": [{"name": o.name, "vertices": np.asarray(o.vertices, dtype=float).tolist()}
-                      for o in scene.obstacles],
+        "obstacles": _obstacle_entries(scene.obstacles),
         "goals": np.asarray(scene.goals, dtype=float).tolist(),
     }
     if scene.start is not None:
@@ -429,6 +440,23 @@ def scene_to_dict(scene: Scene, params: Mapping[str, Any] | None = None) -> dict
                 and v != SPECS[k].default}
         if kept:
             out["params"] = kept
+    return out
+
+
+def _obstacle_entries(obstacles: Sequence[ConvexPolyhedron]) -> list[dict[str, Any]]:
+    """One entry per obstacle: ``vertices``, or ``pieces`` for consecutive pieces of one name."""
+    out: list[dict[str, Any]] = []
+    groups: list[list[ConvexPolyhedron]] = []
+    for o in obstacles:
+        if groups and groups[-1][0].name == o.name:
+            groups[-1].append(o)
+        else:
+            groups.append([o])
+    for g in groups:
+        if len(g) == 1:
+            out.append({"name": g[0].name, "vertices": np.asarray(g[0].vertices, dtype=float).tolist()})
+        else:
+            out.append({"name": g[0].name, "pieces": [np.asarray(p.vertices, dtype=float).tolist() for p in g]})
     return out
 
 
