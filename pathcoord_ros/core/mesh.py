@@ -63,8 +63,13 @@ COACD_SETTINGS: dict[str, Any] = {
     "merge": True,
     "seed": 0,
 }
+#: CoACD's run time grows with the triangle count (a 20k-triangle torus: 156 s), so a
+#: bigger component is first simplified to this many triangles (quadric decimation,
+#: fast-simplification); the pieces are then grown over the ORIGINAL triangles, so they
+#: still contain the mesh.
+COACD_MAX_FACES = 2000
 #: Bumped whenever the pieces a mesh gives would change (invalidates caches).
-_CACHE_VERSION = 1
+_CACHE_VERSION = 2
 #: Surface meshes with more planar facets than this are treated as a soup (hull).
 MAX_WALLS = 4096
 
@@ -103,7 +108,7 @@ def mesh_key(vertices: np.ndarray, faces: np.ndarray, mode: str, max_facets: int
     h.update(np.ascontiguousarray(vertices, dtype=np.float64).tobytes())
     h.update(np.ascontiguousarray(faces, dtype=np.int64).tobytes())
     settings = {"v": _CACHE_VERSION, "mode": mode, "max_facets": max_facets, "coacd": COACD_SETTINGS,
-                "convex_tol": CONVEX_TOL, "flat_tol": FLAT_TOL}
+                "convex_tol": CONVEX_TOL, "flat_tol": FLAT_TOL, "coacd_max_faces": COACD_MAX_FACES}
     h.update(json.dumps(settings, sort_keys=True).encode())
     return h.hexdigest()
 
@@ -131,7 +136,7 @@ def decompose(vertices: Any, faces: Any, name: str, mode: str = "auto", cache_di
         return MeshPieces(name, (poly,), v, f, tuple(w))
     cache_dir = default_cache_dir() if cache_dir is None else cache_dir
     key = mesh_key(v, f, mode, max_facets)
-    path = os.path.join(cache_dir, key[:2], key + ".npz")
+    path = os.path.join(cache_dir, key[:2], key + ".pieces")
     if use_cache:
         got = _load(path, name, v, f)
         if got is not None:
@@ -325,7 +330,15 @@ def _coacd_pieces(c: Any, name: str, max_facets: int | None) -> list[ConvexPolyh
     coacd.set_log_level("error")
     verts = np.asarray(c.vertices, dtype=np.float64)
     faces = np.asarray(c.faces, dtype=np.int64)
-    parts = coacd.run_coacd(coacd.Mesh(verts, faces), **COACD_SETTINGS)
+    cv, cf = verts, faces
+    if len(faces) > COACD_MAX_FACES:
+        try:
+            s = c.simplify_quadric_decimation(face_count=COACD_MAX_FACES)
+            if len(s.faces) >= 4:
+                cv, cf = np.asarray(s.vertices, dtype=np.float64), np.asarray(s.faces, dtype=np.int64)
+        except Exception:  # noqa: BLE001 - fast-simplification missing or failing: the full mesh
+            pass
+    parts = coacd.run_coacd(coacd.Mesh(cv, cf), **COACD_SETTINGS)
     hulls = []
     for pv, _ in parts:
         pv = np.asarray(pv, dtype=np.float64)
@@ -340,8 +353,7 @@ def _coacd_pieces(c: Any, name: str, max_facets: int | None) -> list[ConvexPolyh
     tri = verts[faces]                                     # (F, 3, 3)
     worst = np.empty((len(faces), len(hulls)))
     for k, h in enumerate(hulls):
-        d = np.stack([h.signed_distance_lower_bound(tri[:, i]) for i in range(3)], axis=1)
-        worst[:, k] = d.max(axis=1)
+        worst[:, k] = h.signed_distance_lower_bound(verts)[faces].max(axis=1)   # per vertex, once
     best = np.argmin(worst, axis=1)
     size = float(np.linalg.norm(verts.max(axis=0) - verts.min(axis=0)))
     tol = 1e-9 * size
@@ -361,17 +373,28 @@ _FIELDS = ("vertices", "normals", "offsets", "edges", "edge_facets", "triangles"
 
 
 def _save(path: str, mp: MeshPieces) -> None:
-    """Write the pieces' arrays atomically (loading them needs no geometry at all); the
-    obstacle's name in warnings is stored as a placeholder. A cache that cannot be
-    written is skipped silently (the pieces are still returned)."""
+    """Write the pieces' arrays, concatenated per field with per-piece lengths, as ONE
+    raw file (a JSON header, then the bytes; loading needs no geometry and no pickle),
+    atomically; the obstacle's name in warnings is stored as a placeholder. A cache that
+    cannot be written is skipped silently (the pieces are still returned)."""
     try:
         os.makedirs(os.path.dirname(path), exist_ok=True)
-        arrays = {f"p{i}_{k}": getattr(p, k) for i, p in enumerate(mp.pieces) for k in _FIELDS}
+        blobs, fields, off = [], {}, 0
+        for k in _FIELDS:
+            parts = [np.ascontiguousarray(getattr(p, k)) for p in mp.pieces]
+            a = np.concatenate(parts)
+            fields[k] = {"dtype": a.dtype.str, "shape": list(a.shape), "offset": off,
+                         "counts": [len(x) for x in parts]}
+            blobs.append(a.tobytes())
+            off += a.nbytes
         warn = [w.replace(repr(mp.name), "\x00") for w in mp.warnings]
-        meta = json.dumps({"warnings": warn, "walls": mp.walls, "n": len(mp.pieces)})
+        head = json.dumps({"warnings": warn, "walls": mp.walls, "n": len(mp.pieces), "fields": fields}).encode()
         fd, tmp = tempfile.mkstemp(dir=os.path.dirname(path), suffix=".tmp")
         with os.fdopen(fd, "wb") as fh:
-            np.savez(fh, meta=np.frombuffer(meta.encode(), dtype=np.uint8), **arrays)
+            fh.write(len(head).to_bytes(8, "little"))
+            fh.write(head)
+            for bl in blobs:
+                fh.write(bl)
         os.replace(tmp, path)
     except OSError:
         pass
@@ -382,11 +405,21 @@ def _load(path: str, name: str, v: np.ndarray, f: np.ndarray) -> MeshPieces | No
     if not os.path.isfile(path):
         return None
     try:
-        with np.load(path) as z:
-            meta = json.loads(bytes(z["meta"]).decode())
-            pieces = tuple(ConvexPolyhedron(name, *(np.array(z[f"p{i}_{k}"]) for k in _FIELDS))
-                           for i in range(int(meta["n"])))
-    except (OSError, ValueError, KeyError, TypeError):
+        with open(path, "rb") as fh:
+            data = fh.read()
+        n_head = int.from_bytes(data[:8], "little")
+        meta = json.loads(data[8 : 8 + n_head].decode())
+        body = memoryview(data)[8 + n_head :]
+        split = {}
+        for k in _FIELDS:
+            d = meta["fields"][k]
+            dt = np.dtype(d["dtype"])
+            count = int(np.prod(d["shape"]))
+            a = np.frombuffer(body, dtype=dt, count=count, offset=int(d["offset"])).reshape(d["shape"])
+            split[k] = np.split(a, np.cumsum(d["counts"])[:-1])
+        n = int(meta["n"])
+        pieces = tuple(ConvexPolyhedron(name, *(np.array(split[k][i]) for k in _FIELDS)) for i in range(n))
+    except (OSError, ValueError, KeyError, TypeError, json.JSONDecodeError):
         return None
     warn = tuple(w.replace("\x00", repr(name)) for w in meta["warnings"])
     return MeshPieces(name, pieces, v, f, warn, int(meta["walls"]), cached=True)
