@@ -7,7 +7,8 @@
 
 Sections: ``pairwise`` (bench/pairwise.py), ``tour`` (bench/tour.py, run through its CLI
 with ``--json``; its rows are turned into markdown here), ``ompl`` (bench/vs_ompl.py),
-``scaling`` (bench/scaling.py), and the node's ``node_latency`` (bench/node_latency.py)
+``scaling`` (bench/scaling.py), ``meshes`` (bench/meshes.py: decomposition, its cache, the
+room of walls vs OMPL), and the node's ``node_latency`` (bench/node_latency.py)
 and ``soak`` (bench/soak.py), run through their command lines; those write their own
 markdown table into bench/results/, which is included as it is. Each section's raw results are kept as JSON in
 bench/results/ (``pairwise.json``, ``tour.json`` + ``tour_meta.json``, ``vs_ompl.json``,
@@ -26,7 +27,7 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from bench import pairwise, scaling, vs_ompl  # noqa: E402
+from bench import meshes, pairwise, scaling, vs_ompl  # noqa: E402
 from bench.common import (  # noqa: E402
     RESULTS,
     ROOT,
@@ -40,7 +41,7 @@ from bench.common import (  # noqa: E402
     stamp_line,
 )
 
-SECTIONS = ("pairwise", "tour", "ompl", "scaling", "node_latency", "soak")
+SECTIONS = ("pairwise", "tour", "ompl", "scaling", "node_latency", "soak", "meshes")
 
 # Sections measured by colleagues' scripts that write their own markdown into bench/results/:
 # (section, script, full-run args, quick-run args, heading, timeout s)
@@ -175,7 +176,7 @@ Each section is stamped with the machine and date of its own measurement.
 
 def render_all() -> str:
     shas = set()
-    for name in ("pairwise.json", "tour_meta.json", "vs_ompl.json", "scaling.json",
+    for name in ("pairwise.json", "tour_meta.json", "vs_ompl.json", "scaling.json", "meshes.json",
                  *(f"{sec}_meta.json" for sec in NODE_SECTIONS)):
         d = load_json(name)
         if d is not None:
@@ -195,6 +196,8 @@ def render_all() -> str:
     parts.append(scaling.render(s) if s else "## Scaling (issue 6)\n\nNot measured yet.\n")
     for sec in NODE_SECTIONS:
         parts.append(render_script_section(sec))
+    m = load_json("meshes.json")
+    parts.append(meshes.render(m) if m else "## Meshes (issue 12)\n\nNot measured yet.\n")
     return "\n".join(parts)
 
 
@@ -223,6 +226,8 @@ def main(argv: list[str] | None = None) -> int:
             data = vs_ompl.run(args.quick, args.ompl_pairs)
             save_json("vs_ompl.json", data)
             vs_ompl.plot(data, RESULTS / "vs_ompl.png")
+        elif sec == "meshes":
+            save_json("meshes.json", meshes.run(args.quick))
         elif sec == "scaling":
             data = scaling.run(args.quick, args.scaling_limit)
             save_json("scaling.json", data)
@@ -230,7 +235,7 @@ def main(argv: list[str] | None = None) -> int:
         else:
             run_script_section(sec, args.quick)
         name = {"pairwise": "pairwise.json", "tour": "tour_meta.json", "ompl": "vs_ompl.json",
-                "scaling": "scaling.json"}.get(sec, f"{sec}_meta.json")
+                "scaling": "scaling.json", "meshes": "meshes.json"}.get(sec, f"{sec}_meta.json")
         data = load_json(name)
         if data is not None:
             data["stamp"]["core_sha_end"] = core_fingerprint()

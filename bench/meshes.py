@@ -1,0 +1,257 @@
+"""Hand-run benchmark: mesh decomposition and its cache, and the room of single-quad walls
+against OMPL (issue 12).
+
+    .venv/bin/python bench/meshes.py [--quick] [--seeds 3] [--budget 10]
+
+* **decomposition**: ``core.mesh.decompose`` (``mesh.decomposition: auto``) on non-convex
+  closed meshes of about 1k, 20k and 200k triangles, each in a fresh process with an empty
+  cache directory: the first run (components, convexity check, decimation to
+  ``COACD_MAX_FACES``, CoACD, conservative growth over the original triangles, cache
+  write) and the cached second run (hash + load), median of 5. Meshes: a torus (curved:
+  CoACD's hard case) with exactly 1 024 / 20 480 / 200 000 triangles, and the arch of
+  test/data/meshes (a closed surface of flat faces) subdivided to 704 / 11 264 / 180 224.
+* **room**: test/data/room.yaml (a COLLADA room of zero-thickness quads with a door gap,
+  robot radius 0.1 m): the leg from the goal outside to the goal inside, planned by the
+  project (``all_pairs``), against OMPL 2.0.1's InformedRRT* with a 10 s budget per seed
+  in a fresh process, whose motion check is EXACT on the same mesh: fcl's distance from
+  the segment (a capsule of radius 0) to the room's triangles (BVH) >= the radius, the
+  same ``MeshCheck`` the project's verification uses; state validity likewise. Every
+  path is then checked by that verifier. OMPL's solution is simplified as a user would.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from bench.common import (  # noqa: E402
+    ROOT,
+    log,
+    machine_stamp,
+    md_table,
+    median,
+    run_isolated,
+    save_json,
+    seconds,
+    stamp_line,
+)
+
+ROOM = ROOT / "test" / "data" / "room.yaml"
+SIZES = {"torus": [(32, 16), (128, 80), (400, 250)], "arch": [1, 3, 5]}
+
+
+def _mesh(kind: str, size: Any) -> tuple[np.ndarray, np.ndarray]:
+    import trimesh
+
+    if kind == "torus":
+        maj, mn = size
+        m = trimesh.creation.torus(major_radius=1.0, minor_radius=0.3, major_sections=maj, minor_sections=mn)
+        return np.asarray(m.vertices), np.asarray(m.faces)
+    sys.path.insert(0, str(ROOT / "test"))
+    from meshgen import ARCH_PARTS, union_surface
+
+    v, f = union_surface(ARCH_PARTS, 0.5)
+    m = trimesh.Trimesh(v, f)
+    for _ in range(int(size)):
+        m = m.subdivide()
+    return np.asarray(m.vertices), np.asarray(m.faces)
+
+
+def decompose_child(kind: str, size: Any, repeats: int = 5) -> dict[str, Any]:
+    """One mesh in a fresh process: first (cold) and cached decomposition times."""
+    import time
+
+    import coacd  # noqa: F401 - imported before timing
+
+    from pathcoord_ros.core.mesh import decompose
+
+    v, f = _mesh(kind, size)
+    with tempfile.TemporaryDirectory(prefix="pcbench_mesh_") as cache:
+        t0 = time.perf_counter()
+        mp = decompose(v, f, kind, cache_dir=cache)
+        first = time.perf_counter() - t0
+        cached = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            again = decompose(v, f, kind, cache_dir=cache)
+            cached.append(time.perf_counter() - t0)
+        assert again.cached
+    vol = float(sum(p.volume for p in mp.pieces))
+    import trimesh
+
+    mesh_vol = float(trimesh.Trimesh(v, f).volume)
+    return {"kind": kind, "triangles": int(len(f)), "pieces": len(mp.pieces), "first_s": first,
+            "cached_s": median(cached), "volume_excess": vol / mesh_vol - 1.0, "warnings": list(mp.warnings)}
+
+
+def project_room() -> dict[str, Any]:
+    """The project's leg outside -> inside of the room, and its verification."""
+    import time
+
+    from pathcoord_ros.core.pairwise import all_pairs
+    from pathcoord_ros.core.params import Params
+    from pathcoord_ros.core.scene import load_scene
+    from pathcoord_ros.core.verify import Verifier
+
+    with tempfile.TemporaryDirectory() as cache:
+        t0 = time.perf_counter()
+        sc = load_scene(ROOM, options={"mesh.cache_dir": cache})
+        t_load = time.perf_counter() - t0
+    g = np.asarray(sc.goals)
+    t0 = time.perf_counter()
+    res = all_pairs(sc.world(), g, Params())
+    t_plan = time.perf_counter() - t0
+    pts = res.paths[(0, 1)]
+    ver = Verifier([], clearance=sc.robot_radius, meshes=sc.meshes)
+    return {"length": float(res.lengths[0, 1]), "load_s": t_load, "all_pairs_s": t_plan,
+            "violations": len(ver.verify_path(pts)), "points": np.asarray(pts).tolist()}
+
+
+def ompl_room(seed: int, budget: float) -> dict[str, Any]:
+    """OMPL InformedRRT* on the room leg, exact capsule motion check on the mesh."""
+    import time
+
+    import ompl.util as ou
+
+    ou.RNG.setSeed(int(seed) + 1)
+    ou.setLogLevel(ou.LOG_NONE)
+    from ompl import base as ob
+    from ompl import geometric as og
+
+    from pathcoord_ros.core.scene import load_scene
+    from pathcoord_ros.core.verify import Verifier
+
+    with tempfile.TemporaryDirectory() as cache:
+        sc = load_scene(ROOM, options={"mesh.cache_dir": cache})
+    r = sc.robot_radius
+    ver = Verifier([], clearance=r, meshes=sc.meshes)
+    g = np.asarray(sc.goals)
+    mv_ = ver.meshes[0]
+    lo = np.minimum(mv_.bounds[0], g.min(axis=0)) - 1.0
+    hi = np.maximum(mv_.bounds[1], g.max(axis=0)) + 1.0
+    counters = {"motions": 0}
+
+    def valid(s) -> bool:
+        x = np.array([s[0], s[1], s[2]])
+        return not ver.segments_violate(x[None], x[None])[0]
+
+    class CapsuleMotionValidator(ob.MotionValidator):
+        def checkMotion(self, s1, s2) -> bool:  # noqa: N802 - OMPL's name
+            counters["motions"] += 1
+            p = np.array([[s1[0], s1[1], s1[2]]])
+            q = np.array([[s2[0], s2[1], s2[2]]])
+            return not bool(ver.segments_violate(p, q)[0])
+
+    space = ob.RealVectorStateSpace(3)
+    bounds = ob.RealVectorBounds(3)
+    for d in range(3):
+        bounds.setLow(d, float(lo[d]))
+        bounds.setHigh(d, float(hi[d]))
+    space.setBounds(bounds)
+    ss = og.SimpleSetup(space)
+    si = ss.getSpaceInformation()
+    ss.setStateValidityChecker(valid)
+    mv = CapsuleMotionValidator(si)
+    si.setMotionValidator(mv)
+    st, gl = space.allocState(), space.allocState()
+    for d in range(3):
+        st[d], gl[d] = float(g[0, d]), float(g[1, d])
+    ss.setStartAndGoalStates(st, gl)
+    obj = ob.PathLengthOptimizationObjective(si)
+    ss.setOptimizationObjective(obj)
+    pl = og.InformedRRTstar(si)
+    ss.setPlanner(pl)
+    t0 = time.perf_counter()
+    ss.solve(float(budget))
+    out: dict[str, Any] = {"seed": seed, "budget": budget, "solve_s": time.perf_counter() - t0,
+                           "solved": bool(ss.haveExactSolutionPath()), "motion_checks": counters["motions"]}
+    if out["solved"]:
+        ss.simplifySolution()
+        path = ss.getSolutionPath()
+        x = np.array([[path.getState(k)[d] for d in range(3)] for k in range(path.getStateCount())])
+        out.update(length=float(np.linalg.norm(np.diff(x, axis=0), axis=1).sum()),
+                   violations=len(ver.verify_path(x)), points=x.tolist())
+    return out
+
+
+def run(quick: bool = False, seeds: int = 3, budget: float = 10.0) -> dict[str, Any]:
+    stamp = machine_stamp()
+    rows = []
+    for kind, sizes in SIZES.items():
+        for size in (sizes[:1] if quick else sizes):
+            log(f"meshes: decomposing {kind} {size}")
+            r = run_isolated("bench.meshes:decompose_child", {"kind": kind, "size": size}, timeout=3600)
+            rows.append(r["result"] if r["ok"] else {"kind": kind, "size": size, "error": r["stderr_tail"]})
+    log("meshes: room, the project")
+    proj = run_isolated("bench.meshes:project_room", {}, timeout=600)
+    ompl = []
+    for seed in range(1 if quick else seeds):
+        log(f"meshes: room, OMPL InformedRRT* seed {seed}")
+        o = run_isolated("bench.meshes:ompl_room", {"seed": seed, "budget": 1.0 if quick else budget},
+                         timeout=600)
+        ompl.append(o["result"] if o["ok"] else {"seed": seed, "error": o["stderr_tail"]})
+    return {"stamp": stamp, "quick": quick, "decomposition": rows,
+            "room": {"project": proj["result"] if proj["ok"] else {"error": proj["stderr_tail"]},
+                     "ompl": ompl, "budget": 1.0 if quick else budget}}
+
+
+def render(data: dict[str, Any]) -> str:
+    out = ["## Meshes: decomposition, cache, and a room of walls vs OMPL (issue 12)", "",
+           stamp_line(data["stamp"]), ""]
+    if data.get("quick"):
+        out += ["**Quick run** (smallest meshes, one OMPL seed at 1 s).", ""]
+    out += ["`bench/meshes.py`: `mesh.decomposition: auto` on non-convex closed meshes, each in a fresh "
+            "process with an empty cache: first run, and the cached second run (median of 5). "
+            "Volume excess: how much more volume the conservative pieces have than the mesh.", ""]
+    rows = []
+    for r in data["decomposition"]:
+        if "error" in r:
+            rows.append([r["kind"], "-", "-", f"error: {r['error'][-80:]}", "-", "-"])
+            continue
+        rows.append([r["kind"], f"{r['triangles']:,}", r["pieces"], seconds(r["first_s"]),
+                     f"{1e3 * r['cached_s']:.1f} ms", f"{100 * r['volume_excess']:.2f} %"])
+    out += [md_table(["mesh", "triangles", "pieces", "first run", "cached run", "volume excess"], rows), ""]
+    room = data["room"]
+    p = room["project"]
+    out += ["The room (test/data/room.yaml: COLLADA, single-quad walls of zero thickness with a door gap, "
+            "robot radius 0.1 m), leg from the goal outside to the goal inside. OMPL: InformedRRT*, "
+            f"{room['budget']:g} s per seed, exact capsule motion check (fcl distance from the segment to "
+            "the room's triangles >= radius), solution simplified; every path re-checked by the "
+            "project's verifier against the triangles.", ""]
+    rows = []
+    if "error" not in p:
+        rows.append(["project (MGA + RCA)", f"{p['length']:.7g}", seconds(p["all_pairs_s"]), p["violations"], "-"])
+    for o in room["ompl"]:
+        if "error" in o:
+            rows.append([f"OMPL seed {o['seed']}", "error", "-", "-", "-"])
+        elif not o["solved"]:
+            rows.append([f"OMPL seed {o['seed']}", "no solution", seconds(o["solve_s"]), "-", o["motion_checks"]])
+        else:
+            ratio = o["length"] / p["length"] if "error" not in p else float("nan")
+            rows.append([f"OMPL seed {o['seed']}", f"{o['length']:.7g} ({ratio:.6f} x)", seconds(o["solve_s"]),
+                         o["violations"], o["motion_checks"]])
+    out += [md_table(["planner", "length", "time", "violations", "motion checks"], rows), ""]
+    return "\n".join(out)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--budget", type=float, default=10.0)
+    args = ap.parse_args(argv)
+    data = run(args.quick, args.seeds, args.budget)
+    save_json("meshes.json", data)
+    print(render(data))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
