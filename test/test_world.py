@@ -188,3 +188,16 @@ def test_seam_between_touching_obstacles_is_blocked() -> None:
     # Separated by a gap, no seam.
     w2 = World([a, lid.transformed(np.eye(3), [0, 0, 1e-3])])
     assert w2.seams == [] and not w2.segments_blocked(P[:1], Q[:1])[0]
+
+
+def test_four_boxes_around_one_line_leave_no_passage_along_it() -> None:
+    boxes = [ConvexPolyhedron.box([x, y, 0], [x + 1, y + 1, 1], f"b{x}{y}") for x in (0, 1) for y in (0, 1)]
+    w = World(boxes)
+    # along the line x = y = 1 where all four meet: inside their union
+    assert w.segments_blocked([[1, 1, -1]], [[1, 1, 2]])[0]
+    assert w.segments_blocked([[1, 1, 0.2]], [[1, 1, 0.8]])[0]
+    # three boxes only (one quadrant empty): the line is on the union's boundary, free
+    w3 = World(boxes[:3])
+    assert not w3.segments_blocked([[1, 1, -1]], [[1, 1, 2]])[0]
+    # along the top edge line of two touching boxes: a boundary, free
+    assert not w.segments_blocked([[1, -1, 1]], [[1, 3, 1]])[0]

@@ -60,12 +60,21 @@ class PairwiseResult:
 
 
 def edge_labels(world: World, ids: np.ndarray) -> list[str]:
-    """Human-readable labels ``obstacle:e<k>`` (k 1-based within the obstacle)."""
+    """Human-readable labels ``obstacle:e<k>`` (k 1-based within the obstacle;
+    ``obstacle[i]:e<k>`` for piece i of an obstacle made of several convex pieces)."""
     owner = np.asarray(world.edge_owner)
     first = {}
     for g, o in enumerate(owner):
         first.setdefault(int(o), g)
     names = [getattr(ob, "name", str(k)) for k, ob in enumerate(world.obstacles)]
+    count: dict[str, int] = {}
+    for n in names:
+        count[n] = count.get(n, 0) + 1
+    seen: dict[str, int] = {}
+    for k, n in enumerate(names):
+        if count[n] > 1:
+            seen[n] = seen.get(n, -1) + 1
+            names[k] = f"{n}[{seen[n]}]"
     return [f"{names[int(owner[g])]}:e{int(g) - first[int(owner[g])] + 1}" for g in ids]
 
 

@@ -109,9 +109,34 @@ def segments_in_seams(world: World, P: np.ndarray, Q: np.ndarray, idx: np.ndarra
             long_ = (s1 - s0) * length > t
         mid = p + np.where(long_, (s0 + s1) / 2.0, 0.0)[:, None] * d
         hit = long_ & on_face(world, j, f, mid) & on_face(world, k, g, mid)
+        edge = np.flatnonzero(long_ & ~hit)
+        if len(edge):                    # on the contact's boundary: covered all around?
+            hit[edge[_covered_around(world, mid[edge], d[edge])]] = True
         if hit.any():
             out.append((ii[hit], j, k))
     return out
+
+
+#: Probe distance of ``_covered_around``, in units of the world's tolerance.
+_PROBE = 1e3
+
+
+def _covered_around(world: World, X: np.ndarray, D: np.ndarray, n: int = 8) -> np.ndarray:
+    """Whether each point X[i] is surrounded, in the plane perpendicular to D[i], by
+    obstacles: all ``n`` probe points at distance ``_PROBE * tol`` lie inside one (or in a
+    seam). A segment in the boundary of a face contact, where more than two solids meet
+    along a line (four boxes around one edge), runs inside their union exactly then."""
+    u = D / np.linalg.norm(D, axis=1)[:, None]
+    a = np.where(np.abs(u[:, [0]]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]])
+    e1 = np.cross(u, a)
+    e1 /= np.linalg.norm(e1, axis=1)[:, None]
+    e2 = np.cross(u, e1)
+    r = _PROBE * world.tol
+    ang = 2 * np.pi * (np.arange(n) + 0.5) / n
+    ring = np.cos(ang)[None, :, None] * e1[:, None, :] + np.sin(ang)[None, :, None] * e2[:, None, :]
+    probes = X[:, None, :] + r * ring
+    inside = world.points_inside(probes.reshape(-1, 3)) >= 0
+    return inside.reshape(len(X), n).all(axis=1)
 
 
 def points_in_seams(world: World, X: np.ndarray, owner: np.ndarray) -> np.ndarray:
