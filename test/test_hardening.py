@@ -162,7 +162,6 @@ def test_bad_scene_loader_and_cli_exit_2_one_line(capsys, tmp_path, case, data, 
     ("empty", None, "is empty"),
     ("garbage", None, "holds no triangles|cannot read"),
     ("dir", None, "is a directory"),
-    ("flat", None, "flat"),
     ("box", 0.0, "scale must be positive"),
     ("box", [1.0, -2.0, 1.0], "scale must be positive"),
     ("box", [1.0, float("nan"), 1.0], "scale has a non-finite"),
@@ -176,6 +175,20 @@ def test_bad_mesh_in_scene_exit_2_naming_the_obstacle(capsys, tmp_path, meshes, 
         scene_from_dict(data)
     rc, _, err = run_cli(capsys, "plan", write_scene(tmp_path, data))
     assert rc == 2 and len(err.strip().splitlines()) == 1 and "'cad'" in err, err
+
+
+def test_flat_mesh_is_a_wall_and_refused_only_as_a_hull(tmp_path, meshes):
+    # a flat mesh is a surface: a thin wall under mesh.decomposition auto/components
+    o = {"name": "cad", "mesh": str(meshes["flat"])}
+    s = scene_from_dict(scene(obstacles=[BOX, o], goals=[[0.5, 0.5, 1.0], [4, 0, 0]]),
+                        options={"mesh.cache_dir": str(tmp_path)})
+    assert s.meshes["cad"].walls == 1
+    with pytest.raises(SceneError, match="goal 0 .*inside obstacle 'cad'"):          # on the wall
+        scene_from_dict(scene(obstacles=[BOX, o], goals=[[0.5, 0.5, 0.0], [4, 0, 0]]),
+                        options={"mesh.cache_dir": str(tmp_path)})
+    with pytest.raises(SceneError, match="'cad'.*flat"):
+        scene_from_dict(scene(obstacles=[BOX, o], goals=[[0.5, 0.5, 1.0], [4, 0, 0]]),
+                        options={"mesh.decomposition": "hull"})
 
 
 def test_huge_mesh_is_simplified_through_its_hull_and_says_so(meshes):
@@ -272,7 +285,7 @@ def test_bad_markers_each_named_rest_kept(meshes):
     line = marker("line", 1, Marker.TRIANGLE_LIST)
     line.points = [Point(x=float(i), y=0.0, z=0.0) for i in range(6)]  # collinear
     bad.append(line)
-    for which in ("missing", "empty", "garbage", "dir", "flat"):
+    for which in ("missing", "empty", "garbage", "dir"):        # (a flat mesh is a wall: accepted)
         m = marker("mesh", len(bad), Marker.MESH_RESOURCE)
         m.mesh_resource = "file://" + str(meshes[which])
         bad.append(m)
@@ -282,7 +295,7 @@ def test_bad_markers_each_named_rest_kept(meshes):
     assert len(warnings) == len(bad)
     for m, w in zip(bad, warnings):
         assert repr(conv.marker_name(m.ns, m.id)) in w, w
-    assert "collinear" in warnings[-6] and "unknown action 7" in warnings[-9] and "99" in warnings[-8]
+    assert "collinear" in warnings[-5] and "unknown action 7" in warnings[-8] and "99" in warnings[-7]
 
 
 def test_a_marker_that_crashes_the_converter_costs_only_itself(monkeypatch):
@@ -534,11 +547,11 @@ def test_a_broken_obstacles_message_does_not_kill_the_node(ros_factory, monkeypa
     real = conv.markers_to_updates
     calls = []
 
-    def broken(msg: MarkerArray, frame: str) -> Any:
+    def broken(msg: MarkerArray, frame: str, **kw: Any) -> Any:
         calls.append(len(msg.markers))
         if any(m.ns == "boom" for m in msg.markers):
             raise MemoryError("simulated") if len(calls) % 2 else RuntimeError("simulated")
-        return real(msg, frame)
+        return real(msg, frame, **kw)
 
     monkeypatch.setattr(conv, "markers_to_updates", broken)
     for _ in range(2):
@@ -557,11 +570,11 @@ def test_a_slow_mesh_does_not_hold_up_the_goals(ros_factory, monkeypatch):
     entered, release = threading.Event(), threading.Event()
     real = conv.markers_to_updates
 
-    def slow(msg: MarkerArray, frame: str) -> Any:
+    def slow(msg: MarkerArray, frame: str, **kw: Any) -> Any:
         if any(m.ns == "slow" for m in msg.markers):
             entered.set()
             assert release.wait(TIMEOUT)
-        return real(msg, frame)
+        return real(msg, frame, **kw)
 
     monkeypatch.setattr(conv, "markers_to_updates", slow)
     try:

@@ -170,12 +170,14 @@ def _decompose(v: np.ndarray, f: np.ndarray, name: str, mode: str,
     warnings: list[str] = []
     walls = 0
     n_nonconvex = 0
+    n_line = 0
     for c in comps:
         pts = np.asarray(c.vertices)
         if len(pts) < 3:
             continue
         sv = np.linalg.svd(pts - pts.mean(axis=0), compute_uv=False)
         if sv[0] <= 0 or sv[1] <= FLAT_TOL * sv[0]:
+            n_line += 1
             continue                                     # a point or a line: no obstacle
         if len(sv) < 3 or sv[2] <= FLAT_TOL * sv[0]:
             ws = _flat_walls(c, name)
@@ -186,7 +188,9 @@ def _decompose(v: np.ndarray, f: np.ndarray, name: str, mode: str,
             hull_vol = float(c.convex_hull.volume)
             vol = abs(float(c.volume))
             if hull_vol <= vol * (1.0 + CONVEX_TOL):
-                pieces.append(ConvexPolyhedron.from_points(pts, name, max_facets=max_facets))
+                poly, w = _convex_piece(pts, len(c.faces), name, max_facets)
+                pieces.append(poly)
+                warnings.extend(w)
                 continue
             n_nonconvex += 1
             if mode == "components":
@@ -211,8 +215,28 @@ def _decompose(v: np.ndarray, f: np.ndarray, name: str, mode: str,
                         f"convex planar polygons; using its convex hull")
         pieces.append(ConvexPolyhedron.from_points(pts, name, max_facets=max_facets))
     if not pieces:
-        raise ShapeError(f"obstacle {name!r}: the mesh has no solid or flat component")
+        why = " (its points are collinear)" if n_line else ""
+        raise ShapeError(f"obstacle {name!r}: degenerate mesh, no solid or flat component{why}")
     return pieces, warnings, walls
+
+
+def _convex_piece(pts: np.ndarray, n_faces: int, name: str,
+                  max_facets: int | None) -> tuple[ConvexPolyhedron, list[str]]:
+    """The hull of a convex component, simplified like ``ConvexPolyhedron.from_trimesh``
+    (huge: through a sample, pushed out to contain all; more than ``max_facets``
+    facets: a containing polyhedron), with a warning when simplified."""
+    from .geometry import HUGE_MESH_TRIANGLES, HULL_SAMPLE, _hull
+
+    sample = HULL_SAMPLE if n_faces > HUGE_MESH_TRIANGLES else None
+    poly, k, over = _hull(pts, name, max_facets, sample=sample)
+    if sample is not None and max_facets is not None and len(pts) > sample:
+        return poly, [f"obstacle {name!r}: hull simplified: a component of {n_faces} triangles approximated "
+                      f"through {sample} of its {len(pts)} vertices and pushed out to contain all of them, "
+                      f"{len(poly.normals)} facets (reaches at most {over:.3g} m outside the hull of the sample)"]
+    if len(poly.normals) < k:
+        return poly, [f"obstacle {name!r}: hull has {k} facets; simplified to a containing polyhedron of "
+                      f"{len(poly.normals)} facets (reaches at most {over:.3g} m outside the hull)"]
+    return poly, []
 
 
 def _components(mesh: Any) -> list[Any]:
