@@ -166,11 +166,11 @@ class Gate:
         self.snapshots: list[tuple] = []
         real = planner.plan_request
 
-        def gated(obstacles, goals, start, params, deadline=None):
+        def gated(obstacles, goals, start, params, deadline=None, **kw):
             self.snapshots.append(([o.name for o in obstacles], np.array(goals), params["frame_id"]))
             self.entered.set()
             assert self.release.wait(TIMEOUT), "the test never released the plan"
-            return real(obstacles, goals, start, params, deadline)
+            return real(obstacles, goals, start, params, deadline, **kw)
 
         monkeypatch.setattr(planner, "plan_request", gated)
 

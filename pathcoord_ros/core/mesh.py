@@ -41,7 +41,7 @@ from typing import Any
 import numpy as np
 
 from .errors import ShapeError
-from .geometry import DEFAULT_MAX_FACETS, ConvexPolyhedron
+from .geometry import DEFAULT_MAX_FACETS, HUGE_MESH_TRIANGLES, ConvexPolyhedron
 from .seams import wall_polyhedron
 
 DECOMPOSITIONS = ("auto", "components", "hull")
@@ -185,18 +185,21 @@ def _decompose(v: np.ndarray, f: np.ndarray, name: str, mode: str,
             walls += len(ws)
             continue
         if c.is_watertight and c.is_volume:
-            hull_vol = float(c.convex_hull.volume)
+            # Locally convex (every edge convex) and closed means convex; otherwise, below
+            # HUGE_MESH_TRIANGLES, the hull's volume decides (coplanar noise, tolerances).
             vol = abs(float(c.volume))
-            if hull_vol <= vol * (1.0 + CONVEX_TOL):
+            locally = bool(c.is_convex)
+            hull_vol = vol if locally or len(c.faces) > HUGE_MESH_TRIANGLES else float(c.convex_hull.volume)
+            if locally or hull_vol <= vol * (1.0 + CONVEX_TOL):
                 poly, w = _convex_piece(pts, len(c.faces), name, max_facets)
                 pieces.append(poly)
                 warnings.extend(w)
                 continue
             n_nonconvex += 1
             if mode == "components":
-                warnings.append(f"obstacle {name!r}: a mesh component is not convex "
-                                f"(hull volume {hull_vol:.4g} vs {vol:.4g}); using its convex hull "
-                                f"(mesh.decomposition: auto decomposes it)")
+                how = f"hull volume {hull_vol:.4g} vs {vol:.4g}" if hull_vol != vol else "a concave edge"
+                warnings.append(f"obstacle {name!r}: a mesh component is not convex ({how}); using its "
+                                f"convex hull (mesh.decomposition: auto decomposes it)")
                 pieces.append(ConvexPolyhedron.from_points(pts, name, max_facets=max_facets))
             else:
                 got, failed = _coacd_pieces(c, name, max_facets)
@@ -225,7 +228,7 @@ def _convex_piece(pts: np.ndarray, n_faces: int, name: str,
     """The hull of a convex component, simplified like ``ConvexPolyhedron.from_trimesh``
     (huge: through a sample, pushed out to contain all; more than ``max_facets``
     facets: a containing polyhedron), with a warning when simplified."""
-    from .geometry import HUGE_MESH_TRIANGLES, HULL_SAMPLE, _hull
+    from .geometry import HULL_SAMPLE, _hull
 
     sample = HULL_SAMPLE if n_faces > HUGE_MESH_TRIANGLES else None
     poly, k, over = _hull(pts, name, max_facets, sample=sample)

@@ -554,11 +554,12 @@ class PathCoordinator(Node):
         is verified here, so that no tour leaves the node unchecked. Errors name goals
         by their index in the goals message."""
         try:
+            mesh_kw = {"meshes": snap.meshes} if snap.meshes else {}
             result = planner.plan_request(snap.obstacles, snap.goals, snap.start, snap.params, deadline,
-                                          meshes=snap.meshes)
+                                          **mesh_kw)
             if not result.verified:
                 planner.verify_tour_path(snap.obstacles, snap.params["robot_radius"], result.tour_path,
-                                         meshes=snap.meshes)
+                                         **mesh_kw)
             return result
         except (InputError, PlanningError) as e:
             msg = renumber_goals(str(e), snap.goal_indices)
@@ -647,7 +648,7 @@ class PathCoordinator(Node):
             deadline = self._deadline(t0, snap.params)
             length, points = self._run_worker(
                 lambda: planner.plan_single_path(snap.obstacles, p, q, snap.params, deadline,
-                                                 meshes=snap.meshes),
+                                                 **({"meshes": snap.meshes} if snap.meshes else {})),
                 self._hard_deadline(deadline))
             o = request.goal.pose.orientation
             v = np.array([o.x, o.y, o.z, o.w], dtype=np.float64)
