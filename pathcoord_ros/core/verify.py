@@ -215,7 +215,10 @@ class MeshCheck:
         self._point = fcl.CollisionObject(fcl.Sphere(0.0), fcl.Transform())
 
     def _inside(self, X: np.ndarray) -> np.ndarray:
-        return self.closed & (winding_numbers(self.vertices, self.faces, X) > 0.5)
+        """Which points are inside the (closed) mesh; an open surface has no inside."""
+        if not self.closed:
+            return np.zeros(len(X), dtype=bool)
+        return winding_numbers(self.vertices, self.faces, X) > 0.5
 
     def _point_distance(self, x: np.ndarray, request: Any) -> float:
         self._point.setTransform(fcl.Transform(np.asarray(x, dtype=np.float64)))
