@@ -227,3 +227,14 @@ def test_saved_scene_keeps_the_pieces_of_one_obstacle(tmp_path):
     assert again.obstacle_names == ["arch"] and len(again.obstacles) == len(sc.obstacles)
     for a, b in zip(sc.obstacles, again.obstacles):
         assert np.allclose(a.bounds, b.bounds) and len(a.normals) == len(b.normals)
+
+
+def test_huge_non_convex_component_is_still_decomposed(tmp_path, monkeypatch):
+    # above HUGE_MESH_TRIANGLES the hull-volume check is skipped: the edge test must decide
+    from pathcoord_ros.core import mesh as mesh_mod
+
+    monkeypatch.setattr(mesh_mod, "HUGE_MESH_TRIANGLES", 100)
+    v, f = union_surface(ARCH_PARTS, 0.5)                    # 176 triangles, now "huge"
+    assert len(decompose(v, f, "arch", cache_dir=str(tmp_path)).pieces) > 1
+    box = trimesh.creation.box(extents=[1, 2, 3]).subdivide().subdivide()   # 192 triangles, convex
+    assert len(decompose(box.vertices, box.faces, "box", cache_dir=str(tmp_path)).pieces) == 1

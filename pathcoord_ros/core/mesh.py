@@ -189,15 +189,16 @@ def _decompose(v: np.ndarray, f: np.ndarray, name: str, mode: str,
             # HUGE_MESH_TRIANGLES, the hull's volume decides (coplanar noise, tolerances).
             vol = abs(float(c.volume))
             locally = bool(c.is_convex)
-            hull_vol = vol if locally or len(c.faces) > HUGE_MESH_TRIANGLES else float(c.convex_hull.volume)
-            if locally or hull_vol <= vol * (1.0 + CONVEX_TOL):
+            huge = len(c.faces) > HUGE_MESH_TRIANGLES
+            hull_vol = float(c.convex_hull.volume) if not (locally or huge) else float("nan")
+            if locally or (not huge and hull_vol <= vol * (1.0 + CONVEX_TOL)):
                 poly, w = _convex_piece(pts, len(c.faces), name, max_facets)
                 pieces.append(poly)
                 warnings.extend(w)
                 continue
             n_nonconvex += 1
             if mode == "components":
-                how = f"hull volume {hull_vol:.4g} vs {vol:.4g}" if hull_vol != vol else "a concave edge"
+                how = "a concave edge" if huge else f"hull volume {hull_vol:.4g} vs {vol:.4g}"
                 warnings.append(f"obstacle {name!r}: a mesh component is not convex ({how}); using its "
                                 f"convex hull (mesh.decomposition: auto decomposes it)")
                 pieces.append(ConvexPolyhedron.from_points(pts, name, max_facets=max_facets))
