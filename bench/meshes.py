@@ -181,10 +181,10 @@ def ompl_room(seed: int, budget: float) -> dict[str, Any]:
     return out
 
 
-def run(quick: bool = False, seeds: int = 3, budget: float = 10.0) -> dict[str, Any]:
+def run(quick: bool = False, seeds: int = 3, budget: float = 10.0, room_only: bool = False) -> dict[str, Any]:
     stamp = machine_stamp()
     rows = []
-    for kind, sizes in SIZES.items():
+    for kind, sizes in ({} if room_only else SIZES).items():
         for size in (sizes[:1] if quick else sizes):
             log(f"meshes: decomposing {kind} {size}")
             r = run_isolated("bench.meshes:decompose_child", {"kind": kind, "size": size}, timeout=3600)
@@ -204,7 +204,7 @@ def run(quick: bool = False, seeds: int = 3, budget: float = 10.0) -> dict[str, 
 
 def render(data: dict[str, Any]) -> str:
     out = ["## Meshes: decomposition, cache, and a room of walls vs OMPL (issue 12)", "",
-           stamp_line(data["stamp"]), ""]
+           stamp_line(data.get("decomposition_stamp") or data["stamp"]), ""]
     if data.get("quick"):
         out += ["**Quick run** (smallest meshes, one OMPL seed at 1 s).", ""]
     out += ["`bench/meshes.py`: `mesh.decomposition: auto` on non-convex closed meshes, each in a fresh "
@@ -220,6 +220,8 @@ def render(data: dict[str, Any]) -> str:
     out += [md_table(["mesh", "triangles", "pieces", "first run", "cached run", "volume excess"], rows), ""]
     room = data["room"]
     p = room["project"]
+    if data.get("decomposition_stamp"):
+        out += ["The room, re-measured on its own:", "", stamp_line(data["stamp"]), ""]
     out += ["The room (test/data/room.yaml: COLLADA, single-quad walls of zero thickness with a door gap, "
             "robot radius 0.1 m), leg from the goal outside to the goal inside. OMPL: InformedRRT*, "
             f"{room['budget']:g} s per seed, exact capsule motion check (fcl distance from the segment to "
@@ -246,8 +248,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--budget", type=float, default=10.0)
+    ap.add_argument("--room-only", action="store_true", help="re-measure the room, keep the decomposition rows")
     args = ap.parse_args(argv)
-    data = run(args.quick, args.seeds, args.budget)
+    data = run(args.quick, args.seeds, args.budget, room_only=args.room_only)
+    if args.room_only:
+        from bench.common import load_json
+
+        old = load_json("meshes.json") or {}
+        data["decomposition"] = old.get("decomposition", [])
+        data["decomposition_stamp"] = old.get("stamp")
     save_json("meshes.json", data)
     print(render(data))
     return 0

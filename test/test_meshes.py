@@ -177,7 +177,8 @@ def test_room_of_single_quad_walls_path_goes_through_the_door(tmp_path):
     res = plan(sc, Params({"robot_radius": sc.robot_radius, "tsp.solver": "held_karp"}))
     assert res.verified
     pts = res.pairwise.paths[(0, 1)]
-    assert _crosses_door(pts)
+    assert sc.world().segments_blocked(sc.goals[:1], sc.goals[1:2])[0]     # straight: through the wall
+    assert len(pts) > 2 and _crosses_door(pts)                            # bent, through the door
     # collision free against the original triangles with the robot radius (fcl capsule)
     ver = Verifier([], clearance=sc.robot_radius, meshes=sc.meshes)
     assert ver.verify_path(pts) == []
