@@ -9,7 +9,8 @@ Sections: ``pairwise`` (bench/pairwise.py), ``tour`` (bench/tour.py, run through
 with ``--json``; its rows are turned into markdown here), ``ompl`` (bench/vs_ompl.py),
 ``scaling`` (bench/scaling.py), ``kernels`` (bench/kernels.py: the compiled kernels against
 the former numpy code), ``legs`` (bench/legs.py: whole scenes and budgets before/after the
-prepared-scene architecture), and the node's ``node_latency`` (bench/node_latency.py)
+prepared-scene architecture), ``meshes`` (bench/meshes.py: decomposition, its cache, the
+room of walls vs OMPL), and the node's ``node_latency`` (bench/node_latency.py)
 and ``soak`` (bench/soak.py), run through their command lines; those write their own
 markdown table into bench/results/, which is included as it is. Each section's raw results are kept as JSON in
 bench/results/ (``pairwise.json``, ``tour.json`` + ``tour_meta.json``, ``vs_ompl.json``,
@@ -28,7 +29,7 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from bench import kernels, legs, pairwise, scaling, vs_ompl  # noqa: E402
+from bench import kernels, legs, meshes, pairwise, scaling, vs_ompl  # noqa: E402
 from bench.common import (  # noqa: E402
     RESULTS,
     ROOT,
@@ -42,7 +43,7 @@ from bench.common import (  # noqa: E402
     stamp_line,
 )
 
-SECTIONS = ("pairwise", "tour", "ompl", "scaling", "kernels", "legs", "node_latency", "soak")
+SECTIONS = ("pairwise", "tour", "ompl", "scaling", "kernels", "legs", "node_latency", "soak", "meshes")
 
 # Sections measured by colleagues' scripts that write their own markdown into bench/results/:
 # (section, script, full-run args, quick-run args, heading, timeout s)
@@ -207,6 +208,7 @@ Each section is stamped with the machine and date of its own measurement.
 def render_all() -> str:
     shas = set()
     for name in ("pairwise.json", "tour_meta.json", "vs_ompl.json", "scaling.json", "kernels.json", "legs.json",
+                 "meshes.json",
                  *(f"{sec}_meta.json" for sec in NODE_SECTIONS)):
         d = load_json(name)
         if d is not None:
@@ -230,6 +232,8 @@ def render_all() -> str:
     parts.append(legs.render(lg) if lg else "## One leg in milliseconds (issue 9)\n\nNot measured yet.\n")
     for sec in NODE_SECTIONS:
         parts.append(render_script_section(sec))
+    m = load_json("meshes.json")
+    parts.append(meshes.render(m) if m else "## Meshes (issue 12)\n\nNot measured yet.\n")
     return "\n".join(parts)
 
 
@@ -258,6 +262,8 @@ def main(argv: list[str] | None = None) -> int:
             data = vs_ompl.run(args.quick, args.ompl_pairs)
             save_json("vs_ompl.json", data)
             vs_ompl.plot(data, RESULTS / "vs_ompl.png")
+        elif sec == "meshes":
+            save_json("meshes.json", meshes.run(args.quick))
         elif sec == "scaling":
             data = scaling.run(args.quick, args.scaling_limit)
             save_json("scaling.json", data)
@@ -269,7 +275,8 @@ def main(argv: list[str] | None = None) -> int:
         else:
             run_script_section(sec, args.quick)
         name = {"pairwise": "pairwise.json", "tour": "tour_meta.json", "ompl": "vs_ompl.json",
-                "scaling": "scaling.json", "kernels": "kernels.json", "legs": "legs.json"}.get(sec, f"{sec}_meta.json")
+                "scaling": "scaling.json", "kernels": "kernels.json", "legs": "legs.json",
+                "meshes": "meshes.json"}.get(sec, f"{sec}_meta.json")
         data = load_json(name)
         if data is not None:
             data["stamp"]["core_sha_end"] = core_fingerprint()

@@ -1,11 +1,16 @@
-"""Fixtures shared by the test modules."""
+"""Fixtures shared by the test modules, and test-session settings: the mesh-piece cache
+(core/mesh.py) goes to a temporary directory, never into the user's own cache."""
 
 from __future__ import annotations
 
+import os
+import tempfile
 from collections.abc import Callable, Iterator
 from typing import Any
 
 import pytest
+
+os.environ["XDG_CACHE_HOME"] = tempfile.mkdtemp(prefix="pathcoord-test-cache-")
 
 
 @pytest.fixture

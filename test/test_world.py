@@ -241,10 +241,10 @@ def test_paths_along_grown_edges_are_free() -> None:
     assert w.segments_blocked([lo], [hi]).tolist() == [True]
 
 
-def test_seam_between_touching_obstacles_is_blocked_on_request() -> None:
+def test_seam_between_touching_obstacles_is_blocked() -> None:
     a = ConvexPolyhedron.box([0, 0, 0], [2, 4, 3], "left")
     lid = ConvexPolyhedron.box([-0.5, 1, 3], [5.5, 3, 4], "lid")
-    w = World([a, lid], block_seams=True)
+    w = World([a, lid])
     assert len(w.seams) == 1
     P, Q = np.array(
         [
@@ -261,10 +261,23 @@ def test_seam_between_touching_obstacles_is_blocked_on_request() -> None:
     by = w.segments_blocked_by(P, Q)
     assert by[:, 0].tolist() == expect and by[:, 1].tolist() == expect
     assert w.points_inside([[1, 2, 3], [0, 2, 3], [1, 0.5, 3]]).tolist() == [0, -1, -1]
-    # By default (as the reference solutions assume) the zero-width slit is passable.
-    w0 = World([a, lid])
+    # On request (as the reference solutions assume) the zero-width slit is passable.
+    w0 = World([a, lid], block_seams=False)
     assert len(w0.seams) == 1 and not w0.segments_blocked(P, Q).any()
     assert w0.points_inside([[1, 2, 3]]).tolist() == [-1]
     # Separated by a gap, no seam.
-    w2 = World([a, lid.transformed(np.eye(3), [0, 0, 1e-3])], block_seams=True)
+    w2 = World([a, lid.transformed(np.eye(3), [0, 0, 1e-3])])
     assert w2.seams == [] and not w2.segments_blocked(P[:1], Q[:1])[0]
+
+
+def test_four_boxes_around_one_line_leave_no_passage_along_it() -> None:
+    boxes = [ConvexPolyhedron.box([x, y, 0], [x + 1, y + 1, 1], f"b{x}{y}") for x in (0, 1) for y in (0, 1)]
+    w = World(boxes)
+    # along the line x = y = 1 where all four meet: inside their union
+    assert w.segments_blocked([[1, 1, -1]], [[1, 1, 2]])[0]
+    assert w.segments_blocked([[1, 1, 0.2]], [[1, 1, 0.8]])[0]
+    # three boxes only (one quadrant empty): the line is on the union's boundary, free
+    w3 = World(boxes[:3])
+    assert not w3.segments_blocked([[1, 1, -1]], [[1, 1, 2]])[0]
+    # along the top edge line of two touching boxes: a boundary, free
+    assert not w.segments_blocked([[1, -1, 1]], [[1, 3, 1]])[0]

@@ -11,11 +11,11 @@ Segment tests are compiled (:mod:`.spatial`): an AABB tree over the obstacles, b
 per World, and the exact clip per segment, each answer a pure function of the segment
 (the same in any batch and in either direction, grazing segments included).
 
-Seams: two obstacles that touch face to face leave a zero-width slit between them. Per
-obstacle, a segment lying in it only touches each, so by default it is FREE (this is
-what the reference solutions in data/scenes assume, e.g. gate.yaml pair 2-5).
-``World(..., block_seams=True)`` blocks such segments instead, as lying inside the union
-of the two obstacles. ``World.seams`` lists the touching facet pairs either way.
+Seams (:mod:`.seams`): two obstacles that touch face to face leave a zero-width slit
+between them. Per obstacle, a segment lying in it only touches each, but it runs inside
+the union of the two, so by default it is BLOCKED. ``World(..., block_seams=False)``
+lets it pass (what the reference solutions in data/scenes assume, e.g. gate.yaml pair
+2-5). ``World.seams`` lists the touching facet pairs either way.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 from scipy.spatial import cKDTree
 
-from . import spatial
+from . import seams, spatial
 from .errors import InputError
 from .geometry import ConvexPolyhedron, union_bounds
 
@@ -76,11 +76,11 @@ class World:
 
     ``tol`` (default 1e-9 x the scene's bounding-box diagonal, at least 1e-12) is the
     depth below which being "inside" does not count. ``block_seams``: see the module
-    docstring (default False: a zero-width slit between touching obstacles is passable).
+    docstring (default True: a zero-width slit between touching obstacles is no passage).
     """
 
     def __init__(
-        self, obstacles: Sequence[ConvexPolyhedron], tol: float | None = None, block_seams: bool = False
+        self, obstacles: Sequence[ConvexPolyhedron], tol: float | None = None, block_seams: bool = True
     ) -> None:
         self.obstacles: list[ConvexPolyhedron] = list(obstacles)
         obs = self.obstacles
@@ -148,7 +148,7 @@ class World:
             self.vertex_free,
         ):
             a.setflags(write=False)
-        self.seams = self._find_seams()
+        self.seams = seams.face_contacts(self)
         self.block_seams = bool(block_seams)
         self._seams_on = self.block_seams and bool(self.seams)
         # spatial index of the segment tests; its boxes are inflated far above round-off
@@ -244,84 +244,6 @@ class World:
         self.edge_a = self.vertex_points[self.edge_vertex_ids[:, 0]]
         self.edge_b = self.vertex_points[self.edge_vertex_ids[:, 1]]
 
-    def _find_seams(self) -> list[tuple[int, int, int, int]]:
-        """Pairs of obstacles that touch face to face: ``(j, f, k, g)`` with facet f of j
-        and facet g of k in one plane, normals opposite (global facet indices).
-
-        A segment lying in such a seam, in the relative interior of both faces, is in
-        the interior of the UNION of the two obstacles although it only touches each:
-        it is blocked when ``block_seams`` (a zero-width slit is no passage)."""
-        out: list[tuple[int, int, int, int]] = []
-        t = self.tol
-        lo, hi = self.aabb_min, self.aabb_max
-        N, b = self.facet_normals, self.facet_offsets
-        if self.n_obstacles > _TREE_MIN:
-            ia, jb = overlapping_boxes(lo, hi, lo, hi, pad=t)
-            sel = jb > ia
-            ia, jb = ia[sel], jb[sel]
-            o = np.lexsort((jb, ia))
-            ia, jb = ia[o], jb[o]
-            sp = np.searchsorted(ia, np.arange(self.n_obstacles + 1))
-            near_of = {j: jb[sp[j]:sp[j + 1]] for j in range(self.n_obstacles)}
-        for j in range(self.n_obstacles):
-            if self.n_obstacles > _TREE_MIN:
-                near = near_of[j]
-            else:
-                near = np.flatnonzero(
-                    np.all(lo[j + 1 :] <= hi[j] + t, axis=1) & np.all(hi[j + 1 :] >= lo[j] - t, axis=1)
-                ) + j + 1
-            fj = np.arange(self.facet_start[j], self.facet_start[j + 1])
-            for k in near:
-                fk = np.arange(self.facet_start[k], self.facet_start[k + 1])
-                opp = (N[fj] @ N[fk].T < -1 + 1e-12) & (np.abs(b[fj][:, None] + b[fk][None, :]) <= t)
-                for a, c in zip(*np.nonzero(opp)):
-                    out.append((j, int(fj[a]), int(k), int(fk[c])))
-        return out
-
-    def _on_single_facet(self, j: int, f: int, X: np.ndarray) -> np.ndarray:
-        """Points of X within tol of obstacle j's facet f and strictly inside (by more
-        than tol) all its other facets: in the relative interior of that face."""
-        f0, f1 = self.facet_start[j], self.facet_start[j + 1]
-        g = self.facet_offsets[f0:f1] - X @ self.facet_normals[f0:f1].T  # slack per facet
-        me = f - f0
-        ok = np.abs(g[:, me]) <= self.tol
-        g[:, me] = np.inf
-        return ok & np.all(g > self.tol, axis=1)
-
-    def _seam_blocked(
-        self, P: np.ndarray, Q: np.ndarray, idx: np.ndarray
-    ) -> list[tuple[np.ndarray, int, int]]:
-        """For the segments ``idx``, those lying in a seam over a length > tol; returns
-        ``(segment indices, j, k)`` per seam."""
-        out = []
-        t = self.tol
-        for j, f, k, g in self.seams:
-            lo = np.maximum(self.aabb_min[j], self.aabb_min[k]) - t
-            hi = np.minimum(self.aabb_max[j], self.aabb_max[k]) + t
-            n, b = self.facet_normals[f], self.facet_offsets[f]
-            p, q = P[idx], Q[idx]
-            sel = (
-                np.all(np.minimum(p, q) <= hi, axis=1)
-                & np.all(np.maximum(p, q) >= lo, axis=1)
-                & (np.abs(p @ n - b) <= t)
-                & (np.abs(q @ n - b) <= t)
-            )
-            ii = idx[sel]
-            if not len(ii):
-                continue
-            p, d = P[ii], Q[ii] - P[ii]
-            # Parameter intervals of the segment inside the CLOSED obstacles (tol-expanded).
-            lj, hj = self._interval(j, p, d, -t)
-            lk, hk = self._interval(k, p, d, -t)
-            s0, s1 = np.maximum(lj, lk), np.minimum(hj, hk)
-            length = np.sqrt(np.einsum("ij,ij->i", d, d))
-            long_ = (s1 - s0) * length > t
-            mid = p + ((s0 + s1) / 2.0)[:, None] * d
-            hit = long_ & self._on_single_facet(j, f, mid) & self._on_single_facet(k, g, mid)
-            if hit.any():
-                out.append((ii[hit], j, k))
-        return out
-
     def __repr__(self) -> str:
         return (
             f"World({self.n_obstacles} obstacles, {len(self.facet_normals)} facets, "
@@ -371,7 +293,7 @@ class World:
         segment test."""
         out = np.zeros(len(P), dtype=bool)
         if self._seams_on and todo.any():
-            for ii, _, _ in self._seam_blocked(P, Q, np.flatnonzero(todo)):
+            for ii, _, _ in seams.segments_in_seams(self, P, Q, np.flatnonzero(todo)):
                 out[ii] = True
         return out
 
@@ -392,7 +314,7 @@ class World:
             return out
         spatial.segments_all_blocks(P, Q, *self._kernel_args, out)
         if self._seams_on:
-            for ii, j, k in self._seam_blocked(P, Q, np.arange(len(P))):
+            for ii, j, k in seams.segments_in_seams(self, P, Q, np.arange(len(P))):
                 out[ii, j] = True
                 out[ii, k] = True
         return out
@@ -441,10 +363,7 @@ class World:
                     ins = np.all(x[idx] @ self.facet_normals[f0:f1].T < self.facet_offsets[f0:f1] - t, axis=1)
                     res[idx[ins]] = j
             if self._seams_on:
-                for j, f, k, g in self.seams:
-                    free = np.flatnonzero(res < 0)
-                    seam = self._on_single_facet(j, f, x[free]) & self._on_single_facet(k, g, x[free])
-                    res[free[seam]] = j
+                res = seams.points_in_seams(self, x, res)
             out[c0 : c0 + step] = res
         return out
 

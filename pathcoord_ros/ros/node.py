@@ -110,7 +110,7 @@ import time
 import traceback
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from datetime import datetime
 from typing import Any, TypeVar
 
@@ -268,6 +268,8 @@ class _Snapshot:
     start_error: str | None
     params: Params
     notes: tuple[str, ...] = ()
+    #: original meshes of decomposed obstacles by name (verification against the mesh)
+    meshes: dict[str, Any] = field(default_factory=dict)
 
 
 class PathCoordinator(Node):
@@ -470,7 +472,8 @@ class PathCoordinator(Node):
         self._guarded("start", lambda: self._take_start(msg))
 
     def _take_obstacles(self, msg: MarkerArray) -> None:
-        updates, warnings = conv.markers_to_updates(msg, self._frame(), self.mesh_cache)
+        mesh_options = {k: self.get_parameter(k).value for k in ("mesh.decomposition", "mesh.cache_dir")}
+        updates, warnings = conv.markers_to_updates(msg, self._frame(), self.mesh_cache, mesh_options)
         now = time.monotonic()
         with self._state_lock:
             for u in updates:  # a marker taken in may warn again should it go bad later
@@ -570,12 +573,13 @@ class PathCoordinator(Node):
             entries = [self._obstacles[k] for k in sorted(self._obstacles)]
             return _Snapshot(
                 notes=tuple(notes),
-                obstacles=[e.obstacle for e in entries if e.obstacle is not None],
+                obstacles=[p for e in entries for p in e.all_pieces],
                 obstacle_frames={e.obstacle.name: e.frame_id for e in entries if e.obstacle is not None},
                 goals=None if self._goals is None else self._goals.copy(),
                 goals_frame=self._goals_frame, goals_error=self._goals_error,
                 start=None if self._start is None else self._start.copy(),
-                start_frame=self._start_frame, start_error=self._start_error, params=params)
+                start_frame=self._start_frame, start_error=self._start_error, params=params,
+                meshes={e.obstacle.name: e.mesh for e in entries if e.mesh is not None})
 
     def _frame_problems(self, snap: _Snapshot, need_goals: bool) -> InputError | None:
         """Why the snapshot cannot be planned as it is (a typed error naming it), or None."""
@@ -859,10 +863,11 @@ class PathCoordinator(Node):
                        progress: Callable[[Progress], None] | None = None) -> Any:
         """Plan the snapshot; a tour the planner did not verify (``planning.verify`` false)
         is verified here, so that no tour leaves the node unchecked."""
+        mesh_kw = {"meshes": snap.meshes} if snap.meshes else {}
         result = planner.plan_request(snap.obstacles, snap.goals, snap.start, snap.params, deadline,
-                                      progress=progress)
+                                      progress=progress, **mesh_kw)
         if not result.verified:
-            planner.verify_tour_path(snap.obstacles, snap.params["robot_radius"], result.tour_path)
+            planner.verify_tour_path(snap.obstacles, snap.params["robot_radius"], result.tour_path, **mesh_kw)
         return result
 
     def _save_failure(self, snap: _Snapshot | None, goals: np.ndarray | None, start: np.ndarray | None,
@@ -876,7 +881,8 @@ class PathCoordinator(Node):
             return " (failure_dir is empty: scene not saved)"
         try:
             scene = scene_from_parts(frame_id=snap.params["frame_id"], robot_radius=snap.params["robot_radius"],
-                                     obstacles=list(snap.obstacles), goals=goals, start=start)
+                                     obstacles=list(snap.obstacles), goals=goals, start=start,
+                                     meshes=snap.meshes)
             self._failures_saved += 1
             stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
             path = os.path.join(os.path.expanduser(folder),
@@ -925,7 +931,8 @@ class PathCoordinator(Node):
             q = conv.pose_stamped_to_point(request.goal, frame, "plan_path goal")
             deadline = self._deadline(t0, snap.params)
             length, points = self._run_worker(
-                lambda: planner.plan_single_path(snap.obstacles, p, q, snap.params, deadline),
+                lambda: planner.plan_single_path(snap.obstacles, p, q, snap.params, deadline,
+                                                 **({"meshes": snap.meshes} if snap.meshes else {})),
                 self._hard_deadline(deadline))
             o = request.goal.pose.orientation
             v = np.array([o.x, o.y, o.z, o.w], dtype=np.float64)
