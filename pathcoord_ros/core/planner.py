@@ -34,7 +34,8 @@ import numpy as np
 
 from .errors import BudgetExceeded, PlanningError, VerificationError
 from .geometry import ConvexPolyhedron
-from .legs import plan_legs, prepare_scene
+from .legcache import LegCache
+from .legs import prepare_scene
 from .pairwise import PairwiseResult, shortest_path, summarise
 from .params import Params
 from .progress import ProgressFn, Reporter
@@ -57,6 +58,7 @@ class PlanResult:
     verified: bool
     warnings: list[str] = field(default_factory=list)
     budget_hit: bool = False
+    reuse: dict[str, Any] | None = None
 
     @property
     def order(self) -> list[int]:
@@ -98,6 +100,8 @@ class PlanResult:
             "budget_hit": self.budget_hit,
             "warnings": list(self.warnings),
         }
+        if self.reuse is not None:
+            out["reuse"] = self.reuse
         return out
 
     def summary(self) -> str:
@@ -109,6 +113,8 @@ class PlanResult:
             f"pairs: {self.pairwise.stats.get('pairs', 0)}  straight: {self.pairwise.stats.get('straight', 0)}"
             f"  bent (MGA+RCA): {self.pairwise.stats.get('bent', 0)}"
             f"  unreachable: {self.pairwise.stats.get('unreachable', 0)}",
+            *([f"legs reused: {self.pairwise.stats['reused']}  planned: {self.pairwise.stats['planned']}"]
+              if self.pairwise.stats.get("reused") else []),
             f"order: {' '.join(str(i) for i in self.order)}",
             f"tour length: {self.tour_length:.9g}",
         ]
@@ -154,7 +160,8 @@ def _check_deadline(deadline: float | None, stage: str) -> None:
 
 
 def plan(scene: Scene, params: Params | None = None, deadline: float | None = None,
-         trace: dict[tuple[int, int], list] | None = None, progress: ProgressFn | None = None) -> PlanResult:
+         trace: dict[tuple[int, int], list] | None = None, progress: ProgressFn | None = None,
+         cache: LegCache | None = None) -> PlanResult:
     """Plan the closed tour of ``scene`` (the pipeline of the module docstring).
 
     ``deadline`` is a ``time.monotonic()`` value; when ``None`` it is derived from
@@ -162,7 +169,12 @@ def plan(scene: Scene, params: Params | None = None, deadline: float | None = No
     list that receives the MGA's generations for that pair (``--trace-mga``).
     ``progress`` receives a :class:`~.progress.Progress` at every stage and after every
     chunk of legs; raising :class:`~.errors.PlanCanceled` from it cancels the plan.
-    Raises :class:`~.errors.BudgetExceeded` when the budget runs out and
+    ``cache`` (a :class:`~.legcache.LegCache`, e.g. the node's, or one built from an
+    earlier result by ``pathcoord plan --reuse``) answers the legs that provably stay
+    shortest after the change since its last plan; only the others are planned, and the
+    cache then holds this plan's legs. ``pairwise.reused`` / ``pairwise.planned`` of the
+    result's statistics count them (``pairwise.cache``: what the obstacle diff kept and
+    dropped). Raises :class:`~.errors.BudgetExceeded` when the budget runs out and
     :class:`~.errors.PlanningError` when goals cannot reach each other.
     """
     params = params if params is not None else Params()
@@ -178,6 +190,7 @@ def plan(scene: Scene, params: Params | None = None, deadline: float | None = No
     goals = np.asarray(scene.goals, dtype=float)
     n = len(goals)
     points = goals if scene.start is None else np.vstack([goals, np.asarray(scene.start, float)[None]])
+    prepared = prepare_scene(world)
     timing["configuration_space"] = time.monotonic() - t0
 
     report("configuration_space")
@@ -186,9 +199,16 @@ def plan(scene: Scene, params: Params | None = None, deadline: float | None = No
     m = len(points)
     pairs = [(i, j) for i in range(m) for j in range(i + 1, m)]
     report("legs", legs_done=0, legs_total=len(pairs))
-    legs = plan_legs(prepare_scene(world), points, pairs, params, deadline=deadline, reporter=report,
-                     traces=trace)
+    # The legs go through a cache always (a fresh one when none is given), so that the
+    # result can say what a later --reuse needs and counts reused / planned legs the same way.
+    cache = cache if cache is not None else LegCache()
+    cache.update(prepared, params, frame_id=scene.frame_id, robot_radius=scene.robot_radius)
+    cache.retain(points)
+    legs = cache.plan_legs(prepared, points, pairs, params, deadline=deadline, reporter=report, traces=trace)
     pw = summarise(m, legs, timing={"legs": time.monotonic() - t0})
+    pw.stats["reused"] = cache.reused
+    pw.stats["planned"] = cache.planned
+    pw.stats["cache"] = dict(cache.last_update)
     timing["pairwise"] = time.monotonic() - t0
     _check_deadline(deadline, "pairwise paths")
 
@@ -209,6 +229,7 @@ def plan(scene: Scene, params: Params | None = None, deadline: float | None = No
         verifier = Verifier(scene.obstacles, clearance=scene.robot_radius)  # its own, looser tol
         bad = verifier.verify_paths({**pw.paths, "tour": tour.path})
         if bad:
+            cache.clear()  # a leg that fails the check must not be reused
             raise VerificationError(_violation_text(bad))
         verified = True
         timing["verify"] = time.monotonic() - t0
@@ -216,10 +237,16 @@ def plan(scene: Scene, params: Params | None = None, deadline: float | None = No
     report("done")
 
     goal_paths = {k: v for k, v in pw.paths.items() if k[0] < n and k[1] < n}
+    reuse = cache.to_json()
+    reuse["methods"] = {f"{i}-{j}": pp.method for (i, j), pp in sorted(legs.items()) if j < n}
+    reuse["legs"] = {f"{i}-{j}": {"length": pp.length if math.isfinite(pp.length) else None,
+                                  "path": None if pp.points is None else np.asarray(pp.points).tolist(),
+                                  "method": pp.method}
+                     for (i, j), pp in sorted(legs.items()) if j >= n}
     return PlanResult(goals=goals, start=None if scene.start is None else np.asarray(scene.start, float),
                       pair_lengths=pw.lengths[:n, :n].copy(), pair_paths=goal_paths, tour=tour,
                       timing=timing, pairwise=pw, verified=verified, warnings=warnings,
-                      budget_hit=budget_hit)
+                      budget_hit=budget_hit, reuse=reuse)
 
 
 def _violation_text(bad: Sequence[Any]) -> str:
@@ -241,11 +268,12 @@ def verify_tour_path(obstacles: Sequence[ConvexPolyhedron], robot_radius: float,
 
 def plan_request(obstacles: Sequence[ConvexPolyhedron], goals: np.ndarray, start: np.ndarray | None,
                  params: Params, deadline: float | None = None,
-                 progress: ProgressFn | None = None) -> PlanResult:
-    """Plan from in-memory parts (what the node holds): validates them as a scene first."""
+                 progress: ProgressFn | None = None, cache: LegCache | None = None) -> PlanResult:
+    """Plan from in-memory parts (what the node holds): validates them as a scene first.
+    ``cache``: the node's :class:`~.legcache.LegCache` of its last plan (see :func:`plan`)."""
     scene = scene_from_parts(frame_id=params["frame_id"], robot_radius=params["robot_radius"],
                              obstacles=list(obstacles), goals=goals, start=start)
-    return plan(scene, params, deadline=deadline, progress=progress)
+    return plan(scene, params, deadline=deadline, progress=progress, cache=cache)
 
 
 def plan_single_path(obstacles: Sequence[ConvexPolyhedron], p: np.ndarray, q: np.ndarray, params: Params,

@@ -1,0 +1,504 @@
+"""The leg cache: replanning after a small change keeps every leg that provably stays shortest.
+
+A robot stack republishes its obstacles often (a pallet moved, a door closed) and adds or
+drops goals; most legs of the last plan are not affected, and which ones are can be
+decided exactly. :class:`LegCache` sits between whoever asks for legs (the planner, the
+lazy tour search) and :func:`~.legs.plan_legs`: :meth:`LegCache.get` answers the legs it
+knows and names the pairs still to plan, :meth:`LegCache.put` stores what was planned.
+
+Legs are keyed by their two end points (exact float64 coordinates, either order) and
+belong to one obstacle set. When :meth:`LegCache.update` is given a new obstacle set it
+diffs the old and the new one per obstacle, by name and by the grown geometry (its
+content hash): *added*, *removed*, and *moved* (same name, other geometry) = removed +
+added. A stored leg of length ``L`` between ``p`` and ``q`` stays iff
+
+- its path meets none of the added obstacles (grown; the exact segment test of
+  :class:`.World`, run against a world of the added obstacles only): the path is still
+  collision-free, and since adding obstacles never shortens a path, still the shortest;
+- and no removed obstacle (grown) meets its ellipsoid ``{x : |x - p| + |x - q| <= L}``:
+  every path shorter than ``L`` lies inside that ellipsoid, so if nothing was removed
+  there, no shorter path has become possible. Decided per obstacle by a lower bound of
+  ``min over the obstacle of |x - p| + |x - q|`` (:func:`ellipsoid_clear`): a cheap one
+  first (twice the distance of the ellipsoid's centre to the obstacle's bounding box,
+  the distances of the foci to it), then Frank-Wolfe over the obstacle's vertices, whose
+  duality gap gives a certified lower bound; an undecided case counts as a meeting. A
+  straight leg (``L = |p - q|``) needs no test: nothing is shorter than a segment.
+
+Unreachable legs (length inf) stay unreachable when obstacles are only added; after any
+removal they are planned again. Anything else — the robot radius, the frame, the
+world's seam policy, any parameter a leg depends on (:func:`~.legs.leg_params_key`) —
+clears the cache. Removed goals drop their legs (:meth:`LegCache.retain`); new goals
+only need theirs. The cache never reaches inside the leg planner: it only decides which
+pairs to plan.
+
+Serialised with :meth:`LegCache.to_json` / :meth:`LegCache.from_json` (the ``reuse``
+object of ``pathcoord plan --json``; ``pathcoord plan --reuse PREVIOUS.json`` reads it).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import threading
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .errors import InputError
+from .geometry import ConvexPolyhedron
+from .legs import PreparedScene, leg_params_key, plan_legs
+from .pairwise import PairPath
+from .params import Params
+from .progress import Reporter
+from .world import World
+
+#: Version of the serialised form (:meth:`LegCache.to_json`).
+FORMAT_VERSION = 1
+
+PointKey = bytes
+PairKey = tuple[PointKey, PointKey]
+
+
+def point_key(x: Any) -> PointKey:
+    """The exact key of a point: its three float64 coordinates (-0.0 taken as 0.0)."""
+    a = np.asarray(x, dtype=np.float64).reshape(3) + 0.0
+    return a.tobytes()
+
+
+def obstacle_digest(o: ConvexPolyhedron) -> str:
+    """Content hash of one (grown) obstacle: its name and vertices, in order."""
+    h = hashlib.sha256()
+    h.update(o.name.encode())
+    h.update(np.ascontiguousarray(o.vertices, dtype=np.float64).tobytes())
+    return h.hexdigest()
+
+
+@dataclass(frozen=True)
+class _Leg:
+    """One stored leg, oriented from the first point of its key to the second."""
+
+    length: float
+    points: np.ndarray | None     # (k, 3), read-only; None when unreachable
+    method: str
+
+
+@dataclass(frozen=True)
+class _Obstacle:
+    """What the cache remembers of one grown obstacle: enough to test ellipsoids."""
+
+    digest: str
+    vertices: np.ndarray          # (V, 3) grown vertices
+
+
+@dataclass(frozen=True)
+class _Context:
+    """Everything besides the obstacles that a leg depends on; a change clears the cache."""
+
+    params_key: str
+    frame_id: str
+    robot_radius: float
+    block_seams: bool
+
+
+@dataclass(frozen=True)
+class _State:
+    """The cache's whole state, swapped in one assignment (a plan stopped by force can
+    never leave the legs of one scene filed under another)."""
+
+    context: _Context | None
+    obstacles: dict[str, _Obstacle]
+    tol: float
+    legs: dict[PairKey, _Leg]
+
+
+def _empty() -> _State:
+    return _State(None, {}, 0.0, {})
+
+
+class LegCache:
+    """Legs of earlier plans, kept as long as they provably stay shortest (module docstring).
+
+    Use: :meth:`update` with the new plan's prepared scene and parameters (applies the
+    rules), :meth:`retain` with its points (drops removed goals' legs), then any number of
+    :meth:`get` / :meth:`put` (or :meth:`plan_legs`, which does both around
+    :func:`~.legs.plan_legs`) for all pairs or any subset. ``last_update`` says what the
+    last :meth:`update` did; ``reused`` / ``planned`` count the legs answered from the cache
+    and planned since then. Thread-safe (one lock); one plan at a time is assumed.
+    """
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._state = _empty()
+        self.last_update: dict[str, Any] = {}
+        self.reused = 0
+        self.planned = 0
+
+    def __len__(self) -> int:
+        return len(self._state.legs)
+
+    def __repr__(self) -> str:
+        return f"LegCache({len(self)} legs, {len(self._state.obstacles)} obstacles)"
+
+    def copy(self) -> LegCache:
+        """An independent cache with the same legs and obstacle set (counters reset)."""
+        new = LegCache()
+        st = self._state
+        new._state = _State(st.context, dict(st.obstacles), st.tol, dict(st.legs))
+        return new
+
+    def clear(self) -> None:
+        """Forget everything (e.g. after a plan whose legs failed verification)."""
+        with self._lock:
+            self._state = _empty()
+
+    # ------------------------------------------------------------------ the rules
+    def update(self, prepared: PreparedScene, params: Params, frame_id: str = "",
+               robot_radius: float | None = None) -> dict[str, Any]:
+        """Bind the cache to a new obstacle set and parameters, keeping the legs the rules
+        keep (module docstring); returns (and stores in ``last_update``) what happened:
+        ``kept``, ``dropped_added`` (path meets an added obstacle), ``dropped_removed`` (a
+        removed obstacle meets the ellipsoid), ``dropped_unreachable``, ``added`` /
+        ``removed`` obstacle counts, and ``cleared`` (why everything went, or None)."""
+        world = prepared.world
+        ctx = _Context(params_key=leg_params_key(params), frame_id=str(frame_id),
+                       robot_radius=float(params["robot_radius"] if robot_radius is None else robot_radius),
+                       block_seams=bool(world.block_seams))
+        new_obs = {o.name: _Obstacle(obstacle_digest(o), np.asarray(o.vertices, dtype=np.float64))
+                   for o in world.obstacles}
+        with self._lock:
+            old = self._state
+            stats: dict[str, Any] = {"kept": 0, "dropped_added": 0, "dropped_removed": 0,
+                                     "dropped_unreachable": 0, "added": 0, "removed": 0, "cleared": None}
+            if old.context != ctx:
+                stats["cleared"] = None if old.context is None else _why(old.context, ctx)
+                self._state = _State(ctx, new_obs, world.tol, {})
+            else:
+                removed = [n for n, o in old.obstacles.items() if new_obs.get(n, _NONE).digest != o.digest]
+                added = [o for o in world.obstacles
+                         if old.obstacles.get(o.name, _NONE).digest != new_obs[o.name].digest]
+                stats["added"], stats["removed"] = len(added), len(removed)
+                legs = _filter(old.legs, added, [old.obstacles[n].vertices for n in removed], world, stats)
+                stats["kept"] = len(legs)
+                self._state = _State(ctx, new_obs, world.tol, legs)
+            self.last_update = stats
+            self.reused = 0
+            self.planned = 0
+        return dict(stats)
+
+    def retain(self, points: np.ndarray) -> int:
+        """Drop every leg with an end point not among ``points`` (removed goals); returns how
+        many were dropped."""
+        keep = {point_key(x) for x in np.asarray(points, dtype=np.float64).reshape(-1, 3)}
+        with self._lock:
+            st = self._state
+            legs = {k: v for k, v in st.legs.items() if k[0] in keep and k[1] in keep}
+            dropped = len(st.legs) - len(legs)
+            if dropped:
+                self._state = _State(st.context, st.obstacles, st.tol, legs)
+        if dropped:
+            self.last_update["dropped_goals"] = self.last_update.get("dropped_goals", 0) + dropped
+        return dropped
+
+    # ------------------------------------------------------------------ get / put
+    def get(self, points: np.ndarray, pairs: Sequence[tuple[int, int]]
+            ) -> tuple[dict[tuple[int, int], PairPath], list[tuple[int, int]]]:
+        """The legs of ``pairs`` (indices into ``points`` (m, 3)) the cache knows, keyed and
+        oriented as asked (a reused leg's points are bit-equal to the stored ones, reversed
+        when asked the other way), and the pairs still to plan, in the given order."""
+        pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        keys = [point_key(x) for x in pts]
+        legs = self._state.legs
+        known: dict[tuple[int, int], PairPath] = {}
+        todo: list[tuple[int, int]] = []
+        for i, j in pairs:
+            i, j = int(i), int(j)
+            a, b = keys[i], keys[j]
+            leg = legs.get((a, b) if a <= b else (b, a))
+            if leg is None:
+                todo.append((i, j))
+                continue
+            p = leg.points
+            if p is not None and a > b:
+                p = p[::-1]
+            known[(i, j)] = PairPath(i, j, leg.length, None if p is None else p.copy(), method=leg.method)
+        with self._lock:
+            self.reused += len(known)
+        return known, todo
+
+    def put(self, points: np.ndarray, legs: Mapping[tuple[int, int], PairPath]) -> None:
+        """Store planned legs (keyed as :func:`~.legs.plan_legs` answers: indices into
+        ``points``) for the obstacle set of the last :meth:`update`."""
+        pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        with self._lock:
+            store = self._state.legs
+            for (i, j), pp in legs.items():
+                a, b = point_key(pts[i]), point_key(pts[j])
+                path = None if pp.points is None else np.array(pp.points, dtype=np.float64)
+                if path is not None and a > b:
+                    path = path[::-1].copy()
+                if path is not None:
+                    path.setflags(write=False)
+                store[(a, b) if a <= b else (b, a)] = _Leg(float(pp.length), path, str(pp.method))
+            self.planned += len(legs)
+
+    def plan_legs(self, prepared: PreparedScene, points: np.ndarray, pairs: Sequence[tuple[int, int]],
+                  params: Params, deadline: float | None = None, reporter: Reporter | None = None,
+                  traces: dict[tuple[int, int], list] | None = None) -> dict[tuple[int, int], PairPath]:
+        """:func:`~.legs.plan_legs` through the cache (same signature and answer): the known
+        legs from the cache, the rest planned (with the same point indices, so exactly as
+        from scratch) and stored. Pairs with a trace are always planned. Call
+        :meth:`update` for ``prepared`` first."""
+        pairs = [(int(i), int(j)) for i, j in pairs]
+        traced = set(traces or ())
+        known, todo = self.get(points, [pr for pr in pairs if pr not in traced])
+        todo += [pr for pr in pairs if pr in traced]
+        if reporter is not None:
+            reporter("legs", legs_done=reporter.legs_done + len(known))
+        new = plan_legs(prepared, points, todo, params, deadline=deadline, reporter=reporter, traces=traces)
+        self.put(points, new)
+        out = {**known, **new}
+        return {pr: out[pr] for pr in pairs}
+
+    # ------------------------------------------------------------------ serialisation
+    def to_json(self, points: np.ndarray | None = None) -> dict[str, Any]:
+        """The cache as plain JSON types: context, obstacles (name, hash, grown vertices)
+        and, when ``points`` is given, the legs among them as ``{"i-j": {"length", "path",
+        "method"}}`` with ``i < j`` indices into ``points`` (length None = unreachable);
+        without ``points`` no legs (the plan JSON carries goal legs in ``pair_paths``)."""
+        st = self._state
+        out: dict[str, Any] = {"version": FORMAT_VERSION}
+        if st.context is not None:
+            out.update(params_key=st.context.params_key, frame_id=st.context.frame_id,
+                       robot_radius=st.context.robot_radius, block_seams=st.context.block_seams)
+        out["tol"] = st.tol
+        out["obstacles"] = [{"name": n, "hash": o.digest, "vertices": o.vertices.tolist()}
+                            for n, o in st.obstacles.items()]
+        if points is not None:
+            pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+            keys = [point_key(x) for x in pts]
+            legs: dict[str, Any] = {}
+            for i in range(len(pts)):
+                for j in range(i + 1, len(pts)):
+                    a, b = keys[i], keys[j]
+                    leg = st.legs.get((a, b) if a <= b else (b, a))
+                    if leg is None:
+                        continue
+                    p = leg.points
+                    if p is not None and a > b:
+                        p = p[::-1]
+                    legs[f"{i}-{j}"] = {"length": leg.length if math.isfinite(leg.length) else None,
+                                        "path": None if p is None else p.tolist(), "method": leg.method}
+            out["legs"] = legs
+        return out
+
+    @classmethod
+    def from_json(cls, obj: Mapping[str, Any], points: np.ndarray | None = None, what: str = "reuse") -> LegCache:
+        """A cache from :meth:`to_json`'s object; its ``legs`` (if any) index ``points``.
+        Raises :class:`~.errors.InputError` naming ``what`` when the object is malformed."""
+        cache = cls()
+        try:
+            if int(obj.get("version", -1)) != FORMAT_VERSION:
+                raise InputError(f"{what}: unknown format version {obj.get('version')!r} "
+                                 f"(expected {FORMAT_VERSION})")
+            ctx = _Context(params_key=str(obj["params_key"]), frame_id=str(obj["frame_id"]),
+                           robot_radius=float(obj["robot_radius"]), block_seams=bool(obj["block_seams"]))
+            obstacles: dict[str, _Obstacle] = {}
+            for o in obj["obstacles"]:
+                v = np.asarray(o["vertices"], dtype=np.float64).reshape(-1, 3)
+                if not np.all(np.isfinite(v)) or len(v) == 0:
+                    raise InputError(f"{what}: obstacle {o.get('name')!r} has no or non-finite vertices")
+                obstacles[str(o["name"])] = _Obstacle(str(o["hash"]), v)
+            legs: dict[PairKey, _Leg] = {}
+            if obj.get("legs") and points is not None:
+                pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+                for name, leg in obj["legs"].items():
+                    i, j = (int(s) for s in str(name).split("-"))
+                    ln = leg.get("length")
+                    path = leg.get("path")
+                    _store(legs, pts[i], pts[j], math.inf if ln is None else float(ln),
+                           None if path is None else np.asarray(path, dtype=np.float64).reshape(-1, 3),
+                           str(leg.get("method", "reused")))
+            cache._state = _State(ctx, obstacles, float(obj.get("tol", 0.0)), legs)
+        except InputError:
+            raise
+        except (KeyError, TypeError, ValueError, AttributeError, IndexError) as e:
+            raise InputError(f"{what}: malformed leg cache ({type(e).__name__}: {e})") from None
+        return cache
+
+    def add_legs(self, points: np.ndarray, lengths: np.ndarray, paths: Mapping[tuple[int, int], Any],
+                 methods: Mapping[tuple[int, int], str] | None = None,
+                 computed: np.ndarray | None = None) -> int:
+        """Store legs given as a length matrix over ``points`` (inf = unreachable) and
+        paths ``{(i, j): points}`` for ``i < j`` (the plan JSON's ``pair_lengths`` /
+        ``pair_paths``); ``computed`` (bool matrix) limits them to the pairs that were
+        planned. Returns how many legs were stored."""
+        pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        L = np.asarray(lengths, dtype=np.float64)
+        n = len(pts)
+        count = 0
+        with self._lock:
+            store = self._state.legs
+            for i in range(n):
+                for j in range(i + 1, n):
+                    if computed is not None and not computed[i, j]:
+                        continue
+                    path = paths.get((i, j))
+                    if path is None and math.isfinite(L[i, j]):
+                        continue          # a length without its path: not reusable
+                    method = (methods or {}).get((i, j)) or ("unreachable" if path is None else
+                                                             "straight" if len(path) == 2 else "reused")
+                    _store(store, pts[i], pts[j], float(L[i, j]),
+                           None if path is None else np.asarray(path, dtype=np.float64).reshape(-1, 3), method)
+                    count += 1
+        return count
+
+
+_NONE = _Obstacle("", np.zeros((0, 3)))
+
+
+def _store(legs: dict[PairKey, _Leg], p: np.ndarray, q: np.ndarray, length: float,
+           path: np.ndarray | None, method: str) -> None:
+    a, b = point_key(p), point_key(q)
+    if path is not None:
+        path = (path[::-1] if a > b else path).copy()
+        path.setflags(write=False)
+    legs[(a, b) if a <= b else (b, a)] = _Leg(length, path, method)
+
+
+def _why(old: _Context, new: _Context) -> str:
+    for field, what in (("robot_radius", "the robot radius"), ("frame_id", "the frame"),
+                        ("block_seams", "the seam policy"), ("params_key", "a leg parameter")):
+        if getattr(old, field) != getattr(new, field):
+            return f"{what} changed"
+    return "the context changed"
+
+
+def _filter(legs: dict[PairKey, _Leg], added: list[ConvexPolyhedron], removed: list[np.ndarray],
+            world: World, stats: dict[str, Any]) -> dict[PairKey, _Leg]:
+    """The legs that stay under the rules (module docstring), counting the others."""
+    if not added and not removed:
+        return dict(legs)
+    keys = list(legs)
+    ok = np.ones(len(keys), dtype=bool)
+    finite = np.array([math.isfinite(legs[k].length) and legs[k].points is not None for k in keys], dtype=bool)
+    if removed:
+        # unreachable legs: planned again after any removal (keep it simple)
+        stats["dropped_unreachable"] = int(np.count_nonzero(~finite))
+        ok &= finite
+    # 1. a path that meets an added obstacle (grown) is no longer collision-free
+    if added and finite.any():
+        aw = World(added, tol=world.tol, block_seams=world.block_seams)
+        idx = np.flatnonzero(finite)
+        seg_a, seg_b, owner = [], [], []
+        for r in idx:
+            p = legs[keys[r]].points
+            seg_a.append(p[:-1])
+            seg_b.append(p[1:])
+            owner.append(np.full(len(p) - 1, r))
+        blocked = aw.segments_blocked(np.vstack(seg_a), np.vstack(seg_b))
+        hit = np.unique(np.concatenate(owner)[blocked])
+        stats["dropped_added"] = int(len(hit))
+        ok[hit] = False
+    # 2. a removed obstacle that meets the ellipsoid may allow a shorter path
+    if removed:
+        idx = np.flatnonzero(ok)
+        if len(idx):
+            P = np.array([np.frombuffer(keys[r][0], dtype=np.float64) for r in idx])
+            Q = np.array([np.frombuffer(keys[r][1], dtype=np.float64) for r in idx])
+            L = np.array([legs[keys[r]].length for r in idx])
+            straight = L <= np.linalg.norm(Q - P, axis=1) * (1 + 1e-12)
+            clear = np.ones(len(idx), dtype=bool)
+            for V in removed:
+                todo = np.flatnonzero(clear & ~straight)
+                if len(todo):
+                    clear[todo] = ellipsoid_clear(P[todo], Q[todo], L[todo], V, world.tol)
+            stats["dropped_removed"] = int(np.count_nonzero(~clear))
+            ok[idx[~clear]] = False
+    return {k: legs[k] for k, good in zip(keys, ok) if good}
+
+
+def ellipsoid_clear(P: np.ndarray, Q: np.ndarray, L: np.ndarray, V: np.ndarray, tol: float = 0.0,
+                    iterations: int = 60) -> np.ndarray:
+    """(M,) bool: True where the convex hull of ``V`` (k, 3) PROVABLY does not meet the
+    ellipsoid ``{x : |x - P[i]| + |x - Q[i]| <= L[i]}`` (with a margin of ``1e-9 L + tol``).
+
+    A certified lower bound of ``f(x) = |x - p| + |x - q|`` over the hull is compared with
+    ``L``: first ``max(2 d(m, B), d(p, B) + d(q, B))`` with ``m`` the ellipsoid's centre
+    and ``B`` the hull's bounding box (``f(x) >= 2 |x - m|`` by the triangle inequality),
+    then Frank-Wolfe over the vertices with an exact line search, whose duality gap bounds
+    the minimum from below by convexity: ``min f >= f(x) + min_v grad f(x) . (v - x)``.
+    False where the ellipsoid meets the hull (``f(x) <= L`` at some hull point) or where
+    ``iterations`` did not decide: conservative.
+    """
+    P = np.asarray(P, dtype=np.float64).reshape(-1, 3)
+    Q = np.asarray(Q, dtype=np.float64).reshape(-1, 3)
+    L = np.asarray(L, dtype=np.float64).reshape(-1)
+    V = np.asarray(V, dtype=np.float64).reshape(-1, 3)
+    thresh = L * (1 + 1e-9) + tol
+    lo, hi = V.min(axis=0), V.max(axis=0)
+
+    def box_dist(X: np.ndarray) -> np.ndarray:
+        return np.linalg.norm(X - np.clip(X, lo, hi), axis=1)
+
+    lb = np.maximum(2 * box_dist(0.5 * (P + Q)), box_dist(P) + box_dist(Q))
+    out = lb > thresh
+    act = np.flatnonzero(~out)
+    if not len(act):
+        return out
+    p, q, th = P[act], Q[act], thresh[act]
+
+    def f(X: np.ndarray) -> np.ndarray:
+        return np.linalg.norm(X - p, axis=-1) + np.linalg.norm(X - q, axis=-1)
+
+    fv = np.linalg.norm(V[None] - p[:, None], axis=2) + np.linalg.norm(V[None] - q[:, None], axis=2)
+    x = V[np.argmin(fv, axis=1)]
+    fx = f(x)
+    best_lb = np.full(len(act), -np.inf)
+    undecided = np.ones(len(act), dtype=bool)
+    met = fx <= th
+    undecided &= ~met
+    for _ in range(iterations):
+        u = np.flatnonzero(undecided)
+        if not len(u):
+            break
+        xu, pu, qu = x[u], p[u], q[u]
+        dp, dq = xu - pu, xu - qu
+        g = dp / np.maximum(np.linalg.norm(dp, axis=1), 1e-300)[:, None] + \
+            dq / np.maximum(np.linalg.norm(dq, axis=1), 1e-300)[:, None]
+        gv = g @ V.T                                          # (u, k)
+        s_idx = np.argmin(gv, axis=1)
+        gap = np.einsum("ij,ij->i", g, xu) - gv[np.arange(len(u)), s_idx]
+        best_lb[u] = np.maximum(best_lb[u], fx[u] - np.maximum(gap, 0.0))
+        proven = best_lb[u] > th[u]
+        undecided[u[proven]] = False
+        u = u[~proven]
+        if not len(u):
+            break
+        s = V[s_idx[~proven]]
+        xu = x[u]
+        d = s - xu
+        # exact line search on the convex f(x + t d), t in [0, 1]: bisection on the derivative
+        a_ = np.zeros(len(u))
+        b_ = np.ones(len(u))
+        pu, qu = p[u], q[u]
+        for _ in range(40):
+            t = 0.5 * (a_ + b_)
+            y = xu + t[:, None] * d
+            dp, dq = y - pu, y - qu
+            der = np.einsum("ij,ij->i", dp / np.maximum(np.linalg.norm(dp, axis=1), 1e-300)[:, None] +
+                            dq / np.maximum(np.linalg.norm(dq, axis=1), 1e-300)[:, None], d)
+            pos = der > 0
+            b_ = np.where(pos, t, b_)
+            a_ = np.where(pos, a_, t)
+        y = xu + (0.5 * (a_ + b_))[:, None] * d
+        fy = np.linalg.norm(y - pu, axis=1) + np.linalg.norm(y - qu, axis=1)
+        better = fy < fx[u]
+        x[u[better]] = y[better]
+        fx[u[better]] = fy[better]
+        now_met = fx[u] <= th[u]
+        met[u[now_met]] = True
+        undecided[u[now_met]] = False
+    out[act] = ~met & ~undecided
+    return out
