@@ -3,16 +3,19 @@
 Commands::
 
     pathcoord plan SCENE.yaml [--json OUT.json|-] [--plot OUT.png] [--set key=value ...]
-                              [--trace-mga I-J ...] [--quiet] [--debug]
+                              [--reuse PREVIOUS.json] [--trace-mga I-J ...] [--quiet] [--debug]
     pathcoord params [--yaml] [--all]
 
 ``plan`` loads the scene (:func:`pathcoord_ros.core.scene.load_scene`), calls the same
 pipeline as the node (:func:`pathcoord_ros.core.planner.plan`), prints a short summary,
 and optionally writes the INTERFACE.md JSON object and a PNG picture. ``--trace-mga``
 prints the modified Genetic Algorithm's generations of a goal pair in the layout of the
-paper's Tables 1 and 2. ``params`` lists the parameter table (names, defaults, ranges,
-meanings) that ``--set`` and the node's parameters share. A scene file's optional
-``params`` mapping applies too, with ``--set`` taking precedence.
+paper's Tables 1 and 2. ``--reuse PREVIOUS.json`` takes the legs of an earlier ``--json``
+result (its ``reuse`` object names the obstacles it was planned among), keeps those that
+provably stay shortest after the change (:mod:`pathcoord_ros.core.legcache`) and plans
+only the others; the answer is the same as planning from scratch. ``params`` lists the
+parameter table (names, defaults, ranges, meanings) that ``--set`` and the node's
+parameters share. A scene file's optional ``params`` mapping applies too, with ``--set`` taking precedence.
 
 Exit status (shared/INTERFACE.md): 0 on success, 2 on bad input (scene, parameter,
 missing file, bad option; the reason in one line on stderr), 1 on any other failure
@@ -74,6 +77,10 @@ def _build_parser() -> argparse.ArgumentParser:
                    help="draw the obstacles, goals and tour (3D view and top view) into a PNG")
     p.add_argument("--set", metavar="KEY=VALUE", dest="set_items", nargs="+", action="extend",
                    default=[], help="override a parameter (names as in 'pathcoord params'); repeatable")
+    p.add_argument("--reuse", metavar="PREVIOUS.json", dest="reuse",
+                   help="reuse the legs of an earlier --json result of this scene after a change "
+                        "(obstacles moved, added or removed; goals added or removed): only the legs the "
+                        "change can affect are planned")
     p.add_argument("--trace-mga", metavar="I-J", dest="trace_pairs", nargs="+", action="extend",
                    default=[], help="print every MGA generation of the path between goals I and J "
                                     "(as the paper's Tables 1-2); with a start, index n is the start")
@@ -355,6 +362,7 @@ def _cmd_plan(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
         raise InputError(f"scene file {args.scene!r} is a directory")
     _check_output_path(args.json_out, "--json")
     _check_output_path(args.plot_out, "--plot")
+    cache = _load_reuse(args.reuse) if args.reuse is not None else None
     if args.plot_out == "-":
         raise UsageError("--plot needs a file name, not '-'")
 
@@ -398,7 +406,7 @@ def _cmd_plan(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
     from .core.planner import plan
 
     trace: dict[tuple[int, int], list] | None = {p: [] for p in pairs} if pairs else None
-    result = plan(scene, params, trace=trace)
+    result = plan(scene, params, trace=trace, cache=cache)
 
     # Where the human-readable text goes: stdout, unless stdout carries the JSON.
     text_out = err if args.json_out == "-" else out
@@ -431,6 +439,21 @@ def _cmd_plan(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
         if args.plot_out:
             print(f"wrote {args.plot_out}", file=text_out)
     return 0
+
+
+def _load_reuse(path: str) -> Any:
+    """The :class:`~pathcoord_ros.core.legcache.LegCache` of an earlier ``--json`` result
+    (``--reuse``); InputError (exit 2) when the file is missing or not such a result."""
+    if path == "-" or not os.path.isfile(path):
+        raise InputError(f"--reuse {path!r}: no such file")
+    try:
+        with open(path, encoding="utf-8") as fh:
+            obj = json.load(fh)
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise InputError(f"--reuse {path!r} is not a readable JSON file: {e}") from None
+    from .core.legcache import LegCache
+
+    return LegCache.from_plan_json(obj, what=f"--reuse {path!r}")
 
 
 def _one_line(exc: BaseException) -> str:

@@ -125,7 +125,7 @@ class LegCache:
     :meth:`get` / :meth:`put` (or :meth:`plan_legs`, which does both around
     :func:`~.legs.plan_legs`) for all pairs or any subset. ``last_update`` says what the
     last :meth:`update` did; ``reused`` / ``planned`` count the legs answered from the cache
-    and planned since then. Thread-safe (one lock); one plan at a time is assumed.
+    and planned since then (``reused_pairs``: which ones, keyed as asked). Thread-safe (one lock); one plan at a time is assumed.
     """
 
     def __init__(self) -> None:
@@ -134,6 +134,7 @@ class LegCache:
         self.last_update: dict[str, Any] = {}
         self.reused = 0
         self.planned = 0
+        self.reused_pairs: list[tuple[int, int]] = []
 
     def __len__(self) -> int:
         return len(self._state.legs)
@@ -185,6 +186,7 @@ class LegCache:
             self.last_update = stats
             self.reused = 0
             self.planned = 0
+            self.reused_pairs = []
         return dict(stats)
 
     def retain(self, points: np.ndarray) -> int:
@@ -225,6 +227,7 @@ class LegCache:
             known[(i, j)] = PairPath(i, j, leg.length, None if p is None else p.copy(), method=leg.method)
         with self._lock:
             self.reused += len(known)
+            self.reused_pairs.extend(known)
         return known, todo
 
     def put(self, points: np.ndarray, legs: Mapping[tuple[int, int], PairPath]) -> None:
@@ -325,6 +328,43 @@ class LegCache:
             raise
         except (KeyError, TypeError, ValueError, AttributeError, IndexError) as e:
             raise InputError(f"{what}: malformed leg cache ({type(e).__name__}: {e})") from None
+        return cache
+
+    @classmethod
+    def from_plan_json(cls, obj: Mapping[str, Any], what: str = "the previous result") -> LegCache:
+        """A cache from a ``pathcoord plan --json`` object: its ``goals``, ``start``,
+        ``pair_lengths`` (null = unreachable, unless ``pair_computed`` says the pair was
+        not planned), ``pair_paths`` and its ``reuse`` object (context, obstacles, the
+        legs to the start, the goal legs' methods). Raises :class:`~.errors.InputError`
+        naming ``what`` when something is missing or malformed."""
+        if not isinstance(obj, Mapping):
+            raise InputError(f"{what} is not a JSON object")
+        if "reuse" not in obj or not isinstance(obj["reuse"], Mapping):
+            raise InputError(f"{what} has no 'reuse' object (it was not written by 'pathcoord plan --json' "
+                             f"of this version)")
+        try:
+            goals = np.asarray(obj["goals"], dtype=np.float64).reshape(-1, 3)
+            start = obj.get("start")
+            points = goals if start is None else np.vstack([goals, np.asarray(start, dtype=np.float64).reshape(1, 3)])
+            n = len(goals)
+            lengths = np.array([[np.inf if v is None else float(v) for v in row] for row in obj["pair_lengths"]],
+                               dtype=np.float64).reshape(n, n)
+            paths = {}
+            for name, path in (obj.get("pair_paths") or {}).items():
+                i, j = (int(x) for x in str(name).split("-"))
+                paths[(min(i, j), max(i, j))] = np.asarray(path, dtype=np.float64).reshape(-1, 3)
+            methods = {}
+            for name, m in (obj["reuse"].get("methods") or {}).items():
+                i, j = (int(x) for x in str(name).split("-"))
+                methods[(i, j)] = str(m)
+            computed = obj.get("pair_computed")
+            computed = None if computed is None else np.asarray(computed, dtype=bool).reshape(n, n)
+        except (KeyError, TypeError, ValueError, AttributeError) as e:
+            raise InputError(f"{what}: malformed plan result ({type(e).__name__}: {e})") from None
+        if not (np.all(np.isfinite(points)) and np.all(np.isfinite(lengths) | np.isinf(lengths))):
+            raise InputError(f"{what}: non-finite goal coordinates or lengths")
+        cache = cls.from_json(obj["reuse"], points, what=f"{what}: reuse")
+        cache.add_legs(goals, lengths, paths, methods, computed)
         return cache
 
     def add_legs(self, points: np.ndarray, lengths: np.ndarray, paths: Mapping[tuple[int, int], Any],

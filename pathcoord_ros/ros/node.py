@@ -101,6 +101,7 @@ from visualization_msgs.msg import MarkerArray
 from ..core import planner
 from ..core.errors import BudgetExceeded, InputError, ParameterError, PlanningError, VerificationError
 from ..core.geometry import ConvexPolyhedron
+from ..core.legcache import LegCache
 from ..core.params import PARAM_SPECS, SPECS, Params, ParamSpec
 from ..core.scene import save_scene, scene_from_parts
 from . import conversions as conv
@@ -247,6 +248,8 @@ class PathCoordinator(Node):
         self._start_error: str | None = None
 
         self._failures_saved = 0
+        # The legs of the last tour plan, reused by the next one where they provably stay shortest.
+        self._leg_cache = LegCache()
         self._obstacles_group = MutuallyExclusiveCallbackGroup()  # in order, one at a time
         self._inputs_group = MutuallyExclusiveCallbackGroup()  # goals and start
         self._tour_group = ReentrantCallbackGroup()
@@ -513,7 +516,7 @@ class PathCoordinator(Node):
             deadline = self._deadline(t0, snap.params)
             self.get_logger().info(f"plan_tour: planning {len(snap.goals)} goals among {len(snap.obstacles)} "
                                    f"obstacles" + (" from the start" if snap.start is not None else ""))
-            result = self._run_worker(lambda: self._plan_verified(snap, deadline),
+            result = self._run_worker(lambda: self._plan_verified(snap, deadline, self._leg_cache),
                                       self._hard_deadline(deadline))
             elapsed = time.monotonic() - t0
             frame = snap.params["frame_id"]
@@ -527,7 +530,8 @@ class PathCoordinator(Node):
             response.message = json.dumps(self._summary(result, snap, elapsed, len(path.poses)))
             self.get_logger().info(f"plan_tour: {len(snap.goals)} goals, {len(snap.obstacles)} obstacles, "
                                    f"length {result.tour_length:.6g}, order {result.order}, "
-                                   f"{elapsed:.3f} s; published {len(path.poses)} poses on "
+                                   f"{elapsed:.3f} s (legs reused {result.pairwise.stats.get('reused', 0)}, "
+                                   f"planned {result.pairwise.stats.get('planned', 0)}); published {len(path.poses)} poses on "
                                    f"{self.resolve_topic_name('tour')}"
                                    + (" (best tour found when the time budget ran out)"
                                       if result.budget_hit else ""))
@@ -545,14 +549,21 @@ class PathCoordinator(Node):
         return response
 
     @staticmethod
-    def _plan_verified(snap: _Snapshot, deadline: float | None) -> Any:
-        """Plan the snapshot; a tour the planner did not verify (``planning.verify`` false)
-        is verified here, so that no tour leaves the node unchecked. Errors name goals
-        by their index in the goals message."""
+    def _plan_verified(snap: _Snapshot, deadline: float | None, cache: LegCache | None = None) -> Any:
+        """Plan the snapshot (reusing the legs of ``cache`` that provably stay shortest); a
+        tour the planner did not verify (``planning.verify`` false) is verified here, so
+        that no tour leaves the node unchecked. Errors name goals by their index in the
+        goals message."""
         try:
-            result = planner.plan_request(snap.obstacles, snap.goals, snap.start, snap.params, deadline)
+            result = planner.plan_request(snap.obstacles, snap.goals, snap.start, snap.params, deadline,
+                                          cache=cache)
             if not result.verified:
-                planner.verify_tour_path(snap.obstacles, snap.params["robot_radius"], result.tour_path)
+                try:
+                    planner.verify_tour_path(snap.obstacles, snap.params["robot_radius"], result.tour_path)
+                except VerificationError:
+                    if cache is not None:
+                        cache.clear()
+                    raise
             return result
         except (InputError, PlanningError) as e:
             msg = renumber_goals(str(e), snap.goal_indices)
@@ -621,6 +632,8 @@ class PathCoordinator(Node):
             "frame_id": snap.params["frame_id"],
             "tour_poses": poses,
             "pairwise": rj.get("pairwise"),
+            "legs_reused": int(rj.get("pairwise", {}).get("reused", 0)),
+            "legs_planned": int(rj.get("pairwise", {}).get("planned", 0)),
             "warnings": list(rj.get("warnings", [])) + ([snap.goals_note] if snap.goals_note else []),
         }
 
