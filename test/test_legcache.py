@@ -210,9 +210,9 @@ ops = st.lists(st.tuples(st.sampled_from(["move", "move", "add_box", "remove_box
                min_size=1, max_size=3)
 
 
-@settings(max_examples=_HUNT or 10, deadline=None, derandomize=not _HUNT,
+@settings(max_examples=_HUNT or 25, deadline=None, derandomize=not _HUNT,
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
-@given(seed=st.integers(0, 10_000), n_goals=st.integers(3, 6), n_boxes=st.integers(1, 4), edits=ops)
+@given(seed=st.integers(0, 10_000), n_goals=st.integers(3, 7), n_boxes=st.integers(1, 6), edits=ops)
 def test_replanning_equals_planning_from_scratch(seed, n_goals, n_boxes, edits):
     base = _small_scene(seed, n_goals, n_boxes)
     edited = _edit_scene(base, edits, np.random.default_rng(seed))
@@ -233,6 +233,7 @@ def test_replanning_equals_planning_from_scratch(seed, n_goals, n_boxes, edits):
     fin = np.isfinite(b)
     assert np.all(a[fin] <= b[fin] * (1 + 1e-3) + 1e-12), np.max(a[fin] / np.maximum(b[fin], 1e-300))
     assert r1.pairwise.stats["reused"] + r1.pairwise.stats["planned"] == r1.pairwise.stats["pairs"]
+
     n = len(r1.goals)
     for i, j in cache.reused_pairs:                          # a reused leg is the old one, to the bit
         if i < n and j < n:

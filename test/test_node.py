@@ -434,3 +434,27 @@ def test_node_reads_the_params_file(tmp_path):
             node.destroy_node()
         finally:
             ctx.try_shutdown()
+
+
+def test_second_plan_reuses_legs_after_one_obstacle_marker_moves(ros):
+    """Issue 13: the node keeps its last plan's legs; after one obstacle marker moves, the
+    answer says how many legs were reused and planned, and the tour is a from-scratch plan's."""
+    node = ros.start_node()
+    ros.publish_scene()
+    first = json.loads(ros.plan_tour().message)
+    assert first["legs_reused"] == 0 and first["legs_planned"] == first["pairwise"]["pairs"]
+    lo, hi = BOXES[("shelves", 8)]
+    moved_lo, moved_hi = [lo[0], lo[1] + 0.5, lo[2]], [hi[0], hi[1] + 0.5, hi[2]]
+    ros.publish_when_matched(ros.obstacles_pub, MarkerArray(markers=[box_marker("shelves", 8, moved_lo, moved_hi)]))
+    wait_for(lambda: np.allclose(node._snapshot().obstacles[1].bounds, [moved_lo, moved_hi]),
+             "the node to take in the moved obstacle")
+    resp = ros.plan_tour()
+    assert resp.success, resp.message
+    second = json.loads(resp.message)
+    assert second["legs_reused"] > 0 and second["legs_planned"] > 0
+    assert second["legs_reused"] + second["legs_planned"] == second["pairwise"]["pairs"]
+    assert second["pairwise"]["cache"]["added"] == 1 and second["pairwise"]["cache"]["removed"] == 1
+    snap = node._snapshot()
+    scratch = planner.plan_request(snap.obstacles, snap.goals, snap.start, snap.params)
+    assert second["order"] == scratch.order
+    assert math.isclose(second["length"], scratch.tour_length, rel_tol=1e-9)
