@@ -125,7 +125,8 @@ class LegCache:
     :meth:`get` / :meth:`put` (or :meth:`plan_legs`, which does both around
     :func:`~.legs.plan_legs`) for all pairs or any subset. ``last_update`` says what the
     last :meth:`update` did; ``reused`` / ``planned`` count the legs answered from the cache
-    and planned since then (``reused_pairs``: which ones, keyed as asked). Thread-safe (one lock); one plan at a time is assumed.
+    and planned since then (``reused_pairs``: which ones, keyed as asked). Thread-safe
+    (one lock); one plan at a time is assumed.
     """
 
     def __init__(self) -> None:

@@ -531,7 +531,8 @@ class PathCoordinator(Node):
             self.get_logger().info(f"plan_tour: {len(snap.goals)} goals, {len(snap.obstacles)} obstacles, "
                                    f"length {result.tour_length:.6g}, order {result.order}, "
                                    f"{elapsed:.3f} s (legs reused {result.pairwise.stats.get('reused', 0)}, "
-                                   f"planned {result.pairwise.stats.get('planned', 0)}); published {len(path.poses)} poses on "
+                                   f"planned {result.pairwise.stats.get('planned', 0)}); "
+                                   f"published {len(path.poses)} poses on "
                                    f"{self.resolve_topic_name('tour')}"
                                    + (" (best tour found when the time budget ran out)"
                                       if result.budget_hit else ""))
