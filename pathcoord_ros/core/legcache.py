@@ -40,7 +40,7 @@ from __future__ import annotations
 import hashlib
 import math
 import threading
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -247,6 +247,26 @@ class LegCache:
                 store[(a, b) if a <= b else (b, a)] = _Leg(float(pp.length), path, str(pp.method))
             self.planned += len(legs)
 
+    def serve(self, points: np.ndarray, pairs: Sequence[tuple[int, int]],
+              plan_fn: Callable[[list[tuple[int, int]]], Mapping[tuple[int, int], PairPath]],
+              reporter: Reporter | None = None, force: Sequence[tuple[int, int]] = ()
+              ) -> dict[tuple[int, int], PairPath]:
+        """The legs ``pairs`` of ``points``: the known ones from the cache, the others from
+        ``plan_fn(todo)`` (any leg planner keyed like :func:`~.legs.plan_legs`: the planner
+        itself, a worker pool, the lazy search's batches), which are then stored. Pairs in
+        ``force`` (e.g. traced ones) are always planned. Keyed and ordered as ``pairs``;
+        ``reporter`` hears the reused legs as done. Call :meth:`update` first."""
+        pairs = [(int(i), int(j)) for i, j in pairs]
+        forced = {(int(i), int(j)) for i, j in force}
+        known, todo = self.get(points, [pr for pr in pairs if pr not in forced])
+        todo += [pr for pr in pairs if pr in forced]
+        if reporter is not None and known:
+            reporter("legs", legs_done=reporter.legs_done + len(known))
+        new = dict(plan_fn(todo)) if todo else {}
+        self.put(points, new)
+        out = {**known, **new}
+        return {pr: out[pr] for pr in pairs}
+
     def plan_legs(self, prepared: PreparedScene, points: np.ndarray, pairs: Sequence[tuple[int, int]],
                   params: Params, deadline: float | None = None, reporter: Reporter | None = None,
                   traces: dict[tuple[int, int], list] | None = None) -> dict[tuple[int, int], PairPath]:
@@ -254,16 +274,10 @@ class LegCache:
         legs from the cache, the rest planned (with the same point indices, so exactly as
         from scratch) and stored. Pairs with a trace are always planned. Call
         :meth:`update` for ``prepared`` first."""
-        pairs = [(int(i), int(j)) for i, j in pairs]
-        traced = set(traces or ())
-        known, todo = self.get(points, [pr for pr in pairs if pr not in traced])
-        todo += [pr for pr in pairs if pr in traced]
-        if reporter is not None:
-            reporter("legs", legs_done=reporter.legs_done + len(known))
-        new = plan_legs(prepared, points, todo, params, deadline=deadline, reporter=reporter, traces=traces)
-        self.put(points, new)
-        out = {**known, **new}
-        return {pr: out[pr] for pr in pairs}
+        return self.serve(points, pairs,
+                          lambda todo: plan_legs(prepared, points, todo, params, deadline=deadline,
+                                                 reporter=reporter, traces=traces),
+                          reporter=reporter, force=list(traces or ()))
 
     # ------------------------------------------------------------------ serialisation
     def to_json(self, points: np.ndarray | None = None) -> dict[str, Any]:
