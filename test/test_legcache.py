@@ -350,3 +350,34 @@ def test_plan_legs_through_the_cache_answers_like_plan_legs():
         assert got[k].length == pytest.approx(ref[k].length, rel=1e-9)
     for k in first:
         assert got[k].length == first[k].length
+
+
+def test_freed_pieces_of_a_moved_box_are_the_slab_it_left():
+    from pathcoord_ros.core.legcache import freed_pieces
+
+    old = ConvexPolyhedron.box([0, 0, 0], [2, 1, 1], "s")
+    new = ConvexPolyhedron.box([0.5, 0, 0], [2.5, 1, 1], "s")
+    pieces = freed_pieces(old.vertices, new)
+    assert len(pieces) == 1
+    lo, hi = pieces[0].min(axis=0), pieces[0].max(axis=0)
+    assert np.allclose(lo, [0, 0, 0]) and np.allclose(hi, [0.5, 1, 1])
+    assert len(freed_pieces(old.vertices, None)) == 1                 # removed: the whole shape
+    # grown shapes (bevels): every point strictly inside the old shape and outside the new
+    # one lies in some piece's hull
+    og, ng = old.grown(0.2), new.grown(0.2)
+    pieces = [ConvexPolyhedron.from_points(p, "p") for p in freed_pieces(og.vertices, ng)]
+    rng = np.random.default_rng(0)
+    X = rng.uniform(og.bounds[0], og.bounds[1], (4000, 3))
+    freed = og.contains(X) & ~ng.contains(X)
+    assert freed.sum() > 50
+    covered = np.zeros(len(X), dtype=bool)
+    for p in pieces:
+        covered |= p.contains(X, tol=-1e-9)
+    assert covered[freed].all()
+    # a leg whose ellipsoid meets the old footprint but not the slab stays
+    cache = LegCache()
+    pts = np.array([[1.6, -1.0, 0.5], [1.6, 2.0, 0.5], [3.5, 0.5, 0.5]])
+    legs0, _ = _legs(cache, [old], pts)
+    _, stats = _legs(cache, [new], pts)
+    assert stats["added"] == 1 and stats["removed"] == 1 and stats["freed_pieces"] == 1
+    assert stats["kept"] >= 1

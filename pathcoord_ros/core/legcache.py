@@ -23,6 +23,10 @@ added. A stored leg of length ``L`` between ``p`` and ``q`` stays iff
   the distances of the foci to it), then Frank-Wolfe over the obstacle's vertices, whose
   duality gap gives a certified lower bound; an undecided case counts as a meeting. A
   straight leg (``L = |p - q|``) needs no test: nothing is shorter than a segment.
+  For a *moved* obstacle only the space it frees can carry a new path: the part of its
+  old shape outside its new one, covered by convex pieces (:func:`freed_pieces`, the old
+  shape clipped by each facet plane of the new one); each piece is tested as above. So
+  a shelf moved by 0.5 m is tested as the 0.5 m slab it left, not its whole footprint.
 
 Unreachable legs (length inf) stay unreachable when obstacles are only added; after any
 removal they are planned again. Anything else — the robot radius, the frame, the
@@ -181,7 +185,10 @@ class LegCache:
                 added = [o for o in world.obstacles
                          if old.obstacles.get(o.name, _NONE).digest != new_obs[o.name].digest]
                 stats["added"], stats["removed"] = len(added), len(removed)
-                legs = _filter(old.legs, added, [old.obstacles[n].vertices for n in removed], world, stats)
+                now = {o.name: o for o in world.obstacles}
+                freed = [v for n in removed for v in freed_pieces(old.obstacles[n].vertices, now.get(n), n)]
+                stats["freed_pieces"] = len(freed)
+                legs = _filter(old.legs, added, freed, world, stats)
                 stats["kept"] = len(legs)
                 self._state = _State(ctx, new_obs, world.tol, legs)
             self.last_update = stats
@@ -430,16 +437,50 @@ def _why(old: _Context, new: _Context) -> str:
     return "the context changed"
 
 
+def freed_pieces(old: np.ndarray, new: ConvexPolyhedron | None, name: str = "removed") -> list[np.ndarray]:
+    """Convex pieces (as vertex arrays) covering the space a removed obstacle frees.
+
+    ``old``: the removed (grown) shape's vertices; ``new``: the same obstacle's new (grown)
+    shape when it moved, else None (then the whole old shape is the one piece). Only a
+    point strictly inside the old shape and not strictly inside the new one can have
+    become free, and ``int(old) \\ int(new)`` lies in the union over the new shape's facets
+    ``n . x <= b`` of ``old ∩ {n . x >= b}``: the old polytope clipped by one plane (its
+    vertices on the far side plus its edges' crossings of the plane). Pieces without
+    volume (no old vertex strictly beyond the plane) free nothing and are left out. A
+    shape moved by 0.5 m thus frees a 0.5 m slab, not its whole footprint."""
+    V = np.asarray(old, dtype=np.float64).reshape(-1, 3)
+    if new is None:
+        return [V]
+    try:
+        hull = ConvexPolyhedron.from_points(V, name)
+    except InputError:
+        return [V]                                   # cannot clip it: the whole shape (conservative)
+    V, E = hull.vertices, hull.edges
+    scale = max(float(np.linalg.norm(V.max(axis=0) - V.min(axis=0))), 1e-300)
+    out: list[np.ndarray] = []
+    for nk, bk in zip(np.asarray(new.normals), np.asarray(new.offsets)):
+        s = V @ nk - bk                              # > 0: beyond the plane (outside the new shape)
+        if not np.any(s > 1e-12 * scale):
+            continue
+        a, b = s[E[:, 0]], s[E[:, 1]]
+        cross = (a > 0) != (b > 0)
+        t = a[cross] / (a[cross] - b[cross])
+        X = V[E[cross, 0]] + t[:, None] * (V[E[cross, 1]] - V[E[cross, 0]])
+        out.append(np.vstack([V[s >= 0], X]))
+    return out
+
+
 def _filter(legs: dict[PairKey, _Leg], added: list[ConvexPolyhedron], removed: list[np.ndarray],
             world: World, stats: dict[str, Any]) -> dict[PairKey, _Leg]:
-    """The legs that stay under the rules (module docstring), counting the others."""
+    """The legs that stay under the rules (module docstring), counting the others;
+    ``removed``: vertex sets of the convex pieces the removed obstacles free."""
     if not added and not removed:
         return dict(legs)
     keys = list(legs)
     ok = np.ones(len(keys), dtype=bool)
     finite = np.array([math.isfinite(legs[k].length) and legs[k].points is not None for k in keys], dtype=bool)
     if removed:
-        # unreachable legs: planned again after any removal (keep it simple)
+        # unreachable legs: planned again after anything is freed (keep it simple)
         stats["dropped_unreachable"] = int(np.count_nonzero(~finite))
         ok &= finite
     # 1. a path that meets an added obstacle (grown) is no longer collision-free

@@ -63,6 +63,10 @@ Policies:
   naming it until a good start arrives. Data stays tagged with the frame it came in, so
   a later change of ``frame_id`` makes plans fail with "frame mismatch" until the data
   is published again.
+- **Replanning.** The node keeps the legs of its last tour plan (a
+  :class:`~pathcoord_ros.core.legcache.LegCache`) and the next plan reuses every leg that
+  provably stays shortest after the change of obstacles and goals since; the answer says
+  ``legs_reused`` and ``legs_planned`` (details under ``pairwise.cache``).
 - Planning itself runs in a daemon worker thread, so that Ctrl-C ends the process at
   once even in the middle of a long plan.
 """
