@@ -167,6 +167,21 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
               0.0, 1e6),
     ParamSpec("planning.verify", bool, True,
               "Check every final path with python-fcl against the original (un-grown) obstacles."),
+    ParamSpec("planning.pairs", str, "lazy",
+              "Which legs to plan: 'lazy' (lower bounds for every pair, exact legs only where the "
+              "tour search needs them) or 'all' (every pair; CLI --all-pairs).", choices=("lazy", "all")),
+    ParamSpec("planning.lazy_candidates", _I, 5,
+              "Lazy search: the blocked legs to each goal's this many nearest goals (under the lower "
+              "bound) are planned in the first round.", 0, 1000),
+    ParamSpec("planning.workers", _I, 0,
+              "Processes (or Ray actors) that plan legs in parallel; 0 = the machine's cores, "
+              "1 = in this process. The answer does not depend on it.", 0, 4096),
+    ParamSpec("planning.executor", str, "local",
+              "Where legs are planned: 'local' (this machine) or 'ray' (a Ray cluster; needs the "
+              "optional package ray, requirements-ray.txt).", choices=("local", "ray")),
+    ParamSpec("planning.ray_address", str, "",
+              "Ray cluster to join with planning.executor ray ('auto', 'ray://head:10001', ...); "
+              "'' = start a local Ray instance (or reuse this process's)."),
     # --- node only ---
     ParamSpec("obstacles_transient_local", bool, True,
               "Subscribe to 'obstacles' with transient-local (latched) durability.", node_only=True),

@@ -4,12 +4,17 @@ This is the one function the ROS node and the ``pathcoord`` command line both ca
 that both plan a scene the same way:
 
 1. configuration space: every obstacle grown by ``robot_radius`` (:mod:`.world`);
-2. obstacle-avoidance strategy: the shortest collision-free path between every pair of
-   goals (and the start), straight when visible, else MGA + RCA (:mod:`.pairwise`);
+2. obstacle-avoidance strategy: the shortest collision-free path between pairs of goals
+   (and the start), straight when visible, else MGA + RCA (:mod:`.legs`). By default
+   (``planning.pairs: lazy``) only the legs the tour search needs are planned: every pair
+   has a lower bound, exact legs replace bounds where the tour uses them (:mod:`.lazy`);
+   ``all`` plans every pair. Legs are planned in batches in this process, in worker
+   processes or on a Ray cluster (:mod:`.executor`; the answer does not depend on which);
 3. TSP strategy: a Hopfield-Tank network over the pairwise lengths, repaired and
    polished (:mod:`.tsp`), expanded into the closed tour (:mod:`.tour`);
 4. independent verification of every path with python-fcl against the original,
-   un-grown obstacles (:mod:`.verify`): every pair path and the assembled tour.
+   un-grown obstacles (:mod:`.verify`): every planned pair path (with ``all``, the
+   straight ones too) and the assembled tour.
 
 Time budget (``planning.time_budget``, or an explicit ``deadline``): the stages check
 it as they go. Running out during the pairwise paths (stages 1-2) FAILS with
@@ -33,8 +38,10 @@ from typing import Any
 import numpy as np
 
 from .errors import BudgetExceeded, PlanningError, VerificationError
+from .executor import LegExecutor
 from .geometry import ConvexPolyhedron
-from .legs import plan_legs, prepare_scene
+from .lazy import lazy_tour_search, lower_bounds, visibility
+from .legs import prepare_scene
 from .pairwise import PairwiseResult, shortest_path, summarise
 from .params import Params
 from .progress import ProgressFn, Reporter
@@ -57,6 +64,14 @@ class PlanResult:
     verified: bool
     warnings: list[str] = field(default_factory=list)
     budget_hit: bool = False
+    pair_computed: np.ndarray | None = None
+
+    @property
+    def computed(self) -> np.ndarray:
+        """(n, n) bool: which goal pairs were planned (all of them unless the search was lazy)."""
+        if self.pair_computed is not None:
+            return self.pair_computed
+        return np.ones(self.pair_lengths.shape, dtype=bool)
 
     @property
     def order(self) -> list[int]:
@@ -76,16 +91,24 @@ class PlanResult:
     def to_json(self) -> dict[str, Any]:
         """The ``pathcoord plan --json`` object (keys of shared/INTERFACE.md, plus details)."""
         n = len(self.goals)
+        comp = self.computed
+        L = self.pair_lengths
         lengths = [
-            [None if not math.isfinite(float(self.pair_lengths[i, j])) else float(self.pair_lengths[i, j])
-             for j in range(n)]
+            [float(L[i, j]) if comp[i, j] and math.isfinite(float(L[i, j])) else None for j in range(n)]
             for i in range(n)
         ]
-        paths = {f"{i}-{j}": np.asarray(p).tolist() for (i, j), p in sorted(self.pair_paths.items())
-                 if i < j < n}
+        paths: dict[str, Any] = {}
+        for i, j in zip(*np.nonzero(np.triu(comp, 1))):
+            i, j = int(i), int(j)
+            p = self.pair_paths.get((i, j))
+            if p is not None:
+                paths[f"{i}-{j}"] = np.asarray(p).tolist()
+            elif math.isfinite(float(L[i, j])):  # a visible pair: the straight segment
+                paths[f"{i}-{j}"] = [self.goals[i].tolist(), self.goals[j].tolist()]
         out: dict[str, Any] = {
             "goals": self.goals.tolist(),
             "pair_lengths": lengths,
+            "pair_computed": comp.astype(bool).tolist(),
             "pair_paths": paths,
             "order": self.order,
             "tour_length": self.tour_length,
@@ -103,12 +126,19 @@ class PlanResult:
     def summary(self) -> str:
         """A short human-readable summary (what the CLI prints)."""
         st = self.tour.stages
+        ps = self.pairwise.stats
+        lz = ps.get("lazy")
         lines = [
             f"goals: {len(self.goals)}" + ("  (tour starts and ends at the start position)"
                                            if self.start is not None else ""),
-            f"pairs: {self.pairwise.stats.get('pairs', 0)}  straight: {self.pairwise.stats.get('straight', 0)}"
-            f"  bent (MGA+RCA): {self.pairwise.stats.get('bent', 0)}"
-            f"  unreachable: {self.pairwise.stats.get('unreachable', 0)}",
+            f"legs planned: {ps.get('pairs', 0)} of {ps.get('pairs_total', ps.get('pairs', 0))} pairs"
+            f"  straight: {ps.get('straight', 0)}"
+            f"  bent (MGA+RCA): {ps.get('bent', 0)}"
+            f"  unreachable: {ps.get('unreachable', 0)}",
+            f"search: {ps.get('mode', 'all')}"
+            + (f" ({lz['rounds']} rounds, {lz['bent_planned']} of {ps.get('blocked', 0)} blocked legs planned)"
+               if lz else "")
+            + f", legs on {ps.get('executor', 'in-process')}",
             f"order: {' '.join(str(i) for i in self.order)}",
             f"tour length: {self.tour_length:.9g}",
         ]
@@ -184,19 +214,60 @@ def plan(scene: Scene, params: Params | None = None, deadline: float | None = No
 
     t0 = time.monotonic()
     m = len(points)
-    pairs = [(i, j) for i in range(m) for j in range(i + 1, m)]
-    report("legs", legs_done=0, legs_total=len(pairs))
-    legs = plan_legs(prepare_scene(world), points, pairs, params, deadline=deadline, reporter=report,
-                     traces=trace)
-    pw = summarise(m, legs, timing={"legs": time.monotonic() - t0})
-    timing["pairwise"] = time.monotonic() - t0
+    start_index = None if scene.start is None else n
+    first = start_index if start_index is not None else 0
+    vis = visibility(world, points)
+    iu = np.triu_indices(m, 1)
+    n_pairs, n_visible = len(iu[0]), int(np.count_nonzero(vis[iu]))
+    blocked = [(int(i), int(j)) for i, j in zip(*np.nonzero(np.triu(~vis, 1)))]
+    lazy = params["planning.pairs"] == "lazy" and m > 3
+    report("legs", legs_done=n_visible, legs_total=n_visible if lazy else n_pairs)
+    lz = None
+    tsp_res = None
+    t_tsp = 0.0
+    with LegExecutor(prepare_scene(world), points, params, deadline=deadline, reporter=report,
+                     traces=trace) as ex:
+        if lazy:
+            D = lower_bounds(world, points, vis)
+            computed = vis.copy()
+            lz = lazy_tour_search(D, computed, ex.plan, params, first=first, deadline=deadline,
+                                  reporter=report, force=list(trace or ()))
+            legs = dict(lz.legs)
+            t_tsp = lz.stats["time_s"]["tsp"]
+            if lz.unreachable_used:
+                # the tour cannot avoid a pair without a path: plan every pair, so that the
+                # error names the goals exactly as planning all pairs would
+                rest = [pr for pr in blocked if not computed[pr]]
+                report("legs", legs_total=report.legs_total + len(rest))
+                legs.update(ex.plan(rest))
+                computed[:] = True
+            else:
+                tsp_res = lz.tsp
+        else:
+            computed = np.ones((m, m), dtype=bool)
+            legs = ex.plan(blocked)
+        where = ex.description
+    pw = summarise(m, legs, timing={"legs": time.monotonic() - t0 - t_tsp})
+    P = np.asarray(points, float)
+    L = np.linalg.norm(P[:, None, :] - P[None, :, :], axis=2) if lz is None else lz.lengths
+    for (i, j), pp in legs.items():
+        L[i, j] = L[j, i] = pp.length
+    np.fill_diagonal(L, 0.0)
+    pw.lengths = L
+    pw.stats.update({
+        "mode": "lazy" if lazy else "all", "pairs_total": n_pairs, "blocked": len(blocked),
+        "pairs": n_visible + len(legs), "straight": n_visible + pw.stats["straight"],
+        "executor": where, "workers": ex.workers,
+    })
+    if lz is not None:
+        pw.stats["lazy"] = lz.stats
+    timing["pairwise"] = time.monotonic() - t0 - t_tsp
     _check_deadline(deadline, "pairwise paths")
 
     t0 = time.monotonic()
     report("tsp")
-    start_index = None if scene.start is None else n
-    tour = build_tour(points, pw.lengths, pw.paths, params, start_index=start_index, deadline=deadline)
-    timing["tsp"] = time.monotonic() - t0
+    tour = build_tour(points, L, pw.paths, params, start_index=start_index, deadline=deadline, tsp=tsp_res)
+    timing["tsp"] = time.monotonic() - t0 + t_tsp
     budget_hit = bool(tour.stages.get("deadline_hit", False))
     if budget_hit:
         warnings.append("the time budget ran out during the TSP search: the tour is the best one found "
@@ -207,7 +278,12 @@ def plan(scene: Scene, params: Params | None = None, deadline: float | None = No
     if params["planning.verify"]:
         t0 = time.monotonic()
         verifier = Verifier(scene.obstacles, clearance=scene.robot_radius)  # its own, looser tol
-        bad = verifier.verify_paths({**pw.paths, "tour": tour.path})
+        checked: dict[Any, np.ndarray] = dict(pw.paths)
+        if not lazy:  # every pair path, the straight ones too (lazy: the planned legs and the tour)
+            Pm = np.asarray(points, float)
+            for i, j in zip(*np.nonzero(np.triu(vis, 1))):
+                checked.setdefault((int(i), int(j)), Pm[[i, j]])
+        bad = verifier.verify_paths({**checked, "tour": tour.path})
         if bad:
             raise VerificationError(_violation_text(bad))
         verified = True
@@ -219,7 +295,7 @@ def plan(scene: Scene, params: Params | None = None, deadline: float | None = No
     return PlanResult(goals=goals, start=None if scene.start is None else np.asarray(scene.start, float),
                       pair_lengths=pw.lengths[:n, :n].copy(), pair_paths=goal_paths, tour=tour,
                       timing=timing, pairwise=pw, verified=verified, warnings=warnings,
-                      budget_hit=budget_hit)
+                      budget_hit=budget_hit, pair_computed=computed[:n, :n].copy())
 
 
 def _violation_text(bad: Sequence[Any]) -> str:

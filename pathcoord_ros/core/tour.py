@@ -25,7 +25,7 @@ from scipy.sparse.csgraph import connected_components
 
 from .errors import InputError, PlanningError
 from .params import Params
-from .tsp import solve_tsp
+from .tsp import TSPResult, solve_tsp
 
 __all__ = ["Tour", "build_tour"]
 
@@ -122,7 +122,8 @@ def _check_components(finite: np.ndarray, start_index: int | None) -> None:
 
 def build_tour(points: np.ndarray, lengths: np.ndarray,
                pair_paths: dict[tuple[int, int], np.ndarray], params: Params,
-               start_index: int | None = None, deadline: float | None = None) -> Tour:
+               start_index: int | None = None, deadline: float | None = None,
+               tsp: TSPResult | None = None) -> Tour:
     """Plan the closed tour through ``points`` (m, 3): goals, then the start as the last row
     when ``start_index`` (= m - 1) is given.
 
@@ -130,6 +131,8 @@ def build_tour(points: np.ndarray, lengths: np.ndarray,
     ``pair_paths[(i, j)]`` (i < j): the path from point i to point j. The tour begins and
     ends at the start, else at goal 0. Raises PlanningError when no tour avoids the
     unreachable pairs (naming the goals), InputError on malformed input.
+    ``tsp``: a tour already searched over ``lengths`` (the lazy search's), expanded as it
+    is instead of solving the TSP here.
     """
     P = np.asarray(points, dtype=float)
     if P.ndim != 2 or P.shape[1] != 3 or P.shape[0] < 1:
@@ -160,7 +163,7 @@ def build_tour(points: np.ndarray, lengths: np.ndarray,
 
     if unreachable:
         _check_components(finite, start_index)
-    res = solve_tsp(L, params, first=first, deadline=deadline)
+    res = tsp if tsp is not None else solve_tsp(L, params, first=first, deadline=deadline)
     cycle = res.order
     edges = list(zip(cycle, cycle[1:] + cycle[:1]))
     bad = [(a, b) for a, b in edges if not finite[a, b]]

@@ -1,0 +1,253 @@
+"""The lazy tour search: plan exactly only the legs a tour can use.
+
+The number of pairs grows with the square of the goals, but a tour uses only m of them.
+Every pair gets a cheap **lower bound** of its leg's length; exact legs are planned only
+where the tour search needs them:
+
+1. visibility of every pair (one batched segment test): a visible pair's leg is the
+   straight segment, exact at once;
+2. for a blocked pair the bound is the shortest path with ONE bend on any obstacle edge,
+   min over all edges e of min over x in e of |p x| + |x q| (:func:`one_bend_bounds`,
+   closed form per edge). Every path the planner can return bends on obstacle edges at
+   least once when the segment is blocked, so this never exceeds the planned length;
+3. first round: the blocked pairs among every goal's ``planning.lazy_candidates``
+   nearest goals under the bound (candidate sets, as LKH keeps them) are planned;
+4. the TSP runs on the mixed matrix (exact where planned, bound elsewhere); every leg of
+   the resulting tour that is still a bound is planned; the tour is improved again on the
+   new matrix, warm-started from the last one; repeat until every leg of the tour is
+   exact. Then a final polish (the full iterated local search, a second seed) runs on
+   the all-exact tour, and any bound it brings in is planned the same way.
+
+Since bounds never exceed true lengths, a tour whose legs are all exact and that is
+optimal on the mixed matrix is optimal on the true one; with the heuristic TSP the
+result is a local optimum of the true matrix for the same moves (any improving move on
+the true matrix would improve on the mixed one too).
+
+Memory: one dense m x m float matrix of lengths and one of booleans; legs are kept in a
+dict of the pairs actually planned, never an m x m array of paths.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .pairwise import PairPath
+from .params import Params
+from .progress import Reporter
+from .tsp import TSPResult, _rotate, polish, solve_tsp, tour_length
+from .world import World
+
+__all__ = ["LazyResult", "candidate_pairs", "lazy_tour_search", "lower_bounds", "one_bend_bounds",
+           "visibility"]
+
+Pair = tuple[int, int]
+
+_CHUNK = 2_000_000   # pairs x edges per chunk of the one-bend bound (memory ~ 10 such arrays)
+_VIS_CHUNK = 100_000  # pairs per chunk of the visibility test
+
+
+def visibility(world: World, points: np.ndarray) -> np.ndarray:
+    """(m, m) bool: True where the segment between two points is free (diagonal True)."""
+    P = np.asarray(points, dtype=float).reshape(-1, 3)
+    m = len(P)
+    vis = np.ones((m, m), dtype=bool)
+    iu, ju = np.triu_indices(m, k=1)
+    for c in range(0, len(iu), _VIS_CHUNK):
+        a, b = iu[c:c + _VIS_CHUNK], ju[c:c + _VIS_CHUNK]
+        blk = world.segments_blocked(P[a], P[b])
+        vis[a[blk], b[blk]] = False
+        vis[b[blk], a[blk]] = False
+    return vis
+
+
+def one_bend_bounds(world: World, P: np.ndarray, Q: np.ndarray) -> np.ndarray:
+    """(k,) min over every obstacle edge of the shortest P[i] -> x -> Q[i] with x on the
+    edge (the one-node RCA in closed form, as :func:`.pairwise.ellipse_sums`, batched
+    over pairs): a lower bound of any path that bends on an edge at least once."""
+    P = np.asarray(P, dtype=float).reshape(-1, 3)
+    Q = np.asarray(Q, dtype=float).reshape(-1, 3)
+    ea = np.asarray(world.edge_a, dtype=float).reshape(-1, 3)
+    eb = np.asarray(world.edge_b, dtype=float).reshape(-1, 3)
+    out = np.linalg.norm(Q - P, axis=1)
+    E = len(ea)
+    if E == 0 or len(P) == 0:
+        return out
+    d = eb - ea
+    ln = np.linalg.norm(d, axis=1)
+    u = d / np.maximum(ln, 1e-300)[:, None]
+    step = max(1, _CHUNK // E)
+    for c in range(0, len(P), step):
+        p = P[c:c + step]
+        q = Q[c:c + step]
+        wp = p[:, None, :] - ea[None]                      # (c, E, 3)
+        wq = q[:, None, :] - ea[None]
+        sp = np.einsum("cek,ek->ce", wp, u)
+        sq = np.einsum("cek,ek->ce", wq, u)
+        rp = np.sqrt(np.maximum(np.einsum("cek,cek->ce", wp, wp) - sp * sp, 0.0))
+        rq = np.sqrt(np.maximum(np.einsum("cek,cek->ce", wq, wq) - sq * sq, 0.0))
+        den = rp + rq
+        gamma = np.where(den > 0, rp / np.where(den > 0, den, 1.0), 0.5)
+        s = np.clip((1 - gamma) * sp + gamma * sq, 0.0, ln[None])
+        # |p - x| and |x - q| with x = ea + s u: radial part and axial part separately
+        lp = np.sqrt(rp * rp + (sp - s) ** 2)
+        lq = np.sqrt(rq * rq + (sq - s) ** 2)
+        out[c:c + step] = np.maximum(out[c:c + step], (lp + lq).min(axis=1))
+    return out
+
+
+def lower_bounds(world: World, points: np.ndarray, visible: np.ndarray) -> np.ndarray:
+    """(m, m) lower bounds of every leg: the straight-line length where the pair is
+    visible (exact there), the one-bend bound where it is blocked (symmetric, 0 diagonal).
+    The bound is reduced by the world's tolerance and a relative 1e-9 so that a leg
+    planned to the RCA's tolerance is never shorter than its bound."""
+    P = np.asarray(points, dtype=float).reshape(-1, 3)
+    D = np.linalg.norm(P[:, None, :] - P[None, :, :], axis=2)
+    iu, ju = np.nonzero(np.triu(~visible, 1))
+    if len(iu):
+        b = one_bend_bounds(world, P[iu], P[ju])
+        b = np.maximum(D[iu, ju], b * (1 - 1e-9) - world.tol)
+        D[iu, ju] = b
+        D[ju, iu] = b
+    np.fill_diagonal(D, 0.0)
+    return D
+
+
+def candidate_pairs(D: np.ndarray, k: int) -> list[Pair]:
+    """Every point's ``k`` nearest other points under ``D``, as pairs i < j (sorted)."""
+    m = D.shape[0]
+    k = max(0, min(int(k), m - 1))
+    if k == 0:
+        return []
+    Dm = np.array(D, dtype=float)
+    np.fill_diagonal(Dm, np.inf)
+    nb = np.argpartition(Dm, k - 1, axis=1)[:, :k] if k < m - 1 else np.argsort(Dm, axis=1)[:, :k]
+    rows = np.repeat(np.arange(m), k)
+    cols = nb.ravel()
+    a, b = np.minimum(rows, cols), np.maximum(rows, cols)
+    return sorted({(int(x), int(y)) for x, y in zip(a, b) if x != y})
+
+
+@dataclass
+class LazyResult:
+    """What the lazy search produced.
+
+    ``lengths`` (m, m): exact where ``computed``, a lower bound elsewhere; ``legs``: the
+    planned blocked legs (visible pairs are computed but need no stored path);
+    ``tsp``: the final tour (``order`` begins at ``first``) with the stages of the first
+    TSP solve and the search's own figures in ``stages['lazy']``; ``unreachable_used``:
+    the final tour still needs a pair without a path (the caller falls back to all pairs
+    for a precise error)."""
+
+    lengths: np.ndarray
+    computed: np.ndarray
+    legs: dict[Pair, PairPath]
+    tsp: TSPResult
+    rounds: int = 0
+    unreachable_used: bool = False
+    stats: dict[str, Any] = field(default_factory=dict)
+
+
+def _tour_edges(order: list[int]) -> list[Pair]:
+    return [(min(a, b), max(a, b)) for a, b in zip(order, order[1:] + order[:1]) if a != b]
+
+
+def lazy_tour_search(D: np.ndarray, computed: np.ndarray, plan: Callable[[list[Pair]], dict[Pair, PairPath]],
+                     params: Params, first: int = 0, deadline: float | None = None,
+                     reporter: Reporter | None = None, force: Iterable[Pair] = (),
+                     max_final: int = 3) -> LazyResult:
+    """Run the lazy search (module docstring) on the bound matrix ``D`` (m, m; modified
+    in place: exact lengths replace bounds as legs are planned) and ``computed`` (m, m
+    bool, True where ``D`` is already exact, e.g. visible pairs).
+
+    ``plan(pairs)`` plans legs (i < j) exactly and returns them keyed as asked (e.g.
+    :meth:`.executor.LegExecutor.plan`); ``force``: pairs planned in the first round
+    whatever the candidates (``--trace-mga``). ``reporter`` hears ``legs_total`` grow
+    round by round and ``tsp`` before every tour improvement."""
+    t_all = time.monotonic()
+    m = D.shape[0]
+    legs: dict[Pair, PairPath] = {}
+    timing = {"legs": 0.0, "tsp": 0.0}
+    method = params["tsp.polish"]
+    seed = int(params["hopfield.seed"])
+    exact_tsp = params["tsp.solver"] == "held_karp" or m <= params["tsp.exact_below"] or m <= 3
+    resolve_each = exact_tsp or method == "none"
+
+    def plan_pairs(pairs: Iterable[Pair]) -> int:
+        need = sorted({(min(i, j), max(i, j)) for i, j in pairs
+                       if i != j and not computed[i, j]})
+        if not need:
+            return 0
+        if reporter is not None:
+            reporter("legs", legs_total=reporter.legs_total + len(need))
+        t0 = time.monotonic()
+        res = plan(need)
+        timing["legs"] += time.monotonic() - t0
+        for (i, j), pp in res.items():
+            D[i, j] = D[j, i] = pp.length
+            computed[i, j] = computed[j, i] = True
+            legs[(i, j)] = pp
+        return len(need)
+
+    def tsp_step(fn: Callable[[], Any]) -> Any:
+        if reporter is not None:
+            reporter("tsp")
+        t0 = time.monotonic()
+        r = fn()
+        timing["tsp"] += time.monotonic() - t0
+        return r
+
+    first_round = set(candidate_pairs(D, params["planning.lazy_candidates"])) | set(force)
+    n_first = plan_pairs(first_round)
+    res: TSPResult = tsp_step(lambda: solve_tsp(D, params, first=first, deadline=deadline))
+    order = list(res.order)
+    rounds = 0
+    finals = 0
+    per_round: list[int] = []
+    best: tuple[float, list[int]] | None = None   # the shortest all-exact tour seen
+    while True:
+        need = [e for e in _tour_edges(order) if not computed[e]]
+        if need:
+            per_round.append(plan_pairs(need))
+            rounds += 1
+            if resolve_each:
+                order = list(tsp_step(lambda: solve_tsp(D, params, first=first, deadline=deadline)).order)
+            else:
+                # warm start: 2-opt + Or-opt from the last tour on the new matrix
+                order = tsp_step(lambda o=order: polish(D, o, "oropt", deadline, seed=seed))
+            continue
+        cur = tour_length(D, order)
+        if best is None or cur < best[0]:
+            best = (cur, list(order))
+        if resolve_each or finals >= max_final or (deadline is not None and time.monotonic() > deadline):
+            break
+        # all legs exact: the full polish (another seed) from this tour; a shorter tour on
+        # the mixed matrix may use bounds, which the loop then plans
+        finals += 1
+        new = tsp_step(lambda o=order, f=finals: polish(D, o, method, deadline, seed=seed + f))
+        if tour_length(D, new) >= cur * (1 - 1e-12):
+            break
+        order = list(new)
+    assert best is not None
+    order = best[1]
+    order = _rotate(order, first)
+    stages = dict(res.stages)
+    length = tour_length(D, order)
+    stages["polished_length"] = length
+    stages["deadline_hit"] = bool(stages.get("deadline_hit")) or (
+        deadline is not None and time.monotonic() > deadline)
+    iu = np.triu_indices(m, 1)
+    n_pairs = len(iu[0])
+    n_computed = int(np.count_nonzero(computed[iu]))
+    stats = {"rounds": rounds, "final_polishes": finals, "first_round_legs": n_first,
+             "legs_per_round": per_round, "bent_planned": len(legs), "pairs_computed": n_computed,
+             "pairs": n_pairs, "time_s": {**timing, "total": time.monotonic() - t_all}}
+    stages["lazy"] = stats
+    unreachable_used = not np.isfinite(length)
+    return LazyResult(lengths=D, computed=computed, legs=legs,
+                      tsp=TSPResult(order=order, length=length, stages=stages), rounds=rounds,
+                      unreachable_used=unreachable_used, stats=stats)
