@@ -77,6 +77,9 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--trace-mga", metavar="I-J", dest="trace_pairs", nargs="+", action="extend",
                    default=[], help="print every MGA generation of the path between goals I and J "
                                     "(as the paper's Tables 1-2); with a start, index n is the start")
+    p.add_argument("--all-pairs", dest="all_pairs", action="store_true",
+                   help="plan the legs between every pair of goals (same as --set planning.pairs=all; "
+                        "default: only the legs the tour search needs)")
     p.add_argument("--title", help="title of the plot (default: scene name and tour length)")
     p.add_argument("-q", "--quiet", action="store_true", help="do not print the summary")
     p.add_argument("--debug", action="store_true", help="print tracebacks on failure")
@@ -359,6 +362,8 @@ def _cmd_plan(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
         raise UsageError("--plot needs a file name, not '-'")
 
     values = parse_set_options(args.set_items)
+    if args.all_pairs:
+        values["planning.pairs"] = "all"
     unknown_node = [k for k in values if SPECS[k].node_only]
     if unknown_node:
         raise ParameterError(f"parameter {unknown_node[0]!r} is node-only; it has no meaning in "

@@ -27,6 +27,7 @@ or any error the pool is terminated at once (no worker keeps running).
 
 from __future__ import annotations
 
+import io
 import math
 import multiprocessing as mp
 import os
@@ -39,6 +40,7 @@ from typing import Any
 import numpy as np
 
 from .errors import BudgetExceeded, ParameterError
+from .geometry import ConvexPolyhedron
 from .legs import PreparedScene, plan_legs
 from .pairwise import PairPath
 from .params import Params
@@ -98,6 +100,29 @@ def plan_batch(prepared: PreparedScene, points: np.ndarray, batch: Sequence[Pair
         pp.i, pp.j = i, j
         out[(i, j)] = pp
     return out
+
+
+def _rebuild_polyhedron(name: str, arrays: tuple[np.ndarray, ...]) -> ConvexPolyhedron:
+    return ConvexPolyhedron(name, *(np.array(a) for a in arrays))
+
+
+class _Pickler(pickle.Pickler):
+    """Pickles obstacles by their defining arrays only: their caches (derived shapes,
+    python-fcl objects of the verifier, which cannot be pickled) are rebuilt on need."""
+
+    def reducer_override(self, obj: Any) -> Any:
+        if isinstance(obj, ConvexPolyhedron):
+            return _rebuild_polyhedron, (obj.name, (obj.vertices, obj.normals, obj.offsets, obj.edges,
+                                                    obj.edge_facets, obj.triangles, obj._poly_ptr,
+                                                    obj._poly_idx))
+        return NotImplemented
+
+
+def payload(prepared: PreparedScene, points: np.ndarray, params: Params) -> bytes:
+    """What every worker receives once: the prepared scene, the points and the parameters."""
+    buf = io.BytesIO()
+    _Pickler(buf, protocol=pickle.HIGHEST_PROTOCOL).dump((prepared, np.asarray(points, float), params))
+    return buf.getvalue()
 
 
 def _to_local_deadline(deadline_wall: float | None) -> float | None:
@@ -264,7 +289,7 @@ class LegExecutor:
         return f"processes x {self.workers}"
 
     def _payload(self) -> bytes:
-        return pickle.dumps((self.prepared, self.points, self.params), protocol=pickle.HIGHEST_PROTOCOL)
+        return payload(self.prepared, self.points, self.params)
 
     def _start(self) -> None:
         if self._backend is not None:

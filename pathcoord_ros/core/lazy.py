@@ -6,10 +6,10 @@ where the tour search needs them:
 
 1. visibility of every pair (one batched segment test): a visible pair's leg is the
    straight segment, exact at once;
-2. for a blocked pair the bound is the shortest path with ONE bend on any obstacle edge,
-   min over all edges e of min over x in e of |p x| + |x q| (:func:`one_bend_bounds`,
-   closed form per edge). Every path the planner can return bends on obstacle edges at
-   least once when the segment is blocked, so this never exceeds the planned length;
+2. for a blocked pair the bound is, over every obstacle the segment crosses, the
+   shortest path with one bend on that obstacle's edges (:func:`one_bend_bounds`, closed
+   form per edge): any path around all obstacles is no shorter than the shortest path
+   around that one obstacle alone, which bends on its edges at least once;
 3. first round: the blocked pairs among every goal's ``planning.lazy_candidates``
    nearest goals under the bound (candidate sets, as LKH keeps them) are planned;
 4. the TSP runs on the mixed matrix (exact where planned, bound elsewhere); every leg of
@@ -47,7 +47,7 @@ __all__ = ["LazyResult", "candidate_pairs", "lazy_tour_search", "lower_bounds", 
 
 Pair = tuple[int, int]
 
-_CHUNK = 2_000_000   # pairs x edges per chunk of the one-bend bound (memory ~ 10 such arrays)
+_CHUNK = 1_000_000   # pairs x edges per chunk of the one-bend bound (memory ~ 10 such arrays)
 _VIS_CHUNK = 100_000  # pairs per chunk of the visibility test
 
 
@@ -65,15 +65,11 @@ def visibility(world: World, points: np.ndarray) -> np.ndarray:
     return vis
 
 
-def one_bend_bounds(world: World, P: np.ndarray, Q: np.ndarray) -> np.ndarray:
-    """(k,) min over every obstacle edge of the shortest P[i] -> x -> Q[i] with x on the
-    edge (the one-node RCA in closed form, as :func:`.pairwise.ellipse_sums`, batched
-    over pairs): a lower bound of any path that bends on an edge at least once."""
-    P = np.asarray(P, dtype=float).reshape(-1, 3)
-    Q = np.asarray(Q, dtype=float).reshape(-1, 3)
-    ea = np.asarray(world.edge_a, dtype=float).reshape(-1, 3)
-    eb = np.asarray(world.edge_b, dtype=float).reshape(-1, 3)
-    out = np.linalg.norm(Q - P, axis=1)
+def _one_bend(P: np.ndarray, Q: np.ndarray, ea: np.ndarray, eb: np.ndarray) -> np.ndarray:
+    """(k,) min over the edges (ea[e], eb[e]) of the shortest P[i] -> x -> Q[i] with x on
+    the edge: the one-node RCA in closed form (as :func:`.pairwise.ellipse_sums`),
+    batched over pairs and edges in chunks."""
+    out = np.full(len(P), np.inf)
     E = len(ea)
     if E == 0 or len(P) == 0:
         return out
@@ -82,10 +78,8 @@ def one_bend_bounds(world: World, P: np.ndarray, Q: np.ndarray) -> np.ndarray:
     u = d / np.maximum(ln, 1e-300)[:, None]
     step = max(1, _CHUNK // E)
     for c in range(0, len(P), step):
-        p = P[c:c + step]
-        q = Q[c:c + step]
-        wp = p[:, None, :] - ea[None]                      # (c, E, 3)
-        wq = q[:, None, :] - ea[None]
+        wp = P[c:c + step, None, :] - ea[None]                      # (c, E, 3)
+        wq = Q[c:c + step, None, :] - ea[None]
         sp = np.einsum("cek,ek->ce", wp, u)
         sq = np.einsum("cek,ek->ce", wq, u)
         rp = np.sqrt(np.maximum(np.einsum("cek,cek->ce", wp, wp) - sp * sp, 0.0))
@@ -93,18 +87,48 @@ def one_bend_bounds(world: World, P: np.ndarray, Q: np.ndarray) -> np.ndarray:
         den = rp + rq
         gamma = np.where(den > 0, rp / np.where(den > 0, den, 1.0), 0.5)
         s = np.clip((1 - gamma) * sp + gamma * sq, 0.0, ln[None])
-        # |p - x| and |x - q| with x = ea + s u: radial part and axial part separately
-        lp = np.sqrt(rp * rp + (sp - s) ** 2)
-        lq = np.sqrt(rq * rq + (sq - s) ** 2)
-        out[c:c + step] = np.maximum(out[c:c + step], (lp + lq).min(axis=1))
+        # |p - x| + |x - q| with x = ea + s u, from the radial and axial parts
+        out[c:c + step] = (np.sqrt(rp * rp + (sp - s) ** 2) + np.sqrt(rq * rq + (sq - s) ** 2)).min(axis=1)
+    return out
+
+
+def one_bend_bounds(world: World, P: np.ndarray, Q: np.ndarray) -> np.ndarray:
+    """(k,) lower bounds of the legs P[i] -> Q[i] whose straight segment is blocked.
+
+    For every obstacle O whose interior the segment crosses: a path avoiding all
+    obstacles avoids O, so it is no shorter than the shortest path around O alone, which
+    bends on O's edges at least once, so no shorter than min over O's edges of the
+    one-bend path p -> x -> q (x on the edge). The bound is the largest of these over
+    the crossing obstacles. With ``World.block_seams`` (a segment in a seam is blocked
+    although it crosses no single obstacle) the weaker, always valid form is used:
+    one bend on any edge of the world."""
+    P = np.asarray(P, dtype=float).reshape(-1, 3)
+    Q = np.asarray(Q, dtype=float).reshape(-1, 3)
+    out = np.linalg.norm(Q - P, axis=1)
+    if len(P) == 0 or world.n_obstacles == 0:
+        return out
+    if getattr(world, "_seams_on", False):
+        ea = np.asarray(world.edge_a, dtype=float).reshape(-1, 3)
+        eb = np.asarray(world.edge_b, dtype=float).reshape(-1, 3)
+        return np.maximum(out, np.where(np.isfinite(b := _one_bend(P, Q, ea, eb)), b, out))
+    for c in range(0, len(P), _VIS_CHUNK):
+        p, q = P[c:c + _VIS_CHUNK], Q[c:c + _VIS_CHUNK]
+        by = world.segments_blocked_by(p, q)
+        for j in np.flatnonzero(by.any(axis=0)):
+            idx = np.flatnonzero(by[:, j])
+            o = world.obstacles[j]
+            V = np.asarray(o.vertices, dtype=float)
+            Ei = np.asarray(o.edges, dtype=np.int64)
+            b = _one_bend(p[idx], q[idx], V[Ei[:, 0]], V[Ei[:, 1]])
+            out[c + idx] = np.maximum(out[c + idx], b)
     return out
 
 
 def lower_bounds(world: World, points: np.ndarray, visible: np.ndarray) -> np.ndarray:
     """(m, m) lower bounds of every leg: the straight-line length where the pair is
-    visible (exact there), the one-bend bound where it is blocked (symmetric, 0 diagonal).
-    The bound is reduced by the world's tolerance and a relative 1e-9 so that a leg
-    planned to the RCA's tolerance is never shorter than its bound."""
+    visible (exact there), :func:`one_bend_bounds` where it is blocked (symmetric, 0 on
+    the diagonal). The bound is lowered by the world's tolerance and a relative 1e-9, so
+    that a leg planned to the RCA's tolerance is never shorter than its bound."""
     P = np.asarray(points, dtype=float).reshape(-1, 3)
     D = np.linalg.norm(P[:, None, :] - P[None, :, :], axis=2)
     iu, ju = np.nonzero(np.triu(~visible, 1))
