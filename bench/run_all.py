@@ -7,7 +7,8 @@
 
 Sections: ``pairwise`` (bench/pairwise.py), ``tour`` (bench/tour.py, run through its CLI
 with ``--json``; its rows are turned into markdown here), ``ompl`` (bench/vs_ompl.py),
-``scaling`` (bench/scaling.py), and the node's ``node_latency`` (bench/node_latency.py)
+``scaling`` (bench/scaling.py), ``many_goals`` (bench/many_goals.py: lazy legs, workers, Ray),
+and the node's ``node_latency`` (bench/node_latency.py)
 and ``soak`` (bench/soak.py), run through their command lines; those write their own
 markdown table into bench/results/, which is included as it is. Each section's raw results are kept as JSON in
 bench/results/ (``pairwise.json``, ``tour.json`` + ``tour_meta.json``, ``vs_ompl.json``,
@@ -26,7 +27,7 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from bench import pairwise, scaling, vs_ompl  # noqa: E402
+from bench import many_goals, pairwise, scaling, vs_ompl  # noqa: E402
 from bench.common import (  # noqa: E402
     RESULTS,
     ROOT,
@@ -40,7 +41,7 @@ from bench.common import (  # noqa: E402
     stamp_line,
 )
 
-SECTIONS = ("pairwise", "tour", "ompl", "scaling", "node_latency", "soak")
+SECTIONS = ("pairwise", "tour", "ompl", "scaling", "many_goals", "node_latency", "soak")
 
 # Sections measured by colleagues' scripts that write their own markdown into bench/results/:
 # (section, script, full-run args, quick-run args, heading, timeout s)
@@ -175,7 +176,7 @@ Each section is stamped with the machine and date of its own measurement.
 
 def render_all() -> str:
     shas = set()
-    for name in ("pairwise.json", "tour_meta.json", "vs_ompl.json", "scaling.json",
+    for name in ("pairwise.json", "tour_meta.json", "vs_ompl.json", "scaling.json", "many_goals.json",
                  *(f"{sec}_meta.json" for sec in NODE_SECTIONS)):
         d = load_json(name)
         if d is not None:
@@ -193,6 +194,8 @@ def render_all() -> str:
     parts.append(vs_ompl.render(o) if o else "## Against OMPL (issue 6)\n\nNot measured yet.\n")
     s = load_json("scaling.json")
     parts.append(scaling.render(s) if s else "## Scaling (issue 6)\n\nNot measured yet.\n")
+    mg = load_json("many_goals.json")
+    parts.append(many_goals.render(mg) if mg else "## Hundreds to thousands of goals (issue 10)\n\nNot measured yet.\n")
     for sec in NODE_SECTIONS:
         parts.append(render_script_section(sec))
     return "\n".join(parts)
@@ -227,10 +230,12 @@ def main(argv: list[str] | None = None) -> int:
             data = scaling.run(args.quick, args.scaling_limit)
             save_json("scaling.json", data)
             scaling.plot(data)
+        elif sec == "many_goals":
+            save_json("many_goals.json", many_goals.run(args.quick))
         else:
             run_script_section(sec, args.quick)
         name = {"pairwise": "pairwise.json", "tour": "tour_meta.json", "ompl": "vs_ompl.json",
-                "scaling": "scaling.json"}.get(sec, f"{sec}_meta.json")
+                "scaling": "scaling.json", "many_goals": "many_goals.json"}.get(sec, f"{sec}_meta.json")
         data = load_json(name)
         if data is not None:
             data["stamp"]["core_sha_end"] = core_fingerprint()

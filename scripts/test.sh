@@ -3,6 +3,8 @@
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 "$root/scripts/venv.sh" requirements-dev.txt
+# Ray is optional for the product; the tests install it so that its executor is tested too.
+"$root/scripts/venv.sh" requirements-ray.txt
 cd "$root"
 .venv/bin/ruff check pathcoord_ros test bench
 # A private ROS domain, so that parallel runs on one machine do not hear each other.

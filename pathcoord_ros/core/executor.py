@@ -33,6 +33,7 @@ import multiprocessing as mp
 import os
 import pickle
 import queue
+import threading
 import time
 from collections.abc import Callable, Iterable, Sequence
 from typing import Any
@@ -45,6 +46,7 @@ from .legs import PreparedScene, plan_legs
 from .pairwise import PairPath
 from .params import Params
 from .progress import Reporter
+from .world import World
 
 __all__ = ["POLL_S", "LegExecutor", "batches", "plan_batch", "resolve_workers"]
 
@@ -52,7 +54,6 @@ POLL_S = 0.2
 """Longest wait of the parent between two looks at the deadline and the reporter [s]."""
 
 _WORKER_STATE: tuple[PreparedScene, np.ndarray, Params] | None = None
-_RAY_LOCAL_STARTED = False
 
 Pair = tuple[int, int]
 
@@ -106,15 +107,34 @@ def _rebuild_polyhedron(name: str, arrays: tuple[np.ndarray, ...]) -> ConvexPoly
     return ConvexPolyhedron(name, *(np.array(a) for a in arrays))
 
 
+_LOCK_TYPES = (type(threading.Lock()), type(threading.RLock()))
+
+
+def _rebuild_object(cls: type, state: dict[str, Any], locks: tuple[str, ...]) -> Any:
+    obj = cls.__new__(cls)
+    obj.__dict__.update(state)
+    for name in locks:
+        obj.__dict__[name] = threading.Lock()
+    return obj
+
+
 class _Pickler(pickle.Pickler):
-    """Pickles obstacles by their defining arrays only: their caches (derived shapes,
-    python-fcl objects of the verifier, which cannot be pickled) are rebuilt on need."""
+    """Pickles what a worker needs and nothing that cannot travel: obstacles by their
+    defining arrays (their caches, e.g. the verifier's python-fcl objects, are rebuilt on
+    need), objects holding locks with fresh locks, a World without the back reference to
+    its prepared scene (the scene itself carries the World)."""
 
     def reducer_override(self, obj: Any) -> Any:
         if isinstance(obj, ConvexPolyhedron):
             return _rebuild_polyhedron, (obj.name, (obj.vertices, obj.normals, obj.offsets, obj.edges,
                                                     obj.edge_facets, obj.triangles, obj._poly_ptr,
                                                     obj._poly_idx))
+        if isinstance(obj, World | PreparedScene) and hasattr(obj, "__dict__"):
+            state = {k: v for k, v in vars(obj).items() if not isinstance(v, _LOCK_TYPES)}
+            locks = tuple(k for k, v in vars(obj).items() if isinstance(v, _LOCK_TYPES))
+            if isinstance(obj, World):
+                state.pop("_prepared", None)
+            return _rebuild_object, (type(obj), state, locks)
         return NotImplemented
 
 
@@ -147,7 +167,7 @@ class _RayBackend:
     """Ray actors, one per worker, each holding the payload once."""
 
     def __init__(self, payload: bytes, workers: int, address: str) -> None:
-        global _RAY_LOCAL_STARTED
+        """``workers``: actors to start (0 = one per CPU of the cluster)."""
         try:
             import ray
         except ImportError:
@@ -160,11 +180,10 @@ class _RayBackend:
                 ray.init(address=address, include_dashboard=False, log_to_driver=False,
                          ignore_reinit_error=True)
             else:
-                ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False,
-                         _node_ip_address="127.0.0.1", ignore_reinit_error=True)
-                _RAY_LOCAL_STARTED = True
-        cpus = int(ray.cluster_resources().get("CPU", workers) or workers)
-        n = max(1, min(workers, cpus)) if not address else max(1, workers if workers > 0 else cpus)
+                ray.init(num_cpus=workers if workers > 0 else None, include_dashboard=False,
+                         log_to_driver=False, _node_ip_address="127.0.0.1", ignore_reinit_error=True)
+        cpus = int(ray.cluster_resources().get("CPU", 1) or 1)
+        n = workers if workers > 0 else cpus
         ref = ray.put(payload)
         actor = ray.remote(num_cpus=1)(_RayLegWorker)
         self.actors = [actor.remote(ref) for _ in range(n)]
@@ -295,7 +314,8 @@ class LegExecutor:
         if self._backend is not None:
             return
         if self.kind == "ray":
-            self._backend = _RayBackend(self._payload(), self.workers, self.params["planning.ray_address"])
+            self._backend = _RayBackend(self._payload(), int(self.params["planning.workers"]),
+                                        self.params["planning.ray_address"])
         else:
             self._backend = _PoolBackend(self._payload(), self.workers)
 
