@@ -41,8 +41,8 @@ from .errors import BudgetExceeded, PlanningError, VerificationError
 from .executor import LegExecutor
 from .geometry import ConvexPolyhedron
 from .lazy import lazy_tour_search, lower_bounds, visibility
-from .legs import prepare_scene
-from .pairwise import PairwiseResult, shortest_path, summarise
+from .legs import close_legs, plan_leg, prepare_scene
+from .pairwise import PairPath, PairwiseResult, summarise
 from .params import Params
 from .progress import ProgressFn, Reporter
 from .scene import Scene, scene_from_parts
@@ -225,8 +225,8 @@ def plan(scene: Scene, params: Params | None = None, deadline: float | None = No
     lz = None
     tsp_res = None
     t_tsp = 0.0
-    with LegExecutor(prepare_scene(world), points, params, deadline=deadline, reporter=report,
-                     traces=trace) as ex:
+    prepared = prepare_scene(world)
+    with LegExecutor(prepared, points, params, deadline=deadline, reporter=report, traces=trace) as ex:
         if lazy:
             D = lower_bounds(world, points, vis)
             computed = vis.copy()
@@ -247,8 +247,19 @@ def plan(scene: Scene, params: Params | None = None, deadline: float | None = No
             computed = np.ones((m, m), dtype=bool)
             legs = ex.plan(blocked)
         where = ex.description
-    pw = summarise(m, legs, timing={"legs": time.monotonic() - t0 - t_tsp})
+    # the computed legs made a metric: a leg longer than the path through other points is
+    # replaced by that path (visible pairs take part as their straight segments)
+    t1 = time.monotonic()
     P = np.asarray(points, float)
+    closing = dict(legs)
+    for i, j in zip(*np.nonzero(np.triu(vis, 1))):
+        closing[(int(i), int(j))] = PairPath(int(i), int(j), float(np.linalg.norm(P[j] - P[i])), P[[i, j]])
+    closed = close_legs(points, closing)
+    legs = {k: closing[k] for k in legs}
+    t_close = time.monotonic() - t1
+    pw = summarise(m, legs, prepared._graphs.get(prepared._graph_key(params)),
+                   timing={"legs": t1 - t0 - t_tsp, "closure": t_close})
+    pw.stats["closure"] = closed
     L = np.linalg.norm(P[:, None, :] - P[None, :, :], axis=2) if lz is None else lz.lengths
     for (i, j), pp in legs.items():
         L[i, j] = L[j, i] = pp.length
@@ -333,11 +344,13 @@ def plan_single_path(obstacles: Sequence[ConvexPolyhedron], p: np.ndarray, q: np
     :class:`~.errors.InputError` for bad points and :class:`~.errors.PlanningError`
     when no path exists.
     """
-    scene = scene_from_parts(frame_id=params["frame_id"], robot_radius=params["robot_radius"],
-                             obstacles=list(obstacles), goals=np.vstack([p, q]), start=None)
     if deadline is None and params["planning.time_budget"] > 0:
         deadline = time.monotonic() + params["planning.time_budget"]
-    pp = shortest_path(scene.world(), scene.goals, 0, 1, params, deadline=deadline)
+    scene = scene_from_parts(frame_id=params["frame_id"], robot_radius=params["robot_radius"],
+                             obstacles=list(obstacles), goals=np.vstack([p, q]), start=None)
+    # scene.world() is the content-cached prepared scene's world: repeated queries on one
+    # obstacle set reuse its seeding graph
+    pp = plan_leg(prepare_scene(scene.world()), scene.goals[0], scene.goals[1], params, deadline=deadline)
     if pp.points is None:
         raise PlanningError("no collision-free path exists between the two poses")
     if params["planning.verify"]:
