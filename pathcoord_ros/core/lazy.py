@@ -39,7 +39,7 @@ import numpy as np
 from .pairwise import PairPath
 from .params import Params
 from .progress import Reporter
-from .tsp import TSPResult, _rotate, polish, solve_tsp, tour_length
+from .tsp import TSPResult, open_length, solve_tsp, tour_length
 from .world import World
 
 __all__ = ["LazyResult", "candidate_pairs", "lazy_tour_search", "lower_bounds", "one_bend_bounds",
@@ -176,30 +176,38 @@ class LazyResult:
     stats: dict[str, Any] = field(default_factory=dict)
 
 
-def _tour_edges(order: list[int]) -> list[Pair]:
-    return [(min(a, b), max(a, b)) for a, b in zip(order, order[1:] + order[:1]) if a != b]
+def _tour_edges(order: list[int], open_: bool = False) -> list[Pair]:
+    nxt = order[1:] if open_ else order[1:] + order[:1]
+    return [(min(a, b), max(a, b)) for a, b in zip(order, nxt) if a != b]
 
 
 def lazy_tour_search(D: np.ndarray, computed: np.ndarray, plan: Callable[[list[Pair]], dict[Pair, PairPath]],
-                     params: Params, first: int = 0, deadline: float | None = None,
+                     params: Params, first: int | None = 0, deadline: float | None = None,
                      reporter: Reporter | None = None, force: Iterable[Pair] = (),
-                     max_final: int = 3) -> LazyResult:
+                     max_final: int = 2) -> LazyResult:
     """Run the lazy search (module docstring) on the bound matrix ``D`` (m, m; modified
     in place: exact lengths replace bounds as legs are planned) and ``computed`` (m, m
     bool, True where ``D`` is already exact, e.g. visible pairs).
 
     ``plan(pairs)`` plans legs (i < j) exactly and returns them keyed as asked (e.g.
     :meth:`.executor.LegExecutor.plan`); ``force``: pairs planned in the first round
-    whatever the candidates (``--trace-mga``). ``reporter`` hears ``legs_total`` grow
-    round by round and ``tsp`` before every tour improvement."""
+    whatever the candidates (``--trace-mga``). ``first``: the tour's first point (None:
+    an open tour between free ends; ``tour.open`` says whether the tour is open).
+    Every TSP solve after the first is warm-started from the last tour
+    (``solve_tsp(initial_order=...)``); the final polishes use the seeds
+    ``hopfield.seed + 1, + 2``. ``reporter`` hears ``legs_total`` grow round by round and
+    ``tsp`` before every tour search."""
     t_all = time.monotonic()
     m = D.shape[0]
     legs: dict[Pair, PairPath] = {}
     timing = {"legs": 0.0, "tsp": 0.0}
-    method = params["tsp.polish"]
+    open_ = bool(params["tour.open"])
     seed = int(params["hopfield.seed"])
     exact_tsp = params["tsp.solver"] == "held_karp" or m <= params["tsp.exact_below"] or m <= 3
-    resolve_each = exact_tsp or method == "none"
+    resolve_each = exact_tsp or params["tsp.polish"] == "none"
+
+    def length(o: list[int]) -> float:
+        return open_length(D, o) if open_ else tour_length(D, o)
 
     def plan_pairs(pairs: Iterable[Pair]) -> int:
         need = sorted({(min(i, j), max(i, j)) for i, j in pairs
@@ -217,51 +225,47 @@ def lazy_tour_search(D: np.ndarray, computed: np.ndarray, plan: Callable[[list[P
             legs[(i, j)] = pp
         return len(need)
 
-    def tsp_step(fn: Callable[[], Any]) -> Any:
+    def solve(init: list[int] | None, p: Params = params) -> TSPResult:
         if reporter is not None:
             reporter("tsp")
         t0 = time.monotonic()
-        r = fn()
+        r = solve_tsp(D, p, first=first, deadline=deadline, open_tour=open_,
+                      initial_order=None if resolve_each else init)
         timing["tsp"] += time.monotonic() - t0
         return r
 
     first_round = set(candidate_pairs(D, params["planning.lazy_candidates"])) | set(force)
     n_first = plan_pairs(first_round)
-    res: TSPResult = tsp_step(lambda: solve_tsp(D, params, first=first, deadline=deadline))
+    res = solve(None)
     order = list(res.order)
     rounds = 0
     finals = 0
     per_round: list[int] = []
     best: tuple[float, list[int]] | None = None   # the shortest all-exact tour seen
     while True:
-        need = [e for e in _tour_edges(order) if not computed[e]]
+        need = [e for e in _tour_edges(order, open_) if not computed[e]]
         if need:
             per_round.append(plan_pairs(need))
             rounds += 1
-            if resolve_each:
-                order = list(tsp_step(lambda: solve_tsp(D, params, first=first, deadline=deadline)).order)
-            else:
-                # warm start: 2-opt + Or-opt from the last tour on the new matrix
-                order = tsp_step(lambda o=order: polish(D, o, "oropt", deadline, seed=seed))
+            order = list(solve(order).order)    # warm start from the last tour
             continue
-        cur = tour_length(D, order)
+        cur = length(order)
         if best is None or cur < best[0]:
             best = (cur, list(order))
         if resolve_each or finals >= max_final or (deadline is not None and time.monotonic() > deadline):
             break
-        # all legs exact: the full polish (another seed) from this tour; a shorter tour on
-        # the mixed matrix may use bounds, which the loop then plans
+        # every leg exact: a final polish with another seed; a shorter tour on the mixed
+        # matrix may bring in bounds, which the loop then plans
         finals += 1
-        new = tsp_step(lambda o=order, f=finals: polish(D, o, method, deadline, seed=seed + f))
-        if tour_length(D, new) >= cur * (1 - 1e-12):
+        new = list(solve(order, params.with_values({"hopfield.seed": (seed + finals) % (2**31 - 1)})).order)
+        if length(new) >= cur * (1 - 1e-12):
             break
-        order = list(new)
+        order = new
     assert best is not None
     order = best[1]
-    order = _rotate(order, first)
     stages = dict(res.stages)
-    length = tour_length(D, order)
-    stages["polished_length"] = length
+    tour_len = length(order)
+    stages["polished_length"] = tour_len
     stages["deadline_hit"] = bool(stages.get("deadline_hit")) or (
         deadline is not None and time.monotonic() > deadline)
     iu = np.triu_indices(m, 1)
@@ -271,7 +275,7 @@ def lazy_tour_search(D: np.ndarray, computed: np.ndarray, plan: Callable[[list[P
              "legs_per_round": per_round, "bent_planned": len(legs), "pairs_computed": n_computed,
              "pairs": n_pairs, "time_s": {**timing, "total": time.monotonic() - t_all}}
     stages["lazy"] = stats
-    unreachable_used = not np.isfinite(length)
+    unreachable_used = not np.isfinite(tour_len)
     return LazyResult(lengths=D, computed=computed, legs=legs,
-                      tsp=TSPResult(order=order, length=length, stages=stages), rounds=rounds,
+                      tsp=TSPResult(order=order, length=tour_len, stages=stages), rounds=rounds,
                       unreachable_used=unreachable_used, stats=stats)

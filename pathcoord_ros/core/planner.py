@@ -37,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import BudgetExceeded, PlanningError, VerificationError
+from .errors import BudgetExceeded, InputError, PlanningError, VerificationError
 from .executor import LegExecutor
 from .geometry import ConvexPolyhedron
 from .lazy import lazy_tour_search, lower_bounds, visibility
@@ -80,13 +80,19 @@ class PlanResult:
 
     @property
     def tour_length(self) -> float:
-        """Length of the closed tour."""
+        """Length of the tour (closed, or open without the return leg: ``tour.open``)."""
         return float(self.tour.length)
 
     @property
     def tour_path(self) -> np.ndarray:
-        """The closed tour as points, first equal to last."""
+        """The tour as points: first equal to last when closed, ending at the last goal
+        visited when open."""
         return self.tour.path
+
+    @property
+    def open(self) -> bool:
+        """The tour is open (no return leg)."""
+        return bool(self.tour.open)
 
     def to_json(self) -> dict[str, Any]:
         """The ``pathcoord plan --json`` object (keys of shared/INTERFACE.md, plus details)."""
@@ -113,6 +119,8 @@ class PlanResult:
             "order": self.order,
             "tour_length": self.tour_length,
             "tour_path": np.asarray(self.tour_path).tolist(),
+            "open": self.open,
+            "leg_lengths": [float(x) for x in self.tour.leg_lengths],
             "timing": {k: round(float(v), 6) for k, v in self.timing.items()},
             "start": None if self.start is None else np.asarray(self.start).tolist(),
             "tsp": _jsonable(self.tour.stages),
@@ -129,7 +137,8 @@ class PlanResult:
         ps = self.pairwise.stats
         lz = ps.get("lazy")
         lines = [
-            f"goals: {len(self.goals)}" + ("  (tour starts and ends at the start position)"
+            f"goals: {len(self.goals)}" + (("  (tour starts at the start position)" if self.open
+                                            else "  (tour starts and ends at the start position)")
                                            if self.start is not None else ""),
             f"legs planned: {ps.get('pairs', 0)} of {ps.get('pairs_total', ps.get('pairs', 0))} pairs"
             f"  straight: {ps.get('straight', 0)}"
@@ -140,7 +149,7 @@ class PlanResult:
                if lz else "")
             + f", legs on {ps.get('executor', 'in-process')}",
             f"order: {' '.join(str(i) for i in self.order)}",
-            f"tour length: {self.tour_length:.9g}",
+            f"tour length: {self.tour_length:.9g}" + ("  (open: no return leg)" if self.open else ""),
         ]
         if st:
             raw = st.get("raw_length")
@@ -178,6 +187,15 @@ def _jsonable(obj: Any) -> Any:
     return obj
 
 
+def check_goal_count(n: int, params: Params) -> None:
+    """Refuse a goal list longer than ``planning.max_goals`` at once (InputError naming the
+    count and the parameter), before any work that grows with it."""
+    limit = params["planning.max_goals"]
+    if n > limit:
+        raise InputError(f"{n} goals are more than planning.max_goals = {limit}; plan them in parts "
+                         f"or raise planning.max_goals")
+
+
 def _check_deadline(deadline: float | None, stage: str) -> None:
     if deadline is not None and time.monotonic() > deadline:
         raise BudgetExceeded(f"time budget exceeded during {stage}")
@@ -196,6 +214,7 @@ def plan(scene: Scene, params: Params | None = None, deadline: float | None = No
     :class:`~.errors.PlanningError` when goals cannot reach each other.
     """
     params = params if params is not None else Params()
+    check_goal_count(len(scene.goals), params)
     t_begin = time.monotonic()
     if deadline is None and params["planning.time_budget"] > 0:
         deadline = t_begin + params["planning.time_budget"]
@@ -215,7 +234,7 @@ def plan(scene: Scene, params: Params | None = None, deadline: float | None = No
     t0 = time.monotonic()
     m = len(points)
     start_index = None if scene.start is None else n
-    first = start_index if start_index is not None else 0
+    first = start_index if start_index is not None else (None if params["tour.open"] else 0)
     vis = visibility(world, points)
     iu = np.triu_indices(m, 1)
     n_pairs, n_visible = len(iu[0]), int(np.count_nonzero(vis[iu]))
@@ -329,7 +348,9 @@ def verify_tour_path(obstacles: Sequence[ConvexPolyhedron], robot_radius: float,
 def plan_request(obstacles: Sequence[ConvexPolyhedron], goals: np.ndarray, start: np.ndarray | None,
                  params: Params, deadline: float | None = None,
                  progress: ProgressFn | None = None) -> PlanResult:
-    """Plan from in-memory parts (what the node holds): validates them as a scene first."""
+    """Plan from in-memory parts (what the node holds): validates them as a scene first
+    (after refusing more than ``planning.max_goals`` goals)."""
+    check_goal_count(len(goals) if hasattr(goals, "__len__") else 0, params)
     scene = scene_from_parts(frame_id=params["frame_id"], robot_radius=params["robot_radius"],
                              obstacles=list(obstacles), goals=goals, start=start)
     return plan(scene, params, deadline=deadline, progress=progress)
