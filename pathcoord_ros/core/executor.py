@@ -53,6 +53,10 @@ __all__ = ["POLL_S", "LegExecutor", "batches", "plan_batch", "resolve_workers"]
 POLL_S = 0.2
 """Longest wait of the parent between two looks at the deadline and the reporter [s]."""
 
+POOL_MIN_PAIRS = 32
+"""The pool (or the Ray actors) starts at the first request of at least this many legs;
+smaller requests before it run in this process (starting workers costs more than they do)."""
+
 _WORKER_STATE: tuple[PreparedScene, np.ndarray, Params] | None = None
 
 Pair = tuple[int, int]
@@ -319,6 +323,17 @@ class LegExecutor:
         else:
             self._backend = _PoolBackend(self._payload(), self.workers)
 
+    def _prepare_graph(self, n_req: int) -> None:
+        """Build the scene's seeding graph here, once, as soon as a request is large enough
+        for ``plan_legs`` to want it (``vgraph.prepare_min_legs``), before any worker
+        starts: the workers receive it with the scene instead of each building its own,
+        and every batch of the request is seeded from the same graph whoever plans it."""
+        graph = getattr(self.prepared, "graph", None)
+        if graph is None or not self.params["mga.seed_from_vgraph"]:
+            return
+        if n_req >= int(self.params.get("vgraph.prepare_min_legs", 0)):
+            graph(self.params, self.deadline)
+
     def _check_deadline(self, what: Pair) -> None:
         if self.deadline is not None and time.monotonic() > self.deadline:
             raise BudgetExceeded(f"time budget exceeded while planning the path between points "
@@ -345,8 +360,11 @@ class LegExecutor:
             if rep is not None:
                 rep("legs")
 
-        parallel = (self.kind == "ray" or self.workers > 1) and len(bs) > 1 and self.traces is None
+        n_req = sum(len(b) for b in bs)
+        parallel = ((self.kind == "ray" or self.workers > 1) and len(bs) > 1 and self.traces is None
+                    and (self._backend is not None or n_req >= POOL_MIN_PAIRS))
         try:
+            self._prepare_graph(n_req)
             if not parallel and self._backend is None:
                 for k, b in enumerate(bs):
                     self._check_deadline(b[0])
