@@ -53,7 +53,7 @@ __all__ = ["POLL_S", "LegExecutor", "batches", "plan_batch", "resolve_workers"]
 POLL_S = 0.2
 """Longest wait of the parent between two looks at the deadline and the reporter [s]."""
 
-POOL_MIN_PAIRS = 32
+POOL_MIN_PAIRS = 128
 """The pool (or the Ray actors) starts at the first request of at least this many legs;
 smaller requests before it run in this process (starting workers costs more than they do)."""
 
