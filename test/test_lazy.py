@@ -123,7 +123,15 @@ def test_batches_depend_on_the_request_only():
     assert b == batches(list(reversed(pairs)))
 
 
-def test_workers_do_not_change_the_answer():
+@pytest.fixture
+def pool_always(monkeypatch):
+    """Workers start for any request (by default only for large ones)."""
+    import pathcoord_ros.core.executor as executor
+
+    monkeypatch.setattr(executor, "POOL_MIN_PAIRS", 0)
+
+
+def test_workers_do_not_change_the_answer(pool_always):
     sc = load_scene(SCENES / "gate.yaml")
     one = _plan(sc, **{"planning.pairs": "all", "planning.workers": 1})
     two = _plan(sc, **{"planning.pairs": "all", "planning.workers": 2})
@@ -145,7 +153,7 @@ def _blocked_pairs(sc):
     return [(int(i), int(j)) for i, j in zip(*np.nonzero(np.triu(~vis, 1)))]
 
 
-def test_cancel_stops_the_pool_at_once():
+def test_cancel_stops_the_pool_at_once(pool_always):
     sc = load_scene(SCENES / "dense_shelves.yaml")
     seen: list[Progress] = []
 
@@ -160,16 +168,29 @@ def test_cancel_stops_the_pool_at_once():
              progress=cancel)
     assert time.monotonic() - t0 < 60
     assert "tsp" not in [e.stage for e in seen]
+    assert any(e.legs_done > 22 for e in seen)
     assert mp.active_children() == []  # the pool's workers are gone
 
 
-def test_budget_holds_with_workers():
+def test_budget_holds_with_workers(pool_always):
     sc = load_scene(SCENES / "dense_rocks.yaml")
     t0 = time.monotonic()
     with pytest.raises(BudgetExceeded):
         plan(sc, Params({"planning.pairs": "all", "planning.workers": 2, "planning.time_budget": 1.0}))
     assert time.monotonic() - t0 < 30
     assert mp.active_children() == []
+
+
+def test_lazy_progress_grows_its_total_and_ends_equal():
+    sc = scene_from_dict(generate_scene(30, 8, "shelf", seed=5))
+    events: list[Progress] = []
+    res = plan(sc, Params({"planning.time_budget": 0}), progress=events.append)
+    legs = [e for e in events if e.stage == "legs"]
+    assert [e.legs_done for e in legs] == sorted(e.legs_done for e in legs)
+    assert [e.legs_total for e in legs] == sorted(e.legs_total for e in legs)
+    assert legs[-1].legs_done == legs[-1].legs_total == res.pairwise.stats["pairs"]
+    assert events[-1].stage == "done" and events[-1].legs_total == res.pairwise.stats["pairs"]
+    assert res.pairwise.stats["pairs"] < res.pairwise.stats["pairs_total"]
 
 
 def test_executor_ray_without_ray_says_so(monkeypatch):

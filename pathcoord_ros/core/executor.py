@@ -167,17 +167,22 @@ def _run_batch(k: int, batch: list[Pair], deadline_wall: float | None) -> tuple[
     return k, plan_batch(prepared, points, batch, params, _to_local_deadline(deadline_wall))
 
 
+def _import_ray() -> Any:
+    try:
+        import ray
+    except ImportError:
+        raise ParameterError(
+            "planning.executor is 'ray' but the optional package 'ray' is not installed "
+            "(pip install -r requirements-ray.txt), or set planning.executor: local") from None
+    return ray
+
+
 class _RayBackend:
     """Ray actors, one per worker, each holding the payload once."""
 
     def __init__(self, payload: bytes, workers: int, address: str) -> None:
         """``workers``: actors to start (0 = one per CPU of the cluster)."""
-        try:
-            import ray
-        except ImportError:
-            raise ParameterError(
-                "planning.executor is 'ray' but the optional package 'ray' is not installed "
-                "(pip install -r requirements-ray.txt), or set planning.executor: local") from None
+        ray = _import_ray()
         self.ray = ray
         if not ray.is_initialized():
             if address:
@@ -285,6 +290,8 @@ class LegExecutor:
         self.workers = resolve_workers(params)
         self.kind = params["planning.executor"]
         self._backend: _PoolBackend | _RayBackend | None = None
+        if self.kind == "ray":
+            _import_ray()  # say at once when it is missing, not at the first large request
         self.planned = 0
         self.batches_run = 0
         self.time_s = 0.0
