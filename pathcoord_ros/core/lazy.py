@@ -194,9 +194,10 @@ def lazy_tour_search(D: np.ndarray, computed: np.ndarray, plan: Callable[[list[P
     whatever the candidates (``--trace-mga``). ``first``: the tour's first point (None:
     an open tour between free ends; ``tour.open`` says whether the tour is open).
     Every TSP solve after the first is warm-started from the last tour
-    (``solve_tsp(initial_order=...)``); the final polishes use the seeds
-    ``hopfield.seed + 1, + 2``. ``reporter`` hears ``legs_total`` grow round by round and
-    ``tsp`` before every tour search."""
+    (``solve_tsp(initial_order=...)``) with 2-opt + Or-opt; once the tour is all exact,
+    the final polishes (``tsp.polish``) use the seeds ``hopfield.seed + 1, + 2``.
+    ``reporter`` hears ``legs_total`` grow round by round and ``tsp`` before every tour
+    search."""
     t_all = time.monotonic()
     m = D.shape[0]
     legs: dict[Pair, PairPath] = {}
@@ -234,6 +235,8 @@ def lazy_tour_search(D: np.ndarray, computed: np.ndarray, plan: Callable[[list[P
         timing["tsp"] += time.monotonic() - t0
         return r
 
+    quick = (params if params["tsp.polish"] in ("none", "2opt", "oropt")
+             else params.with_values({"tsp.polish": "oropt"}))
     first_round = set(candidate_pairs(D, params["planning.lazy_candidates"])) | set(force)
     n_first = plan_pairs(first_round)
     res = solve(None)
@@ -247,7 +250,9 @@ def lazy_tour_search(D: np.ndarray, computed: np.ndarray, plan: Callable[[list[P
         if need:
             per_round.append(plan_pairs(need))
             rounds += 1
-            order = list(solve(order).order)    # warm start from the last tour
+            # warm start from the last tour; 2-opt + Or-opt suffice between rounds (the
+            # full polish runs once every leg of the tour is exact)
+            order = list(solve(order, quick).order)
             continue
         cur = length(order)
         if best is None or cur < best[0]:
