@@ -116,3 +116,18 @@ path_coordinator:
       time_budget: 60.0
       # Check every final path with python-fcl against the original (un-grown) obstacles.
       verify: true
+      # Which legs to plan: 'lazy' (lower bounds for every pair, exact legs only where the tour
+      # search needs them) or 'all' (every pair). [lazy, all]
+      pairs: "lazy"
+      # Lazy search: the blocked legs to each goal's this many nearest goals (under the lower
+      # bound) are planned in the first round. [0 .. 1000]
+      lazy_candidates: 5
+      # Processes (or Ray actors) that plan legs in parallel; 0 = the machine's cores, 1 = in this
+      # process. The answer does not depend on it. [0 .. 4096]
+      workers: 0
+      # Where legs are planned: 'local' (this machine) or 'ray' (a Ray cluster; needs the optional
+      # package ray, requirements-ray.txt). [local, ray]
+      executor: "local"
+      # Ray cluster to join with planning.executor ray ('auto', 'ray://head:10001', ...); '' = start a
+      # local Ray instance (or reuse this process's).
+      ray_address: ""
