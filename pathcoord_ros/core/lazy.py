@@ -49,6 +49,7 @@ Pair = tuple[int, int]
 
 _CHUNK = 1_000_000   # pairs x edges per chunk of the one-bend bound (memory ~ 10 such arrays)
 _VIS_CHUNK = 100_000  # pairs per chunk of the visibility test
+BOUND_PAIRS = 50_000  # most blocked pairs that get the one-bend bound (the nearest ones first)
 
 
 def visibility(world: World, points: np.ndarray) -> np.ndarray:
@@ -124,14 +125,28 @@ def one_bend_bounds(world: World, P: np.ndarray, Q: np.ndarray) -> np.ndarray:
     return out
 
 
-def lower_bounds(world: World, points: np.ndarray, visible: np.ndarray) -> np.ndarray:
+def lower_bounds(world: World, points: np.ndarray, visible: np.ndarray,
+                 max_pairs: int = BOUND_PAIRS) -> np.ndarray:
     """(m, m) lower bounds of every leg: the straight-line length where the pair is
     visible (exact there), :func:`one_bend_bounds` where it is blocked (symmetric, 0 on
     the diagonal). The bound is lowered by the world's tolerance and a relative 1e-9, so
-    that a leg planned to the RCA's tolerance is never shorter than its bound."""
+    that a leg planned to the RCA's tolerance is never shorter than its bound.
+
+    With more than ``max_pairs`` blocked pairs, the one-bend bound is computed for the
+    blocked pairs among every point's nearest ``max(10, max_pairs // m)`` points only (a
+    tour's legs are short); the others keep the straight-line length, a weaker bound."""
     P = np.asarray(points, dtype=float).reshape(-1, 3)
+    m = len(P)
     D = np.linalg.norm(P[:, None, :] - P[None, :, :], axis=2)
-    iu, ju = np.nonzero(np.triu(~visible, 1))
+    blocked = np.triu(~visible, 1)
+    if np.count_nonzero(blocked) > max_pairs:
+        k = min(m - 1, max(10, max_pairs // max(m, 1)))
+        Dm = D.copy()
+        np.fill_diagonal(Dm, np.inf)
+        near = np.zeros((m, m), dtype=bool)
+        np.put_along_axis(near, np.argpartition(Dm, k - 1, axis=1)[:, :k], True, axis=1)
+        blocked &= np.triu(near | near.T, 1)
+    iu, ju = np.nonzero(blocked)
     if len(iu):
         b = one_bend_bounds(world, P[iu], P[ju])
         b = np.maximum(D[iu, ju], b * (1 - 1e-9) - world.tol)
