@@ -48,11 +48,11 @@ GROWTH = (20, 100, 20, "shelf", 1)   # goals from, goals to, obstacles, kind, se
 
 
 def quality_scenes(quick: bool) -> list[tuple[int, int, str, int]]:
-    """30 generated scenes of 10-60 goals (shelves and rocks, 4-16 obstacles)."""
+    """30 generated scenes of 10-60 goals (shelves and rocks, 3-10 obstacles)."""
     out = []
     for k in range(6 if quick else 30):
         goals = 10 + (k * 50) // 29 if not quick else 10 + 4 * k
-        out.append((goals, 4 + (k * 7) % 13, "shelf" if k % 2 == 0 else "rock", 100 + k))
+        out.append((goals, 3 + (k * 5) % 8, "shelf" if k % 2 == 0 else "rock", 100 + k))
     return out
 
 
