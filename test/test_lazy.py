@@ -202,7 +202,7 @@ def test_executor_ray_without_ray_says_so(monkeypatch):
             ex.plan(_blocked_pairs(sc))
 
 
-def test_ray_answers_equal_local():
+def test_ray_answers_equal_local(pool_always):
     ray = pytest.importorskip("ray")
     sc = load_scene(SCENES / "gate.yaml")
     pairs = _blocked_pairs(sc)
