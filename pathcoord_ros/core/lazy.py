@@ -42,7 +42,7 @@ from .progress import Reporter
 from .tsp import TSPResult, open_length, solve_tsp, tour_length
 from .world import World
 
-__all__ = ["LazyResult", "candidate_pairs", "lazy_tour_search", "lower_bounds", "one_bend_bounds",
+__all__ = ["LazyResult", "candidate_pairs", "close_blocked_legs", "lazy_tour_search", "lower_bounds", "one_bend_bounds",
            "visibility"]
 
 Pair = tuple[int, int]
@@ -299,3 +299,54 @@ def lazy_tour_search(D: np.ndarray, computed: np.ndarray, plan: Callable[[list[P
     return LazyResult(lengths=D, computed=computed, legs=legs,
                       tsp=TSPResult(order=order, length=tour_len, stages=stages), rounds=rounds,
                       unreachable_used=unreachable_used, stats=stats)
+
+
+def close_blocked_legs(points: np.ndarray, legs: dict[Pair, PairPath], lengths: np.ndarray,
+                       computed: np.ndarray, passes: int = 4) -> int:
+    """Make the planned blocked legs a metric over the computed legs, in place: where the
+    path through another point k (over computed legs) is shorter than a blocked leg
+    (i, j), the concatenated path replaces it (method ``closure``).
+
+    The same closure as :func:`.legs.close_legs`, restricted to what can change: a
+    visible pair's straight segment is already shortest, so only the blocked legs in
+    ``legs`` are improved, each by one hop per pass over ``lengths`` where ``computed``
+    (passes repeat while anything changes, so chains of hops are found too): O(m) per
+    leg instead of a Floyd-Warshall over all m points. Returns the number of legs replaced."""
+    P = np.asarray(points, dtype=float).reshape(-1, 3)
+    L = np.where(computed, lengths, np.inf)
+    np.fill_diagonal(L, 0.0)
+    changed = 0
+
+    def seg(a: int, b: int) -> np.ndarray | None:
+        pp = legs.get((min(a, b), max(a, b)))
+        if pp is not None:
+            if pp.points is None:
+                return None
+            return pp.points if a < b else pp.points[::-1]
+        return P[[a, b]]                            # a computed visible pair
+
+    for _ in range(passes):
+        moved = False
+        for (i, j) in sorted(legs):
+            pp = legs[(i, j)]
+            via = L[i] + L[:, j]
+            via[i] = via[j] = np.inf
+            k = int(np.argmin(via))
+            if not via[k] < L[i, j] * (1 - 1e-12):
+                continue
+            a, b = seg(i, k), seg(k, j)
+            if a is None or b is None:
+                continue
+            path = np.vstack([a, b[1:]])
+            ln = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
+            if ln < L[i, j] * (1 - 1e-12):
+                legs[(i, j)] = PairPath(i, j, ln, path, method="closure", candidates=pp.candidates,
+                                        generations=pp.generations, found_generation=pp.found_generation,
+                                        evaluations=pp.evaluations, graph_length=pp.graph_length,
+                                        time_s=pp.time_s)
+                L[i, j] = L[j, i] = ln
+                changed += 1
+                moved = True
+        if not moved:
+            break
+    return changed

@@ -40,9 +40,9 @@ import numpy as np
 from .errors import BudgetExceeded, InputError, PlanningError, VerificationError
 from .executor import LegExecutor
 from .geometry import ConvexPolyhedron
-from .lazy import lazy_tour_search, lower_bounds, visibility
-from .legs import close_legs, plan_leg, prepare_scene
-from .pairwise import PairPath, PairwiseResult, summarise
+from .lazy import close_blocked_legs, lazy_tour_search, lower_bounds, visibility
+from .legs import plan_leg, prepare_scene
+from .pairwise import PairwiseResult, summarise
 from .params import Params
 from .progress import ProgressFn, Reporter
 from .scene import Scene, scene_from_parts
@@ -266,20 +266,18 @@ def plan(scene: Scene, params: Params | None = None, deadline: float | None = No
             computed = np.ones((m, m), dtype=bool)
             legs = ex.plan(blocked)
         where = ex.description
-    # the computed legs made a metric: a leg longer than the path through other points is
-    # replaced by that path (visible pairs take part as their straight segments)
+    # the planned blocked legs made a metric over the computed legs: a leg longer than the
+    # path through other points is replaced by that path
     t1 = time.monotonic()
     P = np.asarray(points, float)
-    closing = dict(legs)
-    for i, j in zip(*np.nonzero(np.triu(vis, 1))):
-        closing[(int(i), int(j))] = PairPath(int(i), int(j), float(np.linalg.norm(P[j] - P[i])), P[[i, j]])
-    closed = close_legs(points, closing)
-    legs = {k: closing[k] for k in legs}
+    L = np.linalg.norm(P[:, None, :] - P[None, :, :], axis=2) if lz is None else lz.lengths
+    for (i, j), pp in legs.items():
+        L[i, j] = L[j, i] = pp.length
+    closed = close_blocked_legs(points, legs, L, computed)
     t_close = time.monotonic() - t1
     pw = summarise(m, legs, prepared._graphs.get(prepared._graph_key(params)),
                    timing={"legs": t1 - t0 - t_tsp, "closure": t_close})
     pw.stats["closure"] = closed
-    L = np.linalg.norm(P[:, None, :] - P[None, :, :], axis=2) if lz is None else lz.lengths
     for (i, j), pp in legs.items():
         L[i, j] = L[j, i] = pp.length
     np.fill_diagonal(L, 0.0)
