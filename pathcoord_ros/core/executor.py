@@ -338,6 +338,9 @@ class LegExecutor:
         graph = getattr(self.prepared, "graph", None)
         if graph is None or not self.params["mga.seed_from_vgraph"]:
             return
+        too_big = getattr(self.prepared, "graph_too_big", None)
+        if too_big is not None and too_big(self.params):
+            return                                # plan_legs seeds every leg locally then
         if n_req >= int(self.params.get("vgraph.prepare_min_legs", 0)):
             graph(self.params, self.deadline)
 
