@@ -7,12 +7,14 @@
 
 Sections: ``pairwise`` (bench/pairwise.py), ``tour`` (bench/tour.py, run through its CLI
 with ``--json``; its rows are turned into markdown here), ``ompl`` (bench/vs_ompl.py),
-``scaling`` (bench/scaling.py), ``replan`` (bench/replan.py: the leg cache), and the
-node's ``node_latency`` (bench/node_latency.py) and ``soak`` (bench/soak.py), run through
-their command lines; those write their own markdown table into bench/results/, which is
-included as it is. Each section's raw results are kept as JSON in bench/results/
-(``pairwise.json``, ``tour.json`` + ``tour_meta.json``, ``vs_ompl.json``, ``scaling.json``,
-``replan.json``) with the PNG plots, so a section can be re-measured on its own; every
+``scaling`` (bench/scaling.py), ``kernels`` (bench/kernels.py: the compiled kernels against
+the former numpy code), ``legs`` (bench/legs.py: whole scenes and budgets before/after the
+prepared-scene architecture), ``many_goals`` (bench/many_goals.py: lazy legs, workers, Ray),
+``replan`` (bench/replan.py: the leg cache), and the node's ``node_latency`` (bench/node_latency.py)
+and ``soak`` (bench/soak.py), run through their command lines; those write their own
+markdown table into bench/results/, which is included as it is. Each section's raw results are kept as JSON in
+bench/results/ (``pairwise.json``, ``tour.json`` + ``tour_meta.json``, ``vs_ompl.json``,
+``scaling.json``, ``replan.json``, ...) with the PNG plots, so a section can be re-measured on its own; every
 section of BENCHMARKS.md carries the machine and date of its own measurement.
 """
 
@@ -27,7 +29,7 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from bench import pairwise, replan, scaling, vs_ompl  # noqa: E402
+from bench import kernels, legs, many_goals, pairwise, replan, scaling, vs_ompl  # noqa: E402
 from bench.common import (  # noqa: E402
     RESULTS,
     ROOT,
@@ -41,7 +43,8 @@ from bench.common import (  # noqa: E402
     stamp_line,
 )
 
-SECTIONS = ("pairwise", "tour", "ompl", "scaling", "replan", "node_latency", "soak")
+SECTIONS = ("pairwise", "tour", "ompl", "scaling", "kernels", "legs", "many_goals", "replan", "node_latency",
+            "soak")
 
 # Sections measured by colleagues' scripts that write their own markdown into bench/results/:
 # (section, script, full-run args, quick-run args, heading, timeout s)
@@ -57,7 +60,8 @@ def run_tour(quick: bool) -> dict[str, Any]:
     """bench/tour.py through its command line (it is a colleague's script), JSON kept."""
     stamp = machine_stamp()
     args = ["--json", str(RESULTS / "tour.json")]
-    args += ["--seeds", "1", "--max-n", "60"] if quick else ["--seeds", "3"]
+    args += (["--seeds", "1", "--max-n", "60", "--size", "200,500", "--old-cap", "60"] if quick
+             else ["--seeds", "3"])
     RESULTS.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     p = subprocess.run([sys.executable, str(ROOT / "bench" / "tour.py"), *args], cwd=str(ROOT),
@@ -89,7 +93,8 @@ def render_tour(meta: dict[str, Any] | None, rows: list[dict[str, Any]] | None) 
         return "-" if x is None else f"{x / opt:.3f}"
 
     ts = [x for x in rows if "nearest" in x]
-    sc = [x for x in rows if "nearest" not in x]
+    sz = [x for x in rows if x.get("kind") == "size"]
+    sc = [x for x in rows if "nearest" not in x and x.get("kind") != "size"]
     trows = []
     for x in ts:
         tb, pr, nn = x["textbook"], x["product"], x["nearest"]
@@ -116,7 +121,34 @@ def render_tour(meta: dict[str, Any] | None, rows: list[dict[str, Any]] | None) 
         out += ["On the reference pair lengths of the example scenes (optimum = the reference tour):", "",
                 md_table(["scene", "goals", "textbook valid", "raw", "repaired", "product worst", "wall max"], srows),
                 ""]
+    if sz:
+        out += render_tour_size(sz)
     return "\n".join(out)
+
+
+def render_tour_size(rows: list[dict[str, Any]]) -> list[str]:
+    """The size rows of bench/tour.py (issue 10 item 4): new vs old polish against LKH-3."""
+    out = ["### The tour search at size (issue 10, item 4)", "",
+           "Random uniform instances (n points in a 10000 x 10000 square, TSPLIB EUC_2D rounding) and TSPLIB "
+           "a280; ratios are tour length / LKH-3's (elkai, runs as shown). *new* and *old* polish start from the "
+           "SAME greedy-edge tour: *new* = the product's compiled 'or3' (2-opt + Or-opt + double-bridge ILS over "
+           "10 nearest neighbours, don't-look bits, numba), *old* = the previous pure-Python 'or3' (full neighbour "
+           "lists; bench/old_polish.py), cut at the cap when marked. *product* = `solve_tsp` with the defaults "
+           "(first stage: the Hopfield network up to `tsp.hopfield_max_goals`, else the greedy tour). One run "
+           "each, wall seconds on the shared machine.", ""]
+    trows = []
+    for x in rows:
+        lk = x.get("lkh")
+        ref = lk["length"] if lk else (x.get("opt") or x["new"]["length"])
+        old = f"{x['old']['length'] / ref:.4f}" + (" (cut)" if x["old"].get("cut") else "")
+        trows.append([x["name"], x["n"], f"{x['greedy'] / ref:.4f}",
+                      "-" if lk is None else f"{seconds(lk['wall'])} ({lk.get('runs', 1)} run)",
+                      f"{x['new']['length'] / ref:.4f}", seconds(x["new"]["wall"]), old, seconds(x["old"]["wall"]),
+                      f"{x['product']['length'] / ref:.4f}", seconds(x["product"]["wall"]),
+                      str(x["product"].get("initial"))])
+    out += [md_table(["instance", "n", "greedy", "LKH-3 s", "new polish", "new s", "old polish", "old s",
+                      "product", "product s", "first stage"], trows), ""]
+    return out
 
 
 # ------------------------------------------------------------------------------ node sections
@@ -176,7 +208,8 @@ Each section is stamped with the machine and date of its own measurement.
 
 def render_all() -> str:
     shas = set()
-    for name in ("pairwise.json", "tour_meta.json", "vs_ompl.json", "scaling.json", "replan.json",
+    for name in ("pairwise.json", "tour_meta.json", "vs_ompl.json", "scaling.json", "kernels.json", "legs.json",
+                 "many_goals.json", "replan.json",
                  *(f"{sec}_meta.json" for sec in NODE_SECTIONS)):
         d = load_json(name)
         if d is not None:
@@ -194,6 +227,12 @@ def render_all() -> str:
     parts.append(vs_ompl.render(o) if o else "## Against OMPL (issue 6)\n\nNot measured yet.\n")
     s = load_json("scaling.json")
     parts.append(scaling.render(s) if s else "## Scaling (issue 6)\n\nNot measured yet.\n")
+    k = load_json("kernels.json")
+    parts.append(kernels.render(k) if k else "## Compiled kernels (issue 9)\n\nNot measured yet.\n")
+    lg = load_json("legs.json")
+    parts.append(legs.render(lg) if lg else "## One leg in milliseconds (issue 9)\n\nNot measured yet.\n")
+    mg = load_json("many_goals.json")
+    parts.append(many_goals.render(mg) if mg else "## Hundreds to thousands of goals (issue 10)\n\nNot measured yet.\n")
     r = load_json("replan.json")
     parts.append(replan.render(r) if r else "## Replanning after small changes: the leg cache (issue 13)\n\n"
                  "Not measured yet.\n")
@@ -231,12 +270,19 @@ def main(argv: list[str] | None = None) -> int:
             data = scaling.run(args.quick, args.scaling_limit)
             save_json("scaling.json", data)
             scaling.plot(data)
+        elif sec == "kernels":
+            save_json("kernels.json", kernels.run(args.quick))
+        elif sec == "legs":
+            save_json("legs.json", legs.run(args.quick))
+        elif sec == "many_goals":
+            save_json("many_goals.json", many_goals.run(args.quick))
         elif sec == "replan":
             save_json("replan.json", replan.run(args.quick))
         else:
             run_script_section(sec, args.quick)
         name = {"pairwise": "pairwise.json", "tour": "tour_meta.json", "ompl": "vs_ompl.json",
-                "scaling": "scaling.json", "replan": "replan.json"}.get(sec, f"{sec}_meta.json")
+                "scaling": "scaling.json", "kernels": "kernels.json", "legs": "legs.json",
+                "many_goals": "many_goals.json", "replan": "replan.json"}.get(sec, f"{sec}_meta.json")
         data = load_json(name)
         if data is not None:
             data["stamp"]["core_sha_end"] = core_fingerprint()

@@ -67,6 +67,11 @@ path_coordinator:
       via_slack: 0.1
       # Most distinct via-node graph paths compensated as seeds. [1 .. 10000]
       via_paths: 48
+      # Until an obstacle set has been asked for this many blocked legs (over all plans and
+      # plan_path queries on it), each leg is seeded from a graph over the edges inside its own
+      # ellipsoid instead of building the scene's graph once (cheaper for a cold single query);
+      # 0: always the scene's graph. [0 .. 1000000]
+      prepare_min_legs: 3
     rca:
       # RCA stops when no node moves more than this (relative to the scene size). [0 .. 1]
       tolerance: 1.0e-12
@@ -107,8 +112,39 @@ path_coordinator:
       polish: or3
       # Solve tours with at most this many nodes exactly (Held-Karp) instead; 0 = never. [0 .. 13]
       exact_below: 0
+      # Run the Hopfield network (m^2 neurons, m^3 work per step) only up to this many tour nodes;
+      # above, the first tour is the greedy-edge one (the answer's tsp stages say so). [0 .. 5000]
+      hopfield_max_goals: 400
+      # Most seconds the Hopfield network may run; its state is then decoded as it is. [0 .. 1e+06]
+      hopfield_max_time: 1.0
+      # Neighbour-list length of the polish: moves try the k nearest nodes of a node. [2 .. 200]
+      neighbours: 10
+      # Double-bridge kicks of the 'or3' iterated local search; 0 = by the tour's size. [0 .. 1e+07]
+      kicks: 0
+    tour:
+      # Open tour: no return leg. The TSP optimises the open path, from the start when there is
+      # one, else between two free end goals; tour, order and leg lengths end at the last goal.
+      open: false
     planning:
       # Wall-clock budget of one plan [s]; 0 = unlimited. [0 .. 1e+06]
       time_budget: 60.0
+      # Most goals one plan accepts; a longer goal list is refused at once (an input error naming
+      # the count) instead of running out of memory. [1 .. 1000000]
+      max_goals: 3000
       # Check every final path with python-fcl against the original (un-grown) obstacles.
       verify: true
+      # Which legs to plan: 'lazy' (lower bounds for every pair, exact legs only where the tour
+      # search needs them) or 'all' (every pair). [lazy, all]
+      pairs: "lazy"
+      # Lazy search: the blocked legs to each goal's this many nearest goals (under the lower
+      # bound) are planned in the first round. [0 .. 1000]
+      lazy_candidates: 5
+      # Processes (or Ray actors) that plan legs in parallel; 0 = the machine's cores, 1 = in this
+      # process. The answer does not depend on it. [0 .. 4096]
+      workers: 0
+      # Where legs are planned: 'local' (this machine) or 'ray' (a Ray cluster; needs the optional
+      # package ray, requirements-ray.txt). [local, ray]
+      executor: "local"
+      # Ray cluster to join with planning.executor ray ('auto', 'ray://head:10001', ...); '' = start a
+      # local Ray instance (or reuse this process's).
+      ray_address: ""

@@ -13,9 +13,15 @@ if [ ! -f "$stamp" ] || [ "$root/$req" -nt "$stamp" ] || [ "$root/requirements.t
   "$root/.venv/bin/python" -m pip install -q --upgrade pip >/dev/null 2>&1 || true
   "$root/.venv/bin/python" -m pip install -q -r "$root/$req"
   "$root/.venv/bin/python" -m pip install -q --no-deps --no-build-isolation -e "$root"
+  # Compile the numba kernels now (cache=True keeps them next to the sources), so that the
+  # first plan does not pay the compilation (tens of seconds on a loaded 2-core machine).
+  "$root/.venv/bin/python" "$root/scripts/warm_kernels.py" || echo "venv.sh: kernel warm-up failed (they compile at first use)" >&2
   touch "$stamp"
 fi
 # The editable install must see the package from anywhere (not only from the repo root).
 if ! (cd / && "$root/.venv/bin/python" -c "import pathcoord_ros.core.planner" >/dev/null 2>&1); then
   "$root/.venv/bin/python" -m pip install -q --no-deps --no-build-isolation -e "$root"
 fi
+# Compile the compiled TSP kernels once (numba caches them beside the sources), so that the
+# first plan does not pay the compilation; a few seconds when the cache is already there.
+"$root/.venv/bin/python" -c "from pathcoord_ros.core.localsearch import warm_up; warm_up()"

@@ -409,6 +409,8 @@ class LegCache:
                     path = paths.get((i, j))
                     if path is None and math.isfinite(L[i, j]):
                         continue          # a length without its path: not reusable
+                    if path is not None and len(path) == 2:
+                        continue          # a visible pair: the planner draws it straight itself
                     method = (methods or {}).get((i, j)) or ("unreachable" if path is None else
                                                              "straight" if len(path) == 2 else "reused")
                     _store(store, pts[i], pts[j], float(L[i, j]),

@@ -135,6 +135,12 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
               "within this fraction of the best graph path (other homotopy classes).", 0.0, 10.0),
     ParamSpec("vgraph.via_paths", _I, 48, "Most distinct via-node graph paths compensated as seeds.",
               1, 10000),
+    ParamSpec("vgraph.prepare_min_legs", _I, 3,
+              "Until an obstacle set has been asked for this many blocked legs (over all plans and "
+              "plan_path queries on it), each leg is seeded from a graph over the edges inside its own "
+              "ellipsoid instead of building the scene's graph once (cheaper for a cold single query); "
+              "0: always the scene's graph.",
+              0, 10**6),
     # --- Recursive Compensation Algorithm (paper, section 2) ---
     ParamSpec("rca.tolerance", _F, 1e-12,
               "RCA stops when no node moves more than this (relative to the scene size).", 0.0, 1.0),
@@ -163,10 +169,48 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
               "(2-opt + Or-opt + Or-3opt kicks, iterated).", choices=("none", "2opt", "oropt", "or3")),
     ParamSpec("tsp.exact_below", _I, 0,
               "Solve tours with at most this many nodes exactly (Held-Karp) instead; 0 = never.", 0, 13),
+    ParamSpec("tsp.hopfield_max_goals", _I, 400,
+              "Run the Hopfield network (m^2 neurons, m^3 work per step) only up to this many "
+              "tour nodes; above, the first tour is the greedy-edge one (the answer's tsp stages "
+              "say so). Measured: the network's capped run stays under ~0.5 s up to ~400.",
+              0, 5000),
+    ParamSpec("tsp.hopfield_max_time", _F, 1.0,
+              "Most seconds the Hopfield network may run; its state is then decoded as it is.",
+              0.0, 1e6),
+    ParamSpec("tsp.neighbours", _I, 10,
+              "Neighbour-list length of the polish: moves try the k nearest nodes (under the "
+              "pair lengths) of a node; a final sweep tries all.", 2, 200),
+    ParamSpec("tsp.kicks", _I, 0,
+              "Double-bridge kicks of the 'or3' iterated local search; 0 = by the tour's size "
+              "(100 per node, 1000 to 100000; it also stops after 30 per node without a gain).",
+              0, 10**7),
+    ParamSpec("tour.open", bool, False,
+              "Open tour: no return leg. The TSP optimises the open path, from the start when "
+              "there is one, else between two free end goals; tour, order and leg lengths end at "
+              "the last goal visited."),
     ParamSpec("planning.time_budget", _F, 60.0, "Wall-clock budget of one plan [s]; 0 = unlimited.",
               0.0, 1e6),
+    ParamSpec("planning.max_goals", _I, 3000,
+              "Most goals one plan accepts; a longer goal list is refused at once (an input "
+              "error naming the count) instead of running out of memory. Measured: the n x n "
+              "pair-length JSON alone takes ~0.4 GB at 2000 goals and ~2 GB at 5000.", 1, 10**6),
     ParamSpec("planning.verify", bool, True,
               "Check every final path with python-fcl against the original (un-grown) obstacles."),
+    ParamSpec("planning.pairs", str, "lazy",
+              "Which legs to plan: 'lazy' (lower bounds for every pair, exact legs only where the "
+              "tour search needs them) or 'all' (every pair; CLI --all-pairs).", choices=("lazy", "all")),
+    ParamSpec("planning.lazy_candidates", _I, 5,
+              "Lazy search: the blocked legs to each goal's this many nearest goals (under the lower "
+              "bound) are planned in the first round.", 0, 1000),
+    ParamSpec("planning.workers", _I, 0,
+              "Processes (or Ray actors) that plan legs in parallel; 0 = the machine's cores, "
+              "1 = in this process. The answer does not depend on it.", 0, 4096),
+    ParamSpec("planning.executor", str, "local",
+              "Where legs are planned: 'local' (this machine) or 'ray' (a Ray cluster; needs the "
+              "optional package ray, requirements-ray.txt).", choices=("local", "ray")),
+    ParamSpec("planning.ray_address", str, "",
+              "Ray cluster to join with planning.executor ray ('auto', 'ray://head:10001', ...); "
+              "'' = start a local Ray instance (or reuse this process's)."),
     # --- node only ---
     ParamSpec("obstacles_transient_local", bool, True,
               "Subscribe to 'obstacles' with transient-local (latched) durability.", node_only=True),

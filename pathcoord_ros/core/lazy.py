@@ -1,0 +1,352 @@
+"""The lazy tour search: plan exactly only the legs a tour can use.
+
+The number of pairs grows with the square of the goals, but a tour uses only m of them.
+Every pair gets a cheap **lower bound** of its leg's length; exact legs are planned only
+where the tour search needs them:
+
+1. visibility of every pair (one batched segment test): a visible pair's leg is the
+   straight segment, exact at once;
+2. for a blocked pair the bound is, over every obstacle the segment crosses, the
+   shortest path with one bend on that obstacle's edges (:func:`one_bend_bounds`, closed
+   form per edge): any path around all obstacles is no shorter than the shortest path
+   around that one obstacle alone, which bends on its edges at least once;
+3. first round: the blocked pairs among every goal's ``planning.lazy_candidates``
+   nearest goals under the bound (candidate sets, as LKH keeps them) are planned;
+4. the TSP runs on the mixed matrix (exact where planned, bound elsewhere); every leg of
+   the resulting tour that is still a bound is planned; the tour is improved again on the
+   new matrix, warm-started from the last one; repeat until every leg of the tour is
+   exact. Then a final polish (the full iterated local search, a second seed) runs on
+   the all-exact tour, and any bound it brings in is planned the same way.
+
+Since bounds never exceed true lengths, a tour whose legs are all exact and that is
+optimal on the mixed matrix is optimal on the true one; with the heuristic TSP the
+result is a local optimum of the true matrix for the same moves (any improving move on
+the true matrix would improve on the mixed one too).
+
+Memory: one dense m x m float matrix of lengths and one of booleans; legs are kept in a
+dict of the pairs actually planned, never an m x m array of paths.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .pairwise import PairPath
+from .params import Params
+from .progress import Reporter
+from .tsp import TSPResult, open_length, solve_tsp, tour_length
+from .world import World
+
+__all__ = ["LazyResult", "candidate_pairs", "close_blocked_legs", "lazy_tour_search", "lower_bounds", "one_bend_bounds",
+           "visibility"]
+
+Pair = tuple[int, int]
+
+_CHUNK = 1_000_000   # pairs x edges per chunk of the one-bend bound (memory ~ 10 such arrays)
+_VIS_CHUNK = 100_000  # pairs per chunk of the visibility test
+BOUND_PAIRS = 50_000  # most blocked pairs that get the one-bend bound (the nearest ones first)
+
+
+def visibility(world: World, points: np.ndarray) -> np.ndarray:
+    """(m, m) bool: True where the segment between two points is free (diagonal True)."""
+    P = np.asarray(points, dtype=float).reshape(-1, 3)
+    m = len(P)
+    vis = np.ones((m, m), dtype=bool)
+    iu, ju = np.triu_indices(m, k=1)
+    for c in range(0, len(iu), _VIS_CHUNK):
+        a, b = iu[c:c + _VIS_CHUNK], ju[c:c + _VIS_CHUNK]
+        blk = world.segments_blocked(P[a], P[b])
+        vis[a[blk], b[blk]] = False
+        vis[b[blk], a[blk]] = False
+    return vis
+
+
+def _one_bend(P: np.ndarray, Q: np.ndarray, ea: np.ndarray, eb: np.ndarray) -> np.ndarray:
+    """(k,) min over the edges (ea[e], eb[e]) of the shortest P[i] -> x -> Q[i] with x on
+    the edge: the one-node RCA in closed form (as :func:`.pairwise.ellipse_sums`),
+    batched over pairs and edges in chunks."""
+    out = np.full(len(P), np.inf)
+    E = len(ea)
+    if E == 0 or len(P) == 0:
+        return out
+    d = eb - ea
+    ln = np.linalg.norm(d, axis=1)
+    u = d / np.maximum(ln, 1e-300)[:, None]
+    step = max(1, _CHUNK // E)
+    for c in range(0, len(P), step):
+        wp = P[c:c + step, None, :] - ea[None]                      # (c, E, 3)
+        wq = Q[c:c + step, None, :] - ea[None]
+        sp = np.einsum("cek,ek->ce", wp, u)
+        sq = np.einsum("cek,ek->ce", wq, u)
+        rp = np.sqrt(np.maximum(np.einsum("cek,cek->ce", wp, wp) - sp * sp, 0.0))
+        rq = np.sqrt(np.maximum(np.einsum("cek,cek->ce", wq, wq) - sq * sq, 0.0))
+        den = rp + rq
+        gamma = np.where(den > 0, rp / np.where(den > 0, den, 1.0), 0.5)
+        s = np.clip((1 - gamma) * sp + gamma * sq, 0.0, ln[None])
+        # |p - x| + |x - q| with x = ea + s u, from the radial and axial parts
+        out[c:c + step] = (np.sqrt(rp * rp + (sp - s) ** 2) + np.sqrt(rq * rq + (sq - s) ** 2)).min(axis=1)
+    return out
+
+
+def one_bend_bounds(world: World, P: np.ndarray, Q: np.ndarray) -> np.ndarray:
+    """(k,) lower bounds of the legs P[i] -> Q[i] whose straight segment is blocked.
+
+    For every obstacle O whose interior the segment crosses: a path avoiding all
+    obstacles avoids O, so it is no shorter than the shortest path around O alone, which
+    bends on O's edges at least once, so no shorter than min over O's edges of the
+    one-bend path p -> x -> q (x on the edge). The bound is the largest of these over
+    the crossing obstacles. With ``World.block_seams`` (a segment in a seam is blocked
+    although it crosses no single obstacle) the weaker, always valid form is used:
+    one bend on any edge of the world."""
+    P = np.asarray(P, dtype=float).reshape(-1, 3)
+    Q = np.asarray(Q, dtype=float).reshape(-1, 3)
+    out = np.linalg.norm(Q - P, axis=1)
+    if len(P) == 0 or world.n_obstacles == 0:
+        return out
+    if getattr(world, "_seams_on", False):
+        ea = np.asarray(world.edge_a, dtype=float).reshape(-1, 3)
+        eb = np.asarray(world.edge_b, dtype=float).reshape(-1, 3)
+        return np.maximum(out, np.where(np.isfinite(b := _one_bend(P, Q, ea, eb)), b, out))
+    for c in range(0, len(P), _VIS_CHUNK):
+        p, q = P[c:c + _VIS_CHUNK], Q[c:c + _VIS_CHUNK]
+        by = world.segments_blocked_by(p, q)
+        for j in np.flatnonzero(by.any(axis=0)):
+            idx = np.flatnonzero(by[:, j])
+            o = world.obstacles[j]
+            V = np.asarray(o.vertices, dtype=float)
+            Ei = np.asarray(o.edges, dtype=np.int64)
+            b = _one_bend(p[idx], q[idx], V[Ei[:, 0]], V[Ei[:, 1]])
+            out[c + idx] = np.maximum(out[c + idx], b)
+    return out
+
+
+def lower_bounds(world: World, points: np.ndarray, visible: np.ndarray,
+                 max_pairs: int = BOUND_PAIRS) -> np.ndarray:
+    """(m, m) lower bounds of every leg: the straight-line length where the pair is
+    visible (exact there), :func:`one_bend_bounds` where it is blocked (symmetric, 0 on
+    the diagonal). The bound is lowered by the world's tolerance and a relative 1e-9, so
+    that a leg planned to the RCA's tolerance is never shorter than its bound.
+
+    With more than ``max_pairs`` blocked pairs, the one-bend bound is computed for the
+    blocked pairs among every point's nearest ``max(10, max_pairs // m)`` points only (a
+    tour's legs are short); the others keep the straight-line length, a weaker bound."""
+    P = np.asarray(points, dtype=float).reshape(-1, 3)
+    m = len(P)
+    D = np.linalg.norm(P[:, None, :] - P[None, :, :], axis=2)
+    blocked = np.triu(~visible, 1)
+    if np.count_nonzero(blocked) > max_pairs:
+        k = min(m - 1, max(10, max_pairs // max(m, 1)))
+        Dm = D.copy()
+        np.fill_diagonal(Dm, np.inf)
+        near = np.zeros((m, m), dtype=bool)
+        np.put_along_axis(near, np.argpartition(Dm, k - 1, axis=1)[:, :k], True, axis=1)
+        blocked &= np.triu(near | near.T, 1)
+    iu, ju = np.nonzero(blocked)
+    if len(iu):
+        b = one_bend_bounds(world, P[iu], P[ju])
+        b = np.maximum(D[iu, ju], b * (1 - 1e-9) - world.tol)
+        D[iu, ju] = b
+        D[ju, iu] = b
+    np.fill_diagonal(D, 0.0)
+    return D
+
+
+def candidate_pairs(D: np.ndarray, k: int) -> list[Pair]:
+    """Every point's ``k`` nearest other points under ``D``, as pairs i < j (sorted)."""
+    m = D.shape[0]
+    k = max(0, min(int(k), m - 1))
+    if k == 0:
+        return []
+    Dm = np.array(D, dtype=float)
+    np.fill_diagonal(Dm, np.inf)
+    nb = np.argpartition(Dm, k - 1, axis=1)[:, :k] if k < m - 1 else np.argsort(Dm, axis=1)[:, :k]
+    rows = np.repeat(np.arange(m), k)
+    cols = nb.ravel()
+    a, b = np.minimum(rows, cols), np.maximum(rows, cols)
+    return sorted({(int(x), int(y)) for x, y in zip(a, b) if x != y})
+
+
+@dataclass
+class LazyResult:
+    """What the lazy search produced.
+
+    ``lengths`` (m, m): exact where ``computed``, a lower bound elsewhere; ``legs``: the
+    planned blocked legs (visible pairs are computed but need no stored path);
+    ``tsp``: the final tour (``order`` begins at ``first``) with the stages of the first
+    TSP solve and the search's own figures in ``stages['lazy']``; ``unreachable_used``:
+    the final tour still needs a pair without a path (the caller falls back to all pairs
+    for a precise error)."""
+
+    lengths: np.ndarray
+    computed: np.ndarray
+    legs: dict[Pair, PairPath]
+    tsp: TSPResult
+    rounds: int = 0
+    unreachable_used: bool = False
+    stats: dict[str, Any] = field(default_factory=dict)
+
+
+def _tour_edges(order: list[int], open_: bool = False) -> list[Pair]:
+    nxt = order[1:] if open_ else order[1:] + order[:1]
+    return [(min(a, b), max(a, b)) for a, b in zip(order, nxt) if a != b]
+
+
+def lazy_tour_search(D: np.ndarray, computed: np.ndarray, plan: Callable[[list[Pair]], dict[Pair, PairPath]],
+                     params: Params, first: int | None = 0, deadline: float | None = None,
+                     reporter: Reporter | None = None, force: Iterable[Pair] = (),
+                     max_final: int = 2) -> LazyResult:
+    """Run the lazy search (module docstring) on the bound matrix ``D`` (m, m; modified
+    in place: exact lengths replace bounds as legs are planned) and ``computed`` (m, m
+    bool, True where ``D`` is already exact, e.g. visible pairs).
+
+    ``plan(pairs)`` plans legs (i < j) exactly and returns them keyed as asked (e.g.
+    :meth:`.executor.LegExecutor.plan`); ``force``: pairs planned in the first round
+    whatever the candidates (``--trace-mga``). ``first``: the tour's first point (None:
+    an open tour between free ends; ``tour.open`` says whether the tour is open).
+    Every TSP solve after the first is warm-started from the last tour
+    (``solve_tsp(initial_order=...)``) with 2-opt + Or-opt; once the tour is all exact,
+    the final polishes (``tsp.polish``) use the seeds ``hopfield.seed + 1, + 2``.
+    ``reporter`` hears ``legs_total`` grow round by round and ``tsp`` before every tour
+    search."""
+    t_all = time.monotonic()
+    m = D.shape[0]
+    legs: dict[Pair, PairPath] = {}
+    timing = {"legs": 0.0, "tsp": 0.0}
+    open_ = bool(params["tour.open"])
+    seed = int(params["hopfield.seed"])
+    exact_tsp = params["tsp.solver"] == "held_karp" or m <= params["tsp.exact_below"] or m <= 3
+    resolve_each = exact_tsp or params["tsp.polish"] == "none"
+
+    def length(o: list[int]) -> float:
+        return open_length(D, o) if open_ else tour_length(D, o)
+
+    def plan_pairs(pairs: Iterable[Pair]) -> int:
+        need = sorted({(min(i, j), max(i, j)) for i, j in pairs
+                       if i != j and not computed[i, j]})
+        if not need:
+            return 0
+        if reporter is not None:
+            reporter("legs", legs_total=reporter.legs_total + len(need))
+        t0 = time.monotonic()
+        res = plan(need)
+        timing["legs"] += time.monotonic() - t0
+        for (i, j), pp in res.items():
+            D[i, j] = D[j, i] = pp.length
+            computed[i, j] = computed[j, i] = True
+            legs[(i, j)] = pp
+        return len(need)
+
+    def solve(init: list[int] | None, p: Params = params) -> TSPResult:
+        if reporter is not None:
+            reporter("tsp")
+        t0 = time.monotonic()
+        r = solve_tsp(D, p, first=first, deadline=deadline, open_tour=open_,
+                      initial_order=None if resolve_each else init)
+        timing["tsp"] += time.monotonic() - t0
+        return r
+
+    quick = (params if params["tsp.polish"] in ("none", "2opt", "oropt")
+             else params.with_values({"tsp.polish": "oropt"}))
+    first_round = set(candidate_pairs(D, params["planning.lazy_candidates"])) | set(force)
+    n_first = plan_pairs(first_round)
+    res = solve(None)
+    order = list(res.order)
+    rounds = 0
+    finals = 0
+    per_round: list[int] = []
+    best: tuple[float, list[int]] | None = None   # the shortest all-exact tour seen
+    while True:
+        need = [e for e in _tour_edges(order, open_) if not computed[e]]
+        if need:
+            per_round.append(plan_pairs(need))
+            rounds += 1
+            # warm start from the last tour; 2-opt + Or-opt suffice between rounds (the
+            # full polish runs once every leg of the tour is exact)
+            order = list(solve(order, quick).order)
+            continue
+        cur = length(order)
+        if best is None or cur < best[0]:
+            best = (cur, list(order))
+        if resolve_each or finals >= max_final or (deadline is not None and time.monotonic() > deadline):
+            break
+        # every leg exact: a final polish with another seed; a shorter tour on the mixed
+        # matrix may bring in bounds, which the loop then plans
+        finals += 1
+        new = list(solve(order, params.with_values({"hopfield.seed": (seed + finals) % (2**31 - 1)})).order)
+        if length(new) >= cur * (1 - 1e-12):
+            break
+        order = new
+    assert best is not None
+    order = best[1]
+    stages = dict(res.stages)
+    tour_len = length(order)
+    stages["polished_length"] = tour_len
+    stages["deadline_hit"] = bool(stages.get("deadline_hit")) or (
+        deadline is not None and time.monotonic() > deadline)
+    iu = np.triu_indices(m, 1)
+    n_pairs = len(iu[0])
+    n_computed = int(np.count_nonzero(computed[iu]))
+    stats = {"rounds": rounds, "final_polishes": finals, "first_round_legs": n_first,
+             "legs_per_round": per_round, "bent_planned": len(legs), "pairs_computed": n_computed,
+             "pairs": n_pairs, "time_s": {**timing, "total": time.monotonic() - t_all}}
+    stages["lazy"] = stats
+    unreachable_used = not np.isfinite(tour_len)
+    return LazyResult(lengths=D, computed=computed, legs=legs,
+                      tsp=TSPResult(order=order, length=tour_len, stages=stages), rounds=rounds,
+                      unreachable_used=unreachable_used, stats=stats)
+
+
+def close_blocked_legs(points: np.ndarray, legs: dict[Pair, PairPath], lengths: np.ndarray,
+                       computed: np.ndarray, passes: int = 4) -> int:
+    """Make the planned blocked legs a metric over the computed legs, in place: where the
+    path through another point k (over computed legs) is shorter than a blocked leg
+    (i, j), the concatenated path replaces it (method ``closure``).
+
+    The same closure as :func:`.legs.close_legs`, restricted to what can change: a
+    visible pair's straight segment is already shortest, so only the blocked legs in
+    ``legs`` are improved, each by one hop per pass over ``lengths`` where ``computed``
+    (passes repeat while anything changes, so chains of hops are found too): O(m) per
+    leg instead of a Floyd-Warshall over all m points. Returns the number of legs replaced."""
+    P = np.asarray(points, dtype=float).reshape(-1, 3)
+    L = np.where(computed, lengths, np.inf)
+    np.fill_diagonal(L, 0.0)
+    changed = 0
+
+    def seg(a: int, b: int) -> np.ndarray | None:
+        pp = legs.get((min(a, b), max(a, b)))
+        if pp is not None:
+            if pp.points is None:
+                return None
+            return pp.points if a < b else pp.points[::-1]
+        return P[[a, b]]                            # a computed visible pair
+
+    for _ in range(passes):
+        moved = False
+        for (i, j) in sorted(legs):
+            pp = legs[(i, j)]
+            via = L[i] + L[:, j]
+            via[i] = via[j] = np.inf
+            k = int(np.argmin(via))
+            if not via[k] < L[i, j] * (1 - 1e-12):
+                continue
+            a, b = seg(i, k), seg(k, j)
+            if a is None or b is None:
+                continue
+            path = np.vstack([a, b[1:]])
+            ln = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
+            if ln < L[i, j] * (1 - 1e-12):
+                legs[(i, j)] = PairPath(i, j, ln, path, method="closure", candidates=pp.candidates,
+                                        generations=pp.generations, found_generation=pp.found_generation,
+                                        evaluations=pp.evaluations, graph_length=pp.graph_length,
+                                        time_s=pp.time_s)
+                L[i, j] = L[j, i] = ln
+                changed += 1
+                moved = True
+        if not moved:
+            break
+    return changed
