@@ -223,27 +223,25 @@ def test_replanning_equals_planning_from_scratch(seed, n_goals, n_boxes, edits):
         return
     params = P0.with_values({"tsp.solver": "held_karp"})
     cache = LegCache()
-    r0 = plan(scene_from_dict(base), params, cache=cache)
-    before = {(tuple(r0.goals[i]), tuple(r0.goals[j])): p for (i, j), p in r0.pair_paths.items()}
+    plan(scene_from_dict(base), params, cache=cache)
+    before = cache.copy()
     r1 = plan(scene1, params, cache=cache)
     r2 = plan(scene_from_dict(edited), params)
     assert r1.verified and r2.verified
-    a, b = r1.pair_lengths, r2.pair_lengths
+    both = r1.computed & r2.computed                         # the lazy search plans a subset
+    a, b = r1.pair_lengths[both], r2.pair_lengths[both]
     assert np.array_equal(np.isfinite(a), np.isfinite(b))
     fin = np.isfinite(b)
     assert np.all(a[fin] <= b[fin] * (1 + 1e-3) + 1e-12), np.max(a[fin] / np.maximum(b[fin], 1e-300))
-    assert r1.pairwise.stats["reused"] + r1.pairwise.stats["planned"] == r1.pairwise.stats["pairs"]
-
-    n = len(r1.goals)
-    for i, j in cache.reused_pairs:                          # a reused leg is the old one, to the bit
-        if i < n and j < n:
-            key = (tuple(r1.goals[i]), tuple(r1.goals[j]))
-            old = before.get(key)
-            if old is None:
-                old = before[(key[1], key[0])][::-1]
-            assert np.array_equal(r1.pair_paths[(i, j)], old)
-            assert r1.pair_lengths[i, j] == r0.pair_lengths[
-                [tuple(g) for g in r0.goals].index(key[0]), [tuple(g) for g in r0.goals].index(key[1])]
+    pw = r1.pairwise.stats
+    assert pw["reused"] + pw["planned"] == pw["pairs"] - pw["straight"]
+    for pr in cache.reused_pairs:                            # a reused leg is the old one, to the bit
+        old = before.get(scene1.goals, [pr])[0][pr]
+        got = r1.pairwise.info[pr]
+        if pw.get("closure", 0) == 0:
+            assert got.length == old.length and np.array_equal(got.points, old.points)
+        else:                                                # the closure may shorten it via other goals
+            assert got.length <= old.length
     world = scene1.world()
     verifier = Verifier(scene1.obstacles, clearance=scene1.robot_radius)
     for p in r1.pair_paths.values():
@@ -263,7 +261,9 @@ def test_replanning_reuses_legs_when_one_obstacle_moves():
     plan(scene_from_dict(base), P0, cache=cache)
     r1 = plan(scene_from_dict(moved), P0, cache=cache)
     r2 = plan(scene_from_dict(moved), P0)
-    assert r1.pairwise.stats["reused"] >= 10 and r1.pairwise.stats["planned"] >= 1
+    pw = r1.pairwise.stats
+    assert pw["reused"] >= 5 and pw["planned"] >= 1, pw["cache"]
+    assert pw["reused"] + pw["planned"] == pw["pairs"] - pw["straight"]     # the blocked legs the search asked for
     assert r1.order == r2.order and r1.tour_length == pytest.approx(r2.tour_length, rel=1e-9)
     fin = np.isfinite(r2.pair_lengths)
     assert np.allclose(r1.pair_lengths[fin], r2.pair_lengths[fin], rtol=1e-6, atol=0)
@@ -286,11 +286,13 @@ def test_cli_reuse_round_trip(tmp_path, capsys):
     assert cli_main(["plan", str(tmp_path / "b.yaml"), "--json", c, "-q"]) == 0
     rb, rc = json.loads(open(b).read()), json.loads(open(c).read())
     pw = rb["pairwise"]
-    assert pw["reused"] > 0 and pw["planned"] > 0 and pw["reused"] + pw["planned"] == pw["pairs"]
+    assert pw["reused"] > 0 and pw["planned"] > 0 and pw["reused"] + pw["planned"] == pw["pairs"] - pw["straight"]
     assert pw["cache"]["added"] == 1 and pw["cache"]["removed"] == 1 and pw["cache"]["dropped_goals"] > 0
     assert rc["pairwise"]["reused"] == 0
     assert rb["order"] == rc["order"] and rb["tour_length"] == pytest.approx(rc["tour_length"], rel=1e-9)
-    assert np.allclose(np.array(rb["pair_lengths"], float), np.array(rc["pair_lengths"], float), rtol=1e-6)
+    assert rb.get("pair_computed") == rc.get("pair_computed")
+    assert np.allclose(np.array(rb["pair_lengths"], float), np.array(rc["pair_lengths"], float), rtol=1e-6,
+                       equal_nan=True)
     # the same scene again: every leg reused, the same answer to the bit
     assert cli_main(["plan", str(tmp_path / "b.yaml"), "--reuse", b, "--json", c, "-q"]) == 0
     rd = json.loads(open(c).read())
