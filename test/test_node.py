@@ -442,7 +442,8 @@ def test_second_plan_reuses_legs_after_one_obstacle_marker_moves(ros):
     node = ros.start_node()
     ros.publish_scene()
     first = json.loads(ros.plan_tour().message)
-    assert first["legs_reused"] == 0 and first["legs_planned"] == first["pairwise"]["pairs"]
+    blocked_legs = first["pairwise"]["pairs"] - first["pairwise"]["straight"]
+    assert first["legs_reused"] == 0 and first["legs_planned"] == blocked_legs > 0
     lo, hi = BOXES[("shelves", 8)]
     moved_lo, moved_hi = [lo[0], lo[1] + 0.5, lo[2]], [hi[0], hi[1] + 0.5, hi[2]]
     ros.publish_when_matched(ros.obstacles_pub, MarkerArray(markers=[box_marker("shelves", 8, moved_lo, moved_hi)]))
@@ -452,7 +453,8 @@ def test_second_plan_reuses_legs_after_one_obstacle_marker_moves(ros):
     assert resp.success, resp.message
     second = json.loads(resp.message)
     assert second["legs_reused"] > 0 and second["legs_planned"] > 0
-    assert second["legs_reused"] + second["legs_planned"] == second["pairwise"]["pairs"]
+    pw = second["pairwise"]
+    assert second["legs_reused"] + second["legs_planned"] == pw["pairs"] - pw["straight"]
     assert second["pairwise"]["cache"]["added"] == 1 and second["pairwise"]["cache"]["removed"] == 1
     snap = node._snapshot()
     scratch = planner.plan_request(snap.obstacles, snap.goals, snap.start, snap.params)
