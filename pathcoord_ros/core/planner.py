@@ -298,7 +298,7 @@ def plan(scene: Scene, params: Params | None = None, deadline: float | None = No
         L[i, j] = L[j, i] = pp.length
     closed = close_blocked_legs(points, legs, L, computed)
     t_close = time.monotonic() - t1
-    pw = summarise(m, legs, prepared._graphs.get(prepared._graph_key(params)),
+    pw = summarise(m, legs, prepared.built_graph(params),
                    timing={"legs": t1 - t0 - t_tsp, "closure": t_close})
     pw.stats["closure"] = closed
     for (i, j), pp in legs.items():
