@@ -165,8 +165,10 @@ class LegCache:
         """Bind the cache to a new obstacle set and parameters, keeping the legs the rules
         keep (module docstring); returns (and stores in ``last_update``) what happened:
         ``kept``, ``dropped_added`` (path meets an added obstacle), ``dropped_removed`` (a
-        removed obstacle meets the ellipsoid), ``dropped_unreachable``, ``added`` /
-        ``removed`` obstacle counts, and ``cleared`` (why everything went, or None)."""
+        removed obstacle's freed space meets the ellipsoid), ``dropped_unreachable``,
+        ``added`` / ``removed`` obstacle counts (a moved one counts in both),
+        ``freed_pieces`` (convex pieces tested for the removed ones) and ``cleared`` (why
+        everything went, or None); :meth:`retain` adds ``dropped_goals``."""
         world = prepared.world
         ctx = _Context(params_key=leg_params_key(params), frame_id=str(frame_id),
                        robot_radius=float(params["robot_radius"] if robot_radius is None else robot_radius),
