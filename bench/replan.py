@@ -1,12 +1,14 @@
 """Hand-run benchmark: replanning after a small change with the leg cache (issue 13).
 
-    .venv/bin/python bench/replan.py [--quick] [--seed 1] [--json OUT.json]
+    .venv/bin/python bench/replan.py [--quick] [--seed 1] [--modes lazy,all] [--json OUT.json]
 
 On ``bench.scenegen.generate_scene(50, 50, 'shelf', seed)`` (``--quick``: 15 goals x 15
 shelves) the base scene is planned once from scratch, its legs kept in a
 :class:`pathcoord_ros.core.legcache.LegCache`; then each edit is planned twice, side by
 side in the same process: with a copy of that cache (``replan``) and from scratch
-(``scratch``), both with the same parameters and ``planning.time_budget`` 0. Edits:
+(``scratch``), both with the same parameters and ``planning.time_budget`` 0, in both
+search modes: ``planning.pairs: lazy`` (the default: only the legs the tour search asks
+for; each edit timed 3 times, medians) and ``all`` (every pair, once). Edits:
 
 * ``move``: one shelf (drawn with the seed among those whose move keeps every goal
   valid) moved by 0.5 m along x;
@@ -86,28 +88,44 @@ def _timed_plan(d: dict[str, Any], params: Params, cache: LegCache | None) -> tu
     return r, time.perf_counter() - t0
 
 
-def run(quick: bool = False, seed: int = 1) -> dict[str, Any]:
-    """Measure every edit; returns the JSON-able result."""
+def run(quick: bool = False, seed: int = 1, modes: tuple[str, ...] = ("lazy", "all")) -> dict[str, Any]:
+    """Measure every edit in every search mode; returns the JSON-able result."""
     stamp = machine_stamp()
     n = 15 if quick else 50
     base = generate_scene(n, n, "shelf", seed=seed)
-    params = Params({"planning.time_budget": 0.0})
-    cache = LegCache()
-    log(f"replan: base scene {n} goals x {n} shelves (seed {seed}), from scratch")
-    r0, t_base = _timed_plan(base, params, cache)
-    log(f"replan: base {t_base:.1f} s, {len(cache)} legs")
     rows = []
-    for name, d in edits(base, seed).items():
-        c = cache.copy()
-        r1, t_re = _timed_plan(d, params, c)
-        log(f"replan: {name}: replan {t_re:.1f} s (reused {r1.pairwise.stats['reused']}, "
-            f"planned {r1.pairwise.stats['planned']})")
-        r2, t_sc = _timed_plan(d, params, None)
-        log(f"replan: {name}: scratch {t_sc:.1f} s")
-        a, b = r1.pair_lengths, r2.pair_lengths
-        fin = np.isfinite(a) & np.isfinite(b) & (b > 0)
-        rows.append({
-            "edit": name, "what": d["what"], "replan_s": t_re, "scratch_s": t_sc, "ratio": t_re / t_sc,
+    bases = {}
+    for mode in modes:
+        params = Params({"planning.time_budget": 0.0, "planning.pairs": mode})
+        repeats = 3 if mode == "lazy" else 1
+        cache = LegCache()
+        log(f"replan: base scene {n} goals x {n} shelves (seed {seed}), planning.pairs {mode}, from scratch")
+        r0, t_base = _timed_plan(base, params, cache)
+        bases[mode] = {"time_s": t_base, "legs": len(cache), "timing": r0.timing}
+        log(f"replan: base {t_base:.1f} s, {len(cache)} legs")
+        for name, d in edits(base, seed).items():
+            t_res, t_scs = [], []
+            for _ in range(repeats):             # alternated, so that load drifts hit both alike
+                r1, t_re = _timed_plan(d, params, cache.copy())
+                r2, t_sc = _timed_plan(d, params, None)
+                t_res.append(t_re)
+                t_scs.append(t_sc)
+            t_re, t_sc = float(np.median(t_res)), float(np.median(t_scs))
+            log(f"replan: {mode} {name}: replan {t_re:.2f} s (reused {r1.pairwise.stats['reused']}, "
+                f"planned {r1.pairwise.stats['planned']}), scratch {t_sc:.2f} s")
+            rows.append(_row(mode, name, d, r1, r2, t_re, t_sc, t_res, t_scs))
+    return {"stamp": stamp, "quick": quick, "seed": seed, "goals": n, "shelves": n, "bases": bases,
+            "rows": rows}
+
+
+def _row(mode: str, name: str, d: dict[str, Any], r1: PlanResult, r2: PlanResult, t_re: float, t_sc: float,
+         t_res: list[float], t_scs: list[float]) -> dict[str, Any]:
+    both = r1.computed & r2.computed
+    a, b = r1.pair_lengths[both], r2.pair_lengths[both]
+    fin = np.isfinite(a) & np.isfinite(b) & (b > 0)
+    return {
+            "mode": mode, "edit": name, "what": d["what"], "replan_s": t_re, "scratch_s": t_sc,
+            "ratio": t_re / t_sc, "replan_all_s": t_res, "scratch_all_s": t_scs,
             "reused": int(r1.pairwise.stats["reused"]), "planned": int(r1.pairwise.stats["planned"]),
             "cache": r1.pairwise.stats["cache"],
             "replan_timing": r1.timing, "scratch_timing": r2.timing,
@@ -115,9 +133,8 @@ def run(quick: bool = False, seed: int = 1) -> dict[str, Any]:
             "max_rel_diff": float(np.max(np.abs(a[fin] - b[fin]) / b[fin])) if fin.any() else 0.0,
             "same_inf": bool(np.array_equal(np.isfinite(a), np.isfinite(b))),
             "same_tour": r1.order == r2.order, "tour_replan": r1.tour_length, "tour_scratch": r2.tour_length,
-        })
-    return {"stamp": stamp, "quick": quick, "seed": seed, "goals": n, "shelves": n, "base_s": t_base,
-            "base_timing": r0.timing, "rows": rows}
+            "pairwise_ratio": r1.timing.get("pairwise", 0.0) / max(r2.timing.get("pairwise", 0.0), 1e-9),
+    }
 
 
 def render(data: dict[str, Any]) -> str:
@@ -125,29 +142,33 @@ def render(data: dict[str, Any]) -> str:
     out = ["## Replanning after small changes: the leg cache (issue 13)", "", stamp_line(data["stamp"]), ""]
     if data.get("quick"):
         out += ["**Quick run** (15 goals x 15 shelves).", ""]
+    bases = ", ".join(f"`{m}` {b['time_s']:.1f} s ({b['legs']} blocked legs)" for m, b in data["bases"].items())
     out += [f"`bench/replan.py`: `generate_scene({data['goals']}, {data['shelves']}, 'shelf', "
-            f"seed={data['seed']})` planned from scratch once ({data['base_s']:.1f} s), its legs kept in a "
+            f"seed={data['seed']})` planned from scratch once per search mode ({bases}), its legs kept in a "
             "`LegCache`; each edit then planned with a copy of that cache and from scratch, side by side "
-            "in one process (same parameters, no time budget). *reused / planned*: legs answered by the "
-            "cache / planned by `plan_legs`; *dropped*: legs the obstacle diff dropped because their path "
-            "meets an added obstacle / a removed obstacle meets their ellipsoid. *max rel. diff*: the "
-            "largest relative difference of a leg between the two plans.", ""]
+            "in one process (same parameters, no time budget; `lazy`: medians of 3 alternated runs, `all`: "
+            "one run). *reused / planned*: blocked legs answered by the cache / planned (visible pairs are "
+            "straight and count as neither); *dropped*: cached legs the obstacle diff dropped because their "
+            "path meets an added obstacle / a removed obstacle's freed space meets their ellipsoid. "
+            "*pairwise*: the leg stage alone, replan / scratch. *max rel. diff*: the largest relative "
+            "difference of a leg planned in both.", ""]
     rows = []
     for r in data["rows"]:
         c = r["cache"]
-        rows.append([r["edit"], r["what"], f"{r['scratch_s']:.2f}", f"{r['replan_s']:.2f}",
+        rows.append([r["mode"], r["edit"], r["what"], f"{r['scratch_s']:.2f}", f"{r['replan_s']:.2f}",
                      f"{100 * r['ratio']:.1f} %", "yes" if r["ratio"] <= 0.10 else "**no**",
-                     f"{r['reused']} / {r['planned']}",
+                     f"{100 * r['pairwise_ratio']:.1f} %", f"{r['reused']} / {r['planned']}",
                      f"{c.get('dropped_added', 0)} / {c.get('dropped_removed', 0)}",
                      f"{r['max_rel_diff']:.1e}", "yes" if r["same_tour"] else "no"])
-    out.append(md_table(["edit", "change", "scratch [s]", "replan [s]", "replan / scratch", "<= 10 %",
-                         "reused / planned", "dropped (added / removed)", "max rel. diff", "same tour"], rows,
-                        align="llrrrcrrrc"))
+    out.append(md_table(["pairs", "edit", "change", "scratch [s]", "replan [s]", "replan / scratch", "<= 10 %",
+                         "pairwise", "reused / planned", "dropped (added / removed)", "max rel. diff",
+                         "same tour"], rows, align="lllrrrcrrrrc"))
     out.append("")
     stages = sorted({k for r in data["rows"] for k in r["replan_timing"]} - {"total"})
-    trows = [[r["edit"], *(f"{r['replan_timing'].get(s, 0):.2f} / {r['scratch_timing'].get(s, 0):.2f}"
-                           for s in stages)] for r in data["rows"]]
-    out += ["Stage times, replan / scratch [s]:", "", md_table(["edit", *stages], trows), ""]
+    trows = [[r["mode"], r["edit"], *(f"{r['replan_timing'].get(s, 0):.2f} / {r['scratch_timing'].get(s, 0):.2f}"
+                                      for s in stages)] for r in data["rows"]]
+    out += ["Stage times of the last run, replan / scratch [s]:", "", md_table(["pairs", "edit", *stages], trows),
+            ""]
     return "\n".join(out)
 
 
@@ -155,9 +176,10 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--modes", default="lazy,all", help="planning.pairs modes to measure (comma list)")
     ap.add_argument("--json", default=None, help="also write the raw result here (default bench/results/replan.json)")
     args = ap.parse_args(argv)
-    data = run(args.quick, args.seed)
+    data = run(args.quick, args.seed, tuple(m for m in args.modes.split(",") if m))
     save_json("replan.json", data)
     if args.json:
         Path(args.json).write_text(__import__("json").dumps(data, indent=1))
