@@ -164,6 +164,16 @@ def render(data: dict[str, Any]) -> str:
                          "pairwise", "reused / planned", "dropped (added / removed)", "max rel. diff",
                          "same tour"], rows, align="lllrrrcrrrrc"))
     out.append("")
+    met = [f"{r['mode']} {r['edit']}" for r in data["rows"] if r["ratio"] <= 0.10]
+    out += ["End to end, the 10 % target is met in " + (", ".join(met) if met else "no case") + ". The cache "
+            "shortens only the leg stage (*pairwise*); the TSP search (under `lazy` it runs between the "
+            "legs' rounds) and the verification take as long as from scratch, and under `lazy` they are most "
+            "of a plan. Under `all`, a moved or removed shelf invalidates every leg whose path meets the new "
+            "shape or whose ellipsoid meets the space it freed, which in this dense scene is 10-25 % of the "
+            "bent legs, and those are the expensive ones. The largest amount by which a replanned leg is "
+            f"longer than the one planned from scratch: {max(r['max_rel_longer'] for r in data['rows']):.1e} "
+            "(relative; a larger *max rel. diff* is a replanned leg shorter than scratch's, the MGA's spread).",
+            ""]
     stages = sorted({k for r in data["rows"] for k in r["replan_timing"]} - {"total"})
     trows = [[r["mode"], r["edit"], *(f"{r['replan_timing'].get(s, 0):.2f} / {r['scratch_timing'].get(s, 0):.2f}"
                                       for s in stages)] for r in data["rows"]]
