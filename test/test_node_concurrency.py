@@ -166,11 +166,11 @@ class Gate:
         self.snapshots: list[tuple] = []
         real = planner.plan_request
 
-        def gated(obstacles, goals, start, params, deadline=None):
+        def gated(obstacles, goals, start, params, deadline=None, **kw):
             self.snapshots.append(([o.name for o in obstacles], np.array(goals), params["frame_id"]))
             self.entered.set()
             assert self.release.wait(TIMEOUT), "the test never released the plan"
-            return real(obstacles, goals, start, params, deadline)
+            return real(obstacles, goals, start, params, deadline, **kw)
 
         monkeypatch.setattr(planner, "plan_request", gated)
 
@@ -310,14 +310,23 @@ def test_plan_path_is_served_while_a_tour_is_planned(ros_factory, monkeypatch):
 
 # ---------------------------------------------------------------------------- point 3: time budget
 def test_budget_running_out_in_the_tsp_keeps_the_best_tour_marked(ros_factory, monkeypatch):
+    import pathcoord_ros.core.lazy as lazy
+
     real = planner.build_tour
+    real_solve = lazy.solve_tsp
     calls = []
 
-    def late(points, lengths, paths, params, start_index=None, deadline=None):
+    def late(points, lengths, paths, params, start_index=None, deadline=None, **kw):
         calls.append(deadline)
-        return real(points, lengths, paths, params, start_index=start_index, deadline=time.monotonic() - 1.0)
+        return real(points, lengths, paths, params, start_index=start_index, deadline=time.monotonic() - 1.0,
+                    **kw)
+
+    def late_solve(D, params, *args, **kw):  # the lazy search runs the TSP itself
+        kw["deadline"] = time.monotonic() - 1.0
+        return real_solve(D, params, *args, **kw)
 
     monkeypatch.setattr(planner, "build_tour", late)
+    monkeypatch.setattr(lazy, "solve_tsp", late_solve)
     # the core: marked, warned, still a verified tour
     s = scene_from_dict({"obstacles": [{"name": "shelf", "box": {"min": SHELF[0], "max": SHELF[1]}}],
                          "goals": OTHER_GOALS.tolist()})
@@ -338,6 +347,7 @@ def test_budget_running_out_in_the_tsp_keeps_the_best_tour_marked(ros_factory, m
     check_tour(tour_points(ros.tours[0]), OTHER_GOALS, [SHELF])
     # without the forced deadline: not marked
     monkeypatch.setattr(planner, "build_tour", real)
+    monkeypatch.setattr(lazy, "solve_tsp", real_solve)
     resp = ros.plan_tour()
     assert resp.success and json.loads(resp.message)["budget_hit"] is False
 
@@ -346,7 +356,7 @@ def test_an_overrunning_plan_is_stopped_by_force_and_the_next_request_works(ros_
     real = planner.plan_request
     ended: list[str] = []
 
-    def stubborn(obstacles, goals, start, params, deadline=None):
+    def stubborn(obstacles, goals, start, params, deadline=None, **kw):
         """A stage that never looks at the deadline (pure Python, up to 60 s)."""
         end = time.monotonic() + 60.0
         x = 0
@@ -357,7 +367,7 @@ def test_an_overrunning_plan_is_stopped_by_force_and_the_next_request_works(ros_
             ended.append(type(e).__name__)
             raise
         ended.append("ran to the end")
-        return real(obstacles, goals, start, params, deadline)
+        return real(obstacles, goals, start, params, deadline, **kw)
 
     monkeypatch.setattr(planner, "plan_request", stubborn)
     ros = ros_factory(planning__time_budget=0.3, budget_grace=0.2)
@@ -380,12 +390,12 @@ def test_budget_grace_zero_never_forces(ros_factory, monkeypatch):
     real = planner.plan_request
     ended: list[str] = []
 
-    def slow(obstacles, goals, start, params, deadline=None):
+    def slow(obstacles, goals, start, params, deadline=None, **kw):
         end = time.monotonic() + 1.0
         while time.monotonic() < end:
             pass
         ended.append("ran to the end")
-        return real(obstacles, goals, start, params.with_values({"planning.time_budget": 0.0}), None)
+        return real(obstacles, goals, start, params.with_values({"planning.time_budget": 0.0}), None, **kw)
 
     monkeypatch.setattr(planner, "plan_request", slow)
     ros = ros_factory(planning__time_budget=0.2, budget_grace=0.0)
