@@ -10,11 +10,12 @@ with ``--json``; its rows are turned into markdown here), ``ompl`` (bench/vs_omp
 ``scaling`` (bench/scaling.py), ``kernels`` (bench/kernels.py: the compiled kernels against
 the former numpy code), ``legs`` (bench/legs.py: whole scenes and budgets before/after the
 prepared-scene architecture), ``meshes`` (bench/meshes.py: decomposition, its cache, the
-room of walls vs OMPL), and the node's ``node_latency`` (bench/node_latency.py)
+room of walls vs OMPL), ``many_goals`` (bench/many_goals.py: lazy legs, workers, Ray),
+``replan`` (bench/replan.py: the leg cache), and the node's ``node_latency`` (bench/node_latency.py)
 and ``soak`` (bench/soak.py), run through their command lines; those write their own
 markdown table into bench/results/, which is included as it is. Each section's raw results are kept as JSON in
 bench/results/ (``pairwise.json``, ``tour.json`` + ``tour_meta.json``, ``vs_ompl.json``,
-``scaling.json``) with the PNG plots, so a section can be re-measured on its own; every
+``scaling.json``, ``replan.json``, ...) with the PNG plots, so a section can be re-measured on its own; every
 section of BENCHMARKS.md carries the machine and date of its own measurement.
 """
 
@@ -29,7 +30,7 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from bench import kernels, legs, meshes, pairwise, scaling, vs_ompl  # noqa: E402
+from bench import kernels, legs, many_goals, meshes, pairwise, replan, scaling, vs_ompl  # noqa: E402
 from bench.common import (  # noqa: E402
     RESULTS,
     ROOT,
@@ -43,7 +44,8 @@ from bench.common import (  # noqa: E402
     stamp_line,
 )
 
-SECTIONS = ("pairwise", "tour", "ompl", "scaling", "kernels", "legs", "node_latency", "soak", "meshes")
+SECTIONS = ("pairwise", "tour", "ompl", "scaling", "kernels", "legs", "many_goals", "replan", "node_latency",
+            "soak", "meshes")
 
 # Sections measured by colleagues' scripts that write their own markdown into bench/results/:
 # (section, script, full-run args, quick-run args, heading, timeout s)
@@ -208,7 +210,7 @@ Each section is stamped with the machine and date of its own measurement.
 def render_all() -> str:
     shas = set()
     for name in ("pairwise.json", "tour_meta.json", "vs_ompl.json", "scaling.json", "kernels.json", "legs.json",
-                 "meshes.json",
+                 "meshes.json", "many_goals.json", "replan.json",
                  *(f"{sec}_meta.json" for sec in NODE_SECTIONS)):
         d = load_json(name)
         if d is not None:
@@ -230,6 +232,11 @@ def render_all() -> str:
     parts.append(kernels.render(k) if k else "## Compiled kernels (issue 9)\n\nNot measured yet.\n")
     lg = load_json("legs.json")
     parts.append(legs.render(lg) if lg else "## One leg in milliseconds (issue 9)\n\nNot measured yet.\n")
+    mg = load_json("many_goals.json")
+    parts.append(many_goals.render(mg) if mg else "## Hundreds to thousands of goals (issue 10)\n\nNot measured yet.\n")
+    r = load_json("replan.json")
+    parts.append(replan.render(r) if r else "## Replanning after small changes: the leg cache (issue 13)\n\n"
+                 "Not measured yet.\n")
     for sec in NODE_SECTIONS:
         parts.append(render_script_section(sec))
     m = load_json("meshes.json")
@@ -272,11 +279,16 @@ def main(argv: list[str] | None = None) -> int:
             save_json("kernels.json", kernels.run(args.quick))
         elif sec == "legs":
             save_json("legs.json", legs.run(args.quick))
+        elif sec == "many_goals":
+            save_json("many_goals.json", many_goals.run(args.quick))
+        elif sec == "replan":
+            save_json("replan.json", replan.run(args.quick))
         else:
             run_script_section(sec, args.quick)
         name = {"pairwise": "pairwise.json", "tour": "tour_meta.json", "ompl": "vs_ompl.json",
                 "scaling": "scaling.json", "kernels": "kernels.json", "legs": "legs.json",
-                "meshes": "meshes.json"}.get(sec, f"{sec}_meta.json")
+                "meshes": "meshes.json", "many_goals": "many_goals.json",
+                "replan": "replan.json"}.get(sec, f"{sec}_meta.json")
         data = load_json(name)
         if data is not None:
             data["stamp"]["core_sha_end"] = core_fingerprint()

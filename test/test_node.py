@@ -367,13 +367,13 @@ def test_mesh_resource_arch_goal_under_it_tour_through_it(ros, tmp_path):
     ros.publish_scene(goals=goals, start=None, markers=MarkerArray(markers=[m]))
     wait_for(lambda: node.inputs()["obstacles"] == ["arches/0"], "the arch")
     resp = ros.plan_tour()
-    assert resp.success, resp.message
-    answer = json.loads(resp.message)
+    assert resp.error_code == PlanTour.Response.NONE, resp.error_msg
+    answer = json.loads(resp.details_json)
     assert answer["obstacles"] == 1 and answer["verified"] is True
     # straight through the arch and back: 2 x (3 + |(0, 3, 0.2)|); over the lintel (or
     # around the hull) is far longer
     through = 2 * (3.0 + math.hypot(3.0, 0.2))
-    assert answer["length"] <= through * (1 + 1e-6)
+    assert resp.length <= through * (1 + 1e-6)
     paths, markers = ros.latched(Path, "tour"), ros.latched(MarkerArray, "tour_markers")
     wait_for(lambda: paths and markers, "the latched tour and tour_markers")
     pieces = [k for k in markers[0].markers if k.ns == "obstacles"]
@@ -385,3 +385,29 @@ def test_mesh_resource_arch_goal_under_it_tour_through_it(ros, tmp_path):
     ros.obstacles_pub.publish(MarkerArray(markers=[Marker(ns="arches", id=0, action=Marker.DELETE)]))
     wait_for(lambda: node.inputs()["obstacles"] == [], "DELETE of the arch")
     assert node._snapshot().obstacles == [] and node._snapshot().meshes == {}
+def test_second_plan_reuses_legs_after_one_obstacle_marker_moves(ros):
+    """Issue 13: the node keeps its last plan's legs; after one obstacle marker moves, the
+    answer says how many legs were reused and planned, and the tour is a from-scratch plan's."""
+    node = ros.start_node()
+    ros.publish_scene()
+    resp = ros.plan_tour()
+    assert resp.error_code == PlanTour.Response.NONE, resp.error_msg
+    first = json.loads(resp.details_json)
+    blocked_legs = first["pairwise"]["pairs"] - first["pairwise"]["straight"]
+    assert first["legs_reused"] == 0 and first["legs_planned"] == blocked_legs > 0
+    lo, hi = BOXES[("shelves", 8)]
+    moved_lo, moved_hi = [lo[0], lo[1] + 0.5, lo[2]], [hi[0], hi[1] + 0.5, hi[2]]
+    ros.publish_when_matched(ros.obstacles_pub, MarkerArray(markers=[box_marker("shelves", 8, moved_lo, moved_hi)]))
+    wait_for(lambda: np.allclose(node._snapshot().obstacles[1].bounds, [moved_lo, moved_hi]),
+             "the node to take in the moved obstacle")
+    resp = ros.plan_tour()
+    assert resp.error_code == PlanTour.Response.NONE, resp.error_msg
+    second = json.loads(resp.details_json)
+    assert second["legs_reused"] > 0 and second["legs_planned"] > 0
+    pw = second["pairwise"]
+    assert second["legs_reused"] + second["legs_planned"] == pw["pairs"] - pw["straight"]
+    assert second["pairwise"]["cache"]["added"] == 1 and second["pairwise"]["cache"]["removed"] == 1
+    snap = node._snapshot()
+    scratch = planner.plan_request(snap.obstacles, snap.goals, snap.start, snap.params)
+    assert list(resp.order) == scratch.order
+    assert math.isclose(resp.length, scratch.tour_length, rel_tol=1e-9)

@@ -31,7 +31,7 @@ from scipy.sparse.csgraph import connected_components
 
 from .errors import InputError, PlanningError, UnreachableError
 from .params import Params
-from .tsp import solve_tsp
+from .tsp import TSPResult, solve_tsp
 
 __all__ = ["Tour", "build_tour"]
 
@@ -159,7 +159,7 @@ def _symmetric_lengths(lengths: np.ndarray, block: int = 256) -> tuple[np.ndarra
 def build_tour(points: np.ndarray, lengths: np.ndarray,
                pair_paths: dict[tuple[int, int], np.ndarray], params: Params,
                start_index: int | None = None, deadline: float | None = None, *,
-               initial_order: list[int] | None = None) -> Tour:
+               initial_order: list[int] | None = None, tsp: TSPResult | None = None) -> Tour:
     """Plan the tour through ``points`` (m, 3): goals, then the start as the last row
     when ``start_index`` (= m - 1) is given; open (no return leg) when ``tour.open``.
 
@@ -167,8 +167,9 @@ def build_tour(points: np.ndarray, lengths: np.ndarray,
     ``pair_paths[(i, j)]`` (i < j): the path from point i to point j. A closed tour begins
     and ends at the start, else at goal 0; an open one begins at the start, else at a free
     end. ``initial_order`` (point indices, e.g. a previous ``node_cycle``) warm-starts the
-    TSP polish. Raises PlanningError when no tour avoids the unreachable pairs (naming
-    the goals), InputError on malformed input.
+    TSP polish. ``tsp``: a tour already searched over ``lengths`` (the lazy search's),
+    expanded as it is instead of solving the TSP here. Raises PlanningError when no tour
+    avoids the unreachable pairs (naming the goals), InputError on malformed input.
     """
     P = np.asarray(points, dtype=float)
     if P.ndim != 2 or P.shape[1] != 3 or P.shape[0] < 1:
@@ -199,8 +200,8 @@ def build_tour(points: np.ndarray, lengths: np.ndarray,
 
     if unreachable:
         _check_components(np.isfinite(L), start_index)
-    res = solve_tsp(L, params, first=first, deadline=deadline, open_tour=open_,
-                    initial_order=initial_order)
+    res = tsp if tsp is not None else solve_tsp(L, params, first=first, deadline=deadline, open_tour=open_,
+                                                initial_order=initial_order)
     cycle = res.order
     edges = list(zip(cycle, cycle[1:] if open_ else cycle[1:] + cycle[:1]))
     bad = [(a, b) for a, b in edges if not np.isfinite(L[a, b])]

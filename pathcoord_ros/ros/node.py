@@ -96,6 +96,10 @@ Policies:
   script aborts the running plans (:meth:`PathCoordinator.request_stop`), keeps
   spinning until their answers ("the node is shutting down") are sent, and only then
   destroys the node (rclpy 7.1's ``Executor.shutdown()`` does not wait for callbacks).
+- **Replanning.** The node keeps the legs of its last tour plan (a
+  :class:`~pathcoord_ros.core.legcache.LegCache`) and the next plan reuses every leg that
+  provably stays shortest after the change of obstacles and goals since; the answer says
+  ``legs_reused`` and ``legs_planned`` (details under ``pairwise.cache``).
 """
 
 from __future__ import annotations
@@ -146,6 +150,7 @@ from ..core.errors import (
     VerificationError,
 )
 from ..core.geometry import ConvexPolyhedron
+from ..core.legcache import LegCache
 from ..core.params import PARAM_SPECS, SPECS, Params, ParamSpec
 from ..core.progress import Progress
 from ..core.scene import save_scene, scene_from_parts
@@ -304,6 +309,8 @@ class PathCoordinator(Node):
         self.mesh_cache = conv.MeshCache()
         self._reset_inputs()
         self._failures_saved = 0
+        # The legs of the last tour plan, reused by the next one where they provably stay shortest.
+        self._leg_cache = LegCache()
         self._obstacles_group = MutuallyExclusiveCallbackGroup()  # in order, one at a time
         self._inputs_group = MutuallyExclusiveCallbackGroup()  # goals and start
         self._tour_group = ReentrantCallbackGroup()
@@ -817,7 +824,7 @@ class PathCoordinator(Node):
             self.get_logger().info(f"{what}: planning {len(snap.goals)} goals among {len(snap.obstacles)} "
                                    f"obstacles" + (" from the start" if snap.start is not None else "")
                                    + (" (open tour)" if snap.params["tour.open"] else ""))
-            result = self._run_worker(lambda: self._plan_verified(snap, deadline, progress),
+            result = self._run_worker(lambda: self._plan_verified(snap, deadline, progress, self._leg_cache),
                                       self._hard_deadline(deadline), canceled=canceled, on_poll=on_poll)
             if canceled is not None and canceled():
                 raise PlanCanceled("canceled by the caller")  # planned, but too late: publish nothing
@@ -835,7 +842,9 @@ class PathCoordinator(Node):
                                  "frame_id": snap.params["frame_id"], "tour_poses": len(path.poses)})
             self.get_logger().info(f"{what}: {len(snap.goals)} goals, {len(snap.obstacles)} obstacles, "
                                    f"length {result.tour_length:.6g}, order {result.order}, "
-                                   f"{elapsed:.3f} s; published {len(path.poses)} poses on "
+                                   f"{elapsed:.3f} s (legs reused {result.pairwise.stats.get('reused', 0)}, "
+                                   f"planned {result.pairwise.stats.get('planned', 0)}); "
+                                   f"published {len(path.poses)} poses on "
                                    f"{self.resolve_topic_name('tour')}"
                                    + (" (best tour found when the time budget ran out)"
                                       if result.budget_hit else ""))
@@ -860,14 +869,22 @@ class PathCoordinator(Node):
 
     @staticmethod
     def _plan_verified(snap: _Snapshot, deadline: float | None,
-                       progress: Callable[[Progress], None] | None = None) -> Any:
-        """Plan the snapshot; a tour the planner did not verify (``planning.verify`` false)
-        is verified here, so that no tour leaves the node unchecked."""
+                       progress: Callable[[Progress], None] | None = None,
+                       cache: LegCache | None = None) -> Any:
+        """Plan the snapshot (reusing the legs of ``cache`` that provably stay shortest); a
+        tour the planner did not verify (``planning.verify`` false) is verified here, so
+        that no tour leaves the node unchecked."""
         mesh_kw = {"meshes": snap.meshes} if snap.meshes else {}
         result = planner.plan_request(snap.obstacles, snap.goals, snap.start, snap.params, deadline,
-                                      progress=progress, **mesh_kw)
+                                      progress=progress, cache=cache, **mesh_kw)
         if not result.verified:
-            planner.verify_tour_path(snap.obstacles, snap.params["robot_radius"], result.tour_path, **mesh_kw)
+            try:
+                planner.verify_tour_path(snap.obstacles, snap.params["robot_radius"], result.tour_path,
+                                         **mesh_kw)
+            except VerificationError:
+                if cache is not None:
+                    cache.clear()
+                raise
         return result
 
     def _save_failure(self, snap: _Snapshot | None, goals: np.ndarray | None, start: np.ndarray | None,

@@ -93,6 +93,8 @@ def details(result: Any, snapshot_info: dict[str, Any], planning_time: float) ->
         "planning_time_s": round(planning_time, 6),
         "tsp": rj.get("tsp"),
         "pairwise": rj.get("pairwise"),
+        "legs_reused": int((rj.get("pairwise") or {}).get("reused", 0)),
+        "legs_planned": int((rj.get("pairwise") or {}).get("planned", 0)),
         "verified": rj.get("verified"),
         "open": bool(rj.get("open", False)),
         "start": rj.get("start"),
