@@ -838,7 +838,7 @@ class PathCoordinator(Node):
             self._markers_pub.publish(markers)
             warnings = list(result.warnings) + list(snap.notes)
             answer.fill_success(out, result, path, elapsed, warnings,
-                                {"goals": len(snap.goals), "obstacles": len(snap.obstacles),
+                                {"goals": len(snap.goals), "obstacles": len({o.name for o in snap.obstacles}),
                                  "frame_id": snap.params["frame_id"], "tour_poses": len(path.poses)})
             self.get_logger().info(f"{what}: {len(snap.goals)} goals, {len(snap.obstacles)} obstacles, "
                                    f"length {result.tour_length:.6g}, order {result.order}, "
