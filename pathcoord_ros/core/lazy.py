@@ -15,8 +15,8 @@ where the tour search needs them:
 4. the TSP runs on the mixed matrix (exact where planned, bound elsewhere); every leg of
    the resulting tour that is still a bound is planned; the tour is improved again on the
    new matrix, warm-started from the last one; repeat until every leg of the tour is
-   exact. Then a final polish (the full iterated local search, a second seed) runs on
-   the all-exact tour, and any bound it brings in is planned the same way.
+   exact. Then final polishes (the full iterated local search, other seeds) run on the
+   all-exact tour, and any bound they bring in is planned the same way.
 
 Since bounds never exceed true lengths, a tour whose legs are all exact and that is
 optimal on the mixed matrix is optimal on the true one; with the heuristic TSP the
@@ -199,7 +199,7 @@ def _tour_edges(order: list[int], open_: bool = False) -> list[Pair]:
 def lazy_tour_search(D: np.ndarray, computed: np.ndarray, plan: Callable[[list[Pair]], dict[Pair, PairPath]],
                      params: Params, first: int | None = 0, deadline: float | None = None,
                      reporter: Reporter | None = None, force: Iterable[Pair] = (),
-                     max_final: int = 2) -> LazyResult:
+                     max_final: int = 3) -> LazyResult:
     """Run the lazy search (module docstring) on the bound matrix ``D`` (m, m; modified
     in place: exact lengths replace bounds as legs are planned) and ``computed`` (m, m
     bool, True where ``D`` is already exact, e.g. visible pairs).
@@ -210,7 +210,9 @@ def lazy_tour_search(D: np.ndarray, computed: np.ndarray, plan: Callable[[list[P
     an open tour between free ends; ``tour.open`` says whether the tour is open).
     Every TSP solve after the first is warm-started from the last tour
     (``solve_tsp(initial_order=...)``) with 2-opt + Or-opt; once the tour is all exact,
-    the final polishes (``tsp.polish``) use the seeds ``hopfield.seed + 1, + 2``.
+    the final searches (``max_final`` of them, seeds ``hopfield.seed + 1, + 2, ...``): fresh
+    ``solve_tsp`` runs on the matrix as it is then (the heuristic TSP lands in different
+    basins for different seeds), the last one a polish from the best tour.
     ``reporter`` hears ``legs_total`` grow round by round and ``tsp`` before every tour
     search."""
     t_all = time.monotonic()
@@ -274,13 +276,17 @@ def lazy_tour_search(D: np.ndarray, computed: np.ndarray, plan: Callable[[list[P
             best = (cur, list(order))
         if resolve_each or finals >= max_final or (deadline is not None and time.monotonic() > deadline):
             break
-        # every leg exact: a final polish with another seed; a shorter tour on the mixed
+        # every leg exact: a final search with another seed; a shorter tour on the mixed
         # matrix may bring in bounds, which the loop then plans
         finals += 1
-        new = list(solve(order, params.with_values({"hopfield.seed": (seed + finals) % (2**31 - 1)})).order)
-        if length(new) >= cur * (1 - 1e-12):
-            break
-        order = new
+        other = params.with_values({"hopfield.seed": (seed + finals) % (2**31 - 1)})
+        if finals < max_final:   # a fresh search (another seed) on the matrix as it is now
+            new = list(solve(None, other).order)
+        else:                    # the polish from the best tour
+            new = list(solve(order, other).order)
+        if length(new) < cur * (1 - 1e-12):
+            order = new            # shorter on the mixed matrix: plan its bounds, polish again
+        # else: keep the tour and try the next seed
     assert best is not None
     order = best[1]
     stages = dict(res.stages)
