@@ -310,14 +310,23 @@ def test_plan_path_is_served_while_a_tour_is_planned(ros_factory, monkeypatch):
 
 # ---------------------------------------------------------------------------- point 3: time budget
 def test_budget_running_out_in_the_tsp_keeps_the_best_tour_marked(ros_factory, monkeypatch):
+    import pathcoord_ros.core.lazy as lazy
+
     real = planner.build_tour
+    real_solve = lazy.solve_tsp
     calls = []
 
-    def late(points, lengths, paths, params, start_index=None, deadline=None):
+    def late(points, lengths, paths, params, start_index=None, deadline=None, **kw):
         calls.append(deadline)
-        return real(points, lengths, paths, params, start_index=start_index, deadline=time.monotonic() - 1.0)
+        return real(points, lengths, paths, params, start_index=start_index, deadline=time.monotonic() - 1.0,
+                    **kw)
+
+    def late_solve(D, params, *args, **kw):  # the lazy search runs the TSP itself
+        kw["deadline"] = time.monotonic() - 1.0
+        return real_solve(D, params, *args, **kw)
 
     monkeypatch.setattr(planner, "build_tour", late)
+    monkeypatch.setattr(lazy, "solve_tsp", late_solve)
     # the core: marked, warned, still a verified tour
     s = scene_from_dict({"obstacles": [{"name": "shelf", "box": {"min": SHELF[0], "max": SHELF[1]}}],
                          "goals": OTHER_GOALS.tolist()})
@@ -338,6 +347,7 @@ def test_budget_running_out_in_the_tsp_keeps_the_best_tour_marked(ros_factory, m
     check_tour(tour_points(ros.tours[0]), OTHER_GOALS, [SHELF])
     # without the forced deadline: not marked
     monkeypatch.setattr(planner, "build_tour", real)
+    monkeypatch.setattr(lazy, "solve_tsp", real_solve)
     resp = ros.plan_tour()
     assert resp.success and json.loads(resp.message)["budget_hit"] is False
 
