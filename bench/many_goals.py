@@ -210,7 +210,7 @@ def render(data: dict[str, Any]) -> str:
             r = row.get(name, {})
             sp = (f" ({base['wall_s'] / r['wall_s']:.2f}x)" if r.get("ok") and base.get("ok") and name != "workers 1"
                   else "")
-            cells.append(_cell_time(r) + sp)
+            cells.append(_cell_time(r) + sp + (f" [{r['executor']}]" if r.get("ok") else ""))
         same = all(row.get(k, {}).get("ok") and row[k]["tour_length"] == base.get("tour_length")
                    and row[k]["order"] == base.get("order") for k in ("workers 2", "ray 2"))
         cells.append("yes" if same else "**no**")
@@ -219,7 +219,13 @@ def render(data: dict[str, Any]) -> str:
         out += ["### Workers and Ray, side by side", "",
                 md_table(["plan", "workers 1 (in-process)", "workers 2 (processes)", "Ray, local, 2 actors",
                           "same tour"], rows), "",
-                "The local Ray instance is started before the timed plan; starting its actors is inside it.", ""]
+                "In brackets: where the legs were actually planned. The pool (or Ray's actors) starts only for a "
+                "request of at least `executor.POOL_MIN_PAIRS` (128) legs; the lazy 200 x 50 plan never asks for "
+                "that many, so all three columns ran in-process there and their differences are the machine's "
+                "noise, not parallelism. The local Ray instance is started before the timed plan; starting its "
+                "actors is inside it. On this loaded machine (load average ~12 on 2 cores) two worker processes do "
+                "not get two cores, and their start (forkserver, unpickling the scene and its seeding graph) "
+                "costs more than they save.", ""]
     return "\n".join(out)
 
 
