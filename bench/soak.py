@@ -17,11 +17,20 @@ cycle:
    repeated (after 50 ms, 100 ms, ...) and counted as a "stale" retry, never as a loss;
 4. reads the node's resident memory (VmRSS of /proc/PID/status).
 
+Beside the plans, as a robot stack would (issue 14): a ``start`` PoseStamped at
+``--start-hz`` (30 Hz; a pose outside the workspace, jittering by a millimetre) and a
+second obstacle publisher at ``--obstacles-hz`` (5 Hz) re-publishing the same two
+markers (namespace ``periodic``, away from the goals): a box with a 1 s ``lifetime``
+(kept alive by the re-publishing) and a MESH_RESOURCE marker (a 32-triangle cylinder,
+which the node converts once and then only moves). The node runs at the default log
+level; its log lines per minute (by level) are reported.
+
 Reported: requests sent / answered / lost (no answer within the timeout), successes and
 failures by reason, stale retries, planning time percentiles, and VmRSS over the first
 and the last 100 cycles (flat memory: the two windows agree to a few MiB).
 
-    .venv/bin/python bench/soak.py [--cycles 1000] [--seed 0] [--out bench/results/soak.json]
+    .venv/bin/python bench/soak.py [--cycles 1000] [--seed 0] [--start-hz 30] [--obstacles-hz 5]
+        [--out bench/results/soak.json]
 """
 
 from __future__ import annotations
@@ -45,7 +54,8 @@ ROOT = FsPath(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import rclpy  # noqa: E402
-from geometry_msgs.msg import PoseArray  # noqa: E402
+from builtin_interfaces.msg import Duration  # noqa: E402
+from geometry_msgs.msg import PoseArray, PoseStamped  # noqa: E402
 from nav_msgs.msg import Path  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
@@ -57,6 +67,9 @@ from pathcoord_ros.ros.node import LATCHED_QOS  # noqa: E402
 
 FRAME = "map"
 NS = "soak"
+PERIODIC_NS = "periodic"
+#: The robot's start: outside the workspace (and so outside every soak box).
+START = np.array([-1.0, -1.0, -1.0])
 MAX_BOXES = 5
 WORKSPACE = np.array([[0.0, 0.0, 0.0], [10.0, 10.0, 3.0]])
 
@@ -109,8 +122,22 @@ def obstacle_message(rng: np.random.Generator, cycle: int) -> tuple[MarkerArray,
     return msg, boxes
 
 
+def periodic_markers(mesh_path: str) -> MarkerArray:
+    """The 5 Hz publisher's message: a box with a 1 s lifetime and a mesh, above the workspace."""
+    box = conv.obstacle_to_marker(ConvexPolyhedron.box([2.0, 2.0, 8.0], [3.0, 3.0, 9.0], "b"), PERIODIC_NS, 0, FRAME)
+    box.lifetime = Duration(sec=1)
+    mesh = Marker(ns=PERIODIC_NS, id=1, type=Marker.MESH_RESOURCE, action=Marker.ADD)
+    mesh.header.frame_id = FRAME
+    mesh.mesh_resource = "file://" + mesh_path
+    mesh.pose.position.x, mesh.pose.position.y, mesh.pose.position.z = 7.0, 7.0, 10.0
+    mesh.pose.orientation.w = 1.0
+    mesh.scale.x = mesh.scale.y = mesh.scale.z = 1.0
+    return MarkerArray(markers=[box, mesh])
+
+
 class Soak:
-    def __init__(self, domain: int, budget: float, failure_dir: str) -> None:
+    def __init__(self, domain: int, budget: float, failure_dir: str, start_hz: float = 0.0,
+                 obstacles_hz: float = 0.0, log_level: str = "info") -> None:
         env = dict(os.environ, ROS_DOMAIN_ID=str(domain), PYTHONUNBUFFERED="1",
                    ROS_AUTOMATIC_DISCOVERY_RANGE=os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST"))
         exe = FsPath(sys.executable).parent / "path_coordinator"
@@ -119,7 +146,7 @@ class Soak:
         self.proc = subprocess.Popen(
             [str(exe), "--ros-args", "--params-file", str(ROOT / "config" / "path_coordinator.yaml"),
              "-p", f"planning.time_budget:={budget!r}", "-p", f"failure_dir:={failure_dir}",
-             "--log-level", "warn"],
+             "--log-level", log_level],
             cwd=ROOT, env=env, stdout=self.log, stderr=subprocess.STDOUT)
         self.ctx = rclpy.Context()
         rclpy.init(context=self.ctx, domain_id=domain)
@@ -133,6 +160,31 @@ class Soak:
         self.markers: list[MarkerArray] = []
         self.node.create_subscription(Path, "tour", self.tours.append, LATCHED_QOS)
         self.node.create_subscription(MarkerArray, "tour_markers", self.markers.append, LATCHED_QOS)
+        self.published = {"start": 0, "obstacles": 0}
+        if start_hz > 0:
+            self.start_pub = self.node.create_publisher(PoseStamped, "start", 10)
+            rng = np.random.default_rng(1)
+
+            def start() -> None:
+                self.start_pub.publish(conv.point_to_pose_stamped(START + rng.uniform(-1e-3, 1e-3, 3), FRAME))
+                self.published["start"] += 1
+
+            self.node.create_timer(1.0 / start_hz, start)
+        if obstacles_hz > 0:
+            import trimesh
+
+            mesh_path = str(FsPath(failure_dir) / "periodic_cylinder.stl")
+            # A low-poly mesh (32 triangles): the point is the re-published MESH_RESOURCE path
+            # (converted once, then only moved), not the planner's cost of many facets.
+            trimesh.creation.cylinder(radius=0.5, height=1.0, sections=8).export(mesh_path)
+            periodic = periodic_markers(mesh_path)
+            self.periodic_pub = self.node.create_publisher(MarkerArray, "obstacles", LATCHED_QOS)
+
+            def obstacles() -> None:
+                self.periodic_pub.publish(periodic)
+                self.published["obstacles"] += 1
+
+            self.node.create_timer(1.0 / obstacles_hz, obstacles)
 
     def spin_until(self, cond: Any, timeout: float) -> bool:
         end = time.monotonic() + timeout
@@ -173,7 +225,7 @@ def shows_boxes(markers: MarkerArray, boxes: list[tuple[np.ndarray, np.ndarray]]
     """The obstacles drawn in ``tour_markers`` are exactly ``boxes`` (by their bounds)."""
     drawn = []
     for m in markers.markers:
-        if m.ns == "obstacles":
+        if m.ns == "obstacles" and m.text.startswith(NS + "/"):  # the periodic publisher's aside
             p = np.array([[q.x, q.y, q.z] for q in m.points])
             drawn.append(np.concatenate([p.min(axis=0), p.max(axis=0)]))
     want = [np.concatenate([lo, hi]) for lo, hi in boxes]
@@ -204,10 +256,26 @@ def machine() -> dict[str, Any]:
             "date": time.strftime("%Y-%m-%d %H:%M:%S %Z")}
 
 
-def run(cycles: int, seed: int, domain: int, budget: float, timeout: float) -> dict[str, Any]:
+def log_rates(log_path: FsPath, minutes: float) -> dict[str, Any]:
+    """The node's log lines per minute, in total and by level ([INFO], [WARN], ...)."""
+    levels: Counter[str] = Counter()
+    total = 0
+    with open(log_path, encoding="utf-8", errors="replace") as f:
+        for line in f:
+            total += 1
+            if line.startswith("[") and "]" in line:
+                levels[line[1:line.index("]")]] += 1
+    per_min = max(minutes, 1e-9)
+    return {"lines": total, "lines_per_minute": round(total / per_min, 1),
+            "by_level_per_minute": {k: round(v / per_min, 1) for k, v in sorted(levels.items())},
+            "by_level": dict(sorted(levels.items()))}
+
+
+def run(cycles: int, seed: int, domain: int, budget: float, timeout: float, start_hz: float = 30.0,
+        obstacles_hz: float = 5.0, log_level: str = "info") -> dict[str, Any]:
     rng = np.random.default_rng(seed)
     failure_dir = tempfile.mkdtemp(prefix="pathcoord_soak_")
-    soak = Soak(domain, budget, failure_dir)
+    soak = Soak(domain, budget, failure_dir, start_hz, obstacles_hz, log_level)
     sent = answered = stale = 0
     outcomes: Counter[str] = Counter()
     rss: list[int] = []
@@ -255,8 +323,10 @@ def run(cycles: int, seed: int, domain: int, budget: float, timeout: float) -> d
             if (c + 1) % 100 == 0:
                 print(f"cycle {c + 1}/{cycles}: RSS {rss[-1] / 1024:.1f} MiB, {dict(outcomes)}", flush=True)
         alive = soak.proc.poll() is None
+        t_loop = time.monotonic() - t_all
     finally:
         soak.close()
+    logs = log_rates(soak.log_path, t_loop / 60.0)
     saved = sorted(str(p) for p in FsPath(failure_dir).glob("*.yaml"))
     first, last = rss[:100], rss[-100:]
     pt = np.asarray(plan_times) if plan_times else np.zeros(1)
@@ -277,6 +347,8 @@ def run(cycles: int, seed: int, domain: int, budget: float, timeout: float) -> d
         "cycle_time_s": {"median": round(float(np.median(cycle_times)), 4),
                          "max": round(float(np.max(cycle_times)), 4)},
         "wall_time_s": round(time.monotonic() - t_all, 1),
+        "start_hz": start_hz, "obstacles_hz": obstacles_hz, "node_log_level": log_level,
+        "published_beside": dict(soak.published), "node_log": logs,
         "rss_kib_per_cycle": rss,
         "machine": machine(),
     }
@@ -310,6 +382,13 @@ def markdown(r: dict[str, Any]) -> str:
         ("planning time per plan (median / p95 / max)", f"{r['planning_time_s']['median']:.3f} / "
                                                         f"{r['planning_time_s']['p95']:.3f} / "
                                                         f"{r['planning_time_s']['max']:.3f} s"),
+        ("beside the plans", f"start at {r.get('start_hz', 0):g} Hz ({r.get('published_beside', {}).get('start', 0)} "
+                             f"messages), obstacles at {r.get('obstacles_hz', 0):g} Hz "
+                             f"({r.get('published_beside', {}).get('obstacles', 0)} messages: a box with a 1 s "
+                             f"lifetime and a 32-triangle mesh)"),
+        (f"node log lines per minute (level {r.get('node_log_level', 'warn')})",
+         "-" if "node_log" not in r else f"{r['node_log']['lines_per_minute']:.1f} ("
+         + ", ".join(f"{k} {v:.1f}" for k, v in r["node_log"]["by_level_per_minute"].items()) + ")"),
         ("wall time", f"{r['wall_time_s']:.0f} s"),
     ]
     out = ["# Soak test of the path_coordinator node (bench/soak.py)", "",
@@ -327,12 +406,16 @@ def main(argv: list[str] | None = None) -> int:
                     help="ROS domain id, within the safe 0..101 (default: ROS_DOMAIN_ID, else 58)")
     ap.add_argument("--budget", type=float, default=30.0, help="the node's planning.time_budget [s]")
     ap.add_argument("--timeout", type=float, default=60.0, help="seconds to wait for one answer")
+    ap.add_argument("--start-hz", type=float, default=30.0, help="rate of the start publisher (0: none)")
+    ap.add_argument("--obstacles-hz", type=float, default=5.0,
+                    help="rate of the second, periodic obstacles publisher (0: none)")
+    ap.add_argument("--log-level", default="info", help="the node's --log-level (default %(default)s)")
     ap.add_argument("--out", default=str(ROOT / "bench" / "results" / "soak.json"))
     ap.add_argument("--md", default=None, help="markdown table (default: --out with .md)")
     a = ap.parse_args(argv)
     if a.cycles < 1:
         ap.error("--cycles must be >= 1")
-    r = run(a.cycles, a.seed, a.domain, a.budget, a.timeout)
+    r = run(a.cycles, a.seed, a.domain, a.budget, a.timeout, a.start_hz, a.obstacles_hz, a.log_level)
     out = FsPath(a.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(r, indent=1) + "\n")

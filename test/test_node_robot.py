@@ -145,16 +145,28 @@ def test_routine_input_does_not_flood_the_log(ros_factory, capfd):
     assert len(warns) == 1 and "'bad/1'" in warns[0], warns
 
 
-def test_a_bad_marker_warns_once_per_marker_not_per_message(ros_factory, capfd):
+def test_a_bad_marker_warns_once_per_marker_not_per_message(ros_factory, capfd, tmp_path):
+    import trimesh
+
     ros = ros_factory()
     node = ros.node
     bad = box_marker("bad", 1, [0, 0, 0], [1, 1, 1], frame="odom")
+    # Accepted, but with a loader's warning (its 5120-facet hull is simplified): also once.
+    sphere = tmp_path / "sphere.stl"
+    trimesh.creation.icosphere(subdivisions=4, radius=0.5).export(str(sphere))
+    mesh = box_marker("cad", 2, [0, 0, 0], [1, 1, 1])
+    mesh.type, mesh.mesh_resource = Marker.MESH_RESOURCE, "file://" + str(sphere)
+    mesh.pose.position.z = 30.0
+    mesh.scale.x = mesh.scale.y = mesh.scale.z = 1.0
     for i in range(5):
-        ros.publish(ros.obstacles_pub, MarkerArray(markers=[bad, box_marker("n", i, [10 * i, 9, 9],
-                                                                            [10 * i + 1, 10, 10])]))
+        ros.publish(ros.obstacles_pub, MarkerArray(markers=[bad, mesh, box_marker("n", i, [10 * i, 9, 9],
+                                                                                  [10 * i + 1, 10, 10])]))
         wait_for(lambda i=i: f"n/{i}" in node.inputs()["obstacles"], f"message {i}")
-    warns = [ln for ln in node_lines(capfd.readouterr().err, "WARN") if "'bad/1'" in ln]
-    assert len(warns) == 1, warns
+    time.sleep(0.2)  # the log lines of the last message come just after its state
+    warns = node_lines(capfd.readouterr().err, "WARN")
+    assert len([ln for ln in warns if "'bad/1'" in ln]) == 1, warns
+    assert len([ln for ln in warns if "'cad/2'" in ln]) == 1, warns
+    assert "cad/2" in node.inputs()["obstacles"]
 
 
 # ---------------------------------------------------------------------------- finding 7

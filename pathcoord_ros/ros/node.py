@@ -447,11 +447,15 @@ class PathCoordinator(Node):
         updates, warnings = conv.markers_to_updates(msg, self._frame(), self.mesh_cache)
         now = time.monotonic()
         with self._state_lock:
-            for u in updates:  # a marker taken in may warn again should it go bad later
-                if u.key is not None:
+            # One WARN per marker while it keeps giving warnings (rejected, or accepted with a
+            # loader's note such as a simplified mesh hull); a marker that comes in clean
+            # again may warn anew later.
+            warned_now = {w.key for w in warnings}
+            for u in updates:
+                if u.key is not None and u.key not in warned_now:
                     self._warned_markers.discard(u.key)
-            fresh = [w for w in warnings if w.key not in self._warned_markers]
-            self._warned_markers.update(w.key for w in warnings if w.key is not None)
+            fresh = [w for w in warnings if w.key is None or w.key not in self._warned_markers]
+            self._warned_markers.update(k for k in warned_now if k is not None)
             store = conv.apply_updates(self._obstacles, updates)
             expires = dict(self._expires)
             for u in updates:
