@@ -28,7 +28,6 @@ from visualization_msgs.msg import Marker, MarkerArray
 from pathcoord_ros.core import planner
 from pathcoord_ros.core.geometry import ConvexPolyhedron
 from pathcoord_ros.ros import conversions as conv
-from pathcoord_ros.ros.lifecycle import LifecyclePathCoordinator
 from pathcoord_ros.ros.node import LATCHED_QOS, PathCoordinator
 
 PARAMS_FILE = REPO / "config" / "path_coordinator.yaml"
@@ -274,6 +273,8 @@ class _Lifecycle:
 
 
 def test_lifecycle_node_configure_activate_deactivate_cleanup(ros_factory, monkeypatch):
+    from pathcoord_ros.ros.lifecycle import LifecyclePathCoordinator
+
     ros = ros_factory(node=False)
     node = ros.start_node(node_class=LifecyclePathCoordinator, wait=False)
     lc = _Lifecycle(ros)
