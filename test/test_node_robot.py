@@ -19,16 +19,18 @@ from geometry_msgs.msg import PoseStamped
 from lifecycle_msgs.msg import Transition
 from lifecycle_msgs.srv import ChangeState, GetState
 from nav_msgs.msg import Path
-from node_harness import DOMAIN, FRAME, TIMEOUT, box_marker, wait_for
+from node_harness import DOMAIN, FRAME, TIMEOUT, box_marker, tour_request, wait_for
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker, MarkerArray
 
+from pathcoord_interfaces.srv import PlanTour
 from pathcoord_ros.core import planner
 from pathcoord_ros.core.geometry import ConvexPolyhedron
 from pathcoord_ros.ros import conversions as conv
 from pathcoord_ros.ros.node import LATCHED_QOS, PathCoordinator
+
+R = PlanTour.Response
 
 PARAMS_FILE = REPO / "config" / "path_coordinator.yaml"
 SHELF = ([2.0, -1.0, -1.0], [3.0, 1.0, 1.0])  # blocks goal 0 -> goal 1
@@ -52,10 +54,11 @@ def test_failed_plan_clears_the_latched_tour(ros_factory):
     ros = ros_factory()
     ros.obstacles(shelf(), expect=["shelves/7"])
     ros.goals(GOALS)
-    assert ros.plan_tour().success
+    assert ros.plan_tour().error_code == R.NONE
     ros.obstacles(box_marker("pallets", 1, *PALLET), expect=["pallets/1", "shelves/7"])
     resp = ros.plan_tour()
-    assert not resp.success and "goal 2" in resp.message and "pallets/1" in resp.message, resp.message
+    assert resp.error_code == R.GOAL_IN_OBSTACLE, resp.error_msg
+    assert "goal 2" in resp.error_msg and "pallets/1" in resp.error_msg, resp.error_msg
     # A controller that joins now must not get the old tour, which cuts the pallet.
     paths, markers = ros.latched(Path, "tour"), ros.latched(MarkerArray, "tour_markers")
     wait_for(lambda: paths and markers, "the latched tour and tour_markers")
@@ -177,11 +180,10 @@ def test_a_plan_without_obstacles_names_a_publisher_with_incompatible_qos(ros_fa
     pub.publish(MarkerArray(markers=[shelf()]))  # never received: QoS mismatch
     ros.goals(GOALS)
     resp = ros.plan_tour()
-    assert resp.success, resp.message
-    answer = json.loads(resp.message)
-    assert answer["obstacles"] == 0
-    notes = [w for w in answer["warnings"] if "test_client_2" in w]
-    assert len(notes) == 1 and "volatile" in notes[0] and "obstacles_transient_local" in notes[0], answer
+    assert resp.error_code == R.NONE, resp.error_msg
+    assert json.loads(resp.details_json)["obstacles"] == 0
+    notes = [w for w in resp.warnings if "test_client_2" in w]
+    assert len(notes) == 1 and "volatile" in notes[0] and "obstacles_transient_local" in notes[0], resp.warnings
 
 
 # ---------------------------------------------------------------------------- finding 9
@@ -197,7 +199,7 @@ def test_marker_lifetime_expires_the_obstacle(ros_factory):
     pallet.lifetime = Duration(sec=600)
     ros.obstacles(pallet, expect=["pallets/3", "shelves/7"])
     ros.goals(GOALS[[0, 1, 3]])
-    answer = json.loads(ros.plan_tour().message)
+    answer = json.loads(ros.plan_tour().details_json)
     assert answer["obstacles"] == 2
 
 
@@ -240,16 +242,16 @@ def test_frames_slash_empty_and_start_timeout(ros_factory):
     ros.publish(ros.start_pub, PoseStamped())  # default-constructed: empty frame, origin
     wait_for(lambda: node._start_error is not None, "the empty-frame start to be rejected")
     resp = ros.plan_tour()
-    assert not resp.success and "start" in resp.message and "empty header.frame_id" in resp.message, resp.message
+    assert resp.error_code == R.INVALID_START, resp.error_msg
+    assert "start" in resp.error_msg and "empty header.frame_id" in resp.error_msg, resp.error_msg
     ros.start(START)
-    answer = json.loads(ros.plan_tour().message)
+    answer = json.loads(ros.plan_tour().details_json)
     assert answer["start"] == START.tolist() and answer["frame_id"] == "/map"
     time.sleep(2.5)  # past start_timeout: the start is forgotten
     resp = ros.plan_tour()
-    assert resp.success, resp.message
-    answer = json.loads(resp.message)
-    assert answer["start"] is None
-    assert any("start_timeout" in w for w in answer["warnings"]), answer["warnings"]
+    assert resp.error_code == R.NONE, resp.error_msg
+    assert json.loads(resp.details_json)["start"] is None
+    assert any("start_timeout" in w for w in resp.warnings), resp.warnings
     paths = ros.latched(Path, "tour")
     wait_for(lambda: paths, "the tour")
     assert paths[-1].header.frame_id == "map"
@@ -285,10 +287,10 @@ def test_lifecycle_node_configure_activate_deactivate_cleanup(ros_factory, monke
     ros.obstacles(shelf(), expect=["shelves/7"])  # inputs are taken in while inactive
     ros.goals(GOALS)
     resp = ros.plan_tour()
-    assert not resp.success and "not active" in resp.message, resp.message
+    assert resp.error_code != R.NONE and "not active" in resp.error_msg, resp.error_msg
     assert lc.go(Transition.TRANSITION_ACTIVATE) and lc.state() == "active"
     resp = ros.plan_tour()
-    assert resp.success, resp.message
+    assert resp.error_code == R.NONE, resp.error_msg
     paths = ros.latched(Path, "tour")
     wait_for(lambda: paths, "the latched tour of the active node")
     assert len(paths[-1].poses) > len(GOALS)
@@ -303,16 +305,16 @@ def test_lifecycle_node_configure_activate_deactivate_cleanup(ros_factory, monke
         return real(*args, **kwargs)
 
     monkeypatch.setattr(planner, "plan_request", slow_plan)
-    fut = ros.tour_cli.call_async(Trigger.Request())
+    fut = ros.tour_cli.call_async(tour_request())
     try:
         wait_for(entered.is_set, "the plan to start")
         assert lc.go(Transition.TRANSITION_DEACTIVATE) and lc.state() == "inactive"
         wait_for(fut.done, "the answer of the aborted plan")
-        assert not fut.result().success and "not active" in fut.result().message
+        assert fut.result().error_code != R.NONE and "not active" in fut.result().error_msg
     finally:
         release.set()
     monkeypatch.setattr(planner, "plan_request", real)
-    assert not ros.plan_tour().success
+    assert ros.plan_tour().error_code != R.NONE
 
     assert lc.go(Transition.TRANSITION_CLEANUP) and lc.state() == "unconfigured"
     wait_for(lambda: not ros.tour_cli.service_is_ready(), "plan_tour to go away")
@@ -320,5 +322,5 @@ def test_lifecycle_node_configure_activate_deactivate_cleanup(ros_factory, monke
     assert lc.go(Transition.TRANSITION_CONFIGURE) and lc.go(Transition.TRANSITION_ACTIVATE)
     ros.wait_services()
     resp = ros.plan_tour()
-    assert not resp.success and resp.message.startswith("no goals yet"), resp.message  # inputs forgotten
+    assert resp.error_code == R.NO_GOALS and "none received yet" in resp.error_msg, resp.error_msg  # forgotten
     assert lc.go(Transition.TRANSITION_ACTIVE_SHUTDOWN) and lc.state() == "finalized"
