@@ -173,6 +173,22 @@ class NodeHarness:
         wait_for(lambda: pub.get_subscription_count() > 0, f"a subscriber on {pub.topic_name}")
         pub.publish(msg)
 
+    def publish_until(self, pub: Any, msg: Any, cond: Callable[[], Any], what: str,
+                      timeout: float = TIMEOUT) -> None:
+        """Publish ``msg`` again every 0.25 s until ``cond()``: for a VOLATILE topic, where a
+        message sent right after the publisher sees the match may still be dropped by a
+        reader that has not yet matched the publisher (no history is re-sent)."""
+        wait_for(lambda: pub.get_subscription_count() > 0, f"a subscriber on {pub.topic_name}")
+        end = time.monotonic() + timeout
+        while True:
+            pub.publish(msg)
+            try:
+                wait_for(cond, what, timeout=min(0.25, max(0.0, end - time.monotonic())))
+                return
+            except AssertionError:
+                if time.monotonic() >= end:
+                    raise
+
     def obstacles(self, *markers: Marker, expect: list[str] | None = None) -> None:
         """Publish markers; with ``expect``, wait until the node holds exactly those obstacles."""
         self.publish(self.obstacles_pub, MarkerArray(markers=list(markers)))
@@ -184,7 +200,6 @@ class NodeHarness:
         it holds exactly these goals, or (a bad pose or frame) it has refused them."""
         g = np.asarray(goals, float).reshape(-1, 3)
         before = self.node._goals_error
-        self.publish(self.goals_pub, conv.goals_to_pose_array(g, frame))
 
         def taken() -> bool:
             with self.node._state_lock:
@@ -193,14 +208,16 @@ class NodeHarness:
                 return cur.shape == g.shape and np.array_equal(cur, g)
             return err is not None and err is not before
 
-        wait_for(taken, f"the node to take in the {len(g)} goals")
+        # goals is a volatile topic: published again until taken in (see publish_until)
+        self.publish_until(self.goals_pub, conv.goals_to_pose_array(g, frame), taken,
+                           f"the node to take in the {len(g)} goals")
 
     def start(self, point: Any, frame: str = FRAME) -> None:
         """Publish the start and wait until the node holds it."""
         p = np.asarray(point, float)
-        self.publish(self.start_pub, conv.point_to_pose_stamped(p, frame))
-        wait_for(lambda: self.node.inputs()["start"] is not None
-                 and np.allclose(self.node.inputs()["start"], p), "the node to hold the start")
+        self.publish_until(self.start_pub, conv.point_to_pose_stamped(p, frame),
+                           lambda: self.node.inputs()["start"] is not None
+                           and np.allclose(self.node.inputs()["start"], p), "the node to hold the start")
 
     def latched(self, msg_type: Any, topic: str) -> list[Any]:
         """A new subscription (created now, so it gets only what is latched or comes later)."""

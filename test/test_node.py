@@ -301,8 +301,8 @@ def test_obstacles_latched_before_node_start_and_volatile_option(ros, ros_factor
     volatile = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                           durability=DurabilityPolicy.VOLATILE)
     pub = r2.client.create_publisher(MarkerArray, "obstacles", volatile)
-    r2.publish(pub, MarkerArray(markers=[box_marker("v", 0, [20, 20, 20], [21, 21, 21])]))
-    wait_for(lambda: "v/0" in node.inputs()["obstacles"], "the marker from a volatile publisher")
+    r2.publish_until(pub, MarkerArray(markers=[box_marker("v", 0, [20, 20, 20], [21, 21, 21])]),
+                     lambda: "v/0" in node.inputs()["obstacles"], "the marker from a volatile publisher")
 
 
 def _flatten(d: dict, prefix: str = "") -> dict:

@@ -239,8 +239,8 @@ def test_frames_slash_empty_and_start_timeout(ros_factory):
     node = ros.node
     ros.obstacles(shelf(), expect=["shelves/7"])  # 'map' == '/map'
     ros.goals(GOALS, frame="/map")
-    ros.publish(ros.start_pub, PoseStamped())  # default-constructed: empty frame, origin
-    wait_for(lambda: node._start_error is not None, "the empty-frame start to be rejected")
+    ros.publish_until(ros.start_pub, PoseStamped(),  # default-constructed: empty frame, origin
+                      lambda: node._start_error is not None, "the empty-frame start to be rejected")
     resp = ros.plan_tour()
     assert resp.error_code == R.INVALID_START, resp.error_msg
     assert "start" in resp.error_msg and "empty header.frame_id" in resp.error_msg, resp.error_msg
