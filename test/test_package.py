@@ -28,11 +28,12 @@ PYTHON_KEYS = {
     "fcl": "python-fcl-pip",
     "pytest": "python3-pytest",
     "hypothesis": "python3-hypothesis",
+    "numba": "python3-numba",
 }
 #: Keys that rosdep does not know (checked: not in rosdistro's rosdep/*.yaml).
 NOT_ROSDEP_KEYS = {"python3-fcl-pip", "python3-fcl", "python3-trimesh"}
 #: Optional benchmark-only modules (requirements-bench.txt), never imported by the product.
-OPTIONAL = {"ompl", "elkai", "ortools", "numba", "psutil"}
+OPTIONAL = {"ompl", "elkai", "ortools", "psutil"}
 
 
 def _imports(paths: list[Path]) -> set[str]:
@@ -48,7 +49,7 @@ def _imports(paths: list[Path]) -> set[str]:
 
 
 def _third_party(names: set[str]) -> set[str]:
-    local = {"pathcoord_ros", "pathcoord_interfaces", "common", "node_harness", "bench", "conftest"}
+    local = {"pathcoord_ros", "common", "node_harness", "bench", "conftest"}  # pathcoord_interfaces: a ROS package
     return {n for n in names if n not in sys.stdlib_module_names and n not in local and not n.startswith("test_")}
 
 
