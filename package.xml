@@ -23,6 +23,7 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-numba</exec_depend>
   <exec_depend>python3-trimesh-pip</exec_depend>
   <!-- the compiled TSP local search (requirements.txt pins the PyPI version) -->
   <exec_depend>python3-numba</exec_depend>
