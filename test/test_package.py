@@ -88,6 +88,9 @@ def test_package_xml_declares_every_import_by_its_rosdep_key():
         key = name if _is_ros_package(name) else PYTHON_KEYS.get(name)
         assert key is not None, f"tests import {name!r}: add its rosdep key to PYTHON_KEYS"
         assert key in run | deps["test_depend"], f"tests import {name!r}: package.xml lacks test_depend {key}"
+    root = ET.parse(REPO / "package.xml").getroot()
+    listed = [e.text.strip() for tag in ("depend", "exec_depend", "test_depend") for e in root.iter(tag) if e.text]
+    assert len(listed) == len(set(listed)), f"declared twice: {sorted({k for k in listed if listed.count(k) > 1})}"
     bad = (run | deps["test_depend"]) & NOT_ROSDEP_KEYS
     assert not bad, f"not rosdep keys (rosdep install fails): {sorted(bad)}"
 
