@@ -17,7 +17,7 @@ only the others; the answer is the same as planning from scratch. ``params`` lis
 parameter table (names, defaults, ranges, meanings) that ``--set`` and the node's
 parameters share. A scene file's optional ``params`` mapping applies too, with ``--set`` taking precedence.
 
-Exit status (shared/INTERFACE.md): 0 on success, 2 on bad input (scene, parameter,
+Exit status (docs/INTERFACE.md): 0 on success, 2 on bad input (scene, parameter,
 missing file, bad option; the reason in one line on stderr), 1 on any other failure
 (planning failed, budget exceeded, a bug; one line on stderr, a traceback with
 ``--debug``).

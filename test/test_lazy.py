@@ -173,7 +173,9 @@ def test_cancel_stops_the_pool_at_once(pool_always):
 
 
 def test_budget_holds_with_workers(pool_always):
-    sc = load_scene(SCENES / "dense_rocks.yaml")
+    # a scene whose all-pairs plan takes many seconds on any machine (40 goals among 60
+    # rocks: 780 legs, most blocked), so a 1 s budget cannot be met
+    sc = scene_from_dict(generate_scene(40, 60, "rock", seed=11))
     t0 = time.monotonic()
     with pytest.raises(BudgetExceeded):
         plan(sc, Params({"planning.pairs": "all", "planning.workers": 2, "planning.time_budget": 1.0}))

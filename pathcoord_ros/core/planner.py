@@ -97,7 +97,7 @@ class PlanResult:
         return bool(self.tour.open)
 
     def to_json(self) -> dict[str, Any]:
-        """The ``pathcoord plan --json`` object (keys of shared/INTERFACE.md, plus details)."""
+        """The ``pathcoord plan --json`` object (keys of docs/INTERFACE.md, plus details)."""
         n = len(self.goals)
         comp = self.computed
         L = self.pair_lengths

@@ -7,7 +7,7 @@ stays a thin adapter and everything here is testable without a running ROS graph
 one piece of state, :class:`MeshCache` (converted meshes by URI, scale and file stamp),
 is owned and passed in by the caller.
 
-Input policy (shared/INTERFACE.md): a bad marker or a bad pose is REJECTED with a
+Input policy (docs/INTERFACE.md): a bad marker or a bad pose is REJECTED with a
 warning that names it (``ns/id`` for markers, the index for goal poses) and the rest of
 the message is kept. Functions therefore return ``(result, warnings)``; only a problem
 that spoils a whole message (a frame mismatch of a ``PoseArray``) raises

@@ -1,6 +1,6 @@
 """The ``path_coordinator`` ROS 2 node: a thin adapter over :mod:`pathcoord_ros.core`.
 
-Interface (shared/INTERFACE.md; every name relative, so the node can be namespaced and
+Interface (docs/INTERFACE.md; every name relative, so the node can be namespaced and
 remapped):
 
 - subscriptions ``obstacles`` (visualization_msgs/MarkerArray; reliable, transient local
