@@ -364,7 +364,7 @@ def test_mesh_resource_arch_goal_under_it_tour_through_it(ros, tmp_path):
     m.pose.orientation.w = 1.0
     m.scale.x = m.scale.y = m.scale.z = 1.0
     goals = np.array([[0.0, -3.0, 1.0], [0.0, 0.0, 1.0], [0.0, 3.0, 1.2]])
-    ros.publish_scene(goals=goals, start=None, markers=MarkerArray(markers=[m]))
+    publish_scene(ros, goals=goals, start=None, markers=MarkerArray(markers=[m]))
     wait_for(lambda: node.inputs()["obstacles"] == ["arches/0"], "the arch")
     resp = ros.plan_tour()
     assert resp.error_code == PlanTour.Response.NONE, resp.error_msg
@@ -389,7 +389,7 @@ def test_second_plan_reuses_legs_after_one_obstacle_marker_moves(ros):
     """Issue 13: the node keeps its last plan's legs; after one obstacle marker moves, the
     answer says how many legs were reused and planned, and the tour is a from-scratch plan's."""
     node = ros.start_node()
-    ros.publish_scene()
+    publish_scene(ros)
     resp = ros.plan_tour()
     assert resp.error_code == PlanTour.Response.NONE, resp.error_msg
     first = json.loads(resp.details_json)
@@ -397,7 +397,7 @@ def test_second_plan_reuses_legs_after_one_obstacle_marker_moves(ros):
     assert first["legs_reused"] == 0 and first["legs_planned"] == blocked_legs > 0
     lo, hi = BOXES[("shelves", 8)]
     moved_lo, moved_hi = [lo[0], lo[1] + 0.5, lo[2]], [hi[0], hi[1] + 0.5, hi[2]]
-    ros.publish_when_matched(ros.obstacles_pub, MarkerArray(markers=[box_marker("shelves", 8, moved_lo, moved_hi)]))
+    ros.publish(ros.obstacles_pub, MarkerArray(markers=[box_marker("shelves", 8, moved_lo, moved_hi)]))
     wait_for(lambda: np.allclose(node._snapshot().obstacles[1].bounds, [moved_lo, moved_hi]),
              "the node to take in the moved obstacle")
     resp = ros.plan_tour()

@@ -82,8 +82,10 @@ def exact_open_length(L: np.ndarray, first: int | None = None) -> float:
 
 # ---------------------------------------------------------------------------- the action
 def test_compute_tour_feedback_at_every_stage_and_during_legs(ros_factory):
+    # all pairs, so that the stages run once each in order (the lazy search interleaves
+    # "legs" and "tsp" events and grows legs_total: test_lazy.py covers that)
     scene = load_scene(SCENES / "shelves.yaml")
-    ros = ros_factory()
+    ros = ros_factory(planning__pairs="all")
     ros.obstacles(*scene_markers(scene), expect=[f"scene/{i}" for i in range(len(scene.obstacles))])
     feedback: list = []
     handle = ros.compute_tour(feedback, goals=scene.goals)

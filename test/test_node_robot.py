@@ -26,7 +26,6 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from pathcoord_interfaces.srv import PlanTour
 from pathcoord_ros.core import planner
-from pathcoord_ros.core.geometry import ConvexPolyhedron
 from pathcoord_ros.ros import conversions as conv
 from pathcoord_ros.ros.node import LATCHED_QOS, PathCoordinator
 
@@ -209,13 +208,13 @@ def test_a_republished_mesh_marker_is_not_converted_again(ros_factory, tmp_path,
     mesh = tmp_path / "crate.stl"
     trimesh.creation.box(extents=(1.0, 1.0, 1.0)).export(str(mesh))
     calls: list[Any] = []
-    real = ConvexPolyhedron.from_mesh_file.__func__
+    real = conv.read_mesh_file
 
-    def counting(cls: Any, *args: Any, **kwargs: Any) -> Any:
+    def counting(*args: Any, **kwargs: Any) -> Any:  # the converter's one read of the file
         calls.append(args[0])
-        return real(cls, *args, **kwargs)
+        return real(*args, **kwargs)
 
-    monkeypatch.setattr(ConvexPolyhedron, "from_mesh_file", classmethod(counting))
+    monkeypatch.setattr(conv, "read_mesh_file", counting)
     ros = ros_factory()
     node = ros.node
     for x in (10.0, 12.0, 14.0):  # a periodic publisher moving the crate

@@ -29,11 +29,17 @@ PYTHON_KEYS = {
     "pytest": "python3-pytest",
     "hypothesis": "python3-hypothesis",
     "numba": "python3-numba",
+    "platformdirs": "python3-platformdirs",
 }
+#: Imported modules that rosdistro has no key for: pip-only, pinned in requirements.txt
+#: (the README says to pip-install them on a Jazzy system); never declared in package.xml.
+PIP_ONLY = {"coacd"}
 #: Keys that rosdep does not know (checked: not in rosdistro's rosdep/*.yaml).
 NOT_ROSDEP_KEYS = {"python3-fcl-pip", "python3-fcl", "python3-trimesh"}
 #: Optional benchmark-only modules (requirements-bench.txt), never imported by the product.
 OPTIONAL = {"ompl", "elkai", "ortools", "psutil"}
+#: Optional product dependencies, imported only when asked for (``planning.executor: ray``).
+OPTIONAL_PRODUCT = {"ray"}
 
 
 def _imports(paths: list[Path]) -> set[str]:
@@ -49,7 +55,8 @@ def _imports(paths: list[Path]) -> set[str]:
 
 
 def _third_party(names: set[str]) -> set[str]:
-    local = {"pathcoord_ros", "common", "node_harness", "bench", "conftest"}  # pathcoord_interfaces: a ROS package
+    # the repository's own modules (pathcoord_interfaces is a ROS package, declared as one)
+    local = {"pathcoord_ros", "bench"} | {p.stem for p in (REPO / "test").glob("*.py")}
     return {n for n in names if n not in sys.stdlib_module_names and n not in local and not n.startswith("test_")}
 
 
@@ -73,7 +80,11 @@ def test_package_xml_declares_every_import_by_its_rosdep_key():
     run = deps["exec_depend"] | deps["depend"]
     product = sorted((REPO / "pathcoord_ros").rglob("*.py")) + sorted((REPO / "launch").glob("*.py"))
     missing = []
-    for name in sorted(_third_party(_imports(product))):
+    requirements = (REPO / "requirements.txt").read_text()
+    for name in sorted(_third_party(_imports(product)) - OPTIONAL_PRODUCT):
+        if name in PIP_ONLY:
+            assert re.search(rf"^{name}==", requirements, re.M), f"{name!r} is pip-only: pin it in requirements.txt"
+            continue
         key = name if _is_ros_package(name) else PYTHON_KEYS.get(name)
         assert key is not None, f"{name!r} is imported by the package: add its rosdep key to PYTHON_KEYS"
         if key not in run:

@@ -33,7 +33,7 @@ import tempfile
 import threading
 from collections import OrderedDict
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 from urllib.parse import unquote, urlparse
 
@@ -46,7 +46,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from ..core.errors import InputError, InvalidGoalError, PathcoordError
 from ..core.geometry import MAX_COORDINATE, ConvexPolyhedron, read_mesh_file
-from ..core.mesh import decompose
+from ..core.mesh import MeshPieces, decompose
 
 ObstacleKey = tuple[str, int]
 
@@ -395,8 +395,8 @@ def marker_to_pieces(m: Marker, frame_id: str, mesh_options: Mapping[str, Any] |
     ``mesh_options``, default ``auto``; ``hull`` gives :func:`marker_to_obstacle`'s
     single hull); every other type is :func:`marker_to_obstacle`. All pieces carry the
     marker's name ``ns/id``. With a ``mesh_cache``, a MESH_RESOURCE marker re-published
-    unchanged (same file stamp, scale, pose and decomposition settings) is not
-    decomposed again."""
+    with the same mesh (file stamp), scale and decomposition settings is not decomposed
+    again, only moved to its pose."""
     opts = dict(mesh_options or {})
     mode = opts.get("mesh.decomposition", "auto")
     if m.type not in (Marker.MESH_RESOURCE, Marker.TRIANGLE_LIST) or mode == "hull":
@@ -406,14 +406,10 @@ def marker_to_pieces(m: Marker, frame_id: str, mesh_options: Mapping[str, Any] |
     warnings: list[str] = []
     try:
         R, t = pose_to_transform(m.pose, f"marker {name!r}: pose")
-        key = None
-        if m.type == Marker.MESH_RESOURCE and mesh_cache is not None:
-            src = _mesh_source_key(m, scale)
-            key = None if src is None else ("pieces", src, name, R.tobytes(), t.tobytes(), mode,
-                                            opts.get("mesh.cache_dir") or None)
-            hit = mesh_cache.lookup(key)
-            if hit is not None:
-                return list(hit[0]), list(hit[1]), hit[2]
+        cache_dir = opts.get("mesh.cache_dir") or None
+        if m.type == Marker.MESH_RESOURCE:
+            mp = _posed(_mesh_pieces(m, scale, mode, cache_dir, mesh_cache), name, R, t)
+            return list(mp.pieces), list(mp.warnings), mp
         if m.type == Marker.TRIANGLE_LIST:
             pts = np.array([[p.x, p.y, p.z] for p in m.points], dtype=np.float64).reshape(-1, 3)
             if not np.all(np.isfinite(pts)):
@@ -422,16 +418,40 @@ def marker_to_pieces(m: Marker, frame_id: str, mesh_options: Mapping[str, Any] |
                 raise InputError(f"marker {name!r}: TRIANGLE_LIST needs a multiple of 3 points, "
                                  f"got {len(pts)}")
             v, f = (pts * scale) @ R.T + t, np.arange(len(pts)).reshape(-1, 3)
-        else:
-            v, f = _mesh_arrays(m, name, scale, R, t)
-        mp = decompose(v, f, name, mode=mode, cache_dir=opts.get("mesh.cache_dir") or None)
+        mp = decompose(v, f, name, mode=mode, cache_dir=cache_dir)
     except InputError as e:
-        msg = str(e)
+        msg = str(e).replace(repr(_MESH_PLACEHOLDER), repr(name))
         raise type(e)(msg if repr(name) in msg else f"marker {name!r}: {msg}") from None
     warnings.extend(mp.warnings)
-    if key is not None:
-        mesh_cache.store(key, (tuple(mp.pieces), tuple(warnings), mp))
     return list(mp.pieces), warnings, mp
+
+
+def _mesh_pieces(m: Marker, scale: np.ndarray, mode: str, cache_dir: str | None,
+                 mesh_cache: MeshCache | None) -> MeshPieces:
+    """The pieces of a MESH_RESOURCE marker's mesh in the mesh's own frame (scaled, not
+    posed), named by a placeholder: decomposed once per mesh file stamp, scale and
+    settings when a ``mesh_cache`` is given (a re-published or moved marker costs a rigid
+    transform), and otherwise from core.mesh's on-disk cache."""
+    src = _mesh_source_key(m, scale) if mesh_cache is not None else None
+    key = None if src is None else ("pieces", src, mode, cache_dir)
+    hit = mesh_cache.lookup(key) if mesh_cache is not None else None
+    if hit is not None:
+        return hit
+    v, f = _mesh_arrays(m, _MESH_PLACEHOLDER, scale, np.eye(3), np.zeros(3))
+    local = decompose(v, f, _MESH_PLACEHOLDER, mode=mode, cache_dir=cache_dir)
+    if mesh_cache is not None:
+        mesh_cache.store(key, local)
+    return local
+
+
+def _posed(local: MeshPieces, name: str, R: np.ndarray, t: np.ndarray) -> MeshPieces:
+    """``local`` (mesh frame, placeholder name) moved into the marker's pose and named: the
+    pieces of a rigidly moved mesh are the moved pieces, and they still contain it."""
+    ph = repr(_MESH_PLACEHOLDER)
+    return replace(local, name=name,
+                   pieces=tuple(p.transformed(R, t).renamed(name) for p in local.pieces),
+                   vertices=np.asarray(local.vertices, float) @ R.T + t,
+                   warnings=tuple(w.replace(ph, repr(name)) for w in local.warnings))
 
 
 def _checked_marker(m: Marker, frame_id: str) -> tuple[str, np.ndarray]:
