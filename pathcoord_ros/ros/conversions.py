@@ -411,13 +411,8 @@ def marker_to_pieces(m: Marker, frame_id: str, mesh_options: Mapping[str, Any] |
             mp = _posed(_mesh_pieces(m, scale, mode, cache_dir, mesh_cache), name, R, t)
             return list(mp.pieces), list(mp.warnings), mp
         if m.type == Marker.TRIANGLE_LIST:
-            pts = np.array([[p.x, p.y, p.z] for p in m.points], dtype=np.float64).reshape(-1, 3)
-            if not np.all(np.isfinite(pts)):
-                raise InputError(f"marker {name!r}: non-finite points")
-            if len(pts) < 3 or len(pts) % 3:
-                raise InputError(f"marker {name!r}: TRIANGLE_LIST needs a multiple of 3 points, "
-                                 f"got {len(pts)}")
-            v, f = (pts * scale) @ R.T + t, np.arange(len(pts)).reshape(-1, 3)
+            pts = _triangle_points(m, name, scale, R, t)
+            v, f = pts, np.arange(len(pts)).reshape(-1, 3)
         mp = decompose(v, f, name, mode=mode, cache_dir=cache_dir)
     except InputError as e:
         msg = str(e).replace(repr(_MESH_PLACEHOLDER), repr(name))
@@ -452,6 +447,16 @@ def _posed(local: MeshPieces, name: str, R: np.ndarray, t: np.ndarray) -> MeshPi
                    pieces=tuple(p.transformed(R, t).renamed(name) for p in local.pieces),
                    vertices=np.asarray(local.vertices, float) @ R.T + t,
                    warnings=tuple(w.replace(ph, repr(name)) for w in local.warnings))
+
+
+def _triangle_points(m: Marker, name: str, scale: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """A TRIANGLE_LIST marker's points (3 per triangle), checked, scaled and posed."""
+    pts = np.array([[p.x, p.y, p.z] for p in m.points], dtype=np.float64).reshape(-1, 3)
+    if not np.all(np.isfinite(pts)):
+        raise InputError(f"marker {name!r}: non-finite points")
+    if len(pts) < 3 or len(pts) % 3:
+        raise InputError(f"marker {name!r}: TRIANGLE_LIST needs a multiple of 3 points, got {len(pts)}")
+    return (pts * scale) @ R.T + t
 
 
 def _checked_marker(m: Marker, frame_id: str) -> tuple[str, np.ndarray]:
@@ -508,13 +513,7 @@ def marker_to_obstacle(m: Marker, frame_id: str,
                 unit = ConvexPolyhedron.cylinder(np.zeros(3), np.eye(3), 0.5, 1.0, name)
                 poly = ConvexPolyhedron.from_points((unit.vertices * scale) @ R.T + t, name)
         elif m.type == Marker.TRIANGLE_LIST:
-            pts = np.array([[p.x, p.y, p.z] for p in m.points], dtype=np.float64).reshape(-1, 3)
-            if not np.all(np.isfinite(pts)):
-                raise InputError(f"marker {name!r}: non-finite points")
-            if len(pts) < 3 or len(pts) % 3:
-                raise InputError(f"marker {name!r}: TRIANGLE_LIST needs a multiple of 3 points, "
-                                 f"got {len(pts)}")
-            poly = ConvexPolyhedron.from_points((pts * scale) @ R.T + t, name)
+            poly = ConvexPolyhedron.from_points(_triangle_points(m, name, scale, R, t), name)
         else:  # MESH_RESOURCE
             poly, warnings = _mesh_obstacle(m, name, scale, R, t, mesh_cache)
     except InputError as e:  # ShapeError included: re-raise the same type, naming the marker
