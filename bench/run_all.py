@@ -58,9 +58,9 @@ NODE_SECTIONS = {
 
 # ------------------------------------------------------------------------------ tour
 def run_tour(quick: bool) -> dict[str, Any]:
-    """bench/tour.py through its command line (it is a colleague's script), JSON kept."""
+    """bench/tour.py through its command line, its JSON kept."""
     stamp = machine_stamp()
-    args = ["--json", str(RESULTS / "tour.json")]
+    args = ["--json", str((RESULTS / "tour.json").relative_to(ROOT))]
     args += (["--seeds", "1", "--max-n", "60", "--size", "200,500", "--old-cap", "60"] if quick
              else ["--seeds", "3"])
     RESULTS.mkdir(parents=True, exist_ok=True)
