@@ -332,3 +332,42 @@ def pyplot():
 def log(msg: str) -> None:
     """Progress line on stderr (keeps stdout for tables)."""
     print(f"[{time.strftime('%H:%M:%S')}] {msg}", file=sys.stderr, flush=True)
+
+
+def ompl_length_problem(lo: Sequence[float], hi: Sequence[float], p: Sequence[float], q: Sequence[float],
+                        valid: Callable[[Any], bool], planner: str,
+                        motion_validator: Callable[[Any], Any] | None = None) -> tuple[Any, list[Any]]:
+    """An OMPL ``SimpleSetup`` in the box ``[lo, hi]`` of R^3 from ``p`` to ``q``, minimising
+    path length with the planner class ``planner`` (``ompl.geometric``'s name): state
+    validity ``valid(state)``, and ``motion_validator(si)`` (a ``MotionValidator`` subclass)
+    in place of OMPL's discrete checker when given. Returns ``(ss, keep)``: ``keep`` holds
+    every object C++ refers to, which must outlive the solve. OMPL's seed must be set by the
+    caller before this (it must precede every other OMPL object)."""
+    from ompl import base as ob
+    from ompl import geometric as og
+
+    space = ob.RealVectorStateSpace(3)
+    bounds = ob.RealVectorBounds(3)
+    for d in range(3):
+        bounds.setLow(d, float(lo[d]))
+        bounds.setHigh(d, float(hi[d]))
+    space.setBounds(bounds)
+    ss = og.SimpleSetup(space)
+    si = ss.getSpaceInformation()
+    ss.setStateValidityChecker(valid)
+    keep: list[Any] = [space, bounds, ss]
+    if motion_validator is not None:
+        mv = motion_validator(si)
+        si.setMotionValidator(mv)
+        keep.append(mv)
+    st, gl = space.allocState(), space.allocState()
+    for d in range(3):
+        st[d], gl[d] = float(p[d]), float(q[d])
+    ss.setStartAndGoalStates(st, gl)
+    obj = ob.PathLengthOptimizationObjective(si)
+    ss.setOptimizationObjective(obj)
+    pl = getattr(og, planner)(si)
+    ss.setPlanner(pl)
+    keep += [st, gl, obj, pl]
+    return ss, keep
+

@@ -37,6 +37,7 @@ from bench.common import (  # noqa: E402
     machine_stamp,
     md_table,
     median,
+    ompl_length_problem,
     run_isolated,
     save_json,
     seconds,
@@ -123,7 +124,6 @@ def ompl_room(seed: int, budget: float) -> dict[str, Any]:
     ou.RNG.setSeed(int(seed) + 1)
     ou.setLogLevel(ou.LOG_NONE)
     from ompl import base as ob
-    from ompl import geometric as og
 
     from pathcoord_ros.core.scene import load_scene
     from pathcoord_ros.core.verify import Verifier
@@ -149,25 +149,7 @@ def ompl_room(seed: int, budget: float) -> dict[str, Any]:
             q = np.array([[s2[0], s2[1], s2[2]]])
             return not bool(ver.segments_violate(p, q)[0])
 
-    space = ob.RealVectorStateSpace(3)
-    bounds = ob.RealVectorBounds(3)
-    for d in range(3):
-        bounds.setLow(d, float(lo[d]))
-        bounds.setHigh(d, float(hi[d]))
-    space.setBounds(bounds)
-    ss = og.SimpleSetup(space)
-    si = ss.getSpaceInformation()
-    ss.setStateValidityChecker(valid)
-    mv = CapsuleMotionValidator(si)
-    si.setMotionValidator(mv)
-    st, gl = space.allocState(), space.allocState()
-    for d in range(3):
-        st[d], gl[d] = float(g[0, d]), float(g[1, d])
-    ss.setStartAndGoalStates(st, gl)
-    obj = ob.PathLengthOptimizationObjective(si)
-    ss.setOptimizationObjective(obj)
-    pl = og.InformedRRTstar(si)
-    ss.setPlanner(pl)
+    ss, _keep = ompl_length_problem(lo, hi, g[0], g[1], valid, "InformedRRTstar", CapsuleMotionValidator)
     t0 = time.perf_counter()
     ss.solve(float(budget))
     out: dict[str, Any] = {"seed": seed, "budget": budget, "solve_s": time.perf_counter() - t0,

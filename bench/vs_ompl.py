@@ -47,6 +47,7 @@ from bench.common import (  # noqa: E402
     machine_stamp,
     md_table,
     median,
+    ompl_length_problem,
     pyplot,
     run_isolated,
     save_json,
@@ -152,7 +153,6 @@ def ompl_runs(scene_path: str, pairs: list[list[int]], seed: int, mode: str,
     ou.RNG.setSeed(int(seed) + 1)          # must precede every other OMPL object; 0 is not allowed
     ou.setLogLevel(ou.LOG_NONE)
     from ompl import base as ob
-    from ompl import geometric as og
 
     from pathcoord_ros.core.scene import load_scene
 
@@ -187,29 +187,9 @@ def ompl_runs(scene_path: str, pairs: list[list[int]], seed: int, mode: str,
     for i, j in pairs:
         for planner in planners:
             for budget in budgets:
-                space = ob.RealVectorStateSpace(3)
-                bounds = ob.RealVectorBounds(3)
-                for d in range(3):
-                    bounds.setLow(d, float(lo[d]))
-                    bounds.setHigh(d, float(hi[d]))
-                space.setBounds(bounds)
-                ss = og.SimpleSetup(space)
-                si = ss.getSpaceInformation()
-                ss.setStateValidityChecker(valid)
-                if mode == "exact":
-                    mv = ExactMotionValidator(si)
-                    si.setMotionValidator(mv)
-                    keep.append(mv)
-                st, gl = space.allocState(), space.allocState()
-                for d in range(3):
-                    st[d] = float(goals[i, d])
-                    gl[d] = float(goals[j, d])
-                ss.setStartAndGoalStates(st, gl)
-                obj = ob.PathLengthOptimizationObjective(si)
-                ss.setOptimizationObjective(obj)
-                pl = getattr(og, planner)(si)
-                ss.setPlanner(pl)
-                keep += [space, bounds, ss, st, gl, obj, pl]
+                ss, objs = ompl_length_problem(lo, hi, goals[i], goals[j], valid, planner,
+                                               ExactMotionValidator if mode == "exact" else None)
+                keep += objs
                 counters.update(states=0, motions=0)
                 t0 = time.perf_counter()
                 ss.solve(float(budget))
