@@ -22,6 +22,7 @@ import statistics
 import subprocess
 import sys
 import time
+from typing import Any
 
 import numpy as np
 
@@ -34,6 +35,19 @@ SCENES = {
     "demo_scene": os.path.join(ROOT, "config", "demo_scene.yaml"),
     "columns": os.path.join(ROOT, "data", "scenes", "columns.yaml"),
 }
+
+
+def _stop(ex: Any, node: Any, ctx: Any, node_proc: subprocess.Popen) -> None:
+    """Tear down a measurement's client (executor, node, context), then the node process
+    (SIGINT, killed if it has not exited after 10 s)."""
+    ex.shutdown()
+    node.destroy_node()
+    ctx.try_shutdown()
+    node_proc.send_signal(2)
+    try:
+        node_proc.wait(timeout=10)
+    except subprocess.TimeoutExpired:
+        node_proc.kill()
 
 
 def _node_latency(scene_path: str, repeats: int, domain: int) -> dict:
@@ -99,14 +113,7 @@ def _node_latency(scene_path: str, repeats: int, domain: int) -> dict:
             plan_s.append(float(fut.result().planning_time))
         return {"latency_s": lat, "planning_time_s": plan_s, "length": float(answer.length)}
     finally:
-        ex.shutdown()
-        node.destroy_node()
-        ctx.try_shutdown()
-        node_proc.send_signal(2)
-        try:
-            node_proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            node_proc.kill()
+        _stop(ex, node, ctx, node_proc)
 
 
 def _cancel_latency(repeats: int, domain: int) -> dict:
@@ -170,14 +177,7 @@ def _cancel_latency(repeats: int, domain: int) -> dict:
                             else str(res.result().status))
         return {"cancel_latency_s": out, "statuses": statuses}
     finally:
-        ex.shutdown()
-        node.destroy_node()
-        ctx.try_shutdown()
-        node_proc.send_signal(2)
-        try:
-            node_proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            node_proc.kill()
+        _stop(ex, node, ctx, node_proc)
 
 
 def _core(scene_path: str, repeats: int) -> dict:
