@@ -612,6 +612,18 @@ def _solve_rows(S, G, EA, EB, off, T0, tol, max_it, n_pre, accelerate):
 
 
 @njit(cache=True, nogil=True)
+def _row_at(Sr, Gr, EAr, EBr, T0r, Ar, Ur, lnr, freer):
+    """Set up one row (its edges' frames into ``Ar``, ``Ur``, ``lnr``, ``freer``) and return
+    its arc-length parameters at ``T0r``, clamped to the edges."""
+    _row_setup(Sr, Gr, EAr, EBr, 0.0, Ar, Ur, lnr, freer)
+    n = EAr.shape[0]
+    s = np.empty(n)
+    for i in range(n):
+        s[i] = min(max(T0r[i], 0.0), 1.0) * lnr[i]
+    return s
+
+
+@njit(cache=True, nogil=True)
 def _sweep_rows(S, G, EA, EB, off, T0):
     """One RCA sweep from parameters ``T0`` on every row; returns the new t (N,)."""
     B = off.shape[0] - 1
@@ -624,10 +636,7 @@ def _sweep_rows(S, G, EA, EB, off, T0):
     for r in range(B):
         lo, hi = off[r], off[r + 1]
         n = hi - lo
-        _row_setup(S[r], G[r], EA[lo:hi], EB[lo:hi], 0.0, A[lo:hi], U[lo:hi], ln[lo:hi], free[lo:hi])
-        s = np.empty(n)
-        for i in range(n):
-            s[i] = min(max(T0[lo + i], 0.0), 1.0) * ln[lo + i]
+        s = _row_at(S[r], G[r], EA[lo:hi], EB[lo:hi], T0[lo:hi], A[lo:hi], U[lo:hi], ln[lo:hi], free[lo:hi])
         P = np.empty((n + 2, 3))
         _chain_into(P, S[r], G[r], A[lo:hi], U[lo:hi], s)
         _sweep(P, A[lo:hi], U[lo:hi], ln[lo:hi], free[lo:hi], s)
@@ -650,10 +659,7 @@ def _length_rows(S, G, EA, EB, off, T0):
     for r in range(B):
         lo, hi = off[r], off[r + 1]
         n = hi - lo
-        _row_setup(S[r], G[r], EA[lo:hi], EB[lo:hi], 0.0, A[lo:hi], U[lo:hi], ln[lo:hi], free[lo:hi])
-        s = np.empty(n)
-        for i in range(n):
-            s[i] = min(max(T0[lo + i], 0.0), 1.0) * ln[lo + i]
+        s = _row_at(S[r], G[r], EA[lo:hi], EB[lo:hi], T0[lo:hi], A[lo:hi], U[lo:hi], ln[lo:hi], free[lo:hi])
         P = np.empty((n + 2, 3))
         out[r] = _length_at(P, S[r], G[r], A[lo:hi], U[lo:hi], s, 0.0)
     return out
