@@ -129,6 +129,7 @@ def project_runs(scene_path: str, pairs: list[list[int]], repeats: int = 5) -> d
                     "cold_wall_s": cold, "free": not world.polyline_blocked(pts),
                     "cli_pairwise_s": None if cli is None else cli["timing"]["pairwise"],
                     "cli_length": None if cli is None else cli["pair_lengths"][0][1],
+                    "cli_kernels_s": None if cli is None else cli["timing"].get("kernels"),
                     "points": np.asarray(pts).tolist()})
     walls, res, stages = [], None, []
     for _ in range(repeats):
@@ -323,6 +324,8 @@ def summarise(data: dict[str, Any]) -> dict[str, Any]:
         cli = [p["cli_pairwise_s"] for p in proj.values() if p.get("cli_pairwise_s") is not None]
         row["cold_wall"] = median(cold) if cold else None
         row["cli_pairwise_median"] = median(cli) if cli else None
+        kern = [p["cli_kernels_s"] for p in proj.values() if p.get("cli_kernels_s") is not None]
+        row["cli_kernels_median"] = median(kern) if kern else None
         row["cli_le_best"] = all(p.get("cli_length") is not None and p["cli_length"] <= p["length"] * (1 + 1e-3)
                                  for p in proj.values())
         before = s.get("before")
@@ -425,6 +428,7 @@ def render(data: dict[str, Any]) -> str:
     for r in summ["scenes"]:
         lrows.append([r["name"], seconds(r.get("before_wall_median")), seconds(r["project_wall_median"]),
                       seconds(r.get("cold_wall")), seconds(r.get("cli_pairwise_median")),
+                      seconds(r.get("cli_kernels_median")),
                       fmt(big / r["project_wall_median"], 3) + "x",
                       fmt(big / r["cli_pairwise_median"], 3) + "x" if r.get("cli_pairwise_median") else "-",
                       "yes" if r.get("cli_le_best") else "**NO**", "reused" if r.get("ompl_reused") else "new"])
@@ -434,9 +438,12 @@ def render(data: dict[str, Any]) -> str:
             "`plan_single_path` **warm** = repeated queries on one obstacle set (the prepared scene's graph, "
             "built once, reused: the node's `plan_path`); **cold** = the first query in a process (its own "
             "ellipsoid graph); **2-goal CLI** = the pairwise stage of `pathcoord plan --json` on a 2-goal "
-            "scene in a fresh process (its JSON timing). 'CLI length ok': the CLI's leg within 0.1 % of the "
+            "scene in a fresh process (its JSON timing); **CLI kernel load** = the same process's "
+            "`timing.kernels`: loading the compiled kernels from numba's disk cache before the plan "
+            "(`core.warmup.load_kernels`, once per process, start-up work like an import, not part of the "
+            "leg; the node does it before it is ready). 'CLI length ok': the CLI's leg within 0.1 % of the "
             "single query's. OMPL runs 'reused' were kept from the previous run (same pairs, budgets, seeds).",
-            "", md_table(["scene", "before", "warm", "cold", "2-goal CLI", f"{big:g} s / warm",
+            "", md_table(["scene", "before", "warm", "cold", "2-goal CLI", "CLI kernel load", f"{big:g} s / warm",
                           f"{big:g} s / CLI", "CLI length ok", "OMPL runs"], lrows), ""]
     # discrete-checker detail
     drows = []

@@ -411,8 +411,10 @@ def _cmd_plan(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
             raise UsageError(f"--trace-mga {i}-{j}: the scene has {what}")
 
     from .core.planner import plan
+    from .core.warmup import load_kernels
 
     trace: dict[tuple[int, int], list] | None = {p: [] for p in pairs} if pairs else None
+    t_kernels = load_kernels()   # start-up work of the process, timed apart from the plan
     result = plan(scene, params, trace=trace, cache=cache)
 
     # Where the human-readable text goes: stdout, unless stdout carries the JSON.
@@ -423,6 +425,7 @@ def _cmd_plan(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
             print(file=text_out)
 
     obj = _jsonable(result.to_json())
+    obj["timing"]["kernels"] = t_kernels
     obj.setdefault("scene_file", os.path.abspath(args.scene))
     obj.setdefault("params", _jsonable(dict(params)))
     if args.json_out == "-":

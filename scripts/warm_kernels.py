@@ -1,34 +1,17 @@
 """Compile (or load from numba's cache) every compiled kernel of pathcoord_ros once.
 
 Run by scripts/venv.sh after installing, so that the first plan, CLI call or node start
-does not pay the compilation. Prints the time it took.
+does not pay the compilation (:func:`pathcoord_ros.core.warmup.load_kernels`). Prints the
+time it took.
 """
 
 from __future__ import annotations
 
-import time
-
-import numpy as np
-
-from pathcoord_ros.core.geometry import ConvexPolyhedron
-from pathcoord_ros.core.rca import path_length, rca_batch, rca_sweep
-from pathcoord_ros.core.vgraph import VisibilityGraph
-from pathcoord_ros.core.world import World
+from pathcoord_ros.core.warmup import load_kernels
 
 
 def main() -> None:
-    t = time.perf_counter()
-    a, b = np.zeros((2, 3, 3)), np.ones((2, 3, 3))
-    for acc in (True, False):
-        rca_batch([0, 0, 0], [1, 1, 1], a, b, accelerate=acc)
-    rca_sweep([0, 0, 0], [1, 1, 1], a, b, np.full((2, 3), 0.5))
-    path_length([0, 0, 0], [1, 1, 1], a, b, np.full((2, 3), 0.5))
-    w = World([ConvexPolyhedron.box([0, 0, 0], [1, 1, 1], "b")])
-    P, Q = np.array([[-1.0, 0.5, 0.5]]), np.array([[2.0, 0.5, 0.5]])
-    w.segments_blocked(P, Q)
-    w.segments_blocked_by(P, Q)
-    VisibilityGraph(w, np.vstack([P, Q]), 1)
-    print(f"pathcoord_ros kernels ready in {time.perf_counter() - t:.1f} s")
+    print(f"pathcoord_ros kernels ready in {load_kernels():.1f} s")
 
 
 if __name__ == "__main__":

@@ -154,6 +154,7 @@ from ..core.legcache import LegCache
 from ..core.params import PARAM_SPECS, SPECS, Params, ParamSpec
 from ..core.progress import Progress
 from ..core.scene import save_scene, scene_from_parts
+from ..core.warmup import load_kernels
 from . import conversions as conv
 from . import tour_answer as answer
 from .tour_answer import FrameMismatchError, NoGoalsError
@@ -316,6 +317,11 @@ class PathCoordinator(Node):
         self._tour_group = ReentrantCallbackGroup()
         self._path_group = MutuallyExclusiveCallbackGroup()
         self._interfaces: list[Any] = []
+        # the compiled kernels are loaded before the node says it is ready, so that the
+        # first request does not pay for them (once per process)
+        t_kernels = load_kernels()
+        if t_kernels > 0:
+            self.get_logger().debug(f"compiled kernels loaded in {t_kernels * 1e3:.0f} ms")
         if self._CREATE_AT_INIT:
             self._create_interfaces()
 

@@ -1,0 +1,68 @@
+"""Loading the compiled kernels before the first plan.
+
+The hot path (RCA, the segment tests, the seeding graph's link test, the TSP's local
+search) is compiled by numba and cached on disk beside the sources (``cache=True``;
+``scripts/venv.sh`` compiles it once). A fresh process still has to *load* each compiled
+function from that cache on its first call: some 10 ms per kernel, about 40 ms for the
+first leg of a process. That is start-up work, like importing an extension module, not
+the cost of a leg; a long-lived caller (the node, a benchmark, a script planning many
+times) pays it once. :func:`load_kernels` pays it up front, on purpose, by planning one
+tiny leg (the paper's box) and one tiny tour through the public functions, so that every
+kernel a plan uses is loaded whatever module it lives in. The node calls it before it
+says it is ready, and ``pathcoord plan`` before it plans (its JSON reports the time as
+``timing.kernels``, apart from the plan's stages). When the disk cache is missing the
+same call compiles the kernels (tens of seconds), which the first plan would otherwise do.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+
+__all__ = ["load_kernels"]
+
+_lock = threading.Lock()
+_loaded_in: float | None = None
+
+
+def load_kernels() -> float:
+    """Load (or compile) every compiled kernel of the core once per process.
+
+    Returns the seconds this call spent: the first call's loading time, 0.0 afterwards.
+    Thread-safe; a failure to load is not an error here (the first plan will load or
+    compile the kernel itself, and report any real problem)."""
+    global _loaded_in
+    with _lock:
+        if _loaded_in is not None:
+            return 0.0
+        t0 = time.perf_counter()
+        from .geometry import ConvexPolyhedron
+        from .legs import plan_leg, prepare_scene
+        from .localsearch import warm_up
+        from .params import Params
+        from .rca import path_length, rca_batch, rca_sweep
+        from .tsp import solve_tsp
+        from .vgraph import VisibilityGraph
+        from .world import World
+
+        world = World([ConvexPolyhedron.box([2.5, 1.0, 0.0], [4.0, 3.0, 2.0], "warm_up_box")])
+        # the paper's worked example: a blocked leg (seeding graph, MGA, RCA, segment tests)
+        plan_leg(prepare_scene(world), np.array([3.0, 0.5, 0.5]), np.array([3.5, 4.0, 3.0]), Params())
+        # the kernels' other entry points (plain RCA, sweeps, lengths, link tests)
+        a, b = np.zeros((2, 3, 3)), np.ones((2, 3, 3))
+        for acc in (True, False):
+            rca_batch([0, 0, 0], [1, 1, 1], a, b, accelerate=acc)
+        rca_sweep([0, 0, 0], [1, 1, 1], a, b, np.full((2, 3), 0.5))
+        path_length([0, 0, 0], [1, 1, 1], a, b, np.full((2, 3), 0.5))
+        P, Q = np.array([[2.0, 2.0, -1.0]]), np.array([[2.0, 2.0, 3.0]])
+        world.segments_blocked(P, Q)
+        world.segments_blocked_by(P, Q)
+        VisibilityGraph(world, np.vstack([P, Q]), 1)
+        rng = np.random.default_rng(0)
+        X = rng.random((12, 3))
+        solve_tsp(np.linalg.norm(X[:, None] - X[None], axis=2), Params())
+        warm_up()
+        _loaded_in = time.perf_counter() - t0
+        return _loaded_in
