@@ -383,3 +383,91 @@ def test_freed_pieces_of_a_moved_box_are_the_slab_it_left():
     _, stats = _legs(cache, [new], pts)
     assert stats["added"] == 1 and stats["removed"] == 1 and stats["freed_pieces"] == 1
     assert stats["kept"] >= 1
+
+
+# ---------------------------------------------------------------------------- the warm start
+def test_insert_cheapest_keeps_the_partial_tour_and_inserts_where_cheapest():
+    from pathcoord_ros.core.tsp import insert_cheapest, tour_length
+
+    rng = np.random.default_rng(4)
+    X = rng.random((9, 3))
+    D = np.linalg.norm(X[:, None] - X[None], axis=2)
+    partial = [4, 0, 7, 2]
+    got = insert_cheapest(D, partial)
+    assert sorted(got) == list(range(9))
+    assert [x for x in got if x in partial] == partial            # the old sequence, unchanged
+    # each insertion (in index order) at the cheapest position: replay it by brute force
+    o = list(partial)
+    for x in range(9):
+        if x in o:
+            continue
+        o = min((o[:k + 1] + [x] + o[k + 1:] for k in range(len(o))), key=lambda t: tour_length(D, t))
+    assert tour_length(D, got) == pytest.approx(tour_length(D, o), rel=1e-12)
+    # an open tour from a fixed first node never gets a node before it
+    op = insert_cheapest(D, [3, 5, 1], open_tour=True, first=3)
+    assert op[0] == 3 and sorted(op) == list(range(9))
+
+
+def test_replan_starts_the_tour_search_from_the_previous_tour():
+    base = _small_scene(11, 9, 5)
+    edited = copy.deepcopy(base)
+    edited["goals"] = edited["goals"][1:] + [[6.3, 6.3, 2.9]]     # one goal gone, one new
+    cache = LegCache()
+    r0 = plan(scene_from_dict(base), P0, cache=cache)
+    assert "warm_start" not in r0.tour.stages                    # nothing to start from
+    old = [tuple(base["goals"][i]) for i in r0.order]
+    r1 = plan(scene_from_dict(edited), P0, cache=cache.copy())
+    assert r1.tour.stages["warm_start"] == {"previous_points": 8, "inserted": 1}
+    assert r1.tour.stages["lazy"]["warm_start"] is True
+    r2 = plan(scene_from_dict(edited), P0.with_values({"tsp.warm_start": False}), cache=cache.copy())
+    assert "warm_start" not in r2.tour.stages and r2.tour.stages["lazy"]["warm_start"] is False
+    # the warm tour is a tour of the new goals, as short as the fresh search's here
+    assert sorted(r1.order) == list(range(9))
+    assert r1.tour_length <= r2.tour_length * (1 + 1e-9)
+    kept = [tuple(edited["goals"][i]) for i in r1.order if tuple(edited["goals"][i]) in old]
+    assert len(kept) == 8
+    # unchanged scene: the previous tour again, to the bit
+    r3 = plan(scene_from_dict(base), P0, cache=cache)
+    assert r3.order == r0.order and r3.tour_length == r0.tour_length
+
+
+def test_cli_reuse_carries_the_tour_and_checks_file_legs_in_full(tmp_path, capsys):
+    sc = yaml.safe_load((SCENES / "shelves.yaml").read_text())
+    (tmp_path / "a.yaml").write_text(yaml.safe_dump(sc))
+    a, b = str(tmp_path / "a.json"), str(tmp_path / "b.json")
+    assert cli_main(["plan", str(tmp_path / "a.yaml"), "--json", a, "-q"]) == 0
+    ra = json.loads(open(a).read())
+    tour = ra["reuse"]["tour"]
+    assert tour["open"] is False and sorted(tour["cycle"]) == list(range(len(sc["goals"])))
+    assert cli_main(["plan", str(tmp_path / "a.yaml"), "--reuse", a, "--json", b, "-q"]) == 0
+    rb = json.loads(open(b).read())
+    assert rb["tsp"]["warm_start"]["inserted"] == 0 and rb["order"] == ra["order"]
+    # legs read from a file were not checked in this process: all of them are, in full
+    assert rb["pairwise"]["verify_reused_against_added"] == 0 and rb["pairwise"]["reused"] > 0
+    # so a tampered leg from a file is caught (here: a bent leg cut straight through its shelf)
+    bent = next(k for k, p in ra["pair_paths"].items() if len(p) > 2)
+    p0, p1 = np.array(ra["pair_paths"][bent][0]), np.array(ra["pair_paths"][bent][-1])
+    ra["pair_paths"][bent] = [p0.tolist(), ((p0 + p1) / 2).tolist(), p1.tolist()]
+    (tmp_path / "bad.json").write_text(json.dumps(ra))
+    capsys.readouterr()
+    assert cli_main(["plan", str(tmp_path / "a.yaml"), "--reuse", str(tmp_path / "bad.json"), "-q"]) != 0
+    err = capsys.readouterr().err
+    assert f"the reused leg ({bent.replace('-', ', ')}) (from the earlier result) fails" in err, err
+
+
+def test_reused_legs_verified_before_are_checked_against_the_added_obstacles_only():
+    base = _small_scene(3, 8, 6)
+    moved = copy.deepcopy(base)
+    b = moved["obstacles"][2]["box"]
+    b["min"][0] += 0.5
+    b["max"][0] += 0.5
+    cache = LegCache()
+    plan(scene_from_dict(base), P0, cache=cache)
+    r1 = plan(scene_from_dict(moved), P0, cache=cache)
+    pw = r1.pairwise.stats
+    assert r1.verified and pw["reused"] > 0
+    assert 0 < pw["verify_reused_against_added"] <= pw["reused"]
+    # and every path of the answer passes the full check all the same
+    sc = scene_from_dict(moved)
+    assert not Verifier(sc.obstacles, clearance=sc.robot_radius).verify_paths(
+        {**r1.pair_paths, "tour": r1.tour_path})

@@ -30,7 +30,7 @@ dict of the pairs actually planned, never an m x m array of paths.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -39,7 +39,7 @@ import numpy as np
 from .pairwise import PairPath
 from .params import Params
 from .progress import Reporter
-from .tsp import TSPResult, open_length, solve_tsp, tour_length
+from .tsp import TSPResult, insert_cheapest, open_length, solve_tsp, tour_length
 from .world import World
 
 __all__ = ["LazyResult", "candidate_pairs", "close_blocked_legs", "lazy_tour_search", "lower_bounds", "one_bend_bounds",
@@ -199,7 +199,7 @@ def _tour_edges(order: list[int], open_: bool = False) -> list[Pair]:
 def lazy_tour_search(D: np.ndarray, computed: np.ndarray, plan: Callable[[list[Pair]], dict[Pair, PairPath]],
                      params: Params, first: int | None = 0, deadline: float | None = None,
                      reporter: Reporter | None = None, force: Iterable[Pair] = (),
-                     max_final: int = 3) -> LazyResult:
+                     max_final: int = 3, initial_order: Sequence[int] | None = None) -> LazyResult:
     """Run the lazy search (module docstring) on the bound matrix ``D`` (m, m; modified
     in place: exact lengths replace bounds as legs are planned) and ``computed`` (m, m
     bool, True where ``D`` is already exact, e.g. visible pairs).
@@ -214,7 +214,9 @@ def lazy_tour_search(D: np.ndarray, computed: np.ndarray, plan: Callable[[list[P
     ``solve_tsp`` runs on the matrix as it is then (the heuristic TSP lands in different
     basins for different seeds), the last one a polish from the best tour.
     ``reporter`` hears ``legs_total`` grow round by round and ``tsp`` before every tour
-    search."""
+    search. ``initial_order`` (a replan's warm start: the previous tour, completed over
+    ``D`` by :func:`~.tsp.insert_cheapest`) replaces the first fresh search by a polish from
+    it, and the final searches by one polish from the best tour."""
     t_all = time.monotonic()
     m = D.shape[0]
     legs: dict[Pair, PairPath] = {}
@@ -256,7 +258,11 @@ def lazy_tour_search(D: np.ndarray, computed: np.ndarray, plan: Callable[[list[P
              else params.with_values({"tsp.polish": "oropt"}))
     first_round = set(candidate_pairs(D, params["planning.lazy_candidates"])) | set(force)
     n_first = plan_pairs(first_round)
-    res = solve(None)
+    warm = None
+    if initial_order is not None and not resolve_each:
+        warm = insert_cheapest(D, initial_order, open_, first)
+        max_final = 1
+    res = solve(warm)
     order = list(res.order)
     rounds = 0
     finals = 0
@@ -297,7 +303,7 @@ def lazy_tour_search(D: np.ndarray, computed: np.ndarray, plan: Callable[[list[P
     iu = np.triu_indices(m, 1)
     n_pairs = len(iu[0])
     n_computed = int(np.count_nonzero(computed[iu]))
-    stats = {"rounds": rounds, "final_polishes": finals, "first_round_legs": n_first,
+    stats = {"rounds": rounds, "final_polishes": finals, "warm_start": warm is not None, "first_round_legs": n_first,
              "legs_per_round": per_round, "bent_planned": len(legs), "pairs_computed": n_computed,
              "pairs": n_pairs, "time_s": {**timing, "total": time.monotonic() - t_all}}
     stages["lazy"] = stats

@@ -86,6 +86,8 @@ class _Leg:
     length: float
     points: np.ndarray | None     # (k, 3), read-only; None when unreachable
     method: str
+    verified: bool = False        # checked by the independent verifier in the plan that made it
+    from_file: bool = False       # read from an earlier result (JSON), not planned in this process
 
 
 @dataclass(frozen=True)
@@ -115,6 +117,7 @@ class _State:
     obstacles: dict[str, _Obstacle]
     tol: float
     legs: dict[PairKey, _Leg]
+    tour: tuple[tuple[PointKey, ...], bool] | None = None   # the last tour's points in order, open?
 
 
 def _empty() -> _State:
@@ -140,6 +143,13 @@ class LegCache:
         self.reused = 0
         self.planned = 0
         self.reused_pairs: list[tuple[int, int]] = []
+        #: reused pairs whose leg the verifier passed when it was planned (see :meth:`get`)
+        self.reused_verified: list[tuple[int, int]] = []
+        #: reused pairs whose leg was read from an earlier result's JSON
+        self.reused_from_file: list[tuple[int, int]] = []
+        #: names of the obstacles the last :meth:`update` found added or moved; None when
+        #: it kept nothing (first plan, or the cache was cleared)
+        self.added_names: list[str] | None = None
 
     def __len__(self) -> int:
         return len(self._state.legs)
@@ -151,7 +161,7 @@ class LegCache:
         """An independent cache with the same legs and obstacle set (counters reset)."""
         new = LegCache()
         st = self._state
-        new._state = _State(st.context, dict(st.obstacles), st.tol, dict(st.legs))
+        new._state = _State(st.context, dict(st.obstacles), st.tol, dict(st.legs), st.tour)
         return new
 
     def clear(self) -> None:
@@ -182,6 +192,7 @@ class LegCache:
             if old.context != ctx:
                 stats["cleared"] = None if old.context is None else _why(old.context, ctx)
                 self._state = _State(ctx, new_obs, world.tol, {})
+                self.added_names = None
             else:
                 removed = [n for n, o in old.obstacles.items() if new_obs.get(n, _NONE).digest != o.digest]
                 added = [o for o in world.obstacles
@@ -192,11 +203,14 @@ class LegCache:
                 stats["freed_pieces"] = len(freed)
                 legs = _filter(old.legs, added, freed, world, stats)
                 stats["kept"] = len(legs)
-                self._state = _State(ctx, new_obs, world.tol, legs)
+                self._state = _State(ctx, new_obs, world.tol, legs, old.tour)
+                self.added_names = [o.name for o in added]
             self.last_update = stats
             self.reused = 0
             self.planned = 0
             self.reused_pairs = []
+            self.reused_verified = []
+            self.reused_from_file = []
         return dict(stats)
 
     def retain(self, points: np.ndarray) -> int:
@@ -208,7 +222,7 @@ class LegCache:
             legs = {k: v for k, v in st.legs.items() if k[0] in keep and k[1] in keep}
             dropped = len(st.legs) - len(legs)
             if dropped:
-                self._state = _State(st.context, st.obstacles, st.tol, legs)
+                self._state = _State(st.context, st.obstacles, st.tol, legs, st.tour)
         if dropped:
             self.last_update["dropped_goals"] = self.last_update.get("dropped_goals", 0) + dropped
         return dropped
@@ -224,6 +238,8 @@ class LegCache:
         legs = self._state.legs
         known: dict[tuple[int, int], PairPath] = {}
         todo: list[tuple[int, int]] = []
+        verified: list[tuple[int, int]] = []
+        from_file: list[tuple[int, int]] = []
         for i, j in pairs:
             i, j = int(i), int(j)
             a, b = keys[i], keys[j]
@@ -235,9 +251,15 @@ class LegCache:
             if p is not None and a > b:
                 p = p[::-1]
             known[(i, j)] = PairPath(i, j, leg.length, None if p is None else p.copy(), method=leg.method)
+            if leg.verified:
+                verified.append((i, j))
+            if leg.from_file:
+                from_file.append((i, j))
         with self._lock:
             self.reused += len(known)
             self.reused_pairs.extend(known)
+            self.reused_verified.extend(verified)
+            self.reused_from_file.extend(from_file)
         return known, todo
 
     def put(self, points: np.ndarray, legs: Mapping[tuple[int, int], PairPath]) -> None:
@@ -255,6 +277,54 @@ class LegCache:
                     path.setflags(write=False)
                 store[(a, b) if a <= b else (b, a)] = _Leg(float(pp.length), path, str(pp.method))
             self.planned += len(legs)
+
+    def mark_verified(self, points: np.ndarray, pairs: Sequence[tuple[int, int]]) -> int:
+        """Note that the independent verifier passed the stored legs of ``pairs`` (indices
+        into ``points``) against the obstacle set of the last :meth:`update`: a later plan
+        that reuses one needs to check it only against the obstacles added since. Legs read
+        from JSON start unverified. Returns how many stored legs were marked."""
+        pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        count = 0
+        with self._lock:
+            store = self._state.legs
+            for i, j in pairs:
+                a, b = point_key(pts[int(i)]), point_key(pts[int(j)])
+                k = (a, b) if a <= b else (b, a)
+                leg = store.get(k)
+                if leg is not None and not leg.verified:
+                    store[k] = _Leg(leg.length, leg.points, leg.method, True, leg.from_file)
+                    count += 1
+        return count
+
+    # ------------------------------------------------------------------ the last tour
+    def remember_tour(self, points: np.ndarray, cycle: Sequence[int], open_tour: bool) -> None:
+        """Keep the tour just planned (``cycle``: indices into ``points`` in tour order; a
+        closed tour without its repeated first point) for the next plan's warm start."""
+        pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        tour = (tuple(point_key(pts[int(i)]) for i in cycle), bool(open_tour))
+        with self._lock:
+            st = self._state
+            self._state = _State(st.context, st.obstacles, st.tol, st.legs, tour)
+
+    def previous_tour(self, points: np.ndarray, open_tour: bool) -> list[int] | None:
+        """The last remembered tour over the points still among ``points``, as indices into
+        ``points`` in its order (points it did not visit are left out); None when there is
+        none, it was of the other kind (open / closed), or fewer than two of its points
+        remain."""
+        tour = self._state.tour
+        if tour is None or tour[1] != bool(open_tour):
+            return None
+        pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        index = {}
+        for i, x in enumerate(pts):
+            index.setdefault(point_key(x), i)
+        out, seen = [], set()
+        for k in tour[0]:
+            i = index.get(k)
+            if i is not None and i not in seen:
+                out.append(i)
+                seen.add(i)
+        return out if len(out) >= 2 else None
 
     def serve(self, points: np.ndarray, pairs: Sequence[tuple[int, int]],
               plan_fn: Callable[[list[tuple[int, int]]], Mapping[tuple[int, int], PairPath]],
@@ -383,12 +453,18 @@ class LegCache:
                 methods[(i, j)] = str(m)
             computed = obj.get("pair_computed")
             computed = None if computed is None else np.asarray(computed, dtype=bool).reshape(n, n)
+            tour = obj["reuse"].get("tour")
+            cycle = None if tour is None else [int(x) for x in tour["cycle"]]
+            if cycle is not None and any(not 0 <= x < len(points) for x in cycle):
+                raise ValueError(f"tour point {max(cycle)} is not among the {len(points)} points")
         except (KeyError, TypeError, ValueError, AttributeError) as e:
             raise InputError(f"{what}: malformed plan result ({type(e).__name__}: {e})") from None
         if not (np.all(np.isfinite(points)) and np.all(np.isfinite(lengths) | np.isinf(lengths))):
             raise InputError(f"{what}: non-finite goal coordinates or lengths")
         cache = cls.from_json(obj["reuse"], points, what=f"{what}: reuse")
         cache.add_legs(goals, lengths, paths, methods, computed)
+        if cycle is not None:
+            cache.remember_tour(points, cycle, bool(tour.get("open", False)))
         return cache
 
     def add_legs(self, points: np.ndarray, lengths: np.ndarray, paths: Mapping[tuple[int, int], Any],
@@ -430,7 +506,7 @@ def _store(legs: dict[PairKey, _Leg], p: np.ndarray, q: np.ndarray, length: floa
     if path is not None:
         path = (path[::-1] if a > b else path).copy()
         path.setflags(write=False)
-    legs[(a, b) if a <= b else (b, a)] = _Leg(length, path, method)
+    legs[(a, b) if a <= b else (b, a)] = _Leg(length, path, method, from_file=True)
 
 
 def _why(old: _Context, new: _Context) -> str:

@@ -186,6 +186,12 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
               "Double-bridge kicks of the 'or3' iterated local search; 0 = by the tour's size "
               "(100 per node, 1000 to 100000; it also stops after 30 per node without a gain).",
               0, 10**7),
+    ParamSpec("tsp.warm_start", bool, True,
+              "Replanning (the node's next request, 'pathcoord plan --reuse'): start the tour "
+              "search from the previous plan's tour (goals no longer there left out, new ones "
+              "inserted where cheapest) and polish it, instead of a fresh Hopfield search. The "
+              "tour then changes only where the change asks it to; false: every plan searches "
+              "from scratch."),
     ParamSpec("tour.open", bool, False,
               "Open tour: no return leg. The TSP optimises the open path, from the start when "
               "there is one, else between two free end goals; tour, order and leg lengths end at "

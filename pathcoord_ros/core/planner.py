@@ -48,6 +48,7 @@ from .params import Params
 from .progress import ProgressFn, Reporter
 from .scene import Scene, scene_from_parts
 from .tour import Tour, build_tour
+from .tsp import insert_cheapest
 from .verify import Verifier
 
 
@@ -269,6 +270,9 @@ def plan(scene: Scene, params: Params | None = None, deadline: float | None = No
     cache = cache if cache is not None else LegCache()
     cache.update(prepared, params, frame_id=scene.frame_id, robot_radius=scene.robot_radius)
     cache.retain(points)
+    open_ = bool(params["tour.open"])
+    # a replan's warm start: the previous tour over the points still there
+    warm = cache.previous_tour(points, open_) if params["tsp.warm_start"] else None
     with LegExecutor(prepared, points, params, deadline=deadline, reporter=report, traces=trace) as ex:
         def plan_fn(prs: list[tuple[int, int]]) -> dict[tuple[int, int], PairPath]:
             return cache.serve(points, prs, ex.plan, reporter=report, force=list(trace or ()))
@@ -277,7 +281,7 @@ def plan(scene: Scene, params: Params | None = None, deadline: float | None = No
             D = lower_bounds(world, points, vis)
             computed = vis.copy()
             lz = lazy_tour_search(D, computed, plan_fn, params, first=first, deadline=deadline,
-                                  reporter=report, force=list(trace or ()))
+                                  reporter=report, force=list(trace or ()), initial_order=warm)
             legs = dict(lz.legs)
             t_tsp = lz.stats["time_s"]["tsp"]
             if lz.unreachable_used:
@@ -300,6 +304,9 @@ def plan(scene: Scene, params: Params | None = None, deadline: float | None = No
     L = np.linalg.norm(P[:, None, :] - P[None, :, :], axis=2) if lz is None else lz.lengths
     for (i, j), pp in legs.items():
         L[i, j] = L[j, i] = pp.length
+    served = {k: legs[k].points for k in cache.reused_verified if k in legs}
+    # reused legs read from an earlier result's JSON (checked in full below)
+    served_any = {k for k in cache.reused_from_file if k in legs}
     closed = close_blocked_legs(points, legs, L, computed)
     t_close = time.monotonic() - t1
     pw = summarise(m, legs, prepared.built_graph(params),
@@ -324,7 +331,14 @@ def plan(scene: Scene, params: Params | None = None, deadline: float | None = No
 
     t0 = time.monotonic()
     report("tsp")
-    tour = build_tour(points, L, pw.paths, params, start_index=start_index, deadline=deadline, tsp=tsp_res)
+    initial = None
+    if warm is not None and tsp_res is None:
+        initial = insert_cheapest(L, warm, open_, first)
+    tour = build_tour(points, L, pw.paths, params, start_index=start_index, deadline=deadline, tsp=tsp_res,
+                      initial_order=initial)
+    if warm is not None:
+        tour.stages["warm_start"] = {"previous_points": len(warm), "inserted": m - len(warm)}
+    cache.remember_tour(points, tour.node_cycle, open_)
     timing["tsp"] = time.monotonic() - t0 + t_tsp
     budget_hit = bool(tour.stages.get("deadline_hit", False))
     if budget_hit:
@@ -342,11 +356,28 @@ def plan(scene: Scene, params: Params | None = None, deadline: float | None = No
             Pm = np.asarray(points, float)
             for i, j in zip(*np.nonzero(np.triu(vis, 1))):
                 checked.setdefault((int(i), int(j)), Pm[[i, j]])
+        # A leg reused unchanged from the cache passed this check when it was planned, against
+        # every obstacle still here but the added (or moved) ones: it is checked against those.
+        again = {k: checked.pop(k) for k, pts in served.items()
+                 if k in checked and legs[k].points is pts and cache.added_names is not None}
         bad = verifier.verify_paths({**checked, "tour": tour.path})
+        if again and cache.added_names and not bad:
+            names = set(cache.added_names)
+            added = Verifier([o for o in scene.obstacles if o.name in names], clearance=scene.robot_radius,
+                             tol=verifier.tol,
+                             meshes={k: v for k, v in (scene.meshes or {}).items() if k in names})
+            bad = added.verify_paths(again)
         if bad:
             cache.clear()  # a leg that fails the check must not be reused
+            from_file = sorted({v.key for v in bad if isinstance(v.key, tuple) and v.key in served_any})
+            if from_file:   # not a planner bug: a leg the caller handed in (pathcoord plan --reuse)
+                raise InputError(f"the reused leg {from_file[0]} (from the earlier result) fails the "
+                                 f"independent fcl check: {bad[0]}; plan without reusing it")
             raise VerificationError(_violation_text(bad))
+        # the stored legs just checked (a closure's path through other points is not stored)
+        cache.mark_verified(points, [k for k, pp in legs.items() if pp.method != "closure"])
         verified = True
+        pw.stats["verify_reused_against_added"] = len(again)
         timing["verify"] = time.monotonic() - t0
     timing["total"] = time.monotonic() - t_begin
     report("done")
@@ -358,6 +389,7 @@ def plan(scene: Scene, params: Params | None = None, deadline: float | None = No
                                   "path": None if pp.points is None else np.asarray(pp.points).tolist(),
                                   "method": pp.method}
                      for (i, j), pp in sorted(legs.items()) if j >= n}
+    reuse["tour"] = {"cycle": [int(x) for x in tour.node_cycle], "open": open_}
     return PlanResult(goals=goals, start=None if scene.start is None else np.asarray(scene.start, float),
                       pair_lengths=pw.lengths[:n, :n].copy(), pair_paths=goal_paths, tour=tour,
                       timing=timing, pairwise=pw, verified=verified, warnings=warnings,

@@ -63,6 +63,7 @@ __all__ = [
     "held_karp_open",
     "greedy_tour",
     "hopfield_budget",
+    "insert_cheapest",
     "nearest_neighbour",
     "open_length",
     "or_opt",
@@ -585,6 +586,46 @@ def greedy_tour(D: np.ndarray, neighbours: int | None = None) -> list[int]:
     k = DEFAULT_NEIGHBOURS if neighbours is None else neighbours
     nb = neighbour_lists(W, max(1, min(k, m - 1)))
     return [int(x) for x in greedy_edges(W, nb)]
+
+
+def insert_cheapest(D: np.ndarray, order: Sequence[int], open_tour: bool = False,
+                    first: int | None = None) -> list[int]:
+    """Complete a partial tour: ``order`` (distinct nodes of 0..m-1, e.g. the previous
+    plan's tour over the goals still there) keeps its sequence, and every node it misses
+    is inserted, in index order, where it lengthens the tour least (between two
+    neighbours, or for an open tour also at an end; never before ``first``). Unreachable
+    pairs count as longer than any real one. The warm start of a replan."""
+    D = _as_matrix(D)
+    m = D.shape[0]
+    o = [int(x) for x in order]
+    if len(set(o)) != len(o) or any(not 0 <= x < m for x in o):
+        raise InputError(f"insert_cheapest: the partial tour must hold distinct nodes of 0..{m - 1}")
+    finite = D[np.isfinite(D)]
+    big = 2.0 * float(finite.max() if finite.size else 1.0) * max(m, 1) + 1.0
+    W = np.where(np.isfinite(D), D, big)
+    if first is not None and first in o and o[0] != first:
+        k = o.index(first)
+        o = o[k:] + o[:k] if not open_tour else [first] + [x for x in o if x != first]
+    have = set(o)
+    for x in range(m):
+        if x in have:
+            continue
+        if not o:
+            o = [x]
+        else:
+            a = np.asarray(o, dtype=np.intp)
+            b = np.roll(a, -1)
+            cost = W[a, x] + W[x, b] - W[a, b]
+            if open_tour:
+                cost[-1] = W[a[-1], x]                  # after the last node
+            k = int(np.argmin(cost))
+            best = float(cost[k])
+            if open_tour and (first is None or o[0] != first) and W[x, a[0]] < best:
+                o.insert(0, x)                          # before the first node
+            else:
+                o.insert(k + 1, x)
+        have.add(x)
+    return o
 
 
 # ----------------------------------------------------------------------------- pipeline

@@ -28,8 +28,10 @@ exactly from the obstacle's half-spaces (a 2-variable linear programme).
 
 from __future__ import annotations
 
+import hashlib
 import math
 import threading
+from collections import OrderedDict
 from collections.abc import Hashable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -255,6 +257,28 @@ class MeshCheck:
         return None
 
 
+_FCL_OBJECTS: OrderedDict[tuple[str, Hashable], Any] = OrderedDict()
+_FCL_LOCK = threading.Lock()
+#: How many fcl objects the process keeps for obstacles seen before (least recently used go).
+_FCL_MAX = 4096
+_MISSING = object()
+
+
+def _geometry_digest(o: ConvexPolyhedron) -> str:
+    """A hash of the geometry fcl sees of ``o``: vertices, face planes (not the name)."""
+    h = hashlib.sha1()
+    for a in (o.vertices, o.normals, o.offsets):
+        h.update(np.ascontiguousarray(a, dtype=np.float64).tobytes())
+    return h.hexdigest()
+
+
+def clear_fcl_cache() -> None:
+    """Forget the fcl objects kept for obstacles seen before (e.g. a benchmark's 'from
+    scratch' run, which must not profit from an earlier plan)."""
+    with _FCL_LOCK:
+        _FCL_OBJECTS.clear()
+
+
 class Verifier:
     """fcl collision objects for one obstacle set, built once, checked against many paths.
 
@@ -304,13 +328,27 @@ class Verifier:
 
     @staticmethod
     def _cached(o: ConvexPolyhedron, key: Hashable, make: Any) -> Any:
-        """``make()`` once per polyhedron and key (the polyhedron is immutable)."""
+        """``make()`` once per polyhedron content and key: kept on the (immutable)
+        polyhedron, and in a bounded process-wide table keyed by a hash of its geometry,
+        so that a plan on obstacles parsed anew (the node's next request, a replan) reuses
+        the fcl objects of every obstacle that did not change."""
         cache = getattr(o, "_cache", None)
-        if cache is None:
-            return make()
-        if key not in cache:
-            cache[key] = make()
-        return cache[key]
+        if cache is not None and key in cache:
+            return cache[key]
+        ck = (_geometry_digest(o), key)
+        with _FCL_LOCK:
+            obj = _FCL_OBJECTS.get(ck, _MISSING)
+            if obj is not _MISSING:
+                _FCL_OBJECTS.move_to_end(ck)
+        if obj is _MISSING:
+            obj = make()
+            with _FCL_LOCK:
+                _FCL_OBJECTS[ck] = obj
+                while len(_FCL_OBJECTS) > _FCL_MAX:
+                    _FCL_OBJECTS.popitem(last=False)
+        if cache is not None:
+            cache[key] = obj
+        return obj
 
     def _eroded_object(self, o: ConvexPolyhedron) -> fcl.CollisionObject | None:
         """``{x : n . x <= b - tol}`` as an fcl object; None if that is empty (an obstacle
