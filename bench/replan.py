@@ -3,12 +3,15 @@
     .venv/bin/python bench/replan.py [--quick] [--seed 1] [--modes lazy,all] [--json OUT.json]
 
 On ``bench.scenegen.generate_scene(50, 50, 'shelf', seed)`` (``--quick``: 15 goals x 15
-shelves) the base scene is planned once from scratch, its legs kept in a
-:class:`pathcoord_ros.core.legcache.LegCache`; then each edit is planned twice, side by
-side in the same process: with a copy of that cache (``replan``) and from scratch
-(``scratch``), both with the same parameters and ``planning.time_budget`` 0, in both
-search modes: ``planning.pairs: lazy`` (the default: only the legs the tour search asks
-for; each edit timed 3 times, medians) and ``all`` (every pair, once). Edits:
+shelves) the base scene is planned once from scratch, its legs and tour kept in a
+:class:`pathcoord_ros.core.legcache.LegCache`; then each edit is planned three ways, side
+by side in the same process: with a copy of that cache (``replan``: the default, legs and
+the tour search's warm start), with it but ``tsp.warm_start: false`` (``legs only``) and
+from scratch (``scratch``), all with the same parameters and ``planning.time_budget`` 0,
+in both search modes: ``planning.pairs: lazy`` (the default: only the legs the tour
+search asks for; each edit timed 5 times, medians) and ``all`` (every pair, once). The
+process's fcl objects (kept by content) are reset before each timed plan to what a
+fresh process would hold: none from scratch, the base scene's for a replan. Edits:
 
 * ``move``: one shelf (drawn with the seed among those whose move keeps every goal
   valid) moved by 0.5 m along x;
@@ -40,6 +43,7 @@ from pathcoord_ros.core.legcache import LegCache  # noqa: E402
 from pathcoord_ros.core.params import Params  # noqa: E402
 from pathcoord_ros.core.planner import PlanResult, plan  # noqa: E402
 from pathcoord_ros.core.scene import scene_from_dict  # noqa: E402
+from pathcoord_ros.core.verify import Verifier, clear_fcl_cache  # noqa: E402
 
 MOVE = 0.5
 
@@ -81,8 +85,16 @@ def edits(base: dict[str, Any], seed: int) -> dict[str, dict[str, Any]]:
     return out
 
 
-def _timed_plan(d: dict[str, Any], params: Params, cache: LegCache | None) -> tuple[PlanResult, float]:
+def _timed_plan(d: dict[str, Any], params: Params, cache: LegCache | None,
+                remembered: dict[str, Any] | None = None) -> tuple[PlanResult, float]:
+    """One timed plan of scene ``d``. What the process remembers besides the leg cache (the
+    fcl objects kept by content) is set as a fresh process would have it: nothing for a
+    plan from scratch, the obstacles of ``remembered`` (the base scene) for a replan."""
     scene = scene_from_dict({k: v for k, v in d.items() if k != "what"})
+    clear_fcl_cache()
+    if remembered is not None:
+        base = scene_from_dict({k: v for k, v in remembered.items() if k != "what"})
+        Verifier(base.obstacles, clearance=base.robot_radius)
     t0 = time.perf_counter()
     r = plan(scene, params, cache=cache)
     return r, time.perf_counter() - t0
@@ -97,23 +109,31 @@ def run(quick: bool = False, seed: int = 1, modes: tuple[str, ...] = ("lazy", "a
     bases = {}
     for mode in modes:
         params = Params({"planning.time_budget": 0.0, "planning.pairs": mode})
-        repeats = 3 if mode == "lazy" else 1
+        legs_only = params.with_values({"tsp.warm_start": False})
+        repeats = 5 if mode == "lazy" else 1
         cache = LegCache()
         log(f"replan: base scene {n} goals x {n} shelves (seed {seed}), planning.pairs {mode}, from scratch")
         r0, t_base = _timed_plan(base, params, cache)
         bases[mode] = {"time_s": t_base, "legs": len(cache), "timing": r0.timing}
         log(f"replan: base {t_base:.1f} s, {len(cache)} legs")
         for name, d in edits(base, seed).items():
-            t_res, t_scs = [], []
-            for _ in range(repeats):             # alternated, so that load drifts hit both alike
-                r1, t_re = _timed_plan(d, params, cache.copy())
+            t_res, t_scs, t_los = [], [], []
+            for _ in range(repeats):             # alternated, so that load drifts hit all alike
+                r1, t_re = _timed_plan(d, params, cache.copy(), remembered=base)
+                r3, t_lo = _timed_plan(d, legs_only, cache.copy(), remembered=base)
                 r2, t_sc = _timed_plan(d, params, None)
                 t_res.append(t_re)
+                t_los.append(t_lo)
                 t_scs.append(t_sc)
             t_re, t_sc = float(np.median(t_res)), float(np.median(t_scs))
-            log(f"replan: {mode} {name}: replan {t_re:.2f} s (reused {r1.pairwise.stats['reused']}, "
-                f"planned {r1.pairwise.stats['planned']}), scratch {t_sc:.2f} s")
-            rows.append(_row(mode, name, d, r1, r2, t_re, t_sc, t_res, t_scs))
+            log(f"replan: {mode} {name}: replan {t_re:.3f} s (reused {r1.pairwise.stats['reused']}, "
+                f"planned {r1.pairwise.stats['planned']}), legs only {float(np.median(t_los)):.3f} s, "
+                f"scratch {t_sc:.3f} s")
+            row = _row(mode, name, d, r1, r2, t_re, t_sc, t_res, t_scs)
+            row.update(legs_only_s=float(np.median(t_los)), legs_only_all_s=t_los,
+                       legs_only_ratio=float(np.median(t_los)) / t_sc, legs_only_timing=r3.timing,
+                       tour_legs_only=r3.tour_length, same_tour_legs_only=r3.order == r2.order)
+            rows.append(row)
     return {"stamp": stamp, "quick": quick, "seed": seed, "goals": n, "shelves": n, "bases": bases,
             "rows": rows}
 
@@ -142,43 +162,52 @@ def render(data: dict[str, Any]) -> str:
     out = ["## Replanning after small changes: the leg cache (issue 13)", "", stamp_line(data["stamp"]), ""]
     if data.get("quick"):
         out += ["**Quick run** (15 goals x 15 shelves).", ""]
-    bases = ", ".join(f"`{m}` {b['time_s']:.1f} s ({b['legs']} blocked legs)" for m, b in data["bases"].items())
+    bases = ", ".join(f"`{m}` {b['time_s']:.2f} s ({b['legs']} blocked legs)" for m, b in data["bases"].items())
     out += [f"`bench/replan.py`: `generate_scene({data['goals']}, {data['shelves']}, 'shelf', "
-            f"seed={data['seed']})` planned from scratch once per search mode ({bases}), its legs kept in a "
-            "`LegCache`; each edit then planned with a copy of that cache and from scratch, side by side "
-            "in one process (same parameters, no time budget; `lazy`: medians of 3 alternated runs, `all`: "
-            "one run). *reused / planned*: blocked legs answered by the cache / planned (visible pairs are "
-            "straight and count as neither); *dropped*: cached legs the obstacle diff dropped because their "
-            "path meets an added obstacle / a removed obstacle's freed space meets their ellipsoid. "
-            "*pairwise*: the leg stage alone, replan / scratch. *max rel. diff*: the largest relative "
-            "difference of a leg planned in both.", ""]
+            f"seed={data['seed']})` planned from scratch once per search mode ({bases}), its legs (and its "
+            "tour) kept in a `LegCache`; each edit then planned three ways, side by side in one process, "
+            "alternated (same parameters, no time budget; `lazy`, the default: medians of 5 runs; `all`: one "
+            "run): **scratch** (no cache), **legs only** (the cache's legs, a fresh tour search: "
+            "`tsp.warm_start: false`) and **replan** (the default: the cache's legs and the tour search "
+            "started from the previous tour). Every timed plan starts with the process's fcl objects as a "
+            "fresh process would have them: none for scratch, the base scene's for the replans (what a node "
+            "that planned the base scene holds). *reused / planned*: blocked legs answered by the cache / "
+            "planned (visible pairs are straight and count as neither); *dropped*: cached legs the obstacle "
+            "diff dropped because their path meets an added obstacle / a removed obstacle's freed space meets "
+            "their ellipsoid. *leg longer*: the most a leg planned in both is longer in the replan than from "
+            "scratch (relative; the issue allows 1e-3). *tour vs scratch*: the replan's tour length against "
+            "scratch's.", ""]
     rows = []
     for r in data["rows"]:
         c = r["cache"]
-        rows.append([r["mode"], r["edit"], r["what"], f"{r['scratch_s']:.2f}", f"{r['replan_s']:.2f}",
-                     f"{100 * r['ratio']:.1f} %", "yes" if r["ratio"] <= 0.10 else "**no**",
-                     f"{100 * r['pairwise_ratio']:.1f} %", f"{r['reused']} / {r['planned']}",
+        rows.append([r["mode"], r["edit"], r["what"], f"{r['scratch_s']:.3f}", f"{r['legs_only_s']:.3f}",
+                     f"{r['replan_s']:.3f}", f"{100 * r['legs_only_ratio']:.1f} %", f"{100 * r['ratio']:.1f} %",
+                     "yes" if r["ratio"] <= 0.10 else "**no**", f"{r['reused']} / {r['planned']}",
                      f"{c.get('dropped_added', 0)} / {c.get('dropped_removed', 0)}",
-                     f"{r['max_rel_diff']:.1e}", "yes" if r["same_tour"] else "no"])
-    out.append(md_table(["pairs", "edit", "change", "scratch [s]", "replan [s]", "replan / scratch", "<= 10 %",
-                         "pairwise", "reused / planned", "dropped (added / removed)", "max rel. diff",
-                         "same tour"], rows, align="lllrrrcrrrrc"))
+                     f"{max(r['max_rel_longer'], 0.0):.1e}",
+                     f"{100 * (r['tour_replan'] / r['tour_scratch'] - 1):+.3f} %",
+                     "yes" if r["same_tour"] else "no"])
+    out.append(md_table(["pairs", "edit", "change", "scratch [s]", "legs only [s]", "replan [s]",
+                         "legs only / scratch", "replan / scratch", "<= 10 %", "reused / planned",
+                         "dropped (added / removed)", "leg longer", "tour vs scratch", "same tour"],
+                        rows, align="lllrrrrrcrrrrc"))
     out.append("")
     met = [f"{r['mode']} {r['edit']}" for r in data["rows"] if r["ratio"] <= 0.10]
-    out += ["End to end, the 10 % target is met in " + (", ".join(met) if met else "no case") + ". The cache "
-            "shortens only the leg stage (*pairwise*); the TSP search (under `lazy` it runs between the "
-            "legs' rounds) and the verification take as long as from scratch, and under `lazy` they are most "
-            "of a plan. Under `all`, a moved or removed shelf invalidates every leg whose path meets the new "
-            "shape or whose ellipsoid meets the space it freed, which in this dense scene is 10-25 % of the "
-            "bent legs, and those are the expensive ones. The largest amount by which a replanned leg is "
-            f"longer than the one planned from scratch: {max(r['max_rel_longer'] for r in data['rows']):.1e} "
-            "(relative; a larger *max rel. diff* is a replanned leg shorter than scratch's, the MGA's spread).",
-            ""]
+    missed = [r for r in data["rows"] if r["ratio"] > 0.10]
+    out += ["The 10 % target (replan / scratch) is met in " + (", ".join(met) if met else "no case") + "."]
+    if missed:
+        out += ["Missed: " + "; ".join(
+            f"{r['mode']} {r['edit']} ({100 * r['ratio']:.0f} %: {r['planned']} legs planned anew, "
+            f"{r['replan_timing'].get('pairwise', 0):.2f} s of legs)" for r in missed) + ". Under `all` a moved "
+            "or removed shelf invalidates every leg whose path meets its new shape or whose ellipsoid meets "
+            "the space it freed; in this dense scene that is a sizeable share of the bent legs, and the most "
+            "expensive ones, so planning them again costs a large part of a plan from scratch whatever the "
+            "rest costs."]
+    out += ["", "Stage times of the last run, replan / scratch [s]:", ""]
     stages = sorted({k for r in data["rows"] for k in r["replan_timing"]} - {"total"})
-    trows = [[r["mode"], r["edit"], *(f"{r['replan_timing'].get(s, 0):.2f} / {r['scratch_timing'].get(s, 0):.2f}"
+    trows = [[r["mode"], r["edit"], *(f"{r['replan_timing'].get(s, 0):.3f} / {r['scratch_timing'].get(s, 0):.3f}"
                                       for s in stages)] for r in data["rows"]]
-    out += ["Stage times of the last run, replan / scratch [s]:", "", md_table(["pairs", "edit", *stages], trows),
-            ""]
+    out += [md_table(["pairs", "edit", *stages], trows), ""]
     return "\n".join(out)
 
 

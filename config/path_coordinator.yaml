@@ -127,6 +127,9 @@
       neighbours: 10
       # Double-bridge kicks of the 'or3' iterated local search; 0 = by the tour's size. [0 .. 1e+07]
       kicks: 0
+      # Replanning: start the tour search from the previous plan's tour (new goals inserted where
+      # cheapest) and polish it, instead of a fresh Hopfield search; false: always from scratch.
+      warm_start: true
     tour:
       # Open tour: no return leg. The TSP optimises the open path, from the start when there is
       # one, else between two free end goals; tour, order and leg lengths end at the last goal.

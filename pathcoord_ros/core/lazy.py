@@ -282,6 +282,8 @@ def lazy_tour_search(D: np.ndarray, computed: np.ndarray, plan: Callable[[list[P
             best = (cur, list(order))
         if resolve_each or finals >= max_final or (deadline is not None and time.monotonic() > deadline):
             break
+        if warm is not None and rounds == 0:
+            break   # the warm start's full polish ran on this very matrix: nothing left to polish
         # every leg exact: a final search with another seed; a shorter tour on the mixed
         # matrix may bring in bounds, which the loop then plans
         finals += 1
