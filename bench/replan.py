@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import copy
+import gc
 import sys
 import time
 from pathlib import Path
@@ -91,6 +92,7 @@ def _timed_plan(d: dict[str, Any], params: Params, cache: LegCache | None,
     fcl objects kept by content) is set as a fresh process would have it: nothing for a
     plan from scratch, the obstacles of ``remembered`` (the base scene) for a replan."""
     scene = scene_from_dict({k: v for k, v in d.items() if k != "what"})
+    gc.collect()            # no run pays for the garbage of the one before
     clear_fcl_cache()
     if remembered is not None:
         base = scene_from_dict({k: v for k, v in remembered.items() if k != "what"})
@@ -130,12 +132,31 @@ def run(quick: bool = False, seed: int = 1, modes: tuple[str, ...] = ("lazy", "a
                 f"planned {r1.pairwise.stats['planned']}), legs only {float(np.median(t_los)):.3f} s, "
                 f"scratch {t_sc:.3f} s")
             row = _row(mode, name, d, r1, r2, t_re, t_sc, t_res, t_scs)
+            row["changed_legs"] = _changed_legs(base, r0, d, r2)
             row.update(legs_only_s=float(np.median(t_los)), legs_only_all_s=t_los,
                        legs_only_ratio=float(np.median(t_los)) / t_sc, legs_only_timing=r3.timing,
                        tour_legs_only=r3.tour_length, same_tour_legs_only=r3.order == r2.order)
             rows.append(row)
     return {"stamp": stamp, "quick": quick, "seed": seed, "goals": n, "shelves": n, "bases": bases,
             "rows": rows}
+
+
+def _changed_legs(base: dict[str, Any], r0: PlanResult, d: dict[str, Any], r2: PlanResult) -> int:
+    """How many legs between goals present in both scenes, computed in both plans from
+    scratch, differ in length by more than 1e-6 (relative): what the edit really changed,
+    against which the legs the cache's rules planned again can be weighed."""
+    where = {tuple(g): i for i, g in enumerate(np.asarray(base["goals"], float).tolist())}
+    idx = [(where.get(tuple(g)), j) for j, g in enumerate(np.asarray(d["goals"], float).tolist())]
+    idx = [(i, j) for i, j in idx if i is not None]
+    count = 0
+    for a, (i, j) in enumerate(idx):
+        for (k, l2) in idx[a + 1:]:
+            if not (r0.computed[i, k] and r2.computed[j, l2]):
+                continue
+            x, y = r0.pair_lengths[i, k], r2.pair_lengths[j, l2]
+            if np.isfinite(x) != np.isfinite(y) or (np.isfinite(x) and abs(x - y) > 1e-6 * max(y, 1e-9)):
+                count += 1
+    return count
 
 
 def _row(mode: str, name: str, d: dict[str, Any], r1: PlanResult, r2: PlanResult, t_re: float, t_sc: float,
@@ -174,7 +195,9 @@ def render(data: dict[str, Any]) -> str:
             "that planned the base scene holds). *reused / planned*: blocked legs answered by the cache / "
             "planned (visible pairs are straight and count as neither); *dropped*: cached legs the obstacle "
             "diff dropped because their path meets an added obstacle / a removed obstacle's freed space meets "
-            "their ellipsoid. *leg longer*: the most a leg planned in both is longer in the replan than from "
+            "their ellipsoid; *legs changed*: legs between goals of both scenes, computed in both plans from "
+            "scratch (base and edited), whose length differs (> 1e-6 relative): what the edit really changed. "
+            "*leg longer*: the most a leg planned in both is longer in the replan than from "
             "scratch (relative; the issue allows 1e-3). *tour vs scratch*: the replan's tour length against "
             "scratch's.", ""]
     rows = []
@@ -184,13 +207,14 @@ def render(data: dict[str, Any]) -> str:
                      f"{r['replan_s']:.3f}", f"{100 * r['legs_only_ratio']:.1f} %", f"{100 * r['ratio']:.1f} %",
                      "yes" if r["ratio"] <= 0.10 else "**no**", f"{r['reused']} / {r['planned']}",
                      f"{c.get('dropped_added', 0)} / {c.get('dropped_removed', 0)}",
+                     str(r.get("changed_legs", "-")),
                      f"{max(r['max_rel_longer'], 0.0):.1e}",
                      f"{100 * (r['tour_replan'] / r['tour_scratch'] - 1):+.3f} %",
                      "yes" if r["same_tour"] else "no"])
     out.append(md_table(["pairs", "edit", "change", "scratch [s]", "legs only [s]", "replan [s]",
                          "legs only / scratch", "replan / scratch", "<= 10 %", "reused / planned",
-                         "dropped (added / removed)", "leg longer", "tour vs scratch", "same tour"],
-                        rows, align="lllrrrrrcrrrrc"))
+                         "dropped (added / removed)", "legs changed", "leg longer", "tour vs scratch", "same tour"],
+                        rows, align="lllrrrrrcrrrrrc"))
     out.append("")
     met = [f"{r['mode']} {r['edit']}" for r in data["rows"] if r["ratio"] <= 0.10]
     missed = [r for r in data["rows"] if r["ratio"] > 0.10]

@@ -407,6 +407,9 @@ def test_second_plan_reuses_legs_after_one_obstacle_marker_moves(ros):
     pw = second["pairwise"]
     assert second["legs_reused"] + second["legs_planned"] == pw["pairs"] - pw["straight"]
     assert second["pairwise"]["cache"]["added"] == 1 and second["pairwise"]["cache"]["removed"] == 1
+    points = first["goals"] + (first["start"] is not None)   # the tour's points: goals and start
+    assert second["tsp"]["warm_start"] == {"previous_points": points, "inserted": 0}
+    assert "warm_start" not in first["tsp"]                  # the first plan searched afresh
     snap = node._snapshot()
     scratch = planner.plan_request(snap.obstacles, snap.goals, snap.start, snap.params)
     assert list(resp.order) == scratch.order
