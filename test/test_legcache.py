@@ -212,8 +212,11 @@ ops = st.lists(st.tuples(st.sampled_from(["move", "move", "add_box", "remove_box
 
 @settings(max_examples=_HUNT or 25, deadline=None, derandomize=not _HUNT,
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
-@given(seed=st.integers(0, 10_000), n_goals=st.integers(3, 7), n_boxes=st.integers(1, 6), edits=ops)
-def test_replanning_equals_planning_from_scratch(seed, n_goals, n_boxes, edits):
+@given(seed=st.integers(0, 10_000), n_goals=st.integers(3, 7), n_boxes=st.integers(1, 6), edits=ops,
+       solver=st.sampled_from(["held_karp", "hopfield"]))
+def test_replanning_equals_planning_from_scratch(seed, n_goals, n_boxes, edits, solver):
+    """The legs of a replan are those of a plan from scratch; with the default solver the
+    tour search starts from the previous tour (warm start), with Held-Karp it is exact."""
     base = _small_scene(seed, n_goals, n_boxes)
     edited = _edit_scene(base, edits, np.random.default_rng(seed))
     try:
@@ -221,13 +224,17 @@ def test_replanning_equals_planning_from_scratch(seed, n_goals, n_boxes, edits):
     except SceneError:
         assume(False)
         return
-    params = P0.with_values({"tsp.solver": "held_karp"})
+    params = P0.with_values({"tsp.solver": solver})
     cache = LegCache()
     plan(scene_from_dict(base), params, cache=cache)
     before = cache.copy()
     r1 = plan(scene1, params, cache=cache)
     r2 = plan(scene_from_dict(edited), params)
     assert r1.verified and r2.verified
+    assert sorted(r1.order) == list(range(len(scene1.goals)))
+    if solver == "held_karp":                                # exact: the same shortest tour
+        assert "warm_start" not in r1.tour.stages
+        assert r1.tour_length <= r2.tour_length * (1 + 1e-3) + 1e-12
     both = r1.computed & r2.computed                         # the lazy search plans a subset
     a, b = r1.pair_lengths[both], r2.pair_lengths[both]
     assert np.array_equal(np.isfinite(a), np.isfinite(b))

@@ -271,8 +271,11 @@ def plan(scene: Scene, params: Params | None = None, deadline: float | None = No
     cache.update(prepared, params, frame_id=scene.frame_id, robot_radius=scene.robot_radius)
     cache.retain(points)
     open_ = bool(params["tour.open"])
-    # a replan's warm start: the previous tour over the points still there
-    warm = cache.previous_tour(points, open_) if params["tsp.warm_start"] else None
+    # a replan's warm start: the previous tour over the points still there (not when the
+    # tour is solved exactly, Held-Karp needs no start; nor without a polish to run from it)
+    fresh = (params["tsp.solver"] == "held_karp" or m <= max(params["tsp.exact_below"], 3)
+             or params["tsp.polish"] == "none")
+    warm = cache.previous_tour(points, open_) if params["tsp.warm_start"] and not fresh else None
     with LegExecutor(prepared, points, params, deadline=deadline, reporter=report, traces=trace) as ex:
         def plan_fn(prs: list[tuple[int, int]]) -> dict[tuple[int, int], PairPath]:
             return cache.serve(points, prs, ex.plan, reporter=report, force=list(trace or ()))
