@@ -313,18 +313,33 @@ class Verifier:
             raise InputError(f"tolerance must be finite and >= 0, got {tol!r}")
         self.tol = float(tol)
         self.erode = self.clearance <= self.tol
-        self._objects = [self._cached(o, "fcl_object", lambda o=o: fcl.CollisionObject(
-            fcl_convex(o), fcl.Transform())) for o in self.obstacles]
-        self._eroded: list[fcl.CollisionObject | None] = []
-        if self.erode:
-            for o in self.obstacles:
-                self._eroded.append(self._cached(o, ("fcl_eroded", self.tol), lambda o=o: self._eroded_object(o)))
+        # fcl objects are made when a path first comes near their obstacle (a tour meets few
+        # of a large scene's obstacles), then kept (see _cached)
+        self._objects_made: list[fcl.CollisionObject | None] = [None] * len(self.obstacles)
+        self._eroded_made: list[Any] = [_MISSING] * len(self.obstacles)
         if self.obstacles:
             self._lo = np.stack([o.bounds[0] for o in self.obstacles])
             self._hi = np.stack([o.bounds[1] for o in self.obstacles])
         else:
             self._lo = self._hi = np.zeros((0, 3))
         self._request = fcl.DistanceRequest(enable_signed_distance=False)
+
+    def _object(self, j: int) -> fcl.CollisionObject:
+        """The fcl object of obstacle j."""
+        obj = self._objects_made[j]
+        if obj is None:
+            o = self.obstacles[j]
+            obj = self._objects_made[j] = self._cached(
+                o, "fcl_object", lambda: fcl.CollisionObject(fcl_convex(o), fcl.Transform()))
+        return obj
+
+    def _eroded(self, j: int) -> fcl.CollisionObject | None:
+        """The fcl object of obstacle j eroded by ``tol`` (None: too thin to be entered)."""
+        obj = self._eroded_made[j]
+        if obj is _MISSING:
+            o = self.obstacles[j]
+            obj = self._eroded_made[j] = self._cached(o, ("fcl_eroded", self.tol), lambda: self._eroded_object(o))
+        return obj
 
     @staticmethod
     def _cached(o: ConvexPolyhedron, key: Hashable, make: Any) -> Any:
@@ -386,7 +401,7 @@ class Verifier:
         near = self._near(np.minimum(p, q), np.maximum(p, q))
         with _POOL.lock:
             obj = _POOL.place(p, q)
-            return {int(j): self._distance(obj, self._objects[j]) for j in near}
+            return {int(j): self._distance(obj, self._object(int(j))) for j in near}
 
     def _check(self, p: np.ndarray, q: np.ndarray, measure: bool = True) -> list[tuple[int, float, float]]:
         """(obstacle index, depth, signed distance) for each obstacle the piece p -> q
@@ -417,7 +432,7 @@ class Verifier:
         for j in near:
             j = int(j)
             if self.erode:
-                target = self._eroded[j]
+                target = self._eroded(j)
                 if target is None or self._distance(obj, target) > 0.0:
                     continue
                 if not measure:
@@ -426,7 +441,7 @@ class Verifier:
                 dist = -penetration_depth(self.obstacles[j], p, q)
                 out.append((j, max(self.clearance - dist, self.tol), dist))
             else:
-                dist = self._distance(obj, self._objects[j])
+                dist = self._distance(obj, self._object(j))
                 if dist <= 0.0:  # intersecting: fcl gives no depth, measure it
                     if not measure:
                         out.append((j, np.nan, np.nan))
