@@ -35,6 +35,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from numba import njit
 
 from .pairwise import PairPath
 from .params import Params
@@ -47,7 +48,6 @@ __all__ = ["LazyResult", "candidate_pairs", "close_blocked_legs", "lazy_tour_sea
 
 Pair = tuple[int, int]
 
-_CHUNK = 1_000_000   # pairs x edges per chunk of the one-bend bound (memory ~ 10 such arrays)
 _VIS_CHUNK = 100_000  # pairs per chunk of the visibility test
 BOUND_PAIRS = 50_000  # most blocked pairs that get the one-bend bound (the nearest ones first)
 
@@ -66,31 +66,81 @@ def visibility(world: World, points: np.ndarray) -> np.ndarray:
     return vis
 
 
-def _one_bend(P: np.ndarray, Q: np.ndarray, ea: np.ndarray, eb: np.ndarray) -> np.ndarray:
-    """(k,) min over the edges (ea[e], eb[e]) of the shortest P[i] -> x -> Q[i] with x on
-    the edge: the one-node RCA in closed form (as :func:`.pairwise.ellipse_sums`),
-    batched over pairs and edges in chunks."""
-    out = np.full(len(P), np.inf)
-    E = len(ea)
-    if E == 0 or len(P) == 0:
-        return out
-    d = eb - ea
-    ln = np.linalg.norm(d, axis=1)
-    u = d / np.maximum(ln, 1e-300)[:, None]
-    step = max(1, _CHUNK // E)
-    for c in range(0, len(P), step):
-        wp = P[c:c + step, None, :] - ea[None]                      # (c, E, 3)
-        wq = Q[c:c + step, None, :] - ea[None]
-        sp = np.einsum("cek,ek->ce", wp, u)
-        sq = np.einsum("cek,ek->ce", wq, u)
-        rp = np.sqrt(np.maximum(np.einsum("cek,cek->ce", wp, wp) - sp * sp, 0.0))
-        rq = np.sqrt(np.maximum(np.einsum("cek,cek->ce", wq, wq) - sq * sq, 0.0))
+@njit(cache=True, inline="always")
+def _bend_min(P: np.ndarray, Q: np.ndarray, i: int, ea: np.ndarray, eb: np.ndarray, e0: int, e1: int) -> float:
+    """min over the edges e0..e1-1 of min over x on the edge of |P[i] - x| + |x - Q[i]|."""
+    best = np.inf
+    for e in range(e0, e1):
+        d0, d1, d2 = eb[e, 0] - ea[e, 0], eb[e, 1] - ea[e, 1], eb[e, 2] - ea[e, 2]
+        ln = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        inv = 1.0 / max(ln, 1e-300)
+        u0, u1, u2 = d0 * inv, d1 * inv, d2 * inv
+        p0, p1, p2 = P[i, 0] - ea[e, 0], P[i, 1] - ea[e, 1], P[i, 2] - ea[e, 2]
+        q0, q1, q2 = Q[i, 0] - ea[e, 0], Q[i, 1] - ea[e, 1], Q[i, 2] - ea[e, 2]
+        sp = p0 * u0 + p1 * u1 + p2 * u2
+        sq = q0 * u0 + q1 * u1 + q2 * u2
+        rp = np.sqrt(max(p0 * p0 + p1 * p1 + p2 * p2 - sp * sp, 0.0))
+        rq = np.sqrt(max(q0 * q0 + q1 * q1 + q2 * q2 - sq * sq, 0.0))
         den = rp + rq
-        gamma = np.where(den > 0, rp / np.where(den > 0, den, 1.0), 0.5)
-        s = np.clip((1 - gamma) * sp + gamma * sq, 0.0, ln[None])
-        # |p - x| + |x - q| with x = ea + s u, from the radial and axial parts
-        out[c:c + step] = (np.sqrt(rp * rp + (sp - s) ** 2) + np.sqrt(rq * rq + (sq - s) ** 2)).min(axis=1)
+        gamma = rp / den if den > 0 else 0.5
+        s = min(max((1 - gamma) * sp + gamma * sq, 0.0), ln)
+        v = np.sqrt(rp * rp + (sp - s) ** 2) + np.sqrt(rq * rq + (sq - s) ** 2)
+        if v < best:
+            best = v
+    return best
+
+
+@njit(cache=True, nogil=True)
+def _one_bend_kernel(P: np.ndarray, Q: np.ndarray, ea: np.ndarray, eb: np.ndarray,
+                     out: np.ndarray) -> None:
+    """out[i] = min over all the edges of the one-bend length of P[i] -> Q[i]."""
+    for i in range(P.shape[0]):
+        out[i] = _bend_min(P, Q, i, ea, eb, 0, ea.shape[0])
+
+
+@njit(cache=True, nogil=True)
+def _crossing_bounds_kernel(P: np.ndarray, Q: np.ndarray, by: np.ndarray, edge_start: np.ndarray,
+                            ea: np.ndarray, eb: np.ndarray, out: np.ndarray) -> None:
+    """out[i] = max(out[i], max over the obstacles j with by[i, j] of the one-bend length
+    over j's edges edge_start[j]..edge_start[j+1]-1)."""
+    for i in range(P.shape[0]):
+        for j in range(by.shape[1]):
+            if by[i, j]:
+                v = _bend_min(P, Q, i, ea, eb, edge_start[j], edge_start[j + 1])
+                if v > out[i]:
+                    out[i] = v
+
+
+def one_bend_lengths(P: np.ndarray, Q: np.ndarray, ea: np.ndarray, eb: np.ndarray) -> np.ndarray:
+    """(k,) min over the edges (ea[e], eb[e]) of the shortest P[i] -> x -> Q[i] with x on
+    the edge: the one-node RCA in closed form (as :func:`.pairwise.ellipse_sums`: along
+    the edge the two distances unfold into a plane), compiled; inf without edges."""
+    P = np.ascontiguousarray(P, dtype=np.float64).reshape(-1, 3)
+    Q = np.ascontiguousarray(Q, dtype=np.float64).reshape(-1, 3)
+    out = np.full(len(P), np.inf)
+    if len(ea) == 0 or len(P) == 0:
+        return out
+    _one_bend_kernel(P, Q, np.ascontiguousarray(ea, dtype=np.float64).reshape(-1, 3),
+                     np.ascontiguousarray(eb, dtype=np.float64).reshape(-1, 3), out)
     return out
+
+
+def _own_edges(world: World) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every obstacle's own edges, whole (the world's edge arrays are clipped where
+    obstacles overlap): CSR starts (n + 1,) and end points (E, 3) x 2, kept on the world."""
+    got = world.__dict__.get("_own_edges")
+    if got is None:
+        a, b, k = [], [], [0]
+        for o in world.obstacles:
+            V = np.asarray(o.vertices, dtype=np.float64)
+            Ei = np.asarray(o.edges, dtype=np.int64).reshape(-1, 2)
+            a.append(V[Ei[:, 0]])
+            b.append(V[Ei[:, 1]])
+            k.append(k[-1] + len(Ei))
+        got = (np.asarray(k, dtype=np.int64), np.ascontiguousarray(np.vstack(a) if a else np.zeros((0, 3))),
+               np.ascontiguousarray(np.vstack(b) if b else np.zeros((0, 3))))
+        world.__dict__["_own_edges"] = got
+    return got
 
 
 def one_bend_bounds(world: World, P: np.ndarray, Q: np.ndarray) -> np.ndarray:
@@ -111,17 +161,15 @@ def one_bend_bounds(world: World, P: np.ndarray, Q: np.ndarray) -> np.ndarray:
     if getattr(world, "_seams_on", False):
         ea = np.asarray(world.edge_a, dtype=float).reshape(-1, 3)
         eb = np.asarray(world.edge_b, dtype=float).reshape(-1, 3)
-        return np.maximum(out, np.where(np.isfinite(b := _one_bend(P, Q, ea, eb)), b, out))
+        return np.maximum(out, np.where(np.isfinite(b := one_bend_lengths(P, Q, ea, eb)), b, out))
+    starts, ea, eb = _own_edges(world)
+    P, Q = np.ascontiguousarray(P), np.ascontiguousarray(Q)
     for c in range(0, len(P), _VIS_CHUNK):
-        p, q = P[c:c + _VIS_CHUNK], Q[c:c + _VIS_CHUNK]
-        by = world.segments_blocked_by(p, q)
-        for j in np.flatnonzero(by.any(axis=0)):
-            idx = np.flatnonzero(by[:, j])
-            o = world.obstacles[j]
-            V = np.asarray(o.vertices, dtype=float)
-            Ei = np.asarray(o.edges, dtype=np.int64)
-            b = _one_bend(p[idx], q[idx], V[Ei[:, 0]], V[Ei[:, 1]])
-            out[c + idx] = np.maximum(out[c + idx], b)
+        by = world.segments_blocked_by(P[c:c + _VIS_CHUNK], Q[c:c + _VIS_CHUNK])
+        blk = out[c:c + _VIS_CHUNK].copy()
+        _crossing_bounds_kernel(P[c:c + _VIS_CHUNK], Q[c:c + _VIS_CHUNK], np.ascontiguousarray(by), starts,
+                                ea, eb, blk)
+        out[c:c + _VIS_CHUNK] = blk
     return out
 
 

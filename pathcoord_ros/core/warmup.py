@@ -39,6 +39,7 @@ def load_kernels() -> float:
             return 0.0
         t0 = time.perf_counter()
         from .geometry import ConvexPolyhedron
+        from .lazy import lower_bounds, one_bend_lengths, visibility
         from .legs import plan_leg, prepare_scene
         from .localsearch import warm_up
         from .params import Params
@@ -60,6 +61,9 @@ def load_kernels() -> float:
         world.segments_blocked(P, Q)
         world.segments_blocked_by(P, Q)
         VisibilityGraph(world, np.vstack([P, Q]), 1)
+        four = np.array([[3.0, 0.5, 0.5], [3.5, 4.0, 3.0], [2.0, 2.0, -1.0], [2.0, 2.0, 3.0]])
+        lower_bounds(world, four, visibility(world, four))      # the lazy search's bounds
+        one_bend_lengths(P, Q, world.edge_a, world.edge_b)
         rng = np.random.default_rng(0)
         X = rng.random((12, 3))
         solve_tsp(np.linalg.norm(X[:, None] - X[None], axis=2), Params())
