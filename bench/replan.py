@@ -10,8 +10,10 @@ the tour search's warm start), with it but ``tsp.warm_start: false`` (``legs onl
 from scratch (``scratch``), all with the same parameters and ``planning.time_budget`` 0,
 in both search modes: ``planning.pairs: lazy`` (the default: only the legs the tour
 search asks for; each edit timed 5 times, medians) and ``all`` (every pair, once). The
-process's fcl objects (kept by content) are reset before each timed plan to what a
-fresh process would hold: none from scratch, the base scene's for a replan. Edits:
+process's content-keyed memory is reset before each timed plan: from scratch, to that of
+a new process (no prepared scene, no fcl objects); for a replan, to what a node holds
+that planned the base scene (the base obstacles' prepared scene, with the seeding graph
+if it built one, and the fcl objects its check made). Edits:
 
 * ``move``: one shelf (drawn with the seed among those whose move keeps every goal
   valid) moved by 0.5 m along x;
@@ -41,6 +43,7 @@ from bench.common import log, machine_stamp, md_table, save_json, stamp_line  # 
 from bench.scenegen import generate_scene  # noqa: E402
 from pathcoord_ros.core.errors import SceneError  # noqa: E402
 from pathcoord_ros.core.legcache import LegCache  # noqa: E402
+from pathcoord_ros.core.legs import PreparedScene, clear_prepared, prepare_scene  # noqa: E402
 from pathcoord_ros.core.params import Params  # noqa: E402
 from pathcoord_ros.core.planner import PlanResult, plan  # noqa: E402
 from pathcoord_ros.core.scene import scene_from_dict  # noqa: E402
@@ -87,16 +90,25 @@ def edits(base: dict[str, Any], seed: int) -> dict[str, dict[str, Any]]:
 
 
 def _timed_plan(d: dict[str, Any], params: Params, cache: LegCache | None,
-                remembered: dict[str, Any] | None = None) -> tuple[PlanResult, float]:
-    """One timed plan of scene ``d``. What the process remembers besides the leg cache (the
-    fcl objects kept by content) is set as a fresh process would have it: nothing for a
-    plan from scratch, the obstacles of ``remembered`` (the base scene) for a replan."""
+                remembered: tuple[dict[str, Any], PlanResult, PreparedScene] | None = None
+                ) -> tuple[PlanResult, float]:
+    """One timed plan of scene ``d``. What the process remembers besides the leg cache is
+    set as it would be: from scratch, nothing (a new process: no prepared scene, no fcl
+    objects); for a replan (``remembered``: the base scene, its result and its prepared
+    scene), what a node holds that planned the base scene: the base obstacles' prepared
+    scene (with the seeding graph if that plan built one) and the fcl objects its check
+    made (its paths are checked again to make them)."""
+    clear_fcl_cache()
+    keep = [] if remembered is None else [remembered[2]]
+    clear_prepared(keep=keep)
+    if remembered is not None:
+        bd, r0, _ = remembered
+        base = scene_from_dict({k: v for k, v in bd.items() if k != "what"})
+        Verifier(base.obstacles, clearance=base.robot_radius).verify_paths(
+            {**r0.pair_paths, "tour": r0.tour_path})
+        clear_prepared(keep=keep)
     scene = scene_from_dict({k: v for k, v in d.items() if k != "what"})
     gc.collect()            # no run pays for the garbage of the one before
-    clear_fcl_cache()
-    if remembered is not None:
-        base = scene_from_dict({k: v for k, v in remembered.items() if k != "what"})
-        Verifier(base.obstacles, clearance=base.robot_radius)
     t0 = time.perf_counter()
     r = plan(scene, params, cache=cache)
     return r, time.perf_counter() - t0
@@ -116,13 +128,15 @@ def run(quick: bool = False, seed: int = 1, modes: tuple[str, ...] = ("lazy", "a
         cache = LegCache()
         log(f"replan: base scene {n} goals x {n} shelves (seed {seed}), planning.pairs {mode}, from scratch")
         r0, t_base = _timed_plan(base, params, cache)
+        bs = scene_from_dict(base)
+        base_prepared = prepare_scene(bs.obstacles, bs.robot_radius)   # the one the base plan used
         bases[mode] = {"time_s": t_base, "legs": len(cache), "timing": r0.timing}
         log(f"replan: base {t_base:.1f} s, {len(cache)} legs")
         for name, d in edits(base, seed).items():
             t_res, t_scs, t_los = [], [], []
             for _ in range(repeats):             # alternated, so that load drifts hit all alike
-                r1, t_re = _timed_plan(d, params, cache.copy(), remembered=base)
-                r3, t_lo = _timed_plan(d, legs_only, cache.copy(), remembered=base)
+                r1, t_re = _timed_plan(d, params, cache.copy(), remembered=(base, r0, base_prepared))
+                r3, t_lo = _timed_plan(d, legs_only, cache.copy(), remembered=(base, r0, base_prepared))
                 r2, t_sc = _timed_plan(d, params, None)
                 t_res.append(t_re)
                 t_los.append(t_lo)
@@ -190,16 +204,18 @@ def render(data: dict[str, Any]) -> str:
             "alternated (same parameters, no time budget; `lazy`, the default: medians of 5 runs; `all`: one "
             "run): **scratch** (no cache), **legs only** (the cache's legs, a fresh tour search: "
             "`tsp.warm_start: false`) and **replan** (the default: the cache's legs and the tour search "
-            "started from the previous tour). Every timed plan starts with the process's fcl objects as a "
-            "fresh process would have them: none for scratch, the base scene's for the replans (what a node "
-            "that planned the base scene holds). *reused / planned*: blocked legs answered by the cache / "
-            "planned (visible pairs are straight and count as neither); *dropped*: cached legs the obstacle "
-            "diff dropped because their path meets an added obstacle / a removed obstacle's freed space meets "
-            "their ellipsoid; *legs changed*: legs between goals of both scenes, computed in both plans from "
-            "scratch (base and edited), whose length differs (> 1e-6 relative): what the edit really changed. "
-            "*leg longer*: the most a leg planned in both is longer in the replan than from "
-            "scratch (relative; the issue allows 1e-3). *tour vs scratch*: the replan's tour length against "
-            "scratch's.", ""]
+            "started from the previous tour). Every timed plan starts with the process's content-keyed memory "
+            "reset: from scratch, to a new process's (no prepared scene, no fcl objects); for a replan, to what "
+            "a node holds that planned the base scene (the base obstacles' prepared scene with its seeding "
+            "graph, the fcl objects its check made), so an edit that keeps the obstacles (two goals added) "
+            "finds the graph built, one that changes them builds its own. *reused / planned*: blocked legs "
+            "answered by the cache / planned (visible pairs are straight and count as neither); *dropped*: "
+            "cached legs the obstacle diff dropped because their path meets an added obstacle / a removed "
+            "obstacle's freed space meets their ellipsoid; *legs changed*: legs between goals of both "
+            "scenes, computed in both plans from scratch (base and edited), whose length differs (> 1e-6 "
+            "relative): what the edit really changed. *leg longer*: the most a leg planned in both is longer "
+            "in the replan than from scratch (relative; the issue allows 1e-3). *tour vs scratch*: the "
+            "replan's tour length against scratch's.", ""]
     rows = []
     for r in data["rows"]:
         c = r["cache"]

@@ -87,6 +87,7 @@ class PreparedScene:
         self._graphs: dict[tuple[int, float], ObstacleGraph] = {}
         self._lock = threading.Lock()
         self.legs_asked = 0            # blocked legs planned on this scene so far (see plan_legs)
+        self.shapes_key: str | None = None   # its key among the prepared scenes kept by content
 
     def __repr__(self) -> str:
         return f"PreparedScene({len(self.world.obstacles)} obstacles, key={self.key[:12]})"
@@ -162,11 +163,24 @@ def prepare_scene(obstacles: World | Sequence[ConvexPolyhedron], robot_radius: f
             _PREPARED.move_to_end(key)
             return ps
     ps = prepare_scene(World([o.grown(r) for o in obstacles]))
+    ps.shapes_key = key
     with _PREPARED_LOCK:
         _PREPARED[key] = ps
         while len(_PREPARED) > _PREPARED_MAX:
             _PREPARED.popitem(last=False)
     return ps
+
+
+def clear_prepared(keep: Sequence[PreparedScene] = ()) -> None:
+    """Forget the prepared scenes kept by content and keep only those in ``keep`` (scenes
+    :func:`prepare_scene` made from original shapes). A benchmark's 'from scratch' run
+    must not find the seeding graph an earlier plan built on the same obstacles; a replan
+    may find the one its previous plan built."""
+    with _PREPARED_LOCK:
+        _PREPARED.clear()
+        for ps in keep:
+            if ps.shapes_key is not None:
+                _PREPARED[ps.shapes_key] = ps
 
 
 def leg_params_key(params: Params) -> str:
