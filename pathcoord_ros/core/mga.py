@@ -39,7 +39,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .rca import rca_batch
+from .rca import rca_ragged
 from .world import World
 
 
@@ -88,22 +88,38 @@ def guide_keys(guide: np.ndarray, edge_a: np.ndarray, edge_b: np.ndarray) -> np.
 
 
 @dataclass
+class _Cached:
+    length: float
+    collisions: int
+    t: np.ndarray
+    order: np.ndarray
+
+
+@dataclass
 class Evaluation:
     """The MGA's view of a batch of chromosomes of one pair."""
 
     length: np.ndarray       # (P,) RCA path length (inf for a chromosome over ``max_edges``, if set)
     collisions: np.ndarray   # (P,) number of path segments entering an obstacle
     distance: np.ndarray     # (P,) penalised distance used by the fitness
-    t: list[np.ndarray]      # per chromosome, the edge parameters in visiting order
-    order: list[np.ndarray]  # per chromosome, the candidate indices in visiting order
+    cached: list[_Cached]    # per chromosome, its (shared, cached) result
 
+    @property
+    def t(self) -> list[np.ndarray]:
+        """Per chromosome, the edge parameters in visiting order."""
+        return [c.t for c in self.cached]
 
-@dataclass
-class _Cached:
-    length: float
-    collisions: int
-    t: np.ndarray
-    order: np.ndarray
+    @property
+    def order(self) -> list[np.ndarray]:
+        """Per chromosome, the candidate indices in visiting order."""
+        return [c.order for c in self.cached]
+
+    def put(self, k: int, c: _Cached) -> None:
+        """Row ``k`` now holds the chromosome whose result is ``c`` (elitism)."""
+        self.length[k] = c.length
+        self.collisions[k] = c.collisions
+        self.distance[k] = penalised(c.length, c.collisions)
+        self.cached[k] = c
 
 
 class PairProblem:
@@ -118,9 +134,11 @@ class PairProblem:
         self.a = np.asarray(world.edge_a, dtype=float)[self.cand_ids]
         self.b = np.asarray(world.edge_b, dtype=float)[self.cand_ids]
         self.keys = np.asarray(keys, dtype=float)
-        # Visiting rank of each candidate under the decoding (sort by key, ties by index).
+        # Visiting rank of each candidate under the decoding (sort by key, ties by index),
+        # and its inverse: the candidate indices in visiting order.
+        self.perm = np.lexsort((np.arange(len(self.keys)), self.keys))
         self.rank = np.empty(len(self.cand_ids), dtype=np.int64)
-        self.rank[np.lexsort((np.arange(len(self.keys)), self.keys))] = np.arange(len(self.keys))
+        self.rank[self.perm] = np.arange(len(self.keys))
         self.cache: dict[bytes, _Cached] = {}
         self.evaluations = 0
 
@@ -131,8 +149,8 @@ class PairProblem:
 
     @staticmethod
     def key(bits: np.ndarray) -> bytes:
-        """Cache key of a chromosome."""
-        return np.packbits(bits).tobytes() + len(bits).to_bytes(4, "little")
+        """Cache key of a chromosome (of this problem: every one has ``n_candidates`` bits)."""
+        return np.packbits(bits).tobytes()
 
     def decode(self, bits: np.ndarray) -> np.ndarray:
         """Candidate indices of the 1-bits in visiting order."""
@@ -149,7 +167,9 @@ class BatchEvaluator:
     """Evaluates chromosomes of many pairs at once: one RCA call, one collision call.
 
     Batching across pairs matters: RCA's cost is dominated by per-call work, so the
-    populations of every pair of a plan are compensated together.
+    populations of every pair of a plan are compensated together. The rows travel as flat
+    ragged arrays (global edge ids and row offsets) from the decoding to the compiled RCA
+    and collision kernels; a row's result does not depend on its batch.
     """
 
     def __init__(self, world: World, rca_tol: float, rca_max_iter: int = 2000, accelerate: bool = True,
@@ -162,6 +182,56 @@ class BatchEvaluator:
         self.evaluations = 0
         self.rca_time = 0.0
         self.check_time = 0.0
+        self._ea = np.ascontiguousarray(np.asarray(world.edge_a, dtype=float).reshape(-1, 3))
+        self._eb = np.ascontiguousarray(np.asarray(world.edge_b, dtype=float).reshape(-1, 3))
+
+    def _evaluate_flat(self, S: np.ndarray, G: np.ndarray, gid: np.ndarray, counts: np.ndarray
+                       ) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
+        """RCA lengths, collision counts and edge parameters of ``B`` rows given flat: row
+        ``r`` goes from ``S[r]`` over the global edges ``gid[c_r : c_r + counts[r]]`` (the
+        rows one after the other) to ``G[r]``."""
+        B = len(counts)
+        counts = np.asarray(counts, dtype=np.int64)
+        too_many = counts > self.max_edges if self.max_edges is not None else np.zeros(B, dtype=bool)
+        if too_many.any():
+            gid = gid[~np.repeat(too_many, counts)]
+            n = np.where(too_many, 0, counts)
+        else:
+            n = counts
+        off = np.zeros(B + 1, dtype=np.int64)
+        np.cumsum(n, out=off[1:])
+        N = int(off[-1])
+        t0 = time.monotonic()
+        res = rca_ragged(S, G, self._ea[gid], self._eb[gid], off, tol=self.rca_tol,
+                         max_iterations=self.rca_max_iter, accelerate=self.accelerate)
+        self.rca_time += time.monotonic() - t0
+        self.evaluations += B
+        # every segment of every path, in one batched collision call: the chain of row r
+        # (start, its nodes, goal) occupies chain[off[r] + 2r : off[r + 1] + 2r + 2]
+        t0 = time.monotonic()
+        rows = np.arange(B)
+        first = off[:-1] + 2 * rows
+        last = off[1:] + 2 * rows + 1
+        chain = np.empty((N + 2 * B, 3))
+        chain[first] = S
+        chain[last] = G
+        chain[np.arange(N) + 1 + 2 * np.repeat(rows, n)] = res.nodes
+        seg = np.ones(N + 2 * B, dtype=bool)
+        seg[last] = False
+        s0 = np.flatnonzero(seg)
+        blocked = self.world.segments_blocked(chain[s0], chain[s0 + 1]) if len(s0) else np.zeros(0, bool)
+        owner = np.repeat(rows, n + 1)
+        coll = np.bincount(owner[blocked], minlength=B).astype(np.int64)
+        self.check_time += time.monotonic() - t0
+        lengths = res.lengths
+        bounds = off.tolist()
+        ts = [res.t[bounds[r]:bounds[r + 1]] for r in range(B)]
+        if too_many.any():
+            lengths = np.where(too_many, np.inf, lengths)
+            coll = np.where(too_many, counts, coll)
+            for r in np.flatnonzero(too_many):
+                ts[r] = np.zeros(int(counts[r]))
+        return lengths, coll, ts
 
     def evaluate_orders(self, items: list[tuple[PairProblem, np.ndarray]]
                         ) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
@@ -172,58 +242,17 @@ class BatchEvaluator:
         B = len(items)
         if B == 0:
             return np.zeros(0), np.zeros(0, dtype=np.int64), []
-        lens_o = np.array([len(o) for _, o in items])
-        # no limit by default: RCA solves every row on its own, long rows cost only their length
-        cap = int(lens_o.max()) if self.max_edges is None else int(self.max_edges)
-        too_many = lens_o > cap
-        L = max(1, int(min(lens_o.max(), cap)))
-        ea = np.zeros((B, L, 3))
-        eb = np.zeros((B, L, 3))
-        mask = np.zeros((B, L), dtype=bool)
-        st = np.empty((B, 3))
-        gl = np.empty((B, 3))
-        # gather every row's edges with one fancy index per problem
-        by_pr: dict[int, tuple[PairProblem, list[int]]] = {}
-        for r, (pr, _) in enumerate(items):
-            by_pr.setdefault(id(pr), (pr, []))[1].append(r)
-        for pr, rows_l in by_pr.values():
-            rows = np.asarray(rows_l)
-            st[rows] = pr.p
-            gl[rows] = pr.q
-            ok = rows[~too_many[rows]]
-            if not len(ok):
-                continue
-            n_ok = lens_o[ok]
-            r_idx = np.repeat(ok, n_ok)
-            c_idx = np.concatenate([np.arange(k) for k in n_ok])
-            o_idx = np.concatenate([items[r][1] for r in ok]).astype(np.int64)
-            ea[r_idx, c_idx] = pr.a[o_idx]
-            eb[r_idx, c_idx] = pr.b[o_idx]
-            mask[r_idx, c_idx] = True
-        t0 = time.monotonic()
-        res = rca_batch(st, gl, ea, eb, mask, tol=self.rca_tol, max_iterations=self.rca_max_iter,
-                        accelerate=self.accelerate)
-        self.rca_time += time.monotonic() - t0
-        self.evaluations += B
-        # every segment of every path, in one batched collision call
-        t0 = time.monotonic()
-        nseg = np.where(too_many, 0, lens_o + 1)
-        owner = np.repeat(np.arange(B), nseg)
-        pos = np.concatenate([np.arange(k) for k in nseg]) if B else np.zeros(0, np.int64)
-        chain = np.concatenate([st[:, None], res.nodes, gl[:, None]], axis=1)   # (B, L+2, 3)
-        # padded nodes copy the previous valid point, so the goal must be placed explicitly
-        chain[np.arange(B), np.minimum(lens_o, L) + 1] = gl
-        P0 = chain[owner, pos]
-        P1 = chain[owner, pos + 1]
-        blocked = self.world.segments_blocked(P0, P1) if len(owner) else np.zeros(0, bool)
-        coll = np.bincount(owner[blocked], minlength=B).astype(np.int64)
-        self.check_time += time.monotonic() - t0
-        lengths = np.where(too_many, np.inf, res.lengths)
-        coll = np.where(too_many, lens_o, coll)
-        ts = [np.zeros(len(o)) if too_many[r] else res.t[r, :len(o)].copy() for r, (_, o) in enumerate(items)]
-        for pr, rows_l in by_pr.values():
-            pr.evaluations += len(rows_l)
-        return lengths, coll, ts
+        counts = np.fromiter((len(o) for _, o in items), dtype=np.int64, count=B)
+        S = np.empty((B, 3))
+        G = np.empty((B, 3))
+        gids = []
+        for r, (pr, o) in enumerate(items):
+            S[r] = pr.p
+            G[r] = pr.q
+            gids.append(pr.cand_ids[np.asarray(o, dtype=np.int64)])
+            pr.evaluations += 1
+        gid = np.concatenate(gids) if gids else np.zeros(0, np.int64)
+        return self._evaluate_flat(S, G, gid, counts)
 
     def evaluate(self, items: list[tuple[PairProblem, np.ndarray]]) -> list[_Cached]:
         """Evaluate (problem, chromosome) items; uncached ones in one batch."""
@@ -249,36 +278,51 @@ class BatchEvaluator:
         columns are permuted into visiting order, so the 1-bits of each row, read left
         to right, are its decoded edge sequence.
         """
-        todo: list[tuple[PairProblem, np.ndarray]] = []
-        todo_keys: list[tuple[PairProblem, bytes]] = []
+        new_pr: list[PairProblem] = []          # per uncached row: its problem, key, order
+        new_keys: list[bytes] = []
+        new_orders: list[np.ndarray] = []
+        gids: list[np.ndarray] = []
+        counts: list[np.ndarray] = []
+        ends: list[np.ndarray] = []
         all_keys: list[list[bytes]] = []
         for pr, chroms in pops:
             chroms = np.asarray(chroms, dtype=bool)
-            packed = np.packbits(chroms, axis=1)
-            suffix = chroms.shape[1].to_bytes(4, "little")
-            keys = [row.tobytes() + suffix for row in packed]
+            keys = [row.tobytes() for row in np.packbits(chroms, axis=1)]
             all_keys.append(keys)
+            cache = pr.cache
             new_rows = []
             seen: set[bytes] = set()
             for r, k in enumerate(keys):
-                if k not in pr.cache and k not in seen:
+                if k not in cache and k not in seen:
                     seen.add(k)
                     new_rows.append(r)
-            if new_rows:
-                perm = np.argsort(pr.rank, kind="stable")           # candidate index by visit rank
-                sub = chroms[new_rows][:, perm]
-                rr, cc = np.nonzero(sub)
-                bounds = np.searchsorted(rr, np.arange(len(new_rows) + 1)).tolist()
-                pc = perm[cc]
-                for k, r in enumerate(new_rows):
-                    todo.append((pr, pc[bounds[k]:bounds[k + 1]]))
-                    todo_keys.append((pr, keys[r]))
-        if todo:
-            lens, coll, ts = self.evaluate_orders(todo)
-            for r, ((pr, k), (_, o)) in enumerate(zip(todo_keys, todo)):
-                pr.cache[k] = _Cached(float(lens[r]), int(coll[r]), ts[r], o)
+            if not new_rows:
+                continue
+            perm = pr.perm                                  # candidate index by visit rank
+            rr, cc = np.nonzero(chroms[new_rows][:, perm])
+            pc = perm[cc]
+            cnt = np.bincount(rr, minlength=len(new_rows))
+            bounds = np.r_[0, np.cumsum(cnt)].tolist()
+            for k, r in enumerate(new_rows):
+                new_pr.append(pr)
+                new_keys.append(keys[r])
+                new_orders.append(pc[bounds[k]:bounds[k + 1]])
+            pr.evaluations += len(new_rows)
+            gids.append(pr.cand_ids[pc])
+            counts.append(cnt)
+            ends.append(np.broadcast_to(np.r_[pr.p, pr.q], (len(new_rows), 6)))
+        if new_pr:
+            SG = np.concatenate(ends)
+            lens, coll, ts = self._evaluate_flat(np.ascontiguousarray(SG[:, :3]), np.ascontiguousarray(SG[:, 3:]),
+                                                 np.concatenate(gids), np.concatenate(counts))
+            lens_l, coll_l = lens.tolist(), coll.tolist()
+            for r, (pr, k, o) in enumerate(zip(new_pr, new_keys, new_orders)):
+                pr.cache[k] = _Cached(lens_l[r], coll_l[r], ts[r], o)
         return [_as_evaluation([pr.cache[k] for k in keys]) for (pr, _), keys in zip(pops, all_keys)]
 
+
+_ARANGE = np.arange(4096)
+"""Column indices, shared by every crossover (chromosomes are rarely longer)."""
 
 COLLISION_PENALTY = 1.0
 """Each colliding segment multiplies a chromosome's distance by (1 + this) more."""
@@ -294,10 +338,9 @@ def penalised(length: float | np.ndarray, collisions: int | np.ndarray) -> float
 
 
 def _as_evaluation(res: list[_Cached]) -> Evaluation:
-    length = np.array([r.length for r in res])
+    length = np.array([r.length for r in res], dtype=float)
     coll = np.array([r.collisions for r in res], dtype=np.int64)
-    return Evaluation(length=length, collisions=coll, distance=penalised(length, coll),
-                      t=[r.t for r in res], order=[r.order for r in res])
+    return Evaluation(length=length, collisions=coll, distance=penalised(length, coll), cached=res)
 
 
 class PathEvaluator(PairProblem):
@@ -388,6 +431,7 @@ class _PairState:
         self.prev_ev: Evaluation | None = None
         self.parents: np.ndarray = np.zeros((0, 2), dtype=np.int64)   # (P, 2) 1-based, for traces
         self.loci: np.ndarray = np.zeros(0, dtype=np.int64)
+        self.ranked: np.ndarray = np.zeros(0, dtype=np.int64)   # rank of ``ev`` (best first)
 
     def record(self, gen: int) -> None:
         if self.trace is None or self.ev is None:
@@ -521,6 +565,8 @@ class ModifiedGA:
         return pop
 
     def _children(self, st: _PairState) -> np.ndarray:
+        """The next generation of one pair: roulette-wheel selection of parent pairs,
+        one-point crossover and bit mutation (the random draws in a fixed order)."""
         cfg, rng = self.cfg, st.rng
         pop = st.pop
         P, C = pop.shape
@@ -528,19 +574,29 @@ class ModifiedGA:
         total = fit.sum()
         prob = fit / total if total > 0 else np.full(P, 1.0 / P)
         n_pairs = (P + 1) // 2
-        par = rng.choice(P, size=(n_pairs, 2), p=prob)
+        # roulette wheel: exactly what rng.choice(P, size=(n_pairs, 2), p=prob) draws,
+        # without its argument checks (a cumulative sum searched by uniform draws)
+        cdf = prob.cumsum()
+        cdf /= cdf[-1]
+        par = cdf.searchsorted(rng.random((n_pairs, 2)), side="right")
         do_x = rng.random(n_pairs) < cfg.crossover_probability
-        loc = rng.integers(1, C, size=n_pairs) if C > 1 else np.zeros(n_pairs, dtype=np.int64)
+        loc = rng.integers(1, C, size=n_pairs) if C > 1 else None
         flips = rng.random((2 * n_pairs, C)) < cfg.mutation_probability
         # one-point crossover of every pair at once: the tails from the locus on swap
-        locus = np.where(do_x & (C > 1), loc, 0) if C > 1 else np.zeros(n_pairs, dtype=np.int64)
-        swap = (np.arange(C)[None, :] >= locus[:, None]) & (do_x & (C > 1))[:, None]
-        A, B = pop[par[:, 0]], pop[par[:, 1]]
-        children = np.empty((2 * n_pairs, C), dtype=bool)
-        children[0::2] = np.where(swap, B, A) ^ flips[0::2]
-        children[1::2] = np.where(swap, A, B) ^ flips[1::2]
-        st.parents = np.repeat(par + 1, 2, axis=0)[:P]
-        st.loci = np.repeat(locus, 2)[:P]
+        if loc is not None:
+            locus = np.where(do_x, loc, 0)
+            swap = (_ARANGE[:C] if C <= len(_ARANGE) else np.arange(C))[None, :] >= locus[:, None]
+            swap &= do_x[:, None]
+        else:
+            locus = np.zeros(n_pairs, dtype=np.int64)
+            swap = np.zeros((n_pairs, C), dtype=bool)
+        both = pop[par]                                     # (n_pairs, 2, C)
+        d = (both[:, 0] ^ both[:, 1]) & swap
+        children = (both ^ d[:, None, :]).reshape(2 * n_pairs, C)
+        children ^= flips
+        if st.trace is not None:
+            st.parents = np.repeat(par + 1, 2, axis=0)[:P]
+            st.loci = np.repeat(locus, 2)[:P]
         return children[:P]
 
     def run(self, problems: list[PairProblem], rngs: list[np.random.Generator],
@@ -548,7 +604,6 @@ class ModifiedGA:
             labels: list[list[str] | None] | None = None, deadline: float | None = None) -> list[MGAResult]:
         """Run the MGA for every problem (in lockstep); returns one result per problem."""
         cfg = self.cfg
-        ev = self.evaluator
         n = len(problems)
         seeds = seeds or [[] for _ in range(n)]
         traces = traces or [None] * n
@@ -567,13 +622,15 @@ class ModifiedGA:
                 st.loci = np.zeros(len(st.pop), dtype=np.int64)
         self._evaluate_all(live)
         for st in live:
-            r0 = int(_rank(st.ev)[0])
+            st.ranked = _rank(st.ev)
+            r0 = int(st.ranked[0])
             st.best_bits = st.pop[r0].copy()
-            st.best = ev.evaluate([(st.pr, st.best_bits)])[0]
+            st.best = st.ev.cached[r0]
             st.record(0)
         if cfg.local_search:
             self.improve(live)
         gens_run = 0
+        n_el = min(cfg.elitism, cfg.population)
         for g in range(1, cfg.generations + 1):
             if deadline is not None and time.monotonic() > deadline:
                 break
@@ -583,23 +640,25 @@ class ModifiedGA:
                 st.prev_pop, st.prev_ev = st.pop, st.ev
                 st.pop = children
             self._evaluate_all(live)
-            n_el = min(cfg.elitism, cfg.population)
+            before = {id(st): st.best for st in live}
             for st in live:
                 if n_el > 0:
                     # elitism: the best so far (and the next best of the previous generation)
-                    # replace the worst children unchanged; an elite is its own parent
+                    # replace the worst children unchanged; an elite is its own parent. Their
+                    # results are known (cached): the rows' evaluations are replaced in place.
                     worst = _rank(st.ev)[::-1][:n_el]
-                    prev_rank = _rank(st.prev_ev)
-                    elites = [st.best_bits] + [st.prev_pop[r] for r in prev_rank[:n_el - 1]]
-                    for w, e, r in zip(worst, elites, prev_rank):
+                    prev_rank = st.ranked
+                    elites = [(st.best_bits, st.best)] + [(st.prev_pop[r], st.prev_ev.cached[r])
+                                                          for r in prev_rank[:n_el - 1]]
+                    for w, (e, c), r in zip(worst, elites, prev_rank):
                         st.pop[w] = e
-                        st.parents[w] = int(r) + 1
-                        st.loci[w] = 0
-            self._evaluate_all(live)                  # elites are cached: no new RCA work
-            before = {id(st): st.best for st in live}
-            for st in live:
-                r0 = int(_rank(st.ev)[0])
-                cand = ev.evaluate([(st.pr, st.pop[r0])])[0]
+                        st.ev.put(int(w), c)
+                        if st.trace is not None:
+                            st.parents[w] = int(r) + 1
+                            st.loci[w] = 0
+                st.ranked = _rank(st.ev)
+                r0 = int(st.ranked[0])
+                cand = st.ev.cached[r0]
                 if _better(cand, st.best):
                     st.best_bits, st.best = st.pop[r0].copy(), cand
             if cfg.local_search:
