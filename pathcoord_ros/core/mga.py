@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -89,58 +90,63 @@ def guide_keys(guide: np.ndarray, edge_a: np.ndarray, edge_b: np.ndarray) -> np.
 
 @dataclass
 class _Cached:
+    """One chromosome's result: RCA length, colliding segments, edge parameters and the
+    candidate indices in visiting order; ``id`` is its index in its problem's store."""
+
     length: float
     collisions: int
     t: np.ndarray
     order: np.ndarray
-
-
-@dataclass
-class Evaluation:
-    """The MGA's view of a batch of chromosomes of one pair."""
-
-    length: np.ndarray       # (P,) RCA path length (inf for a chromosome over ``max_edges``, if set)
-    collisions: np.ndarray   # (P,) number of path segments entering an obstacle
-    distance: np.ndarray     # (P,) penalised distance used by the fitness
-    cached: list[_Cached]    # per chromosome, its (shared, cached) result
-
-    @property
-    def t(self) -> list[np.ndarray]:
-        """Per chromosome, the edge parameters in visiting order."""
-        return [c.t for c in self.cached]
-
-    @property
-    def order(self) -> list[np.ndarray]:
-        """Per chromosome, the candidate indices in visiting order."""
-        return [c.order for c in self.cached]
-
-    def put(self, k: int, c: _Cached) -> None:
-        """Row ``k`` now holds the chromosome whose result is ``c`` (elitism)."""
-        self.length[k] = c.length
-        self.collisions[k] = c.collisions
-        self.distance[k] = penalised(c.length, c.collisions)
-        self.cached[k] = c
+    id: int = -1
 
 
 class PairProblem:
-    """One goal pair's chromosome space: candidate edges, decoding order, result cache."""
+    """One goal pair's chromosome space: candidate edges, decoding order, result cache.
+
+    The cache maps a chromosome's key to a result id; the results are stored as arrays
+    (lengths, collision counts, and where the edge parameters and visiting order of each
+    lie in the flat arrays of the batch that computed it), so that a whole population is
+    looked up at once, and a result's :class:`_Cached` view is made only when asked for
+    (:meth:`result`, always the same object for one id)."""
 
     def __init__(self, world: World, p: np.ndarray, q: np.ndarray, cand_ids: np.ndarray,
                  keys: np.ndarray) -> None:
         self.world = world
         self.p = np.asarray(p, dtype=float)
         self.q = np.asarray(q, dtype=float)
+        self.pq = np.concatenate([self.p, self.q])
         self.cand_ids = np.asarray(cand_ids, dtype=np.int64)
-        self.a = np.asarray(world.edge_a, dtype=float)[self.cand_ids]
-        self.b = np.asarray(world.edge_b, dtype=float)[self.cand_ids]
         self.keys = np.asarray(keys, dtype=float)
-        # Visiting rank of each candidate under the decoding (sort by key, ties by index),
-        # and its inverse: the candidate indices in visiting order.
-        self.perm = np.lexsort((np.arange(len(self.keys)), self.keys))
-        self.rank = np.empty(len(self.cand_ids), dtype=np.int64)
-        self.rank[self.perm] = np.arange(len(self.keys))
-        self.cache: dict[bytes, _Cached] = {}
+        self.cache: dict[bytes, int] = {}
         self.evaluations = 0
+        self._n = 0
+        self._len = np.empty(0)
+        self._coll = np.empty(0, dtype=np.int64)
+        self._where = np.empty((0, 3), dtype=np.int64)     # id -> (chunk, lo, hi)
+        self._chunks: list[tuple[np.ndarray, np.ndarray]] = []
+        self._memo: dict[int, _Cached] = {}
+
+    @cached_property
+    def a(self) -> np.ndarray:
+        """(C, 3) first end of each candidate edge."""
+        return np.asarray(self.world.edge_a, dtype=float)[self.cand_ids]
+
+    @cached_property
+    def b(self) -> np.ndarray:
+        """(C, 3) second end of each candidate edge."""
+        return np.asarray(self.world.edge_b, dtype=float)[self.cand_ids]
+
+    @cached_property
+    def perm(self) -> np.ndarray:
+        """The candidate indices in visiting order (sort by key, ties by index)."""
+        return np.lexsort((np.arange(len(self.keys)), self.keys))
+
+    @cached_property
+    def rank(self) -> np.ndarray:
+        """Visiting rank of each candidate under the decoding (the inverse of ``perm``)."""
+        rank = np.empty(len(self.cand_ids), dtype=np.int64)
+        rank[self.perm] = np.arange(len(self.keys))
+        return rank
 
     @property
     def n_candidates(self) -> int:
@@ -162,13 +168,81 @@ class PairProblem:
         nodes = self.a[order] + t[:, None] * (self.b[order] - self.a[order])
         return np.vstack([self.p[None], nodes, self.q[None]])
 
+    def store(self, keys: list[bytes], lengths: np.ndarray, collisions: np.ndarray, t: np.ndarray,
+              order: np.ndarray, counts: np.ndarray) -> None:
+        """Cache the results of new chromosomes ``keys``: row r's edge parameters and
+        visiting order are the r-th run of ``counts[r]`` entries of ``t`` and ``order``."""
+        k = len(keys)
+        n0, n1 = self._n, self._n + k
+        if n1 > len(self._len):
+            cap = max(2 * len(self._len), n1, 32)
+            self._len = np.resize(self._len, cap)
+            self._coll = np.resize(self._coll, cap)
+            self._where = np.resize(self._where, (cap, 3))
+        self._len[n0:n1] = lengths
+        self._coll[n0:n1] = collisions
+        w = self._where[n0:n1]
+        w[:, 0] = len(self._chunks)
+        np.cumsum(counts, out=w[:, 2])
+        w[:, 1] = w[:, 2] - counts
+        self._chunks.append((t, order))
+        self.cache.update(zip(keys, range(n0, n1)))
+        self._n = n1
+
+    def result(self, i: int) -> _Cached:
+        """The result with id ``i``."""
+        c = self._memo.get(i)
+        if c is None:
+            ci, lo, hi = self._where[i].tolist()
+            t, o = self._chunks[ci]
+            c = self._memo[i] = _Cached(float(self._len[i]), int(self._coll[i]), t[lo:hi], o[lo:hi], i)
+        return c
+
+
+class Evaluation:
+    """The MGA's view of a batch of chromosomes of one pair: their result ids in the
+    problem's store, and the arrays the fitness and the ranking read."""
+
+    def __init__(self, pr: PairProblem, ids: np.ndarray) -> None:
+        self.pr = pr
+        self.ids = ids
+        self.length = pr._len[ids]          # (P,) RCA length (inf for a chromosome over ``max_edges``, if set)
+        self.collisions = pr._coll[ids]     # (P,) number of path segments entering an obstacle
+        self.distance = penalised(self.length, self.collisions)   # (P,) what the fitness sees
+
+    def result(self, k: int) -> _Cached:
+        """Row ``k``'s result."""
+        return self.pr.result(int(self.ids[k]))
+
+    @property
+    def cached(self) -> list[_Cached]:
+        """Every row's result."""
+        return [self.pr.result(i) for i in self.ids.tolist()]
+
+    @property
+    def t(self) -> list[np.ndarray]:
+        """Per chromosome, the edge parameters in visiting order."""
+        return [c.t for c in self.cached]
+
+    @property
+    def order(self) -> list[np.ndarray]:
+        """Per chromosome, the candidate indices in visiting order."""
+        return [c.order for c in self.cached]
+
+    def put(self, k: int, c: _Cached) -> None:
+        """Row ``k`` now holds the chromosome whose result is ``c`` (elitism)."""
+        self.ids[k] = c.id
+        self.length[k] = c.length
+        self.collisions[k] = c.collisions
+        self.distance[k] = penalised(c.length, c.collisions)
+
 
 class BatchEvaluator:
     """Evaluates chromosomes of many pairs at once: one RCA call, one collision call.
 
     Batching across pairs matters: RCA's cost is dominated by per-call work, so the
     populations of every pair of a plan are compensated together. The rows travel as flat
-    ragged arrays (global edge ids and row offsets) from the decoding to the compiled RCA
+    ragged arrays (global edge ids, counts per row) from the decoding to the compiled RCA
     and collision kernels; a row's result does not depend on its batch.
     """
 
@@ -186,17 +260,20 @@ class BatchEvaluator:
         self._eb = np.ascontiguousarray(np.asarray(world.edge_b, dtype=float).reshape(-1, 3))
 
     def _evaluate_flat(self, S: np.ndarray, G: np.ndarray, gid: np.ndarray, counts: np.ndarray
-                       ) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """RCA lengths, collision counts and edge parameters of ``B`` rows given flat: row
         ``r`` goes from ``S[r]`` over the global edges ``gid[c_r : c_r + counts[r]]`` (the
-        rows one after the other) to ``G[r]``."""
+        rows one after the other) to ``G[r]``. The parameters come back in ``gid``'s layout
+        (zeros for a row over ``max_edges``)."""
         B = len(counts)
         counts = np.asarray(counts, dtype=np.int64)
-        too_many = counts > self.max_edges if self.max_edges is not None else np.zeros(B, dtype=bool)
-        if too_many.any():
-            gid = gid[~np.repeat(too_many, counts)]
+        too_many = counts > self.max_edges if self.max_edges is not None else None
+        if too_many is not None and too_many.any():
+            keep = ~np.repeat(too_many, counts)
+            gid = gid[keep]
             n = np.where(too_many, 0, counts)
         else:
+            too_many = None
             n = counts
         off = np.zeros(B + 1, dtype=np.int64)
         np.cumsum(n, out=off[1:])
@@ -223,15 +300,23 @@ class BatchEvaluator:
         owner = np.repeat(rows, n + 1)
         coll = np.bincount(owner[blocked], minlength=B).astype(np.int64)
         self.check_time += time.monotonic() - t0
-        lengths = res.lengths
-        bounds = off.tolist()
-        ts = [res.t[bounds[r]:bounds[r + 1]] for r in range(B)]
-        if too_many.any():
+        lengths, t = res.lengths, res.t
+        if too_many is not None:
             lengths = np.where(too_many, np.inf, lengths)
             coll = np.where(too_many, counts, coll)
-            for r in np.flatnonzero(too_many):
-                ts[r] = np.zeros(int(counts[r]))
-        return lengths, coll, ts
+            t = np.zeros(len(keep))
+            t[keep] = res.t
+        return lengths, coll, t
+
+    def _flat_items(self, items: list[tuple[PairProblem, np.ndarray]]
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(starts, goals, global edge ids, counts) of (problem, visiting order) items."""
+        B = len(items)
+        counts = np.fromiter((len(o) for _, o in items), dtype=np.int64, count=B)
+        SG = np.stack([pr.pq for pr, _ in items]) if B else np.zeros((0, 6))
+        gids = [pr.cand_ids[np.asarray(o, dtype=np.int64)] for pr, o in items]
+        gid = np.concatenate(gids) if gids else np.zeros(0, np.int64)
+        return SG[:, :3], SG[:, 3:], gid, counts
 
     def evaluate_orders(self, items: list[tuple[PairProblem, np.ndarray]]
                         ) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
@@ -242,17 +327,12 @@ class BatchEvaluator:
         B = len(items)
         if B == 0:
             return np.zeros(0), np.zeros(0, dtype=np.int64), []
-        counts = np.fromiter((len(o) for _, o in items), dtype=np.int64, count=B)
-        S = np.empty((B, 3))
-        G = np.empty((B, 3))
-        gids = []
-        for r, (pr, o) in enumerate(items):
-            S[r] = pr.p
-            G[r] = pr.q
-            gids.append(pr.cand_ids[np.asarray(o, dtype=np.int64)])
+        S, G, gid, counts = self._flat_items(items)
+        for pr, _ in items:
             pr.evaluations += 1
-        gid = np.concatenate(gids) if gids else np.zeros(0, np.int64)
-        return self._evaluate_flat(S, G, gid, counts)
+        lens, coll, t = self._evaluate_flat(S, G, gid, counts)
+        bounds = np.r_[0, np.cumsum(counts)].tolist()
+        return lens, coll, [t[bounds[r]:bounds[r + 1]] for r in range(B)]
 
     def evaluate(self, items: list[tuple[PairProblem, np.ndarray]]) -> list[_Cached]:
         """Evaluate (problem, chromosome) items; uncached ones in one batch."""
@@ -264,8 +344,8 @@ class BatchEvaluator:
         if todo:
             lens, coll, ts = self.evaluate_orders(list(todo.values()))
             for r, ((_, k), (pr, o)) in enumerate(todo.items()):
-                pr.cache[k] = _Cached(float(lens[r]), int(coll[r]), ts[r], o)
-        return [pr.cache[k] for (pr, _), k in zip(items, keys)]
+                pr.store([k], lens[r:r + 1], coll[r:r + 1], ts[r], o, np.array([len(o)]))
+        return [pr.result(pr.cache[k]) for (pr, _), k in zip(items, keys)]
 
     def evaluate_population(self, pr: PairProblem, chroms: np.ndarray) -> Evaluation:
         """Evaluate one pair's population (convenience over :meth:`evaluate_populations`)."""
@@ -278,47 +358,34 @@ class BatchEvaluator:
         columns are permuted into visiting order, so the 1-bits of each row, read left
         to right, are its decoded edge sequence.
         """
-        new_pr: list[PairProblem] = []          # per uncached row: its problem, key, order
-        new_keys: list[bytes] = []
-        new_orders: list[np.ndarray] = []
-        gids: list[np.ndarray] = []
-        counts: list[np.ndarray] = []
-        ends: list[np.ndarray] = []
+        new: list[tuple[PairProblem, list[bytes], np.ndarray, np.ndarray]] = []
         all_keys: list[list[bytes]] = []
         for pr, chroms in pops:
             chroms = np.asarray(chroms, dtype=bool)
+            P = len(chroms)
             keys = [row.tobytes() for row in np.packbits(chroms, axis=1)]
             all_keys.append(keys)
             cache = pr.cache
-            new_rows = []
-            seen: set[bytes] = set()
-            for r, k in enumerate(keys):
-                if k not in cache and k not in seen:
-                    seen.add(k)
-                    new_rows.append(r)
-            if not new_rows:
+            first = dict(zip(reversed(keys), range(P - 1, -1, -1)))     # key -> its first row
+            rows = sorted(r for k, r in first.items() if k not in cache)
+            if not rows:
                 continue
             perm = pr.perm                                  # candidate index by visit rank
-            rr, cc = np.nonzero(chroms[new_rows][:, perm])
-            pc = perm[cc]
-            cnt = np.bincount(rr, minlength=len(new_rows))
-            bounds = np.r_[0, np.cumsum(cnt)].tolist()
-            for k, r in enumerate(new_rows):
-                new_pr.append(pr)
-                new_keys.append(keys[r])
-                new_orders.append(pc[bounds[k]:bounds[k + 1]])
-            pr.evaluations += len(new_rows)
-            gids.append(pr.cand_ids[pc])
-            counts.append(cnt)
-            ends.append(np.broadcast_to(np.r_[pr.p, pr.q], (len(new_rows), 6)))
-        if new_pr:
-            SG = np.concatenate(ends)
-            lens, coll, ts = self._evaluate_flat(np.ascontiguousarray(SG[:, :3]), np.ascontiguousarray(SG[:, 3:]),
-                                                 np.concatenate(gids), np.concatenate(counts))
-            lens_l, coll_l = lens.tolist(), coll.tolist()
-            for r, (pr, k, o) in enumerate(zip(new_pr, new_keys, new_orders)):
-                pr.cache[k] = _Cached(lens_l[r], coll_l[r], ts[r], o)
-        return [_as_evaluation([pr.cache[k] for k in keys]) for (pr, _), keys in zip(pops, all_keys)]
+            rr, cc = np.nonzero((chroms if len(rows) == P else chroms[rows])[:, perm])
+            new.append((pr, [keys[r] for r in rows], perm[cc], np.bincount(rr, minlength=len(rows))))
+            pr.evaluations += len(rows)
+        if new:
+            counts = np.concatenate([c for *_, c in new])
+            SG = np.repeat(np.stack([pr.pq for pr, *_ in new]), [len(k) for _, k, _, _ in new], axis=0)
+            gid = np.concatenate([pr.cand_ids[pc] for pr, _, pc, _ in new])
+            lens, coll, t = self._evaluate_flat(SG[:, :3], SG[:, 3:], gid, counts)
+            r0 = e0 = 0
+            for pr, keys, pc, cnt in new:
+                r1, e1 = r0 + len(keys), e0 + len(pc)
+                pr.store(keys, lens[r0:r1], coll[r0:r1], t[e0:e1], pc, cnt)
+                r0, e0 = r1, e1
+        return [Evaluation(pr, np.fromiter(map(pr.cache.__getitem__, keys), dtype=np.int64, count=len(keys)))
+                for (pr, _), keys in zip(pops, all_keys)]
 
 
 _ARANGE = np.arange(4096)
@@ -335,12 +402,6 @@ def penalised(length: float | np.ndarray, collisions: int | np.ndarray) -> float
     keeps colliding ones selectable, since they often hold half of a good edge set.
     """
     return length * (1.0 + COLLISION_PENALTY * collisions)
-
-
-def _as_evaluation(res: list[_Cached]) -> Evaluation:
-    length = np.array([r.length for r in res], dtype=float)
-    coll = np.array([r.collisions for r in res], dtype=np.int64)
-    return Evaluation(length=length, collisions=coll, distance=penalised(length, coll), cached=res)
 
 
 class PathEvaluator(PairProblem):
@@ -392,9 +453,10 @@ class MGAResult:
 
 
 def _fitness(ev: Evaluation, d_fit: float) -> np.ndarray:
-    with np.errstate(divide="ignore"):
-        f = 100.0 * d_fit / ev.distance
-    return np.where(np.isfinite(f), f, 0.0)
+    """``D_fitness / D x 100 %`` (0 where D is 0 or not finite)."""
+    f = np.divide(100.0 * d_fit, ev.distance, out=np.zeros(len(ev.distance)), where=ev.distance > 0)
+    f[~np.isfinite(f)] = 0.0
+    return f
 
 
 def _rank(ev: Evaluation) -> np.ndarray:
@@ -625,7 +687,7 @@ class ModifiedGA:
             st.ranked = _rank(st.ev)
             r0 = int(st.ranked[0])
             st.best_bits = st.pop[r0].copy()
-            st.best = st.ev.cached[r0]
+            st.best = st.ev.result(r0)
             st.record(0)
         if cfg.local_search:
             self.improve(live)
@@ -648,7 +710,7 @@ class ModifiedGA:
                     # results are known (cached): the rows' evaluations are replaced in place.
                     worst = _rank(st.ev)[::-1][:n_el]
                     prev_rank = st.ranked
-                    elites = [(st.best_bits, st.best)] + [(st.prev_pop[r], st.prev_ev.cached[r])
+                    elites = [(st.best_bits, st.best)] + [(st.prev_pop[r], st.prev_ev.result(r))
                                                           for r in prev_rank[:n_el - 1]]
                     for w, (e, c), r in zip(worst, elites, prev_rank):
                         st.pop[w] = e
@@ -658,7 +720,7 @@ class ModifiedGA:
                             st.loci[w] = 0
                 st.ranked = _rank(st.ev)
                 r0 = int(st.ranked[0])
-                cand = st.ev.cached[r0]
+                cand = st.ev.result(r0)
                 if _better(cand, st.best):
                     st.best_bits, st.best = st.pop[r0].copy(), cand
             if cfg.local_search:

@@ -312,6 +312,7 @@ class _PairWork:
     seqs: list[np.ndarray] = field(default_factory=list)   # seed sequences, global edge ids
     explicit: tuple[float, np.ndarray, np.ndarray] | None = None   # best seed: (length, global ids, t)
     cand: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    sums: np.ndarray | None = None                          # ellipse_sums of the two points, once
     problem: PairProblem | None = None
     seed_bits: list[np.ndarray] = field(default_factory=list)
     bits: np.ndarray | None = None                          # the edge selector's best chromosome
@@ -361,15 +362,17 @@ def _seeds(st: _Stages, work: list[_PairWork]) -> None:
         got = [next(seqs)[0] for _ in vias]
         if w.graph_path is None:
             continue
-        ok = ellipse_sums(world, w.p, w.q) <= w.graph_path.length * (1 + 1e-9) + world.tol
-        seen: set[tuple[int, ...]] = set()
+        w.sums = ellipse_sums(world, w.p, w.q)
+        ok = w.sums <= w.graph_path.length * (1 + 1e-9) + world.tol
+        seen: set[bytes] = set()
         whole = PairProblem(world, w.p, w.q, all_ids, np.zeros(n_edges))
         for e in got:
-            sq = tuple(int(x) for x in e[ok[e]])
-            if sq and sq not in seen:
-                seen.add(sq)
-                w.seqs.append(np.asarray(sq, dtype=np.int64))
-                items.append((whole, w.seqs[-1]))
+            sq = np.ascontiguousarray(e[ok[e]], dtype=np.int64)
+            key = sq.tobytes()
+            if len(sq) and key not in seen:
+                seen.add(key)
+                w.seqs.append(sq)
+                items.append((whole, sq))
                 owners.append(w)
     # compensated in chunks, so that a deadline is noticed between them
     for c0 in range(0, len(items), 2048):
@@ -396,7 +399,12 @@ def _candidates(st: _Stages, work: list[_PairWork]) -> None:
             bound = w.graph_path.length
         if w.explicit is not None:
             bound = min(bound, w.explicit[0])
-        w.cand = ellipsoid_candidates(world, w.p, w.q, bound) if params["mga.prune_ellipsoid"] else np.arange(n_edges)
+        if not params["mga.prune_ellipsoid"]:
+            w.cand = np.arange(n_edges)
+        elif w.sums is not None and np.isfinite(bound):
+            w.cand = np.flatnonzero(w.sums <= bound * (1 + 1e-9) + world.tol)    # as ellipsoid_candidates
+        else:
+            w.cand = ellipsoid_candidates(world, w.p, w.q, bound)
         pos = np.full(n_edges, -1, dtype=np.int64)
         pos[w.cand] = np.arange(len(w.cand))
         if w.explicit is not None:

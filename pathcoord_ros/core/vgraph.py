@@ -158,6 +158,54 @@ def _kernel_links(world: World, nodes: np.ndarray, nrm: np.ndarray, owner: np.nd
     return a, b, complete
 
 
+@njit(cache=True, nogil=True)
+def _via_walks(pred_i, pred_j, root_i, root_j, cand, out, off):
+    """The tree paths through each node ``cand[c]``: point i's tree from its root
+    ``root_i`` down to the node, then point j's tree back up to ``root_j`` (the node
+    once). Written into ``out`` from ``off[c]`` on; ``off[c + 1] = off[c]`` when a tree
+    does not reach the node. Returns the entries used (-1: ``out`` too small)."""
+    k = 0
+    n = pred_i.shape[0]
+    for c in range(cand.shape[0]):
+        off[c] = k
+        v = cand[c]
+        # i's half, walked up from v and written reversed
+        la = 1
+        cur = v
+        ok = True
+        while cur != root_i:
+            cur = pred_i[cur]
+            if cur < 0 or la > n:
+                ok = False
+                break
+            la += 1
+        if ok:
+            lb = 0
+            cur = v
+            while cur != root_j:
+                cur = pred_j[cur]
+                if cur < 0 or lb > n:
+                    ok = False
+                    break
+                lb += 1
+        if not ok:
+            continue
+        if k + la + lb > out.shape[0]:
+            return -1
+        cur = v
+        for x in range(la - 1, -1, -1):
+            out[k + x] = cur
+            if x:
+                cur = pred_i[cur]
+        cur = v
+        for x in range(lb):
+            cur = pred_j[cur]
+            out[k + la + x] = cur
+        k += la + lb
+    off[cand.shape[0]] = k
+    return k
+
+
 @dataclass
 class GraphPath:
     """One graph path between two points: its nodes (the two points first and last)."""
@@ -391,19 +439,26 @@ class VisibilityGraph:
             return []
         cand = np.flatnonzero(total <= best * (1 + slack))
         cand = cand[np.argsort(total[cand], kind="stable")]
+        # every candidate's path at once (compiled), then the distinct ones, shortest first
+        off = np.empty(len(cand) + 1, dtype=np.int64)
+        size = max(64, 16 * len(cand))
+        while True:
+            flat = np.empty(size, dtype=np.int64)
+            if _via_walks(self._pred[i], self._pred[j], N + i, N + j, cand, flat, off) >= 0:
+                break
+            size *= 4
+        bounds = off.tolist()
         out: list[GraphPath] = []
-        seen: set[tuple[int, ...]] = set()
-        for v in cand:
-            a = self._walk(i, int(v))
-            b = self._walk(j, int(v))
-            if not a or not b:
+        seen: set[bytes] = set()
+        for c, v in enumerate(cand.tolist()):
+            a, b = bounds[c], bounds[c + 1]
+            if a == b:
                 continue
-            seq = a + b[::-1][1:]
-            key = tuple(seq[1:-1])
+            nodes = flat[a:b]
+            key = nodes.tobytes()
             if key in seen:
                 continue
             seen.add(key)
-            nodes = np.asarray(seq, dtype=np.int64)
             out.append(GraphPath(nodes=nodes, points=self.nodes[nodes], length=float(total[v])))
             if len(out) >= max_paths:
                 break
