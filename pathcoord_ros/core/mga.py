@@ -39,6 +39,7 @@ from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
+from numba import njit
 
 from .rca import rca_ragged
 from .world import World
@@ -86,6 +87,50 @@ def guide_keys(guide: np.ndarray, edge_a: np.ndarray, edge_b: np.ndarray) -> np.
     best = np.argmin(dist, axis=1)
     rows = np.arange(len(edge_a))
     return cum[best] + s[rows, best] * seg_len[best]
+
+
+@njit(cache=True, nogil=True)
+def _decode_rows(pop, kk, rr, perm, C, pc, counts):
+    """Decode rows ``pop[kk[i], rr[i]]`` of a (K, P, W) population: the candidate
+    indices of their 1-bits in visiting order (``perm[k, :C[k]]``), one row after the
+    other into ``pc``, their number per row into ``counts``. Returns the entries used."""
+    n = 0
+    for i in range(kk.shape[0]):
+        k = kk[i]
+        r = rr[i]
+        n0 = n
+        for j in range(C[k]):
+            c = perm[k, j]
+            if pop[k, r, c]:
+                pc[n] = c
+                n += 1
+        counts[i] = n - n0
+    return n
+
+
+@njit(cache=True, nogil=True)
+def _crossover(pop, par, xo, locus, flips, foff, C, pm, out):
+    """One-point crossover and bit mutation of every pair's parents (K, n, 2) into
+    ``out`` (K, P, W): children 2i and 2i + 1 of parents A, B take A's and B's bits
+    before the locus and swap the tails from it on (when ``xo``); bit c of a child flips
+    where its uniform draw ``flips[foff[k] + row * C[k] + c]`` is below ``pm``."""
+    K, P, _ = out.shape
+    for k in range(K):
+        Ck = C[k]
+        for i in range(par.shape[1]):
+            a = par[k, i, 0]
+            b = par[k, i, 1]
+            lo = locus[k, i] if xo[k, i] else Ck
+            for h in range(2):
+                row = 2 * i + h
+                if row >= P:
+                    break
+                first, second = (a, b) if h == 0 else (b, a)
+                base = foff[k] + row * Ck
+                for c in range(Ck):
+                    bit = pop[k, second, c] if c >= lo else pop[k, first, c]
+                    out[k, row, c] = bit != (flips[base + c] < pm)
+    return out
 
 
 @dataclass
@@ -352,44 +397,92 @@ class BatchEvaluator:
         return self.evaluate_populations([(pr, chroms)])[0]
 
     def evaluate_populations(self, pops: list[tuple[PairProblem, np.ndarray]]) -> list[Evaluation]:
-        """Evaluate the populations (P, C) of several pairs in one batch.
+        """Evaluate the populations (P, C) of several pairs in one batch (populations of
+        one size share one :meth:`evaluate_stack` call)."""
+        out: list[Evaluation | None] = [None] * len(pops)
+        by_size: dict[int, list[int]] = {}
+        for k, (_, chroms) in enumerate(pops):
+            by_size.setdefault(len(chroms), []).append(k)
+        for ks in by_size.values():
+            stack = PopulationStack([pops[k][0] for k in ks])
+            pop = np.zeros((len(ks), len(pops[ks[0]][1]), stack.width), dtype=bool)
+            for x, k in enumerate(ks):
+                pr, chroms = pops[k]
+                pop[x, :, :pr.n_candidates] = np.asarray(chroms, dtype=bool)
+            ids = self.evaluate_stack(stack, pop)
+            for x, k in enumerate(ks):
+                out[k] = Evaluation(pops[k][0], ids[x])
+        return out
 
-        Cache keys and decodings are computed for a whole population at once: the
-        columns are permuted into visiting order, so the 1-bits of each row, read left
-        to right, are its decoded edge sequence.
-        """
-        new: list[tuple[PairProblem, list[bytes], np.ndarray, np.ndarray]] = []
+    def evaluate_stack(self, stack: PopulationStack, pop: np.ndarray) -> np.ndarray:
+        """Result ids (K, P) of the chromosomes ``pop`` (K, P, W) of the stack's problems
+        (problem k's in ``pop[k, :, :C_k]``, the rest False), the uncached ones in one batch.
+
+        Cache keys are the packed bits of each row; the uncached rows of every problem are
+        decoded at once: their columns permuted into visiting order, so the 1-bits of each
+        row, read left to right, are its decoded edge sequence."""
+        K, P, _ = pop.shape
+        packed = np.packbits(pop, axis=2)
+        ids = np.empty((K, P), dtype=np.int64)
         all_keys: list[list[bytes]] = []
-        for pr, chroms in pops:
-            chroms = np.asarray(chroms, dtype=bool)
-            P = len(chroms)
-            keys = [row.tobytes() for row in np.packbits(chroms, axis=1)]
+        new: list[tuple[int, list[bytes], list[int]]] = []
+        for k, pr in enumerate(stack.problems):
+            keys = [row.tobytes() for row in packed[k, :, :stack.nbytes[k]]]
             all_keys.append(keys)
             cache = pr.cache
             first = dict(zip(reversed(keys), range(P - 1, -1, -1)))     # key -> its first row
-            rows = sorted(r for k, r in first.items() if k not in cache)
-            if not rows:
-                continue
-            perm = pr.perm                                  # candidate index by visit rank
-            rr, cc = np.nonzero((chroms if len(rows) == P else chroms[rows])[:, perm])
-            new.append((pr, [keys[r] for r in rows], perm[cc], np.bincount(rr, minlength=len(rows))))
-            pr.evaluations += len(rows)
+            rows = sorted(r for key, r in first.items() if key not in cache)
+            if rows:
+                new.append((k, [keys[r] for r in rows], rows))
+                pr.evaluations += len(rows)
         if new:
-            counts = np.concatenate([c for *_, c in new])
-            SG = np.repeat(np.stack([pr.pq for pr, *_ in new]), [len(k) for _, k, _, _ in new], axis=0)
-            gid = np.concatenate([pr.cand_ids[pc] for pr, _, pc, _ in new])
-            lens, coll, t = self._evaluate_flat(SG[:, :3], SG[:, 3:], gid, counts)
-            r0 = e0 = 0
-            for pr, keys, pc, cnt in new:
-                r1, e1 = r0 + len(keys), e0 + len(pc)
-                pr.store(keys, lens[r0:r1], coll[r0:r1], t[e0:e1], pc, cnt)
-                r0, e0 = r1, e1
-        return [Evaluation(pr, np.fromiter(map(pr.cache.__getitem__, keys), dtype=np.int64, count=len(keys)))
-                for (pr, _), keys in zip(pops, all_keys)]
+            kk = np.concatenate([np.full(len(rows), k, dtype=np.int64) for k, _, rows in new])
+            rr = np.concatenate([np.asarray(rows, dtype=np.int64) for _, _, rows in new])
+            pc = np.empty(int(stack.C[kk].sum()), dtype=np.int64)
+            counts = np.empty(len(kk), dtype=np.int64)
+            pc = pc[:_decode_rows(pop, kk, rr, stack.perm, stack.C, pc, counts)]
+            ri = np.repeat(kk, counts)
+            SG = stack.pq[kk]
+            lens, coll, t = self._evaluate_flat(SG[:, :3], SG[:, 3:], stack.cand[ri, pc], counts)
+            ends = np.cumsum(counts).tolist()
+            r0 = 0
+            for k, keys, _ in new:
+                r1 = r0 + len(keys)
+                e0, e1 = (ends[r0 - 1] if r0 else 0), ends[r1 - 1]
+                stack.problems[k].store(keys, lens[r0:r1], coll[r0:r1], t[e0:e1], pc[e0:e1], counts[r0:r1])
+                r0 = r1
+        for k, (pr, keys) in enumerate(zip(stack.problems, all_keys)):
+            ids[k] = np.fromiter(map(pr.cache.__getitem__, keys), dtype=np.int64, count=P)
+        return ids
 
 
-_ARANGE = np.arange(4096)
-"""Column indices, shared by every crossover (chromosomes are rarely longer)."""
+class PopulationStack:
+    """The pairs of one lockstep MGA run, their chromosomes padded to one width ``W``:
+    per problem its candidate count, visiting order and candidate edge ids padded (the
+    padding columns are never set), its two points, and its key width in bytes."""
+
+    def __init__(self, problems: list[PairProblem]) -> None:
+        self.problems = problems
+        K = len(problems)
+        self.C = np.array([pr.n_candidates for pr in problems], dtype=np.int64)
+        W = self.width = max(1, int(self.C.max()) if K else 1)
+        self.perm = np.tile(np.arange(W, dtype=np.int64), (K, 1))
+        self.cand = np.zeros((K, W), dtype=np.int64)
+        for k, pr in enumerate(problems):
+            self.perm[k, :pr.n_candidates] = pr.perm
+            self.cand[k, :pr.n_candidates] = pr.cand_ids
+        self.pq = np.stack([pr.pq for pr in problems]) if K else np.zeros((0, 6))
+        self.nbytes = ((self.C + 7) // 8).tolist()
+
+    def lengths(self, ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """RCA lengths and collision counts (K, P) of result ids (K, P)."""
+        L = np.empty(ids.shape)
+        N = np.empty(ids.shape, dtype=np.int64)
+        for k, pr in enumerate(self.problems):
+            L[k] = pr._len[ids[k]]
+            N[k] = pr._coll[ids[k]]
+        return L, N
+
 
 COLLISION_PENALTY = 1.0
 """Each colliding segment multiplies a chromosome's distance by (1 + this) more."""
@@ -452,16 +545,21 @@ class MGAResult:
     history: list[dict] = field(default_factory=list)   # per generation, for --trace-mga
 
 
-def _fitness(ev: Evaluation, d_fit: float) -> np.ndarray:
-    """``D_fitness / D x 100 %`` (0 where D is 0 or not finite)."""
-    f = np.divide(100.0 * d_fit, ev.distance, out=np.zeros(len(ev.distance)), where=ev.distance > 0)
+def _fitness(distance: np.ndarray, d_fit: float | np.ndarray) -> np.ndarray:
+    """``D_fitness / D x 100 %`` (0 where D is 0 or not finite); ``d_fit`` broadcasts
+    against ``distance`` without its last axis."""
+    num = 100.0 * np.asarray(d_fit, dtype=float)[..., None] * np.ones(distance.shape)
+    f = np.divide(num, distance, out=np.zeros(distance.shape), where=distance > 0)
     f[~np.isfinite(f)] = 0.0
     return f
 
 
-def _rank(ev: Evaluation) -> np.ndarray:
-    """Indices best first: collision-free before colliding, then by (penalised) distance."""
-    return np.lexsort((ev.distance, ev.collisions > 0))
+def _rank(collisions: np.ndarray, distance: np.ndarray) -> np.ndarray:
+    """Per row of (K, P) results, the indices best first: collision-free before colliding,
+    then by (penalised) distance, ties by index."""
+    K, P = distance.shape
+    o = np.lexsort((distance.ravel(), (collisions > 0).ravel(), np.repeat(np.arange(K), P)))
+    return o.reshape(K, P) - (np.arange(K) * P)[:, None]
 
 
 def _better(a: _Cached, b: _Cached) -> bool:
@@ -474,7 +572,7 @@ def _better(a: _Cached, b: _Cached) -> bool:
 
 
 class _PairState:
-    """The evolving state of one pair inside :class:`ModifiedGA`."""
+    """One pair inside :class:`ModifiedGA`: its problem, random generator, best so far."""
 
     def __init__(self, pr: PairProblem, rng: np.random.Generator, d_fitness: float,
                  trace: list | None, labels: list[str] | None) -> None:
@@ -483,32 +581,28 @@ class _PairState:
         self.d_fitness = d_fitness
         self.trace = trace
         self.labels = labels
-        self.pop: np.ndarray = np.zeros((0, pr.n_candidates), dtype=bool)
-        self.ev: Evaluation | None = None
         self.best_bits: np.ndarray = np.zeros(pr.n_candidates, dtype=bool)
         self.best: _Cached | None = None
         self.found = 0
         self.local_opt: _Cached | None = None       # the best as last improved by local search
-        self.prev_pop: np.ndarray = self.pop
-        self.prev_ev: Evaluation | None = None
-        self.parents: np.ndarray = np.zeros((0, 2), dtype=np.int64)   # (P, 2) 1-based, for traces
-        self.loci: np.ndarray = np.zeros(0, dtype=np.int64)
-        self.ranked: np.ndarray = np.zeros(0, dtype=np.int64)   # rank of ``ev`` (best first)
 
-    def record(self, gen: int) -> None:
-        if self.trace is None or self.ev is None:
+    def record(self, gen: int, pop: np.ndarray, length: np.ndarray, collisions: np.ndarray,
+               distance: np.ndarray, parents: np.ndarray, loci: np.ndarray) -> None:
+        """Append generation ``gen`` (this pair's rows) to the trace, if any."""
+        if self.trace is None:
             return
-        fit = _fitness(self.ev, self.d_fitness)
+        fit = _fitness(distance, self.d_fitness)
+        C = self.pr.n_candidates
         rows = []
-        for k in range(len(self.pop)):
+        for k in range(len(pop)):
             rows.append({
                 "index": k + 1,
-                "parents": (int(self.parents[k, 0]), int(self.parents[k, 1])),
-                "locus": int(self.loci[k]),
-                "bits": "".join("1" if b else "0" for b in self.pop[k]),
-                "distance": float(self.ev.distance[k]) if self.ev.collisions[k] == 0 else float("inf"),
-                "rca_length": float(self.ev.length[k]),
-                "collisions": int(self.ev.collisions[k]),
+                "parents": (int(parents[k, 0]), int(parents[k, 1])),
+                "locus": int(loci[k]),
+                "bits": "".join("1" if b else "0" for b in pop[k, :C]),
+                "distance": float(distance[k]) if collisions[k] == 0 else float("inf"),
+                "rca_length": float(length[k]),
+                "collisions": int(collisions[k]),
                 "fitness": float(fit[k]),
             })
         self.trace.append({"generation": gen, "rows": rows, "candidate_edges": list(self.labels or [])})
@@ -626,40 +720,47 @@ class ModifiedGA:
                 pop[rows] = base ^ flip
         return pop
 
-    def _children(self, st: _PairState) -> np.ndarray:
-        """The next generation of one pair: roulette-wheel selection of parent pairs,
-        one-point crossover and bit mutation (the random draws in a fixed order)."""
-        cfg, rng = self.cfg, st.rng
-        pop = st.pop
-        P, C = pop.shape
-        fit = _fitness(st.ev, st.d_fitness)
-        total = fit.sum()
-        prob = fit / total if total > 0 else np.full(P, 1.0 / P)
-        n_pairs = (P + 1) // 2
-        # roulette wheel: exactly what rng.choice(P, size=(n_pairs, 2), p=prob) draws,
-        # without its argument checks (a cumulative sum searched by uniform draws)
-        cdf = prob.cumsum()
-        cdf /= cdf[-1]
-        par = cdf.searchsorted(rng.random((n_pairs, 2)), side="right")
-        do_x = rng.random(n_pairs) < cfg.crossover_probability
-        loc = rng.integers(1, C, size=n_pairs) if C > 1 else None
-        flips = rng.random((2 * n_pairs, C)) < cfg.mutation_probability
-        # one-point crossover of every pair at once: the tails from the locus on swap
-        if loc is not None:
-            locus = np.where(do_x, loc, 0)
-            swap = (_ARANGE[:C] if C <= len(_ARANGE) else np.arange(C))[None, :] >= locus[:, None]
-            swap &= do_x[:, None]
-        else:
-            locus = np.zeros(n_pairs, dtype=np.int64)
-            swap = np.zeros((n_pairs, C), dtype=bool)
-        both = pop[par]                                     # (n_pairs, 2, C)
-        d = (both[:, 0] ^ both[:, 1]) & swap
-        children = (both ^ d[:, None, :]).reshape(2 * n_pairs, C)
-        children ^= flips
-        if st.trace is not None:
-            st.parents = np.repeat(par + 1, 2, axis=0)[:P]
-            st.loci = np.repeat(locus, 2)[:P]
-        return children[:P]
+    def _children(self, live: list[_PairState], stack: PopulationStack, pop: np.ndarray, distance: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The next generation of every pair (K, P, W): roulette-wheel selection of parent
+        pairs, one-point crossover and bit mutation; also the parents (K, P, 2), 1-based,
+        and crossover loci (K, P) for traces.
+
+        Each pair draws from its own generator, in a fixed order and exactly what
+        ``rng.choice(P, size=(n, 2), p=prob)`` (parents), ``rng.random(n)`` (crossover?),
+        ``rng.integers(1, C, size=n)`` (loci) and ``rng.random((2n, C))`` (mutations) draw;
+        the operators then run on all pairs at once."""
+        cfg = self.cfg
+        K, P, W = pop.shape
+        n = (P + 1) // 2
+        fit = _fitness(distance, np.array([st.d_fitness for st in live]))
+        total = fit.sum(axis=1)
+        prob = np.divide(fit, total[:, None], out=np.full((K, P), 1.0 / P), where=(total > 0)[:, None])
+        cdf = np.cumsum(prob, axis=1)
+        cdf /= cdf[:, -1:]
+        u = np.empty((K, n, 2))
+        ux = np.empty((K, n))
+        loc = np.zeros((K, n), dtype=np.int64)
+        flips = []
+        for k, st in enumerate(live):
+            rng, C = st.rng, int(stack.C[k])
+            u[k] = rng.random((n, 2))
+            ux[k] = rng.random(n)
+            if C > 1:
+                loc[k] = rng.integers(1, C, size=n)
+            flips.append(rng.random(2 * n * C))            # = rng.random((2n, C)), row-major
+        # roulette wheel: the first index whose cumulative probability exceeds the draw
+        # (searchsorted side="right", as rng.choice)
+        par = (cdf[:, None, None, :] <= u[..., None]).sum(axis=-1)               # (K, n, 2)
+        xo = (ux < cfg.crossover_probability) & (stack.C > 1)[:, None]
+        locus = np.where(xo, loc, 0)
+        foff = np.zeros(K, dtype=np.int64)
+        np.cumsum((2 * n) * stack.C[:-1], out=foff[1:])
+        children = _crossover(pop, par, xo, locus, np.concatenate(flips), foff, stack.C,
+                              float(cfg.mutation_probability), np.zeros((K, P, W), dtype=bool))
+        parents = np.repeat(par + 1, 2, axis=1)[:, :P]
+        loci = np.repeat(locus, 2, axis=1)[:, :P]
+        return children, parents, loci
 
     def run(self, problems: list[PairProblem], rngs: list[np.random.Generator],
             seeds: list[list[np.ndarray]] | None = None, traces: list[list | None] | None = None,
@@ -676,59 +777,8 @@ class ModifiedGA:
             d_fit = cfg.d_fitness if cfg.d_fitness > 0 else straight
             states.append(_PairState(pr, rngs[k], d_fit, traces[k], labels[k]))
         live = [st for st in states if st.pr.n_candidates > 0]
-        # generation 0
-        for st, sd in zip(states, seeds):
-            if st.pr.n_candidates:
-                st.pop = self._initial(st, [np.asarray(s, dtype=bool) for s in sd])
-                st.parents = np.zeros((len(st.pop), 2), dtype=np.int64)
-                st.loci = np.zeros(len(st.pop), dtype=np.int64)
-        self._evaluate_all(live)
-        for st in live:
-            st.ranked = _rank(st.ev)
-            r0 = int(st.ranked[0])
-            st.best_bits = st.pop[r0].copy()
-            st.best = st.ev.result(r0)
-            st.record(0)
-        if cfg.local_search:
-            self.improve(live)
-        gens_run = 0
-        n_el = min(cfg.elitism, cfg.population)
-        for g in range(1, cfg.generations + 1):
-            if deadline is not None and time.monotonic() > deadline:
-                break
-            gens_run = g
-            for st in live:
-                children = self._children(st)
-                st.prev_pop, st.prev_ev = st.pop, st.ev
-                st.pop = children
-            self._evaluate_all(live)
-            before = {id(st): st.best for st in live}
-            for st in live:
-                if n_el > 0:
-                    # elitism: the best so far (and the next best of the previous generation)
-                    # replace the worst children unchanged; an elite is its own parent. Their
-                    # results are known (cached): the rows' evaluations are replaced in place.
-                    worst = _rank(st.ev)[::-1][:n_el]
-                    prev_rank = st.ranked
-                    elites = [(st.best_bits, st.best)] + [(st.prev_pop[r], st.prev_ev.result(r))
-                                                          for r in prev_rank[:n_el - 1]]
-                    for w, (e, c), r in zip(worst, elites, prev_rank):
-                        st.pop[w] = e
-                        st.ev.put(int(w), c)
-                        if st.trace is not None:
-                            st.parents[w] = int(r) + 1
-                            st.loci[w] = 0
-                st.ranked = _rank(st.ev)
-                r0 = int(st.ranked[0])
-                cand = st.ev.result(r0)
-                if _better(cand, st.best):
-                    st.best_bits, st.best = st.pop[r0].copy(), cand
-            if cfg.local_search:
-                self.improve(live)
-            for st in live:
-                if st.best is not before[id(st)]:
-                    st.found = g
-                st.record(g)
+        gens_run = self._lockstep(live, [sd for st, sd in zip(states, seeds) if st.pr.n_candidates > 0],
+                                  deadline) if live else 0
         out = []
         for st in states:
             pr = st.pr
@@ -746,10 +796,97 @@ class ModifiedGA:
                                  evaluations=pr.evaluations, history=st.trace if st.trace is not None else []))
         return out
 
-    def _evaluate_all(self, states: list[_PairState]) -> None:
-        evs = self.evaluator.evaluate_populations([(st.pr, st.pop) for st in states])
-        for st, e in zip(states, evs):
-            st.ev = e
+    def _lockstep(self, live: list[_PairState], seeds: list[list[np.ndarray]], deadline: float | None) -> int:
+        """The generations of every pair of ``live`` together, their populations one
+        (K, P, W) array; returns the number of generations run."""
+        cfg = self.cfg
+        stack = PopulationStack([st.pr for st in live])
+        K, W = len(live), stack.width
+        ar = np.arange(K)
+        pop = np.zeros((K, max(2, cfg.population), W), dtype=bool)
+        for k, (st, sd) in enumerate(zip(live, seeds)):
+            pop[k, :, :st.pr.n_candidates] = self._initial(st, [np.asarray(s, dtype=bool) for s in sd])
+        P = pop.shape[1]
+        traced = [k for k, st in enumerate(live) if st.trace is not None]
+
+        def evaluate(pop: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+            ids = self.evaluator.evaluate_stack(stack, pop)
+            length, coll = stack.lengths(ids)
+            return ids, length, coll, penalised(length, coll)
+
+        def sync(changed: np.ndarray) -> None:
+            """The best-so-far arrays of the pairs ``changed`` from their states."""
+            for k in changed.tolist():
+                st = live[k]
+                best_bits[k, :st.pr.n_candidates] = st.best_bits
+                best_id[k] = st.best.id
+                best_d[k] = penalised(st.best.length, st.best.collisions)
+                best_free[k] = st.best.collisions == 0
+
+        def record(g: int, parents: np.ndarray, loci: np.ndarray) -> None:
+            for k in traced:
+                live[k].record(g, pop[k], length[k], coll[k], dist[k], parents[k], loci[k])
+
+        ids, length, coll, dist = evaluate(pop)
+        ranked = _rank(coll, dist)
+        best_bits = pop[ar, ranked[:, 0]].copy()
+        best_id = ids[ar, ranked[:, 0]].copy()
+        best_d = dist[ar, ranked[:, 0]].copy()
+        best_free = coll[ar, ranked[:, 0]] == 0
+        for k, st in enumerate(live):
+            st.best_bits = best_bits[k, :st.pr.n_candidates].copy()
+            st.best = st.pr.result(int(best_id[k]))
+        record(0, np.zeros((K, P, 2), dtype=np.int64), np.zeros((K, P), dtype=np.int64))
+        if cfg.local_search:
+            self.improve(live)
+            sync(np.flatnonzero(np.array([st.best.id for st in live]) != best_id))
+        gens_run = 0
+        n_el = min(cfg.elitism, cfg.population)
+        for g in range(1, cfg.generations + 1):
+            if deadline is not None and time.monotonic() > deadline:
+                break
+            gens_run = g
+            prev = (pop, ids, length, coll, dist, ranked)
+            pop, parents, loci = self._children(live, stack, pop, dist)
+            ids, length, coll, dist = evaluate(pop)
+            before = best_id.copy()
+            if n_el > 0:
+                # elitism: the best so far (and the next best of the previous generation)
+                # replace the worst children unchanged; an elite is its own parent. Their
+                # results are known: the rows' results are replaced in place.
+                p_pop, p_ids, p_len, p_coll, p_dist, p_rank = prev
+                worst = _rank(coll, dist)[:, ::-1][:, :n_el]
+                for e in range(n_el):
+                    w = worst[:, e]
+                    if e == 0:
+                        pop[ar, w] = best_bits
+                        ids[ar, w] = best_id
+                    else:
+                        src = p_rank[:, e - 1]
+                        pop[ar, w] = p_pop[ar, src]
+                        ids[ar, w] = p_ids[ar, src]
+                    parents[ar, w] = (p_rank[:, e] + 1)[:, None]
+                    loci[ar, w] = 0
+                length, coll = stack.lengths(ids)
+                dist = penalised(length, coll)
+            ranked = _rank(coll, dist)
+            r0 = ranked[:, 0]
+            c_free = coll[ar, r0] == 0
+            c_d = dist[ar, r0]
+            # strictly better than the best so far: collision-free first, then shorter
+            better = np.where(c_free != best_free, c_free, c_d < best_d * (1 - 1e-12))
+            for k in np.flatnonzero(better).tolist():
+                st = live[k]
+                st.best_bits = pop[k, r0[k], :st.pr.n_candidates].copy()
+                st.best = st.pr.result(int(ids[k, r0[k]]))
+            sync(np.flatnonzero(better))
+            if cfg.local_search:
+                self.improve(live)
+                sync(np.flatnonzero(np.array([st.best.id for st in live]) != best_id))
+            for k in np.flatnonzero(best_id != before).tolist():
+                live[k].found = g
+            record(g, parents, loci)
+        return gens_run
 
 
 def _cand_positions(pr: PairProblem) -> dict[int, int]:
