@@ -221,9 +221,9 @@ class PairProblem:
         n0, n1 = self._n, self._n + k
         if n1 > len(self._len):
             cap = max(2 * len(self._len), n1, 32)
-            self._len = np.resize(self._len, cap)
-            self._coll = np.resize(self._coll, cap)
-            self._where = np.resize(self._where, (cap, 3))
+            grown = np.empty(cap), np.empty(cap, dtype=np.int64), np.empty((cap, 3), dtype=np.int64)
+            grown[0][:n0], grown[1][:n0], grown[2][:n0] = self._len[:n0], self._coll[:n0], self._where[:n0]
+            self._len, self._coll, self._where = grown
         self._len[n0:n1] = lengths
         self._coll[n0:n1] = collisions
         w = self._where[n0:n1]
@@ -382,14 +382,24 @@ class BatchEvaluator:
     def evaluate(self, items: list[tuple[PairProblem, np.ndarray]]) -> list[_Cached]:
         """Evaluate (problem, chromosome) items; uncached ones in one batch."""
         keys = [pr.key(bits) for pr, bits in items]
-        todo: dict[tuple[int, bytes], tuple[PairProblem, np.ndarray]] = {}
+        todo: dict[int, tuple[PairProblem, dict[bytes, np.ndarray]]] = {}
         for (pr, bits), k in zip(items, keys):
-            if k not in pr.cache and (id(pr), k) not in todo:
-                todo[(id(pr), k)] = (pr, pr.decode(bits))
+            if k not in pr.cache:
+                new = todo.setdefault(id(pr), (pr, {}))[1]
+                if k not in new:
+                    new[k] = pr.decode(bits)
         if todo:
-            lens, coll, ts = self.evaluate_orders(list(todo.values()))
-            for r, ((_, k), (pr, o)) in enumerate(todo.items()):
-                pr.store([k], lens[r:r + 1], coll[r:r + 1], ts[r], o, np.array([len(o)]))
+            rows = [(pr, o) for pr, new in todo.values() for o in new.values()]
+            S, G, gid, counts = self._flat_items(rows)
+            lens, coll, t = self._evaluate_flat(S, G, gid, counts)
+            r0 = e0 = 0
+            for pr, new in todo.values():
+                r1 = r0 + len(new)
+                e1 = e0 + int(counts[r0:r1].sum())
+                pr.store(list(new), lens[r0:r1], coll[r0:r1], t[e0:e1],
+                         np.concatenate(list(new.values())).astype(np.int64), counts[r0:r1])
+                pr.evaluations += len(new)
+                r0, e0 = r1, e1
         return [pr.result(pr.cache[k]) for (pr, _), k in zip(items, keys)]
 
     def evaluate_population(self, pr: PairProblem, chroms: np.ndarray) -> Evaluation:

@@ -22,6 +22,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
 from .errors import BudgetExceeded
 from .mga import BatchEvaluator, MGAConfig, ModifiedGA, PairProblem, PathEvaluator, guide_keys
@@ -78,26 +79,45 @@ def edge_labels(world: World, ids: np.ndarray) -> list[str]:
     return [f"{names[int(owner[g])]}:e{int(g) - first[int(owner[g])] + 1}" for g in ids]
 
 
+@njit(cache=True, nogil=True)
+def _ellipse_sums(ea, eb, p, q, out):
+    """:func:`ellipse_sums` over edges ``ea -> eb`` (E, 3) into ``out`` (E,)."""
+    for e in range(ea.shape[0]):
+        d0 = eb[e, 0] - ea[e, 0]
+        d1 = eb[e, 1] - ea[e, 1]
+        d2 = eb[e, 2] - ea[e, 2]
+        ln = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        m = max(ln, 1e-300)
+        u0, u1, u2 = d0 / m, d1 / m, d2 / m
+        a0, a1, a2 = p[0] - ea[e, 0], p[1] - ea[e, 1], p[2] - ea[e, 2]
+        b0, b1, b2 = q[0] - ea[e, 0], q[1] - ea[e, 1], q[2] - ea[e, 2]
+        sp = a0 * u0 + a1 * u1 + a2 * u2                 # the two points along the edge's line
+        sq = b0 * u0 + b1 * u1 + b2 * u2
+        x0, x1, x2 = a0 - sp * u0, a1 - sp * u1, a2 - sp * u2
+        y0, y1, y2 = b0 - sq * u0, b1 - sq * u1, b2 - sq * u2
+        rp = np.sqrt(x0 * x0 + x1 * x1 + x2 * x2)        # ... and their distances from it
+        rq = np.sqrt(y0 * y0 + y1 * y1 + y2 * y2)
+        den = rp + rq
+        gamma = rp / den if den > 0 else 0.5
+        s = min(max((1 - gamma) * sp + gamma * sq, 0.0), ln)
+        X0, X1, X2 = ea[e, 0] + s * u0, ea[e, 1] + s * u1, ea[e, 2] + s * u2
+        f0, f1, f2 = X0 - p[0], X1 - p[1], X2 - p[2]
+        g0, g1, g2 = q[0] - X0, q[1] - X1, q[2] - X2
+        out[e] = np.sqrt(f0 * f0 + f1 * f1 + f2 * f2) + np.sqrt(g0 * g0 + g1 * g1 + g2 * g2)
+    return out
+
+
 def ellipse_sums(world: World, p: np.ndarray, q: np.ndarray) -> np.ndarray:
     """min over each edge's points x of |p x| + |x q|, for every obstacle edge (E,).
 
     This is a one-node RCA in closed form: unfold about the edge's line, the minimiser is
     s* = (1 - gamma) s_p + gamma s_q with gamma = r_p / (r_p + r_q) (eq. 15-16), clamped.
+    (Compiled; the same floating-point operations as the vectorised form it replaced.)
     """
-    ea = np.asarray(world.edge_a, dtype=float)
-    eb = np.asarray(world.edge_b, dtype=float)
-    d = eb - ea
-    ln = np.linalg.norm(d, axis=1)
-    u = d / np.maximum(ln, 1e-300)[:, None]
-    sp = np.einsum("ij,ij->i", p - ea, u)
-    sq = np.einsum("ij,ij->i", q - ea, u)
-    rp = np.linalg.norm(p - ea - sp[:, None] * u, axis=1)
-    rq = np.linalg.norm(q - ea - sq[:, None] * u, axis=1)
-    den = rp + rq
-    gamma = np.where(den > 0, rp / np.where(den > 0, den, 1.0), 0.5)
-    s = np.clip((1 - gamma) * sp + gamma * sq, 0.0, ln)
-    x = ea + s[:, None] * u
-    return np.linalg.norm(x - p, axis=1) + np.linalg.norm(q - x, axis=1)
+    ea = np.ascontiguousarray(world.edge_a, dtype=float).reshape(-1, 3)
+    eb = np.ascontiguousarray(world.edge_b, dtype=float).reshape(-1, 3)
+    return _ellipse_sums(ea, eb, np.ascontiguousarray(p, dtype=float).reshape(3),
+                         np.ascontiguousarray(q, dtype=float).reshape(3), np.empty(len(ea)))
 
 
 def ellipsoid_candidates(world: World, p: np.ndarray, q: np.ndarray, bound: float) -> np.ndarray:
