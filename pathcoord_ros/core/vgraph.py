@@ -159,17 +159,26 @@ def _kernel_links(world: World, nodes: np.ndarray, nrm: np.ndarray, owner: np.nd
 
 
 @njit(cache=True, nogil=True)
-def _via_walks(pred_i, pred_j, root_i, root_j, cand, out, off):
-    """The tree paths through each node ``cand[c]``: point i's tree from its root
-    ``root_i`` down to the node, then point j's tree back up to ``root_j`` (the node
-    once). Written into ``out`` from ``off[c]`` on; ``off[c + 1] = off[c]`` when a tree
-    does not reach the node. Returns the entries used (-1: ``out`` too small)."""
+def _via_walks(pred_i, pred_j, root_i, root_j, cand, max_paths, out, off, keep):
+    """The distinct tree paths through the nodes ``cand`` (in that order), at most
+    ``max_paths``: point i's tree from its root ``root_i`` down to the node, then point
+    j's tree back up to ``root_j`` (the node once). Path ``c`` is written into ``out``
+    from ``off[c]`` on (``off[c + 1] = off[c]`` when a tree does not reach the node or
+    the path repeats an earlier one); ``keep`` receives the kept candidates' positions.
+    Returns (entries used, paths kept); entries -1: ``out`` too small."""
     k = 0
     n = pred_i.shape[0]
+    nk = 0
+    # open-addressing table of the kept paths' hashes (-1: empty), for the repeats
+    size = 1
+    while size < 4 * cand.shape[0] + 4:
+        size *= 2
+    table = np.full(size, -1, dtype=np.int64)
     for c in range(cand.shape[0]):
         off[c] = k
+        if nk >= max_paths:
+            continue
         v = cand[c]
-        # i's half, walked up from v and written reversed
         la = 1
         cur = v
         ok = True
@@ -191,7 +200,7 @@ def _via_walks(pred_i, pred_j, root_i, root_j, cand, out, off):
         if not ok:
             continue
         if k + la + lb > out.shape[0]:
-            return -1
+            return -1, nk
         cur = v
         for x in range(la - 1, -1, -1):
             out[k + x] = cur
@@ -201,9 +210,34 @@ def _via_walks(pred_i, pred_j, root_i, root_j, cand, out, off):
         for x in range(lb):
             cur = pred_j[cur]
             out[k + la + x] = cur
-        k += la + lb
+        m = la + lb
+        h = np.uint64(1469598103934665603)
+        for x in range(m):
+            h = (h ^ np.uint64(out[k + x])) * np.uint64(1099511628211)
+        slot = np.int64(h & np.uint64(size - 1))
+        dup = False
+        while table[slot] >= 0:
+            o = table[slot]
+            a0, a1 = off[o], off[o + 1]
+            if a1 - a0 == m:
+                same = True
+                for x in range(m):
+                    if out[a0 + x] != out[k + x]:
+                        same = False
+                        break
+                if same:
+                    dup = True
+                    break
+            slot = (slot + 1) & (size - 1)
+        if dup:
+            continue
+        table[slot] = c
+        keep[nk] = c
+        nk += 1
+        k += m
+        off[c + 1] = k          # provisional (the next candidate's start), for comparisons
     off[cand.shape[0]] = k
-    return k
+    return k, nk
 
 
 @dataclass
@@ -439,27 +473,21 @@ class VisibilityGraph:
             return []
         cand = np.flatnonzero(total <= best * (1 + slack))
         cand = cand[np.argsort(total[cand], kind="stable")]
-        # every candidate's path at once (compiled), then the distinct ones, shortest first
-        off = np.empty(len(cand) + 1, dtype=np.int64)
+        # the distinct paths through the candidates, shortest first (compiled)
+        off = np.zeros(len(cand) + 1, dtype=np.int64)
+        keep = np.empty(len(cand), dtype=np.int64)
         size = max(64, 16 * len(cand))
         while True:
             flat = np.empty(size, dtype=np.int64)
-            if _via_walks(self._pred[i], self._pred[j], N + i, N + j, cand, flat, off) >= 0:
+            used, nk = _via_walks(self._pred[i], self._pred[j], N + i, N + j, cand, int(max_paths), flat, off, keep)
+            if used >= 0:
                 break
             size *= 4
-        bounds = off.tolist()
         out: list[GraphPath] = []
-        seen: set[bytes] = set()
-        for c, v in enumerate(cand.tolist()):
+        bounds = off.tolist()
+        pts = self.nodes[flat[:used]]
+        lengths = total[cand[keep[:nk]]].tolist()
+        for c, length in zip(keep[:nk].tolist(), lengths):
             a, b = bounds[c], bounds[c + 1]
-            if a == b:
-                continue
-            nodes = flat[a:b]
-            key = nodes.tobytes()
-            if key in seen:
-                continue
-            seen.add(key)
-            out.append(GraphPath(nodes=nodes, points=self.nodes[nodes], length=float(total[v])))
-            if len(out) >= max_paths:
-                break
+            out.append(GraphPath(nodes=flat[a:b], points=pts[a:b], length=length))
         return out
