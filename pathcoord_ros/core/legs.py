@@ -225,7 +225,7 @@ def _local_graph(prepared: PreparedScene, p: np.ndarray, q: np.ndarray, params: 
 def plan_legs(prepared: PreparedScene, points: np.ndarray, pairs: Sequence[tuple[int, int]], params: Params,
               deadline: float | None = None, reporter: Reporter | None = None,
               traces: dict[tuple[int, int], list] | None = None,
-              chunk: int = 24) -> dict[tuple[int, int], PairPath]:
+              chunk: int = 48) -> dict[tuple[int, int], PairPath]:
     """The legs ``pairs`` (``(i, j)`` indices into ``points`` (m, 3), i != j) of one point
     set, batched; the answer for each pair is keyed as given.
 
