@@ -75,22 +75,34 @@ def _best(repeat: int, fn, *args, **kw) -> tuple[Any, float]:
 
 # ------------------------------------------------------------------------------ RCA
 def capture_rca_calls(scene, max_calls: int, budget: float) -> list[tuple[tuple, dict]]:
-    """The ``rca_batch`` calls a plan of ``scene`` makes (MGA and descent), copied."""
+    """The RCA calls a plan of ``scene`` makes (MGA, seeds and descent), copied as
+    ``rca_batch`` arguments (the MGA's ragged rows padded into a batch with a mask)."""
     calls: list[tuple[tuple, dict]] = []
-    real = rca.rca_batch
+    real, real_ragged = rca.rca_batch, rca.rca_ragged
 
     def spy(*a, **k):
         if len(calls) < max_calls:
             calls.append((copy.deepcopy(a), copy.deepcopy(k)))
         return real(*a, **k)
 
-    mga.rca_batch, pairwise.rca_batch = spy, spy
+    def spy_ragged(S, G, EA, EB, off, **k):
+        if len(calls) < max_calls:
+            off = np.asarray(off)
+            n = np.diff(off)
+            B, L = len(n), max(int(n.max()) if len(n) else 0, 1)
+            mask = np.arange(L)[None, :] < n[:, None]
+            ea, eb = np.zeros((B, L, 3)), np.zeros((B, L, 3))
+            ea[mask], eb[mask] = EA, EB
+            calls.append(((np.array(S, float), np.array(G, float), ea, eb, mask), copy.deepcopy(k)))
+        return real_ragged(S, G, EA, EB, off, **k)
+
+    mga.rca_ragged, pairwise.rca_batch = spy_ragged, spy
     try:
         plan(scene, Params({"planning.time_budget": budget}))
     except Exception as e:                    # a budget stop still leaves the calls captured
         log(f"kernels: capture plan stopped: {type(e).__name__}")
     finally:
-        mga.rca_batch, pairwise.rca_batch = real, real
+        mga.rca_ragged, pairwise.rca_batch = real_ragged, real
     return calls
 
 
