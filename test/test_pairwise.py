@@ -194,6 +194,21 @@ def test_ellipse_sums_match_dense_sampling():
     np.testing.assert_allclose(got, brute, atol=1e-6)
 
 
+def test_compiled_ellipse_sums_equal_the_numpy_reference():
+    from common import load_reference
+
+    from bench.scenegen import generate_scene
+
+    ref = load_reference("pairwise_numpy")
+    sc = scene_from_dict(generate_scene(12, 30, "rock", seed=1))
+    world, g = sc.world(), np.asarray(sc.goals)
+    for i in range(len(g)):
+        for j in range(len(g)):
+            # the same formula; numpy's dot products may round differently (fused multiply-add)
+            np.testing.assert_allclose(ellipse_sums(world, g[i], g[j]), ref.ellipse_sums(world, g[i], g[j]),
+                                       rtol=4 * np.finfo(float).eps, atol=0)
+
+
 def test_segment_segment_closest_matches_brute_force():
     rng = np.random.default_rng(5)
     p0, p1, q0, q1 = (rng.normal(size=(200, 3)) for _ in range(4))
@@ -253,3 +268,38 @@ def test_same_seed_same_paths_and_independent_of_other_pairs():
     (i, j) = next(k for k, v in a.info.items() if v.method == "mga")
     alone = shortest_path(world, goals, i, j, Params())
     assert abs(alone.length - a.lengths[i, j]) < 1e-9 * a.lengths[i, j]
+
+
+@pytest.mark.parametrize("kind, goals, obstacles", [("shelf", 9, 14), ("rock", 10, 60)])
+def test_lockstep_mga_gives_the_former_per_pair_mgas_legs(kind, goals, obstacles, monkeypatch):
+    """The batched MGA (every pair of a batch in one (K, P, W) population, compiled
+    decoding and crossover, each pair's own random draws) reproduces the former MGA, which
+    evolved each pair's population on its own (bench/reference/mga_numpy.py), bit for bit:
+    the same legs, edges and method for every pair, and the paper's trace."""
+    from common import load_reference
+
+    from bench.scenegen import generate_scene
+    from pathcoord_ros.core import pairwise
+
+    ref = load_reference("mga_numpy")
+    sc = scene_from_dict(generate_scene(goals, obstacles, kind, seed=5))
+    pts = np.asarray(sc.goals)
+    now = all_pairs(sc.world(), pts, Params())
+    for name in ("BatchEvaluator", "MGAConfig", "ModifiedGA", "PairProblem", "PathEvaluator"):
+        monkeypatch.setattr(pairwise, name, getattr(ref, name))
+    old = all_pairs(sc.world(), pts, Params())
+    assert sum(v.method == "mga" for v in now.info.values()) >= 3
+    assert sum(v.evaluations > 0 for v in now.info.values()) >= 10      # legs the MGA ran on
+    np.testing.assert_array_equal(now.lengths, old.lengths)
+    for key, leg in now.info.items():
+        assert leg.edges == old.info[key].edges and leg.method == old.info[key].method, key
+        assert leg.generations == old.info[key].generations and leg.evaluations == old.info[key].evaluations
+        assert leg.found_generation == old.info[key].found_generation, key
+    box = _scene("paper_box")
+    trace_now: list = []
+    trace_old: list = []
+    params = Params({**PAPER_MGA, **PLAIN})
+    shortest_path(box.world(), np.asarray(box.goals), 0, 1, params, trace=trace_old)
+    monkeypatch.undo()
+    shortest_path(box.world(), np.asarray(box.goals), 0, 1, params, trace=trace_now)
+    assert trace_now == trace_old and len(trace_now) == 11

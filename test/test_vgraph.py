@@ -59,3 +59,46 @@ def test_deadline_stops_the_link_test() -> None:
     assert not g.complete and g.n_links == 0
     full = VisibilityGraph(w, sc.goals, 3)
     assert full.complete and full.n_links > 0
+
+
+def _tree_path(g: VisibilityGraph, src: int, node: int) -> list[int]:
+    """Plain walk of point ``src``'s shortest-path tree from its root down to ``node``."""
+    seq, cur = [node], node
+    while cur != g.n_obstacle_nodes + src:
+        cur = int(g._pred[src][cur])
+        if cur < 0:
+            return []
+        seq.append(cur)
+    return seq[::-1]
+
+
+def test_via_paths_are_the_distinct_tree_paths_through_the_best_nodes() -> None:
+    """The compiled walk and deduplication give what the definition says: for the nodes v
+    within the slack of the best, in order of d_i(v) + d_j(v), the path i -> v (i's tree)
+    -> j (j's tree), repeats dropped, at most ``max_paths``."""
+    generate_scene = load_reference("scenegen", package="bench").generate_scene
+    sc = scene_from_dict(generate_scene(8, 20, "shelf", seed=2))
+    g = VisibilityGraph(sc.world(), sc.goals, 2)
+    N = g.n_obstacle_nodes
+    checked = 0
+    for i in range(len(sc.goals)):
+        for j in range(i + 1, len(sc.goals)):
+            for slack, most in ((0.1, 48), (0.3, 5)):
+                got = g.via_paths(i, j, slack=slack, max_paths=most)
+                total = g._dist[i][:N] + g._dist[j][:N]
+                best = total.min()
+                if not np.isfinite(best):
+                    assert got == []
+                    continue
+                cand = np.flatnonzero(total <= best * (1 + slack))
+                want: list[tuple[list[int], float]] = []
+                for v in cand[np.argsort(total[cand], kind="stable")]:
+                    a, b = _tree_path(g, i, int(v)), _tree_path(g, j, int(v))
+                    if a and b and (a + b[::-1][1:]) not in [w for w, _ in want]:
+                        want.append((a + b[::-1][1:], float(total[v])))
+                want = want[:most]
+                assert [gp.nodes.tolist() for gp in got] == [w for w, _ in want]
+                assert [gp.length for gp in got] == [x for _, x in want]
+                assert all(np.array_equal(gp.points, g.nodes[gp.nodes]) for gp in got)
+                checked += len(got)
+    assert checked > 100

@@ -112,7 +112,8 @@ def ellipse_sums(world: World, p: np.ndarray, q: np.ndarray) -> np.ndarray:
 
     This is a one-node RCA in closed form: unfold about the edge's line, the minimiser is
     s* = (1 - gamma) s_p + gamma s_q with gamma = r_p / (r_p + r_q) (eq. 15-16), clamped.
-    (Compiled; the same floating-point operations as the vectorised form it replaced.)
+    (Compiled; the same formula as the former numpy form, bench/reference/pairwise_numpy.py,
+    whose sums it matches to a few ulps.)
     """
     ea = np.ascontiguousarray(world.edge_a, dtype=float).reshape(-1, 3)
     eb = np.ascontiguousarray(world.edge_b, dtype=float).reshape(-1, 3)
