@@ -11,6 +11,8 @@ import time
 import numpy as np
 
 from pathcoord_ros.core.geometry import ConvexPolyhedron
+from pathcoord_ros.core.pairwise import all_pairs
+from pathcoord_ros.core.params import Params
 from pathcoord_ros.core.rca import path_length, rca_batch, rca_sweep
 from pathcoord_ros.core.vgraph import VisibilityGraph
 from pathcoord_ros.core.world import World
@@ -28,6 +30,8 @@ def main() -> None:
     w.segments_blocked(P, Q)
     w.segments_blocked_by(P, Q)
     VisibilityGraph(w, np.vstack([P, Q]), 1)
+    # one blocked leg: seeds (via paths, ellipse sums), the lockstep MGA's decoding and crossover
+    all_pairs(w, np.vstack([P, Q]), Params({"vgraph.prepare_min_legs": 0}))
     print(f"pathcoord_ros kernels ready in {time.perf_counter() - t:.1f} s")
 
 
