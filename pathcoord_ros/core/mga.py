@@ -15,8 +15,8 @@ Decoding (documented, fixed for a whole run)
 
 Fitness
     ``D_fitness / D_RCA x 100 %``, with D_RCA the length of the path the Recursive
-    Compensation Algorithm puts through the decoded edges (:func:`.rca.rca_batch`, one
-    call for the whole population). A decoding whose path enters an obstacle is
+    Compensation Algorithm puts through the decoded edges (:func:`.rca.rca_ragged`, one
+    call for the whole generation of every pair of a batch). A decoding whose path enters an obstacle is
     penalised: its distance counts ``(1 + number of colliding segments)`` times (a
     harsher factor measured worse on the paper's box: colliding chromosomes still carry
     useful edges, e.g. e6 alone).
@@ -30,6 +30,15 @@ Operators
     improve the elite deterministically: swap an edge whose node sits clamped at a
     vertex for the other edges of that vertex, drop an edge, add an edge of an obstacle
     the path cuts.
+
+Lockstep (how it is computed, not what)
+    The pairs of one batch evolve together: their populations are one (K, P, W) boolean
+    array (pair k's chromosomes in its first C_k columns), evaluated once per generation
+    (cache keys per row, the uncached rows decoded by a compiled kernel and compensated
+    in one RCA call), and bred by one compiled crossover-and-mutation kernel. Every pair
+    keeps its own random generator and draws from it exactly what the per-pair operators
+    drew (``rng.choice`` for the parents, then the crossover coins, the loci and the
+    mutation draws), so a pair's run does not depend on the other pairs of its batch.
 """
 
 from __future__ import annotations
@@ -273,13 +282,6 @@ class Evaluation:
     def order(self) -> list[np.ndarray]:
         """Per chromosome, the candidate indices in visiting order."""
         return [c.order for c in self.cached]
-
-    def put(self, k: int, c: _Cached) -> None:
-        """Row ``k`` now holds the chromosome whose result is ``c`` (elitism)."""
-        self.ids[k] = c.id
-        self.length[k] = c.length
-        self.collisions[k] = c.collisions
-        self.distance[k] = penalised(c.length, c.collisions)
 
 
 class BatchEvaluator:
@@ -856,7 +858,7 @@ class ModifiedGA:
             if deadline is not None and time.monotonic() > deadline:
                 break
             gens_run = g
-            prev = (pop, ids, length, coll, dist, ranked)
+            p_pop, p_ids, p_rank = pop, ids, ranked          # the previous generation
             pop, parents, loci = self._children(live, stack, pop, dist)
             ids, length, coll, dist = evaluate(pop)
             before = best_id.copy()
@@ -864,7 +866,6 @@ class ModifiedGA:
                 # elitism: the best so far (and the next best of the previous generation)
                 # replace the worst children unchanged; an elite is its own parent. Their
                 # results are known: the rows' results are replaced in place.
-                p_pop, p_ids, p_len, p_coll, p_dist, p_rank = prev
                 worst = _rank(coll, dist)[:, ::-1][:, :n_el]
                 for e in range(n_el):
                     w = worst[:, e]
