@@ -40,7 +40,6 @@ from typing import Any
 
 import numpy as np
 
-from . import threads
 from .errors import BudgetExceeded, ParameterError
 from .geometry import ConvexPolyhedron
 from .legs import PreparedScene, plan_legs
@@ -159,7 +158,6 @@ def _to_local_deadline(deadline_wall: float | None) -> float | None:
 
 def _init_worker(payload: bytes) -> None:
     global _WORKER_STATE
-    threads.set_threads(1)          # the pool spreads the work over the cores already
     _WORKER_STATE = pickle.loads(payload)
 
 
@@ -230,7 +228,6 @@ class _RayLegWorker:
     """The body of a Ray actor (wrapped by ``ray.remote`` at run time)."""
 
     def __init__(self, payload: bytes) -> None:
-        threads.set_threads(1)      # one CPU per actor
         self.state = pickle.loads(payload)
 
     def plan(self, k: int, batch: list[Pair], deadline_wall: float | None) -> tuple[int, dict[Pair, PairPath]]:

@@ -52,7 +52,6 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from . import threads
 from .errors import InputError
 
 __all__ = ["RCAResult", "path_length", "rca", "rca_batch", "rca_matrix", "rca_ragged", "rca_sweep"]
@@ -70,7 +69,6 @@ _MU0 = 1e-3              # first smoothing radius of the kink continuation
 _MU_FACTOR = 10.0        # smoothing radius reduction per continuation level
 _MU_MIN = 1e-12          # below this the continuation hands over to the true length
 _ACTIVE = 1e-12          # a node this close to an edge end (relative to the edge) may be held there
-_THREAD_ROWS = 128       # rows in a batch before it is split over threads (core/threads.py)
 
 
 @dataclass
@@ -726,17 +724,9 @@ def _run(S, G, EA, EB, off, T0, tol, max_iterations, accelerate) -> RaggedRCARes
     if not np.all(np.isfinite(T0)):
         raise InputError("rca: t0 has non-finite entries")
     n_pre = max_iterations if not accelerate else min(_PRE_SWEEPS, max_iterations)
-    T0 = np.ascontiguousarray(T0, dtype=float)
-
-    def solve(r0: int, r1: int) -> tuple:
-        o0, o1 = int(off[r0]), int(off[r1])
-        return _solve_rows(S[r0:r1], G[r0:r1], EA[o0:o1], EB[o0:o1], off[r0:r1 + 1] - o0, T0[o0:o1],
-                           float(tol), int(max_iterations), int(n_pre), bool(accelerate))
-
-    # rows are independent: a large batch is split over the threads (the same answers)
-    got = threads.run(solve, threads.parts(np.diff(off), _THREAD_ROWS))
-    t, nodes, lengths, iters, sweeps, nsteps, last, conv = (
-        x[0] if len(got) == 1 else np.concatenate(x) for x in zip(*got))
+    t, nodes, lengths, iters, sweeps, nsteps, last, conv = _solve_rows(
+        S, G, EA, EB, off, np.ascontiguousarray(T0, dtype=float), float(tol), int(max_iterations),
+        int(n_pre), bool(accelerate))
     return RaggedRCAResult(t, nodes, lengths, iters, last, conv, sweeps, nsteps)
 
 

@@ -28,7 +28,7 @@ from numba import njit
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from . import spatial, threads
+from . import spatial
 from .world import World
 
 _TANGENT_EPS = 1e-9       # the tangency filter's slack on n_f . w
@@ -133,36 +133,23 @@ def _kernel_links(world: World, nodes: np.ndarray, nrm: np.ndarray, owner: np.nd
     out_b: list[np.ndarray] = []
     target = min(chunk, 2_000)                   # pairs in the first chunk; then by its speed
     complete = True
-
-    def links(r0: int, r1: int) -> tuple[np.ndarray, np.ndarray]:
-        npairs = int(cum[r1] - cum[r0])
-        buf_a = np.empty(npairs, dtype=np.int64)
-        buf_b = np.empty(npairs, dtype=np.int64)
-        k = _link_rows(nodes, nrm, owner, off, n_obst, m, r0, r1, *args, buf_a, buf_b)
-        return buf_a[:k], buf_b[:k]
-
     while r < rows_end:
         if deadline is not None and time.monotonic() > deadline:
             complete = False
             break
-        # one chunk per thread after the first, which measures the speed (rows are
-        # independent: the same links in any split)
-        ranges = []
-        for _ in range(1 if r == rows[0] else threads.threads()):
-            if r >= rows_end:
-                break
-            r1 = int(np.searchsorted(cum, cum[r] + max(target, 1), side="right")) - 1
-            r1 = min(max(r1, r + 1), rows_end)
-            ranges.append((r, r1))
-            r = r1
+        r1 = int(np.searchsorted(cum, cum[r] + max(target, 1), side="right")) - 1
+        r1 = min(max(r1, r + 1), rows_end)
+        npairs = int(cum[r1] - cum[r])
+        buf_a = np.empty(npairs, dtype=np.int64)
+        buf_b = np.empty(npairs, dtype=np.int64)
         t0 = time.monotonic()
-        for a, b in threads.run(links, ranges):
-            out_a.append(a)
-            out_b.append(b)
+        k = _link_rows(nodes, nrm, owner, off, n_obst, m, r, r1, *args, buf_a, buf_b)
         dt = time.monotonic() - t0
-        npairs = max(int(cum[b] - cum[a]) for a, b in ranges)
+        out_a.append(buf_a[:k])
+        out_b.append(buf_b[:k])
         if dt > 0:
             target = int(min(chunk, max(1000, npairs * _CHUNK_SECONDS / dt)))
+        r = r1
     a = np.concatenate(out_a) if out_a else np.zeros(0, np.int64)
     b = np.concatenate(out_b) if out_b else np.zeros(0, np.int64)
     if world._seams_on and len(a):               # seams enter as the world's separate step

@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 from scipy.spatial import cKDTree
 
-from . import seams, spatial, threads
+from . import seams, spatial
 from .errors import InputError
 from .geometry import ConvexPolyhedron, union_bounds
 
@@ -34,8 +34,6 @@ from .geometry import ConvexPolyhedron, union_bounds
 _CHUNK_BYTES = 48 * 2**20
 # Above this many obstacles, box-overlap candidates come from a KD-tree (not all pairs).
 _TREE_MIN = 32
-# Segments in a batch before it is split over threads (core/threads.py).
-_THREAD_SEGMENTS = 1024
 
 
 def overlapping_boxes(lo_a: np.ndarray, hi_a: np.ndarray, lo_b: np.ndarray, hi_b: np.ndarray,
@@ -287,11 +285,7 @@ class World:
         P, Q = self._as_segments(P, Q)
         if len(P) == 0 or self.n_obstacles == 0:
             return np.full(len(P), -1, dtype=np.int64)
-        args = self._kernel_args
-        # segments are independent: a large batch is split over the threads (the same answers)
-        got = threads.run(lambda a, b: spatial.segments_first_block(P[a:b], Q[a:b], *args),
-                          threads.parts(np.ones(len(P)), _THREAD_SEGMENTS))
-        return got[0] if len(got) == 1 else np.concatenate(got)
+        return spatial.segments_first_block(P, Q, *self._kernel_args)
 
     def seam_step(self, P: np.ndarray, Q: np.ndarray, todo: np.ndarray) -> np.ndarray:
         """(M,) bool: the segments among ``todo`` (bool mask) that lie in a seam, when seams
