@@ -6,12 +6,10 @@
 and ``generate_scene(20, 100, "rock", seed=1)``, each measurement in a fresh process (as
 bench/legs.py measures it: scene loaded, then the timed call, which includes building the
 seeding graph), **before** (commit ``--before``, default :data:`BEFORE`, extracted with
-``git archive``) and **after** (this tree) alternating, ``--repeats`` times each; after is
-also measured with the compiled kernels on one thread (``core/threads.py``), so that the
-gain of the second core shows apart. Reported: minimum and median wall time, CPU time, the
-sum of all leg lengths and whether the length matrices agree bit for bit. And the single
-leg warm (``planner.plan_single_path`` on a prepared obstacle set, median over the blocked
-pairs of the shelves scene).
+``git archive``) and **after** (this tree) alternating, ``--repeats`` times each. Reported:
+minimum and median wall time, CPU time, the sum of all leg lengths and whether the length
+matrices agree bit for bit. And the single leg warm (``planner.plan_single_path`` on a
+prepared obstacle set, median over the blocked pairs of the shelves scene).
 
 Results: bench/results/mga_speed.json and the markdown printed (and pasted into a report).
 """
@@ -42,12 +40,6 @@ from bench.scenegen import generate_scene
 from pathcoord_ros.core.params import Params
 from pathcoord_ros.core.scene import scene_from_dict
 job = json.loads(sys.argv[1])
-if job.get("threads"):
-    try:
-        from pathcoord_ros.core import threads
-        threads.set_threads(job["threads"])
-    except ImportError:
-        pass
 sc = scene_from_dict(generate_scene(job["goals"], job["obstacles"], job["kind"], seed=1))
 out = {{}}
 if job["what"] == "all_pairs":
@@ -102,7 +94,7 @@ JOBS = [
 
 
 def run(before: str = BEFORE, repeats: int = 3) -> dict[str, Any]:
-    """Every job: before, after and after on one thread, alternating, ``repeats`` times."""
+    """Every job, before and after alternating, ``repeats`` times."""
     stamp = machine_stamp()
     rows = []
     with tempfile.TemporaryDirectory(prefix="pcbench_mga_") as tmp:
@@ -111,12 +103,11 @@ def run(before: str = BEFORE, repeats: int = 3) -> dict[str, Any]:
         for job in JOBS:                    # compile the old tree's kernels once (a small scene each)
             child(tmp, {**job, "goals": 10, "obstacles": 12, "legs": 5})
         for job in JOBS:
-            got: dict[str, list[dict[str, Any]]] = {"before": [], "after": [], "after_1thread": []}
+            got: dict[str, list[dict[str, Any]]] = {"before": [], "after": []}
             for k in range(repeats):
-                for which, root, thr in (("before", tmp, None), ("after", str(ROOT), None),
-                                         ("after_1thread", str(ROOT), 1)):
+                for which, root in (("before", tmp), ("after", str(ROOT))):
                     log(f"mga_speed: {job['name']}: {which} {k + 1}/{repeats}")
-                    got[which].append(child(root, {**job, "threads": thr}))
+                    got[which].append(child(root, job))
             rows.append({"job": job, **got})
     return {"stamp": stamp, "before_commit": before, "repeats": repeats, "rows": rows}
 
@@ -129,8 +120,8 @@ def _summary(runs: list[dict[str, Any]], key: str) -> tuple[float, float] | None
 def render(data: dict[str, Any]) -> str:
     """The markdown table of one run."""
     out = ["## The batched MGA: all pairs side by side (issue 9)", "", stamp_line(data["stamp"]), "",
-           f"Before = commit `{data['before_commit']}`, after = this tree (and after with the compiled kernels "
-           f"on one thread), each measurement in a fresh process, alternating, {data['repeats']} repeats: "
+           f"Before = commit `{data['before_commit']}`, after = this tree, each measurement in a fresh process, "
+           f"alternating, {data['repeats']} repeats: "
            "minimum / median wall time, median CPU time, sum of all leg lengths; `same` = the length matrices "
            "agree bit for bit with before.", ""]
     rows = []
@@ -139,7 +130,7 @@ def render(data: dict[str, Any]) -> str:
         key = "wall_s" if job["what"] == "all_pairs" else "median_ms"
         unit = "s" if key == "wall_s" else "ms"
         cells = [job["name"]]
-        for which in ("before", "after", "after_1thread"):
+        for which in ("before", "after"):
             s = _summary(r[which], key)
             if s is None:
                 cells.append(next((x["error"] for x in r[which] if "error" in x), "-"))
@@ -147,13 +138,13 @@ def render(data: dict[str, Any]) -> str:
             cpu = _summary(r[which], "cpu_s")
             cells.append(f"{s[0]:.2f} / {s[1]:.2f} {unit}" + (f" (CPU {cpu[1]:.2f} s)" if cpu else ""))
         if job["what"] == "all_pairs":
-            shas = {x.get("lengths_sha") for w in ("before", "after", "after_1thread") for x in r[w]}
+            shas = {x.get("lengths_sha") for w in ("before", "after") for x in r[w]}
             tot = next((x["total_length"] for x in r["after"] if "total_length" in x), float("nan"))
             cells += [f"{tot:.6f}", "same" if len(shas - {None}) == 1 else "differ"]
         else:
             cells += ["-", "-"]
         rows.append(cells)
-    out.append(md_table(["job", "before", "after", "after, 1 thread", "sum of legs", "lengths"], rows))
+    out.append(md_table(["job", "before", "after", "sum of legs", "lengths"], rows))
     return "\n".join(out) + "\n"
 
 

@@ -116,3 +116,22 @@ def test_a_plan_that_cannot_finish_stops_at_its_budget():
     with pytest.raises(BudgetExceeded):
         plan(sc, Params({"planning.time_budget": 0.5}))
     assert time.monotonic() - t0 < 0.5 + 5.0
+
+
+def test_legs_are_the_same_for_any_batching():
+    """The lockstep MGA evolves the pairs of a batch together, each from its own random
+    generator: a leg's answer does not depend on which legs share its batch, nor on their
+    order."""
+    from bench.scenegen import generate_scene
+
+    sc = scene_from_dict(generate_scene(12, 10, "shelf", seed=3))
+    goals = np.asarray(sc.goals, dtype=float)
+    prepared = prepare_scene(sc.world())
+    pairs = [(i, j) for i in range(len(goals)) for j in range(i + 1, len(goals))]
+    one = plan_legs(prepared, goals, pairs, Params())
+    five = plan_legs(prepared, goals, pairs, Params(), chunk=5)
+    rev = plan_legs(prepared, goals, pairs[::-1], Params(), chunk=17)
+    assert sum(v.evaluations > 0 for v in one.values()) >= 10
+    for key, leg in one.items():
+        assert five[key].length == leg.length and rev[key].length == leg.length, key
+        assert np.array_equal(five[key].points, leg.points) and five[key].method == leg.method
