@@ -135,6 +135,8 @@ def render(data: dict[str, Any]) -> str:
         job, a, b = r["job"], r["after"], r.get("before", {})
         if job["what"] == "all_pairs":
             def cell(x: dict[str, Any]) -> list[str]:
+                if not x:
+                    return ["not run", "-", "-"]
                 if "error" in x:
                     return [x["error"], "-", "-"]
                 return [f"{seconds(x['wall_s'])} (CPU {seconds(x['cpu_s'])})",
@@ -142,6 +144,8 @@ def render(data: dict[str, Any]) -> str:
             arows.append([job["name"], *cell(b), *cell(a), str(a.get("closure", "-"))])
         else:
             def bcell(x: dict[str, Any]) -> list[str]:
+                if not x:
+                    return ["not run", "-", "-"]
                 if "error" in x:
                     return [x["error"], "-", "-"]
                 return [seconds(x["load_s"]), f"{seconds(x['plan_s'])} ({x['overshoot_s']:+.2f} s)",

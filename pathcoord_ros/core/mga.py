@@ -142,6 +142,29 @@ def _crossover(pop, par, xo, locus, flips, foff, C, pm, out):
     return out
 
 
+@njit(cache=True, nogil=True)
+def _path_segments(S, G, nodes, off):
+    """The segments of every path (row r: ``S[r]`` -> its nodes ``nodes[off[r]:off[r + 1]]``
+    -> ``G[r]``) one row after the other: their starts and ends ((N + B, 3) each; row r's
+    ``off[r + 1] - off[r] + 1`` segments from ``off[r] + r`` on)."""
+    B = off.shape[0] - 1
+    M = nodes.shape[0] + B
+    P0 = np.empty((M, 3))
+    P1 = np.empty((M, 3))
+    for r in range(B):
+        k = off[r] + r
+        for x in range(3):
+            P0[k, x] = S[r, x]
+        for i in range(off[r], off[r + 1]):
+            for x in range(3):
+                P1[k, x] = nodes[i, x]
+                P0[k + 1, x] = nodes[i, x]
+            k += 1
+        for x in range(3):
+            P1[k, x] = G[r, x]
+    return P0, P1
+
+
 @dataclass
 class _Cached:
     """One chromosome's result: RCA length, colliding segments, edge parameters and the
@@ -324,28 +347,18 @@ class BatchEvaluator:
             n = counts
         off = np.zeros(B + 1, dtype=np.int64)
         np.cumsum(n, out=off[1:])
-        N = int(off[-1])
         t0 = time.monotonic()
         res = rca_ragged(S, G, self._ea[gid], self._eb[gid], off, tol=self.rca_tol,
                          max_iterations=self.rca_max_iter, accelerate=self.accelerate)
         self.rca_time += time.monotonic() - t0
         self.evaluations += B
-        # every segment of every path, in one batched collision call: the chain of row r
-        # (start, its nodes, goal) occupies chain[off[r] + 2r : off[r + 1] + 2r + 2]
+        # every segment of every path (start, its nodes, goal), in one batched collision call
         t0 = time.monotonic()
-        rows = np.arange(B)
-        first = off[:-1] + 2 * rows
-        last = off[1:] + 2 * rows + 1
-        chain = np.empty((N + 2 * B, 3))
-        chain[first] = S
-        chain[last] = G
-        chain[np.arange(N) + 1 + 2 * np.repeat(rows, n)] = res.nodes
-        seg = np.ones(N + 2 * B, dtype=bool)
-        seg[last] = False
-        s0 = np.flatnonzero(seg)
-        blocked = self.world.segments_blocked(chain[s0], chain[s0 + 1]) if len(s0) else np.zeros(0, bool)
-        owner = np.repeat(rows, n + 1)
-        coll = np.bincount(owner[blocked], minlength=B).astype(np.int64)
+        P0, P1 = _path_segments(np.ascontiguousarray(S, dtype=float), np.ascontiguousarray(G, dtype=float),
+                                res.nodes, off)
+        blocked = self.world.segments_blocked(P0, P1) if len(P0) else np.zeros(0, bool)
+        # row r's segments start at off[r] + r (every row has at least one)
+        coll = np.add.reduceat(blocked.astype(np.int64), off[:-1] + np.arange(B)) if B else np.zeros(0, np.int64)
         self.check_time += time.monotonic() - t0
         lengths, t = res.lengths, res.t
         if too_many is not None:
