@@ -168,14 +168,16 @@ def seed_sequences(world: World, graph: VisibilityGraph, paths: list[GraphPath]
     """
     if not paths:
         return []
-    ln = np.array([max(len(gp.nodes) - 2, 0) for gp in paths])
+    lens = np.fromiter((len(gp.nodes) for gp in paths), dtype=np.int64, count=len(paths))
+    ln = np.maximum(lens - 2, 0)
     if ln.sum() == 0:
         return [(np.zeros(0, np.int64), np.zeros(0)) for _ in paths]
     own = np.repeat(np.arange(len(paths)), ln)
-    node = np.concatenate([gp.nodes[1:-1] for gp in paths]).astype(np.int64)
-    cur = np.concatenate([gp.points[1:-1] for gp in paths])
-    prev = np.concatenate([gp.points[:-2] for gp in paths])
-    nxt = np.concatenate([gp.points[2:] for gp in paths])
+    # the interior nodes of every path, as positions in the paths' concatenation
+    pos = np.repeat(np.cumsum(lens) - lens + 1, ln) + (np.arange(int(ln.sum())) - np.repeat(np.cumsum(ln) - ln, ln))
+    all_pts = np.concatenate([gp.points for gp in paths])
+    node = np.concatenate([gp.nodes for gp in paths]).astype(np.int64)[pos]
+    cur, prev, nxt = all_pts[pos], all_pts[pos - 1], all_pts[pos + 1]
     e = np.asarray(graph.node_edge)[node].copy()
     t = np.asarray(graph.node_t)[node].copy()
     v = np.asarray(graph.node_vertex)[node]
@@ -211,8 +213,8 @@ def seed_sequences(world: World, graph: VisibilityGraph, paths: list[GraphPath]
     new = np.ones(len(e), dtype=bool)
     new[1:] = (own[1:] != own[:-1]) | (e[1:] != e[:-1])
     own, e, t = own[new], e[new], t[new]
-    sp = np.searchsorted(own, np.arange(len(paths) + 1))
-    return [(e[sp[r]:sp[r + 1]], t[sp[r]:sp[r + 1]]) for r in range(len(paths))]
+    sp = np.searchsorted(own, np.arange(len(paths) + 1)).tolist()
+    return [(e[a:b], t[a:b]) for a, b in zip(sp, sp[1:])]
 
 
 def feasible_descent(world: World, starts: np.ndarray, goals: np.ndarray, seqs: list[np.ndarray],
