@@ -43,6 +43,7 @@ Lockstep (how it is computed, not what)
 
 from __future__ import annotations
 
+import itertools
 import time
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -177,14 +178,193 @@ class _Cached:
     id: int = -1
 
 
-class PairProblem:
-    """One goal pair's chromosome space: candidate edges, decoding order, result cache.
+_FNV0 = np.uint64(1469598103934665603)
+_FNV1 = np.uint64(1099511628211)
 
-    The cache maps a chromosome's key to a result id; the results are stored as arrays
-    (lengths, collision counts, and where the edge parameters and visiting order of each
-    lie in the flat arrays of the batch that computed it), so that a whole population is
-    looked up at once, and a result's :class:`_Cached` view is made only when asked for
-    (:meth:`result`, always the same object for one id)."""
+
+@njit(cache=True, nogil=True)
+def _key_hash(keys, r, nb, uid):
+    """FNV-1a hash of row ``r``'s first ``nb`` key bytes and its problem ``uid``."""
+    h = _FNV0 ^ np.uint64(uid)
+    h *= _FNV1
+    for x in range(nb):
+        h = (h ^ np.uint64(keys[r, x])) * _FNV1
+    return h
+
+
+@njit(cache=True, nogil=True)
+def _store_lookup(keys, nbytes, uid, table, kbuf, koff, kuid, out):
+    """``out[r]``: the id of row r's key (problem ``uid[r]``, bytes ``keys[r, :nbytes[r]]``)
+    in the open-addressing ``table`` of stored keys, or ``-1 - j`` when it is not stored,
+    ``j`` the first row of this batch with the same key."""
+    mask = np.uint64(table.shape[0] - 1)
+    R = keys.shape[0]
+    size = 1
+    while size < 2 * R + 2:
+        size *= 2
+    lmask = np.uint64(size - 1)
+    local = np.full(size, -1, dtype=np.int64)
+    for r in range(R):
+        nb = nbytes[r]
+        h = _key_hash(keys, r, nb, uid[r])
+        slot = np.int64(h & mask)
+        found = -1
+        while table[slot] >= 0:
+            i = table[slot]
+            if kuid[i] == uid[r] and koff[i + 1] - koff[i] == nb:
+                same = True
+                for x in range(nb):
+                    if kbuf[koff[i] + x] != keys[r, x]:
+                        same = False
+                        break
+                if same:
+                    found = i
+                    break
+            slot = np.int64((np.uint64(slot) + np.uint64(1)) & mask)
+        if found >= 0:
+            out[r] = found
+            continue
+        ls = np.int64(h & lmask)
+        first = r
+        while local[ls] >= 0:
+            j = local[ls]
+            if uid[j] == uid[r] and nbytes[j] == nb:
+                same = True
+                for x in range(nb):
+                    if keys[j, x] != keys[r, x]:
+                        same = False
+                        break
+                if same:
+                    first = j
+                    break
+            ls = np.int64((np.uint64(ls) + np.uint64(1)) & lmask)
+        if first == r:
+            local[ls] = r
+        out[r] = -1 - first
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _store_insert(keys, nbytes, uid, rows, id0, table, kbuf, koff, kuid):
+    """Store the (new, distinct) keys of ``rows`` as ids ``id0, id0 + 1, ...`` (the
+    buffers have room; the table stays at most half full)."""
+    mask = np.uint64(table.shape[0] - 1)
+    for x in range(rows.shape[0]):
+        r = rows[x]
+        i = id0 + x
+        nb = nbytes[r]
+        koff[i + 1] = koff[i] + nb
+        for y in range(nb):
+            kbuf[koff[i] + y] = keys[r, y]
+        kuid[i] = uid[r]
+        slot = np.int64(_key_hash(keys, r, nb, uid[r]) & mask)
+        while table[slot] >= 0:
+            slot = np.int64((np.uint64(slot) + np.uint64(1)) & mask)
+        table[slot] = i
+
+
+@njit(cache=True, nogil=True)
+def _store_rehash(n, kbuf, koff, kuid, table):
+    """Every stored key (ids ``0..n-1``) into the empty ``table``."""
+    mask = np.uint64(table.shape[0] - 1)
+    for i in range(n):
+        nb = koff[i + 1] - koff[i]
+        h = _FNV0 ^ np.uint64(kuid[i])
+        h *= _FNV1
+        for x in range(nb):
+            h = (h ^ np.uint64(kbuf[koff[i] + x])) * _FNV1
+        slot = np.int64(h & mask)
+        while table[slot] >= 0:
+            slot = np.int64((np.uint64(slot) + np.uint64(1)) & mask)
+        table[slot] = i
+
+
+def _grown(a: np.ndarray, need: int) -> np.ndarray:
+    """``a``, or a copy with room for at least ``need`` entries (doubling)."""
+    if len(a) >= need:
+        return a
+    out = np.empty((max(2 * len(a), need),) + a.shape[1:], dtype=a.dtype)
+    out[:len(a)] = a
+    return out
+
+
+class ResultStore:
+    """The results an evaluator has computed, by chromosome: a compiled hash table from
+    (problem, packed chromosome bits) to a result id, and per id the RCA length, the
+    colliding segments, and where its edge parameters and visiting order lie in two flat
+    buffers. A whole population is looked up and stored with one compiled call each; a
+    result's :class:`_Cached` view is made only when asked for (:meth:`result`, always the
+    same object for one id)."""
+
+    def __init__(self) -> None:
+        self.n = 0
+        self.table = np.full(1024, -1, dtype=np.int64)
+        self.kbuf = np.empty(4096, dtype=np.uint8)
+        self.koff = np.zeros(257, dtype=np.int64)
+        self.kuid = np.empty(256, dtype=np.int64)
+        self.length = np.empty(256)
+        self.collisions = np.empty(256, dtype=np.int64)
+        self.tlo = np.zeros(257, dtype=np.int64)
+        self.tbuf = np.empty(4096)
+        self.obuf = np.empty(4096, dtype=np.int64)
+        self._memo: dict[int, _Cached] = {}
+
+    def lookup(self, keys: np.ndarray, nbytes: np.ndarray, uid: np.ndarray) -> np.ndarray:
+        """Per row of ``keys`` (R, nb) uint8: its result id, or ``-1 - j`` when it is not
+        stored (``j``: the first row of ``keys`` with the same chromosome)."""
+        return _store_lookup(keys, nbytes, uid, self.table, self.kbuf, self.koff, self.kuid,
+                             np.empty(len(keys), dtype=np.int64))
+
+    def add(self, keys: np.ndarray, nbytes: np.ndarray, uid: np.ndarray, rows: np.ndarray,
+            lengths: np.ndarray, collisions: np.ndarray, t: np.ndarray, order: np.ndarray,
+            counts: np.ndarray) -> int:
+        """Store the results of the (new, distinct) rows ``rows`` of ``keys``: row x's
+        edge parameters and visiting order are the x-th run of ``counts[x]`` entries of
+        ``t`` and ``order``. Returns the first new id (the rows get consecutive ids)."""
+        k = len(rows)
+        n0, n1 = self.n, self.n + k
+        if 2 * n1 > len(self.table):
+            size = len(self.table)
+            while 2 * n1 > size:
+                size *= 2
+            self.table = np.full(size, -1, dtype=np.int64)
+            _store_rehash(n0, self.kbuf, self.koff, self.kuid, self.table)
+        self.koff = _grown(self.koff, n1 + 1)
+        self.kbuf = _grown(self.kbuf, int(self.koff[n0]) + int(np.sum(nbytes[rows])))
+        self.kuid = _grown(self.kuid, n1)
+        _store_insert(keys, nbytes, uid, rows, n0, self.table, self.kbuf, self.koff, self.kuid)
+        self.length = _grown(self.length, n1)
+        self.collisions = _grown(self.collisions, n1)
+        self.length[n0:n1] = lengths
+        self.collisions[n0:n1] = collisions
+        self.tlo = _grown(self.tlo, n1 + 1)
+        e0 = int(self.tlo[n0])
+        np.cumsum(counts, out=self.tlo[n0 + 1:n1 + 1])
+        self.tlo[n0 + 1:n1 + 1] += e0
+        e1 = int(self.tlo[n1])
+        self.tbuf = _grown(self.tbuf, e1)
+        self.obuf = _grown(self.obuf, e1)
+        self.tbuf[e0:e1] = t
+        self.obuf[e0:e1] = order
+        self.n = n1
+        return n0
+
+    def result(self, i: int) -> _Cached:
+        """The result with id ``i``."""
+        c = self._memo.get(i)
+        if c is None:
+            lo, hi = int(self.tlo[i]), int(self.tlo[i + 1])
+            c = self._memo[i] = _Cached(float(self.length[i]), int(self.collisions[i]), self.tbuf[lo:hi].copy(),
+                                        self.obuf[lo:hi].copy(), i)
+        return c
+
+
+_UIDS = itertools.count()
+
+
+class PairProblem:
+    """One goal pair's chromosome space: candidate edges and decoding order (its results
+    are kept by the evaluator's :class:`ResultStore`, under the problem's ``uid``)."""
 
     def __init__(self, world: World, p: np.ndarray, q: np.ndarray, cand_ids: np.ndarray,
                  keys: np.ndarray) -> None:
@@ -194,14 +374,8 @@ class PairProblem:
         self.pq = np.concatenate([self.p, self.q])
         self.cand_ids = np.asarray(cand_ids, dtype=np.int64)
         self.keys = np.asarray(keys, dtype=float)
-        self.cache: dict[bytes, int] = {}
+        self.uid = next(_UIDS)
         self.evaluations = 0
-        self._n = 0
-        self._len = np.empty(0)
-        self._coll = np.empty(0, dtype=np.int64)
-        self._where = np.empty((0, 3), dtype=np.int64)     # id -> (chunk, lo, hi)
-        self._chunks: list[tuple[np.ndarray, np.ndarray]] = []
-        self._memo: dict[int, _Cached] = {}
 
     @cached_property
     def a(self) -> np.ndarray:
@@ -230,11 +404,6 @@ class PairProblem:
         """Chromosome length."""
         return len(self.cand_ids)
 
-    @staticmethod
-    def key(bits: np.ndarray) -> bytes:
-        """Cache key of a chromosome (of this problem: every one has ``n_candidates`` bits)."""
-        return np.packbits(bits).tobytes()
-
     def decode(self, bits: np.ndarray) -> np.ndarray:
         """Candidate indices of the 1-bits in visiting order."""
         sel = np.flatnonzero(bits)
@@ -245,56 +414,26 @@ class PairProblem:
         nodes = self.a[order] + t[:, None] * (self.b[order] - self.a[order])
         return np.vstack([self.p[None], nodes, self.q[None]])
 
-    def store(self, keys: list[bytes], lengths: np.ndarray, collisions: np.ndarray, t: np.ndarray,
-              order: np.ndarray, counts: np.ndarray) -> None:
-        """Cache the results of new chromosomes ``keys``: row r's edge parameters and
-        visiting order are the r-th run of ``counts[r]`` entries of ``t`` and ``order``."""
-        k = len(keys)
-        n0, n1 = self._n, self._n + k
-        if n1 > len(self._len):
-            cap = max(2 * len(self._len), n1, 32)
-            grown = np.empty(cap), np.empty(cap, dtype=np.int64), np.empty((cap, 3), dtype=np.int64)
-            grown[0][:n0], grown[1][:n0], grown[2][:n0] = self._len[:n0], self._coll[:n0], self._where[:n0]
-            self._len, self._coll, self._where = grown
-        self._len[n0:n1] = lengths
-        self._coll[n0:n1] = collisions
-        w = self._where[n0:n1]
-        w[:, 0] = len(self._chunks)
-        np.cumsum(counts, out=w[:, 2])
-        w[:, 1] = w[:, 2] - counts
-        self._chunks.append((t, order))
-        self.cache.update(zip(keys, range(n0, n1)))
-        self._n = n1
-
-    def result(self, i: int) -> _Cached:
-        """The result with id ``i``."""
-        c = self._memo.get(i)
-        if c is None:
-            ci, lo, hi = self._where[i].tolist()
-            t, o = self._chunks[ci]
-            c = self._memo[i] = _Cached(float(self._len[i]), int(self._coll[i]), t[lo:hi], o[lo:hi], i)
-        return c
-
 
 class Evaluation:
     """The MGA's view of a batch of chromosomes of one pair: their result ids in the
-    problem's store, and the arrays the fitness and the ranking read."""
+    evaluator's store, and the arrays the fitness and the ranking read."""
 
-    def __init__(self, pr: PairProblem, ids: np.ndarray) -> None:
-        self.pr = pr
+    def __init__(self, store: ResultStore, ids: np.ndarray) -> None:
+        self.store = store
         self.ids = ids
-        self.length = pr._len[ids]          # (P,) RCA length (inf for a chromosome over ``max_edges``, if set)
-        self.collisions = pr._coll[ids]     # (P,) number of path segments entering an obstacle
+        self.length = store.length[ids]           # (P,) RCA length (inf for a chromosome over ``max_edges``)
+        self.collisions = store.collisions[ids]   # (P,) number of path segments entering an obstacle
         self.distance = penalised(self.length, self.collisions)   # (P,) what the fitness sees
 
     def result(self, k: int) -> _Cached:
         """Row ``k``'s result."""
-        return self.pr.result(int(self.ids[k]))
+        return self.store.result(int(self.ids[k]))
 
     @property
     def cached(self) -> list[_Cached]:
         """Every row's result."""
-        return [self.pr.result(i) for i in self.ids.tolist()]
+        return [self.store.result(i) for i in self.ids.tolist()]
 
     @property
     def t(self) -> list[np.ndarray]:
@@ -328,6 +467,7 @@ class BatchEvaluator:
         self.check_time = 0.0
         self._ea = np.ascontiguousarray(np.asarray(world.edge_a, dtype=float).reshape(-1, 3))
         self._eb = np.ascontiguousarray(np.asarray(world.edge_b, dtype=float).reshape(-1, 3))
+        self.store = ResultStore()
 
     def _evaluate_flat(self, S: np.ndarray, G: np.ndarray, gid: np.ndarray, counts: np.ndarray
                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -396,26 +536,36 @@ class BatchEvaluator:
 
     def evaluate(self, items: list[tuple[PairProblem, np.ndarray]]) -> list[_Cached]:
         """Evaluate (problem, chromosome) items; uncached ones in one batch."""
-        keys = [pr.key(bits) for pr, bits in items]
-        todo: dict[int, tuple[PairProblem, dict[bytes, np.ndarray]]] = {}
-        for (pr, bits), k in zip(items, keys):
-            if k not in pr.cache:
-                new = todo.setdefault(id(pr), (pr, {}))[1]
-                if k not in new:
-                    new[k] = pr.decode(bits)
-        if todo:
-            rows = [(pr, o) for pr, new in todo.values() for o in new.values()]
-            S, G, gid, counts = self._flat_items(rows)
+        if not items:
+            return []
+        packed = [np.packbits(np.asarray(bits, dtype=bool)) for _, bits in items]
+        nbytes = np.fromiter((len(x) for x in packed), dtype=np.int64, count=len(items))
+        keys = np.zeros((len(items), max(1, int(nbytes.max()))), dtype=np.uint8)
+        for r, x in enumerate(packed):
+            keys[r, :len(x)] = x
+        uid = np.fromiter((pr.uid for pr, _ in items), dtype=np.int64, count=len(items))
+        ids = self._stored(keys, nbytes, uid, lambda rows: [(items[r][0], items[r][0].decode(items[r][1]))
+                                                            for r in rows.tolist()])
+        return [self.store.result(i) for i in ids.tolist()]
+
+    def _stored(self, keys: np.ndarray, nbytes: np.ndarray, uid: np.ndarray, decode) -> np.ndarray:
+        """Result ids of the chromosomes ``keys`` (packed bits per row, problem ``uid``),
+        the unstored ones decoded (``decode(rows)``: their (problem, visiting order)),
+        evaluated in one batch and stored."""
+        look = self.store.lookup(keys, nbytes, uid)
+        rows = np.flatnonzero(look == -1 - np.arange(len(look)))      # first rows of new chromosomes
+        if len(rows):
+            items = decode(rows)
+            S, G, gid, counts = self._flat_items(items)
             lens, coll, t = self._evaluate_flat(S, G, gid, counts)
-            r0 = e0 = 0
-            for pr, new in todo.values():
-                r1 = r0 + len(new)
-                e1 = e0 + int(counts[r0:r1].sum())
-                pr.store(list(new), lens[r0:r1], coll[r0:r1], t[e0:e1],
-                         np.concatenate(list(new.values())).astype(np.int64), counts[r0:r1])
-                pr.evaluations += len(new)
-                r0, e0 = r1, e1
-        return [pr.result(pr.cache[k]) for (pr, _), k in zip(items, keys)]
+            order = np.concatenate([o for _, o in items]).astype(np.int64) if len(gid) else np.zeros(0, np.int64)
+            id0 = self.store.add(keys, nbytes, uid, rows, lens, coll, t, order, counts)
+            for pr, _ in items:
+                pr.evaluations += 1
+            new_id = np.empty(len(look), dtype=np.int64)
+            new_id[rows] = id0 + np.arange(len(rows))
+            look = np.where(look >= 0, look, new_id[np.maximum(-1 - look, 0)])
+        return look
 
     def evaluate_population(self, pr: PairProblem, chroms: np.ndarray) -> Evaluation:
         """Evaluate one pair's population (convenience over :meth:`evaluate_populations`)."""
@@ -436,49 +586,37 @@ class BatchEvaluator:
                 pop[x, :, :pr.n_candidates] = np.asarray(chroms, dtype=bool)
             ids = self.evaluate_stack(stack, pop)
             for x, k in enumerate(ks):
-                out[k] = Evaluation(pops[k][0], ids[x])
+                out[k] = Evaluation(self.store, ids[x])
         return out
 
     def evaluate_stack(self, stack: PopulationStack, pop: np.ndarray) -> np.ndarray:
         """Result ids (K, P) of the chromosomes ``pop`` (K, P, W) of the stack's problems
         (problem k's in ``pop[k, :, :C_k]``, the rest False), the uncached ones in one batch.
 
-        Cache keys are the packed bits of each row; the uncached rows of every problem are
-        decoded at once: their columns permuted into visiting order, so the 1-bits of each
-        row, read left to right, are its decoded edge sequence."""
+        The rows are looked up in the store by their packed bits (one compiled call); the
+        uncached ones are decoded at once by a compiled kernel: their candidates read in
+        visiting order, so the 1-bits of each row are its decoded edge sequence."""
         K, P, _ = pop.shape
-        packed = np.packbits(pop, axis=2)
-        ids = np.empty((K, P), dtype=np.int64)
-        all_keys: list[list[bytes]] = []
-        new: list[tuple[int, list[bytes], list[int]]] = []
-        for k, pr in enumerate(stack.problems):
-            keys = [row.tobytes() for row in packed[k, :, :stack.nbytes[k]]]
-            all_keys.append(keys)
-            cache = pr.cache
-            first = dict(zip(reversed(keys), range(P - 1, -1, -1)))     # key -> its first row
-            rows = sorted(r for key, r in first.items() if key not in cache)
-            if rows:
-                new.append((k, [keys[r] for r in rows], rows))
-                pr.evaluations += len(rows)
-        if new:
-            kk = np.concatenate([np.full(len(rows), k, dtype=np.int64) for k, _, rows in new])
-            rr = np.concatenate([np.asarray(rows, dtype=np.int64) for _, _, rows in new])
+        keys = np.packbits(pop, axis=2).reshape(K * P, -1)
+        nbytes = np.repeat(stack.nbytes, P)
+        uid = np.repeat(stack.uid, P)
+        look = self.store.lookup(keys, nbytes, uid)
+        rows = np.flatnonzero(look == -1 - np.arange(len(look)))      # first rows of new chromosomes
+        if len(rows):
+            kk, rr = rows // P, rows % P
             pc = np.empty(int(stack.C[kk].sum()), dtype=np.int64)
             counts = np.empty(len(kk), dtype=np.int64)
             pc = pc[:_decode_rows(pop, kk, rr, stack.perm, stack.C, pc, counts)]
             ri = np.repeat(kk, counts)
             SG = stack.pq[kk]
             lens, coll, t = self._evaluate_flat(SG[:, :3], SG[:, 3:], stack.cand[ri, pc], counts)
-            ends = np.cumsum(counts).tolist()
-            r0 = 0
-            for k, keys, _ in new:
-                r1 = r0 + len(keys)
-                e0, e1 = (ends[r0 - 1] if r0 else 0), ends[r1 - 1]
-                stack.problems[k].store(keys, lens[r0:r1], coll[r0:r1], t[e0:e1], pc[e0:e1], counts[r0:r1])
-                r0 = r1
-        for k, (pr, keys) in enumerate(zip(stack.problems, all_keys)):
-            ids[k] = np.fromiter(map(pr.cache.__getitem__, keys), dtype=np.int64, count=P)
-        return ids
+            id0 = self.store.add(keys, nbytes, uid, rows, lens, coll, t, pc, counts)
+            for k, c in zip(*np.unique(kk, return_counts=True)):
+                stack.problems[k].evaluations += int(c)
+            new_id = np.empty(len(look), dtype=np.int64)
+            new_id[rows] = id0 + np.arange(len(rows))
+            look = np.where(look >= 0, look, new_id[np.maximum(-1 - look, 0)])
+        return look.reshape(K, P)
 
 
 class PopulationStack:
@@ -497,16 +635,8 @@ class PopulationStack:
             self.perm[k, :pr.n_candidates] = pr.perm
             self.cand[k, :pr.n_candidates] = pr.cand_ids
         self.pq = np.stack([pr.pq for pr in problems]) if K else np.zeros((0, 6))
-        self.nbytes = ((self.C + 7) // 8).tolist()
-
-    def lengths(self, ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """RCA lengths and collision counts (K, P) of result ids (K, P)."""
-        L = np.empty(ids.shape)
-        N = np.empty(ids.shape, dtype=np.int64)
-        for k, pr in enumerate(self.problems):
-            L[k] = pr._len[ids[k]]
-            N[k] = pr._coll[ids[k]]
-        return L, N
+        self.nbytes = (self.C + 7) // 8
+        self.uid = np.array([pr.uid for pr in problems], dtype=np.int64)
 
 
 COLLISION_PENALTY = 1.0
@@ -833,10 +963,11 @@ class ModifiedGA:
             pop[k, :, :st.pr.n_candidates] = self._initial(st, [np.asarray(s, dtype=bool) for s in sd])
         P = pop.shape[1]
         traced = [k for k, st in enumerate(live) if st.trace is not None]
+        store = self.evaluator.store
 
         def evaluate(pop: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
             ids = self.evaluator.evaluate_stack(stack, pop)
-            length, coll = stack.lengths(ids)
+            length, coll = store.length[ids], store.collisions[ids]
             return ids, length, coll, penalised(length, coll)
 
         def sync(changed: np.ndarray) -> None:
@@ -860,7 +991,7 @@ class ModifiedGA:
         best_free = coll[ar, ranked[:, 0]] == 0
         for k, st in enumerate(live):
             st.best_bits = best_bits[k, :st.pr.n_candidates].copy()
-            st.best = st.pr.result(int(best_id[k]))
+            st.best = store.result(int(best_id[k]))
         record(0, np.zeros((K, P, 2), dtype=np.int64), np.zeros((K, P), dtype=np.int64))
         if cfg.local_search:
             self.improve(live)
@@ -891,7 +1022,7 @@ class ModifiedGA:
                         ids[ar, w] = p_ids[ar, src]
                     parents[ar, w] = (p_rank[:, e] + 1)[:, None]
                     loci[ar, w] = 0
-                length, coll = stack.lengths(ids)
+                length, coll = store.length[ids], store.collisions[ids]
                 dist = penalised(length, coll)
             ranked = _rank(coll, dist)
             r0 = ranked[:, 0]
@@ -902,7 +1033,7 @@ class ModifiedGA:
             for k in np.flatnonzero(better).tolist():
                 st = live[k]
                 st.best_bits = pop[k, r0[k], :st.pr.n_candidates].copy()
-                st.best = st.pr.result(int(ids[k, r0[k]]))
+                st.best = store.result(int(ids[k, r0[k]]))
             sync(np.flatnonzero(better))
             if cfg.local_search:
                 self.improve(live)
