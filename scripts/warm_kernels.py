@@ -11,6 +11,7 @@ import time
 import numpy as np
 
 from pathcoord_ros.core.geometry import ConvexPolyhedron
+from pathcoord_ros.core.mga import ResultStore
 from pathcoord_ros.core.pairwise import all_pairs
 from pathcoord_ros.core.params import Params
 from pathcoord_ros.core.rca import path_length, rca_batch, rca_sweep
@@ -32,6 +33,14 @@ def main() -> None:
     VisibilityGraph(w, np.vstack([P, Q]), 1)
     # one blocked leg: seeds (via paths, ellipse sums), the lockstep MGA's decoding and crossover
     all_pairs(w, np.vstack([P, Q]), Params({"vgraph.prepare_min_legs": 0}))
+    # the MGA's result store past its first table (the rehash)
+    n = 600
+    keys = (np.arange(n) % 256).astype(np.uint8)[:, None]
+    nb, uid, rows = np.ones(n, np.int64), np.arange(n, dtype=np.int64) // 256, np.arange(n, dtype=np.int64)
+    store = ResultStore()
+    store.add(keys, nb, uid, rows, np.ones(n), np.zeros(n, np.int64), np.zeros(0), np.zeros(0, np.int64),
+              np.zeros(n, np.int64))
+    assert (store.lookup(keys, nb, uid) == rows).all()
     print(f"pathcoord_ros kernels ready in {time.perf_counter() - t:.1f} s")
 
 

@@ -303,3 +303,39 @@ def test_lockstep_mga_gives_the_former_per_pair_mgas_legs(kind, goals, obstacles
     monkeypatch.undo()
     shortest_path(box.world(), np.asarray(box.goals), 0, 1, params, trace=trace_now)
     assert trace_now == trace_old and len(trace_now) == 11
+
+
+def test_result_store_finds_what_it_stored_and_dedupes_a_batch():
+    """The MGA's compiled result store against a dict: ids by (problem, packed bits), the
+    first row of each new chromosome in a batch, repeats within a batch, keys of different
+    widths, and lookups after the table has grown (rehash)."""
+    from pathcoord_ros.core.mga import ResultStore
+
+    rng = np.random.default_rng(4)
+    store, model = ResultStore(), {}
+    for _ in range(12):
+        R = 300
+        uid = rng.integers(0, 3, R)
+        nbytes = 1 + uid                                   # problem u has (u + 1)-byte keys
+        keys = np.zeros((R, 3), dtype=np.uint8)
+        for r in range(R):
+            keys[r, :nbytes[r]] = rng.integers(0, 12, nbytes[r])  # few values: many repeats
+        look = store.lookup(keys, nbytes, uid)
+        firsts: dict = {}
+        for r in range(R):
+            k = (int(uid[r]), keys[r, :nbytes[r]].tobytes())
+            if k in model:
+                assert look[r] == model[k]
+            else:
+                assert look[r] == -1 - firsts.setdefault(k, r)
+        rows = np.flatnonzero(look == -1 - np.arange(R))
+        counts = rng.integers(0, 4, len(rows))
+        t = rng.random(int(counts.sum()))
+        id0 = store.add(keys, nbytes, uid, rows, rng.random(len(rows)), rng.integers(0, 3, len(rows)), t,
+                        np.arange(len(t)), counts)
+        for x, r in enumerate(rows):
+            model[(int(uid[r]), keys[r, :nbytes[r]].tobytes())] = id0 + x
+        c = store.result(id0 + len(rows) - 1) if len(rows) else None
+        if c is not None:
+            assert np.array_equal(c.t, t[len(t) - counts[-1]:]) and c is store.result(c.id)
+    assert store.n == len(model) > 512                      # past the first table
