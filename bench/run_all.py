@@ -11,7 +11,8 @@ with ``--json``; its rows are turned into markdown here), ``ompl`` (bench/vs_omp
 the former numpy code), ``legs`` (bench/legs.py: whole scenes and budgets before/after the
 prepared-scene architecture), ``meshes`` (bench/meshes.py: decomposition, its cache, the
 room of walls vs OMPL), ``many_goals`` (bench/many_goals.py: lazy legs, workers, Ray),
-``replan`` (bench/replan.py: the leg cache), and the node's ``node_latency`` (bench/node_latency.py)
+``mga_speed`` (bench/mga_speed.py: all pairs before/after the batched MGA), ``replan``
+(bench/replan.py: the leg cache), and the node's ``node_latency`` (bench/node_latency.py)
 and ``soak`` (bench/soak.py), run through their command lines; those write their own
 markdown table into bench/results/, which is included as it is. Each section's raw results are kept as JSON in
 bench/results/ (``pairwise.json``, ``tour.json`` + ``tour_meta.json``, ``vs_ompl.json``,
@@ -30,7 +31,7 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from bench import kernels, legs, many_goals, meshes, pairwise, replan, scaling, vs_ompl  # noqa: E402
+from bench import kernels, legs, many_goals, meshes, mga_speed, pairwise, replan, scaling, vs_ompl  # noqa: E402
 from bench.common import (  # noqa: E402
     RESULTS,
     ROOT,
@@ -44,8 +45,8 @@ from bench.common import (  # noqa: E402
     stamp_line,
 )
 
-SECTIONS = ("pairwise", "tour", "ompl", "scaling", "kernels", "legs", "many_goals", "replan", "node_latency",
-            "soak", "meshes")
+SECTIONS = ("pairwise", "tour", "ompl", "scaling", "kernels", "legs", "mga_speed", "many_goals", "replan",
+            "node_latency", "soak", "meshes")
 
 # Sections measured by colleagues' scripts that write their own markdown into bench/results/:
 # (section, script, full-run args, quick-run args, heading, timeout s)
@@ -210,7 +211,7 @@ Each section is stamped with the machine and date of its own measurement.
 def render_all() -> str:
     shas = set()
     for name in ("pairwise.json", "tour_meta.json", "vs_ompl.json", "scaling.json", "kernels.json", "legs.json",
-                 "meshes.json", "many_goals.json", "replan.json",
+                 "mga_speed.json", "meshes.json", "many_goals.json", "replan.json",
                  *(f"{sec}_meta.json" for sec in NODE_SECTIONS)):
         d = load_json(name)
         if d is not None:
@@ -232,6 +233,9 @@ def render_all() -> str:
     parts.append(kernels.render(k) if k else "## Compiled kernels (issue 9)\n\nNot measured yet.\n")
     lg = load_json("legs.json")
     parts.append(legs.render(lg) if lg else "## One leg in milliseconds (issue 9)\n\nNot measured yet.\n")
+    ms = load_json("mga_speed.json")
+    parts.append(mga_speed.render(ms) if ms else "## The batched MGA: all pairs side by side (issue 9)\n\n"
+                 "Not measured yet.\n")
     mg = load_json("many_goals.json")
     parts.append(many_goals.render(mg) if mg else "## Hundreds to thousands of goals (issue 10)\n\nNot measured yet.\n")
     r = load_json("replan.json")
@@ -279,6 +283,8 @@ def main(argv: list[str] | None = None) -> int:
             save_json("kernels.json", kernels.run(args.quick))
         elif sec == "legs":
             save_json("legs.json", legs.run(args.quick))
+        elif sec == "mga_speed":
+            save_json("mga_speed.json", mga_speed.run(repeats=1 if args.quick else 3))
         elif sec == "many_goals":
             save_json("many_goals.json", many_goals.run(args.quick))
         elif sec == "replan":
@@ -287,7 +293,7 @@ def main(argv: list[str] | None = None) -> int:
             run_script_section(sec, args.quick)
         name = {"pairwise": "pairwise.json", "tour": "tour_meta.json", "ompl": "vs_ompl.json",
                 "scaling": "scaling.json", "kernels": "kernels.json", "legs": "legs.json",
-                "meshes": "meshes.json", "many_goals": "many_goals.json",
+                "mga_speed": "mga_speed.json", "meshes": "meshes.json", "many_goals": "many_goals.json",
                 "replan": "replan.json"}.get(sec, f"{sec}_meta.json")
         data = load_json(name)
         if data is not None:
