@@ -15,8 +15,8 @@ Decoding (documented, fixed for a whole run)
 
 Fitness
     ``D_fitness / D_RCA x 100 %``, with D_RCA the length of the path the Recursive
-    Compensation Algorithm puts through the decoded edges (:func:`.rca.rca_batch`, one
-    call for the whole population). A decoding whose path enters an obstacle is
+    Compensation Algorithm puts through the decoded edges (:func:`.rca.rca_ragged`, one
+    call for the whole generation of every pair of a batch). A decoding whose path enters an obstacle is
     penalised: its distance counts ``(1 + number of colliding segments)`` times (a
     harsher factor measured worse on the paper's box: colliding chromosomes still carry
     useful edges, e.g. e6 alone).
@@ -30,16 +30,28 @@ Operators
     improve the elite deterministically: swap an edge whose node sits clamped at a
     vertex for the other edges of that vertex, drop an edge, add an edge of an obstacle
     the path cuts.
+
+Lockstep (how it is computed, not what)
+    The pairs of one batch evolve together: their populations are one (K, P, W) boolean
+    array (pair k's chromosomes in its first C_k columns), evaluated once per generation
+    (cache keys per row, the uncached rows decoded by a compiled kernel and compensated
+    in one RCA call), and bred by one compiled crossover-and-mutation kernel. Every pair
+    keeps its own random generator and draws from it exactly what the per-pair operators
+    drew (``rng.choice`` for the parents, then the crossover coins, the loci and the
+    mutation draws), so a pair's run does not depend on the other pairs of its batch.
 """
 
 from __future__ import annotations
 
+import itertools
 import time
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
+from numba import njit
 
-from .rca import rca_batch
+from .rca import rca_ragged
 from .world import World
 
 
@@ -87,52 +99,310 @@ def guide_keys(guide: np.ndarray, edge_a: np.ndarray, edge_b: np.ndarray) -> np.
     return cum[best] + s[rows, best] * seg_len[best]
 
 
-@dataclass
-class Evaluation:
-    """The MGA's view of a batch of chromosomes of one pair."""
+@njit(cache=True, nogil=True)
+def _decode_rows(pop, kk, rr, perm, C, pc, counts):
+    """Decode rows ``pop[kk[i], rr[i]]`` of a (K, P, W) population: the candidate
+    indices of their 1-bits in visiting order (``perm[k, :C[k]]``), one row after the
+    other into ``pc``, their number per row into ``counts``. Returns the entries used."""
+    n = 0
+    for i in range(kk.shape[0]):
+        k = kk[i]
+        r = rr[i]
+        n0 = n
+        for j in range(C[k]):
+            c = perm[k, j]
+            if pop[k, r, c]:
+                pc[n] = c
+                n += 1
+        counts[i] = n - n0
+    return n
 
-    length: np.ndarray       # (P,) RCA path length (inf for a chromosome over ``max_edges``, if set)
-    collisions: np.ndarray   # (P,) number of path segments entering an obstacle
-    distance: np.ndarray     # (P,) penalised distance used by the fitness
-    t: list[np.ndarray]      # per chromosome, the edge parameters in visiting order
-    order: list[np.ndarray]  # per chromosome, the candidate indices in visiting order
+
+@njit(cache=True, nogil=True)
+def _crossover(pop, par, xo, locus, flips, foff, C, pm, out):
+    """One-point crossover and bit mutation of every pair's parents (K, n, 2) into
+    ``out`` (K, P, W): children 2i and 2i + 1 of parents A, B take A's and B's bits
+    before the locus and swap the tails from it on (when ``xo``); bit c of a child flips
+    where its uniform draw ``flips[foff[k] + row * C[k] + c]`` is below ``pm``."""
+    K, P, _ = out.shape
+    for k in range(K):
+        Ck = C[k]
+        for i in range(par.shape[1]):
+            a = par[k, i, 0]
+            b = par[k, i, 1]
+            lo = locus[k, i] if xo[k, i] else Ck
+            for h in range(2):
+                row = 2 * i + h
+                if row >= P:
+                    break
+                first, second = (a, b) if h == 0 else (b, a)
+                base = foff[k] + row * Ck
+                for c in range(Ck):
+                    bit = pop[k, second, c] if c >= lo else pop[k, first, c]
+                    out[k, row, c] = bit != (flips[base + c] < pm)
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _path_segments(S, G, nodes, off):
+    """The segments of every path (row r: ``S[r]`` -> its nodes ``nodes[off[r]:off[r + 1]]``
+    -> ``G[r]``) one row after the other: their starts and ends ((N + B, 3) each; row r's
+    ``off[r + 1] - off[r] + 1`` segments from ``off[r] + r`` on)."""
+    B = off.shape[0] - 1
+    M = nodes.shape[0] + B
+    P0 = np.empty((M, 3))
+    P1 = np.empty((M, 3))
+    for r in range(B):
+        k = off[r] + r
+        for x in range(3):
+            P0[k, x] = S[r, x]
+        for i in range(off[r], off[r + 1]):
+            for x in range(3):
+                P1[k, x] = nodes[i, x]
+                P0[k + 1, x] = nodes[i, x]
+            k += 1
+        for x in range(3):
+            P1[k, x] = G[r, x]
+    return P0, P1
 
 
 @dataclass
 class _Cached:
+    """One chromosome's result: RCA length, colliding segments, edge parameters and the
+    candidate indices in visiting order; ``id`` is its index in its problem's store."""
+
     length: float
     collisions: int
     t: np.ndarray
     order: np.ndarray
+    id: int = -1
+
+
+_FNV0 = np.uint64(1469598103934665603)
+_FNV1 = np.uint64(1099511628211)
+
+
+@njit(cache=True, nogil=True)
+def _key_hash(keys, r, nb, uid):
+    """FNV-1a hash of row ``r``'s first ``nb`` key bytes and its problem ``uid``."""
+    h = _FNV0 ^ np.uint64(uid)
+    h *= _FNV1
+    for x in range(nb):
+        h = (h ^ np.uint64(keys[r, x])) * _FNV1
+    return h
+
+
+@njit(cache=True, nogil=True)
+def _store_lookup(keys, nbytes, uid, table, kbuf, koff, kuid, out):
+    """``out[r]``: the id of row r's key (problem ``uid[r]``, bytes ``keys[r, :nbytes[r]]``)
+    in the open-addressing ``table`` of stored keys, or ``-1 - j`` when it is not stored,
+    ``j`` the first row of this batch with the same key."""
+    mask = np.uint64(table.shape[0] - 1)
+    R = keys.shape[0]
+    size = 1
+    while size < 2 * R + 2:
+        size *= 2
+    lmask = np.uint64(size - 1)
+    local = np.full(size, -1, dtype=np.int64)
+    for r in range(R):
+        nb = nbytes[r]
+        h = _key_hash(keys, r, nb, uid[r])
+        slot = np.int64(h & mask)
+        found = -1
+        while table[slot] >= 0:
+            i = table[slot]
+            if kuid[i] == uid[r] and koff[i + 1] - koff[i] == nb:
+                same = True
+                for x in range(nb):
+                    if kbuf[koff[i] + x] != keys[r, x]:
+                        same = False
+                        break
+                if same:
+                    found = i
+                    break
+            slot = np.int64((np.uint64(slot) + np.uint64(1)) & mask)
+        if found >= 0:
+            out[r] = found
+            continue
+        ls = np.int64(h & lmask)
+        first = r
+        while local[ls] >= 0:
+            j = local[ls]
+            if uid[j] == uid[r] and nbytes[j] == nb:
+                same = True
+                for x in range(nb):
+                    if keys[j, x] != keys[r, x]:
+                        same = False
+                        break
+                if same:
+                    first = j
+                    break
+            ls = np.int64((np.uint64(ls) + np.uint64(1)) & lmask)
+        if first == r:
+            local[ls] = r
+        out[r] = -1 - first
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _store_insert(keys, nbytes, uid, rows, id0, table, kbuf, koff, kuid):
+    """Store the (new, distinct) keys of ``rows`` as ids ``id0, id0 + 1, ...`` (the
+    buffers have room; the table stays at most half full)."""
+    mask = np.uint64(table.shape[0] - 1)
+    for x in range(rows.shape[0]):
+        r = rows[x]
+        i = id0 + x
+        nb = nbytes[r]
+        koff[i + 1] = koff[i] + nb
+        for y in range(nb):
+            kbuf[koff[i] + y] = keys[r, y]
+        kuid[i] = uid[r]
+        slot = np.int64(_key_hash(keys, r, nb, uid[r]) & mask)
+        while table[slot] >= 0:
+            slot = np.int64((np.uint64(slot) + np.uint64(1)) & mask)
+        table[slot] = i
+
+
+@njit(cache=True, nogil=True)
+def _store_rehash(n, kbuf, koff, kuid, table):
+    """Every stored key (ids ``0..n-1``) into the empty ``table``."""
+    mask = np.uint64(table.shape[0] - 1)
+    for i in range(n):
+        nb = koff[i + 1] - koff[i]
+        h = _FNV0 ^ np.uint64(kuid[i])
+        h *= _FNV1
+        for x in range(nb):
+            h = (h ^ np.uint64(kbuf[koff[i] + x])) * _FNV1
+        slot = np.int64(h & mask)
+        while table[slot] >= 0:
+            slot = np.int64((np.uint64(slot) + np.uint64(1)) & mask)
+        table[slot] = i
+
+
+def _grown(a: np.ndarray, need: int) -> np.ndarray:
+    """``a``, or a copy with room for at least ``need`` entries (doubling)."""
+    if len(a) >= need:
+        return a
+    out = np.empty((max(2 * len(a), need),) + a.shape[1:], dtype=a.dtype)
+    out[:len(a)] = a
+    return out
+
+
+class ResultStore:
+    """The results an evaluator has computed, by chromosome: a compiled hash table from
+    (problem, packed chromosome bits) to a result id, and per id the RCA length, the
+    colliding segments, and where its edge parameters and visiting order lie in two flat
+    buffers. A whole population is looked up and stored with one compiled call each; a
+    result's :class:`_Cached` view is made only when asked for (:meth:`result`, always the
+    same object for one id)."""
+
+    def __init__(self) -> None:
+        self.n = 0
+        self.table = np.full(1024, -1, dtype=np.int64)
+        self.kbuf = np.empty(4096, dtype=np.uint8)
+        self.koff = np.zeros(257, dtype=np.int64)
+        self.kuid = np.empty(256, dtype=np.int64)
+        self.length = np.empty(256)
+        self.collisions = np.empty(256, dtype=np.int64)
+        self.tlo = np.zeros(257, dtype=np.int64)
+        self.tbuf = np.empty(4096)
+        self.obuf = np.empty(4096, dtype=np.int64)
+        self._memo: dict[int, _Cached] = {}
+
+    def lookup(self, keys: np.ndarray, nbytes: np.ndarray, uid: np.ndarray) -> np.ndarray:
+        """Per row of ``keys`` (R, nb) uint8: its result id, or ``-1 - j`` when it is not
+        stored (``j``: the first row of ``keys`` with the same chromosome)."""
+        return _store_lookup(keys, nbytes, uid, self.table, self.kbuf, self.koff, self.kuid,
+                             np.empty(len(keys), dtype=np.int64))
+
+    def add(self, keys: np.ndarray, nbytes: np.ndarray, uid: np.ndarray, rows: np.ndarray,
+            lengths: np.ndarray, collisions: np.ndarray, t: np.ndarray, order: np.ndarray,
+            counts: np.ndarray) -> int:
+        """Store the results of the (new, distinct) rows ``rows`` of ``keys``: row x's
+        edge parameters and visiting order are the x-th run of ``counts[x]`` entries of
+        ``t`` and ``order``. Returns the first new id (the rows get consecutive ids)."""
+        k = len(rows)
+        n0, n1 = self.n, self.n + k
+        if 2 * n1 > len(self.table):
+            size = len(self.table)
+            while 2 * n1 > size:
+                size *= 2
+            self.table = np.full(size, -1, dtype=np.int64)
+            _store_rehash(n0, self.kbuf, self.koff, self.kuid, self.table)
+        self.koff = _grown(self.koff, n1 + 1)
+        self.kbuf = _grown(self.kbuf, int(self.koff[n0]) + int(np.sum(nbytes[rows])))
+        self.kuid = _grown(self.kuid, n1)
+        _store_insert(keys, nbytes, uid, rows, n0, self.table, self.kbuf, self.koff, self.kuid)
+        self.length = _grown(self.length, n1)
+        self.collisions = _grown(self.collisions, n1)
+        self.length[n0:n1] = lengths
+        self.collisions[n0:n1] = collisions
+        self.tlo = _grown(self.tlo, n1 + 1)
+        e0 = int(self.tlo[n0])
+        np.cumsum(counts, out=self.tlo[n0 + 1:n1 + 1])
+        self.tlo[n0 + 1:n1 + 1] += e0
+        e1 = int(self.tlo[n1])
+        self.tbuf = _grown(self.tbuf, e1)
+        self.obuf = _grown(self.obuf, e1)
+        self.tbuf[e0:e1] = t
+        self.obuf[e0:e1] = order
+        self.n = n1
+        return n0
+
+    def result(self, i: int) -> _Cached:
+        """The result with id ``i``."""
+        c = self._memo.get(i)
+        if c is None:
+            lo, hi = int(self.tlo[i]), int(self.tlo[i + 1])
+            c = self._memo[i] = _Cached(float(self.length[i]), int(self.collisions[i]), self.tbuf[lo:hi].copy(),
+                                        self.obuf[lo:hi].copy(), i)
+        return c
+
+
+_UIDS = itertools.count()
 
 
 class PairProblem:
-    """One goal pair's chromosome space: candidate edges, decoding order, result cache."""
+    """One goal pair's chromosome space: candidate edges and decoding order (its results
+    are kept by the evaluator's :class:`ResultStore`, under the problem's ``uid``)."""
 
     def __init__(self, world: World, p: np.ndarray, q: np.ndarray, cand_ids: np.ndarray,
                  keys: np.ndarray) -> None:
         self.world = world
         self.p = np.asarray(p, dtype=float)
         self.q = np.asarray(q, dtype=float)
+        self.pq = np.concatenate([self.p, self.q])
         self.cand_ids = np.asarray(cand_ids, dtype=np.int64)
-        self.a = np.asarray(world.edge_a, dtype=float)[self.cand_ids]
-        self.b = np.asarray(world.edge_b, dtype=float)[self.cand_ids]
         self.keys = np.asarray(keys, dtype=float)
-        # Visiting rank of each candidate under the decoding (sort by key, ties by index).
-        self.rank = np.empty(len(self.cand_ids), dtype=np.int64)
-        self.rank[np.lexsort((np.arange(len(self.keys)), self.keys))] = np.arange(len(self.keys))
-        self.cache: dict[bytes, _Cached] = {}
+        self.uid = next(_UIDS)
         self.evaluations = 0
+
+    @cached_property
+    def a(self) -> np.ndarray:
+        """(C, 3) first end of each candidate edge."""
+        return np.asarray(self.world.edge_a, dtype=float)[self.cand_ids]
+
+    @cached_property
+    def b(self) -> np.ndarray:
+        """(C, 3) second end of each candidate edge."""
+        return np.asarray(self.world.edge_b, dtype=float)[self.cand_ids]
+
+    @cached_property
+    def perm(self) -> np.ndarray:
+        """The candidate indices in visiting order (sort by key, ties by index)."""
+        return np.lexsort((np.arange(len(self.keys)), self.keys))
+
+    @cached_property
+    def rank(self) -> np.ndarray:
+        """Visiting rank of each candidate under the decoding (the inverse of ``perm``)."""
+        rank = np.empty(len(self.cand_ids), dtype=np.int64)
+        rank[self.perm] = np.arange(len(self.keys))
+        return rank
 
     @property
     def n_candidates(self) -> int:
         """Chromosome length."""
         return len(self.cand_ids)
-
-    @staticmethod
-    def key(bits: np.ndarray) -> bytes:
-        """Cache key of a chromosome."""
-        return np.packbits(bits).tobytes() + len(bits).to_bytes(4, "little")
 
     def decode(self, bits: np.ndarray) -> np.ndarray:
         """Candidate indices of the 1-bits in visiting order."""
@@ -145,11 +415,44 @@ class PairProblem:
         return np.vstack([self.p[None], nodes, self.q[None]])
 
 
+class Evaluation:
+    """The MGA's view of a batch of chromosomes of one pair: their result ids in the
+    evaluator's store, and the arrays the fitness and the ranking read."""
+
+    def __init__(self, store: ResultStore, ids: np.ndarray) -> None:
+        self.store = store
+        self.ids = ids
+        self.length = store.length[ids]           # (P,) RCA length (inf for a chromosome over ``max_edges``)
+        self.collisions = store.collisions[ids]   # (P,) number of path segments entering an obstacle
+        self.distance = penalised(self.length, self.collisions)   # (P,) what the fitness sees
+
+    def result(self, k: int) -> _Cached:
+        """Row ``k``'s result."""
+        return self.store.result(int(self.ids[k]))
+
+    @property
+    def cached(self) -> list[_Cached]:
+        """Every row's result."""
+        return [self.store.result(i) for i in self.ids.tolist()]
+
+    @property
+    def t(self) -> list[np.ndarray]:
+        """Per chromosome, the edge parameters in visiting order."""
+        return [c.t for c in self.cached]
+
+    @property
+    def order(self) -> list[np.ndarray]:
+        """Per chromosome, the candidate indices in visiting order."""
+        return [c.order for c in self.cached]
+
+
 class BatchEvaluator:
     """Evaluates chromosomes of many pairs at once: one RCA call, one collision call.
 
     Batching across pairs matters: RCA's cost is dominated by per-call work, so the
-    populations of every pair of a plan are compensated together.
+    populations of every pair of a plan are compensated together. The rows travel as flat
+    ragged arrays (global edge ids, counts per row) from the decoding to the compiled RCA
+    and collision kernels; a row's result does not depend on its batch.
     """
 
     def __init__(self, world: World, rca_tol: float, rca_max_iter: int = 2000, accelerate: bool = True,
@@ -162,6 +465,58 @@ class BatchEvaluator:
         self.evaluations = 0
         self.rca_time = 0.0
         self.check_time = 0.0
+        self._ea = np.ascontiguousarray(np.asarray(world.edge_a, dtype=float).reshape(-1, 3))
+        self._eb = np.ascontiguousarray(np.asarray(world.edge_b, dtype=float).reshape(-1, 3))
+        self.store = ResultStore()
+
+    def _evaluate_flat(self, S: np.ndarray, G: np.ndarray, gid: np.ndarray, counts: np.ndarray
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """RCA lengths, collision counts and edge parameters of ``B`` rows given flat: row
+        ``r`` goes from ``S[r]`` over the global edges ``gid[c_r : c_r + counts[r]]`` (the
+        rows one after the other) to ``G[r]``. The parameters come back in ``gid``'s layout
+        (zeros for a row over ``max_edges``)."""
+        B = len(counts)
+        counts = np.asarray(counts, dtype=np.int64)
+        too_many = counts > self.max_edges if self.max_edges is not None else None
+        if too_many is not None and too_many.any():
+            keep = ~np.repeat(too_many, counts)
+            gid = gid[keep]
+            n = np.where(too_many, 0, counts)
+        else:
+            too_many = None
+            n = counts
+        off = np.zeros(B + 1, dtype=np.int64)
+        np.cumsum(n, out=off[1:])
+        t0 = time.monotonic()
+        res = rca_ragged(S, G, self._ea[gid], self._eb[gid], off, tol=self.rca_tol,
+                         max_iterations=self.rca_max_iter, accelerate=self.accelerate)
+        self.rca_time += time.monotonic() - t0
+        self.evaluations += B
+        # every segment of every path (start, its nodes, goal), in one batched collision call
+        t0 = time.monotonic()
+        P0, P1 = _path_segments(np.ascontiguousarray(S, dtype=float), np.ascontiguousarray(G, dtype=float),
+                                res.nodes, off)
+        blocked = self.world.segments_blocked(P0, P1) if len(P0) else np.zeros(0, bool)
+        # row r's segments start at off[r] + r (every row has at least one)
+        coll = np.add.reduceat(blocked.astype(np.int64), off[:-1] + np.arange(B)) if B else np.zeros(0, np.int64)
+        self.check_time += time.monotonic() - t0
+        lengths, t = res.lengths, res.t
+        if too_many is not None:
+            lengths = np.where(too_many, np.inf, lengths)
+            coll = np.where(too_many, counts, coll)
+            t = np.zeros(len(keep))
+            t[keep] = res.t
+        return lengths, coll, t
+
+    def _flat_items(self, items: list[tuple[PairProblem, np.ndarray]]
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(starts, goals, global edge ids, counts) of (problem, visiting order) items."""
+        B = len(items)
+        counts = np.fromiter((len(o) for _, o in items), dtype=np.int64, count=B)
+        SG = np.stack([pr.pq for pr, _ in items]) if B else np.zeros((0, 6))
+        gids = [pr.cand_ids[np.asarray(o, dtype=np.int64)] for pr, o in items]
+        gid = np.concatenate(gids) if gids else np.zeros(0, np.int64)
+        return SG[:, :3], SG[:, 3:], gid, counts
 
     def evaluate_orders(self, items: list[tuple[PairProblem, np.ndarray]]
                         ) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
@@ -172,112 +527,116 @@ class BatchEvaluator:
         B = len(items)
         if B == 0:
             return np.zeros(0), np.zeros(0, dtype=np.int64), []
-        lens_o = np.array([len(o) for _, o in items])
-        # no limit by default: RCA solves every row on its own, long rows cost only their length
-        cap = int(lens_o.max()) if self.max_edges is None else int(self.max_edges)
-        too_many = lens_o > cap
-        L = max(1, int(min(lens_o.max(), cap)))
-        ea = np.zeros((B, L, 3))
-        eb = np.zeros((B, L, 3))
-        mask = np.zeros((B, L), dtype=bool)
-        st = np.empty((B, 3))
-        gl = np.empty((B, 3))
-        # gather every row's edges with one fancy index per problem
-        by_pr: dict[int, tuple[PairProblem, list[int]]] = {}
-        for r, (pr, _) in enumerate(items):
-            by_pr.setdefault(id(pr), (pr, []))[1].append(r)
-        for pr, rows_l in by_pr.values():
-            rows = np.asarray(rows_l)
-            st[rows] = pr.p
-            gl[rows] = pr.q
-            ok = rows[~too_many[rows]]
-            if not len(ok):
-                continue
-            n_ok = lens_o[ok]
-            r_idx = np.repeat(ok, n_ok)
-            c_idx = np.concatenate([np.arange(k) for k in n_ok])
-            o_idx = np.concatenate([items[r][1] for r in ok]).astype(np.int64)
-            ea[r_idx, c_idx] = pr.a[o_idx]
-            eb[r_idx, c_idx] = pr.b[o_idx]
-            mask[r_idx, c_idx] = True
-        t0 = time.monotonic()
-        res = rca_batch(st, gl, ea, eb, mask, tol=self.rca_tol, max_iterations=self.rca_max_iter,
-                        accelerate=self.accelerate)
-        self.rca_time += time.monotonic() - t0
-        self.evaluations += B
-        # every segment of every path, in one batched collision call
-        t0 = time.monotonic()
-        nseg = np.where(too_many, 0, lens_o + 1)
-        owner = np.repeat(np.arange(B), nseg)
-        pos = np.concatenate([np.arange(k) for k in nseg]) if B else np.zeros(0, np.int64)
-        chain = np.concatenate([st[:, None], res.nodes, gl[:, None]], axis=1)   # (B, L+2, 3)
-        # padded nodes copy the previous valid point, so the goal must be placed explicitly
-        chain[np.arange(B), np.minimum(lens_o, L) + 1] = gl
-        P0 = chain[owner, pos]
-        P1 = chain[owner, pos + 1]
-        blocked = self.world.segments_blocked(P0, P1) if len(owner) else np.zeros(0, bool)
-        coll = np.bincount(owner[blocked], minlength=B).astype(np.int64)
-        self.check_time += time.monotonic() - t0
-        lengths = np.where(too_many, np.inf, res.lengths)
-        coll = np.where(too_many, lens_o, coll)
-        ts = [np.zeros(len(o)) if too_many[r] else res.t[r, :len(o)].copy() for r, (_, o) in enumerate(items)]
-        for pr, rows_l in by_pr.values():
-            pr.evaluations += len(rows_l)
-        return lengths, coll, ts
+        S, G, gid, counts = self._flat_items(items)
+        for pr, _ in items:
+            pr.evaluations += 1
+        lens, coll, t = self._evaluate_flat(S, G, gid, counts)
+        bounds = np.r_[0, np.cumsum(counts)].tolist()
+        return lens, coll, [t[bounds[r]:bounds[r + 1]] for r in range(B)]
 
     def evaluate(self, items: list[tuple[PairProblem, np.ndarray]]) -> list[_Cached]:
         """Evaluate (problem, chromosome) items; uncached ones in one batch."""
-        keys = [pr.key(bits) for pr, bits in items]
-        todo: dict[tuple[int, bytes], tuple[PairProblem, np.ndarray]] = {}
-        for (pr, bits), k in zip(items, keys):
-            if k not in pr.cache and (id(pr), k) not in todo:
-                todo[(id(pr), k)] = (pr, pr.decode(bits))
-        if todo:
-            lens, coll, ts = self.evaluate_orders(list(todo.values()))
-            for r, ((_, k), (pr, o)) in enumerate(todo.items()):
-                pr.cache[k] = _Cached(float(lens[r]), int(coll[r]), ts[r], o)
-        return [pr.cache[k] for (pr, _), k in zip(items, keys)]
+        if not items:
+            return []
+        packed = [np.packbits(np.asarray(bits, dtype=bool)) for _, bits in items]
+        nbytes = np.fromiter((len(x) for x in packed), dtype=np.int64, count=len(items))
+        keys = np.zeros((len(items), max(1, int(nbytes.max()))), dtype=np.uint8)
+        for r, x in enumerate(packed):
+            keys[r, :len(x)] = x
+        uid = np.fromiter((pr.uid for pr, _ in items), dtype=np.int64, count=len(items))
+        ids = self._stored(keys, nbytes, uid, lambda rows: [(items[r][0], items[r][0].decode(items[r][1]))
+                                                            for r in rows.tolist()])
+        return [self.store.result(i) for i in ids.tolist()]
+
+    def _stored(self, keys: np.ndarray, nbytes: np.ndarray, uid: np.ndarray, decode) -> np.ndarray:
+        """Result ids of the chromosomes ``keys`` (packed bits per row, problem ``uid``),
+        the unstored ones decoded (``decode(rows)``: their (problem, visiting order)),
+        evaluated in one batch and stored."""
+        look = self.store.lookup(keys, nbytes, uid)
+        rows = np.flatnonzero(look == -1 - np.arange(len(look)))      # first rows of new chromosomes
+        if len(rows):
+            items = decode(rows)
+            S, G, gid, counts = self._flat_items(items)
+            lens, coll, t = self._evaluate_flat(S, G, gid, counts)
+            order = np.concatenate([o for _, o in items]).astype(np.int64) if len(gid) else np.zeros(0, np.int64)
+            id0 = self.store.add(keys, nbytes, uid, rows, lens, coll, t, order, counts)
+            for pr, _ in items:
+                pr.evaluations += 1
+            new_id = np.empty(len(look), dtype=np.int64)
+            new_id[rows] = id0 + np.arange(len(rows))
+            look = np.where(look >= 0, look, new_id[np.maximum(-1 - look, 0)])
+        return look
 
     def evaluate_population(self, pr: PairProblem, chroms: np.ndarray) -> Evaluation:
         """Evaluate one pair's population (convenience over :meth:`evaluate_populations`)."""
         return self.evaluate_populations([(pr, chroms)])[0]
 
     def evaluate_populations(self, pops: list[tuple[PairProblem, np.ndarray]]) -> list[Evaluation]:
-        """Evaluate the populations (P, C) of several pairs in one batch.
+        """Evaluate the populations (P, C) of several pairs in one batch (populations of
+        one size share one :meth:`evaluate_stack` call)."""
+        out: list[Evaluation | None] = [None] * len(pops)
+        by_size: dict[int, list[int]] = {}
+        for k, (_, chroms) in enumerate(pops):
+            by_size.setdefault(len(chroms), []).append(k)
+        for ks in by_size.values():
+            stack = PopulationStack([pops[k][0] for k in ks])
+            pop = np.zeros((len(ks), len(pops[ks[0]][1]), stack.width), dtype=bool)
+            for x, k in enumerate(ks):
+                pr, chroms = pops[k]
+                pop[x, :, :pr.n_candidates] = np.asarray(chroms, dtype=bool)
+            ids = self.evaluate_stack(stack, pop)
+            for x, k in enumerate(ks):
+                out[k] = Evaluation(self.store, ids[x])
+        return out
 
-        Cache keys and decodings are computed for a whole population at once: the
-        columns are permuted into visiting order, so the 1-bits of each row, read left
-        to right, are its decoded edge sequence.
-        """
-        todo: list[tuple[PairProblem, np.ndarray]] = []
-        todo_keys: list[tuple[PairProblem, bytes]] = []
-        all_keys: list[list[bytes]] = []
-        for pr, chroms in pops:
-            chroms = np.asarray(chroms, dtype=bool)
-            packed = np.packbits(chroms, axis=1)
-            suffix = chroms.shape[1].to_bytes(4, "little")
-            keys = [row.tobytes() + suffix for row in packed]
-            all_keys.append(keys)
-            new_rows = []
-            seen: set[bytes] = set()
-            for r, k in enumerate(keys):
-                if k not in pr.cache and k not in seen:
-                    seen.add(k)
-                    new_rows.append(r)
-            if new_rows:
-                perm = np.argsort(pr.rank, kind="stable")           # candidate index by visit rank
-                sub = chroms[new_rows][:, perm]
-                rr, cc = np.nonzero(sub)
-                bounds = np.searchsorted(rr, np.arange(len(new_rows) + 1)).tolist()
-                pc = perm[cc]
-                for k, r in enumerate(new_rows):
-                    todo.append((pr, pc[bounds[k]:bounds[k + 1]]))
-                    todo_keys.append((pr, keys[r]))
-        if todo:
-            lens, coll, ts = self.evaluate_orders(todo)
-            for r, ((pr, k), (_, o)) in enumerate(zip(todo_keys, todo)):
-                pr.cache[k] = _Cached(float(lens[r]), int(coll[r]), ts[r], o)
-        return [_as_evaluation([pr.cache[k] for k in keys]) for (pr, _), keys in zip(pops, all_keys)]
+    def evaluate_stack(self, stack: PopulationStack, pop: np.ndarray) -> np.ndarray:
+        """Result ids (K, P) of the chromosomes ``pop`` (K, P, W) of the stack's problems
+        (problem k's in ``pop[k, :, :C_k]``, the rest False), the uncached ones in one batch.
+
+        The rows are looked up in the store by their packed bits (one compiled call); the
+        uncached ones are decoded at once by a compiled kernel: their candidates read in
+        visiting order, so the 1-bits of each row are its decoded edge sequence."""
+        K, P, _ = pop.shape
+        keys = np.packbits(pop, axis=2).reshape(K * P, -1)
+        nbytes = np.repeat(stack.nbytes, P)
+        uid = np.repeat(stack.uid, P)
+        look = self.store.lookup(keys, nbytes, uid)
+        rows = np.flatnonzero(look == -1 - np.arange(len(look)))      # first rows of new chromosomes
+        if len(rows):
+            kk, rr = rows // P, rows % P
+            pc = np.empty(int(stack.C[kk].sum()), dtype=np.int64)
+            counts = np.empty(len(kk), dtype=np.int64)
+            pc = pc[:_decode_rows(pop, kk, rr, stack.perm, stack.C, pc, counts)]
+            ri = np.repeat(kk, counts)
+            SG = stack.pq[kk]
+            lens, coll, t = self._evaluate_flat(SG[:, :3], SG[:, 3:], stack.cand[ri, pc], counts)
+            id0 = self.store.add(keys, nbytes, uid, rows, lens, coll, t, pc, counts)
+            for k, c in zip(*np.unique(kk, return_counts=True)):
+                stack.problems[k].evaluations += int(c)
+            new_id = np.empty(len(look), dtype=np.int64)
+            new_id[rows] = id0 + np.arange(len(rows))
+            look = np.where(look >= 0, look, new_id[np.maximum(-1 - look, 0)])
+        return look.reshape(K, P)
+
+
+class PopulationStack:
+    """The pairs of one lockstep MGA run, their chromosomes padded to one width ``W``:
+    per problem its candidate count, visiting order and candidate edge ids padded (the
+    padding columns are never set), its two points, and its key width in bytes."""
+
+    def __init__(self, problems: list[PairProblem]) -> None:
+        self.problems = problems
+        K = len(problems)
+        self.C = np.array([pr.n_candidates for pr in problems], dtype=np.int64)
+        W = self.width = max(1, int(self.C.max()) if K else 1)
+        self.perm = np.tile(np.arange(W, dtype=np.int64), (K, 1))
+        self.cand = np.zeros((K, W), dtype=np.int64)
+        for k, pr in enumerate(problems):
+            self.perm[k, :pr.n_candidates] = pr.perm
+            self.cand[k, :pr.n_candidates] = pr.cand_ids
+        self.pq = np.stack([pr.pq for pr in problems]) if K else np.zeros((0, 6))
+        self.nbytes = (self.C + 7) // 8
+        self.uid = np.array([pr.uid for pr in problems], dtype=np.int64)
 
 
 COLLISION_PENALTY = 1.0
@@ -291,13 +650,6 @@ def penalised(length: float | np.ndarray, collisions: int | np.ndarray) -> float
     keeps colliding ones selectable, since they often hold half of a good edge set.
     """
     return length * (1.0 + COLLISION_PENALTY * collisions)
-
-
-def _as_evaluation(res: list[_Cached]) -> Evaluation:
-    length = np.array([r.length for r in res])
-    coll = np.array([r.collisions for r in res], dtype=np.int64)
-    return Evaluation(length=length, collisions=coll, distance=penalised(length, coll),
-                      t=[r.t for r in res], order=[r.order for r in res])
 
 
 class PathEvaluator(PairProblem):
@@ -348,15 +700,21 @@ class MGAResult:
     history: list[dict] = field(default_factory=list)   # per generation, for --trace-mga
 
 
-def _fitness(ev: Evaluation, d_fit: float) -> np.ndarray:
-    with np.errstate(divide="ignore"):
-        f = 100.0 * d_fit / ev.distance
-    return np.where(np.isfinite(f), f, 0.0)
+def _fitness(distance: np.ndarray, d_fit: float | np.ndarray) -> np.ndarray:
+    """``D_fitness / D x 100 %`` (0 where D is 0 or not finite); ``d_fit`` broadcasts
+    against ``distance`` without its last axis."""
+    num = 100.0 * np.asarray(d_fit, dtype=float)[..., None] * np.ones(distance.shape)
+    f = np.divide(num, distance, out=np.zeros(distance.shape), where=distance > 0)
+    f[~np.isfinite(f)] = 0.0
+    return f
 
 
-def _rank(ev: Evaluation) -> np.ndarray:
-    """Indices best first: collision-free before colliding, then by (penalised) distance."""
-    return np.lexsort((ev.distance, ev.collisions > 0))
+def _rank(collisions: np.ndarray, distance: np.ndarray) -> np.ndarray:
+    """Per row of (K, P) results, the indices best first: collision-free before colliding,
+    then by (penalised) distance, ties by index."""
+    K, P = distance.shape
+    o = np.lexsort((distance.ravel(), (collisions > 0).ravel(), np.repeat(np.arange(K), P)))
+    return o.reshape(K, P) - (np.arange(K) * P)[:, None]
 
 
 def _better(a: _Cached, b: _Cached) -> bool:
@@ -369,7 +727,7 @@ def _better(a: _Cached, b: _Cached) -> bool:
 
 
 class _PairState:
-    """The evolving state of one pair inside :class:`ModifiedGA`."""
+    """One pair inside :class:`ModifiedGA`: its problem, random generator, best so far."""
 
     def __init__(self, pr: PairProblem, rng: np.random.Generator, d_fitness: float,
                  trace: list | None, labels: list[str] | None) -> None:
@@ -378,31 +736,28 @@ class _PairState:
         self.d_fitness = d_fitness
         self.trace = trace
         self.labels = labels
-        self.pop: np.ndarray = np.zeros((0, pr.n_candidates), dtype=bool)
-        self.ev: Evaluation | None = None
         self.best_bits: np.ndarray = np.zeros(pr.n_candidates, dtype=bool)
         self.best: _Cached | None = None
         self.found = 0
         self.local_opt: _Cached | None = None       # the best as last improved by local search
-        self.prev_pop: np.ndarray = self.pop
-        self.prev_ev: Evaluation | None = None
-        self.parents: np.ndarray = np.zeros((0, 2), dtype=np.int64)   # (P, 2) 1-based, for traces
-        self.loci: np.ndarray = np.zeros(0, dtype=np.int64)
 
-    def record(self, gen: int) -> None:
-        if self.trace is None or self.ev is None:
+    def record(self, gen: int, pop: np.ndarray, length: np.ndarray, collisions: np.ndarray,
+               distance: np.ndarray, parents: np.ndarray, loci: np.ndarray) -> None:
+        """Append generation ``gen`` (this pair's rows) to the trace, if any."""
+        if self.trace is None:
             return
-        fit = _fitness(self.ev, self.d_fitness)
+        fit = _fitness(distance, self.d_fitness)
+        C = self.pr.n_candidates
         rows = []
-        for k in range(len(self.pop)):
+        for k in range(len(pop)):
             rows.append({
                 "index": k + 1,
-                "parents": (int(self.parents[k, 0]), int(self.parents[k, 1])),
-                "locus": int(self.loci[k]),
-                "bits": "".join("1" if b else "0" for b in self.pop[k]),
-                "distance": float(self.ev.distance[k]) if self.ev.collisions[k] == 0 else float("inf"),
-                "rca_length": float(self.ev.length[k]),
-                "collisions": int(self.ev.collisions[k]),
+                "parents": (int(parents[k, 0]), int(parents[k, 1])),
+                "locus": int(loci[k]),
+                "bits": "".join("1" if b else "0" for b in pop[k, :C]),
+                "distance": float(distance[k]) if collisions[k] == 0 else float("inf"),
+                "rca_length": float(length[k]),
+                "collisions": int(collisions[k]),
                 "fitness": float(fit[k]),
             })
         self.trace.append({"generation": gen, "rows": rows, "candidate_edges": list(self.labels or [])})
@@ -520,35 +875,53 @@ class ModifiedGA:
                 pop[rows] = base ^ flip
         return pop
 
-    def _children(self, st: _PairState) -> np.ndarray:
-        cfg, rng = self.cfg, st.rng
-        pop = st.pop
-        P, C = pop.shape
-        fit = _fitness(st.ev, st.d_fitness)
-        total = fit.sum()
-        prob = fit / total if total > 0 else np.full(P, 1.0 / P)
-        n_pairs = (P + 1) // 2
-        par = rng.choice(P, size=(n_pairs, 2), p=prob)
-        do_x = rng.random(n_pairs) < cfg.crossover_probability
-        loc = rng.integers(1, C, size=n_pairs) if C > 1 else np.zeros(n_pairs, dtype=np.int64)
-        flips = rng.random((2 * n_pairs, C)) < cfg.mutation_probability
-        # one-point crossover of every pair at once: the tails from the locus on swap
-        locus = np.where(do_x & (C > 1), loc, 0) if C > 1 else np.zeros(n_pairs, dtype=np.int64)
-        swap = (np.arange(C)[None, :] >= locus[:, None]) & (do_x & (C > 1))[:, None]
-        A, B = pop[par[:, 0]], pop[par[:, 1]]
-        children = np.empty((2 * n_pairs, C), dtype=bool)
-        children[0::2] = np.where(swap, B, A) ^ flips[0::2]
-        children[1::2] = np.where(swap, A, B) ^ flips[1::2]
-        st.parents = np.repeat(par + 1, 2, axis=0)[:P]
-        st.loci = np.repeat(locus, 2)[:P]
-        return children[:P]
+    def _children(self, live: list[_PairState], stack: PopulationStack, pop: np.ndarray, distance: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The next generation of every pair (K, P, W): roulette-wheel selection of parent
+        pairs, one-point crossover and bit mutation; also the parents (K, P, 2), 1-based,
+        and crossover loci (K, P) for traces.
+
+        Each pair draws from its own generator, in a fixed order and exactly what
+        ``rng.choice(P, size=(n, 2), p=prob)`` (parents), ``rng.random(n)`` (crossover?),
+        ``rng.integers(1, C, size=n)`` (loci) and ``rng.random((2n, C))`` (mutations) draw;
+        the operators then run on all pairs at once."""
+        cfg = self.cfg
+        K, P, W = pop.shape
+        n = (P + 1) // 2
+        fit = _fitness(distance, np.array([st.d_fitness for st in live]))
+        total = fit.sum(axis=1)
+        prob = np.divide(fit, total[:, None], out=np.full((K, P), 1.0 / P), where=(total > 0)[:, None])
+        cdf = np.cumsum(prob, axis=1)
+        cdf /= cdf[:, -1:]
+        u = np.empty((K, n, 2))
+        ux = np.empty((K, n))
+        loc = np.zeros((K, n), dtype=np.int64)
+        flips = []
+        for k, st in enumerate(live):
+            rng, C = st.rng, int(stack.C[k])
+            u[k] = rng.random((n, 2))
+            ux[k] = rng.random(n)
+            if C > 1:
+                loc[k] = rng.integers(1, C, size=n)
+            flips.append(rng.random(2 * n * C))            # = rng.random((2n, C)), row-major
+        # roulette wheel: the first index whose cumulative probability exceeds the draw
+        # (searchsorted side="right", as rng.choice)
+        par = (cdf[:, None, None, :] <= u[..., None]).sum(axis=-1)               # (K, n, 2)
+        xo = (ux < cfg.crossover_probability) & (stack.C > 1)[:, None]
+        locus = np.where(xo, loc, 0)
+        foff = np.zeros(K, dtype=np.int64)
+        np.cumsum((2 * n) * stack.C[:-1], out=foff[1:])
+        children = _crossover(pop, par, xo, locus, np.concatenate(flips), foff, stack.C,
+                              float(cfg.mutation_probability), np.zeros((K, P, W), dtype=bool))
+        parents = np.repeat(par + 1, 2, axis=1)[:, :P]
+        loci = np.repeat(locus, 2, axis=1)[:, :P]
+        return children, parents, loci
 
     def run(self, problems: list[PairProblem], rngs: list[np.random.Generator],
             seeds: list[list[np.ndarray]] | None = None, traces: list[list | None] | None = None,
             labels: list[list[str] | None] | None = None, deadline: float | None = None) -> list[MGAResult]:
         """Run the MGA for every problem (in lockstep); returns one result per problem."""
         cfg = self.cfg
-        ev = self.evaluator
         n = len(problems)
         seeds = seeds or [[] for _ in range(n)]
         traces = traces or [None] * n
@@ -559,55 +932,8 @@ class ModifiedGA:
             d_fit = cfg.d_fitness if cfg.d_fitness > 0 else straight
             states.append(_PairState(pr, rngs[k], d_fit, traces[k], labels[k]))
         live = [st for st in states if st.pr.n_candidates > 0]
-        # generation 0
-        for st, sd in zip(states, seeds):
-            if st.pr.n_candidates:
-                st.pop = self._initial(st, [np.asarray(s, dtype=bool) for s in sd])
-                st.parents = np.zeros((len(st.pop), 2), dtype=np.int64)
-                st.loci = np.zeros(len(st.pop), dtype=np.int64)
-        self._evaluate_all(live)
-        for st in live:
-            r0 = int(_rank(st.ev)[0])
-            st.best_bits = st.pop[r0].copy()
-            st.best = ev.evaluate([(st.pr, st.best_bits)])[0]
-            st.record(0)
-        if cfg.local_search:
-            self.improve(live)
-        gens_run = 0
-        for g in range(1, cfg.generations + 1):
-            if deadline is not None and time.monotonic() > deadline:
-                break
-            gens_run = g
-            for st in live:
-                children = self._children(st)
-                st.prev_pop, st.prev_ev = st.pop, st.ev
-                st.pop = children
-            self._evaluate_all(live)
-            n_el = min(cfg.elitism, cfg.population)
-            for st in live:
-                if n_el > 0:
-                    # elitism: the best so far (and the next best of the previous generation)
-                    # replace the worst children unchanged; an elite is its own parent
-                    worst = _rank(st.ev)[::-1][:n_el]
-                    prev_rank = _rank(st.prev_ev)
-                    elites = [st.best_bits] + [st.prev_pop[r] for r in prev_rank[:n_el - 1]]
-                    for w, e, r in zip(worst, elites, prev_rank):
-                        st.pop[w] = e
-                        st.parents[w] = int(r) + 1
-                        st.loci[w] = 0
-            self._evaluate_all(live)                  # elites are cached: no new RCA work
-            before = {id(st): st.best for st in live}
-            for st in live:
-                r0 = int(_rank(st.ev)[0])
-                cand = ev.evaluate([(st.pr, st.pop[r0])])[0]
-                if _better(cand, st.best):
-                    st.best_bits, st.best = st.pop[r0].copy(), cand
-            if cfg.local_search:
-                self.improve(live)
-            for st in live:
-                if st.best is not before[id(st)]:
-                    st.found = g
-                st.record(g)
+        gens_run = self._lockstep(live, [sd for st, sd in zip(states, seeds) if st.pr.n_candidates > 0],
+                                  deadline) if live else 0
         out = []
         for st in states:
             pr = st.pr
@@ -625,10 +951,97 @@ class ModifiedGA:
                                  evaluations=pr.evaluations, history=st.trace if st.trace is not None else []))
         return out
 
-    def _evaluate_all(self, states: list[_PairState]) -> None:
-        evs = self.evaluator.evaluate_populations([(st.pr, st.pop) for st in states])
-        for st, e in zip(states, evs):
-            st.ev = e
+    def _lockstep(self, live: list[_PairState], seeds: list[list[np.ndarray]], deadline: float | None) -> int:
+        """The generations of every pair of ``live`` together, their populations one
+        (K, P, W) array; returns the number of generations run."""
+        cfg = self.cfg
+        stack = PopulationStack([st.pr for st in live])
+        K, W = len(live), stack.width
+        ar = np.arange(K)
+        pop = np.zeros((K, max(2, cfg.population), W), dtype=bool)
+        for k, (st, sd) in enumerate(zip(live, seeds)):
+            pop[k, :, :st.pr.n_candidates] = self._initial(st, [np.asarray(s, dtype=bool) for s in sd])
+        P = pop.shape[1]
+        traced = [k for k, st in enumerate(live) if st.trace is not None]
+        store = self.evaluator.store
+
+        def evaluate(pop: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+            ids = self.evaluator.evaluate_stack(stack, pop)
+            length, coll = store.length[ids], store.collisions[ids]
+            return ids, length, coll, penalised(length, coll)
+
+        def sync(changed: np.ndarray) -> None:
+            """The best-so-far arrays of the pairs ``changed`` from their states."""
+            for k in changed.tolist():
+                st = live[k]
+                best_bits[k, :st.pr.n_candidates] = st.best_bits
+                best_id[k] = st.best.id
+                best_d[k] = penalised(st.best.length, st.best.collisions)
+                best_free[k] = st.best.collisions == 0
+
+        def record(g: int, parents: np.ndarray, loci: np.ndarray) -> None:
+            for k in traced:
+                live[k].record(g, pop[k], length[k], coll[k], dist[k], parents[k], loci[k])
+
+        ids, length, coll, dist = evaluate(pop)
+        ranked = _rank(coll, dist)
+        best_bits = pop[ar, ranked[:, 0]].copy()
+        best_id = ids[ar, ranked[:, 0]].copy()
+        best_d = dist[ar, ranked[:, 0]].copy()
+        best_free = coll[ar, ranked[:, 0]] == 0
+        for k, st in enumerate(live):
+            st.best_bits = best_bits[k, :st.pr.n_candidates].copy()
+            st.best = store.result(int(best_id[k]))
+        record(0, np.zeros((K, P, 2), dtype=np.int64), np.zeros((K, P), dtype=np.int64))
+        if cfg.local_search:
+            self.improve(live)
+            sync(np.flatnonzero(np.array([st.best.id for st in live]) != best_id))
+        gens_run = 0
+        n_el = min(cfg.elitism, cfg.population)
+        for g in range(1, cfg.generations + 1):
+            if deadline is not None and time.monotonic() > deadline:
+                break
+            gens_run = g
+            p_pop, p_ids, p_rank = pop, ids, ranked          # the previous generation
+            pop, parents, loci = self._children(live, stack, pop, dist)
+            ids, length, coll, dist = evaluate(pop)
+            before = best_id.copy()
+            if n_el > 0:
+                # elitism: the best so far (and the next best of the previous generation)
+                # replace the worst children unchanged; an elite is its own parent. Their
+                # results are known: the rows' results are replaced in place.
+                worst = _rank(coll, dist)[:, ::-1][:, :n_el]
+                for e in range(n_el):
+                    w = worst[:, e]
+                    if e == 0:
+                        pop[ar, w] = best_bits
+                        ids[ar, w] = best_id
+                    else:
+                        src = p_rank[:, e - 1]
+                        pop[ar, w] = p_pop[ar, src]
+                        ids[ar, w] = p_ids[ar, src]
+                    parents[ar, w] = (p_rank[:, e] + 1)[:, None]
+                    loci[ar, w] = 0
+                length, coll = store.length[ids], store.collisions[ids]
+                dist = penalised(length, coll)
+            ranked = _rank(coll, dist)
+            r0 = ranked[:, 0]
+            c_free = coll[ar, r0] == 0
+            c_d = dist[ar, r0]
+            # strictly better than the best so far: collision-free first, then shorter
+            better = np.where(c_free != best_free, c_free, c_d < best_d * (1 - 1e-12))
+            for k in np.flatnonzero(better).tolist():
+                st = live[k]
+                st.best_bits = pop[k, r0[k], :st.pr.n_candidates].copy()
+                st.best = store.result(int(ids[k, r0[k]]))
+            sync(np.flatnonzero(better))
+            if cfg.local_search:
+                self.improve(live)
+                sync(np.flatnonzero(np.array([st.best.id for st in live]) != best_id))
+            for k in np.flatnonzero(best_id != before).tolist():
+                live[k].found = g
+            record(g, parents, loci)
+        return gens_run
 
 
 def _cand_positions(pr: PairProblem) -> dict[int, int]:

@@ -22,6 +22,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
 from .errors import BudgetExceeded
 from .mga import BatchEvaluator, MGAConfig, ModifiedGA, PairProblem, PathEvaluator, guide_keys
@@ -78,26 +79,46 @@ def edge_labels(world: World, ids: np.ndarray) -> list[str]:
     return [f"{names[int(owner[g])]}:e{int(g) - first[int(owner[g])] + 1}" for g in ids]
 
 
+@njit(cache=True, nogil=True)
+def _ellipse_sums(ea, eb, p, q, out):
+    """:func:`ellipse_sums` over edges ``ea -> eb`` (E, 3) into ``out`` (E,)."""
+    for e in range(ea.shape[0]):
+        d0 = eb[e, 0] - ea[e, 0]
+        d1 = eb[e, 1] - ea[e, 1]
+        d2 = eb[e, 2] - ea[e, 2]
+        ln = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        m = max(ln, 1e-300)
+        u0, u1, u2 = d0 / m, d1 / m, d2 / m
+        a0, a1, a2 = p[0] - ea[e, 0], p[1] - ea[e, 1], p[2] - ea[e, 2]
+        b0, b1, b2 = q[0] - ea[e, 0], q[1] - ea[e, 1], q[2] - ea[e, 2]
+        sp = a0 * u0 + a1 * u1 + a2 * u2                 # the two points along the edge's line
+        sq = b0 * u0 + b1 * u1 + b2 * u2
+        x0, x1, x2 = a0 - sp * u0, a1 - sp * u1, a2 - sp * u2
+        y0, y1, y2 = b0 - sq * u0, b1 - sq * u1, b2 - sq * u2
+        rp = np.sqrt(x0 * x0 + x1 * x1 + x2 * x2)        # ... and their distances from it
+        rq = np.sqrt(y0 * y0 + y1 * y1 + y2 * y2)
+        den = rp + rq
+        gamma = rp / den if den > 0 else 0.5
+        s = min(max((1 - gamma) * sp + gamma * sq, 0.0), ln)
+        X0, X1, X2 = ea[e, 0] + s * u0, ea[e, 1] + s * u1, ea[e, 2] + s * u2
+        f0, f1, f2 = X0 - p[0], X1 - p[1], X2 - p[2]
+        g0, g1, g2 = q[0] - X0, q[1] - X1, q[2] - X2
+        out[e] = np.sqrt(f0 * f0 + f1 * f1 + f2 * f2) + np.sqrt(g0 * g0 + g1 * g1 + g2 * g2)
+    return out
+
+
 def ellipse_sums(world: World, p: np.ndarray, q: np.ndarray) -> np.ndarray:
     """min over each edge's points x of |p x| + |x q|, for every obstacle edge (E,).
 
     This is a one-node RCA in closed form: unfold about the edge's line, the minimiser is
     s* = (1 - gamma) s_p + gamma s_q with gamma = r_p / (r_p + r_q) (eq. 15-16), clamped.
+    (Compiled; the same formula as the former numpy form, bench/reference/pairwise_numpy.py,
+    whose sums it matches to a few ulps.)
     """
-    ea = np.asarray(world.edge_a, dtype=float)
-    eb = np.asarray(world.edge_b, dtype=float)
-    d = eb - ea
-    ln = np.linalg.norm(d, axis=1)
-    u = d / np.maximum(ln, 1e-300)[:, None]
-    sp = np.einsum("ij,ij->i", p - ea, u)
-    sq = np.einsum("ij,ij->i", q - ea, u)
-    rp = np.linalg.norm(p - ea - sp[:, None] * u, axis=1)
-    rq = np.linalg.norm(q - ea - sq[:, None] * u, axis=1)
-    den = rp + rq
-    gamma = np.where(den > 0, rp / np.where(den > 0, den, 1.0), 0.5)
-    s = np.clip((1 - gamma) * sp + gamma * sq, 0.0, ln)
-    x = ea + s[:, None] * u
-    return np.linalg.norm(x - p, axis=1) + np.linalg.norm(q - x, axis=1)
+    ea = np.ascontiguousarray(world.edge_a, dtype=float).reshape(-1, 3)
+    eb = np.ascontiguousarray(world.edge_b, dtype=float).reshape(-1, 3)
+    return _ellipse_sums(ea, eb, np.ascontiguousarray(p, dtype=float).reshape(3),
+                         np.ascontiguousarray(q, dtype=float).reshape(3), np.empty(len(ea)))
 
 
 def ellipsoid_candidates(world: World, p: np.ndarray, q: np.ndarray, bound: float) -> np.ndarray:
@@ -147,14 +168,16 @@ def seed_sequences(world: World, graph: VisibilityGraph, paths: list[GraphPath]
     """
     if not paths:
         return []
-    ln = np.array([max(len(gp.nodes) - 2, 0) for gp in paths])
+    lens = np.fromiter((len(gp.nodes) for gp in paths), dtype=np.int64, count=len(paths))
+    ln = np.maximum(lens - 2, 0)
     if ln.sum() == 0:
         return [(np.zeros(0, np.int64), np.zeros(0)) for _ in paths]
     own = np.repeat(np.arange(len(paths)), ln)
-    node = np.concatenate([gp.nodes[1:-1] for gp in paths]).astype(np.int64)
-    cur = np.concatenate([gp.points[1:-1] for gp in paths])
-    prev = np.concatenate([gp.points[:-2] for gp in paths])
-    nxt = np.concatenate([gp.points[2:] for gp in paths])
+    # the interior nodes of every path, as positions in the paths' concatenation
+    pos = np.repeat(np.cumsum(lens) - lens + 1, ln) + (np.arange(int(ln.sum())) - np.repeat(np.cumsum(ln) - ln, ln))
+    all_pts = np.concatenate([gp.points for gp in paths])
+    node = np.concatenate([gp.nodes for gp in paths]).astype(np.int64)[pos]
+    cur, prev, nxt = all_pts[pos], all_pts[pos - 1], all_pts[pos + 1]
     e = np.asarray(graph.node_edge)[node].copy()
     t = np.asarray(graph.node_t)[node].copy()
     v = np.asarray(graph.node_vertex)[node]
@@ -190,8 +213,8 @@ def seed_sequences(world: World, graph: VisibilityGraph, paths: list[GraphPath]
     new = np.ones(len(e), dtype=bool)
     new[1:] = (own[1:] != own[:-1]) | (e[1:] != e[:-1])
     own, e, t = own[new], e[new], t[new]
-    sp = np.searchsorted(own, np.arange(len(paths) + 1))
-    return [(e[sp[r]:sp[r + 1]], t[sp[r]:sp[r + 1]]) for r in range(len(paths))]
+    sp = np.searchsorted(own, np.arange(len(paths) + 1)).tolist()
+    return [(e[a:b], t[a:b]) for a, b in zip(sp, sp[1:])]
 
 
 def feasible_descent(world: World, starts: np.ndarray, goals: np.ndarray, seqs: list[np.ndarray],
@@ -312,6 +335,7 @@ class _PairWork:
     seqs: list[np.ndarray] = field(default_factory=list)   # seed sequences, global edge ids
     explicit: tuple[float, np.ndarray, np.ndarray] | None = None   # best seed: (length, global ids, t)
     cand: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    sums: np.ndarray | None = None                          # ellipse_sums of the two points, once
     problem: PairProblem | None = None
     seed_bits: list[np.ndarray] = field(default_factory=list)
     bits: np.ndarray | None = None                          # the edge selector's best chromosome
@@ -361,15 +385,17 @@ def _seeds(st: _Stages, work: list[_PairWork]) -> None:
         got = [next(seqs)[0] for _ in vias]
         if w.graph_path is None:
             continue
-        ok = ellipse_sums(world, w.p, w.q) <= w.graph_path.length * (1 + 1e-9) + world.tol
-        seen: set[tuple[int, ...]] = set()
+        w.sums = ellipse_sums(world, w.p, w.q)
+        ok = w.sums <= w.graph_path.length * (1 + 1e-9) + world.tol
+        seen: set[bytes] = set()
         whole = PairProblem(world, w.p, w.q, all_ids, np.zeros(n_edges))
         for e in got:
-            sq = tuple(int(x) for x in e[ok[e]])
-            if sq and sq not in seen:
-                seen.add(sq)
-                w.seqs.append(np.asarray(sq, dtype=np.int64))
-                items.append((whole, w.seqs[-1]))
+            sq = np.ascontiguousarray(e[ok[e]], dtype=np.int64)
+            key = sq.tobytes()
+            if len(sq) and key not in seen:
+                seen.add(key)
+                w.seqs.append(sq)
+                items.append((whole, sq))
                 owners.append(w)
     # compensated in chunks, so that a deadline is noticed between them
     for c0 in range(0, len(items), 2048):
@@ -396,7 +422,12 @@ def _candidates(st: _Stages, work: list[_PairWork]) -> None:
             bound = w.graph_path.length
         if w.explicit is not None:
             bound = min(bound, w.explicit[0])
-        w.cand = ellipsoid_candidates(world, w.p, w.q, bound) if params["mga.prune_ellipsoid"] else np.arange(n_edges)
+        if not params["mga.prune_ellipsoid"]:
+            w.cand = np.arange(n_edges)
+        elif w.sums is not None and np.isfinite(bound):
+            w.cand = np.flatnonzero(w.sums <= bound * (1 + 1e-9) + world.tol)    # as ellipsoid_candidates
+        else:
+            w.cand = ellipsoid_candidates(world, w.p, w.q, bound)
         pos = np.full(n_edges, -1, dtype=np.int64)
         pos[w.cand] = np.arange(len(w.cand))
         if w.explicit is not None:

@@ -158,6 +158,88 @@ def _kernel_links(world: World, nodes: np.ndarray, nrm: np.ndarray, owner: np.nd
     return a, b, complete
 
 
+@njit(cache=True, nogil=True)
+def _via_walks(pred_i, pred_j, root_i, root_j, cand, max_paths, out, off, keep):
+    """The distinct tree paths through the nodes ``cand`` (in that order), at most
+    ``max_paths``: point i's tree from its root ``root_i`` down to the node, then point
+    j's tree back up to ``root_j`` (the node once). Path ``c`` is written into ``out``
+    from ``off[c]`` on (``off[c + 1] = off[c]`` when a tree does not reach the node or
+    the path repeats an earlier one); ``keep`` receives the kept candidates' positions.
+    Returns (entries used, paths kept); entries -1: ``out`` too small."""
+    k = 0
+    n = pred_i.shape[0]
+    nk = 0
+    # open-addressing table of the kept paths' hashes (-1: empty), for the repeats
+    size = 1
+    while size < 4 * cand.shape[0] + 4:
+        size *= 2
+    table = np.full(size, -1, dtype=np.int64)
+    for c in range(cand.shape[0]):
+        off[c] = k
+        if nk >= max_paths:
+            continue
+        v = cand[c]
+        la = 1
+        cur = v
+        ok = True
+        while cur != root_i:
+            cur = pred_i[cur]
+            if cur < 0 or la > n:
+                ok = False
+                break
+            la += 1
+        if ok:
+            lb = 0
+            cur = v
+            while cur != root_j:
+                cur = pred_j[cur]
+                if cur < 0 or lb > n:
+                    ok = False
+                    break
+                lb += 1
+        if not ok:
+            continue
+        if k + la + lb > out.shape[0]:
+            return -1, nk
+        cur = v
+        for x in range(la - 1, -1, -1):
+            out[k + x] = cur
+            if x:
+                cur = pred_i[cur]
+        cur = v
+        for x in range(lb):
+            cur = pred_j[cur]
+            out[k + la + x] = cur
+        m = la + lb
+        h = np.uint64(1469598103934665603)
+        for x in range(m):
+            h = (h ^ np.uint64(out[k + x])) * np.uint64(1099511628211)
+        slot = np.int64(h & np.uint64(size - 1))
+        dup = False
+        while table[slot] >= 0:
+            o = table[slot]
+            a0, a1 = off[o], off[o + 1]
+            if a1 - a0 == m:
+                same = True
+                for x in range(m):
+                    if out[a0 + x] != out[k + x]:
+                        same = False
+                        break
+                if same:
+                    dup = True
+                    break
+            slot = (slot + 1) & (size - 1)
+        if dup:
+            continue
+        table[slot] = c
+        keep[nk] = c
+        nk += 1
+        k += m
+        off[c + 1] = k          # provisional (the next candidate's start), for comparisons
+    off[cand.shape[0]] = k
+    return k, nk
+
+
 @dataclass
 class GraphPath:
     """One graph path between two points: its nodes (the two points first and last)."""
@@ -391,20 +473,21 @@ class VisibilityGraph:
             return []
         cand = np.flatnonzero(total <= best * (1 + slack))
         cand = cand[np.argsort(total[cand], kind="stable")]
-        out: list[GraphPath] = []
-        seen: set[tuple[int, ...]] = set()
-        for v in cand:
-            a = self._walk(i, int(v))
-            b = self._walk(j, int(v))
-            if not a or not b:
-                continue
-            seq = a + b[::-1][1:]
-            key = tuple(seq[1:-1])
-            if key in seen:
-                continue
-            seen.add(key)
-            nodes = np.asarray(seq, dtype=np.int64)
-            out.append(GraphPath(nodes=nodes, points=self.nodes[nodes], length=float(total[v])))
-            if len(out) >= max_paths:
+        # the distinct paths through the candidates, shortest first (compiled)
+        off = np.zeros(len(cand) + 1, dtype=np.int64)
+        keep = np.empty(len(cand), dtype=np.int64)
+        size = max(64, 16 * len(cand))
+        while True:
+            flat = np.empty(size, dtype=np.int64)
+            used, nk = _via_walks(self._pred[i], self._pred[j], N + i, N + j, cand, int(max_paths), flat, off, keep)
+            if used >= 0:
                 break
+            size *= 4
+        out: list[GraphPath] = []
+        bounds = off.tolist()
+        pts = self.nodes[flat[:used]]
+        lengths = total[cand[keep[:nk]]].tolist()
+        for c, length in zip(keep[:nk].tolist(), lengths):
+            a, b = bounds[c], bounds[c + 1]
+            out.append(GraphPath(nodes=flat[a:b], points=pts[a:b], length=length))
         return out

@@ -42,6 +42,8 @@ def load_kernels() -> float:
         from .lazy import lower_bounds, one_bend_lengths, visibility
         from .legs import plan_leg, prepare_scene
         from .localsearch import warm_up
+        from .mga import ResultStore
+        from .pairwise import all_pairs
         from .params import Params
         from .rca import path_length, rca_batch, rca_sweep
         from .tsp import solve_tsp
@@ -49,8 +51,9 @@ def load_kernels() -> float:
         from .world import World
 
         world = World([ConvexPolyhedron.box([2.5, 1.0, 0.0], [4.0, 3.0, 2.0], "warm_up_box")])
+        leg = np.array([[3.0, 0.5, 0.5], [3.5, 4.0, 3.0]])
         # the paper's worked example: a blocked leg (seeding graph, MGA, RCA, segment tests)
-        plan_leg(prepare_scene(world), np.array([3.0, 0.5, 0.5]), np.array([3.5, 4.0, 3.0]), Params())
+        plan_leg(prepare_scene(world), leg[0], leg[1], Params())
         # the kernels' other entry points (plain RCA, sweeps, lengths, link tests)
         a, b = np.zeros((2, 3, 3)), np.ones((2, 3, 3))
         for acc in (True, False):
@@ -61,6 +64,16 @@ def load_kernels() -> float:
         world.segments_blocked(P, Q)
         world.segments_blocked_by(P, Q)
         VisibilityGraph(world, np.vstack([P, Q]), 1)
+        # the same leg seeded from the obstacle set's own graph (the path a plan of many legs takes)
+        all_pairs(world, leg, Params({"vgraph.prepare_min_legs": 0}))
+        # the MGA's result store past its first table (the rehash)
+        n = 600
+        keys = (np.arange(n) % 256).astype(np.uint8)[:, None]
+        nb, uid, rows = np.ones(n, np.int64), np.arange(n, dtype=np.int64) // 256, np.arange(n, dtype=np.int64)
+        store = ResultStore()
+        store.add(keys, nb, uid, rows, np.ones(n), np.zeros(n, np.int64), np.zeros(0), np.zeros(0, np.int64),
+                  np.zeros(n, np.int64))
+        store.lookup(keys, nb, uid)
         four = np.array([[3.0, 0.5, 0.5], [3.5, 4.0, 3.0], [2.0, 2.0, -1.0], [2.0, 2.0, 3.0]])
         lower_bounds(world, four, visibility(world, four))      # the lazy search's bounds
         one_bend_lengths(P, Q, world.edge_a, world.edge_b)
