@@ -49,6 +49,11 @@ out = {{"package": str(pathcoord_ros.__file__).startswith({root!r})}}
 t0 = time.perf_counter()
 sc = scene_from_dict(generate_scene(job["goals"], job["obstacles"], job["kind"], seed=1))
 out["load_s"] = time.perf_counter() - t0
+try:   # the compiled kernels are loaded before the plan, as the node and the CLI do
+    from pathcoord_ros.core.warmup import load_kernels
+    out["kernels_s"] = load_kernels()
+except ImportError:   # a version without them
+    out["kernels_s"] = None
 if job["what"] == "all_pairs":
     from pathcoord_ros.core.pairwise import all_pairs
     world = sc.world()
@@ -101,8 +106,20 @@ JOBS = [
 ]
 
 
-def run(quick: bool = False, before: bool = True) -> dict[str, Any]:
-    """Every job, after and (unless ``before`` is False) before, side by side."""
+def _median_of(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    """The run of median wall time (its other figures with it), all walls listed."""
+    ok = [r for r in runs if "error" not in r]
+    if not ok:
+        return runs[0]
+    ok.sort(key=lambda r: r["wall_s"])
+    mid = dict(ok[(len(ok) - 1) // 2])
+    mid["walls_s"] = [r["wall_s"] for r in runs if "error" not in r]
+    return mid
+
+
+def run(quick: bool = False, before: bool = True, repeats: int = 3) -> dict[str, Any]:
+    """Every job, after and (unless ``before`` is False) before, side by side; the all-pairs
+    jobs ``repeats`` times each, alternating, reported by their median run."""
     stamp = machine_stamp()
     rows = []
     with tempfile.TemporaryDirectory(prefix="pcbench_before_") as tmp:
@@ -111,25 +128,34 @@ def run(quick: bool = False, before: bool = True) -> dict[str, Any]:
             subprocess.run(["tar", "-x", "-C", tmp], input=arch.stdout, check=True)
         for job in JOBS[2:] if quick else JOBS:
             row: dict[str, Any] = {"job": job}
-            log(f"legs: {job['name']}: after")
-            row["after"] = child(str(ROOT), job, 600)
-            if before and not (job["what"] == "budget" and job["obstacles"] > 1000):
-                log(f"legs: {job['name']}: before")
-                row["before"] = child(tmp, job, 900)
+            n = repeats if job["what"] == "all_pairs" else 1
+            afters, befores = [], []
+            for k in range(n):
+                log(f"legs: {job['name']}: after ({k + 1}/{n})")
+                afters.append(child(str(ROOT), job, 600))
+                if before and not (job["what"] == "budget" and job["obstacles"] > 1000):
+                    log(f"legs: {job['name']}: before ({k + 1}/{n})")
+                    befores.append(child(tmp, job, 900))
+            row["after"] = _median_of(afters) if job["what"] == "all_pairs" else afters[0]
+            if befores:
+                row["before"] = _median_of(befores) if job["what"] == "all_pairs" else befores[0]
             elif before:
                 # the former graph builds all-pairs index arrays of its 26k nodes (~11 GB)
                 row["before"] = {"error": "not run: the former seeding graph allocates all-pairs index arrays "
                                           "(~11 GB for 26k nodes) on this scene"}
             rows.append(row)
-    return {"stamp": stamp, "quick": quick, "before_commit": BEFORE, "rows": rows}
+    return {"stamp": stamp, "quick": quick, "before_commit": BEFORE, "repeats": repeats, "rows": rows}
 
 
 def render(data: dict[str, Any]) -> str:
     """The markdown section of BENCHMARKS.md."""
     out = ["## One leg in milliseconds: whole scenes and budgets (issue 9)", "", stamp_line(data["stamp"]), "",
            f"Before = commit `{data['before_commit']}` (the version before issue 9's architecture), after = this "
-           "tree, each measurement in a fresh process, one run side by side. Per-leg figures against OMPL: see "
-           "'Against OMPL'.", ""]
+           "tree, each measurement in a fresh process, side by side in one run; all pairs: the median of "
+           f"{data.get('repeats', 1)} alternated runs [fastest .. slowest]. Where the tree has compiled "
+           "kernels, the process loads them first (`core.warmup.load_kernels`, as the node does before it is "
+           "ready and `pathcoord plan` before it plans); that start-up time is shown beside the plan's, not in "
+           "it. Per-leg figures against OMPL: see 'Against OMPL'.", ""]
     arows, brows = [], []
     for r in data["rows"]:
         job, a, b = r["job"], r["after"], r.get("before", {})
@@ -139,7 +165,10 @@ def render(data: dict[str, Any]) -> str:
                     return ["not run", "-", "-"]
                 if "error" in x:
                     return [x["error"], "-", "-"]
-                return [f"{seconds(x['wall_s'])} (CPU {seconds(x['cpu_s'])})",
+                kern = "" if x.get("kernels_s") is None else f" + {seconds(x['kernels_s'])} kernel load"
+                spread = ("" if len(x.get("walls_s", [])) < 2 else
+                          f" [{seconds(min(x['walls_s']))} .. {seconds(max(x['walls_s']))}]")
+                return [f"{seconds(x['wall_s'])} (CPU {seconds(x['cpu_s'])}){spread}{kern}",
                         f"{x['non_metric']} (worst {100 * x['worst_excess']:.2f} %)", f"{x['total_length']:.6f}"]
             arows.append([job["name"], *cell(b), *cell(a), str(a.get("closure", "-"))])
         else:
