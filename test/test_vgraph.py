@@ -102,3 +102,27 @@ def test_via_paths_are_the_distinct_tree_paths_through_the_best_nodes() -> None:
                 assert all(np.array_equal(gp.points, g.nodes[gp.nodes]) for gp in got)
                 checked += len(got)
     assert checked > 100
+
+
+def test_a_focused_graph_keeps_every_path_within_its_bound():
+    """ObstacleGraph(focus=(p, q, B)) leaves out the links no path from p to q no longer
+    than B can use: the shortest path and every via path within B are those of the full graph."""
+    from pathcoord_ros.core.vgraph import ObstacleGraph
+
+    sc = load_scene(SCENES / "dense_rocks.yaml")
+    world = sc.world()
+    G = np.asarray(sc.goals, float)
+    checked = 0
+    for i, j in ((6, 12), (0, 12), (2, 11)):
+        full = ObstacleGraph(world, 3).connect(G[[i, j]])
+        best = full.distance(0, 1)
+        B = best * 1.1 * (1 + 1e-9)
+        og = ObstacleGraph(world, 3, focus=(G[i], G[j], B))
+        focused = og.connect(G[[i, j]])
+        assert og.n_links < full.obstacle_graph.n_links            # it did leave links out
+        assert focused.distance(0, 1) == best
+        a = [(tuple(p.nodes), p.length) for p in full.via_paths(0, 1, slack=0.1)]
+        b = [(tuple(p.nodes), p.length) for p in focused.via_paths(0, 1, slack=0.1)]
+        assert a == b and len(a) > 1
+        checked += 1
+    assert checked == 3

@@ -206,7 +206,10 @@ def _local_graph(prepared: PreparedScene, p: np.ndarray, q: np.ndarray, params: 
     (f = 1.25, growing by 1.5x until p and q connect or every edge is inside) gives a
     feasible path, whose length L bounds the leg (every obstacle still blocks); the seeding
     graph is then built over the edges inside the ellipsoid of L only (no path no longer
-    than L uses another edge). Its cost grows with the edges near the leg, not the scene's."""
+    than L uses another edge), and its links only where a path no longer than the via
+    seeds' limit ``L (1 + vgraph.via_slack)`` can use them (:class:`.vgraph.ObstacleGraph`'s
+    ``focus``): the same graph paths within that limit, so the same seeds. Its cost grows
+    with the edges near the leg, not the scene's."""
     world = prepared.world
     pair = np.vstack([p, q])
     n_edges = len(world.edge_a)
@@ -228,8 +231,12 @@ def _local_graph(prepared: PreparedScene, p: np.ndarray, q: np.ndarray, params: 
     k = params["vgraph.samples_per_edge"]
     while k > 0 and n_v + k * len(edges) > params["vgraph.max_nodes"]:
         k -= 1
+    # the links no path no longer than the via seeds' limit can use are left out untested
+    focus = None
+    if np.isfinite(bound):
+        focus = (p, q, bound * (1 + params["vgraph.via_slack"]) * (1 + 1e-9) + 4 * world.tol)
     og = ObstacleGraph(world, k, min_spacing=params["vgraph.min_spacing"] * prepared.scale, deadline=deadline,
-                       edges=edges)
+                       edges=edges, focus=focus)
     g = og.connect(pair, deadline=deadline)
     if not g.complete:
         raise BudgetExceeded("time budget exceeded while building the seeding visibility graph of a single query")

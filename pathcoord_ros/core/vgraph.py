@@ -60,11 +60,14 @@ def _tangent_drops(nrm, u, w):
 
 
 @njit(cache=True, nogil=True)
-def _link_rows(nodes, nrm, owner, off, n_obst, m, r0, r1, fn, fo, fstart, alo, ahi, tlo, thi, child,
-               tstart, tcount, order, tol, margin, out_a, out_b):
+def _link_rows(nodes, nrm, owner, off, n_obst, m, r0, r1, dp, dq, bound, fn, fo, fstart, alo, ahi, tlo, thi,
+               child, tstart, tcount, order, tol, margin, out_a, out_b):
     """The fused link test of candidate rows ``r0:r1``: row ``r < n_obst`` pairs obstacle
     node ``off + r`` with every later obstacle node, row ``n_obst + g`` pairs goal ``g``
-    with every obstacle node. A pair is kept when it passes the tangency filter and the
+    with every obstacle node. With a finite ``bound`` (a focused graph), a pair whose
+    shortest path through it, ``min(dp[a] + dq[b], dp[b] + dq[a]) + |ab|`` (``dp``, ``dq``:
+    the nodes' distances to the two focus points), exceeds ``bound`` is not tested: no path
+    of the foci no longer than ``bound`` can use it. A pair is kept when it passes the tangency filter and the
     segment enters no obstacle (the end nodes' own obstacles ``owner`` are tried first:
     they block most links). Writes the kept pairs into ``out_a``/``out_b``, returns their
     count. (The obstacle that blocked the row's previous link is tried next: neighbouring
@@ -90,6 +93,8 @@ def _link_rows(nodes, nrm, owner, off, n_obst, m, r0, r1, fn, fo, fstart, alo, a
                 w[x] = nodes[b, x] - nodes[a, x]
                 nd += w[x] * w[x]
             nd = max(np.sqrt(nd), 1e-300)
+            if bound < np.inf and min(dp[a] + dq[b], dp[b] + dq[a]) + nd > bound:
+                continue
             for x in range(3):
                 w[x] /= nd
                 mw[x] = -w[x]
@@ -117,18 +122,28 @@ def _link_rows(nodes, nrm, owner, off, n_obst, m, r0, r1, fn, fo, fstart, alo, a
 
 
 def _kernel_links(world: World, nodes: np.ndarray, nrm: np.ndarray, owner: np.ndarray, off: int, n_obst: int,
-                  m: int, rows: tuple[int, int], chunk: int, deadline: float | None
+                  m: int, rows: tuple[int, int], chunk: int, deadline: float | None,
+                  focus: tuple[np.ndarray, np.ndarray, float] | None = None
                   ) -> tuple[np.ndarray, np.ndarray, bool]:
     """The compiled fused link test (:func:`_link_rows`) over candidate rows ``rows``
     (``[0, n_obst)``: obstacle node ``off + r`` with every later obstacle node;
     ``n_obst + g``: point ``g`` with every obstacle node), in chunks of at most ``chunk``
     pairs sized to take about ``_CHUNK_SECONDS`` each, the deadline checked between them.
-    Returns the linked pairs and whether every row was tested."""
+    ``focus`` (p, q, bound): test only the pairs that a path from p to q no longer than
+    ``bound`` can use (see :func:`_link_rows`). Returns the linked pairs and whether every
+    row was tested."""
     r, rows_end = rows
     per = np.concatenate([np.arange(n_obst - 1, -1, -1), np.full(m, n_obst)]).astype(np.int64)
     cum = np.r_[0, np.cumsum(per)]
     nodes = np.ascontiguousarray(nodes)
     args = world._kernel_args
+    if focus is None:
+        dp = dq = np.zeros(len(nodes))
+        bound = np.inf
+    else:
+        dp = np.linalg.norm(nodes - np.asarray(focus[0], float), axis=1)
+        dq = np.linalg.norm(nodes - np.asarray(focus[1], float), axis=1)
+        bound = float(focus[2])
     out_a: list[np.ndarray] = []
     out_b: list[np.ndarray] = []
     target = min(chunk, 2_000)                   # pairs in the first chunk; then by its speed
@@ -143,7 +158,7 @@ def _kernel_links(world: World, nodes: np.ndarray, nrm: np.ndarray, owner: np.nd
         buf_a = np.empty(npairs, dtype=np.int64)
         buf_b = np.empty(npairs, dtype=np.int64)
         t0 = time.monotonic()
-        k = _link_rows(nodes, nrm, owner, off, n_obst, m, r, r1, *args, buf_a, buf_b)
+        k = _link_rows(nodes, nrm, owner, off, n_obst, m, r, r1, dp, dq, bound, *args, buf_a, buf_b)
         dt = time.monotonic() - t0
         out_a.append(buf_a[:k])
         out_b.append(buf_b[:k])
@@ -263,9 +278,13 @@ class ObstacleGraph:
     """
 
     def __init__(self, world: World, samples_per_edge: int = 3, min_spacing: float = 0.0,
-                 deadline: float | None = None, chunk: int = 200_000, edges: np.ndarray | None = None) -> None:
+                 deadline: float | None = None, chunk: int = 200_000, edges: np.ndarray | None = None,
+                 focus: tuple[np.ndarray, np.ndarray, float] | None = None) -> None:
         t0 = time.monotonic()
         self.world = world
+        # (p, q, bound): a graph for the paths from p to q no longer than bound only (a
+        # single query's): links that no such path can use are left out (and not tested)
+        self.focus = focus
         k = int(samples_per_edge)
         self.samples_per_edge = k
         self.min_spacing = float(min_spacing)
@@ -304,7 +323,7 @@ class ObstacleGraph:
         self.owner = owners.astype(np.int64)
         # obstacle-node pairs (i < j), by the compiled fused link test in timed chunks of rows
         a, b, self.complete = _kernel_links(world, self.nodes, self.normals, self.owner, 0, n, 0, (0, n), int(chunk),
-                                            deadline)
+                                            deadline, focus=focus)
         w = np.maximum(np.linalg.norm(self.nodes[a] - self.nodes[b], axis=1), 1e-300)
         adj = csr_matrix((np.concatenate([w, w]), (np.concatenate([a, b]), np.concatenate([b, a]))), shape=(n, n))
         adj.sort_indices()
@@ -390,7 +409,8 @@ class VisibilityGraph:
         both = np.vstack([pts, og.nodes])
         nrm = np.concatenate([np.full((m, og.normals.shape[1], 3), np.nan), og.normals])
         owner = np.r_[np.full(m, -1, np.int64), og.owner]
-        a, b, done = _kernel_links(og.world, both, nrm, owner, m, N, m, (N, N + m), int(chunk), deadline)
+        a, b, done = _kernel_links(og.world, both, nrm, owner, m, N, m, (N, N + m), int(chunk), deadline,
+                                   focus=og.focus)
         self.complete = self.complete and done
         o = np.lexsort((b, a))
         la, lv = a[o], b[o] - m                         # sorted by point, then node
