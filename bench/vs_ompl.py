@@ -436,7 +436,8 @@ def render(data: dict[str, Any]) -> str:
             "previous version's `shortest_path` single query (from that version's run of this benchmark, "
             "on a quieter machine; '-' where it had no such scene); "
             "`plan_single_path` **warm** = repeated queries on one obstacle set (the prepared scene's graph, "
-            "built once, reused: the node's `plan_path`); **cold** = the first query in a process (its own "
+            "built once, reused: the node's `plan_path`); **cold** = the first query on the scene's "
+            "obstacles in the benchmark's process (growing them, building their world, the leg's own "
             "ellipsoid graph); **2-goal CLI** = the pairwise stage of `pathcoord plan --json` on a 2-goal "
             "scene in a fresh process (its JSON timing); **CLI kernel load** = the same process's "
             "`timing.kernels`: loading the compiled kernels from numba's disk cache before the plan "
@@ -475,6 +476,9 @@ def render(data: dict[str, Any]) -> str:
     worst_am = min((r["time_ratio_amortised"][str(big)] for r in summ["scenes"]), default=float("nan"))
     slow = [r["name"] for r in summ["scenes"] if r["time_ratio"][str(big)] < 50]
     slow_am = [r["name"] for r in summ["scenes"] if r["time_ratio_amortised"][str(big)] < 50]
+    cli = {r["name"]: big / r["cli_pairwise_median"] for r in summ["scenes"] if r.get("cli_pairwise_median")}
+    slow_cli = [k for k, v in cli.items() if v < 50]
+    worst_cli = min(cli.values(), default=float("nan"))
     out += ["Verdicts:", "",
             f"- Project's length <= OMPL's best valid path at {big:g} s (any planner, any seed, exact checker) on "
             f"every sampled pair of every shared scene: **{'yes' if all_le else 'NO'}**.",
@@ -482,7 +486,9 @@ def render(data: dict[str, Any]) -> str:
             f"**{'yes' if not slow else 'NO'}** (smallest ratio {worst_single:.0f}x"
             + (f"; below 50x: {', '.join(slow)}" if slow else "") + f"); amortised over all pairs **"
             f"{'yes' if not slow_am else 'NO'}** (smallest ratio {worst_am:.0f}x"
-            + (f"; below 50x: {', '.join(slow_am)}" if slow_am else "") + ").", ""]
+            + (f"; below 50x: {', '.join(slow_am)}" if slow_am else "") + "); a 2-goal `pathcoord plan` "
+            f"(its pairwise stage, kernels loaded first) **{'yes' if cli and not slow_cli else 'NO'}** (smallest "
+            f"ratio {worst_cli:.0f}x" + (f"; below 50x: {', '.join(slow_cli)}" if slow_cli else "") + ").", ""]
     if slow or slow_am:
         why = []
         for r in summ["scenes"]:
