@@ -3,11 +3,14 @@
 A layer around :func:`.legs.plan_legs` that never reaches inside it. The unit of work is a
 **batch**: a fixed slice of the requested pairs (sorted, ``i < j``), planned by
 ``plan_legs`` over the points that slice touches. Batches are cut from the request alone
-(:func:`batches`), never from the number of workers, so every leg is computed from the
-same inputs whether one process plans it or a hundred: the answer does not depend on
-``planning.workers`` nor on ``planning.executor``.
+(:func:`batches`), never from the number of workers; and a leg's answer does not depend
+on which legs share its ``plan_legs`` call (each leg draws from its own generator, its
+points connect to the graph alone), so it is the same whether one process plans it or a
+hundred: the answer does not depend on ``planning.workers`` nor on ``planning.executor``.
 
-- ``planning.workers = 1``: every batch in this process (no pool).
+- ``planning.workers = 1`` (or a request too small for a pool): the whole request in one
+  ``plan_legs`` call in this process (no pool; its progress and deadline checks come
+  chunk by chunk).
 - ``planning.workers = N > 1`` (0 = the machine's cores): a pool of N worker processes
   (``forkserver``, so that no thread state of a ROS node is forked); the prepared scene,
   the points and the parameters are pickled once and sent once per worker (its
@@ -21,8 +24,9 @@ same inputs whether one process plans it or a hundred: the answer does not depen
 The budget and a cancel hold: the caller's ``deadline`` travels to the workers as a wall
 clock instant (each checks it inside ``plan_legs``); the parent also watches it, and the
 reporter (which may raise :class:`~.errors.PlanCanceled`) is called after every batch
-and at least every :data:`POLL_S` seconds while waiting. On a cancel, a budget overrun
-or any error the pool is terminated at once (no worker keeps running).
+(in this process: every chunk of ``plan_legs``) and at least every :data:`POLL_S` seconds
+while waiting. On a cancel, a budget overrun or any error the pool is terminated at once
+(no worker keeps running).
 """
 
 from __future__ import annotations
@@ -74,10 +78,12 @@ def resolve_workers(params: Params) -> int:
 
 
 def batch_size(n_pairs: int) -> int:
-    """Pairs per batch for a request of ``n_pairs``: small requests in small batches (the
-    work spreads over the workers), large ones in batches of up to 48 (each ``plan_legs``
-    call has a fixed cost). A function of the request only, never of the workers."""
-    return int(min(48, max(6, math.ceil(n_pairs / 32))))
+    """Pairs per batch for a request of ``n_pairs`` sent to workers: small requests in
+    small batches (the work spreads over them), large ones in batches of up to 48 (each
+    ``plan_legs`` call connects its points to the graph, and its MGA runs the batch's legs
+    in lockstep: both pay per call). A function of the request only, never of the workers
+    (a leg's answer does not depend on its batch anyway)."""
+    return int(min(48, max(6, math.ceil(n_pairs / 8))))
 
 
 def batches(pairs: Iterable[Pair], size: int | None = None) -> list[list[Pair]]:
@@ -89,16 +95,18 @@ def batches(pairs: Iterable[Pair], size: int | None = None) -> list[list[Pair]]:
 
 def plan_batch(prepared: PreparedScene, points: np.ndarray, batch: Sequence[Pair], params: Params,
                deadline: float | None = None,
-               traces: dict[Pair, list] | None = None) -> dict[Pair, PairPath]:
+               traces: dict[Pair, list] | None = None, reporter: Reporter | None = None) -> dict[Pair, PairPath]:
     """Plan one batch: ``plan_legs`` over only the points the batch touches (renumbered
-    in increasing order), answers keyed and numbered by the original indices."""
+    in increasing order), answers keyed and numbered by the original indices; ``reporter``
+    hears ``plan_legs``' progress."""
     idx = sorted({x for pr in batch for x in pr})
     loc = {g: k for k, g in enumerate(idx)}
     local = [(loc[i], loc[j]) for i, j in batch]
     ltr = None
     if traces:
         ltr = {(loc[i], loc[j]): traces[(i, j)] for i, j in batch if (i, j) in traces}
-    res = plan_legs(prepared, np.asarray(points, float)[idx], local, params, deadline=deadline, traces=ltr)
+    res = plan_legs(prepared, np.asarray(points, float)[idx], local, params, deadline=deadline, traces=ltr,
+                    reporter=reporter)
     out: dict[Pair, PairPath] = {}
     for (i, j), lp in zip(batch, local):
         pp = res[lp]
@@ -376,10 +384,15 @@ class LegExecutor:
         try:
             self._prepare_graph(n_req)
             if not parallel and self._backend is None:
-                for k, b in enumerate(bs):
-                    self._check_deadline(b[0])
-                    on_done(k, plan_batch(self.prepared, self.points, b, self.params, self.deadline,
-                                          self.traces))
+                # in this process: one plan_legs call for the whole request (it reports and
+                # checks the deadline chunk by chunk), the cheapest way; the same legs
+                whole = [pr for b in bs for pr in b]
+                self._check_deadline(whole[0])
+                res = plan_batch(self.prepared, self.points, whole, self.params, self.deadline, self.traces,
+                                 reporter=rep)
+                out.update(res)
+                self.planned += len(res)
+                self.batches_run += 1
             else:
                 self._start()
                 assert self._backend is not None
