@@ -57,9 +57,12 @@ __all__ = ["POLL_S", "LegExecutor", "batches", "plan_batch", "resolve_workers"]
 POLL_S = 0.2
 """Longest wait of the parent between two looks at the deadline and the reporter [s]."""
 
-POOL_MIN_PAIRS = 128
+POOL_MIN_PAIRS = 512
 """The pool (or the Ray actors) starts at the first request of at least this many legs;
-smaller requests before it run in this process (starting workers costs more than they do)."""
+smaller requests before it run in this process: starting two forkserver workers and
+sending them the scene with its graph cost 0.5-0.8 s on the 2-core machine of
+BENCHMARKS.md, where 132 legs took 1.4 s in this process and 2.1 s on two workers, and
+769 legs broke even."""
 
 _WORKER_STATE: tuple[PreparedScene, np.ndarray, Params] | None = None
 
