@@ -245,8 +245,9 @@ def render(data: dict[str, Any]) -> str:
             "costs a large part of a plan from scratch whatever the rest costs. Many of them come out "
             "unchanged: the ellipsoid rule is exact but conservative (a tighter certificate, the freed space cut "
             "into cells and a one-bend bound around an obstacle that hides a cell from a leg's end, was tried: "
-            "it kept 5 of 94 and 34 of 193 more legs and took 3 and 7 s, so it was not kept). The lazy search (the default) asks for the legs near the "
-            "tour only, so there the change touches one or three of them."]
+            "it kept 5 of 94 and 34 of 193 more legs and took 3 and 7 s, so it was not kept). The lazy search "
+            "(the default) asks for the legs near the tour only, so there the change touches one or three of "
+            "them."]
     out += ["", "Stage times of the last run, replan / scratch [s]:", ""]
     stages = sorted({k for r in data["rows"] for k in r["replan_timing"]} - {"total"})
     trows = [[r["mode"], r["edit"], *(f"{r['replan_timing'].get(s, 0):.3f} / {r['scratch_timing'].get(s, 0):.3f}"
