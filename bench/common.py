@@ -199,6 +199,23 @@ class WarningLog:
 
 
 # ----------------------------------------------------------------------------- isolation
+def run_child_script(source: str, root: str, job: dict[str, Any], timeout: float) -> dict[str, Any]:
+    """Run the Python ``source`` (with ``{root}`` formatted in) in a fresh interpreter in
+    ``root`` with the JSON ``job`` as its argument; returns the object it prints after
+    ``RESULT``, or ``{"error": ...}`` (the timeout, or the last line of its stderr). The
+    side-by-side benchmarks' way to import the package from another tree (a ``git
+    archive`` of an earlier commit) as from this one."""
+    try:
+        r = subprocess.run([sys.executable, "-c", source.format(root=root), json.dumps(job)], cwd=root,
+                           capture_output=True, text=True, timeout=timeout)
+    except subprocess.TimeoutExpired:
+        return {"error": f"timed out after {timeout:.0f} s"}
+    for line in r.stdout.splitlines():
+        if line.startswith("RESULT"):
+            return json.loads(line[6:])
+    return {"error": (r.stderr.strip().splitlines() or ["no output"])[-1][:300]}
+
+
 _CHILD = r"""
 import importlib, json, resource, sys, time
 sys.path.insert(0, {root!r})

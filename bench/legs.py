@@ -21,7 +21,6 @@ The per-leg figures (single queries against OMPL) are in bench/vs_ompl.py.
 from __future__ import annotations
 
 import argparse
-import json
 import subprocess
 import sys
 import tempfile
@@ -30,7 +29,7 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from bench.common import ROOT, log, machine_stamp, md_table, save_json, seconds, stamp_line  # noqa: E402
+from bench.common import ROOT, log, machine_stamp, md_table, run_child_script, save_json, seconds, stamp_line  # noqa: E402
 
 #: The last commit before issue 9's architecture (core/legs.py's contract, before the prepared graph).
 BEFORE = "d72ceb1"
@@ -85,15 +84,7 @@ print("RESULT" + json.dumps(out))
 
 def child(root: str, job: dict[str, Any], timeout: float) -> dict[str, Any]:
     """One measurement in a fresh interpreter importing the package from ``root``."""
-    try:
-        r = subprocess.run([sys.executable, "-c", _CHILD.format(root=root), json.dumps(job)], cwd=root,
-                           capture_output=True, text=True, timeout=timeout)
-    except subprocess.TimeoutExpired:
-        return {"error": f"timed out after {timeout:.0f} s"}
-    for line in r.stdout.splitlines():
-        if line.startswith("RESULT"):
-            return json.loads(line[6:])
-    return {"error": (r.stderr.strip().splitlines() or ["no output"])[-1][:300]}
+    return run_child_script(_CHILD, root, job, timeout)
 
 
 JOBS = [

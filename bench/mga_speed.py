@@ -17,7 +17,6 @@ Results: bench/results/mga_speed.json and the markdown printed (and pasted into 
 from __future__ import annotations
 
 import argparse
-import json
 import subprocess
 import sys
 import tempfile
@@ -27,7 +26,8 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from bench.common import ROOT, log, machine_stamp, md_table, save_json, stamp_line  # noqa: E402
+from bench.common import ROOT, log, machine_stamp, md_table, run_child_script, save_json, stamp_line  # noqa: E402
+from bench.legs import JOBS as LEG_JOBS  # noqa: E402
 
 #: main before the batched MGA (the branch point of `mgafast`).
 BEFORE = "bfc7c82"
@@ -74,20 +74,11 @@ print("RESULT" + json.dumps(out))
 
 def child(root: str, job: dict[str, Any], timeout: float = 900) -> dict[str, Any]:
     """One measurement in a fresh interpreter importing the package from ``root``."""
-    try:
-        r = subprocess.run([sys.executable, "-c", _CHILD.format(root=root), json.dumps(job)], cwd=root,
-                           capture_output=True, text=True, timeout=timeout)
-    except subprocess.TimeoutExpired:
-        return {"error": f"timed out after {timeout:.0f} s"}
-    for line in r.stdout.splitlines():
-        if line.startswith("RESULT"):
-            return json.loads(line[6:])
-    return {"error": (r.stderr.strip().splitlines() or ["no output"])[-1][:300]}
+    return run_child_script(_CHILD, root, job, timeout)
 
 
 JOBS = [
-    {"name": "50 goals x 50 shelves", "what": "all_pairs", "goals": 50, "obstacles": 50, "kind": "shelf"},
-    {"name": "20 goals x 100 rocks", "what": "all_pairs", "goals": 20, "obstacles": 100, "kind": "rock"},
+    *(j for j in LEG_JOBS if j["what"] == "all_pairs"),      # the two scenes of bench/legs.py
     {"name": "single leg warm, 50 x 50 shelves", "what": "single", "goals": 50, "obstacles": 50, "kind": "shelf",
      "legs": 60},
 ]

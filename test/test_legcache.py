@@ -256,9 +256,9 @@ def test_replanning_equals_planning_from_scratch(seed, n_goals, n_boxes, edits, 
     assert not verifier.verify_paths(r1.pair_paths)
 
 
-def test_replanning_reuses_legs_when_one_obstacle_moves():
-    """The property test's claim in one fixed, checked case (so a cache that reuses
-    nothing cannot pass unnoticed)."""
+def _replan_after_a_move() -> tuple[dict, dict, object]:
+    """A small shelf scene planned, one shelf moved 0.5 m along x, planned again with the
+    first plan's cache: (base scene, moved scene, the replan's result)."""
     base = _small_scene(3, 8, 6)
     moved = copy.deepcopy(base)
     b = moved["obstacles"][2]["box"]
@@ -266,7 +266,13 @@ def test_replanning_reuses_legs_when_one_obstacle_moves():
     b["max"][0] += 0.5
     cache = LegCache()
     plan(scene_from_dict(base), P0, cache=cache)
-    r1 = plan(scene_from_dict(moved), P0, cache=cache)
+    return base, moved, plan(scene_from_dict(moved), P0, cache=cache)
+
+
+def test_replanning_reuses_legs_when_one_obstacle_moves():
+    """The property test's claim in one fixed, checked case (so a cache that reuses
+    nothing cannot pass unnoticed)."""
+    base, moved, r1 = _replan_after_a_move()
     r2 = plan(scene_from_dict(moved), P0)
     pw = r1.pairwise.stats
     assert pw["reused"] >= 5 and pw["planned"] >= 1, pw["cache"]
@@ -463,14 +469,7 @@ def test_cli_reuse_carries_the_tour_and_checks_file_legs_in_full(tmp_path, capsy
 
 
 def test_reused_legs_verified_before_are_checked_against_the_added_obstacles_only():
-    base = _small_scene(3, 8, 6)
-    moved = copy.deepcopy(base)
-    b = moved["obstacles"][2]["box"]
-    b["min"][0] += 0.5
-    b["max"][0] += 0.5
-    cache = LegCache()
-    plan(scene_from_dict(base), P0, cache=cache)
-    r1 = plan(scene_from_dict(moved), P0, cache=cache)
+    base, moved, r1 = _replan_after_a_move()
     pw = r1.pairwise.stats
     assert r1.verified and pw["reused"] > 0
     assert 0 < pw["verify_reused_against_added"] <= pw["reused"]

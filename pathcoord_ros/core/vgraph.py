@@ -173,6 +173,20 @@ def _kernel_links(world: World, nodes: np.ndarray, nrm: np.ndarray, owner: np.nd
     return a, b, complete
 
 
+@njit(cache=True, inline="always")
+def _steps_to_root(pred, v, root, n):
+    """Links from node ``v`` up the predecessor tree ``pred`` to ``root``; -1 when the tree
+    does not reach ``v`` (a predecessor -1, or a walk longer than the ``n`` nodes)."""
+    steps = 0
+    cur = v
+    while cur != root:
+        cur = pred[cur]
+        if cur < 0 or steps >= n:
+            return -1
+        steps += 1
+    return steps
+
+
 @njit(cache=True, nogil=True)
 def _via_walks(pred_i, pred_j, root_i, root_j, cand, max_paths, out, off, keep):
     """The distinct tree paths through the nodes ``cand`` (in that order), at most
@@ -194,26 +208,11 @@ def _via_walks(pred_i, pred_j, root_i, root_j, cand, max_paths, out, off, keep):
         if nk >= max_paths:
             continue
         v = cand[c]
-        la = 1
-        cur = v
-        ok = True
-        while cur != root_i:
-            cur = pred_i[cur]
-            if cur < 0 or la > n:
-                ok = False
-                break
-            la += 1
-        if ok:
-            lb = 0
-            cur = v
-            while cur != root_j:
-                cur = pred_j[cur]
-                if cur < 0 or lb > n:
-                    ok = False
-                    break
-                lb += 1
-        if not ok:
+        la = _steps_to_root(pred_i, v, root_i, n)
+        lb = _steps_to_root(pred_j, v, root_j, n) if la >= 0 else -1
+        if la < 0 or lb < 0:
             continue
+        la += 1
         if k + la + lb > out.shape[0]:
             return -1, nk
         cur = v
