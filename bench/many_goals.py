@@ -38,6 +38,7 @@ from bench.common import (  # noqa: E402
     seconds,
     stamp_line,
 )
+from pathcoord_ros.core.executor import POOL_MIN_PAIRS  # noqa: E402
 
 TARGETS = [  # (goals, obstacles, kind, seed, wall-time target s, memory target MiB)
     (100, 20, "shelf", 1, 5.0, None),
@@ -127,7 +128,7 @@ def run(quick: bool = False) -> dict[str, Any]:
         data["quality"].append({"goals": g, "obstacles": o, "kind": kind, "seed": seed, "lazy": lazy, "all": full})
     log("many_goals: executors")
     ex: list[dict[str, Any]] = []
-    for label, (g, o, kind, seed, extra) in (("all pairs, 40 x 20 shelves", (40, 20, "shelf", 3,
+    for label, (g, o, kind, seed, extra) in (("all pairs, 50 x 50 shelves", (50, 50, "shelf", 1,
                                                                               {"planning.pairs": "all"})),
                                              ("lazy, 200 x 50 shelves", (200, 50, "shelf", 1, {}))):
         if quick and g > 100:
@@ -138,6 +139,7 @@ def run(quick: bool = False) -> dict[str, Any]:
             row[name] = _run(g, o, kind, seed, {**extra, **vals}, repeats=1 if quick else 2, ray_cpus=rc)
         ex.append(row)
     data["executors"] = ex
+    data["pool_min_pairs"] = POOL_MIN_PAIRS
     data["stamp_end"] = machine_stamp()
     return data
 
@@ -220,12 +222,13 @@ def render(data: dict[str, Any]) -> str:
                 md_table(["plan", "workers 1 (in-process)", "workers 2 (processes)", "Ray, local, 2 actors",
                           "same tour"], rows), "",
                 "In brackets: where the legs were actually planned. The pool (or Ray's actors) starts only for a "
-                "request of at least `executor.POOL_MIN_PAIRS` (128) legs; the lazy 200 x 50 plan never asks for "
-                "that many, so all three columns ran in-process there and their differences are the machine's "
-                "noise, not parallelism. The local Ray instance is started before the timed plan; starting its "
-                "actors is inside it. On this loaded machine (load average ~12 on 2 cores) two worker processes do "
-                "not get two cores, and their start (forkserver, unpickling the scene and its seeding graph) "
-                "costs more than they save.", ""]
+                f"request of at least `executor.POOL_MIN_PAIRS` ({data.get('pool_min_pairs', 128)}) legs; a "
+                "plan that never asks for that many runs in-process in all three columns, and their differences "
+                "are the machine's noise, not parallelism. The local Ray instance is started before the timed "
+                "plan; starting its actors is inside it, as is starting the pool and sending it the scene with "
+                "its seeding graph (forkserver, pickled once per worker): on this 2-core machine (load average "
+                f"{data['stamp'].get('load_avg', ['?'])[0]} at the start) that start is what two workers have to "
+                "win back.", ""]
     return "\n".join(out)
 
 
