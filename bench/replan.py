@@ -106,7 +106,6 @@ def _timed_plan(d: dict[str, Any], params: Params, cache: LegCache | None,
         base = scene_from_dict({k: v for k, v in bd.items() if k != "what"})
         Verifier(base.obstacles, clearance=base.robot_radius).verify_paths(
             {**r0.pair_paths, "tour": r0.tour_path})
-        clear_prepared(keep=keep)
     scene = scene_from_dict({k: v for k, v in d.items() if k != "what"})
     gc.collect()            # no run pays for the garbage of the one before
     t0 = time.perf_counter()

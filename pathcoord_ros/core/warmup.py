@@ -31,8 +31,8 @@ def load_kernels() -> float:
     """Load (or compile) every compiled kernel of the core once per process.
 
     Returns the seconds this call spent: the first call's loading time, 0.0 afterwards.
-    Thread-safe; a failure to load is not an error here (the first plan will load or
-    compile the kernel itself, and report any real problem)."""
+    Thread-safe. An error raised while loading propagates (it is the error the first plan
+    would have met); a later call then tries again."""
     global _loaded_in
     with _lock:
         if _loaded_in is not None:
