@@ -44,3 +44,44 @@ def generate_scene(n_goals: int, n_obstacles: int, kind: str = "shelf", seed: in
         if all(np.any(g < lo - margin) or np.any(g > hi + margin) for lo, hi in boxes):
             goals.append(g.round(4).tolist())
     return {"frame_id": "map", "obstacles": obstacles, "goals": goals}
+
+
+def generate_dense_scene(kind: str = "shelf", seed: int = 0, n_goals: int = 13) -> dict:
+    """A dense clutter scene like ``data/scenes/dense_shelves.yaml`` / ``dense_rocks.yaml``:
+    24 boxes with sides of 0.4-2.5 m in a 12.3 x 12.3 x 5 m room (``kind="shelf"``), or 18
+    rocks (hulls of 10 normal points, 1-7 m across) in a 11 x 10.5 x 6 m volume
+    (``kind="rock"``), and ``n_goals`` goals in the free space between them (at least
+    0.2 m outside every box; outside every rock's hull by 0.1 m), so that most legs bend
+    over several obstacles and several homotopy classes compete."""
+    from scipy.spatial import ConvexHull
+
+    rng = np.random.default_rng(seed)
+    obstacles = []
+    tests = []            # per obstacle: (A, b) with A x + b <= 0 inside
+    if kind == "shelf":
+        room = np.array([12.3, 12.3, 5.0])
+        for k in range(24):
+            size = rng.uniform(0.4, 2.5, size=3)
+            size[2] = min(size[2], 0.7 * room[2])
+            lo = rng.uniform(0.0, 1.0, size=3) * (room - size)
+            hi = lo + size
+            obstacles.append({"name": f"s{k}", "box": {"min": lo.round(4).tolist(), "max": hi.round(4).tolist()}})
+            A = np.vstack([np.eye(3), -np.eye(3)])
+            tests.append((A, np.r_[-hi, lo] - 0.2))
+        g_lo, g_hi = np.array([-0.3, -0.3, 0.2]), np.array([12.3, 12.3, 4.2])
+    else:
+        for k in range(18):
+            c = rng.uniform([0.0, 0.5, 0.3], [11.0, 10.5, 6.0])
+            r = rng.uniform(0.7, 1.5)
+            pts = c + rng.normal(size=(10, 3)) * r * rng.uniform(0.5, 1.2, size=3)
+            pts = pts.round(4)
+            obstacles.append({"name": f"r{k}", "vertices": pts.tolist()})
+            h = ConvexHull(pts)
+            tests.append((h.equations[:, :3], h.equations[:, 3] - 0.1))
+        g_lo, g_hi = np.array([-0.7, 0.0, -1.0]), np.array([10.5, 10.6, 6.2])
+    goals: list[list[float]] = []
+    while len(goals) < n_goals:
+        g = rng.uniform(g_lo, g_hi).round(4)
+        if all(np.any(A @ g + b > 0) for A, b in tests):
+            goals.append(g.tolist())
+    return {"frame_id": "map", "obstacles": obstacles, "goals": goals}
