@@ -301,8 +301,8 @@ def _import_core() -> int:
     import numpy  # noqa: F401
     import scipy.sparse.csgraph  # noqa: F401
 
-    import pathcoord_ros.core.pairwise  # noqa: F401
-    import pathcoord_ros.core.planner  # noqa: F401
+    import pathcoord_ros.core.coordinator.planner  # noqa: F401
+    import pathcoord_ros.core.legs.avoidance  # noqa: F401
     return 0
 
 

@@ -53,12 +53,16 @@ from bench.common import (  # noqa: E402
 )
 from bench.reference import rca_numpy, vgraph_numpy, world_numpy  # noqa: E402
 from bench.scenegen import generate_scene  # noqa: E402
-from pathcoord_ros.core import mga, pairwise, rca  # noqa: E402
-from pathcoord_ros.core.pairwise import _scene_scale, graph_samples  # noqa: E402
-from pathcoord_ros.core.params import Params  # noqa: E402
-from pathcoord_ros.core.planner import plan  # noqa: E402
-from pathcoord_ros.core.scene import load_scene, scene_from_dict  # noqa: E402
-from pathcoord_ros.core.vgraph import VisibilityGraph  # noqa: E402
+from pathcoord_ros.core.base.params import Params  # noqa: E402
+from pathcoord_ros.core.coordinator.planner import plan  # noqa: E402
+from pathcoord_ros.core.legs import avoidance as pairwise  # noqa: E402
+from pathcoord_ros.core.legs import (
+    mga,  # noqa: E402
+    rca,  # noqa: E402
+)
+from pathcoord_ros.core.legs.avoidance import _scene_scale, graph_samples  # noqa: E402
+from pathcoord_ros.core.legs.vgraph import VisibilityGraph  # noqa: E402
+from pathcoord_ros.core.world.scene import load_scene, scene_from_dict  # noqa: E402
 
 BEFORE_REV = "49a8870"     # main before the kernels (the branch point of `kernels`)
 
@@ -220,10 +224,10 @@ _COLD = """
 import time
 t = time.perf_counter()
 import numpy as np
-from pathcoord_ros.core.rca import rca_batch
-from pathcoord_ros.core.geometry import ConvexPolyhedron
-from pathcoord_ros.core.world import World
-from pathcoord_ros.core.vgraph import VisibilityGraph
+from pathcoord_ros.core.legs.rca import rca_batch
+from pathcoord_ros.core.world.geometry import ConvexPolyhedron
+from pathcoord_ros.core.world.world import World
+from pathcoord_ros.core.legs.vgraph import VisibilityGraph
 t_import = time.perf_counter() - t
 t = time.perf_counter()
 rca_batch([0, 0, 0], [1, 1, 1], np.zeros((2, 3, 3)), np.ones((2, 3, 3)))
@@ -255,9 +259,9 @@ _PROFILE = """
 import cProfile, json, sys, time
 sys.path.insert(0, sys.argv[1])
 from bench.scenegen import generate_scene
-from pathcoord_ros.core.params import Params
-from pathcoord_ros.core.planner import plan
-from pathcoord_ros.core.scene import scene_from_dict
+from pathcoord_ros.core.base.params import Params
+from pathcoord_ros.core.coordinator.planner import plan
+from pathcoord_ros.core.world.scene import scene_from_dict
 n, m, kind = int(sys.argv[2]), int(sys.argv[3]), sys.argv[4]
 unlimited = Params({"planning.time_budget": 0.0})
 plan(scene_from_dict(generate_scene(3, 4, kind)))            # kernels compiled / loaded first

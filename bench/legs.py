@@ -7,7 +7,7 @@ architecture (**before**: the commit ``BEFORE``, extracted with ``git archive`` 
 temporary directory and imported from there), each in a fresh process per measurement:
 
 * all pairs of ``generate_scene(50, 50, "shelf", seed=1)`` and
-  ``generate_scene(20, 100, "rock", seed=1)`` (``pairwise.all_pairs``, wall and CPU), and
+  ``generate_scene(20, 100, "rock", seed=1)`` (``leg.all_pairs``, wall and CPU), and
   how many legs are longer than the path through a third goal (after: 0 by the
   closure pass; it reports how many legs it replaced);
 * a plan that cannot finish: ``generate_scene(5, n, "shelf", seed=1)`` with n = 500 and
@@ -40,21 +40,21 @@ sys.path.insert(0, {root!r})
 import numpy as np
 import pathcoord_ros
 from bench.scenegen import generate_scene
-from pathcoord_ros.core.errors import BudgetExceeded
-from pathcoord_ros.core.params import Params
-from pathcoord_ros.core.scene import scene_from_dict
+from pathcoord_ros.core.base.errors import BudgetExceeded
+from pathcoord_ros.core.base.params import Params
+from pathcoord_ros.core.world.scene import scene_from_dict
 job = json.loads(sys.argv[1])
 out = {{"package": str(pathcoord_ros.__file__).startswith({root!r})}}
 t0 = time.perf_counter()
 sc = scene_from_dict(generate_scene(job["goals"], job["obstacles"], job["kind"], seed=1))
 out["load_s"] = time.perf_counter() - t0
 try:   # the compiled kernels are loaded before the plan, as the node and the CLI do
-    from pathcoord_ros.core.warmup import load_kernels
+    from pathcoord_ros.core.coordinator.warmup import load_kernels
     out["kernels_s"] = load_kernels()
 except ImportError:   # a version without them
     out["kernels_s"] = None
 if job["what"] == "all_pairs":
-    from pathcoord_ros.core.pairwise import all_pairs
+    from pathcoord_ros.core.legs.leg import all_pairs
     world = sc.world()
     w0, c0 = time.perf_counter(), time.process_time()
     res = all_pairs(world, sc.goals, Params())
@@ -69,7 +69,7 @@ if job["what"] == "all_pairs":
     out["bent"] = res.stats["bent"]
     out["total_length"] = float(np.sum(L[iu]))
 else:
-    from pathcoord_ros.core.planner import plan
+    from pathcoord_ros.core.coordinator.planner import plan
     t0 = time.perf_counter()
     try:
         r = plan(sc, Params({{"planning.time_budget": job["budget"]}}))
@@ -172,7 +172,7 @@ def render(data: dict[str, Any]) -> str:
                         x["result"][:90]]
             brows.append([job["name"], *bcell(b), *bcell(a)])
     if arows:
-        out += ["All pairs (`pairwise.all_pairs`): wall (CPU) time, legs longer than the path through a third "
+        out += ["All pairs (`leg.all_pairs`): wall (CPU) time, legs longer than the path through a third "
                 "goal, and the sum of all leg lengths:", "",
                 md_table(["scene", "before: time", "before: non-metric legs", "before: sum of legs",
                           "after: time", "after: non-metric legs", "after: sum of legs", "after: legs closed"],

@@ -38,7 +38,7 @@ from bench.common import (  # noqa: E402
     seconds,
     stamp_line,
 )
-from pathcoord_ros.core.executor import POOL_MIN_PAIRS  # noqa: E402
+from pathcoord_ros.core.legs.executor import POOL_MIN_PAIRS  # noqa: E402
 
 TARGETS = [  # (goals, obstacles, kind, seed, wall-time target s, memory target MiB)
     (100, 20, "shelf", 1, 5.0, None),
@@ -63,9 +63,9 @@ def case(goals: int, obstacles: int, kind: str, seed: int, values: dict[str, Any
     import time
 
     from bench.scenegen import generate_scene
-    from pathcoord_ros.core.params import Params
-    from pathcoord_ros.core.planner import plan
-    from pathcoord_ros.core.scene import scene_from_dict
+    from pathcoord_ros.core.base.params import Params
+    from pathcoord_ros.core.coordinator.planner import plan
+    from pathcoord_ros.core.world.scene import scene_from_dict
 
     if ray_cpus:
         import ray

@@ -71,7 +71,7 @@ def decompose_child(kind: str, size: Any, repeats: int = 5) -> dict[str, Any]:
 
     import coacd  # noqa: F401 - imported before timing
 
-    from pathcoord_ros.core.mesh import decompose
+    from pathcoord_ros.core.world.mesh import decompose
 
     v, f = _mesh(kind, size)
     with tempfile.TemporaryDirectory(prefix="pcbench_mesh_") as cache:
@@ -96,10 +96,10 @@ def project_room() -> dict[str, Any]:
     """The project's leg outside -> inside of the room, and its verification."""
     import time
 
-    from pathcoord_ros.core.pairwise import all_pairs
-    from pathcoord_ros.core.params import Params
-    from pathcoord_ros.core.scene import load_scene
-    from pathcoord_ros.core.verify import Verifier
+    from pathcoord_ros.core.base.params import Params
+    from pathcoord_ros.core.coordinator.verify import Verifier
+    from pathcoord_ros.core.legs.leg import all_pairs
+    from pathcoord_ros.core.world.scene import load_scene
 
     with tempfile.TemporaryDirectory() as cache:
         t0 = time.perf_counter()
@@ -125,8 +125,8 @@ def ompl_room(seed: int, budget: float) -> dict[str, Any]:
     ou.setLogLevel(ou.LOG_NONE)
     from ompl import base as ob
 
-    from pathcoord_ros.core.scene import load_scene
-    from pathcoord_ros.core.verify import Verifier
+    from pathcoord_ros.core.coordinator.verify import Verifier
+    from pathcoord_ros.core.world.scene import load_scene
 
     with tempfile.TemporaryDirectory() as cache:
         sc = load_scene(ROOM, options={"mesh.cache_dir": cache})

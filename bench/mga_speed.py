@@ -2,7 +2,7 @@
 
     .venv/bin/python bench/mga_speed.py [--before REV] [--repeats N]
 
-``pairwise.all_pairs`` (default ``Params()``) on ``generate_scene(50, 50, "shelf", seed=1)``
+``leg.all_pairs`` (default ``Params()``) on ``generate_scene(50, 50, "shelf", seed=1)``
 and ``generate_scene(20, 100, "rock", seed=1)``, each measurement in a fresh process (as
 bench/legs.py measures it: scene loaded, then the timed call, which includes building the
 seeding graph), **before** (commit ``--before``, default :data:`BEFORE`, extracted with
@@ -37,13 +37,13 @@ import hashlib, json, sys, time
 sys.path.insert(0, {root!r})
 import numpy as np
 from bench.scenegen import generate_scene
-from pathcoord_ros.core.params import Params
-from pathcoord_ros.core.scene import scene_from_dict
+from pathcoord_ros.core.base.params import Params
+from pathcoord_ros.core.world.scene import scene_from_dict
 job = json.loads(sys.argv[1])
 sc = scene_from_dict(generate_scene(job["goals"], job["obstacles"], job["kind"], seed=1))
 out = {{}}
 if job["what"] == "all_pairs":
-    from pathcoord_ros.core.pairwise import all_pairs
+    from pathcoord_ros.core.legs.leg import all_pairs
     world = sc.world()
     w0, c0 = time.perf_counter(), time.process_time()
     res = all_pairs(world, sc.goals, Params())
@@ -52,7 +52,7 @@ if job["what"] == "all_pairs":
     out["total_length"] = float(np.sum(res.lengths[iu]))
     out["lengths_sha"] = hashlib.sha256(np.ascontiguousarray(res.lengths).tobytes()).hexdigest()[:16]
 else:
-    from pathcoord_ros.core.planner import plan_single_path
+    from pathcoord_ros.core.coordinator.planner import plan_single_path
     G = np.asarray(sc.goals, float)
     world = sc.world()
     pairs = [(i, j) for i in range(len(G)) for j in range(i + 1, len(G))]

@@ -56,7 +56,7 @@ def _node_latency(scene_path: str, repeats: int, domain: int) -> dict:
     from visualization_msgs.msg import Marker, MarkerArray
 
     from pathcoord_interfaces.srv import PlanTour
-    from pathcoord_ros.core.scene import load_scene
+    from pathcoord_ros.core.world.scene import load_scene
     from pathcoord_ros.ros import conversions as conv
     from pathcoord_ros.ros.node import obstacles_qos
 
@@ -126,7 +126,7 @@ def _cancel_latency(repeats: int, domain: int) -> dict:
     from visualization_msgs.msg import MarkerArray
 
     from pathcoord_interfaces.action import ComputeTour
-    from pathcoord_ros.core.scene import load_scene
+    from pathcoord_ros.core.world.scene import load_scene
     from pathcoord_ros.ros import conversions as conv
     from pathcoord_ros.ros.node import obstacles_qos
 
@@ -181,9 +181,9 @@ def _cancel_latency(repeats: int, domain: int) -> dict:
 
 
 def _core(scene_path: str, repeats: int) -> dict:
-    from pathcoord_ros.core.params import Params
-    from pathcoord_ros.core.planner import plan
-    from pathcoord_ros.core.scene import load_scene
+    from pathcoord_ros.core.base.params import Params
+    from pathcoord_ros.core.coordinator.planner import plan
+    from pathcoord_ros.core.world.scene import load_scene
 
     out = []
     length = None

@@ -15,8 +15,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from pathcoord_ros.core.errors import InputError
-from pathcoord_ros.core.tsp import _as_matrix, _check_order, big_m_surrogate, tour_length
+from pathcoord_ros.core.base.errors import InputError
+from pathcoord_ros.core.tour.tsp import _as_matrix, _check_order, big_m_surrogate, tour_length
 
 _EPS = 1e-9
 

@@ -5,7 +5,7 @@
 Per scene of data/scenes (and generated 50-goal x 50-obstacle scenes), in a
 fresh subprocess per scene so that its peak memory (VmHWM) is its own:
 
-* ``pathcoord_ros.core.pairwise.all_pairs`` on ``scene.world()`` with the default
+* ``pathcoord_ros.core.legs.leg.all_pairs`` on ``scene.world()`` with the default
   ``Params()``, ``--repeats`` times: median wall / CPU time for all pairs, per pair, and
   the stage split of ``result.stats['timing']``;
 * the lengths against the scene's ``*.ref.json`` ``pair_lengths`` (upper bounds): worst
@@ -66,7 +66,7 @@ GB = 1e9 / 2 ** 20     # 1 GB (10^9 bytes) in MiB: the memory target
 
 
 def _scene(spec: dict[str, Any]):
-    from pathcoord_ros.core.scene import load_scene, scene_from_dict
+    from pathcoord_ros.core.world.scene import load_scene, scene_from_dict
 
     if "path" in spec:
         return load_scene(spec["path"])
@@ -83,8 +83,8 @@ def measure_scene(spec: dict[str, Any], repeats: int = 3, fcl_check: bool = True
     original ones when ``fcl_check``). Returns JSON-able figures."""
     import tracemalloc
 
-    from pathcoord_ros.core.pairwise import all_pairs
-    from pathcoord_ros.core.params import Params
+    from pathcoord_ros.core.base.params import Params
+    from pathcoord_ros.core.legs.leg import all_pairs
 
     scene = _scene(spec)
     world = scene.world()
@@ -114,7 +114,7 @@ def measure_scene(spec: dict[str, Any], repeats: int = 3, fcl_check: bool = True
     exact_bad, fcl_bad, end_bad = [], [], []
     verifier = None
     if fcl_check:
-        from pathcoord_ros.core.verify import Verifier
+        from pathcoord_ros.core.coordinator.verify import Verifier
 
         verifier = Verifier(scene.obstacles, clearance=scene.robot_radius, tol=world.tol)
     for a, b in zip(iu, ju):
@@ -147,9 +147,9 @@ def measure_scene(spec: dict[str, Any], repeats: int = 3, fcl_check: bool = True
 
 def mga_reliability(seeds: int = 100) -> dict[str, Any]:
     """The paper's box: how often each MGA configuration ends on exactly {e6, e7}."""
-    from pathcoord_ros.core.pairwise import shortest_path
-    from pathcoord_ros.core.params import Params
-    from pathcoord_ros.core.scene import load_scene
+    from pathcoord_ros.core.base.params import Params
+    from pathcoord_ros.core.legs.leg import shortest_path
+    from pathcoord_ros.core.world.scene import load_scene
 
     scene = load_scene(SCENES / "paper_box.yaml")
     world = scene.world()
@@ -272,7 +272,7 @@ def render(data: dict[str, Any]) -> str:
     if data.get("quick"):
         out += ["**Quick run** (1 repeat, 20x20 generated scenes): the targets below are NOT evaluated at "
                 "their full size.", ""]
-    out += [f"`pairwise.all_pairs` on `scene.world()` with default `Params()`; wall and CPU time are medians "
+    out += [f"`leg.all_pairs` on `scene.world()` with default `Params()`; wall and CPU time are medians "
             f"of {data['repeats']} runs in one fresh process per scene; peak RSS is that process's own "
             f"high-water mark, VmHWM (a process that only imports the core peaks at "
             f"{data['baseline_rss_mib']:.0f} MiB); traced = "
@@ -364,7 +364,7 @@ def render(data: dict[str, Any]) -> str:
     # MGA reliability
     rel = data["mga_reliability"]
     out += ["### Paper box: MGA reliability", "",
-            "`pairwise.shortest_path` on paper_box.yaml with the paper's MGA parameters (population 20, "
+            "`leg.shortest_path` on paper_box.yaml with the paper's MGA parameters (population 20, "
             "10 generations, p_c 0.7, p_m 0.02, elitism 1) for MGA seeds 0.."
             f"{next(iter(rel.values()))['seeds'] - 1}. 'exact {{e6, e7}}' = the final path bends on exactly the "
             "two vertical box edges (2,1,-3)-(2,1,5) and (2,3,-3)-(2,3,5), identified by their end points; "

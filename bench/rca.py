@@ -8,7 +8,7 @@ Cases: the paper's worked example (edges e6, e7 of the box, section 3); random b
 200 sequences x 6 general, non-parallel edges ("path": edges scattered along L1 L2, mostly
 interior optima; "box": endpoints anywhere, many clamped optima); and an MGA-like
 population of 200 random chromosomes over the paper's 12 box edges (edges share vertices,
-so the kinks discussed in pathcoord_ros.core.rca occur).
+so the kinks discussed in pathcoord_ros.core.legs.rca occur).
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ import time
 
 import numpy as np
 
-from pathcoord_ros.core.rca import rca_batch
+from pathcoord_ros.core.legs.rca import rca_batch
 
 L1 = np.array([3.0, 0.5, 0.5])
 L2 = np.array([3.5, 4.0, 3.0])

@@ -4,7 +4,7 @@
 
 On ``bench.scenegen.generate_scene(50, 50, 'shelf', seed)`` (``--quick``: 15 goals x 15
 shelves) the base scene is planned once from scratch, its legs and tour kept in a
-:class:`pathcoord_ros.core.legcache.LegCache`; then each edit is planned three ways, side
+:class:`pathcoord_ros.core.legs.cache.LegCache`; then each edit is planned three ways, side
 by side in the same process: with a copy of that cache (``replan``: the default, legs and
 the tour search's warm start), with it but ``tsp.warm_start: false`` (``legs only``) and
 from scratch (``scratch``), all with the same parameters and ``planning.time_budget`` 0,
@@ -41,13 +41,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from bench.common import log, machine_stamp, md_table, save_json, stamp_line  # noqa: E402
 from bench.scenegen import generate_scene  # noqa: E402
-from pathcoord_ros.core.errors import SceneError  # noqa: E402
-from pathcoord_ros.core.legcache import LegCache  # noqa: E402
-from pathcoord_ros.core.legs import PreparedScene, clear_prepared, prepare_scene  # noqa: E402
-from pathcoord_ros.core.params import Params  # noqa: E402
-from pathcoord_ros.core.planner import PlanResult, plan  # noqa: E402
-from pathcoord_ros.core.scene import scene_from_dict  # noqa: E402
-from pathcoord_ros.core.verify import Verifier, clear_fcl_cache  # noqa: E402
+from pathcoord_ros.core.base.errors import SceneError  # noqa: E402
+from pathcoord_ros.core.base.params import Params  # noqa: E402
+from pathcoord_ros.core.coordinator.planner import PlanResult, plan  # noqa: E402
+from pathcoord_ros.core.coordinator.verify import Verifier, clear_fcl_cache  # noqa: E402
+from pathcoord_ros.core.legs.cache import LegCache  # noqa: E402
+from pathcoord_ros.core.legs.leg import PreparedScene, clear_prepared, prepare_scene  # noqa: E402
+from pathcoord_ros.core.world.scene import scene_from_dict  # noqa: E402
 
 MOVE = 0.5
 

@@ -2,7 +2,7 @@
 
     .venv/bin/python bench/scaling.py [--quick] [--limit 120] [--seed 1]
 
-The full pipeline ``pathcoord_ros.core.planner.plan`` (configuration space, pairwise
+The full pipeline ``pathcoord_ros.core.coordinator.planner.plan`` (configuration space, pairwise
 MGA + RCA, Hopfield TSP + polish, python-fcl verification) on generated scenes
 (``bench/scenegen.generate_scene``, shelf-like boxes and rock-like hulls, seeded), each
 point in a fresh subprocess so that its peak RSS is its own:
@@ -65,10 +65,10 @@ def plan_point(kind: str, goals: int, obstacles: int, seed: int, budget: float) 
     import time
 
     from bench.scenegen import generate_scene
-    from pathcoord_ros.core.errors import BudgetExceeded
-    from pathcoord_ros.core.params import Params
-    from pathcoord_ros.core.planner import plan
-    from pathcoord_ros.core.scene import scene_from_dict
+    from pathcoord_ros.core.base.errors import BudgetExceeded
+    from pathcoord_ros.core.base.params import Params
+    from pathcoord_ros.core.coordinator.planner import plan
+    from pathcoord_ros.core.world.scene import scene_from_dict
 
     scene = scene_from_dict(generate_scene(goals, obstacles, kind, seed=seed))
     world = scene.world()

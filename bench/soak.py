@@ -61,7 +61,7 @@ from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
 
 from pathcoord_interfaces.srv import PlanTour  # noqa: E402
-from pathcoord_ros.core.geometry import ConvexPolyhedron  # noqa: E402
+from pathcoord_ros.core.world.geometry import ConvexPolyhedron  # noqa: E402
 from pathcoord_ros.ros import conversions as conv  # noqa: E402
 from pathcoord_ros.ros.node import LATCHED_QOS  # noqa: E402
 from pathcoord_ros.ros.tour_answer import CODE_NAMES  # noqa: E402

@@ -47,9 +47,9 @@ sys.path.insert(0, str(ROOT))
 import old_polish  # noqa: E402
 from tsplib import read_best_solutions, read_tsp  # noqa: E402
 
-from pathcoord_ros.core.hopfield import hopfield_run  # noqa: E402
-from pathcoord_ros.core.params import Params  # noqa: E402
-from pathcoord_ros.core.tsp import (  # noqa: E402
+from pathcoord_ros.core.base.params import Params  # noqa: E402
+from pathcoord_ros.core.tour.hopfield import hopfield_run  # noqa: E402
+from pathcoord_ros.core.tour.tsp import (  # noqa: E402
     greedy_tour,
     hopfield_budget,
     polish,

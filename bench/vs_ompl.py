@@ -5,7 +5,7 @@
 For each scene of data/scenes and each blocked goal pair (straight segment enters
 an obstacle; a fixed seeded sample of at most ``--max-pairs`` per scene):
 
-* the project: ``pairwise.shortest_path`` with default ``Params()`` on the two goals
+* the project: ``leg.shortest_path`` with default ``Params()`` on the two goals
   alone (a single query, what the ``plan_path`` service does), median of 5 runs; and,
   for the amortised figure, ``all_pairs`` over the scene's goals (wall time / blocked pairs);
 * OMPL 2.0.1 (PyPI wheel, Python bindings): InformedRRT* and BIT* in a 3D
@@ -63,7 +63,7 @@ REL = 1e-9      # "shorter" means shorter by more than this relative amount
 
 def blocked_pairs(scene_path: str, max_pairs: int, sample_seed: int = 0) -> list[list[int]]:
     """The blocked goal pairs of a scene; a fixed seeded sample of at most ``max_pairs``."""
-    from pathcoord_ros.core.scene import load_scene
+    from pathcoord_ros.core.world.scene import load_scene
 
     sc = load_scene(scene_path)
     g = np.asarray(sc.goals, float)
@@ -91,11 +91,10 @@ def project_runs(scene_path: str, pairs: list[list[int]], repeats: int = 5) -> d
     import subprocess
     import tempfile
 
-    from pathcoord_ros.core.legs import prepare_scene
-    from pathcoord_ros.core.pairwise import all_pairs
-    from pathcoord_ros.core.params import Params
-    from pathcoord_ros.core.planner import plan_single_path
-    from pathcoord_ros.core.scene import load_scene, save_scene, scene_from_parts
+    from pathcoord_ros.core.base.params import Params
+    from pathcoord_ros.core.coordinator.planner import plan_single_path
+    from pathcoord_ros.core.legs.leg import all_pairs, prepare_scene
+    from pathcoord_ros.core.world.scene import load_scene, save_scene, scene_from_parts
 
     sc = load_scene(scene_path)
     world = sc.world()
@@ -155,7 +154,7 @@ def ompl_runs(scene_path: str, pairs: list[list[int]], seed: int, mode: str,
     ou.setLogLevel(ou.LOG_NONE)
     from ompl import base as ob
 
-    from pathcoord_ros.core.scene import load_scene
+    from pathcoord_ros.core.world.scene import load_scene
 
     sc = load_scene(scene_path)
     world = sc.world()

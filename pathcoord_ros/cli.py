@@ -6,13 +6,13 @@ Commands::
                               [--reuse PREVIOUS.json] [--trace-mga I-J ...] [--quiet] [--debug]
     pathcoord params [--yaml] [--all]
 
-``plan`` loads the scene (:func:`pathcoord_ros.core.scene.load_scene`), calls the same
-pipeline as the node (:func:`pathcoord_ros.core.planner.plan`), prints a short summary,
+``plan`` loads the scene (:func:`pathcoord_ros.core.world.scene.load_scene`), calls the same
+pipeline as the node (:func:`pathcoord_ros.core.coordinator.planner.plan`), prints a short summary,
 and optionally writes the INTERFACE.md JSON object and a PNG picture. ``--trace-mga``
 prints the modified Genetic Algorithm's generations of a goal pair in the layout of the
 paper's Tables 1 and 2. ``--reuse PREVIOUS.json`` takes the legs of an earlier ``--json``
 result (its ``reuse`` object names the obstacles it was planned among), keeps those that
-provably stay shortest after the change (:mod:`pathcoord_ros.core.legcache`) and plans
+provably stay shortest after the change (:mod:`pathcoord_ros.core.legs.cache`) and plans
 only the others; the answer is the same as planning from scratch. ``params`` lists the
 parameter table (names, defaults, ranges, meanings) that ``--set`` and the node's
 parameters share. A scene file's optional ``params`` mapping applies too, with ``--set`` taking precedence.
@@ -36,8 +36,8 @@ import traceback
 from collections.abc import Mapping, Sequence
 from typing import Any, TextIO
 
-from .core.errors import InputError, ParameterError, PathcoordError
-from .core.params import PARAM_SPECS, SPECS, Params, ParamSpec, parse_set_options
+from .core.base.errors import InputError, ParameterError, PathcoordError
+from .core.base.params import PARAM_SPECS, SPECS, Params, ParamSpec, parse_set_options
 
 PROG = "pathcoord"
 
@@ -331,13 +331,13 @@ def _apply_scene_overrides(scene: Any, values: Mapping[str, Any]) -> Any:
     """Let ``--set robot_radius=`` / ``--set frame_id=`` override the scene file's values.
 
     The scene file is otherwise the authority for both. An override rebuilds the scene
-    through :func:`~pathcoord_ros.core.scene.scene_from_parts`, so that goals and the
+    through :func:`~pathcoord_ros.core.world.scene.scene_from_parts`, so that goals and the
     start are validated again against the obstacles grown by the new radius.
     """
     changes = {k: values[k] for k in ("robot_radius", "frame_id") if k in values}
     if not changes or all(getattr(scene, k, None) == v for k, v in changes.items()):
         return scene
-    from .core.scene import scene_from_parts
+    from .core.world.scene import scene_from_parts
 
     new = scene_from_parts(frame_id=changes.get("frame_id", scene.frame_id),
                            robot_radius=float(changes.get("robot_radius", scene.robot_radius)),
@@ -385,7 +385,7 @@ def _cmd_plan(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
         yaml_error: tuple[type[BaseException], ...] = (yaml.YAMLError,)
     except ImportError:  # pragma: no cover
         yaml_error = ()
-    from .core.scene import load_scene
+    from .core.world.scene import load_scene
 
     try:
         scene = load_scene(args.scene, options=values)   # --set mesh.* decides how meshes split
@@ -410,8 +410,8 @@ def _cmd_plan(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
             what = f"goals 0..{n - 1}" + (f" and the start {n}" if top == n else "")
             raise UsageError(f"--trace-mga {i}-{j}: the scene has {what}")
 
-    from .core.planner import plan
-    from .core.warmup import load_kernels
+    from .core.coordinator.planner import plan
+    from .core.coordinator.warmup import load_kernels
 
     trace: dict[tuple[int, int], list] | None = {p: [] for p in pairs} if pairs else None
     t_kernels = load_kernels()   # start-up work of the process, timed apart from the plan
@@ -452,7 +452,7 @@ def _cmd_plan(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
 
 
 def _load_reuse(path: str) -> Any:
-    """The :class:`~pathcoord_ros.core.legcache.LegCache` of an earlier ``--json`` result
+    """The :class:`~pathcoord_ros.core.legs.cache.LegCache` of an earlier ``--json`` result
     (``--reuse``); InputError (exit 2) when the file is missing or not such a result."""
     if path == "-" or not os.path.isfile(path):
         raise InputError(f"--reuse {path!r}: no such file")
@@ -461,7 +461,7 @@ def _load_reuse(path: str) -> Any:
             obj = json.load(fh)
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
         raise InputError(f"--reuse {path!r} is not a readable JSON file: {e}") from None
-    from .core.legcache import LegCache
+    from .core.legs.cache import LegCache
 
     return LegCache.from_plan_json(obj, what=f"--reuse {path!r}")
 

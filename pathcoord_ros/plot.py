@@ -1,7 +1,7 @@
 """A picture of a plan: obstacles, numbered goals, the closed tour and the other paths.
 
 :func:`plot_plan` draws the ``pathcoord plan --json`` object (or the ``to_json()`` dict
-of a :class:`~pathcoord_ros.core.planner.PlanResult`) into a PNG with two panels:
+of a :class:`~pathcoord_ros.core.coordinator.planner.PlanResult`) into a PNG with two panels:
 
 - left, a 3D view: obstacles as translucent triangle meshes with dark edges, goals
   labelled ``index`` with their visit number, the start, the closed tour as a thick line

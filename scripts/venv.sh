@@ -21,9 +21,9 @@ fi
 # The typed interfaces (pathcoord_interfaces), built into .venv when they changed.
 "$root/scripts/build_interfaces.sh"
 # The editable install must see the package from anywhere (not only from the repo root).
-if ! (cd / && "$root/.venv/bin/python" -c "import pathcoord_ros.core.planner" >/dev/null 2>&1); then
+if ! (cd / && "$root/.venv/bin/python" -c "import pathcoord_ros.core.coordinator.planner" >/dev/null 2>&1); then
   "$root/.venv/bin/python" -m pip install -q --no-deps --no-build-isolation -e "$root"
 fi
 # Compile the compiled TSP kernels once (numba caches them beside the sources), so that the
 # first plan does not pay the compilation; a few seconds when the cache is already there.
-"$root/.venv/bin/python" -c "from pathcoord_ros.core.localsearch import warm_up; warm_up()"
+"$root/.venv/bin/python" -c "from pathcoord_ros.core.tour.localsearch import warm_up; warm_up()"

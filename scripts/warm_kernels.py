@@ -1,13 +1,13 @@
 """Compile (or load from numba's cache) every compiled kernel of pathcoord_ros once.
 
 Run by scripts/venv.sh after installing, so that the first plan, CLI call or node start
-does not pay the compilation (:func:`pathcoord_ros.core.warmup.load_kernels`). Prints the
+does not pay the compilation (:func:`pathcoord_ros.core.coordinator.warmup.load_kernels`). Prints the
 time it took.
 """
 
 from __future__ import annotations
 
-from pathcoord_ros.core.warmup import load_kernels
+from pathcoord_ros.core.coordinator.warmup import load_kernels
 
 
 def main() -> None:

@@ -31,7 +31,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from pathcoord_interfaces.action import ComputeTour
 from pathcoord_interfaces.srv import PlanTour
-from pathcoord_ros.core.geometry import ConvexPolyhedron
+from pathcoord_ros.core.world.geometry import ConvexPolyhedron
 from pathcoord_ros.ros import conversions as conv
 from pathcoord_ros.ros.node import LATCHED_QOS, PathCoordinator
 

@@ -22,7 +22,7 @@ import yaml
 from common import SCENES
 
 from pathcoord_ros import cli
-from pathcoord_ros.core.params import PARAM_SPECS, Params
+from pathcoord_ros.core.base.params import PARAM_SPECS, Params
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED_SCENES = SCENES
@@ -354,7 +354,7 @@ def test_budget_exceeded_is_exit_1(capsys, paper_box):
 
 
 def test_unexpected_error_is_one_line_exit_1_and_debug_shows_traceback(capsys, paper_box, monkeypatch):
-    import pathcoord_ros.core.planner as planner
+    import pathcoord_ros.core.coordinator.planner as planner
 
     def boom(*args, **kwargs):
         raise RuntimeError("simulated\nfailure")
@@ -447,8 +447,8 @@ def test_open_tour_from_set_or_scene(capsys, tmp_path, how):
 def test_too_many_goals_are_refused_at_once(capsys, tmp_path):
     """planning.max_goals: a clear input error naming the count and the parameter (exit 2),
     before any leg is planned; the node's path (plan_request) refuses the same way."""
-    from pathcoord_ros.core.errors import InputError
-    from pathcoord_ros.core.planner import plan_request
+    from pathcoord_ros.core.base.errors import InputError
+    from pathcoord_ros.core.coordinator.planner import plan_request
 
     scene = yaml.safe_load(PAPER_BOX_YAML)
     scene["goals"].append([9.0, 2.0, 0.0])

@@ -1,4 +1,4 @@
-"""Tests of pathcoord_ros.core.geometry: facets, true edges, constructors, growth."""
+"""Tests of pathcoord_ros.core.world.geometry: facets, true edges, constructors, growth."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import pytest
 import trimesh
 from scipy.spatial import ConvexHull
 
-from pathcoord_ros.core.errors import ShapeError
-from pathcoord_ros.core.geometry import ConvexPolyhedron
+from pathcoord_ros.core.base.errors import ShapeError
+from pathcoord_ros.core.world.geometry import ConvexPolyhedron
 
 
 def check_structure(p: ConvexPolyhedron) -> None:

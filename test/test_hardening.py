@@ -31,13 +31,13 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from pathcoord_interfaces.srv import PlanTour
 from pathcoord_ros import cli
-from pathcoord_ros.core import planner
-from pathcoord_ros.core.errors import InvalidGoalError, PlanningError, SceneError, ShapeError, VerificationError
-from pathcoord_ros.core.geometry import ConvexPolyhedron
-from pathcoord_ros.core.params import Params
-from pathcoord_ros.core.scene import load_scene, save_scene, scene_from_dict
-from pathcoord_ros.core.verify import Verifier, Violation
-from pathcoord_ros.core.world import World
+from pathcoord_ros.core.base.errors import InvalidGoalError, PlanningError, SceneError, ShapeError, VerificationError
+from pathcoord_ros.core.base.params import Params
+from pathcoord_ros.core.coordinator import planner
+from pathcoord_ros.core.coordinator.verify import Verifier, Violation
+from pathcoord_ros.core.world.geometry import ConvexPolyhedron
+from pathcoord_ros.core.world.scene import load_scene, save_scene, scene_from_dict
+from pathcoord_ros.core.world.world import World
 from pathcoord_ros.ros import conversions as conv
 
 DATA = FsPath(__file__).resolve().parent / "data" / "failures"
@@ -198,7 +198,7 @@ def test_huge_mesh_is_simplified_through_its_hull_and_says_so(meshes):
 
 
 def test_mesh_file_size_limit(tmp_path, monkeypatch):
-    from pathcoord_ros.core import geometry
+    from pathcoord_ros.core.world import geometry
 
     f = tmp_path / "big.stl"
     trimesh.creation.box().export(f)

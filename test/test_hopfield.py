@@ -7,8 +7,8 @@ import time
 import numpy as np
 import pytest
 
-from pathcoord_ros.core.errors import InputError
-from pathcoord_ros.core.hopfield import (
+from pathcoord_ros.core.base.errors import InputError
+from pathcoord_ros.core.tour.hopfield import (
     hopfield_energy,
     hopfield_gradient,
     hopfield_lyapunov,

@@ -11,15 +11,14 @@ import numpy as np
 import pytest
 from common import REPO, SCENES
 
-from pathcoord_ros.core.errors import BudgetExceeded, ParameterError, PlanCanceled
-from pathcoord_ros.core.executor import LegExecutor, batches
-from pathcoord_ros.core.lazy import candidate_pairs, lower_bounds, visibility
-from pathcoord_ros.core.legs import prepare_scene
-from pathcoord_ros.core.pairwise import all_pairs
-from pathcoord_ros.core.params import Params
-from pathcoord_ros.core.planner import plan
-from pathcoord_ros.core.progress import Progress
-from pathcoord_ros.core.scene import load_scene, scene_from_dict
+from pathcoord_ros.core.base.errors import BudgetExceeded, ParameterError, PlanCanceled
+from pathcoord_ros.core.base.params import Params
+from pathcoord_ros.core.base.progress import Progress
+from pathcoord_ros.core.coordinator.lazy import candidate_pairs, lower_bounds, visibility
+from pathcoord_ros.core.coordinator.planner import plan
+from pathcoord_ros.core.legs.executor import LegExecutor, batches
+from pathcoord_ros.core.legs.leg import all_pairs, prepare_scene
+from pathcoord_ros.core.world.scene import load_scene, scene_from_dict
 
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
@@ -126,7 +125,7 @@ def test_batches_depend_on_the_request_only():
 @pytest.fixture
 def pool_always(monkeypatch):
     """Workers start for any request (by default only for large ones)."""
-    import pathcoord_ros.core.executor as executor
+    import pathcoord_ros.core.legs.executor as executor
 
     monkeypatch.setattr(executor, "POOL_MIN_PAIRS", 0)
 

@@ -17,14 +17,14 @@ from hypothesis import strategies as st
 from scipy.optimize import minimize
 
 from pathcoord_ros.cli import main as cli_main
-from pathcoord_ros.core.errors import InputError, SceneError
-from pathcoord_ros.core.geometry import ConvexPolyhedron
-from pathcoord_ros.core.legcache import LegCache, ellipsoid_clear
-from pathcoord_ros.core.legs import plan_legs, prepare_scene
-from pathcoord_ros.core.params import Params
-from pathcoord_ros.core.planner import plan
-from pathcoord_ros.core.scene import load_scene, scene_from_dict, scene_from_parts
-from pathcoord_ros.core.verify import Verifier
+from pathcoord_ros.core.base.errors import InputError, SceneError
+from pathcoord_ros.core.base.params import Params
+from pathcoord_ros.core.coordinator.planner import plan
+from pathcoord_ros.core.coordinator.verify import Verifier
+from pathcoord_ros.core.legs.cache import LegCache, ellipsoid_clear
+from pathcoord_ros.core.legs.leg import plan_legs, prepare_scene
+from pathcoord_ros.core.world.geometry import ConvexPolyhedron
+from pathcoord_ros.core.world.scene import load_scene, scene_from_dict, scene_from_parts
 
 _HUNT = int(os.environ.get("PATHCOORD_HYPOTHESIS_EXAMPLES", "0"))
 P0 = Params({"planning.time_budget": 0.0})
@@ -127,7 +127,7 @@ def test_rules_moved_obstacle_is_removed_plus_added_and_unreachable_legs():
     c2 = LegCache()
     prepared = prepare_scene([_wall("a", 1.5)])
     c2.update(prepared, P0)
-    from pathcoord_ros.core.pairwise import PairPath
+    from pathcoord_ros.core.legs.avoidance import PairPath
 
     c2.put(PTS, {(0, 1): PairPath(0, 1, math.inf, None, method="unreachable")})
     c2.update(prepare_scene([_wall("a", 1.5), _wall("z", 30.0)]), P0)
@@ -316,7 +316,7 @@ def test_cli_reuse_round_trip(tmp_path, capsys):
 def test_cli_reuse_with_a_start_and_other_parameters(tmp_path):
     src = load_scene(SCENES / "gate.yaml")
     sc = scene_from_parts("map", 0.0, src.obstacles, src.goals, start=[-1.0, -1.0, 0.5])
-    from pathcoord_ros.core.scene import save_scene
+    from pathcoord_ros.core.world.scene import save_scene
 
     save_scene(sc, tmp_path / "s.yaml")
     a, b = str(tmp_path / "a.json"), str(tmp_path / "b.json")
@@ -368,7 +368,7 @@ def test_plan_legs_through_the_cache_answers_like_plan_legs():
 
 
 def test_freed_pieces_of_a_moved_box_are_the_slab_it_left():
-    from pathcoord_ros.core.legcache import freed_pieces
+    from pathcoord_ros.core.legs.cache import freed_pieces
 
     old = ConvexPolyhedron.box([0, 0, 0], [2, 1, 1], "s")
     new = ConvexPolyhedron.box([0.5, 0, 0], [2.5, 1, 1], "s")
@@ -400,7 +400,7 @@ def test_freed_pieces_of_a_moved_box_are_the_slab_it_left():
 
 # ---------------------------------------------------------------------------- the warm start
 def test_insert_cheapest_keeps_the_partial_tour_and_inserts_where_cheapest():
-    from pathcoord_ros.core.tsp import insert_cheapest, tour_length
+    from pathcoord_ros.core.tour.tsp import insert_cheapest, tour_length
 
     rng = np.random.default_rng(4)
     X = rng.random((9, 3))

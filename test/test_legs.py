@@ -6,13 +6,13 @@ import numpy as np
 import pytest
 from common import SCENES
 
-from pathcoord_ros.core.errors import PlanCanceled
-from pathcoord_ros.core.legs import close_legs, leg_params_key, plan_leg, plan_legs, prepare_scene
-from pathcoord_ros.core.pairwise import PairPath, all_pairs
-from pathcoord_ros.core.params import Params
-from pathcoord_ros.core.planner import plan
-from pathcoord_ros.core.progress import Progress
-from pathcoord_ros.core.scene import load_scene, scene_from_dict
+from pathcoord_ros.core.base.errors import PlanCanceled
+from pathcoord_ros.core.base.params import Params
+from pathcoord_ros.core.base.progress import Progress
+from pathcoord_ros.core.coordinator.planner import plan
+from pathcoord_ros.core.legs.avoidance import PairPath
+from pathcoord_ros.core.legs.leg import all_pairs, close_legs, leg_params_key, plan_leg, plan_legs, prepare_scene
+from pathcoord_ros.core.world.scene import load_scene, scene_from_dict
 
 
 def test_plan_leg_is_the_papers_example():
@@ -109,7 +109,7 @@ def test_a_plan_that_cannot_finish_stops_at_its_budget():
     import time
 
     from bench.scenegen import generate_scene
-    from pathcoord_ros.core.errors import BudgetExceeded
+    from pathcoord_ros.core.base.errors import BudgetExceeded
 
     sc = scene_from_dict(generate_scene(5, 300, "shelf", seed=1))
     t0 = time.monotonic()

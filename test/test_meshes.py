@@ -14,15 +14,15 @@ import trimesh
 from common import REPO
 from meshgen import ARCH_PARTS, LWALL_PARTS, ROOM_QUADS, SHELF_PARTS, TABLE_PARTS, union_surface
 
-from pathcoord_ros.core.errors import SceneError
-from pathcoord_ros.core.geometry import ConvexPolyhedron
-from pathcoord_ros.core.mesh import decompose
-from pathcoord_ros.core.pairwise import all_pairs
-from pathcoord_ros.core.params import Params
-from pathcoord_ros.core.planner import plan
-from pathcoord_ros.core.scene import load_scene, scene_from_dict
-from pathcoord_ros.core.verify import Verifier
-from pathcoord_ros.core.world import World
+from pathcoord_ros.core.base.errors import SceneError
+from pathcoord_ros.core.base.params import Params
+from pathcoord_ros.core.coordinator.planner import plan
+from pathcoord_ros.core.coordinator.verify import Verifier
+from pathcoord_ros.core.legs.leg import all_pairs
+from pathcoord_ros.core.world.geometry import ConvexPolyhedron
+from pathcoord_ros.core.world.mesh import decompose
+from pathcoord_ros.core.world.scene import load_scene, scene_from_dict
+from pathcoord_ros.core.world.world import World
 
 DATA = REPO / "test" / "data"
 PARTS = {"arch": ARCH_PARTS, "arch_clean": ARCH_PARTS, "shelf": SHELF_PARTS, "lwall": LWALL_PARTS,
@@ -197,7 +197,7 @@ def test_thin_wall_at_radius_zero_cannot_be_crossed(tmp_path):
 
 
 def test_collada_is_read(tmp_path):
-    from pathcoord_ros.core.geometry import read_mesh_file
+    from pathcoord_ros.core.world.geometry import read_mesh_file
 
     v, f = read_mesh_file(DATA / "meshes" / "room.dae", "room")
     assert len(f) == 2 * len(ROOM_QUADS)
@@ -220,7 +220,7 @@ def test_cached_second_load_is_cheap(tmp_path):
 
 
 def test_saved_scene_keeps_the_pieces_of_one_obstacle(tmp_path):
-    from pathcoord_ros.core.scene import save_scene
+    from pathcoord_ros.core.world.scene import save_scene
 
     sc = _load("arch", tmp_path)
     path = save_scene(sc, tmp_path / "saved.yaml")
@@ -232,7 +232,7 @@ def test_saved_scene_keeps_the_pieces_of_one_obstacle(tmp_path):
 
 def test_huge_non_convex_component_is_still_decomposed(tmp_path, monkeypatch):
     # above HUGE_MESH_TRIANGLES the hull-volume check is skipped: the edge test must decide
-    from pathcoord_ros.core import mesh as mesh_mod
+    from pathcoord_ros.core.world import mesh as mesh_mod
 
     monkeypatch.setattr(mesh_mod, "HUGE_MESH_TRIANGLES", 100)
     v, f = union_surface(ARCH_PARTS, 0.5)                    # 176 triangles, now "huge"

@@ -23,11 +23,11 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from visualization_msgs.msg import Marker, MarkerArray
 
 from pathcoord_interfaces.srv import PlanTour
-from pathcoord_ros.core import planner
-from pathcoord_ros.core.errors import ParameterError
-from pathcoord_ros.core.geometry import ConvexPolyhedron
-from pathcoord_ros.core.params import PARAM_SPECS
-from pathcoord_ros.core.world import World
+from pathcoord_ros.core.base.errors import ParameterError
+from pathcoord_ros.core.base.params import PARAM_SPECS
+from pathcoord_ros.core.coordinator import planner
+from pathcoord_ros.core.world.geometry import ConvexPolyhedron
+from pathcoord_ros.core.world.world import World
 from pathcoord_ros.ros import conversions as conv
 from pathcoord_ros.ros.node import ALREADY_RUNNING, PathCoordinator
 

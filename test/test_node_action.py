@@ -26,11 +26,11 @@ from nav_msgs.msg import Path
 from node_harness import FRAME, TIMEOUT, box_marker, wait_for
 
 from pathcoord_interfaces.srv import PlanTour
-from pathcoord_ros.core import planner
-from pathcoord_ros.core.geometry import ConvexPolyhedron
-from pathcoord_ros.core.params import Params
-from pathcoord_ros.core.scene import load_scene
-from pathcoord_ros.core.world import World
+from pathcoord_ros.core.base.params import Params
+from pathcoord_ros.core.coordinator import planner
+from pathcoord_ros.core.world.geometry import ConvexPolyhedron
+from pathcoord_ros.core.world.scene import load_scene
+from pathcoord_ros.core.world.world import World
 from pathcoord_ros.ros import conversions as conv
 
 R = PlanTour.Response

@@ -28,11 +28,11 @@ from node_harness import box_marker as _box_marker
 from visualization_msgs.msg import Marker, MarkerArray
 
 from pathcoord_interfaces.srv import PlanTour
-from pathcoord_ros.core import planner
-from pathcoord_ros.core.geometry import ConvexPolyhedron
-from pathcoord_ros.core.params import Params
-from pathcoord_ros.core.scene import scene_from_dict
-from pathcoord_ros.core.world import World
+from pathcoord_ros.core.base.params import Params
+from pathcoord_ros.core.coordinator import planner
+from pathcoord_ros.core.world.geometry import ConvexPolyhedron
+from pathcoord_ros.core.world.scene import scene_from_dict
+from pathcoord_ros.core.world.world import World
 from pathcoord_ros.ros import conversions as conv
 from pathcoord_ros.ros.node import ALREADY_RUNNING
 
@@ -199,7 +199,7 @@ def test_plan_path_is_served_while_a_tour_is_planned(ros_factory, monkeypatch):
 
 # ---------------------------------------------------------------------------- point 3: time budget
 def test_budget_running_out_in_the_tsp_keeps_the_best_tour_marked(ros_factory, monkeypatch):
-    import pathcoord_ros.core.lazy as lazy
+    import pathcoord_ros.core.coordinator.lazy as lazy
 
     real = planner.build_tour
     real_solve = lazy.solve_tsp

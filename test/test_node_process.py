@@ -36,8 +36,8 @@ from visualization_msgs.msg import MarkerArray
 
 from pathcoord_interfaces.action import ComputeTour
 from pathcoord_interfaces.srv import PlanTour
-from pathcoord_ros.core.geometry import ConvexPolyhedron
-from pathcoord_ros.core.world import World
+from pathcoord_ros.core.world.geometry import ConvexPolyhedron
+from pathcoord_ros.core.world.world import World
 from pathcoord_ros.ros import conversions as conv
 from pathcoord_ros.ros.node import INPUT_QOS, LATCHED_QOS
 
@@ -383,7 +383,7 @@ def test_sigint_during_a_long_plan_answers_the_caller_and_exits_cleanly(client, 
 
 def test_demo_fallback_plot(tmp_path):
     # The demo's own minimal plot (used when pathcoord_ros.plot is missing or fails).
-    from pathcoord_ros.core.scene import load_scene
+    from pathcoord_ros.core.world.scene import load_scene
     from pathcoord_ros.ros.demo_client import _fallback_plot, default_scene_path
 
     scene = load_scene(default_scene_path())

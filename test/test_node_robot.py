@@ -25,7 +25,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from visualization_msgs.msg import Marker, MarkerArray
 
 from pathcoord_interfaces.srv import PlanTour
-from pathcoord_ros.core import planner
+from pathcoord_ros.core.coordinator import planner
 from pathcoord_ros.ros import conversions as conv
 from pathcoord_ros.ros.node import LATCHED_QOS, PathCoordinator
 

@@ -12,13 +12,14 @@ import numpy as np
 import pytest
 from common import SCENES
 
-from pathcoord_ros.core.errors import BudgetExceeded
-from pathcoord_ros.core.mga import guide_keys, segment_segment_closest
-from pathcoord_ros.core.pairwise import all_pairs, edge_labels, ellipse_sums, shortest_path
-from pathcoord_ros.core.params import Params
-from pathcoord_ros.core.scene import load_scene, scene_from_dict
-from pathcoord_ros.core.verify import Verifier
-from pathcoord_ros.core.world import World
+from pathcoord_ros.core.base.errors import BudgetExceeded
+from pathcoord_ros.core.base.params import Params
+from pathcoord_ros.core.coordinator.verify import Verifier
+from pathcoord_ros.core.legs.avoidance import edge_labels, ellipse_sums
+from pathcoord_ros.core.legs.leg import all_pairs, shortest_path
+from pathcoord_ros.core.legs.mga import guide_keys, segment_segment_closest
+from pathcoord_ros.core.world.scene import load_scene, scene_from_dict
+from pathcoord_ros.core.world.world import World
 
 EXACT = 5.519453539987164          # the paper's example, converged (the paper prints 0.5519453549 x 10)
 PAPER_MGA = {"mga.population": 20, "mga.generations": 10, "mga.crossover_probability": 0.7,
@@ -279,7 +280,7 @@ def test_lockstep_mga_gives_the_former_per_pair_mgas_legs(kind, goals, obstacles
     from common import load_reference
 
     from bench.scenegen import generate_scene
-    from pathcoord_ros.core import pairwise
+    from pathcoord_ros.core.legs import avoidance as pairwise
 
     ref = load_reference("mga_numpy")
     sc = scene_from_dict(generate_scene(goals, obstacles, kind, seed=5))
@@ -309,7 +310,7 @@ def test_result_store_finds_what_it_stored_and_dedupes_a_batch():
     """The MGA's compiled result store against a dict: ids by (problem, packed bits), the
     first row of each new chromosome in a batch, repeats within a batch, keys of different
     widths, and lookups after the table has grown (rehash)."""
-    from pathcoord_ros.core.mga import ResultStore
+    from pathcoord_ros.core.legs.mga import ResultStore
 
     rng = np.random.default_rng(4)
     store, model = ResultStore(), {}

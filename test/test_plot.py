@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 import yaml
 
-from pathcoord_ros.core.geometry import ConvexPolyhedron
+from pathcoord_ros.core.world.geometry import ConvexPolyhedron
 from pathcoord_ros.plot import _START_COLOUR, _TOUR_COLOUR, _hull_2d, plot_plan
 
 REPO = Path(__file__).resolve().parents[1]
@@ -122,9 +122,9 @@ def test_importing_plot_does_not_import_matplotlib():
 
 @pytest.mark.parametrize("start", [None, [5.0, -1.5, 0.0]])
 def test_real_plan_paper_box(tmp_path, start):
-    from pathcoord_ros.core.params import Params
-    from pathcoord_ros.core.planner import plan
-    from pathcoord_ros.core.scene import load_scene
+    from pathcoord_ros.core.base.params import Params
+    from pathcoord_ros.core.coordinator.planner import plan
+    from pathcoord_ros.core.world.scene import load_scene
 
     doc = dict(PAPER_BOX, goals=PAPER_BOX["goals"] + [[9.0, 2.0, 0.0]])
     if start is not None:

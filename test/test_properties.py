@@ -30,9 +30,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from visualization_msgs.msg import Marker, MarkerArray
 
-from pathcoord_ros.core.errors import PathcoordError, SceneError
-from pathcoord_ros.core.geometry import ConvexPolyhedron
-from pathcoord_ros.core.scene import Scene, load_scene, scene_from_dict, scene_from_parts
+from pathcoord_ros.core.base.errors import PathcoordError, SceneError
+from pathcoord_ros.core.world.geometry import ConvexPolyhedron
+from pathcoord_ros.core.world.scene import Scene, load_scene, scene_from_dict, scene_from_parts
 from pathcoord_ros.ros import conversions as conv
 
 # Modest and reproducible by default; PATHCOORD_HYPOTHESIS_EXAMPLES=2000 hunts with random seeds.

@@ -1,4 +1,4 @@
-"""Tests of the Recursive Compensation Algorithm (pathcoord_ros.core.rca).
+"""Tests of the Recursive Compensation Algorithm (pathcoord_ros.core.legs.rca).
 
 They check the paper's theory (eqs. 14-24 and 44-58, Theorems 2.1-2.3), not only answers:
 the matrix form of a sweep, the spectral radius, the geometric (Cauchy) decay of the steps,
@@ -13,8 +13,8 @@ import pytest
 from common import load_reference
 from scipy.optimize import minimize, minimize_scalar
 
-from pathcoord_ros.core.errors import InputError
-from pathcoord_ros.core.rca import path_length, rca, rca_batch, rca_matrix, rca_ragged, rca_sweep
+from pathcoord_ros.core.base.errors import InputError
+from pathcoord_ros.core.legs.rca import path_length, rca, rca_batch, rca_matrix, rca_ragged, rca_sweep
 
 # ----------------------------------------------------------------------------- helpers
 
@@ -559,9 +559,9 @@ def test_ragged_rows_equal_the_padded_batch():
 def test_long_edge_sequences_score_finite_in_the_mga():
     """No limit on the number of edges of a chromosome: 40 edges get a finite RCA length
     (formerly more than 24 scored as infinite)."""
-    from pathcoord_ros.core.geometry import ConvexPolyhedron
-    from pathcoord_ros.core.mga import BatchEvaluator, PairProblem
-    from pathcoord_ros.core.world import World
+    from pathcoord_ros.core.legs.mga import BatchEvaluator, PairProblem
+    from pathcoord_ros.core.world.geometry import ConvexPolyhedron
+    from pathcoord_ros.core.world.world import World
 
     boxes = [ConvexPolyhedron.box([3 * k, 2, 0], [3 * k + 1, 3, 1], f"b{k}") for k in range(4)]
     world = World(boxes)

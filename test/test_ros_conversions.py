@@ -12,8 +12,8 @@ from geometry_msgs.msg import Point, Pose, PoseArray, PoseStamped, Quaternion
 from std_msgs.msg import Header
 from visualization_msgs.msg import Marker, MarkerArray
 
-from pathcoord_ros.core.errors import InputError, InvalidGoalError
-from pathcoord_ros.core.geometry import ConvexPolyhedron
+from pathcoord_ros.core.base.errors import InputError, InvalidGoalError
+from pathcoord_ros.core.world.geometry import ConvexPolyhedron
 from pathcoord_ros.ros import conversions as conv
 
 FRAME = "map"

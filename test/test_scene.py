@@ -1,4 +1,4 @@
-"""Tests of pathcoord_ros.core.scene: the YAML scene format and its validation."""
+"""Tests of pathcoord_ros.core.world.scene: the YAML scene format and its validation."""
 
 from __future__ import annotations
 
@@ -13,9 +13,9 @@ import trimesh
 import yaml
 from common import SCENES
 
-from pathcoord_ros.core.errors import SceneError
-from pathcoord_ros.core.scene import Scene, load_scene, scene_from_dict
-from pathcoord_ros.core.world import World
+from pathcoord_ros.core.base.errors import SceneError
+from pathcoord_ros.core.world.scene import Scene, load_scene, scene_from_dict
+from pathcoord_ros.core.world.world import World
 
 BASE = {
     "frame_id": "map",
@@ -196,8 +196,8 @@ def test_columns_counts() -> None:
 
 
 def test_scene_from_parts_validates_like_the_yaml_path() -> None:
-    from pathcoord_ros.core.geometry import ConvexPolyhedron
-    from pathcoord_ros.core.scene import scene_from_parts
+    from pathcoord_ros.core.world.geometry import ConvexPolyhedron
+    from pathcoord_ros.core.world.scene import scene_from_parts
 
     box = ConvexPolyhedron.box([2, 1, -3], [8, 3, 5], "shelves/7")
     s = scene_from_parts("map", 0.0, [box], [[3, 0.5, 0.5], [3.5, 4, 3]], start=[0, 0, 0])

@@ -9,10 +9,10 @@ import pytest
 import yaml
 from common import SCENES
 
-from pathcoord_ros.core.errors import InputError, PlanningError
-from pathcoord_ros.core.params import Params
-from pathcoord_ros.core.tour import build_tour
-from pathcoord_ros.core.tsp import held_karp, held_karp_open
+from pathcoord_ros.core.base.errors import InputError, PlanningError
+from pathcoord_ros.core.base.params import Params
+from pathcoord_ros.core.tour.tour import build_tour
+from pathcoord_ros.core.tour.tsp import held_karp, held_karp_open
 
 
 def _straight(points: np.ndarray, detour: float = 0.0, seed: int = 0):
@@ -266,7 +266,7 @@ def test_open_tour_tiny_cases():
 
 
 def test_symmetric_lengths_blockwise_equals_the_dense_formula():
-    from pathcoord_ros.core.tour import _symmetric_lengths
+    from pathcoord_ros.core.tour.tour import _symmetric_lengths
 
     rng = np.random.default_rng(3)
     L = rng.random((300, 300)) * 10

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 from common import SCENES
 
-from pathcoord_ros.core.errors import InputError
-from pathcoord_ros.core.params import Params
-from pathcoord_ros.core.tsp import (
+from pathcoord_ros.core.base.errors import InputError
+from pathcoord_ros.core.base.params import Params
+from pathcoord_ros.core.tour.tsp import (
     greedy_tour,
     held_karp,
     held_karp_open,
@@ -491,7 +491,7 @@ def test_greedy_tour_is_a_tour_and_beats_nearest_neighbour_on_average():
 
 
 def test_neighbour_lists_are_the_k_nearest():
-    from pathcoord_ros.core.localsearch import neighbour_lists
+    from pathcoord_ros.core.tour.localsearch import neighbour_lists
 
     D = _euclid(300, 9)
     nb = neighbour_lists(D, 7, block=64)
@@ -503,7 +503,7 @@ def test_neighbour_lists_are_the_k_nearest():
 
 
 def test_working_matrix_is_the_input_when_clean_else_one_fixed_copy():
-    from pathcoord_ros.core.tsp import _working_matrix, big_m_surrogate
+    from pathcoord_ros.core.tour.tsp import _working_matrix, big_m_surrogate
 
     D = _euclid(300, 3)
     W, big = _working_matrix(D)

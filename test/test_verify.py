@@ -1,13 +1,13 @@
-"""Tests of pathcoord_ros.core.verify: independent python-fcl checks of paths and goals."""
+"""Tests of pathcoord_ros.core.coordinator.verify: independent python-fcl checks of paths and goals."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from pathcoord_ros.core.geometry import ConvexPolyhedron
-from pathcoord_ros.core.verify import Verifier, goals_inside, verify_path, verify_paths
-from pathcoord_ros.core.world import World
+from pathcoord_ros.core.coordinator.verify import Verifier, goals_inside, verify_path, verify_paths
+from pathcoord_ros.core.world.geometry import ConvexPolyhedron
+from pathcoord_ros.core.world.world import World
 
 BOX = ConvexPolyhedron.box([2, 1, -3], [8, 3, 5], "box")
 L1, L2 = [3, 0.5, 0.5], [3.5, 4, 3]

@@ -1,4 +1,4 @@
-"""Tests of the visibility graph's compiled link test (pathcoord_ros.core.vgraph)."""
+"""Tests of the visibility graph's compiled link test (pathcoord_ros.core.legs.vgraph)."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import time
 import numpy as np
 from common import SCENES, load_reference
 
-from pathcoord_ros.core.scene import load_scene, scene_from_dict
-from pathcoord_ros.core.vgraph import VisibilityGraph
+from pathcoord_ros.core.legs.vgraph import VisibilityGraph
+from pathcoord_ros.core.world.scene import load_scene, scene_from_dict
 
 
 def test_compiled_links_equal_the_numpy_reference() -> None:
@@ -107,7 +107,7 @@ def test_via_paths_are_the_distinct_tree_paths_through_the_best_nodes() -> None:
 def test_a_focused_graph_keeps_every_path_within_its_bound():
     """ObstacleGraph(focus=(p, q, B)) leaves out the links no path from p to q no longer
     than B can use: the shortest path and every via path within B are those of the full graph."""
-    from pathcoord_ros.core.vgraph import ObstacleGraph
+    from pathcoord_ros.core.legs.vgraph import ObstacleGraph
 
     sc = load_scene(SCENES / "dense_rocks.yaml")
     world = sc.world()

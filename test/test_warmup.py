@@ -15,12 +15,12 @@ _CHILD = r"""
 import json, sys
 from numba.core.registry import CPUDispatcher
 import pathcoord_ros.core as core_pkg
-from pathcoord_ros.core.warmup import load_kernels
+from pathcoord_ros.core.coordinator.warmup import load_kernels
 first = load_kernels()
 second = load_kernels()
-from pathcoord_ros.core.params import Params
-from pathcoord_ros.core.planner import plan
-from pathcoord_ros.core.scene import load_scene, scene_from_parts
+from pathcoord_ros.core.base.params import Params
+from pathcoord_ros.core.coordinator.planner import plan
+from pathcoord_ros.core.world.scene import load_scene, scene_from_parts
 
 def dispatchers():
     out = {}

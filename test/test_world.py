@@ -1,12 +1,12 @@
-"""Tests of pathcoord_ros.core.world: stacked arrays and batched segment tests."""
+"""Tests of pathcoord_ros.core.world.world: stacked arrays and batched segment tests."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from pathcoord_ros.core.geometry import ConvexPolyhedron
-from pathcoord_ros.core.world import World
+from pathcoord_ros.core.world.geometry import ConvexPolyhedron
+from pathcoord_ros.core.world.world import World
 
 BOX = ConvexPolyhedron.box([2, 1, -3], [8, 3, 5], "box")
 PAPER_PATH = np.array(
@@ -188,7 +188,7 @@ def test_compiled_segment_test_agrees_with_the_numpy_reference(kind) -> None:
     exactly the former all-against-all numpy test's answers (bench/reference/world_numpy.py)."""
     from common import load_reference
 
-    from pathcoord_ros.core.scene import scene_from_dict
+    from pathcoord_ros.core.world.scene import scene_from_dict
 
     ref = load_reference("world_numpy")              # also puts the repository on sys.path
     generate_scene = load_reference("scenegen", package="bench").generate_scene

@@ -43,8 +43,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pathcoord_ros.core.rca import rca_batch
-from pathcoord_ros.core.world import World
+from pathcoord_ros.core.legs.rca import rca_batch
+from pathcoord_ros.core.world.world import World
 
 
 def segment_segment_closest(p0: np.ndarray, p1: np.ndarray, q0: np.ndarray, q1: np.ndarray

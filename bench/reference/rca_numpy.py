@@ -48,7 +48,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pathcoord_ros.core.errors import InputError
+from pathcoord_ros.core.base.errors import InputError
 
 __all__ = ["RCAResult", "path_length", "rca", "rca_batch", "rca_matrix", "rca_sweep"]
 

@@ -23,7 +23,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from bench.reference import world_numpy
-from pathcoord_ros.core.world import World
+from pathcoord_ros.core.world.world import World
 
 
 @dataclass

@@ -1,7 +1,7 @@
 """The former numpy segment test of ``World`` (all obstacles against all segments, by
-chunks), kept to measure the compiled test (``pathcoord_ros.core.spatial``) against.
+chunks), kept to measure the compiled test (``pathcoord_ros.core.world.spatial``) against.
 
-Functions take a :class:`pathcoord_ros.core.world.World` and use its arrays and its
+Functions take a :class:`pathcoord_ros.core.world.world.World` and use its arrays and its
 (unchanged) ``_interval`` and ``_seam_blocked`` helpers.
 """
 

@@ -2,7 +2,7 @@
 
 Nothing here talks to the ROS graph or plans: every function maps message
 objects (``visualization_msgs``, ``geometry_msgs``, ``nav_msgs``) to numpy arrays and
-:class:`~pathcoord_ros.core.geometry.ConvexPolyhedron` obstacles or back, so the node
+:class:`~pathcoord_ros.core.world.geometry.ConvexPolyhedron` obstacles or back, so the node
 stays a thin adapter and everything here is testable without a running ROS graph. The
 one piece of state, :class:`MeshCache` (converted meshes by URI, scale and file stamp),
 is owned and passed in by the caller.
@@ -11,7 +11,7 @@ Input policy (docs/INTERFACE.md): a bad marker or a bad pose is REJECTED with a
 warning that names it (``ns/id`` for markers, the index for goal poses) and the rest of
 the message is kept. Functions therefore return ``(result, warnings)``; only a problem
 that spoils a whole message (a frame mismatch of a ``PoseArray``) raises
-:class:`~pathcoord_ros.core.errors.InputError`.
+:class:`~pathcoord_ros.core.base.errors.InputError`.
 
 Frame policy: frames are compared as tf2 does, without a leading slash (``"/map"`` is
 ``"map"``, :func:`normalize_frame`). A marker that adds an obstacle, a ``PoseArray``, a
@@ -44,9 +44,9 @@ from nav_msgs.msg import Path
 from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
-from ..core.errors import InputError, InvalidGoalError, PathcoordError
-from ..core.geometry import MAX_COORDINATE, ConvexPolyhedron, read_mesh_file
-from ..core.mesh import MeshPieces, decompose
+from ..core.base.errors import InputError, InvalidGoalError, PathcoordError
+from ..core.world.geometry import MAX_COORDINATE, ConvexPolyhedron, read_mesh_file
+from ..core.world.mesh import MeshPieces, decompose
 
 ObstacleKey = tuple[str, int]
 
@@ -169,7 +169,7 @@ def pose_array_to_goals(msg: PoseArray, frame_id: str, what: str = "the goals me
 
     A goal list is one unit (INTERFACE.md): if any pose has a non-finite position or one
     beyond +-MAX_COORDINATE (1e9 m), or the message is in another frame (or none), the
-    whole list is refused with :class:`~pathcoord_ros.core.errors.InvalidGoalError`
+    whole list is refused with :class:`~pathcoord_ros.core.base.errors.InvalidGoalError`
     naming the first bad pose's index (``index``; None for the frame). Planning the
     other goals would let the caller believe every goal is covered. Orientations are
     ignored.

@@ -56,7 +56,7 @@ from visualization_msgs.msg import MarkerArray
 from pathcoord_interfaces.action import ComputeTour
 from pathcoord_interfaces.srv import PlanTour
 
-from ..core.errors import InputError
+from ..core.base.errors import InputError
 from . import conversions as conv
 from .node import LATCHED_QOS, NODE_NAME
 from .tour_answer import CODE_NAMES
@@ -214,7 +214,7 @@ def _compute_tour(demo: _Demo, action: ActionClient, request: PlanTour.Request) 
 
 def run(opts: argparse.Namespace, ros_args: list[str]) -> int:
     """The round trip of the module docstring; returns the exit status."""
-    from ..core.scene import load_scene
+    from ..core.world.scene import load_scene
 
     scene_path = opts.scene or default_scene_path()
     try:

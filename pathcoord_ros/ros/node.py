@@ -97,7 +97,7 @@ Policies:
   spinning until their answers ("the node is shutting down") are sent, and only then
   destroys the node (rclpy 7.1's ``Executor.shutdown()`` does not wait for callbacks).
 - **Replanning.** The node keeps the legs of its last tour plan (a
-  :class:`~pathcoord_ros.core.legcache.LegCache`) and the next plan reuses every leg that
+  :class:`~pathcoord_ros.core.legs.cache.LegCache`) and the next plan reuses every leg that
   provably stays shortest after the change of obstacles and goals since; the answer says
   ``legs_reused`` and ``legs_planned`` (details under ``pairwise.cache``).
 """
@@ -138,8 +138,7 @@ from visualization_msgs.msg import MarkerArray
 from pathcoord_interfaces.action import ComputeTour
 from pathcoord_interfaces.srv import PlanTour
 
-from ..core import planner
-from ..core.errors import (
+from ..core.base.errors import (
     BudgetExceeded,
     InputError,
     InvalidGoalError,
@@ -149,12 +148,13 @@ from ..core.errors import (
     PlanningError,
     VerificationError,
 )
-from ..core.geometry import ConvexPolyhedron
-from ..core.legcache import LegCache
-from ..core.params import PARAM_SPECS, SPECS, Params, ParamSpec
-from ..core.progress import Progress
-from ..core.scene import save_scene, scene_from_parts
-from ..core.warmup import load_kernels
+from ..core.base.params import PARAM_SPECS, SPECS, Params, ParamSpec
+from ..core.base.progress import Progress
+from ..core.coordinator import planner
+from ..core.coordinator.warmup import load_kernels
+from ..core.legs.cache import LegCache
+from ..core.world.geometry import ConvexPolyhedron
+from ..core.world.scene import save_scene, scene_from_parts
 from . import conversions as conv
 from . import tour_answer as answer
 from .tour_answer import FrameMismatchError, NoGoalsError
@@ -282,7 +282,7 @@ class PathCoordinator(Node):
     """The Path Coordinator node (see the module docstring for its interface and policies).
 
     ``kwargs`` go to :class:`rclpy.node.Node` (``context``, ``namespace``,
-    ``parameter_overrides``, ...). Raises :class:`~pathcoord_ros.core.errors.ParameterError`
+    ``parameter_overrides``, ...). Raises :class:`~pathcoord_ros.core.base.errors.ParameterError`
     when a parameter given at start-up (e.g. in the params file) is invalid.
 
     The parameters are declared here; the topics and services are made by

@@ -3,7 +3,7 @@
 ``pathcoord_interfaces/srv/PlanTour`` and ``action/ComputeTour`` share their answer
 (the service's response = the action's result, same constants). This module maps every
 failure to exactly one error code (:func:`error_code_of`) and fills the answer from a
-:class:`~pathcoord_ros.core.planner.PlanResult` (:func:`fill_success`,
+:class:`~pathcoord_ros.core.coordinator.planner.PlanResult` (:func:`fill_success`,
 :func:`fill_failure`), so that the service and the action answer alike.
 """
 
@@ -17,7 +17,7 @@ from nav_msgs.msg import Path
 
 from pathcoord_interfaces.srv import PlanTour
 
-from ..core.errors import (
+from ..core.base.errors import (
     BudgetExceeded,
     DuplicateGoalsError,
     GoalInObstacleError,

@@ -26,15 +26,13 @@ slab polygon + B(r).
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 import numpy as np
 
-from .errors import ShapeError
+from ..base.errors import ShapeError
 from .geometry import ConvexPolyhedron
-
-if TYPE_CHECKING:  # pragma: no cover
-    from .world import World
+from .spatial import overlapping_boxes
 
 #: Half-thickness of the slab standing for a zero-thickness wall, relative to the wall's
 #: size (its bounding-box diagonal). Paths keep this much clearance from a wall at r = 0.
@@ -43,12 +41,30 @@ WALL_HALF_THICKNESS = 1e-6
 Contact = tuple[int, int, int, int]
 
 
-def face_contacts(world: World) -> list[Contact]:
+class Solids(Protocol):
+    """What this module needs of the stacked world (:class:`.world.World` is one): the
+    obstacles' boxes and facet planes, the clip interval of a segment by one obstacle, and
+    the point-in-solid test. Declared here so that the world may use the seams without
+    the seams depending on the world."""
+
+    tol: float
+    aabb_min: np.ndarray
+    aabb_max: np.ndarray
+    facet_normals: np.ndarray
+    facet_offsets: np.ndarray
+    facet_start: np.ndarray
+    n_obstacles: int
+    seams: list[Contact]
+
+    def _interval(self, j: int, P: np.ndarray, D: np.ndarray, shrink: float) -> tuple[np.ndarray, np.ndarray]: ...
+
+    def points_inside(self, X: Any) -> np.ndarray: ...
+
+
+def face_contacts(world: Solids) -> list[Contact]:
     """Pairs of obstacles that touch face to face: ``(j, f, k, g)`` with facet f of j and
     facet g of k in one plane (offsets within ``world.tol``), normals opposite; global
     facet indices, j < k."""
-    from .world import overlapping_boxes  # the spatial index (world imports this module)
-
     out: list[Contact] = []
     t = world.tol
     lo, hi = world.aabb_min, world.aabb_max
@@ -72,7 +88,7 @@ def face_contacts(world: World) -> list[Contact]:
     return out
 
 
-def on_face(world: World, j: int, f: int, X: np.ndarray) -> np.ndarray:
+def on_face(world: Solids, j: int, f: int, X: np.ndarray) -> np.ndarray:
     """Points of X within tol of obstacle j's facet f and strictly inside (by more than
     tol) all its other facets: in the relative interior of that face."""
     f0, f1 = world.facet_start[j], world.facet_start[j + 1]
@@ -83,7 +99,7 @@ def on_face(world: World, j: int, f: int, X: np.ndarray) -> np.ndarray:
     return ok & np.all(g > world.tol, axis=1)
 
 
-def segments_in_seams(world: World, P: np.ndarray, Q: np.ndarray, idx: np.ndarray,
+def segments_in_seams(world: Solids, P: np.ndarray, Q: np.ndarray, idx: np.ndarray,
                       contacts: list[Contact] | None = None) -> list[tuple[np.ndarray, int, int]]:
     """Of the segments ``P[idx] -> Q[idx]``, those lying in a seam over a length > tol;
     returns ``(segment indices, j, k)`` per contact that blocks some."""
@@ -129,7 +145,7 @@ def segments_in_seams(world: World, P: np.ndarray, Q: np.ndarray, idx: np.ndarra
 _PROBE = 1e3
 
 
-def _covered_around(world: World, X: np.ndarray, D: np.ndarray, n: int = 8) -> np.ndarray:
+def _covered_around(world: Solids, X: np.ndarray, D: np.ndarray, n: int = 8) -> np.ndarray:
     """Whether each point X[i] is surrounded, in the plane perpendicular to D[i], by
     obstacles: all ``n`` probe points at distance ``_PROBE * tol`` lie inside one (or in a
     seam). A segment in the boundary of a face contact, where more than two solids meet
@@ -147,7 +163,7 @@ def _covered_around(world: World, X: np.ndarray, D: np.ndarray, n: int = 8) -> n
     return inside.reshape(len(X), n).all(axis=1)
 
 
-def points_in_seams(world: World, X: np.ndarray, owner: np.ndarray) -> np.ndarray:
+def points_in_seams(world: Solids, X: np.ndarray, owner: np.ndarray) -> np.ndarray:
     """``owner`` (index of the obstacle containing each point, -1 if none) with the
     points free so far but lying in a seam set to the seam's first obstacle."""
     res = owner.copy()

@@ -38,17 +38,16 @@ def load_kernels() -> float:
         if _loaded_in is not None:
             return 0.0
         t0 = time.perf_counter()
-        from .geometry import ConvexPolyhedron
+        from ..base.params import Params
+        from ..legs.leg import all_pairs, plan_leg, prepare_scene
+        from ..legs.mga import ResultStore
+        from ..legs.rca import path_length, rca_batch, rca_sweep
+        from ..legs.vgraph import VisibilityGraph
+        from ..tour.localsearch import warm_up
+        from ..tour.tsp import solve_tsp
+        from ..world.geometry import ConvexPolyhedron
+        from ..world.world import World
         from .lazy import lower_bounds, one_bend_lengths, visibility
-        from .legs import plan_leg, prepare_scene
-        from .localsearch import warm_up
-        from .mga import ResultStore
-        from .pairwise import all_pairs
-        from .params import Params
-        from .rca import path_length, rca_batch, rca_sweep
-        from .tsp import solve_tsp
-        from .vgraph import VisibilityGraph
-        from .world import World
 
         world = World([ConvexPolyhedron.box([2.5, 1.0, 0.0], [4.0, 3.0, 2.0], "warm_up_box")])
         leg = np.array([[3.0, 0.5, 0.5], [3.5, 4.0, 3.0]])

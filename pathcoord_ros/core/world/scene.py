@@ -39,7 +39,7 @@ import numpy as np
 import yaml
 from scipy.spatial import cKDTree
 
-from .errors import (
+from ..base.errors import (
     DuplicateGoalsError,
     GoalInObstacleError,
     InputError,
@@ -49,7 +49,7 @@ from .errors import (
 )
 from .geometry import MAX_COORDINATE, ConvexPolyhedron, union_bounds
 from .mesh import MeshPieces, decompose
-from .world import World
+from .world import World, grown_world
 
 _TOP_KEYS = {"frame_id", "robot_radius", "obstacles", "goals", "start", "params", "tour"}
 _SHAPE_KEYS = ("box", "vertices", "mesh", "pieces")
@@ -107,10 +107,8 @@ class Scene:
             raise SceneError(f"robot_radius must be finite and >= 0, got {robot_radius!r}")
         if r not in self._worlds:
             # shared by content with every other scene of the same obstacles and radius
-            # (the prepared scene keeps the seeding graph built over this world)
-            from .legs import prepare_scene
-
-            self._worlds[r] = prepare_scene(self.obstacles, r).world
+            # (what the legs derive from it, the seeding graph, is shared with it)
+            self._worlds[r] = grown_world(self.obstacles, r)
         return self._worlds[r]
 
 
@@ -209,8 +207,8 @@ def load_mesh_pieces(path: str, name: str, scale: Any = (1.0, 1.0, 1.0), transfo
     """A mesh file as convex pieces under the ``mesh.*`` parameters in ``options``
     (defaults from the parameter table): read with ``read_mesh_file``, then
     :func:`.mesh.decompose`."""
+    from ..base.params import SPECS
     from .geometry import read_mesh_file
-    from .params import SPECS
 
     opts = options or {}
     mode = opts.get("mesh.decomposition", SPECS["mesh.decomposition"].default)
@@ -298,7 +296,7 @@ def _scene_params(raw: Any) -> dict[str, Any]:
         return {}
     if not isinstance(raw, Mapping):
         raise SceneError(f"params must be a mapping of parameter names to values, got {raw!r}")
-    from .params import SPECS, Params
+    from ..base.params import SPECS, Params
 
     for k in raw:
         if k in ("frame_id", "robot_radius"):
@@ -466,7 +464,7 @@ def scene_to_dict(scene: Scene, params: Mapping[str, Any] | None = None) -> dict
     if scene.start is not None:
         out["start"] = np.asarray(scene.start, dtype=float).tolist()
     if params:
-        from .params import SPECS
+        from ..base.params import SPECS
 
         kept = {k: (v.item() if isinstance(v, np.generic) else v) for k, v in params.items()
                 if k not in ("frame_id", "robot_radius") and k in SPECS and not SPECS[k].node_only

@@ -16,18 +16,25 @@ between them. Per obstacle, a segment lying in it only touches each, but it runs
 the union of the two, so by default it is BLOCKED. ``World(..., block_seams=False)``
 lets it pass (what the reference solutions in data/scenes assume, e.g. gate.yaml pair
 2-5). ``World.seams`` lists the touching facet pairs either way.
+
+Grown worlds are shared by content (:func:`grown_world`): the same original shapes grown
+by the same radius give the same World object among the last few built, so that what
+other rooms derive from a world once (:meth:`World.derive`: the legs' prepared scene and
+its seeding graph) serves every scene and query on that obstacle set.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from typing import Any
+import hashlib
+import threading
+from collections import OrderedDict
+from collections.abc import Callable, Sequence
+from typing import Any, TypeVar
 
 import numpy as np
-from scipy.spatial import cKDTree
 
+from ..base.errors import InputError
 from . import seams, spatial
-from .errors import InputError
 from .geometry import ConvexPolyhedron, union_bounds
 
 # Target size of the temporary arrays of one chunk of segment tests.
@@ -35,30 +42,7 @@ _CHUNK_BYTES = 48 * 2**20
 # Above this many obstacles, box-overlap candidates come from a KD-tree (not all pairs).
 _TREE_MIN = 32
 
-
-def overlapping_boxes(lo_a: np.ndarray, hi_a: np.ndarray, lo_b: np.ndarray, hi_b: np.ndarray,
-                      pad: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
-    """Index pairs ``(i, j)`` of boxes ``[lo_a[i], hi_a[i]]`` and ``[lo_b[j], hi_b[j]]`` that
-    overlap (closed, grown by ``pad``), sorted by j then i: a spatial index instead of
-    all-against-all tests.
-
-    Two overlapping boxes have centres no farther apart than the sum of their half
-    diagonals, so a KD-tree over A's centres, asked for the ball of radius
-    ``r_b + max r_a`` around each of B's centres, gives a superset; the exact box test
-    follows."""
-    lo_a, hi_a = np.asarray(lo_a, float).reshape(-1, 3), np.asarray(hi_a, float).reshape(-1, 3)
-    lo_b, hi_b = np.asarray(lo_b, float).reshape(-1, 3), np.asarray(hi_b, float).reshape(-1, 3)
-    if not len(lo_a) or not len(lo_b):
-        return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    ca, cb = (lo_a + hi_a) / 2, (lo_b + hi_b) / 2
-    ra = np.linalg.norm(hi_a - lo_a, axis=1) / 2
-    rb = np.linalg.norm(hi_b - lo_b, axis=1) / 2
-    lists = cKDTree(ca).query_ball_point(cb, rb + ra.max() + 2 * pad + 1e-12 * (1 + np.abs(cb).max()))
-    lens = np.fromiter((len(x) for x in lists), dtype=np.int64, count=len(lists))
-    jb = np.repeat(np.arange(len(lo_b)), lens)
-    ia = np.fromiter((k for x in lists for k in sorted(x)), dtype=np.int64, count=int(lens.sum()))
-    ok = np.all(lo_a[ia] <= hi_b[jb] + pad, axis=1) & np.all(hi_a[ia] >= lo_b[jb] - pad, axis=1)
-    return ia[ok], jb[ok]
+_T = TypeVar("_T")
 
 
 class World:
@@ -83,6 +67,11 @@ class World:
         self, obstacles: Sequence[ConvexPolyhedron], tol: float | None = None, block_seams: bool = True
     ) -> None:
         self.obstacles: list[ConvexPolyhedron] = list(obstacles)
+        #: what other rooms derive from this world once, by name (see :meth:`derive`)
+        self.derived: dict[str, Any] = {}
+        self._derive_lock = threading.Lock()
+        #: the content key of the original shapes and radius, when :func:`grown_world` built it
+        self.shapes_key: str | None = None
         obs = self.obstacles
         self.names: list[str] = [o.name for o in obs]
         b = union_bounds(obs)
@@ -178,7 +167,7 @@ class World:
         cuts: dict[int, list[tuple[float, float]]] = {}
         t = self.tol
         if self.n_obstacles > _TREE_MIN:
-            ie, jo = overlapping_boxes(emin, emax, self.aabb_min, self.aabb_max)
+            ie, jo = spatial.overlapping_boxes(emin, emax, self.aabb_min, self.aabb_max)
             splits = np.searchsorted(jo, np.arange(self.n_obstacles + 1))
         for j in range(self.n_obstacles):
             if self.n_obstacles > _TREE_MIN:
@@ -243,6 +232,15 @@ class World:
         self.edge_owner = np.asarray(owners, dtype=np.int64)
         self.edge_a = self.vertex_points[self.edge_vertex_ids[:, 0]]
         self.edge_b = self.vertex_points[self.edge_vertex_ids[:, 1]]
+
+    def derive(self, name: str, make: Callable[[World], _T]) -> _T:
+        """``make(self)``, computed once per world and kept under ``name`` (thread-safe:
+        concurrent callers wait for one computation). How a higher room keeps what it
+        derives from a world (the legs' prepared scene) without the world knowing it."""
+        with self._derive_lock:
+            if name not in self.derived:
+                self.derived[name] = make(self)
+            return self.derived[name]
 
     def __repr__(self) -> str:
         return (
@@ -347,7 +345,7 @@ class World:
             x = X[c0 : c0 + step]
             res = np.full(len(x), -1, dtype=np.int64)
             if self.n_obstacles > _TREE_MIN:
-                ip, jo = overlapping_boxes(x, x, self.aabb_min, self.aabb_max)
+                ip, jo = spatial.overlapping_boxes(x, x, self.aabb_min, self.aabb_max)
                 sp = np.searchsorted(jo, np.arange(self.n_obstacles + 1))
                 groups = ((j, ip[sp[j]:sp[j + 1]]) for j in np.unique(jo))
             else:
@@ -375,3 +373,50 @@ class World:
         if self.n_obstacles == 0:
             return np.zeros((len(X), 0))
         return -np.maximum.reduceat(g, self.facet_start[:-1], axis=1)
+
+
+_GROWN: OrderedDict[str, World] = OrderedDict()
+_GROWN_LOCK = threading.Lock()
+#: How many grown worlds are kept by content (each holds its derived data, e.g. a seeding graph).
+GROWN_KEEP = 8
+
+
+def shapes_key(obstacles: Sequence[ConvexPolyhedron], robot_radius: float) -> str:
+    """A content hash of original shapes (names and vertices, in order) and a radius."""
+    h = hashlib.sha256(np.float64(robot_radius).tobytes())
+    for o in obstacles:
+        h.update(o.name.encode())
+        h.update(np.ascontiguousarray(o.vertices, dtype=np.float64).tobytes())
+    return h.hexdigest()
+
+
+def grown_world(obstacles: Sequence[ConvexPolyhedron], robot_radius: float = 0.0) -> World:
+    """The World of ``obstacles`` (ORIGINAL shapes) grown by ``robot_radius``: the same
+    object as for any earlier call with equal shapes and radius among the last
+    :data:`GROWN_KEEP`, so that repeated queries on one obstacle set (the node's
+    ``plan_path``, a replanning loop) share what is derived from it."""
+    r = float(robot_radius)
+    key = shapes_key(obstacles, r)
+    with _GROWN_LOCK:
+        w = _GROWN.get(key)
+        if w is not None:
+            _GROWN.move_to_end(key)
+            return w
+    w = World([o.grown(r) for o in obstacles])
+    w.shapes_key = key
+    with _GROWN_LOCK:
+        w = _GROWN.setdefault(key, w)
+        while len(_GROWN) > GROWN_KEEP:
+            _GROWN.popitem(last=False)
+    return w
+
+
+def forget_grown_worlds(keep: Sequence[World] = ()) -> None:
+    """Forget the worlds kept by content but those in ``keep``: a benchmark's 'from
+    scratch' run must not find the seeding graph an earlier plan built on the same
+    obstacles; a replan may find the one its previous plan built."""
+    with _GROWN_LOCK:
+        _GROWN.clear()
+        for w in keep:
+            if w.shapes_key is not None:
+                _GROWN[w.shapes_key] = w

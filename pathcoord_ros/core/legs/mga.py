@@ -51,8 +51,9 @@ from functools import cached_property
 import numpy as np
 from numba import njit
 
+from ..datastructures.keytable import KeyTable, grown
+from ..world.world import World
 from .rca import rca_ragged
-from .world import World
 
 
 def segment_segment_closest(p0: np.ndarray, p1: np.ndarray, q0: np.ndarray, q1: np.ndarray
@@ -178,118 +179,8 @@ class _Cached:
     id: int = -1
 
 
-_FNV0 = np.uint64(1469598103934665603)
-_FNV1 = np.uint64(1099511628211)
-
-
-@njit(cache=True, nogil=True)
-def _key_hash(keys, r, nb, uid):
-    """FNV-1a hash of row ``r``'s first ``nb`` key bytes and its problem ``uid``."""
-    h = _FNV0 ^ np.uint64(uid)
-    h *= _FNV1
-    for x in range(nb):
-        h = (h ^ np.uint64(keys[r, x])) * _FNV1
-    return h
-
-
-@njit(cache=True, nogil=True)
-def _store_lookup(keys, nbytes, uid, table, kbuf, koff, kuid, out):
-    """``out[r]``: the id of row r's key (problem ``uid[r]``, bytes ``keys[r, :nbytes[r]]``)
-    in the open-addressing ``table`` of stored keys, or ``-1 - j`` when it is not stored,
-    ``j`` the first row of this batch with the same key."""
-    mask = np.uint64(table.shape[0] - 1)
-    R = keys.shape[0]
-    size = 1
-    while size < 2 * R + 2:
-        size *= 2
-    lmask = np.uint64(size - 1)
-    local = np.full(size, -1, dtype=np.int64)
-    for r in range(R):
-        nb = nbytes[r]
-        h = _key_hash(keys, r, nb, uid[r])
-        slot = np.int64(h & mask)
-        found = -1
-        while table[slot] >= 0:
-            i = table[slot]
-            if kuid[i] == uid[r] and koff[i + 1] - koff[i] == nb:
-                same = True
-                for x in range(nb):
-                    if kbuf[koff[i] + x] != keys[r, x]:
-                        same = False
-                        break
-                if same:
-                    found = i
-                    break
-            slot = np.int64((np.uint64(slot) + np.uint64(1)) & mask)
-        if found >= 0:
-            out[r] = found
-            continue
-        ls = np.int64(h & lmask)
-        first = r
-        while local[ls] >= 0:
-            j = local[ls]
-            if uid[j] == uid[r] and nbytes[j] == nb:
-                same = True
-                for x in range(nb):
-                    if keys[j, x] != keys[r, x]:
-                        same = False
-                        break
-                if same:
-                    first = j
-                    break
-            ls = np.int64((np.uint64(ls) + np.uint64(1)) & lmask)
-        if first == r:
-            local[ls] = r
-        out[r] = -1 - first
-    return out
-
-
-@njit(cache=True, nogil=True)
-def _store_insert(keys, nbytes, uid, rows, id0, table, kbuf, koff, kuid):
-    """Store the (new, distinct) keys of ``rows`` as ids ``id0, id0 + 1, ...`` (the
-    buffers have room; the table stays at most half full)."""
-    mask = np.uint64(table.shape[0] - 1)
-    for x in range(rows.shape[0]):
-        r = rows[x]
-        i = id0 + x
-        nb = nbytes[r]
-        koff[i + 1] = koff[i] + nb
-        for y in range(nb):
-            kbuf[koff[i] + y] = keys[r, y]
-        kuid[i] = uid[r]
-        slot = np.int64(_key_hash(keys, r, nb, uid[r]) & mask)
-        while table[slot] >= 0:
-            slot = np.int64((np.uint64(slot) + np.uint64(1)) & mask)
-        table[slot] = i
-
-
-@njit(cache=True, nogil=True)
-def _store_rehash(n, kbuf, koff, kuid, table):
-    """Every stored key (ids ``0..n-1``) into the empty ``table``."""
-    mask = np.uint64(table.shape[0] - 1)
-    for i in range(n):
-        nb = koff[i + 1] - koff[i]
-        h = _FNV0 ^ np.uint64(kuid[i])
-        h *= _FNV1
-        for x in range(nb):
-            h = (h ^ np.uint64(kbuf[koff[i] + x])) * _FNV1
-        slot = np.int64(h & mask)
-        while table[slot] >= 0:
-            slot = np.int64((np.uint64(slot) + np.uint64(1)) & mask)
-        table[slot] = i
-
-
-def _grown(a: np.ndarray, need: int) -> np.ndarray:
-    """``a``, or a copy with room for at least ``need`` entries (doubling)."""
-    if len(a) >= need:
-        return a
-    out = np.empty((max(2 * len(a), need),) + a.shape[1:], dtype=a.dtype)
-    out[:len(a)] = a
-    return out
-
-
 class ResultStore:
-    """The results an evaluator has computed, by chromosome: a compiled hash table from
+    """The results an evaluator has computed, by chromosome: a :class:`.KeyTable` from
     (problem, packed chromosome bits) to a result id, and per id the RCA length, the
     colliding segments, and where its edge parameters and visiting order lie in two flat
     buffers. A whole population is looked up and stored with one compiled call each; a
@@ -297,11 +188,7 @@ class ResultStore:
     same object for one id)."""
 
     def __init__(self) -> None:
-        self.n = 0
-        self.table = np.full(1024, -1, dtype=np.int64)
-        self.kbuf = np.empty(4096, dtype=np.uint8)
-        self.koff = np.zeros(257, dtype=np.int64)
-        self.kuid = np.empty(256, dtype=np.int64)
+        self.keys = KeyTable()
         self.length = np.empty(256)
         self.collisions = np.empty(256, dtype=np.int64)
         self.tlo = np.zeros(257, dtype=np.int64)
@@ -309,11 +196,15 @@ class ResultStore:
         self.obuf = np.empty(4096, dtype=np.int64)
         self._memo: dict[int, _Cached] = {}
 
+    @property
+    def n(self) -> int:
+        """How many results are stored (ids ``0..n-1``)."""
+        return self.keys.n
+
     def lookup(self, keys: np.ndarray, nbytes: np.ndarray, uid: np.ndarray) -> np.ndarray:
         """Per row of ``keys`` (R, nb) uint8: its result id, or ``-1 - j`` when it is not
         stored (``j``: the first row of ``keys`` with the same chromosome)."""
-        return _store_lookup(keys, nbytes, uid, self.table, self.kbuf, self.koff, self.kuid,
-                             np.empty(len(keys), dtype=np.int64))
+        return self.keys.lookup(keys, nbytes, uid)
 
     def add(self, keys: np.ndarray, nbytes: np.ndarray, uid: np.ndarray, rows: np.ndarray,
             lengths: np.ndarray, collisions: np.ndarray, t: np.ndarray, order: np.ndarray,
@@ -321,32 +212,21 @@ class ResultStore:
         """Store the results of the (new, distinct) rows ``rows`` of ``keys``: row x's
         edge parameters and visiting order are the x-th run of ``counts[x]`` entries of
         ``t`` and ``order``. Returns the first new id (the rows get consecutive ids)."""
-        k = len(rows)
-        n0, n1 = self.n, self.n + k
-        if 2 * n1 > len(self.table):
-            size = len(self.table)
-            while 2 * n1 > size:
-                size *= 2
-            self.table = np.full(size, -1, dtype=np.int64)
-            _store_rehash(n0, self.kbuf, self.koff, self.kuid, self.table)
-        self.koff = _grown(self.koff, n1 + 1)
-        self.kbuf = _grown(self.kbuf, int(self.koff[n0]) + int(np.sum(nbytes[rows])))
-        self.kuid = _grown(self.kuid, n1)
-        _store_insert(keys, nbytes, uid, rows, n0, self.table, self.kbuf, self.koff, self.kuid)
-        self.length = _grown(self.length, n1)
-        self.collisions = _grown(self.collisions, n1)
+        n0 = self.keys.insert(keys, nbytes, uid, rows)
+        n1 = self.keys.n
+        self.length = grown(self.length, n1)
+        self.collisions = grown(self.collisions, n1)
         self.length[n0:n1] = lengths
         self.collisions[n0:n1] = collisions
-        self.tlo = _grown(self.tlo, n1 + 1)
+        self.tlo = grown(self.tlo, n1 + 1)
         e0 = int(self.tlo[n0])
         np.cumsum(counts, out=self.tlo[n0 + 1:n1 + 1])
         self.tlo[n0 + 1:n1 + 1] += e0
         e1 = int(self.tlo[n1])
-        self.tbuf = _grown(self.tbuf, e1)
-        self.obuf = _grown(self.obuf, e1)
+        self.tbuf = grown(self.tbuf, e1)
+        self.obuf = grown(self.obuf, e1)
         self.tbuf[e0:e1] = t
         self.obuf[e0:e1] = order
-        self.n = n1
         return n0
 
     def result(self, i: int) -> _Cached:

@@ -50,13 +50,13 @@ from typing import Any
 
 import numpy as np
 
-from .errors import InputError
-from .geometry import ConvexPolyhedron
-from .legs import PreparedScene, leg_params_key, plan_legs
-from .pairwise import PairPath
-from .params import Params
-from .progress import Reporter
-from .world import World
+from ..base.errors import InputError
+from ..base.params import Params
+from ..base.progress import Reporter
+from ..world.geometry import ConvexPolyhedron
+from ..world.world import World
+from .avoidance import PairPath
+from .leg import PreparedScene, leg_params_key, plan_legs
 
 #: Version of the serialised form (:meth:`LegCache.to_json`).
 FORMAT_VERSION = 1

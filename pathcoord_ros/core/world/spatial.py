@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import numpy as np
 from numba import njit
+from scipy.spatial import cKDTree
 
 _LEAF = 4          # obstacles per leaf of the tree
 STACK = 128       # traversal stack depth (the tree's depth is about log2(n / _LEAF) + 1)
@@ -254,3 +255,28 @@ def segments_all_blocks(P, Q, fn, fo, fstart, alo, ahi, tlo, thi, child, tstart,
         _canonical(P, Q, i, p, d)
         segment_first_block(p, d, fn, fo, fstart, alo, ahi, tlo, thi, child, tstart, tcount, order,
                             tol, margin, stack, True, out[i])
+
+
+def overlapping_boxes(lo_a: np.ndarray, hi_a: np.ndarray, lo_b: np.ndarray, hi_b: np.ndarray,
+                      pad: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """Index pairs ``(i, j)`` of boxes ``[lo_a[i], hi_a[i]]`` and ``[lo_b[j], hi_b[j]]`` that
+    overlap (closed, grown by ``pad``), sorted by j then i: a spatial index instead of
+    all-against-all tests.
+
+    Two overlapping boxes have centres no farther apart than the sum of their half
+    diagonals, so a KD-tree over A's centres, asked for the ball of radius
+    ``r_b + max r_a`` around each of B's centres, gives a superset; the exact box test
+    follows."""
+    lo_a, hi_a = np.asarray(lo_a, float).reshape(-1, 3), np.asarray(hi_a, float).reshape(-1, 3)
+    lo_b, hi_b = np.asarray(lo_b, float).reshape(-1, 3), np.asarray(hi_b, float).reshape(-1, 3)
+    if not len(lo_a) or not len(lo_b):
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    ca, cb = (lo_a + hi_a) / 2, (lo_b + hi_b) / 2
+    ra = np.linalg.norm(hi_a - lo_a, axis=1) / 2
+    rb = np.linalg.norm(hi_b - lo_b, axis=1) / 2
+    lists = cKDTree(ca).query_ball_point(cb, rb + ra.max() + 2 * pad + 1e-12 * (1 + np.abs(cb).max()))
+    lens = np.fromiter((len(x) for x in lists), dtype=np.int64, count=len(lists))
+    jb = np.repeat(np.arange(len(lo_b)), lens)
+    ia = np.fromiter((k for x in lists for k in sorted(x)), dtype=np.int64, count=int(lens.sum()))
+    ok = np.all(lo_a[ia] <= hi_b[jb] + pad, axis=1) & np.all(hi_a[ia] >= lo_b[jb] - pad, axis=1)
+    return ia[ok], jb[ok]

@@ -42,7 +42,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.special import expit
 
-from .errors import InputError
+from ..base.errors import InputError
 
 __all__ = [
     "HopfieldResult",

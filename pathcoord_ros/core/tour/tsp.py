@@ -51,10 +51,10 @@ from typing import Any
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from .errors import InputError
+from ..base.errors import InputError
+from ..base.params import Params
 from .hopfield import hopfield_run, is_permutation_matrix
 from .localsearch import greedy_edges, ils_run, local_search, neighbour_lists, tour_cost
-from .params import Params
 
 __all__ = [
     "HELD_KARP_MAX",

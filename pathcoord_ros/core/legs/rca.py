@@ -52,7 +52,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from .errors import InputError
+from ..base.errors import InputError
 
 __all__ = ["RCAResult", "path_length", "rca", "rca_batch", "rca_matrix", "rca_ragged", "rca_sweep"]
 

@@ -29,8 +29,8 @@ import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import connected_components
 
-from .errors import InputError, PlanningError, UnreachableError
-from .params import Params
+from ..base.errors import InputError, PlanningError, UnreachableError
+from ..base.params import Params
 from .tsp import TSPResult, solve_tsp
 
 __all__ = ["Tour", "build_tour"]

@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 from scipy.spatial import ConvexHull, HalfspaceIntersection, QhullError, cKDTree
 
-from .errors import ShapeError
+from ..base.errors import ShapeError
 
 # Relative tolerances (times the shape's size).
 _MERGE_TOL = 1e-6  # coplanar hull triangles (normal + offset/size) are one facet below this

@@ -38,18 +38,18 @@ from __future__ import annotations
 import hashlib
 import threading
 import time
-from collections import OrderedDict
 from collections.abc import Sequence
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from .errors import BudgetExceeded
-from .geometry import ConvexPolyhedron
-from .pairwise import PairPath, bent_paths, ellipse_sums, ellipsoid_candidates, graph_samples
-from .params import Params
-from .progress import Reporter
+from ..base.errors import BudgetExceeded
+from ..base.params import Params
+from ..base.progress import Reporter
+from ..world.geometry import ConvexPolyhedron
+from ..world.world import World, forget_grown_worlds, grown_world
+from .avoidance import PairPath, bent_paths, ellipse_sums, ellipsoid_candidates, graph_samples
 from .vgraph import ObstacleGraph, VisibilityGraph
-from .world import World
 
 #: Parameter groups a leg depends on (the rest — TSP, node, budget — do not change a leg).
 LEG_PARAM_PREFIXES = ("robot_radius", "mga.", "rca.", "vgraph.", "pairwise.")
@@ -87,7 +87,6 @@ class PreparedScene:
         self._graphs: dict[tuple[int, float], ObstacleGraph] = {}
         self._lock = threading.Lock()
         self.legs_asked = 0            # blocked legs planned on this scene so far (see plan_legs)
-        self.shapes_key: str | None = None   # its key among the prepared scenes kept by content
 
     def __repr__(self) -> str:
         return f"PreparedScene({len(self.world.obstacles)} obstacles, key={self.key[:12]})"
@@ -128,59 +127,22 @@ class PreparedScene:
         return self._get(self._graph_key(params), deadline)
 
 
-_PREPARED: OrderedDict[str, PreparedScene] = OrderedDict()
-_PREPARED_LOCK = threading.Lock()
-_PREPARED_MAX = 8
-
-
-def _shapes_key(obstacles: Sequence[ConvexPolyhedron], robot_radius: float) -> str:
-    h = hashlib.sha256(np.float64(robot_radius).tobytes())
-    for o in obstacles:
-        h.update(o.name.encode())
-        h.update(np.ascontiguousarray(o.vertices, dtype=np.float64).tobytes())
-    return h.hexdigest()
-
-
 def prepare_scene(obstacles: World | Sequence[ConvexPolyhedron], robot_radius: float = 0.0) -> PreparedScene:
     """Prepare a scene once: ``obstacles`` are the ORIGINAL shapes (grown here by
     ``robot_radius``) or an already built :class:`.World` of grown ones.
 
-    Prepared scenes are reused: a World keeps its own, and original shapes are looked up
-    by content (their names and vertices, and the radius) among the last few prepared,
-    so that repeated queries on one obstacle set (the node's ``plan_path``, a replanning
-    loop) pay for the seeding graph once."""
-    if isinstance(obstacles, World):
-        with _PREPARED_LOCK:
-            ps = obstacles.__dict__.get("_prepared")
-            if ps is None:
-                ps = obstacles.__dict__["_prepared"] = PreparedScene(obstacles)
-        return ps
-    r = float(robot_radius)
-    key = _shapes_key(obstacles, r)
-    with _PREPARED_LOCK:
-        ps = _PREPARED.get(key)
-        if ps is not None:
-            _PREPARED.move_to_end(key)
-            return ps
-    ps = prepare_scene(World([o.grown(r) for o in obstacles]))
-    ps.shapes_key = key
-    with _PREPARED_LOCK:
-        _PREPARED[key] = ps
-        while len(_PREPARED) > _PREPARED_MAX:
-            _PREPARED.popitem(last=False)
-    return ps
+    The prepared scene is derived from its World once (:meth:`.World.derive`), and worlds
+    of original shapes are shared by content (:func:`.world.grown_world`), so that repeated
+    queries on one obstacle set (the node's ``plan_path``, a replanning loop) pay for the
+    seeding graph once."""
+    world = obstacles if isinstance(obstacles, World) else grown_world(obstacles, robot_radius)
+    return world.derive("prepared_scene", PreparedScene)
 
 
 def clear_prepared(keep: Sequence[PreparedScene] = ()) -> None:
-    """Forget the prepared scenes kept by content and keep only those in ``keep`` (scenes
-    :func:`prepare_scene` made from original shapes). A benchmark's 'from scratch' run
-    must not find the seeding graph an earlier plan built on the same obstacles; a replan
-    may find the one its previous plan built."""
-    with _PREPARED_LOCK:
-        _PREPARED.clear()
-        for ps in keep:
-            if ps.shapes_key is not None:
-                _PREPARED[ps.shapes_key] = ps
+    """Forget the prepared scenes of worlds kept by content but those in ``keep``
+    (:func:`.world.forget_grown_worlds`)."""
+    forget_grown_worlds([ps.world for ps in keep])
 
 
 def leg_params_key(params: Params) -> str:
@@ -370,3 +332,84 @@ def close_legs(points: np.ndarray, legs: dict[tuple[int, int], PairPath]) -> int
                                 graph_length=pp.graph_length, time_s=pp.time_s)
         changed += 1
     return changed
+
+
+@dataclass
+class PairwiseResult:
+    """All pairwise paths of one plan."""
+
+    lengths: np.ndarray                                   # (m, m), inf where no path
+    paths: dict[tuple[int, int], np.ndarray]              # i < j: points from i to j
+    info: dict[tuple[int, int], PairPath]
+    stats: dict = field(default_factory=dict)
+
+
+def shortest_path(world: World, points: np.ndarray, i: int, j: int, params: Params,
+                  graph: VisibilityGraph | None = None, trace: list | None = None,
+                  deadline: float | None = None, scale: float | None = None) -> PairPath:
+    """The shortest collision-free path from ``points[i]`` to ``points[j]`` (MGA + RCA).
+
+    A thin wrapper of :func:`.legs.plan_legs` on the world's prepared scene; ``graph``
+    (a connected :class:`.VisibilityGraph` over ``points``) and ``scale`` bypass the
+    prepared scene (tests and benches that build their own graph)."""
+    p = np.asarray(points[i], dtype=float)
+    q = np.asarray(points[j], dtype=float)
+    if graph is not None:
+        if not bool(world.segments_blocked(p[None], q[None])[0]):
+            return PairPath(i, j, float(np.linalg.norm(q - p)), np.vstack([p, q]), method="straight")
+        traces = {(i, j): trace} if trace is not None else None
+        return bent_paths(world, points, [(i, j)], params, graph=graph, traces=traces, deadline=deadline,
+                          scale=scale)[(i, j)]
+    traces = {(i, j): trace} if trace is not None else None
+    return plan_legs(prepare_scene(world), points, [(i, j)], params, deadline=deadline, traces=traces)[(i, j)]
+
+
+def all_pairs(world: World, points: np.ndarray, params: Params, deadline: float | None = None,
+              trace: dict[tuple[int, int], list] | None = None) -> PairwiseResult:
+    """Shortest collision-free paths between every pair of ``points`` (m, 3): the legs
+    (:func:`.legs.plan_legs` on the world's prepared scene), closed to a metric
+    (:func:`.legs.close_legs`)."""
+    t0 = time.monotonic()
+    pts = np.asarray(points, dtype=float).reshape(-1, 3)
+    m = len(pts)
+    prepared = prepare_scene(world)
+    pairs = [(int(a), int(b)) for a, b in zip(*np.triu_indices(m, k=1))]
+    info = plan_legs(prepared, pts, pairs, params, deadline=deadline, traces=trace)
+    timing = {"legs": time.monotonic() - t0}
+    t1 = time.monotonic()
+    closed = close_legs(pts, info)
+    timing["closure"] = time.monotonic() - t1
+    graph = prepared.built_graph(params)
+    res = summarise(m, info, graph, timing)
+    res.stats["closure"] = closed
+    return res
+
+
+def summarise(m: int, info: dict[tuple[int, int], PairPath], graph: ObstacleGraph | VisibilityGraph | None = None,
+              timing: dict[str, float] | None = None) -> PairwiseResult:
+    """The :class:`PairwiseResult` of the legs ``info`` (keys ``(i, j)``, i < j) over ``m``
+    points: the symmetric length matrix (0 on the diagonal, inf where no path exists or
+    where a pair was not planned), the paths, and the statistics the JSON reports."""
+    lengths = np.full((m, m), np.inf)
+    np.fill_diagonal(lengths, 0.0)
+    paths: dict[tuple[int, int], np.ndarray] = {}
+    for (a, b), pp in info.items():
+        lengths[a, b] = lengths[b, a] = pp.length
+        if pp.points is not None:
+            paths[(a, b)] = pp.points
+    methods = [p.method for p in info.values()]
+    stats = {
+        "pairs": len(info),
+        "straight": methods.count("straight"),
+        "bent": sum(1 for x in methods if x in ("mga", "exhaustive", "vgraph", "seed", "descent")),
+        "descent": methods.count("descent"),
+        "vgraph_fallback": methods.count("vgraph"),
+        "unreachable": methods.count("unreachable"),
+        "evaluations": int(sum(p.evaluations for p in info.values())),
+        "max_candidates": int(max([p.candidates for p in info.values()] + [0])),
+        "graph_links": 0 if graph is None else int(graph.n_links),
+        "graph_nodes": 0 if graph is None else int(len(graph.nodes)),
+        "graph_samples_per_edge": None if graph is None else int(graph.samples_per_edge),
+        "timing": dict(timing or {}),
+    }
+    return PairwiseResult(lengths=lengths, paths=paths, info=info, stats=stats)

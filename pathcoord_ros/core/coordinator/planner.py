@@ -37,18 +37,18 @@ from typing import Any
 
 import numpy as np
 
-from .errors import BudgetExceeded, InputError, UnreachableError, VerificationError
-from .executor import LegExecutor
-from .geometry import ConvexPolyhedron
+from ..base.errors import BudgetExceeded, InputError, UnreachableError, VerificationError
+from ..base.params import Params
+from ..base.progress import ProgressFn, Reporter
+from ..legs.avoidance import PairPath
+from ..legs.cache import LegCache
+from ..legs.executor import LegExecutor
+from ..legs.leg import PairwiseResult, plan_leg, prepare_scene, summarise
+from ..tour.tour import Tour, build_tour
+from ..tour.tsp import insert_cheapest
+from ..world.geometry import ConvexPolyhedron
+from ..world.scene import Scene, scene_from_parts
 from .lazy import close_blocked_legs, lazy_tour_search, lower_bounds, visibility
-from .legcache import LegCache
-from .legs import plan_leg, prepare_scene
-from .pairwise import PairPath, PairwiseResult, summarise
-from .params import Params
-from .progress import ProgressFn, Reporter
-from .scene import Scene, scene_from_parts
-from .tour import Tour, build_tour
-from .tsp import insert_cheapest
 from .verify import Verifier
 
 

@@ -37,11 +37,11 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from .pairwise import PairPath
-from .params import Params
-from .progress import Reporter
-from .tsp import TSPResult, insert_cheapest, open_length, solve_tsp, tour_length
-from .world import World
+from ..base.params import Params
+from ..base.progress import Reporter
+from ..legs.avoidance import PairPath
+from ..tour.tsp import TSPResult, insert_cheapest, open_length, solve_tsp, tour_length
+from ..world.world import World
 
 __all__ = ["LazyResult", "candidate_pairs", "close_blocked_legs", "lazy_tour_search", "lower_bounds", "one_bend_bounds",
            "visibility"]

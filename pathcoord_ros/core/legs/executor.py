@@ -44,13 +44,13 @@ from typing import Any
 
 import numpy as np
 
-from .errors import BudgetExceeded, ParameterError
-from .geometry import ConvexPolyhedron
-from .legs import PreparedScene, plan_legs
-from .pairwise import PairPath
-from .params import Params
-from .progress import Reporter
-from .world import World
+from ..base.errors import BudgetExceeded, ParameterError
+from ..base.params import Params
+from ..base.progress import Reporter
+from ..world.geometry import ConvexPolyhedron
+from ..world.world import World
+from .avoidance import PairPath
+from .leg import PreparedScene, plan_legs
 
 __all__ = ["POLL_S", "LegExecutor", "batches", "plan_batch", "resolve_workers"]
 
@@ -137,7 +137,7 @@ class _Pickler(pickle.Pickler):
     """Pickles what a worker needs and nothing that cannot travel: obstacles by their
     defining arrays (their caches, e.g. the verifier's python-fcl objects, are rebuilt on
     need), objects holding locks with fresh locks, a World without the back reference to
-    its prepared scene (the scene itself carries the World)."""
+    its derived data (the prepared scene itself carries the World)."""
 
     def reducer_override(self, obj: Any) -> Any:
         if isinstance(obj, ConvexPolyhedron):
@@ -148,7 +148,7 @@ class _Pickler(pickle.Pickler):
             state = {k: v for k, v in vars(obj).items() if not isinstance(v, _LOCK_TYPES)}
             locks = tuple(k for k, v in vars(obj).items() if isinstance(v, _LOCK_TYPES))
             if isinstance(obj, World):
-                state.pop("_prepared", None)
+                state["derived"] = {}
             return _rebuild_object, (type(obj), state, locks)
         return NotImplemented
 
@@ -252,7 +252,7 @@ class _PoolBackend:
     def __init__(self, payload: bytes, workers: int) -> None:
         ctx = mp.get_context("forkserver")
         try:
-            ctx.set_forkserver_preload(["pathcoord_ros.core.executor"])
+            ctx.set_forkserver_preload(["pathcoord_ros.core.legs.executor"])
         except Exception:  # noqa: BLE001 - preload is an optimisation only
             pass
         self.pool = ctx.Pool(processes=workers, initializer=_init_worker, initargs=(payload,))

@@ -40,7 +40,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import ShapeError
+from ..base.errors import ShapeError
 from .geometry import DEFAULT_MAX_FACETS, HUGE_MESH_TRIANGLES, ConvexPolyhedron
 from .seams import wall_polyhedron
 

@@ -24,12 +24,12 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
-from .errors import BudgetExceeded
+from ..base.errors import BudgetExceeded
+from ..base.params import Params
+from ..world.world import World
 from .mga import BatchEvaluator, MGAConfig, ModifiedGA, PairProblem, PathEvaluator, guide_keys
-from .params import Params
 from .rca import rca_batch
-from .vgraph import GraphPath, ObstacleGraph, VisibilityGraph
-from .world import World
+from .vgraph import GraphPath, VisibilityGraph
 
 
 @dataclass
@@ -48,16 +48,6 @@ class PairPath:
     evaluations: int = 0
     graph_length: float | None = None   # the seeding visibility-graph path's length
     time_s: float = 0.0
-
-
-@dataclass
-class PairwiseResult:
-    """All pairwise paths of one plan."""
-
-    lengths: np.ndarray                                   # (m, m), inf where no path
-    paths: dict[tuple[int, int], np.ndarray]              # i < j: points from i to j
-    info: dict[tuple[int, int], PairPath]
-    stats: dict = field(default_factory=dict)
 
 
 def edge_labels(world: World, ids: np.ndarray) -> list[str]:
@@ -299,28 +289,6 @@ def exhaustive_search(evaluator: PathEvaluator, max_edges: int, chunk: int = 409
                 flush()
     flush()
     return best_bits, bool(np.isfinite(best_len))
-
-
-def shortest_path(world: World, points: np.ndarray, i: int, j: int, params: Params,
-                  graph: VisibilityGraph | None = None, trace: list | None = None,
-                  deadline: float | None = None, scale: float | None = None) -> PairPath:
-    """The shortest collision-free path from ``points[i]`` to ``points[j]`` (MGA + RCA).
-
-    A thin wrapper of :func:`.legs.plan_legs` on the world's prepared scene; ``graph``
-    (a connected :class:`.VisibilityGraph` over ``points``) and ``scale`` bypass the
-    prepared scene (tests and benches that build their own graph)."""
-    from .legs import plan_legs, prepare_scene
-
-    p = np.asarray(points[i], dtype=float)
-    q = np.asarray(points[j], dtype=float)
-    if graph is not None:
-        if not bool(world.segments_blocked(p[None], q[None])[0]):
-            return PairPath(i, j, float(np.linalg.norm(q - p)), np.vstack([p, q]), method="straight")
-        traces = {(i, j): trace} if trace is not None else None
-        return bent_paths(world, points, [(i, j)], params, graph=graph, traces=traces, deadline=deadline,
-                          scale=scale)[(i, j)]
-    traces = {(i, j): trace} if trace is not None else None
-    return plan_legs(prepare_scene(world), points, [(i, j)], params, deadline=deadline, traces=traces)[(i, j)]
 
 
 @dataclass
@@ -592,54 +560,3 @@ def _scene_scale(world: World, points: np.ndarray) -> float:
     return float(max(np.linalg.norm(pts.max(axis=0) - pts.min(axis=0)), 1e-9))
 
 
-def all_pairs(world: World, points: np.ndarray, params: Params, deadline: float | None = None,
-              trace: dict[tuple[int, int], list] | None = None) -> PairwiseResult:
-    """Shortest collision-free paths between every pair of ``points`` (m, 3): the legs
-    (:func:`.legs.plan_legs` on the world's prepared scene), closed to a metric
-    (:func:`.legs.close_legs`)."""
-    from .legs import close_legs, plan_legs, prepare_scene
-
-    t0 = time.monotonic()
-    pts = np.asarray(points, dtype=float).reshape(-1, 3)
-    m = len(pts)
-    prepared = prepare_scene(world)
-    pairs = [(int(a), int(b)) for a, b in zip(*np.triu_indices(m, k=1))]
-    info = plan_legs(prepared, pts, pairs, params, deadline=deadline, traces=trace)
-    timing = {"legs": time.monotonic() - t0}
-    t1 = time.monotonic()
-    closed = close_legs(pts, info)
-    timing["closure"] = time.monotonic() - t1
-    graph = prepared.built_graph(params)
-    res = summarise(m, info, graph, timing)
-    res.stats["closure"] = closed
-    return res
-
-
-def summarise(m: int, info: dict[tuple[int, int], PairPath], graph: ObstacleGraph | VisibilityGraph | None = None,
-              timing: dict[str, float] | None = None) -> PairwiseResult:
-    """The :class:`PairwiseResult` of the legs ``info`` (keys ``(i, j)``, i < j) over ``m``
-    points: the symmetric length matrix (0 on the diagonal, inf where no path exists or
-    where a pair was not planned), the paths, and the statistics the JSON reports."""
-    lengths = np.full((m, m), np.inf)
-    np.fill_diagonal(lengths, 0.0)
-    paths: dict[tuple[int, int], np.ndarray] = {}
-    for (a, b), pp in info.items():
-        lengths[a, b] = lengths[b, a] = pp.length
-        if pp.points is not None:
-            paths[(a, b)] = pp.points
-    methods = [p.method for p in info.values()]
-    stats = {
-        "pairs": len(info),
-        "straight": methods.count("straight"),
-        "bent": sum(1 for x in methods if x in ("mga", "exhaustive", "vgraph", "seed", "descent")),
-        "descent": methods.count("descent"),
-        "vgraph_fallback": methods.count("vgraph"),
-        "unreachable": methods.count("unreachable"),
-        "evaluations": int(sum(p.evaluations for p in info.values())),
-        "max_candidates": int(max([p.candidates for p in info.values()] + [0])),
-        "graph_links": 0 if graph is None else int(graph.n_links),
-        "graph_nodes": 0 if graph is None else int(len(graph.nodes)),
-        "graph_samples_per_edge": None if graph is None else int(graph.samples_per_edge),
-        "timing": dict(timing or {}),
-    }
-    return PairwiseResult(lengths=lengths, paths=paths, info=info, stats=stats)

@@ -28,8 +28,8 @@ from numba import njit
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from . import spatial
-from .world import World
+from ..world import spatial
+from ..world.world import World
 
 _TANGENT_EPS = 1e-9       # the tangency filter's slack on n_f . w
 _CHUNK_SECONDS = 0.05     # target wall time of one compiled chunk of link tests (deadline checks)

@@ -39,8 +39,8 @@ from typing import Any
 import fcl
 import numpy as np
 
-from .errors import InputError
-from .geometry import ConvexPolyhedron, union_bounds
+from ..base.errors import InputError
+from ..world.geometry import ConvexPolyhedron, union_bounds
 
 
 @dataclass(frozen=True)
@@ -201,7 +201,7 @@ class MeshCheck:
         self.faces = np.ascontiguousarray(faces, dtype=np.int64)
         import trimesh
 
-        from .mesh import _components
+        from ..world.mesh import _components
 
         m = trimesh.Trimesh(self.vertices, self.faces, process=True, validate=False)
         # closed when every component is (solids touching along faces are not one manifold)

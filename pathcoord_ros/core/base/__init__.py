@@ -1,0 +1,1 @@
+"""Foundations every room of the core uses: errors, parameters, termination, progress."""

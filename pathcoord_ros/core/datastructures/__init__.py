@@ -1,0 +1,1 @@
+"""Data structures the rooms share, compiled where they are hot (like OMPL's datastructures)."""
