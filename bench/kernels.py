@@ -53,7 +53,8 @@ from bench.common import (  # noqa: E402
 )
 from bench.reference import rca_numpy, vgraph_numpy, world_numpy  # noqa: E402
 from bench.scenegen import generate_scene  # noqa: E402
-from pathcoord_ros.core.base.params import Params  # noqa: E402
+from pathcoord_ros.core.base.params import Params
+from pathcoord_ros.core.base.termination import Termination  # noqa: E402
 from pathcoord_ros.core.coordinator.planner import plan  # noqa: E402
 from pathcoord_ros.core.legs import avoidance as pairwise  # noqa: E402
 from pathcoord_ros.core.legs import (
@@ -212,7 +213,7 @@ def bench_vgraph(quick: bool) -> dict[str, Any]:
     t_world = time.perf_counter() - t
     for budget in (0.1, 0.3, 1.0):
         t = time.monotonic()
-        gr = VisibilityGraph(w, g, k, min_spacing=sp, deadline=t + budget)
+        gr = VisibilityGraph(w, g, k, min_spacing=sp, stop=Termination.at(t + budget))
         el = time.monotonic() - t
         dl.append({"obstacles": n_obs, "nodes": len(gr.nodes), "budget_s": budget, "elapsed_s": el,
                    "overshoot_s": el - budget, "complete": gr.complete, "links": gr.n_links})

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from pathcoord_ros.core.base.errors import InputError
+from pathcoord_ros.core.base.termination import Termination
 from pathcoord_ros.core.tour.hopfield import (
     hopfield_energy,
     hopfield_gradient,
@@ -170,7 +171,7 @@ def test_stops_on_convergence_before_the_cap():
 
 def test_deadline_in_the_past_stops_at_once():
     D = _cities(10, 9)
-    res = hopfield_run(D, steps=100000, restarts=2, deadline=time.monotonic() - 1.0)
+    res = hopfield_run(D, steps=100000, restarts=2, stop=Termination.at(time.monotonic() - 1.0))
     assert res.deadline_hit
     assert res.steps == 0
     assert res.V.shape == (2, 10, 10)

@@ -29,6 +29,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from pathcoord_interfaces.srv import PlanTour
 from pathcoord_ros.core.base.params import Params
+from pathcoord_ros.core.base.termination import Termination
 from pathcoord_ros.core.coordinator import planner
 from pathcoord_ros.core.world.geometry import ConvexPolyhedron
 from pathcoord_ros.core.world.scene import scene_from_dict
@@ -55,11 +56,11 @@ class Gate:
         self.snapshots: list[tuple] = []
         real = planner.plan_request
 
-        def gated(obstacles, goals, start, params, deadline=None, **kw):
+        def gated(obstacles, goals, start, params, stop=None, **kw):
             self.snapshots.append(([o.name for o in obstacles], np.array(goals), params["frame_id"]))
             self.entered.set()
             assert self.release.wait(TIMEOUT), "the test never released the plan"
-            return real(obstacles, goals, start, params, deadline, **kw)
+            return real(obstacles, goals, start, params, stop, **kw)
 
         monkeypatch.setattr(planner, "plan_request", gated)
 
@@ -205,13 +206,13 @@ def test_budget_running_out_in_the_tsp_keeps_the_best_tour_marked(ros_factory, m
     real_solve = lazy.solve_tsp
     calls = []
 
-    def late(points, lengths, paths, params, start_index=None, deadline=None, **kw):
-        calls.append(deadline)
-        return real(points, lengths, paths, params, start_index=start_index, deadline=time.monotonic() - 1.0,
-                    **kw)
+    def late(points, lengths, paths, params, start_index=None, stop=None, **kw):
+        calls.append(stop)
+        return real(points, lengths, paths, params, start_index=start_index,
+                    stop=Termination.at(time.monotonic() - 1.0), **kw)
 
     def late_solve(D, params, *args, **kw):  # the lazy search runs the TSP itself
-        kw["deadline"] = time.monotonic() - 1.0
+        kw["stop"] = Termination.at(time.monotonic() - 1.0)
         return real_solve(D, params, *args, **kw)
 
     monkeypatch.setattr(planner, "build_tour", late)
@@ -244,8 +245,8 @@ def test_an_overrunning_plan_is_stopped_by_force_and_the_next_request_works(ros_
     real = planner.plan_request
     ended: list[str] = []
 
-    def stubborn(obstacles, goals, start, params, deadline=None, **kw):
-        """A stage that never looks at the deadline (pure Python, up to 60 s)."""
+    def stubborn(obstacles, goals, start, params, stop=None, **kw):
+        """A stage that never looks at its termination condition (pure Python, up to 60 s)."""
         end = time.monotonic() + 60.0
         x = 0
         try:
@@ -255,7 +256,7 @@ def test_an_overrunning_plan_is_stopped_by_force_and_the_next_request_works(ros_
             ended.append(type(e).__name__)
             raise
         ended.append("ran to the end")
-        return real(obstacles, goals, start, params, deadline, **kw)
+        return real(obstacles, goals, start, params, stop, **kw)
 
     monkeypatch.setattr(planner, "plan_request", stubborn)
     ros = ros_factory(planning__time_budget=0.3, budget_grace=0.2)
@@ -280,7 +281,7 @@ def test_budget_grace_zero_never_forces(ros_factory, monkeypatch):
     real = planner.plan_request
     ended: list[str] = []
 
-    def slow(obstacles, goals, start, params, deadline=None, **kw):
+    def slow(obstacles, goals, start, params, stop=None, **kw):
         end = time.monotonic() + 1.0
         while time.monotonic() < end:
             pass

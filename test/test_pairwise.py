@@ -14,6 +14,7 @@ from common import SCENES
 
 from pathcoord_ros.core.base.errors import BudgetExceeded
 from pathcoord_ros.core.base.params import Params
+from pathcoord_ros.core.base.termination import Termination
 from pathcoord_ros.core.coordinator.verify import Verifier
 from pathcoord_ros.core.legs.avoidance import edge_labels, ellipse_sums
 from pathcoord_ros.core.legs.leg import all_pairs, shortest_path
@@ -255,7 +256,7 @@ def test_unreachable_goal_inside_a_closed_shell_is_reported():
 def test_deadline_in_the_past_raises_budget_exceeded():
     sc = _scene("shelves")
     with pytest.raises(BudgetExceeded):
-        all_pairs(sc.world(), np.asarray(sc.goals), Params(), deadline=0.0)
+        all_pairs(sc.world(), np.asarray(sc.goals), Params(), stop=Termination.at(0.0))
 
 
 def test_same_seed_same_paths_and_independent_of_other_pairs():

@@ -12,6 +12,7 @@ from common import SCENES
 
 from pathcoord_ros.core.base.errors import InputError
 from pathcoord_ros.core.base.params import Params
+from pathcoord_ros.core.base.termination import Termination
 from pathcoord_ros.core.tour.tsp import (
     greedy_tour,
     held_karp,
@@ -304,7 +305,7 @@ def test_no_finite_tour_gives_an_infinite_length_not_an_error():
 def test_deadline_passed_still_returns_a_valid_tour():
     D = _euclid(120, 3)
     t0 = time.perf_counter()
-    res = solve_tsp(D, Params(), deadline=time.monotonic() - 1.0)
+    res = solve_tsp(D, Params(), stop=Termination.at(time.monotonic() - 1.0))
     assert time.perf_counter() - t0 < 30  # bounded, not a timing assertion on the method
     assert _is_perm(res.order, 120)
     assert res.stages["deadline_hit"]
@@ -435,7 +436,7 @@ def test_open_tour_with_unreachable_pairs_and_deadline():
     res = solve_tsp(D, Params(), first=0, open_tour=True)
     assert np.isfinite(res.length) and res.order[0] == 0
     late = solve_tsp(_euclid(80, 1), Params(), first=None, open_tour=True,
-                     deadline=time.monotonic() - 1.0)
+                     stop=Termination.at(time.monotonic() - 1.0))
     assert _is_perm(late.order, 80) and late.stages["deadline_hit"]
 
 

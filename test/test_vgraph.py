@@ -7,6 +7,7 @@ import time
 import numpy as np
 from common import SCENES, load_reference
 
+from pathcoord_ros.core.base.termination import Termination
 from pathcoord_ros.core.legs.vgraph import VisibilityGraph
 from pathcoord_ros.core.world.scene import load_scene, scene_from_dict
 
@@ -55,7 +56,7 @@ def test_links_are_free_and_symmetric_to_the_segment_test() -> None:
 def test_deadline_stops_the_link_test() -> None:
     sc = load_scene(SCENES / "dense_rocks.yaml")
     w = sc.world()
-    g = VisibilityGraph(w, sc.goals, 3, deadline=time.monotonic() - 1.0)
+    g = VisibilityGraph(w, sc.goals, 3, stop=Termination.at(time.monotonic() - 1.0))
     assert not g.complete and g.n_links == 0
     full = VisibilityGraph(w, sc.goals, 3)
     assert full.complete and full.n_links > 0

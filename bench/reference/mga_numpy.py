@@ -43,6 +43,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from pathcoord_ros.core.base.termination import NEVER, Termination
 from pathcoord_ros.core.legs.rca import rca_batch
 from pathcoord_ros.core.world.world import World
 
@@ -549,7 +550,7 @@ class ModifiedGA:
 
     def run(self, problems: list[PairProblem], rngs: list[np.random.Generator],
             seeds: list[list[np.ndarray]] | None = None, traces: list[list | None] | None = None,
-            labels: list[list[str] | None] | None = None, deadline: float | None = None) -> list[MGAResult]:
+            labels: list[list[str] | None] | None = None, stop: Termination = NEVER) -> list[MGAResult]:
         """Run the MGA for every problem (in lockstep); returns one result per problem."""
         cfg = self.cfg
         ev = self.evaluator
@@ -579,7 +580,7 @@ class ModifiedGA:
             self.improve(live)
         gens_run = 0
         for g in range(1, cfg.generations + 1):
-            if deadline is not None and time.monotonic() > deadline:
+            if stop.should_stop():
                 break
             gens_run = g
             for st in live:

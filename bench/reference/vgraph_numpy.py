@@ -23,6 +23,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from bench.reference import world_numpy
+from pathcoord_ros.core.base.termination import NEVER, Termination
 from pathcoord_ros.core.world.world import World
 
 
@@ -46,7 +47,7 @@ class VisibilityGraph:
     """
 
     def __init__(self, world: World, points: np.ndarray, samples_per_edge: int = 3,
-                 deadline: float | None = None, chunk: int = 200_000, min_spacing: float = 0.0,
+                 stop: Termination = NEVER, chunk: int = 200_000, min_spacing: float = 0.0,
                  edges: np.ndarray | None = None) -> None:
         t0 = time.monotonic()
         pts = np.asarray(points, dtype=float).reshape(-1, 3)
@@ -100,7 +101,7 @@ class VisibilityGraph:
         self.complete = True
         nrm = self._incident_normals(world, vids, e_of)             # (N, F, 3), NaN padded
         for s in range(0, len(cand_a), chunk):
-            if deadline is not None and time.monotonic() > deadline:
+            if stop.should_stop():
                 self.complete = False
                 break
             a, b = cand_a[s:s + chunk], cand_b[s:s + chunk]

@@ -150,6 +150,7 @@ from ..core.base.errors import (
 )
 from ..core.base.params import PARAM_SPECS, SPECS, Params, ParamSpec
 from ..core.base.progress import Progress
+from ..core.base.termination import Termination
 from ..core.coordinator import planner
 from ..core.coordinator.warmup import load_kernels
 from ..core.legs.cache import LegCache
@@ -625,7 +626,8 @@ class PathCoordinator(Node):
 
     # ------------------------------------------------------------------ planning
     def _run_worker(self, fn: Callable[[], T], hard_deadline: float | None = None,
-                    canceled: Callable[[], bool] | None = None, on_poll: Callable[[], None] | None = None) -> T:
+                    canceled: Callable[[], bool] | None = None, on_poll: Callable[[], None] | None = None,
+                    stop: Termination | None = None) -> T:
         """Run ``fn`` in a daemon thread and wait for it, giving up if the context shuts down.
 
         Past ``hard_deadline`` (time.monotonic()) the thread is stopped by force: a
@@ -635,7 +637,9 @@ class PathCoordinator(Node):
         has :data:`CANCEL_GRACE` s to stop by itself (its progress callback raises
         PlanCanceled); then PlanCanceled is raised in it the same way, and the call raises
         PlanCanceled when it has ended. ``on_poll`` runs in the calling thread every 20 ms
-        (the action publishes its feedback there)."""
+        (the action publishes its feedback there). ``stop`` (the plan's termination
+        condition, cancellable) is canceled as soon as ``canceled()`` is true, so that the
+        plan stops at its next check; the forced stop is the safety net."""
         box: dict[str, Any] = {}
         done = threading.Event()
         guard = threading.Lock()  # forced stops land only while fn runs
@@ -665,6 +669,8 @@ class PathCoordinator(Node):
                 on_poll()
             if canceled is not None and canceled():
                 now = time.monotonic()
+                if cancel_at is None and stop is not None:
+                    stop.cancel()
                 cancel_at = now if cancel_at is None else cancel_at
                 if now > cancel_at + CANCEL_GRACE and (cancel_forced_at is None or now > cancel_forced_at + 0.1):
                     with guard:
@@ -834,8 +840,9 @@ class PathCoordinator(Node):
             self.get_logger().info(f"{what}: planning {len(snap.goals)} goals among {len(snap.obstacles)} "
                                    f"obstacles" + (" from the start" if snap.start is not None else "")
                                    + (" (open tour)" if snap.params["tour.open"] else ""))
-            result = self._run_worker(lambda: self._plan_verified(snap, deadline, progress, self._leg_cache),
-                                      self._hard_deadline(deadline), canceled=canceled, on_poll=on_poll)
+            stop = Termination.at(deadline) | Termination.cancellable()
+            result = self._run_worker(lambda: self._plan_verified(snap, stop, progress, self._leg_cache),
+                                      self._hard_deadline(deadline), canceled=canceled, on_poll=on_poll, stop=stop)
             if canceled is not None and canceled():
                 raise PlanCanceled("canceled by the caller")  # planned, but too late: publish nothing
             elapsed = time.monotonic() - t0
@@ -878,14 +885,14 @@ class PathCoordinator(Node):
         return out
 
     @staticmethod
-    def _plan_verified(snap: _Snapshot, deadline: float | None,
+    def _plan_verified(snap: _Snapshot, stop: Termination,
                        progress: Callable[[Progress], None] | None = None,
                        cache: LegCache | None = None) -> Any:
         """Plan the snapshot (reusing the legs of ``cache`` that provably stay shortest); a
         tour the planner did not verify (``planning.verify`` false) is verified here, so
         that no tour leaves the node unchecked."""
         mesh_kw = {"meshes": snap.meshes} if snap.meshes else {}
-        result = planner.plan_request(snap.obstacles, snap.goals, snap.start, snap.params, deadline,
+        result = planner.plan_request(snap.obstacles, snap.goals, snap.start, snap.params, stop,
                                       progress=progress, cache=cache, **mesh_kw)
         if not result.verified:
             try:
@@ -958,7 +965,7 @@ class PathCoordinator(Node):
             q = conv.pose_stamped_to_point(request.goal, frame, "plan_path goal")
             deadline = self._deadline(t0, snap.params)
             length, points = self._run_worker(
-                lambda: planner.plan_single_path(snap.obstacles, p, q, snap.params, deadline,
+                lambda: planner.plan_single_path(snap.obstacles, p, q, snap.params, Termination.at(deadline),
                                                  **({"meshes": snap.meshes} if snap.meshes else {})),
                 self._hard_deadline(deadline))
             o = request.goal.pose.orientation

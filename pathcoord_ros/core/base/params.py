@@ -12,9 +12,14 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any, TypeVar
 
 from .errors import ParameterError
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .config import Config
+
+C = TypeVar("C", bound="Config")
 
 
 @dataclass(frozen=True)
@@ -252,7 +257,7 @@ SPECS: dict[str, ParamSpec] = {s.name: s for s in PARAM_SPECS}
 class Params(Mapping[str, Any]):
     """An immutable, validated set of all parameters (defaults where not given)."""
 
-    __slots__ = ("_values",)
+    __slots__ = ("_values", "_configs")
 
     def __init__(self, values: Mapping[str, Any] | None = None) -> None:
         merged = {s.name: s.default for s in PARAM_SPECS}
@@ -262,6 +267,7 @@ class Params(Mapping[str, Any]):
                 raise ParameterError(f"unknown parameter {key!r}")
             merged[key] = spec.validate(value)
         self._values = merged
+        self._configs: dict[type, Any] = {}
 
     def __getitem__(self, key: str) -> Any:
         return self._values[key]
@@ -271,6 +277,14 @@ class Params(Mapping[str, Any]):
 
     def __len__(self) -> int:
         return len(self._values)
+
+    def config(self, cls: type[C]) -> C:
+        """The typed config ``cls`` (a :class:`.config.Config`) of these values, built on
+        first use and kept (the values never change)."""
+        c = self._configs.get(cls)
+        if c is None:
+            c = self._configs[cls] = cls.from_values(self)
+        return c
 
     def replace(self, **changes: Any) -> Params:
         """A copy with some values changed; keys may use ``__`` for ``.`` (``mga__seed=3``)."""

@@ -37,10 +37,22 @@ from typing import Any
 import numpy as np
 from numba import njit
 
+from ..base.config import Config
 from ..base.params import Params
 from ..base.progress import Reporter
+from ..base.termination import NEVER, Termination
 from ..legs.avoidance import PairPath
-from ..tour.tsp import TSPResult, insert_cheapest, open_length, solve_tsp, tour_length
+from ..tour.hopfield import HopfieldConfig
+from ..tour.tsp import (
+    TourConfig,
+    TSPConfig,
+    TSPResult,
+    insert_cheapest,
+    open_length,
+    solve_tsp,
+    solved_exactly,
+    tour_length,
+)
 from ..world.world import World
 
 __all__ = ["LazyResult", "candidate_pairs", "close_blocked_legs", "lazy_tour_search", "lower_bounds", "one_bend_bounds",
@@ -219,6 +231,15 @@ def candidate_pairs(D: np.ndarray, k: int) -> list[Pair]:
     return sorted({(int(x), int(y)) for x, y in zip(a, b) if x != y})
 
 
+@dataclass(frozen=True)
+class LazyConfig(Config):
+    """The lazy tour search's first round: the blocked legs to each goal's
+    ``lazy_candidates`` nearest goals (under the lower bound)."""
+
+    SECTION = "planning"
+    lazy_candidates: int = 5
+
+
 @dataclass
 class LazyResult:
     """What the lazy search produced.
@@ -244,8 +265,77 @@ def _tour_edges(order: list[int], open_: bool = False) -> list[Pair]:
     return [(min(a, b), max(a, b)) for a, b in zip(order, nxt) if a != b]
 
 
+class LazyLegs:
+    """The bound matrix of a lazy search and the legs planned so far.
+
+    ``D`` (m, m; changed in place) is exact where ``computed`` (m, m bool), a lower bound
+    elsewhere; :meth:`plan_pairs` plans the pairs an answer uses that are still bounds
+    with ``plan`` and writes their lengths into ``D``. A tour search (:func:`lazy_tour_search`,
+    or a fleet's) alternates it with solving over ``D`` until every pair it uses is exact."""
+
+    def __init__(self, D: np.ndarray, computed: np.ndarray, plan: Callable[[list[Pair]], dict[Pair, PairPath]],
+                 reporter: Reporter | None = None) -> None:
+        self.D, self.computed, self.plan, self.reporter = D, computed, plan, reporter
+        self.legs: dict[Pair, PairPath] = {}
+        self.time_s = 0.0
+
+    def plan_pairs(self, pairs: Iterable[Pair]) -> int:
+        """Plan the pairs of ``pairs`` (either order) that are still bounds; how many."""
+        need = sorted({(min(i, j), max(i, j)) for i, j in pairs if i != j and not self.computed[i, j]})
+        if not need:
+            return 0
+        if self.reporter is not None:
+            self.reporter("legs", legs_total=self.reporter.legs_total + len(need))
+        t0 = time.monotonic()
+        res = self.plan(need)
+        self.time_s += time.monotonic() - t0
+        for (i, j), pp in res.items():
+            self.D[i, j] = self.D[j, i] = pp.length
+            self.computed[i, j] = self.computed[j, i] = True
+            self.legs[(i, j)] = pp
+        return len(need)
+
+    def bounds_in(self, order: list[int], open_: bool) -> list[Pair]:
+        """The legs of the tour ``order`` that are still bounds."""
+        return [e for e in _tour_edges(order, open_) if not self.computed[e]]
+
+
+class _TourSearch:
+    """One lazy tour search's TSP side: solves over the bound matrix, counted and timed."""
+
+    def __init__(self, lz: LazyLegs, params: Params, first: int | None, stop: Termination) -> None:
+        self.lz, self.params, self.first, self.stop = lz, params, first, stop
+        self.open_ = params.config(TourConfig).open
+        m = lz.D.shape[0]
+        self.resolve_each = solved_exactly(params, m) or params.config(TSPConfig).polish == "none"
+        # between rounds a warm-started 2-opt + Or-opt suffices (the full polish runs once
+        # every leg of the tour is exact)
+        self.quick = (params if params.config(TSPConfig).polish in ("none", "2opt", "oropt")
+                      else params.with_values({"tsp.polish": "oropt"}))
+        self.time_s = 0.0
+
+    def length(self, o: list[int]) -> float:
+        return open_length(self.lz.D, o) if self.open_ else tour_length(self.lz.D, o)
+
+    def solve(self, init: list[int] | None, p: Params | None = None) -> TSPResult:
+        """A TSP solve over the matrix as it is (warm-started from ``init`` unless every
+        solve is exact anyway)."""
+        if self.lz.reporter is not None:
+            self.lz.reporter("tsp")
+        t0 = time.monotonic()
+        r = solve_tsp(self.lz.D, self.params if p is None else p, first=self.first, stop=self.stop,
+                      open_tour=self.open_, initial_order=None if self.resolve_each else init)
+        self.time_s += time.monotonic() - t0
+        return r
+
+    def with_seed(self, k: int) -> Params:
+        """The parameters of the k-th final search (``hopfield.seed + k``)."""
+        seed = self.params.config(HopfieldConfig).seed
+        return self.params.with_values({"hopfield.seed": (seed + k) % (2**31 - 1)})
+
+
 def lazy_tour_search(D: np.ndarray, computed: np.ndarray, plan: Callable[[list[Pair]], dict[Pair, PairPath]],
-                     params: Params, first: int | None = 0, deadline: float | None = None,
+                     params: Params, first: int | None = 0, stop: Termination = NEVER,
                      reporter: Reporter | None = None, force: Iterable[Pair] = (),
                      max_final: int = 3, initial_order: Sequence[int] | None = None) -> LazyResult:
     """Run the lazy search (module docstring) on the bound matrix ``D`` (m, m; modified
@@ -266,101 +356,60 @@ def lazy_tour_search(D: np.ndarray, computed: np.ndarray, plan: Callable[[list[P
     ``D`` by :func:`~.tsp.insert_cheapest`) replaces the first fresh search by a polish from
     it, and the final searches by one polish from the best tour."""
     t_all = time.monotonic()
-    m = D.shape[0]
-    legs: dict[Pair, PairPath] = {}
-    timing = {"legs": 0.0, "tsp": 0.0}
-    open_ = bool(params["tour.open"])
-    seed = int(params["hopfield.seed"])
-    exact_tsp = params["tsp.solver"] == "held_karp" or m <= params["tsp.exact_below"] or m <= 3
-    resolve_each = exact_tsp or params["tsp.polish"] == "none"
-
-    def length(o: list[int]) -> float:
-        return open_length(D, o) if open_ else tour_length(D, o)
-
-    def plan_pairs(pairs: Iterable[Pair]) -> int:
-        need = sorted({(min(i, j), max(i, j)) for i, j in pairs
-                       if i != j and not computed[i, j]})
-        if not need:
-            return 0
-        if reporter is not None:
-            reporter("legs", legs_total=reporter.legs_total + len(need))
-        t0 = time.monotonic()
-        res = plan(need)
-        timing["legs"] += time.monotonic() - t0
-        for (i, j), pp in res.items():
-            D[i, j] = D[j, i] = pp.length
-            computed[i, j] = computed[j, i] = True
-            legs[(i, j)] = pp
-        return len(need)
-
-    def solve(init: list[int] | None, p: Params = params) -> TSPResult:
-        if reporter is not None:
-            reporter("tsp")
-        t0 = time.monotonic()
-        r = solve_tsp(D, p, first=first, deadline=deadline, open_tour=open_,
-                      initial_order=None if resolve_each else init)
-        timing["tsp"] += time.monotonic() - t0
-        return r
-
-    quick = (params if params["tsp.polish"] in ("none", "2opt", "oropt")
-             else params.with_values({"tsp.polish": "oropt"}))
-    first_round = set(candidate_pairs(D, params["planning.lazy_candidates"])) | set(force)
-    n_first = plan_pairs(first_round)
+    lz = LazyLegs(D, computed, plan, reporter)
+    ts = _TourSearch(lz, params, first, stop)
+    n_first = lz.plan_pairs(set(candidate_pairs(D, params.config(LazyConfig).lazy_candidates)) | set(force))
     warm = None
-    if initial_order is not None and not resolve_each:
-        warm = insert_cheapest(D, initial_order, open_, first)
+    if initial_order is not None and not ts.resolve_each:
+        warm = insert_cheapest(D, initial_order, ts.open_, first)
         max_final = 1
-    res = solve(warm)
-    order = list(res.order)
-    rounds = 0
-    finals = 0
+    res = ts.solve(warm)
+    best, rounds, finals, per_round = _search_rounds(lz, ts, list(res.order), max_final, warm is not None)
+    stages = dict(res.stages)
+    tour_len = ts.length(best)
+    stages["polished_length"] = tour_len
+    stages["deadline_hit"] = bool(stages.get("deadline_hit")) or stop.should_stop()
+    iu = np.triu_indices(D.shape[0], 1)
+    stats = {"rounds": rounds, "final_polishes": finals, "warm_start": warm is not None, "first_round_legs": n_first,
+             "legs_per_round": per_round, "bent_planned": len(lz.legs),
+             "pairs_computed": int(np.count_nonzero(computed[iu])), "pairs": len(iu[0]),
+             "time_s": {"legs": lz.time_s, "tsp": ts.time_s, "total": time.monotonic() - t_all}}
+    stages["lazy"] = stats
+    return LazyResult(lengths=D, computed=computed, legs=lz.legs,
+                      tsp=TSPResult(order=best, length=tour_len, stages=stages), rounds=rounds,
+                      unreachable_used=not np.isfinite(tour_len), stats=stats)
+
+
+def _search_rounds(lz: LazyLegs, ts: _TourSearch, order: list[int], max_final: int,
+                   warm: bool) -> tuple[list[int], int, int, list[int]]:
+    """The rounds of the lazy search from the first tour ``order``: plan the tour's bounds
+    and re-solve until every leg is exact, then the final searches (other seeds; a shorter
+    tour on the mixed matrix brings in bounds, which the next rounds plan). Returns the
+    shortest all-exact tour, the rounds, the final searches and the legs per round."""
+    rounds = finals = 0
     per_round: list[int] = []
     best: tuple[float, list[int]] | None = None   # the shortest all-exact tour seen
     while True:
-        need = [e for e in _tour_edges(order, open_) if not computed[e]]
+        need = lz.bounds_in(order, ts.open_)
         if need:
-            per_round.append(plan_pairs(need))
+            per_round.append(lz.plan_pairs(need))
             rounds += 1
-            # warm start from the last tour; 2-opt + Or-opt suffice between rounds (the
-            # full polish runs once every leg of the tour is exact)
-            order = list(solve(order, quick).order)
+            order = list(ts.solve(order, ts.quick).order)
             continue
-        cur = length(order)
+        cur = ts.length(order)
         if best is None or cur < best[0]:
             best = (cur, list(order))
-        if resolve_each or finals >= max_final or (deadline is not None and time.monotonic() > deadline):
+        if ts.resolve_each or finals >= max_final or ts.stop.should_stop():
             break
-        if warm is not None and rounds == 0:
+        if warm and rounds == 0:
             break   # the warm start's full polish ran on this very matrix: nothing left to polish
-        # every leg exact: a final search with another seed; a shorter tour on the mixed
-        # matrix may bring in bounds, which the loop then plans
         finals += 1
-        other = params.with_values({"hopfield.seed": (seed + finals) % (2**31 - 1)})
-        if finals < max_final:   # a fresh search (another seed) on the matrix as it is now
-            new = list(solve(None, other).order)
-        else:                    # the polish from the best tour
-            new = list(solve(order, other).order)
-        if length(new) < cur * (1 - 1e-12):
+        # a fresh search (another seed) on the matrix as it is now; the last: a polish from the best tour
+        new = list(ts.solve(None if finals < max_final else order, ts.with_seed(finals)).order)
+        if ts.length(new) < cur * (1 - 1e-12):
             order = new            # shorter on the mixed matrix: plan its bounds, polish again
-        # else: keep the tour and try the next seed
     assert best is not None
-    order = best[1]
-    stages = dict(res.stages)
-    tour_len = length(order)
-    stages["polished_length"] = tour_len
-    stages["deadline_hit"] = bool(stages.get("deadline_hit")) or (
-        deadline is not None and time.monotonic() > deadline)
-    iu = np.triu_indices(m, 1)
-    n_pairs = len(iu[0])
-    n_computed = int(np.count_nonzero(computed[iu]))
-    stats = {"rounds": rounds, "final_polishes": finals, "warm_start": warm is not None, "first_round_legs": n_first,
-             "legs_per_round": per_round, "bent_planned": len(legs), "pairs_computed": n_computed,
-             "pairs": n_pairs, "time_s": {**timing, "total": time.monotonic() - t_all}}
-    stages["lazy"] = stats
-    unreachable_used = not np.isfinite(tour_len)
-    return LazyResult(lengths=D, computed=computed, legs=legs,
-                      tsp=TSPResult(order=order, length=tour_len, stages=stages), rounds=rounds,
-                      unreachable_used=unreachable_used, stats=stats)
+    return best[1], rounds, finals, per_round
 
 
 def close_blocked_legs(points: np.ndarray, legs: dict[Pair, PairPath], lengths: np.ndarray,

@@ -1,28 +1,38 @@
-"""The Path Coordinator pipeline: scene in, closed tour out.
+"""The Path Coordinator pipeline: scene in, tour out, as named stages.
 
 This is the one function the ROS node and the ``pathcoord`` command line both call, so
-that both plan a scene the same way:
+that both plan a scene the same way. :func:`plan` runs the stages of :data:`STAGES` in
+order over one :class:`PlanState`; the loop owns the timing (a :class:`.result.StageRecord`
+per stage), the progress events and the stop checks, each stage is a function of the
+state:
 
-1. configuration space: every obstacle grown by ``robot_radius`` (:mod:`.world`);
-2. obstacle-avoidance strategy: the shortest collision-free path between pairs of goals
-   (and the start), straight when visible, else MGA + RCA (:mod:`.legs`). By default
-   (``planning.pairs: lazy``) only the legs the tour search needs are planned: every pair
-   has a lower bound, exact legs replace bounds where the tour uses them (:mod:`.lazy`);
-   ``all`` plans every pair. Legs are planned in batches in this process, in worker
-   processes or on a Ray cluster (:mod:`.executor`; the answer does not depend on which);
-3. TSP strategy: a Hopfield-Tank network over the pairwise lengths, repaired and
-   polished (:mod:`.tsp`), expanded into the closed tour (:mod:`.tour`);
-4. independent verification of every path with python-fcl against the original,
-   un-grown obstacles (:mod:`.verify`): every planned pair path (with ``all``, the
-   straight ones too) and the assembled tour.
+1. ``configuration_space`` (:func:`prepare`): every obstacle grown by ``robot_radius``
+   (:mod:`..world`), the points (goals, then the start), which pairs see each other, the
+   scene prepared once for its legs, the leg cache brought up to date, a replan's warm start;
+2. ``legs`` (:func:`plan_legs_stage`): the paper's obstacle-avoidance strategy, the shortest
+   collision-free path between pairs of points, straight when visible, else MGA + RCA
+   (:mod:`..legs`). By default (``planning.pairs: lazy``) only the legs the tour search
+   needs are planned: every pair has a lower bound, exact legs replace bounds where the
+   tour uses them (:mod:`.lazy`); ``all`` plans every pair. Legs are planned in batches
+   in this process, in worker processes or on a Ray cluster (:mod:`..legs.executor`; the
+   answer does not depend on which), through the leg cache;
+3. ``closure`` (:func:`close`): the legs made a metric (a leg longer than the path through
+   another point is replaced by that path) and summarised;
+4. ``tsp`` (:func:`solve_tour`): the TSP strategy, a Hopfield-Tank network over the leg
+   lengths, repaired and polished (:mod:`..tour`), expanded into the tour;
+5. ``verify`` (:func:`verify`): every path checked with python-fcl against the original,
+   un-grown obstacles (:mod:`.verify`): every planned pair path (with ``all``, the straight
+   ones too) and the assembled tour;
+6. ``done`` (:func:`answer`): the :class:`.result.PlanResult`, with what ``--reuse`` needs.
 
-Time budget (``planning.time_budget``, or an explicit ``deadline``): the stages check
-it as they go. Running out during the pairwise paths (stages 1-2) FAILS with
-:class:`~.errors.BudgetExceeded` — without every leg there is no tour. The TSP (stage 3)
-is an anytime search: when the budget runs out there, the best tour found so far is
-kept (a valid closed tour over collision-free legs, perhaps not the shortest) and the
-result is MARKED: ``PlanResult.budget_hit`` is true, ``to_json()["budget_hit"]`` too,
-and a warning says so. Verification (stage 4) always runs to the end, since no
+Stopping (one :class:`..base.termination.Termination`, default ``planning.time_budget``
+from the start): a cancel stops the plan at the next check in any stage
+(:class:`~..base.errors.PlanCanceled`, no answer). Running out of time during stages 1-3
+FAILS with :class:`~..base.errors.BudgetExceeded` — without every leg there is no tour.
+The TSP (stage 4) is an anytime search: when the budget runs out there, the best tour
+found so far is kept (a valid tour over collision-free legs, perhaps not the shortest)
+and the result is MARKED: ``PlanResult.budget_hit`` is true, ``to_json()["budget_hit"]``
+too, and a warning says so. Verification (stage 5) always runs to the end, since no
 unverified tour may leave the planner; it is fast (python-fcl GJK per segment: about
 0.1-0.2 s for the 780 pair paths of bench.scenegen.generate_scene(40, 40, 'shelf', seed=1)).
 """
@@ -31,171 +41,30 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from ..base.errors import BudgetExceeded, InputError, UnreachableError, VerificationError
+from ..base.errors import InputError, UnreachableError, VerificationError
 from ..base.params import Params
 from ..base.progress import ProgressFn, Reporter
+from ..base.termination import Termination
 from ..legs.avoidance import PairPath
 from ..legs.cache import LegCache
 from ..legs.executor import LegExecutor
-from ..legs.leg import PairwiseResult, plan_leg, prepare_scene, summarise
+from ..legs.leg import PairwiseResult, PreparedScene, plan_leg, prepare_scene, summarise
 from ..tour.tour import Tour, build_tour
-from ..tour.tsp import insert_cheapest
+from ..tour.tsp import TourConfig, TSPConfig, TSPResult, insert_cheapest, solved_exactly
 from ..world.geometry import ConvexPolyhedron
 from ..world.scene import Scene, scene_from_parts
-from .lazy import close_blocked_legs, lazy_tour_search, lower_bounds, visibility
+from ..world.world import World
+from .lazy import LazyResult, close_blocked_legs, lazy_tour_search, lower_bounds, visibility
+from .result import PlanResult, StageRecord
 from .verify import Verifier
 
-
-@dataclass
-class PlanResult:
-    """Everything one plan produced; ``to_json`` gives the INTERFACE.md object."""
-
-    goals: np.ndarray
-    start: np.ndarray | None
-    pair_lengths: np.ndarray
-    pair_paths: dict[tuple[int, int], np.ndarray]
-    tour: Tour
-    timing: dict[str, float]
-    pairwise: PairwiseResult
-    verified: bool
-    warnings: list[str] = field(default_factory=list)
-    budget_hit: bool = False
-    pair_computed: np.ndarray | None = None
-    reuse: dict[str, Any] | None = None
-
-    @property
-    def computed(self) -> np.ndarray:
-        """(n, n) bool: which goal pairs were planned (all of them unless the search was lazy)."""
-        if self.pair_computed is not None:
-            return self.pair_computed
-        return np.ones(self.pair_lengths.shape, dtype=bool)
-
-    @property
-    def order(self) -> list[int]:
-        """Visiting order of the goals (a permutation of 0..n-1)."""
-        return list(self.tour.order)
-
-    @property
-    def tour_length(self) -> float:
-        """Length of the tour (closed, or open without the return leg: ``tour.open``)."""
-        return float(self.tour.length)
-
-    @property
-    def tour_path(self) -> np.ndarray:
-        """The tour as points: first equal to last when closed, ending at the last goal
-        visited when open."""
-        return self.tour.path
-
-    @property
-    def open(self) -> bool:
-        """The tour is open (no return leg)."""
-        return bool(self.tour.open)
-
-    def to_json(self) -> dict[str, Any]:
-        """The ``pathcoord plan --json`` object (keys of docs/INTERFACE.md, plus details)."""
-        n = len(self.goals)
-        comp = self.computed
-        L = self.pair_lengths
-        lengths = [
-            [float(L[i, j]) if comp[i, j] and math.isfinite(float(L[i, j])) else None for j in range(n)]
-            for i in range(n)
-        ]
-        paths: dict[str, Any] = {}
-        for i, j in zip(*np.nonzero(np.triu(comp, 1))):
-            i, j = int(i), int(j)
-            p = self.pair_paths.get((i, j))
-            if p is not None:
-                paths[f"{i}-{j}"] = np.asarray(p).tolist()
-            elif math.isfinite(float(L[i, j])):  # a visible pair: the straight segment
-                paths[f"{i}-{j}"] = [self.goals[i].tolist(), self.goals[j].tolist()]
-        out: dict[str, Any] = {
-            "goals": self.goals.tolist(),
-            "pair_lengths": lengths,
-            "pair_computed": comp.astype(bool).tolist(),
-            "pair_paths": paths,
-            "order": self.order,
-            "tour_length": self.tour_length,
-            "tour_path": np.asarray(self.tour_path).tolist(),
-            "open": self.open,
-            "leg_lengths": [float(x) for x in self.tour.leg_lengths],
-            "timing": {k: round(float(v), 6) for k, v in self.timing.items()},
-            "start": None if self.start is None else np.asarray(self.start).tolist(),
-            "tsp": _jsonable(self.tour.stages),
-            "pairwise": _jsonable(self.pairwise.stats),
-            "verified": self.verified,
-            "budget_hit": self.budget_hit,
-            "warnings": list(self.warnings),
-        }
-        if self.reuse is not None:
-            out["reuse"] = self.reuse
-        return out
-
-    def summary(self) -> str:
-        """A short human-readable summary (what the CLI prints)."""
-        st = self.tour.stages
-        ps = self.pairwise.stats
-        lz = ps.get("lazy")
-        lines = [
-            f"goals: {len(self.goals)}" + (("  (tour starts at the start position)" if self.open
-                                            else "  (tour starts and ends at the start position)")
-                                           if self.start is not None else ""),
-            f"legs planned: {ps.get('pairs', 0)} of {ps.get('pairs_total', ps.get('pairs', 0))} pairs"
-            f"  straight: {ps.get('straight', 0)}"
-            f"  bent (MGA+RCA): {ps.get('bent', 0)}"
-            f"  unreachable: {ps.get('unreachable', 0)}",
-            f"search: {ps.get('mode', 'all')}"
-            + (f" ({lz['rounds']} rounds, {lz['bent_planned']} of {ps.get('blocked', 0)} blocked legs planned)"
-               if lz else "")
-            + f", legs on {ps.get('executor', 'in-process')}",
-            *([f"legs reused: {ps['reused']}  planned: {ps['planned']}  (blocked legs through the leg cache)"]
-              if ps.get("reused") else []),
-            f"order: {' '.join(str(i) for i in self.order)}",
-            f"tour length: {self.tour_length:.9g}" + ("  (open: no return leg)" if self.open else ""),
-        ]
-        if st:
-            raw = st.get("raw_length")
-            parts = [f"solver {st.get('solver')}"]
-            if raw is not None:
-                parts.append(f"raw Hopfield {raw:.6g} ({'valid' if st.get('raw_valid') else 'invalid'})")
-            elif st.get("raw_valid") is False:
-                frac = st.get("raw_valid_fraction")
-                parts.append("raw Hopfield state not a valid tour"
-                             + (f" ({frac:.0%} of restarts valid)" if isinstance(frac, int | float) else ""))
-            if isinstance(st.get("hopfield"), str) and st["hopfield"] != "ran":
-                parts.append(f"hopfield {st['hopfield']}")
-            if st.get("repaired_length") is not None:
-                kind = st.get("initial", "hopfield")
-                label = "repaired" if kind == "hopfield" else f"{kind} first tour"
-                parts.append(f"{label} {st['repaired_length']:.6g}")
-            if st.get("polished_length") is not None:
-                parts.append(f"polished {st['polished_length']:.6g}")
-            lines.append("tsp: " + ", ".join(parts))
-        lines.append("timing: " + ", ".join(f"{k} {v:.3f}s" for k, v in self.timing.items()))
-        lines.append(f"verified with python-fcl: {'yes' if self.verified else 'skipped'}")
-        for w in self.warnings:
-            lines.append(f"warning: {w}")
-        return "\n".join(lines)
-
-
-def _jsonable(obj: Any) -> Any:
-    """Convert numpy scalars/arrays (and nested containers) to plain JSON types."""
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist())
-    if isinstance(obj, np.generic):
-        return _jsonable(obj.item())
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
+Pair = tuple[int, int]
 
 
 def check_goal_count(n: int, params: Params) -> None:
@@ -207,196 +76,311 @@ def check_goal_count(n: int, params: Params) -> None:
                          f"or raise planning.max_goals")
 
 
-def _check_deadline(deadline: float | None, stage: str) -> None:
-    if deadline is not None and time.monotonic() > deadline:
-        raise BudgetExceeded(f"time budget exceeded during {stage}")
+def budget(params: Params, stop: Termination | None = None) -> Termination:
+    """``stop`` when given, else the parameters' time budget (``planning.time_budget``,
+    0 = unlimited) counted from now: an explicit condition replaces the parameter."""
+    return stop if stop is not None else Termination.after(params["planning.time_budget"])
 
 
-def plan(scene: Scene, params: Params | None = None, deadline: float | None = None,
-         trace: dict[tuple[int, int], list] | None = None, progress: ProgressFn | None = None,
+@dataclass
+class PlanState:
+    """What the stages of one plan share: the inputs (scene, parameters, stop, progress,
+    leg cache, MGA traces), and what each stage adds for the next."""
+
+    scene: Scene
+    params: Params
+    stop: Termination
+    report: Reporter
+    cache: LegCache
+    trace: dict[Pair, list] | None
+    warnings: list[str]
+    timing: dict[str, float] = field(default_factory=dict)
+    # configuration space
+    world: World | None = None
+    points: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    n: int = 0                                 # goals; the start, if any, is point n
+    start_index: int | None = None
+    first: int | None = None                   # the tour's first point (None: free open ends)
+    open_: bool = False
+    vis: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), bool))
+    prepared: PreparedScene | None = None
+    warm: list[int] | None = None              # a replan's previous tour over these points
+    lazy: bool = False
+    # legs
+    legs: dict[Pair, PairPath] = field(default_factory=dict)
+    computed: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), bool))
+    lz: LazyResult | None = None
+    tsp: TSPResult | None = None               # the lazy search's tour, when it has one
+    executor: tuple[str, int] = ("in-process", 1)
+    t_lazy_tsp: float = 0.0                    # the lazy search's TSP time (counted as tsp)
+    # closure, tour, verification
+    pw: PairwiseResult | None = None
+    tour: Tour | None = None
+    budget_hit: bool = False
+    verified: bool = False
+
+    @property
+    def m(self) -> int:
+        """Points of the plan: the goals and the start."""
+        return len(self.points)
+
+    def blocked_pairs(self) -> list[Pair]:
+        """The pairs (i < j) that do not see each other."""
+        return [(int(i), int(j)) for i, j in zip(*np.nonzero(np.triu(~self.vis, 1)))]
+
+
+def prepare(s: PlanState) -> None:
+    """Stage 1: the configuration space, the points, which pairs are visible, the scene
+    prepared once for its legs, the leg cache brought up to date, the warm start."""
+    t0 = time.monotonic()
+    s.world = s.scene.world()
+    goals = np.asarray(s.scene.goals, dtype=float)
+    s.n = len(goals)
+    s.points = goals if s.scene.start is None else np.vstack([goals, np.asarray(s.scene.start, float)[None]])
+    s.timing["configuration_space"] = time.monotonic() - t0
+    s.start_index = None if s.scene.start is None else s.n
+    s.open_ = s.params.config(TourConfig).open
+    s.first = s.start_index if s.start_index is not None else (None if s.open_ else 0)
+    s.vis = visibility(s.world, s.points)
+    s.lazy = s.params["planning.pairs"] == "lazy" and s.m > 3
+    s.prepared = prepare_scene(s.world)
+    # the blocked legs go through a leg cache always (a fresh one when none is given), so
+    # that the result can say what a later --reuse needs and counts reused / planned legs
+    # the same way
+    s.cache.update(s.prepared, s.params, frame_id=s.scene.frame_id, robot_radius=s.scene.robot_radius)
+    s.cache.retain(s.points)
+    # a replan's warm start: the previous tour over the points still there (not when the
+    # tour is solved exactly, Held-Karp needs no start; nor without a polish to run from it)
+    cfg = s.params.config(TSPConfig)
+    fresh = solved_exactly(s.params, s.m) or cfg.polish == "none"
+    s.warm = s.cache.previous_tour(s.points, s.open_) if cfg.warm_start and not fresh else None
+
+
+def plan_legs_stage(s: PlanState) -> None:
+    """Stage 2: the legs, lazily (the tour search asks for them) or all pairs, through the
+    leg cache and the executor."""
+    assert s.world is not None and s.prepared is not None
+    iu = np.triu_indices(s.m, 1)
+    n_visible = int(np.count_nonzero(s.vis[iu]))
+    s.report("legs", legs_done=n_visible, legs_total=n_visible if s.lazy else len(iu[0]))
+    with LegExecutor(s.prepared, s.points, s.params, stop=s.stop, reporter=s.report, traces=s.trace) as ex:
+        def plan_fn(prs: list[Pair]) -> dict[Pair, PairPath]:
+            return s.cache.serve(s.points, prs, ex.plan, reporter=s.report, force=list(s.trace or ()))
+
+        if s.lazy:
+            _lazy_legs(s, plan_fn)
+        else:
+            s.computed = np.ones((s.m, s.m), dtype=bool)
+            s.legs = plan_fn(s.blocked_pairs())
+        s.executor = (ex.description, ex.workers)
+
+
+def _lazy_legs(s: PlanState, plan_fn: Callable[[list[Pair]], dict[Pair, PairPath]]) -> None:
+    """The lazy tour search's legs (and its tour); where its tour cannot avoid a pair
+    without a path, every pair is planned, so that the error names the goals exactly as
+    planning all pairs would."""
+    assert s.world is not None
+    D = lower_bounds(s.world, s.points, s.vis)
+    s.computed = s.vis.copy()
+    s.lz = lazy_tour_search(D, s.computed, plan_fn, s.params, first=s.first, stop=s.stop, reporter=s.report,
+                            force=list(s.trace or ()), initial_order=s.warm)
+    s.legs = dict(s.lz.legs)
+    s.t_lazy_tsp = s.lz.stats["time_s"]["tsp"]
+    if s.lz.unreachable_used:
+        rest = [pr for pr in s.blocked_pairs() if not s.computed[pr]]
+        s.report("legs", legs_total=s.report.legs_total + len(rest))
+        s.legs.update(plan_fn(rest))
+        s.computed[:] = True
+    else:
+        s.tsp = s.lz.tsp
+
+
+def close(s: PlanState) -> None:
+    """Stage 3: the planned blocked legs made a metric over the computed legs (a leg longer
+    than the path through other points is replaced by that path), and summarised."""
+    assert s.prepared is not None
+    t1 = time.monotonic()
+    P = np.asarray(s.points, float)
+    L = np.linalg.norm(P[:, None, :] - P[None, :, :], axis=2) if s.lz is None else s.lz.lengths
+    for (i, j), pp in s.legs.items():
+        L[i, j] = L[j, i] = pp.length
+    closed = close_blocked_legs(s.points, s.legs, L, s.computed)
+    t_close = time.monotonic() - t1
+    legs_time = t1 - s.report.t_begin - s.timing["configuration_space"] - s.t_lazy_tsp
+    s.pw = pw = summarise(s.m, s.legs, s.prepared.built_graph(s.params),
+                          timing={"legs": legs_time, "closure": t_close})
+    for (i, j), pp in s.legs.items():
+        L[i, j] = L[j, i] = pp.length
+    np.fill_diagonal(L, 0.0)
+    pw.lengths = L
+    iu = np.triu_indices(s.m, 1)
+    n_visible = int(np.count_nonzero(s.vis[iu]))
+    pw.stats.update({
+        "closure": closed, "mode": "lazy" if s.lazy else "all", "pairs_total": len(iu[0]),
+        "blocked": len(iu[0]) - n_visible, "pairs": n_visible + len(s.legs),
+        "straight": n_visible + pw.stats["straight"], "executor": s.executor[0], "workers": s.executor[1],
+        "reused": s.cache.reused, "planned": s.cache.planned, "cache": dict(s.cache.last_update),
+    })
+    if s.lz is not None:
+        pw.stats["lazy"] = s.lz.stats
+
+
+def solve_tour(s: PlanState) -> None:
+    """Stage 4: the tour over the leg lengths (the lazy search's, polished from a warm
+    start, or a fresh TSP), anytime under the budget."""
+    assert s.pw is not None
+    initial = None
+    if s.warm is not None and s.tsp is None:
+        initial = insert_cheapest(s.pw.lengths, s.warm, s.open_, s.first)
+    s.tour = build_tour(s.points, s.pw.lengths, s.pw.paths, s.params, start_index=s.start_index, stop=s.stop,
+                        tsp=s.tsp, initial_order=initial)
+    if s.warm is not None:
+        s.tour.stages["warm_start"] = {"previous_points": len(s.warm), "inserted": s.m - len(s.warm)}
+    if s.stop.canceled:     # the anytime search returned early for a cancel: no answer
+        s.stop.check("during the tour search")
+    s.cache.remember_tour(s.points, s.tour.node_cycle, s.open_)
+    s.budget_hit = bool(s.tour.stages.get("deadline_hit", False))
+    if s.budget_hit:
+        s.warnings.append("the time budget ran out during the TSP search: the tour is the best one found "
+                          "by then (valid and verified, perhaps not the shortest)")
+
+
+def verify(s: PlanState) -> None:
+    """Stage 5: every path and the tour checked with python-fcl against the original
+    obstacles; a leg reused unchanged from the cache only against the obstacles added or
+    moved since it passed. A failure is a planner bug (VerificationError) unless the leg
+    came from an earlier result's JSON (InputError)."""
+    assert s.pw is not None and s.tour is not None
+    if not s.params["planning.verify"]:
+        return
+    sc, cache = s.scene, s.cache
+    verifier = Verifier(sc.obstacles, clearance=sc.robot_radius, meshes=sc.meshes)  # its own, looser tol
+    checked: dict[Any, np.ndarray] = dict(s.pw.paths)
+    if not s.lazy:  # every pair path, the straight ones too (lazy: the planned legs and the tour)
+        for i, j in zip(*np.nonzero(np.triu(s.vis, 1))):
+            checked.setdefault((int(i), int(j)), s.points[[i, j]])
+    served = {k: s.legs[k].points for k in cache.reused_verified if k in s.legs}
+    again = {k: checked.pop(k) for k, pts in served.items()
+             if k in checked and s.legs[k].points is pts and cache.added_names is not None}
+    bad = verifier.verify_paths({**checked, "tour": s.tour.path})
+    if again and cache.added_names and not bad:
+        names = set(cache.added_names)
+        added = Verifier([o for o in sc.obstacles if o.name in names], clearance=sc.robot_radius, tol=verifier.tol,
+                         meshes={k: v for k, v in (sc.meshes or {}).items() if k in names})
+        bad = added.verify_paths(again)
+    if bad:
+        cache.clear()  # a leg that fails the check must not be reused
+        from_file = sorted({v.key for v in bad if isinstance(v.key, tuple) and v.key in cache.reused_from_file})
+        if from_file:   # not a planner bug: a leg the caller handed in (pathcoord plan --reuse)
+            raise InputError(f"the reused leg {from_file[0]} (from the earlier result) fails the "
+                             f"independent fcl check: {bad[0]}; plan without reusing it")
+        raise VerificationError(_violation_text(bad))
+    # the stored legs just checked (a closure's path through other points is not stored)
+    cache.mark_verified(s.points, [k for k, pp in s.legs.items() if pp.method != "closure"])
+    s.verified = True
+    s.pw.stats["verify_reused_against_added"] = len(again)
+
+
+def answer(s: PlanState) -> PlanResult:
+    """Stage 6: the result, with what ``pathcoord plan --reuse`` needs to replan."""
+    assert s.pw is not None and s.tour is not None
+    n = s.n
+    reuse = s.cache.to_json()
+    reuse["methods"] = {f"{i}-{j}": pp.method for (i, j), pp in sorted(s.legs.items()) if j < n}
+    reuse["legs"] = {f"{i}-{j}": {"length": pp.length if math.isfinite(pp.length) else None,
+                                  "path": None if pp.points is None else np.asarray(pp.points).tolist(),
+                                  "method": pp.method}
+                     for (i, j), pp in sorted(s.legs.items()) if j >= n}
+    reuse["tour"] = {"cycle": [int(x) for x in s.tour.node_cycle], "open": s.open_}
+    goal_paths = {k: v for k, v in s.pw.paths.items() if k[0] < n and k[1] < n}
+    start = None if s.scene.start is None else np.asarray(s.scene.start, float)
+    return PlanResult(goals=np.asarray(s.points[:n]), start=start, pair_lengths=s.pw.lengths[:n, :n].copy(),
+                      pair_paths=goal_paths, tour=s.tour, timing=s.timing, pairwise=s.pw, verified=s.verified,
+                      warnings=s.warnings, budget_hit=s.budget_hit, pair_computed=s.computed[:n, :n].copy(),
+                      reuse=reuse)
+
+
+@dataclass(frozen=True)
+class Stage:
+    """One stage of :func:`plan`: its name (its record, and the progress event sent when
+    it begins if ``reported``), the function, and ``check``: what running out of time
+    before it means (None for the stages that run whatever the budget: verification and
+    the answer; a cancel stops the plan before any stage)."""
+
+    name: str
+    run: Callable[[PlanState], Any]
+    check: str | None
+    reported: bool = True
+
+
+#: The stages of a plan, in order.
+STAGES: tuple[Stage, ...] = (
+    Stage("configuration_space", prepare, "before the configuration space"),
+    Stage("legs", plan_legs_stage, "before the legs"),
+    Stage("closure", close, "during pairwise paths", reported=False),
+    Stage("tsp", solve_tour, "during pairwise paths"),
+    Stage("verify", verify, None),
+    Stage("done", answer, None),
+)
+
+
+def plan(scene: Scene, params: Params | None = None, stop: Termination | None = None,
+         trace: dict[Pair, list] | None = None, progress: ProgressFn | None = None,
          cache: LegCache | None = None) -> PlanResult:
-    """Plan the closed tour of ``scene`` (the pipeline of the module docstring).
+    """Plan the tour of ``scene``: the stages of :data:`STAGES` (module docstring) in order.
 
-    ``deadline`` is a ``time.monotonic()`` value; when ``None`` it is derived from
-    ``planning.time_budget`` (0 = unlimited). ``trace`` maps goal pairs ``(i, j)`` to a
-    list that receives the MGA's generations for that pair (``--trace-mga``).
-    ``progress`` receives a :class:`~.progress.Progress` at every stage and after every
-    chunk of legs; raising :class:`~.errors.PlanCanceled` from it cancels the plan.
-    ``cache`` (a :class:`~.legcache.LegCache`, e.g. the node's, or one built from an
+    ``stop`` (a :class:`..base.termination.Termination`, e.g. a deadline combined with a
+    cancel) replaces the parameters' ``planning.time_budget`` (0 = unlimited) when given.
+    ``trace`` maps goal pairs ``(i, j)`` to a list that receives the MGA's generations for
+    that pair (``--trace-mga``). ``progress`` receives a :class:`~..base.progress.Progress`
+    at every stage and after every chunk of legs (it only listens; cancel through ``stop``).
+    ``cache`` (a :class:`~..legs.cache.LegCache`, e.g. the node's, or one built from an
     earlier result by ``pathcoord plan --reuse``) answers the blocked legs that provably
     stay shortest after the change since its last plan, whichever legs the search asks
-    for (all pairs or the lazy search's subsets); only the others are planned, and the
-    cache then holds them too. ``pairwise.reused`` / ``pairwise.planned`` of the result's
-    statistics count them (visible pairs are straight segments, neither);
+    for; only the others are planned, and the cache then holds them too.
+    ``pairwise.reused`` / ``pairwise.planned`` of the result's statistics count them;
     ``pairwise.cache`` says what the obstacle diff kept and dropped. Raises
-    :class:`~.errors.BudgetExceeded` when the budget runs out and
-    :class:`~.errors.PlanningError` when goals cannot reach each other.
+    :class:`~..base.errors.BudgetExceeded` when the budget runs out before the tour,
+    :class:`~..base.errors.PlanCanceled` when canceled and
+    :class:`~..base.errors.PlanningError` when goals cannot reach each other.
     """
     params = params if params is not None else Params()
     check_goal_count(len(scene.goals), params)
     t_begin = time.monotonic()
-    if deadline is None and params["planning.time_budget"] > 0:
-        deadline = t_begin + params["planning.time_budget"]
-    timing: dict[str, float] = {}
-    warnings = list(scene.warnings)
-    report = Reporter(progress, t_begin)
-
-    t0 = time.monotonic()
-    world = scene.world()
-    goals = np.asarray(scene.goals, dtype=float)
-    n = len(goals)
-    points = goals if scene.start is None else np.vstack([goals, np.asarray(scene.start, float)[None]])
-    timing["configuration_space"] = time.monotonic() - t0
-
-    report("configuration_space")
-
-    t0 = time.monotonic()
-    m = len(points)
-    start_index = None if scene.start is None else n
-    first = start_index if start_index is not None else (None if params["tour.open"] else 0)
-    vis = visibility(world, points)
-    iu = np.triu_indices(m, 1)
-    n_pairs, n_visible = len(iu[0]), int(np.count_nonzero(vis[iu]))
-    blocked = [(int(i), int(j)) for i, j in zip(*np.nonzero(np.triu(~vis, 1)))]
-    lazy = params["planning.pairs"] == "lazy" and m > 3
-    report("legs", legs_done=n_visible, legs_total=n_visible if lazy else n_pairs)
-    lz = None
-    tsp_res = None
-    t_tsp = 0.0
-    prepared = prepare_scene(world)
-    # The blocked legs go through a leg cache always (a fresh one when none is given), so
-    # that the result can say what a later --reuse needs and counts reused / planned legs
-    # the same way.
-    cache = cache if cache is not None else LegCache()
-    cache.update(prepared, params, frame_id=scene.frame_id, robot_radius=scene.robot_radius)
-    cache.retain(points)
-    open_ = bool(params["tour.open"])
-    # a replan's warm start: the previous tour over the points still there (not when the
-    # tour is solved exactly, Held-Karp needs no start; nor without a polish to run from it)
-    fresh = (params["tsp.solver"] == "held_karp" or m <= max(params["tsp.exact_below"], 3)
-             or params["tsp.polish"] == "none")
-    warm = cache.previous_tour(points, open_) if params["tsp.warm_start"] and not fresh else None
-    with LegExecutor(prepared, points, params, deadline=deadline, reporter=report, traces=trace) as ex:
-        def plan_fn(prs: list[tuple[int, int]]) -> dict[tuple[int, int], PairPath]:
-            return cache.serve(points, prs, ex.plan, reporter=report, force=list(trace or ()))
-
-        if lazy:
-            D = lower_bounds(world, points, vis)
-            computed = vis.copy()
-            lz = lazy_tour_search(D, computed, plan_fn, params, first=first, deadline=deadline,
-                                  reporter=report, force=list(trace or ()), initial_order=warm)
-            legs = dict(lz.legs)
-            t_tsp = lz.stats["time_s"]["tsp"]
-            if lz.unreachable_used:
-                # the tour cannot avoid a pair without a path: plan every pair, so that the
-                # error names the goals exactly as planning all pairs would
-                rest = [pr for pr in blocked if not computed[pr]]
-                report("legs", legs_total=report.legs_total + len(rest))
-                legs.update(plan_fn(rest))
-                computed[:] = True
-            else:
-                tsp_res = lz.tsp
-        else:
-            computed = np.ones((m, m), dtype=bool)
-            legs = plan_fn(blocked)
-        where = ex.description
-    # the planned blocked legs made a metric over the computed legs: a leg longer than the
-    # path through other points is replaced by that path
-    t1 = time.monotonic()
-    P = np.asarray(points, float)
-    L = np.linalg.norm(P[:, None, :] - P[None, :, :], axis=2) if lz is None else lz.lengths
-    for (i, j), pp in legs.items():
-        L[i, j] = L[j, i] = pp.length
-    served = {k: legs[k].points for k in cache.reused_verified if k in legs}
-    # reused legs read from an earlier result's JSON (checked in full below)
-    served_any = {k for k in cache.reused_from_file if k in legs}
-    closed = close_blocked_legs(points, legs, L, computed)
-    t_close = time.monotonic() - t1
-    pw = summarise(m, legs, prepared.built_graph(params),
-                   timing={"legs": t1 - t0 - t_tsp, "closure": t_close})
-    pw.stats["closure"] = closed
-    for (i, j), pp in legs.items():
-        L[i, j] = L[j, i] = pp.length
-    np.fill_diagonal(L, 0.0)
-    pw.lengths = L
-    pw.stats.update({
-        "mode": "lazy" if lazy else "all", "pairs_total": n_pairs, "blocked": len(blocked),
-        "pairs": n_visible + len(legs), "straight": n_visible + pw.stats["straight"],
-        "executor": where, "workers": ex.workers,
-    })
-    if lz is not None:
-        pw.stats["lazy"] = lz.stats
-    pw.stats["reused"] = cache.reused
-    pw.stats["planned"] = cache.planned
-    pw.stats["cache"] = dict(cache.last_update)
-    timing["pairwise"] = time.monotonic() - t0 - t_tsp
-    _check_deadline(deadline, "pairwise paths")
-
-    t0 = time.monotonic()
-    report("tsp")
-    initial = None
-    if warm is not None and tsp_res is None:
-        initial = insert_cheapest(L, warm, open_, first)
-    tour = build_tour(points, L, pw.paths, params, start_index=start_index, deadline=deadline, tsp=tsp_res,
-                      initial_order=initial)
-    if warm is not None:
-        tour.stages["warm_start"] = {"previous_points": len(warm), "inserted": m - len(warm)}
-    cache.remember_tour(points, tour.node_cycle, open_)
-    timing["tsp"] = time.monotonic() - t0 + t_tsp
-    budget_hit = bool(tour.stages.get("deadline_hit", False))
-    if budget_hit:
-        warnings.append("the time budget ran out during the TSP search: the tour is the best one found "
-                        "by then (valid and verified, perhaps not the shortest)")
-
-    report("verify", best_length=tour.length)
-    verified = False
-    if params["planning.verify"]:
+    stop = budget(params, stop)
+    s = PlanState(scene, params, stop, Reporter(progress, t_begin), cache if cache is not None else LegCache(),
+                  trace, list(scene.warnings))
+    records: list[StageRecord] = []
+    out: Any = None
+    for st in STAGES:
+        if st.check is not None:
+            stop.check(st.check)
+        elif stop.canceled:
+            stop.check(f"before {st.name}")
+        if st.name == "done":
+            _legacy_timing(s, records)
+        if st.reported:
+            s.report(st.name, **({"best_length": s.tour.length} if st.name == "verify" and s.tour else {}))
         t0 = time.monotonic()
-        verifier = Verifier(scene.obstacles, clearance=scene.robot_radius,  # its own, looser tol
-                            meshes=scene.meshes)
-        checked: dict[Any, np.ndarray] = dict(pw.paths)
-        if not lazy:  # every pair path, the straight ones too (lazy: the planned legs and the tour)
-            Pm = np.asarray(points, float)
-            for i, j in zip(*np.nonzero(np.triu(vis, 1))):
-                checked.setdefault((int(i), int(j)), Pm[[i, j]])
-        # A leg reused unchanged from the cache passed this check when it was planned, against
-        # every obstacle still here but the added (or moved) ones: it is checked against those.
-        again = {k: checked.pop(k) for k, pts in served.items()
-                 if k in checked and legs[k].points is pts and cache.added_names is not None}
-        bad = verifier.verify_paths({**checked, "tour": tour.path})
-        if again and cache.added_names and not bad:
-            names = set(cache.added_names)
-            added = Verifier([o for o in scene.obstacles if o.name in names], clearance=scene.robot_radius,
-                             tol=verifier.tol,
-                             meshes={k: v for k, v in (scene.meshes or {}).items() if k in names})
-            bad = added.verify_paths(again)
-        if bad:
-            cache.clear()  # a leg that fails the check must not be reused
-            from_file = sorted({v.key for v in bad if isinstance(v.key, tuple) and v.key in served_any})
-            if from_file:   # not a planner bug: a leg the caller handed in (pathcoord plan --reuse)
-                raise InputError(f"the reused leg {from_file[0]} (from the earlier result) fails the "
-                                 f"independent fcl check: {bad[0]}; plan without reusing it")
-            raise VerificationError(_violation_text(bad))
-        # the stored legs just checked (a closure's path through other points is not stored)
-        cache.mark_verified(points, [k for k, pp in legs.items() if pp.method != "closure"])
-        verified = True
-        pw.stats["verify_reused_against_added"] = len(again)
-        timing["verify"] = time.monotonic() - t0
-    timing["total"] = time.monotonic() - t_begin
-    report("done")
+        out = st.run(s)
+        records.append(StageRecord(st.name, time.monotonic() - t0))
+    assert isinstance(out, PlanResult)
+    out.records = records
+    return out
 
-    goal_paths = {k: v for k, v in pw.paths.items() if k[0] < n and k[1] < n}
-    reuse = cache.to_json()
-    reuse["methods"] = {f"{i}-{j}": pp.method for (i, j), pp in sorted(legs.items()) if j < n}
-    reuse["legs"] = {f"{i}-{j}": {"length": pp.length if math.isfinite(pp.length) else None,
-                                  "path": None if pp.points is None else np.asarray(pp.points).tolist(),
-                                  "method": pp.method}
-                     for (i, j), pp in sorted(legs.items()) if j >= n}
-    reuse["tour"] = {"cycle": [int(x) for x in tour.node_cycle], "open": open_}
-    return PlanResult(goals=goals, start=None if scene.start is None else np.asarray(scene.start, float),
-                      pair_lengths=pw.lengths[:n, :n].copy(), pair_paths=goal_paths, tour=tour,
-                      timing=timing, pairwise=pw, verified=verified, warnings=warnings,
-                      budget_hit=budget_hit, pair_computed=computed[:n, :n].copy(), reuse=reuse)
+
+def _legacy_timing(s: PlanState, records: list[StageRecord]) -> None:
+    """``timing`` as the JSON has always had it: ``configuration_space`` (growing the
+    obstacles), ``pairwise`` (the legs and their closure, without the lazy search's TSP),
+    ``tsp`` (the tour search, the lazy one's included), ``verify`` and ``total`` (up to
+    the answer)."""
+    by = {r.name: r.seconds for r in records}
+    t = s.timing
+    t["pairwise"] = by["configuration_space"] - t["configuration_space"] + by["legs"] + by["closure"] - s.t_lazy_tsp
+    t["tsp"] = by["tsp"] + s.t_lazy_tsp
+    if s.verified:
+        t["verify"] = by["verify"]
+    t["total"] = time.monotonic() - s.report.t_begin
 
 
 def _violation_text(bad: Sequence[Any]) -> str:
@@ -417,7 +401,7 @@ def verify_tour_path(obstacles: Sequence[ConvexPolyhedron], robot_radius: float,
 
 
 def plan_request(obstacles: Sequence[ConvexPolyhedron], goals: np.ndarray, start: np.ndarray | None,
-                 params: Params, deadline: float | None = None,
+                 params: Params, stop: Termination | None = None,
                  progress: ProgressFn | None = None, meshes: Mapping[str, Any] | None = None,
                  cache: LegCache | None = None) -> PlanResult:
     """Plan from in-memory parts (what the node holds): validates them as a scene first
@@ -427,11 +411,11 @@ def plan_request(obstacles: Sequence[ConvexPolyhedron], goals: np.ndarray, start
     check_goal_count(len(goals) if hasattr(goals, "__len__") else 0, params)
     scene = scene_from_parts(frame_id=params["frame_id"], robot_radius=params["robot_radius"],
                              obstacles=list(obstacles), goals=goals, start=start, meshes=meshes)
-    return plan(scene, params, deadline=deadline, progress=progress, cache=cache)
+    return plan(scene, params, stop=stop, progress=progress, cache=cache)
 
 
 def plan_single_path(obstacles: Sequence[ConvexPolyhedron], p: np.ndarray, q: np.ndarray, params: Params,
-                     deadline: float | None = None,
+                     stop: Termination | None = None,
                      meshes: Mapping[str, Any] | None = None) -> tuple[float, np.ndarray]:
     """The shortest collision-free path from ``p`` to ``q`` (what ``plan_path`` serves).
 
@@ -440,13 +424,12 @@ def plan_single_path(obstacles: Sequence[ConvexPolyhedron], p: np.ndarray, q: np
     :class:`~.errors.InputError` for bad points and :class:`~.errors.PlanningError`
     when no path exists.
     """
-    if deadline is None and params["planning.time_budget"] > 0:
-        deadline = time.monotonic() + params["planning.time_budget"]
+    stop = budget(params, stop)
     scene = scene_from_parts(frame_id=params["frame_id"], robot_radius=params["robot_radius"],
                              obstacles=list(obstacles), goals=np.vstack([p, q]), start=None, meshes=meshes)
     # scene.world() is the content-cached prepared scene's world: repeated queries on one
     # obstacle set reuse its seeding graph
-    pp = plan_leg(prepare_scene(scene.world()), scene.goals[0], scene.goals[1], params, deadline=deadline)
+    pp = plan_leg(prepare_scene(scene.world()), scene.goals[0], scene.goals[1], params, stop=stop)
     if pp.points is None:
         raise UnreachableError("no collision-free path exists between the two poses")
     if params["planning.verify"]:

@@ -24,12 +24,23 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
-from ..base.errors import BudgetExceeded
+from ..base.config import Config
 from ..base.params import Params
+from ..base.termination import NEVER, Termination
 from ..world.world import World
 from .mga import BatchEvaluator, MGAConfig, ModifiedGA, PairProblem, PathEvaluator, guide_keys
-from .rca import rca_batch
-from .vgraph import GraphPath, VisibilityGraph
+from .rca import RCAConfig, rca_batch
+from .vgraph import GraphPath, VGraphConfig, VisibilityGraph
+
+
+@dataclass(frozen=True)
+class AvoidanceConfig(Config):
+    """How a blocked leg's edges are selected: ``method`` 'mga' (the paper's) or
+    'exhaustive' (every subset up to ``exhaustive_max_edges`` edges)."""
+
+    SECTION = "pairwise"
+    method: str = "mga"
+    exhaustive_max_edges: int = 3
 
 
 @dataclass
@@ -312,11 +323,9 @@ class _PairWork:
     best: tuple[float, np.ndarray, tuple[int, ...], str] | None = None   # (length, points, edges, method)
 
 
-def _deadline(deadline: float | None, w: _PairWork, stage: str) -> None:
-    """Raise BudgetExceeded naming the pair and the stage once ``deadline`` has passed."""
-    if deadline is not None and time.monotonic() > deadline:
-        raise BudgetExceeded(f"time budget exceeded while planning the path between points {w.i} and {w.j} "
-                             f"({stage})")
+def _deadline(stop: Termination, w: _PairWork, stage: str) -> None:
+    """Stop (BudgetExceeded / PlanCanceled) naming the pair and the stage once ``stop`` holds."""
+    stop.check(f"while planning the path between points {w.i} and {w.j} ({stage})")
 
 
 @dataclass
@@ -329,19 +338,22 @@ class _Stages:
     params: Params
     loose: BatchEvaluator
     tight: BatchEvaluator
-    deadline: float | None
+    stop: Termination
+    mga: MGAConfig
+    vgraph: VGraphConfig
+    avoid: AvoidanceConfig
 
 
 def _seeds(st: _Stages, work: list[_PairWork]) -> None:
     """1. Seeds: the via-node paths of the graph, their edge sequences (inside the graph
     path's ellipsoid) compensated by RCA in one batch; the best collision-free one is the
     leg's ``explicit`` seed and bounds the answer."""
-    world, params = st.world, st.params
+    world = st.world
     n_edges = len(np.asarray(world.edge_a))
     vias_of: list[list[GraphPath]] = []
     for w in work:
-        _deadline(st.deadline, w, "seeding")
-        vias = st.graph.via_paths(w.i, w.j, slack=params["vgraph.via_slack"], max_paths=params["vgraph.via_paths"])
+        _deadline(st.stop, w, "seeding")
+        vias = st.graph.via_paths(w.i, w.j, slack=st.vgraph.via_slack, max_paths=st.vgraph.via_paths)
         w.graph_path = vias[0] if vias else None
         vias_of.append(vias)
     flat = [v for vias in vias_of for v in vias]
@@ -367,7 +379,7 @@ def _seeds(st: _Stages, work: list[_PairWork]) -> None:
                 owners.append(w)
     # compensated in chunks, so that a deadline is noticed between them
     for c0 in range(0, len(items), 2048):
-        _deadline(st.deadline, owners[c0], "seeding")
+        _deadline(st.stop, owners[c0], "seeding")
         lens, coll, ts = st.loose.evaluate_orders(items[c0:c0 + 2048])
         for r in range(len(lens)):
             w = owners[c0 + r]
@@ -379,18 +391,18 @@ def _candidates(st: _Stages, work: list[_PairWork]) -> None:
     """2. Candidates: the edges inside the ellipsoid of the best bound (foci: the two
     points), the decoding guide (best seed, else graph path, else the segment) and the
     seed chromosomes."""
-    world, params = st.world, st.params
+    world = st.world
     n_edges = len(np.asarray(world.edge_a))
     ea_all = np.asarray(world.edge_a, dtype=float)
     eb_all = np.asarray(world.edge_b, dtype=float)
     for w in work:
-        _deadline(st.deadline, w, "candidate edges")
+        _deadline(st.stop, w, "candidate edges")
         bound = np.inf
         if w.graph_path is not None:
             bound = w.graph_path.length
         if w.explicit is not None:
             bound = min(bound, w.explicit[0])
-        if not params["mga.prune_ellipsoid"]:
+        if not st.mga.prune_ellipsoid:
             w.cand = np.arange(n_edges)
         elif w.sums is not None and np.isfinite(bound):
             w.cand = np.flatnonzero(w.sums <= bound * (1 + 1e-9) + world.tol)    # as ellipsoid_candidates
@@ -408,7 +420,7 @@ def _candidates(st: _Stages, work: list[_PairWork]) -> None:
         keys = guide_keys(guide, ea_all[w.cand], eb_all[w.cand]) if len(w.cand) else np.zeros(0)
         w.problem = PairProblem(world, w.p, w.q, w.cand, keys)
         ranked = sorted(w.seqs, key=lambda sq: 0 if w.explicit is not None and sq is w.explicit[1] else 1)
-        for sq in ranked[: max(1, params["mga.population"] // 4)]:
+        for sq in ranked[: max(1, st.mga.population // 4)]:
             if np.all(pos[sq] >= 0):
                 sb = np.zeros(len(w.cand), dtype=bool)
                 sb[pos[sq]] = True
@@ -419,29 +431,24 @@ def _select_edges(st: _Stages, work: list[_PairWork], traces: dict[tuple[int, in
                   chunk_pairs: int) -> None:
     """3. The edge selector: the MGA over every leg in lockstep (first generation seeded),
     or the exhaustive search; sets each leg's best chromosome."""
-    world, params = st.world, st.params
-    if params["pairwise.method"] == "exhaustive":
+    world = st.world
+    if st.avoid.method == "exhaustive":
         for w in work:
-            _deadline(st.deadline, w, "exhaustive search")
+            _deadline(st.stop, w, "exhaustive search")
             pe = PathEvaluator(world, w.p, w.q, w.cand, w.problem.keys, st.loose.rca_tol, st.loose.rca_max_iter,
                                st.loose.accelerate)
-            w.bits, _ = exhaustive_search(pe, params["pairwise.exhaustive_max_edges"])
+            w.bits, _ = exhaustive_search(pe, st.avoid.exhaustive_max_edges)
             w.problem = pe
         return
-    cfg = MGAConfig(population=params["mga.population"], generations=params["mga.generations"],
-                    crossover_probability=params["mga.crossover_probability"],
-                    mutation_probability=params["mga.mutation_probability"],
-                    elitism=params["mga.elitism"], d_fitness=params["mga.d_fitness"],
-                    local_search=params["mga.local_search"], initial_density=params["mga.initial_density"])
-    mga = ModifiedGA(st.loose, cfg)
+    mga = ModifiedGA(st.loose, st.mga)
     for c0 in range(0, len(work), chunk_pairs):
         part = work[c0:c0 + chunk_pairs]
-        _deadline(st.deadline, part[0], "MGA")
+        _deadline(st.stop, part[0], "MGA")
         trs = [traces.get((w.i, w.j)) if traces else None for w in part]
         labels = [edge_labels(world, w.cand) if tr is not None else None for w, tr in zip(part, trs)]
-        rngs = [leg_rng(params["mga.seed"], w.p, w.q) for w in part]
+        rngs = [leg_rng(st.mga.seed, w.p, w.q) for w in part]
         res = mga.run([w.problem for w in part], rngs, seeds=[w.seed_bits for w in part], traces=trs,
-                      labels=labels, deadline=st.deadline)
+                      labels=labels, stop=st.stop)
         for w, r in zip(part, res):
             w.bits, w.generations, w.found_generation = (r.bits if r.feasible else None), r.generations, \
                 r.found_generation
@@ -452,8 +459,8 @@ def _final(st: _Stages, work: list[_PairWork]) -> None:
     answer is kept unless the seed is strictly shorter."""
     if not work:
         return
-    _deadline(st.deadline, work[-1], "final compensation")
-    method = st.params["pairwise.method"]
+    _deadline(st.stop, work[-1], "final compensation")
+    method = st.avoid.method
     items: list[tuple[PairProblem, np.ndarray]] = []
     own: list[tuple[_PairWork, str]] = []
     for w in work:
@@ -479,7 +486,7 @@ def _descent(st: _Stages, work: list[_PairWork]) -> None:
            and (w.best[0] if w.best is not None else np.inf) > w.graph_path.length * (1 - 1e-9)]
     if not lag:
         return
-    _deadline(st.deadline, lag[0], "feasible descent")
+    _deadline(st.stop, lag[0], "feasible descent")
     got = seed_sequences(st.world, st.graph, [w.graph_path for w in lag])
     keep = [k for k, (sq, _) in enumerate(got) if len(sq)]
     fd = feasible_descent(st.world, np.array([lag[k].p for k in keep]), np.array([lag[k].q for k in keep]),
@@ -492,7 +499,7 @@ def _descent(st: _Stages, work: list[_PairWork]) -> None:
 
 def bent_paths(world: World, points: np.ndarray, pairs: list[tuple[int, int]], params: Params,
                graph: VisibilityGraph | None = None, traces: dict[tuple[int, int], list] | None = None,
-               deadline: float | None = None, scale: float | None = None,
+               stop: Termination = NEVER, scale: float | None = None,
                chunk_pairs: int = 96) -> dict[tuple[int, int], PairPath]:
     """MGA + RCA paths for blocked pairs: one pipeline per leg, every stage batched across
     the legs (``graph``: the seeding graph with ``points`` connected, or None).
@@ -505,12 +512,12 @@ def bent_paths(world: World, points: np.ndarray, pairs: list[tuple[int, int]], p
     t_start = time.monotonic()
     pts = np.asarray(points, dtype=float).reshape(-1, 3)
     scale = scale if scale is not None else _scene_scale(world, pts)
-    seeded = bool(params["mga.seed_from_vgraph"]) and graph is not None
+    mga, rca = params.config(MGAConfig), params.config(RCAConfig)
+    seeded = mga.seed_from_vgraph and graph is not None
     st = _Stages(world, graph if seeded else None, params,
-                 BatchEvaluator(world, max(params["rca.tolerance"], 1e-7) * scale, params["rca.max_iterations"],
-                                params["rca.accelerate"]),
-                 BatchEvaluator(world, params["rca.tolerance"] * scale, max(params["rca.max_iterations"], 10000),
-                                params["rca.accelerate"]), deadline)
+                 BatchEvaluator(world, max(rca.tolerance, 1e-7) * scale, rca.max_iterations, rca.accelerate),
+                 BatchEvaluator(world, rca.tolerance * scale, max(rca.max_iterations, 10000), rca.accelerate), stop,
+                 mga, params.config(VGraphConfig), params.config(AvoidanceConfig))
     work = [_PairWork(i, j, pts[i], pts[j]) for i, j in pairs]
     if seeded:
         _seeds(st, work)
@@ -539,10 +546,11 @@ def graph_samples(world: World, params: Params) -> int:
     """Interior samples per edge for the seeding graph: ``vgraph.samples_per_edge``, lowered
     (down to 0, vertices only) while the graph would have more than ``vgraph.max_nodes``
     obstacle nodes, since its visibility test grows with the square of the node count."""
-    k = params["vgraph.samples_per_edge"]
+    vg = params.config(VGraphConfig)
+    k = vg.samples_per_edge
     n_v = int(np.count_nonzero(np.asarray(world.vertex_free)))
     n_e = len(np.asarray(world.edge_a))
-    while k > 0 and n_v + k * n_e > params["vgraph.max_nodes"]:
+    while k > 0 and n_v + k * n_e > vg.max_nodes:
         k -= 1
     return k
 

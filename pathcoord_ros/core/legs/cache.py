@@ -53,6 +53,7 @@ import numpy as np
 from ..base.errors import InputError
 from ..base.params import Params
 from ..base.progress import Reporter
+from ..base.termination import NEVER, Termination
 from ..world.geometry import ConvexPolyhedron
 from ..world.world import World
 from .avoidance import PairPath
@@ -347,14 +348,14 @@ class LegCache:
         return {pr: out[pr] for pr in pairs}
 
     def plan_legs(self, prepared: PreparedScene, points: np.ndarray, pairs: Sequence[tuple[int, int]],
-                  params: Params, deadline: float | None = None, reporter: Reporter | None = None,
+                  params: Params, stop: Termination = NEVER, reporter: Reporter | None = None,
                   traces: dict[tuple[int, int], list] | None = None) -> dict[tuple[int, int], PairPath]:
         """:func:`~.legs.plan_legs` through the cache (same signature and answer): the known
         legs from the cache, the rest planned (with the same point indices, so exactly as
         from scratch) and stored. Pairs with a trace are always planned. Call
         :meth:`update` for ``prepared`` first."""
         return self.serve(points, pairs,
-                          lambda todo: plan_legs(prepared, points, todo, params, deadline=deadline,
+                          lambda todo: plan_legs(prepared, points, todo, params, stop=stop,
                                                  reporter=reporter, traces=traces),
                           reporter=reporter, force=list(traces or ()))
 

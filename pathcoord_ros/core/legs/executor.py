@@ -40,17 +40,22 @@ import queue
 import threading
 import time
 from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from ..base.errors import BudgetExceeded, ParameterError
+from ..base.config import Config
+from ..base.errors import ParameterError
 from ..base.params import Params
 from ..base.progress import Reporter
+from ..base.termination import NEVER, Termination
 from ..world.geometry import ConvexPolyhedron
 from ..world.world import World
 from .avoidance import PairPath
 from .leg import PreparedScene, plan_legs
+from .mga import MGAConfig
+from .vgraph import VGraphConfig
 
 __all__ = ["POLL_S", "LegExecutor", "batches", "plan_batch", "resolve_workers"]
 
@@ -69,9 +74,20 @@ _WORKER_STATE: tuple[PreparedScene, np.ndarray, Params] | None = None
 Pair = tuple[int, int]
 
 
+@dataclass(frozen=True)
+class ExecutorConfig(Config):
+    """Where legs are planned: ``workers`` (0 = the machine's cores, 1 = this process),
+    ``executor`` ('local' or 'ray') and the Ray cluster's ``ray_address``."""
+
+    SECTION = "planning"
+    workers: int = 0
+    executor: str = "local"
+    ray_address: str = ""
+
+
 def resolve_workers(params: Params) -> int:
     """``planning.workers``, with 0 meaning the cores this process may run on."""
-    w = int(params["planning.workers"])
+    w = params.config(ExecutorConfig).workers
     if w > 0:
         return w
     try:
@@ -97,7 +113,7 @@ def batches(pairs: Iterable[Pair], size: int | None = None) -> list[list[Pair]]:
 
 
 def plan_batch(prepared: PreparedScene, points: np.ndarray, batch: Sequence[Pair], params: Params,
-               deadline: float | None = None,
+               stop: Termination = NEVER,
                traces: dict[Pair, list] | None = None, reporter: Reporter | None = None) -> dict[Pair, PairPath]:
     """Plan one batch: ``plan_legs`` over only the points the batch touches (renumbered
     in increasing order), answers keyed and numbered by the original indices; ``reporter``
@@ -108,7 +124,7 @@ def plan_batch(prepared: PreparedScene, points: np.ndarray, batch: Sequence[Pair
     ltr = None
     if traces:
         ltr = {(loc[i], loc[j]): traces[(i, j)] for i, j in batch if (i, j) in traces}
-    res = plan_legs(prepared, np.asarray(points, float)[idx], local, params, deadline=deadline, traces=ltr,
+    res = plan_legs(prepared, np.asarray(points, float)[idx], local, params, stop=stop, traces=ltr,
                     reporter=reporter)
     out: dict[Pair, PairPath] = {}
     for (i, j), lp in zip(batch, local):
@@ -175,7 +191,7 @@ def _init_worker(payload: bytes) -> None:
 def _run_batch(k: int, batch: list[Pair], deadline_wall: float | None) -> tuple[int, dict[Pair, PairPath]]:
     assert _WORKER_STATE is not None, "worker not initialised"
     prepared, points, params = _WORKER_STATE
-    return k, plan_batch(prepared, points, batch, params, _to_local_deadline(deadline_wall))
+    return k, plan_batch(prepared, points, batch, params, Termination.at(_to_local_deadline(deadline_wall)))
 
 
 def _import_ray() -> Any:
@@ -243,7 +259,7 @@ class _RayLegWorker:
 
     def plan(self, k: int, batch: list[Pair], deadline_wall: float | None) -> tuple[int, dict[Pair, PairPath]]:
         prepared, points, params = self.state
-        return k, plan_batch(prepared, points, batch, params, _to_local_deadline(deadline_wall))
+        return k, plan_batch(prepared, points, batch, params, Termination.at(_to_local_deadline(deadline_wall)))
 
 
 class _PoolBackend:
@@ -290,16 +306,16 @@ class LegExecutor:
     progress (its ``legs_done`` grows by the legs each batch brings)."""
 
     def __init__(self, prepared: PreparedScene, points: np.ndarray, params: Params,
-                 deadline: float | None = None, reporter: Reporter | None = None,
+                 stop: Termination = NEVER, reporter: Reporter | None = None,
                  traces: dict[Pair, list] | None = None) -> None:
         self.prepared = prepared
         self.points = np.asarray(points, dtype=float).reshape(-1, 3)
         self.params = params
-        self.deadline = deadline
+        self.stop = stop
         self.reporter = reporter
         self.traces = traces or None
         self.workers = resolve_workers(params)
-        self.kind = params["planning.executor"]
+        self.kind = params.config(ExecutorConfig).executor
         self._backend: _PoolBackend | _RayBackend | None = None
         if self.kind == "ray":
             _import_ray()  # say at once when it is missing, not at the first large request
@@ -336,8 +352,8 @@ class LegExecutor:
         if self._backend is not None:
             return
         if self.kind == "ray":
-            self._backend = _RayBackend(self._payload(), int(self.params["planning.workers"]),
-                                        self.params["planning.ray_address"])
+            cfg = self.params.config(ExecutorConfig)
+            self._backend = _RayBackend(self._payload(), cfg.workers, cfg.ray_address)
         else:
             self._backend = _PoolBackend(self._payload(), self.workers)
 
@@ -347,18 +363,16 @@ class LegExecutor:
         starts: the workers receive it with the scene instead of each building its own,
         and every batch of the request is seeded from the same graph whoever plans it."""
         graph = getattr(self.prepared, "graph", None)
-        if graph is None or not self.params["mga.seed_from_vgraph"]:
+        if graph is None or not self.params.config(MGAConfig).seed_from_vgraph:
             return
         too_big = getattr(self.prepared, "graph_too_big", None)
         if too_big is not None and too_big(self.params):
             return                                # plan_legs seeds every leg locally then
-        if n_req >= int(self.params.get("vgraph.prepare_min_legs", 0)):
-            graph(self.params, self.deadline)
+        if n_req >= self.params.config(VGraphConfig).prepare_min_legs:
+            graph(self.params, self.stop)
 
     def _check_deadline(self, what: Pair) -> None:
-        if self.deadline is not None and time.monotonic() > self.deadline:
-            raise BudgetExceeded(f"time budget exceeded while planning the path between points "
-                                 f"{what[0]} and {what[1]}")
+        self.stop.check(f"while planning the path between points {what[0]} and {what[1]}")
 
     def plan(self, pairs: Iterable[Pair]) -> dict[Pair, PairPath]:
         """The legs ``pairs`` (keyed ``(i, j)`` with i < j), planned by batches."""
@@ -391,7 +405,7 @@ class LegExecutor:
                 # checks the deadline chunk by chunk), the cheapest way; the same legs
                 whole = [pr for b in bs for pr in b]
                 self._check_deadline(whole[0])
-                res = plan_batch(self.prepared, self.points, whole, self.params, self.deadline, self.traces,
+                res = plan_batch(self.prepared, self.points, whole, self.params, self.stop, self.traces,
                                  reporter=rep)
                 out.update(res)
                 self.planned += len(res)
@@ -399,7 +413,8 @@ class LegExecutor:
             else:
                 self._start()
                 assert self._backend is not None
-                wall = None if self.deadline is None else time.time() + (self.deadline - time.monotonic())
+                d = self.stop.deadline
+                wall = None if d is None else time.time() + (d - time.monotonic())
                 self._backend.run(list(enumerate(bs)), wall, on_done, poll)
         except BaseException:
             self.close()

@@ -43,21 +43,17 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..base.errors import BudgetExceeded
 from ..base.params import Params
 from ..base.progress import Reporter
+from ..base.termination import NEVER, Termination, incomplete
 from ..world.geometry import ConvexPolyhedron
 from ..world.world import World, forget_grown_worlds, grown_world
 from .avoidance import PairPath, bent_paths, ellipse_sums, ellipsoid_candidates, graph_samples
-from .vgraph import ObstacleGraph, VisibilityGraph
+from .mga import MGAConfig
+from .vgraph import ObstacleGraph, VGraphConfig, VisibilityGraph
 
 #: Parameter groups a leg depends on (the rest — TSP, node, budget — do not change a leg).
 LEG_PARAM_PREFIXES = ("robot_radius", "mga.", "rca.", "vgraph.", "pairwise.")
-
-
-def _budget(deadline: float | None, what: str) -> None:
-    if deadline is not None and time.monotonic() > deadline:
-        raise BudgetExceeded(f"time budget exceeded {what}")
 
 
 class PreparedScene:
@@ -93,13 +89,13 @@ class PreparedScene:
 
     def _graph_key(self, params: Params, samples: int | None = None) -> tuple[int, float]:
         k = graph_samples(self.world, params) if samples is None else samples
-        return k, float(params["vgraph.min_spacing"]) * self.scale
+        return k, params.config(VGraphConfig).min_spacing * self.scale
 
     def graph_too_big(self, params: Params) -> bool:
         """Would the scene's graph exceed ``vgraph.max_nodes`` even with vertices only?
         (Then every leg gets its own graph over the edges near it.)"""
         n_v = int(np.count_nonzero(np.asarray(self.world.vertex_free)))
-        return graph_samples(self.world, params) == 0 and n_v > params["vgraph.max_nodes"]
+        return graph_samples(self.world, params) == 0 and n_v > params.config(VGraphConfig).max_nodes
 
     def has_graph(self, params: Params) -> bool:
         """Is the scene's seeding graph for these parameters built already?"""
@@ -109,22 +105,23 @@ class PreparedScene:
         """The scene's seeding graph for these parameters if it is built, else None."""
         return self._graphs.get(self._graph_key(params))
 
-    def _get(self, key: tuple[int, float], deadline: float | None) -> ObstacleGraph:
+    def _get(self, key: tuple[int, float], stop: Termination) -> ObstacleGraph:
         with self._lock:
             g = self._graphs.get(key)
             if g is None:
-                _budget(deadline, "before building the seeding visibility graph")
-                g = ObstacleGraph(self.world, key[0], min_spacing=key[1], deadline=deadline)
+                stop.check("before building the seeding visibility graph")
+                g = ObstacleGraph(self.world, key[0], min_spacing=key[1], stop=stop)
                 if not g.complete:
-                    raise BudgetExceeded(f"time budget exceeded while building the seeding visibility graph "
-                                         f"({len(g.nodes)} nodes, {len(self.world.obstacles)} obstacles)")
+                    incomplete(stop, f"while building the seeding visibility graph ({len(g.nodes)} nodes, "
+                                     f"{len(self.world.obstacles)} obstacles)")
                 self._graphs[key] = g
             return g
 
-    def graph(self, params: Params, deadline: float | None = None) -> ObstacleGraph:
+    def graph(self, params: Params, stop: Termination = NEVER) -> ObstacleGraph:
         """The obstacle part of the seeding graph (``vgraph.*`` sampling), built on first use.
-        Raises :class:`~.errors.BudgetExceeded` if ``deadline`` passes while it is built."""
-        return self._get(self._graph_key(params), deadline)
+        Raises :class:`~.errors.BudgetExceeded` / :class:`~.errors.PlanCanceled` if ``stop``
+        holds while it is built."""
+        return self._get(self._graph_key(params), stop)
 
 
 def prepare_scene(obstacles: World | Sequence[ConvexPolyhedron], robot_radius: float = 0.0) -> PreparedScene:
@@ -152,16 +149,16 @@ def leg_params_key(params: Params) -> str:
 
 
 def plan_leg(prepared: PreparedScene, p: np.ndarray, q: np.ndarray, params: Params,
-             deadline: float | None = None) -> PairPath:
+             stop: Termination = NEVER) -> PairPath:
     """The shortest collision-free path from ``p`` to ``q`` (``PairPath`` with i=0, j=1;
     ``length`` inf and ``points`` None when none exists). Raises
     :class:`~.errors.BudgetExceeded` past ``deadline`` (a ``time.monotonic()`` value)."""
     pts = np.vstack([np.asarray(p, float).reshape(3), np.asarray(q, float).reshape(3)])
-    return plan_legs(prepared, pts, [(0, 1)], params, deadline=deadline)[(0, 1)]
+    return plan_legs(prepared, pts, [(0, 1)], params, stop=stop)[(0, 1)]
 
 
 def _local_graph(prepared: PreparedScene, p: np.ndarray, q: np.ndarray, params: Params,
-                 deadline: float | None) -> VisibilityGraph:
+                 stop: Termination) -> VisibilityGraph:
     """A cold single query's seeding graph, spatially pruned by the ellipsoid bound.
 
     A vertices-only graph over the edges inside the ellipsoid ``|p x| + |x q| <= f |p q|``
@@ -181,32 +178,33 @@ def _local_graph(prepared: PreparedScene, p: np.ndarray, q: np.ndarray, params: 
     bound = np.inf
     while True:
         edges = np.flatnonzero(sums <= f * straight + world.tol)
-        g0 = ObstacleGraph(world, 0, edges=edges, deadline=deadline).connect(pair, deadline=deadline)
+        g0 = ObstacleGraph(world, 0, edges=edges, stop=stop).connect(pair, stop=stop)
         if not g0.complete:
-            raise BudgetExceeded("time budget exceeded while bounding a single query by a vertices-only graph")
+            incomplete(stop, "while bounding a single query by a vertices-only graph")
         bound = g0.distance(0, 1)
         if np.isfinite(bound) or len(edges) == n_edges:
             break
         f *= 1.5
     edges = ellipsoid_candidates(world, p, q, bound) if np.isfinite(bound) else np.arange(n_edges)
     n_v = len(np.unique(np.asarray(world.edge_vertex_ids)[edges]))
-    k = params["vgraph.samples_per_edge"]
-    while k > 0 and n_v + k * len(edges) > params["vgraph.max_nodes"]:
+    vg = params.config(VGraphConfig)
+    k = vg.samples_per_edge
+    while k > 0 and n_v + k * len(edges) > vg.max_nodes:
         k -= 1
     # the links no path no longer than the via seeds' limit can use are left out untested
     focus = None
     if np.isfinite(bound):
-        focus = (p, q, bound * (1 + params["vgraph.via_slack"]) * (1 + 1e-9) + 4 * world.tol)
-    og = ObstacleGraph(world, k, min_spacing=params["vgraph.min_spacing"] * prepared.scale, deadline=deadline,
+        focus = (p, q, bound * (1 + vg.via_slack) * (1 + 1e-9) + 4 * world.tol)
+    og = ObstacleGraph(world, k, min_spacing=vg.min_spacing * prepared.scale, stop=stop,
                        edges=edges, focus=focus)
-    g = og.connect(pair, deadline=deadline)
+    g = og.connect(pair, stop=stop)
     if not g.complete:
-        raise BudgetExceeded("time budget exceeded while building the seeding visibility graph of a single query")
+        incomplete(stop, "while building the seeding visibility graph of a single query")
     return g
 
 
 def plan_legs(prepared: PreparedScene, points: np.ndarray, pairs: Sequence[tuple[int, int]], params: Params,
-              deadline: float | None = None, reporter: Reporter | None = None,
+              stop: Termination = NEVER, reporter: Reporter | None = None,
               traces: dict[tuple[int, int], list] | None = None,
               chunk: int = 48) -> dict[tuple[int, int], PairPath]:
     """The legs ``pairs`` (``(i, j)`` indices into ``points`` (m, 3), i != j) of one point
@@ -234,26 +232,23 @@ def plan_legs(prepared: PreparedScene, points: np.ndarray, pairs: Sequence[tuple
     bent = list(dict.fromkeys(pr for pr, blk in zip(pairs, blocked) if blk))
     if not bent:
         return out
-    if deadline is not None and time.monotonic() > deadline:
-        i, j = bent[0]
-        raise BudgetExceeded(f"time budget exceeded before planning the path between points {i} and {j}")
-    seeded = bool(params["mga.seed_from_vgraph"])
+    stop.check(f"before planning the path between points {bent[0][0]} and {bent[0][1]}")
+    seeded = params.config(MGAConfig).seed_from_vgraph
     # the scene's graph pays once a prepared scene has been asked for enough blocked legs
     # (in this call or before: repeated single queries on one obstacle set build it too)
     with prepared._lock:
         prepared.legs_asked += len(bent)
         asked = prepared.legs_asked
-    local = seeded and not prepared.has_graph(params) and (asked < params["vgraph.prepare_min_legs"]
+    local = seeded and not prepared.has_graph(params) and (asked < params.config(VGraphConfig).prepare_min_legs
                                                             or prepared.graph_too_big(params))
     graph: VisibilityGraph | None = None
     if seeded and not local:
         # the points of the blocked legs, connected to the prepared obstacle graph
         used = sorted({k for pr in bent for k in pr})
-        graph = prepared.graph(params, deadline).connect(pts[used], deadline=deadline)
+        graph = prepared.graph(params, stop).connect(pts[used], stop=stop)
         if not graph.complete:
-            i, j = bent[0]
-            raise BudgetExceeded(f"time budget exceeded while connecting the points to the seeding graph "
-                                 f"(path between points {i} and {j})")
+            incomplete(stop, f"while connecting the points to the seeding graph (path between points "
+                             f"{bent[0][0]} and {bent[0][1]})")
         loc = {g: k for k, g in enumerate(used)}
         sub = pts[used]
     for k in range(0, len(bent), chunk):
@@ -261,18 +256,18 @@ def plan_legs(prepared: PreparedScene, points: np.ndarray, pairs: Sequence[tuple
         if local:
             res = {}
             for i, j in part:
-                g = _local_graph(prepared, pts[i], pts[j], params, deadline)
-                pp = bent_paths(world, np.vstack([pts[i], pts[j]]), [(0, 1)], params, graph=g, deadline=deadline,
+                g = _local_graph(prepared, pts[i], pts[j], params, stop)
+                pp = bent_paths(world, np.vstack([pts[i], pts[j]]), [(0, 1)], params, graph=g, stop=stop,
                                 scale=prepared.scale, traces={(0, 1): traces[(i, j)]}
                                 if traces and (i, j) in traces else None)[(0, 1)]
                 pp.i, pp.j = i, j
                 res[(i, j)] = pp
         elif graph is None:
-            res = bent_paths(world, pts, part, params, deadline=deadline, scale=prepared.scale, traces=traces)
+            res = bent_paths(world, pts, part, params, stop=stop, scale=prepared.scale, traces=traces)
         else:
             lp = [(loc[i], loc[j]) for i, j in part]
             tr = {(loc[i], loc[j]): traces[(i, j)] for i, j in part if (i, j) in traces} if traces else None
-            got = bent_paths(world, sub, lp, params, graph=graph, deadline=deadline, scale=prepared.scale,
+            got = bent_paths(world, sub, lp, params, graph=graph, stop=stop, scale=prepared.scale,
                              traces=tr)
             res = {}
             for (i, j), key in zip(part, lp):
@@ -346,7 +341,7 @@ class PairwiseResult:
 
 def shortest_path(world: World, points: np.ndarray, i: int, j: int, params: Params,
                   graph: VisibilityGraph | None = None, trace: list | None = None,
-                  deadline: float | None = None, scale: float | None = None) -> PairPath:
+                  stop: Termination = NEVER, scale: float | None = None) -> PairPath:
     """The shortest collision-free path from ``points[i]`` to ``points[j]`` (MGA + RCA).
 
     A thin wrapper of :func:`.legs.plan_legs` on the world's prepared scene; ``graph``
@@ -358,13 +353,13 @@ def shortest_path(world: World, points: np.ndarray, i: int, j: int, params: Para
         if not bool(world.segments_blocked(p[None], q[None])[0]):
             return PairPath(i, j, float(np.linalg.norm(q - p)), np.vstack([p, q]), method="straight")
         traces = {(i, j): trace} if trace is not None else None
-        return bent_paths(world, points, [(i, j)], params, graph=graph, traces=traces, deadline=deadline,
+        return bent_paths(world, points, [(i, j)], params, graph=graph, traces=traces, stop=stop,
                           scale=scale)[(i, j)]
     traces = {(i, j): trace} if trace is not None else None
-    return plan_legs(prepare_scene(world), points, [(i, j)], params, deadline=deadline, traces=traces)[(i, j)]
+    return plan_legs(prepare_scene(world), points, [(i, j)], params, stop=stop, traces=traces)[(i, j)]
 
 
-def all_pairs(world: World, points: np.ndarray, params: Params, deadline: float | None = None,
+def all_pairs(world: World, points: np.ndarray, params: Params, stop: Termination = NEVER,
               trace: dict[tuple[int, int], list] | None = None) -> PairwiseResult:
     """Shortest collision-free paths between every pair of ``points`` (m, 3): the legs
     (:func:`.legs.plan_legs` on the world's prepared scene), closed to a metric
@@ -374,7 +369,7 @@ def all_pairs(world: World, points: np.ndarray, params: Params, deadline: float 
     m = len(pts)
     prepared = prepare_scene(world)
     pairs = [(int(a), int(b)) for a, b in zip(*np.triu_indices(m, k=1))]
-    info = plan_legs(prepared, pts, pairs, params, deadline=deadline, traces=trace)
+    info = plan_legs(prepared, pts, pairs, params, stop=stop, traces=trace)
     timing = {"legs": time.monotonic() - t0}
     t1 = time.monotonic()
     closed = close_legs(pts, info)

@@ -51,6 +51,8 @@ from functools import cached_property
 import numpy as np
 from numba import njit
 
+from ..base.config import Config
+from ..base.termination import NEVER, Termination
 from ..datastructures.keytable import KeyTable, grown
 from ..world.world import World
 from .rca import rca_ragged
@@ -550,16 +552,21 @@ class PathEvaluator(PairProblem):
         return self.batch.evaluate_orders([(self, np.asarray(o, dtype=np.int64)) for o in orders])
 
 
-@dataclass
-class MGAConfig:
-    """The MGA's parameters (defaults: the paper's)."""
+@dataclass(frozen=True)
+class MGAConfig(Config):
+    """The MGA's parameters (defaults: the paper's population 20, 10 generations,
+    p_c 0.7, p_m 0.02; the rest are this implementation's, see the parameter table)."""
 
+    SECTION = "mga"
     population: int = 20
     generations: int = 10
     crossover_probability: float = 0.7
     mutation_probability: float = 0.02
+    seed: int = 0
     elitism: int = 1
     d_fitness: float = 0.0
+    seed_from_vgraph: bool = True
+    prune_ellipsoid: bool = True
     local_search: bool = True
     initial_density: float = 0.25
 
@@ -799,7 +806,7 @@ class ModifiedGA:
 
     def run(self, problems: list[PairProblem], rngs: list[np.random.Generator],
             seeds: list[list[np.ndarray]] | None = None, traces: list[list | None] | None = None,
-            labels: list[list[str] | None] | None = None, deadline: float | None = None) -> list[MGAResult]:
+            labels: list[list[str] | None] | None = None, stop: Termination = NEVER) -> list[MGAResult]:
         """Run the MGA for every problem (in lockstep); returns one result per problem."""
         cfg = self.cfg
         n = len(problems)
@@ -813,7 +820,7 @@ class ModifiedGA:
             states.append(_PairState(pr, rngs[k], d_fit, traces[k], labels[k]))
         live = [st for st in states if st.pr.n_candidates > 0]
         gens_run = self._lockstep(live, [sd for st, sd in zip(states, seeds) if st.pr.n_candidates > 0],
-                                  deadline) if live else 0
+                                  stop) if live else 0
         out = []
         for st in states:
             pr = st.pr
@@ -831,7 +838,7 @@ class ModifiedGA:
                                  evaluations=pr.evaluations, history=st.trace if st.trace is not None else []))
         return out
 
-    def _lockstep(self, live: list[_PairState], seeds: list[list[np.ndarray]], deadline: float | None) -> int:
+    def _lockstep(self, live: list[_PairState], seeds: list[list[np.ndarray]], stop: Termination) -> int:
         """The generations of every pair of ``live`` together, their populations one
         (K, P, W) array; returns the number of generations run."""
         cfg = self.cfg
@@ -879,7 +886,7 @@ class ModifiedGA:
         gens_run = 0
         n_el = min(cfg.elitism, cfg.population)
         for g in range(1, cfg.generations + 1):
-            if deadline is not None and time.monotonic() > deadline:
+            if stop.should_stop():
                 break
             gens_run = g
             p_pop, p_ids, p_rank = pop, ids, ranked          # the previous generation

@@ -52,6 +52,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from ..base.config import Config
 from ..base.errors import InputError
 
 __all__ = ["RCAResult", "path_length", "rca", "rca_batch", "rca_matrix", "rca_ragged", "rca_sweep"]
@@ -69,6 +70,17 @@ _MU0 = 1e-3              # first smoothing radius of the kink continuation
 _MU_FACTOR = 10.0        # smoothing radius reduction per continuation level
 _MU_MIN = 1e-12          # below this the continuation hands over to the true length
 _ACTIVE = 1e-12          # a node this close to an edge end (relative to the edge) may be held there
+
+
+@dataclass(frozen=True)
+class RCAConfig(Config):
+    """The RCA's parameters: its tolerance (relative to the scene's size), its sweep limit
+    and whether safeguarded Newton steps accelerate it."""
+
+    SECTION = "rca"
+    tolerance: float = 1e-12
+    max_iterations: int = 2000
+    accelerate: bool = True
 
 
 @dataclass

@@ -28,6 +28,8 @@ from numba import njit
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
+from ..base.config import Config
+from ..base.termination import NEVER, Termination
 from ..world import spatial
 from ..world.world import World
 
@@ -122,7 +124,7 @@ def _link_rows(nodes, nrm, owner, off, n_obst, m, r0, r1, dp, dq, bound, fn, fo,
 
 
 def _kernel_links(world: World, nodes: np.ndarray, nrm: np.ndarray, owner: np.ndarray, off: int, n_obst: int,
-                  m: int, rows: tuple[int, int], chunk: int, deadline: float | None,
+                  m: int, rows: tuple[int, int], chunk: int, stop: Termination,
                   focus: tuple[np.ndarray, np.ndarray, float] | None = None
                   ) -> tuple[np.ndarray, np.ndarray, bool]:
     """The compiled fused link test (:func:`_link_rows`) over candidate rows ``rows``
@@ -149,7 +151,7 @@ def _kernel_links(world: World, nodes: np.ndarray, nrm: np.ndarray, owner: np.nd
     target = min(chunk, 2_000)                   # pairs in the first chunk; then by its speed
     complete = True
     while r < rows_end:
-        if deadline is not None and time.monotonic() > deadline:
+        if stop.should_stop():
             complete = False
             break
         r1 = int(np.searchsorted(cum, cum[r] + max(target, 1), side="right")) - 1
@@ -254,6 +256,19 @@ def _via_walks(pred_i, pred_j, root_i, root_j, cand, max_paths, out, off, keep):
     return k, nk
 
 
+@dataclass(frozen=True)
+class VGraphConfig(Config):
+    """The seeding visibility graph's parameters (see the parameter table)."""
+
+    SECTION = "vgraph"
+    samples_per_edge: int = 7
+    min_spacing: float = 0.02
+    max_nodes: int = 4000
+    via_slack: float = 0.1
+    via_paths: int = 48
+    prepare_min_legs: int = 3
+
+
 @dataclass
 class GraphPath:
     """One graph path between two points: its nodes (the two points first and last)."""
@@ -277,7 +292,7 @@ class ObstacleGraph:
     """
 
     def __init__(self, world: World, samples_per_edge: int = 3, min_spacing: float = 0.0,
-                 deadline: float | None = None, chunk: int = 200_000, edges: np.ndarray | None = None,
+                 stop: Termination = NEVER, chunk: int = 200_000, edges: np.ndarray | None = None,
                  focus: tuple[np.ndarray, np.ndarray, float] | None = None) -> None:
         t0 = time.monotonic()
         self.world = world
@@ -322,7 +337,7 @@ class ObstacleGraph:
         self.owner = owners.astype(np.int64)
         # obstacle-node pairs (i < j), by the compiled fused link test in timed chunks of rows
         a, b, self.complete = _kernel_links(world, self.nodes, self.normals, self.owner, 0, n, 0, (0, n), int(chunk),
-                                            deadline, focus=focus)
+                                            stop, focus=focus)
         w = np.maximum(np.linalg.norm(self.nodes[a] - self.nodes[b], axis=1), 1e-300)
         adj = csr_matrix((np.concatenate([w, w]), (np.concatenate([a, b]), np.concatenate([b, a]))), shape=(n, n))
         adj.sort_indices()
@@ -353,13 +368,13 @@ class ObstacleGraph:
         out[idx[r], c] = fn[fid[r, c]]
         return out
 
-    def connect(self, points: np.ndarray, deadline: float | None = None,
+    def connect(self, points: np.ndarray, stop: Termination = NEVER,
                 chunk: int = 200_000) -> VisibilityGraph:
         """The graph with ``points`` (m, 3) linked to every obstacle node each one sees.
 
         Per point, only links that pass the tangent test at their obstacle end are
         tested exactly (batched, ``m x N`` candidates at most: linear in the graph)."""
-        return VisibilityGraph.connected(self, points, deadline=deadline, chunk=chunk)
+        return VisibilityGraph.connected(self, points, stop=stop, chunk=chunk)
 
 
 class VisibilityGraph:
@@ -376,21 +391,21 @@ class VisibilityGraph:
     """
 
     def __init__(self, world: World, points: np.ndarray, samples_per_edge: int = 3,
-                 deadline: float | None = None, chunk: int = 200_000, min_spacing: float = 0.0,
+                 stop: Termination = NEVER, chunk: int = 200_000, min_spacing: float = 0.0,
                  edges: np.ndarray | None = None) -> None:
-        og = ObstacleGraph(world, samples_per_edge, min_spacing=min_spacing, deadline=deadline, chunk=chunk,
+        og = ObstacleGraph(world, samples_per_edge, min_spacing=min_spacing, stop=stop, chunk=chunk,
                            edges=edges)
-        self._setup(og, points, deadline, chunk)
+        self._setup(og, points, stop, chunk)
 
     @classmethod
-    def connected(cls, og: ObstacleGraph, points: np.ndarray, deadline: float | None = None,
+    def connected(cls, og: ObstacleGraph, points: np.ndarray, stop: Termination = NEVER,
                   chunk: int = 200_000) -> VisibilityGraph:
         """``og`` with ``points`` connected (see :meth:`ObstacleGraph.connect`)."""
         self = cls.__new__(cls)
-        self._setup(og, points, deadline, chunk)
+        self._setup(og, points, stop, chunk)
         return self
 
-    def _setup(self, og: ObstacleGraph, points: np.ndarray, deadline: float | None, chunk: int) -> None:
+    def _setup(self, og: ObstacleGraph, points: np.ndarray, stop: Termination, chunk: int) -> None:
         t0 = time.monotonic()
         pts = np.asarray(points, dtype=float).reshape(-1, 3)
         self.obstacle_graph = og
@@ -408,7 +423,7 @@ class VisibilityGraph:
         both = np.vstack([pts, og.nodes])
         nrm = np.concatenate([np.full((m, og.normals.shape[1], 3), np.nan), og.normals])
         owner = np.r_[np.full(m, -1, np.int64), og.owner]
-        a, b, done = _kernel_links(og.world, both, nrm, owner, m, N, m, (N, N + m), int(chunk), deadline,
+        a, b, done = _kernel_links(og.world, both, nrm, owner, m, N, m, (N, N + m), int(chunk), stop,
                                    focus=og.focus)
         self.complete = self.complete and done
         o = np.lexsort((b, a))

@@ -36,13 +36,14 @@ polishes its output.
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.special import expit
 
+from ..base.config import Config
 from ..base.errors import InputError
+from ..base.termination import NEVER, Termination
 
 __all__ = [
     "HopfieldResult",
@@ -52,6 +53,25 @@ __all__ = [
     "hopfield_run",
     "is_permutation_matrix",
 ]
+
+
+@dataclass(frozen=True)
+class HopfieldConfig(Config):
+    """The Hopfield-Tank network's parameters (the paper's A=B=50, C=20, D=50, u0=0.02,
+    n=15, tau=1) and its integration (step, steps, restarts, seed)."""
+
+    SECTION = "hopfield"
+    A: float = 50.0
+    B: float = 50.0
+    C: float = 20.0
+    D: float = 50.0
+    u0: float = 0.02
+    n: float = 15.0
+    tau: float = 1.0
+    dt: float = 1e-5
+    steps: int = 1000
+    restarts: int = 8
+    seed: int = 0
 
 
 @dataclass
@@ -183,7 +203,7 @@ def is_permutation_matrix(V: np.ndarray) -> np.ndarray:
 def hopfield_run(D: np.ndarray, *, A: float = 50.0, B: float = 50.0, C: float = 20.0,
                  Dw: float = 50.0, u0: float = 0.02, n: float = 15.0, tau: float = 1.0,
                  dt: float = 1e-5, steps: int = 1000, restarts: int = 8, seed: int = 0,
-                 deadline: float | None = None, record_energy: bool = False,
+                 stop: Termination = NEVER, record_energy: bool = False,
                  tol: float = 1e-7) -> HopfieldResult:
     """Run ``restarts`` Hopfield-Tank networks on distance matrix ``D`` in one numpy batch.
 
@@ -212,7 +232,7 @@ def hopfield_run(D: np.ndarray, *, A: float = 50.0, B: float = 50.0, C: float = 
     taken = 0
     deadline_hit = False
     for step in range(steps):
-        if deadline is not None and time.monotonic() > deadline:  # every step: m^3 work each
+        if stop.should_stop():  # every step: m^3 work each
             deadline_hit = True
             break
         field = _neighbour_field(V, D)

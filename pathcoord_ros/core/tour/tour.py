@@ -31,7 +31,8 @@ from scipy.sparse.csgraph import connected_components
 
 from ..base.errors import InputError, PlanningError, UnreachableError
 from ..base.params import Params
-from .tsp import TSPResult, solve_tsp
+from ..base.termination import NEVER, Termination
+from .tsp import TourConfig, TSPResult, solve_tsp
 
 __all__ = ["Tour", "build_tour"]
 
@@ -158,7 +159,7 @@ def _symmetric_lengths(lengths: np.ndarray, block: int = 256) -> tuple[np.ndarra
 
 def build_tour(points: np.ndarray, lengths: np.ndarray,
                pair_paths: dict[tuple[int, int], np.ndarray], params: Params,
-               start_index: int | None = None, deadline: float | None = None, *,
+               start_index: int | None = None, stop: Termination = NEVER, *,
                initial_order: list[int] | None = None, tsp: TSPResult | None = None) -> Tour:
     """Plan the tour through ``points`` (m, 3): goals, then the start as the last row
     when ``start_index`` (= m - 1) is given; open (no return leg) when ``tour.open``.
@@ -187,7 +188,7 @@ def build_tour(points: np.ndarray, lengths: np.ndarray,
     if start_index is not None and start_index != m - 1:
         raise InputError(f"the start must be the last point (index {m - 1}), got {start_index}")
     L, unreachable = _symmetric_lengths(L)
-    open_ = bool(params["tour.open"])
+    open_ = bool(params.config(TourConfig).open)
     first = start_index if start_index is not None else (None if open_ else 0)
     scale = float(np.ptp(P, axis=0).max()) if m > 1 else 1.0
     tol = 1e-6 * max(scale, 1.0)
@@ -200,7 +201,7 @@ def build_tour(points: np.ndarray, lengths: np.ndarray,
 
     if unreachable:
         _check_components(np.isfinite(L), start_index)
-    res = tsp if tsp is not None else solve_tsp(L, params, first=first, deadline=deadline, open_tour=open_,
+    res = tsp if tsp is not None else solve_tsp(L, params, first=first, stop=stop, open_tour=open_,
                                                 initial_order=initial_order)
     cycle = res.order
     edges = list(zip(cycle, cycle[1:] if open_ else cycle[1:] + cycle[:1]))

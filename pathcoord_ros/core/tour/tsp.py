@@ -44,16 +44,18 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from ..base.config import Config
 from ..base.errors import InputError
 from ..base.params import Params
-from .hopfield import hopfield_run, is_permutation_matrix
+from ..base.termination import NEVER, Termination
+from .hopfield import HopfieldConfig, hopfield_run, is_permutation_matrix
 from .localsearch import greedy_edges, ils_run, local_search, neighbour_lists, tour_cost
 
 __all__ = [
@@ -94,7 +96,6 @@ def _rows(m: int) -> int:
 DEFAULT_NEIGHBOURS = 10
 """Neighbour-list length of the polish (the k nearest under D; ``tsp.neighbours``)."""
 
-POLISH_METHODS = ("none", "2opt", "oropt", "or3")
 
 
 # ----------------------------------------------------------------------------- basics
@@ -381,7 +382,7 @@ class _Search:
     def cost(self) -> float:
         return float(tour_cost(self.W, self.m, self.s, self.big, self.t))
 
-    def run(self, use2: bool, useor: bool, deadline: float | None, *, scan_all: bool = False,
+    def run(self, use2: bool, useor: bool, stop: Termination, *, scan_all: bool = False,
             prune: bool = True, max_seg: int = 3, sweep: bool = False) -> bool:
         """Local search from every node (don't-look bits) until no move of the kinds asked
         improves; in pieces, checking the deadline between them. False if it stopped."""
@@ -397,7 +398,7 @@ class _Search:
                                        prune, self.eps, max_seg, sweep, chunk)
             if finished:
                 return True
-            if deadline is not None and time.monotonic() > deadline:
+            if stop.should_stop():
                 self.inq[:] = False
                 return False
 
@@ -453,7 +454,7 @@ def _length_of(W: np.ndarray, order: Sequence[int], open_tour: bool) -> float:
     return open_length(W, order) if open_tour else tour_length(W, order)
 
 
-def two_opt(D: np.ndarray, order: Sequence[int], deadline: float | None = None, *,
+def two_opt(D: np.ndarray, order: Sequence[int], stop: Termination = NEVER, *,
             neighbours: int | None = None, open_tour: bool = False,
             first: int | None = None) -> list[int]:
     """2-opt local optimum from ``order`` (first improvement over neighbour lists with the
@@ -465,12 +466,12 @@ def two_opt(D: np.ndarray, order: Sequence[int], deadline: float | None = None, 
                     else neighbours)
     if st.m < 4 and not open_tour:
         return list(order)
-    if st.run(True, False, deadline) and neighbours is None:
-        st.run(True, False, deadline, scan_all=True, sweep=True)
+    if st.run(True, False, stop) and neighbours is None:
+        st.run(True, False, stop, scan_all=True, sweep=True)
     return _result(st, open_tour, first)
 
 
-def or_opt(D: np.ndarray, order: Sequence[int], deadline: float | None = None, *,
+def or_opt(D: np.ndarray, order: Sequence[int], stop: Termination = NEVER, *,
            max_segment: int = 3, exact: bool = False, neighbours: int | None = None,
            open_tour: bool = False, first: int | None = None) -> list[int]:
     """Or-opt local optimum from ``order``: move segments of 1..``max_segment`` consecutive
@@ -481,9 +482,9 @@ def or_opt(D: np.ndarray, order: Sequence[int], deadline: float | None = None, *
                     else neighbours)
     if st.m < 4 and not open_tour:
         return list(order)
-    ok = st.run(False, True, deadline, max_seg=max_segment)
+    ok = st.run(False, True, stop, max_seg=max_segment)
     if ok and (exact or neighbours is None):
-        st.run(False, True, deadline, scan_all=True, prune=not exact, max_seg=max_segment,
+        st.run(False, True, stop, scan_all=True, prune=not exact, max_seg=max_segment,
                sweep=True)
     return _result(st, open_tour, first)
 
@@ -496,7 +497,7 @@ def default_kicks(m: int) -> tuple[int, int]:
     return kicks, stall
 
 
-def _ils(st: _Search, deadline: float | None, seed: int, kicks: int, stall: int,
+def _ils(st: _Search, stop: Termination, seed: int, kicks: int, stall: int,
          seg: int = 30, info: dict[str, Any] | None = None) -> None:
     """Iterated local search on ``st``: 2-opt + Or-opt to a local optimum, then kicks
     (segment-local double bridge + local search on the touched nodes; a kicked tour is kept
@@ -505,7 +506,7 @@ def _ils(st: _Search, deadline: float | None, seed: int, kicks: int, stall: int,
     Ends with a sweep over every node (2-opt exact, Or-opt by the gain criterion), so the
     result is a true local optimum. ``info`` receives kicks done and whether it finished."""
     done = 0
-    finished = st.run(True, True, deadline)
+    finished = st.run(True, True, stop)
     if finished and st.N >= 8:
         best_t = st.t.copy()
         c = st.cost()
@@ -516,7 +517,7 @@ def _ils(st: _Search, deadline: float | None, seed: int, kicks: int, stall: int,
         batch = 64
         max_pops = 50 * st.N + 1000
         while istate[1] < kicks and not istate[2]:
-            if deadline is not None and time.monotonic() > deadline:
+            if stop.should_stop():
                 finished = False
                 break
             n = int(min(batch, kicks - istate[1]))
@@ -531,14 +532,14 @@ def _ils(st: _Search, deadline: float | None, seed: int, kicks: int, stall: int,
         st.set(best_t)
         done = int(istate[1])
     if finished:
-        finished = st.run(True, True, deadline, scan_all=True, sweep=True)
+        finished = st.run(True, True, stop, scan_all=True, sweep=True)
     if info is not None:
         info["kicks"] = done
         info["finished"] = finished
 
 
 def polish(D: np.ndarray, order: Sequence[int], method: str = "or3",
-           deadline: float | None = None, seed: int = 0, *, kicks: int | None = None,
+           stop: Termination = NEVER, seed: int = 0, *, kicks: int | None = None,
            stall: int | None = None, open_tour: bool = False, first: int | None = None,
            neighbours: int | None = None, info: dict[str, Any] | None = None) -> list[int]:
     """Improve a tour by local search: 'none', '2opt', 'oropt' (2-opt + Or-opt to a joint
@@ -550,8 +551,9 @@ def polish(D: np.ndarray, order: Sequence[int], method: str = "or3",
     result. Never returns a longer tour than it was given; deterministic for a seed
     (unless the deadline cuts it short). ``info`` receives what ran (kicks, finished).
     """
-    if method not in POLISH_METHODS:
-        raise InputError(f"unknown polish method {method!r} ({', '.join(POLISH_METHODS)})")
+    polisher = POLISHERS.get(method)
+    if polisher is None:
+        raise InputError(f"unknown polish method {method!r} ({', '.join(POLISHERS)})")
     st, _ = _search(D, order, open_tour, first, DEFAULT_NEIGHBOURS if neighbours is None
                     else neighbours)
     o = _check_order(order, st.m)
@@ -560,18 +562,42 @@ def polish(D: np.ndarray, order: Sequence[int], method: str = "or3",
         st.set(np.array(o + [st.m], dtype=np.int64))
     if method == "none" or (st.m < 4 and not open_tour) or st.m < 2:
         return o
-    if method == "2opt":
-        if st.run(True, False, deadline):
-            st.run(True, False, deadline, scan_all=True, sweep=True)
-    elif method == "oropt":
-        if st.run(True, True, deadline):
-            st.run(True, True, deadline, scan_all=True, sweep=True)
-    else:
-        k0, s0 = default_kicks(st.m)
-        _ils(st, deadline, seed, k0 if kicks is None else kicks, s0 if stall is None else stall,
-             info=info)
+    polisher(st, stop, seed, kicks, stall, info)
     res = _result(st, open_tour, first)
     return res if _length_of(st.W, res, open_tour) <= _length_of(st.W, o, open_tour) else o
+
+
+def _polish_none(st: _Search, stop: Termination, seed: int, kicks: int | None, stall: int | None,
+                 info: dict[str, Any] | None) -> None:
+    """No local search."""
+
+
+def _polish_2opt(st: _Search, stop: Termination, seed: int, kicks: int | None, stall: int | None,
+                 info: dict[str, Any] | None) -> None:
+    """2-opt to a local optimum (neighbour lists, then a sweep over all nodes)."""
+    if st.run(True, False, stop):
+        st.run(True, False, stop, scan_all=True, sweep=True)
+
+
+def _polish_oropt(st: _Search, stop: Termination, seed: int, kicks: int | None, stall: int | None,
+                  info: dict[str, Any] | None) -> None:
+    """2-opt + Or-opt to a joint local optimum."""
+    if st.run(True, True, stop):
+        st.run(True, True, stop, scan_all=True, sweep=True)
+
+
+def _polish_or3(st: _Search, stop: Termination, seed: int, kicks: int | None, stall: int | None,
+                info: dict[str, Any] | None) -> None:
+    """2-opt + Or-opt + double-bridge kicks: the iterated local search."""
+    k0, s0 = default_kicks(st.m)
+    _ils(st, stop, seed, k0 if kicks is None else kicks, s0 if stall is None else stall, info=info)
+
+
+#: The polish methods (``tsp.polish``) by name.
+POLISHERS: dict[str, Callable[..., None]] = {
+    "none": _polish_none, "2opt": _polish_2opt, "oropt": _polish_oropt, "or3": _polish_or3,
+}
+POLISH_METHODS = tuple(POLISHERS)
 
 
 def greedy_tour(D: np.ndarray, neighbours: int | None = None) -> list[int]:
@@ -708,109 +734,214 @@ def _uses_surrogate(Ds: np.ndarray, order: Sequence[int], big: float, open_: boo
     return bool((Ds[o[: len(nxt)], nxt] >= big).any())
 
 
+@dataclass(frozen=True)
+class TourConfig(Config):
+    """The tour's shape: ``open`` (no return leg)."""
+
+    SECTION = "tour"
+    open: bool = False
+
+
+@dataclass(frozen=True)
+class TSPConfig(Config):
+    """The TSP strategy: the ``solver`` (:data:`SOLVERS`), the ``polish``
+    (:data:`POLISHERS`), when to solve exactly, how long the Hopfield network may run and
+    over how many nodes, the local search's neighbour lists and kicks, the warm start."""
+
+    SECTION = "tsp"
+    solver: str = "hopfield"
+    polish: str = "or3"
+    exact_below: int = 0
+    hopfield_max_goals: int = 400
+    hopfield_max_time: float = 1.0
+    neighbours: int = 10
+    kicks: int = 0
+    warm_start: bool = True
+
+
 def solve_tsp(D: np.ndarray, params: Params, first: int | None = 0,
-              deadline: float | None = None, *, open_tour: bool | None = None,
+              stop: Termination = NEVER, *, open_tour: bool | None = None,
               initial_order: Sequence[int] | None = None) -> TSPResult:
     """Shortest tour over the symmetric length matrix ``D`` (np.inf: unreachable).
 
     Closed by default; open (no return leg) with ``open_tour`` (default: the parameter
     ``tour.open``): the path from ``first``, or with ``first=None`` between two free ends.
-    Strategy from ``params``: ``tsp.solver`` ('hopfield' = network + repair + polish,
-    'held_karp' exact, 'nearest' = nearest neighbour + polish), ``tsp.polish``,
-    ``tsp.exact_below``, ``tsp.neighbours``, ``hopfield.*``. The network (m^2 neurons) runs
-    only up to ``tsp.hopfield_max_goals`` nodes and for at most ``tsp.hopfield_max_time``;
-    above, the first tour is the greedy-edge one and ``stages['hopfield']`` says it was
-    skipped. ``initial_order`` (a permutation of 0..m-1; for an open tour, the path)
-    warm-starts the polish instead of the first stage, e.g. the previous round's tour when
-    the matrix changed. The network sees D scaled to max 1 (inf pairs as 2); the rest work
-    on D with inf replaced by a big-M surrogate (D itself when it is already symmetric and
-    finite: no copy). A passed ``deadline`` (time.monotonic()) cuts the network and the
-    polish short; the result is still a valid tour.
+    Strategy from ``params`` (:class:`TSPConfig`): the solver of :data:`SOLVERS` ('hopfield'
+    = network + repair + polish, 'held_karp' exact, 'nearest' = nearest neighbour +
+    polish), the polish of :data:`POLISHERS`, ``tsp.exact_below``, ``tsp.neighbours``,
+    ``hopfield.*``. The network (m^2 neurons) runs only up to ``tsp.hopfield_max_goals``
+    nodes and for at most ``tsp.hopfield_max_time``; above, the first tour is the
+    greedy-edge one and ``stages['hopfield']`` says it was skipped. ``initial_order`` (a
+    permutation of 0..m-1; for an open tour, the path) warm-starts the polish instead of
+    the first stage, e.g. the previous round's tour when the matrix changed. The network
+    sees D scaled to max 1 (inf pairs as 2); the rest work on D with inf replaced by a
+    big-M surrogate (D itself when it is already symmetric and finite: no copy). ``stop``
+    cuts the network and the polish short; the result is still a valid tour.
     """
     t_all = time.perf_counter()
+    pb = _problem(D, params, first, stop, open_tour)
+    init = None if initial_order is None else _check_order(initial_order, pb.m)
+    cfg, stages = pb.cfg, pb.stages
+    if pb.m <= 3 and init is None:
+        order, _ = held_karp_open(pb.Ds, pb.first) if pb.open_ else (list(range(pb.m)), 0.0)
+        stages["solver"] = "trivial"
+        stages["repaired_length"] = stages["polished_length"] = pb.true_len(order)
+    elif init is None and (SOLVERS[cfg.solver].exact or pb.m <= cfg.exact_below):
+        t0 = time.perf_counter()
+        order = _exact(pb)
+        stages["time_s"]["held_karp"] = time.perf_counter() - t0
+        stages["solver"] = "held_karp"
+        stages["polished_length"] = pb.true_len(order)
+    else:
+        order = _polished(pb, _first_tour(pb, init))
+    if not pb.open_:
+        order = _rotate(order, pb.first)
+    stages["time_s"]["total"] = time.perf_counter() - t_all
+    return TSPResult(order=order, length=pb.true_len(order), stages=stages, open=pb.open_)
+
+
+@dataclass
+class _Problem:
+    """One TSP instance as the stages see it: the true matrix ``D``, the working matrix
+    ``Ds`` (unreachable pairs as the big-M surrogate ``big``), the tour's shape, the
+    configuration and the stages' record (the result's ``stages``)."""
+
+    D: np.ndarray
+    Ds: np.ndarray
+    big: float | None
+    first: int | None
+    open_: bool
+    params: Params
+    cfg: TSPConfig
+    stop: Termination
+    stages: dict[str, Any]
+
+    @property
+    def m(self) -> int:
+        return int(self.D.shape[0])
+
+    def true_len(self, o: Sequence[int]) -> float:
+        """The length of a tour (an open path when open) over the true matrix."""
+        return open_length(self.D, o) if self.open_ else tour_length(self.D, o)
+
+    def work_len(self, o: Sequence[int]) -> float:
+        """True length of a tour over the augmented matrix (with the dummy when open)."""
+        return self.true_len(_cut_open(o, self.m, self.first, self.Ds)) if self.open_ else tour_length(self.D, o)
+
+
+def _problem(D: np.ndarray, params: Params, first: int | None, stop: Termination,
+             open_tour: bool | None) -> _Problem:
+    """The validated instance of :func:`solve_tsp`'s arguments."""
     D = _as_matrix(D)
     m = D.shape[0]
-    open_ = bool(params["tour.open"]) if open_tour is None else bool(open_tour)
+    open_ = params.config(TourConfig).open if open_tour is None else bool(open_tour)
     if m == 0:
         raise InputError("solve_tsp needs at least one node")
     if first is None and not open_:
         first = 0
     if first is not None and not 0 <= first < m:
         raise InputError(f"first node {first} is outside 0..{m - 1}")
-    init = None if initial_order is None else _check_order(initial_order, m)
     Ds, big = _working_matrix(D)
-    solver = params["tsp.solver"]
-    method = params["tsp.polish"]
-    hmax = params["tsp.hopfield_max_goals"]
+    cfg = params.config(TSPConfig)
     stages: dict[str, Any] = {
-        "solver": solver, "polish": method, "open": open_, "raw_length": None, "raw_valid": None,
+        "solver": cfg.solver, "polish": cfg.polish, "open": open_, "raw_length": None, "raw_valid": None,
         "raw_valid_fraction": 0.0, "repaired_length": None, "polished_length": None,
         "time_s": {}, "deadline_hit": False, "has_unreachable": big is not None,
     }
-    times = stages["time_s"]
+    return _Problem(D, Ds, big, first, open_, params, cfg, stop, stages)
 
-    def true_len(o: Sequence[int]) -> float:
-        return open_length(D, o) if open_ else tour_length(D, o)
 
-    def work_len(o: Sequence[int]) -> float:
-        """True length of a tour over the augmented matrix (with the dummy when open)."""
-        return true_len(_cut_open(o, m, first, Ds)) if open_ else tour_length(D, o)
+def solved_exactly(params: Params, m: int) -> bool:
+    """Whether :func:`solve_tsp` solves a tour of ``m`` nodes exactly (Held-Karp, or a
+    tour of 3 nodes or fewer) under ``params``: no warm start or polish applies then."""
+    cfg = params.config(TSPConfig)
+    return SOLVERS[cfg.solver].exact or m <= max(cfg.exact_below, 3)
 
-    if m <= 3 and init is None:
-        order, _ = held_karp_open(Ds, first) if open_ else (list(range(m)), 0.0)
-        stages["solver"] = "trivial"
-        stages["repaired_length"] = stages["polished_length"] = true_len(order)
-    elif init is None and (solver == "held_karp" or m <= params["tsp.exact_below"]):
-        t0 = time.perf_counter()
-        order, _ = held_karp_open(Ds, first) if open_ else held_karp(Ds)
-        times["held_karp"] = time.perf_counter() - t0
-        stages["solver"] = "held_karp"
-        stages["polished_length"] = true_len(order)
+
+def _exact(pb: _Problem) -> list[int]:
+    """Held-Karp's optimal tour (or open path)."""
+    return held_karp_open(pb.Ds, pb.first)[0] if pb.open_ else held_karp(pb.Ds)[0]
+
+
+def _first_hopfield(pb: _Problem) -> list[int] | None:
+    """The paper's first tour: the Hopfield-Tank network, repaired (None above
+    ``tsp.hopfield_max_goals``: the greedy tour then)."""
+    if pb.m > pb.cfg.hopfield_max_goals:
+        pb.stages["hopfield"] = f"skipped (n={pb.m} > tsp.hopfield_max_goals={pb.cfg.hopfield_max_goals})"
+        return None
+    W = _augment(pb.Ds, pb.first) if pb.open_ else pb.Ds  # small: m <= tsp.hopfield_max_goals
+    cyc = _hopfield_stage(W, pb.Ds, pb.big, pb.params, pb.stop, pb.stages, pb.work_len)
+    pb.stages["hopfield"] = "ran"
+    return _cut_open(cyc, pb.m, pb.first, pb.Ds) if pb.open_ else cyc
+
+
+def _first_nearest(pb: _Problem) -> list[int]:
+    """Nearest neighbour from ``first`` (or 0)."""
+    return nearest_neighbour(pb.Ds, 0 if pb.first is None else pb.first)
+
+
+def _first_greedy(pb: _Problem) -> list[int]:
+    """Greedy edges; an open tour is the greedy cycle cut at its longest leg (next to
+    ``first``, if given)."""
+    start = greedy_tour(pb.Ds, pb.cfg.neighbours)
+    return _open_from_cycle(pb.Ds, start, pb.first) if pb.open_ else start
+
+
+@dataclass(frozen=True)
+class Solver:
+    """A ``tsp.solver``: ``first_tour`` builds the tour the polish starts from (None from
+    it: fall back to the greedy tour); an ``exact`` solver's answer is final."""
+
+    first_tour: Callable[[_Problem], list[int] | None] | None
+    exact: bool = False
+
+
+#: The TSP solvers (``tsp.solver``) by name.
+SOLVERS: dict[str, Solver] = {
+    "hopfield": Solver(_first_hopfield),
+    "held_karp": Solver(None, exact=True),
+    "nearest": Solver(_first_nearest),
+}
+
+
+def _first_tour(pb: _Problem, init: list[int] | None) -> list[int]:
+    """The tour the polish starts from: the given one (a warm start), or the solver's
+    construction, or the greedy tour where the solver gives none; recorded in stages."""
+    t0 = time.perf_counter()
+    if init is not None:
+        start, how = (init if pb.first is None or init[0] == pb.first else _rotate(init, pb.first)), "given"
     else:
-        t0 = time.perf_counter()
-        if init is not None:
-            start = init if first is None or init[0] == first else _rotate(init, first)
-            stages["initial"] = "given"
-        elif solver == "nearest":
-            start = nearest_neighbour(Ds, 0 if first is None else first)
-            stages["initial"] = "nearest"
-            times["nearest"] = time.perf_counter() - t0
-        elif solver == "hopfield" and m <= hmax:
-            W = _augment(Ds, first) if open_ else Ds  # small: m <= tsp.hopfield_max_goals
-            cyc = _hopfield_stage(W, Ds, big, params, deadline, stages, work_len)
-            start = _cut_open(cyc, m, first, Ds) if open_ else cyc
-            stages["initial"] = "hopfield"
-            stages["hopfield"] = "ran"
-        else:
-            stages["hopfield"] = (f"skipped (n={m} > tsp.hopfield_max_goals={hmax})"
-                                  if solver == "hopfield" else "not used")
-            start = greedy_tour(Ds, params["tsp.neighbours"])
-            if open_:  # cut the greedy cycle at its longest leg (next to first, if given)
-                start = _open_from_cycle(Ds, start, first)
-            stages["initial"] = "greedy"
-            times["greedy"] = time.perf_counter() - t0
-        stages["repaired_length"] = true_len(start)
-        stages["initial_length"] = stages["repaired_length"]
-        t0 = time.perf_counter()
-        info: dict[str, Any] = {}
-        kicks = params["tsp.kicks"] or None
-        order = polish(Ds, start, method, deadline, seed=params["hopfield.seed"], kicks=kicks,
-                       open_tour=open_, first=first, neighbours=params["tsp.neighbours"], info=info)
-        times["polish"] = time.perf_counter() - t0
-        stages["neighbours"] = int(min(params["tsp.neighbours"], m - 1))
-        if "kicks" in info:
-            stages["polish_kicks"] = info["kicks"]
-        if deadline is not None and time.monotonic() > deadline:
-            stages["deadline_hit"] = True
-        if big is not None and m <= HELD_KARP_MAX and _uses_surrogate(Ds, order, big, open_):
-            # an unreachable pair is still used: settle it exactly
-            order = held_karp_open(Ds, first)[0] if open_ else held_karp(Ds)[0]
-            stages["exact_recheck"] = True
-        stages["polished_length"] = true_len(order)
-    if not open_:
-        order = _rotate(order, first)
-    times["total"] = time.perf_counter() - t_all
-    return TSPResult(order=order, length=true_len(order), stages=stages, open=open_)
+        make = SOLVERS[pb.cfg.solver].first_tour
+        start, how = (make(pb) if make is not None else None), pb.cfg.solver
+        if start is None:
+            start, how = _first_greedy(pb), "greedy"
+        if how != "hopfield":
+            pb.stages["time_s"][how] = time.perf_counter() - t0
+    pb.stages["initial"] = how
+    pb.stages["repaired_length"] = pb.stages["initial_length"] = pb.true_len(start)
+    return start
+
+
+def _polished(pb: _Problem, start: list[int]) -> list[int]:
+    """The polish from ``start`` (anytime under ``stop``), then an exact recheck when a
+    small tour still uses an unreachable pair."""
+    stages = pb.stages
+    t0 = time.perf_counter()
+    info: dict[str, Any] = {}
+    order = polish(pb.Ds, start, pb.cfg.polish, pb.stop, seed=pb.params.config(HopfieldConfig).seed,
+                   kicks=pb.cfg.kicks or None, open_tour=pb.open_, first=pb.first, neighbours=pb.cfg.neighbours,
+                   info=info)
+    stages["time_s"]["polish"] = time.perf_counter() - t0
+    stages["neighbours"] = int(min(pb.cfg.neighbours, pb.m - 1))
+    if "kicks" in info:
+        stages["polish_kicks"] = info["kicks"]
+    if pb.stop.should_stop():
+        stages["deadline_hit"] = True
+    if pb.big is not None and pb.m <= HELD_KARP_MAX and _uses_surrogate(pb.Ds, order, pb.big, pb.open_):
+        order = _exact(pb)   # an unreachable pair is still used: settle it exactly
+        stages["exact_recheck"] = True
+    stages["polished_length"] = pb.true_len(order)
+    return order
 
 
 def _open_from_cycle(Ds: np.ndarray, cycle: list[int], first: int | None) -> list[int]:
@@ -827,7 +958,7 @@ def _open_from_cycle(Ds: np.ndarray, cycle: list[int], first: int | None) -> lis
 
 
 def _hopfield_stage(W: np.ndarray, Ds: np.ndarray, big: float | None, params: Params,
-                    deadline: float | None, stages: dict[str, Any], true_len) -> list[int]:
+                    stop: Termination, stages: dict[str, Any], true_len) -> list[int]:
     """Run the network on the working matrix ``W`` scaled by the largest real pair of ``Ds``
     (surrogates and the open tour's dummy distances clipped to 2) and decode the best
     restart by assignment."""
@@ -843,10 +974,10 @@ def _hopfield_stage(W: np.ndarray, Ds: np.ndarray, big: float | None, params: Pa
     # unreachable pairs become 2 (longer than any real pair) instead of the big-M surrogate
     Dn = np.minimum(W / scale, 2.0)
     steps, restarts = hopfield_budget(m, hp["steps"], hp["restarts"])
-    cap = time.monotonic() + params["tsp.hopfield_max_time"]
+    cap = Termination.at(time.monotonic() + params.config(TSPConfig).hopfield_max_time)
     res = hopfield_run(Dn, A=hp["A"], B=hp["B"], C=hp["C"], Dw=hp["D"], u0=hp["u0"], n=hp["n"],
                        tau=hp["tau"], dt=hp["dt"], steps=steps, restarts=restarts,
-                       seed=hp["seed"], deadline=cap if deadline is None else min(cap, deadline))
+                       seed=hp["seed"], stop=stop | cap)
     times["hopfield"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     best_order: list[int] | None = None
@@ -870,7 +1001,7 @@ def _hopfield_stage(W: np.ndarray, Ds: np.ndarray, big: float | None, params: Pa
         "hopfield_scale": scale,
     })
     if res.deadline_hit:
-        if deadline is not None and time.monotonic() > deadline:
+        if stop.should_stop():
             stages["deadline_hit"] = True
         else:
             stages["hopfield_time_capped"] = True  # stopped by tsp.hopfield_max_time
