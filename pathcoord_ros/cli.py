@@ -355,6 +355,35 @@ def _apply_scene_overrides(scene: Any, values: Mapping[str, Any]) -> Any:
 
 
 def _cmd_plan(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
+    """``pathcoord plan``: the scene and parameters from the arguments, the plan, its outputs."""
+    scene, params, pairs, cache = _plan_inputs(args)
+    from .core.coordinator.planner import plan
+    from .core.coordinator.warmup import load_kernels
+
+    trace: dict[tuple[int, int], list] | None = {p: [] for p in pairs} if pairs else None
+    t_kernels = load_kernels()   # start-up work of the process, timed apart from the plan
+    result = plan(scene, params, trace=trace, cache=cache)
+
+    # Where the human-readable text goes: stdout, unless stdout carries the JSON.
+    text_out = err if args.json_out == "-" else out
+    if trace:
+        for p in pairs:
+            print(format_mga_trace(p, trace.get(p, [])), file=text_out)
+            print(file=text_out)
+    _write_outputs(args, result, scene, params, t_kernels, out)
+    if not args.quiet:
+        print(result.summary(), file=text_out)
+        if args.json_out and args.json_out != "-":
+            print(f"wrote {args.json_out}", file=text_out)
+        if args.plot_out:
+            print(f"wrote {args.plot_out}", file=text_out)
+    return 0
+
+
+def _plan_inputs(args: argparse.Namespace) -> tuple[Any, Params, list[tuple[int, int]], Any]:
+    """The scene, the parameters (``--set`` over the scene file's), the ``--trace-mga``
+    pairs and the ``--reuse`` leg cache of ``pathcoord plan``'s arguments, every bad one
+    refused before any planning."""
     # "pathcoord plan --set a=1 scene.yaml": --set swallowed the scene; give it back.
     if args.scene is None and args.set_items and "=" not in args.set_items[-1]:
         args.scene = args.set_items.pop()
@@ -370,7 +399,6 @@ def _cmd_plan(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
     cache = _load_reuse(args.reuse) if args.reuse is not None else None
     if args.plot_out == "-":
         raise UsageError("--plot needs a file name, not '-'")
-
     values = parse_set_options(args.set_items)
     if args.all_pairs:
         values["planning.pairs"] = "all"
@@ -379,19 +407,7 @@ def _cmd_plan(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
         raise ParameterError(f"parameter {unknown_node[0]!r} is node-only; it has no meaning in "
                              f"'{PROG} plan'")
     pairs = [_parse_pair(t) for t in args.trace_pairs]
-
-    try:
-        import yaml  # only to recognise a parse error that escaped the scene loader
-        yaml_error: tuple[type[BaseException], ...] = (yaml.YAMLError,)
-    except ImportError:  # pragma: no cover
-        yaml_error = ()
-    from .core.world.scene import load_scene
-
-    try:
-        scene = load_scene(args.scene, options=values)   # --set mesh.* decides how meshes split
-    except yaml_error as exc:  # malformed YAML is bad input, whoever reports it
-        raise InputError(f"scene file {args.scene!r} is not valid YAML: "
-                         f"{' '.join(str(exc).split())}") from exc
+    scene = _read_scene(args.scene, values)
     # Parameter values the scene file carries (e.g. a scene the node saved after a failed
     # verification) apply unless --set gives the same name.
     values = {**getattr(scene, "params", {}), **values}
@@ -402,28 +418,34 @@ def _cmd_plan(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
     if "robot_radius" not in values and getattr(scene, "robot_radius", None) is not None:
         values["robot_radius"] = float(scene.robot_radius)
     params = Params(values)
-
     n = len(scene.goals)
     top = n if getattr(scene, "start", None) is not None else n - 1
     for i, j in pairs:
         if j > top:
             what = f"goals 0..{n - 1}" + (f" and the start {n}" if top == n else "")
             raise UsageError(f"--trace-mga {i}-{j}: the scene has {what}")
+    return scene, params, pairs, cache
 
-    from .core.coordinator.planner import plan
-    from .core.coordinator.warmup import load_kernels
 
-    trace: dict[tuple[int, int], list] | None = {p: [] for p in pairs} if pairs else None
-    t_kernels = load_kernels()   # start-up work of the process, timed apart from the plan
-    result = plan(scene, params, trace=trace, cache=cache)
+def _read_scene(path: str, values: dict[str, Any]) -> Any:
+    """The scene file (``--set mesh.*`` decides how meshes split); malformed YAML is bad
+    input, whoever reports it."""
+    try:
+        import yaml  # only to recognise a parse error that escaped the scene loader
+        yaml_error: tuple[type[BaseException], ...] = (yaml.YAMLError,)
+    except ImportError:  # pragma: no cover
+        yaml_error = ()
+    from .core.world.scene import load_scene
 
-    # Where the human-readable text goes: stdout, unless stdout carries the JSON.
-    text_out = err if args.json_out == "-" else out
-    if trace:
-        for p in pairs:
-            print(format_mga_trace(p, trace.get(p, [])), file=text_out)
-            print(file=text_out)
+    try:
+        return load_scene(path, options=values)
+    except yaml_error as exc:
+        raise InputError(f"scene file {path!r} is not valid YAML: {' '.join(str(exc).split())}") from exc
 
+
+def _write_outputs(args: argparse.Namespace, result: Any, scene: Any, params: Params, t_kernels: float,
+                   out: TextIO) -> None:
+    """``--json`` (a file or stdout) and ``--plot``."""
     obj = _jsonable(result.to_json())
     obj["timing"]["kernels"] = t_kernels
     obj.setdefault("scene_file", os.path.abspath(args.scene))
@@ -436,19 +458,10 @@ def _cmd_plan(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
         with open(args.json_out, "w", encoding="utf-8") as fh:
             json.dump(obj, fh, allow_nan=False)
             fh.write("\n")
-
     if args.plot_out:
         from .plot import plot_plan
 
         plot_plan(obj, scene, args.plot_out, title=args.title)
-
-    if not args.quiet:
-        print(result.summary(), file=text_out)
-        if args.json_out and args.json_out != "-":
-            print(f"wrote {args.json_out}", file=text_out)
-        if args.plot_out:
-            print(f"wrote {args.plot_out}", file=text_out)
-    return 0
 
 
 def _load_reuse(path: str) -> Any:

@@ -13,6 +13,7 @@ from pathcoord_ros.core.base.errors import BudgetExceeded, PlanCanceled
 from pathcoord_ros.core.base.params import SPECS, Params
 from pathcoord_ros.core.base.termination import NEVER, Termination
 from pathcoord_ros.core.coordinator.lazy import LazyConfig
+from pathcoord_ros.core.coordinator.planner import PlanConfig
 from pathcoord_ros.core.legs.avoidance import AvoidanceConfig
 from pathcoord_ros.core.legs.executor import ExecutorConfig
 from pathcoord_ros.core.legs.mga import MGAConfig
@@ -22,7 +23,7 @@ from pathcoord_ros.core.tour.hopfield import HopfieldConfig
 from pathcoord_ros.core.tour.tsp import POLISHERS, SOLVERS, TourConfig, TSPConfig
 
 CONFIGS = (MGAConfig, RCAConfig, VGraphConfig, AvoidanceConfig, ExecutorConfig, LazyConfig, HopfieldConfig,
-           TSPConfig, TourConfig)
+           TSPConfig, TourConfig, PlanConfig)
 
 
 # ------------------------------------------------------------------ termination

@@ -44,6 +44,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from pathcoord_ros.core.base.termination import NEVER, Termination
+from pathcoord_ros.core.legs.mga import MGAConfig
 from pathcoord_ros.core.legs.rca import rca_batch
 from pathcoord_ros.core.world.world import World
 
@@ -323,20 +324,7 @@ class PathEvaluator(PairProblem):
         return self.batch.evaluate_orders([(self, np.asarray(o, dtype=np.int64)) for o in orders])
 
 
-@dataclass
-class MGAConfig:
-    """The MGA's parameters (defaults: the paper's)."""
-
-    population: int = 20
-    generations: int = 10
-    crossover_probability: float = 0.7
-    mutation_probability: float = 0.02
-    elitism: int = 1
-    d_fitness: float = 0.0
-    local_search: bool = True
-    initial_density: float = 0.25
-
-
+# The configuration is the product's (the same parameters, built from the table).
 @dataclass
 class MGAResult:
     """The outcome of one pair's MGA run."""

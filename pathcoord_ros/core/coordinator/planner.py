@@ -47,6 +47,7 @@ from typing import Any
 
 import numpy as np
 
+from ..base.config import Config
 from ..base.errors import InputError, UnreachableError, VerificationError
 from ..base.params import Params
 from ..base.progress import ProgressFn, Reporter
@@ -67,10 +68,22 @@ from .verify import Verifier
 Pair = tuple[int, int]
 
 
+@dataclass(frozen=True)
+class PlanConfig(Config):
+    """The plan's own parameters: its time budget (0 = unlimited), the most goals it
+    takes, whether its paths are verified, and which legs it plans ('lazy' or 'all')."""
+
+    SECTION = "planning"
+    time_budget: float = 60.0
+    max_goals: int = 3000
+    verify: bool = True
+    pairs: str = "lazy"
+
+
 def check_goal_count(n: int, params: Params) -> None:
     """Refuse a goal list longer than ``planning.max_goals`` at once (InputError naming the
     count and the parameter), before any work that grows with it."""
-    limit = params["planning.max_goals"]
+    limit = params.config(PlanConfig).max_goals
     if n > limit:
         raise InputError(f"{n} goals are more than planning.max_goals = {limit}; plan them in parts "
                          f"or raise planning.max_goals")
@@ -79,7 +92,7 @@ def check_goal_count(n: int, params: Params) -> None:
 def budget(params: Params, stop: Termination | None = None) -> Termination:
     """``stop`` when given, else the parameters' time budget (``planning.time_budget``,
     0 = unlimited) counted from now: an explicit condition replaces the parameter."""
-    return stop if stop is not None else Termination.after(params["planning.time_budget"])
+    return stop if stop is not None else Termination.after(params.config(PlanConfig).time_budget)
 
 
 @dataclass
@@ -142,7 +155,7 @@ def prepare(s: PlanState) -> None:
     s.open_ = s.params.config(TourConfig).open
     s.first = s.start_index if s.start_index is not None else (None if s.open_ else 0)
     s.vis = visibility(s.world, s.points)
-    s.lazy = s.params["planning.pairs"] == "lazy" and s.m > 3
+    s.lazy = s.params.config(PlanConfig).pairs == "lazy" and s.m > 3
     s.prepared = prepare_scene(s.world)
     # the blocked legs go through a leg cache always (a fresh one when none is given), so
     # that the result can say what a later --reuse needs and counts reused / planned legs
@@ -251,7 +264,7 @@ def verify(s: PlanState) -> None:
     moved since it passed. A failure is a planner bug (VerificationError) unless the leg
     came from an earlier result's JSON (InputError)."""
     assert s.pw is not None and s.tour is not None
-    if not s.params["planning.verify"]:
+    if not s.params.config(PlanConfig).verify:
         return
     sc, cache = s.scene, s.cache
     verifier = Verifier(sc.obstacles, clearance=sc.robot_radius, meshes=sc.meshes)  # its own, looser tol
@@ -316,7 +329,7 @@ class Stage:
 #: The stages of a plan, in order.
 STAGES: tuple[Stage, ...] = (
     Stage("configuration_space", prepare, "before the configuration space"),
-    Stage("legs", plan_legs_stage, "before the legs"),
+    Stage("legs", plan_legs_stage, "before the legs", reported=False),  # it reports with its counts
     Stage("closure", close, "during pairwise paths", reported=False),
     Stage("tsp", solve_tour, "during pairwise paths"),
     Stage("verify", verify, None),
@@ -432,7 +445,7 @@ def plan_single_path(obstacles: Sequence[ConvexPolyhedron], p: np.ndarray, q: np
     pp = plan_leg(prepare_scene(scene.world()), scene.goals[0], scene.goals[1], params, stop=stop)
     if pp.points is None:
         raise UnreachableError("no collision-free path exists between the two poses")
-    if params["planning.verify"]:
+    if params.config(PlanConfig).verify:
         verifier = Verifier(scene.obstacles, clearance=scene.robot_radius, meshes=scene.meshes)
         bad = verifier.verify_paths({(0, 1): pp.points})
         if bad:

@@ -653,24 +653,8 @@ def ellipsoid_clear(P: np.ndarray, Q: np.ndarray, L: np.ndarray, V: np.ndarray, 
         u = u[~proven]
         if not len(u):
             break
-        s = V[s_idx[~proven]]
-        xu = x[u]
-        d = s - xu
-        # exact line search on the convex f(x + t d), t in [0, 1]: bisection on the derivative
-        a_ = np.zeros(len(u))
-        b_ = np.ones(len(u))
-        pu, qu = p[u], q[u]
-        for _ in range(40):
-            t = 0.5 * (a_ + b_)
-            y = xu + t[:, None] * d
-            dp, dq = y - pu, y - qu
-            der = np.einsum("ij,ij->i", dp / np.maximum(np.linalg.norm(dp, axis=1), 1e-300)[:, None] +
-                            dq / np.maximum(np.linalg.norm(dq, axis=1), 1e-300)[:, None], d)
-            pos = der > 0
-            b_ = np.where(pos, t, b_)
-            a_ = np.where(pos, a_, t)
-        y = xu + (0.5 * (a_ + b_))[:, None] * d
-        fy = np.linalg.norm(y - pu, axis=1) + np.linalg.norm(y - qu, axis=1)
+        y = _line_minimum(x[u], V[s_idx[~proven]], p[u], q[u])
+        fy = np.linalg.norm(y - p[u], axis=1) + np.linalg.norm(y - q[u], axis=1)
         better = fy < fx[u]
         x[u[better]] = y[better]
         fx[u[better]] = fy[better]
@@ -679,3 +663,21 @@ def ellipsoid_clear(P: np.ndarray, Q: np.ndarray, L: np.ndarray, V: np.ndarray, 
         undecided[u[now_met]] = False
     out[act] = ~met & ~undecided
     return out
+
+
+def _line_minimum(x: np.ndarray, s: np.ndarray, p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Per row, the minimiser of the convex ``f(x + t (s - x)) = |y - p| + |y - q|`` over
+    t in [0, 1]: an exact line search, by bisection on the derivative (40 halvings)."""
+    d = s - x
+    a_ = np.zeros(len(x))
+    b_ = np.ones(len(x))
+    for _ in range(40):
+        t = 0.5 * (a_ + b_)
+        y = x + t[:, None] * d
+        dp, dq = y - p, y - q
+        der = np.einsum("ij,ij->i", dp / np.maximum(np.linalg.norm(dp, axis=1), 1e-300)[:, None] +
+                        dq / np.maximum(np.linalg.norm(dq, axis=1), 1e-300)[:, None], d)
+        pos = der > 0
+        b_ = np.where(pos, t, b_)
+        a_ = np.where(pos, a_, t)
+    return x + (0.5 * (a_ + b_))[:, None] * d

@@ -894,21 +894,8 @@ class ModifiedGA:
             ids, length, coll, dist = evaluate(pop)
             before = best_id.copy()
             if n_el > 0:
-                # elitism: the best so far (and the next best of the previous generation)
-                # replace the worst children unchanged; an elite is its own parent. Their
-                # results are known: the rows' results are replaced in place.
-                worst = _rank(coll, dist)[:, ::-1][:, :n_el]
-                for e in range(n_el):
-                    w = worst[:, e]
-                    if e == 0:
-                        pop[ar, w] = best_bits
-                        ids[ar, w] = best_id
-                    else:
-                        src = p_rank[:, e - 1]
-                        pop[ar, w] = p_pop[ar, src]
-                        ids[ar, w] = p_ids[ar, src]
-                    parents[ar, w] = (p_rank[:, e] + 1)[:, None]
-                    loci[ar, w] = 0
+                _keep_elite(n_el, pop, ids, parents, loci, _rank(coll, dist), best_bits, best_id,
+                            p_pop, p_ids, p_rank)
                 length, coll = store.length[ids], store.collisions[ids]
                 dist = penalised(length, coll)
             ranked = _rank(coll, dist)
@@ -929,6 +916,28 @@ class ModifiedGA:
                 live[k].found = g
             record(g, parents, loci)
         return gens_run
+
+
+def _keep_elite(n_el: int, pop: np.ndarray, ids: np.ndarray, parents: np.ndarray, loci: np.ndarray,
+                ranked: np.ndarray, best_bits: np.ndarray, best_id: np.ndarray, p_pop: np.ndarray,
+                p_ids: np.ndarray, p_rank: np.ndarray) -> None:
+    """Elitism, in place: the best so far (and the next best ``n_el - 1`` of the previous
+    generation) replace the worst children (``ranked``: the children ranked best first)
+    unchanged; an elite is its own parent. Their results are known: the rows' result ids
+    are replaced with them."""
+    ar = np.arange(pop.shape[0])
+    worst = ranked[:, ::-1][:, :n_el]
+    for e in range(n_el):
+        w = worst[:, e]
+        if e == 0:
+            pop[ar, w] = best_bits
+            ids[ar, w] = best_id
+        else:
+            src = p_rank[:, e - 1]
+            pop[ar, w] = p_pop[ar, src]
+            ids[ar, w] = p_ids[ar, src]
+        parents[ar, w] = (p_rank[:, e] + 1)[:, None]
+        loci[ar, w] = 0
 
 
 def _cand_positions(pr: PairProblem) -> dict[int, int]:

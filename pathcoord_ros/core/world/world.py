@@ -114,28 +114,10 @@ class World:
         self.vertex_free = np.ones(len(self.vertex_points), dtype=bool)
         self._seams_on = False                  # set below; the clipping needs plain tests
         self._clip_edges_by_overlaps()
-        # Incidence lists vertex -> edges (CSR through a stable sort of both end points).
-        ne = len(self.edge_vertex_ids)
-        ends = self.edge_vertex_ids.reshape(-1)
-        eid = np.repeat(np.arange(ne), 2)
-        o = np.argsort(ends, kind="stable")
-        ptr = np.r_[0, np.cumsum(np.bincount(ends, minlength=len(self.vertex_points)))]
-        srt = eid[o]
-        self.vertex_edges: list[np.ndarray] = [srt[ptr[i] : ptr[i + 1]] for i in range(len(ptr) - 1)]
-        for a in (
-            self.facet_normals,
-            self.facet_offsets,
-            self.facet_owner,
-            self.edge_a,
-            self.edge_b,
-            self.edge_owner,
-            self.edge_vertex_ids,
-            self.vertex_points,
-            self.vertex_owner,
-            self.aabb_min,
-            self.aabb_max,
-            self.vertex_free,
-        ):
+        self.vertex_edges = self._incidence()
+        for a in (self.facet_normals, self.facet_offsets, self.facet_owner, self.edge_a, self.edge_b,
+                  self.edge_owner, self.edge_vertex_ids, self.vertex_points, self.vertex_owner, self.aabb_min,
+                  self.aabb_max, self.vertex_free):
             a.setflags(write=False)
         self.seams = seams.face_contacts(self)
         self.block_seams = bool(block_seams)
@@ -146,6 +128,16 @@ class World:
         self._kernel_args = (np.ascontiguousarray(self.facet_normals), np.ascontiguousarray(self.facet_offsets),
                              self.facet_start, np.ascontiguousarray(self.aabb_min),
                              np.ascontiguousarray(self.aabb_max), *self._tree, self.tol, self._margin)
+
+    def _incidence(self) -> list[np.ndarray]:
+        """Incidence lists vertex -> edges (CSR through a stable sort of both end points)."""
+        ne = len(self.edge_vertex_ids)
+        ends = self.edge_vertex_ids.reshape(-1)
+        eid = np.repeat(np.arange(ne), 2)
+        o = np.argsort(ends, kind="stable")
+        ptr = np.r_[0, np.cumsum(np.bincount(ends, minlength=len(self.vertex_points)))]
+        srt = eid[o]
+        return [srt[ptr[i] : ptr[i + 1]] for i in range(len(ptr) - 1)]
 
     def _clip_edges_by_overlaps(self) -> None:
         """Where obstacles overlap, keep only the parts of each edge outside all others.
@@ -162,31 +154,7 @@ class World:
         if E == 0 or self.n_obstacles < 2:
             return
         d = self.edge_b - self.edge_a
-        emin = np.minimum(self.edge_a, self.edge_b)
-        emax = np.maximum(self.edge_a, self.edge_b)
-        cuts: dict[int, list[tuple[float, float]]] = {}
-        t = self.tol
-        if self.n_obstacles > _TREE_MIN:
-            ie, jo = spatial.overlapping_boxes(emin, emax, self.aabb_min, self.aabb_max)
-            splits = np.searchsorted(jo, np.arange(self.n_obstacles + 1))
-        for j in range(self.n_obstacles):
-            if self.n_obstacles > _TREE_MIN:
-                idx = ie[splits[j]:splits[j + 1]]
-            else:
-                idx = np.arange(E)
-            if not len(idx):
-                continue
-            hit = np.all(emin[idx] < self.aabb_max[j] - t, axis=1) & np.all(emax[idx] > self.aabb_min[j] + t, axis=1)
-            hit &= self.edge_owner[idx] != j
-            idx = idx[hit]
-            if not len(idx):
-                continue
-            lo, hi = self._interval(j, self.edge_a[idx], d[idx], self.tol)
-            ln = np.linalg.norm(d[idx], axis=1)
-            with np.errstate(invalid="ignore"):
-                inside = (hi > lo) & ((hi - lo) * ln > self.tol)
-            for e, a, b in zip(idx[inside], lo[inside], hi[inside]):
-                cuts.setdefault(int(e), []).append((float(a), float(b)))
+        cuts = self._edge_cuts(d)
         inside_v = self.points_inside(self.vertex_points) >= 0
         self.vertex_free = ~inside_v
         if not cuts:
@@ -232,6 +200,37 @@ class World:
         self.edge_owner = np.asarray(owners, dtype=np.int64)
         self.edge_a = self.vertex_points[self.edge_vertex_ids[:, 0]]
         self.edge_b = self.vertex_points[self.edge_vertex_ids[:, 1]]
+
+    def _edge_cuts(self, d: np.ndarray) -> dict[int, list[tuple[float, float]]]:
+        """Per edge (directions ``d``), the parameter intervals of its parts inside another
+        obstacle (box candidates from a KD-tree above ``_TREE_MIN`` obstacles)."""
+        E = len(self.edge_a)
+        emin = np.minimum(self.edge_a, self.edge_b)
+        emax = np.maximum(self.edge_a, self.edge_b)
+        cuts: dict[int, list[tuple[float, float]]] = {}
+        t = self.tol
+        if self.n_obstacles > _TREE_MIN:
+            ie, jo = spatial.overlapping_boxes(emin, emax, self.aabb_min, self.aabb_max)
+            splits = np.searchsorted(jo, np.arange(self.n_obstacles + 1))
+        for j in range(self.n_obstacles):
+            if self.n_obstacles > _TREE_MIN:
+                idx = ie[splits[j]:splits[j + 1]]
+            else:
+                idx = np.arange(E)
+            if not len(idx):
+                continue
+            hit = np.all(emin[idx] < self.aabb_max[j] - t, axis=1) & np.all(emax[idx] > self.aabb_min[j] + t, axis=1)
+            hit &= self.edge_owner[idx] != j
+            idx = idx[hit]
+            if not len(idx):
+                continue
+            lo, hi = self._interval(j, self.edge_a[idx], d[idx], self.tol)
+            ln = np.linalg.norm(d[idx], axis=1)
+            with np.errstate(invalid="ignore"):
+                inside = (hi > lo) & ((hi - lo) * ln > self.tol)
+            for e, a, b in zip(idx[inside], lo[inside], hi[inside]):
+                cuts.setdefault(int(e), []).append((float(a), float(b)))
+        return cuts
 
     def derive(self, name: str, make: Callable[[World], _T]) -> _T:
         """``make(self)``, computed once per world and kept under ``name`` (thread-safe:
