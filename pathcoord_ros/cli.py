@@ -445,23 +445,21 @@ def _read_scene(path: str, values: dict[str, Any]) -> Any:
 
 def _write_outputs(args: argparse.Namespace, result: Any, scene: Any, params: Params, t_kernels: float,
                    out: TextIO) -> None:
-    """``--json`` (a file or stdout) and ``--plot``."""
-    obj = _jsonable(result.to_json())
-    obj["timing"]["kernels"] = t_kernels
-    obj.setdefault("scene_file", os.path.abspath(args.scene))
-    obj.setdefault("params", _jsonable(dict(params)))
+    """``--json`` (a file or stdout) and ``--plot``; the result is serialised only for
+    them (written straight from its arrays by ``PlanResult.write_json``)."""
+    extra = {"scene_file": os.path.abspath(args.scene), "params": _jsonable(dict(params))}
     if args.json_out == "-":
-        json.dump(obj, out, allow_nan=False)
+        result.write_json(out, extra=extra, timing={"kernels": t_kernels})
         out.write("\n")
         out.flush()
     elif args.json_out:
         with open(args.json_out, "w", encoding="utf-8") as fh:
-            json.dump(obj, fh, allow_nan=False)
+            result.write_json(fh, extra=extra, timing={"kernels": t_kernels})
             fh.write("\n")
     if args.plot_out:
         from .plot import plot_plan
 
-        plot_plan(obj, scene, args.plot_out, title=args.title)
+        plot_plan(result.to_json(), scene, args.plot_out, title=args.title)
 
 
 def _load_reuse(path: str) -> Any:

@@ -57,6 +57,23 @@ def _hull_2d(points: np.ndarray) -> np.ndarray:
     return np.array(lower[:-1] + upper[:-1])
 
 
+def _straight_pairs(result: dict, goals: np.ndarray, skip: set[tuple[int, int]],
+                    max_goals: int = 200) -> list[np.ndarray]:
+    """The computed straight legs (a computed pair with a length and no path in
+    ``pair_paths`` is the segment between its goals), for plans of at most ``max_goals``
+    goals (beyond, thousands of segments only hide the tour)."""
+    comp, lengths = result.get("pair_computed"), result.get("pair_lengths")
+    n = len(goals)
+    if comp is None or lengths is None or n > max_goals:
+        return []
+    out = []
+    for i in range(n):
+        for j in range(i + 1, n):
+            if comp[i][j] and lengths[i][j] is not None and (i, j) not in skip:
+                out.append(goals[[i, j]])
+    return out
+
+
 def _as_points(value: Any) -> np.ndarray | None:
     """``value`` as an (m, 3) float array, or None when absent/empty/malformed."""
     if value is None:
@@ -120,14 +137,17 @@ def plot_plan(result: Mapping[str, Any], scene: Any, out_png: str, title: str | 
     tour = _as_points(result.get("tour_path"))
     on_tour = _tour_pairs(order, start is not None, bool(result.get("open", False)))
     other_paths: list[np.ndarray] = []
+    drawn: set[tuple[int, int]] = set()
     for key, pts in sorted((result.get("pair_paths") or {}).items()):
         try:
             i, j = (int(t) for t in str(key).split("-"))
         except ValueError:
             continue
         arr = _as_points(pts)
+        drawn.add((min(i, j), max(i, j)))
         if arr is not None and (min(i, j), max(i, j)) not in on_tour:
             other_paths.append(arr)
+    other_paths += _straight_pairs(result, goals, drawn | on_tour)
     meshes = _obstacle_meshes(scene) if scene is not None else []
 
     # --- extent: obstacles, goals and paths, a cube around them for equal scaling

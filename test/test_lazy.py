@@ -110,7 +110,18 @@ def test_json_reports_computed_pairs_and_nulls_elsewhere(tmp_path):
     assert main(["plan", str(sc), "--all-pairs", "--json", str(out2), "-q"]) == 0
     obj2 = json.loads(out2.read_text())
     assert np.array(obj2["pair_computed"]).all()
-    assert len(obj2["pair_paths"]) == n * (n - 1) // 2
+    # every pair has a path but the straight ones, which are the segment between their goals
+    g = np.array(obj2["goals"])
+    world = load_scene(sc).world()
+    for i in range(n):
+        for j in range(i + 1, n):
+            p = obj2["pair_paths"].get(f"{i}-{j}")
+            if p is None:
+                assert not world.segments_blocked(g[i][None], g[j][None])[0]
+                assert obj2["pair_lengths"][i][j] == pytest.approx(np.linalg.norm(g[j] - g[i]), rel=1e-12)
+            else:
+                assert len(p) > 2 and world.segments_blocked(g[i][None], g[j][None])[0]
+    assert obj2["legs"] and all(r["bends"] >= 1 for r in obj2["legs"].values())
     assert obj2["tour_length"] == pytest.approx(obj["tour_length"], rel=1e-3)
 
 

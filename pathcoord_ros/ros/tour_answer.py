@@ -85,14 +85,16 @@ def fill_failure(out: Any, code: int, message: str, planning_time: float, warnin
 
 
 def details(result: Any, snapshot_info: dict[str, Any], planning_time: float) -> dict[str, Any]:
-    """``details_json``: timing per stage, the TSP's stages, pair statistics and the
-    inputs planned (counts, start, frame)."""
-    rj = result.to_json()
+    """``details_json``: timing per stage, the TSP's stages, pair statistics, the planned
+    legs' records (length, method, certificate) and the inputs planned (counts, start,
+    frame); from the result's small part (no (n, n) matrix is converted)."""
+    rj = result.details()
     return {
         "timing": rj["timing"],
         "planning_time_s": round(planning_time, 6),
         "tsp": rj.get("tsp"),
         "pairwise": rj.get("pairwise"),
+        "legs": rj.get("legs"),
         "legs_reused": int((rj.get("pairwise") or {}).get("reused", 0)),
         "legs_planned": int((rj.get("pairwise") or {}).get("planned", 0)),
         "verified": rj.get("verified"),

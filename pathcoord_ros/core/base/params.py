@@ -129,24 +129,23 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("pairwise.exhaustive_max_edges", _I, 3,
               "Largest number of edges per path tried by the exhaustive search.", 1, 6),
     ParamSpec("vgraph.samples_per_edge", _I, 7,
-              "Interior sample points per obstacle edge in the seeding visibility graph (7: the graph "
-              "is built once per obstacle set, and 3 missed homotopy classes on dense scenes).", 0, 50),
-    ParamSpec("vgraph.min_spacing", _F, 0.02,
+              "Interior sample points per obstacle edge in each leg's seeding visibility graph (the "
+              "graph covers only the edges inside the leg's ellipsoid).", 0, 50),
+    ParamSpec("vgraph.min_spacing", _F, 0.0,
               "Interior samples on an edge stay at least this fraction of the scene's diagonal apart "
-              "(short edges get fewer).", 0.0, 1.0),
+              "(short edges get fewer); 0: every edge gets vgraph.samples_per_edge (a spacing of 0.02 "
+              "made the graph rank the wrong homotopy class first on dense clutter).", 0.0, 1.0),
     ParamSpec("vgraph.max_nodes", _I, 4000,
-              "Most obstacle nodes of the seeding graph: fewer samples per edge above this (its "
-              "cost grows with the square of the node count).", 10, 10**6),
+              "Most obstacle nodes of one leg's seeding graph: its samples are thinned above this "
+              "(the vertices kept; its cost grows with the square of the node count).", 10, 10**6),
     ParamSpec("vgraph.via_slack", _F, 0.1,
               "Seed the MGA also with the best graph path through every node whose detour is "
               "within this fraction of the best graph path (other homotopy classes).", 0.0, 10.0),
     ParamSpec("vgraph.via_paths", _I, 48, "Most distinct via-node graph paths compensated as seeds.",
               1, 10000),
     ParamSpec("vgraph.prepare_min_legs", _I, 3,
-              "Until an obstacle set has been asked for this many blocked legs (over all plans and "
-              "plan_path queries on it), each leg is seeded from a graph over the edges inside its own "
-              "ellipsoid instead of building the scene's graph once (cheaper for a cold single query); "
-              "0: always the scene's graph.",
+              "No effect since every leg has its own seeding graph (link tests shared between the "
+              "legs of a scene); kept so that parameter files that set it stay valid.",
               0, 10**6),
     # --- Recursive Compensation Algorithm (paper, section 2) ---
     ParamSpec("rca.tolerance", _F, 1e-12,

@@ -30,7 +30,7 @@ dict of the pairs actually planned, never an m x m array of paths.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -55,8 +55,8 @@ from ..tour.tsp import (
 )
 from ..world.world import World
 
-__all__ = ["LazyResult", "candidate_pairs", "close_blocked_legs", "lazy_tour_search", "lower_bounds", "one_bend_bounds",
-           "visibility"]
+__all__ = ["LazyResult", "candidate_pairs", "close_blocked_legs", "count_pairs", "distance_matrix", "lazy_tour_search",
+           "lower_bounds", "nearest", "one_bend_bounds", "upper_pairs", "visibility"]
 
 Pair = tuple[int, int]
 
@@ -64,18 +64,66 @@ _VIS_CHUNK = 100_000  # pairs per chunk of the visibility test
 BOUND_PAIRS = 50_000  # most blocked pairs that get the one-bend bound (the nearest ones first)
 
 
+def upper_pairs(m: int, chunk: int = _VIS_CHUNK) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+    """The pairs ``(i, j)``, ``i < j < m``, in chunks of whole rows of about ``chunk`` pairs
+    (int32 index arrays), so that no all-pairs index array is ever held: 3000 points have
+    4.5 M pairs, 72 MB as two int64 arrays."""
+    i0 = 0
+    while i0 < m - 1:
+        lens = m - 1 - np.arange(i0, m - 1)
+        i1 = i0 + max(1, int(np.searchsorted(np.cumsum(lens), chunk, side="right")))
+        rows = np.arange(i0, min(i1, m - 1), dtype=np.int32)
+        cnt = m - 1 - rows
+        first = np.cumsum(cnt) - cnt
+        a = np.repeat(rows, cnt)
+        b = (np.arange(int(cnt.sum()), dtype=np.int32) - np.repeat(first, cnt).astype(np.int32)
+             + np.repeat(rows + 1, cnt))
+        yield a, b
+        i0 = int(rows[-1]) + 1
+
+
 def visibility(world: World, points: np.ndarray) -> np.ndarray:
     """(m, m) bool: True where the segment between two points is free (diagonal True)."""
     P = np.asarray(points, dtype=float).reshape(-1, 3)
     m = len(P)
     vis = np.ones((m, m), dtype=bool)
-    iu, ju = np.triu_indices(m, k=1)
-    for c in range(0, len(iu), _VIS_CHUNK):
-        a, b = iu[c:c + _VIS_CHUNK], ju[c:c + _VIS_CHUNK]
+    for a, b in upper_pairs(m):
         blk = world.segments_blocked(P[a], P[b])
         vis[a[blk], b[blk]] = False
         vis[b[blk], a[blk]] = False
     return vis
+
+
+def distance_matrix(points: np.ndarray, rows: int = 256) -> np.ndarray:
+    """(m, m) Euclidean distances between the points, a block of rows at a time (the same
+    floating-point operations as one broadcast, without its (m, m, 3) temporary)."""
+    P = np.asarray(points, dtype=float).reshape(-1, 3)
+    m = len(P)
+    D = np.empty((m, m))
+    for r0 in range(0, m, rows):
+        D[r0:r0 + rows] = np.linalg.norm(P[r0:r0 + rows, None, :] - P[None, :, :], axis=2)
+    return D
+
+
+def count_pairs(mask: np.ndarray) -> int:
+    """Pairs i < j where the symmetric (m, m) bool ``mask`` holds (its diagonal True)."""
+    return (int(np.count_nonzero(mask)) - mask.shape[0]) // 2
+
+
+def nearest(D: np.ndarray, k: int, rows: int = 256) -> np.ndarray:
+    """(m, k) int32: every point's ``k`` nearest other points under ``D`` (any order within
+    a row), a block of rows at a time."""
+    m = D.shape[0]
+    out = np.empty((m, k), dtype=np.int32)
+    for r0 in range(0, m, rows):
+        blk = np.array(D[r0:r0 + rows], dtype=float)
+        r = np.arange(len(blk))
+        blk[r, r0 + r] = np.inf
+        if k < m - 1:
+            out[r0:r0 + rows] = np.argpartition(blk, k - 1, axis=1)[:, :k]
+        else:
+            out[r0:r0 + rows] = np.argsort(blk, axis=1)[:, :k]
+    return out
 
 
 @njit(cache=True, inline="always")
@@ -139,20 +187,20 @@ def one_bend_lengths(P: np.ndarray, Q: np.ndarray, ea: np.ndarray, eb: np.ndarra
 
 def _own_edges(world: World) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Every obstacle's own edges, whole (the world's edge arrays are clipped where
-    obstacles overlap): CSR starts (n + 1,) and end points (E, 3) x 2, kept on the world."""
-    got = world.__dict__.get("_own_edges")
-    if got is None:
+    obstacles overlap): CSR starts (n + 1,) and end points (E, 3) x 2, kept by the world."""
+
+    def make(w: World) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         a, b, k = [], [], [0]
-        for o in world.obstacles:
+        for o in w.obstacles:
             V = np.asarray(o.vertices, dtype=np.float64)
             Ei = np.asarray(o.edges, dtype=np.int64).reshape(-1, 2)
             a.append(V[Ei[:, 0]])
             b.append(V[Ei[:, 1]])
             k.append(k[-1] + len(Ei))
-        got = (np.asarray(k, dtype=np.int64), np.ascontiguousarray(np.vstack(a) if a else np.zeros((0, 3))),
-               np.ascontiguousarray(np.vstack(b) if b else np.zeros((0, 3))))
-        world.__dict__["_own_edges"] = got
-    return got
+        return (np.asarray(k, dtype=np.int64), np.ascontiguousarray(np.vstack(a) if a else np.zeros((0, 3))),
+                np.ascontiguousarray(np.vstack(b) if b else np.zeros((0, 3))))
+
+    return world.derive("lazy_own_edges", make)
 
 
 def one_bend_bounds(world: World, P: np.ndarray, Q: np.ndarray) -> np.ndarray:
@@ -194,19 +242,22 @@ def lower_bounds(world: World, points: np.ndarray, visible: np.ndarray,
 
     With more than ``max_pairs`` blocked pairs, the one-bend bound is computed for the
     blocked pairs among every point's nearest ``max(10, max_pairs // m)`` points only (a
-    tour's legs are short); the others keep the straight-line length, a weaker bound."""
+    tour's legs are short); the others keep the straight-line length, a weaker bound.
+    Memory: the (m, m) matrix itself and arrays of the bounded pairs, nothing else m x m."""
     P = np.asarray(points, dtype=float).reshape(-1, 3)
     m = len(P)
-    D = np.linalg.norm(P[:, None, :] - P[None, :, :], axis=2)
-    blocked = np.triu(~visible, 1)
-    if np.count_nonzero(blocked) > max_pairs:
+    D = distance_matrix(P)
+    if m * (m - 1) // 2 - count_pairs(visible) > max_pairs:
         k = min(m - 1, max(10, max_pairs // max(m, 1)))
-        Dm = D.copy()
-        np.fill_diagonal(Dm, np.inf)
-        near = np.zeros((m, m), dtype=bool)
-        np.put_along_axis(near, np.argpartition(Dm, k - 1, axis=1)[:, :k], True, axis=1)
-        blocked &= np.triu(near | near.T, 1)
-    iu, ju = np.nonzero(blocked)
+        nb = nearest(D, k)
+        a = np.repeat(np.arange(m, dtype=np.int32), k)
+        b = nb.ravel()
+        key = np.unique(np.minimum(a, b).astype(np.int64) * m + np.maximum(a, b))
+        iu, ju = key // m, key % m
+        keep = ~visible[iu, ju]
+        iu, ju = iu[keep], ju[keep]
+    else:
+        iu, ju = np.nonzero(np.triu(~visible, 1))
     if len(iu):
         b = one_bend_bounds(world, P[iu], P[ju])
         b = np.maximum(D[iu, ju], b * (1 - 1e-9) - world.tol)
@@ -222,13 +273,11 @@ def candidate_pairs(D: np.ndarray, k: int) -> list[Pair]:
     k = max(0, min(int(k), m - 1))
     if k == 0:
         return []
-    Dm = np.array(D, dtype=float)
-    np.fill_diagonal(Dm, np.inf)
-    nb = np.argpartition(Dm, k - 1, axis=1)[:, :k] if k < m - 1 else np.argsort(Dm, axis=1)[:, :k]
+    nb = nearest(D, k)
     rows = np.repeat(np.arange(m), k)
-    cols = nb.ravel()
-    a, b = np.minimum(rows, cols), np.maximum(rows, cols)
-    return sorted({(int(x), int(y)) for x, y in zip(a, b) if x != y})
+    cols = nb.ravel().astype(np.int64)
+    key = np.unique(np.minimum(rows, cols) * m + np.maximum(rows, cols))
+    return [(int(x), int(y)) for x, y in zip(key // m, key % m) if x != y]
 
 
 @dataclass(frozen=True)
@@ -369,10 +418,10 @@ def lazy_tour_search(D: np.ndarray, computed: np.ndarray, plan: Callable[[list[P
     tour_len = ts.length(best)
     stages["polished_length"] = tour_len
     stages["deadline_hit"] = bool(stages.get("deadline_hit")) or stop.should_stop()
-    iu = np.triu_indices(D.shape[0], 1)
+    m = D.shape[0]
     stats = {"rounds": rounds, "final_polishes": finals, "warm_start": warm is not None, "first_round_legs": n_first,
              "legs_per_round": per_round, "bent_planned": len(lz.legs),
-             "pairs_computed": int(np.count_nonzero(computed[iu])), "pairs": len(iu[0]),
+             "pairs_computed": count_pairs(computed), "pairs": m * (m - 1) // 2,
              "time_s": {"legs": lz.time_s, "tsp": ts.time_s, "total": time.monotonic() - t_all}}
     stages["lazy"] = stats
     return LazyResult(lengths=D, computed=computed, legs=lz.legs,

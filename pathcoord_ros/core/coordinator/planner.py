@@ -61,7 +61,16 @@ from ..tour.tsp import TourConfig, TSPConfig, TSPResult, insert_cheapest, solved
 from ..world.geometry import ConvexPolyhedron
 from ..world.scene import Scene, scene_from_parts
 from ..world.world import World
-from .lazy import LazyResult, close_blocked_legs, lazy_tour_search, lower_bounds, visibility
+from .lazy import (
+    LazyResult,
+    close_blocked_legs,
+    count_pairs,
+    distance_matrix,
+    lazy_tour_search,
+    lower_bounds,
+    upper_pairs,
+    visibility,
+)
 from .result import PlanResult, StageRecord
 from .verify import Verifier
 
@@ -137,9 +146,14 @@ class PlanState:
         """Points of the plan: the goals and the start."""
         return len(self.points)
 
-    def blocked_pairs(self) -> list[Pair]:
-        """The pairs (i < j) that do not see each other."""
-        return [(int(i), int(j)) for i, j in zip(*np.nonzero(np.triu(~self.vis, 1)))]
+    def blocked_pairs(self, todo: np.ndarray | None = None) -> list[Pair]:
+        """The pairs (i < j) that do not see each other (and, with ``todo`` (m, m) bool,
+        only those where it holds), found a block of rows at a time: no all-pairs list."""
+        out: list[Pair] = []
+        for a, b in upper_pairs(self.m):
+            keep = ~self.vis[a, b] if todo is None else ~self.vis[a, b] & todo[a, b]
+            out += zip(a[keep].tolist(), b[keep].tolist())
+        return out
 
 
 def prepare(s: PlanState) -> None:
@@ -173,9 +187,8 @@ def plan_legs_stage(s: PlanState) -> None:
     """Stage 2: the legs, lazily (the tour search asks for them) or all pairs, through the
     leg cache and the executor."""
     assert s.world is not None and s.prepared is not None
-    iu = np.triu_indices(s.m, 1)
-    n_visible = int(np.count_nonzero(s.vis[iu]))
-    s.report("legs", legs_done=n_visible, legs_total=n_visible if s.lazy else len(iu[0]))
+    n_visible = count_pairs(s.vis)
+    s.report("legs", legs_done=n_visible, legs_total=n_visible if s.lazy else s.m * (s.m - 1) // 2)
     with LegExecutor(s.prepared, s.points, s.params, stop=s.stop, reporter=s.report, traces=s.trace) as ex:
         def plan_fn(prs: list[Pair]) -> dict[Pair, PairPath]:
             return s.cache.serve(s.points, prs, ex.plan, reporter=s.report, force=list(s.trace or ()))
@@ -200,7 +213,7 @@ def _lazy_legs(s: PlanState, plan_fn: Callable[[list[Pair]], dict[Pair, PairPath
     s.legs = dict(s.lz.legs)
     s.t_lazy_tsp = s.lz.stats["time_s"]["tsp"]
     if s.lz.unreachable_used:
-        rest = [pr for pr in s.blocked_pairs() if not s.computed[pr]]
+        rest = s.blocked_pairs(todo=~s.computed)
         s.report("legs", legs_total=s.report.legs_total + len(rest))
         s.legs.update(plan_fn(rest))
         s.computed[:] = True
@@ -213,24 +226,22 @@ def close(s: PlanState) -> None:
     than the path through other points is replaced by that path), and summarised."""
     assert s.prepared is not None
     t1 = time.monotonic()
-    P = np.asarray(s.points, float)
-    L = np.linalg.norm(P[:, None, :] - P[None, :, :], axis=2) if s.lz is None else s.lz.lengths
+    L = distance_matrix(s.points) if s.lz is None else s.lz.lengths
     for (i, j), pp in s.legs.items():
         L[i, j] = L[j, i] = pp.length
     closed = close_blocked_legs(s.points, s.legs, L, s.computed)
     t_close = time.monotonic() - t1
     legs_time = t1 - s.report.t_begin - s.timing["configuration_space"] - s.t_lazy_tsp
-    s.pw = pw = summarise(s.m, s.legs, s.prepared.built_graph(s.params),
-                          timing={"legs": legs_time, "closure": t_close})
     for (i, j), pp in s.legs.items():
         L[i, j] = L[j, i] = pp.length
     np.fill_diagonal(L, 0.0)
-    pw.lengths = L
-    iu = np.triu_indices(s.m, 1)
-    n_visible = int(np.count_nonzero(s.vis[iu]))
+    s.pw = pw = summarise(s.m, s.legs, s.prepared.built_nodes(s.params),
+                          timing={"legs": legs_time, "closure": t_close}, lengths=L)
+    n_pairs = s.m * (s.m - 1) // 2
+    n_visible = count_pairs(s.vis)
     pw.stats.update({
-        "closure": closed, "mode": "lazy" if s.lazy else "all", "pairs_total": len(iu[0]),
-        "blocked": len(iu[0]) - n_visible, "pairs": n_visible + len(s.legs),
+        "closure": closed, "mode": "lazy" if s.lazy else "all", "pairs_total": n_pairs,
+        "blocked": n_pairs - n_visible, "pairs": n_visible + len(s.legs),
         "straight": n_visible + pw.stats["straight"], "executor": s.executor[0], "workers": s.executor[1],
         "reused": s.cache.reused, "planned": s.cache.planned, "cache": dict(s.cache.last_update),
     })
@@ -270,8 +281,9 @@ def verify(s: PlanState) -> None:
     verifier = Verifier(sc.obstacles, clearance=sc.robot_radius, meshes=sc.meshes)  # its own, looser tol
     checked: dict[Any, np.ndarray] = dict(s.pw.paths)
     if not s.lazy:  # every pair path, the straight ones too (lazy: the planned legs and the tour)
-        for i, j in zip(*np.nonzero(np.triu(s.vis, 1))):
-            checked.setdefault((int(i), int(j)), s.points[[i, j]])
+        for a, b in upper_pairs(s.m):
+            for i, j in zip(*(x[s.vis[a, b]].tolist() for x in (a, b))):
+                checked.setdefault((i, j), s.points[[i, j]])
     served = {k: s.legs[k].points for k in cache.reused_verified if k in s.legs}
     again = {k: checked.pop(k) for k, pts in served.items()
              if k in checked and s.legs[k].points is pts and cache.added_names is not None}
@@ -307,10 +319,11 @@ def answer(s: PlanState) -> PlanResult:
     reuse["tour"] = {"cycle": [int(x) for x in s.tour.node_cycle], "open": s.open_}
     goal_paths = {k: v for k, v in s.pw.paths.items() if k[0] < n and k[1] < n}
     start = None if s.scene.start is None else np.asarray(s.scene.start, float)
-    return PlanResult(goals=np.asarray(s.points[:n]), start=start, pair_lengths=s.pw.lengths[:n, :n].copy(),
+    # the goals' blocks of the matrices (views: the plan's own arrays, not copied)
+    return PlanResult(goals=np.asarray(s.points[:n]), start=start, pair_lengths=s.pw.lengths[:n, :n],
                       pair_paths=goal_paths, tour=s.tour, timing=s.timing, pairwise=s.pw, verified=s.verified,
-                      warnings=s.warnings, budget_hit=s.budget_hit, pair_computed=s.computed[:n, :n].copy(),
-                      reuse=reuse)
+                      warnings=s.warnings, budget_hit=s.budget_hit, pair_computed=s.computed[:n, :n],
+                      reuse=reuse, legs={k: v for k, v in s.legs.items() if k[1] < n})
 
 
 @dataclass(frozen=True)

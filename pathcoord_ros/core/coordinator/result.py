@@ -9,12 +9,14 @@ them.
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, TextIO
 
 import numpy as np
 
+from ..legs.avoidance import PairPath
 from ..legs.leg import PairwiseResult
 from ..tour.tour import Tour
 
@@ -44,6 +46,7 @@ class PlanResult:
     pair_computed: np.ndarray | None = None
     reuse: dict[str, Any] | None = None
     records: list[StageRecord] = field(default_factory=list)
+    legs: dict[tuple[int, int], PairPath] = field(default_factory=dict)   # the planned blocked goal legs
 
     @property
     def computed(self) -> np.ndarray:
@@ -73,28 +76,14 @@ class PlanResult:
         """The tour is open (no return leg)."""
         return bool(self.tour.open)
 
-    def to_json(self) -> dict[str, Any]:
-        """The ``pathcoord plan --json`` object (keys of docs/INTERFACE.md, plus details)."""
-        n = len(self.goals)
-        comp = self.computed
-        L = self.pair_lengths
-        lengths = [
-            [float(L[i, j]) if comp[i, j] and math.isfinite(float(L[i, j])) else None for j in range(n)]
-            for i in range(n)
-        ]
-        paths: dict[str, Any] = {}
-        for i, j in zip(*np.nonzero(np.triu(comp, 1))):
-            i, j = int(i), int(j)
-            p = self.pair_paths.get((i, j))
-            if p is not None:
-                paths[f"{i}-{j}"] = np.asarray(p).tolist()
-            elif math.isfinite(float(L[i, j])):  # a visible pair: the straight segment
-                paths[f"{i}-{j}"] = [self.goals[i].tolist(), self.goals[j].tolist()]
+    def _pair_mask(self) -> np.ndarray:
+        """(n, n) bool: the pairs whose length is reported (computed and reachable)."""
+        return self.computed & np.isfinite(self.pair_lengths)
+
+    def _small(self) -> dict[str, Any]:
+        """Every key of the JSON object but the (n, n) matrices and the pair paths, JSON-ready."""
         out: dict[str, Any] = {
             "goals": self.goals.tolist(),
-            "pair_lengths": lengths,
-            "pair_computed": comp.astype(bool).tolist(),
-            "pair_paths": paths,
             "order": self.order,
             "tour_length": self.tour_length,
             "tour_path": np.asarray(self.tour_path).tolist(),
@@ -107,10 +96,71 @@ class PlanResult:
             "verified": self.verified,
             "budget_hit": self.budget_hit,
             "warnings": list(self.warnings),
+            "legs": self.leg_records(),
         }
         if self.reuse is not None:
-            out["reuse"] = self.reuse
+            out["reuse"] = _jsonable(self.reuse)
         return out
+
+    def leg_records(self) -> dict[str, Any]:
+        """``{"i-j": record}`` of every planned blocked leg between goals: its length,
+        method, bends and certificate (``lower_bound``, ``gap_bound``; null where none
+        was certified). Straight legs have no record (exact, ``gap_bound`` 0)."""
+        return {f"{i}-{j}": _jsonable(pp.record()) for (i, j), pp in sorted(self.legs.items())}
+
+    def details(self) -> dict[str, Any]:
+        """The small part of the result (what a ROS answer's ``details_json`` carries):
+        timing, the TSP's stages, the pair statistics and the leg records, without the
+        (n, n) matrices and paths."""
+        small = self._small()
+        return {k: small[k] for k in ("timing", "tsp", "pairwise", "legs", "verified", "open", "start",
+                                      "budget_hit", "warnings")}
+
+    def _paths(self) -> dict[str, np.ndarray]:
+        """The pair paths the JSON carries: the computed pairs' paths, except straight
+        legs (a computed pair without a path is the segment between its goals)."""
+        comp = self.computed
+        return {f"{i}-{j}": p for (i, j), p in sorted(self.pair_paths.items())
+                if comp[i, j] and p is not None and len(p) > 2}
+
+    def to_json(self) -> dict[str, Any]:
+        """The ``pathcoord plan --json`` object (keys of docs/INTERFACE.md, plus details),
+        as plain Python objects (:meth:`write_json` writes the same object, faster)."""
+        L = np.where(self._pair_mask(), self.pair_lengths, np.nan)
+        out = self._small()
+        lengths = [[x if x == x else None for x in row] for row in L.tolist()]
+        return {"goals": out.pop("goals"), "pair_lengths": lengths,
+                "pair_computed": self.computed.astype(bool).tolist(),
+                "pair_paths": {k: np.asarray(p).tolist() for k, p in self._paths().items()}, **out}
+
+    def write_json(self, fh: TextIO, extra: dict[str, Any] | None = None,
+                   timing: dict[str, float] | None = None) -> None:
+        """Write :meth:`to_json`'s object (strict JSON, no NaN) to ``fh``, the (n, n)
+        matrices row by row from their arrays (one C-encoded list per row), so that
+        thousands of goals cost seconds and no Python object per pair; ``extra`` keys are
+        added at the end (unless the object has them), ``timing`` entries into ``timing``."""
+        small = self._small()
+        if timing:
+            small["timing"].update({k: float(v) for k, v in timing.items()})
+        for k, v in (extra or {}).items():
+            small.setdefault(k, _jsonable(v))
+        L = np.where(self._pair_mask(), self.pair_lengths, np.nan)
+        comp = self.computed.astype(bool)
+        dumps = json.dumps
+        fh.write('{"goals": ' + dumps(small.pop("goals"), allow_nan=False))
+        fh.write(', "pair_lengths": [')
+        for i in range(len(L)):
+            fh.write((", " if i else "") + dumps(L[i].tolist()).replace("NaN", "null"))
+        fh.write('], "pair_computed": [')
+        for i in range(len(comp)):
+            fh.write((", " if i else "") + dumps(comp[i].tolist()))
+        fh.write('], "pair_paths": {')
+        for k, (key, p) in enumerate(self._paths().items()):
+            fh.write((", " if k else "") + dumps(key) + ": " + dumps(np.asarray(p).tolist(), allow_nan=False))
+        fh.write("}")
+        for key, v in small.items():
+            fh.write(", " + dumps(key) + ": " + dumps(v, allow_nan=False))
+        fh.write("}")
 
     def summary(self) -> str:
         """A short human-readable summary (what the CLI prints)."""

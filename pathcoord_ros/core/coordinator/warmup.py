@@ -63,8 +63,8 @@ def load_kernels() -> float:
         world.segments_blocked(P, Q)
         world.segments_blocked_by(P, Q)
         VisibilityGraph(world, np.vstack([P, Q]), 1)
-        # the same leg seeded from the obstacle set's own graph (the path a plan of many legs takes)
-        all_pairs(world, leg, Params({"vgraph.prepare_min_legs": 0}))
+        # the same leg among others (the batch path a plan of many legs takes)
+        all_pairs(world, np.vstack([leg, [[2.0, 2.0, -1.0]]]), Params())
         # the MGA's result store past its first table (the rehash)
         n = 600
         keys = (np.arange(n) % 256).astype(np.uint8)[:, None]

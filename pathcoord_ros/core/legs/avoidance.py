@@ -20,6 +20,7 @@ from __future__ import annotations
 import itertools
 import time
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numba import njit
@@ -59,6 +60,25 @@ class PairPath:
     evaluations: int = 0
     graph_length: float | None = None   # the seeding visibility-graph path's length
     time_s: float = 0.0
+    lower_bound: float | None = None    # certified: no collision-free path is shorter (None: not certified)
+
+    @property
+    def gap_bound(self) -> float | None:
+        """How much longer than the shortest path this leg can be at most (``length -
+        lower_bound``, 0 for a straight leg; None where no lower bound was certified)."""
+        if self.method == "straight":
+            return 0.0
+        if self.lower_bound is None or not np.isfinite(self.length):
+            return None
+        return max(float(self.length - self.lower_bound), 0.0)
+
+    def record(self) -> dict[str, Any]:
+        """The leg as its JSON record: length, method, bends, and the certificate."""
+        ok = bool(np.isfinite(self.length))
+        return {"length": float(self.length) if ok else None, "method": self.method,
+                "bends": 0 if self.points is None else max(len(self.points) - 2, 0),
+                "lower_bound": None if self.lower_bound is None else float(self.lower_bound),
+                "gap_bound": self.gap_bound}
 
 
 def edge_labels(world: World, ids: np.ndarray) -> list[str]:
@@ -147,19 +167,22 @@ def seed_edges_t(world: World, graph: VisibilityGraph, gp: GraphPath) -> tuple[l
 
 def _vertex_edge_csr(world: World) -> tuple[np.ndarray, np.ndarray]:
     """``world.vertex_edges`` as CSR arrays ``(ptr, idx)``, built once per world."""
-    csr = world.__dict__.get("_vertex_edge_csr")
-    if csr is None:
-        ve = world.vertex_edges
+
+    def make(w: World) -> tuple[np.ndarray, np.ndarray]:
+        ve = w.vertex_edges
         ptr = np.r_[0, np.cumsum([len(x) for x in ve])].astype(np.int64)
         idx = np.concatenate(ve).astype(np.int64) if len(ve) and ptr[-1] else np.zeros(0, np.int64)
-        csr = world.__dict__["_vertex_edge_csr"] = (ptr, idx)
-    return csr
+        return ptr, idx
+
+    return world.derive("vertex_edge_csr", make)
 
 
-def seed_sequences(world: World, graph: VisibilityGraph, paths: list[GraphPath]
+def seed_sequences(world: World, graph: VisibilityGraph | None, paths: list[GraphPath]
                    ) -> list[tuple[np.ndarray, np.ndarray]]:
     """Per graph path, the obstacle edges it bends on in order and each edge's parameter t
-    at the graph node (0/1 at a vertex); all paths in one batch.
+    at the graph node (0/1 at a vertex); all paths in one batch. The nodes' edges,
+    parameters and vertices come with the paths (their graphs may differ) or, for paths
+    without them, from ``graph``.
 
     An edge sample lies on its edge. At a vertex v the path could slide along any incident
     edge; it is taken along the edge d that shortens it fastest: the derivative of
@@ -179,9 +202,14 @@ def seed_sequences(world: World, graph: VisibilityGraph, paths: list[GraphPath]
     all_pts = np.concatenate([gp.points for gp in paths])
     node = np.concatenate([gp.nodes for gp in paths]).astype(np.int64)[pos]
     cur, prev, nxt = all_pts[pos], all_pts[pos - 1], all_pts[pos + 1]
-    e = np.asarray(graph.node_edge)[node].copy()
-    t = np.asarray(graph.node_t)[node].copy()
-    v = np.asarray(graph.node_vertex)[node]
+    if all(gp.edge is not None for gp in paths):
+        e = np.concatenate([gp.edge for gp in paths]).astype(np.int64)[pos]
+        t = np.concatenate([gp.t for gp in paths])[pos]
+        v = np.concatenate([gp.vertex for gp in paths]).astype(np.int64)[pos]
+    else:
+        e = np.asarray(graph.node_edge)[node].copy()
+        t = np.asarray(graph.node_t)[node].copy()
+        v = np.asarray(graph.node_vertex)[node]
     at_v = np.flatnonzero((e < 0) & (v >= 0))
     if len(at_v):
         ptr, idx = _vertex_edge_csr(world)
@@ -310,6 +338,9 @@ class _PairWork:
     j: int
     p: np.ndarray
     q: np.ndarray
+    graph: VisibilityGraph | None = None                    # its seeding graph, where the leg's points are
+    gi: int = 0                                             # ... points gi and gj
+    gj: int = 1
     graph_path: GraphPath | None = None
     seqs: list[np.ndarray] = field(default_factory=list)   # seed sequences, global edge ids
     explicit: tuple[float, np.ndarray, np.ndarray] | None = None   # best seed: (length, global ids, t)
@@ -353,11 +384,11 @@ def _seeds(st: _Stages, work: list[_PairWork]) -> None:
     vias_of: list[list[GraphPath]] = []
     for w in work:
         _deadline(st.stop, w, "seeding")
-        vias = st.graph.via_paths(w.i, w.j, slack=st.vgraph.via_slack, max_paths=st.vgraph.via_paths)
+        vias = w.graph.via_paths(w.gi, w.gj, slack=st.vgraph.via_slack, max_paths=st.vgraph.via_paths)
         w.graph_path = vias[0] if vias else None
         vias_of.append(vias)
     flat = [v for vias in vias_of for v in vias]
-    seqs = iter(seed_sequences(world, st.graph, flat))
+    seqs = iter(seed_sequences(world, None, flat))
     items: list[tuple[PairProblem, np.ndarray]] = []
     owners: list[_PairWork] = []
     all_ids = np.arange(n_edges)
@@ -487,7 +518,7 @@ def _descent(st: _Stages, work: list[_PairWork]) -> None:
     if not lag:
         return
     _deadline(st.stop, lag[0], "feasible descent")
-    got = seed_sequences(st.world, st.graph, [w.graph_path for w in lag])
+    got = seed_sequences(st.world, None, [w.graph_path for w in lag])
     keep = [k for k, (sq, _) in enumerate(got) if len(sq)]
     fd = feasible_descent(st.world, np.array([lag[k].p for k in keep]), np.array([lag[k].q for k in keep]),
                           [got[k][0] for k in keep], [got[k][1] for k in keep], tol=st.tight.rca_tol)
@@ -500,9 +531,11 @@ def _descent(st: _Stages, work: list[_PairWork]) -> None:
 def bent_paths(world: World, points: np.ndarray, pairs: list[tuple[int, int]], params: Params,
                graph: VisibilityGraph | None = None, traces: dict[tuple[int, int], list] | None = None,
                stop: Termination = NEVER, scale: float | None = None,
-               chunk_pairs: int = 96) -> dict[tuple[int, int], PairPath]:
+               chunk_pairs: int = 96, graphs: dict[tuple[int, int], VisibilityGraph] | None = None
+               ) -> dict[tuple[int, int], PairPath]:
     """MGA + RCA paths for blocked pairs: one pipeline per leg, every stage batched across
-    the legs (``graph``: the seeding graph with ``points`` connected, or None).
+    the legs (``graph``: the seeding graph with ``points`` connected, or None; ``graphs``:
+    instead, each leg's own graph, its two points as the graph's points 0 and 1).
 
     1. seeds (:func:`_seeds`) -> 2. candidate edges (:func:`_candidates`) -> 3. the MGA
     (:func:`_select_edges`) -> 4. final RCA (:func:`_final`) -> 5. feasible descent from
@@ -513,12 +546,17 @@ def bent_paths(world: World, points: np.ndarray, pairs: list[tuple[int, int]], p
     pts = np.asarray(points, dtype=float).reshape(-1, 3)
     scale = scale if scale is not None else _scene_scale(world, pts)
     mga, rca = params.config(MGAConfig), params.config(RCAConfig)
-    seeded = mga.seed_from_vgraph and graph is not None
+    seeded = mga.seed_from_vgraph and (graph is not None or bool(graphs))
     st = _Stages(world, graph if seeded else None, params,
                  BatchEvaluator(world, max(rca.tolerance, 1e-7) * scale, rca.max_iterations, rca.accelerate),
                  BatchEvaluator(world, rca.tolerance * scale, max(rca.max_iterations, 10000), rca.accelerate), stop,
                  mga, params.config(VGraphConfig), params.config(AvoidanceConfig))
     work = [_PairWork(i, j, pts[i], pts[j]) for i, j in pairs]
+    for w in work:
+        if graphs:
+            w.graph = graphs[(w.i, w.j)]
+        else:
+            w.graph, w.gi, w.gj = graph, w.i, w.j
     if seeded:
         _seeds(st, work)
     _candidates(st, work)

@@ -55,7 +55,6 @@ from ..world.world import World
 from .avoidance import PairPath
 from .leg import PreparedScene, plan_legs
 from .mga import MGAConfig
-from .vgraph import VGraphConfig
 
 __all__ = ["POLL_S", "LegExecutor", "batches", "plan_batch", "resolve_workers"]
 
@@ -358,18 +357,11 @@ class LegExecutor:
             self._backend = _PoolBackend(self._payload(), self.workers)
 
     def _prepare_graph(self, n_req: int) -> None:
-        """Build the scene's seeding graph here, once, as soon as a request is large enough
-        for ``plan_legs`` to want it (``vgraph.prepare_min_legs``), before any worker
-        starts: the workers receive it with the scene instead of each building its own,
-        and every batch of the request is seeded from the same graph whoever plans it."""
-        graph = getattr(self.prepared, "graph", None)
-        if graph is None or not self.params.config(MGAConfig).seed_from_vgraph:
-            return
-        too_big = getattr(self.prepared, "graph_too_big", None)
-        if too_big is not None and too_big(self.params):
-            return                                # plan_legs seeds every leg locally then
-        if n_req >= self.params.config(VGraphConfig).prepare_min_legs:
-            graph(self.params, self.stop)
+        """The scene's nodes for the legs' seeding graphs, built here once (O(edges)), so
+        that the workers receive them with the scene (their link memo they fill themselves)."""
+        nodes = getattr(self.prepared, "nodes", None)
+        if nodes is not None and n_req and self.params.config(MGAConfig).seed_from_vgraph:
+            nodes(self.params)
 
     def _check_deadline(self, what: Pair) -> None:
         self.stop.check(f"while planning the path between points {what[0]} and {what[1]}")

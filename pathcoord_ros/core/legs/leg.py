@@ -45,12 +45,12 @@ import numpy as np
 
 from ..base.params import Params
 from ..base.progress import Reporter
-from ..base.termination import NEVER, Termination, incomplete
+from ..base.termination import NEVER, Termination
 from ..world.geometry import ConvexPolyhedron
 from ..world.world import World, forget_grown_worlds, grown_world
-from .avoidance import PairPath, bent_paths, ellipse_sums, ellipsoid_candidates, graph_samples
+from .avoidance import PairPath, bent_paths, ellipse_sums
 from .mga import MGAConfig
-from .vgraph import ObstacleGraph, VGraphConfig, VisibilityGraph
+from .vgraph import ObstacleGraph, SceneNodes, VGraphConfig, VisibilityGraph, leg_graph
 
 #: Parameter groups a leg depends on (the rest — TSP, node, budget — do not change a leg).
 LEG_PARAM_PREFIXES = ("robot_radius", "mga.", "rca.", "vgraph.", "pairwise.")
@@ -65,9 +65,9 @@ class PreparedScene:
     ``scale``: the size of the obstacles' bounding box, the unit of the relative
     tolerances (so that a leg does not depend on which other points share its plan).
 
-    The seeding graphs are built lazily, once per sampling, and only kept when complete:
-    :meth:`graph` (every obstacle edge sampled).
-    Thread-safe: concurrent callers wait for one build.
+    :meth:`nodes`: every obstacle node a leg's seeding graph can use, with the memo of the
+    link tests made so far (:class:`.vgraph.SceneNodes`), built once per sampling in
+    O(edges). Thread-safe: concurrent callers wait for one build.
     """
 
     def __init__(self, world: World) -> None:
@@ -80,48 +80,29 @@ class PreparedScene:
         self.key = h.hexdigest()
         v = np.asarray(world.vertex_points, float).reshape(-1, 3)
         self.scale = float(max(np.linalg.norm(v.max(axis=0) - v.min(axis=0)), 1e-9)) if len(v) else 1.0
-        self._graphs: dict[tuple[int, float], ObstacleGraph] = {}
+        self._nodes: dict[tuple[int, float], SceneNodes] = {}
         self._lock = threading.Lock()
-        self.legs_asked = 0            # blocked legs planned on this scene so far (see plan_legs)
 
     def __repr__(self) -> str:
         return f"PreparedScene({len(self.world.obstacles)} obstacles, key={self.key[:12]})"
 
-    def _graph_key(self, params: Params, samples: int | None = None) -> tuple[int, float]:
-        k = graph_samples(self.world, params) if samples is None else samples
-        return k, params.config(VGraphConfig).min_spacing * self.scale
+    def _nodes_key(self, params: Params) -> tuple[int, float]:
+        vg = params.config(VGraphConfig)
+        return vg.samples_per_edge, vg.min_spacing * self.scale
 
-    def graph_too_big(self, params: Params) -> bool:
-        """Would the scene's graph exceed ``vgraph.max_nodes`` even with vertices only?
-        (Then every leg gets its own graph over the edges near it.)"""
-        n_v = int(np.count_nonzero(np.asarray(self.world.vertex_free)))
-        return graph_samples(self.world, params) == 0 and n_v > params.config(VGraphConfig).max_nodes
-
-    def has_graph(self, params: Params) -> bool:
-        """Is the scene's seeding graph for these parameters built already?"""
-        return self._graph_key(params) in self._graphs
-
-    def built_graph(self, params: Params) -> ObstacleGraph | None:
-        """The scene's seeding graph for these parameters if it is built, else None."""
-        return self._graphs.get(self._graph_key(params))
-
-    def _get(self, key: tuple[int, float], stop: Termination) -> ObstacleGraph:
+    def nodes(self, params: Params) -> SceneNodes:
+        """The scene's nodes at the ``vgraph.*`` sampling (and their link memo), built on
+        first use."""
+        key = self._nodes_key(params)
         with self._lock:
-            g = self._graphs.get(key)
-            if g is None:
-                stop.check("before building the seeding visibility graph")
-                g = ObstacleGraph(self.world, key[0], min_spacing=key[1], stop=stop)
-                if not g.complete:
-                    incomplete(stop, f"while building the seeding visibility graph ({len(g.nodes)} nodes, "
-                                     f"{len(self.world.obstacles)} obstacles)")
-                self._graphs[key] = g
-            return g
+            sn = self._nodes.get(key)
+            if sn is None:
+                sn = self._nodes[key] = SceneNodes(self.world, key[0], min_spacing=key[1])
+            return sn
 
-    def graph(self, params: Params, stop: Termination = NEVER) -> ObstacleGraph:
-        """The obstacle part of the seeding graph (``vgraph.*`` sampling), built on first use.
-        Raises :class:`~.errors.BudgetExceeded` / :class:`~.errors.PlanCanceled` if ``stop``
-        holds while it is built."""
-        return self._get(self._graph_key(params), stop)
+    def built_nodes(self, params: Params) -> SceneNodes | None:
+        """The scene's nodes at these parameters' sampling if they are built, else None."""
+        return self._nodes.get(self._nodes_key(params))
 
 
 def prepare_scene(obstacles: World | Sequence[ConvexPolyhedron], robot_radius: float = 0.0) -> PreparedScene:
@@ -157,52 +138,6 @@ def plan_leg(prepared: PreparedScene, p: np.ndarray, q: np.ndarray, params: Para
     return plan_legs(prepared, pts, [(0, 1)], params, stop=stop)[(0, 1)]
 
 
-def _local_graph(prepared: PreparedScene, p: np.ndarray, q: np.ndarray, params: Params,
-                 stop: Termination) -> VisibilityGraph:
-    """A cold single query's seeding graph, spatially pruned by the ellipsoid bound.
-
-    A vertices-only graph over the edges inside the ellipsoid ``|p x| + |x q| <= f |p q|``
-    (f = 1.25, growing by 1.5x until p and q connect or every edge is inside) gives a
-    feasible path, whose length L bounds the leg (every obstacle still blocks); the seeding
-    graph is then built over the edges inside the ellipsoid of L only (no path no longer
-    than L uses another edge), and its links only where a path no longer than the via
-    seeds' limit ``L (1 + vgraph.via_slack)`` can use them (:class:`.vgraph.ObstacleGraph`'s
-    ``focus``): the same graph paths within that limit, so the same seeds. Its cost grows
-    with the edges near the leg, not the scene's."""
-    world = prepared.world
-    pair = np.vstack([p, q])
-    n_edges = len(world.edge_a)
-    sums = ellipse_sums(world, p, q)
-    straight = float(np.linalg.norm(q - p))
-    f = 1.25
-    bound = np.inf
-    while True:
-        edges = np.flatnonzero(sums <= f * straight + world.tol)
-        g0 = ObstacleGraph(world, 0, edges=edges, stop=stop).connect(pair, stop=stop)
-        if not g0.complete:
-            incomplete(stop, "while bounding a single query by a vertices-only graph")
-        bound = g0.distance(0, 1)
-        if np.isfinite(bound) or len(edges) == n_edges:
-            break
-        f *= 1.5
-    edges = ellipsoid_candidates(world, p, q, bound) if np.isfinite(bound) else np.arange(n_edges)
-    n_v = len(np.unique(np.asarray(world.edge_vertex_ids)[edges]))
-    vg = params.config(VGraphConfig)
-    k = vg.samples_per_edge
-    while k > 0 and n_v + k * len(edges) > vg.max_nodes:
-        k -= 1
-    # the links no path no longer than the via seeds' limit can use are left out untested
-    focus = None
-    if np.isfinite(bound):
-        focus = (p, q, bound * (1 + vg.via_slack) * (1 + 1e-9) + 4 * world.tol)
-    og = ObstacleGraph(world, k, min_spacing=vg.min_spacing * prepared.scale, stop=stop,
-                       edges=edges, focus=focus)
-    g = og.connect(pair, stop=stop)
-    if not g.complete:
-        incomplete(stop, "while building the seeding visibility graph of a single query")
-    return g
-
-
 def plan_legs(prepared: PreparedScene, points: np.ndarray, pairs: Sequence[tuple[int, int]], params: Params,
               stop: Termination = NEVER, reporter: Reporter | None = None,
               traces: dict[tuple[int, int], list] | None = None,
@@ -234,47 +169,19 @@ def plan_legs(prepared: PreparedScene, points: np.ndarray, pairs: Sequence[tuple
         return out
     stop.check(f"before planning the path between points {bent[0][0]} and {bent[0][1]}")
     seeded = params.config(MGAConfig).seed_from_vgraph
-    # the scene's graph pays once a prepared scene has been asked for enough blocked legs
-    # (in this call or before: repeated single queries on one obstacle set build it too)
-    with prepared._lock:
-        prepared.legs_asked += len(bent)
-        asked = prepared.legs_asked
-    local = seeded and not prepared.has_graph(params) and (asked < params.config(VGraphConfig).prepare_min_legs
-                                                            or prepared.graph_too_big(params))
-    graph: VisibilityGraph | None = None
-    if seeded and not local:
-        # the points of the blocked legs, connected to the prepared obstacle graph
-        used = sorted({k for pr in bent for k in pr})
-        graph = prepared.graph(params, stop).connect(pts[used], stop=stop)
-        if not graph.complete:
-            incomplete(stop, f"while connecting the points to the seeding graph (path between points "
-                             f"{bent[0][0]} and {bent[0][1]})")
-        loc = {g: k for k, g in enumerate(used)}
-        sub = pts[used]
+    vg = params.config(VGraphConfig)
     for k in range(0, len(bent), chunk):
         part = bent[k:k + chunk]
-        if local:
-            res = {}
+        graphs: dict[tuple[int, int], VisibilityGraph] = {}
+        if seeded:
+            # every leg its own graph, over the scene's nodes inside its ellipsoid
+            sn = prepared.nodes(params)
             for i, j in part:
-                g = _local_graph(prepared, pts[i], pts[j], params, stop)
-                pp = bent_paths(world, np.vstack([pts[i], pts[j]]), [(0, 1)], params, graph=g, stop=stop,
-                                scale=prepared.scale, traces={(0, 1): traces[(i, j)]}
-                                if traces and (i, j) in traces else None)[(0, 1)]
-                pp.i, pp.j = i, j
-                res[(i, j)] = pp
-        elif graph is None:
-            res = bent_paths(world, pts, part, params, stop=stop, scale=prepared.scale, traces=traces)
-        else:
-            lp = [(loc[i], loc[j]) for i, j in part]
-            tr = {(loc[i], loc[j]): traces[(i, j)] for i, j in part if (i, j) in traces} if traces else None
-            got = bent_paths(world, sub, lp, params, graph=graph, stop=stop, scale=prepared.scale,
-                             traces=tr)
-            res = {}
-            for (i, j), key in zip(part, lp):
-                pp = got[key]
-                pp.i, pp.j = i, j
-                res[(i, j)] = pp
-        out.update(res)
+                stop.check(f"while building the seeding graph of the path between points {i} and {j}")
+                graphs[(i, j)], _ = leg_graph(sn, pts[i], pts[j], ellipse_sums(world, pts[i], pts[j]),
+                                              vg.via_slack, vg.max_nodes, stop)
+        out.update(bent_paths(world, pts, part, params, stop=stop, scale=prepared.scale, traces=traces,
+                              graphs=graphs or None))
         if reporter is not None:
             reporter("legs", legs_done=done0 + len(out))
     return out
@@ -374,22 +281,25 @@ def all_pairs(world: World, points: np.ndarray, params: Params, stop: Terminatio
     t1 = time.monotonic()
     closed = close_legs(pts, info)
     timing["closure"] = time.monotonic() - t1
-    graph = prepared.built_graph(params)
-    res = summarise(m, info, graph, timing)
+    res = summarise(m, info, prepared.built_nodes(params), timing)
     res.stats["closure"] = closed
     return res
 
 
-def summarise(m: int, info: dict[tuple[int, int], PairPath], graph: ObstacleGraph | VisibilityGraph | None = None,
-              timing: dict[str, float] | None = None) -> PairwiseResult:
+def summarise(m: int, info: dict[tuple[int, int], PairPath],
+              graph: ObstacleGraph | VisibilityGraph | SceneNodes | None = None,
+              timing: dict[str, float] | None = None, lengths: np.ndarray | None = None) -> PairwiseResult:
     """The :class:`PairwiseResult` of the legs ``info`` (keys ``(i, j)``, i < j) over ``m``
     points: the symmetric length matrix (0 on the diagonal, inf where no path exists or
-    where a pair was not planned), the paths, and the statistics the JSON reports."""
-    lengths = np.full((m, m), np.inf)
-    np.fill_diagonal(lengths, 0.0)
+    where a pair was not planned; ``lengths``: the caller's, holding the legs' lengths
+    already, kept as it is), the paths, and the statistics the JSON reports."""
     paths: dict[tuple[int, int], np.ndarray] = {}
+    if lengths is None:
+        lengths = np.full((m, m), np.inf)
+        np.fill_diagonal(lengths, 0.0)
+        for (a, b), pp in info.items():
+            lengths[a, b] = lengths[b, a] = pp.length
     for (a, b), pp in info.items():
-        lengths[a, b] = lengths[b, a] = pp.length
         if pp.points is not None:
             paths[(a, b)] = pp.points
     methods = [p.method for p in info.values()]

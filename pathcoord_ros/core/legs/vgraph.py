@@ -29,7 +29,9 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from ..base.config import Config
-from ..base.termination import NEVER, Termination
+from ..base.termination import NEVER, Termination, incomplete
+from ..datastructures import pairmemo
+from ..datastructures.pairmemo import PairMemo
 from ..world import spatial
 from ..world.world import World
 
@@ -37,24 +39,25 @@ _TANGENT_EPS = 1e-9       # the tangency filter's slack on n_f . w
 _CHUNK_SECONDS = 0.05     # target wall time of one compiled chunk of link tests (deadline checks)
 
 
-@njit(cache=True)
-def _tangent_drops(nrm, u, w):
-    """Node ``u``'s incident facet normals ``nrm[u]`` (NaN padded) say that a link leaving
-    ``u`` in direction ``w`` cannot lie on a locally shortest path (a necessary condition).
+@njit(cache=True, inline="always")
+def _tangent_drops(nrm, filt, u, w):
+    """Node ``u``'s incident facet normals ``nrm[u]`` (NaN after the last) say that a link
+    leaving ``u`` in direction ``w`` cannot lie on a locally shortest path (a necessary
+    condition).
 
     At an obstacle node u with incident facet normals n_f, a link leaving in a direction
     w with n_f . w > 0 for every f (into the open region in front of all its facets)
     forces the other link at u into the obstacle for the path to be taut
     ((w_in + w_out) . n_f <= 0 at a bend), and a link with n_f . w < 0 for every f enters
-    the obstacle at once: both are dropped before the exact test. (As before, a node whose
-    first facet slot is empty is not filtered.)"""
-    if np.isnan(nrm[u, 0, 0]):
+    the obstacle at once: both are dropped before the exact test. (As before, only the
+    nodes ``filt`` marks are filtered: those on their obstacle's first facet.)"""
+    if not filt[u]:
         return False
     lo = np.inf
     hi = -np.inf
     for f in range(nrm.shape[1]):
         if np.isnan(nrm[u, f, 0]):
-            continue
+            break
         v = nrm[u, f, 0] * w[0] + nrm[u, f, 1] * w[1] + nrm[u, f, 2] * w[2]
         lo = min(lo, v)
         hi = max(hi, v)
@@ -62,24 +65,28 @@ def _tangent_drops(nrm, u, w):
 
 
 @njit(cache=True, nogil=True)
-def _link_rows(nodes, nrm, owner, off, n_obst, m, r0, r1, dp, dq, bound, fn, fo, fstart, alo, ahi, tlo, thi,
-               child, tstart, tcount, order, tol, margin, out_a, out_b):
+def _link_rows(nodes, nrm, filt, owner, gid, NG, off, n_obst, m, r0, r1, dp, dq, bound, fn, fo, fstart, alo, ahi,
+               tlo, thi, child, tstart, tcount, order, tol, margin, table, count, out_a, out_b):
     """The fused link test of candidate rows ``r0:r1``: row ``r < n_obst`` pairs obstacle
     node ``off + r`` with every later obstacle node, row ``n_obst + g`` pairs goal ``g``
     with every obstacle node. With a finite ``bound`` (a focused graph), a pair whose
     shortest path through it, ``min(dp[a] + dq[b], dp[b] + dq[a]) + |ab|`` (``dp``, ``dq``:
     the nodes' distances to the two focus points), exceeds ``bound`` is not tested: no path
-    of the foci no longer than ``bound`` can use it. A pair is kept when it passes the tangency filter and the
-    segment enters no obstacle (the end nodes' own obstacles ``owner`` are tried first:
-    they block most links). Writes the kept pairs into ``out_a``/``out_b``, returns their
-    count. (The obstacle that blocked the row's previous link is tried next: neighbouring
-    nodes lie on one edge. The order of the tests never changes an answer.)"""
+    of the foci no longer than ``bound`` can use it. A pair is kept when it passes the
+    tangency filter and the segment enters no obstacle (the end nodes' own obstacles
+    ``owner`` are tried first: they block most links). With global node ids ``gid`` (not
+    empty), an obstacle-node pair's answer is looked up in the pair memo ``table`` (ids
+    below ``NG``) and added to it when tested (``count[0]`` counts the entries added).
+    Writes the kept pairs into ``out_a``/``out_b``, returns their count. (The obstacle that
+    blocked the row's previous link is tried next: neighbouring nodes lie on one edge. The
+    order of the tests never changes an answer.)"""
     p = np.empty(3)
     d = np.empty(3)
     w = np.empty(3)
     mw = np.empty(3)
     stack = np.empty(spatial.STACK, dtype=np.int64)
     row = np.zeros(1, dtype=np.bool_)
+    memo = gid.shape[0] > 0
     k = 0
     for r in range(r0, r1):
         last = -1
@@ -100,40 +107,64 @@ def _link_rows(nodes, nrm, owner, off, n_obst, m, r0, r1, dp, dq, bound, fn, fo,
             for x in range(3):
                 w[x] /= nd
                 mw[x] = -w[x]
-            if _tangent_drops(nrm, a, w) or _tangent_drops(nrm, b, mw):
+            if _tangent_drops(nrm, filt, a, w) or _tangent_drops(nrm, filt, b, mw):
                 continue
-            spatial.canonical(nodes[a], nodes[b], p, d)
-            oa = owner[a]
-            ob = owner[b]
-            if oa >= 0 and spatial.blocks(p, d, fn, fo, fstart, alo, ahi, oa, tol):
-                continue
-            if ob >= 0 and ob != oa and spatial.blocks(p, d, fn, fo, fstart, alo, ahi, ob, tol):
-                continue
-            if last >= 0 and last != oa and last != ob and spatial.blocks(p, d, fn, fo, fstart, alo, ahi,
-                                                                          last, tol):
-                continue
-            j = spatial.segment_first_block(p, d, fn, fo, fstart, alo, ahi, tlo, thi, child, tstart,
-                                            tcount, order, tol, margin, stack, False, row)
-            if j >= 0:
-                last = j
-            else:
+            slot = -1
+            key = 0
+            if memo and r < n_obst:
+                key = pairmemo.pair_key(gid[a - off], gid[b - off], NG)
+                slot = pairmemo.find(table, key)
+                e = table[slot]
+                if e != pairmemo.EMPTY:
+                    if e & 1:
+                        out_a[k] = a
+                        out_b[k] = b
+                        k += 1
+                    continue
+            free = _segment_free(nodes, a, b, owner, last, p, d, fn, fo, fstart, alo, ahi, tlo, thi, child,
+                                 tstart, tcount, order, tol, margin, stack, row)
+            if free >= 0:
+                last = free
+            if slot >= 0:
+                table[slot] = (key << 1) | (1 if free < 0 else 0)
+                count[0] += 1
+            if free < 0:
                 out_a[k] = a
                 out_b[k] = b
                 k += 1
     return k
 
 
-def _kernel_links(world: World, nodes: np.ndarray, nrm: np.ndarray, owner: np.ndarray, off: int, n_obst: int,
-                  m: int, rows: tuple[int, int], chunk: int, stop: Termination,
-                  focus: tuple[np.ndarray, np.ndarray, float] | None = None
-                  ) -> tuple[np.ndarray, np.ndarray, bool]:
+@njit(cache=True, inline="always")
+def _segment_free(nodes, a, b, owner, last, p, d, fn, fo, fstart, alo, ahi, tlo, thi, child, tstart, tcount,
+                  order, tol, margin, stack, row):
+    """-1 when the segment between nodes ``a`` and ``b`` enters no obstacle, else the
+    obstacle that blocks it (the nodes' own obstacles and ``last`` tried first)."""
+    spatial.canonical(nodes[a], nodes[b], p, d)
+    oa = owner[a]
+    ob = owner[b]
+    if oa >= 0 and spatial.blocks(p, d, fn, fo, fstart, alo, ahi, oa, tol):
+        return oa
+    if ob >= 0 and ob != oa and spatial.blocks(p, d, fn, fo, fstart, alo, ahi, ob, tol):
+        return ob
+    if last >= 0 and last != oa and last != ob and spatial.blocks(p, d, fn, fo, fstart, alo, ahi, last, tol):
+        return last
+    return spatial.segment_first_block(p, d, fn, fo, fstart, alo, ahi, tlo, thi, child, tstart, tcount, order,
+                                       tol, margin, stack, False, row)
+
+
+def _kernel_links(world: World, nodes: np.ndarray, nrm: np.ndarray, filt: np.ndarray, owner: np.ndarray, off: int,
+                  n_obst: int, m: int, rows: tuple[int, int], chunk: int, stop: Termination,
+                  focus: tuple[np.ndarray, np.ndarray, float] | None = None, memo: PairMemo | None = None,
+                  gid: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, bool]:
     """The compiled fused link test (:func:`_link_rows`) over candidate rows ``rows``
     (``[0, n_obst)``: obstacle node ``off + r`` with every later obstacle node;
     ``n_obst + g``: point ``g`` with every obstacle node), in chunks of at most ``chunk``
-    pairs sized to take about ``_CHUNK_SECONDS`` each, the deadline checked between them.
-    ``focus`` (p, q, bound): test only the pairs that a path from p to q no longer than
-    ``bound`` can use (see :func:`_link_rows`). Returns the linked pairs and whether every
-    row was tested."""
+    pairs sized to take about ``_CHUNK_SECONDS`` each, the stop condition checked between
+    them. ``focus`` (p, q, bound): test only the pairs that a path from p to q no longer
+    than ``bound`` can use (see :func:`_link_rows`); ``memo`` with ``gid`` (the obstacle
+    nodes' ids in it): obstacle-node pairs tested once per memo. Returns the linked pairs
+    and whether every row was tested."""
     r, rows_end = rows
     per = np.concatenate([np.arange(n_obst - 1, -1, -1), np.full(m, n_obst)]).astype(np.int64)
     cum = np.r_[0, np.cumsum(per)]
@@ -146,6 +177,7 @@ def _kernel_links(world: World, nodes: np.ndarray, nrm: np.ndarray, owner: np.nd
         dp = np.linalg.norm(nodes - np.asarray(focus[0], float), axis=1)
         dq = np.linalg.norm(nodes - np.asarray(focus[1], float), axis=1)
         bound = float(focus[2])
+    ids = np.zeros(0, np.int64) if memo is None or gid is None else np.ascontiguousarray(gid, dtype=np.int64)
     out_a: list[np.ndarray] = []
     out_b: list[np.ndarray] = []
     target = min(chunk, 2_000)                   # pairs in the first chunk; then by its speed
@@ -160,7 +192,14 @@ def _kernel_links(world: World, nodes: np.ndarray, nrm: np.ndarray, owner: np.nd
         buf_a = np.empty(npairs, dtype=np.int64)
         buf_b = np.empty(npairs, dtype=np.int64)
         t0 = time.monotonic()
-        k = _link_rows(nodes, nrm, owner, off, n_obst, m, r, r1, dp, dq, bound, *args, buf_a, buf_b)
+        if len(ids):
+            with memo.lock:
+                memo.reserve(npairs)
+                k = _link_rows(nodes, nrm, filt, owner, ids, memo.n, off, n_obst, m, r, r1, dp, dq, bound, *args,
+                               memo.table, memo.count, buf_a, buf_b)
+        else:
+            k = _link_rows(nodes, nrm, filt, owner, ids, 1, off, n_obst, m, r, r1, dp, dq, bound, *args,
+                           _NO_TABLE, _NO_COUNT, buf_a, buf_b)
         dt = time.monotonic() - t0
         out_a.append(buf_a[:k])
         out_b.append(buf_b[:k])
@@ -173,6 +212,49 @@ def _kernel_links(world: World, nodes: np.ndarray, nrm: np.ndarray, owner: np.nd
         seam = world.seam_step(nodes[a], nodes[b], np.ones(len(a), dtype=bool))
         a, b = a[~seam], b[~seam]
     return a, b, complete
+
+
+_NO_TABLE = np.full(1, pairmemo.EMPTY, dtype=np.int64)
+_NO_COUNT = np.zeros(1, dtype=np.int64)
+
+
+def incident_normals(world: World, nodes: np.ndarray, owners: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Outward normals of the facets that contain each node (row ``u``: its incident
+    facets' normals, then NaN), and which nodes the tangency filter looks at (``filt``:
+    those on their obstacle's first facet, as the former padded layout did): a vertex node
+    gets every facet of its obstacle through it, an edge sample the two facets of its edge.
+    The rows are as wide as the most incident facets of a node, not the most facets of an
+    obstacle (a hull of hundreds of facets meets three or four at a vertex)."""
+    n = len(nodes)
+    fn = np.asarray(world.facet_normals, dtype=float)
+    fo = np.asarray(world.facet_offsets, dtype=float)
+    fs = np.asarray(world.facet_start)
+    filt = np.zeros(n, dtype=np.bool_)
+    idx = np.flatnonzero(owners >= 0)
+    width = int(np.max(np.diff(fs))) if len(fs) > 1 else 0
+    if not len(idx) or width == 0:
+        return np.full((n, 1, 3), np.nan), filt
+    tol = 1e3 * world.tol
+    r_all, f_all = [], []
+    for c0 in range(0, len(idx), 65536):                  # rows in blocks: (rows, width) at a time
+        sub = idx[c0:c0 + 65536]
+        own = owners[sub]
+        fid = fs[own][:, None] + np.arange(width)[None, :]
+        valid = fid < fs[own + 1][:, None]
+        fid = np.where(valid, fid, 0)
+        slack = np.einsum("nk,nwk->nw", nodes[sub], fn[fid]) - fo[fid]
+        inc = valid & (np.abs(slack) <= tol)
+        filt[sub] = inc[:, 0]
+        r, c = np.nonzero(inc)
+        r_all.append(sub[r])
+        f_all.append(fid[r, c])
+    rr = np.concatenate(r_all)
+    ff = np.concatenate(f_all)
+    cnt = np.bincount(rr, minlength=n)
+    out = np.full((n, max(int(cnt.max()) if len(rr) else 1, 1), 3), np.nan)
+    col = np.arange(len(rr)) - np.repeat(np.cumsum(cnt) - cnt, cnt)      # rr is sorted: the place in its row
+    out[rr, col] = fn[ff]
+    return out, filt
 
 
 @njit(cache=True, inline="always")
@@ -262,7 +344,7 @@ class VGraphConfig(Config):
 
     SECTION = "vgraph"
     samples_per_edge: int = 7
-    min_spacing: float = 0.02
+    min_spacing: float = 0.0
     max_nodes: int = 4000
     via_slack: float = 0.1
     via_paths: int = 48
@@ -276,6 +358,9 @@ class GraphPath:
     nodes: np.ndarray          # (k,) graph node indices, point i first and point j last
     points: np.ndarray         # (k, 3)
     length: float
+    edge: np.ndarray | None = None     # (k,) per node: its obstacle edge (-1: a vertex or a point)
+    t: np.ndarray | None = None        # (k,) per node: its parameter on that edge
+    vertex: np.ndarray | None = None   # (k,) per node: its global vertex id (-1: none)
 
 
 class ObstacleGraph:
@@ -332,41 +417,18 @@ class ObstacleGraph:
         self.node_vertex = np.full(n, -1, dtype=np.int64)
         self.node_vertex[:len(verts)] = vids
         owners = np.concatenate([np.asarray(world.vertex_owner)[vids], np.asarray(world.edge_owner)[e_of]])
-        self.normals = self._incident_normals(world, owners.astype(np.int64))     # (N, F, 3)
-
         self.owner = owners.astype(np.int64)
+        self.normals, self.filt = incident_normals(world, self.nodes, self.owner)
+
         # obstacle-node pairs (i < j), by the compiled fused link test in timed chunks of rows
-        a, b, self.complete = _kernel_links(world, self.nodes, self.normals, self.owner, 0, n, 0, (0, n), int(chunk),
-                                            stop, focus=focus)
+        a, b, self.complete = _kernel_links(world, self.nodes, self.normals, self.filt, self.owner, 0, n, 0, (0, n),
+                                            int(chunk), stop, focus=focus)
         w = np.maximum(np.linalg.norm(self.nodes[a] - self.nodes[b], axis=1), 1e-300)
         adj = csr_matrix((np.concatenate([w, w]), (np.concatenate([a, b]), np.concatenate([b, a]))), shape=(n, n))
         adj.sort_indices()
         self.adjacency = adj
         self.n_links = len(a)
         self.build_time = time.monotonic() - t0
-
-    def _incident_normals(self, world: World, owners: np.ndarray) -> np.ndarray:
-        """Outward normals of the facets that contain each node (NaN padded), per node:
-        a vertex node gets every facet of its obstacle through it, an edge sample the
-        two facets of its edge."""
-        n = len(self.nodes)
-        fn = np.asarray(world.facet_normals, dtype=float)
-        fo = np.asarray(world.facet_offsets, dtype=float)
-        fs = np.asarray(world.facet_start)
-        width = int(np.max(np.diff(fs))) if len(fs) > 1 else 0
-        out = np.full((n, max(width, 1), 3), np.nan)
-        tol = 1e3 * world.tol
-        idx = np.flatnonzero(owners >= 0)
-        if not len(idx) or width == 0:
-            return out
-        own = owners[idx]
-        fid = fs[own][:, None] + np.arange(width)[None, :]          # (N', W) facet ids, padded
-        valid = fid < fs[own + 1][:, None]
-        fid = np.where(valid, fid, 0)
-        slack = np.einsum("nk,nwk->nw", self.nodes[idx], fn[fid]) - fo[fid]
-        r, c = np.nonzero(valid & (np.abs(slack) <= tol))
-        out[idx[r], c] = fn[fid[r, c]]
-        return out
 
     def connect(self, points: np.ndarray, stop: Termination = NEVER,
                 chunk: int = 200_000) -> VisibilityGraph:
@@ -422,8 +484,9 @@ class VisibilityGraph:
         # point -> obstacle-node links: the compiled link test's point rows over [points, obstacle nodes]
         both = np.vstack([pts, og.nodes])
         nrm = np.concatenate([np.full((m, og.normals.shape[1], 3), np.nan), og.normals])
+        filt = np.r_[np.zeros(m, dtype=np.bool_), og.filt]
         owner = np.r_[np.full(m, -1, np.int64), og.owner]
-        a, b, done = _kernel_links(og.world, both, nrm, owner, m, N, m, (N, N + m), int(chunk), stop,
+        a, b, done = _kernel_links(og.world, both, nrm, filt, owner, m, N, m, (N, N + m), int(chunk), stop,
                                    focus=og.focus)
         self.complete = self.complete and done
         o = np.lexsort((b, a))
@@ -488,7 +551,8 @@ class VisibilityGraph:
         if not a:
             return None
         nodes = np.asarray(a + [self.n_obstacle_nodes + j], dtype=np.int64)
-        return GraphPath(nodes=nodes, points=self.nodes[nodes], length=d)
+        return GraphPath(nodes=nodes, points=self.nodes[nodes], length=d, edge=self.node_edge[nodes],
+                         t=self.node_t[nodes], vertex=self.node_vertex[nodes])
 
     def via_paths(self, i: int, j: int, slack: float = 0.1, max_paths: int = 48) -> list[GraphPath]:
         """Diverse graph paths from point ``i`` to point ``j``: the best path through each node.
@@ -519,9 +583,237 @@ class VisibilityGraph:
             size *= 4
         out: list[GraphPath] = []
         bounds = off.tolist()
-        pts = self.nodes[flat[:used]]
+        ids = flat[:used]
+        pts = self.nodes[ids]
+        ne, nt, nv = self.node_edge[ids], self.node_t[ids], self.node_vertex[ids]
         lengths = total[cand[keep[:nk]]].tolist()
         for c, length in zip(keep[:nk].tolist(), lengths):
             a, b = bounds[c], bounds[c + 1]
-            out.append(GraphPath(nodes=flat[a:b], points=pts[a:b], length=length))
+            out.append(GraphPath(nodes=flat[a:b], points=pts[a:b], length=length, edge=ne[a:b], t=nt[a:b],
+                                 vertex=nv[a:b]))
         return out
+
+
+@njit(cache=True, nogil=True)
+def _dijkstra(indptr, indices, weights, src):
+    """Distances and predecessors (-9999 where none) from node ``src`` over a CSR graph
+    (binary heap, lazy deletion): the search of a leg's own small graph, without the
+    per-call overhead of building a sparse matrix."""
+    n = indptr.shape[0] - 1
+    dist = np.full(n, np.inf)
+    pred = np.full(n, -9999, dtype=np.int64)
+    done = np.zeros(n, dtype=np.bool_)
+    cap = indices.shape[0] + 16
+    hc = np.empty(cap)
+    hs = np.empty(cap, dtype=np.int64)
+    dist[src] = 0.0
+    hc[0] = 0.0
+    hs[0] = src
+    hn = 1
+    while hn > 0:
+        c = hc[0]
+        u = hs[0]
+        hn -= 1
+        hc[0] = hc[hn]
+        hs[0] = hs[hn]
+        i = 0
+        while True:
+            lc = 2 * i + 1
+            mm = i
+            if lc < hn and hc[lc] < hc[mm]:
+                mm = lc
+            if lc + 1 < hn and hc[lc + 1] < hc[mm]:
+                mm = lc + 1
+            if mm == i:
+                break
+            hc[mm], hc[i] = hc[i], hc[mm]
+            hs[mm], hs[i] = hs[i], hs[mm]
+            i = mm
+        if done[u]:
+            continue
+        done[u] = True
+        for t in range(indptr[u], indptr[u + 1]):
+            v = indices[t]
+            nd = c + weights[t]
+            if nd < dist[v]:
+                dist[v] = nd
+                pred[v] = u
+                if hn >= cap:
+                    hc2 = np.empty(2 * cap)
+                    hs2 = np.empty(2 * cap, dtype=np.int64)
+                    hc2[:hn] = hc[:hn]
+                    hs2[:hn] = hs[:hn]
+                    hc = hc2
+                    hs = hs2
+                    cap *= 2
+                j = hn
+                hc[j] = nd
+                hs[j] = v
+                hn += 1
+                while j > 0:
+                    pa = (j - 1) // 2
+                    if hc[pa] <= hc[j]:
+                        break
+                    hc[pa], hc[j] = hc[j], hc[pa]
+                    hs[pa], hs[j] = hs[j], hs[pa]
+                    j = pa
+    return dist, pred
+
+
+class SceneNodes:
+    """Every obstacle node a leg's graph can pick, with one id per node for the scene.
+
+    The nodes of :class:`ObstacleGraph` over every edge (the free vertices, then ``k``
+    interior samples per edge: ``min(k, floor(l / min_spacing))`` with a minimum spacing,
+    else ``k`` on every edge however short), their edges, parameters, owners and incident
+    facet normals, built once per scene and sampling in O(edges); and the pair memo of
+    the link tests made between them (:class:`..datastructures.pairmemo.PairMemo`), so
+    that a link shared by the graphs of several legs is tested once. Memory: about 200
+    bytes per node, plus the memo (at most ``max_links`` answers, 16 bytes each)."""
+
+    def __init__(self, world: World, samples_per_edge: int, min_spacing: float = 0.0,
+                 max_links: int = 1 << 22) -> None:
+        self.world = world
+        k = self.samples_per_edge = max(int(samples_per_edge), 0)
+        vids = np.flatnonzero(np.asarray(world.vertex_free))
+        ea = np.asarray(world.edge_a, dtype=float).reshape(-1, 3)
+        eb = np.asarray(world.edge_b, dtype=float).reshape(-1, 3)
+        ln = np.linalg.norm(eb - ea, axis=1)
+        ke = (np.minimum(np.floor(ln / min_spacing), k) if min_spacing > 0 else np.full(len(ea), k)).astype(np.int64)
+        nv = self.n_vertex_nodes = len(vids)
+        self.edge_first = nv + np.r_[0, np.cumsum(ke)].astype(np.int64)     # edge e: ids edge_first[e] .. [e + 1]
+        e_of = np.repeat(np.arange(len(ea)), ke)
+        rank = np.arange(len(e_of)) - np.repeat(self.edge_first[:-1] - nv, ke)
+        t_of = (rank + 1) / (ke[e_of] + 1.0)
+        self.nodes = np.ascontiguousarray(np.vstack([np.asarray(world.vertex_points, float).reshape(-1, 3)[vids],
+                                                     ea[e_of] + t_of[:, None] * (eb - ea)[e_of]]).reshape(-1, 3))
+        n = self.n = len(self.nodes)
+        self.vertex_node = np.full(len(np.asarray(world.vertex_free)), -1, dtype=np.int64)
+        self.vertex_node[vids] = np.arange(nv)
+        self.node_edge = np.r_[np.full(nv, -1), e_of].astype(np.int64)
+        self.node_t = np.r_[np.zeros(nv), t_of]
+        self.node_vertex = np.r_[vids, np.full(len(e_of), -1)].astype(np.int64)
+        self.owner = np.r_[np.asarray(world.vertex_owner)[vids], np.asarray(world.edge_owner)[e_of]].astype(np.int64)
+        self.normals, self.filt = incident_normals(world, self.nodes, self.owner)
+        self.memo = PairMemo(n, max_links)
+
+    @property
+    def n_links(self) -> int:
+        """Link tests remembered by the memo (the pair statistics' ``graph_links``)."""
+        return len(self.memo)
+
+    def local(self, edges: np.ndarray, samples: bool = True) -> np.ndarray:
+        """The ids of the nodes on ``edges``: their free end vertices (sorted), then their
+        samples (edge by edge) unless ``samples`` is False (a vertices-only graph)."""
+        edges = np.asarray(edges, dtype=np.int64)
+        vn = self.vertex_node[np.asarray(self.world.edge_vertex_ids)[edges].ravel()]
+        vn = np.unique(vn[vn >= 0])
+        if not samples or not len(edges):
+            return vn
+        lo, hi = self.edge_first[edges], self.edge_first[edges + 1]
+        cnt = hi - lo
+        sn = np.repeat(lo, cnt) + (np.arange(int(cnt.sum())) - np.repeat(np.cumsum(cnt) - cnt, cnt))
+        return np.r_[vn, sn].astype(np.int64)
+
+
+class LegGraph(VisibilityGraph):
+    """The seeding graph of one leg from ``p`` to ``q``: the scene's nodes ``ids``
+    (:class:`SceneNodes`) with the two points, linked where a path of the two points no
+    longer than ``focus_bound`` can use the link (tested through the scene's pair memo),
+    searched from both points by a compiled Dijkstra. The same graph as a focused
+    :class:`ObstacleGraph` over the same nodes connected to the points, at a cost that
+    grows with the leg's own nodes, not the scene's; the :class:`VisibilityGraph` queries
+    (``distance``, ``path``, ``via_paths``) work on it."""
+
+    def __init__(self, sn: SceneNodes, p: np.ndarray, q: np.ndarray, ids: np.ndarray, focus_bound: float,
+                 stop: Termination = NEVER, chunk: int = 200_000) -> None:
+        t0 = time.monotonic()
+        world = sn.world
+        pts = np.vstack([np.asarray(p, float).reshape(3), np.asarray(q, float).reshape(3)])
+        N = len(ids)
+        self.world = world
+        self.obstacle_graph = None
+        self.samples_per_edge = sn.samples_per_edge
+        self.m = m = 2
+        self.n_obstacle_nodes = N
+        self.nodes = np.ascontiguousarray(np.vstack([sn.nodes[ids], pts]))
+        self.node_edge = np.r_[sn.node_edge[ids], -1, -1]
+        self.node_vertex = np.r_[sn.node_vertex[ids], -1, -1]
+        self.node_t = np.r_[sn.node_t[ids], 0.0, 0.0]
+        # the link kernel's layout: the points first, then the obstacle nodes (from m on)
+        both = np.ascontiguousarray(np.vstack([pts, sn.nodes[ids]]))
+        nrm = np.concatenate([np.full((m, sn.normals.shape[1], 3), np.nan), sn.normals[ids]])
+        filt = np.r_[np.zeros(m, dtype=np.bool_), sn.filt[ids]]
+        owner = np.r_[np.full(m, -1, dtype=np.int64), sn.owner[ids]]
+        a, b, self.complete = _kernel_links(world, both, nrm, filt, owner, m, N, m, (0, N + m), chunk, stop,
+                                            focus=(pts[0], pts[1], float(focus_bound)), memo=sn.memo, gid=ids)
+        pt = a < m                                      # the points' rows: a is the point, b the node
+        oa, ob = a[~pt] - m, b[~pt] - m
+        la, lv = a[pt], b[pt] - m
+        o = np.lexsort((lv, la))
+        la, lv = la[o], lv[o]
+        lw = np.maximum(np.linalg.norm(pts[la] - self.nodes[lv], axis=1), 1e-300)
+        self.link_point, self.link_node, self.link_length = la, lv, lw
+        self.link_ptr = np.searchsorted(la, np.arange(m + 1))
+        # CSR over obstacle nodes and points: obstacle links both ways, each point's out-links
+        w = np.maximum(np.linalg.norm(self.nodes[oa] - self.nodes[ob], axis=1), 1e-300)
+        src = np.r_[oa, ob, la + N]
+        o = np.argsort(src, kind="stable")
+        self._indptr = np.searchsorted(src[o], np.arange(N + m + 1)).astype(np.int64)
+        self._indices = np.ascontiguousarray(np.r_[ob, oa, lv][o])
+        self._weights = np.ascontiguousarray(np.r_[w, w, lw][o])
+        self.n_links = len(oa) + len(la)
+        self.build_time = time.monotonic() - t0
+        self._dist: dict[int, np.ndarray] = {}
+        self._pred: dict[int, np.ndarray] = {}
+
+    def solve(self, sources: np.ndarray | list[int] | None = None) -> None:
+        """Dijkstra from the points ``sources`` (default: both), compiled."""
+        for s in range(self.m) if sources is None else sources:
+            s = int(s)
+            if s not in self._dist:
+                self._dist[s], self._pred[s] = _dijkstra(self._indptr, self._indices, self._weights,
+                                                         self.n_obstacle_nodes + s)
+
+
+def leg_graph(sn: SceneNodes, p: np.ndarray, q: np.ndarray, sums: np.ndarray, via_slack: float,
+              max_nodes: int, stop: Termination = NEVER) -> tuple[LegGraph, float]:
+    """The seeding graph of the leg from ``p`` to ``q`` (``sums``: every edge's
+    :func:`.avoidance.ellipse_sums`), and the bound it was built from.
+
+    A vertices-only graph over the edges inside the ellipsoid ``|p x| + |x q| <= f |p q|``
+    (f = 1.25, growing by 1.5x until p and q connect or every edge is inside; its links
+    only where a path no longer than ``f |p q|`` can use them) gives a feasible path, whose
+    length L bounds the leg; the graph is then built over the nodes of the edges inside the
+    ellipsoid of L (no path no longer than L bends on another edge), its links where a path
+    no longer than the via seeds' limit ``L (1 + via_slack)`` can use them. With more than
+    ``max_nodes`` nodes the edges' samples are thinned (the vertices kept). Both graphs
+    test their links through the scene's pair memo."""
+    world = sn.world
+    tol = world.tol
+    straight = float(np.linalg.norm(np.asarray(q, float) - np.asarray(p, float)))
+    n_edges = len(sums)
+    f = 1.25
+    while True:
+        edges = np.flatnonzero(sums <= f * straight + tol)
+        limit = f * straight * (1 + 1e-9) + 4 * tol
+        g0 = LegGraph(sn, p, q, sn.local(edges, samples=False), limit, stop=stop)
+        if not g0.complete:
+            incomplete(stop, "while bounding a leg by a vertices-only graph")
+        bound = g0.distance(0, 1)
+        if np.isfinite(bound) or len(edges) == n_edges:
+            break
+        f *= 1.5
+    if not np.isfinite(bound):
+        return g0, bound
+    edges = np.flatnonzero(sums <= bound * (1 + 1e-9) + tol)
+    ids = sn.local(edges)
+    if len(ids) > max_nodes:                        # thin the samples evenly, keep the vertices
+        nv = int(np.count_nonzero(ids < sn.n_vertex_nodes))
+        keep = max(max_nodes - nv, 0)
+        samp = ids[nv:]
+        ids = np.r_[ids[:nv], samp[np.linspace(0, len(samp) - 1, keep).astype(np.int64)] if keep else samp[:0]]
+    g = LegGraph(sn, p, q, ids, bound * (1 + via_slack) * (1 + 1e-9) + 4 * tol, stop=stop)
+    if not g.complete:
+        incomplete(stop, "while building the seeding visibility graph of a leg")
+    return g, bound
