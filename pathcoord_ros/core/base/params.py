@@ -128,6 +128,10 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
               choices=("mga", "exhaustive")),
     ParamSpec("pairwise.exhaustive_max_edges", _I, 3,
               "Largest number of edges per path tried by the exhaustive search.", 1, 6),
+    ParamSpec("pairwise.repair_rounds", _I, 4,
+              "Where a seed's RCA path cuts an obstacle, that obstacle's edge with the shortest "
+              "detour is inserted into the seed's edge sequence and the sequence compensated again, "
+              "up to this many times (0: colliding seeds are dropped, as before).", 0, 50),
     ParamSpec("vgraph.samples_per_edge", _I, 7,
               "Interior sample points per obstacle edge in each leg's seeding visibility graph (the "
               "graph covers only the edges inside the leg's ellipsoid).", 0, 50),

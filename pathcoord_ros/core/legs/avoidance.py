@@ -37,11 +37,13 @@ from .vgraph import GraphPath, VGraphConfig, VisibilityGraph
 @dataclass(frozen=True)
 class AvoidanceConfig(Config):
     """How a blocked leg's edges are selected: ``method`` 'mga' (the paper's) or
-    'exhaustive' (every subset up to ``exhaustive_max_edges`` edges)."""
+    'exhaustive' (every subset up to ``exhaustive_max_edges`` edges); ``repair_rounds``:
+    edges inserted where a seed's path cuts an obstacle (:func:`repair_orders`)."""
 
     SECTION = "pairwise"
     method: str = "mga"
     exhaustive_max_edges: int = 3
+    repair_rounds: int = 4
 
 
 @dataclass
@@ -299,6 +301,71 @@ def feasible_descent(world: World, starts: np.ndarray, goals: np.ndarray, seqs: 
     return out
 
 
+def _obstacle_edges(world: World) -> np.ndarray:
+    """(n + 1,) CSR starts of every obstacle's edges in the world's edge arrays (the edges
+    are stored obstacle by obstacle, clipped pieces too)."""
+    return world.derive("obstacle_edge_starts", lambda w: np.searchsorted(
+        np.asarray(w.edge_owner), np.arange(w.n_obstacles + 1)).astype(np.int64))
+
+
+def repair_orders(world: World, evaluator: BatchEvaluator, starts: np.ndarray, goals: np.ndarray,
+                  seqs: list[np.ndarray], ts: list[np.ndarray], rounds: int = 4
+                  ) -> list[tuple[float, np.ndarray, np.ndarray] | None]:
+    """Repair edge sequences whose RCA path enters an obstacle: where a segment of the path
+    cuts obstacle O, the edge of O with the shortest one-bend detour between that
+    segment's ends is inserted there (the path must go around O, over one of its edges),
+    and the sequence is compensated again; up to ``rounds`` times. The active-set step an
+    edge sequence chosen on a coarse graph lacks: the shortest path often grazes an edge
+    the graph's route passed at a sample (all batched: one RCA call and one collision
+    call per round). Returns per sequence ``(length, global edge ids, t)`` of its first
+    collision-free repair, or None."""
+    out: list[tuple[float, np.ndarray, np.ndarray] | None] = [None] * len(seqs)
+    todo = list(range(len(seqs)))
+    cur = [np.asarray(q, dtype=np.int64) for q in seqs]
+    tcur = [np.asarray(t, dtype=float) for t in ts]
+    est = _obstacle_edges(world)
+    ea_all = np.asarray(world.edge_a, dtype=float)
+    eb_all = np.asarray(world.edge_b, dtype=float)
+    for _ in range(rounds):
+        if not todo:
+            break
+        nxt = []
+        for r in todo:
+            pts = np.vstack([starts[r], ea_all[cur[r]] + tcur[r][:, None] * (eb_all[cur[r]] - ea_all[cur[r]]),
+                             goals[r]])
+            hit = world.segment_blockers(pts[:-1], pts[1:])
+            ins: list[tuple[int, int]] = []
+            for k in np.flatnonzero(hit >= 0):
+                o = int(hit[k])
+                e0, e1 = int(est[o]), int(est[o + 1])
+                if e1 <= e0:
+                    continue
+                d = _ellipse_sums(ea_all[e0:e1], eb_all[e0:e1], pts[k], pts[k + 1], np.empty(e1 - e0))
+                e = e0 + int(np.argmin(d))
+                if e not in cur[r][max(k - 1, 0):k + 1]:
+                    ins.append((k, e))
+            if not ins:
+                continue
+            sq = cur[r].tolist()
+            for k, e in sorted(ins, reverse=True):
+                sq.insert(k, e)
+            cur[r] = np.asarray(sq, dtype=np.int64)
+            nxt.append(r)
+        if not nxt:
+            break
+        items = [(PairProblem(world, starts[r], goals[r], cur[r], np.zeros(len(cur[r]))), np.arange(len(cur[r])))
+                 for r in nxt]
+        lens, coll, tt = evaluator.evaluate_orders(items)
+        todo = []
+        for x, r in enumerate(nxt):
+            tcur[r] = tt[x]
+            if coll[x] == 0 and np.isfinite(lens[x]):
+                out[r] = (float(lens[x]), cur[r], tt[x])
+            else:
+                todo.append(r)
+    return out
+
+
 def exhaustive_search(evaluator: PathEvaluator, max_edges: int, chunk: int = 4096) -> tuple[np.ndarray, bool]:
     """Best chromosome over all subsets of at most ``max_edges`` candidate edges."""
     C = evaluator.n_candidates
@@ -408,14 +475,24 @@ def _seeds(st: _Stages, work: list[_PairWork]) -> None:
                 w.seqs.append(sq)
                 items.append((whole, sq))
                 owners.append(w)
-    # compensated in chunks, so that a deadline is noticed between them
+    # compensated in chunks, so that a deadline is noticed between them; a seed whose path
+    # cuts an obstacle is repaired (repair_orders)
     for c0 in range(0, len(items), 2048):
         _deadline(st.stop, owners[c0], "seeding")
-        lens, coll, ts = st.loose.evaluate_orders(items[c0:c0 + 2048])
+        part = items[c0:c0 + 2048]
+        lens, coll, ts = st.loose.evaluate_orders(part)
+        bad = [r for r in range(len(lens)) if coll[r] != 0] if st.avoid.repair_rounds else []
+        fixed = repair_orders(world, st.loose, np.array([owners[c0 + r].p for r in bad]).reshape(-1, 3),
+                              np.array([owners[c0 + r].q for r in bad]).reshape(-1, 3),
+                              [part[r][1] for r in bad], [ts[r] for r in bad], st.avoid.repair_rounds)
+        found = {r: f for r, f in zip(bad, fixed) if f is not None}
         for r in range(len(lens)):
             w = owners[c0 + r]
-            if coll[r] == 0 and (w.explicit is None or lens[r] < w.explicit[0]):
-                w.explicit = (float(lens[r]), items[c0 + r][1], ts[r])
+            cand = (float(lens[r]), part[r][1], ts[r]) if coll[r] == 0 else found.get(r)
+            if cand is not None and (w.explicit is None or cand[0] < w.explicit[0]):
+                if coll[r] != 0:
+                    w.seqs.append(cand[1])          # the repaired sequence seeds the MGA too
+                w.explicit = cand
 
 
 def _candidates(st: _Stages, work: list[_PairWork]) -> None:
