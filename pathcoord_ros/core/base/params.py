@@ -132,6 +132,16 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
               "Where a seed's RCA path cuts an obstacle, that obstacle's edge with the shortest "
               "detour is inserted into the seed's edge sequence and the sequence compensated again, "
               "up to this many times (0: colliding seeds are dropped, as before).", 0, 50),
+    ParamSpec("pairwise.certify", bool, False,
+              "Certify every bent leg: a lower bound of its shortest path from a relaxed graph over "
+              "the edges inside its ellipsoid, refined where the bound's path goes (lower_bound and "
+              "gap_bound in the leg records; a shorter route it finds becomes the leg). Costs about "
+              "as much as the leg again, or more."),
+    ParamSpec("pairwise.certify_gap", _F, 1e-3,
+              "The certificate stops refining once the leg is within this fraction of its bound.",
+              0.0, 1.0),
+    ParamSpec("pairwise.certify_rounds", _I, 8,
+              "Most refinement rounds of a leg's certificate.", 0, 100),
     ParamSpec("vgraph.samples_per_edge", _I, 7,
               "Interior sample points per obstacle edge in each leg's seeding visibility graph (the "
               "graph covers only the edges inside the leg's ellipsoid).", 0, 50),

@@ -29,6 +29,7 @@ from ..base.config import Config
 from ..base.params import Params
 from ..base.termination import NEVER, Termination
 from ..world.world import World
+from .certificate import certify
 from .mga import BatchEvaluator, MGAConfig, ModifiedGA, PairProblem, PathEvaluator, guide_keys
 from .rca import RCAConfig, rca_batch
 from .vgraph import GraphPath, VGraphConfig, VisibilityGraph
@@ -38,12 +39,17 @@ from .vgraph import GraphPath, VGraphConfig, VisibilityGraph
 class AvoidanceConfig(Config):
     """How a blocked leg's edges are selected: ``method`` 'mga' (the paper's) or
     'exhaustive' (every subset up to ``exhaustive_max_edges`` edges); ``repair_rounds``:
-    edges inserted where a seed's path cuts an obstacle (:func:`repair_orders`)."""
+    edges inserted where a seed's path cuts an obstacle (:func:`repair_orders`);
+    ``certify``: every leg gets a certified lower bound (:mod:`.certificate`), refined up
+    to ``certify_rounds`` times until it is within ``certify_gap`` of the leg's length."""
 
     SECTION = "pairwise"
     method: str = "mga"
     exhaustive_max_edges: int = 3
     repair_rounds: int = 4
+    certify: bool = False
+    certify_gap: float = 1e-3
+    certify_rounds: int = 8
 
 
 @dataclass
@@ -419,6 +425,7 @@ class _PairWork:
     generations: int = 0
     found_generation: int = 0
     best: tuple[float, np.ndarray, tuple[int, ...], str] | None = None   # (length, points, edges, method)
+    lower_bound: float | None = None                        # certified (pairwise.certify)
 
 
 def _deadline(stop: Termination, w: _PairWork, stage: str) -> None:
@@ -605,6 +612,38 @@ def _descent(st: _Stages, work: list[_PairWork]) -> None:
             w.best = (r[0], r[1], tuple(int(e) for e in got[k][0]), "descent")
 
 
+def _certify(st: _Stages, work: list[_PairWork]) -> None:
+    """6. (``pairwise.certify``) Every leg's certified lower bound (:func:`.certificate.certify`);
+    where the bound's own route, compensated (and repaired), is collision-free and shorter,
+    it becomes the leg (method ``certified``): the bound holds for every path."""
+    cfg = st.avoid
+    for w in work:
+        if w.best is None or not np.isfinite(w.best[0]):
+            continue
+        _deadline(st.stop, w, "certificate")
+        if w.sums is None:
+            w.sums = ellipse_sums(st.world, w.p, w.q)
+        c = certify(st.world, w.p, w.q, w.best[0], w.sums, gap=cfg.certify_gap, rounds=cfg.certify_rounds,
+                    samples=st.vgraph.samples_per_edge, stop=st.stop)
+        w.lower_bound = c.lower_bound
+        if c.route is None:
+            continue
+        pts, edge, t, vertex = c.route
+        gp = GraphPath(nodes=np.arange(len(pts)), points=pts, length=float(np.linalg.norm(np.diff(pts, axis=0),
+                                                                                          axis=1).sum()),
+                       edge=edge, t=t, vertex=vertex)
+        seq, tg = seed_sequences(st.world, None, [gp])[0]
+        if not len(seq):
+            continue
+        pr = PairProblem(st.world, w.p, w.q, seq, np.zeros(len(seq)))
+        lens, coll, ts = st.tight.evaluate_orders([(pr, np.arange(len(seq)))])
+        got = (float(lens[0]), seq, ts[0]) if coll[0] == 0 else repair_orders(
+            st.world, st.tight, w.p[None], w.q[None], [seq], [ts[0]], max(cfg.repair_rounds, 1))[0]
+        if got is not None and got[0] < w.best[0] * (1 - 1e-12):
+            pr = PairProblem(st.world, w.p, w.q, got[1], np.zeros(len(got[1])))
+            w.best = (got[0], pr.points(np.arange(len(got[1])), got[2]), tuple(int(g) for g in got[1]), "certified")
+
+
 def bent_paths(world: World, points: np.ndarray, pairs: list[tuple[int, int]], params: Params,
                graph: VisibilityGraph | None = None, traces: dict[tuple[int, int], list] | None = None,
                stop: Termination = NEVER, scale: float | None = None,
@@ -641,6 +680,8 @@ def bent_paths(world: World, points: np.ndarray, pairs: list[tuple[int, int]], p
     _final(st, work)
     if seeded:
         _descent(st, work)
+    if st.avoid.certify:
+        _certify(st, work)
     out: dict[tuple[int, int], PairPath] = {}
     elapsed = (time.monotonic() - t_start) / max(len(work), 1)
     for w in work:
@@ -653,7 +694,8 @@ def bent_paths(world: World, points: np.ndarray, pairs: list[tuple[int, int]], p
                                    found_generation=w.found_generation,
                                    evaluations=w.problem.evaluations if w.problem is not None else 0,
                                    graph_length=None if w.graph_path is None else w.graph_path.length,
-                                   time_s=elapsed)
+                                   time_s=elapsed,
+                                   lower_bound=None if w.lower_bound is None else min(w.lower_bound, float(length)))
     return out
 
 
