@@ -119,6 +119,11 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("mga.local_search", bool, True,
               "Repair operators on the elite: swap an edge clamped at a vertex for its neighbours, "
               "drop edges whose node is slack, add edges the path cuts."),
+    ParamSpec("mga.decoding", str, "best",
+              "How a chromosome's edges are ordered: 'guide' (the paper's: by their position along "
+              "the guide path, the best seed's, so only in the seed's order) or 'best' (also by cheapest "
+              "insertion of each edge's one-bend point between the two goals, which no seed decides; "
+              "the shorter collision-free of the two orders is kept).", choices=("guide", "best")),
     ParamSpec("mga.initial_density", _F, 0.25,
               "Probability of a 1-bit in a random first-generation chromosome (the paper's "
               "Table 1 has about 2.6 of 12 bits set).", 0.0, 1.0),

@@ -582,6 +582,11 @@ def _final(st: _Stages, work: list[_PairWork]) -> None:
         if w.bits is not None and w.bits.any():
             items.append((w.problem, w.problem.decode(w.bits)))
             own.append((w, method))
+            if st.tight.decoding == "best" and method == "mga":    # the chromosome's other decoding
+                alt = w.problem.decode_insertion(w.bits)
+                if not np.array_equal(alt, items[-1][1]):
+                    items.append((w.problem, alt))
+                    own.append((w, method))
         if w.explicit is not None:
             whole = PairProblem(st.world, w.p, w.q, w.explicit[1], np.zeros(len(w.explicit[1])))
             items.append((whole, np.arange(len(w.explicit[1]))))
@@ -664,8 +669,10 @@ def bent_paths(world: World, points: np.ndarray, pairs: list[tuple[int, int]], p
     mga, rca = params.config(MGAConfig), params.config(RCAConfig)
     seeded = mga.seed_from_vgraph and (graph is not None or bool(graphs))
     st = _Stages(world, graph if seeded else None, params,
-                 BatchEvaluator(world, max(rca.tolerance, 1e-7) * scale, rca.max_iterations, rca.accelerate),
-                 BatchEvaluator(world, rca.tolerance * scale, max(rca.max_iterations, 10000), rca.accelerate), stop,
+                 BatchEvaluator(world, max(rca.tolerance, 1e-7) * scale, rca.max_iterations, rca.accelerate,
+                                decoding=mga.decoding),
+                 BatchEvaluator(world, rca.tolerance * scale, max(rca.max_iterations, 10000), rca.accelerate,
+                                decoding=mga.decoding), stop,
                  mga, params.config(VGraphConfig), params.config(AvoidanceConfig))
     work = [_PairWork(i, j, pts[i], pts[j]) for i, j in pairs]
     for w in work:

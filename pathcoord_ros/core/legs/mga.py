@@ -121,6 +121,69 @@ def _decode_rows(pop, kk, rr, perm, C, pc, counts):
     return n
 
 
+@njit(cache=True, inline="always")
+def _dist3(a0, a1, a2, b0, b1, b2):
+    return np.sqrt((a0 - b0) ** 2 + (a1 - b1) ** 2 + (a2 - b2) ** 2)
+
+
+@njit(cache=True, nogil=True)
+def _insertion_rows(pop, kk, rr, ins, C, anchors, pq, pc, counts):
+    """The second decoding of rows ``pop[kk[i], rr[i]]``, independent of any seed or guide:
+    the selected candidates, taken in the order ``ins[k]`` (their anchors' fractions of the
+    way from p to q), each inserted where the chain p -> anchors -> q lengthens least
+    (``anchors[k, c]``: candidate c's one-bend point). Layout as :func:`_decode_rows`."""
+    n = 0
+    for i in range(kk.shape[0]):
+        k = kk[i]
+        r = rr[i]
+        n0 = n
+        for j in range(C[k]):
+            c = ins[k, j]
+            if not pop[k, r, c]:
+                continue
+            m = n - n0
+            x0, x1, x2 = anchors[k, c, 0], anchors[k, c, 1], anchors[k, c, 2]
+            best = np.inf
+            at = m
+            for pos in range(m + 1):
+                if pos == 0:
+                    a0, a1, a2 = pq[k, 0], pq[k, 1], pq[k, 2]
+                else:
+                    a0, a1, a2 = anchors[k, pc[n0 + pos - 1], 0], anchors[k, pc[n0 + pos - 1], 1], \
+                        anchors[k, pc[n0 + pos - 1], 2]
+                if pos == m:
+                    b0, b1, b2 = pq[k, 3], pq[k, 4], pq[k, 5]
+                else:
+                    b0, b1, b2 = anchors[k, pc[n0 + pos], 0], anchors[k, pc[n0 + pos], 1], anchors[k, pc[n0 + pos], 2]
+                cost = _dist3(a0, a1, a2, x0, x1, x2) + _dist3(x0, x1, x2, b0, b1, b2) - _dist3(a0, a1, a2, b0, b1,
+                                                                                                b2)
+                if cost < best:
+                    best = cost
+                    at = pos
+            for y in range(n, n0 + at, -1):
+                pc[y] = pc[y - 1]
+            pc[n0 + at] = c
+            n += 1
+        counts[i] = n - n0
+    return n
+
+
+def one_bend_points(a: np.ndarray, b: np.ndarray, p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """(C, 3) the point x of each edge ``a -> b`` minimising ``|p x| + |x q|`` (the
+    one-node RCA in closed form: unfolded about the edge's line, eq. 15-16, clamped)."""
+    d = b - a
+    ln = np.maximum(np.linalg.norm(d, axis=1), 1e-300)
+    u = d / ln[:, None]
+    sp = np.einsum("ij,ij->i", p - a, u)
+    sq = np.einsum("ij,ij->i", q - a, u)
+    rp = np.linalg.norm(p - a - sp[:, None] * u, axis=1)
+    rq = np.linalg.norm(q - a - sq[:, None] * u, axis=1)
+    den = rp + rq
+    gamma = np.divide(rp, den, out=np.full(len(a), 0.5), where=den > 0)
+    s = np.clip((1 - gamma) * sp + gamma * sq, 0.0, ln)
+    return a + s[:, None] * u
+
+
 @njit(cache=True, nogil=True)
 def _crossover(pop, par, xo, locus, flips, foff, C, pm, out):
     """One-point crossover and bit mutation of every pair's parents (K, n, 2) into
@@ -291,6 +354,36 @@ class PairProblem:
         sel = np.flatnonzero(bits)
         return sel[np.argsort(self.rank[sel], kind="stable")]
 
+    @cached_property
+    def anchors(self) -> np.ndarray:
+        """(C, 3) each candidate edge's one-bend point between the pair's two points."""
+        return one_bend_points(self.a, self.b, self.p[None], self.q[None])
+
+    @cached_property
+    def ins(self) -> np.ndarray:
+        """The candidates by their anchors' fraction of the way from p to q (ties by index):
+        the order the insertion decoding takes them in."""
+        dp = np.linalg.norm(self.anchors - self.p, axis=1)
+        dq = np.linalg.norm(self.anchors - self.q, axis=1)
+        f = np.divide(dp, dp + dq, out=np.zeros(len(dp)), where=dp + dq > 0)
+        return np.lexsort((np.arange(len(f)), f))
+
+    def decode_insertion(self, bits: np.ndarray) -> np.ndarray:
+        """The second decoding (:func:`_insertion_rows`): the 1-bits by cheapest insertion of
+        their anchors into the chain from p to q, whatever the guide."""
+        C = self.n_candidates
+        pop = np.zeros((1, 1, max(C, 1)), dtype=bool)
+        pop[0, 0, :C] = np.asarray(bits, dtype=bool)
+        pc = np.empty(max(int(pop.sum()), 1), dtype=np.int64)
+        counts = np.empty(1, dtype=np.int64)
+        anchors = np.zeros((1, max(C, 1), 3))
+        anchors[0, :C] = self.anchors
+        ins = np.zeros((1, max(C, 1)), dtype=np.int64)
+        ins[0, :C] = self.ins
+        n = _insertion_rows(pop, np.zeros(1, np.int64), np.zeros(1, np.int64), ins, np.array([C], dtype=np.int64),
+                            anchors, self.pq[None], pc, counts)
+        return pc[:n]
+
     def points(self, order: np.ndarray, t: np.ndarray) -> np.ndarray:
         """The path L_i -> nodes -> L_j for a decoded chromosome and its RCA parameters."""
         nodes = self.a[order] + t[:, None] * (self.b[order] - self.a[order])
@@ -338,8 +431,9 @@ class BatchEvaluator:
     """
 
     def __init__(self, world: World, rca_tol: float, rca_max_iter: int = 2000, accelerate: bool = True,
-                 max_edges: int | None = None) -> None:
+                 max_edges: int | None = None, decoding: str = "guide") -> None:
         self.world = world
+        self.decoding = decoding          # 'guide' (the paper's) or 'best' (of the guide's and the insertion order)
         self.rca_tol = rca_tol
         self.rca_max_iter = rca_max_iter
         self.accelerate = accelerate
@@ -390,6 +484,36 @@ class BatchEvaluator:
             t[keep] = res.t
         return lengths, coll, t
 
+    def _best_of(self, S: np.ndarray, G: np.ndarray, cand: np.ndarray, pc: np.ndarray, pc2: np.ndarray,
+                 counts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Rows decoded two ways (candidate indices ``pc`` and ``pc2`` in one ragged layout,
+        ``counts`` per row; ``cand``: each entry's candidate -> global edge map, aligned
+        with them) compensated in one call, the rows whose orders differ twice; per row
+        the better (collision-free first, then shorter). Returns lengths, collisions,
+        parameters and the orders kept."""
+        B = len(counts)
+        off = np.r_[0, np.cumsum(counts)]
+        differ = np.zeros(B, dtype=bool)
+        if len(pc):
+            neq = (pc != pc2).astype(np.int64)
+            nz = counts > 0
+            differ[nz] = np.add.reduceat(neq, off[:-1][nz]) > 0
+        d = np.flatnonzero(differ)
+        sel = np.repeat(differ, counts)
+        gid = np.r_[cand[0][pc], cand[1][pc2[sel]]] if len(pc) else np.zeros(0, np.int64)
+        lens, coll, t = self._evaluate_flat(np.r_[S, S[d]], np.r_[G, G[d]], gid, np.r_[counts, counts[d]])
+        la, ca, lb, cb = lens[:B].copy(), coll[:B].copy(), lens[B:], coll[B:]
+        fa, fb = ca[d] == 0, cb == 0
+        better = np.where(fa != fb, fb, penalised(lb, cb) < penalised(la[d], ca[d]) * (1 - 1e-12))
+        take = np.zeros(B, dtype=bool)
+        take[d[better]] = True
+        la[take], ca[take] = lb[better], cb[better]
+        n = len(pc)
+        tb = np.zeros(n)
+        tb[sel] = t[n:]
+        pick = np.repeat(take, counts)
+        return la, ca, np.where(pick, tb, t[:n]), np.where(pick, pc2, pc)
+
     def _flat_items(self, items: list[tuple[PairProblem, np.ndarray]]
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(starts, goals, global edge ids, counts) of (problem, visiting order) items."""
@@ -427,20 +551,29 @@ class BatchEvaluator:
             keys[r, :len(x)] = x
         uid = np.fromiter((pr.uid for pr, _ in items), dtype=np.int64, count=len(items))
         ids = self._stored(keys, nbytes, uid, lambda rows: [(items[r][0], items[r][0].decode(items[r][1]))
-                                                            for r in rows.tolist()])
+                                                            for r in rows.tolist()],
+                           lambda rows: [items[r][0].decode_insertion(items[r][1]) for r in rows.tolist()])
         return [self.store.result(i) for i in ids.tolist()]
 
-    def _stored(self, keys: np.ndarray, nbytes: np.ndarray, uid: np.ndarray, decode) -> np.ndarray:
+    def _stored(self, keys: np.ndarray, nbytes: np.ndarray, uid: np.ndarray, decode, decode2=None) -> np.ndarray:
         """Result ids of the chromosomes ``keys`` (packed bits per row, problem ``uid``),
-        the unstored ones decoded (``decode(rows)``: their (problem, visiting order)),
-        evaluated in one batch and stored."""
+        the unstored ones decoded (``decode(rows)``: their (problem, visiting order);
+        with the 'best' decoding also ``decode2(rows)``: their insertion orders, the better
+        kept), evaluated in one batch and stored."""
         look = self.store.lookup(keys, nbytes, uid)
         rows = np.flatnonzero(look == -1 - np.arange(len(look)))      # first rows of new chromosomes
         if len(rows):
             items = decode(rows)
             S, G, gid, counts = self._flat_items(items)
-            lens, coll, t = self._evaluate_flat(S, G, gid, counts)
             order = np.concatenate([o for _, o in items]).astype(np.int64) if len(gid) else np.zeros(0, np.int64)
+            if self.decoding == "best" and decode2 is not None:
+                order2 = np.concatenate(decode2(rows) + [np.zeros(0, np.int64)]).astype(np.int64)
+                cand = np.concatenate([pr.cand_ids for pr, _ in items]) if items else np.zeros(0, np.int64)
+                base = np.repeat(np.r_[0, np.cumsum([pr.n_candidates for pr, _ in items])][:-1], counts)
+                lens, coll, t, order = self._best_of(S, G, (cand, cand), order + base, order2 + base, counts)
+                order = order - base
+            else:
+                lens, coll, t = self._evaluate_flat(S, G, gid, counts)
             id0 = self.store.add(keys, nbytes, uid, rows, lens, coll, t, order, counts)
             for pr, _ in items:
                 pr.evaluations += 1
@@ -491,7 +624,16 @@ class BatchEvaluator:
             pc = pc[:_decode_rows(pop, kk, rr, stack.perm, stack.C, pc, counts)]
             ri = np.repeat(kk, counts)
             SG = stack.pq[kk]
-            lens, coll, t = self._evaluate_flat(SG[:, :3], SG[:, 3:], stack.cand[ri, pc], counts)
+            if self.decoding == "best":
+                pc2 = np.empty_like(pc)
+                _insertion_rows(pop, kk, rr, stack.ins, stack.C, stack.anchors, stack.pq, pc2, np.empty_like(counts))
+                W = stack.width
+                flat_cand = stack.cand.ravel()
+                lens, coll, t, pcw = self._best_of(SG[:, :3], SG[:, 3:], (flat_cand, flat_cand), ri * W + pc,
+                                                   ri * W + pc2, counts)
+                pc = pcw - ri * W
+            else:
+                lens, coll, t = self._evaluate_flat(SG[:, :3], SG[:, 3:], stack.cand[ri, pc], counts)
             id0 = self.store.add(keys, nbytes, uid, rows, lens, coll, t, pc, counts)
             for k, c in zip(*np.unique(kk, return_counts=True)):
                 stack.problems[k].evaluations += int(c)
@@ -519,6 +661,22 @@ class PopulationStack:
         self.pq = np.stack([pr.pq for pr in problems]) if K else np.zeros((0, 6))
         self.nbytes = (self.C + 7) // 8
         self.uid = np.array([pr.uid for pr in problems], dtype=np.int64)
+
+    @cached_property
+    def anchors(self) -> np.ndarray:
+        """(K, W, 3) every candidate's one-bend point (the insertion decoding's)."""
+        out = np.zeros((len(self.problems), self.width, 3))
+        for k, pr in enumerate(self.problems):
+            out[k, :pr.n_candidates] = pr.anchors
+        return out
+
+    @cached_property
+    def ins(self) -> np.ndarray:
+        """(K, W) the candidates in the insertion decoding's order (padding: identity)."""
+        out = np.tile(np.arange(self.width, dtype=np.int64), (len(self.problems), 1))
+        for k, pr in enumerate(self.problems):
+            out[k, :pr.n_candidates] = pr.ins
+        return out
 
 
 COLLISION_PENALTY = 1.0
@@ -569,6 +727,7 @@ class MGAConfig(Config):
     prune_ellipsoid: bool = True
     local_search: bool = True
     initial_density: float = 0.25
+    decoding: str = "best"
 
 
 @dataclass
