@@ -85,3 +85,48 @@ def generate_dense_scene(kind: str = "shelf", seed: int = 0, n_goals: int = 13) 
         if all(np.any(A @ g + b > 0) for A, b in tests):
             goals.append(g.tolist())
     return {"frame_id": "map", "obstacles": obstacles, "goals": goals}
+
+
+def generate_building(rooms_x: int = 10, rooms_y: int = 8, n_goals: int = 10, seed: int = 0,
+                      room: float = 5.0, thickness: float = 0.12, height: float = 3.0,
+                      door: float = 1.0) -> dict:
+    """A building floor of ``rooms_x x rooms_y`` rooms as thin wall slabs (boxes
+    ``thickness`` thick, ``height`` high): every wall between two rooms has a door
+    ``door`` wide (at a random place along it), the outer walls none; ``n_goals`` goals in
+    random rooms, 0.5 m from the walls, at mid height. Hundreds of slabs, as a building
+    model's walls come; each wall with a door is two slabs, plus a lintel over the door."""
+    rng = np.random.default_rng(seed)
+    obstacles = []
+    t2 = thickness / 2
+
+    def slab(name: str, lo: list[float], hi: list[float]) -> None:
+        obstacles.append({"name": name, "box": {"min": [round(v, 4) for v in lo], "max": [round(v, 4) for v in hi]}})
+
+    for ix in range(rooms_x + 1):                  # walls along y, at x = ix * room
+        x = ix * room
+        for iy in range(rooms_y):
+            y0, y1 = iy * room, (iy + 1) * room
+            if 0 < ix < rooms_x:
+                d = rng.uniform(y0 + 0.6, y1 - 0.6 - door)
+                slab(f"wx{ix}_{iy}a", [x - t2, y0, 0], [x + t2, d, height])
+                slab(f"wx{ix}_{iy}b", [x - t2, d + door, 0], [x + t2, y1, height])
+                slab(f"wx{ix}_{iy}l", [x - t2, d, 2.1], [x + t2, d + door, height])
+            else:
+                slab(f"wx{ix}_{iy}", [x - t2, y0, 0], [x + t2, y1, height])
+    for iy in range(rooms_y + 1):                  # walls along x, at y = iy * room
+        y = iy * room
+        for ix in range(rooms_x):
+            x0, x1 = ix * room + t2, (ix + 1) * room - t2
+            if 0 < iy < rooms_y:
+                d = rng.uniform(x0 + 0.6, x1 - 0.6 - door)
+                slab(f"wy{iy}_{ix}a", [x0, y - t2, 0], [d, y + t2, height])
+                slab(f"wy{iy}_{ix}b", [d + door, y - t2, 0], [x1, y + t2, height])
+                slab(f"wy{iy}_{ix}l", [d, y - t2, 2.1], [d + door, y + t2, height])
+            else:
+                slab(f"wy{iy}_{ix}", [x0, y - t2, 0], [x1, y + t2, height])
+    goals = []
+    for _ in range(n_goals):
+        ix, iy = int(rng.integers(rooms_x)), int(rng.integers(rooms_y))
+        g = [ix * room + rng.uniform(0.5, room - 0.5), iy * room + rng.uniform(0.5, room - 0.5), 1.2]
+        goals.append([round(v, 4) for v in g])
+    return {"frame_id": "map", "obstacles": obstacles, "goals": goals}

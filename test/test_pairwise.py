@@ -286,10 +286,25 @@ def test_lockstep_mga_gives_the_former_per_pair_mgas_legs(kind, goals, obstacles
     ref = load_reference("mga_numpy")
     sc = scene_from_dict(generate_scene(goals, obstacles, kind, seed=5))
     pts = np.asarray(sc.goals)
-    now = all_pairs(sc.world(), pts, Params())
-    for name in ("BatchEvaluator", "MGAConfig", "ModifiedGA", "PairProblem", "PathEvaluator"):
+    # the paper's decoding (the reference has only it), the same seeds and repairs for both
+    paper = Params({"mga.decoding": "guide"})
+    now = all_pairs(sc.world(), pts, paper)
+    for name in ("MGAConfig", "ModifiedGA", "PairProblem", "PathEvaluator"):
         monkeypatch.setattr(pairwise, name, getattr(ref, name))
-    old = all_pairs(sc.world(), pts, Params())
+
+    class Reference(ref.BatchEvaluator):
+        """The reference evaluator with what the stages around the MGA now ask of it."""
+
+        def __init__(self, *args, decoding="guide", **kwargs):
+            super().__init__(*args, **kwargs)
+            self.decoding = "guide"                 # the only one the reference has
+
+        def evaluate_paths(self, items):
+            lens, coll, ts = self.evaluate_orders(items)
+            return lens, coll, ts, [pr.points(order, t) for (pr, order), t in zip(items, ts)]
+
+    monkeypatch.setattr(pairwise, "BatchEvaluator", Reference)
+    old = all_pairs(sc.world(), pts, paper)
     assert sum(v.method == "mga" for v in now.info.values()) >= 3
     assert sum(v.evaluations > 0 for v in now.info.values()) >= 10      # legs the MGA ran on
     np.testing.assert_array_equal(now.lengths, old.lengths)
@@ -300,7 +315,7 @@ def test_lockstep_mga_gives_the_former_per_pair_mgas_legs(kind, goals, obstacles
     box = _scene("paper_box")
     trace_now: list = []
     trace_old: list = []
-    params = Params({**PAPER_MGA, **PLAIN})
+    params = Params({**PAPER_MGA, **PLAIN, "mga.decoding": "guide"})
     shortest_path(box.world(), np.asarray(box.goals), 0, 1, params, trace=trace_old)
     monkeypatch.undo()
     shortest_path(box.world(), np.asarray(box.goals), 0, 1, params, trace=trace_now)

@@ -347,9 +347,12 @@ def repair_orders(world: World, evaluator: BatchEvaluator, starts: np.ndarray, g
                 if e1 <= e0:
                     continue
                 d = _ellipse_sums(ea_all[e0:e1], eb_all[e0:e1], pts[k], pts[k + 1], np.empty(e1 - e0))
-                e = e0 + int(np.argmin(d))
-                if e not in cur[r][max(k - 1, 0):k + 1]:
-                    ins.append((k, e))
+                # the segment's own end edges are no detour (a point on one is its own minimum)
+                ends = cur[r][max(k - 1, 0):k + 1]
+                ends = ends[(ends >= e0) & (ends < e1)] - e0
+                d[ends] = np.inf
+                if np.isfinite(d).any():
+                    ins.append((k, e0 + int(np.argmin(d))))
             if not ins:
                 continue
             sq = cur[r].tolist()
@@ -591,13 +594,13 @@ def _final(st: _Stages, work: list[_PairWork]) -> None:
             whole = PairProblem(st.world, w.p, w.q, w.explicit[1], np.zeros(len(w.explicit[1])))
             items.append((whole, np.arange(len(w.explicit[1]))))
             own.append((w, "seed"))
-    lens, coll, ts = st.tight.evaluate_orders(items)
+    lens, coll, _, paths = st.tight.evaluate_paths(items)
     for r, (w, how) in enumerate(own):
         if coll[r] != 0 or not np.isfinite(lens[r]):
             continue
         pr, order = items[r]
         if w.best is None or lens[r] < w.best[0] * (1 - 1e-12):
-            w.best = (float(lens[r]), pr.points(order, ts[r]), tuple(int(g) for g in pr.cand_ids[order]), how)
+            w.best = (float(lens[r]), paths[r], tuple(int(g) for g in pr.cand_ids[order]), how)
 
 
 def _descent(st: _Stages, work: list[_PairWork]) -> None:
@@ -630,7 +633,7 @@ def _certify(st: _Stages, work: list[_PairWork]) -> None:
             w.sums = ellipse_sums(st.world, w.p, w.q)
         c = certify(st.world, w.p, w.q, w.best[0], w.sums, gap=cfg.certify_gap, rounds=cfg.certify_rounds,
                     samples=st.vgraph.samples_per_edge, stop=st.stop)
-        w.lower_bound = c.lower_bound
+        w.lower_bound = c.lower_bound if np.isfinite(c.lower_bound) else None   # no round within its links
         if c.route is None:
             continue
         pts, edge, t, vertex = c.route
@@ -646,7 +649,24 @@ def _certify(st: _Stages, work: list[_PairWork]) -> None:
             st.world, st.tight, w.p[None], w.q[None], [seq], [ts[0]], max(cfg.repair_rounds, 1))[0]
         if got is not None and got[0] < w.best[0] * (1 - 1e-12):
             pr = PairProblem(st.world, w.p, w.q, got[1], np.zeros(len(got[1])))
-            w.best = (got[0], pr.points(np.arange(len(got[1])), got[2]), tuple(int(g) for g in got[1]), "certified")
+            lens, coll, _, paths = st.tight.evaluate_paths([(pr, np.arange(len(got[1])))])
+            if coll[0] == 0 and lens[0] < w.best[0] * (1 - 1e-12):
+                w.best = (float(lens[0]), paths[0], tuple(int(g) for g in got[1]), "certified")
+
+
+def _checked_answers(st: _Stages, work: list[_PairWork]) -> None:
+    """Every answer's polyline tested once more, all in one call: one the world's test
+    finds blocked (it never should: each was tested as it was made) gives way to the
+    graph path, which is collision-free link by link."""
+    have = [w for w in work if w.best is not None and w.best[1] is not None]
+    if not have:
+        return
+    P0 = np.vstack([w.best[1][:-1] for w in have])
+    P1 = np.vstack([w.best[1][1:] for w in have])
+    own = np.repeat(np.arange(len(have)), [len(w.best[1]) - 1 for w in have])
+    bad = np.bincount(own[st.world.segments_blocked(P0, P1)], minlength=len(have)) > 0
+    for w in np.asarray(have, dtype=object)[bad]:
+        w.best = None
 
 
 def bent_paths(world: World, points: np.ndarray, pairs: list[tuple[int, int]], params: Params,
@@ -689,6 +709,7 @@ def bent_paths(world: World, points: np.ndarray, pairs: list[tuple[int, int]], p
         _descent(st, work)
     if st.avoid.certify:
         _certify(st, work)
+    _checked_answers(st, work)
     out: dict[tuple[int, int], PairPath] = {}
     elapsed = (time.monotonic() - t_start) / max(len(work), 1)
     for w in work:

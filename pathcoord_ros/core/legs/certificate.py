@@ -117,6 +117,8 @@ def _relaxed_links(nodes, rad, nrm, bound, fn, fo, fstart, alo, ahi, tlo, thi, c
             j = spatial.segment_first_block(p, d, fn, fo, fstart, alo, ahi, tlo, thi, child, tstart, tcount,
                                             order, tol + rho, margin + rho, stack, False, row)
             if j < 0:
+                if k == out_a.shape[0]:
+                    return -1                   # out of room: the caller grows the arrays
                 out_a[k] = a
                 out_b[k] = b
                 k += 1
@@ -142,18 +144,54 @@ def _discount(b, uin, uout, kind, edir, hl, hr, vptr, vdir, vr):
 
 
 @njit(cache=True, inline="always")
-def _push(hc, hs, hn, c, s):
-    i = hn
+def _heap_set(hc, hs, where, hn, c, s):
+    """Put state ``s`` at cost ``c`` into the indexed heap, or lower its cost there (a
+    state popped before is pushed again: the discounted costs need not be monotone)."""
+    i = where[s]
+    if i < 0:
+        i = hn
+        hn += 1
     hc[i] = c
     hs[i] = s
+    where[s] = i
     while i > 0:
         pa = (i - 1) // 2
         if hc[pa] <= hc[i]:
             break
         hc[pa], hc[i] = hc[i], hc[pa]
         hs[pa], hs[i] = hs[i], hs[pa]
+        where[hs[i]] = i
+        where[hs[pa]] = pa
         i = pa
-    return hn + 1
+    return hn
+
+
+@njit(cache=True, nogil=True)
+def _heap_pop(hc, hs, where, hn):
+    """Remove the heap's top (read it from ``hc[0]``, ``hs[0]`` first)."""
+    where[hs[0]] = -1
+    hn -= 1
+    if hn == 0:
+        return 0
+    hc[0] = hc[hn]
+    hs[0] = hs[hn]
+    where[hs[0]] = 0
+    i = 0
+    while True:
+        lc = 2 * i + 1
+        m = i
+        if lc < hn and hc[lc] < hc[m]:
+            m = lc
+        if lc + 1 < hn and hc[lc + 1] < hc[m]:
+            m = lc + 1
+        if m == i:
+            break
+        hc[m], hc[i] = hc[i], hc[m]
+        hs[m], hs[i] = hs[i], hs[m]
+        where[hs[i]] = i
+        where[hs[m]] = m
+        i = m
+    return hn
 
 
 @njit(cache=True, nogil=True)
@@ -188,36 +226,21 @@ def _link_dijkstra(nodes, ptr, nbr, kind, edir, hl, hr, vptr, vdir, vr, bound):
             pout[s] = edir[a, 0] * U[s, 0] + edir[a, 1] * U[s, 1] + edir[a, 2] * U[s, 2]
     dist = np.full(M, np.inf)
     prev = np.full(M, -1, dtype=np.int64)
-    cap = 2 * M + 16
-    hc = np.empty(cap)
-    hs = np.empty(cap, dtype=np.int64)
+    # an indexed heap with decrease-key: at most one entry per state (a heap of every
+    # relaxation, as lazy deletion keeps, grows with the links' pairs: billions in clutter)
+    hc = np.empty(M + 1)
+    hs = np.empty(M + 1, dtype=np.int64)
+    where = np.full(M, -1, dtype=np.int64)     # the state's heap slot; -1: not in the heap
     hn = 0
     for s in range(ptr[0], ptr[1]):
         dist[s] = L[s]
-        hn = _push(hc, hs, hn, L[s], s)
+        hn = _heap_set(hc, hs, where, hn, L[s], s)
     best = np.inf
     best_s = -1
     while hn > 0:
         c = hc[0]
         s = hs[0]
-        hn -= 1
-        hc[0] = hc[hn]
-        hs[0] = hs[hn]
-        i = 0
-        while True:
-            lc = 2 * i + 1
-            m = i
-            if lc < hn and hc[lc] < hc[m]:
-                m = lc
-            if lc + 1 < hn and hc[lc + 1] < hc[m]:
-                m = lc + 1
-            if m == i:
-                break
-            hc[m], hc[i] = hc[i], hc[m]
-            hs[m], hs[i] = hs[i], hs[m]
-            i = m
-        if c > dist[s]:
-            continue
+        hn = _heap_pop(hc, hs, where, hn)
         if c >= best or c >= bound:
             break
         b = nbr[s]
@@ -247,15 +270,7 @@ def _link_dijkstra(nodes, ptr, nbr, kind, edir, hl, hr, vptr, vdir, vr, bound):
             if nd < dist[t] and nd < bound:
                 dist[t] = nd
                 prev[t] = s
-                if hn >= cap:
-                    hc2 = np.empty(2 * cap)
-                    hs2 = np.empty(2 * cap, dtype=np.int64)
-                    hc2[:hn] = hc[:hn]
-                    hs2[:hn] = hs[:hn]
-                    hc = hc2
-                    hs = hs2
-                    cap = 2 * cap
-                hn = _push(hc, hs, hn, nd, t)
+                hn = _heap_set(hc, hs, where, hn, nd, t)
     return best, best_s, prev, src
 
 
@@ -264,7 +279,9 @@ class Certificate:
     """A leg's lower bound (``lower_bound``; the leg's length minus it is ``gap_bound``),
     how it was reached (``rounds`` of refinement, the relaxed graph's ``nodes`` in the last
     round) and the bound's own path in the last round (``route``: its points, then per
-    node its edge, parameter and vertex; None when the bound reached its target)."""
+    node its edge, parameter and vertex; None when the bound reached its target).
+    ``lower_bound`` is -inf (``gap_bound`` inf) when not even the first round fitted in
+    :data:`MAX_LINKS`: no certificate."""
 
     lower_bound: float
     gap_bound: float
@@ -385,14 +402,30 @@ def _route(g: dict, path: list[int]) -> tuple[np.ndarray, np.ndarray, np.ndarray
     return g["nodes"][path], edge.astype(np.int64), t, vertex.astype(np.int64)
 
 
-def _search(world: World, g: dict, length: float, target: float) -> tuple[float, list[int]]:
+#: Most relaxed links of one round: the search keeps some 250 bytes per link (both
+#: directions, a heap of twice their count), so a round stays near 500 MB; a round that would need more ends the certificate with the
+#: bound of the rounds before (none, when it is the first).
+MAX_LINKS = 2_000_000
+
+
+def _search(world: World, g: dict, length: float, target: float) -> tuple[float, list[int]] | None:
     """One round: the relaxed links and the discounted search; the bound (``target`` when
-    no path is below it) and the bound's path (node ids, empty when certified)."""
+    no path is below it) and the bound's path (node ids, empty when certified); None when
+    the round has more than :data:`MAX_LINKS` links."""
     n = len(g["nodes"])
-    cap = n * (n - 1) // 2
-    out_a = np.empty(cap, dtype=np.int64)
-    out_b = np.empty(cap, dtype=np.int64)
-    k = _relaxed_links(g["nodes"], g["rad"], _normals(world, g), length, *world._kernel_args, out_a, out_b)
+    # room for the links grows as needed (all n (n - 1) / 2 at once is gigabytes at 20k nodes)
+    most = min(n * (n - 1) // 2, MAX_LINKS)
+    cap = min(most, 64 * n + 1024)
+    nrm = _normals(world, g)
+    while True:
+        out_a = np.empty(cap, dtype=np.int64)
+        out_b = np.empty(cap, dtype=np.int64)
+        k = _relaxed_links(g["nodes"], g["rad"], nrm, length, *world._kernel_args, out_a, out_b)
+        if k >= 0:
+            break
+        if cap == most:
+            return None
+        cap = min(4 * cap, most)
     a, b = out_a[:k], out_b[:k]
     s = np.r_[a, b]
     t = np.r_[b, a]
@@ -431,7 +464,11 @@ def certify(world: World, p: np.ndarray, q: np.ndarray, length: float, sums: np.
     for r in range(rounds + 1):
         g = S.nodes(p, q)
         n = len(g["nodes"])
-        bound, path = _search(world, g, length, target)
+        got = _search(world, g, length, target)
+        if got is None:                         # too many links: the bound so far
+            route = None
+            break
+        bound, path = got
         lb = max(lb, bound)
         route = _route(g, path) if path else None
         if not path or r == rounds or stop.should_stop():

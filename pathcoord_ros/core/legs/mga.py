@@ -445,12 +445,15 @@ class BatchEvaluator:
         self._eb = np.ascontiguousarray(np.asarray(world.edge_b, dtype=float).reshape(-1, 3))
         self.store = ResultStore()
 
-    def _evaluate_flat(self, S: np.ndarray, G: np.ndarray, gid: np.ndarray, counts: np.ndarray
-                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _evaluate_flat(self, S: np.ndarray, G: np.ndarray, gid: np.ndarray, counts: np.ndarray,
+                       with_nodes: bool = False) -> tuple:
         """RCA lengths, collision counts and edge parameters of ``B`` rows given flat: row
         ``r`` goes from ``S[r]`` over the global edges ``gid[c_r : c_r + counts[r]]`` (the
         rows one after the other) to ``G[r]``. The parameters come back in ``gid``'s layout
-        (zeros for a row over ``max_edges``)."""
+        (zeros for a row over ``max_edges``); ``with_nodes``: also the nodes the collision
+        test saw, in the same layout (an answer's points must be those very points: a
+        path through a clipped edge's end grazes an obstacle at the tolerance, where a last
+        bit decides)."""
         B = len(counts)
         counts = np.asarray(counts, dtype=np.int64)
         too_many = counts > self.max_edges if self.max_edges is not None else None
@@ -482,6 +485,12 @@ class BatchEvaluator:
             coll = np.where(too_many, counts, coll)
             t = np.zeros(len(keep))
             t[keep] = res.t
+        if with_nodes:
+            nodes = res.nodes
+            if too_many is not None:
+                nodes = np.zeros((len(keep), 3))
+                nodes[keep] = res.nodes
+            return lengths, coll, t, nodes
         return lengths, coll, t
 
     def _best_of(self, S: np.ndarray, G: np.ndarray, cand: np.ndarray, pc: np.ndarray, pc2: np.ndarray,
@@ -539,6 +548,21 @@ class BatchEvaluator:
         lens, coll, t = self._evaluate_flat(S, G, gid, counts)
         bounds = np.r_[0, np.cumsum(counts)].tolist()
         return lens, coll, [t[bounds[r]:bounds[r + 1]] for r in range(B)]
+
+    def evaluate_paths(self, items: list[tuple[PairProblem, np.ndarray]]
+                       ) -> tuple[np.ndarray, np.ndarray, list[np.ndarray], list[np.ndarray]]:
+        """:meth:`evaluate_orders` plus each item's path as the collision test saw it
+        (start, nodes, goal): what an answer returns."""
+        B = len(items)
+        if B == 0:
+            return np.zeros(0), np.zeros(0, dtype=np.int64), [], []
+        S, G, gid, counts = self._flat_items(items)
+        for pr, _ in items:
+            pr.evaluations += 1
+        lens, coll, t, nodes = self._evaluate_flat(S, G, gid, counts, with_nodes=True)
+        b = np.r_[0, np.cumsum(counts)].tolist()
+        return (lens, coll, [t[b[r]:b[r + 1]] for r in range(B)],
+                [np.vstack([S[r][None], nodes[b[r]:b[r + 1]], G[r][None]]) for r in range(B)])
 
     def evaluate(self, items: list[tuple[PairProblem, np.ndarray]]) -> list[_Cached]:
         """Evaluate (problem, chromosome) items; uncached ones in one batch."""

@@ -101,9 +101,11 @@ def _link_rows(nodes, nrm, filt, owner, gid, NG, off, n_obst, m, r0, r1, dp, dq,
             for x in range(3):
                 w[x] = nodes[b, x] - nodes[a, x]
                 nd += w[x] * w[x]
+            if bound < np.inf:                  # the focus, without a square root when it fails
+                room = bound - min(dp[a] + dq[b], dp[b] + dq[a])
+                if room < 0 or nd > room * room:
+                    continue
             nd = max(np.sqrt(nd), 1e-300)
-            if bound < np.inf and min(dp[a] + dq[b], dp[b] + dq[a]) + nd > bound:
-                continue
             for x in range(3):
                 w[x] /= nd
                 mw[x] = -w[x]
@@ -730,6 +732,11 @@ class LegGraph(VisibilityGraph):
         t0 = time.monotonic()
         world = sn.world
         pts = np.vstack([np.asarray(p, float).reshape(3), np.asarray(q, float).reshape(3)])
+        # a node whose detour |p v| + |v q| exceeds the bound has no link a path within it
+        # can use (every link from it fails the focus): left out, the graph is the same
+        ids = np.asarray(ids, dtype=np.int64)
+        x = sn.nodes[ids]
+        ids = ids[np.linalg.norm(x - pts[0], axis=1) + np.linalg.norm(x - pts[1], axis=1) <= focus_bound]
         N = len(ids)
         self.world = world
         self.obstacle_graph = None
