@@ -7,11 +7,14 @@ find_package(ament_cmake REQUIRED)
 find_package(rosidl_default_generators REQUIRED)
 find_package(geometry_msgs REQUIRED)
 find_package(nav_msgs REQUIRED)
+find_package(builtin_interfaces REQUIRED)
 
 rosidl_generate_interfaces(${PROJECT_NAME}
+  "msg/RobotTour.msg"
   "srv/PlanTour.srv"
   "action/ComputeTour.action"
-  DEPENDENCIES geometry_msgs nav_msgs
+  "action/ComputeFleetTour.action"
+  DEPENDENCIES builtin_interfaces geometry_msgs nav_msgs
 )
 
 ament_export_dependencies(rosidl_default_runtime)

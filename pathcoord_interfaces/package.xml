@@ -3,13 +3,14 @@
 <package format="3">
   <name>pathcoord_interfaces</name>
   <version>0.1.0</version>
-  <description>Typed interfaces of the Path Coordinator (pathcoord_ros): the PlanTour service and the ComputeTour action.</description>
+  <description>Typed interfaces of the Path Coordinator (pathcoord_ros): the PlanTour service, the ComputeTour and ComputeFleetTour actions and the RobotTour message.</description>
   <maintainer email="pathcoord@example.com">pathcoord_ros developers</maintainer>
   <license>Apache-2.0</license>
 
   <buildtool_depend>ament_cmake</buildtool_depend>
   <buildtool_depend>rosidl_default_generators</buildtool_depend>
 
+  <depend>builtin_interfaces</depend>
   <depend>geometry_msgs</depend>
   <depend>nav_msgs</depend>
   <depend>action_msgs</depend>
