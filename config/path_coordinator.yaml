@@ -24,6 +24,13 @@
     # Seconds after its arrival after which a start (or a rejected start) is forgotten: plans are
     # then made without a start until a new one arrives; 0 = never. [0 .. 1e+09]
     start_timeout: 0.0
+    # Seconds a plan_tour / compute_tour request with a non-zero min_obstacles_stamp waits for an
+    # obstacles message stamped at or after it (then STALE_OBSTACLES); the wait ends as soon as
+    # such a message has been taken in. [0 .. 3600]
+    obstacles_wait: 5.0
+    # A compute_tour goal that arrives while a plan runs replaces it (the running plan ends
+    # CANCELED) instead of being rejected at goal time (Nav2's preemption).
+    preempt: false
     mga:
       # MGA population size (paper: 20). [2 .. 2000]
       population: 20

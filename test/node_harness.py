@@ -19,21 +19,19 @@ from typing import Any
 import numpy as np
 import rclpy
 from common import ros_domain
-from geometry_msgs.msg import PoseArray, PoseStamped
 from nav_msgs.msg import Path
-from nav_msgs.srv import GetPlan
-from rclpy.action import ActionClient
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.parameter_client import AsyncParameterClient
 from visualization_msgs.msg import Marker, MarkerArray
 
-from pathcoord_interfaces.action import ComputeTour
 from pathcoord_interfaces.srv import PlanTour
 from pathcoord_ros.core.geometry import ConvexPolyhedron
 from pathcoord_ros.ros import conversions as conv
-from pathcoord_ros.ros.node import LATCHED_QOS, PathCoordinator
+from pathcoord_ros.ros.client import PathCoordinatorClient, tour_request
+from pathcoord_ros.ros.node import PathCoordinator
+
+__all__ = ["DOMAIN", "FRAME", "TIMEOUT", "NodeHarness", "box_marker", "harness_factory", "tour_request", "wait_for"]
 
 #: The private ROS domain of the in-process node tests (subprocesses inherit it): within
 #: 0..101, the range the ROS documentation calls safe (see common.ros_domain).
@@ -64,7 +62,10 @@ def box_marker(ns: str, mid: int, lo: Any, hi: Any, frame: str = FRAME, action: 
 
 
 class NodeHarness:
-    """One isolated ROS context: clients (``client``, ``other``) and the node under test."""
+    """One isolated ROS context: clients (``client``, ``other``) and the node under test.
+
+    ``api`` (and ``api2``, on the second client node) is the project's client class
+    (pathcoord_ros.ros.client), waiting while the background executor spins."""
 
     def __init__(self, name: str = "test_client", threads: int = 8) -> None:
         self.ctx = rclpy.Context()
@@ -77,17 +78,16 @@ class NodeHarness:
         self.node: PathCoordinator | None = None
         self.thread = threading.Thread(target=self._spin, daemon=True)
         self.thread.start()
-        self.obstacles_pub = self.client.create_publisher(MarkerArray, "obstacles", LATCHED_QOS)
-        self.goals_pub = self.client.create_publisher(PoseArray, "goals", 10)
-        self.start_pub = self.client.create_publisher(PoseStamped, "start", 10)
-        self.tour_cli = self.client.create_client(PlanTour, "plan_tour")
-        self.tour_cli2 = self.other.create_client(PlanTour, "plan_tour")
-        self.action_cli = ActionClient(self.client, ComputeTour, "compute_tour")
-        self.path_cli = self.client.create_client(GetPlan, "plan_path")
-        self.tours: list[Path] = []
-        self.markers: list[MarkerArray] = []
-        self.client.create_subscription(Path, "tour", self.tours.append, LATCHED_QOS)
-        self.client.create_subscription(MarkerArray, "tour_markers", self.markers.append, LATCHED_QOS)
+        self.api = PathCoordinatorClient(self.client, timeout=TIMEOUT)
+        self.api2 = PathCoordinatorClient(self.other, timeout=TIMEOUT)
+        self.obstacles_pub = self.api.publisher("obstacles")
+        self.goals_pub = self.api.publisher("goals")
+        self.start_pub = self.api.publisher("start")
+        self.tour_cli, self.tour_cli2 = self.api.tour_cli, self.api2.tour_cli
+        self.action_cli = self.api.action
+        self.path_cli = self.api.path_cli
+        self.tours: list[Path] = self.api.subscribe(Path, "tour")
+        self.markers: list[MarkerArray] = self.api.subscribe(MarkerArray, "tour_markers")
 
     def _spin(self) -> None:
         try:
@@ -96,23 +96,24 @@ class NodeHarness:
             pass
 
     def start_node(self, node_class: type[PathCoordinator] = PathCoordinator, wait: bool = True,
-                   **overrides: Any) -> PathCoordinator:
+                   tf_buffer: Any = None, **overrides: Any) -> PathCoordinator:
         """Start the node under test (a ``node_class``) with ``planning.time_budget`` 30 s and
         ``overrides`` (``mga__population=30`` for ``mga.population``), and, with ``wait``,
-        wait for its services."""
+        wait for its services. ``tf_buffer``: the node's transform buffer (a fake tf2)."""
         params = [Parameter("planning.time_budget", value=DEFAULT_BUDGET)]
         params += [Parameter(k.replace("__", "."), value=v) for k, v in overrides.items()]
-        self.node = node_class(context=self.ctx, parameter_overrides=params)
+        kw = {"tf_buffer": tf_buffer} if tf_buffer is not None else {}
+        self.node = node_class(context=self.ctx, parameter_overrides=params, **kw)
         self.executor.add_node(self.node)
         if wait:
             self.wait_services()
         return self.node
 
     def wait_services(self) -> None:
-        """Wait until both clients see the node's plan_tour service, and the action client its
-        compute_tour action."""
-        wait_for(lambda: self.tour_cli.service_is_ready() and self.tour_cli2.service_is_ready()
-                 and self.action_cli.server_is_ready(), "the plan_tour service and compute_tour action")
+        """Wait until both clients see the node's plan_tour service, and the first client
+        its compute_tour action."""
+        self.api.wait_for_node()
+        self.api2.wait_for_node(action=False)
 
     def close_node(self) -> None:
         """Destroy the node under test (the clients stay)."""
@@ -133,39 +134,29 @@ class NodeHarness:
     # ------------------------------------------------------------------ calls
     def call(self, cli: Any, req: Any, what: str, timeout: float = TIMEOUT) -> Any:
         """Call a service and wait for its answer."""
-        fut = cli.call_async(req)
-        wait_for(fut.done, f"the answer of {what}", timeout)
-        return fut.result()
+        return self.api.call(cli, req, what, timeout)
 
     def plan_tour(self, cli: Any = None, timeout: float = TIMEOUT, **fields: Any) -> PlanTour.Response:
         """Call plan_tour with :func:`tour_request` ``(**fields)`` and wait for the answer."""
         return self.call(cli or self.tour_cli, tour_request(**fields), "plan_tour", timeout)
 
-    def compute_tour(self, feedback: list | None = None, **fields: Any) -> Any:
-        """Send a compute_tour goal; returns its accepted goal handle. Feedback messages
+    def send_goal(self, feedback: list | None = None, **fields: Any) -> Any:
+        """Send a compute_tour goal; its goal handle, accepted or not. Feedback messages
         are appended to ``feedback``."""
-        req = tour_request(**fields)
-        goal = ComputeTour.Goal(goals=req.goals, use_start=req.use_start, start=req.start,
-                                time_budget=req.time_budget, open_tour=req.open_tour)
-        cb = (lambda m: feedback.append(m.feedback)) if feedback is not None else None
-        fut = self.action_cli.send_goal_async(goal, feedback_callback=cb)
-        wait_for(fut.done, "the compute_tour goal to be accepted")
-        handle = fut.result()
-        assert handle.accepted
+        return self.api.send_goal(feedback=feedback.append if feedback is not None else None, **fields)
+
+    def compute_tour(self, feedback: list | None = None, **fields: Any) -> Any:
+        """Send a compute_tour goal that must be accepted; its goal handle."""
+        handle = self.send_goal(feedback, **fields)
+        assert handle.accepted, "the compute_tour goal was rejected"
         return handle
 
     def action_result(self, handle: Any, timeout: float = TIMEOUT) -> Any:
         """Wait for an action goal's result: ``(status, ComputeTour.Result)``."""
-        fut = handle.get_result_async()
-        wait_for(fut.done, "the compute_tour result", timeout)
-        res = fut.result()
-        return res.status, res.result
+        return self.api.goal_result(handle, timeout)
 
     def plan_path(self, start: Any, goal: Any, frame: str = FRAME) -> Path:
-        req = GetPlan.Request()
-        req.start = conv.point_to_pose_stamped(start, frame)
-        req.goal = conv.point_to_pose_stamped(goal, frame)
-        return self.call(self.path_cli, req, "plan_path").plan
+        return self.api.plan_path(start, goal, frame)
 
     # ------------------------------------------------------------------ inputs
     def publish(self, pub: Any, msg: Any) -> None:
@@ -195,18 +186,20 @@ class NodeHarness:
         if expect is not None:
             wait_for(lambda: self.node.inputs()["obstacles"] == expect, f"obstacles {expect}")
 
-    def goals(self, goals: Any, frame: str = FRAME) -> None:
-        """Publish goals on the topic and wait until the node has taken the message in:
-        it holds exactly these goals, or (a bad pose or frame) it has refused them."""
+    def goals(self, goals: Any, frame: str = FRAME, expect: Any = None) -> None:
+        """Publish goals on the topic and wait until the node has taken the message in: it
+        holds exactly ``expect`` (default: these goals; another frame: as transformed), or
+        (a bad pose or frame) it has refused them."""
         g = np.asarray(goals, float).reshape(-1, 3)
-        before = self.node._goals_error
+        want = g if expect is None else np.asarray(expect, float).reshape(-1, 3)
+        before = self.node.inputs()["goals_error"]
 
         def taken() -> bool:
-            with self.node._state_lock:
-                cur, err = self.node._goals, self.node._goals_error
-            if cur is not None:
-                return cur.shape == g.shape and np.array_equal(cur, g)
-            return err is not None and err is not before
+            held = self.node.inputs()
+            if held["goals"] is not None:
+                snap = self.node.snapshot()
+                return snap.goals is not None and snap.goals.shape == want.shape and np.allclose(snap.goals, want)
+            return held["goals_error"] is not None and held["goals_error"] != before
 
         # goals is a volatile topic: published again until taken in (see publish_until)
         self.publish_until(self.goals_pub, conv.goals_to_pose_array(g, frame), taken,
@@ -221,9 +214,7 @@ class NodeHarness:
 
     def latched(self, msg_type: Any, topic: str) -> list[Any]:
         """A new subscription (created now, so it gets only what is latched or comes later)."""
-        got: list[Any] = []
-        self.client.create_subscription(msg_type, topic, got.append, LATCHED_QOS)
-        return got
+        return self.api.subscribe(msg_type, topic)
 
     # ------------------------------------------------------------------ parameters
     def set(self, name: str, value: Any) -> None:
@@ -233,24 +224,7 @@ class NodeHarness:
 
     def set_params(self, *params: Parameter) -> list[Any]:
         """Set parameters through the node's parameter services, as another process would."""
-        pc = AsyncParameterClient(self.client, "path_coordinator")
-        wait_for(pc.services_are_ready, "the node's parameter services")
-        fut = pc.set_parameters(list(params))
-        wait_for(fut.done, "set_parameters")
-        return fut.result().results
-
-
-def tour_request(goals: Any = None, start: Any = None, time_budget: float = 0.0, open_tour: bool = False,
-                 frame: str = FRAME) -> PlanTour.Request:
-    """A PlanTour request: ``goals`` (n x 3; None = the topic's), ``start`` (a point; None =
-    the topic's), ``time_budget`` (0 = the node's), ``open_tour``."""
-    req = PlanTour.Request(time_budget=float(time_budget), open_tour=bool(open_tour))
-    if goals is not None:
-        req.goals = conv.goals_to_pose_array(np.asarray(goals, float).reshape(-1, 3), frame)
-    if start is not None:
-        req.use_start = True
-        req.start = conv.point_to_pose_stamped(np.asarray(start, float), frame)
-    return req
+        return self.api.set_parameters(*params)
 
 
 def harness_factory(name: str = "test_client") -> Iterator[Callable[..., NodeHarness]]:

@@ -421,9 +421,9 @@ def test_node_goal_lists_are_one_unit_and_duplicates_empty_single_answer_by_code
     resp = ros.plan_tour(goals=GOALS, start=[0, np.nan, 0])
     assert resp.error_code == R.INVALID_START and "non-finite" in resp.error_msg, resp.error_msg
     ros.publish(ros.start_pub, conv.point_to_pose_stamped([0.0, 0.0, 5.0], "odom"))
-    wait_for(lambda: ros.node._start_error is not None, "the bad start to be refused")
+    wait_for(lambda: ros.node.inputs()["start_error"] is not None, "the bad start to be refused")
     resp = ros.plan_tour(goals=GOALS)
-    assert resp.error_code == R.INVALID_START and "'odom'" in resp.error_msg, resp.error_msg
+    assert resp.error_code == R.TF_ERROR and "'odom'" in resp.error_msg, resp.error_msg  # no tf2 here
     resp = ros.plan_tour(goals=GOALS, start=[-1, -1, 0])  # the request's start overrides it
     assert resp.error_code == R.NONE, resp.error_msg
     ros.start([-1.0, -1.0, 0.0])
@@ -433,7 +433,7 @@ def test_node_goal_lists_are_one_unit_and_duplicates_empty_single_answer_by_code
     assert resp.error_code == R.NO_GOALS and resp.error_msg.startswith("no goals"), resp.error_msg
     # a bad time budget in the request
     resp = ros.plan_tour(goals=GOALS, time_budget=-1.0)
-    assert resp.error_code == R.UNKNOWN and "time_budget" in resp.error_msg, resp.error_msg
+    assert resp.error_code == R.INVALID_REQUEST and "time_budget" in resp.error_msg, resp.error_msg
     # a single goal: the trivial tour (from the start to it and back)
     resp = ros.plan_tour(goals=[[4.0, 0.0, 0.0]])
     assert resp.error_code == R.NONE, resp.error_msg

@@ -30,6 +30,7 @@ from pathcoord_ros.core.params import PARAM_SPECS
 from pathcoord_ros.core.world import World
 from pathcoord_ros.ros import conversions as conv
 from pathcoord_ros.ros.node import ALREADY_RUNNING, PathCoordinator
+from pathcoord_ros.ros.tour_answer import seconds
 
 ROOT = REPO
 PARAMS_FILE = ROOT / "config" / "path_coordinator.yaml"
@@ -94,7 +95,7 @@ def test_round_trip_latched_tour(ros):
     assert sorted(resp.order) == list(range(len(GOALS)))
     assert answer["goals"] == len(GOALS) and answer["obstacles"] == len(BOXES)
     assert answer["verified"] is True and answer["open"] is False
-    assert resp.planning_time > 0 and not resp.budget_hit
+    assert seconds(resp.planning_time) > 0 and not resp.budget_hit
     assert len(resp.leg_lengths) == len(GOALS) + 1  # from the start, through every goal, back
     assert math.isclose(sum(resp.leg_lengths), resp.length, rel_tol=1e-9)
 
@@ -269,26 +270,30 @@ def test_time_budget_exceeded_fails_and_node_stays_ready(ros):
     assert resp.error_code == 0, resp.error_msg
 
 
-def test_frame_id_is_read_only_and_goals_in_another_frame_are_rejected(ros):
+def test_frame_id_is_read_only_and_goals_in_another_frame_without_tf_are_tf_errors(ros):
     ros.start_node(frame_id="odom")
     assert ros.node.describe_parameter("frame_id").read_only
     (refused,) = ros.set_params(Parameter("frame_id", value="map"))
     assert not refused.successful and "read-only" in refused.reason.lower()
-    # Goals in the wrong frame are rejected on arrival and say so.
+    # Goals in another frame, with no tf2 to transform them: refused on arrival, and the
+    # next plan over the topic's goals says TF_ERROR naming the frame.
     ros.goals(GOALS, frame="map")
     resp = ros.plan_tour()
-    assert resp.error_code == PlanTour.Response.INVALID_GOAL, resp.error_msg
-    assert "'map'" in resp.error_msg and "odom" in resp.error_msg, resp.error_msg
+    assert resp.error_code == PlanTour.Response.TF_ERROR, resp.error_msg
+    assert "'map'" in resp.error_msg and "odom" in resp.error_msg and "tf2_ros" in resp.error_msg, resp.error_msg
     # ... and in a request too.
     resp = ros.plan_tour(goals=GOALS, frame="map")
-    assert resp.error_code == PlanTour.Response.INVALID_GOAL and "'map'" in resp.error_msg, resp.error_msg
+    assert resp.error_code == PlanTour.Response.TF_ERROR and "'map'" in resp.error_msg, resp.error_msg
+    # An empty frame is no frame at all: INVALID_GOAL.
+    resp = ros.plan_tour(goals=GOALS, frame="")
+    assert resp.error_code == PlanTour.Response.INVALID_GOAL and "empty" in resp.error_msg, resp.error_msg
 
 
 def test_obstacles_latched_before_node_start_and_volatile_option(ros, ros_factory):
     # Published before the node exists: a transient-local subscription still gets it.
     ros.obstacles_pub.publish(scene_markers())
     node = ros.start_node()
-    assert node._obstacles_sub.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
+    assert node.obstacles_subscription.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
     wait_for(lambda: len(node.inputs()["obstacles"]) == 2, "the latched obstacles")
     # The QoS parameter is fixed at start-up (read-only, as in Nav2).
     (refused,) = ros.set_params(Parameter("obstacles_transient_local", value=False))
@@ -297,7 +302,7 @@ def test_obstacles_latched_before_node_start_and_volatile_option(ros, ros_factor
     ros.close_node()
     r2 = ros_factory(obstacles_transient_local=False)
     node = r2.node
-    assert node._obstacles_sub.qos_profile.durability == DurabilityPolicy.VOLATILE
+    assert node.obstacles_subscription.qos_profile.durability == DurabilityPolicy.VOLATILE
     volatile = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                           durability=DurabilityPolicy.VOLATILE)
     pub = r2.client.create_publisher(MarkerArray, "obstacles", volatile)
@@ -379,12 +384,12 @@ def test_mesh_resource_arch_goal_under_it_tour_through_it(ros, tmp_path):
     pieces = [k for k in markers[0].markers if k.ns == "obstacles"]
     assert len(pieces) > 1 and {k.text for k in pieces} == {"arches/0"}      # the pieces are shown
     # the tour touches nothing of the original mesh
-    ver = planner.Verifier([], meshes=node._snapshot().meshes)
+    ver = planner.Verifier([], meshes=node.snapshot().meshes)
     assert ver.verify_path(conv.path_to_points(paths[0])) == []
     # DELETE of the marker removes every piece
     ros.obstacles_pub.publish(MarkerArray(markers=[Marker(ns="arches", id=0, action=Marker.DELETE)]))
     wait_for(lambda: node.inputs()["obstacles"] == [], "DELETE of the arch")
-    assert node._snapshot().obstacles == [] and node._snapshot().meshes == {}
+    assert node.snapshot().obstacles == [] and node.snapshot().meshes == {}
 def test_second_plan_reuses_legs_after_one_obstacle_marker_moves(ros):
     """Issue 13: the node keeps its last plan's legs; after one obstacle marker moves, the
     answer says how many legs were reused and planned, and the tour is a from-scratch plan's."""
@@ -398,7 +403,7 @@ def test_second_plan_reuses_legs_after_one_obstacle_marker_moves(ros):
     lo, hi = BOXES[("shelves", 8)]
     moved_lo, moved_hi = [lo[0], lo[1] + 0.5, lo[2]], [hi[0], hi[1] + 0.5, hi[2]]
     ros.publish(ros.obstacles_pub, MarkerArray(markers=[box_marker("shelves", 8, moved_lo, moved_hi)]))
-    wait_for(lambda: np.allclose(node._snapshot().obstacles[1].bounds, [moved_lo, moved_hi]),
+    wait_for(lambda: np.allclose(node.snapshot().obstacles[1].bounds, [moved_lo, moved_hi]),
              "the node to take in the moved obstacle")
     resp = ros.plan_tour()
     assert resp.error_code == PlanTour.Response.NONE, resp.error_msg
@@ -410,7 +415,7 @@ def test_second_plan_reuses_legs_after_one_obstacle_marker_moves(ros):
     points = first["goals"] + (first["start"] is not None)   # the tour's points: goals and start
     assert second["tsp"]["warm_start"] == {"previous_points": points, "inserted": 0}
     assert "warm_start" not in first["tsp"]                  # the first plan searched afresh
-    snap = node._snapshot()
+    snap = node.snapshot()
     scratch = planner.plan_request(snap.obstacles, snap.goals, snap.start, snap.params)
     assert list(resp.order) == scratch.order
     assert math.isclose(resp.length, scratch.tour_length, rel_tol=1e-9)

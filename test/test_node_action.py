@@ -2,7 +2,10 @@
 
 - ``compute_tour``: feedback at every stage and while legs are planned, legs_done
   growing, best_length 0 until a tour exists; cancel stops the plan, publishes nothing and
-  leaves the node ready; one plan at a time across the action and ``plan_tour`` (BUSY).
+  leaves the node ready; one plan at a time across the action and ``plan_tour`` (BUSY; a
+  second goal is rejected at goal time, or with ``preempt`` replaces the running one);
+  a goal whose client is gone is canceled; finished goals are released; bad fields are
+  INVALID_REQUEST; ``planning_time`` is a Duration.
 - ``plan_tour`` with the goals and the start in the request (no publish-then-call race),
   and fed by the goals topic when the request has none.
 - Open tours (``open_tour``): no return leg, never longer than the closed tour minus its
@@ -32,6 +35,7 @@ from pathcoord_ros.core.params import Params
 from pathcoord_ros.core.scene import load_scene
 from pathcoord_ros.core.world import World
 from pathcoord_ros.ros import conversions as conv
+from pathcoord_ros.ros.tour_answer import seconds
 
 R = PlanTour.Response
 SHELF = ([2.0, -1.0, -1.0], [3.0, 1.0, 1.0])
@@ -101,7 +105,7 @@ def test_compute_tour_feedback_at_every_stage_and_during_legs(ros_factory):
     assert distinct[0] == 0 and distinct[-1] == n * (n - 1) // 2 and len(distinct) >= 3, done
     assert all(f.legs_total == n * (n - 1) // 2 for f in feedback if f.stage != "configuration_space")
     elapsed = [f.elapsed for f in feedback]
-    assert elapsed == sorted(elapsed) and elapsed[-1] <= result.planning_time + 1.0
+    assert elapsed == sorted(elapsed) and elapsed[-1] <= seconds(result.planning_time) + 1.0
     assert all(f.best_length == 0.0 for f in feedback if f.stage in ("configuration_space", "legs", "tsp"))
     assert feedback[-1].best_length == pytest.approx(result.length, rel=1e-12)
     # The result is the tour published on `tour`, every goal on it, no obstacle cut.
@@ -165,30 +169,103 @@ def test_busy_across_plan_tour_and_compute_tour(ros_factory, monkeypatch):
     gate = Gate(monkeypatch)
     ros = ros_factory()
     ros.obstacles(box_marker("shelves", 7, *SHELF), expect=["shelves/7"])
-    # An action running: plan_tour and a second goal are BUSY.
+    # An action running: plan_tour is BUSY, and a second goal is rejected at goal time (as
+    # Nav2's servers do: never accepted and then aborted).
     handle = ros.compute_tour(goals=GOALS)
     try:
         wait_for(gate.entered.is_set, "the action's plan to start")
         resp = ros.plan_tour(goals=GOALS)
         assert resp.error_code == R.BUSY and "already running" in resp.error_msg, resp.error_msg
-        status2, res2 = ros.action_result(ros.compute_tour(goals=GOALS))
-        assert status2 == GoalStatus.STATUS_ABORTED and res2.error_code == R.BUSY
+        assert not ros.send_goal(goals=GOALS).accepted
     finally:
         gate.release.set()
     status, result = ros.action_result(handle)
     assert status == GoalStatus.STATUS_SUCCEEDED and result.error_code == R.NONE, result.error_msg
-    # A service call running: the action is BUSY.
+    # A service call running: a goal is rejected.
     gate.entered.clear()
     gate.release.clear()
     fut = ros.tour_cli.call_async(PlanTour.Request(goals=conv.goals_to_pose_array(GOALS, FRAME)))
     try:
         wait_for(gate.entered.is_set, "the service's plan to start")
-        status3, res3 = ros.action_result(ros.compute_tour(goals=GOALS))
-        assert status3 == GoalStatus.STATUS_ABORTED and res3.error_code == R.BUSY, res3.error_msg
+        assert not ros.send_goal(goals=GOALS).accepted
     finally:
         gate.release.set()
     wait_for(fut.done, "the service's answer")
     assert fut.result().error_code == R.NONE
+
+
+def test_preempt_true_a_new_goal_replaces_the_running_plan_which_ends_canceled(ros_factory):
+    scene = load_scene(SCENES / "dense_shelves.yaml")  # about 10 s of leg planning alone
+    ros = ros_factory(preempt=True)
+    ros.obstacles(*scene_markers(scene), expect=[f"scene/{i}" for i in range(len(scene.obstacles))])
+    feedback: list = []
+    first = ros.compute_tour(feedback, goals=scene.goals)
+    wait_for(lambda: any(f.stage == "legs" for f in feedback), "the first goal's legs stage")
+    second = ros.compute_tour(goals=[[20.0, 20.0, 20.0], [21.0, 21.0, 21.0]])  # accepted: it preempts
+    status1, res1 = ros.action_result(first)
+    status2, res2 = ros.action_result(second)
+    assert status1 == GoalStatus.STATUS_CANCELED and res1.error_code == R.CANCELED, res1.error_msg
+    assert "preempted" in res1.error_msg, res1.error_msg
+    assert status2 == GoalStatus.STATUS_SUCCEEDED and res2.error_code == R.NONE, res2.error_msg
+    assert len(res2.order) == 2 and not ros.node.is_planning()
+    # The preempted plan published nothing: the one tour published is the second goal's.
+    wait_for(lambda: ros.tours, "the second goal's tour")
+    assert len(ros.tours) == 1 and np.allclose(conv.path_to_points(ros.tours[0]), conv.path_to_points(res2.tour))
+
+
+def test_a_plan_whose_action_client_is_gone_is_canceled(ros_factory):
+    from rclpy.action import ActionClient
+
+    from pathcoord_interfaces.action import ComputeTour
+    from pathcoord_ros.ros.client import tour_goal, tour_request
+
+    scene = load_scene(SCENES / "dense_shelves.yaml")
+    ros = ros_factory()
+    ros.obstacles(*scene_markers(scene), expect=[f"scene/{i}" for i in range(len(scene.obstacles))])
+    # The action's only client is a new one, which goes away mid-goal (the server tells by
+    # the feedback subscribers of goal time: none left, nobody can read the result).
+    ros.api.action.destroy()
+    ros.api2.action.destroy()
+    wait_for(lambda: ros.client.count_subscribers("/compute_tour/_action/feedback") == 0, "no action client")
+    gone = ActionClient(ros.other, ComputeTour, "compute_tour")
+    wait_for(gone.server_is_ready, "the action server")
+    sent = gone.send_goal_async(tour_goal(tour_request(goals=scene.goals)))
+    wait_for(sent.done, "the goal response")
+    assert sent.result().accepted
+    wait_for(ros.node.is_planning, "the plan to start")
+    t0 = time.monotonic()
+    gone.destroy()  # the client is gone: nobody can read the result
+    wait_for(lambda: not ros.node.is_planning(), "the orphaned plan to be canceled", timeout=20.0)
+    print(f"the orphaned plan stopped {time.monotonic() - t0:.3f} s after its client was destroyed "
+          f"(budget {ros.node.current_params()['planning.time_budget']:g} s)")
+    assert ros.tours == []  # canceled: nothing published
+    assert ros.plan_tour(goals=[[20.0, 20.0, 20.0], [21.0, 21.0, 21.0]]).error_code == R.NONE  # ready again
+
+
+def test_finished_goal_handles_are_released(ros_factory):
+    from pathcoord_ros.ros import action as action_mod
+
+    ros = ros_factory()
+    status, res = ros.action_result(ros.compute_tour(goals=[[0.0, 0.0, 0.0], [1.0, 1.0, 1.0]]))
+    assert status == GoalStatus.STATUS_SUCCEEDED, res.error_msg
+    server = ros.node.action.server
+    assert len(server._goal_handles) == 1  # kept for its result for a while ...
+    wait_for(lambda: len(server._goal_handles) == 0, "the finished goal to be released",
+             timeout=action_mod.RESULT_TIMEOUT_S + 15.0)  # ... then released (rclpy's default: 900 s)
+
+
+def test_invalid_request_fields_and_duration_planning_time(ros_factory):
+    ros = ros_factory()
+    for bad in (-1.0, float("nan"), float("inf")):
+        resp = ros.plan_tour(goals=GOALS, time_budget=bad)
+        assert resp.error_code == R.INVALID_REQUEST and "time_budget" in resp.error_msg, (bad, resp.error_msg)
+        status, res = ros.action_result(ros.compute_tour(goals=GOALS, time_budget=bad))
+        assert status == GoalStatus.STATUS_ABORTED and res.error_code == R.INVALID_REQUEST, res.error_msg
+    ok = ros.plan_tour(goals=GOALS)
+    assert ok.error_code == R.NONE, ok.error_msg
+    # builtin_interfaces/Duration, as nav2_msgs: whole seconds and nanoseconds
+    assert 0 <= ok.planning_time.nanosec < 10**9 and seconds(ok.planning_time) > 0
+    assert math.isclose(seconds(ok.planning_time), json.loads(ok.details_json)["planning_time_s"], abs_tol=1e-6)
 
 
 # ---------------------------------------------------------------------------- the service

@@ -264,7 +264,7 @@ def test_an_overrunning_plan_is_stopped_by_force_and_the_next_request_works(ros_
     resp = ros.plan_tour()
     assert resp.error_code == PlanTour.Response.TIMEOUT, resp.error_msg
     assert "time budget exceeded" in resp.error_msg and "stopped by force" in resp.error_msg, resp.error_msg
-    assert ended == ["_HardStop"]
+    assert ended == ["HardStop"]
     assert not ros.node.is_planning()
     # the next request works (budget back to normal, the real planner)
     monkeypatch.setattr(planner, "plan_request", real)

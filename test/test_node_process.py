@@ -15,31 +15,22 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path as FsPath
 from typing import Any
 
 import numpy as np
 import pytest
-import rclpy
 from action_msgs.msg import GoalStatus
 from common import ros_domain
-from geometry_msgs.msg import PoseArray
-from lifecycle_msgs.msg import Transition
-from lifecycle_msgs.srv import ChangeState
 from nav_msgs.msg import Path
-from nav_msgs.srv import GetPlan
-from rclpy.action import ActionClient
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.parameter_client import AsyncParameterClient
 from visualization_msgs.msg import MarkerArray
 
-from pathcoord_interfaces.action import ComputeTour
 from pathcoord_interfaces.srv import PlanTour
 from pathcoord_ros.core.geometry import ConvexPolyhedron
 from pathcoord_ros.core.world import World
 from pathcoord_ros.ros import conversions as conv
-from pathcoord_ros.ros.node import INPUT_QOS, LATCHED_QOS
+from pathcoord_ros.ros.client import PathCoordinatorClient
 
 DOMAIN = ros_domain(1)
 os.environ["ROS_DOMAIN_ID"] = str(DOMAIN)
@@ -61,8 +52,8 @@ pytestmark = pytest.mark.skipif(not NODE_EXE.exists(),
                                 reason=f"{NODE_EXE} not installed (run scripts/venv.sh)")
 
 
-def box_markers() -> MarkerArray:
-    return MarkerArray(markers=[conv.obstacle_to_marker(ConvexPolyhedron.box(lo, hi, "b"), ns, i, FRAME)
+def box_markers(stamp: Any = None) -> MarkerArray:
+    return MarkerArray(markers=[conv.obstacle_to_marker(ConvexPolyhedron.box(lo, hi, "b"), ns, i, FRAME, stamp)
                                 for ns, i, lo, hi in BOXES])
 
 
@@ -128,75 +119,34 @@ def node_process() -> Iterator[NodeProcess]:
         p.stop()
 
 
-class Client:
-    """In-process client in its own Context."""
-
-    def __init__(self) -> None:
-        self.ctx = rclpy.Context()
-        rclpy.init(context=self.ctx, domain_id=DOMAIN)
-        self.node = rclpy.create_node("process_test_client", context=self.ctx)
-        self.executor = SingleThreadedExecutor(context=self.ctx)
-        self.executor.add_node(self.node)
-
-    def spin_until(self, cond: Callable[[], Any], what: str, timeout: float = TIMEOUT) -> None:
-        end = time.monotonic() + timeout
-        while not cond():
-            if time.monotonic() > end:
-                raise AssertionError(f"timed out after {timeout:g} s waiting for {what}")
-            self.executor.spin_once(timeout_sec=0.02)
-
-    def call(self, cli: Any, req: Any, what: str) -> Any:
-        fut = cli.call_async(req)
-        self.spin_until(fut.done, f"the answer of {what}")
-        return fut.result()
-
-    def close(self) -> None:
-        self.executor.shutdown()
-        self.node.destroy_node()
-        self.ctx.try_shutdown()
-
-
-def lifecycle_up(client: Client, node: str) -> None:
-    """Configure and activate the lifecycle node ``node`` (as a lifecycle manager would)."""
-    cli = client.node.create_client(ChangeState, f"{node}/change_state")
-    client.spin_until(cli.service_is_ready, f"{node}/change_state")
-    for t in (Transition.TRANSITION_CONFIGURE, Transition.TRANSITION_ACTIVATE):
-        req = ChangeState.Request()
-        req.transition.id = t
-        assert client.call(cli, req, f"transition {t}").success
-
-
 @pytest.fixture
-def client() -> Iterator[Client]:
-    c = Client()
+def client() -> Iterator[PathCoordinatorClient]:
+    """The project's client class in its own context (spinning itself), on the test domain."""
+    c = PathCoordinatorClient.standalone("process_test_client", domain_id=DOMAIN, timeout=TIMEOUT)
     try:
         yield c
     finally:
         c.close()
 
 
-def test_console_script_round_trip(node_process, client):
-    n = client.node
-    tour_cli = n.create_client(PlanTour, "plan_tour")
-    path_cli = n.create_client(GetPlan, "plan_path")
-    client.spin_until(tour_cli.service_is_ready, "the node's plan_tour service")
-    obstacles_pub = n.create_publisher(MarkerArray, "obstacles", LATCHED_QOS)
-    goals_pub = n.create_publisher(PoseArray, "goals", INPUT_QOS)
-    pubs = [obstacles_pub, goals_pub]
-    client.spin_until(lambda: all(p.get_subscription_count() for p in pubs), "the node's subscriptions")
-    obstacles_pub.publish(box_markers())
-    node_process.wait_line("2 obstacles now")
+def at(client: PathCoordinatorClient, prefix: str) -> PathCoordinatorClient:
+    """A client of the node in namespace ``prefix``, on the same client node and executor."""
+    return PathCoordinatorClient(client.node, client.executor, prefix=prefix, timeout=TIMEOUT)
 
-    # Goals and start in the request: one call, no publish-then-call race.
-    req = PlanTour.Request(goals=conv.goals_to_pose_array(GOALS, FRAME), use_start=True,
-                           start=conv.point_to_pose_stamped(START, FRAME))
-    resp = client.call(tour_cli, req, "plan_tour")
+
+def test_console_script_round_trip(node_process, client):
+    client.wait_for_node()
+    stamp = client.node.get_clock().now().to_msg()
+    client.publish_obstacles(box_markers(stamp))
+    # Goals, start and the obstacles' stamp in the request: one call, no publish-then-call
+    # race (the node waits for this obstacle set if it is still on its way).
+    resp = client.plan_tour(goals=GOALS, start=START, min_obstacles_stamp=stamp)
     assert resp.error_code == PlanTour.Response.NONE, f"{resp.error_msg}\n{node_process.output()}"
+    assert (resp.obstacles_stamp.sec, resp.obstacles_stamp.nanosec) == (stamp.sec, stamp.nanosec)
     answer = json.loads(resp.details_json)
     assert answer["goals"] == len(GOALS) and answer["obstacles"] == len(BOXES) and answer["start"] == START.tolist()
     assert sorted(resp.order) == list(range(len(GOALS)))
-    paths: list[Path] = []
-    n.create_subscription(Path, "tour", paths.append, LATCHED_QOS)  # created after the plan
+    paths = client.subscribe(Path, "tour")  # created after the plan
     client.spin_until(lambda: paths, "the latched tour")
     pts = conv.path_to_points(paths[-1])
     assert np.allclose(pts, conv.path_to_points(resp.tour))
@@ -208,69 +158,52 @@ def test_console_script_round_trip(node_process, client):
     assert np.isclose(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum(), resp.length, rtol=1e-9)
 
     # Fed by the goals topic (an empty request): the topic's goals, no start.
-    goals_pub.publish(conv.goals_to_pose_array(GOALS[:3], FRAME))
+    client.publish("goals", conv.goals_to_pose_array(GOALS[:3], FRAME))
     node_process.wait_line("goals: 3 poses accepted")
-    resp = client.call(tour_cli, PlanTour.Request(), "plan_tour")
+    resp = client.plan_tour()
     assert resp.error_code == PlanTour.Response.NONE, resp.error_msg
     assert sorted(resp.order) == [0, 1, 2] and json.loads(resp.details_json)["start"] is None
     # A bad pose refuses the whole request by its index.
     bad = GOALS.copy()
     bad[2, 1] = float("nan")
-    resp = client.call(tour_cli, PlanTour.Request(goals=conv.goals_to_pose_array(bad, FRAME)), "plan_tour")
+    resp = client.plan_tour(goals=bad)
     assert resp.error_code == PlanTour.Response.INVALID_GOAL and "goal 2" in resp.error_msg, resp.error_msg
 
-    req = GetPlan.Request()
-    req.start = conv.point_to_pose_stamped(GOALS[0], FRAME)
-    req.goal = conv.point_to_pose_stamped(GOALS[1], FRAME)
-    plan = conv.path_to_points(client.call(path_cli, req, "plan_path").plan)
+    plan = conv.path_to_points(client.plan_path(GOALS[0], GOALS[1]))
     assert len(plan) >= 3 and np.allclose(plan[[0, -1]], GOALS[:2])
     assert not world.segments_blocked(plan[:-1], plan[1:]).any()
 
 
 def test_compute_tour_across_processes_feedback_cancel_busy(client):
-    """The action from another process: feedback, then cancel (CANCELED, nothing
-    published, the node ready), BUSY for plan_tour while it runs, then an open tour."""
+    """The action from another process: feedback, a second goal rejected at goal time and
+    plan_tour BUSY while it runs, then cancel (CANCELED, nothing published, the node
+    ready), then an open tour."""
     p = NodeProcess("mga.generations:=100000", "mga.population:=100", namespace="/act")
     try:
         p.wait_line("ready:")
-        n = client.node
-        action = ActionClient(n, ComputeTour, "/act/compute_tour")
-        tour_cli = n.create_client(PlanTour, "/act/plan_tour")
-        obstacles_pub = n.create_publisher(MarkerArray, "/act/obstacles", LATCHED_QOS)
-        tours: list[Path] = []
-        n.create_subscription(Path, "/act/tour", tours.append, LATCHED_QOS)
-        client.spin_until(lambda: action.server_is_ready() and tour_cli.service_is_ready()
-                          and obstacles_pub.get_subscription_count(), "the node's action, service, topics")
-        obstacles_pub.publish(box_markers())
+        act = at(client, "/act")
+        act.wait_for_node()
+        tours = act.subscribe(Path, "tour")
+        act.publish_obstacles(box_markers())
         p.wait_line("2 obstacles now")
         feedback: list[Any] = []
-        goal = ComputeTour.Goal(goals=conv.goals_to_pose_array(GOALS, FRAME))
-        fut = action.send_goal_async(goal, feedback_callback=lambda m: feedback.append(m.feedback))
-        client.spin_until(fut.done, "the goal to be accepted")
-        handle = fut.result()
+        handle = act.send_goal(goals=GOALS, feedback=feedback.append)
         assert handle.accepted
-        client.spin_until(lambda: any(f.stage == "legs" for f in feedback), "feedback of the legs stage")
-        busy = client.call(tour_cli, PlanTour.Request(goals=conv.goals_to_pose_array(GOALS, FRAME)), "plan_tour")
+        act.spin_until(lambda: any(f.stage == "legs" for f in feedback), "feedback of the legs stage")
+        busy = act.plan_tour(goals=GOALS)
         assert busy.error_code == PlanTour.Response.BUSY, busy.error_msg
+        assert not act.send_goal(goals=GOALS).accepted  # rejected at goal time, as Nav2's servers do
         t0 = time.monotonic()
-        handle.cancel_goal_async()
-        res_fut = handle.get_result_async()
-        client.spin_until(res_fut.done, "the canceled result")
+        act.cancel(handle)
+        status, result = act.goal_result(handle)
         print(f"cancel across processes answered after {time.monotonic() - t0:.3f} s")
-        assert res_fut.result().status == GoalStatus.STATUS_CANCELED
-        assert res_fut.result().result.error_code == PlanTour.Response.CANCELED
-        client.executor.spin_once(timeout_sec=0.3)
+        assert status == GoalStatus.STATUS_CANCELED and result.error_code == PlanTour.Response.CANCELED
+        act.pause(0.3)
         assert tours == [], "a canceled plan published a tour"
         assert [f.legs_done for f in feedback] == sorted(f.legs_done for f in feedback)
         # The node is ready: an open tour over two visible goals, through the action.
-        goal = ComputeTour.Goal(goals=conv.goals_to_pose_array(np.array([[0.0, 5.0, 0.0], [1.0, 6.0, 0.0]]),
-                                                                FRAME), open_tour=True)
-        fut = action.send_goal_async(goal)
-        client.spin_until(fut.done, "the second goal to be accepted")
-        res_fut = fut.result().get_result_async()
-        client.spin_until(res_fut.done, "the open tour")
-        res = res_fut.result().result
-        assert res.error_code == PlanTour.Response.NONE, res.error_msg
+        status, res = act.compute_tour(goals=[[0.0, 5.0, 0.0], [1.0, 6.0, 0.0]], open_tour=True)
+        assert status == GoalStatus.STATUS_SUCCEEDED and res.error_code == PlanTour.Response.NONE, res.error_msg
         assert len(res.leg_lengths) == 1 and np.isclose(res.length, math.sqrt(2))
         assert "Traceback" not in p.output(), p.output()
     finally:
@@ -294,6 +227,10 @@ def test_demo_client_process(node_process, tmp_path):
     assert "(open)" in res2.stdout and "progress:" not in res2.stdout, res2.stdout
     assert png.exists() and png.stat().st_size > 10_000
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # The demo sends its obstacles' stamp: its first tour is planned among its obstacles
+    # (issue 20: it used to plan among 0 and publish a tour through the shelves).
+    plans = [ln for ln in node_process.lines if "compute_tour: planning" in ln]
+    assert plans and "among 0 obstacles" not in plans[0], plans
 
 
 def test_demo_leaves_the_nodes_parameters_and_other_obstacles_alone(client, tmp_path):
@@ -302,31 +239,22 @@ def test_demo_leaves_the_nodes_parameters_and_other_obstacles_alone(client, tmp_
     p = NodeProcess("robot_radius:=0.05", namespace="/robot")
     try:
         p.wait_line("ready:")
-        n = client.node
-        obstacles_pub = n.create_publisher(MarkerArray, "/robot/obstacles", LATCHED_QOS)
-        tour_cli = n.create_client(PlanTour, "/robot/plan_tour")
-        client.spin_until(lambda: obstacles_pub.get_subscription_count() and tour_cli.service_is_ready(),
-                          "the robot's node")
+        robot = at(client, "/robot")
+        robot.wait_for_node(action=False)
         own = conv.obstacle_to_marker(ConvexPolyhedron.box([40, 40, 0], [41, 41, 1], "b"), "robot_world", 1, FRAME)
-        obstacles_pub.publish(MarkerArray(markers=[own]))
+        robot.publish_obstacles([own])
         p.wait_line("1 obstacles now")
         res = subprocess.run([str(DEMO_EXE), "--timeout", "30", "--ros-args", "-r", "__ns:=/robot"], cwd=ROOT,
                              env=child_env(), capture_output=True, text=True, timeout=120)
         assert res.returncode == 0, f"{res.stdout}\n{res.stderr}\nnode:\n{p.output()}"
         assert "set the node's" not in res.stdout
-        pc = AsyncParameterClient(n, "/robot/path_coordinator")
-        client.spin_until(pc.services_are_ready, "the node's parameter services")
-        fut = pc.get_parameters(["frame_id", "robot_radius"])
-        client.spin_until(fut.done, "get_parameters")
-        values = fut.result().values
+        values = robot.get_parameters(["frame_id", "robot_radius"])
         assert (values[0].string_value, values[1].double_value) == (FRAME, 0.05)
         # The node's world: the robot's obstacle only (the demo deleted just its own namespace).
         deadline = time.monotonic() + TIMEOUT
-        req = PlanTour.Request(goals=conv.goals_to_pose_array(np.array([[0.0, 0.0, 0.5], [1.0, -1.0, 0.5]]),
-                                                               FRAME))
         while True:
-            client.executor.spin_once(timeout_sec=0.3)
-            resp = client.call(tour_cli, req, "plan_tour")
+            robot.pause(0.3)
+            resp = robot.plan_tour(goals=[[0.0, 0.0, 0.5], [1.0, -1.0, 0.5]])
             if resp.error_code == PlanTour.Response.NONE and json.loads(resp.details_json)["obstacles"] == 1:
                 break
             assert time.monotonic() < deadline, f"last answer {resp.error_msg}\nnode:\n{p.output()}"
@@ -334,14 +262,26 @@ def test_demo_leaves_the_nodes_parameters_and_other_obstacles_alone(client, tmp_
         p.stop()
 
 
-def test_sigint_stops_the_node_cleanly():
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_a_signal_stops_the_node_by_itself_with_its_log_flushed(sig):
+    # Issue 20, point 6: the process ends by itself (no SIGKILL), status 0, and its last
+    # line (the shutdown's timing) is in the log. How long it takes is measured by
+    # bench/node_latency.py (no timing assertions in tests).
     p = NodeProcess()
     try:
         p.wait_line("ready:")
+        t0 = time.monotonic()
+        p.proc.send_signal(sig)
+        rc = p.proc.wait(30)
+        took = time.monotonic() - t0
+        p.reader.join(5)
     finally:
-        rc = p.stop(signal.SIGINT)
+        p.stop(signal.SIGKILL)
+    print(f"{signal.Signals(sig).name}: the node exited after {took:.3f} s")
     assert rc == 0, p.output()
-    assert "Traceback" not in p.output(), p.output()
+    out = p.output()
+    assert "Traceback" not in out, out
+    assert f"shutdown after {signal.Signals(sig).name}:" in p.lines[-1] and "exiting" in p.lines[-1], out
 
 
 @pytest.mark.parametrize("exe", [NODE_EXE, LIFECYCLE_EXE], ids=["node", "lifecycle"])
@@ -352,29 +292,25 @@ def test_sigint_during_a_long_plan_answers_the_caller_and_exits_cleanly(client, 
     # In its own namespace, apart from the module's node (all the node's names are relative).
     p = NodeProcess("mga.generations:=100000", "mga.population:=100", namespace="/slow", exe=exe)
     try:
+        slow = at(client, "/slow")
         if exe == LIFECYCLE_EXE:
-            lifecycle_up(client, "/slow/path_coordinator")
+            slow.lifecycle_up()
         p.wait_line("ready:")
         assert "/slow/plan_tour" in p.output()
-        n = client.node
-        tour_cli = n.create_client(PlanTour, "/slow/plan_tour")
-        obstacles_pub = n.create_publisher(MarkerArray, "/slow/obstacles", LATCHED_QOS)
-        goals_pub = n.create_publisher(PoseArray, "/slow/goals", INPUT_QOS)
-        client.spin_until(lambda: tour_cli.service_is_ready() and goals_pub.get_subscription_count()
-                          and obstacles_pub.get_subscription_count(), "the node's service and subscriptions")
-        obstacles_pub.publish(box_markers())
-        goals_pub.publish(conv.goals_to_pose_array(GOALS, FRAME))
+        slow.wait_for_node(action=False)
+        slow.publish_obstacles(box_markers())
+        slow.publish("goals", conv.goals_to_pose_array(GOALS, FRAME))
         p.wait_line("goals: 5 poses accepted")
         p.wait_line("2 obstacles now")
-        fut = tour_cli.call_async(PlanTour.Request())  # the topic's goals
-        client.spin_until(lambda: any("plan_tour: planning" in ln for ln in p.lines), "the plan to start")
-        client.executor.spin_once(timeout_sec=0.5)
+        fut = slow.tour_cli.call_async(PlanTour.Request())  # the topic's goals
+        slow.spin_until(lambda: any("plan_tour: planning" in ln for ln in p.lines), "the plan to start")
+        slow.pause(0.5)
         assert not fut.done(), "the plan was not slow enough for this test"
         rc = p.stop(signal.SIGINT, timeout=10.0)
         assert rc == 0, p.output()
-        client.spin_until(fut.done, "the answer of the interrupted plan_tour", timeout=10.0)
-        resp = fut.result()
-        assert resp.error_code == PlanTour.Response.UNKNOWN and "shutting down" in resp.error_msg, resp.error_msg
+        resp = slow.wait(fut, "the answer of the interrupted plan_tour", timeout=10.0)
+        assert resp.error_code == PlanTour.Response.SHUTTING_DOWN and "shutting down" in resp.error_msg, \
+            resp.error_msg
         out = p.output()
         assert "Traceback" not in out and "never retrieved" not in out and "Destroyable" not in out, out
     finally:

@@ -69,7 +69,7 @@ def test_failed_plan_clears_the_latched_tour(ros_factory):
 def test_resent_parameters_change_nothing_and_the_qos_parameter_is_read_only(ros_factory, capfd):
     ros = ros_factory()
     node = ros.node
-    sub = node._obstacles_sub
+    sub = node.obstacles_subscription
     other_pub = ros.other.create_publisher(MarkerArray, "obstacles", LATCHED_QOS)
     ros.obstacles(shelf(), expect=["shelves/7"])  # publisher A adds it
     ros.publish(other_pub, MarkerArray(markers=[box_marker("shelves", 7, None, None, action=Marker.DELETE)]))
@@ -81,7 +81,7 @@ def test_resent_parameters_change_nothing_and_the_qos_parameter_is_read_only(ros
         (r,) = ros.set_params(Parameter(name, value=value))
         assert not r.successful and "read-only" in r.reason.lower(), (name, r.reason)
         assert node.describe_parameter(name).read_only
-    assert node._obstacles_sub is sub
+    assert node.obstacles_subscription is sub
     capfd.readouterr()
     # A writable parameter set to its current value is accepted and acted on not at all.
     for value in (20, 20, 25, 25):
@@ -225,7 +225,7 @@ def test_a_republished_mesh_marker_is_not_converted_again(ros_factory, tmp_path,
         ros.obstacles(m)
 
         def at(x: float = x) -> bool:
-            obs = node._snapshot().obstacles
+            obs = node.snapshot().obstacles
             return len(obs) == 1 and np.isclose(obs[0].bounds[0][0], x - 0.5)
 
         wait_for(at, f"the crate at x = {x}")
@@ -239,7 +239,7 @@ def test_frames_slash_empty_and_start_timeout(ros_factory):
     ros.obstacles(shelf(), expect=["shelves/7"])  # 'map' == '/map'
     ros.goals(GOALS, frame="/map")
     ros.publish_until(ros.start_pub, PoseStamped(),  # default-constructed: empty frame, origin
-                      lambda: node._start_error is not None, "the empty-frame start to be rejected")
+                      lambda: node.inputs()["start_error"] is not None, "the empty-frame start to be rejected")
     resp = ros.plan_tour()
     assert resp.error_code == R.INVALID_START, resp.error_msg
     assert "start" in resp.error_msg and "empty header.frame_id" in resp.error_msg, resp.error_msg
@@ -286,7 +286,8 @@ def test_lifecycle_node_configure_activate_deactivate_cleanup(ros_factory, monke
     ros.obstacles(shelf(), expect=["shelves/7"])  # inputs are taken in while inactive
     ros.goals(GOALS)
     resp = ros.plan_tour()
-    assert resp.error_code != R.NONE and "not active" in resp.error_msg, resp.error_msg
+    assert resp.error_code == R.NOT_ACTIVE and "not active" in resp.error_msg, resp.error_msg
+    assert not ros.send_goal(goals=GOALS).accepted  # an inactive node rejects goals at goal time
     assert lc.go(Transition.TRANSITION_ACTIVATE) and lc.state() == "active"
     resp = ros.plan_tour()
     assert resp.error_code == R.NONE, resp.error_msg
@@ -309,15 +310,16 @@ def test_lifecycle_node_configure_activate_deactivate_cleanup(ros_factory, monke
         wait_for(entered.is_set, "the plan to start")
         assert lc.go(Transition.TRANSITION_DEACTIVATE) and lc.state() == "inactive"
         wait_for(fut.done, "the answer of the aborted plan")
-        assert fut.result().error_code != R.NONE and "not active" in fut.result().error_msg
+        assert fut.result().error_code == R.NOT_ACTIVE and "not active" in fut.result().error_msg
     finally:
         release.set()
     monkeypatch.setattr(planner, "plan_request", real)
-    assert ros.plan_tour().error_code != R.NONE
+    assert ros.plan_tour().error_code == R.NOT_ACTIVE
 
     assert lc.go(Transition.TRANSITION_CLEANUP) and lc.state() == "unconfigured"
     wait_for(lambda: not ros.tour_cli.service_is_ready(), "plan_tour to go away")
-    assert node.inputs() == {"obstacles": [], "goals": None, "start": None}
+    held = node.inputs()
+    assert (held["obstacles"], held["rejected"], held["goals"], held["start"]) == ([], [], None, None)
     assert lc.go(Transition.TRANSITION_CONFIGURE) and lc.go(Transition.TRANSITION_ACTIVATE)
     ros.wait_services()
     resp = ros.plan_tour()

@@ -244,6 +244,13 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
               "Seconds after its arrival after which a start (or a rejected start) is forgotten: "
               "plans are then made without a start until a new one arrives; 0 = never.",
               0.0, 1e9, node_only=True),
+    ParamSpec("obstacles_wait", _F, 5.0,
+              "Seconds a plan_tour / compute_tour request with a non-zero min_obstacles_stamp waits "
+              "for an obstacles message stamped at or after it (then STALE_OBSTACLES); the wait ends "
+              "as soon as such a message has been taken in.", 0.0, 3600.0, node_only=True),
+    ParamSpec("preempt", bool, False,
+              "A compute_tour goal that arrives while a plan runs replaces it (the running plan ends "
+              "CANCELED) instead of being rejected at goal time (Nav2's preemption).", node_only=True),
 )
 
 SPECS: dict[str, ParamSpec] = {s.name: s for s in PARAM_SPECS}

@@ -15,7 +15,9 @@ that spoils a whole message (a frame mismatch of a ``PoseArray``) raises
 
 Frame policy: frames are compared as tf2 does, without a leading slash (``"/map"`` is
 ``"map"``, :func:`normalize_frame`). A marker that adds an obstacle, a ``PoseArray``, a
-``PoseStamped`` and the poses of a ``GetPlan`` must carry the node's ``frame_id``; an
+``PoseStamped`` and the poses of a ``GetPlan`` carry the node's ``frame_id``, or another
+frame when the caller passes a ``transform`` (``frame, stamp -> (R, t)``, the node's
+tf2 lookup, :mod:`.transforms`), which then takes them into ``frame_id``; an
 empty ``frame_id`` is refused with an error naming the message (a default-constructed
 pose would otherwise silently become the origin of the node's frame);
 ``DELETE``/``DELETEALL`` markers act whatever their frame, as in RViz.
@@ -26,13 +28,14 @@ obstacle expire that long after it arrived, as RViz does with the marker.
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import math
 import os
 import tempfile
 import threading
 from collections import OrderedDict
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 from urllib.parse import unquote, urlparse
@@ -49,6 +52,8 @@ from ..core.geometry import MAX_COORDINATE, ConvexPolyhedron, read_mesh_file
 from ..core.mesh import MeshPieces, decompose
 
 ObstacleKey = tuple[str, int]
+#: ``transform(frame, stamp) -> (R, t)`` into the node's frame (raises InputError naming the frame).
+TransformFn = Callable[[str, Time | None], tuple[np.ndarray, np.ndarray]]
 
 #: Marker types accepted as obstacles.
 OBSTACLE_TYPES = {
@@ -78,13 +83,16 @@ def normalize_frame(frame: str) -> str:
 
 class MarkerWarning(str):
     """A warning text about one marker; ``key`` is its ``(ns, id)`` (so that a caller can
-    say it once per marker rather than once per message)."""
+    say it once per marker rather than once per message); ``rejected`` is true when the
+    marker was left out (false: accepted with a loader's note)."""
 
     key: ObstacleKey | None
+    rejected: bool
 
-    def __new__(cls, text: str, key: ObstacleKey | None = None) -> MarkerWarning:
+    def __new__(cls, text: str, key: ObstacleKey | None = None, rejected: bool = False) -> MarkerWarning:
         obj = super().__new__(cls, text)
         obj.key = key
+        obj.rejected = rejected
         return obj
 
 
@@ -93,10 +101,13 @@ class ObstacleUpdate:
     """One change to the node's obstacle set, in message order.
 
     ``action`` is ``"add"`` (insert or replace ``key`` by ``obstacle``), ``"delete"``
-    (remove ``key``) or ``"deleteall"`` (remove every obstacle, or only those of
-    namespace ``ns`` when ``ns`` is not empty, as visualization_msgs/Marker says).
-    ``frame_id`` is the frame the obstacle was given in (normalised, no leading slash);
-    ``lifetime`` the marker's lifetime in seconds (0: until DELETE/DELETEALL).
+    (remove ``key``), ``"deleteall"`` (remove every obstacle, or only those of
+    namespace ``ns`` when ``ns`` is not empty, as visualization_msgs/Marker says) or
+    ``"reject"`` (the marker ``key`` could not be used: ``reason`` says why; it removes
+    what ``key`` held, and the caller keeps it as rejected until it is replaced or
+    deleted). ``frame_id`` is the frame the obstacle is in (normalised, no leading
+    slash: the node's, after a transform); ``lifetime`` the marker's lifetime in
+    seconds (0: until DELETE/DELETEALL).
     """
 
     action: str
@@ -110,6 +121,10 @@ class ObstacleUpdate:
     pieces: tuple[ConvexPolyhedron, ...] = ()
     #: the original mesh of a decomposed obstacle (core.mesh.MeshPieces), for verification
     mesh: Any = None
+    #: why a ``reject`` update's marker was left out
+    reason: str = ""
+    #: a ``reject`` update's marker when a transform was missing (to try again later)
+    marker: Any = None
 
     @property
     def all_pieces(self) -> tuple[ConvexPolyhedron, ...]:
@@ -164,20 +179,38 @@ def check_frame(frame: str, node_frame: str, what: str) -> None:
         raise InputError(f"{what} is in frame {frame!r}, not the node's frame_id {node_frame!r}")
 
 
-def pose_array_to_goals(msg: PoseArray, frame_id: str, what: str = "the goals message") -> np.ndarray:
-    """Goal points ``(n, 3)`` of a PoseArray, all or nothing.
+def _frame_transform(frame: str, node_frame: str, what: str, stamp: Time | None,
+                     transform: TransformFn | None) -> tuple[np.ndarray, np.ndarray] | None:
+    """None when ``frame`` is the node's; else ``transform``'s ``(R, t)`` for it (without a
+    ``transform``: the frame mismatch of :func:`check_frame`)."""
+    if not frame or transform is None or normalize_frame(frame) == normalize_frame(node_frame):
+        check_frame(frame, node_frame, what)
+        return None
+    return transform(frame, stamp)
+
+
+def pose_array_to_goals(msg: PoseArray, frame_id: str, what: str = "the goals message",
+                        transform: TransformFn | None = None) -> np.ndarray:
+    """Goal points ``(n, 3)`` of a PoseArray, all or nothing, in ``frame_id``.
 
     A goal list is one unit (INTERFACE.md): if any pose has a non-finite position or one
-    beyond +-MAX_COORDINATE (1e9 m), or the message is in another frame (or none), the
-    whole list is refused with :class:`~pathcoord_ros.core.errors.InvalidGoalError`
-    naming the first bad pose's index (``index``; None for the frame). Planning the
-    other goals would let the caller believe every goal is covered. Orientations are
-    ignored.
+    beyond +-MAX_COORDINATE (1e9 m), or the message has no frame (or another frame and no
+    ``transform``), the whole list is refused with
+    :class:`~pathcoord_ros.core.errors.InvalidGoalError` naming the first bad pose's index
+    (``index``; None for the frame). Planning the other goals would let the caller
+    believe every goal is covered. With a ``transform``, a list in another frame is
+    transformed at the message's stamp (its error, naming the frame, propagates).
+    Orientations are ignored.
     """
-    try:
-        check_frame(msg.header.frame_id, frame_id, what)
-    except InputError as e:
-        raise InvalidGoalError(f"{e}; the whole goal list is refused") from None
+    frame = msg.header.frame_id
+    if frame and transform is not None and normalize_frame(frame) != normalize_frame(frame_id):
+        tf: tuple[np.ndarray, np.ndarray] | None = transform(frame, msg.header.stamp)  # errors name the frame
+    else:
+        tf = None
+        try:
+            check_frame(frame, frame_id, what)
+        except InputError as e:
+            raise InvalidGoalError(f"{e}; the whole goal list is refused") from None
     pts = np.array([[p.position.x, p.position.y, p.position.z] for p in msg.poses],
                    dtype=np.float64).reshape(-1, 3)
     finite = np.all(np.isfinite(pts), axis=1)
@@ -191,20 +224,22 @@ def pose_array_to_goals(msg: PoseArray, frame_id: str, what: str = "the goals me
         more = f" ({len(bad) - 1} more bad poses)" if len(bad) > 1 else ""
         raise InvalidGoalError(f"goal {i} of {what} has a {why}{more}; the whole goal list of "
                                f"{len(pts)} poses is refused", i)
-    return pts
+    return pts if tf is None else pts @ tf[0].T + tf[1]
 
 
-def pose_stamped_to_point(msg: PoseStamped, frame_id: str, what: str = "start") -> np.ndarray:
-    """The position (3,) of a PoseStamped; InputError on a frame mismatch, an empty frame
-    or non-finite values."""
-    check_frame(msg.header.frame_id, frame_id, what)
+def pose_stamped_to_point(msg: PoseStamped, frame_id: str, what: str = "start",
+                          transform: TransformFn | None = None) -> np.ndarray:
+    """The position (3,) of a PoseStamped in ``frame_id``; InputError on a frame mismatch
+    (without a ``transform``; with one, its error naming the frame), an empty frame or
+    non-finite values."""
+    tf = _frame_transform(msg.header.frame_id, frame_id, what, msg.header.stamp, transform)
     p = msg.pose.position
     v = np.array([p.x, p.y, p.z], dtype=np.float64)
     if not np.all(np.isfinite(v)):
         raise InputError(f"{what}: non-finite position {v.tolist()}")
     if float(np.abs(v).max()) > MAX_COORDINATE:
         raise InputError(f"{what}: position {v.tolist()} is beyond +-{MAX_COORDINATE:g} m")
-    return v
+    return v if tf is None else tf[0] @ v + tf[1]
 
 
 # ---------------------------------------------------------------------------- obstacles
@@ -527,60 +562,151 @@ def marker_lifetime(m: Marker) -> float:
     return max(0.0, float(m.lifetime.sec) + 1e-9 * float(m.lifetime.nanosec))
 
 
-def markers_to_updates(msg: MarkerArray, frame_id: str, mesh_cache: MeshCache | None = None,
-                       mesh_options: Mapping[str, Any] | None = None
-                       ) -> tuple[list[ObstacleUpdate], list[MarkerWarning]]:
-    """Obstacle updates of a MarkerArray, in message order, and warnings (each a
-    :class:`MarkerWarning` that knows its marker's ``(ns, id)``).
+def matrix_to_quaternion(R: np.ndarray) -> Quaternion:
+    """The unit quaternion of a rotation matrix (Shepperd's method: the largest of the four
+    squares first, so that no branch divides by a small number)."""
+    m = np.asarray(R, dtype=np.float64).reshape(3, 3)
+    tr = float(np.trace(m))
+    cands = [tr, m[0, 0], m[1, 1], m[2, 2]]
+    k = int(np.argmax(cands))
+    if k == 0:
+        w = 0.5 * math.sqrt(max(0.0, 1.0 + tr))
+        x, y, z = (m[2, 1] - m[1, 2]) / (4 * w), (m[0, 2] - m[2, 0]) / (4 * w), (m[1, 0] - m[0, 1]) / (4 * w)
+    elif k == 1:
+        x = 0.5 * math.sqrt(max(0.0, 1.0 + m[0, 0] - m[1, 1] - m[2, 2]))
+        w, y, z = (m[2, 1] - m[1, 2]) / (4 * x), (m[0, 1] + m[1, 0]) / (4 * x), (m[0, 2] + m[2, 0]) / (4 * x)
+    elif k == 2:
+        y = 0.5 * math.sqrt(max(0.0, 1.0 - m[0, 0] + m[1, 1] - m[2, 2]))
+        w, x, z = (m[0, 2] - m[2, 0]) / (4 * y), (m[0, 1] + m[1, 0]) / (4 * y), (m[1, 2] + m[2, 1]) / (4 * y)
+    else:
+        z = 0.5 * math.sqrt(max(0.0, 1.0 - m[0, 0] - m[1, 1] + m[2, 2]))
+        w, x, y = (m[1, 0] - m[0, 1]) / (4 * z), (m[0, 2] + m[2, 0]) / (4 * z), (m[1, 2] + m[2, 1]) / (4 * z)
+    return Quaternion(x=float(x), y=float(y), z=float(z), w=float(w))
 
-    Each bad marker (other type or action, wrong frame, non-finite or non-positive
-    scale, zero quaternion, degenerate shape, unreadable mesh) is left out with a
-    warning naming ``ns/id``; the others are kept. This function never raises: should
-    converting one marker fail in an unexpected way (a bug), that marker is left out
-    with a warning saying so and the rest are still kept. ``mesh_options``: the
-    ``mesh.*`` parameters (see :func:`marker_to_pieces`).
+
+def transformed_marker(m: Marker, R: np.ndarray, t: np.ndarray, frame_id: str) -> Marker:
+    """A copy of marker ``m`` in ``frame_id``: its pose composed with the transform
+    ``(R, t)`` from its own frame (its points, scale and mesh are in the pose, so they
+    follow). Raises InputError on a pose that cannot be used."""
+    name = marker_name(m.ns, m.id)
+    Rm, tm = pose_to_transform(m.pose, f"marker {name!r}: pose")
+    out = copy.deepcopy(m)
+    out.header.frame_id = frame_id
+    p = R @ tm + t
+    out.pose.position = Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))
+    out.pose.orientation = matrix_to_quaternion(R @ Rm)
+    return out
+
+
+def message_stamp(msg: MarkerArray) -> Time:
+    """The stamp of an obstacles message: the newest ``header.stamp`` among its markers
+    (zero when it has none)."""
+    best = (0, 0)
+    for m in msg.markers:
+        best = max(best, (int(m.header.stamp.sec), int(m.header.stamp.nanosec)))
+    return Time(sec=best[0], nanosec=best[1])
+
+
+def stamp_ns(stamp: Time) -> int:
+    """A ``builtin_interfaces/Time`` in integer nanoseconds (for comparisons)."""
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def _add_change(m: Marker, frame_id: str, mesh_cache: MeshCache | None, mesh_options: Mapping[str, Any] | None,
+                transform: TransformFn | None) -> tuple[ObstacleUpdate, list[MarkerWarning]]:
+    """The update of one ADD/MODIFY marker (``add``, or ``reject`` with the reason) and its
+    warnings. Never raises."""
+    name, key = marker_name(m.ns, m.id), (m.ns, int(m.id))
+    lifetime = marker_lifetime(m)
+    frame = m.header.frame_id
+    if transform is not None and frame and normalize_frame(frame) != normalize_frame(frame_id):
+        try:
+            R, t = transform(frame, None)  # the latest transform: obstacles are world geometry
+        except InputError as e:
+            text = f"marker {name!r}: {e}; marker rejected"
+            return (ObstacleUpdate("reject", key=key, ns=m.ns, lifetime=lifetime, reason=text, marker=m),
+                    [MarkerWarning(text, key, rejected=True)])
+        try:
+            m = transformed_marker(m, R, t, frame_id)
+        except InputError as e:
+            text = f"{e}; marker rejected"
+            return ObstacleUpdate("reject", key=key, ns=m.ns, reason=text), [MarkerWarning(text, key, True)]
+    try:
+        pieces, w, mp = marker_to_pieces(m, frame_id, mesh_options, mesh_cache)
+    except PathcoordError as e:
+        text = f"{e}; marker rejected"
+        return (ObstacleUpdate("reject", key=key, ns=m.ns, lifetime=lifetime, reason=text),
+                [MarkerWarning(text, key, rejected=True)])
+    except Exception as e:  # noqa: BLE001 - a bug must not cost the other markers
+        text = (f"marker {name!r}: unexpected error {type(e).__name__}: {e} (a bug; please report); "
+                f"marker rejected")
+        return (ObstacleUpdate("reject", key=key, ns=m.ns, lifetime=lifetime, reason=text),
+                [MarkerWarning(text, key, rejected=True)])
+    update = ObstacleUpdate("add", key=key, ns=m.ns, obstacle=pieces[0], frame_id=normalize_frame(m.header.frame_id),
+                            lifetime=lifetime, pieces=tuple(pieces) if mp is not None else (), mesh=mp)
+    return update, [MarkerWarning(x, key) for x in w]
+
+
+def marker_changes(msg: MarkerArray, frame_id: str, mesh_cache: MeshCache | None = None,
+                   mesh_options: Mapping[str, Any] | None = None, transform: TransformFn | None = None
+                   ) -> tuple[list[ObstacleUpdate], list[MarkerWarning]]:
+    """Every change a MarkerArray makes, in message order (``add``, ``delete``,
+    ``deleteall`` and ``reject`` updates), and the warnings (each a
+    :class:`MarkerWarning` that knows its marker's ``(ns, id)`` and whether it was
+    rejected).
+
+    Each bad marker (other type or action, wrong frame without a ``transform`` or with
+    no transform to be had, non-finite or non-positive scale, zero quaternion,
+    degenerate shape, unreadable mesh) becomes a ``reject`` update naming ``ns/id``;
+    the others are kept. This function never raises: should converting one marker
+    fail in an unexpected way (a bug), that marker is rejected with a warning saying so
+    and the rest are still kept. ``mesh_options``: the ``mesh.*`` parameters (see
+    :func:`marker_to_pieces`); ``transform``: the node's tf2 lookup for markers in
+    another frame (the latest transform; a marker without one keeps itself in its
+    ``reject`` update, ``marker``, to be tried again).
     """
     updates: list[ObstacleUpdate] = []
     warnings: list[MarkerWarning] = []
     for m in msg.markers:
-        name = marker_name(m.ns, m.id)
         key = (m.ns, int(m.id))
         if m.action == Marker.DELETEALL:
             updates.append(ObstacleUpdate("deleteall", ns=m.ns))
         elif m.action == Marker.DELETE:
-            updates.append(ObstacleUpdate("delete", key=(m.ns, int(m.id)), ns=m.ns))
+            updates.append(ObstacleUpdate("delete", key=key, ns=m.ns))
         elif m.action == Marker.ADD:
-            try:
-                pieces, w, mp = marker_to_pieces(m, frame_id, mesh_options, mesh_cache)
-            except PathcoordError as e:
-                warnings.append(MarkerWarning(f"{e}; marker rejected", key))
-                continue
-            except Exception as e:  # noqa: BLE001 - a bug must not cost the other markers
-                warnings.append(MarkerWarning(f"marker {name!r}: unexpected error {type(e).__name__}: {e} "
-                                              f"(a bug; please report); marker rejected", key))
-                continue
-            warnings.extend(MarkerWarning(x, key) for x in w)
-            updates.append(ObstacleUpdate("add", key=key, ns=m.ns, obstacle=pieces[0],
-                                          frame_id=normalize_frame(m.header.frame_id),
-                                          lifetime=marker_lifetime(m),
-                                          pieces=tuple(pieces) if mp is not None else (), mesh=mp))
+            update, w = _add_change(m, frame_id, mesh_cache, mesh_options, transform)
+            updates.append(update)
+            warnings.extend(w)
         else:
-            warnings.append(MarkerWarning(f"marker {name!r}: unknown action {m.action}; marker rejected", key))
+            text = f"marker {marker_name(m.ns, m.id)!r}: unknown action {m.action}; marker rejected"
+            updates.append(ObstacleUpdate("reject", key=key, ns=m.ns, reason=text))
+            warnings.append(MarkerWarning(text, key, rejected=True))
     return updates, warnings
+
+
+def markers_to_updates(msg: MarkerArray, frame_id: str, mesh_cache: MeshCache | None = None,
+                       mesh_options: Mapping[str, Any] | None = None, transform: TransformFn | None = None,
+                       rejections: bool = False) -> tuple[list[ObstacleUpdate], list[MarkerWarning]]:
+    """The obstacle updates of a MarkerArray (``add``, ``delete``, ``deleteall``; with
+    ``rejections`` also a ``reject`` update per rejected marker, as the node keeps them),
+    in message order, and the warnings: :func:`marker_changes`."""
+    updates, warnings = marker_changes(msg, frame_id, mesh_cache, mesh_options, transform)
+    return (updates if rejections else [u for u in updates if u.action != "reject"]), warnings
 
 
 def apply_updates(store: Mapping[ObstacleKey, ObstacleUpdate],
                   updates: Iterable[ObstacleUpdate]) -> dict[ObstacleKey, ObstacleUpdate]:
     """A new obstacle store (key -> its ``add`` update) with ``updates`` applied in order.
 
-    DELETE of an unknown key is a no-op, as in RViz.
+    DELETE of an unknown key is a no-op, as in RViz; a ``reject`` removes what its key
+    held (the caller sent something else for it).
     """
     out = dict(store)
     for u in updates:
         if u.action == "add":
             assert u.key is not None
             out[u.key] = u
-        elif u.action == "delete":
+        elif u.action in ("delete", "reject"):
             out.pop(u.key, None)  # type: ignore[arg-type]
         elif u.action == "deleteall":
             if u.ns:
@@ -589,6 +715,23 @@ def apply_updates(store: Mapping[ObstacleKey, ObstacleUpdate],
                 out = {}
         else:
             raise ValueError(f"unknown update action {u.action!r}")
+    return out
+
+
+def apply_rejections(rejected: Mapping[ObstacleKey, ObstacleUpdate],
+                     updates: Iterable[ObstacleUpdate]) -> dict[ObstacleKey, ObstacleUpdate]:
+    """The rejected markers (key -> its ``reject`` update) after ``updates``, in order: a
+    ``reject`` enters, an ``add`` of the same key (the marker replaced by a good one), its
+    ``delete`` or a ``deleteall`` of its namespace (or of all) clears it."""
+    out = dict(rejected)
+    for u in updates:
+        if u.action == "reject":
+            assert u.key is not None
+            out[u.key] = u
+        elif u.action in ("add", "delete"):
+            out.pop(u.key, None)  # type: ignore[arg-type]
+        elif u.action == "deleteall":
+            out = {k: v for k, v in out.items() if u.ns and k[0] != u.ns}
     return out
 
 

@@ -12,10 +12,12 @@ the node):
 3. publishes the obstacles on ``obstacles`` in its own marker namespace (``--ns``,
    default ``pathcoord_demo``: a DELETEALL of that namespace only, then one CUBE or
    TRIANGLE_LIST marker per obstacle, ids 0..m-1; latched);
-4. sends the goals and the start IN the action goal (or the service request: no
-   publish-then-call race), prints the action's progress (stage, legs done / total,
-   best tour so far, elapsed) and then the tour: order, length, legs, timing
-   (``--open``: an open tour, no return leg);
+4. sends the goals, the start and the obstacles' stamp (``min_obstacles_stamp``) IN the
+   action goal (or the service request: no publish-then-call race, and the node plans
+   among exactly these obstacles, waiting for them if they are still on their way),
+   prints the action's progress (stage, legs done / total, best tour so far, elapsed)
+   and then the tour: order, length, legs, timing (``--open``: an open tour, no return
+   leg);
 5. waits for the latched ``tour`` Path, checks it against the answer, calls
    ``plan_path`` from the start to the first goal of the tour, and with ``--png``
    draws the tour into a PNG (with :mod:`pathcoord_ros.plot` when it is there, else a
@@ -35,7 +37,6 @@ import json
 import math
 import os
 import sys
-import time
 from collections.abc import Callable
 from pathlib import Path as FsPath
 from typing import Any
@@ -43,27 +44,19 @@ from typing import Any
 import numpy as np
 import rclpy
 from nav_msgs.msg import Path
-from nav_msgs.srv import GetPlan
-from rclpy.action import ActionClient
 from rclpy.duration import Duration
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.parameter_client import AsyncParameterClient
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.utilities import remove_ros_args
-from visualization_msgs.msg import MarkerArray
 
-from pathcoord_interfaces.action import ComputeTour
 from pathcoord_interfaces.srv import PlanTour
 
 from ..core.errors import InputError
 from . import conversions as conv
-from .node import LATCHED_QOS, NODE_NAME
-from .tour_answer import CODE_NAMES
+from .client import NODE_NAME, PathCoordinatorClient, tour_goal, tour_request
+from .tour_answer import CODE_NAMES, seconds
 
 PACKAGE = "pathcoord_ros"
-OBSTACLES_QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
-                           durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 def default_scene_path() -> str:
@@ -98,35 +91,6 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--keep-obstacles", action="store_true",
                    help="leave the demo's obstacles in the node at the end (default: delete them)")
     return p
-
-
-class _Demo:
-    """The client side of the round trip (a small node with its own executor)."""
-
-    def __init__(self, node: Node, timeout: float) -> None:
-        self.node = node
-        self.timeout = timeout
-        self.executor = SingleThreadedExecutor(context=node.context)
-        self.executor.add_node(node)
-
-    def log(self, text: str) -> None:
-        print(f"pathcoord_demo: {text}", flush=True)
-
-    def spin_until(self, cond: Callable[[], bool], timeout: float | None = None) -> bool:
-        end = time.monotonic() + (self.timeout if timeout is None else timeout)
-        while not cond():
-            if time.monotonic() > end or not self.node.context.ok():
-                return False
-            self.executor.spin_once(timeout_sec=0.05)
-        return True
-
-    def wait_future(self, fut: Any, what: str) -> Any:
-        if not self.spin_until(fut.done):
-            raise TimeoutError(f"no answer from {what} within {self.timeout:g} s")
-        return fut.result()
-
-    def call(self, client: Any, request: Any, what: str) -> Any:
-        return self.wait_future(client.call_async(request), what)
 
 
 def _fallback_plot(result: dict[str, Any], scene: Any, out_png: str) -> None:
@@ -190,26 +154,149 @@ def _polyline_length(points: np.ndarray) -> float:
     return float(np.linalg.norm(np.diff(points, axis=0), axis=1).sum()) if len(points) > 1 else 0.0
 
 
-def _compute_tour(demo: _Demo, action: ActionClient, request: PlanTour.Request) -> Any:
-    """Run the compute_tour action with ``request``'s fields, printing its progress; the
-    result (None if the goal was not accepted)."""
-    goal = ComputeTour.Goal(goals=request.goals, use_start=request.use_start, start=request.start,
-                            time_budget=request.time_budget, open_tour=request.open_tour)
+def log(text: str) -> None:
+    print(f"pathcoord_demo: {text}", flush=True)
+
+
+def fail(text: str) -> int:
+    """Say why the demo failed (stderr); exit status 1."""
+    print(f"pathcoord_demo: {text}", file=sys.stderr, flush=True)
+    return 1
+
+
+def _progress_printer() -> Callable[[Any], None]:
+    """A feedback callback printing each new (stage, legs done) once."""
     shown: list[tuple[str, int]] = []
 
-    def on_feedback(msg: Any) -> None:
-        f = msg.feedback
+    def on_feedback(f: Any) -> None:
         if shown and shown[-1] == (f.stage, f.legs_done):
             return
         shown.append((f.stage, f.legs_done))
         best = f" best tour {f.best_length:.6g} m" if f.best_length > 0 else ""
-        demo.log(f"progress: {f.stage:<19} legs {f.legs_done}/{f.legs_total}{best}  {f.elapsed:.2f} s")
+        log(f"progress: {f.stage:<19} legs {f.legs_done}/{f.legs_total}{best}  {f.elapsed:.2f} s")
 
-    handle = demo.wait_future(action.send_goal_async(goal, feedback_callback=on_feedback), "compute_tour")
+    return on_feedback
+
+
+def _check_node(client: PathCoordinatorClient, frame: str, radius: float) -> str | None:
+    """Read (never set: the node may be serving a robot) the node's frame and radius; why
+    the demo cannot run against it, or None."""
+    values = client.get_parameters(["frame_id", "robot_radius"])
+    node_frame, node_radius = values[0].string_value, values[1].double_value
+    if conv.normalize_frame(node_frame) != conv.normalize_frame(frame):
+        return (f"the node's frame_id is {node_frame!r} but the scene is in {frame!r}; start the node with "
+                f"-p frame_id:={frame} (the demo never changes a running node's parameters)")
+    if not math.isclose(node_radius, radius, rel_tol=0, abs_tol=1e-12):
+        log(f"note: the node plans with robot_radius {node_radius:g} (the scene's is {radius:g}); not changed")
+    return None
+
+
+def _plan(client: PathCoordinatorClient, opts: argparse.Namespace, scene: Any) -> Any:
+    """Publish the scene's obstacles (stamped now) and plan the tour among them: the
+    request carries the goals, the start and ``min_obstacles_stamp``, so the node plans in
+    this world, never in the one before. The answer (None: the goal was rejected)."""
+    frame = scene.frame_id or "map"
+    stamp = client.node.get_clock().now().to_msg()
+    # A DELETEALL of the demo's namespace only, then its obstacles (ids 0..m-1).
+    client.publish_obstacles(conv.obstacles_to_marker_array(scene.obstacles, opts.ns, frame, stamp))
+    request = tour_request(scene.goals, scene.start, open_tour=opts.open_tour, frame=frame,
+                           min_obstacles_stamp=stamp, stamp=stamp)
+    if opts.service:
+        return client.plan_tour(request)
+    handle = client.send_goal(tour_goal(request), feedback=_progress_printer())
     if not handle.accepted:
-        print("pathcoord_demo: the node did not accept the compute_tour goal", file=sys.stderr)
         return None
-    return demo.wait_future(handle.get_result_async(), "compute_tour").result
+    return client.goal_result(handle)[1]
+
+
+def _report(res: Any, details: dict[str, Any]) -> None:
+    """Print the tour: order, length, time, timing per stage, the TSP's stages, warnings."""
+    log(f"tour over {len(res.order)} goals ({'open' if details.get('open') else 'closed'}): order {list(res.order)}")
+    log(f"tour length {res.length:.6g} m in {len(res.leg_lengths)} legs, planned in "
+        f"{seconds(res.planning_time):.3f} s among {details.get('obstacles')} obstacles stamped "
+        f"{res.obstacles_stamp.sec}.{res.obstacles_stamp.nanosec:09d} (verified with python-fcl: "
+        f"{details.get('verified')})")
+    log("timing: " + ", ".join(f"{k} {v:.3f}s" for k, v in details.get("timing", {}).items()
+                              if isinstance(v, int | float)))
+    tsp = details.get("tsp") or {}
+    if tsp:
+        parts = [f"solver {tsp.get('solver')}"]
+        if "raw_valid" in tsp:
+            parts.append(f"raw Hopfield tour {'valid' if tsp['raw_valid'] else 'invalid'}")
+        parts += [f"{k.removesuffix('_length')} {tsp[k]:.6g}" for k in ("raw_length", "repaired_length",
+                                                                        "polished_length")
+                  if isinstance(tsp.get(k), int | float)]
+        log("tsp: " + ", ".join(parts))
+    for w in res.warnings:
+        log(f"warning: {w}")
+
+
+def _answer_json(res: Any, details: dict[str, Any]) -> dict[str, Any]:
+    return {"error_code": int(res.error_code), "order": [int(i) for i in res.order], "length": float(res.length),
+            "leg_lengths": [float(x) for x in res.leg_lengths], "planning_time": seconds(res.planning_time),
+            "budget_hit": bool(res.budget_hit), "warnings": list(res.warnings), "details": details}
+
+
+def _check_outputs(client: PathCoordinatorClient, res: Any, scene: Any, opts: argparse.Namespace) -> str | None:
+    """The latched ``tour`` matches the answer, ``plan_path`` answers, the PNG is drawn;
+    why not, or None."""
+    frame = scene.frame_id or "map"
+    received = client.subscribe(Path, "tour")
+    try:
+        client.spin_until(lambda: bool(received), "the latched tour", min(opts.timeout, 15.0))
+    except TimeoutError:
+        return "no latched tour Path received"
+    pts = conv.path_to_points(received[-1])
+    tour_len = _polyline_length(pts)
+    log(f"received {client.node.resolve_topic_name('tour')}: {len(pts)} poses in frame "
+        f"{received[-1].header.frame_id!r}, length {tour_len:.6g} m")
+    if not math.isclose(tour_len, float(res.length), rel_tol=1e-6, abs_tol=1e-9):
+        return f"the tour Path ({tour_len:.9g} m) does not match the answer ({res.length:.9g} m)"
+    goals = np.asarray(scene.goals, dtype=float).reshape(-1, 3)
+    first = goals[int(res.order[0])]
+    src = np.asarray(scene.start, float) if scene.start is not None else goals[int(res.order[-1])]
+    src = first + 1e-3 if np.allclose(src, first) else src  # a single goal and no start
+    plan = client.plan_path(src, first, frame)
+    if not plan.poses:
+        return "plan_path returned an empty plan (see the node's log)"
+    log(f"plan_path {src.tolist()} -> {first.tolist()}: {len(plan.poses)} poses, length "
+        f"{_polyline_length(conv.path_to_points(plan)):.6g} m")
+    if opts.png:
+        details = json.loads(res.details_json)
+        result = {"goals": goals.tolist(), "order": [int(i) for i in res.order], "tour_length": float(res.length),
+                  "tour_path": pts.tolist(), "timing": details.get("timing", {}), "tsp": details.get("tsp"),
+                  "start": None if scene.start is None else np.asarray(scene.start, float).tolist(),
+                  "open": bool(details.get("open")), "frame_id": frame}
+        log(f"wrote {opts.png} ({write_png(result, scene, opts.png)})")
+    return None
+
+
+def _round_trip(client: PathCoordinatorClient, opts: argparse.Namespace, scene: Any) -> int:
+    """Steps 2-5 of the module docstring; the exit status."""
+    what = client.node.resolve_service_name("plan_tour" if opts.service else "compute_tour")
+    log(f"waiting for {what} ...")
+    try:
+        client.wait_for_node(action=not opts.service)
+    except TimeoutError:
+        return fail(f"no {what} within {opts.timeout:g} s; is path_coordinator running (same ROS_DOMAIN_ID)?")
+    problem = _check_node(client, scene.frame_id or "map", float(getattr(scene, "robot_radius", 0.0) or 0.0))
+    if problem:
+        return fail(problem)
+    res = _plan(client, opts, scene)
+    if res is None:
+        return fail("the node did not accept the compute_tour goal (a plan is running, or it is not active)")
+    if res.error_code != PlanTour.Response.NONE:
+        return fail(f"{what} failed ({CODE_NAMES.get(res.error_code, res.error_code)}): {res.error_msg}")
+    details = json.loads(res.details_json)
+    if details.get("obstacles", 0) < len(scene.obstacles):  # other publishers' obstacles count too
+        return fail(f"the tour was planned among {details.get('obstacles')} obstacles, fewer than the scene's "
+                    f"{len(scene.obstacles)}")
+    _report(res, details)
+    if opts.json_out:
+        with open(opts.json_out, "w") as f:
+            json.dump(_answer_json(res, details), f, indent=1)
+    problem = _check_outputs(client, res, scene, opts)
+    return fail(problem) if problem else 0
 
 
 def run(opts: argparse.Namespace, ros_args: list[str]) -> int:
@@ -222,149 +309,28 @@ def run(opts: argparse.Namespace, ros_args: list[str]) -> int:
     except (InputError, OSError) as e:
         print(f"pathcoord_demo: bad scene {scene_path!r}: {e}", file=sys.stderr)
         return 2
-    frame = scene.frame_id or "map"
-    goals = np.asarray(scene.goals, dtype=float).reshape(-1, 3)
-    start = None if scene.start is None else np.asarray(scene.start, dtype=float).reshape(3)
-    radius = float(getattr(scene, "robot_radius", 0.0) or 0.0)
-
     rclpy.init(args=ros_args)
     node = Node("pathcoord_demo")
-    demo = _Demo(node, opts.timeout)
-    obstacles_pub = None
+    executor = SingleThreadedExecutor(context=node.context)
+    executor.add_node(node)
+    client = PathCoordinatorClient(node, executor, timeout=opts.timeout, node_name=opts.node)
     try:
-        demo.log(f"scene {scene_path}: {len(scene.obstacles)} obstacles, {len(goals)} goals"
-                 + ("" if start is None else f", start {start.tolist()}") + f", frame {frame!r}")
-        tour_cli = node.create_client(PlanTour, "plan_tour")
-        action = ActionClient(node, ComputeTour, "compute_tour")
-        path_cli = node.create_client(GetPlan, "plan_path")
-        what = node.resolve_service_name("plan_tour" if opts.service else "compute_tour")
-        demo.log(f"waiting for {what} ...")
-        if not demo.spin_until(tour_cli.service_is_ready if opts.service else action.server_is_ready):
-            print(f"pathcoord_demo: no {what} within {opts.timeout:g} s; is path_coordinator "
-                  f"running (same ROS_DOMAIN_ID)?", file=sys.stderr)
-            return 1
-
-        # Read, never set, the node's parameters: it may be serving a robot.
-        pc = AsyncParameterClient(node, opts.node)
-        if not demo.spin_until(pc.services_are_ready):
-            print(f"pathcoord_demo: parameter services of {opts.node!r} not found", file=sys.stderr)
-            return 1
-        values = demo.wait_future(pc.get_parameters(["frame_id", "robot_radius"]), "get_parameters").values
-        node_frame, node_radius = values[0].string_value, values[1].double_value
-        if conv.normalize_frame(node_frame) != conv.normalize_frame(frame):
-            print(f"pathcoord_demo: the node's frame_id is {node_frame!r} but the scene is in {frame!r}; "
-                  f"start the node with -p frame_id:={frame} (the demo never changes a running node's "
-                  f"parameters)", file=sys.stderr)
-            return 1
-        if not math.isclose(node_radius, radius, rel_tol=0, abs_tol=1e-12):
-            demo.log(f"note: the node plans with robot_radius {node_radius:g} (the scene's is {radius:g}); "
-                     f"not changed")
-
-        obstacles_pub = node.create_publisher(MarkerArray, "obstacles", OBSTACLES_QOS)
-        if not demo.spin_until(lambda: obstacles_pub.get_subscription_count() > 0):
-            print("pathcoord_demo: the node does not subscribe to obstacles", file=sys.stderr)
-            return 1
-        stamp = node.get_clock().now().to_msg()
-        # A DELETEALL of the demo's namespace only, then its obstacles (ids 0..m-1).
-        obstacles_pub.publish(conv.obstacles_to_marker_array(scene.obstacles, opts.ns, frame, stamp))
-
-        request = PlanTour.Request(goals=conv.goals_to_pose_array(goals, frame, stamp), open_tour=opts.open_tour)
-        if start is not None:
-            request.use_start, request.start = True, conv.point_to_pose_stamped(start, frame, stamp)
-        # The goals travel in the request; only the (latched) obstacles come by topic, so
-        # ask again while the answer shows fewer obstacles than were published.
-        res: Any = None
-        for attempt in range(6):
-            res = (demo.call(tour_cli, request, "plan_tour") if opts.service
-                   else _compute_tour(demo, action, request))
-            if res is None:
-                return 1
-            if res.error_code != PlanTour.Response.NONE:
-                print(f"pathcoord_demo: {what} failed ({CODE_NAMES.get(res.error_code, res.error_code)}): "
-                      f"{res.error_msg}", file=sys.stderr)
-                return 1
-            # Other publishers' obstacles count too: at least the scene's must be there.
-            if json.loads(res.details_json).get("obstacles", 0) >= len(scene.obstacles):
-                break
-            demo.spin_until(lambda: False, timeout=0.3 * (attempt + 1))
-            res = None
-        if res is None:
-            print("pathcoord_demo: the node did not take in the published obstacles", file=sys.stderr)
-            return 1
-        details = json.loads(res.details_json)
-        answer: dict[str, Any] = {"error_code": int(res.error_code), "order": [int(i) for i in res.order],
-                                  "length": float(res.length), "leg_lengths": [float(x) for x in res.leg_lengths],
-                                  "planning_time": float(res.planning_time), "budget_hit": bool(res.budget_hit),
-                                  "warnings": list(res.warnings), "details": details}
-
-        demo.log(f"tour over {len(answer['order'])} goals ({'open' if details.get('open') else 'closed'}): "
-                 f"order {answer['order']}")
-        demo.log(f"tour length {answer['length']:.6g} m in {len(answer['leg_lengths'])} legs, planned in "
-                 f"{answer['planning_time']:.3f} s (verified with python-fcl: {details.get('verified')})")
-        demo.log("timing: " + ", ".join(f"{k} {v:.3f}s" for k, v in details.get("timing", {}).items()
-                                        if isinstance(v, int | float)))
-        tsp = details.get("tsp") or {}
-        if tsp:
-            parts = [f"solver {tsp.get('solver')}"]
-            if "raw_valid" in tsp:
-                parts.append(f"raw Hopfield tour {'valid' if tsp['raw_valid'] else 'invalid'}")
-            parts += [f"{k.removesuffix('_length')} {tsp[k]:.6g}" for k in ("raw_length", "repaired_length",
-                                                                            "polished_length")
-                      if isinstance(tsp.get(k), int | float)]
-            demo.log("tsp: " + ", ".join(parts))
-        for w in answer["warnings"]:
-            demo.log(f"warning: {w}")
-        if opts.json_out:
-            with open(opts.json_out, "w") as f:
-                json.dump(answer, f, indent=1)
-
-        received: list[Path] = []
-        node.create_subscription(Path, "tour", received.append, LATCHED_QOS)
-        if not demo.spin_until(lambda: bool(received), timeout=min(opts.timeout, 15.0)):
-            print("pathcoord_demo: no latched tour Path received", file=sys.stderr)
-            return 1
-        tour_points = conv.path_to_points(received[-1])
-        tour_len = _polyline_length(tour_points)
-        demo.log(f"received {node.resolve_topic_name('tour')}: {len(tour_points)} poses in frame "
-                 f"{received[-1].header.frame_id!r}, length {tour_len:.6g} m")
-        if not math.isclose(tour_len, float(answer["length"]), rel_tol=1e-6, abs_tol=1e-9):
-            print(f"pathcoord_demo: the tour Path ({tour_len:.9g} m) does not match the answer "
-                  f"({answer['length']:.9g} m)", file=sys.stderr)
-            return 1
-
-        first = goals[int(answer["order"][0])]
-        src = start if start is not None else goals[int(answer["order"][-1])]
-        if np.allclose(src, first):  # a single goal and no start
-            src = first + 1e-3
-        req = GetPlan.Request()
-        req.start = conv.point_to_pose_stamped(src, frame)
-        req.goal = conv.point_to_pose_stamped(first, frame)
-        plan = demo.call(path_cli, req, "plan_path").plan
-        if not plan.poses:
-            print("pathcoord_demo: plan_path returned an empty plan (see the node's log)", file=sys.stderr)
-            return 1
-        demo.log(f"plan_path {src.tolist()} -> {first.tolist()}: {len(plan.poses)} poses, length "
-                 f"{_polyline_length(conv.path_to_points(plan)):.6g} m")
-
-        if opts.png:
-            result = {"goals": goals.tolist(), "order": answer["order"], "tour_length": answer["length"],
-                      "tour_path": tour_points.tolist(), "timing": details.get("timing", {}),
-                      "start": None if start is None else start.tolist(), "tsp": details.get("tsp"),
-                      "open": bool(details.get("open")), "frame_id": frame}
-            used = write_png(result, scene, opts.png)
-            demo.log(f"wrote {opts.png} ({used})")
-        return 0
+        log(f"scene {scene_path}: {len(scene.obstacles)} obstacles, {len(scene.goals)} goals"
+            + ("" if scene.start is None else f", start {np.asarray(scene.start).tolist()}")
+            + f", frame {scene.frame_id or 'map'!r}")
+        return _round_trip(client, opts, scene)
     except TimeoutError as e:
-        print(f"pathcoord_demo: {e}", file=sys.stderr)
-        return 1
+        return fail(str(e))
     except KeyboardInterrupt:
         return 130
     finally:
-        if obstacles_pub is not None and not opts.keep_obstacles and node.context.ok():
+        pub = client._pubs.get("obstacles")
+        if pub is not None and not opts.keep_obstacles and node.context.ok():
             # Leave the node's world as found: delete the demo's namespace, nothing else.
-            obstacles_pub.publish(conv.obstacles_to_marker_array([], opts.ns, frame))
-            obstacles_pub.wait_for_all_acked(Duration(seconds=min(opts.timeout, 5.0)))
-        demo.executor.shutdown()
+            pub.publish(conv.obstacles_to_marker_array([], opts.ns, scene.frame_id or "map",
+                                                       node.get_clock().now().to_msg()))
+            pub.wait_for_all_acked(Duration(seconds=min(opts.timeout, 5.0)))
+        executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()
 
