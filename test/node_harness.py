@@ -96,13 +96,17 @@ class NodeHarness:
             pass
 
     def start_node(self, node_class: type[PathCoordinator] = PathCoordinator, wait: bool = True,
-                   tf_buffer: Any = None, **overrides: Any) -> PathCoordinator:
+                   tf_buffer: Any = None, namespace: str | None = None, **overrides: Any) -> PathCoordinator:
         """Start the node under test (a ``node_class``) with ``planning.time_budget`` 30 s and
         ``overrides`` (``mga__population=30`` for ``mga.population``), and, with ``wait``,
-        wait for its services. ``tf_buffer``: the node's transform buffer (a fake tf2)."""
+        wait for its services. ``tf_buffer``: the node's transform buffer (a fake tf2);
+        ``namespace``: the node's (then the harness's clients do not reach it)."""
         params = [Parameter("planning.time_budget", value=DEFAULT_BUDGET)]
         params += [Parameter(k.replace("__", "."), value=v) for k, v in overrides.items()]
-        kw = {"tf_buffer": tf_buffer} if tf_buffer is not None else {}
+        kw: dict[str, Any] = {"tf_buffer": tf_buffer} if tf_buffer is not None else {}
+        if namespace is not None:
+            kw["namespace"] = namespace
+            wait = False
         self.node = node_class(context=self.ctx, parameter_overrides=params, **kw)
         self.executor.add_node(self.node)
         if wait:

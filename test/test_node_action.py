@@ -27,6 +27,7 @@ from action_msgs.msg import GoalStatus
 from common import SCENES
 from nav_msgs.msg import Path
 from node_harness import FRAME, TIMEOUT, box_marker, wait_for
+from visualization_msgs.msg import MarkerArray
 
 from pathcoord_interfaces.srv import PlanTour
 from pathcoord_ros.core import planner
@@ -35,6 +36,7 @@ from pathcoord_ros.core.params import Params
 from pathcoord_ros.core.scene import load_scene
 from pathcoord_ros.core.world import World
 from pathcoord_ros.ros import conversions as conv
+from pathcoord_ros.ros.publishers import LATCHED_QOS
 from pathcoord_ros.ros.tour_answer import seconds
 
 R = PlanTour.Response
@@ -214,32 +216,37 @@ def test_preempt_true_a_new_goal_replaces_the_running_plan_which_ends_canceled(r
 
 
 def test_a_plan_whose_action_client_is_gone_is_canceled(ros_factory):
+    import os
+
     from rclpy.action import ActionClient
 
     from pathcoord_interfaces.action import ComputeTour
     from pathcoord_ros.ros.client import tour_goal, tour_request
 
     scene = load_scene(SCENES / "dense_shelves.yaml")
-    ros = ros_factory()
-    ros.obstacles(*scene_markers(scene), expect=[f"scene/{i}" for i in range(len(scene.obstacles))])
-    # The action's only client is a new one, which goes away mid-goal (the server tells by
-    # the feedback subscribers of goal time: none left, nobody can read the result).
-    ros.api.action.destroy()
-    ros.api2.action.destroy()
-    wait_for(lambda: ros.client.count_subscribers("/compute_tour/_action/feedback") == 0, "no action client")
-    gone = ActionClient(ros.other, ComputeTour, "compute_tour")
+    ros = ros_factory(node=False)
+    # In a namespace of its own, so that the goal's client is the action's only one (the
+    # server tells by the feedback subscribers of goal time: none left, nobody can read
+    # the result).
+    ns = f"/orphan_{os.getpid()}"
+    node = ros.start_node(namespace=ns)
+    ros.publish(ros.client.create_publisher(MarkerArray, f"{ns}/obstacles", LATCHED_QOS),
+                MarkerArray(markers=scene_markers(scene)))
+    wait_for(lambda: len(node.inputs()["obstacles"]) == len(scene.obstacles), "the obstacles")
+    gone = ActionClient(ros.other, ComputeTour, f"{ns}/compute_tour")
     wait_for(gone.server_is_ready, "the action server")
     sent = gone.send_goal_async(tour_goal(tour_request(goals=scene.goals)))
     wait_for(sent.done, "the goal response")
     assert sent.result().accepted
-    wait_for(ros.node.is_planning, "the plan to start")
+    wait_for(node.is_planning, "the plan to start")
+    published = ros.latched(Path, f"{ns}/tour")
     t0 = time.monotonic()
-    gone.destroy()  # the client is gone: nobody can read the result
-    wait_for(lambda: not ros.node.is_planning(), "the orphaned plan to be canceled", timeout=20.0)
+    gone.destroy()  # the client is gone
+    wait_for(lambda: not node.is_planning(), "the orphaned plan to be canceled", timeout=20.0)
     print(f"the orphaned plan stopped {time.monotonic() - t0:.3f} s after its client was destroyed "
-          f"(budget {ros.node.current_params()['planning.time_budget']:g} s)")
-    assert ros.tours == []  # canceled: nothing published
-    assert ros.plan_tour(goals=[[20.0, 20.0, 20.0], [21.0, 21.0, 21.0]]).error_code == R.NONE  # ready again
+          f"(budget {node.current_params()['planning.time_budget']:g} s)")
+    time.sleep(0.2)
+    assert published == []  # canceled: nothing published
 
 
 def test_finished_goal_handles_are_released(ros_factory):

@@ -325,3 +325,46 @@ def test_lifecycle_node_configure_activate_deactivate_cleanup(ros_factory, monke
     resp = ros.plan_tour()
     assert resp.error_code == R.NO_GOALS and "none received yet" in resp.error_msg, resp.error_msg  # forgotten
     assert lc.go(Transition.TRANSITION_ACTIVE_SHUTDOWN) and lc.state() == "finalized"
+
+
+class _FakeBond:
+    """bondpy.Bond as Nav2's lifecycle manager expects it (topic ``bond``, id = the node's
+    name): records what the node does with it."""
+
+    made: list[_FakeBond] = []
+
+    def __init__(self, node: Any, topic: str, bond_id: str) -> None:
+        self.node, self.topic, self.id = node, topic, bond_id
+        self.heartbeat_period = self.heartbeat_timeout = None
+        self.started = self.shut = False
+        _FakeBond.made.append(self)
+
+    def start(self) -> None:
+        self.started = True
+
+    def shutdown(self) -> None:
+        self.shut = True
+
+
+def test_lifecycle_bond_formed_on_activate_broken_on_deactivate(ros_factory, monkeypatch):
+    import sys
+    import types
+
+    from pathcoord_ros.ros import lifecycle
+    from pathcoord_ros.ros.lifecycle import LifecyclePathCoordinator
+
+    assert lifecycle.make_bond(None) is None  # no bondpy here: no bond (bond_timeout: 0.0 in the manager)
+    fake = types.ModuleType("bondpy")
+    fake.bondpy = types.SimpleNamespace(Bond=_FakeBond)
+    monkeypatch.setitem(sys.modules, "bondpy", fake)
+    _FakeBond.made.clear()
+    ros = ros_factory(node=False)
+    ros.start_node(node_class=LifecyclePathCoordinator, wait=False)
+    lc = _Lifecycle(ros)
+    assert lc.go(Transition.TRANSITION_CONFIGURE) and _FakeBond.made == []
+    assert lc.go(Transition.TRANSITION_ACTIVATE)
+    (bond,) = _FakeBond.made
+    assert (bond.topic, bond.id, bond.started, bond.shut) == ("bond", "path_coordinator", True, False)
+    assert (bond.heartbeat_period, bond.heartbeat_timeout) == (0.1, 4.0)  # Nav2's values
+    assert lc.go(Transition.TRANSITION_DEACTIVATE) and bond.shut
+    assert lc.go(Transition.TRANSITION_ACTIVATE) and len(_FakeBond.made) == 2 and _FakeBond.made[1].started
