@@ -26,7 +26,7 @@ from rclpy.parameter import Parameter
 from visualization_msgs.msg import Marker, MarkerArray
 
 from pathcoord_interfaces.srv import PlanTour
-from pathcoord_ros.core.geometry import ConvexPolyhedron
+from pathcoord_ros.core.world.geometry import ConvexPolyhedron
 from pathcoord_ros.ros import conversions as conv
 from pathcoord_ros.ros.client import PathCoordinatorClient, tour_request
 from pathcoord_ros.ros.node import PathCoordinator

@@ -30,11 +30,11 @@ from node_harness import FRAME, TIMEOUT, box_marker, wait_for
 from visualization_msgs.msg import MarkerArray
 
 from pathcoord_interfaces.srv import PlanTour
-from pathcoord_ros.core import planner
-from pathcoord_ros.core.geometry import ConvexPolyhedron
-from pathcoord_ros.core.params import Params
-from pathcoord_ros.core.scene import load_scene
-from pathcoord_ros.core.world import World
+from pathcoord_ros.core.base.params import Params
+from pathcoord_ros.core.coordinator import planner
+from pathcoord_ros.core.world.geometry import ConvexPolyhedron
+from pathcoord_ros.core.world.scene import load_scene
+from pathcoord_ros.core.world.world import World
 from pathcoord_ros.ros import conversions as conv
 from pathcoord_ros.ros.publishers import LATCHED_QOS
 from pathcoord_ros.ros.tour_answer import seconds

@@ -30,8 +30,8 @@ from rosgraph_msgs.msg import Clock
 from visualization_msgs.msg import Marker, MarkerArray
 
 from pathcoord_interfaces.srv import PlanTour
-from pathcoord_ros.core.geometry import ConvexPolyhedron
-from pathcoord_ros.core.world import World
+from pathcoord_ros.core.world.geometry import ConvexPolyhedron
+from pathcoord_ros.core.world.world import World
 from pathcoord_ros.ros import conversions as conv
 
 R = PlanTour.Response

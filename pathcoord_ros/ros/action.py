@@ -26,7 +26,7 @@ from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 
 from pathcoord_interfaces.action import ComputeTour
 
-from ..core.progress import Progress
+from ..core.base.progress import Progress
 from . import tour_answer as answer
 from .planning import PlanStop
 from .tour_requests import ALREADY_RUNNING, TourRequests

@@ -51,7 +51,7 @@ from rclpy.utilities import remove_ros_args
 
 from pathcoord_interfaces.srv import PlanTour
 
-from ..core.errors import InputError
+from ..core.base.errors import InputError
 from . import conversions as conv
 from .client import NODE_NAME, PathCoordinatorClient, tour_goal, tour_request
 from .tour_answer import CODE_NAMES, seconds
@@ -301,7 +301,7 @@ def _round_trip(client: PathCoordinatorClient, opts: argparse.Namespace, scene: 
 
 def run(opts: argparse.Namespace, ros_args: list[str]) -> int:
     """The round trip of the module docstring; returns the exit status."""
-    from ..core.scene import load_scene
+    from ..core.world.scene import load_scene
 
     scene_path = opts.scene or default_scene_path()
     try:

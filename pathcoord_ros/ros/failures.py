@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from ..core.scene import save_scene, scene_from_parts
+from ..core.world.scene import save_scene, scene_from_parts
 
 _COUNTER = itertools.count(1)
 

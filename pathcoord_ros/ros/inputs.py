@@ -31,9 +31,9 @@ from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseArray, PoseStamped
 from visualization_msgs.msg import MarkerArray
 
-from ..core.errors import InputError, InvalidGoalError, InvalidStartError
-from ..core.geometry import ConvexPolyhedron
-from ..core.params import Params
+from ..core.base.errors import InputError, InvalidGoalError, InvalidStartError
+from ..core.base.params import Params
+from ..core.world.geometry import ConvexPolyhedron
 from . import conversions as conv
 from .tour_answer import NoGoalsError
 from .transforms import FrameTransformer, TransformUnavailable

@@ -27,9 +27,9 @@ from visualization_msgs.msg import MarkerArray
 
 from pathcoord_interfaces.srv import PlanTour
 
-from ..core.errors import ParameterError
-from ..core.params import Params
-from ..core.warmup import load_kernels
+from ..core.base.errors import ParameterError
+from ..core.base.params import Params
+from ..core.coordinator.warmup import load_kernels
 from . import tour_answer as answer
 from .action import ComputeTourServer
 from .inputs import InputStore, Snapshot
@@ -53,7 +53,7 @@ class PathCoordinator(Node):
     fed by a listener when ``tf2_ros`` is importable, else none: data in another frame is
     refused naming it). ``kwargs`` go to :class:`rclpy.node.Node` (``context``,
     ``namespace``, ``parameter_overrides``, ...). Raises
-    :class:`~pathcoord_ros.core.errors.ParameterError` when a parameter given at start-up is
+    :class:`~pathcoord_ros.core.base.errors.ParameterError` when a parameter given at start-up is
     invalid. The topics and services are made here unless a subclass sets
     ``_CREATE_AT_INIT`` False (the lifecycle node makes them on configure).
     """

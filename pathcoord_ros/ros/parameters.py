@@ -1,7 +1,7 @@
 """The node's parameters: declared from the one table, validated when set, read as a copy.
 
 The parameter handler of the ``path_coordinator`` node (as Nav2's servers keep theirs):
-every parameter of :data:`~pathcoord_ros.core.params.PARAM_SPECS` is declared with its
+every parameter of :data:`~pathcoord_ros.core.base.params.PARAM_SPECS` is declared with its
 description, type and range; a run-time set of a wrong type or out of range is refused
 saying why; a set is acted on only when the value changes (``ros2 param load`` and rqt
 re-send every value); ``frame_id`` and ``obstacles_transient_local`` are read-only.
@@ -18,8 +18,8 @@ from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValu
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from ..core.errors import ParameterError
-from ..core.params import PARAM_SPECS, SPECS, Params, ParamSpec
+from ..core.base.errors import ParameterError
+from ..core.base.params import PARAM_SPECS, SPECS, Params, ParamSpec
 from .conversions import normalize_frame
 
 _PTYPE = {
@@ -52,7 +52,7 @@ def parameter_descriptor(spec: ParamSpec) -> ParameterDescriptor:
 
 class ParameterHandler:
     """Declares the node's parameters on ``node`` and keeps them valid (see the module
-    docstring). Raises :class:`~pathcoord_ros.core.errors.ParameterError` when a value
+    docstring). Raises :class:`~pathcoord_ros.core.base.errors.ParameterError` when a value
     given at start-up (a params file, ``-p``) is invalid."""
 
     def __init__(self, node: Node) -> None:

@@ -23,8 +23,8 @@ import time
 from collections.abc import Callable
 from typing import Any, TypeVar
 
-from ..core.errors import BudgetExceeded, PlanCanceled, PlanningError
-from ..core.progress import Progress
+from ..core.base.errors import BudgetExceeded, PlanCanceled, PlanningError
+from ..core.base.progress import Progress
 from . import tour_answer as answer
 from .tour_answer import NodeStopped
 

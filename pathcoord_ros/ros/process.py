@@ -28,7 +28,7 @@ import rclpy
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 
-from ..core.errors import ParameterError
+from ..core.base.errors import ParameterError
 
 #: Executor threads: a tour plan, the immediate refusal of a second one (or a preempting
 #: goal), the action's cancel and result requests, plan_path, obstacles, goals and start.

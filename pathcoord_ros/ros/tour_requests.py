@@ -32,8 +32,7 @@ from nav_msgs.msg import Path
 from nav_msgs.srv import GetPlan
 from std_msgs.msg import Header
 
-from ..core import planner
-from ..core.errors import (
+from ..core.base.errors import (
     BudgetExceeded,
     InputError,
     InvalidStartError,
@@ -41,9 +40,10 @@ from ..core.errors import (
     PlanningError,
     VerificationError,
 )
-from ..core.legcache import LegCache
-from ..core.params import Params
-from ..core.progress import Progress
+from ..core.base.params import Params
+from ..core.base.progress import Progress
+from ..core.coordinator import planner
+from ..core.legs.cache import LegCache
 from . import conversions as conv
 from . import tour_answer as answer
 from .failures import save_failure
@@ -65,7 +65,7 @@ def _stamp_text(t: Time) -> str:
 class TourRequests:
     """The handlers of one node (``node`` is the :class:`~.node.PathCoordinator`; its
     ``parameters``, ``store``, ``publisher``, ``slot`` and ``stopped()`` are used). The
-    legs of the last tour plan are kept (:class:`~pathcoord_ros.core.legcache.LegCache`)
+    legs of the last tour plan are kept (:class:`~pathcoord_ros.core.legs.cache.LegCache`)
     and reused by the next where they provably stay shortest."""
 
     def __init__(self, node: Any) -> None:

@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 from builtin_interfaces.msg import Time
 
-from ..core.errors import InputError
+from ..core.base.errors import InputError
 from .conversions import normalize_frame, quaternion_to_matrix
 
 #: A rigid transform ``(R, t)``: ``p_target = R @ p_source + t``.
