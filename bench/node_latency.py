@@ -1,14 +1,23 @@
-"""plan_tour latency of the path_coordinator node against the planner alone (run by hand).
+"""plan_tour latency of the path_coordinator node against the planner alone, its cancel and
+its shutdown (run by hand).
 
 For each scene: the node runs as its console script in a separate process (a private
-ROS_DOMAIN_ID); a client in this process publishes the scene's obstacles, then calls the
-typed ``plan_tour`` with the goals and the start in the request ``--repeats`` times.
-Side by side, in the same run: the core pipeline in-process (``planner.plan``) and the
-``pathcoord plan`` command line as a subprocess. The node's overhead is its client-side
-latency minus its own planning time. Then the ``compute_tour`` action's cancel latency:
-a goal over a slow scene (data/scenes/dense_shelves.yaml, about 10 s of leg planning),
-canceled once its ``legs`` feedback has come, timed from the cancel request to the
-CANCELED result (the issue's target: 0.5 s).
+ROS_DOMAIN_ID); a client in this process (pathcoord_ros.ros.client) publishes the scene's
+obstacles, then calls the typed ``plan_tour`` with the goals, the start and the obstacles'
+stamp in the request ``--repeats`` times. Side by side, in the same run: the core pipeline
+in-process (``planner.plan``) and the ``pathcoord plan`` command line as a subprocess. The
+node's overhead is its client-side latency minus its own planning time.
+
+Then the ``compute_tour`` action's cancel latency: a goal over a slow scene
+(data/scenes/dense_shelves.yaml, about 10 s of leg planning), canceled once its ``legs``
+feedback has come, timed from the cancel request to the CANCELED result (target 0.5 s).
+
+Then the shutdown (issue 20, point 6; target 0.5 s): SIGINT or SIGTERM to an idle node,
+timed from the signal to the process's exit, alternated between the console script (the
+ordered ROS shutdown, then ``os._exit``) and the same node and shutdown ended by the
+interpreter's own teardown (what the node did before), with the node's own breakdown of
+the ROS steps; and, apart, a bare interpreter that has loaded the compiled kernels, ended
+by its teardown or by ``os._exit``.
 
     .venv/bin/python bench/node_latency.py [--repeats 5] [--out bench/results/node_latency.json]
 """
@@ -18,13 +27,14 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
+import signal
 import statistics
 import subprocess
 import sys
+import threading
 import time
 from typing import Any
-
-import numpy as np
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
@@ -35,149 +45,173 @@ SCENES = {
     "demo_scene": os.path.join(ROOT, "config", "demo_scene.yaml"),
     "columns": os.path.join(ROOT, "data", "scenes", "columns.yaml"),
 }
+NODE_EXE = os.path.join(ROOT, ".venv", "bin", "path_coordinator")
+PARAMS = os.path.join(ROOT, "config", "path_coordinator.yaml")
+#: The node with the same ordered shutdown, ended by the interpreter's teardown (the node before).
+TEARDOWN_NODE = ("import sys\nfrom pathcoord_ros.ros.node import PathCoordinator\n"
+                 "from pathcoord_ros.ros.process import run_node\n"
+                 "sys.exit(run_node(PathCoordinator, sys.argv, exit_process=False))\n")
+#: A bare interpreter with the compiled kernels loaded; argv[1] "exit": os._exit, else teardown.
+BARE = ("import os, sys, time\nfrom pathcoord_ros.core.coordinator.warmup import load_kernels\n"
+        "import rclpy\nload_kernels()\nprint('loaded', flush=True)\nsys.stdin.readline()\n"
+        "t = time.monotonic()\nif sys.argv[1] == 'exit':\n    os._exit(0)\n")
 
 
-def _stop(ex: Any, node: Any, ctx: Any, node_proc: subprocess.Popen) -> None:
-    """Tear down a measurement's client (executor, node, context), then the node process
-    (SIGINT, killed if it has not exited after 10 s)."""
-    ex.shutdown()
-    node.destroy_node()
-    ctx.try_shutdown()
-    node_proc.send_signal(2)
-    try:
-        node_proc.wait(timeout=10)
-    except subprocess.TimeoutExpired:
-        node_proc.kill()
+def _env(domain: int) -> dict[str, str]:
+    return dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+                PYTHONUNBUFFERED="1")
+
+
+def _client(domain: int, name: str) -> Any:
+    from pathcoord_ros.ros.client import PathCoordinatorClient
+
+    return PathCoordinatorClient.standalone(name, domain_id=domain, timeout=120.0)
+
+
+def _start_node(domain: int, *params: str, argv: list[str] | None = None) -> subprocess.Popen:
+    cmd = argv or [NODE_EXE]
+    extra = [a for p in params for a in ("-p", p)]
+    return subprocess.Popen([*cmd, "--ros-args", "--params-file", PARAMS, *extra], env=_env(domain), cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+def _stop(proc: subprocess.Popen) -> None:
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(5)
+
+
+def _drain(proc: subprocess.Popen, lines: list[str]) -> threading.Thread:
+    """Collect the process's output lines in a thread (so the pipe never fills)."""
+
+    def read() -> None:
+        assert proc.stdout is not None
+        for ln in proc.stdout:
+            lines.append(ln.rstrip("\n"))
+
+    th = threading.Thread(target=read, daemon=True)
+    th.start()
+    return th
 
 
 def _node_latency(scene_path: str, repeats: int, domain: int) -> dict:
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-    from visualization_msgs.msg import Marker, MarkerArray
-
     from pathcoord_interfaces.srv import PlanTour
     from pathcoord_ros.core.world.scene import load_scene
     from pathcoord_ros.ros import conversions as conv
-    from pathcoord_ros.ros.node import obstacles_qos
+    from pathcoord_ros.ros.client import tour_request
+    from pathcoord_ros.ros.tour_answer import seconds
 
     scene = load_scene(scene_path)
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    node_proc = subprocess.Popen(
-        [os.path.join(ROOT, ".venv", "bin", "path_coordinator"), "--ros-args", "--params-file",
-         os.path.join(ROOT, "config", "path_coordinator.yaml"), "-p", f"frame_id:={scene.frame_id or 'map'}",
-         "-p", f"robot_radius:={float(scene.robot_radius)}"],
-        env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    os.environ["ROS_DOMAIN_ID"] = str(domain)
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    node = rclpy.create_node("latency_client", context=ctx)
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(node)
+    frame = scene.frame_id or "map"
+    proc = _start_node(domain, f"frame_id:={frame}", f"robot_radius:={float(scene.robot_radius)}")
+    lines: list[str] = []
+    _drain(proc, lines)
+    client = _client(domain, "latency_client")
     try:
-        frame = scene.frame_id or "map"
-        cli = node.create_client(PlanTour, "plan_tour")
-        t_end = time.monotonic() + 30
-        while not cli.service_is_ready() and time.monotonic() < t_end:
-            ex.spin_once(timeout_sec=0.1)
-        obs_pub = node.create_publisher(MarkerArray, "obstacles", obstacles_qos(True))
-        while obs_pub.get_subscription_count() == 0 and time.monotonic() < t_end:
-            ex.spin_once(timeout_sec=0.1)
-        arr = MarkerArray(markers=[Marker(action=Marker.DELETEALL)])
-        arr.markers[0].header.frame_id = frame
-        arr.markers.extend(conv.obstacle_to_marker(o, o.name, 0, frame, None) for o in scene.obstacles)
-        goals = np.asarray(scene.goals, float)
-        req = PlanTour.Request(goals=conv.goals_to_pose_array(goals, frame, None))
-        if scene.start is not None:
-            req.use_start, req.start = True, conv.point_to_pose_stamped(np.asarray(scene.start, float), frame, None)
-        lat, plan_s, answer = [], [], None
-        obs_pub.publish(arr)  # latched; the goals travel in the request
-        for _attempt in range(20):  # until the node holds the obstacles
-            t_w = time.monotonic() + 0.5
-            while time.monotonic() < t_w:
-                ex.spin_once(timeout_sec=0.05)
-            fut = cli.call_async(req)
-            ex.spin_until_future_complete(fut, timeout_sec=120)
-            r = fut.result()
-            if r is not None and r.error_code == PlanTour.Response.NONE:
-                if json.loads(r.details_json).get("obstacles") == len(scene.obstacles):
-                    answer = r
-                    break
-        if answer is None:
-            raise RuntimeError(f"the node never planned {scene_path}")
+        client.wait_for_node(action=False)
+        stamp = client.node.get_clock().now().to_msg()
+        client.publish_obstacles(conv.obstacles_to_marker_array(scene.obstacles, "bench", frame, stamp))
+        req = tour_request(scene.goals, scene.start, frame=frame, min_obstacles_stamp=stamp)
+        first = client.plan_tour(req)  # waits for its obstacles, if need be
+        if first.error_code != PlanTour.Response.NONE or json.loads(first.details_json)["obstacles"] != \
+                len(scene.obstacles):
+            raise RuntimeError(f"the node did not plan {scene_path}: {first.error_msg}")
+        lat, plan_s = [], []
         for _ in range(repeats):
             t0 = time.perf_counter()
-            fut = cli.call_async(req)
-            ex.spin_until_future_complete(fut, timeout_sec=120)
+            r = client.plan_tour(req)
             lat.append(time.perf_counter() - t0)
-            plan_s.append(float(fut.result().planning_time))
-        return {"latency_s": lat, "planning_time_s": plan_s, "length": float(answer.length)}
+            plan_s.append(seconds(r.planning_time))
+        return {"latency_s": lat, "planning_time_s": plan_s, "length": float(first.length)}
     finally:
-        _stop(ex, node, ctx, node_proc)
+        client.close()
+        _stop(proc)
 
 
 def _cancel_latency(repeats: int, domain: int) -> dict:
     """Seconds from a compute_tour cancel request to its CANCELED result, ``repeats`` times,
     each cancel sent once the goal's ``legs`` feedback has arrived (plus 0.3 s)."""
-    import rclpy
     from action_msgs.msg import GoalStatus
-    from rclpy.action import ActionClient
-    from rclpy.executors import SingleThreadedExecutor
-    from visualization_msgs.msg import MarkerArray
 
-    from pathcoord_interfaces.action import ComputeTour
     from pathcoord_ros.core.world.scene import load_scene
     from pathcoord_ros.ros import conversions as conv
-    from pathcoord_ros.ros.node import obstacles_qos
 
     scene = load_scene(os.path.join(ROOT, "data", "scenes", "dense_shelves.yaml"))
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    node_proc = subprocess.Popen(
-        [os.path.join(ROOT, ".venv", "bin", "path_coordinator"), "--ros-args", "--params-file",
-         os.path.join(ROOT, "config", "path_coordinator.yaml")],
-        env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    os.environ["ROS_DOMAIN_ID"] = str(domain)
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    node = rclpy.create_node("cancel_client", context=ctx)
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(node)
-
-    def spin_until(cond, timeout: float) -> None:
-        end = time.monotonic() + timeout
-        while not cond():
-            if time.monotonic() > end:
-                raise RuntimeError("timed out waiting for the node")
-            ex.spin_once(timeout_sec=0.01)
-
+    proc = _start_node(domain)
+    _drain(proc, [])
+    client = _client(domain, "cancel_client")
     try:
-        action = ActionClient(node, ComputeTour, "compute_tour")
-        obs_pub = node.create_publisher(MarkerArray, "obstacles", obstacles_qos(True))
-        spin_until(lambda: action.server_is_ready() and obs_pub.get_subscription_count() > 0, 60)
-        obs_pub.publish(MarkerArray(markers=[conv.obstacle_to_marker(o, "scene", i, "map")
-                                             for i, o in enumerate(scene.obstacles)]))
-        t_w = time.monotonic() + 1.0
-        spin_until(lambda: time.monotonic() > t_w, 5)
+        client.wait_for_node()
+        client.publish_obstacles([conv.obstacle_to_marker(o, "scene", i, "map") for i, o in enumerate(scene.obstacles)])
+        client.pause(1.0)
         out, statuses = [], []
         for _ in range(repeats):
             feedback: list = []
-            sent = action.send_goal_async(ComputeTour.Goal(goals=conv.goals_to_pose_array(scene.goals, "map")),
-                                          feedback_callback=lambda m, fb=feedback: fb.append(m.feedback))
-            spin_until(sent.done, 60)
-            handle = sent.result()
-            spin_until(lambda fb=feedback: any(f.stage == "legs" for f in fb), 60)
-            t_w = time.monotonic() + 0.3
-            spin_until(lambda t=t_w: time.monotonic() > t, 5)
+            handle = client.send_goal(goals=scene.goals, feedback=feedback.append)
+            client.spin_until(lambda fb=feedback: any(f.stage == "legs" for f in fb), "the legs stage")
+            client.pause(0.3)
             t0 = time.perf_counter()
             handle.cancel_goal_async()
-            res = handle.get_result_async()
-            spin_until(res.done, 60)
+            status, _ = client.goal_result(handle)
             out.append(time.perf_counter() - t0)
-            statuses.append("CANCELED" if res.result().status == GoalStatus.STATUS_CANCELED
-                            else str(res.result().status))
+            statuses.append("CANCELED" if status == GoalStatus.STATUS_CANCELED else str(status))
         return {"cancel_latency_s": out, "statuses": statuses}
     finally:
-        _stop(ex, node, ctx, node_proc)
+        client.close()
+        _stop(proc)
+
+
+def _shutdown_once(domain: int, sig: int, argv: list[str] | None) -> dict:
+    """Start an idle node, wait for ``ready``, send ``sig``: seconds to its exit, and the
+    node's own breakdown of the ROS steps (ms)."""
+    proc = _start_node(domain, argv=argv)
+    lines: list[str] = []
+    reader = _drain(proc, lines)
+    end = time.monotonic() + 120
+    while not any("ready:" in ln for ln in lines):
+        if proc.poll() is not None or time.monotonic() > end:
+            raise RuntimeError("the node did not start:\n" + "\n".join(lines))
+        time.sleep(0.02)
+    time.sleep(0.5)
+    t0 = time.monotonic()
+    proc.send_signal(sig)
+    proc.wait(60)
+    took = time.monotonic() - t0
+    reader.join(5)
+    line = next((ln for ln in reversed(lines) if "shutdown after" in ln), "")
+    steps = {k: float(v) for k, v in re.findall(r"(answers|node|context) (\d+) ms", line)}
+    return {"exit_s": took, "status": proc.returncode, "steps_ms": steps, "last_line_flushed": bool(line)}
+
+
+def _bare_teardown(mode: str) -> float:
+    """Seconds from the go signal to the exit of an interpreter with the kernels loaded."""
+    p = subprocess.Popen([sys.executable, "-c", BARE, mode], cwd=ROOT, stdin=subprocess.PIPE,
+                         stdout=subprocess.PIPE, text=True)
+    assert p.stdout is not None and p.stdin is not None
+    p.stdout.readline()
+    t0 = time.monotonic()
+    p.stdin.write("\n")
+    p.stdin.flush()
+    p.wait(60)
+    return time.monotonic() - t0
+
+
+def _shutdown(repeats: int, domain: int) -> dict:
+    """The shutdown measurements of the module docstring, alternated."""
+    teardown_argv = [sys.executable, "-c", TEARDOWN_NODE]
+    out: dict[str, Any] = {"os_exit": {"SIGINT": [], "SIGTERM": []}, "teardown": {"SIGINT": [], "SIGTERM": []},
+                           "bare_os_exit_s": [], "bare_teardown_s": []}
+    for _ in range(repeats):
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            out["os_exit"][sig.name].append(_shutdown_once(domain, sig, None))
+            out["teardown"][sig.name].append(_shutdown_once(domain, sig, teardown_argv))
+        out["bare_os_exit_s"].append(_bare_teardown("exit"))
+        out["bare_teardown_s"].append(_bare_teardown("teardown"))
+    return out
 
 
 def _core(scene_path: str, repeats: int) -> dict:
@@ -211,19 +245,23 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--out", default=os.path.join(ROOT, "bench", "results", "node_latency.json"))
     args = ap.parse_args(argv)
-    results = {"machine": machine_stamp(), "repeats": args.repeats, "scenes": {}}
+    results: dict[str, Any] = {"machine": machine_stamp(), "repeats": args.repeats, "scenes": {},
+                               "load_at_start": os.getloadavg()[0]}
+    base = 20 + os.getpid() % 70  # ROS domains base .. base + 3, within the safe 0..101
     for k, (name, path) in enumerate(SCENES.items()):
-        node = _node_latency(path, args.repeats, 20 + (os.getpid() + k) % 80)  # ROS domain 20..99 (safe: 0..101)
+        node = _node_latency(path, args.repeats, base + k)
         core = _core(path, args.repeats)
         cli = _cli(path, max(1, args.repeats // 2))
         results["scenes"][name] = {"node": node, "core": core, "cli": cli}
         med = statistics.median
         print(f"{name}: node plan_tour {med(node['latency_s']):.3f} s (its planning {med(node['planning_time_s']):.3f}"
               f" s), core plan() {med(core['time_s']):.3f} s, pathcoord CLI {med(cli['wall_s']):.3f} s wall")
-    results["cancel"] = _cancel_latency(args.repeats, 150 + (os.getpid() + len(SCENES)) % 80)
+    results["cancel"] = _cancel_latency(args.repeats, base + len(SCENES))
     c = results["cancel"]["cancel_latency_s"]
     print(f"compute_tour cancel: median {statistics.median(c):.3f} s, max {max(c):.3f} s "
           f"({results['cancel']['statuses']})")
+    results["shutdown"] = _shutdown(max(3, args.repeats), base + len(SCENES) + 1)
+    results["load_at_end"] = os.getloadavg()[0]
     os.makedirs(os.path.dirname(args.out), exist_ok=True)
     with open(args.out, "w") as f:
         json.dump(results, f, indent=1)
@@ -233,10 +271,32 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+def _shutdown_lines(s: dict) -> list[str]:
+    med = statistics.median
+    lines = ["", "Shutdown of an idle node, from the signal to the process's exit (target 0.5 s; median, "
+                 "max over the runs, alternated; the node's own breakdown of the ROS steps in ms):", "",
+             "| exit | signal | exit after the signal | answers / node destroyed / context shut down | "
+             "last log line flushed |", "|---|---|---|---|---|"]
+    for mode, label in (("os_exit", "ordered ROS shutdown, then `os._exit` (now)"),
+                        ("teardown", "the same, then the interpreter's teardown (before)")):
+        for sig, runs in s[mode].items():
+            t = [r["exit_s"] for r in runs]
+            steps = {k: med([r["steps_ms"].get(k, float("nan")) for r in runs]) for k in ("answers", "node", "context")}
+            lines.append(f"| {label} | {sig} | {med(t):.3f} s (max {max(t):.3f} s) | "
+                         f"{steps['answers']:.0f} / {steps['node']:.0f} / {steps['context']:.0f} ms | "
+                         f"{sum(r['last_line_flushed'] for r in runs)} of {len(runs)} |")
+    lines += ["", f"A bare interpreter with the compiled kernels loaded (rclpy imported): its teardown "
+                  f"{med(s['bare_teardown_s']):.3f} s, `os._exit` {med(s['bare_os_exit_s']):.3f} s (medians of "
+                  f"{len(s['bare_teardown_s'])})."]
+    return lines
+
+
 def markdown(results: dict) -> str:
     """The BENCHMARKS.md section of these results."""
     med = statistics.median
-    lines = [stamp_line(results["machine"]) + f" Median of {results['repeats']} calls.", "",
+    lines = [stamp_line(results["machine"]) + f" Median of {results['repeats']} calls; load average "
+             f"{results.get('load_at_start', float('nan')):.1f} at the start, "
+             f"{results.get('load_at_end', float('nan')):.1f} at the end.", "",
              "| scene | node `plan_tour` latency (client side) | node's own planning time | node overhead "
              "| core `plan()` in-process | `pathcoord plan` wall (incl. start-up) | tour length |",
              "|---|---|---|---|---|---|---|"]
@@ -251,6 +311,8 @@ def markdown(results: dict) -> str:
         lines += ["", f"`compute_tour` cancel (dense_shelves, canceled during leg planning; target 0.5 s): "
                       f"median {med(lat):.3f} s, max {max(lat):.3f} s over {len(lat)} cancels, "
                       f"results {', '.join(sorted(set(c['statuses'])))}."]
+    if results.get("shutdown"):
+        lines += _shutdown_lines(results["shutdown"])
     return "\n".join(lines) + "\n"
 
 

@@ -7,14 +7,16 @@ cycle:
 1. publishes a MarkerArray that changes the obstacle set: 3-5 boxes with ids 0..4, each
    ADD/MODIFY (moved and resized) or DELETE, and every 50th cycle a DELETEALL first;
 2. draws 4-8 new goals (in free space) and sends them IN the ``plan_tour`` request (the
-   typed PlanTour service: no publish-then-call race for the goals), 50 ms after the
-   obstacles (which still travel on their topic);
+   typed PlanTour service: no publish-then-call race for the goals) at once, with the
+   obstacles' stamp as ``min_obstacles_stamp`` (the node waits for this cycle's
+   obstacles, which still travel on their topic); with ``--no-stamp``, as before the
+   stamp existed: no stamp, 50 ms after the obstacles;
 3. checks the answer against this cycle's input: error code NONE, the answer's tour
    (and the latched ``tour``) through every goal of this cycle, and ``tour_markers``
    showing exactly this cycle's boxes. A GOAL_IN_OBSTACLE answer (impossible with this
    cycle's boxes, which keep the goals 0.25 m away) or markers of other boxes mean the
-   node had not yet taken in this cycle's obstacles: the call is repeated (after 50 ms,
-   100 ms, ...) and counted as a "stale" retry, never as a loss;
+   node planned in an earlier cycle's world ("stale"): the call is repeated (after 50 ms,
+   100 ms, ...) and counted as a stale retry, never as a loss;
 4. reads the node's resident memory (VmRSS of /proc/PID/status).
 
 Beside the plans, as a robot stack would (issue 14): a ``start`` PoseStamped at
@@ -63,8 +65,9 @@ from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
 from pathcoord_interfaces.srv import PlanTour  # noqa: E402
 from pathcoord_ros.core.world.geometry import ConvexPolyhedron  # noqa: E402
 from pathcoord_ros.ros import conversions as conv  # noqa: E402
+from pathcoord_ros.ros.client import PathCoordinatorClient, tour_request  # noqa: E402
 from pathcoord_ros.ros.node import LATCHED_QOS  # noqa: E402
-from pathcoord_ros.ros.tour_answer import CODE_NAMES  # noqa: E402
+from pathcoord_ros.ros.tour_answer import CODE_NAMES, seconds  # noqa: E402
 
 FRAME = "map"
 NS = "soak"
@@ -106,8 +109,9 @@ def random_goals(rng: np.random.Generator, n: int, boxes: list[tuple[np.ndarray,
     return np.array(goals)
 
 
-def obstacle_message(rng: np.random.Generator, cycle: int) -> tuple[MarkerArray, list]:
-    """This cycle's change of the obstacle set: ADD/MODIFY the ids in use, DELETE the rest."""
+def obstacle_message(rng: np.random.Generator, cycle: int, stamp: Any = None) -> tuple[MarkerArray, list]:
+    """This cycle's change of the obstacle set: ADD/MODIFY the ids in use, DELETE the rest
+    (every marker stamped ``stamp``, when given)."""
     n = int(rng.integers(3, MAX_BOXES + 1))
     boxes = random_boxes(rng, n)
     msg = MarkerArray()
@@ -120,6 +124,9 @@ def obstacle_message(rng: np.random.Generator, cycle: int) -> tuple[MarkerArray,
             msg.markers.append(conv.obstacle_to_marker(ConvexPolyhedron.box(lo, hi, "b"), NS, k, FRAME))
         else:
             msg.markers.append(Marker(ns=NS, id=k, action=Marker.DELETE))
+    if stamp is not None:
+        for m in msg.markers:
+            m.header.stamp = stamp
     return msg, boxes
 
 
@@ -154,8 +161,9 @@ class Soak:
         self.node = rclpy.create_node("soak_client", context=self.ctx)
         self.executor = SingleThreadedExecutor(context=self.ctx)
         self.executor.add_node(self.node)
-        self.obstacles_pub = self.node.create_publisher(MarkerArray, "obstacles", LATCHED_QOS)
-        self.tour_cli = self.node.create_client(PlanTour, "plan_tour")
+        self.api = PathCoordinatorClient(self.node, self.executor)
+        self.obstacles_pub = self.api.publisher("obstacles")
+        self.tour_cli = self.api.tour_cli
         self.tours: list[Path] = []
         self.markers: list[MarkerArray] = []
         self.node.create_subscription(Path, "tour", self.tours.append, LATCHED_QOS)
@@ -271,7 +279,7 @@ def log_rates(log_path: FsPath, minutes: float) -> dict[str, Any]:
 
 
 def run(cycles: int, seed: int, domain: int, budget: float, timeout: float, start_hz: float = 30.0,
-        obstacles_hz: float = 5.0, log_level: str = "info") -> dict[str, Any]:
+        obstacles_hz: float = 5.0, log_level: str = "info", use_stamp: bool = True) -> dict[str, Any]:
     rng = np.random.default_rng(seed)
     failure_dir = tempfile.mkdtemp(prefix="pathcoord_soak_")
     soak = Soak(domain, budget, failure_dir, start_hz, obstacles_hz, log_level)
@@ -288,12 +296,14 @@ def run(cycles: int, seed: int, domain: int, budget: float, timeout: float, star
         rss_start = rss_kib(pid)
         for c in range(cycles):
             t_c = time.monotonic()
-            msg, boxes = obstacle_message(rng, c)
+            stamp = soak.node.get_clock().now().to_msg() if use_stamp else None
+            msg, boxes = obstacle_message(rng, c, stamp)
             goals = random_goals(rng, int(rng.integers(4, 9)), boxes)
             soak.obstacles_pub.publish(msg)
-            request = PlanTour.Request(goals=conv.goals_to_pose_array(goals, FRAME))
+            request = tour_request(goals, frame=FRAME, min_obstacles_stamp=stamp)
             for attempt in range(20):
-                soak.spin_until(lambda: False, 0.05 * (attempt + 1))  # let the obstacles land
+                if attempt or not use_stamp:  # with the stamp, the first call goes at once
+                    soak.spin_until(lambda: False, 0.05 * (attempt + 1))  # let the obstacles land
                 n_tours, n_markers = len(soak.tours), len(soak.markers)
                 fut = soak.tour_cli.call_async(request)
                 sent += 1
@@ -324,7 +334,7 @@ def run(cycles: int, seed: int, domain: int, budget: float, timeout: float, star
                     break
                 if shows_boxes(mine()[-1], boxes):
                     outcomes["success"] += 1
-                    plan_times.append(float(resp.planning_time))
+                    plan_times.append(seconds(resp.planning_time))
                     break
                 stale += 1  # planned with the previous cycle's obstacles: ask again
                 stale_why["planned with an earlier cycle's obstacles"] += 1
@@ -343,7 +353,8 @@ def run(cycles: int, seed: int, domain: int, budget: float, timeout: float, star
     first, last = rss[:100], rss[-100:]
     pt = np.asarray(plan_times) if plan_times else np.zeros(1)
     return {
-        "cycles": cycles, "seed": seed, "time_budget_s": budget,
+        "cycles": cycles, "seed": seed, "time_budget_s": budget, "min_obstacles_stamp": use_stamp,
+        "plans_in_an_old_world": stale,
         "requests_sent": sent, "requests_answered": answered, "requests_lost": sent - answered,
         "stale_retries": stale, "stale_retries_by_reason": dict(stale_why), "outcomes": dict(outcomes),
         "node_alive_at_end": alive,
@@ -376,7 +387,9 @@ def markdown(r: dict[str, Any]) -> str:
         ("requests sent / answered / lost", f"{r['requests_sent']} / {r['requests_answered']} / "
                                             f"{r['requests_lost']}"),
         ("outcomes", ", ".join(f"{k}: {v}" for k, v in sorted(r["outcomes"].items()))),
-        ("stale retries (this cycle's obstacles not yet taken in; asked again)",
+        ("obstacles' stamp in the request (min_obstacles_stamp)",
+         "yes: called at once" if r.get("min_obstacles_stamp") else "no: called 50 ms after the obstacles"),
+        ("plans in an earlier cycle's world (stale retries: asked again)",
          f"{r['stale_retries']}" + (" (" + ", ".join(f"{k}: {v}" for k, v in
                                                       sorted(r.get("stale_retries_by_reason", {}).items())) + ")"
                                     if r.get("stale_retries_by_reason") else "")),
@@ -425,12 +438,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--obstacles-hz", type=float, default=5.0,
                     help="rate of the second, periodic obstacles publisher (0: none)")
     ap.add_argument("--log-level", default="info", help="the node's --log-level (default %(default)s)")
+    ap.add_argument("--no-stamp", action="store_true",
+                    help="no min_obstacles_stamp: call 50 ms after the obstacles, as before the stamp existed")
     ap.add_argument("--out", default=str(ROOT / "bench" / "results" / "soak.json"))
     ap.add_argument("--md", default=None, help="markdown table (default: --out with .md)")
     a = ap.parse_args(argv)
     if a.cycles < 1:
         ap.error("--cycles must be >= 1")
-    r = run(a.cycles, a.seed, a.domain, a.budget, a.timeout, a.start_hz, a.obstacles_hz, a.log_level)
+    r = run(a.cycles, a.seed, a.domain, a.budget, a.timeout, a.start_hz, a.obstacles_hz, a.log_level,
+            use_stamp=not a.no_stamp)
     out = FsPath(a.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(r, indent=1) + "\n")

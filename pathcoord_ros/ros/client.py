@@ -96,10 +96,14 @@ class PathCoordinatorClient:
 
     @classmethod
     def standalone(cls, name: str = "pathcoord_client", domain_id: int | None = None,
-                   args: list[str] | None = None, **kwargs: Any) -> PathCoordinatorClient:
-        """A client with its own context, node and SingleThreadedExecutor (closed by :meth:`close`)."""
-        ctx = rclpy.Context()
-        rclpy.init(context=ctx, domain_id=domain_id, args=args)
+                   args: list[str] | None = None, context: Any = None, **kwargs: Any) -> PathCoordinatorClient:
+        """A client with its own node and SingleThreadedExecutor in a context of its own:
+        ``context`` (initialised by the caller) or a new one on ``domain_id`` with ``args``.
+        :meth:`close` shuts all three down."""
+        ctx = context
+        if ctx is None:
+            ctx = rclpy.Context()
+            rclpy.init(context=ctx, domain_id=domain_id, args=args)
         node = rclpy.create_node(name, context=ctx)
         ex = SingleThreadedExecutor(context=ctx)
         ex.add_node(node)

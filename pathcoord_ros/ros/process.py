@@ -70,7 +70,7 @@ def spin_until_stopped(node: Any, executor: MultiThreadedExecutor, stop: threadi
     (:meth:`~.node.PathCoordinator.request_stop`: each answers SHUTTING_DOWN) and keep
     spinning until every started callback has sent its answer (at most ``drain_timeout`` s)."""
     while not stop.is_set() and executor.context.ok():
-        executor.spin_once(timeout_sec=0.1)
+        executor.spin_once(timeout_sec=0.05)  # a signal is seen when the wait returns
     node.get_logger().info("shutting down: running plans are canceled and answered")
     node.request_stop("the node is shutting down; the plan was aborted")
     end = time.monotonic() + drain_timeout
