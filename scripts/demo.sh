@@ -43,5 +43,12 @@ stop_node
 trap - EXIT
 echo "demo.sh: node log:"
 sed 's/^/  | /' "$log"
+# The demo sends its obstacles' stamp (min_obstacles_stamp): its first tour must be planned
+# among its obstacles, never in the world before them.
+first_plan="$(grep -m1 'planning .* goals among' "$log" || true)"
+if [ -n "$first_plan" ] && grep -q 'among 0 obstacles' <<<"$first_plan"; then
+  echo "demo.sh: the first tour was planned among 0 obstacles" >&2
+  [ "$status" = 0 ] && status=1
+fi
 rm -f "$log"
 exit "$status"
