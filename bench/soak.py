@@ -343,7 +343,8 @@ def run(cycles: int, seed: int, domain: int, budget: float, timeout: float, star
             rss.append(rss_kib(pid))
             cycle_times.append(time.monotonic() - t_c)
             if (c + 1) % 100 == 0:
-                print(f"cycle {c + 1}/{cycles}: RSS {rss[-1] / 1024:.1f} MiB, {dict(outcomes)}", flush=True)
+                print(f"cycle {c + 1}/{cycles}: RSS {rss[-1] / 1024:.1f} MiB, {dict(outcomes)}, "
+                      f"plans in an earlier cycle's world {stale}", flush=True)
         alive = soak.proc.poll() is None
         t_loop = time.monotonic() - t_all
     finally:

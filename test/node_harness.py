@@ -128,12 +128,12 @@ class NodeHarness:
 
     def close(self) -> None:
         self.executor.shutdown()
+        self.thread.join(timeout=10)  # the spin has ended: nothing is destroyed under it
         if self.node is not None:
             self.node.destroy_node()
         self.client.destroy_node()
         self.other.destroy_node()
         self.ctx.try_shutdown()
-        self.thread.join(timeout=10)
 
     # ------------------------------------------------------------------ calls
     def call(self, cli: Any, req: Any, what: str, timeout: float = TIMEOUT) -> Any:

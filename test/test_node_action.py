@@ -219,6 +219,7 @@ def test_a_plan_whose_action_client_is_gone_is_canceled(ros_factory):
     import os
 
     from rclpy.action import ActionClient
+    from rclpy.node import Node
 
     from pathcoord_interfaces.action import ComputeTour
     from pathcoord_ros.ros.client import tour_goal, tour_request
@@ -233,7 +234,11 @@ def test_a_plan_whose_action_client_is_gone_is_canceled(ros_factory):
     ros.publish(ros.client.create_publisher(MarkerArray, f"{ns}/obstacles", LATCHED_QOS),
                 MarkerArray(markers=scene_markers(scene)))
     wait_for(lambda: len(node.inputs()["obstacles"]) == len(scene.obstacles), "the obstacles")
-    gone = ActionClient(ros.other, ComputeTour, f"{ns}/compute_tour")
+    # the client on a node of its own, which goes away as a process's would: out of the
+    # executor first, then destroyed (never destroyed under a spinning executor)
+    gone_node = Node("orphaning_client", context=ros.ctx)
+    ros.executor.add_node(gone_node)
+    gone = ActionClient(gone_node, ComputeTour, f"{ns}/compute_tour")
     wait_for(gone.server_is_ready, "the action server")
     sent = gone.send_goal_async(tour_goal(tour_request(goals=scene.goals)))
     wait_for(sent.done, "the goal response")
@@ -241,7 +246,9 @@ def test_a_plan_whose_action_client_is_gone_is_canceled(ros_factory):
     wait_for(node.is_planning, "the plan to start")
     published = ros.latched(Path, f"{ns}/tour")
     t0 = time.monotonic()
-    gone.destroy()  # the client is gone
+    ros.executor.remove_node(gone_node)
+    time.sleep(0.2)
+    gone_node.destroy_node()  # the client is gone
     wait_for(lambda: not node.is_planning(), "the orphaned plan to be canceled", timeout=20.0)
     print(f"the orphaned plan stopped {time.monotonic() - t0:.3f} s after its client was destroyed "
           f"(budget {node.current_params()['planning.time_budget']:g} s)")
