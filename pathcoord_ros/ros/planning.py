@@ -1,9 +1,10 @@
 """Running one plan for the node: its stop, its worker thread, one plan at a time.
 
 - :class:`PlanStop` is why and whether a plan must stop: canceled (by its caller, a
-  preempting goal, a client that is gone, deactivation, shutdown) or past its budget.
-  The core checks it at its stages and chunks, so a plan stops by itself within one
-  chunk of legs.
+  preempting goal, a client that is gone, deactivation, shutdown) or past its budget. It
+  holds the core's one stop condition (:class:`~..core.base.termination.Termination`, a
+  deadline combined with a cancel), which the core's loops check, so a plan stops by
+  itself within a fraction of a second; the node's cancel is ``cancel.cancel()``.
 - :func:`run_plan` runs the plan in a daemon thread and waits for it. The one forced stop
   of the node lives here, as a safety net for a stage that does not check in time: past
   ``budget + budget_grace`` (or :data:`CANCEL_GRACE` after a cancel) an exception is
@@ -24,7 +25,7 @@ from collections.abc import Callable
 from typing import Any, TypeVar
 
 from ..core.base.errors import BudgetExceeded, PlanCanceled, PlanningError
-from ..core.base.progress import Progress
+from ..core.base.termination import Termination
 from . import tour_answer as answer
 from .tour_answer import NodeStopped
 
@@ -45,47 +46,45 @@ class ForcedCancel(PlanCanceled):
 
 
 class PlanStop:
-    """The stop of one plan: a deadline (``time.monotonic()``, None: none) and a cancel
-    that any thread may set, with the reason and the answer's code."""
+    """The stop of one plan: :attr:`termination`, the core's condition (the deadline, a
+    ``time.monotonic()`` instant or None, combined with a cancel that any thread may set),
+    and why it was canceled (the reason and the answer's code)."""
 
     def __init__(self, deadline: float | None = None) -> None:
-        self.deadline = deadline
-        self._canceled = threading.Event()
+        self._cancel = Termination.cancellable()
         self.reason = ""
         self.code = answer.CANCELED
+        self.deadline = deadline
+
+    @property
+    def deadline(self) -> float | None:
+        """The plan's deadline (``time.monotonic()``; None: none)."""
+        return self.termination.deadline
+
+    @deadline.setter
+    def deadline(self, value: float | None) -> None:
+        self.termination = Termination.at(value) | self._cancel
 
     def cancel(self, reason: str, code: int = answer.CANCELED) -> None:
         """Stop the plan at its next check; the first reason given is kept."""
-        if not self._canceled.is_set():
+        if not self._cancel.canceled:
             self.reason, self.code = reason, code
-            self._canceled.set()
+            self._cancel.cancel()
 
     @property
     def canceled(self) -> bool:
         """True once :meth:`cancel` was called."""
-        return self._canceled.is_set()
+        return self._cancel.canceled
 
     def should_stop(self) -> bool:
         """Canceled, or past the deadline."""
-        return self.canceled or (self.deadline is not None and time.monotonic() > self.deadline)
+        return self.termination.should_stop()
 
     def error(self) -> Exception:
         """The exception a canceled plan ends with (its code: CANCELED, NOT_ACTIVE, SHUTTING_DOWN)."""
         if self.code == answer.CANCELED:
             return PlanCanceled(self.reason)
         return NodeStopped(self.reason, self.code)
-
-    def watch(self, progress: Callable[[Progress], None] | None) -> Callable[[Progress], None]:
-        """A progress callback for the core that stops the plan at its next event once
-        canceled (by raising PlanCanceled, which unwinds the plan) after passing the event on."""
-
-        def report(ev: Progress) -> None:
-            if progress is not None:
-                progress(ev)
-            if self.canceled:
-                raise PlanCanceled(self.reason)
-
-        return report
 
 
 def _async_raise(thread_id: int, exc_type: type[BaseException]) -> bool:

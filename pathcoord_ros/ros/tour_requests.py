@@ -201,8 +201,8 @@ class TourRequests:
         a tour the planner did not verify (``planning.verify`` false) is verified here, so
         that no tour leaves the node unchecked."""
         mesh_kw = {"meshes": snap.meshes} if snap.meshes else {}
-        result = planner.plan_request(snap.obstacles, snap.goals, snap.start, snap.params, stop.deadline,
-                                      progress=stop.watch(progress), cache=self.leg_cache, **mesh_kw)
+        result = planner.plan_request(snap.obstacles, snap.goals, snap.start, snap.params, stop.termination,
+                                      progress=progress, cache=self.leg_cache, **mesh_kw)
         if not result.verified:
             try:
                 planner.verify_tour_path(snap.obstacles, snap.params["robot_radius"], result.tour_path, **mesh_kw)
@@ -303,7 +303,7 @@ class TourRequests:
             stop.deadline = self._deadline(t0, snap.params)
             self.node.track_path_stop(stop)
             length, points = run_plan(
-                lambda: planner.plan_single_path(snap.obstacles, p, q, snap.params, stop.deadline,
+                lambda: planner.plan_single_path(snap.obstacles, p, q, snap.params, stop.termination,
                                                  **({"meshes": snap.meshes} if snap.meshes else {})),
                 stop, self._hard_deadline(stop.deadline), None, self.log)
             response.plan = conv.points_to_path(points, frame, stamp, final_orientation=_heading(request.goal))
