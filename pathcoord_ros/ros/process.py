@@ -101,13 +101,14 @@ def run_node(make_node: Callable[[], Any], args: list[str] | None = None, exit_p
     plain and the lifecycle node's console scripts."""
     name = "path_coordinator"
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    sig = StopSignal().install()
+    sig = StopSignal()
     node: Any = None
     executor = MultiThreadedExecutor(num_threads=EXECUTOR_THREADS)
     status = 0
     steps: dict[str, float] = {}
     try:
-        node = make_node()
+        node = make_node()  # Ctrl-C while it starts (the kernels load): KeyboardInterrupt, at once
+        sig.install()  # from now on a signal shuts the node down in order
         name = node.get_name()
         executor.add_node(node)
         spin_until_stopped(node, executor, sig.event)
