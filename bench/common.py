@@ -198,6 +198,71 @@ class WarningLog:
         return [f"{k} x{n}" for k, n in seen.items()]
 
 
+# ----------------------------------------------------------------------------- older trees
+#: Where the modules of the core's rooms (issue 18) were before: a benchmark's child that
+#: imports the new names can run an older tree (``git archive`` of an earlier commit).
+OLD_LAYOUT: dict[str, tuple[str, ...]] = {
+    "pathcoord_ros.core.base.errors": ("pathcoord_ros.core.errors",),
+    "pathcoord_ros.core.base.params": ("pathcoord_ros.core.params",),
+    "pathcoord_ros.core.base.progress": ("pathcoord_ros.core.progress",),
+    "pathcoord_ros.core.world.geometry": ("pathcoord_ros.core.geometry",),
+    "pathcoord_ros.core.world.world": ("pathcoord_ros.core.world",),
+    "pathcoord_ros.core.world.spatial": ("pathcoord_ros.core.spatial",),
+    "pathcoord_ros.core.world.seams": ("pathcoord_ros.core.seams",),
+    "pathcoord_ros.core.world.mesh": ("pathcoord_ros.core.mesh",),
+    "pathcoord_ros.core.world.scene": ("pathcoord_ros.core.scene",),
+    "pathcoord_ros.core.legs.vgraph": ("pathcoord_ros.core.vgraph",),
+    "pathcoord_ros.core.legs.rca": ("pathcoord_ros.core.rca",),
+    "pathcoord_ros.core.legs.mga": ("pathcoord_ros.core.mga",),
+    "pathcoord_ros.core.legs.avoidance": ("pathcoord_ros.core.pairwise",),
+    "pathcoord_ros.core.legs.leg": ("pathcoord_ros.core.legs", "pathcoord_ros.core.pairwise"),
+    "pathcoord_ros.core.legs.cache": ("pathcoord_ros.core.legcache",),
+    "pathcoord_ros.core.legs.executor": ("pathcoord_ros.core.executor",),
+    "pathcoord_ros.core.tour.hopfield": ("pathcoord_ros.core.hopfield",),
+    "pathcoord_ros.core.tour.tsp": ("pathcoord_ros.core.tsp",),
+    "pathcoord_ros.core.tour.localsearch": ("pathcoord_ros.core.localsearch",),
+    "pathcoord_ros.core.tour.tour": ("pathcoord_ros.core.tour",),
+    "pathcoord_ros.core.coordinator.lazy": ("pathcoord_ros.core.lazy",),
+    "pathcoord_ros.core.coordinator.planner": ("pathcoord_ros.core.planner",),
+    "pathcoord_ros.core.coordinator.verify": ("pathcoord_ros.core.verify",),
+    "pathcoord_ros.core.coordinator.warmup": ("pathcoord_ros.core.warmup",),
+}
+
+#: Source that, run first in a child interpreter whose ``pathcoord_ros`` is an older tree
+#: (no ``core.base``), makes the new module names lead to the old modules; in a tree with
+#: the rooms it does nothing.
+LAYOUT_SHIM = r"""
+import importlib as _il, importlib.util as _ilu, sys as _sys, types as _types
+if _ilu.find_spec("pathcoord_ros") is not None and _ilu.find_spec("pathcoord_ros.core.base") is None:
+    _olds = {old}
+    for _n in sorted({{o for v in _olds.values() for o in v}}):
+        _il.import_module(_n)                    # the old package, its imports bound
+    def _alias(name, olds):
+        m = _types.ModuleType(name)
+        m.__path__ = []
+        srcs = [_sys.modules[o] for o in olds]
+        def _ga(attr, _name=name, _srcs=srcs):
+            if _name + "." + attr in _sys.modules:
+                return _sys.modules[_name + "." + attr]
+            for s in _srcs:
+                if hasattr(s, attr):
+                    return getattr(s, attr)
+            raise AttributeError(attr)
+        m.__getattr__ = _ga
+        return m
+    _rooms = {{n.rsplit(".", 1)[0] for n in _olds}}
+    for _r in sorted(_rooms):
+        _sys.modules[_r] = _alias(_r, [_r] if _r in _sys.modules else [])
+    for _new, _o in _olds.items():
+        _sys.modules[_new] = _alias(_new, _o)
+"""
+
+
+def layout_shim() -> str:
+    """:data:`LAYOUT_SHIM` with :data:`OLD_LAYOUT` filled in (ready to prepend to a child's source)."""
+    return LAYOUT_SHIM.format(old=repr(OLD_LAYOUT))
+
+
 # ----------------------------------------------------------------------------- isolation
 def run_child_script(source: str, root: str, job: dict[str, Any], timeout: float) -> dict[str, Any]:
     """Run the Python ``source`` (with ``{root}`` formatted in) in a fresh interpreter in
@@ -206,7 +271,7 @@ def run_child_script(source: str, root: str, job: dict[str, Any], timeout: float
     side-by-side benchmarks' way to import the package from another tree (a ``git
     archive`` of an earlier commit) as from this one."""
     try:
-        r = subprocess.run([sys.executable, "-c", source.format(root=root), json.dumps(job)], cwd=root,
+        r = subprocess.run([sys.executable, "-c", layout_shim() + source.format(root=root), json.dumps(job)], cwd=root,
                            capture_output=True, text=True, timeout=timeout)
     except subprocess.TimeoutExpired:
         return {"error": f"timed out after {timeout:.0f} s"}

@@ -43,6 +43,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from bench.common import (  # noqa: E402
     ROOT,
     SCENES,
+    layout_shim,
     load_json,
     log,
     machine_stamp,
@@ -259,6 +260,7 @@ def bench_cold_start() -> dict[str, Any]:
 _PROFILE = """
 import cProfile, json, sys, time
 sys.path.insert(0, sys.argv[1])
+#LAYOUT_SHIM
 from bench.scenegen import generate_scene
 from pathcoord_ros.core.base.params import Params
 from pathcoord_ros.core.coordinator.planner import plan
@@ -322,7 +324,8 @@ def bench_profile(before_rev: str) -> list[dict[str, Any]]:
         for n, m, kind in ((50, 50, "shelf"), (20, 100, "rock")):
             for label, tree in (("before", str(before)), ("after", str(ROOT))):
                 prof = str(Path(tmp) / f"{label}_{kind}.prof")
-                p = subprocess.run([sys.executable, "-c", _PROFILE, tree, str(n), str(m), kind, prof],
+                src = _PROFILE.replace("#LAYOUT_SHIM\n", layout_shim())
+                p = subprocess.run([sys.executable, "-c", src, tree, str(n), str(m), kind, prof],
                                    cwd=tmp, capture_output=True, text=True, timeout=3600)
                 if p.returncode != 0:
                     rows.append({"scene": f"{n} x {m} {kind}", "version": label, "error": p.stderr[-800:]})
