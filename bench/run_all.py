@@ -5,7 +5,8 @@
     .venv/bin/python bench/run_all.py --only pairwise,ompl   # re-measure some sections
     .venv/bin/python bench/run_all.py --render   # only rebuild BENCHMARKS.md from bench/results/*.json
 
-Sections: ``pairwise`` (bench/pairwise.py), ``tour`` (bench/tour.py, run through its CLI
+Sections: ``layout`` (bench/layout.py: the layout move's answers and speed against the flat core),
+``pairwise`` (bench/pairwise.py), ``tour`` (bench/tour.py, run through its CLI
 with ``--json``; its rows are turned into markdown here), ``ompl`` (bench/vs_ompl.py),
 ``scaling`` (bench/scaling.py), ``kernels`` (bench/kernels.py: the compiled kernels against
 the former numpy code), ``legs`` (bench/legs.py: whole scenes and budgets before/after the
@@ -31,7 +32,7 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from bench import kernels, legs, many_goals, meshes, mga_speed, pairwise, replan, scaling, vs_ompl  # noqa: E402
+from bench import kernels, layout, legs, many_goals, meshes, mga_speed, pairwise, replan, scaling, vs_ompl  # noqa: E402
 from bench.common import (  # noqa: E402
     RESULTS,
     ROOT,
@@ -45,7 +46,7 @@ from bench.common import (  # noqa: E402
     stamp_line,
 )
 
-SECTIONS = ("pairwise", "tour", "ompl", "scaling", "kernels", "legs", "mga_speed", "many_goals", "replan",
+SECTIONS = ("layout", "pairwise", "tour", "ompl", "scaling", "kernels", "legs", "mga_speed", "many_goals", "replan",
             "node_latency", "soak", "meshes")
 
 # Sections measured by colleagues' scripts that write their own markdown into bench/results/:
@@ -210,7 +211,7 @@ Each section is stamped with the machine and date of its own measurement.
 
 def render_all() -> str:
     shas = set()
-    for name in ("pairwise.json", "tour_meta.json", "vs_ompl.json", "scaling.json", "kernels.json", "legs.json",
+    for name in ("layout.json", "pairwise.json", "tour_meta.json", "vs_ompl.json", "scaling.json", "kernels.json", "legs.json",
                  "mga_speed.json", "meshes.json", "many_goals.json", "replan.json",
                  *(f"{sec}_meta.json" for sec in NODE_SECTIONS)):
         d = load_json(name)
@@ -222,6 +223,8 @@ def render_all() -> str:
         parts.append(f"**Note: the sections below measured different versions of the core** "
                      f"({', '.join(sorted(shas - {None}))}); see each section's stamp.")
     parts.append("")
+    ly = load_json("layout.json")
+    parts.append(layout.render(ly) if ly else "## The layout move (issue 18)\n\nNot measured yet.\n")
     p = load_json("pairwise.json")
     parts.append(pairwise.render(p) if p else "## Pairwise paths (issue 2)\n\nNot measured yet.\n")
     parts.append(render_tour(load_json("tour_meta.json"), load_json("tour.json")))
@@ -265,7 +268,9 @@ def main(argv: list[str] | None = None) -> int:
     for sec in todo:
         ts = time.perf_counter()
         log(f"run_all: section {sec}")
-        if sec == "pairwise":
+        if sec == "layout":
+            save_json("layout.json", layout.run(repeats=1 if args.quick else 3))
+        elif sec == "pairwise":
             save_json("pairwise.json", pairwise.run(args.quick))
         elif sec == "tour":
             run_tour(args.quick)
@@ -291,7 +296,7 @@ def main(argv: list[str] | None = None) -> int:
             save_json("replan.json", replan.run(args.quick))
         else:
             run_script_section(sec, args.quick)
-        name = {"pairwise": "pairwise.json", "tour": "tour_meta.json", "ompl": "vs_ompl.json",
+        name = {"layout": "layout.json", "pairwise": "pairwise.json", "tour": "tour_meta.json", "ompl": "vs_ompl.json",
                 "scaling": "scaling.json", "kernels": "kernels.json", "legs": "legs.json",
                 "mga_speed": "mga_speed.json", "meshes": "meshes.json", "many_goals": "many_goals.json",
                 "replan": "replan.json"}.get(sec, f"{sec}_meta.json")
