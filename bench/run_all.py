@@ -211,8 +211,8 @@ Each section is stamped with the machine and date of its own measurement.
 
 def render_all() -> str:
     shas = set()
-    for name in ("layout.json", "pairwise.json", "tour_meta.json", "vs_ompl.json", "scaling.json", "kernels.json", "legs.json",
-                 "mga_speed.json", "meshes.json", "many_goals.json", "replan.json",
+    for name in ("layout.json", "pairwise.json", "tour_meta.json", "vs_ompl.json", "scaling.json", "kernels.json",
+                 "legs.json", "mga_speed.json", "meshes.json", "many_goals.json", "replan.json",
                  *(f"{sec}_meta.json" for sec in NODE_SECTIONS)):
         d = load_json(name)
         if d is not None:
