@@ -7,7 +7,8 @@ root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 "$root/scripts/venv.sh" requirements-ray.txt
 cd "$root"
 .venv/bin/ruff check pathcoord_ros test bench
-# A private ROS domain, so that parallel runs on one machine do not hear each other.
-export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( ($$ % 88) + 10 ))}"  # 10..97; test modules add 0..4 (<= 101)
+# ROS: the tests take domains of their own (domain_coordinator: never one another run holds)
+# and keep the in-process node tests' discovery within the process (test/conftest.py), so
+# runs at once on one machine, or beside a robot stack, never hear each other.
 export MPLBACKEND=Agg
 exec .venv/bin/python -m pytest -q "$@"

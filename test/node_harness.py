@@ -1,24 +1,24 @@
 """The one in-process harness of the node tests (test_node, test_node_concurrency,
 test_hardening, ...).
 
-Each :class:`NodeHarness` is an isolated rclpy Context on the tests' private ROS domain
-(``ROS_DOMAIN_ID`` when set, as scripts/test.sh does; else one derived from the process
-id): two client nodes and, once :meth:`NodeHarness.start_node` has run, the node under
-test, all spinning in one MultiThreadedExecutor on a background thread, while the test
-thread publishes, calls services and actions and waits for conditions. No launch_testing.
+Each :class:`NodeHarness` is an isolated rclpy Context on this test run's own ROS domain
+(common.ros_domain) with no discovery beyond the Context (common.IN_PROCESS_DISCOVERY:
+another test run, another Context or a robot stack on the same machine can neither see
+its nodes nor be seen): two client nodes and, once :meth:`NodeHarness.start_node` has
+run, the node under test, all spinning in one MultiThreadedExecutor on a background
+thread, while the test thread publishes, calls services and actions and waits for
+conditions. No launch_testing.
 """
 
 from __future__ import annotations
 
-import os
 import threading
 import time
 from collections.abc import Callable, Iterator
 from typing import Any
 
 import numpy as np
-import rclpy
-from common import ros_domain
+from common import init_context, ros_domain
 from geometry_msgs.msg import PoseArray, PoseStamped
 from nav_msgs.msg import Path
 from nav_msgs.srv import GetPlan
@@ -35,11 +35,8 @@ from pathcoord_ros.core.geometry import ConvexPolyhedron
 from pathcoord_ros.ros import conversions as conv
 from pathcoord_ros.ros.node import LATCHED_QOS, PathCoordinator
 
-#: The private ROS domain of the in-process node tests (subprocesses inherit it): within
-#: 0..101, the range the ROS documentation calls safe (see common.ros_domain).
+#: The ROS domain of the in-process node tests: this run's own (see common.ros_domain).
 DOMAIN = ros_domain(0)
-os.environ["ROS_DOMAIN_ID"] = str(DOMAIN)
-os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 FRAME = "map"
 TIMEOUT = 40.0
@@ -67,8 +64,7 @@ class NodeHarness:
     """One isolated ROS context: clients (``client``, ``other``) and the node under test."""
 
     def __init__(self, name: str = "test_client", threads: int = 8) -> None:
-        self.ctx = rclpy.Context()
-        rclpy.init(context=self.ctx, domain_id=DOMAIN)
+        self.ctx = init_context(DOMAIN)
         self.client = Node(name, context=self.ctx)
         self.other = Node(name + "_2", context=self.ctx)
         self.executor = MultiThreadedExecutor(num_threads=threads, context=self.ctx)

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import pytest
 import yaml
-from common import ros_domain
+from common import process_env, ros_domain
 
 ROOT = Path(__file__).resolve().parents[1]
 PKG = "pathcoord_ros"
@@ -53,10 +53,7 @@ def site_packages(pre: Path) -> Path:
 
 def installed_env(pre: Path) -> dict[str, str]:
     """The environment a sourced install space gives: its prefix and its site-packages only."""
-    env = dict(os.environ, AMENT_PREFIX_PATH=str(pre), PYTHONPATH=str(site_packages(pre)),
-               ROS_DOMAIN_ID=str(DOMAIN), PYTHONUNBUFFERED="1", RCUTILS_LOGGING_BUFFERED_STREAM="0")
-    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    return env
+    return process_env(DOMAIN, AMENT_PREFIX_PATH=str(pre), PYTHONPATH=str(site_packages(pre)))
 
 
 def test_ament_layout(prefix, monkeypatch):

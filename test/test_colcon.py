@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import rclpy
-from common import REPO, ros_domain
+from common import PROCESS_DISCOVERY, REPO, init_context, process_env, ros_domain
 from rclpy.executors import SingleThreadedExecutor
 
 from pathcoord_interfaces.srv import PlanTour
@@ -43,11 +43,10 @@ pytestmark = pytest.mark.skipif(not COLCON.exists() or shutil.which("cmake") is 
 
 def underlay_env() -> dict[str, str]:
     """The environment of a shell with the ROS underlay (here: the venv) sourced."""
-    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "AMENT_PREFIX_PATH", "CMAKE_PREFIX_PATH")}
+    env = {k: v for k, v in process_env(DOMAIN).items()
+           if k not in ("PYTHONPATH", "AMENT_PREFIX_PATH", "CMAKE_PREFIX_PATH")}
     env.update(PATH=f"{VENV / 'bin'}{os.pathsep}{env.get('PATH', '')}", AMENT_PREFIX_PATH=str(VENV),
-               CMAKE_PREFIX_PATH=str(VENV), ROS_DOMAIN_ID=str(DOMAIN), PYTHONUNBUFFERED="1",
-               RCUTILS_LOGGING_BUFFERED_STREAM="0")
-    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+               CMAKE_PREFIX_PATH=str(VENV))
     return env
 
 
@@ -97,8 +96,7 @@ def test_colcon_installed_node_runs_and_answers_plan_tour(workspace, tmp_path):
     lines: list[str] = []
     reader = threading.Thread(target=lambda: lines.extend(ln.rstrip("\n") for ln in proc.stdout), daemon=True)
     reader.start()
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=DOMAIN)
+    ctx = init_context(DOMAIN, PROCESS_DISCOVERY)
     node = rclpy.create_node("colcon_test_client", context=ctx)
     executor = SingleThreadedExecutor(context=ctx)
     executor.add_node(node)

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import signal
 import subprocess
 import sys
@@ -23,7 +22,7 @@ import numpy as np
 import pytest
 import rclpy
 from action_msgs.msg import GoalStatus
-from common import ros_domain
+from common import PROCESS_DISCOVERY, init_context, process_env, ros_domain
 from geometry_msgs.msg import PoseArray
 from lifecycle_msgs.msg import Transition
 from lifecycle_msgs.srv import ChangeState
@@ -42,8 +41,6 @@ from pathcoord_ros.ros import conversions as conv
 from pathcoord_ros.ros.node import INPUT_QOS, LATCHED_QOS
 
 DOMAIN = ros_domain(1)
-os.environ["ROS_DOMAIN_ID"] = str(DOMAIN)
-os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 ROOT = FsPath(__file__).resolve().parents[1]
 BIN = FsPath(sys.executable).parent
@@ -67,9 +64,7 @@ def box_markers() -> MarkerArray:
 
 
 def child_env() -> dict[str, str]:
-    env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN), PYTHONUNBUFFERED="1", MPLBACKEND="Agg",
-               RCUTILS_LOGGING_BUFFERED_STREAM="0")
-    return env
+    return process_env(DOMAIN, MPLBACKEND="Agg")
 
 
 class NodeProcess:
@@ -132,8 +127,7 @@ class Client:
     """In-process client in its own Context."""
 
     def __init__(self) -> None:
-        self.ctx = rclpy.Context()
-        rclpy.init(context=self.ctx, domain_id=DOMAIN)
+        self.ctx = init_context(DOMAIN, PROCESS_DISCOVERY)
         self.node = rclpy.create_node("process_test_client", context=self.ctx)
         self.executor = SingleThreadedExecutor(context=self.ctx)
         self.executor.add_node(self.node)

@@ -7,7 +7,6 @@ from __future__ import annotations
 import ast
 import importlib.util
 import re
-import subprocess
 import sys
 import xml.etree.ElementTree as ET
 from pathlib import Path
@@ -30,6 +29,7 @@ PYTHON_KEYS = {
     "hypothesis": "python3-hypothesis",
     "numba": "python3-numba",
     "platformdirs": "python3-platformdirs",
+    "domain_coordinator": "domain_coordinator",  # a ROS package (ament_cmake_ros)
 }
 #: Imported modules that rosdistro has no key for: pip-only, pinned in requirements.txt
 #: (the README says to pip-install them on a Jazzy system); never declared in package.xml.
@@ -106,10 +106,12 @@ def test_package_xml_declares_every_import_by_its_rosdep_key():
     assert not bad, f"not rosdep keys (rosdep install fails): {sorted(bad)}"
 
 
-def test_test_domains_are_within_the_safe_range(monkeypatch):
-    # Each module's domain: the test command's ROS_DOMAIN_ID plus 0..4, never above 101.
-    assert max(ros_domain(k) for k in range(5)) <= MAX_SAFE_DOMAIN_ID
-    for name in ("node_harness", "test_node_process", "test_ament_install"):
+def test_test_domains_are_the_runs_own_and_within_the_safe_range():
+    # Each module's domain is handed out by domain_coordinator (test/common.py), within the
+    # safe range and distinct; test/test_ros_isolation.py shows another process gets others.
+    domains = [ros_domain(k) for k in range(5)]
+    assert len(set(domains)) == 5 and all(1 <= d <= MAX_SAFE_DOMAIN_ID for d in domains)
+    for name in ("node_harness", "test_node_process", "test_ament_install", "test_colcon"):
         spec = importlib.util.find_spec(name)
         assert spec is not None and spec.origin is not None
         tree = ast.parse(Path(spec.origin).read_text())
@@ -117,17 +119,9 @@ def test_test_domains_are_within_the_safe_range(monkeypatch):
                    and any(isinstance(t, ast.Name) and t.id == "DOMAIN" for t in n.targets)]
         assert len(assigns) == 1, f"{name}: one module-level DOMAIN"
         mod = __import__(name)
-        assert 0 <= mod.DOMAIN <= MAX_SAFE_DOMAIN_ID, f"{name}.DOMAIN = {mod.DOMAIN}"
-    # The test command's default: $(( ($$ % N) + M )), at most 101 - 4 for the offsets.
-    text = (REPO / "scripts" / "test.sh").read_text()
-    m = re.search(r"ROS_DOMAIN_ID:-\$\(\( \(\$\$ % (\d+)\) \+ (\d+) \)\)", text)
-    assert m, "scripts/test.sh sets no default ROS_DOMAIN_ID of the form $(( ($$ % N) + M ))"
-    n, base = int(m.group(1)), int(m.group(2))
-    assert base >= 0 and base + n - 1 + 4 <= MAX_SAFE_DOMAIN_ID
-    for pid in (1, 12345, 4_194_303):  # and the shell agrees
-        out = subprocess.run(["bash", "-c", f"echo $(( ({pid} % {n}) + {base} ))"], capture_output=True,
-                             text=True, check=True).stdout
-        assert int(out) + 4 <= MAX_SAFE_DOMAIN_ID
+        assert mod.DOMAIN in domains, f"{name}.DOMAIN = {mod.DOMAIN} is not one of this run's"
+    # The test command leaves the domain to the tests (a derived one could be another run's).
+    assert "ROS_DOMAIN_ID" not in (REPO / "scripts" / "test.sh").read_text()
 
 
 LAUNCH_FILE = REPO / "launch" / "path_coordinator.launch.py"
