@@ -36,15 +36,18 @@ and the last 100 cycles (flat memory: the two windows agree to a few MiB).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import platform
+import shlex
 import signal
 import subprocess
 import sys
 import tempfile
 import time
 from collections import Counter
+from dataclasses import dataclass, field
 from pathlib import Path as FsPath
 from typing import Any
 
@@ -77,11 +80,21 @@ WORKSPACE = np.array([[0.0, 0.0, 0.0], [10.0, 10.0, 3.0]])
 
 def rss_kib(pid: int) -> int:
     """Resident set size of process ``pid`` in KiB (VmRSS)."""
+    return memory_kib(pid)["VmRSS"]
+
+
+def memory_kib(pid: int) -> dict[str, int]:
+    """VmRSS and its parts RssAnon (heap: what grows in a leak), RssFile, RssShmem of process
+    ``pid``, in KiB (/proc/PID/status)."""
+    out: dict[str, int] = {}
     with open(f"/proc/{pid}/status", encoding="ascii") as f:
         for line in f:
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1])
-    raise RuntimeError(f"no VmRSS for pid {pid}")
+            key = line.split(":", 1)[0]
+            if key in ("VmRSS", "RssAnon", "RssFile", "RssShmem"):
+                out[key] = int(line.split()[1])
+    if "VmRSS" not in out:
+        raise RuntimeError(f"no VmRSS for pid {pid}")
+    return out
 
 
 def random_boxes(rng: np.random.Generator, n: int) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -136,19 +149,57 @@ def periodic_markers(mesh_path: str) -> MarkerArray:
     return MarkerArray(markers=[box, mesh])
 
 
+@dataclass
+class NodeCommand:
+    """How the node under test is started: ``root`` a checkout with its own ``.venv`` (None:
+    this tree's node, from this interpreter's venv), ``prefix`` a command it runs under (a
+    memory profiler: ``heaptrack -o FILE``), ``env`` added variables (an rmw profile),
+    ``ros_args`` more ``--ros-args`` (``-p name:=value``)."""
+
+    root: FsPath | None = None
+    prefix: list[str] = field(default_factory=list)
+    env: dict[str, str] = field(default_factory=dict)
+    ros_args: list[str] = field(default_factory=list)
+
+
+def node_pid(proc: subprocess.Popen) -> int:
+    """The pid of the node's own process: ``proc`` itself, or, under a wrapper that forks
+    (heaptrack), its descendant that runs ``path_coordinator``."""
+    todo, seen = [proc.pid], []
+    while todo:
+        pid = todo.pop()
+        seen.append(pid)
+        try:
+            todo += [int(c) for c in FsPath(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+        except OSError:
+            pass
+    for pid in reversed(seen):
+        try:
+            cmd = FsPath(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        if any(a.endswith(b"path_coordinator") for a in cmd[:3]) and b"heaptrack" not in cmd[0]:
+            return pid
+    return proc.pid
+
+
 class Soak:
     def __init__(self, domain: int, budget: float, failure_dir: str, start_hz: float = 0.0,
-                 obstacles_hz: float = 0.0, log_level: str = "info") -> None:
+                 obstacles_hz: float = 0.0, log_level: str = "info", node: NodeCommand | None = None) -> None:
+        node = node or NodeCommand()
         env = dict(os.environ, ROS_DOMAIN_ID=str(domain), PYTHONUNBUFFERED="1",
                    ROS_AUTOMATIC_DISCOVERY_RANGE=os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST"))
-        exe = FsPath(sys.executable).parent / "path_coordinator"
+        env.update(node.env)
+        root = node.root or ROOT
+        exe = root / ".venv" / "bin" / "path_coordinator" if node.root else FsPath(sys.executable).parent / \
+            "path_coordinator"
         self.log_path = FsPath(failure_dir) / "node.log"
         self.log = open(self.log_path, "w", encoding="utf-8")  # noqa: SIM115 - closed in close()
         self.proc = subprocess.Popen(
-            [str(exe), "--ros-args", "--params-file", str(ROOT / "config" / "path_coordinator.yaml"),
+            [*node.prefix, str(exe), "--ros-args", "--params-file", str(root / "config" / "path_coordinator.yaml"),
              "-p", f"planning.time_budget:={budget!r}", "-p", f"failure_dir:={failure_dir}",
-             "--log-level", log_level],
-            cwd=ROOT, env=env, stdout=self.log, stderr=subprocess.STDOUT)
+             "--log-level", log_level, *node.ros_args],
+            cwd=root, env=env, stdout=self.log, stderr=subprocess.STDOUT)
         self.ctx = rclpy.Context()
         rclpy.init(context=self.ctx, domain_id=domain)
         self.node = rclpy.create_node("soak_client", context=self.ctx)
@@ -198,10 +249,14 @@ class Soak:
 
     def ready(self) -> None:
         if not self.spin_until(lambda: self.tour_cli.service_is_ready()
-                               and self.obstacles_pub.get_subscription_count() > 0, 60.0):
+                               and self.obstacles_pub.get_subscription_count() > 0, 300.0):
             raise RuntimeError(f"the node did not come up; see {self.log_path}")
 
     def close(self) -> None:
+        node = node_pid(self.proc) if self.proc.poll() is None else self.proc.pid
+        if node != self.proc.pid:  # under a wrapper (heaptrack) that does not pass signals on
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(node, signal.SIGINT)
         if self.proc.poll() is None:
             self.proc.send_signal(signal.SIGINT)
             try:
@@ -271,20 +326,21 @@ def log_rates(log_path: FsPath, minutes: float) -> dict[str, Any]:
 
 
 def run(cycles: int, seed: int, domain: int, budget: float, timeout: float, start_hz: float = 30.0,
-        obstacles_hz: float = 5.0, log_level: str = "info") -> dict[str, Any]:
+        obstacles_hz: float = 5.0, log_level: str = "info", node: NodeCommand | None = None) -> dict[str, Any]:
     rng = np.random.default_rng(seed)
     failure_dir = tempfile.mkdtemp(prefix="pathcoord_soak_")
-    soak = Soak(domain, budget, failure_dir, start_hz, obstacles_hz, log_level)
+    soak = Soak(domain, budget, failure_dir, start_hz, obstacles_hz, log_level, node)
     sent = answered = stale = 0
     outcomes: Counter[str] = Counter()
     stale_why: Counter[str] = Counter()
     rss: list[int] = []
+    parts: dict[str, list[int]] = {"RssAnon": [], "RssFile": [], "RssShmem": []}
     plan_times: list[float] = []
     cycle_times: list[float] = []
     t_all = time.monotonic()
     try:
         soak.ready()
-        pid = soak.proc.pid
+        pid = node_pid(soak.proc)
         rss_start = rss_kib(pid)
         for c in range(cycles):
             t_c = time.monotonic()
@@ -330,7 +386,10 @@ def run(cycles: int, seed: int, domain: int, budget: float, timeout: float, star
                 stale_why["planned with an earlier cycle's obstacles"] += 1
             else:
                 outcomes["stale 20 times"] += 1
-            rss.append(rss_kib(pid))
+            mem = memory_kib(pid)
+            rss.append(mem["VmRSS"])
+            for k, v in parts.items():
+                v.append(mem.get(k, 0))
             cycle_times.append(time.monotonic() - t_c)
             if (c + 1) % 100 == 0:
                 print(f"cycle {c + 1}/{cycles}: RSS {rss[-1] / 1024:.1f} MiB, {dict(outcomes)}", flush=True)
@@ -363,8 +422,28 @@ def run(cycles: int, seed: int, domain: int, budget: float, timeout: float, star
         "start_hz": start_hz, "obstacles_hz": obstacles_hz, "node_log_level": log_level,
         "published_beside": dict(soak.published), "node_log": logs,
         "rss_kib_per_cycle": rss,
+        **memory_summary(rss, parts),
+        "node_command": {"root": str(node.root) if node and node.root else None,
+                         "prefix": node.prefix if node else [], "env": node.env if node else {},
+                         "ros_args": node.ros_args if node else []},
         "machine": machine(),
     }
+
+
+def memory_summary(rss: list[int], parts: dict[str, list[int]]) -> dict[str, Any]:
+    """The growth the memory target is about: VmRSS (and its anonymous part, the heap) at the
+    end against after the first 100 cycles (the warm-up: kernels, pools, caches filled),
+    both as the mean of 10 cycles, and the growth of every further 100 cycles."""
+    def at(values: list[int], end: int) -> float:
+        return float(np.mean(values[max(0, end - 10):end])) / 1024.0
+
+    out: dict[str, Any] = {f"{k.lower()}_kib_per_cycle": v for k, v in parts.items()}
+    if len(rss) >= 110:
+        out["rss_growth_after_100_mib"] = round(at(rss, len(rss)) - at(rss, 100), 2)
+        out["rss_anon_growth_after_100_mib"] = round(at(parts["RssAnon"], len(rss)) - at(parts["RssAnon"], 100), 2)
+        out["rss_growth_per_100_mib"] = [round(at(rss, e + 100) - at(rss, e), 2)
+                                         for e in range(100, len(rss) - 99, 100)]
+    return out
 
 
 def markdown(r: dict[str, Any]) -> str:
@@ -388,6 +467,10 @@ def markdown(r: dict[str, Any]) -> str:
         (f"node VmRSS, cycles {r['cycles'] - 99}-{r['cycles']} (mean / min / max)",
          f"{la['mean_mib']:.1f} / {la['min_mib']:.1f} / {la['max_mib']:.1f} MiB"),
         ("growth, last 100 vs first 100 (means)", f"{r['rss_growth_mib']:+.2f} MiB"),
+        ("growth after the first 100 cycles: VmRSS / RssAnon (means of 10 cycles)",
+         "-" if "rss_growth_after_100_mib" not in r else f"{r['rss_growth_after_100_mib']:+.2f} / "
+         f"{r['rss_anon_growth_after_100_mib']:+.2f} MiB (per 100 cycles: "
+         + ", ".join(f"{v:+.1f}" for v in r["rss_growth_per_100_mib"]) + ")"),
         ("node VmRSS, cycles 101-200 (mean / min / max; after the warm-up)",
          "-" if not r["rss_second_100"] else f"{r['rss_second_100']['mean_mib']:.1f} / "
          f"{r['rss_second_100']['min_mib']:.1f} / {r['rss_second_100']['max_mib']:.1f} MiB"),
@@ -427,10 +510,20 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--log-level", default="info", help="the node's --log-level (default %(default)s)")
     ap.add_argument("--out", default=str(ROOT / "bench" / "results" / "soak.json"))
     ap.add_argument("--md", default=None, help="markdown table (default: --out with .md)")
+    ap.add_argument("--node-root", default=None,
+                    help="run the node of another checkout (its .venv and config), e.g. the previous commit's")
+    ap.add_argument("--node-prefix", default="", help="a command the node runs under, e.g. 'heaptrack -o FILE'")
+    ap.add_argument("--node-env", action="append", default=[], metavar="NAME=VALUE",
+                    help="an environment variable for the node only (repeatable)")
+    ap.add_argument("--node-arg", action="append", default=[], metavar="ARG",
+                    help="one more --ros-args argument for the node (repeatable: --node-arg=-p --node-arg=x:=1)")
     a = ap.parse_args(argv)
     if a.cycles < 1:
         ap.error("--cycles must be >= 1")
-    r = run(a.cycles, a.seed, a.domain, a.budget, a.timeout, a.start_hz, a.obstacles_hz, a.log_level)
+    node = NodeCommand(root=FsPath(a.node_root).resolve() if a.node_root else None,
+                       prefix=shlex.split(a.node_prefix), env=dict(e.split("=", 1) for e in a.node_env),
+                       ros_args=a.node_arg)
+    r = run(a.cycles, a.seed, a.domain, a.budget, a.timeout, a.start_hz, a.obstacles_hz, a.log_level, node)
     out = FsPath(a.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(r, indent=1) + "\n")
