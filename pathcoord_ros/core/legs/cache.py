@@ -50,13 +50,14 @@ from typing import Any
 
 import numpy as np
 
-from .errors import InputError
-from .geometry import ConvexPolyhedron
-from .legs import PreparedScene, leg_params_key, plan_legs
-from .pairwise import PairPath
-from .params import Params
-from .progress import Reporter
-from .world import World
+from ..base.errors import InputError
+from ..base.params import Params
+from ..base.progress import Reporter
+from ..base.termination import NEVER, Termination
+from ..world.geometry import ConvexPolyhedron
+from ..world.world import World
+from .avoidance import PairPath
+from .leg import PreparedScene, leg_params_key, plan_legs
 
 #: Version of the serialised form (:meth:`LegCache.to_json`).
 FORMAT_VERSION = 1
@@ -347,14 +348,14 @@ class LegCache:
         return {pr: out[pr] for pr in pairs}
 
     def plan_legs(self, prepared: PreparedScene, points: np.ndarray, pairs: Sequence[tuple[int, int]],
-                  params: Params, deadline: float | None = None, reporter: Reporter | None = None,
+                  params: Params, stop: Termination = NEVER, reporter: Reporter | None = None,
                   traces: dict[tuple[int, int], list] | None = None) -> dict[tuple[int, int], PairPath]:
         """:func:`~.legs.plan_legs` through the cache (same signature and answer): the known
         legs from the cache, the rest planned (with the same point indices, so exactly as
         from scratch) and stored. Pairs with a trace are always planned. Call
         :meth:`update` for ``prepared`` first."""
         return self.serve(points, pairs,
-                          lambda todo: plan_legs(prepared, points, todo, params, deadline=deadline,
+                          lambda todo: plan_legs(prepared, points, todo, params, stop=stop,
                                                  reporter=reporter, traces=traces),
                           reporter=reporter, force=list(traces or ()))
 
@@ -652,24 +653,8 @@ def ellipsoid_clear(P: np.ndarray, Q: np.ndarray, L: np.ndarray, V: np.ndarray, 
         u = u[~proven]
         if not len(u):
             break
-        s = V[s_idx[~proven]]
-        xu = x[u]
-        d = s - xu
-        # exact line search on the convex f(x + t d), t in [0, 1]: bisection on the derivative
-        a_ = np.zeros(len(u))
-        b_ = np.ones(len(u))
-        pu, qu = p[u], q[u]
-        for _ in range(40):
-            t = 0.5 * (a_ + b_)
-            y = xu + t[:, None] * d
-            dp, dq = y - pu, y - qu
-            der = np.einsum("ij,ij->i", dp / np.maximum(np.linalg.norm(dp, axis=1), 1e-300)[:, None] +
-                            dq / np.maximum(np.linalg.norm(dq, axis=1), 1e-300)[:, None], d)
-            pos = der > 0
-            b_ = np.where(pos, t, b_)
-            a_ = np.where(pos, a_, t)
-        y = xu + (0.5 * (a_ + b_))[:, None] * d
-        fy = np.linalg.norm(y - pu, axis=1) + np.linalg.norm(y - qu, axis=1)
+        y = _line_minimum(x[u], V[s_idx[~proven]], p[u], q[u])
+        fy = np.linalg.norm(y - p[u], axis=1) + np.linalg.norm(y - q[u], axis=1)
         better = fy < fx[u]
         x[u[better]] = y[better]
         fx[u[better]] = fy[better]
@@ -678,3 +663,21 @@ def ellipsoid_clear(P: np.ndarray, Q: np.ndarray, L: np.ndarray, V: np.ndarray, 
         undecided[u[now_met]] = False
     out[act] = ~met & ~undecided
     return out
+
+
+def _line_minimum(x: np.ndarray, s: np.ndarray, p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Per row, the minimiser of the convex ``f(x + t (s - x)) = |y - p| + |y - q|`` over
+    t in [0, 1]: an exact line search, by bisection on the derivative (40 halvings)."""
+    d = s - x
+    a_ = np.zeros(len(x))
+    b_ = np.ones(len(x))
+    for _ in range(40):
+        t = 0.5 * (a_ + b_)
+        y = x + t[:, None] * d
+        dp, dq = y - p, y - q
+        der = np.einsum("ij,ij->i", dp / np.maximum(np.linalg.norm(dp, axis=1), 1e-300)[:, None] +
+                        dq / np.maximum(np.linalg.norm(dq, axis=1), 1e-300)[:, None], d)
+        pos = der > 0
+        b_ = np.where(pos, t, b_)
+        a_ = np.where(pos, a_, t)
+    return x + (0.5 * (a_ + b_))[:, None] * d

@@ -24,12 +24,23 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
-from .errors import BudgetExceeded
+from ..base.config import Config
+from ..base.params import Params
+from ..base.termination import NEVER, Termination
+from ..world.world import World
 from .mga import BatchEvaluator, MGAConfig, ModifiedGA, PairProblem, PathEvaluator, guide_keys
-from .params import Params
-from .rca import rca_batch
-from .vgraph import GraphPath, ObstacleGraph, VisibilityGraph
-from .world import World
+from .rca import RCAConfig, rca_batch
+from .vgraph import GraphPath, VGraphConfig, VisibilityGraph
+
+
+@dataclass(frozen=True)
+class AvoidanceConfig(Config):
+    """How a blocked leg's edges are selected: ``method`` 'mga' (the paper's) or
+    'exhaustive' (every subset up to ``exhaustive_max_edges`` edges)."""
+
+    SECTION = "pairwise"
+    method: str = "mga"
+    exhaustive_max_edges: int = 3
 
 
 @dataclass
@@ -48,16 +59,6 @@ class PairPath:
     evaluations: int = 0
     graph_length: float | None = None   # the seeding visibility-graph path's length
     time_s: float = 0.0
-
-
-@dataclass
-class PairwiseResult:
-    """All pairwise paths of one plan."""
-
-    lengths: np.ndarray                                   # (m, m), inf where no path
-    paths: dict[tuple[int, int], np.ndarray]              # i < j: points from i to j
-    info: dict[tuple[int, int], PairPath]
-    stats: dict = field(default_factory=dict)
 
 
 def edge_labels(world: World, ids: np.ndarray) -> list[str]:
@@ -301,28 +302,6 @@ def exhaustive_search(evaluator: PathEvaluator, max_edges: int, chunk: int = 409
     return best_bits, bool(np.isfinite(best_len))
 
 
-def shortest_path(world: World, points: np.ndarray, i: int, j: int, params: Params,
-                  graph: VisibilityGraph | None = None, trace: list | None = None,
-                  deadline: float | None = None, scale: float | None = None) -> PairPath:
-    """The shortest collision-free path from ``points[i]`` to ``points[j]`` (MGA + RCA).
-
-    A thin wrapper of :func:`.legs.plan_legs` on the world's prepared scene; ``graph``
-    (a connected :class:`.VisibilityGraph` over ``points``) and ``scale`` bypass the
-    prepared scene (tests and benches that build their own graph)."""
-    from .legs import plan_legs, prepare_scene
-
-    p = np.asarray(points[i], dtype=float)
-    q = np.asarray(points[j], dtype=float)
-    if graph is not None:
-        if not bool(world.segments_blocked(p[None], q[None])[0]):
-            return PairPath(i, j, float(np.linalg.norm(q - p)), np.vstack([p, q]), method="straight")
-        traces = {(i, j): trace} if trace is not None else None
-        return bent_paths(world, points, [(i, j)], params, graph=graph, traces=traces, deadline=deadline,
-                          scale=scale)[(i, j)]
-    traces = {(i, j): trace} if trace is not None else None
-    return plan_legs(prepare_scene(world), points, [(i, j)], params, deadline=deadline, traces=traces)[(i, j)]
-
-
 @dataclass
 class _PairWork:
     """One blocked leg as it goes through the pipeline of :func:`bent_paths`."""
@@ -344,11 +323,9 @@ class _PairWork:
     best: tuple[float, np.ndarray, tuple[int, ...], str] | None = None   # (length, points, edges, method)
 
 
-def _deadline(deadline: float | None, w: _PairWork, stage: str) -> None:
-    """Raise BudgetExceeded naming the pair and the stage once ``deadline`` has passed."""
-    if deadline is not None and time.monotonic() > deadline:
-        raise BudgetExceeded(f"time budget exceeded while planning the path between points {w.i} and {w.j} "
-                             f"({stage})")
+def _deadline(stop: Termination, w: _PairWork, stage: str) -> None:
+    """Stop (BudgetExceeded / PlanCanceled) naming the pair and the stage once ``stop`` holds."""
+    stop.check(f"while planning the path between points {w.i} and {w.j} ({stage})")
 
 
 @dataclass
@@ -361,19 +338,22 @@ class _Stages:
     params: Params
     loose: BatchEvaluator
     tight: BatchEvaluator
-    deadline: float | None
+    stop: Termination
+    mga: MGAConfig
+    vgraph: VGraphConfig
+    avoid: AvoidanceConfig
 
 
 def _seeds(st: _Stages, work: list[_PairWork]) -> None:
     """1. Seeds: the via-node paths of the graph, their edge sequences (inside the graph
     path's ellipsoid) compensated by RCA in one batch; the best collision-free one is the
     leg's ``explicit`` seed and bounds the answer."""
-    world, params = st.world, st.params
+    world = st.world
     n_edges = len(np.asarray(world.edge_a))
     vias_of: list[list[GraphPath]] = []
     for w in work:
-        _deadline(st.deadline, w, "seeding")
-        vias = st.graph.via_paths(w.i, w.j, slack=params["vgraph.via_slack"], max_paths=params["vgraph.via_paths"])
+        _deadline(st.stop, w, "seeding")
+        vias = st.graph.via_paths(w.i, w.j, slack=st.vgraph.via_slack, max_paths=st.vgraph.via_paths)
         w.graph_path = vias[0] if vias else None
         vias_of.append(vias)
     flat = [v for vias in vias_of for v in vias]
@@ -399,7 +379,7 @@ def _seeds(st: _Stages, work: list[_PairWork]) -> None:
                 owners.append(w)
     # compensated in chunks, so that a deadline is noticed between them
     for c0 in range(0, len(items), 2048):
-        _deadline(st.deadline, owners[c0], "seeding")
+        _deadline(st.stop, owners[c0], "seeding")
         lens, coll, ts = st.loose.evaluate_orders(items[c0:c0 + 2048])
         for r in range(len(lens)):
             w = owners[c0 + r]
@@ -411,18 +391,18 @@ def _candidates(st: _Stages, work: list[_PairWork]) -> None:
     """2. Candidates: the edges inside the ellipsoid of the best bound (foci: the two
     points), the decoding guide (best seed, else graph path, else the segment) and the
     seed chromosomes."""
-    world, params = st.world, st.params
+    world = st.world
     n_edges = len(np.asarray(world.edge_a))
     ea_all = np.asarray(world.edge_a, dtype=float)
     eb_all = np.asarray(world.edge_b, dtype=float)
     for w in work:
-        _deadline(st.deadline, w, "candidate edges")
+        _deadline(st.stop, w, "candidate edges")
         bound = np.inf
         if w.graph_path is not None:
             bound = w.graph_path.length
         if w.explicit is not None:
             bound = min(bound, w.explicit[0])
-        if not params["mga.prune_ellipsoid"]:
+        if not st.mga.prune_ellipsoid:
             w.cand = np.arange(n_edges)
         elif w.sums is not None and np.isfinite(bound):
             w.cand = np.flatnonzero(w.sums <= bound * (1 + 1e-9) + world.tol)    # as ellipsoid_candidates
@@ -440,7 +420,7 @@ def _candidates(st: _Stages, work: list[_PairWork]) -> None:
         keys = guide_keys(guide, ea_all[w.cand], eb_all[w.cand]) if len(w.cand) else np.zeros(0)
         w.problem = PairProblem(world, w.p, w.q, w.cand, keys)
         ranked = sorted(w.seqs, key=lambda sq: 0 if w.explicit is not None and sq is w.explicit[1] else 1)
-        for sq in ranked[: max(1, params["mga.population"] // 4)]:
+        for sq in ranked[: max(1, st.mga.population // 4)]:
             if np.all(pos[sq] >= 0):
                 sb = np.zeros(len(w.cand), dtype=bool)
                 sb[pos[sq]] = True
@@ -451,29 +431,24 @@ def _select_edges(st: _Stages, work: list[_PairWork], traces: dict[tuple[int, in
                   chunk_pairs: int) -> None:
     """3. The edge selector: the MGA over every leg in lockstep (first generation seeded),
     or the exhaustive search; sets each leg's best chromosome."""
-    world, params = st.world, st.params
-    if params["pairwise.method"] == "exhaustive":
+    world = st.world
+    if st.avoid.method == "exhaustive":
         for w in work:
-            _deadline(st.deadline, w, "exhaustive search")
+            _deadline(st.stop, w, "exhaustive search")
             pe = PathEvaluator(world, w.p, w.q, w.cand, w.problem.keys, st.loose.rca_tol, st.loose.rca_max_iter,
                                st.loose.accelerate)
-            w.bits, _ = exhaustive_search(pe, params["pairwise.exhaustive_max_edges"])
+            w.bits, _ = exhaustive_search(pe, st.avoid.exhaustive_max_edges)
             w.problem = pe
         return
-    cfg = MGAConfig(population=params["mga.population"], generations=params["mga.generations"],
-                    crossover_probability=params["mga.crossover_probability"],
-                    mutation_probability=params["mga.mutation_probability"],
-                    elitism=params["mga.elitism"], d_fitness=params["mga.d_fitness"],
-                    local_search=params["mga.local_search"], initial_density=params["mga.initial_density"])
-    mga = ModifiedGA(st.loose, cfg)
+    mga = ModifiedGA(st.loose, st.mga)
     for c0 in range(0, len(work), chunk_pairs):
         part = work[c0:c0 + chunk_pairs]
-        _deadline(st.deadline, part[0], "MGA")
+        _deadline(st.stop, part[0], "MGA")
         trs = [traces.get((w.i, w.j)) if traces else None for w in part]
         labels = [edge_labels(world, w.cand) if tr is not None else None for w, tr in zip(part, trs)]
-        rngs = [leg_rng(params["mga.seed"], w.p, w.q) for w in part]
+        rngs = [leg_rng(st.mga.seed, w.p, w.q) for w in part]
         res = mga.run([w.problem for w in part], rngs, seeds=[w.seed_bits for w in part], traces=trs,
-                      labels=labels, deadline=st.deadline)
+                      labels=labels, stop=st.stop)
         for w, r in zip(part, res):
             w.bits, w.generations, w.found_generation = (r.bits if r.feasible else None), r.generations, \
                 r.found_generation
@@ -484,8 +459,8 @@ def _final(st: _Stages, work: list[_PairWork]) -> None:
     answer is kept unless the seed is strictly shorter."""
     if not work:
         return
-    _deadline(st.deadline, work[-1], "final compensation")
-    method = st.params["pairwise.method"]
+    _deadline(st.stop, work[-1], "final compensation")
+    method = st.avoid.method
     items: list[tuple[PairProblem, np.ndarray]] = []
     own: list[tuple[_PairWork, str]] = []
     for w in work:
@@ -511,7 +486,7 @@ def _descent(st: _Stages, work: list[_PairWork]) -> None:
            and (w.best[0] if w.best is not None else np.inf) > w.graph_path.length * (1 - 1e-9)]
     if not lag:
         return
-    _deadline(st.deadline, lag[0], "feasible descent")
+    _deadline(st.stop, lag[0], "feasible descent")
     got = seed_sequences(st.world, st.graph, [w.graph_path for w in lag])
     keep = [k for k, (sq, _) in enumerate(got) if len(sq)]
     fd = feasible_descent(st.world, np.array([lag[k].p for k in keep]), np.array([lag[k].q for k in keep]),
@@ -524,7 +499,7 @@ def _descent(st: _Stages, work: list[_PairWork]) -> None:
 
 def bent_paths(world: World, points: np.ndarray, pairs: list[tuple[int, int]], params: Params,
                graph: VisibilityGraph | None = None, traces: dict[tuple[int, int], list] | None = None,
-               deadline: float | None = None, scale: float | None = None,
+               stop: Termination = NEVER, scale: float | None = None,
                chunk_pairs: int = 96) -> dict[tuple[int, int], PairPath]:
     """MGA + RCA paths for blocked pairs: one pipeline per leg, every stage batched across
     the legs (``graph``: the seeding graph with ``points`` connected, or None).
@@ -537,12 +512,12 @@ def bent_paths(world: World, points: np.ndarray, pairs: list[tuple[int, int]], p
     t_start = time.monotonic()
     pts = np.asarray(points, dtype=float).reshape(-1, 3)
     scale = scale if scale is not None else _scene_scale(world, pts)
-    seeded = bool(params["mga.seed_from_vgraph"]) and graph is not None
+    mga, rca = params.config(MGAConfig), params.config(RCAConfig)
+    seeded = mga.seed_from_vgraph and graph is not None
     st = _Stages(world, graph if seeded else None, params,
-                 BatchEvaluator(world, max(params["rca.tolerance"], 1e-7) * scale, params["rca.max_iterations"],
-                                params["rca.accelerate"]),
-                 BatchEvaluator(world, params["rca.tolerance"] * scale, max(params["rca.max_iterations"], 10000),
-                                params["rca.accelerate"]), deadline)
+                 BatchEvaluator(world, max(rca.tolerance, 1e-7) * scale, rca.max_iterations, rca.accelerate),
+                 BatchEvaluator(world, rca.tolerance * scale, max(rca.max_iterations, 10000), rca.accelerate), stop,
+                 mga, params.config(VGraphConfig), params.config(AvoidanceConfig))
     work = [_PairWork(i, j, pts[i], pts[j]) for i, j in pairs]
     if seeded:
         _seeds(st, work)
@@ -571,10 +546,11 @@ def graph_samples(world: World, params: Params) -> int:
     """Interior samples per edge for the seeding graph: ``vgraph.samples_per_edge``, lowered
     (down to 0, vertices only) while the graph would have more than ``vgraph.max_nodes``
     obstacle nodes, since its visibility test grows with the square of the node count."""
-    k = params["vgraph.samples_per_edge"]
+    vg = params.config(VGraphConfig)
+    k = vg.samples_per_edge
     n_v = int(np.count_nonzero(np.asarray(world.vertex_free)))
     n_e = len(np.asarray(world.edge_a))
-    while k > 0 and n_v + k * n_e > params["vgraph.max_nodes"]:
+    while k > 0 and n_v + k * n_e > vg.max_nodes:
         k -= 1
     return k
 
@@ -592,54 +568,3 @@ def _scene_scale(world: World, points: np.ndarray) -> float:
     return float(max(np.linalg.norm(pts.max(axis=0) - pts.min(axis=0)), 1e-9))
 
 
-def all_pairs(world: World, points: np.ndarray, params: Params, deadline: float | None = None,
-              trace: dict[tuple[int, int], list] | None = None) -> PairwiseResult:
-    """Shortest collision-free paths between every pair of ``points`` (m, 3): the legs
-    (:func:`.legs.plan_legs` on the world's prepared scene), closed to a metric
-    (:func:`.legs.close_legs`)."""
-    from .legs import close_legs, plan_legs, prepare_scene
-
-    t0 = time.monotonic()
-    pts = np.asarray(points, dtype=float).reshape(-1, 3)
-    m = len(pts)
-    prepared = prepare_scene(world)
-    pairs = [(int(a), int(b)) for a, b in zip(*np.triu_indices(m, k=1))]
-    info = plan_legs(prepared, pts, pairs, params, deadline=deadline, traces=trace)
-    timing = {"legs": time.monotonic() - t0}
-    t1 = time.monotonic()
-    closed = close_legs(pts, info)
-    timing["closure"] = time.monotonic() - t1
-    graph = prepared.built_graph(params)
-    res = summarise(m, info, graph, timing)
-    res.stats["closure"] = closed
-    return res
-
-
-def summarise(m: int, info: dict[tuple[int, int], PairPath], graph: ObstacleGraph | VisibilityGraph | None = None,
-              timing: dict[str, float] | None = None) -> PairwiseResult:
-    """The :class:`PairwiseResult` of the legs ``info`` (keys ``(i, j)``, i < j) over ``m``
-    points: the symmetric length matrix (0 on the diagonal, inf where no path exists or
-    where a pair was not planned), the paths, and the statistics the JSON reports."""
-    lengths = np.full((m, m), np.inf)
-    np.fill_diagonal(lengths, 0.0)
-    paths: dict[tuple[int, int], np.ndarray] = {}
-    for (a, b), pp in info.items():
-        lengths[a, b] = lengths[b, a] = pp.length
-        if pp.points is not None:
-            paths[(a, b)] = pp.points
-    methods = [p.method for p in info.values()]
-    stats = {
-        "pairs": len(info),
-        "straight": methods.count("straight"),
-        "bent": sum(1 for x in methods if x in ("mga", "exhaustive", "vgraph", "seed", "descent")),
-        "descent": methods.count("descent"),
-        "vgraph_fallback": methods.count("vgraph"),
-        "unreachable": methods.count("unreachable"),
-        "evaluations": int(sum(p.evaluations for p in info.values())),
-        "max_candidates": int(max([p.candidates for p in info.values()] + [0])),
-        "graph_links": 0 if graph is None else int(graph.n_links),
-        "graph_nodes": 0 if graph is None else int(len(graph.nodes)),
-        "graph_samples_per_edge": None if graph is None else int(graph.samples_per_edge),
-        "timing": dict(timing or {}),
-    }
-    return PairwiseResult(lengths=lengths, paths=paths, info=info, stats=stats)
