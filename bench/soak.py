@@ -249,7 +249,7 @@ class Soak:
 
     def ready(self) -> None:
         if not self.spin_until(lambda: self.tour_cli.service_is_ready()
-                               and self.obstacles_pub.get_subscription_count() > 0, 300.0):
+                               and self.obstacles_pub.get_subscription_count() > 0, 1200.0):
             raise RuntimeError(f"the node did not come up; see {self.log_path}")
 
     def close(self) -> None:

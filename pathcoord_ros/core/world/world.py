@@ -241,6 +241,17 @@ class World:
                 self.derived[name] = make(self)
             return self.derived[name]
 
+    def forget_derived(self) -> None:
+        """Drop what was derived from this world. Derived data refers back to its world (the
+        prepared scene keeps ``world``), a reference cycle that only the cyclic garbage
+        collector frees; in a process with a large heap (the node: rclpy, numba) its full
+        collections are rare, so the worlds of many plans, with their seeding graphs, were
+        kept for hundreds of plans (the node grew 7-15 MiB per 100 plans). A world leaving
+        :func:`grown_world`'s table forgets its derived data, so that it is freed by
+        reference counting as soon as the last plan using it ends."""
+        with self._derive_lock:
+            self.derived.clear()
+
     def __repr__(self) -> str:
         return (
             f"World({self.n_obstacles} obstacles, {len(self.facet_normals)} facets, "
@@ -406,7 +417,7 @@ def grown_world(obstacles: Sequence[ConvexPolyhedron], robot_radius: float = 0.0
     with _GROWN_LOCK:
         w = _GROWN.setdefault(key, w)
         while len(_GROWN) > GROWN_KEEP:
-            _GROWN.popitem(last=False)
+            _GROWN.popitem(last=False)[1].forget_derived()
     return w
 
 
@@ -415,6 +426,10 @@ def forget_grown_worlds(keep: Sequence[World] = ()) -> None:
     scratch' run must not find the seeding graph an earlier plan built on the same
     obstacles; a replan may find the one its previous plan built."""
     with _GROWN_LOCK:
+        kept = {id(w) for w in keep}
+        for w in _GROWN.values():
+            if id(w) not in kept:
+                w.forget_derived()
         _GROWN.clear()
         for w in keep:
             if w.shapes_key is not None:

@@ -1,0 +1,61 @@
+"""Flat memory (issue 20, point 4): a plan's world, prepared scene and seeding graph are
+freed by reference counting once nothing uses them, never left to the cyclic garbage
+collector, whose full collections are rare in a process with the node's large heap (the
+worlds of hundreds of plans were kept: the node grew 7-15 MiB per 100 plans)."""
+
+from __future__ import annotations
+
+import gc
+import weakref
+
+from pathcoord_ros.core.base.params import Params
+from pathcoord_ros.core.legs.leg import prepare_scene
+from pathcoord_ros.core.world.geometry import ConvexPolyhedron
+from pathcoord_ros.core.world.world import GROWN_KEEP, forget_grown_worlds
+
+
+def _scene(k: int):
+    """A prepared scene of two boxes (a blocked pair needs the seeding graph), the k-th."""
+    obs = [ConvexPolyhedron.box([k, 0, 0], [k + 1, 1, 1], f"a{k}"),
+           ConvexPolyhedron.box([k + 2, 0, 0], [k + 3, 1, 1], f"b{k}")]
+    ps = prepare_scene(obs)
+    ps.graph(Params())
+    return ps
+
+
+def test_a_world_leaving_the_table_is_freed_with_its_prepared_scene_at_once():
+    forget_grown_worlds()
+    gc.collect()
+    gc.disable()  # what is freed below is freed by reference counting alone
+    try:
+        refs = []
+        for k in range(GROWN_KEEP + 3):
+            ps = _scene(10 * k)
+            refs.append((weakref.ref(ps.world), weakref.ref(ps)))
+            del ps  # (no assert on ps here: pytest's assert rewriting would keep a reference)
+        gone, kept = refs[:3], refs[3:]
+        assert all(w() is None and p() is None for w, p in gone)
+        # the last GROWN_KEEP stay shared by content, with their scenes and graphs
+        assert all(w() is not None and p() is not None for w, p in kept)
+        again = _scene(10 * (GROWN_KEEP + 2))
+        assert again is kept[-1][1]()
+    finally:
+        gc.enable()
+        forget_grown_worlds()
+
+
+def test_forgetting_the_table_frees_its_worlds_but_those_kept():
+    forget_grown_worlds()
+    gc.disable()
+    try:
+        a, b = _scene(0), _scene(10)
+        wa, wb, pa = weakref.ref(a.world), weakref.ref(b.world), weakref.ref(a)
+        keep = b.world
+        forget_grown_worlds([keep])
+        del a, b
+        assert wa() is None and pa() is None
+        assert wb() is keep
+        assert "prepared_scene" in keep.derived  # the kept world keeps its prepared scene
+    finally:
+        gc.enable()
+        forget_grown_worlds()
