@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import signal
 import subprocess
 import sys
@@ -22,7 +21,7 @@ from typing import Any
 import numpy as np
 import pytest
 from action_msgs.msg import GoalStatus
-from common import ros_domain
+from common import PROCESS_DISCOVERY, init_context, process_env, ros_domain
 from nav_msgs.msg import Path
 from visualization_msgs.msg import MarkerArray
 
@@ -33,8 +32,6 @@ from pathcoord_ros.ros import conversions as conv
 from pathcoord_ros.ros.client import PathCoordinatorClient
 
 DOMAIN = ros_domain(1)
-os.environ["ROS_DOMAIN_ID"] = str(DOMAIN)
-os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 ROOT = FsPath(__file__).resolve().parents[1]
 BIN = FsPath(sys.executable).parent
@@ -58,9 +55,7 @@ def box_markers(stamp: Any = None) -> MarkerArray:
 
 
 def child_env() -> dict[str, str]:
-    env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN), PYTHONUNBUFFERED="1", MPLBACKEND="Agg",
-               RCUTILS_LOGGING_BUFFERED_STREAM="0")
-    return env
+    return process_env(DOMAIN, MPLBACKEND="Agg")
 
 
 class NodeProcess:
@@ -122,7 +117,8 @@ def node_process() -> Iterator[NodeProcess]:
 @pytest.fixture
 def client() -> Iterator[PathCoordinatorClient]:
     """The project's client class in its own context (spinning itself), on the test domain."""
-    c = PathCoordinatorClient.standalone("process_test_client", domain_id=DOMAIN, timeout=TIMEOUT)
+    c = PathCoordinatorClient.standalone("process_test_client", context=init_context(DOMAIN, PROCESS_DISCOVERY),
+                                         timeout=TIMEOUT)
     try:
         yield c
     finally:
