@@ -212,18 +212,169 @@ def _or_at(D, m, s, big, t, pos, nb, a, scan_all, prune, eps, max_seg, touched):
 
 
 @njit(cache=True)
-def local_search(D, m, s, big, t, pos, nb, queue, qstate, inq, use2, useor, scan_all, prune,
-                 eps, max_seg, sweep, max_pops):
-    """First-improvement local search over the queue of active nodes (don't-look bits).
+def _in_chain(chain, n, a, b):
+    """Whether the edge (a, b) is one of the n edges stored as pairs in ``chain``."""
+    for i in range(n):
+        x = chain[2 * i]
+        y = chain[2 * i + 1]
+        if (x == a and y == b) or (x == b and y == a):
+            return True
+    return False
 
-    ``queue`` (N,) is a ring buffer, ``qstate`` = [head, count, moved] and ``inq`` (N,)
-    its membership flags; all three are kept between calls, so a call stopped after
-    ``max_pops`` pops resumes where it stopped. With ``sweep``, an empty queue after any
-    move is refilled with every node, so that the end is a true local optimum of the
-    moves searched. Returns (finished, gain): gain = length removed by the moves made.
-    """
+
+@njit(cache=True)
+def _lk_candidates(D, m, s, big, t, pos, nb, t1, e, g, floor, added, nadd, removed, nrem,
+                   out_c, out_v, breadth):
+    """The up to ``breadth`` best next steps of an LK chain at its free end e: nodes c from
+    e's neighbour list with g - d(e, c) > floor (the gain criterion), c's tour neighbour f
+    on e's side removed (f = the node before c when e follows t1), neither the new edge
+    (e, c) one removed before nor (c, f) one added before; sorted by d(c, f) - d(e, c)
+    (LK's look-ahead). Returns how many."""
     N = t.shape[0]
-    touched = np.empty(6, np.int64)
+    K = nb.shape[1]
+    dirn = 1 if t[(pos[t1] + 1) % N] == e else -1
+    nxt_e = t[(pos[e] + dirn) % N]
+    n = 0
+    for idx in range(K):
+        c = nb[e, idx]
+        if c < 0:
+            break
+        dec = _d(D, m, s, big, e, c)
+        if g - dec <= floor:
+            break
+        if c == t1 or c == nxt_e or c == e:
+            continue
+        f = t[(pos[c] - dirn) % N]
+        if f == e:
+            continue
+        if _in_chain(removed, nrem, e, c) or _in_chain(added, nadd, c, f):
+            continue
+        v = _d(D, m, s, big, c, f) - dec
+        # insertion into the sorted short list
+        k = n
+        if n < breadth:
+            n += 1
+        elif v <= out_v[n - 1]:
+            continue
+        else:
+            k = n - 1
+        while k > 0 and out_v[k - 1] < v:
+            out_c[k] = out_c[k - 1]
+            out_v[k] = out_v[k - 1]
+            k -= 1
+        out_c[k] = c
+        out_v[k] = v
+    return n
+
+
+LK_DEPTH = 6
+"""Flips in one Lin-Kernighan chain at most."""
+LK_BREADTH = (5, 3)
+"""First and second steps tried (backtracking) in a chain; one beyond."""
+
+
+@njit(cache=True)
+def lk_workspace(depth, b1, b2):
+    """The buffers of ``_lk_at`` (allocated once per search, not per move)."""
+    b = max(b1, b2, 1)
+    return (np.empty(depth + 1, np.int64), np.empty(depth + 1, np.float64),
+            np.empty((depth + 1, b), np.int64), np.empty(depth + 1, np.int64),
+            np.empty(depth + 1, np.int64), np.empty(4 * depth, np.int64),
+            np.empty(2 * depth, np.int64), np.empty(2 * depth + 2, np.int64),
+            np.empty(b, np.float64), np.array([depth, b1, b2], np.int64))
+
+
+@njit(cache=True)
+def _lk_at(D, m, s, big, t, pos, nb, t1, eps, ws, touched):
+    """A Lin-Kernighan move from node t1 (both tour directions): a chain of 2-opt flips,
+    each removing the edge (t1, e) of the current tour together with an edge (c, f) near
+    the free end e and adding (e, c), (t1, f); the chain goes on while its gain g (removed
+    minus added, without the closing edge) stays positive and above the best closed gain,
+    up to ``depth`` flips, trying the ``b1`` best first steps and ``b2`` best second steps
+    (backtracking), one step beyond. Applies the best closed prefix of the first chain that
+    improves the tour by more than eps (undoing the rest); the chain's nodes go to
+    ``touched``. Returns (gain, nodes touched); gain 0: the tour is unchanged."""
+    N = t.shape[0]
+    # workspace (``lk_workspace``): per level the free end, gain and candidates; the flips
+    # made; the edges added and removed
+    E, G, cand, ncand, ci, flips, added, removed, vals, shape = ws
+    depth = shape[0]
+    b1 = shape[1]
+    b2 = shape[2]
+    for k in range(2):
+        dirn = 1 - 2 * k
+        t2 = t[(pos[t1] + dirn) % N]
+        E[0] = t2
+        G[0] = _d(D, m, s, big, t1, t2)
+        removed[0] = t1
+        removed[1] = t2
+        best = eps
+        keep = 0
+        level = 0
+        ncand[0] = _lk_candidates(D, m, s, big, t, pos, nb, t1, t2, G[0], 0.0, added, 0,
+                                  removed, 1, cand[0], vals, b1)
+        ci[0] = 0
+        while True:
+            if ci[level] >= ncand[level]:
+                if keep > 0 or level == 0:
+                    break
+                level -= 1  # backtrack: undo the flip that led to this level
+                _move2(t, pos, N, flips[4 * level], flips[4 * level + 1],
+                       flips[4 * level + 2], flips[4 * level + 3])
+                continue
+            c = cand[level, ci[level]]
+            ci[level] += 1
+            e = E[level]
+            dd = 1 if t[(pos[t1] + 1) % N] == e else -1
+            f = t[(pos[c] - dd) % N]
+            _move2(t, pos, N, t1, e, f, c)  # edges (t1, e), (f, c) -> (t1, f), (e, c)
+            flips[4 * level] = t1
+            flips[4 * level + 1] = f
+            flips[4 * level + 2] = e
+            flips[4 * level + 3] = c
+            added[2 * level] = e
+            added[2 * level + 1] = c
+            removed[2 * level + 2] = c
+            removed[2 * level + 3] = f
+            g = G[level] - _d(D, m, s, big, e, c) + _d(D, m, s, big, c, f)
+            level += 1
+            E[level] = f
+            G[level] = g
+            close = g - _d(D, m, s, big, t1, f)
+            if close > best:
+                best = close
+                keep = level
+            ncand[level] = 0
+            ci[level] = 0
+            if level < depth:
+                br = b2 if level == 1 and keep == 0 else 1
+                ncand[level] = _lk_candidates(D, m, s, big, t, pos, nb, t1, f, g, best - eps,
+                                              added, level, removed, level + 1, cand[level],
+                                              vals, br)
+        if keep > 0:
+            while level > keep:  # undo the flips past the best closed prefix
+                level -= 1
+                _move2(t, pos, N, flips[4 * level], flips[4 * level + 1],
+                       flips[4 * level + 2], flips[4 * level + 3])
+            nt = 0
+            touched[nt] = t1
+            nt += 1
+            for i in range(keep):
+                touched[nt] = flips[4 * i + 1]
+                touched[nt + 1] = flips[4 * i + 2]
+                touched[nt + 2] = flips[4 * i + 3]
+                nt += 3
+            return best, nt
+    return 0.0, 0
+
+
+@njit(cache=True)
+def _queue_search(D, m, s, big, t, pos, nb, queue, qstate, inq, use2, useor, uselk, scan_all,
+                  prune, eps, max_seg, sweep, max_pops, ws):
+    """The queue search behind ``local_search`` and ``lk_search`` (``uselk``: the
+    Lin-Kernighan move where 2-opt and Or-opt find nothing; ``ws`` its buffers)."""
+    N = t.shape[0]
+    touched = np.empty(max(6, 1 + 3 * ws[9][0]), np.int64)
     head = qstate[0]
     count = qstate[1]
     moved = qstate[2] != 0
@@ -259,6 +410,8 @@ def local_search(D, m, s, big, t, pos, nb, queue, qstate, inq, use2, useor, scan
         if g == 0.0 and useor:
             g = _or_at(D, m, s, big, t, pos, nb, a, scan_all, prune, eps, max_seg, touched)
             nt = 6
+        if g == 0.0 and uselk and N >= 8:
+            g, nt = _lk_at(D, m, s, big, t, pos, nb, a, eps, ws, touched)
         if g > 0.0:
             gain += g
             moved = True
@@ -272,6 +425,33 @@ def local_search(D, m, s, big, t, pos, nb, queue, qstate, inq, use2, useor, scan
     qstate[1] = count
     qstate[2] = 1 if moved else 0
     return finished, gain
+
+
+@njit(cache=True)
+def local_search(D, m, s, big, t, pos, nb, queue, qstate, inq, use2, useor, scan_all, prune,
+                 eps, max_seg, sweep, max_pops):
+    """First-improvement local search over the queue of active nodes (don't-look bits).
+
+    ``queue`` (N,) is a ring buffer, ``qstate`` = [head, count, moved] and ``inq`` (N,)
+    its membership flags; all three are kept between calls, so a call stopped after
+    ``max_pops`` pops resumes where it stopped. With ``sweep``, an empty queue after any
+    move is refilled with every node, so that the end is a true local optimum of the
+    moves searched. Returns (finished, gain): gain = length removed by the moves made.
+    """
+    ws = lk_workspace(1, 1, 1)
+    off = use2 and not use2  # a run-time False: one compiled _queue_search for all callers
+    return _queue_search(D, m, s, big, t, pos, nb, queue, qstate, inq, use2, useor, off,
+                         scan_all, prune, eps, max_seg, sweep, max_pops, ws)
+
+
+@njit(cache=True)
+def lk_search(D, m, s, big, t, pos, nb, queue, qstate, inq, eps, max_seg, max_pops, ws):
+    """``local_search`` with 2-opt, Or-opt and the Lin-Kernighan move (``_lk_at``) over
+    neighbour lists, from the nodes in the queue (no sweep). Returns (finished, gain)."""
+    yes = max_seg >= 0
+    no = not yes
+    return _queue_search(D, m, s, big, t, pos, nb, queue, qstate, inq, yes, yes, yes, no, yes,
+                         eps, max_seg, no, max_pops, ws)
 
 
 @njit(cache=True)
@@ -314,20 +494,36 @@ def _double_bridge(D, m, s, big, t, pos, seg, buf, touched, rng):
 def ils_run(D, m, s, big, t, pos, nb, queue, qstate, inq, best_t, fstate, istate, eps,
             max_seg, seg, kicks, stall, max_pops, rng):
     """Up to ``kicks`` kicks of the iterated local search from the current tour ``t``
-    (a local optimum, equal to ``best_t``): double bridge, local search on the touched
-    nodes, keep the kicked tour when it is no longer than the best (sideways moves
-    accepted), else restore the best. ``fstate`` = [best length, current length],
-    ``istate`` = [kicks since the last improvement, kicks done, stopped] carry over between
-    calls; stopped = 1 after ``stall`` kicks without improvement or an unfinished local
-    search. Returns the kicks done in this call."""
+    (equal to ``best_t``): on the first call, the Lin-Kernighan search (``lk_search``)
+    from every node; then per kick a double bridge, ``lk_search`` on the touched nodes,
+    keep the kicked tour when it is no longer than the best (sideways moves accepted),
+    else restore the best. ``fstate`` = [best length, current length], ``istate`` =
+    [kicks since the last improvement, kicks done, stopped] carry over between calls;
+    stopped = 1 after ``stall`` kicks without improvement or an unfinished local search.
+    Returns the kicks done in this call."""
     N = t.shape[0]
     touched = np.empty(6, np.int64)
     buf = np.empty(2 * seg + 2, np.int64)
+    ws = lk_workspace(LK_DEPTH, LK_BREADTH[0], LK_BREADTH[1])
     best = fstate[0]
     since = istate[0]
     done = 0
-    yes = kicks >= 0  # run-time booleans, not literals: one compiled local_search for all callers
-    no = not yes
+    if istate[1] == 0 and kicks > 0:
+        for x in range(N):
+            queue[x] = x
+            inq[x] = True
+        qstate[0] = 0
+        qstate[1] = N
+        qstate[2] = 0
+        finished, gain = lk_search(D, m, s, big, t, pos, nb, queue, qstate, inq, eps, max_seg,
+                                   max_pops, ws)
+        best -= gain
+        best_t[:] = t
+        if not finished:
+            for x in range(N):
+                inq[x] = False
+            istate[2] = 1
+            kicks = 0
     while done < kicks:
         done += 1
         delta = _double_bridge(D, m, s, big, t, pos, seg, buf, touched, rng)
@@ -340,8 +536,8 @@ def ils_run(D, m, s, big, t, pos, nb, queue, qstate, inq, best_t, fstate, istate
                 inq[x] = True
                 queue[qstate[1]] = x
                 qstate[1] += 1
-        finished, gain = local_search(D, m, s, big, t, pos, nb, queue, qstate, inq, yes, yes,
-                                      no, yes, eps, max_seg, no, max_pops)
+        finished, gain = lk_search(D, m, s, big, t, pos, nb, queue, qstate, inq, eps, max_seg,
+                                   max_pops, ws)
         cur = best + delta - gain
         if cur < best - eps:
             best = cur
