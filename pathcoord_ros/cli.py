@@ -32,6 +32,7 @@ import os
 import shutil
 import sys
 import textwrap
+import time
 import traceback
 from collections.abc import Mapping, Sequence
 from typing import Any, TextIO
@@ -385,10 +386,10 @@ def _cmd_plan(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
         yaml_error: tuple[type[BaseException], ...] = (yaml.YAMLError,)
     except ImportError:  # pragma: no cover
         yaml_error = ()
-    from .core.world.scene import load_scene
+    from .core.coordinator.fleet import load_fleet_scene
 
-    try:
-        scene = load_scene(args.scene, options=values)   # --set mesh.* decides how meshes split
+    try:  # --set mesh.* decides how meshes split; a scene with robots: is a fleet plan
+        scene, fleet = load_fleet_scene(args.scene, options=values)
     except yaml_error as exc:  # malformed YAML is bad input, whoever reports it
         raise InputError(f"scene file {args.scene!r} is not valid YAML: "
                          f"{' '.join(str(exc).split())}") from exc
@@ -410,6 +411,8 @@ def _cmd_plan(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
             what = f"goals 0..{n - 1}" + (f" and the start {n}" if top == n else "")
             raise UsageError(f"--trace-mga {i}-{j}: the scene has {what}")
 
+    if fleet is not None:
+        return _plan_fleet(args, scene, fleet, params, out, err)
     from .core.coordinator.planner import plan
     from .core.coordinator.warmup import load_kernels
 
@@ -448,6 +451,44 @@ def _cmd_plan(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
             print(f"wrote {args.json_out}", file=text_out)
         if args.plot_out:
             print(f"wrote {args.plot_out}", file=text_out)
+    return 0
+
+
+def _plan_fleet(args: argparse.Namespace, scene: Any, fleet: Any, params: Params, out: TextIO,
+                err: TextIO) -> int:
+    """``pathcoord plan`` on a scene with robots: the fleet plan, its JSON (``robot_tours``,
+    ``makespan``, ``total_length``) and its plot (one colour per robot)."""
+    from .core.coordinator.fleet import plan_fleet
+    from .core.coordinator.warmup import load_kernels
+
+    if args.trace_pairs or args.reuse is not None:
+        raise UsageError("--trace-mga and --reuse apply to one robot's plan, not to a scene with robots")
+    t_kernels = load_kernels()
+    budget = params["planning.time_budget"]
+    result = plan_fleet(scene, fleet, params, deadline=time.monotonic() + budget if budget > 0 else None)
+    obj = _jsonable(result.to_json())
+    obj["timing"]["kernels"] = t_kernels
+    obj["goals"] = scene.goals.tolist()
+    obj["scene_file"] = os.path.abspath(args.scene)
+    obj["params"] = _jsonable(dict(params))
+    text_out = err if args.json_out == "-" else out
+    if args.json_out == "-":
+        json.dump(obj, out, allow_nan=False)
+        out.write("\n")
+    elif args.json_out:
+        with open(args.json_out, "w", encoding="utf-8") as fh:
+            json.dump(obj, fh, allow_nan=False)
+            fh.write("\n")
+    if args.plot_out:
+        from .plot import plot_plan
+
+        plot_plan(obj, scene, args.plot_out, title=args.title)
+    if not args.quiet:
+        lines = [f"fleet of {len(result.tours)} robots, {len(scene.goals)} goals, objective "
+                 f"{result.objective}: makespan {result.makespan:.6f}, total {result.total_length:.6f}"]
+        lines += [f"  {t.robot}: {len(t.order)} goals, length {t.length:.6f}, order {t.order}"
+                  for t in result.tours]
+        print("\n".join(lines), file=text_out)
     return 0
 
 

@@ -12,8 +12,11 @@ goal (open). A robot may get no goals (its tour is empty, length 0).
 
 The search (compiled moves in ``fleet_moves.py``):
 
-1. a first solution by cheapest insertion: the goals in the order of one tour through
-   all of them (the single-tour search), each where the objective grows least;
+1. the single tour of robot 0 through every goal (``solve_tsp``, as a one-robot plan
+   makes it; a quarter of the time budget at most), kept as the answer if nothing better
+   is found, so the fleet is never worse than one robot alone; then a first fleet
+   solution by cheapest insertion of the goals in that tour's order, each where the
+   objective grows least;
 2. the fleet local search: segment exchanges between routes (relocate, swap,
    cross-exchange of up to 3 goals each way), 2-opt* (tail exchange), and 2-opt + Or-opt
    inside every route changed, over neighbour lists;
@@ -39,10 +42,10 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import InputError
-from ..params import Params
-from ..tsp import _working_matrix, greedy_tour, open_length, polish, solve_tsp, tour_length
+from ..base.errors import InputError
+from ..base.params import Params
 from .fleet_moves import fleet_ils, fleet_local_search, set_routes
+from .tsp import _working_matrix, open_length, polish, solve_tsp, tour_length
 
 __all__ = ["OBJECTIVES", "FleetResult", "fleet_lengths", "solve_fleet"]
 
@@ -133,11 +136,9 @@ class _Fleet:
         return [[int(x) for x in self.R[r, :self.cnt[r]]] for r in range(len(self.S))]
 
 
-def _insertion(W: np.ndarray, fl: _Fleet, objective: str, params: Params) -> list[list[int]]:
-    """Cheapest insertion of the goals, in the order of one tour through them, each where
-    the objective grows least."""
-    g = fl.goals
-    order = g[greedy_tour(W[np.ix_(g, g)], params["tsp.neighbours"])] if len(g) > 3 else g
+def _insertion(W: np.ndarray, fl: _Fleet, objective: str, order: list[int]) -> list[list[int]]:
+    """Cheapest insertion of the goals, in the order of one tour through them (``order``),
+    each where the objective grows least."""
     k = len(fl.S)
     routes: list[list[int]] = [[] for _ in range(k)]
     L = np.zeros(k)
@@ -215,7 +216,12 @@ def solve_fleet(D: np.ndarray, starts: Sequence[int], params: Params | None = No
     eps = 1e-9 * float(np.mean(W[np.ix_(goals, goals)])) if len(goals) > 1 else 1e-12
     times = stages["time_s"]
     t0 = time.perf_counter()
-    fl.set(initial if initial is not None else _insertion(W, fl, objective, params))
+    share = None if deadline is None else time.monotonic() + 0.25 * max(0.0, deadline - time.monotonic())
+    giant = _single(D, S[0], goals, closed, params, share, objective, {})
+    times["single_tour"] = time.perf_counter() - t0
+    stages["single_tour"] = giant.makespan
+    t0 = time.perf_counter()
+    fl.set(initial if initial is not None else _insertion(W, fl, objective, giant.routes[0]))
     stages["initial"] = _score(list(fl.L), objective)[0]
     times["initial"] = time.perf_counter() - t0
     nb = _neighbours(W, S, goals)
@@ -229,8 +235,8 @@ def solve_fleet(D: np.ndarray, starts: Sequence[int], params: Params | None = No
     n = len(goals)
     iters = iterations if iterations is not None else int(min(200_000, 400 * n))
     stall_n = stall if stall is not None else int(min(50_000, max(2_000, 60 * n)))
-    steps, stopped = _ruin_recreate(fl, nb, obj, eps, iters, stall_n, deadline,
-                                    int(params["hopfield.seed"]))
+    steps, _ = _ruin_recreate(fl, nb, obj, eps, iters, stall_n, deadline,
+                              int(params["hopfield.seed"]))
     stages["ruin_recreate"] = _score(list(fl.L), objective)[0]
     stages["ruin_recreate_steps"] = steps
     times["ruin_recreate"] = time.perf_counter() - t0
@@ -241,6 +247,10 @@ def solve_fleet(D: np.ndarray, starts: Sequence[int], params: Params | None = No
     stages["route_polish"] = _score(lengths, objective)[0]
     if hopfield_seed:
         stages["hopfield_seed_gain"] = hop_gain
+    if _score(giant.lengths + [0.0] * (len(S) - 1), objective) < _score(lengths, objective):
+        routes = giant.routes + [[] for _ in S[1:]]  # never worse than one robot alone
+        lengths = giant.lengths + [0.0] * (len(S) - 1)
+        stages["single_tour_kept"] = True
     stages["deadline_hit"] = bool(deadline is not None and time.monotonic() > deadline)
     times["total"] = time.perf_counter() - t_all
     return FleetResult(routes, lengths, max(lengths), float(sum(lengths)), objective, closed,

@@ -224,12 +224,13 @@ def _in_chain(chain, n, a, b):
 
 @njit(cache=True)
 def _lk_candidates(D, m, s, big, t, pos, nb, t1, e, g, floor, added, nadd, removed, nrem,
-                   out_c, out_v, breadth):
+                   out_c, out_v, breadth, max_span):
     """The up to ``breadth`` best next steps of an LK chain at its free end e: nodes c from
     e's neighbour list with g - d(e, c) > floor (the gain criterion), c's tour neighbour f
     on e's side removed (f = the node before c when e follows t1), neither the new edge
     (e, c) one removed before nor (c, f) one added before; sorted by d(c, f) - d(e, c)
-    (LK's look-ahead). Returns how many."""
+    (LK's look-ahead); flips that would reverse more than ``max_span`` nodes are left out
+    (an array tour pays for a flip by its length). Returns how many."""
     N = t.shape[0]
     K = nb.shape[1]
     dirn = 1 if t[(pos[t1] + 1) % N] == e else -1
@@ -246,6 +247,9 @@ def _lk_candidates(D, m, s, big, t, pos, nb, t1, e, g, floor, added, nadd, remov
             continue
         f = t[(pos[c] - dirn) % N]
         if f == e:
+            continue
+        span = ((pos[f] - pos[e]) * dirn) % N + 1  # the flip reverses e..f or the rest
+        if min(span, N - span) > max_span:
             continue
         if _in_chain(removed, nrem, e, c) or _in_chain(added, nadd, c, f):
             continue
@@ -271,6 +275,9 @@ LK_DEPTH = 6
 """Flips in one Lin-Kernighan chain at most."""
 LK_BREADTH = (5, 3)
 """First and second steps tried (backtracking) in a chain; one beyond."""
+LK_MIN_SPAN = 1000
+LK_SPAN_DIV = 10
+"""A flip of the LK move reverses at most max(LK_MIN_SPAN, N // LK_SPAN_DIV) nodes."""
 
 
 @njit(cache=True)
@@ -301,6 +308,7 @@ def _lk_at(D, m, s, big, t, pos, nb, t1, eps, ws, touched):
     depth = shape[0]
     b1 = shape[1]
     b2 = shape[2]
+    max_span = max(LK_MIN_SPAN, N // LK_SPAN_DIV)
     for k in range(2):
         dirn = 1 - 2 * k
         t2 = t[(pos[t1] + dirn) % N]
@@ -312,7 +320,7 @@ def _lk_at(D, m, s, big, t, pos, nb, t1, eps, ws, touched):
         keep = 0
         level = 0
         ncand[0] = _lk_candidates(D, m, s, big, t, pos, nb, t1, t2, G[0], 0.0, added, 0,
-                                  removed, 1, cand[0], vals, b1)
+                                  removed, 1, cand[0], vals, b1, max_span)
         ci[0] = 0
         while True:
             if ci[level] >= ncand[level]:
@@ -350,7 +358,7 @@ def _lk_at(D, m, s, big, t, pos, nb, t1, eps, ws, touched):
                 br = b2 if level == 1 and keep == 0 else 1
                 ncand[level] = _lk_candidates(D, m, s, big, t, pos, nb, t1, f, g, best - eps,
                                               added, level, removed, level + 1, cand[level],
-                                              vals, br)
+                                              vals, br, max_span)
         if keep > 0:
             while level > keep:  # undo the flips past the best closed prefix
                 level -= 1

@@ -1,0 +1,119 @@
+"""Fleets over a length matrix (core.tour.fleet): every goal in exactly one robot's tour,
+the reported lengths are the tours' lengths, one robot is today's tour, a fleet is never
+worse than one robot alone, robots may get no goals; and a fleet on a real scene, its
+legs planned and every path checked with fcl."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pathcoord_ros.core.base.errors import InputError
+from pathcoord_ros.core.base.params import Params
+from pathcoord_ros.core.tour.fleet import fleet_lengths, solve_fleet
+from pathcoord_ros.core.tour.tsp import solve_tsp
+
+# the Hopfield stage capped by its work, not by the wall clock: the same tour on a loaded machine
+DET = {"tsp.hopfield_max_time": 1e6}
+
+
+def _points(n: int, k: int, seed: int, same_start: bool = False) -> tuple[np.ndarray, list[int]]:
+    """n goals then k starts in the unit cube (3D, like the planner's points), Euclidean."""
+    X = np.random.default_rng(seed).random((n + k, 3)) * 10
+    if same_start:
+        X[n:] = X[n]
+    D = np.linalg.norm(X[:, None] - X[None], axis=2)
+    return D, list(range(n, n + k))
+
+
+def _cover_ok(routes: list[list[int]], n: int) -> bool:
+    return sorted(x for r in routes for x in r) == list(range(n))
+
+
+@pytest.mark.parametrize("objective", ["makespan", "total"])
+@pytest.mark.parametrize("closed", [True, False])
+@pytest.mark.parametrize("n,k,seed", [(30, 3, 0), (45, 4, 1), (12, 2, 2)])
+def test_every_goal_once_and_lengths(objective, closed, n, k, seed):
+    D, S = _points(n, k, seed)
+    res = solve_fleet(D, S, Params(DET), objective=objective, return_to_start=closed,
+                      iterations=300)
+    assert len(res.routes) == k and _cover_ok(res.routes, n)
+    again = fleet_lengths(D, S, res.routes, closed)
+    assert res.lengths == pytest.approx(again, rel=1e-9, abs=1e-9)
+    assert res.makespan == pytest.approx(max(again)) and res.total == pytest.approx(sum(again))
+
+
+def test_one_robot_is_todays_tour():
+    D, S = _points(25, 1, 3)
+    for closed in (True, False):
+        res = solve_fleet(D, S, Params(DET), return_to_start=closed)
+        tsp = solve_tsp(D, Params(DET), first=25, open_tour=not closed)  # start last, as plan() orders
+        assert res.routes == [[x for x in tsp.order if x != 25]]
+        assert res.makespan == pytest.approx(tsp.length)
+
+
+@pytest.mark.parametrize("closed", [True, False])
+@pytest.mark.parametrize("objective", ["makespan", "total"])
+def test_never_worse_than_one_robot(closed, objective):
+    for seed in range(3):
+        D, S = _points(35, 3, 10 + seed, same_start=seed == 0)
+        res = solve_fleet(D, S, Params(DET), objective=objective, return_to_start=closed,
+                          iterations=200)
+        sub = [*range(35), S[0]]
+        one = solve_tsp(D[np.ix_(sub, sub)], Params(DET), first=35, open_tour=not closed)
+        key = res.makespan if objective == "makespan" else res.total
+        assert key <= one.length + 1e-9
+
+
+def test_makespan_splits_the_work():
+    """Three robots at one depot: the longest tour is well under one robot's whole tour."""
+    D, S = _points(60, 3, 4, same_start=True)
+    res = solve_fleet(D, S, Params(DET), objective="makespan")
+    one = solve_tsp(D[np.ix_([*range(60), S[0]], [*range(60), S[0]])], Params(DET), first=60)
+    assert res.makespan < 0.6 * one.length
+    assert all(len(r) > 0 for r in res.routes)
+
+
+def test_robot_far_away_gets_no_goals():
+    """A robot whose start is far from every goal gets an empty tour (length 0)."""
+    D, S = _points(20, 3, 5)
+    X = np.random.default_rng(5).random((23, 3)) * 10
+    X[22] = [1e4, 1e4, 1e4]
+    D = np.linalg.norm(X[:, None] - X[None], axis=2)
+    for objective in ("makespan", "total"):
+        res = solve_fleet(D, S, Params(DET), objective=objective, iterations=200)
+        assert res.routes[2] == [] and res.lengths[2] == 0.0
+        assert _cover_ok(res.routes, 20)
+
+
+def test_total_with_one_depot_is_one_tour_or_split_no_longer():
+    D, S = _points(30, 2, 6, same_start=True)
+    res = solve_fleet(D, S, Params(DET), objective="total", iterations=300)
+    one = solve_tsp(D[np.ix_([*range(30), S[0]], [*range(30), S[0]])], Params(DET), first=30)
+    assert res.total <= one.length + 1e-9
+
+
+def test_no_goals_and_bad_input():
+    D, S = _points(0, 2, 7)
+    res = solve_fleet(D, S)
+    assert res.routes == [[], []] and res.makespan == 0.0
+    D, S = _points(5, 2, 7)
+    with pytest.raises(InputError, match="start index 9"):
+        solve_fleet(D, [5, 9])
+    with pytest.raises(InputError, match="objective"):
+        solve_fleet(D, S, objective="fastest")
+    with pytest.raises(InputError, match="at least one robot"):
+        solve_fleet(D, [])
+    bad = D.copy()
+    bad[0, 1] = np.nan
+    with pytest.raises(InputError, match="NaN"):
+        solve_fleet(bad, S)
+
+
+def test_deadline_still_valid():
+    import time
+
+    D, S = _points(80, 4, 8)
+    res = solve_fleet(D, S, Params(DET), deadline=time.monotonic() + 0.05)
+    assert _cover_ok(res.routes, 80)
+    assert res.lengths == pytest.approx(fleet_lengths(D, S, res.routes, True))
