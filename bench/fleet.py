@@ -68,11 +68,12 @@ def case_matrix(robots: int, goals: int, obstacles: int, seed: int) -> tuple[np.
 
 def run_ours(D: np.ndarray, starts: list[int], objective: str, closed: bool, budget: float,
              hopfield: bool = False) -> dict[str, Any]:
+    from pathcoord_ros.core.base.termination import Termination
     from pathcoord_ros.core.tour.fleet import solve_fleet
 
     w0, c0 = time.perf_counter(), time.process_time()
     res = solve_fleet(D, starts, objective=objective, return_to_start=closed,
-                      deadline=time.monotonic() + budget, hopfield_seed=hopfield)
+                      stop=Termination.after(budget), hopfield_seed=hopfield)
     wall, cpu = time.perf_counter() - w0, time.process_time() - c0
     _check_cover(res.routes, D.shape[0], starts)
     st = {k: v for k, v in res.stages.items() if k != "time_s"}

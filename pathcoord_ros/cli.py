@@ -32,7 +32,6 @@ import os
 import shutil
 import sys
 import textwrap
-import time
 import traceback
 from collections.abc import Mapping, Sequence
 from typing import Any, TextIO
@@ -458,6 +457,7 @@ def _plan_fleet(args: argparse.Namespace, scene: Any, fleet: Any, params: Params
                 err: TextIO) -> int:
     """``pathcoord plan`` on a scene with robots: the fleet plan, its JSON (``robot_tours``,
     ``makespan``, ``total_length``) and its plot (one colour per robot)."""
+    from .core.base.termination import Termination
     from .core.coordinator.fleet import plan_fleet
     from .core.coordinator.warmup import load_kernels
 
@@ -465,7 +465,7 @@ def _plan_fleet(args: argparse.Namespace, scene: Any, fleet: Any, params: Params
         raise UsageError("--trace-mga and --reuse apply to one robot's plan, not to a scene with robots")
     t_kernels = load_kernels()
     budget = params["planning.time_budget"]
-    result = plan_fleet(scene, fleet, params, deadline=time.monotonic() + budget if budget > 0 else None)
+    result = plan_fleet(scene, fleet, params, Termination.after(budget if budget > 0 else None))
     obj = _jsonable(result.to_json())
     obj["timing"]["kernels"] = t_kernels
     obj["goals"] = scene.goals.tolist()

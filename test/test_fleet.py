@@ -10,6 +10,7 @@ import pytest
 
 from pathcoord_ros.core.base.errors import InputError
 from pathcoord_ros.core.base.params import Params
+from pathcoord_ros.core.base.termination import Termination
 from pathcoord_ros.core.tour.fleet import fleet_lengths, solve_fleet
 from pathcoord_ros.core.tour.tsp import solve_tsp
 
@@ -111,9 +112,7 @@ def test_no_goals_and_bad_input():
 
 
 def test_deadline_still_valid():
-    import time
-
     D, S = _points(80, 4, 8)
-    res = solve_fleet(D, S, Params(DET), deadline=time.monotonic() + 0.05)
+    res = solve_fleet(D, S, Params(DET), stop=Termination.after(0.05))
     assert _cover_ok(res.routes, 80)
     assert res.lengths == pytest.approx(fleet_lengths(D, S, res.routes, True))

@@ -27,6 +27,7 @@ import numpy as np
 
 from ..base.errors import SceneError, UnreachableError, VerificationError
 from ..base.params import Params
+from ..base.termination import NEVER, Termination
 from ..legs.leg import all_pairs
 from ..tour.fleet import OBJECTIVES, solve_fleet
 from ..world.scene import Scene, load_scene, scene_from_dict
@@ -177,7 +178,7 @@ def _expand(points: np.ndarray, paths: Mapping[tuple[int, int], np.ndarray], nod
 
 
 def plan_fleet(scene: Scene, spec: FleetSpec, params: Params | None = None,
-               deadline: float | None = None) -> FleetPlan:
+               stop: Termination = NEVER) -> FleetPlan:
     """The robots' tours over the scene's goals (module doc). Raises UnreachableError when
     a robot's tour would need a pair without a collision-free path (naming the points),
     VerificationError when a path fails the fcl check."""
@@ -186,12 +187,12 @@ def plan_fleet(scene: Scene, spec: FleetSpec, params: Params | None = None,
     t0 = time.monotonic()
     n, k = len(scene.goals), len(spec.names)
     points = np.vstack([scene.goals, spec.starts])
-    pw = all_pairs(scene.world(), points, params, deadline=deadline)
+    pw = all_pairs(scene.world(), points, params, stop)
     timing = {"legs": time.monotonic() - t0}
     t1 = time.monotonic()
     starts = list(range(n, n + k))
     res = solve_fleet(pw.lengths, starts, params, objective=spec.objective,
-                      return_to_start=spec.return_to_start, deadline=deadline)
+                      return_to_start=spec.return_to_start, stop=stop)
     timing["fleet"] = time.monotonic() - t1
     tours = []
     for r, route in enumerate(res.routes):

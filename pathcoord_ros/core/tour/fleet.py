@@ -44,6 +44,7 @@ import numpy as np
 
 from ..base.errors import InputError
 from ..base.params import Params
+from ..base.termination import NEVER, Termination
 from .fleet_moves import fleet_ils, fleet_local_search, set_routes
 from .tsp import _working_matrix, open_length, polish, solve_tsp, tour_length
 
@@ -162,7 +163,7 @@ def _insertion(W: np.ndarray, fl: _Fleet, objective: str, order: list[int]) -> l
 
 
 def _route_tsp(W: np.ndarray, start: int, route: list[int], closed: bool, params: Params,
-               deadline: float | None, hopfield: bool) -> tuple[list[int], float, float | None]:
+               stop: Termination, hopfield: bool) -> tuple[list[int], float, float | None]:
     """The route polished by the single-tour search from its current order (start fixed);
     with ``hopfield``, also solved from the Hopfield network's tour (``solve_tsp``). Returns
     (route, length, length from the Hopfield start or None)."""
@@ -171,12 +172,12 @@ def _route_tsp(W: np.ndarray, start: int, route: list[int], closed: bool, params
     m = len(nodes)
     first = m - 1
     init = [first] + list(range(len(route)))
-    order = polish(sub, init, "or3", deadline, seed=params["hopfield.seed"], open_tour=not closed,
+    order = polish(sub, init, "or3", stop, seed=params["hopfield.seed"], open_tour=not closed,
                    first=first, neighbours=params["tsp.neighbours"])
     ln = tour_length(sub, order) if closed else open_length(sub, order)
     hop = None
     if hopfield and m >= 4:
-        res = solve_tsp(sub, params, first=first, deadline=deadline, open_tour=not closed)
+        res = solve_tsp(sub, params, first=first, stop=stop, open_tour=not closed)
         hop = res.length
         if res.length < ln - 1e-9 * max(ln, 1.0):
             order, ln = res.order, res.length
@@ -187,7 +188,7 @@ def _route_tsp(W: np.ndarray, start: int, route: list[int], closed: bool, params
 
 def solve_fleet(D: np.ndarray, starts: Sequence[int], params: Params | None = None, *,
                 objective: str = "makespan", return_to_start: bool = True,
-                deadline: float | None = None, iterations: int | None = None,
+                stop: Termination = NEVER, iterations: int | None = None,
                 stall: int | None = None, hopfield_seed: bool = False,
                 initial: Sequence[Sequence[int]] | None = None) -> FleetResult:
     """The robots' tours over the symmetric length matrix ``D`` (points: the goals and the
@@ -196,8 +197,8 @@ def solve_fleet(D: np.ndarray, starts: Sequence[int], params: Params | None = No
 
     ``objective``: 'makespan' or 'total'; ``return_to_start``: closed tours (else each
     ends at its last goal). ``iterations`` / ``stall``: ruin-and-recreate steps at most /
-    without improvement (defaults grow with the goals); ``deadline`` (time.monotonic())
-    cuts the search short, the result is still a valid assignment. ``initial``: routes to
+    without improvement (defaults grow with the goals); ``stop`` (its deadline or a
+    cancel) cuts the search short, the result is still a valid assignment. ``initial``: routes to
     start from (e.g. the previous round's on a changed matrix). One robot: the single tour
     (``solve_tsp``), as a one-robot plan makes it. Unreachable pairs (inf) count as longer
     than any tour (the caller checks the legs used)."""
@@ -210,13 +211,13 @@ def solve_fleet(D: np.ndarray, starts: Sequence[int], params: Params | None = No
     if not goals:
         return FleetResult([[] for _ in S], [0.0] * len(S), 0.0, 0.0, objective, closed, stages)
     if len(S) == 1:
-        return _single(D, S[0], goals, closed, params, deadline, objective, stages)
+        return _single(D, S[0], goals, closed, params, stop, objective, stages)
     W, _ = _working_matrix(D)
     fl = _Fleet(W, S, goals, closed)
     eps = 1e-9 * float(np.mean(W[np.ix_(goals, goals)])) if len(goals) > 1 else 1e-12
     times = stages["time_s"]
     t0 = time.perf_counter()
-    share = None if deadline is None else time.monotonic() + 0.25 * max(0.0, deadline - time.monotonic())
+    share = stop if stop.deadline is None else stop | Termination.after(0.25 * stop.remaining())
     giant = _single(D, S[0], goals, closed, params, share, objective, {})
     times["single_tour"] = time.perf_counter() - t0
     stages["single_tour"] = giant.makespan
@@ -235,13 +236,13 @@ def solve_fleet(D: np.ndarray, starts: Sequence[int], params: Params | None = No
     n = len(goals)
     iters = iterations if iterations is not None else int(min(200_000, 400 * n))
     stall_n = stall if stall is not None else int(min(50_000, max(2_000, 60 * n)))
-    steps, _ = _ruin_recreate(fl, nb, obj, eps, iters, stall_n, deadline,
+    steps, _ = _ruin_recreate(fl, nb, obj, eps, iters, stall_n, stop,
                               int(params["hopfield.seed"]))
     stages["ruin_recreate"] = _score(list(fl.L), objective)[0]
     stages["ruin_recreate_steps"] = steps
     times["ruin_recreate"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    routes, hop_gain = _polish_routes(W, fl, params, deadline, hopfield_seed)
+    routes, hop_gain = _polish_routes(W, fl, params, stop, hopfield_seed)
     times["route_polish"] = time.perf_counter() - t0
     lengths = fleet_lengths(D, S, routes, closed)
     stages["route_polish"] = _score(lengths, objective)[0]
@@ -251,19 +252,19 @@ def solve_fleet(D: np.ndarray, starts: Sequence[int], params: Params | None = No
         routes = giant.routes + [[] for _ in S[1:]]  # never worse than one robot alone
         lengths = giant.lengths + [0.0] * (len(S) - 1)
         stages["single_tour_kept"] = True
-    stages["deadline_hit"] = bool(deadline is not None and time.monotonic() > deadline)
+    stages["deadline_hit"] = stop.should_stop()
     times["total"] = time.perf_counter() - t_all
     return FleetResult(routes, lengths, max(lengths), float(sum(lengths)), objective, closed,
                        stages)
 
 
 def _single(D: np.ndarray, start: int, goals: list[int], closed: bool, params: Params,
-            deadline: float | None, objective: str, stages: dict[str, Any]) -> FleetResult:
+            stop: Termination, objective: str, stages: dict[str, Any]) -> FleetResult:
     """One robot: the single tour over the goals and the start (the start last, as a
     one-robot plan orders its points)."""
     nodes = goals + [start]
     sub = D[np.ix_(nodes, nodes)]
-    res = solve_tsp(sub, params, first=len(goals), deadline=deadline, open_tour=not closed)
+    res = solve_tsp(sub, params, first=len(goals), stop=stop, open_tour=not closed)
     route = [nodes[i] for i in res.order if i != len(goals)]
     stages["tsp"] = res.stages
     return FleetResult([route], [res.length], res.length, res.length, objective, closed, stages)
@@ -283,7 +284,7 @@ def _neighbours(W: np.ndarray, S: list[int], goals: list[int]) -> np.ndarray:
 
 
 def _ruin_recreate(fl: _Fleet, nb: np.ndarray, obj: int, eps: float, iters: int, stall: int,
-                   deadline: float | None, seed: int) -> tuple[int, bool]:
+                   stop: Termination, seed: int) -> tuple[int, bool]:
     """Ruin-and-recreate steps in batches between deadline checks (~50 ms each)."""
     rng = np.random.default_rng(seed)
     best = (fl.R.copy(), fl.cnt.copy())
@@ -291,7 +292,7 @@ def _ruin_recreate(fl: _Fleet, nb: np.ndarray, obj: int, eps: float, iters: int,
     max_ruin = int(min(12, max(2, len(fl.goals) // max(2, len(fl.S)))))
     batch = 16
     while istate[1] < iters and not istate[2]:
-        if deadline is not None and time.monotonic() > deadline:
+        if stop.should_stop():
             break
         t0 = time.perf_counter()
         fleet_ils(fl.W, fl.R, fl.S, fl.cnt, fl.L, fl.cum, fl.rt, fl.ps, nb, fl.goals, fl.closed,
@@ -305,7 +306,7 @@ def _ruin_recreate(fl: _Fleet, nb: np.ndarray, obj: int, eps: float, iters: int,
     return int(istate[1]), bool(istate[2])
 
 
-def _polish_routes(W: np.ndarray, fl: _Fleet, params: Params, deadline: float | None,
+def _polish_routes(W: np.ndarray, fl: _Fleet, params: Params, stop: Termination,
                    hopfield: bool) -> tuple[list[list[int]], float | None]:
     """Every route polished by the single-tour search (never longer than it was)."""
     routes = fl.routes()
@@ -314,10 +315,10 @@ def _polish_routes(W: np.ndarray, fl: _Fleet, params: Params, deadline: float | 
         if len(route) < 3:
             continue
         before = float(fl.L[r])
-        new, ln, hop = _route_tsp(W, int(fl.S[r]), route, fl.closed, params, deadline, hopfield)
+        new, ln, hop = _route_tsp(W, int(fl.S[r]), route, fl.closed, params, stop, hopfield)
         if ln < before:
             routes[r] = new
         if hop is not None and gain is not None:
-            p_only = _route_tsp(W, int(fl.S[r]), route, fl.closed, params, deadline, False)[1]
+            p_only = _route_tsp(W, int(fl.S[r]), route, fl.closed, params, stop, False)[1]
             gain += max(0.0, p_only - min(p_only, hop))
     return routes, gain
