@@ -1,10 +1,12 @@
 """A fleet plan on a scene: k robots, each from its own start, share the scene's goals.
 
-The legs are shared by all robots: one point set (the goals, then the robots' starts),
-the exact leg of every pair (``legs.leg.all_pairs``: MGA + RCA, closed to a metric),
-then the fleet search over those lengths (``tour.fleet.solve_fleet``), every robot's
-tour expanded into its legs' paths and checked with python-fcl against the original
-obstacles (``planning.verify``).
+The legs are shared by all robots: one point set (the goals, then the robots' starts).
+By default (``planning.pairs: lazy``) they are planned lazily, as for one robot: lower
+bounds for every pair, exact legs (MGA + RCA) only where some robot's tour uses them
+(``lazy.LazyLegs``); with ``planning.pairs: all`` every pair's leg
+(``legs.leg.all_pairs``). The fleet search runs over those lengths
+(``tour.fleet.solve_fleet``); every robot's tour is expanded into its legs' paths and
+checked with python-fcl against the original obstacles (``planning.verify``).
 
 Scene files name the robots and the objective (the contract, INTERFACE.md):
 
@@ -28,9 +30,11 @@ import numpy as np
 from ..base.errors import SceneError, UnreachableError, VerificationError
 from ..base.params import Params
 from ..base.termination import NEVER, Termination
-from ..legs.leg import all_pairs
-from ..tour.fleet import OBJECTIVES, solve_fleet
+from ..legs.executor import LegExecutor
+from ..legs.leg import all_pairs, prepare_scene
+from ..tour.fleet import OBJECTIVES, FleetResult, fleet_lengths, solve_fleet
 from ..world.scene import Scene, load_scene, scene_from_dict
+from .lazy import LazyConfig, LazyLegs, candidate_pairs, close_blocked_legs, lower_bounds, visibility
 from .verify import Verifier
 
 __all__ = ["FleetPlan", "FleetSpec", "RobotTour", "fleet_from_dict", "load_fleet_scene", "plan_fleet"]
@@ -177,35 +181,81 @@ def _expand(points: np.ndarray, paths: Mapping[tuple[int, int], np.ndarray], nod
     return np.vstack(pieces)
 
 
+def _lazy_fleet(scene: Scene, points: np.ndarray, starts: list[int], spec: FleetSpec, params: Params,
+                stop: Termination) -> tuple[np.ndarray, dict[tuple[int, int], np.ndarray], FleetResult,
+                                            dict[str, Any]]:
+    """The lazy legs of a fleet (``lazy.LazyLegs``, as the single tour's lazy search):
+    lower bounds for every pair, the blocked legs to each point's nearest points planned
+    first, then the fleet search on the mixed matrix; the legs of any robot's tour that
+    are still bounds are planned and the search resumes from its routes, until every leg
+    every robot uses is exact. Returns (lengths, paths of the planned legs, result, stats)."""
+    world = scene.world()
+    vis = visibility(world, points)
+    D = lower_bounds(world, points, vis)
+    computed = vis.copy()
+    closed = spec.return_to_start
+    with LegExecutor(prepare_scene(world), points, params, stop=stop) as ex:
+        lz = LazyLegs(D, computed, ex.plan, None)
+        first = lz.plan_pairs(candidate_pairs(D, params.config(LazyConfig).lazy_candidates))
+        res = solve_fleet(D, starts, params, objective=spec.objective, return_to_start=closed, stop=stop)
+        rounds = 0
+        while not stop.should_stop():
+            need: set[tuple[int, int]] = set()
+            for r, route in enumerate(res.routes):
+                if route:
+                    need.update(lz.bounds_in([starts[r], *route], not closed))
+            if not need:
+                break
+            lz.plan_pairs(need)
+            rounds += 1
+            res = solve_fleet(D, starts, params, objective=spec.objective, return_to_start=closed,
+                              stop=stop, initial=res.routes, iterations=max(200, 20 * len(points)))
+    legs = dict(lz.legs)
+    close_blocked_legs(points, legs, D, computed)
+    for (i, j), pp in legs.items():
+        D[i, j] = D[j, i] = pp.length
+    paths = {e: pp.points for e, pp in legs.items() if pp.points is not None}
+    iu = np.triu_indices(len(points), 1)
+    stats = {"rounds": rounds, "first_round_legs": first, "bent_planned": len(legs),
+             "pairs_computed": int(np.count_nonzero(computed[iu])), "pairs": len(iu[0])}
+    lengths = fleet_lengths(D, starts, res.routes, closed)
+    res = FleetResult(res.routes, lengths, max(lengths), float(sum(lengths)), res.objective, closed, res.stages)
+    return D, paths, res, stats
+
+
 def plan_fleet(scene: Scene, spec: FleetSpec, params: Params | None = None,
                stop: Termination = NEVER) -> FleetPlan:
-    """The robots' tours over the scene's goals (module doc). Raises UnreachableError when
-    a robot's tour would need a pair without a collision-free path (naming the points),
-    VerificationError when a path fails the fcl check."""
+    """The robots' tours over the scene's goals (module doc): lazy legs by default
+    (``planning.pairs``), or every pair's leg. Raises UnreachableError when a robot's tour
+    would need a pair without a collision-free path (naming the points), VerificationError
+    when a path fails the fcl check."""
     params = params if params is not None else Params()
     _check_starts(scene, spec)
     t0 = time.monotonic()
     n, k = len(scene.goals), len(spec.names)
     points = np.vstack([scene.goals, spec.starts])
-    pw = all_pairs(scene.world(), points, params, stop)
-    timing = {"legs": time.monotonic() - t0}
-    t1 = time.monotonic()
     starts = list(range(n, n + k))
-    res = solve_fleet(pw.lengths, starts, params, objective=spec.objective,
-                      return_to_start=spec.return_to_start, stop=stop)
-    timing["fleet"] = time.monotonic() - t1
+    stats: dict[str, Any] = {}
+    if params["planning.pairs"] == "lazy":
+        lengths, paths, res, stats = _lazy_fleet(scene, points, starts, spec, params, stop)
+    else:
+        pw = all_pairs(scene.world(), points, params, stop)
+        lengths, paths = pw.lengths, pw.paths
+        res = solve_fleet(lengths, starts, params, objective=spec.objective,
+                          return_to_start=spec.return_to_start, stop=stop)
+    timing = {"legs_and_fleet": time.monotonic() - t0}
     tours = []
     for r, route in enumerate(res.routes):
         nodes = [starts[r], *route] + ([starts[r]] if spec.return_to_start and route else [])
-        bad = [(a, b) for a, b in zip(nodes, nodes[1:]) if not np.isfinite(pw.lengths[a, b])]
+        bad = [(a, b) for a, b in zip(nodes, nodes[1:]) if not np.isfinite(lengths[a, b])]
         if bad:
             a, b = bad[0]
             raise UnreachableError(f"robot {spec.names[r]!r}: no collision-free path between "
                                    f"{_name(a, n, spec)} and {_name(b, n, spec)}")
-        path = _expand(points, pw.paths, nodes)
+        path = _expand(points, paths, nodes)
         tours.append(RobotTour(spec.names[r], [int(x) for x in route], path, float(res.lengths[r])))
     plan = FleetPlan(tours, res.makespan, res.total, spec.objective, spec.return_to_start,
-                     {k_: v for k_, v in res.stages.items()}, timing)
+                     {**res.stages, "lazy": stats}, timing)
     if params["planning.verify"]:
         t2 = time.monotonic()
         bad = Verifier(list(scene.obstacles), clearance=scene.robot_radius, tol=scene.tol,
