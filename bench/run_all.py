@@ -11,7 +11,8 @@ with ``--json``; its rows are turned into markdown here), ``ompl`` (bench/vs_omp
 the former numpy code), ``legs`` (bench/legs.py: whole scenes and budgets before/after the
 prepared-scene architecture), ``meshes`` (bench/meshes.py: decomposition, its cache, the
 room of walls vs OMPL), ``many_goals`` (bench/many_goals.py: lazy legs, workers, Ray),
-``mga_speed`` (bench/mga_speed.py: all pairs before/after the batched MGA), ``replan``
+``mga_speed`` (bench/mga_speed.py: all pairs before/after the batched MGA), ``fleet``
+(bench/fleet.py: robots sharing the goals against OR-Tools and PyVRP), ``replan``
 (bench/replan.py: the leg cache), and the node's ``node_latency`` (bench/node_latency.py)
 and ``soak`` (bench/soak.py), run through their command lines; those write their own
 markdown table into bench/results/, which is included as it is. Each section's raw results are kept as JSON in
@@ -31,7 +32,7 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from bench import kernels, legs, many_goals, meshes, mga_speed, pairwise, replan, scaling, vs_ompl  # noqa: E402
+from bench import fleet, kernels, legs, many_goals, meshes, mga_speed, pairwise, replan, scaling, vs_ompl  # noqa: E402
 from bench.common import (  # noqa: E402
     RESULTS,
     ROOT,
@@ -45,7 +46,7 @@ from bench.common import (  # noqa: E402
     stamp_line,
 )
 
-SECTIONS = ("pairwise", "tour", "ompl", "scaling", "kernels", "legs", "mga_speed", "many_goals", "replan",
+SECTIONS = ("pairwise", "tour", "ompl", "scaling", "kernels", "legs", "mga_speed", "many_goals", "replan", "fleet",
             "node_latency", "soak", "meshes")
 
 # Sections measured by colleagues' scripts that write their own markdown into bench/results/:
@@ -211,7 +212,7 @@ Each section is stamped with the machine and date of its own measurement.
 def render_all() -> str:
     shas = set()
     for name in ("pairwise.json", "tour_meta.json", "vs_ompl.json", "scaling.json", "kernels.json", "legs.json",
-                 "mga_speed.json", "meshes.json", "many_goals.json", "replan.json",
+                 "mga_speed.json", "meshes.json", "many_goals.json", "replan.json", "fleet.json",
                  *(f"{sec}_meta.json" for sec in NODE_SECTIONS)):
         d = load_json(name)
         if d is not None:
@@ -241,6 +242,8 @@ def render_all() -> str:
     r = load_json("replan.json")
     parts.append(replan.render(r) if r else "## Replanning after small changes: the leg cache (issue 13)\n\n"
                  "Not measured yet.\n")
+    fl = load_json("fleet.json")
+    parts.append(fleet.render(fl) if fl else "## Fleets: k robots share the goals (issue 22)\n\nNot measured yet.\n")
     for sec in NODE_SECTIONS:
         parts.append(render_script_section(sec))
     m = load_json("meshes.json")
@@ -289,12 +292,15 @@ def main(argv: list[str] | None = None) -> int:
             save_json("many_goals.json", many_goals.run(args.quick))
         elif sec == "replan":
             save_json("replan.json", replan.run(args.quick))
+        elif sec == "fleet":
+            save_json("fleet.json", fleet.run([(3, 50)] if args.quick else [(3, 50), (10, 500)],
+                                              5.0 if args.quick else 30.0))
         else:
             run_script_section(sec, args.quick)
         name = {"pairwise": "pairwise.json", "tour": "tour_meta.json", "ompl": "vs_ompl.json",
                 "scaling": "scaling.json", "kernels": "kernels.json", "legs": "legs.json",
                 "mga_speed": "mga_speed.json", "meshes": "meshes.json", "many_goals": "many_goals.json",
-                "replan": "replan.json"}.get(sec, f"{sec}_meta.json")
+                "replan": "replan.json", "fleet": "fleet.json"}.get(sec, f"{sec}_meta.json")
         data = load_json(name)
         if data is not None:
             data["stamp"]["core_sha_end"] = core_fingerprint()

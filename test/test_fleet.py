@@ -122,10 +122,10 @@ def test_deadline_still_valid():
 
 def _fleet_scene(objective: str = "makespan", back: bool = True):
     import yaml
+    from common import SCENES
 
     from pathcoord_ros.core.coordinator.fleet import fleet_from_dict
     from pathcoord_ros.core.world.scene import scene_from_dict
-    from common import SCENES
 
     data = yaml.safe_load((SCENES / "shelves_fleet.yaml").read_text())
     data["tour"] = {"objective": objective, "return_to_start": back}
@@ -189,8 +189,9 @@ def test_fleet_scene_errors_name_the_culprit():
 def test_cli_fleet_json_and_plot(tmp_path):
     import json
 
-    from pathcoord_ros import cli
     from common import SCENES
+
+    from pathcoord_ros import cli
 
     out, png = tmp_path / "fleet.json", tmp_path / "fleet.png"
     rc = cli.main(["plan", str(SCENES / "shelves_fleet.yaml"), "--json", str(out), "--plot", str(png),

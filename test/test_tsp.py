@@ -147,7 +147,7 @@ def test_or_opt_exact_reaches_an_oropt_local_optimum(seed):
     assert _no_improving_oropt(D, out)
 
 
-@pytest.mark.parametrize("method", ["none", "2opt", "oropt", "or3"])
+@pytest.mark.parametrize("method", ["none", "2opt", "oropt", "or3", "lk"])
 def test_polish_methods_return_valid_tours_never_longer(method):
     for seed in range(3):
         D = _euclid(40, seed)
@@ -160,22 +160,37 @@ def test_polish_methods_return_valid_tours_never_longer(method):
 
 
 def test_polish_stronger_methods_do_better_on_average():
-    totals = {k: 0.0 for k in ("none", "2opt", "oropt", "or3")}
+    totals = {k: 0.0 for k in ("none", "2opt", "oropt", "or3", "lk")}
     for seed in range(5):
         D = _euclid(60, seed)
         start = list(np.random.default_rng(seed).permutation(60))
         for k in totals:
             totals[k] += tour_length(D, polish(D, start, k, seed=0))
-    assert totals["none"] > totals["2opt"] > totals["oropt"] > totals["or3"]
+    assert totals["none"] > totals["2opt"] > totals["oropt"] > totals["or3"] >= totals["lk"] - 1e-9
 
 
+@pytest.mark.parametrize("method", ["or3", "lk"])
 @pytest.mark.parametrize("m", [5, 6, 7, 9, 12])
-def test_or3_finds_the_optimum_of_small_instances(m):
+def test_iterated_search_finds_the_optimum_of_small_instances(m, method):
     for seed in range(6):
         D = _euclid(m, 100 + seed, dim=3)
         start = list(np.random.default_rng(seed).permutation(m))
-        out = polish(D, start, "or3", seed=seed)
+        out = polish(D, start, method, seed=seed)
         assert tour_length(D, out) == pytest.approx(held_karp(D)[1], rel=1e-9)
+
+
+@pytest.mark.parametrize("name", ["berlin52", "eil76", "kroA100"])
+def test_lk_reaches_the_tsplib_optimum(name):
+    """The Lin-Kernighan polish from the greedy tour ends at TSPLIB's optimum (its own
+    rounding), for three seeds; the move is exercised on instances with known answers."""
+    from common import TSPLIB, load_reference
+
+    tsplib = load_reference("tsplib", package="bench")
+    D = tsplib.read_tsp(TSPLIB / f"{name}.tsp").D
+    best = tsplib.read_best_solutions(TSPLIB / "bestSolutions.txt")[name]
+    start = greedy_tour(D)
+    for seed in range(3):
+        assert tour_length(D, polish(D, start, "lk", seed=seed)) == pytest.approx(best)
 
 
 def test_bad_order_is_rejected():
@@ -234,9 +249,12 @@ def test_stages_report_the_contributions():
 
 
 def test_same_seed_same_tour():
+    """Deterministic for a seed while the network's wall-clock cap (tsp.hopfield_max_time)
+    does not cut it: on a loaded machine the cap stops it at a load-dependent step."""
     D = _euclid(40, 7)
-    a = solve_tsp(D, Params({"hopfield.seed": 5}))
-    b = solve_tsp(D, Params({"hopfield.seed": 5}))
+    p = {"hopfield.seed": 5, "tsp.hopfield_max_time": 1e6}
+    a = solve_tsp(D, Params(p))
+    b = solve_tsp(D, Params(p))
     assert a.order == b.order and a.length == b.length
     assert a.stages["repaired_length"] == b.stages["repaired_length"]
 

@@ -171,9 +171,10 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("tsp.solver", str, "hopfield",
               "TSP strategy: 'hopfield' (the paper's), 'held_karp' (exact, n <= 13), 'nearest' "
               "(nearest neighbour).", choices=("hopfield", "held_karp", "nearest")),
-    ParamSpec("tsp.polish", str, "or3",
+    ParamSpec("tsp.polish", str, "lk",
               "Local search after decoding: 'none', '2opt', 'oropt' (2-opt + Or-opt), 'or3' "
-              "(2-opt + Or-opt + Or-3opt kicks, iterated).", choices=("none", "2opt", "oropt", "or3")),
+              "(2-opt + Or-opt + double-bridge kicks, iterated), 'lk' ('or3' with a Lin-Kernighan "
+              "move).", choices=("none", "2opt", "oropt", "or3", "lk")),
     ParamSpec("tsp.exact_below", _I, 0,
               "Solve tours with at most this many nodes exactly (Held-Karp) instead; 0 = never.", 0, 13),
     ParamSpec("tsp.hopfield_max_goals", _I, 400,

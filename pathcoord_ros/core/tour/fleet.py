@@ -172,7 +172,7 @@ def _route_tsp(W: np.ndarray, start: int, route: list[int], closed: bool, params
     m = len(nodes)
     first = m - 1
     init = [first] + list(range(len(route)))
-    order = polish(sub, init, "or3", stop, seed=params["hopfield.seed"], open_tour=not closed,
+    order = polish(sub, init, "lk", stop, seed=params["hopfield.seed"], open_tour=not closed,
                    first=first, neighbours=params["tsp.neighbours"])
     ln = tour_length(sub, order) if closed else open_length(sub, order)
     hop = None

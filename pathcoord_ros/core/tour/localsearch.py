@@ -500,10 +500,11 @@ def _double_bridge(D, m, s, big, t, pos, seg, buf, touched, rng):
 
 @njit(cache=True)
 def ils_run(D, m, s, big, t, pos, nb, queue, qstate, inq, best_t, fstate, istate, eps,
-            max_seg, seg, kicks, stall, max_pops, rng):
+            max_seg, seg, kicks, stall, max_pops, uselk, rng):
     """Up to ``kicks`` kicks of the iterated local search from the current tour ``t``
-    (equal to ``best_t``): on the first call, the Lin-Kernighan search (``lk_search``)
-    from every node; then per kick a double bridge, ``lk_search`` on the touched nodes,
+    (equal to ``best_t``): with ``uselk``, on the first call the Lin-Kernighan search
+    (``lk_search``) from every node; then per kick a double bridge, the local search
+    (2-opt + Or-opt, with ``uselk`` also the Lin-Kernighan move) on the touched nodes,
     keep the kicked tour when it is no longer than the best (sideways moves accepted),
     else restore the best. ``fstate`` = [best length, current length], ``istate`` =
     [kicks since the last improvement, kicks done, stopped] carry over between calls;
@@ -513,10 +514,12 @@ def ils_run(D, m, s, big, t, pos, nb, queue, qstate, inq, best_t, fstate, istate
     touched = np.empty(6, np.int64)
     buf = np.empty(2 * seg + 2, np.int64)
     ws = lk_workspace(LK_DEPTH, LK_BREADTH[0], LK_BREADTH[1])
+    yes = kicks >= 0  # run-time booleans, not literals: one compiled search for all callers
+    no = not yes
     best = fstate[0]
     since = istate[0]
     done = 0
-    if istate[1] == 0 and kicks > 0:
+    if uselk and istate[1] == 0 and kicks > 0:
         for x in range(N):
             queue[x] = x
             inq[x] = True
@@ -544,8 +547,8 @@ def ils_run(D, m, s, big, t, pos, nb, queue, qstate, inq, best_t, fstate, istate
                 inq[x] = True
                 queue[qstate[1]] = x
                 qstate[1] += 1
-        finished, gain = lk_search(D, m, s, big, t, pos, nb, queue, qstate, inq, eps, max_seg,
-                                   max_pops, ws)
+        finished, gain = _queue_search(D, m, s, big, t, pos, nb, queue, qstate, inq, yes, yes,
+                                       uselk, no, yes, eps, max_seg, no, max_pops, ws)
         cur = best + delta - gain
         if cur < best - eps:
             best = cur
@@ -743,5 +746,6 @@ def warm_up() -> None:
     local_search(D, 12, -1, 0.0, t, pos, nb, queue, qstate, inq, True, True, False, True, 1e-12, 3,
                  True, 10000)
     c = tour_cost(D, 12, -1, 0.0, t)
-    ils_run(D, 12, -1, 0.0, t, pos, nb, queue, qstate, inq, t.copy(), np.array([c, c]),
-            np.zeros(3, np.int64), 1e-12, 3, 30, 5, 5, 10000, rng)
+    for uselk in (False, True):
+        ils_run(D, 12, -1, 0.0, t, pos, nb, queue, qstate, inq, t.copy(), np.array([c, c]),
+                np.zeros(3, np.int64), 1e-12, 3, 30, 5, 5, 10000, uselk, rng)
