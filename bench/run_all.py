@@ -134,8 +134,9 @@ def render_tour_size(rows: list[dict[str, Any]]) -> list[str]:
     out = ["### The tour search at size (issue 10, item 4)", "",
            "Random uniform instances (n points in a 10000 x 10000 square, TSPLIB EUC_2D rounding) and TSPLIB "
            "a280; ratios are tour length / LKH-3's (elkai, runs as shown). *new* and *old* polish start from the "
-           "SAME greedy-edge tour: *new* = the product's compiled 'or3' (2-opt + Or-opt + double-bridge ILS over "
-           "10 nearest neighbours, don't-look bits, numba), *old* = the previous pure-Python 'or3' (full neighbour "
+           "SAME greedy-edge tour: *new* = the product's compiled 'lk' (2-opt + Or-opt + a Lin-Kernighan move + "
+           "double-bridge ILS over 10 nearest neighbours, don't-look bits, numba; CPU s beside it), *or3* = the "
+           "same without the Lin-Kernighan move (the previous compiled polish), *old* = the pure-Python 'or3' (full neighbour "
            "lists; bench/old_polish.py), cut at the cap when marked. *product* = `solve_tsp` with the defaults "
            "(first stage: the Hopfield network up to `tsp.hopfield_max_goals`, else the greedy tour). One run "
            "each, wall seconds on the shared machine.", ""]
@@ -146,10 +147,13 @@ def render_tour_size(rows: list[dict[str, Any]]) -> list[str]:
         old = f"{x['old']['length'] / ref:.4f}" + (" (cut)" if x["old"].get("cut") else "")
         trows.append([x["name"], x["n"], f"{x['greedy'] / ref:.4f}",
                       "-" if lk is None else f"{seconds(lk['wall'])} ({lk.get('runs', 1)} run)",
-                      f"{x['new']['length'] / ref:.4f}", seconds(x["new"]["wall"]), old, seconds(x["old"]["wall"]),
+                      f"{x['new']['length'] / ref:.4f}", f"{x['new'].get('cpu', float('nan')):.2f}",
+                      f"{x['or3']['length'] / ref:.4f}" if "or3" in x else "-",
+                      f"{x['or3']['cpu']:.2f}" if "or3" in x else "-", old, seconds(x["old"]["wall"]),
                       f"{x['product']['length'] / ref:.4f}", seconds(x["product"]["wall"]),
                       str(x["product"].get("initial"))])
-    out += [md_table(["instance", "n", "greedy", "LKH-3 s", "new polish", "new s", "old polish", "old s",
+    out += [md_table(["instance", "n", "greedy", "LKH-3 s", "new polish", "new CPU s", "or3 polish", "or3 CPU s",
+                      "old polish", "old s",
                       "product", "product s", "first stage"], trows), ""]
     return out
 

@@ -22,7 +22,8 @@ The size rows (``--size 200,500,1000,2000``, plus TSPLIB a280; ``--size ''`` ski
 ``--size-only`` runs nothing else) measure the tour search at size: random uniform
 instances (n points in a 10000 x 10000 square, TSPLIB EUC_2D rounding) and a280, LKH-3 as
 the yardstick (elkai, ``--lkh-runs`` runs), and side by side from the SAME greedy-edge
-first tour: the compiled polish of the product (``tsp.polish`` 'or3', neighbour lists)
+first tour: the compiled polish of the product (``tsp.polish`` 'lk', neighbour lists), the
+previous compiled polish ('or3': the same without the Lin-Kernighan move)
 and the previous pure-Python polish (bench/old_polish.py, full neighbour lists; cut at
 ``--old-cap`` seconds, marked), with the product's whole ``solve_tsp`` beside them.
 
@@ -184,11 +185,12 @@ def size_row(name: str, D: np.ndarray, opt: float | None, lkh_runs: int, old_cap
         order = tour[:-1] if len(tour) > m else tour
         _check(order, m)
         row["lkh"] = {"length": tour_length(D, order), "wall": time.perf_counter() - t0, "runs": lkh_runs}
-    w0, c0 = time.perf_counter(), time.process_time()
-    new = polish(D, start, "or3")
-    row["new"] = {"length": tour_length(D, new), "wall": time.perf_counter() - w0,
-                  "cpu": time.process_time() - c0}
-    _check(new, m)
+    for key, method in (("new", "lk"), ("or3", "or3")):  # the product's polish, the previous one
+        w0, c0 = time.perf_counter(), time.process_time()
+        new = polish(D, start, method)
+        row[key] = {"length": tour_length(D, new), "wall": time.perf_counter() - w0,
+                    "cpu": time.process_time() - c0, "method": method}
+        _check(new, m)
     w0, c0 = time.perf_counter(), time.process_time()
     old = old_polish.polish(D, start, "or3", deadline=time.monotonic() + old_cap)
     wall = time.perf_counter() - w0
@@ -210,9 +212,9 @@ def size_table(ns: list[int], folder: Path, best: dict[str, float], lkh_runs: in
     a280 = folder / "a280.tsp"
     if a280.exists():
         cases.insert(0, ("a280", read_tsp(a280).D, best.get("a280")))
-    print("\n| instance | n | greedy/LKH | LKH-3 s | new polish / LKH | new s | old polish / LKH | old s "
-          "| product / LKH | product s | product first stage |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    print("\n| instance | n | greedy/LKH | LKH-3 s | lk polish / LKH | lk CPU s | or3 polish / LKH | or3 CPU s "
+          "| old polish / LKH | old s | product / LKH | product s | product first stage |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     rows = []
     for name, D, opt in cases:
         row = size_row(name, D, opt, lkh_runs, old_cap, skip_lkh)
@@ -221,7 +223,8 @@ def size_table(ns: list[int], folder: Path, best: dict[str, float], lkh_runs: in
         lk = f"{row['lkh']['wall']:.1f}" if "lkh" in row else "n/a"
         cut = " (cut)" if row["old"]["cut"] else ""
         print(f"| {name} | {row['n']} | {row['greedy'] / ref:.4f} | {lk} | {row['new']['length'] / ref:.4f} "
-              f"| {row['new']['wall']:.2f} | {row['old']['length'] / ref:.4f}{cut} | {row['old']['wall']:.2f} "
+              f"| {row['new']['cpu']:.2f} | {row['or3']['length'] / ref:.4f} | {row['or3']['cpu']:.2f} "
+              f"| {row['old']['length'] / ref:.4f}{cut} | {row['old']['wall']:.2f} "
               f"| {row['product']['length'] / ref:.4f} | {row['product']['wall']:.2f} "
               f"| {row['product']['initial']} |", flush=True)
     return rows
