@@ -137,7 +137,8 @@ def render_tour_size(rows: list[dict[str, Any]]) -> list[str]:
            "SAME greedy-edge tour: *new* = the product's compiled 'lk' (2-opt + Or-opt + a Lin-Kernighan move + "
            "double-bridge ILS over 10 nearest neighbours, don't-look bits, numba; CPU s beside it), *or3* = the "
            "same without the Lin-Kernighan move (the previous compiled polish), *old* = the pure-Python 'or3' "
-           "(full neighbour lists; bench/old_polish.py), cut at the cap when marked. *product* = `solve_tsp` with the defaults "
+           "(full neighbour lists; bench/old_polish.py), cut at the cap when marked. *product* = `solve_tsp` "
+           "with the defaults "
            "(first stage: the Hopfield network up to `tsp.hopfield_max_goals`, else the greedy tour). One run "
            "each, wall seconds on the shared machine.", ""]
     trows = []
