@@ -1,6 +1,6 @@
 """Hand-run fleet benchmark: k robots share the goals of a shelves scene, exact legs.
 
-    .venv/bin/python bench/fleet.py [--cases 3x50,10x500] [--limit 30] [--json out.json]
+    .venv/bin/python bench/fleet.py [--cases 3x50,10x500:0] [--limit 30] [--json out.json]
 
 For every case (robots x goals of a seeded shelves scene, bench/scenegen.py; the robots'
 starts are the scene's first free points) the exact leg of every pair of points is
@@ -184,12 +184,14 @@ def _try(fn, *a, **kw) -> dict[str, Any]:
         return {"error": f"{type(exc).__name__}: {exc}"}
 
 
-def run(cases: list[tuple[int, int]], limit: float, opens: bool = True) -> dict[str, Any]:
-    """Measure every case; returns the JSON kept in bench/results/fleet.json."""
+def run(cases: list[tuple[int, ...]], limit: float, opens: bool = True) -> dict[str, Any]:
+    """Measure every case (robots, goals[, obstacles]); returns the JSON kept in
+    bench/results/fleet.json."""
     stamp = machine_stamp()
     rows = []
-    for robots, goals in cases:
-        obstacles = 20 if goals <= 100 else 40
+    for case in cases:
+        robots, goals = case[0], case[1]
+        obstacles = case[2] if len(case) > 2 else (20 if goals <= 100 else 40)
         D, starts = case_matrix(robots, goals, obstacles, seed=robots * 1000 + goals)
         budget = DEADLINES.get(goals, 2.0 + goals / 25.0)
         for closed in ((True, False) if opens else (True,)):
@@ -231,12 +233,14 @@ def render(data: dict[str, Any]) -> str:
            "the SAME length matrix for every solver. *ours* = `solve_fleet` under its deadline "
            "(2 s for 50 goals, 20 s for 500); OR-Tools = routing with guided local search, PyVRP = "
            f"its genetic search, both {data['limit']:.0f} s. Ratios below 1 are shorter than the "
-           "library's. Targets: makespan <= 1.01 x OR-Tools', total <= 1.005 x PyVRP's.", ""]
+           "library's. Targets: makespan <= 1.01 x OR-Tools', total <= 1.005 x PyVRP's. The 500-goal case "
+           "runs without shelves (every leg straight): the exact legs of all 130 000 pairs among shelves "
+           "take hours on this 2-core machine.", ""]
     rows = []
     for r in data["rows"]:
         om, ot = r["ours_makespan"], r["ours_total"]
         orm, ort, pv = r["ortools_makespan"], r["ortools_total"], r["pyvrp_total"]
-        rows.append([f"{r['robots']} x {r['goals']}", "closed" if r["closed"] else "open",
+        rows.append([f"{r['robots']} x {r['goals']} ({r['obstacles']} shelves)", "closed" if r["closed"] else "open",
                      _f(om["makespan"], 2), _f(orm.get("makespan"), 2),
                      _f(_ratio(om, orm, "makespan")), f"{om['cpu']:.2f} / {om['wall']:.2f}",
                      _f(ot["total"], 2), _f(pv.get("total"), 2), _f(ort.get("total"), 2),
@@ -262,12 +266,13 @@ def render(data: dict[str, Any]) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--cases", default="3x50,10x500", help="robots x goals, comma separated")
+    ap.add_argument("--cases", default="3x50,10x500",
+                    help="robots x goals[:obstacles], comma separated (default obstacles: 20, 40 above 100 goals)")
     ap.add_argument("--limit", type=float, default=30.0, help="OR-Tools / PyVRP time limit [s]")
     ap.add_argument("--closed-only", action="store_true", help="skip the open-tour rows")
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
-    cases = [tuple(int(v) for v in c.split("x")) for c in args.cases.split(",") if c]
+    cases = [tuple(int(v) for v in c.replace(":", "x").split("x")) for c in args.cases.split(",") if c]
     data = run(cases, args.limit, not args.closed_only)  # type: ignore[arg-type]
     if args.json:
         Path(args.json).write_text(json.dumps(data, indent=1, default=float))

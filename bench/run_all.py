@@ -298,7 +298,7 @@ def main(argv: list[str] | None = None) -> int:
         elif sec == "replan":
             save_json("replan.json", replan.run(args.quick))
         elif sec == "fleet":
-            save_json("fleet.json", fleet.run([(3, 50)] if args.quick else [(3, 50), (10, 500)],
+            save_json("fleet.json", fleet.run([(3, 50)] if args.quick else [(3, 50), (10, 500, 0)],
                                               5.0 if args.quick else 30.0))
         else:
             run_script_section(sec, args.quick)
