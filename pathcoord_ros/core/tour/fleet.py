@@ -163,10 +163,10 @@ def _insertion(W: np.ndarray, fl: _Fleet, objective: str, order: list[int]) -> l
 
 
 def _route_tsp(W: np.ndarray, start: int, route: list[int], closed: bool, params: Params,
-               stop: Termination, hopfield: bool) -> tuple[list[int], float, float | None]:
+               stop: Termination, hopfield: bool) -> tuple[list[int], float, float]:
     """The route polished by the single-tour search from its current order (start fixed);
-    with ``hopfield``, also solved from the Hopfield network's tour (``solve_tsp``). Returns
-    (route, length, length from the Hopfield start or None)."""
+    with ``hopfield``, also solved from the Hopfield network's tour (``solve_tsp``), the
+    shorter kept. Returns (route, its length, the gain of the Hopfield start: 0 if none)."""
     nodes = route + [start]
     sub = W[np.ix_(nodes, nodes)]
     m = len(nodes)
@@ -175,15 +175,15 @@ def _route_tsp(W: np.ndarray, start: int, route: list[int], closed: bool, params
     order = polish(sub, init, "lk", stop, seed=params["hopfield.seed"], open_tour=not closed,
                    first=first, neighbours=params["tsp.neighbours"])
     ln = tour_length(sub, order) if closed else open_length(sub, order)
-    hop = None
+    gain = 0.0
     if hopfield and m >= 4:
         res = solve_tsp(sub, params, first=first, stop=stop, open_tour=not closed)
-        hop = res.length
         if res.length < ln - 1e-9 * max(ln, 1.0):
+            gain = ln - res.length
             order, ln = res.order, res.length
     k = order.index(first)
     order = order[k:] + order[:k] if closed else order
-    return [nodes[i] for i in order[1:]], ln, hop
+    return [nodes[i] for i in order[1:]], ln, gain
 
 
 def solve_fleet(D: np.ndarray, starts: Sequence[int], params: Params | None = None, *,
@@ -308,17 +308,15 @@ def _ruin_recreate(fl: _Fleet, nb: np.ndarray, obj: int, eps: float, iters: int,
 
 def _polish_routes(W: np.ndarray, fl: _Fleet, params: Params, stop: Termination,
                    hopfield: bool) -> tuple[list[list[int]], float | None]:
-    """Every route polished by the single-tour search (never longer than it was)."""
+    """Every route polished by the single-tour search (never longer than it was); with
+    ``hopfield`` also the total the Hopfield starts saved over the polish alone."""
     routes = fl.routes()
-    gain = 0.0 if hopfield else None
+    saved = 0.0
     for r, route in enumerate(routes):
         if len(route) < 3:
             continue
-        before = float(fl.L[r])
-        new, ln, hop = _route_tsp(W, int(fl.S[r]), route, fl.closed, params, stop, hopfield)
-        if ln < before:
+        new, ln, gain = _route_tsp(W, int(fl.S[r]), route, fl.closed, params, stop, hopfield)
+        if ln < float(fl.L[r]):
             routes[r] = new
-        if hop is not None and gain is not None:
-            p_only = _route_tsp(W, int(fl.S[r]), route, fl.closed, params, stop, False)[1]
-            gain += max(0.0, p_only - min(p_only, hop))
-    return routes, gain
+        saved += gain
+    return routes, (saved if hopfield else None)
