@@ -355,61 +355,8 @@ def _apply_scene_overrides(scene: Any, values: Mapping[str, Any]) -> Any:
 
 
 def _cmd_plan(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
-    # "pathcoord plan --set a=1 scene.yaml": --set swallowed the scene; give it back.
-    if args.scene is None and args.set_items and "=" not in args.set_items[-1]:
-        args.scene = args.set_items.pop()
-    if args.scene is None:
-        raise UsageError("plan: the following arguments are required: SCENE.yaml "
-                         f"(see '{PROG} plan --help')")
-    if not os.path.exists(args.scene):
-        raise InputError(f"scene file {args.scene!r} does not exist")
-    if os.path.isdir(args.scene):
-        raise InputError(f"scene file {args.scene!r} is a directory")
-    _check_output_path(args.json_out, "--json")
-    _check_output_path(args.plot_out, "--plot")
-    cache = _load_reuse(args.reuse) if args.reuse is not None else None
-    if args.plot_out == "-":
-        raise UsageError("--plot needs a file name, not '-'")
-
-    values = parse_set_options(args.set_items)
-    if args.all_pairs:
-        values["planning.pairs"] = "all"
-    unknown_node = [k for k in values if SPECS[k].node_only]
-    if unknown_node:
-        raise ParameterError(f"parameter {unknown_node[0]!r} is node-only; it has no meaning in "
-                             f"'{PROG} plan'")
-    pairs = [_parse_pair(t) for t in args.trace_pairs]
-
-    try:
-        import yaml  # only to recognise a parse error that escaped the scene loader
-        yaml_error: tuple[type[BaseException], ...] = (yaml.YAMLError,)
-    except ImportError:  # pragma: no cover
-        yaml_error = ()
-    from .core.coordinator.fleet import load_fleet_scene
-
-    try:  # --set mesh.* decides how meshes split; a scene with robots: is a fleet plan
-        scene, fleet = load_fleet_scene(args.scene, options=values)
-    except yaml_error as exc:  # malformed YAML is bad input, whoever reports it
-        raise InputError(f"scene file {args.scene!r} is not valid YAML: "
-                         f"{' '.join(str(exc).split())}") from exc
-    # Parameter values the scene file carries (e.g. a scene the node saved after a failed
-    # verification) apply unless --set gives the same name.
-    values = {**getattr(scene, "params", {}), **values}
-    # The scene file gives frame_id and robot_radius unless --set overrides them.
-    scene = _apply_scene_overrides(scene, values)
-    if "frame_id" not in values and getattr(scene, "frame_id", None):
-        values["frame_id"] = scene.frame_id
-    if "robot_radius" not in values and getattr(scene, "robot_radius", None) is not None:
-        values["robot_radius"] = float(scene.robot_radius)
-    params = Params(values)
-
-    n = len(scene.goals)
-    top = n if getattr(scene, "start", None) is not None else n - 1
-    for i, j in pairs:
-        if j > top:
-            what = f"goals 0..{n - 1}" + (f" and the start {n}" if top == n else "")
-            raise UsageError(f"--trace-mga {i}-{j}: the scene has {what}")
-
+    """``pathcoord plan``: the scene and parameters from the arguments, the plan, its outputs."""
+    scene, params, pairs, cache, fleet = _plan_inputs(args)
     if fleet is not None:
         return _plan_fleet(args, scene, fleet, params, out, err)
     from .core.coordinator.planner import plan
@@ -425,7 +372,84 @@ def _cmd_plan(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
         for p in pairs:
             print(format_mga_trace(p, trace.get(p, [])), file=text_out)
             print(file=text_out)
+    _write_outputs(args, result, scene, params, t_kernels, out)
+    if not args.quiet:
+        print(result.summary(), file=text_out)
+        if args.json_out and args.json_out != "-":
+            print(f"wrote {args.json_out}", file=text_out)
+        if args.plot_out:
+            print(f"wrote {args.plot_out}", file=text_out)
+    return 0
 
+
+def _plan_inputs(args: argparse.Namespace) -> tuple[Any, Params, list[tuple[int, int]], Any, Any]:
+    """The scene, the parameters (``--set`` over the scene file's), the ``--trace-mga``
+    pairs, the ``--reuse`` leg cache and the fleet (a scene with ``robots:``, else None)
+    of ``pathcoord plan``'s arguments, every bad one refused before any planning."""
+    # "pathcoord plan --set a=1 scene.yaml": --set swallowed the scene; give it back.
+    if args.scene is None and args.set_items and "=" not in args.set_items[-1]:
+        args.scene = args.set_items.pop()
+    if args.scene is None:
+        raise UsageError("plan: the following arguments are required: SCENE.yaml "
+                         f"(see '{PROG} plan --help')")
+    if not os.path.exists(args.scene):
+        raise InputError(f"scene file {args.scene!r} does not exist")
+    if os.path.isdir(args.scene):
+        raise InputError(f"scene file {args.scene!r} is a directory")
+    _check_output_path(args.json_out, "--json")
+    _check_output_path(args.plot_out, "--plot")
+    cache = _load_reuse(args.reuse) if args.reuse is not None else None
+    if args.plot_out == "-":
+        raise UsageError("--plot needs a file name, not '-'")
+    values = parse_set_options(args.set_items)
+    if args.all_pairs:
+        values["planning.pairs"] = "all"
+    unknown_node = [k for k in values if SPECS[k].node_only]
+    if unknown_node:
+        raise ParameterError(f"parameter {unknown_node[0]!r} is node-only; it has no meaning in "
+                             f"'{PROG} plan'")
+    pairs = [_parse_pair(t) for t in args.trace_pairs]
+    scene, fleet = _read_scene(args.scene, values)
+    if fleet is not None and (pairs or cache is not None):
+        raise UsageError("--trace-mga and --reuse apply to one robot's plan, not to a scene with robots")
+    # Parameter values the scene file carries (e.g. a scene the node saved after a failed
+    # verification) apply unless --set gives the same name.
+    values = {**getattr(scene, "params", {}), **values}
+    # The scene file gives frame_id and robot_radius unless --set overrides them.
+    scene = _apply_scene_overrides(scene, values)
+    if "frame_id" not in values and getattr(scene, "frame_id", None):
+        values["frame_id"] = scene.frame_id
+    if "robot_radius" not in values and getattr(scene, "robot_radius", None) is not None:
+        values["robot_radius"] = float(scene.robot_radius)
+    params = Params(values)
+    n = len(scene.goals)
+    top = n if getattr(scene, "start", None) is not None else n - 1
+    for i, j in pairs:
+        if j > top:
+            what = f"goals 0..{n - 1}" + (f" and the start {n}" if top == n else "")
+            raise UsageError(f"--trace-mga {i}-{j}: the scene has {what}")
+    return scene, params, pairs, cache, fleet
+
+
+def _read_scene(path: str, values: dict[str, Any]) -> tuple[Any, Any]:
+    """The scene file (``--set mesh.*`` decides how meshes split) and its fleet (None
+    unless it names ``robots:``); malformed YAML is bad input, whoever reports it."""
+    try:
+        import yaml  # only to recognise a parse error that escaped the scene loader
+        yaml_error: tuple[type[BaseException], ...] = (yaml.YAMLError,)
+    except ImportError:  # pragma: no cover
+        yaml_error = ()
+    from .core.coordinator.fleet import load_fleet_scene
+
+    try:
+        return load_fleet_scene(path, options=values)
+    except yaml_error as exc:
+        raise InputError(f"scene file {path!r} is not valid YAML: {' '.join(str(exc).split())}") from exc
+
+
+def _write_outputs(args: argparse.Namespace, result: Any, scene: Any, params: Params, t_kernels: float,
+                   out: TextIO) -> None:
+    """``--json`` (a file or stdout) and ``--plot``."""
     obj = _jsonable(result.to_json())
     obj["timing"]["kernels"] = t_kernels
     obj.setdefault("scene_file", os.path.abspath(args.scene))
@@ -438,19 +462,10 @@ def _cmd_plan(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
         with open(args.json_out, "w", encoding="utf-8") as fh:
             json.dump(obj, fh, allow_nan=False)
             fh.write("\n")
-
     if args.plot_out:
         from .plot import plot_plan
 
         plot_plan(obj, scene, args.plot_out, title=args.title)
-
-    if not args.quiet:
-        print(result.summary(), file=text_out)
-        if args.json_out and args.json_out != "-":
-            print(f"wrote {args.json_out}", file=text_out)
-        if args.plot_out:
-            print(f"wrote {args.plot_out}", file=text_out)
-    return 0
 
 
 def _plan_fleet(args: argparse.Namespace, scene: Any, fleet: Any, params: Params, out: TextIO,
@@ -461,29 +476,12 @@ def _plan_fleet(args: argparse.Namespace, scene: Any, fleet: Any, params: Params
     from .core.coordinator.fleet import plan_fleet
     from .core.coordinator.warmup import load_kernels
 
-    if args.trace_pairs or args.reuse is not None:
-        raise UsageError("--trace-mga and --reuse apply to one robot's plan, not to a scene with robots")
     t_kernels = load_kernels()
     budget = params["planning.time_budget"]
     result = plan_fleet(scene, fleet, params, Termination.after(budget if budget > 0 else None))
-    obj = _jsonable(result.to_json())
-    obj["timing"]["kernels"] = t_kernels
-    obj["goals"] = scene.goals.tolist()
-    obj["scene_file"] = os.path.abspath(args.scene)
-    obj["params"] = _jsonable(dict(params))
-    text_out = err if args.json_out == "-" else out
-    if args.json_out == "-":
-        json.dump(obj, out, allow_nan=False)
-        out.write("\n")
-    elif args.json_out:
-        with open(args.json_out, "w", encoding="utf-8") as fh:
-            json.dump(obj, fh, allow_nan=False)
-            fh.write("\n")
-    if args.plot_out:
-        from .plot import plot_plan
-
-        plot_plan(obj, scene, args.plot_out, title=args.title)
+    _write_outputs(args, result, scene, params, t_kernels, out)
     if not args.quiet:
+        text_out = err if args.json_out == "-" else out
         lines = [f"fleet of {len(result.tours)} robots, {len(scene.goals)} goals, objective "
                  f"{result.objective}: makespan {result.makespan:.6f}, total {result.total_length:.6f}"]
         lines += [f"  {t.robot}: {len(t.order)} goals, length {t.length:.6f}, order {t.order}"

@@ -75,12 +75,14 @@ class FleetPlan:
     total_length: float
     objective: str
     return_to_start: bool
+    goals: np.ndarray
     stages: dict[str, Any] = field(default_factory=dict)
     timing: dict[str, float] = field(default_factory=dict)
     verified: bool = False
 
     def to_json(self) -> dict[str, Any]:
-        return {"robot_tours": [t.to_json() for t in self.tours], "makespan": self.makespan,
+        return {"goals": self.goals.tolist(), "robot_tours": [t.to_json() for t in self.tours],
+                "makespan": self.makespan,
                 "total_length": self.total_length, "objective": self.objective,
                 "return_to_start": self.return_to_start, "verified": self.verified,
                 "timing": self.timing, "fleet_stages": self.stages}
@@ -255,7 +257,7 @@ def plan_fleet(scene: Scene, spec: FleetSpec, params: Params | None = None,
         path = _expand(points, paths, nodes)
         tours.append(RobotTour(spec.names[r], [int(x) for x in route], path, float(res.lengths[r])))
     plan = FleetPlan(tours, res.makespan, res.total, spec.objective, spec.return_to_start,
-                     {**res.stages, "lazy": stats}, timing)
+                     np.asarray(scene.goals), {**res.stages, "lazy": stats}, timing)
     if params["planning.verify"]:
         t2 = time.monotonic()
         bad = Verifier(list(scene.obstacles), clearance=scene.robot_radius, tol=scene.tol,
