@@ -145,31 +145,28 @@ def run_pyvrp(D: np.ndarray, starts: list[int], closed: bool, limit: float) -> d
     C = np.rint(D * INT_SCALE).astype(np.int64)
     m = Model()
     sset = sorted(set(starts))
-    depots = {s: m.add_depot(x=0, y=0) for s in sset}
-    end = None if closed else m.add_depot(x=0, y=0)
-    for s in starts:
-        m.add_vehicle_type(num_available=1, start_depot=depots[s],
-                           end_depot=depots[s] if closed else end)
     goals = [x for x in range(M) if x not in set(starts)]
-    clients = {g: m.add_client(x=0, y=0) for g in goals}
-    locs = {**{s: depots[s] for s in sset}, **clients}
+    nodes = sset + ([-1] if not closed else []) + goals  # location order; -1: the open tours' end
+    locs = [m.add_location(x=0.0, y=0.0) for _ in nodes]
+    depots = {s: m.add_depot(locs[i]) for i, s in enumerate(nodes) if s in set(sset)}
+    end = None if closed else m.add_depot(locs[len(sset)])
+    for s in starts:
+        m.add_vehicle_type(num_available=1, start_depot=depots[s], end_depot=depots[s] if closed else end)
+    for i, g in enumerate(nodes):
+        if g in set(goals):
+            m.add_client(locs[i])
     big = int(C.max()) * 10 + 1
-    for a, la in locs.items():
-        for b, lb in locs.items():
-            if a != b:
-                m.add_edge(la, lb, distance=int(C[a, b]))
-        if end is not None:
-            m.add_edge(la, end, distance=0)
-            m.add_edge(end, la, distance=big)
+    for i, a in enumerate(nodes):
+        for j, b in enumerate(nodes):
+            if i != j:
+                d = 0 if b == -1 else (big if a == -1 else int(C[a, b]))
+                m.add_edge(locs[i], locs[j], distance=d)
     w0, c0 = time.perf_counter(), time.process_time()
     res = m.solve(stop=MaxRuntime(limit), display=False)
     wall, cpu = time.perf_counter() - w0, time.process_time() - c0
-    index = {id(v): k for k, v in locs.items()}
-    loc_list = m.locations
-    routes = [[] for _ in starts]
+    routes: list[list[int]] = [[] for _ in starts]
     for route in res.best.routes():
-        vt = route.vehicle_type()
-        routes[vt] = [index[id(loc_list[i])] for i in route.visits()]
+        routes[route.vehicle_type()] = [goals[act.idx] for act in route if act.is_client()]
     _check_cover(routes, M, starts)
     L = _lengths(D, starts, routes, closed)
     return {"makespan": max(L), "total": sum(L), "wall": wall, "cpu": cpu}
