@@ -197,8 +197,9 @@ def solve_fleet(D: np.ndarray, starts: Sequence[int], params: Params | None = No
 
     ``objective``: 'makespan' or 'total'; ``return_to_start``: closed tours (else each
     ends at its last goal). ``iterations`` / ``stall``: ruin-and-recreate steps at most /
-    without improvement (defaults grow with the goals); ``stop`` (its deadline or a
-    cancel) cuts the search short, the result is still a valid assignment. ``initial``: routes to
+    without improvement (defaults grow with the goals, and are larger under a deadline,
+    which then bounds the search: anytime); ``stop`` (its deadline or a cancel) cuts the
+    search short, the result is still a valid assignment. ``initial``: routes to
     start from (e.g. the previous round's on a changed matrix). One robot: the single tour
     (``solve_tsp``), as a one-robot plan makes it. Unreachable pairs (inf) count as longer
     than any tour (the caller checks the legs used)."""
@@ -234,8 +235,11 @@ def solve_fleet(D: np.ndarray, starts: Sequence[int], params: Params | None = No
     times["local_search"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     n = len(goals)
-    iters = iterations if iterations is not None else int(min(200_000, 400 * n))
-    stall_n = stall if stall is not None else int(min(50_000, max(2_000, 60 * n)))
+    timed = stop.deadline is not None  # anytime: with a budget, search on until it (or a long stall)
+    iters = iterations if iterations is not None else int(min(10**6 if timed else 200_000,
+                                                               (2000 if timed else 400) * n))
+    stall_n = stall if stall is not None else int(min(200_000 if timed else 50_000,
+                                                      max(5_000 if timed else 2_000, (200 if timed else 60) * n)))
     steps, _ = _ruin_recreate(fl, nb, obj, eps, iters, stall_n, stop,
                               int(params["hopfield.seed"]))
     stages["ruin_recreate"] = _score(list(fl.L), objective)[0]
