@@ -595,12 +595,19 @@ def _polish_or3(st: _Search, stop: Termination, seed: int, kicks: int | None, st
     _ils(st, stop, seed, k0 if kicks is None else kicks, s0 if stall is None else stall, info=info)
 
 
+LK_MAX_NODES = 500
+"""Above this many nodes 'lk' runs as 'or3': measured (bench/tour.py, 1000 uniform points,
+the same kicks from the same greedy tour) the Lin-Kernighan move costs 3-4x the CPU
+there (10-12 s against 3 s) for x1.0035-1.0050 of LKH-3 against x1.0050-1.0071."""
+
+
 def _polish_lk(st: _Search, stop: Termination, seed: int, kicks: int | None, stall: int | None,
                info: dict[str, Any] | None) -> None:
-    """The iterated local search of 'or3' with the Lin-Kernighan move (``lk_search``)."""
+    """The iterated local search of 'or3' with the Lin-Kernighan move (``lk_search``), up
+    to ``LK_MAX_NODES`` nodes (TSPLIB up to a280 optimal for every seed measured)."""
     k0, s0 = default_kicks(st.m)
     _ils(st, stop, seed, k0 if kicks is None else kicks, s0 if stall is None else stall, info=info,
-         lk=True)
+         lk=st.m <= LK_MAX_NODES)
 
 
 #: The polish methods (``tsp.polish``) by name.
