@@ -127,7 +127,7 @@ def _fleet_scene(objective: str = "makespan", back: bool = True):
     from pathcoord_ros.core.coordinator.fleet import fleet_from_dict
     from pathcoord_ros.core.world.scene import scene_from_dict
 
-    data = yaml.safe_load((SCENES / "shelves_fleet.yaml").read_text())
+    data = yaml.safe_load((SCENES.parent / "fleet" / "shelves_fleet.yaml").read_text())
     data["tour"] = {"objective": objective, "return_to_start": back}
     spec, rest = fleet_from_dict(data)
     return scene_from_dict(rest), spec
@@ -194,7 +194,7 @@ def test_cli_fleet_json_and_plot(tmp_path):
     from pathcoord_ros import cli
 
     out, png = tmp_path / "fleet.json", tmp_path / "fleet.png"
-    rc = cli.main(["plan", str(SCENES / "shelves_fleet.yaml"), "--json", str(out), "--plot", str(png),
+    rc = cli.main(["plan", str(SCENES.parent / "fleet" / "shelves_fleet.yaml"), "--json", str(out), "--plot", str(png),
                    "--quiet", "--set", "tsp.hopfield_max_time=1000000"])
     assert rc == 0
     obj = json.loads(out.read_text())
