@@ -73,7 +73,8 @@ def run_ours(D: np.ndarray, starts: list[int], objective: str, closed: bool, bud
 
     w0, c0 = time.perf_counter(), time.process_time()
     res = solve_fleet(D, starts, objective=objective, return_to_start=closed,
-                      stop=Termination.after(budget), hopfield_seed=hopfield)
+                      stop=Termination.after(budget) if budget > 0 else Termination.never(),
+                      hopfield_seed=hopfield)
     wall, cpu = time.perf_counter() - w0, time.process_time() - c0
     _check_cover(res.routes, D.shape[0], starts)
     st = {k: v for k, v in res.stages.items() if k != "time_s"}
@@ -181,7 +182,8 @@ def _try(fn, *a, **kw) -> dict[str, Any]:
         return {"error": f"{type(exc).__name__}: {exc}"}
 
 
-def run(cases: list[tuple[int, ...]], limit: float, opens: bool = True) -> dict[str, Any]:
+def run(cases: list[tuple[int, ...]], limit: float, opens: bool = True,
+        no_deadline: bool = False) -> dict[str, Any]:
     """Measure every case (robots, goals[, obstacles]); returns the JSON kept in
     bench/results/fleet.json."""
     stamp = machine_stamp()
@@ -190,7 +192,7 @@ def run(cases: list[tuple[int, ...]], limit: float, opens: bool = True) -> dict[
         robots, goals = case[0], case[1]
         obstacles = case[2] if len(case) > 2 else (20 if goals <= 100 else 40)
         D, starts = case_matrix(robots, goals, obstacles, seed=robots * 1000 + goals)
-        budget = DEADLINES.get(goals, 2.0 + goals / 25.0)
+        budget = 0.0 if no_deadline else DEADLINES.get(goals, 2.0 + goals / 25.0)
         for closed in ((True, False) if opens else (True,)):
             row: dict[str, Any] = {"robots": robots, "goals": goals, "obstacles": obstacles,
                                    "closed": closed, "budget": budget, "load": os.getloadavg()[0]}
@@ -203,7 +205,7 @@ def run(cases: list[tuple[int, ...]], limit: float, opens: bool = True) -> dict[
             row["pyvrp_total"] = _try(run_pyvrp, D, starts, closed, limit)
             print(json.dumps(_brief(row)), flush=True)
             rows.append(row)
-    return {"stamp": stamp, "limit": limit, "rows": rows}
+    return {"stamp": stamp, "limit": limit, "rows": rows, "no_deadline": no_deadline}
 
 
 def _ratio(a: dict[str, Any], b: dict[str, Any], key: str) -> float | None:
@@ -227,8 +229,10 @@ def render(data: dict[str, Any]) -> str:
     """The BENCHMARKS.md section."""
     out = ["## Fleets: k robots share the goals (issue 22)", "", stamp_line(data["stamp"]), "",
            "Shelves scenes (bench/scenegen.py), the exact leg of every pair of points (MGA + RCA), "
-           "the SAME length matrix for every solver. *ours* = `solve_fleet` under its deadline "
-           "(2 s for 50 goals, 20 s for 500); OR-Tools = routing with guided local search, PyVRP = "
+           "the SAME length matrix for every solver. *ours* = `solve_fleet` "
+           + ("with its default step budget and no deadline (CPU s shown);" if data.get("no_deadline")
+              else "under its deadline (2 s for 50 goals, 20 s for 500);")
+           + " OR-Tools = routing with guided local search, PyVRP = "
            f"its genetic search, both {data['limit']:.0f} s. Ratios below 1 are shorter than the "
            "library's. Targets: makespan <= 1.01 x OR-Tools', total <= 1.005 x PyVRP's. The 500-goal case "
            "runs without shelves (every leg straight): the exact legs of all 130 000 pairs among shelves "
@@ -267,10 +271,13 @@ def main(argv: list[str] | None = None) -> int:
                     help="robots x goals[:obstacles], comma separated (default obstacles: 20, 40 above 100 goals)")
     ap.add_argument("--limit", type=float, default=30.0, help="OR-Tools / PyVRP time limit [s]")
     ap.add_argument("--closed-only", action="store_true", help="skip the open-tour rows")
+    ap.add_argument("--no-deadline", action="store_true",
+                    help="our search without its wall-clock deadline (its default step budget; CPU time "
+                         "reported): on a loaded machine the deadline leaves it almost no CPU")
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
     cases = [tuple(int(v) for v in c.replace(":", "x").split("x")) for c in args.cases.split(",") if c]
-    data = run(cases, args.limit, not args.closed_only)  # type: ignore[arg-type]
+    data = run(cases, args.limit, not args.closed_only, args.no_deadline)  # type: ignore[arg-type]
     if args.json:
         Path(args.json).write_text(json.dumps(data, indent=1, default=float))
     print(render(data))
