@@ -11,7 +11,14 @@ from pathcoord_ros.core.coordinator.warmup import load_kernels
 
 
 def main() -> None:
-    print(f"pathcoord_ros kernels ready in {load_kernels():.1f} s")
+    import time
+
+    from pathcoord_ros.core.tour.fleet_moves import warm_up as warm_fleet
+
+    t = load_kernels()
+    t0 = time.perf_counter()
+    warm_fleet()  # the fleet search's moves: compiled here too, loaded on a fleet plan's first use
+    print(f"pathcoord_ros kernels ready in {t + time.perf_counter() - t0:.1f} s")
 
 
 if __name__ == "__main__":
