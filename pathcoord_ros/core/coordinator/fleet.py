@@ -169,16 +169,16 @@ def _check_starts(scene: Scene, spec: FleetSpec) -> None:
 
 
 def _expand(points: np.ndarray, paths: Mapping[tuple[int, int], np.ndarray], nodes: list[int]) -> np.ndarray:
-    """The polyline through ``nodes`` (point indices), every leg's path (reversed when
-    walked from the higher index to the lower)."""
+    """The polyline through ``nodes`` (point indices), every leg's path oriented to begin
+    where the walk is (a planned leg's points may run either way)."""
     if len(nodes) == 1:
         return points[nodes[:1]].copy()
     pieces = []
     for a, b in zip(nodes, nodes[1:]):
         seg = paths.get((min(a, b), max(a, b)))
         seg = np.array([points[a], points[b]]) if seg is None else np.asarray(seg, dtype=float)
-        if a > b:
-            seg = seg[::-1]
+        if np.linalg.norm(seg[0] - points[a]) > np.linalg.norm(seg[-1] - points[a]):
+            seg = seg[::-1]  # walked from its other end
         pieces.append(seg if not pieces else seg[1:])
     return np.vstack(pieces)
 
