@@ -193,6 +193,46 @@ def test_lk_reaches_the_tsplib_optimum(name):
         assert tour_length(D, polish(D, start, "lk", seed=seed)) == pytest.approx(best)
 
 
+def _edges(t):
+    return {frozenset((int(a), int(b))) for a, b in zip(t, np.roll(t, -1))}
+
+
+@pytest.mark.parametrize("open_start", [None, -1, 0])
+def test_lk_move_gain_is_the_length_it_removes(open_start):
+    """The Lin-Kernighan move evaluates its sequential 3-opt steps before applying them:
+    the gain it reports is exactly the length the applied move removes, and a chain that
+    closes with no gain leaves the cycle's edges as they were (the journal undone). On
+    random and greedy tours, closed and open (the dummy node, free ends or a fixed start)."""
+    from pathcoord_ros.core.tour import localsearch as ls
+
+    moves = 0
+    for trial in range(12):
+        rng = np.random.default_rng(trial)
+        m = int(rng.integers(8, 120))
+        D = _euclid(m, trial)
+        N, s, big = (m, -1, 0.0) if open_start is None else (m + 1, open_start, 1e3)
+        nb = ls.neighbour_lists(D, 8)
+        if N > m:  # the dummy among every node's candidates, as the product's lists
+            nb = np.vstack([np.hstack([nb, np.full((m, 1), m)]), np.arange(9)[None] % m])
+        t = rng.permutation(N).astype(np.int64)
+        pos = np.empty(N, np.int64)
+        pos[t] = np.arange(N)
+        ws = ls.lk_workspace(ls.LK_DEPTH, ls.LK_BREADTH)
+        touched = np.empty(1 + 5 * ls.LK_DEPTH, np.int64)
+        for _ in range(400):
+            a = int(rng.integers(N))
+            before, e0 = ls.tour_cost(D, m, s, big, t), _edges(t)
+            g, nt = ls._lk_at(D, m, s, big, t, pos, nb, a, 1e-9, ws, touched)
+            assert sorted(t) == list(range(N)) and (pos[t] == np.arange(N)).all()
+            if g > 0:
+                moves += 1
+                assert before - ls.tour_cost(D, m, s, big, t) == pytest.approx(g, abs=1e-9)
+                assert set(touched[:nt]) >= {int(x) for e in e0 - _edges(t) for x in e}
+            else:
+                assert _edges(t) == e0
+    assert moves > 100
+
+
 def test_bad_order_is_rejected():
     D = _euclid(6, 0)
     with pytest.raises(InputError):

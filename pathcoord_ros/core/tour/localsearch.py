@@ -222,157 +222,232 @@ def _in_chain(chain, n, a, b):
     return False
 
 
+@njit(cache=True, inline="always")
+def _between(pos, N, a, b, c, fw):
+    """Whether b lies on the tour path from a to c (inclusive), walking forward (``fw``,
+    increasing positions) or backward: an O(1) position test, no walk."""
+    if fw:
+        return (pos[b] - pos[a]) % N <= (pos[c] - pos[a]) % N
+    return (pos[a] - pos[b]) % N <= (pos[a] - pos[c]) % N
+
+
 @njit(cache=True)
-def _lk_candidates(D, m, s, big, t, pos, nb, t1, e, g, floor, added, nadd, removed, nrem,
-                   out_c, out_v, breadth, max_span):
-    """The up to ``breadth`` best next steps of an LK chain at its free end e: nodes c from
-    e's neighbour list with g - d(e, c) > floor (the gain criterion), c's tour neighbour f
-    on e's side removed (f = the node before c when e follows t1), neither the new edge
-    (e, c) one removed before nor (c, f) one added before; sorted by d(c, f) - d(e, c)
-    (LK's look-ahead); flips that would reverse more than ``max_span`` nodes are left out
-    (an array tour pays for a flip by its length). Returns how many."""
+def _flip(t, pos, N, a, b, c, d, jr, nj):
+    """``_move2`` (edges (a, b), (c, d) -> (a, c), (b, d)) recorded in the journal ``jr``
+    (4 nodes per flip; undone by ``_undo``). Returns the journal's new length."""
+    _move2(t, pos, N, a, b, c, d)
+    jr[nj] = a
+    jr[nj + 1] = b
+    jr[nj + 2] = c
+    jr[nj + 3] = d
+    return nj + 4
+
+
+@njit(cache=True)
+def _undo(t, pos, N, jr, nj, keep):
+    """Undo the journal's flips past its first ``keep`` entries, last first: the undo of
+    (a, b), (c, d) -> (a, c), (b, d) is the flip (a, c), (b, d) -> (a, b), (c, d)."""
+    while nj > keep:
+        nj -= 4
+        _move2(t, pos, N, jr[nj], jr[nj + 2], jr[nj + 1], jr[nj + 3])
+    return nj
+
+
+@njit(cache=True)
+def _make3(t, pos, N, t1, t2, t3, t4, t5, t6, case, jr, nj):
+    """Apply a sequential move evaluated by ``_step3`` as flips (journalled). With t2 the
+    successor of t1 (in the direction of the evaluation) the tour reads
+    case 0 (2-opt, t4 = pred t3): t1 t2 .. t4 t3 .. -> t1 t4 .. t2 t3 ..;
+    cases 1-2 (t4 = pred t3, then a 2-opt move on the result): two flips;
+    case 5 (t4 = succ t3, t6 = succ t5): t1 [t2 .. t5] [t6 .. t3] t4 -> t1 [t6 .. t3]
+    [t2 .. t5] t4, three flips (the pure segment exchange: or-opt without reversal);
+    case 6 (t4 = succ t3, t6 = pred t5): both segments reversed in place, two flips."""
+    if case == 0:
+        nj = _flip(t, pos, N, t1, t2, t4, t3, jr, nj)
+    elif case <= 2:
+        nj = _flip(t, pos, N, t1, t2, t4, t3, jr, nj)
+        nj = _flip(t, pos, N, t1, t4, t6, t5, jr, nj)
+    elif case == 5:
+        nj = _flip(t, pos, N, t1, t2, t3, t4, jr, nj)
+        nj = _flip(t, pos, N, t1, t3, t6, t5, jr, nj)
+        nj = _flip(t, pos, N, t3, t5, t2, t4, jr, nj)
+    else:
+        nj = _flip(t, pos, N, t1, t2, t6, t5, jr, nj)
+        nj = _flip(t, pos, N, t2, t5, t3, t4, jr, nj)
+    return nj
+
+
+@njit(cache=True)
+def _step3(D, m, s, big, t, pos, nb, t1, t2, G0, eps, breadth, xs, nx, ys, ny, best):
+    """One step of the Lin-Kernighan move: the sequential 3-opt moves that remove the
+    tour edge (t1, t2) (t2 next to t1), add (t2, t3) with t3 from t2's neighbour list,
+    remove (t3, t4), add (t4, t5) with t5 from t4's list, remove (t5, t6) and close with
+    (t6, t1); 2-opt closes after t4 as well. Every move is EVALUATED from distances and
+    O(1) position tests before anything is applied (LKH's Best3OptMove): the gain
+    criterion (the partial gain G0 - d(t2, t3) and G0 - d(t2, t3) + d(t3, t4) - d(t4, t5)
+    stay positive) prunes the sorted neighbour lists, at most ``breadth`` t3 and t5 each;
+    edges removed in the chain (``xs``, nx pairs) are never added back, edges added
+    (``ys``) never removed. Returns (status, gain): status 1: the first improving closed
+    move (gain = its improvement) is in ``best`` = [t3, t4, t5, t6, case]; status 2: none
+    improves, ``best`` holds the move of largest open gain (gain = that G4 > 0: the chain
+    can go on from t6); status 0: nothing."""
     N = t.shape[0]
     K = nb.shape[1]
-    dirn = 1 if t[(pos[t1] + 1) % N] == e else -1
-    nxt_e = t[(pos[e] + dirn) % N]
-    n = 0
-    for idx in range(K):
-        c = nb[e, idx]
-        if c < 0:
+    fw = t[(pos[t1] + 1) % N] == t2
+    step = 1 if fw else N - 1
+    back = N - 1 if fw else 1
+    suc2 = t[(pos[t2] + step) % N]
+    bestG4 = eps
+    found = 0
+    n3 = 0
+    for i3 in range(K):
+        t3 = nb[t2, i3]
+        if t3 < 0:
             break
-        dec = _d(D, m, s, big, e, c)
-        if g - dec <= floor:
+        g1 = G0 - _d(D, m, s, big, t2, t3)
+        if g1 <= eps:
             break
-        if c == t1 or c == nxt_e or c == e:
+        if t3 == t1 or t3 == suc2 or _in_chain(xs, nx, t2, t3):
             continue
-        f = t[(pos[c] - dirn) % N]
-        if f == e:
-            continue
-        span = ((pos[f] - pos[e]) * dirn) % N + 1  # the flip reverses e..f or the rest
-        if min(span, N - span) > max_span:
-            continue
-        if _in_chain(removed, nrem, e, c) or _in_chain(added, nadd, c, f):
-            continue
-        v = _d(D, m, s, big, c, f) - dec
-        # insertion into the sorted short list
-        k = n
-        if n < breadth:
-            n += 1
-        elif v <= out_v[n - 1]:
-            continue
-        else:
-            k = n - 1
-        while k > 0 and out_v[k - 1] < v:
-            out_c[k] = out_c[k - 1]
-            out_v[k] = out_v[k - 1]
-            k -= 1
-        out_c[k] = c
-        out_v[k] = v
-    return n
+        n3 += 1
+        if n3 > breadth:
+            break
+        p3 = pos[t3]
+        for x4 in range(2):
+            t4 = t[(p3 + back) % N] if x4 == 0 else t[(p3 + step) % N]
+            if t4 == t2 or _in_chain(ys, ny, t3, t4):
+                continue
+            g2 = g1 + _d(D, m, s, big, t3, t4)
+            if x4 == 0:
+                gain = g2 - _d(D, m, s, big, t4, t1)
+                if gain > eps:
+                    best[0] = t3
+                    best[1] = t4
+                    best[4] = 0
+                    return 1, gain
+            p4 = pos[t4]
+            suc4 = t[(p4 + step) % N]
+            pre4 = t[(p4 + back) % N]
+            n5 = 0
+            for i5 in range(K):
+                t5 = nb[t4, i5]
+                if t5 < 0:
+                    break
+                g3 = g2 - _d(D, m, s, big, t4, t5)
+                if g3 <= eps:
+                    break
+                if t5 == suc4 or t5 == pre4 or t5 == t1 or _in_chain(xs, nx, t4, t5):
+                    continue
+                if x4 == 1 and not _between(pos, N, t2, t5, t3, fw):
+                    continue
+                n5 += 1
+                if n5 > breadth:
+                    break
+                p5 = pos[t5]
+                for x6 in range(1 + x4):
+                    if x4 == 0:
+                        inside = _between(pos, N, t2, t5, t4, fw)
+                        case = 1 if inside else 2
+                        t6 = t[(p5 + step) % N] if inside else t[(p5 + back) % N]
+                    else:
+                        case = 5 + x6
+                        t6 = t[(p5 + step) % N] if x6 == 0 else t[(p5 + back) % N]
+                    if t6 == t1 or _in_chain(ys, ny, t5, t6):
+                        continue
+                    G4 = g3 + _d(D, m, s, big, t5, t6)
+                    gain = G4 - _d(D, m, s, big, t6, t1)
+                    if gain > eps:
+                        best[0] = t3
+                        best[1] = t4
+                        best[2] = t5
+                        best[3] = t6
+                        best[4] = case
+                        return 1, gain
+                    if G4 > bestG4:
+                        bestG4 = G4
+                        found = 1
+                        best[0] = t3
+                        best[1] = t4
+                        best[2] = t5
+                        best[3] = t6
+                        best[4] = case
+    if found:
+        return 2, bestG4
+    return 0, 0.0
 
 
-LK_DEPTH = 6
-"""Flips in one Lin-Kernighan chain at most."""
-LK_BREADTH = (5, 3)
-"""First and second steps tried (backtracking) in a chain; one beyond."""
-LK_MIN_SPAN = 1000
-LK_SPAN_DIV = 10
-"""A flip of the LK move reverses at most max(LK_MIN_SPAN, N // LK_SPAN_DIV) nodes."""
+LK_DEPTH = 10
+"""3-opt steps in one Lin-Kernighan chain at most (a 30-opt move)."""
+LK_BREADTH = 5
+"""t3 and t5 candidates tried per step (each after the gain criterion)."""
 
 
 @njit(cache=True)
-def lk_workspace(depth, b1, b2):
-    """The buffers of ``_lk_at`` (allocated once per search, not per move)."""
-    b = max(b1, b2, 1)
-    return (np.empty(depth + 1, np.int64), np.empty(depth + 1, np.float64),
-            np.empty((depth + 1, b), np.int64), np.empty(depth + 1, np.int64),
-            np.empty(depth + 1, np.int64), np.empty(4 * depth, np.int64),
-            np.empty(2 * depth, np.int64), np.empty(2 * depth + 2, np.int64),
-            np.empty(b, np.float64), np.array([depth, b1, b2], np.int64))
+def lk_workspace(depth, breadth):
+    """The buffers of ``_lk_at`` (allocated once per search, not per move): the flip
+    journal, the chain's removed and added edges, the step's best move and the shape."""
+    return (np.empty(4 * 3 * depth + 4, np.int64), np.empty(6 * depth + 2, np.int64),
+            np.empty(4 * depth + 2, np.int64), np.empty(5, np.int64),
+            np.array([depth, breadth], np.int64))
 
 
 @njit(cache=True)
 def _lk_at(D, m, s, big, t, pos, nb, t1, eps, ws, touched):
-    """A Lin-Kernighan move from node t1 (both tour directions): a chain of 2-opt flips,
-    each removing the edge (t1, e) of the current tour together with an edge (c, f) near
-    the free end e and adding (e, c), (t1, f); the chain goes on while its gain g (removed
-    minus added, without the closing edge) stays positive and above the best closed gain,
-    up to ``depth`` flips, trying the ``b1`` best first steps and ``b2`` best second steps
-    (backtracking), one step beyond. Applies the best closed prefix of the first chain that
-    improves the tour by more than eps (undoing the rest); the chain's nodes go to
-    ``touched``. Returns (gain, nodes touched); gain 0: the tour is unchanged."""
+    """A Lin-Kernighan move from node t1, both tour directions: a chain of sequential
+    3-opt steps (``_step3``, each evaluated before it is applied). The first step that
+    closes with a gain is applied and ends the move; otherwise the step of largest open
+    gain is applied, its closing edge (t6, t1) removed again by the next step from t2 = t6
+    (LK's depth), up to ``depth`` steps while the open gain stays positive; a chain that
+    never closes with a gain is undone from the journal. Returns (gain, nodes touched);
+    gain 0: the tour is unchanged."""
     N = t.shape[0]
-    # workspace (``lk_workspace``): per level the free end, gain and candidates; the flips
-    # made; the edges added and removed
-    E, G, cand, ncand, ci, flips, added, removed, vals, shape = ws
+    jr, xs, ys, best, shape = ws
     depth = shape[0]
-    b1 = shape[1]
-    b2 = shape[2]
-    max_span = max(LK_MIN_SPAN, N // LK_SPAN_DIV)
+    breadth = shape[1]
     for k in range(2):
-        dirn = 1 - 2 * k
-        t2 = t[(pos[t1] + dirn) % N]
-        E[0] = t2
-        G[0] = _d(D, m, s, big, t1, t2)
-        removed[0] = t1
-        removed[1] = t2
-        best = eps
-        keep = 0
-        level = 0
-        ncand[0] = _lk_candidates(D, m, s, big, t, pos, nb, t1, t2, G[0], 0.0, added, 0,
-                                  removed, 1, cand[0], vals, b1, max_span)
-        ci[0] = 0
-        while True:
-            if ci[level] >= ncand[level]:
-                if keep > 0 or level == 0:
-                    break
-                level -= 1  # backtrack: undo the flip that led to this level
-                _move2(t, pos, N, flips[4 * level], flips[4 * level + 1],
-                       flips[4 * level + 2], flips[4 * level + 3])
-                continue
-            c = cand[level, ci[level]]
-            ci[level] += 1
-            e = E[level]
-            dd = 1 if t[(pos[t1] + 1) % N] == e else -1
-            f = t[(pos[c] - dd) % N]
-            _move2(t, pos, N, t1, e, f, c)  # edges (t1, e), (f, c) -> (t1, f), (e, c)
-            flips[4 * level] = t1
-            flips[4 * level + 1] = f
-            flips[4 * level + 2] = e
-            flips[4 * level + 3] = c
-            added[2 * level] = e
-            added[2 * level + 1] = c
-            removed[2 * level + 2] = c
-            removed[2 * level + 3] = f
-            g = G[level] - _d(D, m, s, big, e, c) + _d(D, m, s, big, c, f)
-            level += 1
-            E[level] = f
-            G[level] = g
-            close = g - _d(D, m, s, big, t1, f)
-            if close > best:
-                best = close
-                keep = level
-            ncand[level] = 0
-            ci[level] = 0
-            if level < depth:
-                br = b2 if level == 1 and keep == 0 else 1
-                ncand[level] = _lk_candidates(D, m, s, big, t, pos, nb, t1, f, g, best - eps,
-                                              added, level, removed, level + 1, cand[level],
-                                              vals, br, max_span)
-        if keep > 0:
-            while level > keep:  # undo the flips past the best closed prefix
-                level -= 1
-                _move2(t, pos, N, flips[4 * level], flips[4 * level + 1],
-                       flips[4 * level + 2], flips[4 * level + 3])
-            nt = 0
-            touched[nt] = t1
-            nt += 1
-            for i in range(keep):
-                touched[nt] = flips[4 * i + 1]
-                touched[nt + 1] = flips[4 * i + 2]
-                touched[nt + 2] = flips[4 * i + 3]
-                nt += 3
-            return best, nt
+        t2 = t[(pos[t1] + (1 if k == 0 else N - 1)) % N]
+        G0 = _d(D, m, s, big, t1, t2)
+        nj = 0
+        nx = 0
+        ny = 0
+        nt = 1
+        touched[0] = t1
+        for _ in range(depth):
+            status, g = _step3(D, m, s, big, t, pos, nb, t1, t2, G0, eps, breadth, xs, nx,
+                               ys, ny, best)
+            if status == 0:
+                break
+            t3 = best[0]
+            t4 = best[1]
+            t5 = best[2]
+            t6 = best[3]
+            case = best[4]
+            nj = _make3(t, pos, N, t1, t2, t3, t4, t5, t6, case, jr, nj)
+            touched[nt] = t2
+            touched[nt + 1] = t3
+            touched[nt + 2] = t4
+            nt += 3
+            if case != 0:
+                touched[nt] = t5
+                touched[nt + 1] = t6
+                nt += 2
+            if status == 1:
+                return g, nt
+            xs[2 * nx] = t1
+            xs[2 * nx + 1] = t2
+            xs[2 * nx + 2] = t3
+            xs[2 * nx + 3] = t4
+            xs[2 * nx + 4] = t5
+            xs[2 * nx + 5] = t6
+            nx += 3
+            ys[2 * ny] = t2
+            ys[2 * ny + 1] = t3
+            ys[2 * ny + 2] = t4
+            ys[2 * ny + 3] = t5
+            ny += 2
+            t2 = t6
+            G0 = g
+        _undo(t, pos, N, jr, nj, 0)
     return 0.0, 0
 
 
@@ -382,7 +457,7 @@ def _queue_search(D, m, s, big, t, pos, nb, queue, qstate, inq, use2, useor, use
     """The queue search behind ``local_search`` and ``lk_search`` (``uselk``: the
     Lin-Kernighan move where 2-opt and Or-opt find nothing; ``ws`` its buffers)."""
     N = t.shape[0]
-    touched = np.empty(max(6, 1 + 3 * ws[9][0]), np.int64)
+    touched = np.empty(max(6, 1 + 5 * ws[4][0]), np.int64)
     head = qstate[0]
     count = qstate[1]
     moved = qstate[2] != 0
@@ -446,7 +521,7 @@ def local_search(D, m, s, big, t, pos, nb, queue, qstate, inq, use2, useor, scan
     move is refilled with every node, so that the end is a true local optimum of the
     moves searched. Returns (finished, gain): gain = length removed by the moves made.
     """
-    ws = lk_workspace(1, 1, 1)
+    ws = lk_workspace(1, 1)
     off = use2 and not use2  # a run-time False: one compiled _queue_search for all callers
     return _queue_search(D, m, s, big, t, pos, nb, queue, qstate, inq, use2, useor, off,
                          scan_all, prune, eps, max_seg, sweep, max_pops, ws)
@@ -463,15 +538,12 @@ def lk_search(D, m, s, big, t, pos, nb, queue, qstate, inq, eps, max_seg, max_po
 
 
 @njit(cache=True)
-def _double_bridge(D, m, s, big, t, pos, seg, buf, touched, rng):
-    """Segment-local double bridge: a B C e -> a C B e with B, C of 1..seg nodes from a
-    random position (the non-sequential 4-opt move 2-opt and Or-opt cannot undo).
-    Returns the change of length; the six nodes whose edges changed go to ``touched``."""
+def _bridge(D, m, s, big, t, pos, i, l1, l2, buf, touched):
+    """The double bridge a B C e -> a C B e with a at position i, B the next l1 nodes and
+    C the l2 after them (the non-sequential 4-opt move 2-opt, Or-opt and the sequential
+    LK steps cannot undo). Returns the change of length; the six nodes whose edges
+    changed go to ``touched``."""
     N = t.shape[0]
-    i = rng.integers(0, N)
-    lim = max(1, min(seg, (N - 2) // 2))
-    l1 = rng.integers(1, lim + 1)
-    l2 = rng.integers(1, lim + 1)
     a = t[i]
     b1 = t[(i + 1) % N]
     bl = t[(i + l1) % N]
@@ -499,6 +571,48 @@ def _double_bridge(D, m, s, big, t, pos, seg, buf, touched, rng):
 
 
 @njit(cache=True)
+def _double_bridge(D, m, s, big, t, pos, seg, buf, touched, rng):
+    """Segment-local double bridge (``_bridge``) with B, C of 1..seg nodes from a random
+    position."""
+    N = t.shape[0]
+    i = rng.integers(0, N)
+    lim = max(1, min(seg, (N - 2) // 2))
+    l1 = rng.integers(1, lim + 1)
+    l2 = rng.integers(1, lim + 1)
+    return _bridge(D, m, s, big, t, pos, i, l1, l2, buf, touched)
+
+
+NEAR_TRIES = 8
+"""Draws of ``_near_bridge`` before it falls back to the segment-local double bridge."""
+
+
+@njit(cache=True)
+def _near_bridge(D, m, s, big, t, pos, nb, seg, buf, touched, rng):
+    """Double bridge among near nodes: from a random node a (b its successor), C begins at
+    a random neighbour c1 of a and ends at a random neighbour cl of b, so that two of the
+    three new edges, (a, c1) and (cl, b), are candidate edges (a short kick that the
+    local search can build on, where a random one is mostly undone). The segments may be
+    long (O(N) to move, like the tour's restore). Falls back to ``_double_bridge`` after
+    ``NEAR_TRIES`` draws that give no valid segments."""
+    N = t.shape[0]
+    K = nb.shape[1]
+    if K > 0 and N >= 8:
+        for _ in range(NEAR_TRIES):
+            i = rng.integers(0, N)
+            a = t[i]
+            b = t[(i + 1) % N]
+            c1 = nb[a, rng.integers(0, K)]
+            cl = nb[b, rng.integers(0, K)]
+            if c1 < 0 or cl < 0:
+                continue
+            l1 = (pos[c1] - i) % N - 1
+            l2 = (pos[cl] - pos[c1]) % N + 1
+            if l1 >= 1 and l1 + l2 + 2 <= N:
+                return _bridge(D, m, s, big, t, pos, i, l1, l2, buf, touched)
+    return _double_bridge(D, m, s, big, t, pos, seg, buf, touched, rng)
+
+
+@njit(cache=True)
 def ils_run(D, m, s, big, t, pos, nb, queue, qstate, inq, best_t, fstate, istate, eps,
             max_seg, seg, kicks, stall, max_pops, uselk, rng):
     """Up to ``kicks`` kicks of the iterated local search from the current tour ``t``
@@ -512,8 +626,8 @@ def ils_run(D, m, s, big, t, pos, nb, queue, qstate, inq, best_t, fstate, istate
     Returns the kicks done in this call."""
     N = t.shape[0]
     touched = np.empty(6, np.int64)
-    buf = np.empty(2 * seg + 2, np.int64)
-    ws = lk_workspace(LK_DEPTH, LK_BREADTH[0], LK_BREADTH[1])
+    buf = np.empty(max(2 * seg + 2, N), np.int64)
+    ws = lk_workspace(LK_DEPTH, LK_BREADTH)
     yes = kicks >= 0  # run-time booleans, not literals: one compiled search for all callers
     no = not yes
     best = fstate[0]
@@ -537,7 +651,10 @@ def ils_run(D, m, s, big, t, pos, nb, queue, qstate, inq, best_t, fstate, istate
             kicks = 0
     while done < kicks:
         done += 1
-        delta = _double_bridge(D, m, s, big, t, pos, seg, buf, touched, rng)
+        if uselk:
+            delta = _near_bridge(D, m, s, big, t, pos, nb, seg, buf, touched, rng)
+        else:
+            delta = _double_bridge(D, m, s, big, t, pos, seg, buf, touched, rng)
         qstate[0] = 0
         qstate[1] = 0
         qstate[2] = 0

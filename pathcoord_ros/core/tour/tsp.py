@@ -595,19 +595,24 @@ def _polish_or3(st: _Search, stop: Termination, seed: int, kicks: int | None, st
     _ils(st, stop, seed, k0 if kicks is None else kicks, s0 if stall is None else stall, info=info)
 
 
-LK_MAX_NODES = 500
-"""Above this many nodes 'lk' runs as 'or3': measured (bench/tour.py, 1000 uniform points,
-the same kicks from the same greedy tour) the Lin-Kernighan move costs 3-4x the CPU
-there (10-12 s against 3 s) for x1.0035-1.0050 of LKH-3 against x1.0050-1.0071."""
+def lk_kicks(m: int) -> tuple[int, int]:
+    """ILS budget (kicks, stall) of 'lk' for m nodes: fewer kicks than 'or3' (each is
+    followed by the Lin-Kernighan move, and the near double bridge keeps most of its
+    gain), measured (bench/lk_side.py, 1000 uniform points from the greedy tour, seeds
+    0-2): 16000 kicks x1.0013-1.0027 of LKH-3 in 1.0-1.2 s of CPU, 24000 x1.0011-1.0019
+    in 1.4 s, 32000 x1.0011-1.0014 in 2.4-2.5 s."""
+    kicks = int(min(100000, max(3000, 25 * m)))
+    stall = int(min(30000, max(300, 30 * m)))
+    return kicks, stall
 
 
 def _polish_lk(st: _Search, stop: Termination, seed: int, kicks: int | None, stall: int | None,
                info: dict[str, Any] | None) -> None:
-    """The iterated local search of 'or3' with the Lin-Kernighan move (``lk_search``), up
-    to ``LK_MAX_NODES`` nodes (TSPLIB up to a280 optimal for every seed measured)."""
-    k0, s0 = default_kicks(st.m)
+    """The iterated local search with the Lin-Kernighan move (``lk_search``: sequential
+    3-opt steps evaluated before they are applied) and double bridges among near nodes."""
+    k0, s0 = lk_kicks(st.m)
     _ils(st, stop, seed, k0 if kicks is None else kicks, s0 if stall is None else stall, info=info,
-         lk=st.m <= LK_MAX_NODES)
+         lk=True)
 
 
 #: The polish methods (``tsp.polish``) by name.
