@@ -19,6 +19,7 @@ import os
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -30,16 +31,28 @@ import prev_tour  # noqa: E402
 from tour import random_instance  # noqa: E402
 from tsplib import read_best_solutions, read_tsp  # noqa: E402
 
+from bench.common import machine_stamp, md_table, stamp_line  # noqa: E402
 from pathcoord_ros.core.tour import tsp  # noqa: E402
 
+RESULTS = ROOT / "bench" / "results"
 
-def _lkh(D: np.ndarray, runs: int) -> tuple[float, float]:
+
+def _lkh(name: str, D: np.ndarray, runs: int) -> tuple[float, float]:
+    """LKH-3's tour length and wall time; tours of 2000+ points are cached in
+    bench/results/lkh_<name>.json (LKH-3 takes minutes there) and reused."""
+    cache = RESULTS / f"lkh_{name}_runs{runs}.json"
+    if cache.exists():
+        got = json.loads(cache.read_text())
+        return tsp.tour_length(D, got["tour"]), got["wall"]
     import elkai
 
     c0 = time.perf_counter()
     tour = elkai.DistanceMatrix(D.astype(int).tolist()).solve_tsp(runs=runs)
-    order = tour[:-1] if len(tour) > len(D) else tour
-    return tsp.tour_length(D, order), time.perf_counter() - c0
+    wall = time.perf_counter() - c0
+    order = [int(x) for x in (tour[:-1] if len(tour) > len(D) else tour)]
+    if len(D) >= 2000:
+        cache.write_text(json.dumps({"tour": order, "wall": wall, "runs": runs}))
+    return tsp.tour_length(D, order), wall
 
 
 def _timed(fn, D: np.ndarray, start: list[int], method: str, seed: int) -> tuple[float, float]:
@@ -71,29 +84,67 @@ def row(name: str, D: np.ndarray, ref: float, seeds: int, old) -> dict:
     return out
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--size", default="1000")
-    ap.add_argument("--seeds", type=int, default=3)
-    ap.add_argument("--tsplib", default="")
-    ap.add_argument("--lkh-runs", type=int, default=1)
-    ap.add_argument("--json", default="")
-    a = ap.parse_args(argv)
+SIZES = (1000, 3000)
+TSPLIB = ("ch130", "ch150", "kroA200", "a280", "lin105", "rat99")
+
+
+def run(quick: bool = False, sizes: tuple[int, ...] = SIZES, tsplib: tuple[str, ...] = TSPLIB,
+        seeds: int = 3, lkh_runs: int = 1) -> dict[str, Any]:
+    """Every instance, every method, every seed (see the module doc); JSON-able."""
+    stamp = machine_stamp()
+    if quick:
+        sizes, tsplib, seeds = (1000,), ("ch130",), 1
     old = prev_tour.load()
     print(f"load {os.getloadavg()[0]:.1f}; main = {prev_tour.BASE}")
     print("| instance | method | ratio (seeds) | CPU s (seeds) |\n|---|---|---|---|")
     rows = []
-    for n in [int(x) for x in a.size.split(",") if x]:
+    for n in sizes:
         D = random_instance(n)
-        ref, wall = _lkh(D, a.lkh_runs)
-        print(f"| uniform{n} | LKH-3 ({a.lkh_runs} run) | 1.0000 | {wall:.2f} wall |", flush=True)
-        rows.append(row(f"uniform{n}", D, ref, a.seeds, old))
+        ref, wall = _lkh(f"uniform{n}", D, lkh_runs)
+        print(f"| uniform{n} | LKH-3 ({lkh_runs} run) | 1.0000 | {wall:.2f} wall |", flush=True)
+        rows.append({**row(f"uniform{n}", D, ref, seeds, old), "lkh_wall": wall})
     best = read_best_solutions(ROOT / "data" / "tsplib" / "bestSolutions.txt")
-    for name in [x for x in a.tsplib.split(",") if x]:
+    for name in tsplib:
         D = read_tsp(ROOT / "data" / "tsplib" / f"{name}.tsp").D
-        rows.append(row(name, D, best[name], a.seeds, old))
+        rows.append(row(name, D, best[name], seeds, old))
+    return {"stamp": stamp, "quick": quick, "seeds": seeds, "lkh_runs": lkh_runs,
+            "base": prev_tour.BASE, "rows": rows}
+
+
+def render(data: dict[str, Any]) -> str:
+    """The BENCHMARKS.md section."""
+    out = ["## The Lin-Kernighan move against main's (issue 22, item 4)", "", stamp_line(data["stamp"]), "",
+           f"`bench/lk_side.py`: from the SAME greedy-edge tour, alternated in one process, seeds "
+           f"0-{data['seeds'] - 1}: main's polish (commit {data['base']}, imported beside today's by "
+           "`bench/prev_tour.py`) and this tree's, each with its defaults. Ratios: to LKH-3's tour (elkai, "
+           f"{data['lkh_runs']} run; uniform points in a 10000 square, TSPLIB rounding) or to the TSPLIB "
+           "optimum; CPU seconds (process time), each the range over the seeds. Main's 'lk' runs as 'or3' "
+           "above 500 nodes.", ""]
+    keys = ("main or3", "main lk", "new or3", "new lk")
+    rows = []
+    for r in data["rows"]:
+        cells = [r["name"], r["n"]]
+        for k in keys:
+            rs = [v[0] for v in r[k]]
+            cs = [v[1] for v in r[k]]
+            cells.append(f"x{min(rs):.4f}-{max(rs):.4f} in {min(cs):.2f}-{max(cs):.2f} s")
+        rows.append(cells)
+    out += [md_table(["instance", "n", *keys], rows, "lr" + "r" * len(keys)), ""]
+    return "\n".join(out)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--size", default=",".join(map(str, SIZES)))
+    ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--tsplib", default=",".join(TSPLIB))
+    ap.add_argument("--lkh-runs", type=int, default=1)
+    ap.add_argument("--json", default="")
+    a = ap.parse_args(argv)
+    data = run(False, tuple(int(x) for x in a.size.split(",") if x),
+               tuple(x for x in a.tsplib.split(",") if x), a.seeds, a.lkh_runs)
     if a.json:
-        Path(a.json).write_text(json.dumps(rows, indent=1))
+        Path(a.json).write_text(json.dumps(data, indent=1))
     return 0
 
 

@@ -38,6 +38,7 @@ from bench import (  # noqa: E402
     kernels,
     layout,
     legs,
+    lk_side,
     many_goals,
     meshes,
     mga_speed,
@@ -60,7 +61,7 @@ from bench.common import (  # noqa: E402
 )
 
 SECTIONS = ("layout", "pairwise", "tour", "ompl", "scaling", "kernels", "legs", "mga_speed", "many_goals", "replan",
-            "fleet",
+            "fleet", "lk",
             "node_latency", "soak", "meshes")
 
 # Sections measured by colleagues' scripts that write their own markdown into bench/results/:
@@ -265,6 +266,9 @@ def render_all() -> str:
                  "Not measured yet.\n")
     fl = load_json("fleet.json")
     parts.append(fleet.render(fl) if fl else "## Fleets: k robots share the goals (issue 22)\n\nNot measured yet.\n")
+    lk = load_json("lk_side.json")
+    parts.append(lk_side.render(lk) if lk else "## The Lin-Kernighan move against main's (issue 22, item 4)\n\n"
+                 "Not measured yet.\n")
     for sec in NODE_SECTIONS:
         parts.append(render_script_section(sec))
     m = load_json("meshes.json")
@@ -315,6 +319,8 @@ def main(argv: list[str] | None = None) -> int:
             save_json("many_goals.json", many_goals.run(args.quick))
         elif sec == "replan":
             save_json("replan.json", replan.run(args.quick))
+        elif sec == "lk":
+            save_json("lk_side.json", lk_side.run(args.quick))
         elif sec == "fleet":
             save_json("fleet.json", fleet.run([(3, 50)] if args.quick else [(3, 50), (10, 500, 0)],
                                               5.0 if args.quick else 30.0))
@@ -323,7 +329,7 @@ def main(argv: list[str] | None = None) -> int:
         name = {"layout": "layout.json", "pairwise": "pairwise.json", "tour": "tour_meta.json", "ompl": "vs_ompl.json",
                 "scaling": "scaling.json", "kernels": "kernels.json", "legs": "legs.json",
                 "mga_speed": "mga_speed.json", "meshes": "meshes.json", "many_goals": "many_goals.json",
-                "replan": "replan.json", "fleet": "fleet.json"}.get(sec, f"{sec}_meta.json")
+                "replan": "replan.json", "fleet": "fleet.json", "lk": "lk_side.json"}.get(sec, f"{sec}_meta.json")
         data = load_json(name)
         if data is not None:
             data["stamp"]["core_sha_end"] = core_fingerprint()

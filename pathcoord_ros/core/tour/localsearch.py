@@ -617,8 +617,10 @@ def ils_run(D, m, s, big, t, pos, nb, queue, qstate, inq, best_t, fstate, istate
             max_seg, seg, kicks, stall, max_pops, uselk, rng):
     """Up to ``kicks`` kicks of the iterated local search from the current tour ``t``
     (equal to ``best_t``): with ``uselk``, on the first call the Lin-Kernighan search
-    (``lk_search``) from every node; then per kick a double bridge, the local search
-    (2-opt + Or-opt, with ``uselk`` also the Lin-Kernighan move) on the touched nodes,
+    (``lk_search``) from every node; then per kick a double bridge (with ``uselk`` every
+    other one among near nodes, ``_near_bridge``: on 1000 uniform points and TSPLIB
+    ch130-a280 the two kinds alternated beat either alone), the local search (2-opt +
+    Or-opt, with ``uselk`` also the Lin-Kernighan move) on the touched nodes,
     keep the kicked tour when it is no longer than the best (sideways moves accepted),
     else restore the best. ``fstate`` = [best length, current length], ``istate`` =
     [kicks since the last improvement, kicks done, stopped] carry over between calls;
@@ -651,7 +653,7 @@ def ils_run(D, m, s, big, t, pos, nb, queue, qstate, inq, best_t, fstate, istate
             kicks = 0
     while done < kicks:
         done += 1
-        if uselk:
+        if uselk and done % 2 == 1:  # alternate: near nodes, then segment-local
             delta = _near_bridge(D, m, s, big, t, pos, nb, seg, buf, touched, rng)
         else:
             delta = _double_bridge(D, m, s, big, t, pos, seg, buf, touched, rng)

@@ -596,12 +596,12 @@ def _polish_or3(st: _Search, stop: Termination, seed: int, kicks: int | None, st
 
 
 def lk_kicks(m: int) -> tuple[int, int]:
-    """ILS budget (kicks, stall) of 'lk' for m nodes: fewer kicks than 'or3' (each is
-    followed by the Lin-Kernighan move, and the near double bridge keeps most of its
-    gain), measured (bench/lk_side.py, 1000 uniform points from the greedy tour, seeds
-    0-2): 16000 kicks x1.0013-1.0027 of LKH-3 in 1.0-1.2 s of CPU, 24000 x1.0011-1.0019
-    in 1.4 s, 32000 x1.0011-1.0014 in 2.4-2.5 s."""
-    kicks = int(min(100000, max(3000, 25 * m)))
+    """ILS budget (kicks, stall) of 'lk' for m nodes: a kick and its Lin-Kernighan search
+    cost about 0.1 ms at every size measured (200-3000 points), so the budget grows
+    slowly with m: 8 m + 8000 kicks (10240 at a280, 16000 at 1000, 32000 at 3000), and
+    'or3''s stall (30 m kicks without improvement) ends small instances early. Measured
+    in bench/lk_side.py (the figures are in its BENCHMARKS section)."""
+    kicks = int(min(100000, 8 * m + 8000))
     stall = int(min(30000, max(300, 30 * m)))
     return kicks, stall
 
