@@ -121,8 +121,9 @@
       # neighbour). [hopfield | held_karp | nearest]
       solver: hopfield
       # Local search after decoding: 'none', '2opt', 'oropt' (2-opt + Or-opt), 'or3' (2-opt + Or-opt
-      # + Or-3opt kicks, iterated). [none | 2opt | oropt | or3]
-      polish: or3
+      # + double-bridge kicks, iterated), 'lk' ('or3' with a Lin-Kernighan move).
+      # [none | 2opt | oropt | or3 | lk]
+      polish: lk
       # Solve tours with at most this many nodes exactly (Held-Karp) instead; 0 = never. [0 .. 13]
       exact_below: 0
       # Run the Hopfield network (m^2 neurons, m^3 work per step) only up to this many tour nodes;

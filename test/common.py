@@ -31,6 +31,10 @@ def load_reference(name: str, package: str = "bench.reference"):
 #: The ROS domain IDs the ROS documentation calls safe on Linux: 0..101 (higher ones put
 #: their discovery ports into the ephemeral port range, where they can clash at random).
 MAX_SAFE_DOMAIN_ID = 101
+#: Seconds a freshly installed copy of the package (an ament prefix, a colcon workspace) may
+#: take to say it is ready: numba caches compiled kernels per source path, so the copy's
+#: first start compiles them all (93 s on an idle 2-core machine, minutes when it is shared).
+FRESH_INSTALL_START = 900.0
 #: Automatic discovery of the in-process node tests: none beyond the process. All nodes of
 #: one rclpy Context (one DDS participant) still see each other; nothing in another process
 #: (or another Context) sees them or is seen (test/test_ros_isolation.py shows both).

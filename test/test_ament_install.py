@@ -20,12 +20,12 @@ from pathlib import Path
 
 import pytest
 import yaml
-from common import process_env, ros_domain
+from common import FRESH_INSTALL_START, process_env, ros_domain
 
 ROOT = Path(__file__).resolve().parents[1]
 PKG = "pathcoord_ros"
 DOMAIN = ros_domain(2)
-TIMEOUT = 40.0
+TIMEOUT = FRESH_INSTALL_START
 
 _IGNORE = shutil.ignore_patterns(".venv", ".git", "build", "install", "log", "*.egg-info", "__pycache__",
                                  ".pytest_cache", ".ruff_cache", ".hypothesis", "bench", "test", "*.png")

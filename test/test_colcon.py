@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import rclpy
-from common import PROCESS_DISCOVERY, REPO, init_context, process_env, ros_domain
+from common import FRESH_INSTALL_START, PROCESS_DISCOVERY, REPO, init_context, process_env, ros_domain
 from rclpy.executors import SingleThreadedExecutor
 
 from pathcoord_interfaces.srv import PlanTour
@@ -102,15 +102,16 @@ def test_colcon_installed_node_runs_and_answers_plan_tour(workspace, tmp_path):
     executor.add_node(node)
     try:
         cli = node.create_client(PlanTour, "plan_tour")
-        end = time.monotonic() + TIMEOUT
+        end = time.monotonic() + FRESH_INSTALL_START
         while not cli.service_is_ready():
             assert proc.poll() is None, "node exited:\n" + "\n".join(lines)
             assert time.monotonic() < end, "no plan_tour service:\n" + "\n".join(lines)
             executor.spin_once(timeout_sec=0.05)
         goals = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 1.0, 0.0]])
         fut = cli.call_async(PlanTour.Request(goals=conv.goals_to_pose_array(goals, "map")))
+        end = time.monotonic() + TIMEOUT
         while not fut.done():
-            assert time.monotonic() < end + TIMEOUT, "no answer:\n" + "\n".join(lines)
+            assert time.monotonic() < end, "no answer:\n" + "\n".join(lines)
             executor.spin_once(timeout_sec=0.05)
         resp = fut.result()
         assert resp.error_code == PlanTour.Response.NONE, resp.error_msg

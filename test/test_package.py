@@ -62,9 +62,9 @@ def _third_party(names: set[str]) -> set[str]:
 
 def _is_ros_package(name: str) -> bool:
     """A ROS package (its rosdep key is its own name): message/service packages, rclpy,
-    ament_index_python, launch and launch_ros."""
+    ament_index_python, launch, launch_ros, tf2_ros and bondpy."""
     return (name.endswith(("_msgs", "_srvs", "_interfaces")) or name.startswith("rcl")
-            or name in {"ament_index_python", "launch", "launch_ros"})
+            or name in {"ament_index_python", "launch", "launch_ros", "tf2_ros", "bondpy"})
 
 
 def _depends() -> dict[str, set[str]]:
