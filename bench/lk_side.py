@@ -28,7 +28,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 import prev_tour  # noqa: E402
-from tour import random_instance  # noqa: E402
+from tour import random_instance, random_points  # noqa: E402
 from tsplib import read_best_solutions, read_tsp  # noqa: E402
 
 from bench.common import machine_stamp, md_table, stamp_line  # noqa: E402
@@ -37,9 +37,10 @@ from pathcoord_ros.core.tour import tsp  # noqa: E402
 RESULTS = ROOT / "bench" / "results"
 
 
-def _lkh(name: str, D: np.ndarray, runs: int) -> tuple[float, float]:
-    """LKH-3's tour length and wall time; tours of 2000+ points are cached in
-    bench/results/lkh_<name>.json (LKH-3 takes minutes there) and reused."""
+def _lkh(name: str, D: np.ndarray, runs: int, X: np.ndarray | None = None) -> tuple[float, float]:
+    """LKH-3's tour length and wall time, on the points ``X`` (EUC_2D: the same nint
+    distances as D, and LKH-3 much faster than on the explicit matrix) or on D; tours of
+    2000+ points are cached in bench/results/lkh_<name>.json and reused."""
     cache = RESULTS / f"lkh_{name}_runs{runs}.json"
     if cache.exists():
         got = json.loads(cache.read_text())
@@ -47,7 +48,11 @@ def _lkh(name: str, D: np.ndarray, runs: int) -> tuple[float, float]:
     import elkai
 
     c0 = time.perf_counter()
-    tour = elkai.DistanceMatrix(D.astype(int).tolist()).solve_tsp(runs=runs)
+    if X is None:
+        tour = elkai.DistanceMatrix(D.astype(int).tolist()).solve_tsp(runs=runs)
+    else:
+        got = elkai.Coordinates2D({i: (float(x), float(y)) for i, (x, y) in enumerate(X)})
+        tour = got.solve_tsp(runs=runs)
     wall = time.perf_counter() - c0
     order = [int(x) for x in (tour[:-1] if len(tour) > len(D) else tour)]
     if len(D) >= 2000:
@@ -95,12 +100,16 @@ def run(quick: bool = False, sizes: tuple[int, ...] = SIZES, tsplib: tuple[str, 
     if quick:
         sizes, tsplib, seeds = (1000,), ("ch130",), 1
     old = prev_tour.load()
+    W = random_instance(60)  # compile (or load) every kernel of both before timing
+    for fn in (old.polish, tsp.polish):
+        for method in ("or3", "lk"):
+            fn(W, tsp.greedy_tour(W), method)
     print(f"load {os.getloadavg()[0]:.1f}; main = {prev_tour.BASE}")
     print("| instance | method | ratio (seeds) | CPU s (seeds) |\n|---|---|---|---|")
     rows = []
     for n in sizes:
         D = random_instance(n)
-        ref, wall = _lkh(f"uniform{n}", D, lkh_runs)
+        ref, wall = _lkh(f"uniform{n}", D, lkh_runs, random_points(n))
         print(f"| uniform{n} | LKH-3 ({lkh_runs} run) | 1.0000 | {wall:.2f} wall |", flush=True)
         rows.append({**row(f"uniform{n}", D, ref, seeds, old), "lkh_wall": wall})
     best = read_best_solutions(ROOT / "data" / "tsplib" / "bestSolutions.txt")

@@ -157,9 +157,14 @@ def _optional(name: str, module: str) -> str | None:
 SIZE_NS = (200, 500, 1000, 2000)
 
 
+def random_points(n: int, seed: int = 0) -> np.ndarray:
+    """The points of ``random_instance``: n uniform points in a 10000 x 10000 square."""
+    return np.random.default_rng(1000 + n + seed).random((n, 2)) * 10000.0
+
+
 def random_instance(n: int, seed: int = 0) -> np.ndarray:
     """n uniform points in a 10000 x 10000 square, TSPLIB EUC_2D distances (nint)."""
-    X = np.random.default_rng(1000 + n + seed).random((n, 2)) * 10000.0
+    X = random_points(n, seed)
     D = np.empty((n, n))
     for r0 in range(0, n, 256):  # row blocks: no n x n x 2 temporary
         diff = X[r0:r0 + 256, None, :] - X[None, :, :]

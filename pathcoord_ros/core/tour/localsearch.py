@@ -1,6 +1,8 @@
-"""Compiled local search for the TSP polish (numba): 2-opt, Or-opt and an iterated local
-search with segment-local double-bridge kicks, driven by neighbour lists and a queue of
-active nodes (don't-look bits), over one dense distance matrix.
+"""Compiled local search for the TSP polish (numba): 2-opt, Or-opt, the Lin-Kernighan move
+(chains of sequential 3-opt steps, each evaluated before it is applied) and an iterated
+local search with double-bridge kicks (segment-local, or among near nodes), driven by
+neighbour lists and a queue of active nodes (don't-look bits), over one dense distance
+matrix.
 
 The tour is an array ``t[position] = node`` with ``pos[node] = position``, cyclic over N
 nodes. 2-opt reverses the shorter side of the cycle (O(min(L, N - L))); an Or-opt move is

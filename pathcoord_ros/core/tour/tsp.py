@@ -12,10 +12,12 @@ robot (few valid permutations, long tours), so the default pipeline here is
 2. ``repair_assignment``: the best permutation under the final outputs V (a linear
    assignment), so the decoded order is always valid; whether the raw state already was
    a strict permutation is reported;
-3. ``polish``: local search (2-opt, Or-opt) and, by default ('or3'), an iterated local
-   search with segment-local double-bridge kicks (the non-sequential 4-opt move that 2-opt
-   and Or-opt cannot undo), compiled (``localsearch.py``) over k-nearest neighbour lists
-   with don't-look bits, finishing with a sweep over all nodes.
+3. ``polish``: local search (2-opt, Or-opt) and, by default ('lk'), an iterated local
+   search with the Lin-Kernighan move (sequential 3-opt steps evaluated before they are
+   applied) and double-bridge kicks (the non-sequential 4-opt move those moves cannot
+   undo; segment-local and among near nodes, alternated), compiled (``localsearch.py``)
+   over k-nearest neighbour lists with don't-look bits, finishing with a sweep over all
+   nodes ('or3': the same without the Lin-Kernighan move, segment-local kicks).
 
 ``solve_tsp`` reports what every stage contributed (``TSPResult.stages``). Other solvers
 are options (``tsp.solver``): 'held_karp' (exact dynamic programme, m <= 13) and 'nearest'
@@ -597,11 +599,12 @@ def _polish_or3(st: _Search, stop: Termination, seed: int, kicks: int | None, st
 
 def lk_kicks(m: int) -> tuple[int, int]:
     """ILS budget (kicks, stall) of 'lk' for m nodes: a kick and its Lin-Kernighan search
-    cost about 0.1 ms at every size measured (200-3000 points), so the budget grows
-    slowly with m: 8 m + 8000 kicks (10240 at a280, 16000 at 1000, 32000 at 3000), and
-    'or3''s stall (30 m kicks without improvement) ends small instances early. Measured
-    in bench/lk_side.py (the figures are in its BENCHMARKS section)."""
-    kicks = int(min(100000, 8 * m + 8000))
+    cost about 0.1 ms at the sizes measured, so the budget grows slowly with m: 6 m + 6000
+    kicks (7680 at a280, 12000 at 1000, 24000 at 3000), and 'or3''s stall (30 m kicks
+    without improvement) ends small instances early. Measured (bench/lk_side.py, from the
+    greedy tour): TSPLIB ch130-a280 optimal for seeds 0-4; 1000 uniform points x1.0003-
+    1.0006 of LKH-3 for seeds 0-2, as with 16000 kicks."""
+    kicks = int(min(100000, 6 * m + 6000))
     stall = int(min(30000, max(300, 30 * m)))
     return kicks, stall
 
