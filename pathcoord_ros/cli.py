@@ -439,10 +439,11 @@ def _read_scene(path: str, values: dict[str, Any]) -> tuple[Any, Any]:
         yaml_error: tuple[type[BaseException], ...] = (yaml.YAMLError,)
     except ImportError:  # pragma: no cover
         yaml_error = ()
-    from .core.coordinator.fleet import load_fleet_scene
+    from .core.world.scene import load_scene
 
     try:
-        return load_fleet_scene(path, options=values)
+        scene = load_scene(path, options=values)
+        return scene, scene.fleet
     except yaml_error as exc:
         raise InputError(f"scene file {path!r} is not valid YAML: {' '.join(str(exc).split())}") from exc
 

@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 from common import init_context, ros_domain
+from geometry_msgs.msg import TransformStamped
 from nav_msgs.msg import Path
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
@@ -31,7 +32,8 @@ from pathcoord_ros.ros import conversions as conv
 from pathcoord_ros.ros.client import PathCoordinatorClient, tour_request
 from pathcoord_ros.ros.node import PathCoordinator
 
-__all__ = ["DOMAIN", "FRAME", "TIMEOUT", "NodeHarness", "box_marker", "harness_factory", "tour_request", "wait_for"]
+__all__ = ["DOMAIN", "FRAME", "TIMEOUT", "FakeTfBuffer", "NodeHarness", "box_marker", "harness_factory", "tour_request",
+           "wait_for"]
 
 #: The ROS domain of the in-process node tests: this run's own (see common.ros_domain).
 DOMAIN = ros_domain(0)
@@ -225,6 +227,36 @@ class NodeHarness:
     def set_params(self, *params: Parameter) -> list[Any]:
         """Set parameters through the node's parameter services, as another process would."""
         return self.api.set_parameters(*params)
+
+
+class FakeTfBuffer:
+    """tf2_ros.Buffer's lookup_transform over a table of fixed transforms (target, source)
+    -> (quaternion xyzw, translation); unknown pairs raise as tf2 does."""
+
+    class LookupException(Exception):
+        pass
+
+    def __init__(self) -> None:
+        self.table: dict[tuple[str, str], tuple[list[float], list[float]]] = {}
+        self.calls: list[tuple[str, str, Any]] = []
+        self.lock = threading.Lock()
+
+    def set(self, target: str, source: str, q: list[float], t: list[float]) -> None:
+        with self.lock:
+            self.table[(target, source)] = (q, t)
+
+    def lookup_transform(self, target: str, source: str, when: Any, timeout: Any = None) -> TransformStamped:
+        with self.lock:
+            self.calls.append((target, source, when))
+            if (target, source) not in self.table:
+                raise self.LookupException(f'"{source}" passed to lookupTransform argument source_frame does '
+                                           f"not exist")
+            q, t = self.table[(target, source)]
+        ts = TransformStamped()
+        ts.header.frame_id, ts.child_frame_id = target, source
+        ts.transform.rotation.x, ts.transform.rotation.y, ts.transform.rotation.z, ts.transform.rotation.w = q
+        ts.transform.translation.x, ts.transform.translation.y, ts.transform.translation.z = t
+        return ts
 
 
 def harness_factory(name: str = "test_client") -> Iterator[Callable[..., NodeHarness]]:

@@ -124,13 +124,12 @@ def _fleet_scene(objective: str = "makespan", back: bool = True):
     import yaml
     from common import SCENES
 
-    from pathcoord_ros.core.coordinator.fleet import fleet_from_dict
     from pathcoord_ros.core.world.scene import scene_from_dict
 
     data = yaml.safe_load((SCENES.parent / "fleet" / "shelves_fleet.yaml").read_text())
     data["tour"] = {"objective": objective, "return_to_start": back}
-    spec, rest = fleet_from_dict(data)
-    return scene_from_dict(rest), spec
+    scene = scene_from_dict(data)
+    return scene, scene.fleet
 
 
 @pytest.mark.parametrize("pairs", ["lazy", "all"])
@@ -169,7 +168,7 @@ def test_lazy_and_all_pairs_agree_on_legs():
 
 def test_fleet_scene_errors_name_the_culprit():
     from pathcoord_ros.core.base.errors import SceneError
-    from pathcoord_ros.core.coordinator.fleet import fleet_from_dict
+    from pathcoord_ros.core.world.scene import fleet_from_dict
 
     base = {"obstacles": [], "goals": [[0, 0, 0], [1, 0, 0]]}
     with pytest.raises(SceneError, match="robot 1: needs a start"):

@@ -14,15 +14,13 @@
 from __future__ import annotations
 
 import json
-import threading
 import time
 from typing import Any
 
 import numpy as np
 from action_msgs.msg import GoalStatus
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import TransformStamped
-from node_harness import FRAME, box_marker, tour_request, wait_for
+from node_harness import FRAME, FakeTfBuffer, box_marker, tour_request, wait_for
 from rclpy.clock import ClockType
 from rclpy.parameter import Parameter
 from rclpy.time import Time as RosTime
@@ -172,36 +170,6 @@ def test_a_rejected_marker_expires_with_its_lifetime(ros_factory):
 
 
 # ---------------------------------------------------------------------------- point 2: tf2
-class FakeTfBuffer:
-    """tf2_ros.Buffer's lookup_transform over a table of fixed transforms (target, source)
-    -> (quaternion xyzw, translation); unknown pairs raise as tf2 does."""
-
-    class LookupException(Exception):
-        pass
-
-    def __init__(self) -> None:
-        self.table: dict[tuple[str, str], tuple[list[float], list[float]]] = {}
-        self.calls: list[tuple[str, str, Any]] = []
-        self.lock = threading.Lock()
-
-    def set(self, target: str, source: str, q: list[float], t: list[float]) -> None:
-        with self.lock:
-            self.table[(target, source)] = (q, t)
-
-    def lookup_transform(self, target: str, source: str, when: Any, timeout: Any = None) -> TransformStamped:
-        with self.lock:
-            self.calls.append((target, source, when))
-            if (target, source) not in self.table:
-                raise self.LookupException(f'"{source}" passed to lookupTransform argument source_frame does '
-                                           f"not exist")
-            q, t = self.table[(target, source)]
-        ts = TransformStamped()
-        ts.header.frame_id, ts.child_frame_id = target, source
-        ts.transform.rotation.x, ts.transform.rotation.y, ts.transform.rotation.z, ts.transform.rotation.w = q
-        ts.transform.translation.x, ts.transform.translation.y, ts.transform.translation.z = t
-        return ts
-
-
 #: odom -> map: a quarter turn about z, then 10 m along x (p_map = Rz(90) p_odom + (10, 0, 0)).
 QZ90 = [0.0, 0.0, float(np.sin(np.pi / 4)), float(np.cos(np.pi / 4))]
 SHIFT = [10.0, 0.0, 0.0]

@@ -234,3 +234,42 @@ def test_tour_open_in_a_scene_file() -> None:
             scene_from_dict({**base, "tour": bad})
     with pytest.raises(SceneError, match="tour.open"):
         scene_from_dict({**base, "tour": {"open": True}, "params": {"tour.open": False}})
+
+
+def test_robots_and_the_fleet_tour_keys_are_the_scene_s() -> None:
+    """A fleet scene's ``robots`` and ``tour: {objective, return_to_start}`` are read by the
+    world room into ``Scene.fleet``, validated like the start (naming the robot), and
+    written back by ``scene_to_dict``; its objective names are the tour room's."""
+    from pathcoord_ros.core.base.errors import InvalidStartError
+    from pathcoord_ros.core.tour.fleet import OBJECTIVES
+    from pathcoord_ros.core.world.scene import FLEET_OBJECTIVES, FleetSpec, scene_from_parts, scene_to_dict
+
+    assert FLEET_OBJECTIVES == OBJECTIVES
+    base = {"obstacles": [{"name": "box", "box": {"min": [2, -1, -1], "max": [3, 1, 1]}}],
+            "goals": [[0, 0, 0], [4, 0, 0]]}
+    s = scene_from_dict({**base, "robots": [{"name": "a", "start": [0, 2, 0]}, {"start": [4, 2, 0]}],
+                         "tour": {"objective": "total", "return_to_start": False, "open": True}})
+    assert s.fleet.names == ["a", "robot1"] and s.fleet.starts.tolist() == [[0, 2, 0], [4, 2, 0]]
+    assert (s.fleet.objective, s.fleet.return_to_start) == ("total", False) and s.params == {"tour.open": True}
+    assert s.warnings == [] and scene_from_dict(base).fleet is None
+    again = scene_from_dict(scene_to_dict(s))
+    assert again.fleet.names == s.fleet.names and np.array_equal(again.fleet.starts, s.fleet.starts)
+    assert (again.fleet.objective, again.fleet.return_to_start) == ("total", False)
+    with pytest.raises(InvalidStartError, match=r"robot 'b': start at \[2.5, 0, 0\] lies inside obstacle 'box'"):
+        scene_from_dict({**base, "robots": [{"name": "a", "start": [0, 2, 0]}, {"name": "b", "start": [2.5, 0, 0]}]})
+    with pytest.raises(SceneError, match="tour: unknown key 'fast'"):
+        scene_from_dict({**base, "robots": [{"start": [0, 2, 0]}], "tour": {"fast": True}})
+    with pytest.raises(SceneError, match="not a top-level start"):
+        scene_from_dict({**base, "start": [0, 2, 0], "robots": [{"start": [0, 2, 0]}]})
+    # in memory (the node's path): the same checks, naming the robot
+    box = s.obstacles[0]
+    spec = FleetSpec(["a", "b"], np.array([[0.0, 2.0, 0.0], [2.5, 0.0, 0.0]]))
+    with pytest.raises(InvalidStartError, match="robot 'b': start at"):
+        scene_from_parts("map", 0.0, [box], base["goals"], fleet=spec)
+    with pytest.raises(InvalidStartError, match="robot 'b': start must be 3 finite"):
+        scene_from_parts("map", 0.0, [box], base["goals"],
+                         fleet=FleetSpec(["a", "b"], np.array([[0.0, 2.0, 0.0], [np.nan, 0.0, 0.0]])))
+    with pytest.raises(SceneError, match="one start"):
+        scene_from_parts("map", 0.0, [box], base["goals"], fleet=FleetSpec(["a", "b"], np.zeros((1, 3))))
+    with pytest.raises(SceneError, match="'a' is used twice"):
+        scene_from_parts("map", 0.0, [box], base["goals"], fleet=FleetSpec(["a", "a"], np.ones((2, 3)) * 9))

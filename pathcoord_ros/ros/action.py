@@ -1,4 +1,5 @@
-"""The ``compute_tour`` action server: the ``plan_tour`` plan with Nav2's action semantics.
+"""The action servers of the node, ``compute_tour`` (the ``plan_tour`` plan) and
+``compute_fleet_tour`` (a fleet's plan), with Nav2's action semantics:
 
 - **At goal time** a goal is rejected (``accepted = false``) while the node is not active
   (lifecycle) or shutting down, and while another tour plan runs, unless the parameter
@@ -19,6 +20,7 @@ from __future__ import annotations
 
 import time
 from collections import deque
+from collections.abc import Callable
 from typing import Any
 
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
@@ -40,12 +42,14 @@ CLIENT_CHECK_PERIOD = 0.5
 
 
 class FeedbackThrottle:
-    """Progress events from the planning thread, sent as ComputeTour feedback from the
-    waiting thread: a new stage at once; within a stage, the latest counts (or, when none
-    came, the same ones with a later ``elapsed``) every :data:`FEEDBACK_PERIOD` s."""
+    """Progress events from the planning thread, sent as the action's feedback (ComputeTour's
+    fields, which ComputeFleetTour shares) from the waiting thread: a new stage at once;
+    within a stage, the latest counts (or, when none came, the same ones with a later
+    ``elapsed``) every :data:`FEEDBACK_PERIOD` s."""
 
-    def __init__(self, goal_handle: Any) -> None:
+    def __init__(self, goal_handle: Any, feedback_type: Any = ComputeTour.Feedback) -> None:
         self.goal_handle = goal_handle
+        self.feedback_type = feedback_type
         self.events: deque[Progress] = deque()  # filled by the planning thread
         self.t0 = time.monotonic()
         self._latest: Progress | None = None
@@ -53,7 +57,7 @@ class FeedbackThrottle:
         self._sent_at = 0.0
 
     def _send(self, ev: Progress, now: float) -> None:
-        self.goal_handle.publish_feedback(ComputeTour.Feedback(
+        self.goal_handle.publish_feedback(self.feedback_type(
             stage=ev.stage, legs_done=max(0, ev.legs_done), legs_total=max(0, ev.legs_total),
             best_length=float(ev.best_length or 0.0), elapsed=now - self.t0))
         self._sent, self._sent_at = ev, now
@@ -109,35 +113,39 @@ def end_canceled(goal_handle: Any) -> None:
     goal_handle.canceled()
 
 
-class ComputeTourServer:
-    """The ``compute_tour`` action of a node (``requests`` plans; the node's ``slot``,
-    ``stopped()`` and ``parameters`` decide at goal time)."""
+class TourActionServer:
+    """One tour action of a node (``compute_tour``, ``compute_fleet_tour``): ``serve`` plans
+    a goal into its result (``TourRequests.serve``'s signature); the node's ``slot``,
+    ``stopped()`` and ``parameters`` decide at goal time."""
 
-    def __init__(self, node: Any, requests: TourRequests, callback_group: Any) -> None:
+    def __init__(self, node: Any, action_type: Any, name: str, serve: Callable[..., Any],
+                 callback_group: Any) -> None:
         self.node = node
-        self.requests = requests
-        self.server = ActionServer(node, ComputeTour, "compute_tour", execute_callback=self._execute,
+        self.name = name
+        self.action_type = action_type
+        self.serve = serve
+        self.server = ActionServer(node, action_type, name, execute_callback=self._execute,
                                    goal_callback=self._on_goal, cancel_callback=lambda handle: CancelResponse.ACCEPT,
                                    callback_group=callback_group, result_timeout=RESULT_TIMEOUT_S)
-        self.feedback_topic = node.resolve_topic_name("compute_tour") + "/_action/feedback"
+        self.feedback_topic = node.resolve_topic_name(name) + "/_action/feedback"
 
     def _on_goal(self, goal: Any) -> GoalResponse:
         """Accept or reject at goal time (Nav2's servers reject or preempt; never accept
         and then abort with BUSY)."""
         stopped = self.node.stopped()
         if stopped is not None:
-            self.node.get_logger().warn(f"compute_tour goal rejected: {stopped[0]}")
+            self.node.get_logger().warn(f"{self.name} goal rejected: {stopped[0]}")
             return GoalResponse.REJECT
         if self.node.slot.busy and not self.node.parameters.value("preempt"):
-            self.node.get_logger().warn(f"compute_tour goal rejected: {ALREADY_RUNNING} "
+            self.node.get_logger().warn(f"{self.name} goal rejected: {ALREADY_RUNNING} "
                                         f"(or set the parameter preempt: true)")
             return GoalResponse.REJECT
         return GoalResponse.ACCEPT
 
-    def _execute(self, goal_handle: Any) -> ComputeTour.Result:
-        result = ComputeTour.Result()
+    def _execute(self, goal_handle: Any) -> Any:
+        result = self.action_type.Result()
         stop = PlanStop()
-        feedback = FeedbackThrottle(goal_handle)
+        feedback = FeedbackThrottle(goal_handle, self.action_type.Feedback)
         client = ClientWatch(self.node, self.feedback_topic)
 
         def poll() -> None:
@@ -147,8 +155,8 @@ class ComputeTourServer:
             elif client.gone():
                 stop.cancel("the client that sent the goal is gone (no feedback subscriber left)")
 
-        self.requests.serve(goal_handle.request, result, "compute_tour", stop, progress=feedback.events.append,
-                            on_poll=poll, preempt=bool(self.node.parameters.value("preempt")))
+        self.serve(goal_handle.request, result, self.name, stop, progress=feedback.events.append,
+                   on_poll=poll, preempt=bool(self.node.parameters.value("preempt")))
         if result.error_code == answer.NONE:
             goal_handle.succeed()
         elif result.error_code == answer.CANCELED:
@@ -159,3 +167,11 @@ class ComputeTourServer:
 
     def destroy(self) -> None:
         self.server.destroy()
+
+
+class ComputeTourServer(TourActionServer):
+    """The ``compute_tour`` action of a node (``requests`` plans)."""
+
+    def __init__(self, node: Any, requests: TourRequests, callback_group: Any) -> None:
+        super().__init__(node, ComputeTour, "compute_tour", requests.serve, callback_group)
+        self.requests = requests

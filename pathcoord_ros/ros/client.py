@@ -11,6 +11,7 @@ waits while another thread spins it (``executor`` None).
     client.publish_obstacles(markers)                          # latched, after the match
     answer = client.plan_tour(goals=points, min_obstacles_stamp=stamp)
     status, result = client.compute_tour(goals=points, feedback=print)
+    status, result = client.compute_fleet_tour(goals=points, robot_starts=[[0, 0, 0], [9, 0, 0]])
     client.close()
 """
 
@@ -35,7 +36,7 @@ from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from visualization_msgs.msg import MarkerArray
 
-from pathcoord_interfaces.action import ComputeTour
+from pathcoord_interfaces.action import ComputeFleetTour, ComputeTour
 from pathcoord_interfaces.srv import PlanTour
 
 from . import conversions as conv
@@ -74,6 +75,32 @@ def tour_goal(request: PlanTour.Request) -> ComputeTour.Goal:
                             min_obstacles_stamp=request.min_obstacles_stamp)
 
 
+#: The fleet objectives by the names the core and scene files use.
+FLEET_OBJECTIVES = {"makespan": ComputeFleetTour.Goal.MIN_MAKESPAN, "total": ComputeFleetTour.Goal.MIN_TOTAL}
+
+
+def fleet_goal(goals: Any = None, robot_starts: Any = None, robot_names: Iterable[str] = (),
+               objective: str | int = "makespan", return_to_start: bool = True, time_budget: float = 0.0,
+               frame: str = "map", min_obstacles_stamp: Time | None = None,
+               stamp: Time | None = None) -> ComputeFleetTour.Goal:
+    """A ComputeFleetTour goal: ``goals`` (n x 3; None = the goals topic's), ``robot_starts``
+    (k x 3, one per robot), ``robot_names`` (empty: robot0, robot1, ...), ``objective``
+    ('makespan' / 'total' or the goal's constant), ``return_to_start``, ``time_budget``
+    (0 = the node's), ``min_obstacles_stamp`` (None: zero), in ``frame``."""
+    if isinstance(objective, str) and objective not in FLEET_OBJECTIVES:
+        raise ValueError(f"objective must be one of {', '.join(FLEET_OBJECTIVES)}, got {objective!r}")
+    code = FLEET_OBJECTIVES[objective] if isinstance(objective, str) else int(objective)
+    goal = ComputeFleetTour.Goal(robot_names=[str(n) for n in robot_names], objective=code,
+                                 return_to_start=bool(return_to_start), time_budget=float(time_budget))
+    if goals is not None:
+        goal.goals = conv.goals_to_pose_array(np.asarray(goals, float).reshape(-1, 3), frame, stamp)
+    starts = np.zeros((0, 3)) if robot_starts is None else np.asarray(robot_starts, float).reshape(-1, 3)
+    goal.robot_starts = conv.goals_to_pose_array(starts, frame, stamp)
+    if min_obstacles_stamp is not None:
+        goal.min_obstacles_stamp = min_obstacles_stamp
+    return goal
+
+
 class PathCoordinatorClient:
     """The client side of one ``path_coordinator`` node (see the module docstring).
 
@@ -91,6 +118,7 @@ class PathCoordinatorClient:
         self.tour_cli = node.create_client(PlanTour, self._p + "plan_tour")
         self.path_cli = node.create_client(GetPlan, self._p + "plan_path")
         self.action = ActionClient(node, ComputeTour, self._p + "compute_tour")
+        self.fleet_action = ActionClient(node, ComputeFleetTour, self._p + "compute_fleet_tour")
         self._pubs: dict[str, Any] = {}
         self._owned: tuple[Any, ...] = ()
 
@@ -175,9 +203,9 @@ class PathCoordinatorClient:
         return self.wait(self.action.send_goal_async(goal, feedback_callback=cb), "the compute_tour goal response",
                          timeout)
 
-    def goal_result(self, handle: Any, timeout: float | None = None) -> tuple[int, ComputeTour.Result]:
-        """Wait for a goal's end: ``(status, ComputeTour.Result)``."""
-        res = self.wait(handle.get_result_async(), "the compute_tour result", timeout)
+    def goal_result(self, handle: Any, timeout: float | None = None) -> tuple[int, Any]:
+        """Wait for a goal's end: ``(status, result)`` (ComputeTour's or ComputeFleetTour's)."""
+        res = self.wait(handle.get_result_async(), "the action's result", timeout)
         return res.status, res.result
 
     def compute_tour(self, goal: ComputeTour.Goal | None = None, feedback: Callable[[Any], None] | None = None,
@@ -185,6 +213,28 @@ class PathCoordinatorClient:
         """Run ``compute_tour`` to its end: ``(status, result)``; ``(STATUS_UNKNOWN, None)``
         when the goal was rejected."""
         handle = self.send_goal(goal, feedback, timeout, **fields)
+        if not handle.accepted:
+            from action_msgs.msg import GoalStatus
+
+            return GoalStatus.STATUS_UNKNOWN, None
+        return self.goal_result(handle, timeout)
+
+    def send_fleet_goal(self, goal: ComputeFleetTour.Goal | None = None, feedback: Callable[[Any], None] | None = None,
+                        timeout: float | None = None, **fields: Any) -> Any:
+        """Send a ``compute_fleet_tour`` goal (or :func:`fleet_goal` ``(**fields)``); its goal
+        handle, accepted or not. ``feedback`` gets each ComputeFleetTour.Feedback."""
+        goal = goal if goal is not None else fleet_goal(**fields)
+        cb = (lambda m: feedback(m.feedback)) if feedback is not None else None
+        self.spin_until(self.fleet_action.server_is_ready, f"the {self._p}compute_fleet_tour action", timeout)
+        return self.wait(self.fleet_action.send_goal_async(goal, feedback_callback=cb),
+                         "the compute_fleet_tour goal response", timeout)
+
+    def compute_fleet_tour(self, goal: ComputeFleetTour.Goal | None = None,
+                           feedback: Callable[[Any], None] | None = None, timeout: float | None = None,
+                           **fields: Any) -> tuple[int, ComputeFleetTour.Result | None]:
+        """Run ``compute_fleet_tour`` to its end: ``(status, result)`` (``result.tours``: one
+        RobotTour per robot); ``(STATUS_UNKNOWN, None)`` when the goal was rejected."""
+        handle = self.send_fleet_goal(goal, feedback, timeout, **fields)
         if not handle.accepted:
             from action_msgs.msg import GoalStatus
 
@@ -223,7 +273,8 @@ class PathCoordinatorClient:
         self.publish("obstacles", msg, timeout)
 
     def subscribe(self, msg_type: Any, topic: str, qos: Any = LATCHED_QOS) -> list[Any]:
-        """A new subscription to the node's ``topic`` (``tour``, ``tour_markers``): the list
+        """A new subscription to the node's ``topic`` (``tour``, ``tour_markers``,
+        ``fleet/<robot>/tour``, ``fleet_markers``): the list
         its messages are appended to (a latched topic gives the last one at once)."""
         got: list[Any] = []
         self.node.create_subscription(msg_type, self._p + topic, got.append, qos)

@@ -902,12 +902,8 @@ def tour_to_markers(tour_path: np.ndarray, goals: np.ndarray, order: Sequence[in
     header = Header(frame_id=frame_id, stamp=_stamp(stamp))
     path = np.asarray(tour_path, dtype=np.float64).reshape(-1, 3)
     g = np.asarray(goals, dtype=np.float64).reshape(-1, 3)
-    every = [path, g] + [np.asarray(o.vertices, dtype=np.float64) for o in obstacles]
-    if start is not None:
-        every.append(np.asarray(start, dtype=np.float64).reshape(1, 3))
-    allp = np.vstack([a for a in every if len(a)]) if any(len(a) for a in every) else np.zeros((1, 3))
-    extent = float(np.linalg.norm(allp.max(axis=0) - allp.min(axis=0))) or 1.0
-    line_w, goal_d, text_h = 0.004 * extent, 0.015 * extent, 0.025 * extent
+    line_w, goal_d, text_h = _view_sizes([path, g] + ([] if start is None else [np.asarray(start, float)]),
+                                         obstacles)
 
     arr = MarkerArray()
     arr.markers.append(Marker(header=header, action=Marker.DELETEALL))
@@ -932,11 +928,84 @@ def tour_to_markers(tour_path: np.ndarray, goals: np.ndarray, order: Sequence[in
         s.pose.position = Point(x=x, y=y, z=z)
         s.scale.x = s.scale.y = s.scale.z = 1.3 * goal_d
         arr.markers.append(s)
+    arr.markers.extend(_obstacle_view(header, obstacles))
+    return arr
+
+
+def _view_sizes(points: Sequence[np.ndarray], obstacles: Sequence[ConvexPolyhedron]) -> tuple[float, float, float]:
+    """Line width, goal diameter and text height of an RViz view, scaled with the extent
+    of ``points`` and the obstacles, so that the picture reads at any scale."""
+    every = [np.asarray(a, dtype=np.float64).reshape(-1, 3) for a in points]
+    every += [np.asarray(o.vertices, dtype=np.float64) for o in obstacles]
+    allp = np.vstack([a for a in every if len(a)]) if any(len(a) for a in every) else np.zeros((1, 3))
+    extent = float(np.linalg.norm(allp.max(axis=0) - allp.min(axis=0))) or 1.0
+    return 0.004 * extent, 0.015 * extent, 0.025 * extent
+
+
+def _obstacle_view(header: Header, obstacles: Sequence[ConvexPolyhedron]) -> list[Marker]:
+    """The obstacles as TRIANGLE_LISTs (ns ``obstacles``, id = index, text = name)."""
+    out = []
     for j, o in enumerate(obstacles):
         m = _base_marker(header, "obstacles", j, Marker.TRIANGLE_LIST, OBSTACLE_COLOR)
         m.scale.x = m.scale.y = m.scale.z = 1.0
         tri = np.asarray(o.vertices, dtype=np.float64)[np.asarray(o.triangles)].reshape(-1, 3)
         m.points = [Point(x=x, y=y, z=z) for x, y, z in tri.tolist()]
         m.text = o.name
-        arr.markers.append(m)
+        out.append(m)
+    return out
+
+
+#: One colour per robot of a fleet (matplotlib's tab10), repeated beyond ten robots.
+ROBOT_COLORS = tuple(_color(r, g, b) for r, g, b in (
+    (0.12, 0.47, 0.71), (1.0, 0.5, 0.05), (0.17, 0.63, 0.17), (0.84, 0.15, 0.16), (0.58, 0.4, 0.74),
+    (0.55, 0.34, 0.29), (0.89, 0.47, 0.76), (0.5, 0.5, 0.5), (0.74, 0.74, 0.13), (0.09, 0.75, 0.81)))
+
+
+def _sphere(header: Header, ns: str, mid: int, p: Sequence[float], d: float, color: ColorRGBA) -> Marker:
+    s = _base_marker(header, ns, mid, Marker.SPHERE, color)
+    s.pose.position = Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))
+    s.scale.x = s.scale.y = s.scale.z = d
+    return s
+
+
+def _text(header: Header, ns: str, mid: int, p: Sequence[float], h: float, color: ColorRGBA, text: str) -> Marker:
+    t = _base_marker(header, ns, mid, Marker.TEXT_VIEW_FACING, color)
+    t.pose.position = Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))
+    t.scale.z = h
+    t.text = text
+    return t
+
+
+def fleet_to_markers(tours: Sequence[Any], goals: np.ndarray, obstacles: Sequence[ConvexPolyhedron],
+                     frame_id: str, stamp: Time | None = None) -> MarkerArray:
+    """The RViz view of a fleet plan (``tours``: the core's RobotTours, in robot order): a
+    DELETEALL first (the previous fleet's markers go), then per robot k, in its colour
+    (:data:`ROBOT_COLORS`), its tour as a LINE_STRIP (ns ``tours``, id k; none without
+    goals), its start as a SPHERE (ns ``starts``) named by a TEXT_VIEW_FACING (ns
+    ``robots``); every goal as a SPHERE in its robot's colour (ns ``goals``, id = goal
+    index) with its visit number in that robot's tour, 1 = first (ns ``labels``); the
+    obstacles as TRIANGLE_LISTs (ns ``obstacles``)."""
+    header = Header(frame_id=frame_id, stamp=_stamp(stamp))
+    g = np.asarray(goals, dtype=np.float64).reshape(-1, 3)
+    line_w, goal_d, text_h = _view_sizes([g] + [t.path for t in tours], obstacles)
+    arr = MarkerArray(markers=[Marker(header=header, action=Marker.DELETEALL)])
+    visit: dict[int, tuple[int, ColorRGBA]] = {}
+    for k, t in enumerate(tours):
+        color = ROBOT_COLORS[k % len(ROBOT_COLORS)]
+        path = np.asarray(t.path, dtype=np.float64).reshape(-1, 3)
+        if t.order and len(path) > 1:
+            line = _base_marker(header, "tours", k, Marker.LINE_STRIP, color)
+            line.scale.x = line_w
+            line.points = [Point(x=x, y=y, z=z) for x, y, z in path.tolist()]
+            arr.markers.append(line)
+        arr.markers.append(_sphere(header, "starts", k, path[0], 1.6 * goal_d, color))
+        above = path[0] + np.array([0.0, 0.0, 1.6 * goal_d + 0.5 * text_h])
+        arr.markers.append(_text(header, "robots", k, above, text_h, color, str(t.robot)))
+        visit.update({int(i): (v + 1, color) for v, i in enumerate(t.order)})
+    for i, p in enumerate(g):
+        number, color = visit.get(i, (0, GOAL_COLOR))
+        arr.markers.append(_sphere(header, "goals", i, p, goal_d, color))
+        above = p + np.array([0.0, 0.0, goal_d + 0.5 * text_h])
+        arr.markers.append(_text(header, "labels", i, above, text_h, color, str(number or "?")))
+    arr.markers.extend(_obstacle_view(header, obstacles))
     return arr

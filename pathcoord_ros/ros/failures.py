@@ -21,16 +21,18 @@ _COUNTER = itertools.count(1)
 
 
 def save_failure(folder: str, snap: Any, goals: np.ndarray | None, start: np.ndarray | None,
-                 what: str, why: str, logger: Any) -> str:
-    """Save the failing scene under ``folder``; returns the text to append to the answer
-    (where it went, or why it was not saved). Never raises."""
+                 what: str, why: str, logger: Any, fleet: Any = None) -> str:
+    """Save the failing scene under ``folder`` (with a fleet's robots: ``robots`` and
+    ``tour`` keys); returns the text to append to the answer (where it went, or why it
+    was not saved). Never raises."""
     if snap is None or goals is None:
         return ""
     if not folder:
         return " (failure_dir is empty: scene not saved)"
     try:
         scene = scene_from_parts(frame_id=snap.params["frame_id"], robot_radius=snap.params["robot_radius"],
-                                 obstacles=list(snap.obstacles), goals=goals, start=start, meshes=snap.meshes)
+                                 obstacles=list(snap.obstacles), goals=goals, start=start, meshes=snap.meshes,
+                                 fleet=fleet)
         stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
         path = os.path.join(os.path.expanduser(folder), f"{what}_{stamp}_{os.getpid()}_{next(_COUNTER)}.yaml")
         save_scene(scene, path, params=dict(snap.params),

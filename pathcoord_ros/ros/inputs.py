@@ -62,6 +62,8 @@ class Snapshot:
     notes: tuple[str, ...] = ()
     #: original meshes of decomposed obstacles by name (verification against the mesh)
     meshes: dict[str, Any] = field(default_factory=dict)
+    #: the robots of a fleet request (a core FleetSpec), once its request has amended it
+    fleet: Any = None
 
 
 class InputStore:

@@ -71,7 +71,10 @@ class LifecyclePathCoordinator(PathCoordinator, LifecycleNode):
         return f"the node is not active (lifecycle state {state!r}); activate it first"
 
     def _create_output_publisher(self, msg_type: Any, topic: str, qos: Any) -> Any:
-        return self.create_lifecycle_publisher(msg_type, topic, qos)
+        pub = self.create_lifecycle_publisher(msg_type, topic, qos)
+        if self.stopped() is None:  # made while active (a fleet robot's first tour): publishing now
+            pub.on_activate(None)
+        return pub
 
     def _destroy_output_publisher(self, pub: Any) -> None:
         self.destroy_lifecycle_publisher(pub)

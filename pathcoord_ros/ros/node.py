@@ -7,9 +7,10 @@ the contract):
 - :mod:`.inputs` -- the input store (obstacles, rejected markers, goals, start, stamps);
 - :mod:`.transforms` -- tf2 lookups for data in another frame;
 - :mod:`.tour_requests` -- the ``plan_tour`` and ``plan_path`` handlers;
-- :mod:`.action` -- the ``compute_tour`` action server (Nav2's goal semantics);
+- :mod:`.fleet_requests` -- the ``compute_fleet_tour`` plan (robots share the goals);
+- :mod:`.action` -- the ``compute_tour`` and ``compute_fleet_tour`` action servers (Nav2's goal semantics);
 - :mod:`.planning` -- a plan's stop, its worker thread, one plan at a time;
-- :mod:`.publishers` -- the latched ``tour`` and ``tour_markers``;
+- :mod:`.publishers` -- the latched ``tour`` and ``tour_markers``, ``fleet/<robot>/tour`` and ``fleet_markers``;
 - :mod:`.process` -- the console script: spin, SIGINT/SIGTERM, the ordered shutdown.
 """
 
@@ -25,17 +26,19 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallb
 from rclpy.node import Node
 from visualization_msgs.msg import MarkerArray
 
+from pathcoord_interfaces.action import ComputeFleetTour
 from pathcoord_interfaces.srv import PlanTour
 
 from ..core.base.errors import ParameterError
 from ..core.base.params import Params
 from ..core.coordinator.warmup import load_kernels
 from . import tour_answer as answer
-from .action import ComputeTourServer
+from .action import ComputeTourServer, TourActionServer
+from .fleet_requests import FleetRequests
 from .inputs import InputStore, Snapshot
 from .parameters import ParameterHandler
 from .planning import PlanSlot, PlanStop
-from .publishers import TourPublisher
+from .publishers import FleetPublisher, TourPublisher
 from .qos import INPUT_QOS, LATCHED_QOS, OBSTACLES_DEPTH, incompatible_publishers, obstacles_qos
 from .tour_requests import ALREADY_RUNNING, TourRequests
 from .transforms import FrameTransformer, tf2_buffer
@@ -72,9 +75,11 @@ class PathCoordinator(Node):
         self.store = InputStore(frame, self.get_clock(), self.get_logger(), FrameTransformer(frame, *tf))
         self.slot = PlanSlot()
         self.requests = TourRequests(self)
+        self.fleet_requests = FleetRequests(self)
         self._stop_state: tuple[str, int] | None = None
         self._path_stop: PlanStop | None = None
         self.publisher: TourPublisher | None = None
+        self.fleet_publisher: FleetPublisher | None = None
         self.obstacles_subscription: Any = None
         self._entities: list[tuple[Any, Callable[[Any], Any]]] = []
         self._groups = {"obstacles": MutuallyExclusiveCallbackGroup(),  # in order, one at a time
@@ -99,6 +104,8 @@ class PathCoordinator(Node):
         g = self._groups
         self.publisher = TourPublisher(self, self.parameters.frame, self._create_output_publisher,
                                        self._destroy_output_publisher)
+        self.fleet_publisher = FleetPublisher(self, self.parameters.frame, self._create_output_publisher,
+                                              self._destroy_output_publisher)
         tl = bool(self.parameters.value("obstacles_transient_local"))
         self.obstacles_subscription = self.create_subscription(MarkerArray, "obstacles", self._on_obstacles,
                                                                obstacles_qos(tl), callback_group=g["obstacles"])
@@ -106,16 +113,20 @@ class PathCoordinator(Node):
         start = self.create_subscription(PoseStamped, "start", self._on_start, INPUT_QOS, callback_group=g["inputs"])
         tour = self.create_service(PlanTour, "plan_tour", self._on_plan_tour, callback_group=g["tour"])
         self.action = ComputeTourServer(self, self.requests, g["tour"])
+        self.fleet_action = TourActionServer(self, ComputeFleetTour, "compute_fleet_tour", self.fleet_requests.serve,
+                                             g["tour"])
         path = self.create_service(GetPlan, "plan_path", self.requests.plan_path, callback_group=g["path"])
         self._entities = [(self.obstacles_subscription, self.destroy_subscription),
                           (goals, self.destroy_subscription), (start, self.destroy_subscription),
                           (tour, self.destroy_service), (self.action, lambda a: a.destroy()),
-                          (path, self.destroy_service), (self.publisher, lambda p: p.destroy())]
+                          (self.fleet_action, lambda a: a.destroy()), (path, self.destroy_service),
+                          (self.publisher, lambda p: p.destroy()), (self.fleet_publisher, lambda p: p.destroy())]
         self.get_logger().info(
             f"ready: frame_id {self.parameters.frame!r}, obstacles on {self.resolve_topic_name('obstacles')} "
             f"({'transient local' if tl else 'volatile'}), goals on {self.resolve_topic_name('goals')}, services "
             f"{self.resolve_service_name('plan_tour')} and {self.resolve_service_name('plan_path')}, "
-            f"action {self.resolve_service_name('compute_tour')}; transforms "
+            f"actions {self.resolve_service_name('compute_tour')} and "
+            f"{self.resolve_service_name('compute_fleet_tour')}; transforms "
             + ("from tf2" if self.store.transformer.available else "unavailable (tf2_ros is not installed)"))
 
     def _destroy_output_publisher(self, pub: Any) -> None:
@@ -127,6 +138,7 @@ class PathCoordinator(Node):
             destroy(entity)
         self._entities = []
         self.publisher = None
+        self.fleet_publisher = None
         self.obstacles_subscription = None
 
     def _guarded(self, what: str, take: Callable[[Any], None], msg: Any) -> None:

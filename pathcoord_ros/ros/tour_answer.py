@@ -1,10 +1,13 @@
-"""The typed answer of ``plan_tour`` and ``compute_tour``: error codes and result fields.
+"""The typed answer of ``plan_tour``, ``compute_tour`` and ``compute_fleet_tour``: error
+codes and result fields.
 
 ``pathcoord_interfaces/srv/PlanTour`` and ``action/ComputeTour`` share their answer
-(the service's response = the action's result, same constants). This module maps every
-failure to exactly one error code (:func:`error_code_of`) and fills the answer from a
+(the service's response = the action's result, same constants); ``ComputeFleetTour``'s
+result has the same codes. This module maps every failure to exactly one error code
+(:func:`error_code_of`) and fills the answer from a
 :class:`~pathcoord_ros.core.coordinator.planner.PlanResult` (:func:`fill_success`,
-:func:`fill_failure`), so that the service and the action answer alike.
+:func:`fill_failure`) or a fleet's :class:`~pathcoord_ros.core.coordinator.fleet.FleetPlan`
+(:func:`fill_fleet_success`), so that the service and the actions answer alike.
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ from typing import Any
 from builtin_interfaces.msg import Duration, Time
 from nav_msgs.msg import Path
 
+from pathcoord_interfaces.msg import RobotTour
 from pathcoord_interfaces.srv import PlanTour
 
 from ..core.base.errors import (
@@ -161,3 +165,45 @@ def fill_success(out: Any, result: Any, path: Path, planning_time: float, warnin
     out.warnings = [str(w) for w in warnings]
     out.details_json = json.dumps(details(result, snapshot_info, planning_time))
     return out
+
+
+def fleet_details(plan: Any, snapshot_info: dict[str, Any], planning_time: float) -> dict[str, Any]:
+    """``details_json`` of a fleet: timing, what each stage of the fleet search gave, the
+    objective, the robots' goal counts and the inputs planned (counts, frame)."""
+    pj = plan.to_json()
+    return {
+        "timing": pj["timing"],
+        "planning_time_s": round(planning_time, 6),
+        "objective": plan.objective,
+        "return_to_start": bool(plan.return_to_start),
+        "fleet_stages": pj["fleet_stages"],
+        "robots": {t.robot: {"goals": len(t.order), "length": t.length} for t in plan.tours},
+        "verified": bool(plan.verified),
+        "budget_hit": bool(plan.budget_hit),
+        **snapshot_info,
+    }
+
+
+def fill_fleet_success(out: Any, plan: Any, paths: Sequence[Path], planning_time: float, warnings: Sequence[str],
+                       snapshot_info: dict[str, Any], obstacles_stamp: Time | None = None) -> Any:
+    """A successful ComputeFleetTour result from a FleetPlan and the Paths published on
+    ``fleet/<robot>/tour`` (one per robot, in the plan's order)."""
+    out.error_code = NONE
+    out.error_msg = ""
+    out.tours = [RobotTour(robot=t.robot, order=[int(i) for i in t.order], path=p, length=float(t.length))
+                 for t, p in zip(plan.tours, paths)]
+    out.makespan = float(plan.makespan)
+    out.total_length = float(plan.total_length)
+    out.planning_time = duration(planning_time)
+    if obstacles_stamp is not None:
+        out.obstacles_stamp = obstacles_stamp
+    out.warnings = [str(w) for w in warnings]
+    out.details_json = json.dumps(fleet_details(plan, snapshot_info, planning_time), default=_plain)
+    return out
+
+
+def _plain(x: Any) -> Any:
+    """numpy scalars and arrays as JSON values."""
+    if hasattr(x, "tolist"):
+        return x.tolist()
+    raise TypeError(f"{type(x).__name__} is not JSON serialisable")

@@ -13,6 +13,10 @@ One tour request goes through named steps, each a method below:
    budget and ``open_tour``;
 4. *plan* in a worker thread under the request's :class:`~.planning.PlanStop`, verified;
 5. *answer*: publish and answer, or answer the failure's code (and clear the latched tour).
+
+:class:`RequestSteps` holds the steps every tour request shares (1, 2, 4 and the failure's
+answer); :class:`TourRequests` adds the single tour's (3, 5), and
+:class:`~.fleet_requests.FleetRequests` a fleet's (``compute_fleet_tour``).
 """
 
 from __future__ import annotations
@@ -62,18 +66,38 @@ def _stamp_text(t: Time) -> str:
     return f"{t.sec}.{t.nanosec:09d}"
 
 
-class TourRequests:
-    """The handlers of one node (``node`` is the :class:`~.node.PathCoordinator`; its
-    ``parameters``, ``store``, ``publisher``, ``slot`` and ``stopped()`` are used). The
-    legs of the last tour plan are kept (:class:`~pathcoord_ros.core.legs.cache.LegCache`)
-    and reused by the next where they provably stay shortest."""
+class RequestSteps:
+    """The steps every tour request of a node shares (the module docstring's 1, 2, 4 and the
+    failure's answer): ``node`` is the :class:`~.node.PathCoordinator` (its ``parameters``,
+    ``store``, ``slot`` and ``stopped()`` are used). A request kind gives its own steps:
+    :meth:`_amend` (the request's fields into the snapshot), :meth:`_plan_verified` (the
+    plan, in the worker thread), :meth:`_describe` (the plan's log line), :meth:`_succeed`
+    (publish and answer) and :meth:`_clear_outputs` (after a failure)."""
+
+    #: The request's name in saved failure scenes.
+    KIND = "plan_tour"
 
     def __init__(self, node: Any) -> None:
         self.node = node
         self.log = node.get_logger()
-        self.leg_cache = LegCache()
 
-    # ------------------------------------------------------------------ the tour request
+    # ------------------------------------------------------------------ the steps of a kind
+    def _amend(self, request: Any, snap: Snapshot) -> Snapshot:
+        raise NotImplementedError
+
+    def _plan_verified(self, snap: Snapshot, stop: PlanStop, progress: Callable[[Progress], None] | None) -> Any:
+        raise NotImplementedError
+
+    def _describe(self, snap: Snapshot) -> str:
+        raise NotImplementedError
+
+    def _succeed(self, out: Any, result: Any, snap: Snapshot, elapsed: float, what: str) -> None:
+        raise NotImplementedError
+
+    def _clear_outputs(self) -> None:
+        raise NotImplementedError
+
+    # ------------------------------------------------------------------ the shared steps
     def serve(self, request: Any, out: Any, what: str, stop: PlanStop | None = None,
               progress: Callable[[Progress], None] | None = None, on_poll: Callable[[], None] | None = None,
               preempt: bool = False) -> Any:
@@ -146,35 +170,20 @@ class TourRequests:
                 + "; publish them again corrected, or delete them")
         return snap
 
-    def _amend(self, request: Any, snap: Snapshot) -> Snapshot:
-        """The snapshot as the request amends it: its goals (when it has any: they replace
-        the topic's, validated as one unit), its start (``use_start``), its time budget
-        (> 0) and ``open_tour``; goals and start in another frame are transformed."""
-        frame, lookup = self.node.parameters.frame, self.node.store.transformer.lookup
-        changes: dict[str, Any] = {}
+    def _request_goals(self, request: Any, snap: Snapshot) -> dict[str, Any]:
+        """The snapshot's changes for the request's goals: when it has any, they replace the
+        topic's (validated as one unit, transformed when in another frame); else the
+        topic's, or the typed error why there are none."""
         if len(request.goals.poses):
-            goals = conv.pose_array_to_goals(request.goals, frame, "the request's goals", lookup)
-            changes.update(goals=goals, goals_error=None)
-        else:
-            changes["goals"] = held_goals(snap, self.node.resolve_topic_name("goals"))
-        if request.use_start:
-            try:
-                start = conv.pose_stamped_to_point(request.start, frame, "the request's start", lookup)
-            except TransformUnavailable:
-                raise
-            except InputError as e:
-                raise InvalidStartError(str(e)) from None
-            changes.update(start=start, start_error=None)
-        else:
-            changes["start"] = held_start(snap)
-        values: dict[str, Any] = {}
-        if request.time_budget != 0.0:
-            values["planning.time_budget"] = float(request.time_budget)
-        if request.open_tour:
-            values["tour.open"] = True
-        if values:
-            changes["params"] = snap.params.with_values(values)
-        return replace(snap, **changes)
+            frame, lookup = self.node.parameters.frame, self.node.store.transformer.lookup
+            return {"goals": conv.pose_array_to_goals(request.goals, frame, "the request's goals", lookup),
+                    "goals_error": None}
+        return {"goals": held_goals(snap, self.node.resolve_topic_name("goals"))}
+
+    @staticmethod
+    def _budget_values(request: Any) -> dict[str, Any]:
+        """The request's time budget as a parameter value (> 0; 0 keeps the node's)."""
+        return {"planning.time_budget": float(request.time_budget)} if request.time_budget != 0.0 else {}
 
     @staticmethod
     def _deadline(t0: float, params: Params) -> float | None:
@@ -188,43 +197,9 @@ class TourRequests:
 
     def _plan(self, snap: Snapshot, stop: PlanStop, progress: Callable[[Progress], None] | None,
               on_poll: Callable[[], None] | None, what: str) -> Any:
-        assert snap.goals is not None
-        self.log.info(f"{what}: planning {len(snap.goals)} goals among {len(snap.obstacles)} obstacles"
-                      + (" from the start" if snap.start is not None else "")
-                      + (" (open tour)" if snap.params["tour.open"] else "")
-                      + f"; obstacles stamped {_stamp_text(snap.obstacles_stamp)}")
+        self.log.info(f"{what}: {self._describe(snap)}; obstacles stamped {_stamp_text(snap.obstacles_stamp)}")
         return run_plan(lambda: self._plan_verified(snap, stop, progress), stop, self._hard_deadline(stop.deadline),
                         on_poll, self.log)
-
-    def _plan_verified(self, snap: Snapshot, stop: PlanStop, progress: Callable[[Progress], None] | None) -> Any:
-        """Plan the snapshot (reusing the legs of the leg cache that provably stay shortest);
-        a tour the planner did not verify (``planning.verify`` false) is verified here, so
-        that no tour leaves the node unchecked."""
-        mesh_kw = {"meshes": snap.meshes} if snap.meshes else {}
-        result = planner.plan_request(snap.obstacles, snap.goals, snap.start, snap.params, stop.termination,
-                                      progress=progress, cache=self.leg_cache, **mesh_kw)
-        if not result.verified:
-            try:
-                planner.verify_tour_path(snap.obstacles, snap.params["robot_radius"], result.tour_path, **mesh_kw)
-            except VerificationError:
-                self.leg_cache.clear()
-                raise
-        return result
-
-    def _succeed(self, out: Any, result: Any, snap: Snapshot, elapsed: float, what: str) -> None:
-        path = self.node.publisher.publish_tour(result, snap.obstacles, snap.start)
-        assert snap.goals is not None
-        answer.fill_success(out, result, path, elapsed, list(result.warnings) + list(snap.notes),
-                            {"goals": len(snap.goals), "obstacles": len({o.name for o in snap.obstacles}),
-                             "frame_id": snap.params["frame_id"], "tour_poses": len(path.poses),
-                             "obstacles_stamp": conv.stamp_ns(snap.obstacles_stamp) / 1e9},
-                            obstacles_stamp=snap.obstacles_stamp)
-        stats = result.pairwise.stats
-        self.log.info(f"{what}: {len(snap.goals)} goals, {len(snap.obstacles)} obstacles, "
-                      f"length {result.tour_length:.6g}, order {result.order}, {elapsed:.3f} s "
-                      f"(legs reused {stats.get('reused', 0)}, planned {stats.get('planned', 0)}); "
-                      f"published {len(path.poses)} poses on {self.node.resolve_topic_name('tour')}"
-                      + (" (best tour found when the time budget ran out)" if result.budget_hit else ""))
 
     def _fail(self, out: Any, e: Exception, snap: Snapshot | None, elapsed: float, what: str) -> None:
         code = answer.error_code_of(e)
@@ -232,7 +207,7 @@ class TourRequests:
         if isinstance(e, VerificationError):
             if snap is not None:
                 text += save_failure(str(self.node.parameters.value("failure_dir")), snap, snap.goals, snap.start,
-                                     "plan_tour", str(e), self.log)
+                                     self.KIND, str(e), self.log, fleet=snap.fleet)
             self.log.error(f"{what}: {text}")
         elif isinstance(e, PlanCanceled):
             self.log.info(f"{what}: canceled after {elapsed:.3f} s ({e}); nothing published")
@@ -241,7 +216,7 @@ class TourRequests:
         answer.fill_failure(out, code, text, elapsed, list(snap.notes) if snap is not None else [],
                             snap.obstacles_stamp if snap is not None else None)
         if not isinstance(e, NodeStopped | PlanCanceled):
-            self.node.publisher.publish_cleared()
+            self._clear_outputs()
 
     def failure_text(self, e: Exception, what: str, snap: Snapshot | None = None) -> str:
         """The answer's words for a failure of ``what`` (plan_tour or plan_path)."""
@@ -277,6 +252,79 @@ class TourRequests:
                 + (" and transient local, or start the node with obstacles_transient_local:=false" if tl else ""))
         self.log.warn(note)
         return replace(snap, notes=(*snap.notes, note))
+
+
+class TourRequests(RequestSteps):
+    """The ``plan_tour`` and ``plan_path`` handlers of one node (and the plan behind
+    ``compute_tour``; the node's ``publisher`` publishes). The legs of the last tour plan
+    are kept (:class:`~pathcoord_ros.core.legs.cache.LegCache`) and reused by the next
+    where they provably stay shortest."""
+
+    def __init__(self, node: Any) -> None:
+        super().__init__(node)
+        self.leg_cache = LegCache()
+
+    def _describe(self, snap: Snapshot) -> str:
+        assert snap.goals is not None
+        return (f"planning {len(snap.goals)} goals among {len(snap.obstacles)} obstacles"
+                + (" from the start" if snap.start is not None else "")
+                + (" (open tour)" if snap.params["tour.open"] else ""))
+
+    def _clear_outputs(self) -> None:
+        self.node.publisher.publish_cleared()
+
+    def _amend(self, request: Any, snap: Snapshot) -> Snapshot:
+        """The snapshot as the request amends it: its goals (when it has any: they replace
+        the topic's, validated as one unit), its start (``use_start``), its time budget
+        (> 0) and ``open_tour``; goals and start in another frame are transformed."""
+        frame, lookup = self.node.parameters.frame, self.node.store.transformer.lookup
+        changes = self._request_goals(request, snap)
+        if request.use_start:
+            try:
+                start = conv.pose_stamped_to_point(request.start, frame, "the request's start", lookup)
+            except TransformUnavailable:
+                raise
+            except InputError as e:
+                raise InvalidStartError(str(e)) from None
+            changes.update(start=start, start_error=None)
+        else:
+            changes["start"] = held_start(snap)
+        values = self._budget_values(request)
+        if request.open_tour:
+            values["tour.open"] = True
+        if values:
+            changes["params"] = snap.params.with_values(values)
+        return replace(snap, **changes)
+
+    def _plan_verified(self, snap: Snapshot, stop: PlanStop, progress: Callable[[Progress], None] | None) -> Any:
+        """Plan the snapshot (reusing the legs of the leg cache that provably stay shortest);
+        a tour the planner did not verify (``planning.verify`` false) is verified here, so
+        that no tour leaves the node unchecked."""
+        mesh_kw = {"meshes": snap.meshes} if snap.meshes else {}
+        result = planner.plan_request(snap.obstacles, snap.goals, snap.start, snap.params, stop.termination,
+                                      progress=progress, cache=self.leg_cache, **mesh_kw)
+        if not result.verified:
+            try:
+                planner.verify_tour_path(snap.obstacles, snap.params["robot_radius"], result.tour_path, **mesh_kw)
+            except VerificationError:
+                self.leg_cache.clear()
+                raise
+        return result
+
+    def _succeed(self, out: Any, result: Any, snap: Snapshot, elapsed: float, what: str) -> None:
+        path = self.node.publisher.publish_tour(result, snap.obstacles, snap.start)
+        assert snap.goals is not None
+        answer.fill_success(out, result, path, elapsed, list(result.warnings) + list(snap.notes),
+                            {"goals": len(snap.goals), "obstacles": len({o.name for o in snap.obstacles}),
+                             "frame_id": snap.params["frame_id"], "tour_poses": len(path.poses),
+                             "obstacles_stamp": conv.stamp_ns(snap.obstacles_stamp) / 1e9},
+                            obstacles_stamp=snap.obstacles_stamp)
+        stats = result.pairwise.stats
+        self.log.info(f"{what}: {len(snap.goals)} goals, {len(snap.obstacles)} obstacles, "
+                      f"length {result.tour_length:.6g}, order {result.order}, {elapsed:.3f} s "
+                      f"(legs reused {stats.get('reused', 0)}, planned {stats.get('planned', 0)}); "
+                      f"published {len(path.poses)} poses on {self.node.resolve_topic_name('tour')}"
+                      + (" (best tour found when the time budget ran out)" if result.budget_hit else ""))
 
     # ------------------------------------------------------------------ plan_path
     def plan_path(self, request: GetPlan.Request, response: GetPlan.Response) -> GetPlan.Response:

@@ -8,46 +8,47 @@ bounds for every pair, exact legs (MGA + RCA) only where some robot's tour uses 
 (``tour.fleet.solve_fleet``); every robot's tour is expanded into its legs' paths and
 checked with python-fcl against the original obstacles (``planning.verify``).
 
-Scene files name the robots and the objective (the contract, INTERFACE.md):
+Scene files name the robots and the objective (the contract, INTERFACE.md); the world
+room reads them (``world.scene``: ``Scene.fleet``, a :class:`FleetSpec`):
 
     robots: [{name: r1, start: [x, y, z]}, ...]
     tour: {objective: makespan | total, return_to_start: true | false}
 
-``fleet_from_dict`` reads those keys and returns the rest of the mapping for
-``scene_from_dict``.
+One robot is the single tour: the plan of the scene with that robot's start
+(``planner.plan``, an open tour unless it returns), exactly what ``plan_tour`` and
+``compute_tour`` give for those goals and that start.
+
+Stopping (one ``Termination``): a cancel stops the plan at its next check
+(:class:`~..base.errors.PlanCanceled`); running out of time before every leg that the
+robots' tours use is planned fails it (:class:`~..base.errors.BudgetExceeded`); the fleet
+search itself is anytime (its best assignment is kept, ``budget_hit`` and a warning say
+so). ``progress`` hears the stages as a single plan's do (``configuration_space``,
+``legs`` with its counts, ``tsp`` for the fleet search, ``verify`` with the objective's
+value as ``best_length``, ``done``).
 """
 
 from __future__ import annotations
 
-import os
 import time
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
-from ..base.errors import SceneError, UnreachableError, VerificationError
+from ..base.errors import InputError, InvalidStartError, UnreachableError, VerificationError
 from ..base.params import Params
+from ..base.progress import ProgressFn, Reporter
 from ..base.termination import NEVER, Termination
 from ..legs.executor import LegExecutor
 from ..legs.leg import all_pairs, prepare_scene
-from ..tour.fleet import OBJECTIVES, FleetResult, fleet_lengths, solve_fleet
-from ..world.scene import Scene, load_scene, scene_from_dict
+from ..tour.fleet import FleetResult, fleet_lengths, solve_fleet
+from ..world.scene import FleetSpec, Scene
+from . import planner
 from .lazy import LazyConfig, LazyLegs, candidate_pairs, close_blocked_legs, lower_bounds, visibility
 from .verify import Verifier
 
-__all__ = ["FleetPlan", "FleetSpec", "RobotTour", "fleet_from_dict", "load_fleet_scene", "plan_fleet"]
-
-
-@dataclass(frozen=True)
-class FleetSpec:
-    """The robots (names and start points) and what their tours minimise."""
-
-    names: list[str]
-    starts: np.ndarray  # (k, 3)
-    objective: str = "makespan"
-    return_to_start: bool = True
+__all__ = ["FleetPlan", "FleetSpec", "RobotTour", "plan_fleet"]
 
 
 @dataclass
@@ -68,7 +69,9 @@ class RobotTour:
 
 @dataclass
 class FleetPlan:
-    """The robots' tours, their longest (``makespan``) and their sum (``total_length``)."""
+    """The robots' tours, their longest (``makespan``) and their sum (``total_length``);
+    ``budget_hit``: the search was cut short by the time budget (the tours are valid and
+    verified, perhaps not the best), ``warnings`` say so."""
 
     tours: list[RobotTour]
     makespan: float
@@ -79,93 +82,32 @@ class FleetPlan:
     stages: dict[str, Any] = field(default_factory=dict)
     timing: dict[str, float] = field(default_factory=dict)
     verified: bool = False
+    budget_hit: bool = False
+    warnings: list[str] = field(default_factory=list)
 
     def to_json(self) -> dict[str, Any]:
         return {"goals": self.goals.tolist(), "robot_tours": [t.to_json() for t in self.tours],
                 "makespan": self.makespan,
                 "total_length": self.total_length, "objective": self.objective,
                 "return_to_start": self.return_to_start, "verified": self.verified,
+                "budget_hit": self.budget_hit, "warnings": list(self.warnings),
                 "timing": self.timing, "fleet_stages": self.stages}
 
-
-def _vec3(x: Any, what: str) -> np.ndarray:
-    try:
-        v = np.asarray(x, dtype=float).reshape(-1)
-    except (TypeError, ValueError):
-        v = np.zeros(0)
-    if v.shape != (3,) or not np.all(np.isfinite(v)):
-        raise SceneError(f"{what} must be 3 finite numbers [x, y, z], got {x!r}")
-    return v
-
-
-def fleet_from_dict(data: Mapping[str, Any]) -> tuple[FleetSpec | None, dict[str, Any]]:
-    """The fleet keys of a scene mapping (``robots``; ``objective`` and ``return_to_start``
-    under ``tour``) and the mapping without them. (None, data) when there is no
-    ``robots`` key; SceneError naming the culprit on a malformed entry."""
-    rest = dict(data)
-    tour = dict(rest.get("tour") or {}) if isinstance(rest.get("tour"), Mapping) else rest.get("tour")
-    raw = rest.pop("robots", None)
-    fleet_keys = {}
-    if isinstance(tour, dict):
-        fleet_keys = {k: tour.pop(k) for k in ("objective", "return_to_start") if k in tour}
-        rest["tour"] = tour or None
-    if raw is None:
-        if fleet_keys:
-            raise SceneError(f"tour: {', '.join(fleet_keys)} needs a robots list")
-        return None, rest
-    if not isinstance(raw, (list, tuple)) or not raw:
-        raise SceneError("robots must be a non-empty list of {name, start}")
-    names, starts = [], []
-    for i, r in enumerate(raw):
-        if not isinstance(r, Mapping) or "start" not in r:
-            raise SceneError(f"robot {i}: needs a start [x, y, z] (and a name), got {r!r}")
-        name = str(r.get("name", f"robot{i}"))
-        if name in names:
-            raise SceneError(f"robot name {name!r} is used twice (robots {names.index(name)} and {i})")
-        names.append(name)
-        starts.append(_vec3(r["start"], f"robot {name!r}: start"))
-    objective = fleet_keys.get("objective", "makespan")
-    if objective not in OBJECTIVES:
-        raise SceneError(f"tour: objective must be one of {', '.join(OBJECTIVES)}, got {objective!r}")
-    back = fleet_keys.get("return_to_start", True)
-    if not isinstance(back, bool):
-        raise SceneError(f"tour: return_to_start must be true or false, got {back!r}")
-    if rest.get("start") is not None:
-        raise SceneError("a scene with robots gives each robot's start, not a top-level start")
-    return FleetSpec(names, np.array(starts), objective, back), rest
-
-
-def load_fleet_scene(path: str, options: Mapping[str, Any] | None = None) -> tuple[Scene, FleetSpec | None]:
-    """A scene file with its fleet (None when it names no robots); errors name the file."""
-    scene = None
-    try:
-        import yaml
-
-        with open(path, encoding="utf-8") as f:
-            data = yaml.safe_load(f)
-    except Exception:  # unreadable or malformed: the scene loader says so, naming the file
-        scene = load_scene(path, options)
-        data = None
-    if not isinstance(data, Mapping) or "robots" not in data:
-        return (scene if scene is not None else load_scene(path, options)), None
-    try:
-        spec, rest = fleet_from_dict(data)
-        scene = scene_from_dict(rest, base_dir=os.path.dirname(os.path.abspath(path)), source=path,
-                                options=options)
-    except SceneError as e:
-        raise SceneError(f"{os.path.basename(path)}: {e}") from e
-    return scene, spec
+    @property
+    def objective_value(self) -> float:
+        """What the plan minimised: the makespan or the total length."""
+        return self.makespan if self.objective == "makespan" else self.total_length
 
 
 def _check_starts(scene: Scene, spec: FleetSpec) -> None:
-    """No robot starts inside a (grown) obstacle."""
+    """No robot starts inside a (grown) obstacle (a spec given apart from the scene)."""
     if not scene.obstacles:
         return
-    inside = scene.world().points_inside(spec.starts)
+    inside = scene.world().points_inside(np.asarray(spec.starts, dtype=float).reshape(-1, 3))
     for name, k, p in zip(spec.names, inside, spec.starts):
         if k >= 0:
-            raise SceneError(f"robot {name!r}: start at {p.round(6).tolist()} lies inside obstacle "
-                             f"{scene.obstacles[int(k)].name!r}")
+            raise InvalidStartError(f"robot {name!r}: start at {np.round(p, 6).tolist()} lies inside obstacle "
+                                    f"{scene.obstacles[int(k)].name!r}")
 
 
 def _expand(points: np.ndarray, paths: Mapping[tuple[int, int], np.ndarray], nodes: list[int]) -> np.ndarray:
@@ -184,32 +126,41 @@ def _expand(points: np.ndarray, paths: Mapping[tuple[int, int], np.ndarray], nod
 
 
 def _lazy_fleet(scene: Scene, points: np.ndarray, starts: list[int], spec: FleetSpec, params: Params,
-                stop: Termination) -> tuple[np.ndarray, dict[tuple[int, int], np.ndarray], FleetResult,
-                                            dict[str, Any]]:
+                stop: Termination, report: Reporter) -> tuple[np.ndarray, dict[tuple[int, int], np.ndarray],
+                                                              FleetResult, dict[str, Any]]:
     """The lazy legs of a fleet (``lazy.LazyLegs``, as the single tour's lazy search):
     lower bounds for every pair, the blocked legs to each point's nearest points planned
     first, then the fleet search on the mixed matrix; the legs of any robot's tour that
     are still bounds are planned and the search resumes from its routes, until every leg
-    every robot uses is exact. Returns (lengths, paths of the planned legs, result, stats)."""
+    every robot uses is exact. Returns (lengths, paths of the planned legs, result, stats).
+    Stopped before every leg the tours use is exact: BudgetExceeded (or PlanCanceled)."""
     world = scene.world()
     vis = visibility(world, points)
     D = lower_bounds(world, points, vis)
     computed = vis.copy()
     closed = spec.return_to_start
-    with LegExecutor(prepare_scene(world), points, params, stop=stop) as ex:
-        lz = LazyLegs(D, computed, ex.plan, None)
+    iu = np.triu_indices(len(points), 1)
+    n_visible = int(np.count_nonzero(vis[iu]))
+    report("legs", legs_done=n_visible, legs_total=n_visible)
+
+    def bounds_used(res: FleetResult) -> set[tuple[int, int]]:
+        need: set[tuple[int, int]] = set()
+        for r, route in enumerate(res.routes):
+            if route:
+                need.update(lz.bounds_in([starts[r], *route], not closed))
+        return need
+
+    with LegExecutor(prepare_scene(world), points, params, stop=stop, reporter=report) as ex:
+        lz = LazyLegs(D, computed, ex.plan, report)
         first = lz.plan_pairs(candidate_pairs(D, params.config(LazyConfig).lazy_candidates))
+        report("tsp")
         res = solve_fleet(D, starts, params, objective=spec.objective, return_to_start=closed, stop=stop)
         rounds = 0
-        while not stop.should_stop():
-            need: set[tuple[int, int]] = set()
-            for r, route in enumerate(res.routes):
-                if route:
-                    need.update(lz.bounds_in([starts[r], *route], not closed))
-            if not need:
-                break
+        while need := bounds_used(res):
+            stop.check("before every leg of the robots' tours was planned")
             lz.plan_pairs(need)
             rounds += 1
+            report("tsp")
             res = solve_fleet(D, starts, params, objective=spec.objective, return_to_start=closed,
                               stop=stop, initial=res.routes, iterations=max(200, 20 * len(points)))
     legs = dict(lz.legs)
@@ -217,7 +168,6 @@ def _lazy_fleet(scene: Scene, points: np.ndarray, starts: list[int], spec: Fleet
     for (i, j), pp in legs.items():
         D[i, j] = D[j, i] = pp.length
     paths = {e: pp.points for e, pp in legs.items() if pp.points is not None}
-    iu = np.triu_indices(len(points), 1)
     stats = {"rounds": rounds, "first_round_legs": first, "bent_planned": len(legs),
              "pairs_computed": int(np.count_nonzero(computed[iu])), "pairs": len(iu[0])}
     lengths = fleet_lengths(D, starts, res.routes, closed)
@@ -225,27 +175,72 @@ def _lazy_fleet(scene: Scene, points: np.ndarray, starts: list[int], spec: Fleet
     return D, paths, res, stats
 
 
-def plan_fleet(scene: Scene, spec: FleetSpec, params: Params | None = None,
-               stop: Termination = NEVER) -> FleetPlan:
+def _all_pairs_fleet(scene: Scene, points: np.ndarray, starts: list[int], spec: FleetSpec, params: Params,
+                     stop: Termination, report: Reporter) -> tuple[np.ndarray, dict[tuple[int, int], np.ndarray],
+                                                                   FleetResult, dict[str, Any]]:
+    """Every pair's leg (``legs.leg.all_pairs``), then the fleet search over them."""
+    pairs = len(points) * (len(points) - 1) // 2
+    report("legs", legs_done=0, legs_total=pairs)
+    pw = all_pairs(scene.world(), points, params, stop)
+    report("legs", legs_done=pairs)
+    stop.check("after the legs")
+    report("tsp")
+    res = solve_fleet(pw.lengths, starts, params, objective=spec.objective,
+                      return_to_start=spec.return_to_start, stop=stop)
+    return pw.lengths, pw.paths, res, {}
+
+
+def plan_fleet(scene: Scene, spec: FleetSpec | None = None, params: Params | None = None,
+               stop: Termination = NEVER, progress: ProgressFn | None = None) -> FleetPlan:
     """The robots' tours over the scene's goals (module doc): lazy legs by default
-    (``planning.pairs``), or every pair's leg. Raises UnreachableError when a robot's tour
-    would need a pair without a collision-free path (naming the points), VerificationError
-    when a path fails the fcl check."""
+    (``planning.pairs``), or every pair's leg; one robot: the single tour. ``spec``: the
+    robots (default: the scene's ``robots``). ``progress`` hears the stages (module doc).
+    Raises InvalidStartError for a robot starting inside an obstacle, UnreachableError
+    when a robot's tour would need a pair without a collision-free path (naming the
+    points), VerificationError when a path fails the fcl check, BudgetExceeded or
+    PlanCanceled when stopped before every leg of the tours is planned."""
     params = params if params is not None else Params()
+    spec = spec if spec is not None else scene.fleet
+    if spec is None:
+        raise InputError("a fleet plan needs robots: the scene names none (robots:) and none were given")
     _check_starts(scene, spec)
+    planner.check_goal_count(len(scene.goals), params)
+    if len(spec.names) == 1:
+        return _one_robot(scene, spec, params, stop, progress)
     t0 = time.monotonic()
+    report = Reporter(progress, t0)
+    stop.check("before the configuration space")
+    report("configuration_space")
     n, k = len(scene.goals), len(spec.names)
     points = np.vstack([scene.goals, spec.starts])
     starts = list(range(n, n + k))
-    stats: dict[str, Any] = {}
-    if params["planning.pairs"] == "lazy":
-        lengths, paths, res, stats = _lazy_fleet(scene, points, starts, spec, params, stop)
-    else:
-        pw = all_pairs(scene.world(), points, params, stop)
-        lengths, paths = pw.lengths, pw.paths
-        res = solve_fleet(lengths, starts, params, objective=spec.objective,
-                          return_to_start=spec.return_to_start, stop=stop)
+    search = _lazy_fleet if params["planning.pairs"] == "lazy" else _all_pairs_fleet
+    lengths, paths, res, stats = search(scene, points, starts, spec, params, stop, report)
+    if stop.canceled:  # the anytime search returned early for a cancel: no answer
+        stop.check("during the fleet search")
     timing = {"legs_and_fleet": time.monotonic() - t0}
+    tours = _robot_tours(points, lengths, paths, res, starts, spec, n)
+    hit = bool(res.stages.get("deadline_hit", False))
+    plan = FleetPlan(tours, res.makespan, res.total, spec.objective, spec.return_to_start,
+                     np.asarray(scene.goals), {**res.stages, "lazy": stats}, timing, budget_hit=hit,
+                     warnings=list(scene.warnings) + ([BUDGET_WARNING] if hit else []))
+    report("verify", best_length=plan.objective_value)
+    if params["planning.verify"]:
+        _verify(scene, plan)
+    report("done")
+    plan.timing["total"] = time.monotonic() - t0
+    return plan
+
+
+#: The warning of a fleet plan whose search the time budget cut short.
+BUDGET_WARNING = ("the time budget ran out during the fleet search: the tours are the best found by then "
+                  "(valid and verified, perhaps not the best)")
+
+
+def _robot_tours(points: np.ndarray, lengths: np.ndarray, paths: Mapping[tuple[int, int], np.ndarray],
+                 res: FleetResult, starts: list[int], spec: FleetSpec, n: int) -> list[RobotTour]:
+    """Every robot's tour expanded into its legs' paths; UnreachableError naming the first
+    leg of a tour without a collision-free path."""
     tours = []
     for r, route in enumerate(res.routes):
         nodes = [starts[r], *route] + ([starts[r]] if spec.return_to_start and route else [])
@@ -256,17 +251,35 @@ def plan_fleet(scene: Scene, spec: FleetSpec, params: Params | None = None,
                                    f"{_name(a, n, spec)} and {_name(b, n, spec)}")
         path = _expand(points, paths, nodes)
         tours.append(RobotTour(spec.names[r], [int(x) for x in route], path, float(res.lengths[r])))
-    plan = FleetPlan(tours, res.makespan, res.total, spec.objective, spec.return_to_start,
-                     np.asarray(scene.goals), {**res.stages, "lazy": stats}, timing)
-    if params["planning.verify"]:
-        t2 = time.monotonic()
-        bad = Verifier(list(scene.obstacles), clearance=scene.robot_radius, tol=scene.tol,
-                       meshes=scene.meshes).verify_paths({t.robot: t.path for t in tours if len(t.path) > 1})
-        timing["verify"] = time.monotonic() - t2
-        if bad:
-            raise VerificationError(f"{len(bad)} violation(s), first: {bad[0]}")
-        plan.verified = True
-    return plan
+    return tours
+
+
+def _verify(scene: Scene, plan: FleetPlan) -> None:
+    """Every robot's path checked with python-fcl against the original obstacles."""
+    t2 = time.monotonic()
+    bad = Verifier(list(scene.obstacles), clearance=scene.robot_radius, tol=scene.tol,
+                   meshes=scene.meshes).verify_paths({t.robot: t.path for t in plan.tours if len(t.path) > 1})
+    plan.timing["verify"] = time.monotonic() - t2
+    if bad:
+        raise VerificationError(f"{len(bad)} violation(s), first: {bad[0]}")
+    plan.verified = True
+
+
+def _one_robot(scene: Scene, spec: FleetSpec, params: Params, stop: Termination,
+               progress: ProgressFn | None) -> FleetPlan:
+    """One robot: the single tour of the scene from its start (``planner.plan``; open
+    unless it returns), so that a fleet of one is exactly today's tour."""
+    one = replace(scene, start=np.asarray(spec.starts[0], dtype=float).reshape(3), fleet=None,
+                  warnings=list(scene.warnings))
+    res = planner.plan(one, params.with_values({"tour.open": not spec.return_to_start}), stop=stop,
+                       progress=progress)
+    tour = RobotTour(spec.names[0], [int(x) for x in res.order], np.asarray(res.tour_path, dtype=float),
+                     float(res.tour_length))
+    rj = res.to_json()
+    return FleetPlan([tour], tour.length, tour.length, spec.objective, spec.return_to_start,
+                     np.asarray(scene.goals), {"single_tour": rj.get("tsp"), "pairwise": rj.get("pairwise")},
+                     dict(res.timing), verified=res.verified, budget_hit=res.budget_hit,
+                     warnings=list(res.warnings))
 
 
 def _name(i: int, n: int, spec: FleetSpec) -> str:

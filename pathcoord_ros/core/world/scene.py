@@ -25,6 +25,12 @@ Policies:
   is the scene form of the parameter ``tour.open`` and lands in ``Scene.params``; the
   same parameter under ``params`` (``params: {tour.open: true}``) is accepted too, and
   giving both with different values is an error.
+- Fleets: ``robots: [{name: r1, start: [x, y, z]}, ...]`` (a name defaults to ``robot<i>``;
+  names unique) with ``tour: {objective: makespan | total, return_to_start: true | false}``
+  land in ``Scene.fleet`` (a :class:`FleetSpec`); a scene with robots gives each robot's
+  start instead of a top-level ``start``; the fleet keys of ``tour`` need a robots list.
+  A robot's start is validated like the start (finite, in range, not inside a grown
+  obstacle), naming the robot.
 """
 
 from __future__ import annotations
@@ -51,8 +57,23 @@ from .geometry import MAX_COORDINATE, ConvexPolyhedron, union_bounds
 from .mesh import MeshPieces, decompose
 from .world import World, grown_world
 
-_TOP_KEYS = {"frame_id", "robot_radius", "obstacles", "goals", "start", "params", "tour"}
+_TOP_KEYS = {"frame_id", "robot_radius", "obstacles", "goals", "start", "params", "tour", "robots"}
+#: What a fleet's tours may minimise (the same names as ``core.tour.fleet.OBJECTIVES``,
+#: which this room may not import): the longest robot tour, or their sum.
+FLEET_OBJECTIVES = ("makespan", "total")
+_FLEET_TOUR_KEYS = ("objective", "return_to_start")
 _SHAPE_KEYS = ("box", "vertices", "mesh", "pieces")
+
+
+@dataclass(frozen=True)
+class FleetSpec:
+    """The robots of a fleet scene (names and start points, in order) and what their tours
+    minimise (``objective``: 'makespan' or 'total'; ``return_to_start``: closed tours)."""
+
+    names: list[str]
+    starts: np.ndarray  # (k, 3)
+    objective: str = "makespan"
+    return_to_start: bool = True
 
 
 @dataclass
@@ -69,6 +90,7 @@ class Scene:
     - ``meshes``: per mesh obstacle's name, its ORIGINAL mesh and pieces
       (:class:`.mesh.MeshPieces`); one obstacle may be several consecutive convex pieces
       in ``obstacles``, all carrying its name.
+    - ``fleet``: the robots of a fleet scene (``robots:``), or None.
     """
 
     frame_id: str
@@ -80,6 +102,7 @@ class Scene:
     warnings: list[str] = field(default_factory=list)
     params: dict[str, Any] = field(default_factory=dict)
     meshes: dict[str, MeshPieces] = field(default_factory=dict)
+    fleet: FleetSpec | None = None
     _worlds: dict[float, World] = field(default_factory=dict, repr=False, compare=False)
 
     @property
@@ -94,6 +117,8 @@ class Scene:
         pts = [self.goals]
         if self.start is not None:
             pts.append(self.start[None])
+        if self.fleet is not None:
+            pts.append(self.fleet.starts)
         if self.obstacles:
             pts.append(union_bounds(self.obstacles))
         allp = np.vstack(pts)
@@ -238,6 +263,7 @@ def scene_from_dict(data: Any, base_dir: str | None = None, source: str | None =
     """
     if not isinstance(data, Mapping):
         raise SceneError(f"a scene must be a mapping with obstacles and goals, got {type(data).__name__}")
+    fleet, data = fleet_from_dict(data)
     warnings = [f"unknown scene key {k!r} ignored" for k in data if k not in _TOP_KEYS]
     frame_id = data.get("frame_id", "map")
     if frame_id is None:
@@ -282,7 +308,48 @@ def scene_from_dict(data: Any, base_dir: str | None = None, source: str | None =
     goals = np.stack([_vec3(g, f"goal {i}") for i, g in enumerate(raw_goals)])
     start = data.get("start")
     start = None if start is None else _vec3(start, "start")
-    return _validated(Scene(frame_id, r, obstacles, goals, start, source, warnings, params, meshes))
+    return _validated(Scene(frame_id, r, obstacles, goals, start, source, warnings, params, meshes, fleet))
+
+
+def fleet_from_dict(data: Mapping[str, Any]) -> tuple[FleetSpec | None, dict[str, Any]]:
+    """The fleet keys of a scene mapping (``robots``; ``objective`` and ``return_to_start``
+    under ``tour``) and the mapping without them (what :func:`scene_from_dict` reads
+    besides). (None, data) when there is no ``robots`` key; SceneError naming the culprit
+    on a malformed entry (a robot without a start, a name used twice, an unknown
+    objective, fleet keys without robots, a top-level start beside robots)."""
+    rest = dict(data)
+    tour = rest.get("tour")
+    fleet_keys: dict[str, Any] = {}
+    if isinstance(tour, Mapping):
+        tour = dict(tour)
+        fleet_keys = {k: tour.pop(k) for k in _FLEET_TOUR_KEYS if k in tour}
+        rest["tour"] = tour or None
+    raw = rest.pop("robots", None)
+    if raw is None:
+        if fleet_keys:
+            raise SceneError(f"tour: {', '.join(fleet_keys)} needs a robots list")
+        return None, rest
+    if not isinstance(raw, (list, tuple)) or not raw:
+        raise SceneError("robots must be a non-empty list of {name, start}")
+    names: list[str] = []
+    starts = []
+    for i, r in enumerate(raw):
+        if not isinstance(r, Mapping) or "start" not in r:
+            raise SceneError(f"robot {i}: needs a start [x, y, z] (and a name), got {r!r}")
+        name = str(r.get("name", f"robot{i}"))
+        if name in names:
+            raise SceneError(f"robot name {name!r} is used twice (robots {names.index(name)} and {i})")
+        names.append(name)
+        starts.append(_vec3(r["start"], f"robot {name!r}: start"))
+    objective = fleet_keys.get("objective", "makespan")
+    if objective not in FLEET_OBJECTIVES:
+        raise SceneError(f"tour: objective must be one of {', '.join(FLEET_OBJECTIVES)}, got {objective!r}")
+    back = fleet_keys.get("return_to_start", True)
+    if not isinstance(back, bool):
+        raise SceneError(f"tour: return_to_start must be true or false, got {back!r}")
+    if rest.get("start") is not None:
+        raise SceneError("a scene with robots gives each robot's start, not a top-level start")
+    return FleetSpec(names, np.array(starts, dtype=np.float64).reshape(-1, 3), objective, back), rest
 
 
 def _check_radius(r: Any) -> None:
@@ -318,7 +385,8 @@ def _tour_options(raw: Any, params: dict[str, Any]) -> None:
         raise SceneError(f"tour must be a mapping such as {{open: true}}, got {raw!r}")
     for k, v in raw.items():
         if k != "open":
-            raise SceneError(f"tour: unknown key {k!r} (known: open)")
+            raise SceneError(f"tour: unknown key {k!r} (known: open; with robots also "
+                              f"{', '.join(_FLEET_TOUR_KEYS)})")
         if not isinstance(v, bool):
             raise SceneError(f"tour: open must be true or false, got {v!r}")
         if "tour.open" in params and params["tour.open"] != v:
@@ -335,11 +403,13 @@ def scene_from_parts(
     source: str | None = None,
     warnings: Sequence[str] = (),
     meshes: Mapping[str, MeshPieces] | None = None,
+    fleet: FleetSpec | None = None,
 ) -> Scene:
     """A validated Scene from already-built obstacles (the ROS node's path): same checks
     as ``scene_from_dict`` on goals, start, radius, names and goals inside obstacles.
     The pieces of one decomposed obstacle share its name and come one after another
-    (``meshes`` maps such names to their original meshes, for verification)."""
+    (``meshes`` maps such names to their original meshes, for verification). ``fleet``:
+    the robots of a fleet plan, their starts checked like the start (naming the robot)."""
     r = robot_radius
     _check_radius(r)
     seen: dict[str, int] = {}
@@ -379,7 +449,36 @@ def scene_from_parts(
     if not isinstance(frame_id, str) or not frame_id:
         raise SceneError(f"frame_id must be a non-empty string, got {frame_id!r}")
     return _validated(Scene(frame_id, float(r), list(obstacles), g.copy(), st, source, list(warnings),
-                            meshes=dict(meshes or {})))
+                            meshes=dict(meshes or {}), fleet=_checked_fleet(fleet, st)))
+
+
+def _checked_fleet(fleet: FleetSpec | None, start: np.ndarray | None) -> FleetSpec | None:
+    """A fleet given in memory, checked as a scene file's would be: names unique and
+    non-empty, one start per robot, each 3 finite numbers in range (InvalidStartError
+    naming the robot), a known objective, no top-level start beside it."""
+    if fleet is None:
+        return None
+    names = [str(n) for n in fleet.names]
+    starts = np.asarray(fleet.starts, dtype=np.float64)
+    if not names:
+        raise SceneError("a fleet needs at least one robot")
+    if starts.shape != (len(names), 3):
+        raise SceneError(f"a fleet needs one start [x, y, z] per robot: {len(names)} robots, "
+                         f"starts of shape {starts.shape}")
+    for i, name in enumerate(names):
+        if not name:
+            raise SceneError(f"robot {i}: the name is empty")
+        if name in names[:i]:
+            raise SceneError(f"robot name {name!r} is used twice (robots {names.index(name)} and {i})")
+        p = starts[i]
+        if not np.all(np.isfinite(p)) or float(np.abs(p).max()) > MAX_COORDINATE:
+            raise InvalidStartError(f"robot {name!r}: start must be 3 finite numbers within "
+                                    f"+-{MAX_COORDINATE:g} m, got {p.tolist()}")
+    if fleet.objective not in FLEET_OBJECTIVES:
+        raise SceneError(f"objective must be one of {', '.join(FLEET_OBJECTIVES)}, got {fleet.objective!r}")
+    if start is not None:
+        raise SceneError("a fleet gives each robot's start, not one start")
+    return FleetSpec(names, starts.copy(), fleet.objective, bool(fleet.return_to_start))
 
 
 def _validated(scene: Scene) -> Scene:
@@ -412,6 +511,12 @@ def _validated(scene: Scene) -> Scene:
             k = int(world.points_inside(start[None])[0])
             if k >= 0:
                 raise InvalidStartError(f"start at {_fmt(start)} lies inside obstacle {obstacles[k].name!r}{grown}")
+        if scene.fleet is not None:
+            inside = world.points_inside(scene.fleet.starts)
+            for name, k, p in zip(scene.fleet.names, inside, scene.fleet.starts):
+                if k >= 0:
+                    raise InvalidStartError(f"robot {name!r}: start at {_fmt(p)} lies inside obstacle "
+                                            f"{obstacles[int(k)].name!r}{grown}")
         for a, b in sorted({(obstacles[j].name, obstacles[k].name) for j, _, k, _ in world.seams
                             if obstacles[j].name != obstacles[k].name}):
             scene.warnings.append(
@@ -453,7 +558,8 @@ def scene_to_dict(scene: Scene, params: Mapping[str, Any] | None = None) -> dict
     polyhedron (an obstacle of several convex pieces, a decomposed mesh, as the
     ``pieces`` list of their vertex lists), so ``scene_from_dict(scene_to_dict(s))``
     reproduces ``s``'s polyhedra (floats are written exactly; the original meshes, used
-    only for verification, are not written). ``params`` (optional) goes under ``params``, without ``frame_id``
+    only for verification, are not written); a fleet's robots as ``robots`` and ``tour``
+    (objective, return_to_start). ``params`` (optional) goes under ``params``, without ``frame_id``
     and ``robot_radius``, which are top-level keys; non-default values only."""
     out: dict[str, Any] = {
         "frame_id": scene.frame_id,
@@ -463,6 +569,10 @@ def scene_to_dict(scene: Scene, params: Mapping[str, Any] | None = None) -> dict
     }
     if scene.start is not None:
         out["start"] = np.asarray(scene.start, dtype=float).tolist()
+    if scene.fleet is not None:
+        f = scene.fleet
+        out["robots"] = [{"name": n, "start": np.asarray(p, dtype=float).tolist()} for n, p in zip(f.names, f.starts)]
+        out["tour"] = {"objective": f.objective, "return_to_start": bool(f.return_to_start)}
     if params:
         from ..base.params import SPECS
 
