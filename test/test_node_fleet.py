@@ -293,6 +293,23 @@ def test_fleet_shares_the_request_checks_of_compute_tour(ros_factory, monkeypatc
     assert result.error_code == R.NONE, result.error_msg
 
 
+def test_preempt_true_a_fleet_goal_replaces_a_running_compute_tour(ros_factory):
+    scene = load_scene(REPO / "data" / "scenes" / "dense_shelves.yaml")  # seconds of leg planning
+    ros = ros_factory(preempt=True)
+    with_obstacles(ros, scene)
+    feedback: list = []
+    first = ros.compute_tour(feedback, goals=scene.goals)
+    wait_for(lambda: any(f.stage == "legs" for f in feedback), "the compute_tour goal's legs stage")
+    status, result = fleet(ros, goals=[[60.0, 60.0, 60.0], [61.0, 61.0, 61.0], [62.0, 60.0, 60.0]],
+                           robot_starts=[[59.0, 59.0, 59.0], [63.0, 63.0, 63.0]])  # accepted: it preempts
+    status1, res1 = ros.action_result(first)
+    assert status1 == GoalStatus.STATUS_CANCELED and res1.error_code == R.CANCELED, res1.error_msg
+    assert "preempted by a new compute_fleet_tour goal" in res1.error_msg, res1.error_msg
+    assert status == GoalStatus.STATUS_SUCCEEDED and result.error_code == R.NONE, result.error_msg
+    time.sleep(0.2)
+    assert ros.tours == [] and not ros.node.is_planning()  # the preempted plan published nothing
+
+
 def test_lifecycle_node_serves_fleets_when_active(ros_factory):
     from lifecycle_msgs.msg import Transition
 
