@@ -15,6 +15,7 @@ goals.
 from __future__ import annotations
 
 import json
+import re
 import threading
 import time
 
@@ -308,6 +309,37 @@ def test_preempt_true_a_fleet_goal_replaces_a_running_compute_tour(ros_factory):
     assert status == GoalStatus.STATUS_SUCCEEDED and result.error_code == R.NONE, result.error_msg
     time.sleep(0.2)
     assert ros.tours == [] and not ros.node.is_planning()  # the preempted plan published nothing
+
+
+def test_a_fleet_path_failing_the_fcl_check_is_a_planner_bug_saved_with_its_robots(ros_factory, monkeypatch,
+                                                                                   tmp_path):
+    from pathcoord_ros.core.coordinator import fleet as core_fleet
+    from pathcoord_ros.core.coordinator.verify import Verifier, Violation
+
+    class FlagFirstRobot(Verifier):
+        """A verifier that reports one violation on the first robot path it checks (a simulated bug)."""
+
+        def verify_paths(self, paths):  # type: ignore[override]
+            bug = [Violation(k, 0, "shelves/7", 0.1, -0.1, (0.0, 0.0, 0.0), (1.0, 0.0, 0.0)) for k in list(paths)[:1]]
+            return list(super().verify_paths(paths)) + bug
+
+    folder = tmp_path / "failures"
+    ros = ros_factory(failure_dir=str(folder))
+    ros.obstacles(box_marker("shelves", 7, *SHELF), expect=["shelves/7"])
+    markers = ros.latched(MarkerArray, "fleet_markers")
+    starts = [[-1.0, -1.0, 0.0], [8.0, 3.0, 0.0]]
+    monkeypatch.setattr(core_fleet, "Verifier", FlagFirstRobot)
+    status, result = fleet(ros, goals=GOALS, robot_starts=starts, robot_names=["a", "b"], objective="total")
+    assert result.error_code == R.PLANNER_BUG and result.error_msg.startswith("planner bug"), result.error_msg
+    assert re.search(r"path [ab] segment 0", result.error_msg) and "scene saved in" in result.error_msg
+    assert list(result.tours) == []
+    wait_for(lambda: markers, "the cleared fleet_markers")
+    assert [m.action for m in markers[-1].markers] == [Marker.DELETEALL]  # nothing of the failed plan shown
+    (saved,) = sorted(folder.glob("compute_fleet_tour_*.yaml"))
+    s = load_scene(saved)
+    assert np.array_equal(s.goals, GOALS) and s.start is None and s.obstacle_names == ["shelves/7"]
+    assert s.fleet.names == ["a", "b"] and s.fleet.starts.tolist() == starts
+    assert (s.fleet.objective, s.fleet.return_to_start) == ("total", True)
 
 
 def test_lifecycle_node_serves_fleets_when_active(ros_factory):

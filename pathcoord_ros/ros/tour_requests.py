@@ -203,7 +203,7 @@ class RequestSteps:
 
     def _fail(self, out: Any, e: Exception, snap: Snapshot | None, elapsed: float, what: str) -> None:
         code = answer.error_code_of(e)
-        text = self.failure_text(e, "plan_tour", snap)
+        text = self.failure_text(e, self.KIND, snap)
         if isinstance(e, VerificationError):
             if snap is not None:
                 text += save_failure(str(self.node.parameters.value("failure_dir")), snap, snap.goals, snap.start,
@@ -219,9 +219,9 @@ class RequestSteps:
             self._clear_outputs()
 
     def failure_text(self, e: Exception, what: str, snap: Snapshot | None = None) -> str:
-        """The answer's words for a failure of ``what`` (plan_tour or plan_path)."""
+        """The answer's words for a failure of ``what`` (a request kind's ``KIND``, or plan_path)."""
         if isinstance(e, VerificationError):
-            return (f"planner bug: the planned {'tour' if what == 'plan_tour' else 'path'} failed the "
+            return (f"planner bug: the planned {'path' if what == 'plan_path' else 'tour'} failed the "
                     f"independent collision check and was not published: {e}")
         if isinstance(e, BudgetExceeded):
             budget = (snap.params if snap is not None else self.node.parameters.params())["planning.time_budget"]
