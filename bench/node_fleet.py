@@ -6,7 +6,8 @@ client in this process (pathcoord_ros.ros.client) publishes the fleet scene's ob
 (data/fleet/shelves_fleet.yaml: 3 robots, 12 goals, 6 shelves), then sends the
 ``compute_fleet_tour`` goal (goals, robot starts and names, the obstacles' stamp)
 ``--repeats`` times per objective. Side by side, alternated in the same run: the core's
-``plan_fleet`` in-process on the same scene. The node's overhead is its client-side
+``plan_fleet`` in-process on the same scene under the same time budget (with a budget the
+fleet search is anytime and searches longer). The node's overhead is its client-side
 latency minus its own planning time.
 
 Then the cancel latency of a fleet goal: 3 robots over data/scenes/dense_shelves.yaml
@@ -38,17 +39,21 @@ OBJECTIVES = ("makespan", "total")
 
 
 def _core(objective: str) -> dict[str, float]:
-    """plan_fleet in-process on a freshly loaded scene (no cached world): seconds, value."""
+    """plan_fleet in-process on a freshly loaded scene (no cached world), under the same
+    ``planning.time_budget`` as the node's plan (a budget makes the fleet search anytime:
+    it searches longer than without one): seconds, value."""
     from dataclasses import replace
 
     from pathcoord_ros.core.base.params import Params
+    from pathcoord_ros.core.base.termination import Termination
     from pathcoord_ros.core.coordinator.fleet import plan_fleet
     from pathcoord_ros.core.world.scene import load_scene
 
     scene = load_scene(FLEET_SCENE)
     spec = replace(scene.fleet, objective=objective)
+    params = Params()
     t0, c0 = time.perf_counter(), time.process_time()
-    plan = plan_fleet(scene, spec, Params())
+    plan = plan_fleet(scene, spec, params, Termination.after(params["planning.time_budget"]))
     return {"time_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0,
             "makespan": plan.makespan, "total": plan.total_length}
 
@@ -135,7 +140,7 @@ def markdown(results: dict[str, Any]) -> str:
              f"{results['load_at_end']:.1f} at the end.", "",
              "shelves_fleet (3 robots, 12 goals, 6 shelves), exact legs (lazy), every path fcl-verified:", "",
              "| objective | node `compute_fleet_tour` latency (client side) | node's own planning time | "
-             "node overhead | core `plan_fleet` in-process (CPU) | makespan / total (node) | "
+             "node overhead | core `plan_fleet` in-process, same budget (CPU) | makespan / total (node) | "
              "makespan / total (core) | goals per robot |", "|---|---|---|---|---|---|---|---|"]
     for objective, r in results["fleet"].items():
         lat, pl = med(r["latency_s"]), med(r["planning_time_s"])
