@@ -15,12 +15,11 @@ room of walls vs OMPL), ``many_goals`` (bench/many_goals.py: lazy legs, workers,
 ``mga_speed`` (bench/mga_speed.py: all pairs before/after the batched MGA), ``fleet``
 (bench/fleet.py: robots sharing the goals against OR-Tools and PyVRP), ``replan``
 (bench/replan.py: the leg cache), and the node's ``node_latency`` (bench/node_latency.py),
-``node_fleet`` (bench/node_fleet.py) and ``soak`` (bench/soak.py), run through their command
-lines; those write their own markdown table into bench/results/, which is included as it is.
-Each section's raw results are kept as JSON in bench/results/ (``pairwise.json``, ``tour.json``
-+ ``tour_meta.json``, ``vs_ompl.json``, ``scaling.json``, ``replan.json``, ...) with the PNG
-plots, so a section can be re-measured on its own; every section of BENCHMARKS.md carries the
-machine and date of its own measurement.
+``node_fleet`` (bench/node_fleet.py) and ``soak`` (bench/soak.py), run through their command lines; those write
+their own markdown table into bench/results/, which is included as it is. Each section's raw results are kept as JSON in
+bench/results/ (``pairwise.json``, ``tour.json`` + ``tour_meta.json``, ``vs_ompl.json``,
+``scaling.json``, ``replan.json``, ...) with the PNG plots, so a section can be re-measured on its own; every
+section of BENCHMARKS.md carries the machine and date of its own measurement.
 """
 
 from __future__ import annotations
@@ -62,7 +61,7 @@ from bench.common import (  # noqa: E402
 
 SECTIONS = ("layout", "pairwise", "tour", "ompl", "scaling", "kernels", "legs", "mga_speed", "many_goals", "replan",
             "fleet",
-            "node_latency", "node_fleet", "soak", "meshes")
+            "node_latency", "soak", "meshes")
 
 # Sections measured by colleagues' scripts that write their own markdown into bench/results/:
 # (section, script, full-run args, quick-run args, heading, timeout s)
@@ -73,6 +72,7 @@ NODE_SECTIONS = {
                    "## The node: compute_fleet_tour latency and cancel (issue 22)", 900),
     "soak": ("soak.py", [], ["--cycles", "50"], "## Soak: plan_tour cycles against the node (issue 5)", 3600),
 }
+SECTIONS += ("node_fleet",)  # the node sections after the core's
 
 
 # ------------------------------------------------------------------------------ tour
