@@ -13,7 +13,8 @@ goal (open). A robot may get no goals (its tour is empty, length 0).
 The search (compiled moves in ``fleet_moves.py``):
 
 1. the single tour of robot 0 through every goal (``solve_tsp``, as a one-robot plan
-   makes it; a quarter of the time budget at most), kept as the answer if nothing better
+   makes it; under a time budget from the greedy tour, without the Hopfield stage, and
+   in a quarter of the budget at most), kept as the answer if nothing better
    is found, so the fleet is never worse than one robot alone; then a first fleet
    solution by cheapest insertion of the goals in that tour's order, each where the
    objective grows least;
@@ -218,8 +219,13 @@ def solve_fleet(D: np.ndarray, starts: Sequence[int], params: Params | None = No
     eps = 1e-9 * float(np.mean(W[np.ix_(goals, goals)])) if len(goals) > 1 else 1e-12
     times = stages["time_s"]
     t0 = time.perf_counter()
-    share = stop if stop.deadline is None else stop | Termination.after(0.25 * stop.remaining())
-    giant = _single(D, S[0], goals, closed, params, share, objective, {})
+    share, gp = stop, params
+    if stop.deadline is not None:  # under a budget the giant tour starts from the greedy
+        # tour: with the Hopfield stage it took 0.36-0.52 s of a 2 s budget (3 x 50), from
+        # the greedy tour 0.09-0.14 s, for an order that only seeds the insertion
+        share = stop | Termination.after(0.25 * stop.remaining())
+        gp = params.with_values({"tsp.hopfield_max_goals": 0})
+    giant = _single(D, S[0], goals, closed, gp, share, objective, {})
     times["single_tour"] = time.perf_counter() - t0
     stages["single_tour"] = giant.makespan
     t0 = time.perf_counter()
