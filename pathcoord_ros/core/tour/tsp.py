@@ -12,10 +12,12 @@ robot (few valid permutations, long tours), so the default pipeline here is
 2. ``repair_assignment``: the best permutation under the final outputs V (a linear
    assignment), so the decoded order is always valid; whether the raw state already was
    a strict permutation is reported;
-3. ``polish``: local search (2-opt, Or-opt) and, by default ('or3'), an iterated local
-   search with segment-local double-bridge kicks (the non-sequential 4-opt move that 2-opt
-   and Or-opt cannot undo), compiled (``localsearch.py``) over k-nearest neighbour lists
-   with don't-look bits, finishing with a sweep over all nodes.
+3. ``polish``: local search (2-opt, Or-opt) and, by default ('lk'), an iterated local
+   search with the Lin-Kernighan move (sequential 3-opt steps evaluated before they are
+   applied) and double-bridge kicks (the non-sequential 4-opt move those moves cannot
+   undo; segment-local and among near nodes, alternated), compiled (``localsearch.py``)
+   over k-nearest neighbour lists with don't-look bits, finishing with a sweep over all
+   nodes ('or3': the same without the Lin-Kernighan move, segment-local kicks).
 
 ``solve_tsp`` reports what every stage contributed (``TSPResult.stages``). Other solvers
 are options (``tsp.solver``): 'held_karp' (exact dynamic programme, m <= 13) and 'nearest'
@@ -595,19 +597,25 @@ def _polish_or3(st: _Search, stop: Termination, seed: int, kicks: int | None, st
     _ils(st, stop, seed, k0 if kicks is None else kicks, s0 if stall is None else stall, info=info)
 
 
-LK_MAX_NODES = 500
-"""Above this many nodes 'lk' runs as 'or3': measured (bench/tour.py, 1000 uniform points,
-the same kicks from the same greedy tour) the Lin-Kernighan move costs 3-4x the CPU
-there (10-12 s against 3 s) for x1.0035-1.0050 of LKH-3 against x1.0050-1.0071."""
+def lk_kicks(m: int) -> tuple[int, int]:
+    """ILS budget (kicks, stall) of 'lk' for m nodes: a kick and its Lin-Kernighan search
+    cost about 0.1 ms at the sizes measured, so the budget grows slowly with m: 6 m + 6000
+    kicks (7680 at a280, 12000 at 1000, 24000 at 3000), and 'or3''s stall (30 m kicks
+    without improvement) ends small instances early. Measured (bench/lk_side.py, from the
+    greedy tour): TSPLIB ch130-a280 optimal for seeds 0-4; 1000 uniform points x1.0003-
+    1.0006 of LKH-3 for seeds 0-2, as with 16000 kicks."""
+    kicks = int(min(100000, 6 * m + 6000))
+    stall = int(min(30000, max(300, 30 * m)))
+    return kicks, stall
 
 
 def _polish_lk(st: _Search, stop: Termination, seed: int, kicks: int | None, stall: int | None,
                info: dict[str, Any] | None) -> None:
-    """The iterated local search of 'or3' with the Lin-Kernighan move (``lk_search``), up
-    to ``LK_MAX_NODES`` nodes (TSPLIB up to a280 optimal for every seed measured)."""
-    k0, s0 = default_kicks(st.m)
+    """The iterated local search with the Lin-Kernighan move (``lk_search``: sequential
+    3-opt steps evaluated before they are applied) and double bridges among near nodes."""
+    k0, s0 = lk_kicks(st.m)
     _ils(st, stop, seed, k0 if kicks is None else kicks, s0 if stall is None else stall, info=info,
-         lk=st.m <= LK_MAX_NODES)
+         lk=True)
 
 
 #: The polish methods (``tsp.polish``) by name.
