@@ -5,16 +5,18 @@
     .venv/bin/python bench/run_all.py --only pairwise,ompl   # re-measure some sections
     .venv/bin/python bench/run_all.py --render   # only rebuild BENCHMARKS.md from bench/results/*.json
 
-Sections: ``pairwise`` (bench/pairwise.py), ``tour`` (bench/tour.py, run through its CLI
+Sections: ``layout`` (bench/layout.py: the layout move's answers and speed against the flat core),
+``pairwise`` (bench/pairwise.py), ``tour`` (bench/tour.py, run through its CLI
 with ``--json``; its rows are turned into markdown here), ``ompl`` (bench/vs_ompl.py),
 ``scaling`` (bench/scaling.py), ``kernels`` (bench/kernels.py: the compiled kernels against
 the former numpy code), ``legs`` (bench/legs.py: whole scenes and budgets before/after the
 prepared-scene architecture), ``meshes`` (bench/meshes.py: decomposition, its cache, the
 room of walls vs OMPL), ``many_goals`` (bench/many_goals.py: lazy legs, workers, Ray),
-``mga_speed`` (bench/mga_speed.py: all pairs before/after the batched MGA), ``replan``
-(bench/replan.py: the leg cache), and the node's ``node_latency`` (bench/node_latency.py)
-and ``soak`` (bench/soak.py), run through their command lines; those write their own
-markdown table into bench/results/, which is included as it is. Each section's raw results are kept as JSON in
+``mga_speed`` (bench/mga_speed.py: all pairs before/after the batched MGA), ``fleet``
+(bench/fleet.py: robots sharing the goals against OR-Tools and PyVRP), ``replan``
+(bench/replan.py: the leg cache), and the node's ``node_latency`` (bench/node_latency.py),
+``node_fleet`` (bench/node_fleet.py) and ``soak`` (bench/soak.py), run through their command lines; those write
+their own markdown table into bench/results/, which is included as it is. Each section's raw results are kept as JSON in
 bench/results/ (``pairwise.json``, ``tour.json`` + ``tour_meta.json``, ``vs_ompl.json``,
 ``scaling.json``, ``replan.json``, ...) with the PNG plots, so a section can be re-measured on its own; every
 section of BENCHMARKS.md carries the machine and date of its own measurement.
@@ -31,7 +33,20 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from bench import kernels, legs, many_goals, meshes, mga_speed, pairwise, replan, scaling, vs_ompl  # noqa: E402
+from bench import (  # noqa: E402
+    fleet,
+    kernels,
+    layout,
+    legs,
+    lk_side,
+    many_goals,
+    meshes,
+    mga_speed,
+    pairwise,
+    replan,
+    scaling,
+    vs_ompl,
+)
 from bench.common import (  # noqa: E402
     RESULTS,
     ROOT,
@@ -45,7 +60,8 @@ from bench.common import (  # noqa: E402
     stamp_line,
 )
 
-SECTIONS = ("pairwise", "tour", "ompl", "scaling", "kernels", "legs", "mga_speed", "many_goals", "replan",
+SECTIONS = ("layout", "pairwise", "tour", "ompl", "scaling", "kernels", "legs", "mga_speed", "many_goals", "replan",
+            "fleet", "lk",
             "node_latency", "soak", "meshes")
 
 # Sections measured by colleagues' scripts that write their own markdown into bench/results/:
@@ -53,8 +69,11 @@ SECTIONS = ("pairwise", "tour", "ompl", "scaling", "kernels", "legs", "mga_speed
 NODE_SECTIONS = {
     "node_latency": ("node_latency.py", ["--repeats", "3"], ["--repeats", "1"],
                      "## The node: plan_tour latency (issue 4)", 900),
+    "node_fleet": ("node_fleet.py", ["--repeats", "3"], ["--repeats", "1"],
+                   "## The node: compute_fleet_tour latency and cancel (issue 22)", 900),
     "soak": ("soak.py", [], ["--cycles", "50"], "## Soak: plan_tour cycles against the node (issue 5)", 3600),
 }
+SECTIONS += ("node_fleet",)  # the node sections after the core's
 
 
 # ------------------------------------------------------------------------------ tour
@@ -133,9 +152,11 @@ def render_tour_size(rows: list[dict[str, Any]]) -> list[str]:
     out = ["### The tour search at size (issue 10, item 4)", "",
            "Random uniform instances (n points in a 10000 x 10000 square, TSPLIB EUC_2D rounding) and TSPLIB "
            "a280; ratios are tour length / LKH-3's (elkai, runs as shown). *new* and *old* polish start from the "
-           "SAME greedy-edge tour: *new* = the product's compiled 'or3' (2-opt + Or-opt + double-bridge ILS over "
-           "10 nearest neighbours, don't-look bits, numba), *old* = the previous pure-Python 'or3' (full neighbour "
-           "lists; bench/old_polish.py), cut at the cap when marked. *product* = `solve_tsp` with the defaults "
+           "SAME greedy-edge tour: *new* = the product's compiled 'lk' (2-opt + Or-opt + a Lin-Kernighan move + "
+           "double-bridge ILS over 10 nearest neighbours, don't-look bits, numba; CPU s beside it), *or3* = the "
+           "same without the Lin-Kernighan move (the previous compiled polish), *old* = the pure-Python 'or3' "
+           "(full neighbour lists; bench/old_polish.py), cut at the cap when marked. *product* = `solve_tsp` "
+           "with the defaults "
            "(first stage: the Hopfield network up to `tsp.hopfield_max_goals`, else the greedy tour). One run "
            "each, wall seconds on the shared machine.", ""]
     trows = []
@@ -145,10 +166,13 @@ def render_tour_size(rows: list[dict[str, Any]]) -> list[str]:
         old = f"{x['old']['length'] / ref:.4f}" + (" (cut)" if x["old"].get("cut") else "")
         trows.append([x["name"], x["n"], f"{x['greedy'] / ref:.4f}",
                       "-" if lk is None else f"{seconds(lk['wall'])} ({lk.get('runs', 1)} run)",
-                      f"{x['new']['length'] / ref:.4f}", seconds(x["new"]["wall"]), old, seconds(x["old"]["wall"]),
+                      f"{x['new']['length'] / ref:.4f}", f"{x['new'].get('cpu', float('nan')):.2f}",
+                      f"{x['or3']['length'] / ref:.4f}" if "or3" in x else "-",
+                      f"{x['or3']['cpu']:.2f}" if "or3" in x else "-", old, seconds(x["old"]["wall"]),
                       f"{x['product']['length'] / ref:.4f}", seconds(x["product"]["wall"]),
                       str(x["product"].get("initial"))])
-    out += [md_table(["instance", "n", "greedy", "LKH-3 s", "new polish", "new s", "old polish", "old s",
+    out += [md_table(["instance", "n", "greedy", "LKH-3 s", "new polish", "new CPU s", "or3 polish", "or3 CPU s",
+                      "old polish", "old s",
                       "product", "product s", "first stage"], trows), ""]
     return out
 
@@ -210,8 +234,8 @@ Each section is stamped with the machine and date of its own measurement.
 
 def render_all() -> str:
     shas = set()
-    for name in ("pairwise.json", "tour_meta.json", "vs_ompl.json", "scaling.json", "kernels.json", "legs.json",
-                 "mga_speed.json", "meshes.json", "many_goals.json", "replan.json",
+    for name in ("layout.json", "pairwise.json", "tour_meta.json", "vs_ompl.json", "scaling.json", "kernels.json",
+                 "legs.json", "mga_speed.json", "meshes.json", "many_goals.json", "replan.json", "fleet.json",
                  *(f"{sec}_meta.json" for sec in NODE_SECTIONS)):
         d = load_json(name)
         if d is not None:
@@ -222,6 +246,8 @@ def render_all() -> str:
         parts.append(f"**Note: the sections below measured different versions of the core** "
                      f"({', '.join(sorted(shas - {None}))}); see each section's stamp.")
     parts.append("")
+    ly = load_json("layout.json")
+    parts.append(layout.render(ly) if ly else "## The layout move (issue 18)\n\nNot measured yet.\n")
     p = load_json("pairwise.json")
     parts.append(pairwise.render(p) if p else "## Pairwise paths (issue 2)\n\nNot measured yet.\n")
     parts.append(render_tour(load_json("tour_meta.json"), load_json("tour.json")))
@@ -240,6 +266,11 @@ def render_all() -> str:
     parts.append(many_goals.render(mg) if mg else "## Hundreds to thousands of goals (issue 10)\n\nNot measured yet.\n")
     r = load_json("replan.json")
     parts.append(replan.render(r) if r else "## Replanning after small changes: the leg cache (issue 13)\n\n"
+                 "Not measured yet.\n")
+    fl = load_json("fleet.json")
+    parts.append(fleet.render(fl) if fl else "## Fleets: k robots share the goals (issue 22)\n\nNot measured yet.\n")
+    lk = load_json("lk_side.json")
+    parts.append(lk_side.render(lk) if lk else "## The Lin-Kernighan move against main's (issue 22, item 4)\n\n"
                  "Not measured yet.\n")
     for sec in NODE_SECTIONS:
         parts.append(render_script_section(sec))
@@ -265,7 +296,9 @@ def main(argv: list[str] | None = None) -> int:
     for sec in todo:
         ts = time.perf_counter()
         log(f"run_all: section {sec}")
-        if sec == "pairwise":
+        if sec == "layout":
+            save_json("layout.json", layout.run(repeats=1 if args.quick else 3))
+        elif sec == "pairwise":
             save_json("pairwise.json", pairwise.run(args.quick))
         elif sec == "tour":
             run_tour(args.quick)
@@ -289,12 +322,17 @@ def main(argv: list[str] | None = None) -> int:
             save_json("many_goals.json", many_goals.run(args.quick))
         elif sec == "replan":
             save_json("replan.json", replan.run(args.quick))
+        elif sec == "lk":
+            save_json("lk_side.json", lk_side.run(args.quick))
+        elif sec == "fleet":
+            save_json("fleet.json", fleet.run([(3, 50)] if args.quick else [(3, 50), (10, 500, 0)],
+                                              5.0 if args.quick else 30.0))
         else:
             run_script_section(sec, args.quick)
-        name = {"pairwise": "pairwise.json", "tour": "tour_meta.json", "ompl": "vs_ompl.json",
+        name = {"layout": "layout.json", "pairwise": "pairwise.json", "tour": "tour_meta.json", "ompl": "vs_ompl.json",
                 "scaling": "scaling.json", "kernels": "kernels.json", "legs": "legs.json",
                 "mga_speed": "mga_speed.json", "meshes": "meshes.json", "many_goals": "many_goals.json",
-                "replan": "replan.json"}.get(sec, f"{sec}_meta.json")
+                "replan": "replan.json", "fleet": "fleet.json", "lk": "lk_side.json"}.get(sec, f"{sec}_meta.json")
         data = load_json(name)
         if data is not None:
             data["stamp"]["core_sha_end"] = core_fingerprint()

@@ -24,6 +24,13 @@
     # Seconds after its arrival after which a start (or a rejected start) is forgotten: plans are
     # then made without a start until a new one arrives; 0 = never. [0 .. 1e+09]
     start_timeout: 0.0
+    # Seconds a plan_tour / compute_tour request with a non-zero min_obstacles_stamp waits for an
+    # obstacles message stamped at or after it (then STALE_OBSTACLES); the wait ends as soon as
+    # such a message has been taken in. [0 .. 3600]
+    obstacles_wait: 5.0
+    # A compute_tour goal that arrives while a plan runs replaces it (the running plan ends
+    # CANCELED) instead of being rejected at goal time (Nav2's preemption).
+    preempt: false
     mga:
       # MGA population size (paper: 20). [2 .. 2000]
       population: 20
@@ -114,8 +121,9 @@
       # neighbour). [hopfield | held_karp | nearest]
       solver: hopfield
       # Local search after decoding: 'none', '2opt', 'oropt' (2-opt + Or-opt), 'or3' (2-opt + Or-opt
-      # + Or-3opt kicks, iterated). [none | 2opt | oropt | or3]
-      polish: or3
+      # + double-bridge kicks, iterated), 'lk' ('or3' with a Lin-Kernighan move).
+      # [none | 2opt | oropt | or3 | lk]
+      polish: lk
       # Solve tours with at most this many nodes exactly (Held-Karp) instead; 0 = never. [0 .. 13]
       exact_below: 0
       # Run the Hopfield network (m^2 neurons, m^3 work per step) only up to this many tour nodes;

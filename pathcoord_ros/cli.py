@@ -356,7 +356,9 @@ def _apply_scene_overrides(scene: Any, values: Mapping[str, Any]) -> Any:
 
 def _cmd_plan(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
     """``pathcoord plan``: the scene and parameters from the arguments, the plan, its outputs."""
-    scene, params, pairs, cache = _plan_inputs(args)
+    scene, params, pairs, cache, fleet = _plan_inputs(args)
+    if fleet is not None:
+        return _plan_fleet(args, scene, fleet, params, out, err)
     from .core.coordinator.planner import plan
     from .core.coordinator.warmup import load_kernels
 
@@ -380,10 +382,10 @@ def _cmd_plan(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
     return 0
 
 
-def _plan_inputs(args: argparse.Namespace) -> tuple[Any, Params, list[tuple[int, int]], Any]:
+def _plan_inputs(args: argparse.Namespace) -> tuple[Any, Params, list[tuple[int, int]], Any, Any]:
     """The scene, the parameters (``--set`` over the scene file's), the ``--trace-mga``
-    pairs and the ``--reuse`` leg cache of ``pathcoord plan``'s arguments, every bad one
-    refused before any planning."""
+    pairs, the ``--reuse`` leg cache and the fleet (a scene with ``robots:``, else None)
+    of ``pathcoord plan``'s arguments, every bad one refused before any planning."""
     # "pathcoord plan --set a=1 scene.yaml": --set swallowed the scene; give it back.
     if args.scene is None and args.set_items and "=" not in args.set_items[-1]:
         args.scene = args.set_items.pop()
@@ -407,7 +409,9 @@ def _plan_inputs(args: argparse.Namespace) -> tuple[Any, Params, list[tuple[int,
         raise ParameterError(f"parameter {unknown_node[0]!r} is node-only; it has no meaning in "
                              f"'{PROG} plan'")
     pairs = [_parse_pair(t) for t in args.trace_pairs]
-    scene = _read_scene(args.scene, values)
+    scene, fleet = _read_scene(args.scene, values)
+    if fleet is not None and (pairs or cache is not None):
+        raise UsageError("--trace-mga and --reuse apply to one robot's plan, not to a scene with robots")
     # Parameter values the scene file carries (e.g. a scene the node saved after a failed
     # verification) apply unless --set gives the same name.
     values = {**getattr(scene, "params", {}), **values}
@@ -424,12 +428,12 @@ def _plan_inputs(args: argparse.Namespace) -> tuple[Any, Params, list[tuple[int,
         if j > top:
             what = f"goals 0..{n - 1}" + (f" and the start {n}" if top == n else "")
             raise UsageError(f"--trace-mga {i}-{j}: the scene has {what}")
-    return scene, params, pairs, cache
+    return scene, params, pairs, cache, fleet
 
 
-def _read_scene(path: str, values: dict[str, Any]) -> Any:
-    """The scene file (``--set mesh.*`` decides how meshes split); malformed YAML is bad
-    input, whoever reports it."""
+def _read_scene(path: str, values: dict[str, Any]) -> tuple[Any, Any]:
+    """The scene file (``--set mesh.*`` decides how meshes split) and its fleet (None
+    unless it names ``robots:``); malformed YAML is bad input, whoever reports it."""
     try:
         import yaml  # only to recognise a parse error that escaped the scene loader
         yaml_error: tuple[type[BaseException], ...] = (yaml.YAMLError,)
@@ -438,7 +442,8 @@ def _read_scene(path: str, values: dict[str, Any]) -> Any:
     from .core.world.scene import load_scene
 
     try:
-        return load_scene(path, options=values)
+        scene = load_scene(path, options=values)
+        return scene, scene.fleet
     except yaml_error as exc:
         raise InputError(f"scene file {path!r} is not valid YAML: {' '.join(str(exc).split())}") from exc
 
@@ -460,6 +465,28 @@ def _write_outputs(args: argparse.Namespace, result: Any, scene: Any, params: Pa
         from .plot import plot_plan
 
         plot_plan(result.to_json(), scene, args.plot_out, title=args.title)
+
+
+def _plan_fleet(args: argparse.Namespace, scene: Any, fleet: Any, params: Params, out: TextIO,
+                err: TextIO) -> int:
+    """``pathcoord plan`` on a scene with robots: the fleet plan, its JSON (``robot_tours``,
+    ``makespan``, ``total_length``) and its plot (one colour per robot)."""
+    from .core.base.termination import Termination
+    from .core.coordinator.fleet import plan_fleet
+    from .core.coordinator.warmup import load_kernels
+
+    t_kernels = load_kernels()
+    budget = params["planning.time_budget"]
+    result = plan_fleet(scene, fleet, params, Termination.after(budget if budget > 0 else None))
+    _write_outputs(args, result, scene, params, t_kernels, out)
+    if not args.quiet:
+        text_out = err if args.json_out == "-" else out
+        lines = [f"fleet of {len(result.tours)} robots, {len(scene.goals)} goals, objective "
+                 f"{result.objective}: makespan {result.makespan:.6f}, total {result.total_length:.6f}"]
+        lines += [f"  {t.robot}: {len(t.order)} goals, length {t.length:.6f}, order {t.order}"
+                  for t in result.tours]
+        print("\n".join(lines), file=text_out)
+    return 0
 
 
 def _load_reuse(path: str) -> Any:

@@ -147,7 +147,7 @@ def test_or_opt_exact_reaches_an_oropt_local_optimum(seed):
     assert _no_improving_oropt(D, out)
 
 
-@pytest.mark.parametrize("method", ["none", "2opt", "oropt", "or3"])
+@pytest.mark.parametrize("method", ["none", "2opt", "oropt", "or3", "lk"])
 def test_polish_methods_return_valid_tours_never_longer(method):
     for seed in range(3):
         D = _euclid(40, seed)
@@ -160,22 +160,77 @@ def test_polish_methods_return_valid_tours_never_longer(method):
 
 
 def test_polish_stronger_methods_do_better_on_average():
-    totals = {k: 0.0 for k in ("none", "2opt", "oropt", "or3")}
+    totals = {k: 0.0 for k in ("none", "2opt", "oropt", "or3", "lk")}
     for seed in range(5):
         D = _euclid(60, seed)
         start = list(np.random.default_rng(seed).permutation(60))
         for k in totals:
             totals[k] += tour_length(D, polish(D, start, k, seed=0))
-    assert totals["none"] > totals["2opt"] > totals["oropt"] > totals["or3"]
+    assert totals["none"] > totals["2opt"] > totals["oropt"] > totals["or3"] >= totals["lk"] - 1e-9
 
 
+@pytest.mark.parametrize("method", ["or3", "lk"])
 @pytest.mark.parametrize("m", [5, 6, 7, 9, 12])
-def test_or3_finds_the_optimum_of_small_instances(m):
+def test_iterated_search_finds_the_optimum_of_small_instances(m, method):
     for seed in range(6):
         D = _euclid(m, 100 + seed, dim=3)
         start = list(np.random.default_rng(seed).permutation(m))
-        out = polish(D, start, "or3", seed=seed)
+        out = polish(D, start, method, seed=seed)
         assert tour_length(D, out) == pytest.approx(held_karp(D)[1], rel=1e-9)
+
+
+@pytest.mark.parametrize("name", ["berlin52", "eil76", "kroA100"])
+def test_lk_reaches_the_tsplib_optimum(name):
+    """The Lin-Kernighan polish from the greedy tour ends at TSPLIB's optimum (its own
+    rounding), for three seeds; the move is exercised on instances with known answers."""
+    from common import TSPLIB, load_reference
+
+    tsplib = load_reference("tsplib", package="bench")
+    D = tsplib.read_tsp(TSPLIB / f"{name}.tsp").D
+    best = tsplib.read_best_solutions(TSPLIB / "bestSolutions.txt")[name]
+    start = greedy_tour(D)
+    for seed in range(3):
+        assert tour_length(D, polish(D, start, "lk", seed=seed)) == pytest.approx(best)
+
+
+def _edges(t):
+    return {frozenset((int(a), int(b))) for a, b in zip(t, np.roll(t, -1))}
+
+
+@pytest.mark.parametrize("open_start", [None, -1, 0])
+def test_lk_move_gain_is_the_length_it_removes(open_start):
+    """The Lin-Kernighan move evaluates its sequential 3-opt steps before applying them:
+    the gain it reports is exactly the length the applied move removes, and a chain that
+    closes with no gain leaves the cycle's edges as they were (the journal undone). On
+    random and greedy tours, closed and open (the dummy node, free ends or a fixed start)."""
+    from pathcoord_ros.core.tour import localsearch as ls
+
+    moves = 0
+    for trial in range(12):
+        rng = np.random.default_rng(trial)
+        m = int(rng.integers(8, 120))
+        D = _euclid(m, trial)
+        N, s, big = (m, -1, 0.0) if open_start is None else (m + 1, open_start, 1e3)
+        nb = ls.neighbour_lists(D, 8)
+        if N > m:  # the dummy among every node's candidates, as the product's lists
+            nb = np.vstack([np.hstack([nb, np.full((m, 1), m)]), np.arange(9)[None] % m])
+        t = rng.permutation(N).astype(np.int64)
+        pos = np.empty(N, np.int64)
+        pos[t] = np.arange(N)
+        ws = ls.lk_workspace(ls.LK_DEPTH, ls.LK_BREADTH)
+        touched = np.empty(1 + 5 * ls.LK_DEPTH, np.int64)
+        for _ in range(400):
+            a = int(rng.integers(N))
+            before, e0 = ls.tour_cost(D, m, s, big, t), _edges(t)
+            g, nt = ls._lk_at(D, m, s, big, t, pos, nb, a, 1e-9, ws, touched)
+            assert sorted(t) == list(range(N)) and (pos[t] == np.arange(N)).all()
+            if g > 0:
+                moves += 1
+                assert before - ls.tour_cost(D, m, s, big, t) == pytest.approx(g, abs=1e-9)
+                assert set(touched[:nt]) >= {int(x) for e in e0 - _edges(t) for x in e}
+            else:
+                assert _edges(t) == e0
+    assert moves > 100
 
 
 def test_bad_order_is_rejected():
@@ -234,9 +289,12 @@ def test_stages_report_the_contributions():
 
 
 def test_same_seed_same_tour():
+    """Deterministic for a seed while the network's wall-clock cap (tsp.hopfield_max_time)
+    does not cut it: on a loaded machine the cap stops it at a load-dependent step."""
     D = _euclid(40, 7)
-    a = solve_tsp(D, Params({"hopfield.seed": 5}))
-    b = solve_tsp(D, Params({"hopfield.seed": 5}))
+    p = {"hopfield.seed": 5, "tsp.hopfield_max_time": 1e6}
+    a = solve_tsp(D, Params(p))
+    b = solve_tsp(D, Params(p))
     assert a.order == b.order and a.length == b.length
     assert a.stages["repaired_length"] == b.stages["repaired_length"]
 

@@ -403,8 +403,8 @@ def _route(g: dict, path: list[int]) -> tuple[np.ndarray, np.ndarray, np.ndarray
 
 
 #: Most relaxed links of one round: the search keeps some 250 bytes per link (both
-#: directions, a heap of twice their count), so a round stays near 500 MB; a round that would need more ends the certificate with the
-#: bound of the rounds before (none, when it is the first).
+#: directions and their heap), so a round stays near 500 MB; a round that would need more
+#: ends the certificate with the bound of the rounds before (none, when it is the first).
 MAX_LINKS = 2_000_000
 
 

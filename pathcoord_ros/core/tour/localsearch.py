@@ -1,6 +1,8 @@
-"""Compiled local search for the TSP polish (numba): 2-opt, Or-opt and an iterated local
-search with segment-local double-bridge kicks, driven by neighbour lists and a queue of
-active nodes (don't-look bits), over one dense distance matrix.
+"""Compiled local search for the TSP polish (numba): 2-opt, Or-opt, the Lin-Kernighan move
+(chains of sequential 3-opt steps, each evaluated before it is applied) and an iterated
+local search with double-bridge kicks (segment-local, or among near nodes), driven by
+neighbour lists and a queue of active nodes (don't-look bits), over one dense distance
+matrix.
 
 The tour is an array ``t[position] = node`` with ``pos[node] = position``, cyclic over N
 nodes. 2-opt reverses the shorter side of the cycle (O(min(L, N - L))); an Or-opt move is
@@ -212,18 +214,252 @@ def _or_at(D, m, s, big, t, pos, nb, a, scan_all, prune, eps, max_seg, touched):
 
 
 @njit(cache=True)
-def local_search(D, m, s, big, t, pos, nb, queue, qstate, inq, use2, useor, scan_all, prune,
-                 eps, max_seg, sweep, max_pops):
-    """First-improvement local search over the queue of active nodes (don't-look bits).
+def _in_chain(chain, n, a, b):
+    """Whether the edge (a, b) is one of the n edges stored as pairs in ``chain``."""
+    for i in range(n):
+        x = chain[2 * i]
+        y = chain[2 * i + 1]
+        if (x == a and y == b) or (x == b and y == a):
+            return True
+    return False
 
-    ``queue`` (N,) is a ring buffer, ``qstate`` = [head, count, moved] and ``inq`` (N,)
-    its membership flags; all three are kept between calls, so a call stopped after
-    ``max_pops`` pops resumes where it stopped. With ``sweep``, an empty queue after any
-    move is refilled with every node, so that the end is a true local optimum of the
-    moves searched. Returns (finished, gain): gain = length removed by the moves made.
-    """
+
+@njit(cache=True, inline="always")
+def _between(pos, N, a, b, c, fw):
+    """Whether b lies on the tour path from a to c (inclusive), walking forward (``fw``,
+    increasing positions) or backward: an O(1) position test, no walk."""
+    if fw:
+        return (pos[b] - pos[a]) % N <= (pos[c] - pos[a]) % N
+    return (pos[a] - pos[b]) % N <= (pos[a] - pos[c]) % N
+
+
+@njit(cache=True)
+def _flip(t, pos, N, a, b, c, d, jr, nj):
+    """``_move2`` (edges (a, b), (c, d) -> (a, c), (b, d)) recorded in the journal ``jr``
+    (4 nodes per flip; undone by ``_undo``). Returns the journal's new length."""
+    _move2(t, pos, N, a, b, c, d)
+    jr[nj] = a
+    jr[nj + 1] = b
+    jr[nj + 2] = c
+    jr[nj + 3] = d
+    return nj + 4
+
+
+@njit(cache=True)
+def _undo(t, pos, N, jr, nj, keep):
+    """Undo the journal's flips past its first ``keep`` entries, last first: the undo of
+    (a, b), (c, d) -> (a, c), (b, d) is the flip (a, c), (b, d) -> (a, b), (c, d)."""
+    while nj > keep:
+        nj -= 4
+        _move2(t, pos, N, jr[nj], jr[nj + 2], jr[nj + 1], jr[nj + 3])
+    return nj
+
+
+@njit(cache=True)
+def _make3(t, pos, N, t1, t2, t3, t4, t5, t6, case, jr, nj):
+    """Apply a sequential move evaluated by ``_step3`` as flips (journalled). With t2 the
+    successor of t1 (in the direction of the evaluation) the tour reads
+    case 0 (2-opt, t4 = pred t3): t1 t2 .. t4 t3 .. -> t1 t4 .. t2 t3 ..;
+    cases 1-2 (t4 = pred t3, then a 2-opt move on the result): two flips;
+    case 5 (t4 = succ t3, t6 = succ t5): t1 [t2 .. t5] [t6 .. t3] t4 -> t1 [t6 .. t3]
+    [t2 .. t5] t4, three flips (the pure segment exchange: or-opt without reversal);
+    case 6 (t4 = succ t3, t6 = pred t5): both segments reversed in place, two flips."""
+    if case == 0:
+        nj = _flip(t, pos, N, t1, t2, t4, t3, jr, nj)
+    elif case <= 2:
+        nj = _flip(t, pos, N, t1, t2, t4, t3, jr, nj)
+        nj = _flip(t, pos, N, t1, t4, t6, t5, jr, nj)
+    elif case == 5:
+        nj = _flip(t, pos, N, t1, t2, t3, t4, jr, nj)
+        nj = _flip(t, pos, N, t1, t3, t6, t5, jr, nj)
+        nj = _flip(t, pos, N, t3, t5, t2, t4, jr, nj)
+    else:
+        nj = _flip(t, pos, N, t1, t2, t6, t5, jr, nj)
+        nj = _flip(t, pos, N, t2, t5, t3, t4, jr, nj)
+    return nj
+
+
+@njit(cache=True)
+def _step3(D, m, s, big, t, pos, nb, t1, t2, G0, eps, breadth, xs, nx, ys, ny, best):
+    """One step of the Lin-Kernighan move: the sequential 3-opt moves that remove the
+    tour edge (t1, t2) (t2 next to t1), add (t2, t3) with t3 from t2's neighbour list,
+    remove (t3, t4), add (t4, t5) with t5 from t4's list, remove (t5, t6) and close with
+    (t6, t1); 2-opt closes after t4 as well. Every move is EVALUATED from distances and
+    O(1) position tests before anything is applied (LKH's Best3OptMove): the gain
+    criterion (the partial gain G0 - d(t2, t3) and G0 - d(t2, t3) + d(t3, t4) - d(t4, t5)
+    stay positive) prunes the sorted neighbour lists, at most ``breadth`` t3 and t5 each;
+    edges removed in the chain (``xs``, nx pairs) are never added back, edges added
+    (``ys``) never removed. Returns (status, gain): status 1: the first improving closed
+    move (gain = its improvement) is in ``best`` = [t3, t4, t5, t6, case]; status 2: none
+    improves, ``best`` holds the move of largest open gain (gain = that G4 > 0: the chain
+    can go on from t6); status 0: nothing."""
     N = t.shape[0]
-    touched = np.empty(6, np.int64)
+    K = nb.shape[1]
+    fw = t[(pos[t1] + 1) % N] == t2
+    step = 1 if fw else N - 1
+    back = N - 1 if fw else 1
+    suc2 = t[(pos[t2] + step) % N]
+    bestG4 = eps
+    found = 0
+    n3 = 0
+    for i3 in range(K):
+        t3 = nb[t2, i3]
+        if t3 < 0:
+            break
+        g1 = G0 - _d(D, m, s, big, t2, t3)
+        if g1 <= eps:
+            break
+        if t3 == t1 or t3 == suc2 or _in_chain(xs, nx, t2, t3):
+            continue
+        n3 += 1
+        if n3 > breadth:
+            break
+        p3 = pos[t3]
+        for x4 in range(2):
+            t4 = t[(p3 + back) % N] if x4 == 0 else t[(p3 + step) % N]
+            if t4 == t2 or _in_chain(ys, ny, t3, t4):
+                continue
+            g2 = g1 + _d(D, m, s, big, t3, t4)
+            if x4 == 0:
+                gain = g2 - _d(D, m, s, big, t4, t1)
+                if gain > eps:
+                    best[0] = t3
+                    best[1] = t4
+                    best[4] = 0
+                    return 1, gain
+            p4 = pos[t4]
+            suc4 = t[(p4 + step) % N]
+            pre4 = t[(p4 + back) % N]
+            n5 = 0
+            for i5 in range(K):
+                t5 = nb[t4, i5]
+                if t5 < 0:
+                    break
+                g3 = g2 - _d(D, m, s, big, t4, t5)
+                if g3 <= eps:
+                    break
+                if t5 == suc4 or t5 == pre4 or t5 == t1 or _in_chain(xs, nx, t4, t5):
+                    continue
+                if x4 == 1 and not _between(pos, N, t2, t5, t3, fw):
+                    continue
+                n5 += 1
+                if n5 > breadth:
+                    break
+                p5 = pos[t5]
+                for x6 in range(1 + x4):
+                    if x4 == 0:
+                        inside = _between(pos, N, t2, t5, t4, fw)
+                        case = 1 if inside else 2
+                        t6 = t[(p5 + step) % N] if inside else t[(p5 + back) % N]
+                    else:
+                        case = 5 + x6
+                        t6 = t[(p5 + step) % N] if x6 == 0 else t[(p5 + back) % N]
+                    if t6 == t1 or _in_chain(ys, ny, t5, t6):
+                        continue
+                    G4 = g3 + _d(D, m, s, big, t5, t6)
+                    gain = G4 - _d(D, m, s, big, t6, t1)
+                    if gain > eps:
+                        best[0] = t3
+                        best[1] = t4
+                        best[2] = t5
+                        best[3] = t6
+                        best[4] = case
+                        return 1, gain
+                    if G4 > bestG4:
+                        bestG4 = G4
+                        found = 1
+                        best[0] = t3
+                        best[1] = t4
+                        best[2] = t5
+                        best[3] = t6
+                        best[4] = case
+    if found:
+        return 2, bestG4
+    return 0, 0.0
+
+
+LK_DEPTH = 10
+"""3-opt steps in one Lin-Kernighan chain at most (a 30-opt move)."""
+LK_BREADTH = 5
+"""t3 and t5 candidates tried per step (each after the gain criterion)."""
+
+
+@njit(cache=True)
+def lk_workspace(depth, breadth):
+    """The buffers of ``_lk_at`` (allocated once per search, not per move): the flip
+    journal, the chain's removed and added edges, the step's best move and the shape."""
+    return (np.empty(4 * 3 * depth + 4, np.int64), np.empty(6 * depth + 2, np.int64),
+            np.empty(4 * depth + 2, np.int64), np.empty(5, np.int64),
+            np.array([depth, breadth], np.int64))
+
+
+@njit(cache=True)
+def _lk_at(D, m, s, big, t, pos, nb, t1, eps, ws, touched):
+    """A Lin-Kernighan move from node t1, both tour directions: a chain of sequential
+    3-opt steps (``_step3``, each evaluated before it is applied). The first step that
+    closes with a gain is applied and ends the move; otherwise the step of largest open
+    gain is applied, its closing edge (t6, t1) removed again by the next step from t2 = t6
+    (LK's depth), up to ``depth`` steps while the open gain stays positive; a chain that
+    never closes with a gain is undone from the journal. Returns (gain, nodes touched);
+    gain 0: the tour is unchanged."""
+    N = t.shape[0]
+    jr, xs, ys, best, shape = ws
+    depth = shape[0]
+    breadth = shape[1]
+    for k in range(2):
+        t2 = t[(pos[t1] + (1 if k == 0 else N - 1)) % N]
+        G0 = _d(D, m, s, big, t1, t2)
+        nj = 0
+        nx = 0
+        ny = 0
+        nt = 1
+        touched[0] = t1
+        for _ in range(depth):
+            status, g = _step3(D, m, s, big, t, pos, nb, t1, t2, G0, eps, breadth, xs, nx,
+                               ys, ny, best)
+            if status == 0:
+                break
+            t3 = best[0]
+            t4 = best[1]
+            t5 = best[2]
+            t6 = best[3]
+            case = best[4]
+            nj = _make3(t, pos, N, t1, t2, t3, t4, t5, t6, case, jr, nj)
+            touched[nt] = t2
+            touched[nt + 1] = t3
+            touched[nt + 2] = t4
+            nt += 3
+            if case != 0:
+                touched[nt] = t5
+                touched[nt + 1] = t6
+                nt += 2
+            if status == 1:
+                return g, nt
+            xs[2 * nx] = t1
+            xs[2 * nx + 1] = t2
+            xs[2 * nx + 2] = t3
+            xs[2 * nx + 3] = t4
+            xs[2 * nx + 4] = t5
+            xs[2 * nx + 5] = t6
+            nx += 3
+            ys[2 * ny] = t2
+            ys[2 * ny + 1] = t3
+            ys[2 * ny + 2] = t4
+            ys[2 * ny + 3] = t5
+            ny += 2
+            t2 = t6
+            G0 = g
+        _undo(t, pos, N, jr, nj, 0)
+    return 0.0, 0
+
+
+@njit(cache=True)
+def _queue_search(D, m, s, big, t, pos, nb, queue, qstate, inq, use2, useor, uselk, scan_all,
+                  prune, eps, max_seg, sweep, max_pops, ws):
+    """The queue search behind ``local_search`` and ``lk_search`` (``uselk``: the
+    Lin-Kernighan move where 2-opt and Or-opt find nothing; ``ws`` its buffers)."""
+    N = t.shape[0]
+    touched = np.empty(max(6, 1 + 5 * ws[4][0]), np.int64)
     head = qstate[0]
     count = qstate[1]
     moved = qstate[2] != 0
@@ -259,6 +495,8 @@ def local_search(D, m, s, big, t, pos, nb, queue, qstate, inq, use2, useor, scan
         if g == 0.0 and useor:
             g = _or_at(D, m, s, big, t, pos, nb, a, scan_all, prune, eps, max_seg, touched)
             nt = 6
+        if g == 0.0 and uselk and N >= 8:
+            g, nt = _lk_at(D, m, s, big, t, pos, nb, a, eps, ws, touched)
         if g > 0.0:
             gain += g
             moved = True
@@ -275,15 +513,39 @@ def local_search(D, m, s, big, t, pos, nb, queue, qstate, inq, use2, useor, scan
 
 
 @njit(cache=True)
-def _double_bridge(D, m, s, big, t, pos, seg, buf, touched, rng):
-    """Segment-local double bridge: a B C e -> a C B e with B, C of 1..seg nodes from a
-    random position (the non-sequential 4-opt move 2-opt and Or-opt cannot undo).
-    Returns the change of length; the six nodes whose edges changed go to ``touched``."""
+def local_search(D, m, s, big, t, pos, nb, queue, qstate, inq, use2, useor, scan_all, prune,
+                 eps, max_seg, sweep, max_pops):
+    """First-improvement local search over the queue of active nodes (don't-look bits).
+
+    ``queue`` (N,) is a ring buffer, ``qstate`` = [head, count, moved] and ``inq`` (N,)
+    its membership flags; all three are kept between calls, so a call stopped after
+    ``max_pops`` pops resumes where it stopped. With ``sweep``, an empty queue after any
+    move is refilled with every node, so that the end is a true local optimum of the
+    moves searched. Returns (finished, gain): gain = length removed by the moves made.
+    """
+    ws = lk_workspace(1, 1)
+    off = use2 and not use2  # a run-time False: one compiled _queue_search for all callers
+    return _queue_search(D, m, s, big, t, pos, nb, queue, qstate, inq, use2, useor, off,
+                         scan_all, prune, eps, max_seg, sweep, max_pops, ws)
+
+
+@njit(cache=True)
+def lk_search(D, m, s, big, t, pos, nb, queue, qstate, inq, eps, max_seg, max_pops, ws):
+    """``local_search`` with 2-opt, Or-opt and the Lin-Kernighan move (``_lk_at``) over
+    neighbour lists, from the nodes in the queue (no sweep). Returns (finished, gain)."""
+    yes = max_seg >= 0
+    no = not yes
+    return _queue_search(D, m, s, big, t, pos, nb, queue, qstate, inq, yes, yes, yes, no, yes,
+                         eps, max_seg, no, max_pops, ws)
+
+
+@njit(cache=True)
+def _bridge(D, m, s, big, t, pos, i, l1, l2, buf, touched):
+    """The double bridge a B C e -> a C B e with a at position i, B the next l1 nodes and
+    C the l2 after them (the non-sequential 4-opt move 2-opt, Or-opt and the sequential
+    LK steps cannot undo). Returns the change of length; the six nodes whose edges
+    changed go to ``touched``."""
     N = t.shape[0]
-    i = rng.integers(0, N)
-    lim = max(1, min(seg, (N - 2) // 2))
-    l1 = rng.integers(1, lim + 1)
-    l2 = rng.integers(1, lim + 1)
     a = t[i]
     b1 = t[(i + 1) % N]
     bl = t[(i + l1) % N]
@@ -311,26 +573,92 @@ def _double_bridge(D, m, s, big, t, pos, seg, buf, touched, rng):
 
 
 @njit(cache=True)
+def _double_bridge(D, m, s, big, t, pos, seg, buf, touched, rng):
+    """Segment-local double bridge (``_bridge``) with B, C of 1..seg nodes from a random
+    position."""
+    N = t.shape[0]
+    i = rng.integers(0, N)
+    lim = max(1, min(seg, (N - 2) // 2))
+    l1 = rng.integers(1, lim + 1)
+    l2 = rng.integers(1, lim + 1)
+    return _bridge(D, m, s, big, t, pos, i, l1, l2, buf, touched)
+
+
+NEAR_TRIES = 8
+"""Draws of ``_near_bridge`` before it falls back to the segment-local double bridge."""
+
+
+@njit(cache=True)
+def _near_bridge(D, m, s, big, t, pos, nb, seg, buf, touched, rng):
+    """Double bridge among near nodes: from a random node a (b its successor), C begins at
+    a random neighbour c1 of a and ends at a random neighbour cl of b, so that two of the
+    three new edges, (a, c1) and (cl, b), are candidate edges (a short kick that the
+    local search can build on, where a random one is mostly undone). The segments may be
+    long (O(N) to move, like the tour's restore). Falls back to ``_double_bridge`` after
+    ``NEAR_TRIES`` draws that give no valid segments."""
+    N = t.shape[0]
+    K = nb.shape[1]
+    if K > 0 and N >= 8:
+        for _ in range(NEAR_TRIES):
+            i = rng.integers(0, N)
+            a = t[i]
+            b = t[(i + 1) % N]
+            c1 = nb[a, rng.integers(0, K)]
+            cl = nb[b, rng.integers(0, K)]
+            if c1 < 0 or cl < 0:
+                continue
+            l1 = (pos[c1] - i) % N - 1
+            l2 = (pos[cl] - pos[c1]) % N + 1
+            if l1 >= 1 and l1 + l2 + 2 <= N:
+                return _bridge(D, m, s, big, t, pos, i, l1, l2, buf, touched)
+    return _double_bridge(D, m, s, big, t, pos, seg, buf, touched, rng)
+
+
+@njit(cache=True)
 def ils_run(D, m, s, big, t, pos, nb, queue, qstate, inq, best_t, fstate, istate, eps,
-            max_seg, seg, kicks, stall, max_pops, rng):
+            max_seg, seg, kicks, stall, max_pops, uselk, rng):
     """Up to ``kicks`` kicks of the iterated local search from the current tour ``t``
-    (a local optimum, equal to ``best_t``): double bridge, local search on the touched
-    nodes, keep the kicked tour when it is no longer than the best (sideways moves
-    accepted), else restore the best. ``fstate`` = [best length, current length],
-    ``istate`` = [kicks since the last improvement, kicks done, stopped] carry over between
-    calls; stopped = 1 after ``stall`` kicks without improvement or an unfinished local
-    search. Returns the kicks done in this call."""
+    (equal to ``best_t``): with ``uselk``, on the first call the Lin-Kernighan search
+    (``lk_search``) from every node; then per kick a double bridge (with ``uselk`` every
+    other one among near nodes, ``_near_bridge``: on 1000 uniform points and TSPLIB
+    ch130-a280 the two kinds alternated beat either alone), the local search (2-opt +
+    Or-opt, with ``uselk`` also the Lin-Kernighan move) on the touched nodes,
+    keep the kicked tour when it is no longer than the best (sideways moves accepted),
+    else restore the best. ``fstate`` = [best length, current length], ``istate`` =
+    [kicks since the last improvement, kicks done, stopped] carry over between calls;
+    stopped = 1 after ``stall`` kicks without improvement or an unfinished local search.
+    Returns the kicks done in this call."""
     N = t.shape[0]
     touched = np.empty(6, np.int64)
-    buf = np.empty(2 * seg + 2, np.int64)
+    buf = np.empty(max(2 * seg + 2, N), np.int64)
+    ws = lk_workspace(LK_DEPTH, LK_BREADTH)
+    yes = kicks >= 0  # run-time booleans, not literals: one compiled search for all callers
+    no = not yes
     best = fstate[0]
     since = istate[0]
     done = 0
-    yes = kicks >= 0  # run-time booleans, not literals: one compiled local_search for all callers
-    no = not yes
+    if uselk and istate[1] == 0 and kicks > 0:
+        for x in range(N):
+            queue[x] = x
+            inq[x] = True
+        qstate[0] = 0
+        qstate[1] = N
+        qstate[2] = 0
+        finished, gain = lk_search(D, m, s, big, t, pos, nb, queue, qstate, inq, eps, max_seg,
+                                   max_pops, ws)
+        best -= gain
+        best_t[:] = t
+        if not finished:
+            for x in range(N):
+                inq[x] = False
+            istate[2] = 1
+            kicks = 0
     while done < kicks:
         done += 1
-        delta = _double_bridge(D, m, s, big, t, pos, seg, buf, touched, rng)
+        if uselk and done % 2 == 1:  # alternate: near nodes, then segment-local
+            delta = _near_bridge(D, m, s, big, t, pos, nb, seg, buf, touched, rng)
+        else:
+            delta = _double_bridge(D, m, s, big, t, pos, seg, buf, touched, rng)
         qstate[0] = 0
         qstate[1] = 0
         qstate[2] = 0
@@ -340,8 +668,8 @@ def ils_run(D, m, s, big, t, pos, nb, queue, qstate, inq, best_t, fstate, istate
                 inq[x] = True
                 queue[qstate[1]] = x
                 qstate[1] += 1
-        finished, gain = local_search(D, m, s, big, t, pos, nb, queue, qstate, inq, yes, yes,
-                                      no, yes, eps, max_seg, no, max_pops)
+        finished, gain = _queue_search(D, m, s, big, t, pos, nb, queue, qstate, inq, yes, yes,
+                                       uselk, no, yes, eps, max_seg, no, max_pops, ws)
         cur = best + delta - gain
         if cur < best - eps:
             best = cur
@@ -539,5 +867,6 @@ def warm_up() -> None:
     local_search(D, 12, -1, 0.0, t, pos, nb, queue, qstate, inq, True, True, False, True, 1e-12, 3,
                  True, 10000)
     c = tour_cost(D, 12, -1, 0.0, t)
-    ils_run(D, 12, -1, 0.0, t, pos, nb, queue, qstate, inq, t.copy(), np.array([c, c]),
-            np.zeros(3, np.int64), 1e-12, 3, 30, 5, 5, 10000, rng)
+    for uselk in (False, True):
+        ils_run(D, 12, -1, 0.0, t, pos, nb, queue, qstate, inq, t.copy(), np.array([c, c]),
+                np.zeros(3, np.int64), 1e-12, 3, 30, 5, 5, 10000, uselk, rng)

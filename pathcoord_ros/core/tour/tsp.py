@@ -12,10 +12,12 @@ robot (few valid permutations, long tours), so the default pipeline here is
 2. ``repair_assignment``: the best permutation under the final outputs V (a linear
    assignment), so the decoded order is always valid; whether the raw state already was
    a strict permutation is reported;
-3. ``polish``: local search (2-opt, Or-opt) and, by default ('or3'), an iterated local
-   search with segment-local double-bridge kicks (the non-sequential 4-opt move that 2-opt
-   and Or-opt cannot undo), compiled (``localsearch.py``) over k-nearest neighbour lists
-   with don't-look bits, finishing with a sweep over all nodes.
+3. ``polish``: local search (2-opt, Or-opt) and, by default ('lk'), an iterated local
+   search with the Lin-Kernighan move (sequential 3-opt steps evaluated before they are
+   applied) and double-bridge kicks (the non-sequential 4-opt move those moves cannot
+   undo; segment-local and among near nodes, alternated), compiled (``localsearch.py``)
+   over k-nearest neighbour lists with don't-look bits, finishing with a sweep over all
+   nodes ('or3': the same without the Lin-Kernighan move, segment-local kicks).
 
 ``solve_tsp`` reports what every stage contributed (``TSPResult.stages``). Other solvers
 are options (``tsp.solver``): 'held_karp' (exact dynamic programme, m <= 13) and 'nearest'
@@ -498,13 +500,14 @@ def default_kicks(m: int) -> tuple[int, int]:
 
 
 def _ils(st: _Search, stop: Termination, seed: int, kicks: int, stall: int,
-         seg: int = 30, info: dict[str, Any] | None = None) -> None:
+         seg: int = 30, info: dict[str, Any] | None = None, lk: bool = False) -> None:
     """Iterated local search on ``st``: 2-opt + Or-opt to a local optimum, then kicks
     (segment-local double bridge + local search on the touched nodes; a kicked tour is kept
     when it is no longer than the best, else undone) in batches between deadline checks;
     stops after ``kicks`` kicks, ``stall`` kicks without improvement or at the deadline.
     Ends with a sweep over every node (2-opt exact, Or-opt by the gain criterion), so the
-    result is a true local optimum. ``info`` receives kicks done and whether it finished."""
+    result is a true local optimum. ``info`` receives kicks done and whether it finished.
+    ``lk``: the Lin-Kernighan move too, from every node first and after every kick."""
     done = 0
     finished = st.run(True, True, stop)
     if finished and st.N >= 8:
@@ -523,7 +526,7 @@ def _ils(st: _Search, stop: Termination, seed: int, kicks: int, stall: int,
             n = int(min(batch, kicks - istate[1]))
             t0 = time.perf_counter()
             ils_run(st.W, st.m, st.s, st.big, st.t, st.pos, st.nb, st.queue, st.qstate, st.inq,
-                    best_t, fstate, istate, st.eps, 3, seg, n, stall, max_pops, rng)
+                    best_t, fstate, istate, st.eps, 3, seg, n, stall, max_pops, lk, rng)
             dt = time.perf_counter() - t0
             if dt < 0.02:  # aim at ~50 ms between deadline checks
                 batch = min(batch * 2, 1 << 16)
@@ -538,12 +541,13 @@ def _ils(st: _Search, stop: Termination, seed: int, kicks: int, stall: int,
         info["finished"] = finished
 
 
-def polish(D: np.ndarray, order: Sequence[int], method: str = "or3",
+def polish(D: np.ndarray, order: Sequence[int], method: str = "lk",
            stop: Termination = NEVER, seed: int = 0, *, kicks: int | None = None,
            stall: int | None = None, open_tour: bool = False, first: int | None = None,
            neighbours: int | None = None, info: dict[str, Any] | None = None) -> list[int]:
     """Improve a tour by local search: 'none', '2opt', 'oropt' (2-opt + Or-opt to a joint
-    local optimum) or 'or3' (2-opt + Or-opt + double-bridge kicks, iterated local search).
+    local optimum), 'or3' (2-opt + Or-opt + double-bridge kicks, iterated local search) or
+    'lk' (the same with the Lin-Kernighan move; the default).
 
     Compiled (``localsearch.py``), over ``neighbours`` nearest neighbours per node
     (default ``DEFAULT_NEIGHBOURS``) with a final sweep over all nodes. ``open_tour``:
@@ -593,9 +597,31 @@ def _polish_or3(st: _Search, stop: Termination, seed: int, kicks: int | None, st
     _ils(st, stop, seed, k0 if kicks is None else kicks, s0 if stall is None else stall, info=info)
 
 
+def lk_kicks(m: int) -> tuple[int, int]:
+    """ILS budget (kicks, stall) of 'lk' for m nodes: a kick and its Lin-Kernighan search
+    cost about 0.1 ms at the sizes measured, so the budget grows slowly with m: 6 m + 6000
+    kicks (7680 at a280, 12000 at 1000, 24000 at 3000), and 'or3''s stall (30 m kicks
+    without improvement) ends small instances early. Measured (bench/lk_side.py, from the
+    greedy tour): TSPLIB ch130-a280 optimal for seeds 0-4; 1000 uniform points x1.0003-
+    1.0006 of LKH-3 for seeds 0-2, as with 16000 kicks."""
+    kicks = int(min(100000, 6 * m + 6000))
+    stall = int(min(30000, max(300, 30 * m)))
+    return kicks, stall
+
+
+def _polish_lk(st: _Search, stop: Termination, seed: int, kicks: int | None, stall: int | None,
+               info: dict[str, Any] | None) -> None:
+    """The iterated local search with the Lin-Kernighan move (``lk_search``: sequential
+    3-opt steps evaluated before they are applied) and double bridges among near nodes."""
+    k0, s0 = lk_kicks(st.m)
+    _ils(st, stop, seed, k0 if kicks is None else kicks, s0 if stall is None else stall, info=info,
+         lk=True)
+
+
 #: The polish methods (``tsp.polish``) by name.
 POLISHERS: dict[str, Callable[..., None]] = {
     "none": _polish_none, "2opt": _polish_2opt, "oropt": _polish_oropt, "or3": _polish_or3,
+    "lk": _polish_lk,
 }
 POLISH_METHODS = tuple(POLISHERS)
 
@@ -750,7 +776,7 @@ class TSPConfig(Config):
 
     SECTION = "tsp"
     solver: str = "hopfield"
-    polish: str = "or3"
+    polish: str = "lk"
     exact_below: int = 0
     hopfield_max_goals: int = 400
     hopfield_max_time: float = 1.0
