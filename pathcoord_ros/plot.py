@@ -62,6 +62,23 @@ def _hull_2d(points: np.ndarray) -> np.ndarray:
     return np.array(lower[:-1] + upper[:-1])
 
 
+def _straight_pairs(result: Mapping[str, Any], goals: np.ndarray, skip: set[tuple[int, int]],
+                    max_goals: int = 200) -> list[np.ndarray]:
+    """The computed straight legs (a computed pair with a length and no path in
+    ``pair_paths`` is the segment between its goals), for plans of at most ``max_goals``
+    goals (beyond, thousands of segments only hide the tour)."""
+    comp, lengths = result.get("pair_computed"), result.get("pair_lengths")
+    n = len(goals)
+    if comp is None or lengths is None or n > max_goals:
+        return []
+    out = []
+    for i in range(n):
+        for j in range(i + 1, n):
+            if comp[i][j] and lengths[i][j] is not None and (i, j) not in skip:
+                out.append(goals[[i, j]])
+    return out
+
+
 def _as_points(value: Any) -> np.ndarray | None:
     """``value`` as an (m, 3) float array, or None when absent/empty/malformed."""
     if value is None:
@@ -130,19 +147,23 @@ def _tours(result: Mapping[str, Any], start: np.ndarray | None) -> list[dict[str
              "length": result.get("tour_length")}]
 
 
-def _other_paths(result: Mapping[str, Any], order: list[int], has_start: bool) -> list[np.ndarray]:
-    """The pairwise paths of the result that are no leg of the tour."""
+def _other_paths(result: Mapping[str, Any], order: list[int], has_start: bool,
+                 goals: np.ndarray) -> list[np.ndarray]:
+    """The pairwise paths of the result that are no leg of the tour (the straight ones,
+    which the result does not list, from its goals)."""
     on_tour = _tour_pairs(order, has_start, bool(result.get("open", False)))
     out: list[np.ndarray] = []
+    drawn: set[tuple[int, int]] = set()
     for key, pts in sorted((result.get("pair_paths") or {}).items()):
         try:
             i, j = (int(t) for t in str(key).split("-"))
         except ValueError:
             continue
         arr = _as_points(pts)
+        drawn.add((min(i, j), max(i, j)))
         if arr is not None and (min(i, j), max(i, j)) not in on_tour:
             out.append(arr)
-    return out
+    return out + _straight_pairs(result, goals, drawn | on_tour)
 
 
 def _draw_obstacles(mpl: dict[str, Any], ax3: Any, ax2: Any, meshes: list, legend: list) -> None:
@@ -311,7 +332,7 @@ def plot_plan(result: Mapping[str, Any], scene: Any, out_png: str, title: str | 
     if start is None and scene is not None and getattr(scene, "start", None) is not None:
         start = _as_points([scene.start])
     tours = _tours(result, start)
-    others = [] if result.get("robot_tours") else _other_paths(result, tours[0]["order"], start is not None)
+    others = [] if result.get("robot_tours") else _other_paths(result, tours[0]["order"], start is not None, goals)
     meshes = _obstacle_meshes(scene) if scene is not None else []
     clouds = [goals] + [c for t in tours for c in (t["start"], t["path"]) if c is not None]
     clouds += [m[1] for m in meshes if len(m[1])]

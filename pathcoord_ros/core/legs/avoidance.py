@@ -20,6 +20,7 @@ from __future__ import annotations
 import itertools
 import time
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numba import njit
@@ -28,6 +29,7 @@ from ..base.config import Config
 from ..base.params import Params
 from ..base.termination import NEVER, Termination
 from ..world.world import World
+from .certificate import certify
 from .mga import BatchEvaluator, MGAConfig, ModifiedGA, PairProblem, PathEvaluator, guide_keys
 from .rca import RCAConfig, rca_batch
 from .vgraph import GraphPath, VGraphConfig, VisibilityGraph
@@ -36,11 +38,18 @@ from .vgraph import GraphPath, VGraphConfig, VisibilityGraph
 @dataclass(frozen=True)
 class AvoidanceConfig(Config):
     """How a blocked leg's edges are selected: ``method`` 'mga' (the paper's) or
-    'exhaustive' (every subset up to ``exhaustive_max_edges`` edges)."""
+    'exhaustive' (every subset up to ``exhaustive_max_edges`` edges); ``repair_rounds``:
+    edges inserted where a seed's path cuts an obstacle (:func:`repair_orders`);
+    ``certify``: every leg gets a certified lower bound (:mod:`.certificate`), refined up
+    to ``certify_rounds`` times until it is within ``certify_gap`` of the leg's length."""
 
     SECTION = "pairwise"
     method: str = "mga"
     exhaustive_max_edges: int = 3
+    repair_rounds: int = 4
+    certify: bool = False
+    certify_gap: float = 1e-3
+    certify_rounds: int = 8
 
 
 @dataclass
@@ -59,6 +68,25 @@ class PairPath:
     evaluations: int = 0
     graph_length: float | None = None   # the seeding visibility-graph path's length
     time_s: float = 0.0
+    lower_bound: float | None = None    # certified: no collision-free path is shorter (None: not certified)
+
+    @property
+    def gap_bound(self) -> float | None:
+        """How much longer than the shortest path this leg can be at most (``length -
+        lower_bound``, 0 for a straight leg; None where no lower bound was certified)."""
+        if self.method == "straight":
+            return 0.0
+        if self.lower_bound is None or not np.isfinite(self.length):
+            return None
+        return max(float(self.length - self.lower_bound), 0.0)
+
+    def record(self) -> dict[str, Any]:
+        """The leg as its JSON record: length, method, bends, and the certificate."""
+        ok = bool(np.isfinite(self.length))
+        return {"length": float(self.length) if ok else None, "method": self.method,
+                "bends": 0 if self.points is None else max(len(self.points) - 2, 0),
+                "lower_bound": None if self.lower_bound is None else float(self.lower_bound),
+                "gap_bound": self.gap_bound}
 
 
 def edge_labels(world: World, ids: np.ndarray) -> list[str]:
@@ -147,19 +175,22 @@ def seed_edges_t(world: World, graph: VisibilityGraph, gp: GraphPath) -> tuple[l
 
 def _vertex_edge_csr(world: World) -> tuple[np.ndarray, np.ndarray]:
     """``world.vertex_edges`` as CSR arrays ``(ptr, idx)``, built once per world."""
-    csr = world.__dict__.get("_vertex_edge_csr")
-    if csr is None:
-        ve = world.vertex_edges
+
+    def make(w: World) -> tuple[np.ndarray, np.ndarray]:
+        ve = w.vertex_edges
         ptr = np.r_[0, np.cumsum([len(x) for x in ve])].astype(np.int64)
         idx = np.concatenate(ve).astype(np.int64) if len(ve) and ptr[-1] else np.zeros(0, np.int64)
-        csr = world.__dict__["_vertex_edge_csr"] = (ptr, idx)
-    return csr
+        return ptr, idx
+
+    return world.derive("vertex_edge_csr", make)
 
 
-def seed_sequences(world: World, graph: VisibilityGraph, paths: list[GraphPath]
+def seed_sequences(world: World, graph: VisibilityGraph | None, paths: list[GraphPath]
                    ) -> list[tuple[np.ndarray, np.ndarray]]:
     """Per graph path, the obstacle edges it bends on in order and each edge's parameter t
-    at the graph node (0/1 at a vertex); all paths in one batch.
+    at the graph node (0/1 at a vertex); all paths in one batch. The nodes' edges,
+    parameters and vertices come with the paths (their graphs may differ) or, for paths
+    without them, from ``graph``.
 
     An edge sample lies on its edge. At a vertex v the path could slide along any incident
     edge; it is taken along the edge d that shortens it fastest: the derivative of
@@ -179,9 +210,14 @@ def seed_sequences(world: World, graph: VisibilityGraph, paths: list[GraphPath]
     all_pts = np.concatenate([gp.points for gp in paths])
     node = np.concatenate([gp.nodes for gp in paths]).astype(np.int64)[pos]
     cur, prev, nxt = all_pts[pos], all_pts[pos - 1], all_pts[pos + 1]
-    e = np.asarray(graph.node_edge)[node].copy()
-    t = np.asarray(graph.node_t)[node].copy()
-    v = np.asarray(graph.node_vertex)[node]
+    if all(gp.edge is not None for gp in paths):
+        e = np.concatenate([gp.edge for gp in paths]).astype(np.int64)[pos]
+        t = np.concatenate([gp.t for gp in paths])[pos]
+        v = np.concatenate([gp.vertex for gp in paths]).astype(np.int64)[pos]
+    else:
+        e = np.asarray(graph.node_edge)[node].copy()
+        t = np.asarray(graph.node_t)[node].copy()
+        v = np.asarray(graph.node_vertex)[node]
     at_v = np.flatnonzero((e < 0) & (v >= 0))
     if len(at_v):
         ptr, idx = _vertex_edge_csr(world)
@@ -271,6 +307,74 @@ def feasible_descent(world: World, starts: np.ndarray, goals: np.ndarray, seqs: 
     return out
 
 
+def _obstacle_edges(world: World) -> np.ndarray:
+    """(n + 1,) CSR starts of every obstacle's edges in the world's edge arrays (the edges
+    are stored obstacle by obstacle, clipped pieces too)."""
+    return world.derive("obstacle_edge_starts", lambda w: np.searchsorted(
+        np.asarray(w.edge_owner), np.arange(w.n_obstacles + 1)).astype(np.int64))
+
+
+def repair_orders(world: World, evaluator: BatchEvaluator, starts: np.ndarray, goals: np.ndarray,
+                  seqs: list[np.ndarray], ts: list[np.ndarray], rounds: int = 4
+                  ) -> list[tuple[float, np.ndarray, np.ndarray] | None]:
+    """Repair edge sequences whose RCA path enters an obstacle: where a segment of the path
+    cuts obstacle O, the edge of O with the shortest one-bend detour between that
+    segment's ends is inserted there (the path must go around O, over one of its edges),
+    and the sequence is compensated again; up to ``rounds`` times. The active-set step an
+    edge sequence chosen on a coarse graph lacks: the shortest path often grazes an edge
+    the graph's route passed at a sample (all batched: one RCA call and one collision
+    call per round). Returns per sequence ``(length, global edge ids, t)`` of its first
+    collision-free repair, or None."""
+    out: list[tuple[float, np.ndarray, np.ndarray] | None] = [None] * len(seqs)
+    todo = list(range(len(seqs)))
+    cur = [np.asarray(q, dtype=np.int64) for q in seqs]
+    tcur = [np.asarray(t, dtype=float) for t in ts]
+    est = _obstacle_edges(world)
+    ea_all = np.asarray(world.edge_a, dtype=float)
+    eb_all = np.asarray(world.edge_b, dtype=float)
+    for _ in range(rounds):
+        if not todo:
+            break
+        nxt = []
+        for r in todo:
+            pts = np.vstack([starts[r], ea_all[cur[r]] + tcur[r][:, None] * (eb_all[cur[r]] - ea_all[cur[r]]),
+                             goals[r]])
+            hit = world.segment_blockers(pts[:-1], pts[1:])
+            ins: list[tuple[int, int]] = []
+            for k in np.flatnonzero(hit >= 0):
+                o = int(hit[k])
+                e0, e1 = int(est[o]), int(est[o + 1])
+                if e1 <= e0:
+                    continue
+                d = _ellipse_sums(ea_all[e0:e1], eb_all[e0:e1], pts[k], pts[k + 1], np.empty(e1 - e0))
+                # the segment's own end edges are no detour (a point on one is its own minimum)
+                ends = cur[r][max(k - 1, 0):k + 1]
+                ends = ends[(ends >= e0) & (ends < e1)] - e0
+                d[ends] = np.inf
+                if np.isfinite(d).any():
+                    ins.append((k, e0 + int(np.argmin(d))))
+            if not ins:
+                continue
+            sq = cur[r].tolist()
+            for k, e in sorted(ins, reverse=True):
+                sq.insert(k, e)
+            cur[r] = np.asarray(sq, dtype=np.int64)
+            nxt.append(r)
+        if not nxt:
+            break
+        items = [(PairProblem(world, starts[r], goals[r], cur[r], np.zeros(len(cur[r]))), np.arange(len(cur[r])))
+                 for r in nxt]
+        lens, coll, tt = evaluator.evaluate_orders(items)
+        todo = []
+        for x, r in enumerate(nxt):
+            tcur[r] = tt[x]
+            if coll[x] == 0 and np.isfinite(lens[x]):
+                out[r] = (float(lens[x]), cur[r], tt[x])
+            else:
+                todo.append(r)
+    return out
+
+
 def exhaustive_search(evaluator: PathEvaluator, max_edges: int, chunk: int = 4096) -> tuple[np.ndarray, bool]:
     """Best chromosome over all subsets of at most ``max_edges`` candidate edges."""
     C = evaluator.n_candidates
@@ -310,6 +414,9 @@ class _PairWork:
     j: int
     p: np.ndarray
     q: np.ndarray
+    graph: VisibilityGraph | None = None                    # its seeding graph, where the leg's points are
+    gi: int = 0                                             # ... points gi and gj
+    gj: int = 1
     graph_path: GraphPath | None = None
     seqs: list[np.ndarray] = field(default_factory=list)   # seed sequences, global edge ids
     explicit: tuple[float, np.ndarray, np.ndarray] | None = None   # best seed: (length, global ids, t)
@@ -321,6 +428,7 @@ class _PairWork:
     generations: int = 0
     found_generation: int = 0
     best: tuple[float, np.ndarray, tuple[int, ...], str] | None = None   # (length, points, edges, method)
+    lower_bound: float | None = None                        # certified (pairwise.certify)
 
 
 def _deadline(stop: Termination, w: _PairWork, stage: str) -> None:
@@ -353,11 +461,11 @@ def _seeds(st: _Stages, work: list[_PairWork]) -> None:
     vias_of: list[list[GraphPath]] = []
     for w in work:
         _deadline(st.stop, w, "seeding")
-        vias = st.graph.via_paths(w.i, w.j, slack=st.vgraph.via_slack, max_paths=st.vgraph.via_paths)
+        vias = w.graph.via_paths(w.gi, w.gj, slack=st.vgraph.via_slack, max_paths=st.vgraph.via_paths)
         w.graph_path = vias[0] if vias else None
         vias_of.append(vias)
     flat = [v for vias in vias_of for v in vias]
-    seqs = iter(seed_sequences(world, st.graph, flat))
+    seqs = iter(seed_sequences(world, None, flat))
     items: list[tuple[PairProblem, np.ndarray]] = []
     owners: list[_PairWork] = []
     all_ids = np.arange(n_edges)
@@ -377,14 +485,24 @@ def _seeds(st: _Stages, work: list[_PairWork]) -> None:
                 w.seqs.append(sq)
                 items.append((whole, sq))
                 owners.append(w)
-    # compensated in chunks, so that a deadline is noticed between them
+    # compensated in chunks, so that a deadline is noticed between them; a seed whose path
+    # cuts an obstacle is repaired (repair_orders)
     for c0 in range(0, len(items), 2048):
         _deadline(st.stop, owners[c0], "seeding")
-        lens, coll, ts = st.loose.evaluate_orders(items[c0:c0 + 2048])
+        part = items[c0:c0 + 2048]
+        lens, coll, ts = st.loose.evaluate_orders(part)
+        bad = [r for r in range(len(lens)) if coll[r] != 0] if st.avoid.repair_rounds else []
+        fixed = repair_orders(world, st.loose, np.array([owners[c0 + r].p for r in bad]).reshape(-1, 3),
+                              np.array([owners[c0 + r].q for r in bad]).reshape(-1, 3),
+                              [part[r][1] for r in bad], [ts[r] for r in bad], st.avoid.repair_rounds)
+        found = {r: f for r, f in zip(bad, fixed) if f is not None}
         for r in range(len(lens)):
             w = owners[c0 + r]
-            if coll[r] == 0 and (w.explicit is None or lens[r] < w.explicit[0]):
-                w.explicit = (float(lens[r]), items[c0 + r][1], ts[r])
+            cand = (float(lens[r]), part[r][1], ts[r]) if coll[r] == 0 else found.get(r)
+            if cand is not None and (w.explicit is None or cand[0] < w.explicit[0]):
+                if coll[r] != 0:
+                    w.seqs.append(cand[1])          # the repaired sequence seeds the MGA too
+                w.explicit = cand
 
 
 def _candidates(st: _Stages, work: list[_PairWork]) -> None:
@@ -467,17 +585,22 @@ def _final(st: _Stages, work: list[_PairWork]) -> None:
         if w.bits is not None and w.bits.any():
             items.append((w.problem, w.problem.decode(w.bits)))
             own.append((w, method))
+            if st.tight.decoding == "best" and method == "mga":    # the chromosome's other decoding
+                alt = w.problem.decode_insertion(w.bits)
+                if not np.array_equal(alt, items[-1][1]):
+                    items.append((w.problem, alt))
+                    own.append((w, method))
         if w.explicit is not None:
             whole = PairProblem(st.world, w.p, w.q, w.explicit[1], np.zeros(len(w.explicit[1])))
             items.append((whole, np.arange(len(w.explicit[1]))))
             own.append((w, "seed"))
-    lens, coll, ts = st.tight.evaluate_orders(items)
+    lens, coll, _, paths = st.tight.evaluate_paths(items)
     for r, (w, how) in enumerate(own):
         if coll[r] != 0 or not np.isfinite(lens[r]):
             continue
         pr, order = items[r]
         if w.best is None or lens[r] < w.best[0] * (1 - 1e-12):
-            w.best = (float(lens[r]), pr.points(order, ts[r]), tuple(int(g) for g in pr.cand_ids[order]), how)
+            w.best = (float(lens[r]), paths[r], tuple(int(g) for g in pr.cand_ids[order]), how)
 
 
 def _descent(st: _Stages, work: list[_PairWork]) -> None:
@@ -487,7 +610,7 @@ def _descent(st: _Stages, work: list[_PairWork]) -> None:
     if not lag:
         return
     _deadline(st.stop, lag[0], "feasible descent")
-    got = seed_sequences(st.world, st.graph, [w.graph_path for w in lag])
+    got = seed_sequences(st.world, None, [w.graph_path for w in lag])
     keep = [k for k, (sq, _) in enumerate(got) if len(sq)]
     fd = feasible_descent(st.world, np.array([lag[k].p for k in keep]), np.array([lag[k].q for k in keep]),
                           [got[k][0] for k in keep], [got[k][1] for k in keep], tol=st.tight.rca_tol)
@@ -497,12 +620,63 @@ def _descent(st: _Stages, work: list[_PairWork]) -> None:
             w.best = (r[0], r[1], tuple(int(e) for e in got[k][0]), "descent")
 
 
+def _certify(st: _Stages, work: list[_PairWork]) -> None:
+    """6. (``pairwise.certify``) Every leg's certified lower bound (:func:`.certificate.certify`);
+    where the bound's own route, compensated (and repaired), is collision-free and shorter,
+    it becomes the leg (method ``certified``): the bound holds for every path."""
+    cfg = st.avoid
+    for w in work:
+        if w.best is None or not np.isfinite(w.best[0]):
+            continue
+        _deadline(st.stop, w, "certificate")
+        if w.sums is None:
+            w.sums = ellipse_sums(st.world, w.p, w.q)
+        c = certify(st.world, w.p, w.q, w.best[0], w.sums, gap=cfg.certify_gap, rounds=cfg.certify_rounds,
+                    samples=st.vgraph.samples_per_edge, stop=st.stop)
+        w.lower_bound = c.lower_bound if np.isfinite(c.lower_bound) else None   # no round within its links
+        if c.route is None:
+            continue
+        pts, edge, t, vertex = c.route
+        gp = GraphPath(nodes=np.arange(len(pts)), points=pts, length=float(np.linalg.norm(np.diff(pts, axis=0),
+                                                                                          axis=1).sum()),
+                       edge=edge, t=t, vertex=vertex)
+        seq, tg = seed_sequences(st.world, None, [gp])[0]
+        if not len(seq):
+            continue
+        pr = PairProblem(st.world, w.p, w.q, seq, np.zeros(len(seq)))
+        lens, coll, ts = st.tight.evaluate_orders([(pr, np.arange(len(seq)))])
+        got = (float(lens[0]), seq, ts[0]) if coll[0] == 0 else repair_orders(
+            st.world, st.tight, w.p[None], w.q[None], [seq], [ts[0]], max(cfg.repair_rounds, 1))[0]
+        if got is not None and got[0] < w.best[0] * (1 - 1e-12):
+            pr = PairProblem(st.world, w.p, w.q, got[1], np.zeros(len(got[1])))
+            lens, coll, _, paths = st.tight.evaluate_paths([(pr, np.arange(len(got[1])))])
+            if coll[0] == 0 and lens[0] < w.best[0] * (1 - 1e-12):
+                w.best = (float(lens[0]), paths[0], tuple(int(g) for g in got[1]), "certified")
+
+
+def _checked_answers(st: _Stages, work: list[_PairWork]) -> None:
+    """Every answer's polyline tested once more, all in one call: one the world's test
+    finds blocked (it never should: each was tested as it was made) gives way to the
+    graph path, which is collision-free link by link."""
+    have = [w for w in work if w.best is not None and w.best[1] is not None]
+    if not have:
+        return
+    P0 = np.vstack([w.best[1][:-1] for w in have])
+    P1 = np.vstack([w.best[1][1:] for w in have])
+    own = np.repeat(np.arange(len(have)), [len(w.best[1]) - 1 for w in have])
+    bad = np.bincount(own[st.world.segments_blocked(P0, P1)], minlength=len(have)) > 0
+    for w in np.asarray(have, dtype=object)[bad]:
+        w.best = None
+
+
 def bent_paths(world: World, points: np.ndarray, pairs: list[tuple[int, int]], params: Params,
                graph: VisibilityGraph | None = None, traces: dict[tuple[int, int], list] | None = None,
                stop: Termination = NEVER, scale: float | None = None,
-               chunk_pairs: int = 96) -> dict[tuple[int, int], PairPath]:
+               chunk_pairs: int = 96, graphs: dict[tuple[int, int], VisibilityGraph] | None = None
+               ) -> dict[tuple[int, int], PairPath]:
     """MGA + RCA paths for blocked pairs: one pipeline per leg, every stage batched across
-    the legs (``graph``: the seeding graph with ``points`` connected, or None).
+    the legs (``graph``: the seeding graph with ``points`` connected, or None; ``graphs``:
+    instead, each leg's own graph, its two points as the graph's points 0 and 1).
 
     1. seeds (:func:`_seeds`) -> 2. candidate edges (:func:`_candidates`) -> 3. the MGA
     (:func:`_select_edges`) -> 4. final RCA (:func:`_final`) -> 5. feasible descent from
@@ -513,12 +687,19 @@ def bent_paths(world: World, points: np.ndarray, pairs: list[tuple[int, int]], p
     pts = np.asarray(points, dtype=float).reshape(-1, 3)
     scale = scale if scale is not None else _scene_scale(world, pts)
     mga, rca = params.config(MGAConfig), params.config(RCAConfig)
-    seeded = mga.seed_from_vgraph and graph is not None
+    seeded = mga.seed_from_vgraph and (graph is not None or bool(graphs))
     st = _Stages(world, graph if seeded else None, params,
-                 BatchEvaluator(world, max(rca.tolerance, 1e-7) * scale, rca.max_iterations, rca.accelerate),
-                 BatchEvaluator(world, rca.tolerance * scale, max(rca.max_iterations, 10000), rca.accelerate), stop,
+                 BatchEvaluator(world, max(rca.tolerance, 1e-7) * scale, rca.max_iterations, rca.accelerate,
+                                decoding=mga.decoding),
+                 BatchEvaluator(world, rca.tolerance * scale, max(rca.max_iterations, 10000), rca.accelerate,
+                                decoding=mga.decoding), stop,
                  mga, params.config(VGraphConfig), params.config(AvoidanceConfig))
     work = [_PairWork(i, j, pts[i], pts[j]) for i, j in pairs]
+    for w in work:
+        if graphs:
+            w.graph = graphs[(w.i, w.j)]
+        else:
+            w.graph, w.gi, w.gj = graph, w.i, w.j
     if seeded:
         _seeds(st, work)
     _candidates(st, work)
@@ -526,6 +707,9 @@ def bent_paths(world: World, points: np.ndarray, pairs: list[tuple[int, int]], p
     _final(st, work)
     if seeded:
         _descent(st, work)
+    if st.avoid.certify:
+        _certify(st, work)
+    _checked_answers(st, work)
     out: dict[tuple[int, int], PairPath] = {}
     elapsed = (time.monotonic() - t_start) / max(len(work), 1)
     for w in work:
@@ -538,7 +722,8 @@ def bent_paths(world: World, points: np.ndarray, pairs: list[tuple[int, int]], p
                                    found_generation=w.found_generation,
                                    evaluations=w.problem.evaluations if w.problem is not None else 0,
                                    graph_length=None if w.graph_path is None else w.graph_path.length,
-                                   time_s=elapsed)
+                                   time_s=elapsed,
+                                   lower_bound=None if w.lower_bound is None else min(w.lower_bound, float(length)))
     return out
 
 
