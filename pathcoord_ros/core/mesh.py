@@ -42,7 +42,8 @@ import numpy as np
 
 from .errors import ShapeError
 from .geometry import DEFAULT_MAX_FACETS, HUGE_MESH_TRIANGLES, ConvexPolyhedron
-from .seams import wall_polyhedron
+from .notches import clipped_parts, exact_pieces
+from .walls import plane_walls
 
 DECOMPOSITIONS = ("auto", "components", "hull")
 #: A component is convex when its hull's volume exceeds its own by at most this fraction.
@@ -64,14 +65,21 @@ COACD_SETTINGS: dict[str, Any] = {
     "seed": 0,
 }
 #: CoACD's run time grows with the triangle count (a 20k-triangle torus: 156 s), so a
-#: bigger component is first simplified to this many triangles (quadric decimation,
-#: fast-simplification); the pieces are then grown over the ORIGINAL triangles, so they
+#: bigger component is first simplified (quadric decimation, fast-simplification) to a
+#: tenth of its triangles, within these bounds (:func:`coacd_target_faces`); its parts are
+#: clipped to the ORIGINAL solid and the surface they miss gets thin walls, so the pieces
 #: still contain the mesh.
-COACD_MAX_FACES = 2000
+COACD_MIN_FACES = 2000
+COACD_MAX_FACES = 8000
 #: Bumped whenever the pieces a mesh gives would change (invalidates caches).
-_CACHE_VERSION = 2
-#: Surface meshes with more planar facets than this are treated as a soup (hull).
-MAX_WALLS = 4096
+_CACHE_VERSION = 3
+#: A mesh giving more thin walls than this is refused (an error naming the obstacle).
+MAX_WALLS = 8192
+#: A curved open surface whose holes' boundaries are each shorter than this x its size
+#: is a scan of a solid (its holes are closed).
+SCAN_HOLE = 0.1
+#: A surface triangle is covered by a piece when its corners are within this x the size.
+COVER_TOL = 1e-7
 
 
 @dataclass(frozen=True)
@@ -109,7 +117,8 @@ def mesh_key(vertices: np.ndarray, faces: np.ndarray, mode: str, max_facets: int
     h.update(memoryview(np.ascontiguousarray(vertices, dtype=np.float64)).cast("B"))
     h.update(memoryview(np.ascontiguousarray(faces, dtype=np.int64)).cast("B"))
     settings = {"v": _CACHE_VERSION, "mode": mode, "max_facets": max_facets, "coacd": COACD_SETTINGS,
-                "convex_tol": CONVEX_TOL, "flat_tol": FLAT_TOL, "coacd_max_faces": COACD_MAX_FACES}
+                "convex_tol": CONVEX_TOL, "flat_tol": FLAT_TOL, "coacd_faces": [COACD_MIN_FACES, COACD_MAX_FACES],
+                "max_walls": MAX_WALLS, "scan_hole": SCAN_HOLE, "cover_tol": COVER_TOL}
     h.update(json.dumps(settings, sort_keys=True).encode())
     return h.hexdigest()
 
@@ -165,63 +174,267 @@ def _trimesh(v: np.ndarray, f: np.ndarray, process: bool = True) -> Any:
 
 def _decompose(v: np.ndarray, f: np.ndarray, name: str, mode: str,
                max_facets: int | None) -> tuple[list[ConvexPolyhedron], list[str], int]:
-    comps = _components(_trimesh(v, f))
+    v, f = _cleaned(v, f)
+    size = float(np.linalg.norm(v.max(axis=0) - v.min(axis=0))) if len(v) else 0.0
     pieces: list[ConvexPolyhedron] = []
     warnings: list[str] = []
     walls = 0
-    n_nonconvex = 0
-    n_line = 0
-    for c in comps:
-        pts = np.asarray(c.vertices)
-        if len(pts) < 3:
-            continue
-        sv = np.linalg.svd(pts - pts.mean(axis=0), compute_uv=False)
-        if sv[0] <= 0 or sv[1] <= FLAT_TOL * sv[0]:
-            n_line += 1
-            continue                                     # a point or a line: no obstacle
-        if len(sv) < 3 or sv[2] <= FLAT_TOL * sv[0]:
-            ws = _flat_walls(c, name)
-            pieces.extend(ws)
-            walls += len(ws)
-            continue
-        if c.is_watertight and c.is_volume:
-            # Locally convex (every edge convex) and closed means convex; otherwise, below
-            # HUGE_MESH_TRIANGLES, the hull's volume decides (coplanar noise, tolerances).
-            vol = abs(float(c.volume))
-            locally = bool(c.is_convex)
-            huge = len(c.faces) > HUGE_MESH_TRIANGLES
-            hull_vol = float(c.convex_hull.volume) if not (locally or huge) else float("nan")
-            if locally or (not huge and hull_vol <= vol * (1.0 + CONVEX_TOL)):
-                poly, w = _convex_piece(pts, len(c.faces), name, max_facets)
-                pieces.append(poly)
-                warnings.extend(w)
-                continue
-            n_nonconvex += 1
-            if mode == "components":
-                how = "a concave edge" if huge else f"hull volume {hull_vol:.4g} vs {vol:.4g}"
-                warnings.append(f"obstacle {name!r}: a mesh component is not convex ({how}); using its "
-                                f"convex hull (mesh.decomposition: auto decomposes it)")
-                pieces.append(ConvexPolyhedron.from_points(pts, name, max_facets=max_facets))
-            else:
-                got, failed = _coacd_pieces(c, name, max_facets)
-                if failed:
-                    warnings.append(f"obstacle {name!r}: CoACD gave no convex parts for a non-convex "
-                                    f"component; using its convex hull")
-                pieces.extend(got)
-            continue
-        # Open (not watertight), not flat: a surface mesh of planar polygons, or a soup.
-        ws = _surface_walls(c, name)
-        if ws is not None:
-            pieces.extend(ws)
-            walls += len(ws)
-            continue
-        warnings.append(f"obstacle {name!r}: a mesh component is not watertight and not made of "
-                        f"convex planar polygons; using its convex hull")
-        pieces.append(ConvexPolyhedron.from_points(pts, name, max_facets=max_facets))
+    kinds, comps, n_line = _classified(v, f)
+    surface_pts = [np.asarray(c.triangles_center)[:64] for c, k in zip(comps, kinds) if k == "surface"]
+    probes = np.vstack(surface_pts) if surface_pts else np.zeros((0, 3))
+    for c, kind in zip(comps, kinds):
+        if kind in ("solid", "scan") and len(probes) and _holds(c, probes):
+            kind = "surface"                  # a closed shell with walls inside: a building's envelope
+        if kind == "surface":
+            ws = plane_walls(_tris(c), name, size)
+        else:
+            if kind == "scan":
+                c = _trimesh(*_closed_holes(np.asarray(c.vertices), np.asarray(c.faces)), process=False)
+                warnings.append(f"obstacle {name!r}: a curved open surface with small holes (a scan) is "
+                                f"read as the solid it bounds (its holes closed)")
+            got, ws, w = _solid(c, name, mode, max_facets)
+            pieces.extend(got)
+            warnings.extend(w)
+        pieces.extend(ws)
+        walls += len(ws)
+    if walls > MAX_WALLS:
+        raise ShapeError(f"obstacle {name!r}: the mesh gives {walls} thin walls, more than {MAX_WALLS}; "
+                         f"simplify it, or give mesh.decomposition: hull to use its convex hull")
     if not pieces:
         why = " (its points are collinear)" if n_line else ""
         raise ShapeError(f"obstacle {name!r}: degenerate mesh, no solid or flat component{why}")
     return pieces, warnings, walls
+
+
+def _classified(v: np.ndarray, f: np.ndarray) -> tuple[list[str], list[Any], int]:
+    """The mesh's components and what each is: ``surface`` (flat, open, or touching a
+    sheet: walls), ``solid`` (closed) or ``scan`` (curved, open only at small holes);
+    points and lines are dropped (their count is returned)."""
+    kinds: list[str] = []
+    comps: list[Any] = []
+    n_line = 0
+    if not len(f):
+        return kinds, comps, n_line
+    lab = _component_labels(v, f)
+    sheets = _sheet_faces(f)
+    for k in np.unique(lab):
+        used, local = np.unique(f[lab == k], return_inverse=True)
+        c = _trimesh(v[used], local.reshape(-1, 3), process=False)
+        pts = np.asarray(c.vertices)
+        sv = np.linalg.svd(pts - pts.mean(axis=0), compute_uv=False) if len(pts) >= 3 else np.zeros(1)
+        if sv[0] <= 0 or len(sv) < 2 or sv[1] <= FLAT_TOL * sv[0]:
+            n_line += 1
+            continue                                     # a point or a line: no obstacle
+        flat = len(sv) < 3 or sv[2] <= FLAT_TOL * sv[0]
+        if flat or sheets[lab == k].any():
+            kind = "surface"
+        elif c.is_watertight:
+            kind = "solid"
+        else:
+            kind = "scan" if _closable_scan(c) else "surface"
+        kinds.append(kind)
+        comps.append(c)
+    return kinds, comps, n_line
+
+
+def _holds(c: Any, probes: np.ndarray) -> bool:
+    """Does the closed component hold any of the probe points (surface triangles of the
+    same mesh) inside (generalised winding number)?"""
+    from .verify import winding_numbers
+
+    lo, hi = np.asarray(c.bounds)
+    sel = probes[np.all((probes > lo) & (probes < hi), axis=1)]
+    if not len(sel):
+        return False
+    w = winding_numbers(np.asarray(c.vertices), np.asarray(c.faces), sel[:256])
+    return bool(np.any(np.abs(w) > 0.5))
+
+
+def _tris(c: Any) -> np.ndarray:
+    return np.asarray(c.vertices)[np.asarray(c.faces)]
+
+
+def _cleaned(v: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices merged (exact duplicates), zero-area triangles and repeated triangles
+    (same vertices, same winding) dropped: they make NaN angles and false adjacencies."""
+    m = _trimesh(v, f, process=True)
+    v, f = np.asarray(m.vertices, dtype=np.float64), np.asarray(m.faces, dtype=np.int64)
+    if not len(f):
+        return v, f
+    size = float(np.linalg.norm(v.max(axis=0) - v.min(axis=0)))
+    t = v[f]
+    a2 = np.linalg.norm(np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]), axis=1)
+    f = f[(a2 > (1e-12 * size) ** 2) & (f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2])]
+    # the same triangle twice with the same winding: once (rotations of one cycle are one)
+    r = np.argmin(f, axis=1)
+    rot = np.stack([np.roll(row, -k) for row, k in zip(f, r)]) if len(f) else f
+    _, first = np.unique(rot, axis=0, return_index=True)
+    return v, f[np.sort(first)]
+
+
+def _oriented(c: Any) -> Any:
+    """A closed component wound consistently and outward (inside-out boxes are solids)."""
+    f = _consistent_winding(np.asarray(c.faces))
+    m = _trimesh(np.asarray(c.vertices), f, process=False)
+    if float(m.volume) < 0:
+        m = _trimesh(np.asarray(c.vertices), f[:, ::-1], process=False)
+    return m
+
+
+def _consistent_winding(f: np.ndarray) -> np.ndarray:
+    """Faces flipped so that faces across every manifold edge use it in opposite
+    directions (a breadth-first walk from one face per component)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import breadth_first_order, connected_components
+
+    nf = len(f)
+    d = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+    fid = np.tile(np.arange(nf), 3)
+    e = np.sort(d, axis=1)
+    _, inv, cnt = np.unique(e, axis=0, return_inverse=True, return_counts=True)
+    inv = inv.reshape(-1)
+    two = np.flatnonzero(cnt[inv] == 2)
+    o = two[np.argsort(inv[two], kind="stable")].reshape(-1, 2)
+    same = d[o[:, 0], 0] == d[o[:, 1], 0]                # both faces run the edge the same way
+    a, b = fid[o[:, 0]], fid[o[:, 1]]
+    g = coo_matrix((np.where(same, 2.0, 1.0), (a, b)), shape=(nf, nf)).tocsr()
+    g = g + g.T
+    flip = np.zeros(nf, dtype=bool)
+    _, lab = connected_components(g, directed=False)
+    for comp in np.unique(lab):
+        seed = int(np.flatnonzero(lab == comp)[0])
+        order, pred = breadth_first_order(g, seed, directed=False)
+        rest = order[1:]
+        same_as_pred = np.asarray(g[pred[rest], rest]).reshape(-1) == 2.0
+        for node, p_, sm in zip(rest.tolist(), pred[rest].tolist(), same_as_pred.tolist()):
+            flip[node] = flip[p_] ^ sm
+    out = f.copy()
+    out[flip] = out[flip][:, ::-1]
+    return out
+
+
+def _closable_scan(c: Any) -> bool:
+    """An open component that is a curved surface (most triangles alone in their plane)
+    with small holes only (each boundary loop shorter than ``SCAN_HOLE`` x the size): a
+    scan whose scanner missed a few spots. Planar surfaces (buildings) never are."""
+    from .walls import triangle_planes
+
+    tri = _tris(c)
+    size = float(np.linalg.norm(np.ptp(np.asarray(c.vertices), axis=0)))
+    lab = triangle_planes(tri, size)[0]
+    counts = np.bincount(lab[lab >= 0])
+    if np.count_nonzero(counts == 1) < 0.5 * len(tri):
+        return False
+    loops = _boundary_loops(np.asarray(c.faces))
+    if not loops:
+        return False
+    v = np.asarray(c.vertices)
+    for lp in loops:
+        ring = v[lp]
+        if float(np.linalg.norm(np.roll(ring, -1, axis=0) - ring, axis=1).sum()) > SCAN_HOLE * size:
+            return False
+    return True
+
+
+def _boundary_loops(f: np.ndarray) -> list[list[int]] | None:
+    """The boundary of an open surface as closed vertex loops (following the faces'
+    direction), or None if the boundary is not a set of simple loops."""
+    d = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+    e = np.sort(d, axis=1)
+    _, inv, cnt = np.unique(e, axis=0, return_inverse=True, return_counts=True)
+    if np.any(cnt > 2):
+        return None
+    b = d[cnt[inv.reshape(-1)] == 1]
+    nxt: dict[int, int] = {}
+    for x, y in b.tolist():
+        if x in nxt:
+            return None
+        nxt[x] = y
+    loops, seen = [], set()
+    for s0 in nxt:
+        if s0 in seen:
+            continue
+        lp, x = [], s0
+        while x not in seen:
+            seen.add(x)
+            lp.append(x)
+            x = nxt.get(x, -1)
+            if x < 0:
+                return None
+        if x != s0:
+            return None
+        loops.append(lp)
+    return loops
+
+
+def _closed_holes(v: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The surface with each boundary loop closed by a fan (wound to match)."""
+    caps = [[lp[0], lp[i + 1], lp[i]] for lp in (_boundary_loops(f) or []) for i in range(1, len(lp) - 1)]
+    return v, np.vstack([f, np.asarray(caps, dtype=np.int64).reshape(-1, 3)])
+
+
+def _solid(c: Any, name: str, mode: str,
+           max_facets: int | None) -> tuple[list[ConvexPolyhedron], list[ConvexPolyhedron], list[str]]:
+    """A closed component: (convex pieces, thin walls over the surface they miss, warnings)."""
+    c = _oriented(c)
+    pts = np.asarray(c.vertices)
+    vol = abs(float(c.volume))
+    # Locally convex (every edge convex) and closed means convex; otherwise, below
+    # HUGE_MESH_TRIANGLES, the hull's volume decides (coplanar noise, tolerances).
+    locally = bool(c.is_convex)
+    huge = len(c.faces) > HUGE_MESH_TRIANGLES
+    hull_vol = float(c.convex_hull.volume) if not (locally or huge) else float("nan")
+    if locally or (not huge and hull_vol <= vol * (1.0 + CONVEX_TOL)):
+        poly, w = _convex_piece(pts, len(c.faces), name, max_facets)
+        return [poly], [], w
+    if mode == "components":
+        how = "a concave edge" if huge else f"hull volume {hull_vol:.4g} vs {vol:.4g}"
+        return ([ConvexPolyhedron.from_points(pts, name, max_facets=max_facets)], [],
+                [f"obstacle {name!r}: a mesh component is not convex ({how}); using its "
+                 f"convex hull (mesh.decomposition: auto decomposes it)"])
+    v, f = pts, np.asarray(c.faces)
+    warnings: list[str] = []
+    parts = exact_pieces(v, f)
+    if parts is None:
+        parts, failed = _coacd_parts(c, name)
+        if failed:
+            warnings.append(f"obstacle {name!r}: CoACD gave no convex parts for a non-convex "
+                            f"component; using its convex hull")
+            return [ConvexPolyhedron.from_points(pts, name, max_facets=max_facets)], [], warnings
+        parts = clipped_parts(v, f, parts)
+    pieces = []
+    for pv in parts:
+        try:
+            pieces.append(ConvexPolyhedron.from_points(pv, name, max_facets=max_facets))
+        except ShapeError:
+            continue                                      # a sliver: the walls below cover it
+    return pieces, _uncovered_walls(v, f, pieces, name), warnings
+
+
+def _uncovered_walls(v: np.ndarray, f: np.ndarray, pieces: list[ConvexPolyhedron],
+                     name: str) -> list[ConvexPolyhedron]:
+    """Thin walls over the triangles of the surface that the pieces do not cover: a
+    triangle is covered when one piece contains its three corners (within ``COVER_TOL`` x
+    the size), or, spanning several pieces, when each of a grid of 45 points on it lies in
+    some piece. With the walls, pieces and walls together contain the surface."""
+    size = float(np.linalg.norm(v.max(axis=0) - v.min(axis=0)))
+    tol = COVER_TOL * size
+    covered = np.zeros(len(f), dtype=bool)
+    for p in pieces:
+        covered |= (p.signed_distance_lower_bound(v) <= tol)[f].all(axis=1)
+    rest = np.flatnonzero(~covered)
+    if len(rest) and pieces:
+        i, j = np.meshgrid(np.arange(9), np.arange(9), indexing="ij")
+        keep = i + j <= 8
+        bary = np.column_stack([i[keep], j[keep], 8 - i[keep] - j[keep]]) / 8.0     # (45, 3)
+        pts = np.einsum("kb,tbc->tkc", bary, v[f[rest]]).reshape(-1, 3)
+        inside = np.zeros(len(pts), dtype=bool)
+        for p in pieces:
+            inside |= p.signed_distance_lower_bound(pts) <= tol
+        covered[rest[inside.reshape(len(rest), -1).all(axis=1)]] = True
+    if covered.all():
+        return []
+    return plane_walls(v[f[~covered]], name, size)
 
 
 def _convex_piece(pts: np.ndarray, n_faces: int, name: str,
@@ -244,18 +457,30 @@ def _convex_piece(pts: np.ndarray, n_faces: int, name: str,
 
 
 def _components(mesh: Any) -> list[Any]:
-    """Connected components of a merged mesh: faces joined across MANIFOLD edges (edges
-    of exactly two faces), so that solids touching along an edge or at a corner (boxes
-    stacked in one file) stay separate components. Two solids sharing a whole face
-    triangle for triangle give coincident face pairs of opposite winding: such a face
-    joins the one other face that uses one of its edges the other way round (its own
-    solid), not its twin. (trimesh's own ``split`` needs networkx.)"""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-
+    """Connected components of a merged mesh (see :func:`_component_labels`)."""
     f = np.asarray(mesh.faces)
     if len(f) == 0:
         return []
+    lab = _component_labels(np.asarray(mesh.vertices), f)
+    out = []
+    for c in np.unique(lab):
+        sub = f[lab == c]
+        used, inv2 = np.unique(sub, return_inverse=True)
+        out.append(_trimesh(np.asarray(mesh.vertices)[used], inv2.reshape(-1, 3)))
+    return out
+
+
+def _component_labels(v: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """Component label per face: faces joined across MANIFOLD edges (edges of exactly two
+    faces), so that solids touching along an edge or at a corner (boxes stacked in one
+    file) stay separate components. Two solids sharing a whole face triangle for triangle
+    give coincident face pairs of opposite winding: such a face joins the one other face
+    that uses one of its edges the other way round (its own solid), not its twin. An edge
+    of an ODD number of faces (three or more) is a sheet meeting a surface (a wall standing
+    on a floor): nothing is paired around it. (trimesh's own ``split`` needs networkx.)"""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
     nf = len(f)
     d = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])        # directed edges
     fid = np.tile(np.arange(nf), 3)
@@ -265,18 +490,22 @@ def _components(mesh: Any) -> list[Any]:
     two = cnt[inv] == 2
     o = np.argsort(inv[two], kind="stable")
     pairs = [fid[two][o].reshape(-1, 2)]
-    many = np.flatnonzero(cnt[inv] > 2)
+    many = np.flatnonzero((cnt[inv] > 2) & (cnt[inv] % 2 == 0))
     if len(many):
-        pairs.append(_pair_around_edges(np.asarray(mesh.vertices), f, d, fid, inv, many))
+        pairs.append(_pair_around_edges(v, f, d, fid, inv, many))
     pr = np.vstack(pairs)
     g = coo_matrix((np.ones(len(pr)), (pr[:, 0], pr[:, 1])), shape=(nf, nf))
-    _, lab = connected_components(g, directed=False)
-    out = []
-    for c in np.unique(lab):
-        sub = f[lab == c]
-        used, inv2 = np.unique(sub, return_inverse=True)
-        out.append(_trimesh(np.asarray(mesh.vertices)[used], inv2.reshape(-1, 3)))
-    return out
+    return connected_components(g, directed=False)[1]
+
+
+def _sheet_faces(f: np.ndarray) -> np.ndarray:
+    """Per face: does it use an edge of an odd number (>= 3) of faces? Such a mesh is made
+    of surfaces (zero-thickness walls meeting), not of solids."""
+    d = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+    _, inv, cnt = np.unique(d, axis=0, return_inverse=True, return_counts=True)
+    c = cnt[inv.reshape(-1)]
+    odd = (c >= 3) & (c % 2 == 1)
+    return odd.reshape(3, -1).any(axis=0)
 
 
 def _pair_around_edges(v: np.ndarray, f: np.ndarray, d: np.ndarray, fid: np.ndarray, inv: np.ndarray,
@@ -311,69 +540,26 @@ def _pair_around_edges(v: np.ndarray, f: np.ndarray, d: np.ndarray, fid: np.ndar
     return np.asarray(out, dtype=np.int64).reshape(-1, 2)
 
 
-def _flat_walls(c: Any, name: str) -> list[ConvexPolyhedron]:
-    """A flat component: one wall if it is a convex polygon (area equal to its hull's),
-    else one wall per triangle."""
-    ws = _surface_walls(c, name)
-    if ws is not None:
-        return ws
-    tri = np.asarray(c.vertices)[np.asarray(c.faces)]
-    return [wall_polyhedron(t, name) for t in tri if _tri_area(t) > 0]
+def coacd_target_faces(n_faces: int) -> int:
+    """The triangle count a component is simplified to before CoACD: grows with the mesh
+    (a tenth of it) between ``COACD_MIN_FACES`` and ``COACD_MAX_FACES``."""
+    return int(min(max(n_faces // 10, COACD_MIN_FACES), COACD_MAX_FACES))
 
 
-def _tri_area(t: np.ndarray) -> float:
-    return 0.5 * float(np.linalg.norm(np.cross(t[1] - t[0], t[2] - t[0])))
-
-
-def _surface_walls(c: Any, name: str) -> list[ConvexPolyhedron] | None:
-    """The planar facets (coplanar adjacent triangles) of an open surface as walls, if
-    each is a convex polygon and there are at most MAX_WALLS; else None."""
-    from .seams import polygon_plane
-
-    faces = np.asarray(c.faces)
-    verts = np.asarray(c.vertices)
-    groups: list[np.ndarray] = [np.asarray(g) for g in c.facets]
-    used = np.zeros(len(faces), dtype=bool)
-    for g in groups:
-        used[g] = True
-    groups.extend(np.array([i]) for i in np.flatnonzero(~used))
-    if len(groups) > MAX_WALLS or len(groups) > max(4, len(faces) // 2):
-        return None                  # mostly single triangles: a soup, not a surface of polygons
-    areas = np.asarray(c.area_faces)
-    out = []
-    for g in groups:
-        ids = np.unique(faces[g])
-        pts = verts[ids]
-        area = float(areas[g].sum())
-        if area <= 0:
-            continue
-        try:
-            _, _, ring = polygon_plane(pts, name)
-        except ShapeError:
-            continue
-        # ring area (shoelace in 3D)
-        ra = 0.5 * float(np.linalg.norm(np.cross(ring, np.roll(ring, -1, axis=0)).sum(axis=0)))
-        if ra > area * (1.0 + 1e-6):
-            return None
-        out.append(wall_polyhedron(pts, name))
-    return out or None
-
-
-def _coacd_pieces(c: Any, name: str, max_facets: int | None) -> tuple[list[ConvexPolyhedron], bool]:
-    """CoACD's convex parts of a watertight component, made conservative (see the module
-    docstring), and whether CoACD failed (then the component's hull is the one piece)."""
+def _coacd_parts(c: Any, name: str) -> tuple[list[np.ndarray], bool]:
+    """CoACD's raw convex parts (vertex arrays) of a closed component (simplified first
+    when big), and whether CoACD failed."""
     try:
         import coacd
     except ImportError:  # pragma: no cover - coacd is a runtime dependency
         raise ShapeError(f"obstacle {name!r}: a non-convex mesh needs coacd (pip install coacd), or "
                          f"mesh.decomposition: components or hull") from None
     coacd.set_log_level("error")
-    verts = np.asarray(c.vertices, dtype=np.float64)
-    faces = np.asarray(c.faces, dtype=np.int64)
-    cv, cf = verts, faces
-    if len(faces) > COACD_MAX_FACES:
+    cv, cf = np.asarray(c.vertices, dtype=np.float64), np.asarray(c.faces, dtype=np.int64)
+    target = coacd_target_faces(len(cf))
+    if len(cf) > target:
         try:
-            s = c.simplify_quadric_decimation(face_count=COACD_MAX_FACES)
+            s = c.simplify_quadric_decimation(face_count=target)
             if len(s.faces) >= 4:
                 cv, cf = np.asarray(s.vertices, dtype=np.float64), np.asarray(s.faces, dtype=np.int64)
         except Exception:  # noqa: BLE001 - fast-simplification missing or failing: the full mesh
@@ -382,33 +568,8 @@ def _coacd_pieces(c: Any, name: str, max_facets: int | None) -> tuple[list[Conve
         parts = coacd.run_coacd(coacd.Mesh(cv, cf), **COACD_SETTINGS)
     except Exception:  # noqa: BLE001 - CoACD refuses some inputs: the hull, still conservative
         parts = []
-    hulls = []
-    for pv, _ in parts:
-        pv = np.asarray(pv, dtype=np.float64)
-        try:
-            hulls.append(ConvexPolyhedron.from_points(pv, name))
-        except ShapeError:
-            continue
-    if not hulls:
-        return [ConvexPolyhedron.from_points(verts, name, max_facets=max_facets)], True
-    # Each triangle goes to the part whose half-spaces it violates least (its worst
-    # vertex), and that part grows to the hull of its points and those triangles'.
-    tri = verts[faces]                                     # (F, 3, 3)
-    worst = np.empty((len(faces), len(hulls)))
-    for k, h in enumerate(hulls):
-        worst[:, k] = h.signed_distance_lower_bound(verts)[faces].max(axis=1)   # per vertex, once
-    best = np.argmin(worst, axis=1)
-    size = float(np.linalg.norm(verts.max(axis=0) - verts.min(axis=0)))
-    tol = 1e-9 * size
-    out = []
-    for k, h in enumerate(hulls):
-        mine = (best == k) & (worst[np.arange(len(faces)), k] > tol)
-        if mine.any():
-            pts = np.vstack([h.vertices, tri[mine].reshape(-1, 3)])
-            out.append(ConvexPolyhedron.from_points(pts, name, max_facets=max_facets))
-        else:
-            out.append(h)
-    return out, False
+    out = [np.asarray(pv, dtype=np.float64) for pv, _ in parts if len(pv) >= 4]
+    return out, not out
 
 
 # ---------------------------------------------------------------------- cache
