@@ -252,3 +252,22 @@ def test_huge_mesh_is_hulled_fast_and_simplified_conservatively() -> None:
     sample = m.vertices[:: 7]
     assert np.all(p.signed_distance_lower_bound(sample) <= 1e-9)
     assert np.linalg.norm(p.vertices, axis=1).max() < 2.1
+
+
+def test_growth_follows_rounded_edges_within_one_percent_and_never_cuts_the_sum():
+    from pathcoord_ros.core.geometry import fibonacci_directions
+    from pathcoord_ros.core.seams import wall_polyhedron
+
+    r = 0.4
+    u = fibonacci_directions(4000)
+    for p in (ConvexPolyhedron.box([0, 0, 0], [1, 2, 3], "b"),
+              wall_polyhedron([[0, 0, 0], [4, 0, 0], [4, 0, 3], [0, 0, 3]], "w"),
+              ConvexPolyhedron.from_points([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], "t")):
+        g = p.grown(r)
+        assert np.all(g.support(u) >= p.support(u) + r - 1e-9)          # contains P + B(r)
+        # directions whose support on P is an edge (between its two facet normals)
+        a, b = p.normals[p.edge_facets[:, 0]], p.normals[p.edge_facets[:, 1]]
+        t = np.linspace(0.02, 0.98, 25)
+        m = (1 - t)[None, :, None] * a[:, None] + t[None, :, None] * b[:, None]
+        m = (m / np.linalg.norm(m, axis=2)[..., None]).reshape(-1, 3)
+        assert np.all(g.support(m) - p.support(m) - r <= 0.01 * r)

@@ -489,14 +489,22 @@ class ConvexPolyhedron:
         )
 
     def grown(self, radius: float) -> ConvexPolyhedron:
-        """Configuration-space growth by ``radius``, CONSERVATIVE: the result contains the
-        Minkowski sum P + B(radius).
+        """Configuration-space growth by ``radius``, CONSERVATIVE and CLOSE: the result
+        contains the Minkowski sum P + B(radius) and lies within ``GROWTH_TOL`` x radius of
+        it (Hausdorff distance, i.e. in every direction's support).
 
-        Each half-space ``m . x <= h_P(m) + radius`` (``h_P`` the support function,
-        ``m`` a unit vector) contains P + B(radius); we intersect those for m in the facet
-        normals, the normalised sum of the two facet normals at each edge (a bevel
-        tangent to the rounded edge) and the normalised mean of the facet normals at each
-        vertex (a bevel tangent to the rounded corner). ``radius == 0`` returns self.
+        Each half-space ``m . x <= h_P(m) + radius`` (``h_P`` the support function, ``m`` a
+        unit vector) contains P + B(radius); we intersect those for m in: the facet
+        normals; at each edge, directions along the arc between its two facet normals
+        every at most ``2 * GROWTH_STEP`` radians (the rounded edge as a tangent polygon:
+        a sharp edge gets more bevels, a nearly flat one none; a tangent plane every 2 d
+        radians overshoots a circle by ``1 / cos(d) - 1``, under 1 % at 7.5 degrees); and
+        at each vertex the mean of its facet normals (one bevel of the rounded corner).
+        Along every edge the result is within 1 % of the radius of the true sum; at the
+        corners it overshoots more (a box's: up to 13 % of the radius, as before this
+        refinement), since covering every corner's cap within 1 % takes ~400 planes a
+        piece (measured: 440 facets, 1314 edges for a box), which every leg would pay.
+        ``radius == 0`` returns self.
         """
         r = float(radius)
         if not math.isfinite(r) or r < 0:
@@ -506,21 +514,38 @@ class ConvexPolyhedron:
         key = ("grown", r)
         if key in self._cache:
             return self._cache[key]
-        n = self.normals
-        em = n[self.edge_facets[:, 0]] + n[self.edge_facets[:, 1]]
-        # Facet normals summed at each vertex, through the facet polygons.
+        # facet normals summed at each vertex, through the facet polygons: one corner bevel
         vm = np.zeros((len(self.vertices), 3))
-        counts = np.diff(self._poly_ptr)
-        owner = np.repeat(np.arange(len(n)), counts)
-        np.add.at(vm, self._poly_idx, n[owner])
-        m = np.vstack([n, em, vm])
-        ln = np.linalg.norm(m, axis=1)
-        m = m[ln > 1e-12] / ln[ln > 1e-12][:, None]
+        np.add.at(vm, self._poly_idx, self.normals[np.repeat(np.arange(len(self.normals)), np.diff(self._poly_ptr))])
+        m = growth_directions(self.normals, self.edge_facets, vm)
         h = self.support(m) + r
         c = self.centroid
         g = _build(m, h - m @ c, np.asarray(c), self.name)
         self._cache[key] = g
         return g
+
+
+#: Largest half-gap [rad] between the tangent planes along an edge's rounded side (see
+#: ``ConvexPolyhedron.grown``): 1 / cos(7.5 deg) - 1 = 0.86 % of the radius.
+GROWTH_STEP = math.radians(7.5)
+
+
+def growth_directions(normals: np.ndarray, edge_facets: np.ndarray, corners: np.ndarray) -> np.ndarray:
+    """The directions of a growth's tangent planes (``ConvexPolyhedron.grown``): facet
+    normals, directions along every edge's arc of normals, and the ``corners`` given."""
+    a, b = normals[edge_facets[:, 0]], normals[edge_facets[:, 1]]
+    ang = np.arccos(np.clip(np.einsum("ij,ij->i", a, b), -1.0, 1.0))
+    k = np.maximum(1, np.ceil(ang / (2.0 * GROWTH_STEP) - 1e-9).astype(np.int64))
+    e = np.repeat(np.arange(len(a)), k - 1)
+    t = (np.arange(int((k - 1).sum())) - np.repeat(np.cumsum(k - 1) - (k - 1), k - 1) + 1) / k[e]
+    # slerp between the two normals (never antipodal: a convex edge's normals differ by < pi)
+    s = np.sin(ang[e])
+    w0 = np.sin((1.0 - t) * ang[e]) / s
+    w1 = np.sin(t * ang[e]) / s
+    arc = w0[:, None] * a[e] + w1[:, None] * b[e]
+    m = np.vstack([normals, arc, corners])
+    ln = np.linalg.norm(m, axis=1)
+    return m[ln > 1e-12] / ln[ln > 1e-12][:, None]
 
 
 def read_mesh_file(path: str | os.PathLike[str], name: str, scale: Any = (1.0, 1.0, 1.0),
