@@ -118,15 +118,6 @@ def test_components_mode_hulls_a_non_convex_component_with_a_warning(tmp_path):
     assert len(mp.pieces) == 1 and any("'arch'" in w and "not convex" in w for w in mp.warnings)
 
 
-def test_open_soup_falls_back_to_the_hull_with_a_warning(tmp_path):
-    sphere = trimesh.creation.icosphere(subdivisions=2)
-    keep = np.ones(len(sphere.faces), dtype=bool)
-    keep[:7] = False                                          # holes: not watertight, not planar facets
-    mp = decompose(sphere.vertices, sphere.faces[keep], "blob", cache_dir=str(tmp_path))
-    assert any("'blob'" in w and "not watertight" in w for w in mp.warnings)
-    assert max(len(p.vertices) for p in mp.pieces) == len(sphere.vertices)       # its hull
-
-
 BOXES = [{"name": "a", "box": {"min": [0, 0, 0], "max": [1, 1, 1]}},
          {"name": "b", "box": {"min": [1, 0, 0], "max": [2, 1, 1]}}]
 
@@ -173,7 +164,8 @@ def _crosses_door(pts: np.ndarray) -> bool:
 
 def test_room_of_single_quad_walls_path_goes_through_the_door(tmp_path):
     sc = _load("room", tmp_path)
-    assert sc.obstacle_names == ["room"] and sc.meshes["room"].walls == len(ROOM_QUADS)
+    mp = sc.meshes["room"]
+    assert sc.obstacle_names == ["room"] and mp.walls == len(mp.pieces) <= len(ROOM_QUADS)   # coplanar quads merged
     res = plan(sc, Params({"robot_radius": sc.robot_radius, "tsp.solver": "held_karp"}))
     assert res.verified
     pts = res.pairwise.paths[(0, 1)]
@@ -239,3 +231,112 @@ def test_huge_non_convex_component_is_still_decomposed(tmp_path, monkeypatch):
     assert len(decompose(v, f, "arch", cache_dir=str(tmp_path)).pieces) > 1
     box = trimesh.creation.box(extents=[1, 2, 3]).subdivide().subdivide()   # 192 triangles, convex
     assert len(decompose(box.vertices, box.faces, "box", cache_dir=str(tmp_path)).pieces) == 1
+
+
+# ---------------------------------------------------------------------- buildings and CAD solids (issue 19)
+SCENES = REPO / "data" / "scenes" / "meshes"
+
+
+def _scene(name: str, tmp_path, **options):
+    return load_scene(SCENES / f"{name}.yaml", options={"mesh.cache_dir": str(tmp_path), **options})
+
+
+def _ref(name: str) -> np.ndarray:
+    import json
+
+    return np.asarray(json.loads((SCENES / f"{name}.ref.json").read_text())["pair_lengths"])
+
+
+def _segment_crosses(tri: np.ndarray, pts: np.ndarray, tol: float) -> bool:
+    """Exact segment-triangle test of a polyline against triangles, ignoring touches
+    within ``tol`` of a segment's ends (a path bends ON a wall's edge)."""
+    from pathcoord_ros.core.verify import segment_triangle_params
+
+    for p, q in zip(pts[:-1], pts[1:]):
+        s = segment_triangle_params(p, q, tri)
+        n = float(np.linalg.norm(q - p))
+        if np.any((s * n > tol) & ((1 - s) * n > tol)):
+            return True
+    return False
+
+
+def test_rack_keeps_its_bays_and_its_legs_match_the_exact_parts(tmp_path):
+    sc = _scene("rack", tmp_path)                            # every goal accepted (4 in bays)
+    mp = sc.meshes["rack"]
+    assert mp.walls == 0 and not mp.warnings
+    res = all_pairs(sc.world(), np.asarray(sc.goals), Params())
+    ref = _ref("rack_parts")
+    n = len(sc.goals)
+    for i in range(n):
+        for j in range(i + 1, n):
+            assert res.lengths[i, j] <= ref[i, j] * (1 + 1e-3), (i, j, res.lengths[i, j], ref[i, j])
+    ver = Verifier(sc.obstacles, clearance=sc.robot_radius, meshes=sc.meshes)
+    assert ver.verify_paths(res.paths) == []
+    # free space lost per bay: sampled points of each bay's free box inside a piece
+    w = World(list(mp.pieces))
+    rng = np.random.default_rng(0)
+    for x0, x1 in ((0.1, 1.95), (2.05, 3.95), (4.05, 5.9)):
+        for z0, z1 in ((0.1, 0.75), (0.85, 1.55), (1.65, 2.3)):
+            pts = rng.uniform([x0 + 1e-3, 1e-3, z0 + 1e-3], [x1 - 1e-3, 1.1 - 1e-3, z1 - 1e-3], size=(2000, 3))
+            assert np.mean(w.points_inside(pts) >= 0) <= 0.01, (x0, z0)
+
+
+@pytest.mark.parametrize("name", ["office", "office_fine"])
+def test_office_walls_keep_every_room_and_no_path_crosses_a_wall(name, tmp_path):
+    sc = _scene(name, tmp_path)                              # every goal accepted
+    mp = sc.meshes["office"]
+    assert mp.walls == len(mp.pieces) and len(mp.pieces) <= 32   # merged walls, not a hull
+    res = all_pairs(sc.world(), np.asarray(sc.goals), Params())
+    ref = _ref("office_parts")
+    tri = np.asarray(mp.vertices)[np.asarray(mp.faces)]
+    n = len(sc.goals)
+    for i in range(n):
+        for j in range(i + 1, n):
+            assert res.lengths[i, j] <= ref[i, j] * (1 + 1e-3), (i, j, res.lengths[i, j], ref[i, j])
+            assert not _segment_crosses(tri, np.asarray(res.paths[(i, j)]), 1e-6), (i, j)
+
+
+@pytest.mark.parametrize("name, opening", [("room_door", (1.5, 2.5, 0.0, 2.0)), ("room_window", (1.5, 2.5, 1.0, 2.0))])
+def test_legs_go_through_the_opening_of_one_polygon_wall(name, opening, tmp_path):
+    sc = _scene(name, tmp_path)
+    res = all_pairs(sc.world(), np.asarray(sc.goals), Params())
+    mp = sc.meshes["room"]
+    tri = np.asarray(mp.vertices)[np.asarray(mp.faces)]
+    x0, x1, z0, z1 = opening
+    for j in (1, 2):
+        pts = np.asarray(res.paths[(0, j)])
+        assert np.isfinite(res.lengths[0, j]) and not _segment_crosses(tri, pts, 1e-6)
+        crossing = [p + (q - p) * (-p[1] / (q[1] - p[1])) for p, q in zip(pts[:-1], pts[1:]) if p[1] * q[1] < 0]
+        assert len(crossing) == 1 and x0 <= crossing[0][0] <= x1 and z0 <= crossing[0][2] <= z1
+
+
+def test_inside_out_box_is_a_solid_and_zero_area_triangles_are_harmless(tmp_path):
+    from meshgen import box_mesh
+
+    v, f = box_mesh((0, 0, 0), (1, 1, 1))
+    f = f[:, ::-1]                                                   # wound inside out
+    # a zero-area triangle on an edge (a third face on it) and a repeated triangle
+    v = np.vstack([v, (v[f[0, 0]] + v[f[0, 1]]) / 2])
+    f = np.vstack([f, [f[0, 0], f[0, 1], len(v) - 1], f[:1]])
+    with np.errstate(all="raise"):
+        mp = decompose(v, f, "box", cache_dir=str(tmp_path))
+    assert len(mp.pieces) == 1 and mp.walls == 0
+    assert mp.pieces[0].contains([0.5, 0.5, 0.5])
+    # half its faces flipped: repaired, still one solid box
+    g = f[:12].copy()
+    g[::2] = g[::2, ::-1]
+    mp = decompose(v, g, "box2", cache_dir=str(tmp_path))
+    assert len(mp.pieces) == 1 and mp.pieces[0].contains([0.5, 0.5, 0.5])
+
+
+def test_open_surfaces_are_walls_never_a_hull(tmp_path):
+    # a curved sheet (half a sphere): every triangle its own wall, no hull, no warning
+    s = trimesh.creation.icosphere(subdivisions=1)
+    top = s.faces[np.asarray(s.triangles_center)[:, 2] > 0.1]
+    mp = decompose(s.vertices, top, "dome", cache_dir=str(tmp_path))
+    assert mp.walls == len(mp.pieces) == len(top) and not mp.warnings
+    # a scan with a few small holes: the solid it bounds, said so
+    keep = np.ones(len(s.faces), dtype=bool)
+    keep[[3, 40]] = False
+    mp = decompose(s.vertices, s.faces[keep], "scan", cache_dir=str(tmp_path))
+    assert mp.walls == 0 and any("'scan'" in w and "holes closed" in w for w in mp.warnings)
