@@ -255,8 +255,8 @@ def test_huge_mesh_is_hulled_fast_and_simplified_conservatively() -> None:
 
 
 def test_growth_follows_rounded_edges_within_one_percent_and_never_cuts_the_sum():
-    from pathcoord_ros.core.geometry import fibonacci_directions
-    from pathcoord_ros.core.seams import wall_polyhedron
+    from pathcoord_ros.core.world.geometry import fibonacci_directions
+    from pathcoord_ros.core.world.seams import wall_polyhedron
 
     r = 0.4
     u = fibonacci_directions(4000)

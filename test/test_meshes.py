@@ -250,7 +250,7 @@ def _ref(name: str) -> np.ndarray:
 def _segment_crosses(tri: np.ndarray, pts: np.ndarray, tol: float) -> bool:
     """Exact segment-triangle test of a polyline against triangles, ignoring touches
     within ``tol`` of a segment's ends (a path bends ON a wall's edge)."""
-    from pathcoord_ros.core.verify import segment_triangle_params
+    from pathcoord_ros.core.coordinator.verify import segment_triangle_params
 
     for p, q in zip(pts[:-1], pts[1:]):
         s = segment_triangle_params(p, q, tri)

@@ -240,14 +240,20 @@ def _classified(v: np.ndarray, f: np.ndarray) -> tuple[list[str], list[Any], int
 def _holds(c: Any, probes: np.ndarray) -> bool:
     """Does the closed component hold any of the probe points (surface triangles of the
     same mesh) inside (generalised winding number)?"""
-    from .verify import winding_numbers
-
     lo, hi = np.asarray(c.bounds)
     sel = probes[np.all((probes > lo) & (probes < hi), axis=1)]
     if not len(sel):
         return False
-    w = winding_numbers(np.asarray(c.vertices), np.asarray(c.faces), sel[:256])
-    return bool(np.any(np.abs(w) > 0.5))
+    tri = np.asarray(c.vertices)[np.asarray(c.faces)]
+    for x in sel[:256]:
+        a, b, d = (tri[:, k] - x for k in range(3))
+        la, lb, ld = (np.linalg.norm(y, axis=1) for y in (a, b, d))
+        num = np.einsum("ij,ij->i", a, np.cross(b, d))
+        den = (la * lb * ld + np.einsum("ij,ij->i", a, b) * ld + np.einsum("ij,ij->i", b, d) * la
+               + np.einsum("ij,ij->i", d, a) * lb)
+        if abs(np.arctan2(num, den).sum() / (2.0 * np.pi)) > 0.5:   # generalised winding number
+            return True
+    return False
 
 
 def _tris(c: Any) -> np.ndarray:

@@ -24,7 +24,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .errors import ShapeError
+from ..base.errors import ShapeError
 from .geometry import ConvexPolyhedron, _components
 from .seams import wall_polyhedron
 
