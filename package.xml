@@ -26,6 +26,7 @@
   <exec_depend>python3-numba</exec_depend>
   <exec_depend>python3-platformdirs</exec_depend>
   <exec_depend>python3-trimesh-pip</exec_depend>
+  <exec_depend>python3-shapely</exec_depend>
   <!-- rosdistro's key for python-fcl (rosdep/python.yaml); python3-fcl-pip is not a key. -->
   <exec_depend>python-fcl-pip</exec_depend>
   <!-- launch/path_coordinator.launch.py -->

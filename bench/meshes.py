@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import sys
 import tempfile
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -45,6 +46,107 @@ from bench.common import (  # noqa: E402
 )
 
 ROOM = ROOT / "test" / "data" / "room.yaml"
+MESH_SCENES = ROOT / "data" / "scenes" / "meshes"
+#: "today" for the buildings section: main before the issue-19 mesh work
+BEFORE = "93a1b64"
+BUILDINGS = ("rack", "office", "office_fine", "room_door", "room_window", "building", "scan", "rack_200k")
+
+# One scene in a fresh interpreter of either tree (before: the flat core; after: the rooms):
+# load (empty mesh cache, then cached), all pairs of legs, a tour, the fcl check.
+_BUILDING_CHILD = r"""
+import json, resource, sys, tempfile, time
+sys.path.insert(0, {root!r})
+job = json.loads(sys.argv[1])
+try:
+    from pathcoord_ros.core.world.scene import load_scene
+    from pathcoord_ros.core.legs.leg import all_pairs
+    from pathcoord_ros.core.base.params import Params
+    from pathcoord_ros.core.coordinator.planner import plan
+except ImportError:
+    from pathcoord_ros.core.scene import load_scene
+    from pathcoord_ros.core.pairwise import all_pairs
+    from pathcoord_ros.core.params import Params
+    from pathcoord_ros.core.planner import plan
+import numpy as np
+out = {{}}
+with tempfile.TemporaryDirectory() as cache:
+    t0, c0 = time.perf_counter(), time.process_time()
+    try:
+        sc = load_scene(job["scene"], options={{"mesh.cache_dir": cache}})
+    except Exception as e:
+        print("RESULT" + json.dumps({{"error": str(e)[:300]}})); raise SystemExit
+    out["load_s"], out["load_cpu_s"] = time.perf_counter() - t0, time.process_time() - c0
+    t0 = time.perf_counter()
+    load_scene(job["scene"], options={{"mesh.cache_dir": cache}})
+    out["cached_load_s"] = time.perf_counter() - t0
+mp = list(sc.meshes.values())[0]
+out.update(pieces=len(mp.pieces), walls=int(mp.walls), warnings=list(mp.warnings)[:3],
+           edges=int(sum(len(o.edges) for o in sc.obstacles)))
+g = np.asarray(sc.goals)
+w = sc.world()
+t0, c0 = time.perf_counter(), time.process_time()
+res = all_pairs(w, g, Params())
+out["all_pairs_s"], out["all_pairs_cpu_s"] = time.perf_counter() - t0, time.process_time() - c0
+n = len(g)
+L = np.asarray(res.lengths)
+out["lengths"] = [[float(L[i, j]) for j in range(n)] for i in range(n)]
+# warm single legs: each blocked pair planned again alone, median
+times = []
+for i in range(n):
+    for j in range(i + 1, n):
+        if len(res.paths[(i, j)]) > 2:
+            t0 = time.perf_counter()
+            all_pairs(w, g[[i, j]], Params())
+            times.append(time.perf_counter() - t0)
+out["leg_median_s"] = float(np.median(times)) if times else None
+out["bent_legs"] = len(times)
+t0 = time.perf_counter()
+try:
+    r = plan(sc, Params({{"robot_radius": sc.robot_radius}}))
+    out["tour_s"], out["tour_verified"] = time.perf_counter() - t0, bool(r.verified)
+except Exception as e:
+    out["tour_error"] = str(e)[:200]
+out["max_rss_mib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+print("RESULT" + json.dumps(out))
+"""
+
+
+def _before_tree(tmp: str) -> str:
+    """``BEFORE`` extracted with git archive into ``tmp`` (the package imports from there)."""
+    import subprocess
+
+    subprocess.run(f"git -C {ROOT} archive {BEFORE} | tar -x -C {tmp}", shell=True, check=True)
+    return tmp
+
+
+def buildings(names: Sequence[str] = BUILDINGS, timeout: float = 1800) -> list[dict[str, Any]]:
+    """Each building scene in a fresh process of today's tree (``BEFORE``) and of this one,
+    alternated; with the pair lengths against the exact parts' references where they exist."""
+    from bench.common import run_child_script
+
+    sys.path.insert(0, str(ROOT / "test"))
+    from meshgen import ensure_big_meshes
+
+    ensure_big_meshes()
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="pcbench_before_") as tmp:
+        before = _before_tree(tmp)
+        for name in names:
+            scene = str(MESH_SCENES / f"{name}.yaml")
+            row: dict[str, Any] = {"scene": name}
+            for label, root in (("before", before), ("after", str(ROOT))):
+                log(f"meshes: {name}, {label}")
+                row[label] = run_child_script(_BUILDING_CHILD, root, {"scene": scene}, timeout)
+            ref = MESH_SCENES / f"{name.split('_')[0]}_parts.ref.json"
+            if ref.is_file() and "lengths" in row["after"]:
+                import json
+
+                R = np.asarray(json.loads(ref.read_text())["pair_lengths"])
+                L = np.asarray(row["after"]["lengths"])
+                off = np.triu(np.ones_like(R, dtype=bool), 1)
+                row["worst_vs_ref"] = float(np.max(L[off] / R[off] - 1.0))
+            rows.append(row)
+    return rows
 SIZES = {"torus": [(32, 16), (128, 80), (400, 250)], "arch": [1, 3, 5]}
 
 
@@ -163,8 +265,11 @@ def ompl_room(seed: int, budget: float) -> dict[str, Any]:
     return out
 
 
-def run(quick: bool = False, seeds: int = 3, budget: float = 10.0, room_only: bool = False) -> dict[str, Any]:
+def run(quick: bool = False, seeds: int = 3, budget: float = 10.0, room_only: bool = False,
+        buildings_only: bool = False) -> dict[str, Any]:
     stamp = machine_stamp()
+    if buildings_only:
+        return {"stamp": stamp, "buildings": buildings(BUILDINGS[:3] if quick else BUILDINGS)}
     rows = []
     for kind, sizes in ({} if room_only else SIZES).items():
         for size in (sizes[:1] if quick else sizes):
@@ -184,7 +289,37 @@ def run(quick: bool = False, seeds: int = 3, budget: float = 10.0, room_only: bo
                      "ompl": ompl, "budget": 1.0 if quick else budget}}
 
 
+def render_buildings(rows: list[dict[str, Any]]) -> list[str]:
+    """The buildings table: today's tree against this one, per scene."""
+    out = ["### Buildings and CAD solids as they come (issue 19)", "",
+           f"`bench/meshes.py --buildings`: each scene of data/scenes/meshes in a fresh process, before "
+           f"(`{BEFORE}`, main before the issue-19 work) and after; load with an empty mesh cache and "
+           "cached, all pairs of legs, the median warm bent leg planned alone, a tour (`plan`), peak RSS; "
+           "worst leg against the exact parts' reference (`*_parts.ref.json`, upper bounds).", ""]
+    tab = []
+    for r in rows:
+        for label in ("before", "after"):
+            x = r.get(label, {})
+            if "error" in x:
+                tab.append([r["scene"], label, f"error: {x['error'][:70]}", "", "", "", "", "", ""])
+                continue
+            med = x.get("leg_median_s")
+            tab.append([r["scene"], label, f"{x['pieces']} ({x['walls']} walls)", seconds(x["load_s"]),
+                        seconds(x["cached_load_s"]), seconds(x["all_pairs_s"]),
+                        "-" if med is None else f"{1e3 * med:.0f} ms",
+                        seconds(x["tour_s"]) if "tour_s" in x else x.get("tour_error", "-")[:40],
+                        f"{x['max_rss_mib']:.0f} MiB"])
+        if "worst_vs_ref" in r:
+            tab[-1][2] += f"; worst leg {100 * r['worst_vs_ref']:+.3f} % vs ref"
+    out += [md_table(["scene", "tree", "pieces", "first load", "cached", "all pairs", "bent leg (median)",
+                      "tour", "peak RSS"], tab), ""]
+    return out
+
+
 def render(data: dict[str, Any]) -> str:
+    if "buildings" in data and "decomposition" not in data:
+        return "\n".join(["## Meshes: buildings (issue 19)", "", stamp_line(data["stamp"]), "",
+                          *render_buildings(data["buildings"])])
     out = ["## Meshes: decomposition, cache, and a room of walls vs OMPL (issue 12)", "",
            stamp_line(data.get("decomposition_stamp") or data["stamp"]), ""]
     if data.get("quick"):
@@ -231,8 +366,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--budget", type=float, default=10.0)
     ap.add_argument("--room-only", action="store_true", help="re-measure the room, keep the decomposition rows")
+    ap.add_argument("--buildings", action="store_true", help="only the buildings, before/after (issue 19)")
     args = ap.parse_args(argv)
-    data = run(args.quick, args.seeds, args.budget, room_only=args.room_only)
+    data = run(args.quick, args.seeds, args.budget, room_only=args.room_only, buildings_only=args.buildings)
+    if args.buildings:
+        save_json("meshes_buildings.json", data)
+        print(render(data))
+        return 0
     if args.room_only:
         from bench.common import load_json
 

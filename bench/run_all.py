@@ -10,7 +10,8 @@ with ``--json``; its rows are turned into markdown here), ``ompl`` (bench/vs_omp
 ``scaling`` (bench/scaling.py), ``kernels`` (bench/kernels.py: the compiled kernels against
 the former numpy code), ``legs`` (bench/legs.py: whole scenes and budgets before/after the
 prepared-scene architecture), ``meshes`` (bench/meshes.py: decomposition, its cache, the
-room of walls vs OMPL), ``many_goals`` (bench/many_goals.py: lazy legs, workers, Ray),
+room of walls vs OMPL), ``mesh_buildings`` (bench/meshes.py --buildings: the building
+scenes of data/scenes/meshes before/after issue 19), ``many_goals`` (bench/many_goals.py: lazy legs, workers, Ray),
 ``mga_speed`` (bench/mga_speed.py: all pairs before/after the batched MGA), ``replan``
 (bench/replan.py: the leg cache), and the node's ``node_latency`` (bench/node_latency.py)
 and ``soak`` (bench/soak.py), run through their command lines; those write their own
@@ -46,7 +47,7 @@ from bench.common import (  # noqa: E402
 )
 
 SECTIONS = ("pairwise", "tour", "ompl", "scaling", "kernels", "legs", "mga_speed", "many_goals", "replan",
-            "node_latency", "soak", "meshes")
+            "node_latency", "soak", "meshes", "mesh_buildings")
 
 # Sections measured by colleagues' scripts that write their own markdown into bench/results/:
 # (section, script, full-run args, quick-run args, heading, timeout s)
@@ -245,6 +246,8 @@ def render_all() -> str:
         parts.append(render_script_section(sec))
     m = load_json("meshes.json")
     parts.append(meshes.render(m) if m else "## Meshes (issue 12)\n\nNot measured yet.\n")
+    mb = load_json("meshes_buildings.json")
+    parts.append(meshes.render(mb) if mb else "## Meshes: buildings (issue 19)\n\nNot measured yet.\n")
     return "\n".join(parts)
 
 
@@ -275,6 +278,8 @@ def main(argv: list[str] | None = None) -> int:
             vs_ompl.plot(data, RESULTS / "vs_ompl.png")
         elif sec == "meshes":
             save_json("meshes.json", meshes.run(args.quick))
+        elif sec == "mesh_buildings":
+            save_json("meshes_buildings.json", meshes.run(args.quick, buildings_only=True))
         elif sec == "scaling":
             data = scaling.run(args.quick, args.scaling_limit)
             save_json("scaling.json", data)
@@ -294,7 +299,7 @@ def main(argv: list[str] | None = None) -> int:
         name = {"pairwise": "pairwise.json", "tour": "tour_meta.json", "ompl": "vs_ompl.json",
                 "scaling": "scaling.json", "kernels": "kernels.json", "legs": "legs.json",
                 "mga_speed": "mga_speed.json", "meshes": "meshes.json", "many_goals": "many_goals.json",
-                "replan": "replan.json"}.get(sec, f"{sec}_meta.json")
+                "replan": "replan.json", "mesh_buildings": "meshes_buildings.json"}.get(sec, f"{sec}_meta.json")
         data = load_json(name)
         if data is not None:
             data["stamp"]["core_sha_end"] = core_fingerprint()
