@@ -30,10 +30,11 @@ PYTHON_KEYS = {
     "hypothesis": "python3-hypothesis",
     "numba": "python3-numba",
     "platformdirs": "python3-platformdirs",
+    "shapely": "python3-shapely",
 }
 #: Imported modules that rosdistro has no key for: pip-only, pinned in requirements.txt
 #: (the README says to pip-install them on a Jazzy system); never declared in package.xml.
-PIP_ONLY = {"coacd"}
+PIP_ONLY = {"coacd", "manifold3d"}
 #: Keys that rosdep does not know (checked: not in rosdistro's rosdep/*.yaml).
 NOT_ROSDEP_KEYS = {"python3-fcl-pip", "python3-fcl", "python3-trimesh"}
 #: Optional benchmark-only modules (requirements-bench.txt), never imported by the product.
