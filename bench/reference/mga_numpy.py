@@ -43,6 +43,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from pathcoord_ros.core.base.termination import NEVER, Termination
+from pathcoord_ros.core.legs.mga import MGAConfig
 from pathcoord_ros.core.legs.rca import rca_batch
 from pathcoord_ros.core.world.world import World
 
@@ -322,20 +324,7 @@ class PathEvaluator(PairProblem):
         return self.batch.evaluate_orders([(self, np.asarray(o, dtype=np.int64)) for o in orders])
 
 
-@dataclass
-class MGAConfig:
-    """The MGA's parameters (defaults: the paper's)."""
-
-    population: int = 20
-    generations: int = 10
-    crossover_probability: float = 0.7
-    mutation_probability: float = 0.02
-    elitism: int = 1
-    d_fitness: float = 0.0
-    local_search: bool = True
-    initial_density: float = 0.25
-
-
+# The configuration is the product's (the same parameters, built from the table).
 @dataclass
 class MGAResult:
     """The outcome of one pair's MGA run."""
@@ -549,7 +538,7 @@ class ModifiedGA:
 
     def run(self, problems: list[PairProblem], rngs: list[np.random.Generator],
             seeds: list[list[np.ndarray]] | None = None, traces: list[list | None] | None = None,
-            labels: list[list[str] | None] | None = None, deadline: float | None = None) -> list[MGAResult]:
+            labels: list[list[str] | None] | None = None, stop: Termination = NEVER) -> list[MGAResult]:
         """Run the MGA for every problem (in lockstep); returns one result per problem."""
         cfg = self.cfg
         ev = self.evaluator
@@ -579,7 +568,7 @@ class ModifiedGA:
             self.improve(live)
         gens_run = 0
         for g in range(1, cfg.generations + 1):
-            if deadline is not None and time.monotonic() > deadline:
+            if stop.should_stop():
                 break
             gens_run = g
             for st in live:

@@ -51,6 +51,8 @@ from functools import cached_property
 import numpy as np
 from numba import njit
 
+from ..base.config import Config
+from ..base.termination import NEVER, Termination
 from ..datastructures.keytable import KeyTable, grown
 from ..world.world import World
 from .rca import rca_ragged
@@ -550,16 +552,21 @@ class PathEvaluator(PairProblem):
         return self.batch.evaluate_orders([(self, np.asarray(o, dtype=np.int64)) for o in orders])
 
 
-@dataclass
-class MGAConfig:
-    """The MGA's parameters (defaults: the paper's)."""
+@dataclass(frozen=True)
+class MGAConfig(Config):
+    """The MGA's parameters (defaults: the paper's population 20, 10 generations,
+    p_c 0.7, p_m 0.02; the rest are this implementation's, see the parameter table)."""
 
+    SECTION = "mga"
     population: int = 20
     generations: int = 10
     crossover_probability: float = 0.7
     mutation_probability: float = 0.02
+    seed: int = 0
     elitism: int = 1
     d_fitness: float = 0.0
+    seed_from_vgraph: bool = True
+    prune_ellipsoid: bool = True
     local_search: bool = True
     initial_density: float = 0.25
 
@@ -799,7 +806,7 @@ class ModifiedGA:
 
     def run(self, problems: list[PairProblem], rngs: list[np.random.Generator],
             seeds: list[list[np.ndarray]] | None = None, traces: list[list | None] | None = None,
-            labels: list[list[str] | None] | None = None, deadline: float | None = None) -> list[MGAResult]:
+            labels: list[list[str] | None] | None = None, stop: Termination = NEVER) -> list[MGAResult]:
         """Run the MGA for every problem (in lockstep); returns one result per problem."""
         cfg = self.cfg
         n = len(problems)
@@ -813,7 +820,7 @@ class ModifiedGA:
             states.append(_PairState(pr, rngs[k], d_fit, traces[k], labels[k]))
         live = [st for st in states if st.pr.n_candidates > 0]
         gens_run = self._lockstep(live, [sd for st, sd in zip(states, seeds) if st.pr.n_candidates > 0],
-                                  deadline) if live else 0
+                                  stop) if live else 0
         out = []
         for st in states:
             pr = st.pr
@@ -831,7 +838,7 @@ class ModifiedGA:
                                  evaluations=pr.evaluations, history=st.trace if st.trace is not None else []))
         return out
 
-    def _lockstep(self, live: list[_PairState], seeds: list[list[np.ndarray]], deadline: float | None) -> int:
+    def _lockstep(self, live: list[_PairState], seeds: list[list[np.ndarray]], stop: Termination) -> int:
         """The generations of every pair of ``live`` together, their populations one
         (K, P, W) array; returns the number of generations run."""
         cfg = self.cfg
@@ -879,7 +886,7 @@ class ModifiedGA:
         gens_run = 0
         n_el = min(cfg.elitism, cfg.population)
         for g in range(1, cfg.generations + 1):
-            if deadline is not None and time.monotonic() > deadline:
+            if stop.should_stop():
                 break
             gens_run = g
             p_pop, p_ids, p_rank = pop, ids, ranked          # the previous generation
@@ -887,21 +894,8 @@ class ModifiedGA:
             ids, length, coll, dist = evaluate(pop)
             before = best_id.copy()
             if n_el > 0:
-                # elitism: the best so far (and the next best of the previous generation)
-                # replace the worst children unchanged; an elite is its own parent. Their
-                # results are known: the rows' results are replaced in place.
-                worst = _rank(coll, dist)[:, ::-1][:, :n_el]
-                for e in range(n_el):
-                    w = worst[:, e]
-                    if e == 0:
-                        pop[ar, w] = best_bits
-                        ids[ar, w] = best_id
-                    else:
-                        src = p_rank[:, e - 1]
-                        pop[ar, w] = p_pop[ar, src]
-                        ids[ar, w] = p_ids[ar, src]
-                    parents[ar, w] = (p_rank[:, e] + 1)[:, None]
-                    loci[ar, w] = 0
+                _keep_elite(n_el, pop, ids, parents, loci, _rank(coll, dist), best_bits, best_id,
+                            p_pop, p_ids, p_rank)
                 length, coll = store.length[ids], store.collisions[ids]
                 dist = penalised(length, coll)
             ranked = _rank(coll, dist)
@@ -922,6 +916,28 @@ class ModifiedGA:
                 live[k].found = g
             record(g, parents, loci)
         return gens_run
+
+
+def _keep_elite(n_el: int, pop: np.ndarray, ids: np.ndarray, parents: np.ndarray, loci: np.ndarray,
+                ranked: np.ndarray, best_bits: np.ndarray, best_id: np.ndarray, p_pop: np.ndarray,
+                p_ids: np.ndarray, p_rank: np.ndarray) -> None:
+    """Elitism, in place: the best so far (and the next best ``n_el - 1`` of the previous
+    generation) replace the worst children (``ranked``: the children ranked best first)
+    unchanged; an elite is its own parent. Their results are known: the rows' result ids
+    are replaced with them."""
+    ar = np.arange(pop.shape[0])
+    worst = ranked[:, ::-1][:, :n_el]
+    for e in range(n_el):
+        w = worst[:, e]
+        if e == 0:
+            pop[ar, w] = best_bits
+            ids[ar, w] = best_id
+        else:
+            src = p_rank[:, e - 1]
+            pop[ar, w] = p_pop[ar, src]
+            ids[ar, w] = p_ids[ar, src]
+        parents[ar, w] = (p_rank[:, e] + 1)[:, None]
+        loci[ar, w] = 0
 
 
 def _cand_positions(pr: PairProblem) -> dict[int, int]:
