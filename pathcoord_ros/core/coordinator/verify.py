@@ -238,7 +238,7 @@ class MeshCheck:
             if self._inside(((p + q) / 2.0)[None])[0]:
                 return clearance + dist, -dist
             return None
-        if dist > 0.0:
+        if dist > tol:                        # wholly in or out: the middle says which
             if self._inside(((p + q) / 2.0)[None])[0]:
                 return dist, -dist
             return None

@@ -75,9 +75,10 @@ COACD_MAX_FACES = 8000
 _CACHE_VERSION = 3
 #: A mesh giving more thin walls than this is refused (an error naming the obstacle).
 MAX_WALLS = 8192
-#: A curved open surface whose holes' boundaries are each shorter than this x its size
-#: is a scan of a solid (its holes are closed).
-SCAN_HOLE = 0.1
+#: A curved open surface whose holes each have an area below this x its own area is a
+#: scan of a solid (its holes are closed). The scan of data/scenes/meshes: 6 holes of
+#: 0.015-0.026 % each.
+SCAN_HOLE = 0.02
 #: A surface triangle is covered by a piece when its corners are within this x the size.
 COVER_TOL = 1e-7
 
@@ -321,8 +322,8 @@ def _consistent_winding(f: np.ndarray) -> np.ndarray:
 
 def _closable_scan(c: Any) -> bool:
     """An open component that is a curved surface (most triangles alone in their plane)
-    with small holes only (each boundary loop shorter than ``SCAN_HOLE`` x the size): a
-    scan whose scanner missed a few spots. Planar surfaces (buildings) never are."""
+    with small holes only (each closing less than ``SCAN_HOLE`` x its area): a scan whose
+    scanner missed a few spots. Planar surfaces (buildings) never are."""
     from .walls import triangle_planes
 
     tri = _tris(c)
@@ -335,9 +336,12 @@ def _closable_scan(c: Any) -> bool:
     if not loops:
         return False
     v = np.asarray(c.vertices)
+    area = float(c.area)
     for lp in loops:
         ring = v[lp]
-        if float(np.linalg.norm(np.roll(ring, -1, axis=0) - ring, axis=1).sum()) > SCAN_HOLE * size:
+        mid = ring.mean(axis=0)                          # the hole's area: a fan from its middle
+        cap = 0.5 * float(np.linalg.norm(np.cross(ring - mid, np.roll(ring, -1, axis=0) - mid), axis=1).sum())
+        if cap > SCAN_HOLE * area:
             return False
     return True
 
