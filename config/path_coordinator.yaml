@@ -58,6 +58,10 @@
       method: mga
       # Largest number of edges per path tried by the exhaustive search. [1 .. 6]
       exhaustive_max_edges: 3
+      # With a robot radius: each bent leg found among the grown obstacles is tightened against
+      # the TRUE rounded obstacles (exact segment-to-piece distance >= robot_radius), so that no
+      # corner bevel of the growth keeps it farther than it needs (core/world/clearance.py).
+      exact_clearance: true
     vgraph:
       # Interior sample points per obstacle edge in the seeding visibility graph (7: the graph is
       # built once per obstacle set, and 3 missed homotopy classes on dense scenes). [0 .. 50]
@@ -163,6 +167,10 @@
       # (components only, non-convex ones as their hulls), 'hull' (the convex hull of the whole
       # mesh). [auto | components | hull]
       decomposition: auto
+      # Wall-clock budget of decomposing one mesh obstacle [s] (its own, apart from
+      # planning.time_budget: it runs once per mesh, then the cache answers); past it the obstacle
+      # is refused with an error naming it; 0 = unlimited. [0 .. 1e+06]
+      decomposition_budget: 300.0
       # Directory of the on-disk cache of mesh pieces (keyed by the mesh's content and the
       # settings); empty: the user's cache directory (~/.cache/pathcoord_ros/meshes).
       cache_dir: ""

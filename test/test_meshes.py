@@ -14,7 +14,7 @@ import trimesh
 from common import REPO
 from meshgen import ARCH_PARTS, LWALL_PARTS, ROOM_QUADS, SHELF_PARTS, TABLE_PARTS, union_surface
 
-from pathcoord_ros.core.base.errors import SceneError
+from pathcoord_ros.core.base.errors import SceneError, ShapeError
 from pathcoord_ros.core.base.params import Params
 from pathcoord_ros.core.coordinator.planner import plan
 from pathcoord_ros.core.coordinator.verify import Verifier
@@ -340,3 +340,59 @@ def test_open_surfaces_are_walls_never_a_hull(tmp_path):
     keep[[3, 40]] = False
     mp = decompose(s.vertices, s.faces[keep], "scan", cache_dir=str(tmp_path))
     assert mp.walls == 0 and any("'scan'" in w and "holes closed" in w for w in mp.warnings)
+
+
+def test_decomposition_budget_names_the_obstacle(tmp_path):
+    from pathcoord_ros.core.world.mesh import cached_pieces
+
+    sc_path = REPO / "data" / "scenes" / "meshes" / "rack.yaml"
+    with pytest.raises(SceneError, match=r"obstacle 'rack': mesh decomposition ran out of its time budget of "
+                                         r"1e-06 s while .*mesh\.decomposition_budget"):
+        load_scene(sc_path, options={"mesh.cache_dir": str(tmp_path), "mesh.decomposition_budget": 1e-6})
+    assert not any(tmp_path.rglob("*.pieces"))                  # nothing half-done was cached
+    sc = load_scene(sc_path, options={"mesh.cache_dir": str(tmp_path)})
+    mp = sc.meshes["rack"]
+    hit = cached_pieces(mp.vertices, mp.faces, "shelf", cache_dir=str(tmp_path))
+    assert hit is not None and hit.cached and len(hit.pieces) == len(mp.pieces) and hit.pieces[0].name == "shelf"
+
+
+def test_decomposition_job_runs_in_a_worker_with_progress(tmp_path):
+    from pathcoord_ros.core.world.decomposition import DecompositionJob
+
+    v, f = union_surface(ARCH_PARTS, 0.5)
+    job = DecompositionJob(v, f, "arch", cache_dir=str(tmp_path), budget=600.0).start()
+    assert job._proc is not None                                  # not in this process
+    stages = set()
+    while not job.done():
+        s = job.status()
+        stages.add(s.stage)
+        assert 0.0 <= s.fraction <= 1.0
+        time.sleep(0.05)
+    mp = job.result()
+    assert job.status().done and job.status().stage == "done"
+    ref = decompose(v, f, "arch", cache_dir=str(tmp_path))
+    assert ref.cached and len(ref.pieces) == len(mp.pieces)     # the worker wrote the disk cache
+    for a, b in zip(mp.pieces, ref.pieces):
+        assert np.array_equal(a.vertices, b.vertices) and a.name == "arch"
+    # a second job is a cache hit: done at once, no worker
+    again = DecompositionJob(v, f, "gate", cache_dir=str(tmp_path)).start()
+    assert again.done() and again._proc is None and again.result().pieces[0].name == "gate"
+
+
+def test_decomposition_job_is_ended_at_its_budget_and_can_be_canceled(tmp_path):
+    from pathcoord_ros.core.base.errors import PlanCanceled
+    from pathcoord_ros.core.world import decomposition as dec
+
+    # a curved solid goes to CoACD, whose one call cannot be cut short in its process
+    tor = trimesh.creation.torus(major_radius=1.0, minor_radius=0.3, major_sections=64, minor_sections=32)
+    job = dec.DecompositionJob(tor.vertices, tor.faces, "donut", cache_dir=str(tmp_path), budget=0.5)
+    job.start()
+    t0 = time.monotonic()
+    with pytest.raises(ShapeError, match=r"obstacle 'donut': mesh decomposition ran out of its time budget of 0\.5 s"):
+        job.result()
+    assert time.monotonic() - t0 <= 0.5 + dec.GRACE + 30.0 and job._proc is None
+    job = dec.DecompositionJob(tor.vertices, tor.faces, "donut", cache_dir=str(tmp_path / "other")).start()
+    job.cancel()
+    assert job.done() and job._proc is None
+    with pytest.raises(PlanCanceled, match="'donut'"):
+        job.result()

@@ -45,6 +45,7 @@ from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
 from ..core.base.errors import InputError, InvalidGoalError, PathcoordError
+from ..core.base.params import SPECS
 from ..core.world.geometry import MAX_COORDINATE, ConvexPolyhedron, read_mesh_file
 from ..core.world.mesh import MeshPieces, decompose
 
@@ -407,13 +408,14 @@ def marker_to_pieces(m: Marker, frame_id: str, mesh_options: Mapping[str, Any] |
     try:
         R, t = pose_to_transform(m.pose, f"marker {name!r}: pose")
         cache_dir = opts.get("mesh.cache_dir") or None
+        budget = float(opts.get("mesh.decomposition_budget", SPECS["mesh.decomposition_budget"].default))
         if m.type == Marker.MESH_RESOURCE:
-            mp = _posed(_mesh_pieces(m, scale, mode, cache_dir, mesh_cache), name, R, t)
+            mp = _posed(_mesh_pieces(m, scale, mode, cache_dir, mesh_cache, budget), name, R, t)
             return list(mp.pieces), list(mp.warnings), mp
         if m.type == Marker.TRIANGLE_LIST:
             pts = _triangle_points(m, name, scale, R, t)
             v, f = pts, np.arange(len(pts)).reshape(-1, 3)
-        mp = decompose(v, f, name, mode=mode, cache_dir=cache_dir)
+        mp = decompose(v, f, name, mode=mode, cache_dir=cache_dir, budget=budget)
     except InputError as e:
         msg = str(e).replace(repr(_MESH_PLACEHOLDER), repr(name))
         raise type(e)(msg if repr(name) in msg else f"marker {name!r}: {msg}") from None
@@ -422,7 +424,7 @@ def marker_to_pieces(m: Marker, frame_id: str, mesh_options: Mapping[str, Any] |
 
 
 def _mesh_pieces(m: Marker, scale: np.ndarray, mode: str, cache_dir: str | None,
-                 mesh_cache: MeshCache | None) -> MeshPieces:
+                 mesh_cache: MeshCache | None, budget: float | None = None) -> MeshPieces:
     """The pieces of a MESH_RESOURCE marker's mesh in the mesh's own frame (scaled, not
     posed), named by a placeholder: decomposed once per mesh file stamp, scale and
     settings when a ``mesh_cache`` is given (a re-published or moved marker costs a rigid
@@ -433,7 +435,7 @@ def _mesh_pieces(m: Marker, scale: np.ndarray, mode: str, cache_dir: str | None,
     if hit is not None:
         return hit
     v, f = _mesh_arrays(m, _MESH_PLACEHOLDER, scale, np.eye(3), np.zeros(3))
-    local = decompose(v, f, _MESH_PLACEHOLDER, mode=mode, cache_dir=cache_dir)
+    local = decompose(v, f, _MESH_PLACEHOLDER, mode=mode, cache_dir=cache_dir, budget=budget)
     if mesh_cache is not None:
         mesh_cache.store(key, local)
     return local

@@ -128,6 +128,10 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
               choices=("mga", "exhaustive")),
     ParamSpec("pairwise.exhaustive_max_edges", _I, 3,
               "Largest number of edges per path tried by the exhaustive search.", 1, 6),
+    ParamSpec("pairwise.exact_clearance", bool, True,
+              "With a robot radius: each bent leg found among the grown obstacles is tightened against "
+              "the TRUE rounded obstacles (exact segment-to-piece distance >= robot_radius), so that "
+              "no corner bevel of the growth keeps it farther than it needs (core/world/clearance.py)."),
     ParamSpec("vgraph.samples_per_edge", _I, 7,
               "Interior sample points per obstacle edge in the seeding visibility graph (7: the graph "
               "is built once per obstacle set, and 3 missed homotopy classes on dense scenes).", 0, 50),
@@ -215,6 +219,10 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
               "exactly, non-convex solids decomposed by CoACD, flat polygons as thin walls), "
               "'components' (components only, non-convex ones as their hulls), 'hull' (the convex "
               "hull of the whole mesh).", choices=("auto", "components", "hull")),
+    ParamSpec("mesh.decomposition_budget", _F, 300.0,
+              "Wall-clock budget of decomposing one mesh obstacle [s] (its own, apart from "
+              "planning.time_budget: it runs once per mesh, then the cache answers); past it the "
+              "obstacle is refused with an error naming it; 0 = unlimited.", 0.0, 1e6),
     ParamSpec("mesh.cache_dir", str, "",
               "Directory of the on-disk cache of mesh pieces (keyed by the mesh's content and the "
               "settings); empty: the user's cache directory (~/.cache/pathcoord_ros/meshes)."),

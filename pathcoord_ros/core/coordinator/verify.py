@@ -347,9 +347,11 @@ class Verifier:
         polyhedron, and in a bounded process-wide table keyed by a hash of its geometry,
         so that a plan on obstacles parsed anew (the node's next request, a replan) reuses
         the fcl objects of every obstacle that did not change."""
-        cache = getattr(o, "_cache", None)
-        if cache is not None and key in cache:
-            return cache[key]
+        return o.memo(key, lambda: Verifier._shared(o, key, make))
+
+    @staticmethod
+    def _shared(o: ConvexPolyhedron, key: Hashable, make: Any) -> Any:
+        """``make()`` once per polyhedron content and key in the process-wide table."""
         ck = (_geometry_digest(o), key)
         with _FCL_LOCK:
             obj = _FCL_OBJECTS.get(ck, _MISSING)
@@ -361,8 +363,6 @@ class Verifier:
                 _FCL_OBJECTS[ck] = obj
                 while len(_FCL_OBJECTS) > _FCL_MAX:
                     _FCL_OBJECTS.popitem(last=False)
-        if cache is not None:
-            cache[key] = obj
         return obj
 
     def _eroded_object(self, o: ConvexPolyhedron) -> fcl.CollisionObject | None:

@@ -36,11 +36,13 @@ from .vgraph import GraphPath, VGraphConfig, VisibilityGraph
 @dataclass(frozen=True)
 class AvoidanceConfig(Config):
     """How a blocked leg's edges are selected: ``method`` 'mga' (the paper's) or
-    'exhaustive' (every subset up to ``exhaustive_max_edges`` edges)."""
+    'exhaustive' (every subset up to ``exhaustive_max_edges`` edges); ``exact_clearance``:
+    tighten bent legs against the true rounded obstacles (:mod:`.world.clearance`)."""
 
     SECTION = "pairwise"
     method: str = "mga"
     exhaustive_max_edges: int = 3
+    exact_clearance: bool = True
 
 
 @dataclass

@@ -46,9 +46,10 @@ import numpy as np
 from ..base.params import Params
 from ..base.progress import Reporter
 from ..base.termination import NEVER, Termination, incomplete
+from ..world.clearance import ExactPieces
 from ..world.geometry import ConvexPolyhedron
 from ..world.world import World, forget_grown_worlds, grown_world
-from .avoidance import PairPath, bent_paths, ellipse_sums, ellipsoid_candidates, graph_samples
+from .avoidance import AvoidanceConfig, PairPath, bent_paths, ellipse_sums, ellipsoid_candidates, graph_samples
 from .mga import MGAConfig
 from .vgraph import ObstacleGraph, VGraphConfig, VisibilityGraph
 
@@ -274,10 +275,33 @@ def plan_legs(prepared: PreparedScene, points: np.ndarray, pairs: Sequence[tuple
                 pp = got[key]
                 pp.i, pp.j = i, j
                 res[(i, j)] = pp
+        _tighten(world, res, params)
         out.update(res)
         if reporter is not None:
             reporter("legs", legs_done=done0 + len(out))
     return out
+
+
+def _exact_pieces(world: World) -> ExactPieces:
+    return ExactPieces(world.originals or [], world.radius)
+
+
+def _tighten(world: World, legs: dict[tuple[int, int], PairPath], params: Params) -> None:
+    """With a robot radius, each bent leg tightened in place against the TRUE rounded
+    obstacles (:mod:`.world.clearance`: exact clearance >= the radius, no corner bevel's
+    detour); ``pairwise.exact_clearance: false`` keeps the legs of the grown world."""
+    if world.originals is None or world.radius <= 0 or not params.config(AvoidanceConfig).exact_clearance:
+        return
+    exact = world.derive("exact_pieces", _exact_pieces)
+    for pp in legs.values():
+        if pp.points is None or len(pp.points) < 3 or not np.isfinite(pp.length):
+            continue
+        t0 = time.perf_counter()
+        y = exact.tighten(pp.points, slack=world.tol)
+        if y is not None:
+            pp.points = y
+            pp.length = float(np.linalg.norm(np.diff(y, axis=0), axis=1).sum())
+        pp.time_s += time.perf_counter() - t0
 
 
 def close_legs(points: np.ndarray, legs: dict[tuple[int, int], PairPath]) -> int:

@@ -18,18 +18,22 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Hashable, Sequence
+from functools import cached_property
 from types import SimpleNamespace
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
-from scipy.spatial import ConvexHull, HalfspaceIntersection, QhullError, cKDTree
+from scipy.spatial import ConvexHull, QhullError, cKDTree
 
 from ..base.errors import ShapeError
+from .halfspaces import chebyshev_center as _chebyshev_center
+from .halfspaces import components as _components
+from .halfspaces import polyhedron_arrays
+from .meshfile import read_mesh_file  # noqa: F401 - the mesh files are read through this module too
 
 # Relative tolerances (times the shape's size).
 _MERGE_TOL = 1e-6  # coplanar hull triangles (normal + offset/size) are one facet below this
-_DEDUPE_TOL = 1e-10  # plane-intersection points closer than this are one vertex
 _FLAT_TOL = 1e-5  # smallest/largest principal extent below this: flat or collinear input
 
 # Above this many facets a mesh hull is replaced by a conservative simplification.
@@ -38,15 +42,12 @@ DEFAULT_MAX_FACETS = 512
 HUGE_MESH_TRIANGLES = 50_000
 # Huge meshes are hulled through this many of their vertices (then made to contain all).
 HULL_SAMPLE = 20_000
-# Mesh files larger than this are refused before reading (a 200k-triangle binary STL is
-# 10 MB; 128 MiB is ~2.7M triangles), so a stray file cannot stall the loader.
-MAX_MESH_BYTES = 128 * 2**20
-# Meshes with more triangles than this are refused after reading.
-MAX_MESH_TRIANGLES = 3_000_000
 # Coordinates (and sizes) beyond this magnitude [m] are refused: they are not physical
 # (1e9 m is beyond the Moon's orbit) and would overflow the tolerances derived from the
 # scene's size (squares of differences of 1e154 are already infinite).
 MAX_COORDINATE = 1e9
+
+_T = TypeVar("_T")
 
 
 def _as_points(points: Any, name: str) -> np.ndarray:
@@ -85,17 +86,6 @@ def fibonacci_directions(n: int) -> np.ndarray:
     return np.column_stack([r * np.cos(phi), r * np.sin(phi), z])
 
 
-def _components(n: int, pairs: np.ndarray) -> np.ndarray:
-    """Connected-component labels of ``n`` nodes joined by index ``pairs`` (m, 2)."""
-    if len(pairs) == 0:
-        return np.arange(n)
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-
-    g = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
-    return connected_components(g, directed=False)[1]
-
-
 class ConvexPolyhedron:
     """A bounded convex polyhedron with its true facets and edges.
 
@@ -113,6 +103,8 @@ class ConvexPolyhedron:
 
     Build with the constructors (``from_points``, ``box``, ``from_mesh_file``,
     ``from_trimesh``, ``sphere``, ``cylinder``, ``from_halfspaces``), not ``__init__``.
+    What is derived from the arrays is computed once and kept: properties as
+    ``functools.cached_property``, results with arguments (a growth) by :meth:`memo`.
     """
 
     __slots__ = (
@@ -125,7 +117,7 @@ class ConvexPolyhedron:
         "triangles",
         "_poly_ptr",
         "_poly_idx",
-        "_cache",
+        "__dict__",
     )
 
     def __init__(
@@ -149,9 +141,13 @@ class ConvexPolyhedron:
         self.triangles = triangles
         self._poly_ptr = poly_ptr
         self._poly_idx = poly_idx
-        self._cache: dict[str, Any] = {}
         for a in (vertices, normals, offsets, edges, edge_facets, triangles, poly_ptr, poly_idx):
             a.setflags(write=False)
+
+    def __reduce__(self) -> tuple[Any, tuple[Any, ...]]:
+        """Pickled as its arrays only (what is derived from them is derived again)."""
+        return (ConvexPolyhedron, (self.name, self.vertices, self.normals, self.offsets, self.edges,
+                                   self.edge_facets, self.triangles, self._poly_ptr, self._poly_idx))
 
     # ------------------------------------------------------------------ derived data
     def __repr__(self) -> str:
@@ -160,37 +156,40 @@ class ConvexPolyhedron:
             f"{len(self.normals)} facets, {len(self.edges)} edges)"
         )
 
-    @property
+    @cached_property
     def edge_segments(self) -> np.ndarray:
         """(E, 2, 3) the end points of every true edge."""
-        if "edge_segments" not in self._cache:
-            s = self.vertices[self.edges]
-            s.setflags(write=False)
-            self._cache["edge_segments"] = s
-        return self._cache["edge_segments"]
+        s = self.vertices[self.edges]
+        s.setflags(write=False)
+        return s
 
-    @property
+    @cached_property
     def bounds(self) -> np.ndarray:
         """(2, 3) axis-aligned bounding box: ``[min, max]``."""
-        if "bounds" not in self._cache:
-            b = np.vstack([self.vertices.min(axis=0), self.vertices.max(axis=0)])
-            b.setflags(write=False)
-            self._cache["bounds"] = b
-        return self._cache["bounds"]
+        b = np.vstack([self.vertices.min(axis=0), self.vertices.max(axis=0)])
+        b.setflags(write=False)
+        return b
 
-    @property
+    @cached_property
     def centroid(self) -> np.ndarray:
         """(3,) the centre of mass of the solid (a point strictly inside)."""
-        if "centroid" not in self._cache:
-            # Volume-weighted centroid of the tetrahedra (c0, triangle) around a vertex mean.
-            c0 = self.vertices.mean(axis=0)
-            t = self.vertices[self.triangles] - c0
-            vol = np.einsum("ij,ij->i", t[:, 0], np.cross(t[:, 1], t[:, 2]))
-            tot = vol.sum()
-            c = c0 + (vol[:, None] * t.sum(axis=1)).sum(axis=0) / (4.0 * tot) if tot > 0 else c0
-            c.setflags(write=False)
-            self._cache["centroid"] = c
-        return self._cache["centroid"]
+        # Volume-weighted centroid of the tetrahedra (c0, triangle) around a vertex mean.
+        c0 = self.vertices.mean(axis=0)
+        t = self.vertices[self.triangles] - c0
+        vol = np.einsum("ij,ij->i", t[:, 0], np.cross(t[:, 1], t[:, 2]))
+        tot = vol.sum()
+        c = c0 + (vol[:, None] * t.sum(axis=1)).sum(axis=0) / (4.0 * tot) if tot > 0 else c0
+        c.setflags(write=False)
+        return c
+
+    def memo(self, key: Hashable, make: Callable[[], _T]) -> _T:
+        """``make()``, computed once per ``key`` and kept on this (immutable) polyhedron:
+        what is derived from its shape with arguments (a growth by a radius, the
+        verifier's fcl objects)."""
+        store = self.__dict__.setdefault("_memo", {})
+        if key not in store:
+            store[key] = make()
+        return store[key]
 
     @property
     def volume(self) -> float:
@@ -365,47 +364,8 @@ class ConvexPolyhedron:
     def from_trimesh(
         cls, mesh: Any, name: str, max_facets: int | None = DEFAULT_MAX_FACETS
     ) -> tuple[ConvexPolyhedron, list[str]]:
-        """The convex hull of a ``trimesh.Trimesh`` and a list of warnings.
-
-        A non-convex mesh becomes its convex hull with a warning saying so. A huge mesh
-        (more than HUGE_MESH_TRIANGLES triangles) is hulled directly from its distinct
-        vertices without the convexity check, with a warning; a hull with more than
-        ``max_facets`` facets is replaced by a conservative simplification (warned).
-        """
-        warnings: list[str] = []
-        v = np.asarray(getattr(mesh, "vertices", np.zeros((0, 3))), dtype=np.float64).reshape(-1, 3)
-        f = np.asarray(getattr(mesh, "faces", np.zeros((0, 3))), dtype=np.int64).reshape(-1, 3)
-        if len(v) == 0:
-            raise ShapeError(f"obstacle {name!r}: the mesh is empty")
-        if not np.all(np.isfinite(v)):
-            raise ShapeError(f"obstacle {name!r}: the mesh has non-finite vertices")
-        if len(f) > HUGE_MESH_TRIANGLES:
-            v = _distinct_rows(v)
-            warnings.append(
-                f"obstacle {name!r}: mesh has {len(f)} triangles; using the convex hull of its "
-                f"{len(v)} distinct vertices directly (convexity not checked)"
-            )
-        elif len(f) > 0:
-            try:
-                convex = bool(mesh.is_convex)
-            except Exception:  # noqa: BLE001 - trimesh may fail on broken meshes
-                convex = False
-            if not convex:
-                warnings.append(f"obstacle {name!r}: mesh is not convex; using its convex hull")
-        sample = HULL_SAMPLE if len(f) > HUGE_MESH_TRIANGLES else None
-        poly, k, over = _hull(v, name, max_facets, sample=sample)
-        if sample is not None and max_facets is not None and len(v) > sample:
-            warnings.append(
-                f"obstacle {name!r}: hull simplified: approximated through {sample} of its {len(v)} "
-                f"vertices and pushed out to contain all of them, a containing polyhedron of "
-                f"{len(poly.normals)} facets (reaches at most {over:.3g} m outside the hull of the sample)"
-            )
-        elif len(poly.normals) < k:
-            warnings.append(
-                f"obstacle {name!r}: hull has {k} facets; simplified to a containing "
-                f"polyhedron of {len(poly.normals)} facets (reaches at most {over:.3g} m outside the hull)"
-            )
-        return poly, warnings
+        """The convex hull of a ``trimesh.Trimesh`` and a list of warnings (:func:`mesh_hull`)."""
+        return mesh_hull(mesh, name, max_facets)
 
     @classmethod
     def from_mesh_file(
@@ -416,82 +376,33 @@ class ConvexPolyhedron:
         transform: Any | None = None,
         max_facets: int | None = DEFAULT_MAX_FACETS,
     ) -> tuple[ConvexPolyhedron, list[str]]:
-        """Load any mesh trimesh reads (STL, OBJ, PLY, ...), scale it per axis, apply the
-        4x4 homogeneous ``transform`` (after scaling), and return its convex hull and
-        warnings (see ``from_trimesh``).
-
-        Raises ShapeError naming the file for: a scale that is not 3 finite positive
-        numbers, a bad transform, a missing file, a directory, a file larger than
-        MAX_MESH_BYTES, an unreadable or empty file, more than MAX_MESH_TRIANGLES
-        triangles, or a degenerate hull. The file is read without trimesh's vertex
-        merging (slow on big meshes); small meshes are merged afterwards for the
-        convexity check, huge ones are deduplicated directly.
-        """
-        path = os.fspath(path)
-        v, faces = read_mesh_file(path, name, scale=scale, transform=transform)
-        import trimesh
-
-        try:
-            if len(faces) <= HUGE_MESH_TRIANGLES:
-                mesh = trimesh.Trimesh(vertices=v, faces=faces, process=True)
-            else:  # only vertices and faces are used: skip trimesh's bookkeeping
-                mesh = SimpleNamespace(vertices=v, faces=faces)
-        except Exception as e:  # noqa: BLE001 - e.g. face indices out of range
-            raise ShapeError(f"obstacle {name!r}: mesh file {path!r} is malformed ({e})") from None
-        try:
-            return cls.from_trimesh(mesh, name, max_facets=max_facets)
-        except ShapeError as e:
-            raise ShapeError(f"{e} (mesh file {path!r})") from None
+        """The convex hull of a mesh file and a list of warnings (:func:`mesh_file_hull`)."""
+        return mesh_file_hull(path, name, scale, transform, max_facets)
 
     # ------------------------------------------------------------------ transforms
     def _translated(self, t: np.ndarray) -> ConvexPolyhedron:
-        return ConvexPolyhedron(
-            self.name,
-            self.vertices + t,
-            self.normals.copy(),
-            self.offsets + self.normals @ t,
-            self.edges.copy(),
-            self.edge_facets.copy(),
-            self.triangles.copy(),
-            self._poly_ptr.copy(),
-            self._poly_idx.copy(),
-        )
+        return self._moved(self.vertices + t, self.normals.copy(), self.offsets + self.normals @ t)
+
+    def _moved(self, vertices: np.ndarray, normals: np.ndarray, offsets: np.ndarray) -> ConvexPolyhedron:
+        """The same topology (edges, facets, polygons: copied) with new coordinates."""
+        return ConvexPolyhedron(self.name, vertices, normals, offsets, self.edges.copy(), self.edge_facets.copy(),
+                                self.triangles.copy(), self._poly_ptr.copy(), self._poly_idx.copy())
 
     def transformed(self, rotation: Any, translation: Any) -> ConvexPolyhedron:
         """The image ``x -> R x + t`` under a rotation ``R`` (proper, orthonormal) and ``t``."""
         R = _as_rotation(rotation, self.name)
         t = _as_vec3(translation, "translation", self.name)
         n = self.normals @ R.T
-        return ConvexPolyhedron(
-            self.name,
-            self.vertices @ R.T + t,
-            n,
-            self.offsets + n @ t,
-            self.edges.copy(),
-            self.edge_facets.copy(),
-            self.triangles.copy(),
-            self._poly_ptr.copy(),
-            self._poly_idx.copy(),
-        )
+        return self._moved(self.vertices @ R.T + t, n, self.offsets + n @ t)
 
     def renamed(self, name: str) -> ConvexPolyhedron:
         """The same shape under another name."""
-        return ConvexPolyhedron(
-            name,
-            self.vertices,
-            self.normals,
-            self.offsets,
-            self.edges,
-            self.edge_facets,
-            self.triangles,
-            self._poly_ptr,
-            self._poly_idx,
-        )
+        return ConvexPolyhedron(name, self.vertices, self.normals, self.offsets, self.edges, self.edge_facets,
+                                self.triangles, self._poly_ptr, self._poly_idx)
 
     def grown(self, radius: float) -> ConvexPolyhedron:
-        """Configuration-space growth by ``radius``, CONSERVATIVE and CLOSE: the result
-        contains the Minkowski sum P + B(radius) and lies within ``GROWTH_TOL`` x radius of
-        it (Hausdorff distance, i.e. in every direction's support).
+        """Configuration-space growth by ``radius``, CONSERVATIVE: the result contains the
+        Minkowski sum P + B(radius), and is close to it along the edges.
 
         Each half-space ``m . x <= h_P(m) + radius`` (``h_P`` the support function, ``m`` a
         unit vector) contains P + B(radius); we intersect those for m in: the facet
@@ -500,10 +411,11 @@ class ConvexPolyhedron:
         a sharp edge gets more bevels, a nearly flat one none; a tangent plane every 2 d
         radians overshoots a circle by ``1 / cos(d) - 1``, under 1 % at 7.5 degrees); and
         at each vertex the mean of its facet normals (one bevel of the rounded corner).
-        Along every edge the result is within 1 % of the radius of the true sum; at the
-        corners it overshoots more (a box's: up to 13 % of the radius, as before this
-        refinement), since covering every corner's cap within 1 % takes ~400 planes a
-        piece (measured: 440 facets, 1314 edges for a box), which every leg would pay.
+        Along every edge the result is within 0.86 % of the radius of the true sum; at the
+        corners it overshoots more (a box's: up to 8.5 % of the radius), since covering
+        every corner's cap within 1 % takes some 300 planes a piece (a box: 306 facets, 912
+        edges, against 74 and 192), which every leg would pay. The legs are made exact
+        instead (:mod:`.clearance`: each leg tightened against the true rounded shape).
         ``radius == 0`` returns self.
         """
         r = float(radius)
@@ -511,18 +423,18 @@ class ConvexPolyhedron:
             raise ShapeError(f"obstacle {self.name!r}: growth radius must be finite and >= 0, got {radius!r}")
         if r == 0.0:
             return self
-        key = ("grown", r)
-        if key in self._cache:
-            return self._cache[key]
-        # facet normals summed at each vertex, through the facet polygons: one corner bevel
-        vm = np.zeros((len(self.vertices), 3))
-        np.add.at(vm, self._poly_idx, self.normals[np.repeat(np.arange(len(self.normals)), np.diff(self._poly_ptr))])
-        m = growth_directions(self.normals, self.edge_facets, vm)
-        h = self.support(m) + r
-        c = self.centroid
-        g = _build(m, h - m @ c, np.asarray(c), self.name)
-        self._cache[key] = g
-        return g
+        return self.memo(("grown", r), lambda: _grown(self, r))
+
+
+def _grown(p: ConvexPolyhedron, r: float) -> ConvexPolyhedron:
+    """The growth of ``p`` by ``r`` > 0 (see :meth:`ConvexPolyhedron.grown`)."""
+    # facet normals summed at each vertex, through the facet polygons: one corner bevel
+    vm = np.zeros((len(p.vertices), 3))
+    np.add.at(vm, p._poly_idx, p.normals[np.repeat(np.arange(len(p.normals)), np.diff(p._poly_ptr))])
+    m = growth_directions(p.normals, p.edge_facets, vm)
+    h = p.support(m) + r
+    c = p.centroid
+    return _build(m, h - m @ c, np.asarray(c), p.name)
 
 
 #: Largest half-gap [rad] between the tangent planes along an edge's rounded side (see
@@ -548,63 +460,79 @@ def growth_directions(normals: np.ndarray, edge_facets: np.ndarray, corners: np.
     return m[ln > 1e-12] / ln[ln > 1e-12][:, None]
 
 
-def read_mesh_file(path: str | os.PathLike[str], name: str, scale: Any = (1.0, 1.0, 1.0),
-                   transform: Any | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Read any mesh trimesh reads (STL, OBJ, PLY, COLLADA .dae with pycollada, ...),
-    scale it per axis and apply the 4x4 ``transform`` (after scaling): returns
-    ``(vertices (V, 3), faces (F, 3))``, vertices not merged. Raises ShapeError naming
-    the file on every problem ``ConvexPolyhedron.from_mesh_file`` lists."""
-    path = os.fspath(path)
-    try:
-        s = np.asarray(scale, dtype=np.float64).reshape(-1)
-    except (TypeError, ValueError):
-        raise ShapeError(f"obstacle {name!r}: mesh scale must be 3 finite positive numbers, "
-                         f"got {scale!r}") from None
-    if s.shape == (1,):
-        s = np.repeat(s, 3)
-    if s.shape != (3,) or not np.all(np.isfinite(s)) or np.any(s <= 0):
-        raise ShapeError(f"obstacle {name!r}: mesh scale must be 3 finite positive numbers, "
-                         f"got {s.tolist()}")
-    T = None
-    if transform is not None:
+def mesh_hull(mesh: Any, name: str, max_facets: int | None = DEFAULT_MAX_FACETS) -> tuple[ConvexPolyhedron, list[str]]:
+    """The convex hull of a ``trimesh.Trimesh`` and a list of warnings.
+
+    A non-convex mesh becomes its convex hull with a warning saying so. A huge mesh
+    (more than HUGE_MESH_TRIANGLES triangles) is hulled directly from its distinct
+    vertices without the convexity check, with a warning; a hull with more than
+    ``max_facets`` facets is replaced by a conservative simplification (warned).
+    """
+    warnings: list[str] = []
+    v = np.asarray(getattr(mesh, "vertices", np.zeros((0, 3))), dtype=np.float64).reshape(-1, 3)
+    f = np.asarray(getattr(mesh, "faces", np.zeros((0, 3))), dtype=np.int64).reshape(-1, 3)
+    if len(v) == 0:
+        raise ShapeError(f"obstacle {name!r}: the mesh is empty")
+    if not np.all(np.isfinite(v)):
+        raise ShapeError(f"obstacle {name!r}: the mesh has non-finite vertices")
+    if len(f) > HUGE_MESH_TRIANGLES:
+        v = _distinct_rows(v)
+        warnings.append(
+            f"obstacle {name!r}: mesh has {len(f)} triangles; using the convex hull of its "
+            f"{len(v)} distinct vertices directly (convexity not checked)"
+        )
+    elif len(f) > 0:
         try:
-            T = np.asarray(transform, dtype=np.float64)
-        except (TypeError, ValueError):
-            T = np.zeros(0)
-        if T.shape != (4, 4) or not np.all(np.isfinite(T)):
-            raise ShapeError(f"obstacle {name!r}: transform must be a finite 4x4 matrix")
-    if os.path.isdir(path):
-        raise ShapeError(f"obstacle {name!r}: mesh file {path!r} is a directory")
-    if not os.path.isfile(path):
-        raise ShapeError(f"obstacle {name!r}: mesh file {path!r} does not exist")
-    try:
-        size = os.path.getsize(path)
-    except OSError as e:
-        raise ShapeError(f"obstacle {name!r}: cannot read mesh file {path!r} ({e.strerror or e})") from None
-    if size == 0:
-        raise ShapeError(f"obstacle {name!r}: mesh file {path!r} is empty")
-    if size > MAX_MESH_BYTES:
-        raise ShapeError(f"obstacle {name!r}: mesh file {path!r} is {size / 2**20:.0f} MiB, more than "
-                         f"the {MAX_MESH_BYTES / 2**20:.0f} MiB limit; simplify it first")
-    if not os.access(path, os.R_OK):
-        raise ShapeError(f"obstacle {name!r}: cannot read mesh file {path!r} (permission denied)")
+            convex = bool(mesh.is_convex)
+        except Exception:  # noqa: BLE001 - trimesh may fail on broken meshes
+            convex = False
+        if not convex:
+            warnings.append(f"obstacle {name!r}: mesh is not convex; using its convex hull")
+    sample = HULL_SAMPLE if len(f) > HUGE_MESH_TRIANGLES else None
+    poly, k, over = _hull(v, name, max_facets, sample=sample)
+    if sample is not None and max_facets is not None and len(v) > sample:
+        warnings.append(
+            f"obstacle {name!r}: hull simplified: approximated through {sample} of its {len(v)} "
+            f"vertices and pushed out to contain all of them, a containing polyhedron of "
+            f"{len(poly.normals)} facets (reaches at most {over:.3g} m outside the hull of the sample)"
+        )
+    elif len(poly.normals) < k:
+        warnings.append(
+            f"obstacle {name!r}: hull has {k} facets; simplified to a containing "
+            f"polyhedron of {len(poly.normals)} facets (reaches at most {over:.3g} m outside the hull)"
+        )
+    return poly, warnings
+
+
+def mesh_file_hull(path: str | os.PathLike[str], name: str, scale: Any = (1.0, 1.0, 1.0),
+                   transform: Any | None = None,
+                   max_facets: int | None = DEFAULT_MAX_FACETS) -> tuple[ConvexPolyhedron, list[str]]:
+    """Load any mesh trimesh reads (STL, OBJ, PLY, ...), scale it per axis, apply the
+    4x4 homogeneous ``transform`` (after scaling), and return its convex hull and
+    warnings (see :func:`mesh_hull`).
+
+    Raises ShapeError naming the file for: a scale that is not 3 finite positive
+    numbers, a bad transform, a missing file, a directory, a file larger than
+    MAX_MESH_BYTES, an unreadable or empty file, more than MAX_MESH_TRIANGLES
+    triangles, or a degenerate hull. The file is read without trimesh's vertex
+    merging (slow on big meshes); small meshes are merged afterwards for the
+    convexity check, huge ones are deduplicated directly.
+    """
+    path = os.fspath(path)
+    v, faces = read_mesh_file(path, name, scale=scale, transform=transform)
     import trimesh
 
     try:
-        loaded = trimesh.load(path, force="mesh", process=False)
-    except Exception as e:  # noqa: BLE001 - trimesh raises many kinds
-        why = " ".join(str(e).split()) or type(e).__name__
-        raise ShapeError(f"obstacle {name!r}: cannot read mesh file {path!r} "
-                         f"(not a mesh trimesh can read: {why})") from None
-    if not isinstance(loaded, trimesh.Trimesh) or len(loaded.vertices) == 0 or len(loaded.faces) == 0:
-        raise ShapeError(f"obstacle {name!r}: mesh file {path!r} holds no triangles")
-    if len(loaded.faces) > MAX_MESH_TRIANGLES:
-        raise ShapeError(f"obstacle {name!r}: mesh file {path!r} has {len(loaded.faces)} triangles, "
-                         f"more than the limit of {MAX_MESH_TRIANGLES}; simplify it first")
-    v = np.asarray(loaded.vertices, dtype=np.float64) * s
-    if T is not None:
-        v = v @ T[:3, :3].T + T[:3, 3]
-    return v, np.asarray(loaded.faces, dtype=np.int64)
+        if len(faces) <= HUGE_MESH_TRIANGLES:
+            mesh = trimesh.Trimesh(vertices=v, faces=faces, process=True)
+        else:  # only vertices and faces are used: skip trimesh's bookkeeping
+            mesh = SimpleNamespace(vertices=v, faces=faces)
+    except Exception as e:  # noqa: BLE001 - e.g. face indices out of range
+        raise ShapeError(f"obstacle {name!r}: mesh file {path!r} is malformed ({e})") from None
+    try:
+        return mesh_hull(mesh, name, max_facets=max_facets)
+    except ShapeError as e:
+        raise ShapeError(f"{e} (mesh file {path!r})") from None
 
 
 # ---------------------------------------------------------------------- helpers
@@ -618,17 +546,6 @@ def _as_rotation(rotation: Any, name: str) -> np.ndarray:
     if np.abs(R.T @ R - np.eye(3)).max() > 1e-6 or np.linalg.det(R) <= 0:
         raise ShapeError(f"obstacle {name!r}: rotation must be a proper orthonormal matrix")
     return R
-
-
-def _chebyshev_center(n: np.ndarray, b: np.ndarray, name: str) -> np.ndarray:
-    """Centre of the largest ball inside ``n @ x <= b`` (linear programme)."""
-    from scipy.optimize import linprog
-
-    A = np.column_stack([n, np.ones(len(n))])
-    res = linprog(np.array([0, 0, 0, -1.0]), A_ub=A, b_ub=b, bounds=[(None, None)] * 3 + [(0, None)])
-    if res.status != 0 or res.x[3] <= 0:
-        raise ShapeError(f"obstacle {name!r}: the half-spaces have no interior or are unbounded")
-    return res.x[:3]
 
 
 def _distinct_rows(v: np.ndarray) -> np.ndarray:
@@ -751,132 +668,9 @@ def _unit_box() -> ConvexPolyhedron:
 
 
 def _build(n: np.ndarray, slack: np.ndarray, c: np.ndarray, name: str) -> ConvexPolyhedron:
-    """The polyhedron ``{x : n @ (x - c) <= slack}`` (n unit rows, slack > 0).
-
-    Vertices are Qhull's plane intersections (deduplicated), facets are the planes
-    through at least 3 vertices, polygons are ordered by angle in each facet's plane,
-    edges are the polygon sides shared by two facets.
-    """
-    if not (np.all(np.isfinite(n)) and np.all(np.isfinite(slack)) and np.all(slack > 0)):
-        raise ShapeError(f"obstacle {name!r}: invalid half-spaces")
-    # Drop exact duplicates (same normal): keep the tightest.
-    scale0 = float(slack.max())
-    keyn = np.round(n, 12)
-    order = np.lexsort((slack, keyn[:, 2], keyn[:, 1], keyn[:, 0]))
-    first = np.ones(len(order), dtype=bool)
-    first[1:] = np.any(keyn[order][1:] != keyn[order][:-1], axis=1)
-    keep = np.sort(order[first])
-    n, slack = n[keep], slack[keep]
-    hs = np.column_stack([n, -slack])
-    try:
-        hsi = HalfspaceIntersection(hs, np.zeros(3))
-    except (QhullError, ValueError) as e:
-        msg = str(e).splitlines()[0]
-        raise ShapeError(
-            f"obstacle {name!r}: numerically degenerate shape (too thin or flat?): "
-            f"half-space intersection failed ({msg})"
-        ) from None
-    pts = hsi.intersections
-    if not np.all(np.isfinite(pts)) or len(pts) < 4:
-        raise ShapeError(f"obstacle {name!r}: the shape is unbounded or degenerate")
-    size = float(np.linalg.norm(pts.max(axis=0) - pts.min(axis=0)))
-    if size <= 1e-12 * max(scale0, 1e-300):
-        raise ShapeError(f"obstacle {name!r}: degenerate shape")
-    # Deduplicate intersection points (a vertex where more than 3 planes meet appears
-    # once per triangle of Qhull's triangulated dual).
-    pairs = np.array(sorted(cKDTree(pts).query_pairs(_DEDUPE_TOL * size)), dtype=np.int64).reshape(-1, 2)
-    lab = _components(len(pts), pairs)
-    _, lab = np.unique(lab, return_inverse=True)
-    nv = int(lab.max()) + 1
-    verts = np.zeros((nv, 3))
-    np.add.at(verts, lab, pts)
-    verts /= np.bincount(lab, minlength=nv)[:, None]
-    # Vertex-plane incidences from Qhull's dual facets.
-    df = [np.asarray(f, dtype=np.int64) for f in hsi.dual_facets]
-    lens = np.array([len(f) for f in df])
-    inc_v = np.repeat(lab, lens)
-    inc_f = np.concatenate(df)
-    inc = np.unique(np.column_stack([inc_f, inc_v]), axis=0)  # sorted by facet then vertex
-    # Facets: planes through >= 3 distinct vertices.
-    cnt = np.bincount(inc[:, 0], minlength=len(n))
-    good = cnt >= 3
-    inc = inc[good[inc[:, 0]]]
-    # Order each facet's vertices counter-clockwise around its outward normal.
-    f_of, v_of = inc[:, 0], inc[:, 1]
-    fc = np.zeros((len(n), 3))
-    np.add.at(fc, f_of, verts[v_of])
-    fc[good] /= cnt[good][:, None]
-    nn = n[f_of]
-    helper = np.where(np.abs(nn[:, [0]]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]])
-    u = np.cross(nn, helper)
-    u /= np.linalg.norm(u, axis=1)[:, None]
-    w = np.cross(nn, u)  # (u, w, n) right-handed: increasing angle is CCW seen from outside
-    d = verts[v_of] - fc[f_of]
-    ang = np.arctan2(np.einsum("ij,ij->i", d, w), np.einsum("ij,ij->i", d, u))
-    o = np.lexsort((ang, f_of))
-    f_of, v_of = f_of[o], v_of[o]
-    # Drop facets whose polygon has (numerically) no area.
-    starts = np.flatnonzero(np.r_[True, f_of[1:] != f_of[:-1]])
-    ends = np.r_[starts[1:], len(f_of)]
-    nxt = np.arange(len(f_of)) + 1
-    nxt[ends - 1] = starts
-    cr = np.cross(verts[v_of] - fc[f_of], verts[v_of[nxt]] - fc[f_of])
-    area = np.add.reduceat(np.einsum("ij,ij->i", cr, n[f_of]), starts) / 2.0
-    ok_f = area > (1e-9 * size) ** 2
-    if not np.all(ok_f):
-        sel = np.repeat(ok_f, ends - starts)
-        f_of, v_of = f_of[sel], v_of[sel]
-        starts = np.flatnonzero(np.r_[True, f_of[1:] != f_of[:-1]])
-        ends = np.r_[starts[1:], len(f_of)]
-        nxt = np.arange(len(f_of)) + 1
-        nxt[ends - 1] = starts
-    # Renumber facets and vertices compactly.
-    fac_ids = f_of[starts]
-    f_new = np.repeat(np.arange(len(fac_ids)), ends - starts)
-    used = np.unique(v_of)
-    vmap = np.full(nv, -1, dtype=np.int64)
-    vmap[used] = np.arange(len(used))
-    v_new = vmap[v_of]
-    verts = verts[used]
-    normals = n[fac_ids]
-    # Edges: polygon sides (a -> b); each undirected side belongs to exactly two facets.
-    a, bb = v_new, v_new[nxt]
-    lo, hi = np.minimum(a, bb), np.maximum(a, bb)
-    eo = np.lexsort((hi, lo))
-    lo_s, hi_s, f_s = lo[eo], hi[eo], f_new[eo]
-    if len(eo) % 2 or np.any(lo_s[0::2] != lo_s[1::2]) or np.any(hi_s[0::2] != hi_s[1::2]):
-        raise ShapeError(f"obstacle {name!r}: numerically degenerate shape (facet structure is inconsistent)")
-    edges = np.column_stack([lo_s[0::2], hi_s[0::2]])
-    edge_facets = np.column_stack([f_s[0::2], f_s[1::2]])
-    if np.any(edge_facets[:, 0] == edge_facets[:, 1]):
-        raise ShapeError(f"obstacle {name!r}: numerically degenerate shape (edge inside a facet)")
-    nverts, nfac = len(verts), len(normals)
-    if nverts - len(edges) + nfac != 2:
-        raise ShapeError(f"obstacle {name!r}: numerically degenerate shape (Euler characteristic)")
-    # Fan triangulation (v0, vi, vi+1) of each polygon, outward winding.
-    k_cnt = ends - starts
-    n_tri = k_cnt - 2
-    tri_f = np.repeat(np.arange(len(starts)), n_tri)
-    i_in = np.arange(n_tri.sum()) - np.repeat(np.cumsum(n_tri) - n_tri, n_tri) + 1
-    s0 = starts[tri_f]
-    triangles = np.column_stack([v_new[s0], v_new[s0 + i_in], v_new[s0 + i_in + 1]])
-    poly_ptr = np.r_[0, np.cumsum(k_cnt)].astype(np.int64)
-    # Offsets: exact support over the facet's own vertices (consistent to rounding).
-    off = np.full(nfac, -np.inf)
-    np.maximum.at(off, f_new, np.einsum("ij,ij->i", verts[v_new], normals[f_new]))
-    verts = verts + c
-    offsets = off + normals @ c
-    return ConvexPolyhedron(
-        name,
-        np.ascontiguousarray(verts),
-        np.ascontiguousarray(normals),
-        offsets,
-        edges.astype(np.int64),
-        edge_facets.astype(np.int64),
-        triangles.astype(np.int64),
-        poly_ptr,
-        v_new.astype(np.int64),
-    )
+    """The polyhedron ``{x : n @ (x - c) <= slack}`` (n unit rows, slack > 0): see
+    :mod:`.halfspaces`."""
+    return ConvexPolyhedron(name, *polyhedron_arrays(n, slack, c, name))
 
 
 def union_bounds(polys: Sequence[ConvexPolyhedron]) -> np.ndarray:

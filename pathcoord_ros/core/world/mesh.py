@@ -34,13 +34,14 @@ import hashlib
 import json
 import os
 import tempfile
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from ..base.errors import ShapeError
+from ..base.errors import PlanCanceled, ShapeError
+from ..base.termination import NEVER, Termination
 from .geometry import DEFAULT_MAX_FACETS, HUGE_MESH_TRIANGLES, ConvexPolyhedron
 from .notches import clipped_parts, exact_pieces
 from .walls import plane_walls
@@ -100,6 +101,49 @@ class MeshPieces:
     cached: bool = False
 
 
+#: ``progress(stage, fraction)``: what a decomposition is doing, and how far it is (0..1).
+DecompositionProgress = Callable[[str, float], None]
+
+
+class Watch:
+    """A decomposition's own budget and listener: ``check(stage)`` raises a ShapeError
+    naming the obstacle once ``stop`` holds (its deadline: ``mesh.decomposition_budget``)
+    and PlanCanceled once it is canceled; ``report(stage, fraction)`` tells ``progress``
+    and checks."""
+
+    def __init__(self, name: str, stop: Termination = NEVER, budget: float | None = None,
+                 progress: DecompositionProgress | None = None) -> None:
+        self.name = name
+        self.budget = budget if budget else None
+        self.stop = stop | Termination.after(self.budget) if self.budget else stop
+        self.progress = progress
+        self.stage = "starting"
+
+    def check(self, stage: str | None = None) -> None:
+        """Raise if the decomposition must stop (see the class docstring)."""
+        if stage is not None:
+            self.stage = stage
+        if self.stop.canceled:
+            raise PlanCanceled(f"obstacle {self.name!r}: mesh decomposition canceled while {self.stage}")
+        if self.stop.expired:
+            raise ShapeError(budget_message(self.name, self.budget, self.stage))
+
+    def report(self, stage: str, fraction: float) -> None:
+        """Tell the listener (if any) and check."""
+        self.stage = stage
+        if self.progress is not None:
+            self.progress(stage, float(min(max(fraction, 0.0), 1.0)))
+        self.check()
+
+
+def budget_message(name: str, budget: float | None, stage: str) -> str:
+    """The error of a decomposition that ran out of its budget, naming the obstacle."""
+    of = f" of {budget:g} s" if budget else ""
+    return (f"obstacle {name!r}: mesh decomposition ran out of its time budget{of} while {stage} "
+            f"(mesh.decomposition_budget); give it more time, simplify the mesh, or use "
+            f"mesh.decomposition: hull")
+
+
 def default_cache_dir() -> str:
     """``<user cache dir>/pathcoord_ros/meshes`` (platformdirs; ~/.cache on Linux)."""
     try:
@@ -124,11 +168,7 @@ def mesh_key(vertices: np.ndarray, faces: np.ndarray, mode: str, max_facets: int
     return h.hexdigest()
 
 
-def decompose(vertices: Any, faces: Any, name: str, mode: str = "auto", cache_dir: str | None = None,
-              max_facets: int | None = DEFAULT_MAX_FACETS, use_cache: bool = True) -> MeshPieces:
-    """The convex pieces of the mesh ``(vertices (V, 3), faces (F, 3))`` under ``mode``
-    (see the module docstring). ``cache_dir`` (default :func:`default_cache_dir`) holds
-    the pieces of non-trivial decompositions; ``use_cache=False`` skips it."""
+def _arrays_of(vertices: Any, faces: Any, name: str, mode: str) -> tuple[np.ndarray, np.ndarray]:
     if mode not in DECOMPOSITIONS:
         raise ShapeError(f"obstacle {name!r}: mesh.decomposition must be one of "
                          f"{', '.join(DECOMPOSITIONS)}; got {mode!r}")
@@ -136,11 +176,42 @@ def decompose(vertices: Any, faces: Any, name: str, mode: str = "auto", cache_di
     f = np.ascontiguousarray(faces, dtype=np.int64).reshape(-1, 3)
     if len(v) == 0 or len(f) == 0:
         raise ShapeError(f"obstacle {name!r}: the mesh is empty")
+    return v, f
+
+
+def _cache_path(v: np.ndarray, f: np.ndarray, mode: str, cache_dir: str | None, max_facets: int | None) -> str:
+    key = mesh_key(v, f, mode, max_facets)
+    return os.path.join(default_cache_dir() if cache_dir is None else cache_dir, key[:2], key + ".pieces")
+
+
+def cached_pieces(vertices: Any, faces: Any, name: str, mode: str = "auto", cache_dir: str | None = None,
+                  max_facets: int | None = DEFAULT_MAX_FACETS) -> MeshPieces | None:
+    """The pieces :func:`decompose` would return, if the disk cache holds them (the hash
+    of the mesh and a read: milliseconds), else None; ``hull`` is never cached (it is fast)."""
+    v, f = _arrays_of(vertices, faces, name, mode)
+    if mode == "hull":
+        return None
+    return _load(_cache_path(v, f, mode, cache_dir, max_facets), name, v, f)
+
+
+def decompose(vertices: Any, faces: Any, name: str, mode: str = "auto", cache_dir: str | None = None,
+              max_facets: int | None = DEFAULT_MAX_FACETS, use_cache: bool = True, budget: float | None = None,
+              stop: Termination = NEVER, progress: DecompositionProgress | None = None) -> MeshPieces:
+    """The convex pieces of the mesh ``(vertices (V, 3), faces (F, 3))`` under ``mode``
+    (see the module docstring). ``cache_dir`` (default :func:`default_cache_dir`) holds
+    the pieces of non-trivial decompositions; ``use_cache=False`` skips it.
+
+    ``budget`` [s] (``mesh.decomposition_budget``; None or 0: none) and ``stop`` end the
+    work with a ShapeError naming the obstacle (PlanCanceled when ``stop`` is canceled),
+    checked between its steps (components, planes, notch cuts, parts); one CoACD call
+    cannot be cut short in this process (:class:`.decomposition.DecompositionJob` runs the
+    whole decomposition in a worker process and ends it at its budget). ``progress(stage,
+    fraction)`` hears what it does."""
+    v, f = _arrays_of(vertices, faces, name, mode)
     path = None
     if mode != "hull" and use_cache:
         # Looked up before the checks below: only checked meshes are ever cached.
-        key = mesh_key(v, f, mode, max_facets)
-        path = os.path.join(default_cache_dir() if cache_dir is None else cache_dir, key[:2], key + ".pieces")
+        path = _cache_path(v, f, mode, cache_dir, max_facets)
         got = _load(path, name, v, f)
         if got is not None:
             return got
@@ -152,9 +223,10 @@ def decompose(vertices: Any, faces: Any, name: str, mode: str = "auto", cache_di
         mesh = _trimesh(v, f, process=len(f) <= 50_000)
         poly, w = ConvexPolyhedron.from_trimesh(mesh, name, max_facets=max_facets)
         return MeshPieces(name, (poly,), v, f, tuple(w))
+    watch = Watch(name, stop, budget, progress)
     try:
-        pieces, warnings, walls = _decompose(v, f, name, mode, max_facets)
-    except ShapeError:
+        pieces, warnings, walls = _decompose(v, f, name, mode, max_facets, watch)
+    except (ShapeError, PlanCanceled):
         raise
     except Exception as e:  # noqa: BLE001 - trimesh / CoACD on a hostile mesh: name the obstacle
         why = " ".join(str(e).split()) or type(e).__name__
@@ -163,6 +235,7 @@ def decompose(vertices: Any, faces: Any, name: str, mode: str = "auto", cache_di
     out = MeshPieces(name, tuple(pieces), v, f, tuple(warnings), walls)
     if path is not None:
         _save(path, out)
+    watch.report("done", 1.0)
     return out
 
 
@@ -173,9 +246,11 @@ def _trimesh(v: np.ndarray, f: np.ndarray, process: bool = True) -> Any:
     return trimesh.Trimesh(vertices=v, faces=f, process=process, validate=False)
 
 
-def _decompose(v: np.ndarray, f: np.ndarray, name: str, mode: str,
-               max_facets: int | None) -> tuple[list[ConvexPolyhedron], list[str], int]:
+def _decompose(v: np.ndarray, f: np.ndarray, name: str, mode: str, max_facets: int | None,
+               watch: Watch) -> tuple[list[ConvexPolyhedron], list[str], int]:
+    watch.report("cleaning the mesh", 0.0)
     v, f = _cleaned(v, f)
+    watch.report("finding its components", 0.02)
     size = float(np.linalg.norm(v.max(axis=0) - v.min(axis=0))) if len(v) else 0.0
     pieces: list[ConvexPolyhedron] = []
     warnings: list[str] = []
@@ -183,17 +258,21 @@ def _decompose(v: np.ndarray, f: np.ndarray, name: str, mode: str,
     kinds, comps, n_line = _classified(v, f)
     surface_pts = [np.asarray(c.triangles_center)[:64] for c, k in zip(comps, kinds) if k == "surface"]
     probes = np.vstack(surface_pts) if surface_pts else np.zeros((0, 3))
-    for c, kind in zip(comps, kinds):
+    total = max(1, sum(len(c.faces) for c in comps))
+    done = 0
+    for k, (c, kind) in enumerate(zip(comps, kinds)):
+        watch.report(f"component {k + 1} of {len(comps)}", 0.05 + 0.9 * done / total)
+        done += len(c.faces)
         if kind in ("solid", "scan") and len(probes) and _holds(c, probes):
             kind = "surface"                  # a closed shell with walls inside: a building's envelope
         if kind == "surface":
-            ws = plane_walls(_tris(c), name, size)
+            ws = plane_walls(_tris(c), name, size, check=watch.check)
         else:
             if kind == "scan":
                 c = _trimesh(*_closed_holes(np.asarray(c.vertices), np.asarray(c.faces)), process=False)
                 warnings.append(f"obstacle {name!r}: a curved open surface with small holes (a scan) is "
                                 f"read as the solid it bounds (its holes closed)")
-            got, ws, w = _solid(c, name, mode, max_facets)
+            got, ws, w = _solid(c, name, mode, max_facets, watch)
             pieces.extend(got)
             warnings.extend(w)
         pieces.extend(ws)
@@ -383,8 +462,8 @@ def _closed_holes(v: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     return v, np.vstack([f, np.asarray(caps, dtype=np.int64).reshape(-1, 3)])
 
 
-def _solid(c: Any, name: str, mode: str,
-           max_facets: int | None) -> tuple[list[ConvexPolyhedron], list[ConvexPolyhedron], list[str]]:
+def _solid(c: Any, name: str, mode: str, max_facets: int | None,
+           watch: Watch) -> tuple[list[ConvexPolyhedron], list[ConvexPolyhedron], list[str]]:
     """A closed component: (convex pieces, thin walls over the surface they miss, warnings)."""
     c = _oriented(c)
     pts = np.asarray(c.vertices)
@@ -404,20 +483,24 @@ def _solid(c: Any, name: str, mode: str,
                  f"convex hull (mesh.decomposition: auto decomposes it)"])
     v, f = pts, np.asarray(c.faces)
     warnings: list[str] = []
-    parts = exact_pieces(v, f)
+    watch.check(f"cutting a solid of {len(f)} triangles at its notch planes")
+    parts = exact_pieces(v, f, deadline_check=watch.check)
     if parts is None:
+        watch.check(f"decomposing a curved solid of {len(f)} triangles (CoACD)")
         parts, failed = _coacd_parts(c, name)
+        watch.check(f"clipping CoACD's {len(parts)} parts to the solid")
         if failed:
             warnings.append(f"obstacle {name!r}: CoACD gave no convex parts for a non-convex "
                             f"component; using its convex hull")
             return [ConvexPolyhedron.from_points(pts, name, max_facets=max_facets)], [], warnings
-        parts = clipped_parts(v, f, parts)
+        parts = clipped_parts(v, f, parts, check=watch.check)
     pieces = []
     for pv in parts:
         try:
             pieces.append(ConvexPolyhedron.from_points(pv, name, max_facets=max_facets))
         except ShapeError:
             continue                                      # a sliver: the walls below cover it
+    watch.check("covering the surface the pieces miss with walls")
     return pieces, _uncovered_walls(v, f, pieces, name), warnings
 
 

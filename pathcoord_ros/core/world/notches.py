@@ -134,10 +134,12 @@ def _cut_plane(pv: np.ndarray, pf: np.ndarray, size: float, on: np.ndarray, od: 
     return (jn[i], float(jd[i])), verts
 
 
-def clipped_parts(v: np.ndarray, f: np.ndarray, parts: list[np.ndarray]) -> list[np.ndarray]:
+def clipped_parts(v: np.ndarray, f: np.ndarray, parts: list[np.ndarray],
+                  check: Any = None) -> list[np.ndarray]:
     """CoACD's convex parts (vertex arrays) intersected with the closed mesh ``(v, f)``:
     the vertices of what is left of each (sheets dropped), degenerate parts dropped. A
-    part manifold3d cannot intersect is kept as it is (conservative)."""
+    part manifold3d cannot intersect is kept as it is (conservative). ``check()``
+    (optional) is called before each part and may raise."""
     from scipy.spatial import ConvexHull, QhullError
 
     size = float(np.linalg.norm(v.max(axis=0) - v.min(axis=0)))
@@ -148,6 +150,8 @@ def clipped_parts(v: np.ndarray, f: np.ndarray, parts: list[np.ndarray]) -> list
 
     out = []
     for pv in parts:
+        if check is not None:
+            check()
         try:
             hull = manifold3d.Manifold.hull_points(np.asarray(pv, dtype=np.float64))
             cut = hull ^ solid

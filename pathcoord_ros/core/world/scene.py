@@ -213,9 +213,10 @@ def load_mesh_pieces(path: str, name: str, scale: Any = (1.0, 1.0, 1.0), transfo
     opts = options or {}
     mode = opts.get("mesh.decomposition", SPECS["mesh.decomposition"].default)
     cache = opts.get("mesh.cache_dir", SPECS["mesh.cache_dir"].default) or None
+    budget = float(opts.get("mesh.decomposition_budget", SPECS["mesh.decomposition_budget"].default))
     v, f = read_mesh_file(path, name, scale=scale, transform=transform)
     try:
-        return decompose(v, f, name, mode=mode, cache_dir=cache)
+        return decompose(v, f, name, mode=mode, cache_dir=cache, budget=budget)
     except InputError as e:
         raise SceneError(f"{e} (mesh file {path!r})") from None
 

@@ -21,11 +21,14 @@ with a window four; 2 688 triangles of an office floor give the walls of its pla
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 from scipy.spatial import cKDTree
 
 from ..base.errors import ShapeError
-from .geometry import ConvexPolyhedron, _components
+from .geometry import ConvexPolyhedron
+from .halfspaces import components as _components
 from .seams import wall_polyhedron
 
 #: Triangles whose unit normals (up to sign) and offsets / size differ by less than this
@@ -138,9 +141,11 @@ def _convex(ring: list[int], pts: np.ndarray, eps: float) -> bool:
     return bool(np.all(cr >= -eps))
 
 
-def plane_walls(tri: np.ndarray, name: str, size: float | None = None) -> list[ConvexPolyhedron]:
+def plane_walls(tri: np.ndarray, name: str, size: float | None = None,
+                check: Callable[[], None] | None = None) -> list[ConvexPolyhedron]:
     """Thin walls covering the triangles ``tri`` (T, 3, 3) of a surface: per plane, the
-    union of its triangles split into convex polygons (see the module docstring)."""
+    union of its triangles split into convex polygons (see the module docstring);
+    ``check()`` (optional) is called before each plane and may raise."""
     import shapely
 
     tri = np.asarray(tri, dtype=np.float64).reshape(-1, 3, 3)
@@ -151,6 +156,8 @@ def plane_walls(tri: np.ndarray, name: str, size: float | None = None) -> list[C
     grid = GRID_TOL * size
     out: list[ConvexPolyhedron] = []
     for g in range(len(nrm)):
+        if check is not None:
+            check()
         u, w = plane_basis(nrm[g])
         t = tri[lab == g]
         uv = np.stack([t @ u, t @ w], axis=-1)                    # (m, 3, 2)

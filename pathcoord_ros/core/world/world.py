@@ -72,6 +72,10 @@ class World:
         self._derive_lock = threading.Lock()
         #: the content key of the original shapes and radius, when :func:`grown_world` built it
         self.shapes_key: str | None = None
+        #: the ORIGINAL shapes and the radius they were grown by, when :func:`grown_world`
+        #: built it (what the exact clearance of :mod:`.clearance` measures against)
+        self.originals: list[ConvexPolyhedron] | None = None
+        self.radius = 0.0
         obs = self.obstacles
         self.names: list[str] = [o.name for o in obs]
         b = union_bounds(obs)
@@ -403,6 +407,7 @@ def grown_world(obstacles: Sequence[ConvexPolyhedron], robot_radius: float = 0.0
             return w
     w = World([o.grown(r) for o in obstacles])
     w.shapes_key = key
+    w.originals, w.radius = list(obstacles), r
     with _GROWN_LOCK:
         w = _GROWN.setdefault(key, w)
         while len(_GROWN) > GROWN_KEEP:
