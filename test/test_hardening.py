@@ -198,11 +198,11 @@ def test_huge_mesh_is_simplified_through_its_hull_and_says_so(meshes):
 
 
 def test_mesh_file_size_limit(tmp_path, monkeypatch):
-    from pathcoord_ros.core.world import geometry
+    from pathcoord_ros.core.world import meshfile
 
     f = tmp_path / "big.stl"
     trimesh.creation.box().export(f)
-    monkeypatch.setattr(geometry, "MAX_MESH_BYTES", 100)
+    monkeypatch.setattr(meshfile, "MAX_MESH_BYTES", 100)
     with pytest.raises(ShapeError, match="'big'.*MiB limit"):
         ConvexPolyhedron.from_mesh_file(f, "big")
 

@@ -249,7 +249,12 @@ def _trimesh(v: np.ndarray, f: np.ndarray, process: bool = True) -> Any:
 def _decompose(v: np.ndarray, f: np.ndarray, name: str, mode: str, max_facets: int | None,
                watch: Watch) -> tuple[list[ConvexPolyhedron], list[str], int]:
     watch.report("cleaning the mesh", 0.0)
+    v0 = v
     v, f = _cleaned(v, f)
+    if not len(f):
+        sv = np.linalg.svd(v0 - v0.mean(axis=0), compute_uv=False)
+        why = "its points are collinear" if sv[1] <= FLAT_TOL * max(sv[0], 1e-300) else "every triangle has zero area"
+        raise ShapeError(f"obstacle {name!r}: degenerate mesh, no solid or flat component ({why})")
     watch.report("finding its components", 0.02)
     size = float(np.linalg.norm(v.max(axis=0) - v.min(axis=0))) if len(v) else 0.0
     pieces: list[ConvexPolyhedron] = []
