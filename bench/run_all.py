@@ -11,7 +11,9 @@ with ``--json``; its rows are turned into markdown here), ``ompl`` (bench/vs_omp
 the former numpy code), ``legs`` (bench/legs.py: whole scenes and budgets before/after the
 prepared-scene architecture), ``meshes`` (bench/meshes.py: decomposition, its cache, the
 room of walls vs OMPL), ``mesh_buildings`` (bench/meshes.py --buildings: the building
-scenes of data/scenes/meshes before/after issue 19), ``many_goals`` (bench/many_goals.py: lazy legs, workers, Ray),
+scenes of data/scenes/meshes before/after issue 19), ``mesh_growth`` and ``mesh_ompl``
+(bench/mesh_radius.py: the robot radius, growth against exact clearance; the building
+floor against OMPL), ``many_goals`` (bench/many_goals.py: lazy legs, workers, Ray),
 ``mga_speed`` (bench/mga_speed.py: all pairs before/after the batched MGA), ``replan``
 (bench/replan.py: the leg cache), and the node's ``node_latency`` (bench/node_latency.py)
 and ``soak`` (bench/soak.py), run through their command lines; those write their own
@@ -32,7 +34,18 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from bench import kernels, legs, many_goals, meshes, mga_speed, pairwise, replan, scaling, vs_ompl  # noqa: E402
+from bench import (  # noqa: E402
+    kernels,
+    legs,
+    many_goals,
+    mesh_radius,
+    meshes,
+    mga_speed,
+    pairwise,
+    replan,
+    scaling,
+    vs_ompl,
+)
 from bench.common import (  # noqa: E402
     RESULTS,
     ROOT,
@@ -47,7 +60,7 @@ from bench.common import (  # noqa: E402
 )
 
 SECTIONS = ("pairwise", "tour", "ompl", "scaling", "kernels", "legs", "mga_speed", "many_goals", "replan",
-            "node_latency", "soak", "meshes", "mesh_buildings")
+            "node_latency", "soak", "meshes", "mesh_buildings", "mesh_growth", "mesh_ompl")
 
 # Sections measured by colleagues' scripts that write their own markdown into bench/results/:
 # (section, script, full-run args, quick-run args, heading, timeout s)
@@ -248,6 +261,12 @@ def render_all() -> str:
     parts.append(meshes.render(m) if m else "## Meshes (issue 12)\n\nNot measured yet.\n")
     mb = load_json("meshes_buildings.json")
     parts.append(meshes.render(mb) if mb else "## Meshes: buildings (issue 19)\n\nNot measured yet.\n")
+    mr = load_json("mesh_growth.json")
+    parts.append(mesh_radius.render_growth(mr) if mr else "## Meshes: the robot radius (issue 19)\n\n"
+                 "Not measured yet.\n")
+    mo = load_json("mesh_ompl.json")
+    parts.append(mesh_radius.render_ompl(mo) if mo else "## Meshes: the building against OMPL (issue 19)\n\n"
+                 "Not measured yet.\n")
     return "\n".join(parts)
 
 
@@ -280,6 +299,10 @@ def main(argv: list[str] | None = None) -> int:
             save_json("meshes.json", meshes.run(args.quick))
         elif sec == "mesh_buildings":
             save_json("meshes_buildings.json", meshes.run(args.quick, buildings_only=True))
+        elif sec == "mesh_growth":
+            save_json("mesh_growth.json", mesh_radius.run_growth(args.quick))
+        elif sec == "mesh_ompl":
+            save_json("mesh_ompl.json", mesh_radius.run_ompl(args.quick))
         elif sec == "scaling":
             data = scaling.run(args.quick, args.scaling_limit)
             save_json("scaling.json", data)
@@ -299,7 +322,8 @@ def main(argv: list[str] | None = None) -> int:
         name = {"pairwise": "pairwise.json", "tour": "tour_meta.json", "ompl": "vs_ompl.json",
                 "scaling": "scaling.json", "kernels": "kernels.json", "legs": "legs.json",
                 "mga_speed": "mga_speed.json", "meshes": "meshes.json", "many_goals": "many_goals.json",
-                "replan": "replan.json", "mesh_buildings": "meshes_buildings.json"}.get(sec, f"{sec}_meta.json")
+                "replan": "replan.json", "mesh_buildings": "meshes_buildings.json", "mesh_growth": "mesh_growth.json",
+                "mesh_ompl": "mesh_ompl.json"}.get(sec, f"{sec}_meta.json")
         data = load_json(name)
         if data is not None:
             data["stamp"]["core_sha_end"] = core_fingerprint()
