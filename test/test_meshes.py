@@ -396,3 +396,23 @@ def test_decomposition_job_is_ended_at_its_budget_and_can_be_canceled(tmp_path):
     assert job.done() and job._proc is None
     with pytest.raises(PlanCanceled, match="'donut'"):
         job.result()
+
+
+def test_simplified_curved_solid_pieces_contain_the_original(tmp_path, monkeypatch):
+    # a torus above the simplification floor: CoACD runs on a decimated copy, its parts are
+    # clipped to the ORIGINAL solid, and walls cover what they miss: the pieces contain it
+    from pathcoord_ros.core.world import mesh as mesh_mod
+
+    monkeypatch.setattr(mesh_mod, "COACD_MIN_FACES", 300)
+    tor = trimesh.creation.torus(major_radius=1.0, minor_radius=0.3, major_sections=32, minor_sections=16)
+    assert mesh_mod.coacd_target_faces(len(tor.faces)) == 300 < len(tor.faces)      # 1024 -> 300
+    assert mesh_mod.coacd_target_faces(200_000) == mesh_mod.COACD_MAX_FACES          # grows with the mesh, capped
+    assert mesh_mod.coacd_target_faces(40_000) == 4_000
+    mp = decompose(tor.vertices, tor.faces, "donut", cache_dir=str(tmp_path))
+    assert len(mp.pieces) > 4 and not any("hull" in w for w in mp.warnings)
+    pts = np.vstack([tor.vertices, trimesh.sample.sample_surface_even(tor, 4000, seed=2)[0]])
+    slack = np.stack([p.signed_distance_lower_bound(pts) for p in mp.pieces]).min(axis=0)
+    assert slack.max() <= 1e-7 * 2.6
+    # and the hole stays free: the torus' centre axis is outside every piece
+    axis = np.column_stack([np.zeros(5), np.zeros(5), np.linspace(-0.2, 0.2, 5)])
+    assert np.all(np.stack([p.signed_distance_lower_bound(axis) for p in mp.pieces]).min(axis=0) > 0.3)
