@@ -7,14 +7,16 @@ cycle:
 1. publishes a MarkerArray that changes the obstacle set: 3-5 boxes with ids 0..4, each
    ADD/MODIFY (moved and resized) or DELETE, and every 50th cycle a DELETEALL first;
 2. draws 4-8 new goals (in free space) and sends them IN the ``plan_tour`` request (the
-   typed PlanTour service: no publish-then-call race for the goals), 50 ms after the
-   obstacles (which still travel on their topic);
+   typed PlanTour service: no publish-then-call race for the goals) at once, with the
+   obstacles' stamp as ``min_obstacles_stamp`` (the node waits for this cycle's
+   obstacles, which still travel on their topic); with ``--no-stamp``, as before the
+   stamp existed: no stamp, 50 ms after the obstacles;
 3. checks the answer against this cycle's input: error code NONE, the answer's tour
    (and the latched ``tour``) through every goal of this cycle, and ``tour_markers``
    showing exactly this cycle's boxes. A GOAL_IN_OBSTACLE answer (impossible with this
    cycle's boxes, which keep the goals 0.25 m away) or markers of other boxes mean the
-   node had not yet taken in this cycle's obstacles: the call is repeated (after 50 ms,
-   100 ms, ...) and counted as a "stale" retry, never as a loss;
+   node planned in an earlier cycle's world ("stale"): the call is repeated (after 50 ms,
+   100 ms, ...) and counted as a stale retry, never as a loss;
 4. reads the node's resident memory (VmRSS of /proc/PID/status).
 
 Beside the plans, as a robot stack would (issue 14): a ``start`` PoseStamped at
@@ -36,15 +38,18 @@ and the last 100 cycles (flat memory: the two windows agree to a few MiB).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import platform
+import shlex
 import signal
 import subprocess
 import sys
 import tempfile
 import time
 from collections import Counter
+from dataclasses import dataclass, field
 from pathlib import Path as FsPath
 from typing import Any
 
@@ -63,8 +68,9 @@ from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
 from pathcoord_interfaces.srv import PlanTour  # noqa: E402
 from pathcoord_ros.core.world.geometry import ConvexPolyhedron  # noqa: E402
 from pathcoord_ros.ros import conversions as conv  # noqa: E402
+from pathcoord_ros.ros.client import PathCoordinatorClient, tour_request  # noqa: E402
 from pathcoord_ros.ros.node import LATCHED_QOS  # noqa: E402
-from pathcoord_ros.ros.tour_answer import CODE_NAMES  # noqa: E402
+from pathcoord_ros.ros.tour_answer import CODE_NAMES, seconds  # noqa: E402
 
 FRAME = "map"
 NS = "soak"
@@ -77,11 +83,21 @@ WORKSPACE = np.array([[0.0, 0.0, 0.0], [10.0, 10.0, 3.0]])
 
 def rss_kib(pid: int) -> int:
     """Resident set size of process ``pid`` in KiB (VmRSS)."""
+    return memory_kib(pid)["VmRSS"]
+
+
+def memory_kib(pid: int) -> dict[str, int]:
+    """VmRSS and its parts RssAnon (heap: what grows in a leak), RssFile, RssShmem of process
+    ``pid``, in KiB (/proc/PID/status)."""
+    out: dict[str, int] = {}
     with open(f"/proc/{pid}/status", encoding="ascii") as f:
         for line in f:
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1])
-    raise RuntimeError(f"no VmRSS for pid {pid}")
+            key = line.split(":", 1)[0]
+            if key in ("VmRSS", "RssAnon", "RssFile", "RssShmem"):
+                out[key] = int(line.split()[1])
+    if "VmRSS" not in out:
+        raise RuntimeError(f"no VmRSS for pid {pid}")
+    return out
 
 
 def random_boxes(rng: np.random.Generator, n: int) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -106,8 +122,9 @@ def random_goals(rng: np.random.Generator, n: int, boxes: list[tuple[np.ndarray,
     return np.array(goals)
 
 
-def obstacle_message(rng: np.random.Generator, cycle: int) -> tuple[MarkerArray, list]:
-    """This cycle's change of the obstacle set: ADD/MODIFY the ids in use, DELETE the rest."""
+def obstacle_message(rng: np.random.Generator, cycle: int, stamp: Any = None) -> tuple[MarkerArray, list]:
+    """This cycle's change of the obstacle set: ADD/MODIFY the ids in use, DELETE the rest
+    (every marker stamped ``stamp``, when given)."""
     n = int(rng.integers(3, MAX_BOXES + 1))
     boxes = random_boxes(rng, n)
     msg = MarkerArray()
@@ -120,6 +137,9 @@ def obstacle_message(rng: np.random.Generator, cycle: int) -> tuple[MarkerArray,
             msg.markers.append(conv.obstacle_to_marker(ConvexPolyhedron.box(lo, hi, "b"), NS, k, FRAME))
         else:
             msg.markers.append(Marker(ns=NS, id=k, action=Marker.DELETE))
+    if stamp is not None:
+        for m in msg.markers:
+            m.header.stamp = stamp
     return msg, boxes
 
 
@@ -136,26 +156,65 @@ def periodic_markers(mesh_path: str) -> MarkerArray:
     return MarkerArray(markers=[box, mesh])
 
 
+@dataclass
+class NodeCommand:
+    """How the node under test is started: ``root`` a checkout with its own ``.venv`` (None:
+    this tree's node, from this interpreter's venv), ``prefix`` a command it runs under (a
+    memory profiler: ``heaptrack -o FILE``), ``env`` added variables (an rmw profile),
+    ``ros_args`` more ``--ros-args`` (``-p name:=value``)."""
+
+    root: FsPath | None = None
+    prefix: list[str] = field(default_factory=list)
+    env: dict[str, str] = field(default_factory=dict)
+    ros_args: list[str] = field(default_factory=list)
+
+
+def node_pid(proc: subprocess.Popen) -> int:
+    """The pid of the node's own process: ``proc`` itself, or, under a wrapper that forks
+    (heaptrack), its descendant that runs ``path_coordinator``."""
+    todo, seen = [proc.pid], []
+    while todo:
+        pid = todo.pop()
+        seen.append(pid)
+        try:
+            todo += [int(c) for c in FsPath(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+        except OSError:
+            pass
+    for pid in reversed(seen):
+        try:
+            cmd = FsPath(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        if any(a.endswith(b"path_coordinator") for a in cmd[:3]) and b"heaptrack" not in cmd[0]:
+            return pid
+    return proc.pid
+
+
 class Soak:
     def __init__(self, domain: int, budget: float, failure_dir: str, start_hz: float = 0.0,
-                 obstacles_hz: float = 0.0, log_level: str = "info") -> None:
+                 obstacles_hz: float = 0.0, log_level: str = "info", node: NodeCommand | None = None) -> None:
+        node = node or NodeCommand()
         env = dict(os.environ, ROS_DOMAIN_ID=str(domain), PYTHONUNBUFFERED="1",
                    ROS_AUTOMATIC_DISCOVERY_RANGE=os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST"))
-        exe = FsPath(sys.executable).parent / "path_coordinator"
+        env.update(node.env)
+        root = node.root or ROOT
+        exe = root / ".venv" / "bin" / "path_coordinator" if node.root else FsPath(sys.executable).parent / \
+            "path_coordinator"
         self.log_path = FsPath(failure_dir) / "node.log"
         self.log = open(self.log_path, "w", encoding="utf-8")  # noqa: SIM115 - closed in close()
         self.proc = subprocess.Popen(
-            [str(exe), "--ros-args", "--params-file", str(ROOT / "config" / "path_coordinator.yaml"),
+            [*node.prefix, str(exe), "--ros-args", "--params-file", str(root / "config" / "path_coordinator.yaml"),
              "-p", f"planning.time_budget:={budget!r}", "-p", f"failure_dir:={failure_dir}",
-             "--log-level", log_level],
-            cwd=ROOT, env=env, stdout=self.log, stderr=subprocess.STDOUT)
+             "--log-level", log_level, *node.ros_args],
+            cwd=root, env=env, stdout=self.log, stderr=subprocess.STDOUT)
         self.ctx = rclpy.Context()
         rclpy.init(context=self.ctx, domain_id=domain)
         self.node = rclpy.create_node("soak_client", context=self.ctx)
         self.executor = SingleThreadedExecutor(context=self.ctx)
         self.executor.add_node(self.node)
-        self.obstacles_pub = self.node.create_publisher(MarkerArray, "obstacles", LATCHED_QOS)
-        self.tour_cli = self.node.create_client(PlanTour, "plan_tour")
+        self.api = PathCoordinatorClient(self.node, self.executor)
+        self.obstacles_pub = self.api.publisher("obstacles")
+        self.tour_cli = self.api.tour_cli
         self.tours: list[Path] = []
         self.markers: list[MarkerArray] = []
         self.node.create_subscription(Path, "tour", self.tours.append, LATCHED_QOS)
@@ -198,10 +257,14 @@ class Soak:
 
     def ready(self) -> None:
         if not self.spin_until(lambda: self.tour_cli.service_is_ready()
-                               and self.obstacles_pub.get_subscription_count() > 0, 60.0):
+                               and self.obstacles_pub.get_subscription_count() > 0, 1200.0):
             raise RuntimeError(f"the node did not come up; see {self.log_path}")
 
     def close(self) -> None:
+        node = node_pid(self.proc) if self.proc.poll() is None else self.proc.pid
+        if node != self.proc.pid:  # under a wrapper (heaptrack) that does not pass signals on
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(node, signal.SIGINT)
         if self.proc.poll() is None:
             self.proc.send_signal(signal.SIGINT)
             try:
@@ -271,29 +334,33 @@ def log_rates(log_path: FsPath, minutes: float) -> dict[str, Any]:
 
 
 def run(cycles: int, seed: int, domain: int, budget: float, timeout: float, start_hz: float = 30.0,
-        obstacles_hz: float = 5.0, log_level: str = "info") -> dict[str, Any]:
+        obstacles_hz: float = 5.0, log_level: str = "info", use_stamp: bool = True,
+        node: NodeCommand | None = None) -> dict[str, Any]:
     rng = np.random.default_rng(seed)
     failure_dir = tempfile.mkdtemp(prefix="pathcoord_soak_")
-    soak = Soak(domain, budget, failure_dir, start_hz, obstacles_hz, log_level)
+    soak = Soak(domain, budget, failure_dir, start_hz, obstacles_hz, log_level, node)
     sent = answered = stale = 0
     outcomes: Counter[str] = Counter()
     stale_why: Counter[str] = Counter()
     rss: list[int] = []
+    parts: dict[str, list[int]] = {"RssAnon": [], "RssFile": [], "RssShmem": []}
     plan_times: list[float] = []
     cycle_times: list[float] = []
     t_all = time.monotonic()
     try:
         soak.ready()
-        pid = soak.proc.pid
+        pid = node_pid(soak.proc)
         rss_start = rss_kib(pid)
         for c in range(cycles):
             t_c = time.monotonic()
-            msg, boxes = obstacle_message(rng, c)
+            stamp = soak.node.get_clock().now().to_msg() if use_stamp else None
+            msg, boxes = obstacle_message(rng, c, stamp)
             goals = random_goals(rng, int(rng.integers(4, 9)), boxes)
             soak.obstacles_pub.publish(msg)
-            request = PlanTour.Request(goals=conv.goals_to_pose_array(goals, FRAME))
+            request = tour_request(goals, frame=FRAME, min_obstacles_stamp=stamp)
             for attempt in range(20):
-                soak.spin_until(lambda: False, 0.05 * (attempt + 1))  # let the obstacles land
+                if attempt or not use_stamp:  # with the stamp, the first call goes at once
+                    soak.spin_until(lambda: False, 0.05 * (attempt + 1))  # let the obstacles land
                 n_tours, n_markers = len(soak.tours), len(soak.markers)
                 fut = soak.tour_cli.call_async(request)
                 sent += 1
@@ -324,16 +391,20 @@ def run(cycles: int, seed: int, domain: int, budget: float, timeout: float, star
                     break
                 if shows_boxes(mine()[-1], boxes):
                     outcomes["success"] += 1
-                    plan_times.append(float(resp.planning_time))
+                    plan_times.append(seconds(resp.planning_time))
                     break
                 stale += 1  # planned with the previous cycle's obstacles: ask again
                 stale_why["planned with an earlier cycle's obstacles"] += 1
             else:
                 outcomes["stale 20 times"] += 1
-            rss.append(rss_kib(pid))
+            mem = memory_kib(pid)
+            rss.append(mem["VmRSS"])
+            for k, v in parts.items():
+                v.append(mem.get(k, 0))
             cycle_times.append(time.monotonic() - t_c)
             if (c + 1) % 100 == 0:
-                print(f"cycle {c + 1}/{cycles}: RSS {rss[-1] / 1024:.1f} MiB, {dict(outcomes)}", flush=True)
+                print(f"cycle {c + 1}/{cycles}: RSS {rss[-1] / 1024:.1f} MiB, {dict(outcomes)}, "
+                      f"plans in an earlier cycle's world {stale}", flush=True)
         alive = soak.proc.poll() is None
         t_loop = time.monotonic() - t_all
     finally:
@@ -343,7 +414,8 @@ def run(cycles: int, seed: int, domain: int, budget: float, timeout: float, star
     first, last = rss[:100], rss[-100:]
     pt = np.asarray(plan_times) if plan_times else np.zeros(1)
     return {
-        "cycles": cycles, "seed": seed, "time_budget_s": budget,
+        "cycles": cycles, "seed": seed, "time_budget_s": budget, "min_obstacles_stamp": use_stamp,
+        "plans_in_an_old_world": stale,
         "requests_sent": sent, "requests_answered": answered, "requests_lost": sent - answered,
         "stale_retries": stale, "stale_retries_by_reason": dict(stale_why), "outcomes": dict(outcomes),
         "node_alive_at_end": alive,
@@ -363,8 +435,28 @@ def run(cycles: int, seed: int, domain: int, budget: float, timeout: float, star
         "start_hz": start_hz, "obstacles_hz": obstacles_hz, "node_log_level": log_level,
         "published_beside": dict(soak.published), "node_log": logs,
         "rss_kib_per_cycle": rss,
+        **memory_summary(rss, parts),
+        "node_command": {"root": str(node.root) if node and node.root else None,
+                         "prefix": node.prefix if node else [], "env": node.env if node else {},
+                         "ros_args": node.ros_args if node else []},
         "machine": machine(),
     }
+
+
+def memory_summary(rss: list[int], parts: dict[str, list[int]]) -> dict[str, Any]:
+    """The growth the memory target is about: VmRSS (and its anonymous part, the heap) at the
+    end against after the first 100 cycles (the warm-up: kernels, pools, caches filled),
+    both as the mean of 10 cycles, and the growth of every further 100 cycles."""
+    def at(values: list[int], end: int) -> float:
+        return float(np.mean(values[max(0, end - 10):end])) / 1024.0
+
+    out: dict[str, Any] = {f"{k.lower()}_kib_per_cycle": v for k, v in parts.items()}
+    if len(rss) >= 110:
+        out["rss_growth_after_100_mib"] = round(at(rss, len(rss)) - at(rss, 100), 2)
+        out["rss_anon_growth_after_100_mib"] = round(at(parts["RssAnon"], len(rss)) - at(parts["RssAnon"], 100), 2)
+        out["rss_growth_per_100_mib"] = [round(at(rss, e + 100) - at(rss, e), 2)
+                                         for e in range(100, len(rss) - 99, 100)]
+    return out
 
 
 def markdown(r: dict[str, Any]) -> str:
@@ -376,7 +468,9 @@ def markdown(r: dict[str, Any]) -> str:
         ("requests sent / answered / lost", f"{r['requests_sent']} / {r['requests_answered']} / "
                                             f"{r['requests_lost']}"),
         ("outcomes", ", ".join(f"{k}: {v}" for k, v in sorted(r["outcomes"].items()))),
-        ("stale retries (this cycle's obstacles not yet taken in; asked again)",
+        ("obstacles' stamp in the request (min_obstacles_stamp)",
+         "yes: called at once" if r.get("min_obstacles_stamp") else "no: called 50 ms after the obstacles"),
+        ("plans in an earlier cycle's world (stale retries: asked again)",
          f"{r['stale_retries']}" + (" (" + ", ".join(f"{k}: {v}" for k, v in
                                                       sorted(r.get("stale_retries_by_reason", {}).items())) + ")"
                                     if r.get("stale_retries_by_reason") else "")),
@@ -388,6 +482,10 @@ def markdown(r: dict[str, Any]) -> str:
         (f"node VmRSS, cycles {r['cycles'] - 99}-{r['cycles']} (mean / min / max)",
          f"{la['mean_mib']:.1f} / {la['min_mib']:.1f} / {la['max_mib']:.1f} MiB"),
         ("growth, last 100 vs first 100 (means)", f"{r['rss_growth_mib']:+.2f} MiB"),
+        ("growth after the first 100 cycles: VmRSS / RssAnon (means of 10 cycles)",
+         "-" if "rss_growth_after_100_mib" not in r else f"{r['rss_growth_after_100_mib']:+.2f} / "
+         f"{r['rss_anon_growth_after_100_mib']:+.2f} MiB (per 100 cycles: "
+         + ", ".join(f"{v:+.1f}" for v in r["rss_growth_per_100_mib"]) + ")"),
         ("node VmRSS, cycles 101-200 (mean / min / max; after the warm-up)",
          "-" if not r["rss_second_100"] else f"{r['rss_second_100']['mean_mib']:.1f} / "
          f"{r['rss_second_100']['min_mib']:.1f} / {r['rss_second_100']['max_mib']:.1f} MiB"),
@@ -425,12 +523,25 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--obstacles-hz", type=float, default=5.0,
                     help="rate of the second, periodic obstacles publisher (0: none)")
     ap.add_argument("--log-level", default="info", help="the node's --log-level (default %(default)s)")
+    ap.add_argument("--no-stamp", action="store_true",
+                    help="no min_obstacles_stamp: call 50 ms after the obstacles, as before the stamp existed")
     ap.add_argument("--out", default=str(ROOT / "bench" / "results" / "soak.json"))
     ap.add_argument("--md", default=None, help="markdown table (default: --out with .md)")
+    ap.add_argument("--node-root", default=None,
+                    help="run the node of another checkout (its .venv and config), e.g. the previous commit's")
+    ap.add_argument("--node-prefix", default="", help="a command the node runs under, e.g. 'heaptrack -o FILE'")
+    ap.add_argument("--node-env", action="append", default=[], metavar="NAME=VALUE",
+                    help="an environment variable for the node only (repeatable)")
+    ap.add_argument("--node-arg", action="append", default=[], metavar="ARG",
+                    help="one more --ros-args argument for the node (repeatable: --node-arg=-p --node-arg=x:=1)")
     a = ap.parse_args(argv)
     if a.cycles < 1:
         ap.error("--cycles must be >= 1")
-    r = run(a.cycles, a.seed, a.domain, a.budget, a.timeout, a.start_hz, a.obstacles_hz, a.log_level)
+    node = NodeCommand(root=FsPath(a.node_root).resolve() if a.node_root else None,
+                       prefix=shlex.split(a.node_prefix), env=dict(e.split("=", 1) for e in a.node_env),
+                       ros_args=a.node_arg)
+    r = run(a.cycles, a.seed, a.domain, a.budget, a.timeout, a.start_hz, a.obstacles_hz, a.log_level,
+            use_stamp=not a.no_stamp, node=node)
     out = FsPath(a.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(r, indent=1) + "\n")

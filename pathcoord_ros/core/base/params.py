@@ -175,9 +175,10 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("tsp.solver", str, "hopfield",
               "TSP strategy: 'hopfield' (the paper's), 'held_karp' (exact, n <= 13), 'nearest' "
               "(nearest neighbour).", choices=("hopfield", "held_karp", "nearest")),
-    ParamSpec("tsp.polish", str, "or3",
+    ParamSpec("tsp.polish", str, "lk",
               "Local search after decoding: 'none', '2opt', 'oropt' (2-opt + Or-opt), 'or3' "
-              "(2-opt + Or-opt + Or-3opt kicks, iterated).", choices=("none", "2opt", "oropt", "or3")),
+              "(2-opt + Or-opt + double-bridge kicks, iterated), 'lk' ('or3' with a Lin-Kernighan "
+              "move).", choices=("none", "2opt", "oropt", "or3", "lk")),
     ParamSpec("tsp.exact_below", _I, 0,
               "Solve tours with at most this many nodes exactly (Held-Karp) instead; 0 = never.", 0, 13),
     ParamSpec("tsp.hopfield_max_goals", _I, 400,
@@ -257,6 +258,13 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
               "Seconds after its arrival after which a start (or a rejected start) is forgotten: "
               "plans are then made without a start until a new one arrives; 0 = never.",
               0.0, 1e9, node_only=True),
+    ParamSpec("obstacles_wait", _F, 5.0,
+              "Seconds a plan_tour / compute_tour request with a non-zero min_obstacles_stamp waits "
+              "for an obstacles message stamped at or after it (then STALE_OBSTACLES); the wait ends "
+              "as soon as such a message has been taken in.", 0.0, 3600.0, node_only=True),
+    ParamSpec("preempt", bool, False,
+              "A compute_tour goal that arrives while a plan runs replaces it (the running plan ends "
+              "CANCELED) instead of being rejected at goal time (Nav2's preemption).", node_only=True),
 )
 
 SPECS: dict[str, ParamSpec] = {s.name: s for s in PARAM_SPECS}
