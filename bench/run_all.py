@@ -236,7 +236,8 @@ def render_all() -> str:
     shas = set()
     for name in ("layout.json", "pairwise.json", "tour_meta.json", "vs_ompl.json", "scaling.json", "kernels.json",
                  "legs.json", "mga_speed.json", "meshes.json", "many_goals.json", "replan.json", "fleet.json",
-                 "meshes_buildings.json", "mesh_growth.json", "mesh_ompl.json", *(f"{sec}_meta.json" for sec in NODE_SECTIONS)):
+                 "meshes_buildings.json", "mesh_growth.json", "mesh_ompl.json",
+                 *(f"{sec}_meta.json" for sec in NODE_SECTIONS)):
         d = load_json(name)
         if d is not None:
             shas |= {d["stamp"].get("core_sha"), d["stamp"].get("core_sha_end") or d["stamp"].get("core_sha")}

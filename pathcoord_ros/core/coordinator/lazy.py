@@ -53,6 +53,7 @@ from ..tour.tsp import (
     solved_exactly,
     tour_length,
 )
+from ..world.clearance import growth_overshoot
 from ..world.world import World
 
 __all__ = ["LazyResult", "candidate_pairs", "close_blocked_legs", "lazy_tour_search", "lower_bounds", "one_bend_bounds",
@@ -190,7 +191,8 @@ def lower_bounds(world: World, points: np.ndarray, visible: np.ndarray,
     """(m, m) lower bounds of every leg: the straight-line length where the pair is
     visible (exact there), :func:`one_bend_bounds` where it is blocked (symmetric, 0 on
     the diagonal). The bound is lowered by the world's tolerance and a relative 1e-9, so
-    that a leg planned to the RCA's tolerance is never shorter than its bound.
+    that a leg planned to the RCA's tolerance is never shorter than its bound; with a
+    robot radius they are taken in the inner world of :func:`_inner`.
 
     With more than ``max_pairs`` blocked pairs, the one-bend bound is computed for the
     blocked pairs among every point's nearest ``max(10, max_pairs // m)`` points only (a
@@ -208,12 +210,30 @@ def lower_bounds(world: World, points: np.ndarray, visible: np.ndarray,
         blocked &= np.triu(near | near.T, 1)
     iu, ju = np.nonzero(blocked)
     if len(iu):
-        b = one_bend_bounds(world, P[iu], P[ju])
+        b = one_bend_bounds(_inner(world), P[iu], P[ju])
         b = np.maximum(D[iu, ju], b * (1 - 1e-9) - world.tol)
         D[iu, ju] = b
         D[ju, iu] = b
     np.fill_diagonal(D, 0.0)
     return D
+
+
+def _inner(world: World) -> World:
+    """The world whose one-bend bounds hold for legs tightened against the TRUE rounded
+    obstacles (:mod:`..world.clearance`): with a robot radius r whose growth overshoots the
+    true sum by at most e r, the originals grown by r / (1 + e) lie inside the true sum,
+    so a path clear of the true sum is clear of them and no shorter than their bound.
+    Without a radius, the world itself (the bounds exactly as before)."""
+    if world.originals is None or world.radius <= 0:
+        return world
+
+    def make(w: World) -> World:
+        r = w.radius
+        over = growth_overshoot(w.originals or [], r)
+        return World([o.grown(r * r / (r + over)) for o in w.originals or []], tol=w.tol,
+                     block_seams=w.block_seams)
+
+    return world.derive("inner_world", make)
 
 
 def candidate_pairs(D: np.ndarray, k: int) -> list[Pair]:

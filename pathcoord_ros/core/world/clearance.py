@@ -310,6 +310,35 @@ class ExactPieces:
         return np.vstack([x[0], z.reshape(-1, 3), x[-1]])
 
 
+@njit(cache=True, nogil=True)
+def _farthest(X, fn, fo, ea, eb, tol):
+    """The largest distance from the points ``X`` to one piece (facets fn/fo, edges ea/eb)."""
+    out = 0.0
+    for i in range(X.shape[0]):
+        d, _ = _point_piece(X[i], fn, fo, 0, fn.shape[0], ea, eb, 0, ea.shape[0], tol)
+        if d > out:
+            out = d
+    return out
+
+
+def growth_overshoot(originals: Sequence[ConvexPolyhedron], radius: float) -> float:
+    """How far the growths by ``radius`` of ``originals`` reach beyond the true sum at
+    most [m]: the largest distance of a grown vertex from its original piece, minus the
+    radius (a box: 8.47 % of r, at its corners). 0 without a radius."""
+    r = float(radius)
+    if r <= 0:
+        return 0.0
+    worst = 0.0
+    for o in originals:
+        g = o.grown(r)
+        seg = o.edge_segments
+        tol = 1e-12 * max(o.diameter, 1e-300)
+        worst = max(worst, _farthest(np.ascontiguousarray(g.vertices), np.ascontiguousarray(o.normals),
+                                     np.ascontiguousarray(o.offsets), np.ascontiguousarray(seg[:, 0]),
+                                     np.ascontiguousarray(seg[:, 1]), tol) - r)
+    return max(worst, 0.0)
+
+
 def _feasible(z: np.ndarray, z0: np.ndarray, A: np.ndarray, b: np.ndarray) -> np.ndarray | None:
     """``z`` if it meets ``A z >= b`` (SLSQP stops within its tolerance), else the point of
     the segment from the feasible ``z0`` to it where it last meets them."""
