@@ -80,6 +80,7 @@ def dense_run(scene_path: str, values: dict[str, Any]) -> dict[str, Any]:
     from pathcoord_ros.core.pairwise import all_pairs
     from pathcoord_ros.core.params import Params
     from pathcoord_ros.core.scene import load_scene
+
     from pathcoord_ros.core.world import World
 
     sc = load_scene(scene_path)

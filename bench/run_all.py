@@ -11,8 +11,12 @@ with ``--json``; its rows are turned into markdown here), ``ompl`` (bench/vs_omp
 ``scaling`` (bench/scaling.py), ``kernels`` (bench/kernels.py: the compiled kernels against
 the former numpy code), ``legs`` (bench/legs.py: whole scenes and budgets before/after the
 prepared-scene architecture), ``meshes`` (bench/meshes.py: decomposition, its cache, the
-room of walls vs OMPL), ``many_goals`` (bench/many_goals.py: lazy legs, workers, Ray),
-``mga_speed`` (bench/mga_speed.py: all pairs before/after the batched MGA), ``fleet``
+room of walls vs OMPL), ``mesh_buildings`` (bench/meshes.py --buildings: the building
+scenes of data/scenes/meshes before/after issue 19), ``mesh_growth`` and ``mesh_ompl``
+(bench/mesh_radius.py: the robot radius, growth against exact clearance; the building
+floor against OMPL), ``many_goals`` (bench/many_goals.py: lazy legs, workers, Ray),
+``mga_speed`` (bench/mga_speed.py: all pairs before/after the batched MGA), ``dense``
+(bench/dense.py: dense clutter, big scenes and 3000 goals before/after issue 21), ``fleet``
 (bench/fleet.py: robots sharing the goals against OR-Tools and PyVRP), ``replan``
 (bench/replan.py: the leg cache), and the node's ``node_latency`` (bench/node_latency.py),
 ``node_fleet`` (bench/node_fleet.py) and ``soak`` (bench/soak.py), run through their command lines; those write
@@ -34,12 +38,14 @@ from typing import Any
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from bench import (  # noqa: E402
+    dense,
     fleet,
     kernels,
     layout,
     legs,
     lk_side,
     many_goals,
+    mesh_radius,
     meshes,
     mga_speed,
     pairwise,
@@ -61,8 +67,8 @@ from bench.common import (  # noqa: E402
 )
 
 SECTIONS = ("layout", "pairwise", "tour", "ompl", "scaling", "kernels", "legs", "mga_speed", "many_goals", "replan",
-            "fleet", "lk",
-            "node_latency", "soak", "meshes")
+            "fleet", "lk", "dense",
+            "node_latency", "soak", "meshes", "mesh_buildings", "mesh_growth", "mesh_ompl")
 
 # Sections measured by colleagues' scripts that write their own markdown into bench/results/:
 # (section, script, full-run args, quick-run args, heading, timeout s)
@@ -236,6 +242,7 @@ def render_all() -> str:
     shas = set()
     for name in ("layout.json", "pairwise.json", "tour_meta.json", "vs_ompl.json", "scaling.json", "kernels.json",
                  "legs.json", "mga_speed.json", "meshes.json", "many_goals.json", "replan.json", "fleet.json",
+                 "meshes_buildings.json", "mesh_growth.json", "mesh_ompl.json", "lk_side.json", "dense.json",
                  *(f"{sec}_meta.json" for sec in NODE_SECTIONS)):
         d = load_json(name)
         if d is not None:
@@ -272,10 +279,21 @@ def render_all() -> str:
     lk = load_json("lk_side.json")
     parts.append(lk_side.render(lk) if lk else "## The Lin-Kernighan move against main's (issue 22, item 4)\n\n"
                  "Not measured yet.\n")
+    dn = load_json("dense.json")
+    parts.append(dense.render(dn) if dn else "## Exact in dense clutter, fast in big scenes (issue 21)\n\n"
+                 "Not measured yet.\n")
     for sec in NODE_SECTIONS:
         parts.append(render_script_section(sec))
     m = load_json("meshes.json")
     parts.append(meshes.render(m) if m else "## Meshes (issue 12)\n\nNot measured yet.\n")
+    mb = load_json("meshes_buildings.json")
+    parts.append(meshes.render(mb) if mb else "## Meshes: buildings (issue 19)\n\nNot measured yet.\n")
+    mr = load_json("mesh_growth.json")
+    parts.append(mesh_radius.render_growth(mr) if mr else "## Meshes: the robot radius (issue 19)\n\n"
+                 "Not measured yet.\n")
+    mo = load_json("mesh_ompl.json")
+    parts.append(mesh_radius.render_ompl(mo) if mo else "## Meshes: the building against OMPL (issue 19)\n\n"
+                 "Not measured yet.\n")
     return "\n".join(parts)
 
 
@@ -308,6 +326,12 @@ def main(argv: list[str] | None = None) -> int:
             vs_ompl.plot(data, RESULTS / "vs_ompl.png")
         elif sec == "meshes":
             save_json("meshes.json", meshes.run(args.quick))
+        elif sec == "mesh_buildings":
+            save_json("meshes_buildings.json", meshes.run(args.quick, buildings_only=True))
+        elif sec == "mesh_growth":
+            save_json("mesh_growth.json", mesh_radius.run_growth(args.quick))
+        elif sec == "mesh_ompl":
+            save_json("mesh_ompl.json", mesh_radius.run_ompl(args.quick))
         elif sec == "scaling":
             data = scaling.run(args.quick, args.scaling_limit)
             save_json("scaling.json", data)
@@ -324,6 +348,8 @@ def main(argv: list[str] | None = None) -> int:
             save_json("replan.json", replan.run(args.quick))
         elif sec == "lk":
             save_json("lk_side.json", lk_side.run(args.quick))
+        elif sec == "dense":
+            save_json("dense.json", dense.run(repeats=1 if args.quick else 3, quick=args.quick))
         elif sec == "fleet":
             save_json("fleet.json", fleet.run([(3, 50)] if args.quick else [(3, 50), (10, 500, 0)],
                                               5.0 if args.quick else 30.0))
@@ -332,7 +358,9 @@ def main(argv: list[str] | None = None) -> int:
         name = {"layout": "layout.json", "pairwise": "pairwise.json", "tour": "tour_meta.json", "ompl": "vs_ompl.json",
                 "scaling": "scaling.json", "kernels": "kernels.json", "legs": "legs.json",
                 "mga_speed": "mga_speed.json", "meshes": "meshes.json", "many_goals": "many_goals.json",
-                "replan": "replan.json", "fleet": "fleet.json", "lk": "lk_side.json"}.get(sec, f"{sec}_meta.json")
+                "replan": "replan.json", "fleet": "fleet.json", "lk": "lk_side.json", "dense": "dense.json",
+                "mesh_buildings": "meshes_buildings.json", "mesh_growth": "mesh_growth.json",
+                "mesh_ompl": "mesh_ompl.json"}.get(sec, f"{sec}_meta.json")
         data = load_json(name)
         if data is not None:
             data["stamp"]["core_sha_end"] = core_fingerprint()

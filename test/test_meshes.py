@@ -14,7 +14,7 @@ import trimesh
 from common import REPO
 from meshgen import ARCH_PARTS, LWALL_PARTS, ROOM_QUADS, SHELF_PARTS, TABLE_PARTS, union_surface
 
-from pathcoord_ros.core.base.errors import SceneError
+from pathcoord_ros.core.base.errors import SceneError, ShapeError
 from pathcoord_ros.core.base.params import Params
 from pathcoord_ros.core.coordinator.planner import plan
 from pathcoord_ros.core.coordinator.verify import Verifier
@@ -118,15 +118,6 @@ def test_components_mode_hulls_a_non_convex_component_with_a_warning(tmp_path):
     assert len(mp.pieces) == 1 and any("'arch'" in w and "not convex" in w for w in mp.warnings)
 
 
-def test_open_soup_falls_back_to_the_hull_with_a_warning(tmp_path):
-    sphere = trimesh.creation.icosphere(subdivisions=2)
-    keep = np.ones(len(sphere.faces), dtype=bool)
-    keep[:7] = False                                          # holes: not watertight, not planar facets
-    mp = decompose(sphere.vertices, sphere.faces[keep], "blob", cache_dir=str(tmp_path))
-    assert any("'blob'" in w and "not watertight" in w for w in mp.warnings)
-    assert max(len(p.vertices) for p in mp.pieces) == len(sphere.vertices)       # its hull
-
-
 BOXES = [{"name": "a", "box": {"min": [0, 0, 0], "max": [1, 1, 1]}},
          {"name": "b", "box": {"min": [1, 0, 0], "max": [2, 1, 1]}}]
 
@@ -173,7 +164,8 @@ def _crosses_door(pts: np.ndarray) -> bool:
 
 def test_room_of_single_quad_walls_path_goes_through_the_door(tmp_path):
     sc = _load("room", tmp_path)
-    assert sc.obstacle_names == ["room"] and sc.meshes["room"].walls == len(ROOM_QUADS)
+    mp = sc.meshes["room"]
+    assert sc.obstacle_names == ["room"] and mp.walls == len(mp.pieces) <= len(ROOM_QUADS)   # coplanar quads merged
     res = plan(sc, Params({"robot_radius": sc.robot_radius, "tsp.solver": "held_karp"}))
     assert res.verified
     pts = res.pairwise.paths[(0, 1)]
@@ -239,3 +231,188 @@ def test_huge_non_convex_component_is_still_decomposed(tmp_path, monkeypatch):
     assert len(decompose(v, f, "arch", cache_dir=str(tmp_path)).pieces) > 1
     box = trimesh.creation.box(extents=[1, 2, 3]).subdivide().subdivide()   # 192 triangles, convex
     assert len(decompose(box.vertices, box.faces, "box", cache_dir=str(tmp_path)).pieces) == 1
+
+
+# ---------------------------------------------------------------------- buildings and CAD solids (issue 19)
+SCENES = REPO / "data" / "scenes" / "meshes"
+
+
+def _scene(name: str, tmp_path, **options):
+    return load_scene(SCENES / f"{name}.yaml", options={"mesh.cache_dir": str(tmp_path), **options})
+
+
+def _ref(name: str) -> np.ndarray:
+    import json
+
+    return np.asarray(json.loads((SCENES / f"{name}.ref.json").read_text())["pair_lengths"])
+
+
+def _segment_crosses(tri: np.ndarray, pts: np.ndarray, tol: float) -> bool:
+    """Exact segment-triangle test of a polyline against triangles, ignoring touches
+    within ``tol`` of a segment's ends (a path bends ON a wall's edge)."""
+    from pathcoord_ros.core.coordinator.verify import segment_triangle_params
+
+    for p, q in zip(pts[:-1], pts[1:]):
+        s = segment_triangle_params(p, q, tri)
+        n = float(np.linalg.norm(q - p))
+        if np.any((s * n > tol) & ((1 - s) * n > tol)):
+            return True
+    return False
+
+
+def test_rack_keeps_its_bays_and_its_legs_match_the_exact_parts(tmp_path):
+    sc = _scene("rack", tmp_path)                            # every goal accepted (4 in bays)
+    mp = sc.meshes["rack"]
+    assert mp.walls == 0 and not mp.warnings
+    res = all_pairs(sc.world(), np.asarray(sc.goals), Params())
+    ref = _ref("rack_parts")
+    n = len(sc.goals)
+    for i in range(n):
+        for j in range(i + 1, n):
+            assert res.lengths[i, j] <= ref[i, j] * (1 + 1e-3), (i, j, res.lengths[i, j], ref[i, j])
+    ver = Verifier(sc.obstacles, clearance=sc.robot_radius, meshes=sc.meshes)
+    assert ver.verify_paths(res.paths) == []
+    # free space lost per bay: sampled points of each bay's free box inside a piece
+    w = World(list(mp.pieces))
+    rng = np.random.default_rng(0)
+    for x0, x1 in ((0.1, 1.95), (2.05, 3.95), (4.05, 5.9)):
+        for z0, z1 in ((0.1, 0.75), (0.85, 1.55), (1.65, 2.3)):
+            pts = rng.uniform([x0 + 1e-3, 1e-3, z0 + 1e-3], [x1 - 1e-3, 1.1 - 1e-3, z1 - 1e-3], size=(2000, 3))
+            assert np.mean(w.points_inside(pts) >= 0) <= 0.01, (x0, z0)
+
+
+@pytest.mark.parametrize("name", ["office", "office_fine"])
+def test_office_walls_keep_every_room_and_no_path_crosses_a_wall(name, tmp_path):
+    sc = _scene(name, tmp_path)                              # every goal accepted
+    mp = sc.meshes["office"]
+    assert mp.walls == len(mp.pieces) and len(mp.pieces) <= 32   # merged walls, not a hull
+    res = all_pairs(sc.world(), np.asarray(sc.goals), Params())
+    ref = _ref("office_parts")
+    tri = np.asarray(mp.vertices)[np.asarray(mp.faces)]
+    n = len(sc.goals)
+    for i in range(n):
+        for j in range(i + 1, n):
+            assert res.lengths[i, j] <= ref[i, j] * (1 + 1e-3), (i, j, res.lengths[i, j], ref[i, j])
+            assert not _segment_crosses(tri, np.asarray(res.paths[(i, j)]), 1e-6), (i, j)
+
+
+@pytest.mark.parametrize("name, opening", [("room_door", (1.5, 2.5, 0.0, 2.0)), ("room_window", (1.5, 2.5, 1.0, 2.0))])
+def test_legs_go_through_the_opening_of_one_polygon_wall(name, opening, tmp_path):
+    sc = _scene(name, tmp_path)
+    res = all_pairs(sc.world(), np.asarray(sc.goals), Params())
+    mp = sc.meshes["room"]
+    tri = np.asarray(mp.vertices)[np.asarray(mp.faces)]
+    x0, x1, z0, z1 = opening
+    for j in (1, 2):
+        pts = np.asarray(res.paths[(0, j)])
+        assert np.isfinite(res.lengths[0, j]) and not _segment_crosses(tri, pts, 1e-6)
+        crossing = [p + (q - p) * (-p[1] / (q[1] - p[1])) for p, q in zip(pts[:-1], pts[1:]) if p[1] * q[1] < 0]
+        assert len(crossing) == 1 and x0 <= crossing[0][0] <= x1 and z0 <= crossing[0][2] <= z1
+
+
+def test_inside_out_box_is_a_solid_and_zero_area_triangles_are_harmless(tmp_path):
+    from meshgen import box_mesh
+
+    v, f = box_mesh((0, 0, 0), (1, 1, 1))
+    f = f[:, ::-1]                                                   # wound inside out
+    # a zero-area triangle on an edge (a third face on it) and a repeated triangle
+    v = np.vstack([v, (v[f[0, 0]] + v[f[0, 1]]) / 2])
+    f = np.vstack([f, [f[0, 0], f[0, 1], len(v) - 1], f[:1]])
+    with np.errstate(all="raise"):
+        mp = decompose(v, f, "box", cache_dir=str(tmp_path))
+    assert len(mp.pieces) == 1 and mp.walls == 0
+    assert mp.pieces[0].contains([0.5, 0.5, 0.5])
+    # half its faces flipped: repaired, still one solid box
+    g = f[:12].copy()
+    g[::2] = g[::2, ::-1]
+    mp = decompose(v, g, "box2", cache_dir=str(tmp_path))
+    assert len(mp.pieces) == 1 and mp.pieces[0].contains([0.5, 0.5, 0.5])
+
+
+def test_open_surfaces_are_walls_never_a_hull(tmp_path):
+    # a curved sheet (half a sphere): every triangle its own wall, no hull, no warning
+    s = trimesh.creation.icosphere(subdivisions=1)
+    top = s.faces[np.asarray(s.triangles_center)[:, 2] > 0.1]
+    mp = decompose(s.vertices, top, "dome", cache_dir=str(tmp_path))
+    assert mp.walls == len(mp.pieces) == len(top) and not mp.warnings
+    # a scan with a few small holes: the solid it bounds, said so
+    keep = np.ones(len(s.faces), dtype=bool)
+    keep[[3, 40]] = False
+    mp = decompose(s.vertices, s.faces[keep], "scan", cache_dir=str(tmp_path))
+    assert mp.walls == 0 and any("'scan'" in w and "holes closed" in w for w in mp.warnings)
+
+
+def test_decomposition_budget_names_the_obstacle(tmp_path):
+    from pathcoord_ros.core.world.mesh import cached_pieces
+
+    sc_path = REPO / "data" / "scenes" / "meshes" / "rack.yaml"
+    with pytest.raises(SceneError, match=r"obstacle 'rack': mesh decomposition ran out of its time budget of "
+                                         r"1e-06 s while .*mesh\.decomposition_budget"):
+        load_scene(sc_path, options={"mesh.cache_dir": str(tmp_path), "mesh.decomposition_budget": 1e-6})
+    assert not any(tmp_path.rglob("*.pieces"))                  # nothing half-done was cached
+    sc = load_scene(sc_path, options={"mesh.cache_dir": str(tmp_path)})
+    mp = sc.meshes["rack"]
+    hit = cached_pieces(mp.vertices, mp.faces, "shelf", cache_dir=str(tmp_path))
+    assert hit is not None and hit.cached and len(hit.pieces) == len(mp.pieces) and hit.pieces[0].name == "shelf"
+
+
+def test_decomposition_job_runs_in_a_worker_with_progress(tmp_path):
+    from pathcoord_ros.core.world.decomposition import DecompositionJob
+
+    v, f = union_surface(ARCH_PARTS, 0.5)
+    job = DecompositionJob(v, f, "arch", cache_dir=str(tmp_path), budget=600.0).start()
+    assert job._proc is not None                                  # not in this process
+    stages = set()
+    while not job.done():
+        s = job.status()
+        stages.add(s.stage)
+        assert 0.0 <= s.fraction <= 1.0
+        time.sleep(0.05)
+    mp = job.result()
+    assert job.status().done and job.status().stage == "done"
+    ref = decompose(v, f, "arch", cache_dir=str(tmp_path))
+    assert ref.cached and len(ref.pieces) == len(mp.pieces)     # the worker wrote the disk cache
+    for a, b in zip(mp.pieces, ref.pieces):
+        assert np.array_equal(a.vertices, b.vertices) and a.name == "arch"
+    # a second job is a cache hit: done at once, no worker
+    again = DecompositionJob(v, f, "gate", cache_dir=str(tmp_path)).start()
+    assert again.done() and again._proc is None and again.result().pieces[0].name == "gate"
+
+
+def test_decomposition_job_is_ended_at_its_budget_and_can_be_canceled(tmp_path):
+    from pathcoord_ros.core.base.errors import PlanCanceled
+    from pathcoord_ros.core.world import decomposition as dec
+
+    # a curved solid goes to CoACD, whose one call cannot be cut short in its process
+    tor = trimesh.creation.torus(major_radius=1.0, minor_radius=0.3, major_sections=64, minor_sections=32)
+    job = dec.DecompositionJob(tor.vertices, tor.faces, "donut", cache_dir=str(tmp_path), budget=0.5)
+    job.start()
+    t0 = time.monotonic()
+    with pytest.raises(ShapeError, match=r"obstacle 'donut': mesh decomposition ran out of its time budget of 0\.5 s"):
+        job.result()
+    assert time.monotonic() - t0 <= 0.5 + dec.GRACE + 30.0 and job._proc is None
+    job = dec.DecompositionJob(tor.vertices, tor.faces, "donut", cache_dir=str(tmp_path / "other")).start()
+    job.cancel()
+    assert job.done() and job._proc is None
+    with pytest.raises(PlanCanceled, match="'donut'"):
+        job.result()
+
+
+def test_simplified_curved_solid_pieces_contain_the_original(tmp_path, monkeypatch):
+    # a torus above the simplification floor: CoACD runs on a decimated copy, its parts are
+    # clipped to the ORIGINAL solid, and walls cover what they miss: the pieces contain it
+    from pathcoord_ros.core.world import mesh as mesh_mod
+
+    monkeypatch.setattr(mesh_mod, "COACD_MIN_FACES", 300)
+    tor = trimesh.creation.torus(major_radius=1.0, minor_radius=0.3, major_sections=32, minor_sections=16)
+    assert mesh_mod.coacd_target_faces(len(tor.faces)) == 300 < len(tor.faces)      # 1024 -> 300
+    assert mesh_mod.coacd_target_faces(200_000) == mesh_mod.COACD_MAX_FACES          # grows with the mesh, capped
+    assert mesh_mod.coacd_target_faces(40_000) == 4_000
+    mp = decompose(tor.vertices, tor.faces, "donut", cache_dir=str(tmp_path))
+    assert len(mp.pieces) > 4 and not any("hull" in w for w in mp.warnings)
+    pts = np.vstack([tor.vertices, trimesh.sample.sample_surface_even(tor, 4000, seed=2)[0]])
+    slack = np.stack([p.signed_distance_lower_bound(pts) for p in mp.pieces]).min(axis=0)
+    assert slack.max() <= 1e-7 * 2.6
+    # and the hole stays free: the torus' centre axis is outside every piece
+    axis = np.column_stack([np.zeros(5), np.zeros(5), np.linspace(-0.2, 0.2, 5)])
+    assert np.all(np.stack([p.signed_distance_lower_bound(axis) for p in mp.pieces]).min(axis=0) > 0.3)

@@ -147,6 +147,10 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
               0.0, 1.0),
     ParamSpec("pairwise.certify_rounds", _I, 8,
               "Most refinement rounds of a leg's certificate.", 0, 100),
+    ParamSpec("pairwise.exact_clearance", bool, True,
+              "With a robot radius: each bent leg found among the grown obstacles is tightened against "
+              "the TRUE rounded obstacles (exact segment-to-piece distance >= robot_radius), so that "
+              "no corner bevel of the growth keeps it farther than it needs (core/world/clearance.py)."),
     ParamSpec("vgraph.samples_per_edge", _I, 7,
               "Interior sample points per obstacle edge in each leg's seeding visibility graph (the "
               "graph covers only the edges inside the leg's ellipsoid).", 0, 50),
@@ -234,6 +238,10 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
               "exactly, non-convex solids decomposed by CoACD, flat polygons as thin walls), "
               "'components' (components only, non-convex ones as their hulls), 'hull' (the convex "
               "hull of the whole mesh).", choices=("auto", "components", "hull")),
+    ParamSpec("mesh.decomposition_budget", _F, 300.0,
+              "Wall-clock budget of decomposing one mesh obstacle [s] (its own, apart from "
+              "planning.time_budget: it runs once per mesh, then the cache answers); past it the "
+              "obstacle is refused with an error naming it; 0 = unlimited.", 0.0, 1e6),
     ParamSpec("mesh.cache_dir", str, "",
               "Directory of the on-disk cache of mesh pieces (keyed by the mesh's content and the "
               "settings); empty: the user's cache directory (~/.cache/pathcoord_ros/meshes)."),

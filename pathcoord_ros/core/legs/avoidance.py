@@ -41,7 +41,9 @@ class AvoidanceConfig(Config):
     'exhaustive' (every subset up to ``exhaustive_max_edges`` edges); ``repair_rounds``:
     edges inserted where a seed's path cuts an obstacle (:func:`repair_orders`);
     ``certify``: every leg gets a certified lower bound (:mod:`.certificate`), refined up
-    to ``certify_rounds`` times until it is within ``certify_gap`` of the leg's length."""
+    to ``certify_rounds`` times until it is within ``certify_gap`` of the leg's length;
+    ``exact_clearance``: tighten bent legs against the true rounded obstacles
+    (:mod:`.world.clearance`)."""
 
     SECTION = "pairwise"
     method: str = "mga"
@@ -50,6 +52,7 @@ class AvoidanceConfig(Config):
     certify: bool = False
     certify_gap: float = 1e-3
     certify_rounds: int = 8
+    exact_clearance: bool = True
 
 
 @dataclass
