@@ -14,6 +14,7 @@ alternating, on the same scene files (this tree's ``data/scenes``):
   one on a prepared scene after one warm-up leg (CPU per leg, median);
 * **two goals**: the pairwise stage of a 2-goal plan on ``dense_shelves`` (warm process);
 * **50 x 50**: all pairs of 50 goals among 50 shelves;
+  (every plan here without a time budget: the default 60 s would stop the slowest);
 * **big**: 5 goals among 500 boxes (the whole plan), and one bent leg among 2000 boxes
   cold and warm (a prepared scene, the second leg);
 * **3000 goals**: ``pathcoord plan --json`` of 3000 goals among 100 shelves, from the
@@ -52,7 +53,7 @@ from pathcoord_ros.core.legs.leg import plan_leg, prepare_scene
 from pathcoord_ros.core.world.scene import load_scene
 job = json.loads(sys.argv[1])
 load_kernels()
-ONE = Params({{"planning.pairs": "all", "planning.workers": 1}})
+ONE = Params({{"planning.pairs": "all", "planning.workers": 1, "planning.time_budget": 0}})
 
 def blocked(world, g):
     return [(i, j) for i in range(len(g)) for j in range(i + 1, len(g))
@@ -100,14 +101,13 @@ elif job["what"] == "two_goals":
             ts.append(r.timing["pairwise"])
     out = {{"pairwise_ms": float(np.median(ts) * 1e3)}}
 elif job["what"] == "plan":
-    from pathcoord_ros.core.world.scene import scene_from_dict
-    sc = scene_from_dict(job["scene"])
+    sc = load_scene(job["scene"])
     w0, c0 = time.perf_counter(), time.process_time()
-    r = plan(sc, Params({{"planning.pairs": job.get("pairs", "all"), "planning.workers": 1}}))
+    r = plan(sc, Params({{"planning.pairs": job.get("pairs", "all"), "planning.workers": 1,
+                         "planning.time_budget": 0}}))
     out = {{"wall_s": time.perf_counter() - w0, "cpu_s": time.process_time() - c0, "length": float(r.tour_length)}}
 elif job["what"] == "big_leg":
-    from pathcoord_ros.core.world.scene import scene_from_dict
-    sc = scene_from_dict(job["scene"])
+    sc = load_scene(job["scene"])
     c0 = time.process_time()
     sn = prepare_scene(sc.obstacles, sc.robot_radius)
     prep = time.process_time() - c0
@@ -156,7 +156,14 @@ def _cli_run(root: str, scene: Path, out: Path, timeout: float) -> dict[str, Any
             "json_mib": size / 2**20 if size else None}
 
 
-def _jobs(quick: bool) -> list[dict[str, Any]]:
+def _scene_file(tmp: Path, name: str, scene: dict[str, Any]) -> str:
+    """A generated scene written as a scene file (both trees read it the same way)."""
+    path = tmp / f"{name}.yaml"
+    path.write_text(yaml.safe_dump(scene))
+    return str(path)
+
+
+def _jobs(quick: bool, tmp: Path) -> list[dict[str, Any]]:
     scenes = ROOT / "data" / "scenes"
     shared = sorted(str(p) for p in scenes.glob("*.yaml") if p.with_suffix(".ref.json").exists())
     dense = sorted(str(p) for p in (scenes / "dense").glob("*.yaml"))
@@ -167,10 +174,12 @@ def _jobs(quick: bool) -> list[dict[str, Any]]:
          "scenes": [str(scenes / "dense_shelves.yaml"), str(scenes / "dense_rocks.yaml")]},
         {"name": "two goals", "what": "two_goals", "scene": str(scenes / "dense_shelves.yaml"),
          "repeats": 3 if quick else 9},
-        {"name": "50 goals x 50 shelves, all pairs", "what": "plan", "scene": generate_scene(50, 50, "shelf", seed=1)},
-        {"name": "5 goals x 500 boxes, the plan", "what": "plan", "scene": generate_scene(5, 500, "shelf", seed=1)},
+        {"name": "50 goals x 50 shelves, all pairs", "what": "plan",
+         "scene": _scene_file(tmp, "s50x50", generate_scene(50, 50, "shelf", seed=1))},
+        {"name": "5 goals x 500 boxes, the plan", "what": "plan",
+         "scene": _scene_file(tmp, "s5x500", generate_scene(5, 500, "shelf", seed=1))},
         {"name": "a bent leg among 2000 boxes", "what": "big_leg", "legs": 3 if quick else 6,
-         "scene": generate_scene(12, 2000, "shelf", seed=1)},
+         "scene": _scene_file(tmp, "s12x2000", generate_scene(12, 2000, "shelf", seed=1))},
     ]
     return jobs
 
@@ -185,7 +194,7 @@ def run(before: str = BEFORE, repeats: int = 3, quick: bool = False) -> dict[str
         old.mkdir()
         subprocess.run(["tar", "-x", "-C", str(old)], input=arch.stdout, check=True)
         trees = (("before", str(old)), ("after", str(ROOT)))
-        for job in _jobs(quick):
+        for job in _jobs(quick, Path(tmp)):
             got: dict[str, list[dict[str, Any]]] = {"before": [], "after": []}
             reps = 1 if job["what"] in ("exact", "warm", "two_goals") else repeats
             for k in range(reps):

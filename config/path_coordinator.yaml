@@ -59,23 +59,38 @@
       local_search: true
       # Probability of a 1-bit in a random first-generation chromosome. [0 .. 1]
       initial_density: 0.25
+      # How a chromosome's edges are ordered: 'guide' (the paper's: along the guide path, the best
+      # seed's) or 'best' (also by cheapest insertion of each edge's one-bend point between the two
+      # goals, which no seed decides; the shorter collision-free order kept). [guide | best]
+      decoding: best
     pairwise:
       # Edge selection per blocked pair: 'mga' (the paper's), or 'exhaustive' (all edge subsets up
       # to pairwise.exhaustive_max_edges; small scenes only). [mga | exhaustive]
       method: mga
       # Largest number of edges per path tried by the exhaustive search. [1 .. 6]
       exhaustive_max_edges: 3
+      # Where a seed's compensated path cuts an obstacle, that obstacle's edge with the shortest
+      # detour is inserted and the sequence compensated again, up to this many times (0: colliding
+      # seeds are dropped). [0 .. 50]
+      repair_rounds: 4
+      # Certify every bent leg: a lower bound of its shortest path (lower_bound, gap_bound in the leg
+      # records); costs as much as the leg again or more.
+      certify: false
+      # The certificate stops refining once the leg is within this fraction of its bound. [0 .. 1]
+      certify_gap: 0.001
+      # Most refinement rounds of a leg's certificate. [0 .. 100]
+      certify_rounds: 8
       # With a robot radius: each bent leg found among the grown obstacles is tightened against
       # the TRUE rounded obstacles (exact segment-to-piece distance >= robot_radius), so that no
       # corner bevel of the growth keeps it farther than it needs (core/world/clearance.py).
       exact_clearance: true
     vgraph:
-      # Interior sample points per obstacle edge in the seeding visibility graph (7: the graph is
-      # built once per obstacle set, and 3 missed homotopy classes on dense scenes). [0 .. 50]
+      # Interior sample points per obstacle edge in each leg's seeding visibility graph (the graph
+      # covers only the edges inside the leg's ellipsoid). [0 .. 50]
       samples_per_edge: 7
       # Interior samples on an edge stay at least this fraction of the scene's diagonal apart (short
-      # edges get fewer). [0 .. 1]
-      min_spacing: 0.02
+      # edges get fewer); 0: every edge gets vgraph.samples_per_edge. [0 .. 1]
+      min_spacing: 0.0
       # Most obstacle nodes of the seeding graph: fewer samples per edge above this (its cost grows
       # with the square of the node count). [10 .. 1000000]
       max_nodes: 4000

@@ -8,18 +8,21 @@ from __future__ import annotations
 import gc
 import weakref
 
+import numpy as np
+
 from pathcoord_ros.core.base.params import Params
-from pathcoord_ros.core.legs.leg import prepare_scene
+from pathcoord_ros.core.legs.leg import plan_leg, prepare_scene
 from pathcoord_ros.core.world.geometry import ConvexPolyhedron
 from pathcoord_ros.core.world.world import GROWN_KEEP, forget_grown_worlds
 
 
 def _scene(k: int):
-    """A prepared scene of two boxes (a blocked pair needs the seeding graph), the k-th."""
+    """A prepared scene of two boxes, the k-th, with a blocked leg planned on it (its
+    scene nodes, their link memo and the leg's own seeding graph built)."""
     obs = [ConvexPolyhedron.box([k, 0, 0], [k + 1, 1, 1], f"a{k}"),
            ConvexPolyhedron.box([k + 2, 0, 0], [k + 3, 1, 1], f"b{k}")]
     ps = prepare_scene(obs)
-    ps.graph(Params())
+    plan_leg(ps, np.array([k - 1.0, 0.5, 0.5]), np.array([k + 1.5, 0.5, 0.5]), Params())
     return ps
 
 
@@ -51,6 +54,7 @@ def test_forgetting_the_table_frees_its_worlds_but_those_kept():
         a, b = _scene(0), _scene(10)
         wa, wb, pa = weakref.ref(a.world), weakref.ref(b.world), weakref.ref(a)
         keep = b.world
+        assert b.built_nodes(Params()) is not None   # the leg was bent: its nodes and memo exist
         forget_grown_worlds([keep])
         del a, b
         assert wa() is None and pa() is None

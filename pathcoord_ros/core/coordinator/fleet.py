@@ -29,10 +29,11 @@ value as ``best_length``, ``done``).
 
 from __future__ import annotations
 
+import json
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import Any, TextIO
 
 import numpy as np
 
@@ -92,6 +93,16 @@ class FleetPlan:
                 "return_to_start": self.return_to_start, "verified": self.verified,
                 "budget_hit": self.budget_hit, "warnings": list(self.warnings),
                 "timing": self.timing, "fleet_stages": self.stages}
+
+    def write_json(self, fh: TextIO, extra: dict[str, Any] | None = None,
+                   timing: dict[str, float] | None = None) -> None:
+        """Write :meth:`to_json`'s object to ``fh`` (as :meth:`.PlanResult.write_json`:
+        ``extra`` keys added unless present, ``timing`` entries into ``timing``)."""
+        out = self.to_json()
+        out["timing"] = {**out["timing"], **{k: float(v) for k, v in (timing or {}).items()}}
+        for k, v in (extra or {}).items():
+            out.setdefault(k, v)
+        json.dump(out, fh, allow_nan=False)
 
     @property
     def objective_value(self) -> float:
