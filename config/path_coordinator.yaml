@@ -99,10 +99,8 @@
       via_slack: 0.1
       # Most distinct via-node graph paths compensated as seeds. [1 .. 10000]
       via_paths: 48
-      # Until an obstacle set has been asked for this many blocked legs (over all plans and
-      # plan_path queries on it), each leg is seeded from a graph over the edges inside its own
-      # ellipsoid instead of building the scene's graph once (cheaper for a cold single query);
-      # 0: always the scene's graph. [0 .. 1000000]
+      # No effect since every leg has its own seeding graph (link tests shared between the legs of
+      # a scene); kept so that parameter files that set it stay valid. [0 .. 1000000]
       prepare_min_legs: 3
     rca:
       # RCA stops when no node moves more than this (relative to the scene size). [0 .. 1]
