@@ -61,7 +61,7 @@ def test_node_plans_through_the_door_of_a_building_mesh(ros, tmp_path):
     goals = np.array([[1.0, -1.5, 1.0], [3.0, 3.0, 1.2], [11.0, -1.5, 1.0], [13.0, 3.0, 1.2]])
     ros.publish(ros.obstacles_pub, _markers(shift))
     wait_for(lambda: node.inputs()["obstacles"] == ["building/0", "building/1"], "the two rooms")
-    snap = node._snapshot()
+    snap = node.snapshot()
     assert set(snap.meshes) == {"building/0", "building/1"}
     assert all(mp.walls > 0 for mp in snap.meshes.values())         # walls, not a hull
     ros.publish(ros.goals_pub, conv.goals_to_pose_array(goals, FRAME))
@@ -73,7 +73,7 @@ def test_node_plans_through_the_door_of_a_building_mesh(ros, tmp_path):
     wait_for(lambda: paths, "the latched tour")
     pts = conv.path_to_points(paths[0])
     # no closer than the radius to any triangle of either room (fcl against the meshes)
-    assert Verifier([], clearance=RADIUS, meshes=node._snapshot().meshes).verify_path(pts) == []
+    assert Verifier([], clearance=RADIUS, meshes=node.snapshot().meshes).verify_path(pts) == []
     # the tour enters and leaves each room through its door, with the robot's radius to spare
     x0, x1, z0, z1 = DOOR
     for dx in (0.0, shift[0]):
