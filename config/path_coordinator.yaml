@@ -89,8 +89,9 @@
       # covers only the edges inside the leg's ellipsoid). [0 .. 50]
       samples_per_edge: 7
       # Interior samples on an edge stay at least this fraction of the scene's diagonal apart (short
-      # edges get fewer); 0: every edge gets vgraph.samples_per_edge. [0 .. 1]
-      min_spacing: 0.0
+      # edges get fewer: the growth's bevel edges none); 0: every edge gets vgraph.samples_per_edge.
+      # [0 .. 1]
+      min_spacing: 0.005
       # Most obstacle nodes of the seeding graph: fewer samples per edge above this (its cost grows
       # with the square of the node count). [10 .. 1000000]
       max_nodes: 4000

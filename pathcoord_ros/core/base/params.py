@@ -154,10 +154,12 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("vgraph.samples_per_edge", _I, 7,
               "Interior sample points per obstacle edge in each leg's seeding visibility graph (the "
               "graph covers only the edges inside the leg's ellipsoid).", 0, 50),
-    ParamSpec("vgraph.min_spacing", _F, 0.0,
+    ParamSpec("vgraph.min_spacing", _F, 0.005,
               "Interior samples on an edge stay at least this fraction of the scene's diagonal apart "
-              "(short edges get fewer); 0: every edge gets vgraph.samples_per_edge (a spacing of 0.02 "
-              "made the graph rank the wrong homotopy class first on dense clutter).", 0.0, 1.0),
+              "(short edges get fewer: the growth's bevel edges none); 0: every edge gets "
+              "vgraph.samples_per_edge. 0.02 made the graph rank the wrong homotopy class first on "
+              "dense clutter; 0.005 keeps every dense leg within 0.1 % at a third of 0's time "
+              "among mesh walls.", 0.0, 1.0),
     ParamSpec("vgraph.max_nodes", _I, 4000,
               "Most obstacle nodes of one leg's seeding graph: its samples are thinned above this "
               "(the vertices kept; its cost grows with the square of the node count).", 10, 10**6),
