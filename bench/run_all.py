@@ -349,7 +349,7 @@ def main(argv: list[str] | None = None) -> int:
         elif sec == "lk":
             save_json("lk_side.json", lk_side.run(args.quick))
         elif sec == "dense":
-            save_json("dense.json", dense.run(repeats=1 if args.quick else 3, quick=args.quick))
+            save_json("dense.json", dense.run(repeats=1 if args.quick else 2, quick=args.quick))
         elif sec == "fleet":
             save_json("fleet.json", fleet.run([(3, 50)] if args.quick else [(3, 50), (10, 500, 0)],
                                               5.0 if args.quick else 30.0))
