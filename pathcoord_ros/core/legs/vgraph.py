@@ -346,7 +346,7 @@ class VGraphConfig(Config):
 
     SECTION = "vgraph"
     samples_per_edge: int = 7
-    min_spacing: float = 0.0
+    min_spacing: float = 0.005
     max_nodes: int = 4000
     via_slack: float = 0.1
     via_paths: int = 48
