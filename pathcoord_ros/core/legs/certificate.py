@@ -42,7 +42,7 @@ from numba import njit
 from ..base.termination import NEVER, Termination
 from ..world import spatial
 from ..world.world import World
-from .vgraph import incident_normals
+from .vgraph import incident_normals, normal_span
 
 _KIND_POINT, _KIND_SAMPLE, _KIND_VERTEX = 0, 1, 2
 
@@ -53,14 +53,7 @@ def _drops(nrm, u, w, tau):
     ``n . w > tau`` (the link leaves in front of all of them) or every one ``< -tau``."""
     if np.isnan(nrm[u, 0, 0]):
         return False
-    lo = np.inf
-    hi = -np.inf
-    for f in range(nrm.shape[1]):
-        if np.isnan(nrm[u, f, 0]):
-            continue
-        v = nrm[u, f, 0] * w[0] + nrm[u, f, 1] * w[1] + nrm[u, f, 2] * w[2]
-        lo = min(lo, v)
-        hi = max(hi, v)
+    lo, hi = normal_span(nrm, u, w)
     return lo > tau or hi < -tau
 
 

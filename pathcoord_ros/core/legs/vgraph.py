@@ -40,6 +40,21 @@ _CHUNK_SECONDS = 0.05     # target wall time of one compiled chunk of link tests
 
 
 @njit(cache=True, inline="always")
+def normal_span(nrm, u, w):
+    """The least and the largest ``n_f . w`` over node ``u``'s incident facet normals
+    ``nrm[u]`` (NaN after the last): (inf, -inf) for a node without normals."""
+    lo = np.inf
+    hi = -np.inf
+    for f in range(nrm.shape[1]):
+        if np.isnan(nrm[u, f, 0]):
+            break
+        v = nrm[u, f, 0] * w[0] + nrm[u, f, 1] * w[1] + nrm[u, f, 2] * w[2]
+        lo = min(lo, v)
+        hi = max(hi, v)
+    return lo, hi
+
+
+@njit(cache=True, inline="always")
 def _tangent_drops(nrm, filt, u, w):
     """Node ``u``'s incident facet normals ``nrm[u]`` (NaN after the last) say that a link
     leaving ``u`` in direction ``w`` cannot lie on a locally shortest path (a necessary
@@ -53,14 +68,7 @@ def _tangent_drops(nrm, filt, u, w):
     nodes ``filt`` marks are filtered: those on their obstacle's first facet.)"""
     if not filt[u]:
         return False
-    lo = np.inf
-    hi = -np.inf
-    for f in range(nrm.shape[1]):
-        if np.isnan(nrm[u, f, 0]):
-            break
-        v = nrm[u, f, 0] * w[0] + nrm[u, f, 1] * w[1] + nrm[u, f, 2] * w[2]
-        lo = min(lo, v)
-        hi = max(hi, v)
+    lo, hi = normal_span(nrm, u, w)
     return lo > _TANGENT_EPS or hi < -_TANGENT_EPS
 
 
