@@ -103,24 +103,6 @@ def _build_parser() -> argparse.ArgumentParser:
 # ----------------------------------------------------------------------------- helpers
 
 
-def _jsonable(obj: Any) -> Any:
-    """Plain JSON types only: numpy scalars/arrays converted, non-finite floats -> None.
-
-    ``json.dump(..., allow_nan=False)`` then guarantees strict JSON (no NaN/Infinity).
-    """
-    if isinstance(obj, Mapping):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_jsonable(v) for v in obj]
-    if hasattr(obj, "tolist") and callable(obj.tolist):  # numpy array or scalar
-        return _jsonable(obj.tolist())
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if obj is None or isinstance(obj, bool | int | str):
-        return obj
-    return str(obj)
-
-
 def _parse_pair(text: str) -> tuple[int, int]:
     """``"I-J"`` (also ``I,J`` or ``I:J``) -> ``(min, max)``; raises UsageError."""
     for sep in ("-", ",", ":"):
@@ -452,7 +434,9 @@ def _write_outputs(args: argparse.Namespace, result: Any, scene: Any, params: Pa
                    out: TextIO) -> None:
     """``--json`` (a file or stdout) and ``--plot``; the result is serialised only for
     them (written straight from its arrays by ``PlanResult.write_json``)."""
-    extra = {"scene_file": os.path.abspath(args.scene), "params": _jsonable(dict(params))}
+    from .core.coordinator.result import jsonable
+
+    extra = {"scene_file": os.path.abspath(args.scene), "params": jsonable(dict(params))}
     if args.json_out == "-":
         result.write_json(out, extra=extra, timing={"kernels": t_kernels})
         out.write("\n")

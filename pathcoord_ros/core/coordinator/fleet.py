@@ -47,6 +47,7 @@ from ..tour.fleet import FleetResult, fleet_lengths, solve_fleet
 from ..world.scene import FleetSpec, Scene
 from . import planner
 from .lazy import LazyConfig, LazyLegs, candidate_pairs, close_blocked_legs, lower_bounds, visibility
+from .result import add_extras
 from .verify import Verifier
 
 __all__ = ["FleetPlan", "FleetSpec", "RobotTour", "plan_fleet"]
@@ -98,11 +99,7 @@ class FleetPlan:
                    timing: dict[str, float] | None = None) -> None:
         """Write :meth:`to_json`'s object to ``fh`` (as :meth:`.PlanResult.write_json`:
         ``extra`` keys added unless present, ``timing`` entries into ``timing``)."""
-        out = self.to_json()
-        out["timing"] = {**out["timing"], **{k: float(v) for k, v in (timing or {}).items()}}
-        for k, v in (extra or {}).items():
-            out.setdefault(k, v)
-        json.dump(out, fh, allow_nan=False)
+        json.dump(add_extras(self.to_json(), extra, timing), fh, allow_nan=False)
 
     @property
     def objective_value(self) -> float:

@@ -91,22 +91,22 @@ class PlanResult:
             "leg_lengths": [float(x) for x in self.tour.leg_lengths],
             "timing": {k: round(float(v), 6) for k, v in self.timing.items()},
             "start": None if self.start is None else np.asarray(self.start).tolist(),
-            "tsp": _jsonable(self.tour.stages),
-            "pairwise": _jsonable(self.pairwise.stats),
+            "tsp": jsonable(self.tour.stages),
+            "pairwise": jsonable(self.pairwise.stats),
             "verified": self.verified,
             "budget_hit": self.budget_hit,
             "warnings": list(self.warnings),
             "legs": self.leg_records(),
         }
         if self.reuse is not None:
-            out["reuse"] = _jsonable(self.reuse)
+            out["reuse"] = jsonable(self.reuse)
         return out
 
     def leg_records(self) -> dict[str, Any]:
         """``{"i-j": record}`` of every planned blocked leg between goals: its length,
         method, bends and certificate (``lower_bound``, ``gap_bound``; null where none
         was certified). Straight legs have no record (exact, ``gap_bound`` 0)."""
-        return {f"{i}-{j}": _jsonable(pp.record()) for (i, j), pp in sorted(self.legs.items())}
+        return {f"{i}-{j}": jsonable(pp.record()) for (i, j), pp in sorted(self.legs.items())}
 
     def details(self) -> dict[str, Any]:
         """The small part of the result (what a ROS answer's ``details_json`` carries):
@@ -139,11 +139,7 @@ class PlanResult:
         matrices row by row from their arrays (one C-encoded list per row), so that
         thousands of goals cost seconds and no Python object per pair; ``extra`` keys are
         added at the end (unless the object has them), ``timing`` entries into ``timing``."""
-        small = self._small()
-        if timing:
-            small["timing"].update({k: float(v) for k, v in timing.items()})
-        for k, v in (extra or {}).items():
-            small.setdefault(k, _jsonable(v))
+        small = add_extras(self._small(), extra, timing)
         L = np.where(self._pair_mask(), self.pair_lengths, np.nan)
         comp = self.computed.astype(bool)
         dumps = json.dumps
@@ -209,16 +205,28 @@ class PlanResult:
         return "\n".join(lines)
 
 
-def _jsonable(obj: Any) -> Any:
-    """Convert numpy scalars/arrays (and nested containers) to plain JSON types."""
+def add_extras(out: dict[str, Any], extra: dict[str, Any] | None, timing: dict[str, float] | None) -> dict[str, Any]:
+    """``out`` (a result's JSON object) with the ``extra`` keys it lacks added (made
+    :func:`jsonable`) and the ``timing`` entries merged into its ``timing``: what a
+    ``write_json`` adds to its object."""
+    if timing:
+        out["timing"] = {**out.get("timing", {}), **{k: float(v) for k, v in timing.items()}}
+    for k, v in (extra or {}).items():
+        out.setdefault(k, jsonable(v))
+    return out
+
+
+def jsonable(obj: Any) -> Any:
+    """Convert numpy scalars/arrays (and nested containers) to plain JSON types, non-finite
+    floats to None (so that ``json.dump(..., allow_nan=False)`` writes strict JSON)."""
     if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
+        return {str(k): jsonable(v) for k, v in obj.items()}
     if isinstance(obj, list | tuple):
-        return [_jsonable(v) for v in obj]
+        return [jsonable(v) for v in obj]
     if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist())
+        return jsonable(obj.tolist())
     if isinstance(obj, np.generic):
-        return _jsonable(obj.item())
+        return jsonable(obj.item())
     if isinstance(obj, float) and not math.isfinite(obj):
         return None
     return obj
