@@ -2,7 +2,7 @@
 
 Runs bench/soak.py's cycles (this tree's client, the same seed and background traffic)
 against the node of ``--before-root`` (a checkout of the earlier commit with its own
-``.venv``, e.g. ``git worktree add /tmp/before <commit>`` and its ``scripts/venv.sh``) and
+``.venv``, e.g. ``git worktree add ../before <commit>`` and its ``scripts/venv.sh``) and
 against this tree's node, alternated (before, after, before, ...), each node as its own
 process on its own domain. ``--together`` runs each before/after pair at once instead, so
 that both see the same machine load (the growth per cycle of a leak driven by the
@@ -12,7 +12,7 @@ Reported per run: VmRSS after start-up, after 100 cycles and at the end, the gro
 the first 100 cycles (VmRSS and RssAnon, means of 10 cycles), the growth of every further
 100 cycles, and the outcomes. Raw per-cycle values are kept in the JSON.
 
-    .venv/bin/python bench/soak_memory.py --before-root /tmp/before [--cycles 1000] [--repeats 1] [--together]
+    .venv/bin/python bench/soak_memory.py --before-root ../before [--cycles 1000] [--repeats 1] [--together]
 """
 
 from __future__ import annotations
