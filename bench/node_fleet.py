@@ -31,7 +31,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
 from bench.common import machine_stamp, stamp_line  # noqa: E402
-from bench.node_latency import _client, _drain, _start_node, _stop  # noqa: E402
+from bench.node_latency import _client, _drain, _start_node, _stop, cancel_latencies  # noqa: E402
 
 FLEET_SCENE = os.path.join(ROOT, "data", "fleet", "shelves_fleet.yaml")
 SLOW_SCENE = os.path.join(ROOT, "data", "scenes", "dense_shelves.yaml")
@@ -100,7 +100,6 @@ def _node_and_core(repeats: int, domain: int) -> dict[str, Any]:
 def _cancel_latency(repeats: int, domain: int) -> dict[str, Any]:
     """Seconds from a compute_fleet_tour cancel request to its CANCELED result."""
     import numpy as np
-    from action_msgs.msg import GoalStatus
 
     from pathcoord_ros.core.world.scene import load_scene
     from pathcoord_ros.ros import conversions as conv
@@ -115,18 +114,8 @@ def _cancel_latency(repeats: int, domain: int) -> dict[str, Any]:
         client.wait_for_node()
         client.publish_obstacles([conv.obstacle_to_marker(o, "scene", i, "map") for i, o in enumerate(scene.obstacles)])
         client.pause(1.0)
-        lat, statuses = [], []
-        for _ in range(repeats):
-            feedback: list = []
-            handle = client.send_fleet_goal(feedback=feedback.append, goals=scene.goals, robot_starts=starts)
-            client.spin_until(lambda fb=feedback: any(f.stage == "legs" for f in fb), "the legs stage")
-            client.pause(0.3)
-            t0 = time.perf_counter()
-            handle.cancel_goal_async()
-            status, _ = client.goal_result(handle)
-            lat.append(time.perf_counter() - t0)
-            statuses.append("CANCELED" if status == GoalStatus.STATUS_CANCELED else str(status))
-        return {"cancel_latency_s": lat, "statuses": statuses}
+        return cancel_latencies(client, lambda fb: client.send_fleet_goal(feedback=fb, goals=scene.goals,
+                                                                          robot_starts=starts), repeats)
     finally:
         client.close()
         _stop(proc)

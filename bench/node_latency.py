@@ -132,11 +132,29 @@ def _node_latency(scene_path: str, repeats: int, domain: int) -> dict:
         _stop(proc)
 
 
+def cancel_latencies(client: Any, send: Any, repeats: int) -> dict:
+    """Seconds from a cancel request to the goal's result, ``repeats`` times: each goal
+    sent by ``send(feedback_callback)`` (returning its handle), canceled once its ``legs``
+    feedback has arrived (plus 0.3 s); with the results' statuses."""
+    from action_msgs.msg import GoalStatus
+
+    out, statuses = [], []
+    for _ in range(repeats):
+        feedback: list = []
+        handle = send(feedback.append)
+        client.spin_until(lambda fb=feedback: any(f.stage == "legs" for f in fb), "the legs stage")
+        client.pause(0.3)
+        t0 = time.perf_counter()
+        handle.cancel_goal_async()
+        status, _ = client.goal_result(handle)
+        out.append(time.perf_counter() - t0)
+        statuses.append("CANCELED" if status == GoalStatus.STATUS_CANCELED else str(status))
+    return {"cancel_latency_s": out, "statuses": statuses}
+
+
 def _cancel_latency(repeats: int, domain: int) -> dict:
     """Seconds from a compute_tour cancel request to its CANCELED result, ``repeats`` times,
     each cancel sent once the goal's ``legs`` feedback has arrived (plus 0.3 s)."""
-    from action_msgs.msg import GoalStatus
-
     from pathcoord_ros.core.world.scene import load_scene
     from pathcoord_ros.ros import conversions as conv
 
@@ -148,18 +166,7 @@ def _cancel_latency(repeats: int, domain: int) -> dict:
         client.wait_for_node()
         client.publish_obstacles([conv.obstacle_to_marker(o, "scene", i, "map") for i, o in enumerate(scene.obstacles)])
         client.pause(1.0)
-        out, statuses = [], []
-        for _ in range(repeats):
-            feedback: list = []
-            handle = client.send_goal(goals=scene.goals, feedback=feedback.append)
-            client.spin_until(lambda fb=feedback: any(f.stage == "legs" for f in fb), "the legs stage")
-            client.pause(0.3)
-            t0 = time.perf_counter()
-            handle.cancel_goal_async()
-            status, _ = client.goal_result(handle)
-            out.append(time.perf_counter() - t0)
-            statuses.append("CANCELED" if status == GoalStatus.STATUS_CANCELED else str(status))
-        return {"cancel_latency_s": out, "statuses": statuses}
+        return cancel_latencies(client, lambda fb: client.send_goal(goals=scene.goals, feedback=fb), repeats)
     finally:
         client.close()
         _stop(proc)
