@@ -18,7 +18,7 @@ from common import SCENES
 
 from pathcoord_ros.core.base.params import Params
 from pathcoord_ros.core.coordinator.verify import Verifier
-from pathcoord_ros.core.datastructures.pairmemo import PairMemo, find, pair_key
+from pathcoord_ros.core.datastructures.pairmemo import PairMemo, look_up, store
 from pathcoord_ros.core.legs.avoidance import BatchEvaluator, ellipse_sums, repair_orders
 from pathcoord_ros.core.legs.certificate import certify
 from pathcoord_ros.core.legs.leg import all_pairs, plan_legs, prepare_scene
@@ -132,22 +132,44 @@ def test_leg_graph_is_the_focused_obstacle_graph_of_its_nodes():
     assert len(sn.memo) > 0
 
 
-def test_pair_memo_finds_what_it_stored_and_restarts_when_full():
-    memo = PairMemo(1000, max_entries=64)
+@pytest.mark.parametrize("dense_bytes", [1 << 20, 0], ids=["dense", "hashed"])
+def test_pair_memo_gives_back_every_answer_it_stored(dense_bytes):
+    """Every pair of 37 ids, in both layouts: an answer stored under (a, b) is read back
+    under (a, b) and (b, a), and no other pair's answer leaks into it."""
+    n = 37
+    memo = PairMemo(n, dense_bytes=dense_bytes)
+    assert memo.dense == (dense_bytes > 0)
+    memo.reserve(n * n)
+    rng = np.random.default_rng(5)
+    pairs = [(a, b) for a in range(n) for b in range(a + 1, n)]
+    answers = rng.random(len(pairs)) < 0.5
+    for (a, b), ans in zip(pairs[::2], answers[::2]):       # half of them first
+        known, handle = look_up(memo.bits, memo.table, b, a, n)
+        assert known == -1
+        store(memo.bits, memo.table, handle, b, a, n, bool(ans))
+    for k, ((a, b), ans) in enumerate(zip(pairs, answers)):
+        known, _ = look_up(memo.bits, memo.table, a, b, n)
+        assert known == (int(ans) if k % 2 == 0 else -1), (a, b)
+        assert look_up(memo.bits, memo.table, b, a, n)[0] == known
+
+
+def test_pair_memo_hashed_restarts_when_full():
+    memo = PairMemo(1000, max_entries=64, dense_bytes=0)
     memo.reserve(50)
-    keys = [pair_key(a, b, 1000) for a, b in [(3, 7), (7, 3), (0, 999), (500, 2)]]
-    assert keys[0] == keys[1]
-    for k, bit in zip(keys, (1, 1, 0, 1)):
-        slot = find(memo.table, k)
-        if memo.table[slot] == -1:
-            memo.table[slot] = (k << 1) | bit
-            memo.count[0] += 1
+    for a, b in [(3, 7), (0, 999), (500, 2)]:
+        store(memo.bits, memo.table, look_up(memo.bits, memo.table, a, b, 1000)[1], a, b, 1000, True)
+        memo.count[0] += 1
     assert len(memo) == 3
-    assert memo.table[find(memo.table, keys[2])] & 1 == 0
-    assert memo.table[find(memo.table, keys[3])] & 1 == 1
     memo.reserve(62)                       # 3 + 62 past max_entries: starts again
     assert len(memo) == 0 and memo.restarts == 1
-    assert memo.table[find(memo.table, keys[0])] == -1
+    assert look_up(memo.bits, memo.table, 3, 7, 1000)[0] == -1
+
+
+def test_pair_memo_is_dense_for_a_scene_of_thousands_of_nodes():
+    """4 000 ids take 2 MiB as bits (a hash set of their 8 M pairs would take 256 MiB and
+    restart); a million ids are hashed."""
+    assert PairMemo(4000).dense and PairMemo(4000).nbytes() < 2.1 * 2**20
+    assert not PairMemo(1_000_000).dense
 
 
 def test_repair_inserts_the_edge_a_colliding_seed_misses():

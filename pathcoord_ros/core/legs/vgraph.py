@@ -74,7 +74,7 @@ def _tangent_drops(nrm, filt, u, w):
 
 @njit(cache=True, nogil=True)
 def _link_rows(nodes, nrm, filt, owner, gid, NG, off, n_obst, m, r0, r1, dp, dq, bound, fn, fo, fstart, alo, ahi,
-               tlo, thi, child, tstart, tcount, order, tol, margin, table, count, out_a, out_b):
+               tlo, thi, child, tstart, tcount, order, tol, margin, bits, table, count, out_a, out_b):
     """The fused link test of candidate rows ``r0:r1``: row ``r < n_obst`` pairs obstacle
     node ``off + r`` with every later obstacle node, row ``n_obst + g`` pairs goal ``g``
     with every obstacle node. With a finite ``bound`` (a focused graph), a pair whose
@@ -83,8 +83,9 @@ def _link_rows(nodes, nrm, filt, owner, gid, NG, off, n_obst, m, r0, r1, dp, dq,
     of the foci no longer than ``bound`` can use it. A pair is kept when it passes the
     tangency filter and the segment enters no obstacle (the end nodes' own obstacles
     ``owner`` are tried first: they block most links). With global node ids ``gid`` (not
-    empty), an obstacle-node pair's answer is looked up in the pair memo ``table`` (ids
-    below ``NG``) and added to it when tested (``count[0]`` counts the entries added).
+    empty), an obstacle-node pair's answer is looked up in the pair memo ``bits`` /
+    ``table`` (ids below ``NG``, :mod:`..datastructures.pairmemo`) and added to it when
+    tested (``count[0]`` counts the entries added).
     Writes the kept pairs into ``out_a``/``out_b``, returns their count. (The obstacle that
     blocked the row's previous link is tried next: neighbouring nodes lie on one edge. The
     order of the tests never changes an answer.)"""
@@ -95,6 +96,7 @@ def _link_rows(nodes, nrm, filt, owner, gid, NG, off, n_obst, m, r0, r1, dp, dq,
     stack = np.empty(spatial.STACK, dtype=np.int64)
     row = np.zeros(1, dtype=np.bool_)
     memo = gid.shape[0] > 0
+    dense = bits.shape[0] > 0
     k = 0
     for r in range(r0, r1):
         last = -1
@@ -113,20 +115,29 @@ def _link_rows(nodes, nrm, filt, owner, gid, NG, off, n_obst, m, r0, r1, dp, dq,
                 room = bound - min(dp[a] + dq[b], dp[b] + dq[a])
                 if room < 0 or nd > room * room:
                     continue
+            handle = -1
+            ask = memo and r < n_obst
+            if ask and dense:                   # a dense memo also knows the tangency drops
+                known, handle = pairmemo.look_up(bits, table, gid[a - off], gid[b - off], NG)
+                if known >= 0:
+                    if known:
+                        out_a[k] = a
+                        out_b[k] = b
+                        k += 1
+                    continue
             nd = max(np.sqrt(nd), 1e-300)
             for x in range(3):
                 w[x] /= nd
                 mw[x] = -w[x]
             if _tangent_drops(nrm, filt, a, w) or _tangent_drops(nrm, filt, b, mw):
+                if handle >= 0:
+                    pairmemo.store(bits, table, handle, gid[a - off], gid[b - off], NG, False)
+                    count[0] += 1
                 continue
-            slot = -1
-            key = 0
-            if memo and r < n_obst:
-                key = pairmemo.pair_key(gid[a - off], gid[b - off], NG)
-                slot = pairmemo.find(table, key)
-                e = table[slot]
-                if e != pairmemo.EMPTY:
-                    if e & 1:
+            if ask and not dense:               # a hashed one only the pairs tested
+                known, handle = pairmemo.look_up(bits, table, gid[a - off], gid[b - off], NG)
+                if known >= 0:
+                    if known:
                         out_a[k] = a
                         out_b[k] = b
                         k += 1
@@ -135,8 +146,8 @@ def _link_rows(nodes, nrm, filt, owner, gid, NG, off, n_obst, m, r0, r1, dp, dq,
                                  tstart, tcount, order, tol, margin, stack, row)
             if free >= 0:
                 last = free
-            if slot >= 0:
-                table[slot] = (key << 1) | (1 if free < 0 else 0)
+            if handle >= 0:
+                pairmemo.store(bits, table, handle, gid[a - off], gid[b - off], NG, free < 0)
                 count[0] += 1
             if free < 0:
                 out_a[k] = a
@@ -206,10 +217,10 @@ def _kernel_links(world: World, nodes: np.ndarray, nrm: np.ndarray, filt: np.nda
             with memo.lock:
                 memo.reserve(npairs)
                 k = _link_rows(nodes, nrm, filt, owner, ids, memo.n, off, n_obst, m, r, r1, dp, dq, bound, *args,
-                               memo.table, memo.count, buf_a, buf_b)
+                               memo.bits, memo.table, memo.count, buf_a, buf_b)
         else:
             k = _link_rows(nodes, nrm, filt, owner, ids, 1, off, n_obst, m, r, r1, dp, dq, bound, *args,
-                           _NO_TABLE, _NO_COUNT, buf_a, buf_b)
+                           _NO_BITS, _NO_TABLE, _NO_COUNT, buf_a, buf_b)
         dt = time.monotonic() - t0
         out_a.append(buf_a[:k])
         out_b.append(buf_b[:k])
@@ -224,6 +235,8 @@ def _kernel_links(world: World, nodes: np.ndarray, nrm: np.ndarray, filt: np.nda
     return a, b, complete
 
 
+_NO_BITS = np.zeros(0, dtype=np.uint8)
+_NO_REST = np.zeros(0)
 _NO_TABLE = np.full(1, pairmemo.EMPTY, dtype=np.int64)
 _NO_COUNT = np.zeros(1, dtype=np.int64)
 
@@ -605,11 +618,18 @@ class VisibilityGraph:
 
 
 @njit(cache=True, nogil=True)
-def _dijkstra(indptr, indices, weights, src):
+def _dijkstra(indptr, indices, weights, src, rest, cutoff):
     """Distances and predecessors (-9999 where none) from node ``src`` over a CSR graph
     (binary heap, lazy deletion): the search of a leg's own small graph, without the
-    per-call overhead of building a sparse matrix."""
+    per-call overhead of building a sparse matrix.
+
+    ``rest`` (per node, a lower bound on its distance to the leg's other end; empty: no
+    pruning) and ``cutoff``: a node whose distance plus ``rest`` exceeds ``cutoff`` is
+    not reached (left at inf). Every node within it keeps its exact distance and
+    predecessor: its shortest path runs through nodes within the cutoff (the triangle
+    inequality), and a pruned node cannot tie with it."""
     n = indptr.shape[0] - 1
+    prune = rest.shape[0] > 0
     dist = np.full(n, np.inf)
     pred = np.full(n, -9999, dtype=np.int64)
     done = np.zeros(n, dtype=np.bool_)
@@ -646,6 +666,8 @@ def _dijkstra(indptr, indices, weights, src):
             v = indices[t]
             nd = c + weights[t]
             if nd < dist[v]:
+                if prune and nd + rest[v] > cutoff:
+                    continue
                 dist[v] = nd
                 pred[v] = u
                 if hn >= cap:
@@ -670,6 +692,26 @@ def _dijkstra(indptr, indices, weights, src):
     return dist, pred
 
 
+@njit(cache=True, nogil=True)
+def _csr(src, dst, wt, n):
+    """The CSR arrays (indptr, indices, weights) of the links ``src[k] -> dst[k]`` over
+    ``n`` nodes, each node's links in their given order (a stable counting sort)."""
+    indptr = np.zeros(n + 1, dtype=np.int64)
+    for k in range(src.shape[0]):
+        indptr[src[k] + 1] += 1
+    for u in range(n):
+        indptr[u + 1] += indptr[u]
+    fill = indptr[:-1].copy()
+    indices = np.empty(src.shape[0], dtype=np.int64)
+    weights = np.empty(src.shape[0])
+    for k in range(src.shape[0]):
+        at = fill[src[k]]
+        indices[at] = dst[k]
+        weights[at] = wt[k]
+        fill[src[k]] += 1
+    return indptr, indices, weights
+
+
 class SceneNodes:
     """Every obstacle node a leg's graph can pick, with one id per node for the scene.
 
@@ -679,7 +721,9 @@ class SceneNodes:
     facet normals, built once per scene and sampling in O(edges); and the pair memo of
     the link tests made between them (:class:`..datastructures.pairmemo.PairMemo`), so
     that a link shared by the graphs of several legs is tested once. Memory: about 200
-    bytes per node, plus the memo (at most ``max_links`` answers, 16 bytes each)."""
+    bytes per node, plus the memo (two bits per pair of nodes up to 23 000 nodes, of which
+    only the pages written are backed; beyond, a hash set of at most ``max_links``
+    answers, 16 bytes each)."""
 
     def __init__(self, world: World, samples_per_edge: int, min_spacing: float = 0.0,
                  max_links: int = 1 << 22) -> None:
@@ -733,10 +777,15 @@ class LegGraph(VisibilityGraph):
     searched from both points by a compiled Dijkstra. The same graph as a focused
     :class:`ObstacleGraph` over the same nodes connected to the points, at a cost that
     grows with the leg's own nodes, not the scene's; the :class:`VisibilityGraph` queries
-    (``distance``, ``path``, ``via_paths``) work on it."""
+    (``distance``, ``path``, ``via_paths``) work on it.
+
+    ``prune``: each point's search leaves out the nodes whose distance from it plus their
+    straight distance to the other point exceeds ``focus_bound`` (they stay at inf). The
+    distances and predecessors of every other node are the same, so are :meth:`via_paths`
+    and every :meth:`distance` within the bound; a distance beyond it becomes inf."""
 
     def __init__(self, sn: SceneNodes, p: np.ndarray, q: np.ndarray, ids: np.ndarray, focus_bound: float,
-                 stop: Termination = NEVER, chunk: int = 200_000) -> None:
+                 stop: Termination = NEVER, chunk: int = 200_000, prune: bool = False) -> None:
         t0 = time.monotonic()
         world = sn.world
         pts = np.vstack([np.asarray(p, float).reshape(3), np.asarray(q, float).reshape(3)])
@@ -772,12 +821,10 @@ class LegGraph(VisibilityGraph):
         self.link_ptr = np.searchsorted(la, np.arange(m + 1))
         # CSR over obstacle nodes and points: obstacle links both ways, each point's out-links
         w = np.maximum(np.linalg.norm(self.nodes[oa] - self.nodes[ob], axis=1), 1e-300)
-        src = np.r_[oa, ob, la + N]
-        o = np.argsort(src, kind="stable")
-        self._indptr = np.searchsorted(src[o], np.arange(N + m + 1)).astype(np.int64)
-        self._indices = np.ascontiguousarray(np.r_[ob, oa, lv][o])
-        self._weights = np.ascontiguousarray(np.r_[w, w, lw][o])
+        self._indptr, self._indices, self._weights = _csr(np.r_[oa, ob, la + N], np.r_[ob, oa, lv],
+                                                          np.r_[w, w, lw], N + m)
         self.n_links = len(oa) + len(la)
+        self.cutoff = float(focus_bound) if prune else np.inf
         self.build_time = time.monotonic() - t0
         self._dist: dict[int, np.ndarray] = {}
         self._pred: dict[int, np.ndarray] = {}
@@ -787,8 +834,10 @@ class LegGraph(VisibilityGraph):
         for s in range(self.m) if sources is None else sources:
             s = int(s)
             if s not in self._dist:
+                rest = (np.linalg.norm(self.nodes - self.nodes[self.n_obstacle_nodes + 1 - s], axis=1)
+                        if np.isfinite(self.cutoff) else _NO_REST)
                 self._dist[s], self._pred[s] = _dijkstra(self._indptr, self._indices, self._weights,
-                                                         self.n_obstacle_nodes + s)
+                                                         self.n_obstacle_nodes + s, rest, self.cutoff)
 
 
 def leg_graph(sn: SceneNodes, p: np.ndarray, q: np.ndarray, sums: np.ndarray, via_slack: float,
@@ -828,7 +877,7 @@ def leg_graph(sn: SceneNodes, p: np.ndarray, q: np.ndarray, sums: np.ndarray, vi
         keep = max(max_nodes - nv, 0)
         samp = ids[nv:]
         ids = np.r_[ids[:nv], samp[np.linspace(0, len(samp) - 1, keep).astype(np.int64)] if keep else samp[:0]]
-    g = LegGraph(sn, p, q, ids, bound * (1 + via_slack) * (1 + 1e-9) + 4 * tol, stop=stop)
+    g = LegGraph(sn, p, q, ids, bound * (1 + via_slack) * (1 + 1e-9) + 4 * tol, stop=stop, prune=True)
     if not g.complete:
         incomplete(stop, "while building the seeding visibility graph of a leg")
     return g, bound
