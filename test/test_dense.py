@@ -109,27 +109,62 @@ def test_certificate_cannot_certify_a_leg_that_is_too_long():
     assert c.gap_bound >= 1.03 * PAPER_EXACT - PAPER_EXACT * (1 + 1e-9)
 
 
+def _graph_arrays(lg):
+    return [lg._indptr, lg._indices, lg._weights, lg.link_point, lg.link_node, lg.link_length]
+
+
 def test_leg_graph_is_the_focused_obstacle_graph_of_its_nodes():
     """A leg's own graph (scene nodes, link tests through the memo) has the links of a
-    focused ObstacleGraph over the same edges, connected to the two points; asked twice
-    (the second time from the memo), the same again."""
+    focused ObstacleGraph over the same edges, connected to the two points; asked again
+    from the memo, and once more from the scene's link table, the same graph to the bit
+    (links, their order, their lengths)."""
     sc = load_scene(SCENES / "dense_rocks.yaml")
     world = sc.world()
     g = np.asarray(sc.goals, float)
     sn = SceneNodes(world, 3)
-    for i, j in _blocked(world, g)[:4]:
-        p, q = g[i], g[j]
-        sums = ellipse_sums(world, p, q)
-        bound = 1.2 * float(np.linalg.norm(q - p))
-        edges = np.flatnonzero(sums <= bound)
-        og = ObstacleGraph(world, 3, edges=edges, focus=(p, q, bound)).connect(np.vstack([p, q]))
-        for _ in range(2):
+    legs = _blocked(world, g)[:4]
+    first = {}
+    for rnd in range(3):
+        if rnd == 2:
+            assert sn.table is None
+            assert sn.build_table() is not None
+        for i, j in legs:
+            p, q = g[i], g[j]
+            sums = ellipse_sums(world, p, q)
+            bound = 1.2 * float(np.linalg.norm(q - p))
+            edges = np.flatnonzero(sums <= bound)
+            og = ObstacleGraph(world, 3, edges=edges, focus=(p, q, bound)).connect(np.vstack([p, q]))
             lg = LegGraph(sn, p, q, sn.local(edges), bound)
             assert lg.n_links == og.n_links
             assert lg.distance(0, 1) == pytest.approx(og.distance(0, 1), rel=1e-12)
             # its nodes: the focused graph's, but those no path within the bound can reach
             assert set(map(tuple, np.round(lg.nodes, 12))) <= set(map(tuple, np.round(og.nodes, 12)))
+            got = _graph_arrays(lg)
+            ref = first.setdefault((i, j), got)
+            assert all(np.array_equal(x, y) for x, y in zip(got, ref))
     assert len(sn.memo) > 0
+
+
+def test_a_pruned_leg_graph_gives_the_same_seeds():
+    """The full leg graph's searches stop at its focus bound: the same distance and the
+    same via paths (nodes, lengths) as the searches over the whole graph."""
+    sc = load_scene(SCENES / "dense_shelves.yaml")
+    world = sc.world()
+    g = np.asarray(sc.goals, float)
+    sn = SceneNodes(world, 7, min_spacing=0.005 * 30)
+    pruned_nodes = 0
+    for i, j in _blocked(world, g)[:6]:
+        p, q = g[i], g[j]
+        bound = 1.3 * float(np.linalg.norm(q - p))
+        ids = sn.local(np.flatnonzero(ellipse_sums(world, p, q) <= bound))
+        full, pruned = (LegGraph(sn, p, q, ids, bound, prune=x) for x in (False, True))
+        assert pruned.distance(0, 1) == full.distance(0, 1)
+        vf, vp = full.via_paths(0, 1, 0.1, 48), pruned.via_paths(0, 1, 0.1, 48)
+        assert len(vf) == len(vp) > 0
+        for a, b in zip(vf, vp):
+            assert a.length == b.length and np.array_equal(a.nodes, b.nodes)
+        pruned_nodes += int(np.isinf(pruned._dist[0]).sum() - np.isinf(full._dist[0]).sum())
+    assert pruned_nodes > 0                # the searches did stop early somewhere
 
 
 @pytest.mark.parametrize("dense_bytes", [1 << 20, 0], ids=["dense", "hashed"])

@@ -13,24 +13,21 @@ function of three things:
 
 :func:`plan_leg` plans one leg; :func:`plan_legs` plans many legs over one point set,
 batched for speed, with the same answer per leg (the MGA's random generator is seeded
-from the two points, not from their indices) for a given seeding route: a leg seeded
-from its own ellipsoid graph (cold, below) and one seeded from the scene's graph are
-both valid and usually equal, but may differ slightly. Everything that decides *which* legs to
+from the two points, not from their indices, and each leg's seeding graph is its own,
+below), planned alone or among others. Everything that decides *which* legs to
 plan — all pairs, the lazy tour search, worker pools, a cluster executor, the leg cache
 of a replanning node — is a layer around these two functions and never reaches inside
 them. :func:`leg_params_key` names the parameters a leg depends on, so that a cache can
 tell when a stored leg is still valid. :func:`close_legs` makes computed legs a metric
 (no leg longer than the path through another point).
 
-Seeding graph, per leg: the points are connected to the obstacle nodes they see (a
-linear number of segment tests) and searched by Dijkstra, instead of building a graph
-over all points. When the scene's obstacle graph is not built yet and the prepared scene
-has been asked for fewer than ``vgraph.prepare_min_legs`` blocked legs so far, counting
-this call (a cold single query), each leg gets a
-graph over only the edges inside its own ellipsoid (bounded by a vertices-only graph
-over the edges near the leg), since building the whole scene's graph would cost more than the
-query; so does every leg of a scene whose graph would exceed ``vgraph.max_nodes`` even
-with vertices only (hundreds of obstacles).
+Seeding graph, per leg: every blocked leg gets a graph over the scene's edge nodes inside
+its own ellipsoid (bounded first by a vertices-only graph near the leg), linked where a
+path within the leg's bound can use the link (:func:`.vgraph.leg_graph`). The link tests
+are shared by the legs of a scene: a pair memo remembers every answer, and once the legs
+a call is about to plan would spend longer looking at their node pairs than testing the
+pairs the memo does not know yet, the scene's whole link table is built and the legs read
+their links from it (the same links, so the same leg, either way).
 """
 
 from __future__ import annotations
@@ -177,10 +174,10 @@ def plan_legs(prepared: PreparedScene, points: np.ndarray, pairs: Sequence[tuple
         if seeded:
             # every leg its own graph, over the scene's nodes inside its ellipsoid
             sn = prepared.nodes(params)
-            for i, j in part:
+            for x, (i, j) in enumerate(part):
                 stop.check(f"while building the seeding graph of the path between points {i} and {j}")
                 graphs[(i, j)], _ = leg_graph(sn, pts[i], pts[j], ellipse_sums(world, pts[i], pts[j]),
-                                              vg.via_slack, vg.max_nodes, stop)
+                                              vg.via_slack, vg.max_nodes, stop, upcoming=len(bent) - k - x)
         res = bent_paths(world, pts, part, params, stop=stop, scale=prepared.scale, traces=traces,
                          graphs=graphs or None)
         _tighten(world, res, params)

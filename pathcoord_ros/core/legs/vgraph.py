@@ -20,7 +20,9 @@ The graph comes in two parts, since only one of them depends on the goals:
 
 from __future__ import annotations
 
+import threading
 import time
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -712,6 +714,98 @@ def _csr(src, dst, wt, n):
     return indptr, indices, weights
 
 
+@njit(cache=True, nogil=True)
+def _table_rows(indptr, indices, ids, pos, nodes, off, dp, dq, bound, out_a, out_b):
+    """The links among the nodes ``ids`` (``pos``: a scene node's place in ``ids``, -1
+    when absent) read from the scene's link table (CSR ``indptr``/``indices`` over scene
+    node ids), focused as :func:`_link_rows` focuses them (the same test on the same
+    values) and in its order: row by row, each row's partners in ascending place. Writes
+    them (as places ``off + ...`` in ``nodes``) into ``out_a``/``out_b``, returns their
+    count."""
+    k = 0
+    row = np.empty(ids.shape[0], dtype=np.int64)
+    for la in range(ids.shape[0]):
+        g = ids[la]
+        a = off + la
+        c = 0
+        for t in range(indptr[g], indptr[g + 1]):
+            lb = pos[indices[t]]
+            if lb <= la:
+                continue
+            b = off + lb
+            if bound < np.inf:
+                nd = 0.0
+                for x in range(3):
+                    w = nodes[b, x] - nodes[a, x]
+                    nd += w * w
+                room = bound - min(dp[a] + dq[b], dp[b] + dq[a])
+                if room < 0 or nd > room * room:
+                    continue
+            row[c] = lb
+            c += 1
+        part = np.sort(row[:c])
+        for x in range(c):
+            out_a[k] = a
+            out_b[k] = off + part[x]
+            k += 1
+    return k
+
+
+@njit(cache=True, inline="always")
+def _length(nodes, u, v):
+    """|nodes[u] - nodes[v]|, at least 1e-300 (the same sums as ``np.linalg.norm``)."""
+    d0 = nodes[u, 0] - nodes[v, 0]
+    d1 = nodes[u, 1] - nodes[v, 1]
+    d2 = nodes[u, 2] - nodes[v, 2]
+    return max(np.sqrt(d0 * d0 + d1 * d1 + d2 * d2), 1e-300)
+
+
+@njit(cache=True, nogil=True)
+def _assemble(a, b, m, N, nodes):
+    """A leg graph's arrays from its link test's pairs ``a``/``b`` (in the kernel's layout:
+    the ``m`` points first, then the ``N`` obstacle nodes; a point's pairs have the point
+    as ``a``). ``nodes``: the graph's layout, obstacle nodes then points. Returns the
+    points' links (point, node, length; grouped by point in their given order, which is
+    the node order, and ``link_ptr``), the CSR (obstacle links both ways, then each point's
+    out-links) and the number of obstacle links."""
+    n_pt = 0
+    for k in range(a.shape[0]):
+        if a[k] < m:
+            n_pt += 1
+    n_ob = a.shape[0] - n_pt
+    src = np.empty(2 * n_ob + n_pt, dtype=np.int64)
+    dst = np.empty(2 * n_ob + n_pt, dtype=np.int64)
+    wt = np.empty(2 * n_ob + n_pt)
+    link_ptr = np.zeros(m + 1, dtype=np.int64)
+    for k in range(a.shape[0]):
+        if a[k] < m:
+            link_ptr[a[k] + 1] += 1
+    for g in range(m):
+        link_ptr[g + 1] += link_ptr[g]
+    fill = link_ptr[:-1].copy()
+    la = np.empty(n_pt, dtype=np.int64)
+    lv = np.empty(n_pt, dtype=np.int64)
+    lw = np.empty(n_pt)
+    o = 0
+    for k in range(a.shape[0]):
+        if a[k] < m:
+            at = fill[a[k]]
+            fill[a[k]] += 1
+            la[at] = a[k]
+            lv[at] = b[k] - m
+            lw[at] = _length(nodes, N + a[k], b[k] - m)
+        else:
+            u, v = a[k] - m, b[k] - m
+            src[o], dst[o], src[n_ob + o], dst[n_ob + o] = u, v, v, u
+            wt[o] = wt[n_ob + o] = _length(nodes, u, v)
+            o += 1
+    src[2 * n_ob:] = la + N
+    dst[2 * n_ob:] = lv
+    wt[2 * n_ob:] = lw
+    indptr, indices, weights = _csr(src, dst, wt, N + m)
+    return la, lv, lw, link_ptr, indptr, indices, weights, n_ob
+
+
 class SceneNodes:
     """Every obstacle node a leg's graph can pick, with one id per node for the scene.
 
@@ -750,6 +844,61 @@ class SceneNodes:
         self.owner = np.r_[np.asarray(world.vertex_owner)[vids], np.asarray(world.edge_owner)[e_of]].astype(np.int64)
         self.normals, self.filt = incident_normals(world, self.nodes, self.owner)
         self.memo = PairMemo(n, max_links)
+        self._no_table()
+
+    _TABLE_STATE = ("table", "_graph_seconds", "_test_seconds", "_table_lock")
+
+    def _no_table(self) -> None:
+        self.table: tuple[np.ndarray, np.ndarray] | None = None
+        self._graph_seconds: deque[float] = deque(maxlen=16)   # the last leg graphs' link times
+        self._test_seconds = np.inf     # the least link time per new memo entry seen
+        self._table_lock = threading.Lock()
+
+    def __getstate__(self) -> dict:
+        # a worker process builds its own link table (a cache, as the memo is)
+        return {k: v for k, v in self.__dict__.items() if k not in self._TABLE_STATE}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._no_table()
+
+    def note_graph(self, seconds: float, new_entries: int) -> None:
+        """Account one leg graph's link step: its time and the memo entries it added."""
+        self._graph_seconds.append(float(seconds))
+        if new_entries > 0:
+            self._test_seconds = min(self._test_seconds, seconds / new_entries)
+
+    def link_table(self, upcoming: int, stop: Termination = NEVER) -> tuple[np.ndarray, np.ndarray] | None:
+        """The scene's whole link table (CSR ``indptr``, ``indices`` over the node ids:
+        every link that passes the tangency filter and enters no obstacle), or None while
+        it is not worth building.
+
+        A leg's graph over N nodes looks at N (N - 1) / 2 pairs, however many of them the
+        memo knows; with the table it reads only its own nodes' links. The table is built
+        (once, with a dense memo, whose answers it completes) when the ``upcoming`` leg
+        graphs of the caller would spend longer on their links, at the recent graphs'
+        pace, than testing the pairs the memo does not know yet, at the least time per test
+        seen (an over-estimate: it includes the looking). A single query in a big scene
+        never pays for the table; a plan of all pairs does, early."""
+        if self.table is not None or not self.memo.dense or len(self._graph_seconds) < 4:
+            return self.table
+        rent = float(np.mean(self._graph_seconds)) * upcoming
+        if rent < self._test_seconds * (self.n * (self.n - 1) // 2 - len(self.memo)):
+            return None
+        return self.build_table(stop)
+
+    def build_table(self, stop: Termination = NEVER) -> tuple[np.ndarray, np.ndarray] | None:
+        """Build the link table now (see :meth:`link_table`; None when ``stop`` ends it
+        first: nothing is kept but the memo's answers)."""
+        with self._table_lock:
+            if self.table is None:
+                a, b, complete = _kernel_links(self.world, self.nodes, self.normals, self.filt, self.owner, 0,
+                                               self.n, 0, (0, self.n), 200_000, stop, memo=self.memo,
+                                               gid=np.arange(self.n))
+                if complete:
+                    indptr, indices, _ = _csr(np.r_[a, b], np.r_[b, a], np.zeros(2 * len(a)), self.n)
+                    self.table = (indptr, indices)
+        return self.table
 
     @property
     def n_links(self) -> int:
@@ -782,10 +931,12 @@ class LegGraph(VisibilityGraph):
     ``prune``: each point's search leaves out the nodes whose distance from it plus their
     straight distance to the other point exceeds ``focus_bound`` (they stay at inf). The
     distances and predecessors of every other node are the same, so are :meth:`via_paths`
-    and every :meth:`distance` within the bound; a distance beyond it becomes inf."""
+    and every :meth:`distance` within the bound; a distance beyond it becomes inf.
+    ``upcoming``: how many leg graphs the caller is about to build, counting this one
+    (:meth:`SceneNodes.link_table` weighs them against the scene's link table)."""
 
     def __init__(self, sn: SceneNodes, p: np.ndarray, q: np.ndarray, ids: np.ndarray, focus_bound: float,
-                 stop: Termination = NEVER, chunk: int = 200_000, prune: bool = False) -> None:
+                 stop: Termination = NEVER, chunk: int = 200_000, prune: bool = False, upcoming: int = 1) -> None:
         t0 = time.monotonic()
         world = sn.world
         pts = np.vstack([np.asarray(p, float).reshape(3), np.asarray(q, float).reshape(3)])
@@ -809,21 +960,21 @@ class LegGraph(VisibilityGraph):
         nrm = np.concatenate([np.full((m, sn.normals.shape[1], 3), np.nan), sn.normals[ids]])
         filt = np.r_[np.zeros(m, dtype=np.bool_), sn.filt[ids]]
         owner = np.r_[np.full(m, -1, dtype=np.int64), sn.owner[ids]]
-        a, b, self.complete = _kernel_links(world, both, nrm, filt, owner, m, N, m, (0, N + m), chunk, stop,
-                                            focus=(pts[0], pts[1], float(focus_bound)), memo=sn.memo, gid=ids)
-        pt = a < m                                      # the points' rows: a is the point, b the node
-        oa, ob = a[~pt] - m, b[~pt] - m
-        la, lv = a[pt], b[pt] - m
-        o = np.lexsort((lv, la))
-        la, lv = la[o], lv[o]
-        lw = np.maximum(np.linalg.norm(pts[la] - self.nodes[lv], axis=1), 1e-300)
-        self.link_point, self.link_node, self.link_length = la, lv, lw
-        self.link_ptr = np.searchsorted(la, np.arange(m + 1))
-        # CSR over obstacle nodes and points: obstacle links both ways, each point's out-links
-        w = np.maximum(np.linalg.norm(self.nodes[oa] - self.nodes[ob], axis=1), 1e-300)
-        self._indptr, self._indices, self._weights = _csr(np.r_[oa, ob, la + N], np.r_[ob, oa, lv],
-                                                          np.r_[w, w, lw], N + m)
-        self.n_links = len(oa) + len(la)
+        focus = (pts[0], pts[1], float(focus_bound))
+        table = sn.link_table(upcoming, stop)
+        if table is None:
+            t1, known = time.monotonic(), len(sn.memo)
+            a, b, self.complete = _kernel_links(world, both, nrm, filt, owner, m, N, m, (0, N + m), chunk, stop,
+                                                focus=focus, memo=sn.memo, gid=ids)
+            sn.note_graph(time.monotonic() - t1, len(sn.memo) - known)
+        else:                                           # the obstacle links read, the points' tested
+            ta, tb = _read_table(table, ids, sn.n, both, m, focus)
+            a, b, self.complete = _kernel_links(world, both, nrm, filt, owner, m, N, m, (N, N + m), chunk, stop,
+                                                focus=focus)
+            a, b = np.r_[ta, a], np.r_[tb, b]
+        (self.link_point, self.link_node, self.link_length, self.link_ptr, self._indptr, self._indices,
+         self._weights, n_obstacle_links) = _assemble(a, b, m, N, self.nodes)
+        self.n_links = n_obstacle_links + len(self.link_point)
         self.cutoff = float(focus_bound) if prune else np.inf
         self.build_time = time.monotonic() - t0
         self._dist: dict[int, np.ndarray] = {}
@@ -840,8 +991,25 @@ class LegGraph(VisibilityGraph):
                                                          self.n_obstacle_nodes + s, rest, self.cutoff)
 
 
+def _read_table(table: tuple[np.ndarray, np.ndarray], ids: np.ndarray, n: int, both: np.ndarray, off: int,
+                focus: tuple[np.ndarray, np.ndarray, float]) -> tuple[np.ndarray, np.ndarray]:
+    """The obstacle links of a leg's graph over the scene nodes ``ids`` (at ``off`` on in
+    ``both``), read from the scene's link table (:func:`_table_rows`): the same links in
+    the same order as the link test of :func:`_kernel_links` would give."""
+    indptr, indices = table
+    pos = np.full(n, -1, dtype=np.int64)
+    pos[ids] = np.arange(len(ids))
+    dp = np.linalg.norm(both - np.asarray(focus[0], float), axis=1)
+    dq = np.linalg.norm(both - np.asarray(focus[1], float), axis=1)
+    size = int((indptr[ids + 1] - indptr[ids]).sum())
+    out_a = np.empty(size, dtype=np.int64)
+    out_b = np.empty(size, dtype=np.int64)
+    k = _table_rows(indptr, indices, ids, pos, both, off, dp, dq, float(focus[2]), out_a, out_b)
+    return out_a[:k], out_b[:k]
+
+
 def leg_graph(sn: SceneNodes, p: np.ndarray, q: np.ndarray, sums: np.ndarray, via_slack: float,
-              max_nodes: int, stop: Termination = NEVER) -> tuple[LegGraph, float]:
+              max_nodes: int, stop: Termination = NEVER, upcoming: int = 1) -> tuple[LegGraph, float]:
     """The seeding graph of the leg from ``p`` to ``q`` (``sums``: every edge's
     :func:`.avoidance.ellipse_sums`), and the bound it was built from.
 
@@ -852,7 +1020,8 @@ def leg_graph(sn: SceneNodes, p: np.ndarray, q: np.ndarray, sums: np.ndarray, vi
     ellipsoid of L (no path no longer than L bends on another edge), its links where a path
     no longer than the via seeds' limit ``L (1 + via_slack)`` can use them. With more than
     ``max_nodes`` nodes the edges' samples are thinned (the vertices kept). Both graphs
-    test their links through the scene's pair memo."""
+    test their links through the scene's pair memo, or read them from its link table
+    (``upcoming``: the legs the caller is about to plan, counting this one)."""
     world = sn.world
     tol = world.tol
     straight = float(np.linalg.norm(np.asarray(q, float) - np.asarray(p, float)))
@@ -861,7 +1030,7 @@ def leg_graph(sn: SceneNodes, p: np.ndarray, q: np.ndarray, sums: np.ndarray, vi
     while True:
         edges = np.flatnonzero(sums <= f * straight + tol)
         limit = f * straight * (1 + 1e-9) + 4 * tol
-        g0 = LegGraph(sn, p, q, sn.local(edges, samples=False), limit, stop=stop)
+        g0 = LegGraph(sn, p, q, sn.local(edges, samples=False), limit, stop=stop, upcoming=2 * upcoming)
         if not g0.complete:
             incomplete(stop, "while bounding a leg by a vertices-only graph")
         bound = g0.distance(0, 1)
@@ -877,7 +1046,8 @@ def leg_graph(sn: SceneNodes, p: np.ndarray, q: np.ndarray, sums: np.ndarray, vi
         keep = max(max_nodes - nv, 0)
         samp = ids[nv:]
         ids = np.r_[ids[:nv], samp[np.linspace(0, len(samp) - 1, keep).astype(np.int64)] if keep else samp[:0]]
-    g = LegGraph(sn, p, q, ids, bound * (1 + via_slack) * (1 + 1e-9) + 4 * tol, stop=stop, prune=True)
+    g = LegGraph(sn, p, q, ids, bound * (1 + via_slack) * (1 + 1e-9) + 4 * tol, stop=stop, prune=True,
+                 upcoming=2 * upcoming - 1)
     if not g.complete:
         incomplete(stop, "while building the seeding visibility graph of a leg")
     return g, bound
