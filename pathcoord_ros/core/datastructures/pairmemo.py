@@ -9,7 +9,7 @@ Two layouts, chosen by the number of ids ``n``:
 
 - **dense** (the triangle of every pair fits in ``dense_bytes``): two bits per pair
   (``bits``: tested, answer) at the pair's place in the upper triangle, ``n (n - 1) / 8``
-  bytes (2 MiB for 4 000 ids, 64 MiB for 23 000). Never full, never restarted, one load
+  bytes (2 MiB for 4 000 ids, 128 MiB for 32 000). Never full, never restarted, one load
   per look-up. The pages are allocated by the operating system as they are first written
   (``np.zeros``), so a scene whose legs use a corner of it pays for that corner.
 - **hashed** (more ids): open addressing with linear probing over a power-of-two table of
@@ -30,7 +30,7 @@ from numba import njit
 
 EMPTY = -1
 #: the most bytes a dense memo may take (beyond it: the hashed layout)
-DENSE_BYTES = 64 << 20
+DENSE_BYTES = 128 << 20
 
 
 @njit(cache=True, inline="always")

@@ -815,7 +815,7 @@ class SceneNodes:
     facet normals, built once per scene and sampling in O(edges); and the pair memo of
     the link tests made between them (:class:`..datastructures.pairmemo.PairMemo`), so
     that a link shared by the graphs of several legs is tested once. Memory: about 200
-    bytes per node, plus the memo (two bits per pair of nodes up to 23 000 nodes, of which
+    bytes per node, plus the memo (two bits per pair of nodes up to 32 000 nodes, of which
     only the pages written are backed; beyond, a hash set of at most ``max_links``
     answers, 16 bytes each)."""
 
@@ -1008,13 +1008,22 @@ def _read_table(table: tuple[np.ndarray, np.ndarray], ids: np.ndarray, n: int, b
     return out_a[:k], out_b[:k]
 
 
+#: Narrow ellipsoids the vertices-only bound is tried in before the first wide one (1.25):
+#: a path found in one of them no longer than its ``f |p q|`` is the shortest path of the
+#: wide graph too (that path lies inside the narrow ellipsoid, its links pass the narrow
+#: focus, and the narrow graph is part of the wide one), so the bound, and the leg, are
+#: the same; in big clutter the narrow graphs have a small part of the wide one's nodes.
+_NARROW = (1.02, 1.06, 1.12)
+
+
 def leg_graph(sn: SceneNodes, p: np.ndarray, q: np.ndarray, sums: np.ndarray, via_slack: float,
               max_nodes: int, stop: Termination = NEVER, upcoming: int = 1) -> tuple[LegGraph, float]:
     """The seeding graph of the leg from ``p`` to ``q`` (``sums``: every edge's
     :func:`.avoidance.ellipse_sums`), and the bound it was built from.
 
     A vertices-only graph over the edges inside the ellipsoid ``|p x| + |x q| <= f |p q|``
-    (f = 1.25, growing by 1.5x until p and q connect or every edge is inside; its links
+    (f = 1.25 after the narrow tries of ``_NARROW``, growing by 1.5x until p and q connect
+    or every edge is inside; its links
     only where a path no longer than ``f |p q|`` can use them) gives a feasible path, whose
     length L bounds the leg; the graph is then built over the nodes of the edges inside the
     ellipsoid of L (no path no longer than L bends on another edge), its links where a path
@@ -1026,17 +1035,27 @@ def leg_graph(sn: SceneNodes, p: np.ndarray, q: np.ndarray, sums: np.ndarray, vi
     tol = world.tol
     straight = float(np.linalg.norm(np.asarray(q, float) - np.asarray(p, float)))
     n_edges = len(sums)
-    f = 1.25
-    while True:
+    for f in _NARROW:                               # cheaper first tries: see _NARROW
         edges = np.flatnonzero(sums <= f * straight + tol)
-        limit = f * straight * (1 + 1e-9) + 4 * tol
-        g0 = LegGraph(sn, p, q, sn.local(edges, samples=False), limit, stop=stop, upcoming=2 * upcoming)
+        g0 = LegGraph(sn, p, q, sn.local(edges, samples=False), f * straight * (1 + 1e-9) + 4 * tol, stop=stop,
+                      upcoming=2 * upcoming)
         if not g0.complete:
             incomplete(stop, "while bounding a leg by a vertices-only graph")
         bound = g0.distance(0, 1)
-        if np.isfinite(bound) or len(edges) == n_edges:
+        if bound <= f * straight + tol or len(edges) == n_edges:
             break
-        f *= 1.5
+    else:
+        f = 1.25
+        while True:
+            edges = np.flatnonzero(sums <= f * straight + tol)
+            limit = f * straight * (1 + 1e-9) + 4 * tol
+            g0 = LegGraph(sn, p, q, sn.local(edges, samples=False), limit, stop=stop, upcoming=2 * upcoming)
+            if not g0.complete:
+                incomplete(stop, "while bounding a leg by a vertices-only graph")
+            bound = g0.distance(0, 1)
+            if np.isfinite(bound) or len(edges) == n_edges:
+                break
+            f *= 1.5
     if not np.isfinite(bound):
         return g0, bound
     edges = np.flatnonzero(sums <= bound * (1 + 1e-9) + tol)
