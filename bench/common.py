@@ -63,13 +63,15 @@ def _ram_gib() -> float | None:
 
 
 def core_fingerprint() -> str:
-    """Short SHA-256 over the planning core's sources (pathcoord_ros/core/*.py): which code
-    version a section measured (the tree may change between sections)."""
+    """Short SHA-256 over the planning core's sources (every ``pathcoord_ros/core/**/*.py``,
+    named by their path in the core): which code version a section measured (the tree may
+    change between sections)."""
     import hashlib
 
+    core = ROOT / "pathcoord_ros" / "core"
     h = hashlib.sha256()
-    for p in sorted((ROOT / "pathcoord_ros" / "core").glob("*.py")):
-        h.update(p.name.encode())
+    for p in sorted(core.rglob("*.py")):
+        h.update(p.relative_to(core).as_posix().encode())
         h.update(p.read_bytes())
     return h.hexdigest()[:12]
 

@@ -68,7 +68,7 @@ from bench.common import (  # noqa: E402
 
 SECTIONS = ("layout", "pairwise", "tour", "ompl", "scaling", "kernels", "legs", "mga_speed", "many_goals", "replan",
             "fleet", "lk", "dense",
-            "node_latency", "node_fleet", "soak", "meshes", "mesh_buildings", "mesh_growth", "mesh_ompl")
+            "node_latency", "soak", "meshes", "mesh_buildings", "mesh_growth", "mesh_ompl")
 
 # Sections measured by colleagues' scripts that write their own markdown into bench/results/:
 # (section, script, full-run args, quick-run args, heading, timeout s)
