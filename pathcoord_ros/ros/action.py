@@ -5,7 +5,10 @@
   (lifecycle) or shutting down, and while another tour plan runs, unless the parameter
   ``preempt`` is true: then it is accepted and replaces the running plan, which ends
   CANCELED ("preempted").
-- **Feedback** at every stage at once, and every :data:`FEEDBACK_PERIOD` s within one.
+- **Feedback** at every stage at once, and every :data:`FEEDBACK_PERIOD` s within one;
+  while a mesh of the obstacle set is being decomposed the goal waits for it (its plan's
+  budget starts when the set is complete), with ``stage`` ``decomposing obstacle 'ns/id':
+  <step> (<percent> %)``.
 - **Cancel** stops the plan within :data:`~.planning.CANCEL_GRACE` s after the request is
   seen (nothing is published, the node stays ready).
 - **A client that is gone**: the goal's client is one of the subscribers of the action's
@@ -156,7 +159,7 @@ class TourActionServer:
                 stop.cancel("the client that sent the goal is gone (no feedback subscriber left)")
 
         self.serve(goal_handle.request, result, self.name, stop, progress=feedback.events.append,
-                   on_poll=poll, preempt=bool(self.node.parameters.value("preempt")))
+                   on_poll=poll, preempt=bool(self.node.parameters.value("preempt")), patient=True)
         if result.error_code == answer.NONE:
             goal_handle.succeed()
         elif result.error_code == answer.CANCELED:

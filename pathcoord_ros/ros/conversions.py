@@ -49,8 +49,8 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from ..core.base.errors import InputError, InvalidGoalError, PathcoordError
 from ..core.base.params import SPECS
-from ..core.world.geometry import MAX_COORDINATE, ConvexPolyhedron, read_mesh_file
-from ..core.world.mesh import MeshPieces, decompose
+from ..core.world.geometry import DEFAULT_MAX_FACETS, MAX_COORDINATE, ConvexPolyhedron, read_mesh_file
+from ..core.world.mesh import MeshPieces, cached_pieces, decompose, mesh_key
 
 ObstacleKey = tuple[str, int]
 #: ``transform(frame, stamp) -> (R, t)`` into the node's frame (raises InputError naming the frame).
@@ -101,7 +101,10 @@ class MarkerWarning(str):
 class ObstacleUpdate:
     """One change to the node's obstacle set, in message order.
 
-    ``action`` is ``"add"`` (insert or replace ``key`` by ``obstacle``), ``"delete"``
+    ``action`` is ``"add"`` (insert or replace ``key`` by ``obstacle``), ``"pending"``
+    (``key`` becomes the mesh of ``request``, whose decomposition is still to be made: it
+    removes what ``key`` held, and the caller holds the world incomplete until the
+    decomposition has ended), ``"delete"``
     (remove ``key``), ``"deleteall"`` (remove every obstacle, or only those of
     namespace ``ns`` when ``ns`` is not empty, as visualization_msgs/Marker says) or
     ``"reject"`` (the marker ``key`` could not be used: ``reason`` says why; it removes
@@ -126,6 +129,8 @@ class ObstacleUpdate:
     reason: str = ""
     #: a ``reject`` update's marker when a transform was missing (to try again later)
     marker: Any = None
+    #: a ``pending`` update's decomposition (:class:`MeshRequest`)
+    request: Any = None
 
     @property
     def all_pieces(self) -> tuple[ConvexPolyhedron, ...]:
@@ -422,6 +427,45 @@ def _mesh_arrays(m: Marker, name: str, scale: np.ndarray, R: np.ndarray,
     return read_mesh_file(resolve_mesh_uri(uri), name, scale=scale, transform=T)
 
 
+@dataclass(frozen=True, eq=False)
+class MeshRequest:
+    """The decomposition of one mesh marker (MESH_RESOURCE or TRIANGLE_LIST), and how its
+    pieces become the marker's obstacle: the node runs it in a worker process when neither
+    cache holds it (:class:`~.decompositions.MeshJobs`), the obstacles callback never.
+
+    ``vertices``/``faces`` are in the mesh's own frame (scaled, not posed) for a
+    MESH_RESOURCE, posed for a TRIANGLE_LIST; the pieces are named by a placeholder until
+    :meth:`posed` moves them into the marker's pose and names them ``ns/id``. ``job_key``
+    is the work's identity (the mesh's content, the settings and the disk cache), so two
+    markers of one mesh share one job; ``memo_key`` keys the pieces in the node's
+    :class:`MeshCache` (None: only the disk cache keeps them)."""
+
+    name: str
+    vertices: np.ndarray
+    faces: np.ndarray
+    mode: str
+    cache_dir: str | None
+    budget: float | None
+    R: np.ndarray
+    t: np.ndarray
+    job_key: str
+    memo_key: MeshKey | None = None
+
+    def posed(self, local: MeshPieces) -> MeshPieces:
+        """The pieces of the mesh (placeholder-named, mesh frame) as the marker's obstacle."""
+        return _posed(local, self.name, self.R, self.t)
+
+    def job(self, job_class: Any) -> Any:
+        """The (not yet started) :class:`~..core.world.decomposition.DecompositionJob` of it."""
+        return job_class(self.vertices, self.faces, _MESH_PLACEHOLDER, mode=self.mode, cache_dir=self.cache_dir,
+                         budget=self.budget)
+
+    def named(self, text: str) -> str:
+        """An error or warning of the decomposition with the marker's name in it."""
+        text = text.replace(repr(_MESH_PLACEHOLDER), repr(self.name))
+        return text if repr(self.name) in text else f"marker {self.name!r}: {text}"
+
+
 def marker_to_pieces(m: Marker, frame_id: str, mesh_options: Mapping[str, Any] | None = None,
                      mesh_cache: MeshCache | None = None) -> tuple[list[ConvexPolyhedron], list[str], Any]:
     """The convex pieces of one ADD/MODIFY marker, warnings, and (for a decomposed
@@ -429,51 +473,71 @@ def marker_to_pieces(m: Marker, frame_id: str, mesh_options: Mapping[str, Any] |
 
     MESH_RESOURCE and TRIANGLE_LIST markers are split by ``mesh.decomposition`` (from
     ``mesh_options``, default ``auto``; ``hull`` gives :func:`marker_to_obstacle`'s
-    single hull); every other type is :func:`marker_to_obstacle`. All pieces carry the
-    marker's name ``ns/id``. With a ``mesh_cache``, a MESH_RESOURCE marker re-published
-    with the same mesh (file stamp), scale and decomposition settings is not decomposed
-    again, only moved to its pose."""
+    single hull), here in this thread (the node defers what no cache holds:
+    :func:`marker_changes`' ``defer``); every other type is :func:`marker_to_obstacle`.
+    All pieces carry the marker's name ``ns/id``. With a ``mesh_cache``, a MESH_RESOURCE
+    marker re-published with the same mesh (file stamp), scale and decomposition settings
+    is not decomposed again, only moved to its pose."""
+    pieces, warnings, mp, _ = _marker_pieces(m, frame_id, mesh_options, mesh_cache, defer=False)
+    return pieces, warnings, mp
+
+
+def _marker_pieces(m: Marker, frame_id: str, mesh_options: Mapping[str, Any] | None, mesh_cache: MeshCache | None,
+                   defer: bool) -> tuple[list[ConvexPolyhedron], list[str], Any, MeshRequest | None]:
+    """:func:`marker_to_pieces`, or, with ``defer`` and a mesh that neither cache holds,
+    ``([], [], None, request)``: the decomposition still to be made."""
     opts = dict(mesh_options or {})
-    mode = opts.get("mesh.decomposition", "auto")
-    if m.type not in (Marker.MESH_RESOURCE, Marker.TRIANGLE_LIST) or mode == "hull":
+    if m.type not in (Marker.MESH_RESOURCE, Marker.TRIANGLE_LIST) or opts.get("mesh.decomposition", "auto") == "hull":
         poly, w = marker_to_obstacle(m, frame_id, mesh_cache)
-        return [poly], w, None
+        return [poly], w, None, None
+    request, local = mesh_request(m, frame_id, opts, mesh_cache)
+    if local is None:
+        if defer:
+            return [], [], None, request
+        try:
+            local = decompose(request.vertices, request.faces, _MESH_PLACEHOLDER, mode=request.mode,
+                              cache_dir=request.cache_dir, budget=request.budget)
+        except InputError as e:
+            raise type(e)(request.named(str(e))) from None
+        if mesh_cache is not None:
+            mesh_cache.store(request.memo_key, local)
+    mp = request.posed(local)
+    return list(mp.pieces), list(mp.warnings), mp, None
+
+
+def mesh_request(m: Marker, frame_id: str, mesh_options: Mapping[str, Any],
+                 mesh_cache: MeshCache | None) -> tuple[MeshRequest, MeshPieces | None]:
+    """The :class:`MeshRequest` of a MESH_RESOURCE or TRIANGLE_LIST marker, and its pieces
+    (mesh frame, placeholder name) when the node's ``mesh_cache`` or the disk cache holds
+    them (milliseconds), else None. Reads the mesh (a file: its parse, a fraction of a
+    second for 200k triangles); raises InputError naming the marker."""
     name, scale = _checked_marker(m, frame_id)
-    warnings: list[str] = []
+    mode = str(mesh_options.get("mesh.decomposition", "auto"))
+    cache_dir = mesh_options.get("mesh.cache_dir") or None
+    budget = float(mesh_options.get("mesh.decomposition_budget", SPECS["mesh.decomposition_budget"].default))
     try:
         R, t = pose_to_transform(m.pose, f"marker {name!r}: pose")
-        cache_dir = opts.get("mesh.cache_dir") or None
-        budget = float(opts.get("mesh.decomposition_budget", SPECS["mesh.decomposition_budget"].default))
+        memo_key, hit = None, None
         if m.type == Marker.MESH_RESOURCE:
-            mp = _posed(_mesh_pieces(m, scale, mode, cache_dir, mesh_cache, budget), name, R, t)
-            return list(mp.pieces), list(mp.warnings), mp
-        if m.type == Marker.TRIANGLE_LIST:
-            pts = _triangle_points(m, name, scale, R, t)
-            v, f = pts, np.arange(len(pts)).reshape(-1, 3)
-        mp = decompose(v, f, name, mode=mode, cache_dir=cache_dir, budget=budget)
+            src = _mesh_source_key(m, scale) if mesh_cache is not None else None
+            memo_key = None if src is None else ("pieces", src, mode, cache_dir)
+            hit = mesh_cache.lookup(memo_key) if mesh_cache is not None else None
+            if hit is not None:  # a re-published or moved marker: no read, no hash
+                return MeshRequest(name, hit.vertices, hit.faces, mode, cache_dir, budget or None, R, t, "",
+                                   memo_key), hit
+            v, f = _mesh_arrays(m, _MESH_PLACEHOLDER, scale, np.eye(3), np.zeros(3))
+        else:
+            v = _triangle_points(m, name, scale, R, t)
+            f, R, t = np.arange(len(v)).reshape(-1, 3), np.eye(3), np.zeros(3)
+        request = MeshRequest(name, v, f, mode, cache_dir, budget or None, R, t,
+                              f"{mesh_key(v, f, mode, DEFAULT_MAX_FACETS)}@{cache_dir or ''}", memo_key)
+        hit = cached_pieces(v, f, _MESH_PLACEHOLDER, mode, cache_dir)
+        if hit is not None and mesh_cache is not None:
+            mesh_cache.store(memo_key, hit)
     except InputError as e:
         msg = str(e).replace(repr(_MESH_PLACEHOLDER), repr(name))
         raise type(e)(msg if repr(name) in msg else f"marker {name!r}: {msg}") from None
-    warnings.extend(mp.warnings)
-    return list(mp.pieces), warnings, mp
-
-
-def _mesh_pieces(m: Marker, scale: np.ndarray, mode: str, cache_dir: str | None,
-                 mesh_cache: MeshCache | None, budget: float | None = None) -> MeshPieces:
-    """The pieces of a MESH_RESOURCE marker's mesh in the mesh's own frame (scaled, not
-    posed), named by a placeholder: decomposed once per mesh file stamp, scale and
-    settings when a ``mesh_cache`` is given (a re-published or moved marker costs a rigid
-    transform), and otherwise from core.mesh's on-disk cache."""
-    src = _mesh_source_key(m, scale) if mesh_cache is not None else None
-    key = None if src is None else ("pieces", src, mode, cache_dir)
-    hit = mesh_cache.lookup(key) if mesh_cache is not None else None
-    if hit is not None:
-        return hit
-    v, f = _mesh_arrays(m, _MESH_PLACEHOLDER, scale, np.eye(3), np.zeros(3))
-    local = decompose(v, f, _MESH_PLACEHOLDER, mode=mode, cache_dir=cache_dir, budget=budget)
-    if mesh_cache is not None:
-        mesh_cache.store(key, local)
-    return local
+    return request, hit
 
 
 def _posed(local: MeshPieces, name: str, R: np.ndarray, t: np.ndarray) -> MeshPieces:
@@ -615,9 +679,9 @@ def stamp_ns(stamp: Time) -> int:
 
 
 def _add_change(m: Marker, frame_id: str, mesh_cache: MeshCache | None, mesh_options: Mapping[str, Any] | None,
-                transform: TransformFn | None) -> tuple[ObstacleUpdate, list[MarkerWarning]]:
-    """The update of one ADD/MODIFY marker (``add``, or ``reject`` with the reason) and its
-    warnings. Never raises."""
+                transform: TransformFn | None, defer: bool = False) -> tuple[ObstacleUpdate, list[MarkerWarning]]:
+    """The update of one ADD/MODIFY marker (``add``, ``pending`` with ``defer``, or
+    ``reject`` with the reason) and its warnings. Never raises."""
     name, key = marker_name(m.ns, m.id), (m.ns, int(m.id))
     lifetime = marker_lifetime(m)
     frame = m.header.frame_id
@@ -634,7 +698,7 @@ def _add_change(m: Marker, frame_id: str, mesh_cache: MeshCache | None, mesh_opt
             text = f"{e}; marker rejected"
             return ObstacleUpdate("reject", key=key, ns=m.ns, reason=text), [MarkerWarning(text, key, True)]
     try:
-        pieces, w, mp = marker_to_pieces(m, frame_id, mesh_options, mesh_cache)
+        pieces, w, mp, request = _marker_pieces(m, frame_id, mesh_options, mesh_cache, defer)
     except PathcoordError as e:
         text = f"{e}; marker rejected"
         return (ObstacleUpdate("reject", key=key, ns=m.ns, lifetime=lifetime, reason=text),
@@ -644,14 +708,17 @@ def _add_change(m: Marker, frame_id: str, mesh_cache: MeshCache | None, mesh_opt
                 f"marker rejected")
         return (ObstacleUpdate("reject", key=key, ns=m.ns, lifetime=lifetime, reason=text),
                 [MarkerWarning(text, key, rejected=True)])
+    if request is not None:
+        return (ObstacleUpdate("pending", key=key, ns=m.ns, frame_id=normalize_frame(m.header.frame_id),
+                               lifetime=lifetime, request=request), [])
     update = ObstacleUpdate("add", key=key, ns=m.ns, obstacle=pieces[0], frame_id=normalize_frame(m.header.frame_id),
                             lifetime=lifetime, pieces=tuple(pieces) if mp is not None else (), mesh=mp)
     return update, [MarkerWarning(x, key) for x in w]
 
 
 def marker_changes(msg: MarkerArray, frame_id: str, mesh_cache: MeshCache | None = None,
-                   mesh_options: Mapping[str, Any] | None = None, transform: TransformFn | None = None
-                   ) -> tuple[list[ObstacleUpdate], list[MarkerWarning]]:
+                   mesh_options: Mapping[str, Any] | None = None, transform: TransformFn | None = None,
+                   defer: bool = False) -> tuple[list[ObstacleUpdate], list[MarkerWarning]]:
     """Every change a MarkerArray makes, in message order (``add``, ``delete``,
     ``deleteall`` and ``reject`` updates), and the warnings (each a
     :class:`MarkerWarning` that knows its marker's ``(ns, id)`` and whether it was
@@ -665,7 +732,9 @@ def marker_changes(msg: MarkerArray, frame_id: str, mesh_cache: MeshCache | None
     and the rest are still kept. ``mesh_options``: the ``mesh.*`` parameters (see
     :func:`marker_to_pieces`); ``transform``: the node's tf2 lookup for markers in
     another frame (the latest transform; a marker without one keeps itself in its
-    ``reject`` update, ``marker``, to be tried again).
+    ``reject`` update, ``marker``, to be tried again); ``defer``: a mesh marker whose
+    pieces neither cache holds becomes a ``pending`` update (its :class:`MeshRequest`)
+    instead of being decomposed here.
     """
     updates: list[ObstacleUpdate] = []
     warnings: list[MarkerWarning] = []
@@ -676,7 +745,7 @@ def marker_changes(msg: MarkerArray, frame_id: str, mesh_cache: MeshCache | None
         elif m.action == Marker.DELETE:
             updates.append(ObstacleUpdate("delete", key=key, ns=m.ns))
         elif m.action == Marker.ADD:
-            update, w = _add_change(m, frame_id, mesh_cache, mesh_options, transform)
+            update, w = _add_change(m, frame_id, mesh_cache, mesh_options, transform, defer)
             updates.append(update)
             warnings.extend(w)
         else:
@@ -688,11 +757,12 @@ def marker_changes(msg: MarkerArray, frame_id: str, mesh_cache: MeshCache | None
 
 def markers_to_updates(msg: MarkerArray, frame_id: str, mesh_cache: MeshCache | None = None,
                        mesh_options: Mapping[str, Any] | None = None, transform: TransformFn | None = None,
-                       rejections: bool = False) -> tuple[list[ObstacleUpdate], list[MarkerWarning]]:
+                       rejections: bool = False, defer: bool = False
+                       ) -> tuple[list[ObstacleUpdate], list[MarkerWarning]]:
     """The obstacle updates of a MarkerArray (``add``, ``delete``, ``deleteall``; with
-    ``rejections`` also a ``reject`` update per rejected marker, as the node keeps them),
-    in message order, and the warnings: :func:`marker_changes`."""
-    updates, warnings = marker_changes(msg, frame_id, mesh_cache, mesh_options, transform)
+    ``rejections`` also a ``reject`` update per rejected marker, as the node keeps them;
+    with ``defer`` ``pending`` ones), in message order, and the warnings: :func:`marker_changes`."""
+    updates, warnings = marker_changes(msg, frame_id, mesh_cache, mesh_options, transform, defer)
     return (updates if rejections else [u for u in updates if u.action != "reject"]), warnings
 
 
@@ -700,15 +770,15 @@ def apply_updates(store: Mapping[ObstacleKey, ObstacleUpdate],
                   updates: Iterable[ObstacleUpdate]) -> dict[ObstacleKey, ObstacleUpdate]:
     """A new obstacle store (key -> its ``add`` update) with ``updates`` applied in order.
 
-    DELETE of an unknown key is a no-op, as in RViz; a ``reject`` removes what its key
-    held (the caller sent something else for it).
+    DELETE of an unknown key is a no-op, as in RViz; a ``reject`` or a ``pending``
+    removes what its key held (the caller sent something else for it).
     """
     out = dict(store)
     for u in updates:
         if u.action == "add":
             assert u.key is not None
             out[u.key] = u
-        elif u.action in ("delete", "reject"):
+        elif u.action in ("delete", "reject", "pending"):
             out.pop(u.key, None)  # type: ignore[arg-type]
         elif u.action == "deleteall":
             if u.ns:
@@ -723,17 +793,31 @@ def apply_updates(store: Mapping[ObstacleKey, ObstacleUpdate],
 def apply_rejections(rejected: Mapping[ObstacleKey, ObstacleUpdate],
                      updates: Iterable[ObstacleUpdate]) -> dict[ObstacleKey, ObstacleUpdate]:
     """The rejected markers (key -> its ``reject`` update) after ``updates``, in order: a
-    ``reject`` enters, an ``add`` of the same key (the marker replaced by a good one), its
+    ``reject`` enters, an ``add`` or ``pending`` of the same key (the marker replaced), its
     ``delete`` or a ``deleteall`` of its namespace (or of all) clears it."""
-    out = dict(rejected)
+    return _kept(rejected, updates, "reject")
+
+
+def apply_pending(pending: Mapping[ObstacleKey, ObstacleUpdate],
+                  updates: Iterable[ObstacleUpdate]) -> dict[ObstacleKey, ObstacleUpdate]:
+    """The markers whose decomposition is pending (key -> its ``pending`` update) after
+    ``updates``, in order: a ``pending`` enters; any other update of its key (replaced,
+    rejected, deleted) or a ``deleteall`` of its namespace (or of all) clears it."""
+    return _kept(pending, updates, "pending")
+
+
+def _kept(held: Mapping[ObstacleKey, ObstacleUpdate], updates: Iterable[ObstacleUpdate],
+          action: str) -> dict[ObstacleKey, ObstacleUpdate]:
+    """The updates of kind ``action`` held by key after ``updates`` (see :func:`apply_rejections`)."""
+    out = dict(held)
     for u in updates:
-        if u.action == "reject":
+        if u.action == action:
             assert u.key is not None
             out[u.key] = u
-        elif u.action in ("add", "delete"):
-            out.pop(u.key, None)  # type: ignore[arg-type]
         elif u.action == "deleteall":
             out = {k: v for k, v in out.items() if u.ns and k[0] != u.ns}
+        elif u.key is not None:
+            out.pop(u.key, None)
     return out
 
 

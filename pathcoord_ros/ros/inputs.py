@@ -7,13 +7,22 @@ and the logger it is given.
 
 - **Obstacles** by marker ``(ns, id)``; each message is converted outside the lock and
   swapped in whole (a bug in converting one message drops that message, never the set).
+- **Pending meshes**: a mesh marker (MESH_RESOURCE, TRIANGLE_LIST) whose pieces neither
+  the node's mesh cache nor the disk cache holds is decomposed in a worker process
+  (:mod:`.decompositions`), never in the subscription's callback; until every such job of
+  the current set has ended the world is *pending*: no snapshot is complete, and plans
+  wait (:meth:`InputStore.wait_until_complete`). A job ends as the marker's obstacle, or
+  as a rejection naming the obstacle and the step (a failure, its budget); a marker
+  replaced, deleted or expired meanwhile ends its job (the worker is killed).
 - **Rejected markers**: a marker the node could not use stays *rejected* (with the
   reason, naming ``ns/id``) until a good marker replaces it or it is deleted; plans fail
   with OBSTACLE_REJECTED meanwhile, so that no obstacle is silently left out. A marker
   rejected only because its frame had no transform yet is tried again at every plan.
 - **Stamps**: the stamp of an obstacles message is the newest ``header.stamp`` among its
   markers; the store keeps the newest stamp taken in, and :meth:`InputStore.wait_for_stamp`
-  waits (for ``min_obstacles_stamp``) until a message that new has been taken in.
+  waits (for ``min_obstacles_stamp``) until a message that new has been taken in. A
+  snapshot is taken only when no decomposition is pending, so its stamp is the stamp of
+  the newest message, whose decompositions have all ended.
 - **Times** come from the node's clock (sim time with ``use_sim_time``): marker
   ``lifetime`` and ``start_timeout`` count on it.
 """
@@ -34,7 +43,9 @@ from visualization_msgs.msg import MarkerArray
 from ..core.base.errors import InputError, InvalidGoalError, InvalidStartError
 from ..core.base.params import Params
 from ..core.world.geometry import ConvexPolyhedron
+from ..core.world.mesh import MeshPieces
 from . import conversions as conv
+from .decompositions import MeshJobs
 from .tour_answer import NoGoalsError
 from .transforms import FrameTransformer, TransformUnavailable
 
@@ -64,6 +75,25 @@ class Snapshot:
     meshes: dict[str, Any] = field(default_factory=dict)
     #: the robots of a fleet request (a core FleetSpec), once its request has amended it
     fleet: Any = None
+    #: the markers (``ns/id``) whose mesh decomposition was still running: the snapshot
+    #: lacks them and must not be planned in (:meth:`InputStore.wait_until_complete`)
+    pending: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class PendingMesh:
+    """A marker whose mesh decomposition runs: its name ``ns/id``, the worker's last
+    ``stage`` and ``fraction`` (0..1), ``elapsed`` seconds and the mesh's ``triangles``."""
+
+    name: str
+    stage: str
+    fraction: float
+    elapsed: float
+    triangles: int
+
+    def text(self) -> str:
+        return (f"obstacle {self.name!r}: mesh decomposition ({self.triangles} triangles) {self.stage}, "
+                f"{100 * self.fraction:.0f} %, {self.elapsed:.1f} s")
 
 
 class InputStore:
@@ -81,6 +111,7 @@ class InputStore:
         self.mesh_cache = mesh_cache if mesh_cache is not None else conv.MeshCache()
         self._lock = threading.Lock()
         self._changed = threading.Condition(self._lock)  # notified when obstacles are taken in
+        self.jobs = MeshJobs(self._decomposed, logger)
         self.reset()
 
     def reset(self) -> None:
@@ -88,6 +119,7 @@ class InputStore:
         with self._lock:
             self._obstacles: dict[conv.ObstacleKey, conv.ObstacleUpdate] = {}
             self._rejected: dict[conv.ObstacleKey, conv.ObstacleUpdate] = {}
+            self._pending: dict[conv.ObstacleKey, conv.ObstacleUpdate] = {}  # meshes being decomposed
             self._expires: dict[conv.ObstacleKey, int] = {}  # node-clock ns a marker expires
             self._stamp = Time()
             self._warned_markers: set[conv.ObstacleKey] = set()
@@ -97,6 +129,11 @@ class InputStore:
             self._start: np.ndarray | None = None
             self._start_error: InputError | None = None
             self._start_time = 0  # node-clock ns of the start's arrival (or of its rejection)
+            self.jobs.want([])
+
+    def close(self) -> None:
+        """End the decompositions (their workers) for good: the node is destroyed."""
+        self.jobs.close()
 
     def _now(self) -> int:
         return int(self.clock.now().nanoseconds)
@@ -106,7 +143,7 @@ class InputStore:
         """Take in one obstacles message: convert it (outside the lock), then apply its
         changes, rejections, lifetimes and stamp at once, and wake plans waiting for it."""
         updates, warnings = conv.markers_to_updates(msg, self.frame, self.mesh_cache, mesh_options,
-                                                    self.transformer.lookup, rejections=True)
+                                                    self.transformer.lookup, rejections=True, defer=True)
         stamp = conv.message_stamp(msg)
         now = self._now()
         with self._changed:
@@ -114,8 +151,12 @@ class InputStore:
             if conv.stamp_ns(stamp) > conv.stamp_ns(self._stamp):
                 self._stamp = stamp
             fresh = self._fresh_warnings(updates, warnings)
-            count, rejected = len(self._obstacles), len(self._rejected)
+            count, rejected, pending = len(self._obstacles), len(self._rejected), len(self._pending)
             self._changed.notify_all()
+        for u in updates:
+            if u.action == "pending":
+                self.logger.info(f"obstacle {conv.marker_name(*u.key)!r}: its mesh ({len(u.request.faces)} "
+                                 f"triangles) is decomposed in a worker process; plans wait for it")
         for w in warnings:  # one WARN per marker (ns, id) while it stays bad; repeats at DEBUG
             if w in fresh:
                 self.logger.warn(f"{w} (said once per marker; repeats are logged at DEBUG)")
@@ -123,21 +164,62 @@ class InputStore:
                 self.logger.debug(w)
         self._routine("obstacles", f"obstacles: {len(msg.markers)} markers, "
                                    f"{sum(u.action == 'add' for u in updates)} accepted, {len(warnings)} warnings; "
-                                   f"{count} obstacles now" + (f", {rejected} rejected" if rejected else ""))
+                                   f"{count} obstacles now" + (f", {rejected} rejected" if rejected else "")
+                                   + (f", {pending} meshes being decomposed" if pending else ""))
 
     def _apply(self, updates: list[conv.ObstacleUpdate], now: int) -> None:
         """Apply ``updates`` to the held sets and their expiry times (lock held)."""
-        self._obstacles = conv.apply_updates(self._obstacles, updates)
-        self._rejected = conv.apply_rejections(self._rejected, updates)
+        self._changes(updates)
         expires = dict(self._expires)
         for u in updates:
-            if u.action in ("add", "reject") and u.key is not None:
+            if u.action in ("add", "reject", "pending") and u.key is not None:
                 if u.lifetime > 0:
                     expires[u.key] = now + int(u.lifetime * _NS)
                 else:
                     expires.pop(u.key, None)
-        self._expires = {k: t for k, t in expires.items() if k in self._obstacles or k in self._rejected}
+        self._expires = {k: t for k, t in expires.items()
+                         if k in self._obstacles or k in self._rejected or k in self._pending}
         self._expire(now)
+
+    def _changes(self, updates: list[conv.ObstacleUpdate]) -> None:
+        """Apply ``updates`` to the obstacles, rejected and pending markers, and end the
+        decompositions no pending marker needs any more (lock held)."""
+        self._obstacles = conv.apply_updates(self._obstacles, updates)
+        self._rejected = conv.apply_rejections(self._rejected, updates)
+        pending = conv.apply_pending(self._pending, updates)
+        if pending.keys() != self._pending.keys() or any(pending[k] is not self._pending[k] for k in pending):
+            self._pending = pending
+            self.jobs.want(u.request for u in pending.values())
+
+    def _decomposed(self, job_key: str, local: MeshPieces | None, error: BaseException | None) -> None:
+        """A decomposition ended (the watcher thread): each marker pending on it becomes its
+        obstacle, or (an error) a rejected marker naming the obstacle and the step."""
+        with self._changed:
+            waiting = [(k, u) for k, u in sorted(self._pending.items()) if u.request.job_key == job_key]
+            updates = []
+            for k, u in waiting:
+                if local is not None:
+                    mp = u.request.posed(local)
+                    updates.append(conv.ObstacleUpdate("add", key=k, ns=u.ns, obstacle=mp.pieces[0],
+                                                       frame_id=u.frame_id, lifetime=u.lifetime,
+                                                       pieces=tuple(mp.pieces), mesh=mp))
+                else:
+                    updates.append(conv.ObstacleUpdate("reject", key=k, ns=u.ns, lifetime=u.lifetime,
+                                                       reason=f"{u.request.named(str(error))}; marker rejected"))
+            self._changes(updates)
+            if local is not None and waiting:
+                self.mesh_cache.store(waiting[0][1].request.memo_key, local)
+            left = len(self._pending)
+            self._changed.notify_all()
+        for u in updates:
+            if u.action == "add":
+                self.logger.info(f"obstacle {u.obstacle.name!r}: mesh decomposed into {len(u.pieces)} pieces")
+                for w in u.mesh.warnings:
+                    self.logger.warn(w)
+            else:
+                self.logger.warn(u.reason)
+        if updates:
+            self.logger.info("the obstacle set is complete" if not left else f"{left} meshes still being decomposed")
 
     def _fresh_warnings(self, updates: list[conv.ObstacleUpdate],
                         warnings: list[conv.MarkerWarning]) -> list[conv.MarkerWarning]:
@@ -156,8 +238,7 @@ class InputStore:
         the marker; a rejected one too). Lock held."""
         gone = [k for k, t in self._expires.items() if t <= now]
         if gone:
-            self._obstacles = {k: v for k, v in self._obstacles.items() if k not in gone}
-            self._rejected = {k: v for k, v in self._rejected.items() if k not in gone}
+            self._changes([conv.ObstacleUpdate("delete", key=k, ns=k[0]) for k in gone])
             for k in gone:
                 del self._expires[k]
             self.logger.debug(f"obstacles expired (marker lifetime): "
@@ -172,13 +253,12 @@ class InputStore:
             waiting = [u for u in self._rejected.values() if u.marker is not None]
         for old in waiting:
             updates, _ = conv.markers_to_updates(MarkerArray(markers=[old.marker]), self.frame, self.mesh_cache,
-                                                 mesh_options, self.transformer.lookup, rejections=True)
-            if not any(u.action == "add" for u in updates):
+                                                 mesh_options, self.transformer.lookup, rejections=True, defer=True)
+            if not any(u.action in ("add", "pending") for u in updates):
                 continue
             with self._lock:
                 if self._rejected.get(old.key) is old:  # not replaced or deleted meanwhile
-                    self._obstacles = conv.apply_updates(self._obstacles, updates)
-                    self._rejected = conv.apply_rejections(self._rejected, updates)
+                    self._changes(updates)
             self.logger.info(f"marker {conv.marker_name(*old.key)!r}: its frame "
                              f"{old.marker.header.frame_id!r} can be transformed now; obstacle taken in")
 
@@ -194,6 +274,38 @@ class InputStore:
                     return False
                 self._changed.wait(min(left, 0.05))
         return True
+
+    def pending(self) -> list[PendingMesh]:
+        """The markers whose mesh decomposition runs, by ``ns/id`` (empty: the set is complete)."""
+        with self._lock:
+            waiting = [(conv.marker_name(*k), u.request) for k, u in sorted(self._pending.items())]
+        out = []
+        for name, req in waiting:
+            view = self.jobs.view(req.job_key)
+            if view is None:
+                out.append(PendingMesh(name, "starting", 0.0, 0.0, len(req.faces)))
+            else:
+                s = view.status
+                out.append(PendingMesh(name, s.stage, s.fraction, s.elapsed, view.triangles))
+        return out
+
+    def wait_until_complete(self, timeout: float | None, should_stop: Callable[[], bool],
+                            report: Callable[[list[PendingMesh]], None] | None = None) -> bool:
+        """Wait until no mesh decomposition is pending (True), at most ``timeout`` seconds
+        (None: as long as they run; each has its own budget) and while not
+        ``should_stop()``; ``report`` hears the pending meshes every few tens of ms."""
+        end = None if timeout is None else time.monotonic() + timeout
+        while True:
+            waiting = self.pending()
+            if not waiting:
+                return True
+            if should_stop() or (end is not None and time.monotonic() >= end):
+                return False
+            if report is not None:
+                report(waiting)
+            with self._changed:
+                if self._pending:
+                    self._changed.wait(0.05 if end is None else max(0.0, min(0.05, end - time.monotonic())))
 
     def obstacles_stamp(self) -> Time:
         """The newest stamp of the obstacles messages taken in (zero: none)."""
@@ -263,17 +375,19 @@ class InputStore:
                 start=None if self._start is None else self._start.copy(), start_error=self._start_error,
                 params=params, obstacles_stamp=self._stamp,
                 rejected=tuple(self._rejected[k].reason for k in sorted(self._rejected)), notes=tuple(notes),
+                pending=tuple(conv.marker_name(*k) for k in sorted(self._pending)),
                 meshes={e.obstacle.name: e.mesh for e in entries if e.mesh is not None and e.obstacle is not None})
 
     def summary(self) -> dict[str, Any]:
         """What the store holds now: obstacle names (sorted by key), rejected markers'
-        ``ns/id``, goal count (None before any goals message), start (None if unknown) and
+        ``ns/id``, pending meshes' ``ns/id``, goal count (None before any goals message), start (None if unknown) and
         the last refusals of goals and start — for logs, tests and tools."""
         with self._lock:
             self._expire(self._now())
             return {
                 "obstacles": [self._obstacles[k].obstacle.name for k in sorted(self._obstacles)],
                 "rejected": [conv.marker_name(*k) for k in sorted(self._rejected)],
+                "pending": [conv.marker_name(*k) for k in sorted(self._pending)],
                 "goals": None if self._goals is None else len(self._goals),
                 "start": None if self._start is None else self._start.tolist(),
                 "goals_error": None if self._goals_error is None else str(self._goals_error),

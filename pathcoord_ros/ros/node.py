@@ -163,6 +163,13 @@ class PathCoordinator(Node):
         """The typed ``plan_tour`` service: plan, publish, answer (every failure a code)."""
         return self.requests.serve(request, response, "plan_tour")
 
+    def destroy_node(self) -> None:
+        """End the mesh decompositions (their worker processes), then destroy the node."""
+        store = getattr(self, "store", None)  # none when a start-up parameter was refused
+        if store is not None:
+            store.close()
+        super().destroy_node()
+
     # ------------------------------------------------------------------ state
     def stopped(self) -> tuple[str, int] | None:
         """``(reason, code)`` while plans are refused (NOT_ACTIVE, SHUTTING_DOWN), else None."""

@@ -85,7 +85,7 @@ class ParameterHandler:
 
     def mesh_options(self) -> dict[str, Any]:
         """The ``mesh.*`` parameters the marker conversion needs."""
-        return {k: self.value(k) for k in ("mesh.decomposition", "mesh.cache_dir")}
+        return {k: self.value(k) for k in ("mesh.decomposition", "mesh.cache_dir", "mesh.decomposition_budget")}
 
     def _validate(self, parameters: list[Parameter]) -> SetParametersResult:
         """Refuse a run-time set of a wrong type or out of range, saying why."""

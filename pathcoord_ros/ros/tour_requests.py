@@ -7,8 +7,12 @@ One tour request goes through named steps, each a method below:
    SHUTTING_DOWN), or a field is unusable (INVALID_REQUEST); one plan at a time (BUSY,
    or, for a preempting goal, the running plan is canceled first);
 2. *world*: with a non-zero ``min_obstacles_stamp``, wait (``obstacles_wait``) until an
-   obstacles message that new has been taken in (else STALE_OBSTACLES); take the
-   snapshot; fail while a marker of the set is rejected (OBSTACLE_REJECTED);
+   obstacles message that new has been taken in (else STALE_OBSTACLES); wait while a mesh
+   of the set is being decomposed (an action as long as the decompositions run, with
+   their progress as feedback, its plan's budget counted from the end of that wait; a
+   service up to ``obstacles_wait`` within its budget, else STALE_OBSTACLES naming the
+   meshes); take the snapshot; fail while a marker of the set is rejected
+   (OBSTACLE_REJECTED: a failed decomposition names the obstacle and the step);
 3. *amend*: the request's goals, start (tf-transformed into ``frame_id``, else TF_ERROR),
    budget and ``open_tour``;
 4. *plan* in a worker thread under the request's :class:`~.planning.PlanStop`, verified;
@@ -100,9 +104,10 @@ class RequestSteps:
     # ------------------------------------------------------------------ the shared steps
     def serve(self, request: Any, out: Any, what: str, stop: PlanStop | None = None,
               progress: Callable[[Progress], None] | None = None, on_poll: Callable[[], None] | None = None,
-              preempt: bool = False) -> Any:
+              preempt: bool = False, patient: bool = False) -> Any:
         """Plan one tour request (PlanTour request or ComputeTour goal) into ``out`` (the
-        response or result) through the steps of the module docstring."""
+        response or result) through the steps of the module docstring; ``patient`` (an
+        action): wait for the world's mesh decompositions as long as they run."""
         t0 = time.monotonic()
         stop = stop or PlanStop()
         try:
@@ -117,9 +122,10 @@ class RequestSteps:
             return answer.fill_failure(out, answer.BUSY, ALREADY_RUNNING, time.monotonic() - t0)
         snap: Snapshot | None = None
         try:
-            snap = self._world(request, stop, on_poll)
+            end = None if patient else t0 + self._wait_limit(request.time_budget)
+            snap, waited = self._world(request, stop, on_poll, progress, end)
             snap = self._amend(request, snap)
-            stop.deadline = self._deadline(t0, snap.params)
+            stop.deadline = self._deadline(t0 + (waited if patient else 0.0), snap.params)
             result = self._plan(snap, stop, progress, on_poll, what)
             self._succeed(out, result, snap, time.monotonic() - t0, what)
         except Exception as e:  # noqa: BLE001 - every failure becomes an answer
@@ -141,8 +147,19 @@ class RequestSteps:
         if st.sec < 0 or st.nanosec >= 1_000_000_000:
             raise InvalidRequestError(f"min_obstacles_stamp {st.sec} s {st.nanosec} ns is not a valid time")
 
-    def _world(self, request: Any, stop: PlanStop, on_poll: Callable[[], None] | None) -> Snapshot:
-        """The obstacles the caller meant (waiting for ``min_obstacles_stamp``), snapshot taken."""
+    def _wait_limit(self, time_budget: float = 0.0) -> float:
+        """How long a service waits for the world's decompositions: ``obstacles_wait``, within
+        the request's ``time_budget`` (0: the node's ``planning.time_budget``; 0 there: none)."""
+        wait = float(self.node.parameters.value("obstacles_wait"))
+        budget = float(time_budget) or float(self.node.parameters.params()["planning.time_budget"])
+        return min(wait, budget) if budget > 0 else wait
+
+    def _world(self, request: Any, stop: PlanStop, on_poll: Callable[[], None] | None,
+               progress: Callable[[Progress], None] | None = None,
+               end: float | None = None) -> tuple[Snapshot, float]:
+        """The obstacles the caller meant (waiting for ``min_obstacles_stamp``, then for the
+        set's decompositions until ``end``, a ``time.monotonic()`` instant; None: as long as
+        they run), snapshot taken, and the seconds spent waiting for decompositions."""
         want = request.min_obstacles_stamp
         if conv.stamp_ns(want) > 0:
             wait = float(self.node.parameters.value("obstacles_wait"))
@@ -160,15 +177,48 @@ class RequestSteps:
                     f"the newest obstacles message taken in is stamped {_stamp_text(held)}, older than "
                     f"min_obstacles_stamp {_stamp_text(want)}; none newer arrived on "
                     f"{self.node.resolve_topic_name('obstacles')} within obstacles_wait ({wait:g} s)")
-        p = self.node.parameters
-        snap = self._qos_note(self.node.store.snapshot(p.params(), float(p.value("start_timeout")),
-                                                      p.mesh_options()))
+        snap, waited = self.complete_snapshot(stop, on_poll, progress, end)
+        snap = self._qos_note(snap)
         if snap.rejected:
             raise ObstacleRejectedError(
                 f"{len(snap.rejected)} obstacle marker(s) of the current set were rejected, so a plan would "
                 f"ignore them: " + "; ".join(snap.rejected)
                 + "; publish them again corrected, or delete them")
-        return snap
+        return snap, waited
+
+    def complete_snapshot(self, stop: PlanStop, on_poll: Callable[[], None] | None,
+                          progress: Callable[[Progress], None] | None, end: float | None) -> tuple[Snapshot, float]:
+        """The snapshot of a complete world (no mesh decomposition pending), waiting until
+        ``end`` (None: as long as they run) with the decompositions' progress as ``progress``
+        events; StaleObstaclesError naming the meshes when ``end`` comes first. Also returns
+        the seconds waited."""
+        t0 = time.monotonic()
+        store, p = self.node.store, self.node.parameters
+
+        def report(waiting: list[Any]) -> None:
+            if progress is not None:
+                w = waiting[0]
+                more = f" (and {len(waiting) - 1} more meshes)" if len(waiting) > 1 else ""
+                progress(Progress(f"decomposing obstacle {w.name!r}: {w.stage} ({100 * w.fraction:.0f} %){more}",
+                                  elapsed=time.monotonic() - t0))
+
+        def interrupted() -> bool:
+            if on_poll is not None:
+                on_poll()
+            return stop.canceled
+
+        while True:
+            if not store.wait_until_complete(None if end is None else max(0.0, end - time.monotonic()),
+                                             interrupted, report):
+                if stop.canceled:
+                    raise stop.error()
+                raise StaleObstaclesError(
+                    "the obstacle set is not complete: " + "; ".join(w.text() for w in store.pending())
+                    + f"; waited {time.monotonic() - t0:.3g} s (obstacles_wait, within the time budget); "
+                      f"plans are made once it has ended (compute_tour waits for it, with its progress as feedback)")
+            snap = store.snapshot(p.params(), float(p.value("start_timeout")), p.mesh_options())
+            if not snap.pending:  # else a newer message brought a mesh meanwhile: wait for it too
+                return snap, time.monotonic() - t0
 
     def _request_goals(self, request: Any, snap: Snapshot) -> dict[str, Any]:
         """The snapshot's changes for the request's goals: when it has any, they replace the
@@ -341,15 +391,14 @@ class TourRequests(RequestSteps):
             stopped = self.node.stopped()
             if stopped is not None:
                 raise NodeStopped(f"refused: {stopped[0]}", stopped[1])
-            prm = self.node.parameters
-            snap = self.node.store.snapshot(prm.params(), float(prm.value("start_timeout")), prm.mesh_options())
+            self.node.track_path_stop(stop)
+            snap, _ = self.complete_snapshot(stop, None, None, t0 + self._wait_limit())
             if snap.rejected:
                 raise ObstacleRejectedError("obstacle marker(s) rejected: " + "; ".join(snap.rejected))
             lookup = self.node.store.transformer.lookup
             p = conv.pose_stamped_to_point(request.start, frame, "plan_path start", lookup)
             q = conv.pose_stamped_to_point(request.goal, frame, "plan_path goal", lookup)
             stop.deadline = self._deadline(t0, snap.params)
-            self.node.track_path_stop(stop)
             length, points = run_plan(
                 lambda: planner.plan_single_path(snap.obstacles, p, q, snap.params, stop.termination,
                                                  **({"meshes": snap.meshes} if snap.meshes else {})),

@@ -76,8 +76,11 @@ def _worker(conn: Any, v: np.ndarray, f: np.ndarray, name: str, mode: str, cache
 class DecompositionJob:
     """:func:`.mesh.decompose` of one mesh in a worker process (see the module docstring).
 
-    Thread-safe for one poller at a time (the node polls from its timer or its planning
-    thread); ``budget`` [s] None or 0: none."""
+    Thread-safe for one poller at a time (the node polls from one watcher thread);
+    ``budget`` [s] None or 0: none. :attr:`worker` is the process's target (a module-level
+    function with :func:`_worker`'s arguments; a test may hold it back)."""
+
+    worker = staticmethod(_worker)
 
     def __init__(self, vertices: Any, faces: Any, name: str, mode: str = "auto", cache_dir: str | None = None,
                  budget: float | None = None, max_facets: int | None = DEFAULT_MAX_FACETS) -> None:
@@ -103,7 +106,7 @@ class DecompositionJob:
             return self
         ctx = mp.get_context("spawn")
         parent, child = ctx.Pipe(duplex=False)
-        self._proc = ctx.Process(target=_worker, args=(child, self.v, self.f, self.name, self.mode,
+        self._proc = ctx.Process(target=self.worker, args=(child, self.v, self.f, self.name, self.mode,
                                                        self.cache_dir, self.max_facets, self.budget),
                                  name=f"decompose {self.name}", daemon=True)
         self._proc.start()
@@ -146,6 +149,11 @@ class DecompositionJob:
             return
         if self._conn is not None and self.budget is not None and self.elapsed() > self.budget + GRACE:
             self._finish(error=ShapeError(budget_message(self.name, self.budget, self._stage)))
+
+    @property
+    def pid(self) -> int | None:
+        """The worker's process id while it runs (None: a cache hit, or ended)."""
+        return None if self._proc is None else self._proc.pid
 
     def elapsed(self) -> float:
         """Seconds since :meth:`start`."""
