@@ -78,8 +78,10 @@ NODE_SECTIONS = {
     "node_fleet": ("node_fleet.py", ["--repeats", "3"], ["--repeats", "1"],
                    "## The node: compute_fleet_tour latency and cancel (issue 22)", 900),
     "soak": ("soak.py", [], ["--cycles", "50"], "## Soak: plan_tour cycles against the node (issue 5)", 3600),
+    "node_decomposition": ("node_decomposition.py", ["--repeats", "2"], ["--repeats", "1"],
+                           "## The node: a 200k-triangle mesh marker, decomposed off the executor (issue 19)", 1800),
 }
-SECTIONS += ("node_fleet",)  # the node sections after the core's
+SECTIONS += ("node_fleet", "node_decomposition")  # the node sections after the core's
 
 
 # ------------------------------------------------------------------------------ tour

@@ -163,6 +163,8 @@ def test_a_bad_marker_warns_once_per_marker_not_per_message(ros_factory, capfd, 
         ros.publish(ros.obstacles_pub, MarkerArray(markers=[bad, mesh, box_marker("n", i, [10 * i, 9, 9],
                                                                                   [10 * i + 1, 10, 10])]))
         wait_for(lambda i=i: f"n/{i}" in node.inputs()["obstacles"], f"message {i}")
+    # the mesh is decomposed in a worker process: taken in once its job has ended
+    wait_for(lambda: "cad/2" in node.inputs()["obstacles"], "the mesh's decomposition")
     time.sleep(0.2)  # the log lines of the last message come just after its state
     warns = node_lines(capfd.readouterr().err, "WARN")
     assert len([ln for ln in warns if "'bad/1'" in ln]) == 1, warns

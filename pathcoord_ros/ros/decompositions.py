@@ -124,11 +124,14 @@ class MeshJobs:
             job.cancel()  # no longer wanted while it started
         with self._lock:
             for key, job in list(self._jobs.items()):
-                if job.done():
-                    del self._jobs[key]
-                    self._wanted.pop(key, None)
-                    try:
-                        ended.append((key, job.result(timeout=0), None))
-                    except Exception as e:  # noqa: BLE001 - the job's error, handed on
-                        ended.append((key, None, e))
+                try:
+                    if not job.done():
+                        continue
+                    got: tuple[MeshPieces | None, BaseException | None] = (job.result(timeout=0), None)
+                except Exception as e:  # noqa: BLE001 - the job's error (or a broken answer), handed on
+                    job.cancel()
+                    got = (None, e)
+                del self._jobs[key]
+                self._wanted.pop(key, None)
+                ended.append((key, *got))
         return ended

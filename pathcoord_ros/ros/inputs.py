@@ -196,28 +196,29 @@ class InputStore:
         obstacle, or (an error) a rejected marker naming the obstacle and the step."""
         with self._changed:
             waiting = [(k, u) for k, u in sorted(self._pending.items()) if u.request.job_key == job_key]
-            updates = []
+            updates, warnings = [], []
             for k, u in waiting:
                 if local is not None:
                     mp = u.request.posed(local)
                     updates.append(conv.ObstacleUpdate("add", key=k, ns=u.ns, obstacle=mp.pieces[0],
                                                        frame_id=u.frame_id, lifetime=u.lifetime,
                                                        pieces=tuple(mp.pieces), mesh=mp))
+                    warnings += [conv.MarkerWarning(w, k) for w in mp.warnings]
                 else:
-                    updates.append(conv.ObstacleUpdate("reject", key=k, ns=u.ns, lifetime=u.lifetime,
-                                                       reason=f"{u.request.named(str(error))}; marker rejected"))
+                    text = f"{u.request.named(str(error))}; marker rejected"
+                    updates.append(conv.ObstacleUpdate("reject", key=k, ns=u.ns, lifetime=u.lifetime, reason=text))
+                    warnings.append(conv.MarkerWarning(text, k, rejected=True))
             self._changes(updates)
             if local is not None and waiting:
                 self.mesh_cache.store(waiting[0][1].request.memo_key, local)
+            fresh = self._fresh_warnings(updates, warnings)
             left = len(self._pending)
             self._changed.notify_all()
         for u in updates:
             if u.action == "add":
                 self.logger.info(f"obstacle {u.obstacle.name!r}: mesh decomposed into {len(u.pieces)} pieces")
-                for w in u.mesh.warnings:
-                    self.logger.warn(w)
-            else:
-                self.logger.warn(u.reason)
+        for w in warnings:  # once per marker, as the message's own warnings
+            (self.logger.warn if w in fresh else self.logger.debug)(w)
         if updates:
             self.logger.info("the obstacle set is complete" if not left else f"{left} meshes still being decomposed")
 
