@@ -18,7 +18,7 @@ from common import SCENES
 
 from pathcoord_ros.core.base.params import Params
 from pathcoord_ros.core.coordinator.verify import Verifier
-from pathcoord_ros.core.datastructures.pairmemo import PairMemo, find, pair_key
+from pathcoord_ros.core.datastructures.pairmemo import PairMemo, look_up, store
 from pathcoord_ros.core.legs.avoidance import BatchEvaluator, ellipse_sums, repair_orders
 from pathcoord_ros.core.legs.certificate import certify
 from pathcoord_ros.core.legs.leg import all_pairs, plan_legs, prepare_scene
@@ -109,45 +109,102 @@ def test_certificate_cannot_certify_a_leg_that_is_too_long():
     assert c.gap_bound >= 1.03 * PAPER_EXACT - PAPER_EXACT * (1 + 1e-9)
 
 
+def _graph_arrays(lg):
+    return [lg._indptr, lg._indices, lg._weights, lg.link_point, lg.link_node, lg.link_length]
+
+
 def test_leg_graph_is_the_focused_obstacle_graph_of_its_nodes():
     """A leg's own graph (scene nodes, link tests through the memo) has the links of a
-    focused ObstacleGraph over the same edges, connected to the two points; asked twice
-    (the second time from the memo), the same again."""
+    focused ObstacleGraph over the same edges, connected to the two points; asked again
+    from the memo, and once more from the scene's link table, the same graph to the bit
+    (links, their order, their lengths)."""
     sc = load_scene(SCENES / "dense_rocks.yaml")
     world = sc.world()
     g = np.asarray(sc.goals, float)
     sn = SceneNodes(world, 3)
-    for i, j in _blocked(world, g)[:4]:
-        p, q = g[i], g[j]
-        sums = ellipse_sums(world, p, q)
-        bound = 1.2 * float(np.linalg.norm(q - p))
-        edges = np.flatnonzero(sums <= bound)
-        og = ObstacleGraph(world, 3, edges=edges, focus=(p, q, bound)).connect(np.vstack([p, q]))
-        for _ in range(2):
+    legs = _blocked(world, g)[:4]
+    first = {}
+    for rnd in range(3):
+        if rnd == 2:
+            assert sn.table is None
+            assert sn.build_table() is not None
+        for i, j in legs:
+            p, q = g[i], g[j]
+            sums = ellipse_sums(world, p, q)
+            bound = 1.2 * float(np.linalg.norm(q - p))
+            edges = np.flatnonzero(sums <= bound)
+            og = ObstacleGraph(world, 3, edges=edges, focus=(p, q, bound)).connect(np.vstack([p, q]))
             lg = LegGraph(sn, p, q, sn.local(edges), bound)
             assert lg.n_links == og.n_links
             assert lg.distance(0, 1) == pytest.approx(og.distance(0, 1), rel=1e-12)
             # its nodes: the focused graph's, but those no path within the bound can reach
             assert set(map(tuple, np.round(lg.nodes, 12))) <= set(map(tuple, np.round(og.nodes, 12)))
+            got = _graph_arrays(lg)
+            ref = first.setdefault((i, j), got)
+            assert all(np.array_equal(x, y) for x, y in zip(got, ref))
     assert len(sn.memo) > 0
 
 
-def test_pair_memo_finds_what_it_stored_and_restarts_when_full():
-    memo = PairMemo(1000, max_entries=64)
+def test_a_pruned_leg_graph_gives_the_same_seeds():
+    """The full leg graph's searches stop at its focus bound: the same distance and the
+    same via paths (nodes, lengths) as the searches over the whole graph."""
+    sc = load_scene(SCENES / "dense_shelves.yaml")
+    world = sc.world()
+    g = np.asarray(sc.goals, float)
+    sn = SceneNodes(world, 7, min_spacing=0.005 * 30)
+    pruned_nodes = 0
+    for i, j in _blocked(world, g)[:6]:
+        p, q = g[i], g[j]
+        bound = 1.3 * float(np.linalg.norm(q - p))
+        ids = sn.local(np.flatnonzero(ellipse_sums(world, p, q) <= bound))
+        full, pruned = (LegGraph(sn, p, q, ids, bound, prune=x) for x in (False, True))
+        assert pruned.distance(0, 1) == full.distance(0, 1)
+        vf, vp = full.via_paths(0, 1, 0.1, 48), pruned.via_paths(0, 1, 0.1, 48)
+        assert len(vf) == len(vp) > 0
+        for a, b in zip(vf, vp):
+            assert a.length == b.length and np.array_equal(a.nodes, b.nodes)
+        pruned_nodes += int(np.isinf(pruned._dist[0]).sum() - np.isinf(full._dist[0]).sum())
+    assert pruned_nodes > 0                # the searches did stop early somewhere
+
+
+@pytest.mark.parametrize("dense_bytes", [1 << 20, 0], ids=["dense", "hashed"])
+def test_pair_memo_gives_back_every_answer_it_stored(dense_bytes):
+    """Every pair of 37 ids, in both layouts: an answer stored under (a, b) is read back
+    under (a, b) and (b, a), and no other pair's answer leaks into it."""
+    n = 37
+    memo = PairMemo(n, dense_bytes=dense_bytes)
+    assert memo.dense == (dense_bytes > 0)
+    memo.reserve(n * n)
+    rng = np.random.default_rng(5)
+    pairs = [(a, b) for a in range(n) for b in range(a + 1, n)]
+    answers = rng.random(len(pairs)) < 0.5
+    for (a, b), ans in zip(pairs[::2], answers[::2]):       # half of them first
+        known, handle = look_up(memo.bits, memo.table, b, a, n)
+        assert known == -1
+        store(memo.bits, memo.table, handle, b, a, n, bool(ans))
+    for k, ((a, b), ans) in enumerate(zip(pairs, answers)):
+        known, _ = look_up(memo.bits, memo.table, a, b, n)
+        assert known == (int(ans) if k % 2 == 0 else -1), (a, b)
+        assert look_up(memo.bits, memo.table, b, a, n)[0] == known
+
+
+def test_pair_memo_hashed_restarts_when_full():
+    memo = PairMemo(1000, max_entries=64, dense_bytes=0)
     memo.reserve(50)
-    keys = [pair_key(a, b, 1000) for a, b in [(3, 7), (7, 3), (0, 999), (500, 2)]]
-    assert keys[0] == keys[1]
-    for k, bit in zip(keys, (1, 1, 0, 1)):
-        slot = find(memo.table, k)
-        if memo.table[slot] == -1:
-            memo.table[slot] = (k << 1) | bit
-            memo.count[0] += 1
+    for a, b in [(3, 7), (0, 999), (500, 2)]:
+        store(memo.bits, memo.table, look_up(memo.bits, memo.table, a, b, 1000)[1], a, b, 1000, True)
+        memo.count[0] += 1
     assert len(memo) == 3
-    assert memo.table[find(memo.table, keys[2])] & 1 == 0
-    assert memo.table[find(memo.table, keys[3])] & 1 == 1
     memo.reserve(62)                       # 3 + 62 past max_entries: starts again
     assert len(memo) == 0 and memo.restarts == 1
-    assert memo.table[find(memo.table, keys[0])] == -1
+    assert look_up(memo.bits, memo.table, 3, 7, 1000)[0] == -1
+
+
+def test_pair_memo_is_dense_for_a_scene_of_thousands_of_nodes():
+    """4 000 ids take 2 MiB as bits (a hash set of their 8 M pairs would take 256 MiB and
+    restart); a million ids are hashed."""
+    assert PairMemo(4000).dense and PairMemo(4000).nbytes() < 2.1 * 2**20
+    assert not PairMemo(1_000_000).dense
 
 
 def test_repair_inserts_the_edge_a_colliding_seed_misses():

@@ -20,7 +20,9 @@ The graph comes in two parts, since only one of them depends on the goals:
 
 from __future__ import annotations
 
+import threading
 import time
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -74,7 +76,7 @@ def _tangent_drops(nrm, filt, u, w):
 
 @njit(cache=True, nogil=True)
 def _link_rows(nodes, nrm, filt, owner, gid, NG, off, n_obst, m, r0, r1, dp, dq, bound, fn, fo, fstart, alo, ahi,
-               tlo, thi, child, tstart, tcount, order, tol, margin, table, count, out_a, out_b):
+               tlo, thi, child, tstart, tcount, order, tol, margin, bits, table, count, out_a, out_b):
     """The fused link test of candidate rows ``r0:r1``: row ``r < n_obst`` pairs obstacle
     node ``off + r`` with every later obstacle node, row ``n_obst + g`` pairs goal ``g``
     with every obstacle node. With a finite ``bound`` (a focused graph), a pair whose
@@ -83,8 +85,9 @@ def _link_rows(nodes, nrm, filt, owner, gid, NG, off, n_obst, m, r0, r1, dp, dq,
     of the foci no longer than ``bound`` can use it. A pair is kept when it passes the
     tangency filter and the segment enters no obstacle (the end nodes' own obstacles
     ``owner`` are tried first: they block most links). With global node ids ``gid`` (not
-    empty), an obstacle-node pair's answer is looked up in the pair memo ``table`` (ids
-    below ``NG``) and added to it when tested (``count[0]`` counts the entries added).
+    empty), an obstacle-node pair's answer is looked up in the pair memo ``bits`` /
+    ``table`` (ids below ``NG``, :mod:`..datastructures.pairmemo`) and added to it when
+    tested (``count[0]`` counts the entries added).
     Writes the kept pairs into ``out_a``/``out_b``, returns their count. (The obstacle that
     blocked the row's previous link is tried next: neighbouring nodes lie on one edge. The
     order of the tests never changes an answer.)"""
@@ -95,6 +98,7 @@ def _link_rows(nodes, nrm, filt, owner, gid, NG, off, n_obst, m, r0, r1, dp, dq,
     stack = np.empty(spatial.STACK, dtype=np.int64)
     row = np.zeros(1, dtype=np.bool_)
     memo = gid.shape[0] > 0
+    dense = bits.shape[0] > 0
     k = 0
     for r in range(r0, r1):
         last = -1
@@ -113,20 +117,29 @@ def _link_rows(nodes, nrm, filt, owner, gid, NG, off, n_obst, m, r0, r1, dp, dq,
                 room = bound - min(dp[a] + dq[b], dp[b] + dq[a])
                 if room < 0 or nd > room * room:
                     continue
+            handle = -1
+            ask = memo and r < n_obst
+            if ask and dense:                   # a dense memo also knows the tangency drops
+                known, handle = pairmemo.look_up(bits, table, gid[a - off], gid[b - off], NG)
+                if known >= 0:
+                    if known:
+                        out_a[k] = a
+                        out_b[k] = b
+                        k += 1
+                    continue
             nd = max(np.sqrt(nd), 1e-300)
             for x in range(3):
                 w[x] /= nd
                 mw[x] = -w[x]
             if _tangent_drops(nrm, filt, a, w) or _tangent_drops(nrm, filt, b, mw):
+                if handle >= 0:
+                    pairmemo.store(bits, table, handle, gid[a - off], gid[b - off], NG, False)
+                    count[0] += 1
                 continue
-            slot = -1
-            key = 0
-            if memo and r < n_obst:
-                key = pairmemo.pair_key(gid[a - off], gid[b - off], NG)
-                slot = pairmemo.find(table, key)
-                e = table[slot]
-                if e != pairmemo.EMPTY:
-                    if e & 1:
+            if ask and not dense:               # a hashed one only the pairs tested
+                known, handle = pairmemo.look_up(bits, table, gid[a - off], gid[b - off], NG)
+                if known >= 0:
+                    if known:
                         out_a[k] = a
                         out_b[k] = b
                         k += 1
@@ -135,8 +148,8 @@ def _link_rows(nodes, nrm, filt, owner, gid, NG, off, n_obst, m, r0, r1, dp, dq,
                                  tstart, tcount, order, tol, margin, stack, row)
             if free >= 0:
                 last = free
-            if slot >= 0:
-                table[slot] = (key << 1) | (1 if free < 0 else 0)
+            if handle >= 0:
+                pairmemo.store(bits, table, handle, gid[a - off], gid[b - off], NG, free < 0)
                 count[0] += 1
             if free < 0:
                 out_a[k] = a
@@ -206,10 +219,10 @@ def _kernel_links(world: World, nodes: np.ndarray, nrm: np.ndarray, filt: np.nda
             with memo.lock:
                 memo.reserve(npairs)
                 k = _link_rows(nodes, nrm, filt, owner, ids, memo.n, off, n_obst, m, r, r1, dp, dq, bound, *args,
-                               memo.table, memo.count, buf_a, buf_b)
+                               memo.bits, memo.table, memo.count, buf_a, buf_b)
         else:
             k = _link_rows(nodes, nrm, filt, owner, ids, 1, off, n_obst, m, r, r1, dp, dq, bound, *args,
-                           _NO_TABLE, _NO_COUNT, buf_a, buf_b)
+                           _NO_BITS, _NO_TABLE, _NO_COUNT, buf_a, buf_b)
         dt = time.monotonic() - t0
         out_a.append(buf_a[:k])
         out_b.append(buf_b[:k])
@@ -224,6 +237,8 @@ def _kernel_links(world: World, nodes: np.ndarray, nrm: np.ndarray, filt: np.nda
     return a, b, complete
 
 
+_NO_BITS = np.zeros(0, dtype=np.uint8)
+_NO_REST = np.zeros(0)
 _NO_TABLE = np.full(1, pairmemo.EMPTY, dtype=np.int64)
 _NO_COUNT = np.zeros(1, dtype=np.int64)
 
@@ -605,11 +620,18 @@ class VisibilityGraph:
 
 
 @njit(cache=True, nogil=True)
-def _dijkstra(indptr, indices, weights, src):
+def _dijkstra(indptr, indices, weights, src, rest, cutoff):
     """Distances and predecessors (-9999 where none) from node ``src`` over a CSR graph
     (binary heap, lazy deletion): the search of a leg's own small graph, without the
-    per-call overhead of building a sparse matrix."""
+    per-call overhead of building a sparse matrix.
+
+    ``rest`` (per node, a lower bound on its distance to the leg's other end; empty: no
+    pruning) and ``cutoff``: a node whose distance plus ``rest`` exceeds ``cutoff`` is
+    not reached (left at inf). Every node within it keeps its exact distance and
+    predecessor: its shortest path runs through nodes within the cutoff (the triangle
+    inequality), and a pruned node cannot tie with it."""
     n = indptr.shape[0] - 1
+    prune = rest.shape[0] > 0
     dist = np.full(n, np.inf)
     pred = np.full(n, -9999, dtype=np.int64)
     done = np.zeros(n, dtype=np.bool_)
@@ -646,6 +668,8 @@ def _dijkstra(indptr, indices, weights, src):
             v = indices[t]
             nd = c + weights[t]
             if nd < dist[v]:
+                if prune and nd + rest[v] > cutoff:
+                    continue
                 dist[v] = nd
                 pred[v] = u
                 if hn >= cap:
@@ -670,6 +694,118 @@ def _dijkstra(indptr, indices, weights, src):
     return dist, pred
 
 
+@njit(cache=True, nogil=True)
+def _csr(src, dst, wt, n):
+    """The CSR arrays (indptr, indices, weights) of the links ``src[k] -> dst[k]`` over
+    ``n`` nodes, each node's links in their given order (a stable counting sort)."""
+    indptr = np.zeros(n + 1, dtype=np.int64)
+    for k in range(src.shape[0]):
+        indptr[src[k] + 1] += 1
+    for u in range(n):
+        indptr[u + 1] += indptr[u]
+    fill = indptr[:-1].copy()
+    indices = np.empty(src.shape[0], dtype=np.int64)
+    weights = np.empty(src.shape[0])
+    for k in range(src.shape[0]):
+        at = fill[src[k]]
+        indices[at] = dst[k]
+        weights[at] = wt[k]
+        fill[src[k]] += 1
+    return indptr, indices, weights
+
+
+@njit(cache=True, nogil=True)
+def _table_rows(indptr, indices, ids, pos, nodes, off, dp, dq, bound, out_a, out_b):
+    """The links among the nodes ``ids`` (``pos``: a scene node's place in ``ids``, -1
+    when absent) read from the scene's link table (CSR ``indptr``/``indices`` over scene
+    node ids), focused as :func:`_link_rows` focuses them (the same test on the same
+    values) and in its order: row by row, each row's partners in ascending place. Writes
+    them (as places ``off + ...`` in ``nodes``) into ``out_a``/``out_b``, returns their
+    count."""
+    k = 0
+    row = np.empty(ids.shape[0], dtype=np.int64)
+    for la in range(ids.shape[0]):
+        g = ids[la]
+        a = off + la
+        c = 0
+        for t in range(indptr[g], indptr[g + 1]):
+            lb = pos[indices[t]]
+            if lb <= la:
+                continue
+            b = off + lb
+            if bound < np.inf:
+                nd = 0.0
+                for x in range(3):
+                    w = nodes[b, x] - nodes[a, x]
+                    nd += w * w
+                room = bound - min(dp[a] + dq[b], dp[b] + dq[a])
+                if room < 0 or nd > room * room:
+                    continue
+            row[c] = lb
+            c += 1
+        part = np.sort(row[:c])
+        for x in range(c):
+            out_a[k] = a
+            out_b[k] = off + part[x]
+            k += 1
+    return k
+
+
+@njit(cache=True, inline="always")
+def _length(nodes, u, v):
+    """|nodes[u] - nodes[v]|, at least 1e-300 (the same sums as ``np.linalg.norm``)."""
+    d0 = nodes[u, 0] - nodes[v, 0]
+    d1 = nodes[u, 1] - nodes[v, 1]
+    d2 = nodes[u, 2] - nodes[v, 2]
+    return max(np.sqrt(d0 * d0 + d1 * d1 + d2 * d2), 1e-300)
+
+
+@njit(cache=True, nogil=True)
+def _assemble(a, b, m, N, nodes):
+    """A leg graph's arrays from its link test's pairs ``a``/``b`` (in the kernel's layout:
+    the ``m`` points first, then the ``N`` obstacle nodes; a point's pairs have the point
+    as ``a``). ``nodes``: the graph's layout, obstacle nodes then points. Returns the
+    points' links (point, node, length; grouped by point in their given order, which is
+    the node order, and ``link_ptr``), the CSR (obstacle links both ways, then each point's
+    out-links) and the number of obstacle links."""
+    n_pt = 0
+    for k in range(a.shape[0]):
+        if a[k] < m:
+            n_pt += 1
+    n_ob = a.shape[0] - n_pt
+    src = np.empty(2 * n_ob + n_pt, dtype=np.int64)
+    dst = np.empty(2 * n_ob + n_pt, dtype=np.int64)
+    wt = np.empty(2 * n_ob + n_pt)
+    link_ptr = np.zeros(m + 1, dtype=np.int64)
+    for k in range(a.shape[0]):
+        if a[k] < m:
+            link_ptr[a[k] + 1] += 1
+    for g in range(m):
+        link_ptr[g + 1] += link_ptr[g]
+    fill = link_ptr[:-1].copy()
+    la = np.empty(n_pt, dtype=np.int64)
+    lv = np.empty(n_pt, dtype=np.int64)
+    lw = np.empty(n_pt)
+    o = 0
+    for k in range(a.shape[0]):
+        if a[k] < m:
+            at = fill[a[k]]
+            fill[a[k]] += 1
+            la[at] = a[k]
+            lv[at] = b[k] - m
+            lw[at] = _length(nodes, N + a[k], b[k] - m)
+        else:
+            u, v = a[k] - m, b[k] - m
+            src[o], dst[o], src[n_ob + o], dst[n_ob + o] = u, v, v, u
+            wt[o] = wt[n_ob + o] = _length(nodes, u, v)
+            o += 1
+    src[2 * n_ob:] = la + N
+    dst[2 * n_ob:] = lv
+    wt[2 * n_ob:] = lw
+    indptr, indices, weights = _csr(src, dst, wt, N + m)
+    return la, lv, lw, link_ptr, indptr, indices, weights, n_ob
+
+
 class SceneNodes:
     """Every obstacle node a leg's graph can pick, with one id per node for the scene.
 
@@ -679,7 +815,9 @@ class SceneNodes:
     facet normals, built once per scene and sampling in O(edges); and the pair memo of
     the link tests made between them (:class:`..datastructures.pairmemo.PairMemo`), so
     that a link shared by the graphs of several legs is tested once. Memory: about 200
-    bytes per node, plus the memo (at most ``max_links`` answers, 16 bytes each)."""
+    bytes per node, plus the memo (two bits per pair of nodes up to 23 000 nodes, of which
+    only the pages written are backed; beyond, a hash set of at most ``max_links``
+    answers, 16 bytes each)."""
 
     def __init__(self, world: World, samples_per_edge: int, min_spacing: float = 0.0,
                  max_links: int = 1 << 22) -> None:
@@ -706,6 +844,61 @@ class SceneNodes:
         self.owner = np.r_[np.asarray(world.vertex_owner)[vids], np.asarray(world.edge_owner)[e_of]].astype(np.int64)
         self.normals, self.filt = incident_normals(world, self.nodes, self.owner)
         self.memo = PairMemo(n, max_links)
+        self._no_table()
+
+    _TABLE_STATE = ("table", "_graph_seconds", "_test_seconds", "_table_lock")
+
+    def _no_table(self) -> None:
+        self.table: tuple[np.ndarray, np.ndarray] | None = None
+        self._graph_seconds: deque[float] = deque(maxlen=16)   # the last leg graphs' link times
+        self._test_seconds = np.inf     # the least link time per new memo entry seen
+        self._table_lock = threading.Lock()
+
+    def __getstate__(self) -> dict:
+        # a worker process builds its own link table (a cache, as the memo is)
+        return {k: v for k, v in self.__dict__.items() if k not in self._TABLE_STATE}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._no_table()
+
+    def note_graph(self, seconds: float, new_entries: int) -> None:
+        """Account one leg graph's link step: its time and the memo entries it added."""
+        self._graph_seconds.append(float(seconds))
+        if new_entries > 0:
+            self._test_seconds = min(self._test_seconds, seconds / new_entries)
+
+    def link_table(self, upcoming: int, stop: Termination = NEVER) -> tuple[np.ndarray, np.ndarray] | None:
+        """The scene's whole link table (CSR ``indptr``, ``indices`` over the node ids:
+        every link that passes the tangency filter and enters no obstacle), or None while
+        it is not worth building.
+
+        A leg's graph over N nodes looks at N (N - 1) / 2 pairs, however many of them the
+        memo knows; with the table it reads only its own nodes' links. The table is built
+        (once, with a dense memo, whose answers it completes) when the ``upcoming`` leg
+        graphs of the caller would spend longer on their links, at the recent graphs'
+        pace, than testing the pairs the memo does not know yet, at the least time per test
+        seen (an over-estimate: it includes the looking). A single query in a big scene
+        never pays for the table; a plan of all pairs does, early."""
+        if self.table is not None or not self.memo.dense or len(self._graph_seconds) < 4:
+            return self.table
+        rent = float(np.mean(self._graph_seconds)) * upcoming
+        if rent < self._test_seconds * (self.n * (self.n - 1) // 2 - len(self.memo)):
+            return None
+        return self.build_table(stop)
+
+    def build_table(self, stop: Termination = NEVER) -> tuple[np.ndarray, np.ndarray] | None:
+        """Build the link table now (see :meth:`link_table`; None when ``stop`` ends it
+        first: nothing is kept but the memo's answers)."""
+        with self._table_lock:
+            if self.table is None:
+                a, b, complete = _kernel_links(self.world, self.nodes, self.normals, self.filt, self.owner, 0,
+                                               self.n, 0, (0, self.n), 200_000, stop, memo=self.memo,
+                                               gid=np.arange(self.n))
+                if complete:
+                    indptr, indices, _ = _csr(np.r_[a, b], np.r_[b, a], np.zeros(2 * len(a)), self.n)
+                    self.table = (indptr, indices)
+        return self.table
 
     @property
     def n_links(self) -> int:
@@ -733,10 +926,17 @@ class LegGraph(VisibilityGraph):
     searched from both points by a compiled Dijkstra. The same graph as a focused
     :class:`ObstacleGraph` over the same nodes connected to the points, at a cost that
     grows with the leg's own nodes, not the scene's; the :class:`VisibilityGraph` queries
-    (``distance``, ``path``, ``via_paths``) work on it."""
+    (``distance``, ``path``, ``via_paths``) work on it.
+
+    ``prune``: each point's search leaves out the nodes whose distance from it plus their
+    straight distance to the other point exceeds ``focus_bound`` (they stay at inf). The
+    distances and predecessors of every other node are the same, so are :meth:`via_paths`
+    and every :meth:`distance` within the bound; a distance beyond it becomes inf.
+    ``upcoming``: how many leg graphs the caller is about to build, counting this one
+    (:meth:`SceneNodes.link_table` weighs them against the scene's link table)."""
 
     def __init__(self, sn: SceneNodes, p: np.ndarray, q: np.ndarray, ids: np.ndarray, focus_bound: float,
-                 stop: Termination = NEVER, chunk: int = 200_000) -> None:
+                 stop: Termination = NEVER, chunk: int = 200_000, prune: bool = False, upcoming: int = 1) -> None:
         t0 = time.monotonic()
         world = sn.world
         pts = np.vstack([np.asarray(p, float).reshape(3), np.asarray(q, float).reshape(3)])
@@ -760,24 +960,22 @@ class LegGraph(VisibilityGraph):
         nrm = np.concatenate([np.full((m, sn.normals.shape[1], 3), np.nan), sn.normals[ids]])
         filt = np.r_[np.zeros(m, dtype=np.bool_), sn.filt[ids]]
         owner = np.r_[np.full(m, -1, dtype=np.int64), sn.owner[ids]]
-        a, b, self.complete = _kernel_links(world, both, nrm, filt, owner, m, N, m, (0, N + m), chunk, stop,
-                                            focus=(pts[0], pts[1], float(focus_bound)), memo=sn.memo, gid=ids)
-        pt = a < m                                      # the points' rows: a is the point, b the node
-        oa, ob = a[~pt] - m, b[~pt] - m
-        la, lv = a[pt], b[pt] - m
-        o = np.lexsort((lv, la))
-        la, lv = la[o], lv[o]
-        lw = np.maximum(np.linalg.norm(pts[la] - self.nodes[lv], axis=1), 1e-300)
-        self.link_point, self.link_node, self.link_length = la, lv, lw
-        self.link_ptr = np.searchsorted(la, np.arange(m + 1))
-        # CSR over obstacle nodes and points: obstacle links both ways, each point's out-links
-        w = np.maximum(np.linalg.norm(self.nodes[oa] - self.nodes[ob], axis=1), 1e-300)
-        src = np.r_[oa, ob, la + N]
-        o = np.argsort(src, kind="stable")
-        self._indptr = np.searchsorted(src[o], np.arange(N + m + 1)).astype(np.int64)
-        self._indices = np.ascontiguousarray(np.r_[ob, oa, lv][o])
-        self._weights = np.ascontiguousarray(np.r_[w, w, lw][o])
-        self.n_links = len(oa) + len(la)
+        focus = (pts[0], pts[1], float(focus_bound))
+        table = sn.link_table(upcoming, stop)
+        if table is None:
+            t1, known = time.monotonic(), len(sn.memo)
+            a, b, self.complete = _kernel_links(world, both, nrm, filt, owner, m, N, m, (0, N + m), chunk, stop,
+                                                focus=focus, memo=sn.memo, gid=ids)
+            sn.note_graph(time.monotonic() - t1, len(sn.memo) - known)
+        else:                                           # the obstacle links read, the points' tested
+            ta, tb = _read_table(table, ids, sn.n, both, m, focus)
+            a, b, self.complete = _kernel_links(world, both, nrm, filt, owner, m, N, m, (N, N + m), chunk, stop,
+                                                focus=focus)
+            a, b = np.r_[ta, a], np.r_[tb, b]
+        (self.link_point, self.link_node, self.link_length, self.link_ptr, self._indptr, self._indices,
+         self._weights, n_obstacle_links) = _assemble(a, b, m, N, self.nodes)
+        self.n_links = n_obstacle_links + len(self.link_point)
+        self.cutoff = float(focus_bound) if prune else np.inf
         self.build_time = time.monotonic() - t0
         self._dist: dict[int, np.ndarray] = {}
         self._pred: dict[int, np.ndarray] = {}
@@ -787,12 +985,31 @@ class LegGraph(VisibilityGraph):
         for s in range(self.m) if sources is None else sources:
             s = int(s)
             if s not in self._dist:
+                rest = (np.linalg.norm(self.nodes - self.nodes[self.n_obstacle_nodes + 1 - s], axis=1)
+                        if np.isfinite(self.cutoff) else _NO_REST)
                 self._dist[s], self._pred[s] = _dijkstra(self._indptr, self._indices, self._weights,
-                                                         self.n_obstacle_nodes + s)
+                                                         self.n_obstacle_nodes + s, rest, self.cutoff)
+
+
+def _read_table(table: tuple[np.ndarray, np.ndarray], ids: np.ndarray, n: int, both: np.ndarray, off: int,
+                focus: tuple[np.ndarray, np.ndarray, float]) -> tuple[np.ndarray, np.ndarray]:
+    """The obstacle links of a leg's graph over the scene nodes ``ids`` (at ``off`` on in
+    ``both``), read from the scene's link table (:func:`_table_rows`): the same links in
+    the same order as the link test of :func:`_kernel_links` would give."""
+    indptr, indices = table
+    pos = np.full(n, -1, dtype=np.int64)
+    pos[ids] = np.arange(len(ids))
+    dp = np.linalg.norm(both - np.asarray(focus[0], float), axis=1)
+    dq = np.linalg.norm(both - np.asarray(focus[1], float), axis=1)
+    size = int((indptr[ids + 1] - indptr[ids]).sum())
+    out_a = np.empty(size, dtype=np.int64)
+    out_b = np.empty(size, dtype=np.int64)
+    k = _table_rows(indptr, indices, ids, pos, both, off, dp, dq, float(focus[2]), out_a, out_b)
+    return out_a[:k], out_b[:k]
 
 
 def leg_graph(sn: SceneNodes, p: np.ndarray, q: np.ndarray, sums: np.ndarray, via_slack: float,
-              max_nodes: int, stop: Termination = NEVER) -> tuple[LegGraph, float]:
+              max_nodes: int, stop: Termination = NEVER, upcoming: int = 1) -> tuple[LegGraph, float]:
     """The seeding graph of the leg from ``p`` to ``q`` (``sums``: every edge's
     :func:`.avoidance.ellipse_sums`), and the bound it was built from.
 
@@ -803,7 +1020,8 @@ def leg_graph(sn: SceneNodes, p: np.ndarray, q: np.ndarray, sums: np.ndarray, vi
     ellipsoid of L (no path no longer than L bends on another edge), its links where a path
     no longer than the via seeds' limit ``L (1 + via_slack)`` can use them. With more than
     ``max_nodes`` nodes the edges' samples are thinned (the vertices kept). Both graphs
-    test their links through the scene's pair memo."""
+    test their links through the scene's pair memo, or read them from its link table
+    (``upcoming``: the legs the caller is about to plan, counting this one)."""
     world = sn.world
     tol = world.tol
     straight = float(np.linalg.norm(np.asarray(q, float) - np.asarray(p, float)))
@@ -812,7 +1030,7 @@ def leg_graph(sn: SceneNodes, p: np.ndarray, q: np.ndarray, sums: np.ndarray, vi
     while True:
         edges = np.flatnonzero(sums <= f * straight + tol)
         limit = f * straight * (1 + 1e-9) + 4 * tol
-        g0 = LegGraph(sn, p, q, sn.local(edges, samples=False), limit, stop=stop)
+        g0 = LegGraph(sn, p, q, sn.local(edges, samples=False), limit, stop=stop, upcoming=2 * upcoming)
         if not g0.complete:
             incomplete(stop, "while bounding a leg by a vertices-only graph")
         bound = g0.distance(0, 1)
@@ -828,7 +1046,8 @@ def leg_graph(sn: SceneNodes, p: np.ndarray, q: np.ndarray, sums: np.ndarray, vi
         keep = max(max_nodes - nv, 0)
         samp = ids[nv:]
         ids = np.r_[ids[:nv], samp[np.linspace(0, len(samp) - 1, keep).astype(np.int64)] if keep else samp[:0]]
-    g = LegGraph(sn, p, q, ids, bound * (1 + via_slack) * (1 + 1e-9) + 4 * tol, stop=stop)
+    g = LegGraph(sn, p, q, ids, bound * (1 + via_slack) * (1 + 1e-9) + 4 * tol, stop=stop, prune=True,
+                 upcoming=2 * upcoming - 1)
     if not g.complete:
         incomplete(stop, "while building the seeding visibility graph of a leg")
     return g, bound
