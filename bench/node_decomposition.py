@@ -75,6 +75,15 @@ def _one_run(mode: str, mesh: Path, domain: int) -> dict[str, Any]:
     rclpy.init(context=ctx, domain_id=domain)
     cache = tempfile.mkdtemp(prefix="pathcoord_bench_cache_")
     node = PathCoordinator(context=ctx, parameter_overrides=[Parameter("mesh.cache_dir", value=cache)])
+    callback: list[float] = []
+    take = node.store.take_obstacles
+
+    def timed(*a: Any) -> None:
+        s = time.monotonic()
+        take(*a)
+        callback.append(time.monotonic() - s)
+
+    node.store.take_obstacles = timed  # type: ignore[method-assign]
     probe = Node("decomposition_probe", context=ctx)
     ticks: list[float] = []
     probe.create_timer(PERIOD, lambda: ticks.append(time.monotonic()), callback_group=MutuallyExclusiveCallbackGroup())
@@ -97,7 +106,7 @@ def _one_run(mode: str, mesh: Path, domain: int) -> dict[str, Any]:
                 raise RuntimeError(f"the mesh was rejected: {node.snapshot().rejected}")
             s = time.monotonic()
             fut = cli.call_async(ListParameters.Request())
-            while not fut.done() and node.inputs()["obstacles"] != ["meshes/0"]:
+            while not fut.done() and time.monotonic() - s < 60.0:
                 time.sleep(0.002)
             if fut.done():
                 answers.append(time.monotonic() - s)
@@ -111,7 +120,7 @@ def _one_run(mode: str, mesh: Path, domain: int) -> dict[str, Any]:
         probe.destroy_node()
         ctx.try_shutdown()
     during = [b - a for a, b in zip(ticks, ticks[1:]) if b > t0 and a < t1]
-    return {"mode": mode, "held_after_s": t1 - t0, "node_process_cpu_s": c1 - c0,
+    return {"mode": mode, "held_after_s": t1 - t0, "process_cpu_s": c1 - c0, "obstacles_callback_s": sum(callback),
             "max_timer_gap_s": max(during, default=float("nan")),
             "max_service_answer_s": max(answers, default=float("nan")), "service_calls": len(answers)}
 
@@ -123,6 +132,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default=str(results_path("node_decomposition.json")))
     args = ap.parse_args(argv)
     from meshgen import ensure_big_meshes
+
+    from pathcoord_ros.ros.process import EXECUTOR_THREADS
 
     mesh = Path(args.mesh) if args.mesh else ensure_big_meshes()
     domain = int(os.environ.get("ROS_DOMAIN_ID", "41"))
@@ -138,18 +149,22 @@ def main(argv: list[str] | None = None) -> int:
     def med(mode: str, key: str) -> float:
         return statistics.median(r[key] for r in runs if r["mode"] == mode)
 
-    rows = [[mode, f"{med(mode, 'max_timer_gap_s'):.3f}", f"{med(mode, 'max_service_answer_s'):.3f}",
-             f"{med(mode, 'held_after_s'):.1f}", f"{med(mode, 'node_process_cpu_s'):.1f}"]
+    rows = [[mode, f"{med(mode, 'obstacles_callback_s'):.3f}", f"{med(mode, 'max_timer_gap_s'):.3f}",
+             f"{med(mode, 'max_service_answer_s'):.3f}", f"{med(mode, 'held_after_s'):.1f}",
+             f"{med(mode, 'process_cpu_s'):.1f}"]
             for mode in ("before", "after")]
     md = ["# The node: a 200k-triangle mesh marker, decomposed in the callback or in a worker (issue 19, item 5)", "",
           stamp_line(stamp), "",
           f"One MESH_RESOURCE marker of `{mesh.relative_to(ROOT)}` (empty mesh cache each run), medians of "
-          f"{args.repeats} alternated runs. *max timer gap*: longest gap between two callbacks of a 20 ms timer "
-          f"in the node's executor; *max service answer*: slowest `list_parameters` answer, one call every 0.25 s; "
-          f"*held after*: from the publish until the node holds the obstacle; CPU of this process (the node's; "
-          f"the worker's own CPU is not in it).", "",
-          md_table(["decomposition", "max timer gap [s]", "max service answer [s]", "held after [s]",
-                    "node process CPU [s]"], rows), ""]
+          f"{args.repeats} alternated runs, in the node's MultiThreadedExecutor "
+          f"({EXECUTOR_THREADS} threads). *obstacles callback*: how long the obstacles subscription's callback ran "
+          f"(its callback group, and a single-threaded executor, are held that long: later obstacles messages "
+          f"wait); *max timer gap*: longest gap between two callbacks of a 20 ms timer in the same executor; *max "
+          f"service answer*: slowest `list_parameters` answer, one call every 0.25 s; *held after*: from the "
+          f"publish until the node holds the obstacle; *process CPU*: this process (node, probe and the bench's "
+          f"polling; the worker's own CPU is not in it).", "",
+          md_table(["decomposition", "obstacles callback [s]", "max timer gap [s]", "max service answer [s]",
+                    "held after [s]", "process CPU [s]"], rows), ""]
     results_path("node_decomposition.md").write_text("\n".join(md))
     print("\n".join(md))
     return 0

@@ -529,8 +529,9 @@ def mesh_request(m: Marker, frame_id: str, mesh_options: Mapping[str, Any],
         else:
             v = _triangle_points(m, name, scale, R, t)
             f, R, t = np.arange(len(v)).reshape(-1, 3), np.eye(3), np.zeros(3)
-        request = MeshRequest(name, v, f, mode, cache_dir, budget or None, R, t,
-                              f"{mesh_key(v, f, mode, DEFAULT_MAX_FACETS)}@{cache_dir or ''}", memo_key)
+        # a file's job is known by its stamp and settings (no second hash of a big mesh)
+        job_key = repr(memo_key) if memo_key is not None else f"{mesh_key(v, f, mode, DEFAULT_MAX_FACETS)}@{cache_dir}"
+        request = MeshRequest(name, v, f, mode, cache_dir, budget or None, R, t, job_key, memo_key)
         hit = cached_pieces(v, f, _MESH_PLACEHOLDER, mode, cache_dir)
         if hit is not None and mesh_cache is not None:
             mesh_cache.store(memo_key, hit)
