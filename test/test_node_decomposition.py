@@ -211,3 +211,23 @@ def test_a_deleted_marker_or_a_destroyed_node_ends_the_worker(ros_factory, tmp_p
     else:
         ros.close_node()
     wait_for(lambda: _gone(pid), "the worker to be ended")
+
+
+def test_compute_fleet_tour_waits_for_the_decomposition_too(ros_factory, tmp_path, monkeypatch):
+    ros, gate = _start(ros_factory, tmp_path, monkeypatch)
+    ros.obstacles(rack_marker())
+    _pending_pid(ros, ["meshes/0"])
+    feedback: list = []
+    handle = ros.api.send_fleet_goal(feedback=feedback.append, goals=GOALS[:2],
+                                     robot_starts=[[-1.5, -1.0, 1.0], [7.5, 2.0, 1.0]])
+    assert handle.accepted
+    wait_for(lambda: any(f.stage.startswith("decomposing obstacle 'meshes/0'") for f in feedback),
+             "feedback naming the pending mesh")
+    gate.open()
+    status, result = ros.action_result(handle)
+    assert status == GoalStatus.STATUS_SUCCEEDED and result.error_code == R.NONE, result.error_msg
+    assert len(result.tours) == 2 and sorted(i for t in result.tours for i in t.order) == [0, 1]
+    meshes = ros.node.snapshot().meshes
+    for t in result.tours:
+        if len(t.path.poses) > 1:
+            assert Verifier([], clearance=RADIUS, meshes=meshes).verify_path(conv.path_to_points(t.path)) == []
