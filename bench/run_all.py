@@ -81,7 +81,8 @@ NODE_SECTIONS = {
     "node_decomposition": ("node_decomposition.py", ["--repeats", "2"], ["--repeats", "1"],
                            "## The node: a 200k-triangle mesh marker, decomposed off the executor (issue 19)", 1800),
 }
-SECTIONS += ("node_fleet", "node_decomposition")  # the node sections after the core's
+SECTIONS += ("node_fleet",)  # the node sections after the core's
+SECTIONS += ("node_decomposition",)
 
 
 # ------------------------------------------------------------------------------ tour
