@@ -19,6 +19,7 @@ from common import SCENES
 from pathcoord_ros.core.base.params import Params
 from pathcoord_ros.core.coordinator.verify import Verifier
 from pathcoord_ros.core.datastructures.pairmemo import PairMemo, look_up, store
+from pathcoord_ros.core.legs import vgraph
 from pathcoord_ros.core.legs.avoidance import BatchEvaluator, ellipse_sums, repair_orders
 from pathcoord_ros.core.legs.certificate import certify
 from pathcoord_ros.core.legs.leg import all_pairs, plan_legs, prepare_scene
@@ -143,6 +144,22 @@ def test_leg_graph_is_the_focused_obstacle_graph_of_its_nodes():
             ref = first.setdefault((i, j), got)
             assert all(np.array_equal(x, y) for x, y in zip(got, ref))
     assert len(sn.memo) > 0
+
+
+def test_the_link_table_is_built_when_it_pays_and_never_past_its_bound(monkeypatch):
+    """Graphs that cost far more than the untested pairs get the table; a scene with more
+    pairs than ``TABLE_MAX_PAIRS`` never does, however much the legs would pay (its
+    memory is bounded by the pairs)."""
+    sc = load_scene(SCENES / "dense_rocks.yaml")
+    for limit, built in ((10**9, True), (10, False)):
+        monkeypatch.setattr(vgraph, "TABLE_MAX_PAIRS", limit)
+        sn = SceneNodes(sc.world(), 3)
+        assert sn.link_table(1000) is None            # no pace measured yet
+        for _ in range(4):
+            sn.note_graph(10.0, 1)                     # 10 s a graph, 10 s a test
+        assert sn.link_table(1) is None                # one graph: not worth the table
+        sn._test_seconds = 1e-12
+        assert (sn.link_table(1000) is not None) == built
 
 
 def test_a_pruned_leg_graph_gives_the_same_seeds():

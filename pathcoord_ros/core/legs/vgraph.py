@@ -879,8 +879,11 @@ class SceneNodes:
         graphs of the caller would spend longer on their links, at the recent graphs'
         pace, than testing the pairs the memo does not know yet, at the least time per test
         seen (an over-estimate: it includes the looking). A single query in a big scene
-        never pays for the table; a plan of all pairs does, early."""
-        if self.table is not None or not self.memo.dense or len(self._graph_seconds) < 4:
+        never pays for the table; a plan of all pairs does, early. Never in a scene of more
+        than :data:`TABLE_MAX_PAIRS` node pairs: the table holds up to one link per pair
+        (16 bytes each, twice while it is built), so its memory is bounded by that."""
+        if (self.table is not None or not self.memo.dense or len(self._graph_seconds) < 4
+                or self.n * (self.n - 1) // 2 > TABLE_MAX_PAIRS):
             return self.table
         rent = float(np.mean(self._graph_seconds)) * upcoming
         if rent < self._test_seconds * (self.n * (self.n - 1) // 2 - len(self.memo)):
@@ -1007,6 +1010,11 @@ def _read_table(table: tuple[np.ndarray, np.ndarray], ids: np.ndarray, n: int, b
     k = _table_rows(indptr, indices, ids, pos, both, off, dp, dq, float(focus[2]), out_a, out_b)
     return out_a[:k], out_b[:k]
 
+
+#: The most node pairs a scene may have for its whole link table to be built (4 000 nodes;
+#: at most about 0.5 GB while it is built, when every pair is a link). A scanned boulder
+#: of 28 000 nodes, whose pairs mostly see each other, took 24 GB before this bound.
+TABLE_MAX_PAIRS = 8_000_000
 
 #: Narrow ellipsoids the vertices-only bound is tried in before the first wide one (1.25):
 #: a path found in one of them no longer than its ``f |p q|`` is the shortest path of the
