@@ -1012,8 +1012,7 @@ def _read_table(table: tuple[np.ndarray, np.ndarray], ids: np.ndarray, n: int, b
 
 
 #: The most node pairs a scene may have for its whole link table to be built (4 000 nodes;
-#: at most about 0.5 GB while it is built, when every pair is a link). A scanned boulder
-#: of 28 000 nodes, whose pairs mostly see each other, took 24 GB before this bound.
+#: at most about 0.5 GB while it is built, when every pair is a link).
 TABLE_MAX_PAIRS = 8_000_000
 
 #: Narrow ellipsoids the vertices-only bound is tried in before the first wide one (1.25):
