@@ -74,6 +74,16 @@ def _tangent_drops(nrm, filt, u, w):
     return lo > _TANGENT_EPS or hi < -_TANGENT_EPS
 
 
+@njit(cache=True, inline="always")
+def _outside_focus(dp, dq, a, b, nd, bound):
+    """The focus test of a pair (``nd``: its squared length): no path of the two focus
+    points through the link ``a``-``b`` is within ``bound`` (checked without a square
+    root). One test for the link kernel and the link table's reader, so that both keep
+    the same pairs."""
+    room = bound - min(dp[a] + dq[b], dp[b] + dq[a])
+    return room < 0 or nd > room * room
+
+
 @njit(cache=True, nogil=True)
 def _link_rows(nodes, nrm, filt, owner, gid, NG, off, n_obst, m, r0, r1, dp, dq, bound, fn, fo, fstart, alo, ahi,
                tlo, thi, child, tstart, tcount, order, tol, margin, bits, table, count, out_a, out_b):
@@ -113,37 +123,31 @@ def _link_rows(nodes, nrm, filt, owner, gid, NG, off, n_obst, m, r0, r1, dp, dq,
             for x in range(3):
                 w[x] = nodes[b, x] - nodes[a, x]
                 nd += w[x] * w[x]
-            if bound < np.inf:                  # the focus, without a square root when it fails
-                room = bound - min(dp[a] + dq[b], dp[b] + dq[a])
-                if room < 0 or nd > room * room:
-                    continue
+            if bound < np.inf and _outside_focus(dp, dq, a, b, nd, bound):
+                continue
+            known = -1
             handle = -1
             ask = memo and r < n_obst
             if ask and dense:                   # a dense memo also knows the tangency drops
                 known, handle = pairmemo.look_up(bits, table, gid[a - off], gid[b - off], NG)
-                if known >= 0:
-                    if known:
-                        out_a[k] = a
-                        out_b[k] = b
-                        k += 1
+            if known < 0:
+                nd = max(np.sqrt(nd), 1e-300)
+                for x in range(3):
+                    w[x] /= nd
+                    mw[x] = -w[x]
+                if _tangent_drops(nrm, filt, a, w) or _tangent_drops(nrm, filt, b, mw):
+                    if handle >= 0:
+                        pairmemo.store(bits, table, handle, gid[a - off], gid[b - off], NG, False)
+                        count[0] += 1
                     continue
-            nd = max(np.sqrt(nd), 1e-300)
-            for x in range(3):
-                w[x] /= nd
-                mw[x] = -w[x]
-            if _tangent_drops(nrm, filt, a, w) or _tangent_drops(nrm, filt, b, mw):
-                if handle >= 0:
-                    pairmemo.store(bits, table, handle, gid[a - off], gid[b - off], NG, False)
-                    count[0] += 1
+                if ask and not dense:           # a hashed one only the pairs tested
+                    known, handle = pairmemo.look_up(bits, table, gid[a - off], gid[b - off], NG)
+            if known >= 0:                      # the memo's answer
+                if known:
+                    out_a[k] = a
+                    out_b[k] = b
+                    k += 1
                 continue
-            if ask and not dense:               # a hashed one only the pairs tested
-                known, handle = pairmemo.look_up(bits, table, gid[a - off], gid[b - off], NG)
-                if known >= 0:
-                    if known:
-                        out_a[k] = a
-                        out_b[k] = b
-                        k += 1
-                    continue
             free = _segment_free(nodes, a, b, owner, last, p, d, fn, fo, fstart, alo, ahi, tlo, thi, child,
                                  tstart, tcount, order, tol, margin, stack, row)
             if free >= 0:
@@ -738,8 +742,7 @@ def _table_rows(indptr, indices, ids, pos, nodes, off, dp, dq, bound, out_a, out
                 for x in range(3):
                     w = nodes[b, x] - nodes[a, x]
                     nd += w * w
-                room = bound - min(dp[a] + dq[b], dp[b] + dq[a])
-                if room < 0 or nd > room * room:
+                if _outside_focus(dp, dq, a, b, nd, bound):
                     continue
             row[c] = lb
             c += 1
@@ -1023,6 +1026,18 @@ TABLE_MAX_PAIRS = 8_000_000
 _NARROW = (1.02, 1.06, 1.12)
 
 
+def _bound_tries():
+    """The ellipsoid factors f of the vertices-only bound, in order, each with whether it
+    is a narrow try (accepted only with a path no longer than f |pq|; a wide one with any
+    path): the narrow ones, then 1.25 growing by 1.5x."""
+    for f in _NARROW:
+        yield f, True
+    f = 1.25
+    while True:
+        yield f, False
+        f *= 1.5
+
+
 def leg_graph(sn: SceneNodes, p: np.ndarray, q: np.ndarray, sums: np.ndarray, via_slack: float,
               max_nodes: int, stop: Termination = NEVER, upcoming: int = 1) -> tuple[LegGraph, float]:
     """The seeding graph of the leg from ``p`` to ``q`` (``sums``: every edge's
@@ -1042,27 +1057,15 @@ def leg_graph(sn: SceneNodes, p: np.ndarray, q: np.ndarray, sums: np.ndarray, vi
     tol = world.tol
     straight = float(np.linalg.norm(np.asarray(q, float) - np.asarray(p, float)))
     n_edges = len(sums)
-    for f in _NARROW:                               # cheaper first tries: see _NARROW
+    for f, narrow in _bound_tries():
         edges = np.flatnonzero(sums <= f * straight + tol)
         g0 = LegGraph(sn, p, q, sn.local(edges, samples=False), f * straight * (1 + 1e-9) + 4 * tol, stop=stop,
                       upcoming=2 * upcoming)
         if not g0.complete:
             incomplete(stop, "while bounding a leg by a vertices-only graph")
         bound = g0.distance(0, 1)
-        if bound <= f * straight + tol or len(edges) == n_edges:
+        if len(edges) == n_edges or (bound <= f * straight + tol if narrow else np.isfinite(bound)):
             break
-    else:
-        f = 1.25
-        while True:
-            edges = np.flatnonzero(sums <= f * straight + tol)
-            limit = f * straight * (1 + 1e-9) + 4 * tol
-            g0 = LegGraph(sn, p, q, sn.local(edges, samples=False), limit, stop=stop, upcoming=2 * upcoming)
-            if not g0.complete:
-                incomplete(stop, "while bounding a leg by a vertices-only graph")
-            bound = g0.distance(0, 1)
-            if np.isfinite(bound) or len(edges) == n_edges:
-                break
-            f *= 1.5
     if not np.isfinite(bound):
         return g0, bound
     edges = np.flatnonzero(sums <= bound * (1 + 1e-9) + tol)
