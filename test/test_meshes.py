@@ -416,3 +416,33 @@ def test_simplified_curved_solid_pieces_contain_the_original(tmp_path, monkeypat
     # and the hole stays free: the torus' centre axis is outside every piece
     axis = np.column_stack([np.zeros(5), np.zeros(5), np.linspace(-0.2, 0.2, 5)])
     assert np.all(np.stack([p.signed_distance_lower_bound(axis) for p in mp.pieces]).min(axis=0) > 0.3)
+
+
+def test_noisy_scan_is_its_parts_with_the_missed_triangles_taken_in_not_thousands_of_walls(tmp_path):
+    """The noisy scanned boulder of data/scenes/meshes (5114 triangles): CoACD's parts come
+    from a simplified mesh and miss most of the noisy surface. The missed triangles are
+    taken into the nearest part (a wall per triangle made 4 211 walls and a world of 918 k
+    edges): the pieces contain every triangle and keep free space better than the hull.
+    (Measured: 1-3 cm off the surface the pieces take about half of what the hull takes.)"""
+    from pathcoord_ros.core.world.meshfile import read_mesh_file
+
+    v, f = read_mesh_file(REPO / "data" / "scenes" / "meshes" / "scan.ply", "boulder")
+    mp = decompose(v, f, "boulder", cache_dir=str(tmp_path))
+    assert mp.walls == 0 and 1 < len(mp.pieces) < 200
+    assert any("'boulder'" in w and "taken into the nearest part" in w for w in mp.warnings)
+    # every triangle in some piece (its corners and its centre)
+    pts = np.vstack([v, v[f].mean(axis=1)])
+    depth = np.min([p.signed_distance_lower_bound(pts) for p in mp.pieces], axis=0)
+    assert depth.max() <= 1e-6
+    # points off the surface along the outward vertex normals: none 5 cm off is taken, and
+    # 2 cm off the pieces take fewer than half of what the scan's hull takes (a tight fit)
+    m = trimesh.Trimesh(v, f, process=True)
+    trimesh.repair.fix_normals(m)
+    hull = ConvexPolyhedron.from_points(v, "hull")
+    taken = {}
+    for d in (0.02, 0.05):
+        out = np.asarray(m.vertices) + d * np.asarray(m.vertex_normals)
+        taken[d] = (int((np.min([p.signed_distance_lower_bound(out) for p in mp.pieces], axis=0) < 0).sum()),
+                    int((hull.signed_distance_lower_bound(out) < 0).sum()))
+    assert taken[0.05][0] == 0
+    assert taken[0.02][1] > 100 and taken[0.02][0] < taken[0.02][1] / 1.5, taken

@@ -281,3 +281,29 @@ def test_four_boxes_around_one_line_leave_no_passage_along_it() -> None:
     assert not w3.segments_blocked([[1, 1, -1]], [[1, 1, 2]])[0]
     # along the top edge line of two touching boxes: a boundary, free
     assert not w.segments_blocked([[1, -1, 1]], [[1, 3, 1]])[0]
+
+
+def test_overlapping_boxes_is_the_brute_force_pairing_with_boxes_of_any_size() -> None:
+    """The box pairing (KD-trees per size class) finds exactly the overlapping pairs, sorted
+    by j then i, also when a few long boxes sit among many tiny ones: a grown scan's
+    short bevel edges beside its long ones once made one tree's balls span the scene."""
+    from pathcoord_ros.core.world.spatial import overlapping_boxes
+
+    rng = np.random.default_rng(5)
+    lo_a = rng.uniform(-5, 5, (3000, 3))
+    ext = np.where(rng.random((3000, 1)) < 0.003, 6.0, 10.0 ** rng.uniform(-3, -1, (3000, 1)))
+    hi_a = lo_a + ext * rng.random((3000, 3))
+    lo_b = rng.uniform(-5, 5, (200, 3))
+    hi_b = lo_b + rng.uniform(0, 1.5, (200, 3))
+    for pad in (0.0, 0.05):
+        ia, jb = overlapping_boxes(lo_a, hi_a, lo_b, hi_b, pad=pad)
+        ok = (np.all(lo_a[:, None] <= hi_b[None] + pad, axis=2) & np.all(hi_a[:, None] >= lo_b[None] - pad, axis=2))
+        want_i, want_j = np.nonzero(ok)
+        order = np.lexsort((want_i, want_j))
+        assert len(ia) > 100
+        np.testing.assert_array_equal(ia, want_i[order])
+        np.testing.assert_array_equal(jb, want_j[order])
+    # a point box among them (zero size) and all boxes alike
+    one = np.zeros((1, 3))
+    ia, jb = overlapping_boxes(one, one, lo_b, hi_b)
+    assert np.array_equal(ia, np.zeros(len(ia), int)) and all(np.all(lo_b[j] <= 0) and np.all(hi_b[j] >= 0) for j in jb)

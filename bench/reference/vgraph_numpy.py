@@ -158,19 +158,24 @@ class VisibilityGraph:
         At an obstacle node u with incident facet normals n_f, a link leaving in a
         direction w with n_f . w > 0 for every f (into the open region in front of all
         its facets) forces the other link at u into the obstacle for the path to be taut
-        ((w_in + w_out) . n_f <= 0 at a bend), and a link with n_f . w < 0 for every f
-        enters the obstacle at once: both are dropped before the exact test.
+        ((w_in + w_out) . n_f <= 0 at a bend): dropped at the nodes on their obstacle's
+        first facet (the padded layout's first column). A link with n_f . w < -enter
+        for every f enters the obstacle at once (``enter``: the link's far end 10 x tol
+        below the facets, at least 1e-9): dropped at every obstacle node.
         """
         d = self.nodes[b] - self.nodes[a]
-        d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-300)
+        ln = np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-300)
+        d /= ln
         eps = 1e-9
+        enter = np.maximum(eps, 10.0 * self.world.tol / ln[:, 0])
         keep = np.ones(len(a), dtype=bool)
         for ends, w in ((a, d), (b, -d)):
             dots = np.einsum("mfk,mk->mf", nrm[ends], w)
-            has = ~np.isnan(dots[:, 0])
+            first = ~np.isnan(dots[:, 0])
+            some = ~np.all(np.isnan(dots), axis=1)
             lo = np.nanmin(np.where(np.isnan(dots), np.inf, dots), axis=1)
             hi = np.nanmax(np.where(np.isnan(dots), -np.inf, dots), axis=1)
-            keep &= ~(has & ((lo > eps) | (hi < -eps)))
+            keep &= ~((first & (lo > eps)) | (some & (hi < -enter)))
         return keep
 
     def solve(self) -> None:

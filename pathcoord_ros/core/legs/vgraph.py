@@ -38,6 +38,7 @@ from ..world import spatial
 from ..world.world import World
 
 _TANGENT_EPS = 1e-9       # the tangency filter's slack on n_f . w
+_ENTER_TOLS = 10.0        # a link "enters at once" when its far end lies this x tol below the facets
 _CHUNK_SECONDS = 0.05     # target wall time of one compiled chunk of link tests (deadline checks)
 
 
@@ -57,21 +58,33 @@ def normal_span(nrm, u, w):
 
 
 @njit(cache=True, inline="always")
-def _tangent_drops(nrm, filt, u, w):
+def _tangent_drops(nrm, filt, u, w, enter):
     """Node ``u``'s incident facet normals ``nrm[u]`` (NaN after the last) say that a link
     leaving ``u`` in direction ``w`` cannot lie on a locally shortest path (a necessary
     condition).
 
-    At an obstacle node u with incident facet normals n_f, a link leaving in a direction
-    w with n_f . w > 0 for every f (into the open region in front of all its facets)
-    forces the other link at u into the obstacle for the path to be taut
-    ((w_in + w_out) . n_f <= 0 at a bend), and a link with n_f . w < 0 for every f enters
-    the obstacle at once: both are dropped before the exact test. (As before, only the
-    nodes ``filt`` marks are filtered: those on their obstacle's first facet.)"""
-    if not filt[u]:
+    At an obstacle node u with incident facet normals n_f, a link with n_f . w < -enter
+    for every f enters the obstacle at once: it is dropped before the exact test, at every
+    obstacle node. ``enter`` (the caller's ``_ENTER_TOLS`` x tol / |link|, at least
+    ``_TANGENT_EPS``) keeps the links that run along a facet and dip below it by no more
+    than the exact test's tolerance: the exact test calls them free. (On a curved obstacle
+    of many facets most pairs of its own nodes enter it, and the exact test of each runs
+    over all its facets: all pairs of the scan's 4 goals around its hull of 64 facets,
+    grown, took 2.9 s with this test on the nodes ``filt`` marks only, 0.6-0.7 s with it
+    on every node, the same legs. Among 50 shelves, of 3 M random node pairs it drops 2 M,
+    none of them free by the exact test; with ``enter`` = ``_TANGENT_EPS``, 3 026 were.)
+
+    A link leaving in a direction w with n_f . w > 0 for every f (into the open region in
+    front of all its facets) forces the other link at u into the obstacle for the path to
+    be taut ((w_in + w_out) . n_f <= 0 at a bend): it is dropped at the nodes ``filt``
+    marks (those on their obstacle's first facet, as the former padded layout did). Tried
+    on every node (and both tests at 1e-9), it changed 3 of the 1 225 legs of 50 goals among 50 shelves (two +0.03 %,
+    one -0.27 %): a seeding graph's paths bend at sampled nodes, and they use such links
+    where the true bend lies on a sample's neighbour."""
+    if np.isnan(nrm[u, 0, 0]):
         return False
     lo, hi = normal_span(nrm, u, w)
-    return lo > _TANGENT_EPS or hi < -_TANGENT_EPS
+    return hi < -enter or (filt[u] and lo > _TANGENT_EPS)
 
 
 @njit(cache=True, inline="always")
@@ -135,7 +148,8 @@ def _link_rows(nodes, nrm, filt, owner, gid, NG, off, n_obst, m, r0, r1, dp, dq,
                 for x in range(3):
                     w[x] /= nd
                     mw[x] = -w[x]
-                if _tangent_drops(nrm, filt, a, w) or _tangent_drops(nrm, filt, b, mw):
+                enter = max(_TANGENT_EPS, _ENTER_TOLS * tol / nd)
+                if _tangent_drops(nrm, filt, a, w, enter) or _tangent_drops(nrm, filt, b, mw, enter):
                     if handle >= 0:
                         pairmemo.store(bits, table, handle, gid[a - off], gid[b - off], NG, False)
                         count[0] += 1
@@ -249,8 +263,8 @@ _NO_COUNT = np.zeros(1, dtype=np.int64)
 
 def incident_normals(world: World, nodes: np.ndarray, owners: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Outward normals of the facets that contain each node (row ``u``: its incident
-    facets' normals, then NaN), and which nodes the tangency filter looks at (``filt``:
-    those on their obstacle's first facet, as the former padded layout did): a vertex node
+    facets' normals, then NaN), and the nodes at which the tangency filter's "in front of every facet" test
+    applies (``filt``: those on their obstacle's first facet, see :func:`_tangent_drops`): a vertex node
     gets every facet of its obstacle through it, an edge sample the two facets of its edge.
     The rows are as wide as the most incident facets of a node, not the most facets of an
     obstacle (a hull of hundreds of facets meets three or four at a vertex)."""

@@ -9,18 +9,20 @@ the obstacle, and the node's ``(ns, id)`` removes all of them at once):
   is within ``CONVEX_TOL`` of its own is convex and kept exactly (its hull); a flat
   component (a polygon of a surface mesh) becomes a thin wall (:func:`.seams.wall_polyhedron`);
   a non-convex component becomes its hull, with a warning;
-- ``auto`` (default): like ``components``, but each non-convex WATERTIGHT component is
-  decomposed into convex pieces by CoACD (``coacd``), tuned for planning (coarse: the
-  pieces are made conservative and verified anyway); an open, non-flat component is
-  split into its planar facets (walls) when each is a convex polygon — a surface mesh —
-  and otherwise (a triangle soup) falls back to its hull with a warning naming the
-  obstacle.
+- ``auto`` (default): like ``components``, but each non-convex closed component is cut
+  into convex pieces: exactly at its own notch planes when it has flat faces (a CAD solid,
+  :mod:`.notches`), else CoACD's parts clipped to it. A curved open surface with small
+  holes (a scan) is read as the solid it bounds; any other open or flat component (a
+  building's walls, a triangle soup) becomes thin walls, one per planar facet
+  (:mod:`.walls`), never a silent hull.
 
-CONSERVATIVE pieces: CoACD's parts approximate the solid; each mesh triangle is given
-to the part that covers it best and that part is replaced by the hull of its own
-vertices and those triangles' vertices. Every triangle of the surface then lies in one
-piece, so the union of the pieces contains the surface (and the solid bounded by it,
-as far as it is reachable from outside).
+CONSERVATIVE pieces: the union of the pieces contains the surface. The surface that a
+solid's clipped parts miss gets thin walls, so no piece grows over free space (a big CAD
+triangle's hull would fill a bay). A scan is noisy at the scale of its triangles: there a
+missed triangle whose corners lie within ``SCAN_ABSORB`` x the size beyond the nearest
+part is taken into that part (the hull of both; the part grows by at most that along its
+facet normals), and only the triangles beyond it get walls (a wall a triangle made a
+5k-triangle scan 4 000 walls).
 
 Decomposition is slow (seconds), so pieces are cached on disk (``mesh.cache_dir``,
 default ``platformdirs.user_cache_dir('pathcoord_ros')/meshes``) under the SHA-256 of the
@@ -82,6 +84,12 @@ MAX_WALLS = 8192
 SCAN_HOLE = 0.02
 #: A surface triangle is covered by a piece when its corners are within this x the size.
 COVER_TOL = 1e-7
+#: A scan's triangle that no part covers is taken into the nearest part when its corners
+#: lie within this x the size beyond the part's facets (CoACD's own concavity threshold):
+#: the scan of data/scenes/meshes, 5114 triangles, 4793 missed by up to 1.5 % of its size
+#: (8 cm; the parts come from a simplified mesh), all taken into its 45 parts, which then
+#: reach about 1.4 cm beyond the surface, against 4211 walls before.
+SCAN_ABSORB = 0.02
 
 
 @dataclass(frozen=True)
@@ -163,7 +171,8 @@ def mesh_key(vertices: np.ndarray, faces: np.ndarray, mode: str, max_facets: int
     h.update(memoryview(np.ascontiguousarray(faces, dtype=np.int64)).cast("B"))
     settings = {"v": _CACHE_VERSION, "mode": mode, "max_facets": max_facets, "coacd": COACD_SETTINGS,
                 "convex_tol": CONVEX_TOL, "flat_tol": FLAT_TOL, "coacd_faces": [COACD_MIN_FACES, COACD_MAX_FACES],
-                "max_walls": MAX_WALLS, "scan_hole": SCAN_HOLE, "cover_tol": COVER_TOL}
+                "max_walls": MAX_WALLS, "scan_hole": SCAN_HOLE, "cover_tol": COVER_TOL,
+                "scan_absorb": SCAN_ABSORB}
     h.update(json.dumps(settings, sort_keys=True).encode())
     return h.hexdigest()
 
@@ -277,7 +286,7 @@ def _decompose(v: np.ndarray, f: np.ndarray, name: str, mode: str, max_facets: i
                 c = _trimesh(*_closed_holes(np.asarray(c.vertices), np.asarray(c.faces)), process=False)
                 warnings.append(f"obstacle {name!r}: a curved open surface with small holes (a scan) is "
                                 f"read as the solid it bounds (its holes closed)")
-            got, ws, w = _solid(c, name, mode, max_facets, watch)
+            got, ws, w = _solid(c, name, mode, max_facets, watch, scan=kind == "scan")
             pieces.extend(got)
             warnings.extend(w)
         pieces.extend(ws)
@@ -467,9 +476,11 @@ def _closed_holes(v: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     return v, np.vstack([f, np.asarray(caps, dtype=np.int64).reshape(-1, 3)])
 
 
-def _solid(c: Any, name: str, mode: str, max_facets: int | None,
-           watch: Watch) -> tuple[list[ConvexPolyhedron], list[ConvexPolyhedron], list[str]]:
-    """A closed component: (convex pieces, thin walls over the surface they miss, warnings)."""
+def _solid(c: Any, name: str, mode: str, max_facets: int | None, watch: Watch,
+           scan: bool = False) -> tuple[list[ConvexPolyhedron], list[ConvexPolyhedron], list[str]]:
+    """A closed component: (convex pieces, thin walls over the surface they miss, warnings).
+    ``scan``: a scan's closed surface (missed triangles near a part are taken into it,
+    :func:`_absorbed`)."""
     c = _oriented(c)
     pts = np.asarray(c.vertices)
     vol = abs(float(c.volume))
@@ -505,8 +516,40 @@ def _solid(c: Any, name: str, mode: str, max_facets: int | None,
             pieces.append(ConvexPolyhedron.from_points(pv, name, max_facets=max_facets))
         except ShapeError:
             continue                                      # a sliver: the walls below cover it
+    if scan and pieces:
+        watch.check("taking the scan's missed triangles into the nearest parts")
+        pieces, w = _absorbed(v, f, pieces, name, max_facets)
+        warnings.extend(w)
     watch.check("covering the surface the pieces miss with walls")
     return pieces, _uncovered_walls(v, f, pieces, name), warnings
+
+
+def _absorbed(v: np.ndarray, f: np.ndarray, pieces: list[ConvexPolyhedron], name: str,
+              max_facets: int | None) -> tuple[list[ConvexPolyhedron], list[str]]:
+    """A scan's pieces with the surface triangles they miss taken in: each triangle whose
+    corners lie within ``SCAN_ABSORB`` x the size beyond the facets of some piece goes to
+    the piece it is nearest to (the least such reach), which becomes the hull of its
+    vertices and those corners. The new hull lies within the old piece's facets pushed out
+    by the reach (a convex set containing both), so a piece grows by at most
+    ``SCAN_ABSORB`` x the size; the triangles beyond it are left to the walls. Returns the
+    pieces and a warning that says how many triangles were taken in and the largest reach."""
+    size = float(np.linalg.norm(v.max(axis=0) - v.min(axis=0)))
+    reach = np.full(len(f), np.inf)
+    best = np.zeros(len(f), dtype=np.int64)
+    for i, p in enumerate(pieces):
+        r = p.signed_distance_lower_bound(v)[f].max(axis=1)
+        closer = r < reach
+        reach[closer] = r[closer]
+        best[closer] = i
+    take = (reach > COVER_TOL * size) & (reach <= SCAN_ABSORB * size)
+    if not take.any():
+        return pieces, []
+    out = list(pieces)
+    for i in np.unique(best[take]):
+        pts = np.vstack([pieces[i].vertices, v[f[take & (best == i)]].reshape(-1, 3)])
+        out[i] = ConvexPolyhedron.from_points(pts, name, max_facets=max_facets)
+    return out, [f"obstacle {name!r}: {int(take.sum())} triangles of the scan that its convex parts missed "
+                 f"(by up to {float(reach[take].max()):.3g} m) were taken into the nearest part"]
 
 
 def _uncovered_walls(v: np.ndarray, f: np.ndarray, pieces: list[ConvexPolyhedron],

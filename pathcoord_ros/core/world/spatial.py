@@ -27,12 +27,16 @@ metres), the definition :class:`.world.World` documents.
 
 from __future__ import annotations
 
+from itertools import chain
+
 import numpy as np
 from numba import njit
 from scipy.spatial import cKDTree
 
 _LEAF = 4          # obstacles per leaf of the tree
 STACK = 128       # traversal stack depth (the tree's depth is about log2(n / _LEAF) + 1)
+#: Size classes of :func:`overlapping_boxes` (factor 2 each; the smallest boxes share the last).
+_SIZE_CLASSES = 12
 
 
 @njit(cache=True, nogil=True)
@@ -257,6 +261,32 @@ def segments_all_blocks(P, Q, fn, fo, fstart, alo, ahi, tlo, thi, child, tstart,
                             tol, margin, stack, True, out[i])
 
 
+@njit(cache=True, nogil=True)
+def pair_intervals(P, D, ie, jo, fn, fo, fstart, shrink, lo_out, hi_out):
+    """For each pair ``k``: the parameter interval ``[lo, hi]`` of the segment
+    ``P[ie[k]] + s D[ie[k]]``, ``s`` in [0, 1], inside obstacle ``jo[k]`` shrunk by
+    ``shrink`` (``n_f . x < b_f - shrink`` for every facet f; empty when hi <= lo). Stops at
+    the facet that empties it, so a segment outside costs a few facets, not all."""
+    for k in range(ie.shape[0]):
+        e = ie[k]
+        j = jo[k]
+        lo = 0.0
+        hi = 1.0
+        for f in range(fstart[j], fstart[j + 1]):
+            num = (fo[f] - shrink) - (P[e, 0] * fn[f, 0] + P[e, 1] * fn[f, 1] + P[e, 2] * fn[f, 2])
+            den = D[e, 0] * fn[f, 0] + D[e, 1] * fn[f, 1] + D[e, 2] * fn[f, 2]
+            if den > 0:
+                hi = min(hi, num / den)
+            elif den < 0:
+                lo = max(lo, num / den)
+            elif num <= 0:
+                lo = np.inf
+            if lo >= hi:
+                break
+        lo_out[k] = lo
+        hi_out[k] = hi
+
+
 def overlapping_boxes(lo_a: np.ndarray, hi_a: np.ndarray, lo_b: np.ndarray, hi_b: np.ndarray,
                       pad: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """Index pairs ``(i, j)`` of boxes ``[lo_a[i], hi_a[i]]`` and ``[lo_b[j], hi_b[j]]`` that
@@ -266,7 +296,10 @@ def overlapping_boxes(lo_a: np.ndarray, hi_a: np.ndarray, lo_b: np.ndarray, hi_b
     Two overlapping boxes have centres no farther apart than the sum of their half
     diagonals, so a KD-tree over A's centres, asked for the ball of radius
     ``r_b + max r_a`` around each of B's centres, gives a superset; the exact box test
-    follows."""
+    follows. A's boxes are taken in size classes (half diagonals within a factor
+    ``2`` of each other, one tree each), so that one long box in A (a wall's edge) does not
+    widen every ball: with one tree, a grown scan's 918 k edges against its 4 256 pieces
+    gave billions of candidates and exhausted memory."""
     lo_a, hi_a = np.asarray(lo_a, float).reshape(-1, 3), np.asarray(hi_a, float).reshape(-1, 3)
     lo_b, hi_b = np.asarray(lo_b, float).reshape(-1, 3), np.asarray(hi_b, float).reshape(-1, 3)
     if not len(lo_a) or not len(lo_b):
@@ -274,9 +307,23 @@ def overlapping_boxes(lo_a: np.ndarray, hi_a: np.ndarray, lo_b: np.ndarray, hi_b
     ca, cb = (lo_a + hi_a) / 2, (lo_b + hi_b) / 2
     ra = np.linalg.norm(hi_a - lo_a, axis=1) / 2
     rb = np.linalg.norm(hi_b - lo_b, axis=1) / 2
-    lists = cKDTree(ca).query_ball_point(cb, rb + ra.max() + 2 * pad + 1e-12 * (1 + np.abs(cb).max()))
-    lens = np.fromiter((len(x) for x in lists), dtype=np.int64, count=len(lists))
-    jb = np.repeat(np.arange(len(lo_b)), lens)
-    ia = np.fromiter((k for x in lists for k in sorted(x)), dtype=np.int64, count=int(lens.sum()))
-    ok = np.all(lo_a[ia] <= hi_b[jb] + pad, axis=1) & np.all(hi_a[ia] >= lo_b[jb] - pad, axis=1)
-    return ia[ok], jb[ok]
+    slack = 2 * pad + 1e-12 * (1 + np.abs(cb).max())
+    top = float(ra.max())
+    # class k holds the boxes with top / 2^(k+1) < r_a <= top / 2^k; the smallest ones share
+    # the last class (their balls are then at most r_b + top / 2^_SIZE_CLASSES wide)
+    with np.errstate(divide="ignore"):
+        k = np.floor(np.log2(top / np.maximum(ra, 1e-300))) if top > 0 else np.zeros(len(ra))
+    k = np.clip(np.nan_to_num(k, nan=0.0), 0, _SIZE_CLASSES).astype(np.int64)
+    got_a, got_b = [], []
+    for c in np.unique(k):
+        sel = np.flatnonzero(k == c)
+        lists = cKDTree(ca[sel]).query_ball_point(cb, rb + ra[sel].max() + slack)
+        lens = np.fromiter((len(x) for x in lists), dtype=np.int64, count=len(lists))
+        jb = np.repeat(np.arange(len(lo_b)), lens)
+        ia = sel[np.fromiter(chain.from_iterable(lists), dtype=np.int64, count=int(lens.sum()))]
+        ok = np.all(lo_a[ia] <= hi_b[jb] + pad, axis=1) & np.all(hi_a[ia] >= lo_b[jb] - pad, axis=1)
+        got_a.append(ia[ok])
+        got_b.append(jb[ok])
+    ia, jb = np.concatenate(got_a), np.concatenate(got_b)
+    order = np.lexsort((ia, jb))
+    return ia[order], jb[order]

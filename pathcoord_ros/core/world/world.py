@@ -207,33 +207,31 @@ class World:
 
     def _edge_cuts(self, d: np.ndarray) -> dict[int, list[tuple[float, float]]]:
         """Per edge (directions ``d``), the parameter intervals of its parts inside another
-        obstacle (box candidates from a KD-tree above ``_TREE_MIN`` obstacles)."""
+        obstacle: the (edge, obstacle) pairs whose boxes overlap (a KD-tree above
+        ``_TREE_MIN`` obstacles), each cut by the compiled :func:`.spatial.pair_intervals`.
+        (A grown scan of 45 pieces of up to 1 633 facets and 16 k edges: 14.4 s with one
+        numpy (edges x facets) block per obstacle, most of the world's build.)"""
         E = len(self.edge_a)
         emin = np.minimum(self.edge_a, self.edge_b)
         emax = np.maximum(self.edge_a, self.edge_b)
-        cuts: dict[int, list[tuple[float, float]]] = {}
         t = self.tol
         if self.n_obstacles > _TREE_MIN:
             ie, jo = spatial.overlapping_boxes(emin, emax, self.aabb_min, self.aabb_max)
-            splits = np.searchsorted(jo, np.arange(self.n_obstacles + 1))
-        for j in range(self.n_obstacles):
-            if self.n_obstacles > _TREE_MIN:
-                idx = ie[splits[j]:splits[j + 1]]
-            else:
-                idx = np.arange(E)
-            if not len(idx):
-                continue
-            hit = np.all(emin[idx] < self.aabb_max[j] - t, axis=1) & np.all(emax[idx] > self.aabb_min[j] + t, axis=1)
-            hit &= self.edge_owner[idx] != j
-            idx = idx[hit]
-            if not len(idx):
-                continue
-            lo, hi = self._interval(j, self.edge_a[idx], d[idx], self.tol)
-            ln = np.linalg.norm(d[idx], axis=1)
-            with np.errstate(invalid="ignore"):
-                inside = (hi > lo) & ((hi - lo) * ln > self.tol)
-            for e, a, b in zip(idx[inside], lo[inside], hi[inside]):
-                cuts.setdefault(int(e), []).append((float(a), float(b)))
+        else:
+            jo, ie = (x.ravel() for x in np.meshgrid(np.arange(self.n_obstacles), np.arange(E), indexing="ij"))
+        hit = np.all(emin[ie] < self.aabb_max[jo] - t, axis=1) & np.all(emax[ie] > self.aabb_min[jo] + t, axis=1)
+        hit &= self.edge_owner[ie] != jo
+        ie, jo = ie[hit], jo[hit]
+        lo = np.empty(len(ie))
+        hi = np.empty(len(ie))
+        spatial.pair_intervals(np.ascontiguousarray(self.edge_a), np.ascontiguousarray(d), ie, jo,
+                               np.ascontiguousarray(self.facet_normals), np.ascontiguousarray(self.facet_offsets),
+                               self.facet_start, self.tol, lo, hi)
+        ln = np.linalg.norm(d[ie], axis=1)
+        inside = (hi > lo) & ((hi - lo) * ln > self.tol)
+        cuts: dict[int, list[tuple[float, float]]] = {}
+        for e, a, b in zip(ie[inside].tolist(), lo[inside].tolist(), hi[inside].tolist()):
+            cuts.setdefault(e, []).append((a, b))
         return cuts
 
     def derive(self, name: str, make: Callable[[World], _T]) -> _T:
@@ -268,19 +266,28 @@ class World:
 
     def _interval(self, j: int, P: np.ndarray, D: np.ndarray, shrink: float) -> tuple[np.ndarray, np.ndarray]:
         """Parameter interval ``[s_lo, s_hi]`` of ``{s in [0, 1] : n_k . (P + s D) < b_k - shrink}``
-        for all facets k of obstacle j (empty when s_hi <= s_lo)."""
+        for all facets k of obstacle j (empty when s_hi <= s_lo); in row chunks, so that its
+        (rows x facets) temporaries stay within ``_CHUNK_BYTES`` (a grown scan piece of 1 633
+        facets against 100 k edges: 1.2 GiB each at once)."""
         f0, f1 = self.facet_start[j], self.facet_start[j + 1]
         N = self.facet_normals[f0:f1]
-        num = (self.facet_offsets[f0:f1] - shrink) - P @ N.T  # (m, k): need s * den < num
-        den = D @ N.T
-        with np.errstate(divide="ignore", invalid="ignore"):
-            ratio = num / den
-        # den > 0: upper bound s < ratio; den < 0: lower bound s > ratio;
-        # den == 0: all s if num > 0, none otherwise.
-        lo = np.where(den < 0, ratio, -np.inf)
-        lo[(den == 0) & (num <= 0)] = np.inf
-        hi = np.where(den > 0, ratio, np.inf)
-        return np.maximum(lo.max(axis=1), 0.0), np.minimum(hi.min(axis=1), 1.0)
+        b = self.facet_offsets[f0:f1] - shrink
+        lo_out = np.empty(len(P))
+        hi_out = np.empty(len(P))
+        step = self._chunk(len(N))
+        for a in range(0, len(P), step):
+            num = b - P[a:a + step] @ N.T  # (m, k): need s * den < num
+            den = D[a:a + step] @ N.T
+            with np.errstate(divide="ignore", invalid="ignore"):
+                ratio = num / den
+            # den > 0: upper bound s < ratio; den < 0: lower bound s > ratio;
+            # den == 0: all s if num > 0, none otherwise.
+            lo = np.where(den < 0, ratio, -np.inf)
+            lo[(den == 0) & (num <= 0)] = np.inf
+            hi = np.where(den > 0, ratio, np.inf)
+            lo_out[a:a + step] = np.maximum(lo.max(axis=1), 0.0)
+            hi_out[a:a + step] = np.minimum(hi.min(axis=1), 1.0)
+        return lo_out, hi_out
 
     @staticmethod
     def _as_segments(P: Any, Q: Any) -> tuple[np.ndarray, np.ndarray]:
