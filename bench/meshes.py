@@ -119,9 +119,12 @@ def _before_tree(tmp: str) -> str:
     return tmp
 
 
-def buildings(names: Sequence[str] = BUILDINGS, timeout: float = 1800) -> list[dict[str, Any]]:
+def buildings(names: Sequence[str] = BUILDINGS, timeout: float = 1800,
+              before_timeout: float = 600) -> list[dict[str, Any]]:
     """Each building scene in a fresh process of today's tree (``BEFORE``) and of this one,
-    alternated; with the pair lengths against the exact parts' references where they exist."""
+    alternated; with the pair lengths against the exact parts' references where they exist.
+    The old tree's runs stop after ``before_timeout`` (its building, scan and 200k-triangle
+    rack did not finish in 9-19 min: the table says it timed out)."""
     from bench.common import run_child_script
 
     sys.path.insert(0, str(ROOT / "test"))
@@ -136,7 +139,8 @@ def buildings(names: Sequence[str] = BUILDINGS, timeout: float = 1800) -> list[d
             row: dict[str, Any] = {"scene": name}
             for label, root in (("before", before), ("after", str(ROOT))):
                 log(f"meshes: {name}, {label}")
-                row[label] = run_child_script(_BUILDING_CHILD, root, {"scene": scene}, timeout)
+                row[label] = run_child_script(_BUILDING_CHILD, root, {"scene": scene},
+                                              before_timeout if label == "before" else timeout)
             ref = MESH_SCENES / f"{name.split('_')[0]}_parts.ref.json"
             if ref.is_file() and "lengths" in row["after"]:
                 import json
