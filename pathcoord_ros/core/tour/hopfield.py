@@ -39,6 +39,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from scipy.special import expit
 
 from ..base.config import Config
@@ -200,6 +201,58 @@ def is_permutation_matrix(V: np.ndarray) -> np.ndarray:
     return bool(ok[0]) if single else ok
 
 
+#: Euler steps per compiled call of :func:`hopfield_run` (the stop condition between calls).
+_CHUNK = 25
+
+
+@njit(cache=True, nogil=True)
+def _euler_steps(u, V, D, A, B, C, Dw, n, u0, tau, dt, tol, active, converged, nsteps):
+    """Up to ``nsteps`` Euler steps of the batch (``u``, ``V``: (R, m, m), in place) of the
+    network :func:`hopfield_gradient` describes, each active restart until no output moves
+    more than ``tol`` in a step (then marked ``converged``, no longer ``active``). Returns the
+    steps taken (fewer once every restart has converged). The same step as the numpy
+    recording loop, without its per-step array overhead (8 goals: 0.17 ms a step there)."""
+    R, m, _ = u.shape
+    rows = np.empty(m)
+    cols = np.empty(m)
+    for s in range(nsteps):
+        left = 0
+        for r in range(R):
+            if not active[r]:
+                continue
+            Vr = V[r]
+            DV = np.dot(D, Vr)                  # DV[x, i] = sum_y d_xy V[y, i]
+            tot = 0.0
+            for x in range(m):
+                rows[x] = 0.0
+            for i in range(m):
+                cols[i] = 0.0
+            for x in range(m):
+                for i in range(m):
+                    rows[x] += Vr[x, i]
+                    cols[i] += Vr[x, i]
+                    tot += Vr[x, i]
+            moved = 0.0
+            for x in range(m):
+                for i in range(m):
+                    v = Vr[x, i]
+                    g = (A * (rows[x] - v) + B * (cols[i] - v) + C * (tot - n)
+                         + Dw * (DV[x, (i + 1) % m] + DV[x, (i - 1) % m]))
+                    ui = u[r, x, i] + dt * (-u[r, x, i] / tau - g)
+                    u[r, x, i] = ui
+                    vn = 1.0 / (1.0 + np.exp(-2.0 * ui / u0))
+                    moved = max(moved, abs(vn - v))
+                    Vr[x, i] = vn
+            if moved < tol:
+                active[r] = False
+                converged[r] = True
+            else:
+                left += 1
+        if left == 0:
+            return s + 1
+    return nsteps
+
+
 def hopfield_run(D: np.ndarray, *, A: float = 50.0, B: float = 50.0, C: float = 20.0,
                  Dw: float = 50.0, u0: float = 0.02, n: float = 15.0, tau: float = 1.0,
                  dt: float = 1e-5, steps: int = 1000, restarts: int = 8, seed: int = 0,
@@ -231,15 +284,24 @@ def hopfield_run(D: np.ndarray, *, A: float = 50.0, B: float = 50.0, C: float = 
     l_trace: list[np.ndarray] = []
     taken = 0
     deadline_hit = False
+    if not record_energy:
+        # compiled, in chunks of _CHUNK steps with the stop condition checked between them
+        Dc = np.ascontiguousarray(D)
+        while taken < steps and active.any():
+            if stop.should_stop():
+                deadline_hit = True
+                break
+            taken += _euler_steps(u, V, Dc, A, B, C, Dw, n, u0, tau, dt, tol, active, converged,
+                                  min(_CHUNK, steps - taken))
+        steps = 0                                # the numpy loop below is the recording one
     for step in range(steps):
         if stop.should_stop():  # every step: m^3 work each
             deadline_hit = True
             break
         field = _neighbour_field(V, D)
-        if record_energy:
-            e = _energy_from_field(V, field, A, B, C, Dw, n)
-            e_trace.append(e)
-            l_trace.append(e + _integral_term(u, u0) / tau)
+        e = _energy_from_field(V, field, A, B, C, Dw, n)
+        e_trace.append(e)
+        l_trace.append(e + _integral_term(u, u0) / tau)
         grad = _grad(V, D, A, B, C, Dw, n, field)
         du = dt * (-u / tau - grad)
         du[~active] = 0.0
