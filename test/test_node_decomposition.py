@@ -90,6 +90,31 @@ def test_conversion_defers_a_mesh_that_no_cache_holds(tmp_path):
     assert conv.apply_pending(pending, [conv.ObstacleUpdate("deleteall")]) == {}
 
 
+def test_a_small_convex_mesh_is_decomposed_at_once_not_left_pending(tmp_path):
+    """A 32-triangle cylinder (the soak's periodic mesh) is one small convex solid: the
+    deferring conversion takes its hull in this thread, so the obstacle set is never
+    pending for it; the rack (a non-convex solid) still goes to a worker, and so does a
+    convex mesh with its bottom missing (open: walls)."""
+    import trimesh
+
+    opts = {"mesh.cache_dir": str(tmp_path)}
+    cyl = trimesh.creation.cylinder(radius=0.5, height=1.0, sections=8)
+    path = tmp_path / "cylinder.stl"
+    cyl.export(path)
+    (u,), _ = conv.markers_to_updates(MarkerArray(markers=[rack_marker(path)]), FRAME, conv.MeshCache(), opts,
+                                      defer=True)
+    assert u.action == "add" and len(u.pieces) == 1 and u.pieces[0].contains([0.0, 0.0, 0.0])
+    (r,), _ = conv.markers_to_updates(MarkerArray(markers=[rack_marker()]), FRAME, conv.MeshCache(), opts,
+                                      defer=True)
+    assert r.action == "pending"
+    bottom = np.asarray(cyl.triangles_center)[:, 2] < -0.49
+    open_path = tmp_path / "open.stl"
+    trimesh.Trimesh(cyl.vertices, cyl.faces[~bottom]).export(open_path)
+    (o,), _ = conv.markers_to_updates(MarkerArray(markers=[rack_marker(open_path)]), FRAME, conv.MeshCache(), opts,
+                                      defer=True)
+    assert o.action == "pending"
+
+
 def test_compute_tour_waits_for_the_decomposition_with_feedback_then_plans_around_the_mesh(
         ros_factory, tmp_path, monkeypatch):
     ros, gate = _start(ros_factory, tmp_path, monkeypatch)

@@ -492,7 +492,7 @@ def _marker_pieces(m: Marker, frame_id: str, mesh_options: Mapping[str, Any] | N
         return [poly], w, None, None
     request, local = mesh_request(m, frame_id, opts, mesh_cache)
     if local is None:
-        if defer:
+        if defer and not one_small_convex_solid(request.vertices, request.faces):
             return [], [], None, request
         try:
             local = decompose(request.vertices, request.faces, _MESH_PLACEHOLDER, mode=request.mode,
@@ -503,6 +503,29 @@ def _marker_pieces(m: Marker, frame_id: str, mesh_options: Mapping[str, Any] | N
             mesh_cache.store(request.memo_key, local)
     mp = request.posed(local)
     return list(mp.pieces), list(mp.warnings), mp, None
+
+
+#: A mesh marker of at most this many triangles that is one closed convex solid is
+#: decomposed in the obstacles callback (its hull: milliseconds) instead of a worker
+#: process, whose start-up (seconds on a loaded machine) would leave the obstacle set
+#: pending meanwhile: the soak's 32-triangle cylinder made 2 of 1 000 plans answer
+#: STALE_OBSTACLES at load 5-7.
+INLINE_MAX_TRIANGLES = 5000
+
+
+def one_small_convex_solid(vertices: np.ndarray, faces: np.ndarray) -> bool:
+    """Whether a mesh is decomposed in the caller's thread by a deferring conversion: at
+    most ``INLINE_MAX_TRIANGLES`` triangles forming one closed convex solid (vertices
+    merged). Anything else (a CoACD or notch-cutting decomposition, walls) is deferred."""
+    if len(faces) > INLINE_MAX_TRIANGLES or len(faces) < 4:
+        return False
+    try:
+        import trimesh
+
+        t = trimesh.Trimesh(np.asarray(vertices, float), np.asarray(faces), process=True)
+        return bool(t.is_watertight and t.body_count == 1 and t.is_convex)
+    except Exception:  # noqa: BLE001 - anything odd: the worker decides, with its errors
+        return False
 
 
 def mesh_request(m: Marker, frame_id: str, mesh_options: Mapping[str, Any],
