@@ -56,6 +56,15 @@ OBJECTIVES = ("makespan", "total")
 FLEET_NEIGHBOURS = 12
 """Neighbour-list length of the fleet moves."""
 
+RUIN_TARGET = 0.5
+"""Makespan: the share of ruins that begin at a goal of the longest route."""
+
+ANNEAL_START = 0.04
+"""The ruin-and-recreate's starting temperature, a fraction of the first objective."""
+
+MAKESPAN_TOTAL_WEIGHT = 0.3
+"""Makespan: the acceptance scores max + this / k x the total (k robots)."""
+
 
 @dataclass
 class FleetResult:
@@ -295,19 +304,31 @@ def _neighbours(W: np.ndarray, S: list[int], goals: list[int]) -> np.ndarray:
 
 def _ruin_recreate(fl: _Fleet, nb: np.ndarray, obj: int, eps: float, iters: int, stall: int,
                    stop: Termination, seed: int) -> tuple[int, bool]:
-    """Ruin-and-recreate steps in batches between deadline checks (~50 ms each)."""
+    """Ruin-and-recreate steps (``fleet_ils``) in batches between deadline checks (~50 ms
+    each), under a simulated-annealing temperature that falls linearly from
+    ``ANNEAL_START`` x the objective to 0 over the budget (the deadline's time, else the
+    step budget), so that the search ends as a descent from the best region it found."""
     rng = np.random.default_rng(seed)
     best = (fl.R.copy(), fl.cnt.copy())
+    current = (fl.R.copy(), fl.cnt.copy())
+    s = _score(list(fl.L), "makespan" if obj == 0 else "total")
+    fstate = np.array([s[0], s[1], s[0], s[1]])
     istate = np.zeros(3, dtype=np.int64)
     max_ruin = int(min(12, max(2, len(fl.goals) // max(2, len(fl.S)))))
+    weight = MAKESPAN_TOTAL_WEIGHT / len(fl.S) if obj == 0 else 0.0
+    t0_temp = ANNEAL_START * s[0]
+    t_start = time.monotonic()
+    span = None if stop.deadline is None else max(stop.deadline - t_start, 1e-9)
     batch = 16
     while istate[1] < iters and not istate[2]:
         if stop.should_stop():
             break
+        frac = (time.monotonic() - t_start) / span if span is not None else istate[1] / iters
+        temp = t0_temp * max(0.0, 1.0 - frac)
         t0 = time.perf_counter()
         fleet_ils(fl.W, fl.R, fl.S, fl.cnt, fl.L, fl.cum, fl.rt, fl.ps, nb, fl.goals, fl.closed,
-                  obj, eps, best, istate, int(min(batch, iters - istate[1])), stall, max_ruin,
-                  rng)
+                  obj, eps, best, current, fstate, istate, int(min(batch, iters - istate[1])),
+                  stall, max_ruin, RUIN_TARGET, temp, weight, rng)
         dt = time.perf_counter() - t0
         batch = min(batch * 2, 1 << 14) if dt < 0.02 else (max(1, batch // 2) if dt > 0.1 else batch)
     fl.R[:] = best[0]

@@ -494,17 +494,75 @@ def _insert_best(D, R, S, cnt, L, cum, rt, ps, x, closed, obj):
 
 
 @njit(cache=True)
-def fleet_ils(D, R, S, cnt, L, cum, rt, ps, nb, goals, closed, obj, eps, best, istate,
-              iters, stall, max_ruin, rng):
-    """Up to ``iters`` ruin-and-recreate steps from the current solution, which equals the
-    best one (``best`` = (R, cnt) copies kept by the caller): remove a random goal and up
-    to ``max_ruin`` - 1 of its nearest goals, insert them back one by one in random order
-    where the objective grows least, improve the changed routes (inside, then the
-    inter-route moves from the reinserted goals), keep the result when it is no worse
-    than the best, else restore the best. ``istate`` = [steps since the last improvement,
-    steps done, stopped] carries over between calls (stopped after ``stall`` steps
-    without improvement). Returns the steps done in this call."""
+def _ruin_seed(R, cnt, L, goals, obj, target, rng):
+    """The first goal a ruin removes: for the makespan, with probability ``target`` a goal
+    of the longest route (the moves that shorten it are the only ones that lower the
+    objective), else any goal."""
+    if obj == 0 and rng.random() < target:
+        A = 0
+        for r in range(L.shape[0]):
+            if L[r] > L[A]:
+                A = r
+        if cnt[A] > 0:
+            return R[A, rng.integers(0, cnt[A])]
+    return goals[rng.integers(0, goals.shape[0])]
+
+
+@njit(cache=True)
+def _ruin_recreate_step(D, R, S, cnt, L, cum, rt, ps, nb, goals, closed, obj, eps, max_ruin,
+                        target, out, touched, buf, sega, segb, rng):
+    """One ruin-and-recreate step on the working solution: a seed goal and up to
+    ``max_ruin`` - 1 of its nearest goals removed, inserted back one by one in random
+    order where the objective grows least, the changed routes improved inside, then the
+    inter-route moves from the reinserted goals."""
+    k = S.shape[0]
+    x = _ruin_seed(R, cnt, L, goals, obj, target, rng)
+    q = rng.integers(2, max_ruin + 1)
+    no = 0
+    out[no] = x
+    no += 1
+    for idx in range(nb.shape[1]):
+        if no >= q:
+            break
+        y = nb[x, idx]
+        if y >= 0 and rt[y] >= 0:
+            out[no] = y
+            no += 1
+    touched[:] = False
+    for t in range(no):
+        touched[_remove(D, R, S, cnt, L, cum, rt, ps, out[t], closed)] = True
+    for t in range(no - 1, 0, -1):  # random order
+        u = rng.integers(0, t + 1)
+        tmp = out[t]
+        out[t] = out[u]
+        out[u] = tmp
+    for t in range(no):
+        touched[_insert_best(D, R, S, cnt, L, cum, rt, ps, out[t], closed, obj)] = True
+    for r in range(k):
+        if touched[r]:
+            _route_opt(D, R, S, cnt, L, cum, rt, ps, r, closed, eps, buf, sega)
+    for t in range(no):
+        while _improve_at(D, R, S, cnt, L, cum, rt, ps, nb, closed, obj, eps, out[t], buf,
+                          sega, segb):
+            pass
+
+
+@njit(cache=True)
+def fleet_ils(D, R, S, cnt, L, cum, rt, ps, nb, goals, closed, obj, eps, best, current,
+              fstate, istate, iters, stall, max_ruin, target, temp, weight, rng):
+    """Up to ``iters`` ruin-and-recreate steps (``_ruin_recreate_step``) from the working
+    solution, which equals the current one (``current`` = (R, cnt) copies; ``best`` the
+    best one's; both kept by the caller). A step's result becomes the current solution
+    when its score f = primary + ``weight`` x secondary is no worse than the current's, or
+    with the simulated-annealing probability exp(-(increase) / ``temp``) (``temp`` = 0:
+    never); else the working solution returns to the current one. So the makespan search
+    can walk through solutions whose total (or, briefly, whose makespan) is larger to reach
+    a lower makespan. The best solution (lexicographic: primary, then secondary) is kept
+    apart. ``fstate`` = [current primary, current secondary, best primary, best secondary];
+    ``istate`` = [steps since the best improved, steps done, stopped] carry over between
+    calls (stopped after ``stall`` steps without improvement). Returns the steps done."""
     bR, bcnt = best
+    cR, ccnt = current
     n = goals.shape[0]
     k = S.shape[0]
     buf = np.empty(n + 8, np.int64)
@@ -512,41 +570,13 @@ def fleet_ils(D, R, S, cnt, L, cum, rt, ps, nb, goals, closed, obj, eps, best, i
     segb = np.empty(n + 8, np.int64)
     out = np.empty(max_ruin, np.int64)
     touched = np.zeros(k, np.bool_)
-    b1, b2 = _score(L, obj)
+    c1, c2, b1, b2 = fstate[0], fstate[1], fstate[2], fstate[3]
     since = istate[0]
     done = 0
-    K = nb.shape[1]
     while done < iters:
         done += 1
-        x = goals[rng.integers(0, n)]
-        q = rng.integers(2, max_ruin + 1)
-        no = 0
-        out[no] = x
-        no += 1
-        for idx in range(K):
-            if no >= q:
-                break
-            y = nb[x, idx]
-            if y >= 0 and rt[y] >= 0:
-                out[no] = y
-                no += 1
-        touched[:] = False
-        for t in range(no):
-            touched[_remove(D, R, S, cnt, L, cum, rt, ps, out[t], closed)] = True
-        for t in range(no - 1, 0, -1):  # random order
-            u = rng.integers(0, t + 1)
-            tmp = out[t]
-            out[t] = out[u]
-            out[u] = tmp
-        for t in range(no):
-            touched[_insert_best(D, R, S, cnt, L, cum, rt, ps, out[t], closed, obj)] = True
-        for r in range(k):
-            if touched[r]:
-                _route_opt(D, R, S, cnt, L, cum, rt, ps, r, closed, eps, buf, sega)
-        for t in range(no):
-            while _improve_at(D, R, S, cnt, L, cum, rt, ps, nb, closed, obj, eps, out[t], buf,
-                              sega, segb):
-                pass
+        _ruin_recreate_step(D, R, S, cnt, L, cum, rt, ps, nb, goals, closed, obj, eps,
+                            max_ruin, target, out, touched, buf, sega, segb, rng)
         s1, s2 = _score(L, obj)
         if s1 < b1 - eps or (s1 <= b1 + eps and s2 < b2 - eps):
             since = 0
@@ -554,18 +584,25 @@ def fleet_ils(D, R, S, cnt, L, cum, rt, ps, nb, goals, closed, obj, eps, best, i
             b2 = s2
             bR[:] = R
             bcnt[:] = cnt
-        elif s1 <= b1 + eps and s2 <= b2 + eps:
-            since += 1
-            bR[:] = R
-            bcnt[:] = cnt
         else:
             since += 1
-            R[:] = bR
-            cnt[:] = bcnt
+        delta = (s1 + weight * s2) - (c1 + weight * c2)
+        if delta <= eps or (temp > 0.0 and rng.random() < np.exp(-delta / temp)):
+            c1 = s1
+            c2 = s2
+            cR[:] = R
+            ccnt[:] = cnt
+        else:
+            R[:] = cR
+            cnt[:] = ccnt
             set_routes(D, R, S, cnt, L, cum, rt, ps, closed)
         if since >= stall:
             istate[2] = 1
             break
+    fstate[0] = c1
+    fstate[1] = c2
+    fstate[2] = b1
+    fstate[3] = b2
     istate[0] = since
     istate[1] += done
     return done
@@ -591,5 +628,7 @@ def warm_up() -> None:
         for obj in (0, 1):
             set_routes(D, R, S, cnt, L, cum, rt, ps, closed)
             fleet_local_search(D, R, S, cnt, L, cum, rt, ps, nb, goals, closed, obj, 1e-9, 5)
+            sc = np.array([L.max(), L.sum(), L.max(), L.sum()])
             fleet_ils(D, R, S, cnt, L, cum, rt, ps, nb, goals, closed, obj, 1e-9,
-                      (R.copy(), cnt.copy()), np.zeros(3, np.int64), 5, 5, 3, rng)
+                      (R.copy(), cnt.copy()), (R.copy(), cnt.copy()), sc,
+                      np.zeros(3, np.int64), 5, 5, 3, 0.5, 0.01, 0.1, rng)
