@@ -59,7 +59,7 @@ FLEET_NEIGHBOURS = 12
 RUIN_TARGET = 0.5
 """Makespan: the share of ruins that begin at a goal of the longest route."""
 
-ANNEAL_START = 0.04
+ANNEAL_START = 0.08
 """The ruin-and-recreate's starting temperature, a fraction of the first objective."""
 
 MAKESPAN_TOTAL_WEIGHT = 0.3

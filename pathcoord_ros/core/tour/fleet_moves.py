@@ -145,34 +145,6 @@ def _ends(R, cnt, r, i, ln, rev):
 
 
 @njit(cache=True)
-def _exchange_gain(D, R, S, cnt, cum, closed, A, i, la, ra, B, j, lb, rb):
-    """(length change of A, of B) when R[A, i:i+la] (reversed if ra) takes the place of
-    R[B, j:j+lb] and the latter (reversed if rb) the place of the former: the four
-    boundary edges of each hole, and the segments' own lengths moving between routes."""
-    pa = _node(R, S, cnt, A, i - 1, closed)
-    na = _node(R, S, cnt, A, i + la, closed)
-    pb = _node(R, S, cnt, B, j - 1, closed)
-    nb = _node(R, S, cnt, B, j + lb, closed)
-    fa, ea = _ends(R, cnt, A, i, la, False)
-    fb, eb = _ends(R, cnt, B, j, lb, False)
-    if la > 0:
-        old_a = _dd(D, pa, fa) + _dd(D, ea, na)
-    else:
-        old_a = _dd(D, pa, na)
-    if lb > 0:
-        old_b = _dd(D, pb, fb) + _dd(D, eb, nb)
-    else:
-        old_b = _dd(D, pb, nb)
-    ia, ja = _ends(R, cnt, B, j, lb, rb)  # what A receives
-    ib, jb = _ends(R, cnt, A, i, la, ra)  # what B receives
-    new_a = _dd(D, pa, ia) + _dd(D, ja, na) if lb > 0 else _dd(D, pa, na)
-    new_b = _dd(D, pb, ib) + _dd(D, jb, nb) if la > 0 else _dd(D, pb, nb)
-    ina = cum[A, i + la - 1] - cum[A, i] if la > 0 else 0.0
-    inb = cum[B, j + lb - 1] - cum[B, j] if lb > 0 else 0.0
-    return new_a - old_a + inb - ina, new_b - old_b + ina - inb
-
-
-@njit(cache=True)
 def _splice(R, cnt, r, i, ln, src, s0, sl, srev, buf):
     """R[r] with R[r, i:i+ln] replaced by src[s0:s0+sl] (reversed if srev)."""
     n = cnt[r]
@@ -205,51 +177,115 @@ def _apply_exchange(D, R, S, cnt, L, cum, rt, ps, closed, A, i, la, ra, B, j, lb
 
 
 @njit(cache=True)
+def _others_max(L, A, B):
+    """The longest route other than A and B."""
+    mx = 0.0
+    for r in range(L.shape[0]):
+        if r != A and r != B and L[r] > mx:
+            mx = L[r]
+    return mx
+
+
+@njit(cache=True, inline="always")
+def _accept_pair(obj, LA, LB, la, lb, omax, old, eps):
+    """``_accept`` for two routes A, B given the longest other route ``omax`` and the
+    longest route ``old``: O(1) where the exchange loops evaluate many moves of one pair."""
+    d = la - LA + lb - LB
+    if obj == 1:
+        return d < -eps
+    new = max(max(la, lb), omax)
+    if new < old - eps:
+        return True
+    if new > old + eps:
+        return False
+    return d < -eps
+
+
+@njit(cache=True)
+def _exchange_pair(y, A, B, S):
+    """The route of node y for an exchange with a goal of route A: B, its route, when y is
+    a goal; when y is a start, the first other robot starting there; -1 for none."""
+    if y < 0:
+        return -1
+    if B >= 0:
+        return B
+    for r in range(S.shape[0]):
+        if S[r] == y and r != A:
+            return r
+    return -1
+
+
+@njit(cache=True)
 def _try_exchange(D, R, S, cnt, L, cum, rt, ps, closed, obj, eps, x, y, buf, sega, segb):
     """First improving segment exchange that puts goal x next to node y (a goal of another
-    route, or another robot's start). Applies it; returns True if one was made."""
+    route, or another robot's start). Applies it; returns True if one was made. The
+    quantities of each hole (its boundary edges, the segment's own length) are computed
+    once per segment, not once per pair of segments: the length change of A when
+    R[A, i:i+la] (reversed if ra) takes the place of R[B, j:j+lb] and the latter (reversed
+    if rb) the place of the former is its hole's two new boundary edges minus the old ones,
+    plus the segments' own lengths moving between the routes; the same for B."""
     A = rt[x]
     px = ps[x]
     if y < 0:
         return False
-    if rt[y] >= 0:
-        B = rt[y]
-        py = ps[y]
-    else:  # y is a start: which robot's (several may share a point: the first other one)
-        B = -1
-        for r in range(S.shape[0]):
-            if S[r] == y and r != A:
-                B = r
-                break
-        if B < 0:
-            return False
-        py = -1
-    if B == A:
+    py = ps[y] if rt[y] >= 0 else -1
+    B = _exchange_pair(y, A, rt[y], S)
+    if B < 0 or B == A:
         return False
     na_ = cnt[A]
     nb_ = cnt[B]
+    LA = L[A]
+    LB = L[B]
+    omax = _others_max(L, A, B)
+    old = max(max(LA, LB), omax)
     for la in range(1, 4):
         for side in range(2):  # x begins (0) or ends (1) its segment
             i = px if side == 0 else px - la + 1
             if i < 0 or i + la > na_:
                 continue
+            pa = _node(R, S, cnt, A, i - 1, closed)
+            na = _node(R, S, cnt, A, i + la, closed)
+            fa = R[A, i]
+            ea = R[A, i + la - 1]
+            old_a = _dd(D, pa, fa) + _dd(D, ea, na)
+            hole_a = _dd(D, pa, na)
+            ina = cum[A, i + la - 1] - cum[A, i]
             for after in range(2):  # the segment goes after y (0) or before y (1)
                 if after == 1 and py < 0:
                     continue
+                # x must touch y: after y the segment begins with x, before y it ends
+                ra = (side == 1) if after == 0 else (side == 0)
+                ib = ea if ra else fa  # what B receives, first and last
+                jb = fa if ra else ea
                 for lb in range(0, 4):
                     j = py + 1 if after == 0 else py - lb
                     if j < 0 or j + lb > nb_:
                         continue
-                    # x must touch y: after y the segment begins with x, before y it ends
-                    ra = (side == 1) if after == 0 else (side == 0)
+                    pb = _node(R, S, cnt, B, j - 1, closed)
+                    nb = _node(R, S, cnt, B, j + lb, closed)
+                    if lb > 0:
+                        fb = R[B, j]
+                        eb = R[B, j + lb - 1]
+                        old_b = _dd(D, pb, fb) + _dd(D, eb, nb)
+                        inb = cum[B, j + lb - 1] - cum[B, j]
+                    else:
+                        fb = -1
+                        eb = -1
+                        old_b = _dd(D, pb, nb)
+                        inb = 0.0
+                    db = _dd(D, pb, ib) + _dd(D, jb, nb) - old_b + ina - inb
+                    nlb = LB + db
                     for rb in range(2):
                         if lb <= 1 and rb == 1:
                             continue
-                        da, db = _exchange_gain(D, R, S, cnt, cum, closed, A, i, la, ra, B, j, lb,
-                                                rb == 1)
-                        nla = 0.0 if na_ - la + lb == 0 else L[A] + da
-                        nlb = 0.0 if nb_ - lb + la == 0 else L[B] + db
-                        if _accept(L, obj, A, nla, B, nlb, eps):
+                        if lb > 0:
+                            ia = eb if rb == 1 else fb
+                            ja = fb if rb == 1 else eb
+                            new_a = _dd(D, pa, ia) + _dd(D, ja, na)
+                        else:
+                            new_a = hole_a
+                        nla = 0.0 if na_ - la + lb == 0 else LA + (new_a - old_a + inb - ina)
+                        if _accept_pair(obj, LA, LB, nla, nlb, omax, old, eps):
                             _apply_exchange(D, R, S, cnt, L, cum, rt, ps, closed, A, i, la, ra,
                                             B, j, lb, rb == 1, buf, sega, segb)
                             return True
