@@ -21,10 +21,15 @@ The search (compiled moves in ``fleet_moves.py``):
 2. the fleet local search: segment exchanges between routes (relocate, swap,
    cross-exchange of up to 3 goals each way), 2-opt* (tail exchange), and 2-opt + Or-opt
    inside every route changed, over neighbour lists;
-3. ruin and recreate (an iterated local search): a goal and its nearest goals removed and
-   inserted back where the objective grows least, the local search on what changed, kept
-   when no worse; until the iteration budget, ``stall`` steps without improvement, or
-   the deadline;
+3. ruin and recreate (simulated annealing over ruin-and-recreate steps): a goal and its
+   nearest goals removed (for the makespan, half the time beginning at a goal of the
+   longest route) and inserted back where the objective grows least, the local search on
+   what changed; the result becomes the current solution when its score (the makespan
+   plus 0.3 / k x the total, or the total) is no worse, or with the annealing
+   probability, whose temperature falls from 8 % of the first objective to 0 over the
+   budget (a search resumed from ``initial`` routes: a descent); the best solution is
+   kept apart; until the iteration budget, ``stall`` steps without improvement of the
+   best, or the deadline;
 4. every route polished by the single-tour search (``tsp.polish``: 2-opt, Or-opt,
    Lin-Kernighan moves, double-bridge kicks) with its start fixed; optionally
    (``hopfield_seed``) the Hopfield network's tour of the route as a second start,
@@ -210,7 +215,8 @@ def solve_fleet(D: np.ndarray, starts: Sequence[int], params: Params | None = No
     without improvement (defaults grow with the goals, and are larger under a deadline,
     which then bounds the search: anytime); ``stop`` (its deadline or a cancel) cuts the
     search short, the result is still a valid assignment. ``initial``: routes to
-    start from (e.g. the previous round's on a changed matrix). One robot: the single tour
+    start from (e.g. the previous round's on a changed matrix; the search is then a
+    descent from them, no annealing). One robot: the single tour
     (``solve_tsp``), as a one-robot plan makes it. Unreachable pairs (inf) count as longer
     than any tour (the caller checks the legs used)."""
     params = params if params is not None else Params()
@@ -256,7 +262,7 @@ def solve_fleet(D: np.ndarray, starts: Sequence[int], params: Params | None = No
     stall_n = stall if stall is not None else int(min(200_000 if timed else 50_000,
                                                       max(5_000 if timed else 2_000, (200 if timed else 60) * n)))
     steps, _ = _ruin_recreate(fl, nb, obj, eps, iters, stall_n, stop,
-                              int(params["hopfield.seed"]))
+                              int(params["hopfield.seed"]), anneal=initial is None)
     stages["ruin_recreate"] = _score(list(fl.L), objective)[0]
     stages["ruin_recreate_steps"] = steps
     times["ruin_recreate"] = time.perf_counter() - t0
@@ -303,11 +309,14 @@ def _neighbours(W: np.ndarray, S: list[int], goals: list[int]) -> np.ndarray:
 
 
 def _ruin_recreate(fl: _Fleet, nb: np.ndarray, obj: int, eps: float, iters: int, stall: int,
-                   stop: Termination, seed: int) -> tuple[int, bool]:
+                   stop: Termination, seed: int, anneal: bool = True) -> tuple[int, bool]:
     """Ruin-and-recreate steps (``fleet_ils``) in batches between deadline checks (~50 ms
     each), under a simulated-annealing temperature that falls linearly from
     ``ANNEAL_START`` x the objective to 0 over the budget (the deadline's time, else the
-    step budget), so that the search ends as a descent from the best region it found."""
+    step budget), so that the search ends as a descent from the best region it found.
+    Without ``anneal`` (a search resumed from given routes: the lazy legs' rounds) a
+    descent throughout, which keeps to the legs those routes use unless others are
+    shorter."""
     rng = np.random.default_rng(seed)
     best = (fl.R.copy(), fl.cnt.copy())
     current = (fl.R.copy(), fl.cnt.copy())
@@ -316,7 +325,7 @@ def _ruin_recreate(fl: _Fleet, nb: np.ndarray, obj: int, eps: float, iters: int,
     istate = np.zeros(3, dtype=np.int64)
     max_ruin = int(min(12, max(2, len(fl.goals) // max(2, len(fl.S)))))
     weight = MAKESPAN_TOTAL_WEIGHT / len(fl.S) if obj == 0 else 0.0
-    t0_temp = ANNEAL_START * s[0]
+    t0_temp = ANNEAL_START * s[0] if anneal else 0.0
     t_start = time.monotonic()
     span = None if stop.deadline is None else max(stop.deadline - t_start, 1e-9)
     batch = 16

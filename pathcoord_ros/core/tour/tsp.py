@@ -599,12 +599,15 @@ def _polish_or3(st: _Search, stop: Termination, seed: int, kicks: int | None, st
 
 def lk_kicks(m: int) -> tuple[int, int]:
     """ILS budget (kicks, stall) of 'lk' for m nodes: a kick and its Lin-Kernighan search
-    cost about 0.1 ms at the sizes measured, so the budget grows slowly with m: 6 m + 6000
-    kicks (7680 at a280, 12000 at 1000, 24000 at 3000), and 'or3''s stall (30 m kicks
+    cost about 0.1 ms at the sizes measured, so the budget grows slowly with m up to 1000
+    nodes: 6 m + 6000 kicks (7680 at a280, 12000 at 1000), and 'or3''s stall (30 m kicks
     without improvement) ends small instances early. Measured (bench/lk_side.py, from the
     greedy tour): TSPLIB ch130-a280 optimal for seeds 0-4; 1000 uniform points x1.0003-
-    1.0006 of LKH-3 for seeds 0-2, as with 16000 kicks."""
-    kicks = int(min(100000, 6 * m + 6000))
+    1.0006 of LKH-3 for seeds 0-2, as with 16000 kicks. Above 1000 nodes each kick finds
+    less and 20 more per node are worth their time: 52000 at 3000 nodes (3000 uniform
+    points, seeds 0-2: 24000 kicks x1.0032-1.0045 of LKH-3 in 3.0-4.2 s of CPU, 40000
+    x1.0027-1.0037 in 4.2-4.9 s, 56000 x1.0023-1.0033 in 6.0-6.9 s)."""
+    kicks = int(min(100000, 6 * m + 6000 + 20 * max(0, m - 1000)))
     stall = int(min(30000, max(300, 30 * m)))
     return kicks, stall
 
