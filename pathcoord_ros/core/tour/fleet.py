@@ -26,8 +26,8 @@ The search (compiled moves in ``fleet_moves.py``):
    longest route) and inserted back where the objective grows least, the local search on
    what changed; the result becomes the current solution when its score (the makespan
    plus 0.3 / k x the total, or the total) is no worse, or with the annealing
-   probability, whose temperature falls from 8 % of the first objective to 0 over the
-   budget (a search resumed from ``initial`` routes: a descent); the best solution is
+   probability, whose temperature falls from 2 (makespan) or 0.3 (total) mean edges of
+   the first solution to 0 over the budget (a search resumed from ``initial`` routes: a descent); the best solution is
    kept apart; until the iteration budget, ``stall`` steps without improvement of the
    best, or the deadline;
 4. every route polished by the single-tour search (``tsp.polish``: 2-opt, Or-opt,
@@ -64,8 +64,15 @@ FLEET_NEIGHBOURS = 12
 RUIN_TARGET = 0.5
 """Makespan: the share of ruins that begin at a goal of the longest route."""
 
-ANNEAL_START = 0.08
-"""The ruin-and-recreate's starting temperature, a fraction of the first objective."""
+ANNEAL_START = {"makespan": 2.0, "total": 0.3}
+"""The ruin-and-recreate's starting temperature per objective, in mean edges of the first
+solution (its total length over its goals plus robots): a step changes a few edges
+whatever the size of the fleet, so the temperature scales with an edge, not with the
+objective. Measured at a fixed step budget, search seeds alternated in one process:
+3 x 50 makespan best at 2 (closed seeds 0-7 median 28.21 against 28.80 at 1.25 and 29.32
+at 0.8; open worst 24.57 against 24.83 at 1.25), 10 x 500 makespan 28.90 at 2 against
+29.48 at 0.5 (2500 steps); the total at 10 x 500 open 247.21 at 0.3 against 248.06 at
+1.25 and 248.57 at 2 (3000 steps), at 3 x 50 the same at 0.3 and 1.25."""
 
 MAKESPAN_TOTAL_WEIGHT = 0.3
 """Makespan: the acceptance scores max + this / k x the total (k robots)."""
@@ -312,7 +319,7 @@ def _ruin_recreate(fl: _Fleet, nb: np.ndarray, obj: int, eps: float, iters: int,
                    stop: Termination, seed: int, anneal: bool = True) -> tuple[int, bool]:
     """Ruin-and-recreate steps (``fleet_ils``) in batches between deadline checks (~50 ms
     each), under a simulated-annealing temperature that falls linearly from
-    ``ANNEAL_START`` x the objective to 0 over the budget (the deadline's time, else the
+    ``ANNEAL_START`` mean edges to 0 over the budget (the deadline's time, else the
     step budget), so that the search ends as a descent from the best region it found.
     Without ``anneal`` (a search resumed from given routes: the lazy legs' rounds) a
     descent throughout, which keeps to the legs those routes use unless others are
@@ -325,7 +332,9 @@ def _ruin_recreate(fl: _Fleet, nb: np.ndarray, obj: int, eps: float, iters: int,
     istate = np.zeros(3, dtype=np.int64)
     max_ruin = int(min(12, max(2, len(fl.goals) // max(2, len(fl.S)))))
     weight = MAKESPAN_TOTAL_WEIGHT / len(fl.S) if obj == 0 else 0.0
-    t0_temp = ANNEAL_START * s[0] if anneal else 0.0
+    total = float(fl.L.sum())
+    start = ANNEAL_START["makespan" if obj == 0 else "total"]
+    t0_temp = start * total / (len(fl.goals) + len(fl.S)) if anneal else 0.0
     t_start = time.monotonic()
     span = None if stop.deadline is None else max(stop.deadline - t_start, 1e-9)
     batch = 16
