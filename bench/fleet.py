@@ -138,6 +138,7 @@ def run_ours_lazy(case: LazyCase, objective: str, closed: bool, budget: float) -
     bound legs its routes use planned, the search resumed from its routes (the product's
     step budget) until every leg it uses is exact."""
     from pathcoord_ros.core.base.termination import Termination
+    from pathcoord_ros.core.coordinator.fleet import resume_iterations
     from pathcoord_ros.core.tour.fleet import solve_fleet
 
     w0, c0 = time.perf_counter(), time.process_time()
@@ -150,7 +151,7 @@ def run_ours_lazy(case: LazyCase, objective: str, closed: bool, budget: float) -
         rounds += 1
         c1 = time.process_time()
         res = solve_fleet(case.D, case.starts, objective=objective, return_to_start=closed,
-                          initial=res.routes, iterations=max(200, 20 * len(case.D)))
+                          initial=res.routes, iterations=resume_iterations(len(case.D)))
         search_cpu += time.process_time() - c1
     wall, cpu = time.perf_counter() - w0, time.process_time() - c0
     _check_cover(res.routes, len(case.D), case.starts)

@@ -133,6 +133,17 @@ def _expand(points: np.ndarray, paths: Mapping[tuple[int, int], np.ndarray], nod
     return np.vstack(pieces)
 
 
+RESUME_STEPS = 4
+"""Ruin-and-recreate steps per point of a lazy round's search, a descent resumed from the
+previous round's routes over the matrix with their legs now exact (20 per point: 10 200
+steps at 10 x 500 goals, about 7 ms each there, over a minute a round)."""
+
+
+def resume_iterations(points: int) -> int:
+    """The step budget of a lazy round's resumed fleet search over ``points`` points."""
+    return max(200, RESUME_STEPS * points)
+
+
 def _lazy_fleet(scene: Scene, points: np.ndarray, starts: list[int], spec: FleetSpec, params: Params,
                 stop: Termination, report: Reporter) -> tuple[np.ndarray, dict[tuple[int, int], np.ndarray],
                                                               FleetResult, dict[str, Any]]:
@@ -170,7 +181,7 @@ def _lazy_fleet(scene: Scene, points: np.ndarray, starts: list[int], spec: Fleet
             rounds += 1
             report("tsp")
             res = solve_fleet(D, starts, params, objective=spec.objective, return_to_start=closed,
-                              stop=stop, initial=res.routes, iterations=max(200, 20 * len(points)))
+                              stop=stop, initial=res.routes, iterations=resume_iterations(len(points)))
     legs = dict(lz.legs)
     close_blocked_legs(points, legs, D, computed)
     for (i, j), pp in legs.items():

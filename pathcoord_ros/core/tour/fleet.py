@@ -17,7 +17,8 @@ The search (compiled moves in ``fleet_moves.py``):
    in a quarter of the budget at most), kept as the answer if nothing better
    is found, so the fleet is never worse than one robot alone; then a first fleet
    solution by cheapest insertion of the goals in that tour's order, each where the
-   objective grows least;
+   objective grows least (a search resumed from ``initial`` routes starts from them
+   instead, no single tour);
 2. the fleet local search: segment exchanges between routes (relocate, swap,
    cross-exchange of up to 3 goals each way), 2-opt* (tail exchange), and 2-opt + Or-opt
    inside every route changed, over neighbour lists;
@@ -241,17 +242,11 @@ def solve_fleet(D: np.ndarray, starts: Sequence[int], params: Params | None = No
     eps = 1e-9 * float(np.mean(W[np.ix_(goals, goals)])) if len(goals) > 1 else 1e-12
     times = stages["time_s"]
     t0 = time.perf_counter()
-    share, gp = stop, params
-    if stop.deadline is not None:  # under a budget the giant tour starts from the greedy
-        # tour: with the Hopfield stage it took 0.36-0.52 s of a 2 s budget (3 x 50), from
-        # the greedy tour 0.09-0.14 s, for an order that only seeds the insertion
-        share = stop | Termination.after(0.25 * stop.remaining())
-        gp = params.with_values({"tsp.hopfield_max_goals": 0})
-    giant = _single(D, S[0], goals, closed, gp, share, objective, {})
+    giant = _giant(D, S, goals, closed, params, stop, objective) if initial is None else None
     times["single_tour"] = time.perf_counter() - t0
-    stages["single_tour"] = giant.makespan
+    stages["single_tour"] = giant.makespan if giant is not None else None
     t0 = time.perf_counter()
-    fl.set(initial if initial is not None else _insertion(W, fl, objective, giant.routes[0]))
+    fl.set(initial if giant is None else _insertion(W, fl, objective, giant.routes[0]))
     stages["initial"] = _score(list(fl.L), objective)[0]
     times["initial"] = time.perf_counter() - t0
     nb = _neighbours(W, S, goals)
@@ -280,7 +275,8 @@ def solve_fleet(D: np.ndarray, starts: Sequence[int], params: Params | None = No
     stages["route_polish"] = _score(lengths, objective)[0]
     if hopfield_seed:
         stages["hopfield_seed_gain"] = hop_gain
-    if _score(giant.lengths + [0.0] * (len(S) - 1), objective) < _score(lengths, objective):
+    if giant is not None and (_score(giant.lengths + [0.0] * (len(S) - 1), objective)
+                              < _score(lengths, objective)):
         routes = giant.routes + [[] for _ in S[1:]]  # never worse than one robot alone
         lengths = giant.lengths + [0.0] * (len(S) - 1)
         stages["single_tour_kept"] = True
@@ -288,6 +284,20 @@ def solve_fleet(D: np.ndarray, starts: Sequence[int], params: Params | None = No
     times["total"] = time.perf_counter() - t_all
     return FleetResult(routes, lengths, max(lengths), float(sum(lengths)), objective, closed,
                        stages)
+
+
+def _giant(D: np.ndarray, S: list[int], goals: list[int], closed: bool, params: Params,
+           stop: Termination, objective: str) -> FleetResult:
+    """Robot 0's single tour through every goal: the order the insertion follows, and the
+    answer when no fleet solution beats it. Under a budget from the greedy tour, without
+    the Hopfield stage, in a quarter of the budget at most: with the Hopfield stage it took
+    0.36-0.52 s of a 2 s budget (3 x 50), from the greedy tour 0.09-0.14 s, for an order
+    that only seeds the insertion."""
+    share, gp = stop, params
+    if stop.deadline is not None:
+        share = stop | Termination.after(0.25 * stop.remaining())
+        gp = params.with_values({"tsp.hopfield_max_goals": 0})
+    return _single(D, S[0], goals, closed, gp, share, objective, {})
 
 
 def _single(D: np.ndarray, start: int, goals: list[int], closed: bool, params: Params,
