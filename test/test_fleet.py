@@ -111,6 +111,26 @@ def test_no_goals_and_bad_input():
         solve_fleet(bad, S)
 
 
+@pytest.mark.parametrize("closed", [True, False])
+@pytest.mark.parametrize("objective", ["makespan", "total"])
+def test_resumed_search_never_worse_than_its_routes(objective, closed):
+    """A search resumed from given routes (a lazy round: the matrix changed under them) is
+    a descent from them: never worse than they are on the new matrix, and it plans no
+    single tour."""
+    D, S = _points(40, 3, 7)
+    first = solve_fleet(D, S, Params(DET), objective=objective, return_to_start=closed,
+                        iterations=50)
+    noise = np.random.default_rng(8).random(D.shape)
+    D2 = D * (1.0 + 0.3 * (noise + noise.T))  # longer legs, as exact legs replace bounds
+    before = fleet_lengths(D2, S, first.routes, closed)
+    res = solve_fleet(D2, S, Params(DET), objective=objective, return_to_start=closed,
+                      initial=first.routes, iterations=100)
+    key = max if objective == "makespan" else sum
+    assert _cover_ok(res.routes, 40)
+    assert key(res.lengths) <= key(before) + 1e-9
+    assert res.stages["single_tour"] is None
+
+
 def test_deadline_still_valid():
     D, S = _points(80, 4, 8)
     res = solve_fleet(D, S, Params(DET), stop=Termination.after(0.05))
