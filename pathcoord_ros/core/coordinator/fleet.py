@@ -133,10 +133,12 @@ def _expand(points: np.ndarray, paths: Mapping[tuple[int, int], np.ndarray], nod
     return np.vstack(pieces)
 
 
-RESUME_STEPS = 4
+RESUME_STEPS = 1
 """Ruin-and-recreate steps per point of a lazy round's search, a descent resumed from the
-previous round's routes over the matrix with their legs now exact (20 per point: 10 200
-steps at 10 x 500 goals, about 7 ms each there, over a minute a round)."""
+previous round's routes over the matrix with their legs now exact. 20 per point were
+10 200 steps at 10 x 500 goals, about 7 ms each there, over a minute a round; at 4 per
+point the 10 x 500 closed makespan among 40 shelves took 12 rounds and 91 s of CPU
+(bench/fleet.py), the first search 20 s of it."""
 
 
 def resume_iterations(points: int) -> int:
