@@ -94,17 +94,17 @@ TSPLIB = ("ch130", "ch150", "kroA200", "a280", "lin105", "rat99")
 
 
 def run(quick: bool = False, sizes: tuple[int, ...] = SIZES, tsplib: tuple[str, ...] = TSPLIB,
-        seeds: int = 3, lkh_runs: int = 1) -> dict[str, Any]:
+        seeds: int = 3, lkh_runs: int = 1, base: str = prev_tour.BASE) -> dict[str, Any]:
     """Every instance, every method, every seed (see the module doc); JSON-able."""
     stamp = machine_stamp()
     if quick:
         sizes, tsplib, seeds = (1000,), ("ch130",), 1
-    old = prev_tour.load()
+    old = prev_tour.load(base)
     W = random_instance(60)  # compile (or load) every kernel of both before timing
     for fn in (old.polish, tsp.polish):
         for method in ("or3", "lk"):
             fn(W, tsp.greedy_tour(W), method)
-    print(f"load {os.getloadavg()[0]:.1f}; main = {prev_tour.BASE}")
+    print(f"load {os.getloadavg()[0]:.1f}; main = {base}")
     print("| instance | method | ratio (seeds) | CPU s (seeds) |\n|---|---|---|---|")
     rows = []
     for n in sizes:
@@ -117,7 +117,7 @@ def run(quick: bool = False, sizes: tuple[int, ...] = SIZES, tsplib: tuple[str, 
         D = read_tsp(ROOT / "data" / "tsplib" / f"{name}.tsp").D
         rows.append(row(name, D, best[name], seeds, old))
     return {"stamp": stamp, "quick": quick, "seeds": seeds, "lkh_runs": lkh_runs,
-            "base": prev_tour.BASE, "rows": rows}
+            "base": base, "rows": rows}
 
 
 def render(data: dict[str, Any]) -> str:
@@ -148,10 +148,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--tsplib", default=",".join(TSPLIB))
     ap.add_argument("--lkh-runs", type=int, default=1)
+    ap.add_argument("--base", default=prev_tour.BASE, help="the earlier revision in the 'main' columns")
     ap.add_argument("--json", default="")
     a = ap.parse_args(argv)
     data = run(False, tuple(int(x) for x in a.size.split(",") if x),
-               tuple(x for x in a.tsplib.split(",") if x), a.seeds, a.lkh_runs)
+               tuple(x for x in a.tsplib.split(",") if x), a.seeds, a.lkh_runs, a.base)
     if a.json:
         Path(a.json).write_text(json.dumps(data, indent=1))
     return 0

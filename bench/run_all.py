@@ -354,8 +354,8 @@ def main(argv: list[str] | None = None) -> int:
         elif sec == "dense":
             save_json("dense.json", dense.run(repeats=1 if args.quick else 2, quick=args.quick))
         elif sec == "fleet":
-            save_json("fleet.json", fleet.run([(3, 50)] if args.quick else [(3, 50), (10, 500, 0)],
-                                              5.0 if args.quick else 30.0))
+            save_json("fleet.json", fleet.run([(3, 50)] if args.quick else [(3, 50), (10, 500, 0), (10, 500, 40)],
+                                              5.0 if args.quick else 30.0, seeds=1 if args.quick else 3))
         else:
             run_script_section(sec, args.quick)
         name = {"layout": "layout.json", "pairwise": "pairwise.json", "tour": "tour_meta.json", "ompl": "vs_ompl.json",
