@@ -329,8 +329,10 @@ def _ruin_recreate(fl: _Fleet, nb: np.ndarray, obj: int, eps: float, iters: int,
                    stop: Termination, seed: int, anneal: bool = True) -> tuple[int, bool]:
     """Ruin-and-recreate steps (``fleet_ils``) in batches between deadline checks (~50 ms
     each), under a simulated-annealing temperature that falls linearly from
-    ``ANNEAL_START`` mean edges to 0 over the budget (the deadline's time, else the
-    step budget), so that the search ends as a descent from the best region it found.
+    ``ANNEAL_START`` mean edges to 0 over the budget: the deadline's time or the step
+    horizon (the step budget or the stall count, the smaller), whichever is reached first
+    (a long deadline would otherwise end by stalling while still hot), so that the search
+    ends as a descent from the best region it found.
     Without ``anneal`` (a search resumed from given routes: the lazy legs' rounds) a
     descent throughout, which keeps to the legs those routes use unless others are
     shorter."""
@@ -347,11 +349,14 @@ def _ruin_recreate(fl: _Fleet, nb: np.ndarray, obj: int, eps: float, iters: int,
     t0_temp = start * total / (len(fl.goals) + len(fl.S)) if anneal else 0.0
     t_start = time.monotonic()
     span = None if stop.deadline is None else max(stop.deadline - t_start, 1e-9)
+    horizon = max(1, min(iters, stall))
     batch = 16
     while istate[1] < iters and not istate[2]:
         if stop.should_stop():
             break
-        frac = (time.monotonic() - t_start) / span if span is not None else istate[1] / iters
+        frac = istate[1] / horizon
+        if span is not None:
+            frac = max(frac, (time.monotonic() - t_start) / span)
         temp = t0_temp * max(0.0, 1.0 - frac)
         t0 = time.perf_counter()
         fleet_ils(fl.W, fl.R, fl.S, fl.cnt, fl.L, fl.cum, fl.rt, fl.ps, nb, fl.goals, fl.closed,
