@@ -17,8 +17,8 @@ The moves (each evaluated in O(1) from the two routes' ends and cumulative lengt
 * 2-opt* (tail exchange): A keeps its head up to x and takes B's tail from y on, and the
   other way round; with a start y, route B takes A's tail;
 * inside a route: 2-opt and Or-opt (segments of 1..3, either way round) to a local
-  optimum, exhaustively (routes are short; the single-tour search polishes them at the
-  end).
+  optimum, exhaustively, for routes of at most ``ROUTE_OPT_MAX`` goals (the single-tour
+  search polishes every route at the end).
 
 Objectives: ``obj`` 0 = the makespan (longest route, then the total as tie-break; a
 lexicographic order, so the search cannot cycle), 1 = the total length.
@@ -417,10 +417,18 @@ def _route_oropt(D, R, S, cnt, r, closed, eps, buf, seg):
     return False
 
 
+ROUTE_OPT_MAX = 100
+"""Longest route (goals) that the fleet moves improve inside, exhaustively (O(n^2) a pass).
+A longer one (a MIN_TOTAL fleet often gives one robot most goals) is improved inside only
+by the final single-tour polish (neighbour lists): at 10 x 500 with one route of ~500
+goals the passes cost 0.19 s a ruin-and-recreate step."""
+
+
 @njit(cache=True)
 def _route_opt(D, R, S, cnt, L, cum, rt, ps, r, closed, eps, buf, seg):
-    """2-opt + Or-opt inside route r to a local optimum of both."""
-    moved = True
+    """2-opt + Or-opt inside route r to a local optimum of both (routes of at most
+    ``ROUTE_OPT_MAX`` goals; the lengths are refreshed in any case)."""
+    moved = cnt[r] <= ROUTE_OPT_MAX
     while moved:
         moved = _route_2opt(D, R, S, cnt, r, closed, eps)
         if not moved:
