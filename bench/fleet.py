@@ -427,8 +427,17 @@ def _case_name(r: dict[str, Any]) -> str:
     return f"{r['robots']} x {r['goals']} ({r['obstacles']} shelves{legs})"
 
 
+def _seeded(data: dict[str, Any]) -> None:
+    """Rows of the earlier JSON (one run of ours per objective) in the per-seed form."""
+    for r in data["rows"]:
+        for obj in ("makespan", "total"):
+            if f"ours_{obj}_seeds" not in r:
+                r[f"ours_{obj}_seeds"] = [r[f"ours_{obj}"]]
+
+
 def render(data: dict[str, Any]) -> str:
     """The BENCHMARKS.md section."""
+    _seeded(data)
     seeds = data.get("seeds", 1)
     out = ["## Fleets: k robots share the goals (issue 22)", "", stamp_line(data["stamp"]), "",
            "Shelves scenes (bench/scenegen.py), the SAME length matrix for every solver. Up to 100 goals (and "
