@@ -424,7 +424,8 @@ def _wm(runs: list[dict[str, Any]] | None, key: str) -> str:
 
 def _case_name(r: dict[str, Any]) -> str:
     legs = f", lazy legs: {r['pairs_exact']} of {r['pairs']} pairs exact" if r.get("legs") == "lazy" else ""
-    return f"{r['robots']} x {r['goals']} ({r['obstacles']} shelves{legs})"
+    n = len(r["ours_makespan_seeds"])
+    return f"{r['robots']} x {r['goals']} ({r['obstacles']} shelves{legs})" + (f", {n} seeds" if n > 1 else "")
 
 
 def _seeded(data: dict[str, Any]) -> None:
@@ -449,10 +450,11 @@ def render(data: dict[str, Any]) -> str:
            + ("with its default step budget and no deadline (CPU s shown);" if data.get("no_deadline")
               else "under its deadline (2 s for 50 goals, 20 s for 500; lazy rows: plus the rounds after it);")
            + f" *before* = the same at commit {data.get('before')} (bench/prev_tour.py), alternated with ours, "
-           f"search seeds 0-{seeds - 1} (worst / median; lazy rows: seed 0). OR-Tools = routing with guided "
-           f"local search, PyVRP = its genetic search, both {data['limit']:.0f} s. Ratios: our worst seed over "
-           "the library's (below 1: shorter). Targets: makespan <= 1.01 x OR-Tools', total <= 1.005 x PyVRP's.",
-           ""]
+           f"search seeds 0-{seeds - 1} (worst / median; the seeds a row has; lazy rows: seed 0). "
+           f"OR-Tools = routing with guided local search, PyVRP = its genetic search, both {data['limit']:.0f} s. "
+           "Ratios: our worst seed over "
+           "the library's (below 1: shorter). Targets: makespan <= 1.01 x OR-Tools', total <= 1.005 x PyVRP's."
+           + (f" {data['note']}" if data.get("note") else ""), ""]
     rows = []
     for r in data["rows"]:
         om, ot = r["ours_makespan_seeds"], r["ours_total_seeds"]
