@@ -17,14 +17,20 @@ The search (compiled moves in ``fleet_moves.py``):
    in a quarter of the budget at most), kept as the answer if nothing better
    is found, so the fleet is never worse than one robot alone; then a first fleet
    solution by cheapest insertion of the goals in that tour's order, each where the
-   objective grows least;
+   objective grows least (a search resumed from ``initial`` routes starts from them
+   instead, no single tour);
 2. the fleet local search: segment exchanges between routes (relocate, swap,
    cross-exchange of up to 3 goals each way), 2-opt* (tail exchange), and 2-opt + Or-opt
    inside every route changed, over neighbour lists;
-3. ruin and recreate (an iterated local search): a goal and its nearest goals removed and
-   inserted back where the objective grows least, the local search on what changed, kept
-   when no worse; until the iteration budget, ``stall`` steps without improvement, or
-   the deadline;
+3. ruin and recreate (simulated annealing over ruin-and-recreate steps): a goal and its
+   nearest goals removed (for the makespan, half the time beginning at a goal of the
+   longest route) and inserted back where the objective grows least, the local search on
+   what changed; the result becomes the current solution when its score (the makespan
+   plus 0.3 / k x the total, or the total) is no worse, or with the annealing
+   probability, whose temperature falls from 2 (makespan) or 0.3 (total) mean edges of
+   the first solution to 0 over the budget (a search resumed from ``initial`` routes: a descent); the best solution is
+   kept apart; until the iteration budget, ``stall`` steps without improvement of the
+   best, or the deadline;
 4. every route polished by the single-tour search (``tsp.polish``: 2-opt, Or-opt,
    Lin-Kernighan moves, double-bridge kicks) with its start fixed; optionally
    (``hopfield_seed``) the Hopfield network's tour of the route as a second start,
@@ -55,6 +61,22 @@ OBJECTIVES = ("makespan", "total")
 
 FLEET_NEIGHBOURS = 12
 """Neighbour-list length of the fleet moves."""
+
+RUIN_TARGET = 0.5
+"""Makespan: the share of ruins that begin at a goal of the longest route."""
+
+ANNEAL_START = {"makespan": 2.0, "total": 0.3}
+"""The ruin-and-recreate's starting temperature per objective, in mean edges of the first
+solution (its total length over its goals plus robots): a step changes a few edges
+whatever the size of the fleet, so the temperature scales with an edge, not with the
+objective. Measured at a fixed step budget, search seeds alternated in one process:
+3 x 50 makespan best at 2 (closed seeds 0-7 median 28.21 against 28.80 at 1.25 and 29.32
+at 0.8; open worst 24.57 against 24.83 at 1.25), 10 x 500 makespan 28.90 at 2 against
+29.48 at 0.5 (2500 steps); the total at 10 x 500 open 247.21 at 0.3 against 248.06 at
+1.25 and 248.57 at 2 (3000 steps), at 3 x 50 the same at 0.3 and 1.25."""
+
+MAKESPAN_TOTAL_WEIGHT = 0.3
+"""Makespan: the acceptance scores max + this / k x the total (k robots)."""
 
 
 @dataclass
@@ -201,7 +223,8 @@ def solve_fleet(D: np.ndarray, starts: Sequence[int], params: Params | None = No
     without improvement (defaults grow with the goals, and are larger under a deadline,
     which then bounds the search: anytime); ``stop`` (its deadline or a cancel) cuts the
     search short, the result is still a valid assignment. ``initial``: routes to
-    start from (e.g. the previous round's on a changed matrix). One robot: the single tour
+    start from (e.g. the previous round's on a changed matrix; the search is then a
+    descent from them, no annealing). One robot: the single tour
     (``solve_tsp``), as a one-robot plan makes it. Unreachable pairs (inf) count as longer
     than any tour (the caller checks the legs used)."""
     params = params if params is not None else Params()
@@ -219,17 +242,11 @@ def solve_fleet(D: np.ndarray, starts: Sequence[int], params: Params | None = No
     eps = 1e-9 * float(np.mean(W[np.ix_(goals, goals)])) if len(goals) > 1 else 1e-12
     times = stages["time_s"]
     t0 = time.perf_counter()
-    share, gp = stop, params
-    if stop.deadline is not None:  # under a budget the giant tour starts from the greedy
-        # tour: with the Hopfield stage it took 0.36-0.52 s of a 2 s budget (3 x 50), from
-        # the greedy tour 0.09-0.14 s, for an order that only seeds the insertion
-        share = stop | Termination.after(0.25 * stop.remaining())
-        gp = params.with_values({"tsp.hopfield_max_goals": 0})
-    giant = _single(D, S[0], goals, closed, gp, share, objective, {})
+    giant = _giant(D, S, goals, closed, params, stop, objective) if initial is None else None
     times["single_tour"] = time.perf_counter() - t0
-    stages["single_tour"] = giant.makespan
+    stages["single_tour"] = giant.makespan if giant is not None else None
     t0 = time.perf_counter()
-    fl.set(initial if initial is not None else _insertion(W, fl, objective, giant.routes[0]))
+    fl.set(initial if giant is None else _insertion(W, fl, objective, giant.routes[0]))
     stages["initial"] = _score(list(fl.L), objective)[0]
     times["initial"] = time.perf_counter() - t0
     nb = _neighbours(W, S, goals)
@@ -247,7 +264,7 @@ def solve_fleet(D: np.ndarray, starts: Sequence[int], params: Params | None = No
     stall_n = stall if stall is not None else int(min(200_000 if timed else 50_000,
                                                       max(5_000 if timed else 2_000, (200 if timed else 60) * n)))
     steps, _ = _ruin_recreate(fl, nb, obj, eps, iters, stall_n, stop,
-                              int(params["hopfield.seed"]))
+                              int(params["hopfield.seed"]), anneal=initial is None)
     stages["ruin_recreate"] = _score(list(fl.L), objective)[0]
     stages["ruin_recreate_steps"] = steps
     times["ruin_recreate"] = time.perf_counter() - t0
@@ -258,7 +275,8 @@ def solve_fleet(D: np.ndarray, starts: Sequence[int], params: Params | None = No
     stages["route_polish"] = _score(lengths, objective)[0]
     if hopfield_seed:
         stages["hopfield_seed_gain"] = hop_gain
-    if _score(giant.lengths + [0.0] * (len(S) - 1), objective) < _score(lengths, objective):
+    if giant is not None and (_score(giant.lengths + [0.0] * (len(S) - 1), objective)
+                              < _score(lengths, objective)):
         routes = giant.routes + [[] for _ in S[1:]]  # never worse than one robot alone
         lengths = giant.lengths + [0.0] * (len(S) - 1)
         stages["single_tour_kept"] = True
@@ -266,6 +284,20 @@ def solve_fleet(D: np.ndarray, starts: Sequence[int], params: Params | None = No
     times["total"] = time.perf_counter() - t_all
     return FleetResult(routes, lengths, max(lengths), float(sum(lengths)), objective, closed,
                        stages)
+
+
+def _giant(D: np.ndarray, S: list[int], goals: list[int], closed: bool, params: Params,
+           stop: Termination, objective: str) -> FleetResult:
+    """Robot 0's single tour through every goal: the order the insertion follows, and the
+    answer when no fleet solution beats it. Under a budget from the greedy tour, without
+    the Hopfield stage, in a quarter of the budget at most: with the Hopfield stage it took
+    0.36-0.52 s of a 2 s budget (3 x 50), from the greedy tour 0.09-0.14 s, for an order
+    that only seeds the insertion."""
+    share, gp = stop, params
+    if stop.deadline is not None:
+        share = stop | Termination.after(0.25 * stop.remaining())
+        gp = params.with_values({"tsp.hopfield_max_goals": 0})
+    return _single(D, S[0], goals, closed, gp, share, objective, {})
 
 
 def _single(D: np.ndarray, start: int, goals: list[int], closed: bool, params: Params,
@@ -294,20 +326,42 @@ def _neighbours(W: np.ndarray, S: list[int], goals: list[int]) -> np.ndarray:
 
 
 def _ruin_recreate(fl: _Fleet, nb: np.ndarray, obj: int, eps: float, iters: int, stall: int,
-                   stop: Termination, seed: int) -> tuple[int, bool]:
-    """Ruin-and-recreate steps in batches between deadline checks (~50 ms each)."""
+                   stop: Termination, seed: int, anneal: bool = True) -> tuple[int, bool]:
+    """Ruin-and-recreate steps (``fleet_ils``) in batches between deadline checks (~50 ms
+    each), under a simulated-annealing temperature that falls linearly from
+    ``ANNEAL_START`` mean edges to 0 over the budget: the deadline's time or the step
+    horizon (the step budget or the stall count, the smaller), whichever is reached first
+    (a long deadline would otherwise end by stalling while still hot), so that the search
+    ends as a descent from the best region it found.
+    Without ``anneal`` (a search resumed from given routes: the lazy legs' rounds) a
+    descent throughout, which keeps to the legs those routes use unless others are
+    shorter."""
     rng = np.random.default_rng(seed)
     best = (fl.R.copy(), fl.cnt.copy())
+    current = (fl.R.copy(), fl.cnt.copy())
+    s = _score(list(fl.L), "makespan" if obj == 0 else "total")
+    fstate = np.array([s[0], s[1], s[0], s[1]])
     istate = np.zeros(3, dtype=np.int64)
     max_ruin = int(min(12, max(2, len(fl.goals) // max(2, len(fl.S)))))
+    weight = MAKESPAN_TOTAL_WEIGHT / len(fl.S) if obj == 0 else 0.0
+    total = float(fl.L.sum())
+    start = ANNEAL_START["makespan" if obj == 0 else "total"]
+    t0_temp = start * total / (len(fl.goals) + len(fl.S)) if anneal else 0.0
+    t_start = time.monotonic()
+    span = None if stop.deadline is None else max(stop.deadline - t_start, 1e-9)
+    horizon = max(1, min(iters, stall))
     batch = 16
     while istate[1] < iters and not istate[2]:
         if stop.should_stop():
             break
+        frac = istate[1] / horizon
+        if span is not None:
+            frac = max(frac, (time.monotonic() - t_start) / span)
+        temp = t0_temp * max(0.0, 1.0 - frac)
         t0 = time.perf_counter()
         fleet_ils(fl.W, fl.R, fl.S, fl.cnt, fl.L, fl.cum, fl.rt, fl.ps, nb, fl.goals, fl.closed,
-                  obj, eps, best, istate, int(min(batch, iters - istate[1])), stall, max_ruin,
-                  rng)
+                  obj, eps, best, current, fstate, istate, int(min(batch, iters - istate[1])),
+                  stall, max_ruin, RUIN_TARGET, temp, weight, rng)
         dt = time.perf_counter() - t0
         batch = min(batch * 2, 1 << 14) if dt < 0.02 else (max(1, batch // 2) if dt > 0.1 else batch)
     fl.R[:] = best[0]

@@ -17,8 +17,8 @@ The moves (each evaluated in O(1) from the two routes' ends and cumulative lengt
 * 2-opt* (tail exchange): A keeps its head up to x and takes B's tail from y on, and the
   other way round; with a start y, route B takes A's tail;
 * inside a route: 2-opt and Or-opt (segments of 1..3, either way round) to a local
-  optimum, exhaustively (routes are short; the single-tour search polishes them at the
-  end).
+  optimum, exhaustively, for routes of at most ``ROUTE_OPT_MAX`` goals (the single-tour
+  search polishes every route at the end).
 
 Objectives: ``obj`` 0 = the makespan (longest route, then the total as tie-break; a
 lexicographic order, so the search cannot cycle), 1 = the total length.
@@ -145,34 +145,6 @@ def _ends(R, cnt, r, i, ln, rev):
 
 
 @njit(cache=True)
-def _exchange_gain(D, R, S, cnt, cum, closed, A, i, la, ra, B, j, lb, rb):
-    """(length change of A, of B) when R[A, i:i+la] (reversed if ra) takes the place of
-    R[B, j:j+lb] and the latter (reversed if rb) the place of the former: the four
-    boundary edges of each hole, and the segments' own lengths moving between routes."""
-    pa = _node(R, S, cnt, A, i - 1, closed)
-    na = _node(R, S, cnt, A, i + la, closed)
-    pb = _node(R, S, cnt, B, j - 1, closed)
-    nb = _node(R, S, cnt, B, j + lb, closed)
-    fa, ea = _ends(R, cnt, A, i, la, False)
-    fb, eb = _ends(R, cnt, B, j, lb, False)
-    if la > 0:
-        old_a = _dd(D, pa, fa) + _dd(D, ea, na)
-    else:
-        old_a = _dd(D, pa, na)
-    if lb > 0:
-        old_b = _dd(D, pb, fb) + _dd(D, eb, nb)
-    else:
-        old_b = _dd(D, pb, nb)
-    ia, ja = _ends(R, cnt, B, j, lb, rb)  # what A receives
-    ib, jb = _ends(R, cnt, A, i, la, ra)  # what B receives
-    new_a = _dd(D, pa, ia) + _dd(D, ja, na) if lb > 0 else _dd(D, pa, na)
-    new_b = _dd(D, pb, ib) + _dd(D, jb, nb) if la > 0 else _dd(D, pb, nb)
-    ina = cum[A, i + la - 1] - cum[A, i] if la > 0 else 0.0
-    inb = cum[B, j + lb - 1] - cum[B, j] if lb > 0 else 0.0
-    return new_a - old_a + inb - ina, new_b - old_b + ina - inb
-
-
-@njit(cache=True)
 def _splice(R, cnt, r, i, ln, src, s0, sl, srev, buf):
     """R[r] with R[r, i:i+ln] replaced by src[s0:s0+sl] (reversed if srev)."""
     n = cnt[r]
@@ -205,51 +177,115 @@ def _apply_exchange(D, R, S, cnt, L, cum, rt, ps, closed, A, i, la, ra, B, j, lb
 
 
 @njit(cache=True)
+def _others_max(L, A, B):
+    """The longest route other than A and B."""
+    mx = 0.0
+    for r in range(L.shape[0]):
+        if r != A and r != B and L[r] > mx:
+            mx = L[r]
+    return mx
+
+
+@njit(cache=True, inline="always")
+def _accept_pair(obj, LA, LB, la, lb, omax, old, eps):
+    """``_accept`` for two routes A, B given the longest other route ``omax`` and the
+    longest route ``old``: O(1) where the exchange loops evaluate many moves of one pair."""
+    d = la - LA + lb - LB
+    if obj == 1:
+        return d < -eps
+    new = max(max(la, lb), omax)
+    if new < old - eps:
+        return True
+    if new > old + eps:
+        return False
+    return d < -eps
+
+
+@njit(cache=True)
+def _exchange_pair(y, A, B, S):
+    """The route of node y for an exchange with a goal of route A: B, its route, when y is
+    a goal; when y is a start, the first other robot starting there; -1 for none."""
+    if y < 0:
+        return -1
+    if B >= 0:
+        return B
+    for r in range(S.shape[0]):
+        if S[r] == y and r != A:
+            return r
+    return -1
+
+
+@njit(cache=True)
 def _try_exchange(D, R, S, cnt, L, cum, rt, ps, closed, obj, eps, x, y, buf, sega, segb):
     """First improving segment exchange that puts goal x next to node y (a goal of another
-    route, or another robot's start). Applies it; returns True if one was made."""
+    route, or another robot's start). Applies it; returns True if one was made. The
+    quantities of each hole (its boundary edges, the segment's own length) are computed
+    once per segment, not once per pair of segments: the length change of A when
+    R[A, i:i+la] (reversed if ra) takes the place of R[B, j:j+lb] and the latter (reversed
+    if rb) the place of the former is its hole's two new boundary edges minus the old ones,
+    plus the segments' own lengths moving between the routes; the same for B."""
     A = rt[x]
     px = ps[x]
     if y < 0:
         return False
-    if rt[y] >= 0:
-        B = rt[y]
-        py = ps[y]
-    else:  # y is a start: which robot's (several may share a point: the first other one)
-        B = -1
-        for r in range(S.shape[0]):
-            if S[r] == y and r != A:
-                B = r
-                break
-        if B < 0:
-            return False
-        py = -1
-    if B == A:
+    py = ps[y] if rt[y] >= 0 else -1
+    B = _exchange_pair(y, A, rt[y], S)
+    if B < 0 or B == A:
         return False
     na_ = cnt[A]
     nb_ = cnt[B]
+    LA = L[A]
+    LB = L[B]
+    omax = _others_max(L, A, B)
+    old = max(max(LA, LB), omax)
     for la in range(1, 4):
         for side in range(2):  # x begins (0) or ends (1) its segment
             i = px if side == 0 else px - la + 1
             if i < 0 or i + la > na_:
                 continue
+            pa = _node(R, S, cnt, A, i - 1, closed)
+            na = _node(R, S, cnt, A, i + la, closed)
+            fa = R[A, i]
+            ea = R[A, i + la - 1]
+            old_a = _dd(D, pa, fa) + _dd(D, ea, na)
+            hole_a = _dd(D, pa, na)
+            ina = cum[A, i + la - 1] - cum[A, i]
             for after in range(2):  # the segment goes after y (0) or before y (1)
                 if after == 1 and py < 0:
                     continue
+                # x must touch y: after y the segment begins with x, before y it ends
+                ra = (side == 1) if after == 0 else (side == 0)
+                ib = ea if ra else fa  # what B receives, first and last
+                jb = fa if ra else ea
                 for lb in range(0, 4):
                     j = py + 1 if after == 0 else py - lb
                     if j < 0 or j + lb > nb_:
                         continue
-                    # x must touch y: after y the segment begins with x, before y it ends
-                    ra = (side == 1) if after == 0 else (side == 0)
+                    pb = _node(R, S, cnt, B, j - 1, closed)
+                    nb = _node(R, S, cnt, B, j + lb, closed)
+                    if lb > 0:
+                        fb = R[B, j]
+                        eb = R[B, j + lb - 1]
+                        old_b = _dd(D, pb, fb) + _dd(D, eb, nb)
+                        inb = cum[B, j + lb - 1] - cum[B, j]
+                    else:
+                        fb = -1
+                        eb = -1
+                        old_b = _dd(D, pb, nb)
+                        inb = 0.0
+                    db = _dd(D, pb, ib) + _dd(D, jb, nb) - old_b + ina - inb
+                    nlb = LB + db
                     for rb in range(2):
                         if lb <= 1 and rb == 1:
                             continue
-                        da, db = _exchange_gain(D, R, S, cnt, cum, closed, A, i, la, ra, B, j, lb,
-                                                rb == 1)
-                        nla = 0.0 if na_ - la + lb == 0 else L[A] + da
-                        nlb = 0.0 if nb_ - lb + la == 0 else L[B] + db
-                        if _accept(L, obj, A, nla, B, nlb, eps):
+                        if lb > 0:
+                            ia = eb if rb == 1 else fb
+                            ja = fb if rb == 1 else eb
+                            new_a = _dd(D, pa, ia) + _dd(D, ja, na)
+                        else:
+                            new_a = hole_a
+                        nla = 0.0 if na_ - la + lb == 0 else LA + (new_a - old_a + inb - ina)
+                        if _accept_pair(obj, LA, LB, nla, nlb, omax, old, eps):
                             _apply_exchange(D, R, S, cnt, L, cum, rt, ps, closed, A, i, la, ra,
                                             B, j, lb, rb == 1, buf, sega, segb)
                             return True
@@ -381,10 +417,18 @@ def _route_oropt(D, R, S, cnt, r, closed, eps, buf, seg):
     return False
 
 
+ROUTE_OPT_MAX = 100
+"""Longest route (goals) that the fleet moves improve inside, exhaustively (O(n^2) a pass).
+A longer one (a MIN_TOTAL fleet often gives one robot most goals) is improved inside only
+by the final single-tour polish (neighbour lists): at 10 x 500 with one route of ~500
+goals the passes cost 0.19 s a ruin-and-recreate step."""
+
+
 @njit(cache=True)
 def _route_opt(D, R, S, cnt, L, cum, rt, ps, r, closed, eps, buf, seg):
-    """2-opt + Or-opt inside route r to a local optimum of both."""
-    moved = True
+    """2-opt + Or-opt inside route r to a local optimum of both (routes of at most
+    ``ROUTE_OPT_MAX`` goals; the lengths are refreshed in any case)."""
+    moved = cnt[r] <= ROUTE_OPT_MAX
     while moved:
         moved = _route_2opt(D, R, S, cnt, r, closed, eps)
         if not moved:
@@ -494,17 +538,75 @@ def _insert_best(D, R, S, cnt, L, cum, rt, ps, x, closed, obj):
 
 
 @njit(cache=True)
-def fleet_ils(D, R, S, cnt, L, cum, rt, ps, nb, goals, closed, obj, eps, best, istate,
-              iters, stall, max_ruin, rng):
-    """Up to ``iters`` ruin-and-recreate steps from the current solution, which equals the
-    best one (``best`` = (R, cnt) copies kept by the caller): remove a random goal and up
-    to ``max_ruin`` - 1 of its nearest goals, insert them back one by one in random order
-    where the objective grows least, improve the changed routes (inside, then the
-    inter-route moves from the reinserted goals), keep the result when it is no worse
-    than the best, else restore the best. ``istate`` = [steps since the last improvement,
-    steps done, stopped] carries over between calls (stopped after ``stall`` steps
-    without improvement). Returns the steps done in this call."""
+def _ruin_seed(R, cnt, L, goals, obj, target, rng):
+    """The first goal a ruin removes: for the makespan, with probability ``target`` a goal
+    of the longest route (the moves that shorten it are the only ones that lower the
+    objective), else any goal."""
+    if obj == 0 and rng.random() < target:
+        A = 0
+        for r in range(L.shape[0]):
+            if L[r] > L[A]:
+                A = r
+        if cnt[A] > 0:
+            return R[A, rng.integers(0, cnt[A])]
+    return goals[rng.integers(0, goals.shape[0])]
+
+
+@njit(cache=True)
+def _ruin_recreate_step(D, R, S, cnt, L, cum, rt, ps, nb, goals, closed, obj, eps, max_ruin,
+                        target, out, touched, buf, sega, segb, rng):
+    """One ruin-and-recreate step on the working solution: a seed goal and up to
+    ``max_ruin`` - 1 of its nearest goals removed, inserted back one by one in random
+    order where the objective grows least, the changed routes improved inside, then the
+    inter-route moves from the reinserted goals."""
+    k = S.shape[0]
+    x = _ruin_seed(R, cnt, L, goals, obj, target, rng)
+    q = rng.integers(2, max_ruin + 1)
+    no = 0
+    out[no] = x
+    no += 1
+    for idx in range(nb.shape[1]):
+        if no >= q:
+            break
+        y = nb[x, idx]
+        if y >= 0 and rt[y] >= 0:
+            out[no] = y
+            no += 1
+    touched[:] = False
+    for t in range(no):
+        touched[_remove(D, R, S, cnt, L, cum, rt, ps, out[t], closed)] = True
+    for t in range(no - 1, 0, -1):  # random order
+        u = rng.integers(0, t + 1)
+        tmp = out[t]
+        out[t] = out[u]
+        out[u] = tmp
+    for t in range(no):
+        touched[_insert_best(D, R, S, cnt, L, cum, rt, ps, out[t], closed, obj)] = True
+    for r in range(k):
+        if touched[r]:
+            _route_opt(D, R, S, cnt, L, cum, rt, ps, r, closed, eps, buf, sega)
+    for t in range(no):
+        while _improve_at(D, R, S, cnt, L, cum, rt, ps, nb, closed, obj, eps, out[t], buf,
+                          sega, segb):
+            pass
+
+
+@njit(cache=True)
+def fleet_ils(D, R, S, cnt, L, cum, rt, ps, nb, goals, closed, obj, eps, best, current,
+              fstate, istate, iters, stall, max_ruin, target, temp, weight, rng):
+    """Up to ``iters`` ruin-and-recreate steps (``_ruin_recreate_step``) from the working
+    solution, which equals the current one (``current`` = (R, cnt) copies; ``best`` the
+    best one's; both kept by the caller). A step's result becomes the current solution
+    when its score f = primary + ``weight`` x secondary is no worse than the current's, or
+    with the simulated-annealing probability exp(-(increase) / ``temp``) (``temp`` = 0:
+    never); else the working solution returns to the current one. So the makespan search
+    can walk through solutions whose total (or, briefly, whose makespan) is larger to reach
+    a lower makespan. The best solution (lexicographic: primary, then secondary) is kept
+    apart. ``fstate`` = [current primary, current secondary, best primary, best secondary];
+    ``istate`` = [steps since the best improved, steps done, stopped] carry over between
+    calls (stopped after ``stall`` steps without improvement). Returns the steps done."""
     bR, bcnt = best
+    cR, ccnt = current
     n = goals.shape[0]
     k = S.shape[0]
     buf = np.empty(n + 8, np.int64)
@@ -512,41 +614,13 @@ def fleet_ils(D, R, S, cnt, L, cum, rt, ps, nb, goals, closed, obj, eps, best, i
     segb = np.empty(n + 8, np.int64)
     out = np.empty(max_ruin, np.int64)
     touched = np.zeros(k, np.bool_)
-    b1, b2 = _score(L, obj)
+    c1, c2, b1, b2 = fstate[0], fstate[1], fstate[2], fstate[3]
     since = istate[0]
     done = 0
-    K = nb.shape[1]
     while done < iters:
         done += 1
-        x = goals[rng.integers(0, n)]
-        q = rng.integers(2, max_ruin + 1)
-        no = 0
-        out[no] = x
-        no += 1
-        for idx in range(K):
-            if no >= q:
-                break
-            y = nb[x, idx]
-            if y >= 0 and rt[y] >= 0:
-                out[no] = y
-                no += 1
-        touched[:] = False
-        for t in range(no):
-            touched[_remove(D, R, S, cnt, L, cum, rt, ps, out[t], closed)] = True
-        for t in range(no - 1, 0, -1):  # random order
-            u = rng.integers(0, t + 1)
-            tmp = out[t]
-            out[t] = out[u]
-            out[u] = tmp
-        for t in range(no):
-            touched[_insert_best(D, R, S, cnt, L, cum, rt, ps, out[t], closed, obj)] = True
-        for r in range(k):
-            if touched[r]:
-                _route_opt(D, R, S, cnt, L, cum, rt, ps, r, closed, eps, buf, sega)
-        for t in range(no):
-            while _improve_at(D, R, S, cnt, L, cum, rt, ps, nb, closed, obj, eps, out[t], buf,
-                              sega, segb):
-                pass
+        _ruin_recreate_step(D, R, S, cnt, L, cum, rt, ps, nb, goals, closed, obj, eps,
+                            max_ruin, target, out, touched, buf, sega, segb, rng)
         s1, s2 = _score(L, obj)
         if s1 < b1 - eps or (s1 <= b1 + eps and s2 < b2 - eps):
             since = 0
@@ -554,18 +628,25 @@ def fleet_ils(D, R, S, cnt, L, cum, rt, ps, nb, goals, closed, obj, eps, best, i
             b2 = s2
             bR[:] = R
             bcnt[:] = cnt
-        elif s1 <= b1 + eps and s2 <= b2 + eps:
-            since += 1
-            bR[:] = R
-            bcnt[:] = cnt
         else:
             since += 1
-            R[:] = bR
-            cnt[:] = bcnt
+        delta = (s1 + weight * s2) - (c1 + weight * c2)
+        if delta <= eps or (temp > 0.0 and rng.random() < np.exp(-delta / temp)):
+            c1 = s1
+            c2 = s2
+            cR[:] = R
+            ccnt[:] = cnt
+        else:
+            R[:] = cR
+            cnt[:] = ccnt
             set_routes(D, R, S, cnt, L, cum, rt, ps, closed)
         if since >= stall:
             istate[2] = 1
             break
+    fstate[0] = c1
+    fstate[1] = c2
+    fstate[2] = b1
+    fstate[3] = b2
     istate[0] = since
     istate[1] += done
     return done
@@ -591,5 +672,7 @@ def warm_up() -> None:
         for obj in (0, 1):
             set_routes(D, R, S, cnt, L, cum, rt, ps, closed)
             fleet_local_search(D, R, S, cnt, L, cum, rt, ps, nb, goals, closed, obj, 1e-9, 5)
+            sc = np.array([L.max(), L.sum(), L.max(), L.sum()])
             fleet_ils(D, R, S, cnt, L, cum, rt, ps, nb, goals, closed, obj, 1e-9,
-                      (R.copy(), cnt.copy()), np.zeros(3, np.int64), 5, 5, 3, rng)
+                      (R.copy(), cnt.copy()), (R.copy(), cnt.copy()), sc,
+                      np.zeros(3, np.int64), 5, 5, 3, 0.5, 0.01, 0.1, rng)
