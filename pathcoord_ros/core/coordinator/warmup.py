@@ -43,6 +43,7 @@ def load_kernels() -> float:
         from ..legs.mga import ResultStore
         from ..legs.rca import path_length, rca_batch, rca_sweep
         from ..legs.vgraph import VisibilityGraph
+        from ..tour.hopfield import hopfield_run
         from ..tour.localsearch import warm_up
         from ..tour.tsp import solve_tsp
         from ..world.geometry import ConvexPolyhedron
@@ -62,6 +63,9 @@ def load_kernels() -> float:
         P, Q = np.array([[2.0, 2.0, -1.0]]), np.array([[2.0, 2.0, 3.0]])
         world.segments_blocked(P, Q)
         world.segments_blocked_by(P, Q)
+        # two overlapping boxes: the edges' cuts by other obstacles (spatial.pair_intervals)
+        World([ConvexPolyhedron.box([0.0, 0.0, 0.0], [2.0, 2.0, 2.0], "warm_up_a"),
+               ConvexPolyhedron.box([1.0, 1.0, 1.0], [3.0, 3.0, 3.0], "warm_up_b")])
         VisibilityGraph(world, np.vstack([P, Q]), 1)
         # the same leg among others (the batch path a plan of many legs takes)
         all_pairs(world, np.vstack([leg, [[2.0, 2.0, -1.0]]]), Params())
@@ -79,6 +83,7 @@ def load_kernels() -> float:
         rng = np.random.default_rng(0)
         X = rng.random((12, 3))
         solve_tsp(np.linalg.norm(X[:, None] - X[None], axis=2), Params())
+        hopfield_run(np.linalg.norm(X[:5, None] - X[None, :5], axis=2), steps=30, restarts=2)
         warm_up()
         _loaded_in = time.perf_counter() - t0
         return _loaded_in
