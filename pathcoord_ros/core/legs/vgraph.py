@@ -78,9 +78,9 @@ def _tangent_drops(nrm, filt, u, w, enter):
     front of all its facets) forces the other link at u into the obstacle for the path to
     be taut ((w_in + w_out) . n_f <= 0 at a bend): it is dropped at the nodes ``filt``
     marks (those on their obstacle's first facet, as the former padded layout did). Tried
-    on every node (and both tests at 1e-9), it changed 3 of the 1 225 legs of 50 goals among 50 shelves (two +0.03 %,
-    one -0.27 %): a seeding graph's paths bend at sampled nodes, and they use such links
-    where the true bend lies on a sample's neighbour."""
+    on every node (and both tests at 1e-9), it changed 3 of the 1 225 legs of 50 goals
+    among 50 shelves (two +0.03 %, one -0.27 %): a seeding graph's paths bend at sampled
+    nodes, and they use such links where the true bend lies on a sample's neighbour."""
     if np.isnan(nrm[u, 0, 0]):
         return False
     lo, hi = normal_span(nrm, u, w)
@@ -263,9 +263,10 @@ _NO_COUNT = np.zeros(1, dtype=np.int64)
 
 def incident_normals(world: World, nodes: np.ndarray, owners: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Outward normals of the facets that contain each node (row ``u``: its incident
-    facets' normals, then NaN), and the nodes at which the tangency filter's "in front of every facet" test
-    applies (``filt``: those on their obstacle's first facet, see :func:`_tangent_drops`): a vertex node
-    gets every facet of its obstacle through it, an edge sample the two facets of its edge.
+    facets' normals, then NaN), and the nodes at which the tangency filter's "in front of
+    every facet" test applies (``filt``: those on their obstacle's first facet, see
+    :func:`_tangent_drops`): a vertex node gets every facet of its obstacle through it, an
+    edge sample the two facets of its edge.
     The rows are as wide as the most incident facets of a node, not the most facets of an
     obstacle (a hull of hundreds of facets meets three or four at a vertex)."""
     n = len(nodes)
