@@ -211,7 +211,8 @@ def _euler_steps(u, V, D, A, B, C, Dw, n, u0, tau, dt, tol, active, converged, n
     network :func:`hopfield_gradient` describes, each active restart until no output moves
     more than ``tol`` in a step (then marked ``converged``, no longer ``active``). Returns the
     steps taken (fewer once every restart has converged). The same step as the numpy
-    recording loop, without its per-step array overhead (8 goals: 0.17 ms a step there)."""
+    numpy steps it replaced, without their per-step array overhead (8 goals: 0.17 ms a
+    step there)."""
     R, m, _ = u.shape
     rows = np.empty(m)
     cols = np.empty(m)
@@ -284,37 +285,20 @@ def hopfield_run(D: np.ndarray, *, A: float = 50.0, B: float = 50.0, C: float = 
     l_trace: list[np.ndarray] = []
     taken = 0
     deadline_hit = False
-    if not record_energy:
-        # compiled, in chunks of _CHUNK steps with the stop condition checked between them
-        Dc = np.ascontiguousarray(D)
-        while taken < steps and active.any():
-            if stop.should_stop():
-                deadline_hit = True
-                break
-            taken += _euler_steps(u, V, Dc, A, B, C, Dw, n, u0, tau, dt, tol, active, converged,
-                                  min(_CHUNK, steps - taken))
-        steps = 0                                # the numpy loop below is the recording one
-    for step in range(steps):
-        if stop.should_stop():  # every step: m^3 work each
+    # compiled steps, _CHUNK a call with the stop condition between calls (one a call when
+    # the energies are recorded: they are taken before each step)
+    Dc = np.ascontiguousarray(D)
+    chunk = 1 if record_energy else _CHUNK
+    while taken < steps and active.any():
+        if stop.should_stop():
             deadline_hit = True
             break
-        field = _neighbour_field(V, D)
-        e = _energy_from_field(V, field, A, B, C, Dw, n)
-        e_trace.append(e)
-        l_trace.append(e + _integral_term(u, u0) / tau)
-        grad = _grad(V, D, A, B, C, Dw, n, field)
-        du = dt * (-u / tau - grad)
-        du[~active] = 0.0
-        u = u + du
-        V_new = expit(2.0 * u / u0)
-        moved = np.abs(V_new - V).max(axis=(1, 2))
-        V = V_new
-        taken = step + 1
-        newly = active & (moved < tol)
-        converged |= newly
-        active &= ~newly
-        if not active.any():
-            break
+        if record_energy:
+            e = _energy_from_field(V, _neighbour_field(V, D), A, B, C, Dw, n)
+            e_trace.append(e)
+            l_trace.append(e + _integral_term(u, u0) / tau)
+        taken += _euler_steps(u, V, Dc, A, B, C, Dw, n, u0, tau, dt, tol, active, converged,
+                              min(chunk, steps - taken))
     energy = hopfield_energy(V, D, A, B, C, Dw, n)
     if record_energy:
         e_trace.append(energy)
