@@ -112,7 +112,9 @@ def stamp_line(stamp: dict[str, Any]) -> str:
             f"Python {stamp['python']}, numpy {stamp['numpy']}, {stamp['platform']}{load_s}; "
             f"core sources sha256 {stamp.get('core_sha', '?')}"
             + (f" at the start, **{stamp['core_sha_end']} at the end: the core changed during this section**"
-               if stamp.get("core_sha_end") not in (None, stamp.get("core_sha")) else "") + ".*")
+               if stamp.get("core_sha_end") not in (None, stamp.get("core_sha")) else "")
+            + (f"; the section took {stamp['section_seconds'] / 60:.1f} min" if stamp.get("section_seconds") else "")
+            + ".*")
 
 
 # ----------------------------------------------------------------------------- tables

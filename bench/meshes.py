@@ -120,11 +120,11 @@ def _before_tree(tmp: str) -> str:
 
 
 def buildings(names: Sequence[str] = BUILDINGS, timeout: float = 1800,
-              before_timeout: float = 600) -> list[dict[str, Any]]:
+              before_timeout: float = 300) -> list[dict[str, Any]]:
     """Each building scene in a fresh process of today's tree (``BEFORE``) and of this one,
     alternated; with the pair lengths against the exact parts' references where they exist.
     The old tree's runs stop after ``before_timeout`` (its building, scan and 200k-triangle
-    rack did not finish in 9-19 min: the table says it timed out)."""
+    rack did not finish in 9-19 min in earlier runs: the table says it timed out)."""
     from bench.common import run_child_script
 
     sys.path.insert(0, str(ROOT / "test"))

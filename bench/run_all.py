@@ -367,6 +367,7 @@ def main(argv: list[str] | None = None) -> int:
         data = load_json(name)
         if data is not None:
             data["stamp"]["core_sha_end"] = core_fingerprint()
+            data["stamp"]["section_seconds"] = round(time.perf_counter() - ts, 1)
             save_json(name, data)
         log(f"run_all: section {sec} took {time.perf_counter() - ts:.0f} s")
     Path(args.out).write_text(render_all())
