@@ -263,6 +263,12 @@ def render(data: dict[str, Any]) -> str:
                    for k, v in sorted(r["after"][0].items()) if isinstance(v, dict)]
             out += [f"{r['name']}, after, per scene:", "",
                     md_table(["scene", "legs", "> 0.1 % over", "worst", "shorter than best known", "best"], per), ""]
+    out += ["The best known lengths of data/scenes/ were computed with seams passable (a path may run in the "
+            "contact face between two touching obstacles); the product blocks seams by default. On gate.yaml the "
+            "lid lies on the two pillars, and its legs over the best known are exactly those whose reference path "
+            "runs in such a contact face (test/test_pairwise.py, `test_gate_seams_blocked_lengthen_exactly_the_"
+            "seam_pairs`: 2-5 and 5-8); with seams passable every gate leg is within its reference (the pairwise "
+            "section).", ""]
     return "\n".join(out)
 
 
