@@ -5,7 +5,8 @@
 For every case (robots x goals of a seeded shelves scene, bench/scenegen.py; the robots'
 starts are the scene's first free points) the exact leg of every pair of points is
 planned once (``legs.leg.all_pairs``: MGA + RCA, closed to a metric; cached under
-bench/results/cache/ by the case's key, so that a re-run compares on the same matrix),
+bench/results/cache/ by the case's key and the core sources' fingerprint, so that a re-run
+of the same core compares on the same matrix and another core plans its own),
 then, on that SAME length matrix, side by side:
 
 * ``ours``: ``core.tour.fleet.solve_fleet`` under its deadline (2 s for 3 x 50, 20 s for
@@ -35,7 +36,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from bench.common import machine_stamp, md_table, stamp_line  # noqa: E402
+from bench.common import core_fingerprint, machine_stamp, md_table, stamp_line  # noqa: E402
 from bench.scenegen import generate_scene  # noqa: E402
 
 CACHE = ROOT / "bench" / "results" / "cache"
@@ -51,7 +52,7 @@ def case_matrix(robots: int, goals: int, obstacles: int, seed: int) -> tuple[np.
     from pathcoord_ros.core.legs.leg import all_pairs
     from pathcoord_ros.core.world.scene import scene_from_dict
 
-    key = f"fleet_{robots}x{goals}_o{obstacles}_s{seed}.npy"
+    key = f"fleet_{robots}x{goals}_o{obstacles}_s{seed}_core{core_fingerprint()}.npy"
     CACHE.mkdir(parents=True, exist_ok=True)
     scene_d = generate_scene(goals + robots, obstacles, "shelf", seed=seed)
     pts = scene_d["goals"]
@@ -73,7 +74,8 @@ class LazyCase:
     lazy``, as ``coordinator.fleet``): lower bounds for every pair, exact legs (MGA + RCA,
     in this process) for every point's nearest blocked pairs, then for every leg a
     solver's routes use that is still a bound (``exact``). ``D`` is the mixed matrix
-    (exact where ``computed``), cached under bench/results/cache/ by the case's key."""
+    (exact where ``computed``), cached under bench/results/cache/ by the case's key and
+    the core sources' fingerprint."""
 
     def __init__(self, robots: int, goals: int, obstacles: int, seed: int) -> None:
         from pathcoord_ros.core.base.params import Params
@@ -82,7 +84,7 @@ class LazyCase:
         from pathcoord_ros.core.legs.leg import prepare_scene
         from pathcoord_ros.core.world.scene import scene_from_dict
 
-        self.key = CACHE / f"fleet_lazy_{robots}x{goals}_o{obstacles}_s{seed}.npz"
+        self.key = CACHE / f"fleet_lazy_{robots}x{goals}_o{obstacles}_s{seed}_core{core_fingerprint()}.npz"
         scene_d = generate_scene(goals + robots, obstacles, "shelf", seed=seed)
         pts = scene_d["goals"]
         scene_d["goals"] = pts[robots:] + pts[:robots]  # starts last
