@@ -10,9 +10,11 @@ client in this process (pathcoord_ros.ros.client) publishes the fleet scene's ob
 fleet search is anytime and searches longer). The node's overhead is its client-side
 latency minus its own planning time.
 
-Then the cancel latency of a fleet goal: 3 robots over data/scenes/dense_shelves.yaml
-(seconds of leg planning), canceled once its ``legs`` feedback has come (plus 0.3 s), timed
-from the cancel request to the CANCELED result (target 0.5 s, as compute_tour's).
+Then the cancel latency of a fleet goal: 3 robots over the goals of
+``node_latency.slow_goals`` (50 goals among 50 shelves, every pair planned: seconds of
+legs on any machine, other goals each repeat), canceled once its ``legs`` feedback has come
+(plus 0.3 s), timed from the cancel request to the CANCELED result (target 0.5 s, as
+compute_tour's).
 
     .venv/bin/python bench/node_fleet.py [--repeats 3] [--out bench/results/node_fleet.json]
 """
@@ -31,10 +33,17 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
 from bench.common import machine_stamp, stamp_line  # noqa: E402
-from bench.node_latency import _client, _drain, _start_node, _stop, cancel_latencies  # noqa: E402
+from bench.node_latency import (  # noqa: E402
+    SLOW_PARAMS,
+    _client,
+    _drain,
+    _start_node,
+    _stop,
+    cancel_latencies,
+    slow_goals,
+)
 
 FLEET_SCENE = os.path.join(ROOT, "data", "fleet", "shelves_fleet.yaml")
-SLOW_SCENE = os.path.join(ROOT, "data", "scenes", "dense_shelves.yaml")
 OBJECTIVES = ("makespan", "total")
 
 
@@ -101,21 +110,20 @@ def _cancel_latency(repeats: int, domain: int) -> dict[str, Any]:
     """Seconds from a compute_fleet_tour cancel request to its CANCELED result."""
     import numpy as np
 
-    from pathcoord_ros.core.world.scene import load_scene
     from pathcoord_ros.ros import conversions as conv
 
-    scene = load_scene(SLOW_SCENE)
-    lo = np.min([o.vertices.min(axis=0) for o in scene.obstacles], axis=0)
+    obstacles, goals = slow_goals(repeats)
+    lo = np.min([o.vertices.min(axis=0) for o in obstacles], axis=0)
     starts = lo - 1.0 + np.array([[0.0, 0.0, 0.0], [0.5, 0.0, 0.0], [0.0, 0.5, 0.0]])
-    proc = _start_node(domain)
+    proc = _start_node(domain, *SLOW_PARAMS)
     _drain(proc, [])
     client = _client(domain, "fleet_cancel_client")
     try:
         client.wait_for_node()
-        client.publish_obstacles([conv.obstacle_to_marker(o, "scene", i, "map") for i, o in enumerate(scene.obstacles)])
+        client.publish_obstacles([conv.obstacle_to_marker(o, "scene", i, "map") for i, o in enumerate(obstacles)])
         client.pause(1.0)
-        return cancel_latencies(client, lambda fb: client.send_fleet_goal(feedback=fb, goals=scene.goals,
-                                                                          robot_starts=starts), repeats)
+        return cancel_latencies(client, lambda k, fb: client.send_fleet_goal(feedback=fb, goals=goals[k],
+                                                                             robot_starts=starts), repeats)
     finally:
         client.close()
         _stop(proc)
@@ -141,7 +149,8 @@ def markdown(results: dict[str, Any]) -> str:
                      f"{', '.join(map(str, r['goals_per_robot']))} |")
     c = results["cancel"]
     lat = c["cancel_latency_s"]
-    lines += ["", f"`compute_fleet_tour` cancel (3 robots over dense_shelves, canceled during leg planning; "
+    lines += ["", f"`compute_fleet_tour` cancel (3 robots, 50 goals among 50 shelves, every pair planned, "
+                  f"canceled during leg planning; "
                   f"target 0.5 s): median {med(lat):.3f} s, max {max(lat):.3f} s over {len(lat)} cancels, "
                   f"results {', '.join(sorted(set(c['statuses'])))}."]
     return "\n".join(lines) + "\n"

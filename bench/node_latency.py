@@ -8,9 +8,11 @@ stamp in the request ``--repeats`` times. Side by side, in the same run: the cor
 in-process (``planner.plan``) and the ``pathcoord plan`` command line as a subprocess. The
 node's overhead is its client-side latency minus its own planning time.
 
-Then the ``compute_tour`` action's cancel latency: a goal over a slow scene
-(data/scenes/dense_shelves.yaml, about 10 s of leg planning), canceled once its ``legs``
-feedback has come, timed from the cancel request to the CANCELED result (target 0.5 s).
+Then the ``compute_tour`` action's cancel latency: a goal whose leg planning takes seconds
+on any machine (:func:`slow_goals`: 50 goals among 50 shelves, every pair planned, other
+goals each repeat so that the node's leg cache has none of their legs), canceled once its
+``legs`` feedback has come (plus 0.3 s), timed from the cancel request to the CANCELED
+result (target 0.5 s).
 
 Then the shutdown (issue 20, point 6; target 0.5 s): SIGINT or SIGTERM to an idle node,
 timed from the signal to the process's exit, alternated between the console script (the
@@ -132,16 +134,34 @@ def _node_latency(scene_path: str, repeats: int, domain: int) -> dict:
         _stop(proc)
 
 
+#: The node parameter of the cancel measurements: every pair planned (seconds of legs).
+SLOW_PARAMS = ("planning.pairs:=all",)
+
+
+def slow_goals(repeats: int) -> tuple[list, list[Any]]:
+    """The cancel measurements' scene: 50 shelves (bench/scenegen.py, seed 1) and, per repeat,
+    50 goals of its own (a node with ``SLOW_PARAMS`` plans all their 1 225 legs: about 10 s
+    on an idle 2-core machine, and none is in the leg cache of an earlier repeat)."""
+    import numpy as np
+
+    from bench.scenegen import generate_scene
+    from pathcoord_ros.core.world.scene import scene_from_dict
+
+    scene = scene_from_dict(generate_scene(50 * repeats, 50, "shelf", seed=1))
+    goals = np.asarray(scene.goals, dtype=float)
+    return list(scene.obstacles), [goals[k::repeats] for k in range(repeats)]
+
+
 def cancel_latencies(client: Any, send: Any, repeats: int) -> dict:
-    """Seconds from a cancel request to the goal's result, ``repeats`` times: each goal
-    sent by ``send(feedback_callback)`` (returning its handle), canceled once its ``legs``
-    feedback has arrived (plus 0.3 s); with the results' statuses."""
+    """Seconds from a cancel request to the goal's result, ``repeats`` times: goal ``k``
+    sent by ``send(k, feedback_callback)`` (returning its handle), canceled once its
+    ``legs`` feedback has arrived (plus 0.3 s); with the results' statuses."""
     from action_msgs.msg import GoalStatus
 
     out, statuses = [], []
-    for _ in range(repeats):
+    for k in range(repeats):
         feedback: list = []
-        handle = send(feedback.append)
+        handle = send(k, feedback.append)
         client.spin_until(lambda fb=feedback: any(f.stage == "legs" for f in fb), "the legs stage")
         client.pause(0.3)
         t0 = time.perf_counter()
@@ -155,18 +175,17 @@ def cancel_latencies(client: Any, send: Any, repeats: int) -> dict:
 def _cancel_latency(repeats: int, domain: int) -> dict:
     """Seconds from a compute_tour cancel request to its CANCELED result, ``repeats`` times,
     each cancel sent once the goal's ``legs`` feedback has arrived (plus 0.3 s)."""
-    from pathcoord_ros.core.world.scene import load_scene
     from pathcoord_ros.ros import conversions as conv
 
-    scene = load_scene(os.path.join(ROOT, "data", "scenes", "dense_shelves.yaml"))
-    proc = _start_node(domain)
+    obstacles, goals = slow_goals(repeats)
+    proc = _start_node(domain, *SLOW_PARAMS)
     _drain(proc, [])
     client = _client(domain, "cancel_client")
     try:
         client.wait_for_node()
-        client.publish_obstacles([conv.obstacle_to_marker(o, "scene", i, "map") for i, o in enumerate(scene.obstacles)])
+        client.publish_obstacles([conv.obstacle_to_marker(o, "scene", i, "map") for i, o in enumerate(obstacles)])
         client.pause(1.0)
-        return cancel_latencies(client, lambda fb: client.send_goal(goals=scene.goals, feedback=fb), repeats)
+        return cancel_latencies(client, lambda k, fb: client.send_goal(goals=goals[k], feedback=fb), repeats)
     finally:
         client.close()
         _stop(proc)
@@ -315,7 +334,8 @@ def markdown(results: dict) -> str:
     c = results.get("cancel")
     if c:
         lat = c["cancel_latency_s"]
-        lines += ["", f"`compute_tour` cancel (dense_shelves, canceled during leg planning; target 0.5 s): "
+        lines += ["", f"`compute_tour` cancel (50 goals among 50 shelves, every pair planned, canceled during leg "
+                      f"planning; target 0.5 s): "
                       f"median {med(lat):.3f} s, max {max(lat):.3f} s over {len(lat)} cancels, "
                       f"results {', '.join(sorted(set(c['statuses'])))}."]
     if results.get("shutdown"):

@@ -32,8 +32,8 @@ from pathcoord_ros.ros import conversions as conv
 from pathcoord_ros.ros.client import PathCoordinatorClient, tour_request
 from pathcoord_ros.ros.node import PathCoordinator
 
-__all__ = ["DOMAIN", "FRAME", "TIMEOUT", "FakeTfBuffer", "NodeHarness", "box_marker", "harness_factory", "tour_request",
-           "wait_for"]
+__all__ = ["DOMAIN", "FRAME", "TIMEOUT", "FakeTfBuffer", "HeldLegs", "NodeHarness", "box_marker", "harness_factory",
+           "tour_request", "wait_for"]
 
 #: The ROS domain of the in-process node tests: this run's own (see common.ros_domain).
 DOMAIN = ros_domain(0)
@@ -51,6 +51,37 @@ def wait_for(cond: Callable[[], Any], what: str, timeout: float = TIMEOUT) -> No
         if time.monotonic() > end:
             raise AssertionError(f"timed out after {timeout:g} s waiting for {what}")
         time.sleep(0.01)
+
+
+class HeldLegs:
+    """Keeps the next ``plans`` plans in their legs stage until they are stopped, on a machine
+    of any speed: the tests of cancel, preempt and an orphaned goal need a plan in flight, and
+    a scene's real legs may take well under a second on a fast machine.
+
+    Wraps :meth:`LegExecutor.plan <pathcoord_ros.core.legs.executor.LegExecutor.plan>`: the
+    first call of a held plan plans its legs for real (they are reported: feedback with
+    ``legs_done`` > 0), then waits, checking the plan's own termination every 10 ms, so that
+    a cancel, a preempt or the end of the budget stops it exactly where a long leg would
+    be stopped. ``entered`` is set once a plan is held."""
+
+    def __init__(self, monkeypatch: Any, plans: int = 1) -> None:
+        from pathcoord_ros.core.legs import executor
+
+        real = executor.LegExecutor.plan
+        self.left = plans
+        self.entered = threading.Event()
+
+        def plan(ex: Any, pairs: Any) -> Any:
+            out = real(ex, pairs)
+            if self.left <= 0:
+                return out
+            self.left -= 1
+            self.entered.set()
+            while True:
+                ex.stop.check("while the test held the legs stage")
+                time.sleep(0.01)
+
+        monkeypatch.setattr(executor.LegExecutor, "plan", plan)
 
 
 def box_marker(ns: str, mid: int, lo: Any, hi: Any, frame: str = FRAME, action: int = Marker.ADD) -> Marker:

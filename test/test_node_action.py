@@ -26,7 +26,7 @@ import pytest
 from action_msgs.msg import GoalStatus
 from common import SCENES
 from nav_msgs.msg import Path
-from node_harness import FRAME, TIMEOUT, box_marker, wait_for
+from node_harness import FRAME, TIMEOUT, HeldLegs, box_marker, wait_for
 from visualization_msgs.msg import MarkerArray
 
 from pathcoord_interfaces.srv import PlanTour
@@ -124,15 +124,16 @@ def test_compute_tour_feedback_at_every_stage_and_during_legs(ros_factory):
     assert {"pairwise", "tsp", "verify"} <= set(details["timing"])
 
 
-def test_compute_tour_cancel_stops_publishes_nothing_node_ready(ros_factory):
-    scene = load_scene(SCENES / "dense_shelves.yaml")  # about 10 s of leg planning alone
+def test_compute_tour_cancel_stops_publishes_nothing_node_ready(ros_factory, monkeypatch):
+    scene = load_scene(SCENES / "dense_shelves.yaml")
+    held = HeldLegs(monkeypatch)  # the plan stays in its legs stage until it is stopped
     ros = ros_factory()
     ros.obstacles(*scene_markers(scene), expect=[f"scene/{i}" for i in range(len(scene.obstacles))])
     published = ros.latched(Path, "tour")
     feedback: list = []
     handle = ros.compute_tour(feedback, goals=scene.goals)
     wait_for(lambda: any(f.stage == "legs" for f in feedback), "the legs stage")
-    time.sleep(0.3)  # well inside the leg planning
+    wait_for(held.entered.is_set, "the plan held in its legs stage")
     t0 = time.monotonic()
     cancel = handle.cancel_goal_async()
     status, result = ros.action_result(handle)
@@ -198,13 +199,15 @@ def test_busy_across_plan_tour_and_compute_tour(ros_factory, monkeypatch):
     assert fut.result().error_code == R.NONE
 
 
-def test_preempt_true_a_new_goal_replaces_the_running_plan_which_ends_canceled(ros_factory):
-    scene = load_scene(SCENES / "dense_shelves.yaml")  # about 10 s of leg planning alone
+def test_preempt_true_a_new_goal_replaces_the_running_plan_which_ends_canceled(ros_factory, monkeypatch):
+    scene = load_scene(SCENES / "dense_shelves.yaml")
+    held = HeldLegs(monkeypatch)  # the first plan stays in its legs stage until it is stopped
     ros = ros_factory(preempt=True)
     ros.obstacles(*scene_markers(scene), expect=[f"scene/{i}" for i in range(len(scene.obstacles))])
     feedback: list = []
     first = ros.compute_tour(feedback, goals=scene.goals)
     wait_for(lambda: any(f.stage == "legs" for f in feedback), "the first goal's legs stage")
+    wait_for(held.entered.is_set, "the first plan held in its legs stage")
     second = ros.compute_tour(goals=[[20.0, 20.0, 20.0], [21.0, 21.0, 21.0]])  # accepted: it preempts
     status1, res1 = ros.action_result(first)
     status2, res2 = ros.action_result(second)
@@ -217,7 +220,7 @@ def test_preempt_true_a_new_goal_replaces_the_running_plan_which_ends_canceled(r
     assert len(ros.tours) == 1 and np.allclose(conv.path_to_points(ros.tours[0]), conv.path_to_points(res2.tour))
 
 
-def test_a_plan_whose_action_client_is_gone_is_canceled(ros_factory):
+def test_a_plan_whose_action_client_is_gone_is_canceled(ros_factory, monkeypatch):
     import os
 
     from rclpy.action import ActionClient
@@ -227,6 +230,7 @@ def test_a_plan_whose_action_client_is_gone_is_canceled(ros_factory):
     from pathcoord_ros.ros.client import tour_goal, tour_request
 
     scene = load_scene(SCENES / "dense_shelves.yaml")
+    held = HeldLegs(monkeypatch)  # the plan stays in its legs stage until it is stopped
     ros = ros_factory(node=False)
     # In a namespace of its own, so that the goal's client is the action's only one (the
     # server tells by the feedback subscribers of goal time: none left, nobody can read
@@ -246,6 +250,7 @@ def test_a_plan_whose_action_client_is_gone_is_canceled(ros_factory):
     wait_for(sent.done, "the goal response")
     assert sent.result().accepted
     wait_for(node.is_planning, "the plan to start")
+    wait_for(held.entered.is_set, "the plan held in its legs stage")
     published = ros.latched(Path, f"{ns}/tour")
     t0 = time.monotonic()
     ros.executor.remove_node(gone_node)

@@ -25,7 +25,7 @@ from action_msgs.msg import GoalStatus
 from builtin_interfaces.msg import Time
 from common import REPO
 from nav_msgs.msg import Path
-from node_harness import FRAME, FakeTfBuffer, box_marker, wait_for
+from node_harness import FRAME, FakeTfBuffer, HeldLegs, box_marker, wait_for
 from visualization_msgs.msg import Marker, MarkerArray
 
 from pathcoord_interfaces.action import ComputeFleetTour
@@ -141,8 +141,9 @@ def test_total_open_tours_end_at_their_last_goal(ros_factory):
 
 
 # ---------------------------------------------------------------------------- cancel
-def test_fleet_cancel_stops_publishes_nothing_node_ready(ros_factory):
-    scene = load_scene(REPO / "data" / "scenes" / "dense_shelves.yaml")  # seconds of leg planning
+def test_fleet_cancel_stops_publishes_nothing_node_ready(ros_factory, monkeypatch):
+    scene = load_scene(REPO / "data" / "scenes" / "dense_shelves.yaml")
+    held = HeldLegs(monkeypatch)  # the plan stays in its legs stage until it is stopped
     lo = np.min([o.vertices.min(axis=0) for o in scene.obstacles], axis=0)
     starts = lo - 1.0 + np.array([[0.0, 0.0, 0.0], [0.5, 0.0, 0.0], [0.0, 0.5, 0.0]])
     ros = ros_factory()
@@ -153,7 +154,7 @@ def test_fleet_cancel_stops_publishes_nothing_node_ready(ros_factory):
     handle = ros.api.send_fleet_goal(feedback=feedback.append, goals=scene.goals, robot_starts=starts)
     assert handle.accepted
     wait_for(lambda: any(f.stage == "legs" and f.legs_done > 0 for f in feedback), "the legs stage")
-    time.sleep(0.3)
+    wait_for(held.entered.is_set, "the plan held in its legs stage")
     cancel = handle.cancel_goal_async()
     status, result = ros.api.goal_result(handle)
     wait_for(cancel.done, "the cancel answer")
@@ -294,13 +295,15 @@ def test_fleet_shares_the_request_checks_of_compute_tour(ros_factory, monkeypatc
     assert result.error_code == R.NONE, result.error_msg
 
 
-def test_preempt_true_a_fleet_goal_replaces_a_running_compute_tour(ros_factory):
-    scene = load_scene(REPO / "data" / "scenes" / "dense_shelves.yaml")  # seconds of leg planning
+def test_preempt_true_a_fleet_goal_replaces_a_running_compute_tour(ros_factory, monkeypatch):
+    scene = load_scene(REPO / "data" / "scenes" / "dense_shelves.yaml")
+    held = HeldLegs(monkeypatch)  # the compute_tour plan stays in its legs stage until it is stopped
     ros = ros_factory(preempt=True)
     with_obstacles(ros, scene)
     feedback: list = []
     first = ros.compute_tour(feedback, goals=scene.goals)
     wait_for(lambda: any(f.stage == "legs" for f in feedback), "the compute_tour goal's legs stage")
+    wait_for(held.entered.is_set, "the compute_tour plan held in its legs stage")
     status, result = fleet(ros, goals=[[60.0, 60.0, 60.0], [61.0, 61.0, 61.0], [62.0, 60.0, 60.0]],
                            robot_starts=[[59.0, 59.0, 59.0], [63.0, 63.0, 63.0]])  # accepted: it preempts
     status1, res1 = ros.action_result(first)
