@@ -182,6 +182,63 @@ def test_cancel_stops_the_pool_at_once(pool_always):
     assert mp.active_children() == []  # the pool's workers are gone
 
 
+_ORPHAN_CHILD = r"""
+import json, os, sys
+sys.path.insert(0, sys.argv[1])
+import numpy as np
+from multiprocessing import forkserver
+import pathcoord_ros.core.legs.executor as executor
+from pathcoord_ros.core.base.params import Params
+from pathcoord_ros.core.legs.leg import prepare_scene
+from pathcoord_ros.core.world.scene import load_scene
+executor.POOL_MIN_PAIRS = 0
+sc = load_scene(sys.argv[2])
+ex = executor.LegExecutor(prepare_scene(sc.world()), np.asarray(sc.goals), Params({"planning.workers": 2}))
+n = len(sc.goals)
+ex.plan([(i, j) for i in range(n) for j in range(i + 1, n)][:40])
+# The state a forced stop can leave: a worker killed while it held the task queue's lock
+# (the pool starts others, which wait for that lock forever, deaf to the pipe's end) ...
+pool = ex._backend.pool
+for p in list(pool._pool):
+    os.kill(p.pid, 9)
+import time
+time.sleep(1.0)
+pids = [p.pid for p in pool._pool] + [forkserver._forkserver._forkserver_pid]
+with open(sys.argv[3], "w") as f:
+    json.dump(pids, f)
+os._exit(0)  # ... and the planner gone without closing its pool
+"""
+
+
+def test_pool_workers_and_forkserver_end_when_their_planner_is_gone(tmp_path):
+    import json
+    import os
+    import subprocess
+
+    out, err = tmp_path / "pids.json", tmp_path / "stderr.txt"
+    with open(err, "w") as ef:  # files, not pipes: processes left behind would hold a pipe open
+        rc = subprocess.run([sys.executable, "-c", _ORPHAN_CHILD, str(REPO), str(SCENES / "gate.yaml"), str(out)],
+                            stdout=subprocess.DEVNULL, stderr=ef, timeout=300).returncode
+    assert rc == 0, err.read_text()
+    pids = json.loads(out.read_text())
+    assert len(pids) == 3
+
+    def alive(pid: int) -> bool:
+        try:
+            with open(f"/proc/{pid}/stat", "rb") as f:
+                return f.read().rsplit(b")", 1)[1].split()[0] != b"Z"
+        except OSError:
+            return False
+
+    end = time.monotonic() + 15.0
+    while any(alive(p) for p in pids) and time.monotonic() < end:
+        time.sleep(0.1)
+    left = [p for p in pids if alive(p)]
+    for p in left:  # never leave them behind, whatever the outcome
+        os.kill(p, 9)
+    assert left == [], f"processes {left} outlived the planner that started them"
+
+
 def test_budget_holds_with_workers(pool_always):
     # a scene whose all-pairs plan takes many seconds on any machine (40 goals among 60
     # rocks: 780 legs, most blocked), so a 1 s budget cannot be met

@@ -182,8 +182,40 @@ def _to_local_deadline(deadline_wall: float | None) -> float | None:
     return time.monotonic() + (deadline_wall - time.time())
 
 
-def _init_worker(payload: bytes) -> None:
+#: Seconds between a pool worker's checks that the process whose pool it serves still runs.
+OWNER_POLL_S = 0.5
+
+
+def _owner_alive(pid: int) -> bool:
+    """Whether process ``pid`` still runs (on Linux an exited process that its parent has
+    not yet reaped, a zombie, still answers ``kill(pid, 0)``: it counts as gone)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    try:
+        with open(f"/proc/{pid}/stat", "rb") as f:
+            return f.read().rsplit(b")", 1)[1].split()[0] != b"Z"
+    except (OSError, IndexError):
+        return True
+
+
+def _watch_owner(pid: int) -> None:
+    """A pool worker's watchdog: the worker ends once the process that started its pool is
+    gone. A pool's workers wait for their next task forever, and a forkserver's child holds
+    the forkserver's liveness pipe open, so a planner that ended without closing its pool
+    (killed, crashed, or ``os._exit`` while a plan still ran) would leave both behind."""
+    while _owner_alive(pid):
+        time.sleep(OWNER_POLL_S)
+    os._exit(0)
+
+
+def _init_worker(payload: bytes, owner: int | None = None) -> None:
     global _WORKER_STATE
+    if owner is not None:
+        threading.Thread(target=_watch_owner, args=(owner,), name="pathcoord-owner-watch", daemon=True).start()
     _WORKER_STATE = pickle.loads(payload)
 
 
@@ -270,7 +302,7 @@ class _PoolBackend:
             ctx.set_forkserver_preload(["pathcoord_ros.core.legs.executor"])
         except Exception:  # noqa: BLE001 - preload is an optimisation only
             pass
-        self.pool = ctx.Pool(processes=workers, initializer=_init_worker, initargs=(payload,))
+        self.pool = ctx.Pool(processes=workers, initializer=_init_worker, initargs=(payload, os.getpid()))
 
     def run(self, todo: list[tuple[int, list[Pair]]], deadline_wall: float | None,
             on_done: Callable[[int, dict[Pair, PairPath]], None], poll: Callable[[], None]) -> None:
