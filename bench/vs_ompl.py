@@ -109,8 +109,8 @@ def project_runs(scene_path: str, pairs: list[list[int]], repeats: int = 5) -> d
         if first:          # the first query of the process on these obstacles
             _, cold, _ = timed(lambda p=p, q=q: plan_single_path(sc.obstacles, p, q, params))
             first = False
-            # then the obstacle set's graph, as repeated queries build it (timed apart)
-            _, prep, _ = timed(lambda: prepare_scene(sc.obstacles, sc.robot_radius).graph(params))
+            # then the obstacle set's seeding-graph nodes, as repeated queries build them (timed apart)
+            _, prep, _ = timed(lambda: prepare_scene(sc.obstacles, sc.robot_radius).nodes(params))
         walls, cpus, res = [], [], None
         for _ in range(repeats):
             res, w, c = timed(lambda p=p, q=q: plan_single_path(sc.obstacles, p, q, params))
