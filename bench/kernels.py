@@ -192,6 +192,17 @@ def _graph_args(sc):
     return w, sc.goals, graph_samples(w, pr), pr["vgraph.min_spacing"] * _scene_scale(w, sc.goals)
 
 
+def _links_differ(g0: Any, g1: Any, m: int) -> int:
+    """Links in one graph and not the other (the numpy reference puts the m points first,
+    twice, then the obstacle nodes; the graph puts the obstacle nodes first, then the points)."""
+    n = g1.n_obstacle_nodes
+    to1 = np.r_[n + np.arange(m), n + np.arange(m), np.arange(n)]
+    c0, c1 = g0.graph.tocoo(), g1.graph.tocoo()
+    links0 = {(min(a, b), max(a, b)) for a, b in zip(to1[c0.row].tolist(), to1[c0.col].tolist())}
+    links1 = {(min(a, b), max(a, b)) for a, b in zip(c1.row.tolist(), c1.col.tolist())}
+    return len(links0 ^ links1)
+
+
 def bench_vgraph(quick: bool) -> dict[str, Any]:
     rows = []
     cases = [("dense_rocks", load_scene(SCENES / "dense_rocks.yaml")),
@@ -202,7 +213,7 @@ def bench_vgraph(quick: bool) -> dict[str, Any]:
         g0, t0 = _best(1, vgraph_numpy.VisibilityGraph, w, g, k, min_spacing=sp)
         g1, t1 = _best(1 if quick else 3, VisibilityGraph, w, g, k, min_spacing=sp)
         rows.append({"scene": name, "nodes": len(g1.nodes), "old_links": g0.n_links, "new_links": g1.n_links,
-                     "links_differ": int((g0.graph != g1.graph).nnz), "old_s": t0, "new_s": t1,
+                     "links_differ": _links_differ(g0, g1, len(g)), "old_s": t0, "new_s": t1,
                      "speedup": t0 / max(t1, 1e-12)})
         log(f"kernels: vgraph {name}: {rows[-1]['speedup']:.1f}x")
     # a deadline on 2000 obstacles

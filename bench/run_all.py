@@ -255,6 +255,12 @@ def render_all() -> str:
     if len(shas - {None}) > 1:
         parts.append(f"**Note: the sections below measured different versions of the core** "
                      f"({', '.join(sorted(shas - {None}))}); see each section's stamp.")
+    failed = load_json(FAILURES) or {}
+    if failed:
+        why = [f"`{sec}` ({f['date']}, core {f.get('core_sha')}: {f['traceback'].strip().splitlines()[-1][:160]})"
+               for sec, f in sorted(failed.items())]
+        parts.append("**Sections that failed in their last run** (what is below for them is from an earlier run, "
+                     "or says not measured): " + "; ".join(why) + ".")
     parts.append("")
     ly = load_json("layout.json")
     parts.append(layout.render(ly) if ly else "## The layout move (issue 18)\n\nNot measured yet.\n")
@@ -317,47 +323,16 @@ def main(argv: list[str] | None = None) -> int:
     for sec in todo:
         ts = time.perf_counter()
         log(f"run_all: section {sec}")
-        if sec == "layout":
-            save_json("layout.json", layout.run(repeats=1 if args.quick else 3))
-        elif sec == "pairwise":
-            save_json("pairwise.json", pairwise.run(args.quick))
-        elif sec == "tour":
-            run_tour(args.quick)
-        elif sec == "ompl":
-            data = vs_ompl.run(args.quick, args.ompl_pairs)
-            save_json("vs_ompl.json", data)
-            vs_ompl.plot(data, RESULTS / "vs_ompl.png")
-        elif sec == "meshes":
-            save_json("meshes.json", meshes.run(args.quick))
-        elif sec == "mesh_buildings":
-            save_json("meshes_buildings.json", meshes.run(args.quick, buildings_only=True))
-        elif sec == "mesh_growth":
-            save_json("mesh_growth.json", mesh_radius.run_growth(args.quick))
-        elif sec == "mesh_ompl":
-            save_json("mesh_ompl.json", mesh_radius.run_ompl(args.quick))
-        elif sec == "scaling":
-            data = scaling.run(args.quick, args.scaling_limit)
-            save_json("scaling.json", data)
-            scaling.plot(data)
-        elif sec == "kernels":
-            save_json("kernels.json", kernels.run(args.quick))
-        elif sec == "legs":
-            save_json("legs.json", legs.run(args.quick))
-        elif sec == "mga_speed":
-            save_json("mga_speed.json", mga_speed.run(repeats=1 if args.quick else 3))
-        elif sec == "many_goals":
-            save_json("many_goals.json", many_goals.run(args.quick))
-        elif sec == "replan":
-            save_json("replan.json", replan.run(args.quick))
-        elif sec == "lk":
-            save_json("lk_side.json", lk_side.run(args.quick))
-        elif sec == "dense":
-            save_json("dense.json", dense.run(repeats=1 if args.quick else 2, quick=args.quick))
-        elif sec == "fleet":
-            save_json("fleet.json", fleet.run([(3, 50)] if args.quick else [(3, 50), (10, 500, 0), (10, 500, 40)],
-                                              5.0 if args.quick else 30.0, seeds=1 if args.quick else 3))
-        else:
-            run_script_section(sec, args.quick)
+        try:
+            _run_section(sec, args)
+        except Exception:  # noqa: BLE001 - one broken section must not end the run
+            import traceback
+
+            tb = traceback.format_exc()
+            log(f"run_all: section {sec} FAILED after {time.perf_counter() - ts:.0f} s:\n{tb}")
+            _note_failure(sec, tb)
+            continue
+        _note_failure(sec, None)
         name = {"layout": "layout.json", "pairwise": "pairwise.json", "tour": "tour_meta.json", "ompl": "vs_ompl.json",
                 "scaling": "scaling.json", "kernels": "kernels.json", "legs": "legs.json",
                 "mga_speed": "mga_speed.json", "meshes": "meshes.json", "many_goals": "many_goals.json",
@@ -373,6 +348,68 @@ def main(argv: list[str] | None = None) -> int:
     Path(args.out).write_text(render_all())
     log(f"run_all: wrote {args.out} ({time.perf_counter() - t0:.0f} s)")
     return 0
+
+
+FAILURES = "run_all_failures.json"
+
+
+def _note_failure(sec: str, tb: str | None) -> None:
+    """Record (or, with ``tb`` None, clear) a section's failure in its last run, so that the
+    document says which of its tables are older than that run."""
+    failed = load_json(FAILURES) or {}
+    if tb is None:
+        if sec not in failed:
+            return
+        failed.pop(sec)
+    else:
+        st = machine_stamp()
+        failed[sec] = {"date": st["date"], "core_sha": st.get("core_sha"), "traceback": tb[-3000:]}
+    save_json(FAILURES, failed)
+
+
+def _run_section(sec: str, args: argparse.Namespace) -> None:
+    """Measure one section and save its raw results."""
+    if sec == "layout":
+        save_json("layout.json", layout.run(repeats=1 if args.quick else 3))
+    elif sec == "pairwise":
+        save_json("pairwise.json", pairwise.run(args.quick))
+    elif sec == "tour":
+        run_tour(args.quick)
+    elif sec == "ompl":
+        data = vs_ompl.run(args.quick, args.ompl_pairs)
+        save_json("vs_ompl.json", data)
+        vs_ompl.plot(data, RESULTS / "vs_ompl.png")
+    elif sec == "meshes":
+        save_json("meshes.json", meshes.run(args.quick))
+    elif sec == "mesh_buildings":
+        save_json("meshes_buildings.json", meshes.run(args.quick, buildings_only=True))
+    elif sec == "mesh_growth":
+        save_json("mesh_growth.json", mesh_radius.run_growth(args.quick))
+    elif sec == "mesh_ompl":
+        save_json("mesh_ompl.json", mesh_radius.run_ompl(args.quick))
+    elif sec == "scaling":
+        data = scaling.run(args.quick, args.scaling_limit)
+        save_json("scaling.json", data)
+        scaling.plot(data)
+    elif sec == "kernels":
+        save_json("kernels.json", kernels.run(args.quick))
+    elif sec == "legs":
+        save_json("legs.json", legs.run(args.quick))
+    elif sec == "mga_speed":
+        save_json("mga_speed.json", mga_speed.run(repeats=1 if args.quick else 3))
+    elif sec == "many_goals":
+        save_json("many_goals.json", many_goals.run(args.quick))
+    elif sec == "replan":
+        save_json("replan.json", replan.run(args.quick))
+    elif sec == "lk":
+        save_json("lk_side.json", lk_side.run(args.quick))
+    elif sec == "dense":
+        save_json("dense.json", dense.run(repeats=1 if args.quick else 2, quick=args.quick))
+    elif sec == "fleet":
+        save_json("fleet.json", fleet.run([(3, 50)] if args.quick else [(3, 50), (10, 500, 0), (10, 500, 40)],
+                                          5.0 if args.quick else 30.0, seeds=1 if args.quick else 3))
+    else:
+        run_script_section(sec, args.quick)
 
 
 if __name__ == "__main__":
