@@ -240,11 +240,15 @@ import importlib as _il, importlib.util as _ilu, sys as _sys, types as _types
 if _ilu.find_spec("pathcoord_ros") is not None and _ilu.find_spec("pathcoord_ros.core.base") is None:
     _olds = {old}
     for _n in sorted({{o for v in _olds.values() for o in v}}):
-        _il.import_module(_n)                    # the old package, its imports bound
+        try:
+            _il.import_module(_n)                # the old package, its imports bound
+        except ModuleNotFoundError as _e:        # a module the older tree does not have yet
+            if _e.name != _n:
+                raise
     def _alias(name, olds):
         m = _types.ModuleType(name)
         m.__path__ = []
-        srcs = [_sys.modules[o] for o in olds]
+        srcs = [_sys.modules[o] for o in olds if o in _sys.modules]
         def _ga(attr, _name=name, _srcs=srcs):
             if _name + "." + attr in _sys.modules:
                 return _sys.modules[_name + "." + attr]
@@ -258,7 +262,8 @@ if _ilu.find_spec("pathcoord_ros") is not None and _ilu.find_spec("pathcoord_ros
     for _r in sorted(_rooms):
         _sys.modules[_r] = _alias(_r, [_r] if _r in _sys.modules else [])
     for _new, _o in _olds.items():
-        _sys.modules[_new] = _alias(_new, _o)
+        if any(o in _sys.modules for o in _o):   # else its import fails, as in that tree
+            _sys.modules[_new] = _alias(_new, _o)
 """
 
 
