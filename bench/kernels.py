@@ -292,13 +292,14 @@ print(json.dumps({"wall_s": wall, "tour_length": res.tour_length, "timing": res.
 """
 
 # Entry points whose cumulative time says where a plan's time went (each includes the
-# numpy / compiled work below it): (label, file suffix, function names).
-_ENTRIES = (("rca_batch", "core/rca.py", ("rca_batch",)),
-            ("segment tests", "core/world.py", ("segments_blocked", "segments_blocked_by")),
-            ("visibility graph build", "core/vgraph.py", ("__init__",)),
-            ("seed edges", "core/pairwise.py", ("seed_edges_t",)),
-            ("MGA evaluation", "core/mga.py", ("evaluate_orders",)),
-            ("pairwise stage", "core/pairwise.py", ("all_pairs",)))
+# numpy / compiled work below it): (label, file suffixes: the flat core's and the rooms',
+# function names).
+_ENTRIES = (("rca_batch", ("core/rca.py", "core/legs/rca.py"), ("rca_batch",)),
+            ("segment tests", ("core/world.py", "core/world/world.py"), ("segments_blocked", "segments_blocked_by")),
+            ("visibility graph build", ("core/vgraph.py", "core/legs/vgraph.py"), ("__init__",)),
+            ("seed edges", ("core/pairwise.py", "core/legs/avoidance.py"), ("seed_edges_t", "seed_sequences")),
+            ("MGA evaluation", ("core/mga.py", "core/legs/mga.py"), ("evaluate_orders",)),
+            ("pairwise stage", ("core/pairwise.py", "core/legs/leg.py"), ("all_pairs", "plan_legs")))
 
 
 def _profile_summary(path: str, tree: str) -> dict[str, Any]:
@@ -310,6 +311,8 @@ def _profile_summary(path: str, tree: str) -> dict[str, Any]:
         # outermost calls only: the cumulative time of a function is not counted again
         # for its recursive or nested calls (pstats' cumtime already excludes recursion)
         cum = [v[3] for (f, _, fn), v in st.stats.items() if f.endswith(suffix) and fn in funcs]
+        if label == "pairwise stage" and len(cum) > 1:   # all_pairs holds plan_legs: the outer one
+            cum = [max(cum)]
         # (BatchEvaluator.evaluate_orders holds PathEvaluator.evaluate_orders: the larger)
         entries[label] = (max(cum) if cum else 0.0) if label == "MGA evaluation" else sum(cum)
     top = []
