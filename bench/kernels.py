@@ -300,6 +300,8 @@ _ENTRIES = (("rca_batch", ("core/rca.py", "core/legs/rca.py"), ("rca_batch",)),
             ("seed edges", ("core/pairwise.py", "core/legs/avoidance.py"), ("seed_edges_t", "seed_sequences")),
             ("MGA evaluation", ("core/mga.py", "core/legs/mga.py"), ("evaluate_orders",)),
             ("pairwise stage", ("core/pairwise.py", "core/legs/leg.py"), ("all_pairs", "plan_legs")))
+#: Entries whose matched functions call one another (their times are not summed).
+_NESTED = frozenset({"MGA evaluation", "pairwise stage"})
 
 
 def _profile_summary(path: str, tree: str) -> dict[str, Any]:
@@ -311,10 +313,9 @@ def _profile_summary(path: str, tree: str) -> dict[str, Any]:
         # outermost calls only: the cumulative time of a function is not counted again
         # for its recursive or nested calls (pstats' cumtime already excludes recursion)
         cum = [v[3] for (f, _, fn), v in st.stats.items() if f.endswith(suffix) and fn in funcs]
-        if label == "pairwise stage" and len(cum) > 1:   # all_pairs holds plan_legs: the outer one
-            cum = [max(cum)]
-        # (BatchEvaluator.evaluate_orders holds PathEvaluator.evaluate_orders: the larger)
-        entries[label] = (max(cum) if cum else 0.0) if label == "MGA evaluation" else sum(cum)
+        # where one matched function holds another, the outer one (the larger): BatchEvaluator.
+        # evaluate_orders holds PathEvaluator.evaluate_orders, all_pairs holds plan_legs
+        entries[label] = (max(cum) if cum else 0.0) if label in _NESTED else sum(cum)
     top = []
     for (fname, line, func), (_cc, _nc, tt, ct, _callers) in st.stats.items():
         rel = fname

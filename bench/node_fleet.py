@@ -33,15 +33,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
 from bench.common import machine_stamp, stamp_line  # noqa: E402
-from bench.node_latency import (  # noqa: E402
-    SLOW_PARAMS,
-    _client,
-    _drain,
-    _start_node,
-    _stop,
-    cancel_latencies,
-    slow_goals,
-)
+from bench.node_latency import _client, _drain, _start_node, _stop, slow_cancel_latencies  # noqa: E402
 
 FLEET_SCENE = os.path.join(ROOT, "data", "fleet", "shelves_fleet.yaml")
 OBJECTIVES = ("makespan", "total")
@@ -107,26 +99,16 @@ def _node_and_core(repeats: int, domain: int) -> dict[str, Any]:
 
 
 def _cancel_latency(repeats: int, domain: int) -> dict[str, Any]:
-    """Seconds from a compute_fleet_tour cancel request to its CANCELED result."""
+    """Seconds from a compute_fleet_tour cancel request to its CANCELED result (3 robots
+    starting beside the shelves)."""
     import numpy as np
 
-    from pathcoord_ros.ros import conversions as conv
+    def send(client: Any, obstacles: list, goals: Any, fb: Any) -> Any:
+        lo = np.min([o.vertices.min(axis=0) for o in obstacles], axis=0)
+        starts = lo - 1.0 + np.array([[0.0, 0.0, 0.0], [0.5, 0.0, 0.0], [0.0, 0.5, 0.0]])
+        return client.send_fleet_goal(feedback=fb, goals=goals, robot_starts=starts)
 
-    obstacles, goals = slow_goals(repeats)
-    lo = np.min([o.vertices.min(axis=0) for o in obstacles], axis=0)
-    starts = lo - 1.0 + np.array([[0.0, 0.0, 0.0], [0.5, 0.0, 0.0], [0.0, 0.5, 0.0]])
-    proc = _start_node(domain, *SLOW_PARAMS)
-    _drain(proc, [])
-    client = _client(domain, "fleet_cancel_client")
-    try:
-        client.wait_for_node()
-        client.publish_obstacles([conv.obstacle_to_marker(o, "scene", i, "map") for i, o in enumerate(obstacles)])
-        client.pause(1.0)
-        return cancel_latencies(client, lambda k, fb: client.send_fleet_goal(feedback=fb, goals=goals[k],
-                                                                             robot_starts=starts), repeats)
-    finally:
-        client.close()
-        _stop(proc)
+    return slow_cancel_latencies(repeats, domain, "fleet_cancel_client", send)
 
 
 def markdown(results: dict[str, Any]) -> str:

@@ -172,23 +172,30 @@ def cancel_latencies(client: Any, send: Any, repeats: int) -> dict:
     return {"cancel_latency_s": out, "statuses": statuses}
 
 
-def _cancel_latency(repeats: int, domain: int) -> dict:
-    """Seconds from a compute_tour cancel request to its CANCELED result, ``repeats`` times,
-    each cancel sent once the goal's ``legs`` feedback has arrived (plus 0.3 s)."""
+def slow_cancel_latencies(repeats: int, domain: int, name: str, send: Any) -> dict:
+    """:func:`cancel_latencies` against a node of its own (``SLOW_PARAMS``) over the
+    :func:`slow_goals` scene: goal ``k`` is ``send(client, obstacles, goals_k, feedback_callback)``."""
     from pathcoord_ros.ros import conversions as conv
 
     obstacles, goals = slow_goals(repeats)
     proc = _start_node(domain, *SLOW_PARAMS)
     _drain(proc, [])
-    client = _client(domain, "cancel_client")
+    client = _client(domain, name)
     try:
         client.wait_for_node()
         client.publish_obstacles([conv.obstacle_to_marker(o, "scene", i, "map") for i, o in enumerate(obstacles)])
         client.pause(1.0)
-        return cancel_latencies(client, lambda k, fb: client.send_goal(goals=goals[k], feedback=fb), repeats)
+        return cancel_latencies(client, lambda k, fb: send(client, obstacles, goals[k], fb), repeats)
     finally:
         client.close()
         _stop(proc)
+
+
+def _cancel_latency(repeats: int, domain: int) -> dict:
+    """Seconds from a compute_tour cancel request to its CANCELED result, ``repeats`` times,
+    each cancel sent once the goal's ``legs`` feedback has arrived (plus 0.3 s)."""
+    return slow_cancel_latencies(repeats, domain, "cancel_client",
+                                 lambda client, _obstacles, goals, fb: client.send_goal(goals=goals, feedback=fb))
 
 
 def _shutdown_once(domain: int, sig: int, argv: list[str] | None) -> dict:
