@@ -136,16 +136,18 @@ class LazyCase:
 
 
 def run_ours_lazy(case: LazyCase, objective: str, closed: bool, budget: float) -> dict[str, Any]:
-    """Ours as the product's lazy fleet search runs it: the search under its budget, the
-    bound legs its routes use planned, the search resumed from its routes (the product's
-    step budget) until every leg it uses is exact."""
+    """Ours as the product's lazy fleet search runs it: the first search under its share of
+    the budget (``first_search_stop``), the bound legs its routes use planned, the search
+    resumed from its routes (the product's step budget) until every leg it uses is exact;
+    ``within_budget``: all of it before the deadline (the product's plan fails otherwise)."""
     from pathcoord_ros.core.base.termination import Termination
-    from pathcoord_ros.core.coordinator.fleet import resume_iterations
+    from pathcoord_ros.core.coordinator.fleet import first_search_stop, resume_iterations
     from pathcoord_ros.core.tour.fleet import solve_fleet
 
     w0, c0 = time.perf_counter(), time.process_time()
+    stop = Termination.after(budget) if budget > 0 else Termination.never()
     res = solve_fleet(case.D, case.starts, objective=objective, return_to_start=closed,
-                      stop=Termination.after(budget))
+                      stop=first_search_stop(stop))
     first = {"makespan": res.makespan, "total": res.total}
     rounds, legs, search_cpu = 0, 0, time.process_time() - c0
     while need := case.bounds_used(res.routes, closed):
@@ -153,13 +155,14 @@ def run_ours_lazy(case: LazyCase, objective: str, closed: bool, budget: float) -
         rounds += 1
         c1 = time.process_time()
         res = solve_fleet(case.D, case.starts, objective=objective, return_to_start=closed,
-                          initial=res.routes, iterations=resume_iterations(len(case.D)))
+                          initial=res.routes, iterations=resume_iterations(len(case.D)), stop=stop)
         search_cpu += time.process_time() - c1
     wall, cpu = time.perf_counter() - w0, time.process_time() - c0
     _check_cover(res.routes, len(case.D), case.starts)
     st = {k: v for k, v in res.stages.items() if k != "time_s"}
     return {"makespan": res.makespan, "total": res.total, "wall": wall, "cpu": cpu,
-            "search_cpu": search_cpu, "rounds": rounds, "legs_planned": legs, "first_round": first,
+            "within_budget": not stop.expired, "search_cpu": search_cpu, "rounds": rounds,
+            "legs_planned": legs, "first_round": first,
             "stages": st, "times": res.stages.get("time_s", {})}
 
 
@@ -438,6 +441,11 @@ def _seeded(data: dict[str, Any]) -> None:
                 r[f"ours_{obj}_seeds"] = [r[f"ours_{obj}"]]
 
 
+def _late(runs: list[dict[str, Any]]) -> str:
+    """' (past its deadline)' when a lazy run ended after its budget."""
+    return " (past its deadline)" if any(r.get("within_budget") is False for r in runs) else ""
+
+
 def render(data: dict[str, Any]) -> str:
     """The BENCHMARKS.md section."""
     _seeded(data)
@@ -450,7 +458,9 @@ def render(data: dict[str, Any]) -> str:
            "the legs of their routes that were still bounds are planned after, so every length below is exact. "
            "*ours* = `solve_fleet` "
            + ("with its default step budget and no deadline (CPU s shown);" if data.get("no_deadline")
-              else "under its deadline (2 s for 50 goals, 20 s for 500; lazy rows: plus the rounds after it);")
+              else "under its deadline (2 s for 50 goals, 20 s for 500; lazy rows: the first search takes "
+                   "`coordinator.fleet.SEARCH_SHARE` of it, as the product's does, and its rounds the rest; a "
+                   "lazy row past its deadline is marked, the product's plan would fail);")
            + f" *before* = the same at commit {data.get('before')} (bench/prev_tour.py), alternated with ours, "
            f"search seeds 0-{seeds - 1} (worst / median; the seeds a row has; lazy rows: seed 0). "
            f"OR-Tools = routing with guided local search, PyVRP = its genetic search, both {data['limit']:.0f} s. "
@@ -468,7 +478,7 @@ def render(data: dict[str, Any]) -> str:
                      _wm(ot, "total"), _wm(r.get("before_total_seeds"), "total"),
                      _f(pv.get("total"), 2), _f(ort.get("total"), 2),
                      _f(_ratio(_worst(ot, "total"), pv, "total")),
-                     f"{_worst(ot, 'cpu'):.2f} / {_worst(ot, 'wall'):.2f}", f"{r['load']:.1f}"])
+                     f"{_worst(ot, 'cpu'):.2f} / {_worst(ot, 'wall'):.2f}{_late(om + ot)}", f"{r['load']:.1f}"])
     out.append(md_table(["robots x goals", "tours", "makespan ours", "before", "OR-Tools", "ratio",
                          "CPU / wall s", "total ours", "before", "PyVRP", "OR-Tools", "ratio vs PyVRP",
                          "CPU / wall s", "load"], rows))

@@ -334,7 +334,7 @@ def render(data: dict[str, Any]) -> str:
     rows = []
     for r in data["decomposition"]:
         if "error" in r:
-            rows.append([r["kind"], "-", "-", f"error: {r['error'][-80:]}", "-", "-"])
+            rows.append([r["kind"], "-", "-", f"error: {r['error'][:100]}", "-", "-"])
             continue
         rows.append([r["kind"], f"{r['triangles']:,}", r["pieces"], seconds(r["first_s"]),
                      f"{1e3 * r['cached_s']:.1f} ms", f"{100 * r['volume_excess']:.2f} %"])

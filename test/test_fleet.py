@@ -186,6 +186,45 @@ def test_lazy_and_all_pairs_agree_on_legs():
     assert _cover_ok([t.order for t in lazy.tours], len(scene.goals))
 
 
+def test_lazy_fleet_under_a_deadline_leaves_time_for_its_lazy_rounds(monkeypatch):
+    """The fleet search is anytime: under the plan's deadline it would search until it, and
+    the legs its routes still needed as bounds could not be planned (BudgetExceeded, every
+    time, for 3 x 100 goals among 20 shelves at 5 s). Here the first search takes all the
+    time it is given (it waits for its stop): the plan still ends with every leg exact."""
+    import time
+
+    from pathcoord_ros.core.coordinator import fleet as cf
+
+    real, firsts = cf.solve_fleet, []
+
+    def all_the_time(D, starts, params, **kw):
+        if kw.get("initial") is None:
+            firsts.append(kw["stop"].remaining())
+            while not kw["stop"].should_stop():
+                time.sleep(0.01)
+        return real(D, starts, params, **kw)
+
+    import sys
+
+    from common import REPO
+
+    from pathcoord_ros.core.world.scene import FleetSpec, scene_from_dict
+
+    if str(REPO) not in sys.path:
+        sys.path.insert(0, str(REPO))
+    from bench.scenegen import generate_scene
+
+    monkeypatch.setattr(cf, "solve_fleet", all_the_time)
+    data = generate_scene(33, 8, "shelf", seed=0)              # 3 starts, 30 goals, 8 shelves
+    scene = scene_from_dict({**data, "goals": data["goals"][3:]})
+    spec = FleetSpec(["a", "b", "c"], np.asarray(data["goals"][:3], dtype=float))
+    budget = 8.0
+    plan = cf.plan_fleet(scene, spec, Params(DET), stop=Termination.after(budget))
+    assert len(firsts) == 1 and firsts[0] <= cf.SEARCH_SHARE * budget + 1e-6
+    assert plan.stages["lazy"]["rounds"] >= 1          # its first routes did use bounds
+    assert plan.verified and _cover_ok([t.order for t in plan.tours], len(scene.goals))
+
+
 def test_fleet_scene_errors_name_the_culprit():
     from pathcoord_ros.core.base.errors import SceneError
     from pathcoord_ros.core.world.scene import fleet_from_dict

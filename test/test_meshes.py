@@ -418,6 +418,27 @@ def test_simplified_curved_solid_pieces_contain_the_original(tmp_path, monkeypat
     assert np.all(np.stack([p.signed_distance_lower_bound(axis) for p in mp.pieces]).min(axis=0) > 0.3)
 
 
+def test_curved_solid_is_its_coacd_parts_not_a_wall_per_triangle(tmp_path):
+    """A 1 024-triangle torus (CoACD on the mesh itself): CoACD's parts miss its vertices by
+    its rounding (about 1e-4 m), so every triangle across two parts failed the cover test
+    and became a thin wall (388 walls beside 21 parts). The parts are pushed out by that
+    rounding: the parts alone contain the surface, and the hole stays free."""
+    tor = trimesh.creation.torus(major_radius=1.0, minor_radius=0.3, major_sections=32, minor_sections=16)
+    mp = decompose(tor.vertices, tor.faces, "donut", cache_dir=str(tmp_path))
+    assert mp.walls == 0 and 4 < len(mp.pieces) < 60, (len(mp.pieces), mp.walls)
+    pts = np.vstack([tor.vertices, trimesh.sample.sample_surface_even(tor, 4000, seed=3)[0]])
+    depth = np.stack([p.signed_distance_lower_bound(pts) for p in mp.pieces]).min(axis=0)
+    assert depth.max() <= 1e-6
+    axis = np.column_stack([np.zeros(5), np.zeros(5), np.linspace(-0.2, 0.2, 5)])
+    assert np.all(np.stack([p.signed_distance_lower_bound(axis) for p in mp.pieces]).min(axis=0) > 0.3)
+    # a tight fit: nothing 2 cm off the tube (radius 0.3) is taken
+    rng = np.random.default_rng(0)
+    phi, th = rng.uniform(0, 2 * np.pi, (2, 2000))
+    rr = 1.0 + 0.32 * np.cos(th)
+    off = np.column_stack([rr * np.cos(phi), rr * np.sin(phi), 0.32 * np.sin(th)])
+    assert np.stack([p.signed_distance_lower_bound(off) for p in mp.pieces]).min(axis=0).min() > 0
+
+
 def test_noisy_scan_is_its_parts_with_the_missed_triangles_taken_in_not_thousands_of_walls(tmp_path):
     """The noisy scanned boulder of data/scenes/meshes (5114 triangles): CoACD's parts come
     from a simplified mesh and miss most of the noisy surface. The missed triangles are

@@ -146,6 +146,23 @@ def resume_iterations(points: int) -> int:
     return max(200, RESUME_STEPS * points)
 
 
+SEARCH_SHARE = 0.75
+"""Under a deadline, the share of the time left (after the first round's legs) that the
+lazy fleet's first search may take; the rest is for the legs its routes still need and the
+searches resumed after them. The search is anytime and would otherwise take the whole
+budget, and the plan then ended in BudgetExceeded with bound legs in its routes (3 x 100
+goals among 20 shelves, 5 s: always). 10 x 500 among 40 shelves: 1-2 s of rounds after
+the first search (bench/fleet.py)."""
+
+
+def first_search_stop(stop: Termination) -> Termination:
+    """The stop of a lazy fleet's first search: ``stop``, and under a deadline also
+    ``SEARCH_SHARE`` of the time left."""
+    if stop.deadline is None:
+        return stop
+    return stop | Termination.after(SEARCH_SHARE * stop.remaining())
+
+
 def _lazy_fleet(scene: Scene, points: np.ndarray, starts: list[int], spec: FleetSpec, params: Params,
                 stop: Termination, report: Reporter) -> tuple[np.ndarray, dict[tuple[int, int], np.ndarray],
                                                               FleetResult, dict[str, Any]]:
@@ -153,7 +170,9 @@ def _lazy_fleet(scene: Scene, points: np.ndarray, starts: list[int], spec: Fleet
     lower bounds for every pair, the blocked legs to each point's nearest points planned
     first, then the fleet search on the mixed matrix; the legs of any robot's tour that
     are still bounds are planned and the search resumes from its routes, until every leg
-    every robot uses is exact. Returns (lengths, paths of the planned legs, result, stats).
+    every robot uses is exact. Under a deadline the first search takes ``SEARCH_SHARE`` of
+    the time left (:func:`first_search_stop`). Returns (lengths, paths of the planned legs,
+    result, stats).
     Stopped before every leg the tours use is exact: BudgetExceeded (or PlanCanceled)."""
     world = scene.world()
     vis = visibility(world, points)
@@ -175,7 +194,8 @@ def _lazy_fleet(scene: Scene, points: np.ndarray, starts: list[int], spec: Fleet
         lz = LazyLegs(D, computed, ex.plan, report)
         first = lz.plan_pairs(candidate_pairs(D, params.config(LazyConfig).lazy_candidates))
         report("tsp")
-        res = solve_fleet(D, starts, params, objective=spec.objective, return_to_start=closed, stop=stop)
+        res = solve_fleet(D, starts, params, objective=spec.objective, return_to_start=closed,
+                          stop=first_search_stop(stop))
         rounds = 0
         while need := bounds_used(res):
             stop.check("before every leg of the robots' tours was planned")

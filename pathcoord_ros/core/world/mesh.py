@@ -18,11 +18,14 @@ the obstacle, and the node's ``(ns, id)`` removes all of them at once):
 
 CONSERVATIVE pieces: the union of the pieces contains the surface. The surface that a
 solid's clipped parts miss gets thin walls, so no piece grows over free space (a big CAD
-triangle's hull would fill a bay). A scan is noisy at the scale of its triangles: there a
-missed triangle whose corners lie within ``SCAN_ABSORB`` x the size beyond the nearest
-part is taken into that part (the hull of both; the part grows by at most that along its
-facet normals), and only the triangles beyond it get walls (a wall a triangle made a
-5k-triangle scan 4 000 walls).
+triangle's hull would fill a bay). CoACD's parts of a curved solid (a scan, a torus) miss
+its surface a little, everywhere: by CoACD's rounding (every part is pushed out along its
+facet normals by the least distance, at most ``COACD_ROUNDING`` x the size, that takes in
+the surface's vertices), by the simplification when the solid was simplified first, and by
+a scan's noise. A missed triangle whose corners lie within ``ABSORB`` x the size beyond the
+nearest part is taken into that part (the hull of both; the part grows by at most that
+along its facet normals), and only the triangles beyond it get walls (a wall per missed
+triangle made a 5k-triangle scan 4 000 walls and a 20k-triangle torus 5 800).
 
 Decomposition is slow (seconds), so pieces are cached on disk (``mesh.cache_dir``,
 default ``platformdirs.user_cache_dir('pathcoord_ros')/meshes``) under the SHA-256 of the
@@ -75,7 +78,7 @@ COACD_SETTINGS: dict[str, Any] = {
 COACD_MIN_FACES = 2000
 COACD_MAX_FACES = 8000
 #: Bumped whenever the pieces a mesh gives would change (invalidates caches).
-_CACHE_VERSION = 3
+_CACHE_VERSION = 4
 #: A mesh giving more thin walls than this is refused (an error naming the obstacle).
 MAX_WALLS = 8192
 #: A curved open surface whose holes each have an area below this x its own area is a
@@ -84,12 +87,19 @@ MAX_WALLS = 8192
 SCAN_HOLE = 0.02
 #: A surface triangle is covered by a piece when its corners are within this x the size.
 COVER_TOL = 1e-7
-#: A scan's triangle that no part covers is taken into the nearest part when its corners
-#: lie within this x the size beyond the part's facets (CoACD's own concavity threshold):
-#: the scan of data/scenes/meshes, 5114 triangles, 4793 missed by up to 1.5 % of its size
-#: (8 cm; the parts come from a simplified mesh), all taken into its 45 parts, which then
-#: reach about 1.4 cm beyond the surface, against 4211 walls before.
-SCAN_ABSORB = 0.02
+#: A triangle of a curved solid that no part covers is taken into the nearest part when its
+#: corners lie within this x the size beyond the part's facets (CoACD's own concavity
+#: threshold). The scan of data/scenes/meshes, 5114 triangles: 4793 missed by up to 1.5 %
+#: of its size (8 cm; the parts come from a simplified mesh), all taken into its 45 parts,
+#: which then reach about 1.4 cm beyond the surface, against 4211 walls before. The
+#: 20 480-triangle torus of bench/meshes (CoACD on a copy simplified to 2 048): 24 parts
+#: and no walls (5 799 pieces before, 5 775 of them walls).
+ABSORB = 0.02
+#: CoACD's parts miss the surface it was given by its rounding: by up to 2.7e-5 x the size
+#: on the 1 024-triangle torus of bench/meshes, so that every triangle across two parts
+#: failed the cover test (388 walls). Every part is pushed out by the least distance up to
+#: this x the size that takes in the surface's vertices (:func:`_pushed_out`).
+COACD_ROUNDING = 1e-4
 
 
 @dataclass(frozen=True)
@@ -172,7 +182,7 @@ def mesh_key(vertices: np.ndarray, faces: np.ndarray, mode: str, max_facets: int
     settings = {"v": _CACHE_VERSION, "mode": mode, "max_facets": max_facets, "coacd": COACD_SETTINGS,
                 "convex_tol": CONVEX_TOL, "flat_tol": FLAT_TOL, "coacd_faces": [COACD_MIN_FACES, COACD_MAX_FACES],
                 "max_walls": MAX_WALLS, "scan_hole": SCAN_HOLE, "cover_tol": COVER_TOL,
-                "scan_absorb": SCAN_ABSORB}
+                "absorb": ABSORB, "coacd_rounding": COACD_ROUNDING}
     h.update(json.dumps(settings, sort_keys=True).encode())
     return h.hexdigest()
 
@@ -479,8 +489,8 @@ def _closed_holes(v: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]
 def _solid(c: Any, name: str, mode: str, max_facets: int | None, watch: Watch,
            scan: bool = False) -> tuple[list[ConvexPolyhedron], list[ConvexPolyhedron], list[str]]:
     """A closed component: (convex pieces, thin walls over the surface they miss, warnings).
-    ``scan``: a scan's closed surface (missed triangles near a part are taken into it,
-    :func:`_absorbed`)."""
+    ``scan``: a scan's closed surface (named so in the warnings). Missed triangles near a
+    CoACD part are taken into it (:func:`_pushed_out`, :func:`_absorbed`)."""
     c = _oriented(c)
     pts = np.asarray(c.vertices)
     vol = abs(float(c.volume))
@@ -501,7 +511,8 @@ def _solid(c: Any, name: str, mode: str, max_facets: int | None, watch: Watch,
     warnings: list[str] = []
     watch.check(f"cutting a solid of {len(f)} triangles at its notch planes")
     parts = exact_pieces(v, f, deadline_check=watch.check)
-    if parts is None:
+    curved = parts is None
+    if curved:
         watch.check(f"decomposing a curved solid of {len(f)} triangles (CoACD)")
         parts, failed = _coacd_parts(c, name)
         watch.check(f"clipping CoACD's {len(parts)} parts to the solid")
@@ -516,23 +527,26 @@ def _solid(c: Any, name: str, mode: str, max_facets: int | None, watch: Watch,
             pieces.append(ConvexPolyhedron.from_points(pv, name, max_facets=max_facets))
         except ShapeError:
             continue                                      # a sliver: the walls below cover it
-    if scan and pieces:
-        watch.check("taking the scan's missed triangles into the nearest parts")
-        pieces, w = _absorbed(v, f, pieces, name, max_facets)
+    if curved and pieces:
+        watch.check("pushing the parts out by CoACD's rounding")
+        pieces = _pushed_out(v, pieces, name)
+        watch.check("taking the missed triangles into the nearest parts")
+        pieces, w = _absorbed(v, f, pieces, name, max_facets, "the scan" if scan else "the solid")
         warnings.extend(w)
     watch.check("covering the surface the pieces miss with walls")
     return pieces, _uncovered_walls(v, f, pieces, name), warnings
 
 
 def _absorbed(v: np.ndarray, f: np.ndarray, pieces: list[ConvexPolyhedron], name: str,
-              max_facets: int | None) -> tuple[list[ConvexPolyhedron], list[str]]:
-    """A scan's pieces with the surface triangles they miss taken in: each triangle whose
-    corners lie within ``SCAN_ABSORB`` x the size beyond the facets of some piece goes to
+              max_facets: int | None, what: str) -> tuple[list[ConvexPolyhedron], list[str]]:
+    """A curved solid's pieces with the surface triangles they miss taken in: each triangle
+    whose corners lie within ``ABSORB`` x the size beyond the facets of some piece goes to
     the piece it is nearest to (the least such reach), which becomes the hull of its
     vertices and those corners. The new hull lies within the old piece's facets pushed out
-    by the reach (a convex set containing both), so a piece grows by at most
-    ``SCAN_ABSORB`` x the size; the triangles beyond it are left to the walls. Returns the
-    pieces and a warning that says how many triangles were taken in and the largest reach."""
+    by the reach (a convex set containing both), so a piece grows by at most ``ABSORB`` x
+    the size; the triangles beyond it are left to the walls. Returns the pieces and a
+    warning (``what``: "the scan" or "the solid") that says how many triangles were taken
+    in and the largest reach."""
     size = float(np.linalg.norm(v.max(axis=0) - v.min(axis=0)))
     reach = np.full(len(f), np.inf)
     best = np.zeros(len(f), dtype=np.int64)
@@ -541,15 +555,39 @@ def _absorbed(v: np.ndarray, f: np.ndarray, pieces: list[ConvexPolyhedron], name
         closer = r < reach
         reach[closer] = r[closer]
         best[closer] = i
-    take = (reach > COVER_TOL * size) & (reach <= SCAN_ABSORB * size)
+    take = (reach > COVER_TOL * size) & (reach <= ABSORB * size)
     if not take.any():
         return pieces, []
     out = list(pieces)
     for i in np.unique(best[take]):
         pts = np.vstack([pieces[i].vertices, v[f[take & (best == i)]].reshape(-1, 3)])
         out[i] = ConvexPolyhedron.from_points(pts, name, max_facets=max_facets)
-    return out, [f"obstacle {name!r}: {int(take.sum())} triangles of the scan that its convex parts missed "
+    return out, [f"obstacle {name!r}: {int(take.sum())} triangles of {what} that its convex parts missed "
                  f"(by up to {float(reach[take].max()):.3g} m) were taken into the nearest part"]
+
+
+def _pushed_out(v: np.ndarray, pieces: list[ConvexPolyhedron], name: str) -> list[ConvexPolyhedron]:
+    """CoACD's pieces, each pushed out along its facet normals by ``s``: the least distance
+    that puts every surface vertex within ``COACD_ROUNDING`` x the size of some piece inside
+    one (the farthest such vertex's reach beyond its nearest piece). Pushing a convex
+    piece's facets out keeps it convex and within ``s`` of its planes; it covers the
+    triangles that run across two parts, whose corners lie in different ones, where taking
+    a triangle into one part (:func:`_absorbed`) would not. Vertices farther out are left
+    to :func:`_absorbed` and the walls."""
+    size = float(np.linalg.norm(v.max(axis=0) - v.min(axis=0)))
+    reach = np.min([p.signed_distance_lower_bound(v) for p in pieces], axis=0)
+    near = reach[reach <= COACD_ROUNDING * size]
+    s = float(near.max()) if len(near) else 0.0
+    if s <= COVER_TOL * size:
+        return pieces
+    out = []
+    for p in pieces:
+        try:
+            out.append(ConvexPolyhedron.from_halfspaces(p.normals, p.offsets + s, name,
+                                                        interior_point=p.centroid))
+        except ShapeError:
+            out.append(p)                                  # kept as it is: the walls cover the rest
+    return out
 
 
 def _uncovered_walls(v: np.ndarray, f: np.ndarray, pieces: list[ConvexPolyhedron],
