@@ -190,8 +190,13 @@ def decompose_child(kind: str, size: Any, repeats: int = 5) -> dict[str, Any]:
             again = decompose(v, f, kind, cache_dir=cache)
             cached.append(time.perf_counter() - t0)
         assert again.cached
-    vol = float(sum(p.volume for p in mp.pieces))
+    import manifold3d
     import trimesh
+
+    # the volume of the pieces' union (manifold3d): pieces overlap where CoACD's parts
+    # were pushed out or took in missed triangles, and a sum would count that twice
+    hulls = [manifold3d.Manifold.hull_points(np.asarray(p.vertices, dtype=np.float64)) for p in mp.pieces]
+    vol = float(manifold3d.Manifold.batch_boolean(hulls, manifold3d.OpType.Add).volume())
 
     mesh_vol = float(trimesh.Trimesh(v, f).volume)
     return {"kind": kind, "triangles": int(len(f)), "pieces": len(mp.pieces), "first_s": first,
@@ -330,7 +335,8 @@ def render(data: dict[str, Any]) -> str:
         out += ["**Quick run** (smallest meshes, one OMPL seed at 1 s).", ""]
     out += ["`bench/meshes.py`: `mesh.decomposition: auto` on non-convex closed meshes, each in a fresh "
             "process with an empty cache: first run, and the cached second run (median of 5). "
-            "Volume excess: how much more volume the conservative pieces have than the mesh.", ""]
+            "Volume excess: how much more volume the union of the conservative pieces has than the mesh "
+            "(manifold3d).", ""]
     rows = []
     for r in data["decomposition"]:
         if "error" in r:

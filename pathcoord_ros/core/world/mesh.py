@@ -19,13 +19,14 @@ the obstacle, and the node's ``(ns, id)`` removes all of them at once):
 CONSERVATIVE pieces: the union of the pieces contains the surface. The surface that a
 solid's clipped parts miss gets thin walls, so no piece grows over free space (a big CAD
 triangle's hull would fill a bay). CoACD's parts of a curved solid (a scan, a torus) miss
-its surface a little, everywhere: by CoACD's rounding (every part is pushed out along its
-facet normals by the least distance, at most ``COACD_ROUNDING`` x the size, that takes in
-the surface's vertices), by the simplification when the solid was simplified first, and by
-a scan's noise. A missed triangle whose corners lie within ``ABSORB`` x the size beyond the
-nearest part is taken into that part (the hull of both; the part grows by at most that
-along its facet normals), and only the triangles beyond it get walls (a wall per missed
-triangle made a 5k-triangle scan 4 000 walls and a 20k-triangle torus 5 800).
+its surface a little, everywhere: by the simplification when the solid was simplified
+first, by a scan's noise, and by CoACD's rounding. A missed triangle whose corners lie
+within ``ABSORB`` x the size beyond the nearest part is taken into that part (the hull of
+both; the part grows by at most that along its facet normals); a triangle across two parts
+that still reaches beyond them by CoACD's rounding (at most ``COACD_ROUNDING`` x the size)
+is covered by pushing every part out along its facet normals by the least distance that
+covers them all; only the triangles beyond that get walls (a wall per missed triangle
+made a 5k-triangle scan 4 000 walls and a 20k-triangle torus 5 800).
 
 Decomposition is slow (seconds), so pieces are cached on disk (``mesh.cache_dir``,
 default ``platformdirs.user_cache_dir('pathcoord_ros')/meshes``) under the SHA-256 of the
@@ -98,7 +99,7 @@ ABSORB = 0.02
 #: CoACD's parts miss the surface it was given by its rounding: by up to 2.7e-5 x the size
 #: on the 1 024-triangle torus of bench/meshes, so that every triangle across two parts
 #: failed the cover test (388 walls). Every part is pushed out by the least distance up to
-#: this x the size that takes in the surface's vertices (:func:`_pushed_out`).
+#: this x the size that covers those triangles (:func:`_pushed_out`).
 COACD_ROUNDING = 1e-4
 
 
@@ -528,11 +529,11 @@ def _solid(c: Any, name: str, mode: str, max_facets: int | None, watch: Watch,
         except ShapeError:
             continue                                      # a sliver: the walls below cover it
     if curved and pieces:
-        watch.check("pushing the parts out by CoACD's rounding")
-        pieces = _pushed_out(v, pieces, name)
         watch.check("taking the missed triangles into the nearest parts")
         pieces, w = _absorbed(v, f, pieces, name, max_facets, "the scan" if scan else "the solid")
         warnings.extend(w)
+        watch.check("pushing the parts out by CoACD's rounding")
+        pieces = _pushed_out(v, f, pieces, name)
     watch.check("covering the surface the pieces miss with walls")
     return pieces, _uncovered_walls(v, f, pieces, name), warnings
 
@@ -566,20 +567,23 @@ def _absorbed(v: np.ndarray, f: np.ndarray, pieces: list[ConvexPolyhedron], name
                  f"(by up to {float(reach[take].max()):.3g} m) were taken into the nearest part"]
 
 
-def _pushed_out(v: np.ndarray, pieces: list[ConvexPolyhedron], name: str) -> list[ConvexPolyhedron]:
+def _pushed_out(v: np.ndarray, f: np.ndarray, pieces: list[ConvexPolyhedron],
+                name: str) -> list[ConvexPolyhedron]:
     """CoACD's pieces, each pushed out along its facet normals by ``s``: the least distance
-    that puts every surface vertex within ``COACD_ROUNDING`` x the size of some piece inside
-    one (the farthest such vertex's reach beyond its nearest piece). Pushing a convex
-    piece's facets out keeps it convex and within ``s`` of its planes; it covers the
-    triangles that run across two parts, whose corners lie in different ones, where taking
-    a triangle into one part (:func:`_absorbed`) would not. Vertices farther out are left
-    to :func:`_absorbed` and the walls."""
+    that covers every surface triangle reaching at most ``COACD_ROUNDING`` x the size
+    beyond the pieces (:func:`_cover_reach`; pushing every piece by ``s`` lowers every
+    point's reach by ``s``). Those are the triangles across two parts, whose corners lie
+    in different parts, which taking a triangle into one part (:func:`_absorbed`) does not
+    cover. Pushing a convex piece's facets out keeps it convex and within ``s`` of its
+    planes; nothing is pushed when every triangle is covered (a piece pushed out has more
+    vertices: the scan's 45 pieces had 8 838 instead of 4 810). Triangles farther out are
+    left to the walls."""
     size = float(np.linalg.norm(v.max(axis=0) - v.min(axis=0)))
-    reach = np.min([p.signed_distance_lower_bound(v) for p in pieces], axis=0)
-    near = reach[reach <= COACD_ROUNDING * size]
-    s = float(near.max()) if len(near) else 0.0
-    if s <= COVER_TOL * size:
+    reach = _cover_reach(v, f, pieces)
+    near = reach[(reach > COVER_TOL * size) & (reach <= COACD_ROUNDING * size)]
+    if not len(near):
         return pieces
+    s = float(near.max())
     out = []
     for p in pieces:
         try:
@@ -590,30 +594,41 @@ def _pushed_out(v: np.ndarray, pieces: list[ConvexPolyhedron], name: str) -> lis
     return out
 
 
-def _uncovered_walls(v: np.ndarray, f: np.ndarray, pieces: list[ConvexPolyhedron],
-                     name: str) -> list[ConvexPolyhedron]:
-    """Thin walls over the triangles of the surface that the pieces do not cover: a
+def _cover_reach(v: np.ndarray, f: np.ndarray, pieces: list[ConvexPolyhedron]) -> np.ndarray:
+    """Per surface triangle, how far it reaches beyond the pieces (0 where covered): a
     triangle is covered when one piece contains its three corners (within ``COVER_TOL`` x
-    the size), or, spanning several pieces, when each of a grid of 45 points on it lies in
-    some piece. With the walls, pieces and walls together contain the surface."""
+    the size); a triangle spanning several pieces reaches as far as the farthest of a grid
+    of 45 points on it lies beyond its nearest piece (``signed_distance_lower_bound``)."""
     size = float(np.linalg.norm(v.max(axis=0) - v.min(axis=0)))
     tol = COVER_TOL * size
+    reach = np.full(len(f), np.inf)
     covered = np.zeros(len(f), dtype=bool)
     for p in pieces:
         covered |= (p.signed_distance_lower_bound(v) <= tol)[f].all(axis=1)
+    reach[covered] = 0.0
     rest = np.flatnonzero(~covered)
     if len(rest) and pieces:
         i, j = np.meshgrid(np.arange(9), np.arange(9), indexing="ij")
         keep = i + j <= 8
         bary = np.column_stack([i[keep], j[keep], 8 - i[keep] - j[keep]]) / 8.0     # (45, 3)
         pts = np.einsum("kb,tbc->tkc", bary, v[f[rest]]).reshape(-1, 3)
-        inside = np.zeros(len(pts), dtype=bool)
+        d = np.full(len(pts), np.inf)
         for p in pieces:
-            inside |= p.signed_distance_lower_bound(pts) <= tol
-        covered[rest[inside.reshape(len(rest), -1).all(axis=1)]] = True
-    if covered.all():
+            np.minimum(d, p.signed_distance_lower_bound(pts), out=d)
+        reach[rest] = np.maximum(d.reshape(len(rest), -1).max(axis=1), 0.0)
+    return reach
+
+
+def _uncovered_walls(v: np.ndarray, f: np.ndarray, pieces: list[ConvexPolyhedron],
+                     name: str) -> list[ConvexPolyhedron]:
+    """Thin walls over the triangles of the surface that the pieces do not cover (that
+    reach beyond them by more than ``COVER_TOL`` x the size, :func:`_cover_reach`). With
+    the walls, pieces and walls together contain the surface."""
+    size = float(np.linalg.norm(v.max(axis=0) - v.min(axis=0)))
+    out = _cover_reach(v, f, pieces) > COVER_TOL * size
+    if not out.any():
         return []
-    return plane_walls(v[f[~covered]], name, size)
+    return plane_walls(v[f[out]], name, size)
 
 
 def _convex_piece(pts: np.ndarray, n_faces: int, name: str,
