@@ -604,10 +604,11 @@ def lk_kicks(m: int) -> tuple[int, int]:
     without improvement) ends small instances early. Measured (bench/lk_side.py, from the
     greedy tour): TSPLIB ch130-a280 optimal for seeds 0-4; 1000 uniform points x1.0003-
     1.0006 of LKH-3 for seeds 0-2, as with 16000 kicks. Above 1000 nodes each kick finds
-    less and 20 more per node are worth their time: 52000 at 3000 nodes (3000 uniform
-    points, seeds 0-2: 24000 kicks x1.0032-1.0045 of LKH-3 in 3.0-4.2 s of CPU, 40000
-    x1.0027-1.0037 in 4.2-4.9 s, 56000 x1.0023-1.0033 in 6.0-6.9 s)."""
-    kicks = int(min(100000, 6 * m + 6000 + 20 * max(0, m - 1000)))
+    less and 40 more per node are worth their time, up to 100000 at 3000 nodes (3000
+    uniform points, seeds 0-2, on an AMD EPYC: 52000 kicks x1.0023-1.0032 of LKH-3 in
+    2.8-2.9 s of CPU, 80000 x1.0023-1.0030, 100000 x1.0023-1.0027 in 4.0-4.4 s; on the
+    earlier Xeon 24000 kicks gave x1.0032-1.0045 in 3.0-4.2 s)."""
+    kicks = int(min(100000, 6 * m + 6000 + 40 * max(0, m - 1000)))
     stall = int(min(30000, max(300, 30 * m)))
     return kicks, stall
 
