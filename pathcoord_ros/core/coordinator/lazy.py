@@ -403,10 +403,25 @@ class _TourSearch:
         return self.params.with_values({"hopfield.seed": (seed + k) % (2**31 - 1)})
 
 
+FINAL_SEARCHES = 3
+"""The lazy search's final searches up to ``MANY_POINTS`` points (see :func:`final_searches`)."""
+MANY_POINTS = 1000
+"""Above this many points the lazy search ends with one final search, the polish from the
+best tour: each is a full polish, 100 000 kicks at 3000 points. Measured on 3000 goals among
+100 shelves (bench/scenegen.py seed 3, AMD EPYC, one run each at load 4): one final search
+gave a tour 0.013 % longer than three (1396.37 against 1396.19) in 6.1 s of the plan's CPU
+instead of 14.8 (three at 52 000 kicks, before: 1396.17 in 12.5 s)."""
+
+
+def final_searches(m: int) -> int:
+    """How many final searches the lazy search of ``m`` points runs."""
+    return FINAL_SEARCHES if m <= MANY_POINTS else 1
+
+
 def lazy_tour_search(D: np.ndarray, computed: np.ndarray, plan: Callable[[list[Pair]], dict[Pair, PairPath]],
                      params: Params, first: int | None = 0, stop: Termination = NEVER,
                      reporter: Reporter | None = None, force: Iterable[Pair] = (),
-                     max_final: int = 3, initial_order: Sequence[int] | None = None) -> LazyResult:
+                     max_final: int | None = None, initial_order: Sequence[int] | None = None) -> LazyResult:
     """Run the lazy search (module docstring) on the bound matrix ``D`` (m, m; modified
     in place: exact lengths replace bounds as legs are planned) and ``computed`` (m, m
     bool, True where ``D`` is already exact, e.g. visible pairs).
@@ -417,7 +432,8 @@ def lazy_tour_search(D: np.ndarray, computed: np.ndarray, plan: Callable[[list[P
     an open tour between free ends; ``tour.open`` says whether the tour is open).
     Every TSP solve after the first is warm-started from the last tour
     (``solve_tsp(initial_order=...)``) with 2-opt + Or-opt; once the tour is all exact,
-    the final searches (``max_final`` of them, seeds ``hopfield.seed + 1, + 2, ...``): fresh
+    the final searches (``max_final`` of them, default :func:`final_searches`; seeds
+    ``hopfield.seed + 1, + 2, ...``): fresh
     ``solve_tsp`` runs on the matrix as it is then (the heuristic TSP lands in different
     basins for different seeds), the last one a polish from the best tour.
     ``reporter`` hears ``legs_total`` grow round by round and ``tsp`` before every tour
@@ -425,6 +441,8 @@ def lazy_tour_search(D: np.ndarray, computed: np.ndarray, plan: Callable[[list[P
     ``D`` by :func:`~.tsp.insert_cheapest`) replaces the first fresh search by a polish from
     it, and the final searches by one polish from the best tour."""
     t_all = time.monotonic()
+    if max_final is None:
+        max_final = final_searches(D.shape[0])
     lz = LazyLegs(D, computed, plan, reporter)
     ts = _TourSearch(lz, params, first, stop)
     n_first = lz.plan_pairs(set(candidate_pairs(D, params.config(LazyConfig).lazy_candidates)) | set(force))
