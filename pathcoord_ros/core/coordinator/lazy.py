@@ -405,7 +405,7 @@ class _TourSearch:
 
 FINAL_SEARCHES = 3
 """The lazy search's final searches up to ``MANY_POINTS`` points (see :func:`final_searches`)."""
-MANY_POINTS = 1000
+MANY_POINTS = 2000
 """Above this many points the lazy search ends with one final search, the polish from the
 best tour: each is a full polish, 100 000 kicks at 3000 points. Measured on 3000 goals among
 100 shelves (bench/scenegen.py seed 3, AMD EPYC, one run each at load 4): one final search
