@@ -474,11 +474,11 @@ def render(data: dict[str, Any]) -> str:
         rows.append([_case_name(r), "closed" if r["closed"] else "open",
                      _wm(om, "makespan"), _wm(r.get("before_makespan_seeds"), "makespan"),
                      _f(orm.get("makespan"), 2), _f(_ratio(_worst(om, "makespan"), orm, "makespan")),
-                     f"{_worst(om, 'cpu'):.2f} / {_worst(om, 'wall'):.2f}",
+                     f"{_worst(om, 'cpu'):.2f} / {_worst(om, 'wall'):.2f}{_late(om)}",
                      _wm(ot, "total"), _wm(r.get("before_total_seeds"), "total"),
                      _f(pv.get("total"), 2), _f(ort.get("total"), 2),
                      _f(_ratio(_worst(ot, "total"), pv, "total")),
-                     f"{_worst(ot, 'cpu'):.2f} / {_worst(ot, 'wall'):.2f}{_late(om + ot)}", f"{r['load']:.1f}"])
+                     f"{_worst(ot, 'cpu'):.2f} / {_worst(ot, 'wall'):.2f}{_late(ot)}", f"{r['load']:.1f}"])
     out.append(md_table(["robots x goals", "tours", "makespan ours", "before", "OR-Tools", "ratio",
                          "CPU / wall s", "total ours", "before", "PyVRP", "OR-Tools", "ratio vs PyVRP",
                          "CPU / wall s", "load"], rows))
