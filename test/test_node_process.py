@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import signal
 import subprocess
 import sys
@@ -258,6 +259,21 @@ def test_demo_leaves_the_nodes_parameters_and_other_obstacles_alone(client, tmp_
         p.stop()
 
 
+def _stacks(pid: int) -> str:
+    """What a process that does not end is doing: each thread's kernel wait channel and
+    state (``/proc``), for the failure message."""
+    out = []
+    for task in sorted(os.listdir(f"/proc/{pid}/task")):
+        try:
+            stat = open(f"/proc/{pid}/task/{task}/stat").read().split(") ")[-1].split()[0]
+            wchan = open(f"/proc/{pid}/task/{task}/wchan").read().strip() or "-"
+            comm = open(f"/proc/{pid}/task/{task}/comm").read().strip()
+        except OSError:
+            continue
+        out.append(f"  {task} {comm}: state {stat}, waiting in {wchan}")
+    return "\n".join(out)
+
+
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_a_signal_stops_the_node_by_itself_with_its_log_flushed(sig):
     # Issue 20, point 6: the process ends by itself (no SIGKILL), status 0, and its last
@@ -268,7 +284,14 @@ def test_a_signal_stops_the_node_by_itself_with_its_log_flushed(sig):
         p.wait_line("ready:")
         t0 = time.monotonic()
         p.proc.send_signal(sig)
-        rc = p.proc.wait(30)
+        try:
+            rc = p.proc.wait(30)
+        except subprocess.TimeoutExpired:
+            stacks = _stacks(p.proc.pid)
+            p.proc.send_signal(signal.SIGUSR1)      # the node writes its Python stacks
+            time.sleep(2.0)
+            pytest.fail(f"still running 30 s after {signal.Signals(sig).name}; its threads:\n{stacks}\n"
+                        f"node (its stacks last):\n{p.output()}")
         took = time.monotonic() - t0
         p.reader.join(5)
     finally:
@@ -278,6 +301,22 @@ def test_a_signal_stops_the_node_by_itself_with_its_log_flushed(sig):
     out = p.output()
     assert "Traceback" not in out, out
     assert f"shutdown after {signal.Signals(sig).name}:" in p.lines[-1] and "exiting" in p.lines[-1], out
+
+
+def test_sigusr1_writes_the_nodes_stacks_and_it_goes_on():
+    # what a node that does not answer or end is doing: every thread's Python stack on
+    # stderr (faulthandler), and the node still serves and shuts down in order after it
+    p = NodeProcess()
+    try:
+        p.wait_line("ready:")
+        p.proc.send_signal(signal.SIGUSR1)
+        p.wait_line("most recent call first")
+        p.wait_line("spin_until_stopped")          # the main thread, spinning
+        assert p.proc.poll() is None
+        assert p.stop() == 0
+        assert "shutdown after SIGINT:" in p.lines[-1], p.output()
+    finally:
+        p.stop(signal.SIGKILL)
 
 
 @pytest.mark.parametrize("exe", [NODE_EXE, LIFECYCLE_EXE], ids=["node", "lifecycle"])

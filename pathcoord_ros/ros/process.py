@@ -16,6 +16,7 @@ Shutdown, in order (docs/NODE.md, "shutdown"):
 from __future__ import annotations
 
 import ctypes
+import faulthandler
 import os
 import signal
 import sys
@@ -100,6 +101,9 @@ def run_node(make_node: Callable[[], Any], args: list[str] | None = None, exit_p
     ``exit_process`` the process ends here (``os._exit`` after the flush). Shared by the
     plain and the lifecycle node's console scripts."""
     name = "path_coordinator"
+    # `kill -USR1 <pid>` writes every thread's Python stack to stderr: what a node that
+    # does not answer, or does not end, is doing
+    faulthandler.register(signal.SIGUSR1, all_threads=True)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     sig = StopSignal()
     node: Any = None
