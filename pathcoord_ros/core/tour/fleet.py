@@ -328,7 +328,7 @@ def _neighbours(W: np.ndarray, S: list[int], goals: list[int]) -> np.ndarray:
 def _ruin_recreate(fl: _Fleet, nb: np.ndarray, obj: int, eps: float, iters: int, stall: int,
                    stop: Termination, seed: int, anneal: bool = True) -> tuple[int, bool]:
     """Ruin-and-recreate steps (``fleet_ils``) in batches between deadline checks (~50 ms
-    each), under a simulated-annealing temperature that falls linearly from
+    each, fewer steps as the deadline nears), under a simulated-annealing temperature that falls linearly from
     ``ANNEAL_START`` mean edges to 0 over the budget: the deadline's time or the step
     horizon (the step budget or the stall count, the smaller), whichever is reached first
     (a long deadline would otherwise end by stalling while still hot), so that the search
@@ -359,11 +359,16 @@ def _ruin_recreate(fl: _Fleet, nb: np.ndarray, obj: int, eps: float, iters: int,
             frac = max(frac, (time.monotonic() - t_start) / span)
         temp = t0_temp * max(0.0, 1.0 - frac)
         t0 = time.perf_counter()
+        n = int(min(batch, iters - istate[1]))
         fleet_ils(fl.W, fl.R, fl.S, fl.cnt, fl.L, fl.cum, fl.rt, fl.ps, nb, fl.goals, fl.closed,
-                  obj, eps, best, current, fstate, istate, int(min(batch, iters - istate[1])),
-                  stall, max_ruin, RUIN_TARGET, temp, weight, rng)
+                  obj, eps, best, current, fstate, istate, n, stall, max_ruin, RUIN_TARGET, temp, weight, rng)
         dt = time.perf_counter() - t0
         batch = min(batch * 2, 1 << 14) if dt < 0.02 else (max(1, batch // 2) if dt > 0.1 else batch)
+        if stop.deadline is not None:
+            # no batch past the deadline: the last ones shrink to the steps left before it
+            # (a 2 s search ended up to 24 ms late, a 20 s one up to 70 ms)
+            per_step = dt / max(n, 1)
+            batch = max(1, min(batch, int(stop.remaining() / max(per_step, 1e-9))))
     fl.R[:] = best[0]
     fl.cnt[:] = best[1]
     set_routes(fl.W, fl.R, fl.S, fl.cnt, fl.L, fl.cum, fl.rt, fl.ps, fl.closed)
