@@ -38,6 +38,7 @@ from typing import Any
 
 import fcl
 import numpy as np
+from numba import njit
 
 from ..base.errors import InputError
 from ..world.geometry import ConvexPolyhedron, union_bounds
@@ -153,36 +154,67 @@ _POOL = _SegmentPool()
 
 def winding_numbers(vertices: np.ndarray, faces: np.ndarray, X: np.ndarray) -> np.ndarray:
     """Generalised winding numbers of the points X (m, 3) with respect to the closed
-    triangle mesh (about 1 inside, 0 outside; Van Oosterom-Strackee solid angles)."""
-    tri = vertices[faces]
-    out = np.zeros(len(X))
-    for i, x in enumerate(X):
-        a, b, c = (tri[:, k] - x for k in range(3))
-        la, lb, lc = (np.linalg.norm(v, axis=1) for v in (a, b, c))
-        num = np.einsum("ij,ij->i", a, np.cross(b, c))
-        den = (la * lb * lc + np.einsum("ij,ij->i", a, b) * lc + np.einsum("ij,ij->i", b, c) * la
-               + np.einsum("ij,ij->i", c, a) * lb)
-        out[i] = np.arctan2(num, den).sum() / (2.0 * math.pi)
+    triangle mesh (about 1 inside, 0 outside; Van Oosterom-Strackee solid angles),
+    compiled (:func:`_winding`: a 200k-triangle mesh took 75 ms a point in numpy)."""
+    tri = np.ascontiguousarray(np.asarray(vertices, dtype=np.float64)[np.asarray(faces, dtype=np.int64)])
+    P = np.ascontiguousarray(np.asarray(X, dtype=np.float64).reshape(-1, 3))
+    out = np.zeros(len(P))
+    _winding(tri, P, out)
     return out
+
+
+@njit(cache=True)
+def _winding(tri, X, out):
+    """``out[i]``: the winding number of ``X[i]`` over the triangles ``tri`` (T, 3, 3)."""
+    for i in range(X.shape[0]):
+        total = 0.0
+        for t in range(tri.shape[0]):
+            ax, ay, az = tri[t, 0, 0] - X[i, 0], tri[t, 0, 1] - X[i, 1], tri[t, 0, 2] - X[i, 2]
+            bx, by, bz = tri[t, 1, 0] - X[i, 0], tri[t, 1, 1] - X[i, 1], tri[t, 1, 2] - X[i, 2]
+            cx, cy, cz = tri[t, 2, 0] - X[i, 0], tri[t, 2, 1] - X[i, 1], tri[t, 2, 2] - X[i, 2]
+            la = math.sqrt(ax * ax + ay * ay + az * az)
+            lb = math.sqrt(bx * bx + by * by + bz * bz)
+            lc = math.sqrt(cx * cx + cy * cy + cz * cz)
+            num = ax * (by * cz - bz * cy) + ay * (bz * cx - bx * cz) + az * (bx * cy - by * cx)
+            den = (la * lb * lc + (ax * bx + ay * by + az * bz) * lc + (bx * cx + by * cy + bz * cz) * la
+                   + (cx * ax + cy * ay + cz * az) * lb)
+            total += math.atan2(num, den)
+        out[i] = total / (2.0 * math.pi)
 
 
 def segment_triangle_params(p: np.ndarray, q: np.ndarray, tri: np.ndarray) -> np.ndarray:
     """Parameters s in (0, 1) where the segment p -> q crosses the triangles ``tri``
-    (T, 3, 3) (Moller-Trumbore; coplanar triangles are skipped)."""
-    d = q - p
-    e1, e2 = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
-    h = np.cross(d, e2)
-    a = np.einsum("ij,ij->i", e1, h)
-    ok = np.abs(a) > 1e-14 * max(float(np.dot(d, d)), 1e-300)
-    with np.errstate(divide="ignore", invalid="ignore"):
+    (T, 3, 3) (Moller-Trumbore; coplanar triangles are skipped), compiled."""
+    P = np.ascontiguousarray(np.asarray(p, dtype=np.float64).reshape(3))
+    Q = np.ascontiguousarray(np.asarray(q, dtype=np.float64).reshape(3))
+    T = np.ascontiguousarray(np.asarray(tri, dtype=np.float64).reshape(-1, 3, 3))
+    out = np.empty(len(T))
+    return np.sort(out[:_crossings(P, Q, T, out)])
+
+
+@njit(cache=True)
+def _crossings(p, q, tri, out):
+    """The crossings' parameters into ``out``; returns how many."""
+    dx, dy, dz = q[0] - p[0], q[1] - p[1], q[2] - p[2]
+    small = 1e-14 * max(dx * dx + dy * dy + dz * dz, 1e-300)
+    k = 0
+    for t in range(tri.shape[0]):
+        e1x, e1y, e1z = tri[t, 1, 0] - tri[t, 0, 0], tri[t, 1, 1] - tri[t, 0, 1], tri[t, 1, 2] - tri[t, 0, 2]
+        e2x, e2y, e2z = tri[t, 2, 0] - tri[t, 0, 0], tri[t, 2, 1] - tri[t, 0, 1], tri[t, 2, 2] - tri[t, 0, 2]
+        hx, hy, hz = dy * e2z - dz * e2y, dz * e2x - dx * e2z, dx * e2y - dy * e2x
+        a = e1x * hx + e1y * hy + e1z * hz
+        if not abs(a) > small:
+            continue
         f = 1.0 / a
-        s = p - tri[:, 0]
-        u = f * np.einsum("ij,ij->i", s, h)
-        qv = np.cross(s, e1)
-        v = f * (qv @ d)
-        t = f * np.einsum("ij,ij->i", e2, qv)
-        hit = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 0) & (t < 1)
-    return np.sort(t[hit])
+        sx, sy, sz = p[0] - tri[t, 0, 0], p[1] - tri[t, 0, 1], p[2] - tri[t, 0, 2]
+        u = f * (sx * hx + sy * hy + sz * hz)
+        qx, qy, qz = sy * e1z - sz * e1y, sz * e1x - sx * e1z, sx * e1y - sy * e1x
+        v = f * (qx * dx + qy * dy + qz * dz)
+        w = f * (e2x * qx + e2y * qy + e2z * qz)
+        if u >= 0 and v >= 0 and u + v <= 1 and w > 0 and w < 1:
+            out[k] = w
+            k += 1
+    return k
 
 
 class MeshCheck:

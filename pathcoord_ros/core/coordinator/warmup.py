@@ -85,5 +85,12 @@ def load_kernels() -> float:
         solve_tsp(np.linalg.norm(X[:, None] - X[None], axis=2), Params())
         hopfield_run(np.linalg.norm(X[:5, None] - X[None, :5], axis=2), steps=30, restarts=2)
         warm_up()
+        # the checks against an original mesh (a tetrahedron): inside, and crossings
+        from .verify import segment_triangle_params, winding_numbers
+
+        tv = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+        tf = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+        winding_numbers(tv, tf, np.full((1, 3), 0.2))
+        segment_triangle_params(np.full(3, -1.0), np.full(3, 0.2), tv[tf])
         _loaded_in = time.perf_counter() - t0
         return _loaded_in
