@@ -239,7 +239,7 @@ class MeshCheck:
         # closed when every component is (solids touching along faces are not one manifold)
         self.closed = all(bool(c.is_watertight) for c in _components(m))
         self.vertices, self.faces = np.asarray(m.vertices), np.asarray(m.faces)
-        self.tri = self.vertices[self.faces]
+        self.tri = np.ascontiguousarray(self.vertices[self.faces])
         model = fcl.BVHModel()
         model.beginModel(len(self.vertices), len(self.faces))
         model.addSubModel(self.vertices, self.faces)
@@ -252,7 +252,9 @@ class MeshCheck:
         """Which points are inside the (closed) mesh; an open surface has no inside."""
         if not self.closed:
             return np.zeros(len(X), dtype=bool)
-        return winding_numbers(self.vertices, self.faces, X) > 0.5
+        out = np.zeros(len(X))
+        _winding(self.tri, np.ascontiguousarray(np.asarray(X, dtype=np.float64).reshape(-1, 3)), out)
+        return out > 0.5
 
     def _point_distance(self, x: np.ndarray, request: Any) -> float:
         self._point.setTransform(fcl.Transform(np.asarray(x, dtype=np.float64)))
