@@ -138,8 +138,7 @@ class LazyCase:
 def run_ours_lazy(case: LazyCase, objective: str, closed: bool, budget: float) -> dict[str, Any]:
     """Ours as the product's lazy fleet search runs it: the first search under its share of
     the budget (``first_search_stop``), the bound legs its routes use planned, the search
-    resumed from its routes (the product's step budget, and the same share of the time
-    left) until every leg it uses is exact;
+    resumed from its routes (the product's step budget) until every leg it uses is exact;
     ``within_budget``: all of it before the deadline (the product's plan fails otherwise)."""
     from pathcoord_ros.core.base.termination import Termination
     from pathcoord_ros.core.coordinator.fleet import first_search_stop, resume_iterations
@@ -156,8 +155,7 @@ def run_ours_lazy(case: LazyCase, objective: str, closed: bool, budget: float) -
         rounds += 1
         c1 = time.process_time()
         res = solve_fleet(case.D, case.starts, objective=objective, return_to_start=closed,
-                          initial=res.routes, iterations=resume_iterations(len(case.D)),
-                          stop=first_search_stop(stop))
+                          initial=res.routes, iterations=resume_iterations(len(case.D)), stop=stop)
         search_cpu += time.process_time() - c1
     wall, cpu = time.perf_counter() - w0, time.process_time() - c0
     _check_cover(res.routes, len(case.D), case.starts)
@@ -461,8 +459,7 @@ def render(data: dict[str, Any]) -> str:
            "*ours* = `solve_fleet` "
            + ("with its default step budget and no deadline (CPU s shown);" if data.get("no_deadline")
               else "under its deadline (2 s for 50 goals, 20 s for 500; lazy rows: the first search takes "
-                   "`coordinator.fleet.SEARCH_SHARE` of it and each round's search that share of the time left, "
-                   "as the product's do; a "
+                   "`coordinator.fleet.SEARCH_SHARE` of it, as the product's does, and its rounds the rest; a "
                    "lazy row past its deadline is marked, the product's plan would fail);")
            + f" *before* = the same at commit {data.get('before')} (bench/prev_tour.py), alternated with ours, "
            f"search seeds 0-{seeds - 1} (worst / median; the seeds a row has; lazy rows: seed 0). "
