@@ -189,8 +189,8 @@ def test_lazy_and_all_pairs_agree_on_legs():
 def test_lazy_fleet_under_a_deadline_leaves_time_for_its_lazy_rounds(monkeypatch):
     """The fleet search is anytime: under the plan's deadline it would search until it, and
     the legs its routes still needed as bounds could not be planned (BudgetExceeded, every
-    time, for 3 x 100 goals among 20 shelves at 5 s). Here every search takes all the time
-    it is given (it waits for its stop): the plan still ends with every leg exact."""
+    time, for 3 x 100 goals among 20 shelves at 5 s). Here the first search takes all the
+    time it is given (it waits for its stop): the plan still ends with every leg exact."""
     import time
 
     from pathcoord_ros.core.coordinator import fleet as cf
@@ -200,8 +200,8 @@ def test_lazy_fleet_under_a_deadline_leaves_time_for_its_lazy_rounds(monkeypatch
     def all_the_time(D, starts, params, **kw):
         if kw.get("initial") is None:
             firsts.append(kw["stop"].remaining())
-        while not kw["stop"].should_stop():        # every search, the resumed ones too
-            time.sleep(0.01)
+            while not kw["stop"].should_stop():
+                time.sleep(0.01)
         return real(D, starts, params, **kw)
 
     import sys

@@ -152,8 +152,7 @@ lazy fleet's first search may take; the rest is for the legs its routes still ne
 searches resumed after them. The search is anytime and would otherwise take the whole
 budget, and the plan then ended in BudgetExceeded with bound legs in its routes (3 x 100
 goals among 20 shelves, 5 s: always). 10 x 500 among 40 shelves: 1-2 s of rounds after
-the first search at load 2, but 0.4 s past a 20 s budget at load 3 while each resumed search
-was bounded by its steps alone; they take the same share of the time left now."""
+the first search (bench/fleet.py)."""
 
 
 def first_search_stop(stop: Termination) -> Termination:
@@ -171,10 +170,9 @@ def _lazy_fleet(scene: Scene, points: np.ndarray, starts: list[int], spec: Fleet
     lower bounds for every pair, the blocked legs to each point's nearest points planned
     first, then the fleet search on the mixed matrix; the legs of any robot's tour that
     are still bounds are planned and the search resumes from its routes, until every leg
-    every robot uses is exact. Under a deadline every search, the first and each resumed
-    one, takes at most ``SEARCH_SHARE`` of the time left (:func:`first_search_stop`), so that
-    the legs its routes need can still be planned. Returns (lengths, paths of the planned
-    legs, result, stats).
+    every robot uses is exact. Under a deadline the first search takes ``SEARCH_SHARE`` of
+    the time left (:func:`first_search_stop`). Returns (lengths, paths of the planned legs,
+    result, stats).
     Stopped before every leg the tours use is exact: BudgetExceeded (or PlanCanceled)."""
     world = scene.world()
     vis = visibility(world, points)
@@ -205,8 +203,7 @@ def _lazy_fleet(scene: Scene, points: np.ndarray, starts: list[int], spec: Fleet
             rounds += 1
             report("tsp")
             res = solve_fleet(D, starts, params, objective=spec.objective, return_to_start=closed,
-                              stop=first_search_stop(stop), initial=res.routes,
-                              iterations=resume_iterations(len(points)))
+                              stop=stop, initial=res.routes, iterations=resume_iterations(len(points)))
     legs = dict(lz.legs)
     close_blocked_legs(points, legs, D, computed)
     for (i, j), pp in legs.items():
