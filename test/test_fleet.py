@@ -193,7 +193,10 @@ def test_lazy_fleet_under_a_deadline_leaves_time_for_its_lazy_rounds(monkeypatch
     time it is given (it waits for its stop): the plan still ends with every leg exact."""
     import time
 
+    from common import load_reference
+
     from pathcoord_ros.core.coordinator import fleet as cf
+    from pathcoord_ros.core.world.scene import FleetSpec, scene_from_dict
 
     real, firsts = cf.solve_fleet, []
 
@@ -204,17 +207,8 @@ def test_lazy_fleet_under_a_deadline_leaves_time_for_its_lazy_rounds(monkeypatch
                 time.sleep(0.01)
         return real(D, starts, params, **kw)
 
-    import sys
-
-    from common import REPO
-
-    from pathcoord_ros.core.world.scene import FleetSpec, scene_from_dict
-
-    if str(REPO) not in sys.path:
-        sys.path.insert(0, str(REPO))
-    from bench.scenegen import generate_scene
-
     monkeypatch.setattr(cf, "solve_fleet", all_the_time)
+    generate_scene = load_reference("scenegen", package="bench").generate_scene
     data = generate_scene(33, 8, "shelf", seed=0)              # 3 starts, 30 goals, 8 shelves
     scene = scene_from_dict({**data, "goals": data["goals"][3:]})
     spec = FleetSpec(["a", "b", "c"], np.asarray(data["goals"][:3], dtype=float))
