@@ -171,6 +171,20 @@ def test_console_script_round_trip(node_process, client):
     assert not world.segments_blocked(plan[:-1], plan[1:]).any()
 
 
+def test_a_new_clients_first_call_waits_for_that_service_not_only_for_the_node(node_process):
+    """A client that calls ``plan_path`` and ``plan_tour`` the moment it exists gets
+    both answers: each call waits until its own service is discovered (a request sent
+    before that is lost without an error; the demo's ``plan_path`` once timed out so)."""
+    c = PathCoordinatorClient.standalone("first_call_client", context=init_context(DOMAIN, PROCESS_DISCOVERY),
+                                         timeout=20.0)
+    try:
+        plan = conv.path_to_points(c.plan_path([-1.0, -1.0, 0.0], [0.0, 5.0, 0.0]))
+        assert len(plan) >= 2 and np.allclose(plan[[0, -1]], [[-1.0, -1.0, 0.0], [0.0, 5.0, 0.0]])
+        assert c.plan_tour(goals=[[0.0, 5.0, 0.0], [1.0, 6.0, 0.0]]).error_code == PlanTour.Response.NONE
+    finally:
+        c.close()
+
+
 def test_compute_tour_across_processes_feedback_cancel_busy(client):
     """The action from another process: feedback, a second goal rejected at goal time and
     plan_tour BUSY while it runs, then cancel (CANCELED, nothing published, the node
@@ -220,7 +234,7 @@ def test_demo_client_process(node_process, tmp_path):
     # the typed service, an open tour
     res2 = subprocess.run([str(DEMO_EXE), "--service", "--open", "--timeout", "30"], cwd=ROOT, env=child_env(),
                           capture_output=True, text=True, timeout=120)
-    assert res2.returncode == 0, f"{res2.stdout}\n{res2.stderr}"
+    assert res2.returncode == 0, f"{res2.stdout}\n{res2.stderr}\nnode:\n{node_process.output()}"
     assert "(open)" in res2.stdout and "progress:" not in res2.stdout, res2.stdout
     assert png.exists() and png.stat().st_size > 10_000
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -184,8 +184,14 @@ class PathCoordinatorClient:
 
     # ------------------------------------------------------------------ the services and the action
     def call(self, cli: Any, request: Any, what: str, timeout: float | None = None) -> Any:
-        """Call a service and wait for its answer."""
-        return self.wait(cli.call_async(request), f"the answer of {what}", timeout)
+        """Call a service once it is ready and wait for its answer, both within ``timeout``.
+
+        A request sent before the server's endpoints are matched to this client's is lost
+        without an error (DDS discovers each endpoint on its own, so a node that is ready
+        on ``plan_tour`` may not yet be on ``plan_path``)."""
+        end = time.monotonic() + (self.timeout if timeout is None else timeout)
+        self.spin_until(cli.service_is_ready, f"the {cli.srv_name} service", end - time.monotonic())
+        return self.wait(cli.call_async(request), f"the answer of {what}", end - time.monotonic())
 
     def plan_tour(self, request: PlanTour.Request | None = None, timeout: float | None = None,
                   **fields: Any) -> PlanTour.Response:
@@ -200,6 +206,7 @@ class PathCoordinatorClient:
         ``feedback`` gets each ComputeTour.Feedback."""
         goal = goal if goal is not None else tour_goal(tour_request(**fields))
         cb = (lambda m: feedback(m.feedback)) if feedback is not None else None
+        self.spin_until(self.action.server_is_ready, f"the {self._p}compute_tour action", timeout)
         return self.wait(self.action.send_goal_async(goal, feedback_callback=cb), "the compute_tour goal response",
                          timeout)
 
