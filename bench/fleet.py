@@ -136,33 +136,29 @@ class LazyCase:
 
 
 def run_ours_lazy(case: LazyCase, objective: str, closed: bool, budget: float) -> dict[str, Any]:
-    """Ours as the product's lazy fleet search runs it: the first search under its share of
-    the budget (``first_search_stop``), the bound legs its routes use planned, the search
-    resumed from its routes (the product's step budget) until every leg it uses is exact;
-    ``within_budget``: all of it before the deadline (the product's plan fails otherwise)."""
+    """Ours as the product's lazy fleet search runs it (``coordinator.fleet.fleet_rounds``,
+    with the case's legs): the first search under its share of the budget, the bound legs
+    its routes use planned, the search resumed from its routes until every leg it uses is
+    exact; past the deadline, the best exact routes of the rounds before
+    (``cut_by_deadline``). ``within_budget``: it ended by the deadline."""
     from pathcoord_ros.core.base.termination import Termination
-    from pathcoord_ros.core.coordinator.fleet import first_search_stop, resume_iterations
-    from pathcoord_ros.core.tour.fleet import solve_fleet
+    from pathcoord_ros.core.coordinator.fleet import fleet_rounds
 
     w0, c0 = time.perf_counter(), time.process_time()
     stop = Termination.after(budget) if budget > 0 else Termination.never()
-    res = solve_fleet(case.D, case.starts, objective=objective, return_to_start=closed,
-                      stop=first_search_stop(stop))
-    first = {"makespan": res.makespan, "total": res.total}
-    rounds, legs, search_cpu = 0, 0, time.process_time() - c0
-    while need := case.bounds_used(res.routes, closed):
-        legs += case.exact(need)
-        rounds += 1
-        c1 = time.process_time()
-        res = solve_fleet(case.D, case.starts, objective=objective, return_to_start=closed,
-                          initial=res.routes, iterations=resume_iterations(len(case.D)), stop=stop)
-        search_cpu += time.process_time() - c1
+    legs = [0]
+
+    def plan(need: set[tuple[int, int]]) -> None:
+        legs[0] += case.exact(sorted(need))
+
+    res, stats = fleet_rounds(case.D, case.starts, lambda routes: set(case.bounds_used(routes, closed)), plan,
+                              None, objective, closed, stop)
     wall, cpu = time.perf_counter() - w0, time.process_time() - c0
     _check_cover(res.routes, len(case.D), case.starts)
     st = {k: v for k, v in res.stages.items() if k != "time_s"}
     return {"makespan": res.makespan, "total": res.total, "wall": wall, "cpu": cpu,
-            "within_budget": not stop.expired, "search_cpu": search_cpu, "rounds": rounds,
-            "legs_planned": legs, "first_round": first,
+            "within_budget": wall <= budget if budget > 0 else True, "rounds": stats["rounds"],
+            "cut_by_deadline": stats["cut_by_deadline"], "legs_planned": legs[0],
             "stages": st, "times": res.stages.get("time_s", {})}
 
 
@@ -442,8 +438,10 @@ def _seeded(data: dict[str, Any]) -> None:
 
 
 def _late(runs: list[dict[str, Any]]) -> str:
-    """' (past its deadline)' when a lazy run ended after its budget."""
-    return " (past its deadline)" if any(r.get("within_budget") is False for r in runs) else ""
+    """' (past its deadline)' when a lazy run ended after its budget, ' (cut by its deadline)'
+    when the deadline stopped its rounds (the answer: an earlier round's exact tours)."""
+    late = " (past its deadline)" if any(r.get("within_budget") is False for r in runs) else ""
+    return late + (" (cut by its deadline)" if any(r.get("cut_by_deadline") for r in runs) else "")
 
 
 def render(data: dict[str, Any]) -> str:

@@ -219,6 +219,77 @@ def test_lazy_fleet_under_a_deadline_leaves_time_for_its_lazy_rounds(monkeypatch
     assert plan.verified and _cover_ok([t.order for t in plan.tours], len(scene.goals))
 
 
+class _MixedMatrix:
+    """A lazy fleet's matrix over ``n`` goals then ``k`` starts: points in a box, every
+    other pair bent (1.3 x its distance), half the bent pairs still bounds (their
+    distance). ``plan`` makes legs exact; its call number ``fail_at`` raises the deadline's
+    BudgetExceeded instead."""
+
+    def __init__(self, seed: int, n: int, k: int, fail_at: int = 0) -> None:
+        rng = np.random.default_rng(seed)
+        P = rng.uniform(0, 10, (n + k, 3))
+        dist = np.linalg.norm(P[:, None] - P[None], axis=2)
+        bent = np.triu(rng.random(dist.shape) < 0.5, 1)
+        bent |= bent.T
+        self.true = np.where(bent, 1.3 * dist, dist)
+        exact = ~bent | np.triu(rng.random(dist.shape) < 0.5, 1)
+        self.exact = exact & exact.T
+        self.D = np.where(self.exact, self.true, dist)
+        self.starts = list(range(n, n + k))
+        self.fail_at, self.calls = fail_at, 0
+
+    def bounds(self, routes: list[list[int]]) -> set[tuple[int, int]]:
+        return {(min(a, b), max(a, b)) for s, r in zip(self.starts, routes)
+                for a, b in zip([s, *r], [*r, s]) if not self.exact[a, b]}
+
+    def plan(self, need: set[tuple[int, int]]) -> None:
+        from pathcoord_ros.core.base.errors import BudgetExceeded
+
+        self.calls += 1
+        if self.calls == self.fail_at:
+            raise BudgetExceeded("time budget exceeded while planning the legs (simulated)")
+        for a, b in need:
+            self.D[a, b] = self.D[b, a] = self.true[a, b]
+            self.exact[a, b] = self.exact[b, a] = True
+
+    def value(self, routes: list[list[int]], objective: str) -> float:
+        L = fleet_lengths(self.true, self.starts, routes, True)
+        return max(L) if objective == "makespan" else float(sum(L))
+
+
+def test_lazy_rounds_cut_by_the_deadline_answer_the_best_exact_tours_so_far():
+    """The deadline stops a later round while its legs are planned: the answer is the best
+    tours of the rounds before, every leg of them exact, marked (it used to be
+    BudgetExceeded: 10 x 500 among 40 shelves ended 0.4 s past its 20 s budget)."""
+    from pathcoord_ros.core.base.errors import BudgetExceeded
+    from pathcoord_ros.core.coordinator.fleet import fleet_rounds
+
+    m = _MixedMatrix(0, 40, 3, fail_at=2)
+    res, stats = fleet_rounds(m.D, m.starts, m.bounds, m.plan, Params(DET), "makespan", True, Termination.never())
+    assert m.calls == 2 and stats == {"rounds": 1, "cut_by_deadline": True}
+    assert not m.bounds(res.routes) and _cover_ok(res.routes, 40)
+    assert np.allclose(res.lengths, fleet_lengths(m.true, m.starts, res.routes, True))
+    assert res.makespan == max(res.lengths) and res.stages["deadline_hit"]
+    # Stopped before any round's tours are exact, there is no answer.
+    m = _MixedMatrix(0, 40, 3, fail_at=1)
+    with pytest.raises(BudgetExceeded):
+        fleet_rounds(m.D, m.starts, m.bounds, m.plan, Params(DET), "makespan", True, Termination.never())
+
+
+@pytest.mark.parametrize("objective", ["makespan", "total"])
+def test_lazy_rounds_answer_the_best_of_their_exact_tours(objective):
+    """Without a deadline the rounds go on until the routes use no bound; the answer is the
+    best exact tours of all rounds, never worse than the first round's once exact."""
+    from pathcoord_ros.core.coordinator.fleet import fleet_rounds
+
+    m = _MixedMatrix(1, 40, 3)
+    first = solve_fleet(m.D.copy(), m.starts, Params(DET), objective=objective)
+    res, stats = fleet_rounds(m.D, m.starts, m.bounds, m.plan, Params(DET), objective, True, Termination.never())
+    assert stats["rounds"] >= 1 and not stats["cut_by_deadline"] and not m.bounds(res.routes)
+    assert np.allclose(res.lengths, fleet_lengths(m.true, m.starts, res.routes, True))
+    assert m.value(res.routes, objective) <= m.value(first.routes, objective) + 1e-9
+
+
 def test_fleet_scene_errors_name_the_culprit():
     from pathcoord_ros.core.base.errors import SceneError
     from pathcoord_ros.core.world.scene import fleet_from_dict

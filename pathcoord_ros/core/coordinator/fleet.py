@@ -19,25 +19,25 @@ One robot is the single tour: the plan of the scene with that robot's start
 ``compute_tour`` give for those goals and that start.
 
 Stopping (one ``Termination``): a cancel stops the plan at its next check
-(:class:`~..base.errors.PlanCanceled`); running out of time before every leg that the
-robots' tours use is planned fails it (:class:`~..base.errors.BudgetExceeded`); the fleet
-search itself is anytime (its best assignment is kept, ``budget_hit`` and a warning say
-so). ``progress`` hears the stages as a single plan's do (``configuration_space``,
-``legs`` with its counts, ``tsp`` for the fleet search, ``verify`` with the objective's
-value as ``best_length``, ``done``).
+(:class:`~..base.errors.PlanCanceled`); running out of time before the first tours
+whose every leg is planned fails it (:class:`~..base.errors.BudgetExceeded`); after that
+the plan is anytime (the fleet search keeps its best assignment, the lazy rounds their best
+exact tours; ``budget_hit`` and a warning say so). ``progress`` hears the stages as a
+single plan's do (``configuration_space``, ``legs`` with its counts, ``tsp`` for the fleet
+search, ``verify`` with the objective's value as ``best_length``, ``done``).
 """
 
 from __future__ import annotations
 
 import json
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
 from typing import Any, TextIO
 
 import numpy as np
 
-from ..base.errors import InputError, InvalidStartError, UnreachableError, VerificationError
+from ..base.errors import BudgetExceeded, InputError, InvalidStartError, UnreachableError, VerificationError
 from ..base.params import Params
 from ..base.progress import ProgressFn, Reporter
 from ..base.termination import NEVER, Termination
@@ -50,7 +50,7 @@ from .lazy import LazyConfig, LazyLegs, candidate_pairs, close_blocked_legs, low
 from .result import add_extras
 from .verify import Verifier
 
-__all__ = ["FleetPlan", "FleetSpec", "RobotTour", "plan_fleet"]
+__all__ = ["FleetPlan", "FleetSpec", "RobotTour", "fleet_rounds", "plan_fleet"]
 
 
 @dataclass
@@ -152,7 +152,7 @@ lazy fleet's first search may take; the rest is for the legs its routes still ne
 searches resumed after them. The search is anytime and would otherwise take the whole
 budget, and the plan then ended in BudgetExceeded with bound legs in its routes (3 x 100
 goals among 20 shelves, 5 s: always). 10 x 500 among 40 shelves: 1-2 s of rounds after
-the first search (bench/fleet.py)."""
+the first search at load 2 (bench/fleet.py)."""
 
 
 def first_search_stop(stop: Termination) -> Termination:
@@ -163,17 +163,67 @@ def first_search_stop(stop: Termination) -> Termination:
     return stop | Termination.after(SEARCH_SHARE * stop.remaining())
 
 
+def _objective(lengths: list[float], objective: str) -> float:
+    return max(lengths) if objective == "makespan" else float(sum(lengths))
+
+
+def fleet_rounds(D: np.ndarray, starts: list[int], bounds: Callable[[list[list[int]]], set[tuple[int, int]]],
+                 plan: Callable[[set[tuple[int, int]]], Any], params: Params | None, objective: str,
+                 closed: bool, stop: Termination) -> tuple[FleetResult, dict[str, Any]]:
+    """The lazy fleet's search rounds over the mixed matrix ``D`` (exact lengths and lower
+    bounds; ``plan(pairs)`` plans those legs and writes their exact lengths into ``D``;
+    ``bounds(routes)``: the legs of ``routes`` that are still bounds).
+
+    The first search (under :func:`first_search_stop`), then round by round: the bounds
+    its routes use are planned and the search resumes from those routes, until they use
+    none. The answer is the best routes, by their exact objective, of all the rounds (each
+    round's routes are exact once their legs are planned; a resumed search on the changed
+    matrix may end worse than where it started). Anytime after the first round: when the
+    deadline stops a later round (:class:`~..base.errors.BudgetExceeded` while its legs
+    are planned) the answer is the best exact routes found by then, marked
+    ``deadline_hit`` (10 x 500 among 40 shelves at 20 s: the last round's legs used to end
+    0.4 s past the deadline, and the plan failed). Returns (result with exact lengths,
+    stats: ``rounds``, ``cut_by_deadline``). Stopped in the first round, or canceled:
+    the error propagates."""
+    res = solve_fleet(D, starts, params, objective=objective, return_to_start=closed,
+                      stop=first_search_stop(stop))
+    best: tuple[float, FleetResult] | None = None
+    rounds, cut = 0, False
+    while True:
+        need = bounds(res.routes)
+        if need:
+            try:
+                stop.check("before every leg of the robots' tours was planned")
+                plan(need)
+            except BudgetExceeded:
+                if best is None:
+                    raise
+                cut = True
+                break
+        value = _objective(fleet_lengths(D, starts, res.routes, closed), objective)
+        if best is None or value < best[0]:
+            best = (value, res)
+        if not need:
+            break
+        rounds += 1
+        res = solve_fleet(D, starts, params, objective=objective, return_to_start=closed,
+                          stop=stop, initial=res.routes, iterations=resume_iterations(len(D)))
+    res = best[1]
+    lengths = fleet_lengths(D, starts, res.routes, closed)
+    stages = {**res.stages, "deadline_hit": bool(res.stages.get("deadline_hit")) or cut}
+    out = FleetResult(res.routes, lengths, max(lengths), float(sum(lengths)), res.objective, closed, stages)
+    return out, {"rounds": rounds, "cut_by_deadline": cut}
+
+
 def _lazy_fleet(scene: Scene, points: np.ndarray, starts: list[int], spec: FleetSpec, params: Params,
                 stop: Termination, report: Reporter) -> tuple[np.ndarray, dict[tuple[int, int], np.ndarray],
                                                               FleetResult, dict[str, Any]]:
     """The lazy legs of a fleet (``lazy.LazyLegs``, as the single tour's lazy search):
     lower bounds for every pair, the blocked legs to each point's nearest points planned
-    first, then the fleet search on the mixed matrix; the legs of any robot's tour that
-    are still bounds are planned and the search resumes from its routes, until every leg
-    every robot uses is exact. Under a deadline the first search takes ``SEARCH_SHARE`` of
-    the time left (:func:`first_search_stop`). Returns (lengths, paths of the planned legs,
-    result, stats).
-    Stopped before every leg the tours use is exact: BudgetExceeded (or PlanCanceled)."""
+    first, then the search rounds of :func:`fleet_rounds` on the mixed matrix, until every
+    leg every robot uses is exact. Returns (lengths, paths of the planned legs, result,
+    stats). Stopped before any round's tours are all exact: BudgetExceeded (or
+    PlanCanceled)."""
     world = scene.world()
     vis = visibility(world, points)
     D = lower_bounds(world, points, vis)
@@ -183,33 +233,29 @@ def _lazy_fleet(scene: Scene, points: np.ndarray, starts: list[int], spec: Fleet
     n_visible = int(np.count_nonzero(vis[iu]))
     report("legs", legs_done=n_visible, legs_total=n_visible)
 
-    def bounds_used(res: FleetResult) -> set[tuple[int, int]]:
-        need: set[tuple[int, int]] = set()
-        for r, route in enumerate(res.routes):
-            if route:
-                need.update(lz.bounds_in([starts[r], *route], not closed))
-        return need
-
     with LegExecutor(prepare_scene(world), points, params, stop=stop, reporter=report) as ex:
         lz = LazyLegs(D, computed, ex.plan, report)
+
+        def bounds_used(routes: list[list[int]]) -> set[tuple[int, int]]:
+            need: set[tuple[int, int]] = set()
+            for r, route in enumerate(routes):
+                if route:
+                    need.update(lz.bounds_in([starts[r], *route], not closed))
+            return need
+
+        def plan_legs(need: set[tuple[int, int]]) -> None:
+            lz.plan_pairs(need)
+            report("tsp")
+
         first = lz.plan_pairs(candidate_pairs(D, params.config(LazyConfig).lazy_candidates))
         report("tsp")
-        res = solve_fleet(D, starts, params, objective=spec.objective, return_to_start=closed,
-                          stop=first_search_stop(stop))
-        rounds = 0
-        while need := bounds_used(res):
-            stop.check("before every leg of the robots' tours was planned")
-            lz.plan_pairs(need)
-            rounds += 1
-            report("tsp")
-            res = solve_fleet(D, starts, params, objective=spec.objective, return_to_start=closed,
-                              stop=stop, initial=res.routes, iterations=resume_iterations(len(points)))
+        res, round_stats = fleet_rounds(D, starts, bounds_used, plan_legs, params, spec.objective, closed, stop)
     legs = dict(lz.legs)
     close_blocked_legs(points, legs, D, computed)
     for (i, j), pp in legs.items():
         D[i, j] = D[j, i] = pp.length
     paths = {e: pp.points for e, pp in legs.items() if pp.points is not None}
-    stats = {"rounds": rounds, "first_round_legs": first, "bent_planned": len(legs),
+    stats = {**round_stats, "first_round_legs": first, "bent_planned": len(legs),
              "pairs_computed": int(np.count_nonzero(computed[iu])), "pairs": len(iu[0])}
     lengths = fleet_lengths(D, starts, res.routes, closed)
     res = FleetResult(res.routes, lengths, max(lengths), float(sum(lengths)), res.objective, closed, res.stages)
