@@ -456,9 +456,10 @@ def render(data: dict[str, Any]) -> str:
            "the legs of their routes that were still bounds are planned after, so every length below is exact. "
            "*ours* = `solve_fleet` "
            + ("with its default step budget and no deadline (CPU s shown);" if data.get("no_deadline")
-              else "under its deadline (2 s for 50 goals, 20 s for 500; lazy rows: the first search takes "
-                   "`coordinator.fleet.SEARCH_SHARE` of it, as the product's does, and its rounds the rest; a "
-                   "lazy row past its deadline is marked, the product's plan would fail);")
+              else "under its deadline (2 s for 50 goals, 20 s for 500; lazy rows: the product's rounds, "
+                   "`coordinator.fleet.fleet_rounds`: the first search takes `SEARCH_SHARE` of it and its rounds "
+                   "the rest; a round the deadline stops leaves the best exact tours of the rounds before, marked "
+                   "*cut by its deadline*; a row ending past its deadline is marked);")
            + f" *before* = the same at commit {data.get('before')} (bench/prev_tour.py), alternated with ours, "
            f"search seeds 0-{seeds - 1} (worst / median; the seeds a row has; lazy rows: seed 0). "
            f"OR-Tools = routing with guided local search, PyVRP = its genetic search, both {data['limit']:.0f} s. "
