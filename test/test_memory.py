@@ -63,3 +63,49 @@ def test_forgetting_the_table_frees_its_worlds_but_those_kept():
     finally:
         gc.enable()
         forget_grown_worlds()
+
+
+_FRAGMENTED_HEAP = r"""
+import sys, time
+from pathcoord_ros.ros.heap import HeapTrimmer, limit_arenas
+
+def rss_anon():
+    with open("/proc/self/status") as f:
+        return next(int(ln.split()[1]) for ln in f if ln.startswith("RssAnon")) / 1024
+
+print("limited", limit_arenas(1))
+blocks = [bytes(2000) for _ in range(60_000)]   # ~115 MiB of malloc'd blocks
+keep = blocks[-1]                               # pins the top of the heap
+del blocks                                      # freed, but inside the heap: kept resident
+before = rss_anon()
+t = HeapTrimmer()
+t.request()
+end = time.monotonic() + 10
+while t.trims < 1 and time.monotonic() < end:
+    time.sleep(0.01)
+t.close()
+print("trims", t.trims, "alive", t._thread.is_alive(), "freed_mib", before - rss_anon())
+"""
+
+
+def test_the_heap_trimmer_hands_freed_memory_back_after_a_plan():
+    """The node's RSS crept up while its live heap stayed (issue 20, point 4; ros/heap.py):
+    memory freed inside glibc's heap stays resident until ``malloc_trim``. In a process of
+    its own: 115 MiB of small blocks freed below a live one; a trim requested from the
+    HeapTrimmer returns them (on its own thread, which ends on close)."""
+    import subprocess
+    import sys
+
+    from pathcoord_ros.ros.heap import HeapTrimmer
+
+    if not HeapTrimmer().available:
+        import pytest
+
+        pytest.skip("not glibc: nothing to trim")
+    out = subprocess.run([sys.executable, "-c", _FRAGMENTED_HEAP], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    got = dict(ln.split(" ", 1) for ln in out.stdout.splitlines())
+    assert got["limited"] == "True"
+    trims, alive, freed = got["trims"].split()[0], got["trims"].split()[2], float(got["trims"].split()[-1])
+    assert trims == "1" and alive == "False"
+    assert freed > 80, f"the trim returned only {freed:.1f} MiB of ~115 MiB freed"

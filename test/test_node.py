@@ -122,6 +122,20 @@ def test_round_trip_latched_tour(ros):
     assert {m.ns for m in ms[1:]} >= {"tour", "goals", "labels", "obstacles"}
 
 
+def test_every_plan_hands_its_freed_heap_back(ros):
+    """After each plan, answered or failed, the node's heap trimmer runs (ros/heap.py):
+    the soak's RSS creep was freed memory kept by glibc, not live memory."""
+    node = ros.start_node()
+    if not node.heap.available:
+        pytest.skip("not glibc: nothing to trim")
+    publish_scene(ros)
+    for k in range(2):
+        before = node.heap.trims
+        resp = ros.plan_tour() if k == 0 else ros.plan_tour(goals=[[float("nan"), 0.0, 0.0]])
+        assert (resp.error_code == PlanTour.Response.NONE) == (k == 0), resp.error_msg
+        wait_for(lambda b=before: node.heap.trims > b, f"a heap trim after plan {k}")
+
+
 def test_plan_path(ros):
     ros.start_node()
     ros.publish(ros.obstacles_pub, scene_markers())

@@ -35,6 +35,7 @@ from ..core.coordinator.warmup import load_kernels
 from . import tour_answer as answer
 from .action import ComputeTourServer, TourActionServer
 from .fleet_requests import FleetRequests
+from .heap import HeapTrimmer
 from .inputs import InputStore, Snapshot
 from .parameters import ParameterHandler
 from .planning import PlanSlot, PlanStop
@@ -74,6 +75,7 @@ class PathCoordinator(Node):
         tf = (tf_buffer, None) if tf_buffer is not None else (tf2_buffer(self) or (None, None))
         self.store = InputStore(frame, self.get_clock(), self.get_logger(), FrameTransformer(frame, *tf))
         self.slot = PlanSlot()
+        self.heap = HeapTrimmer()
         self.requests = TourRequests(self)
         self.fleet_requests = FleetRequests(self)
         self._stop_state: tuple[str, int] | None = None
@@ -168,6 +170,9 @@ class PathCoordinator(Node):
         store = getattr(self, "store", None)  # none when a start-up parameter was refused
         if store is not None:
             store.close()
+        heap = getattr(self, "heap", None)
+        if heap is not None:
+            heap.close()
         super().destroy_node()
 
     # ------------------------------------------------------------------ state

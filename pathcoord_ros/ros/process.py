@@ -30,6 +30,7 @@ from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 
 from ..core.base.errors import ParameterError
+from .heap import limit_arenas
 
 #: Executor threads: a tour plan, the immediate refusal of a second one (or a preempting
 #: goal), the action's cancel and result requests, plan_path, obstacles, goals and start.
@@ -104,6 +105,7 @@ def run_node(make_node: Callable[[], Any], args: list[str] | None = None, exit_p
     # `kill -USR1 <pid>` writes every thread's Python stack to stderr: what a node that
     # does not answer, or does not end, is doing
     faulthandler.register(signal.SIGUSR1, all_threads=True)
+    limit_arenas(1)  # before rclpy's and DDS's threads: one malloc arena (ros/heap.py)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     sig = StopSignal()
     node: Any = None

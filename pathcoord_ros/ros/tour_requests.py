@@ -132,6 +132,7 @@ class RequestSteps:
             self._fail(out, e, snap, time.monotonic() - t0, what)
         finally:
             self.node.slot.release(stop)
+            self.node.heap.request()  # the plan's freed memory back to the system (ros/heap.py)
         return out
 
     def _admit(self, request: Any) -> None:
