@@ -33,8 +33,8 @@ setup(
     tests_require=["pytest"],
     entry_points={
         "console_scripts": [
-            "path_coordinator = pathcoord_ros.ros.node:main",
-            "path_coordinator_lifecycle = pathcoord_ros.ros.lifecycle:main",
+            "path_coordinator = pathcoord_ros.ros.entry:path_coordinator",
+            "path_coordinator_lifecycle = pathcoord_ros.ros.entry:path_coordinator_lifecycle",
             "pathcoord_demo = pathcoord_ros.ros.demo_client:main",
             "pathcoord = pathcoord_ros.cli:main",
         ],

@@ -185,6 +185,30 @@ def test_a_new_clients_first_call_waits_for_that_service_not_only_for_the_node(n
         c.close()
 
 
+def _malloc_arenas(pid: int) -> int:
+    """glibc's non-main malloc arenas of a process: each a heap at a 64 MiB boundary, its
+    read-write start followed at once by the unused rest of its reservation (no access)."""
+    maps = [ln.split() for ln in FsPath(f"/proc/{pid}/maps").read_text().splitlines()]
+    n = 0
+    for a, b in zip(maps, maps[1:]):
+        lo, hi = (int(x, 16) for x in a[0].split("-"))
+        if (lo % (64 << 20) == 0 and a[1] == "rw-p" and len(a) == 5 and len(b) == 5 and b[1] == "---p"
+                and int(b[0].split("-")[0], 16) == hi):
+            n += 1
+    return n
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's arenas")
+def test_the_node_process_allocates_from_one_malloc_arena(node_process, client):
+    """The console script limits malloc to one arena before the node's module is imported
+    (ros/entry.py): threads started by the import (numpy's OpenBLAS, rclpy's) used to make
+    arenas of their own, which kept freed memory (the soak's RSS creep, issue 20)."""
+    client.wait_for_node(action=False)
+    assert client.plan_tour(goals=GOALS).error_code == PlanTour.Response.NONE
+    assert len(os.listdir(f"/proc/{node_process.proc.pid}/task")) > 4  # the node's threads are there
+    assert _malloc_arenas(node_process.proc.pid) == 0
+
+
 def test_compute_tour_across_processes_feedback_cancel_busy(client):
     """The action from another process: feedback, a second goal rejected at goal time and
     plan_tour BUSY while it runs, then cancel (CANCELED, nothing published, the node

@@ -137,7 +137,7 @@ def test_launch_file_is_installed_and_names_the_executables_and_params_file():
     # The executables it names are console scripts of setup.py; the params file ships.
     setup = (REPO / "setup.py").read_text()
     for exe in (consts["EXECUTABLE"], consts["LIFECYCLE_EXECUTABLE"]):
-        assert re.search(rf'"{exe} = pathcoord_ros\.ros\.\w+:main"', setup), exe
+        assert re.search(rf'"{exe} = pathcoord_ros\.ros\.\w+:\w+"', setup), exe
     assert (REPO / "config" / "path_coordinator.yaml").is_file()
     assert 'os.path.join("config", "path_coordinator.yaml")' in LAUNCH_FILE.read_text()
     assert '("share/" + package_name + "/launch", sorted(glob("launch/*.launch.py")))' in setup

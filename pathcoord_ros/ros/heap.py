@@ -9,11 +9,12 @@ of a long-running node creeps up although its live heap does not. Measured with
 the node killed at cycle 200 and at cycle 1000: python-fcl's convex objects in the
 verifier's bounded table); the rest was freed memory held by 15 arenas.
 
-So the node's console scripts run with one arena (:func:`limit_arenas`, before any thread
-starts), and after every plan a daemon thread calls ``malloc_trim(0)``, which returns the
-free pages of the heap to the system (:class:`HeapTrimmer`; off the callers' threads and
-coalesced: one trim for any number of plans that ended while it ran). Both are glibc's;
-elsewhere they do nothing.
+So the node's console scripts run with one arena (:func:`limit_arenas`, called by
+``ros/entry.py`` before the node's module is imported and starts threads), and after
+every plan a daemon thread calls ``malloc_trim(0)``, which returns the free pages of the
+heap to the system (:class:`HeapTrimmer`; off the callers' threads and coalesced: one
+trim for any number of plans that ended while it ran). Both are glibc's; elsewhere they
+do nothing.
 """
 
 from __future__ import annotations
