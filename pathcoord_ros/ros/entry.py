@@ -4,7 +4,8 @@
 :mod:`.node`: importing the node starts threads (numpy's OpenBLAS, rclpy's), each of
 which would make a malloc arena of its own before :func:`.process.run_node` could limit
 them (ros/heap.py). Limited here first, the soak's growth after its first 100 of 1000
-cycles was +5.5 MiB against +10 to +14 MiB limited in ``run_node``.
+cycles was +6.9 and +9.6 MiB (+5.5 with ``MALLOC_ARENA_MAX=1`` in the environment),
+against +10.0 to +13.9 MiB limited in ``run_node``.
 """
 
 from __future__ import annotations
