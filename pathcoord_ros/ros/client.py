@@ -305,7 +305,6 @@ class PathCoordinatorClient:
     def change_state(self, transition: int) -> bool:
         """Ask the lifecycle node for a transition (lifecycle_msgs/Transition id)."""
         cli = self.node.create_client(ChangeState, f"{self.node_name}/change_state")
-        self.spin_until(cli.service_is_ready, f"{self.node_name}/change_state")
         req = ChangeState.Request()
         req.transition.id = transition
         ok = bool(self.call(cli, req, f"transition {transition}").success)
